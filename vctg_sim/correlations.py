@@ -1,0 +1,568 @@
+"""Fourier-space and real-space stress correlations of jammed packings.
+
+Conventions (DESIGN.md sections 1, 2, 5):
+
+* Voigt order 2D ``(xx, yy, xy)``, 3D ``(xx, yy, zz, xy, xz, yz)``, tensor components.
+* Forward transform as a lattice sum over grains, ``f(q) = sum_g f_g exp(+i q.r_g)``,
+  on the box lattice ``q = 2 pi n / L`` with ``0 < |q| <= q_max`` (``n`` integer vector).
+* ``Delta sigma^p(q) = sum_g (sigma_g - mean_g sigma_g) exp(+i q.r_g)`` over the
+  non-rattlers of packing ``p``, no ``1/N`` factor.  ``C_ab(q) = <Delta sigma_a(q)
+  Delta sigma_b(-q)>_p = <Delta sigma_a(q) conj(Delta sigma_b(q))>_p`` (the fields are real).
+
+Units: grain stresses are force moments (force x length, energy scale eps = 1, L = 1);
+``Delta sigma(q)`` has the same units, ``C`` their square.  ``q`` is in units of 1/L.
+
+Main objects
+
+* :func:`q_lattice` -- the lattice ``q`` vectors.
+* :func:`fourier_sum` -- fast lattice sum (separable per-axis phase factors + BLAS),
+  :func:`fourier_sum_direct` -- the O(N nq) reference.
+* :class:`StressField` -- raw positions + per-grain stresses (e.g. experimental data),
+  accepted everywhere a ``Packing`` is.
+* :class:`StressCorrelation` -- freud-style accumulator over packings: ``C``, standard
+  errors, angular profiles (2D: theta; 3D: (theta, Phi) for Hammer plots), radial
+  profiles, pressure correlation, inverse transform to real space.
+* :func:`coarse_grain` and :class:`RealSpaceCorrelation` -- box-averaged stress field on
+  a grid and its real-space correlation map by FFT.
+* :func:`hammer` -- the paper's Hammer projection, :func:`divergence` -- ``q_i C_(ij),b``
+  (Gauss-law check).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sps
+
+from vctg_theory.voigt import check_dim, stress_to_voigt, voigt_labels, voigt_pairs, voigt_size
+
+__all__ = [
+    "q_lattice", "fourier_sum", "fourier_sum_direct", "StressField", "StressCorrelation",
+    "coarse_grain", "RealSpaceCorrelation", "hammer", "divergence", "box_lengths",
+]
+
+_TWO_PI = 2.0 * np.pi
+
+
+# ----------------------------------------------------------------------------- inputs
+def box_lengths(box, dim: int) -> np.ndarray:
+    """Box side lengths ``[d]`` from a scalar ``L``, a ``[d]`` vector or a diagonal ``[d, d]``."""
+    b = np.asarray(box, dtype=float)
+    if b.ndim == 0:
+        b = np.full(dim, float(b))
+    elif b.shape == (dim, dim):
+        if np.any(b - np.diag(np.diag(b))):
+            raise ValueError("box: only orthorhombic (diagonal) boxes are supported")
+        b = np.diag(b).copy()
+    elif b.shape != (dim,):
+        raise ValueError(f"box must be a scalar, shape ({dim},) or ({dim},{dim}); got {b.shape}")
+    if not np.all(np.isfinite(b)) or np.any(b <= 0):
+        raise ValueError(f"box lengths must be finite and > 0, got {b}")
+    return b
+
+
+def _as_voigt(stresses, dim: int, n_grains: int) -> np.ndarray:
+    """Per-grain stresses ``[N, d, d]`` or Voigt ``[N, n]`` -> Voigt ``[N, n]`` float64."""
+    s = np.asarray(stresses, dtype=float)
+    n = voigt_size(dim)
+    if s.ndim == 3 and s.shape[1:] == (dim, dim):
+        s = stress_to_voigt(s)
+    elif not (s.ndim == 2 and s.shape[1] == n):
+        raise ValueError(f"stresses must have shape (N, {dim}, {dim}) or (N, {n}); got {s.shape}")
+    if s.shape[0] != n_grains:
+        raise ValueError(f"stresses has {s.shape[0]} grains but positions has {n_grains}")
+    if not np.all(np.isfinite(s)):
+        raise ValueError("stresses contain non-finite values")
+    return s
+
+
+@dataclass(frozen=True)
+class StressField:
+    """Raw stress data: ``positions [N, d]`` (box units), ``stresses [N, d, d]`` or Voigt
+    ``[N, n]`` (force moments), ``box`` (scalar or ``[d]``), optional boolean ``mask [N]``
+    of grains to use (e.g. non-rattlers).  Use it for experimental data."""
+    positions: np.ndarray
+    stresses: np.ndarray
+    box: object = 1.0
+    mask: np.ndarray | None = None
+
+
+def _extract(obj, dim: int | None = None):
+    """-> (positions [M, d], Voigt stresses [M, n], box lengths [d], dim) of the grains that
+    carry stress (non-rattlers of a Packing, ``mask`` of a StressField)."""
+    if hasattr(obj, "grain_stress"):
+        pos, sig, box = obj.positions, obj.grain_stress, getattr(obj, "box", 1.0)
+        mask = getattr(obj, "rattler", None)
+        mask = None if mask is None else ~np.asarray(mask, dtype=bool)
+    elif hasattr(obj, "stresses"):
+        pos, sig, box, mask = obj.positions, obj.stresses, obj.box, obj.mask
+    else:
+        raise ValueError("packing must be a Packing (positions, grain_stress, rattler, box) "
+                         f"or a StressField; got {type(obj).__name__}")
+    pos = np.asarray(pos, dtype=float)
+    if pos.ndim != 2 or pos.shape[1] not in (2, 3):
+        raise ValueError(f"positions must have shape (N, 2) or (N, 3); got {pos.shape}")
+    d = pos.shape[1]
+    if dim is not None and d != dim:
+        raise ValueError(f"packing has dim {d} but the accumulator was built for dim {dim}")
+    sv = _as_voigt(sig, d, pos.shape[0])
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (pos.shape[0],):
+            raise ValueError(f"mask/rattler must have shape ({pos.shape[0]},); got {mask.shape}")
+        pos, sv = pos[mask], sv[mask]
+    if pos.shape[0] == 0:
+        raise ValueError("packing has no stress-carrying grains")
+    return pos, sv, box_lengths(box, d), d
+
+
+# ----------------------------------------------------------------------------- lattice
+def q_lattice(q_max: float, box=1.0, dim: int = 2):
+    """Lattice wave vectors ``q = 2 pi n / L`` with ``0 < |q| <= q_max``.
+
+    Returns ``(q [nq, d] float, nvec [nq, d] int)`` in lexicographic order of ``nvec``.
+    """
+    dim = check_dim(dim)
+    q_max = float(q_max)
+    if not np.isfinite(q_max) or q_max <= 0:
+        raise ValueError(f"q_max must be finite and > 0, got {q_max}")
+    L = box_lengths(box, dim)
+    M = np.floor(q_max * L / _TWO_PI * (1 + 1e-12)).astype(int)
+    if np.all(M == 0) or q_max < _TWO_PI / L.max() * (1 - 1e-12):
+        raise ValueError(f"q_max = {q_max} is below the smallest lattice wave number 2 pi / L = "
+                         f"{_TWO_PI / L.max():.6g}; no q vectors")
+    axes = [np.arange(-m, m + 1) for m in M]
+    nvec = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dim)
+    q = nvec * (_TWO_PI / L)
+    qn = np.linalg.norm(q, axis=1)
+    keep = (qn > 0) & (qn <= q_max * (1 + 1e-12))
+    return q[keep], nvec[keep]
+
+
+# ----------------------------------------------------------------------------- sums
+def fourier_sum_direct(positions, weights, q, chunk: int = 2048) -> np.ndarray:
+    """Reference ``f(q) = sum_g w_g exp(+i q.r_g)``: ``positions [N, d]``, ``weights [N, m]``,
+    ``q [nq, d]`` -> ``[nq, m]`` complex.  O(N nq) exponentials."""
+    r = np.asarray(positions, dtype=float)
+    w = np.asarray(weights)
+    q = np.asarray(q, dtype=float)
+    if w.ndim == 1:
+        w = w[:, None]
+    if r.ndim != 2 or q.ndim != 2 or q.shape[1] != r.shape[1] or w.shape[0] != r.shape[0]:
+        raise ValueError(f"shapes positions {r.shape}, weights {w.shape}, q {q.shape} do not match")
+    out = np.empty((q.shape[0], w.shape[1]), dtype=complex)
+    for s in range(0, q.shape[0], chunk):
+        out[s:s + chunk] = np.exp(1j * (q[s:s + chunk] @ r.T)) @ w
+    return out
+
+
+def fourier_sum(positions, weights, box, nvec, max_bytes: float = 64e6) -> np.ndarray:
+    """Fast lattice sum ``f(q_n) = sum_g w_g exp(+i 2 pi n.r_g / L)`` for integer ``nvec``.
+
+    ``positions [N, d]``, ``weights [N, m]`` (real or complex), ``nvec [nq, d]`` int ->
+    ``[nq, m]`` complex.  The phase factor is separable, ``e^{i q.r} = prod_k e^{i q_k r_k}``;
+    per-axis tables ``E_k [N, 2M_k + 1]`` are built by broadcasting and the sum over grains
+    of their outer product is a complex matrix product (BLAS), done for the whole
+    ``(2M+1)^d`` cube in chunks of grains.  For real weights only ``n_last >= 0`` is
+    computed and ``f(-q) = conj f(q)`` fills the rest.  Agrees with
+    :func:`fourier_sum_direct` to rounding (tested to 1e-10 relative).
+    """
+    r = np.asarray(positions, dtype=float)
+    w = np.asarray(weights)
+    nvec = np.asarray(nvec)
+    if w.ndim == 1:
+        w = w[:, None]
+    if r.ndim != 2 or r.shape[1] not in (2, 3):
+        raise ValueError(f"positions must have shape (N, 2|3); got {r.shape}")
+    dim = r.shape[1]
+    if w.shape[0] != r.shape[0] or w.ndim != 2:
+        raise ValueError(f"weights must have shape ({r.shape[0]}, m); got {w.shape}")
+    if nvec.ndim != 2 or nvec.shape[1] != dim:
+        raise ValueError(f"nvec must have shape (nq, {dim}); got {nvec.shape}")
+    L = box_lengths(box, dim)
+    real = not np.iscomplexobj(w)
+    m = w.shape[1]
+    M = np.abs(nvec).max(axis=0).astype(int)
+    lo = -M.copy()
+    if real:
+        lo[-1] = 0                     # last axis: n >= 0 only
+    sizes = M - lo + 1
+    theta = _TWO_PI * r / L            # [N, d]
+    cube = np.zeros((m,) + tuple(sizes), dtype=complex)
+    per_grain = 16.0 * m * int(np.prod(sizes[:-1])) * 2
+    chunk = max(1, int(max_bytes // max(per_grain, 1)))
+    for s in range(0, r.shape[0], chunk):
+        th = theta[s:s + chunk]
+        E = [np.exp(1j * np.outer(th[:, k], np.arange(lo[k], M[k] + 1))) for k in range(dim)]
+        A = w[s:s + chunk].astype(complex)[:, :, None] * E[0][:, None, :]      # [c, m, X]
+        if dim == 3:
+            A = A[:, :, :, None] * E[1][:, None, None, :]                       # [c, m, X, Y]
+        A = A.reshape(A.shape[0], -1)
+        cube += (A.T @ E[-1]).reshape(cube.shape)
+    idx = nvec - lo
+    if real:
+        neg = nvec[:, -1] < 0
+        idx = np.where(neg[:, None], -nvec - lo, idx)
+    out = cube[(slice(None),) + tuple(idx.T)].T                                  # [nq, m]
+    if real:
+        out[neg] = np.conj(out[neg])
+    return np.ascontiguousarray(out)
+
+
+# ----------------------------------------------------------------------------- helpers
+def hammer(theta, phi):
+    """Hammer equal-area projection as in the paper's supplement.
+
+    ``theta`` polar angle in ``[0, pi]``, ``phi`` azimuth in ``(-pi, pi]`` (radians, any
+    broadcastable shapes).  With latitude ``alpha = theta - pi/2`` and longitude
+    ``beta = phi``: ``H_x = 2 sqrt2 cos(alpha) sin(beta/2) / sqrt(1 + cos(alpha) cos(beta/2))``,
+    ``H_y = sqrt2 sin(alpha) / sqrt(1 + cos(alpha) cos(beta/2))``.  Returns ``(H_x, H_y)``.
+    """
+    alpha = np.asarray(theta, dtype=float) - np.pi / 2
+    beta = np.asarray(phi, dtype=float)
+    den = np.sqrt(1.0 + np.cos(alpha) * np.cos(beta / 2))
+    return 2 * np.sqrt(2) * np.cos(alpha) * np.sin(beta / 2) / den, np.sqrt(2) * np.sin(alpha) / den
+
+
+def divergence(q, C) -> np.ndarray:
+    """``D[q, j, b] = q_i C_(ij),b`` for Voigt matrices ``C [nq, n, n]`` (first index
+    contracted with q, tensor components) -> ``[nq, d, n]``.  Force balance makes this
+    vanish up to O(q a) relative to ``|q| |C|`` (Gauss's law, DESIGN section 2)."""
+    q = np.asarray(q, dtype=float)
+    C = np.asarray(C)
+    dim = q.shape[1]
+    pairs = voigt_pairs(dim)
+    if C.shape[1:] != (len(pairs), len(pairs)) or C.shape[0] != q.shape[0]:
+        raise ValueError(f"C must have shape ({q.shape[0]}, {len(pairs)}, {len(pairs)}); got {C.shape}")
+    idx = np.empty((dim, dim), dtype=int)
+    for a, (i, j) in enumerate(pairs):
+        idx[i, j] = idx[j, i] = a
+    D = np.zeros((q.shape[0], dim, C.shape[2]), dtype=np.result_type(C, float))
+    for j in range(dim):
+        for i in range(dim):
+            D[:, j, :] += q[:, i, None] * C[:, idx[i, j], :]
+    return D
+
+
+class _Welford:
+    """Running mean and standard error of named arrays (complex: re and im separately)."""
+
+    def __init__(self):
+        self.n, self.mean, self.m2 = 0, {}, {}
+
+    def add(self, **arrays):
+        self.n += 1
+        for k, x in arrays.items():
+            x = np.asarray(x)
+            if self.n == 1:
+                self.mean[k] = x.astype(np.result_type(x, float)).copy()
+                self.m2[k] = np.zeros_like(self.mean[k])
+            else:
+                d = x - self.mean[k]
+                self.mean[k] = self.mean[k] + d / self.n
+                d2 = x - self.mean[k]
+                self.m2[k] = self.m2[k] + (d.real * d2.real + 1j * d.imag * d2.imag
+                                           if np.iscomplexobj(d) else d * d2)
+
+    def sem(self, k):
+        m2 = self.m2[k]
+        if self.n < 2:
+            return np.full_like(m2, np.nan + (1j * np.nan if np.iscomplexobj(m2) else 0))
+        f = 1.0 / (self.n * (self.n - 1))
+        if np.iscomplexobj(m2):
+            return np.sqrt(m2.real * f) + 1j * np.sqrt(m2.imag * f)
+        return np.sqrt(m2 * f)
+
+
+def _bin_matrix(idx, n_bins) -> sps.csr_matrix:
+    """Sparse ``[n_bins, nq]`` 0/1 matrix summing lattice points into bins (idx < 0: dropped)."""
+    ok = idx >= 0
+    cols = np.nonzero(ok)[0]
+    return sps.csr_matrix((np.ones(cols.size), (idx[ok], cols)), shape=(n_bins, idx.size))
+
+
+# ----------------------------------------------------------------------------- Fourier accumulator
+class StressCorrelation:
+    """Accumulate ``C_ab(q) = <Delta sigma_a(q) Delta sigma_b(-q)>`` over packings (freud style).
+
+    Parameters (constructor): ``q_max`` (> 0, units 1/L), ``dim``, ``box`` (default 1),
+    ``subtract_mean`` (subtract each packing's mean grain stress, DESIGN section 5; default
+    True), angular bins ``n_theta`` (2D: bins of ``theta = atan2(q_y, q_x)`` over
+    ``(-pi, pi]``, default 36; 3D: bins of the polar angle over ``[0, pi]``, default 18)
+    and ``n_phi`` (3D azimuth bins over ``(-pi, pi]``, default 36), ``n_radial`` (|q| bins
+    over ``(0, q_max]``, default one per lattice shell width ``2 pi / L``).
+
+    Data (``compute``): a ``Packing`` (non-rattlers used) or :class:`StressField`.
+
+    Results: ``q [nq, d]``, ``C [nq, n, n]`` complex mean over packings, ``C_err`` complex
+    standard error (real part = s.e. of Re C, imaginary part = s.e. of Im C; NaN for one
+    packing), ``n_packings``, :meth:`angular_profile`, :meth:`radial_profile`,
+    :meth:`pressure_correlation`, :meth:`real_space`.
+    """
+
+    def __init__(self, q_max: float, dim: int, box=1.0, subtract_mean: bool = True,
+                 n_theta: int | None = None, n_phi: int | None = None,
+                 n_radial: int | None = None):
+        self.dim = check_dim(dim)
+        self.L = box_lengths(box, self.dim)
+        self.q_max = float(q_max)
+        self._q, self._nvec = q_lattice(q_max, self.L, self.dim)   # validates q_max
+        self.subtract_mean = bool(subtract_mean)
+        self.n = voigt_size(self.dim)
+        q, qn = self._q, np.linalg.norm(self._q, axis=1)
+        self._dV = float(np.prod(_TWO_PI / self.L))                 # q-space cell volume
+        for name, v in (("n_theta", n_theta), ("n_phi", n_phi), ("n_radial", n_radial)):
+            if v is not None and (int(v) != v or v < 1):
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        if self.dim == 3 and n_phi is None:
+            n_phi = 36
+        if self.dim == 2 and n_phi is not None:
+            raise ValueError("n_phi is only used in 3D")
+        self.n_theta = int(n_theta or (36 if self.dim == 2 else 18))
+        self.n_phi = None if n_phi is None else int(n_phi)
+        self.n_radial = int(n_radial or max(1, round(self.q_max / (_TWO_PI / self.L.min()))))
+        phi = np.arctan2(q[:, 1], q[:, 0])
+        if self.dim == 2:
+            self.theta_edges = np.linspace(-np.pi, np.pi, self.n_theta + 1)
+            it = np.clip(np.searchsorted(self.theta_edges, phi, side="left") - 1, 0, self.n_theta - 1)
+            ang_idx, n_ang = it, self.n_theta
+            self._dOmega = np.full(n_ang, _TWO_PI / self.n_theta)
+        else:
+            theta = np.arccos(np.clip(q[:, 2] / qn, -1, 1))
+            self.theta_edges = np.linspace(0, np.pi, self.n_theta + 1)
+            self.phi_edges = np.linspace(-np.pi, np.pi, self.n_phi + 1)
+            it = np.clip(np.searchsorted(self.theta_edges, theta, side="right") - 1, 0, self.n_theta - 1)
+            ip = np.clip(np.searchsorted(self.phi_edges, phi, side="left") - 1, 0, self.n_phi - 1)
+            ang_idx, n_ang = it * self.n_phi + ip, self.n_theta * self.n_phi
+            dcos = -np.diff(np.cos(self.theta_edges))
+            self._dOmega = (dcos[:, None] * np.full(self.n_phi, _TWO_PI / self.n_phi)).ravel()
+        self.radial_edges = np.linspace(0, self.q_max, self.n_radial + 1)
+        ir = np.clip(np.searchsorted(self.radial_edges, qn, side="left") - 1, 0, self.n_radial - 1)
+        self._Bang, self._Brad = _bin_matrix(ang_idx, n_ang), _bin_matrix(ir, self.n_radial)
+        self._ang_count = np.asarray(self._Bang.sum(axis=1)).ravel()
+        self._rad_count = np.asarray(self._Brad.sum(axis=1)).ravel()
+        self.reset()
+
+    # -- accumulation
+    def reset(self):
+        """Forget all accumulated packings; returns self."""
+        self._acc = _Welford()
+        self.last_field = None
+        return self
+
+    def field(self, packing) -> np.ndarray:
+        """``Delta sigma(q) [nq, n]`` complex of one packing (no accumulation)."""
+        pos, sv, L, _ = _extract(packing, self.dim)
+        if not np.allclose(L, self.L, rtol=1e-12, atol=0):
+            raise ValueError(f"packing box {L} differs from the accumulator's box {self.L}")
+        if self.subtract_mean:
+            sv = sv - sv.mean(axis=0)
+        return fourier_sum(pos, sv, L, self._nvec)
+
+    def compute(self, packing, reset: bool = False):
+        """Add one packing (``Packing`` or :class:`StressField`); returns self."""
+        if reset:
+            self.reset()
+        F = self.field(packing)
+        Cp = F[:, :, None] * np.conj(F[:, None, :])                          # [nq, n, n]
+        flat = Cp.reshape(Cp.shape[0], -1)
+        dP = F[:, :self.dim].sum(axis=1) / self.dim
+        PP = np.abs(dP) ** 2
+        self._acc.add(C=Cp,
+                      ang=(self._Bang @ flat).reshape(-1, self.n, self.n),
+                      rad=(self._Brad @ flat).reshape(-1, self.n, self.n),
+                      PP=PP, PPm=np.array(PP.mean()))
+        self.last_field = F
+        return self
+
+    # -- results
+    def _need(self):
+        if self._acc.n == 0:
+            raise ValueError("no packings accumulated yet; call compute() first")
+
+    @property
+    def n_packings(self) -> int:
+        return self._acc.n
+
+    @property
+    def q(self) -> np.ndarray:
+        """Lattice wave vectors ``[nq, d]`` (1/L)."""
+        return self._q
+
+    @property
+    def n_vectors(self) -> np.ndarray:
+        """Integer lattice vectors ``[nq, d]`` with ``q = 2 pi n / L``."""
+        return self._nvec
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return voigt_labels(self.dim)
+
+    @property
+    def C(self) -> np.ndarray:
+        self._need()
+        return self._acc.mean["C"]
+
+    @property
+    def C_err(self) -> np.ndarray:
+        self._need()
+        return self._acc.sem("C")
+
+    def _profile(self, key, count, measure, kind):
+        self._need()
+        if kind not in ("integral", "mean"):
+            raise ValueError(f"kind must be 'integral' or 'mean', got {kind!r}")
+        with np.errstate(invalid="ignore", divide="ignore"):
+            scale = (self._dV / measure) if kind == "integral" else 1.0 / count
+            scale = np.where(count > 0, scale, np.nan)[:, None, None]
+        return self._acc.mean[key] * scale, self._acc.sem(key) * scale
+
+    def angular_profile(self, kind: str = "integral"):
+        """Angular profile integrated over ``|q| <= q_max`` at fixed direction.
+
+        ``kind='integral'``: 2D ``int_0^qmax q dq C(q, theta)``, 3D ``int q^2 dq C``, as the
+        lattice sum over the bin times the q-cell volume divided by the bin's angle/solid
+        angle; ``kind='mean'``: plain mean over lattice points in the bin.
+        Returns 2D ``(theta_centres [nt], value [nt, n, n], err)``; 3D
+        ``(theta_centres [nt], phi_centres [np], value [nt, np, n, n], err)``.  Empty
+        bins are NaN (3D near the poles at small q_max -- as in the paper).
+        """
+        v, e = self._profile("ang", self._ang_count, self._dOmega, kind)
+        tc = 0.5 * (self.theta_edges[1:] + self.theta_edges[:-1])
+        if self.dim == 2:
+            return tc, v, e
+        pc = 0.5 * (self.phi_edges[1:] + self.phi_edges[:-1])
+        sh = (self.n_theta, self.n_phi, self.n, self.n)
+        return tc, pc, v.reshape(sh), e.reshape(sh)
+
+    def radial_profile(self, kind: str = "integral"):
+        """Profile in ``|q|``: ``kind='integral'`` gives ``int dOmega q^{d-1} C(q, Omega)``
+        (the paper's C^rad; independent-of-|q| C makes it ~ q^{d-1}), ``'mean'`` the shell
+        mean.  Returns ``(q_centres [nr], value [nr, n, n], err)``."""
+        dq = np.diff(self.radial_edges)
+        v, e = self._profile("rad", self._rad_count, dq, kind)
+        return 0.5 * (self.radial_edges[1:] + self.radial_edges[:-1]), v, e
+
+    def pressure_correlation(self):
+        """``<Delta P(q) Delta P(-q)>`` with ``P = tr sigma / d``: ``(value [nq], err [nq])``
+        real, plus nothing else; see :meth:`pressure_correlation_mean` for the q-average."""
+        self._need()
+        return self._acc.mean["PP"], self._acc.sem("PP")
+
+    def pressure_correlation_mean(self):
+        """Mean of ``<Delta P Delta P>`` over all lattice q with ``|q| <= q_max``:
+        ``(value, standard error over packings)`` floats."""
+        self._need()
+        return float(self._acc.mean["PPm"]), float(self._acc.sem("PPm"))
+
+    def real_space(self, n_grid: int | None = None):
+        """Inverse lattice transform of the accumulated ``C`` (restricted to ``|q| <= q_max``,
+        i.e. coarse-grained on the scale ``2 pi / q_max``):
+        ``C(r) = (1/V) sum_q C(q) exp(-i q.r)`` on a periodic grid of ``n_grid`` points per
+        axis (default the smallest power of two >= 2 M + 1).  Returns ``(coords [n_grid]`` per
+        axis, centred on 0, as a list, ``value [n_grid]*d + [n, n]`` real)``."""
+        self._need()
+        M = np.abs(self._nvec).max(axis=0)
+        if n_grid is None:
+            n_grid = int(2 ** np.ceil(np.log2(2 * M.max() + 1)))
+        if int(n_grid) != n_grid or n_grid < 2 * M.max() + 1:
+            raise ValueError(f"n_grid must be an integer >= 2 M + 1 = {2 * M.max() + 1}, got {n_grid}")
+        n_grid = int(n_grid)
+        A = np.zeros((n_grid,) * self.dim + (self.n, self.n), dtype=complex)
+        A[tuple((self._nvec % n_grid).T)] = self.C
+        axes = tuple(range(self.dim))
+        val = np.fft.fftshift(np.fft.fftn(A, axes=axes), axes=axes).real / np.prod(self.L)
+        coords = [(np.arange(n_grid) - n_grid // 2) * (L / n_grid) for L in self.L]
+        return coords, val
+
+
+# ----------------------------------------------------------------------------- real space
+def coarse_grain(positions, stresses, box=1.0, n_grid: int = 32, normalize: str = "volume"):
+    """Box-average per-grain stresses onto a periodic grid.
+
+    ``positions [N, d]``, ``stresses [N, d, d]`` or Voigt ``[N, n]``, ``n_grid`` cells per
+    axis.  ``normalize='volume'``: sum of grain force moments in a cell divided by the cell
+    volume (a stress, force / length^{d-1}; its FFT times the cell volume approximates the
+    lattice sum at small q); ``'mean'``: mean over grains in the cell (empty cells 0).
+    Returns ``[n_grid]*d + [n]``.
+    """
+    r = np.asarray(positions, dtype=float)
+    if r.ndim != 2 or r.shape[1] not in (2, 3):
+        raise ValueError(f"positions must have shape (N, 2|3); got {r.shape}")
+    dim = r.shape[1]
+    sv = _as_voigt(stresses, dim, r.shape[0])
+    if int(n_grid) != n_grid or n_grid < 1:
+        raise ValueError(f"n_grid must be a positive integer, got {n_grid!r}")
+    if normalize not in ("volume", "mean"):
+        raise ValueError(f"normalize must be 'volume' or 'mean', got {normalize!r}")
+    n_grid, L = int(n_grid), box_lengths(box, dim)
+    cell = np.floor(np.mod(r / L, 1.0) * n_grid).astype(int) % n_grid
+    flat = np.ravel_multi_index(tuple(cell.T), (n_grid,) * dim)
+    nc = n_grid ** dim
+    out = np.stack([np.bincount(flat, weights=sv[:, a], minlength=nc) for a in range(sv.shape[1])], -1)
+    if normalize == "volume":
+        out /= np.prod(L) / nc
+    else:
+        cnt = np.bincount(flat, minlength=nc)
+        out = np.divide(out, cnt[:, None], out=np.zeros_like(out), where=cnt[:, None] > 0)
+    return out.reshape((n_grid,) * dim + (sv.shape[1],))
+
+
+class RealSpaceCorrelation:
+    """Real-space correlation map of the box-averaged stress field, by FFT (freud style).
+
+    For each packing the field ``f = coarse_grain(...)`` (non-rattlers) has its cell mean
+    removed, ``Delta f``; the map is
+    ``G_ab(r) = mean_x Delta f_a(x + r) Delta f_b(x) = ifft(F_a conj F_b) / N_cells``
+    (circular, so ``G(0) = mean_x Delta f_a Delta f_b`` -- Parseval), averaged over packings.
+    ``map`` is ``[n_grid]*d + [n, n]`` with ``r = 0`` at index ``n_grid // 2`` (fftshift);
+    ``coords`` gives the cell offsets per axis; ``map_err`` the standard error.
+    """
+
+    def __init__(self, n_grid: int, dim: int, box=1.0, normalize: str = "volume"):
+        self.dim = check_dim(dim)
+        if int(n_grid) != n_grid or n_grid < 2:
+            raise ValueError(f"n_grid must be an integer >= 2, got {n_grid!r}")
+        self.n_grid, self.L, self.normalize = int(n_grid), box_lengths(box, self.dim), normalize
+        self.n = voigt_size(self.dim)
+        self.reset()
+
+    def reset(self):
+        self._acc = _Welford()
+        self.last_field = None
+        return self
+
+    def compute(self, packing, reset: bool = False):
+        if reset:
+            self.reset()
+        pos, sv, L, _ = _extract(packing, self.dim)
+        if not np.allclose(L, self.L, rtol=1e-12, atol=0):
+            raise ValueError(f"packing box {L} differs from the accumulator's box {self.L}")
+        f = coarse_grain(pos, sv, L, self.n_grid, self.normalize)
+        axes = tuple(range(self.dim))
+        df = f - f.mean(axis=axes)
+        F = np.fft.fftn(df, axes=axes)
+        G = np.fft.ifftn(F[..., :, None] * np.conj(F[..., None, :]), axes=axes).real / self.n_grid ** self.dim
+        self._acc.add(G=np.fft.fftshift(G, axes=axes))
+        self.last_field = f
+        return self
+
+    @property
+    def n_packings(self) -> int:
+        return self._acc.n
+
+    @property
+    def coords(self):
+        return [(np.arange(self.n_grid) - self.n_grid // 2) * (L / self.n_grid) for L in self.L]
+
+    @property
+    def map(self) -> np.ndarray:
+        if self._acc.n == 0:
+            raise ValueError("no packings accumulated yet; call compute() first")
+        return self._acc.mean["G"]
+
+    @property
+    def map_err(self) -> np.ndarray:
+        if self._acc.n == 0:
+            raise ValueError("no packings accumulated yet; call compute() first")
+        return self._acc.sem("G")
