@@ -1,0 +1,243 @@
+"""Embarrassingly parallel ensembles of jammed packings, resumable, on any Executor.
+
+``make_ensemble`` jams ``n_packings`` packings through any ``concurrent.futures.Executor``
+(a local ``ProcessPoolExecutor`` by default; ``dask.distributed``'s
+``client.get_executor()`` works unchanged) and saves each finished packing at once,
+atomically (``Packing.save``), as ``out_dir/packing_{k:05d}.npz``.  The main process is the
+only writer, so workers need no shared file system.
+
+Seeds.  Packing ``k`` uses ``packing_seed(base_seed, k)``: the first 64-bit word of
+``numpy.random.SeedSequence(base_seed, spawn_key=(k,))`` (identical to
+``SeedSequence(base_seed).spawn(k + 1)[k]``) shifted right by one bit (a non-negative
+63-bit int).  It depends on nothing but ``(base_seed, k)``, so which worker runs a packing,
+in which order, and whether the run was interrupted do not change any packing: a resumed
+run gives the same arrays, bit for bit, as an uninterrupted one.  (The npz *bytes* may
+still differ through zip timestamps; compare arrays.)
+
+Resume.  ``out_dir/manifest.json`` records the run parameters.  A rerun into the same
+folder checks them (all but ``n_packings``, which may grow to extend an ensemble; the
+seeds of existing packings do not depend on it) and refuses a mismatch with a
+``ValueError`` naming the differing parameters.  Files that load and carry the expected
+seed, dim and n are skipped; unreadable or inconsistent files are recomputed (warning).
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import os
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["packing_seed", "make_ensemble", "load_ensemble", "ensemble_paths", "EnsembleResult",
+           "MANIFEST_NAME", "packing_path"]
+
+MANIFEST_NAME = "manifest.json"
+_FORMAT = "vctg-ensemble/1"
+SEED_RULE = "int(SeedSequence(base_seed, spawn_key=(k,)).generate_state(1, uint64)[0] >> 1)"
+
+
+def packing_seed(base_seed: int, k: int) -> int:
+    """Seed of packing ``k`` of an ensemble with ``base_seed`` (see module docstring)."""
+    for name, v in (("base_seed", base_seed), ("k", k)):
+        if isinstance(v, bool) or int(v) != v or v < 0:
+            raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+    ss = np.random.SeedSequence(int(base_seed), spawn_key=(int(k),))
+    return int(ss.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))
+
+
+def packing_path(out_dir, k: int) -> Path:
+    return Path(out_dir) / f"packing_{k:05d}.npz"
+
+
+@dataclass
+class EnsembleResult:
+    """Summary of a ``make_ensemble`` call.  ``paths`` lists all packings of the ensemble
+    (``k = 0 .. n_packings-1``); ``computed``/``skipped`` the ``k`` jammed now / found valid;
+    ``not_converged`` the computed ``k`` whose minimiser did not converge (saved anyway,
+    flagged in the file); ``summaries[k]`` a few scalars of each computed packing."""
+    out_dir: Path
+    paths: list
+    computed: list = field(default_factory=list)
+    skipped: list = field(default_factory=list)
+    not_converged: list = field(default_factory=list)
+    summaries: dict = field(default_factory=dict)
+
+
+def _jam_task(k: int, seed: int, params: dict):
+    """Worker: jam one packing.  Top level so that process pools and dask can pickle it."""
+    from vctg_sim.packing import jam
+    return k, jam(seed=seed, **params)
+
+
+def _canon(d: dict) -> dict:
+    return json.loads(json.dumps(d, sort_keys=True))
+
+
+def _read_manifest(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"out_dir: cannot read manifest {path}: {exc}") from exc
+
+
+def _write_json_atomic(path: Path, obj) -> None:
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def _valid_file(path: Path, seed: int, dim: int, n: int) -> bool:
+    if not path.exists():
+        return False
+    from vctg_sim.packing import Packing
+    try:
+        p = Packing.load(path)
+        ok = (int(p.seed) == seed and int(p.dim) == dim and np.shape(p.positions) == (n, dim))
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is recomputed
+        warnings.warn(f"{path}: unreadable ({exc!r}); recomputing it")
+        return False
+    if not ok:
+        warnings.warn(f"{path}: seed/dim/n do not match the manifest; recomputing it")
+    return ok
+
+
+def make_ensemble(dim: int, n: int, phi: float | None = None, A_G: float | None = None,
+                  n_packings: int = 8, base_seed: int = 0, out_dir="vctg-ensemble",
+                  executor: cf.Executor | None = None, ftol: float = 1e-12,
+                  progress: bool = True, workers: int = 2, **jam_kwargs) -> EnsembleResult:
+    """Jam ``n_packings`` packings of ``n`` grains in ``dim`` dimensions and save them.
+
+    ``phi`` (nominal packing fraction) or ``A_G`` (mean grain area/volume, box L = 1) and
+    ``ftol`` and any further ``jam_kwargs`` (e.g. ``method``) are passed to
+    ``vctg_sim.packing.jam``.  ``executor``: any ``concurrent.futures.Executor``; default a
+    local ``ProcessPoolExecutor(workers)`` owned (and shut down) by this call.  A
+    ``KeyboardInterrupt`` cancels the pending futures (the finished packings are already on
+    disk) and re-raises.  A packing whose task raised is reported in a ``RuntimeError`` at
+    the end, after all others are saved; rerunning retries it.
+    Returns an :class:`EnsembleResult`.
+    """
+    from tqdm.auto import tqdm
+
+    if dim not in (2, 3) or isinstance(dim, bool):
+        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+    for name, v, lo in (("n", n, 1), ("n_packings", n_packings, 1), ("workers", workers, 1)):
+        if isinstance(v, bool) or int(v) != v or v < lo:
+            raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+    if phi is None and A_G is None:
+        raise ValueError("give phi or A_G")
+    if phi is not None and A_G is not None:
+        raise ValueError("give only one of phi and A_G")
+    if not (float(ftol) > 0):
+        raise ValueError(f"ftol must be > 0, got {ftol!r}")
+    packing_seed(base_seed, 0)  # validates base_seed
+    dim, n, n_packings = int(dim), int(n), int(n_packings)
+    params = dict(dim=dim, n=n, phi=None if phi is None else float(phi),
+                  A_G=None if A_G is None else float(A_G), ftol=float(ftol), **jam_kwargs)
+    manifest = _canon({"format": _FORMAT, "base_seed": int(base_seed), "seed_rule": SEED_RULE,
+                       "jam_params": params, "n_packings": n_packings})
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    mpath = out / MANIFEST_NAME
+    if mpath.exists():
+        old = _read_manifest(mpath)
+        diff = sorted(k for k in set(old) | set(manifest) if k != "n_packings"
+                      and old.get(k) != manifest.get(k))
+        if diff:
+            detail = "; ".join(f"{k}: folder has {old.get(k)!r}, requested {manifest.get(k)!r}"
+                               for k in diff)
+            raise ValueError(f"out_dir {out} holds an ensemble made with different parameters "
+                             f"({detail}); use another out_dir")
+        manifest["n_packings"] = max(int(old.get("n_packings", 0)), n_packings)
+    _write_json_atomic(mpath, manifest)
+
+    seeds = [packing_seed(base_seed, k) for k in range(n_packings)]
+    paths = [packing_path(out, k) for k in range(n_packings)]
+    res = EnsembleResult(out_dir=out, paths=paths)
+    todo = []
+    for k in range(n_packings):
+        (res.skipped if _valid_file(paths[k], seeds[k], dim, n) else todo).append(k)
+    if not todo:
+        return res
+
+    own = executor is None
+    if own:
+        executor = cf.ProcessPoolExecutor(max_workers=int(workers))
+    bar = tqdm(total=n_packings, initial=len(res.skipped), disable=not progress,
+               unit="packing", desc=f"jam {dim}D N={n}", smoothing=0.1)
+    futures, errors = {}, {}
+    try:
+        for k in todo:
+            futures[executor.submit(_jam_task, k, seeds[k], params)] = k
+        for fut in cf.as_completed(futures):
+            k = futures[fut]
+            try:
+                _, p = fut.result()
+            except Exception as exc:  # noqa: BLE001 - report after the others are saved
+                errors[k] = exc
+                bar.update(1)
+                continue
+            p.save(paths[k])
+            res.computed.append(k)
+            conv = bool(getattr(p, "converged", True))
+            if not conv:
+                res.not_converged.append(k)
+            res.summaries[k] = {"seed": seeds[k], "converged": conv,
+                                "z": float(getattr(p, "z", np.nan)),
+                                "pressure": float(getattr(p, "pressure", np.nan)),
+                                "phi": float(getattr(p, "phi", np.nan))}
+            bar.update(1)
+            bar.set_postfix(not_conv=len(res.not_converged), failed=len(errors), refresh=False)
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        if own:
+            executor.shutdown(wait=False, cancel_futures=True)
+            own = False
+        raise
+    finally:
+        bar.close()
+        if own:
+            executor.shutdown(wait=True)
+    res.computed.sort()
+    res.not_converged.sort()
+    if errors:
+        ks = sorted(errors)
+        raise RuntimeError(f"{len(ks)} of {len(todo)} packings failed (k = {ks}); first error: "
+                           f"{errors[ks[0]]!r}.  Saved packings are kept; rerun to retry.")
+    return res
+
+
+def ensemble_paths(out_dir) -> list:
+    """Existing packing files of the ensemble in ``out_dir``, in ``k`` order."""
+    out = Path(out_dir)
+    mpath = out / MANIFEST_NAME
+    if not mpath.exists():
+        raise ValueError(f"out_dir {out} has no {MANIFEST_NAME}; not an ensemble folder")
+    m = _read_manifest(mpath)
+    return [p for p in (packing_path(out, k) for k in range(int(m["n_packings"]))) if p.exists()]
+
+
+def load_ensemble(out_dir, converged_only: bool = False, strict: bool = False):
+    """Iterate over the packings saved in ``out_dir`` (``k`` order), as ``Packing`` objects.
+
+    ``converged_only`` skips packings whose minimiser did not converge; ``strict`` raises
+    ``ValueError`` if any packing listed in the manifest is missing (default: skip it).
+    """
+    from vctg_sim.packing import Packing
+
+    out = Path(out_dir)
+    paths = ensemble_paths(out)
+    if strict:
+        m = _read_manifest(out / MANIFEST_NAME)
+        missing = [k for k in range(int(m["n_packings"])) if not packing_path(out, k).exists()]
+        if missing:
+            raise ValueError(f"out_dir {out}: packings {missing} are missing (resume make_ensemble)")
+    for p in paths:
+        pk = Packing.load(p)
+        if converged_only and not bool(getattr(pk, "converged", True)):
+            continue
+        yield pk
