@@ -1,0 +1,331 @@
+"""Energy minimisers for packings: FIRE 2.0 and Polak-Ribiere conjugate gradient.
+
+Both minimise ``U(x) - sum_g f_ext_g . x_g`` for a model with a ``forces(x)`` method
+returning ``[n, dim]`` (and ``energy_forces(x)``, ``contact_stats(x)``; see
+:class:`vctg_sim.potential.SoftSpheres`). ``x`` is ``[n, dim]`` in box units and may be
+unwrapped; the optional constant external force ``f_ext`` is ``[n, dim]`` (units
+``eps/L``).
+
+Convergence (DESIGN.md section 4): ``max_g |F_g + f_ext_g| / <|f_c|> <= ftol``, with
+``<|f_c|>`` the mean contact-force magnitude. With no contacts at all the criterion is
+``max_g |F_g + f_ext_g| <= ftol * eps / a_min`` (``eps/a_min`` is the force scale of a
+full overlap) - with zero external force a contact-free state is an exact minimum.
+
+A minimiser that stops for any other reason returns ``converged=False`` and a
+``reason``: ``'max_iter'``, ``'stalled'`` (no improvement of the residual over
+``stall_window`` iterations; typically the float64 floor), ``'nonfinite'``.
+``KeyboardInterrupt`` is never caught.
+
+FIRE 2.0: Guenole et al., Comput. Mater. Sci. 175, 109584 (2020), with LAMMPS defaults
+(semi-implicit Euler, dtmax = 10 dt0, dtmin = 0.02 dt0, Ndelay = 20, finc = 1.1,
+fdec = 0.5, alpha0 = 0.25, falpha = 0.99, half step back when P = F.v <= 0). Unit
+mass; the time step is given in units of the contact time ``tau = d_small sqrt(m/eps)``
+(DESIGN.md section 8): ``dt0 = 0.04 tau`` so that ``dtmax = 0.4 tau`` (jax-md's FIRE is
+known to converge with ``dtmax = 0.4 tau`` and to fail at ``1.0 tau``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["MinimizeResult", "fire", "conjugate_gradient", "force_residual", "minimize"]
+
+
+@dataclass
+class MinimizeResult:
+    """Outcome of a minimisation. ``x`` ``[n, dim]`` final (unwrapped) positions."""
+    x: np.ndarray
+    converged: bool
+    reason: str
+    n_iter: int
+    n_force_evals: int
+    residual: float              # max |net force| / mean contact force (see module doc)
+    energy: float                # U(x) - sum f_ext . x  (the minimised function)
+    history: list = field(default_factory=list)   # (iter, residual) samples
+
+
+def _force_scale(model, x):
+    """Mean contact-force magnitude, or the full-overlap scale if there are no contacts."""
+    nc, fmean = model.contact_stats(x)
+    if nc == 0 or fmean <= 0.0:
+        return model.eps / (2.0 * float(model.radii.min())), nc
+    return fmean, nc
+
+
+def force_residual(model, x, f_ext=None) -> float:
+    """``max_g |F_g + f_ext_g| / <|f_c|>`` at ``x`` (see module docstring)."""
+    F = model.forces(x)
+    if f_ext is not None:
+        F = F + f_ext
+    scale, _ = _force_scale(model, x)
+    return float(np.sqrt(np.einsum("ij,ij->i", F, F).max())) / scale
+
+
+def _check_inputs(x, f_ext):
+    x = np.array(x, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] not in (2, 3):
+        raise ValueError(f"positions must have shape [n, 2] or [n, 3], got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("positions contain NaN or inf")
+    if f_ext is not None:
+        f_ext = np.asarray(f_ext, dtype=np.float64)
+        if f_ext.shape != x.shape:
+            raise ValueError(f"external_force must have shape {x.shape}, got {f_ext.shape}")
+        if not np.all(np.isfinite(f_ext)):
+            raise ValueError("external_force contains NaN or inf")
+    return x, f_ext
+
+
+class _Monitor:
+    """Convergence / stall bookkeeping shared by the minimisers."""
+
+    def __init__(self, model, ftol, stall_window, check_every):
+        self.model, self.ftol = model, ftol
+        self.stall_window, self.check_every = stall_window, check_every
+        self.best = np.inf
+        self.best_iter = 0
+        self.scale = None
+        self.history = []
+
+    def residual(self, it, x, F):
+        """Relative residual for net force ``F`` (already including f_ext)."""
+        if self.scale is None or it % self.check_every == 0:
+            self.scale, _ = _force_scale(self.model, x)
+        res = float(np.sqrt(np.einsum("ij,ij->i", F, F).max())) / self.scale
+        return res
+
+    def status(self, it, res):
+        """None to continue, else a reason string."""
+        if not np.isfinite(res):
+            return "nonfinite"
+        if res <= self.ftol:
+            return "converged"
+        if it % 100 == 0:
+            self.history.append((it, res))
+        if res < 0.5 * self.best:
+            self.best, self.best_iter = res, it
+        elif it - self.best_iter > self.stall_window:
+            return "stalled"
+        return None
+
+
+def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
+         dt: float | None = None, dt_max_factor: float = 10.0, dt_min_factor: float = 0.02,
+         n_delay: int = 20, f_inc: float = 1.1, f_dec: float = 0.5, alpha0: float = 0.25,
+         f_alpha: float = 0.99, max_step: float | None = None,
+         stall_window: int = 20_000) -> MinimizeResult:
+    """FIRE 2.0 minimisation (see module docstring).
+
+    Parameters
+    ----------
+    model : force model (``forces``, ``energy``, ``contact_stats``, ``radii``, ``eps``).
+    x0 : ``[n, dim]`` start positions. f_ext : ``[n, dim]`` constant external force.
+    dt : initial time step in absolute units; default ``0.04 tau`` with
+        ``tau = 2 a_min sqrt(1/eps)``.
+    max_step : cap on any grain's displacement per step (LAMMPS ``dmax``), default
+        ``0.1 * a_min``; protects the first steps from random-overlap blow-ups.
+    stall_window : iterations without halving the best residual before ``'stalled'``.
+    """
+    x, f_ext = _check_inputs(x0, f_ext)
+    a_min = float(model.radii.min())
+    tau = 2.0 * a_min / np.sqrt(model.eps)
+    dt0 = 0.04 * tau if dt is None else float(dt)
+    dt_max, dt_min = dt_max_factor * dt0, dt_min_factor * dt0
+    max_step = 0.1 * a_min if max_step is None else float(max_step)
+    mon = _Monitor(model, ftol, stall_window, check_every=50)
+
+    v = np.zeros_like(x)
+    F = model.forces(x)
+    if f_ext is not None:
+        F += f_ext
+    dtc, alpha, n_pos, n_neg = dt0, alpha0, 0, 0
+    res = mon.residual(0, x, F)
+    reason = mon.status(0, res) if res > ftol else "converged"
+    it = 0
+    while reason is None:
+        if it >= max_iter:
+            reason = "max_iter"
+            break
+        it += 1
+        P = float(np.vdot(F, v))
+        if P > 0.0:
+            n_pos += 1
+            n_neg = 0
+            if n_pos > n_delay:
+                dtc = min(dtc * f_inc, dt_max)
+                alpha *= f_alpha
+        else:
+            n_pos = 0
+            n_neg += 1
+            if it > n_delay:          # initial delay: no dt/alpha changes at the start
+                if dtc * f_dec >= dt_min:
+                    dtc *= f_dec
+                alpha = alpha0
+            x -= 0.5 * dtc * v        # half step back
+            v[:] = 0.0
+        # semi-implicit Euler with FIRE mixing of the updated velocity
+        v += dtc * F
+        if P > 0.0:
+            vn = np.sqrt(np.vdot(v, v))
+            fn = np.sqrt(np.vdot(F, F))
+            if fn > 0.0:
+                v *= 1.0 - alpha
+                v += (alpha * vn / fn) * F
+        step = dtc * v
+        smax = np.abs(step).max()
+        if smax > max_step:
+            step *= max_step / smax
+        x += step
+        F = model.forces(x)
+        if f_ext is not None:
+            F += f_ext
+        res = mon.residual(it, x, F)
+        reason = mon.status(it, res)
+    return _finish(model, x, f_ext, reason, it, mon)
+
+
+def _finish(model, x, f_ext, reason, it, mon):
+    res = force_residual(model, x, f_ext)
+    e = model.energy(x)
+    if f_ext is not None:
+        e -= float(np.vdot(f_ext, x))
+    converged = reason == "converged" and res <= mon.ftol
+    if reason == "converged" and not converged:
+        reason = "stalled"
+    return MinimizeResult(x=x, converged=converged, reason=reason, n_iter=it,
+                          n_force_evals=getattr(model, "n_evals", -1), residual=res,
+                          energy=e, history=mon.history)
+
+
+def _line_search(model, x, d, g0d, f_ext, s0, max_evals=20, rtol=1e-3):
+    """Find s with ``d . grad(x + s d) ~ 0`` (secant/bracketing on the directional
+    derivative; exact for the piecewise-quadratic harmonic energy up to contact changes).
+
+    ``g0d = d . grad(x) < 0``. Returns ``(s, F_at_s)`` with F the net force incl. f_ext.
+    """
+    def dphi(s):
+        F = model.forces(x + s * d)
+        if f_ext is not None:
+            F += f_ext
+        return -float(np.vdot(F, d)), F
+
+    lo, dlo = 0.0, g0d
+    s = s0
+    hi = None
+    F = None
+    for _ in range(max_evals):
+        ds, F = dphi(s)
+        if abs(ds) <= rtol * abs(g0d):
+            return s, F
+        if ds < 0.0:
+            lo, dlo = s, ds
+        else:
+            hi, dhi = s, ds
+        if hi is None:
+            # still descending: secant extrapolation, at most x4
+            s_new = lo - dlo * (lo - 0.0) / (dlo - g0d) if dlo != g0d else 2.0 * lo
+            s = float(np.clip(s_new, 1.5 * lo, 4.0 * lo)) if lo > 0 else 2.0 * s
+        else:
+            s_new = lo - dlo * (hi - lo) / (dhi - dlo)
+            # safeguard: stay inside the bracket
+            if not (lo < s_new < hi):
+                s_new = 0.5 * (lo + hi)
+            s = s_new
+    return s, F
+
+
+def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 100_000,
+                       max_step: float | None = None, restart_every: int | None = None,
+                       stall_window: int = 5_000) -> MinimizeResult:
+    """Polak-Ribiere (PR+) nonlinear conjugate gradient.
+
+    The line search zeroes the directional derivative (forces only, no energies:
+    energy differences near the minimum are below float64 resolution while forces are
+    not), which suits the piecewise-quadratic harmonic contact energy. ``max_step``
+    caps the first trial displacement of any grain (default ``0.1 a_min``). Restarts
+    with steepest descent every ``restart_every`` (default ``n*dim``) iterations or
+    whenever the direction is not a descent direction.
+    """
+    x, f_ext = _check_inputs(x0, f_ext)
+    a_min = float(model.radii.min())
+    max_step = 0.1 * a_min if max_step is None else float(max_step)
+    restart_every = x.size if restart_every is None else int(restart_every)
+    mon = _Monitor(model, ftol, stall_window, check_every=10)
+
+    F = model.forces(x)
+    if f_ext is not None:
+        F += f_ext
+    d = F.copy()
+    gg = float(np.vdot(F, F))
+    res = mon.residual(0, x, F)
+    reason = mon.status(0, res) if res > ftol else "converged"
+    it = 0
+    s_prev = None
+    k = float(model.eps) / (2.0 * a_min) ** 2        # largest pair stiffness
+    while reason is None:
+        if it >= max_iter:
+            reason = "max_iter"
+            break
+        it += 1
+        g0d = -float(np.vdot(F, d))
+        if g0d >= 0.0:                # not a descent direction: restart
+            d = F.copy()
+            g0d = -gg
+        dmax = np.abs(d).max()
+        s0 = (-g0d / (4.0 * k * float(np.vdot(d, d)))) if s_prev is None else s_prev
+        s0 = min(s0, max_step / dmax) if dmax > 0 else s0
+        if not s0 > 0:
+            s0 = max_step / dmax
+        s, Fn = _line_search(model, x, d, g0d, f_ext, s0)
+        x += s * d
+        s_prev = s
+        ggn = float(np.vdot(Fn, Fn))
+        beta = max(0.0, (ggn - float(np.vdot(Fn, F))) / gg) if gg > 0 else 0.0
+        if it % restart_every == 0:
+            beta = 0.0
+        d *= beta
+        d += Fn
+        F, gg = Fn, ggn
+        res = mon.residual(it, x, F)
+        reason = mon.status(it, res)
+    return _finish(model, x, f_ext, reason, it, mon)
+
+
+def minimize(model, x0, method: str = "fire", f_ext=None, ftol: float = 1e-12,
+             max_iter: int | None = None) -> MinimizeResult:
+    """Dispatch to :func:`fire`, :func:`conjugate_gradient` (``'cg'``) or
+    ``'lbfgs'`` (scipy L-BFGS-B on ``U - f_ext.x``, optional)."""
+    if method == "fire":
+        return fire(model, x0, f_ext, ftol, max_iter=200_000 if max_iter is None else max_iter)
+    if method == "cg":
+        return conjugate_gradient(model, x0, f_ext, ftol,
+                                  max_iter=100_000 if max_iter is None else max_iter)
+    if method == "lbfgs":
+        return lbfgs(model, x0, f_ext, ftol, max_iter=50_000 if max_iter is None else max_iter)
+    raise ValueError(f"method must be 'fire', 'cg' or 'lbfgs', got {method!r}")
+
+
+def lbfgs(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 50_000) -> MinimizeResult:
+    """scipy L-BFGS-B; often stops at the float64 energy resolution before ``ftol``
+    (then ``converged=False, reason='stalled'``)."""
+    from scipy.optimize import minimize as sp_minimize
+
+    x, f_ext = _check_inputs(x0, f_ext)
+    shape = x.shape
+
+    def fun(z):
+        xx = z.reshape(shape)
+        e, F = model.energy_forces(xx)
+        if f_ext is not None:
+            e -= float(np.vdot(f_ext, xx))
+            F = F + f_ext
+        return e, -F.ravel()
+
+    scale, _ = _force_scale(model, x)
+    r = sp_minimize(fun, x.ravel(), jac=True, method="L-BFGS-B",
+                    options=dict(maxiter=max_iter, gtol=ftol * scale * 0.1, ftol=0.0,
+                                 maxcor=20, maxls=50))
+    mon = _Monitor(model, ftol, 0, 1)
+    reason = "converged" if r.success else ("max_iter" if r.nit >= max_iter else "stalled")
+    return _finish(model, r.x.reshape(shape), f_ext, reason, int(r.nit), mon)

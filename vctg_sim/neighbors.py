@@ -1,0 +1,145 @@
+"""Periodic neighbour (Verlet) lists with a skin, d = 2 and d = 3.
+
+A :class:`NeighborList` stores every unordered pair ``(i, j)`` whose periodic distance is
+below ``a_ij + skin`` (``a_ij = a_i + a_j``) at build time, together with the fixed image
+shift ``shift [m, dim]`` that makes ``x[i] - x[j] + shift`` the minimum-image separation.
+Positions may be *unwrapped* (they drift out of the box during minimisation); the shifts
+stay valid until a rebuild, which happens when some grain moved more than ``skin / 2``
+since the last build (then no pair can have come closer than ``a_ij`` unseen).
+
+Pair search: ``scipy.spatial.cKDTree`` with ``boxsize`` (periodic) for large systems, a
+brute-force all-pairs minimum-image search for small ones or whenever the search radius
+is comparable to the box (where a cell/tree search with few cells is error prone). Both
+give identical lists (tested).
+
+Units: box units (box side ``box``, default 1). Shapes: positions ``[n, dim]``, radii
+``[n]``, pairs ``[m]``.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["NeighborList", "find_pairs", "brute_force_pairs"]
+
+#: below this many grains the all-pairs search is used (it is exact and cheap).
+BRUTE_FORCE_MAX_N = 384
+
+
+def _wrap(x: np.ndarray, box: float) -> np.ndarray:
+    w = np.mod(x, box)
+    # np.mod can return exactly `box` for tiny negative inputs; cKDTree rejects that.
+    w[w >= box] = 0.0
+    return w
+
+
+def brute_force_pairs(positions, radii, skin: float, box: float = 1.0):
+    """All pairs with minimum-image distance ``< a_ij + skin`` (O(n^2) memory/time).
+
+    Returns ``(i, j, dr)`` with ``i < j`` int64 ``[m]`` and minimum-image separations
+    ``dr = x_i - x_j`` ``[m, dim]``.
+    """
+    x = np.asarray(positions, dtype=np.float64)
+    n = x.shape[0]
+    i, j = np.triu_indices(n, k=1)
+    dr = x[i] - x[j]
+    dr -= box * np.rint(dr / box)
+    r2 = np.einsum("ij,ij->i", dr, dr)
+    cut = radii[i] + radii[j] + skin
+    keep = r2 < cut * cut
+    return i[keep].astype(np.int64), j[keep].astype(np.int64), dr[keep]
+
+
+def find_pairs(positions, radii, skin: float, box: float = 1.0, method: str = "auto"):
+    """Pairs with periodic distance ``< a_ij + skin``; see :func:`brute_force_pairs`.
+
+    ``method``: ``'auto'`` | ``'kdtree'`` | ``'brute'``.
+    """
+    x = np.asarray(positions, dtype=np.float64)
+    radii = np.asarray(radii, dtype=np.float64)
+    n = x.shape[0]
+    rmax = 2.0 * float(radii.max()) + skin
+    if method == "auto":
+        method = "brute" if (n <= BRUTE_FORCE_MAX_N or rmax > 0.25 * box) else "kdtree"
+    if method == "brute":
+        return brute_force_pairs(x, radii, skin, box)
+    if method != "kdtree":
+        raise ValueError(f"method must be 'auto', 'kdtree' or 'brute', got {method!r}")
+    if rmax >= 0.5 * box:
+        raise ValueError("kdtree pair search needs a search radius < box/2; use 'brute'")
+    w = _wrap(x, box)
+    tree = cKDTree(w, boxsize=box)
+    pairs = tree.query_pairs(rmax, output_type="ndarray")
+    if pairs.size == 0:
+        return (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, x.shape[1])))
+    i = pairs[:, 0].astype(np.int64)
+    j = pairs[:, 1].astype(np.int64)
+    dr = w[i] - w[j]
+    dr -= box * np.rint(dr / box)
+    r2 = np.einsum("ij,ij->i", dr, dr)
+    cut = radii[i] + radii[j] + skin
+    keep = r2 < cut * cut
+    i, j, dr = i[keep], j[keep], dr[keep]
+    lo = np.minimum(i, j)
+    hi = np.maximum(i, j)
+    flip = i > j
+    dr[flip] *= -1.0
+    order = np.lexsort((hi, lo))        # sorted by i: better memory locality
+    return lo[order], hi[order], dr[order]
+
+
+class NeighborList:
+    """Verlet list with skin for ``n`` grains of the given radii in a periodic box.
+
+    Attributes (valid after :meth:`build`)
+    ----------
+    i, j : ``[m]`` int64 pair indices (``i < j``).
+    shift : ``[m, dim]`` image shifts: ``x[i] - x[j] + shift`` is the minimum image.
+    a_ij : ``[m]`` contact distances.
+    n_builds : number of (re)builds so far.
+    """
+
+    def __init__(self, radii, box: float = 1.0, skin: float | None = None,
+                 method: str = "auto"):
+        self.radii = np.asarray(radii, dtype=np.float64)
+        self.box = float(box)
+        if skin is None:
+            skin = 0.2 * 2.0 * float(self.radii.min())   # 0.2 small diameters
+        if not skin > 0:
+            raise ValueError(f"skin must be > 0, got {skin!r}")
+        self.skin = float(skin)
+        self.method = method
+        self.n_builds = 0
+        self.x_ref = None
+        self.i = self.j = self.shift = self.a_ij = None
+
+    def build(self, positions) -> None:
+        """(Re)build the list from ``positions [n, dim]`` (unwrapped allowed)."""
+        x = np.asarray(positions, dtype=np.float64)
+        i, j, dr = find_pairs(x, self.radii, self.skin, self.box, self.method)
+        # fixed shifts relative to the (possibly unwrapped) positions
+        shift = dr - (x[i] - x[j])
+        shift = self.box * np.rint(shift / self.box)
+        self.i, self.j, self.shift = i, j, shift
+        self.a_ij = self.radii[i] + self.radii[j]
+        self.x_ref = x.copy()
+        self.n_builds += 1
+
+    def max_displacement(self, positions) -> float:
+        """Largest displacement of any grain since the last build."""
+        d = np.asarray(positions) - self.x_ref
+        return float(np.sqrt(np.einsum("ij,ij->i", d, d).max())) if d.size else 0.0
+
+    def update(self, positions) -> bool:
+        """Rebuild if needed (max displacement > skin/2). Returns True if rebuilt."""
+        if self.x_ref is None or self.x_ref.shape != np.shape(positions):
+            self.build(positions)
+            return True
+        d = np.abs(np.asarray(positions) - self.x_ref).max() if self.x_ref.size else 0.0
+        # cheap bound first: |d| <= sqrt(dim) * max component
+        if d * np.sqrt(self.x_ref.shape[1]) <= 0.5 * self.skin:
+            return False
+        if self.max_displacement(positions) > 0.5 * self.skin:
+            self.build(positions)
+            return True
+        return False

@@ -1,0 +1,333 @@
+"""Jammed packings of soft frictionless bidisperse grains (the paper's O'Hern protocol).
+
+:func:`jam` places ``n`` grains (50:50 bidisperse, diameter ratio 1:1.4) uniformly at
+random in the periodic unit box (``numpy.random.default_rng(seed)``), sizes them from the
+nominal packing fraction ``phi = N A_G / L^d`` and minimises the one-sided harmonic
+energy (DESIGN.md section 4). :func:`relax` re-minimises an existing packing, optionally
+under a constant external force field (the response protocol). Both return a
+:class:`Packing`: contact network without rattlers, contact forces, grain force-moment
+tensors and summary numbers.
+
+Conventions (DESIGN.md section 3): ``sigma_g = - sum_c r_gc (x) f_gc`` with ``f_gc`` the
+force on ``g`` and ``r_gc`` the vector from ``g``'s centre to the contact point
+(compressive positive); pressure ``P = sum_g tr sigma_g / (d L^d)``. Units: ``L = 1``,
+``eps = 1``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+import zipfile
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .minimize import minimize
+from .potential import SoftSpheres, contact_forces
+
+__all__ = ["Packing", "jam", "relax", "bidisperse_radii", "grain_volume",
+           "remove_rattlers", "grain_stress"]
+
+DIAMETER_RATIO = 1.4
+FORMAT = "vctg.Packing"
+FORMAT_VERSION = 1
+#: energy per grain (units eps) below which a minimised state counts as unjammed
+UNJAMMED_ENERGY_PER_GRAIN = 1e-16
+
+
+def grain_volume(radii, dim: int) -> np.ndarray:
+    """Area (2D) or volume (3D) of grains of the given radii ``[n]``."""
+    radii = np.asarray(radii, dtype=np.float64)
+    if dim == 2:
+        return np.pi * radii ** 2
+    if dim == 3:
+        return (4.0 / 3.0) * np.pi * radii ** 3
+    raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+
+
+def bidisperse_radii(dim: int, n: int, phi: float, box: float = 1.0) -> np.ndarray:
+    """Radii ``[n]``: first ``n//2`` small, the rest ``1.4x`` larger, with total grain
+    volume ``phi * box**dim``."""
+    n_s = n // 2
+    n_l = n - n_s
+    unit = grain_volume(np.array([1.0]), dim)[0]
+    a_s = (phi * box ** dim / (unit * (n_s + n_l * DIAMETER_RATIO ** dim))) ** (1.0 / dim)
+    radii = np.full(n, a_s)
+    radii[n_s:] *= DIAMETER_RATIO
+    return radii
+
+
+def remove_rattlers(n: int, contacts: np.ndarray, dim: int) -> np.ndarray:
+    """Recursive rattler removal: grains with fewer than ``dim + 1`` contacts among
+    non-rattlers. ``contacts [m, 2]``. Returns ``rattler [n]`` bool."""
+    rattler = np.zeros(n, dtype=bool)
+    c = np.asarray(contacts, dtype=np.int64).reshape(-1, 2)
+    while True:
+        keep = ~(rattler[c[:, 0]] | rattler[c[:, 1]])
+        cnt = np.bincount(c[keep].ravel(), minlength=n)
+        new = (~rattler) & (cnt < dim + 1)
+        if not new.any():
+            return rattler
+        rattler |= new
+
+
+def grain_stress(n: int, contacts, f, dr, a_ij, radii) -> np.ndarray:
+    """Grain force-moment tensors ``[n, dim, dim]`` (compressive positive).
+
+    ``contacts [m, 2]`` = (i, j), ``f [m, dim]`` force on i from j, ``dr = x_i - x_j``.
+    Contact point on the line of centres at distance ``a_i r/a_ij`` from i, so
+    ``r_ic = -(a_i/a_ij) dr`` and ``sigma_i += (a_i/a_ij) dr (x) f``,
+    ``sigma_j += (a_j/a_ij) dr (x) f``; the pair total is ``dr (x) f`` (virial).
+    """
+    contacts = np.asarray(contacts, dtype=np.int64).reshape(-1, 2)
+    dim = f.shape[1] if f.ndim == 2 else 0
+    out = np.zeros((n, dim, dim))
+    if contacts.shape[0] == 0:
+        return out
+    i, j = contacts[:, 0], contacts[:, 1]
+    outer = dr[:, :, None] * f[:, None, :]                      # [m, dim, dim]
+    wi = (radii[i] / a_ij)[:, None, None]
+    wj = (radii[j] / a_ij)[:, None, None]
+    flat = out.reshape(n, dim * dim)
+    for k in range(dim * dim):
+        a, b = divmod(k, dim)
+        flat[:, k] = (np.bincount(i, (wi[:, 0, 0] * outer[:, a, b]), n)
+                      + np.bincount(j, (wj[:, 0, 0] * outer[:, a, b]), n))
+    return flat.reshape(n, dim, dim)
+
+
+@dataclass
+class Packing:
+    """A minimised packing. Shapes: ``n`` grains, ``m`` non-rattler contacts.
+
+    positions ``[n, dim]`` (box units, wrapped into ``[0, box)``), radii ``[n]``,
+    rattler ``[n]`` bool, contacts ``[m, 2]`` int (``i < j``, both non-rattlers),
+    contact_forces ``[m, dim]`` (force on ``contacts[:,0]`` from ``contacts[:,1]``,
+    units ``eps/L``), grain_stress ``[n, dim, dim]`` (zero for rattlers),
+    external_force ``[n, dim]`` or None (constant force field the state balances).
+    z: mean contacts per non-rattler; pressure: ``sum_g tr sigma_g / (d L^d)``;
+    phi: fraction of non-rattlers; phi_nominal: ``N A_G / L^d``; energy: ``U`` (eps);
+    force_residual: ``max |net force incl. external| / mean contact force`` over all
+    grains; jammed: False when the energy per grain is ~0 (below phi_J).
+    """
+    positions: np.ndarray
+    radii: np.ndarray
+    box: float
+    dim: int
+    rattler: np.ndarray
+    contacts: np.ndarray
+    contact_forces: np.ndarray
+    grain_stress: np.ndarray
+    z: float
+    pressure: float
+    phi: float
+    phi_nominal: float
+    A_G: float
+    energy: float
+    converged: bool
+    reason: str
+    force_residual: float
+    ftol: float
+    jammed: bool
+    seed: int | None
+    n_iter: int
+    method: str
+    wall_time: float = 0.0
+    external_force: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        return int(self.radii.size)
+
+    @property
+    def z_minus_ziso(self) -> float:
+        return self.z - 2 * self.dim
+
+    @property
+    def n_nonrattlers(self) -> int:
+        return int((~self.rattler).sum())
+
+    _ARRAYS = ("positions", "radii", "rattler", "contacts", "contact_forces", "grain_stress")
+
+    def save(self, path) -> None:
+        """Write ``path`` (npz: arrays + JSON metadata) atomically (temp file +
+        ``os.replace`` in the same directory)."""
+        path = os.fspath(path)
+        meta = {f.name: getattr(self, f.name) for f in fields(self)
+                if f.name not in self._ARRAYS and f.name != "external_force"}
+        meta.update(format=FORMAT, version=FORMAT_VERSION,
+                    has_external_force=self.external_force is not None)
+        arrays = {k: getattr(self, k) for k in self._ARRAYS}
+        if self.external_force is not None:
+            arrays["external_force"] = self.external_force
+        arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+        d = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=".npz")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, **arrays)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    @classmethod
+    def load(cls, path) -> "Packing":
+        """Read a file written by :meth:`save`; ValueError naming the file otherwise."""
+        path = os.fspath(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(bytes(z["meta"]).decode())
+                if meta.get("format") != FORMAT:
+                    raise ValueError("format tag missing")
+                if meta.get("version") != FORMAT_VERSION:
+                    raise ValueError(f"unsupported version {meta.get('version')!r}")
+                arrays = {k: np.array(z[k]) for k in cls._ARRAYS}
+                ext = np.array(z["external_force"]) if meta["has_external_force"] else None
+        except FileNotFoundError:
+            raise
+        except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile,
+                json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ValueError(f"{path!r} is not a readable vctg Packing file ({e})") from e
+        kw = {f.name: meta[f.name] for f in fields(cls)
+              if f.name not in cls._ARRAYS and f.name != "external_force" and f.name in meta}
+        return cls(**arrays, external_force=ext, **kw)
+
+
+def _validate_positions(x, n=None, dim=None, name="positions"):
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] not in (2, 3):
+        raise ValueError(f"{name} must have shape [n, 2] or [n, 3], got {x.shape}")
+    if n is not None and x.shape != (n, dim):
+        raise ValueError(f"{name} must have shape ({n}, {dim}), got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{name} contain NaN or inf")
+    return x
+
+
+def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, ftol,
+                   seed, method, wall_time) -> Packing:
+    n = radii.size
+    # wrap into [0, box); recompute everything on the stored coordinates
+    xw = np.mod(x, box)
+    xw[xw >= box] = 0.0
+    model.nl.build(xw)
+    nl = model.nl
+    c_all, f_all, dr_all, a_all = contact_forces(xw, radii, nl.i, nl.j, nl.shift, box,
+                                                  model.eps)
+    rattler = remove_rattlers(n, c_all, dim)
+    keep = ~(rattler[c_all[:, 0]] | rattler[c_all[:, 1]])
+    c, f, dr, a = c_all[keep], f_all[keep], dr_all[keep], a_all[keep]
+    sig = grain_stress(n, c, f, dr, a, radii)
+    nr = int((~rattler).sum())
+    z = 2.0 * c.shape[0] / nr if nr else 0.0
+    pressure = float(np.trace(sig, axis1=1, axis2=2).sum()) / (dim * box ** dim)
+    vol = grain_volume(radii, dim)
+    phi = float(vol[~rattler].sum()) / box ** dim
+    energy = model.energy(xw)
+    from .minimize import force_residual
+    resid = force_residual(model, xw, f_ext)
+    converged = bool(res.converged and resid <= ftol)
+    reason = res.reason if res.converged == converged else "stalled"
+    jammed = bool(energy / n > UNJAMMED_ENERGY_PER_GRAIN and nr > 0)
+    return Packing(positions=xw, radii=radii.copy(), box=float(box), dim=int(dim),
+                   rattler=rattler, contacts=c, contact_forces=f, grain_stress=sig,
+                   z=float(z), pressure=pressure, phi=phi, phi_nominal=float(phi_nominal),
+                   A_G=float(A_G), energy=float(energy), converged=converged,
+                   reason=reason, force_residual=float(resid), ftol=float(ftol),
+                   jammed=jammed, seed=seed, n_iter=int(res.n_iter), method=method,
+                   wall_time=float(wall_time),
+                   external_force=None if f_ext is None else np.array(f_ext, dtype=float))
+
+
+def jam(dim: int, n: int, phi: float | None = None, A_G: float | None = None,
+        seed: int = 0, ftol: float = 1e-12, method: str = "fire",
+        max_iter: int | None = None, skin: float | None = None,
+        initial_positions=None) -> Packing:
+    """Generate one packing.
+
+    Parameters
+    ----------
+    dim : 2 or 3. n : number of grains (>= 2).
+    phi, A_G : exactly one: nominal packing fraction ``phi = n A_G / L^d`` or mean grain
+        area/volume ``A_G`` (box units).
+    seed : ``numpy.random.default_rng(seed)`` draws the initial positions ``[n, dim]``.
+    ftol : convergence on ``max |net force| / mean contact force``.
+    method : ``'fire'`` (default), ``'cg'`` or ``'lbfgs'``.
+    max_iter : minimiser iteration cap (default: minimiser's own).
+    skin : Verlet skin (default 0.2 small diameters).
+    initial_positions : optional ``[n, dim]`` start instead of the random draw.
+
+    Returns a :class:`Packing`; check ``converged`` and ``jammed``.
+    """
+    t0 = time.perf_counter()
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
+        raise ValueError(f"n must be an integer >= 2, got {n!r}")
+    n = int(n)
+    if (phi is None) == (A_G is None):
+        raise ValueError("give exactly one of phi and A_G")
+    box = 1.0
+    if phi is None:
+        if not (isinstance(A_G, (int, float, np.floating)) and math.isfinite(A_G) and A_G > 0):
+            raise ValueError(f"A_G must be a finite number > 0, got {A_G!r}")
+        phi = n * float(A_G) / box ** dim
+    if not (isinstance(phi, (int, float, np.floating)) and math.isfinite(phi)):
+        raise ValueError(f"phi must be a finite number, got {phi!r}")
+    if not 0.0 < phi <= 1.5:
+        raise ValueError(f"phi must be in (0, 1.5], got {phi!r}")
+    phi = float(phi)
+    A_G = phi * box ** dim / n
+    if not (isinstance(ftol, (int, float)) and ftol > 0):
+        raise ValueError(f"ftol must be > 0, got {ftol!r}")
+    radii = bidisperse_radii(dim, n, phi, box)
+    if initial_positions is None:
+        rng = np.random.default_rng(seed)
+        x0 = rng.random((n, dim)) * box
+    else:
+        x0 = _validate_positions(initial_positions, n, dim, "initial_positions")
+    try:
+        model = SoftSpheres(radii, box, 1.0, skin)
+    except ValueError as e:
+        raise ValueError(f"n={n}, phi={phi}: {e}") from None
+    res = minimize(model, x0, method=method, ftol=ftol, max_iter=max_iter)
+    return _build_packing(model, res.x, radii, box, dim, res, None, phi_nominal=phi,
+                          A_G=A_G, ftol=ftol, seed=seed, method=method,
+                          wall_time=time.perf_counter() - t0)
+
+
+def relax(packing: Packing, external_force=None, method: str = "cg",
+          ftol: float | None = None, max_iter: int | None = None,
+          skin: float | None = None) -> Packing:
+    """Re-minimise ``packing`` from its positions, optionally under a constant external
+    force ``[n, dim]`` (the minimised function is ``U - sum_g f_ext_g . x_g``).
+
+    The returned Packing stores ``external_force`` and its ``force_residual`` includes
+    it. Pushing a rattler that cannot find support leaves the minimiser unconverged.
+    """
+    t0 = time.perf_counter()
+    if not isinstance(packing, Packing):
+        raise ValueError(f"packing must be a Packing, got {type(packing).__name__}")
+    ftol = packing.ftol if ftol is None else float(ftol)
+    if not ftol > 0:
+        raise ValueError(f"ftol must be > 0, got {ftol!r}")
+    x0 = _validate_positions(packing.positions, packing.n, packing.dim, "packing.positions")
+    radii = np.asarray(packing.radii, dtype=np.float64)
+    if np.any(~np.isfinite(radii)) or np.any(radii <= 0):
+        raise ValueError("packing.radii must be finite and > 0")
+    f_ext = None
+    if external_force is not None:
+        f_ext = _validate_positions(external_force, packing.n, packing.dim, "external_force")
+    model = SoftSpheres(radii, packing.box, 1.0, skin)
+    res = minimize(model, x0, method=method, f_ext=f_ext, ftol=ftol, max_iter=max_iter)
+    return _build_packing(model, res.x, radii, packing.box, packing.dim, res, f_ext,
+                          phi_nominal=packing.phi_nominal, A_G=packing.A_G, ftol=ftol,
+                          seed=packing.seed, method=method,
+                          wall_time=time.perf_counter() - t0)

@@ -1,0 +1,262 @@
+"""One-sided harmonic pair law for soft frictionless grains (DESIGN.md section 4).
+
+    V(r) = (eps/2) (1 - r/a_ij)^2   for r < a_ij,   0 otherwise,
+
+with ``a_ij = a_i + a_j`` the sum of the radii, periodic minimum image in a cubic box of
+side ``L`` (default 1). Units: lengths in box units, energies in ``eps``; forces in
+``eps / L``.
+
+Everything works on a *pair list*: integer arrays ``i, j`` of shape ``[m]`` (``i != j``,
+each unordered pair once) and, optionally, fixed periodic image shifts ``shift`` of
+shape ``[m, dim]`` such that the separation vector is ``x[i] - x[j] + shift``. The
+neighbour list (:mod:`vctg_sim.neighbors`) produces such shifts once per rebuild so
+the hot loop needs no ``rint``; the functions here also accept ``shift=None`` and then
+apply the minimum image convention themselves.
+
+Sign convention: ``pair_force_vectors`` returns ``f_ij``, the force ON grain ``i`` FROM
+grain ``j`` (repulsive, parallel to ``x_i - x_j``); grain ``j`` receives ``-f_ij``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "minimum_image",
+    "pair_separations",
+    "pair_energy_terms",
+    "pair_force_vectors",
+    "accumulate_pair_forces",
+    "energy",
+    "forces",
+    "energy_and_forces",
+    "contact_forces",
+]
+
+
+def minimum_image(dr: np.ndarray, box: float = 1.0) -> np.ndarray:
+    """Minimum-image separation vectors. ``dr``: ``[..., dim]``; returns a new array."""
+    dr = np.asarray(dr, dtype=np.float64)
+    return dr - box * np.rint(dr / box)
+
+
+def pair_separations(positions, i, j, shift=None, box: float = 1.0) -> np.ndarray:
+    """Separation vectors ``x[i] - x[j]`` (periodic), shape ``[m, dim]``.
+
+    ``shift`` ``[m, dim]`` (fixed image shifts) is added if given, otherwise the minimum
+    image convention is applied.
+    """
+    x = np.asarray(positions, dtype=np.float64)
+    dr = x[i] - x[j]
+    if shift is None:
+        dr -= box * np.rint(dr / box)
+    else:
+        dr += shift
+    return dr
+
+
+def pair_energy_terms(dr: np.ndarray, a_ij: np.ndarray, eps: float = 1.0):
+    """Per-pair quantities from separations.
+
+    Parameters
+    ----------
+    dr : ``[m, dim]`` separation vectors ``x_i - x_j``.
+    a_ij : ``[m]`` contact distances (sum of radii).
+
+    Returns
+    -------
+    r : ``[m]`` distances.
+    overlap : ``[m]`` ``max(0, 1 - r/a_ij)`` (dimensionless; > 0 means contact).
+    fmag_over_r : ``[m]`` ``|f_ij| / r`` so that ``f_ij = fmag_over_r * dr``.
+    """
+    r = np.sqrt(np.einsum("ij,ij->i", dr, dr))
+    inv_a = 1.0 / a_ij
+    overlap = np.maximum(1.0 - r * inv_a, 0.0)
+    # |f| = -dV/dr = eps/a (1 - r/a); guard r == 0 (direction undefined: no force).
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fr = np.where(r > 0.0, eps * inv_a * overlap / r, 0.0)
+    return r, overlap, fr
+
+
+def pair_force_vectors(positions, radii, i, j, shift=None, box: float = 1.0,
+                       eps: float = 1.0) -> np.ndarray:
+    """Force on ``i`` from ``j`` for every listed pair, ``[m, dim]`` (zero if apart)."""
+    radii = np.asarray(radii, dtype=np.float64)
+    dr = pair_separations(positions, i, j, shift, box)
+    _, _, fr = pair_energy_terms(dr, radii[i] + radii[j], eps)
+    return dr * fr[:, None]
+
+
+def accumulate_pair_forces(f_ij: np.ndarray, i, j, n: int) -> np.ndarray:
+    """Net force per grain ``[n, dim]`` from pair forces ``f_ij`` ``[m, dim]``.
+
+    Uses ``np.bincount`` with weights (much faster than ``np.add.at``).
+    """
+    f_ij = np.asarray(f_ij, dtype=np.float64)
+    dim = f_ij.shape[1]
+    out = np.empty((n, dim))
+    for k in range(dim):
+        out[:, k] = (np.bincount(i, weights=f_ij[:, k], minlength=n)
+                     - np.bincount(j, weights=f_ij[:, k], minlength=n))
+    return out
+
+
+def energy(positions, radii, i, j, shift=None, box: float = 1.0, eps: float = 1.0) -> float:
+    """Total potential energy (units of ``eps``)."""
+    radii = np.asarray(radii, dtype=np.float64)
+    dr = pair_separations(positions, i, j, shift, box)
+    _, ov, _ = pair_energy_terms(dr, radii[i] + radii[j], eps)
+    return 0.5 * eps * float(np.dot(ov, ov))
+
+
+def forces(positions, radii, i, j, shift=None, box: float = 1.0, eps: float = 1.0) -> np.ndarray:
+    """Net force on every grain, ``[n, dim]`` (units ``eps/L``)."""
+    return energy_and_forces(positions, radii, i, j, shift, box, eps)[1]
+
+
+def energy_and_forces(positions, radii, i, j, shift=None, box: float = 1.0,
+                      eps: float = 1.0):
+    """``(energy, forces [n, dim])`` for the listed pairs."""
+    x = np.asarray(positions, dtype=np.float64)
+    radii = np.asarray(radii, dtype=np.float64)
+    dr = pair_separations(x, i, j, shift, box)
+    _, ov, fr = pair_energy_terms(dr, radii[i] + radii[j], eps)
+    f = accumulate_pair_forces(dr * fr[:, None], i, j, x.shape[0])
+    return 0.5 * eps * float(np.dot(ov, ov)), f
+
+
+def contact_forces(positions, radii, i, j, shift=None, box: float = 1.0, eps: float = 1.0):
+    """Contacts among the listed pairs and their forces.
+
+    Returns
+    -------
+    contacts : ``[c, 2]`` int, pairs with ``r < a_ij`` (strict overlap).
+    f : ``[c, dim]`` force on ``contacts[:, 0]`` from ``contacts[:, 1]``.
+    dr : ``[c, dim]`` separations ``x[contacts[:,0]] - x[contacts[:,1]]`` (periodic).
+    a_ij : ``[c]`` contact distances.
+    """
+    radii = np.asarray(radii, dtype=np.float64)
+    i = np.asarray(i, dtype=np.int64)
+    j = np.asarray(j, dtype=np.int64)
+    dr = pair_separations(positions, i, j, shift, box)
+    a = radii[i] + radii[j]
+    _, ov, fr = pair_energy_terms(dr, a, eps)
+    m = ov > 0.0
+    return (np.stack([i[m], j[m]], axis=1), dr[m] * fr[m, None], dr[m], a[m])
+
+
+#: relative overlaps below this are float64 round-off (positions carry ~1e-16 error)
+OVERLAP_NOISE = 1e-13
+
+
+class SoftSpheres:
+    """Fast force/energy evaluator for the one-sided harmonic law with a Verlet list.
+
+    Parameters
+    ----------
+    radii : ``[n]`` grain radii (box units), all > 0.
+    box : box side ``L``.
+    eps : energy scale.
+    skin : Verlet skin (default 0.2 small-grain diameters, as the jax-md peer).
+
+    Calling :meth:`forces` / :meth:`energy_forces` with positions ``[n, dim]``
+    (unwrapped allowed) updates the neighbour list when needed. Per-pair arrays that only
+    change at a rebuild (``1/a_ij``, flattened scatter indices) are cached so that one
+    evaluation is a gather, a few elementwise ops and one weighted ``np.bincount``.
+    """
+
+    def __init__(self, radii, box: float = 1.0, eps: float = 1.0, skin: float | None = None,
+                 neighbor_method: str = "auto"):
+        from .neighbors import NeighborList
+
+        self.radii = np.asarray(radii, dtype=np.float64)
+        if self.radii.ndim != 1 or self.radii.size < 2:
+            raise ValueError("radii must be a 1-d array of at least 2 grains")
+        if not np.all(np.isfinite(self.radii)) or np.any(self.radii <= 0):
+            raise ValueError("radii must be finite and > 0")
+        self.box = float(box)
+        self.eps = float(eps)
+        if 2.0 * self.radii.max() >= 0.5 * self.box:
+            raise ValueError(
+                f"largest contact distance {2 * self.radii.max():.3g} >= box/2: the minimum"
+                " image convention is ill-defined (too few grains for this packing fraction)")
+        self.n = self.radii.size
+        self.nl = NeighborList(self.radii, self.box, skin, neighbor_method)
+        self._version = -1
+        self.n_evals = 0
+
+    def _refresh(self, x):
+        self.nl.update(x)
+        if self._version != self.nl.n_builds:
+            nl = self.nl
+            self._inv_a = 1.0 / nl.a_ij
+            self._eps_inv_a = self.eps * self._inv_a
+            self._shiftT = np.ascontiguousarray(nl.shift.T)
+            self._version = nl.n_builds
+
+    def _pair(self, x):
+        """Per-pair ``(dr [dim, m] (component-major), r, overlap, |f|/r)``."""
+        self._refresh(x)
+        nl = self.nl
+        i, j = nl.i, nl.j
+        xT = x.T
+        dim = x.shape[1]
+        dr = np.empty((dim, i.size))
+        for k in range(dim):          # np.take on a contiguous column is ~10x x[i]
+            xk = np.ascontiguousarray(xT[k])
+            np.subtract(np.take(xk, i), np.take(xk, j), out=dr[k])
+            dr[k] += self._shiftT[k]
+        r2 = dr[0] * dr[0]
+        for k in range(1, dim):
+            r2 += dr[k] * dr[k]
+        r = np.sqrt(r2, out=r2)
+        ov = 1.0 - r * self._inv_a
+        np.maximum(ov, 0.0, out=ov)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            fr = self._eps_inv_a * ov / r
+        if not np.all(r > 0):
+            fr[r == 0] = 0.0          # coincident centres: no defined direction
+        return dr, r, ov, fr
+
+    def _scatter_forces(self, fT, n):
+        """Net forces ``[n, dim]`` from pair forces ``fT [dim, m]`` (on i from j)."""
+        i, j = self.nl.i, self.nl.j
+        out = np.empty((n, fT.shape[0]))
+        for k in range(fT.shape[0]):
+            out[:, k] = np.bincount(i, fT[k], n)
+            out[:, k] -= np.bincount(j, fT[k], n)
+        return out
+
+    def forces(self, x) -> np.ndarray:
+        """Net force on every grain ``[n, dim]``."""
+        x = np.asarray(x, dtype=np.float64)
+        dr, r, ov, fr = self._pair(x)
+        dr *= fr
+        self.n_evals += 1
+        return self._scatter_forces(dr, x.shape[0])
+
+    def energy_forces(self, x):
+        """``(energy, forces [n, dim])``."""
+        x = np.asarray(x, dtype=np.float64)
+        dr, r, ov, fr = self._pair(x)
+        e = 0.5 * self.eps * float(np.dot(ov, ov))
+        dr *= fr
+        self.n_evals += 1
+        return e, self._scatter_forces(dr, x.shape[0])
+
+    def energy(self, x) -> float:
+        x = np.asarray(x, dtype=np.float64)
+        _, _, ov, _ = self._pair(x)
+        return 0.5 * self.eps * float(np.dot(ov, ov))
+
+    def contact_stats(self, x):
+        """``(number of contacts, mean contact force magnitude)`` at ``x``.
+
+        Overlaps below ``OVERLAP_NOISE`` (relative, float64 round-off of positions) do
+        not count as contacts here, so an unjammed state whose residual overlaps are
+        pure round-off is recognised as force free.
+        """
+        x = np.asarray(x, dtype=np.float64)
+        _, r, ov, fr = self._pair(x)
+        m = ov > OVERLAP_NOISE
+        nc = int(m.sum())
+        return nc, (float(np.mean(fr[m] * r[m])) if nc else 0.0)
