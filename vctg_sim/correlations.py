@@ -290,7 +290,7 @@ class StressCorrelation:
     True), angular bins ``n_theta`` (2D: bins of ``theta = atan2(q_y, q_x)`` over
     ``(-pi, pi]``, default 36; 3D: bins of the polar angle over ``[0, pi]``, default 18)
     and ``n_phi`` (3D azimuth bins over ``(-pi, pi]``, default 36), ``n_radial`` (|q| bins
-    over ``(0, q_max]``, default one per lattice shell width ``2 pi / L``).
+    over ``[pi / L, q_max]``, default width about the lattice spacing ``2 pi / L``).
 
     Data (``compute``): a ``Packing`` (non-rattlers used) or :class:`StressField`.
 
@@ -320,7 +320,8 @@ class StressCorrelation:
             raise ValueError("n_phi is only used in 3D")
         self.n_theta = int(n_theta or (36 if self.dim == 2 else 18))
         self.n_phi = None if n_phi is None else int(n_phi)
-        self.n_radial = int(n_radial or max(1, round(self.q_max / (_TWO_PI / self.L.min()))))
+        q_lo = np.pi / self.L.max()             # half the smallest lattice wave number
+        self.n_radial = int(n_radial or max(1, round((self.q_max - q_lo) / (_TWO_PI / self.L.min()))))
         phi = np.arctan2(q[:, 1], q[:, 0])
         if self.dim == 2:
             self.theta_edges = np.linspace(-np.pi, np.pi, self.n_theta + 1)
@@ -336,7 +337,7 @@ class StressCorrelation:
             ang_idx, n_ang = it * self.n_phi + ip, self.n_theta * self.n_phi
             dcos = -np.diff(np.cos(self.theta_edges))
             self._dOmega = (dcos[:, None] * np.full(self.n_phi, _TWO_PI / self.n_phi)).ravel()
-        self.radial_edges = np.linspace(0, self.q_max, self.n_radial + 1)
+        self.radial_edges = np.linspace(q_lo, self.q_max, self.n_radial + 1)
         ir = np.clip(np.searchsorted(self.radial_edges, qn, side="left") - 1, 0, self.n_radial - 1)
         self._Bang, self._Brad = _bin_matrix(ang_idx, n_ang), _bin_matrix(ir, self.n_radial)
         self._ang_count = np.asarray(self._Bang.sum(axis=1)).ravel()
