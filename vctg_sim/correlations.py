@@ -225,15 +225,19 @@ def hammer(theta, phi):
 
 
 def divergence(q, C) -> np.ndarray:
-    """``D[q, j, b] = q_i C_(ij),b`` for Voigt matrices ``C [nq, n, n]`` (first index
-    contracted with q, tensor components) -> ``[nq, d, n]``.  Force balance makes this
-    vanish up to O(q a) relative to ``|q| |C|`` (Gauss's law, DESIGN section 2)."""
+    """``D[q, j, b] = q_i C_(ij),b`` for Voigt matrices ``C [nq, n, m]`` (first Voigt index
+    contracted with q, tensor components) -> ``[nq, d, m]``; a Voigt field ``[nq, n]`` gives
+    ``q_i sigma_ij(q)`` ``[nq, d]``.  For the raw (not mean-subtracted) lattice sum force
+    balance makes this vanish up to grain-size corrections relative to ``|q| |C|``; under an
+    external force ``-i q_i sigma_ij(q) = f_j(q)`` (Gauss's law, DESIGN section 2)."""
     q = np.asarray(q, dtype=float)
     C = np.asarray(C)
     dim = q.shape[1]
     pairs = voigt_pairs(dim)
-    if C.shape[1:] != (len(pairs), len(pairs)) or C.shape[0] != q.shape[0]:
-        raise ValueError(f"C must have shape ({q.shape[0]}, {len(pairs)}, {len(pairs)}); got {C.shape}")
+    if C.ndim == 2:
+        return divergence(q, C[:, :, None])[:, :, 0]
+    if C.ndim != 3 or C.shape[1] != len(pairs) or C.shape[0] != q.shape[0]:
+        raise ValueError(f"C must have shape ({q.shape[0]}, {len(pairs)}[, m]); got {C.shape}")
     idx = np.empty((dim, dim), dtype=int)
     for a, (i, j) in enumerate(pairs):
         idx[i, j] = idx[j, i] = a
