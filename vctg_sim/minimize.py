@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .potential import _dot, _rownorm2
+
 __all__ = ["MinimizeResult", "fire", "conjugate_gradient", "force_residual", "minimize"]
 
 
@@ -59,7 +61,7 @@ def force_residual(model, x, f_ext=None) -> float:
     if f_ext is not None:
         F = F + f_ext
     scale, _ = _force_scale(model, x)
-    return float(np.sqrt(np.einsum("ij,ij->i", F, F).max())) / scale
+    return float(np.sqrt(_rownorm2(F).max())) / scale
 
 
 def _check_inputs(x, f_ext):
@@ -92,7 +94,11 @@ class _Monitor:
         """Relative residual for net force ``F`` (already including f_ext)."""
         if self.scale is None or it % self.check_every == 0:
             self.scale, _ = _force_scale(self.model, x)
-        res = float(np.sqrt(np.einsum("ij,ij->i", F, F).max())) / self.scale
+        fmax = float(np.sqrt(_rownorm2(F).max()))
+        res = fmax / self.scale
+        if res <= self.ftol:          # confirm with a fresh force scale
+            self.scale, _ = _force_scale(self.model, x)
+            res = fmax / self.scale
         return res
 
     def status(self, it, res):
@@ -105,8 +111,12 @@ class _Monitor:
             self.history.append((it, res))
         if res < 0.5 * self.best:
             self.best, self.best_iter = res, it
-        elif it - self.best_iter > self.stall_window:
-            return "stalled"
+        else:
+            # near the float64 floor (within 1e3 ftol) give up sooner
+            window = (self.stall_window if self.best > 1e3 * self.ftol
+                      else min(self.stall_window, 2000))
+            if it - self.best_iter > window:
+                return "stalled"
         return None
 
 
@@ -148,7 +158,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
             reason = "max_iter"
             break
         it += 1
-        P = float(np.vdot(F, v))
+        P = float(_dot(F, v))
         if P > 0.0:
             n_pos += 1
             n_neg = 0
@@ -167,8 +177,8 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         # semi-implicit Euler with FIRE mixing of the updated velocity
         v += dtc * F
         if P > 0.0:
-            vn = np.sqrt(np.vdot(v, v))
-            fn = np.sqrt(np.vdot(F, F))
+            vn = np.sqrt(_dot(v, v))
+            fn = np.sqrt(_dot(F, F))
             if fn > 0.0:
                 v *= 1.0 - alpha
                 v += (alpha * vn / fn) * F
@@ -189,7 +199,7 @@ def _finish(model, x, f_ext, reason, it, mon):
     res = force_residual(model, x, f_ext)
     e = model.energy(x)
     if f_ext is not None:
-        e -= float(np.vdot(f_ext, x))
+        e -= float(_dot(f_ext, x))
     converged = reason == "converged" and res <= mon.ftol
     if reason == "converged" and not converged:
         reason = "stalled"
@@ -208,16 +218,19 @@ def _line_search(model, x, d, g0d, f_ext, s0, max_evals=20, rtol=1e-3):
         F = model.forces(x + s * d)
         if f_ext is not None:
             F += f_ext
-        return -float(np.vdot(F, d)), F
+        return -float(_dot(F, d)), F
 
     lo, dlo = 0.0, g0d
     s = s0
     hi = None
     F = None
+    best = None
     for _ in range(max_evals):
         ds, F = dphi(s)
         if abs(ds) <= rtol * abs(g0d):
             return s, F
+        if best is None or abs(ds) < best[0]:
+            best = (abs(ds), s, F)
         if ds < 0.0:
             lo, dlo = s, ds
         else:
@@ -232,7 +245,7 @@ def _line_search(model, x, d, g0d, f_ext, s0, max_evals=20, rtol=1e-3):
             if not (lo < s_new < hi):
                 s_new = 0.5 * (lo + hi)
             s = s_new
-    return s, F
+    return best[1], best[2]          # the evaluated point closest to the line minimum
 
 
 def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 100_000,
@@ -257,7 +270,7 @@ def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int
     if f_ext is not None:
         F += f_ext
     d = F.copy()
-    gg = float(np.vdot(F, F))
+    gg = float(_dot(F, F))
     res = mon.residual(0, x, F)
     reason = mon.status(0, res) if res > ftol else "converged"
     it = 0
@@ -268,20 +281,20 @@ def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int
             reason = "max_iter"
             break
         it += 1
-        g0d = -float(np.vdot(F, d))
+        g0d = -float(_dot(F, d))
         if g0d >= 0.0:                # not a descent direction: restart
             d = F.copy()
             g0d = -gg
         dmax = np.abs(d).max()
-        s0 = (-g0d / (4.0 * k * float(np.vdot(d, d)))) if s_prev is None else s_prev
+        s0 = (-g0d / (4.0 * k * float(_dot(d, d)))) if s_prev is None else s_prev
         s0 = min(s0, max_step / dmax) if dmax > 0 else s0
         if not s0 > 0:
             s0 = max_step / dmax
         s, Fn = _line_search(model, x, d, g0d, f_ext, s0)
         x += s * d
         s_prev = s
-        ggn = float(np.vdot(Fn, Fn))
-        beta = max(0.0, (ggn - float(np.vdot(Fn, F))) / gg) if gg > 0 else 0.0
+        ggn = float(_dot(Fn, Fn))
+        beta = max(0.0, (ggn - float(_dot(Fn, F))) / gg) if gg > 0 else 0.0
         if it % restart_every == 0:
             beta = 0.0
         d *= beta
@@ -318,7 +331,7 @@ def lbfgs(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 50_000) ->
         xx = z.reshape(shape)
         e, F = model.energy_forces(xx)
         if f_ext is not None:
-            e -= float(np.vdot(f_ext, xx))
+            e -= float(_dot(f_ext, xx))
             F = F + f_ext
         return e, -F.ravel()
 

@@ -20,6 +20,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .potential import _rownorm2
+
 __all__ = ["NeighborList", "find_pairs", "brute_force_pairs"]
 
 #: below this many grains the all-pairs search is used (it is exact and cheap).
@@ -44,7 +46,7 @@ def brute_force_pairs(positions, radii, skin: float, box: float = 1.0):
     i, j = np.triu_indices(n, k=1)
     dr = x[i] - x[j]
     dr -= box * np.rint(dr / box)
-    r2 = np.einsum("ij,ij->i", dr, dr)
+    r2 = _rownorm2(dr)
     cut = radii[i] + radii[j] + skin
     keep = r2 < cut * cut
     return i[keep].astype(np.int64), j[keep].astype(np.int64), dr[keep]
@@ -76,7 +78,7 @@ def find_pairs(positions, radii, skin: float, box: float = 1.0, method: str = "a
     j = pairs[:, 1].astype(np.int64)
     dr = w[i] - w[j]
     dr -= box * np.rint(dr / box)
-    r2 = np.einsum("ij,ij->i", dr, dr)
+    r2 = _rownorm2(dr)
     cut = radii[i] + radii[j] + skin
     keep = r2 < cut * cut
     i, j, dr = i[keep], j[keep], dr[keep]
@@ -128,7 +130,7 @@ class NeighborList:
     def max_displacement(self, positions) -> float:
         """Largest displacement of any grain since the last build."""
         d = np.asarray(positions) - self.x_ref
-        return float(np.sqrt(np.einsum("ij,ij->i", d, d).max())) if d.size else 0.0
+        return float(np.sqrt(_rownorm2(d).max())) if d.size else 0.0
 
     def update(self, positions) -> bool:
         """Rebuild if needed (max displacement > skin/2). Returns True if rebuilt."""

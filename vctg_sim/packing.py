@@ -200,6 +200,12 @@ class Packing:
         return cls(**arrays, external_force=ext, **kw)
 
 
+def _wrap(x, box):
+    w = np.mod(x, box)
+    w[w >= box] = 0.0
+    return w
+
+
 def _validate_positions(x, n=None, dim=None, name="positions"):
     x = np.asarray(x, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] not in (2, 3):
@@ -214,9 +220,19 @@ def _validate_positions(x, n=None, dim=None, name="positions"):
 def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, ftol,
                    seed, method, wall_time) -> Packing:
     n = radii.size
-    # wrap into [0, box); recompute everything on the stored coordinates
-    xw = np.mod(x, box)
-    xw[xw >= box] = 0.0
+    # wrap into [0, box) and recompute everything on the stored coordinates. Wrapping
+    # x < 0 rounds (x + box); the k ~ eps/a^2 stiffness turns that ~1e-16 shift into a
+    # force error that can exceed ftol, so polish the wrapped state (a few iterations).
+    from .minimize import force_residual
+    xw = _wrap(x, box)
+    n_iter = int(res.n_iter)
+    for _ in range(3):
+        if not res.converged or force_residual(model, xw, f_ext) <= ftol:
+            break
+        res = minimize(model, xw, method=method, f_ext=f_ext, ftol=ftol, max_iter=2000)
+        n_iter += int(res.n_iter)
+        xw = _wrap(res.x, box)
+    res.n_iter = n_iter
     model.nl.build(xw)
     nl = model.nl
     c_all, f_all, dr_all, a_all = contact_forces(xw, radii, nl.i, nl.j, nl.shift, box,
@@ -231,7 +247,6 @@ def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, f
     vol = grain_volume(radii, dim)
     phi = float(vol[~rattler].sum()) / box ** dim
     energy = model.energy(xw)
-    from .minimize import force_residual
     resid = force_residual(model, xw, f_ext)
     converged = bool(res.converged and resid <= ftol)
     reason = res.reason if res.converged == converged else "stalled"

@@ -32,6 +32,20 @@ __all__ = [
     "contact_forces",
 ]
 
+def _dot(a, b) -> float:
+    """Full contraction ``sum a*b`` without BLAS (BLAS dot threads badly when the
+    machine is oversubscribed: 100x slower at n ~ 1e4)."""
+    return float(np.einsum("ij,ij->", a, b))
+
+
+def _rownorm2(a) -> np.ndarray:
+    """Row-wise squared norms ``[n]`` of ``a [n, dim]`` (faster than einsum 'ij,ij->i')."""
+    out = a[:, 0] * a[:, 0]
+    for k in range(1, a.shape[1]):
+        out += a[:, k] * a[:, k]
+    return out
+
+
 
 def minimum_image(dr: np.ndarray, box: float = 1.0) -> np.ndarray:
     """Minimum-image separation vectors. ``dr``: ``[..., dim]``; returns a new array."""
@@ -68,7 +82,7 @@ def pair_energy_terms(dr: np.ndarray, a_ij: np.ndarray, eps: float = 1.0):
     overlap : ``[m]`` ``max(0, 1 - r/a_ij)`` (dimensionless; > 0 means contact).
     fmag_over_r : ``[m]`` ``|f_ij| / r`` so that ``f_ij = fmag_over_r * dr``.
     """
-    r = np.sqrt(np.einsum("ij,ij->i", dr, dr))
+    r = np.sqrt(_rownorm2(dr))
     inv_a = 1.0 / a_ij
     overlap = np.maximum(1.0 - r * inv_a, 0.0)
     # |f| = -dV/dr = eps/a (1 - r/a); guard r == 0 (direction undefined: no force).
@@ -105,7 +119,7 @@ def energy(positions, radii, i, j, shift=None, box: float = 1.0, eps: float = 1.
     radii = np.asarray(radii, dtype=np.float64)
     dr = pair_separations(positions, i, j, shift, box)
     _, ov, _ = pair_energy_terms(dr, radii[i] + radii[j], eps)
-    return 0.5 * eps * float(np.dot(ov, ov))
+    return 0.5 * eps * float(np.einsum("i,i->", ov, ov))
 
 
 def forces(positions, radii, i, j, shift=None, box: float = 1.0, eps: float = 1.0) -> np.ndarray:
@@ -121,7 +135,7 @@ def energy_and_forces(positions, radii, i, j, shift=None, box: float = 1.0,
     dr = pair_separations(x, i, j, shift, box)
     _, ov, fr = pair_energy_terms(dr, radii[i] + radii[j], eps)
     f = accumulate_pair_forces(dr * fr[:, None], i, j, x.shape[0])
-    return 0.5 * eps * float(np.dot(ov, ov)), f
+    return 0.5 * eps * float(np.einsum("i,i->", ov, ov)), f
 
 
 def contact_forces(positions, radii, i, j, shift=None, box: float = 1.0, eps: float = 1.0):
@@ -238,7 +252,7 @@ class SoftSpheres:
         """``(energy, forces [n, dim])``."""
         x = np.asarray(x, dtype=np.float64)
         dr, r, ov, fr = self._pair(x)
-        e = 0.5 * self.eps * float(np.dot(ov, ov))
+        e = 0.5 * self.eps * float(np.einsum("i,i->", ov, ov))
         dr *= fr
         self.n_evals += 1
         return e, self._scatter_forces(dr, x.shape[0])
@@ -246,7 +260,7 @@ class SoftSpheres:
     def energy(self, x) -> float:
         x = np.asarray(x, dtype=np.float64)
         _, _, ov, _ = self._pair(x)
-        return 0.5 * self.eps * float(np.dot(ov, ov))
+        return 0.5 * self.eps * float(np.einsum("i,i->", ov, ov))
 
     def contact_stats(self, x):
         """``(number of contacts, mean contact force magnitude)`` at ``x``.
