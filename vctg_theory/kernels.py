@@ -1,0 +1,191 @@
+"""Public numeric API: correlator(m), green(m), pressure_correlation(m).
+
+Which symbolic form a kernel is generated from (``form``):
+
+* ``'closed'`` — the fully cancelled rational closed form.  In 2D this is the Airy form
+  ``C = det(W) A A^T / (A^T adj(W) A)`` (a positive-definite quadratic form in the
+  denominator, monomials in the numerator: no cancellation anywhere, so it is accurate
+  entry by entry).  In 3D it is the cancelled projector, affordable for small classes.
+* ``'projector'`` — the structured gauge-free expression
+  ``W - W T^T adj(K) T W / det K`` with ``K = T W T^T``, common subexpressions shared.
+  ``K/|q|^2`` has a condition number bounded by that of ``W`` for every direction, so
+  the matrix is accurate to ~1e-15 relative to its norm everywhere, including on and
+  near the coordinate planes where the Morera and Maxwell gauges degenerate (the
+  numerically inverted gauge-fixed ``B(q)`` loses all digits there; see the tests).
+* ``'auto'`` — closed in 2D and for 3D classes with at most 3 parameters, else projector.
+
+Kernels are generated only when first asked for, then cached (memory and disk).
+"""
+from __future__ import annotations
+
+import numpy as np
+import sympy as sp
+
+from .codegen import cached_kernel, generate_source
+from .correlators import projector_route, pressure_correlation as _pressure_sym
+from .greens import green_projector
+from .moduli import ModulusClass, moduli
+from .potentials import potential_map, q_symbols
+from .voigt import R_weights, divergence_matrix, voigt_size
+
+__all__ = ["correlator", "green", "pressure_correlation", "Kernel", "symbolic_correlator",
+           "symbolic_green"]
+
+FORMS = ("auto", "closed", "projector")
+
+
+def _resolve_form(m: ModulusClass, form: str) -> str:
+    if form not in FORMS:
+        raise ValueError(f"form must be one of {FORMS}, got {form!r}")
+    if form != "auto":
+        return form
+    return "closed" if (m.dim == 2 or len(m.params) <= 3) else "projector"
+
+
+def symbolic_correlator(m: ModulusClass, form: str = "closed") -> sp.Matrix:
+    """Symbolic ``C(q)`` ``[n, n]`` of a major-symmetric class (``q_symbols`` and the
+    class's parameter symbols)."""
+    W = m.compliance
+    if form == "projector":
+        return projector_route(W, m.dim, simplify=False)
+    if m.dim == 2:
+        A = potential_map(2)
+        denom = sp.expand((A.T * W.adjugate() * A)[0, 0])
+        detW = sp.factor(W.det())
+        return (A * A.T).applyfunc(lambda e: sp.factor(sp.cancel(e * detW / denom)))
+    return projector_route(W, m.dim, simplify=True)
+
+
+def symbolic_green(m: ModulusClass, form: str = "closed") -> sp.Matrix:
+    """Symbolic ``G(q)`` ``[n, d]`` (complex, ``i`` times a real rational matrix)."""
+    return green_projector(m.compliance, m.dim, simplify=(form != "projector"))
+
+
+def structured_projector(W: sp.Matrix, dim: int, what: str):
+    """``(stages, matrix)`` of the gauge-free form with named intermediates:
+    ``K = T W T^T``, its adjugate ``a`` and determinant, ``V = W T^T``; then
+    ``C = W - V a V^T / det`` or ``G / i = V a / det``."""
+    qs = q_symbols(dim)
+    T = divergence_matrix(qs)
+    n = voigt_size(dim)
+    Kx = (T * W * T.T).applyfunc(sp.expand)
+    stages = []
+    k = sp.zeros(dim, dim)
+    for j in range(dim):
+        for l in range(j, dim):
+            k[j, l] = k[l, j] = sp.Symbol(f"k{j}{l}")
+            stages.append((k[j, l], Kx[j, l]))
+    adj = k.adjugate()
+    a = sp.zeros(dim, dim)
+    for j in range(dim):
+        for l in range(j, dim):
+            a[j, l] = a[l, j] = sp.Symbol(f"a{j}{l}")
+            stages.append((a[j, l], sp.expand(adj[j, l])))
+    det = sp.Symbol("det")
+    stages.append((det, sum(k[0, l] * a[l, 0] for l in range(dim))))
+    stages.append((sp.Symbol("inv_det"), 1 / det))
+    inv_det = sp.Symbol("inv_det")
+    Vx = (W * T.T).applyfunc(sp.expand)
+    V = sp.zeros(n, dim)
+    for b in range(n):
+        for l in range(dim):
+            if Vx[b, l] != 0:
+                V[b, l] = sp.Symbol(f"v{b}{l}")
+                stages.append((V[b, l], Vx[b, l]))
+    Vax = (V * a).applyfunc(sp.expand)
+    if what == "green":
+        return stages, (Vax * inv_det)
+    U = sp.zeros(n, dim)
+    for b in range(n):
+        for l in range(dim):
+            U[b, l] = sp.Symbol(f"u{b}{l}")
+            stages.append((U[b, l], Vax[b, l] * inv_det))
+    return stages, (W - (U * V.T).applyfunc(sp.expand))
+
+
+class Kernel:
+    """A generated numpy kernel for one class and one quantity.
+
+    ``K(q, **values)``: ``q`` ``[..., d]`` (any batch shape, units 1/L), parameter values
+    by name -> ``[..., rows, cols]`` float64 (complex128 for the Green's function).
+    Values at ``q = 0`` (the pinch point) are NaN.
+    """
+
+    def __init__(self, m: ModulusClass, what: str, form: str = "auto"):
+        if what not in ("correlator", "green"):
+            raise ValueError(f"what must be 'correlator' or 'green', got {what!r}")
+        self.m, self.what = m, what
+        self.form = _resolve_form(m, form)
+        # A class without major symmetry is evaluated through the general symmetric
+        # kernel on its numerically formed effective compliance W.
+        self._via_w = not m.major_symmetric
+        self._target = moduli("general", m.dim) if self._via_w else m
+        if self._via_w and form == "auto":
+            self.form = "projector" if m.dim == 3 else "closed"
+        self._fn = None
+        self.source = None
+
+    def _build(self):
+        t = self._target
+        qs = q_symbols(t.dim)
+        desc = f"{self.what} of class {t.name!r} ({t.dim}D), form {self.form!r}, Lambda^-1 = {list(t.matrix)}"
+
+        def builder():
+            if self.form == "projector":
+                stages, expr = structured_projector(t.compliance, t.dim, self.what)
+                return generate_source(expr, qs, t.symbols, "kernel", desc, stages)
+            if self.what == "correlator":
+                expr = symbolic_correlator(t, "closed")
+            else:  # G = i * (real rational matrix); generate the real factor
+                expr = (symbolic_green(t, "closed") / sp.I).applyfunc(sp.cancel)
+            return generate_source(expr, qs, t.symbols, "kernel", desc)
+
+        key = f"{self.what}|{self.form}|{t.dim}|{sp.srepr(t.matrix)}|{t.params}"
+        self._fn, self.source = cached_kernel(key, builder)
+
+    def _args(self, values: dict) -> list[float]:
+        if self._via_w:
+            W = self.m.effective_compliance(**values)
+            w = R_weights(self.m.dim)
+            n = voigt_size(self.m.dim)
+            # general symmetric class: W = L R^{-1}  =>  L_ab = W_ab R_b  (upper triangle)
+            return [W[a, b] * w[b] for a in range(n) for b in range(a, n)]
+        self.m.effective_compliance(**values)  # positivity / names check
+        return [float(values[p]) for p in self.m.params]
+
+    def __call__(self, q, **values):
+        q = np.asarray(q, dtype=float)
+        if q.ndim < 1 or q.shape[-1] != self.m.dim:
+            raise ValueError(f"q must have shape (..., {self.m.dim}) for a {self.m.dim}D class, got {q.shape}")
+        args = self._args(values)
+        if self._fn is None:
+            self._build()
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out = self._fn(q, *args)
+        if self.what == "green":
+            out = 1j * out
+        zero = ~np.any(q != 0, axis=-1)
+        if np.any(zero):
+            out[zero] = np.nan
+        return out
+
+    def __repr__(self):
+        return f"Kernel({self.what}, {self.m!r}, form={self.form!r})"
+
+
+def correlator(m: ModulusClass, form: str = "auto") -> Kernel:
+    """``C(q, **values)`` -> ``[..., n, n]``: Voigt ``<dSigma_a(q) dSigma_b(-q)>`` in the
+    paper's normalisation (2D isotropic: ``C_xxxx = 4 K_2D sin^4 theta``)."""
+    return Kernel(m, "correlator", form)
+
+
+def green(m: ModulusClass, form: str = "auto") -> Kernel:
+    """``G(q, **values)`` -> complex ``[..., n, d]`` with ``sigma_a(q) = G_ak(q) f_k(q)``
+    and ``-i q_i G_ijk(q) = delta_jk``."""
+    return Kernel(m, "green", form)
+
+
+def pressure_correlation(m: ModulusClass) -> sp.Expr:
+    """``<dP(q) dP(-q)>`` as a sympy expression (``K_2D``, ``K_3D`` for isotropic
+    classes; direction dependent in general)."""
+    return _pressure_sym(m, symbolic_correlator(m, "closed"))
