@@ -134,6 +134,7 @@ def make_ensemble(dim: int, n: int, phi: float | None = None, A_G: float | None 
         raise ValueError(f"ftol must be > 0, got {ftol!r}")
     packing_seed(base_seed, 0)  # validates base_seed
     dim, n, n_packings = int(dim), int(n), int(n_packings)
+    jam_kwargs.setdefault("method", "fire")     # jam's default, recorded explicitly
     params = dict(dim=dim, n=n, phi=None if phi is None else float(phi),
                   A_G=None if A_G is None else float(A_G), ftol=float(ftol), **jam_kwargs)
     manifest = _canon({"format": _FORMAT, "base_seed": int(base_seed), "seed_rule": SEED_RULE,
