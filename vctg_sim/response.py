@@ -35,9 +35,9 @@ uses F ~ 10); response maps in force moment / volume (divide by F for a Green's 
 Every relaxation is reported in ``records`` (convergence, residual, contacts broken/made);
 nothing is silently dropped.  Measured (2D, phi = 0.88): the response is linear (F vs 2F
 within 1e-4) for F <~ 1e-3 fbar (fbar = mean contact force); contacts start to break at
-F ~ 1e-2 fbar (N = 512); at N = 2048 and F = 10 fbar ~27% of the contacts change and
-neither CG nor FIRE converges (residual ~0.2) -- check ``summary()`` before trusting a
-large-F average.
+F ~ 1e-2 fbar (N = 512); at N = 2048, F = 10 fbar converges (ftol 1e-10) but ~28% of the
+contacts change, and at F = 100 fbar (the paper's F / fbar) CG stalls at a residual ~5
+with ~90% of the contacts changed -- check ``summary()`` before trusting a large-F average.
 """
 from __future__ import annotations
 
