@@ -21,8 +21,8 @@ from sympy.printing.numpy import NumPyPrinter
 
 __all__ = ["generate_source", "compile_source", "cached_kernel", "cache_dir", "CODEGEN_VERSION"]
 
-CODEGEN_VERSION = "2"
-BLOCK = 4096  # q-points per block
+CODEGEN_VERSION = "3"
+BLOCK = 2048  # q-points per block: temporaries stay in cache (measured: 2048 best of 512..65536)
 _MEMO: dict[str, object] = {}
 
 

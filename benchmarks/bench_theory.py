@@ -1,0 +1,246 @@
+"""Theory kernels: cold derivation + generation cost, evaluation speed and accuracy.
+
+Side by side in one run (issue 2 / issue 5):
+
+1. Cold cost: derive + generate the 3D general (21-parameter) correlator and Green's
+   function with an empty kernel cache, and the warm (cached) cost in the same process.
+2. Evaluation of all components at 10^6 q-points: generated kernels vs the baseline,
+   batched ``numpy.linalg.solve`` on the gauge-free projector (same formula, no codegen).
+3. Time vs error near the coordinate planes and axes (distance 1e-1 ... 1e-12, and on
+   them): generated closed form, generated projector, numerical gauge-fixed Morera and
+   Maxwell ``B(q)^{-1}``, the numpy projector baseline, against an mpmath (50 digits)
+   evaluation of the projector formula.  Error = max_ab |dC_ab| / max_ab |C_ab| per q.
+
+Usage: ``python benchmarks/bench_theory.py [--quick]``; writes
+``benchmarks/results/bench_theory.json`` and ``bench_theory.png``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import mpmath as mp
+import numpy as np
+import sympy as sp
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def timed(fn, *args, repeat=3, **kw):
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn(*args, **kw)
+        best = min(best, time.perf_counter() - t)
+    return best, out
+
+
+def divergence(q):
+    """T(q) [N, 3, 6] (Voigt xx yy zz xy xz yz)."""
+    N = q.shape[0]
+    T = np.zeros((N, 3, 6))
+    qx, qy, qz = q.T
+    T[:, 0, 0], T[:, 1, 1], T[:, 2, 2] = qx, qy, qz
+    T[:, 0, 3], T[:, 1, 3] = qy, qx
+    T[:, 0, 4], T[:, 2, 4] = qz, qx
+    T[:, 1, 5], T[:, 2, 5] = qz, qy
+    return T
+
+
+def baseline_projector(q, W):
+    """Batched numpy.linalg on C = W - W T^T (T W T^T)^{-1} T W."""
+    T = divergence(q)
+    V = np.einsum("ab,nlb->nal", W, T)
+    K = np.einsum("nla,nam->nlm", T, V)
+    X = np.linalg.solve(K, np.swapaxes(V, 1, 2))
+    return W - np.einsum("nal,nlb->nab", V, X)
+
+
+def baseline_green(q, W):
+    T = divergence(q)
+    V = np.einsum("ab,nlb->nal", W, T)
+    K = np.einsum("nla,nam->nlm", T, V)
+    return 1j * np.swapaxes(np.linalg.solve(K, np.swapaxes(V, 1, 2)), 1, 2)
+
+
+def gauge_fixed_numeric(gauge):
+    from vctg_theory.potentials import potential_map, q_symbols
+    qs = q_symbols(3)
+    Asym = potential_map(3, gauge)
+    fns = {(a, i): sp.lambdify([qs], Asym[a, i], "numpy") for a in range(6) for i in range(3) if Asym[a, i] != 0}
+
+    def run(q, W):
+        M = np.linalg.inv(W)
+        A = np.zeros((q.shape[0], 6, 3))  # [N, 6, 3]
+        for (a, i), f in fns.items():
+            A[:, a, i] = f(tuple(q.T))
+        B = np.einsum("nai,ab,nbj->nij", A, M, A)
+        with np.errstate(all="ignore"):
+            try:
+                Binv = np.linalg.inv(B)
+            except np.linalg.LinAlgError:
+                Binv = np.full_like(B, np.nan)
+        return np.einsum("nai,nij,nbj->nab", A, Binv, A)
+    return run
+
+
+def mp_projector(q, W, dps=50):
+    mp.mp.dps = dps
+    Wm = mp.matrix(W.tolist())
+    out = np.empty((q.shape[0], 6, 6))
+    for s, qq in enumerate(q):
+        T = mp.matrix(divergence(qq[None])[0].tolist())
+        V = Wm * T.T
+        C = Wm - V * mp.inverse(T * V) * V.T
+        out[s] = np.array(C.tolist(), dtype=float)
+    return out
+
+
+def rel_error(C, ref):
+    num = np.nanmax(np.abs(C - ref), axis=(-2, -1))
+    num = np.where(np.all(np.isfinite(C), axis=(-2, -1)), num, np.inf)
+    return num / np.max(np.abs(ref), axis=(-2, -1))
+
+
+def near_planes(rng, n, delta):
+    """Half the points within ``delta`` of a coordinate plane, half of an axis."""
+    u = rng.uniform(0.3, 1.0, size=(n, 3)) * rng.choice([-1, 1], size=(n, 3))
+    k = n // 2
+    u[:k, 2] = delta * rng.choice([-1, 1], size=k)                   # near plane qz = 0
+    u[k:, 1:] = delta * rng.choice([-1, 1], size=(n - k, 2))        # near the x axis
+    return u
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer points (CI-sized run)")
+    args = ap.parse_args(argv)
+    n_eval = 10 ** 5 if args.quick else 10 ** 6
+    n_acc = 40 if args.quick else 200
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(0)
+    report = {"machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_version()}",
+              "note": "wall times on a shared 2-core machine; ratios measured in the same run",
+              "n_eval": n_eval}
+
+    # 1. cold derivation + generation, then warm
+    import vctg_theory.codegen as cg
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["VCTG_CACHE_DIR"] = tmp
+        cg._MEMO.clear()
+        from vctg_theory import correlator, green, moduli
+        m = moduli("general", 3)
+        S = np.eye(6) * [1.0, 1.2, 0.9, 0.4, 0.5, 0.45]
+        A = rng.normal(size=(6, 6)) * 0.1
+        S = S + A @ A.T                       # W, symmetric positive definite
+        vals = {f"L{a + 1}{b + 1}": S[a, b] * (1 if b < 3 else 2) for a in range(6) for b in range(a, 6)}
+        q3 = rng.normal(size=(3, 3))
+        cold = {}
+        for what, make in (("correlator", correlator), ("green", green)):
+            t = time.perf_counter()
+            k = make(m)
+            k(q3, **vals)
+            cold[what] = time.perf_counter() - t
+            cg._MEMO.clear()
+            t = time.perf_counter()
+            make(m)(q3, **vals)
+            cold[what + "_second_use_new_process_equiv"] = time.perf_counter() - t
+        report["cold_generation_s"] = cold
+        print("cold derive+generate (3D general):", {k: f"{v:.3f}s" for k, v in cold.items()})
+
+        # 2. evaluation at n_eval points
+        q = rng.normal(size=(n_eval, 3))
+        Ck, Gk = correlator(m), green(m)
+        Ck(q3, **vals), Gk(q3, **vals)
+        t_k, Cout = timed(Ck, q, **vals)
+        t_b, Cb = timed(baseline_projector, q, S)
+        t_gk, Gout = timed(Gk, q, **vals)
+        t_gb, Gb = timed(baseline_green, q, S)
+        ev = {"correlator_kernel_s": t_k, "correlator_baseline_s": t_b, "correlator_speedup": t_b / t_k,
+              "green_kernel_s": t_gk, "green_baseline_s": t_gb, "green_speedup": t_gb / t_gk,
+              "max_abs_diff_C": float(np.abs(Cout - Cb).max()), "max_abs_diff_G": float(np.abs(Gout - Gb).max())}
+        iso = moduli("isotropic", 3)
+        Ci = correlator(iso)
+        Ci(q3, lam=2.0, mu=1.0)
+        ev["isotropic_closed_kernel_s"] = timed(Ci, q, lam=2.0, mu=1.0)[0]
+        ev["isotropic_baseline_s"] = timed(baseline_projector, q, iso.effective_compliance(lam=2.0, mu=1.0))[0]
+        report["evaluation"] = ev
+        print(f"evaluation at {n_eval} q-points:", {k: (f"{v:.3g}") for k, v in ev.items()})
+
+        # 3. time vs error near coordinate planes/axes
+        classes = {"isotropic": (iso, dict(lam=2.0, mu=1.0)),
+                   "cubic": (moduli("cubic", 3), dict(L11=3.0, L12=1.2, L44=1.5)),
+                   "general": (m, vals)}
+        deltas = [1e-1, 1e-2, 1e-4, 1e-6, 1e-8, 1e-10, 1e-12, 0.0]
+        methods = ["generated (auto)", "generated projector", "numpy projector", "Morera B^-1 numeric", "Maxwell B^-1 numeric"]
+        morera, maxwell = gauge_fixed_numeric("morera"), gauge_fixed_numeric("maxwell")
+        acc = {}
+        for cname, (mc, v) in classes.items():
+            W = mc.effective_compliance(**v)
+            auto, proj = correlator(mc), correlator(mc, form="projector")
+            auto(q3, **v), proj(q3, **v)
+            fns = {"generated (auto)": lambda qq: auto(qq, **v), "generated projector": lambda qq: proj(qq, **v),
+                   "numpy projector": lambda qq: baseline_projector(qq, W),
+                   "Morera B^-1 numeric": lambda qq: morera(qq, W), "Maxwell B^-1 numeric": lambda qq: maxwell(qq, W)}
+            qbig = rng.normal(size=(n_eval // 10, 3))
+            times = {k: timed(f, qbig, repeat=2)[0] * 10 for k, f in fns.items()}  # per n_eval points
+            rows = {}
+            for d in deltas:
+                qq = near_planes(rng, n_acc, d)
+                ref = mp_projector(qq, W)
+                rows[repr(d)] = {k: float(np.max(rel_error(f(qq), ref))) for k, f in fns.items()}
+            acc[cname] = {"time_per_n_eval_s": times, "max_rel_error_by_distance": rows,
+                          "auto_form": auto.form}
+            print(f"[{cname}] auto form = {auto.form}")
+            for k in methods:
+                errs = " ".join(f"{rows[repr(d)][k]:.1e}" for d in deltas)
+                print(f"  {k:22s} t={times[k]:.3f}s  err(d={deltas}) = {errs}")
+        report["accuracy"] = acc
+        report["deltas"] = deltas
+        os.environ.pop("VCTG_CACHE_DIR")
+
+    (RESULTS / "bench_theory.json").write_text(json.dumps(report, indent=1))
+    plot(report, RESULTS / "bench_theory.png")
+    print("wrote", RESULTS / "bench_theory.json", RESULTS / "bench_theory.png")
+
+
+def plot(report, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    acc = report["accuracy"]
+    fig, axes = plt.subplots(2, len(acc), figsize=(5 * len(acc), 8.5))
+    deltas = report["deltas"]
+    xs = [d if d > 0 else 1e-14 for d in deltas]
+    for col, (cname, res) in enumerate(acc.items()):
+        ax = axes[0, col]
+        for meth in res["time_per_n_eval_s"]:
+            errs = [max(res["max_rel_error_by_distance"][repr(d)][meth], 1e-17) for d in deltas]
+            errs = [min(e, 1e3) for e in errs]
+            ax.loglog(xs, errs, "o-", label=meth)
+        ax.axhline(1e-12, color="k", ls=":", lw=1)
+        ax.set_xlabel("distance from coordinate plane/axis (1e-14 = on it)")
+        ax.set_ylabel("max rel. error vs mpmath (clipped at 1e3)")
+        ax.set_title(f"3D {cname}: accuracy near degenerate gauges")
+        ax.legend(fontsize=7)
+        ax = axes[1, col]
+        for meth, t in res["time_per_n_eval_s"].items():
+            worst = max(res["max_rel_error_by_distance"][repr(d)][meth] for d in deltas)
+            ax.loglog([t], [min(max(worst, 1e-17), 1e3)], "o", ms=9, label=meth)
+        ax.axhline(1e-12, color="k", ls=":", lw=1)
+        ax.set_xlabel(f"time per {report['n_eval']:.0e} q-points [s]")
+        ax.set_ylabel("worst rel. error over all distances")
+        ax.set_title("time vs error")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
