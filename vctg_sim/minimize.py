@@ -20,8 +20,9 @@ FIRE 2.0: Guenole et al., Comput. Mater. Sci. 175, 109584 (2020), with LAMMPS de
 (semi-implicit Euler, dtmax = 10 dt0, dtmin = 0.02 dt0, Ndelay = 20, finc = 1.1,
 fdec = 0.5, alpha0 = 0.25, falpha = 0.99, half step back when P = F.v <= 0). Unit
 mass; the time step is given in units of the contact time ``tau = d_small sqrt(m/eps)``
-(DESIGN.md section 8): ``dt0 = 0.04 tau`` so that ``dtmax = 0.4 tau`` (jax-md's FIRE is
-known to converge with ``dtmax = 0.4 tau`` and to fail at ``1.0 tau``).
+(DESIGN.md section 8): ``dt0 = 0.05 tau`` so that ``dtmax = 0.5 tau`` (jax-md's FIRE is
+known to converge with ``dtmax = 0.4 tau`` and to fail at ``1.0 tau``; here 0.5 tau was
+fastest, 0.6 tau already fails in 3D and 0.8 tau is ~10x slower in 2D).
 """
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .potential import _dot, _rownorm2
+from .potential import _dot, _rownorm2, two_sum_add
 
 __all__ = ["MinimizeResult", "fire", "conjugate_gradient", "force_residual", "minimize"]
 
@@ -45,22 +46,23 @@ class MinimizeResult:
     residual: float              # max |net force| / mean contact force (see module doc)
     energy: float                # U(x) - sum f_ext . x  (the minimised function)
     history: list = field(default_factory=list)   # (iter, residual) samples
+    x_lo: np.ndarray | None = None   # low-order part of compensated positions x + x_lo
 
 
-def _force_scale(model, x):
+def _force_scale(model, x, lo=None):
     """Mean contact-force magnitude, or the full-overlap scale if there are no contacts."""
-    nc, fmean = model.contact_stats(x)
+    nc, fmean = model.contact_stats(x, lo)
     if nc == 0 or fmean <= 0.0:
         return model.eps / (2.0 * float(model.radii.min())), nc
     return fmean, nc
 
 
-def force_residual(model, x, f_ext=None) -> float:
-    """``max_g |F_g + f_ext_g| / <|f_c|>`` at ``x`` (see module docstring)."""
-    F = model.forces(x)
+def force_residual(model, x, f_ext=None, x_lo=None) -> float:
+    """``max_g |F_g + f_ext_g| / <|f_c|>`` at ``x (+ x_lo)`` (see module docstring)."""
+    F = model.forces(x, x_lo)
     if f_ext is not None:
         F = F + f_ext
-    scale, _ = _force_scale(model, x)
+    scale, _ = _force_scale(model, x, x_lo)
     return float(np.sqrt(_rownorm2(F).max())) / scale
 
 
@@ -90,14 +92,14 @@ class _Monitor:
         self.scale = None
         self.history = []
 
-    def residual(self, it, x, F):
+    def residual(self, it, x, F, lo=None):
         """Relative residual for net force ``F`` (already including f_ext)."""
         if self.scale is None or it % self.check_every == 0:
-            self.scale, _ = _force_scale(self.model, x)
+            self.scale, _ = _force_scale(self.model, x, lo)
         fmax = float(np.sqrt(_rownorm2(F).max()))
         res = fmax / self.scale
         if res <= self.ftol:          # confirm with a fresh force scale
-            self.scale, _ = _force_scale(self.model, x)
+            self.scale, _ = _force_scale(self.model, x, lo)
             res = fmax / self.scale
         return res
 
@@ -124,33 +126,41 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
          dt: float | None = None, dt_max_factor: float = 10.0, dt_min_factor: float = 0.02,
          n_delay: int = 20, f_inc: float = 1.1, f_dec: float = 0.5, alpha0: float = 0.25,
          f_alpha: float = 0.99, max_step: float | None = None,
-         stall_window: int = 20_000) -> MinimizeResult:
+         stall_window: int = 20_000, x0_lo=None,
+         compensate_below: float = 1e-8) -> MinimizeResult:
     """FIRE 2.0 minimisation (see module docstring).
 
     Parameters
     ----------
     model : force model (``forces``, ``energy``, ``contact_stats``, ``radii``, ``eps``).
     x0 : ``[n, dim]`` start positions. f_ext : ``[n, dim]`` constant external force.
-    dt : initial time step in absolute units; default ``0.04 tau`` with
+    dt : initial time step in absolute units; default ``0.05 tau`` with
         ``tau = 2 a_min sqrt(1/eps)``.
     max_step : cap on any grain's displacement per step (LAMMPS ``dmax``), default
         ``0.1 * a_min``; protects the first steps from random-overlap blow-ups.
     stall_window : iterations without halving the best residual before ``'stalled'``.
+    x0_lo : optional low-order part of compensated start positions.
+    compensate_below : once the residual is below this, positions are carried as
+        ``x + x_lo`` in compensated arithmetic (:func:`~vctg_sim.potential.two_sum_add`),
+        which removes the float64 floor (~1e-12 relative at N ~ 4096 in 2D, where the
+        stiffness eps/a^2 times the 1e-16 coordinate rounding is a force of order
+        1e-12 of the mean contact force).
     """
     x, f_ext = _check_inputs(x0, f_ext)
+    lo = None if x0_lo is None else np.array(x0_lo, dtype=np.float64)
     a_min = float(model.radii.min())
     tau = 2.0 * a_min / np.sqrt(model.eps)
-    dt0 = 0.04 * tau if dt is None else float(dt)
+    dt0 = 0.05 * tau if dt is None else float(dt)
     dt_max, dt_min = dt_max_factor * dt0, dt_min_factor * dt0
     max_step = 0.1 * a_min if max_step is None else float(max_step)
     mon = _Monitor(model, ftol, stall_window, check_every=50)
 
     v = np.zeros_like(x)
-    F = model.forces(x)
+    F = model.forces(x, lo)
     if f_ext is not None:
         F += f_ext
     dtc, alpha, n_pos, n_neg = dt0, alpha0, 0, 0
-    res = mon.residual(0, x, F)
+    res = mon.residual(0, x, F, lo)
     reason = mon.status(0, res) if res > ftol else "converged"
     it = 0
     while reason is None:
@@ -172,7 +182,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
                 if dtc * f_dec >= dt_min:
                     dtc *= f_dec
                 alpha = alpha0
-            x -= 0.5 * dtc * v        # half step back
+            _step(x, lo, -0.5 * dtc * v)        # half step back
             v[:] = 0.0
         # semi-implicit Euler with FIRE mixing of the updated velocity
         v += dtc * F
@@ -186,18 +196,27 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         smax = np.abs(step).max()
         if smax > max_step:
             step *= max_step / smax
-        x += step
-        F = model.forces(x)
+        _step(x, lo, step)
+        if lo is None and res < compensate_below:
+            lo = np.zeros_like(x)
+        F = model.forces(x, lo)
         if f_ext is not None:
             F += f_ext
-        res = mon.residual(it, x, F)
+        res = mon.residual(it, x, F, lo)
         reason = mon.status(it, res)
-    return _finish(model, x, f_ext, reason, it, mon)
+    return _finish(model, x, lo, f_ext, reason, it, mon)
 
 
-def _finish(model, x, f_ext, reason, it, mon):
-    res = force_residual(model, x, f_ext)
-    e = model.energy(x)
+def _step(x, lo, step):
+    if lo is None:
+        x += step
+    else:
+        two_sum_add(x, lo, step)
+
+
+def _finish(model, x, lo, f_ext, reason, it, mon):
+    res = force_residual(model, x, f_ext, lo)
+    e = model.energy(x, lo)
     if f_ext is not None:
         e -= float(_dot(f_ext, x))
     converged = reason == "converged" and res <= mon.ftol
@@ -205,17 +224,22 @@ def _finish(model, x, f_ext, reason, it, mon):
         reason = "stalled"
     return MinimizeResult(x=x, converged=converged, reason=reason, n_iter=it,
                           n_force_evals=getattr(model, "n_evals", -1), residual=res,
-                          energy=e, history=mon.history)
+                          energy=e, history=mon.history, x_lo=lo)
 
 
-def _line_search(model, x, d, g0d, f_ext, s0, max_evals=20, rtol=1e-3):
+def _line_search(model, x, xlo, d, g0d, f_ext, s0, max_evals=20, rtol=1e-3):
     """Find s with ``d . grad(x + s d) ~ 0`` (secant/bracketing on the directional
     derivative; exact for the piecewise-quadratic harmonic energy up to contact changes).
 
     ``g0d = d . grad(x) < 0``. Returns ``(s, F_at_s)`` with F the net force incl. f_ext.
     """
     def dphi(s):
-        F = model.forces(x + s * d)
+        if xlo is None:
+            F = model.forces(x + s * d)
+        else:
+            xt, lt = x.copy(), xlo.copy()
+            two_sum_add(xt, lt, s * d)
+            F = model.forces(xt, lt)
         if f_ext is not None:
             F += f_ext
         return -float(_dot(F, d)), F
@@ -250,7 +274,8 @@ def _line_search(model, x, d, g0d, f_ext, s0, max_evals=20, rtol=1e-3):
 
 def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 100_000,
                        max_step: float | None = None, restart_every: int | None = None,
-                       stall_window: int = 5_000) -> MinimizeResult:
+                       stall_window: int = 5_000, x0_lo=None,
+                       compensate_below: float = 1e-8) -> MinimizeResult:
     """Polak-Ribiere (PR+) nonlinear conjugate gradient.
 
     The line search zeroes the directional derivative (forces only, no energies:
@@ -258,20 +283,22 @@ def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int
     not), which suits the piecewise-quadratic harmonic contact energy. ``max_step``
     caps the first trial displacement of any grain (default ``0.1 a_min``). Restarts
     with steepest descent every ``restart_every`` (default ``n*dim``) iterations or
-    whenever the direction is not a descent direction.
+    whenever the direction is not a descent direction. ``x0_lo``, ``compensate_below``:
+    compensated positions as in :func:`fire`.
     """
     x, f_ext = _check_inputs(x0, f_ext)
+    lo = None if x0_lo is None else np.array(x0_lo, dtype=np.float64)
     a_min = float(model.radii.min())
     max_step = 0.1 * a_min if max_step is None else float(max_step)
     restart_every = x.size if restart_every is None else int(restart_every)
     mon = _Monitor(model, ftol, stall_window, check_every=10)
 
-    F = model.forces(x)
+    F = model.forces(x, lo)
     if f_ext is not None:
         F += f_ext
     d = F.copy()
     gg = float(_dot(F, F))
-    res = mon.residual(0, x, F)
+    res = mon.residual(0, x, F, lo)
     reason = mon.status(0, res) if res > ftol else "converged"
     it = 0
     s_prev = None
@@ -290,8 +317,8 @@ def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int
         s0 = min(s0, max_step / dmax) if dmax > 0 else s0
         if not s0 > 0:
             s0 = max_step / dmax
-        s, Fn = _line_search(model, x, d, g0d, f_ext, s0)
-        x += s * d
+        s, Fn = _line_search(model, x, lo, d, g0d, f_ext, s0)
+        _step(x, lo, s * d)
         s_prev = s
         ggn = float(_dot(Fn, Fn))
         beta = max(0.0, (ggn - float(_dot(Fn, F))) / gg) if gg > 0 else 0.0
@@ -300,20 +327,28 @@ def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int
         d *= beta
         d += Fn
         F, gg = Fn, ggn
-        res = mon.residual(it, x, F)
+        res = mon.residual(it, x, F, lo)
         reason = mon.status(it, res)
-    return _finish(model, x, f_ext, reason, it, mon)
+        if lo is None and res < compensate_below:
+            lo = np.zeros_like(x)
+            F = model.forces(x, lo)
+            if f_ext is not None:
+                F += f_ext
+            d, gg = F.copy(), float(_dot(F, F))
+    return _finish(model, x, lo, f_ext, reason, it, mon)
 
 
 def minimize(model, x0, method: str = "fire", f_ext=None, ftol: float = 1e-12,
-             max_iter: int | None = None) -> MinimizeResult:
+             max_iter: int | None = None, x0_lo=None) -> MinimizeResult:
     """Dispatch to :func:`fire`, :func:`conjugate_gradient` (``'cg'``) or
     ``'lbfgs'`` (scipy L-BFGS-B on ``U - f_ext.x``, optional)."""
     if method == "fire":
-        return fire(model, x0, f_ext, ftol, max_iter=200_000 if max_iter is None else max_iter)
+        return fire(model, x0, f_ext, ftol, max_iter=200_000 if max_iter is None else max_iter,
+                    x0_lo=x0_lo)
     if method == "cg":
         return conjugate_gradient(model, x0, f_ext, ftol,
-                                  max_iter=100_000 if max_iter is None else max_iter)
+                                  max_iter=100_000 if max_iter is None else max_iter,
+                                  x0_lo=x0_lo)
     if method == "lbfgs":
         return lbfgs(model, x0, f_ext, ftol, max_iter=50_000 if max_iter is None else max_iter)
     raise ValueError(f"method must be 'fire', 'cg' or 'lbfgs', got {method!r}")
@@ -341,4 +376,4 @@ def lbfgs(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 50_000) ->
                                  maxcor=20, maxls=50))
     mon = _Monitor(model, ftol, 0, 1)
     reason = "converged" if r.success else ("max_iter" if r.nit >= max_iter else "stalled")
-    return _finish(model, r.x.reshape(shape), f_ext, reason, int(r.nit), mon)
+    return _finish(model, r.x.reshape(shape), None, f_ext, reason, int(r.nit), mon)

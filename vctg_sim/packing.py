@@ -26,7 +26,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .minimize import minimize
-from .potential import SoftSpheres, contact_forces
+from .potential import SoftSpheres, two_sum_add
 
 __all__ = ["Packing", "jam", "relax", "bidisperse_radii", "grain_volume",
            "remove_rattlers", "grain_stress"]
@@ -108,6 +108,10 @@ class Packing:
     contact_forces ``[m, dim]`` (force on ``contacts[:,0]`` from ``contacts[:,1]``,
     units ``eps/L``), grain_stress ``[n, dim, dim]`` (zero for rattlers),
     external_force ``[n, dim]`` or None (constant force field the state balances).
+    positions_lo ``[n, dim]`` or None: low-order part of the compensated equilibrium
+    positions ``positions + positions_lo`` (|lo| ~ 1e-17). float64 ``positions`` alone
+    carry a force error ~ (eps/a^2) 1e-16, i.e. ~1e-12 of the mean contact force for
+    2D N >= 4096; contact_forces/grain_stress/force_residual are computed with it.
     z: mean contacts per non-rattler; pressure: ``sum_g tr sigma_g / (d L^d)``;
     phi: fraction of non-rattlers; phi_nominal: ``N A_G / L^d``; energy: ``U`` (eps);
     force_residual: ``max |net force incl. external| / mean contact force`` over all
@@ -137,6 +141,7 @@ class Packing:
     method: str
     wall_time: float = 0.0
     external_force: np.ndarray | None = None
+    positions_lo: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -151,18 +156,19 @@ class Packing:
         return int((~self.rattler).sum())
 
     _ARRAYS = ("positions", "radii", "rattler", "contacts", "contact_forces", "grain_stress")
+    _OPTIONAL = ("external_force", "positions_lo")
 
     def save(self, path) -> None:
         """Write ``path`` (npz: arrays + JSON metadata) atomically (temp file +
         ``os.replace`` in the same directory)."""
         path = os.fspath(path)
         meta = {f.name: getattr(self, f.name) for f in fields(self)
-                if f.name not in self._ARRAYS and f.name != "external_force"}
+                if f.name not in self._ARRAYS and f.name not in self._OPTIONAL}
         meta.update(format=FORMAT, version=FORMAT_VERSION,
-                    has_external_force=self.external_force is not None)
+                    optional=[k for k in self._OPTIONAL if getattr(self, k) is not None])
         arrays = {k: getattr(self, k) for k in self._ARRAYS}
-        if self.external_force is not None:
-            arrays["external_force"] = self.external_force
+        for k in meta["optional"]:
+            arrays[k] = getattr(self, k)
         arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
         d = os.path.dirname(os.path.abspath(path))
         fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=".npz")
@@ -189,21 +195,39 @@ class Packing:
                 if meta.get("version") != FORMAT_VERSION:
                     raise ValueError(f"unsupported version {meta.get('version')!r}")
                 arrays = {k: np.array(z[k]) for k in cls._ARRAYS}
-                ext = np.array(z["external_force"]) if meta["has_external_force"] else None
+                for k in cls._OPTIONAL:
+                    arrays[k] = np.array(z[k]) if k in meta["optional"] else None
+                n = arrays["radii"].shape[0]
+                if arrays["positions"].shape[0] != n:
+                    raise ValueError("inconsistent array shapes")
         except FileNotFoundError:
             raise
         except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile,
                 json.JSONDecodeError, UnicodeDecodeError) as e:
             raise ValueError(f"{path!r} is not a readable vctg Packing file ({e})") from e
         kw = {f.name: meta[f.name] for f in fields(cls)
-              if f.name not in cls._ARRAYS and f.name != "external_force" and f.name in meta}
-        return cls(**arrays, external_force=ext, **kw)
+              if f.name not in cls._ARRAYS and f.name not in cls._OPTIONAL and f.name in meta}
+        return cls(**arrays, **kw)
 
 
-def _wrap(x, box):
-    w = np.mod(x, box)
-    w[w >= box] = 0.0
-    return w
+def _wrap(x, lo, box):
+    """Wrap compensated positions ``x (+ lo)`` into ``[0, box)``; returns ``(x, lo)``."""
+    k = np.floor(x / box)
+    if lo is None:
+        lo = np.zeros_like(x)
+        if not k.any():
+            return x.copy(), None
+    x = x.copy()
+    lo = lo.copy()
+    two_sum_add(x, lo, -k * box)
+    over = x >= box                   # rounding can land exactly on box
+    if over.any():
+        two_sum_add(x, lo, -box * over)
+    under = x < 0
+    if under.any():
+        two_sum_add(x, lo, box * under)
+        x[x >= box] = 0.0
+    return x, lo
 
 
 def _validate_positions(x, n=None, dim=None, name="positions"):
@@ -220,23 +244,22 @@ def _validate_positions(x, n=None, dim=None, name="positions"):
 def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, ftol,
                    seed, method, wall_time) -> Packing:
     n = radii.size
-    # wrap into [0, box) and recompute everything on the stored coordinates. Wrapping
-    # x < 0 rounds (x + box); the k ~ eps/a^2 stiffness turns that ~1e-16 shift into a
-    # force error that can exceed ftol, so polish the wrapped state (a few iterations).
+    # Wrap into [0, box) and recompute everything on the stored coordinates. Positions
+    # are compensated (x + x_lo, see potential.two_sum_add) so wrapping is exact.
     from .minimize import force_residual
-    xw = _wrap(x, box)
+    lo = res.x_lo
+    xw, lo = _wrap(res.x, lo, box)
     n_iter = int(res.n_iter)
     for _ in range(3):
-        if not res.converged or force_residual(model, xw, f_ext) <= ftol:
+        if not res.converged or force_residual(model, xw, f_ext, lo) <= ftol:
             break
-        res = minimize(model, xw, method=method, f_ext=f_ext, ftol=ftol, max_iter=2000)
+        res = minimize(model, xw, method=method, f_ext=f_ext, ftol=ftol, max_iter=2000,
+                       x0_lo=lo)
         n_iter += int(res.n_iter)
-        xw = _wrap(res.x, box)
+        xw, lo = _wrap(res.x, res.x_lo, box)
     res.n_iter = n_iter
     model.nl.build(xw)
-    nl = model.nl
-    c_all, f_all, dr_all, a_all = contact_forces(xw, radii, nl.i, nl.j, nl.shift, box,
-                                                  model.eps)
+    c_all, f_all, dr_all, a_all = model.contacts(xw, lo)
     rattler = remove_rattlers(n, c_all, dim)
     keep = ~(rattler[c_all[:, 0]] | rattler[c_all[:, 1]])
     c, f, dr, a = c_all[keep], f_all[keep], dr_all[keep], a_all[keep]
@@ -246,12 +269,12 @@ def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, f
     pressure = float(np.trace(sig, axis1=1, axis2=2).sum()) / (dim * box ** dim)
     vol = grain_volume(radii, dim)
     phi = float(vol[~rattler].sum()) / box ** dim
-    energy = model.energy(xw)
-    resid = force_residual(model, xw, f_ext)
+    energy = model.energy(xw, lo)
+    resid = force_residual(model, xw, f_ext, lo)
     converged = bool(res.converged and resid <= ftol)
     reason = res.reason if res.converged == converged else "stalled"
     jammed = bool(energy / n > UNJAMMED_ENERGY_PER_GRAIN and nr > 0)
-    return Packing(positions=xw, radii=radii.copy(), box=float(box), dim=int(dim),
+    return Packing(positions=xw, positions_lo=lo, radii=radii.copy(), box=float(box), dim=int(dim),
                    rattler=rattler, contacts=c, contact_forces=f, grain_stress=sig,
                    z=float(z), pressure=pressure, phi=phi, phi_nominal=float(phi_nominal),
                    A_G=float(A_G), energy=float(energy), converged=converged,
@@ -341,7 +364,11 @@ def relax(packing: Packing, external_force=None, method: str = "cg",
     if external_force is not None:
         f_ext = _validate_positions(external_force, packing.n, packing.dim, "external_force")
     model = SoftSpheres(radii, packing.box, 1.0, skin)
-    res = minimize(model, x0, method=method, f_ext=f_ext, ftol=ftol, max_iter=max_iter)
+    lo = packing.positions_lo
+    if lo is not None:
+        lo = _validate_positions(lo, packing.n, packing.dim, "packing.positions_lo")
+    res = minimize(model, x0, method=method, f_ext=f_ext, ftol=ftol, max_iter=max_iter,
+                   x0_lo=lo)
     return _build_packing(model, res.x, radii, packing.box, packing.dim, res, f_ext,
                           phi_nominal=packing.phi_nominal, A_G=packing.A_G, ftol=ftol,
                           seed=packing.seed, method=method,

@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "two_sum_add",
     "minimum_image",
     "pair_separations",
     "pair_energy_terms",
@@ -45,6 +46,21 @@ def _rownorm2(a) -> np.ndarray:
         out += a[:, k] * a[:, k]
     return out
 
+
+
+def two_sum_add(hi: np.ndarray, lo: np.ndarray, step) -> None:
+    """In place ``hi + lo += step`` in compensated (double-double like) arithmetic.
+
+    ``hi`` carries the float64 positions, ``lo`` the rounding error (``|lo| <= ulp(hi)/2``
+    after renormalisation). Knuth's TwoSum, then a fast renormalisation.
+    """
+    s = hi + step
+    bb = s - hi
+    err = (hi - (s - bb)) + (step - bb)
+    lo += err
+    t = s + lo
+    lo -= t - s
+    hi[...] = t
 
 
 def minimum_image(dr: np.ndarray, box: float = 1.0) -> np.ndarray:
@@ -207,8 +223,13 @@ class SoftSpheres:
             self._shiftT = np.ascontiguousarray(nl.shift.T)
             self._version = nl.n_builds
 
-    def _pair(self, x):
-        """Per-pair ``(dr [dim, m] (component-major), r, overlap, |f|/r)``."""
+    def _pair(self, x, lo=None):
+        """Per-pair ``(dr [dim, m] (component-major), r, overlap, |f|/r)``.
+
+        ``lo`` ``[n, dim]`` (optional) is the low-order part of compensated positions
+        ``x + lo`` (see :func:`two_sum_add`): separations are then accurate to ~1e-18
+        instead of the ~1e-16 rounding of coordinates in [0, 1).
+        """
         self._refresh(x)
         nl = self.nl
         i, j = nl.i, nl.j
@@ -218,6 +239,9 @@ class SoftSpheres:
         for k in range(dim):          # np.take on a contiguous column is ~10x x[i]
             xk = np.ascontiguousarray(xT[k])
             np.subtract(np.take(xk, i), np.take(xk, j), out=dr[k])
+            if lo is not None:
+                lk = np.ascontiguousarray(lo[:, k])
+                dr[k] += np.take(lk, i) - np.take(lk, j)
             dr[k] += self._shiftT[k]
         r2 = dr[0] * dr[0]
         for k in range(1, dim):
@@ -240,29 +264,29 @@ class SoftSpheres:
             out[:, k] -= np.bincount(j, fT[k], n)
         return out
 
-    def forces(self, x) -> np.ndarray:
-        """Net force on every grain ``[n, dim]``."""
+    def forces(self, x, lo=None) -> np.ndarray:
+        """Net force on every grain ``[n, dim]`` at positions ``x (+ lo)``."""
         x = np.asarray(x, dtype=np.float64)
-        dr, r, ov, fr = self._pair(x)
+        dr, r, ov, fr = self._pair(x, lo)
         dr *= fr
         self.n_evals += 1
         return self._scatter_forces(dr, x.shape[0])
 
-    def energy_forces(self, x):
+    def energy_forces(self, x, lo=None):
         """``(energy, forces [n, dim])``."""
         x = np.asarray(x, dtype=np.float64)
-        dr, r, ov, fr = self._pair(x)
+        dr, r, ov, fr = self._pair(x, lo)
         e = 0.5 * self.eps * float(np.einsum("i,i->", ov, ov))
         dr *= fr
         self.n_evals += 1
         return e, self._scatter_forces(dr, x.shape[0])
 
-    def energy(self, x) -> float:
+    def energy(self, x, lo=None) -> float:
         x = np.asarray(x, dtype=np.float64)
-        _, _, ov, _ = self._pair(x)
+        _, _, ov, _ = self._pair(x, lo)
         return 0.5 * self.eps * float(np.einsum("i,i->", ov, ov))
 
-    def contact_stats(self, x):
+    def contact_stats(self, x, lo=None):
         """``(number of contacts, mean contact force magnitude)`` at ``x``.
 
         Overlaps below ``OVERLAP_NOISE`` (relative, float64 round-off of positions) do
@@ -270,7 +294,20 @@ class SoftSpheres:
         pure round-off is recognised as force free.
         """
         x = np.asarray(x, dtype=np.float64)
-        _, r, ov, fr = self._pair(x)
+        _, r, ov, fr = self._pair(x, lo)
         m = ov > OVERLAP_NOISE
         nc = int(m.sum())
         return nc, (float(np.mean(fr[m] * r[m])) if nc else 0.0)
+
+    def contacts(self, x, lo=None):
+        """Contacts (``overlap > 0``) at ``x (+ lo)`` from the current Verlet list.
+
+        Returns ``(contacts [c, 2], f [c, dim] on contacts[:,0] from contacts[:,1],
+        dr [c, dim] = x_i - x_j (periodic), a_ij [c])``.
+        """
+        x = np.asarray(x, dtype=np.float64)
+        dr, r, ov, fr = self._pair(x, lo)
+        m = ov > 0.0
+        nl = self.nl
+        drm = np.ascontiguousarray(dr[:, m].T)
+        return (np.stack([nl.i[m], nl.j[m]], axis=1), drm * fr[m, None], drm, nl.a_ij[m])
