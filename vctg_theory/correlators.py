@@ -91,8 +91,19 @@ def pressure_vector(dim: int) -> sp.Matrix:
 
 def pressure_correlation(m: ModulusClass, C: sp.Matrix | None = None) -> sp.Expr:
     """``<dP(q) dP(-q)> = p^T C p`` (sympy; direction-independent for isotropic classes:
-    ``K_2D`` in 2D, ``K_3D`` in 3D)."""
-    if C is None:
-        C = projector_route(m.compliance, m.dim)
+    ``K_2D`` in 2D, ``K_3D`` in 3D).
+
+    Without ``C`` it is formed directly from the gauge-free route as one scalar,
+    ``p^T W p - (T W p)^T adj(K) (T W p) / det K``, which stays affordable for the
+    21-parameter class where the full cancelled ``C`` would not be.
+    """
     p = pressure_vector(m.dim)
-    return sp.factor(sp.cancel((p.T * C * p)[0, 0]))
+    if C is not None:
+        return sp.factor(sp.cancel((p.T * C * p)[0, 0]))
+    W = m.compliance
+    T = divergence_matrix(q_symbols(m.dim))
+    K = (T * W * T.T).applyfunc(sp.expand)
+    u = (T * W * p).applyfunc(sp.expand)
+    det = sp.expand(K.det(method="berkowitz"))
+    num = sp.expand((p.T * W * p)[0, 0] * det - (u.T * K.adjugate() * u)[0, 0])
+    return sp.factor(sp.cancel(num / det))

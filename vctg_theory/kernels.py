@@ -188,4 +188,7 @@ def green(m: ModulusClass, form: str = "auto") -> Kernel:
 def pressure_correlation(m: ModulusClass) -> sp.Expr:
     """``<dP(q) dP(-q)>`` as a sympy expression (``K_2D``, ``K_3D`` for isotropic
     classes; direction dependent in general)."""
-    return _pressure_sym(m, symbolic_correlator(m, "closed"))
+    if not m.major_symmetric:
+        raise ValueError(f"class {m.name!r} has no major symmetry: its pressure correlator has no "
+                         "compact closed form; evaluate p^T C(q) p with correlator(m) numerically")
+    return _pressure_sym(m)
