@@ -1,0 +1,1007 @@
+"""Scenes: one small TOML file -> ensemble -> measurements -> fits -> report + figures.
+
+A *scene* says what to simulate and what to report; ``vctg run scene.toml --out DIR``
+(or :func:`run_scene`) does the rest and computes only what the scene reports:
+
+1. makes or reuses the ensemble in ``DIR/ensemble`` (:func:`vctg_sim.ensemble.make_ensemble`:
+   resumable, progress bar; a rerun jams nothing that is already there);
+2. measures what ``measure`` lists: ``"correlations"`` (``C(q)`` on the q lattice up to
+   ``q_max``, per-packing angular profiles, real-space maps) and/or ``"response"``
+   (point-force response maps and angular response, :mod:`vctg_sim.response`);
+3. fits every candidate class to the measurements (jointly to correlations and response
+   when both are measured), selects the smallest adequate class, and
+4. writes ``DIR/data.npz`` (all measured arrays, atomic), ``DIR/fit.json`` (machine-
+   readable results), ``DIR/report.md`` and ``DIR/figures/*.png``.
+
+Scene keys (unknown keys are rejected, with a suggestion for near misses)::
+
+    name      = "default"        # optional, default: file stem
+    dim       = 2                # required, 2 or 3
+    n         = 1024             # required, grains per packing (>= 16)
+    phi       = 0.88             # exactly one of phi (nominal N A_G / L^d) and A_G
+    packings  = 10               # >= 2 (error bars are standard errors over packings)
+    seed      = 0                # base seed of the ensemble
+    measure   = ["correlations", "response"]
+    q_max     = 50.0             # |q| cutoff of correlations and fits (1/L); grain scale excluded
+    classes   = ["isotropic", "square", "rectangular"]   # candidate classes (nested, small first)
+    ftol      = 1e-12            # jamming force tolerance (optional)
+    workers   = 2                # processes (optional)
+    method    = "fire"           # jamming minimiser (optional)
+    bootstrap = 0                # bootstrap resamples over packings for the selected class
+
+    [correlations]               # optional
+    n_theta = 36                 # angular bins (2D over (-pi, pi]; 3D polar over [0, pi])
+    n_phi   = 36                 # 3D azimuthal bins
+
+    [response]                   # optional (used when measure has "response")
+    force       = 1e-3           # F in units of the packing's mean contact force (linear regime)
+    max_centres = 8              # disc centres per packing (closest to the box centre)
+    n_grid      = 32             # map cells per axis
+    n_theta     = 24             # angular sectors on the annulus
+    symmetrize  = false          # mirror-average about the y axis
+    r0 = 0.05  a = 0.45  annulus = [0.075, 0.3]
+
+Fitting goes through :func:`fit_scene`, which uses ``vctg_theory.fit`` when that module
+provides the joint fit API, and otherwise the self-contained weighted least-squares fit
+in this module (:class:`SceneFit`, lmfit): angular correlation profiles (every Voigt
+component pair; plain means over the lattice points of each angular bin, the theory
+averaged over the same points) plus, when measured, the angular response on the annulus
+(the theory evaluated for the protocol's force distribution -- a uniform disc of total
+force ``-F y`` and a compensating uniform line -- on the periodic box).  The isotropic
+class is fitted in the well-conditioned coordinates ``(K, nu)`` and reported in
+``(lam, mu)`` too.  In 2D the correlations fix only ``K_2D`` (isotropic) -- ``nu`` is
+left undetermined unless the response is measured.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import difflib
+import json
+import math
+import os
+import sys
+import time
+import tomllib
+import warnings
+from dataclasses import asdict, dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["Scene", "SceneError", "load_scene", "parse_scene", "default_scene_path",
+           "run_scene", "fit_scene", "SceneFit", "response_theory", "run_main", "demo_main"]
+
+_TWO_PI = 2.0 * np.pi
+MEASUREMENTS = ("correlations", "response")
+
+
+# ============================================================================ scene
+class SceneError(ValueError):
+    """A scene file that cannot be used; the message names the file and the key."""
+
+
+_TOP_KEYS = {"name", "dim", "n", "phi", "A_G", "packings", "seed", "measure", "q_max", "classes",
+             "ftol", "workers", "method", "bootstrap", "correlations", "response"}
+_CORR_KEYS = {"n_theta", "n_phi"}
+_RESP_KEYS = {"force", "max_centres", "n_grid", "n_theta", "symmetrize", "r0", "a", "annulus"}
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene (see the module docstring for the keys)."""
+    name: str
+    dim: int
+    n: int
+    phi: float | None
+    A_G: float | None
+    packings: int
+    seed: int = 0
+    measure: tuple = ("correlations",)
+    q_max: float = 50.0
+    classes: tuple = ("isotropic",)
+    ftol: float = 1e-12
+    workers: int = 2
+    method: str = "fire"
+    bootstrap: int = 0
+    n_theta: int = 36
+    n_phi: int | None = None
+    response: dict = field(default_factory=dict)
+    source: str | None = None
+
+    @property
+    def phi_nominal(self) -> float:
+        return self.phi if self.phi is not None else self.n * self.A_G
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["measure"], d["classes"] = list(self.measure), list(self.classes)
+        return d
+
+
+def _suggest(key, known):
+    m = difflib.get_close_matches(key, sorted(known), n=1, cutoff=0.5)
+    if not m:
+        m = [k for k in known if k.lower() == key.lower()]
+    return f" (did you mean {m[0]!r}?)" if m else ""
+
+
+def _check_keys(tbl, known, where, src):
+    for k in tbl:
+        if k not in known:
+            raise SceneError(f"{src}: unknown key {where}{k!r}{_suggest(k, known)}; "
+                             f"known keys: {', '.join(sorted(known))}")
+
+
+def _get(tbl, key, kind, src, where="", default=None, required=False, lo=None, hi=None,
+         lo_open=False):
+    """Typed scene value with a clear error naming the key."""
+    name = f"{where}{key}"
+    if key not in tbl:
+        if required:
+            raise SceneError(f"{src}: missing required key {name!r}")
+        return default
+    v = tbl[key]
+    if kind is int:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise SceneError(f"{src}: key {name!r} must be an integer, got {v!r}")
+    elif kind is float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise SceneError(f"{src}: key {name!r} must be a finite number, got {v!r}")
+        v = float(v)
+    elif kind is str:
+        if not isinstance(v, str) or not v:
+            raise SceneError(f"{src}: key {name!r} must be a non-empty string, got {v!r}")
+    elif kind is bool:
+        if not isinstance(v, bool):
+            raise SceneError(f"{src}: key {name!r} must be true or false, got {v!r}")
+    if lo is not None and (v <= lo if lo_open else v < lo):
+        raise SceneError(f"{src}: key {name!r} must be {'>' if lo_open else '>='} {lo}, got {v!r}")
+    if hi is not None and v > hi:
+        raise SceneError(f"{src}: key {name!r} must be <= {hi}, got {v!r}")
+    return v
+
+
+def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) -> Scene:
+    """Validate a scene table (as read from TOML) and return a :class:`Scene`.
+
+    Raises :class:`SceneError` naming ``source`` and the offending key.
+    """
+    from vctg_theory import moduli, NESTED_CLASSES
+
+    src = source
+    if not isinstance(data, dict):
+        raise SceneError(f"{src}: a scene is a TOML table, got {type(data).__name__}")
+    _check_keys(data, _TOP_KEYS, "", src)
+    dim = _get(data, "dim", int, src, required=True)
+    if dim not in (2, 3):
+        raise SceneError(f"{src}: key 'dim' must be 2 or 3, got {dim!r}")
+    n = _get(data, "n", int, src, required=True, lo=16)
+    if ("phi" in data) == ("A_G" in data):
+        raise SceneError(f"{src}: give exactly one of the keys 'phi' and 'A_G'")
+    phi = _get(data, "phi", float, src, lo=0.0, lo_open=True, hi=1.5)
+    A_G = _get(data, "A_G", float, src, lo=0.0, lo_open=True)
+    if A_G is not None and not n * A_G <= 1.5:
+        raise SceneError(f"{src}: key 'A_G' gives a nominal packing fraction n*A_G = "
+                         f"{n * A_G:.4g} > 1.5")
+    packings = _get(data, "packings", int, src, required=True, lo=2)
+    seed = _get(data, "seed", int, src, default=0, lo=0)
+    measure = data.get("measure", ["correlations"])
+    if isinstance(measure, str):
+        measure = [measure]
+    if (not isinstance(measure, list) or not measure
+            or any(m not in MEASUREMENTS for m in measure)):
+        raise SceneError(f"{src}: key 'measure' must be a non-empty list of {list(MEASUREMENTS)}, "
+                         f"got {measure!r}")
+    measure = tuple(m for m in MEASUREMENTS if m in measure)
+    M_def = max(2, min(8, int(round(n ** (1.0 / dim) / 4))))
+    q_max = _get(data, "q_max", float, src, default=_TWO_PI * M_def, lo=_TWO_PI)
+    classes = data.get("classes", list(NESTED_CLASSES[dim][:1]))
+    if isinstance(classes, str):
+        classes = [classes]
+    if not isinstance(classes, list) or not classes or not all(isinstance(c, str) for c in classes):
+        raise SceneError(f"{src}: key 'classes' must be a non-empty list of class names, got {classes!r}")
+    resolved = []
+    for c in classes:
+        try:
+            m = moduli(c, dim)
+        except ValueError as exc:
+            raise SceneError(f"{src}: key 'classes': {exc}") from None
+        if not m.major_symmetric:
+            raise SceneError(f"{src}: key 'classes': {c!r} has no major symmetry; the scene fit "
+                             "supports major-symmetric classes")
+        if m.name in resolved:
+            raise SceneError(f"{src}: key 'classes' lists {c!r} twice")
+        resolved.append(m.name)
+    resolved.sort(key=lambda c: len(moduli(c, dim).params))     # nested: smallest first
+    ftol = _get(data, "ftol", float, src, default=1e-12, lo=0.0, lo_open=True)
+    workers = _get(data, "workers", int, src, default=2, lo=1)
+    method = _get(data, "method", str, src, default="fire")
+    bootstrap = _get(data, "bootstrap", int, src, default=0, lo=0)
+
+    corr = data.get("correlations", {})
+    if not isinstance(corr, dict):
+        raise SceneError(f"{src}: 'correlations' must be a table")
+    _check_keys(corr, _CORR_KEYS, "correlations.", src)
+    n_theta = _get(corr, "n_theta", int, src, "correlations.", default=36 if dim == 2 else 18, lo=4)
+    n_phi = _get(corr, "n_phi", int, src, "correlations.", default=None if dim == 2 else 36, lo=4)
+    if dim == 2 and n_phi is not None:
+        raise SceneError(f"{src}: key 'correlations.n_phi' is only used in 3D")
+
+    resp_in = data.get("response", {})
+    if not isinstance(resp_in, dict):
+        raise SceneError(f"{src}: 'response' must be a table")
+    _check_keys(resp_in, _RESP_KEYS, "response.", src)
+    w = "response."
+    resp = {
+        "force": _get(resp_in, "force", float, src, w, default=1e-3, lo=0.0, lo_open=True),
+        "max_centres": _get(resp_in, "max_centres", int, src, w, default=8, lo=1),
+        "n_grid": _get(resp_in, "n_grid", int, src, w, default=32, lo=4),
+        "n_theta": _get(resp_in, "n_theta", int, src, w, default=24, lo=4),
+        "symmetrize": _get(resp_in, "symmetrize", bool, src, w, default=False),
+        "r0": _get(resp_in, "r0", float, src, w, default=0.05, lo=0.0, lo_open=True),
+        "a": _get(resp_in, "a", float, src, w, default=0.45, lo=0.0, lo_open=True),
+    }
+    ann = resp_in.get("annulus", [0.075, 0.3])
+    if (not isinstance(ann, list) or len(ann) != 2
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in ann)
+            or not 0 <= ann[0] < ann[1] <= 0.5):
+        raise SceneError(f"{src}: key 'response.annulus' must be [r_in, r_out] with "
+                         f"0 <= r_in < r_out <= 0.5, got {ann!r}")
+    resp["annulus"] = [float(ann[0]), float(ann[1])]
+    for k in ("n_grid", "n_theta"):
+        if resp[k] % 2:
+            raise SceneError(f"{src}: key 'response.{k}' must be even, got {resp[k]}")
+    if not resp["a"] > resp["r0"]:
+        raise SceneError(f"{src}: key 'response.a' must be > response.r0")
+    nm = _get(data, "name", str, src, default=name or "scene")
+    return Scene(name=nm, dim=dim, n=n, phi=phi, A_G=A_G, packings=packings, seed=seed,
+                 measure=measure, q_max=q_max, classes=tuple(resolved), ftol=ftol,
+                 workers=workers, method=method, bootstrap=bootstrap, n_theta=n_theta,
+                 n_phi=n_phi, response=resp, source=source)
+
+
+def load_scene(path) -> Scene:
+    """Read and validate a scene TOML file."""
+    path = Path(path)
+    try:
+        text = path.read_bytes()
+    except OSError as exc:
+        raise SceneError(f"{path}: cannot read scene file ({exc.strerror or exc})") from None
+    try:
+        data = tomllib.loads(text.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SceneError(f"{path}: not valid TOML ({exc})") from None
+    return parse_scene(data, source=str(path), name=path.stem)
+
+
+def default_scene_path() -> Path:
+    """The packaged default scene (``vctg_sim/scenes/default.toml``)."""
+    return Path(str(resources.files("vctg_sim") / "scenes" / "default.toml"))
+
+
+# ============================================================================ io helpers
+def _atomic_write_bytes(path: Path, writer):
+    path = Path(path)
+    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
+    try:
+        with open(tmp, "wb") as fh:
+            writer(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _atomic_write_text(path: Path, text: str):
+    _atomic_write_bytes(path, lambda fh: fh.write(text.encode("utf-8")))
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return float(x) if math.isfinite(float(x)) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    return x
+
+
+# ============================================================================ measurement
+def _angular_bins(q, dim, n_theta, n_phi):
+    """Bin index of each lattice q (2D: theta = atan2(q_y, q_x) over (-pi, pi]; 3D:
+    polar angle over [0, pi] x azimuth over (-pi, pi]), number of bins, bin centres."""
+    phi = np.arctan2(q[:, 1], q[:, 0])
+    te = np.linspace(-np.pi, np.pi, n_theta + 1) if dim == 2 else np.linspace(0, np.pi, n_theta + 1)
+    if dim == 2:
+        it = np.clip(np.searchsorted(te, phi, side="left") - 1, 0, n_theta - 1)
+        return it, n_theta, 0.5 * (te[1:] + te[:-1]), None
+    th = np.arccos(np.clip(q[:, 2] / np.linalg.norm(q, axis=1), -1, 1))
+    pe = np.linspace(-np.pi, np.pi, n_phi + 1)
+    it = np.clip(np.searchsorted(te, th, side="right") - 1, 0, n_theta - 1)
+    ip = np.clip(np.searchsorted(pe, phi, side="left") - 1, 0, n_phi - 1)
+    return it * n_phi + ip, n_theta * n_phi, 0.5 * (te[1:] + te[:-1]), 0.5 * (pe[1:] + pe[:-1])
+
+
+def _bin_mean(values, idx, nb):
+    """Mean of ``values [nq, ...]`` over lattice points in each bin -> ``[nb, ...]`` (NaN if empty)."""
+    flat = values.reshape(values.shape[0], -1)
+    cnt = np.bincount(idx, minlength=nb).astype(float)
+    out = np.stack([np.bincount(idx, weights=flat[:, k], minlength=nb) for k in range(flat.shape[1])], -1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = out / cnt[:, None]
+    out[cnt == 0] = np.nan
+    return out.reshape((nb,) + values.shape[1:])
+
+
+def _mean_sem(stack):
+    stack = np.asarray(stack, dtype=float)
+    m = stack.mean(axis=0)
+    s = stack.std(axis=0, ddof=1) / np.sqrt(stack.shape[0]) if stack.shape[0] > 1 else np.full_like(m, np.nan)
+    return m, s
+
+
+def _response_task(path, params):
+    """Worker: point-force response of one packing (top level for process pools)."""
+    from vctg_sim.packing import Packing
+    from vctg_sim.response import PointForceResponse
+    p = Packing.load(path)
+    fbar = float(np.linalg.norm(p.contact_forces, axis=1).mean())
+    F = params["force"] * fbar
+    r = PointForceResponse(F=F, r0=params["r0"], a=params["a"], n_grid=params["n_grid"],
+                           max_centres=params["max_centres"], symmetrize=params["symmetrize"],
+                           annulus=tuple(params["annulus"]), n_theta=params["n_theta"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r.compute(p)
+    if r.n_packings == 0:
+        return None, r.records, F
+    th, ang, _ = r.angular()
+    # normalise by F so packings with different mean contact forces average consistently
+    return {"map": r.map / F, "ang": ang / F, "bg": r.background, "coords": r.coords,
+            "theta": th}, r.records, F
+
+
+def measure_scene(scene: Scene, packings: list, paths: list, progress: bool = True) -> dict:
+    """Measure what the scene asks for; returns a flat dict of arrays/scalars (-> data.npz)."""
+    from tqdm.auto import tqdm
+    from vctg_sim.correlations import StressCorrelation
+
+    d = scene.dim
+    out = {}
+    out["packing_seed"] = np.array([p.seed for p in packings])
+    out["packing_phi"] = np.array([p.phi for p in packings])
+    out["packing_z_minus_ziso"] = np.array([p.z - 2 * d for p in packings])
+    out["packing_pressure"] = np.array([p.pressure for p in packings])
+    out["packing_rattler_fraction"] = np.array([np.mean(p.rattler) for p in packings])
+    out["packing_mean_contact_force"] = np.array(
+        [np.linalg.norm(p.contact_forces, axis=1).mean() for p in packings])
+    if "correlations" in scene.measure:
+        sc = StressCorrelation(scene.q_max, d, n_theta=scene.n_theta, n_phi=scene.n_phi)
+        idx, nb, tc, pc = _angular_bins(sc.q, d, scene.n_theta, scene.n_phi)
+        prof = []
+        for p in tqdm(packings, desc="correlations", unit="packing", disable=not progress):
+            sc.compute(p)
+            F = sc.last_field
+            Cp = (F[:, :, None] * np.conj(F[:, None, :])).real
+            prof.append(_bin_mean(Cp, idx, nb))
+        prof = np.array(prof)                                         # [P, nb, n, n]
+        out["q"], out["q_n"] = sc.q, sc.n_vectors
+        out["C"], out["C_err"] = sc.C.real, sc.C_err.real
+        out["ang_bin"] = idx
+        out["ang_theta"] = tc
+        if pc is not None:
+            out["ang_phi"] = pc
+        out["ang_per_packing"] = prof
+        m, s = _mean_sem(prof)
+        out["ang"], out["ang_err"] = m, s
+        coords, rs = sc.real_space()
+        out["rs_coords"], out["rs_map"] = coords[0], rs
+        pm, pe = sc.pressure_correlation_mean()
+        out["pressure_corr_mean"], out["pressure_corr_mean_err"] = pm, pe
+    if "response" in scene.measure:
+        params = dict(scene.response)
+        res, recs, forces = [], [], []
+        ex = cf.ProcessPoolExecutor(max_workers=scene.workers) if scene.workers > 1 else None
+        try:
+            it = (ex.map(_response_task, paths, [params] * len(paths)) if ex
+                  else (_response_task(pth, params) for pth in paths))
+            for r, rec, F in tqdm(it, total=len(paths), desc="response", unit="packing",
+                                  disable=not progress):
+                recs.extend(rec)
+                forces.append(F)
+                if r is not None:
+                    res.append(r)
+        finally:
+            if ex:
+                ex.shutdown()
+        if not res:
+            raise RuntimeError("response: no relaxation converged; see the records")
+        for k in ("map", "ang"):
+            m, s = _mean_sem([r[k] for r in res])
+            out[f"resp_{k}"], out[f"resp_{k}_err"] = m, s
+        out["resp_ang_per_packing"] = np.array([r["ang"] for r in res])
+        out["resp_bg"] = np.mean([r["bg"] for r in res], axis=0)
+        out["resp_coords"], out["resp_theta"] = res[0]["coords"], res[0]["theta"]
+        out["resp_force"] = np.array(forces)
+        out["resp_relaxations"] = len(recs)
+        out["resp_unconverged"] = sum(not r["converged"] for r in recs)
+        out["resp_contacts_broken"] = sum(r["contacts_broken"] for r in recs)
+        out["resp_packings_used"] = len(res)
+    return out
+
+
+# ============================================================================ theory
+def _lam_mu_from_K_nu(dim, K, nu):
+    """Isotropic (lam, mu) from (K, nu) with the paper's definitions (DESIGN section 1)."""
+    if dim == 2:   # K = mu (lam+mu)/(lam+2mu), nu = lam / (2 (lam+mu))
+        mu = 2 * K * (1 - nu)
+        lam = 4 * K * nu * (1 - nu) / (1 - 2 * nu)
+        return lam, mu
+    # 3D: K = (4 mu / 9) (3 lam + 2 mu) / (lam + 2 mu); lam = 2 nu mu / (1 - 2 nu)
+    t = 2 * nu / (1 - 2 * nu)                   # lam / mu
+    mu = K * 9 * (t + 2) / (4 * (3 * t + 2))
+    return t * mu, mu
+
+
+def _K_nu(dim, lam, mu):
+    nu = lam / (2 * (lam + mu))
+    K = mu * (lam + mu) / (lam + 2 * mu) if dim == 2 else (4 * mu / 9) * (3 * lam + 2 * mu) / (lam + 2 * mu)
+    return K, nu
+
+
+def response_theory(m, values, F=1.0, r0=0.05, a=0.45, n_fine=None, n_grid=32,
+                    annulus=(0.075, 0.3), n_theta=24, L=1.0, kernel=None):
+    """Theory response of the protocol's force distribution on the periodic box.
+
+    Force: ``-F y_hat`` uniform over a disc (3D ball) of radius ``r0`` at the origin and
+    ``+F y_hat`` uniform over the line (plane) ``y = -a``.  ``sigma(q) = G(q) f(q)``,
+    ``sigma(r) = (1/V) sum_q sigma(q) e^{-i q.r}`` on a fine grid (``n_fine`` points per
+    axis, default 256 in 2D / 64 in 3D) of cell centres spanning ``[-L/2, L/2)``.
+    Returns ``(map [n_grid]*d + [n]`` -- the fine field averaged over the map cells,
+    ``ang [n_theta, n]`` -- the mean over fine points in the annulus sectors (2D:
+    ``atan2(y, x)`` over (-pi, pi]; 3D: polar angle from +y), both divided by ``F``).
+    """
+    from scipy.special import j1
+    from vctg_theory import green
+
+    d = m.dim
+    n_fine = n_fine or (256 if d == 2 else 64)
+    if n_fine % n_grid:
+        raise ValueError(f"n_fine ({n_fine}) must be a multiple of n_grid ({n_grid})")
+    G = kernel or green(m)
+    nv = np.fft.fftfreq(n_fine, 1.0 / n_fine)
+    grids = np.meshgrid(*([nv] * d), indexing="ij")
+    q = np.stack(grids, -1) * (_TWO_PI / L)
+    qn = np.linalg.norm(q, axis=-1)
+    x = qn * r0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if d == 2:
+            ff = np.where(x > 0, 2 * j1(x) / np.where(x > 0, x, 1), 1.0)
+        else:
+            ff = np.where(x > 1e-6, 3 * (np.sin(x) - x * np.cos(x)) / np.where(x > 1e-6, x, 1) ** 3, 1.0)
+    fy = -ff.astype(complex)
+    on_line = np.ones(qn.shape, bool)
+    for k in range(d):
+        if k != 1:
+            on_line &= grids[k] == 0
+    fy = fy + np.where(on_line, np.exp(-1j * q[..., 1] * a), 0)
+    Gq = G(q, **values)                                   # [..., n, d]
+    sig = Gq[..., :, 1] * fy[..., None]                   # unit F
+    sig[qn == 0] = 0.0
+    delta = L / n_fine
+    r_off = -L / 2 + delta / 2
+    phase = np.exp(-1j * (q.sum(axis=-1) * r_off))
+    field = np.fft.fftn(sig * phase[..., None], axes=tuple(range(d))).real / L ** d
+    # map: block averages
+    b = n_fine // n_grid
+    shp = []
+    for _ in range(d):
+        shp += [n_grid, b]
+    fm = field.reshape(shp + [field.shape[-1]]).mean(axis=tuple(range(1, 2 * d, 2)))
+    # angular: sector means on the annulus
+    xs = r_off + delta * np.arange(n_fine)
+    R = np.stack(np.meshgrid(*([xs] * d), indexing="ij"), -1)
+    rr = np.linalg.norm(R, axis=-1)
+    ok = (rr >= annulus[0]) & (rr <= annulus[1])
+    if d == 2:
+        th = np.arctan2(R[..., 1], R[..., 0])[ok]
+        edges = np.linspace(-np.pi, np.pi, n_theta + 1)
+    else:
+        th = np.arccos(np.clip(R[..., 1][ok] / rr[ok], -1, 1))
+        edges = np.linspace(0, np.pi, n_theta + 1)
+    ib = np.clip(np.searchsorted(edges, th, side="left") - 1, 0, n_theta - 1)
+    ang = _bin_mean(field[ok], ib, n_theta)
+    return fm, ang
+
+
+def _theory_bins(m, values, q, idx, nb, kernel=None):
+    from vctg_theory import correlator
+    C = (kernel or correlator(m))(q, **values)
+    return _bin_mean(C, idx, nb)
+
+
+# ============================================================================ fallback fit
+class SceneFit:
+    """Weighted least-squares fit of one class to a scene's measurements (lmfit).
+
+    Data: angular correlation profiles ``ang [nb, n, n]`` (upper triangle of the Voigt
+    matrix; standard errors over packings, floored at 2 % of the component's RMS so a
+    handful of packings cannot give a near-zero weight) and, if measured, the angular
+    response ``resp_ang [n_theta, n]`` per unit force (same flooring).
+    """
+
+    def __init__(self, data: dict, dim: int, resp_params: dict | None = None):
+        self.data, self.dim = data, dim
+        self.resp_params = resp_params
+        self.has_corr = "ang" in data
+        self.has_resp = "resp_ang" in data and resp_params is not None
+        n = 3 if dim == 2 else 6
+        self.iu = np.triu_indices(n)
+        if self.has_corr:
+            a, e = data["ang"][:, self.iu[0], self.iu[1]], data["ang_err"][:, self.iu[0], self.iu[1]]
+            self.c_ok = np.isfinite(a) & np.isfinite(e)
+            self.c_y, self.c_e = a[self.c_ok], self._floor(a, e)[self.c_ok]
+            self.c_scale = np.sqrt(np.nanmean(a ** 2))
+        if self.has_resp:
+            a, e = data["resp_ang"], data["resp_ang_err"]
+            self.r_ok = np.isfinite(a) & np.isfinite(e)
+            self.r_y, self.r_e = a[self.r_ok], self._floor(a, e)[self.r_ok]
+
+    @staticmethod
+    def _floor(a, e):
+        rms = np.sqrt(np.nanmean(a ** 2, axis=0, keepdims=True))
+        e = np.where(np.isfinite(e), e, np.inf)
+        return np.maximum(e, 0.02 * rms + 1e-300)
+
+    def model(self, m, values, kernels):
+        out = []
+        if self.has_corr:
+            th = _theory_bins(m, values, self.data["q"], self.data["ang_bin"],
+                              self.data["ang"].shape[0], kernels.get("C"))
+            out.append(th[:, self.iu[0], self.iu[1]][self.c_ok])
+        if self.has_resp:
+            rp = self.resp_params
+            _, ang = response_theory(m, values, 1.0, rp["r0"], rp["a"], n_grid=rp["n_grid"],
+                                     annulus=rp["annulus"], n_theta=rp["n_theta"],
+                                     kernel=kernels.get("G"))
+            out.append(ang[self.r_ok])
+        return out
+
+    def residual_fn(self, m, to_values, kernels):
+        ys = ([self.c_y] if self.has_corr else []) + ([self.r_y] if self.has_resp else [])
+        es = ([self.c_e] if self.has_corr else []) + ([self.r_e] if self.has_resp else [])
+        ntot = sum(y.size for y in ys)
+
+        def resid(params):
+            try:
+                values = to_values(params.valuesdict())
+                mod = self.model(m, values, kernels)
+            except (ValueError, ZeroDivisionError, FloatingPointError):
+                return np.full(ntot, 1e6)
+            r = np.concatenate([(y - mm) / e for y, mm, e in zip(ys, mod, es)])
+            return np.where(np.isfinite(r), r, 1e6)
+        return resid
+
+    def fit(self, cls: str, start: dict | None = None) -> dict:
+        """Fit class ``cls``; ``start`` = (lam, mu) or natural-parameter values to start from."""
+        import lmfit
+        from vctg_theory import correlator, green, moduli
+
+        m = moduli(cls, self.dim)
+        kernels = {}
+        if self.has_corr:
+            kernels["C"] = correlator(m)
+        if self.has_resp:
+            kernels["G"] = green(m)
+        p = lmfit.Parameters()
+        notes = []
+        iso = cls == "isotropic"
+        if iso:
+            K0 = (start or {}).get("K") or self._K_guess()
+            p.add("K", value=K0, min=0)
+            nu_free = self.has_resp or self.dim == 3
+            p.add("nu", value=(start or {}).get("nu", 0.25 if nu_free else 0.2),
+                  min=-0.99, max=0.4999, vary=nu_free)
+            if not nu_free:
+                notes.append("2D correlations alone fix only K_2D; nu is not determined "
+                             "(measure the response to fix it)")
+
+            def to_values(v):
+                lam, mu = _lam_mu_from_K_nu(self.dim, v["K"], v["nu"])
+                return {"lam": lam, "mu": mu}
+        else:
+            init = self._natural_start(m, start)
+            for k in m.params:
+                p.add(k, value=init[k])
+
+            def to_values(v):
+                return {k: v[k] for k in m.params}
+        mini = lmfit.Minimizer(self.residual_fn(m, to_values, kernels), p)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = mini.minimize(method="leastsq")
+        values = to_values(res.params.valuesdict())
+        params = {}
+        for k, par in res.params.items():
+            at_bound = par.vary and ((par.min is not None and np.isclose(par.value, par.min, atol=1e-6))
+                                     or (par.max is not None and np.isclose(par.value, par.max, atol=1e-6)))
+            params[k] = {"value": float(par.value),
+                         "stderr": None if (par.stderr is None or not par.vary) else float(par.stderr),
+                         "vary": bool(par.vary), "at_bound": bool(at_bound)}
+            if at_bound:
+                notes.append(f"{k} ran to its bound ({par.value:.4g}); its covariance error is not a "
+                             "confidence interval")
+        derived = {}
+        if iso:
+            lam, mu = values["lam"], values["mu"]
+            derived = self._iso_derived(res, lam, mu)
+        else:
+            derived = self._derived_from_L(m, values, res)
+        k = res.nvarys
+        ndata = res.ndata
+        return {"class": cls, "params": params, "derived": derived, "values": values,
+                "chi2": float(res.chisqr), "redchi": float(res.redchi), "ndata": int(ndata),
+                "nvarys": int(k), "aic": float(res.aic), "bic": float(res.bic),
+                "success": bool(res.success), "nfev": int(res.nfev), "notes": notes,
+                "covar": None if res.covar is None else np.asarray(res.covar).tolist(),
+                "var_names": list(res.var_names)}
+
+    def _K_guess(self):
+        # 2D isotropic: C_xxxx = 4 K sin^4(theta) -> mean over angles = 4 K * 3/8
+        a = self.data.get("ang")
+        if a is None:
+            return 1.0
+        v = np.nanmean(a[..., 0, 0])
+        return max(float(v) / 1.5, 1e-12) if self.dim == 2 else max(float(v), 1e-12)
+
+    @staticmethod
+    def _natural_start(m, start):
+        lam, mu = (start or {}).get("lam", 1.0), (start or {}).get("mu", 1.0)
+        iso = {"L11": lam + 2 * mu, "L22": lam + 2 * mu, "L33": lam + 2 * mu if m.dim == 3 else 2 * mu,
+               "L12": lam, "L13": lam, "L23": lam, "L44": 2 * mu, "L55": 2 * mu, "L66": 2 * mu}
+        out = {}
+        for k in m.params:
+            if start and k in start:
+                out[k] = start[k]
+            else:
+                out[k] = iso.get(k, 0.0)
+        return out
+
+    def _iso_derived(self, res, lam, mu):
+        K, nu = _K_nu(self.dim, lam, mu)
+        d = {"lam": {"value": lam, "stderr": None}, "mu": {"value": mu, "stderr": None},
+             "K": {"value": K, "stderr": None}, "nu": {"value": nu, "stderr": None}}
+        # propagate (K, nu) covariance to (lam, mu) by finite differences
+        names = res.var_names
+        if res.covar is not None and "K" in names:
+            cov = np.asarray(res.covar)
+            x0 = {"K": K, "nu": nu}
+            J = np.zeros((2, len(names)))
+            for j, nm in enumerate(names):
+                h = 1e-6 * max(abs(x0[nm]), 1e-3)
+                xp, xm = dict(x0), dict(x0)
+                xp[nm] += h
+                xm[nm] -= h
+                J[:, j] = (np.array(_lam_mu_from_K_nu(self.dim, xp["K"], xp["nu"]))
+                           - np.array(_lam_mu_from_K_nu(self.dim, xm["K"], xm["nu"]))) / (2 * h)
+            cl = J @ cov @ J.T
+            if "nu" in names:
+                d["lam"]["stderr"], d["mu"]["stderr"] = (float(np.sqrt(cl[0, 0])), float(np.sqrt(cl[1, 1])))
+            d["K"]["stderr"] = float(np.sqrt(cov[names.index("K"), names.index("K")]))
+            if "nu" in names:
+                d["nu"]["stderr"] = float(np.sqrt(cov[names.index("nu"), names.index("nu")]))
+        if "nu" not in names:
+            for k in ("lam", "mu", "nu"):
+                d[k] = {"value": None, "stderr": None, "note": "not determined by 2D correlations"}
+        return d
+
+    def _derived_from_L(self, m, values, res):
+        """Effective isotropic K from the Voigt-averaged (projected) compliance, for comparison."""
+        try:
+            L = m.numeric(**values)
+        except Exception:  # noqa: BLE001
+            return {}
+        d = self.dim
+        # isotropic projection of L (least squares on lam+2mu, lam, 2mu entries)
+        n = L.shape[0]
+        diag_n = np.mean([L[i, i] for i in range(d)])
+        off_n = np.mean([L[i, j] for i in range(d) for j in range(d) if i != j])
+        shear = np.mean([L[i, i] for i in range(d, n)])
+        mu = shear / 2
+        lam = 0.5 * (off_n + diag_n - 2 * mu)
+        K, nu = _K_nu(d, lam, mu)
+        return {"K_isotropic_projection": {"value": K, "stderr": None},
+                "nu_isotropic_projection": {"value": nu, "stderr": None}}
+
+
+def _select(fits: list) -> dict:
+    """Smallest adequate class: the smallest class that no larger candidate beats
+    significantly (likelihood-ratio test, chi^2 rescaled by the largest model's reduced
+    chi^2, p < 0.01); BIC differences reported alongside."""
+    from scipy.stats import chi2 as chi2dist
+
+    big = fits[-1]
+    s = max(big["redchi"], 1e-300) if big["ndata"] > big["nvarys"] else 1.0
+    bic0 = min(f["bic"] for f in fits)
+    evidence = []
+    selected = None
+    for i, f in enumerate(fits):
+        tests = []
+        ok = True
+        for g in fits[i + 1:]:
+            dk = g["nvarys"] - f["nvarys"]
+            dchi = (f["chi2"] - g["chi2"]) / s
+            p = float(chi2dist.sf(max(dchi, 0.0), dk)) if dk > 0 else 1.0
+            tests.append({"vs": g["class"], "delta_chi2_scaled": dchi, "dof": dk, "p_value": p})
+            if dk > 0 and p < 0.01:
+                ok = False
+        evidence.append({"class": f["class"], "nvarys": f["nvarys"], "chi2": f["chi2"],
+                         "redchi": f["redchi"], "aic": f["aic"], "bic": f["bic"],
+                         "delta_bic": f["bic"] - bic0, "lrt": tests, "adequate": ok})
+        if ok and selected is None:
+            selected = f["class"]
+    bic_best = min(fits, key=lambda f: f["bic"])["class"]
+    return {"selected": selected or big["class"], "bic_best": bic_best, "chi2_scale": s,
+            "rule": "smallest class not beaten by any larger candidate in a likelihood-ratio "
+                    "test (chi^2 scaled by the largest class's reduced chi^2) at p < 0.01",
+            "evidence": evidence}
+
+
+def _resample(data, idx):
+    """Data dict with packings resampled by index (bootstrap)."""
+    d = dict(data)
+    if "ang_per_packing" in data:
+        d["ang"], d["ang_err"] = _mean_sem(data["ang_per_packing"][idx])
+    if "resp_ang_per_packing" in data:
+        ridx = idx[idx < data["resp_ang_per_packing"].shape[0]]
+        d["resp_ang"], d["resp_ang_err"] = _mean_sem(data["resp_ang_per_packing"][ridx])
+    return d
+
+
+def _fallback_fit(scene: Scene, data: dict, progress: bool = True) -> dict:
+    from tqdm.auto import tqdm
+
+    resp = scene.response if "response" in scene.measure else None
+    sf = SceneFit(data, scene.dim, resp)
+    fits, start = [], None
+    for cls in tqdm(scene.classes, desc="fit", unit="class", disable=not progress):
+        f = sf.fit(cls, start)
+        fits.append(f)
+        if cls == "isotropic" and f["values"]:
+            start = dict(f["values"])
+            start.update({k: v["value"] for k, v in f["params"].items()})
+        elif start is not None:
+            start.update(f["values"])
+    sel = _select(fits)
+    out = {"backend": "vctg_sim.scene.SceneFit", "fits": {f["class"]: f for f in fits}, **sel}
+    if scene.bootstrap > 0:
+        out["bootstrap"] = _bootstrap(scene, data, sel["selected"], out["fits"][sel["selected"]],
+                                      resp, progress)
+    return out
+
+
+def _bootstrap(scene, data, cls, best, resp, progress):
+    from tqdm.auto import tqdm
+
+    P = data["packing_seed"].size
+    rng = np.random.default_rng(12345)
+    start = dict(best["values"])
+    start.update({k: v["value"] for k, v in best["params"].items()})
+    draws = []
+    for _ in tqdm(range(scene.bootstrap), desc="bootstrap", unit="fit", disable=not progress):
+        idx = rng.integers(0, P, P)
+        if np.unique(idx).size < 2:
+            continue
+        f = SceneFit(_resample(data, idx), scene.dim, resp).fit(cls, start)
+        row = {k: v["value"] for k, v in f["params"].items() if v["vary"]}
+        row.update({k: v["value"] for k, v in f["derived"].items()
+                    if isinstance(v, dict) and v.get("value") is not None})
+        draws.append(row)
+    keys = sorted(set().union(*draws)) if draws else []
+    stats = {}
+    for k in keys:
+        v = np.array([r[k] for r in draws if k in r], dtype=float)
+        stats[k] = {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else None,
+                    "p16": float(np.percentile(v, 16)), "p84": float(np.percentile(v, 84))}
+    return {"class": cls, "n_resamples": len(draws), "stats": stats}
+
+
+def fit_scene(scene: Scene, data: dict, progress: bool = True) -> dict:
+    """Fit the scene's candidate classes and select one.
+
+    Adapter: ``vctg_theory.fit.fit_scene_data(scene, data)`` is used if it exists (the
+    fitting module's entry point for scenes); otherwise the self-contained
+    :class:`SceneFit` path.  Both return the same dict layout (``fits``, ``selected``,
+    ``evidence``, ``backend``).
+    """
+    try:
+        from vctg_theory import fit as _fit_mod   # noqa: F401
+    except ImportError:
+        _fit_mod = None
+    if _fit_mod is not None and hasattr(_fit_mod, "fit_scene_data"):
+        return _fit_mod.fit_scene_data(scene, data)
+    return _fallback_fit(scene, data, progress)
+
+
+# ============================================================================ report
+def _fmt(v, e=None, nd=4):
+    if v is None:
+        return "n/a"
+    if e is None or not np.isfinite(e):
+        return f"{v:.{nd}g}"
+    return f"{v:.{nd}g} ± {e:.2g}"
+
+
+def ensemble_summary(data: dict, dim: int) -> dict:
+    out = {}
+    for k, key in (("phi", "packing_phi"), ("z_minus_ziso", "packing_z_minus_ziso"),
+                   ("pressure", "packing_pressure"), ("rattler_fraction", "packing_rattler_fraction"),
+                   ("mean_contact_force", "packing_mean_contact_force")):
+        v = np.asarray(data[key], float)
+        out[k] = {"mean": float(v.mean()), "sem": float(v.std(ddof=1) / np.sqrt(v.size)) if v.size > 1 else None}
+    return out
+
+
+def write_report(path, scene, summary, fitres, data, timings, ens_info):
+    L = []
+    L.append(f"# vctg scene `{scene.name}`\n")
+    L.append(f"{scene.dim}D, N = {scene.n}, nominal φ = N·A_G = {scene.phi_nominal:.4g} "
+             f"(A_G = {scene.phi_nominal / scene.n:.4g}), {summary['n_packings']} packings "
+             f"(seed {scene.seed}); measured: {', '.join(scene.measure)}; "
+             f"q_max = {scene.q_max:.4g} (1/L).\n")
+    L.append("## Ensemble\n")
+    s = summary["ensemble"]
+    L.append("| quantity | mean ± s.e. |\n|---|---|")
+    L.append(f"| φ (after rattler removal) | {_fmt(s['phi']['mean'], s['phi']['sem'])} |")
+    L.append(f"| z − z_iso | {_fmt(s['z_minus_ziso']['mean'], s['z_minus_ziso']['sem'])} |")
+    L.append(f"| pressure P (virial, ε/L^{scene.dim}) | {_fmt(s['pressure']['mean'], s['pressure']['sem'])} |")
+    L.append(f"| rattler fraction | {_fmt(s['rattler_fraction']['mean'], s['rattler_fraction']['sem'])} |")
+    L.append(f"| mean contact force | {_fmt(s['mean_contact_force']['mean'], s['mean_contact_force']['sem'])} |")
+    L.append("")
+    L.append(f"Ensemble folder `{ens_info['dir']}`: {ens_info['jammed_now']} packings jammed now, "
+             f"{ens_info['reused']} reused; {ens_info['not_converged']} not converged (excluded).\n")
+    if "response" in scene.measure:
+        L.append(f"Response: F = {scene.response['force']:g} × mean contact force, "
+                 f"{int(data['resp_relaxations'])} relaxations ({int(data['resp_unconverged'])} unconverged, "
+                 f"{int(data['resp_contacts_broken'])} contacts broken), "
+                 f"{int(data['resp_packings_used'])} packings used.\n")
+    L.append("## Fits\n")
+    L.append(f"Backend: `{fitres['backend']}`. Candidate classes: {', '.join(scene.classes)}.\n")
+    L.append("| class | k | χ² | χ²/dof | AIC | BIC | ΔBIC | adequate |\n|---|---|---|---|---|---|---|---|")
+    for ev in fitres["evidence"]:
+        L.append(f"| {ev['class']} | {ev['nvarys']} | {ev['chi2']:.1f} | {ev['redchi']:.3g} | "
+                 f"{ev['aic']:.1f} | {ev['bic']:.1f} | {ev['delta_bic']:.1f} | "
+                 f"{'yes' if ev['adequate'] else 'no'} |")
+    L.append("")
+    sel = fitres["selected"]
+    L.append(f"**Selected class: {sel}** — {fitres['rule']}. Lowest BIC: {fitres['bic_best']}.\n")
+    for ev in fitres["evidence"]:
+        for t in ev["lrt"]:
+            L.append(f"- {ev['class']} vs {t['vs']}: Δχ²/s = {t['delta_chi2_scaled']:.2f} on "
+                     f"{t['dof']} dof, p = {t['p_value']:.3g}")
+    L.append("")
+    for cls, f in fitres["fits"].items():
+        L.append(f"### {cls}{' (selected)' if cls == sel else ''}\n")
+        L.append("| parameter | value ± 1σ (covariance) |\n|---|---|")
+        for k, p in f["params"].items():
+            tag = "" if p["vary"] else " (fixed)"
+            tag += " (at bound)" if p.get("at_bound") else ""
+            L.append(f"| {k} | {_fmt(p['value'], p['stderr']) if p['vary'] else 'not determined'}{tag} |")
+        for k, p in f.get("derived", {}).items():
+            if k in f["params"]:
+                continue
+            L.append(f"| {k} (derived) | {_fmt(p.get('value'), p.get('stderr'))} |")
+        L.append("")
+        for n_ in f.get("notes", []):
+            L.append(f"- {n_}")
+        if f.get("notes"):
+            L.append("")
+    if "bootstrap" in fitres:
+        b = fitres["bootstrap"]
+        L.append(f"### Bootstrap over packings ({b['class']}, {b['n_resamples']} resamples)\n")
+        L.append("| parameter | mean | std | 16–84 % |\n|---|---|---|---|")
+        for k, st in b["stats"].items():
+            L.append(f"| {k} | {st['mean']:.4g} | {_fmt(st['std'])} | {st['p16']:.4g} – {st['p84']:.4g} |")
+        L.append("")
+    L.append("## Files\n")
+    L.append("- `data.npz` — measured arrays (per-packing scalars, C(q) on the lattice, angular "
+             "profiles, real-space maps, response maps and angular response).")
+    L.append("- `fit.json` — scene, ensemble summary, fits of every class, selection evidence.")
+    L.append("- `figures/` — " + ", ".join(f"`{f}`" for f in summary.get("figures", [])))
+    L.append("")
+    L.append("## Wall time\n")
+    L.append(" · ".join(f"{k} {v:.1f} s" for k, v in timings.items()))
+    L.append("")
+    _atomic_write_text(Path(path), "\n".join(L) + "\n")
+
+
+# ============================================================================ main job
+def run_scene(scene: Scene, out_dir="vctg-out", progress: bool = True, figures: bool = True) -> dict:
+    """Run a scene end to end into ``out_dir``; returns the ``fit.json`` content (dict)."""
+    from vctg_sim.ensemble import load_ensemble, make_ensemble, ensemble_paths
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    timings = {}
+    t0 = time.perf_counter()
+    ens_dir = out / "ensemble"
+    er = make_ensemble(scene.dim, scene.n, phi=scene.phi, A_G=scene.A_G, n_packings=scene.packings,
+                       base_seed=scene.seed, out_dir=ens_dir, ftol=scene.ftol, progress=progress,
+                       workers=scene.workers, method=scene.method)
+    timings["ensemble"] = time.perf_counter() - t0
+    paths = [p for p in er.paths if p.exists()]
+    allp = list(load_ensemble(ens_dir))
+    use = [(pk, pth) for pk, pth in zip(allp, ensemble_paths(ens_dir)) if pk.converged and pk.jammed]
+    use = use[: scene.packings]
+    not_conv = len(allp) - len(use)
+    if len(use) < 2:
+        raise RuntimeError(f"only {len(use)} converged, jammed packings in {ens_dir}; need >= 2")
+    packings, paths = [u[0] for u in use], [u[1] for u in use]
+    t1 = time.perf_counter()
+    data = measure_scene(scene, packings, paths, progress)
+    timings["measure"] = time.perf_counter() - t1
+    np_data = {k: np.asarray(v) for k, v in data.items()}
+    _atomic_write_bytes(out / "data.npz", lambda fh: np.savez_compressed(fh, **np_data))
+    t2 = time.perf_counter()
+    fitres = fit_scene(scene, data, progress)
+    timings["fit"] = time.perf_counter() - t2
+    summary = {"scene": scene.to_dict(), "n_packings": len(packings),
+               "ensemble": ensemble_summary(data, scene.dim),
+               "ensemble_dir": str(ens_dir),
+               "ensemble_jammed_now": er.computed, "ensemble_reused": er.skipped}
+    figs = []
+    if figures:
+        t3 = time.perf_counter()
+        from vctg_sim import plot
+        figs = plot.scene_figures(scene, data, fitres, out / "figures")
+        timings["figures"] = time.perf_counter() - t3
+    summary["figures"] = [Path(f).name for f in figs]
+    timings["total"] = time.perf_counter() - t0
+    result = {**summary, "fit": {k: v for k, v in fitres.items()}, "timings_s": timings}
+    _atomic_write_text(out / "fit.json", json.dumps(_jsonable(result), indent=2) + "\n")
+    ens_info = {"dir": str(ens_dir), "jammed_now": len(er.computed), "reused": len(er.skipped),
+                "not_converged": not_conv}
+    write_report(out / "report.md", scene, summary, fitres, data, timings, ens_info)
+    return result
+
+
+def _print_summary(res, out):
+    sel = res["fit"]["selected"]
+    f = res["fit"]["fits"][sel]
+    e = res["ensemble"]
+    print(f"{out}: {res['n_packings']} packings, phi = {e['phi']['mean']:.4f}, "
+          f"z - z_iso = {e['z_minus_ziso']['mean']:.4f}, P = {e['pressure']['mean']:.4g}")
+    vals = ", ".join(f"{k} = {_fmt(p['value'], p['stderr'])}" for k, p in f["params"].items() if p["vary"])
+    print(f"selected class: {sel} ({vals})")
+    print(f"wrote {out}/report.md, fit.json, data.npz, figures/ ({len(res['figures'])} figures) "
+          f"in {res['timings_s']['total']:.1f} s")
+
+
+def _main(scene_path, out) -> int:
+    try:
+        scene = load_scene(scene_path)
+        res = run_scene(scene, out)
+    except (SceneError, ValueError, RuntimeError) as exc:
+        print(f"vctg: {exc}", file=sys.stderr)
+        return 2
+    _print_summary(res, out)
+    return 0
+
+
+def run_main(args) -> int:
+    """``vctg run [scene.toml] --out DIR`` (no scene: the built-in default scene)."""
+    return _main(args.scene or default_scene_path(), args.out)
+
+
+def demo_main(args) -> int:
+    """``vctg demo --out DIR``: the built-in default scene (the README's main job)."""
+    return _main(default_scene_path(), args.out)
