@@ -81,13 +81,8 @@ def find_pairs(positions, radii, skin: float, box: float = 1.0, method: str = "a
     r2 = _rownorm2(dr)
     cut = radii[i] + radii[j] + skin
     keep = r2 < cut * cut
-    i, j, dr = i[keep], j[keep], dr[keep]
-    lo = np.minimum(i, j)
-    hi = np.maximum(i, j)
-    flip = i > j
-    dr[flip] *= -1.0
-    order = np.lexsort((hi, lo))        # sorted by i: better memory locality
-    return lo[order], hi[order], dr[order]
+    # query_pairs returns i < j, in tree order (spatially coherent: good locality)
+    return i[keep], j[keep], dr[keep]
 
 
 class NeighborList:
@@ -102,7 +97,7 @@ class NeighborList:
     """
 
     def __init__(self, radii, box: float = 1.0, skin: float | None = None,
-                 method: str = "auto"):
+                 method: str = "auto", adaptive: bool = True):
         self.radii = np.asarray(radii, dtype=np.float64)
         self.box = float(box)
         if skin is None:
@@ -110,7 +105,10 @@ class NeighborList:
         if not skin > 0:
             raise ValueError(f"skin must be > 0, got {skin!r}")
         self.skin = float(skin)
+        self.base_skin = self.skin
+        self.adaptive = adaptive
         self.method = method
+        self._calls = 0
         self.n_builds = 0
         self.x_ref = None
         self.i = self.j = self.shift = self.a_ij = None
@@ -126,6 +124,7 @@ class NeighborList:
         self.a_ij = self.radii[i] + self.radii[j]
         self.x_ref = x.copy()
         self.n_builds += 1
+        self._calls = 0
 
     def max_displacement(self, positions) -> float:
         """Largest displacement of any grain since the last build."""
@@ -133,15 +132,26 @@ class NeighborList:
         return float(np.sqrt(_rownorm2(d).max())) if d.size else 0.0
 
     def update(self, positions) -> bool:
-        """Rebuild if needed (max displacement > skin/2). Returns True if rebuilt."""
+        """Rebuild if needed (max displacement > skin/2). Returns True if rebuilt.
+
+        Adaptive skin (``adaptive=True``): if the list lived fewer than 16 updates the
+        skin grows x1.5 (at most 4x the base skin, e.g. while random initial overlaps
+        are pushed apart); if it lived more than 400 it shrinks back towards the base.
+        """
         if self.x_ref is None or self.x_ref.shape != np.shape(positions):
             self.build(positions)
             return True
+        self._calls += 1
         d = np.abs(np.asarray(positions) - self.x_ref).max() if self.x_ref.size else 0.0
         # cheap bound first: |d| <= sqrt(dim) * max component
         if d * np.sqrt(self.x_ref.shape[1]) <= 0.5 * self.skin:
             return False
         if self.max_displacement(positions) > 0.5 * self.skin:
+            if self.adaptive:
+                if self._calls < 16:
+                    self.skin = min(1.5 * self.skin, 4.0 * self.base_skin)
+                elif self._calls > 400:
+                    self.skin = max(self.skin / 1.5, self.base_skin)
             self.build(positions)
             return True
         return False
