@@ -169,7 +169,9 @@ class Packing:
         arrays = {k: getattr(self, k) for k in self._ARRAYS}
         for k in meta["optional"]:
             arrays[k] = getattr(self, k)
-        arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+        arrays["meta"] = np.frombuffer(
+            json.dumps(meta, default=lambda o: o.item() if hasattr(o, "item") else str(o))
+            .encode(), dtype=np.uint8)
         d = os.path.dirname(os.path.abspath(path))
         fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=".npz")
         try:
