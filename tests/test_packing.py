@@ -276,8 +276,10 @@ def test_compensated_positions():
     l0 = np.array([[1e-18, -2e-18], [3e-18, 0.0]])
     w, lw = _wrap(x, l0, 1.0)
     assert np.all((w >= 0) & (w < 1))
-    assert np.allclose((w - (x + np.array([[1.0, -1.0], [0.0, 1.0]]))) + (lw - l0), 0,
-                       atol=1e-30)
+    from fractions import Fraction as Fr
+    for idx in np.ndindex(x.shape):    # w + lw == x + l0 + integer, to ~1e-32
+        d = Fr(w[idx]) + Fr(lw[idx]) - Fr(x[idx]) - Fr(l0[idx])
+        assert abs(d - round(d)) < Fr(1, 10 ** 30)
 
 
 def test_positions_lo_restart_keeps_tolerance(p2d):
