@@ -499,8 +499,6 @@ class _CorrTerm:
     def score_terms(self, spec, p, names, h=1e-6):
         """``(g [P, k] per-packing scores of the objective, H [k, k] Gauss-Newton Hessian)``."""
         S = self.data.samples
-        if S is None:
-            return None
         base = dict(p)
 
         def at(nm, step):
@@ -511,8 +509,10 @@ class _CorrTerm:
         steps = [h * max(abs(base[nm]), 1e-3) for nm in names]
         dC = [(at(nm, s) - at(nm, -s)) / (2 * s) for nm, s in zip(names, steps)]
         C0 = self.model(spec, base)
-        P = S.shape[0]
+        P = 0 if S is None else S.shape[0]
         if self.objective == "wls":
+            if S is None:
+                return None, None
             y_p = S.real[:, :, self.iu[0], self.iu[1]].reshape(P, -1)
             m0 = C0[:, self.iu[0], self.iu[1]].ravel()
             J = np.stack([d[:, self.iu[0], self.iu[1]].ravel() for d in dC], 1)
@@ -523,15 +523,16 @@ class _CorrTerm:
         E = self.E
         M0 = np.einsum("qak,qab,qbl->qkl", E, C0, E)
         Mi = np.linalg.inv(M0)
-        sp_ = np.einsum("qak,pqab,qbl->pqkl", E, S, E)
-        g = np.empty((P, len(names)))
+        sp_ = None if S is None else np.einsum("qak,pqab,qbl->pqkl", E, S, E)
+        g = None if S is None else np.empty((P, len(names)))
         H = np.empty((len(names), len(names)))
         Dm = []
         for j, d in enumerate(dC):
             dM = np.einsum("qak,qab,qbl->qkl", E, d, E)
             dMi = -Mi @ dM @ Mi
             dlog = np.trace(Mi @ dM, axis1=-2, axis2=-1).sum()
-            g[:, j] = 2 * self.P * (np.einsum("qkl,pqlk->p", dMi, sp_).real + dlog)
+            if g is not None:
+                g[:, j] = 2 * self.P * (np.einsum("qkl,pqlk->p", dMi, sp_).real + dlog)
             Dm.append(dM)
         for i in range(len(names)):
             for j in range(len(names)):
@@ -738,7 +739,7 @@ class FitResult:
         """1-sigma error of a fit parameter: ``'lmfit'``, ``'sandwich'``, ``'bootstrap'`` or
         ``'auto'`` (sandwich if available, else lmfit)."""
         if method == "auto":
-            method = "sandwich" if self.stderr_sandwich else "lmfit"
+            method = "sandwich" if (self.stderr_sandwich and self.n_packings >= 10) else "lmfit"
         src = {"lmfit": self.stderr, "sandwich": self.stderr_sandwich or {},
                "bootstrap": (self.bootstrap or {}).get("stderr", {})}[method]
         return src.get(name)
@@ -783,7 +784,7 @@ class FitResult:
                  f"  deviance {s['deviance']:.4g} on {s['ndata']} data, {s['nfree']} free "
                  f"(AIC {s['aic']:.4g}, BIC {s['bic']:.4g}); {'converged' if s['success'] else 'NOT CONVERGED'}"]
         fmt = lambda x: "—" if x is None else f"{x:.4g}"
-        lines.append(f"  {'param':8s} {'value':>11s} {'err(lmfit)':>11s} {'err(sandw)':>11s} "
+        lines.append(f"  {'param':8s} {'value':>11s} {'err(model)':>11s} {'err(sandw)':>11s} "
                      f"{'err(boot)':>11s}  68% interval")
         for nm, p in s["params"].items():
             ci = "" if p["ci68"] is None else f"[{fmt(p['ci68'][0])}, {fmt(p['ci68'][1])}] ({p['ci68_method']})"
@@ -868,20 +869,20 @@ def _run(problem, init, fixed, scale_covar, n_packings, q_max, objective, starts
 
 
 def _sandwich(res: FitResult):
-    """``H^-1 Cov(g) H^-1`` from per-packing score contributions (correlation term; the
-    response term, if any, adds its Gauss-Newton Hessian and independent score variance)."""
+    """Model (Fisher) covariance and sandwich ``H^-1 Cov(g) H^-1`` from per-packing score
+    contributions.  For the Whittle objective the reported ``stderr``/``covar`` are replaced
+    by the exact Fisher information ``2 H^-1`` (the Gauss-Newton ``J^T J`` of eigenvalue
+    residuals omits the off-diagonal terms in 3D and over-estimates errors)."""
     pr = res.problem
-    if pr.corr is None or pr.corr.data.samples is None:
+    if pr.corr is None:
         return
     names = [nm for nm in res.spec.fit_names if res.vary[nm]]
-    out = pr.corr.score_terms(res.spec, res.params, names)
-    if out is None:
+    g, H = pr.corr.score_terms(res.spec, res.params, names)
+    if H is None:
         return
-    g, H = out
-    P = g.shape[0]
-    if P < 3:
-        return
-    Cg = np.cov(g, rowvar=False).reshape(len(names), len(names)) / P
+    Cg = None
+    if g is not None and g.shape[0] >= 3:
+        Cg = np.cov(g, rowvar=False).reshape(len(names), len(names)) / g.shape[0]
     if pr.resp is not None:
         rt = pr.resp
         steps = [1e-6 * max(abs(res.params[nm]), 1e-3) for nm in names]
@@ -892,10 +893,19 @@ def _sandwich(res: FitResult):
             J.append((rt.model(res.spec, a).ravel() - rt.model(res.spec, b).ravel()) / (2 * s) / rt.err)
         J = np.stack(J, 1)
         H = H + 2 * J.T @ J
-        Cg = Cg + 4 * J.T @ J            # chi^2 score variance with correct errors
+        if Cg is not None:
+            Cg = Cg + 4 * J.T @ J            # chi^2 score variance with correct errors
     try:
         Hi = np.linalg.inv(H)
     except np.linalg.LinAlgError:
+        return
+    if pr.corr.objective == "whittle":
+        cov = 2 * Hi
+        res.covar, res.covar_names = cov, names
+        res.stderr = {nm: float(math.sqrt(max(cov[i, i], 0))) for i, nm in enumerate(names)}
+        res.success = bool(res.success or np.all(np.isfinite(cov)))
+        res.notes = [n for n in res.notes if not n.startswith("lmfit could not")]
+    if Cg is None:
         return
     cov = Hi @ Cg @ Hi
     res.covar_sandwich = cov
@@ -921,35 +931,22 @@ def _profile_nu(res: FitResult, scale_covar, level=1.0, n_grid=25):
         return float(r.chisqr)
 
     def edge(direction):
+        from scipy.optimize import brentq
         bound = NU_MAX if direction > 0 else NU_MIN
-        step = min(1.5 * s, abs(bound - nu0)) if abs(bound - nu0) > 0 else 0.0
-        lo, hi = nu0, None
-        x = nu0
+        f = lambda x: dev_at(x) - dev0 - level
+        a, step = nu0, 1.3 * s
         for _ in range(n_grid):
-            x = nu0 + direction * step if step > 0 else bound
-            if direction > 0:
-                x = min(x, bound)
-            else:
-                x = max(x, bound)
-            d = dev_at(x) - dev0
-            if d > level:
-                hi = x
+            x = float(np.clip(nu0 + direction * step, NU_MIN, NU_MAX))
+            fx = f(x)
+            if fx > 0:
                 break
-            lo = x
+            a = x
             if x == bound:
                 return bound, True
             step *= 2
-        if hi is None:
+        else:
             return bound, True
-        for _ in range(30):             # bisection on dev - dev0 = level
-            mid = 0.5 * (lo + hi)
-            if dev_at(mid) - dev0 > level:
-                hi = mid
-            else:
-                lo = mid
-            if abs(hi - lo) < 1e-4 * max(s, 1e-6):
-                break
-        return 0.5 * (lo + hi), False
+        return float(brentq(f, a, x, xtol=0.01 * s, rtol=1e-6, maxiter=30)), False
 
     lo, lo_b = edge(-1)
     hi, hi_b = edge(+1)
@@ -967,7 +964,7 @@ def _derived(res: FitResult):
         return
     dim = spec.dim
     p = res.params
-    cov_n = res.covar_sandwich if res.covar_sandwich is not None else res.covar
+    cov_n = res.covar_sandwich if (res.covar_sandwich is not None and res.n_packings >= 10) else res.covar
     names = [nm for nm in spec.fit_names if res.vary[nm]]
     lam, mu = iso_from_K_nu(p["K"], p["nu"], dim)
     out = {"K": {"value": p["K"]}, "nu": {"value": p["nu"]}, "lam": {"value": float(lam)},
@@ -996,6 +993,10 @@ def _derived(res: FitResult):
         a, b = res.intervals["nu"]["ci68"]
         ci = [iso_from_K_nu(p["K"], x, dim) for x in (a, b)]
         out["nu"]["ci68"] = [a, b]
+        if res.intervals["nu"]["at_bound"] and b >= NU_MAX:
+            for k in ("lam", "lam_over_mu"):
+                out[k]["stderr"] = None
+                out[k]["note"] = "nu at the bound 1/2: lam/mu unbounded above; lower bound only"
         out["lam_over_mu"]["ci68_from_nu_profile"] = [float(c[0] / c[1]) if x < NU_MAX else float("inf")
                                                      for c, x in zip(ci, (a, b))]
     res.derived = out
@@ -1011,7 +1012,7 @@ def _finish(res, scale_covar, profile=True):
             continue
         if e is not None and np.isfinite(e):
             res.intervals[nm] = {"ci68": [res.params[nm] - e, res.params[nm] + e],
-                                 "method": "sandwich" if res.stderr_sandwich else "lmfit",
+                                 "method": "sandwich" if (res.stderr_sandwich and res.n_packings >= 10) else "model",
                                  "at_bound": False}
     if res.spec.iso and res.vary.get("nu") and profile:
         t = time.perf_counter()
