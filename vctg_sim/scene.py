@@ -129,7 +129,7 @@ def _suggest(key, known):
 def _check_keys(tbl, known, where, src):
     for k in tbl:
         if k not in known:
-            raise SceneError(f"{src}: unknown key {where}{k!r}{_suggest(k, known)}; "
+            raise SceneError(f"{src}: unknown key '{where}{k}'{_suggest(k, known)}; "
                              f"known keys: {', '.join(sorted(known))}")
 
 

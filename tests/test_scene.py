@@ -1,0 +1,118 @@
+"""Scenes: parsing errors, a tiny scene end to end (all outputs), ensemble reuse, CLI."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from vctg_sim.scene import SceneError, default_scene_path, load_scene, parse_scene, run_scene
+
+BASE = {"dim": 2, "n": 128, "phi": 0.88, "packings": 2}
+
+
+def _err(d, match):
+    with pytest.raises(SceneError, match=match):
+        parse_scene(d, source="t.toml")
+
+
+def test_unknown_key_rejected_with_suggestion():
+    _err({**BASE, "pakings": 3}, r"unknown key 'pakings'.*did you mean 'packings'")
+    _err({**BASE, "N": 3}, r"unknown key 'N'.*did you mean 'n'")
+    _err({**BASE, "response": {"forse": 1.0}}, r"unknown key 'response.forse'")
+
+
+def test_missing_dim_and_bad_values():
+    _err({k: v for k, v in BASE.items() if k != "dim"}, r"t.toml: missing required key 'dim'")
+    _err({**BASE, "dim": 4}, r"'dim' must be 2 or 3")
+    _err({**BASE, "phi": "0.88"}, r"'phi' must be a finite number")
+    _err({**BASE, "phi": -0.1}, r"'phi' must be > 0")
+    _err({**BASE, "phi": 2.0}, r"'phi' must be <= 1.5")
+    _err({**BASE, "A_G": 0.007}, r"exactly one of the keys 'phi' and 'A_G'")
+    _err({k: v for k, v in BASE.items() if k != "phi"}, r"exactly one of the keys 'phi' and 'A_G'")
+    _err({**BASE, "packings": 1}, r"'packings' must be >= 2")
+    _err({**BASE, "measure": ["stress"]}, r"'measure' must be")
+    _err({**BASE, "classes": ["cubic"]}, r"'classes'.*unknown symmetry class 'cubic' in 2D")
+    _err({**BASE, "n": 12.5}, r"'n' must be an integer")
+
+
+def test_load_scene_errors(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("dim = 2\nn = [\n")
+    with pytest.raises(SceneError, match="not valid TOML"):
+        load_scene(p)
+    with pytest.raises(SceneError, match="cannot read"):
+        load_scene(tmp_path / "missing.toml")
+
+
+def test_default_scene_is_packaged_and_valid():
+    s = load_scene(default_scene_path())
+    assert s.dim == 2 and s.name == "default"
+    assert set(s.measure) == {"correlations", "response"}
+    assert s.classes[0] == "isotropic"
+
+
+TINY = """
+dim = 2
+n = 128
+phi = 0.88
+packings = 2
+measure = ["correlations", "response"]
+q_max = 20.0
+classes = ["isotropic", "square"]
+[response]
+max_centres = 2
+"""
+
+
+def test_tiny_scene_end_to_end_and_reuse(tmp_path):
+    scene_file = tmp_path / "tiny.toml"
+    scene_file.write_text(TINY)
+    out = tmp_path / "out"
+    res = run_scene(load_scene(scene_file), out, progress=False)
+    for f in ("data.npz", "fit.json", "report.md", "ensemble/manifest.json",
+              "ensemble/packing_00000.npz", "ensemble/packing_00001.npz"):
+        assert (out / f).is_file(), f
+    figs = {"ensemble.png", "pinch_points.png", "angular_profiles.png", "real_space.png",
+            "response_maps.png", "response_angular.png"}
+    assert figs <= {p.name for p in (out / "figures").iterdir()}
+    js = json.loads((out / "fit.json").read_text())
+    assert js["fit"]["selected"] in ("isotropic", "square")
+    for cls in ("isotropic", "square"):
+        params = js["fit"]["fits"][cls]["params"]
+        assert params
+        for name, p in params.items():
+            assert p["vary"], (cls, name)
+            assert math.isfinite(p["value"]), (cls, name)
+    assert js["ensemble_jammed_now"] == [0, 1]
+    assert math.isfinite(js["ensemble"]["pressure"]["mean"])
+    report = (out / "report.md").read_text()
+    assert "Selected class" in report and "z − z_iso" in report
+    with np.load(out / "data.npz") as d:
+        assert d["C"].shape[1:] == (3, 3) and d["resp_ang"].shape == (24, 3)
+
+    # rerun through the CLI: the ensemble is reused, nothing is jammed again
+    from vctg_sim.cli import main
+    mtimes = {p.name: p.stat().st_mtime_ns for p in (out / "ensemble").glob("packing_*.npz")}
+    assert main(["run", str(scene_file), "--out", str(out)]) == 0
+    js2 = json.loads((out / "fit.json").read_text())
+    assert js2["ensemble_jammed_now"] == [] and js2["ensemble_reused"] == [0, 1]
+    assert mtimes == {p.name: p.stat().st_mtime_ns for p in (out / "ensemble").glob("packing_*.npz")}
+
+
+def test_tiny_3d_correlations_only(tmp_path):
+    s = parse_scene({"dim": 3, "n": 128, "phi": 0.69, "packings": 2, "q_max": 13.0,
+                     "classes": ["isotropic"], "correlations": {"n_theta": 6, "n_phi": 12}})
+    run_scene(s, tmp_path, progress=False)
+    names = {p.name for p in (tmp_path / "figures").iterdir()}
+    assert {"hammer.png", "pinch_points.png", "real_space.png"} <= names
+    assert "response_maps.png" not in names          # a scene computes only what it reports
+    with np.load(tmp_path / "data.npz") as d:
+        assert "resp_map" not in d.files and d["C"].shape[1:] == (6, 6)
+
+
+def test_cli_reports_scene_errors(tmp_path, capsys):
+    from vctg_sim.cli import main
+    p = tmp_path / "s.toml"
+    p.write_text("dim = 2\nn = 128\nphi = 0.88\npackings = 2\ncolour = 1\n")
+    assert main(["run", str(p), "--out", str(tmp_path / "o")]) == 2
+    assert "unknown key 'colour'" in capsys.readouterr().err
