@@ -14,9 +14,17 @@ Which symbolic form a kernel is generated from (``form``):
   numerically inverted gauge-fixed ``B(q)`` loses all digits there; see the tests).
 * ``'auto'`` — closed in 2D and for 3D classes with at most 3 parameters, else projector.
 
+Near incompressibility (``nu -> 1/2``) ``W`` has a huge eigenvalue and the projector's
+subtraction loses ``~cond(W)^2 eps``: a call then switches to the stable action-matrix
+route of :mod:`vctg_theory.stable` (``~cond(W) eps``, the conditioning of the problem
+itself) and records ``last_method`` / ``last_error_bound``; an estimated error above
+``WARN_ERROR`` raises an :class:`AccuracyWarning` — never a silent loss of digits.
+
 Kernels are generated only when first asked for, then cached (memory and disk).
 """
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 import sympy as sp
@@ -26,12 +34,19 @@ from .correlators import projector_route, pressure_correlation as _pressure_sym
 from .greens import green_projector
 from .moduli import ModulusClass, moduli
 from .potentials import potential_map, q_symbols
+from .stable import stable_correlator, stable_green
 from .voigt import R_weights, divergence_matrix, voigt_size
 
 __all__ = ["correlator", "green", "pressure_correlation", "Kernel", "symbolic_correlator",
-           "symbolic_green"]
+           "symbolic_green", "AccuracyWarning"]
 
 FORMS = ("auto", "closed", "projector")
+COND_SWITCH = 100.0   # above this cond(W) the projector kernel hands over to the stable route
+WARN_ERROR = 1e-8     # estimated relative error above which a call warns
+
+
+class AccuracyWarning(RuntimeWarning):
+    """The moduli are so ill-conditioned that the result has lost many digits."""
 
 
 def _resolve_form(m: ModulusClass, form: str) -> str:
@@ -143,27 +158,57 @@ class Kernel:
         key = f"{self.what}|{self.form}|{t.dim}|{sp.srepr(t.matrix)}|{t.params}"
         self._fn, self.source = cached_kernel(key, builder)
 
-    def _args(self, values: dict) -> list[float]:
+    def _args(self, values: dict):
+        """(kernel arguments, W) for parameter ``values`` (names and positivity checked)."""
+        W = self.m.effective_compliance(**values)
         if self._via_w:
-            W = self.m.effective_compliance(**values)
             w = R_weights(self.m.dim)
             n = voigt_size(self.m.dim)
             # general symmetric class: W = L R^{-1}  =>  L_ab = W_ab R_b  (upper triangle)
-            return [W[a, b] * w[b] for a in range(n) for b in range(a, n)]
-        self.m.effective_compliance(**values)  # positivity / names check
-        return [float(values[p]) for p in self.m.params]
+            return [W[a, b] * w[b] for a in range(n) for b in range(a, n)], W
+        return [float(values[p]) for p in self.m.params], W
+
+    def method_for(self, **values) -> tuple[str, float]:
+        """``(method, estimated max relative error)`` that a call with ``values`` uses.
+
+        The generated projector loses ~``cond(W)^2 eps``; above ``cond(W) = 100`` the
+        call switches to the stable M-route (:mod:`vctg_theory.stable`, ~``cond(W) eps``).
+        Isotropic closed forms cancel ``lambda`` symbolically and stay at ~``eps``.
+        """
+        W = self._args(values)[1]
+        return self._method(W)
+
+    def _method(self, W) -> tuple[str, float]:
+        eps = np.finfo(float).eps
+        cond = np.linalg.cond(W)
+        if self.form == "closed":
+            return "closed", (10 * eps if self.m.name == "isotropic" else 10 * cond * eps)
+        if cond > COND_SWITCH:
+            return "stable", 10 * cond * eps
+        return "projector", 10 * cond ** 2 * eps
 
     def __call__(self, q, **values):
         q = np.asarray(q, dtype=float)
         if q.ndim < 1 or q.shape[-1] != self.m.dim:
             raise ValueError(f"q must have shape (..., {self.m.dim}) for a {self.m.dim}D class, got {q.shape}")
-        args = self._args(values)
-        if self._fn is None:
-            self._build()
+        args, W = self._args(values)
+        method, bound = self._method(W)
+        self.last_method, self.last_error_bound = method, bound
+        if bound > WARN_ERROR:
+            warnings.warn(f"{self!r} at {values}: estimated relative error {bound:.1e} "
+                          f"(cond(W) = {np.linalg.cond(W):.2e}; the moduli are near incompressibility "
+                          "or loss of positive definiteness)", AccuracyWarning, stacklevel=2)
         with np.errstate(divide="ignore", invalid="ignore"):
-            out = self._fn(q, *args)
-        if self.what == "green":
-            out = 1j * out
+            if method == "stable":
+                M = np.linalg.inv(W)
+                M = 0.5 * (M + M.T)
+                out = stable_correlator(q, M) if self.what == "correlator" else stable_green(q, M)
+            else:
+                if self._fn is None:
+                    self._build()
+                out = self._fn(q, *args)
+                if self.what == "green":
+                    out = 1j * out
         zero = ~np.any(q != 0, axis=-1)
         if np.any(zero):
             out[zero] = np.nan

@@ -243,7 +243,19 @@ class ModulusClass:
         """``W = sym(R Lambda)^{-1}`` ``[n, n]``; raises ``ValueError`` unless the action is
         positive definite (``sym(R Lambda)`` has only positive eigenvalues)."""
         L = self.numeric(**values)
-        return effective_compliance_of(L, self.dim, what=f"class {self.name!r} at {values}")
+        what = f"class {self.name!r} at {values}"
+        if self.major_symmetric:
+            # exact: W = L R^{-1} (no double inversion, which would cost cond(L) digits)
+            W = L / R_weights(self.dim)[None, :]
+            W = 0.5 * (W + W.T)
+            if not np.all(np.isfinite(W)):
+                raise ValueError(f"{what}: Voigt matrix has non-finite entries")
+            ev = np.linalg.eigvalsh(W)
+            if ev.min() <= 1e-13 * np.abs(ev).max():
+                raise ValueError(f"{what}: the action sym(R Lambda) is not positive definite "
+                                 f"(eigenvalues of W = L R^-1: {np.array2string(ev, precision=4)})")
+            return W
+        return effective_compliance_of(L, self.dim, what=what)
 
     def rotated(self, rotation, name: str | None = None) -> "ModulusClass":
         """The class with symmetry axes rotated by ``rotation`` (``[d, d]`` orthogonal,
