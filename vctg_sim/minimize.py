@@ -137,7 +137,8 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
     dt : initial time step in absolute units; default ``0.05 tau`` with
         ``tau = 2 a_min sqrt(1/eps)``.
     max_step : cap on any grain's displacement per step (LAMMPS ``dmax``), default
-        ``0.1 * a_min``; protects the first steps from random-overlap blow-ups.
+        ``0.5 * a_min``; protects the first steps from random-overlap blow-ups
+        (0.1 a_min costs ~1.5x more iterations in 3D).
     stall_window : iterations without halving the best residual before ``'stalled'``.
     x0_lo : optional low-order part of compensated start positions.
     compensate_below : once the residual is below this, positions are carried as
@@ -152,7 +153,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
     tau = 2.0 * a_min / np.sqrt(model.eps)
     dt0 = 0.05 * tau if dt is None else float(dt)
     dt_max, dt_min = dt_max_factor * dt0, dt_min_factor * dt0
-    max_step = 0.1 * a_min if max_step is None else float(max_step)
+    max_step = 0.5 * a_min if max_step is None else float(max_step)
     mon = _Monitor(model, ftol, stall_window, check_every=50)
 
     v = np.zeros_like(x)

@@ -220,8 +220,32 @@ class SoftSpheres:
             nl = self.nl
             self._inv_a = 1.0 / nl.a_ij
             self._eps_inv_a = self.eps * self._inv_a
-            self._shiftT = np.ascontiguousarray(nl.shift.T)
+            self._eps_inv_a2 = self._eps_inv_a * self._inv_a
+            # only pairs across the periodic boundary need an image shift
+            self._shift_idx = [np.flatnonzero(nl.shift[:, k]) for k in range(x.shape[1])]
+            self._shift_val = [nl.shift[idx, k] for k, idx in enumerate(self._shift_idx)]
             self._version = nl.n_builds
+
+    def _separations(self, x, lo=None):
+        """Pair separations ``dr [dim, m]`` (component-major) and distances ``r [m]``."""
+        self._refresh(x)
+        nl = self.nl
+        i, j = nl.i, nl.j
+        dim = x.shape[1]
+        dr = np.empty((dim, i.size))
+        for k in range(dim):          # np.take on a contiguous column is ~10x x[i]
+            xk = np.ascontiguousarray(x[:, k])
+            np.subtract(np.take(xk, i), np.take(xk, j), out=dr[k])
+            if lo is not None:
+                lk = np.ascontiguousarray(lo[:, k])
+                dr[k] += np.take(lk, i) - np.take(lk, j)
+            idx = self._shift_idx[k]
+            if idx.size:
+                dr[k, idx] += self._shift_val[k]
+        r2 = dr[0] * dr[0]
+        for k in range(1, dim):
+            r2 += dr[k] * dr[k]
+        return dr, np.sqrt(r2, out=r2)
 
     def _pair(self, x, lo=None):
         """Per-pair ``(dr [dim, m] (component-major), r, overlap, |f|/r)``.
@@ -230,23 +254,7 @@ class SoftSpheres:
         ``x + lo`` (see :func:`two_sum_add`): separations are then accurate to ~1e-18
         instead of the ~1e-16 rounding of coordinates in [0, 1).
         """
-        self._refresh(x)
-        nl = self.nl
-        i, j = nl.i, nl.j
-        xT = x.T
-        dim = x.shape[1]
-        dr = np.empty((dim, i.size))
-        for k in range(dim):          # np.take on a contiguous column is ~10x x[i]
-            xk = np.ascontiguousarray(xT[k])
-            np.subtract(np.take(xk, i), np.take(xk, j), out=dr[k])
-            if lo is not None:
-                lk = np.ascontiguousarray(lo[:, k])
-                dr[k] += np.take(lk, i) - np.take(lk, j)
-            dr[k] += self._shiftT[k]
-        r2 = dr[0] * dr[0]
-        for k in range(1, dim):
-            r2 += dr[k] * dr[k]
-        r = np.sqrt(r2, out=r2)
+        dr, r = self._separations(x, lo)
         ov = 1.0 - r * self._inv_a
         np.maximum(ov, 0.0, out=ov)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -254,6 +262,18 @@ class SoftSpheres:
         if not np.all(r > 0):
             fr[r == 0] = 0.0          # coincident centres: no defined direction
         return dr, r, ov, fr
+
+    def _fr(self, x, lo=None):
+        """Hot path: ``(dr [dim, m], |f|/r [m])`` with
+        ``|f|/r = max(eps/(a r) - eps/a^2, 0)`` (5 array passes instead of 8)."""
+        dr, r = self._separations(x, lo)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            fr = np.divide(self._eps_inv_a, r, out=r)
+        fr -= self._eps_inv_a2
+        np.maximum(fr, 0.0, out=fr)
+        if not fr.max(initial=0.0) < np.inf:   # coincident centres (r = 0): no direction
+            fr[~np.isfinite(fr)] = 0.0
+        return dr, fr
 
     def _scatter_forces(self, fT, n):
         """Net forces ``[n, dim]`` from pair forces ``fT [dim, m]`` (on i from j)."""
@@ -267,7 +287,7 @@ class SoftSpheres:
     def forces(self, x, lo=None) -> np.ndarray:
         """Net force on every grain ``[n, dim]`` at positions ``x (+ lo)``."""
         x = np.asarray(x, dtype=np.float64)
-        dr, r, ov, fr = self._pair(x, lo)
+        dr, fr = self._fr(x, lo)
         dr *= fr
         self.n_evals += 1
         return self._scatter_forces(dr, x.shape[0])
