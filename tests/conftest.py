@@ -1,0 +1,54 @@
+"""Shared helpers for the theory tests.
+
+Kernels are cached under ``$VCTG_CACHE_DIR`` (default ``~/.cache/vctg``); the tests use
+that cache as is, so a first run on a clean machine also pays for cold generation
+(3D cubic Green's function closed form is the slowest).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import vctg_theory as vt
+
+ALL_CLASSES = [(d, name) for d in (2, 3) for name in vt.class_names(d)]
+
+
+def random_values(m, rng, spread: float = 0.4) -> dict:
+    """Random parameter values of class ``m`` whose action is positive definite:
+    diagonal entries in [2, 3], off-diagonal in [-spread, spread], lam, mu in [0.3, 2]."""
+    for _ in range(200):
+        v = {}
+        for p in m.params:
+            if p in ("lam", "mu"):
+                v[p] = float(rng.uniform(0.3, 2.0))
+            elif p.startswith("L") and len(p) == 3 and p[1:].isdigit():
+                v[p] = float(rng.uniform(2.0, 3.0)) if p[1] == p[2] else float(rng.uniform(-spread, spread))
+            else:  # e.g. a rotation angle
+                v[p] = float(rng.uniform(0, 2 * np.pi))
+        try:
+            m.effective_compliance(**v)
+            return v
+        except ValueError:
+            continue
+    raise RuntimeError(f"no positive definite values found for {m!r}")
+
+
+def generic_q(rng, dim: int, npts: int = 6) -> np.ndarray:
+    """Unit-ish wave vectors well away from coordinate planes (|q_i| >= 0.2 |q|)."""
+    out = []
+    while len(out) < npts:
+        q = rng.normal(size=dim)
+        q /= np.linalg.norm(q)
+        if np.all(np.abs(q) > 0.2):
+            out.append(q * rng.uniform(0.5, 3.0))
+    return np.array(out)
+
+
+def effective_W(m, values) -> np.ndarray:
+    return m.effective_compliance(**values)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
