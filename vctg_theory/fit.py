@@ -575,17 +575,18 @@ class _RespTerm:
         n_max = int(n_max or (64 if d == 2 else 14))
         ax = np.arange(-n_max, n_max + 1)
         nv = np.stack(np.meshgrid(*([ax] * d), indexing="ij"), -1).reshape(-1, d)
-        nv = nv[np.any(nv != 0, axis=1)]
-        q = nv * (2 * np.pi / L)
+        nz = np.any(nv != 0, axis=1)
+        k = 2 * np.pi / L
+        q = nv[nz] * k
         qn = np.linalg.norm(q, axis=1)
         x = qn * resp.r0
         ff = 2 * special.j1(x) / x if d == 2 else 3 * (np.sin(x) - x * np.cos(x)) / x ** 3
         f = np.zeros(q.shape, complex)
         f[:, 1] = -resp.F * ff
-        line = np.all(np.delete(nv, 1, axis=1) == 0, axis=1)
+        line = np.all(np.delete(nv[nz], 1, axis=1) == 0, axis=1)
         f[line, 1] += resp.F * np.exp(-1j * q[line, 1] * resp.a)
         self.q, self.f, self.V = q, f, L ** d
-        self.S = self._sector_phases(q, resp, d)
+        self.S = self._sector_phases(ax * k, resp, d)[:, nz]
         self.y = resp.value.ravel()
         e = np.where(np.isfinite(resp.err), resp.err, np.inf).ravel()
         self.err = np.maximum(e, 1e-8 * np.nanmax(e[np.isfinite(e)]))
@@ -594,17 +595,17 @@ class _RespTerm:
         self.n = n
 
     @staticmethod
-    def _sector_phases(q, resp, d, nr=10, nt=8, nphi=16):
+    def _sector_phases(k1, resp, d, nr=10, nt=8, nphi=16):
+        """Sector averages of ``exp(-i q.r)`` on the product lattice ``k1^d`` -> ``[nb, nq]``
+        (separable per axis: only ``npts x len(k1)`` exponentials per sector)."""
         r1, r2 = resp.annulus
         nb = resp.theta.size
         xr, wr = np.polynomial.legendre.leggauss(nr)
         r = 0.5 * (r2 - r1) * xr + 0.5 * (r2 + r1)
         wr = wr * r ** (d - 1)
-        if d == 2:
-            edges = np.linspace(-np.pi, np.pi, nb + 1)
-        else:
-            edges = np.linspace(0, np.pi, nb + 1)
-        S = np.empty((nb, q.shape[0]), complex)
+        edges = np.linspace(-np.pi, np.pi, nb + 1) if d == 2 else np.linspace(0, np.pi, nb + 1)
+        m = k1.size
+        S = np.empty((nb, m ** d), complex)
         for s in range(nb):
             if d == 2:
                 th = edges[s] + (np.arange(nt) + 0.5) / nt * (edges[s + 1] - edges[s])
@@ -619,7 +620,12 @@ class _RespTerm:
                 sn = np.sqrt(1 - Cc ** 2)
                 pts = np.stack([R * sn * np.cos(Ph), R * Cc, R * sn * np.sin(Ph)], -1).reshape(-1, 3)
             w = W.ravel() / W.sum()
-            S[s] = w @ np.exp(-1j * pts @ q.T)
+            e = [np.exp(-1j * pts[:, i:i + 1] * k1[None, :]) for i in range(d)]   # [npts, m]
+            A = (e[0] * w[:, None])[:, :, None] * e[1][:, None, :]                 # [npts, m, m]
+            if d == 2:
+                S[s] = A.sum(0).ravel()
+            else:
+                S[s] = (A.reshape(A.shape[0], -1).T @ e[2]).ravel()
         return S
 
     def model(self, spec, p):

@@ -28,7 +28,7 @@ import numpy as np
 
 from .voigt import check_dim, voigt_pairs, voigt_size
 
-__all__ = ["StressFieldSampler", "sample_stress_fields", "synthetic_correlation_data",
+__all__ = ["StressFieldSampler", "sample_stress_fields", "synthetic_correlation_data", "synthetic_response_data",
            "divergence_matrix_numeric", "lattice"]
 
 _TWO_PI = 2.0 * np.pi
@@ -190,3 +190,32 @@ def synthetic_correlation_data(m, values, grid=32, n_samples=16, q_max=None, see
         s = smp.fourier(rng).reshape(-1, smp.n)[keep]
         samples[p] = s[:, :, None] * np.conj(s[:, None, :])
     return CorrelationData.from_samples(qf[keep], samples, box=smp.L, keep_samples=keep_samples)
+
+
+class _DirectGreen:
+    def __init__(self, m):
+        from .kernels import green
+        self._G = green(m)
+
+    def green(self, q, p):
+        return self._G(q, **p)
+
+
+def synthetic_response_data(m, values, F=10.0, rel_noise=0.02, n_theta=24, seed=None,
+                            r0=0.05, a=0.45, annulus=(0.075, 0.3), box=1.0, n_max=None,
+                            n_packings=16):
+    """Theory angular response (:class:`vctg_theory.fit.ResponseData`) of the point-force
+    protocol for class ``m`` at ``values``, plus Gaussian noise of standard deviation
+    ``rel_noise * max|response|`` (reported as ``err``).  2D sectors in ``atan2(y, x)`` over
+    ``(-pi, pi]``; 3D cones in the polar angle from ``+y`` over ``[0, pi]``."""
+    from .fit import ResponseData, _RespTerm
+    d = check_dim(m.dim)
+    edges = np.linspace(-np.pi, np.pi, n_theta + 1) if d == 2 else np.linspace(0, np.pi, n_theta + 1)
+    th = 0.5 * (edges[1:] + edges[:-1])
+    n = voigt_size(d)
+    proto = ResponseData(th, np.zeros((n_theta, n)), np.ones((n_theta, n)), F, r0, a, annulus, box, n_packings)
+    clean = _RespTerm(proto, n_max).model(_DirectGreen(m), dict(values))
+    rng = np.random.default_rng(seed)
+    s = rel_noise * np.abs(clean).max()
+    return ResponseData(th, clean + s * rng.standard_normal(clean.shape), np.full(clean.shape, s),
+                        F, r0, a, annulus, box, n_packings)
