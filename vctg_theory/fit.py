@@ -440,6 +440,11 @@ class _CorrTerm:
             ch = np.einsum("qak,qab,qbl->qkl", self.E, data.C, self.E)
             self.chat = 0.5 * (ch + np.conj(np.swapaxes(ch, -1, -2)))
             self.ndata = self.chat.shape[0] * self.k * self.k     # real dof of a k x k Hermitian
+            # Bartlett factor: E[deviance_q] / k^2 at the truth for a complex Wishart with
+            # P degrees of freedom (1 + O(1/P); 3D, P = 8: 1.14).  Selection divides
+            # correlation deviances by it so that likelihood-ratio statistics are chi^2.
+            P, k = self.P, self.k
+            self.bartlett = float(2 * P * (k * np.log(P) - sum(special.digamma(P - i) for i in range(k))) / k ** 2)
         elif objective == "wls":
             iu = _upper(n)
             self.iu = iu
@@ -451,6 +456,7 @@ class _CorrTerm:
             self.err_data = e
             self.err = None
             self.ndata = self.y.size
+            self.bartlett = 1.0
         else:
             raise ValueError(f"objective must be 'whittle' or 'wls', got {objective!r}")
 
@@ -720,6 +726,15 @@ class FitResult:
     derived: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     timing: dict = field(default_factory=dict)
+    deviance_parts: dict = field(default_factory=dict)
+    bartlett: float = 1.0
+
+    @property
+    def deviance_corrected(self):
+        """Deviance with the correlation part divided by the Bartlett factor (used by
+        model selection; equals ``deviance`` for large ``n_packings``)."""
+        parts = self.deviance_parts or {"correlation": self.deviance}
+        return sum(v / (self.bartlett if k == "correlation" else 1.0) for k, v in parts.items())
 
     @property
     def name(self):
@@ -772,7 +787,8 @@ class FitResult:
                "lambda_inv_voigt": np.asarray(self.voigt_matrix).tolist(),
                "derived": {k: {kk: f(vv) if not isinstance(vv, (list, str, bool)) else vv
                                for kk, vv in d.items()} for k, d in self.derived.items()},
-               "deviance": f(self.deviance), "ndata": int(self.ndata), "nfree": int(self.nfree),
+               "deviance": f(self.deviance), "deviance_parts": {k: f(v) for k, v in self.deviance_parts.items()},
+               "bartlett": f(self.bartlett), "deviance_corrected": f(self.deviance_corrected), "ndata": int(self.ndata), "nfree": int(self.nfree),
                "aic": f(self.aic), "bic": f(self.bic), "success": bool(self.success),
                "message": str(self.message), "n_packings": int(self.n_packings),
                "q_max": f(self.q_max), "notes": list(self.notes),
@@ -867,6 +883,12 @@ def _run(problem, init, fixed, scale_covar, n_packings, q_max, objective, starts
                     list(res.var_names), float(res.chisqr), problem.ndata, len(free),
                     bool(res.success) and cov is not None, str(res.message), n_packings, q_max,
                     problem)
+    for nm_, term in (("correlation", problem.corr), ("profile", problem.prof), ("response", problem.resp)):
+        if term is not None:
+            r_ = term.residual(spec, p)
+            out.deviance_parts[nm_] = float(r_ @ r_)
+    if problem.corr is not None:
+        out.bartlett = float(problem.corr.bartlett)
     if cov is None:
         out.notes.append("lmfit could not estimate the covariance (singular Jacobian or a "
                          "parameter at its bound)")

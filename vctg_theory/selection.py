@@ -8,7 +8,11 @@ packings), and compares them by
 * likelihood-ratio tests (``scipy.stats.chi2``; deviances are ``-2 log L`` of the Whittle
   objective, plus the response chi^2 for joint fits) of every candidate against every
   larger candidate containing it,
-* AIC and BIC.
+* AIC and BIC,
+
+all on Bartlett-corrected deviances (correlation deviance / ``E[dev]/dof`` of the complex
+Wishart at the packing count: 2D ~1 + 1/(6P), 3D P = 8: 1.14), without which small
+ensembles over-reject the smaller class.
 
 ``criterion='lrt'`` (default) returns the smallest candidate that no containing candidate
 beats at level ``alpha``; ``'aic'``/``'bic'`` the minimiser.  The evidence table has one
@@ -51,14 +55,14 @@ class SelectionResult:
             for b in order:
                 if _contains(b, s, chain):
                     fs, fb = fits[_label(s)], fits[_label(b)]
-                    dd = fs.deviance - fb.deviance
+                    dd = fs.deviance_corrected - fb.deviance_corrected
                     df = fb.nfree - fs.nfree
                     p = float(stats.chi2.sf(max(dd, 0.0), df)) if df > 0 else float("nan")
                     self.lrt.append({"small": _label(s), "large": _label(b), "delta_deviance": float(dd),
                                      "df": int(df), "p_value": p})
         labels = [_label(c) for c in order]
-        aic = {l: fits[l].aic for l in labels}
-        bic = {l: fits[l].bic for l in labels}
+        aic = {l: fits[l].deviance_corrected + 2 * fits[l].nfree for l in labels}
+        bic = {l: fits[l].deviance_corrected + fits[l].nfree * math.log(fits[l].ndata) for l in labels}
         self.chosen_by = {"aic": min(labels, key=lambda l: (aic[l], fits[l].nfree)),
                           "bic": min(labels, key=lambda l: (bic[l], fits[l].nfree))}
         ok = []
@@ -73,9 +77,10 @@ class SelectionResult:
             f = fits[l]
             nxt = [t for t in self.lrt if t["small"] == l]
             self.table.append({"class": l, "nfree": int(f.nfree), "deviance": float(f.deviance),
-                               "aic": float(f.aic), "bic": float(f.bic),
-                               "delta_aic": float(f.aic - min(aic.values())),
-                               "delta_bic": float(f.bic - min(bic.values())),
+                               "deviance_corrected": float(f.deviance_corrected),
+                               "aic": float(aic[l]), "bic": float(bic[l]),
+                               "delta_aic": float(aic[l] - min(aic.values())),
+                               "delta_bic": float(bic[l] - min(bic.values())),
                                "min_p_vs_larger": float(min((t["p_value"] for t in nxt), default=float("nan"))),
                                "success": bool(f.success)})
 
