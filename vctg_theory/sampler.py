@@ -20,7 +20,9 @@ real symmetric PSD kernel (rank ``d(d-1)/2``: its range is the transverse subspa
 ``T(q) F = 0``); ``sigma(q) = F (z1 + i z2)/sqrt 2`` with ``z ~ N(0, 1)``, then
 Hermitian-symmetrised ``sigma(q) <- (sigma(q) + conj sigma(-q)) / sqrt 2`` (self-conjugate
 Nyquist points: ``sqrt 2 Re sigma``), which keeps the covariance ``C`` (C is even in q) and
-makes ``sigma(r)`` real.
+makes ``sigma(r)`` real.  Modes on the Nyquist planes (``|n_i| = N_i/2`` for even
+``N_i``) are set to zero: there ``-n mod N`` is not ``-q`` and no real field is transverse at
+both; the default ``q_max`` of :func:`synthetic_correlation_data` stays inside them.
 """
 from __future__ import annotations
 
@@ -105,12 +107,16 @@ class StressFieldSampler:
         C = 0.5 * (C + np.swapaxes(C, -1, -2))
         w, U = np.linalg.eigh(C)
         w = np.clip(w, 0.0, None)
+        w[:, :self.dim] = 0.0          # rank n - d: drop the d rounding-level (non-transverse) modes
+        U[:, :, :self.dim] = 0.0
         self._F = (U * np.sqrt(w)[:, None, :]).reshape(self.shape + (self.n, self.n))
         self.C_theory = C.reshape(self.shape + (self.n, self.n))
         self._conj = _conj_index(self.shape)
         nv = self.nvec.reshape(-1, self.dim)
-        selfc = np.all((2 * nv) % np.array(self.shape) == 0, axis=1)
-        self._selfconj = selfc.reshape(self.shape)
+        shp = np.array(self.shape)
+        #: modes on a Nyquist plane (|n_i| = N_i/2, even N_i): zeroed -- there the partner
+        #: -n (mod N) is not -q, so no real field can be transverse at both
+        self.nyquist = np.any((shp % 2 == 0) & (np.abs(nv) == shp // 2), axis=1).reshape(self.shape)
 
     def _rng(self, seed):
         return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
@@ -125,8 +131,8 @@ class StressFieldSampler:
              + 1j * rng.standard_normal(self.shape + (self.n,))) / np.sqrt(2.0)
         s = np.einsum("...ab,...b->...a", self._F, z)
         s = (s + np.conj(s[self._conj])) / np.sqrt(2.0)
-        # self-conjugate points (Nyquist, q = 0): (a + conj a)/sqrt2 = sqrt2 Re a is already right
         s[(0,) * self.dim] = 0.0
+        s[self.nyquist] = 0.0
         return s
 
     def real(self, seed=None, n_samples: int | None = None, return_fourier: bool = False):

@@ -1,0 +1,122 @@
+"""Gaussian stress-field sampler: exact theory correlations, Gauss's law, real fields,
+consistency with the measurement code, bad inputs."""
+import numpy as np
+import pytest
+
+from vctg_theory import correlator, moduli
+from vctg_theory.sampler import (StressFieldSampler, divergence_matrix_numeric, lattice,
+                                 sample_stress_fields, synthetic_correlation_data,
+                                 synthetic_response_data)
+
+ISO2 = dict(lam=1.0, mu=1.0)
+RECT2 = dict(L11=3.0, L12=1.0, L22=2.0, L33=2.0)
+CUB3 = dict(L11=4.0, L12=1.5, L44=1.0)
+
+
+def test_hermitian_real_and_zero_mode():
+    smp = StressFieldSampler(moduli("rectangular", 2), RECT2, (8, 10), box=(1.0, 1.3))
+    r, s = smp.real(seed=1, return_fourier=True)
+    assert r.shape == (8, 10, 3) and np.isrealobj(r)
+    conj = s[smp._conj]
+    assert np.allclose(s, np.conj(conj), atol=1e-14)         # sigma(-q) = sigma(q)^*
+    assert np.all(s[0, 0] == 0)
+    # round trip: the lattice sum of the real field is the Fourier field
+    back = np.fft.ifftn(r, axes=(0, 1)) * np.prod(smp.shape) * smp.cell
+    assert np.allclose(back, s, atol=1e-12 * np.abs(s).max())
+
+
+@pytest.mark.parametrize("name,vals,grid", [("isotropic", ISO2, 12), ("rectangular", RECT2, 12),
+                                            ("isotropic", dict(lam=2.0, mu=1.0), (6, 6, 6)),
+                                            ("cubic", CUB3, (6, 6, 6))])
+def test_gauss_law_exact(name, vals, grid):
+    m = moduli(name, 2 if np.ndim(grid) == 0 else 3)
+    smp = StressFieldSampler(m, vals, grid)
+    s = smp.fourier(seed=3)
+    div = np.einsum("...ja,...a->...j", divergence_matrix_numeric(smp.q), s)
+    assert np.abs(div).max() < 1e-12 * np.abs(s).max() * np.abs(smp.q).max()
+
+
+def test_covariance_is_the_kernel():
+    """<sigma(q) sigma(q)^H> = C(q): 4000 draws on an 6x6 grid, every q, every component,
+    within 5 standard errors (the estimator's own error, from the Gaussian moments)."""
+    m = moduli("rectangular", 2)
+    smp = StressFieldSampler(m, RECT2, 6)
+    S = smp.fourier(seed=0, n_samples=4000).reshape(4000, -1, 3)
+    est = np.einsum("pqa,pqb->qab", S, np.conj(S)) / S.shape[0]
+    C = smp.C_theory.reshape(-1, 3, 3)
+    d = np.diagonal(C, axis1=1, axis2=2)
+    se = np.sqrt((d[:, :, None] * d[:, None, :] + C ** 2) / 2 / S.shape[0]) + 1e-12
+    nz = np.any(smp.q.reshape(-1, 2) != 0, axis=1) & ~smp.nyquist.ravel()
+    assert np.all(S.reshape(4000, 6, 6, 3)[:, smp.nyquist] == 0)
+    z = np.abs(est.real - C)[nz] / se[nz]
+    assert z.max() < 5.5
+    # relative Frobenius error per q at the 1/sqrt(n) level (and not much better: random)
+    rel = np.linalg.norm(est.real - C, axis=(1, 2))[nz] / np.linalg.norm(C, axis=(1, 2))[nz]
+    assert 0.2 / np.sqrt(4000) < np.median(rel) < 3 / np.sqrt(4000)
+    assert np.allclose(C[nz], correlator(m)(smp.q.reshape(-1, 2)[nz], **RECT2))
+
+
+def test_matches_measurement_code():
+    """Feeding sampled cells to vctg_sim's StressCorrelation (grain force moments = cell
+    volume x stress) reproduces the sampler's own Fourier data exactly."""
+    sc_mod = pytest.importorskip("vctg_sim.correlations")
+    m = moduli("isotropic", 2)
+    smp = StressFieldSampler(m, ISO2, 16)
+    r, s = smp.real(seed=5, return_fourier=True)
+    field = sc_mod.StressField(smp.positions(), smp.cell * r.reshape(-1, 3), box=1.0)
+    sc = sc_mod.StressCorrelation(q_max=2 * np.pi * 5, dim=2).compute(field)
+    idx = tuple((sc.n_vectors % 16).T)
+    assert np.allclose(sc.last_field, s[idx], atol=1e-10 * np.abs(s).max())
+
+
+def test_synthetic_data_structure_and_determinism():
+    d1 = synthetic_correlation_data(moduli("isotropic", 2), ISO2, 16, 5, q_max=2 * np.pi * 4, seed=7)
+    d2 = synthetic_correlation_data(moduli("isotropic", 2), ISO2, 16, 5, q_max=2 * np.pi * 4, seed=7)
+    assert np.array_equal(d1.C, d2.C)
+    qn = np.linalg.norm(d1.q, axis=1)
+    assert qn.max() <= 2 * np.pi * 4 * (1 + 1e-12) and qn.min() > 0
+    assert d1.samples.shape == (5,) + d1.C.shape and d1.n_packings == 5
+    assert np.allclose(d1.C, d1.samples.mean(0))
+    assert np.all(d1.C_err.real >= 0)
+    # per-packing C is Hermitian PSD of rank 1 (2D)
+    ev = np.linalg.eigvalsh(d1.samples[0])
+    assert np.all(ev[:, :2] < 1e-10 * ev[:, 2:])
+
+
+def test_sample_stress_fields_shapes():
+    r = sample_stress_fields(moduli("cubic", 3), CUB3, (4, 5, 6), n_samples=2, seed=1)
+    assert r.shape == (2, 4, 5, 6, 6)
+    f = sample_stress_fields(moduli("isotropic", 2), ISO2, 8, space="fourier", seed=1)
+    assert f.shape == (1, 8, 8, 3) and np.iscomplexobj(f)
+    q, n = lattice((4, 6))
+    assert q.shape == (4, 6, 2) and np.allclose(q, 2 * np.pi * n)
+
+
+def test_synthetic_response_shape():
+    rd = synthetic_response_data(moduli("isotropic", 2), ISO2, rel_noise=0.0, n_max=16, n_theta=12)
+    assert rd.value.shape == (12, 3) and rd.dim == 2
+    # force -F y_hat at the origin: sigma_yy is compressive-positive below/above? it is
+    # mirror symmetric in x: theta -> pi - theta leaves xx, yy and flips xy
+    j = (6 - 1 - np.arange(12)) % 12
+    assert np.allclose(rd.value[j, :2], rd.value[:, :2], atol=1e-8 * np.abs(rd.value).max())
+    assert np.allclose(rd.value[j, 2], -rd.value[:, 2], atol=1e-8 * np.abs(rd.value).max())
+
+
+def test_bad_inputs():
+    m = moduli("isotropic", 2)
+    with pytest.raises(ValueError):
+        StressFieldSampler(m, ISO2, (8, 8, 8))                 # 3D grid for a 2D class
+    with pytest.raises(ValueError):
+        StressFieldSampler(m, ISO2, 8, box=-1.0)
+    with pytest.raises(ValueError):
+        StressFieldSampler(m, dict(lam=1.0), 8)                # missing parameter
+    with pytest.raises(ValueError):
+        StressFieldSampler(m, dict(lam=1.0, mu=-1.0), 8)       # not positive definite
+    with pytest.raises(ValueError):
+        synthetic_correlation_data(m, ISO2, 8, 2, q_max=0.0)
+    with pytest.raises(ValueError):
+        synthetic_correlation_data(m, ISO2, 8, 0)
+    with pytest.raises(ValueError):
+        synthetic_correlation_data(m, ISO2, 8, 2, q_max=1.0)   # below 2 pi / L
+    with pytest.raises(ValueError):
+        sample_stress_fields(m, ISO2, 8, space="nope")
