@@ -64,6 +64,7 @@ import time
 import tomllib
 import warnings
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
@@ -74,6 +75,9 @@ __all__ = ["Scene", "SceneError", "load_scene", "parse_scene", "default_scene_pa
 
 _TWO_PI = 2.0 * np.pi
 MEASUREMENTS = ("correlations", "response")
+#: profile-likelihood interval for nu: "auto" = only for fits whose covariance interval
+#: reaches the bound nu = 1/2 (there the covariance is no confidence interval); True: always
+_PROFILE = "auto"
 
 
 # ============================================================================ scene
@@ -387,15 +391,17 @@ def measure_scene(scene: Scene, packings: list, paths: list, progress: bool = Tr
     if "correlations" in scene.measure:
         sc = StressCorrelation(scene.q_max, d, n_theta=scene.n_theta, n_phi=scene.n_phi)
         idx, nb, tc, pc = _angular_bins(sc.q, d, scene.n_theta, scene.n_phi)
-        prof = []
+        prof, fields = [], []
         for p in tqdm(packings, desc="correlations", unit="packing", disable=not progress):
             sc.compute(p)
             F = sc.last_field
+            fields.append(F)
             Cp = (F[:, :, None] * np.conj(F[:, None, :])).real
             prof.append(_bin_mean(Cp, idx, nb))
         prof = np.array(prof)                                         # [P, nb, n, n]
         out["q"], out["q_n"] = sc.q, sc.n_vectors
         out["C"], out["C_err"] = sc.C.real, sc.C_err.real
+        out["fields"] = np.array(fields)                              # [P, nq, n] complex
         out["ang_bin"] = idx
         out["ang_theta"] = tc
         if pc is not None:
@@ -458,26 +464,10 @@ def _K_nu(dim, lam, mu):
     return K, nu
 
 
-def response_theory(m, values, F=1.0, r0=0.05, a=0.45, n_fine=None, n_grid=32,
-                    annulus=(0.075, 0.3), n_theta=24, L=1.0, kernel=None):
-    """Theory response of the protocol's force distribution on the periodic box.
-
-    Force: ``-F y_hat`` uniform over a disc (3D ball) of radius ``r0`` at the origin and
-    ``+F y_hat`` uniform over the line (plane) ``y = -a``.  ``sigma(q) = G(q) f(q)``,
-    ``sigma(r) = (1/V) sum_q sigma(q) e^{-i q.r}`` on a fine grid (``n_fine`` points per
-    axis, default 256 in 2D / 64 in 3D) of cell centres spanning ``[-L/2, L/2)``.
-    Returns ``(map [n_grid]*d + [n]`` -- the fine field averaged over the map cells,
-    ``ang [n_theta, n]`` -- the mean over fine points in the annulus sectors (2D:
-    ``atan2(y, x)`` over (-pi, pi]; 3D: polar angle from +y), both divided by ``F``).
-    """
+@lru_cache(maxsize=8)
+def _response_geometry(d, n_fine, n_grid, r0, a, annulus, n_theta, L):
+    """q grid, unit force f_y(q) and sector indices of the protocol (cached per geometry)."""
     from scipy.special import j1
-    from vctg_theory import green
-
-    d = m.dim
-    n_fine = n_fine or (256 if d == 2 else 64)
-    if n_fine % n_grid:
-        raise ValueError(f"n_fine ({n_fine}) must be a multiple of n_grid ({n_grid})")
-    G = kernel or green(m)
     nv = np.fft.fftfreq(n_fine, 1.0 / n_fine)
     grids = np.meshgrid(*([nv] * d), indexing="ij")
     q = np.stack(grids, -1) * (_TWO_PI / L)
@@ -488,26 +478,15 @@ def response_theory(m, values, F=1.0, r0=0.05, a=0.45, n_fine=None, n_grid=32,
             ff = np.where(x > 0, 2 * j1(x) / np.where(x > 0, x, 1), 1.0)
         else:
             ff = np.where(x > 1e-6, 3 * (np.sin(x) - x * np.cos(x)) / np.where(x > 1e-6, x, 1) ** 3, 1.0)
-    fy = -ff.astype(complex)
     on_line = np.ones(qn.shape, bool)
     for k in range(d):
         if k != 1:
             on_line &= grids[k] == 0
-    fy = fy + np.where(on_line, np.exp(-1j * q[..., 1] * a), 0)
-    Gq = G(q, **values)                                   # [..., n, d]
-    sig = Gq[..., :, 1] * fy[..., None]                   # unit F
-    sig[qn == 0] = 0.0
+    fy = -ff.astype(complex) + np.where(on_line, np.exp(-1j * q[..., 1] * a), 0)
     delta = L / n_fine
     r_off = -L / 2 + delta / 2
-    phase = np.exp(-1j * (q.sum(axis=-1) * r_off))
-    field = np.fft.fftn(sig * phase[..., None], axes=tuple(range(d))).real / L ** d
-    # map: block averages
-    b = n_fine // n_grid
-    shp = []
-    for _ in range(d):
-        shp += [n_grid, b]
-    fm = field.reshape(shp + [field.shape[-1]]).mean(axis=tuple(range(1, 2 * d, 2)))
-    # angular: sector means on the annulus
+    fy = fy * np.exp(-1j * (q.sum(axis=-1) * r_off))      # grid of cell centres from -L/2
+    fy[qn == 0] = 0.0
     xs = r_off + delta * np.arange(n_fine)
     R = np.stack(np.meshgrid(*([xs] * d), indexing="ij"), -1)
     rr = np.linalg.norm(R, axis=-1)
@@ -519,6 +498,41 @@ def response_theory(m, values, F=1.0, r0=0.05, a=0.45, n_fine=None, n_grid=32,
         th = np.arccos(np.clip(R[..., 1][ok] / rr[ok], -1, 1))
         edges = np.linspace(0, np.pi, n_theta + 1)
     ib = np.clip(np.searchsorted(edges, th, side="left") - 1, 0, n_theta - 1)
+    qpos = qn > 0
+    return q[qpos], qpos, fy[qpos], ok, ib
+
+
+def response_theory(m, values, F=1.0, r0=0.05, a=0.45, n_fine=None, n_grid=32,
+                    annulus=(0.075, 0.3), n_theta=24, L=1.0, kernel=None):
+    """Theory response of the protocol's force distribution on the periodic box.
+
+    Force: ``-F y_hat`` uniform over a disc (3D ball) of radius ``r0`` at the origin and
+    ``+F y_hat`` uniform over the line (plane) ``y = -a``.  ``sigma(q) = G(q) f(q)``,
+    ``sigma(r) = (1/V) sum_q sigma(q) e^{-i q.r}`` on a fine grid (``n_fine`` points per
+    axis, default 256 in 2D / 64 in 3D) of cell centres spanning ``[-L/2, L/2)``; the
+    uniform part (``q = 0``) is zero.
+    Returns ``(map [n_grid]*d + [n]`` -- the fine field averaged over the map cells,
+    ``ang [n_theta, n]`` -- the mean over fine points in the annulus sectors (2D:
+    ``atan2(y, x)`` over (-pi, pi]; 3D: polar angle from +y)), for total force ``F``.
+    """
+    from vctg_theory import green
+
+    d = m.dim
+    n_fine = n_fine or (256 if d == 2 else 64)
+    if n_fine % n_grid:
+        raise ValueError(f"n_fine ({n_fine}) must be a multiple of n_grid ({n_grid})")
+    qv, qpos, fy, ok, ib = _response_geometry(d, int(n_fine), int(n_grid), float(r0), float(a),
+                                              tuple(float(x) for x in annulus), int(n_theta), float(L))
+    G = kernel or green(m)
+    nv = d * (d + 1) // 2
+    sig = np.zeros(qpos.shape + (nv,), complex)
+    sig[qpos] = G(qv, **values)[:, :, 1] * fy[:, None] * F
+    field = np.fft.fftn(sig, axes=tuple(range(d))).real / L ** d
+    b = n_fine // n_grid
+    shp = []
+    for _ in range(d):
+        shp += [n_grid, b]
+    fm = field.reshape(shp + [nv]).mean(axis=tuple(range(1, 2 * d, 2)))
     ang = _bin_mean(field[ok], ib, n_theta)
     return fm, ang
 
@@ -634,9 +648,11 @@ class SceneFit:
         for k, par in res.params.items():
             at_bound = par.vary and ((par.min is not None and np.isclose(par.value, par.min, atol=1e-6))
                                      or (par.max is not None and np.isclose(par.value, par.max, atol=1e-6)))
-            params[k] = {"value": float(par.value),
-                         "stderr": None if (par.stderr is None or not par.vary) else float(par.stderr),
-                         "vary": bool(par.vary), "at_bound": bool(at_bound)}
+            se = None if (par.stderr is None or not par.vary) else float(par.stderr)
+            params[k] = {"value": float(par.value), "stderr": se, "stderr_method": "lmfit" if se else None,
+                         "ci68": None if se is None else [par.value - se, par.value + se],
+                         "ci68_method": "lmfit covariance", "vary": bool(par.vary),
+                         "at_bound": bool(at_bound)}
             if at_bound:
                 notes.append(f"{k} ran to its bound ({par.value:.4g}); its covariance error is not a "
                              "confidence interval")
@@ -741,11 +757,12 @@ def _select(fits: list) -> dict:
             dk = g["nvarys"] - f["nvarys"]
             dchi = (f["chi2"] - g["chi2"]) / s
             p = float(chi2dist.sf(max(dchi, 0.0), dk)) if dk > 0 else 1.0
-            tests.append({"vs": g["class"], "delta_chi2_scaled": dchi, "dof": dk, "p_value": p})
+            tests.append({"vs": g["class"], "delta_deviance": dchi, "dof": dk, "p_value": p})
             if dk > 0 and p < 0.01:
                 ok = False
-        evidence.append({"class": f["class"], "nvarys": f["nvarys"], "chi2": f["chi2"],
-                         "redchi": f["redchi"], "aic": f["aic"], "bic": f["bic"],
+        evidence.append({"class": f["class"], "nvarys": f["nvarys"], "deviance": f["chi2"] / s,
+                         "chi2": f["chi2"], "redchi": f["redchi"], "aic": f["aic"], "bic": f["bic"],
+                         "delta_aic": f["aic"] - min(x["aic"] for x in fits),
                          "delta_bic": f["bic"] - bic0, "lrt": tests, "adequate": ok})
         if ok and selected is None:
             selected = f["class"]
@@ -815,20 +832,134 @@ def _bootstrap(scene, data, cls, best, resp, progress):
     return {"class": cls, "n_resamples": len(draws), "stats": stats}
 
 
-def fit_scene(scene: Scene, data: dict, progress: bool = True) -> dict:
-    """Fit the scene's candidate classes and select one.
+def _theory_fit(scene: Scene, data: dict, progress: bool = True) -> dict:
+    """Fits through ``vctg_theory.fit`` / ``vctg_theory.selection`` (Whittle likelihood of
+    the lattice correlations, plus the response chi^2 when measured)."""
+    from vctg_theory.fit import CorrelationData, ResponseData
+    from vctg_theory.selection import select_class
 
-    Adapter: ``vctg_theory.fit.fit_scene_data(scene, data)`` is used if it exists (the
-    fitting module's entry point for scenes); otherwise the self-contained
-    :class:`SceneFit` path.  Both return the same dict layout (``fits``, ``selected``,
+    if "fields" not in data:
+        raise NotImplementedError("the vctg_theory.fit backend needs correlation data")
+    corr = CorrelationData.from_fields(data["q"], data["fields"])
+    resp = None
+    if "resp_ang" in data:
+        rp = scene.response
+        # a standard error over few packings can be accidentally ~0 in one sector, which would
+        # give that sector all the weight: floor it at half the component's median error
+        rerr = np.asarray(data["resp_ang_err"], float)
+        rerr = np.maximum(rerr, 0.5 * np.nanmedian(rerr, axis=0, keepdims=True))
+        resp = ResponseData(data["resp_theta"], data["resp_ang"], rerr, F=1.0,
+                            r0=rp["r0"], a=rp["a"], annulus=tuple(rp["annulus"]), box=1.0,
+                            n_packings=int(data["resp_packings_used"]))
+    # the Whittle likelihood needs at least d(d-1)/2 packings (rank of the transverse part)
+    objective = "whittle" if corr.n_packings >= scene.dim * (scene.dim - 1) // 2 else "wls"
+    t = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sel = select_class(corr, classes=list(scene.classes), q_max=scene.q_max, response=resp,
+                           criterion="lrt", alpha=0.01, profile=_PROFILE is True,
+                           objective=objective)
+    fits = {}
+    for label, f in sel.fits.items():
+        if (_PROFILE == "auto" and f.vary.get("nu")
+                and f.intervals.get("nu", {}).get("method") != "profile likelihood"):
+            e = f.error("nu")
+            if e is None or not np.isfinite(e) or f.params["nu"] + 2 * e >= 0.5:
+                tp = time.perf_counter()
+                f = _refit_with_profile(scene, corr, resp, f)
+                f.notes.append(f"nu: covariance interval reaches 1/2; refitted with the profile-likelihood "
+                               f"interval ({time.perf_counter() - tp:.1f} s)")
+        s = f.summary()
+        params = {}
+        for k, p in s["params"].items():
+            err = f.error(k) if p["vary"] else None
+            method = ("sandwich" if (f.stderr_sandwich and f.n_packings >= 10) else "lmfit") if p["vary"] else None
+            params[k] = {"value": p["value"], "stderr": None if err is None or not np.isfinite(err) else float(err),
+                         "stderr_method": method, "stderr_lmfit": p["stderr_lmfit"],
+                         "stderr_sandwich": p["stderr_sandwich"], "ci68": p["ci68"],
+                         "ci68_method": p["ci68_method"], "vary": p["vary"], "at_bound": p["at_bound"]}
+        fits[label] = {"class": label, "params": params, "values": {k: float(v) for k, v in f.values.items()},
+                       "derived": s["derived"], "deviance": s["deviance"], "ndata": s["ndata"],
+                       "nvarys": s["nfree"], "aic": s["aic"], "bic": s["bic"], "success": s["success"],
+                       "notes": s["notes"], "objective": s["objective"],
+                       "lambda_inv_voigt": s["lambda_inv_voigt"]}
+    summ = sel.summary()
+    evidence = []
+    for row in summ["table"]:
+        tests = [t for t in summ["lrt"] if t["small"] == row["class"]]
+        evidence.append({"class": row["class"], "nvarys": row["nfree"], "deviance": row["deviance"],
+                         "aic": row["aic"], "bic": row["bic"], "delta_aic": row["delta_aic"],
+                         "delta_bic": row["delta_bic"],
+                         "adequate": all(t["p_value"] is None or t["p_value"] >= 0.01 for t in tests
+                                         if t["df"] > 0),
+                         "lrt": [{"vs": t["large"], "delta_deviance": t["delta_deviance"], "dof": t["df"],
+                                  "p_value": t["p_value"]} for t in tests]})
+    out = {"backend": "vctg_theory.selection.select_class (Whittle likelihood"
+                      + (" + response chi^2" if resp is not None else "") + ")",
+           "fits": fits, "selected": sel.chosen, "chosen_by": summ["chosen_by"],
+           "bic_best": summ["chosen_by"]["bic"],
+           "rule": "smallest class that no larger candidate beats in a likelihood-ratio test at "
+                   "p < 0.01 (deviance = -2 log L)", "evidence": evidence,
+           "report_text": sel.report(), "fit_time_s": time.perf_counter() - t}
+    if scene.bootstrap > 0:
+        out["bootstrap"] = _theory_bootstrap(scene, corr, resp, sel)
+    return out
+
+
+def _refit_with_profile(scene, corr, resp, f):
+    """Refit ``f``'s class from its optimum with the profile-likelihood interval for nu."""
+    from vctg_theory.fit import ClassSpec, fit_correlations, fit_joint
+    spec = ClassSpec(f.spec.name, scene.dim, f.spec.rotated)
+    init = dict(f.params)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if resp is None:
+            return fit_correlations(corr, spec, q_max=scene.q_max, init=init, profile=True,
+                                    objective=f.objective.split("+")[0])
+        return fit_joint(corr, resp, spec, q_max=scene.q_max, init=init, profile=True,
+                         objective=f.objective.split("+")[0])
+
+
+def _theory_bootstrap(scene, corr, resp, sel):
+    from vctg_theory.fit import ClassSpec, fit_correlations, fit_joint
+    best = sel.best
+    spec = ClassSpec(best.spec.name, scene.dim, best.spec.rotated)
+    init = spec.initial(L=best.voigt_matrix)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if resp is None:
+            f = fit_correlations(corr, spec, q_max=scene.q_max, init=init, bootstrap=scene.bootstrap,
+                                 profile=False)
+        else:
+            f = fit_joint(corr, resp, spec, q_max=scene.q_max, init=init, bootstrap=scene.bootstrap,
+                          profile=False)
+    b = f.bootstrap or {}
+    stats = {}
+    for k, (lo, hi) in (b.get("ci68") or {}).items():
+        stats[k] = {"mean": f.params.get(k), "std": (b.get("stderr") or {}).get(k), "p16": lo, "p84": hi}
+    return {"class": best.name, "n_resamples": int(b.get("n", 0)), "n_failed": int(b.get("n_failed", 0)),
+            "stats": stats, "note": "resamples the correlation packings; the response data are held fixed"}
+
+
+def fit_scene(scene: Scene, data: dict, progress: bool = True, backend: str = "auto") -> dict:
+    """Fit the scene's candidate classes and select the smallest adequate one.
+
+    ``backend='theory'``: :func:`vctg_theory.selection.select_class` (Whittle likelihood of
+    the lattice correlations, joint with the response when measured; sandwich/lmfit errors,
+    profile-likelihood interval for ``nu``); ``'scene'``: the self-contained
+    :class:`SceneFit` (weighted least squares of angular profiles); ``'auto'``: theory when
+    importable, else scene.  Both return the same layout (``fits``, ``selected``,
     ``evidence``, ``backend``).
     """
-    try:
-        from vctg_theory import fit as _fit_mod   # noqa: F401
-    except ImportError:
-        _fit_mod = None
-    if _fit_mod is not None and hasattr(_fit_mod, "fit_scene_data"):
-        return _fit_mod.fit_scene_data(scene, data)
+    if backend not in ("auto", "theory", "scene"):
+        raise ValueError(f"backend must be 'auto', 'theory' or 'scene', got {backend!r}")
+    if backend in ("auto", "theory"):
+        try:
+            import vctg_theory.selection  # noqa: F401
+            return _theory_fit(scene, data, progress)
+        except ImportError:
+            if backend == "theory":
+                raise
     return _fallback_fit(scene, data, progress)
 
 
@@ -876,30 +1007,41 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
                  f"{int(data['resp_packings_used'])} packings used.\n")
     L.append("## Fits\n")
     L.append(f"Backend: `{fitres['backend']}`. Candidate classes: {', '.join(scene.classes)}.\n")
-    L.append("| class | k | χ² | χ²/dof | AIC | BIC | ΔBIC | adequate |\n|---|---|---|---|---|---|---|---|")
+    L.append("| class | k | deviance | ΔAIC | ΔBIC | min p vs larger | adequate |\n|---|---|---|---|---|---|---|")
     for ev in fitres["evidence"]:
-        L.append(f"| {ev['class']} | {ev['nvarys']} | {ev['chi2']:.1f} | {ev['redchi']:.3g} | "
-                 f"{ev['aic']:.1f} | {ev['bic']:.1f} | {ev['delta_bic']:.1f} | "
-                 f"{'yes' if ev['adequate'] else 'no'} |")
+        ps = [t["p_value"] for t in ev["lrt"] if t["dof"] > 0 and t["p_value"] is not None]
+        L.append(f"| {ev['class']} | {ev['nvarys']} | {ev['deviance']:.2f} | {ev['delta_aic']:.2f} | "
+                 f"{ev['delta_bic']:.2f} | {min(ps):.3g} | " if ps else
+                 f"| {ev['class']} | {ev['nvarys']} | {ev['deviance']:.2f} | {ev['delta_aic']:.2f} | "
+                 f"{ev['delta_bic']:.2f} | — | ")
+        L[-1] += ("yes" if ev["adequate"] else "no") + " |"
     L.append("")
     sel = fitres["selected"]
     L.append(f"**Selected class: {sel}** — {fitres['rule']}. Lowest BIC: {fitres['bic_best']}.\n")
     for ev in fitres["evidence"]:
         for t in ev["lrt"]:
-            L.append(f"- {ev['class']} vs {t['vs']}: Δχ²/s = {t['delta_chi2_scaled']:.2f} on "
-                     f"{t['dof']} dof, p = {t['p_value']:.3g}")
+            p = "n/a" if t["p_value"] is None else f"{t['p_value']:.3g}"
+            L.append(f"- {ev['class']} vs {t['vs']}: Δdeviance = {t['delta_deviance']:.2f} on "
+                     f"{t['dof']} dof, p = {p}")
     L.append("")
     for cls, f in fitres["fits"].items():
         L.append(f"### {cls}{' (selected)' if cls == sel else ''}\n")
-        L.append("| parameter | value ± 1σ (covariance) |\n|---|---|")
+        L.append("| parameter | value ± 1σ | 68 % interval |\n|---|---|---|")
         for k, p in f["params"].items():
-            tag = "" if p["vary"] else " (fixed)"
-            tag += " (at bound)" if p.get("at_bound") else ""
-            L.append(f"| {k} | {_fmt(p['value'], p['stderr']) if p['vary'] else 'not determined'}{tag} |")
-        for k, p in f.get("derived", {}).items():
-            if k in f["params"]:
+            if not p["vary"]:
+                L.append(f"| {k} | {_fmt(p['value'])} (held fixed: not identified by these data) | — |")
                 continue
-            L.append(f"| {k} (derived) | {_fmt(p.get('value'), p.get('stderr'))} |")
+            meth = f" ({p['stderr_method']})" if p.get("stderr_method") else ""
+            ci = p.get("ci68")
+            cis = "—" if not ci or None in ci else f"[{ci[0]:.4g}, {ci[1]:.4g}] ({p.get('ci68_method')})"
+            if p.get("at_bound"):
+                cis += " — at its bound: one-sided"
+            L.append(f"| {k} | {_fmt(p['value'], p['stderr'])}{meth} | {cis} |")
+        for k, p in f.get("derived", {}).items():
+            if k in f["params"] or not isinstance(p, dict):
+                continue
+            ident = "" if p.get("identified", True) else " (not identified)"
+            L.append(f"| {k} (derived) | {_fmt(p.get('value'), p.get('stderr'))}{ident} | |")
         L.append("")
         for n_ in f.get("notes", []):
             L.append(f"- {n_}")
