@@ -827,7 +827,7 @@ def _bootstrap(scene, data, cls, best, resp, progress):
     stats = {}
     for k in keys:
         v = np.array([r[k] for r in draws if k in r], dtype=float)
-        stats[k] = {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else None,
+        stats[k] = {"mean": float(best["params"][k]["value"]) if k in best["params"] else float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else None,
                     "p16": float(np.percentile(v, 16)), "p84": float(np.percentile(v, 84))}
     return {"class": cls, "n_resamples": len(draws), "stats": stats}
 
@@ -1050,9 +1050,11 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
     if "bootstrap" in fitres:
         b = fitres["bootstrap"]
         L.append(f"### Bootstrap over packings ({b['class']}, {b['n_resamples']} resamples)\n")
-        L.append("| parameter | mean | std | 16–84 % |\n|---|---|---|---|")
+        L.append("| parameter | best fit | bootstrap std | 16–84 % |\n|---|---|---|---|")
         for k, st in b["stats"].items():
-            L.append(f"| {k} | {st['mean']:.4g} | {_fmt(st['std'])} | {st['p16']:.4g} – {st['p84']:.4g} |")
+            L.append(f"| {k} | {_fmt(st['mean'])} | {_fmt(st['std'])} | {_fmt(st['p16'])} – {_fmt(st['p84'])} |")
+        if b.get("note"):
+            L.append(f"\n{b['note']}.")
         L.append("")
     L.append("## Files\n")
     L.append("- `data.npz` — measured arrays (per-packing scalars, C(q) on the lattice, angular "
