@@ -288,9 +288,11 @@ def fig_response_angular(scene, data, fitres, path):
         lam, mu = _lam_mu_from_K_nu(dim, 1.0, nu)
         _, ref[nu] = response_theory(iso, {"lam": lam, "mu": mu}, 1.0, rp["r0"], rp["a"], kernel=G, **kw)
     n = data["resp_ang"].shape[1]
-    fig, axs = plt.subplots(1, n, figsize=(4.2 * n, 3.8), squeeze=False)
+    nc = min(n, 3)
+    nr = int(np.ceil(n / nc))
+    fig, axs = plt.subplots(nr, nc, figsize=(4.4 * nc, 3.8 * nr), squeeze=False)
     for a in range(n):
-        ax = axs[0, a]
+        ax = axs.ravel()[a]
         for nu, cv in ref.items():
             ax.plot(th, cv[:, a], ":", lw=1, color=plt.cm.viridis(nu / 0.5), label=f"isotropic ν = {nu:.2f}")
         for lab, cv in curves.items():
