@@ -78,22 +78,35 @@ def _ens_dir(work, dim, n, phi, seed):
     return Path(work) / f"{dim}d_N{n}_phi{phi:.5f}_seed{seed}"
 
 
-def _ensemble(work, dim, n, phi, packings, seed, workers, progress):
+def _ensemble(work, dim, n, phi, packings, seed, workers, progress, accept_residual=1e-11):
+    """Make/reuse the ensemble; usable = jammed and converged, or stalled at the float64
+    rounding floor (force residual / mean contact force <= ``accept_residual``; at
+    ftol = 1e-12 FIRE often stalls at 1.4e-12 .. 2.5e-12 near jamming) -- counted apart."""
     d = _ens_dir(work, dim, n, phi, seed)
     t = time.perf_counter()
     er = make_ensemble(dim, n, phi=phi, n_packings=packings, base_seed=seed, out_dir=d,
                        workers=workers, progress=progress)
     wall = time.perf_counter() - t
+    tfile = d / "reproduce_jam_timing.json"     # cumulative jam wall time over (resumed) runs
+    tj = json.loads(tfile.read_text()) if tfile.exists() else {"wall_s": 0.0, "jammed": 0}
+    if er.computed:
+        tj = {"wall_s": tj["wall_s"] + wall, "jammed": tj["jammed"] + len(er.computed)}
+        tfile.write_text(json.dumps(tj) + "\n")
     paths = [p for p in ensemble_paths(d)][:packings]
-    use, bad = [], 0
+    use, bad, floor, worst = [], 0, 0, 0.0
     for pth in paths:
         p = Packing.load(pth)
-        if p.converged and p.jammed:
+        res = float(getattr(p, "force_residual", np.inf))
+        if p.jammed and (p.converged or res <= accept_residual):
             use.append((p, pth))
+            floor += not p.converged
+            worst = max(worst, res)
         else:
             bad += 1
     return use, {"dir": str(d), "jammed_now": len(er.computed), "reused": len(er.skipped),
-                 "excluded_not_converged_or_unjammed": bad, "wall_s": wall}
+                 "excluded_not_converged_or_unjammed": bad, "accepted_at_rounding_floor": floor,
+                 "accept_residual": accept_residual, "max_force_residual_used": worst,
+                 "wall_s": wall, "jam_wall_s_cumulative": tj["wall_s"], "jammed_cumulative": tj["jammed"]}
 
 
 def _scalars(packs, dim):
@@ -207,7 +220,8 @@ def run_2d(args, ref_rows, progress):
         A_G = row["A_G"]
         phi = N_PAPER[2] * A_G
         t0 = time.perf_counter()
-        use, ens = _ensemble(args.workdir, 2, n, phi, args.packings2d, args.seed, args.workers, progress)
+        use, ens = _ensemble(args.workdir, 2, n, phi, args.packings2d, args.seed, args.workers,
+                             progress, args.accept_residual)
         packs = [u[0] for u in use]
         if len(packs) < 2:
             raise RuntimeError(f"2D A_G={A_G}: only {len(packs)} usable packings")
@@ -233,7 +247,18 @@ def run_2d(args, ref_rows, progress):
         t = time.perf_counter()
         rd, info = _response(use, _ens_dir(args.workdir, 2, n, N_PAPER[2] * A_G_REF_2D, args.seed),
                              args.force, args.resp_centres, args.resp_packings, args.workers, progress)
-        jf = _fit_summary(fit_joint(data, rd, "isotropic", q_max=q_max))
+        jres = fit_joint(data, rd, "isotropic", q_max=q_max)
+        jf = _fit_summary(jres)
+        pr = jres.problem
+        chi2_r = float(np.sum(pr.resp.residual(pr.spec, jres.params) ** 2))
+        dev_c = float(np.sum(pr.corr.residual(pr.spec, jres.params) ** 2))
+        jf["response_chi2"], jf["response_ndata"] = chi2_r, int(pr.resp.ndata)
+        jf["correlation_deviance"], jf["correlation_ndata"] = dev_c, int(pr.corr.ndata)
+        # the response s.e. over a handful of packings is not a reliable weight: report the nu
+        # error inflated by sqrt(chi2_resp / n_resp) as well
+        infl = math.sqrt(max(chi2_r / max(pr.resp.ndata - 1, 1), 1.0))
+        jf["nu"]["stderr_scaled_by_response_chi2"] = (jf["nu"]["stderr"] * infl
+                                                     if jf["nu"]["stderr"] is not None else None)
         info["wall_s_total"] = time.perf_counter() - t
         resp = {"A_G_paper": A_G_REF_2D, "response": info, "joint_fit": jf}
         nu = jf["nu"]
@@ -246,9 +271,10 @@ def run_2d(args, ref_rows, progress):
 def run_3d(args, ref_row, progress):
     n = args.n3d
     phi = N_PAPER[3] * ref_row["A_G"]
-    q_max = _q_max(n, 3)
+    q_max = args.qmax3d or _q_max(n, 3)
     t0 = time.perf_counter()
-    use, ens = _ensemble(args.workdir, 3, n, phi, args.packings3d, args.seed, args.workers, progress)
+    use, ens = _ensemble(args.workdir, 3, n, phi, args.packings3d, args.seed, args.workers,
+                         progress, args.accept_residual)
     packs = [u[0] for u in use]
     if len(packs) < 2:
         raise RuntimeError(f"3D: only {len(packs)} usable packings")
@@ -355,6 +381,9 @@ def write_markdown(path, res):
                      f"K = {_fmt(jf['K']['value'], jf['K']['stderr'])}, "
                      f"λ = {_fmt(jf['lam']['value'], jf['lam']['stderr'])}, "
                      f"μ = {_fmt(jf['mu']['value'], jf['mu']['stderr'])}. "
+                     f"Response χ² = {jf['response_chi2']:.0f} on {jf['response_ndata']} points "
+                     f"(errors = s.e. over packings, floored at 2 % of the RMS response); ν error "
+                     f"inflated by √(χ²/n): ± {_fmt(jf['nu']['stderr_scaled_by_response_chi2'])}. "
                      f"Response: {info['packings']} packings × {info['centres_per_packing']} disc "
                      f"centres ({info['relaxations']} relaxations, {info['unconverged']} unconverged, "
                      f"{info['contacts_broken']} contacts broken, {info['contacts_made']} made), "
@@ -402,16 +431,23 @@ def write_markdown(path, res):
                  f"K·N/P_G² ours {x['K_N_over_P2_ours']:.3g} vs paper {x['K_N_over_P2_paper']:.3g}.\n")
     L.append("## Wall times\n")
     for r in rows:
-        L.append(f"- 2D A_G = {r['A_G_paper']:.3g}: ensemble {r['wall_s']['ensemble']:.0f} s "
+        L.append(f"- 2D A_G = {r['A_G_paper']:.3g}: ensemble {r['wall_s']['ensemble']:.0f} s this run "
+                 f"(jamming, cumulative over runs: {r['ensemble']['jam_wall_s_cumulative']:.0f} s for "
+                 f"{r['ensemble']['jammed_cumulative']} packings) "
                  f"({r['ensemble']['jammed_now']} jammed now, {r['ensemble']['reused']} reused, "
-                 f"{r['ensemble']['excluded_not_converged_or_unjammed']} excluded), "
+                 f"{r['ensemble']['excluded_not_converged_or_unjammed']} excluded, "
+                 f"{r['ensemble']['accepted_at_rounding_floor']} used although flagged unconverged: "
+                 f"stalled at residual ≤ {r['ensemble']['max_force_residual_used']:.2g} (float64 floor)), "
                  f"correlations + fit {r['wall_s']['measure_fit']:.0f} s")
     if res.get("response_2d"):
         L.append(f"- 2D response + joint fit: {res['response_2d']['response']['wall_s_total']:.0f} s")
     if r3:
-        L.append(f"- 3D: ensemble {r3['wall_s']['ensemble']:.0f} s ({r3['ensemble']['jammed_now']} jammed now, "
+        L.append(f"- 3D: ensemble {r3['wall_s']['ensemble']:.0f} s this run (jamming, cumulative over "
+                 f"runs: {r3['ensemble']['jam_wall_s_cumulative']:.0f} s for {r3['ensemble']['jammed_cumulative']} "
+                 f"packings; {r3['ensemble']['jammed_now']} jammed now, "
                  f"{r3['ensemble']['reused']} reused, {r3['ensemble']['excluded_not_converged_or_unjammed']} "
-                 f"excluded), correlations + fit {r3['wall_s']['measure_fit']:.0f} s")
+                 f"excluded, {r3['ensemble']['accepted_at_rounding_floor']} stalled at the float64 floor "
+                 f"used), correlations + fit {r3['wall_s']['measure_fit']:.0f} s")
     L.append(f"\nFigure: `{res['tag']}.png`. Machine-readable: `{res['tag']}.json`.\n")
     Path(path).write_text("\n".join(L) + "\n")
 
@@ -421,16 +457,24 @@ def normalisation_text(nm, rows):
         return ""
     k = np.array([x["K_ours_at_Npaper_over_K_paper"] for x in nm["2D"]])
     p = np.array([x["P_ours_at_Npaper_over_P_paper"] for x in nm["2D"]])
+    qf = [r["pressure_corr_qmean"]["mean"] / r["K_fit"]["K"]["value"] for r in rows]
+    c = np.array([x["K_N_over_P2_paper"] / x["K_N_over_P2_ours"] for x in nm["2D"]])
     return (
         "Our C(q) follows DESIGN §5 (no 1/N): Δσ(q) = Σ_g (σ_g − σ̄) e^{iq·r_g} with σ_g the grain force "
-        "moment, so at fixed φ C ∝ N·⟨σ_g²⟩ ∝ N and K = ⟨ΔP(q)ΔP(−q)⟩ (the isotropic fit and the model-free "
-        "q-average agree) grows like N, as does P_G. Scaled to the paper's N, our K / paper K = "
+        "moment, so at fixed φ C ∝ N·⟨σ_g²⟩ ∝ N and K = ⟨ΔP(q)ΔP(−q)⟩ grows like N, as does P_G. "
+        f"(The model-free q-average ⟨ΔPΔP⟩_q exceeds the fitted K by a factor "
+        f"{', '.join(f'{x:.3g}' for x in qf)}: it also holds the part of C off the transverse "
+        "subspace q_i σ_ij = 0, which the Whittle fit projects out -- measured (2D N = 2048, "
+        "φ_nom = 0.8765) ≈ 9 % of the stress power at every |q| ≤ q_max, not growing with q.) Scaled to the paper's N, our K / paper K = "
         f"{', '.join(f'{x:.3g}' for x in k)} (A_G ascending) and P_G / paper P_G = "
         f"{', '.join(f'{x:.3g}' for x in p)}. "
         "A constant K ratio would mean a pure normalisation factor; the ratio's drift with A_G is the "
         "part that a normalisation cannot explain (finite size, fewer packings, protocol). The "
         "normalisation-free comparison is the ratio table above (K/K(1.07e-4), P_G/P_G(1.07e-4)) and "
-        "the dimensionless K·N/P_G² = ⟨ΔPΔP⟩/(N p̄_g²), p̄_g = P_G L^d/N the mean grain pressure.")
+        "the dimensionless K·N/P_G² = ⟨ΔPΔP⟩/(N p̄_g²), p̄_g = P_G L^d/N the mean grain pressure; "
+        f"paper / ours for it = {', '.join(f'{x:.3g}' for x in c)} (mean {c.mean():.3g}): "
+        "a nearly constant factor means the paper's K carries an extra constant normalisation "
+        "relative to ours on top of the same P_G² scaling.")
 
 
 def make_figure(path, res):
@@ -442,7 +486,7 @@ def make_figure(path, res):
     if rows:
         n = rows[0]["N"]
         s = N_PAPER[2] / n
-        A = np.array([p["A_G"] for p in ref])
+        A = np.array([p["A_G"] for p in ref]) * 1e4
         lab = f"ours N={n}" + ("" if n == 8192 else f" (×{s:g})")
         P = np.array([r["P_G"]["mean"] for r in rows]) * s
         Pe = np.array([r["P_G"]["sem"] or 0 for r in rows]) * s
@@ -450,16 +494,16 @@ def make_figure(path, res):
         Ke = np.array([r["K_fit"]["K"]["stderr"] or 0 for r in rows]) * s
         ax[0, 0].plot(A, [p["P_G"] for p in ref], "ks--", label="paper")
         ax[0, 0].errorbar(A, P, Pe, fmt="o-", label=lab)
-        ax[0, 0].set(xlabel="A_G", ylabel="P_G", title="virial pressure (2D)")
+        ax[0, 0].set(xlabel="A_G (×1e-4)", ylabel="P_G", title="virial pressure (2D)")
         ax[0, 1].plot(A, [p["K"] for p in ref], "ks--", label="paper")
         ax[0, 1].errorbar(A, K, Ke, fmt="o-", label=lab)
-        ax[0, 1].set(xlabel="A_G", ylabel="K", yscale="log", title="K = ⟨ΔPΔP⟩ fit (2D)")
-        i = int(np.argmin(np.abs(A - A_G_REF_2D)))
+        ax[0, 1].set(xlabel="A_G (×1e-4)", ylabel="K", yscale="log", title="K = ⟨ΔPΔP⟩ fit (2D)")
+        i = int(np.argmin(np.abs(A - A_G_REF_2D * 1e4)))
         ax[1, 0].plot(A, [p["K"] / ref[i]["K"] for p in ref], "ks--", label="K ratio paper")
         ax[1, 0].plot(A, K / K[i], "o-", label="K ratio ours")
         ax[1, 0].plot(A, [p["P_G"] / ref[i]["P_G"] for p in ref], "k^:", label="P_G ratio paper")
         ax[1, 0].plot(A, P / P[i], "^-", label="P_G ratio ours")
-        ax[1, 0].set(xlabel="A_G", ylabel="X(A_G) / X(1.07e-4)", title="normalisation-free ratios (2D)")
+        ax[1, 0].set(xlabel="A_G (×1e-4)", ylabel="X(A_G) / X(1.07e-4)", title="normalisation-free ratios (2D)")
         ph = [r["phi"]["mean"] for r in rows]
         z = [r["z_minus_ziso"]["mean"] for r in rows]
         ze = [r["z_minus_ziso"]["sem"] or 0 for r in rows]
@@ -507,6 +551,11 @@ def main(argv=None):
     ap.add_argument("--resp-centres", type=int, default=None, help="disc centres per packing")
     ap.add_argument("--force", type=float, default=1e-3, help="F / mean contact force (linear regime)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--qmax3d", type=float, default=None,
+                    help="3D q_max (default 2 pi clip(round(N^(1/3)/4), 2, 8))")
+    ap.add_argument("--accept-residual", type=float, default=1e-11,
+                    help="also use packings whose minimiser stalled with force residual / mean "
+                         "contact force below this (float64 floor; jam's ftol is 1e-12)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--skip-2d", action="store_true")
     ap.add_argument("--skip-3d", action="store_true")
