@@ -276,3 +276,15 @@ def test_bad_input():
         ResponseData(np.zeros(4), np.zeros((4, 3)), np.ones((3, 3)), F=1.0)
     with pytest.raises(ValueError):
         fit_joint(d, synthetic_response_data(moduli("isotropic", 3), ISO3, n_theta=4, n_max=4), "isotropic")
+
+
+def test_joint_fit_offsets_profiled():
+    m, v = moduli("isotropic", 2), dict(lam=3.0, mu=1.0)
+    d = data2("isotropic", v, seed=12)
+    rd = synthetic_response_data(m, v, rel_noise=0.02, seed=13, n_max=24)
+    shifted = ResponseData(rd.theta, rd.value + np.array([0.5, -1.0, 0.0]), rd.err, rd.F)
+    r0 = fit_joint(d, rd, "isotropic", n_max=24, profile=False)
+    r = fit_joint(d, shifted, "isotropic", n_max=24, fit_offset=True, profile=False)
+    assert r.nfree == r0.nfree + 3
+    assert np.allclose(r.derived_offsets, [0.5, -1.0, 0.0], atol=0.1)
+    assert abs(r.params["nu"] - r0.params["nu"]) < r0.stderr["nu"]

@@ -570,8 +570,9 @@ class _RespTerm:
     """Angular response model: ``sigma(r) = (1/V) sum_q G(q) f(q) exp(-i q.r)`` averaged over
     the annulus sectors of the measurement.  ``f(q)``: ``-F y_hat`` times the disc (ball)
     form factor plus ``+F y_hat exp(-i q_y a)`` on the ``q_perp = 0`` line.  ``n_max``:
-    lattice modes per axis (default 64 in 2D, 14 in 3D); the ``q = 0`` (uniform) part is
-    zero (``fit_offset=True`` adds one constant per component)."""
+    lattice modes per axis (default 64 in 2D, 14 in 3D; 2D: 32 -> 64 -> 96 changes the
+    model by 2e-3, 1e-3 relative); the ``q = 0`` (uniform) part is zero unless
+    ``fit_offset=True`` (one constant per component, profiled out analytically)."""
 
     def __init__(self, resp: ResponseData, n_max=None, fit_offset=False):
         self.resp = resp
@@ -637,13 +638,24 @@ class _RespTerm:
     def model(self, spec, p):
         G = spec.green(self.q, p)                                   # [nq, n, d]
         sq = np.einsum("qad,qd->qa", G, self.f)                      # sigma(q)
-        out = (self.S @ sq).real / self.V                            # [nb, n]
-        if self.fit_offset:
-            out = out + np.array([p.get(f"offset{a}", 0.0) for a in range(self.n)])[None, :]
-        return out
+        return (self.S @ sq).real / self.V                           # [nb, n]
+
+    def offsets(self, spec, p):
+        """Best uniform offsets per component (weighted mean of data - model), profiled out
+        analytically when ``fit_offset`` (a uniform stress change the theory's ``q = 0``
+        mode cannot fix); zeros otherwise."""
+        if not self.fit_offset:
+            return np.zeros(self.n)
+        w = 1.0 / self.err.reshape(-1, self.n) ** 2
+        d = self.y.reshape(-1, self.n) - self.model(spec, p)
+        return (w * d).sum(0) / w.sum(0)
 
     def residual(self, spec, p):
-        return (self.y - self.model(spec, p).ravel()) / self.err
+        m = self.model(spec, p)
+        if self.fit_offset:
+            w = 1.0 / self.err.reshape(-1, self.n) ** 2
+            m = m + ((w * (self.y.reshape(-1, self.n) - m)).sum(0) / w.sum(0))[None, :]
+        return (self.y - m.ravel()) / self.err
 
 
 # ============================================================================ the fit engine
@@ -918,7 +930,7 @@ def _sandwich(res: FitResult):
         for nm, s in zip(names, steps):
             a, b = dict(res.params), dict(res.params)
             a[nm] += s; b[nm] -= s
-            J.append((rt.model(res.spec, a).ravel() - rt.model(res.spec, b).ravel()) / (2 * s) / rt.err)
+            J.append((rt.residual(res.spec, a) - rt.residual(res.spec, b)) / (2 * s))
         J = np.stack(J, 1)
         H = H + 2 * J.T @ J
         if Cg is not None:
@@ -1140,21 +1152,26 @@ def fit_joint(data: CorrelationData, response: ResponseData, cls="isotropic", q_
               profile=True, starts=None) -> FitResult:
     """Joint fit of correlations (fix the scale: ``K``) and the angular point-force response
     (fixes the ratios: ``nu``), all parameters free in 2D as well.  Objective: correlation
-    deviance + response chi^2 (both ``-2 log L``)."""
+    deviance + response chi^2 (both ``-2 log L``).  ``n_max``: response lattice modes per
+    axis; ``fit_offset``: profile out a uniform stress offset per component (counted in
+    ``nfree``)."""
     spec = _as_spec(cls, data.dim, rotated)
     if response.dim != data.dim:
         raise ValueError(f"response is {response.dim}D but correlations are {data.dim}D")
     corr = _prep_corr(data, q_max, objective, weights)
     rt = _RespTerm(response, n_max, fit_offset)
     pr = _Problem(spec, corr=corr, resp=rt)
-    if fit_offset:
-        raise NotImplementedError("fit_offset: not implemented yet")
     if init is None:
         init = spec.initial(K=_guess_K(spec, corr=corr), nu=nu_ref)
     if starts is None and spec.iso:
         starts = [{"nu": v} for v in (nu_ref, 0.0, 0.45)]
     sc = objective == "wls"
     res = _run(pr, init, set(fixed), sc, data.n_packings, q_max, objective + "+response", starts)
+    if fit_offset:
+        res.nfree += rt.n
+        res.derived_offsets = rt.offsets(spec, res.params).tolist()
+        res.notes.append(f"response: uniform offsets per component profiled out "
+                         f"({np.array2string(np.asarray(res.derived_offsets), precision=4)})")
     _finish(res, sc, profile)
     if bootstrap:
         fitter = lambda d, ini: _run(_Problem(spec, corr=_prep_corr(d, q_max, objective, weights), resp=rt),
