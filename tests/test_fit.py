@@ -286,5 +286,5 @@ def test_joint_fit_offsets_profiled():
     r0 = fit_joint(d, rd, "isotropic", n_max=24, profile=False)
     r = fit_joint(d, shifted, "isotropic", n_max=24, fit_offset=True, profile=False)
     assert r.nfree == r0.nfree + 3
-    assert np.allclose(r.derived_offsets, [0.5, -1.0, 0.0], atol=0.1)
+    assert np.allclose(r.derived_offsets, [0.5, -1.0, 0.0], atol=0.2)   # noise 0.24 per sector
     assert abs(r.params["nu"] - r0.params["nu"]) < r0.stderr["nu"]
