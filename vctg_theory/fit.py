@@ -805,6 +805,8 @@ class FitResult:
                "message": str(self.message), "n_packings": int(self.n_packings),
                "q_max": f(self.q_max), "notes": list(self.notes),
                "timing_s": {k: f(v) for k, v in self.timing.items()}}
+        if getattr(self, "derived_offsets", None) is not None:
+            out["response_offsets"] = [f(x) for x in self.derived_offsets]
         if self.bootstrap:
             out["bootstrap"] = {"n": self.bootstrap["n"], "n_failed": self.bootstrap["n_failed"],
                                 "ci68": {k: [f(a), f(b)] for k, (a, b) in self.bootstrap["ci68"].items()}}
