@@ -229,7 +229,8 @@ def run_2d(args, ref_rows, progress):
         t1 = time.perf_counter()
         data, pp = _correlations(packs, 2, q_max, progress)
         fit = _fit_summary(fit_correlations(data, "isotropic", q_max=q_max))
-        r = {"A_G_paper": A_G, "phi_nominal": phi, "A_G_used": phi / n, "N": n,
+        wls = _fit_summary(fit_correlations(data, "isotropic", q_max=q_max, objective="wls"))
+        r = {"A_G_paper": A_G, "K_fit_wls": wls, "phi_nominal": phi, "A_G_used": phi / n, "N": n,
              "packings": len(packs), "ensemble": ens, **sc, "K_fit": fit,
              "pressure_corr_qmean": pp, "q_max": q_max,
              "wall_s": {"ensemble": ens["wall_s"], "measure_fit": time.perf_counter() - t1,
@@ -282,7 +283,8 @@ def run_3d(args, ref_row, progress):
     t1 = time.perf_counter()
     data, pp = _correlations(packs, 3, q_max, progress)
     fit = _fit_summary(fit_correlations(data, "isotropic", q_max=q_max))
-    r = {"A_G_paper": ref_row["A_G"], "phi_nominal": phi, "A_G_used": phi / n, "N": n,
+    wls = _fit_summary(fit_correlations(data, "isotropic", q_max=q_max, objective="wls"))
+    r = {"A_G_paper": ref_row["A_G"], "fit_wls": wls, "phi_nominal": phi, "A_G_used": phi / n, "N": n,
          "packings": len(packs), "ensemble": ens, **sc, "fit": fit,
          "pressure_corr_qmean": pp, "q_max": q_max,
          "wall_s": {"ensemble": ens["wall_s"], "measure_fit": time.perf_counter() - t1,
@@ -350,7 +352,7 @@ def write_markdown(path, res):
         hdr = ["A_G", "φ_nom = N·A_G", "φ paper", "φ ours", "z−z_iso paper", "z−z_iso ours",
                "P_G paper", "P_G ours"] + ([] if n == 8192 else [f"P_G ours ×{s:g}"]) + \
               ["K paper", "K ours"] + ([] if n == 8192 else [f"K ours ×{s:g}"]) + \
-              ["⟨ΔPΔP⟩_q ours", "P_G ratio paper", "P_G ratio ours", "K ratio paper", "K ratio ours"]
+              ["K ours (WLS)", "⟨ΔPΔP⟩_q ours", "P_G ratio paper", "P_G ratio ours", "K ratio paper", "K ratio ours"]
         L.append("| " + " | ".join(hdr) + " |")
         L.append("|" + "---|" * len(hdr))
         iref = [i for i, p in enumerate(ref) if math.isclose(p["A_G"], A_G_REF_2D)][0]
@@ -363,11 +365,17 @@ def write_markdown(path, res):
                  _fmt(r["z_minus_ziso"]["mean"], r["z_minus_ziso"]["sem"]), f"{p['P_G']:.3g}",
                  _fmt(P, Pe)] + ([] if n == 8192 else [_fmt(P * s, Pe * s if Pe else None)]) + \
                 [f"{p['K']:.3g}", _fmt(K, Ke)] + ([] if n == 8192 else [_fmt(K * s, Ke * s if Ke else None)]) + \
-                [_fmt(r["pressure_corr_qmean"]["mean"], r["pressure_corr_qmean"]["sem"]),
+                [_fmt(r["K_fit_wls"]["K"]["value"]),
+                 _fmt(r["pressure_corr_qmean"]["mean"], r["pressure_corr_qmean"]["sem"]),
                  f"{p['P_G'] / ref[iref]['P_G']:.3f}", f"{P / Pr:.3f}",
                  f"{p['K'] / ref[iref]['K']:.3f}", f"{K / Kr:.3f}"]
             L.append("| " + " | ".join(c) + " |")
         L.append("")
+        L.append("'K ours (WLS)': the all-components WLS fit with model weights. On these simulated "
+                 "data it is not reliable: C(q) has ≈ 9 % of its power off the transverse subspace, where "
+                 "the rank-1 model variance is ≈ 0, so the model weights are huge there and the fit inflates "
+                 "K (2D: 4–6× the Whittle K; on exactly transverse synthetic fields the two agree). The "
+                 "Whittle K is the one compared.\n")
         rs = res.get("response_2d")
         if rs:
             jf, info = rs["joint_fit"], rs["response"]
@@ -398,20 +406,23 @@ def write_markdown(path, res):
         L.append(f"## 3D — N = {r3['N']} ({r3['packings']} packings; paper: N = 27000, "
                  f"{res['paper_ensembles']['3D']['packings']} packings), φ_nom = 27000 × 2.56e-5 = "
                  f"{r3['phi_nominal']:.4f}\n")
-        L.append(f"Isotropic class fitted to the correlations alone (Whittle, q_max = {r3['q_max']:.3g}). "
-                 f"'×{s3:.3g}' scales P_G and K (∝ N) to N = 27000.\n")
-        L.append("| quantity | paper | ours | ours ×" + f"{s3:.3g} |\n|---|---|---|---|")
-        L.append(f"| φ | {p['phi']} | {_fmt(r3['phi']['mean'], r3['phi']['sem'], 4)} | |")
-        L.append(f"| z − z_iso | {p['z_minus_ziso']} | {_fmt(r3['z_minus_ziso']['mean'], r3['z_minus_ziso']['sem'])} | |")
+        L.append(f"Isotropic class fitted to the correlations alone (Whittle, q_max = {r3['q_max']:.3g}; "
+                 f"the last column: all 21 components by WLS, model weights, which keeps the part of C off "
+                 f"the transverse subspace). '×{s3:.3g}' scales P_G and K (∝ N) to N = 27000.\n")
+        w = r3["fit_wls"]
+        L.append("| quantity | paper | ours | ours ×" + f"{s3:.3g} | ours (WLS) |\n|---|---|---|---|---|")
+        L.append(f"| φ | {p['phi']} | {_fmt(r3['phi']['mean'], r3['phi']['sem'], 4)} | | |")
+        L.append(f"| z − z_iso | {p['z_minus_ziso']} | {_fmt(r3['z_minus_ziso']['mean'], r3['z_minus_ziso']['sem'])} | | |")
         L.append(f"| P_G | {p['P_G']} | {_fmt(r3['P_G']['mean'], r3['P_G']['sem'])} | "
-                 f"{_fmt(r3['P_G']['mean'] * s3)} |")
-        L.append(f"| K | {p['K']} | {_fmt(f['K']['value'], f['K']['stderr'])} | {_fmt(f['K']['value'] * s3)} |")
+                 f"{_fmt(r3['P_G']['mean'] * s3)} | |")
+        L.append(f"| K | {p['K']} | {_fmt(f['K']['value'], f['K']['stderr'])} | {_fmt(f['K']['value'] * s3)} | "
+                 f"{_fmt(w['K']['value'])} |")
         ci = f["nu"].get("ci68")
         L.append(f"| ν | {p['nu']} | {_fmt(f['nu']['value'], f['nu']['stderr'])}"
-                 + (f" (68 %: [{ci[0]:.3g}, {ci[1]:.3g}])" if ci else "") + " | |")
-        L.append(f"| λ | — | {_fmt(f['lam']['value'], f['lam']['stderr'])} | {_fmt((f['lam']['value'] or 0) * s3)} |")
-        L.append(f"| μ | — | {_fmt(f['mu']['value'], f['mu']['stderr'])} | {_fmt((f['mu']['value'] or 0) * s3)} |")
-        L.append(f"| ⟨ΔPΔP⟩_q | — | {_fmt(r3['pressure_corr_qmean']['mean'], r3['pressure_corr_qmean']['sem'])} | |")
+                 + (f" (68 %: [{ci[0]:.3g}, {ci[1]:.3g}])" if ci else "") + f" | | {_fmt(w['nu']['value'])} |")
+        L.append(f"| λ | — | {_fmt(f['lam']['value'], f['lam']['stderr'])} | {_fmt((f['lam']['value'] or 0) * s3)} | {_fmt(w['lam']['value'])} |")
+        L.append(f"| μ | — | {_fmt(f['mu']['value'], f['mu']['stderr'])} | {_fmt((f['mu']['value'] or 0) * s3)} | {_fmt(w['mu']['value'])} |")
+        L.append(f"| ⟨ΔPΔP⟩_q | — | {_fmt(r3['pressure_corr_qmean']['mean'], r3['pressure_corr_qmean']['sem'])} | | |")
         L.append("")
     nm = res["normalisation"]
     L.append("## Normalisation\n")
@@ -512,9 +523,10 @@ def make_figure(path, res):
     r3 = res.get("3d")
     if r3:
         p3 = res["paper_3d"]
-        ax[1, 1].plot([p3["phi"]], [p3["z_minus_ziso"]], "kD", label="paper 3D")
-        ax[1, 1].errorbar([r3["phi"]["mean"]], [r3["z_minus_ziso"]["mean"]],
-                          [r3["z_minus_ziso"]["sem"] or 0], fmt="D", label=f"ours 3D N={r3['N']}")
+        ax[1, 1].text(0.03, 0.97, f"3D: paper φ = {p3['phi']}, z−z_iso = {p3['z_minus_ziso']}\n"
+                      f"ours (N={r3['N']}): φ = {r3['phi']['mean']:.4f}, "
+                      f"z−z_iso = {r3['z_minus_ziso']['mean']:.3f}", transform=ax[1, 1].transAxes,
+                      va="top", fontsize=8)
     ax[1, 1].set(xlabel="φ (after rattler removal)", ylabel="z − z_iso", title="excess coordination")
     for a in ax.ravel():
         a.legend(fontsize=8)
