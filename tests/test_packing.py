@@ -286,3 +286,17 @@ def test_positions_lo_restart_keeps_tolerance(p2d):
     # restarting from positions + positions_lo stays converged without iterating much
     q = relax(p2d, method="fire")
     assert q.converged and q.n_iter <= 5
+
+
+def test_boundary_pairs_separation_exact():
+    """x_i - x_j ~ 1 across the boundary would round at 1e-16 (a 1e-12 relative force
+    error at N ~ 1e4); the evaluator recovers the separation to ~ulp(dr)."""
+    from fractions import Fraction as Fr
+    s = SoftSpheres(np.array([0.006, 0.006]))
+    x = np.array([[0.99512345678901234, 0.5], [0.00312345678901234, 0.5 + 1e-3]])
+    s.forces(x)
+    dr, r = s._separations(x)
+    k = 0 if s.nl.i[0] == 0 else None
+    assert k == 0
+    exact = Fr(x[0, 0]) - Fr(x[1, 0]) - 1
+    assert abs(Fr(dr[0, 0]) - exact) <= Fr(2.0 ** -60)

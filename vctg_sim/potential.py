@@ -224,6 +224,8 @@ class SoftSpheres:
             # only pairs across the periodic boundary need an image shift
             self._shift_idx = [np.flatnonzero(nl.shift[:, k]) for k in range(x.shape[1])]
             self._shift_val = [nl.shift[idx, k] for k, idx in enumerate(self._shift_idx)]
+            self._ib = [nl.i[idx] for idx in self._shift_idx]
+            self._jb = [nl.j[idx] for idx in self._shift_idx]
             self._version = nl.n_builds
 
     def _separations(self, x, lo=None):
@@ -236,12 +238,26 @@ class SoftSpheres:
         for k in range(dim):          # np.take on a contiguous column is ~10x x[i]
             xk = np.ascontiguousarray(x[:, k])
             np.subtract(np.take(xk, i), np.take(xk, j), out=dr[k])
+            lodiff = None
             if lo is not None:
                 lk = np.ascontiguousarray(lo[:, k])
-                dr[k] += np.take(lk, i) - np.take(lk, j)
+                lodiff = np.take(lk, i) - np.take(lk, j)
+                dr[k] += lodiff
             idx = self._shift_idx[k]
             if idx.size:
-                dr[k, idx] += self._shift_val[k]
+                # Pairs across the boundary: x_i - x_j ~ +-L rounds at ulp(L) ~ 1e-16,
+                # which the stiffness eps/a^2 turns into a 1e-12 force error. Recover the
+                # exact rounding error (TwoSum), add the shift exactly (Sterbenz), then it.
+                a = np.take(xk, self._ib[k])
+                b = np.take(xk, self._jb[k])
+                d = a - b
+                bb = d - a
+                e = (a - (d - bb)) - (b + bb)
+                d += self._shift_val[k]
+                d += e
+                if lodiff is not None:
+                    d += lodiff[idx]
+                dr[k, idx] = d
         r2 = dr[0] * dr[0]
         for k in range(1, dim):
             r2 += dr[k] * dr[k]
