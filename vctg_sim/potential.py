@@ -189,9 +189,13 @@ class SoftSpheres:
     skin : Verlet skin (default 0.2 small-grain diameters, as the jax-md peer).
 
     Calling :meth:`forces` / :meth:`energy_forces` with positions ``[n, dim]``
-    (unwrapped allowed) updates the neighbour list when needed. Per-pair arrays that only
-    change at a rebuild (``1/a_ij``, flattened scatter indices) are cached so that one
-    evaluation is a gather, a few elementwise ops and one weighted ``np.bincount``.
+    (unwrapped allowed; optional compensated low part ``lo [n, dim]``) updates the
+    neighbour list when needed. Per-pair arrays that only change at a rebuild
+    (``1/a_ij``, boundary-pair indices and shifts) are cached, so one evaluation is
+    ``2 dim`` column gathers (``np.take``), ~10 elementwise passes and ``2 dim`` weighted
+    ``np.bincount`` scatters (no BLAS, no Python loop over pairs). Pairs across the
+    periodic boundary get exact separations (TwoSum), so forces are accurate to
+    ~1e-14 of the mean contact force even at N ~ 3e4.
     """
 
     def __init__(self, radii, box: float = 1.0, eps: float = 1.0, skin: float | None = None,
