@@ -1,0 +1,216 @@
+"""Data containers for :mod:`vctg_theory.fit` (plain arrays; never imports :mod:`vctg_sim`).
+
+:class:`CorrelationData` (lattice ``q``, mean ``C``, ``C_err``, optional per-packing ``C``),
+:class:`AngularProfileData`, :class:`ResponseData` (angular response on the annulus); each
+has a duck-typed ``from_measurement`` adapter.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .voigt import voigt_size
+
+__all__ = ["CorrelationData", "AngularProfileData", "ResponseData"]
+
+
+def _half_space(q):
+    """Mask keeping one of each ``+-q`` pair (first non-zero component positive)."""
+    q = np.asarray(q, float)
+    tol = 1e-12 * np.linalg.norm(q, axis=1, keepdims=True)
+    nz = np.abs(q) > tol
+    first = np.argmax(nz, axis=1)
+    return q[np.arange(q.shape[0]), first] > 0
+
+
+@dataclass
+class CorrelationData:
+    """Measured correlator on lattice ``q``.
+
+    ``q [nq, d]``; ``C [nq, n, n]`` complex mean over packings of
+    ``Delta sigma(q) Delta sigma(q)^H`` (DESIGN section 5 normalisation: the kernel's);
+    ``C_err`` complex standard error (real part: s.e. of Re C); ``n_packings``; optional
+    ``samples [P, nq, n, n]`` per-packing ``C`` (for the bootstrap and sandwich errors).
+    """
+    q: np.ndarray
+    C: np.ndarray
+    C_err: np.ndarray | None
+    n_packings: int
+    samples: np.ndarray | None = None
+    box: object = 1.0
+
+    def __post_init__(self):
+        self.q = np.asarray(self.q, float)
+        self.C = np.asarray(self.C)
+        if self.q.ndim != 2 or self.q.shape[1] not in (2, 3):
+            raise ValueError(f"q must have shape (nq, 2) or (nq, 3), got {self.q.shape}")
+        d = self.q.shape[1]
+        n = voigt_size(d)
+        if self.C.shape != (self.q.shape[0], n, n):
+            raise ValueError(f"C must have shape ({self.q.shape[0]}, {n}, {n}) for q of shape "
+                             f"{self.q.shape}; got {self.C.shape}")
+        if self.C_err is not None:
+            self.C_err = np.asarray(self.C_err)
+            if self.C_err.shape != self.C.shape:
+                raise ValueError(f"C_err shape {self.C_err.shape} != C shape {self.C.shape}")
+        if self.samples is not None:
+            self.samples = np.asarray(self.samples)
+            if self.samples.ndim != 4 or self.samples.shape[1:] != self.C.shape:
+                raise ValueError(f"samples must have shape (P,) + {self.C.shape}, got {self.samples.shape}")
+            self.n_packings = self.samples.shape[0]
+        if int(self.n_packings) != self.n_packings or self.n_packings < 1:
+            raise ValueError(f"n_packings must be a positive integer, got {self.n_packings!r}")
+        self.n_packings = int(self.n_packings)
+        if not np.all(np.isfinite(self.C)):
+            raise ValueError("C contains non-finite values")
+
+    @property
+    def dim(self):
+        return self.q.shape[1]
+
+    @property
+    def n(self):
+        return voigt_size(self.dim)
+
+    @classmethod
+    def from_samples(cls, q, samples, box=1.0, keep_samples=True):
+        """From per-packing correlators ``samples [P, nq, n, n]``."""
+        s = np.asarray(samples)
+        if s.ndim != 4:
+            raise ValueError(f"samples must have shape (P, nq, n, n), got {s.shape}")
+        P = s.shape[0]
+        mean = s.mean(0)
+        if P > 1:
+            err = (s.real.std(0, ddof=1) + 1j * s.imag.std(0, ddof=1)) / math.sqrt(P)
+        else:
+            err = np.full(mean.shape, np.nan + 1j * np.nan)
+        return cls(q, mean, err, P, s if keep_samples else None, box)
+
+    @classmethod
+    def from_fields(cls, q, fields, box=1.0, keep_samples=True):
+        """From per-packing Fourier fields ``fields [P, nq, n]`` (``Delta sigma^p(q)``)."""
+        f = np.asarray(fields)
+        return cls.from_samples(q, f[..., :, None] * np.conj(f[..., None, :]), box, keep_samples)
+
+    @classmethod
+    def from_measurement(cls, sc, samples=None):
+        """Adapter for ``vctg_sim.correlations.StressCorrelation`` (duck-typed: ``q``, ``C``,
+        ``C_err``, ``n_packings``, ``L``).  ``samples`` (per-packing C) is optional."""
+        if samples is not None:
+            return cls.from_samples(sc.q, samples, box=getattr(sc, "L", 1.0))
+        return cls(sc.q, sc.C, sc.C_err, sc.n_packings, None, getattr(sc, "L", 1.0))
+
+    def select(self, q_max=None, half=True) -> "CorrelationData":
+        """Points with ``|q| <= q_max`` (and one of each ``+-q`` pair if ``half``)."""
+        qn = np.linalg.norm(self.q, axis=1)
+        keep = qn > 0
+        if q_max is not None:
+            q_max = float(q_max)
+            if not np.isfinite(q_max) or q_max <= 0:
+                raise ValueError(f"q_max must be finite and > 0, got {q_max}")
+            keep &= qn <= q_max * (1 + 1e-12)
+        if half:
+            keep &= _half_space(self.q)
+        if not np.any(keep):
+            raise ValueError(f"no data points with 0 < |q| <= q_max = {q_max}")
+        return CorrelationData(self.q[keep], self.C[keep],
+                               None if self.C_err is None else self.C_err[keep], self.n_packings,
+                               None if self.samples is None else self.samples[:, keep], self.box)
+
+    def resample(self, idx) -> "CorrelationData":
+        """Bootstrap replicate: the packings ``idx`` (needs ``samples``)."""
+        if self.samples is None:
+            raise ValueError("bootstrap needs per-packing samples (CorrelationData.samples)")
+        return CorrelationData.from_samples(self.q, self.samples[np.asarray(idx)], self.box)
+
+
+@dataclass
+class AngularProfileData:
+    """Angular profile ``value [nb, n, n]`` (``err`` same shape) at bin-centre directions.
+
+    2D: ``theta [nb]`` (``q = (cos, sin)``); 3D: ``theta [nt]``, ``phi [np]`` (polar angle of
+    ``q`` from z, azimuth) with ``value [nt, np, n, n]``.  ``kind='mean'`` (plain lattice
+    mean in the bin, model ``C(theta)``) or ``'integral'`` (``int q^{d-1} dq C``: model
+    ``C(theta) q_max^d / d``).  Antipodal bins duplicate each other; only half are used.
+    """
+    theta: np.ndarray
+    value: np.ndarray
+    err: np.ndarray
+    n_packings: int
+    kind: str = "mean"
+    q_max: float | None = None
+    phi: np.ndarray | None = None
+
+    @classmethod
+    def from_measurement(cls, sc, kind="mean"):
+        """Adapter for ``StressCorrelation.angular_profile(kind)`` (duck-typed)."""
+        out = sc.angular_profile(kind)
+        if len(out) == 3:
+            return cls(out[0], out[1], out[2], sc.n_packings, kind, sc.q_max)
+        return cls(out[0], out[2], out[3], sc.n_packings, kind, sc.q_max, phi=out[1])
+
+    def directions(self):
+        """``(q_hat [m, d], value [m, n, n], err [m, n, n])`` of the bins used."""
+        t = np.asarray(self.theta, float)
+        v, e = np.asarray(self.value), np.asarray(self.err)
+        if self.kind not in ("mean", "integral"):
+            raise ValueError(f"kind must be 'mean' or 'integral', got {self.kind!r}")
+        if self.kind == "integral" and not self.q_max:
+            raise ValueError("kind='integral' needs q_max")
+        if self.phi is None:
+            qh = np.stack([np.cos(t), np.sin(t)], -1)
+            keep = (t >= -np.pi / 2 - 1e-12) & (t < np.pi / 2 - 1e-12)
+            if v.shape[:1] != t.shape:
+                raise ValueError(f"value must have shape ({t.size}, n, n), got {v.shape}")
+        else:
+            p = np.asarray(self.phi, float)
+            T, Pp = np.meshgrid(t, p, indexing="ij")
+            qh = np.stack([np.sin(T) * np.cos(Pp), np.sin(T) * np.sin(Pp), np.cos(T)], -1).reshape(-1, 3)
+            keep = (T < np.pi / 2).ravel()
+            v, e = v.reshape((-1,) + v.shape[-2:]), e.reshape((-1,) + e.shape[-2:])
+        keep &= np.all(np.isfinite(v.real), axis=(-1, -2))
+        return qh[keep], v[keep], e[keep]
+
+
+@dataclass
+class ResponseData:
+    """Angular point-force response on the annulus (``vctg_sim.response`` protocol).
+
+    ``theta [nt]`` sector centres (2D: ``atan2(y, x)``; 3D: polar angle from ``+y``),
+    ``value [nt, n]``, ``err [nt, n]`` (response for total force ``F``: a force ``-F y_hat``
+    on the disc of radius ``r0`` at the origin, ``+F y_hat`` on the line/plane ``y = -a``),
+    ``annulus (r1, r2)``, ``box`` side ``L``, ``n_packings``.
+    """
+    theta: np.ndarray
+    value: np.ndarray
+    err: np.ndarray
+    F: float
+    r0: float = 0.05
+    a: float = 0.45
+    annulus: tuple = (0.075, 0.3)
+    box: float = 1.0
+    n_packings: int = 1
+
+    def __post_init__(self):
+        self.theta = np.asarray(self.theta, float)
+        self.value = np.asarray(self.value, float)
+        self.err = np.asarray(self.err, float)
+        if self.value.ndim != 2 or self.value.shape[0] != self.theta.size or self.value.shape[1] not in (3, 6):
+            raise ValueError(f"value must have shape ({self.theta.size}, 3 or 6), got {self.value.shape}")
+        if self.err.shape != self.value.shape:
+            raise ValueError(f"err shape {self.err.shape} != value shape {self.value.shape}")
+        if not (np.isfinite(self.F) and self.F != 0):
+            raise ValueError(f"F must be finite and non-zero, got {self.F!r}")
+
+    @property
+    def dim(self):
+        return 2 if self.value.shape[1] == 3 else 3
+
+    @classmethod
+    def from_measurement(cls, resp):
+        """Adapter for ``vctg_sim.response.PointForceResponse`` (duck-typed)."""
+        th, v, e = resp.angular()
+        return cls(th, v, e, resp.F, resp.r0, resp.a, tuple(resp.annulus),
+                   float(getattr(resp, "_L", 1.0)), resp.n_packings)
