@@ -116,3 +116,18 @@ def test_cli_reports_scene_errors(tmp_path, capsys):
     p.write_text("dim = 2\nn = 128\nphi = 0.88\npackings = 2\ncolour = 1\n")
     assert main(["run", str(p), "--out", str(tmp_path / "o")]) == 2
     assert "unknown key 'colour'" in capsys.readouterr().err
+
+
+def test_fallback_fit_backend_same_layout(tmp_path):
+    """The self-contained SceneFit path gives the same result layout as the theory backend."""
+    from vctg_sim.scene import fit_scene, measure_scene
+    from vctg_sim.ensemble import ensemble_paths, load_ensemble, make_ensemble
+    s = parse_scene({**BASE, "q_max": 20.0, "classes": ["isotropic", "square"]})
+    make_ensemble(2, 128, phi=0.88, n_packings=2, out_dir=tmp_path, progress=False, workers=1)
+    data = measure_scene(s, list(load_ensemble(tmp_path)), ensemble_paths(tmp_path), progress=False)
+    res = fit_scene(s, data, progress=False, backend="scene")
+    assert res["backend"].startswith("vctg_sim.scene.SceneFit")
+    assert res["selected"] in ("isotropic", "square")
+    iso = res["fits"]["isotropic"]["params"]
+    assert math.isfinite(iso["K"]["value"]) and not iso["nu"]["vary"]   # 2D correlations: K only
+    assert {r["class"] for r in res["evidence"]} == {"isotropic", "square"}

@@ -953,14 +953,21 @@ def fit_scene(scene: Scene, data: dict, progress: bool = True, backend: str = "a
     """
     if backend not in ("auto", "theory", "scene"):
         raise ValueError(f"backend must be 'auto', 'theory' or 'scene', got {backend!r}")
+    err = None
     if backend in ("auto", "theory"):
         try:
             import vctg_theory.selection  # noqa: F401
             return _theory_fit(scene, data, progress)
-        except ImportError:
+        except Exception as exc:  # noqa: BLE001 - 'auto': fall back, and say so in the results
             if backend == "theory":
                 raise
-    return _fallback_fit(scene, data, progress)
+            err = f"{type(exc).__name__}: {exc}"
+            warnings.warn(f"vctg_theory fit backend failed ({err}); using the scene's own fit")
+    out = _fallback_fit(scene, data, progress)
+    if err:
+        out["theory_backend_error"] = err
+        out["backend"] += f" (fallback: vctg_theory backend failed: {err})"
+    return out
 
 
 # ============================================================================ report
