@@ -1,0 +1,263 @@
+"""Generated numpy kernels: generated == symbolic (mpmath) for every class, accuracy on
+and near the coordinate planes/axes, the failure of a numerically inverted gauge-fixed
+B(q), input validation, batching, rotation covariance, caching.
+
+What the kernels do (vctg_theory/kernels.py): in 2D the Airy closed form
+``det(W) A A^T / (A^T adj(W) A)`` (positive-definite denominator, monomial numerators);
+in 3D the cancelled closed form for classes with <= 3 parameters, otherwise the
+structured gauge-free projector ``W - W T^T adj(K) T W / det K`` with ``K = T W T^T``.
+Neither inverts the gauge-fixed ``B(q) = A^T M A``, which is singular on the coordinate
+planes (Morera/Maxwell A(q) lose rank) and ill-conditioned near them.
+"""
+import functools
+import time
+
+import mpmath
+import numpy as np
+import pytest
+import sympy as sp
+
+import vctg_theory as vt
+from vctg_theory.kernels import Kernel, symbolic_correlator, symbolic_green
+from vctg_theory.potentials import potential_map, q_symbols
+from vctg_theory.voigt import R_weights, divergence_matrix
+
+from conftest import ALL_CLASSES, random_values
+
+SYM_CLASSES = [(d, n) for d, n in ALL_CLASSES if n != "general_nonsymmetric"]
+
+
+@functools.lru_cache(maxsize=None)
+def _mp_fn(m, what, form):
+    expr = symbolic_correlator(m, form) if what == "correlator" else symbolic_green(m, form)
+    return sp.lambdify(tuple(q_symbols(m.dim)) + tuple(m.symbols), expr, "mpmath")
+
+
+def _mp_eval(fn, q, args, dps):
+    with mpmath.workdps(dps):
+        out = fn(*[mpmath.mpf(float(x)) for x in q], *[mpmath.mpf(float(a)) for a in args])
+        return np.array(out.tolist(), dtype=complex)
+
+
+def _mp_W(m, values):
+    """W = sym(R Lambda)^-1 in mpmath from the exact binary parameter values (no numpy)."""
+    L = mpmath.matrix(sp.lambdify(m.symbols, m.matrix, "mpmath")(*[mpmath.mpf(values[p]) for p in m.params]))
+    n = L.rows
+    w = [1] * m.dim + [2] * (n - m.dim)
+    RL = mpmath.diag(w) * L ** -1
+    return ((RL + RL.T) / 2) ** -1
+
+
+def _mp_projector(m, values, q, what, dps):
+    """The gauge-free projector (symbolic_correlator(m, 'projector') / symbolic_green(m,
+    'projector')) evaluated as mpmath matrices: C = W - W T^T K^-1 T W, G = i W T^T K^-1."""
+    with mpmath.workdps(dps):
+        W = _mp_W(m, values)
+        qq = [mpmath.mpf(float(x)) for x in q]
+        T = mpmath.matrix(divergence_matrix(qq).tolist())
+        Ki = (T * W * T.T) ** -1
+        out = W - W * T.T * Ki * T * W if what == "correlator" else mpmath.mpc(0, 1) * W * T.T * Ki
+        return np.array(out.tolist(), dtype=complex)
+
+
+def _general_values(dim, W):
+    w = R_weights(dim)
+    n = len(w)
+    return {f"L{a + 1}{b + 1}": W[a, b] * w[b] for a in range(n) for b in range(a, n)}
+
+
+@pytest.mark.parametrize("what", ("correlator", "green"))
+@pytest.mark.parametrize("dim,name", ALL_CLASSES)
+def test_generated_equals_symbolic(dim, name, what, rng):
+    """Kernel == lambdify(mpmath, 30 digits) of the unsimplified gauge-free projector,
+    at random q (any direction), 1e-12 relative (max norm per q)."""
+    m = vt.moduli(name, dim)
+    v = random_values(m, rng)
+    K = Kernel(m, what)
+    q = rng.normal(size=(6, dim))
+    out = K(q, **v)
+    if m.major_symmetric and len(m.params) <= 13:
+        fn = _mp_fn(m, what, "projector")
+        refs = [_mp_eval(fn, qq, [v[p] for p in m.params], 30) for qq in q]
+    else:
+        # 21/36 parameters: lambdify of the unsimplified projector takes ~1 min in
+        # mpmath; evaluate the same expression as mpmath matrices instead.  For the
+        # non-symmetric class W = sym(R Lambda)^-1 is formed in mpmath here.
+        refs = [_mp_projector(m, v, qq, what, 30) for qq in q]
+    for o, ref in zip(out, refs):
+        assert np.abs(o - ref).max() <= 1e-12 * np.abs(ref).max()
+
+
+def _near_plane_points(dim):
+    pts = []
+    if dim == 2:
+        for e in (0.0, 1e-8, 1e-10, 1e-12):
+            pts += [(1.0, e), (e, 1.0), (-0.7, e), (e, -2.0)]
+        return np.array(pts)
+    for e in (0.0, 1e-8, 1e-10, 1e-12):
+        pts += [(0.6, 0.8, e), (0.6, e, -0.8), (e, 0.5, 0.9),            # planes
+                (1.0, e, e), (e, 1.0, 0.0), (e, e, -1.0), (1.0, e, 0.0),  # axes
+                (0.6, 0.8, e * 0.37), (2.0, -e, 3.0 * e)]
+    return np.array(pts)
+
+
+ACCURACY_CASES = [(2, "isotropic"), (2, "general"), (3, "isotropic"), (3, "cubic"), (3, "general")]
+
+
+@pytest.mark.parametrize("what", ("correlator", "green"))
+@pytest.mark.parametrize("dim,name", ACCURACY_CASES)
+def test_accuracy_on_and_near_coordinate_planes(dim, name, what, rng):
+    """Relative error (max norm of the difference / max norm of the exact value, per q)
+    <= 1e-12 against mpmath at 40 digits, on and within 1e-8 ... 1e-12 of the coordinate
+    planes and axes, where the Morera and Maxwell gauges degenerate."""
+    m = vt.moduli(name, dim)
+    v = random_values(m, rng)
+    pts = _near_plane_points(dim)
+    out = Kernel(m, what)(pts, **v)
+    for qq, o in zip(pts, out):
+        ref = _mp_projector(m, v, qq, what, 40)
+        assert np.abs(o - ref).max() <= 1e-12 * np.abs(ref).max(), qq
+
+
+@pytest.mark.parametrize("dim", (2, 3))
+def test_closed_isotropic_form_is_accurate_entry_by_entry(dim, rng):
+    """The 2D Airy closed form and the 3D isotropic closed form are accurate entry by entry
+    (relative to each entry, exact zeros reproduced exactly) near planes and axes."""
+    m = vt.moduli("isotropic", dim)
+    v = dict(lam=1.7, mu=0.45)
+    fn = _mp_fn(m, "correlator", "closed")
+    pts = _near_plane_points(dim)
+    out = vt.correlator(m)(pts, **v)
+    for qq, o in zip(pts, out):
+        ref = _mp_eval(fn, qq, [v["lam"], v["mu"]], 40).real
+        zero = ref == 0
+        assert np.all(o[zero] == 0)
+        assert np.all(np.abs(o - ref)[~zero] <= 1e-12 * np.abs(ref[~zero])), qq
+
+
+def test_numerically_inverted_morera_B_fails_near_planes():
+    """The gauge-fixed route with a numerical inverse, C = A (A^T M A)^-1 A^T, is singular on
+    a coordinate plane / axis and loses all accuracy within 1e-8 .. 1e-12 of a plane, while
+    the kernel (gauge-free form) stays at ~1e-16."""
+    m = vt.moduli("isotropic", 3)
+    v = dict(lam=1.3, mu=0.7)
+    M = np.linalg.inv(m.effective_compliance(**v))
+    fn = _mp_fn(m, "correlator", "closed")
+    K = vt.correlator(m)
+    A_sym = potential_map(3, "morera")
+    qs = q_symbols(3)
+    failures = 0
+    for q in [(0.6, 0.8, 0.0), (0.6, 0.8, 1e-8), (0.6, 0.8, 1e-10), (0.6, 0.8, 1e-12), (1.0, 0.0, 0.0)]:
+        q = np.array(q)
+        ref = _mp_eval(fn, q, [1.3, 0.7], 40).real
+        A = np.array(A_sym.subs(dict(zip(qs, q))), dtype=complex)
+        B = A.T @ M @ A
+        try:
+            with np.errstate(all="ignore"):
+                Cb = (A @ np.linalg.inv(B) @ A.T).real
+            err = np.abs(Cb - ref).max() / np.abs(ref).max()
+            bad = not np.isfinite(err) or err > 1e-3
+        except np.linalg.LinAlgError:  # exactly singular
+            bad = True
+        failures += bad
+        ek = np.abs(K(q, **v) - ref).max() / np.abs(ref).max()
+        assert ek <= 1e-14
+    assert failures == 5
+    # the same route is fine at generic q (so the failure is the degeneration, not a bug)
+    q = np.array([0.3, -0.5, 0.8])
+    A = np.array(A_sym.subs(dict(zip(qs, q))), dtype=complex)
+    Cb = (A @ np.linalg.inv(A.T @ M @ A) @ A.T).real
+    assert np.allclose(Cb, K(q, **v), rtol=1e-12, atol=1e-14)
+
+
+def test_pinch_point_nan_and_shapes():
+    m = vt.moduli("isotropic", 3)
+    C = vt.correlator(m)
+    q = np.zeros((2, 3, 3))
+    q[0, 1] = (1.0, 2.0, 3.0)
+    q[1, 2] = (0.0, 0.0, 1.0)
+    out = C(q, lam=1.0, mu=1.0)
+    assert out.shape == (2, 3, 6, 6)
+    finite = np.array([[False, True, False], [False, False, True]])
+    assert np.all(np.isnan(out[~finite])) and np.all(np.isfinite(out[finite]))
+    assert np.allclose(out[0, 1], C(np.array([1.0, 2.0, 3.0]), lam=1.0, mu=1.0))
+    assert C(np.array([1.0, 2.0, 3.0]), lam=1.0, mu=1.0).shape == (6, 6)
+
+
+def test_bad_inputs():
+    m = vt.moduli("isotropic", 2)
+    C = vt.correlator(m)
+    with pytest.raises(ValueError, match="shape"):
+        C(np.ones((5, 3)), lam=1.0, mu=1.0)
+    with pytest.raises(ValueError, match="shape"):
+        C(np.float64(1.0), lam=1.0, mu=1.0)
+    with pytest.raises(ValueError, match="missing"):
+        C(np.ones((5, 2)), lam=1.0)
+    with pytest.raises(ValueError, match="unexpected"):
+        C(np.ones((5, 2)), lam=1.0, mu=1.0, K=2.0)
+    with pytest.raises(ValueError, match="positive definite"):
+        C(np.ones((5, 2)), lam=1.0, mu=-0.2)
+    with pytest.raises(ValueError, match="form"):
+        vt.correlator(m, form="fast")
+    with pytest.raises(ValueError, match="positive definite|singular"):
+        vt.correlator(vt.moduli("general_nonsymmetric", 2))(
+            np.ones((1, 2)), **{f"L{a}{b}": (1.0 if a == b else 0.0) * (-1) for a in (1, 2, 3) for b in (1, 2, 3)})
+
+
+def test_forms_agree(rng):
+    """closed and projector kernels of the same class agree."""
+    for dim, name in ((2, "rectangular"), (3, "isotropic")):
+        m = vt.moduli(name, dim)
+        v = random_values(m, rng)
+        q = rng.normal(size=(10, dim))
+        a = vt.correlator(m, form="closed")(q, **v)
+        b = vt.correlator(m, form="projector")(q, **v)
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-14 * np.abs(a).max())
+
+
+def _voigt_rotation(Q):
+    """K [n, n] with Sigma' = K Sigma for sigma' = Q sigma Q^T (tensor-component Voigt)."""
+    from vctg_theory.voigt import voigt_pairs
+    d = Q.shape[0]
+    P = voigt_pairs(d)
+    K = np.zeros((len(P), len(P)))
+    for a, (i, j) in enumerate(P):
+        for b, (k, l) in enumerate(P):
+            K[a, b] = Q[i, k] * Q[j, l] + (Q[i, l] * Q[j, k] if k != l else 0.0)
+    return K
+
+
+def test_rotated_class_covariance(rng):
+    """C'(q) = K C(Q^T q) K^T for the class rotated by Q (2D rectangular, 3D tetragonal)."""
+    for dim, name in ((2, "rectangular"), (3, "tetragonal")):
+        m = vt.moduli(name, dim)
+        if dim == 2:
+            t = 0.37
+            Q = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+            r = m.rotated(t)
+        else:
+            Q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+            r = m.rotated(Q)
+        v = random_values(m, rng)
+        q = rng.normal(size=(8, dim))
+        Cr = vt.correlator(r)(q, **v)
+        C0 = vt.correlator(m)(q @ Q, **v)           # rows: Q^T q
+        K = _voigt_rotation(Q)
+        assert np.allclose(Cr, K @ C0 @ K.T, rtol=1e-10, atol=1e-12 * np.abs(Cr).max())
+        assert not np.allclose(Cr, vt.correlator(m)(q, **v), atol=1e-6)
+    # rotated isotropic == isotropic
+    Q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    q = rng.normal(size=(5, 3))
+    iso = vt.moduli("isotropic", 3)
+    assert np.allclose(vt.correlator(iso.rotated(Q))(q, lam=1.1, mu=0.6),
+                       vt.correlator(iso)(q, lam=1.1, mu=0.6), rtol=1e-10, atol=1e-13)
+
+
+def test_cached_second_use_is_fast():
+    m = vt.moduli("general", 3)
+    vt.correlator(m)(np.ones((1, 3)), **{p: (2.5 if p[1] == p[2] else 0.1) for p in m.params})
+    t = time.perf_counter()
+    K = vt.correlator(m)
+    K(np.ones((1, 3)), **{p: (2.5 if p[1] == p[2] else 0.1) for p in m.params})
+    assert time.perf_counter() - t < 1.0
+    assert K.source and "sympy" in K.source.splitlines()[0] + K.source.splitlines()[1]
