@@ -55,7 +55,9 @@ def run_vctg(dim, n, phi, seed, ftol):
 
 
 def bare_numpy_forces(x, radii, i, j):
-    """The floor: a plain numpy pair-force evaluation (no Verlet bookkeeping)."""
+    """A plain numpy pair-force evaluation over the same pair list (row fancy-indexing,
+    minimum image by rint, bincount). One vctg force evaluation is the true floor of a
+    FIRE iteration; this shows what a straightforward numpy version costs."""
     dr = x[i] - x[j]
     dr -= np.rint(dr)
     r = np.sqrt((dr * dr).sum(1))
@@ -188,6 +190,7 @@ def main(argv=None):
     ap.add_argument("--no-jax", action="store_true", help="skip jax-md")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--ftol", type=float, default=1e-12)
+    ap.add_argument("--replot", action="store_true", help="redraw the PNG from the JSON")
     args = ap.parse_args(argv)
 
     if args.quick:
@@ -196,6 +199,11 @@ def main(argv=None):
     else:
         cases = [(2, 1024, 0.88), (2, 8192, 0.88), (3, 4096, 0.69)]
         scaling = [512, 1024, 2048, 4096, 8192, 16384, 32768]
+    stem = os.path.join(HERE, "results", "bench_jam" + ("_quick" if args.quick else ""))
+    if args.replot:
+        with open(stem + ".json") as fh:
+            _plot(json.load(fh), stem + ".png")
+        return
     use_jax = (not args.no_jax) and jax_available()
     out = dict(machine=dict(platform=platform.platform(), python=sys.version.split()[0],
                             cpus=os.cpu_count(), loadavg=os.getloadavg()),
@@ -292,7 +300,7 @@ def _plot(out, path):
         a2.loglog(n, [r["softspheres_forces_us"] for r in sc], "s-",
                   label="vctg force evaluation")
         a2.loglog(n, [r["bare_numpy_forces_us"] for r in sc], "^--",
-                  label="bare numpy pair forces (floor)")
+                  label="naive numpy pair forces (x[i]-x[j], rint, bincount)")
         jx = [c for c in cases if c["code"] == "jax-md" and c["dim"] == 2]
         if jx:
             a2.loglog([c["n"] for c in jx], [c["us_per_iter"] for c in jx], "kx", ms=9,
