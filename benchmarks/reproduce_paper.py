@@ -312,6 +312,8 @@ def normalisation(rows2d, ref2d, row3d, ref3):
             # dimensionless: K N / P^2 = <dP dP> / (N pbar_g^2), pbar_g = P L^d / N
             "K_N_over_P2_ours": K * N / P ** 2,
             "K_N_over_P2_paper": p["K"] * N_PAPER[2] / p["P_G"] ** 2,
+            "K_paper_over_PPq_ours_at_Npaper": p["K"] / (r["pressure_corr_qmean"]["mean"] * N_PAPER[2] / N),
+            "K_paper_over_K_ours_at_Npaper": p["K"] / Kp,
         })
     if row3d is not None:
         N = row3d["N"]
@@ -428,12 +430,13 @@ def write_markdown(path, res):
     L.append("## Normalisation\n")
     L.append(res["normalisation_text"] + "\n")
     if nm["2D"]:
-        L.append("| A_G | K ours(N=8192) / K paper | P_G ours(N=8192) / P_G paper | K·N/P_G² ours | K·N/P_G² paper |")
-        L.append("|---|---|---|---|---|")
+        L.append("| A_G | K ours(N=8192) / K paper | P_G ours(N=8192) / P_G paper | K·N/P_G² ours | "
+                 "K·N/P_G² paper | K paper / ⟨ΔPΔP⟩_q ours(N=8192) |")
+        L.append("|---|---|---|---|---|---|")
         for x in nm["2D"]:
             L.append(f"| {x['A_G']:.3g} | {x['K_ours_at_Npaper_over_K_paper']:.3g} | "
                      f"{x['P_ours_at_Npaper_over_P_paper']:.3g} | {x['K_N_over_P2_ours']:.3g} | "
-                     f"{x['K_N_over_P2_paper']:.3g} |")
+                     f"{x['K_N_over_P2_paper']:.3g} | {x['K_paper_over_PPq_ours_at_Npaper']:.3g} |")
         L.append("")
     if "3D" in nm:
         x = nm["3D"]
