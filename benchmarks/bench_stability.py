@@ -117,7 +117,19 @@ def part_approach(quick):
                 force_residual_max=float(max(r["force_residual"] for r in rr)),
                 jammed_and_unconverged=sum(r["jammed"] and not r["converged"] for r in rr),
                 runs=rr))
-    return dict(n=n, dim=DIM, ftol=ftol, seeds=seeds, bisection_steps=steps,
+    # a too-small iteration budget at the hardest point: must be reported, never silent
+    budget = []
+    for s in seeds:
+        t = _timer()
+        p = jam(DIM, n, phi=phij[s] + 0.001, seed=s, ftol=ftol, max_iter=2000)
+        budget.append(_row(p, *_since(t)))
+    budget_row = dict(max_iter=2000, dphi=0.001, packings=len(budget),
+                      converged_fraction=sum(r["converged"] for r in budget) / len(budget),
+                      reasons=sorted({r["reason"] for r in budget}),
+                      residual_min=float(min((r["force_residual"] for r in budget if not r["converged"]),
+                                             default=float("nan"))),
+                      jammed_flag_fraction=sum(r["jammed"] for r in budget) / len(budget))
+    return dict(n=n, dim=DIM, ftol=ftol, seeds=seeds, bisection_steps=steps, budget=budget_row,
                 phi_J_per_seed={str(k): v for k, v in phij.items()}, phi_J_mean=pj_mean,
                 phi_J_std=float(pj.std(ddof=1)), phi_J_resolution=0.08 / 2 ** steps,
                 rows=rows, bisection=trails)
@@ -185,13 +197,16 @@ def failure_table(ap, rs):
                    f"{per[-1]['pressure_mean']:.3g} (from {per[0]['pressure_mean']:.3g}); "
                    f"minimiser failures: {', '.join(fails) if fails else 'none'}",
              detection="relative force criterion max|F|/<|f_c|> (scales with the vanishing "
-                       "stress); rattler removal; energy threshold",
+                       "stress); rattler removal; energy threshold; with max_iter=2000 at dphi=0.001 "
+                       f"{1 - ap['budget']['converged_fraction']:.0%} unconverged, reasons "
+                       f"{ap['budget']['reasons']}, unconverged residual >= {ap['budget']['residual_min']:.2g}",
              reports="Packing.converged/reason ('max_iter'|'stalled'|'nonfinite'), jammed, "
                      "force_residual, z_minus_ziso, pressure; min isostatic excess over jammed "
                      f"packings {min((r['isostatic_excess_min'] for r in ap['rows'] if r['isostatic_excess_min'] is not None), default=None)}"),
         dict(regime=f"point force F/fbar = {rs['rows'][0]['F_over_fbar']:g} -> "
                     f"{rs['rows'][-1]['F_over_fbar']:g} (N={rs['n']})",
-             fails=f"contacts first change at F/fbar = {first_change}; linearity error > 1e-2 "
+             fails="(fraction changed = (broken + made) / contacts before) "
+                   f"contacts first change at F/fbar = {first_change}; linearity error > 1e-2 "
                    f"from F/fbar = {first_nonlin}; at F/fbar = {big['F_over_fbar']:g} "
                    f"{big['fraction_changed']:.1%} of contacts changed, linearity error "
                    f"{big['linearity_error']:.2g}; unconverged relaxations at F/fbar = {uncon or 'none'}",
@@ -208,6 +223,9 @@ def plot(res, path):
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(1, 4, figsize=(18, 4.2))
     ap = res["approach"]
+    tw = ax[0].twinx()
+    tw.set_ylim(-0.02, 1.02)
+    tw.set_ylabel("fraction unjammed", color="C3")
     for mode, mk in (("per_seed", "o-"), ("ensemble_mean", "s--")):
         v = [r for r in ap["rows"] if r["mode"] == mode and r["dphi"] > 0]
         d = [r["dphi"] for r in v]
@@ -215,11 +233,12 @@ def plot(res, path):
         ax[1].loglog(d, [r["z_minus_ziso_mean"] or np.nan for r in v], mk, label=f"z - z_iso ({mode})")
         ax[1].loglog(d, [r["pressure_mean"] or np.nan for r in v], mk, alpha=0.6,
                      label=f"pressure ({mode})")
-        ax[0].semilogx(d, [1e2 * r["fraction_unjammed"] + 1 for r in v], mk, alpha=0.5,
-                       label=f"1 + % unjammed ({mode})")
+        tw.plot(d, [r["fraction_unjammed"] for r in v], mk, color="C3", alpha=0.6,
+                label=f"fraction unjammed ({mode})")
     dd = np.array([0.001, 0.1])
     ax[1].loglog(dd, 3 * dd ** 0.5, ":", color="gray", label="~ dphi^1/2")
-    ax[0].set_xlabel("phi - phi_J"); ax[0].legend(fontsize=7)
+    ax[0].set_xlabel("phi - phi_J"); ax[0].set_ylabel("FIRE iterations")
+    ax[0].legend(fontsize=7, loc="upper center"); tw.legend(fontsize=7, loc="center right")
     ax[0].set_title(f"approach to phi_J = {ap['phi_J_mean']:.4f} +- {ap['phi_J_std']:.3f} (N={ap['n']})")
     ax[1].set_xlabel("phi - phi_J"); ax[1].legend(fontsize=7); ax[1].set_title("z - z_iso, pressure")
     rs = res["response"]
@@ -254,6 +273,10 @@ def report(res):
               f"{r['cpu_s_mean']:6.2f} {(z if z is not None else float('nan')):7.3f} "
               f"{str(r['isostatic_excess_min']):>6} {r['pressure_mean']:9.3g} "
               f"{r['force_residual_max']:9.2g} {','.join(r['reasons'])}")
+    b = ap.get("budget")
+    if b:
+        print(f"max_iter={b['max_iter']} at dphi={b['dphi']}: converged {b['converged_fraction']:.2f}, "
+              f"reasons {b['reasons']}, min residual {b['residual_min']:.2g} (reported, not silent)")
     rs = res["response"]
     print(f"\npoint force, 2D N={rs['n']} phi=0.88, relax CG ftol {rs['relax_ftol']:g}, F0/fbar = "
           f"{rs['F0_over_fbar']:g}")
@@ -272,7 +295,15 @@ def report(res):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--replot", action="store_true", help="redraw the PNG from the JSON")
     a = ap.parse_args()
+    suf = "_quick" if a.quick else ""
+    if a.replot:
+        with open(os.path.join(OUT, f"bench_stability{suf}.json")) as fh:
+            res = json.load(fh)
+        report(res)
+        plot(res, os.path.join(OUT, f"bench_stability{suf}.png"))
+        return
     t0 = _timer()
     res = {"machine": {"platform": platform.platform(), "python": platform.python_version(),
                        "cpus": os.cpu_count(), "loadavg": list(os.getloadavg()),
@@ -288,7 +319,6 @@ def main():
     report(res)
     print(f"\ntotal: wall {wall:.0f} s, CPU {cpu:.0f} s")
     os.makedirs(OUT, exist_ok=True)
-    suf = "_quick" if a.quick else ""
     with open(os.path.join(OUT, f"bench_stability{suf}.json"), "w") as fh:
         json.dump(res, fh, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o))
     plot(res, os.path.join(OUT, f"bench_stability{suf}.png"))
