@@ -31,6 +31,7 @@ def test_missing_dim_and_bad_values():
     _err({k: v for k, v in BASE.items() if k != "phi"}, r"exactly one of the keys 'phi' and 'A_G'")
     _err({**BASE, "packings": 1}, r"'packings' must be >= 2")
     _err({**BASE, "measure": ["stress"]}, r"'measure' must be")
+    _err({**BASE, "measure": ["response"]}, r"'measure' must include 'correlations'")
     _err({**BASE, "classes": ["cubic"]}, r"'classes'.*unknown symmetry class 'cubic' in 2D")
     _err({**BASE, "n": 12.5}, r"'n' must be an integer")
 
@@ -118,16 +119,23 @@ def test_cli_reports_scene_errors(tmp_path, capsys):
     assert "unknown key 'colour'" in capsys.readouterr().err
 
 
-def test_fallback_fit_backend_same_layout(tmp_path):
-    """The self-contained SceneFit path gives the same result layout as the theory backend."""
-    from vctg_sim.scene import fit_scene, measure_scene
-    from vctg_sim.ensemble import ensemble_paths, load_ensemble, make_ensemble
-    s = parse_scene({**BASE, "q_max": 20.0, "classes": ["isotropic", "square"]})
-    make_ensemble(2, 128, phi=0.88, n_packings=2, out_dir=tmp_path, progress=False, workers=1)
-    data = measure_scene(s, list(load_ensemble(tmp_path)), ensemble_paths(tmp_path), progress=False)
-    res = fit_scene(s, data, progress=False, backend="scene")
-    assert res["backend"].startswith("vctg_sim.scene.SceneFit")
-    assert res["selected"] in ("isotropic", "square")
-    iso = res["fits"]["isotropic"]["params"]
-    assert math.isfinite(iso["K"]["value"]) and not iso["nu"]["vary"]   # 2D correlations: K only
-    assert {r["class"] for r in res["evidence"]} == {"isotropic", "square"}
+def test_fit_failure_is_reported_not_substituted(tmp_path, monkeypatch, capsys):
+    """A fit that raises is recorded (fit.json, report.md, stderr), nothing else is fitted
+    in its place, the measurements are still written, and ``vctg run`` exits non-zero."""
+    from vctg_sim import scene as scene_mod
+    from vctg_sim.cli import main
+
+    def boom(*args, **kwargs):
+        raise FloatingPointError("synthetic fit failure")
+
+    monkeypatch.setattr(scene_mod, "fit_scene", boom)
+    p = tmp_path / "s.toml"
+    p.write_text("dim = 2\nn = 128\nphi = 0.88\npackings = 2\nq_max = 20.0\nworkers = 1\n")
+    out = tmp_path / "o"
+    assert main(["run", str(p), "--out", str(out)]) == 1
+    assert "fit failed: FloatingPointError: synthetic fit failure" in capsys.readouterr().err
+    js = json.loads((out / "fit.json").read_text())
+    assert js["fit"]["error"] == {"type": "FloatingPointError", "message": "synthetic fit failure"}
+    assert js["fit"]["selected"] is None and js["fit"]["fits"] == {}
+    assert "FloatingPointError: synthetic fit failure" in (out / "report.md").read_text()
+    assert (out / "data.npz").is_file() and (out / "figures" / "ensemble.png").is_file()

@@ -230,17 +230,49 @@ def fig_real_space(scene, data, fitres, path):
     return _save(fig, path)
 
 
+def _response_term(data, rp):
+    """The fit's response model (:class:`vctg_theory.response_fit._RespTerm`) for the
+    scene's protocol and sectors, per unit force (the plots use the fit's model only)."""
+    from vctg_theory.fit import ResponseData, _RespTerm
+    v = np.asarray(data["resp_ang"], float)
+    return _RespTerm(ResponseData(data["resp_theta"], v, np.ones_like(v), F=1.0, r0=rp["r0"],
+                                  a=rp["a"], annulus=tuple(rp["annulus"]), box=1.0))
+
+
+def _fit_spec(cls, dim, fit):
+    """``(ClassSpec, fit-coordinate parameters)`` of one scene fit entry."""
+    from vctg_theory.fit import ClassSpec
+    return ClassSpec(cls, dim), {k: p["value"] for k, p in fit["params"].items()}
+
+
+def _response_map(rt, spec, p, coords):
+    """Theory response map: the fit model's ``sigma(q) = G(q) f(q)`` on its lattice,
+    transformed back and averaged over the map cells (centres ``coords``, same per axis)."""
+    d, L = rt.dim, float(rt.resp.box)
+    k = 2 * np.pi / L
+    sq = np.einsum("qad,qd->qa", spec.green(rt.q, p), rt.f)            # [nq, n]
+    nv = np.rint(rt.q / k).astype(int)
+    n_max = int(np.abs(nv).max())
+    full = np.zeros((2 * n_max + 1,) * d + (sq.shape[1],), complex)
+    full[tuple((nv + n_max).T)] = sq
+    k1 = k * np.arange(-n_max, n_max + 1)
+    h = coords[1] - coords[0]
+    E = np.exp(-1j * k1[:, None] * coords[None, :]) * np.sinc(k1 * h / (2 * np.pi))[:, None]
+    sub = "abc"[:d]
+    out = "ijk"[:d]
+    spec_str = f"{sub}n," + ",".join(f"{a}{i}" for a, i in zip(sub, out)) + f"->{out}n"
+    return np.einsum(spec_str, full, *([E] * d)).real / rt.V
+
+
 def fig_response_maps(scene, data, fitres, path):
-    from vctg_sim.scene import response_theory
-    from vctg_theory import moduli
     from vctg_theory.voigt import voigt_labels
     plt = _plt()
     dim = scene.dim
     labels = voigt_labels(dim)
     rp = scene.response
-    sel, vals = _theory_values(fitres)
-    thmap, _ = response_theory(moduli(sel, dim), vals, 1.0, rp["r0"], rp["a"], n_grid=rp["n_grid"],
-                               annulus=rp["annulus"], n_theta=rp["n_theta"])
+    sel = fitres["selected"]
+    spec, p = _fit_spec(sel, dim, fitres["fits"][sel])
+    thmap = _response_map(_response_term(data, rp), spec, p, np.asarray(data["resp_coords"], float))
     meas, bg = data["resp_map"], data["resp_bg"]
     if dim == 3:
         mid = meas.shape[2] // 2
@@ -269,24 +301,19 @@ def fig_response_maps(scene, data, fitres, path):
 
 
 def fig_response_angular(scene, data, fitres, path):
-    from vctg_sim.scene import response_theory, _lam_mu_from_K_nu
-    from vctg_theory import green, moduli
+    from vctg_theory.fit import ClassSpec
     from vctg_theory.voigt import voigt_labels
     plt = _plt()
     dim = scene.dim
     labels = voigt_labels(dim)
     rp = scene.response
     th = data["resp_theta"]
-    kw = dict(n_grid=rp["n_grid"], annulus=rp["annulus"], n_theta=rp["n_theta"])
+    rt = _response_term(data, rp)
     curves = {}
     for cls, f in fitres["fits"].items():
-        _, curves[f"{cls} fit"] = response_theory(moduli(cls, dim), f["values"], 1.0, rp["r0"], rp["a"], **kw)
-    iso = moduli("isotropic", dim)
-    G = green(iso)
-    ref = {}
-    for nu in (0.0, 0.25, 0.38, 0.5 - 1e-3):
-        lam, mu = _lam_mu_from_K_nu(dim, 1.0, nu)
-        _, ref[nu] = response_theory(iso, {"lam": lam, "mu": mu}, 1.0, rp["r0"], rp["a"], kernel=G, **kw)
+        curves[f"{cls} fit"] = rt.model(*_fit_spec(cls, dim, f))
+    iso = ClassSpec("isotropic", dim)
+    ref = {nu: rt.model(iso, {"K": 1.0, "nu": nu}) for nu in (0.0, 0.25, 0.38, 0.5 - 1e-3)}
     n = data["resp_ang"].shape[1]
     nc = min(n, 3)
     nr = int(np.ceil(n / nc))

@@ -41,16 +41,14 @@ Scene keys (unknown keys are rejected, with a suggestion for near misses)::
     symmetrize  = false          # mirror-average about the y axis
     r0 = 0.05  a = 0.45  annulus = [0.075, 0.3]
 
-Fitting goes through :func:`fit_scene`, which uses ``vctg_theory.fit`` when that module
-provides the joint fit API, and otherwise the self-contained weighted least-squares fit
-in this module (:class:`SceneFit`, lmfit): angular correlation profiles (every Voigt
-component pair; plain means over the lattice points of each angular bin, the theory
-averaged over the same points) plus, when measured, the angular response on the annulus
-(the theory evaluated for the protocol's force distribution -- a uniform disc of total
-force ``-F y`` and a compensating uniform line -- on the periodic box).  The isotropic
-class is fitted in the well-conditioned coordinates ``(K, nu)`` and reported in
-``(lam, mu)`` too.  In 2D the correlations fix only ``K_2D`` (isotropic) -- ``nu`` is
-left undetermined unless the response is measured.
+Fitting goes through :func:`fit_scene`, i.e. :func:`vctg_theory.selection.select_class` /
+:mod:`vctg_theory.fit` only (Whittle likelihood of the lattice correlations, joint with the
+angular response on the annulus when measured; the isotropic class in ``(K, nu)``, reported
+in ``(lam, mu)`` too).  In 2D the correlations fix only ``K_2D`` (isotropic) -- ``nu`` is
+left undetermined unless the response is measured.  The fit needs the correlations, so
+``measure`` must include ``"correlations"``.  If the fit raises, there is no substitute:
+the failure (exception type and message) is recorded in ``fit.json`` and ``report.md``,
+everything measured is still written, and ``vctg run``/``vctg demo`` exit with status 1.
 """
 from __future__ import annotations
 
@@ -64,14 +62,13 @@ import time
 import tomllib
 import warnings
 from dataclasses import asdict, dataclass, field
-from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 __all__ = ["Scene", "SceneError", "load_scene", "parse_scene", "default_scene_path",
-           "run_scene", "fit_scene", "SceneFit", "response_theory", "run_main", "demo_main"]
+           "run_scene", "fit_scene", "measure_scene", "run_main", "demo_main"]
 
 _TWO_PI = 2.0 * np.pi
 MEASUREMENTS = ("correlations", "response")
@@ -198,6 +195,9 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
         raise SceneError(f"{src}: key 'measure' must be a non-empty list of {list(MEASUREMENTS)}, "
                          f"got {measure!r}")
     measure = tuple(m for m in MEASUREMENTS if m in measure)
+    if "correlations" not in measure:
+        raise SceneError(f"{src}: key 'measure' must include 'correlations' (the fit of the "
+                         f"moduli needs them), got {list(measure)!r}")
     M_def = max(2, min(8, int(round(n ** (1.0 / dim) / 4))))
     q_max = _get(data, "q_max", float, src, default=_TWO_PI * M_def, lo=_TWO_PI)
     classes = data.get("classes", list(NESTED_CLASSES[dim][:1]))
@@ -445,401 +445,28 @@ def measure_scene(scene: Scene, packings: list, paths: list, progress: bool = Tr
     return out
 
 
-# ============================================================================ theory
-def _lam_mu_from_K_nu(dim, K, nu):
-    """Isotropic (lam, mu) from (K, nu) with the paper's definitions (DESIGN section 1)."""
-    if dim == 2:   # K = mu (lam+mu)/(lam+2mu), nu = lam / (2 (lam+mu))
-        mu = 2 * K * (1 - nu)
-        lam = 4 * K * nu * (1 - nu) / (1 - 2 * nu)
-        return lam, mu
-    # 3D: K = (4 mu / 9) (3 lam + 2 mu) / (lam + 2 mu); lam = 2 nu mu / (1 - 2 nu)
-    t = 2 * nu / (1 - 2 * nu)                   # lam / mu
-    mu = K * 9 * (t + 2) / (4 * (3 * t + 2))
-    return t * mu, mu
-
-
-def _K_nu(dim, lam, mu):
-    nu = lam / (2 * (lam + mu))
-    K = mu * (lam + mu) / (lam + 2 * mu) if dim == 2 else (4 * mu / 9) * (3 * lam + 2 * mu) / (lam + 2 * mu)
-    return K, nu
-
-
-@lru_cache(maxsize=8)
-def _response_geometry(d, n_fine, n_grid, r0, a, annulus, n_theta, L):
-    """q grid, unit force f_y(q) and sector indices of the protocol (cached per geometry)."""
-    from scipy.special import j1
-    nv = np.fft.fftfreq(n_fine, 1.0 / n_fine)
-    grids = np.meshgrid(*([nv] * d), indexing="ij")
-    q = np.stack(grids, -1) * (_TWO_PI / L)
-    qn = np.linalg.norm(q, axis=-1)
-    x = qn * r0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        if d == 2:
-            ff = np.where(x > 0, 2 * j1(x) / np.where(x > 0, x, 1), 1.0)
-        else:
-            ff = np.where(x > 1e-6, 3 * (np.sin(x) - x * np.cos(x)) / np.where(x > 1e-6, x, 1) ** 3, 1.0)
-    on_line = np.ones(qn.shape, bool)
-    for k in range(d):
-        if k != 1:
-            on_line &= grids[k] == 0
-    fy = -ff.astype(complex) + np.where(on_line, np.exp(-1j * q[..., 1] * a), 0)
-    delta = L / n_fine
-    r_off = -L / 2 + delta / 2
-    fy = fy * np.exp(-1j * (q.sum(axis=-1) * r_off))      # grid of cell centres from -L/2
-    fy[qn == 0] = 0.0
-    xs = r_off + delta * np.arange(n_fine)
-    R = np.stack(np.meshgrid(*([xs] * d), indexing="ij"), -1)
-    rr = np.linalg.norm(R, axis=-1)
-    ok = (rr >= annulus[0]) & (rr <= annulus[1])
-    if d == 2:
-        th = np.arctan2(R[..., 1], R[..., 0])[ok]
-        edges = np.linspace(-np.pi, np.pi, n_theta + 1)
-    else:
-        th = np.arccos(np.clip(R[..., 1][ok] / rr[ok], -1, 1))
-        edges = np.linspace(0, np.pi, n_theta + 1)
-    ib = np.clip(np.searchsorted(edges, th, side="left") - 1, 0, n_theta - 1)
-    qpos = qn > 0
-    return q[qpos], qpos, fy[qpos], ok, ib
-
-
-def response_theory(m, values, F=1.0, r0=0.05, a=0.45, n_fine=None, n_grid=32,
-                    annulus=(0.075, 0.3), n_theta=24, L=1.0, kernel=None):
-    """Theory response of the protocol's force distribution on the periodic box.
-
-    Force: ``-F y_hat`` uniform over a disc (3D ball) of radius ``r0`` at the origin and
-    ``+F y_hat`` uniform over the line (plane) ``y = -a``.  ``sigma(q) = G(q) f(q)``,
-    ``sigma(r) = (1/V) sum_q sigma(q) e^{-i q.r}`` on a fine grid (``n_fine`` points per
-    axis, default 256 in 2D / 64 in 3D) of cell centres spanning ``[-L/2, L/2)``; the
-    uniform part (``q = 0``) is zero.
-    Returns ``(map [n_grid]*d + [n]`` -- the fine field averaged over the map cells,
-    ``ang [n_theta, n]`` -- the mean over fine points in the annulus sectors (2D:
-    ``atan2(y, x)`` over (-pi, pi]; 3D: polar angle from +y)), for total force ``F``.
-    """
-    from vctg_theory import green
-
-    d = m.dim
-    n_fine = n_fine or (256 if d == 2 else 64)
-    if n_fine % n_grid:
-        raise ValueError(f"n_fine ({n_fine}) must be a multiple of n_grid ({n_grid})")
-    qv, qpos, fy, ok, ib = _response_geometry(d, int(n_fine), int(n_grid), float(r0), float(a),
-                                              tuple(float(x) for x in annulus), int(n_theta), float(L))
-    G = kernel or green(m)
-    nv = d * (d + 1) // 2
-    sig = np.zeros(qpos.shape + (nv,), complex)
-    sig[qpos] = G(qv, **values)[:, :, 1] * fy[:, None] * F
-    field = np.fft.fftn(sig, axes=tuple(range(d))).real / L ** d
-    b = n_fine // n_grid
-    shp = []
-    for _ in range(d):
-        shp += [n_grid, b]
-    fm = field.reshape(shp + [nv]).mean(axis=tuple(range(1, 2 * d, 2)))
-    ang = _bin_mean(field[ok], ib, n_theta)
-    return fm, ang
-
-
+# ============================================================================ fit
 def _theory_bins(m, values, q, idx, nb, kernel=None):
     from vctg_theory import correlator
     C = (kernel or correlator(m))(q, **values)
     return _bin_mean(C, idx, nb)
 
 
-# ============================================================================ fallback fit
-class SceneFit:
-    """Weighted least-squares fit of one class to a scene's measurements (lmfit).
+def fit_scene(scene: Scene, data: dict, progress: bool = True) -> dict:
+    """Fit the scene's candidate classes and select the smallest adequate one, through
+    :func:`vctg_theory.selection.select_class` (Whittle likelihood of the lattice
+    correlations, joint with the response chi^2 when measured; sandwich/lmfit errors,
+    profile-likelihood interval for ``nu`` where the covariance interval reaches 1/2).
 
-    Data: angular correlation profiles ``ang [nb, n, n]`` (upper triangle of the Voigt
-    matrix; standard errors over packings, floored at 2 % of the component's RMS so a
-    handful of packings cannot give a near-zero weight) and, if measured, the angular
-    response ``resp_ang [n_theta, n]`` per unit force (same flooring).
+    Too few packings for the Whittle likelihood (``< d(d-1)/2``, i.e. 3D with 2 packings):
+    the same fit with ``objective='wls'`` (stated in ``objective_note``).  Exceptions of the
+    fit propagate: :func:`run_scene` records them (there is no substitute fit).
     """
-
-    def __init__(self, data: dict, dim: int, resp_params: dict | None = None):
-        self.data, self.dim = data, dim
-        self.resp_params = resp_params
-        self.has_corr = "ang" in data
-        self.has_resp = "resp_ang" in data and resp_params is not None
-        n = 3 if dim == 2 else 6
-        self.iu = np.triu_indices(n)
-        if self.has_corr:
-            a, e = data["ang"][:, self.iu[0], self.iu[1]], data["ang_err"][:, self.iu[0], self.iu[1]]
-            self.c_ok = np.isfinite(a) & np.isfinite(e)
-            self.c_y, self.c_e = a[self.c_ok], self._floor(a, e)[self.c_ok]
-            self.c_scale = np.sqrt(np.nanmean(a ** 2))
-        if self.has_resp:
-            a, e = data["resp_ang"], data["resp_ang_err"]
-            self.r_ok = np.isfinite(a) & np.isfinite(e)
-            self.r_y, self.r_e = a[self.r_ok], self._floor(a, e)[self.r_ok]
-
-    @staticmethod
-    def _floor(a, e):
-        rms = np.sqrt(np.nanmean(a ** 2, axis=0, keepdims=True))
-        e = np.where(np.isfinite(e), e, np.inf)
-        return np.maximum(e, 0.02 * rms + 1e-300)
-
-    def model(self, m, values, kernels):
-        out = []
-        if self.has_corr:
-            th = _theory_bins(m, values, self.data["q"], self.data["ang_bin"],
-                              self.data["ang"].shape[0], kernels.get("C"))
-            out.append(th[:, self.iu[0], self.iu[1]][self.c_ok])
-        if self.has_resp:
-            rp = self.resp_params
-            _, ang = response_theory(m, values, 1.0, rp["r0"], rp["a"], n_grid=rp["n_grid"],
-                                     annulus=rp["annulus"], n_theta=rp["n_theta"],
-                                     kernel=kernels.get("G"))
-            out.append(ang[self.r_ok])
-        return out
-
-    def residual_fn(self, m, to_values, kernels):
-        ys = ([self.c_y] if self.has_corr else []) + ([self.r_y] if self.has_resp else [])
-        es = ([self.c_e] if self.has_corr else []) + ([self.r_e] if self.has_resp else [])
-        ntot = sum(y.size for y in ys)
-
-        def resid(params):
-            try:
-                values = to_values(params.valuesdict())
-                mod = self.model(m, values, kernels)
-            except (ValueError, ZeroDivisionError, FloatingPointError):
-                return np.full(ntot, 1e6)
-            r = np.concatenate([(y - mm) / e for y, mm, e in zip(ys, mod, es)])
-            return np.where(np.isfinite(r), r, 1e6)
-        return resid
-
-    def fit(self, cls: str, start: dict | None = None) -> dict:
-        """Fit class ``cls``; ``start`` = (lam, mu) or natural-parameter values to start from."""
-        import lmfit
-        from vctg_theory import correlator, green, moduli
-
-        m = moduli(cls, self.dim)
-        kernels = {}
-        if self.has_corr:
-            kernels["C"] = correlator(m)
-        if self.has_resp:
-            kernels["G"] = green(m)
-        p = lmfit.Parameters()
-        notes = []
-        iso = cls == "isotropic"
-        if iso:
-            K0 = (start or {}).get("K") or self._K_guess()
-            p.add("K", value=K0, min=0)
-            nu_free = self.has_resp or self.dim == 3
-            p.add("nu", value=(start or {}).get("nu", 0.25 if nu_free else 0.2),
-                  min=-0.99, max=0.4999, vary=nu_free)
-            if not nu_free:
-                notes.append("2D correlations alone fix only K_2D; nu is not determined "
-                             "(measure the response to fix it)")
-
-            def to_values(v):
-                lam, mu = _lam_mu_from_K_nu(self.dim, v["K"], v["nu"])
-                return {"lam": lam, "mu": mu}
-        else:
-            init = self._natural_start(m, start)
-            for k in m.params:
-                p.add(k, value=init[k])
-
-            def to_values(v):
-                return {k: v[k] for k in m.params}
-        mini = lmfit.Minimizer(self.residual_fn(m, to_values, kernels), p)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            res = mini.minimize(method="leastsq")
-        values = to_values(res.params.valuesdict())
-        params = {}
-        for k, par in res.params.items():
-            at_bound = par.vary and ((par.min is not None and np.isclose(par.value, par.min, atol=1e-6))
-                                     or (par.max is not None and np.isclose(par.value, par.max, atol=1e-6)))
-            se = None if (par.stderr is None or not par.vary) else float(par.stderr)
-            params[k] = {"value": float(par.value), "stderr": se, "stderr_method": "lmfit" if se else None,
-                         "ci68": None if se is None else [par.value - se, par.value + se],
-                         "ci68_method": "lmfit covariance", "vary": bool(par.vary),
-                         "at_bound": bool(at_bound)}
-            if at_bound:
-                notes.append(f"{k} ran to its bound ({par.value:.4g}); its covariance error is not a "
-                             "confidence interval")
-        derived = {}
-        if iso:
-            lam, mu = values["lam"], values["mu"]
-            derived = self._iso_derived(res, lam, mu)
-        else:
-            derived = self._derived_from_L(m, values, res)
-        k = res.nvarys
-        ndata = res.ndata
-        return {"class": cls, "params": params, "derived": derived, "values": values,
-                "chi2": float(res.chisqr), "redchi": float(res.redchi), "ndata": int(ndata),
-                "nvarys": int(k), "aic": float(res.aic), "bic": float(res.bic),
-                "success": bool(res.success), "nfev": int(res.nfev), "notes": notes,
-                "covar": None if res.covar is None else np.asarray(res.covar).tolist(),
-                "var_names": list(res.var_names)}
-
-    def _K_guess(self):
-        # 2D isotropic: C_xxxx = 4 K sin^4(theta) -> mean over angles = 4 K * 3/8
-        a = self.data.get("ang")
-        if a is None:
-            return 1.0
-        v = np.nanmean(a[..., 0, 0])
-        return max(float(v) / 1.5, 1e-12) if self.dim == 2 else max(float(v), 1e-12)
-
-    @staticmethod
-    def _natural_start(m, start):
-        lam, mu = (start or {}).get("lam", 1.0), (start or {}).get("mu", 1.0)
-        iso = {"L11": lam + 2 * mu, "L22": lam + 2 * mu, "L33": lam + 2 * mu if m.dim == 3 else 2 * mu,
-               "L12": lam, "L13": lam, "L23": lam, "L44": 2 * mu, "L55": 2 * mu, "L66": 2 * mu}
-        out = {}
-        for k in m.params:
-            if start and k in start:
-                out[k] = start[k]
-            else:
-                out[k] = iso.get(k, 0.0)
-        return out
-
-    def _iso_derived(self, res, lam, mu):
-        K, nu = _K_nu(self.dim, lam, mu)
-        d = {"lam": {"value": lam, "stderr": None}, "mu": {"value": mu, "stderr": None},
-             "K": {"value": K, "stderr": None}, "nu": {"value": nu, "stderr": None}}
-        # propagate (K, nu) covariance to (lam, mu) by finite differences
-        names = res.var_names
-        if res.covar is not None and "K" in names:
-            cov = np.asarray(res.covar)
-            x0 = {"K": K, "nu": nu}
-            J = np.zeros((2, len(names)))
-            for j, nm in enumerate(names):
-                h = 1e-6 * max(abs(x0[nm]), 1e-3)
-                xp, xm = dict(x0), dict(x0)
-                xp[nm] += h
-                xm[nm] -= h
-                J[:, j] = (np.array(_lam_mu_from_K_nu(self.dim, xp["K"], xp["nu"]))
-                           - np.array(_lam_mu_from_K_nu(self.dim, xm["K"], xm["nu"]))) / (2 * h)
-            cl = J @ cov @ J.T
-            if "nu" in names:
-                d["lam"]["stderr"], d["mu"]["stderr"] = (float(np.sqrt(cl[0, 0])), float(np.sqrt(cl[1, 1])))
-            d["K"]["stderr"] = float(np.sqrt(cov[names.index("K"), names.index("K")]))
-            if "nu" in names:
-                d["nu"]["stderr"] = float(np.sqrt(cov[names.index("nu"), names.index("nu")]))
-        if "nu" not in names:
-            for k in ("lam", "mu", "nu"):
-                d[k] = {"value": None, "stderr": None, "note": "not determined by 2D correlations"}
-        return d
-
-    def _derived_from_L(self, m, values, res):
-        """Effective isotropic K from the Voigt-averaged (projected) compliance, for comparison."""
-        try:
-            L = m.numeric(**values)
-        except Exception:  # noqa: BLE001
-            return {}
-        d = self.dim
-        # isotropic projection of L (least squares on lam+2mu, lam, 2mu entries)
-        n = L.shape[0]
-        diag_n = np.mean([L[i, i] for i in range(d)])
-        off_n = np.mean([L[i, j] for i in range(d) for j in range(d) if i != j])
-        shear = np.mean([L[i, i] for i in range(d, n)])
-        mu = shear / 2
-        lam = 0.5 * (off_n + diag_n - 2 * mu)
-        K, nu = _K_nu(d, lam, mu)
-        return {"K_isotropic_projection": {"value": K, "stderr": None},
-                "nu_isotropic_projection": {"value": nu, "stderr": None}}
-
-
-def _select(fits: list) -> dict:
-    """Smallest adequate class: the smallest class that no larger candidate beats
-    significantly (likelihood-ratio test, chi^2 rescaled by the largest model's reduced
-    chi^2, p < 0.01); BIC differences reported alongside."""
-    from scipy.stats import chi2 as chi2dist
-
-    big = fits[-1]
-    s = max(big["redchi"], 1e-300) if big["ndata"] > big["nvarys"] else 1.0
-    bic0 = min(f["bic"] for f in fits)
-    evidence = []
-    selected = None
-    for i, f in enumerate(fits):
-        tests = []
-        ok = True
-        for g in fits[i + 1:]:
-            dk = g["nvarys"] - f["nvarys"]
-            dchi = (f["chi2"] - g["chi2"]) / s
-            p = float(chi2dist.sf(max(dchi, 0.0), dk)) if dk > 0 else 1.0
-            tests.append({"vs": g["class"], "delta_deviance": dchi, "dof": dk, "p_value": p})
-            if dk > 0 and p < 0.01:
-                ok = False
-        evidence.append({"class": f["class"], "nvarys": f["nvarys"], "deviance": f["chi2"] / s,
-                         "chi2": f["chi2"], "redchi": f["redchi"], "aic": f["aic"], "bic": f["bic"],
-                         "delta_aic": f["aic"] - min(x["aic"] for x in fits),
-                         "delta_bic": f["bic"] - bic0, "lrt": tests, "adequate": ok})
-        if ok and selected is None:
-            selected = f["class"]
-    bic_best = min(fits, key=lambda f: f["bic"])["class"]
-    return {"selected": selected or big["class"], "bic_best": bic_best, "chi2_scale": s,
-            "rule": "smallest class not beaten by any larger candidate in a likelihood-ratio "
-                    "test (chi^2 scaled by the largest class's reduced chi^2) at p < 0.01",
-            "evidence": evidence}
-
-
-def _resample(data, idx):
-    """Data dict with packings resampled by index (bootstrap)."""
-    d = dict(data)
-    if "ang_per_packing" in data:
-        d["ang"], d["ang_err"] = _mean_sem(data["ang_per_packing"][idx])
-    if "resp_ang_per_packing" in data:
-        ridx = idx[idx < data["resp_ang_per_packing"].shape[0]]
-        d["resp_ang"], d["resp_ang_err"] = _mean_sem(data["resp_ang_per_packing"][ridx])
-    return d
-
-
-def _fallback_fit(scene: Scene, data: dict, progress: bool = True) -> dict:
-    from tqdm.auto import tqdm
-
-    resp = scene.response if "response" in scene.measure else None
-    sf = SceneFit(data, scene.dim, resp)
-    fits, start = [], None
-    for cls in tqdm(scene.classes, desc="fit", unit="class", disable=not progress):
-        f = sf.fit(cls, start)
-        fits.append(f)
-        if cls == "isotropic" and f["values"]:
-            start = dict(f["values"])
-            start.update({k: v["value"] for k, v in f["params"].items()})
-        elif start is not None:
-            start.update(f["values"])
-    sel = _select(fits)
-    out = {"backend": "vctg_sim.scene.SceneFit", "fits": {f["class"]: f for f in fits}, **sel}
-    if scene.bootstrap > 0:
-        out["bootstrap"] = _bootstrap(scene, data, sel["selected"], out["fits"][sel["selected"]],
-                                      resp, progress)
-    return out
-
-
-def _bootstrap(scene, data, cls, best, resp, progress):
-    from tqdm.auto import tqdm
-
-    P = data["packing_seed"].size
-    rng = np.random.default_rng(12345)
-    start = dict(best["values"])
-    start.update({k: v["value"] for k, v in best["params"].items()})
-    draws = []
-    for _ in tqdm(range(scene.bootstrap), desc="bootstrap", unit="fit", disable=not progress):
-        idx = rng.integers(0, P, P)
-        if np.unique(idx).size < 2:
-            continue
-        f = SceneFit(_resample(data, idx), scene.dim, resp).fit(cls, start)
-        row = {k: v["value"] for k, v in f["params"].items() if v["vary"]}
-        row.update({k: v["value"] for k, v in f["derived"].items()
-                    if isinstance(v, dict) and v.get("value") is not None})
-        draws.append(row)
-    keys = sorted(set().union(*draws)) if draws else []
-    stats = {}
-    for k in keys:
-        v = np.array([r[k] for r in draws if k in r], dtype=float)
-        stats[k] = {"mean": float(best["params"][k]["value"]) if k in best["params"] else float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else None,
-                    "p16": float(np.percentile(v, 16)), "p84": float(np.percentile(v, 84))}
-    return {"class": cls, "n_resamples": len(draws), "stats": stats}
-
-
-def _theory_fit(scene: Scene, data: dict, progress: bool = True) -> dict:
-    """Fits through ``vctg_theory.fit`` / ``vctg_theory.selection`` (Whittle likelihood of
-    the lattice correlations, plus the response chi^2 when measured)."""
     from vctg_theory.fit import CorrelationData, ResponseData
     from vctg_theory.selection import select_class
 
     if "fields" not in data:
-        raise NotImplementedError("the vctg_theory.fit backend needs correlation data")
+        raise ValueError("the scene fit needs correlation data (measure 'correlations')")
     corr = CorrelationData.from_fields(data["q"], data["fields"])
     resp = None
     if "resp_ang" in data:
@@ -852,7 +479,8 @@ def _theory_fit(scene: Scene, data: dict, progress: bool = True) -> dict:
                             r0=rp["r0"], a=rp["a"], annulus=tuple(rp["annulus"]), box=1.0,
                             n_packings=int(data["resp_packings_used"]))
     # the Whittle likelihood needs at least d(d-1)/2 packings (rank of the transverse part)
-    objective = "whittle" if corr.n_packings >= scene.dim * (scene.dim - 1) // 2 else "wls"
+    n_min = scene.dim * (scene.dim - 1) // 2
+    objective = "whittle" if corr.n_packings >= n_min else "wls"
     t = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -894,13 +522,18 @@ def _theory_fit(scene: Scene, data: dict, progress: bool = True) -> dict:
                                          if t["df"] > 0),
                          "lrt": [{"vs": t["large"], "delta_deviance": t["delta_deviance"], "dof": t["df"],
                                   "p_value": t["p_value"]} for t in tests]})
-    out = {"backend": "vctg_theory.selection.select_class (Whittle likelihood"
+    out = {"backend": "vctg_theory.selection.select_class ("
+                      + ("Whittle likelihood" if objective == "whittle" else "weighted least squares")
                       + (" + response chi^2" if resp is not None else "") + ")",
-           "fits": fits, "selected": sel.chosen, "chosen_by": summ["chosen_by"],
+           "objective": objective, "fits": fits, "selected": sel.chosen, "chosen_by": summ["chosen_by"],
            "bic_best": summ["chosen_by"]["bic"],
            "rule": "smallest class that no larger candidate beats in a likelihood-ratio test at "
                    "p < 0.01 (deviance = -2 log L)", "evidence": evidence,
            "report_text": sel.report(), "fit_time_s": time.perf_counter() - t}
+    if objective == "wls":
+        out["objective_note"] = (f"{corr.n_packings} packings: too few for the Whittle likelihood "
+                                 f"(needs >= {n_min} in {scene.dim}D); fitted by weighted least squares "
+                                 "through vctg_theory.fit (objective='wls')")
     if scene.bootstrap > 0:
         out["bootstrap"] = _theory_bootstrap(scene, corr, resp, sel)
     return out
@@ -941,35 +574,6 @@ def _theory_bootstrap(scene, corr, resp, sel):
             "stats": stats, "note": "resamples the correlation packings; the response data are held fixed"}
 
 
-def fit_scene(scene: Scene, data: dict, progress: bool = True, backend: str = "auto") -> dict:
-    """Fit the scene's candidate classes and select the smallest adequate one.
-
-    ``backend='theory'``: :func:`vctg_theory.selection.select_class` (Whittle likelihood of
-    the lattice correlations, joint with the response when measured; sandwich/lmfit errors,
-    profile-likelihood interval for ``nu``); ``'scene'``: the self-contained
-    :class:`SceneFit` (weighted least squares of angular profiles); ``'auto'``: theory when
-    importable, else scene.  Both return the same layout (``fits``, ``selected``,
-    ``evidence``, ``backend``).
-    """
-    if backend not in ("auto", "theory", "scene"):
-        raise ValueError(f"backend must be 'auto', 'theory' or 'scene', got {backend!r}")
-    err = None
-    if backend in ("auto", "theory"):
-        try:
-            import vctg_theory.selection  # noqa: F401
-            return _theory_fit(scene, data, progress)
-        except Exception as exc:  # noqa: BLE001 - 'auto': fall back, and say so in the results
-            if backend == "theory":
-                raise
-            err = f"{type(exc).__name__}: {exc}"
-            warnings.warn(f"vctg_theory fit backend failed ({err}); using the scene's own fit")
-    out = _fallback_fit(scene, data, progress)
-    if err:
-        out["theory_backend_error"] = err
-        out["backend"] += f" (fallback: vctg_theory backend failed: {err})"
-    return out
-
-
 # ============================================================================ report
 def _fmt(v, e=None, nd=4):
     if v is None:
@@ -989,31 +593,11 @@ def ensemble_summary(data: dict, dim: int) -> dict:
     return out
 
 
-def write_report(path, scene, summary, fitres, data, timings, ens_info):
-    L = []
-    L.append(f"# vctg scene `{scene.name}`\n")
-    L.append(f"{scene.dim}D, N = {scene.n}, nominal φ = N·A_G = {scene.phi_nominal:.4g} "
-             f"(A_G = {scene.phi_nominal / scene.n:.4g}), {summary['n_packings']} packings "
-             f"(seed {scene.seed}); measured: {', '.join(scene.measure)}; "
-             f"q_max = {scene.q_max:.4g} (1/L).\n")
-    L.append("## Ensemble\n")
-    s = summary["ensemble"]
-    L.append("| quantity | mean ± s.e. |\n|---|---|")
-    L.append(f"| φ (after rattler removal) | {_fmt(s['phi']['mean'], s['phi']['sem'])} |")
-    L.append(f"| z − z_iso | {_fmt(s['z_minus_ziso']['mean'], s['z_minus_ziso']['sem'])} |")
-    L.append(f"| pressure P (virial, ε/L^{scene.dim}) | {_fmt(s['pressure']['mean'], s['pressure']['sem'])} |")
-    L.append(f"| rattler fraction | {_fmt(s['rattler_fraction']['mean'], s['rattler_fraction']['sem'])} |")
-    L.append(f"| mean contact force | {_fmt(s['mean_contact_force']['mean'], s['mean_contact_force']['sem'])} |")
-    L.append("")
-    L.append(f"Ensemble folder `{ens_info['dir']}`: {ens_info['jammed_now']} packings jammed now, "
-             f"{ens_info['reused']} reused; {ens_info['not_converged']} not converged (excluded).\n")
-    if "response" in scene.measure:
-        L.append(f"Response: F = {scene.response['force']:g} × mean contact force, "
-                 f"{int(data['resp_relaxations'])} relaxations ({int(data['resp_unconverged'])} unconverged, "
-                 f"{int(data['resp_contacts_broken'])} contacts broken), "
-                 f"{int(data['resp_packings_used'])} packings used.\n")
-    L.append("## Fits\n")
+def _fit_lines(L, scene, fitres):
+    """The "Fits" section of report.md (appended to ``L``)."""
     L.append(f"Backend: `{fitres['backend']}`. Candidate classes: {', '.join(scene.classes)}.\n")
+    if fitres.get("objective_note"):
+        L.append(f"Objective: {fitres['objective_note']}.\n")
     L.append("| class | k | deviance | ΔAIC | ΔBIC | min p vs larger | adequate |\n|---|---|---|---|---|---|---|")
     for ev in fitres["evidence"]:
         ps = [t["p_value"] for t in ev["lrt"] if t["dof"] > 0 and t["p_value"] is not None]
@@ -1063,6 +647,39 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
         if b.get("note"):
             L.append(f"\n{b['note']}.")
         L.append("")
+
+
+def write_report(path, scene, summary, fitres, data, timings, ens_info):
+    L = []
+    L.append(f"# vctg scene `{scene.name}`\n")
+    L.append(f"{scene.dim}D, N = {scene.n}, nominal φ = N·A_G = {scene.phi_nominal:.4g} "
+             f"(A_G = {scene.phi_nominal / scene.n:.4g}), {summary['n_packings']} packings "
+             f"(seed {scene.seed}); measured: {', '.join(scene.measure)}; "
+             f"q_max = {scene.q_max:.4g} (1/L).\n")
+    L.append("## Ensemble\n")
+    s = summary["ensemble"]
+    L.append("| quantity | mean ± s.e. |\n|---|---|")
+    L.append(f"| φ (after rattler removal) | {_fmt(s['phi']['mean'], s['phi']['sem'])} |")
+    L.append(f"| z − z_iso | {_fmt(s['z_minus_ziso']['mean'], s['z_minus_ziso']['sem'])} |")
+    L.append(f"| pressure P (virial, ε/L^{scene.dim}) | {_fmt(s['pressure']['mean'], s['pressure']['sem'])} |")
+    L.append(f"| rattler fraction | {_fmt(s['rattler_fraction']['mean'], s['rattler_fraction']['sem'])} |")
+    L.append(f"| mean contact force | {_fmt(s['mean_contact_force']['mean'], s['mean_contact_force']['sem'])} |")
+    L.append("")
+    L.append(f"Ensemble folder `{ens_info['dir']}`: {ens_info['jammed_now']} packings jammed now, "
+             f"{ens_info['reused']} reused; {ens_info['not_converged']} not converged (excluded).\n")
+    if "response" in scene.measure:
+        L.append(f"Response: F = {scene.response['force']:g} × mean contact force, "
+                 f"{int(data['resp_relaxations'])} relaxations ({int(data['resp_unconverged'])} unconverged, "
+                 f"{int(data['resp_contacts_broken'])} contacts broken), "
+                 f"{int(data['resp_packings_used'])} packings used.\n")
+    L.append("## Fits\n")
+    if "error" in fitres:
+        e = fitres["error"]
+        L.append(f"**The fit failed** (`{fitres['backend']}`): `{e['type']}: {e['message']}`. "
+                 "No class is selected and no substitute fit was made; the measurements are in "
+                 "`data.npz`.\n")
+    else:
+        _fit_lines(L, scene, fitres)
     L.append("## Files\n")
     L.append("- `data.npz` — measured arrays (per-packing scalars, C(q) on the lattice, angular "
              "profiles, real-space maps, response maps and angular response).")
@@ -1103,7 +720,10 @@ def run_scene(scene: Scene, out_dir="vctg-out", progress: bool = True, figures: 
     np_data = {k: np.asarray(v) for k, v in data.items()}
     _atomic_write_bytes(out / "data.npz", lambda fh: np.savez_compressed(fh, **np_data))
     t2 = time.perf_counter()
-    fitres = fit_scene(scene, data, progress)
+    try:
+        fitres = fit_scene(scene, data, progress)
+    except Exception as exc:  # noqa: BLE001 - recorded in fit.json / report.md, exit status 1
+        fitres = fit_failure(exc)
     timings["fit"] = time.perf_counter() - t2
     summary = {"scene": scene.to_dict(), "n_packings": len(packings),
                "ensemble": ensemble_summary(data, scene.dim),
@@ -1113,7 +733,11 @@ def run_scene(scene: Scene, out_dir="vctg-out", progress: bool = True, figures: 
     if figures:
         t3 = time.perf_counter()
         from vctg_sim import plot
-        figs = plot.scene_figures(scene, data, fitres, out / "figures")
+        if "error" in fitres:        # no fit to compare with: the measured-only figure
+            (out / "figures").mkdir(exist_ok=True)
+            figs = [plot.fig_ensemble(scene, data, out / "figures" / "ensemble.png")]
+        else:
+            figs = plot.scene_figures(scene, data, fitres, out / "figures")
         timings["figures"] = time.perf_counter() - t3
     summary["figures"] = [Path(f).name for f in figs]
     timings["total"] = time.perf_counter() - t0
@@ -1125,14 +749,26 @@ def run_scene(scene: Scene, out_dir="vctg-out", progress: bool = True, figures: 
     return result
 
 
+def fit_failure(exc: BaseException) -> dict:
+    """The ``fit`` entry of ``fit.json`` when the fit raised: no fits, no selection."""
+    return {"backend": "vctg_theory.selection.select_class", "error":
+            {"type": type(exc).__name__, "message": str(exc)}, "fits": {}, "selected": None}
+
+
 def _print_summary(res, out):
-    sel = res["fit"]["selected"]
-    f = res["fit"]["fits"][sel]
     e = res["ensemble"]
     print(f"{out}: {res['n_packings']} packings, phi = {e['phi']['mean']:.4f}, "
           f"z - z_iso = {e['z_minus_ziso']['mean']:.4f}, P = {e['pressure']['mean']:.4g}")
-    vals = ", ".join(f"{k} = {_fmt(p['value'], p['stderr'])}" for k, p in f["params"].items() if p["vary"])
-    print(f"selected class: {sel} ({vals})")
+    err = res["fit"].get("error")
+    if err:
+        print(f"vctg: fit failed: {err['type']}: {err['message']} (measurements are written; "
+              "see report.md)", file=sys.stderr)
+    else:
+        sel = res["fit"]["selected"]
+        f = res["fit"]["fits"][sel]
+        vals = ", ".join(f"{k} = {_fmt(p['value'], p['stderr'])}" for k, p in f["params"].items()
+                         if p["vary"])
+        print(f"selected class: {sel} ({vals})")
     print(f"wrote {out}/report.md, fit.json, data.npz, figures/ ({len(res['figures'])} figures) "
           f"in {res['timings_s']['total']:.1f} s")
 
@@ -1145,7 +781,7 @@ def _main(scene_path, out) -> int:
         print(f"vctg: {exc}", file=sys.stderr)
         return 2
     _print_summary(res, out)
-    return 0
+    return 1 if res["fit"].get("error") else 0
 
 
 def run_main(args) -> int:
