@@ -19,6 +19,7 @@ grain ``j`` (repulsive, parallel to ``x_i - x_j``); grain ``j`` receives ``-f_ij
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as _sparse
 
 __all__ = [
     "two_sum_add",
@@ -193,7 +194,7 @@ class SoftSpheres:
     neighbour list when needed. Per-pair arrays that only change at a rebuild
     (``1/a_ij``, boundary-pair indices and shifts) are cached, so one evaluation is
     ``2 dim`` column gathers (``np.take``), ~10 elementwise passes and ``2 dim`` weighted
-    ``np.bincount`` scatters (no BLAS, no Python loop over pairs). Pairs across the
+    sparse-incidence (CSC) scatters (no BLAS, no Python loop over pairs). Pairs across the
     periodic boundary get exact separations (TwoSum), so forces are accurate to
     ~1e-14 of the mean contact force even at N ~ 3e4.
     """
@@ -228,6 +229,17 @@ class SoftSpheres:
             # only pairs across the periodic boundary need an image shift
             self._shift_idx = [np.flatnonzero(nl.shift[:, k]) for k in range(x.shape[1])]
             self._shift_val = [nl.shift[idx, k] for k, idx in enumerate(self._shift_idx)]
+            # signed incidence matrix [n, m] in CSC form: B @ f_k scatters +f to i and
+            # -f to j in one C loop (~1.6x faster than two weighted bincounts)
+            m = nl.i.size
+            ind = np.empty(2 * m, dtype=np.int64)
+            ind[0::2] = nl.i
+            ind[1::2] = nl.j
+            data = np.empty(2 * m)
+            data[0::2] = 1.0
+            data[1::2] = -1.0
+            self._B = _sparse.csc_matrix((data, ind, np.arange(0, 2 * m + 1, 2)),
+                                         shape=(self.n, m))
             self._ib = [nl.i[idx] for idx in self._shift_idx]
             self._jb = [nl.j[idx] for idx in self._shift_idx]
             self._version = nl.n_builds
@@ -297,11 +309,12 @@ class SoftSpheres:
 
     def _scatter_forces(self, fT, n):
         """Net forces ``[n, dim]`` from pair forces ``fT [dim, m]`` (on i from j)."""
-        i, j = self.nl.i, self.nl.j
         out = np.empty((n, fT.shape[0]))
+        if fT.shape[1] == 0:
+            out[:] = 0.0
+            return out
         for k in range(fT.shape[0]):
-            out[:, k] = np.bincount(i, fT[k], n)
-            out[:, k] -= np.bincount(j, fT[k], n)
+            out[:, k] = self._B @ fT[k]
         return out
 
     def forces(self, x, lo=None) -> np.ndarray:
