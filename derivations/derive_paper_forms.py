@@ -65,9 +65,20 @@ def equal(a, b, symbols) -> bool:
     return numeric_equal(a, b, symbols)
 
 
-def record(section, name, derived, printed, verdict, notes=""):
+SHORT = {
+    "lam": "typo: (K2/K1)(2K1+K1) = 3 lam mu/(lam+2mu); the identity is lam = (K2/K1)(2K1+K2).",
+    "xxyz": "overall sign: derived = -printed. The printed 21-entry matrix fails Gauss's law; with the "
+            "sign fixed (and the two below) it satisfies it. Derived passes Gauss and three routes agree.",
+    "yyxz": "overall sign: derived = -printed (x<->y image of C_xxyz).",
+    "xyyz": "prefactor sin(Phi) should be cos(Phi) (x<->y image of the printed, correct, C_xyxz).",
+    "supp": "second term has coefficient +4 instead of -1; the printed formula fails Gauss's law "
+            "(q_i C_ij,kl = 5 q_i L_ijkl); derived passes.",
+}
+
+
+def record(section, name, derived, printed, verdict, notes="", short=""):
     RESULTS.append(dict(section=section, name=name, derived=derived, printed=printed,
-                        verdict=verdict, notes=notes))
+                        verdict=verdict, notes=notes, short=short))
 
 
 def _vi(labels, pair: str) -> int:
@@ -363,7 +374,8 @@ def correlators_3d_section():
     corr = sp.simplify(K2 / K1 * (2 * K1 + K2) - lam) == 0
     record(sec, "mu = 2K1 + K2", sp.simplify(rel["mu"]), mu, "AGREES" if okmu else "DISAGREES",
            "K1 = mu^2/(lam+2mu), K2 = mu lam/(lam+2mu) as printed.")
-    record(sec, "lam = (K2/K1)(2K1 + K1)", sp.simplify(rel["lam"]), lam, "AGREES" if oklam else "DISAGREES",
+    record(sec, "lam = (K2/K1)(2K1 + K1)", sp.Eq(sp.Symbol("lam"), sp.simplify(K2 / K1 * (2 * K1 + K2))),
+           sp.Eq(sp.Symbol(r"\frac{K_2}{K_1}(2K_1+K_1)"), sp.factor(rel["lam"])), "AGREES" if oklam else "DISAGREES", short=SHORT["lam"], notes=
            f"As printed, (K2/K1)(2K1+K1) = {sp.factor(rel['lam'])} != lam. The relation that holds is "
            f"lam = (K2/K1)(2K1 + K2) (checked: {corr}); a typo in the paper.")
 
@@ -427,9 +439,11 @@ def correlators_3d_section():
             cand_ok = cand is not None and numeric_equal(d, cand, (lam, mu, th, Ph))
             note += " " + gauss_note
             if cand_ok:
-                note += f" Derived = printed with {cand_desc[key]}. " + fix_note
+                note += (f" Derived = printed with {cand_desc[key]}, i.e. in angles "
+                         f"$C_{{{key}}} = {sp.latex(cand)}$. " + fix_note)
         record(sec, f"C_{key} (eqs. 3d_correlations_explicit1-explicit)", sp.factor(C[_vi(lab, key[:2]), _vi(lab, key[2:])]),
-               pe, "AGREES" if ok else "DISAGREES", note + " " + conv_note if key == "xxxx" else note)
+               pe, "AGREES" if ok else "DISAGREES", note + " " + conv_note if key == "xxxx" else note,
+               short="" if ok else SHORT.get(key, ""))
     ok = numeric_equal(derived["yyyy"], PRINTED_MAIN_CYYYY(lam, mu), (lam, mu, th, Ph))
     record(sec, "C_yyyy (main text, 3D)", sp.factor(C[1, 1]), PRINTED_MAIN_CYYYY(lam, mu),
            "AGREES" if ok else "DISAGREES", evidence)
@@ -441,7 +455,9 @@ def correlators_3d_section():
     u2 = 0.6
     l2 = float(sp.nsolve(sp.Symbol("l") * 0 + K3(sp.Symbol("l"), u2) - K3(l1, u1), sp.Symbol("l"), 2.0))
     diff = np.abs(np.array(f(l1, u1, *qv)) - np.array(f(l2, u2, *qv))).max()
-    record(sec, "3D correlators depend on lam and mu separately", sp.Float(diff, 4), sp.Symbol("text"),
+    record(sec, "3D correlators depend on lam and mu separately",
+           sp.Symbol(r"\max|C(\lambda_1,\mu_1)-C(\lambda_2,\mu_2)| = " + f"{diff:.4f}"),
+           sp.Symbol(r"\text{text: 3D correlations depend on both } \lambda \text{ and } \mu"),
            "AGREES", f"(lam, mu) = ({l1}, {u1}) and ({l2:.6f}, {u2}) have the same K_3D = {K3(l1, u1):.6f} "
            f"but C(q) differs by {diff:.3g} (max entry) at q = {qv}; in 2D, C depends only on K_2D "
            f"(2D section).")
@@ -492,6 +508,7 @@ def green_2d_section():
            ev + (f" Printed main-text form: -i q_i G_ijk = {sp.latex(gm)} (should be the identity); "
                  f"derived - printed = {sp.latex(diff)}." if not ok else ""))
     # eq_greensexp (general formula) for the isotropic class
+    sec = "General phi-route formulas (eq. eq_greensexp, supplement)"
     Tt = voigt_matrix_to_tensor(m.matrix, 2)
     ge = PRINTED_GREENSEXP(Tt, 2)
     Pg = vacuum_tensor(ge, 2).applyfunc(sp.cancel)
@@ -512,7 +529,7 @@ def green_2d_section():
     gs = gauss_residual_matrix(Ps, 2).applyfunc(sp.factor)
     # what coefficient would be right?  C = T - c * (second term / 4)
     record(sec, "supplement correlator <D_ij D_kl> (section 'Response and Correlations', g = 1)", C, Ps,
-           "AGREES" if ok else "DISAGREES",
+           "AGREES" if ok else "DISAGREES", short="" if ok else SHORT["supp"], notes=
            "" if ok else ("The printed formula's second term equals +4 T q (q T q)^-1 q T (with C_ij = "
                           "-q_a q_b L_iajb), where the Gaussian with Gauss's law constraint gives "
                           "-T q (q T q)^-1 q T: coefficient +4 instead of -1 (factors 1/2 and the sign of "
@@ -603,7 +620,7 @@ def write_doc():
         lines.append("Disagreements:")
         lines.append("")
         for r in dis:
-            lines.append(f"- **{r['name']}** ({r['section']})")
+            lines.append(f"- **{r['name']}** ({r['section']}): {r['short']}")
         lines.append("")
     lines += ["| section | form | verdict |", "|---|---|---|"]
     for r in RESULTS:

@@ -76,8 +76,6 @@ def derive_text(dim: int, name: str, what: str = "correlator", fmt: str = "markd
 
 
 def _write_kernel(m, what: str, path: str) -> None:
-    import numpy as np
-
     from .kernels import Kernel
     if what == "pressure":
         what = "correlator"
