@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import json
-import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -84,9 +83,9 @@ def _read_manifest(path: Path) -> dict:
 
 
 def _write_json_atomic(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    from vctg_sim.packing import atomic_write
+    text = json.dumps(obj, indent=2, sort_keys=True) + "\n"
+    atomic_write(path, lambda fh: fh.write(text.encode()))
 
 
 def _valid_file(path: Path, seed: int, dim: int, n: int) -> bool:

@@ -29,7 +29,7 @@ from .minimize import minimize
 from .potential import SoftSpheres, two_sum_add
 
 __all__ = ["Packing", "jam", "relax", "bidisperse_radii", "grain_volume",
-           "remove_rattlers", "grain_stress"]
+           "remove_rattlers", "grain_stress", "atomic_write"]
 
 DIAMETER_RATIO = 1.4
 FORMAT = "vctg.Packing"
@@ -98,6 +98,24 @@ def grain_stress(n: int, contacts, f, dr, a_ij, radii) -> np.ndarray:
                       + np.bincount(j, (wj[:, 0, 0] * outer[:, a, b]), n))
     return flat.reshape(n, dim, dim)
 
+
+
+def atomic_write(path, writer) -> None:
+    """Write ``path`` atomically: ``writer(fh)`` fills a binary temp file ``.tmp-*`` in the
+    same directory, which is fsynced and ``os.replace``d onto ``path`` (removed on failure)."""
+    path = os.fspath(path)
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.splitext(path)[1])
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            writer(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 @dataclass
 class Packing:
@@ -172,18 +190,7 @@ class Packing:
         arrays["meta"] = np.frombuffer(
             json.dumps(meta, default=lambda o: o.item() if hasattr(o, "item") else str(o))
             .encode(), dtype=np.uint8)
-        d = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=".npz")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **arrays)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        atomic_write(path, lambda fh: np.savez(fh, **arrays))
 
     @classmethod
     def load(cls, path) -> "Packing":

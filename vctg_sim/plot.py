@@ -129,7 +129,7 @@ def fig_pinch_points(scene, data, fitres, path):
 
 
 def fig_angular(scene, data, fitres, path):
-    from vctg_sim.scene import _theory_bins
+    from vctg_sim.measure import _theory_bins
     from vctg_theory import correlator, moduli
     from vctg_theory.voigt import voigt_labels
     plt = _plt()
@@ -161,7 +161,7 @@ def fig_angular(scene, data, fitres, path):
 
 def fig_hammer(scene, data, fitres, path):
     from vctg_sim.correlations import hammer
-    from vctg_sim.scene import _theory_bins
+    from vctg_sim.measure import _theory_bins
     from vctg_theory import correlator, moduli
     from vctg_theory.voigt import voigt_labels
     plt = _plt()

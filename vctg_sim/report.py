@@ -1,0 +1,160 @@
+"""Scene outputs: ``data.npz``, ``fit.json`` and ``report.md`` (all written atomically with
+:func:`vctg_sim.packing.atomic_write`), and the ensemble summary they report."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from vctg_sim.packing import atomic_write
+
+__all__ = ["ensemble_summary", "write_report", "write_data", "write_fit_json"]
+
+
+def _atomic_write_text(path: Path, text: str):
+    atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return float(x) if math.isfinite(float(x)) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    return x
+
+
+def write_data(path, data: dict) -> None:
+    """All measured arrays -> ``path`` (compressed npz)."""
+    np_data = {k: np.asarray(v) for k, v in data.items()}
+    atomic_write(path, lambda fh: np.savez_compressed(fh, **np_data))
+
+
+def write_fit_json(path, result: dict) -> None:
+    _atomic_write_text(Path(path), json.dumps(_jsonable(result), indent=2) + "\n")
+
+
+def _fmt(v, e=None, nd=4):
+    if v is None:
+        return "n/a"
+    if e is None or not np.isfinite(e):
+        return f"{v:.{nd}g}"
+    return f"{v:.{nd}g} ± {e:.2g}"
+
+
+def ensemble_summary(data: dict, dim: int) -> dict:
+    out = {}
+    for k, key in (("phi", "packing_phi"), ("z_minus_ziso", "packing_z_minus_ziso"),
+                   ("pressure", "packing_pressure"), ("rattler_fraction", "packing_rattler_fraction"),
+                   ("mean_contact_force", "packing_mean_contact_force")):
+        v = np.asarray(data[key], float)
+        out[k] = {"mean": float(v.mean()), "sem": float(v.std(ddof=1) / np.sqrt(v.size)) if v.size > 1 else None}
+    return out
+
+
+def _fit_lines(L, scene, fitres):
+    """The "Fits" section of report.md (appended to ``L``)."""
+    L.append(f"Backend: `{fitres['backend']}`. Candidate classes: {', '.join(scene.classes)}.\n")
+    if fitres.get("objective_note"):
+        L.append(f"Objective: {fitres['objective_note']}.\n")
+    L.append("| class | k | deviance | ΔAIC | ΔBIC | min p vs larger | adequate |\n|---|---|---|---|---|---|---|")
+    for ev in fitres["evidence"]:
+        ps = [t["p_value"] for t in ev["lrt"] if t["dof"] > 0 and t["p_value"] is not None]
+        L.append(f"| {ev['class']} | {ev['nvarys']} | {ev['deviance']:.2f} | {ev['delta_aic']:.2f} | "
+                 f"{ev['delta_bic']:.2f} | {min(ps):.3g} | " if ps else
+                 f"| {ev['class']} | {ev['nvarys']} | {ev['deviance']:.2f} | {ev['delta_aic']:.2f} | "
+                 f"{ev['delta_bic']:.2f} | — | ")
+        L[-1] += ("yes" if ev["adequate"] else "no") + " |"
+    L.append("")
+    sel = fitres["selected"]
+    L.append(f"**Selected class: {sel}** — {fitres['rule']}. Lowest BIC: {fitres['bic_best']}.\n")
+    for ev in fitres["evidence"]:
+        for t in ev["lrt"]:
+            p = "n/a" if t["p_value"] is None else f"{t['p_value']:.3g}"
+            L.append(f"- {ev['class']} vs {t['vs']}: Δdeviance = {t['delta_deviance']:.2f} on "
+                     f"{t['dof']} dof, p = {p}")
+    L.append("")
+    for cls, f in fitres["fits"].items():
+        L.append(f"### {cls}{' (selected)' if cls == sel else ''}\n")
+        L.append("| parameter | value ± 1σ | 68 % interval |\n|---|---|---|")
+        for k, p in f["params"].items():
+            if not p["vary"]:
+                L.append(f"| {k} | {_fmt(p['value'])} (held fixed: not identified by these data) | — |")
+                continue
+            meth = f" ({p['stderr_method']})" if p.get("stderr_method") else ""
+            ci = p.get("ci68")
+            cis = "—" if not ci or None in ci else f"[{ci[0]:.4g}, {ci[1]:.4g}] ({p.get('ci68_method')})"
+            if p.get("at_bound"):
+                cis += " — at its bound: one-sided"
+            L.append(f"| {k} | {_fmt(p['value'], p['stderr'])}{meth} | {cis} |")
+        for k, p in f.get("derived", {}).items():
+            if k in f["params"] or not isinstance(p, dict):
+                continue
+            ident = "" if p.get("identified", True) else " (not identified)"
+            L.append(f"| {k} (derived) | {_fmt(p.get('value'), p.get('stderr'))}{ident} | |")
+        L.append("")
+        for n_ in f.get("notes", []):
+            L.append(f"- {n_}")
+        if f.get("notes"):
+            L.append("")
+    if "bootstrap" in fitres:
+        b = fitres["bootstrap"]
+        L.append(f"### Bootstrap over packings ({b['class']}, {b['n_resamples']} resamples)\n")
+        L.append("| parameter | best fit | bootstrap std | 16–84 % |\n|---|---|---|---|")
+        for k, st in b["stats"].items():
+            L.append(f"| {k} | {_fmt(st['mean'])} | {_fmt(st['std'])} | {_fmt(st['p16'])} – {_fmt(st['p84'])} |")
+        if b.get("note"):
+            L.append(f"\n{b['note']}.")
+        L.append("")
+
+
+def write_report(path, scene, summary, fitres, data, timings, ens_info):
+    L = []
+    L.append(f"# vctg scene `{scene.name}`\n")
+    L.append(f"{scene.dim}D, N = {scene.n}, nominal φ = N·A_G = {scene.phi_nominal:.4g} "
+             f"(A_G = {scene.phi_nominal / scene.n:.4g}), {summary['n_packings']} packings "
+             f"(seed {scene.seed}); measured: {', '.join(scene.measure)}; "
+             f"q_max = {scene.q_max:.4g} (1/L).\n")
+    L.append("## Ensemble\n")
+    s = summary["ensemble"]
+    L.append("| quantity | mean ± s.e. |\n|---|---|")
+    L.append(f"| φ (after rattler removal) | {_fmt(s['phi']['mean'], s['phi']['sem'])} |")
+    L.append(f"| z − z_iso | {_fmt(s['z_minus_ziso']['mean'], s['z_minus_ziso']['sem'])} |")
+    L.append(f"| pressure P (virial, ε/L^{scene.dim}) | {_fmt(s['pressure']['mean'], s['pressure']['sem'])} |")
+    L.append(f"| rattler fraction | {_fmt(s['rattler_fraction']['mean'], s['rattler_fraction']['sem'])} |")
+    L.append(f"| mean contact force | {_fmt(s['mean_contact_force']['mean'], s['mean_contact_force']['sem'])} |")
+    L.append("")
+    L.append(f"Ensemble folder `{ens_info['dir']}`: {ens_info['jammed_now']} packings jammed now, "
+             f"{ens_info['reused']} reused; {ens_info['not_converged']} not converged (excluded).\n")
+    if "response" in scene.measure:
+        L.append(f"Response: F = {scene.response['force']:g} × mean contact force, "
+                 f"{int(data['resp_relaxations'])} relaxations ({int(data['resp_unconverged'])} unconverged, "
+                 f"{int(data['resp_contacts_broken'])} contacts broken), "
+                 f"{int(data['resp_packings_used'])} packings used.\n")
+    L.append("## Fits\n")
+    if "error" in fitres:
+        e = fitres["error"]
+        L.append(f"**The fit failed** (`{fitres['backend']}`): `{e['type']}: {e['message']}`. "
+                 "No class is selected and no substitute fit was made; the measurements are in "
+                 "`data.npz`.\n")
+    else:
+        _fit_lines(L, scene, fitres)
+    L.append("## Files\n")
+    L.append("- `data.npz` — measured arrays (per-packing scalars, C(q) on the lattice, angular "
+             "profiles, real-space maps, response maps and angular response).")
+    L.append("- `fit.json` — scene, ensemble summary, fits of every class, selection evidence.")
+    L.append("- `figures/` — " + ", ".join(f"`{f}`" for f in summary.get("figures", [])))
+    L.append("")
+    L.append("## Wall time\n")
+    L.append(" · ".join(f"{k} {v:.1f} s" for k, v in timings.items()))
+    L.append("")
+    _atomic_write_text(Path(path), "\n".join(L) + "\n")
