@@ -291,8 +291,7 @@ def potentials_section():
     record(sec, "3D Morera A(q) (eq. matrixA_definition)", A3, P3,
            ("AGREES" + (" (up to overall sign -1)" if sign == "-1" else "")) if sign else "DISAGREES",
            f"Derived from sigma_ij = eps_iab eps_jcd d_a d_c psi_bd restricted to the off-diagonal psi "
-           f"(the paper calls this Morera; its text says 'Maxwell (off-diagonal), Morera (diagonal)' "
-           f"but then keeps the off-diagonal components, as the printed A does). Checks: "
+           f"(Morera: diagonal set to zero, as in the paper; Maxwell zeroes the off-diagonal). Checks: "
            f"A_full(q) * gauge_map(q) = 0: {gauge_ok}; q_i A_ij = 0 (Gauss): {gauss_ok}.")
 
 
