@@ -160,6 +160,7 @@ def _response_task(path, cache, params):
     p = Packing.load(path)
     fbar = float(np.linalg.norm(p.contact_forces, axis=1).mean())
     F = params["force"] * fbar
+    t0 = time.perf_counter()
     r = PointForceResponse(F=F, max_centres=params["centres"], n_grid=32, n_theta=24)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -168,7 +169,8 @@ def _response_task(path, cache, params):
     out = {"F": np.array(F), "fbar": np.array(fbar), "relaxations": np.array(s["relaxations"]),
            "used": np.array(s["used"]), "unconverged": np.array(s["unconverged"]),
            "contacts_broken": np.array(s["contacts_broken"]),
-           "contacts_made": np.array(s["contacts_made"])}
+           "contacts_made": np.array(s["contacts_made"]),
+           "wall_s": np.array(time.perf_counter() - t0)}
     if r.n_packings:
         th, ang, _ = r.angular()
         out["theta"], out["ang"] = th, ang / F
@@ -199,6 +201,7 @@ def _response(use, work_dir, force, centres, n_resp, workers, progress):
             ("relaxations", "used", "unconverged", "contacts_broken", "contacts_made")}
     info.update(packings=len(ok), centres_per_packing=centres, force_over_fbar=force,
                 F_mean=float(np.mean([float(r["F"]) for r in ok])), dir=str(cdir),
+                relax_wall_s_cumulative=float(sum(float(r["wall_s"]) for r in res if "wall_s" in r)),
                 wall_s=time.perf_counter() - t)
     err = A.std(0, ddof=1) / np.sqrt(A.shape[0]) if A.shape[0] > 1 else np.full(A.shape[1:], np.nan)
     if A.shape[0] < 2 or not np.all(np.isfinite(err)):
@@ -343,7 +346,9 @@ def write_markdown(path, res):
     if rows:
         n = rows[0]["N"]
         s = N_PAPER[2] / n
-        L.append(f"## 2D — N = {n} ({rows[0]['packings']} packings per A_G; paper: N = 8192, "
+        pk = sorted({r["packings"] for r in rows})
+        pks = f"{pk[0]}" if len(pk) == 1 else f"{pk[0]}–{pk[-1]}"
+        L.append(f"## 2D — N = {n} ({pks} packings per A_G; paper: N = 8192, "
                  f"{res['paper_ensembles']['2D']['packings']} packings)\n")
         L.append(f"A_G is the paper's (defined at N = 8192); we keep the nominal fraction "
                  f"φ_nom = 8192·A_G{'' if n == 8192 else f' and use A_G = φ_nom/{n}'}. "
@@ -454,7 +459,9 @@ def write_markdown(path, res):
                  f"stalled at residual ≤ {r['ensemble']['max_force_residual_used']:.2g} (float64 floor)), "
                  f"correlations + fit {r['wall_s']['measure_fit']:.0f} s")
     if res.get("response_2d"):
-        L.append(f"- 2D response + joint fit: {res['response_2d']['response']['wall_s_total']:.0f} s")
+        L.append(f"- 2D response + joint fit: {res['response_2d']['response']['wall_s_total']:.0f} s this run "
+                 f"(relaxations, summed over workers, when computed: "
+                 f"{res['response_2d']['response']['relax_wall_s_cumulative']:.0f} s; cached per packing)")
     if r3:
         L.append(f"- 3D: ensemble {r3['wall_s']['ensemble']:.0f} s this run (jamming, cumulative over "
                  f"runs: {r3['ensemble']['jam_wall_s_cumulative']:.0f} s for {r3['ensemble']['jammed_cumulative']} "
@@ -488,7 +495,10 @@ def normalisation_text(nm, rows):
         "the dimensionless K·N/P_G² = ⟨ΔPΔP⟩/(N p̄_g²), p̄_g = P_G L^d/N the mean grain pressure; "
         f"paper / ours for it = {', '.join(f'{x:.3g}' for x in c)} (mean {c.mean():.3g}): "
         "a nearly constant factor means the paper's K carries an extra constant normalisation "
-        "relative to ours on top of the same P_G² scaling.")
+        "relative to ours on top of the same P_G² scaling. Neither has a 1/N (with one, the "
+        "paper's K would be ~N times smaller); the residual factor ≈ 2 (≈ 1.6–1.8 against our "
+        "q-averaged ⟨ΔPΔP⟩) is what a two-sided (±q) or real/imaginary-part convention would give, "
+        "but the table alone cannot pin it down.")
 
 
 def make_figure(path, res):
