@@ -193,7 +193,7 @@ class SoftSpheres:
     (unwrapped allowed; optional compensated low part ``lo [n, dim]``) updates the
     neighbour list when needed. Per-pair arrays that only change at a rebuild
     (``1/a_ij``, boundary-pair indices and shifts) are cached, so one evaluation is
-    ``2 dim`` column gathers (``np.take``), ~10 elementwise passes and ``2 dim`` weighted
+    ``2 dim`` column gathers (``np.take``), ~10 elementwise passes and ``dim``
     sparse-incidence (CSC) scatters (no BLAS, no Python loop over pairs). Pairs across the
     periodic boundary get exact separations (TwoSum), so forces are accurate to
     ~1e-14 of the mean contact force even at N ~ 3e4.
