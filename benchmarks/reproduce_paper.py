@@ -542,7 +542,8 @@ def make_figure(path, res):
                       va="top", fontsize=8)
     ax[1, 1].set(xlabel="φ (after rattler removal)", ylabel="z − z_iso", title="excess coordination")
     for a in ax.ravel():
-        a.legend(fontsize=8)
+        if a.get_legend_handles_labels()[0]:
+            a.legend(fontsize=8)
         a.grid(alpha=0.3)
     fig.suptitle(f"vctg vs paper ({res['tag']})")
     fig.tight_layout()
