@@ -565,6 +565,58 @@ def _jsonable(x):
     return x
 
 
+def write_summary(out, tag2d, tag3d):
+    """Combine the 2D result ``tag2d`` and the 3D result ``tag3d`` into summary.md/.json."""
+    out = Path(out)
+    r2 = json.loads((out / f"{tag2d}.json").read_text())
+    r3 = json.loads((out / f"{tag3d}.json").read_text())
+    rows, ref = r2["2d"], r2["paper_2d"]
+    iref = [i for i, p in enumerate(ref) if math.isclose(p["A_G"], A_G_REF_2D)][0]
+    tab = []
+    for r, p in zip(rows, ref):
+        tab.append({"dim": 2, "A_G": p["A_G"], "N": r["N"], "packings": r["packings"],
+                    "phi": [p["phi"], r["phi"]["mean"]],
+                    "z_minus_ziso": [p["z_minus_ziso"], r["z_minus_ziso"]["mean"]],
+                    "P_G": [p["P_G"], r["P_G"]["mean"] * N_PAPER[2] / r["N"]],
+                    "K": [p["K"], r["K_fit"]["K"]["value"] * N_PAPER[2] / r["N"]],
+                    "P_G_ratio": [p["P_G"] / ref[iref]["P_G"], r["P_G"]["mean"] / rows[iref]["P_G"]["mean"]],
+                    "K_ratio": [p["K"] / ref[iref]["K"],
+                                r["K_fit"]["K"]["value"] / rows[iref]["K_fit"]["K"]["value"]],
+                    "nu": [p["nu"], r2["response_2d"]["joint_fit"]["nu"]["value"]
+                           if (r2.get("response_2d") and math.isclose(p["A_G"], A_G_REF_2D)) else None]})
+    x3, p3 = r3["3d"], r3["paper_3d"]
+    s3 = N_PAPER[3] / x3["N"]
+    tab.append({"dim": 3, "A_G": p3["A_G"], "N": x3["N"], "packings": x3["packings"],
+                "phi": [p3["phi"], x3["phi"]["mean"]],
+                "z_minus_ziso": [p3["z_minus_ziso"], x3["z_minus_ziso"]["mean"]],
+                "P_G": [p3["P_G"], x3["P_G"]["mean"] * s3], "K": [p3["K"], x3["fit"]["K"]["value"] * s3],
+                "nu": [p3["nu"], x3["fit"]["nu"]["value"]], "nu_wls": x3["fit_wls"]["nu"]["value"],
+                "lam_mu": [x3["fit"]["lam"]["value"], x3["fit"]["mu"]["value"]]})
+    L = ["# Paper vs vctg — summary\n",
+         f"2D from `{tag2d}` ({rows[0]['N']} grains), 3D from `{tag3d}` ({x3['N']} grains). "
+         "P_G and K are scaled to the paper's N (×N_paper/N; both ∝ N at fixed φ). Each entry: "
+         "paper / ours. Details, errors, normalisation and wall times in the per-run Markdown files.\n",
+         "| dim | A_G | packings | φ | z − z_iso | P_G | K | P_G/P_G(ref) | K/K(ref) | ν |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
+    f = lambda a, nd=3: "—" if a is None else (f"{a[0]}–{a[1]}" if isinstance(a, list) else f"{a:.{nd}g}")
+    for t in tab:
+        nu = t["nu"]
+        nus = f"{f(nu[0])} / {f(nu[1])}" + (f" (WLS {t['nu_wls']:.3g})" if "nu_wls" in t else "")
+        L.append(f"| {t['dim']} | {t['A_G']:.3g} | {t['packings']} | {t['phi'][0]:.3f} / {t['phi'][1]:.4f} | "
+                 f"{t['z_minus_ziso'][0]:.3g} / {t['z_minus_ziso'][1]:.3g} | {t['P_G'][0]:.3g} / {t['P_G'][1]:.3g} | "
+                 f"{t['K'][0]:.3g} / {t['K'][1]:.3g} | "
+                 + (f"{t['P_G_ratio'][0]:.3f} / {t['P_G_ratio'][1]:.3f} | {t['K_ratio'][0]:.3f} / {t['K_ratio'][1]:.3f}"
+                    if "K_ratio" in t else "— | —") + f" | {nus} |")
+    L.append("")
+    L.append("2D ν: joint correlation + point-force-response fit at A_G = 1.07e-4 (linear-regime force). "
+             "3D ν: Whittle fit of the correlations alone (at the bound 1/2 when it shows 0.5); "
+             f"3D λ, μ (Whittle, N = {x3['N']}): {x3['fit']['lam']['value']:.3g}, {x3['fit']['mu']['value']:.3g}.\n")
+    L.append(r2["normalisation_text"] + "\n")
+    (out / "summary.md").write_text("\n".join(L) + "\n")
+    (out / "summary.json").write_text(json.dumps(_jsonable({"from": [tag2d, tag3d], "rows": tab}), indent=1) + "\n")
+    print(f"wrote {out}/summary.md, summary.json")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true",
@@ -589,7 +641,12 @@ def main(argv=None):
     ap.add_argument("--out", default=str(HERE / "results" / "reproduce"))
     ap.add_argument("--tag", default=None, help="result file stem (default: quick / full)")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--summary", nargs=2, metavar=("TAG2D", "TAG3D"),
+                    help="only combine two finished runs into summary.md/.json and exit")
     args = ap.parse_args(argv)
+    if args.summary:
+        write_summary(args.out, *args.summary)
+        return 0
     q = args.quick
     for k, vq, vf in (("n2d", 2048, 8192), ("packings2d", 6, 16), ("n3d", 4096, 4096),
                       ("packings3d", 4, 16), ("resp_packings", 2, 4), ("resp_centres", 2, 4)):
