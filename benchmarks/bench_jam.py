@@ -4,6 +4,8 @@
                                               # 3D N=4096 (phi=0.69); scaling 512..32768
     python benchmarks/bench_jam.py --quick    # smaller sizes, for CI / a quick look
     python benchmarks/bench_jam.py --no-jax   # skip the jax-md peer
+    python benchmarks/bench_jam.py --validate # 2D N=8192 at the paper's A_G vs its table
+    python benchmarks/bench_jam.py --replot   # redraw the PNG from the saved JSON
 
 Both codes start from the same initial positions (numpy.random.default_rng(seed)) and
 the same radii, and convergence is judged by the same criterion
@@ -191,6 +193,9 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--ftol", type=float, default=1e-12)
     ap.add_argument("--replot", action="store_true", help="redraw the PNG from the JSON")
+    ap.add_argument("--validate", action="store_true",
+                    help="2D N=8192 packings at the paper's A_G (one seed each) vs "
+                         "shared/reference/paper_table2.json -> bench_jam_validation.json")
     args = ap.parse_args(argv)
 
     if args.quick:
@@ -200,6 +205,9 @@ def main(argv=None):
         cases = [(2, 1024, 0.88), (2, 8192, 0.88), (3, 4096, 0.69)]
         scaling = [512, 1024, 2048, 4096, 8192, 16384, 32768]
     stem = os.path.join(HERE, "results", "bench_jam" + ("_quick" if args.quick else ""))
+    if args.validate:
+        validate(os.path.join(HERE, "results", "bench_jam_validation.json"), args.seed)
+        return
     if args.replot:
         with open(stem + ".json") as fh:
             _plot(json.load(fh), stem + ".png")
@@ -249,6 +257,35 @@ def main(argv=None):
         json.dump(out, fh, indent=1, default=float)
     _plot(out, stem + ".png")
     print("wrote", stem + ".json", stem + ".png")
+
+
+PAPER_TABLE = os.path.join(os.path.dirname(os.path.dirname(HERE)), "shared", "reference",
+                           "paper_table2.json")
+
+
+def validate(path, seed, n2d=8192):
+    """Packing characteristics at the paper's 2D A_G values (N = 8192, one packing each)."""
+    table = PAPER_TABLE if os.path.exists(PAPER_TABLE) else "/work/shared/reference/paper_table2.json"
+    with open(table) as fh:
+        rows = [r for r in json.load(fh)["rows"] if r["dim"] == 2]
+    out = []
+    for row in rows:
+        t = _timer()
+        p = jam(2, n2d, A_G=row["A_G"], seed=seed)
+        wall, cpu = _since(t)
+        rec = dict(A_G=row["A_G"], n=n2d, seed=seed, phi_nominal=p.phi_nominal,
+                   converged=p.converged, reason=p.reason, residual=p.force_residual,
+                   z_minus_ziso=p.z_minus_ziso, pressure=p.pressure, phi=p.phi,
+                   mean_contact_force=float(np.linalg.norm(p.contact_forces, axis=1).mean()),
+                   rattler_fraction=float(p.rattler.mean()), n_iter=p.n_iter, wall_s=wall,
+                   cpu_s=cpu, paper=dict(z_minus_ziso=row["z_minus_ziso"], P_G=row["P_G"],
+                                         phi=row["phi"]))
+        print(json.dumps(rec), flush=True)
+        out.append(rec)
+    with open(path, "w") as fh:
+        json.dump(dict(note="one packing per A_G (vctg jam, FIRE, ftol 1e-12); the paper "
+                            "averages 239 packings at N=8192", rows=out), fh, indent=1)
+    print("wrote", path)
 
 
 def _fmt(r):
