@@ -73,7 +73,10 @@ def phi_j_bisection(n, seed, ftol, steps):
         mid = 0.5 * (lo + hi)
         p, r = run(n, mid, seed, ftol)
         trail.append(r)
-        if p.jammed:
+        # a verified jammed state: jammed flag AND converged.  Near phi_J FIRE often stalls
+        # (reason 'stalled', residual 1e-3..0.4) in a slowly decaying, hypostatic state whose
+        # energy is still above the unjammed threshold, so the flag alone says jammed=True.
+        if p.jammed and p.converged:
             hi = mid
         else:
             lo = mid
@@ -100,7 +103,8 @@ def part_approach(quick):
             for s in seeds:
                 phi = (phij[s] if mode == "per_seed" else pj_mean) + d
                 rr.append(run(n, phi, s, ftol)[1])
-            jam_r = [r for r in rr if r["jammed"]]
+            jam_r = [r for r in rr if r["jammed"] and r["converged"]]   # verified jammed
+            flag_unconv = [r for r in rr if r["jammed"] and not r["converged"]]
             rows.append(dict(
                 mode=mode, dphi=d, packings=len(rr),
                 fraction_unjammed=1 - len(jam_r) / len(rr),
@@ -115,7 +119,10 @@ def part_approach(quick):
                                       if jam_r else None),
                 pressure_mean=float(np.mean([r["pressure"] for r in jam_r])) if jam_r else 0.0,
                 force_residual_max=float(max(r["force_residual"] for r in rr)),
-                jammed_and_unconverged=sum(r["jammed"] and not r["converged"] for r in rr),
+                jammed_and_unconverged=len(flag_unconv),
+                isostatic_excess_min_flag_unconverged=(int(min(r["isostatic_excess"] for r in flag_unconv))
+                                                       if flag_unconv else None),
+                fraction_jammed_flag=sum(r["jammed"] for r in rr) / len(rr),
                 runs=rr))
     # a too-small iteration budget at the hardest point: must be reported, never silent
     budget = []
@@ -183,6 +190,14 @@ def failure_table(ap, rs):
     first_nonlin = next((r["F_over_fbar"] for r in rs["rows"] if r["linearity_error"] > 1e-2), None)
     uncon = [r["F_over_fbar"] for r in rs["rows"] if not r["converged"]]
     big = rs["rows"][-1]
+    near = [r for r in ap["rows"] if 0 < r["dphi"] <= 0.003]
+    n_runs = sum(r["packings"] for r in near)
+    n_stalled = sum(x["reason"] == "stalled" for r in near for x in r["runs"])
+    n_flag_bad = sum(r["jammed_and_unconverged"] for r in ap["rows"])
+    worst_flag = min((r["isostatic_excess_min_flag_unconverged"] for r in ap["rows"]
+                      if r.get("isostatic_excess_min_flag_unconverged") is not None), default=None)
+    min_ok = min((r["isostatic_excess_min"] for r in ap["rows"]
+                  if r["isostatic_excess_min"] is not None), default=None)
     return [
         dict(regime="below phi_J (phi < phi_J)",
              fails="no rigid network: the minimum is a zero-energy (unjammed) state",
@@ -191,18 +206,25 @@ def failure_table(ap, rs):
                      f"{unj.get(-0.003, float('nan')):.0%} of packings unjammed"),
         dict(regime=f"phi -> phi_J+ (dphi 0.1 -> 0.001, N={ap['n']})",
              fails=f"iterations grow {it_far:.0f} -> {it_near:.0f} (per-seed phi_J); "
-                   f"phi_J scatters between seeds (std {ap['phi_J_std']:.2g}), so at "
-                   f"phi_J_mean+0.001 {unj.get(0.001, float('nan')):.0%} are unjammed; "
-                   f"z - z_iso -> {per[-1]['z_minus_ziso_mean']:.3g}, pressure -> "
-                   f"{per[-1]['pressure_mean']:.3g} (from {per[0]['pressure_mean']:.3g}); "
-                   f"minimiser failures: {', '.join(fails) if fails else 'none'}",
+                   f"phi_J scatters between seeds (std {ap['phi_J_std']:.2g}) and is not monotone "
+                   f"in phi for one seed, so at phi_J_mean+0.001 {unj.get(0.001, float('nan')):.0%} "
+                   f"are not verified jammed; z - z_iso -> "
+                   f"{per[-1]['z_minus_ziso_mean'] if per[-1]['z_minus_ziso_mean'] is not None else float('nan'):.3g}, "
+                   f"pressure -> {per[-1]['pressure_mean']:.3g} (from {per[0]['pressure_mean']:.3g}); "
+                   f"minimiser failures: {', '.join(fails) if fails else 'none'} "
+                   f"({n_stalled} of {n_runs} runs within dphi <= 0.003, FIRE stall_window 20000): "
+                   "a slowly decaying, hypostatic state whose relative residual stays 1e-3..0.4",
              detection="relative force criterion max|F|/<|f_c|> (scales with the vanishing "
-                       "stress); rattler removal; energy threshold; with max_iter=2000 at dphi=0.001 "
-                       f"{1 - ap['budget']['converged_fraction']:.0%} unconverged, reasons "
-                       f"{ap['budget']['reasons']}, unconverged residual >= {ap['budget']['residual_min']:.2g}",
-             reports="Packing.converged/reason ('max_iter'|'stalled'|'nonfinite'), jammed, "
-                     "force_residual, z_minus_ziso, pressure; min isostatic excess over jammed "
-                     f"packings {min((r['isostatic_excess_min'] for r in ap['rows'] if r['isostatic_excess_min'] is not None), default=None)}"),
+                       "stress); stall detection; rattler removal; energy threshold; with "
+                       f"max_iter=2000 at dphi=0.001 {1 - ap['budget']['converged_fraction']:.0%} "
+                       f"unconverged, reasons {ap['budget']['reasons']}, unconverged residual >= "
+                       f"{ap['budget']['residual_min']:.2g}",
+             reports="Packing.converged=False + reason ('stalled'|'max_iter'|'nonfinite') + "
+                     "force_residual; jammed, z_minus_ziso, pressure.  CAVEAT: jammed is set from "
+                     f"the energy alone: {n_flag_bad} stalled runs were flagged jammed=True with "
+                     f"N_c - (d(N'-1)+1) down to {worst_flag} (hypostatic) -- require "
+                     "jammed and converged.  Verified (jammed and converged) packings: min "
+                     f"isostatic excess {min_ok}"),
         dict(regime=f"point force F/fbar = {rs['rows'][0]['F_over_fbar']:g} -> "
                     f"{rs['rows'][-1]['F_over_fbar']:g} (N={rs['n']})",
              fails="(fraction changed = (broken + made) / contacts before) "
@@ -264,11 +286,14 @@ def report(res):
     print(f"phi_J (2D N={ap['n']}, bisection {ap['bisection_steps']} steps, resolution "
           f"{ap['phi_J_resolution']:.1g}): mean {ap['phi_J_mean']:.4f}, std {ap['phi_J_std']:.4f} "
           f"over {len(ap['seeds'])} seeds (O'Hern: 0.84)")
-    print(f"{'mode':>13} {'dphi':>7} {'unjam':>5} {'conv':>5} {'iter':>7} {'itmax':>7} {'cpu s':>6} "
+    print("unjam = fraction not verified jammed (jammed and converged); Jflag!conv = flagged "
+          "jammed but unconverged; z-ziso, Nc-iso (min N_c - d(N'-1) - 1), pressure over verified")
+    print(f"{'mode':>13} {'dphi':>7} {'unjam':>5} {'Jflag!conv':>10} {'conv':>5} {'iter':>7} {'itmax':>7} {'cpu s':>6} "
           f"{'z-ziso':>7} {'Nc-iso':>6} {'pressure':>9} {'resid max':>9} reasons")
     for r in ap["rows"]:
         z = r["z_minus_ziso_mean"]
         print(f"{r['mode']:>13} {r['dphi']:7.3f} {r['fraction_unjammed']:5.2f} "
+              f"{r.get('jammed_and_unconverged', 0):10d} "
               f"{r['converged_fraction']:5.2f} {r['n_iter_mean']:7.0f} {r['n_iter_max']:7d} "
               f"{r['cpu_s_mean']:6.2f} {(z if z is not None else float('nan')):7.3f} "
               f"{str(r['isostatic_excess_min']):>6} {r['pressure_mean']:9.3g} "

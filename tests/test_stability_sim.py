@@ -105,3 +105,31 @@ def test_contact_breaking_force_is_recorded():
         out[ratio] = rec
     assert out[1e-4]["contacts_broken"] + out[1e-4]["contacts_made"] == 0    # linear regime
     assert out[3.0]["contacts_broken"] + out[3.0]["contacts_made"] > 0       # reported
+
+
+# A deterministic near-phi_J case (2D N=512, seed 211, phi = phi_J(seed) + 0.003 from
+# benchmarks/bench_stability.py) where FIRE stalls in a slowly decaying hypostatic state.
+STALL_CASE = dict(dim=2, n=512, phi=0.8399531250000002, seed=211, ftol=1e-11)
+
+
+@pytest.fixture(scope="module")
+def stalled():
+    return jam(**STALL_CASE)
+
+
+def test_stall_near_phi_j_is_reported(stalled):
+    p = stalled
+    assert p.converged == (p.force_residual <= p.ftol)
+    if not p.converged:
+        assert p.reason in ("stalled", "max_iter", "nonfinite")
+        assert p.force_residual > p.ftol
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "vctg_sim.packing sets `jammed` from the energy alone (energy/grain > 1e-16): a FIRE run "
+    "that stalls near phi_J (reason 'stalled', residual ~0.36, N_c 24 below the isostatic "
+    "count) is reported jammed=True, converged=False; users must require jammed and "
+    "converged (bench_stability)"))
+def test_stalled_state_is_not_flagged_jammed(stalled):
+    p = stalled
+    assert not (p.jammed and p.force_residual > p.ftol)
