@@ -294,10 +294,11 @@ def plot(res, path):
     x = ax[1, 2]
     for n in res["measurement"]["by_n"]:
         v = [r for r in res["measurement"]["q_max_bias"] if str(r["n"]) == n]
-        x.errorbar([r["q_max_over_2pi"] for r in v], [r["bias_rel_vs_qmin"] for r in v],
+        x.errorbar([r["q_max_times_d_small"] for r in v], [r["bias_rel_vs_qmin"] for r in v],
                    [r["K_stderr"] / v[0]["K"] for r in v], fmt="o-", capsize=2, label=f"N={n}")
     x.axhline(0, color="gray", lw=0.5)
-    x.set_xlabel("q_max / 2pi"); x.set_ylabel("(K(q_max) - K(4 pi)) / K(4 pi)")
+    x.set_xlabel("q_max d_small (q_max = 2pi*2 ... 2pi*12)")
+    x.set_ylabel("(K(q_max) - K(4 pi)) / K(4 pi)")
     x.legend(fontsize=8); x.set_title("(d) q_max vs bias of K")
     fig.suptitle(f"vctg simulator benchmarks (2D, phi={PHI}); shared loaded 2-core box", fontsize=10)
     fig.tight_layout()
@@ -346,7 +347,15 @@ def report(res):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--replot", action="store_true", help="redraw the PNG from the JSON")
     a = ap.parse_args()
+    if a.replot:
+        suf = "_quick" if a.quick else ""
+        with open(os.path.join(OUT, f"bench_simulator{suf}.json")) as fh:
+            res = json.load(fh)
+        report(res)
+        plot(res, os.path.join(OUT, f"bench_simulator{suf}.png"))
+        return
     t0 = _timer()
     res = {"machine": {"platform": platform.platform(), "python": platform.python_version(),
                        "cpus": os.cpu_count(), "loadavg": list(os.getloadavg()),
