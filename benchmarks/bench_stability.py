@@ -221,10 +221,11 @@ def failure_table(ap, rs):
                        f"{ap['budget']['residual_min']:.2g}",
              reports="Packing.converged=False + reason ('stalled'|'max_iter'|'nonfinite') + "
                      "force_residual; jammed, z_minus_ziso, pressure.  CAVEAT: jammed is set from "
-                     f"the energy alone: {n_flag_bad} stalled runs were flagged jammed=True with "
-                     f"N_c - (d(N'-1)+1) down to {worst_flag} (hypostatic) -- require "
-                     "jammed and converged.  Verified (jammed and converged) packings: min "
-                     f"isostatic excess {min_ok}"),
+                     "the energy alone, so a stalled run can be flagged jammed=True: "
+                     + (f"{n_flag_bad} such runs here, N_c - (d(N'-1)+1) down to {worst_flag} "
+                        "(hypostatic)" if n_flag_bad else "none in this run (the full N=512 run has some)")
+                     + " -- require jammed and converged.  Verified (jammed and converged) "
+                     f"packings: min isostatic excess N_c - (d(N'-1)+1) = {min_ok}"),
         dict(regime=f"point force F/fbar = {rs['rows'][0]['F_over_fbar']:g} -> "
                     f"{rs['rows'][-1]['F_over_fbar']:g} (N={rs['n']})",
              fails="(fraction changed = (broken + made) / contacts before) "
@@ -326,7 +327,10 @@ def main():
     if a.replot:
         with open(os.path.join(OUT, f"bench_stability{suf}.json")) as fh:
             res = json.load(fh)
+        res["failure_table"] = failure_table(res["approach"], res["response"])
         report(res)
+        with open(os.path.join(OUT, f"bench_stability{suf}.json"), "w") as fh:
+            json.dump(res, fh, indent=1)
         plot(res, os.path.join(OUT, f"bench_stability{suf}.png"))
         return
     t0 = _timer()
