@@ -206,8 +206,10 @@ def failure_table(ap, rs):
                      f"{unj.get(-0.003, float('nan')):.0%} of packings unjammed"),
         dict(regime=f"phi -> phi_J+ (dphi 0.1 -> 0.001, N={ap['n']})",
              fails=f"iterations grow {it_far:.0f} -> {it_near:.0f} (per-seed phi_J); "
-                   f"phi_J scatters between seeds (std {ap['phi_J_std']:.2g}) and is not monotone "
-                   f"in phi for one seed, so at phi_J_mean+0.001 {unj.get(0.001, float('nan')):.0%} "
+                   f"phi_J scatters between seeds (std {ap['phi_J_std']:.2g})"
+                   + (" and is not monotone in phi for one seed (some per-seed phi_J + dphi "
+                      "runs unjammed)" if any(r["fraction_unjammed"] > 0 for r in per) else "")
+                   + f", so at phi_J_mean+0.001 {unj.get(0.001, float('nan')):.0%} "
                    f"are not verified jammed; z - z_iso -> "
                    f"{per[-1]['z_minus_ziso_mean'] if per[-1]['z_minus_ziso_mean'] is not None else float('nan'):.3g}, "
                    f"pressure -> {per[-1]['pressure_mean']:.3g} (from {per[0]['pressure_mean']:.3g}); "
