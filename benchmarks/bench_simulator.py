@@ -282,7 +282,12 @@ def plot(res, path):
     for ad in (True, False):
         v = [r for r in c if r["adaptive"] == ad]
         x.semilogx([r["skin_small_diam"] for r in v], [r["cpu_s_per_packing"] for r in v], "o-",
-                   label=f"adaptive={ad}")
+                   label=f"adaptive={ad}" + (" (labels: final skin chosen)" if ad else ""))
+        if ad:
+            for r in v:
+                x.annotate(f"{np.mean(r['final_skin_small_diam']):.2g}",
+                           (r["skin_small_diam"], r["cpu_s_per_packing"]), fontsize=7,
+                           textcoords="offset points", xytext=(3, 4))
     x.set_xlabel("base skin (small diameters)"); x.set_ylabel("CPU s / packing")
     x.legend(fontsize=8); x.set_title(f"(c) skin, N={res['skin']['n']}, ftol=1e-10")
     x = ax[1, 1]
