@@ -36,8 +36,26 @@ def green_projector(W: sp.Matrix, dim: int, q=None, simplify: bool = True) -> sp
     G = sp.I * W * T.T * K.adjugate()
     if not simplify:
         return G / det
-    det = sp.factor(det)
-    return G.applyfunc(lambda e: sp.factor(sp.cancel(sp.expand(e) / det)))
+    gens = tuple(q) + tuple(sorted(W.free_symbols - set(q), key=lambda s: s.name))
+    return G.applyfunc(lambda e: _divide_out(e, sp.factor(det), gens))
+
+
+def _divide_out(num: sp.Expr, det: sp.Expr, gens) -> sp.Expr:
+    """``num / det`` with common factors removed by exact polynomial division of ``num`` by
+    the irreducible factors of ``det`` (same result as ``cancel``, without its multivariate
+    gcd: 3D cubic closed G in ~2 s instead of minutes)."""
+    coeff, facs = sp.factor_list(det, *gens)
+    p = sp.Poly(sp.expand(num), *gens)
+    den = []
+    for f, k in facs:
+        fp = sp.Poly(f, *gens)
+        for _ in range(k):
+            quo, rem = sp.div(p, fp)
+            if rem.is_zero:
+                p = quo
+            else:
+                den.append(f)
+    return sp.factor(p.as_expr()) / (coeff * sp.Mul(*den))
 
 
 def green_psi_route(W: sp.Matrix, dim: int, q=None) -> sp.Matrix:
