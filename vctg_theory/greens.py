@@ -37,7 +37,11 @@ def green_projector(W: sp.Matrix, dim: int, q=None, simplify: bool = True) -> sp
     if not simplify:
         return G / det
     gens = tuple(q) + tuple(sorted(W.free_symbols - set(q), key=lambda s: s.name))
-    return G.applyfunc(lambda e: _divide_out(e, sp.factor(det), gens))
+    det = sp.factor(det)
+    try:
+        return G.applyfunc(lambda e: _divide_out(e, det, gens))
+    except sp.PolynomialError:  # non-polynomial parameters (e.g. a symbolic rotation angle)
+        return G.applyfunc(lambda e: sp.factor(sp.cancel(sp.expand(e) / det)))
 
 
 def _divide_out(num: sp.Expr, det: sp.Expr, gens) -> sp.Expr:
