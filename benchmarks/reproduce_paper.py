@@ -2,7 +2,12 @@
 
     python benchmarks/reproduce_paper.py --quick      # < 15 min on 2 cores
     python benchmarks/reproduce_paper.py              # 2D N = 8192 (paper's N), 3D N = 4096
-    python benchmarks/reproduce_paper.py --n2d 8192 --packings2d 8 --skip-3d --tag n8192
+    python benchmarks/reproduce_paper.py --summary n8192_2d n8192_3d   # combine -> summary.md
+
+Committed results (benchmarks/results/reproduce/): ``quick`` (``--quick``, from scratch 3.8 min),
+``n8192_2d`` (``--n2d 8192 --packings2d 10 --resp-packings 8 --resp-centres 4 --skip-3d``),
+``n4096_3d`` (``--skip-2d --packings3d 12``), ``n8192_3d`` (``--skip-2d --n3d 8192
+--packings3d 6``) and ``summary`` (``--summary n8192_2d n8192_3d``).
 
 What is measured (DESIGN.md sections 4-5):
 
@@ -203,14 +208,23 @@ def _response(use, work_dir, force, centres, n_resp, workers, progress):
                 F_mean=float(np.mean([float(r["F"]) for r in ok])), dir=str(cdir),
                 relax_wall_s_cumulative=float(sum(float(r["wall_s"]) for r in res if "wall_s" in r)),
                 wall_s=time.perf_counter() - t)
+    rd, note = _resp_data(ok[0]["theta"], A)
+    if note:
+        info["note"] = note
+    return rd, info, (ok[0]["theta"], A)
+
+
+def _resp_data(theta, A):
+    """ResponseData from per-packing angular responses ``A [P, nt, n]`` (mean, floored s.e.)."""
+    note = None
     err = A.std(0, ddof=1) / np.sqrt(A.shape[0]) if A.shape[0] > 1 else np.full(A.shape[1:], np.nan)
     if A.shape[0] < 2 or not np.all(np.isfinite(err)):
         err = np.full(A.shape[1:], 0.05 * np.sqrt(np.mean(A.mean(0) ** 2)))
-        info["note"] = "one packing: errors set to 5 % of the RMS response"
+        note = "one packing: errors set to 5 % of the RMS response"
     else:   # floor (as the scene fit does): a handful of packings cannot give ~0 errors
         rms = np.sqrt(np.mean(A.mean(0) ** 2, axis=0, keepdims=True))
         err = np.maximum(err, 0.02 * rms)
-    return ResponseData(ok[0]["theta"], A.mean(0), err, F=1.0, n_packings=len(ok)), info
+    return ResponseData(theta, A.mean(0), err, F=1.0, n_packings=A.shape[0]), note
 
 
 # ----------------------------------------------------------------------------- main pieces
@@ -249,7 +263,7 @@ def run_2d(args, ref_rows, progress):
     if corr_at_ref is not None and args.resp_packings > 0:
         use, data, r = corr_at_ref
         t = time.perf_counter()
-        rd, info = _response(use, _ens_dir(args.workdir, 2, n, N_PAPER[2] * A_G_REF_2D, args.seed),
+        rd, info, (th, A) = _response(use, _ens_dir(args.workdir, 2, n, N_PAPER[2] * A_G_REF_2D, args.seed),
                              args.force, args.resp_centres, args.resp_packings, args.workers, progress)
         jres = fit_joint(data, rd, "isotropic", q_max=q_max)
         jf = _fit_summary(jres)
@@ -263,6 +277,16 @@ def run_2d(args, ref_rows, progress):
         infl = math.sqrt(max(chi2_r / max(pr.resp.ndata - 1, 1), 1.0))
         jf["nu"]["stderr_scaled_by_response_chi2"] = (jf["nu"]["stderr"] * infl
                                                      if jf["nu"]["stderr"] is not None else None)
+        if A.shape[0] >= 3:    # jackknife over response packings (the honest nu error here)
+            from tqdm.auto import tqdm
+            nus = []
+            for i in tqdm(range(A.shape[0]), desc="jackknife nu", disable=not progress):
+                rdi, _ = _resp_data(th, np.delete(A, i, axis=0))
+                nus.append(fit_joint(data, rdi, "isotropic", q_max=q_max, profile=False).params["nu"])
+            nus = np.array(nus)
+            P_ = nus.size
+            jf["nu"]["jackknife"] = {"stderr": float(np.sqrt((P_ - 1) / P_ * np.sum((nus - nus.mean()) ** 2))),
+                                     "leave_one_out": nus.tolist()}
         info["wall_s_total"] = time.perf_counter() - t
         resp = {"A_G_paper": A_G_REF_2D, "response": info, "joint_fit": jf}
         nu = jf["nu"]
@@ -398,7 +422,12 @@ def write_markdown(path, res):
                      f"μ = {_fmt(jf['mu']['value'], jf['mu']['stderr'])}. "
                      f"Response χ² = {jf['response_chi2']:.0f} on {jf['response_ndata']} points "
                      f"(errors = s.e. over packings, floored at 2 % of the RMS response); ν error "
-                     f"inflated by √(χ²/n): ± {_fmt(jf['nu']['stderr_scaled_by_response_chi2'])}. "
+                     f"inflated by √(χ²/n): ± {_fmt(jf['nu']['stderr_scaled_by_response_chi2'])}"
+                     + (f"; jackknife over response packings: ± {jf['nu']['jackknife']['stderr']:.2g} "
+                        f"(the honest one: leave-one-out ν "
+                        f"{min(jf['nu']['jackknife']['leave_one_out']):.3g} … "
+                        f"{max(jf['nu']['jackknife']['leave_one_out']):.3g})" if "jackknife" in jf["nu"] else "")
+                     + ". "
                      f"Response: {info['packings']} packings × {info['centres_per_packing']} disc "
                      f"centres ({info['relaxations']} relaxations, {info['unconverged']} unconverged, "
                      f"{info['contacts_broken']} contacts broken, {info['contacts_made']} made), "
