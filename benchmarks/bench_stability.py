@@ -250,7 +250,7 @@ def plot(res, path):
     ap = res["approach"]
     tw = ax[0].twinx()
     tw.set_ylim(-0.02, 1.02)
-    tw.set_ylabel("fraction unjammed", color="C3")
+    tw.set_ylabel("fraction not (jammed and converged)", color="C3")
     for mode, mk in (("per_seed", "o-"), ("ensemble_mean", "s--")):
         v = [r for r in ap["rows"] if r["mode"] == mode and r["dphi"] > 0]
         d = [r["dphi"] for r in v]
@@ -259,7 +259,7 @@ def plot(res, path):
         ax[1].loglog(d, [r["pressure_mean"] or np.nan for r in v], mk, alpha=0.6,
                      label=f"pressure ({mode})")
         tw.plot(d, [r["fraction_unjammed"] for r in v], mk, color="C3", alpha=0.6,
-                label=f"fraction unjammed ({mode})")
+                label=f"not verified jammed ({mode})")
     dd = np.array([0.001, 0.1])
     ax[1].loglog(dd, 3 * dd ** 0.5, ":", color="gray", label="~ dphi^1/2")
     ax[0].set_xlabel("phi - phi_J"); ax[0].set_ylabel("FIRE iterations")
