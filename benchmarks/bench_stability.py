@@ -193,6 +193,7 @@ def failure_table(ap, rs):
     near = [r for r in ap["rows"] if 0 < r["dphi"] <= 0.003]
     n_runs = sum(r["packings"] for r in near)
     n_stalled = sum(x["reason"] == "stalled" for r in near for x in r["runs"])
+    st_res = [x["force_residual"] for r in ap["rows"] for x in r["runs"] if x["reason"] == "stalled"]
     n_flag_bad = sum(r["jammed_and_unconverged"] for r in ap["rows"])
     worst_flag = min((r["isostatic_excess_min_flag_unconverged"] for r in ap["rows"]
                       if r.get("isostatic_excess_min_flag_unconverged") is not None), default=None)
@@ -214,8 +215,9 @@ def failure_table(ap, rs):
                    f"{per[-1]['z_minus_ziso_mean'] if per[-1]['z_minus_ziso_mean'] is not None else float('nan'):.3g}, "
                    f"pressure -> {per[-1]['pressure_mean']:.3g} (from {per[0]['pressure_mean']:.3g}); "
                    f"minimiser failures: {', '.join(fails) if fails else 'none'} "
-                   f"({n_stalled} of {n_runs} runs within dphi <= 0.003, FIRE stall_window 20000): "
-                   "a slowly decaying, hypostatic state whose relative residual stays 1e-3..0.4",
+                   f"({n_stalled} of {n_runs} runs within dphi <= 0.003, FIRE stall_window 20000) "
+                   + (f"mostly a slowly decaying, hypostatic state; stalled residuals "
+                      f"{min(st_res):.2g} ... {max(st_res):.2g}" if st_res else ""),
              detection="relative force criterion max|F|/<|f_c|> (scales with the vanishing "
                        "stress); stall detection; rattler removal; energy threshold; with "
                        f"max_iter=2000 at dphi=0.001 {1 - ap['budget']['converged_fraction']:.0%} "
