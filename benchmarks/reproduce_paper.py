@@ -102,7 +102,10 @@ def _ensemble(work, dim, n, phi, packings, seed, workers, progress, accept_resid
     for pth in paths:
         p = Packing.load(pth)
         res = float(getattr(p, "force_residual", np.inf))
-        if p.jammed and (p.converged or res <= accept_residual):
+        # jammed requires convergence; a rigid, finite-energy state stalled at the rounding
+        # floor is accepted and counted apart
+        at_floor = (not p.converged) and res <= accept_residual and p.rigid and p.energy > 0
+        if p.jammed or at_floor:
             use.append((p, pth))
             floor += not p.converged
             worst = max(worst, res)

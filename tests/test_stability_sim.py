@@ -125,11 +125,6 @@ def test_stall_near_phi_j_is_reported(stalled):
         assert p.force_residual > p.ftol
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "vctg_sim.packing sets `jammed` from the energy alone (energy/grain > 1e-16): a FIRE run "
-    "that stalls near phi_J (reason 'stalled', residual ~0.36, N_c 24 below the isostatic "
-    "count) is reported jammed=True, converged=False; users must require jammed and "
-    "converged (bench_stability)"))
 def test_stalled_state_is_not_flagged_jammed(stalled):
     p = stalled
     assert not (p.jammed and p.force_residual > p.ftol)

@@ -133,7 +133,10 @@ class Packing:
     z: mean contacts per non-rattler; pressure: ``sum_g tr sigma_g / (d L^d)``;
     phi: fraction of non-rattlers; phi_nominal: ``N A_G / L^d``; energy: ``U`` (eps);
     force_residual: ``max |net force incl. external| / mean contact force`` over all
-    grains; jammed: False when the energy per grain is ~0 (below phi_J).
+    grains; jammed: True only for a converged, mechanically rigid state — energy per
+    grain above ~0 (not below phi_J) *and* at least the ``d (N_nr - 1) + 1`` contacts a
+    rigid periodic network of ``N_nr`` non-rattlers needs.  A minimiser that stalled or
+    hit its cap is never reported jammed (check ``converged`` / ``reason``).
     """
     positions: np.ndarray
     radii: np.ndarray
@@ -175,6 +178,12 @@ class Packing:
 
     _ARRAYS = ("positions", "radii", "rattler", "contacts", "contact_forces", "grain_stress")
     _OPTIONAL = ("external_force", "positions_lo")
+
+    @property
+    def rigid(self) -> bool:
+        """At least ``d (N_nr - 1) + 1`` non-rattler contacts: the count a rigid periodic
+        network needs (a hypostatic state is not jammed, whatever its energy)."""
+        return bool(self.contacts.shape[0] >= self.dim * (self.n_nonrattlers - 1) + 1)
 
     def save(self, path) -> None:
         """Write ``path`` (npz: arrays + JSON metadata) atomically (temp file +
@@ -282,7 +291,10 @@ def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, f
     resid = force_residual(model, xw, f_ext, lo)
     converged = bool(res.converged and resid <= ftol)
     reason = res.reason if res.converged == converged else "stalled"
-    jammed = bool(energy / n > UNJAMMED_ENERGY_PER_GRAIN and nr > 0)
+    # a stalled run near phi_J can keep finite energy while hypostatic (measured: up to
+    # 24 contacts short of rigidity at N=512), so energy alone does not mean jammed
+    rigid = c.shape[0] >= dim * (nr - 1) + 1
+    jammed = bool(converged and energy / n > UNJAMMED_ENERGY_PER_GRAIN and nr > 0 and rigid)
     return Packing(positions=xw, positions_lo=lo, radii=radii.copy(), box=float(box), dim=int(dim),
                    rattler=rattler, contacts=c, contact_forces=f, grain_stress=sig,
                    z=float(z), pressure=pressure, phi=phi, phi_nominal=float(phi_nominal),
