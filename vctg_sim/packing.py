@@ -118,6 +118,11 @@ def atomic_write(path, writer) -> None:
         raise
 
 @dataclass
+def is_rigid(n_contacts: int, n_nonrattlers: int, dim: int) -> bool:
+    """Enough contacts for a rigid periodic network: ``N_c >= d (N_nr - 1) + 1``."""
+    return bool(n_nonrattlers > 0 and n_contacts >= dim * (n_nonrattlers - 1) + 1)
+
+
 class Packing:
     """A minimised packing. Shapes: ``n`` grains, ``m`` non-rattler contacts.
 
@@ -183,7 +188,7 @@ class Packing:
     def rigid(self) -> bool:
         """At least ``d (N_nr - 1) + 1`` non-rattler contacts: the count a rigid periodic
         network needs (a hypostatic state is not jammed, whatever its energy)."""
-        return bool(self.contacts.shape[0] >= self.dim * (self.n_nonrattlers - 1) + 1)
+        return is_rigid(self.contacts.shape[0], self.n_nonrattlers, self.dim)
 
     def save(self, path) -> None:
         """Write ``path`` (npz: arrays + JSON metadata) atomically (temp file +
@@ -293,7 +298,7 @@ def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, f
     reason = res.reason if res.converged == converged else "stalled"
     # a stalled run near phi_J can keep finite energy while hypostatic (measured: up to
     # 24 contacts short of rigidity at N=512), so energy alone does not mean jammed
-    rigid = c.shape[0] >= dim * (nr - 1) + 1
+    rigid = is_rigid(c.shape[0], nr, dim)
     jammed = bool(converged and energy / n > UNJAMMED_ENERGY_PER_GRAIN and nr > 0 and rigid)
     return Packing(positions=xw, positions_lo=lo, radii=radii.copy(), box=float(box), dim=int(dim),
                    rattler=rattler, contacts=c, contact_forces=f, grain_stress=sig,
