@@ -117,12 +117,13 @@ def atomic_write(path, writer) -> None:
             os.unlink(tmp)
         raise
 
-@dataclass
+
 def is_rigid(n_contacts: int, n_nonrattlers: int, dim: int) -> bool:
     """Enough contacts for a rigid periodic network: ``N_c >= d (N_nr - 1) + 1``."""
     return bool(n_nonrattlers > 0 and n_contacts >= dim * (n_nonrattlers - 1) + 1)
 
 
+@dataclass
 class Packing:
     """A minimised packing. Shapes: ``n`` grains, ``m`` non-rattler contacts.
 
