@@ -12,7 +12,8 @@ Which symbolic form a kernel is generated from (``form``):
   the matrix is accurate to ~1e-15 relative to its norm everywhere, including on and
   near the coordinate planes where the Morera and Maxwell gauges degenerate (the
   numerically inverted gauge-fixed ``B(q)`` loses all digits there; see the tests).
-* ``'auto'`` — closed in 2D and for 3D classes with at most 3 parameters, else projector.
+* ``'auto'`` — closed in 2D and for 3D classes with at most 3 parameters, else projector
+  (always projector for classes with non-polynomial entries, e.g. a rotation angle).
 
 Near incompressibility (``nu -> 1/2``) ``W`` has a huge eigenvalue and the projector's
 subtraction loses ``~cond(W)^2 eps``: a call then switches to the stable action-matrix
@@ -54,6 +55,10 @@ def _resolve_form(m: ModulusClass, form: str) -> str:
         raise ValueError(f"form must be one of {FORMS}, got {form!r}")
     if form != "auto":
         return form
+    if not all(e.is_polynomial(*m.symbols) for e in m.matrix):
+        # e.g. a rotation angle parameter: cancelling trigonometric rational forms is
+        # slow and buys nothing; the structured projector is exact in the angle
+        return "projector"
     return "closed" if (m.dim == 2 or len(m.params) <= 3) else "projector"
 
 
