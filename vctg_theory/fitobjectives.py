@@ -69,6 +69,12 @@ class _CorrTerm:
             i, j = self.iu
             var = (Cd[:, i] * Cd[:, j] + model_C[:, i, j] ** 2) / (2 * self.P)
             e = np.sqrt(var).ravel()
+            # Where the transverse model predicts ~0 variance but the measurement carries
+            # power (grain-scale, mean-subtraction terms: ~9 % of the stress power on
+            # packings) model weights alone blow up and bias K 4-6x; floor them at the
+            # measured standard error.
+            if np.any(np.isfinite(self.err_data)):
+                e = np.fmax(e, self.err_data)
         else:
             raise ValueError(f"weights must be 'data' or 'model', got {self.weights!r}")
         scale = np.nanmax(np.abs(e)) if np.any(np.isfinite(e)) else 1.0
