@@ -203,6 +203,37 @@ def main(argv=None):
                 print(f"  {k:22s} t={times[k]:.3f}s  err(d={deltas}) = {errs}")
         report["accuracy"] = acc
         report["deltas"] = deltas
+
+        # 4. nu -> 1/2: lambda/mu = 1 ... 1e9 (3D), error vs mpmath per evaluation route
+        from vctg_theory.stable import stable_correlator
+        from vctg_theory.voigt import R_weights
+        ratios = [1e0, 1e2, 1e3, 1e4, 1e6, 1e9]
+        nu_rows = {}
+        qq = rng.normal(size=(n_acc // 2, 3))
+        for r in ratios:
+            W = iso.effective_compliance(lam=r, mu=1.0) + 0.05 * np.diag([1, 2, 3, 1, 2, 3])  # not isotropic
+            gv = {f"L{a + 1}{b + 1}": W[a, b] * R_weights(3)[b] for a in range(6) for b in range(a, 6)}
+            ref = mp_projector(qq, W, dps=60)
+            kg = correlator(m)
+            kg._build()
+            raw = kg._fn(qq, *[gv[p] for p in m.params])         # generated projector, no hand-over
+            auto_out = kg(qq, **gv)
+            M = np.linalg.inv(W)
+            iso_closed = correlator(iso)(qq, lam=r, mu=1.0)
+            iso_ref = mp_projector(qq, iso.effective_compliance(lam=r, mu=1.0), dps=60)
+            nu_rows[repr(r)] = {
+                "cond_W": float(np.linalg.cond(W)),
+                "general: generated projector (no hand-over)": float(np.max(rel_error(raw, ref))),
+                "general: stable M-route": float(np.max(rel_error(stable_correlator(qq, 0.5 * (M + M.T)), ref))),
+                "general: correlator() as called": float(np.max(rel_error(auto_out, ref))),
+                "general: correlator() method": kg.last_method,
+                "general: reported error bound": kg.last_error_bound,
+                "isotropic: closed form": float(np.max(rel_error(iso_closed, iso_ref))),
+            }
+        report["nu_to_half"] = nu_rows
+        print("nu -> 1/2 (3D), max rel. error vs mpmath:")
+        for r, row in nu_rows.items():
+            print(f"  lam/mu={float(r):.0e}: " + ", ".join(f"{k}={v:.1e}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
         os.environ.pop("VCTG_CACHE_DIR")
 
     (RESULTS / "bench_theory.json").write_text(json.dumps(report, indent=1))
@@ -215,7 +246,21 @@ def plot(report, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     acc = report["accuracy"]
-    fig, axes = plt.subplots(2, len(acc), figsize=(5 * len(acc), 8.5))
+    fig, axes = plt.subplots(2, len(acc) + 1, figsize=(5 * (len(acc) + 1), 8.5))
+    nu = report.get("nu_to_half", {})
+    ax = axes[0, -1]
+    if nu:
+        rs = [float(r) for r in nu]
+        for key in next(iter(nu.values())):
+            if key.startswith(("general: generated", "general: stable", "general: correlator() as", "isotropic")):
+                ax.loglog(rs, [max(nu[r][key], 1e-17) for r in nu], "o-", label=key)
+        ax.loglog(rs, [nu[r]["general: reported error bound"] for r in nu], "k--", lw=1, label="reported bound")
+        ax.axhline(1e-12, color="k", ls=":", lw=1)
+        ax.set_xlabel("lambda / mu  (nu -> 1/2)")
+        ax.set_ylabel("max rel. error vs mpmath")
+        ax.set_title("3D: near incompressibility")
+        ax.legend(fontsize=7)
+    axes[1, -1].axis("off")
     deltas = report["deltas"]
     xs = [d if d > 0 else 1e-14 for d in deltas]
     for col, (cname, res) in enumerate(acc.items()):
