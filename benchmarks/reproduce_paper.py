@@ -55,6 +55,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
+from vctg_sim.report import _jsonable  # one JSON cleaner for all result files
 from vctg_sim.ensemble import ensemble_paths, make_ensemble  # noqa: E402
 from vctg_sim.packing import Packing  # noqa: E402
 from vctg_sim.correlations import StressCorrelation  # noqa: E402
@@ -581,20 +582,6 @@ def make_figure(path, res):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(float(x)) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    return x
 
 
 def write_summary(out, tag2d, tag3d):

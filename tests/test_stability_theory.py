@@ -137,3 +137,21 @@ def test_on_coordinate_planes_kernel_exact_numeric_gauge_fails():
 def test_wrong_q_shape_is_a_clear_error(bad_q):
     with pytest.raises(ValueError, match=r"q must have shape \(\.\.\., 2\)"):
         correlator(ISO2)(bad_q, lam=1.0, mu=1.0)
+
+
+@pytest.mark.parametrize("ratio", [1e4, 1e8])
+def test_nu_to_half_green_general_class_matches_isotropic_closed_form(ratio):
+    """Two independent routes near incompressibility: the 21-parameter Green's function
+    (handed over to the stable M-route) equals the isotropic closed form."""
+    from vctg_theory.voigt import R_weights
+    W = ISO3.effective_compliance(lam=ratio, mu=1.0)
+    vals = {f"L{a + 1}{b + 1}": W[a, b] * R_weights(3)[b] for a in range(6) for b in range(a, 6)}
+    q = np.random.default_rng(6).normal(size=(20, 3))
+    Gg = green(moduli("general", 3))
+    G = Gg(q, **vals)
+    ref = green(ISO3)(q, lam=ratio, mu=1.0)
+    assert Gg.last_method == "stable"
+    assert np.abs(G - ref).max() <= max(1e-13, 100 * Gg.last_error_bound) * np.abs(ref).max()
+    # Gauss's law survives: -i q_i G_ijk = delta_jk
+    np.testing.assert_allclose(-1j * np.stack([q[:, 0] * G[:, 0] + q[:, 1] * G[:, 3] + q[:, 2] * G[:, 4]], 1)[:, 0],
+                               np.broadcast_to([1, 0, 0], (20, 3)), atol=1e-9)

@@ -56,30 +56,26 @@ def _projectors(q):
     return T, X, P, Q
 
 
+def _constrained(qb, M):
+    """``((T T^T)^{-1} T, C)`` on a block: ``C = Q (Q M Q + s P)^{-1} Q``, ``s = tr M / n``."""
+    _, X, P, Q = _projectors(qb)
+    Y = np.einsum("mab,bc,mcd->mad", Q, M, Q) + (np.trace(M) / M.shape[0]) * P
+    return X, np.einsum("mab,mbc->mac", Q, np.linalg.solve(Y, Q))
+
+
 def stable_correlator(q: np.ndarray, M: np.ndarray) -> np.ndarray:
     """``C(q)`` ``[..., n, n]`` from the action matrix ``M = sym(R Lambda)`` ``[n, n]``."""
     M = np.asarray(M, dtype=float)
-    n = M.shape[0]
-    s = np.trace(M) / n
-
-    def block(qb):
-        _, _, P, Q = _projectors(qb)
-        Y = np.einsum("mab,bc,mcd->mad", Q, M, Q) + s * P
-        return np.einsum("mab,mbc->mac", Q, np.linalg.solve(Y, Q))
-    return _blocks(np.asarray(q, dtype=float), block, (n, n))
+    return _blocks(np.asarray(q, dtype=float), lambda qb: _constrained(qb, M)[1], (M.shape[0],) * 2)
 
 
 def stable_green(q: np.ndarray, M: np.ndarray) -> np.ndarray:
     """``G(q)`` complex ``[..., n, d]`` from ``M``: ``(1 - C M) i T^T (T T^T)^{-1}``."""
     M = np.asarray(M, dtype=float)
-    n = M.shape[0]
-    s = np.trace(M) / n
 
     def block(qb):
-        T, X, P, Q = _projectors(qb)
-        Y = np.einsum("mab,bc,mcd->mad", Q, M, Q) + s * P
-        C = np.einsum("mab,mbc->mac", Q, np.linalg.solve(Y, Q))
-        Gp = np.swapaxes(np.linalg.solve(np.einsum("mja,mka->mjk", T, T), T), 1, 2)  # T^T (T T^T)^-1
+        X, C = _constrained(qb, M)
+        Gp = np.swapaxes(X, 1, 2)                                # T^T (T T^T)^-1  [m, n, d]
         return 1j * (Gp - np.einsum("mab,bc,mcd->mad", C, M, Gp))
     q = np.asarray(q, dtype=float)
-    return _blocks(q, block, (n, q.shape[-1]), dtype=complex)
+    return _blocks(q, block, (M.shape[0], q.shape[-1]), dtype=complex)
