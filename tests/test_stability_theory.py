@@ -153,5 +153,5 @@ def test_nu_to_half_green_general_class_matches_isotropic_closed_form(ratio):
     assert Gg.last_method == "stable"
     assert np.abs(G - ref).max() <= max(1e-13, 100 * Gg.last_error_bound) * np.abs(ref).max()
     # Gauss's law survives: -i q_i G_ijk = delta_jk
-    np.testing.assert_allclose(-1j * np.stack([q[:, 0] * G[:, 0] + q[:, 1] * G[:, 3] + q[:, 2] * G[:, 4]], 1)[:, 0],
-                               np.broadcast_to([1, 0, 0], (20, 3)), atol=1e-9)
+    row_x = -1j * (q[:, :1] * G[:, 0] + q[:, 1:2] * G[:, 3] + q[:, 2:] * G[:, 4])   # j = x
+    np.testing.assert_allclose(row_x, np.broadcast_to([1.0, 0.0, 0.0], (20, 3)), atol=1e-9)
