@@ -186,6 +186,15 @@ def run_jaxmd(dim, n, phi, seed, ftol, check_every=200, max_steps=400_000,
 
 
 # ----------------------------------------------------------------------------- main
+def ensemble_ratios(j, r, packings=20):
+    """Per-ensemble ratio: jax-md compiles once per shape, so a ``packings``-packing
+    ensemble costs ``compile + packings * run`` against ``packings * vctg`` (from this
+    run's per-packing timings; a neighbour-capacity overflow would add recompiles)."""
+    return {f"ensemble{packings}_jaxmd_s": j["compile_s"] + packings * j["run_s"],
+            f"ensemble{packings}_vctg_s": packings * r["wall_s"],
+            f"speedup_vctg_vs_jaxmd_ensemble{packings}": (j["compile_s"] + packings * j["run_s"]) / (packings * r["wall_s"])}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="small sizes only")
@@ -238,6 +247,7 @@ def main(argv=None):
             j = run_jaxmd(dim, n, phi, args.seed, args.ftol)
             j["speedup_vctg_vs_jaxmd_total"] = j["wall_s"] / r["wall_s"]
             j["speedup_vctg_vs_jaxmd_excl_compile"] = j["run_s"] / r["wall_s"]
+            j.update(ensemble_ratios(j, r))
             j["speedup_at_milestones_incl_compile"] = {
                 k: (v[0] + j["compile_s"]) / r["milestones"][k][0]
                 for k, v in j["milestones"].items() if k in r["milestones"]}
