@@ -139,3 +139,12 @@ def test_fit_failure_is_reported_not_substituted(tmp_path, monkeypatch, capsys):
     assert js["fit"]["selected"] is None and js["fit"]["fits"] == {}
     assert "FloatingPointError: synthetic fit failure" in (out / "report.md").read_text()
     assert (out / "data.npz").is_file() and (out / "figures" / "ensemble.png").is_file()
+
+
+def test_subtract_mean_key_parsed_and_typed():
+    base = {"dim": 2, "n": 128, "phi": 0.88, "packings": 2}
+    assert parse_scene(dict(base), source="t.toml").subtract_mean is True      # paper default
+    s = parse_scene(dict(base, correlations={"subtract_mean": False}), source="t.toml")
+    assert s.subtract_mean is False
+    with pytest.raises(SceneError, match="correlations.subtract_mean"):
+        parse_scene(dict(base, correlations={"subtract_mean": "no"}), source="t.toml")

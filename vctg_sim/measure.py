@@ -87,7 +87,8 @@ def measure_scene(scene, packings: list, paths: list, progress: bool = True) -> 
     out["packing_mean_contact_force"] = np.array(
         [np.linalg.norm(p.contact_forces, axis=1).mean() for p in packings])
     if "correlations" in scene.measure:
-        sc = StressCorrelation(scene.q_max, d, n_theta=scene.n_theta, n_phi=scene.n_phi)
+        sc = StressCorrelation(scene.q_max, d, n_theta=scene.n_theta, n_phi=scene.n_phi,
+                               subtract_mean=scene.subtract_mean)
         idx, nb, tc, pc = _angular_bins(sc.q, d, scene.n_theta, scene.n_phi)
         prof, fields = [], []
         for p in tqdm(packings, desc="correlations", unit="packing", disable=not progress):

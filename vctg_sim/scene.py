@@ -32,6 +32,10 @@ Scene keys (unknown keys are rejected, with a suggestion for near misses)::
     [correlations]               # optional
     n_theta = 36                 # angular bins (2D over (-pi, pi]; 3D polar over [0, pi])
     n_phi   = 36                 # 3D azimuthal bins
+    subtract_mean = true         # paper/DESIGN 5: subtract each packing's mean grain stress.
+                                 # It adds -sigma_bar rho(q), a non-transverse term (offset
+                                 # in the normal components); false keeps the raw, force-
+                                 # balanced (transverse) field at q != 0
 
     [response]                   # optional (used when measure has "response")
     force       = 1e-3           # F in units of the packing's mean contact force (linear regime)
@@ -86,7 +90,7 @@ class SceneError(ValueError):
 
 _TOP_KEYS = {"name", "dim", "n", "phi", "A_G", "packings", "seed", "measure", "q_max", "classes",
              "ftol", "workers", "method", "bootstrap", "correlations", "response"}
-_CORR_KEYS = {"n_theta", "n_phi"}
+_CORR_KEYS = {"n_theta", "n_phi", "subtract_mean"}
 _RESP_KEYS = {"force", "max_centres", "n_grid", "n_theta", "symmetrize", "r0", "a", "annulus"}
 
 
@@ -109,6 +113,7 @@ class Scene:
     bootstrap: int = 0
     n_theta: int = 36
     n_phi: int | None = None
+    subtract_mean: bool = True
     response: dict = field(default_factory=dict)
     source: str | None = None
 
@@ -231,6 +236,7 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     _check_keys(corr, _CORR_KEYS, "correlations.", src)
     n_theta = _get(corr, "n_theta", int, src, "correlations.", default=36 if dim == 2 else 18, lo=4)
     n_phi = _get(corr, "n_phi", int, src, "correlations.", default=None if dim == 2 else 36, lo=4)
+    subtract_mean = _get(corr, "subtract_mean", bool, src, "correlations.", default=True)
     if dim == 2 and n_phi is not None:
         raise SceneError(f"{src}: key 'correlations.n_phi' is only used in 3D")
 
@@ -264,7 +270,7 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     return Scene(name=nm, dim=dim, n=n, phi=phi, A_G=A_G, packings=packings, seed=seed,
                  measure=measure, q_max=q_max, classes=tuple(resolved), ftol=ftol,
                  workers=workers, method=method, bootstrap=bootstrap, n_theta=n_theta,
-                 n_phi=n_phi, response=resp, source=source)
+                 n_phi=n_phi, subtract_mean=subtract_mean, response=resp, source=source)
 
 
 def load_scene(path) -> Scene:
