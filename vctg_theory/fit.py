@@ -88,11 +88,7 @@ def fit_correlations(data: CorrelationData, cls="isotropic", q_max=None, objecti
     pr = _Problem(spec, corr=corr)
     if init is None:
         init = spec.initial(K=_guess_K(spec, corr=corr), nu=nu_ref)
-    fx = set(fixed)
-    if spec.dim == 2:
-        fx.add(spec.gauge_param())
-    if starts is None and spec.rotated:
-        starts = [{a: v for a in spec.angles} for v in (0.0, 0.4, -0.4)]
+    fx, starts = _correlation_only_setup(spec, fixed, starts)
     sc = objective == "wls"
     res = _run(pr, init, fx, sc, data.n_packings, q_max, objective, starts)
     _finish(res, sc, profile)
@@ -101,6 +97,18 @@ def fit_correlations(data: CorrelationData, cls="isotropic", q_max=None, objecti
                                      ini, fx, sc, d.n_packings, q_max, objective)
         _bootstrap(res, fitter, bootstrap, seed)
     return res
+
+
+def _correlation_only_setup(spec, fixed, starts):
+    """Fixed parameters and multi-starts for a fit to correlations alone: in 2D the gauge
+    parameter (``nu`` / ``L12``) is not identified and is held; rotated classes start from
+    three angles unless ``starts`` are given."""
+    fx = set(fixed)
+    if spec.dim == 2:
+        fx.add(spec.gauge_param())
+    if starts is None and spec.rotated:
+        starts = [{a: v for a in spec.angles} for v in (0.0, 0.4, -0.4)]
+    return fx, starts
 
 
 def fit_profile(prof: AngularProfileData, cls="isotropic", rotated=False, init=None,
@@ -112,10 +120,7 @@ def fit_profile(prof: AngularProfileData, cls="isotropic", rotated=False, init=N
     pr = _Problem(spec, prof=term)
     if init is None:
         init = spec.initial(K=_guess_K(spec, prof=term), nu=nu_ref)
-    fx = set(fixed)
-    if spec.dim == 2:
-        fx.add(spec.gauge_param())
-    starts = [{a: v for a in spec.angles} for v in (0.0, 0.4, -0.4)] if spec.rotated else None
+    fx, starts = _correlation_only_setup(spec, fixed, None)
     res = _run(pr, init, fx, True, prof.n_packings, prof.q_max, "wls-profile", starts)
     return _finish(res, True, profile=False)
 
