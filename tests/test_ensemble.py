@@ -56,6 +56,8 @@ def test_resume_bit_identical_no_duplicates(reference, tmp_path):
     with pytest.warns(UserWarning, match="unreadable"):
         r2 = make_ensemble(n_packings=K, out_dir=tmp_path, progress=False, **PARAMS)
     assert r2.skipped == [0, 1] and r2.computed == [2, 3]
+    assert [w for w in r2.warnings if "unreadable" in w and "packing_00002" in w]
+    assert all(isinstance(r2.summaries[k]["warnings"], list) for k in r2.computed)
     assert _files(tmp_path) == [MANIFEST_NAME] + [f"packing_{k:05d}.npz" for k in range(K)]
     for p, q in zip(load_ensemble(tmp_path, strict=True), ref):
         _same(p, q)
@@ -81,8 +83,60 @@ def test_bad_arguments(tmp_path):
         make_ensemble(4, 128, phi=0.8, out_dir=tmp_path, progress=False)
     with pytest.raises(ValueError, match="n_packings"):
         make_ensemble(2, 128, phi=0.8, n_packings=0, out_dir=tmp_path, progress=False)
-    with pytest.raises(ValueError, match="phi or A_G"):
+    with pytest.raises(ValueError, match="exactly one of phi and A_G"):
         make_ensemble(2, 128, out_dir=tmp_path, progress=False)
+    assert not (tmp_path / MANIFEST_NAME).exists()
+
+
+@pytest.mark.parametrize("kw,word", [
+    (dict(method="newton"), "method"),
+    (dict(ftol=0.0), "ftol"),
+    (dict(ftol=float("nan")), "ftol"),
+    (dict(max_iter=0), "max_iter"),
+    (dict(max_iter=2.5), "max_iter"),
+    (dict(skin=-0.01), "skin"),
+    (dict(base_seed=-1), "base_seed"),
+    (dict(base_seed=1.5), "base_seed"),
+    (dict(workers=0), "workers"),
+    (dict(n=1), "n must"),
+    (dict(phi=2.0), "phi"),
+    (dict(phi=None, A_G=-1e-3), "A_G"),
+    (dict(executor="pool"), "executor"),
+])
+def test_bad_value_writes_nothing_and_corrected_rerun_works(kw, word, tmp_path):
+    """Every argument is checked before the manifest is written: a bad value leaves the
+    folder empty, so the corrected call into the same folder is not refused."""
+    args = dict(dim=2, n=32, phi=0.88, n_packings=1, out_dir=tmp_path, progress=False,
+                workers=1)
+    with pytest.raises(ValueError, match=word):
+        make_ensemble(**{**args, **kw})
+    assert list(tmp_path.iterdir()) == []
+    res = make_ensemble(**args, method="cg")
+    assert res.computed == [0]
+    assert json.loads((tmp_path / MANIFEST_NAME).read_text())["jam_params"]["method"] == "cg"
+
+
+def test_typo_is_a_type_error_and_leaves_no_manifest(tmp_path):
+    with pytest.raises(TypeError, match="metod"):
+        make_ensemble(2, 32, phi=0.88, n_packings=1, out_dir=tmp_path, progress=False,
+                      metod="cg")
+    assert not (tmp_path / MANIFEST_NAME).exists()
+    res = make_ensemble(2, 32, phi=0.88, n_packings=1, out_dir=tmp_path, progress=False,
+                        workers=1, method="cg")
+    assert res.computed == [0] and Packing.load(res.paths[0]).method == "cg"
+
+
+def test_files_get_the_umask_mode(tmp_path):
+    """manifest and packings are readable by others (0644 under umask 022), not mkstemp's
+    private 0600."""
+    import os
+    old = os.umask(0o022)
+    try:
+        make_ensemble(n_packings=1, out_dir=tmp_path, progress=False, workers=1, **PARAMS)
+    finally:
+        os.umask(old)
+    for f in (tmp_path / MANIFEST_NAME, packing_path(tmp_path, 0)):
+        assert (f.stat().st_mode & 0o777) == 0o644, f
 
 
 def test_keyboard_interrupt_cancels_and_resumes(reference, tmp_path, monkeypatch):

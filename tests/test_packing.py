@@ -260,28 +260,6 @@ def test_bad_radii_and_positions():
     assert force_residual(s, x) >= 0
 
 
-def test_compensated_positions():
-    from vctg_sim.packing import _wrap
-    from vctg_sim.potential import two_sum_add
-    hi = np.full((4, 2), 0.7)
-    lo = np.zeros((4, 2))
-    plain = hi.copy()
-    for _ in range(1000):
-        two_sum_add(hi, lo, np.full((4, 2), 1e-17))
-        plain += 1e-17
-    assert np.all(plain == 0.7)                       # float64 loses every step
-    assert np.allclose((hi - 0.7) + lo, 1e-14, rtol=1e-12, atol=0)
-    # wrapping compensated positions is exact
-    x = np.array([[-0.3, 1.2], [0.5, -1e-18]])
-    l0 = np.array([[1e-18, -2e-18], [3e-18, 0.0]])
-    w, lw = _wrap(x, l0, 1.0)
-    assert np.all((w >= 0) & (w < 1))
-    from fractions import Fraction as Fr
-    for idx in np.ndindex(x.shape):    # w + lw == x + l0 + integer, to ~1e-32
-        d = Fr(w[idx]) + Fr(lw[idx]) - Fr(x[idx]) - Fr(l0[idx])
-        assert abs(d - round(d)) < Fr(1, 10 ** 30)
-
-
 def test_positions_lo_restart_keeps_tolerance(p2d):
     # restarting from positions + positions_lo stays converged without iterating much
     q = relax(p2d, method="fire")

@@ -14,6 +14,13 @@ in which order, and whether the run was interrupted do not change any packing: a
 run gives the same arrays, bit for bit, as an uninterrupted one.  (The npz *bytes* may
 still differ through zip timestamps; compare arrays.)
 
+Arguments.  Every argument is checked (:func:`vctg_sim.packing.check_jam_args` for the
+ones forwarded to ``jam``) before anything is written, so a bad value leaves no manifest
+behind and an unknown keyword is Python's own ``TypeError``.
+
+Warnings raised while jamming (in the workers) are recorded, not lost: per packing in
+``summaries[k]["warnings"]`` and over the run in ``EnsembleResult.warnings``.
+
 Resume.  ``out_dir/manifest.json`` records the run parameters.  A rerun into the same
 folder checks them (all but ``n_packings``, which may grow to extend an ensemble; the
 seeds of existing packings do not depend on it) and refuses a mismatch with a
@@ -24,11 +31,18 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import json
+import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
+
+from vctg_theory.fileio import write_json
+
+from .packing import Packing, check_jam_args, jam
+from .warnlog import WarningLog
 
 __all__ = ["packing_seed", "make_ensemble", "load_ensemble", "ensemble_paths", "EnsembleResult",
            "MANIFEST_NAME", "packing_path"]
@@ -41,13 +55,18 @@ SEED_RULE = "int(SeedSequence(base_seed, spawn_key=(k,)).generate_state(1, uint6
 def packing_seed(base_seed: int, k: int) -> int:
     """Seed of packing ``k`` of an ensemble with ``base_seed`` (see module docstring)."""
     for name, v in (("base_seed", base_seed), ("k", k)):
-        if isinstance(v, bool) or int(v) != v or v < 0:
+        if not (_is_count(v) and v >= 0):
             raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
     ss = np.random.SeedSequence(int(base_seed), spawn_key=(int(k),))
     return int(ss.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))
 
 
+def _is_count(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
 def packing_path(out_dir, k: int) -> Path:
+    """File of packing ``k`` in ``out_dir``: ``out_dir/packing_{k:05d}.npz``."""
     return Path(out_dir) / f"packing_{k:05d}.npz"
 
 
@@ -56,19 +75,24 @@ class EnsembleResult:
     """Summary of a ``make_ensemble`` call.  ``paths`` lists all packings of the ensemble
     (``k = 0 .. n_packings-1``); ``computed``/``skipped`` the ``k`` jammed now / found valid;
     ``not_converged`` the computed ``k`` whose minimiser did not converge (saved anyway,
-    flagged in the file); ``summaries[k]`` a few scalars of each computed packing."""
+    flagged in the file); ``summaries[k]`` a few scalars of each computed packing and the
+    warnings raised while jamming it; ``warnings`` all warnings of the run (jamming and
+    file checks) as deduplicated ``"Category: message"`` lines with counts."""
     out_dir: Path
     paths: list
     computed: list = field(default_factory=list)
     skipped: list = field(default_factory=list)
     not_converged: list = field(default_factory=list)
     summaries: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
 
 
 def _jam_task(k: int, seed: int, params: dict):
-    """Worker: jam one packing.  Top level so that process pools and dask can pickle it."""
-    from vctg_sim.packing import jam
-    return k, jam(seed=seed, **params)
+    """Worker: jam one packing, recording its warnings -> ``(k, Packing, {text: count})``.
+    Top level so that process pools and dask can pickle it."""
+    with WarningLog() as log:
+        p = jam(seed=seed, **params)
+    return k, p, log.counts
 
 
 def _canon(d: dict) -> dict:
@@ -82,60 +106,68 @@ def _read_manifest(path: Path) -> dict:
         raise ValueError(f"out_dir: cannot read manifest {path}: {exc}") from exc
 
 
-def _write_json_atomic(path: Path, obj) -> None:
-    from vctg_sim.packing import atomic_write
-    text = json.dumps(obj, indent=2, sort_keys=True) + "\n"
-    atomic_write(path, lambda fh: fh.write(text.encode()))
-
-
-def _valid_file(path: Path, seed: int, dim: int, n: int) -> bool:
+def _valid_file(path: Path, seed: int, dim: int, n: int, log: WarningLog) -> bool:
+    """Whether ``path`` holds the expected packing; a file that does not is reported (a
+    warning, also counted in ``log``) and will be recomputed."""
     if not path.exists():
         return False
-    from vctg_sim.packing import Packing
     try:
         p = Packing.load(path)
-        ok = (int(p.seed) == seed and int(p.dim) == dim and np.shape(p.positions) == (n, dim))
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is recomputed
-        warnings.warn(f"{path}: unreadable ({exc!r}); recomputing it")
-        return False
-    if not ok:
-        warnings.warn(f"{path}: seed/dim/n do not match the manifest; recomputing it")
-    return ok
+    except (ValueError, OSError) as exc:
+        msg = f"{path}: unreadable ({exc!r}); recomputing it"
+    else:
+        if p.seed == seed and p.dim == dim and p.positions.shape == (n, dim):
+            return True
+        msg = f"{path}: seed/dim/n do not match the manifest; recomputing it"
+    log.add(f"UserWarning: {msg}")
+    warnings.warn(msg, stacklevel=3)
+    return False
 
 
-def make_ensemble(dim: int, n: int, phi: float | None = None, A_G: float | None = None,
+def make_ensemble(dim: int, n: int, phi: float | None = None, A_G: float | None = None, *,
                   n_packings: int = 8, base_seed: int = 0, out_dir="vctg-ensemble",
-                  executor: cf.Executor | None = None, ftol: float = 1e-12,
-                  progress: bool = True, workers: int = 2, **jam_kwargs) -> EnsembleResult:
+                  ftol: float = 1e-12, method: str = "fire", max_iter: int | None = None,
+                  skin: float | None = None, executor: cf.Executor | None = None,
+                  workers: int = 2, progress: bool = True) -> EnsembleResult:
     """Jam ``n_packings`` packings of ``n`` grains in ``dim`` dimensions and save them.
 
-    ``phi`` (nominal packing fraction) or ``A_G`` (mean grain area/volume, box L = 1) and
-    ``ftol`` and any further ``jam_kwargs`` (e.g. ``method``) are passed to
-    ``vctg_sim.packing.jam``.  ``executor``: any ``concurrent.futures.Executor``; default a
-    local ``ProcessPoolExecutor(workers)`` owned (and shut down) by this call.  A
-    ``KeyboardInterrupt`` cancels the pending futures (the finished packings are already on
-    disk) and re-raises.  A packing whose task raised is reported in a ``RuntimeError`` at
-    the end, after all others are saved; rerunning retries it.
+    Forwarded to :func:`vctg_sim.packing.jam` (same meaning and checks): ``dim`` (2 or 3),
+    ``n`` (>= 2), exactly one of ``phi`` (nominal packing fraction in (0, 1.5]) and
+    ``A_G`` (mean grain area/volume, box L = 1), ``ftol`` (> 0), ``method`` (``'fire'``,
+    ``'cg'`` or ``'lbfgs'``), ``max_iter`` (None or >= 1), ``skin`` (None or > 0).
+    ``n_packings`` (>= 1) packings, seeds from ``base_seed`` (non-negative int, see
+    :func:`packing_seed`), saved in ``out_dir``.  ``executor``: any
+    ``concurrent.futures.Executor``; default a local ``ProcessPoolExecutor(workers)``
+    (``workers`` >= 1) owned (and shut down) by this call.  ``progress``: a tqdm bar.
+
+    All arguments are checked before the manifest is written (``ValueError`` naming the
+    argument).  A ``KeyboardInterrupt`` cancels the pending futures (the finished packings
+    are already on disk) and re-raises.  A packing whose task raised is reported in a
+    ``RuntimeError`` at the end, after all others are saved; rerunning retries it.
     Returns an :class:`EnsembleResult`.
     """
-    from tqdm.auto import tqdm
-
-    if dim not in (2, 3) or isinstance(dim, bool):
-        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
-    for name, v, lo in (("n", n, 1), ("n_packings", n_packings, 1), ("workers", workers, 1)):
-        if isinstance(v, bool) or int(v) != v or v < lo:
-            raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
-    if phi is None and A_G is None:
-        raise ValueError("give phi or A_G")
-    if phi is not None and A_G is not None:
-        raise ValueError("give only one of phi and A_G")
-    if not (float(ftol) > 0):
-        raise ValueError(f"ftol must be > 0, got {ftol!r}")
+    a = check_jam_args(dim, n, phi, A_G, ftol=ftol, method=method, max_iter=max_iter,
+                       skin=skin)
+    for name, v in (("n_packings", n_packings), ("workers", workers)):
+        if not (_is_count(v) and v >= 1):
+            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
     packing_seed(base_seed, 0)  # validates base_seed
-    dim, n, n_packings = int(dim), int(n), int(n_packings)
-    jam_kwargs.setdefault("method", "fire")     # jam's default, recorded explicitly
+    if not isinstance(out_dir, (str, os.PathLike)):
+        raise ValueError(f"out_dir must be a path (str or os.PathLike), got {out_dir!r}")
+    if executor is not None and not isinstance(executor, cf.Executor):
+        raise ValueError("executor must be None or a concurrent.futures.Executor, "
+                         f"got {type(executor).__name__}")
+    if not isinstance(progress, bool):
+        raise ValueError(f"progress must be True or False, got {progress!r}")
+    dim, n, n_packings = a["dim"], a["n"], int(n_packings)
+    # phi / A_G as given (the other one is derived by jam); max_iter / skin only when set,
+    # so manifests of runs with the defaults stay comparable
     params = dict(dim=dim, n=n, phi=None if phi is None else float(phi),
-                  A_G=None if A_G is None else float(A_G), ftol=float(ftol), **jam_kwargs)
+                  A_G=None if A_G is None else float(A_G), ftol=a["ftol"], method=method)
+    if max_iter is not None:
+        params["max_iter"] = int(max_iter)
+    if skin is not None:
+        params["skin"] = float(skin)
     manifest = _canon({"format": _FORMAT, "base_seed": int(base_seed), "seed_rule": SEED_RULE,
                        "jam_params": params, "n_packings": n_packings})
 
@@ -152,15 +184,17 @@ def make_ensemble(dim: int, n: int, phi: float | None = None, A_G: float | None 
             raise ValueError(f"out_dir {out} holds an ensemble made with different parameters "
                              f"({detail}); use another out_dir")
         manifest["n_packings"] = max(int(old.get("n_packings", 0)), n_packings)
-    _write_json_atomic(mpath, manifest)
+    write_json(mpath, manifest)
 
     seeds = [packing_seed(base_seed, k) for k in range(n_packings)]
     paths = [packing_path(out, k) for k in range(n_packings)]
     res = EnsembleResult(out_dir=out, paths=paths)
+    log = WarningLog()
     todo = []
     for k in range(n_packings):
-        (res.skipped if _valid_file(paths[k], seeds[k], dim, n) else todo).append(k)
+        (res.skipped if _valid_file(paths[k], seeds[k], dim, n, log) else todo).append(k)
     if not todo:
+        res.warnings = log.lines
         return res
 
     own = executor is None
@@ -175,20 +209,21 @@ def make_ensemble(dim: int, n: int, phi: float | None = None, A_G: float | None 
         for fut in cf.as_completed(futures):
             k = futures[fut]
             try:
-                _, p = fut.result()
+                _, p, counts = fut.result()
             except Exception as exc:  # noqa: BLE001 - report after the others are saved
                 errors[k] = exc
                 bar.update(1)
                 continue
             p.save(paths[k])
             res.computed.append(k)
-            conv = bool(getattr(p, "converged", True))
-            if not conv:
+            if not p.converged:
                 res.not_converged.append(k)
-            res.summaries[k] = {"seed": seeds[k], "converged": conv,
-                                "z": float(getattr(p, "z", np.nan)),
-                                "pressure": float(getattr(p, "pressure", np.nan)),
-                                "phi": float(getattr(p, "phi", np.nan))}
+            packing_log = WarningLog()
+            packing_log.update(counts)
+            log.update(counts)
+            res.summaries[k] = {"seed": seeds[k], "converged": bool(p.converged),
+                                "z": float(p.z), "pressure": float(p.pressure),
+                                "phi": float(p.phi), "warnings": packing_log.lines}
             bar.update(1)
             bar.set_postfix(not_conv=len(res.not_converged), failed=len(errors), refresh=False)
     except BaseException:
@@ -204,6 +239,7 @@ def make_ensemble(dim: int, n: int, phi: float | None = None, A_G: float | None 
             executor.shutdown(wait=True)
     res.computed.sort()
     res.not_converged.sort()
+    res.warnings = log.lines
     if errors:
         ks = sorted(errors)
         raise RuntimeError(f"{len(ks)} of {len(todo)} packings failed (k = {ks}); first error: "
@@ -227,8 +263,6 @@ def load_ensemble(out_dir, converged_only: bool = False, strict: bool = False):
     ``converged_only`` skips packings whose minimiser did not converge; ``strict`` raises
     ``ValueError`` if any packing listed in the manifest is missing (default: skip it).
     """
-    from vctg_sim.packing import Packing
-
     out = Path(out_dir)
     paths = ensemble_paths(out)
     if strict:
@@ -238,6 +272,6 @@ def load_ensemble(out_dir, converged_only: bool = False, strict: bool = False):
             raise ValueError(f"out_dir {out}: packings {missing} are missing (resume make_ensemble)")
     for p in paths:
         pk = Packing.load(p)
-        if converged_only and not bool(getattr(pk, "converged", True)):
+        if converged_only and not pk.converged:
             continue
         yield pk

@@ -1,10 +1,11 @@
 """Energy minimisers for packings: FIRE 2.0 and Polak-Ribiere conjugate gradient.
 
-Both minimise ``U(x) - sum_g f_ext_g . x_g`` for a model with a ``forces(x)`` method
-returning ``[n, dim]`` (and ``energy_forces(x)``, ``contact_stats(x)``; see
-:class:`vctg_sim.potential.SoftSpheres`). ``x`` is ``[n, dim]`` in box units and may be
-unwrapped; the optional constant external force ``f_ext`` is ``[n, dim]`` (units
-``eps/L``).
+Both minimise ``U(x) - sum_g f_ext_g . x_g`` for a force model: a
+:class:`vctg_sim.potential.SoftSpheres`, or any object with the same members
+(``forces(x, lo)`` returning ``[n, dim]``, ``energy(x, lo)``, ``energy_forces(x)``,
+``contact_stats(x, lo)``, ``radii [n]``, ``eps``, ``n_evals``). ``x`` is ``[n, dim]``
+in box units and may be unwrapped; the optional constant external force ``f_ext`` is
+``[n, dim]`` (units ``eps/L``).
 
 Convergence (DESIGN.md section 4): ``max_g |F_g + f_ext_g| / <|f_c|> <= ftol``, with
 ``<|f_c|>`` the mean contact-force magnitude. With no contacts at all the criterion is
@@ -29,10 +30,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import minimize as sp_minimize
 
-from .potential import _dot, _rownorm2, two_sum_add
+from .vecops import dot, rownorm2, two_sum_add
 
-__all__ = ["MinimizeResult", "fire", "conjugate_gradient", "force_residual", "minimize"]
+__all__ = ["MinimizeResult", "fire", "conjugate_gradient", "lbfgs", "force_residual",
+           "minimize", "METHODS"]
+
+#: the minimisers :func:`minimize` dispatches to
+METHODS = ("fire", "cg", "lbfgs")
 
 
 @dataclass
@@ -63,7 +69,7 @@ def force_residual(model, x, f_ext=None, x_lo=None) -> float:
     if f_ext is not None:
         F = F + f_ext
     scale, _ = _force_scale(model, x, x_lo)
-    return float(np.sqrt(_rownorm2(F).max())) / scale
+    return float(np.sqrt(rownorm2(F).max())) / scale
 
 
 def _check_inputs(x, f_ext):
@@ -96,7 +102,7 @@ class _Monitor:
         """Relative residual for net force ``F`` (already including f_ext)."""
         if self.scale is None or it % self.check_every == 0:
             self.scale, _ = _force_scale(self.model, x, lo)
-        fmax = float(np.sqrt(_rownorm2(F).max()))
+        fmax = float(np.sqrt(rownorm2(F).max()))
         res = fmax / self.scale
         if res <= self.ftol:          # confirm with a fresh force scale
             self.scale, _ = _force_scale(self.model, x, lo)
@@ -142,7 +148,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
     stall_window : iterations without halving the best residual before ``'stalled'``.
     x0_lo : optional low-order part of compensated start positions.
     compensate_below : once the residual is below this, positions are carried as
-        ``x + x_lo`` in compensated arithmetic (:func:`~vctg_sim.potential.two_sum_add`),
+        ``x + x_lo`` in compensated arithmetic (:func:`~vctg_sim.vecops.two_sum_add`),
         which removes the float64 floor (~1e-12 relative at N ~ 4096 in 2D, where the
         stiffness eps/a^2 times the 1e-16 coordinate rounding is a force of order
         1e-12 of the mean contact force).
@@ -169,7 +175,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
             reason = "max_iter"
             break
         it += 1
-        P = float(_dot(F, v))
+        P = float(dot(F, v))
         if P > 0.0:
             n_pos += 1
             n_neg = 0
@@ -188,8 +194,8 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         # semi-implicit Euler with FIRE mixing of the updated velocity
         v += dtc * F
         if P > 0.0:
-            vn = np.sqrt(_dot(v, v))
-            fn = np.sqrt(_dot(F, F))
+            vn = np.sqrt(dot(v, v))
+            fn = np.sqrt(dot(F, F))
             if fn > 0.0:
                 v *= 1.0 - alpha
                 v += (alpha * vn / fn) * F
@@ -219,12 +225,12 @@ def _finish(model, x, lo, f_ext, reason, it, mon):
     res = force_residual(model, x, f_ext, lo)
     e = model.energy(x, lo)
     if f_ext is not None:
-        e -= float(_dot(f_ext, x))
+        e -= float(dot(f_ext, x))
     converged = reason == "converged" and res <= mon.ftol
     if reason == "converged" and not converged:
         reason = "stalled"
     return MinimizeResult(x=x, converged=converged, reason=reason, n_iter=it,
-                          n_force_evals=getattr(model, "n_evals", -1), residual=res,
+                          n_force_evals=model.n_evals, residual=res,
                           energy=e, history=mon.history, x_lo=lo)
 
 
@@ -243,7 +249,7 @@ def _line_search(model, x, xlo, d, g0d, f_ext, s0, max_evals=20, rtol=1e-3):
             F = model.forces(xt, lt)
         if f_ext is not None:
             F += f_ext
-        return -float(_dot(F, d)), F
+        return -float(dot(F, d)), F
 
     lo, dlo = 0.0, g0d
     s = s0
@@ -298,7 +304,7 @@ def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int
     if f_ext is not None:
         F += f_ext
     d = F.copy()
-    gg = float(_dot(F, F))
+    gg = float(dot(F, F))
     res = mon.residual(0, x, F, lo)
     reason = mon.status(0, res) if res > ftol else "converged"
     it = 0
@@ -309,20 +315,20 @@ def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int
             reason = "max_iter"
             break
         it += 1
-        g0d = -float(_dot(F, d))
+        g0d = -float(dot(F, d))
         if g0d >= 0.0:                # not a descent direction: restart
             d = F.copy()
             g0d = -gg
         dmax = np.abs(d).max()
-        s0 = (-g0d / (4.0 * k * float(_dot(d, d)))) if s_prev is None else s_prev
+        s0 = (-g0d / (4.0 * k * float(dot(d, d)))) if s_prev is None else s_prev
         s0 = min(s0, max_step / dmax) if dmax > 0 else s0
         if not s0 > 0:
             s0 = max_step / dmax
         s, Fn = _line_search(model, x, lo, d, g0d, f_ext, s0)
         _step(x, lo, s * d)
         s_prev = s
-        ggn = float(_dot(Fn, Fn))
-        beta = max(0.0, (ggn - float(_dot(Fn, F))) / gg) if gg > 0 else 0.0
+        ggn = float(dot(Fn, Fn))
+        beta = max(0.0, (ggn - float(dot(Fn, F))) / gg) if gg > 0 else 0.0
         if it % restart_every == 0:
             beta = 0.0
         d *= beta
@@ -335,7 +341,7 @@ def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int
             F = model.forces(x, lo)
             if f_ext is not None:
                 F += f_ext
-            d, gg = F.copy(), float(_dot(F, F))
+            d, gg = F.copy(), float(dot(F, F))
     return _finish(model, x, lo, f_ext, reason, it, mon)
 
 
@@ -352,14 +358,12 @@ def minimize(model, x0, method: str = "fire", f_ext=None, ftol: float = 1e-12,
                                   x0_lo=x0_lo)
     if method == "lbfgs":
         return lbfgs(model, x0, f_ext, ftol, max_iter=50_000 if max_iter is None else max_iter)
-    raise ValueError(f"method must be 'fire', 'cg' or 'lbfgs', got {method!r}")
+    raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}")
 
 
 def lbfgs(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 50_000) -> MinimizeResult:
     """scipy L-BFGS-B; often stops at the float64 energy resolution before ``ftol``
     (then ``converged=False, reason='stalled'``)."""
-    from scipy.optimize import minimize as sp_minimize
-
     x, f_ext = _check_inputs(x0, f_ext)
     shape = x.shape
 
@@ -367,7 +371,7 @@ def lbfgs(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 50_000) ->
         xx = z.reshape(shape)
         e, F = model.energy_forces(xx)
         if f_ext is not None:
-            e -= float(_dot(f_ext, xx))
+            e -= float(dot(f_ext, xx))
             F = F + f_ext
         return e, -F.ravel()
 

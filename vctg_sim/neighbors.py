@@ -20,19 +20,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .potential import _rownorm2
+from .space import image_shift, minimum_image, wrap
+from .vecops import rownorm2
 
 __all__ = ["NeighborList", "find_pairs", "brute_force_pairs"]
 
 #: below this many grains the all-pairs search is used (it is exact and cheap).
 BRUTE_FORCE_MAX_N = 384
-
-
-def _wrap(x: np.ndarray, box: float) -> np.ndarray:
-    w = np.mod(x, box)
-    # np.mod can return exactly `box` for tiny negative inputs; cKDTree rejects that.
-    w[w >= box] = 0.0
-    return w
 
 
 def brute_force_pairs(positions, radii, skin: float, box: float = 1.0):
@@ -44,9 +38,8 @@ def brute_force_pairs(positions, radii, skin: float, box: float = 1.0):
     x = np.asarray(positions, dtype=np.float64)
     n = x.shape[0]
     i, j = np.triu_indices(n, k=1)
-    dr = x[i] - x[j]
-    dr -= box * np.rint(dr / box)
-    r2 = _rownorm2(dr)
+    dr = minimum_image(x[i] - x[j], box)
+    r2 = rownorm2(dr)
     cut = radii[i] + radii[j] + skin
     keep = r2 < cut * cut
     return i[keep].astype(np.int64), j[keep].astype(np.int64), dr[keep]
@@ -69,16 +62,15 @@ def find_pairs(positions, radii, skin: float, box: float = 1.0, method: str = "a
         raise ValueError(f"method must be 'auto', 'kdtree' or 'brute', got {method!r}")
     if rmax >= 0.5 * box:
         raise ValueError("kdtree pair search needs a search radius < box/2; use 'brute'")
-    w = _wrap(x, box)
+    w = wrap(x, box)
     tree = cKDTree(w, boxsize=box)
     pairs = tree.query_pairs(rmax, output_type="ndarray")
     if pairs.size == 0:
         return (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, x.shape[1])))
     i = pairs[:, 0].astype(np.int64)
     j = pairs[:, 1].astype(np.int64)
-    dr = w[i] - w[j]
-    dr -= box * np.rint(dr / box)
-    r2 = _rownorm2(dr)
+    dr = minimum_image(w[i] - w[j], box)
+    r2 = rownorm2(dr)
     cut = radii[i] + radii[j] + skin
     keep = r2 < cut * cut
     # query_pairs returns i < j, in tree order (spatially coherent: good locality)
@@ -118,8 +110,7 @@ class NeighborList:
         x = np.asarray(positions, dtype=np.float64)
         i, j, dr = find_pairs(x, self.radii, self.skin, self.box, self.method)
         # fixed shifts relative to the (possibly unwrapped) positions
-        shift = dr - (x[i] - x[j])
-        shift = self.box * np.rint(shift / self.box)
+        shift = image_shift(dr - (x[i] - x[j]), self.box)
         self.i, self.j, self.shift = i, j, shift
         self.a_ij = self.radii[i] + self.radii[j]
         self.x_ref = x.copy()
@@ -129,7 +120,7 @@ class NeighborList:
     def max_displacement(self, positions) -> float:
         """Largest displacement of any grain since the last build."""
         d = np.asarray(positions) - self.x_ref
-        return float(np.sqrt(_rownorm2(d).max())) if d.size else 0.0
+        return float(np.sqrt(rownorm2(d).max())) if d.size else 0.0
 
     def update(self, positions) -> bool:
         """Rebuild if needed (max displacement > skin/2). Returns True if rebuilt.

@@ -18,18 +18,20 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 import time
 import zipfile
 from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .minimize import minimize
-from .potential import SoftSpheres, two_sum_add
+from vctg_theory.fileio import atomic_write
+
+from .minimize import METHODS, force_residual, minimize
+from .potential import SoftSpheres
+from .space import wrap_compensated
 
 __all__ = ["Packing", "jam", "relax", "bidisperse_radii", "grain_volume",
-           "remove_rattlers", "grain_stress", "atomic_write"]
+           "remove_rattlers", "grain_stress", "is_rigid"]
 
 DIAMETER_RATIO = 1.4
 FORMAT = "vctg.Packing"
@@ -98,24 +100,6 @@ def grain_stress(n: int, contacts, f, dr, a_ij, radii) -> np.ndarray:
                       + np.bincount(j, (wj[:, 0, 0] * outer[:, a, b]), n))
     return flat.reshape(n, dim, dim)
 
-
-
-def atomic_write(path, writer) -> None:
-    """Write ``path`` atomically: ``writer(fh)`` fills a binary temp file ``.tmp-*`` in the
-    same directory, which is fsynced and ``os.replace``d onto ``path`` (removed on failure)."""
-    path = os.fspath(path)
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.splitext(path)[1])
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            writer(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def is_rigid(n_contacts: int, n_nonrattlers: int, dim: int) -> bool:
@@ -234,26 +218,6 @@ class Packing:
         return cls(**arrays, **kw)
 
 
-def _wrap(x, lo, box):
-    """Wrap compensated positions ``x (+ lo)`` into ``[0, box)``; returns ``(x, lo)``."""
-    k = np.floor(x / box)
-    if lo is None:
-        lo = np.zeros_like(x)
-        if not k.any():
-            return x.copy(), None
-    x = x.copy()
-    lo = lo.copy()
-    two_sum_add(x, lo, -k * box)
-    over = x >= box                   # rounding can land exactly on box
-    if over.any():
-        two_sum_add(x, lo, -box * over)
-    under = x < 0
-    if under.any():
-        two_sum_add(x, lo, box * under)
-        x[x >= box] = 0.0
-    return x, lo
-
-
 def _validate_positions(x, n=None, dim=None, name="positions"):
     x = np.asarray(x, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] not in (2, 3):
@@ -269,10 +233,8 @@ def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, f
                    seed, method, wall_time) -> Packing:
     n = radii.size
     # Wrap into [0, box) and recompute everything on the stored coordinates. Positions
-    # are compensated (x + x_lo, see potential.two_sum_add) so wrapping is exact.
-    from .minimize import force_residual
-    lo = res.x_lo
-    xw, lo = _wrap(res.x, lo, box)
+    # are compensated (x + x_lo, see vecops.two_sum_add) so wrapping is exact.
+    xw, lo = wrap_compensated(res.x, res.x_lo, box)
     n_iter = int(res.n_iter)
     for _ in range(3):
         if not res.converged or force_residual(model, xw, f_ext, lo) <= ftol:
@@ -280,7 +242,7 @@ def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, f
         res = minimize(model, xw, method=method, f_ext=f_ext, ftol=ftol, max_iter=2000,
                        x0_lo=lo)
         n_iter += int(res.n_iter)
-        xw, lo = _wrap(res.x, res.x_lo, box)
+        xw, lo = wrap_compensated(res.x, res.x_lo, box)
     res.n_iter = n_iter
     model.nl.build(xw)
     c_all, f_all, dr_all, a_all = model.contacts(xw, lo)
@@ -311,6 +273,55 @@ def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, f
                    external_force=None if f_ext is None else np.array(f_ext, dtype=float))
 
 
+def _is_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def check_jam_args(dim, n, phi=None, A_G=None, *, seed=0, ftol=1e-12, method="fire",
+                   max_iter=None, skin=None) -> dict:
+    """Validate the arguments of :func:`jam` (same meaning and defaults) without jamming.
+
+    Returns them normalised: ``dim``, ``n`` int; ``phi`` and ``A_G`` float, both filled in
+    (``phi = n A_G / L^d``, ``L = 1``); ``ftol`` float; the rest as given.  Raises
+    ``ValueError`` naming the first bad argument and the expected form.  The one home of
+    these rules (:func:`vctg_sim.ensemble.make_ensemble` checks with it before it writes
+    a manifest).
+    """
+    if not (_is_int(dim) and dim in (2, 3)):
+        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+    if not (_is_int(n) and n >= 2):
+        raise ValueError(f"n must be an integer >= 2, got {n!r}")
+    dim, n = int(dim), int(n)
+    if (phi is None) == (A_G is None):
+        raise ValueError("give exactly one of phi and A_G")
+    box = 1.0
+    if phi is None:
+        if not (_is_real(A_G) and math.isfinite(A_G) and A_G > 0):
+            raise ValueError(f"A_G must be a finite number > 0, got {A_G!r}")
+        phi = n * float(A_G) / box ** dim
+    if not (_is_real(phi) and math.isfinite(phi)):
+        raise ValueError(f"phi must be a finite number, got {phi!r}")
+    if not 0.0 < phi <= 1.5:
+        raise ValueError(f"phi must be in (0, 1.5], got {phi!r}")
+    phi = float(phi)
+    if not (_is_int(seed) and seed >= 0):
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if not (_is_real(ftol) and math.isfinite(ftol) and ftol > 0):
+        raise ValueError(f"ftol must be a finite number > 0, got {ftol!r}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}")
+    if max_iter is not None and not (_is_int(max_iter) and max_iter >= 1):
+        raise ValueError(f"max_iter must be None or an integer >= 1, got {max_iter!r}")
+    if skin is not None and not (_is_real(skin) and math.isfinite(skin) and skin > 0):
+        raise ValueError(f"skin must be None or a finite number > 0, got {skin!r}")
+    return dict(dim=dim, n=n, phi=phi, A_G=phi * box ** dim / n, seed=seed,
+                ftol=float(ftol), method=method, max_iter=max_iter, skin=skin)
+
+
 def jam(dim: int, n: int, phi: float | None = None, A_G: float | None = None,
         seed: int = 0, ftol: float = 1e-12, method: str = "fire",
         max_iter: int | None = None, skin: float | None = None,
@@ -322,36 +333,22 @@ def jam(dim: int, n: int, phi: float | None = None, A_G: float | None = None,
     dim : 2 or 3. n : number of grains (>= 2).
     phi, A_G : exactly one: nominal packing fraction ``phi = n A_G / L^d`` or mean grain
         area/volume ``A_G`` (box units).
-    seed : ``numpy.random.default_rng(seed)`` draws the initial positions ``[n, dim]``.
-    ftol : convergence on ``max |net force| / mean contact force``.
+    seed : non-negative int; ``numpy.random.default_rng(seed)`` draws the initial
+        positions ``[n, dim]``.
+    ftol : convergence on ``max |net force| / mean contact force`` (finite, > 0).
     method : ``'fire'`` (default), ``'cg'`` or ``'lbfgs'``.
-    max_iter : minimiser iteration cap (default: minimiser's own).
+    max_iter : minimiser iteration cap, >= 1 (default: minimiser's own).
     skin : Verlet skin (default 0.2 small diameters).
     initial_positions : optional ``[n, dim]`` start instead of the random draw.
 
-    Returns a :class:`Packing`; check ``converged`` and ``jammed``.
+    Returns a :class:`Packing`; check ``converged`` and ``jammed``.  Bad arguments: see
+    :func:`check_jam_args`.
     """
     t0 = time.perf_counter()
-    if dim not in (2, 3):
-        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
-        raise ValueError(f"n must be an integer >= 2, got {n!r}")
-    n = int(n)
-    if (phi is None) == (A_G is None):
-        raise ValueError("give exactly one of phi and A_G")
+    a = check_jam_args(dim, n, phi, A_G, seed=seed, ftol=ftol, method=method,
+                       max_iter=max_iter, skin=skin)
+    dim, n, phi, A_G, ftol = a["dim"], a["n"], a["phi"], a["A_G"], a["ftol"]
     box = 1.0
-    if phi is None:
-        if not (isinstance(A_G, (int, float, np.floating)) and math.isfinite(A_G) and A_G > 0):
-            raise ValueError(f"A_G must be a finite number > 0, got {A_G!r}")
-        phi = n * float(A_G) / box ** dim
-    if not (isinstance(phi, (int, float, np.floating)) and math.isfinite(phi)):
-        raise ValueError(f"phi must be a finite number, got {phi!r}")
-    if not 0.0 < phi <= 1.5:
-        raise ValueError(f"phi must be in (0, 1.5], got {phi!r}")
-    phi = float(phi)
-    A_G = phi * box ** dim / n
-    if not (isinstance(ftol, (int, float)) and ftol > 0):
-        raise ValueError(f"ftol must be > 0, got {ftol!r}")
     radii = bidisperse_radii(dim, n, phi, box)
     if initial_positions is None:
         rng = np.random.default_rng(seed)

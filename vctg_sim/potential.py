@@ -11,7 +11,7 @@ each unordered pair once) and, optionally, fixed periodic image shifts ``shift``
 shape ``[m, dim]`` such that the separation vector is ``x[i] - x[j] + shift``. The
 neighbour list (:mod:`vctg_sim.neighbors`) produces such shifts once per rebuild so
 the hot loop needs no ``rint``; the functions here also accept ``shift=None`` and then
-apply the minimum image convention themselves.
+apply the minimum image convention (:func:`vctg_sim.space.minimum_image`).
 
 Sign convention: ``pair_force_vectors`` returns ``f_ij``, the force ON grain ``i`` FROM
 grain ``j`` (repulsive, parallel to ``x_i - x_j``); grain ``j`` receives ``-f_ij``.
@@ -21,9 +21,11 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as _sparse
 
+from .neighbors import NeighborList
+from .space import minimum_image
+from .vecops import rownorm2
+
 __all__ = [
-    "two_sum_add",
-    "minimum_image",
     "pair_separations",
     "pair_energy_terms",
     "pair_force_vectors",
@@ -32,42 +34,9 @@ __all__ = [
     "forces",
     "energy_and_forces",
     "contact_forces",
+    "SoftSpheres",
+    "OVERLAP_NOISE",
 ]
-
-def _dot(a, b) -> float:
-    """Full contraction ``sum a*b`` without BLAS (BLAS dot threads badly when the
-    machine is oversubscribed: 100x slower at n ~ 1e4)."""
-    return float(np.einsum("ij,ij->", a, b))
-
-
-def _rownorm2(a) -> np.ndarray:
-    """Row-wise squared norms ``[n]`` of ``a [n, dim]`` (faster than einsum 'ij,ij->i')."""
-    out = a[:, 0] * a[:, 0]
-    for k in range(1, a.shape[1]):
-        out += a[:, k] * a[:, k]
-    return out
-
-
-
-def two_sum_add(hi: np.ndarray, lo: np.ndarray, step) -> None:
-    """In place ``hi + lo += step`` in compensated (double-double like) arithmetic.
-
-    ``hi`` carries the float64 positions, ``lo`` the rounding error (``|lo| <= ulp(hi)/2``
-    after renormalisation). Knuth's TwoSum, then a fast renormalisation.
-    """
-    s = hi + step
-    bb = s - hi
-    err = (hi - (s - bb)) + (step - bb)
-    lo += err
-    t = s + lo
-    lo -= t - s
-    hi[...] = t
-
-
-def minimum_image(dr: np.ndarray, box: float = 1.0) -> np.ndarray:
-    """Minimum-image separation vectors. ``dr``: ``[..., dim]``; returns a new array."""
-    dr = np.asarray(dr, dtype=np.float64)
-    return dr - box * np.rint(dr / box)
 
 
 def pair_separations(positions, i, j, shift=None, box: float = 1.0) -> np.ndarray:
@@ -79,9 +48,8 @@ def pair_separations(positions, i, j, shift=None, box: float = 1.0) -> np.ndarra
     x = np.asarray(positions, dtype=np.float64)
     dr = x[i] - x[j]
     if shift is None:
-        dr -= box * np.rint(dr / box)
-    else:
-        dr += shift
+        return minimum_image(dr, box)
+    dr += shift
     return dr
 
 
@@ -99,7 +67,7 @@ def pair_energy_terms(dr: np.ndarray, a_ij: np.ndarray, eps: float = 1.0):
     overlap : ``[m]`` ``max(0, 1 - r/a_ij)`` (dimensionless; > 0 means contact).
     fmag_over_r : ``[m]`` ``|f_ij| / r`` so that ``f_ij = fmag_over_r * dr``.
     """
-    r = np.sqrt(_rownorm2(dr))
+    r = np.sqrt(rownorm2(dr))
     inv_a = 1.0 / a_ij
     overlap = np.maximum(1.0 - r * inv_a, 0.0)
     # |f| = -dV/dr = eps/a (1 - r/a); guard r == 0 (direction undefined: no force).
@@ -201,8 +169,6 @@ class SoftSpheres:
 
     def __init__(self, radii, box: float = 1.0, eps: float = 1.0, skin: float | None = None,
                  neighbor_method: str = "auto"):
-        from .neighbors import NeighborList
-
         self.radii = np.asarray(radii, dtype=np.float64)
         if self.radii.ndim != 1 or self.radii.size < 2:
             raise ValueError("radii must be a 1-d array of at least 2 grains")
@@ -283,7 +249,7 @@ class SoftSpheres:
         """Per-pair ``(dr [dim, m] (component-major), r, overlap, |f|/r)``.
 
         ``lo`` ``[n, dim]`` (optional) is the low-order part of compensated positions
-        ``x + lo`` (see :func:`two_sum_add`): separations are then accurate to ~1e-18
+        ``x + lo`` (see :func:`vctg_sim.vecops.two_sum_add`): separations are then accurate to ~1e-18
         instead of the ~1e-16 rounding of coordinates in [0, 1).
         """
         dr, r = self._separations(x, lo)

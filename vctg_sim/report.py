@@ -1,36 +1,19 @@
 """Scene outputs: ``data.npz``, ``fit.json`` and ``report.md`` (all written atomically with
-:func:`vctg_sim.packing.atomic_write`), and the ensemble summary they report."""
+:func:`vctg_theory.fileio.atomic_write`), and the ensemble summary they report."""
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
-from vctg_sim.packing import atomic_write
+from vctg_theory.fileio import atomic_write, atomic_write_text, to_jsonable
 
 __all__ = ["ensemble_summary", "write_report", "write_data", "write_fit_json"]
 
 
-def _atomic_write_text(path: Path, text: str):
-    atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(float(x)) else None
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    return x
+_atomic_write_text = atomic_write_text
+_jsonable = to_jsonable  # benchmarks/reproduce_paper.py imports this name (until reworked)
 
 
 def write_data(path, data: dict) -> None:
@@ -62,26 +45,24 @@ def ensemble_summary(data: dict, dim: int) -> dict:
 
 
 def _fit_lines(L, scene, fitres):
-    """The "Fits" section of report.md (appended to ``L``)."""
-    L.append(f"Backend: `{fitres['backend']}`. Candidate classes: {', '.join(scene.classes)}.\n")
+    """The "Fits" section of report.md (appended to ``L``), from the fit schema
+    (:meth:`vctg_theory.fit.SelectionResult.summary`)."""
+    L.append(f"Backend: `{fitres['backend']}`. Candidate classes: {', '.join(fitres['candidates'])}.\n")
     if fitres.get("objective_note"):
         L.append(f"Objective: {fitres['objective_note']}.\n")
     L.append("| class | k | deviance | ΔAIC | ΔBIC | min p vs larger | adequate |\n|---|---|---|---|---|---|---|")
-    for ev in fitres["evidence"]:
-        ps = [t["p_value"] for t in ev["lrt"] if t["dof"] > 0 and t["p_value"] is not None]
-        L.append(f"| {ev['class']} | {ev['nvarys']} | {ev['deviance']:.2f} | {ev['delta_aic']:.2f} | "
-                 f"{ev['delta_bic']:.2f} | {min(ps):.3g} | " if ps else
-                 f"| {ev['class']} | {ev['nvarys']} | {ev['deviance']:.2f} | {ev['delta_aic']:.2f} | "
-                 f"{ev['delta_bic']:.2f} | — | ")
-        L[-1] += ("yes" if ev["adequate"] else "no") + " |"
+    for row in fitres["table"]:
+        p = row["min_p_vs_larger"]
+        L.append(f"| {row['class']} | {row['nfree']} | {row['deviance']:.2f} | {row['delta_aic']:.2f} | "
+                 f"{row['delta_bic']:.2f} | {'—' if p is None else f'{p:.3g}'} | "
+                 f"{'yes' if row['adequate'] else 'no'} |")
     L.append("")
     sel = fitres["selected"]
-    L.append(f"**Selected class: {sel}** — {fitres['rule']}. Lowest BIC: {fitres['bic_best']}.\n")
-    for ev in fitres["evidence"]:
-        for t in ev["lrt"]:
-            p = "n/a" if t["p_value"] is None else f"{t['p_value']:.3g}"
-            L.append(f"- {ev['class']} vs {t['vs']}: Δdeviance = {t['delta_deviance']:.2f} on "
-                     f"{t['dof']} dof, p = {p}")
+    L.append(f"**Selected class: {sel}** — {fitres['rule']}. Lowest BIC: {fitres['chosen_by']['bic']}.\n")
+    for t in fitres["lrt"]:
+        p = "n/a" if t["p_value"] is None else f"{t['p_value']:.3g}"
+        L.append(f"- {t['small']} vs {t['large']}: Δdeviance = {t['delta_deviance']:.2f} on "
+                 f"{t['df']} dof, p = {p}")
     L.append("")
     for cls, f in fitres["fits"].items():
         L.append(f"### {cls}{' (selected)' if cls == sel else ''}\n")
@@ -90,31 +71,33 @@ def _fit_lines(L, scene, fitres):
             if not p["vary"]:
                 L.append(f"| {k} | {_fmt(p['value'])} (held fixed: not identified by these data) | — |")
                 continue
-            meth = f" ({p['stderr_method']})" if p.get("stderr_method") else ""
-            ci = p.get("ci68")
-            cis = "—" if not ci or None in ci else f"[{ci[0]:.4g}, {ci[1]:.4g}] ({p.get('ci68_method')})"
-            if p.get("at_bound"):
+            meth = f" ({p['stderr_method']})" if p["stderr_method"] else ""
+            ci = p["ci68"]
+            cis = "—" if not ci or None in ci else f"[{ci[0]:.4g}, {ci[1]:.4g}] ({p['ci68_method']})"
+            if p["at_bound"]:
                 cis += " — at its bound: one-sided"
             L.append(f"| {k} | {_fmt(p['value'], p['stderr'])}{meth} | {cis} |")
-        for k, p in f.get("derived", {}).items():
-            if k in f["params"] or not isinstance(p, dict):
+        for k, p in f["derived"].items():
+            if k in f["params"]:
                 continue
             ident = "" if p.get("identified", True) else " (not identified)"
             L.append(f"| {k} (derived) | {_fmt(p.get('value'), p.get('stderr'))}{ident} | |")
         L.append("")
-        for n_ in f.get("notes", []):
+        for n_ in f["notes"]:
             L.append(f"- {n_}")
-        if f.get("notes"):
+        for w in f["warnings"]:
+            L.append(f"- warning: {w}")
+        if f["notes"] or f["warnings"]:
             L.append("")
-    if "bootstrap" in fitres:
-        b = fitres["bootstrap"]
-        L.append(f"### Bootstrap over packings ({b['class']}, {b['n_resamples']} resamples)\n")
-        L.append("| parameter | best fit | bootstrap std | 16–84 % |\n|---|---|---|---|")
-        for k, st in b["stats"].items():
-            L.append(f"| {k} | {_fmt(st['mean'])} | {_fmt(st['std'])} | {_fmt(st['p16'])} – {_fmt(st['p84'])} |")
-        if b.get("note"):
-            L.append(f"\n{b['note']}.")
-        L.append("")
+        b = f["bootstrap"]
+        if b:
+            L.append(f"Bootstrap over packings: {b['n']} resamples ({b['n_failed']} failed); the response "
+                     "data are held fixed.\n")
+            L.append("| parameter | bootstrap std | 16–84 % |\n|---|---|---|")
+            for k, st in b["stderr"].items():
+                ci = b["ci68"][k] or [None, None]
+                L.append(f"| {k} | {_fmt(st)} | {_fmt(ci[0])} – {_fmt(ci[1])} |")
+            L.append("")
 
 
 def write_report(path, scene, summary, fitres, data, timings, ens_info):
