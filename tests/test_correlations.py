@@ -152,8 +152,7 @@ def test_real_space_parseval_and_inverse():
         dg = g - g.mean((0, 1))
         maps.append(dg)
         c0 = n_grid // 2
-        G = np.fft.ifftshift(rs._acc.mean["G"], axes=(0, 1)) if rs.n_packings == 1 else None
-        if G is not None:  # first packing: G(0) = mean_x df_a df_b (Parseval)
+        if rs.n_packings == 1:  # first packing: G(0) = mean_x df_a df_b (Parseval)
             assert np.allclose(rs.map[c0, c0], np.einsum("xya,xyb->ab", dg, dg) / n_grid ** 2)
             # explicit circular correlation at a shift
             sh = np.roll(dg, (2, -3), axis=(0, 1))  # df(x - r) with r = (2, -3)

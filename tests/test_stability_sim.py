@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vctg_sim.packing import UNJAMMED_ENERGY_PER_GRAIN, jam, relax
-from vctg_sim.response import PointForceResponse, _contact_set, point_force
+from vctg_sim.response import PointForceResponse, contact_set, point_force
 
 DIM = 2
 N = 128
@@ -95,7 +95,7 @@ def test_contact_breaking_force_is_recorded():
         c = p.positions[resp.centres_for(p)[0]]
         f_ext, _, _ = point_force(p, c, ratio * fbar)
         new = relax(p, external_force=f_ext, method="cg", ftol=1e-10)
-        before, after = _contact_set(p), _contact_set(new)
+        before, after = contact_set(p), contact_set(new)
         assert rec["contacts_broken"] == len(before - after)
         assert rec["contacts_made"] == len(after - before)
         assert rec["converged"] == new.converged

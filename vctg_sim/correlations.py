@@ -34,7 +34,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sps
 
-from vctg_theory.voigt import check_dim, stress_to_voigt, voigt_labels, voigt_pairs, voigt_size
+from vctg_theory.stable import divergence_operator
+from vctg_theory.voigt import check_dim, stress_to_voigt, voigt_labels, voigt_size
+
+from .accumulate import RunningMean
+from .packing import Packing
+from .space import wrap
 
 __all__ = [
     "q_lattice", "fourier_sum", "fourier_sum_direct", "StressField", "StressCorrelation",
@@ -90,15 +95,13 @@ class StressField:
 def _extract(obj, dim: int | None = None):
     """-> (positions [M, d], Voigt stresses [M, n], box lengths [d], dim) of the grains that
     carry stress (non-rattlers of a Packing, ``mask`` of a StressField)."""
-    if hasattr(obj, "grain_stress"):
-        pos, sig, box = obj.positions, obj.grain_stress, getattr(obj, "box", 1.0)
-        mask = getattr(obj, "rattler", None)
-        mask = None if mask is None else ~np.asarray(mask, dtype=bool)
-    elif hasattr(obj, "stresses"):
+    if isinstance(obj, Packing):
+        pos, sig, box = obj.positions, obj.grain_stress, obj.box
+        mask = ~np.asarray(obj.rattler, dtype=bool)
+    elif isinstance(obj, StressField):
         pos, sig, box, mask = obj.positions, obj.stresses, obj.box, obj.mask
     else:
-        raise ValueError("packing must be a Packing (positions, grain_stress, rattler, box) "
-                         f"or a StressField; got {type(obj).__name__}")
+        raise ValueError(f"packing must be a Packing or a StressField; got {type(obj).__name__}")
     pos = np.asarray(pos, dtype=float)
     if pos.ndim != 2 or pos.shape[1] not in (2, 3):
         raise ValueError(f"positions must have shape (N, 2) or (N, 3); got {pos.shape}")
@@ -227,55 +230,19 @@ def hammer(theta, phi):
 def divergence(q, C) -> np.ndarray:
     """``D[q, j, b] = q_i C_(ij),b`` for Voigt matrices ``C [nq, n, m]`` (first Voigt index
     contracted with q, tensor components) -> ``[nq, d, m]``; a Voigt field ``[nq, n]`` gives
-    ``q_i sigma_ij(q)`` ``[nq, d]``.  For the raw (not mean-subtracted) lattice sum force
-    balance makes this vanish up to grain-size corrections relative to ``|q| |C|``; under an
-    external force ``-i q_i sigma_ij(q) = f_j(q)`` (Gauss's law, DESIGN section 2)."""
+    ``q_i sigma_ij(q)`` ``[nq, d]``.  ``D = T(q) C`` with the divergence operator ``T(q)``
+    of :func:`vctg_theory.stable.divergence_operator`.  For the raw (not mean-subtracted)
+    lattice sum force balance makes this vanish up to grain-size corrections relative to
+    ``|q| |C|``; under an external force ``-i q_i sigma_ij(q) = f_j(q)`` (Gauss's law,
+    DESIGN section 2)."""
     q = np.asarray(q, dtype=float)
     C = np.asarray(C)
-    dim = q.shape[1]
-    pairs = voigt_pairs(dim)
     if C.ndim == 2:
         return divergence(q, C[:, :, None])[:, :, 0]
-    if C.ndim != 3 or C.shape[1] != len(pairs) or C.shape[0] != q.shape[0]:
-        raise ValueError(f"C must have shape ({q.shape[0]}, {len(pairs)}[, m]); got {C.shape}")
-    idx = np.empty((dim, dim), dtype=int)
-    for a, (i, j) in enumerate(pairs):
-        idx[i, j] = idx[j, i] = a
-    D = np.zeros((q.shape[0], dim, C.shape[2]), dtype=np.result_type(C, float))
-    for j in range(dim):
-        for i in range(dim):
-            D[:, j, :] += q[:, i, None] * C[:, idx[i, j], :]
-    return D
-
-
-class _Welford:
-    """Running mean and standard error of named arrays (complex: re and im separately)."""
-
-    def __init__(self):
-        self.n, self.mean, self.m2 = 0, {}, {}
-
-    def add(self, **arrays):
-        self.n += 1
-        for k, x in arrays.items():
-            x = np.asarray(x)
-            if self.n == 1:
-                self.mean[k] = x.astype(np.result_type(x, float)).copy()
-                self.m2[k] = np.zeros_like(self.mean[k])
-            else:
-                d = x - self.mean[k]
-                self.mean[k] = self.mean[k] + d / self.n
-                d2 = x - self.mean[k]
-                self.m2[k] = self.m2[k] + (d.real * d2.real + 1j * d.imag * d2.imag
-                                           if np.iscomplexobj(d) else d * d2)
-
-    def sem(self, k):
-        m2 = self.m2[k]
-        if self.n < 2:
-            return np.full_like(m2, np.nan + (1j * np.nan if np.iscomplexobj(m2) else 0))
-        f = 1.0 / (self.n * (self.n - 1))
-        if np.iscomplexobj(m2):
-            return np.sqrt(m2.real * f) + 1j * np.sqrt(m2.imag * f)
-        return np.sqrt(m2 * f)
+    n = voigt_size(q.shape[1])
+    if C.ndim != 3 or C.shape[1] != n or C.shape[0] != q.shape[0]:
+        raise ValueError(f"C must have shape ({q.shape[0]}, {n}[, m]); got {C.shape}")
+    return np.einsum("qja,qab->qjb", divergence_operator(q), C)
 
 
 def _bin_matrix(idx, n_bins) -> sps.csr_matrix:
@@ -286,7 +253,7 @@ def _bin_matrix(idx, n_bins) -> sps.csr_matrix:
 
 
 # ----------------------------------------------------------------------------- Fourier accumulator
-class StressCorrelation:
+class StressCorrelation(RunningMean):
     """Accumulate ``C_ab(q) = <Delta sigma_a(q) Delta sigma_b(-q)>`` over packings (freud style).
 
     Parameters (constructor): ``q_max`` (> 0, units 1/L), ``dim``, ``box`` (default 1),
@@ -351,7 +318,7 @@ class StressCorrelation:
     # -- accumulation
     def reset(self):
         """Forget all accumulated packings; returns self."""
-        self._acc = _Welford()
+        super().reset()
         self.last_field = None
         return self
 
@@ -373,7 +340,7 @@ class StressCorrelation:
         flat = Cp.reshape(Cp.shape[0], -1)
         dP = F[:, :self.dim].sum(axis=1) / self.dim
         PP = np.abs(dP) ** 2
-        self._acc.add(C=Cp,
+        self._add(C=Cp,
                       ang=(self._Bang @ flat).reshape(-1, self.n, self.n),
                       rad=(self._Brad @ flat).reshape(-1, self.n, self.n),
                       PP=PP, PPm=np.array(PP.mean()))
@@ -381,14 +348,6 @@ class StressCorrelation:
         return self
 
     # -- results
-    def _need(self):
-        if self._acc.n == 0:
-            raise ValueError("no packings accumulated yet; call compute() first")
-
-    @property
-    def n_packings(self) -> int:
-        return self._acc.n
-
     @property
     def q(self) -> np.ndarray:
         """Lattice wave vectors ``[nq, d]`` (1/L)."""
@@ -405,22 +364,20 @@ class StressCorrelation:
 
     @property
     def C(self) -> np.ndarray:
-        self._need()
-        return self._acc.mean["C"]
+        return self._mean("C")
 
     @property
     def C_err(self) -> np.ndarray:
-        self._need()
-        return self._acc.sem("C")
+        return self._sem("C")
 
     def _profile(self, key, count, measure, kind):
-        self._need()
+        self._require()
         if kind not in ("integral", "mean"):
             raise ValueError(f"kind must be 'integral' or 'mean', got {kind!r}")
         with np.errstate(invalid="ignore", divide="ignore"):
             scale = (self._dV / measure) if kind == "integral" else 1.0 / count
             scale = np.where(count > 0, scale, np.nan)[:, None, None]
-        return self._acc.mean[key] * scale, self._acc.sem(key) * scale
+        return self._mean(key) * scale, self._sem(key) * scale
 
     def angular_profile(self, kind: str = "integral"):
         """Angular profile integrated over ``|q| <= q_max`` at fixed direction.
@@ -451,14 +408,12 @@ class StressCorrelation:
     def pressure_correlation(self):
         """``<Delta P(q) Delta P(-q)>`` with ``P = tr sigma / d``: ``(value [nq], err [nq])``
         real, plus nothing else; see :meth:`pressure_correlation_mean` for the q-average."""
-        self._need()
-        return self._acc.mean["PP"], self._acc.sem("PP")
+        return self._mean("PP"), self._sem("PP")
 
     def pressure_correlation_mean(self):
         """Mean of ``<Delta P Delta P>`` over all lattice q with ``|q| <= q_max``:
         ``(value, standard error over packings)`` floats."""
-        self._need()
-        return float(self._acc.mean["PPm"]), float(self._acc.sem("PPm"))
+        return float(self._mean("PPm")), float(self._sem("PPm"))
 
     def real_space(self, n_grid: int | None = None):
         """Inverse lattice transform of the accumulated ``C`` (restricted to ``|q| <= q_max``,
@@ -466,7 +421,7 @@ class StressCorrelation:
         ``C(r) = (1/V) sum_q C(q) exp(-i q.r)`` on a periodic grid of ``n_grid`` points per
         axis (default the smallest power of two >= 2 M + 1).  Returns ``(coords [n_grid]`` per
         axis, centred on 0, as a list, ``value [n_grid]*d + [n, n]`` real)``."""
-        self._need()
+        self._require()
         M = np.abs(self._nvec).max(axis=0)
         if n_grid is None:
             n_grid = int(2 ** np.ceil(np.log2(2 * M.max() + 1)))
@@ -501,7 +456,7 @@ def coarse_grain(positions, stresses, box=1.0, n_grid: int = 32, normalize: str 
     if normalize not in ("volume", "mean"):
         raise ValueError(f"normalize must be 'volume' or 'mean', got {normalize!r}")
     n_grid, L = int(n_grid), box_lengths(box, dim)
-    cell = np.floor(np.mod(r / L, 1.0) * n_grid).astype(int) % n_grid
+    cell = np.floor(wrap(r / L, 1.0) * n_grid).astype(int) % n_grid
     flat = np.ravel_multi_index(tuple(cell.T), (n_grid,) * dim)
     nc = n_grid ** dim
     out = np.stack([np.bincount(flat, weights=sv[:, a], minlength=nc) for a in range(sv.shape[1])], -1)
@@ -513,7 +468,7 @@ def coarse_grain(positions, stresses, box=1.0, n_grid: int = 32, normalize: str 
     return out.reshape((n_grid,) * dim + (sv.shape[1],))
 
 
-class RealSpaceCorrelation:
+class RealSpaceCorrelation(RunningMean):
     """Real-space correlation map of the box-averaged stress field, by FFT (freud style).
 
     For each packing the field ``f = coarse_grain(...)`` (non-rattlers) has its cell mean
@@ -533,7 +488,8 @@ class RealSpaceCorrelation:
         self.reset()
 
     def reset(self):
-        self._acc = _Welford()
+        """Forget all accumulated packings; returns self."""
+        super().reset()
         self.last_field = None
         return self
 
@@ -548,13 +504,9 @@ class RealSpaceCorrelation:
         df = f - f.mean(axis=axes)
         F = np.fft.fftn(df, axes=axes)
         G = np.fft.ifftn(F[..., :, None] * np.conj(F[..., None, :]), axes=axes).real / self.n_grid ** self.dim
-        self._acc.add(G=np.fft.fftshift(G, axes=axes))
+        self._add(G=np.fft.fftshift(G, axes=axes))
         self.last_field = f
         return self
-
-    @property
-    def n_packings(self) -> int:
-        return self._acc.n
 
     @property
     def coords(self):
@@ -562,12 +514,8 @@ class RealSpaceCorrelation:
 
     @property
     def map(self) -> np.ndarray:
-        if self._acc.n == 0:
-            raise ValueError("no packings accumulated yet; call compute() first")
-        return self._acc.mean["G"]
+        return self._mean("G")
 
     @property
     def map_err(self) -> np.ndarray:
-        if self._acc.n == 0:
-            raise ValueError("no packings accumulated yet; call compute() first")
-        return self._acc.sem("G")
+        return self._sem("G")

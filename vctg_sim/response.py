@@ -46,13 +46,14 @@ import warnings
 import numpy as np
 
 from vctg_theory.voigt import stress_to_voigt, voigt_labels, voigt_pairs, voigt_size
-from vctg_sim.correlations import _Welford
 
-__all__ = ["point_force", "PointForceResponse", "mirror_signs"]
+from .accumulate import RunningMean
+from .minimize import METHODS
+from .packing import Packing, relax
+from .space import displacement, minimum_image
+from .warnlog import WarningLog
 
-
-def _min_image(dr, L):
-    return dr - L * np.round(dr / L)
+__all__ = ["point_force", "PointForceResponse", "mirror_signs", "contact_set"]
 
 
 def mirror_signs(dim: int) -> np.ndarray:
@@ -78,9 +79,9 @@ def point_force(packing, centre, F: float, r0: float = 0.05, a: float = 0.45):
     if not (r0 > 0 and a > 0):
         raise ValueError(f"r0 and a must be > 0, got r0={r0!r}, a={a!r}")
     live = ~np.asarray(packing.rattler, dtype=bool)
-    rel = _min_image(pos - c, L)
+    rel = displacement(pos, c, L)
     disc = np.nonzero(live & (np.linalg.norm(rel, axis=1) <= r0))[0]
-    dy_line = _min_image(pos[:, 1] - (c[1] - a), L)
+    dy_line = minimum_image(pos[:, 1] - (c[1] - a), L)
     line = np.nonzero(live & (np.abs(dy_line) < np.asarray(packing.radii)))[0]
     if disc.size == 0:
         raise ValueError(f"no non-rattler grain within r0={r0} of centre {c}")
@@ -96,34 +97,39 @@ def point_force(packing, centre, F: float, r0: float = 0.05, a: float = 0.45):
     return f, disc, line
 
 
-def _contact_set(p):
-    c = np.sort(np.asarray(p.contacts, dtype=np.int64).reshape(-1, 2), axis=1)
+def contact_set(packing: Packing) -> set:
+    """The contacts of ``packing`` as a set of ``(i, j)`` int pairs with ``i < j``."""
+    c = np.sort(np.asarray(packing.contacts, dtype=np.int64).reshape(-1, 2), axis=1)
     return set(map(tuple, c))
 
 
-class PointForceResponse:
+class PointForceResponse(RunningMean):
     """Point-force response, averaged over disc centres and packings (freud style).
 
     Parameters (constructor): ``F`` (total force, default 10), ``r0`` (0.05), ``a`` (0.45),
     ``n_grid`` (map cells per axis, even, default 32), ``extent`` (map half-width, default
     L/2), ``max_centres`` (None: every grain in the nominal disc), ``symmetrize`` (False),
     ``annulus`` ((0.075, 0.3)), ``n_theta`` (angular bins, even, default 24), ``centre``
-    (nominal disc centre, default the box centre), ``method`` ('cg'), ``ftol`` (default
-    1e-10; None: the packing's own -- measured: CG at N = 2048 stalls at a residual 1.6e-12,
-    the rounding floor, so 1e-12 flags every relaxation as unconverged), ``relax_kwargs`` (extra arguments of ``relax``), ``skip_unconverged``
-    (True: a relaxation that did not converge is recorded but left out of the averages,
-    with a warning).
+    (nominal disc centre, default the box centre); the relaxation (:func:`relax`):
+    ``method`` ('cg'), ``ftol`` (default 1e-10; None: the packing's own -- measured: CG at
+    N = 2048 stalls at a residual 1.6e-12, the rounding floor, so 1e-12 flags every
+    relaxation as unconverged), ``max_iter`` (None: the minimiser's cap), ``skin`` (None:
+    the Verlet default); ``skip_unconverged`` (True: a relaxation that did not converge is
+    recorded but left out of the averages, with a warning).
 
     Data (``compute``): a ``Packing``.  Results: ``map``/``map_err`` ``[n_grid]*d + [n]``
     (Voigt response, mean / s.e. over packings), ``background`` (the field without force,
-    same grid), ``coords``, ``angular()``, ``records``, ``n_packings``, ``n_relaxations``.
+    same grid), ``coords``, ``angular()``, ``records`` (one dict per relaxation, with the
+    warnings raised during it as ``"warnings"``: list of ``"Category: message"``),
+    ``n_packings``, ``n_relaxations``.
     """
 
     def __init__(self, F: float = 10.0, r0: float = 0.05, a: float = 0.45, n_grid: int = 32,
                  extent: float | None = None, max_centres: int | None = None,
                  symmetrize: bool = False, annulus=(0.075, 0.3), n_theta: int = 24,
                  centre=None, method: str = "cg", ftol: float | None = 1e-10,
-                 relax_kwargs: dict | None = None, skip_unconverged: bool = True):
+                 max_iter: int | None = None, skin: float | None = None,
+                 skip_unconverged: bool = True):
         if not np.isfinite(F):
             raise ValueError(f"F must be finite, got {F!r}")
         if not (np.isfinite(r0) and r0 > 0):
@@ -141,19 +147,31 @@ class PointForceResponse:
             raise ValueError(f"annulus must be (r_in, r_out) with 0 <= r_in < r_out, got {annulus!r}")
         if extent is not None and not extent > 0:
             raise ValueError(f"extent must be > 0, got {extent!r}")
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))}, "
+                             f"got {method!r}")
+        if ftol is not None and not (np.isfinite(ftol) and ftol > 0):
+            raise ValueError(f"ftol must be None or a finite number > 0, got {ftol!r}")
+        if max_iter is not None and (isinstance(max_iter, bool) or int(max_iter) != max_iter
+                                     or max_iter < 1):
+            raise ValueError(f"max_iter must be None or an integer >= 1, got {max_iter!r}")
+        if skin is not None and not (np.isfinite(skin) and skin > 0):
+            raise ValueError(f"skin must be None or a finite number > 0, got {skin!r}")
         self.F, self.r0, self.a = float(F), float(r0), float(a)
         self.n_grid, self.extent = int(n_grid), extent
         self.max_centres = None if max_centres is None else int(max_centres)
         self.symmetrize, self.annulus, self.n_theta = bool(symmetrize), (r1, r2), int(n_theta)
         self.centre = None if centre is None else np.asarray(centre, dtype=float)
         self.method, self.ftol = method, ftol
-        self.relax_kwargs = dict(relax_kwargs or {})
+        self.max_iter = None if max_iter is None else int(max_iter)
+        self.skin = None if skin is None else float(skin)
         self.skip_unconverged = bool(skip_unconverged)
         self.dim = None
         self.reset()
 
     def reset(self):
-        self._acc = _Welford()
+        """Forget all accumulated packings and records; returns self."""
+        super().reset()
         self.records = []
         self._L = None
         return self
@@ -188,7 +206,7 @@ class PointForceResponse:
         return out / vol[:, None]
 
     def _fields(self, pos, sig, c):
-        rel = _min_image(pos - c, self._L)
+        rel = displacement(pos, c, self._L)
         sv = stress_to_voigt(np.asarray(sig, dtype=float))
         m, a = self._grid_sum(rel, sv), self._sector_sum(rel, sv)
         if self.symmetrize:
@@ -210,7 +228,7 @@ class PointForceResponse:
         c0 = np.full(packing.dim, L / 2) if self.centre is None else self.centre
         if c0.shape != (packing.dim,):
             raise ValueError(f"centre must have shape ({packing.dim},), got {c0.shape}")
-        d = np.linalg.norm(_min_image(np.asarray(packing.positions) - c0, L), axis=1)
+        d = np.linalg.norm(displacement(packing.positions, c0, L), axis=1)
         idx = np.nonzero(~np.asarray(packing.rattler, bool) & (d <= self.r0))[0]
         idx = idx[np.argsort(d[idx], kind="stable")]
         if idx.size == 0:   # small 3D packings: fall back to the nearest non-rattler
@@ -223,13 +241,18 @@ class PointForceResponse:
     def compute(self, packing, reset: bool = False, relax_fn=None):
         """Measure the response of one packing (all its disc centres); returns self.
 
-        ``relax_fn`` (default ``vctg_sim.packing.relax``) is called as
-        ``relax_fn(packing, external_force=..., method=..., ftol=..., **relax_kwargs)``.
+        ``relax_fn`` (default :func:`vctg_sim.packing.relax`) is called as
+        ``relax_fn(packing, external_force=..., method=..., ftol=..., max_iter=...,
+        skin=...)`` and must return a ``Packing``.  Warnings raised during a relaxation are
+        recorded in its record (``"warnings"``), not passed on; the "did not converge;
+        left out" warning of ``skip_unconverged`` is passed on.
         """
+        if not isinstance(packing, Packing):
+            raise ValueError(f"packing must be a Packing, got {type(packing).__name__}")
         if reset:
             self.reset()
         if relax_fn is None:
-            from vctg_sim.packing import relax as relax_fn
+            relax_fn = relax
         dim, L = int(packing.dim), float(packing.box)
         if self.dim is None:
             self.dim = dim
@@ -243,25 +266,26 @@ class PointForceResponse:
         elif L != self._L:
             raise ValueError(f"packing box {L} differs from earlier packings' box {self._L}")
         pos0 = np.asarray(packing.positions, dtype=float)
-        base_contacts = _contact_set(packing)
+        base_contacts = contact_set(packing)
         rat0 = np.asarray(packing.rattler, bool)
         maps, angs, bgs = [], [], []
         for g in self.centres_for(packing):
             c = pos0[g].copy()
             f_ext, disc, line = point_force(packing, c, self.F, self.r0, self.a)
-            new = relax_fn(packing, external_force=f_ext, method=self.method,
-                           ftol=self.ftol, **self.relax_kwargs)
-            cs = _contact_set(new)
-            rec = {"seed": getattr(packing, "seed", None), "centre_grain": int(g),
+            with WarningLog() as log:
+                new = relax_fn(packing, external_force=f_ext, method=self.method,
+                               ftol=self.ftol, max_iter=self.max_iter, skin=self.skin)
+            if not isinstance(new, Packing):
+                raise TypeError(f"relax_fn must return a Packing, got {type(new).__name__}")
+            cs = contact_set(new)
+            rec = {"seed": packing.seed, "centre_grain": int(g),
                    "n_disc": int(disc.size), "n_line": int(line.size),
                    "total_external_force": f_ext.sum(axis=0).tolist(),
-                   "converged": bool(getattr(new, "converged", True)),
-                   "reason": str(getattr(new, "reason", "")),
-                   "force_residual": float(getattr(new, "force_residual", np.nan)),
-                   "n_iter": int(getattr(new, "n_iter", -1)),
+                   "converged": bool(new.converged), "reason": str(new.reason),
+                   "force_residual": float(new.force_residual), "n_iter": int(new.n_iter),
                    "contacts_broken": len(base_contacts - cs), "contacts_made": len(cs - base_contacts),
                    "rattlers_changed": int(np.sum(np.asarray(new.rattler, bool) != rat0)),
-                   "used": True}
+                   "used": True, "warnings": log.lines}
             if not rec["converged"] and self.skip_unconverged:
                 rec["used"] = False
                 warnings.warn(f"relax did not converge (seed {rec['seed']}, centre grain {g}: "
@@ -277,18 +301,10 @@ class PointForceResponse:
             angs.append(a1)
             bgs.append(m0)
         if maps:
-            self._acc.add(map=np.mean(maps, 0), ang=np.mean(angs, 0), bg=np.mean(bgs, 0))
+            self._add(map=np.mean(maps, 0), ang=np.mean(angs, 0), bg=np.mean(bgs, 0))
         return self
 
     # -- results
-    def _need(self):
-        if self._acc.n == 0:
-            raise ValueError("no packings accumulated yet; call compute() first")
-
-    @property
-    def n_packings(self) -> int:
-        return self._acc.n
-
     @property
     def n_relaxations(self) -> int:
         return len(self.records)
@@ -300,39 +316,40 @@ class PointForceResponse:
     @property
     def coords(self):
         """Cell centres ``[n_grid]`` (same on every axis), relative to the force centre."""
-        self._need()
+        self._require()
         h = 2 * self._ext / self.n_grid
         return -self._ext + h * (np.arange(self.n_grid) + 0.5)
 
     @property
     def map(self) -> np.ndarray:
-        self._need()
-        return self._acc.mean["map"]
+        return self._mean("map")
 
     @property
     def map_err(self) -> np.ndarray:
-        self._need()
-        return self._acc.sem("map")
+        return self._sem("map")
 
     @property
     def background(self) -> np.ndarray:
         """Mean field without the force on the same grid (the paper's panel (a))."""
-        self._need()
-        return self._acc.mean["bg"]
+        return self._mean("bg")
 
     def angular(self):
         """``(theta_centres [n_theta], response [n_theta, n], err [n_theta, n])``: sector box
         averages on the annulus (integrate over r: multiply by the annulus width measure)."""
-        self._need()
         e = self._theta_edges
-        return 0.5 * (e[1:] + e[:-1]), self._acc.mean["ang"], self._acc.sem("ang")
+        return 0.5 * (e[1:] + e[:-1]), self._mean("ang"), self._sem("ang")
 
     def summary(self) -> dict:
-        """Counts over all relaxations: total, unconverged, contacts broken/made."""
+        """Counts over all relaxations: total, unconverged, contacts broken/made, and the
+        warnings of all relaxations (``"warnings"``: deduplicated lines with counts)."""
         r = self.records
+        log = WarningLog()
+        for x in r:
+            log.update(x["warnings"])
         return {"relaxations": len(r), "unconverged": sum(not x["converged"] for x in r),
                 "used": sum(x["used"] for x in r),
                 "contacts_broken": sum(x["contacts_broken"] for x in r),
                 "contacts_made": sum(x["contacts_made"] for x in r),
                 "max_force_residual": max((x["force_residual"] for x in r), default=np.nan),
-                "n_voigt": voigt_size(self.dim) if self.dim else None}
+                "n_voigt": voigt_size(self.dim) if self.dim else None,
+                "warnings": log.lines}
