@@ -6,16 +6,29 @@
 lattice points of each angular bin: :func:`_angular_bins`, :func:`_bin_mean`) and
 real-space maps; for ``"response"`` the point-force response maps and angular response
 (:mod:`vctg_sim.response`, one process-pool task per packing: :func:`_response_task`).
-:func:`_theory_bins`: a class's correlator averaged over the same bins (for the figures).
+:func:`theory_bins`: a class's correlator averaged over the same bins (for the figures).
+
+Warnings raised while measuring (in this process and in the response workers) are
+recorded, never silenced: ``out["warnings"]`` lists them as deduplicated
+``"Category: message"`` lines with counts; each response relaxation record carries its
+own (``"warnings"``).
 """
 from __future__ import annotations
 
 import concurrent.futures as cf
-import warnings
 
 import numpy as np
+from tqdm.auto import tqdm
 
-__all__ = ["measure_scene"]
+from vctg_theory.kernels import correlator
+from vctg_theory.stats import mean_sem
+
+from .correlations import StressCorrelation
+from .packing import Packing
+from .response import PointForceResponse
+from .warnlog import WarningLog
+
+__all__ = ["measure_scene", "theory_bins"]
 
 
 def _angular_bins(q, dim, n_theta, n_phi):
@@ -44,39 +57,37 @@ def _bin_mean(values, idx, nb):
     return out.reshape((nb,) + values.shape[1:])
 
 
-def _mean_sem(stack):
-    stack = np.asarray(stack, dtype=float)
-    m = stack.mean(axis=0)
-    s = stack.std(axis=0, ddof=1) / np.sqrt(stack.shape[0]) if stack.shape[0] > 1 else np.full_like(m, np.nan)
-    return m, s
-
-
 def _response_task(path, params):
-    """Worker: point-force response of one packing (top level for process pools)."""
-    from vctg_sim.packing import Packing
-    from vctg_sim.response import PointForceResponse
+    """Worker: point-force response of one packing (top level for process pools).
+
+    Returns ``(fields or None, records, F, {warning text: count})``."""
     p = Packing.load(path)
     fbar = float(np.linalg.norm(p.contact_forces, axis=1).mean())
     F = params["force"] * fbar
     r = PointForceResponse(F=F, r0=params["r0"], a=params["a"], n_grid=params["n_grid"],
                            max_centres=params["max_centres"], symmetrize=params["symmetrize"],
                            annulus=tuple(params["annulus"]), n_theta=params["n_theta"])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with WarningLog() as log:
         r.compute(p)
     if r.n_packings == 0:
-        return None, r.records, F
+        return None, r.records, F, log.counts
     th, ang, _ = r.angular()
     # normalise by F so packings with different mean contact forces average consistently
     return {"map": r.map / F, "ang": ang / F, "bg": r.background, "coords": r.coords,
-            "theta": th}, r.records, F
+            "theta": th}, r.records, F, log.counts
 
 
 def measure_scene(scene, packings: list, paths: list, progress: bool = True) -> dict:
-    """Measure what the scene asks for; returns a flat dict of arrays/scalars (-> data.npz)."""
-    from tqdm.auto import tqdm
-    from vctg_sim.correlations import StressCorrelation
+    """Measure what the scene asks for; returns a flat dict of arrays/scalars (-> data.npz)
+    plus ``"warnings"`` (list of str, see the module docstring)."""
+    log = WarningLog()
+    with log:
+        out = _measure(scene, packings, paths, progress, log)
+    out["warnings"] = log.lines
+    return out
 
+
+def _measure(scene, packings, paths, progress, log):
     d = scene.dim
     out = {}
     out["packing_seed"] = np.array([p.seed for p in packings])
@@ -106,7 +117,7 @@ def measure_scene(scene, packings: list, paths: list, progress: bool = True) -> 
         if pc is not None:
             out["ang_phi"] = pc
         out["ang_per_packing"] = prof
-        m, s = _mean_sem(prof)
+        m, s = mean_sem(prof)
         out["ang"], out["ang_err"] = m, s
         coords, rs = sc.real_space()
         out["rs_coords"], out["rs_map"] = coords[0], rs
@@ -119,8 +130,9 @@ def measure_scene(scene, packings: list, paths: list, progress: bool = True) -> 
         try:
             it = (ex.map(_response_task, paths, [params] * len(paths)) if ex
                   else (_response_task(pth, params) for pth in paths))
-            for r, rec, F in tqdm(it, total=len(paths), desc="response", unit="packing",
-                                  disable=not progress):
+            for r, rec, F, counts in tqdm(it, total=len(paths), desc="response",
+                                          unit="packing", disable=not progress):
+                log.update(counts)
                 recs.extend(rec)
                 forces.append(F)
                 if r is not None:
@@ -131,7 +143,7 @@ def measure_scene(scene, packings: list, paths: list, progress: bool = True) -> 
         if not res:
             raise RuntimeError("response: no relaxation converged; see the records")
         for k in ("map", "ang"):
-            m, s = _mean_sem([r[k] for r in res])
+            m, s = mean_sem(np.array([r[k] for r in res]))
             out[f"resp_{k}"], out[f"resp_{k}_err"] = m, s
         out["resp_ang_per_packing"] = np.array([r["ang"] for r in res])
         out["resp_bg"] = np.mean([r["bg"] for r in res], axis=0)
@@ -144,7 +156,15 @@ def measure_scene(scene, packings: list, paths: list, progress: bool = True) -> 
     return out
 
 
-def _theory_bins(m, values, q, idx, nb, kernel=None):
-    from vctg_theory import correlator
+def theory_bins(m, values, q, idx, nb, kernel=None):
+    """A class's correlator averaged over the measurement's angular bins.
+
+    ``m`` a :class:`vctg_theory.ModulusClass`, ``values`` its parameter values, ``q [nq, d]``
+    the lattice (1/L), ``idx [nq]`` / ``nb`` the bins of :func:`_angular_bins`; ``kernel``
+    (default ``correlator(m)``) ``C(q, **values) -> [nq, n, n]``.  Returns ``[nb, n, n]``."""
     C = (kernel or correlator(m))(q, **values)
     return _bin_mean(C, idx, nb)
+
+
+# plot.py (being reworked) still imports the old private name
+_theory_bins = theory_bins
