@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from vctg_theory import moduli
+from vctg_theory.fileio import atomic_write_text
 from vctg_theory.fit import K_nu_from_iso, fit_correlations
 from vctg_theory.sampler import synthetic_correlation_data
 
@@ -114,8 +115,7 @@ def main():
     for r in res["error_vs_packings"]:
         print(f"  {r['dim']:<3d} {r['param']:5s} {r['P']:4d} {r['truth']:8.4g} {r['mean_estimate']:8.4g} "
               f"{r['reported_stderr']:9.3g} {r['scatter_over_seeds']:9.3g}")
-    with open(os.path.join(OUT, "bench_fit.json"), "w") as fh:
-        json.dump(res, fh, indent=1)
+    atomic_write_text(os.path.join(OUT, "bench_fit.json"), json.dumps(res, indent=1))
     try:
         import matplotlib
         matplotlib.use("Agg")

@@ -33,6 +33,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from vctg_sim.packing import bidisperse_radii, jam  # noqa: E402
+from vctg_theory.fileio import atomic_write_text  # noqa: E402
 from vctg_sim.potential import SoftSpheres  # noqa: E402
 
 
@@ -263,8 +264,7 @@ def main(argv=None):
 
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     stem = os.path.join(HERE, "results", "bench_jam" + ("_quick" if args.quick else ""))
-    with open(stem + ".json", "w") as fh:
-        json.dump(out, fh, indent=1, default=float)
+    atomic_write_text(stem + ".json", json.dumps(out, indent=1, default=float))
     _plot(out, stem + ".png")
     print("wrote", stem + ".json", stem + ".png")
 
@@ -292,9 +292,9 @@ def validate(path, seed, n2d=8192):
                                          phi=row["phi"]))
         print(json.dumps(rec), flush=True)
         out.append(rec)
-    with open(path, "w") as fh:
-        json.dump(dict(note="one packing per A_G (vctg jam, FIRE, ftol 1e-12); the paper "
-                            "averages 239 packings at N=8192", rows=out), fh, indent=1)
+    atomic_write_text(path, json.dumps(dict(note="one packing per A_G (vctg jam, FIRE, ftol "
+                                                 "1e-12); the paper averages 239 packings at "
+                                                 "N=8192", rows=out), indent=1))
     print("wrote", path)
 
 

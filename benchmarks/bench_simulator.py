@@ -36,6 +36,7 @@ from vctg_sim.correlations import StressCorrelation  # noqa: E402
 from vctg_sim.minimize import minimize  # noqa: E402
 from vctg_sim.packing import bidisperse_radii, jam  # noqa: E402
 from vctg_sim.potential import SoftSpheres  # noqa: E402
+from vctg_theory.fileio import atomic_write_text  # noqa: E402
 from vctg_theory.fit import CorrelationData, fit_correlations  # noqa: E402
 
 OUT = os.path.join(os.path.dirname(__file__), "results")
@@ -383,8 +384,7 @@ def main():
     print(f"\ntotal: wall {wall:.0f} s, CPU {cpu:.0f} s")
     os.makedirs(OUT, exist_ok=True)
     suf = "_quick" if a.quick else ""
-    with open(os.path.join(OUT, f"bench_simulator{suf}.json"), "w") as fh:
-        json.dump(res, fh, indent=1)
+    atomic_write_text(os.path.join(OUT, f"bench_simulator{suf}.json"), json.dumps(res, indent=1))
     plot(res, os.path.join(OUT, f"bench_simulator{suf}.png"))
 
 

@@ -27,7 +27,6 @@ import os
 import platform
 import sys
 import time
-import warnings
 
 import numpy as np
 
@@ -35,6 +34,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from vctg_sim.packing import jam  # noqa: E402
 from vctg_sim.response import PointForceResponse  # noqa: E402
+from vctg_theory.fileio import atomic_write_text  # noqa: E402
 
 OUT = os.path.join(os.path.dirname(__file__), "results")
 DIM = 2
@@ -157,9 +157,7 @@ def part_response(quick):
             resp = PointForceResponse(F=r * fbar, max_centres=1, n_grid=16, ftol=1e-11,
                                       skip_unconverged=False)
             t = _timer()
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                resp.compute(p)
+            resp.compute(p)          # relaxation warnings are recorded in rec["warnings"]
             wall, cpu = _since(t)
             rec = resp.records[0]
             R = resp.map / (r * fbar)
@@ -173,7 +171,8 @@ def part_response(quick):
                             rattlers_changed=rec["rattlers_changed"],
                             converged=rec["converged"], reason=rec["reason"],
                             force_residual=rec["force_residual"], n_iter=rec["n_iter"],
-                            linearity_error=lin, cpu_s=cpu, wall_s=wall))
+                            linearity_error=lin, cpu_s=cpu, wall_s=wall,
+                            warnings=rec["warnings"]))
     return dict(n=n, phi=0.88, relax_method="cg", relax_ftol=1e-11, F0_over_fbar=ratios[0],
                 rows=out)
 
@@ -333,8 +332,7 @@ def main():
             res = json.load(fh)
         res["failure_table"] = failure_table(res["approach"], res["response"])
         report(res)
-        with open(os.path.join(OUT, f"bench_stability{suf}.json"), "w") as fh:
-            json.dump(res, fh, indent=1)
+        atomic_write_text(os.path.join(OUT, f"bench_stability{suf}.json"), json.dumps(res, indent=1))
         plot(res, os.path.join(OUT, f"bench_stability{suf}.png"))
         return
     t0 = _timer()
@@ -352,8 +350,8 @@ def main():
     report(res)
     print(f"\ntotal: wall {wall:.0f} s, CPU {cpu:.0f} s")
     os.makedirs(OUT, exist_ok=True)
-    with open(os.path.join(OUT, f"bench_stability{suf}.json"), "w") as fh:
-        json.dump(res, fh, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o))
+    atomic_write_text(os.path.join(OUT, f"bench_stability{suf}.json"),
+                      json.dumps(res, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o)))
     plot(res, os.path.join(OUT, f"bench_stability{suf}.png"))
 
 

@@ -29,6 +29,9 @@ import mpmath as mp
 import numpy as np
 import sympy as sp
 
+from vctg_theory.fileio import atomic_write_text
+from vctg_theory.stable import divergence_operator
+
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
@@ -41,21 +44,9 @@ def timed(fn, *args, repeat=3, **kw):
     return best, out
 
 
-def divergence(q):
-    """T(q) [N, 3, 6] (Voigt xx yy zz xy xz yz)."""
-    N = q.shape[0]
-    T = np.zeros((N, 3, 6))
-    qx, qy, qz = q.T
-    T[:, 0, 0], T[:, 1, 1], T[:, 2, 2] = qx, qy, qz
-    T[:, 0, 3], T[:, 1, 3] = qy, qx
-    T[:, 0, 4], T[:, 2, 4] = qz, qx
-    T[:, 1, 5], T[:, 2, 5] = qz, qy
-    return T
-
-
 def baseline_projector(q, W):
     """Batched numpy.linalg on C = W - W T^T (T W T^T)^{-1} T W."""
-    T = divergence(q)
+    T = divergence_operator(q)
     V = np.einsum("ab,nlb->nal", W, T)
     K = np.einsum("nla,nam->nlm", T, V)
     X = np.linalg.solve(K, np.swapaxes(V, 1, 2))
@@ -63,7 +54,7 @@ def baseline_projector(q, W):
 
 
 def baseline_green(q, W):
-    T = divergence(q)
+    T = divergence_operator(q)
     V = np.einsum("ab,nlb->nal", W, T)
     K = np.einsum("nla,nam->nlm", T, V)
     return 1j * np.swapaxes(np.linalg.solve(K, np.swapaxes(V, 1, 2)), 1, 2)
@@ -95,7 +86,7 @@ def mp_projector(q, W, dps=50):
     Wm = mp.matrix(W.tolist())
     out = np.empty((q.shape[0], 6, 6))
     for s, qq in enumerate(q):
-        T = mp.matrix(divergence(qq[None])[0].tolist())
+        T = mp.matrix(divergence_operator(qq[None])[0].tolist())
         V = Wm * T.T
         C = Wm - V * mp.inverse(T * V) * V.T
         out[s] = np.array(C.tolist(), dtype=float)
@@ -236,7 +227,7 @@ def main(argv=None):
             print(f"  lam/mu={float(r):.0e}: " + ", ".join(f"{k}={v:.1e}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
         os.environ.pop("VCTG_CACHE_DIR")
 
-    (RESULTS / "bench_theory.json").write_text(json.dumps(report, indent=1))
+    atomic_write_text(RESULTS / "bench_theory.json", json.dumps(report, indent=1))
     plot(report, RESULTS / "bench_theory.png")
     print("wrote", RESULTS / "bench_theory.json", RESULTS / "bench_theory.png")
 
