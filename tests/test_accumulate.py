@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from vctg_sim.accumulate import RunningMean
-from vctg_sim.warnlog import WarningLog
+from vctg_theory.warnlog import WarningLog
 from vctg_theory.stats import mean_sem
 
 

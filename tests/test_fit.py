@@ -7,10 +7,9 @@ import pytest
 
 from vctg_theory import moduli
 from vctg_theory.fit import (AngularProfileData, ClassSpec, CorrelationData, K_nu_from_iso,
-                             ResponseData, fit_correlations, fit_joint, fit_profile,
-                             iso_from_K_nu, make_lmfit_model)
-from vctg_theory.sampler import synthetic_correlation_data, synthetic_response_data
-from vctg_theory.selection import select_class
+                             PointForceProtocol, ResponseData, fit_correlations, fit_joint,
+                             fit_profile, iso_from_K_nu, make_lmfit_model, select_class,
+                             synthetic_correlation_data, synthetic_response_data)
 
 TWO_PI = 2 * np.pi
 ISO2 = dict(lam=1.0, mu=1.0)
@@ -46,7 +45,7 @@ def test_recover_K_2d_isotropic():
     assert r.success and not r.vary["nu"]
     assert abs(r.params["K"] - K0) < 3 * r.stderr["K"] and abs(r.params["K"] / K0 - 1) < 0.05
     assert r.derived["lam"]["identified"] is False            # lam, mu not identified in 2D
-    assert r.stderr["K"] / K0 == pytest.approx(1 / np.sqrt(d.select().q.shape[0] * 16), rel=0.15)
+    assert r.error("K", "model") / K0 == pytest.approx(1 / np.sqrt(d.select().q.shape[0] * 16), rel=0.15)
 
 
 def test_recover_2d_rectangular_in_the_true_gauge():
@@ -99,8 +98,8 @@ def test_coverage_2d_K():
     hit = hit_s = 0
     for s in range(200):
         r = fit_correlations(data2("isotropic", ISO2, seed=1000 + s), "isotropic", profile=False)
-        hit += abs(r.params["K"] - K0) < r.stderr["K"]
-        hit_s += abs(r.params["K"] - K0) < r.stderr_sandwich["K"]
+        hit += abs(r.params["K"] - K0) < r.error("K", "model")
+        hit_s += abs(r.params["K"] - K0) < r.error("K", "sandwich")
     print(f"coverage 2D K: model {hit / 200:.3f}, sandwich {hit_s / 200:.3f}")
     assert 0.63 <= hit / 200 <= 0.73
     assert 0.60 <= hit_s / 200 <= 0.76        # sandwich from 12 packings is itself noisy
@@ -142,9 +141,11 @@ def test_selection_rotated_and_evidence_table():
     d = data2("rectangular", RECT2, seed=9, grid=32, P=16, nq=8, rotation=0.35)
     s = select_class(d, rotated=["rectangular"])
     assert s.chosen == "rectangular_rotated"
-    assert [r["class"] for r in s.table][:4] == ["isotropic", "square", "rectangular", "general"]
+    assert [r["class"] for r in s.table][:3] == ["isotropic", "square", "rectangular"]
+    assert {r["class"] for r in s.table} == {"isotropic", "square", "rectangular", "rectangular_rotated", "general"}
     js = json.loads(json.dumps(s.summary()))
-    assert js["chosen"] == "rectangular_rotated" and "lrt" in js and len(js["table"]) == 5
+    assert js["selected"] == "rectangular_rotated" and "lrt" in js and len(js["table"]) == 5
+    assert js["fits"]["rectangular_rotated"] == s.best.summary()      # one schema
     assert "chosen rectangular_rotated" in s.report()
 
 
@@ -197,13 +198,13 @@ def test_bootstrap_and_wls_errors():
     d = data2("isotropic", ISO2, seed=21, grid=32, P=16, nq=8)
     r = fit_correlations(d, "isotropic", bootstrap=40, seed=1)
     assert r.bootstrap["n"] == 40 and r.bootstrap["n_failed"] == 0
-    ratio = r.bootstrap["stderr"]["K"] / r.stderr["K"]
+    ratio = r.bootstrap["stderr"]["K"] / r.error("K", "model")
     assert 0.6 < ratio < 1.5
     w = fit_correlations(d, "isotropic", objective="wls", weights="model")
     # the 6 components at one q are one random number (rank 1): lmfit's WLS covariance
     # counts them as independent and is too small; the sandwich is not fooled
-    assert w.stderr_sandwich["K"] > 1.8 * w.stderr["K"]
-    assert abs(w.params["K"] - r.params["K"]) < 2 * r.stderr["K"]
+    assert w.error("K", "sandwich") > 1.8 * w.error("K", "model")
+    assert abs(w.params["K"] - r.params["K"]) < 2 * r.error("K", "model")
 
 
 def test_profile_and_measurement_adapters():
@@ -275,16 +276,17 @@ def test_bad_input():
     with pytest.raises(ValueError):
         ResponseData(np.zeros(4), np.zeros((4, 3)), np.ones((3, 3)), F=1.0)
     with pytest.raises(ValueError):
-        fit_joint(d, synthetic_response_data(moduli("isotropic", 3), ISO3, n_theta=4, n_max=4), "isotropic")
+        fit_joint(d, synthetic_response_data(moduli("isotropic", 3), ISO3, protocol=PointForceProtocol(n_theta=4),
+                                             n_max=4), "isotropic")
 
 
 def test_joint_fit_offsets_profiled():
     m, v = moduli("isotropic", 2), dict(lam=3.0, mu=1.0)
     d = data2("isotropic", v, seed=12)
     rd = synthetic_response_data(m, v, rel_noise=0.02, seed=13, n_max=24)
-    shifted = ResponseData(rd.theta, rd.value + np.array([0.5, -1.0, 0.0]), rd.err, rd.F)
+    shifted = ResponseData(rd.theta, rd.value + np.array([0.5, -1.0, 0.0]), rd.err, rd.F, rd.protocol)
     r0 = fit_joint(d, rd, "isotropic", n_max=24, profile=False)
     r = fit_joint(d, shifted, "isotropic", n_max=24, fit_offset=True, profile=False)
     assert r.nfree == r0.nfree + 3
-    assert np.allclose(r.derived_offsets, [0.5, -1.0, 0.0], atol=0.2)   # noise 0.24 per sector
+    assert np.allclose(r.response_offsets, [0.5, -1.0, 0.0], atol=0.2)   # noise 0.24 per sector
     assert abs(r.params["nu"] - r0.params["nu"]) < r0.stderr["nu"]

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from vctg_theory import correlator, moduli
-from vctg_theory.sampler import (StressFieldSampler, divergence_matrix_numeric, lattice,
-                                 sample_stress_fields, synthetic_correlation_data,
-                                 synthetic_response_data)
+from vctg_theory.fit import PointForceProtocol, synthetic_correlation_data, synthetic_response_data
+from vctg_theory.sampler import StressFieldSampler, lattice, sample_stress_fields
+from vctg_theory.stable import divergence_operator
 
 ISO2 = dict(lam=1.0, mu=1.0)
 RECT2 = dict(L11=3.0, L12=1.0, L22=2.0, L33=2.0)
@@ -32,7 +32,7 @@ def test_gauss_law_exact(name, vals, grid):
     m = moduli(name, 2 if np.ndim(grid) == 0 else 3)
     smp = StressFieldSampler(m, vals, grid)
     s = smp.fourier(seed=3)
-    div = np.einsum("...ja,...a->...j", divergence_matrix_numeric(smp.q), s)
+    div = np.einsum("...ja,...a->...j", divergence_operator(smp.q), s)
     assert np.abs(div).max() < 1e-12 * np.abs(s).max() * np.abs(smp.q).max()
 
 
@@ -93,7 +93,8 @@ def test_sample_stress_fields_shapes():
 
 
 def test_synthetic_response_shape():
-    rd = synthetic_response_data(moduli("isotropic", 2), ISO2, rel_noise=0.0, n_max=16, n_theta=12)
+    rd = synthetic_response_data(moduli("isotropic", 2), ISO2, rel_noise=0.0, n_max=16,
+                                 protocol=PointForceProtocol(n_theta=12))
     assert rd.value.shape == (12, 3) and rd.dim == 2
     # force -F y_hat at the origin: sigma_yy is compressive-positive below/above? it is
     # mirror symmetric in x: theta -> pi - theta leaves xx, yy and flips xy

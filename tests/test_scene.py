@@ -32,7 +32,9 @@ def test_missing_dim_and_bad_values():
     _err({**BASE, "packings": 1}, r"'packings' must be >= 2")
     _err({**BASE, "measure": ["stress"]}, r"'measure' must be")
     _err({**BASE, "measure": ["response"]}, r"'measure' must include 'correlations'")
-    _err({**BASE, "classes": ["cubic"]}, r"'classes'.*unknown symmetry class 'cubic' in 2D")
+    _err({**BASE, "classes": ["cubic"]}, r"'classes'.*'cubic' is not a class the 2D fitter supports")
+    _err({**BASE, "classes": ["general_nonsymmetric"]}, r"'classes'.*not a class the 2D fitter supports")
+    _err({**BASE, "dim": 3, "classes": ["isotropic", "hexagon"]}, r"'classes'.*'hexagon'.*supported")
     _err({**BASE, "n": 12.5}, r"'n' must be an integer")
 
 

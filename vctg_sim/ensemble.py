@@ -42,7 +42,7 @@ from tqdm.auto import tqdm
 from vctg_theory.fileio import write_json
 
 from .packing import Packing, check_jam_args, jam
-from .warnlog import WarningLog
+from vctg_theory.warnlog import WarningLog
 
 __all__ = ["packing_seed", "make_ensemble", "load_ensemble", "ensemble_paths", "EnsembleResult",
            "MANIFEST_NAME", "packing_path"]

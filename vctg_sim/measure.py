@@ -26,7 +26,7 @@ from vctg_theory.stats import mean_sem
 from .correlations import StressCorrelation
 from .packing import Packing
 from .response import PointForceResponse
-from .warnlog import WarningLog
+from vctg_theory.warnlog import WarningLog
 
 __all__ = ["measure_scene", "theory_bins"]
 

@@ -23,6 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
+from vctg_theory.fit import ClassSpec
+from vctg_theory.pointforce import PointForceModel
+from vctg_theory.voigt import voigt_labels
+from vctg_sim.correlations import hammer
+from vctg_sim.measure import _theory_bins
+
 __all__ = ["scene_figures", "lattice_image", "real_space_from_lattice"]
 
 
@@ -78,9 +84,21 @@ def _sym_lim(*arrs):
     return v if v > 0 else 1.0
 
 
-def _theory_values(fitres):
-    sel = fitres["selected"]
-    return sel, fitres["fits"][sel]["values"]
+def _fit_spec(fit, dim):
+    """``(ClassSpec, fit-coordinate parameters)`` of one entry of ``fit.json``'s ``fits``."""
+    return ClassSpec(fit["base_class"], dim, fit["rotated"]), {k: p["value"] for k, p in fit["params"].items()}
+
+
+def _model_C(fit, dim, q):
+    """The fitted class's correlator ``[nq, n, n]`` at ``q`` (rotated classes included)."""
+    spec, p = _fit_spec(fit, dim)
+    return spec.correlator(q, p)
+
+
+def _model_bins(fit, dim, data, nb):
+    """The fitted correlator averaged over the lattice points of each angular bin."""
+    spec, p = _fit_spec(fit, dim)
+    return _theory_bins(None, {}, data["q"], data["ang_bin"], nb, kernel=lambda q: spec.correlator(q, p))
 
 
 def _save(fig, path):
@@ -92,13 +110,11 @@ def _save(fig, path):
 
 # ----------------------------------------------------------------------------- figures
 def fig_pinch_points(scene, data, fitres, path):
-    from vctg_theory import correlator, moduli
-    from vctg_theory.voigt import voigt_labels
     plt = _plt()
     dim, n = scene.dim, 3 if scene.dim == 2 else 6
     labels = voigt_labels(dim)
-    sel, vals = _theory_values(fitres)
-    Cth = correlator(moduli(sel, dim))(data["q"], **vals)
+    sel = fitres["selected"]
+    Cth = _model_C(fitres["fits"][sel], dim, data["q"])
     pairs = _pairs(n)
     dq = 2 * np.pi
     if dim == 2:
@@ -129,9 +145,6 @@ def fig_pinch_points(scene, data, fitres, path):
 
 
 def fig_angular(scene, data, fitres, path):
-    from vctg_sim.measure import _theory_bins
-    from vctg_theory import correlator, moduli
-    from vctg_theory.voigt import voigt_labels
     plt = _plt()
     labels = voigt_labels(2)
     th = data["ang_theta"]
@@ -139,8 +152,7 @@ def fig_angular(scene, data, fitres, path):
     fig, axs = plt.subplots(2, 3, figsize=(12, 6.5), squeeze=False)
     fine_curves = {}
     for cls, f in fitres["fits"].items():
-        m = moduli(cls, 2)
-        fine_curves[cls] = _theory_bins(m, f["values"], data["q"], data["ang_bin"], th.size, correlator(m))
+        fine_curves[cls] = _model_bins(f, 2, data, th.size)
     for k, (a, b) in enumerate(pairs):
         ax = axs.ravel()[k]
         ax.errorbar(th, data["ang"][:, a, b], yerr=data["ang_err"][:, a, b], fmt="o", ms=3,
@@ -160,16 +172,11 @@ def fig_angular(scene, data, fitres, path):
 
 
 def fig_hammer(scene, data, fitres, path):
-    from vctg_sim.correlations import hammer
-    from vctg_sim.measure import _theory_bins
-    from vctg_theory import correlator, moduli
-    from vctg_theory.voigt import voigt_labels
     plt = _plt()
     labels = voigt_labels(3)
-    sel, vals = _theory_values(fitres)
+    sel = fitres["selected"]
     nt, npz = data["ang_theta"].size, data["ang_phi"].size
-    m = moduli(sel, 3)
-    th_bins = _theory_bins(m, vals, data["q"], data["ang_bin"], nt * npz, correlator(m))
+    th_bins = _model_bins(fitres["fits"][sel], 3, data, nt * npz)
     te = np.linspace(0, np.pi, nt + 1)
     pe = np.linspace(-np.pi, np.pi, npz + 1)
     T, P = np.meshgrid(te, pe, indexing="ij")
@@ -193,14 +200,12 @@ def fig_hammer(scene, data, fitres, path):
 
 
 def fig_real_space(scene, data, fitres, path):
-    from vctg_theory import correlator, moduli
-    from vctg_theory.voigt import voigt_labels
     plt = _plt()
     dim = scene.dim
     n = 3 if dim == 2 else 6
     labels = voigt_labels(dim)
-    sel, vals = _theory_values(fitres)
-    Cth = correlator(moduli(sel, dim))(data["q"], **vals)
+    sel = fitres["selected"]
+    Cth = _model_C(fitres["fits"][sel], dim, data["q"])
     ng = 64 if dim == 2 else 32       # band-limited: a finer grid only interpolates
     coords, th = real_space_from_lattice(data["q_n"], Cth, n_grid=ng)
     _, meas = real_space_from_lattice(data["q_n"], data["C"], n_grid=ng)
@@ -230,27 +235,13 @@ def fig_real_space(scene, data, fitres, path):
     return _save(fig, path)
 
 
-def _response_term(data, rp):
-    """The fit's response model (:class:`vctg_theory.response_fit._RespTerm`) for the
-    scene's protocol and sectors, per unit force (the plots use the fit's model only)."""
-    from vctg_theory.fit import ResponseData, _RespTerm
-    v = np.asarray(data["resp_ang"], float)
-    return _RespTerm(ResponseData(data["resp_theta"], v, np.ones_like(v), F=1.0, r0=rp["r0"],
-                                  a=rp["a"], annulus=tuple(rp["annulus"]), box=1.0))
-
-
-def _fit_spec(cls, dim, fit):
-    """``(ClassSpec, fit-coordinate parameters)`` of one scene fit entry."""
-    from vctg_theory.fit import ClassSpec
-    return ClassSpec(cls, dim), {k: p["value"] for k, p in fit["params"].items()}
-
-
 def _response_map(rt, spec, p, coords):
-    """Theory response map: the fit model's ``sigma(q) = G(q) f(q)`` on its lattice,
-    transformed back and averaged over the map cells (centres ``coords``, same per axis)."""
-    d, L = rt.dim, float(rt.resp.box)
+    """Theory response map per unit force: the fit model's ``sigma(q) = G(q) f(q)`` on its
+    lattice (:class:`PointForceModel` ``rt``), transformed back and averaged over the map cells
+    (centres ``coords``, same per axis)."""
+    d, L = rt.dim, rt.protocol.box
     k = 2 * np.pi / L
-    sq = np.einsum("qad,qd->qa", spec.green(rt.q, p), rt.f)            # [nq, n]
+    sq = rt.fourier_stress(lambda q: spec.green(q, p))                 # [nq, n]
     nv = np.rint(rt.q / k).astype(int)
     n_max = int(np.abs(nv).max())
     full = np.zeros((2 * n_max + 1,) * d + (sq.shape[1],), complex)
@@ -265,14 +256,13 @@ def _response_map(rt, spec, p, coords):
 
 
 def fig_response_maps(scene, data, fitres, path):
-    from vctg_theory.voigt import voigt_labels
     plt = _plt()
     dim = scene.dim
     labels = voigt_labels(dim)
     rp = scene.response
     sel = fitres["selected"]
-    spec, p = _fit_spec(sel, dim, fitres["fits"][sel])
-    thmap = _response_map(_response_term(data, rp), spec, p, np.asarray(data["resp_coords"], float))
+    spec, p = _fit_spec(fitres["fits"][sel], dim)
+    thmap = _response_map(PointForceModel(scene.protocol, dim), spec, p, np.asarray(data["resp_coords"], float))
     meas, bg = data["resp_map"], data["resp_bg"]
     if dim == 3:
         mid = meas.shape[2] // 2
@@ -301,19 +291,20 @@ def fig_response_maps(scene, data, fitres, path):
 
 
 def fig_response_angular(scene, data, fitres, path):
-    from vctg_theory.fit import ClassSpec
-    from vctg_theory.voigt import voigt_labels
     plt = _plt()
     dim = scene.dim
     labels = voigt_labels(dim)
     rp = scene.response
     th = data["resp_theta"]
-    rt = _response_term(data, rp)
+    rt = PointForceModel(scene.protocol, dim)
+
+    def model(spec, p):
+        return rt.response(lambda q: spec.green(q, p))
     curves = {}
     for cls, f in fitres["fits"].items():
-        curves[f"{cls} fit"] = rt.model(*_fit_spec(cls, dim, f))
+        curves[f"{cls} fit"] = model(*_fit_spec(f, dim))
     iso = ClassSpec("isotropic", dim)
-    ref = {nu: rt.model(iso, {"K": 1.0, "nu": nu}) for nu in (0.0, 0.25, 0.38, 0.5 - 1e-3)}
+    ref = {nu: model(iso, {"K": 1.0, "nu": nu}) for nu in (0.0, 0.25, 0.38, 0.5 - 1e-3)}
     n = data["resp_ang"].shape[1]
     nc = min(n, 3)
     nr = int(np.ceil(n / nc))

@@ -51,7 +51,7 @@ from .accumulate import RunningMean
 from .minimize import METHODS
 from .packing import Packing, relax
 from .space import displacement, minimum_image
-from .warnlog import WarningLog
+from vctg_theory.warnlog import WarningLog
 
 __all__ = ["point_force", "PointForceResponse", "mirror_signs", "contact_set"]
 

@@ -72,6 +72,10 @@ from pathlib import Path
 
 import numpy as np
 
+from vctg_theory.defaults import POINT_FORCE, default_q_max
+from vctg_theory.fit import check_classes
+from vctg_theory.moduli import NESTED_CLASSES
+from vctg_theory.pointforce import PointForceProtocol
 from vctg_sim.measure import measure_scene
 from vctg_sim.report import _fmt, ensemble_summary, write_data, write_fit_json, write_report
 from vctg_sim.scene_fit import fit_failure, fit_scene
@@ -116,6 +120,12 @@ class Scene:
     subtract_mean: bool = True
     response: dict = field(default_factory=dict)
     source: str | None = None
+
+    @property
+    def protocol(self) -> PointForceProtocol:
+        """The point-force protocol of ``[response]`` (geometry only; lengths in units of L)."""
+        r = self.response
+        return PointForceProtocol(r0=r["r0"], a=r["a"], annulus=tuple(r["annulus"]), n_theta=r["n_theta"])
 
     @property
     def phi_nominal(self) -> float:
@@ -175,8 +185,6 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
 
     Raises :class:`SceneError` naming ``source`` and the offending key.
     """
-    from vctg_theory import moduli, NESTED_CLASSES
-
     src = source
     if not isinstance(data, dict):
         raise SceneError(f"{src}: a scene is a TOML table, got {type(data).__name__}")
@@ -205,26 +213,16 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     if "correlations" not in measure:
         raise SceneError(f"{src}: key 'measure' must include 'correlations' (the fit of the "
                          f"moduli needs them), got {list(measure)!r}")
-    M_def = max(2, min(8, int(round(n ** (1.0 / dim) / 4))))
-    q_max = _get(data, "q_max", float, src, default=_TWO_PI * M_def, lo=_TWO_PI)
+    q_max = _get(data, "q_max", float, src, default=default_q_max(n, dim), lo=_TWO_PI)
     classes = data.get("classes", list(NESTED_CLASSES[dim][:1]))
     if isinstance(classes, str):
         classes = [classes]
     if not isinstance(classes, list) or not classes or not all(isinstance(c, str) for c in classes):
         raise SceneError(f"{src}: key 'classes' must be a non-empty list of class names, got {classes!r}")
-    resolved = []
-    for c in classes:
-        try:
-            m = moduli(c, dim)
-        except ValueError as exc:
-            raise SceneError(f"{src}: key 'classes': {exc}") from None
-        if not m.major_symmetric:
-            raise SceneError(f"{src}: key 'classes': {c!r} has no major symmetry; the scene fit "
-                             "supports major-symmetric classes")
-        if m.name in resolved:
-            raise SceneError(f"{src}: key 'classes' lists {c!r} twice")
-        resolved.append(m.name)
-    resolved.sort(key=lambda c: len(moduli(c, dim).params))     # nested: smallest first
+    try:     # the classes the fitter supports, checked before anything is jammed
+        resolved = check_classes(classes, dim)
+    except ValueError as exc:
+        raise SceneError(f"{src}: key 'classes': {exc}") from None
     ftol = _get(data, "ftol", float, src, default=1e-12, lo=0.0, lo_open=True)
     workers = _get(data, "workers", int, src, default=2, lo=1)
     method = _get(data, "method", str, src, default="fire")
@@ -246,15 +244,15 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     _check_keys(resp_in, _RESP_KEYS, "response.", src)
     w = "response."
     resp = {
-        "force": _get(resp_in, "force", float, src, w, default=1e-3, lo=0.0, lo_open=True),
-        "max_centres": _get(resp_in, "max_centres", int, src, w, default=8, lo=1),
-        "n_grid": _get(resp_in, "n_grid", int, src, w, default=32, lo=4),
-        "n_theta": _get(resp_in, "n_theta", int, src, w, default=24, lo=4),
-        "symmetrize": _get(resp_in, "symmetrize", bool, src, w, default=False),
-        "r0": _get(resp_in, "r0", float, src, w, default=0.05, lo=0.0, lo_open=True),
-        "a": _get(resp_in, "a", float, src, w, default=0.45, lo=0.0, lo_open=True),
+        "force": _get(resp_in, "force", float, src, w, default=POINT_FORCE["force"], lo=0.0, lo_open=True),
+        "max_centres": _get(resp_in, "max_centres", int, src, w, default=POINT_FORCE["max_centres"], lo=1),
+        "n_grid": _get(resp_in, "n_grid", int, src, w, default=POINT_FORCE["n_grid"], lo=4),
+        "n_theta": _get(resp_in, "n_theta", int, src, w, default=POINT_FORCE["n_theta"], lo=4),
+        "symmetrize": _get(resp_in, "symmetrize", bool, src, w, default=POINT_FORCE["symmetrize"]),
+        "r0": _get(resp_in, "r0", float, src, w, default=POINT_FORCE["r0"], lo=0.0, lo_open=True),
+        "a": _get(resp_in, "a", float, src, w, default=POINT_FORCE["a"], lo=0.0, lo_open=True),
     }
-    ann = resp_in.get("annulus", [0.075, 0.3])
+    ann = resp_in.get("annulus", list(POINT_FORCE["annulus"]))
     if (not isinstance(ann, list) or len(ann) != 2
             or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in ann)
             or not 0 <= ann[0] < ann[1] <= 0.5):
@@ -320,7 +318,7 @@ def run_scene(scene: Scene, out_dir="vctg-out", progress: bool = True, figures: 
     write_data(out / "data.npz", data)
     t2 = time.perf_counter()
     try:
-        fitres = fit_scene(scene, data, progress)
+        fitres = fit_scene(scene, data)
     except Exception as exc:  # noqa: BLE001 - recorded in fit.json / report.md, exit status 1
         fitres = fit_failure(exc)
     timings["fit"] = time.perf_counter() - t2

@@ -22,33 +22,18 @@ Hermitian-symmetrised ``sigma(q) <- (sigma(q) + conj sigma(-q)) / sqrt 2`` (self
 Nyquist points: ``sqrt 2 Re sigma``), which keeps the covariance ``C`` (C is even in q) and
 makes ``sigma(r)`` real.  Modes on the Nyquist planes (``|n_i| = N_i/2`` for even
 ``N_i``) are set to zero: there ``-n mod N`` is not ``-q`` and no real field is transverse at
-both; the default ``q_max`` of :func:`synthetic_correlation_data` stays inside them.
+both; the default ``q_max`` of :func:`vctg_theory.fit.synthetic.synthetic_correlation_data` (:func:`nyquist_q_max`) stays inside them.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from .voigt import check_dim, voigt_pairs, voigt_size
+from .kernels import correlator
+from .voigt import check_dim, voigt_size
 
-__all__ = ["StressFieldSampler", "sample_stress_fields", "synthetic_correlation_data", "synthetic_response_data",
-           "divergence_matrix_numeric", "lattice"]
+__all__ = ["StressFieldSampler", "sample_stress_fields", "lattice", "nyquist_q_max"]
 
 _TWO_PI = 2.0 * np.pi
-
-
-def divergence_matrix_numeric(q) -> np.ndarray:
-    """``T(q)`` ``[..., d, n]`` with ``(T Sigma)_j = q_i sigma_ij`` (Voigt, tensor comps)."""
-    q = np.asarray(q, dtype=float)
-    d = q.shape[-1]
-    n = voigt_size(d)
-    T = np.zeros(q.shape[:-1] + (d, n))
-    for a, (i, k) in enumerate(voigt_pairs(d)):
-        if i == k:
-            T[..., i, a] = q[..., i]
-        else:
-            T[..., k, a] += q[..., i]
-            T[..., i, a] += q[..., k]
-    return T
 
 
 def _grid_spec(grid, box, dim=None):
@@ -89,7 +74,6 @@ class StressFieldSampler:
     """
 
     def __init__(self, m, values: dict, grid, box=1.0, kernel=None):
-        from .kernels import correlator
         self.m = m
         self.dim = check_dim(m.dim)
         self.n = voigt_size(self.dim)
@@ -118,13 +102,19 @@ class StressFieldSampler:
         #: -n (mod N) is not -q, so no real field can be transverse at both
         self.nyquist = np.any((shp % 2 == 0) & (np.abs(nv) == shp // 2), axis=1).reshape(self.shape)
 
-    def _rng(self, seed):
+    @staticmethod
+    def rng(seed) -> np.random.Generator:
+        """``seed`` if it is a Generator, else ``numpy.random.default_rng(seed)``."""
         return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+
+    def nyquist_q_max(self) -> float:
+        """Radius of the largest sphere inside the grid's Nyquist cube (1/L)."""
+        return nyquist_q_max(self.shape, self.L)
 
     def fourier(self, seed=None, n_samples: int | None = None) -> np.ndarray:
         """Fourier fields ``sigma(q)`` complex ``[*grid, n]`` (FFT order, lattice-sum
         normalisation of the module docstring); ``[n_samples, *grid, n]`` if given."""
-        rng = self._rng(seed)
+        rng = self.rng(seed)
         if n_samples is not None:
             return np.stack([self.fourier(rng) for _ in range(int(n_samples))])
         z = (rng.standard_normal(self.shape + (self.n,))
@@ -165,63 +155,6 @@ def sample_stress_fields(m, values, grid, box=1.0, n_samples=1, seed=None, space
     raise ValueError(f"space must be 'real', 'fourier' or 'both', got {space!r}")
 
 
-def synthetic_correlation_data(m, values, grid=32, n_samples=16, q_max=None, seed=None,
-                               box=1.0, keep_samples=True):
-    """Sampled-field correlation data in the measurement's format.
-
-    Returns :class:`vctg_theory.fit.CorrelationData` with ``q [nq, d]`` (lattice points
-    ``0 < |q| <= q_max``, default the largest sphere inside the grid's Nyquist cube),
-    ``C [nq, n, n]`` complex mean over ``n_samples`` fields of ``sigma(q) sigma(q)^H``,
-    ``C_err`` complex standard error (re/im separately, as ``StressCorrelation``) and the
-    per-sample ``C`` (``keep_samples``, for bootstrap / sandwich errors).  Only the
-    lattice points inside ``q_max`` are drawn-from (whole grid is sampled, then cut).
-    """
-    from .fit import CorrelationData
-    smp = StressFieldSampler(m, values, grid, box)
-    qf = smp.q.reshape(-1, smp.dim)
-    qn = np.linalg.norm(qf, axis=1)
-    if q_max is None:
-        q_max = float(np.min(_TWO_PI / smp.L * (np.array(smp.shape) // 2)))
-    q_max = float(q_max)
-    if not np.isfinite(q_max) or q_max <= 0:
-        raise ValueError(f"q_max must be finite and > 0, got {q_max}")
-    keep = (qn > 0) & (qn <= q_max * (1 + 1e-12))
-    if not np.any(keep):
-        raise ValueError(f"no lattice q with 0 < |q| <= q_max = {q_max}")
-    if int(n_samples) != n_samples or n_samples < 1:
-        raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
-    rng = smp._rng(seed)
-    samples = np.empty((int(n_samples), int(keep.sum()), smp.n, smp.n), dtype=complex)
-    for p in range(int(n_samples)):
-        s = smp.fourier(rng).reshape(-1, smp.n)[keep]
-        samples[p] = s[:, :, None] * np.conj(s[:, None, :])
-    return CorrelationData.from_samples(qf[keep], samples, box=smp.L, keep_samples=keep_samples)
-
-
-class _DirectGreen:
-    def __init__(self, m):
-        from .kernels import green
-        self._G = green(m)
-
-    def green(self, q, p):
-        return self._G(q, **p)
-
-
-def synthetic_response_data(m, values, F=10.0, rel_noise=0.02, n_theta=24, seed=None,
-                            r0=0.05, a=0.45, annulus=(0.075, 0.3), box=1.0, n_max=None,
-                            n_packings=16):
-    """Theory angular response (:class:`vctg_theory.fit.ResponseData`) of the point-force
-    protocol for class ``m`` at ``values``, plus Gaussian noise of standard deviation
-    ``rel_noise * max|response|`` (reported as ``err``).  2D sectors in ``atan2(y, x)`` over
-    ``(-pi, pi]``; 3D cones in the polar angle from ``+y`` over ``[0, pi]``."""
-    from .fit import ResponseData, _RespTerm
-    d = check_dim(m.dim)
-    edges = np.linspace(-np.pi, np.pi, n_theta + 1) if d == 2 else np.linspace(0, np.pi, n_theta + 1)
-    th = 0.5 * (edges[1:] + edges[:-1])
-    n = voigt_size(d)
-    proto = ResponseData(th, np.zeros((n_theta, n)), np.ones((n_theta, n)), F, r0, a, annulus, box, n_packings)
-    clean = _RespTerm(proto, n_max).model(_DirectGreen(m), dict(values))
-    rng = np.random.default_rng(seed)
-    s = rel_noise * np.abs(clean).max()
-    return ResponseData(th, clean + s * rng.standard_normal(clean.shape), np.full(clean.shape, s),
-                        F, r0, a, annulus, box, n_packings)
+def nyquist_q_max(shape, L) -> float:
+    """``min_i 2 pi floor(N_i / 2) / L_i``: the largest |q| sphere inside the Nyquist cube."""
+    return float(np.min(_TWO_PI / np.asarray(L, float) * (np.array(shape) // 2)))

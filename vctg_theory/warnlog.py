@@ -1,6 +1,6 @@
 """Recorded warnings: caught in a block, kept as deduplicated ``"Category: message"`` lines.
 
-The measurement path never silences warnings wholesale (a kernel's ``AccuracyWarning``
+The fit and measurement paths never silence warnings wholesale (a kernel's ``AccuracyWarning``
 announces a loss of digits); it records them and carries them in what it returns::
 
     with WarningLog() as log:

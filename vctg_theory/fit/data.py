@@ -1,23 +1,32 @@
-"""Data containers for :mod:`vctg_theory.fit` (plain arrays; never imports :mod:`vctg_sim`).
+"""Data containers of the fit layer (plain arrays; never imports :mod:`vctg_sim`).
 
-:class:`CorrelationData` (lattice ``q``, mean ``C``, ``C_err``, optional per-packing ``C``),
-:class:`AngularProfileData`, :class:`ResponseData` (angular response on the annulus); each
-has a duck-typed ``from_measurement`` adapter.
+* :class:`CorrelationData` -- lattice ``q``, mean ``C``, ``C_err``, optional per-packing ``C``;
+* :class:`AngularProfileData` -- bin-centre angular profiles;
+* :class:`ResponseData` -- the angular point-force response on the annulus, with its
+  :class:`~vctg_theory.pointforce.PointForceProtocol` (the one protocol type, shared with
+  :mod:`vctg_sim.response`; re-exported here).
+
+Each ``from_measurement`` adapter reads the public attributes of the simulator's
+accumulators (``StressCorrelation``: ``q, C, C_err, n_packings, L``;
+``PointForceResponse``: ``angular(), F, protocol, n_packings``).
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .voigt import voigt_size
+from ..defaults import RESPONSE_ERROR_FLOOR
+from ..pointforce import PointForceProtocol
+from ..stats import mean_sem
+from ..voigt import voigt_size
 
-__all__ = ["CorrelationData", "AngularProfileData", "ResponseData"]
+__all__ = ["CorrelationData", "AngularProfileData", "ResponseData", "PointForceProtocol",
+           "half_space"]
 
 
-def _half_space(q):
-    """Mask keeping one of each ``+-q`` pair (first non-zero component positive)."""
+def half_space(q) -> np.ndarray:
+    """Mask ``[nq]`` keeping one of each ``+-q`` pair (first non-zero component positive)."""
     q = np.asarray(q, float)
     tol = 1e-12 * np.linalg.norm(q, axis=1, keepdims=True)
     nz = np.abs(q) > tol
@@ -29,10 +38,11 @@ def _half_space(q):
 class CorrelationData:
     """Measured correlator on lattice ``q``.
 
-    ``q [nq, d]``; ``C [nq, n, n]`` complex mean over packings of
+    ``q [nq, d]`` (1/L); ``C [nq, n, n]`` complex mean over packings of
     ``Delta sigma(q) Delta sigma(q)^H`` (DESIGN section 5 normalisation: the kernel's);
     ``C_err`` complex standard error (real part: s.e. of Re C); ``n_packings``; optional
-    ``samples [P, nq, n, n]`` per-packing ``C`` (for the bootstrap and sandwich errors).
+    ``samples [P, nq, n, n]`` per-packing ``C`` (for the bootstrap and sandwich errors);
+    ``box`` side(s) ``L``.
     """
     q: np.ndarray
     C: np.ndarray
@@ -60,50 +70,51 @@ class CorrelationData:
             if self.samples.ndim != 4 or self.samples.shape[1:] != self.C.shape:
                 raise ValueError(f"samples must have shape (P,) + {self.C.shape}, got {self.samples.shape}")
             self.n_packings = self.samples.shape[0]
-        if int(self.n_packings) != self.n_packings or self.n_packings < 1:
+        if isinstance(self.n_packings, bool) or int(self.n_packings) != self.n_packings or self.n_packings < 1:
             raise ValueError(f"n_packings must be a positive integer, got {self.n_packings!r}")
         self.n_packings = int(self.n_packings)
         if not np.all(np.isfinite(self.C)):
             raise ValueError("C contains non-finite values")
+        if not np.all(np.isfinite(self.q)):
+            raise ValueError("q contains non-finite values")
 
     @property
-    def dim(self):
+    def dim(self) -> int:
         return self.q.shape[1]
 
     @property
-    def n(self):
+    def n(self) -> int:
         return voigt_size(self.dim)
 
     @classmethod
-    def from_samples(cls, q, samples, box=1.0, keep_samples=True):
+    def from_samples(cls, q, samples, box=1.0, keep_samples=True) -> "CorrelationData":
         """From per-packing correlators ``samples [P, nq, n, n]``."""
         s = np.asarray(samples)
         if s.ndim != 4:
             raise ValueError(f"samples must have shape (P, nq, n, n), got {s.shape}")
-        P = s.shape[0]
-        mean = s.mean(0)
-        if P > 1:
-            err = (s.real.std(0, ddof=1) + 1j * s.imag.std(0, ddof=1)) / math.sqrt(P)
-        else:
+        mean, err = mean_sem(s)
+        if s.shape[0] < 2:
             err = np.full(mean.shape, np.nan + 1j * np.nan)
-        return cls(q, mean, err, P, s if keep_samples else None, box)
+        return cls(q, mean, err, s.shape[0], s if keep_samples else None, box)
 
     @classmethod
-    def from_fields(cls, q, fields, box=1.0, keep_samples=True):
+    def from_fields(cls, q, fields, box=1.0, keep_samples=True) -> "CorrelationData":
         """From per-packing Fourier fields ``fields [P, nq, n]`` (``Delta sigma^p(q)``)."""
         f = np.asarray(fields)
+        if f.ndim != 3:
+            raise ValueError(f"fields must have shape (P, nq, n), got {f.shape}")
         return cls.from_samples(q, f[..., :, None] * np.conj(f[..., None, :]), box, keep_samples)
 
     @classmethod
-    def from_measurement(cls, sc, samples=None):
-        """Adapter for ``vctg_sim.correlations.StressCorrelation`` (duck-typed: ``q``, ``C``,
-        ``C_err``, ``n_packings``, ``L``).  ``samples`` (per-packing C) is optional."""
+    def from_measurement(cls, sc, samples=None) -> "CorrelationData":
+        """From a ``vctg_sim.correlations.StressCorrelation`` (``q, C, C_err, n_packings, L``);
+        ``samples`` (per-packing C) optional."""
         if samples is not None:
-            return cls.from_samples(sc.q, samples, box=getattr(sc, "L", 1.0))
-        return cls(sc.q, sc.C, sc.C_err, sc.n_packings, None, getattr(sc, "L", 1.0))
+            return cls.from_samples(sc.q, samples, box=sc.L)
+        return cls(sc.q, sc.C, sc.C_err, sc.n_packings, None, sc.L)
 
     def select(self, q_max=None, half=True) -> "CorrelationData":
-        """Points with ``|q| <= q_max`` (and one of each ``+-q`` pair if ``half``)."""
+        """Points with ``0 < |q| <= q_max`` (and one of each ``+-q`` pair if ``half``)."""
         qn = np.linalg.norm(self.q, axis=1)
         keep = qn > 0
         if q_max is not None:
@@ -112,7 +123,7 @@ class CorrelationData:
                 raise ValueError(f"q_max must be finite and > 0, got {q_max}")
             keep &= qn <= q_max * (1 + 1e-12)
         if half:
-            keep &= _half_space(self.q)
+            keep &= half_space(self.q)
         if not np.any(keep):
             raise ValueError(f"no data points with 0 < |q| <= q_max = {q_max}")
         return CorrelationData(self.q[keep], self.C[keep],
@@ -143,9 +154,15 @@ class AngularProfileData:
     q_max: float | None = None
     phi: np.ndarray | None = None
 
+    def __post_init__(self):
+        if self.kind not in ("mean", "integral"):
+            raise ValueError(f"kind must be 'mean' or 'integral', got {self.kind!r}")
+        if self.kind == "integral" and not self.q_max:
+            raise ValueError("kind='integral' needs q_max")
+
     @classmethod
-    def from_measurement(cls, sc, kind="mean"):
-        """Adapter for ``StressCorrelation.angular_profile(kind)`` (duck-typed)."""
+    def from_measurement(cls, sc, kind="mean") -> "AngularProfileData":
+        """From ``StressCorrelation.angular_profile(kind)``."""
         out = sc.angular_profile(kind)
         if len(out) == 3:
             return cls(out[0], out[1], out[2], sc.n_packings, kind, sc.q_max)
@@ -155,10 +172,6 @@ class AngularProfileData:
         """``(q_hat [m, d], value [m, n, n], err [m, n, n])`` of the bins used."""
         t = np.asarray(self.theta, float)
         v, e = np.asarray(self.value), np.asarray(self.err)
-        if self.kind not in ("mean", "integral"):
-            raise ValueError(f"kind must be 'mean' or 'integral', got {self.kind!r}")
-        if self.kind == "integral" and not self.q_max:
-            raise ValueError("kind='integral' needs q_max")
         if self.phi is None:
             qh = np.stack([np.cos(t), np.sin(t)], -1)
             keep = (t >= -np.pi / 2 - 1e-12) & (t < np.pi / 2 - 1e-12)
@@ -176,41 +189,55 @@ class AngularProfileData:
 
 @dataclass
 class ResponseData:
-    """Angular point-force response on the annulus (``vctg_sim.response`` protocol).
+    """Angular point-force response on the annulus.
 
     ``theta [nt]`` sector centres (2D: ``atan2(y, x)``; 3D: polar angle from ``+y``),
-    ``value [nt, n]``, ``err [nt, n]`` (response for total force ``F``: a force ``-F y_hat``
-    on the disc of radius ``r0`` at the origin, ``+F y_hat`` on the line/plane ``y = -a``),
-    ``annulus (r1, r2)``, ``box`` side ``L``, ``n_packings``.
+    ``value [nt, n]``, ``err [nt, n]`` (stress response to a total force ``F``: ``-F y_hat``
+    on the disc of radius ``protocol.r0`` at the origin, ``+F y_hat`` on ``y = -protocol.a``),
+    ``protocol`` (:class:`PointForceProtocol`, its ``n_theta`` must equal ``nt``), ``n_packings``.
     """
     theta: np.ndarray
     value: np.ndarray
     err: np.ndarray
     F: float
-    r0: float = 0.05
-    a: float = 0.45
-    annulus: tuple = (0.075, 0.3)
-    box: float = 1.0
+    protocol: PointForceProtocol = field(default_factory=PointForceProtocol)
     n_packings: int = 1
 
     def __post_init__(self):
         self.theta = np.asarray(self.theta, float)
         self.value = np.asarray(self.value, float)
         self.err = np.asarray(self.err, float)
+        if not isinstance(self.protocol, PointForceProtocol):
+            raise ValueError(f"protocol must be a PointForceProtocol, got {type(self.protocol).__name__}")
         if self.value.ndim != 2 or self.value.shape[0] != self.theta.size or self.value.shape[1] not in (3, 6):
             raise ValueError(f"value must have shape ({self.theta.size}, 3 or 6), got {self.value.shape}")
         if self.err.shape != self.value.shape:
             raise ValueError(f"err shape {self.err.shape} != value shape {self.value.shape}")
+        if self.theta.size != self.protocol.n_theta:
+            raise ValueError(f"theta has {self.theta.size} sectors but protocol.n_theta = {self.protocol.n_theta}")
         if not (np.isfinite(self.F) and self.F != 0):
             raise ValueError(f"F must be finite and non-zero, got {self.F!r}")
+        if isinstance(self.n_packings, bool) or int(self.n_packings) != self.n_packings or self.n_packings < 1:
+            raise ValueError(f"n_packings must be a positive integer, got {self.n_packings!r}")
 
     @property
-    def dim(self):
+    def dim(self) -> int:
         return 2 if self.value.shape[1] == 3 else 3
 
     @classmethod
-    def from_measurement(cls, resp):
-        """Adapter for ``vctg_sim.response.PointForceResponse`` (duck-typed)."""
+    def from_measurement(cls, resp, error_floor: float = RESPONSE_ERROR_FLOOR) -> "ResponseData":
+        """From a ``vctg_sim.response.PointForceResponse`` (``angular(), F, protocol,
+        n_packings``), errors floored as in :meth:`floored`."""
         th, v, e = resp.angular()
-        return cls(th, v, e, resp.F, resp.r0, resp.a, tuple(resp.annulus),
-                   float(getattr(resp, "_L", 1.0)), resp.n_packings)
+        return cls(th, v, e, resp.F, resp.protocol, resp.n_packings).floored(error_floor)
+
+    def floored(self, fraction: float = RESPONSE_ERROR_FLOOR) -> "ResponseData":
+        """Copy with every standard error floored at ``fraction`` x its component's median
+        error (a s.e. over few packings can be ~0 by accident in one sector, which would give
+        that sector all the weight); ``fraction = 0`` leaves them."""
+        if not (np.isfinite(fraction) and fraction >= 0):
+            raise ValueError(f"fraction must be finite and >= 0, got {fraction!r}")
+        err = self.err
+        if fraction > 0:
+            err = np.maximum(err, fraction * np.nanmedian(err, axis=0, keepdims=True))
+        return ResponseData(self.theta, self.value, err, self.F, self.protocol, self.n_packings)

@@ -1,0 +1,125 @@
+"""Fits: :func:`fit` (a class spec and a list of terms -> :class:`FitResult`) and the three
+conveniences built on it -- :func:`fit_correlations`, :func:`fit_profile`, :func:`fit_joint`
+-- plus :func:`make_lmfit_model` (a plain :class:`lmfit.Model` of the correlator).
+
+Start points: ``init`` (one fit-coordinate dict, or a list of them) or, by default, an
+isotropic guess from the data's amplitude at ``nu_ref``; each is combined with the
+``starts`` overrides (default: three axis angles for rotated classes, three ``nu`` for
+isotropic joint fits).  Identification: in 2D every class's ``C(q)`` depends on the action
+only through one quartic form, so correlation-only 2D fits hold the gauge parameter
+(``nu`` isotropic, ``L12`` otherwise) at its start value; :func:`fit_joint` frees it.
+"""
+from __future__ import annotations
+
+import inspect
+
+import lmfit
+import numpy as np
+
+from ..defaults import NU_REF
+from ..voigt import voigt_size
+from .data import AngularProfileData, CorrelationData, ResponseData
+from .engine import DEFAULT_TOLERANCES, Tolerances, minimize
+from .result import FitResult
+from .spec import ClassSpec, as_spec
+from .terms import CorrelationTerm, ProfileTerm, ResponseTerm
+
+__all__ = ["fit", "fit_correlations", "fit_profile", "fit_joint", "make_lmfit_model",
+           "ROTATION_STARTS", "JOINT_NU_STARTS"]
+
+ROTATION_STARTS = (0.0, 0.4, -0.4)
+JOINT_NU_STARTS = (None, 0.0, 0.45)     # None: nu_ref
+
+
+def _bases(spec, terms, init, nu_ref):
+    if init is None:
+        K = next((t.amplitude_guess() for t in terms if t.name in ("correlation", "profile")), 1.0)
+        return [spec.initial(K, nu_ref)]
+    bases = [init] if isinstance(init, dict) else list(init)
+    if not bases:
+        raise ValueError("init: an empty list of start points")
+    return [dict(b) for b in bases]
+
+
+def _default_overrides(spec, terms, nu_ref):
+    if spec.rotated:
+        return [{a: v for a in spec.angles} for v in ROTATION_STARTS]
+    if spec.iso and any(t.name == "response" for t in terms):
+        return [{"nu": nu_ref if v is None else v} for v in JOINT_NU_STARTS]
+    return [{}]
+
+
+def fit(spec: ClassSpec, terms, init=None, starts=None, fixed=(), profile="auto", bootstrap=0,
+        seed=0, nu_ref=NU_REF, tolerances: Tolerances = DEFAULT_TOLERANCES) -> FitResult:
+    """Fit ``spec`` to ``terms`` (see the module docstring for start points) and attach the
+    uncertainties (:meth:`FitResult.from_optimum`: ``profile``, ``bootstrap``, ``seed``).
+    ``fixed``: parameters held at their start values.  2D correlation/profile-only fits hold
+    the gauge parameter as well."""
+    terms = list(terms)
+    fx = set(fixed)
+    if spec.dim == 2 and not any(t.name == "response" for t in terms):
+        fx.add(spec.gauge_param())
+    over = _default_overrides(spec, terms, nu_ref) if starts is None else list(starts)
+    pts = [{**b, **o} for b in _bases(spec, terms, init, nu_ref) for o in (over or [{}])]
+    opt = minimize(spec, terms, pts, fx, tolerances=tolerances)
+    return FitResult.from_optimum(opt, profile=profile, bootstrap=bootstrap, seed=seed)
+
+
+def fit_correlations(data: CorrelationData, cls="isotropic", q_max=None, objective="whittle",
+                     weights="model", rotated=False, init=None, nu_ref=NU_REF, fixed=(),
+                     bootstrap=0, seed=0, profile="auto", starts=None,
+                     tolerances: Tolerances = DEFAULT_TOLERANCES) -> FitResult:
+    """Fit class ``cls`` (name or :class:`ClassSpec`) to lattice correlations at
+    ``0 < |q| <= q_max``.  ``objective``: ``'whittle'`` (default) or ``'wls'``
+    (``weights='model'|'data'``); ``rotated``: fit the class in rotated axes; ``bootstrap``:
+    resamples over packings (needs ``data.samples``)."""
+    if not isinstance(data, CorrelationData):
+        raise ValueError(f"data must be a CorrelationData, got {type(data).__name__}")
+    spec = as_spec(cls, data.dim, rotated)
+    term = CorrelationTerm(data, q_max, objective, weights)
+    return fit(spec, [term], init, starts, fixed, profile, bootstrap, seed, nu_ref, tolerances)
+
+
+def fit_profile(prof: AngularProfileData, cls="isotropic", rotated=False, init=None,
+                nu_ref=NU_REF, fixed=(), tolerances: Tolerances = DEFAULT_TOLERANCES) -> FitResult:
+    """WLS fit of an angular profile (bin-centre model; the components are correlated, so
+    the errors are indicative only)."""
+    term = ProfileTerm(prof)
+    spec = as_spec(cls, term.dim, rotated)
+    return fit(spec, [term], init, None, fixed, False, 0, 0, nu_ref, tolerances)
+
+
+def fit_joint(data: CorrelationData, response: ResponseData, cls="isotropic", q_max=None,
+              objective="whittle", weights="model", rotated=False, init=None, nu_ref=NU_REF,
+              fixed=(), n_max=None, fit_offset=False, bootstrap=0, seed=0, profile="auto",
+              starts=None, tolerances: Tolerances = DEFAULT_TOLERANCES) -> FitResult:
+    """Joint fit of correlations (fix the scale ``K``) and the angular point-force response
+    (fixes the ratios, ``nu``; all parameters free in 2D as well): correlation deviance +
+    response chi^2.  ``n_max``: response lattice modes per axis; ``fit_offset``: profile out
+    a uniform stress offset per component (counted in ``nfree``)."""
+    if not isinstance(data, CorrelationData):
+        raise ValueError(f"data must be a CorrelationData, got {type(data).__name__}")
+    if not isinstance(response, ResponseData):
+        raise ValueError(f"response must be a ResponseData, got {type(response).__name__}")
+    if response.dim != data.dim:
+        raise ValueError(f"response is {response.dim}D but correlations are {data.dim}D")
+    spec = as_spec(cls, data.dim, rotated)
+    terms = [CorrelationTerm(data, q_max, objective, weights), ResponseTerm(response, n_max, fit_offset)]
+    return fit(spec, terms, init, starts, fixed, profile, bootstrap, seed, nu_ref, tolerances)
+
+
+def make_lmfit_model(cls, dim, rotated=False):
+    """``(model, spec)``: a plain :class:`lmfit.Model` of the flattened upper-triangle real
+    correlator, ``model.fit(y, params, q=q, weights=1/err)`` with ``y = Re C[:, iu].ravel()``
+    (the fits above use the engine, which also supports the likelihood)."""
+    spec = as_spec(cls, dim, rotated)
+    iu = np.triu_indices(voigt_size(spec.dim))
+    names = spec.fit_names
+
+    def func(q, **p):
+        return spec.correlator(q, p)[:, iu[0], iu[1]].ravel()
+
+    func.__signature__ = inspect.Signature(
+        [inspect.Parameter("q", inspect.Parameter.POSITIONAL_OR_KEYWORD)]
+        + [inspect.Parameter(nm, inspect.Parameter.KEYWORD_ONLY, default=1.0) for nm in names])
+    return lmfit.Model(func, independent_vars=["q"], param_names=names), spec

@@ -1,0 +1,315 @@
+"""The one result of a fit: :class:`FitResult`, whose :meth:`~FitResult.summary` is the schema
+written to ``fit.json`` (``fit.fits[label]``) -- there is no other.
+
+Built from an :class:`~vctg_theory.fit.engine.Optimum` by :meth:`FitResult.from_optimum`,
+which adds the uncertainties: model covariance (Fisher ``2 H^-1`` for likelihood terms, else
+lmfit's scaled covariance), the sandwich covariance, 68 % intervals (profile likelihood for
+``nu`` where the covariance interval is no confidence interval), derived isotropic moduli,
+an optional bootstrap.  Reported errors follow one rule: the sandwich errors from
+:data:`~vctg_theory.defaults.SANDWICH_MIN_PACKINGS` packings on, the model errors below.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..defaults import SANDWICH_MIN_PACKINGS
+from ..fileio import to_jsonable
+from ..warnlog import WarningLog
+from .engine import Optimum
+from .spec import NU_MAX
+from .uncertainty import bootstrap as run_bootstrap
+from .uncertainty import covariances, derived_isotropic, profile_interval
+
+__all__ = ["FitResult", "PROFILE_RULES", "SCHEMA"]
+
+SCHEMA = "vctg.fit/1"
+PROFILE_RULES = ("auto", True, False)
+
+
+@dataclass
+class FitResult:
+    """Result of one fit.
+
+    ``optimum`` (the engine's); ``params`` best-fit fit coordinates; ``values`` class values
+    (``lam, mu`` or ``Lab``); ``covar_model``/``covar_sandwich`` over ``covar_names``;
+    ``intervals`` (68 % per free parameter); ``derived`` (isotropic: ``K, nu, lam, mu,
+    lam_over_mu`` with errors); ``bootstrap`` (dict or None); ``notes``; ``warnings``
+    (recorded, deduplicated); ``timing``.  :meth:`error` gives the reported 1-sigma errors.
+    """
+    optimum: Optimum
+    covar_model: np.ndarray | None = None
+    covar_model_method: str = "lmfit"
+    covar_sandwich: np.ndarray | None = None
+    covar_names: list = field(default_factory=list)
+    intervals: dict = field(default_factory=dict)
+    derived: dict = field(default_factory=dict)
+    bootstrap: dict | None = None
+    notes: list = field(default_factory=list)
+    warnings: WarningLog = field(default_factory=WarningLog)
+    timing: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_optimum(cls, opt: Optimum, profile="auto", bootstrap: int = 0, seed=0) -> "FitResult":
+        """Uncertainties of ``opt``.  ``profile``: profile-likelihood interval of ``nu``
+        (isotropic, ``nu`` free): ``"auto"`` only where the covariance interval reaches the
+        bound 1/2 or is undefined, ``True`` always, ``False`` never.  ``bootstrap``: number of
+        resamples over packings (``seed``)."""
+        if profile not in PROFILE_RULES:
+            raise ValueError(f"profile must be one of {PROFILE_RULES}, got {profile!r}")
+        res = cls(opt, notes=list(opt.notes), warnings=opt.warnings, timing=dict(opt.timing))
+        with res.warnings:
+            res._covariances()
+            res._intervals(profile)
+            res._derive()
+            if bootstrap:
+                res.bootstrap = run_bootstrap(opt, bootstrap, seed)
+                res.timing["bootstrap"] = res.bootstrap["time_s"]
+                if res.bootstrap["n_failed"]:
+                    res.notes.append(f"bootstrap: {res.bootstrap['n_failed']} of {int(bootstrap)} "
+                                     f"replicates failed ({res.bootstrap['failures']})")
+        g = opt.spec.gauge_param()
+        if g is not None and not opt.vary[g]:
+            res.notes.append(f"2D correlations fix the action only up to one direction: {g} held at "
+                             f"{opt.params[g]:.4g} (gauge); "
+                             + ("only K_2D is identified, lam and mu are not" if opt.spec.iso else
+                                "fit the response jointly (fit_joint) to identify it"))
+        return res
+
+    def _covariances(self):
+        opt = self.optimum
+        fisher, sandwich, names = covariances(opt)
+        self.covar_names = names
+        if all(t.fisher_exact for t in opt.terms) and fisher is not None:
+            self.covar_model, self.covar_model_method = fisher, "fisher"
+            self.notes = [n for n in self.notes if not n.startswith("lmfit could not")]
+        elif opt.covar is not None:
+            idx = [opt.covar_names.index(nm) for nm in names]
+            self.covar_model, self.covar_model_method = opt.covar[np.ix_(idx, idx)], "lmfit"
+        self.covar_sandwich = sandwich
+
+    @property
+    def error_method(self) -> str:
+        """``"sandwich"`` from SANDWICH_MIN_PACKINGS packings on (when available), else ``"model"``."""
+        if self.covar_sandwich is not None and self.n_packings >= SANDWICH_MIN_PACKINGS:
+            return "sandwich"
+        return "model"
+
+    def _stderr(self, cov) -> dict:
+        if cov is None:
+            return {}
+        return {nm: float(math.sqrt(cov[i, i])) if cov[i, i] >= 0 and np.isfinite(cov[i, i]) else None
+                for i, nm in enumerate(self.covar_names)}
+
+    @property
+    def stderr_model(self) -> dict:
+        return self._stderr(self.covar_model)
+
+    @property
+    def stderr_sandwich(self) -> dict:
+        return self._stderr(self.covar_sandwich)
+
+    @property
+    def stderr(self) -> dict:
+        """The reported 1-sigma errors (:attr:`error_method`)."""
+        return {nm: self.error(nm) for nm in self.covar_names}
+
+    @property
+    def covar(self):
+        """The reported covariance (:attr:`error_method`)."""
+        return self.covar_sandwich if self.error_method == "sandwich" else self.covar_model
+
+    def error(self, name, method="auto"):
+        """1-sigma error of a free parameter: ``'model'``, ``'sandwich'``, ``'bootstrap'`` or
+        ``'auto'`` (:attr:`error_method`); None where unavailable."""
+        if method == "auto":
+            method = self.error_method
+        if method == "bootstrap":
+            return ((self.bootstrap or {}).get("stderr") or {}).get(name)
+        src = {"model": self.stderr_model, "sandwich": self.stderr_sandwich}
+        if method not in src:
+            raise ValueError(f"method must be 'auto', 'model', 'sandwich' or 'bootstrap', got {method!r}")
+        return src[method].get(name)
+
+    def _intervals(self, profile):
+        opt = self.optimum
+        for nm in opt.free_names:
+            e = self.error(nm)
+            if e is not None and np.isfinite(e):
+                self.intervals[nm] = {"ci68": [opt.params[nm] - e, opt.params[nm] + e],
+                                      "method": self.error_method, "at_bound": False, "bound": None}
+        if not (opt.spec.iso and opt.vary["nu"]) or profile is False:
+            return
+        e = self.error("nu")
+        if profile == "auto" and e is not None and np.isfinite(e) and opt.params["nu"] + 2 * e < NU_MAX:
+            return
+        t = time.perf_counter()
+        self.intervals["nu"] = profile_interval(opt, "nu", e, lower=-0.999, upper=NU_MAX)
+        self.timing["profile"] = time.perf_counter() - t
+        if self.intervals["nu"]["bound"] == "upper":
+            self.notes.append("nu: the 68 % profile interval reaches the bound 1/2 (incompressible "
+                              "limit): the data give a lower bound only")
+
+    def _derive(self):
+        opt = self.optimum
+        if not opt.spec.iso:
+            return
+        self.derived = derived_isotropic(opt.params, opt.spec.dim, self.covar, self.covar_names,
+                                         opt.vary["nu"], self.intervals.get("nu")
+                                         if self.intervals.get("nu", {}).get("method") == "profile likelihood"
+                                         else None)
+
+    # ------------------------------------------------------------------ views
+    @property
+    def spec(self):
+        return self.optimum.spec
+
+    @property
+    def name(self) -> str:
+        return self.optimum.spec.label
+
+    @property
+    def params(self) -> dict:
+        return self.optimum.params
+
+    @property
+    def vary(self) -> dict:
+        return self.optimum.vary
+
+    @property
+    def values(self) -> dict:
+        return self.optimum.spec.values(self.optimum.params)
+
+    @property
+    def voigt_matrix(self) -> np.ndarray:
+        return self.optimum.spec.voigt_matrix(self.optimum.params)
+
+    @property
+    def deviance(self) -> float:
+        return self.optimum.deviance
+
+    @property
+    def deviance_parts(self) -> dict:
+        return self.optimum.deviance_parts
+
+    @property
+    def bartlett(self) -> float:
+        return float(np.prod([t.bartlett for t in self.optimum.terms if t.name == "correlation"]))
+
+    @property
+    def deviance_corrected(self) -> float:
+        """Deviance with the correlation part divided by its Bartlett factor (used by model
+        selection; equals ``deviance`` for large ``n_packings``)."""
+        return sum(v / (self.bartlett if k == "correlation" else 1.0) for k, v in self.deviance_parts.items())
+
+    @property
+    def ndata(self) -> int:
+        return self.optimum.ndata
+
+    @property
+    def nfree(self) -> int:
+        return self.optimum.nfree
+
+    @property
+    def aic(self) -> float:
+        return self.deviance + 2 * self.nfree
+
+    @property
+    def bic(self) -> float:
+        return self.deviance + self.nfree * math.log(self.ndata)
+
+    @property
+    def success(self) -> bool:
+        return bool(self.optimum.success or self.covar_model is not None)
+
+    @property
+    def n_packings(self) -> int:
+        return min(t.n_packings for t in self.optimum.terms)
+
+    @property
+    def q_max(self):
+        qs = [t.q_max for t in self.optimum.terms if t.name == "correlation"]
+        return qs[0] if qs else None
+
+    @property
+    def objective_name(self) -> str:
+        parts = []
+        for t in self.optimum.terms:
+            parts.append(t.objective if t.name == "correlation" else
+                         ("wls-profile" if t.name == "profile" else "response"))
+        return "+".join(parts)
+
+    @property
+    def response_offsets(self):
+        for t in self.optimum.terms:
+            if t.name == "response" and t.fit_offset:
+                return t.offsets(self.spec, self.params).tolist()
+        return None
+
+    # ------------------------------------------------------------------ schema
+    def summary(self) -> dict:
+        """Everything reported, JSON-ready: the ``fit.json`` schema of one class fit."""
+        opt = self.optimum
+        par = {}
+        sm, ss = self.stderr_model, self.stderr_sandwich
+        sb = (self.bootstrap or {}).get("stderr") or {}
+        for nm, v in opt.params.items():
+            iv = self.intervals.get(nm, {})
+            par[nm] = {"value": v, "vary": opt.vary[nm], "identified": opt.vary[nm],
+                       "stderr": self.error(nm) if opt.vary[nm] else None,
+                       "stderr_method": self.error_method if opt.vary[nm] else None,
+                       "stderr_model": sm.get(nm), "stderr_sandwich": ss.get(nm),
+                       "stderr_bootstrap": sb.get(nm),
+                       "ci68": iv.get("ci68"), "ci68_method": iv.get("method"),
+                       "at_bound": bool(iv.get("at_bound", False))}
+        out = {"schema": SCHEMA, "class": self.name, "base_class": opt.spec.name,
+               "rotated": opt.spec.rotated, "dim": opt.spec.dim, "objective": self.objective_name,
+               "terms": [{"name": t.name, "ndata": t.ndata, "n_packings": t.n_packings}
+                         for t in opt.terms],
+               "params": par, "class_values": self.values,
+               "lambda_inv_voigt": self.voigt_matrix, "derived": self.derived,
+               "covariance": {"names": self.covar_names, "method": self.error_method,
+                              "model_method": self.covar_model_method, "reported": self.covar},
+               "deviance": self.deviance, "deviance_parts": self.deviance_parts,
+               "bartlett": self.bartlett, "deviance_corrected": self.deviance_corrected,
+               "ndata": self.ndata, "nfree": self.nfree, "aic": self.aic, "bic": self.bic,
+               "success": self.success, "message": opt.message, "n_packings": self.n_packings,
+               "q_max": self.q_max,
+               "start": {"index": opt.start, "deviances": opt.start_deviances,
+                         "rejected_steps": opt.rejected_steps, "nfev": opt.nfev},
+               "response_offsets": self.response_offsets,
+               "bootstrap": None if not self.bootstrap else
+               {k: self.bootstrap[k] for k in ("n", "n_failed", "failures", "stderr", "ci68", "seed")},
+               "notes": list(self.notes), "warnings": self.warnings.lines,
+               "timing_s": dict(self.timing)}
+        return to_jsonable(out)
+
+    def report(self) -> str:
+        """Readable text of :meth:`summary`."""
+        s = self.summary()
+        fmt = lambda x: "—" if x is None else f"{x:.4g}"
+        lines = [f"Fit: class {s['class']} ({s['dim']}D), objective {s['objective']}, "
+                 f"{s['n_packings']} packings, q_max = {s['q_max']}",
+                 f"  deviance {fmt(s['deviance'])} on {s['ndata']} data, {s['nfree']} free "
+                 f"(AIC {fmt(s['aic'])}, BIC {fmt(s['bic'])}); "
+                 f"{'converged' if s['success'] else 'NOT CONVERGED'}; errors: {s['covariance']['method']}",
+                 f"  {'param':8s} {'value':>11s} {'err(model)':>11s} {'err(sandw)':>11s} "
+                 f"{'err(boot)':>11s}  68% interval"]
+        for nm, p in s["params"].items():
+            ci = "" if p["ci68"] is None else f"[{fmt(p['ci68'][0])}, {fmt(p['ci68'][1])}] ({p['ci68_method']})"
+            if p["at_bound"]:
+                ci += " one-sided: at bound"
+            if not p["vary"]:
+                ci = "held fixed: not identified by these data"
+            lines.append(f"  {nm:8s} {fmt(p['value']):>11s} {fmt(p['stderr_model']):>11s} "
+                         f"{fmt(p['stderr_sandwich']):>11s} {fmt(p['stderr_bootstrap']):>11s}  {ci}")
+        for nm, d in s["derived"].items():
+            lines.append(f"  {nm:8s} {fmt(d.get('value')):>11s} ± {fmt(d.get('stderr'))}"
+                         + ("" if d.get("identified", True) else "  (not identified)"))
+        lines += [f"  note: {n_}" for n_ in s["notes"]]
+        lines += [f"  warning: {w}" for w in s["warnings"]]
+        return "\n".join(lines)

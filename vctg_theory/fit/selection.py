@@ -1,0 +1,191 @@
+"""Model selection over symmetry classes: "model no more than a scene needs".
+
+:func:`select_class` fits every candidate class, smallest first; each class starts from the
+best fit of the candidates it contains (their ``Lambda^{-1}`` projected on it, an interior
+point near it, and an isotropic point -- so a bound-hugging smaller fit never starts the
+larger one on the edge of the feasible region).  Containment is a partial order derived
+from the classes' parameter spans (:meth:`ClassSpec.contains`): in 3D isotropic is in
+cubic and hexagonal, both are in tetragonal, and cubic and hexagonal are not comparable.
+
+Candidates are compared by
+
+* likelihood-ratio tests (``scipy.stats.chi2``) of every candidate against every candidate
+  containing it, on Bartlett-corrected deviances (correlation deviance / ``E[dev]/dof`` of
+  the complex Wishart at the packing count; without it small ensembles over-reject);
+* AIC and BIC.
+
+``criterion='lrt'`` (default) returns the smallest candidate that no containing candidate
+beats at level ``alpha``; ``'aic'``/``'bic'`` the minimiser.  :meth:`SelectionResult.summary`
+is the ``fit`` entry of ``fit.json``.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from scipy import stats
+
+from ..defaults import NU_REF, SIGNIFICANCE
+from ..fileio import to_jsonable
+from ..moduli import NESTED_CLASSES
+from ..voigt import check_dim
+from .data import CorrelationData, ResponseData
+from .engine import DEFAULT_TOLERANCES, Tolerances
+from .fits import fit
+from .result import PROFILE_RULES, SCHEMA, FitResult
+from .spec import ClassSpec, fitter_classes
+from .terms import OBJECTIVES, CorrelationTerm, ResponseTerm
+
+__all__ = ["select_class", "SelectionResult", "check_classes", "CRITERIA"]
+
+CRITERIA = ("lrt", "aic", "bic")
+
+
+def check_classes(classes, dim: int) -> list:
+    """Validate candidate class names for ``dim`` D against the classes the fitter supports;
+    returns the canonical names sorted by size (number of parameters).  Raises ValueError
+    naming the offending entry."""
+    dim = check_dim(dim)
+    supported = fitter_classes(dim)
+    if isinstance(classes, str) or not classes:
+        raise ValueError(f"classes must be a non-empty list of class names, got {classes!r}")
+    out = []
+    for c in classes:
+        if not isinstance(c, str):
+            raise ValueError(f"classes: entries must be class names (str), got {c!r}")
+        if c not in supported:
+            raise ValueError(f"classes: {c!r} is not a class the {dim}D fitter supports; "
+                             f"supported: {list(supported)}")
+        if c in out:
+            raise ValueError(f"classes: {c!r} is listed twice")
+        out.append(c)
+    return sorted(out, key=lambda c: (len(ClassSpec(c, dim).fit_names), supported.index(c)))
+
+
+class SelectionResult:
+    """``chosen`` (label), ``fits`` {label: :class:`FitResult`}, ``table`` (one row per
+    candidate), ``lrt`` (pairwise tests), ``chosen_by`` (per criterion), ``criterion``,
+    ``alpha``; ``summary()`` (the ``fit.json`` schema), ``report()``."""
+
+    def __init__(self, fits: dict, specs: list, criterion: str, alpha: float, timing=None):
+        self.fits, self.specs, self.criterion, self.alpha = fits, specs, criterion, alpha
+        self.timing = dict(timing or {})
+        labels = [s.label for s in specs]
+        self.lrt = []
+        for small in specs:
+            for big in specs:
+                if big.contains(small):
+                    fs, fb = fits[small.label], fits[big.label]
+                    dd = fs.deviance_corrected - fb.deviance_corrected
+                    df = fb.nfree - fs.nfree
+                    p = float(stats.chi2.sf(max(dd, 0.0), df)) if df > 0 else float("nan")
+                    self.lrt.append({"small": small.label, "large": big.label,
+                                     "delta_deviance": float(dd), "df": int(df), "p_value": p})
+        aic = {lb: fits[lb].deviance_corrected + 2 * fits[lb].nfree for lb in labels}
+        bic = {lb: fits[lb].deviance_corrected + fits[lb].nfree * math.log(fits[lb].ndata) for lb in labels}
+        size = lambda lb: (fits[lb].nfree, labels.index(lb))
+        self.chosen_by = {"aic": min(labels, key=lambda lb: (aic[lb],) + size(lb)),
+                          "bic": min(labels, key=lambda lb: (bic[lb],) + size(lb))}
+        adequate = {lb: all(t["p_value"] >= alpha for t in self.lrt if t["small"] == lb and t["df"] > 0)
+                    for lb in labels}
+        ok = [lb for lb in labels if adequate[lb]]
+        self.chosen_by["lrt"] = min(ok, key=size) if ok else max(labels, key=size)
+        self.chosen = self.chosen_by[criterion]
+        self.table = []
+        for lb in labels:
+            f = fits[lb]
+            tests = [t for t in self.lrt if t["small"] == lb]
+            self.table.append({"class": lb, "nfree": int(f.nfree), "deviance": float(f.deviance),
+                               "deviance_corrected": float(f.deviance_corrected),
+                               "aic": float(aic[lb]), "bic": float(bic[lb]),
+                               "delta_aic": float(aic[lb] - min(aic.values())),
+                               "delta_bic": float(bic[lb] - min(bic.values())),
+                               "min_p_vs_larger": float(min((t["p_value"] for t in tests), default=float("nan"))),
+                               "adequate": bool(adequate[lb]), "success": bool(f.success)})
+
+    @property
+    def best(self) -> FitResult:
+        return self.fits[self.chosen]
+
+    @property
+    def rule(self) -> str:
+        if self.criterion == "lrt":
+            return (f"smallest class that no containing candidate beats in a likelihood-ratio test at "
+                    f"p < {self.alpha} (Bartlett-corrected deviance = -2 log L)")
+        return f"minimum {self.criterion.upper()} (Bartlett-corrected deviance)"
+
+    def summary(self) -> dict:
+        """The ``fit`` entry of ``fit.json``: selection, evidence and every class fit's
+        :meth:`FitResult.summary`."""
+        return to_jsonable({
+            "schema": SCHEMA, "selected": self.chosen, "criterion": self.criterion,
+            "alpha": self.alpha, "rule": self.rule, "chosen_by": dict(self.chosen_by),
+            "candidates": [s.label for s in self.specs], "table": self.table, "lrt": self.lrt,
+            "fits": {lb: f.summary() for lb, f in self.fits.items()},
+            "timing_s": self.timing})
+
+    def report(self) -> str:
+        lines = [f"Model selection ({self.criterion}, alpha = {self.alpha}): chosen {self.chosen}  "
+                 f"[AIC: {self.chosen_by['aic']}, BIC: {self.chosen_by['bic']}, LRT: {self.chosen_by['lrt']}]",
+                 f"  {'class':24s} {'k':>3s} {'deviance':>11s} {'dAIC':>8s} {'dBIC':>8s} {'min p (vs larger)':>18s}"]
+        for r in self.table:
+            p = r["min_p_vs_larger"]
+            lines.append(f"  {r['class']:24s} {r['nfree']:3d} {r['deviance']:11.4g} {r['delta_aic']:8.3g} "
+                         f"{r['delta_bic']:8.3g} {('—' if not math.isfinite(p) else f'{p:.3g}'):>18s}")
+        lines += ["", self.best.report()]
+        return "\n".join(lines)
+
+
+def select_class(data: CorrelationData, classes=None, q_max=None, response: ResponseData | None = None,
+                 criterion="lrt", alpha=SIGNIFICANCE, rotated=(), objective="whittle", weights="model",
+                 nu_ref=NU_REF, profile="auto", n_max=None, fit_offset=False, bootstrap=0, seed=0,
+                 tolerances: Tolerances = DEFAULT_TOLERANCES) -> SelectionResult:
+    """Fit the candidate ``classes`` (default ``NESTED_CLASSES[dim]``; any the fitter
+    supports, :func:`check_classes`) and pick the smallest supported one.  ``rotated``: class
+    names also fitted in rotated axes.  ``response``: joint correlation + response fits (2D:
+    identifies the gauge direction).  ``bootstrap``: resamples over packings for the chosen
+    class (its fit is redone with them)."""
+    if not isinstance(data, CorrelationData):
+        raise ValueError(f"data must be a CorrelationData, got {type(data).__name__}")
+    if response is not None and not isinstance(response, ResponseData):
+        raise ValueError(f"response must be a ResponseData or None, got {type(response).__name__}")
+    dim = check_dim(data.dim)
+    names = check_classes(list(classes) if classes is not None else list(NESTED_CLASSES[dim]), dim)
+    rot = check_classes(list(rotated), dim) if rotated else []
+    if "isotropic" in rot:
+        raise ValueError("rotated: the isotropic class has no axes to rotate")
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
+    if not (isinstance(alpha, (int, float)) and 0 < alpha < 1):
+        raise ValueError(f"alpha must be in (0, 1), got {alpha!r}")
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+    if profile not in PROFILE_RULES:
+        raise ValueError(f"profile must be one of {PROFILE_RULES}, got {profile!r}")
+    t0 = time.perf_counter()
+    terms = [CorrelationTerm(data, q_max, objective, weights)]
+    if response is not None:
+        terms.append(ResponseTerm(response, n_max, fit_offset))
+    K_guess = terms[0].amplitude_guess()
+    specs = [ClassSpec(c, dim) for c in names] + [ClassSpec(c, dim, True) for c in rot if c != "general"]
+    specs.sort(key=lambda s: (len(s.fit_names), s.rotated))
+    fits = {}
+    for spec in specs:
+        inner = [fits[s.label] for s in specs if s.label in fits and spec.contains(s)]
+        base = min(inner, key=lambda f: f.deviance) if inner else None
+        init = None if base is None else spec.starts_from(base.voigt_matrix, K_guess, nu_ref)
+        f = fit(spec, terms, init=init or None, profile=profile, nu_ref=nu_ref, tolerances=tolerances)
+        if base is not None and f.deviance > base.deviance + 1e-6 * abs(base.deviance):
+            f.notes.append(f"deviance {f.deviance:.6g} above the contained class {base.name} "
+                           f"({base.deviance:.6g}): the optimiser did not reach the nested optimum")
+        fits[spec.label] = f
+    timing = {"fits": time.perf_counter() - t0}
+    sel = SelectionResult(fits, specs, criterion, alpha, timing)
+    if bootstrap:
+        best = sel.best
+        t = time.perf_counter()
+        fits[sel.chosen] = fit(best.spec, terms, init=dict(best.params), starts=[{}], profile=profile,
+                               bootstrap=bootstrap, seed=seed, nu_ref=nu_ref, tolerances=tolerances)
+        sel.timing["bootstrap"] = time.perf_counter() - t
+    return sel

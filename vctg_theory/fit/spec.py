@@ -1,0 +1,281 @@
+"""Symmetry classes in fit coordinates: pure numpy model functions for the fit layer.
+
+* conversions between the isotropic ``(lam, mu)`` and the fit coordinates ``(K, nu)``
+  (``K = K_2D`` or ``K_3D``, ``nu = lam / (2 (lam + mu))`` bounded to ``(-1, 1/2]``);
+* rotations of the symmetry axes (2D ``theta0``; 3D z-y-z Euler angles) and the transverse
+  basis ``{q_i sigma_ij = 0}``;
+* :class:`ClassSpec`: parameters and bounds, the model correlator and Green's function,
+  containment between classes (derived from the classes' linear parameter spans, not
+  listed), and feasible interior start points.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import lmfit
+
+from ..kernels import correlator, green
+from ..moduli import class_names, moduli
+from ..stable import divergence_operator
+from ..voigt import R_weights, check_dim, stress_to_voigt, voigt_size, voigt_to_stress
+
+__all__ = ["ClassSpec", "as_spec", "iso_from_K_nu", "K_nu_from_iso", "transverse_basis",
+           "voigt_rotation", "fitter_classes", "NU_MIN", "NU_MAX"]
+
+NU_MIN, NU_MAX = -0.999, 0.5
+NU_EVAL_MAX = 0.5 - 1e-9        # nu = 1/2 exactly is lam = inf; evaluate just below
+NU_START_MAX = 0.45             # start points stay this far inside the incompressible bound
+START_MAX_COND = 1e4            # start points: cond(W) at most this (interior, well conditioned)
+
+
+# ============================================================================ conversions
+def iso_from_K_nu(K, nu, dim):
+    """``(lam, mu)`` from ``K`` (``K_2D`` or ``K_3D``) and the paper's ``nu``."""
+    nu = np.minimum(nu, NU_EVAL_MAX)
+    mu = 2 * (1 - nu) * K if dim == 2 else 9 * K * (1 - nu) / (4 * (1 + nu))
+    return 2 * nu * mu / (1 - 2 * nu), mu
+
+
+def K_nu_from_iso(lam, mu, dim):
+    """``(K, nu)``: ``K_2D = mu(lam+mu)/(lam+2mu)``, ``K_3D = (4mu/9)(3lam+2mu)/(lam+2mu)``."""
+    K = mu * (lam + mu) / (lam + 2 * mu) if dim == 2 else (4 * mu / 9) * (3 * lam + 2 * mu) / (lam + 2 * mu)
+    return K, lam / (2 * (lam + mu))
+
+
+def voigt_rotation(Q) -> np.ndarray:
+    """``Rv [n, n]`` with ``voigt(Q s Q^T) = Rv voigt(s)`` for a rotation ``Q [d, d]``."""
+    d = Q.shape[0]
+    n = voigt_size(d)
+    return np.stack([stress_to_voigt(Q @ voigt_to_stress(e) @ Q.T) for e in np.eye(n)], 1)
+
+
+def _rot2(t):
+    c, s = math.cos(t), math.sin(t)
+    return np.array([[c, -s], [s, c]])
+
+
+def _euler_zyz(a, b, g):
+    def rz(t):
+        c, s = math.cos(t), math.sin(t)
+        return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    c, s = math.cos(b), math.sin(b)
+    ry = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    return rz(a) @ ry @ rz(g)
+
+
+def transverse_basis(q) -> np.ndarray:
+    """Orthonormal basis ``E [nq, n, n-d]`` of ``{s : q_i s_ij = 0}`` (Voigt, tensor comps)."""
+    T = divergence_operator(q)
+    _, _, Vh = np.linalg.svd(T)
+    d = T.shape[-2]
+    return np.swapaxes(Vh[:, d:, :], -1, -2)
+
+
+def fitter_classes(dim: int) -> tuple:
+    """Class names the fitter supports in ``dim`` D: every major-symmetric class (the
+    non-symmetric class has no symbolic ``W`` in its parameters)."""
+    return tuple(c for c in class_names(check_dim(dim)) if moduli(c, dim).major_symmetric)
+
+
+# ============================================================================ class specs
+class ClassSpec:
+    """A symmetry class in fit coordinates.
+
+    ``ClassSpec(name, dim, rotated=False)``.  ``fit_names``: fit parameters (isotropic:
+    ``K, nu``; others: the class's ``Lab``; rotated: plus ``theta0`` or ``alpha, beta,
+    gamma``); ``values(p)`` -> class parameter dict; ``correlator(q, p)`` ``[nq, n, n]``;
+    ``green(q, p)`` ``[nq, n, d]`` complex; ``voigt_matrix(p)`` the (rotated) ``Lambda^{-1}``.
+    """
+
+    def __init__(self, name, dim, rotated=False):
+        self.dim = check_dim(dim)
+        self.m = moduli(name, self.dim)         # ValueError for unknown classes
+        if not self.m.major_symmetric:
+            raise ValueError(f"class {name!r} has no major symmetry; the fitter supports "
+                             f"{list(fitter_classes(self.dim))}")
+        self.name = self.m.name
+        self.iso = self.name == "isotropic"
+        if rotated and self.iso:
+            raise ValueError("the isotropic class has no axes to rotate (rotated=True)")
+        self.rotated = bool(rotated)
+        self.angles = (["theta0"] if self.dim == 2 else ["alpha", "beta", "gamma"]) if rotated else []
+        self.class_names = ["K", "nu"] if self.iso else list(self.m.params)
+        self.fit_names = self.class_names + self.angles
+        self._C, self._G = correlator(self.m), green(self.m)
+        n = voigt_size(self.dim)
+        zero = self.m.numeric(**{k: 0.0 for k in self.m.params})
+        #: ``[n_params, n, n]``: d L / d(class parameter) -- every class is linear in its parameters
+        self.basis = np.stack([self.m.numeric(**{k: float(k == j) for k in self.m.params}) - zero
+                               for j in self.m.params]).reshape(len(self.m.params), n, n)
+
+    @property
+    def label(self) -> str:
+        return self.name + ("_rotated" if self.rotated else "")
+
+    def __repr__(self):
+        return f"ClassSpec({self.name!r}, dim={self.dim}, rotated={self.rotated})"
+
+    # -- model functions
+    def values(self, p) -> dict:
+        """Class parameters (``lam, mu`` or ``Lab``) from fit coordinates ``p``."""
+        if self.iso:
+            lam, mu = iso_from_K_nu(p["K"], p["nu"], self.dim)
+            return {"lam": float(lam), "mu": float(mu)}
+        return {k: float(p[k]) for k in self.m.params}
+
+    def Q(self, p):
+        """Rotation ``[d, d]`` of the symmetry axes, or None for an unrotated class."""
+        if not self.rotated:
+            return None
+        if self.dim == 2:
+            return _rot2(p["theta0"])
+        return _euler_zyz(p["alpha"], p["beta"], p["gamma"])
+
+    def correlator(self, q, p) -> np.ndarray:
+        Q = self.Q(p)
+        if Q is None:
+            return self._C(q, **self.values(p))
+        Rv = voigt_rotation(Q)
+        return Rv @ self._C(q @ Q, **self.values(p)) @ Rv.T
+
+    def green(self, q, p) -> np.ndarray:
+        Q = self.Q(p)
+        if Q is None:
+            return self._G(q, **self.values(p))
+        Rv = voigt_rotation(Q)
+        return Rv @ self._G(q @ Q, **self.values(p)) @ Q.T
+
+    def voigt_matrix(self, p) -> np.ndarray:
+        """``Lambda^{-1}`` ``[n, n]`` (Voigt, tensor components) in the lab frame."""
+        L = self.m.numeric(**self.values(p))
+        Q = self.Q(p)
+        if Q is None:
+            return L
+        w = R_weights(self.dim)     # rotate through W = L R^-1: W -> Rv W Rv^T
+        Rv = voigt_rotation(Q)
+        return (Rv @ (L / w[None, :]) @ Rv.T) * w[None, :]
+
+    def feasible(self, p) -> bool:
+        """True when the action ``sym(R Lambda)`` at ``p`` is positive definite and finite."""
+        try:
+            self.m.effective_compliance(**self.values(p))
+        except ValueError:
+            return False
+        return True
+
+    # -- containment
+    def contains(self, other: "ClassSpec") -> bool:
+        """True when every ``Lambda^{-1}`` of ``other`` is one of this class (and they differ).
+
+        Unrotated classes: the span of ``other.basis`` lies in the span of ``self.basis``
+        (rank test).  A rotated class contains the same or a smaller class, rotated or not; an
+        unrotated class contains no rotated one; ``general`` (rotation invariant) contains all.
+        """
+        if self.dim != other.dim or (self.name, self.rotated) == (other.name, other.rotated):
+            return False
+        full = len(self.m.params) == voigt_size(self.dim) * (voigt_size(self.dim) + 1) // 2
+        if other.rotated and not self.rotated and not full:
+            return False
+        A = self.basis.reshape(self.basis.shape[0], -1)
+        B = np.vstack([A, other.basis.reshape(other.basis.shape[0], -1)])
+        return np.linalg.matrix_rank(B, tol=1e-9) == np.linalg.matrix_rank(A, tol=1e-9)
+
+    # -- start points
+    def project(self, L) -> dict:
+        """Class parameters of the best least-squares fit of ``L [n, n]`` by this class
+        (exact when ``L`` is in the class) -> fit coordinates (angles 0)."""
+        L = np.asarray(L, float)
+        A = self.basis.reshape(self.basis.shape[0], -1).T
+        zero = self.m.numeric(**{k: 0.0 for k in self.m.params})
+        x, *_ = np.linalg.lstsq(A, (L - zero).ravel(), rcond=None)
+        vals = dict(zip(self.m.params, (float(v) for v in x)))
+        if self.iso:
+            K, nu = K_nu_from_iso(vals["lam"], vals["mu"], self.dim)
+            out = {"K": float(K), "nu": float(np.clip(nu, NU_MIN + 1e-3, NU_MAX))}
+        else:
+            out = vals
+        out.update({a: 0.0 for a in self.angles})
+        return out
+
+    def isotropic_start(self, K, nu=0.25) -> dict:
+        """The isotropic ``(K, nu)`` point in this class's coordinates (angles 0)."""
+        lam, mu = iso_from_K_nu(K, min(nu, NU_START_MAX), self.dim)
+        return self.project(moduli("isotropic", self.dim).numeric(lam=lam, mu=mu))
+
+    def interior(self, L, max_cond=START_MAX_COND) -> dict:
+        """A feasible, well-conditioned start near ``L``: the eigenvalues of ``W = L R^-1`` are
+        clipped from above at ``max_cond x w_min`` (a huge bulk eigenvalue,
+        e.g. an isotropic fit with ``nu`` at its bound 1/2, would start the larger class on the
+        edge of the feasible region), then projected on the class."""
+        w = R_weights(self.dim)
+        W = np.asarray(L, float) / w[None, :]
+        W = 0.5 * (W + W.T)
+        ev, U = np.linalg.eigh(W)
+        ev = np.clip(ev, None, max_cond * max(ev.min(), 1e-300)) if ev.min() > 0 else ev
+        p = self.project(((U * ev) @ U.T) * w[None, :])
+        if self.iso:
+            p["nu"] = float(min(p["nu"], NU_START_MAX))
+        return p
+
+    def starts_from(self, L, K_guess=None, nu_ref=0.25) -> list:
+        """Start points (fit coordinates) from a smaller class's ``Lambda^{-1}`` ``L``: its
+        projection when that is feasible and well conditioned, an interior point near it, and
+        the isotropic ``(K_guess, nu_ref)`` point; infeasible ones are dropped."""
+        cands = []
+        p0 = self.project(L)
+        if self.feasible(p0) and np.linalg.cond(self.m.effective_compliance(**self.values(p0))) <= START_MAX_COND:
+            cands.append(p0)
+        cands.append(self.interior(L))
+        if K_guess is not None:
+            cands.append(self.isotropic_start(K_guess, nu_ref))
+        out = []
+        for c in cands:
+            if self.feasible(c) and not any(all(np.isclose(c[k], o[k]) for k in c) for o in out):
+                out.append(c)
+        return out
+
+    def initial(self, K, nu=0.25) -> dict:
+        """An isotropic guess ``(K, nu)`` in fit coordinates (angles 0)."""
+        return self.isotropic_start(K, nu) if not self.iso else {"K": float(K), "nu": float(nu)}
+
+    def gauge_param(self):
+        """2D correlation-only fits: the parameter held fixed (not identified), else None."""
+        if self.dim != 2:
+            return None
+        return "nu" if self.iso else "L12"
+
+    def parameters(self, init, fixed=()) -> lmfit.Parameters:
+        """lmfit Parameters at ``init`` (fit coordinates) with the class's bounds."""
+        unknown = set(fixed) - set(self.fit_names)
+        if unknown:
+            raise ValueError(f"fixed: {sorted(unknown)} are not parameters of {self.label} "
+                             f"({self.fit_names})")
+        P = lmfit.Parameters()
+        for nm in self.fit_names:
+            if nm not in init:
+                raise ValueError(f"init: missing parameter {nm!r} of {self.label} ({self.fit_names})")
+            v = float(init[nm])
+            vary = nm not in fixed
+            if nm == "K":
+                P.add(nm, value=v, min=1e-12 * abs(v) if v > 0 else 1e-300, vary=vary)
+            elif nm == "nu":
+                P.add(nm, value=float(np.clip(v, NU_MIN, NU_MAX)), min=NU_MIN, max=NU_MAX, vary=vary)
+            elif nm == "theta0":
+                P.add(nm, value=v, min=-np.pi / 2, max=np.pi / 2, vary=vary)
+            elif nm in ("alpha", "gamma"):
+                P.add(nm, value=v, min=-np.pi, max=np.pi, vary=vary)
+            elif nm == "beta":
+                P.add(nm, value=v, min=-np.pi / 2, max=np.pi / 2, vary=vary)
+            else:
+                P.add(nm, value=v, vary=vary)
+        return P
+
+
+def as_spec(cls, dim, rotated=False) -> ClassSpec:
+    """``cls`` if it is a :class:`ClassSpec` (of dimension ``dim``), else ``ClassSpec(cls, dim, rotated)``."""
+    if isinstance(cls, ClassSpec):
+        if cls.dim != dim:
+            raise ValueError(f"class {cls.label} is {cls.dim}D but the data are {dim}D")
+        return cls
+    return ClassSpec(cls, dim, rotated)

@@ -1,0 +1,161 @@
+"""The point-force protocol and its prediction: the angular stress response on an annulus.
+
+:class:`PointForceProtocol` is the one value type of the protocol's geometry (used by the
+measurement :mod:`vctg_sim.response`, the fit's response term and the synthetic data);
+:class:`PointForceModel` turns a Green's function ``G(q)`` into the sector-averaged
+response the measurement reports.  numpy/scipy.special only (a prediction, not inference).
+
+Model: ``sigma(r) = (1/V) sum_{q != 0} G(q) f(q) exp(-i q.r)`` on the periodic lattice
+``q = 2 pi n / L``, with ``f(q)`` the Fourier transform of the applied force density:
+``-F y_hat`` times the disc (ball) form factor of radius ``r0`` at the origin, plus
+``+F y_hat exp(-i q_y a)`` on the line (plane) ``y = -a`` (only ``q_perp = 0`` modes).  The
+uniform ``q = 0`` part is not predicted.  The response is averaged over ``n_theta``
+sectors of the annulus ``r1 <= r <= r2`` (2D: sectors of ``theta = atan2(y, x)`` over
+``(-pi, pi]``; 3D: cones of the polar angle from ``+y`` over ``[0, pi]``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import special
+
+from .defaults import POINT_FORCE
+from .voigt import check_dim, voigt_size
+
+__all__ = ["PointForceProtocol", "PointForceModel"]
+
+
+@dataclass(frozen=True)
+class PointForceProtocol:
+    """Geometry of the point-force protocol (lengths in units of the box side, ``box = L``).
+
+    ``r0`` disc (ball) radius of the applied force; ``a`` distance of the counter-force line
+    (plane) ``y = -a``; ``annulus = (r1, r2)`` of the angular response; ``n_theta`` sectors
+    (even); ``box`` the periodic box side ``L``.  Defaults: :data:`vctg_theory.defaults.POINT_FORCE`.
+    """
+    r0: float = POINT_FORCE["r0"]
+    a: float = POINT_FORCE["a"]
+    annulus: tuple = POINT_FORCE["annulus"]
+    n_theta: int = POINT_FORCE["n_theta"]
+    box: float = 1.0
+
+    def __post_init__(self):
+        for name in ("r0", "a", "box"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"PointForceProtocol: {name} must be a finite number > 0, got {v!r}")
+        if not self.a > self.r0:
+            raise ValueError(f"PointForceProtocol: a must be > r0, got a={self.a!r}, r0={self.r0!r}")
+        try:
+            r1, r2 = (float(x) for x in self.annulus)
+        except (TypeError, ValueError):
+            raise ValueError(f"PointForceProtocol: annulus must be (r_in, r_out), got {self.annulus!r}") from None
+        if not 0 <= r1 < r2 <= self.box / 2:
+            raise ValueError(f"PointForceProtocol: annulus must satisfy 0 <= r_in < r_out <= box/2, "
+                             f"got {self.annulus!r}")
+        n = self.n_theta
+        if isinstance(n, bool) or int(n) != n or n < 2 or n % 2:
+            raise ValueError(f"PointForceProtocol: n_theta must be an even integer >= 2, got {n!r}")
+        object.__setattr__(self, "annulus", (r1, r2))
+        object.__setattr__(self, "n_theta", int(n))
+        for name in ("r0", "a", "box"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+
+    def sector_edges(self, dim: int) -> np.ndarray:
+        """Sector edges ``[n_theta + 1]`` (2D: ``atan2(y, x)`` over ``[-pi, pi]``; 3D: polar
+        angle from ``+y`` over ``[0, pi]``), radians."""
+        if check_dim(dim) == 2:
+            return np.linspace(-np.pi, np.pi, self.n_theta + 1)
+        return np.linspace(0.0, np.pi, self.n_theta + 1)
+
+    def sector_centres(self, dim: int) -> np.ndarray:
+        """Sector centres ``[n_theta]`` (radians)."""
+        e = self.sector_edges(dim)
+        return 0.5 * (e[1:] + e[:-1])
+
+    def to_dict(self) -> dict:
+        return {"r0": self.r0, "a": self.a, "annulus": list(self.annulus), "n_theta": self.n_theta,
+                "box": self.box}
+
+
+class PointForceModel:
+    """Sector-averaged response of the protocol for any Green's function.
+
+    ``PointForceModel(protocol, dim, n_max=None)``: ``n_max`` lattice modes per axis
+    (default 64 in 2D, 14 in 3D; 2D 32 -> 64 -> 96 changes the model by 2e-3, 1e-3 relative).
+    :meth:`response` ``(green, F)`` -> ``[n_theta, n]`` stress (units of F / L^d)
+    with ``green(q [m, d]) -> G [m, n, d]`` complex (:func:`vctg_theory.green`).
+    """
+
+    def __init__(self, protocol: PointForceProtocol, dim: int, n_max: int | None = None):
+        if not isinstance(protocol, PointForceProtocol):
+            raise ValueError(f"protocol must be a PointForceProtocol, got {type(protocol).__name__}")
+        d = self.dim = check_dim(dim)
+        self.protocol = protocol
+        self.n = voigt_size(d)
+        n_max = int(n_max or (64 if d == 2 else 14))
+        if n_max < 1:
+            raise ValueError(f"n_max must be a positive integer, got {n_max!r}")
+        L = protocol.box
+        ax = np.arange(-n_max, n_max + 1)
+        nv = np.stack(np.meshgrid(*([ax] * d), indexing="ij"), -1).reshape(-1, d)
+        nz = np.any(nv != 0, axis=1)
+        k = 2 * np.pi / L
+        q = nv[nz] * k
+        x = np.linalg.norm(q, axis=1) * protocol.r0
+        form = 2 * special.j1(x) / x if d == 2 else 3 * (np.sin(x) - x * np.cos(x)) / x ** 3
+        f = np.zeros(q.shape, complex)
+        f[:, 1] = -form
+        line = np.all(np.delete(nv[nz], 1, axis=1) == 0, axis=1)
+        f[line, 1] += np.exp(-1j * q[line, 1] * protocol.a)
+        #: lattice ``q [m, d]``, force density per unit force ``f [m, d]``, box volume ``V``
+        self.q, self.f_unit, self.V = q, f, L ** d
+        self.n_vectors = nv[nz]
+        self.S = self._sector_phases(ax * k)[:, nz]
+
+    def _sector_phases(self, k1, nr=10, nt=8, nphi=16):
+        """Sector averages of ``exp(-i q.r)`` on the product lattice ``k1^d`` -> ``[nb, nq]``
+        (separable per axis: only ``npts x len(k1)`` exponentials per sector)."""
+        d, pr = self.dim, self.protocol
+        r1, r2 = pr.annulus
+        xr, wr = np.polynomial.legendre.leggauss(nr)
+        r = 0.5 * (r2 - r1) * xr + 0.5 * (r2 + r1)
+        wr = wr * r ** (d - 1)
+        edges = pr.sector_edges(d)
+        m = k1.size
+        S = np.empty((pr.n_theta, m ** d), complex)
+        for s in range(pr.n_theta):
+            if d == 2:
+                th = edges[s] + (np.arange(nt) + 0.5) / nt * (edges[s + 1] - edges[s])
+                R, T = np.meshgrid(r, th, indexing="ij")
+                W = np.broadcast_to(wr[:, None], R.shape)
+                pts = np.stack([R * np.cos(T), R * np.sin(T)], -1).reshape(-1, 2)
+            else:   # polar angle from +y, uniform in cos within the cone
+                c = np.cos(edges[s]) + (np.arange(nt) + 0.5) / nt * (np.cos(edges[s + 1]) - np.cos(edges[s]))
+                ph = (np.arange(nphi) + 0.5) / nphi * 2 * np.pi
+                R, Cc, Ph = np.meshgrid(r, c, ph, indexing="ij")
+                W = np.broadcast_to(wr[:, None, None], R.shape)
+                sn = np.sqrt(1 - Cc ** 2)
+                pts = np.stack([R * sn * np.cos(Ph), R * Cc, R * sn * np.sin(Ph)], -1).reshape(-1, 3)
+            w = W.ravel() / W.sum()
+            e = [np.exp(-1j * pts[:, i:i + 1] * k1[None, :]) for i in range(d)]   # [npts, m]
+            A = (e[0] * w[:, None])[:, :, None] * e[1][:, None, :]                 # [npts, m, m]
+            if d == 2:
+                S[s] = A.sum(0).ravel()
+            else:
+                S[s] = (A.reshape(A.shape[0], -1).T @ e[2]).ravel()
+        return S
+
+    def fourier_stress(self, green, F: float = 1.0) -> np.ndarray:
+        """``sigma(q) = G(q) f(q)`` ``[m, n]`` complex on the model's lattice ``self.q``."""
+        G = green(self.q)
+        if G.shape != (self.q.shape[0], self.n, self.dim):
+            raise ValueError(f"green(q) must return shape ({self.q.shape[0]}, {self.n}, {self.dim}), "
+                             f"got {G.shape}")
+        return float(F) * np.einsum("qad,qd->qa", G, self.f_unit)
+
+    def response(self, green, F: float = 1.0) -> np.ndarray:
+        """Sector-averaged response ``[n_theta, n]`` (Voigt, tensor components) to force ``F``."""
+        return (self.S @ self.fourier_stress(green, F)).real / self.V
