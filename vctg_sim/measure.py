@@ -165,6 +165,3 @@ def theory_bins(m, values, q, idx, nb, kernel=None):
     C = (kernel or correlator(m))(q, **values)
     return _bin_mean(C, idx, nb)
 
-
-# plot.py (being reworked) still imports the old private name
-_theory_bins = theory_bins

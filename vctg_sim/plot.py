@@ -27,7 +27,7 @@ from vctg_theory.fit import ClassSpec
 from vctg_theory.pointforce import PointForceModel
 from vctg_theory.voigt import voigt_labels
 from vctg_sim.correlations import hammer
-from vctg_sim.measure import _theory_bins
+from vctg_sim.measure import theory_bins
 
 __all__ = ["scene_figures", "lattice_image", "real_space_from_lattice"]
 
@@ -98,7 +98,7 @@ def _model_C(fit, dim, q):
 def _model_bins(fit, dim, data, nb):
     """The fitted correlator averaged over the lattice points of each angular bin."""
     spec, p = _fit_spec(fit, dim)
-    return _theory_bins(None, {}, data["q"], data["ang_bin"], nb, kernel=lambda q: spec.correlator(q, p))
+    return theory_bins(None, {}, data["q"], data["ang_bin"], nb, kernel=lambda q: spec.correlator(q, p))
 
 
 def _save(fig, path):
