@@ -200,12 +200,3 @@ def test_cli_jam_smoke(tmp_path, capsys):
     assert main(["jam", "--dim", "2", "--n", "64", "--phi", "0.9", "--packings", "2",
                  "--out", str(out), "--quiet"]) == 2
     assert "different parameters" in capsys.readouterr().err
-
-
-def test_cli_lazy_handlers_missing_exit_2(monkeypatch, capsys):
-    import sys
-    from vctg_sim.cli import main
-    for cmd, mod in (("demo", "vctg_sim.scene"), ("derive", "vctg_theory.derive_cli")):
-        monkeypatch.setitem(sys.modules, mod, None)      # import raises ModuleNotFoundError
-        assert main([cmd]) == 2
-        assert "not available" in capsys.readouterr().err

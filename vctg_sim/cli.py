@@ -1,17 +1,18 @@
 """``vctg`` command line: ``vctg jam``, ``vctg demo``, ``vctg run``, ``vctg derive``.
 
-``jam`` is implemented here (``vctg_sim.ensemble.make_ensemble``).  The handlers of
-``demo``/``run`` (``vctg_sim.scene.demo_main``/``run_main``) and ``derive``
-(``vctg_theory.derive_cli.derive_main``) are imported only when their subcommand runs;
-each receives the parsed ``argparse.Namespace``.  For ``derive``, ``--class`` is stored as
-``args.cls`` (``class`` is a Python keyword; ``getattr(args, "class")`` works too).
-A missing handler module prints a clear message and exits with status 2.
+``jam`` is implemented here (``vctg_sim.ensemble.make_ensemble``); ``demo``/``run`` are
+``vctg_sim.scene.demo_main``/``run_main`` and ``derive`` is
+``vctg_theory.derive_cli.derive_main``, each receiving the parsed ``argparse.Namespace``.
+For ``derive``, ``--class`` is stored as ``args.cls`` (``class`` is a Python keyword).
 """
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
+
+from vctg_theory.derive_cli import derive_main
+from vctg_sim.ensemble import make_ensemble
+from vctg_sim.scene import demo_main, run_main
 
 __all__ = ["main", "build_parser"]
 
@@ -24,7 +25,6 @@ def _positive_int(s: str) -> int:
 
 
 def _jam_main(args) -> int:
-    from vctg_sim.ensemble import make_ensemble
     if (args.phi is None) == (args.A_G is None):
         print("vctg jam: give exactly one of --phi and --A-G", file=sys.stderr)
         return 2
@@ -43,32 +43,6 @@ def _jam_main(args) -> int:
         print(f"  k={k:5d} seed={s['seed']} converged={s['converged']} z={s['z']:.4f} "
               f"P={s['pressure']:.6g} phi={s['phi']:.4f}")
     return 1 if res.not_converged else 0
-
-
-_LAZY = {
-    "demo": ("vctg_sim.scene", "demo_main"),
-    "run": ("vctg_sim.scene", "run_main"),
-    "derive": ("vctg_theory.derive_cli", "derive_main"),
-}
-
-
-def _lazy(cmd: str):
-    def handler(args):
-        mod, fn = _LAZY[cmd]
-        try:
-            module = importlib.import_module(mod)
-        except ModuleNotFoundError as exc:
-            if exc.name and (mod == exc.name or mod.startswith(exc.name + ".")):
-                print(f"vctg {cmd}: not available in this installation ({mod} is missing)",
-                      file=sys.stderr)
-                return 2
-            raise
-        func = getattr(module, fn, None)
-        if func is None:
-            print(f"vctg {cmd}: not available ({mod}.{fn} is missing)", file=sys.stderr)
-            return 2
-        return func(args)
-    return handler
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -93,12 +67,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="run the demonstration scene")
     d.add_argument("--out", default="vctg-out")
-    d.set_defaults(func=_lazy("demo"))
+    d.set_defaults(func=demo_main)
 
     r = sub.add_parser("run", help="run a scene file")
     r.add_argument("scene", nargs="?", default=None, help="scene file")
     r.add_argument("--out", default="vctg-out")
-    r.set_defaults(func=_lazy("run"))
+    r.set_defaults(func=run_main)
 
     v = sub.add_parser("derive", help="print closed forms (correlator, Green's function, pressure)")
     v.add_argument("--dim", type=int, choices=(2, 3), default=2)
@@ -106,14 +80,12 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--what", choices=("correlator", "green", "pressure"), default="correlator")
     v.add_argument("--format", choices=("markdown", "latex"), default="markdown")
     v.add_argument("--write-kernel", dest="write_kernel", default=None, metavar="PATH")
-    v.set_defaults(func=_lazy("derive"))
+    v.set_defaults(func=derive_main)
     return p
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    if getattr(args, "cls", None) is not None:
-        setattr(args, "class", args.cls)
     rc = args.func(args)
     return int(rc or 0)
 

@@ -26,7 +26,8 @@ def write_fit_json(path, result: dict) -> None:
     _atomic_write_text(Path(path), json.dumps(_jsonable(result), indent=2) + "\n")
 
 
-def _fmt(v, e=None, nd=4):
+def fmt_value(v, e=None, nd=4):
+    """``value ± error`` for reports (``n/a`` for None; no error when it is None or non-finite)."""
     if v is None:
         return "n/a"
     if e is None or not np.isfinite(e):
@@ -69,19 +70,19 @@ def _fit_lines(L, scene, fitres):
         L.append("| parameter | value ± 1σ | 68 % interval |\n|---|---|---|")
         for k, p in f["params"].items():
             if not p["vary"]:
-                L.append(f"| {k} | {_fmt(p['value'])} (held fixed: not identified by these data) | — |")
+                L.append(f"| {k} | {fmt_value(p['value'])} (held fixed: not identified by these data) | — |")
                 continue
             meth = f" ({p['stderr_method']})" if p["stderr_method"] else ""
             ci = p["ci68"]
             cis = "—" if not ci or None in ci else f"[{ci[0]:.4g}, {ci[1]:.4g}] ({p['ci68_method']})"
             if p["at_bound"]:
                 cis += " — at its bound: one-sided"
-            L.append(f"| {k} | {_fmt(p['value'], p['stderr'])}{meth} | {cis} |")
+            L.append(f"| {k} | {fmt_value(p['value'], p['stderr'])}{meth} | {cis} |")
         for k, p in f["derived"].items():
             if k in f["params"]:
                 continue
             ident = "" if p.get("identified", True) else " (not identified)"
-            L.append(f"| {k} (derived) | {_fmt(p.get('value'), p.get('stderr'))}{ident} | |")
+            L.append(f"| {k} (derived) | {fmt_value(p.get('value'), p.get('stderr'))}{ident} | |")
         L.append("")
         for n_ in f["notes"]:
             L.append(f"- {n_}")
@@ -96,7 +97,7 @@ def _fit_lines(L, scene, fitres):
             L.append("| parameter | bootstrap std | 16–84 % |\n|---|---|---|")
             for k, st in b["stderr"].items():
                 ci = b["ci68"][k] or [None, None]
-                L.append(f"| {k} | {_fmt(st)} | {_fmt(ci[0])} – {_fmt(ci[1])} |")
+                L.append(f"| {k} | {fmt_value(st)} | {fmt_value(ci[0])} – {fmt_value(ci[1])} |")
             L.append("")
 
 
@@ -110,11 +111,11 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
     L.append("## Ensemble\n")
     s = summary["ensemble"]
     L.append("| quantity | mean ± s.e. |\n|---|---|")
-    L.append(f"| φ (after rattler removal) | {_fmt(s['phi']['mean'], s['phi']['sem'])} |")
-    L.append(f"| z − z_iso | {_fmt(s['z_minus_ziso']['mean'], s['z_minus_ziso']['sem'])} |")
-    L.append(f"| pressure P (virial, ε/L^{scene.dim}) | {_fmt(s['pressure']['mean'], s['pressure']['sem'])} |")
-    L.append(f"| rattler fraction | {_fmt(s['rattler_fraction']['mean'], s['rattler_fraction']['sem'])} |")
-    L.append(f"| mean contact force | {_fmt(s['mean_contact_force']['mean'], s['mean_contact_force']['sem'])} |")
+    L.append(f"| φ (after rattler removal) | {fmt_value(s['phi']['mean'], s['phi']['sem'])} |")
+    L.append(f"| z − z_iso | {fmt_value(s['z_minus_ziso']['mean'], s['z_minus_ziso']['sem'])} |")
+    L.append(f"| pressure P (virial, ε/L^{scene.dim}) | {fmt_value(s['pressure']['mean'], s['pressure']['sem'])} |")
+    L.append(f"| rattler fraction | {fmt_value(s['rattler_fraction']['mean'], s['rattler_fraction']['sem'])} |")
+    L.append(f"| mean contact force | {fmt_value(s['mean_contact_force']['mean'], s['mean_contact_force']['sem'])} |")
     L.append("")
     L.append(f"Ensemble folder `{ens_info['dir']}`: {ens_info['jammed_now']} packings jammed now, "
              f"{ens_info['reused']} reused; {ens_info['not_converged']} not converged (excluded).\n")

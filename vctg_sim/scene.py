@@ -76,8 +76,10 @@ from vctg_theory.defaults import POINT_FORCE, default_q_max
 from vctg_theory.fit import check_classes
 from vctg_theory.moduli import NESTED_CLASSES
 from vctg_theory.pointforce import PointForceProtocol
+from vctg_sim import plot
+from vctg_sim.ensemble import ensemble_paths, load_ensemble, make_ensemble
 from vctg_sim.measure import measure_scene
-from vctg_sim.report import _fmt, ensemble_summary, write_data, write_fit_json, write_report
+from vctg_sim.report import fmt_value, ensemble_summary, write_data, write_fit_json, write_report
 from vctg_sim.scene_fit import fit_failure, fit_scene
 
 __all__ = ["Scene", "SceneError", "load_scene", "parse_scene", "default_scene_path",
@@ -293,8 +295,6 @@ def default_scene_path() -> Path:
 # ============================================================================ main job
 def run_scene(scene: Scene, out_dir="vctg-out", progress: bool = True, figures: bool = True) -> dict:
     """Run a scene end to end into ``out_dir``; returns the ``fit.json`` content (dict)."""
-    from vctg_sim.ensemble import load_ensemble, make_ensemble, ensemble_paths
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     timings = {}
@@ -329,7 +329,6 @@ def run_scene(scene: Scene, out_dir="vctg-out", progress: bool = True, figures: 
     figs = []
     if figures:
         t3 = time.perf_counter()
-        from vctg_sim import plot
         if "error" in fitres:        # no fit to compare with: the measured-only figure
             (out / "figures").mkdir(exist_ok=True)
             figs = [plot.fig_ensemble(scene, data, out / "figures" / "ensemble.png")]
@@ -357,7 +356,7 @@ def _print_summary(res, out):
     else:
         sel = res["fit"]["selected"]
         f = res["fit"]["fits"][sel]
-        vals = ", ".join(f"{k} = {_fmt(p['value'], p['stderr'])}" for k, p in f["params"].items()
+        vals = ", ".join(f"{k} = {fmt_value(p['value'], p['stderr'])}" for k, p in f["params"].items()
                          if p["vary"])
         print(f"selected class: {sel} ({vals})")
     print(f"wrote {out}/report.md, fit.json, data.npz, figures/ ({len(res['figures'])} figures) "

@@ -1,5 +1,7 @@
 """vctg_theory: symbolic derivations and generated numpy kernels for the vector charge
-theory of granular mechanics (VCTG).  Never imports :mod:`vctg_sim`.
+theory of granular mechanics (VCTG).  Never imports :mod:`vctg_sim`; the inference layer
+:mod:`vctg_theory.fit` is a subpackage that nothing here imports (``import vctg_theory`` loads
+no lmfit).
 
 Public API::
 
@@ -8,14 +10,8 @@ Public API::
     G = green(m)                        # G(q, **values) -> complex (..., n, d)
     pressure_correlation(m)             # sympy expression (K_2D, K_3D for isotropic)
 """
+from .kernels import correlator, green, pressure_correlation
 from .moduli import ModulusClass, class_names, from_matrix, moduli, NESTED_CLASSES
 
 __all__ = ["ModulusClass", "class_names", "from_matrix", "moduli", "NESTED_CLASSES",
            "correlator", "green", "pressure_correlation"]
-
-
-def __getattr__(name):  # lazy: importing the package must not pay for sympy derivations
-    if name in ("correlator", "green", "pressure_correlation"):
-        from . import kernels
-        return getattr(kernels, name)
-    raise AttributeError(name)

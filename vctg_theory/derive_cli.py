@@ -18,6 +18,10 @@ from pathlib import Path
 
 import sympy as sp
 
+from .kernels import Kernel, pressure_correlation, symbolic_correlator, symbolic_green
+from .moduli import moduli
+from .voigt import voigt_labels
+
 __all__ = ["derive_main", "derive_text", "build_parser", "main"]
 
 
@@ -31,10 +35,6 @@ def _class_name(args) -> str:
 
 def derive_text(dim: int, name: str, what: str = "correlator", fmt: str = "markdown") -> str:
     """The closed forms as a Markdown (LaTeX math) or plain LaTeX document string."""
-    from . import moduli
-    from .kernels import pressure_correlation, symbolic_correlator, symbolic_green
-    from .voigt import voigt_labels
-
     if what not in ("correlator", "green", "pressure"):
         raise ValueError(f"what must be correlator, green or pressure, got {what!r}")
     if fmt not in ("markdown", "latex"):
@@ -76,17 +76,13 @@ def derive_text(dim: int, name: str, what: str = "correlator", fmt: str = "markd
 
 
 def _write_kernel(m, what: str, path: str) -> None:
-    from .kernels import Kernel
     if what == "pressure":
         what = "correlator"
-    K = Kernel(m, what)
-    K._build()
-    Path(path).write_text(K.source)
+    Path(path).write_text(Kernel(m, what).regenerate())
 
 
 def derive_main(args) -> int:
     """CLI handler: print the closed forms; optionally write the generated kernel source."""
-    from . import moduli
     name = _class_name(args)
     dim = int(getattr(args, "dim", 2) or 2)
     what = getattr(args, "what", "correlator") or "correlator"
