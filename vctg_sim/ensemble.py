@@ -40,9 +40,9 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from vctg_theory.fileio import write_json
+from vctg_theory.warnlog import WarningLog
 
 from .packing import Packing, check_jam_args, jam
-from vctg_theory.warnlog import WarningLog
 
 __all__ = ["packing_seed", "make_ensemble", "load_ensemble", "ensemble_paths", "EnsembleResult",
            "MANIFEST_NAME", "packing_path"]

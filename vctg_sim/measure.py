@@ -22,11 +22,11 @@ from tqdm.auto import tqdm
 
 from vctg_theory.kernels import correlator
 from vctg_theory.stats import mean_sem
+from vctg_theory.warnlog import WarningLog
 
 from .correlations import StressCorrelation
 from .packing import Packing
 from .response import PointForceResponse
-from vctg_theory.warnlog import WarningLog
 
 __all__ = ["measure_scene", "theory_bins"]
 

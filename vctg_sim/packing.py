@@ -102,6 +102,14 @@ def grain_stress(n: int, contacts, f, dr, a_ij, radii) -> np.ndarray:
 
 
 
+def _numpy_scalar(o):
+    """json ``default`` for Packing metadata: numpy scalars -> Python; anything else is a
+    bug in the metadata and raises."""
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"Packing metadata: {type(o).__name__} {o!r} is not JSON serialisable")
+
+
 def is_rigid(n_contacts: int, n_nonrattlers: int, dim: int) -> bool:
     """Enough contacts for a rigid periodic network: ``N_c >= d (N_nr - 1) + 1``."""
     return bool(n_nonrattlers > 0 and n_contacts >= dim * (n_nonrattlers - 1) + 1)
@@ -186,9 +194,9 @@ class Packing:
         arrays = {k: getattr(self, k) for k in self._ARRAYS}
         for k in meta["optional"]:
             arrays[k] = getattr(self, k)
-        arrays["meta"] = np.frombuffer(
-            json.dumps(meta, default=lambda o: o.item() if hasattr(o, "item") else str(o))
-            .encode(), dtype=np.uint8)
+        # NaN/inf (e.g. a nonfinite residual) stay NaN/inf: JSON's extension round-trips
+        arrays["meta"] = np.frombuffer(json.dumps(meta, default=_numpy_scalar).encode(),
+                                       dtype=np.uint8)
         atomic_write(path, lambda fh: np.savez(fh, **arrays))
 
     @classmethod

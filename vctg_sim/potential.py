@@ -30,10 +30,7 @@ __all__ = [
     "pair_energy_terms",
     "pair_force_vectors",
     "accumulate_pair_forces",
-    "energy",
-    "forces",
     "energy_and_forces",
-    "contact_forces",
     "SoftSpheres",
     "OVERLAP_NOISE",
 ]
@@ -99,19 +96,6 @@ def accumulate_pair_forces(f_ij: np.ndarray, i, j, n: int) -> np.ndarray:
     return out
 
 
-def energy(positions, radii, i, j, shift=None, box: float = 1.0, eps: float = 1.0) -> float:
-    """Total potential energy (units of ``eps``)."""
-    radii = np.asarray(radii, dtype=np.float64)
-    dr = pair_separations(positions, i, j, shift, box)
-    _, ov, _ = pair_energy_terms(dr, radii[i] + radii[j], eps)
-    return 0.5 * eps * float(np.einsum("i,i->", ov, ov))
-
-
-def forces(positions, radii, i, j, shift=None, box: float = 1.0, eps: float = 1.0) -> np.ndarray:
-    """Net force on every grain, ``[n, dim]`` (units ``eps/L``)."""
-    return energy_and_forces(positions, radii, i, j, shift, box, eps)[1]
-
-
 def energy_and_forces(positions, radii, i, j, shift=None, box: float = 1.0,
                       eps: float = 1.0):
     """``(energy, forces [n, dim])`` for the listed pairs."""
@@ -121,26 +105,6 @@ def energy_and_forces(positions, radii, i, j, shift=None, box: float = 1.0,
     _, ov, fr = pair_energy_terms(dr, radii[i] + radii[j], eps)
     f = accumulate_pair_forces(dr * fr[:, None], i, j, x.shape[0])
     return 0.5 * eps * float(np.einsum("i,i->", ov, ov)), f
-
-
-def contact_forces(positions, radii, i, j, shift=None, box: float = 1.0, eps: float = 1.0):
-    """Contacts among the listed pairs and their forces.
-
-    Returns
-    -------
-    contacts : ``[c, 2]`` int, pairs with ``r < a_ij`` (strict overlap).
-    f : ``[c, dim]`` force on ``contacts[:, 0]`` from ``contacts[:, 1]``.
-    dr : ``[c, dim]`` separations ``x[contacts[:,0]] - x[contacts[:,1]]`` (periodic).
-    a_ij : ``[c]`` contact distances.
-    """
-    radii = np.asarray(radii, dtype=np.float64)
-    i = np.asarray(i, dtype=np.int64)
-    j = np.asarray(j, dtype=np.int64)
-    dr = pair_separations(positions, i, j, shift, box)
-    a = radii[i] + radii[j]
-    _, ov, fr = pair_energy_terms(dr, a, eps)
-    m = ov > 0.0
-    return (np.stack([i[m], j[m]], axis=1), dr[m] * fr[m, None], dr[m], a[m])
 
 
 #: relative overlaps below this are float64 round-off (positions carry ~1e-16 error)

@@ -45,13 +45,14 @@ import warnings
 
 import numpy as np
 
+from vctg_theory.defaults import POINT_FORCE
 from vctg_theory.voigt import stress_to_voigt, voigt_labels, voigt_pairs, voigt_size
+from vctg_theory.warnlog import WarningLog
 
 from .accumulate import RunningMean
 from .minimize import METHODS
 from .packing import Packing, relax
 from .space import displacement, minimum_image
-from vctg_theory.warnlog import WarningLog
 
 __all__ = ["point_force", "PointForceResponse", "mirror_signs", "contact_set"]
 
@@ -61,7 +62,8 @@ def mirror_signs(dim: int) -> np.ndarray:
     return np.array([(-1.0) ** ((i == 0) + (j == 0)) for i, j in voigt_pairs(dim)])
 
 
-def point_force(packing, centre, F: float, r0: float = 0.05, a: float = 0.45):
+def point_force(packing, centre, F: float, r0: float = POINT_FORCE["r0"],
+                a: float = POINT_FORCE["a"]):
     """External force field of the protocol: ``(f_ext [n, d], disc_idx, line_idx)``.
 
     ``centre [d]`` (box units), ``F`` total force (the disc gets ``-F y_hat``, the line/plane
@@ -106,7 +108,8 @@ def contact_set(packing: Packing) -> set:
 class PointForceResponse(RunningMean):
     """Point-force response, averaged over disc centres and packings (freud style).
 
-    Parameters (constructor): ``F`` (total force, default 10), ``r0`` (0.05), ``a`` (0.45),
+    Parameters (constructor; protocol defaults from :data:`vctg_theory.defaults.POINT_FORCE`):
+    ``F`` (total force, eps/L, default 10), ``r0`` (0.05), ``a`` (0.45),
     ``n_grid`` (map cells per axis, even, default 32), ``extent`` (map half-width, default
     L/2), ``max_centres`` (None: every grain in the nominal disc), ``symmetrize`` (False),
     ``annulus`` ((0.075, 0.3)), ``n_theta`` (angular bins, even, default 24), ``centre``
@@ -124,10 +127,12 @@ class PointForceResponse(RunningMean):
     ``n_packings``, ``n_relaxations``.
     """
 
-    def __init__(self, F: float = 10.0, r0: float = 0.05, a: float = 0.45, n_grid: int = 32,
+    def __init__(self, F: float = 10.0, r0: float = POINT_FORCE["r0"],
+                 a: float = POINT_FORCE["a"], n_grid: int = POINT_FORCE["n_grid"],
                  extent: float | None = None, max_centres: int | None = None,
-                 symmetrize: bool = False, annulus=(0.075, 0.3), n_theta: int = 24,
-                 centre=None, method: str = "cg", ftol: float | None = 1e-10,
+                 symmetrize: bool = False, annulus=POINT_FORCE["annulus"],
+                 n_theta: int = POINT_FORCE["n_theta"], centre=None, method: str = "cg",
+                 ftol: float | None = 1e-10,
                  max_iter: int | None = None, skin: float | None = None,
                  skip_unconverged: bool = True):
         if not np.isfinite(F):
