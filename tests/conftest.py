@@ -1,15 +1,33 @@
-"""Shared helpers for the theory tests.
+"""Shared helpers for the tests, the kernel-cache sandbox, and the test options.
 
-Kernels are cached under ``$VCTG_CACHE_DIR`` (default ``~/.cache/vctg``); the tests use
-that cache as is, so a first run on a clean machine also pays for cold generation
-(3D cubic Green's function closed form is the slowest).
+Every run generates its kernels into a fresh temporary ``$VCTG_CACHE_DIR`` (set here, at
+import, before any test imports :mod:`vctg_theory`; removed at exit), so neither CI nor a
+developer's run reads or writes a user's ``~/.cache/vctg``; child processes inherit it.
+
+Tiers: ``python -m pytest -q -m "not slow"`` is the quick tier; ``python -m pytest -q``
+runs everything.  ``--update-golden`` (alias ``--update``) rewrites the golden kernel
+sources under ``tests/golden/`` instead of failing on a difference.
 """
 from __future__ import annotations
 
-import numpy as np
-import pytest
+import atexit
+import os
+import shutil
+import tempfile
 
-import vctg_theory as vt
+_CACHE = tempfile.mkdtemp(prefix="vctg-test-cache-")
+os.environ["VCTG_CACHE_DIR"] = _CACHE
+atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import vctg_theory as vt  # noqa: E402
+
+
+def pytest_addoption(parser):
+    parser.addoption("--update-golden", "--update", action="store_true", dest="update_golden",
+                     help="rewrite tests/golden/ from the symbolic layer instead of diffing")
 
 ALL_CLASSES = [(d, name) for d in (2, 3) for name in vt.class_names(d)]
 

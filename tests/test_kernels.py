@@ -284,3 +284,83 @@ def test_derive_cli(tmp_path, capsys):
     bad = argparse.Namespace(dim=3, class_="nonsense", what="green", format="markdown", write_kernel=None)
     assert derive_main(bad) == 2
     assert "unknown symmetry class" in capsys.readouterr().err
+
+
+def _source_copy(tmp_path, edit=None):
+    """A copy of the derivation sources under ``tmp_path``; ``edit`` = (file, old, new)."""
+    from vctg_theory import codegen
+    tmp_path.mkdir()
+    for name in codegen.DERIVATION_SOURCES:
+        (tmp_path / name).write_text((codegen.SOURCE_ROOT / name).read_text())
+    if edit is not None:
+        name, old, new = edit
+        text = (tmp_path / name).read_text()
+        assert old in text
+        (tmp_path / name).write_text(text.replace(old, new, 1))
+    return tmp_path
+
+
+def test_cache_key_hashes_derivation_sources(tmp_path, monkeypatch):
+    """An edit to one symbolic module (a coefficient in moduli.py) changes the cache path of
+    every kernel, and a kernel cached under the old sources is not served under the new."""
+    from vctg_theory import codegen
+    monkeypatch.setenv("VCTG_CACHE_DIR", str(tmp_path / "cache"))
+    K = vt.correlator(vt.moduli("isotropic", 2))
+    same = _source_copy(tmp_path / "a")
+    edited = _source_copy(tmp_path / "b", ("moduli.py", "import itertools", "import itertools  # edited"))
+    monkeypatch.setattr(codegen, "SOURCE_ROOT", same)
+    path_same = codegen.cache_path(K.cache_key)
+    assert path_same == codegen.cache_path(K.cache_key)        # deterministic
+    # a copy of today's sources is today's sources: same key as the installed package
+    monkeypatch.setattr(codegen, "SOURCE_ROOT", codegen.SOURCE_ROOT)
+    assert codegen.cache_path(K.cache_key) == path_same
+    monkeypatch.setattr(codegen, "SOURCE_ROOT", edited)
+    assert codegen.cache_path(K.cache_key) != path_same
+    monkeypatch.setattr(codegen, "SOURCE_ROOT", same)
+    monkeypatch.setattr(codegen, "DERIVATION_SOURCES", codegen.DERIVATION_SOURCES[:-1])
+    assert codegen.cache_path(K.cache_key) != path_same          # the list itself is hashed
+
+    # stale entry: a kernel built under the old sources stays on disk but is not served
+    monkeypatch.setattr(codegen, "DERIVATION_SOURCES", codegen.DERIVATION_SOURCES)
+    stale = "import numpy as np\n\ndef kernel(q):\n    return np.full(np.shape(q)[:-1], 1.0)\n"
+    fresh = "import numpy as np\n\ndef kernel(q):\n    return np.full(np.shape(q)[:-1], 2.0)\n"
+    codegen.clear_memory_cache()
+    fn, src = codegen.cached_kernel("probe", lambda: stale)
+    assert src == stale and codegen.cache_path("probe").read_text() == stale
+    codegen.clear_memory_cache()
+    fn, src = codegen.cached_kernel("probe", lambda: pytest.fail("cache hit expected"))
+    assert src == stale                                          # same sources: served from disk
+    monkeypatch.setattr(codegen, "SOURCE_ROOT", edited)
+    codegen.clear_memory_cache()
+    fn, src = codegen.cached_kernel("probe", lambda: fresh)
+    assert src == fresh and fn(np.zeros((3, 2))).tolist() == [2.0, 2.0, 2.0]
+    codegen.clear_memory_cache()
+
+
+def test_derivation_sources_cover_kernel_imports():
+    """DERIVATION_SOURCES holds the package-internal import closure of every module that
+    generates kernels through codegen (so a new symbolic module cannot be left unhashed);
+    only the file writer is exempt: it cannot change a kernel's text."""
+    import ast
+
+    from vctg_theory import codegen
+    root = codegen.SOURCE_ROOT
+
+    def local_imports(name):
+        tree = ast.parse((root / name).read_text())
+        out = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
+                out.add(node.module.split(".")[0] + ".py")
+        return {n for n in out if (root / n).exists()}
+
+    users = {p.name for p in root.glob("*.py") if "codegen.py" in local_imports(p.name)} | {"codegen.py"}
+    assert "kernels.py" in users
+    closure, todo = set(), list(users)
+    while todo:
+        n = todo.pop()
+        if n not in closure:
+            closure.add(n)
+            todo += list(local_imports(n))
+    assert closure - {"fileio.py"} <= set(codegen.DERIVATION_SOURCES), closure - set(codegen.DERIVATION_SOURCES)
+    assert all((root / n).exists() for n in codegen.DERIVATION_SOURCES)

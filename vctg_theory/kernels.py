@@ -145,23 +145,30 @@ class Kernel:
         self._fn = None
         self.source = None
 
-    def _build(self):
+    @property
+    def cache_key(self) -> str:
+        """What identifies the generated source (quantity, form, class matrix); the cache
+        adds the sympy/codegen versions and the derivation-source hash."""
+        t = self._target
+        return f"{self.what}|{self.form}|{t.dim}|{sp.srepr(t.matrix)}|{t.params}"
+
+    def regenerate(self) -> str:
+        """The kernel source generated afresh from the symbolic layer (no cache read or
+        written)."""
         t = self._target
         qs = q_symbols(t.dim)
         desc = f"{self.what} of class {t.name!r} ({t.dim}D), form {self.form!r}, Lambda^-1 = {list(t.matrix)}"
+        if self.form == "projector":
+            stages, expr = structured_projector(t.compliance, t.dim, self.what)
+            return generate_source(expr, qs, t.symbols, "kernel", desc, stages)
+        if self.what == "correlator":
+            expr = symbolic_correlator(t, "closed")
+        else:  # G = i * (real rational matrix); generate the real factor
+            expr = (symbolic_green(t, "closed") / sp.I).applyfunc(sp.cancel)
+        return generate_source(expr, qs, t.symbols, "kernel", desc)
 
-        def builder():
-            if self.form == "projector":
-                stages, expr = structured_projector(t.compliance, t.dim, self.what)
-                return generate_source(expr, qs, t.symbols, "kernel", desc, stages)
-            if self.what == "correlator":
-                expr = symbolic_correlator(t, "closed")
-            else:  # G = i * (real rational matrix); generate the real factor
-                expr = (symbolic_green(t, "closed") / sp.I).applyfunc(sp.cancel)
-            return generate_source(expr, qs, t.symbols, "kernel", desc)
-
-        key = f"{self.what}|{self.form}|{t.dim}|{sp.srepr(t.matrix)}|{t.params}"
-        self._fn, self.source = cached_kernel(key, builder)
+    def _build(self):
+        self._fn, self.source = cached_kernel(self.cache_key, self.regenerate)
 
     def _args(self, values: dict):
         """(kernel arguments, W) for parameter ``values`` (names and positivity checked)."""
