@@ -172,33 +172,37 @@ def minimize(spec: ClassSpec, terms, starts, fixed=(), scale_covar=None,
         scale_covar = not all(t.fisher_exact for t in objective.terms)
     fixed = frozenset(fixed)
     log = WarningLog()
+    with log:       # every evaluation of the objective, also after the loop, is recorded
+        return _minimize_recorded(spec, objective, starts, fixed, bool(scale_covar), tolerances, log)
+
+
+def _minimize_recorded(spec, objective, starts, fixed, scale_covar, tolerances, log) -> Optimum:
     notes = []
     t0 = time.perf_counter()
     best, best_i, devs, nfev = None, -1, [], 0
-    with log:
-        for i, st in enumerate(starts):
-            params = spec.parameters(st, fixed)
-            p0 = params.valuesdict()
-            for t in objective.terms:
-                if t.reweights:
-                    t.prepare(spec, p0)
-            if not np.isfinite(objective.deviance(p0)):
-                notes.append(f"start {i} ({_fmt_point(p0)}) is infeasible for {spec.label}: skipped")
-                devs.append(None)
-                continue
-            res = _lmfit_minimize(objective, params, scale_covar, tolerances)
-            nfev += res.nfev
-            if any(t.reweights for t in objective.terms):
-                for _ in range(tolerances.irls_iterations):   # IRLS: re-weight at the fit, refit
-                    for t in objective.terms:
-                        if t.reweights:
-                            t.prepare(spec, res.params.valuesdict())
-                    res = _lmfit_minimize(objective, res.params, scale_covar, tolerances)
-                    nfev += res.nfev
-            dev = objective.deviance(res.params.valuesdict())
-            devs.append(dev)
-            if best is None or dev < best[0]:
-                best, best_i = (dev, res), i
+    for i, st in enumerate(starts):
+        params = spec.parameters(st, fixed)
+        p0 = params.valuesdict()
+        for t in objective.terms:
+            if t.reweights:
+                t.prepare(spec, p0)
+        if not np.isfinite(objective.deviance(p0)):
+            notes.append(f"start {i} ({_fmt_point(p0)}) is infeasible for {spec.label}: skipped")
+            devs.append(None)
+            continue
+        res = _lmfit_minimize(objective, params, scale_covar, tolerances)
+        nfev += res.nfev
+        if any(t.reweights for t in objective.terms):
+            for _ in range(tolerances.irls_iterations):   # IRLS: re-weight at the fit, refit
+                for t in objective.terms:
+                    if t.reweights:
+                        t.prepare(spec, res.params.valuesdict())
+                res = _lmfit_minimize(objective, res.params, scale_covar, tolerances)
+                nfev += res.nfev
+        dev = objective.deviance(res.params.valuesdict())
+        devs.append(dev)
+        if best is None or dev < best[0]:
+            best, best_i = (dev, res), i
     if best is None:
         raise FitError(f"no feasible start point for class {spec.label} among {len(starts)} "
                        f"(the action sym(R Lambda) is not positive definite at any of them)")
@@ -226,7 +230,7 @@ def minimize(spec: ClassSpec, terms, starts, fixed=(), scale_covar=None,
                   len(free) + sum(t.extra_dof for t in objective.terms),
                   bool(res.success) and (cov is not None or not free), str(res.message), best_i,
                   devs, objective.rejected, nfev, notes, log, {"fit": time.perf_counter() - t0},
-                  fixed, bool(scale_covar), tolerances)
+                  fixed, scale_covar, tolerances)
     return opt
 
 
