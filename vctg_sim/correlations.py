@@ -494,6 +494,7 @@ class RealSpaceCorrelation(RunningMean):
         return self
 
     def compute(self, packing, reset: bool = False):
+        """Add one packing (``Packing`` or :class:`StressField`); returns self."""
         if reset:
             self.reset()
         pos, sv, L, _ = _extract(packing, self.dim)
