@@ -23,7 +23,7 @@ import numpy as np
 from vctg_theory import moduli
 from vctg_theory.fileio import atomic_write_text
 from vctg_theory.fit import K_nu_from_iso, fit_correlations
-from vctg_theory.sampler import synthetic_correlation_data
+from vctg_theory.fit import synthetic_correlation_data
 
 OUT = os.path.join(os.path.dirname(__file__), "results")
 TWO_PI = 2 * np.pi
