@@ -60,6 +60,11 @@ def test_linear_in_small_force(pk2):
     a1, a2 = R1.angular()[1], R2.angular()[1]
     assert np.linalg.norm(a2 - 2 * a1) < 1e-3 * np.linalg.norm(a2)
     assert np.linalg.norm(m1) > 0
+    # the fit reads the measurement through the one protocol type (geometry and box)
+    from vctg_theory.fit import ResponseData
+    rd = ResponseData.from_measurement(R1, error_floor=0.0)
+    assert rd.protocol == R1.protocol and rd.protocol.box == pk2.box and rd.F == F
+    assert np.array_equal(rd.value, a1) and rd.theta.size == R1.protocol.n_theta
 
 
 def test_response_obeys_gauss_law(pk2):

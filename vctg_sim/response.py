@@ -45,7 +45,10 @@ import warnings
 
 import numpy as np
 
+from dataclasses import replace
+
 from vctg_theory.defaults import POINT_FORCE
+from vctg_theory.pointforce import PointForceProtocol
 from vctg_theory.voigt import stress_to_voigt, voigt_labels, voigt_pairs, voigt_size
 from vctg_theory.warnlog import WarningLog
 
@@ -137,19 +140,13 @@ class PointForceResponse(RunningMean):
                  skip_unconverged: bool = True):
         if not np.isfinite(F):
             raise ValueError(f"F must be finite, got {F!r}")
-        if not (np.isfinite(r0) and r0 > 0):
-            raise ValueError(f"r0 must be > 0, got {r0!r}")
-        if not (np.isfinite(a) and a > r0):
-            raise ValueError(f"a must be > r0, got a={a!r}, r0={r0!r}")
         if int(n_grid) != n_grid or n_grid < 2 or n_grid % 2:
             raise ValueError(f"n_grid must be an even integer >= 2, got {n_grid!r}")
-        if int(n_theta) != n_theta or n_theta < 2 or n_theta % 2:
-            raise ValueError(f"n_theta must be an even integer >= 2, got {n_theta!r}")
         if max_centres is not None and (int(max_centres) != max_centres or max_centres < 1):
             raise ValueError(f"max_centres must be a positive integer or None, got {max_centres!r}")
-        r1, r2 = (float(x) for x in annulus)
-        if not 0 <= r1 < r2:
-            raise ValueError(f"annulus must be (r_in, r_out) with 0 <= r_in < r_out, got {annulus!r}")
+        #: the protocol's geometry (validated there; its box is set by the first packing)
+        self.protocol = PointForceProtocol(r0=r0, a=a, annulus=tuple(annulus), n_theta=n_theta)
+        r1, r2 = self.protocol.annulus
         if extent is not None and not extent > 0:
             raise ValueError(f"extent must be > 0, got {extent!r}")
         if method not in METHODS:
@@ -266,8 +263,8 @@ class PointForceResponse(RunningMean):
         if self._L is None:
             self._L = L
             self._ext = L / 2 if self.extent is None else float(self.extent)
-            self._theta_edges = (np.linspace(-np.pi, np.pi, self.n_theta + 1) if dim == 2
-                                 else np.linspace(0, np.pi, self.n_theta + 1))
+            self.protocol = replace(self.protocol, box=L)
+            self._theta_edges = self.protocol.sector_edges(dim)
         elif L != self._L:
             raise ValueError(f"packing box {L} differs from earlier packings' box {self._L}")
         pos0 = np.asarray(packing.positions, dtype=float)
