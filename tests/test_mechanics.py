@@ -231,15 +231,16 @@ def test_shear_to_bulk_ratio_scales_with_distance_to_jamming():
     Small version of benchmarks/bench_mechanics.py: 2D N=128, 4 decompression histories."""
     deltas = [0.05, 0.015, 0.005]
     S = 4
-    x, gb, p = (np.full((S, len(deltas)), np.nan) for _ in range(3))
+    x, G, B, p = (np.full((S, len(deltas)), np.nan) for _ in range(4))
     for s in range(S):
         pk, phi_J = decompression_series(2, 128, s, deltas)
         for k, rec in enumerate(MechanicalEnsemble().compute(pk).records):
             x[s, k] = pk[k].phi_nominal - phi_J
-            gb[s, k] = rec["stress_response_shear_over_bulk"]
+            G[s, k] = rec["stress_response_shear"]
+            B[s, k] = rec["stress_response_bulk"]
             p[s, k] = rec["pressure"]
     f_p = fit_power_law(x, p, n_boot=200)
-    f_gb = fit_power_law(x, gb, n_boot=200)
+    f_gb = fit_power_law(x, G, denominator=B, n_boot=200)
     assert f_p["exponent"] == pytest.approx(1.0, abs=0.1)
     assert abs(f_gb["exponent"] - 0.5) < max(3 * f_gb["error"], 0.15), f_gb
 

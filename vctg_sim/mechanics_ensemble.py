@@ -190,31 +190,35 @@ def decompression_series(dim: int, n: int, seed: int, deltas, phi_start: float |
     return out, phi_J
 
 
-def fit_power_law(x, y, mask=None, n_boot: int = 2000, seed: int = 0) -> dict:
+def fit_power_law(x, y, mask=None, denominator=None, n_boot: int = 2000, seed: int = 0) -> dict:
     """Exponent of ``Y = A X^b`` over levels, with the ensemble as rows.
 
     ``x, y [S, K]``: per sample (row, e.g. a packing history) and level (column, e.g. a
     target ``phi - phi_J``); ``mask [S, K]`` marks the entries used (default: finite).
     At each level ``X`` is the mean of ``x`` and ``Y`` the mean of ``y`` over the used
-    rows; ``b`` is the least-squares slope of ``log Y`` on ``log X`` over the levels with
-    ``X, Y > 0`` and at least two rows. Error: the standard deviation of ``b`` over
-    ``n_boot`` bootstrap resamples of the rows (``numpy.random.default_rng(seed)``).
+    rows -- or, with ``denominator [S, K]``, the ratio of means ``mean(y) / mean(den)``
+    (e.g. ``G/B`` of the ensemble-averaged moduli); ``b`` is the least-squares slope of
+    ``log Y`` on ``log X`` over the levels with ``X, Y > 0`` and at least two rows. Error:
+    the standard deviation of ``b`` over ``n_boot`` bootstrap resamples of the rows
+    (``numpy.random.default_rng(seed)``).
 
     Returns ``{"exponent", "error", "prefactor", "levels_used", "X", "Y", "n_rows"}``.
     """
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
-    if x.shape != y.shape or x.ndim != 2:
-        raise ValueError(f"x and y must be 2-d arrays of the same shape, got {x.shape}, {y.shape}")
-    mask = np.isfinite(x) & np.isfinite(y) if mask is None else (np.asarray(mask, bool)
-                                                                  & np.isfinite(x) & np.isfinite(y))
+    den = np.ones_like(y) if denominator is None else np.asarray(denominator, dtype=float)
+    if x.shape != y.shape or x.ndim != 2 or den.shape != y.shape:
+        raise ValueError("x, y (and denominator) must be 2-d arrays of the same shape, got "
+                         f"{x.shape}, {y.shape}, {den.shape}")
+    finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(den)
+    mask = finite if mask is None else np.asarray(mask, bool) & finite
 
     def slope(rows):
         m = mask[rows]
         cnt = m.sum(axis=0)
         with np.errstate(invalid="ignore", divide="ignore"):
             X = np.where(m, x[rows], 0).sum(axis=0) / cnt
-            Y = np.where(m, y[rows], 0).sum(axis=0) / cnt
+            Y = np.where(m, y[rows], 0).sum(axis=0) / np.where(m, den[rows], 0).sum(axis=0)
         use = (cnt >= 2) & (X > 0) & (Y > 0)
         if use.sum() < 2:
             return math.nan, math.nan, use, X, Y
