@@ -41,7 +41,7 @@ def cost_vs_width(dim, quick):
     t_fit = time.perf_counter() - t
     for nm in names:
         rows.append({"dim": dim, "param": nm, "method": "lmfit + Fisher", "time_s": t_fit,
-                     "width68": 2 * r.stderr[nm]})
+                     "width68": 2 * r.error(nm, "model")})
         rows.append({"dim": dim, "param": nm, "method": "sandwich (incl. fit)", "time_s": t_fit,
                      "width68": 2 * r.stderr_sandwich[nm]})
     if dim == 3:
