@@ -172,6 +172,11 @@ def test_unstable_cell_detected_by_both_routes_and_excluded(pack3d_stable, pack3
     assert ens.summary["n"] == 1 and ens.summary_all_solved["n"] == 2
     assert ens.summary["pressure"]["mean"] == pytest.approx(pack3d_stable.pressure)
     assert "Mandel eigenvalues" in ens.rule and ens.rule == INCLUSION_RULE
+    arr = ens.as_arrays()
+    assert arr["hessian_stress_response_voigt"].shape == (2, 6, 6)
+    assert list(arr["hessian_included"]) == [True, False] and arr["hessian_excluded_cell_unstable"] == 1
+    assert arr["hessian_mean_pressure"] == pytest.approx(pack3d_stable.pressure)
+    assert np.allclose(arr["hessian_stress_response_voigt"][1], bad.voigt("stress_response"))
 
 
 def test_isotropic_projection_recovers_lame_constants():

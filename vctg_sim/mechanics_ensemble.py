@@ -140,6 +140,30 @@ class MechanicalEnsemble:
         self.summary_all_solved = _summary([r for r in recs if r["ok"]])
         return self
 
+    def as_arrays(self, prefix: str = "hessian_") -> dict:
+        """Flat dict of arrays for a scene's ``data.npz``: ``<prefix><scalar> [P]`` (NaN
+        where not computed) for :data:`SCALARS`, ``<prefix><tensor>_voigt [P, n, n]``,
+        ``<prefix>ok``, ``<prefix>cell_stable``, ``<prefix>included [P]``,
+        ``<prefix>excluded_<reason>`` counts, and ``<prefix>mean_<scalar>`` /
+        ``<prefix>sem_<scalar>`` over the included packings."""
+        recs = self.records
+        out = {f"{prefix}{k}": np.array([r.get(k, np.nan) for r in recs], dtype=float)
+               for k in SCALARS}
+        nv = next((r["stress_response_voigt"].shape[0] for r in recs if r["ok"]), None)
+        if nv is not None:
+            for t in TENSORS:
+                out[f"{prefix}{t}_voigt"] = np.stack(
+                    [r[f"{t}_voigt"] if r["ok"] else np.full((nv, nv), np.nan) for r in recs])
+        out[f"{prefix}ok"] = np.array([r["ok"] for r in recs])
+        out[f"{prefix}cell_stable"] = np.array([r["cell_stable"] for r in recs])
+        out[f"{prefix}included"] = self.included.copy()
+        out.update({f"{prefix}excluded_{k}": v for k, v in self.excluded.items()})
+        for k in SCALARS:
+            if k in self.summary:
+                out[f"{prefix}mean_{k}"] = self.summary[k]["mean"]
+                out[f"{prefix}sem_{k}"] = self.summary[k]["sem"]
+        return out
+
 
 def decompression_series(dim: int, n: int, seed: int, deltas, phi_start: float | None = None,
                          ftol: float = 1e-12, method: str = "fire") -> tuple[list, float]:
