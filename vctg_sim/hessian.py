@@ -31,6 +31,7 @@ import scipy.sparse as sparse
 import scipy.sparse.linalg as splinalg
 
 from .packing import Packing
+from .space import displacement
 
 __all__ = ["ContactNetwork", "contact_network", "pair_hessian", "affine_force_field",
            "affine_energy_tensor", "born_tensor", "virial_stress", "symmetrize_minor",
@@ -109,8 +110,7 @@ def contact_network(packing: Packing, eps: float = 1.0) -> ContactNetwork:
     ci, cj = packing.contacts[:, 0], packing.contacts[:, 1]
     x = np.asarray(packing.positions, dtype=np.float64)
     box = float(packing.box)
-    dr = x[ci] - x[cj]
-    dr -= box * np.rint(dr / box)
+    dr = displacement(x[ci], x[cj], box)
     if packing.positions_lo is not None:
         lo = np.asarray(packing.positions_lo, dtype=np.float64)
         dr += lo[ci] - lo[cj]
