@@ -1,6 +1,8 @@
 """Scenes: parsing errors, a tiny scene end to end (all outputs), ensemble reuse, CLI."""
 import json
 import math
+from pathlib import Path
+
 
 import numpy as np
 import pytest
@@ -80,6 +82,11 @@ def test_tiny_scene_end_to_end_and_reuse(tmp_path):
     assert figs <= {p.name for p in (out / "figures").iterdir()}
     js = json.loads((out / "fit.json").read_text())
     assert js["fit"]["selected"] in ("isotropic", "square")
+    # one schema: fit.json's fit entry is the selection summary, each fit a FitResult summary
+    assert js["fit"]["schema"] == "vctg.fit/1" and js["fit"]["candidates"] == ["isotropic", "square"]
+    assert all(f["schema"] == "vctg.fit/1" and f["objective"] == "whittle+response"
+               for f in js["fit"]["fits"].values())
+    assert isinstance(js["measurement_warnings"], list) and isinstance(js["ensemble_warnings"], list)
     for cls in ("isotropic", "square"):
         params = js["fit"]["fits"][cls]["params"]
         assert params
@@ -150,3 +157,16 @@ def test_subtract_mean_key_parsed_and_typed():
     assert s.subtract_mean is False
     with pytest.raises(SceneError, match="correlations.subtract_mean"):
         parse_scene(dict(base, correlations={"subtract_mean": "no"}), source="t.toml")
+
+
+def test_shipped_scenes_parse_and_3d_classes_are_ordered_by_size():
+    from importlib import resources
+    root = resources.files("vctg_sim") / "scenes"
+    names = sorted(p.name for p in root.iterdir() if p.name.endswith(".toml"))
+    paper = sorted(p.name for p in (root / "paper").iterdir() if p.name.endswith(".toml"))
+    assert {"default.toml", "3d_classes.toml"} <= set(names) and len(paper) == 5
+    for p in [root / n for n in names] + [root / "paper" / n for n in paper]:
+        load_scene(Path(str(p)))
+    s = parse_scene({"dim": 3, "n": 1024, "phi": 0.69, "packings": 6,
+                     "classes": ["tetragonal", "hexagonal", "isotropic", "cubic"]}, source="t.toml")
+    assert s.classes == ("isotropic", "cubic", "hexagonal", "tetragonal")

@@ -132,6 +132,13 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
                  "`data.npz`.\n")
     else:
         _fit_lines(L, scene, fitres)
+    warned = [("jamming", w) for w in summary["ensemble_warnings"]] + \
+        [("measurement", w) for w in summary["measurement_warnings"]]
+    if warned:
+        L.append("## Warnings\n")
+        L.append("Recorded, not silenced (fit warnings are listed with each fit above).\n")
+        L += [f"- {where}: {w}" for where, w in warned]
+        L.append("")
     L.append("## Files\n")
     L.append("- `data.npz` — measured arrays (per-packing scalars, C(q) on the lattice, angular "
              "profiles, real-space maps, response maps and angular response).")

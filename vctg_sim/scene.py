@@ -325,7 +325,8 @@ def run_scene(scene: Scene, out_dir="vctg-out", progress: bool = True, figures: 
     summary = {"scene": scene.to_dict(), "n_packings": len(packings),
                "ensemble": ensemble_summary(data, scene.dim),
                "ensemble_dir": str(ens_dir),
-               "ensemble_jammed_now": er.computed, "ensemble_reused": er.skipped}
+               "ensemble_jammed_now": er.computed, "ensemble_reused": er.skipped,
+               "ensemble_warnings": list(er.warnings), "measurement_warnings": list(data["warnings"])}
     figs = []
     if figures:
         t3 = time.perf_counter()
