@@ -42,8 +42,9 @@ A_G_REF_2D = 1.07e-4
 
 
 def paper_row(scene: Scene, rows: list) -> dict:
-    """The table row of a paper scene: same dim, nominal phi within 1e-3 (3D scenes give phi)."""
-    phi_nom = scene.phi_nominal if scene.dim == 3 else scene.A_G * N_PAPER[2]
+    """The table row of a paper scene: same dim, nominal phi ``N A_G`` within 1e-3 (invariant
+    under :func:`resized`)."""
+    phi_nom = scene.phi_nominal
     for r in rows:
         if r["dim"] == scene.dim and abs(N_PAPER[r["dim"]] * r["A_G"] - phi_nom) < 1e-3:
             return r

@@ -164,7 +164,7 @@ def test_shipped_scenes_parse_and_3d_classes_are_ordered_by_size():
     root = resources.files("vctg_sim") / "scenes"
     names = sorted(p.name for p in root.iterdir() if p.name.endswith(".toml"))
     paper = sorted(p.name for p in (root / "paper").iterdir() if p.name.endswith(".toml"))
-    assert {"default.toml", "3d_classes.toml"} <= set(names) and len(paper) == 5
+    assert {"default.toml", "3d_classes.toml"} <= set(names) and len(paper) == 6
     for p in [root / n for n in names] + [root / "paper" / n for n in paper]:
         load_scene(Path(str(p)))
     s = parse_scene({"dim": 3, "n": 1024, "phi": 0.69, "packings": 6,
