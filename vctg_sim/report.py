@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vctg_theory.stats import mean_sem_scalar
 from vctg_theory.fileio import atomic_write, atomic_write_text, to_jsonable
 
 __all__ = ["ensemble_summary", "write_report", "write_data", "write_fit_json"]
@@ -40,8 +41,8 @@ def ensemble_summary(data: dict, dim: int) -> dict:
     for k, key in (("phi", "packing_phi"), ("z_minus_ziso", "packing_z_minus_ziso"),
                    ("pressure", "packing_pressure"), ("rattler_fraction", "packing_rattler_fraction"),
                    ("mean_contact_force", "packing_mean_contact_force")):
-        v = np.asarray(data[key], float)
-        out[k] = {"mean": float(v.mean()), "sem": float(v.std(ddof=1) / np.sqrt(v.size)) if v.size > 1 else None}
+        m, e = mean_sem_scalar(data[key])
+        out[k] = {"mean": m, "sem": e}
     return out
 
 
