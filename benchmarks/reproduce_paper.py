@@ -120,7 +120,11 @@ def write_markdown(path: Path, res: dict) -> None:
     for r in res["rows"]:
         p, s = r["paper"], r["scale_to_paper_N"]
         nu = r["nu"]
-        nus = _f(nu["value"], nu["stderr"]) if nu["identified"] else "not identified"
+        nus = "not identified"
+        if nu["identified"]:
+            ci = nu["ci68"]      # the profile-likelihood interval where the covariance one is none
+            nus = (f"{nu['value']:.3g} [{ci[0]:.3g}, {ci[1]:.3g}]" if ci and None not in ci
+                   else _f(nu["value"], nu["stderr"]))
         pnu = "—" if p["nu"] is None else (f"{p['nu'][0]}–{p['nu'][1]}" if isinstance(p["nu"], list) else f"{p['nu']}")
         rat = (f"{r['P_G_ratio'][0]:.3f} / {r['P_G_ratio'][1]:.3f} | {r['K_ratio'][0]:.3f} / {r['K_ratio'][1]:.3f}"
                if "K_ratio" in r else "— | —")
