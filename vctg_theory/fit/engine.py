@@ -37,12 +37,19 @@ class Tolerances:
     """Stopping rules of the minimiser (lmfit ``leastsq``: MINPACK's Levenberg-Marquardt).
 
     ``xtol``, ``ftol``: relative change of parameters / sum of squares; ``max_nfev``:
-    function evaluations per minimisation; ``irls_iterations``: re-weightings of terms
-    whose weights depend on the model (WLS with model weights)."""
+    function evaluations per minimisation (None: MINPACK's own default ``200 (k + 1)`` for
+    ``k`` free parameters -- a start that crawls along a valley to infinity, e.g. a larger
+    class following nu -> 1/2, stops there instead of spending 4000 evaluations; the best
+    start wins and a winner that hit the limit is reported as not converged);
+    ``irls_iterations``: re-weightings of terms whose weights depend on the model (WLS with
+    model weights)."""
     xtol: float = 1e-10
     ftol: float = 1e-12
-    max_nfev: int = 4000
+    max_nfev: int | None = None
     irls_iterations: int = 3
+
+    def nfev_limit(self, n_free: int) -> int:
+        return int(self.max_nfev) if self.max_nfev is not None else 200 * (n_free + 1)
 
 
 DEFAULT_TOLERANCES = Tolerances()
@@ -112,7 +119,7 @@ class Optimum:
     ``params`` fit coordinates; ``vary`` which were free; ``stderr``/``covar`` lmfit's
     (``covar`` over ``covar_names``, None when lmfit could not estimate it); ``deviance``
     and ``deviance_parts``; ``ndata``; ``nfree`` (free parameters plus those profiled out in
-    terms); ``success``/``message`` (lmfit); ``start`` index of the winning start and
+    terms); ``success``/``message`` (lmfit's convergence); ``start`` index of the winning start and
     ``start_deviances``; ``rejected_steps``; ``nfev``; ``notes``, ``warnings``; ``timing``."""
     spec: ClassSpec
     objective: Objective
@@ -149,7 +156,8 @@ class Optimum:
 
 def _lmfit_minimize(objective, params, scale_covar, tol: Tolerances):
     mini = lmfit.Minimizer(objective, params, scale_covar=scale_covar, nan_policy="raise")
-    return mini.minimize(method="leastsq", xtol=tol.xtol, ftol=tol.ftol, max_nfev=tol.max_nfev)
+    n_free = sum(1 for p in params.values() if p.vary)
+    return mini.minimize(method="leastsq", xtol=tol.xtol, ftol=tol.ftol, max_nfev=tol.nfev_limit(n_free))
 
 
 def refit(objective: Objective, init: dict, fixed, scale_covar: bool,
@@ -201,6 +209,9 @@ def _minimize_recorded(spec, objective, starts, fixed, scale_covar, tolerances, 
                 nfev += res.nfev
         dev = objective.deviance(res.params.valuesdict())
         devs.append(dev)
+        if not res.success or not np.isfinite(dev):
+            notes.append(f"start {i}: {res.message} after {res.nfev} evaluations"
+                         + ("" if np.isfinite(dev) else " (ended at an infeasible point)"))
         if best is None or dev < best[0]:
             best, best_i = (dev, res), i
     if best is None:
@@ -228,7 +239,7 @@ def _minimize_recorded(spec, objective, starts, fixed, scale_covar, tolerances, 
     opt = Optimum(spec, objective, p, vary, stderr, cov, list(res.var_names), dev,
                   objective.parts(p), objective.ndata,
                   len(free) + sum(t.extra_dof for t in objective.terms),
-                  bool(res.success) and (cov is not None or not free), str(res.message), best_i,
+                  bool(res.success), str(res.message), best_i,
                   devs, objective.rejected, nfev, notes, log, {"fit": time.perf_counter() - t0},
                   fixed, scale_covar, tolerances)
     return opt

@@ -224,7 +224,8 @@ class FitResult:
 
     @property
     def success(self) -> bool:
-        return bool(self.optimum.success or self.covar_model is not None)
+        """The minimiser converged and the model covariance exists."""
+        return bool(self.optimum.success and self.covar_model is not None)
 
     @property
     def n_packings(self) -> int:
