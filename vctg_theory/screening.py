@@ -41,6 +41,7 @@ the principal value ``cos(sqrt(-m) r)/(4 pi r)``, ``-Y0(sqrt(-m) r)/4``).  Any o
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,6 +49,7 @@ import sympy as sp
 
 from .codegen import cached_kernel, generate_source
 from .greens import laplace_kernels, vacuum_compliance
+from .kernels import WARN_ERROR, AccuracyWarning
 from .moduli import ModulusClass, moduli
 from .potentials import position_symbols, q_symbols
 from .stable import divergence_operator
@@ -56,12 +58,11 @@ from .voigt import R_weights, check_dim, divergence_matrix, voigt_pairs, voigt_s
 __all__ = ["kappa_symbols", "screened_operator", "screened_potential_symbolic",
            "screened_green_symbolic", "DebyeHuckel", "debye_huckel", "yukawa",
            "isotropic_radial", "isotropic_screened_potential", "isotropic_screened_stress", "real_space_operator",
-           "check_kappa", "ScreenedKernel", "screened_potential_green", "screened_green",
-           "SCREENING_VERSION"]
+           "check_kappa", "ScreenedKernel", "screened_potential_green", "screened_green"]
 
-SCREENING_VERSION = "1"   # part of the kernel cache key: bump when a derivation here changes
 AXES = "xyz"
-POLE_TOL = 1e-13          # |det L| / ||L||^d below this: q is on a pole (or q = 0, singular kappa)
+POLE_TOL = 1e-13          # |det kappa| / ||kappa||^d below this: kappa is singular
+STABLE_SWITCH = 1e-10     # estimated error of the generated adjugate form above which LU takes over
 
 
 # --------------------------------------------------------------------------------------
@@ -135,7 +136,7 @@ def debye_huckel(dim: int) -> DebyeHuckel:
     gauss = sp.Matrix([sum(sp.diff(E[i, j], x[i]) for i in range(dim)) for j in range(dim)])  # = rho_j
     divergence = sp.Matrix([sum(sp.diff(sp.diff(phi[j], x[i]) + sp.diff(phi[i], x[j]), x[i])
                                 for i in range(dim)) for j in range(dim)])
-    gauss_factor = sp.simplify(-(divergence[0] / gauss[0]))
+    gauss_factor = sp.cancel(-(divergence[0] / gauss[0]))
 
     # energy: one Fourier mode phi = (a + i b) e^{-i q.x}, d <-> -i q
     q = q_symbols(dim)
@@ -146,7 +147,7 @@ def debye_huckel(dim: int) -> DebyeHuckel:
     rho_q = [sum(-sp.I * q[i] * Eq[i, j] for i in range(dim)) for j in range(dim)]
     e2 = sum(Eq[i, j] * sp.conjugate(Eq[i, j]) for i in range(dim) for j in range(dim))
     coupling = sp.re(sum(sp.conjugate(c[j]) * rho_q[j] for j in range(dim)))
-    energy_residual = sp.simplify(sp.expand(e2 - coupling))
+    energy_residual = sp.expand(sp.expand(e2) - sp.expand(coupling))
 
     beta = sp.Symbol("beta", positive=True)
     Q = sp.Matrix([sp.Symbol(f"Q_{AXES[j]}", real=True) for j in range(dim)])
@@ -155,19 +156,32 @@ def debye_huckel(dim: int) -> DebyeHuckel:
     rho_induced = rho_bar * (sp.exp(-beta * energy) - 1)
     rhs_nonlinear = -gauss_factor * rho_induced
     eps = sp.Symbol("epsilon")
+    # first order in phi: f(0) + f'(0) along phi -> eps phi (a Taylor step, not a series call)
     rhs_linear = rhs_nonlinear.applyfunc(
-        lambda e: sp.expand(sp.series(e.subs({p: eps * p for p in phi}), eps, 0, 2).removeO().subs(eps, 1)))
+        lambda e: sp.expand(sum(sp.diff(e.subs({p: eps * p for p in phi}), eps, n).subs(eps, 0) for n in (0, 1))))
 
-    # plane wave phi_k = c_k exp(-i q.x): (divergence - rhs) = -(O c) exp(-i q.x)
+    # plane wave phi_k = c_k exp(-i q.x): each d_a -> -i q_a, so (divergence - rhs) = -(O c) e^{..}
     cs = sp.symbols(f"c_0:{dim}")
-    wave = sp.exp(-sp.I * sum(q[i] * x[i] for i in range(dim)))
-    sub = {phi[k]: cs[k] * wave for k in range(dim)}
-    resid = [sp.simplify(((divergence[j] - rhs_linear[j]).subs(sub).doit()) / wave) for j in range(dim)]
+    resid = [_plane_wave(divergence[j] - rhs_linear[j], phi, cs, x, q) for j in range(dim)]
     O = sp.Matrix(dim, dim, lambda j, k: sp.expand(-resid[j]).coeff(cs[k]))
     q2 = sum(v ** 2 for v in q)
     kappa = (O - (q2 * sp.eye(dim) + sp.Matrix(q) * sp.Matrix(q).T)).applyfunc(sp.expand)
     return DebyeHuckel(dim, x, phi, E, energy_residual, divergence, gauss_factor, rho_induced,
                        rhs_nonlinear, rhs_linear, O, kappa, beta, Q, rho_bar)
+
+
+def _plane_wave(expr: sp.Expr, phi, cs, x, q) -> sp.Expr:
+    """``expr`` (linear in ``phi`` and its derivatives) on ``phi_k = c_k exp(-i q.x)``,
+    divided by the exponential: ``d_a -> -i q_a``."""
+    sub = {}
+    for der in expr.atoms(sp.Derivative):
+        k = phi.index(der.expr)
+        factor = sp.Mul(*[(-sp.I * q[x.index(v)]) ** n for v, n in der.variable_count])
+        sub[der] = factor * cs[k]
+    out = sp.expand(expr.subs(sub).subs({phi[k]: cs[k] for k in range(len(phi))}))
+    if out.free_symbols & set(x):
+        raise RuntimeError("plane-wave substitution left position dependence: not constant-coefficient")
+    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -311,7 +325,11 @@ class ScreenedKernel:
     ``K(q, kappa, **values)``: ``q`` ``[..., d]`` (1/L), ``kappa`` ``[d, d]`` (1/L^2), class
     parameters by name.  ``q = 0`` is defined when ``kappa`` is invertible (``G^phi = 2
     kappa^{-1}``, ``G^sigma = 0``); there with a singular ``kappa``, and on a real pole of an
-    indefinite ``kappa``, the call raises ``ValueError`` naming ``q``.
+    indefinite ``kappa``, the call raises ``ValueError`` naming ``q``.  Points where the
+    generated adjugate form would lose digits are evaluated by an LU solve instead;
+    ``last_method`` (``'generated'``, ``'stable'``, ``'mixed'``) and ``last_error_bound``
+    record what a call did, and an estimated error above ``kernels.WARN_ERROR`` warns
+    (:class:`kernels.AccuracyWarning`).
     """
 
     def __init__(self, m: ModulusClass, what: str):
@@ -336,7 +354,7 @@ class ScreenedKernel:
             stages, expr = _structured(t.compliance, t.dim, kap, self.what)
             return generate_source(expr, q_symbols(t.dim), params, "kernel", desc, stages)
 
-        key = f"screened|{SCREENING_VERSION}|{self.what}|{t.dim}|{sp.srepr(t.matrix)}|{t.params}"
+        key = f"screened|{self.what}|{t.dim}|{sp.srepr(t.matrix)}|{t.params}"
         self._fn, self.source = cached_kernel(key, builder)
 
     def _args(self, values: dict):
@@ -358,8 +376,9 @@ class ScreenedKernel:
         args, W = self._args(values)
         T = divergence_operator(q)
         L = 2 * np.einsum("...ja,ab,...kb->...jk", T, W, T) + kap
-        scale = np.linalg.norm(L, axis=(-2, -1)) ** dim
-        bad = np.abs(np.linalg.det(L)) <= POLE_TOL * np.maximum(scale, np.finfo(float).tiny)
+        det = np.linalg.det(L)
+        kap_singular = abs(np.linalg.det(kap)) <= POLE_TOL * np.linalg.norm(kap) ** dim
+        bad = (det == 0) | ~np.isfinite(det) | (kap_singular & ~np.any(q != 0, axis=-1))
         if np.any(bad):
             q0 = q[bad][0]
             why = ("q = 0 with a singular kappa (no screening of some charge component)"
@@ -368,7 +387,25 @@ class ScreenedKernel:
                              f"point(s), first q = {q0.tolist()}: det(2 T W T^T + kappa) = 0, {why}")
         if self._fn is None:
             self._build()
-        out = self._fn(q, *args, *kap.ravel())
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            out = self._fn(q, *args, *kap.ravel())
+        # The adjugate expansion loses ~eps ||L||^d / |det L| (a singular kappa at small q:
+        # det ~ q^4 in 3D): hand those points to an LU solve (~eps cond(L)), as kernels.py
+        # hands the projector over to the stable route.
+        eps = np.finfo(float).eps
+        adj_err = 10 * eps * np.linalg.norm(L, axis=(-2, -1)) ** dim / np.abs(det)
+        hand = adj_err > STABLE_SWITCH
+        bound = float(adj_err[~hand].max()) if np.any(~hand) else 0.0
+        if np.any(hand):
+            Gp = 2 * np.linalg.solve(L[hand], np.broadcast_to(np.eye(dim), L[hand].shape))
+            out[hand] = Gp if self.what == "potential" else np.einsum("ab,nkb,nkl->nal", W, T[hand], Gp)
+            bound = max(bound, float((10 * eps * np.linalg.cond(L[hand])).max()))
+        self.last_method = "generated" if not np.any(hand) else ("stable" if np.all(hand) else "mixed")
+        self.last_error_bound = bound
+        if bound > WARN_ERROR:
+            warnings.warn(f"{self!r}: estimated relative error {bound:.1e} (L = 2 T W T^T + kappa "
+                          "nearly singular: q far below the screening scale of a singular kappa, "
+                          "or next to a real pole)", AccuracyWarning, stacklevel=2)
         return out if self.what == "potential" else 1j * out
 
     def __repr__(self):

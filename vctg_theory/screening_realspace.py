@@ -21,19 +21,25 @@ Each pole's radial integral is elementary (pairing ``u`` with ``-u``; ``s = r . 
 pole on the real axis and the result is its principal value (the real part).  Exact zero
 modes (singular ``kappa``, e.g. the rank-one dyad) stay unscreened; in 2D their logarithm
 then has the unit length as its scale (the potential of an unscreened 2D charge is defined
-up to a constant).  Gradients differentiate under the integral (``d/ds``).  The integrals are
-Gauss-Legendre panels in ``|s|/r`` (graded towards ``s = 0`` in 2D) times the trapezoid rule
-in the azimuth (3D), each done at two resolutions: ``error_estimate`` is their difference.
+up to a constant).  Gradients differentiate under the integral (``d/ds``).
+
+Quadrature (checked): adaptive 10-point Gauss-Legendre panels in ``u . rhat`` (3D; the
+azimuth by the trapezoid rule, checked against every other node) or in the angle (2D;
+graded towards ``s = 0``, folded about principal-value crossings of a rank-one ``kappa``),
+each panel bisected until it agrees with its halves to ``TOL`` of the unscreened potential.
 """
 from __future__ import annotations
 
+import warnings
 from functools import cache
 
 import numpy as np
 import scipy.special as sc
+from scipy.optimize import brentq
 import sympy as sp
 
 from .greens import laplace_kernels
+from .kernels import WARN_ERROR, AccuracyWarning
 from .potentials import position_symbols
 from .screening import check_kappa
 from .voigt import check_dim, voigt_pairs
@@ -43,6 +49,7 @@ __all__ = ["ScreenedGreenRealSpace", "radial_pole_2d", "unscreened_potential_rea
 EULER = float(np.euler_gamma)
 C0_2D = (6 * np.log(2) - 6 * EULER - 1) / (16 * np.pi)   # see module docstring
 ZERO_MODE = 1e-12      # |mu| below this times ||kappa||: an exact zero mode
+TOL = 1e-13            # quadrature goal relative to the unscreened potential at the point
 _SERIES_Z, _ASYMP_Z, _NTERMS = 2.0, 40.0, 24
 _GL = np.polynomial.legendre.leggauss(10)
 
@@ -145,8 +152,9 @@ def unscreened_potential_real(r) -> tuple[np.ndarray, np.ndarray]:
 # pole decomposition along directions
 # --------------------------------------------------------------------------------------
 def _poles(u: np.ndarray, kappa: np.ndarray, symmetric: bool):
-    """``(mu [N, d], left [N, d, d], right [N, d, d])`` with
-    ``(q^2 A + kappa)^{-1} = left diag(1/(q^2 + mu)) right`` at unit vectors ``u`` ``[N, d]``."""
+    """``(mu [N, d], left [N, d, d], right [N, d, d], cond [N])`` with
+    ``(q^2 A + kappa)^{-1} = left diag(1/(q^2 + mu)) right`` at unit vectors ``u`` ``[N, d]``;
+    ``cond`` is the eigenvector condition number (1 for a symmetric ``kappa``)."""
     dim = u.shape[-1]
     uu = u[:, :, None] * u[:, None, :]
     eye = np.eye(dim)
@@ -154,7 +162,8 @@ def _poles(u: np.ndarray, kappa: np.ndarray, symmetric: bool):
         Ah = eye + (1 / np.sqrt(2) - 1) * uu                    # A^{-1/2}
         mu, U = np.linalg.eigh(Ah @ kappa @ Ah)
         left = Ah @ U
-        return mu.astype(complex), left.astype(complex), np.swapaxes(left, -1, -2).astype(complex)
+        return (mu.astype(complex), left.astype(complex), np.swapaxes(left, -1, -2).astype(complex),
+                np.ones(len(u)))
     Ainv = eye - 0.5 * uu
     mu, V = np.linalg.eig(Ainv @ kappa)
     cond = np.linalg.cond(V)
@@ -162,7 +171,45 @@ def _poles(u: np.ndarray, kappa: np.ndarray, symmetric: bool):
         raise ValueError("kappa: A(u)^-1 kappa is not diagonalisable in some direction u "
                          f"(eigenvector condition number {np.max(cond):.2e}); the pole "
                          "decomposition needs a diagonalisable kappa")
-    return mu, V, np.linalg.inv(V) @ Ainv
+    return mu, V, np.linalg.inv(V) @ Ainv, cond
+
+
+def _adaptive(g, edges: np.ndarray, atol: float, max_rounds: int = 40, max_panels: int = 20000):
+    """``(int g, error estimate)`` over ``[edges[0], edges[-1]]``: 10-point Gauss-Legendre
+    panels, each bisected until its value and the sum over its halves agree within ``atol``
+    times its share of the length, or to rounding (``100 eps int |g|`` plus 10 times the
+    integrated noise density).  ``g``: nodes ``[N]`` -> ``[N, K + 1]``, values then a
+    nonnegative rounding-noise density.  Unconverged panels count in the estimate."""
+    x, w = _GL
+    eps = np.finfo(float).eps
+    length = edges[-1] - edges[0]
+
+    def rule(a, b):
+        nodes = (a + b)[:, None] / 2 + (b - a)[:, None] / 2 * x[None, :]
+        vals = g(nodes.ravel()).reshape(len(a), len(x), -1)
+        wts = w[None, :] * ((b - a) / 2)[:, None]
+        floor = 100 * eps * np.einsum("pnk,pn->p", np.abs(vals[..., :-1]), wts) + 10 * vals[..., -1] @ w * (b - a) / 2
+        return np.einsum("pnk,pn->pk", vals[..., :-1], wts), floor
+    a, b = edges[:-1].astype(float), edges[1:].astype(float)
+    I, _ = rule(a, b)
+    total, err = 0.0, 0.0
+    for _ in range(max_rounds):
+        m = (a + b) / 2
+        n = len(a)
+        Ih, ah = rule(np.concatenate([a, m]), np.concatenate([m, b]))     # both halves, one call
+        Il, Ir, al, ar = Ih[:n], Ih[n:], ah[:n], ah[n:]
+        e = np.abs(I - Il - Ir).max(axis=1)
+        ok = (e <= atol * (b - a) / length) | (e <= al + ar)
+        total = total + (Il + Ir)[ok].sum(0)
+        err += e[ok].sum()
+        if np.all(ok):
+            return total, err
+        if 2 * np.count_nonzero(~ok) > max_panels:
+            return total + (Il + Ir)[~ok].sum(0), err + e[~ok].sum()
+        a, b = np.concatenate([a[~ok], m[~ok]]), np.concatenate([m[~ok], b[~ok]])
+        I = np.concatenate([Il[~ok], Ir[~ok]])
+        last = e[~ok].sum()
+    return total + I.sum(0), err + last
 
 
 def _frame(rhat: np.ndarray) -> np.ndarray:
@@ -176,13 +223,6 @@ def _frame(rhat: np.ndarray) -> np.ndarray:
     return np.array([rhat, e1, np.cross(rhat, e1)])
 
 
-def _panels(edges: np.ndarray):
-    """Gauss-Legendre nodes and weights on consecutive intervals ``edges``."""
-    x, w = _GL
-    a, b = edges[:-1, None], edges[1:, None]
-    return ((a + b) / 2 + (b - a) / 2 * x).ravel(), ((b - a) / 2 * w).ravel()
-
-
 class ScreenedGreenRealSpace:
     """Screened Green's functions in real space (vacuum) for any real ``kappa`` ``[d, d]``.
 
@@ -193,10 +233,12 @@ class ScreenedGreenRealSpace:
     * ``potential_gradient`` ``[m, d, d, d]``: ``d_a G^phi_jk`` at index ``[m, a, j, k]``;
     * ``stress`` ``[m, n, d]``: ``sigma_a = G^sigma_ak F_k`` for a point force ``F`` at the
       origin, ``sigma_ij = -1/2 (d_i G^phi_jk + d_j G^phi_ik)`` (Voigt rows);
-    * ``error_estimate``: max over points of |fine - coarse rule| / max |fine| (potential
-      and gradient), the checked-quadrature bound.
+    * ``error_estimate``: max over points of the summed panel and azimuth error estimates,
+      relative to the unscreened potential (and ``r`` times its gradient) at the point; an
+      estimate above ``kernels.WARN_ERROR`` warns (:class:`kernels.AccuracyWarning`).
 
-    ``resolution`` scales the node counts (1: ~1e-12 relative for ``|kappa| r^2 <~ 10^3``).
+    ``resolution`` scales the starting panel and azimuth counts (the adaptive refinement
+    does the rest).
     """
 
     def __init__(self, kappa, dim: int, resolution: float = 1.0):
@@ -211,58 +253,105 @@ class ScreenedGreenRealSpace:
         self._error = None
 
     # -- quadrature ---------------------------------------------------------------------
-    def _nodes(self, r: float, refine: float):
-        """Directions ``u`` ``[N, d]``, weights ``[N]`` (half sphere/circle, ``s = r u.rhat >= 0``)
-        and ``t = u.rhat`` in the frame where ``rhat`` is the first axis."""
-        rs = r * self._scale
-        h = min(0.25, 1.0 / max(rs, 1e-300)) / (refine * self.resolution)   # panel width in |s|/r
-        if self.dim == 3:
-            edges = np.linspace(0.0, 1.0, int(np.ceil(1.0 / h)) + 1)
-            t, wt = _panels(edges)
-            nphi = 2 * int(np.ceil((16 + 2 * rs) * refine * self.resolution))
-            ph = 2 * np.pi * np.arange(nphi) / nphi
-            T, P = np.meshgrid(t, ph, indexing="ij")
-            st = np.sqrt(1 - T ** 2)
-            u = np.stack([T, st * np.cos(P), st * np.sin(P)], axis=-1).reshape(-1, 3)
-            w = (wt[:, None] * np.full(nphi, 2 * np.pi / nphi)[None, :]).ravel()
-            return u, w, T.ravel()
-        # 2D: gamma in [-pi/2, pi/2]; graded towards both ends (s = 0, log-type terms)
-        hw = h * np.pi / 2
-        grade = hw * 2.0 ** -np.arange(16, -1, -1)
-        inner = np.linspace(hw, np.pi / 2, max(int(np.ceil((np.pi / 2 - hw) / hw)), 1) + 1)
-        dist = np.concatenate([[0.0], grade[:-1], inner])          # distance from the end
-        g, wg = _panels(dist)
-        gam = np.concatenate([np.pi / 2 - g, -(np.pi / 2 - g)])
-        w = np.concatenate([wg, wg])
-        u = np.stack([np.cos(gam), np.sin(gam)], axis=-1)
-        return u, w, np.cos(gam)
-
-    def _integrals(self, p: np.ndarray, refine: float):
-        r = float(np.linalg.norm(p))
-        F = _frame(p / r)
-        u_loc, w, t = self._nodes(r, refine)
-        u = u_loc @ F                                             # global components
-        mu, left, right = _poles(u, self.kappa, self.symmetric)
+    def _values(self, u: np.ndarray, s: np.ndarray, r: float) -> np.ndarray:
+        """Integrand per direction ``u`` ``[N, d]`` (``s = r u.rhat``): the potential part
+        ``[N, d*d]`` and ``r u_a`` times the gradient part ``[N, d*d*d]``, prefactors included
+        (module docstring; the factor 2 counts ``u`` and ``-u``)."""
+        mu, left, right, cond = _poles(u, self.kappa, self.symmetric)
         zero = np.abs(mu) <= ZERO_MODE * max(self._scale ** 2, np.finfo(float).tiny)
-        s = r * t
         if self.dim == 3:
             b = np.sqrt(mu)
             e = np.exp(-b * s[:, None])
             f_pot, f_grad = b * e, mu * e
+            c_pot, c_grad = -2 / (16 * np.pi ** 2), 2 / (16 * np.pi ** 2)
         else:
             f_pot, f_grad = radial_pole_2d(np.where(zero, 1.0, mu), s[:, None])
+            c_pot = c_grad = 2 / (4 * np.pi ** 2)
         f_pot = np.where(zero, 0, f_pot)
         f_grad = np.where(zero, 0, f_grad)
-        # sum_n w_n left_n diag(f_n) right_n as one product over the (node, pole) pairs
-        lt = np.swapaxes(left, 1, 2).reshape(-1, self.dim)           # [(n, m), j]
-        rt = right.reshape(-1, self.dim)                             # [(n, m), k]
-        prod = lambda c: (lt * c.reshape(-1, 1)).T @ rt
-        pot = prod(w[:, None] * f_pot).real
-        grad = np.array([prod((w * u[:, a])[:, None] * f_grad).real for a in range(self.dim)])
-        # both halves (u and -u) are equal: factor 2; prefactors of the module docstring
-        if self.dim == 3:
-            return -2 * pot / (16 * np.pi ** 2), 2 * grad / (16 * np.pi ** 2)
-        return 2 * pot / (4 * np.pi ** 2), 2 * grad / (4 * np.pi ** 2)
+        Cp = ((left * f_pot[:, None, :]) @ right).real
+        Cg = ((left * f_grad[:, None, :]) @ right).real
+        n = len(u)
+        grad = (r * u)[:, :, None, None] * Cg[:, None]
+        # rounding of the decomposition: eps cond(V) times the size of the pole terms
+        size = np.linalg.norm(left, axis=1) * np.linalg.norm(right, axis=2)          # [N, d]
+        noise = 10 * np.finfo(float).eps * cond * ((np.abs(f_pot) * abs(c_pot) + r * np.abs(f_grad) * abs(c_grad))
+                                                   * size).sum(1)
+        return np.concatenate([c_pot * Cp.reshape(n, -1), c_grad * grad.reshape(n, -1), noise[:, None]], axis=1)
+
+    def _crossings_2d(self, F: np.ndarray) -> list[float]:
+        """Angles ``gamma`` (``u = cos(gamma) rhat + sin(gamma) e1``) where the screened pole of a
+        rank-one ``kappa`` passes through zero (``tr(A^-1 kappa) = 0``; impossible for an
+        invertible ``kappa``, whose ``det(A^-1 kappa)`` never vanishes): the integrand has a
+        principal-value singularity there and is folded about it."""
+        sv = np.linalg.svd(self.kappa, compute_uv=False)
+        if not (sv[0] > 0 and sv[1] <= ZERO_MODE * sv[0]):
+            return []
+
+        def f(g):
+            u = np.array([np.cos(g), np.sin(g)]) @ F
+            return float(np.trace((np.eye(2) - 0.5 * np.outer(u, u)) @ self.kappa))
+        grid = np.linspace(-np.pi / 2, np.pi / 2, 361)
+        vals = np.array([f(g) for g in grid])
+        return [brentq(f, grid[i], grid[i + 1], xtol=1e-15)
+                for i in np.nonzero(vals[:-1] * vals[1:] < 0)[0]]
+
+    def _integrals(self, p: np.ndarray, atol: float):
+        """``(potential correction [d, d], gradient correction [d, d, d], error estimate)``."""
+        d = self.dim
+        r = float(np.linalg.norm(p))
+        F = _frame(p / r)
+        rs = r * self._scale
+        h = min(0.25, 1.0 / max(rs, 1e-300)) / self.resolution       # panel width in |s|/r
+        if d == 3:
+            total, err = self._integrals_3d(F, r, rs, h, atol)
+        else:
+            total, err = self._integrals_2d(F, r, h, atol)
+        return total[:d * d].reshape(d, d), total[d * d:].reshape(d, d, d) / r, err
+
+    def _integrals_3d(self, F, r, rs, h, atol):
+        edges = np.linspace(0.0, 1.0, int(np.ceil(1.0 / h)) + 1)
+        nphi = 2 * int(np.ceil((16 + 2 * rs) * self.resolution))
+        while True:
+            ph = 2 * np.pi * np.arange(nphi) / nphi
+
+            def g(t):        # azimuthal trapezoid, full and every other node
+                T, P = np.meshgrid(t, ph, indexing="ij")
+                st = np.sqrt(1 - T ** 2)
+                u = np.stack([T, st * np.cos(P), st * np.sin(P)], axis=-1).reshape(-1, 3) @ F
+                v = self._values(u, r * T.ravel(), r).reshape(len(t), nphi, -1)
+                return np.concatenate([v[..., :-1].mean(1), v[:, ::2, :-1].mean(1), v[..., -1:].mean(1)],
+                                      axis=1) * 2 * np.pi
+            both, err = _adaptive(g, edges, atol)
+            k = both.size // 2
+            err_phi = np.abs(both[:k] - both[k:]).max()
+            if err_phi <= max(atol, 100 * np.finfo(float).eps * np.abs(both[:k]).max()) or nphi >= 4096:
+                return both[:k], err + err_phi
+            nphi *= 2
+
+    def _integrals_2d(self, F, r, h, atol):
+        def g(gam):
+            u = np.stack([np.cos(gam), np.sin(gam)], axis=-1) @ F
+            return self._values(u, r * np.cos(gam), r)
+        hw = h * np.pi / 2
+        ends = hw * 2.0 ** -np.arange(20, 0, -1)                      # graded towards s = 0
+        crossings = self._crossings_2d(F)
+        pts = sorted([-np.pi / 2, np.pi / 2] + crossings)
+        total, err = 0.0, 0.0
+        # fold a window about each crossing (principal value: g(g0 + x) + g(g0 - x))
+        half = [min(hw, 0.5 * min(abs(c - q) for q in pts if q != c)) for c in crossings]
+        for c, w in zip(crossings, half):
+            fold_edges = np.concatenate([[0.0], w * 2.0 ** -np.arange(16, -1, -1)])
+            v, e = _adaptive(lambda x: g(c + x) + g(c - x), fold_edges, atol)
+            total, err = total + v, err + e
+        cuts = sorted([(-np.pi / 2, 0.0), (np.pi / 2, 0.0)] + list(zip(crossings, half)))
+        for (a, wa), (b, wb) in zip(cuts[:-1], cuts[1:]):
+            lo, hi = a + wa, b - wb
+            n = max(int(np.ceil((hi - lo) / hw)), 2)
+            edges = np.unique(np.concatenate([lo + ends, np.linspace(lo, hi, n + 1), hi - ends]))
+            v, e = _adaptive(g, edges[(edges >= lo) & (edges <= hi)], atol)
+            total, err = total + v, err + e
+        return total, err
 
     def compute(self, r) -> "ScreenedGreenRealSpace":
         r = np.asarray(r, dtype=float)
@@ -277,14 +366,16 @@ class ScreenedGreenRealSpace:
         grad = np.empty_like(dG0)
         err = 0.0
         for i, p in enumerate(r):
-            pc, gc = self._integrals(p, 1.0)
-            pf, gf = self._integrals(p, 1.5)
-            pot[i], grad[i] = pf, gf
-            scale = max(np.abs(G0[i] + pf).max(), np.abs(dG0[i] + gf).max() * np.linalg.norm(p))
-            err = max(err, np.abs(pf - pc).max() / scale, np.abs(gf - gc).max() * np.linalg.norm(p) / scale)
+            # accuracy goal relative to the unscreened potential at the same point
+            scale = max(np.abs(G0[i]).max(), np.abs(dG0[i]).max() * np.linalg.norm(p))
+            pot[i], grad[i], e = self._integrals(p, TOL * scale)
+            err = max(err, e / scale)
         self._potential = 2 * (G0 + pot)
         self._gradient = 2 * (dG0 + grad)
         self._error = float(err)
+        if err > WARN_ERROR:
+            warnings.warn(f"ScreenedGreenRealSpace: quadrature error estimate {err:.1e} relative to the "
+                          "unscreened potential (raise resolution)", AccuracyWarning, stacklevel=2)
         return self
 
     def _need(self):
