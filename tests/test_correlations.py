@@ -105,6 +105,7 @@ def test_profiles_sum_rules(dim):
     assert np.isfinite(radm).all() and np.all(sc._rad_count > 0)
 
 
+@pytest.mark.slow
 def test_gauss_law_transversality(packings2d, packings3d):
     """Force balance + Newton III make q_i sigma_ij(q) = O((q a)^2 |sigma|) per grain-sum:
     the raw lattice sum is transverse up to grain-size corrections.  Measured (N = 512,

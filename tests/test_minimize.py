@@ -64,6 +64,7 @@ def test_keyboard_interrupt_propagates(method):
         minimize(s, np.random.default_rng(0).random((64, 2)), method=method)
 
 
+@pytest.mark.slow
 def test_lbfgs_optional_reports_honestly():
     s, x0 = _system(n=64, seed=2)
     r = minimize(s, x0, method="lbfgs", ftol=1e-12)

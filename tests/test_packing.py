@@ -138,6 +138,7 @@ def test_cg_jams_too():
     _check_packing(p)
 
 
+@pytest.mark.slow
 def test_same_seed_bit_identical_different_seed_differs(p2d):
     q = jam(2, 256, phi=0.88, seed=1)
     assert np.array_equal(q.positions, p2d.positions)
@@ -152,6 +153,7 @@ def test_A_G_equivalent_to_phi():
     assert np.array_equal(p.positions, q.positions) and np.isclose(p.A_G, 0.88 / 64)
 
 
+@pytest.mark.slow
 def test_2d_n1024_contact_number_vs_paper():
     """Paper (N=8192): z - 4 = 0.705 at phi = 0.877 after rattler removal (nominal 0.8765).
     At N=1024, phi_nominal = 0.88 we measure z - 4 ~ 0.70 (seed 0), P ~ 15.7; P scales

@@ -46,6 +46,7 @@ def test_zero_force_zero_response(pk2):
     assert np.abs(R.background).max() > 0
 
 
+@pytest.mark.slow
 def test_linear_in_small_force(pk2):
     """F = 1e-3 and 2e-3 mean contact forces: no contact changes, response doubles to
     ~5e-5 (measured 4e-5 at N = 256; contacts start breaking near F ~ 1e-2 fbar at N = 512)."""

@@ -48,6 +48,7 @@ def test_too_small_max_iter_is_reported_not_silent(method):
     assert r.converged is False and r.reason == "max_iter" and r.force_residual > r.ftol
 
 
+@pytest.mark.slow
 def test_near_phi_j_jammed_implies_isostatic_and_converged():
     """phi_J(N=256) ~ 0.841 +- 0.002 (bench_stability); just above it every packing is
     either reported unjammed or jammed with a rigid (hyperstatic) non-rattler network, and
@@ -82,6 +83,7 @@ def test_near_phi_j_jammed_implies_isostatic_and_converged():
     assert seen["jammed"] > 0
 
 
+@pytest.mark.slow
 def test_contact_breaking_force_is_recorded():
     p = jam(DIM, 256, phi=0.88, seed=3, ftol=1e-12)
     fbar = float(np.linalg.norm(p.contact_forces, axis=1).mean())
@@ -117,6 +119,7 @@ def stalled():
     return jam(**STALL_CASE)
 
 
+@pytest.mark.slow
 def test_stall_near_phi_j_is_reported(stalled):
     p = stalled
     assert p.converged == (p.force_residual <= p.ftol)
@@ -125,6 +128,7 @@ def test_stall_near_phi_j_is_reported(stalled):
         assert p.force_residual > p.ftol
 
 
+@pytest.mark.slow
 def test_stalled_state_is_not_flagged_jammed(stalled):
     p = stalled
     assert not (p.jammed and p.force_residual > p.ftol)
