@@ -168,6 +168,7 @@ def test_any_executor_thread_pool(reference, tmp_path):
         _same(p, q)
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_same_packings(reference, tmp_path):
     distributed = pytest.importorskip("distributed")
     _, ref = reference
