@@ -12,11 +12,15 @@ the G/B scaling near jamming and the mechanical side of the mechanical-vs-emerge
    exponent of mean(G/B) over seeds (bootstrap error over seeds), with all solved packings
    and with the inclusion rule (cell-unstable packings excluded); also p, G, B, z - z_iso.
 4. Mechanical moduli at the paper's states (2D phi_nom = 8192 A_G for A_G = 1.05e-4,
-   1.07e-4; 3D 27000 A_G for A_G = 2.44e-5, 2.56e-5): B, G, G/B, the paper's K and nu
-   from the mechanical Lame constants, unstable fraction; beside them the emergent K, nu
-   from benchmarks/results/reproduce/summary.json where that run has the state.
+   1.07e-4; 3D 27000 A_G for A_G = 2.44e-5, 2.56e-5), on the paper scenes' ensembles
+   (same A_G rescaling to keep phi_nom, seeds ``packing_seed(0, k)``): B, G, G/B, the
+   paper's K and nu from the mechanical Lame constants, unstable fraction; beside them the
+   emergent K, nu from benchmarks/results/reproduce/*.json for the same N (the same
+   packings). Only the dimensionless numbers compare: the emergent K is a stress-fluctuation
+   amplitude (stress^2 x volume), the mechanical K a stiffness (stress).
 
     python benchmarks/bench_mechanics.py [--quick] [--no-jax] [--workers 2]
+                                         [--only series|states|accuracy ...] [--replot]
 
 Writes benchmarks/results/bench_mechanics[_quick].json and .png.
 """
@@ -40,12 +44,13 @@ from vctg_sim.mechanics import ElasticModuli  # noqa: E402
 from vctg_sim.mechanics_ensemble import (INCLUSION_RULE, MechanicalEnsemble,  # noqa: E402
                                          decompression_series, fit_power_law,
                                          mechanical_record)
+from vctg_sim.ensemble import packing_seed  # noqa: E402
 from vctg_sim.packing import jam  # noqa: E402
 from vctg_sim.strained_cell import finite_difference_moduli  # noqa: E402
 from vctg_theory.fileio import atomic_write, write_json  # noqa: E402
 
 OUT = os.path.join(os.path.dirname(__file__), "results")
-REPRODUCE = os.path.join(OUT, "reproduce", "summary.json")
+REPRODUCE = os.path.join(OUT, "reproduce")
 PHI_J = {2: 0.84, 3: 0.64}
 PAPER_STATES = {2: [(1.05e-4, 8192), (1.07e-4, 8192)], 3: [(2.44e-5, 27000), (2.56e-5, 27000)]}
 
@@ -97,13 +102,26 @@ def accuracy_and_speed(dim, n, phi, seed, use_jax):
     if not p.jammed:
         raise RuntimeError(f"{dim}D N={n} phi={phi} seed={seed} did not jam")
     t_ours, m = _median_time(lambda: ElasticModuli().compute(p), 5)
-    t_fd, fd = _median_time(lambda: finite_difference_moduli(p, step=1e-6, energy=True), 1)
+    # a contact that opens or closes within the step makes the difference non-linear
+    # (flagged); retry with a smaller step, keep every attempt in the record
+    fd_attempts = []
+    for step in (1e-6, 1e-7, 1e-8):
+        t_fd, fd = _median_time(lambda: finite_difference_moduli(p, step=step, energy=True), 1)
+        fd_attempts.append(dict(step=step, contacts_changed=fd.contacts_changed, wall_s=t_fd,
+                                err_stress_response=float(
+                                    np.abs(fd.stress_response - m.stress_response).max()
+                                    / np.abs(m.stress_response).max()),
+                                err_energy=float(np.abs(fd.energy - m.energy).max()
+                                                 / np.abs(m.energy).max())))
+        if not fd.contacts_changed:
+            break
     t_fd_stress, _ = _median_time(lambda: finite_difference_moduli(p, step=1e-6, energy=False), 1)
     t_modes, hm = _median_time(lambda: HessianModes(n_modes=8).compute(p), 1)
     row = dict(dim=dim, n=n, phi=phi, seed=seed, n_nonrattlers=p.n_nonrattlers,
                pressure=p.pressure, cell_stable=m.cell_stable,
                hessian_s=t_ours, fd_s=t_fd, fd_stress_only_s=t_fd_stress, modes_s=t_modes,
                speedup_vs_fd=t_fd / t_ours, speedup_vs_fd_stress_only=t_fd_stress / t_ours,
+               fd_step=fd.step, fd_attempts=fd_attempts,
                fd_contacts_changed=fd.contacts_changed, fd_max_residual=fd.max_residual,
                err_stress_response_vs_fd=float(np.abs(fd.stress_response - m.stress_response).max()
                                                / np.abs(m.stress_response).max()),
@@ -120,7 +138,8 @@ def accuracy_and_speed(dim, n, phi, seed, use_jax):
                    jaxmd_converged=conv, jaxmd_compile_s=compile_s, jaxmd_run_s=run_s,
                    speedup_vs_jaxmd=run_s / t_ours,
                    err_energy_vs_jaxmd=float(np.abs(C - m.energy).max() / np.abs(m.energy).max()))
-    print(f"[accuracy] {dim}D N={n}: Hessian {t_ours * 1e3:.1f} ms; FD {t_fd:.2f} s "
+    print(f"[accuracy] {dim}D N={n}: Hessian {t_ours * 1e3:.1f} ms; FD (step {fd.step:.0e}, "
+          f"contacts changed: {fd.contacts_changed}) {t_fd:.2f} s "
           f"(x{row['speedup_vs_fd']:.0f}); |B - B_fd|/|B| {row['err_stress_response_vs_fd']:.2e}, "
           f"|C - C_fd|/|C| {row['err_energy_vs_fd']:.2e}"
           + (f"; jax-md run {row['jaxmd_run_s']:.3f} s (x{row['speedup_vs_jaxmd']:.1f}), compile "
@@ -200,19 +219,27 @@ def gb_series(dim, n, seeds, deltas, executor):
 
 
 # --------------------------------------------------------------------- 4. paper's states
-def _jam_task(dim, n, phi, seed):
-    return jam(dim, n, phi, seed=seed)
+def _jam_task(dim, n, A_G, seed):
+    return jam(dim, n, A_G=A_G, seed=seed)
 
 
-def _emergent(dim, A_G):
-    if not os.path.exists(REPRODUCE):
-        return None
-    with open(REPRODUCE) as fh:
-        rows = json.load(fh)["rows"]
-    for r in rows:
-        if r["dim"] == dim and np.isclose(r["A_G"], A_G, rtol=1e-3):
-            return dict(N=r["N"], packings=r["packings"], K=r["K"][1], nu=r["nu"][1],
-                        P_G=r["P_G"][1], source="benchmarks/results/reproduce/summary.json")
+def _emergent(dim, A_G, n):
+    """Emergent K, nu of the same state from reproduce_paper's committed results: the run
+    at the same N (same scenes, seeds and protocol: the same packings) if there is one."""
+    for name in sorted(os.listdir(REPRODUCE)) if os.path.isdir(REPRODUCE) else []:
+        if not name.endswith(".json"):
+            continue
+        with open(os.path.join(REPRODUCE, name)) as fh:
+            rows = json.load(fh).get("rows", [])
+        for r in rows:
+            if (r.get("dim") == dim and r.get("N") == n and r.get("A_G_paper") is not None
+                    and np.isclose(r["A_G_paper"], A_G, rtol=1e-3)):
+                return dict(N=r["N"], packings=r["packings"], K=r["K"]["value"],
+                            K_sem=r["K"]["stderr"], nu=r["nu"]["value"],
+                            nu_sem=r["nu"]["stderr"], nu_identified=r["nu"]["identified"],
+                            P_G=r["P_G"]["mean"], K_N_over_P2=r.get("K_N_over_P2"),
+                            objective=r.get("objective"),
+                            source=f"benchmarks/results/reproduce/{name}")
     return None
 
 
@@ -221,7 +248,9 @@ def paper_states(dim, n, packings, executor):
     for A_G, n_paper in PAPER_STATES[dim]:
         phi = n_paper * A_G
         t = time.perf_counter()
-        futs = [executor.submit(_jam_task, dim, n, phi, s) for s in range(packings)]
+        # the paper scenes' ensembles: A_G rescaled to keep phi_nom, seeds packing_seed(0, k)
+        futs = [executor.submit(_jam_task, dim, n, n_paper * A_G / n, packing_seed(0, k))
+                for k in range(packings)]
         pk = [f.result() for f in futs]
         ens = MechanicalEnsemble(modes=False).compute(pk)
         s, sa = ens.summary, ens.summary_all_solved
@@ -241,21 +270,22 @@ def paper_states(dim, n, packings, executor):
                    mean_all_solved={k: g(sa, k) for k in ("stress_response_shear_over_bulk",
                                                             "stress_response_nu_paper",
                                                             "stress_response_K_paper", "pressure")},
-                   emergent=_emergent(dim, A_G), wall_s=time.perf_counter() - t)
+                   seeds=[p.seed for p in pk], emergent=_emergent(dim, A_G, n),
+                   wall_s=time.perf_counter() - t)
         if s["n"]:
             # dimensionless: K_mech / P and the emergent K N / P^2 (K is a stress-fluctuation
             # amplitude, units stress^2 x volume: not a modulus)
             row["K_mech_over_P"] = s["stress_response_K_paper"]["mean"] / s["pressure"]["mean"]
         e = row["emergent"]
-        if e is not None:
-            row["emergent"]["K_N_over_P2"] = e["K"] * e["N"] / e["P_G"] ** 2
         mr = row["mean_rule"]
         print(f"[states] {dim}D N={n} phi_nom={phi:.4f}: {s['n']}/{packings} included "
               f"(excluded {ens.excluded}); G/B = {mr['stress_response_shear_over_bulk'][0]:.4f}"
               f" +- {mr['stress_response_shear_over_bulk'][1]:.4f}, nu_paper = "
               f"{mr['stress_response_nu_paper'][0]:.4f} +- {mr['stress_response_nu_paper'][1]:.4f},"
               f" K_mech = {mr['stress_response_K_paper'][0]:.4g}, P = {mr['pressure'][0]:.4g}"
-              + (f"; emergent (N={e['N']}): K = {e['K']:.4g}, nu = {e['nu']}" if e else ""),
+              + (f"; emergent (N={e['N']}, {e['objective']}): K = {e['K']:.4g}, nu = "
+                 f"{e['nu']:.3f} +- {e['nu_sem'] if e['nu_sem'] is None else round(e['nu_sem'], 3)}"
+                 f" (identified: {e['nu_identified']}), P_G = {e['P_G']:.4g}" if e else ""),
               flush=True)
         rows.append(row)
     return rows
@@ -266,6 +296,12 @@ def plot(res, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    def level_mean(a):
+        a = np.asarray(a, float)
+        cnt = np.isfinite(a).sum(0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(cnt > 0, np.nansum(a, 0) / cnt, np.nan)
 
     fig, ax = plt.subplots(2, 2, figsize=(11, 8.5))
     colors = {2: "C0", 3: "C3"}
@@ -280,13 +316,13 @@ def plot(res, path):
         X, Y = np.asarray(f["X"], float), np.asarray(f["Y"], float)
         ax[0, 0].plot(X, Y, "o-", color=c, label=f"{d}D N={s['n']}: mean G / mean B, "
                       f"slope {f['exponent']:.2f} ± {f['error']:.2f}")
-        ax[0, 1].plot(X, np.nanmean(np.asarray(s["pressure"], float), 0), "s-", color=c,
+        ax[0, 1].plot(X, level_mean(s["pressure"]), "s-", color=c,
                       label=f"{d}D p (slope {s['fits']['pressure_all']['exponent']:.2f})")
-        ax[0, 1].plot(X, np.nanmean(G, 0), "^-", color=c, alpha=0.7,
+        ax[0, 1].plot(X, level_mean(G), "^-", color=c, alpha=0.7,
                       label=f"{d}D G (slope {s['fits']['G_all']['exponent']:.2f})")
-        ax[0, 1].plot(X, np.nanmean(B, 0), "v--", color=c, alpha=0.7, label=f"{d}D B")
+        ax[0, 1].plot(X, level_mean(B), "v--", color=c, alpha=0.7, label=f"{d}D B")
         uf = [np.nan if u is None else u for u in s["unstable_fraction"]]
-        ax[1, 0].plot(np.nanmean(x, 0), uf, "o-", color=c, label=f"{d}D N={s['n']}")
+        ax[1, 0].plot(level_mean(x), uf, "o-", color=c, label=f"{d}D N={s['n']}")
     xx = np.geomspace(1e-3, 1e-1, 10)
     ax[0, 0].plot(xx, 0.8 * xx ** 0.5, "k:", label="slope 1/2")
     for a in (ax[0, 0], ax[0, 1]):
@@ -326,6 +362,8 @@ def main():
     ap.add_argument("--no-jax", action="store_true", help="skip the jax-md peer")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--replot", action="store_true", help="redraw the PNG from the JSON")
+    ap.add_argument("--only", nargs="+", choices=("series", "states", "accuracy"),
+                    help="recompute only these sections; the others are kept from the JSON")
     args = ap.parse_args()
     tag = "_quick" if args.quick else ""
     jpath = os.path.join(OUT, f"bench_mechanics{tag}.json")
@@ -349,8 +387,13 @@ def main():
         acc = [(2, 256, 0.86, 1), (2, 1024, 0.86, 1), (3, 256, 0.68, 1), (3, 1024, 0.68, 1)]
         ser = [(2, 512, range(8)), (3, 512, range(6))]
         deltas = list(np.geomspace(0.08, 0.001, 8))
-        states = {2: (1024, 8), 3: (1024, 6)}
+        states = {2: (1024, 6), 3: (1024, 6)}
     t0 = time.perf_counter()
+    sections = set(args.only or ("series", "states", "accuracy"))
+    old = {}
+    if args.only:
+        with open(jpath) as fh:
+            old = json.load(fh)
     res = dict(host=platform.node(), python=platform.python_version(), quick=args.quick,
                workers=args.workers, rule=INCLUSION_RULE,
                definitions=("stress_response = d tau/d eps after re-minimisation (Cauchy, "
@@ -359,9 +402,19 @@ def main():
                             "(T_ijij - T_iijj/d)/((d-1)(d+2)); G/B, nu, K use stress_response"))
     # the process pool forks: run it before jax (multithreaded) is imported
     with cf.ProcessPoolExecutor(max_workers=args.workers) as ex:
-        res["series"] = [gb_series(d, n, list(seeds), deltas, ex) for d, n, seeds in ser]
-        res["states"] = [row for d in (2, 3) for row in paper_states(d, *states[d], ex)]
-    res["accuracy"] = [accuracy_and_speed(d, n, phi, s, use_jax) for d, n, phi, s in acc]
+        t = time.perf_counter()
+        res["series"] = ([gb_series(d, n, list(seeds), deltas, ex) for d, n, seeds in ser]
+                         if "series" in sections else old["series"])
+        res["series_wall_s"] = time.perf_counter() - t if "series" in sections else old.get("series_wall_s")
+        t = time.perf_counter()
+        res["states"] = ([row for d in (2, 3) for row in paper_states(d, *states[d], ex)]
+                         if "states" in sections else old["states"])
+        res["states_wall_s"] = time.perf_counter() - t if "states" in sections else old.get("states_wall_s")
+    t = time.perf_counter()
+    res["accuracy"] = ([accuracy_and_speed(d, n, phi, s, use_jax) for d, n, phi, s in acc]
+                       if "accuracy" in sections else old["accuracy"])
+    res["accuracy_wall_s"] = time.perf_counter() - t if "accuracy" in sections else old.get("accuracy_wall_s")
+    res["recomputed_sections"] = sorted(sections)
     res["total_wall_s"] = time.perf_counter() - t0
     os.makedirs(OUT, exist_ok=True)
     write_json(jpath, res)
