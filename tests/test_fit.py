@@ -92,6 +92,7 @@ def test_rotated_axes_recovered():
 
 
 # ----------------------------------------------------------------------------- coverage
+@pytest.mark.slow
 def test_coverage_2d_K():
     """68 % intervals (model Fisher errors) cover the truth 68 +- 5 % of 200 seeds."""
     K0 = K_nu_from_iso(**ISO2, dim=2)[0]
@@ -105,6 +106,7 @@ def test_coverage_2d_K():
     assert 0.60 <= hit_s / 200 <= 0.76        # sandwich from 12 packings is itself noisy
 
 
+@pytest.mark.slow
 def test_coverage_3d_K_nu():
     K0, nu0 = K_nu_from_iso(**ISO3, dim=3)
     n, hK, hn = 100, 0, 0
@@ -119,6 +121,7 @@ def test_coverage_3d_K_nu():
 
 
 # ----------------------------------------------------------------------------- selection
+@pytest.mark.slow
 def test_selection_2d_rates():
     iso = [select_class(data2("isotropic", ISO2, seed=3000 + s)).chosen for s in range(20)]
     rect = [select_class(data2("rectangular", RECT2, seed=3100 + s, grid=24, P=16, nq=8)).chosen
@@ -129,6 +132,7 @@ def test_selection_2d_rates():
     assert "general" not in iso
 
 
+@pytest.mark.slow
 def test_selection_3d_rates():
     cl = ("isotropic", "cubic", "tetragonal")
     iso = [select_class(data3("isotropic", ISO3, seed=4000 + s), classes=cl).chosen for s in range(10)]

@@ -75,6 +75,7 @@ def test_starts_from_a_bound_hugging_isotropic_fit_are_interior():
             assert np.linalg.cond(W) <= START_MAX_COND * 1.01, (name, st)
 
 
+@pytest.mark.slow
 def test_3d_multi_class_selection_near_incompressibility():
     """Isotropic data with nu -> 1/2 and the candidates of a 3D scene: every nested fit runs
     from a feasible start, deviances never rise along containment, isotropic is chosen."""
