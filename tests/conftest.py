@@ -14,10 +14,11 @@ import atexit
 import os
 import shutil
 import tempfile
+from pathlib import Path
 
-_CACHE = tempfile.mkdtemp(prefix="vctg-test-cache-")
-os.environ["VCTG_CACHE_DIR"] = _CACHE
-atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
+SESSION_CACHE_DIR = Path(tempfile.mkdtemp(prefix="vctg-test-cache-"))
+os.environ["VCTG_CACHE_DIR"] = str(SESSION_CACHE_DIR)
+atexit.register(shutil.rmtree, SESSION_CACHE_DIR, ignore_errors=True)
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -30,6 +31,11 @@ def pytest_addoption(parser):
                      help="rewrite tests/golden/ from the symbolic layer instead of diffing")
 
 ALL_CLASSES = [(d, name) for d in (2, 3) for name in vt.class_names(d)]
+# The 3D cubic closed forms cost 12-100 s of sympy (measured over PYTHONHASHSEED 0-5:
+# 17, 17, 19, 13, 98, 23 s CPU for C alone): the per-class tests run them in the slow tier.
+SLOW_CLASSES = {(3, "cubic")}
+CLASS_CASES = [pytest.param(d, name, marks=pytest.mark.slow) if (d, name) in SLOW_CLASSES else (d, name)
+               for d, name in ALL_CLASSES]
 
 
 def random_values(m, rng, spread: float = 0.4) -> dict:

@@ -11,7 +11,7 @@ from vctg_theory.kernels import symbolic_correlator
 from vctg_theory.potentials import potential_map, q_symbols
 from vctg_theory.voigt import R_weights, divergence_matrix
 
-from conftest import ALL_CLASSES, generic_q, random_values
+from conftest import CLASS_CASES, generic_q, random_values
 
 
 def _zero(M):
@@ -25,12 +25,14 @@ def cubic_routes():
                "maxwell": psi_route(m, "maxwell")}
 
 
+@pytest.mark.slow
 def test_routes_identical_cubic_symbolic(cubic_routes):
     m, C = cubic_routes
     assert _zero(C["projector"] - C["morera"])
     assert _zero(C["projector"] - C["maxwell"])
 
 
+@pytest.mark.slow
 def test_routes_identical_isotropic_3d_symbolic(cubic_routes):
     """Isotropic = cubic with L11 = lam + 2 mu, L12 = lam, L44 = 2 mu: the Morera and Maxwell
     results of the cubic class specialise to the isotropic projector (computed afresh)."""
@@ -52,6 +54,7 @@ def test_routes_identical_isotropic_2d_symbolic():
     assert _zero(symbolic_correlator(m, "closed") - projector_route(m.compliance, 2))
 
 
+@pytest.mark.slow
 def test_routes_identical_square_2d_symbolic():
     m = vt.moduli("square", 2)
     assert _zero(psi_route(m, "airy") - projector_route(m.compliance, 2))
@@ -63,7 +66,7 @@ def _numeric_psi_route(dim, gauge, M, q):
     return (A @ np.linalg.inv(B) @ A.T).real
 
 
-@pytest.mark.parametrize("dim,name", ALL_CLASSES)
+@pytest.mark.parametrize("dim,name", CLASS_CASES)
 def test_routes_agree_numerically_every_class(dim, name, rng):
     """psi route(s) with the numeric action M = sym(R Lambda) at generic q == the kernel."""
     m = vt.moduli(name, dim)
@@ -79,7 +82,7 @@ def test_routes_agree_numerically_every_class(dim, name, rng):
             assert np.abs(Cp - Ck).max() <= 1e-9 * np.abs(Ck).max()
 
 
-@pytest.mark.parametrize("dim,name", ALL_CLASSES)
+@pytest.mark.parametrize("dim,name", CLASS_CASES)
 def test_gauss_law_every_class(dim, name, rng):
     """q_i C_ij,kl = 0 to 1e-12 relative, and C is symmetric."""
     m = vt.moduli(name, dim)
@@ -93,7 +96,7 @@ def test_gauss_law_every_class(dim, name, rng):
     assert np.allclose(C, np.swapaxes(C, -1, -2), rtol=0, atol=1e-13 * np.abs(C).max())
 
 
-@pytest.mark.parametrize("dim,name", ALL_CLASSES)
+@pytest.mark.parametrize("dim,name", CLASS_CASES)
 def test_psd_and_rank(dim, name, rng):
     """C(q) is positive semi-definite with rank n - d (d Gauss constraints) for valid Lambda^-1,
     and C(q) is homogeneous of degree 0 in q (pinch point)."""
@@ -172,6 +175,7 @@ def test_3d_depends_on_lam_and_mu_separately():
     assert np.allclose(C2d(q2, lam=1.0, mu=1.0), C2d(q2, lam=l2, mu=u2), rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.slow
 def test_pressure_correlation_direction_dependent_for_cubic():
     m = vt.moduli("cubic", 3)
     P = vt.pressure_correlation(m)

@@ -13,14 +13,14 @@ from vctg_theory.greens import (green_projector, green_psi_route, laplace_kernel
 from vctg_theory.potentials import position_symbols, q_symbols
 from vctg_theory.voigt import R_weights, divergence_matrix, voigt_to_stress
 
-from conftest import ALL_CLASSES, random_values
+from conftest import CLASS_CASES, random_values
 
 
 def _T(q):
     return np.array(divergence_matrix(list(q)).tolist(), dtype=float)
 
 
-@pytest.mark.parametrize("dim,name", ALL_CLASSES)
+@pytest.mark.parametrize("dim,name", CLASS_CASES)
 def test_gauss_law_green_every_class(dim, name, rng):
     """-i q_i G_ijk(q) = delta_jk to 1e-12 (DESIGN.md section 2)."""
     m = vt.moduli(name, dim)
@@ -47,7 +47,7 @@ def _incompatibility(E, q):
     return np.einsum("iab,jcd,a,c,bd->ij", eps, eps, q, q, E)
 
 
-@pytest.mark.parametrize("dim,name", ALL_CLASSES)
+@pytest.mark.parametrize("dim,name", CLASS_CASES)
 def test_response_E_field_is_compatible(dim, name, rng):
     """The mean response sigma = G f has an E field that is a symmetric gradient: its double
     curl vanishes.  Voigt |E> = Lambda |Sigma> with tensor components (|Sigma> = L |E>,
@@ -74,6 +74,7 @@ def test_response_E_field_is_compatible(dim, name, rng):
         assert np.abs(_incompatibility(voigt_to_stress(rng.normal(size=len(Sigma))), q)).max() > 1e-3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dim,name", [(2, "isotropic"), (2, "square")])
 def test_two_routes_symbolic(dim, name):
     """Lagrange-multiplier G = i W T^T (T W T^T)^-1 == potential route (1 - C M) G_p."""
@@ -83,7 +84,7 @@ def test_two_routes_symbolic(dim, name):
     assert (G1 - G2).applyfunc(sp.cancel) == sp.zeros(*G1.shape)
 
 
-@pytest.mark.parametrize("dim,name", ALL_CLASSES)
+@pytest.mark.parametrize("dim,name", CLASS_CASES)
 def test_two_routes_numeric(dim, name, rng):
     """G == (1 - C M) G_p with C the correlator kernel: particular solution plus the
     action-minimising homogeneous part."""
@@ -128,6 +129,7 @@ def real_greens():
     return {d: vacuum_green_real(d) for d in (2, 3)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dim", (2, 3))
 def test_vacuum_green_real_divergence_free(dim, real_greens):
     G = real_greens[dim]
@@ -142,6 +144,7 @@ def test_vacuum_green_real_divergence_free(dim, real_greens):
     assert sp.simplify(e.subs({c: s * c for c in x}, simultaneous=True) - s ** (1 - dim) * e) == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dim", (2, 3))
 def test_vacuum_green_real_unit_flux(dim, real_greens):
     """oint n_i G_ijk dS = delta_jk through circles / spheres of two radii (quadrature)."""
