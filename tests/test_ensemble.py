@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from vctg_sim.ensemble import (MANIFEST_NAME, load_ensemble, make_ensemble, packing_path,
-                               packing_seed)
+from vctg_sim.ensemble import (MANIFEST_NAME, TIMINGS_NAME, load_ensemble, make_ensemble,
+                               packing_path, packing_seed)
 from vctg_sim.packing import Packing
 
 PARAMS = dict(dim=2, n=128, phi=0.88, base_seed=3, ftol=1e-12)
@@ -58,7 +58,8 @@ def test_resume_bit_identical_no_duplicates(reference, tmp_path):
     assert r2.skipped == [0, 1] and r2.computed == [2, 3]
     assert [w for w in r2.warnings if "unreadable" in w and "packing_00002" in w]
     assert all(isinstance(r2.summaries[k]["warnings"], list) for k in r2.computed)
-    assert _files(tmp_path) == [MANIFEST_NAME] + [f"packing_{k:05d}.npz" for k in range(K)]
+    assert _files(tmp_path) == ([MANIFEST_NAME] + [f"packing_{k:05d}.npz" for k in range(K)]
+                                + [TIMINGS_NAME])
     for p, q in zip(load_ensemble(tmp_path, strict=True), ref):
         _same(p, q)
     assert json.loads((tmp_path / MANIFEST_NAME).read_text())["n_packings"] == K
@@ -188,7 +189,7 @@ def test_cli_jam_smoke(tmp_path, capsys):
     rc = main(["jam", "--dim", "2", "--n", "64", "--phi", "0.88", "--packings", "2", "--seed", "0",
                "--out", str(out), "--workers", "2", "--quiet"])
     assert rc == 0
-    assert _files(out) == [MANIFEST_NAME, "packing_00000.npz", "packing_00001.npz"]
+    assert _files(out) == [MANIFEST_NAME, "packing_00000.npz", "packing_00001.npz", TIMINGS_NAME]
     text = capsys.readouterr().out
     assert "2 new" in text
     ps = list(load_ensemble(out))

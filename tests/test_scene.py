@@ -69,6 +69,7 @@ max_centres = 2
 """
 
 
+@pytest.mark.slow
 def test_tiny_scene_end_to_end_and_reuse(tmp_path):
     scene_file = tmp_path / "tiny.toml"
     scene_file.write_text(TINY)
@@ -93,7 +94,9 @@ def test_tiny_scene_end_to_end_and_reuse(tmp_path):
         for name, p in params.items():
             assert p["vary"], (cls, name)
             assert math.isfinite(p["value"]), (cls, name)
-    assert js["ensemble_jammed_now"] == [0, 1]
+    log = json.loads((out / "run_log.json").read_text())
+    assert log["ensemble_jammed_now"] == [0, 1] and res["ensemble_jammed_now"] == [0, 1]
+    assert "timings_s" not in js and "ensemble_jammed_now" not in js   # fit.json: results only
     assert math.isfinite(js["ensemble"]["pressure"]["mean"])
     report = (out / "report.md").read_text()
     assert "Selected class" in report and "z − z_iso" in report
@@ -104,11 +107,12 @@ def test_tiny_scene_end_to_end_and_reuse(tmp_path):
     from vctg_sim.cli import main
     mtimes = {p.name: p.stat().st_mtime_ns for p in (out / "ensemble").glob("packing_*.npz")}
     assert main(["run", str(scene_file), "--out", str(out)]) == 0
-    js2 = json.loads((out / "fit.json").read_text())
-    assert js2["ensemble_jammed_now"] == [] and js2["ensemble_reused"] == [0, 1]
+    log2 = json.loads((out / "run_log.json").read_text())
+    assert log2["ensemble_jammed_now"] == [] and log2["ensemble_reused"] == [0, 1]
     assert mtimes == {p.name: p.stat().st_mtime_ns for p in (out / "ensemble").glob("packing_*.npz")}
 
 
+@pytest.mark.slow
 def test_tiny_3d_correlations_only(tmp_path):
     s = parse_scene({"dim": 3, "n": 128, "phi": 0.69, "packings": 2, "q_max": 13.0,
                      "classes": ["isotropic"], "correlations": {"n_theta": 6, "n_phi": 12}})
@@ -128,6 +132,7 @@ def test_cli_reports_scene_errors(tmp_path, capsys):
     assert "unknown key 'colour'" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_fit_failure_is_reported_not_substituted(tmp_path, monkeypatch, capsys):
     """A fit that raises is recorded (fit.json, report.md, stderr), nothing else is fitted
     in its place, the measurements are still written, and ``vctg run`` exits non-zero."""

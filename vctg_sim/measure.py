@@ -15,7 +15,7 @@ own (``"warnings"``).
 """
 from __future__ import annotations
 
-import concurrent.futures as cf
+import contextlib
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -27,6 +27,7 @@ from vctg_theory.warnlog import WarningLog
 from .correlations import StressCorrelation
 from .packing import Packing
 from .response import PointForceResponse
+from .workers import WorkerPool
 
 __all__ = ["measure_scene", "theory_bins"]
 
@@ -126,9 +127,9 @@ def _measure(scene, packings, paths, progress, log):
     if "response" in scene.measure:
         params = dict(scene.response)
         res, recs, forces = [], [], []
-        ex = cf.ProcessPoolExecutor(max_workers=scene.workers) if scene.workers > 1 else None
-        try:
-            it = (ex.map(_response_task, paths, [params] * len(paths)) if ex
+        # workers die with this process and are terminated on an interrupt (WorkerPool)
+        with (WorkerPool(scene.workers) if scene.workers > 1 else contextlib.nullcontext()) as pool:
+            it = (pool.executor.map(_response_task, paths, [params] * len(paths)) if pool
                   else (_response_task(pth, params) for pth in paths))
             for r, rec, F, counts in tqdm(it, total=len(paths), desc="response",
                                           unit="packing", disable=not progress):
@@ -137,9 +138,6 @@ def _measure(scene, packings, paths, progress, log):
                 forces.append(F)
                 if r is not None:
                     res.append(r)
-        finally:
-            if ex:
-                ex.shutdown()
         if not res:
             raise RuntimeError("response: no relaxation converged; see the records")
         for k in ("map", "ang"):

@@ -19,25 +19,49 @@ import json
 import math
 import os
 import time
+import warnings
 import zipfile
 from dataclasses import dataclass, fields
 
 import numpy as np
 
-from vctg_theory.fileio import atomic_write
-
 from .minimize import METHODS, force_residual, minimize
+from .npzfile import write_npz
 from .potential import SoftSpheres
 from .space import wrap_compensated
 
 __all__ = ["Packing", "jam", "relax", "bidisperse_radii", "grain_volume",
-           "remove_rattlers", "grain_stress", "is_rigid"]
+           "remove_rattlers", "grain_stress", "is_rigid", "check_jam_args", "PHI_J",
+           "MAX_OVERLAP", "mean_overlap_estimate", "ImplausibleInputWarning", "jamming_note"]
 
 DIAMETER_RATIO = 1.4
 FORMAT = "vctg.Packing"
 FORMAT_VERSION = 1
 #: energy per grain (units eps) below which a minimised state counts as unjammed
 UNJAMMED_ENERGY_PER_GRAIN = 1e-16
+#: jamming threshold of 50:50 bidisperse (1:1.4) frictionless soft grains (O'Hern, Silbert,
+#: Liu & Nagel, PRE 68, 011306 (2003); the paper's values): random close packing.  Finite
+#: packings jam over a window of ~0.01 around it.
+PHI_J = {2: 0.84, 3: 0.64}
+#: mean grain overlap (fraction of the contact distance) above which jam warns that the
+#: soft-sphere state is far outside the near-jamming regime the theory describes
+MAX_OVERLAP = 0.10
+
+
+class ImplausibleInputWarning(UserWarning):
+    """An input that is valid but physically implausible (e.g. phi far above jamming)."""
+
+
+def mean_overlap_estimate(dim: int, phi: float) -> float:
+    """Mean overlap / contact distance of a packing compressed affinely from ``PHI_J[dim]``
+    to ``phi``: ``(phi / phi_J)^(1/d) - 1`` (negative below jamming)."""
+    return (phi / PHI_J[dim]) ** (1.0 / dim) - 1.0
+
+
+def jamming_note(dim: int, phi: float) -> str:
+    """``phi`` against the jamming threshold, for messages about unjammed packings."""
+    return (f"phi = {phi:.4g} is {'below' if phi < PHI_J[dim] else 'above'} the jamming threshold "
+            f"phi_J ~ {PHI_J[dim]} ({dim}D bidisperse) by {abs(phi - PHI_J[dim]):.3g}")
 
 
 def grain_volume(radii, dim: int) -> np.ndarray:
@@ -135,6 +159,8 @@ class Packing:
     grain above ~0 (not below phi_J) *and* at least the ``d (N_nr - 1) + 1`` contacts a
     rigid periodic network of ``N_nr`` non-rattlers needs.  A minimiser that stalled or
     hit its cap is never reported jammed (check ``converged`` / ``reason``).
+    wall_time: seconds of the call that made it; *not* saved (a file holds results only,
+    so identical runs write identical bytes; ensembles keep timings beside the packings).
     """
     positions: np.ndarray
     radii: np.ndarray
@@ -176,6 +202,7 @@ class Packing:
 
     _ARRAYS = ("positions", "radii", "rattler", "contacts", "contact_forces", "grain_stress")
     _OPTIONAL = ("external_force", "positions_lo")
+    _NOT_SAVED = ("wall_time",)
 
     @property
     def rigid(self) -> bool:
@@ -185,10 +212,11 @@ class Packing:
 
     def save(self, path) -> None:
         """Write ``path`` (npz: arrays + JSON metadata) atomically (temp file +
-        ``os.replace`` in the same directory)."""
+        ``os.replace`` in the same directory).  Byte-reproducible: no wall time, fixed zip
+        timestamps (:func:`vctg_sim.npzfile.write_npz`)."""
         path = os.fspath(path)
         meta = {f.name: getattr(self, f.name) for f in fields(self)
-                if f.name not in self._ARRAYS and f.name not in self._OPTIONAL}
+                if f.name not in self._ARRAYS + self._OPTIONAL + self._NOT_SAVED}
         meta.update(format=FORMAT, version=FORMAT_VERSION,
                     optional=[k for k in self._OPTIONAL if getattr(self, k) is not None])
         arrays = {k: getattr(self, k) for k in self._ARRAYS}
@@ -197,7 +225,7 @@ class Packing:
         # NaN/inf (e.g. a nonfinite residual) stay NaN/inf: JSON's extension round-trips
         arrays["meta"] = np.frombuffer(json.dumps(meta, default=_numpy_scalar).encode(),
                                        dtype=np.uint8)
-        atomic_write(path, lambda fh: np.savez(fh, **arrays))
+        write_npz(path, arrays)
 
     @classmethod
     def load(cls, path) -> "Packing":
@@ -222,7 +250,7 @@ class Packing:
                 json.JSONDecodeError, UnicodeDecodeError) as e:
             raise ValueError(f"{path!r} is not a readable vctg Packing file ({e})") from e
         kw = {f.name: meta[f.name] for f in fields(cls)
-              if f.name not in cls._ARRAYS and f.name not in cls._OPTIONAL and f.name in meta}
+              if f.name not in cls._ARRAYS + cls._OPTIONAL + cls._NOT_SAVED and f.name in meta}
         return cls(**arrays, **kw)
 
 
@@ -316,6 +344,11 @@ def check_jam_args(dim, n, phi=None, A_G=None, *, seed=0, ftol=1e-12, method="fi
     if not 0.0 < phi <= 1.5:
         raise ValueError(f"phi must be in (0, 1.5], got {phi!r}")
     phi = float(phi)
+    d_max = 2.0 * bidisperse_radii(dim, n, phi, box).max()
+    if d_max >= 0.5 * box:
+        raise ValueError(f"n = {n} is too few grains for phi = {phi:.4g} in {dim}D: the large "
+                         f"grain diameter {d_max:.3g} L reaches half the box (minimum image "
+                         "ill-defined); use more grains or a lower phi")
     if not (_is_int(seed) and seed >= 0):
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     if not (_is_real(ftol) and math.isfinite(ftol) and ftol > 0):
@@ -326,6 +359,12 @@ def check_jam_args(dim, n, phi=None, A_G=None, *, seed=0, ftol=1e-12, method="fi
         raise ValueError(f"max_iter must be None or an integer >= 1, got {max_iter!r}")
     if skin is not None and not (_is_real(skin) and math.isfinite(skin) and skin > 0):
         raise ValueError(f"skin must be None or a finite number > 0, got {skin!r}")
+    overlap = mean_overlap_estimate(dim, phi)
+    if overlap > MAX_OVERLAP:
+        warnings.warn(f"phi = {phi:.4g} is far above jamming (phi_J ~ {PHI_J[dim]} in {dim}D): "
+                      f"grains overlap by ~{100 * overlap:.0f} % of their contact distance "
+                      f"(> {100 * MAX_OVERLAP:.0f} %), outside the near-jamming regime",
+                      ImplausibleInputWarning, stacklevel=3)
     return dict(dim=dim, n=n, phi=phi, A_G=phi * box ** dim / n, seed=seed,
                 ftol=float(ftol), method=method, max_iter=max_iter, skin=skin)
 
@@ -388,6 +427,8 @@ def relax(packing: Packing, external_force=None, method: str = "cg",
     ftol = packing.ftol if ftol is None else float(ftol)
     if not ftol > 0:
         raise ValueError(f"ftol must be > 0, got {ftol!r}")
+    if max_iter is not None and not (_is_int(max_iter) and max_iter >= 1):
+        raise ValueError(f"max_iter must be None or an integer >= 1, got {max_iter!r}")
     x0 = _validate_positions(packing.positions, packing.n, packing.dim, "packing.positions")
     radii = np.asarray(packing.radii, dtype=np.float64)
     if np.any(~np.isfinite(radii)) or np.any(radii <= 0):

@@ -29,7 +29,12 @@ from vctg_theory.voigt import voigt_labels
 from vctg_sim.correlations import hammer
 from vctg_sim.measure import theory_bins
 
-__all__ = ["scene_figures", "lattice_image", "real_space_from_lattice"]
+__all__ = ["scene_figures", "lattice_image", "real_space_from_lattice", "FIGURE_NAMES",
+           "remove_stale_figures", "fig_ensemble"]
+
+#: every file name a scene run can write into ``figures/`` (and so may remove on a rerun)
+FIGURE_NAMES = ("ensemble.png", "pinch_points.png", "angular_profiles.png", "hammer.png",
+                "real_space.png", "response_maps.png", "response_angular.png")
 
 
 def _plt():
@@ -356,3 +361,18 @@ def scene_figures(scene, data, fitres, out_dir) -> list:
         paths.append(fig_response_maps(scene, data, fitres, out / "response_maps.png"))
         paths.append(fig_response_angular(scene, data, fitres, out / "response_angular.png"))
     return paths
+
+
+def remove_stale_figures(fig_dir, keep) -> list:
+    """Remove the scene figures (:data:`FIGURE_NAMES`) in ``fig_dir`` that are not in
+    ``keep`` (paths or names of this run's figures): a rerun that no longer makes a figure
+    must not leave the old one beside the new results.  Other files are left alone.
+    Returns the removed names."""
+    keep = {Path(k).name for k in keep}
+    removed = []
+    for name in FIGURE_NAMES:
+        f = Path(fig_dir) / name
+        if name not in keep and f.is_file():
+            f.unlink()
+            removed.append(name)
+    return removed

@@ -8,7 +8,9 @@ from pathlib import Path
 import numpy as np
 
 from vctg_theory.stats import mean_sem_scalar
-from vctg_theory.fileio import atomic_write, atomic_write_text, to_jsonable
+from vctg_theory.fileio import atomic_write_text, to_jsonable
+
+from .npzfile import write_npz
 
 __all__ = ["ensemble_summary", "write_report", "write_data", "write_fit_json"]
 
@@ -18,9 +20,9 @@ _jsonable = to_jsonable  # benchmarks/reproduce_paper.py imports this name (unti
 
 
 def write_data(path, data: dict) -> None:
-    """All measured arrays -> ``path`` (compressed npz)."""
-    np_data = {k: np.asarray(v) for k, v in data.items()}
-    atomic_write(path, lambda fh: np.savez_compressed(fh, **np_data))
+    """All measured arrays -> ``path`` (compressed npz, byte-reproducible:
+    :func:`vctg_sim.npzfile.write_npz`)."""
+    write_npz(path, {k: np.asarray(v) for k, v in data.items()}, compress=True)
 
 
 def write_fit_json(path, result: dict) -> None:

@@ -11,7 +11,21 @@ A *scene* says what to simulate and what to report; ``vctg run scene.toml --out 
 3. fits every candidate class to the measurements (jointly to correlations and response
    when both are measured), selects the smallest adequate class, and
 4. writes ``DIR/data.npz`` (all measured arrays, atomic), ``DIR/fit.json`` (machine-
-   readable results), ``DIR/report.md`` and ``DIR/figures/*.png``.
+   readable results), ``DIR/report.md``, ``DIR/figures/*.png`` (figures of an earlier run
+   that this one no longer makes are removed) and ``DIR/run_log.json`` (this run's wall
+   times and which packings it jammed or reused).
+
+Reproducible files: ``data.npz``, ``fit.json`` and the packings depend only on the scene
+(and the code): two runs of one scene write byte-identical files; everything that varies
+from run to run (timings, what was reused) is in ``run_log.json`` -- including the wall
+times inside the fit summaries (``timing_s`` ..., :func:`split_timings`), so ``fit.json``'s
+``fit`` entry is :meth:`SelectionResult.summary` without its timing fields.
+
+One run at a time per ``DIR`` (:class:`vctg_sim.dirlock.DirectoryLock`; a second one
+raises :class:`vctg_sim.dirlock.DirectoryBusy` naming the first).  A scene below the
+jamming threshold (``phi < PHI_J``) is refused when it is parsed; a run in which fewer
+than ``packings`` packings jammed says so (``RuntimeError`` if fewer than two, else the
+results are written and ``shortfall`` in ``fit.json`` says what is missing).
 
 Scene keys (unknown keys are rejected, with a suggestion for near misses)::
 
@@ -76,14 +90,21 @@ from vctg_theory.defaults import POINT_FORCE, default_q_max
 from vctg_theory.fit import check_classes
 from vctg_theory.moduli import NESTED_CLASSES
 from vctg_theory.pointforce import PointForceProtocol
+from vctg_theory.fileio import write_json
 from vctg_sim import plot
+from vctg_sim.dirlock import DirectoryLock, check_output_dir
 from vctg_sim.ensemble import ensemble_paths, load_ensemble, make_ensemble
 from vctg_sim.measure import measure_scene
+from vctg_sim.packing import PHI_J, check_jam_args, jamming_note
 from vctg_sim.report import fmt_value, ensemble_summary, write_data, write_fit_json, write_report
 from vctg_sim.scene_fit import fit_failure, fit_scene
 
 __all__ = ["Scene", "SceneError", "load_scene", "parse_scene", "default_scene_path",
-           "run_scene", "fit_scene", "measure_scene", "run_main", "demo_main"]
+           "run_scene", "fit_scene", "measure_scene", "run_main", "demo_main", "RUN_LOG_NAME",
+           "ENSEMBLE_SUBDIR"]
+
+RUN_LOG_NAME = "run_log.json"
+ENSEMBLE_SUBDIR = "ensemble"
 
 _TWO_PI = 2.0 * np.pi
 MEASUREMENTS = ("correlations", "response")
@@ -228,6 +249,14 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     ftol = _get(data, "ftol", float, src, default=1e-12, lo=0.0, lo_open=True)
     workers = _get(data, "workers", int, src, default=2, lo=1)
     method = _get(data, "method", str, src, default="fire")
+    phi_nom = phi if phi is not None else n * A_G
+    if phi_nom < PHI_J[dim]:
+        raise SceneError(f"{src}: key '{'phi' if phi is not None else 'A_G'}': {jamming_note(dim, phi_nom)}: "
+                         "the packings would not be jammed (a scene measures jammed solids)")
+    try:     # the jamming arguments, checked as jam will check them (warnings pass through)
+        check_jam_args(dim, n, phi, A_G, seed=seed, ftol=ftol, method=method)
+    except ValueError as exc:
+        raise SceneError(f"{src}: {exc}") from None
     bootstrap = _get(data, "bootstrap", int, src, default=0, lo=0)
 
     corr = data.get("correlations", {})
@@ -294,56 +323,102 @@ def default_scene_path() -> Path:
 
 # ============================================================================ main job
 def run_scene(scene: Scene, out_dir="vctg-out", progress: bool = True, figures: bool = True) -> dict:
-    """Run a scene end to end into ``out_dir``; returns the ``fit.json`` content (dict)."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    """Run a scene end to end into ``out_dir`` (locked for the run).
+
+    Returns the ``fit.json`` content plus this run's log (``timings_s``,
+    ``ensemble_jammed_now``, ``ensemble_reused``: also written to ``run_log.json``)."""
+    out = check_output_dir(out_dir, "out_dir")
+    check_output_dir(out / ENSEMBLE_SUBDIR, "out_dir/ensemble")
+    with DirectoryLock(out):
+        return _run_scene(scene, out, progress, figures)
+
+
+def _stage(progress: bool, text: str) -> None:
+    if progress:
+        print(text, file=sys.stderr, flush=True)
+
+
+def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
     timings = {}
     t0 = time.perf_counter()
-    ens_dir = out / "ensemble"
+    ens_dir = out / ENSEMBLE_SUBDIR
     er = make_ensemble(scene.dim, scene.n, phi=scene.phi, A_G=scene.A_G, n_packings=scene.packings,
                        base_seed=scene.seed, out_dir=ens_dir, ftol=scene.ftol, progress=progress,
                        workers=scene.workers, method=scene.method)
     timings["ensemble"] = time.perf_counter() - t0
-    paths = [p for p in er.paths if p.exists()]
     allp = list(load_ensemble(ens_dir))
     use = [(pk, pth) for pk, pth in zip(allp, ensemble_paths(ens_dir)) if pk.converged and pk.jammed]
     use = use[: scene.packings]
+    n_unconv = sum(not pk.converged for pk in allp)
+    n_unjammed = sum(pk.converged and not pk.jammed for pk in allp)
     not_conv = len(allp) - len(use)
-    if len(use) < 2:
-        raise RuntimeError(f"only {len(use)} converged, jammed packings in {ens_dir}; need >= 2")
+    shortfall = None
+    if len(use) < scene.packings:
+        shortfall = (f"only {len(use)} of the scene's {scene.packings} packings are jammed "
+                     f"({n_unconv} not converged, {n_unjammed} converged but not jammed); "
+                     f"{jamming_note(scene.dim, scene.phi_nominal)}")
+        if len(use) < 2:
+            raise RuntimeError(f"{shortfall}; need >= 2 jammed packings (in {ens_dir}); "
+                               "raise phi (or A_G) further above phi_J")
     packings, paths = [u[0] for u in use], [u[1] for u in use]
     t1 = time.perf_counter()
     data = measure_scene(scene, packings, paths, progress)
     timings["measure"] = time.perf_counter() - t1
     write_data(out / "data.npz", data)
     t2 = time.perf_counter()
+    _stage(progress, f"fit: {len(scene.classes)} classes ({', '.join(scene.classes)}) ...")
     try:
         fitres = fit_scene(scene, data)
     except Exception as exc:  # noqa: BLE001 - recorded in fit.json / report.md, exit status 1
         fitres = fit_failure(exc)
+    fit_timings = split_timings(fitres)   # run_log.json, not fit.json
     timings["fit"] = time.perf_counter() - t2
     summary = {"scene": scene.to_dict(), "n_packings": len(packings),
                "ensemble": ensemble_summary(data, scene.dim),
-               "ensemble_dir": str(ens_dir),
-               "ensemble_jammed_now": er.computed, "ensemble_reused": er.skipped,
+               "ensemble_dir": ENSEMBLE_SUBDIR, "shortfall": shortfall,
                "ensemble_warnings": list(er.warnings), "measurement_warnings": list(data["warnings"])}
     figs = []
     if figures:
         t3 = time.perf_counter()
+        _stage(progress, "figures ...")
+        fig_dir = out / "figures"
         if "error" in fitres:        # no fit to compare with: the measured-only figure
-            (out / "figures").mkdir(exist_ok=True)
-            figs = [plot.fig_ensemble(scene, data, out / "figures" / "ensemble.png")]
+            fig_dir.mkdir(exist_ok=True)
+            figs = [plot.fig_ensemble(scene, data, fig_dir / "ensemble.png")]
         else:
-            figs = plot.scene_figures(scene, data, fitres, out / "figures")
+            figs = plot.scene_figures(scene, data, fitres, fig_dir)
+        plot.remove_stale_figures(fig_dir, figs)
         timings["figures"] = time.perf_counter() - t3
     summary["figures"] = [Path(f).name for f in figs]
     timings["total"] = time.perf_counter() - t0
-    result = {**summary, "fit": {k: v for k, v in fitres.items()}, "timings_s": timings}
+    result = {**summary, "fit": dict(fitres)}
     write_fit_json(out / "fit.json", result)
+    run_log = {"timings_s": timings, "fit_timings_s": fit_timings,
+               "ensemble_jammed_now": er.computed, "ensemble_reused": er.skipped}
+    write_json(out / RUN_LOG_NAME, run_log)
     ens_info = {"dir": str(ens_dir), "jammed_now": len(er.computed), "reused": len(er.skipped),
                 "not_converged": not_conv}
     write_report(out / "report.md", scene, summary, fitres, data, timings, ens_info)
-    return result
+    return {**result, **run_log}
+
+
+#: keys of the fit summaries that hold wall times (moved from fit.json to run_log.json)
+TIMING_KEYS = ("timing_s", "time_s", "fit_time_s")
+
+
+def split_timings(tree, path: str = "fit") -> dict:
+    """Remove every wall-time entry (:data:`TIMING_KEYS`) from the nested dicts/lists of
+    ``tree`` in place; returns them as ``{"fit.fits.isotropic.timing_s": value, ...}``."""
+    out = {}
+    if isinstance(tree, dict):
+        for k in [k for k in tree if k in TIMING_KEYS]:
+            out[f"{path}.{k}"] = tree.pop(k)
+        for k, v in tree.items():
+            out.update(split_timings(v, f"{path}.{k}"))
+    elif isinstance(tree, list):
+        for i, v in enumerate(tree):
+            out.update(split_timings(v, f"{path}.{i}"))
+    return out
 
 
 def _print_summary(res, out):
@@ -362,17 +437,17 @@ def _print_summary(res, out):
         print(f"selected class: {sel} ({vals})")
     print(f"wrote {out}/report.md, fit.json, data.npz, figures/ ({len(res['figures'])} figures) "
           f"in {res['timings_s']['total']:.1f} s")
+    if res["shortfall"]:
+        print(f"vctg: {res['shortfall']}; the results use {res['n_packings']} packings", file=sys.stderr)
 
 
 def _main(scene_path, out) -> int:
-    try:
-        scene = load_scene(scene_path)
-        res = run_scene(scene, out)
-    except (SceneError, ValueError, RuntimeError) as exc:
-        print(f"vctg: {exc}", file=sys.stderr)
-        return 2
+    """Errors propagate (``vctg_sim.cli.main`` prints them in one line)."""
+    scene = load_scene(scene_path)
+    check_output_dir(out, "--out")
+    res = run_scene(scene, out)
     _print_summary(res, out)
-    return 1 if res["fit"].get("error") else 0
+    return 1 if (res["fit"].get("error") or res["shortfall"]) else 0
 
 
 def run_main(args) -> int:
