@@ -130,6 +130,7 @@ def test_gauss_law_transversality(packings2d, packings3d):
         assert ratios[True] > 3 * ratios[False], (dim, ratios)
 
 
+@pytest.mark.slow
 def test_pressure_and_packing_interface(packings2d):
     sc = StressCorrelation(15.0, 2)
     for p in packings2d:

@@ -36,7 +36,8 @@ def test_pinch_point_is_nan_not_finite(m, vals):
 
 
 @pytest.mark.parametrize("m,vals", [(ISO2, dict(lam=2.0, mu=1.0)), (ISO3, dict(lam=2.0, mu=1.0)),
-                                    (moduli("cubic", 3), dict(L11=3.0, L12=1.0, L44=1.2))])
+                                    pytest.param(moduli("cubic", 3), dict(L11=3.0, L12=1.0, L44=1.2),
+                                                 marks=pytest.mark.slow)])
 def test_scale_invariance_from_tiny_to_grain_scale_q(m, vals):
     """C depends on the direction only and G ~ 1/|q|: exact over 24 decades of |q|."""
     rng = np.random.default_rng(1)
