@@ -29,6 +29,8 @@ import sympy as sp
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import vctg_theory as vt  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from derive_screening import screening_records  # noqa: E402  (appendix A4)
 from vctg_theory.correlators import pressure_correlation, projector_route, psi_route  # noqa: E402
 from vctg_theory.fileio import atomic_write_text  # noqa: E402
 from vctg_theory.greens import (green_projector, laplace_kernels, vacuum_compliance,  # noqa: E402
@@ -657,6 +659,7 @@ def generate(out: Path = OUT) -> tuple[list[dict], list[dict]]:
     correlators_3d_section()
     green_2d_section()
     green_real_section()
+    RESULTS.extend(screening_records())
     return list(RESULTS), write_doc(Path(out))
 
 
