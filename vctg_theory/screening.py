@@ -49,7 +49,8 @@ import sympy as sp
 
 from .codegen import cached_kernel, generate_source
 from .greens import laplace_kernels, vacuum_compliance
-from .kernels import WARN_ERROR, AccuracyWarning
+from .correlators import projector_route
+from .kernels import WARN_ERROR, AccuracyWarning, correlator
 from .moduli import ModulusClass, moduli
 from .potentials import position_symbols, q_symbols
 from .stable import divergence_operator
@@ -58,7 +59,8 @@ from .voigt import R_weights, check_dim, divergence_matrix, voigt_pairs, voigt_s
 __all__ = ["kappa_symbols", "screened_operator", "screened_potential_symbolic",
            "screened_green_symbolic", "DebyeHuckel", "debye_huckel", "yukawa",
            "isotropic_radial", "isotropic_screened_potential", "isotropic_screened_stress", "real_space_operator",
-           "check_kappa", "ScreenedKernel", "screened_potential_green", "screened_green"]
+           "check_kappa", "ScreenedKernel", "screened_potential_green", "screened_green",
+           "gradient_action_correlator", "GradientCorrelator", "gradient_correlator"]
 
 AXES = "xyz"
 POLE_TOL = 1e-13          # |det kappa| / ||kappa||^d below this: kappa is singular
@@ -422,3 +424,50 @@ def screened_green(m: ModulusClass) -> ScreenedKernel:
     """``G^sigma(q, kappa, **values)`` complex ``[..., n, d]``: mean stress response to a
     force density in the screened medium; ``kappa = 0`` gives :func:`kernels.green`."""
     return ScreenedKernel(m, "stress")
+
+
+# --------------------------------------------------------------------------------------
+# a grain-scale length in the correlations (issue 13, deliverable 3, theory part)
+# --------------------------------------------------------------------------------------
+def gradient_action_correlator(W: sp.Matrix, dim: int, ell: sp.Symbol | None = None) -> sp.Matrix:
+    """Correlator of the action with the lowest-order length term, ``S = sum_q Sigma^T M
+    (1 + ell^2 q^2) Sigma`` (real space ``M -> M (1 - ell^2 lap)``, i.e. ``+ ell^2
+    d_k Sigma^T M d_k Sigma``), on Gauss's law: the projector route with ``W / (1 + ell^2 q^2)``
+    (uncancelled ``[n, n]``).
+
+    Why this term: a local correction is analytic in ``q``; ``O(q)`` is odd under parity (and
+    not real), so ``O(q^2)`` is the lowest order.  On the constraint surface ``T Sigma = 0``
+    every ``O(q^2)`` term built on the divergence vanishes; of the rest, ``ell^2 q^2 M`` is the
+    one that exists for every class without a new tensor, keeps the class's symmetry and adds
+    exactly one length.  Its consequences (tests): ``C = C_0(q/|q|) / (1 + ell^2 q^2)`` and an
+    ``ell``-independent mean response, so ``ell`` is seen in correlations only.
+    """
+    q = q_symbols(dim)
+    ell = sp.Symbol("ell", nonnegative=True) if ell is None else ell
+    return projector_route(W / (1 + ell ** 2 * sum(v ** 2 for v in q)), dim, simplify=False)
+
+
+class GradientCorrelator:
+    """``C(q, ell, **values)`` ``[..., n, n]``: :func:`kernels.correlator` times
+    ``1 / (1 + ell^2 |q|^2)`` (:func:`gradient_action_correlator`; ``ell`` in units of L,
+    ``ell = 0`` is today's correlator exactly).  A pure numpy model for the fit layer."""
+
+    def __init__(self, m: ModulusClass, form: str = "auto"):
+        self.m = m
+        self._C = correlator(m, form)
+
+    def __call__(self, q, ell, **values):
+        ell_arr = np.asarray(ell)
+        if ell_arr.ndim != 0 or not np.isfinite(ell_arr) or np.iscomplexobj(ell_arr) or float(ell_arr) < 0:
+            raise ValueError(f"ell must be a finite real scalar >= 0 (a length, units of L), got {ell!r}")
+        q = np.asarray(q, dtype=float)
+        C = self._C(q, **values)
+        return C / (1 + float(ell_arr) ** 2 * (q * q).sum(-1))[..., None, None]
+
+    def __repr__(self):
+        return f"GradientCorrelator({self.m!r})"
+
+
+def gradient_correlator(m: ModulusClass, form: str = "auto") -> GradientCorrelator:
+    """``C(q; Lambda^-1, ell)`` for class ``m`` (see :class:`GradientCorrelator`)."""
+    return GradientCorrelator(m, form)
