@@ -159,7 +159,6 @@ def sphere_flux(G, x, eps) -> np.ndarray:
 
 
 def flux_text(F) -> str:
-    d = F.shape[0]
     off = np.abs(F - np.diag(np.diag(F))).max()
     return f"{sig(np.diag(F).mean())} delta (diagonal spread {bound(np.ptp(np.diag(F)))}, off-diagonal {bound(off)})"
 

@@ -224,6 +224,10 @@ def test_realspace_matches_isotropic_closed_form(dim, sign, rng):
     ref = closed_form(dim, sign, k0)(pts)
     assert np.abs(R.potential - ref).max() < 1e-12 * np.abs(ref).max()
     assert R.error_estimate < 1e-12
+    St, x, kap0 = S.isotropic_screened_stress(dim, sign)
+    fs = sp.lambdify(x, St.subs(kap0, k0), ["scipy", "numpy"])
+    ref_s = np.array([np.array(fs(*p), dtype=float) for p in pts])
+    assert np.abs(R.stress - ref_s).max() < 1e-12 * np.abs(ref_s).max()
 
 
 def second_derivatives(R_cls, p, h):

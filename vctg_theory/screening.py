@@ -38,9 +38,15 @@ Real space, isotropic ``kappa = k delta`` (closed form, :func:`isotropic_screene
 ``1/(q^2 + m)`` (3D ``exp(-sqrt(m) r)/(4 pi r)``, 2D ``K0(sqrt(m) r)/(2 pi)``; for ``m < 0``
 the principal value ``cos(sqrt(-m) r)/(4 pi r)``, ``-Y0(sqrt(-m) r)/4``).  Any other
 ``kappa``: :mod:`vctg_theory.screening_realspace` (numerically exact angular integral).
+
+A grain-scale length in the correlations (:func:`gradient_action_correlator`): the lowest
+order local term ``ell^2 d_k Sigma^T M d_k Sigma`` gives ``C(q; Lambda^-1, ell) =
+C(q; Lambda^-1) / (1 + ell^2 q^2)`` for every class and leaves the mean response unchanged;
+:class:`GradientCorrelator` is its numpy model.
 """
 from __future__ import annotations
 
+import functools
 import warnings
 from dataclasses import dataclass
 
@@ -236,6 +242,7 @@ def _transform_partial_fractions(dim: int, f: sp.Expr, p: sp.Symbol, r: sp.Symbo
     return out
 
 
+@functools.cache
 def isotropic_radial(dim: int, sign: int = 1):
     """``(A, B, r, kappa0)``: for ``kappa = sign * kappa0 * delta`` (``kappa0 > 0``),
     ``[q^2 + q q + kappa]^{-1} <-> delta_jk A(r) - d_j d_k B(r)``, derived from the symbolic
