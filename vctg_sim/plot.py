@@ -1,24 +1,40 @@
-"""Figures of a scene run (matplotlib, Agg backend): measured vs theory.
+"""Figures of a scene run (matplotlib, Agg backend): measured vs theory, ready to publish.
 
-:func:`scene_figures` writes, as the scene's measurements allow:
+Every panel has labelled axes with units, every colour map a colour bar with units, and
+measured and theory panels of one component share one colour scale that spans both (so
+neither is clipped; where a scale is deliberately narrower -- the response maps, whose
+point-force singularity would swamp everything -- the colour bar's arrows say so).
+Legends sit below the panels, never on the data; angles are ticked in multiples of pi;
+palettes are colour-blind safe (Okabe-Ito lines, a red-blue diverging map).
 
-* ``pinch_points.png`` -- ``C_ab(q)`` on the q lattice (``|q| <= q_max``), measured (top)
-  vs theory of the selected class (bottom), every Voigt component pair (3D: the
-  ``q_z = 0`` plane, all 21 pairs);
-* ``angular_profiles.png`` -- angular profiles (mean over lattice points per angular
-  bin) with standard errors over packings, vs every fitted class (2D);
-* ``hammer.png`` (3D) -- Hammer projections of the (theta, phi) angular profiles of all 21
-  correlators, measured vs theory;
-* ``real_space.png`` -- real-space correlation maps (the inverse lattice transform of
-  ``C`` restricted to ``|q| <= q_max``) measured vs theory (3D: ``z = 0`` slice);
-* ``response_maps.png`` -- background stress, measured response and theory response per
-  component (per unit force; 3D: ``z = 0`` slice);
-* ``response_angular.png`` -- angular response on the annulus with error bars vs the
-  selected class and isotropic curves for several Poisson ratios (as in the paper);
+Units (``L = 1`` box side, ``eps = 1`` energy): ``q`` in ``2 pi / L`` (the lattice index),
+positions in ``L`` (the small-grain diameter ``d_s`` is quoted), ``C(q)`` in ``eps^2``
+(:mod:`vctg_sim.correlations`), real-space ``C(r)`` in ``eps^2 / L^d``, response per unit
+force in ``1 / L^(d-1)``, background stress in ``eps / L^d``.
+
+Each ``fig_*(scene, data, fitres, path)`` writes one figure (``path=None``: returns the open
+``Figure``); :func:`scene_figures` writes, as the scene's measurements allow:
+
+* ``pinch_points.png`` -- ``C_ab(q)`` on the q lattice (``|q| <= q_max``), measured vs
+  theory of the selected class, every Voigt component pair (3D: the ``q_z = 0`` plane);
+* ``angular_profiles.png`` (2D) -- angular profiles (mean over the lattice points of each
+  bin) with standard errors over packings, vs every fitted class averaged over the same
+  lattice points;
+* ``hammer.png`` (3D) -- Hammer projections of all 21 correlators: measured as one dot per
+  lattice direction (no empty bins: there are no bins), theory as the smooth map of the
+  selected class (``C`` depends on the direction of ``q`` only);
+* ``real_space.png`` -- real-space correlation maps (the inverse lattice transform of ``C``
+  restricted to ``|q| <= q_max``), measured vs theory (3D: ``z = 0`` slice);
+* ``response_maps.png`` -- background stress, measured and theory response per unit force
+  per component (3D: ``z = 0`` slice), force disc and counter-force line marked;
+* ``response_angular.png`` -- angular response on the annulus with error bars vs every
+  fitted class and isotropic references for several Poisson-like ratios ``nu``;
 * ``ensemble.png`` -- per-packing phi, z - z_iso and pressure.
 """
 from __future__ import annotations
 
+import textwrap
+from math import gcd
 from pathlib import Path
 
 import numpy as np
@@ -28,13 +44,23 @@ from vctg_theory.pointforce import PointForceModel
 from vctg_theory.voigt import voigt_labels
 from vctg_sim.correlations import hammer
 from vctg_sim.measure import theory_bins
+from vctg_sim.packing import bidisperse_radii
 
 __all__ = ["scene_figures", "lattice_image", "real_space_from_lattice", "FIGURE_NAMES",
-           "remove_stale_figures", "fig_ensemble"]
+           "remove_stale_figures", "fig_ensemble", "fig_pinch_points", "fig_angular", "fig_hammer",
+           "fig_real_space", "fig_response_maps", "fig_response_angular", "OKABE_ITO",
+           "NU_REFERENCES"]
 
 #: every file name a scene run can write into ``figures/`` (and so may remove on a rerun)
 FIGURE_NAMES = ("ensemble.png", "pinch_points.png", "angular_profiles.png", "hammer.png",
                 "real_space.png", "response_maps.png", "response_angular.png")
+#: colour-blind-safe qualitative palette (Okabe & Ito 2008), black first
+OKABE_ITO = ("#000000", "#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442")
+DIVERGING = "RdBu_r"
+_PI_TICKS = {(-np.pi, np.pi): ([-np.pi, -np.pi / 2, 0, np.pi / 2, np.pi],
+                               [r"$-\pi$", r"$-\pi/2$", "0", r"$\pi/2$", r"$\pi$"]),
+             (0.0, np.pi): ([0, np.pi / 4, np.pi / 2, 3 * np.pi / 4, np.pi],
+                            ["0", r"$\pi/4$", r"$\pi/2$", r"$3\pi/4$", r"$\pi$"])}
 
 
 def _plt():
@@ -44,12 +70,54 @@ def _plt():
     return plt
 
 
+def _cmap():
+    plt = _plt()
+    return plt.get_cmap(DIVERGING).with_extremes(bad="0.88")   # grey: no data (q = 0, |q| > q_max)
+
+
 def _pairs(n):
     return [(a, b) for a in range(n) for b in range(a, n)]
 
 
 def _clabel(labels, a, b):
     return f"$C_{{{labels[a]}{labels[b]}}}$"
+
+
+def _pi_ticks(ax, lo, hi, axis="x"):
+    ticks, names = _PI_TICKS[(lo, hi)]
+    (ax.set_xticks if axis == "x" else ax.set_yticks)(ticks, names)
+
+
+def _sym_lim(*arrs):
+    """Half-width of a symmetric colour range spanning every finite value of ``arrs``."""
+    v = max(float(np.nanmax(np.abs(a))) if np.any(np.isfinite(a)) else 0.0 for a in arrs)
+    return v if v > 0 else 1.0
+
+
+def _small_diameter(scene) -> float:
+    """Small-grain diameter ``d_s`` (units of L) of the scene's packings."""
+    return 2.0 * float(bidisperse_radii(scene.dim, scene.n, scene.phi_nominal)[0])
+
+
+def _colorbar(fig, im, axes, label, extend="neither"):
+    cb = fig.colorbar(im, ax=axes, shrink=0.8, aspect=30, pad=0.02, fraction=0.04, extend=extend)
+    cb.set_label(label, fontsize=7)
+    cb.ax.tick_params(labelsize=6)
+    cb.formatter.set_powerlimits((-3, 4))
+    cb.update_ticks()
+    return cb
+
+
+def _title(fig, text, fontsize=9):
+    """A suptitle wrapped to the figure's width (long captions are never cut off)."""
+    width = max(40, int(fig.get_figwidth() * 72 / (0.55 * fontsize)))
+    fig.suptitle(textwrap.fill(text, width), fontsize=fontsize)
+
+
+def _bottom_legend(fig, ax, ncol=None):
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=ncol or min(len(labels), 4),
+               fontsize=8, frameon=False)
 
 
 def lattice_image(q_n, values, plane_axis=None):
@@ -84,11 +152,6 @@ def real_space_from_lattice(q_n, C, L=1.0, n_grid=None):
     return (np.arange(n_grid) - n_grid // 2) * (L / n_grid), val
 
 
-def _sym_lim(*arrs):
-    v = max(float(np.nanmax(np.abs(a))) if np.any(np.isfinite(a)) else 0.0 for a in arrs)
-    return v if v > 0 else 1.0
-
-
 def _fit_spec(fit, dim):
     """``(ClassSpec, fit-coordinate parameters)`` of one entry of ``fit.json``'s ``fits``."""
     return ClassSpec(fit["base_class"], dim, fit["rotated"]), {k: p["value"] for k, p in fit["params"].items()}
@@ -107,104 +170,153 @@ def _model_bins(fit, dim, data, nb):
 
 
 def _save(fig, path):
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    import matplotlib.pyplot as plt
-    plt.close(fig)
+    """Write and close ``fig``; with ``path`` None return the open figure instead (tests)."""
+    if path is None:
+        return fig
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
     return str(path)
 
 
+def _pair_grid(plt, n_pairs, dim, panel=2.3, aspect=1.0):
+    """``(fig, [(ax_measured, ax_theory), ...])``: 2D one column per pair (measured above
+    theory), 3D three pairs per row (side by side); ``aspect`` = panel height / width."""
+    if dim == 2:
+        fig, axs = plt.subplots(2, n_pairs, figsize=(panel * 1.2 * n_pairs, 2 * panel + 0.9),
+                                layout="constrained", squeeze=False)
+        return fig, [(axs[0, k], axs[1, k]) for k in range(n_pairs)]
+    nrow = int(np.ceil(n_pairs / 3))
+    fig, axs = plt.subplots(nrow, 6, figsize=(6 * panel * 1.1, nrow * (panel * aspect + 0.35) + 0.9),
+                            layout="constrained", squeeze=False)
+    return fig, [(axs[k // 3, 2 * (k % 3)], axs[k // 3, 2 * (k % 3) + 1]) for k in range(n_pairs)]
+
+
+def _lattice_ticks(ax, M):
+    step = max(1, int(np.ceil(M / 3)))
+    t = np.arange(-(M // step) * step, M + 1, step)
+    ax.set_xticks(t)
+    ax.set_yticks(t)
+    ax.tick_params(labelsize=6)
+
+
 # ----------------------------------------------------------------------------- figures
-def fig_pinch_points(scene, data, fitres, path):
+def fig_pinch_points(scene, data, fitres, path=None):
     plt = _plt()
     dim, n = scene.dim, 3 if scene.dim == 2 else 6
     labels = voigt_labels(dim)
     sel = fitres["selected"]
     Cth = _model_C(fitres["fits"][sel], dim, data["q"])
     pairs = _pairs(n)
-    dq = 2 * np.pi
-    if dim == 2:
-        nrow, ncol = 2, len(pairs)
-        fig, axs = plt.subplots(nrow, ncol, figsize=(2.6 * ncol, 5.4), squeeze=False)
-        slots = [((0, k), (1, k)) for k in range(len(pairs))]
-    else:
-        ncol, nrow = 6, int(np.ceil(len(pairs) / 3))
-        fig, axs = plt.subplots(nrow, ncol, figsize=(2.2 * ncol, 2.2 * nrow), squeeze=False)
-        slots = [((k // 3, 2 * (k % 3)), (k // 3, 2 * (k % 3) + 1)) for k in range(len(pairs))]
+    fig, slots = _pair_grid(plt, len(pairs), dim)
+    cm = _cmap()
     for k, (a, b) in enumerate(pairs):
         im_m, M = lattice_image(data["q_n"], data["C"][:, a, b])
         im_t, _ = lattice_image(data["q_n"], Cth[:, a, b])
-        lim = _sym_lim(im_t)
-        ext = [-(M + 0.5) * dq, (M + 0.5) * dq] * 2
-        for (r, c), img, tag in ((slots[k][0], im_m, "measured"), (slots[k][1], im_t, f"theory ({sel})")):
-            ax = axs[r, c]
-            ax.imshow(img.T, origin="lower", extent=ext, cmap="RdBu_r", vmin=-lim, vmax=lim)
+        lim = _sym_lim(im_m, im_t)
+        ext = [-(M + 0.5), M + 0.5] * 2
+        for ax, img, tag in ((slots[k][0], im_m, "measured"), (slots[k][1], im_t, f"theory ({sel})")):
+            im = ax.imshow(img.T, origin="lower", extent=ext, cmap=cm, vmin=-lim, vmax=lim)
             ax.set_title(f"{_clabel(labels, a, b)} {tag}", fontsize=8)
-            ax.set_xticks([])
-            ax.set_yticks([])
-    for ax in axs[:, 0]:
-        if ax.figure is fig:
-            ax.set_ylabel("$q_y$")
-    fig.suptitle(f"Pinch points: C(q), |q| ≤ {scene.q_max:.3g}" + (" (q_z = 0 plane)" if dim == 3 else "")
-                 + f"; {data['ang_per_packing'].shape[0]} packings, N = {scene.n}", fontsize=10)
+            _lattice_ticks(ax, M)
+            ax.set_xlabel(r"$q_x$ ($2\pi/L$)", fontsize=7)
+            ax.set_ylabel(r"$q_y$ ($2\pi/L$)", fontsize=7)
+        _colorbar(fig, im, list(slots[k]), r"$C$ ($\varepsilon^2$)")
+    _title(fig, f"Pinch points: C(q) on the lattice, |q| ≤ {scene.q_max:.3g}/L"
+                 + (", q_z = 0 plane" if dim == 3 else "")
+                 + f"; {data['ang_per_packing'].shape[0]} packings, N = {scene.n}. One colour scale "
+                 "per component spans measured and theory; grey: no lattice point (q = 0, |q| > q_max)")
     return _save(fig, path)
 
 
-def fig_angular(scene, data, fitres, path):
+def fig_angular(scene, data, fitres, path=None):
     plt = _plt()
     labels = voigt_labels(2)
     th = data["ang_theta"]
     pairs = _pairs(3)
-    fig, axs = plt.subplots(2, 3, figsize=(12, 6.5), squeeze=False)
-    fine_curves = {}
-    for cls, f in fitres["fits"].items():
-        fine_curves[cls] = _model_bins(f, 2, data, th.size)
+    fig, axs = plt.subplots(2, 3, figsize=(12, 6.8), layout="constrained", squeeze=False)
+    sel = fitres["selected"]
+    curves = {cls: _model_bins(f, 2, data, th.size) for cls, f in fitres["fits"].items()}
     for k, (a, b) in enumerate(pairs):
         ax = axs.ravel()[k]
+        ax.axhline(0, color="0.75", lw=0.6)
         ax.errorbar(th, data["ang"][:, a, b], yerr=data["ang_err"][:, a, b], fmt="o", ms=3,
-                    color="k", lw=0.8, capsize=1.5, label="measured ± s.e.")
-        for cls, C in fine_curves.items():
-            ls = "-" if cls == fitres["selected"] else "--"
-            ax.plot(th, C[:, a, b], ls, lw=1.3, label=f"{cls}" + (" (selected)" if cls == fitres["selected"] else ""))
+                    color=OKABE_ITO[0], lw=0.8, capsize=1.5, label="measured ± s.e. over packings")
+        for j, (cls, C) in enumerate(curves.items()):
+            ax.plot(th, C[:, a, b], "-" if cls == sel else "--", lw=1.6 if cls == sel else 1.1,
+                    color=OKABE_ITO[1 + j % 7], label=cls + (" (selected)" if cls == sel else ""))
         ax.set_title(_clabel(labels, a, b), fontsize=10)
-        ax.set_xlabel(r"$\theta$ of $\mathbf{q}$")
-        ax.set_xticks([-np.pi, -np.pi / 2, 0, np.pi / 2, np.pi], [r"$-\pi$", r"$-\pi/2$", "0", r"$\pi/2$", r"$\pi$"])
-        ax.axhline(0, color="0.7", lw=0.5)
-    axs[0, 0].legend(fontsize=7)
-    fig.suptitle(f"Angular profiles (mean over |q| ≤ {scene.q_max:.3g} per bin), theory averaged over the "
-                 "same lattice points", fontsize=10)
-    fig.tight_layout()
+        ax.set_xlabel(r"direction of $\mathbf{q}$, $\theta = \mathrm{atan2}(q_y, q_x)$")
+        ax.set_ylabel(f"{_clabel(labels, a, b)}, bin mean ($\\varepsilon^2$)")
+        _pi_ticks(ax, -np.pi, np.pi)
+        ax.set_xlim(-np.pi, np.pi)
+    _bottom_legend(fig, axs[0, 0])
+    _title(fig, f"Angular profiles: mean of C(q) over the lattice points (|q| ≤ {scene.q_max:.3g}/L) "
+                 f"of each of {th.size} angular bins (gaps: bins without a lattice point); theory "
+                 "averaged over the same points", fontsize=10)
     return _save(fig, path)
 
 
-def fig_hammer(scene, data, fitres, path):
+def _lattice_directions(q_n, values):
+    """Mean of ``values [nq, ...]`` per lattice direction, ``+q`` and ``-q`` together
+    (C(-q) = C(q) for real fields): ``(theta [m], phi [m], mean [m, ...])`` with both
+    members of each antipodal pair listed (so the dots cover the whole sphere)."""
+    groups = {}
+    for i, v in enumerate(np.asarray(q_n, int)):
+        g = gcd(gcd(int(v[0]), int(v[1])), int(v[2]))
+        u = tuple(int(x) // g for x in v)
+        key = max(u, tuple(-x for x in u))
+        groups.setdefault(key, []).append(i)
+    dirs, means = [], []
+    for key, idx in groups.items():
+        m = np.mean(values[idx], axis=0)
+        for s in (1, -1):
+            dirs.append(np.array(key, float) * s)
+            means.append(m)
+    d = np.array(dirs)
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    return np.arccos(np.clip(d[:, 2], -1, 1)), np.arctan2(d[:, 1], d[:, 0]), np.array(means)
+
+
+def fig_hammer(scene, data, fitres, path=None):
     plt = _plt()
     labels = voigt_labels(3)
     sel = fitres["selected"]
-    nt, npz = data["ang_theta"].size, data["ang_phi"].size
-    th_bins = _model_bins(fitres["fits"][sel], 3, data, nt * npz)
-    te = np.linspace(0, np.pi, nt + 1)
-    pe = np.linspace(-np.pi, np.pi, npz + 1)
-    T, P = np.meshgrid(te, pe, indexing="ij")
-    Hx, Hy = hammer(T, P)
-    pairs = _pairs(6)
-    fig, axs = plt.subplots(7, 6, figsize=(16, 14), squeeze=False)
-    for k, (a, b) in enumerate(pairs):
-        meas = data["ang"][:, a, b].reshape(nt, npz)
-        theo = th_bins[:, a, b].reshape(nt, npz)
-        lim = _sym_lim(theo)
-        for j, (img, tag) in enumerate(((meas, "meas."), (theo, "theory"))):
-            ax = axs[k // 3, 2 * (k % 3) + j]
-            ax.pcolormesh(Hx, Hy, np.ma.masked_invalid(img), cmap="RdBu_r", vmin=-lim, vmax=lim,
-                          shading="flat")
+    spec, p = _fit_spec(fitres["fits"][sel], 3)
+    th_m, ph_m, meas = _lattice_directions(data["q_n"], data["C"])
+    te, pe = np.linspace(0, np.pi, 61), np.linspace(-np.pi, np.pi, 121)
+    tc, pc = 0.5 * (te[1:] + te[:-1]), 0.5 * (pe[1:] + pe[:-1])
+    T, P = np.meshgrid(tc, pc, indexing="ij")
+    qabs = float(np.mean(np.linalg.norm(data["q"], axis=1)))
+    qdir = np.stack([np.sin(T) * np.cos(P), np.sin(T) * np.sin(P), np.cos(T)], -1).reshape(-1, 3)
+    theo = spec.correlator(qabs * qdir, p).reshape(T.shape + (6, 6))
+    Te, Pe = np.meshgrid(te, pe, indexing="ij")
+    Hx, Hy = hammer(Te, Pe)
+    hx, hy = hammer(th_m, ph_m)
+    outline = hammer(np.r_[np.zeros(1), np.linspace(0, np.pi, 50), np.full(1, np.pi)],
+                     np.r_[np.full(1, np.pi), np.full(50, np.pi), np.full(1, np.pi)])
+    cm = _cmap()
+    fig, slots = _pair_grid(plt, 21, 3, panel=2.4, aspect=0.5)
+    for k, (a, b) in enumerate(_pairs(6)):
+        lim = _sym_lim(meas[:, a, b], theo[..., a, b])
+        ax_m, ax_t = slots[k]
+        ax_m.scatter(hx, hy, c=meas[:, a, b], s=28, cmap=cm, vmin=-lim, vmax=lim, edgecolors="0.3",
+                     linewidths=0.3)
+        im = ax_t.pcolormesh(Hx, Hy, theo[..., a, b], cmap=cm, vmin=-lim, vmax=lim, shading="flat")
+        for ax, tag in ((ax_m, "measured"), (ax_t, f"theory ({sel})")):
+            for sgn in (1, -1):
+                ax.plot(sgn * outline[0], outline[1], color="0.5", lw=0.5)
             ax.set_aspect("equal")
             ax.set_axis_off()
-            ax.set_title(f"{_clabel(labels, a, b)} {tag}", fontsize=8)
-    fig.suptitle(f"Hammer projections of the angular profiles (|q| ≤ {scene.q_max:.3g}); theory: {sel}. "
-                 "Blank: no lattice points in the bin", fontsize=10)
+            ax.set_title(f"{_clabel(labels, a, b)} {tag}", fontsize=7)
+        _colorbar(fig, im, [ax_m, ax_t], r"$C$ ($\varepsilon^2$)")
+    _title(fig, "Hammer projections of C over the directions of q (polar angle from +z, azimuth "
+                 "from +x). Measured: one dot per lattice direction, C averaged over the points "
+                 f"along ±q with |q| ≤ {scene.q_max:.3g}/L; theory ({sel}): C(q̂), which depends on "
+                 "the direction only. One colour scale per component spans both.", fontsize=9)
     return _save(fig, path)
 
 
-def fig_real_space(scene, data, fitres, path):
+def fig_real_space(scene, data, fitres, path=None):
     plt = _plt()
     dim = scene.dim
     n = 3 if dim == 2 else 6
@@ -217,26 +329,26 @@ def fig_real_space(scene, data, fitres, path):
     if dim == 3:
         mid = meas.shape[2] // 2
         meas, th = meas[:, :, mid], th[:, :, mid]
-    pairs = _pairs(n)
     h = coords[1] - coords[0]
     ext = [coords[0] - h / 2, coords[-1] + h / 2] * 2
-    if dim == 2:
-        fig, axs = plt.subplots(2, len(pairs), figsize=(2.6 * len(pairs), 5.4), squeeze=False)
-        slots = [((0, k), (1, k)) for k in range(len(pairs))]
-    else:
-        fig, axs = plt.subplots(7, 6, figsize=(13, 15), squeeze=False)
-        slots = [((k // 3, 2 * (k % 3)), (k // 3, 2 * (k % 3) + 1)) for k in range(len(pairs))]
+    pairs = _pairs(n)
+    fig, slots = _pair_grid(plt, len(pairs), dim)
     for k, (a, b) in enumerate(pairs):
         lim = _sym_lim(meas[..., a, b], th[..., a, b])
-        for (r, c), img, tag in ((slots[k][0], meas[..., a, b], "measured"), (slots[k][1], th[..., a, b], "theory")):
-            ax = axs[r, c]
-            ax.imshow(img.T, origin="lower", extent=ext, cmap="RdBu_r", vmin=-lim, vmax=lim)
+        for ax, img, tag in ((slots[k][0], meas[..., a, b], "measured"), (slots[k][1], th[..., a, b], "theory")):
+            im = ax.imshow(img.T, origin="lower", extent=ext, cmap=DIVERGING, vmin=-lim, vmax=lim)
             ax.set_title(f"{_clabel(labels, a, b)}(r) {tag}", fontsize=8)
-            ax.set_xticks([])
-            ax.set_yticks([])
-    fig.suptitle(f"Real-space correlations (inverse transform of C(q), |q| ≤ {scene.q_max:.3g}: coarse-grained "
-                 f"on {2 * np.pi / scene.q_max:.3g} L" + ("; z = 0 slice" if dim == 3 else "") + f"); theory: {sel}",
-                 fontsize=10)
+            ax.set_xticks([-0.5, 0, 0.5])
+            ax.set_yticks([-0.5, 0, 0.5])
+            ax.tick_params(labelsize=6)
+            ax.set_xlabel("$x$ ($L$)", fontsize=7)
+            ax.set_ylabel("$y$ ($L$)", fontsize=7)
+        _colorbar(fig, im, list(slots[k]), rf"$C(\mathbf{{r}})$ ($\varepsilon^2/L^{dim}$)")
+    _title(fig, f"Real-space correlations: inverse lattice transform of C(q), |q| ≤ {scene.q_max:.3g}/L "
+                 f"(resolution 2π/q_max = {2 * np.pi / scene.q_max:.3g} L = "
+                 f"{2 * np.pi / scene.q_max / _small_diameter(scene):.3g} small-grain diameters "
+                 f"d_s = {_small_diameter(scene):.3g} L)" + ("; z = 0 slice" if dim == 3 else "")
+                 + f"; theory: {sel}", fontsize=9)
     return _save(fig, path)
 
 
@@ -260,7 +372,16 @@ def _response_map(rt, spec, p, coords):
     return np.einsum(spec_str, full, *([E] * d)).real / rt.V
 
 
-def fig_response_maps(scene, data, fitres, path):
+def _robust_lim(*arrs, q=98.0):
+    """Symmetric colour half-range: the ``q``-th percentile of ``|values|`` (the point-force
+    singularity would otherwise leave the far field one flat colour)."""
+    v = np.concatenate([np.abs(np.asarray(a)).ravel() for a in arrs])
+    v = v[np.isfinite(v)]
+    lim = float(np.percentile(v, q)) if v.size else 0.0
+    return lim if lim > 0 else 1.0
+
+
+def fig_response_maps(scene, data, fitres, path=None):
     plt = _plt()
     dim = scene.dim
     labels = voigt_labels(dim)
@@ -276,26 +397,60 @@ def fig_response_maps(scene, data, fitres, path):
     h = c[1] - c[0]
     ext = [c[0] - h / 2, c[-1] + h / 2] * 2
     n = meas.shape[-1]
-    fig, axs = plt.subplots(n, 3, figsize=(10, 3.1 * n), squeeze=False)
+    fig, axs = plt.subplots(n, 3, figsize=(11, 3.0 * n + 0.8), layout="constrained", squeeze=False)
+    theta = np.linspace(0, 2 * np.pi, 100)
     for a in range(n):
-        lim = _sym_lim(thmap[..., a]) * 0.5
-        lb = _sym_lim(bg[..., a] - np.mean(bg[..., a]))
-        for j, (img, tag, l) in enumerate(((bg[..., a] - np.mean(bg[..., a]), "background (− mean)", lb),
-                                            (meas[..., a], "measured response / F", lim),
-                                            (thmap[..., a], f"theory ({sel}) / F", lim))):
+        lim = _robust_lim(meas[..., a], thmap[..., a])
+        clipped = max(np.nanmax(np.abs(meas[..., a])), np.nanmax(np.abs(thmap[..., a]))) > lim
+        bga = bg[..., a] - np.mean(bg[..., a])
+        lb = _sym_lim(bga)
+        for j, (img, tag, l, cmap) in enumerate(((bga, "background − its mean", lb, DIVERGING),
+                                                  (meas[..., a], "measured response / F", lim, DIVERGING),
+                                                  (thmap[..., a], f"theory ({sel}) / F", lim, DIVERGING))):
             ax = axs[a, j]
-            ax.imshow(img.T, origin="lower", extent=ext, cmap="RdBu_r", vmin=-l, vmax=l)
+            im = ax.imshow(img.T, origin="lower", extent=ext, cmap=cmap, vmin=-l, vmax=l)
             ax.set_title(f"$\\sigma_{{{labels[a]}}}$ {tag}", fontsize=9)
-            ax.set_xticks([])
-            ax.set_yticks([])
-    fig.suptitle(f"Point-force response (force −F ŷ on a disc r0 = {rp['r0']} at the centre, +F ŷ on the line "
-                 f"y = −{rp['a']}); colour range of response ±½ max|theory|" + ("; z = 0 slice" if dim == 3 else ""),
-                 fontsize=9)
-    fig.tight_layout()
+            ax.set_xlabel("$x - x_c$ ($L$)", fontsize=7)
+            ax.set_ylabel("$y - y_c$ ($L$)", fontsize=7)
+            ax.tick_params(labelsize=6)
+            if j:
+                ax.plot(rp["r0"] * np.cos(theta), rp["r0"] * np.sin(theta), color="k", lw=0.7)
+                if -rp["a"] >= ext[2]:
+                    ax.axhline(-rp["a"], color="k", lw=0.7, ls="--")
+            if j == 0:
+                _colorbar(fig, im, ax, rf"$\sigma$ ($\varepsilon/L^{dim}$)")
+        _colorbar(fig, im, [axs[a, 1], axs[a, 2]],
+                  rf"$\sigma/F$ ($1/L^{dim - 1}$)" if dim > 2 else r"$\sigma/F$ ($1/L$)",
+                  extend="both" if clipped else "neither")
+    _title(fig, f"Point-force response: −F ŷ spread over the disc r0 = {rp['r0']} L (circle) at the centre, "
+                 f"+F ŷ on the line y = −{rp['a']} L (dashed); measured and theory share a colour scale "
+                 "(98th percentile of |σ/F|; arrows: values beyond it near the force)"
+                 + ("; z = 0 slice" if dim == 3 else ""), fontsize=9)
     return _save(fig, path)
 
 
-def fig_response_angular(scene, data, fitres, path):
+def _robust_ylim(ax, x, meas, curves):
+    """y range spanning the model curves and the central 90 % of the measured points; the
+    points beyond it (e.g. the tiny polar cones of 3D sectors) are drawn as open triangles
+    on the frame with their value, never silently cut."""
+    core = np.concatenate([np.ravel(c) for c in curves] + [np.nanpercentile(meas, [5, 95])])
+    lo, hi = float(np.nanmin(core)), float(np.nanmax(core))
+    pad = 0.25 * (hi - lo if hi > lo else max(abs(hi), 1.0))
+    lo, hi = lo - pad, hi + pad
+    ax.set_ylim(lo, hi)
+    for xi, yi in zip(x, meas):
+        if np.isfinite(yi) and not lo <= yi <= hi:
+            edge = hi if yi > hi else lo
+            ax.plot(xi, edge, "^" if yi > hi else "v", ms=6, mfc="none", mec=OKABE_ITO[2], clip_on=False)
+            ax.annotate(f"{yi:.3g}", (xi, edge), textcoords="offset points",
+                        xytext=(4, -9 if yi > hi else 3), fontsize=6, color=OKABE_ITO[2])
+
+
+#: Poisson-like ratios of the isotropic reference curves of the angular response
+NU_REFERENCES = (0.0, 0.25, 0.38, 0.5 - 1e-3)
+
+
+def fig_response_angular(scene, data, fitres, path=None):
     plt = _plt()
     dim = scene.dim
     labels = voigt_labels(dim)
@@ -305,61 +460,86 @@ def fig_response_angular(scene, data, fitres, path):
 
     def model(spec, p):
         return rt.response(lambda q: spec.green(q, p))
-    curves = {}
-    for cls, f in fitres["fits"].items():
-        curves[f"{cls} fit"] = model(*_fit_spec(f, dim))
+    curves = {cls: model(*_fit_spec(f, dim)) for cls, f in fitres["fits"].items()}
     iso = ClassSpec("isotropic", dim)
-    ref = {nu: model(iso, {"K": 1.0, "nu": nu}) for nu in (0.0, 0.25, 0.38, 0.5 - 1e-3)}
+    ref = {nu: model(iso, {"K": 1.0, "nu": nu}) for nu in NU_REFERENCES}
+    # a sequential ramp that stays dark enough to see on white (viridis' yellow end is not)
+    ref_colours = plt.get_cmap("viridis")(np.linspace(0.0, 0.72, len(ref)))
     n = data["resp_ang"].shape[1]
     nc = min(n, 3)
     nr = int(np.ceil(n / nc))
-    fig, axs = plt.subplots(nr, nc, figsize=(4.4 * nc, 3.8 * nr), squeeze=False)
+    fig, axs = plt.subplots(nr, nc, figsize=(4.6 * nc, 3.6 * nr + 0.9), layout="constrained", squeeze=False)
+    sel = fitres["selected"]
+    unit = r"$1/L$" if dim == 2 else rf"$1/L^{dim - 1}$"
     for a in range(n):
         ax = axs.ravel()[a]
-        for nu, cv in ref.items():
-            ax.plot(th, cv[:, a], ":", lw=1, color=plt.cm.viridis(nu / 0.5), label=f"isotropic ν = {nu:.2f}")
-        for lab, cv in curves.items():
-            ax.plot(th, cv[:, a], "-" if lab.startswith(fitres["selected"]) else "--", lw=1.5, label=lab)
-        ax.errorbar(th, data["resp_ang"][:, a], yerr=data["resp_ang_err"][:, a], fmt="o", ms=3, color="k",
-                    capsize=1.5, lw=0.8, label="measured ± s.e.")
-        ax.set_title(f"$\\sigma_{{{labels[a]}}}$ / F on {rp['annulus'][0]} ≤ r ≤ {rp['annulus'][1]}", fontsize=9)
-        ax.set_xlabel(r"$\theta$" + (" (from +y)" if dim == 3 else ""))
-        ax.axhline(0, color="0.7", lw=0.5)
-    axs[0, 0].legend(fontsize=6)
-    fig.tight_layout()
+        ax.axhline(0, color="0.75", lw=0.6)
+        for (nu, cv), col in zip(ref.items(), ref_colours):
+            ax.plot(th, cv[:, a], ":", lw=1.3, color=col, label=f"isotropic, ν = {nu:.2f}")
+        for j, (cls, cv) in enumerate(curves.items()):
+            ax.plot(th, cv[:, a], "-" if cls == sel else "--", lw=1.7 if cls == sel else 1.2,
+                    color=OKABE_ITO[1 + j % 7], label=f"{cls} fit" + (" (selected)" if cls == sel else ""))
+        ax.errorbar(th, data["resp_ang"][:, a], yerr=data["resp_ang_err"][:, a], fmt="o", ms=3,
+                    color=OKABE_ITO[0], capsize=1.5, lw=0.8, label="measured ± s.e. over packings")
+        _robust_ylim(ax, th, data["resp_ang"][:, a],
+                     [cv[:, a] for cv in list(ref.values()) + list(curves.values())])
+        ax.set_title(f"$\\sigma_{{{labels[a]}}}/F$ on {rp['annulus'][0]} ≤ r/L ≤ {rp['annulus'][1]}", fontsize=9)
+        if dim == 2:
+            ax.set_xlabel(r"$\theta = \mathrm{atan2}(y, x)$ around the force")
+            _pi_ticks(ax, -np.pi, np.pi)
+            ax.set_xlim(-np.pi, np.pi)
+        else:
+            ax.set_xlabel(r"polar angle $\theta$ from $+y$ (the force axis)")
+            _pi_ticks(ax, 0.0, np.pi)
+            ax.set_xlim(0, np.pi)
+        ax.set_ylabel(f"$\\sigma_{{{labels[a]}}}/F$ ({unit})")
+    for ax in axs.ravel()[n:]:
+        ax.set_visible(False)
+    _bottom_legend(fig, axs[0, 0], ncol=4)
+    _title(fig, "Angular response per unit force on the annulus (sector averages); isotropic references "
+                 "for several ν (the response depends on ν only: G is unchanged by W → cW); open "
+                 "triangles: measured sectors beyond the plotted range, with their value", fontsize=10)
     return _save(fig, path)
 
 
-def fig_ensemble(scene, data, path):
+def fig_ensemble(scene, data, path=None):
     plt = _plt()
-    fig, axs = plt.subplots(1, 3, figsize=(11, 3))
+    fig, axs = plt.subplots(1, 3, figsize=(11, 3.2), layout="constrained")
     for ax, key, lab in zip(axs, ("packing_phi", "packing_z_minus_ziso", "packing_pressure"),
-                            ("φ (after rattler removal)", "z − z_iso", "pressure P")):
+                            ("φ of the non-rattlers", "z − z_iso (contacts per non-rattler − 2d)",
+                             f"pressure P (ε/L^{scene.dim})")):
         v = np.asarray(data[key])
-        ax.hist(v, bins=max(3, min(20, v.size)), color="C0", alpha=0.8)
-        ax.axvline(v.mean(), color="k", lw=1)
+        ax.hist(v, bins=max(3, min(20, v.size)), color=OKABE_ITO[1], alpha=0.85)
+        ax.axvline(v.mean(), color="k", lw=1, label="mean")
         ax.set_xlabel(lab)
+        ax.tick_params(labelsize=7)
     axs[0].set_ylabel("packings")
-    fig.suptitle(f"Ensemble: {scene.dim}D, N = {scene.n}, {np.asarray(data['packing_phi']).size} packings", fontsize=10)
-    fig.tight_layout()
+    _title(fig, f"Ensemble: {scene.dim}D, N = {scene.n}, nominal φ = {scene.phi_nominal:.4g}, "
+                 f"{np.asarray(data['packing_phi']).size} packings (line: mean)", fontsize=10)
     return _save(fig, path)
 
 
-def scene_figures(scene, data, fitres, out_dir) -> list:
-    """Write every figure the scene's measurements allow into ``out_dir``; returns paths."""
+def scene_figures(scene, data, fitres, out_dir, progress=None) -> list:
+    """Write every figure the scene's measurements allow into ``out_dir``; returns paths.
+    ``progress(name)`` (optional) is called before each figure."""
+    say = progress or (lambda name: None)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = [fig_ensemble(scene, data, out / "ensemble.png")]
+    jobs = [("ensemble.png", lambda f: fig_ensemble(scene, data, f))]
     if "C" in data:
-        paths.append(fig_pinch_points(scene, data, fitres, out / "pinch_points.png"))
+        jobs.append(("pinch_points.png", lambda f: fig_pinch_points(scene, data, fitres, f)))
         if scene.dim == 2:
-            paths.append(fig_angular(scene, data, fitres, out / "angular_profiles.png"))
+            jobs.append(("angular_profiles.png", lambda f: fig_angular(scene, data, fitres, f)))
         else:
-            paths.append(fig_hammer(scene, data, fitres, out / "hammer.png"))
-        paths.append(fig_real_space(scene, data, fitres, out / "real_space.png"))
+            jobs.append(("hammer.png", lambda f: fig_hammer(scene, data, fitres, f)))
+        jobs.append(("real_space.png", lambda f: fig_real_space(scene, data, fitres, f)))
     if "resp_map" in data:
-        paths.append(fig_response_maps(scene, data, fitres, out / "response_maps.png"))
-        paths.append(fig_response_angular(scene, data, fitres, out / "response_angular.png"))
+        jobs.append(("response_maps.png", lambda f: fig_response_maps(scene, data, fitres, f)))
+        jobs.append(("response_angular.png", lambda f: fig_response_angular(scene, data, fitres, f)))
+    paths = []
+    for name, make in jobs:
+        say(name)
+        paths.append(make(out / name))
     return paths
 
 

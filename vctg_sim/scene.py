@@ -380,13 +380,13 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
     figs = []
     if figures:
         t3 = time.perf_counter()
-        _stage(progress, "figures ...")
         fig_dir = out / "figures"
         if "error" in fitres:        # no fit to compare with: the measured-only figure
             fig_dir.mkdir(exist_ok=True)
             figs = [plot.fig_ensemble(scene, data, fig_dir / "ensemble.png")]
         else:
-            figs = plot.scene_figures(scene, data, fitres, fig_dir)
+            figs = plot.scene_figures(scene, data, fitres, fig_dir,
+                                      progress=lambda name: _stage(progress, f"figure: {name} ..."))
         plot.remove_stale_figures(fig_dir, figs)
         timings["figures"] = time.perf_counter() - t3
     summary["figures"] = [Path(f).name for f in figs]
