@@ -12,7 +12,8 @@ from vctg_theory.fileio import atomic_write_text, to_jsonable
 
 from .npzfile import write_npz
 
-__all__ = ["ensemble_summary", "write_report", "write_data", "write_fit_json"]
+__all__ = ["ensemble_summary", "write_report", "write_data", "write_fit_json", "definitions",
+           "adequacy_notes", "fmt_value"]
 
 
 _atomic_write_text = atomic_write_text
@@ -48,21 +49,62 @@ def ensemble_summary(data: dict, dim: int) -> dict:
     return out
 
 
+def definitions(dim: int) -> list:
+    """Markdown lines defining every quantity the report prints (conventions and units)."""
+    K = (r"K_2D = μ(λ+μ)/(λ+2μ)" if dim == 2 else r"K_3D = (4μ/9)(3λ+2μ)/(λ+2μ)")
+    return [
+        "## Quantities and conventions\n",
+        "Units: box side L = 1, energy ε = 1 (harmonic contact stiffness); forces in ε/L.",
+        "",
+        "- **φ**: packing fraction of the non-rattlers (the nominal φ = N·A_G counts every grain); "
+        f"**z − z_iso**: contacts per non-rattler minus z_iso = 2d = {2 * dim}; **P**: virial pressure "
+        f"Σ_g tr σ_g / (d L^d), in ε/L^{dim}.",
+        "- **C_ab(q)** = ⟨δΣ_a(q) δΣ_b(−q)⟩ over packings, δΣ(q) = Σ_g (σ_g − σ̄) e^{i q·r_g} summed over "
+        "the non-rattlers without a 1/N (σ_g: grain force moment, ε); Voigt order "
+        + ("xx, yy, xy" if dim == 2 else "xx, yy, zz, xy, xz, yz") + "; C in ε². In this normalisation "
+        "C and every modulus below grow with N at fixed φ, so compare system sizes through ratios (ν, λ/μ) "
+        "or per grain.",
+        "- **Λ⁻¹**: the emergent modulus tensor of the stress-only theory, C = W − W Tᵀ(T W Tᵀ)⁻¹ T W with "
+        "W = Λ⁻¹R⁻¹ (T(q): divergence, R: Voigt weights); its entries **L_ab** (1-based Voigt indices) are "
+        "the parameters of the anisotropic classes, in ε².",
+        "- Isotropic class: Λ⁻¹ has Voigt entries λ + 2μ (normal diagonal), λ (between normal components) "
+        "and 2μ (shear diagonal), i.e. the tensor λ δ_ij δ_kl + μ (δ_ik δ_jl + δ_il δ_jk) (**λ, μ** in ε²). The fit uses "
+        f"**K** and **ν**: **{K}** = ⟨ΔP ΔP⟩, the direction-independent pressure correlation (ε²), and "
+        "**ν = λ / (2(λ+μ))** in (−1, 1/2], the Poisson-like ratio of Λ⁻¹ (the 3D Poisson formula, "
+        "used in 2D too; it is *not* the 2D Poisson ratio λ/(λ+2μ)). ν = 1/2 is λ/μ → ∞.",
+        "- Response: stress change per unit applied force, σ/F (1/L^{d−1}), averaged over sectors of the "
+        "annulus around the force.",
+        "",
+    ]
+
+
 def _fit_lines(L, scene, fitres):
     """The "Fits" section of report.md (appended to ``L``), from the fit schema
     (:meth:`vctg_theory.fit.SelectionResult.summary`)."""
     L.append(f"Backend: `{fitres['backend']}`. Candidate classes: {', '.join(fitres['candidates'])}.\n")
     if fitres.get("objective_note"):
         L.append(f"Objective: {fitres['objective_note']}.\n")
-    L.append("| class | k | deviance | ΔAIC | ΔBIC | min p vs larger | adequate |\n|---|---|---|---|---|---|---|")
+    alpha = fitres.get("alpha")
+    sel = fitres["selected"]
+    L.append(f"How to read the table: *k* free parameters; *deviance* −2 log L (Whittle likelihood of the "
+             f"lattice correlations, plus the response χ² when measured), *corrected* its Bartlett-corrected "
+             f"value used by the tests; ΔAIC, ΔBIC relative to the best class; *min p vs larger*: the smallest "
+             f"p-value of the likelihood-ratio tests of this class against every larger candidate that contains "
+             f"it (Δ corrected deviance, χ² with Δk dof); *adequate*: min p ≥ α = {alpha} (no containing class "
+             f"fits significantly better). The selected class is the smallest adequate one.\n")
+    L.append("| class | k | deviance | corrected | ΔAIC | ΔBIC | min p vs larger | adequate | selected |\n"
+             "|---|---|---|---|---|---|---|---|---|")
     for row in fitres["table"]:
         p = row["min_p_vs_larger"]
-        L.append(f"| {row['class']} | {row['nfree']} | {row['deviance']:.2f} | {row['delta_aic']:.2f} | "
-                 f"{row['delta_bic']:.2f} | {'—' if p is None else f'{p:.3g}'} | "
-                 f"{'yes' if row['adequate'] else 'no'} |")
+        dc = row.get("deviance_corrected")
+        L.append(f"| {row['class']} | {row['nfree']} | {row['deviance']:.2f} | "
+                 f"{'—' if dc is None else f'{dc:.2f}'} | {row['delta_aic']:.2f} | "
+                 f"{row['delta_bic']:.2f} | {'— (largest)' if p is None else f'{p:.3g}'} | "
+                 f"{'yes' if row['adequate'] else 'no'} | {'**yes**' if row['class'] == sel else ''} |")
     L.append("")
-    sel = fitres["selected"]
-    L.append(f"**Selected class: {sel}** — {fitres['rule']}. Lowest BIC: {fitres['chosen_by']['bic']}.\n")
+    L.extend(adequacy_notes(fitres))
+    L.append(f"**Selected class: {sel}** — {fitres['rule']}. Lowest AIC: {fitres['chosen_by']['aic']}; "
+             f"lowest BIC: {fitres['chosen_by']['bic']}.\n")
     for t in fitres["lrt"]:
         p = "n/a" if t["p_value"] is None else f"{t['p_value']:.3g}"
         L.append(f"- {t['small']} vs {t['large']}: Δdeviance = {t['delta_deviance']:.2f} on "
@@ -104,13 +146,37 @@ def _fit_lines(L, scene, fitres):
             L.append("")
 
 
+def adequacy_notes(fitres) -> list:
+    """Explain rows that look contradictory: a class not adequate while a class nested in it
+    is (possible: the test against the largest class spends more dof on the small one)."""
+    rows = {r["class"]: r for r in fitres["table"]}
+    out = []
+    for t in fitres["lrt"]:
+        small, large = rows.get(t["small"]), rows.get(t["large"])
+        if small and large and small["adequate"] and not large["adequate"]:
+            beaten = [u for u in fitres["lrt"] if u["small"] == large["class"]
+                      and u["p_value"] is not None and u["p_value"] < fitres["alpha"]]
+            by = ", ".join(f"{u['large']} (p = {u['p_value']:.3g})" for u in beaten) or "a larger class"
+            out.append(f"- {small['class']} is adequate although {large['class']}, which contains it, is not: "
+                       f"{large['class']} is beaten by {by}, while the same larger class does not beat "
+                       f"{small['class']} at α — its gain over {small['class']} is spread over more "
+                       "degrees of freedom. Not a contradiction: each row is its own test.")
+    if out:
+        out.append("")
+    return out
+
+
 def write_report(path, scene, summary, fitres, data, timings, ens_info):
     L = []
     L.append(f"# vctg scene `{scene.name}`\n")
     L.append(f"{scene.dim}D, N = {scene.n}, nominal φ = N·A_G = {scene.phi_nominal:.4g} "
-             f"(A_G = {scene.phi_nominal / scene.n:.4g}), {summary['n_packings']} packings "
+             f"(A_G = {scene.phi_nominal / scene.n:.4g} L^{scene.dim}), {summary['n_packings']} packings "
              f"(seed {scene.seed}); measured: {', '.join(scene.measure)}; "
-             f"q_max = {scene.q_max:.4g} (1/L).\n")
+             f"q_max = {scene.q_max:.4g}/L = {scene.q_max / (2 * np.pi):.3g} × 2π/L.\n")
+    if summary.get("shortfall"):
+        L.append(f"**Incomplete ensemble:** {summary['shortfall']}; the results below use "
+                 f"{summary['n_packings']} packings.\n")
+    L.extend(definitions(scene.dim))
     L.append("## Ensemble\n")
     s = summary["ensemble"]
     L.append("| quantity | mean ± s.e. |\n|---|---|")
@@ -118,7 +184,7 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
     L.append(f"| z − z_iso | {fmt_value(s['z_minus_ziso']['mean'], s['z_minus_ziso']['sem'])} |")
     L.append(f"| pressure P (virial, ε/L^{scene.dim}) | {fmt_value(s['pressure']['mean'], s['pressure']['sem'])} |")
     L.append(f"| rattler fraction | {fmt_value(s['rattler_fraction']['mean'], s['rattler_fraction']['sem'])} |")
-    L.append(f"| mean contact force | {fmt_value(s['mean_contact_force']['mean'], s['mean_contact_force']['sem'])} |")
+    L.append(f"| mean contact force (ε/L) | {fmt_value(s['mean_contact_force']['mean'], s['mean_contact_force']['sem'])} |")
     L.append("")
     L.append(f"Ensemble folder `{ens_info['dir']}`: {ens_info['jammed_now']} packings jammed now, "
              f"{ens_info['reused']} reused; {ens_info['not_converged']} not converged (excluded).\n")
@@ -145,10 +211,12 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
     L.append("## Files\n")
     L.append("- `data.npz` — measured arrays (per-packing scalars, C(q) on the lattice, angular "
              "profiles, real-space maps, response maps and angular response).")
-    L.append("- `fit.json` — scene, ensemble summary, fits of every class, selection evidence.")
+    L.append("- `fit.json` — scene, ensemble summary, fits of every class, selection evidence "
+             "(byte-identical for identical inputs).")
+    L.append("- `run_log.json` — this run's wall times and which packings it jammed or reused.")
     L.append("- `figures/` — " + ", ".join(f"`{f}`" for f in summary.get("figures", [])))
     L.append("")
-    L.append("## Wall time\n")
+    L.append("## Wall time (this run; also in run_log.json)\n")
     L.append(" · ".join(f"{k} {v:.1f} s" for k, v in timings.items()))
     L.append("")
     _atomic_write_text(Path(path), "\n".join(L) + "\n")
