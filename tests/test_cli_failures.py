@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -31,8 +32,14 @@ def _cli(capsys, args):
     return rc, cap.out, cap.err
 
 
+def _messages(err: str) -> list:
+    """stderr lines without the progress bars (tqdm redraws with carriage returns)."""
+    lines = [ln.split("\r")[-1] for ln in err.split("\n")]
+    return [ln for ln in lines if ln.strip() and not re.search(r"\d+%\|", ln)]
+
+
 def _one_error_line(err: str, *words):
-    lines = [ln for ln in err.splitlines() if ln.strip()]
+    lines = _messages(err)
     assert len(lines) == 1, err
     assert "Traceback" not in err and "error" in lines[0], err
     for w in words:
@@ -307,3 +314,42 @@ def test_sigterm_and_ctrl_c_one_line_exit_status_no_orphans(tmp_path, sig, statu
     assert "of 8 packings in" in lines[0] and "rerun the same command to resume" in lines[0]
     assert _gone_within(kids, 5.0) == []
     assert not (out / LOCK_NAME).exists()
+
+
+# --------------------------------------------------------------------------- scenes short of jammed packings
+def _unjam_first(monkeypatch, how_many):
+    """Make the first ``how_many`` packings of every ensemble read back unjammed."""
+    from dataclasses import replace
+
+    from vctg_sim import scene as scene_mod
+    real = scene_mod.load_ensemble
+
+    def load(out_dir, **kw):
+        for k, p in enumerate(real(out_dir, **kw)):
+            yield replace(p, jammed=False) if k < how_many else p
+    monkeypatch.setattr(scene_mod, "load_ensemble", load)
+
+
+def test_scene_with_too_few_jammed_packings_fails_naming_phi_J(tmp_path, capsys, monkeypatch):
+    _unjam_first(monkeypatch, 2)
+    scene = tmp_path / "s.toml"
+    scene.write_text("dim = 2\nn = 64\nphi = 0.88\npackings = 2\nworkers = 1\n")
+    rc, _, err = _cli(capsys, ["run", str(scene), "--out", str(tmp_path / "o")])
+    assert rc == EXIT_INCOMPLETE
+    line = _one_error_line(err, "only 0 of the scene's 2 packings are jammed", "phi_J ~ 0.84",
+                           "need >= 2 jammed packings")
+    assert "Traceback" not in line and not (tmp_path / "o" / "fit.json").exists()
+
+
+@pytest.mark.slow
+def test_scene_short_of_jammed_packings_writes_results_and_exits_1(tmp_path, capsys, monkeypatch):
+    _unjam_first(monkeypatch, 1)
+    scene = tmp_path / "s.toml"
+    scene.write_text("dim = 2\nn = 64\nphi = 0.88\npackings = 3\nworkers = 1\nq_max = 13.0\n")
+    out = tmp_path / "o"
+    rc, text, err = _cli(capsys, ["run", str(scene), "--out", str(out)])
+    assert rc == EXIT_INCOMPLETE and "3 packings" not in text.splitlines()[0]
+    assert "only 2 of the scene's 3 packings are jammed" in err
+    js = json.loads((out / "fit.json").read_text())
+    assert js["n_packings"] == 2 and "only 2 of the scene's 3" in js["shortfall"]
+    assert "Incomplete ensemble" in (out / "report.md").read_text()
