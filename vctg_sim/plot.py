@@ -507,11 +507,12 @@ def fig_ensemble(scene, data, path=None):
     fig, axs = plt.subplots(1, 3, figsize=(11, 3.2), layout="constrained")
     for ax, key, lab in zip(axs, ("packing_phi", "packing_z_minus_ziso", "packing_pressure"),
                             ("φ of the non-rattlers", "z − z_iso (contacts per non-rattler − 2d)",
-                             f"pressure P (ε/L^{scene.dim})")):
+                             rf"pressure $P$ ($\varepsilon/L^{scene.dim}$)")):
         v = np.asarray(data[key])
         ax.hist(v, bins=max(3, min(20, v.size)), color=OKABE_ITO[1], alpha=0.85)
         ax.axvline(v.mean(), color="k", lw=1, label="mean")
         ax.set_xlabel(lab)
+        ax.yaxis.set_major_locator(plt.MaxNLocator(integer=True))      # counts of packings
         ax.tick_params(labelsize=7)
     axs[0].set_ylabel("packings")
     _title(fig, f"Ensemble: {scene.dim}D, N = {scene.n}, nominal φ = {scene.phi_nominal:.4g}, "
