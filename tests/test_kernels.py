@@ -25,9 +25,9 @@ from vctg_theory.voigt import R_weights, divergence_matrix
 from conftest import ALL_CLASSES, random_values
 
 SYM_CLASSES = [(d, n) for d, n in ALL_CLASSES if n != "general_nonsymmetric"]
-# the mpmath reference of a 3D class with 2..13 parameters costs 1-12 s to lambdify: the
+# the mpmath reference of a 3D class with 2..9 parameters costs 1-5 s to lambdify: the
 # quick tier checks the 3D classes whose reference is formed as mpmath matrices
-QUICK_3D = ("general", "general_nonsymmetric")
+QUICK_3D = ("monoclinic", "general", "general_nonsymmetric")
 GEN_CASES = [(d, n) if d == 2 or n in QUICK_3D else pytest.param(d, n, marks=pytest.mark.slow)
              for d, n in ALL_CLASSES]
 
@@ -81,12 +81,12 @@ def test_generated_equals_symbolic(dim, name, what, rng):
     K = Kernel(m, what)
     q = rng.normal(size=(6, dim))
     out = K(q, **v)
-    if m.major_symmetric and len(m.params) <= 13:
+    if m.major_symmetric and len(m.params) <= 9:
         fn = _mp_fn(m, what, "projector")
         refs = [_mp_eval(fn, qq, [v[p] for p in m.params], 30) for qq in q]
     else:
-        # 21/36 parameters: lambdify of the unsimplified projector takes ~1 min in
-        # mpmath; evaluate the same expression as mpmath matrices instead.  For the
+        # 13/21/36 parameters: lambdify of the unsimplified projector takes 10 s to
+        # ~1 min in mpmath; evaluate the same expression as mpmath matrices instead.  For the
         # non-symmetric class W = sym(R Lambda)^-1 is formed in mpmath here.
         refs = [_mp_projector(m, v, qq, what, 30) for qq in q]
     for o, ref in zip(out, refs):
