@@ -16,7 +16,26 @@ import shutil
 import tempfile
 from pathlib import Path
 
-SESSION_CACHE_DIR = Path(tempfile.mkdtemp(prefix="vctg-test-cache-"))
+CACHE_PREFIX = "vctg-test-cache-"
+
+
+def _remove_orphaned_caches() -> None:
+    """Cache dirs of test sessions that were killed (SIGTERM/SIGKILL skip atexit): their
+    name carries the session's pid; a dir whose process is gone is removed."""
+    for d in Path(tempfile.gettempdir()).glob(CACHE_PREFIX + "*"):
+        try:
+            pid = int(d.name[len(CACHE_PREFIX):].split("-")[0])
+            os.kill(pid, 0)
+        except ValueError:
+            continue               # not ours
+        except ProcessLookupError:
+            shutil.rmtree(d, ignore_errors=True)
+        except PermissionError:
+            continue               # alive, another user's
+
+
+_remove_orphaned_caches()
+SESSION_CACHE_DIR = Path(tempfile.mkdtemp(prefix=f"{CACHE_PREFIX}{os.getpid()}-"))
 os.environ["VCTG_CACHE_DIR"] = str(SESSION_CACHE_DIR)
 atexit.register(shutil.rmtree, SESSION_CACHE_DIR, ignore_errors=True)
 
