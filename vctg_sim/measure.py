@@ -5,7 +5,8 @@
 ``C(q)`` up to ``q_max``, per-packing Fourier fields, angular profiles (plain means over the
 lattice points of each angular bin: :func:`_angular_bins`, :func:`_bin_mean`) and
 real-space maps; for ``"response"`` the point-force response maps and angular response
-(:mod:`vctg_sim.response`, one process-pool task per packing: :func:`_response_task`).
+(:mod:`vctg_sim.response`, one process-pool task per packing: :func:`_response_task`); for
+``"hessian"`` the mechanical moduli, ``hessian_*`` (:mod:`vctg_sim.mechanics_scene`).
 :func:`theory_bins`: a class's correlator averaged over the same bins (for the figures).
 
 Warnings raised while measuring (in this process and in the response workers) are
@@ -25,6 +26,7 @@ from vctg_theory.stats import mean_sem
 from vctg_theory.warnlog import WarningLog
 
 from .correlations import StressCorrelation
+from .mechanics_scene import PREFIX as MECHANICS_PREFIX, measure_mechanics
 from .packing import Packing
 from .response import PointForceResponse
 from .workers import WorkerPool
@@ -151,6 +153,10 @@ def _measure(scene, packings, paths, progress, log):
         out["resp_unconverged"] = sum(not r["converged"] for r in recs)
         out["resp_contacts_broken"] = sum(r["contacts_broken"] for r in recs)
         out["resp_packings_used"] = len(res)
+    if "hessian" in scene.measure:
+        ens = measure_mechanics(packings, scene.workers, progress)
+        log.update(ens.warnings)
+        out.update(ens.as_arrays(MECHANICS_PREFIX))
     return out
 
 

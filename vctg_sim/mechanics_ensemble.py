@@ -21,14 +21,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from vctg_theory.stats import mean_sem
+from vctg_theory.warnlog import WarningLog
 
 from .hessian import HessianModes
 from .mechanics import ElasticModuli
 from .packing import Packing, jam
 
-__all__ = ["INCLUSION_RULE", "SCALARS", "mechanical_record", "included", "MechanicalEnsemble",
+__all__ = ["INCLUSION_RULE", "SCALARS", "mechanical_record", "logged_record", "included",
+           "MechanicalEnsemble",
            "decompression_series", "fit_power_law"]
 
 INCLUSION_RULE = ("a packing enters averages iff it is jammed (converged, rigid), its "
@@ -80,6 +83,15 @@ def mechanical_record(packing: Packing, modes: bool = False, solve_rtol: float =
     return rec
 
 
+def logged_record(packing: Packing, modes: bool = False, solve_rtol: float = 1e-8):
+    """:func:`mechanical_record` with its warnings recorded (top level, so that it pickles
+    for process pools, whose workers' warnings would otherwise be lost):
+    ``(record, {"Category: message": count})``."""
+    with WarningLog() as log:
+        rec = mechanical_record(packing, modes, solve_rtol)
+    return rec, log.counts
+
+
 def included(rec: dict) -> bool:
     """:data:`INCLUSION_RULE` for one :func:`mechanical_record`."""
     return bool(rec["ok"] and rec["jammed"] and rec["cell_stable"])
@@ -103,31 +115,39 @@ class MechanicalEnsemble:
 
     Parameters: ``modes`` (also the Hessian's lowest eigenvalues, dense below 2000 degrees
     of freedom), ``solve_rtol``, ``executor`` (any ``concurrent.futures.Executor``; None
-    runs in this process).
+    runs in this process), ``progress`` (a tqdm bar over packings).
 
     :meth:`compute` ``(packings)`` returns self. Results: ``records`` (one
     :func:`mechanical_record` per packing, in order), ``included [P]`` bool,
     ``excluded`` (counts ``not_jammed``, ``solve_failed``, ``cell_unstable``), ``summary``
     (mean and s.e. over included packings of :data:`SCALARS` and of the Voigt matrices),
     ``summary_all_solved`` (the same over every packing that passed rules 1-2),
-    ``rule`` (:data:`INCLUSION_RULE`).
+    ``rule`` (:data:`INCLUSION_RULE`), ``warnings`` (a :class:`WarningLog` of everything
+    the per-packing computations warned, in this process or the executor's).
     """
 
-    def __init__(self, modes: bool = False, solve_rtol: float = 1e-8, executor=None):
+    def __init__(self, modes: bool = False, solve_rtol: float = 1e-8, executor=None,
+                 progress: bool = False):
         self.modes = bool(modes)
         self.solve_rtol = float(solve_rtol)
         self.executor = executor
+        self.progress = bool(progress)
 
     def compute(self, packings) -> "MechanicalEnsemble":
         packings = list(packings)
         if not packings or not all(isinstance(p, Packing) for p in packings):
             raise ValueError("packings must be a non-empty sequence of Packing")
+        bar = dict(total=len(packings), desc="hessian", unit="packing", disable=not self.progress)
         if self.executor is None:
-            recs = [mechanical_record(p, self.modes, self.solve_rtol) for p in packings]
+            out = [logged_record(p, self.modes, self.solve_rtol) for p in tqdm(packings, **bar)]
         else:
-            futs = [self.executor.submit(mechanical_record, p, self.modes, self.solve_rtol)
+            futs = [self.executor.submit(logged_record, p, self.modes, self.solve_rtol)
                     for p in packings]
-            recs = [f.result() for f in futs]
+            out = [f.result() for f in tqdm(futs, **bar)]
+        recs = [r for r, _ in out]
+        self.warnings = WarningLog()
+        for _, counts in out:
+            self.warnings.update(counts)
         self.records = recs
         self.included = np.array([included(r) for r in recs])
         self.excluded = {

@@ -29,7 +29,9 @@ Each ``fig_*(scene, data, fitres, path)`` writes one figure (``path=None``: retu
   per component (3D: ``z = 0`` slice), force disc and counter-force line marked;
 * ``response_angular.png`` -- angular response on the annulus with error bars vs every
   fitted class and isotropic references for several Poisson-like ratios ``nu``;
-* ``ensemble.png`` -- per-packing phi, z - z_iso and pressure.
+* ``ensemble.png`` -- per-packing phi, z - z_iso and pressure;
+* ``mechanics.png`` -- when the scene measures ``"hessian"``: mechanical ``nu``, ``G/B`` per
+  packing beside the emergent ones, cell stability (:mod:`vctg_sim.plot_mechanics`).
 """
 from __future__ import annotations
 
@@ -45,6 +47,7 @@ from vctg_theory.voigt import voigt_labels
 from vctg_sim.correlations import hammer
 from vctg_sim.measure import theory_bins
 from vctg_sim.packing import bidisperse_radii
+from vctg_sim.plot_mechanics import fig_mechanics
 
 __all__ = ["scene_figures", "lattice_image", "real_space_from_lattice", "FIGURE_NAMES",
            "remove_stale_figures", "fig_ensemble", "fig_pinch_points", "fig_angular", "fig_hammer",
@@ -53,7 +56,7 @@ __all__ = ["scene_figures", "lattice_image", "real_space_from_lattice", "FIGURE_
 
 #: every file name a scene run can write into ``figures/`` (and so may remove on a rerun)
 FIGURE_NAMES = ("ensemble.png", "pinch_points.png", "angular_profiles.png", "hammer.png",
-                "real_space.png", "response_maps.png", "response_angular.png")
+                "real_space.png", "response_maps.png", "response_angular.png", "mechanics.png")
 #: colour-blind-safe qualitative palette (Okabe & Ito 2008), black first
 OKABE_ITO = ("#000000", "#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442")
 DIVERGING = "RdBu_r"
@@ -537,6 +540,8 @@ def scene_figures(scene, data, fitres, out_dir, progress=None) -> list:
     if "resp_map" in data:
         jobs.append(("response_maps.png", lambda f: fig_response_maps(scene, data, fitres, f)))
         jobs.append(("response_angular.png", lambda f: fig_response_angular(scene, data, fitres, f)))
+    if "hessian_included" in data:
+        jobs.append(("mechanics.png", lambda f: fig_mechanics(scene, data, fitres, f)))
     paths = []
     for name, make in jobs:
         say(name)

@@ -10,6 +10,7 @@ import numpy as np
 from vctg_theory.stats import mean_sem_scalar
 from vctg_theory.fileio import atomic_write_text, to_jsonable
 
+from .mechanics_scene import report_lines as mechanics_report_lines
 from .npzfile import write_npz
 
 __all__ = ["ensemble_summary", "write_report", "write_data", "write_fit_json", "definitions",
@@ -201,6 +202,8 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
                  "`data.npz`.\n")
     else:
         _fit_lines(L, scene, fitres)
+    if "mechanics" in summary:
+        L.extend(mechanics_report_lines(summary["mechanics"], scene.dim))
     warned = [("jamming", w) for w in summary["ensemble_warnings"]] + \
         [("measurement", w) for w in summary["measurement_warnings"]]
     if warned:

@@ -7,7 +7,9 @@ A *scene* says what to simulate and what to report; ``vctg run scene.toml --out 
    resumable, progress bar; a rerun jams nothing that is already there);
 2. measures what ``measure`` lists: ``"correlations"`` (``C(q)`` on the q lattice up to
    ``q_max``, per-packing angular profiles, real-space maps) and/or ``"response"``
-   (point-force response maps and angular response, :mod:`vctg_sim.response`);
+   (point-force response maps and angular response, :mod:`vctg_sim.response`) and/or
+   ``"hessian"`` (mechanical moduli of each packing's cell from the Hessian, beside the
+   emergent moduli of the fit: :mod:`vctg_sim.mechanics_scene`);
 3. fits every candidate class to the measurements (jointly to correlations and response
    when both are measured), selects the smallest adequate class, and
 4. writes ``DIR/data.npz`` (all measured arrays, atomic), ``DIR/fit.json`` (machine-
@@ -35,7 +37,7 @@ Scene keys (unknown keys are rejected, with a suggestion for near misses)::
     phi       = 0.88             # exactly one of phi (nominal N A_G / L^d) and A_G
     packings  = 10               # >= 2 (error bars are standard errors over packings)
     seed      = 0                # base seed of the ensemble
-    measure   = ["correlations", "response"]
+    measure   = ["correlations", "response"]   # and/or "hessian" (mechanical moduli)
     q_max     = 50.0             # |q| cutoff of correlations and fits (1/L); grain scale excluded
     classes   = ["isotropic", "square", "rectangular"]   # candidate classes (nested, small first)
     ftol      = 1e-12            # jamming force tolerance (optional)
@@ -95,6 +97,7 @@ from vctg_sim import plot
 from vctg_sim.dirlock import DirectoryLock, check_output_dir
 from vctg_sim.ensemble import ensemble_paths, load_ensemble, make_ensemble
 from vctg_sim.measure import measure_scene
+from vctg_sim.mechanics_scene import mechanics_summary
 from vctg_sim.packing import PHI_J, check_jam_args, jamming_note
 from vctg_sim.report import fmt_value, ensemble_summary, write_data, write_fit_json, write_report
 from vctg_sim.scene_fit import fit_failure, fit_scene
@@ -107,7 +110,7 @@ RUN_LOG_NAME = "run_log.json"
 ENSEMBLE_SUBDIR = "ensemble"
 
 _TWO_PI = 2.0 * np.pi
-MEASUREMENTS = ("correlations", "response")
+MEASUREMENTS = ("correlations", "response", "hessian")
 
 
 # ============================================================================ scene
@@ -377,6 +380,8 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
                "ensemble": ensemble_summary(data, scene.dim),
                "ensemble_dir": ENSEMBLE_SUBDIR, "shortfall": shortfall,
                "ensemble_warnings": list(er.warnings), "measurement_warnings": list(data["warnings"])}
+    if "hessian" in scene.measure:
+        summary["mechanics"] = mechanics_summary(data, fitres, scene.dim, scene.n)
     figs = []
     if figures:
         t3 = time.perf_counter()
