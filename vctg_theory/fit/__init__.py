@@ -10,7 +10,7 @@ Layers (each module imports only those above it in this list)::
     uncertainty  Fisher / sandwich covariances, profile likelihood, bootstrap, derived moduli
     result       FitResult -- summary() is the fit.json schema
     fits         fit(spec, terms), fit_correlations, fit_profile, fit_joint, make_lmfit_model
-    selection    select_class, SelectionResult, check_classes
+    selection    select_class, SelectionResult, check_classes, screening_test (ell = 0 LRT)
     synthetic    synthetic_correlation_data, synthetic_response_data (data + kernels only)
 
 The prediction layer (:mod:`vctg_theory` outside this package) never imports it.
@@ -19,15 +19,17 @@ from .data import AngularProfileData, CorrelationData, PointForceProtocol, Respo
 from .engine import DEFAULT_TOLERANCES, FitError, Optimum, Tolerances, minimize
 from .fits import fit, fit_correlations, fit_joint, fit_profile, make_lmfit_model
 from .result import FitResult
-from .selection import SelectionResult, check_classes, select_class
-from .spec import NU_MAX, NU_MIN, ClassSpec, K_nu_from_iso, fitter_classes, iso_from_K_nu, transverse_basis
+from .selection import SCREENING_MODES, SelectionResult, check_classes, lrt_p_value, screening_test, select_class
+from .spec import (ELL2, NU_MAX, NU_MIN, ClassSpec, K_nu_from_iso, fitter_classes, iso_from_K_nu,
+                   screening_envelope, transverse_basis)
 from .synthetic import synthetic_correlation_data, synthetic_response_data
 from .terms import CorrelationTerm, ProfileTerm, ResponseTerm, Term
 
 __all__ = ["AngularProfileData", "CorrelationData", "PointForceProtocol", "ResponseData",
            "DEFAULT_TOLERANCES", "FitError", "Optimum", "Tolerances", "minimize",
            "fit", "fit_correlations", "fit_joint", "fit_profile", "make_lmfit_model",
-           "FitResult", "SelectionResult", "check_classes", "select_class",
-           "NU_MAX", "NU_MIN", "ClassSpec", "K_nu_from_iso", "fitter_classes", "iso_from_K_nu",
-           "transverse_basis", "synthetic_correlation_data", "synthetic_response_data",
+           "FitResult", "SelectionResult", "check_classes", "select_class", "SCREENING_MODES",
+           "lrt_p_value", "screening_test",
+           "ELL2", "NU_MAX", "NU_MIN", "ClassSpec", "K_nu_from_iso", "fitter_classes", "iso_from_K_nu",
+           "screening_envelope", "transverse_basis", "synthetic_correlation_data", "synthetic_response_data",
            "CorrelationTerm", "ProfileTerm", "ResponseTerm", "Term"]

@@ -8,6 +8,11 @@ isotropic guess from the data's amplitude at ``nu_ref``; each is combined with t
 isotropic joint fits).  Identification: in 2D every class's ``C(q)`` depends on the action
 only through one quartic form, so correlation-only 2D fits hold the gauge parameter
 (``nu`` isotropic, ``L12`` otherwise) at its start value; :func:`fit_joint` frees it.
+
+Screened classes (``screened=True``, fit coordinate ``ell2 = ell^2``): a start at the bound
+``ell2 = 0`` could not leave it (lmfit's bound transform has zero slope there), so a start
+without a positive ``ell2`` is tried at each ``(ell q_max)^2`` of :data:`ELL_STARTS`.  The
+length is seen only through ``|q|``: angular profiles cannot fit it (ValueError).
 """
 from __future__ import annotations
 
@@ -21,24 +26,40 @@ from ..voigt import voigt_size
 from .data import AngularProfileData, CorrelationData, ResponseData
 from .engine import DEFAULT_TOLERANCES, Tolerances, minimize
 from .result import FitResult
-from .spec import ClassSpec, as_spec
+from .spec import ELL2, ClassSpec, as_spec
 from .terms import CorrelationTerm, ProfileTerm, ResponseTerm
 
 __all__ = ["fit", "fit_correlations", "fit_profile", "fit_joint", "make_lmfit_model",
-           "ROTATION_STARTS", "JOINT_NU_STARTS"]
+           "ROTATION_STARTS", "JOINT_NU_STARTS", "ELL_STARTS"]
 
 ROTATION_STARTS = (0.0, 0.4, -0.4)
 JOINT_NU_STARTS = (None, 0.0, 0.45)     # None: nu_ref
+ELL_STARTS = (0.1, 1.0)                 # (ell q_max)^2 of the screening-length starts
 
 
 def _bases(spec, terms, init, nu_ref):
     if init is None:
         K = next((t.amplitude_guess() for t in terms if t.name in ("correlation", "profile")), 1.0)
-        return [spec.initial(K, nu_ref)]
-    bases = [init] if isinstance(init, dict) else list(init)
-    if not bases:
-        raise ValueError("init: an empty list of start points")
-    return [dict(b) for b in bases]
+        bases = [spec.initial(K, nu_ref)]
+    else:
+        bases = [init] if isinstance(init, dict) else list(init)
+        if not bases:
+            raise ValueError("init: an empty list of start points")
+    bases = [dict(b) for b in bases]
+    return _screening_starts(terms, bases) if spec.screened else bases
+
+
+def _screening_starts(terms, bases):
+    """Each base without a positive ``ell2`` -> one start per :data:`ELL_STARTS` value."""
+    qs = [float(np.linalg.norm(t.data.q, axis=1).max()) for t in terms if t.name == "correlation"]
+    q_max = max(qs) if qs else 1.0
+    out = []
+    for b in bases:
+        if float(b.get(ELL2, 0.0)) > 0:
+            out.append(b)
+        else:
+            out.extend({**b, ELL2: x / q_max ** 2} for x in ELL_STARTS)
+    return out
 
 
 def _default_overrides(spec, terms, nu_ref):
@@ -56,6 +77,10 @@ def fit(spec: ClassSpec, terms, init=None, starts=None, fixed=(), profile="auto"
     ``fixed``: parameters held at their start values.  2D correlation/profile-only fits hold
     the gauge parameter as well."""
     terms = list(terms)
+    if spec.screened and not any(t.name == "correlation" for t in terms):
+        raise ValueError(f"class {spec.label}: the screening length is seen only in the |q| "
+                         "dependence of lattice correlations; these terms have none (fit it "
+                         "unscreened, screened=False)")
     fx = set(fixed)
     if spec.dim == 2 and not any(t.name == "response" for t in terms):
         fx.add(spec.gauge_param())
@@ -68,14 +93,15 @@ def fit(spec: ClassSpec, terms, init=None, starts=None, fixed=(), profile="auto"
 def fit_correlations(data: CorrelationData, cls="isotropic", q_max=None, objective="whittle",
                      weights="model", rotated=False, init=None, nu_ref=NU_REF, fixed=(),
                      bootstrap=0, seed=0, profile="auto", starts=None,
-                     tolerances: Tolerances = DEFAULT_TOLERANCES) -> FitResult:
+                     tolerances: Tolerances = DEFAULT_TOLERANCES, screened=False) -> FitResult:
     """Fit class ``cls`` (name or :class:`ClassSpec`) to lattice correlations at
     ``0 < |q| <= q_max``.  ``objective``: ``'whittle'`` (default) or ``'wls'``
-    (``weights='model'|'data'``); ``rotated``: fit the class in rotated axes; ``bootstrap``:
-    resamples over packings (needs ``data.samples``)."""
+    (``weights='model'|'data'``); ``rotated``: fit the class in rotated axes; ``screened``:
+    with the screening length (fit coordinate ``ell2``); ``bootstrap``: resamples over
+    packings (needs ``data.samples``)."""
     if not isinstance(data, CorrelationData):
         raise ValueError(f"data must be a CorrelationData, got {type(data).__name__}")
-    spec = as_spec(cls, data.dim, rotated)
+    spec = as_spec(cls, data.dim, rotated, screened)
     term = CorrelationTerm(data, q_max, objective, weights)
     return fit(spec, [term], init, starts, fixed, profile, bootstrap, seed, nu_ref, tolerances)
 
@@ -92,27 +118,28 @@ def fit_profile(prof: AngularProfileData, cls="isotropic", rotated=False, init=N
 def fit_joint(data: CorrelationData, response: ResponseData, cls="isotropic", q_max=None,
               objective="whittle", weights="model", rotated=False, init=None, nu_ref=NU_REF,
               fixed=(), n_max=None, fit_offset=False, bootstrap=0, seed=0, profile="auto",
-              starts=None, tolerances: Tolerances = DEFAULT_TOLERANCES) -> FitResult:
+              starts=None, tolerances: Tolerances = DEFAULT_TOLERANCES, screened=False) -> FitResult:
     """Joint fit of correlations (fix the scale ``K``) and the angular point-force response
     (fixes the ratios, ``nu``; all parameters free in 2D as well): correlation deviance +
     response chi^2.  ``n_max``: response lattice modes per axis; ``fit_offset``: profile out
-    a uniform stress offset per component (counted in ``nfree``)."""
+    a uniform stress offset per component (counted in ``nfree``); ``screened``: with the
+    screening length (seen by the correlations only)."""
     if not isinstance(data, CorrelationData):
         raise ValueError(f"data must be a CorrelationData, got {type(data).__name__}")
     if not isinstance(response, ResponseData):
         raise ValueError(f"response must be a ResponseData, got {type(response).__name__}")
     if response.dim != data.dim:
         raise ValueError(f"response is {response.dim}D but correlations are {data.dim}D")
-    spec = as_spec(cls, data.dim, rotated)
+    spec = as_spec(cls, data.dim, rotated, screened)
     terms = [CorrelationTerm(data, q_max, objective, weights), ResponseTerm(response, n_max, fit_offset)]
     return fit(spec, terms, init, starts, fixed, profile, bootstrap, seed, nu_ref, tolerances)
 
 
-def make_lmfit_model(cls, dim, rotated=False):
+def make_lmfit_model(cls, dim, rotated=False, screened=False):
     """``(model, spec)``: a plain :class:`lmfit.Model` of the flattened upper-triangle real
     correlator, ``model.fit(y, params, q=q, weights=1/err)`` with ``y = Re C[:, iu].ravel()``
     (the fits above use the engine, which also supports the likelihood)."""
-    spec = as_spec(cls, dim, rotated)
+    spec = as_spec(cls, dim, rotated, screened)
     iu = np.triu_indices(voigt_size(spec.dim))
     names = spec.fit_names
 

@@ -7,6 +7,9 @@ lmfit's scaled covariance), the sandwich covariance, 68 % intervals (profile lik
 ``nu`` where the covariance interval is no confidence interval), derived isotropic moduli,
 an optional bootstrap.  Reported errors follow one rule: the sandwich errors from
 :data:`~vctg_theory.defaults.SANDWICH_MIN_PACKINGS` packings on, the model errors below.
+Screened fits add ``ell2``'s interval (profile likelihood, lower end at 0, where the
+covariance interval reaches 0) and the derived length ``ell`` (summary: ``screened``,
+``ell``; absent fields of older files mean an unscreened fit).
 """
 from __future__ import annotations
 
@@ -20,9 +23,9 @@ from ..defaults import SANDWICH_MIN_PACKINGS
 from ..fileio import to_jsonable
 from ..warnlog import WarningLog
 from .engine import Optimum
-from .spec import NU_MAX
+from .spec import ELL2, NU_MAX
 from .uncertainty import bootstrap as run_bootstrap
-from .uncertainty import covariances, derived_isotropic, profile_interval
+from .uncertainty import covariances, derived_isotropic, derived_length, profile_interval
 
 __all__ = ["FitResult", "PROFILE_RULES", "SCHEMA"]
 
@@ -55,9 +58,10 @@ class FitResult:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_optimum(cls, opt: Optimum, profile="auto", bootstrap: int = 0, seed=0) -> "FitResult":
-        """Uncertainties of ``opt``.  ``profile``: profile-likelihood interval of ``nu``
-        (isotropic, ``nu`` free): ``"auto"`` only where the covariance interval reaches the
-        bound 1/2 or is undefined, ``True`` always, ``False`` never.  ``bootstrap``: number of
+        """Uncertainties of ``opt``.  ``profile``: profile-likelihood intervals of ``nu``
+        (isotropic, ``nu`` free) and ``ell2`` (screened): ``"auto"`` only where the covariance
+        interval reaches the bound (``nu = 1/2``, ``ell2 = 0``) or is undefined, ``True``
+        always, ``False`` never.  ``bootstrap``: number of
         resamples over packings (``seed``)."""
         if profile not in PROFILE_RULES:
             raise ValueError(f"profile must be one of {PROFILE_RULES}, got {profile!r}")
@@ -142,6 +146,15 @@ class FitResult:
             if e is not None and np.isfinite(e):
                 self.intervals[nm] = {"ci68": [opt.params[nm] - e, opt.params[nm] + e],
                                       "method": self.error_method, "at_bound": False, "bound": None}
+        if opt.spec.screened and opt.vary[ELL2] and profile is not False:
+            e = self.error(ELL2)
+            if not (profile == "auto" and e is not None and np.isfinite(e) and opt.params[ELL2] - 2 * e > 0):
+                if e is None or not np.isfinite(e) or e <= 0:     # step scale: (ell q_max)^2 ~ 0.1
+                    q = [t.data.q for t in opt.terms if t.name == "correlation"][0]
+                    e = 0.1 / float(np.max(np.sum(q * q, axis=1)))
+                t = time.perf_counter()
+                self.intervals[ELL2] = profile_interval(opt, ELL2, e, lower=0.0, upper=np.inf)
+                self.timing["profile_ell2"] = time.perf_counter() - t
         if not (opt.spec.iso and opt.vary["nu"]) or profile is False:
             return
         e = self.error("nu")
@@ -156,9 +169,11 @@ class FitResult:
 
     def _derive(self):
         opt = self.optimum
+        if opt.spec.screened:
+            self.derived["ell"] = self.ell
         if not opt.spec.iso:
             return
-        self.derived = derived_isotropic(opt.params, opt.spec.dim, self.covar, self.covar_names,
+        self.derived = self.derived | derived_isotropic(opt.params, opt.spec.dim, self.covar, self.covar_names,
                                          opt.vary["nu"], self.intervals.get("nu")
                                          if self.intervals.get("nu", {}).get("method") == "profile likelihood"
                                          else None)
@@ -167,6 +182,18 @@ class FitResult:
     @property
     def spec(self):
         return self.optimum.spec
+
+    @property
+    def ell(self) -> dict | None:
+        """The screening length ``{value, units, stderr, ci68, at_bound}`` (units L) of a
+        screened fit (:func:`~vctg_theory.fit.uncertainty.derived_length`), else None."""
+        opt = self.optimum
+        if not opt.spec.screened:
+            return None
+        if not opt.vary[ELL2]:
+            return {"value": float(np.sqrt(max(opt.params[ELL2], 0.0))), "units": "L", "stderr": None,
+                    "ci68": None, "at_bound": False, "held": True}
+        return derived_length(opt.params[ELL2], self.error(ELL2), self.intervals.get(ELL2))
 
     @property
     def name(self) -> str:
@@ -268,7 +295,8 @@ class FitResult:
                        "ci68": iv.get("ci68"), "ci68_method": iv.get("method"),
                        "at_bound": bool(iv.get("at_bound", False))}
         out = {"schema": SCHEMA, "class": self.name, "base_class": opt.spec.name,
-               "rotated": opt.spec.rotated, "dim": opt.spec.dim, "objective": self.objective_name,
+               "rotated": opt.spec.rotated, "screened": opt.spec.screened, "ell": self.ell,
+               "dim": opt.spec.dim, "objective": self.objective_name,
                "terms": [{"name": t.name, "ndata": t.ndata, "n_packings": t.n_packings}
                          for t in opt.terms],
                "params": par, "class_values": self.values,

@@ -17,6 +17,15 @@ Candidates are compared by
 ``criterion='lrt'`` (default) returns the smallest candidate that no containing candidate
 beats at level ``alpha``; ``'aic'``/``'bic'`` the minimiser.  :meth:`SelectionResult.summary`
 is the ``fit`` entry of ``fit.json``.
+
+The screening length (``screening='auto'``): every class is a candidate with and without
+``ell2 = ell^2`` (:class:`ClassSpec` ``screened``), and a screened class contains its
+unscreened twin, so the same rule keeps ``ell`` only when the likelihood-ratio test asks for
+it.  A test whose larger model adds ``ell2`` has ``ell2 = 0`` on the boundary of its range
+under the null: its statistic is ``1/2 chi^2_{df-1} + 1/2 chi^2_df`` (Self & Liang 1987;
+``chi^2_0`` a point mass at 0), not ``chi^2_df`` (:func:`lrt_p_value`).  At equal parameter
+counts the unscreened candidate counts as the smaller.  ``'on'``: only screened candidates;
+``'off'`` (default): none.
 """
 from __future__ import annotations
 
@@ -34,12 +43,39 @@ from .data import CorrelationData, ResponseData
 from .engine import DEFAULT_TOLERANCES, Tolerances
 from .fits import fit
 from .result import PROFILE_RULES, SCHEMA, FitResult
-from .spec import ClassSpec, fitter_classes
+from .spec import ELL2, ClassSpec, fitter_classes
 from .terms import OBJECTIVES, CorrelationTerm, ResponseTerm
 
-__all__ = ["select_class", "SelectionResult", "check_classes", "CRITERIA"]
+__all__ = ["select_class", "SelectionResult", "check_classes", "lrt_p_value", "screening_test",
+           "CRITERIA", "SCREENING_MODES"]
 
 CRITERIA = ("lrt", "aic", "bic")
+SCREENING_MODES = ("off", "on", "auto")
+
+
+def lrt_p_value(delta_deviance: float, df: int, boundary: bool = False) -> float:
+    """p-value of a likelihood-ratio statistic ``delta_deviance`` with ``df`` extra parameters;
+    ``boundary``: one of them (``ell2``) sits on the boundary of its range under the null ->
+    ``1/2 P(chi^2_{df-1} >= x) + 1/2 P(chi^2_df >= x)`` (``chi^2_0``: a point mass at 0)."""
+    x = max(float(delta_deviance), 0.0)
+    if df <= 0:
+        return float("nan")
+    if not boundary:
+        return float(stats.chi2.sf(x, df))
+    low = (1.0 if x <= 0 else 0.0) if df == 1 else float(stats.chi2.sf(x, df - 1))
+    return 0.5 * low + 0.5 * float(stats.chi2.sf(x, df))
+
+
+def screening_test(unscreened: FitResult, screened: FitResult) -> dict:
+    """The likelihood-ratio test of ``ell = 0`` for one class: ``{class, screened_class,
+    delta_deviance, df, p_value, null, ell}`` on Bartlett-corrected deviances."""
+    if not screened.spec.screened or unscreened.spec.label != screened.spec.unscreened().label:
+        raise ValueError(f"screening_test: {screened.name} is not the screened twin of {unscreened.name}")
+    dd = unscreened.deviance_corrected - screened.deviance_corrected
+    df = screened.nfree - unscreened.nfree
+    return {"class": unscreened.name, "screened_class": screened.name, "delta_deviance": float(dd),
+            "df": int(df), "p_value": lrt_p_value(dd, df, boundary=True),
+            "null": "1/2 chi2_0 + 1/2 chi2_1", "ell": screened.ell}
 
 
 def check_classes(classes, dim: int) -> list:
@@ -66,10 +102,13 @@ def check_classes(classes, dim: int) -> list:
 class SelectionResult:
     """``chosen`` (label), ``fits`` {label: :class:`FitResult`}, ``table`` (one row per
     candidate), ``lrt`` (pairwise tests), ``chosen_by`` (per criterion), ``criterion``,
-    ``alpha``; ``summary()`` (the ``fit.json`` schema), ``report()``."""
+    ``alpha``, ``screening`` (mode), ``screening_tests`` (:func:`screening_test` per class
+    fitted both ways); ``summary()`` (the ``fit.json`` schema), ``report()``."""
 
-    def __init__(self, fits: dict, specs: list, criterion: str, alpha: float, timing=None):
+    def __init__(self, fits: dict, specs: list, criterion: str, alpha: float, timing=None,
+                 screening: str = "off"):
         self.fits, self.specs, self.criterion, self.alpha = fits, specs, criterion, alpha
+        self.screening = screening
         self.timing = dict(timing or {})
         labels = [s.label for s in specs]
         self.lrt = []
@@ -79,9 +118,14 @@ class SelectionResult:
                     fs, fb = fits[small.label], fits[big.label]
                     dd = fs.deviance_corrected - fb.deviance_corrected
                     df = fb.nfree - fs.nfree
-                    p = float(stats.chi2.sf(max(dd, 0.0), df)) if df > 0 else float("nan")
+                    boundary = big.screened and not small.screened
                     self.lrt.append({"small": small.label, "large": big.label,
-                                     "delta_deviance": float(dd), "df": int(df), "p_value": p})
+                                     "delta_deviance": float(dd), "df": int(df),
+                                     "p_value": lrt_p_value(dd, df, boundary),
+                                     "null": (f"1/2 chi2_{df - 1} + 1/2 chi2_{df}" if boundary
+                                              else f"chi2_{df}")})
+        self.screening_tests = [screening_test(fits[s.unscreened().label], fits[s.label])
+                                for s in specs if s.screened and s.unscreened().label in fits]
         aic = {lb: fits[lb].deviance_corrected + 2 * fits[lb].nfree for lb in labels}
         bic = {lb: fits[lb].deviance_corrected + fits[lb].nfree * math.log(fits[lb].ndata) for lb in labels}
         size = lambda lb: (fits[lb].nfree, labels.index(lb))
@@ -109,6 +153,14 @@ class SelectionResult:
         return self.fits[self.chosen]
 
     @property
+    def screening_summary(self) -> dict:
+        """``{mode, kept, ell, tests}``: whether the selected class carries ``ell`` and its
+        value (units L), and the ``ell = 0`` test of every class fitted both ways."""
+        best = self.best
+        return {"mode": self.screening, "kept": bool(best.spec.screened), "ell": best.ell,
+                "tests": self.screening_tests}
+
+    @property
     def rule(self) -> str:
         if self.criterion == "lrt":
             return (f"smallest class that no containing candidate beats in a likelihood-ratio test at "
@@ -118,12 +170,31 @@ class SelectionResult:
     def summary(self) -> dict:
         """The ``fit`` entry of ``fit.json``: selection, evidence and every class fit's
         :meth:`FitResult.summary`."""
+        fits = {lb: f.summary() for lb, f in self.fits.items()}
+        for t in self.screening_tests:
+            fits[t["screened_class"]]["ell_lrt"] = {k: t[k] for k in ("class", "delta_deviance", "df",
+                                                                     "p_value", "null")}
         return to_jsonable({
             "schema": SCHEMA, "selected": self.chosen, "criterion": self.criterion,
             "alpha": self.alpha, "rule": self.rule, "chosen_by": dict(self.chosen_by),
             "candidates": [s.label for s in self.specs], "table": self.table, "lrt": self.lrt,
-            "fits": {lb: f.summary() for lb, f in self.fits.items()},
+            "screening": self.screening_summary, "fits": fits,
             "timing_s": self.timing})
+
+    def screening_line(self) -> str:
+        """One line on the screening length: mode, kept or not, ``ell`` and the test's p."""
+        if self.screening == "off":
+            return "Screening length ell: not fitted (screening = off)."
+        best = self.best
+        t = next((u for u in self.screening_tests
+                  if u["class"] == best.spec.unscreened().label), None)
+        p = "" if t is None else f"; LRT of ell = 0: p = {t['p_value']:.3g} (null {t['null']})"
+        e = best.ell if best.spec.screened else (t["ell"] if t else None)
+        val = "—" if e is None else (f"{e['value']:.4g}" + (f" ± {e['stderr']:.2g}" if e["stderr"] else "")
+                                     + (f" [68 %: {e['ci68'][0]:.3g}, {e['ci68'][1]:.3g}]" if e["ci68"] else ""))
+        verdict = "kept" if best.spec.screened else ("dropped" if self.screening == "auto" else "not fitted")
+        return (f"Screening length ell (screening = {self.screening}): {verdict} for {best.spec.unscreened().label}"
+                f"; ell = {val} L{p}.")
 
     def report(self) -> str:
         lines = [f"Model selection ({self.criterion}, alpha = {self.alpha}): chosen {self.chosen}  "
@@ -133,6 +204,8 @@ class SelectionResult:
             p = r["min_p_vs_larger"]
             lines.append(f"  {r['class']:24s} {r['nfree']:3d} {r['deviance']:11.4g} {r['delta_aic']:8.3g} "
                          f"{r['delta_bic']:8.3g} {('—' if not math.isfinite(p) else f'{p:.3g}'):>18s}")
+        if self.screening != "off":
+            lines.append(self.screening_line())
         lines += ["", self.best.report()]
         return "\n".join(lines)
 
@@ -140,12 +213,14 @@ class SelectionResult:
 def select_class(data: CorrelationData, classes=None, q_max=None, response: ResponseData | None = None,
                  criterion="lrt", alpha=SIGNIFICANCE, rotated=(), objective="whittle", weights="model",
                  nu_ref=NU_REF, profile="auto", n_max=None, fit_offset=False, bootstrap=0, seed=0,
-                 tolerances: Tolerances = DEFAULT_TOLERANCES) -> SelectionResult:
+                 tolerances: Tolerances = DEFAULT_TOLERANCES, screening="off") -> SelectionResult:
     """Fit the candidate ``classes`` (default ``NESTED_CLASSES[dim]``; any the fitter
     supports, :func:`check_classes`) and pick the smallest supported one.  ``rotated``: class
     names also fitted in rotated axes.  ``response``: joint correlation + response fits (2D:
     identifies the gauge direction).  ``bootstrap``: resamples over packings for the chosen
-    class (its fit is redone with them)."""
+    class (its fit is redone with them).  ``screening``: ``'off'`` (no screening length),
+    ``'on'`` (every class with ``ell``), ``'auto'`` (both; ``ell`` kept only when the
+    likelihood-ratio test at ``alpha`` asks for it)."""
     if not isinstance(data, CorrelationData):
         raise ValueError(f"data must be a CorrelationData, got {type(data).__name__}")
     if response is not None and not isinstance(response, ResponseData):
@@ -163,25 +238,34 @@ def select_class(data: CorrelationData, classes=None, q_max=None, response: Resp
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     if profile not in PROFILE_RULES:
         raise ValueError(f"profile must be one of {PROFILE_RULES}, got {profile!r}")
+    if screening not in SCREENING_MODES:
+        raise ValueError(f"screening must be one of {SCREENING_MODES}, got {screening!r}")
     t0 = time.perf_counter()
     terms = [CorrelationTerm(data, q_max, objective, weights)]
     if response is not None:
         terms.append(ResponseTerm(response, n_max, fit_offset))
     K_guess = terms[0].amplitude_guess()
-    specs = [ClassSpec(c, dim) for c in names] + [ClassSpec(c, dim, True) for c in rot if c != "general"]
-    specs.sort(key=lambda s: (len(s.fit_names), s.rotated))
+    variants = {"off": (False,), "on": (True,), "auto": (False, True)}[screening]
+    specs = [ClassSpec(c, dim, False, scr) for c in names for scr in variants] + \
+        [ClassSpec(c, dim, True, scr) for c in rot if c != "general" for scr in variants]
+    specs.sort(key=lambda s: (len(s.fit_names), s.rotated, s.screened))
     fits = {}
     for spec in specs:
         inner = [fits[s.label] for s in specs if s.label in fits and spec.contains(s)]
         base = min(inner, key=lambda f: f.deviance) if inner else None
         init = None if base is None else spec.starts_from(base.voigt_matrix, K_guess, nu_ref)
+        if init and base.spec.screened:         # carry the contained fit's length
+            init = [{**p, ELL2: base.params[ELL2]} for p in init]
+        twin = fits.get(spec.unscreened().label) if spec.screened else None
+        if init and twin is not None and twin is not base:     # nested in its twin at ell = 0 too
+            init.append({**twin.params, ELL2: 0.0})
         f = fit(spec, terms, init=init or None, profile=profile, nu_ref=nu_ref, tolerances=tolerances)
         if base is not None and f.deviance > base.deviance + 1e-6 * abs(base.deviance):
             f.notes.append(f"deviance {f.deviance:.6g} above the contained class {base.name} "
                            f"({base.deviance:.6g}): the optimiser did not reach the nested optimum")
         fits[spec.label] = f
     timing = {"fits": time.perf_counter() - t0}
-    sel = SelectionResult(fits, specs, criterion, alpha, timing)
+    sel = SelectionResult(fits, specs, criterion, alpha, timing, screening)
     if bootstrap:
         best = sel.best
         t = time.perf_counter()

@@ -6,7 +6,17 @@
   basis ``{q_i sigma_ij = 0}``;
 * :class:`ClassSpec`: parameters and bounds, the model correlator and Green's function,
   containment between classes (derived from the classes' linear parameter spans, not
-  listed), and feasible interior start points.
+  listed), and feasible interior start points;
+* screening (``screened=True``): one more fit coordinate ``ell2 = ell^2 >= 0`` (units
+  ``L^2``), the grain-scale length of the lowest-order gradient term of the action,
+  ``C(q; Lambda^-1, ell) = C(q; Lambda^-1) / (1 + ell^2 q^2)``
+  (:func:`vctg_theory.screening.gradient_action_correlator`); the mean response (Green's
+  function) does not depend on it.  ``ell^2`` rather than ``ell`` or ``log ell``: the model
+  is smooth in ``ell^2`` through 0 (it extends to ``ell^2 < 0`` while ``1 + ell^2 q^2 > 0``),
+  so ``ell = 0`` is an ordinary boundary point of a regular parameter -- the likelihood-ratio
+  statistic for it is ``1/2 chi^2_0 + 1/2 chi^2_1`` (Self & Liang) and the Fisher information
+  there is finite; in ``ell`` the model is even and its information at 0 vanishes, in
+  ``log ell`` the nested point is at infinity.
 """
 from __future__ import annotations
 
@@ -21,12 +31,13 @@ from ..stable import divergence_operator
 from ..voigt import R_weights, check_dim, stress_to_voigt, voigt_size, voigt_to_stress
 
 __all__ = ["ClassSpec", "as_spec", "iso_from_K_nu", "K_nu_from_iso", "transverse_basis",
-           "voigt_rotation", "fitter_classes", "NU_MIN", "NU_MAX"]
+           "voigt_rotation", "fitter_classes", "screening_envelope", "NU_MIN", "NU_MAX", "ELL2"]
 
 NU_MIN, NU_MAX = -0.999, 0.5
 NU_EVAL_MAX = 0.5 - 1e-9        # nu = 1/2 exactly is lam = inf; evaluate just below
 NU_START_MAX = 0.45             # start points stay this far inside the incompressible bound
 START_MAX_COND = 1e4            # start points: cond(W) at most this (interior, well conditioned)
+ELL2 = "ell2"                   # the screening fit coordinate ell^2 (units L^2)
 
 
 # ============================================================================ conversions
@@ -64,6 +75,20 @@ def _euler_zyz(a, b, g):
     return rz(a) @ ry @ rz(g)
 
 
+def screening_envelope(q, ell2) -> np.ndarray:
+    """``1 / (1 + ell2 |q|^2)`` ``[nq]`` for ``q [nq, d]`` (1/L) and ``ell2`` (L^2).  Defined for
+    ``ell2 < 0`` as well while ``1 + ell2 |q|^2 > 0`` (the smooth extension the Fisher
+    information and finite differences at the boundary ``ell2 = 0`` use); ValueError beyond.
+    ``ell2 = 0`` gives exactly 1."""
+    ell2 = float(ell2)
+    if not np.isfinite(ell2):
+        raise ValueError(f"ell2 must be finite, got {ell2!r}")
+    den = 1.0 + ell2 * np.einsum("...i,...i->...", q, q)
+    if np.any(den <= 0):
+        raise ValueError(f"ell2 = {ell2:.4g}: 1 + ell2 q^2 <= 0 at the largest |q| (no correlator)")
+    return 1.0 / den
+
+
 def transverse_basis(q) -> np.ndarray:
     """Orthonormal basis ``E [nq, n, n-d]`` of ``{s : q_i s_ij = 0}`` (Voigt, tensor comps)."""
     T = divergence_operator(q)
@@ -82,13 +107,14 @@ def fitter_classes(dim: int) -> tuple:
 class ClassSpec:
     """A symmetry class in fit coordinates.
 
-    ``ClassSpec(name, dim, rotated=False)``.  ``fit_names``: fit parameters (isotropic:
-    ``K, nu``; others: the class's ``Lab``; rotated: plus ``theta0`` or ``alpha, beta,
-    gamma``); ``values(p)`` -> class parameter dict; ``correlator(q, p)`` ``[nq, n, n]``;
-    ``green(q, p)`` ``[nq, n, d]`` complex; ``voigt_matrix(p)`` the (rotated) ``Lambda^{-1}``.
+    ``ClassSpec(name, dim, rotated=False, screened=False)``.  ``fit_names``: fit parameters
+    (isotropic: ``K, nu``; others: the class's ``Lab``; rotated: plus ``theta0`` or ``alpha,
+    beta, gamma``; screened: plus ``ell2``); ``values(p)`` -> class parameter dict;
+    ``correlator(q, p)`` ``[nq, n, n]``; ``green(q, p)`` ``[nq, n, d]`` complex (independent
+    of ``ell2``); ``voigt_matrix(p)`` the (rotated) ``Lambda^{-1}``.
     """
 
-    def __init__(self, name, dim, rotated=False):
+    def __init__(self, name, dim, rotated=False, screened=False):
         self.dim = check_dim(dim)
         self.m = moduli(name, self.dim)         # ValueError for unknown classes
         if not self.m.major_symmetric:
@@ -99,9 +125,12 @@ class ClassSpec:
         if rotated and self.iso:
             raise ValueError("the isotropic class has no axes to rotate (rotated=True)")
         self.rotated = bool(rotated)
+        if not isinstance(screened, bool):
+            raise ValueError(f"screened must be True or False, got {screened!r}")
+        self.screened = screened
         self.angles = (["theta0"] if self.dim == 2 else ["alpha", "beta", "gamma"]) if rotated else []
         self.class_names = ["K", "nu"] if self.iso else list(self.m.params)
-        self.fit_names = self.class_names + self.angles
+        self.fit_names = self.class_names + self.angles + ([ELL2] if screened else [])
         self._C, self._G = correlator(self.m), green(self.m)
         n = voigt_size(self.dim)
         zero = self.m.numeric(**{k: 0.0 for k in self.m.params})
@@ -111,10 +140,14 @@ class ClassSpec:
 
     @property
     def label(self) -> str:
-        return self.name + ("_rotated" if self.rotated else "")
+        return self.name + ("_rotated" if self.rotated else "") + ("_screened" if self.screened else "")
 
     def __repr__(self):
-        return f"ClassSpec({self.name!r}, dim={self.dim}, rotated={self.rotated})"
+        return f"ClassSpec({self.name!r}, dim={self.dim}, rotated={self.rotated}, screened={self.screened})"
+
+    def unscreened(self) -> "ClassSpec":
+        """The same class without ``ell2`` (itself when not screened)."""
+        return ClassSpec(self.name, self.dim, self.rotated) if self.screened else self
 
     # -- model functions
     def values(self, p) -> dict:
@@ -135,9 +168,13 @@ class ClassSpec:
     def correlator(self, q, p) -> np.ndarray:
         Q = self.Q(p)
         if Q is None:
-            return self._C(q, **self.values(p))
-        Rv = voigt_rotation(Q)
-        return Rv @ self._C(q @ Q, **self.values(p)) @ Rv.T
+            C = self._C(q, **self.values(p))
+        else:
+            Rv = voigt_rotation(Q)
+            C = Rv @ self._C(q @ Q, **self.values(p)) @ Rv.T
+        if self.screened:
+            C = C * screening_envelope(q, p[ELL2])[..., None, None]
+        return C
 
     def green(self, q, p) -> np.ndarray:
         Q = self.Q(p)
@@ -171,9 +208,13 @@ class ClassSpec:
         Unrotated classes: the span of ``other.basis`` lies in the span of ``self.basis``
         (rank test).  A rotated class contains the same or a smaller class, rotated or not; an
         unrotated class contains no rotated one; ``general`` (rotation invariant) contains all.
+        A screened class contains its own and every contained class, screened or not (``ell2 =
+        0``); an unscreened class contains no screened one.
         """
-        if self.dim != other.dim or (self.name, self.rotated) == (other.name, other.rotated):
+        if self.dim != other.dim or (other.screened and not self.screened):
             return False
+        if (self.name, self.rotated) == (other.name, other.rotated):
+            return self.screened and not other.screened
         full = len(self.m.params) == voigt_size(self.dim) * (voigt_size(self.dim) + 1) // 2
         if other.rotated and not self.rotated and not full:
             return False
@@ -196,6 +237,8 @@ class ClassSpec:
         else:
             out = vals
         out.update({a: 0.0 for a in self.angles})
+        if self.screened:
+            out[ELL2] = 0.0
         return out
 
     def isotropic_start(self, K, nu=0.25) -> dict:
@@ -267,15 +310,20 @@ class ClassSpec:
                 P.add(nm, value=v, min=-np.pi, max=np.pi, vary=vary)
             elif nm == "beta":
                 P.add(nm, value=v, min=-np.pi / 2, max=np.pi / 2, vary=vary)
+            elif nm == ELL2:
+                if not v >= 0:
+                    raise ValueError(f"init: {ELL2} must be >= 0 (ell^2, units L^2), got {v!r}")
+                P.add(nm, value=v, min=0.0, vary=vary)
             else:
                 P.add(nm, value=v, vary=vary)
         return P
 
 
-def as_spec(cls, dim, rotated=False) -> ClassSpec:
-    """``cls`` if it is a :class:`ClassSpec` (of dimension ``dim``), else ``ClassSpec(cls, dim, rotated)``."""
+def as_spec(cls, dim, rotated=False, screened=False) -> ClassSpec:
+    """``cls`` if it is a :class:`ClassSpec` (of dimension ``dim``), else
+    ``ClassSpec(cls, dim, rotated, screened)``."""
     if isinstance(cls, ClassSpec):
         if cls.dim != dim:
             raise ValueError(f"class {cls.label} is {cls.dim}D but the data are {dim}D")
         return cls
-    return ClassSpec(cls, dim, rotated)
+    return ClassSpec(cls, dim, rotated, screened)

@@ -11,13 +11,17 @@ from ..pointforce import PointForceModel, PointForceProtocol
 from ..sampler import StressFieldSampler
 from ..voigt import check_dim
 from .data import CorrelationData, ResponseData
+from .spec import screening_envelope
 
 __all__ = ["synthetic_correlation_data", "synthetic_response_data"]
 
 
 def synthetic_correlation_data(m, values, grid=32, n_samples=16, q_max=None, seed=None,
-                               box=1.0, keep_samples=True) -> CorrelationData:
-    """Sampled-field correlation data for class ``m`` (a ``ModulusClass``) at ``values``.
+                               box=1.0, keep_samples=True, ell=0.0) -> CorrelationData:
+    """Sampled-field correlation data for class ``m`` (a ``ModulusClass``) at ``values``;
+    ``ell`` (units L, >= 0): the screening length -- each field is multiplied by
+    ``(1 + ell^2 q^2)^(-1/2)``, so its correlator is ``C(q) / (1 + ell^2 q^2)`` (``ell = 0``:
+    the same fields as without it).
 
     ``q [nq, d]``: lattice points ``0 < |q| <= q_max`` (default the largest sphere inside the
     grid's Nyquist cube); ``C [nq, n, n]`` complex mean over ``n_samples`` fields of
@@ -35,10 +39,15 @@ def synthetic_correlation_data(m, values, grid=32, n_samples=16, q_max=None, see
         raise ValueError(f"no lattice q with 0 < |q| <= q_max = {q_max}")
     if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 1:
         raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
+    if not (isinstance(ell, (int, float)) and not isinstance(ell, bool) and np.isfinite(ell) and ell >= 0):
+        raise ValueError(f"ell must be a finite number >= 0 (a length, units of L), got {ell!r}")
+    amp = np.sqrt(screening_envelope(qf[keep], float(ell) ** 2))[:, None]
     rng = smp.rng(seed)
     samples = np.empty((int(n_samples), int(keep.sum()), smp.n, smp.n), dtype=complex)
     for p in range(int(n_samples)):
         s = smp.fourier(rng).reshape(-1, smp.n)[keep]
+        if ell > 0:
+            s = s * amp
         samples[p] = s[:, :, None] * np.conj(s[:, None, :])
     return CorrelationData.from_samples(qf[keep], samples, box=smp.L, keep_samples=keep_samples)
 

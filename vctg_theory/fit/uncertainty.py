@@ -7,7 +7,9 @@
   (``{x: dev(x) - dev_min <= 1}``, others re-fitted), one-sided when it reaches a bound
   (``nu = 1/2``: the incompressible limit);
 * :func:`bootstrap` -- refits on resampled packings (terms without per-packing data are held);
-* :func:`derived_isotropic` -- ``(lam, mu, K, nu, lam/mu)`` with delta-method errors.
+* :func:`derived_isotropic` -- ``(lam, mu, K, nu, lam/mu)`` with delta-method errors;
+* :func:`derived_length` -- the screening length ``ell = sqrt(ell2)`` with its error and
+  interval (one-sided when the ``ell2`` interval reaches 0).
 """
 from __future__ import annotations
 
@@ -18,9 +20,9 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .engine import FitError, Optimum, minimize, refit
-from .spec import NU_MAX, NU_MIN, iso_from_K_nu
+from .spec import ELL2, NU_MAX, NU_MIN, iso_from_K_nu
 
-__all__ = ["covariances", "profile_interval", "bootstrap", "derived_isotropic"]
+__all__ = ["covariances", "profile_interval", "bootstrap", "derived_isotropic", "derived_length"]
 
 
 def covariances(opt: Optimum):
@@ -113,10 +115,15 @@ def bootstrap(opt: Optimum, n_boot: int, seed) -> dict:
     names = opt.free_names
     vals, failures = [], {}
     t = time.perf_counter()
+    starts = [dict(opt.params)]
+    if opt.spec.screened and opt.vary[ELL2] and opt.params[ELL2] <= 0:
+        # a start on the bound ell2 = 0 cannot leave it (zero slope of lmfit's bound transform)
+        q_max = float(np.linalg.norm(corr[0].data.q, axis=1).max())
+        starts.append({**opt.params, ELL2: 0.1 / q_max ** 2})
     for _ in range(int(n_boot)):
         idx = rng.integers(0, P, P)
         try:
-            r = minimize(opt.spec, [tm.resample(idx) for tm in opt.terms], [dict(opt.params)],
+            r = minimize(opt.spec, [tm.resample(idx) for tm in opt.terms], starts,
                          opt.fixed, opt.scale_covar, opt.tolerances)
             vals.append([r.params[nm] for nm in names])
         except (FitError, ValueError, np.linalg.LinAlgError) as exc:
@@ -170,4 +177,24 @@ def derived_isotropic(params: dict, dim: int, cov, names, nu_identified: bool, n
             for k in ("lam", "lam_over_mu"):
                 out[k]["stderr"] = None
                 out[k]["note"] = "nu at the bound 1/2: lam/mu unbounded above; lower bound only"
+    return out
+
+
+def derived_length(ell2: float, stderr, interval=None) -> dict:
+    """The screening length ``ell = sqrt(ell2)`` (units L) from the fit coordinate ``ell2``.
+
+    ``stderr`` of ``ell2`` (or None) -> delta-method ``stderr = stderr_ell2 / (2 ell)`` where
+    ``ell > stderr_ell2 / ell`` (else None: near 0 the map is not linear, use the interval);
+    ``interval`` a 68 % interval dict of ``ell2`` (covariance or profile) -> ``ci68 =
+    [sqrt(max(lo, 0)), sqrt(hi)]``, ``at_bound`` when it reaches ``ell2 = 0`` (the data give an
+    upper bound only)."""
+    ell = math.sqrt(max(float(ell2), 0.0))
+    out = {"value": ell, "units": "L", "stderr": None, "ci68": None, "at_bound": False}
+    if stderr is not None and np.isfinite(stderr) and ell > 0 and ell * ell > stderr:
+        out["stderr"] = float(stderr / (2 * ell))
+    if interval is not None and interval.get("ci68") is not None:
+        lo, hi = interval["ci68"]
+        out["ci68"] = [math.sqrt(max(lo, 0.0)), math.sqrt(max(hi, 0.0))]
+        out["at_bound"] = bool(lo <= 0 or interval.get("bound") == "lower")
+        out["ci68_method"] = interval.get("method")
     return out
