@@ -157,7 +157,8 @@ def real_space_from_lattice(q_n, C, L=1.0, n_grid=None):
 
 def _fit_spec(fit, dim):
     """``(ClassSpec, fit-coordinate parameters)`` of one entry of ``fit.json``'s ``fits``."""
-    return ClassSpec(fit["base_class"], dim, fit["rotated"]), {k: p["value"] for k, p in fit["params"].items()}
+    spec = ClassSpec(fit["base_class"], dim, fit["rotated"], fit.get("screened", False))   # absent: older fit.json
+    return spec, {k: p["value"] for k, p in fit["params"].items()}
 
 
 def _model_C(fit, dim, q):

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vctg_theory.fit import screening_line
 from vctg_theory.stats import mean_sem_scalar
 from vctg_theory.fileio import atomic_write_text, to_jsonable
 
@@ -106,6 +107,8 @@ def _fit_lines(L, scene, fitres):
     L.extend(adequacy_notes(fitres))
     L.append(f"**Selected class: {sel}** — {fitres['rule']}. Lowest AIC: {fitres['chosen_by']['aic']}; "
              f"lowest BIC: {fitres['chosen_by']['bic']}.\n")
+    if fitres.get("screening") and fitres["screening"]["mode"] != "off":
+        L.append(screening_line(fitres["screening"], sel) + "\n")
     for t in fitres["lrt"]:
         p = "n/a" if t["p_value"] is None else f"{t['p_value']:.3g}"
         L.append(f"- {t['small']} vs {t['large']}: Δdeviance = {t['delta_deviance']:.2f} on "

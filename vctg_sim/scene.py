@@ -44,6 +44,9 @@ Scene keys (unknown keys are rejected, with a suggestion for near misses)::
     workers   = 2                # processes (optional)
     method    = "fire"           # jamming minimiser (optional)
     bootstrap = 0                # bootstrap resamples over packings for the selected class
+    screening = "off"            # grain-scale length ell in C(q) = C_0/(1 + ell^2 q^2): "off",
+                                 # "on" (every class with ell) or "auto" (kept only when the
+                                 # likelihood-ratio test at SIGNIFICANCE asks for it)
 
     [correlations]               # optional
     n_theta = 36                 # angular bins (2D over (-pi, pi]; 3D polar over [0, pi])
@@ -89,7 +92,7 @@ from pathlib import Path
 import numpy as np
 
 from vctg_theory.defaults import POINT_FORCE, default_q_max
-from vctg_theory.fit import check_classes
+from vctg_theory.fit import SCREENING_MODES, check_classes
 from vctg_theory.moduli import NESTED_CLASSES
 from vctg_theory.pointforce import PointForceProtocol
 from vctg_theory.fileio import write_json
@@ -119,7 +122,7 @@ class SceneError(ValueError):
 
 
 _TOP_KEYS = {"name", "dim", "n", "phi", "A_G", "packings", "seed", "measure", "q_max", "classes",
-             "ftol", "workers", "method", "bootstrap", "correlations", "response"}
+             "ftol", "workers", "method", "bootstrap", "screening", "correlations", "response"}
 _CORR_KEYS = {"n_theta", "n_phi", "subtract_mean"}
 _RESP_KEYS = {"force", "max_centres", "n_grid", "n_theta", "symmetrize", "r0", "a", "annulus"}
 
@@ -145,6 +148,7 @@ class Scene:
     n_phi: int | None = None
     subtract_mean: bool = True
     response: dict = field(default_factory=dict)
+    screening: str = "off"
     source: str | None = None
 
     @property
@@ -261,6 +265,9 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     except ValueError as exc:
         raise SceneError(f"{src}: {exc}") from None
     bootstrap = _get(data, "bootstrap", int, src, default=0, lo=0)
+    screening = _get(data, "screening", str, src, default="off")
+    if screening not in SCREENING_MODES:
+        raise SceneError(f"{src}: key 'screening' must be one of {list(SCREENING_MODES)}, got {screening!r}")
 
     corr = data.get("correlations", {})
     if not isinstance(corr, dict):
@@ -302,7 +309,8 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     return Scene(name=nm, dim=dim, n=n, phi=phi, A_G=A_G, packings=packings, seed=seed,
                  measure=measure, q_max=q_max, classes=tuple(resolved), ftol=ftol,
                  workers=workers, method=method, bootstrap=bootstrap, n_theta=n_theta,
-                 n_phi=n_phi, subtract_mean=subtract_mean, response=resp, source=source)
+                 n_phi=n_phi, subtract_mean=subtract_mean, response=resp, screening=screening,
+                 source=source)
 
 
 def load_scene(path) -> Scene:

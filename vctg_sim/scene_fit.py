@@ -41,7 +41,7 @@ def fit_scene(scene, data: dict) -> dict:
     t = time.perf_counter()
     sel = select_class(corr, classes=list(scene.classes), q_max=scene.q_max, response=resp,
                        criterion="lrt", alpha=SIGNIFICANCE, objective=objective,
-                       bootstrap=scene.bootstrap, seed=scene.seed)
+                       bootstrap=scene.bootstrap, seed=scene.seed, screening=scene.screening)
     out = sel.summary()
     out["backend"] = BACKEND
     out["report_text"] = sel.report()

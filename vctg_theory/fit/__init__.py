@@ -19,7 +19,8 @@ from .data import AngularProfileData, CorrelationData, PointForceProtocol, Respo
 from .engine import DEFAULT_TOLERANCES, FitError, Optimum, Tolerances, minimize
 from .fits import fit, fit_correlations, fit_joint, fit_profile, make_lmfit_model
 from .result import FitResult
-from .selection import SCREENING_MODES, SelectionResult, check_classes, lrt_p_value, screening_test, select_class
+from .selection import (SCREENING_MODES, SelectionResult, check_classes, lrt_p_value, screening_line,
+                        screening_test, select_class)
 from .spec import (ELL2, NU_MAX, NU_MIN, ClassSpec, K_nu_from_iso, fitter_classes, iso_from_K_nu,
                    screening_envelope, transverse_basis)
 from .synthetic import synthetic_correlation_data, synthetic_response_data
@@ -29,7 +30,7 @@ __all__ = ["AngularProfileData", "CorrelationData", "PointForceProtocol", "Respo
            "DEFAULT_TOLERANCES", "FitError", "Optimum", "Tolerances", "minimize",
            "fit", "fit_correlations", "fit_joint", "fit_profile", "make_lmfit_model",
            "FitResult", "SelectionResult", "check_classes", "select_class", "SCREENING_MODES",
-           "lrt_p_value", "screening_test",
+           "lrt_p_value", "screening_line", "screening_test",
            "ELL2", "NU_MAX", "NU_MIN", "ClassSpec", "K_nu_from_iso", "fitter_classes", "iso_from_K_nu",
            "screening_envelope", "transverse_basis", "synthetic_correlation_data", "synthetic_response_data",
            "CorrelationTerm", "ProfileTerm", "ResponseTerm", "Term"]

@@ -11,7 +11,8 @@ only through one quartic form, so correlation-only 2D fits hold the gauge parame
 
 Screened classes (``screened=True``, fit coordinate ``ell2 = ell^2``): a start at the bound
 ``ell2 = 0`` could not leave it (lmfit's bound transform has zero slope there), so a start
-without a positive ``ell2`` is tried at each ``(ell q_max)^2`` of :data:`ELL_STARTS`.  The
+without a positive ``ell2`` is tried at each ``(ell q_max)^2`` of :data:`ELL_STARTS` (unless
+``ell2`` is held fixed).  The
 length is seen only through ``|q|``: angular profiles cannot fit it (ValueError).
 """
 from __future__ import annotations
@@ -37,7 +38,7 @@ JOINT_NU_STARTS = (None, 0.0, 0.45)     # None: nu_ref
 ELL_STARTS = (0.1, 1.0)                 # (ell q_max)^2 of the screening-length starts
 
 
-def _bases(spec, terms, init, nu_ref):
+def _bases(spec, terms, init, nu_ref, fixed=()):
     if init is None:
         K = next((t.amplitude_guess() for t in terms if t.name in ("correlation", "profile")), 1.0)
         bases = [spec.initial(K, nu_ref)]
@@ -46,16 +47,17 @@ def _bases(spec, terms, init, nu_ref):
         if not bases:
             raise ValueError("init: an empty list of start points")
     bases = [dict(b) for b in bases]
-    return _screening_starts(terms, bases) if spec.screened else bases
+    return _screening_starts(terms, bases) if spec.screened and ELL2 not in fixed else bases
 
 
 def _screening_starts(terms, bases):
-    """Each base without a positive ``ell2`` -> one start per :data:`ELL_STARTS` value."""
+    """Each base without ``ell2`` or at ``ell2 = 0`` -> one start per :data:`ELL_STARTS` value
+    (a negative one is left for :meth:`ClassSpec.parameters` to refuse)."""
     qs = [float(np.linalg.norm(t.data.q, axis=1).max()) for t in terms if t.name == "correlation"]
     q_max = max(qs) if qs else 1.0
     out = []
     for b in bases:
-        if float(b.get(ELL2, 0.0)) > 0:
+        if float(b.get(ELL2, 0.0)) != 0:
             out.append(b)
         else:
             out.extend({**b, ELL2: x / q_max ** 2} for x in ELL_STARTS)
@@ -85,7 +87,7 @@ def fit(spec: ClassSpec, terms, init=None, starts=None, fixed=(), profile="auto"
     if spec.dim == 2 and not any(t.name == "response" for t in terms):
         fx.add(spec.gauge_param())
     over = _default_overrides(spec, terms, nu_ref) if starts is None else list(starts)
-    pts = [{**b, **o} for b in _bases(spec, terms, init, nu_ref) for o in (over or [{}])]
+    pts = [{**b, **o} for b in _bases(spec, terms, init, nu_ref, fx) for o in (over or [{}])]
     opt = minimize(spec, terms, pts, fx, tolerances=tolerances)
     return FitResult.from_optimum(opt, profile=profile, bootstrap=bootstrap, seed=seed)
 

@@ -46,7 +46,7 @@ from .result import PROFILE_RULES, SCHEMA, FitResult
 from .spec import ELL2, ClassSpec, fitter_classes
 from .terms import OBJECTIVES, CorrelationTerm, ResponseTerm
 
-__all__ = ["select_class", "SelectionResult", "check_classes", "lrt_p_value", "screening_test",
+__all__ = ["select_class", "SelectionResult", "check_classes", "lrt_p_value", "screening_test", "screening_line",
            "CRITERIA", "SCREENING_MODES"]
 
 CRITERIA = ("lrt", "aic", "bic")
@@ -182,19 +182,8 @@ class SelectionResult:
             "timing_s": self.timing})
 
     def screening_line(self) -> str:
-        """One line on the screening length: mode, kept or not, ``ell`` and the test's p."""
-        if self.screening == "off":
-            return "Screening length ell: not fitted (screening = off)."
-        best = self.best
-        t = next((u for u in self.screening_tests
-                  if u["class"] == best.spec.unscreened().label), None)
-        p = "" if t is None else f"; LRT of ell = 0: p = {t['p_value']:.3g} (null {t['null']})"
-        e = best.ell if best.spec.screened else (t["ell"] if t else None)
-        val = "—" if e is None else (f"{e['value']:.4g}" + (f" ± {e['stderr']:.2g}" if e["stderr"] else "")
-                                     + (f" [68 %: {e['ci68'][0]:.3g}, {e['ci68'][1]:.3g}]" if e["ci68"] else ""))
-        verdict = "kept" if best.spec.screened else ("dropped" if self.screening == "auto" else "not fitted")
-        return (f"Screening length ell (screening = {self.screening}): {verdict} for {best.spec.unscreened().label}"
-                f"; ell = {val} L{p}.")
+        """One line on the screening length (:func:`screening_line` of the summary)."""
+        return screening_line(to_jsonable(self.screening_summary), self.chosen)
 
     def report(self) -> str:
         lines = [f"Model selection ({self.criterion}, alpha = {self.alpha}): chosen {self.chosen}  "
@@ -208,6 +197,21 @@ class SelectionResult:
             lines.append(self.screening_line())
         lines += ["", self.best.report()]
         return "\n".join(lines)
+
+
+def screening_line(screening: dict, selected: str) -> str:
+    """One line on the screening length from the summary's ``screening`` block and the
+    selected label: mode, kept or dropped, ``ell`` (units L) and the ``ell = 0`` test's p."""
+    mode = screening["mode"]
+    if mode == "off":
+        return "Screening length ell: not fitted (screening = off)."
+    t = next((u for u in screening["tests"] if selected in (u["class"], u["screened_class"])), None)
+    e = screening["ell"] if screening["kept"] else (t["ell"] if t else None)
+    val = "—" if e is None else (f"{e['value']:.4g}" + (f" ± {e['stderr']:.2g}" if e["stderr"] else "")
+                                 + (f" (68 %: {e['ci68'][0]:.3g} to {e['ci68'][1]:.3g})" if e["ci68"] else ""))
+    verdict = "kept" if screening["kept"] else "dropped"
+    p = "" if t is None else f"; likelihood-ratio test of ell = 0: p = {t['p_value']:.3g} (null {t['null']})"
+    return f"Screening length ell (screening = {mode}): {verdict} for {selected}; ell = {val} L{p}."
 
 
 def select_class(data: CorrelationData, classes=None, q_max=None, response: ResponseData | None = None,

@@ -279,8 +279,10 @@ class ClassSpec:
         return out
 
     def initial(self, K, nu=0.25) -> dict:
-        """An isotropic guess ``(K, nu)`` in fit coordinates (angles 0)."""
-        return self.isotropic_start(K, nu) if not self.iso else {"K": float(K), "nu": float(nu)}
+        """An isotropic guess ``(K, nu)`` in fit coordinates (angles 0, ``ell2 = 0``)."""
+        if not self.iso:
+            return self.isotropic_start(K, nu)
+        return {"K": float(K), "nu": float(nu)} | ({ELL2: 0.0} if self.screened else {})
 
     def gauge_param(self):
         """2D correlation-only fits: the parameter held fixed (not identified), else None."""
