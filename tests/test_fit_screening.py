@@ -234,3 +234,13 @@ def test_bad_input():
         fit_correlations(d, "isotropic", screened=True, init={"K": 1.0, "nu": 0.25, ELL2: -1.0})
     with pytest.raises(ValueError, match="screened must be True or False"):
         ClassSpec("isotropic", 2, screened="auto")
+
+
+def test_too_few_shells_is_noted_and_the_interval_is_open():
+    """Two |q| shells cannot separate K from ell: the fit says so, and the 68 % interval of
+    ell has no finite upper end (reported as unbounded, not as a number)."""
+    d = synthetic_correlation_data(moduli("isotropic", 2), ISO2, 16, 8, q_max=TWO_PI * 1.5, seed=0, ell=0.05)
+    r = fit_correlations(d, "isotropic", screened=True)
+    assert any("2 |q| shell" in n for n in r.notes)
+    assert r.ell["ci68"][1] == np.inf and r.summary()["ell"]["ci68"][1] is None
+    assert not any("shell" in n for n in fit_correlations(data2(0.05, 0), "isotropic", screened=True).notes)

@@ -27,10 +27,33 @@ from .spec import ELL2, NU_MAX
 from .uncertainty import bootstrap as run_bootstrap
 from .uncertainty import covariances, derived_isotropic, derived_length, profile_interval
 
-__all__ = ["FitResult", "PROFILE_RULES", "SCHEMA"]
+__all__ = ["FitResult", "PROFILE_RULES", "SCHEMA", "ELL_DEGENERATE", "screening_notes"]
 
 SCHEMA = "vctg.fit/1"
 PROFILE_RULES = ("auto", True, False)
+
+
+#: ell * q_min above this: C ~ K / (ell^2 q^2) on every point, only K / ell^2 is determined
+ELL_DEGENERATE = 3.0
+
+
+def screening_notes(opt: Optimum) -> list:
+    """Notes on how well a screened fit's data determine ``ell``: fewer than three ``|q|``
+    shells (``ell`` and ``K`` then trade off along a valley), or ``ell q_min`` above
+    :data:`ELL_DEGENERATE` (the envelope ``1/(ell^2 q^2)`` everywhere: only ``K/ell^2``)."""
+    if not (opt.spec.screened and opt.vary[ELL2]):
+        return []
+    qn = np.concatenate([np.linalg.norm(t.data.q, axis=1) for t in opt.terms if t.name == "correlation"])
+    shells = np.unique(np.round(qn / qn.max(), 9)).size
+    out = []
+    if shells < 3:
+        out.append(f"ell: the correlations span only {shells} |q| shell(s); ell and the moduli are "
+                   "nearly degenerate (need >= 3)")
+    x = math.sqrt(max(opt.params[ELL2], 0.0)) * float(qn.min())
+    if x > ELL_DEGENERATE:
+        out.append(f"ell: ell * q_min = {x:.3g} > {ELL_DEGENERATE}: C ~ K / (ell q)^2 on every point, only "
+                   "K / ell^2 is determined (K and ell are not)")
+    return out
 
 
 @dataclass
@@ -76,6 +99,7 @@ class FitResult:
                 if res.bootstrap["n_failed"]:
                     res.notes.append(f"bootstrap: {res.bootstrap['n_failed']} of {int(bootstrap)} "
                                      f"replicates failed ({res.bootstrap['failures']})")
+        res.notes += screening_notes(opt)
         g = opt.spec.gauge_param()
         if g is not None and not opt.vary[g]:
             res.notes.append(f"2D correlations fix the action only up to one direction: {g} held at "

@@ -207,8 +207,9 @@ def screening_line(screening: dict, selected: str) -> str:
         return "Screening length ell: not fitted (screening = off)."
     t = next((u for u in screening["tests"] if selected in (u["class"], u["screened_class"])), None)
     e = screening["ell"] if screening["kept"] else (t["ell"] if t else None)
+    end = lambda x: "unbounded" if x is None or not math.isfinite(x) else f"{x:.3g}"   # JSON: inf -> null
     val = "—" if e is None else (f"{e['value']:.4g}" + (f" ± {e['stderr']:.2g}" if e["stderr"] else "")
-                                 + (f" (68 %: {e['ci68'][0]:.3g} to {e['ci68'][1]:.3g})" if e["ci68"] else ""))
+                                 + (f" (68 %: {end(e['ci68'][0])} to {end(e['ci68'][1])})" if e["ci68"] else ""))
     verdict = "kept" if screening["kept"] else "dropped"
     p = "" if t is None else f"; likelihood-ratio test of ell = 0: p = {t['p_value']:.3g} (null {t['null']})"
     return f"Screening length ell (screening = {mode}): {verdict} for {selected}; ell = {val} L{p}."

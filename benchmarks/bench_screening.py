@@ -1,0 +1,430 @@
+"""What the screening length buys (issue 13, part 4): K (and nu in 3D) against q_max with and
+without ell on the same ensembles, and ell / d_small against pressure.
+
+    python benchmarks/bench_screening.py [--quick] [--workers 1] [--readme]
+
+Ensembles (``vctg_sim.ensemble.make_ensemble``, cached and resumable under
+``benchmarks/work/screening-*``): 2D N=1024 x 8 packings at phi = 0.85, 0.87, 0.90, 0.94 and
+3D N=1024 x 6 at phi = 0.66, 0.69, 0.73 (``--quick``: 2D N=256 x 4 at 0.86, 0.92; 3D N=256
+x 4 at 0.70).  Each packing's Fourier field is measured once up to q_max d_small = 2
+(:class:`vctg_sim.correlations.StressCorrelation`) with the scene default protocol
+(``subtract_mean = true``: each packing's mean grain stress subtracted, the paper's protocol)
+and with the raw force-balanced field (``subtract_mean = false``; issue 9: the mean
+subtraction adds -sigma_bar rho(q), a density leak).  On these fields, for q_max d_small in
+0.5 ... 2 (values with fewer than three |q| shells are skipped: with two, ell and K trade
+off along a valley and the fit can run off to K, ell -> infinity), the isotropic class is fitted by the Whittle likelihood without and with ell
+(:func:`vctg_theory.fit.fit_correlations`, ``screened``); the test of ell = 0 is
+:func:`vctg_theory.fit.screening_test` (1/2 chi^2_0 + 1/2 chi^2_1).  The drift of a modulus
+is its change between the smallest and the largest q_max, with a jackknife error over
+packings (the two fits share data, so their errors do not add).  Errors of single fits
+are the reported ones (fewer than 10 packings: the model/Fisher errors).
+
+Writes ``benchmarks/results/bench_screening[_quick].json``, ``.png`` and ``.md`` (the
+verdict); ``--readme`` copies the verdict paragraph from the JSON into README.md between
+the ``bench_screening`` markers.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vctg_theory.defaults import SIGNIFICANCE, default_q_max
+from vctg_theory.fileio import atomic_write_text, write_json
+from vctg_theory.fit import CorrelationData, fit_correlations, screening_test
+from vctg_theory.stats import mean_sem_scalar
+from vctg_theory.warnlog import WarningLog
+from vctg_sim.correlations import StressCorrelation
+from vctg_sim.ensemble import ensemble_paths, make_ensemble
+from vctg_sim.packing import PHI_J, Packing
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE / "results"
+WORK = HERE / "work"
+README = HERE.parent / "README.md"
+QD = (0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)        # q_max * d_small
+MIN_SHELLS = 3      # fewer |q| shells: ell and K trade off along a valley (K -> inf, ell -> inf)
+PROTOCOLS = {"mean-subtracted": True, "raw": False}  # subtract_mean; the first is the scene default
+PRIMARY = "mean-subtracted"
+CONFIG = {
+    "full": {2: {"n": 1024, "packings": 8, "phis": (0.85, 0.87, 0.90, 0.94)},
+             3: {"n": 1024, "packings": 6, "phis": (0.66, 0.69, 0.73)}},
+    "quick": {2: {"n": 256, "packings": 4, "phis": (0.86, 0.92)},
+              3: {"n": 256, "packings": 4, "phis": (0.70,)}},
+}
+MARK_START, MARK_END = "<!-- bench_screening:start -->", "<!-- bench_screening:end -->"
+
+
+# ----------------------------------------------------------------------------- ensembles
+def ensemble(dim, n, phi, packings, workers, progress):
+    """Jammed, converged packings of one state (made or reused under benchmarks/work)."""
+    out = WORK / f"screening-{dim}d-n{n}-phi{phi:.4f}"
+    t = time.perf_counter()
+    er = make_ensemble(dim, n, phi=phi, n_packings=packings, base_seed=0, out_dir=out,
+                       workers=workers, progress=progress)
+    pk = [Packing.load(p) for p in ensemble_paths(out)]
+    used = [p for p in pk if p.converged and p.jammed]
+    return used, {"dir": str(out.relative_to(HERE.parent)), "made": len(er.computed),
+                  "reused": len(er.skipped), "not_used": len(pk) - len(used),
+                  "time_s": time.perf_counter() - t, "warnings": list(er.warnings)}
+
+
+def fields(packings, dim, q_max, subtract_mean):
+    """``CorrelationData`` of the packings' Fourier fields up to ``q_max``."""
+    sc = StressCorrelation(q_max, dim, subtract_mean=subtract_mean)
+    F = np.array([sc.field(p) for p in packings])
+    return CorrelationData.from_fields(sc.q, F)
+
+
+def n_shells(data, q_max):
+    qn = np.linalg.norm(data.q, axis=1)
+    return int(np.unique(np.round(qn[qn <= q_max * (1 + 1e-12)], 9)).size)
+
+
+# ----------------------------------------------------------------------------- fits
+def fit_pair(data, q_max, profile="auto"):
+    """Unscreened and screened isotropic fits at ``q_max`` -> (plain, screened, test)."""
+    plain = fit_correlations(data, "isotropic", q_max=q_max, profile=profile)
+    scr = fit_correlations(data, "isotropic", q_max=q_max, screened=True, profile=profile)
+    return plain, scr, screening_test(plain, scr)
+
+
+def value(r, name):
+    """``(value, 1-sigma error or None, 68 % interval or None)`` of a fit parameter."""
+    iv = r.intervals.get(name, {})
+    return r.params[name], r.error(name), iv.get("ci68")
+
+
+def row(dim, x, q_max, plain, scr, test, d_small):
+    out = {"qd": x, "q_max": q_max, "p_value": test["p_value"], "delta_deviance": test["delta_deviance"],
+           "ell_over_d": scr.ell["value"] / d_small,
+           "ell_over_d_err": None if scr.ell["stderr"] is None else scr.ell["stderr"] / d_small,
+           "ell_over_d_ci68": None if scr.ell["ci68"] is None else [c / d_small for c in scr.ell["ci68"]]}
+    names = ("K", "nu") if dim == 3 else ("K",)
+    for tag, r in (("plain", plain), ("screened", scr)):
+        for nm in names:
+            v, e, ci = value(r, nm)
+            out[f"{nm}_{tag}"], out[f"{nm}_{tag}_err"], out[f"{nm}_{tag}_ci68"] = v, e, ci
+        out[f"success_{tag}"] = bool(r.success)
+    return out
+
+
+def jackknife_drift(data, q_lo, q_hi, dim):
+    """Drift of K (relative) and nu (3D, absolute) between ``q_lo`` and ``q_hi``, without and
+    with ell: full-data value and jackknife standard error over packings."""
+    P = data.n_packings
+    names = ("K", "nu") if dim == 3 else ("K",)
+
+    def drifts(d):
+        out = {}
+        for screened in (False, True):
+            lo = fit_correlations(d, "isotropic", q_max=q_lo, screened=screened, profile=False)
+            hi = fit_correlations(d, "isotropic", q_max=q_hi, screened=screened, profile=False)
+            tag = "screened" if screened else "plain"
+            out[f"K_{tag}"] = hi.params["K"] / lo.params["K"] - 1
+            if dim == 3:
+                out[f"nu_{tag}"] = hi.params["nu"] - lo.params["nu"]
+        return out
+    full = drifts(data)
+    reps = [drifts(data.resample([i for i in range(P) if i != j])) for j in range(P)]
+    res = {}
+    for k, v in full.items():
+        r = np.array([x[k] for x in reps])
+        se = float(np.sqrt((P - 1) / P * np.sum((r - r.mean()) ** 2)))
+        res[k] = {"value": float(v), "jackknife_se": se, "sigma": float(v / se) if se > 0 else None}
+    res["q_lo"], res["q_hi"], res["names"] = q_lo, q_hi, list(names)
+    return res
+
+
+def state(dim, n, phi, packings, workers, progress):
+    t0 = time.perf_counter()
+    used, ens = ensemble(dim, n, phi, packings, workers, progress)
+    if len(used) < (3 if dim == 3 else 2):
+        return {"dim": dim, "n": n, "phi_nominal": phi, "ensemble": ens, "skipped":
+                f"only {len(used)} jammed packings"}
+    d_small = 2 * float(np.min(used[0].radii))
+    P = {k: mean_sem_scalar(np.array([getattr(p, a) for p in used]))
+         for k, a in (("pressure", "pressure"), ("phi", "phi"), ("z_minus_ziso", "z_minus_ziso"))}
+    q_top = QD[-1] / d_small
+    out = {"dim": dim, "n": n, "phi_nominal": phi, "phi_minus_phiJ": phi - PHI_J[dim],
+           "n_packings": len(used), "d_small": d_small,
+           "pressure": {"mean": P["pressure"][0], "sem": P["pressure"][1]},
+           "phi": {"mean": P["phi"][0], "sem": P["phi"][1]},
+           "z_minus_ziso": {"mean": P["z_minus_ziso"][0], "sem": P["z_minus_ziso"][1]},
+           "default_q_max": default_q_max(n, dim), "ensemble": ens, "protocols": {}}
+    for proto, sm in PROTOCOLS.items():
+        log = WarningLog()
+        with log:
+            data = fields(used, dim, q_top * (1 + 1e-9), sm)
+            rows, skipped = [], []
+            for x in QD:
+                q_max = x / d_small
+                if n_shells(data, q_max) < MIN_SHELLS:
+                    skipped.append({"qd": x, "q_max": q_max, "shells": n_shells(data, q_max)})
+                    continue
+                rows.append(row(dim, x, q_max, *fit_pair(data, q_max), d_small))
+            q_lo, q_hi = rows[0]["q_max"], rows[-1]["q_max"]
+            drift = jackknife_drift(data, q_lo, q_hi, dim)
+            qd_def = default_q_max(n, dim)
+            dp, ds, dt = fit_pair(data, qd_def)
+        out["protocols"][proto] = {
+            "subtract_mean": sm, "rows": rows, "skipped_q_max": skipped, "drift": drift,
+            "at_default_q_max": {"q_max": qd_def, "qd": qd_def * d_small, "p_value": dt["p_value"],
+                                 "kept": bool(dt["p_value"] < SIGNIFICANCE),
+                                 "ell_over_d": ds.ell["value"] / d_small,
+                                 "ell_over_d_err": None if ds.ell["stderr"] is None else ds.ell["stderr"] / d_small,
+                                 "K_plain": dp.params["K"], "K_plain_err": dp.error("K"),
+                                 "K_screened": ds.params["K"], "K_screened_err": ds.error("K")},
+            "warnings": log.lines}
+    out["time_s"] = time.perf_counter() - t0
+    return out
+
+
+# ----------------------------------------------------------------------------- output
+def fmt(v, e=None, nd=3):
+    if v is None:
+        return "—"
+    return f"{v:.{nd}g}" + ("" if e is None else f" ± {e:.2g}")
+
+
+def pct(d):
+    return f"{100 * d['value']:+.1f} ± {100 * d['jackknife_se']:.1f} % ({fmt_sigma(d)})"
+
+
+def fmt_sigma(d):
+    return "—" if d["sigma"] is None else f"{d['sigma']:+.1f} σ"
+
+
+def verdict(res) -> dict:
+    """Numbers of the verdict (from the states of the primary protocol)."""
+    v = {"protocol": PRIMARY, "alpha": SIGNIFICANCE}
+    for dim in (2, 3):
+        ss = [s for s in res["states"] if s["dim"] == dim and "skipped" not in s]
+        if not ss:
+            continue
+        pr = [s["protocols"][PRIMARY] for s in ss]
+        before = [p["drift"]["K_plain"] for p in pr]
+        after = [p["drift"]["K_screened"] for p in pr]
+        e = {"n_states": len(ss), "qd_lo": min(p["rows"][0]["qd"] for p in pr),
+             "qd_hi": max(p["rows"][-1]["qd"] for p in pr),
+             "K_drift_before_pct": [100 * b["value"] for b in before],
+             "K_drift_before_sigma": [b["sigma"] for b in before],
+             "K_drift_after_pct": [100 * a["value"] for a in after],
+             "K_drift_after_sigma": [a["sigma"] for a in after],
+             "after_within_2sigma": sum(abs(a["sigma"] or 0) < 2 for a in after),
+             "before_beyond_2sigma": sum(abs(b["sigma"] or 0) >= 2 for b in before),
+             "ell_over_d_at_top": [p["rows"][-1]["ell_over_d"] for p in pr],
+             "ell_over_d_err_at_top": [p["rows"][-1]["ell_over_d_err"] for p in pr],
+             "p_at_top": [p["rows"][-1]["p_value"] for p in pr],
+             "kept_at_default_q_max": sum(p["at_default_q_max"]["kept"] for p in pr),
+             "pressure": [s["pressure"]["mean"] for s in ss], "phi_minus_phiJ": [s["phi_minus_phiJ"] for s in ss]}
+        if dim == 3:
+            e["nu_drift_before"] = [p["drift"]["nu_plain"]["value"] for p in pr]
+            e["nu_drift_before_sigma"] = [p["drift"]["nu_plain"]["sigma"] for p in pr]
+            e["nu_drift_after"] = [p["drift"]["nu_screened"]["value"] for p in pr]
+            e["nu_drift_after_sigma"] = [p["drift"]["nu_screened"]["sigma"] for p in pr]
+        v[f"{dim}D"] = e
+    return v
+
+
+def verdict_paragraph(res) -> str:
+    """The README paragraph: every number from ``res['verdict']``."""
+    v = res["verdict"]
+    parts = []
+    for dim in (2, 3):
+        e = v.get(f"{dim}D")
+        if not e:
+            continue
+        rng = lambda xs, f="{:+.1f}": ", ".join(f.format(x) for x in xs)
+        sig = lambda xs: ", ".join("—" if x is None else f"{x:+.1f}" for x in xs)
+        cfg = res["config"][str(dim)]
+        txt = (f"{dim}D (N = {cfg['n']} × {cfg['packings']} packings, {e['n_states']} states, "
+               f"q_max d_small {e['qd_lo']:.2g} → {e['qd_hi']:.2g}): K drifts by {rng(e['K_drift_before_pct'])} % "
+               f"without ℓ ({sig(e['K_drift_before_sigma'])} jackknife σ) and by {rng(e['K_drift_after_pct'])} % "
+               f"with ℓ ({sig(e['K_drift_after_sigma'])} σ)")
+        if dim == 3:
+            txt += (f"; ν moves by {rng(e['nu_drift_before'], '{:+.3f}')} without ℓ and by "
+                    f"{rng(e['nu_drift_after'], '{:+.3f}')} with it")
+        ells = ", ".join(fmt(a, b, 2) for a, b in zip(e["ell_over_d_at_top"], e["ell_over_d_err_at_top"]))
+        txt += (f"; ℓ/d_small = {ells} at φ − φ_J = {rng(e['phi_minus_phiJ'], '{:.3g}')} "
+                f"(P = {rng(e['pressure'], '{:.3g}')} ε/L^{dim}), kept by the test at the scene's default "
+                f"q_max in {e['kept_at_default_q_max']} of {e['n_states']} states.")
+        parts.append(txt)
+    head = (f"**Screening length** (`benchmarks/bench_screening.py`{' --quick' if res['quick'] else ''}, "
+            f"`{res['files']['md']}`; mean-subtracted field, the scene default): ")
+    return head + " ".join(parts)
+
+
+def write_markdown(res, path):
+    L = [f"# Screening length: K against q_max with and without ℓ, ℓ/d_small against pressure "
+         f"({'quick' if res['quick'] else 'full'})\n",
+         "Every number below is in `" + res["files"]["json"] + "`. Fits: isotropic class, Whittle likelihood of "
+         "the lattice correlations, each packing's field measured once; ℓ enters as C = C₀/(1 + ℓ²q²) "
+         "(fit coordinate ℓ², ℓ = 0 tested with the boundary null ½χ²₀ + ½χ²₁). Drift = change between the "
+         "smallest and the largest q_max, K relative, ν absolute, ± jackknife s.e. over packings. 2D "
+         "correlations fix K_2D only (ν is a gauge). Errors of single fits: model (Fisher) errors "
+         "(fewer than 10 packings).\n",
+         "## Verdict\n", verdict_paragraph(res) + "\n"]
+    for proto in PROTOCOLS:
+        L.append(f"## Protocol: {proto} field (subtract_mean = {str(PROTOCOLS[proto]).lower()})"
+                 + (" — the scene default" if proto == PRIMARY else "") + "\n")
+        L.append("| dim | φ_nom | φ − φ_J | P (ε/L^d) | d_small | q_max d_small | K drift without ℓ | K drift with ℓ "
+                 "| ν drift without ℓ | ν drift with ℓ | ℓ/d_small (top q_max) | p(ℓ = 0) top | kept at default q_max |")
+        L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for s in res["states"]:
+            if "skipped" in s:
+                L.append(f"| {s['dim']} | {s['phi_nominal']} | — | — | — | — | skipped: {s['skipped']} | | | | | | |")
+                continue
+            p = s["protocols"][proto]
+            dr, top, dq = p["drift"], p["rows"][-1], p["at_default_q_max"]
+            nu = (lambda k: fmt(dr[k]["value"], dr[k]["jackknife_se"], 2) + f" ({fmt_sigma(dr[k])})") if s["dim"] == 3 \
+                else (lambda k: "—")
+            ell = fmt(top["ell_over_d"], top["ell_over_d_err"], 2)
+            if top["ell_over_d_ci68"]:
+                ell += " [" + ", ".join("∞" if c is None else f"{c:.2g}" for c in top["ell_over_d_ci68"]) + "]"
+            L.append(f"| {s['dim']} | {s['phi_nominal']} | {s['phi_minus_phiJ']:.3g} | "
+                     f"{fmt(s['pressure']['mean'], s['pressure']['sem'])} | {s['d_small']:.4g} | "
+                     f"{p['rows'][0]['qd']:.2g} → {top['qd']:.2g} | {pct(dr['K_plain'])} | {pct(dr['K_screened'])} | "
+                     f"{nu('nu_plain')} | {nu('nu_screened')} | {ell} | {top['p_value']:.2g} | "
+                     f"{'yes' if dq['kept'] else 'no'} (q_max d_small = {dq['qd']:.2g}, p = {dq['p_value']:.2g}) |")
+        L.append("")
+        L.append("K per q_max (without ℓ / with ℓ):\n")
+        for s in res["states"]:
+            if "skipped" in s:
+                continue
+            p = s["protocols"][proto]
+            cells = "; ".join(f"{r['qd']:.2g}: {fmt(r['K_plain'], r['K_plain_err'])} / "
+                              f"{fmt(r['K_screened'], r['K_screened_err'])}" for r in p["rows"])
+            L.append(f"- {s['dim']}D φ = {s['phi_nominal']}: {cells}")
+        L.append("")
+    L.append(f"Wall time {res['time_s']:.0f} s; load average {res['machine']['loadavg']} → "
+             f"{res['machine']['loadavg_end']}.\n")
+    atomic_write_text(path, "\n".join(L) + "\n")
+
+
+def chart(res, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    cols = [("2D K", 2, "K"), ("3D K", 3, "K"), ("3D ν", 3, "nu")]
+    fig, axs = plt.subplots(len(PROTOCOLS), 4, figsize=(17, 4.2 * len(PROTOCOLS)), layout="constrained",
+                            squeeze=False)
+    colours = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00"]
+    for i, proto in enumerate(PROTOCOLS):
+        for j, (title, dim, nm) in enumerate(cols):
+            ax = axs[i, j]
+            ss = [s for s in res["states"] if s["dim"] == dim and "skipped" not in s]
+            for c, s in zip(colours, ss):
+                rows = s["protocols"][proto]["rows"]
+                x = np.array([r["qd"] for r in rows])
+                ref = rows[0]["K_plain"] if nm == "K" else 0.0
+                scale = ref if nm == "K" else 1.0
+                for tag, mk, ls, dx in (("plain", "o", "--", -0.01), ("screened", "s", "-", 0.01)):
+                    y = np.array([r[f"{nm}_{tag}"] for r in rows])
+                    e = np.array([np.nan if r[f"{nm}_{tag}_err"] is None else r[f"{nm}_{tag}_err"] for r in rows])
+                    ax.errorbar(x + dx, y / scale, e / scale, color=c, marker=mk, ls=ls, ms=4, capsize=2,
+                                mfc="white" if tag == "plain" else c,
+                                label=f"φ = {s['phi_nominal']} {'with ℓ' if tag == 'screened' else 'without ℓ'}")
+            ax.set_xlabel("q_max · d_small")
+            ax.set_ylabel("K / K(without ℓ, smallest q_max)" if nm == "K" else "ν")
+            if nm == "nu":
+                ax.axhline(0.5, color="grey", lw=0.8, ls=":")
+            ax.set_title(f"{title} — {proto} field")
+            ax.legend(fontsize=6, ncol=2)
+        ax = axs[i, 3]
+        for dim, mk in ((2, "o"), (3, "^")):
+            ss = [s for s in res["states"] if s["dim"] == dim and "skipped" not in s]
+            if not ss:
+                continue
+            Pm = np.array([s["pressure"]["mean"] * s["d_small"] ** (dim - 1) for s in ss])
+            top = [s["protocols"][proto]["rows"][-1] for s in ss]
+            y = np.array([t["ell_over_d"] for t in top])
+            # 68 % interval where it exists (one-sided at ell = 0), else +- the error
+            ci = [t["ell_over_d_ci68"] or [y_ - (t["ell_over_d_err"] or 0), y_ + (t["ell_over_d_err"] or 0)]
+                  for y_, t in zip(y, top)]
+            lo = np.array([y_ - c[0] for y_, c in zip(y, ci)])
+            hi = np.array([(np.nan if c[1] is None else c[1]) - y_ for y_, c in zip(y, ci)])
+            ax.errorbar(Pm, y, [lo, hi], marker=mk, ls="-", capsize=3, label=f"{dim}D (q_max d_small = {top[0]['qd']:.2g})")
+        ax.set_xscale("log")
+        ax.set_xlabel("pressure P · d_small^(d−1) (ε / d_small)")
+        ax.set_ylabel("ℓ / d_small")
+        ax.set_title(f"screening length vs pressure — {proto} field")
+        ax.legend(fontsize=7)
+    fig.suptitle("Does ℓ remove the q_max drift of the fitted moduli? (errors: 1σ; ℓ: 68 % interval)")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def update_readme(paragraph: str) -> None:
+    text = README.read_text()
+    block = f"{MARK_START}\n{paragraph}\n{MARK_END}"
+    if MARK_START in text:
+        text = re.sub(re.escape(MARK_START) + r".*?" + re.escape(MARK_END), lambda _: block, text, flags=re.S)
+    else:
+        raise SystemExit(f"README.md has no {MARK_START} marker: add one where the paragraph goes")
+    atomic_write_text(README, text)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="small ensembles (a few minutes)")
+    ap.add_argument("--workers", type=int, default=1, help="jamming processes (default 1: shared cores)")
+    ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--readme", action="store_true", help="copy the verdict paragraph into README.md")
+    ap.add_argument("--from-json", action="store_true", help="rewrite md/png/README from the saved JSON only")
+    a = ap.parse_args()
+    tag = "bench_screening" + ("_quick" if a.quick else "")
+    OUT.mkdir(exist_ok=True)
+    WORK.mkdir(exist_ok=True)
+    files = {k: f"benchmarks/results/{tag}.{k}" for k in ("json", "png", "md")}
+    if a.from_json:
+        res = json.loads((OUT / f"{tag}.json").read_text())
+    else:
+        cfg = CONFIG["quick" if a.quick else "full"]
+        t0 = time.perf_counter()
+        res = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                           "loadavg": [round(x, 2) for x in os.getloadavg()]},
+               "quick": a.quick, "config": {str(k): {**v, "phis": list(v["phis"])} for k, v in cfg.items()},
+               "qd_grid": list(QD), "primary_protocol": PRIMARY, "significance": SIGNIFICANCE,
+               "files": files, "states": []}
+        for dim in (2, 3):
+            c = cfg[dim]
+            for phi in c["phis"]:
+                print(f"{dim}D N={c['n']} phi={phi}: ensemble, fields, fits ...", flush=True)
+                s = state(dim, c["n"], phi, c["packings"], a.workers, not a.no_progress)
+                res["states"].append(s)
+                if "skipped" in s:
+                    print(f"  skipped: {s['skipped']}")
+                    continue
+                for proto, p in s["protocols"].items():
+                    dr = p["drift"]
+                    line = (f"  {proto:15s} K drift {p['rows'][0]['qd']:.2g}->{p['rows'][-1]['qd']:.2g}: "
+                            f"without ell {pct(dr['K_plain'])}, with ell {pct(dr['K_screened'])}; "
+                            f"ell/d_small(top) = {fmt(p['rows'][-1]['ell_over_d'], p['rows'][-1]['ell_over_d_err'], 2)}, "
+                            f"p = {p['rows'][-1]['p_value']:.2g}")
+                    if dim == 3:
+                        line += (f"; nu drift {fmt(dr['nu_plain']['value'], dr['nu_plain']['jackknife_se'], 2)} -> "
+                                 f"{fmt(dr['nu_screened']['value'], dr['nu_screened']['jackknife_se'], 2)}")
+                    print(line, flush=True)
+                print(f"  ({s['time_s']:.0f} s)", flush=True)
+        res["time_s"] = time.perf_counter() - t0
+        res["machine"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
+        res["verdict"] = verdict(res)
+        write_json(OUT / f"{tag}.json", res)
+    write_markdown(res, OUT / f"{tag}.md")
+    chart(res, OUT / f"{tag}.png")
+    para = verdict_paragraph(res)
+    print(para)
+    if a.readme:
+        update_readme(para)
+    print(f"wrote {files['json']}, {files['png']}, {files['md']}")
+
+
+if __name__ == "__main__":
+    main()
