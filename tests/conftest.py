@@ -34,10 +34,21 @@ def _remove_orphaned_caches() -> None:
             continue               # alive, another user's
 
 
-_remove_orphaned_caches()
-SESSION_CACHE_DIR = Path(tempfile.mkdtemp(prefix=f"{CACHE_PREFIX}{os.getpid()}-"))
+def _session_cache_dir() -> Path:
+    """The controller makes (and at exit removes) the session's cache dir; pytest-xdist
+    workers inherit it through the environment and share it, so a kernel one worker
+    generated is read, not regenerated, by the other (writes are atomic)."""
+    inherited = os.environ.get("VCTG_CACHE_DIR", "")
+    if os.environ.get("PYTEST_XDIST_WORKER") and Path(inherited).name.startswith(CACHE_PREFIX):
+        return Path(inherited)
+    _remove_orphaned_caches()
+    d = Path(tempfile.mkdtemp(prefix=f"{CACHE_PREFIX}{os.getpid()}-"))
+    atexit.register(shutil.rmtree, d, ignore_errors=True)
+    return d
+
+
+SESSION_CACHE_DIR = _session_cache_dir()
 os.environ["VCTG_CACHE_DIR"] = str(SESSION_CACHE_DIR)
-atexit.register(shutil.rmtree, SESSION_CACHE_DIR, ignore_errors=True)
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

@@ -53,7 +53,7 @@ def normalised(source: str) -> list[str]:
 @pytest.mark.parametrize("what,dim,name", CASES)
 def test_generated_kernel_matches_golden(what, dim, name, request):
     path = golden_path(what, dim, name)
-    K = Kernel(vt.moduli(name, dim), what)
+    K = Kernel(vt.moduli(name, dim), what, "closed")
     assert cache_path(K.cache_key).is_relative_to(SESSION_CACHE_DIR)   # never a user's cache
     source = cached_kernel(K.cache_key, K.regenerate)[1]
     old = path.read_text() if path.exists() else ""

@@ -216,7 +216,9 @@ def closed_form(dim, sign, k0):
     return lambda pts: np.array([np.array(f(*p), dtype=float) for p in pts])
 
 
-@pytest.mark.parametrize("dim,sign", [(2, 1), (2, -1), (3, 1), pytest.param(3, -1, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("dim,sign", [(2, 1), pytest.param(2, -1, marks=pytest.mark.slow),
+                                      pytest.param(3, 1, marks=pytest.mark.slow),
+                                      pytest.param(3, -1, marks=pytest.mark.slow)])
 def test_realspace_matches_isotropic_closed_form(dim, sign, rng):
     k0 = 1.7
     pts = rng.normal(size=(3, dim)) * 1.5

@@ -12,8 +12,8 @@ Which symbolic form a kernel is generated from (``form``):
   the matrix is accurate to ~1e-15 relative to its norm everywhere, including on and
   near the coordinate planes where the Morera and Maxwell gauges degenerate (the
   numerically inverted gauge-fixed ``B(q)`` loses all digits there; see the tests).
-* ``'auto'`` — closed in 2D and for 3D classes with at most 3 parameters, else projector
-  (always projector for classes with non-polynomial entries, e.g. a rotation angle).
+* ``'auto'`` — closed in 2D and for the 3D isotropic class, else projector (always
+  projector for classes with non-polynomial entries, e.g. a rotation angle).
 
 Near incompressibility (``nu -> 1/2``) ``W`` has a huge eigenvalue and the projector's
 subtraction loses ``~cond(W)^2 eps``: a call then switches to the stable action-matrix
@@ -59,7 +59,10 @@ def _resolve_form(m: ModulusClass, form: str) -> str:
         # e.g. a rotation angle parameter: cancelling trigonometric rational forms is
         # slow and buys nothing; the structured projector is exact in the angle
         return "projector"
-    return "closed" if (m.dim == 2 or len(m.params) <= 3) else "projector"
+    # 3D: only the isotropic closed form is cheap (~4 s of sympy); the cubic one costs
+    # 12-140 s (PYTHONHASHSEED dependent) and is no more accurate than the projector,
+    # which hands over to the stable route above cond(W) = 100 (same 10 cond eps bound)
+    return "closed" if (m.dim == 2 or m.name == "isotropic") else "projector"
 
 
 def symbolic_correlator(m: ModulusClass, form: str = "closed") -> sp.Matrix:
