@@ -87,7 +87,7 @@ def row_result(scene: Scene, res: dict, data_path: Path, ref: dict) -> dict:
             "K_at_paper_N": K["value"] * s, "pressure_corr_qmean": pq,
             "K_N_over_P2": K["value"] * scene.n / e["pressure"]["mean"] ** 2,
             "K_N_over_P2_paper": ref["K"] * N_PAPER[scene.dim] / ref["P_G"] ** 2,
-            "objective": f["objective"], "q_max": scene.q_max, "subtract_mean": scene.subtract_mean,
+            "objective": f["objective"], "q_max": scene.q_max, "protocol": scene.correlation_protocol, "leak": scene.leak,
             "notes": f["notes"], "warnings": f["warnings"], "timings_s": res["timings_s"]}
 
 
@@ -137,7 +137,7 @@ def write_markdown(path: Path, res: dict) -> None:
           + ", ".join(f"{r['scene']}: paper {r['K_N_over_P2_paper']:.3g}, ours {r['K_N_over_P2']:.3g}"
                       for r in res["rows"]) + ".", "",
           "Protocol per row: " + "; ".join(f"{r['scene']}: {r['objective']}, q_max = {r['q_max']:.3g}, "
-                                           f"subtract_mean = {r['subtract_mean']}" for r in res["rows"]) + ".", "",
+                                           f"correlations.protocol = {r['protocol']} (leak {r['leak']})" for r in res["rows"]) + ".", "",
           f"Wall time {res['wall_s_total']:.0f} s; load average {res['machine']['loadavg_start']} → "
           f"{res['machine']['loadavg_end']}.", ""]
     atomic_write_text(path, "\n".join(L) + "\n")

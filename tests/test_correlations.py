@@ -119,7 +119,7 @@ def test_gauss_law_transversality(packings2d, packings3d):
         a = np.mean([p.radii.mean() for p in ps])
         ratios = {}
         for sub in (False, True):
-            sc = StressCorrelation(2 * np.pi * 1.0001, dim, subtract_mean=sub)
+            sc = StressCorrelation(2 * np.pi * 1.0001, dim, protocol="paper" if sub else "force_balanced")
             for p in ps:
                 sc.compute(p)
             qn = np.linalg.norm(sc.q, axis=1)
@@ -206,3 +206,51 @@ def test_bad_input_errors():
         StressCorrelation(10.0, 2, n_theta=0)
     with pytest.raises(ValueError, match="packing"):
         sc.compute(object())
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_paper_protocol_leak_is_what_the_mean_subtraction_adds(dim):
+    """C(paper) - C_leak equals C(force_balanced) of the same grains, per packing and in the
+    mean (the leak is measured from the same fields, density and mean stresses)."""
+    from vctg_sim.correlations import mean_subtraction_leak
+    fields = [_random_field(dim, 150, seed=s) for s in range(4)]
+    fb = StressCorrelation(18.0, dim)
+    pa = StressCorrelation(18.0, dim, protocol="paper")
+    for f in fields:
+        fb.compute(f)
+        pa.compute(f)
+        one = mean_subtraction_leak(pa.last_field[None], pa.last_density[None], pa.last_mean_stress[None])[0]
+        R, F = fb.last_field, pa.last_field
+        direct = F[:, :, None] * np.conj(F[:, None, :]) - R[:, :, None] * np.conj(R[:, None, :])
+        assert np.abs(one - direct).max() <= 1e-10 * np.abs(direct).max()
+        assert np.allclose(one, np.conj(np.swapaxes(one, -1, -2)), rtol=0, atol=1e-12 * np.abs(one).max())
+    scale = np.abs(fb.C).max()
+    assert fb.C_leak is None and np.abs(pa.C_leak).max() > 0.1 * scale     # the leak is not small
+    assert np.abs(pa.C - pa.C_leak - fb.C).max() <= 1e-10 * scale
+    with pytest.raises(ValueError, match="protocol must be one of"):
+        StressCorrelation(18.0, dim, protocol="mean_subtracted")
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_gauss_residual_zero_for_divergence_free_fields_small_for_packings(dim):
+    """A field in the null space of T(q) has residual ~1e-16; a jammed packing's force-balanced
+    field ~ (q a)^2 at the smallest shell, its mean-subtracted field of order 0.1-1."""
+    from vctg_sim.correlations import gauss_residual
+    from vctg_sim.packing import jam
+    from vctg_theory.stable import divergence_operator
+    rng = np.random.default_rng(dim)
+    q = rng.normal(size=(20, dim)) * 10
+    null = np.array([np.linalg.svd(T)[2][dim:].T for T in divergence_operator(q)])   # [nq, n, n-d]
+    F = np.einsum("qak,qk->qa", null, rng.normal(size=(20, null.shape[2])) + 1j * rng.normal(size=(20, null.shape[2])))
+    assert gauss_residual(q, F).max() < 1e-14
+    p = jam(dim, 256 if dim == 2 else 216, phi=0.88 if dim == 2 else 0.69, seed=1)
+    assert p.converged
+    a = p.radii.mean()
+    res = {}
+    for proto in ("force_balanced", "paper"):
+        sc = StressCorrelation(2 * np.pi * 1.0001, dim, protocol=proto).compute(p)
+        res[proto] = np.median(gauss_residual(sc.q, sc.last_field))
+    assert res["force_balanced"] < (2 * np.pi * a) ** 2, res
+    assert res["paper"] > 0.05 and res["paper"] > 5 * res["force_balanced"], res
+    with pytest.raises(ValueError, match="fields must have shape"):
+        gauss_residual(q, F[:, :2])

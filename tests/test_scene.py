@@ -155,13 +155,21 @@ def test_fit_failure_is_reported_not_substituted(tmp_path, monkeypatch, capsys):
     assert (out / "data.npz").is_file() and (out / "figures" / "ensemble.png").is_file()
 
 
-def test_subtract_mean_key_parsed_and_typed():
+def test_correlation_protocol_and_leak_keys_parsed_and_validated():
     base = {"dim": 2, "n": 128, "phi": 0.88, "packings": 2}
-    assert parse_scene(dict(base), source="t.toml").subtract_mean is True      # paper default
-    s = parse_scene(dict(base, correlations={"subtract_mean": False}), source="t.toml")
-    assert s.subtract_mean is False
-    with pytest.raises(SceneError, match="correlations.subtract_mean"):
-        parse_scene(dict(base, correlations={"subtract_mean": "no"}), source="t.toml")
+    s = parse_scene(dict(base), source="t.toml")
+    assert s.correlation_protocol == "force_balanced" and not s.subtract_mean and not s.models_leak
+    s = parse_scene(dict(base, correlations={"protocol": "paper"}), source="t.toml")
+    assert s.subtract_mean and s.models_leak                     # the leak modelled by default
+    s = parse_scene(dict(base, correlations={"protocol": "paper", "leak": "ignore"}), source="t.toml")
+    assert s.subtract_mean and not s.models_leak
+    bad = [({"protocol": "mean"}, "correlations.protocol"), ({"protocol": 1}, "correlations.protocol"),
+           ({"protocol": "paper", "leak": "fit"}, "correlations.leak"),
+           ({"leak": "model"}, "only used with correlations.protocol"),
+           ({"subtract_mean": True}, "replaced by 'correlations.protocol'")]
+    for corr, msg in bad:
+        with pytest.raises(SceneError, match=msg):
+            parse_scene(dict(base, correlations=corr), source="t.toml")
 
 
 def test_shipped_scenes_parse_and_3d_classes_are_ordered_by_size():

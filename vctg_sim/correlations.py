@@ -5,8 +5,13 @@ Conventions (DESIGN.md sections 1, 2, 5):
 * Voigt order 2D ``(xx, yy, xy)``, 3D ``(xx, yy, zz, xy, xz, yz)``, tensor components.
 * Forward transform as a lattice sum over grains, ``f(q) = sum_g f_g exp(+i q.r_g)``,
   on the box lattice ``q = 2 pi n / L`` with ``0 < |q| <= q_max`` (``n`` integer vector).
-* ``Delta sigma^p(q) = sum_g (sigma_g - mean_g sigma_g) exp(+i q.r_g)`` over the
-  non-rattlers of packing ``p``, no ``1/N`` factor.  ``C_ab(q) = <Delta sigma_a(q)
+* ``Delta sigma^p(q) = sum_g sigma_g exp(+i q.r_g)`` over the non-rattlers of packing
+  ``p``, no ``1/N`` factor (protocol ``'force_balanced'``, the default: force balance makes
+  ``q_i sigma_ij(q)`` vanish up to grain-scale corrections, as the theory's Gauss law
+  demands).  Protocol ``'paper'`` subtracts each packing's mean grain stress first, which
+  adds ``-sigma_bar rho(q)`` (``rho(q) = sum_g exp(+i q.r_g)``), a term that is *not*
+  divergence free; its contribution to ``C`` (the leak) is measured alongside from the same
+  packings (:func:`mean_subtraction_leak`).  ``C_ab(q) = <Delta sigma_a(q)
   Delta sigma_b(-q)>_p = <Delta sigma_a(q) conj(Delta sigma_b(q))>_p`` (the fields are real).
 
 Units: grain stresses are force moments (force x length, energy scale eps = 1, L = 1);
@@ -25,7 +30,8 @@ Main objects
 * :func:`coarse_grain` and :class:`RealSpaceCorrelation` -- box-averaged stress field on
   a grid and its real-space correlation map by FFT.
 * :func:`hammer` -- the paper's Hammer projection, :func:`divergence` -- ``q_i C_(ij),b``
-  (Gauss-law check).
+  (Gauss-law check), :func:`gauss_residual` -- ``|q . sigma(q)| / (|q| |sigma(q)|)`` of
+  measured fields, :func:`mean_subtraction_leak` -- what the paper protocol adds to ``C``.
 """
 from __future__ import annotations
 
@@ -44,7 +50,10 @@ from .space import wrap
 __all__ = [
     "q_lattice", "fourier_sum", "fourier_sum_direct", "StressField", "StressCorrelation",
     "coarse_grain", "RealSpaceCorrelation", "hammer", "divergence", "box_lengths",
+    "gauss_residual", "mean_subtraction_leak", "PROTOCOLS",
 ]
+
+PROTOCOLS = ("force_balanced", "paper")
 
 _TWO_PI = 2.0 * np.pi
 
@@ -245,6 +254,43 @@ def divergence(q, C) -> np.ndarray:
     return np.einsum("qja,qab->qjb", divergence_operator(q), C)
 
 
+def gauss_residual(q, fields) -> np.ndarray:
+    """Gauss-law residual ``|q_i sigma_ij(q)| / (|q| |sigma(q)|)`` of measured Fourier
+    fields: ``q [nq, d]``, ``fields [..., nq, n]`` complex Voigt -> ``[..., nq]``
+    (dimensionless; ``|sigma|`` the tensor norm, off-diagonals counted twice).  Zero for a
+    divergence-free field; of order ``|q| a`` for the force-balanced lattice sum of a
+    packing (grain size ``a``), of order one for the mean-subtracted field."""
+    q = np.asarray(q, dtype=float)
+    f = np.asarray(fields)
+    d = q.shape[1]
+    n = voigt_size(d)
+    if f.shape[-2:] != (q.shape[0], n):
+        raise ValueError(f"fields must have shape (..., {q.shape[0]}, {n}) for q of shape {q.shape}; "
+                         f"got {f.shape}")
+    div = np.einsum("qja,...qa->...qj", divergence_operator(q), f)
+    w = np.r_[np.ones(d), np.full(n - d, 2.0)]
+    norm_f = np.sqrt(np.einsum("a,...a->...", w, np.abs(f) ** 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.linalg.norm(div, axis=-1) / (np.linalg.norm(q, axis=1) * norm_f)
+
+
+def mean_subtraction_leak(fields, density, mean_stress) -> np.ndarray:
+    """What subtracting each packing's mean stress adds to its ``C``: with the paper's field
+    ``F = R - sigma_bar rho`` (``R`` the force-balanced field), ``F F^H - R R^H =
+    -(sigma_bar rho F^H + F rho^* sigma_bar^T + |rho|^2 sigma_bar sigma_bar^T)``.
+
+    ``fields [P, nq, n]`` (the paper's ``F``), ``density [P, nq]`` (``rho(q)`` of the same
+    grains), ``mean_stress [P, n]`` -> ``[P, nq, n, n]`` complex, Hermitian per q.
+    """
+    F, rho, sb = np.asarray(fields), np.asarray(density), np.asarray(mean_stress, dtype=float)
+    if F.ndim != 3 or rho.shape != F.shape[:2] or sb.shape != (F.shape[0], F.shape[2]):
+        raise ValueError(f"fields [P, nq, n], density [P, nq], mean_stress [P, n] expected; got "
+                         f"{F.shape}, {rho.shape}, {sb.shape}")
+    a = (rho[:, :, None] * sb[:, None, :])[..., :, None] * np.conj(F)[..., None, :]
+    return -(a + np.conj(np.swapaxes(a, -1, -2))
+             + (np.abs(rho) ** 2)[:, :, None, None] * (sb[:, :, None] * sb[:, None, :])[:, None])
+
+
 def _bin_matrix(idx, n_bins) -> sps.csr_matrix:
     """Sparse ``[n_bins, nq]`` 0/1 matrix summing lattice points into bins (idx < 0: dropped)."""
     ok = idx >= 0
@@ -257,8 +303,9 @@ class StressCorrelation(RunningMean):
     """Accumulate ``C_ab(q) = <Delta sigma_a(q) Delta sigma_b(-q)>`` over packings (freud style).
 
     Parameters (constructor): ``q_max`` (> 0, units 1/L), ``dim``, ``box`` (default 1),
-    ``subtract_mean`` (subtract each packing's mean grain stress, DESIGN section 5; default
-    True), angular bins ``n_theta`` (2D: bins of ``theta = atan2(q_y, q_x)`` over
+    ``protocol`` (``'force_balanced'``, default: the raw lattice sum, divergence free up to
+    grain-scale terms; ``'paper'``: each packing's mean grain stress subtracted, DESIGN
+    section 5, the leak it adds measured as ``C_leak``), angular bins ``n_theta`` (2D: bins of ``theta = atan2(q_y, q_x)`` over
     ``(-pi, pi]``, default 36; 3D: bins of the polar angle over ``[0, pi]``, default 18)
     and ``n_phi`` (3D azimuth bins over ``(-pi, pi]``, default 36), ``n_radial`` (|q| bins
     over ``[pi / L, q_max]``, default width about the lattice spacing ``2 pi / L``).
@@ -271,14 +318,17 @@ class StressCorrelation(RunningMean):
     :meth:`pressure_correlation`, :meth:`real_space`.
     """
 
-    def __init__(self, q_max: float, dim: int, box=1.0, subtract_mean: bool = True,
+    def __init__(self, q_max: float, dim: int, box=1.0, protocol: str = "force_balanced",
                  n_theta: int | None = None, n_phi: int | None = None,
                  n_radial: int | None = None):
         self.dim = check_dim(dim)
         self.L = box_lengths(box, self.dim)
         self.q_max = float(q_max)
         self._q, self._nvec = q_lattice(q_max, self.L, self.dim)   # validates q_max
-        self.subtract_mean = bool(subtract_mean)
+        if protocol not in PROTOCOLS:
+            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
+        self.protocol = protocol
+        self.subtract_mean = protocol == "paper"
         self.n = voigt_size(self.dim)
         q, qn = self._q, np.linalg.norm(self._q, axis=1)
         self._dV = float(np.prod(_TWO_PI / self.L))                 # q-space cell volume
@@ -319,7 +369,7 @@ class StressCorrelation(RunningMean):
     def reset(self):
         """Forget all accumulated packings; returns self."""
         super().reset()
-        self.last_field = None
+        self.last_field = self.last_density = self.last_mean_stress = None
         return self
 
     def field(self, packing) -> np.ndarray:
@@ -328,7 +378,9 @@ class StressCorrelation(RunningMean):
         if not np.allclose(L, self.L, rtol=1e-12, atol=0):
             raise ValueError(f"packing box {L} differs from the accumulator's box {self.L}")
         if self.subtract_mean:
-            sv = sv - sv.mean(axis=0)
+            self.last_mean_stress = sv.mean(axis=0)
+            self.last_density = fourier_sum(pos, np.ones((pos.shape[0], 1)), L, self._nvec)[:, 0]
+            sv = sv - self.last_mean_stress
         return fourier_sum(pos, sv, L, self._nvec)
 
     def compute(self, packing, reset: bool = False):
@@ -340,7 +392,11 @@ class StressCorrelation(RunningMean):
         flat = Cp.reshape(Cp.shape[0], -1)
         dP = F[:, :self.dim].sum(axis=1) / self.dim
         PP = np.abs(dP) ** 2
-        self._add(C=Cp,
+        extra = {}
+        if self.subtract_mean:
+            extra["leak"] = mean_subtraction_leak(F[None], self.last_density[None],
+                                                  self.last_mean_stress[None])[0]
+        self._add(C=Cp, **extra,
                       ang=(self._Bang @ flat).reshape(-1, self.n, self.n),
                       rad=(self._Brad @ flat).reshape(-1, self.n, self.n),
                       PP=PP, PPm=np.array(PP.mean()))
@@ -369,6 +425,13 @@ class StressCorrelation(RunningMean):
     @property
     def C_err(self) -> np.ndarray:
         return self._sem("C")
+
+    @property
+    def C_leak(self) -> np.ndarray | None:
+        """Protocol ``'paper'``: the mean over packings of what the mean subtraction added to
+        ``C`` ``[nq, n, n]`` complex (``C - C_leak`` is the force-balanced field's ``C``);
+        ``None`` for ``'force_balanced'``."""
+        return self._mean("leak") if self.subtract_mean else None
 
     def _profile(self, key, count, measure, kind):
         self._require()
@@ -490,7 +553,7 @@ class RealSpaceCorrelation(RunningMean):
     def reset(self):
         """Forget all accumulated packings; returns self."""
         super().reset()
-        self.last_field = None
+        self.last_field = self.last_density = self.last_mean_stress = None
         return self
 
     def compute(self, packing, reset: bool = False):

@@ -25,13 +25,13 @@ from vctg_theory.kernels import correlator
 from vctg_theory.stats import mean_sem
 from vctg_theory.warnlog import WarningLog
 
-from .correlations import StressCorrelation
+from .correlations import StressCorrelation, gauss_residual
 from .mechanics_scene import PREFIX as MECHANICS_PREFIX, measure_mechanics
 from .packing import Packing
 from .response import PointForceResponse
 from .workers import WorkerPool
 
-__all__ = ["measure_scene", "theory_bins"]
+__all__ = ["measure_scene", "theory_bins", "gauss_check"]
 
 
 def _angular_bins(q, dim, n_theta, n_phi):
@@ -58,6 +58,17 @@ def _bin_mean(values, idx, nb):
         out = out / cnt[:, None]
     out[cnt == 0] = np.nan
     return out.reshape((nb,) + values.shape[1:])
+
+
+def gauss_check(q, fields, box: float = 1.0) -> dict:
+    """Gauss-law residual of measured fields per |q| shell: ``gauss_q [ns]`` (shell
+    centres, width ``2 pi / L``) and ``gauss_residual [ns]``, the median over packings and
+    lattice points of ``|q . sigma(q)| / (|q| |sigma(q)|)`` (``fields [P, nq, n]``)."""
+    r = gauss_residual(q, fields)                                       # [P, nq]
+    shell = np.rint(np.linalg.norm(q, axis=1) * box / (2 * np.pi)).astype(int)
+    ks = np.unique(shell)
+    return {"gauss_q": ks * 2 * np.pi / box,
+            "gauss_residual": np.array([np.median(r[:, shell == k]) for k in ks])}
 
 
 def _response_task(path, params):
@@ -102,19 +113,27 @@ def _measure(scene, packings, paths, progress, log):
         [np.linalg.norm(p.contact_forces, axis=1).mean() for p in packings])
     if "correlations" in scene.measure:
         sc = StressCorrelation(scene.q_max, d, n_theta=scene.n_theta, n_phi=scene.n_phi,
-                               subtract_mean=scene.subtract_mean)
+                               protocol=scene.correlation_protocol)
         idx, nb, tc, pc = _angular_bins(sc.q, d, scene.n_theta, scene.n_phi)
-        prof, fields = [], []
+        prof, fields, density, mean_stress = [], [], [], []
         for p in tqdm(packings, desc="correlations", unit="packing", disable=not progress):
             sc.compute(p)
             F = sc.last_field
             fields.append(F)
             Cp = (F[:, :, None] * np.conj(F[:, None, :])).real
             prof.append(_bin_mean(Cp, idx, nb))
+            if sc.subtract_mean:
+                density.append(sc.last_density)
+                mean_stress.append(sc.last_mean_stress)
         prof = np.array(prof)                                         # [P, nb, n, n]
         out["q"], out["q_n"] = sc.q, sc.n_vectors
         out["C"], out["C_err"] = sc.C.real, sc.C_err.real
         out["fields"] = np.array(fields)                              # [P, nq, n] complex
+        if sc.subtract_mean:
+            out["density_fields"] = np.array(density)                 # [P, nq] complex
+            out["mean_stress"] = np.array(mean_stress)                # [P, n]
+            out["C_leak"] = sc.C_leak.real
+        out.update(gauss_check(sc.q, out["fields"]))
         out["ang_bin"] = idx
         out["ang_theta"] = tc
         if pc is not None:

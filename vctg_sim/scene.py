@@ -51,10 +51,13 @@ Scene keys (unknown keys are rejected, with a suggestion for near misses)::
     [correlations]               # optional
     n_theta = 36                 # angular bins (2D over (-pi, pi]; 3D polar over [0, pi])
     n_phi   = 36                 # 3D azimuthal bins
-    subtract_mean = true         # paper/DESIGN 5: subtract each packing's mean grain stress.
-                                 # It adds -sigma_bar rho(q), a non-transverse term (offset
-                                 # in the normal components); false keeps the raw, force-
-                                 # balanced (transverse) field at q != 0
+    protocol = "force_balanced"  # the raw lattice sum: divergence free up to grain-scale
+                                 # terms, what the theory describes.  "paper": each packing's
+                                 # mean grain stress subtracted (DESIGN 5), which adds
+                                 # -sigma_bar rho(q), a term that is not divergence free
+    leak     = "model"           # protocol "paper" only: "model" adds the leak measured from
+                                 # the same packings to the fitted model; "ignore" fits as
+                                 # the paper did
 
     [response]                   # optional (used when measure has "response")
     force       = 1e-3           # F in units of the packing's mean contact force (linear regime)
@@ -123,7 +126,9 @@ class SceneError(ValueError):
 
 _TOP_KEYS = {"name", "dim", "n", "phi", "A_G", "packings", "seed", "measure", "q_max", "classes",
              "ftol", "workers", "method", "bootstrap", "screening", "correlations", "response"}
-_CORR_KEYS = {"n_theta", "n_phi", "subtract_mean"}
+_CORR_KEYS = {"n_theta", "n_phi", "protocol", "leak"}
+CORRELATION_PROTOCOLS = ("force_balanced", "paper")
+LEAK_MODES = ("model", "ignore")
 _RESP_KEYS = {"force", "max_centres", "n_grid", "n_theta", "symmetrize", "r0", "a", "annulus"}
 
 
@@ -146,7 +151,8 @@ class Scene:
     bootstrap: int = 0
     n_theta: int = 36
     n_phi: int | None = None
-    subtract_mean: bool = True
+    correlation_protocol: str = "force_balanced"
+    leak: str = "model"
     response: dict = field(default_factory=dict)
     screening: str = "off"
     source: str | None = None
@@ -156,6 +162,17 @@ class Scene:
         """The point-force protocol of ``[response]`` (geometry only; lengths in units of L)."""
         r = self.response
         return PointForceProtocol(r0=r["r0"], a=r["a"], annulus=tuple(r["annulus"]), n_theta=r["n_theta"])
+
+    @property
+    def subtract_mean(self) -> bool:
+        """Whether the correlations subtract each packing's mean grain stress (protocol
+        ``'paper'``)."""
+        return self.correlation_protocol == "paper"
+
+    @property
+    def models_leak(self) -> bool:
+        """Whether the fit adds the measured mean-subtraction leak to the model."""
+        return self.subtract_mean and self.leak == "model"
 
     @property
     def phi_nominal(self) -> float:
@@ -272,10 +289,21 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     corr = data.get("correlations", {})
     if not isinstance(corr, dict):
         raise SceneError(f"{src}: 'correlations' must be a table")
+    if "subtract_mean" in corr:
+        raise SceneError(f"{src}: key 'correlations.subtract_mean' was replaced by 'correlations.protocol' "
+                         f"(one of {list(CORRELATION_PROTOCOLS)}; true was \"paper\")")
     _check_keys(corr, _CORR_KEYS, "correlations.", src)
     n_theta = _get(corr, "n_theta", int, src, "correlations.", default=36 if dim == 2 else 18, lo=4)
     n_phi = _get(corr, "n_phi", int, src, "correlations.", default=None if dim == 2 else 36, lo=4)
-    subtract_mean = _get(corr, "subtract_mean", bool, src, "correlations.", default=True)
+    corr_protocol = _get(corr, "protocol", str, src, "correlations.", default="force_balanced")
+    if corr_protocol not in CORRELATION_PROTOCOLS:
+        raise SceneError(f"{src}: key 'correlations.protocol' must be one of {list(CORRELATION_PROTOCOLS)}, "
+                         f"got {corr_protocol!r}")
+    leak = _get(corr, "leak", str, src, "correlations.", default="model")
+    if leak not in LEAK_MODES:
+        raise SceneError(f"{src}: key 'correlations.leak' must be one of {list(LEAK_MODES)}, got {leak!r}")
+    if "leak" in corr and corr_protocol != "paper":
+        raise SceneError(f"{src}: key 'correlations.leak' is only used with correlations.protocol = \"paper\"")
     if dim == 2 and n_phi is not None:
         raise SceneError(f"{src}: key 'correlations.n_phi' is only used in 3D")
 
@@ -309,7 +337,7 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     return Scene(name=nm, dim=dim, n=n, phi=phi, A_G=A_G, packings=packings, seed=seed,
                  measure=measure, q_max=q_max, classes=tuple(resolved), ftol=ftol,
                  workers=workers, method=method, bootstrap=bootstrap, n_theta=n_theta,
-                 n_phi=n_phi, subtract_mean=subtract_mean, response=resp, screening=screening,
+                 n_phi=n_phi, correlation_protocol=corr_protocol, leak=leak, response=resp, screening=screening,
                  source=source)
 
 

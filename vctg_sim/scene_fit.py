@@ -9,6 +9,8 @@ import time
 from vctg_theory.defaults import SIGNIFICANCE
 from vctg_theory.fit import CorrelationData, ResponseData, select_class
 
+from .correlations import mean_subtraction_leak
+
 __all__ = ["fit_scene", "fit_failure", "BACKEND"]
 
 BACKEND = "vctg_theory.fit.select_class"
@@ -17,10 +19,16 @@ BACKEND = "vctg_theory.fit.select_class"
 def scene_fit_data(scene, data: dict):
     """``(CorrelationData, ResponseData or None)`` of a scene's measurements (``data.npz``
     arrays): the per-packing Fourier fields, and the angular response per unit force with
-    its standard errors floored by :meth:`ResponseData.floored` (the one rule)."""
+    its standard errors floored by :meth:`ResponseData.floored` (the one rule).  With the
+    paper protocol and ``leak = "model"`` the correlation data carry the mean-subtraction
+    leak of every packing (from its density field and mean stress), which the fit adds to
+    the model."""
     if "fields" not in data:
         raise ValueError("the scene fit needs correlation data (measure 'correlations')")
-    corr = CorrelationData.from_fields(data["q"], data["fields"])
+    leak = None
+    if scene.models_leak:
+        leak = mean_subtraction_leak(data["fields"], data["density_fields"], data["mean_stress"])
+    corr = CorrelationData.from_fields(data["q"], data["fields"], leak_samples=leak)
     resp = None
     if "resp_ang" in data:
         resp = ResponseData(data["resp_theta"], data["resp_ang"], data["resp_ang_err"], F=1.0,

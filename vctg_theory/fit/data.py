@@ -42,7 +42,10 @@ class CorrelationData:
     ``Delta sigma(q) Delta sigma(q)^H`` (DESIGN section 5 normalisation: the kernel's);
     ``C_err`` complex standard error (real part: s.e. of Re C); ``n_packings``; optional
     ``samples [P, nq, n, n]`` per-packing ``C`` (for the bootstrap and sandwich errors);
-    ``box`` side(s) ``L``.
+    ``box`` side(s) ``L``; optional ``leak [nq, n, n]`` complex, a known additive term of the
+    measured ``C`` that the theory does not describe (the paper protocol's mean-subtraction
+    leak, measured from the same packings; the correlation term adds it to the model), with
+    its per-packing ``leak_samples [P, nq, n, n]`` when ``samples`` are kept.
     """
     q: np.ndarray
     C: np.ndarray
@@ -50,6 +53,8 @@ class CorrelationData:
     n_packings: int
     samples: np.ndarray | None = None
     box: object = 1.0
+    leak: np.ndarray | None = None
+    leak_samples: np.ndarray | None = None
 
     def __post_init__(self):
         self.q = np.asarray(self.q, float)
@@ -77,6 +82,17 @@ class CorrelationData:
             raise ValueError("C contains non-finite values")
         if not np.all(np.isfinite(self.q)):
             raise ValueError("q contains non-finite values")
+        if self.leak_samples is not None:
+            self.leak_samples = np.asarray(self.leak_samples)
+            if self.leak_samples.shape != (self.n_packings,) + self.C.shape:
+                raise ValueError(f"leak_samples must have shape ({self.n_packings},) + {self.C.shape}, "
+                                 f"got {self.leak_samples.shape}")
+            if self.leak is None:
+                self.leak = self.leak_samples.mean(axis=0)
+        if self.leak is not None:
+            self.leak = np.asarray(self.leak)
+            if self.leak.shape != self.C.shape or not np.all(np.isfinite(self.leak)):
+                raise ValueError(f"leak must be finite with the shape of C {self.C.shape}, got {self.leak.shape}")
 
     @property
     def dim(self) -> int:
@@ -87,23 +103,28 @@ class CorrelationData:
         return voigt_size(self.dim)
 
     @classmethod
-    def from_samples(cls, q, samples, box=1.0, keep_samples=True) -> "CorrelationData":
-        """From per-packing correlators ``samples [P, nq, n, n]``."""
+    def from_samples(cls, q, samples, box=1.0, keep_samples=True, leak_samples=None) -> "CorrelationData":
+        """From per-packing correlators ``samples [P, nq, n, n]`` (and optionally their leaks,
+        same shape)."""
         s = np.asarray(samples)
         if s.ndim != 4:
             raise ValueError(f"samples must have shape (P, nq, n, n), got {s.shape}")
         mean, err = mean_sem(s)
         if s.shape[0] < 2:
             err = np.full(mean.shape, np.nan + 1j * np.nan)
-        return cls(q, mean, err, s.shape[0], s if keep_samples else None, box)
+        leak = None if leak_samples is None else np.asarray(leak_samples).mean(axis=0)
+        return cls(q, mean, err, s.shape[0], s if keep_samples else None, box, leak,
+                   leak_samples if keep_samples else None)
 
     @classmethod
-    def from_fields(cls, q, fields, box=1.0, keep_samples=True) -> "CorrelationData":
-        """From per-packing Fourier fields ``fields [P, nq, n]`` (``Delta sigma^p(q)``)."""
+    def from_fields(cls, q, fields, box=1.0, keep_samples=True, leak_samples=None) -> "CorrelationData":
+        """From per-packing Fourier fields ``fields [P, nq, n]`` (``Delta sigma^p(q)``);
+        ``leak_samples [P, nq, n, n]`` optional (see the class docstring)."""
         f = np.asarray(fields)
         if f.ndim != 3:
             raise ValueError(f"fields must have shape (P, nq, n), got {f.shape}")
-        return cls.from_samples(q, f[..., :, None] * np.conj(f[..., None, :]), box, keep_samples)
+        return cls.from_samples(q, f[..., :, None] * np.conj(f[..., None, :]), box, keep_samples,
+                                leak_samples)
 
     @classmethod
     def from_measurement(cls, sc, samples=None) -> "CorrelationData":
@@ -128,13 +149,19 @@ class CorrelationData:
             raise ValueError(f"no data points with 0 < |q| <= q_max = {q_max}")
         return CorrelationData(self.q[keep], self.C[keep],
                                None if self.C_err is None else self.C_err[keep], self.n_packings,
-                               None if self.samples is None else self.samples[:, keep], self.box)
+                               None if self.samples is None else self.samples[:, keep], self.box,
+                               None if self.leak is None else self.leak[keep],
+                               None if self.leak_samples is None else self.leak_samples[:, keep])
 
     def resample(self, idx) -> "CorrelationData":
         """Bootstrap replicate: the packings ``idx`` (needs ``samples``)."""
         if self.samples is None:
             raise ValueError("bootstrap needs per-packing samples (CorrelationData.samples)")
-        return CorrelationData.from_samples(self.q, self.samples[np.asarray(idx)], self.box)
+        idx = np.asarray(idx)
+        if self.leak is not None and self.leak_samples is None:
+            raise ValueError("bootstrap of leak-corrected data needs per-packing leak_samples")
+        return CorrelationData.from_samples(self.q, self.samples[idx], self.box, True,
+                                            None if self.leak is None else self.leak_samples[idx])
 
 
 @dataclass

@@ -124,14 +124,18 @@ class CorrelationTerm:
             self.bartlett = 1.0
 
     def model(self, spec, p):
-        return spec.correlator(self.data.q, p)
+        C = spec.correlator(self.data.q, p)
+        # the ensemble-mean leak is real (the ensemble is parity symmetric, like the model);
+        # its measured imaginary part is noise, as the data's is
+        return C if self.data.leak is None else C + self.data.leak.real
 
     def amplitude_guess(self) -> float:
         """``K`` of the unit isotropic model scaled to the data's amplitude (a start value)."""
         iso = ClassSpec("isotropic", self.dim)
         Cm = iso.correlator(self.data.q, {"K": 1.0, "nu": 0.25})
         den = np.sum(np.abs(Cm))
-        return float(np.sum(np.abs(self.data.C.real)) / den) if den > 0 else 1.0
+        C = self.data.C if self.data.leak is None else self.data.C - self.data.leak
+        return float(np.sum(np.abs(C.real)) / den) if den > 0 else 1.0
 
     def prepare(self, spec, p):
         """WLS: fix the errors (``'data'``, or the model variances at ``p``)."""
