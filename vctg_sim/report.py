@@ -170,6 +170,22 @@ def adequacy_notes(fitres) -> list:
     return out
 
 
+def correlation_protocol_lines(scene, data) -> list:
+    """The correlation protocol and the Gauss-law residual of the measured fields."""
+    if "gauss_residual" not in data:
+        return []
+    g, qg = np.asarray(data["gauss_residual"]), np.asarray(data["gauss_q"])
+    if scene.subtract_mean:
+        what = ("the paper's (each packing's mean grain stress subtracted, which adds −σ̄ ρ(q), not "
+                "divergence free); " + ("the leak measured from the same packings is added to the fitted "
+                                        "model" if scene.models_leak else "the leak is not modelled (as in the paper)"))
+    else:
+        what = "force balanced (the raw lattice sum of grain stresses)"
+    return [f"Correlations: protocol {what}. Gauss-law residual |q·σ(q)| / (|q| |σ(q)|) of the measured "
+            f"fields (median per |q| shell): {g[0]:.3g} at |q| = {qg[0]:.3g}/L, {g[-1]:.3g} at "
+            f"{qg[-1]:.3g}/L (0 for a divergence-free field; O((q a)²) from the grain scale).\n"]
+
+
 def write_report(path, scene, summary, fitres, data, timings, ens_info):
     L = []
     L.append(f"# vctg scene `{scene.name}`\n")
@@ -192,6 +208,7 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
     L.append("")
     L.append(f"Ensemble folder `{ens_info['dir']}`: {ens_info['jammed_now']} packings jammed now, "
              f"{ens_info['reused']} reused; {ens_info['not_converged']} not converged (excluded).\n")
+    L.extend(correlation_protocol_lines(scene, data))
     if "response" in scene.measure:
         L.append(f"Response: F = {scene.response['force']:g} × mean contact force, "
                  f"{int(data['resp_relaxations'])} relaxations ({int(data['resp_unconverged'])} unconverged, "
