@@ -145,7 +145,8 @@ def _fmt_emergent(e, dim: int) -> str:
     if not e.get("identified", True):
         return "not identified" + (" (2D correlations fix K only: measure \"response\" too)"
                                    if dim == 2 else "")
-    txt = f"{e['value']:.4g}" + (f" ± {e['stderr']:.2g}" if e.get("stderr") is not None else "")
+    v = 0.0 if abs(e["value"]) < 1e-9 else e["value"]     # G/B at nu = 1/2 (clipped)
+    txt = f"{v:.4g}" + (f" ± {e['stderr']:.2g}" if e.get("stderr") is not None else "")
     if e.get("ci68"):
         a, b = e["ci68"]
         txt += f" [{a:.3g}, {b:.3g}]"
