@@ -30,6 +30,7 @@ import json
 import os
 import platform
 import re
+import textwrap
 import time
 from pathlib import Path
 
@@ -77,7 +78,7 @@ def ensemble(dim, n, phi, packings, workers, progress):
 
 def fields(packings, dim, q_max, subtract_mean):
     """``CorrelationData`` of the packings' Fourier fields up to ``q_max``."""
-    sc = StressCorrelation(q_max, dim, subtract_mean=subtract_mean)
+    sc = StressCorrelation(q_max, dim, protocol="paper" if subtract_mean else "force_balanced")
     F = np.array([sc.field(p) for p in packings])
     return CorrelationData.from_fields(sc.q, F)
 
@@ -116,17 +117,24 @@ def row(dim, x, q_max, plain, scr, test, d_small):
 
 
 def jackknife_drift(data, q_lo, q_hi, dim):
-    """Drift of K (relative) and nu (3D, absolute) between ``q_lo`` and ``q_hi``, without and
-    with ell: full-data value and jackknife standard error over packings."""
+    """Drift of K (relative) and nu (3D, absolute) between ``q_lo`` and ``q_hi``: without ell
+    (``plain``), with ell at both ends (``screened``), and with ell at ``q_hi`` against the
+    fit without ell at ``q_lo`` (``screened_vs_low``: at q_lo d_small ~ 0.5 the envelope is
+    ~1 and ell is not determined, so the fit without it is the sharper estimate of the
+    long-wavelength modulus the screened fit at q_hi should reproduce).  Full-data value and
+    jackknife standard error over packings."""
     P = data.n_packings
     names = ("K", "nu") if dim == 3 else ("K",)
 
     def drifts(d):
-        out = {}
+        out, fits = {}, {}
         for screened in (False, True):
-            lo = fit_correlations(d, "isotropic", q_max=q_lo, screened=screened, profile=False)
-            hi = fit_correlations(d, "isotropic", q_max=q_hi, screened=screened, profile=False)
             tag = "screened" if screened else "plain"
+            fits[tag] = (fit_correlations(d, "isotropic", q_max=q_lo, screened=screened, profile=False),
+                         fit_correlations(d, "isotropic", q_max=q_hi, screened=screened, profile=False))
+        pairs = {"plain": fits["plain"], "screened": fits["screened"],
+                 "screened_vs_low": (fits["plain"][0], fits["screened"][1])}
+        for tag, (lo, hi) in pairs.items():
             out[f"K_{tag}"] = hi.params["K"] / lo.params["K"] - 1
             if dim == 3:
                 out[f"nu_{tag}"] = hi.params["nu"] - lo.params["nu"]
@@ -201,6 +209,14 @@ def fmt_sigma(d):
     return "—" if d["sigma"] is None else f"{d['sigma']:+.1f} σ"
 
 
+def combined(drifts) -> dict:
+    """Inverse-variance weighted mean over independent states of ``{value, jackknife_se}``."""
+    v = np.array([d["value"] for d in drifts])
+    w = 1 / np.array([d["jackknife_se"] for d in drifts]) ** 2
+    m, se = float((w * v).sum() / w.sum()), float(1 / np.sqrt(w.sum()))
+    return {"value": m, "se": se, "sigma": m / se}
+
+
 def verdict(res) -> dict:
     """Numbers of the verdict (from the states of the primary protocol)."""
     v = {"protocol": PRIMARY, "alpha": SIGNIFICANCE}
@@ -211,24 +227,35 @@ def verdict(res) -> dict:
         pr = [s["protocols"][PRIMARY] for s in ss]
         before = [p["drift"]["K_plain"] for p in pr]
         after = [p["drift"]["K_screened"] for p in pr]
+        vs_low = [p["drift"]["K_screened_vs_low"] for p in pr]
         e = {"n_states": len(ss), "qd_lo": min(p["rows"][0]["qd"] for p in pr),
              "qd_hi": max(p["rows"][-1]["qd"] for p in pr),
              "K_drift_before_pct": [100 * b["value"] for b in before],
              "K_drift_before_sigma": [b["sigma"] for b in before],
              "K_drift_after_pct": [100 * a["value"] for a in after],
              "K_drift_after_sigma": [a["sigma"] for a in after],
+             "K_screened_vs_low_pct": [100 * a["value"] for a in vs_low],
+             "K_screened_vs_low_sigma": [a["sigma"] for a in vs_low],
              "after_within_2sigma": sum(abs(a["sigma"] or 0) < 2 for a in after),
+             "vs_low_within_2sigma": sum(abs(a["sigma"] or 0) < 2 for a in vs_low),
+             "K_err_inflation_at_top": [p["rows"][-1]["K_screened_err"] / p["rows"][-1]["K_plain_err"] for p in pr],
+             "z_minus_ziso": [s["z_minus_ziso"]["mean"] for s in ss],
              "before_beyond_2sigma": sum(abs(b["sigma"] or 0) >= 2 for b in before),
              "ell_over_d_at_top": [p["rows"][-1]["ell_over_d"] for p in pr],
              "ell_over_d_err_at_top": [p["rows"][-1]["ell_over_d_err"] for p in pr],
              "p_at_top": [p["rows"][-1]["p_value"] for p in pr],
              "kept_at_default_q_max": sum(p["at_default_q_max"]["kept"] for p in pr),
              "pressure": [s["pressure"]["mean"] for s in ss], "phi_minus_phiJ": [s["phi_minus_phiJ"] for s in ss]}
+        e["combined"] = {proto: {k: combined([s["protocols"][proto]["drift"][k] for s in ss])
+                                 for k in ("K_plain", "K_screened", "K_screened_vs_low")
+                                 + (("nu_plain", "nu_screened") if dim == 3 else ())}
+                         for proto in PROTOCOLS}
         if dim == 3:
             e["nu_drift_before"] = [p["drift"]["nu_plain"]["value"] for p in pr]
             e["nu_drift_before_sigma"] = [p["drift"]["nu_plain"]["sigma"] for p in pr]
             e["nu_drift_after"] = [p["drift"]["nu_screened"]["value"] for p in pr]
             e["nu_drift_after_sigma"] = [p["drift"]["nu_screened"]["sigma"] for p in pr]
+            e["nu_at_top_plain"] = [p["rows"][-1]["nu_plain"] for p in pr]
         v[f"{dim}D"] = e
     return v
 
@@ -246,12 +273,24 @@ def verdict_paragraph(res) -> str:
         cfg = res["config"][str(dim)]
         txt = (f"{dim}D (N = {cfg['n']} × {cfg['packings']} packings, {e['n_states']} states, "
                f"q_max d_small {e['qd_lo']:.2g} → {e['qd_hi']:.2g}): K drifts by {rng(e['K_drift_before_pct'])} % "
-               f"without ℓ ({sig(e['K_drift_before_sigma'])} jackknife σ) and by {rng(e['K_drift_after_pct'])} % "
-               f"with ℓ ({sig(e['K_drift_after_sigma'])} σ)")
+               f"without ℓ ({sig(e['K_drift_before_sigma'])} jackknife σ; {e['before_beyond_2sigma']} of "
+               f"{e['n_states']} beyond 2σ); with ℓ, K at the top q_max differs from the low-q_max K by "
+               f"{rng(e['K_screened_vs_low_pct'])} % ({sig(e['K_screened_vs_low_sigma'])} σ; "
+               f"{e['vs_low_within_2sigma']} of {e['n_states']} within 2σ), at "
+               f"{min(e['K_err_inflation_at_top']):.1f}–{max(e['K_err_inflation_at_top']):.1f}× the error")
         if dim == 3:
-            txt += (f"; ν moves by {rng(e['nu_drift_before'], '{:+.3f}')} without ℓ and by "
+            txt += (f"; ν (pinned at {min(e['nu_at_top_plain']):.3g}–{max(e['nu_at_top_plain']):.3g} in this field) "
+                    f"moves by {rng(e['nu_drift_before'], '{:+.3f}')} without ℓ and by "
                     f"{rng(e['nu_drift_after'], '{:+.3f}')} with it")
         ells = ", ".join(fmt(a, b, 2) for a, b in zip(e["ell_over_d_at_top"], e["ell_over_d_err_at_top"]))
+        c, cr = e["combined"][PRIMARY], e["combined"]["raw"]
+        cm = lambda d, f=100, nd=1: f"{f * d['value']:+.{nd}f} ± {f * d['se']:.{nd}f}"
+        txt += (f"; combined over the states (inverse-variance weights) {cm(c['K_plain'])} % without ℓ → "
+                f"{cm(c['K_screened_vs_low'])} % with ℓ (raw force-balanced field: {cm(cr['K_plain'])} → "
+                f"{cm(cr['K_screened_vs_low'])} %)")
+        if dim == 3:
+            txt += (f"; raw-field ν drifts by {cm(cr['nu_plain'], 1, 3)} without ℓ and {cm(cr['nu_screened'], 1, 3)} "
+                    f"with it")
         txt += (f"; ℓ/d_small = {ells} at φ − φ_J = {rng(e['phi_minus_phiJ'], '{:.3g}')} "
                 f"(P = {rng(e['pressure'], '{:.3g}')} ε/L^{dim}), kept by the test at the scene's default "
                 f"q_max in {e['kept_at_default_q_max']} of {e['n_states']} states.")
@@ -261,25 +300,89 @@ def verdict_paragraph(res) -> str:
     return head + " ".join(parts)
 
 
+def fmt_ell(s, proto=PRIMARY):
+    """``ell/d_small`` of a state at its largest q_max: ``value ± err``, or ``<= upper``
+    when the 68 % interval reaches 0."""
+    t = s["protocols"][proto]["rows"][-1]
+    ci = t["ell_over_d_ci68"]
+    if t["ell_over_d_err"] is None and ci and ci[0] == 0 and ci[1] is not None:
+        return f"≤ {ci[1]:.2g}"
+    return fmt(t["ell_over_d"], t["ell_over_d_err"], 2)
+
+
+def readme_paragraph(res) -> str:
+    """The short README verdict: combined drifts, ell/d_small at the lowest and highest
+    pressure, the default-q_max test; every number from ``res``."""
+    v = res["verdict"]
+    cm = lambda d: f"{100 * d['value']:+.1f} ± {100 * d['se']:.1f} % ({d['sigma']:+.1f} σ)"
+
+    def judge(before, after):
+        if abs(after["sigma"]) < 2:
+            return "within 2σ of no drift" + ("" if abs(before["sigma"]) >= 2 else ", as it was without ℓ")
+        if np.sign(after["value"]) != np.sign(before["value"]):
+            return "over-corrected"
+        return "not removed"
+    drift, ells, kept, n_states, infl, trend = [], [], 0, 0, [], []
+    for dim in (2, 3):
+        e = v.get(f"{dim}D")
+        if not e:
+            continue
+        c, cr = e["combined"][PRIMARY], e["combined"]["raw"]
+        cfg = res["config"][str(dim)]
+        drift.append(f"{dim}D (N = {cfg['n']} × {cfg['packings']}, {e['n_states']} states, q_max d_small "
+                     f"{e['qd_lo']:.2g} → {e['qd_hi']:.2g}): {cm(c['K_plain'])} without ℓ, {cm(c['K_screened_vs_low'])} "
+                     f"with ℓ, {judge(c['K_plain'], c['K_screened_vs_low'])} (raw force-balanced field: "
+                     f"{cm(cr['K_plain'])} → {cm(cr['K_screened_vs_low'])}, "
+                     f"{judge(cr['K_plain'], cr['K_screened_vs_low'])})")
+        ss = sorted((s for s in res["states"] if s["dim"] == dim and "skipped" not in s),
+                    key=lambda s: s["phi_minus_phiJ"])
+        ells.append(f"{fmt_ell(ss[0])} at φ − φ_J = {ss[0]['phi_minus_phiJ']:.2g} to {fmt_ell(ss[-1])} at "
+                    f"{ss[-1]['phi_minus_phiJ']:.2g} ({dim}D)")
+        y = [s["protocols"][PRIMARY]["rows"][-1]["ell_over_d"] for s in ss]
+        trend.append("falls" if all(np.diff(y) < 0) else ("rises" if all(np.diff(y) > 0) else "is not monotonic"))
+        kept += e["kept_at_default_q_max"]
+        n_states += e["n_states"]
+        infl += e["K_err_inflation_at_top"]
+    nu = v.get("3D", {}).get("combined", {}).get("raw", {}).get("nu_plain")
+    nu_s = v.get("3D", {}).get("combined", {}).get("raw", {}).get("nu_screened")
+    same = nu is not None and abs(nu["value"] - nu_s["value"]) < nu["se"]
+    nu_txt = ("" if nu is None else
+              f" ν (raw field; the mean-subtracted one pins it at 1/2) drifts by {nu['value']:+.3f} ± {nu['se']:.3f} "
+              f"without ℓ and {nu_s['value']:+.3f} ± {nu_s['se']:.3f} with it"
+              + (": ℓ, an isotropic envelope, leaves ν's drift as it is." if same else "."))
+    trend_txt = trend[0] if len(set(trend)) == 1 else " / ".join(trend)
+    return (f"**Screening length ℓ** (`benchmarks/bench_screening.py`{' --quick' if res['quick'] else ''}; "
+            f"tables and chart: `{res['files']['md']}`, `.png`). Change of the fitted K between the smallest and "
+            f"the largest q_max, combined over states with jackknife errors, in the scene-default mean-subtracted "
+            f"field: " + "; ".join(drift) + f". With ℓ the long-wavelength K comes at {min(infl):.1f}–{max(infl):.1f}× "
+            f"the statistical error.{nu_txt} ℓ/d_small {trend_txt} with pressure: " + "; ".join(ells)
+            + f". At the default q_max the likelihood-ratio test (α = {v['alpha']}) keeps ℓ in {kept} of "
+            f"{n_states} states, so scenes default to `screening = \"off\"`; use `\"auto\"` when q_max d_small "
+            "approaches 2.")
+
+
 def write_markdown(res, path):
     L = [f"# Screening length: K against q_max with and without ℓ, ℓ/d_small against pressure "
          f"({'quick' if res['quick'] else 'full'})\n",
          "Every number below is in `" + res["files"]["json"] + "`. Fits: isotropic class, Whittle likelihood of "
          "the lattice correlations, each packing's field measured once; ℓ enters as C = C₀/(1 + ℓ²q²) "
          "(fit coordinate ℓ², ℓ = 0 tested with the boundary null ½χ²₀ + ½χ²₁). Drift = change between the "
-         "smallest and the largest q_max, K relative, ν absolute, ± jackknife s.e. over packings. 2D "
+         "smallest and the largest q_max, K relative, ν absolute, ± jackknife s.e. over packings; 'with ℓ "
+         "(both ends)' fits ℓ at the smallest q_max too, where it is not determined; 'with ℓ (top) vs without "
+         "(low)' compares the screened K at the largest q_max with the unscreened K at the smallest. 2D "
          "correlations fix K_2D only (ν is a gauge). Errors of single fits: model (Fisher) errors "
          "(fewer than 10 packings).\n",
-         "## Verdict\n", verdict_paragraph(res) + "\n"]
+         "## Verdict\n", readme_paragraph(res) + "\n", "Per state:\n", verdict_paragraph(res) + "\n"]
     for proto in PROTOCOLS:
         L.append(f"## Protocol: {proto} field (subtract_mean = {str(PROTOCOLS[proto]).lower()})"
                  + (" — the scene default" if proto == PRIMARY else "") + "\n")
-        L.append("| dim | φ_nom | φ − φ_J | P (ε/L^d) | d_small | q_max d_small | K drift without ℓ | K drift with ℓ "
-                 "| ν drift without ℓ | ν drift with ℓ | ℓ/d_small (top q_max) | p(ℓ = 0) top | kept at default q_max |")
-        L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+        L.append("| dim | φ_nom | φ − φ_J | z − z_iso | P (ε/L^d) | d_small | q_max d_small | K drift without ℓ "
+                 "| K drift with ℓ (both ends) | K with ℓ (top) vs without (low) | ν drift without ℓ | ν drift with ℓ "
+                 "| ℓ/d_small (top q_max) | p(ℓ = 0) top | kept at default q_max |")
+        L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for s in res["states"]:
             if "skipped" in s:
-                L.append(f"| {s['dim']} | {s['phi_nominal']} | — | — | — | — | skipped: {s['skipped']} | | | | | | |")
+                L.append(f"| {s['dim']} | {s['phi_nominal']} | — | — | — | — | — | skipped: {s['skipped']} | | | | | | | |")
                 continue
             p = s["protocols"][proto]
             dr, top, dq = p["drift"], p["rows"][-1], p["at_default_q_max"]
@@ -289,8 +392,10 @@ def write_markdown(res, path):
             if top["ell_over_d_ci68"]:
                 ell += " [" + ", ".join("∞" if c is None else f"{c:.2g}" for c in top["ell_over_d_ci68"]) + "]"
             L.append(f"| {s['dim']} | {s['phi_nominal']} | {s['phi_minus_phiJ']:.3g} | "
+                     f"{fmt(s['z_minus_ziso']['mean'], s['z_minus_ziso']['sem'])} | "
                      f"{fmt(s['pressure']['mean'], s['pressure']['sem'])} | {s['d_small']:.4g} | "
                      f"{p['rows'][0]['qd']:.2g} → {top['qd']:.2g} | {pct(dr['K_plain'])} | {pct(dr['K_screened'])} | "
+                     f"{pct(dr['K_screened_vs_low'])} | "
                      f"{nu('nu_plain')} | {nu('nu_screened')} | {ell} | {top['p_value']:.2g} | "
                      f"{'yes' if dq['kept'] else 'no'} (q_max d_small = {dq['qd']:.2g}, p = {dq['p_value']:.2g}) |")
         L.append("")
@@ -312,6 +417,7 @@ def chart(res, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
     cols = [("2D K", 2, "K"), ("3D K", 3, "K"), ("3D ν", 3, "nu")]
     fig, axs = plt.subplots(len(PROTOCOLS), 4, figsize=(17, 4.2 * len(PROTOCOLS)), layout="constrained",
                             squeeze=False)
@@ -328,13 +434,17 @@ def chart(res, path):
                 for tag, mk, ls, dx in (("plain", "o", "--", -0.01), ("screened", "s", "-", 0.01)):
                     y = np.array([r[f"{nm}_{tag}"] for r in rows])
                     e = np.array([np.nan if r[f"{nm}_{tag}_err"] is None else r[f"{nm}_{tag}_err"] for r in rows])
-                    ax.errorbar(x + dx, y / scale, e / scale, color=c, marker=mk, ls=ls, ms=4, capsize=2,
+                    # the 68 % interval where there is one (nu: profile likelihood, one-sided at 1/2)
+                    ci = [r[f"{nm}_{tag}_ci68"] or [y_ - e_, y_ + e_] for r, y_, e_ in zip(rows, y, e)]
+                    yerr = np.array([[y_ - c_[0] for y_, c_ in zip(y, ci)], [c_[1] - y_ for y_, c_ in zip(y, ci)]])
+                    ax.errorbar(x + dx, y / scale, yerr / scale, color=c, marker=mk, ls=ls, ms=4, capsize=2,
                                 mfc="white" if tag == "plain" else c,
                                 label=f"φ = {s['phi_nominal']} {'with ℓ' if tag == 'screened' else 'without ℓ'}")
             ax.set_xlabel("q_max · d_small")
             ax.set_ylabel("K / K(without ℓ, smallest q_max)" if nm == "K" else "ν")
             if nm == "nu":
                 ax.axhline(0.5, color="grey", lw=0.8, ls=":")
+                ax.set_ylim(0.3, 0.52)       # the same scale in both fields: 1/2 is the bound
             ax.set_title(f"{title} — {proto} field")
             ax.legend(fontsize=6, ncol=2)
         ax = axs[i, 3]
@@ -342,7 +452,7 @@ def chart(res, path):
             ss = [s for s in res["states"] if s["dim"] == dim and "skipped" not in s]
             if not ss:
                 continue
-            Pm = np.array([s["pressure"]["mean"] * s["d_small"] ** (dim - 1) for s in ss])
+            Pm = np.array([s["pressure"]["mean"] * s["d_small"] ** dim for s in ss])
             top = [s["protocols"][proto]["rows"][-1] for s in ss]
             y = np.array([t["ell_over_d"] for t in top])
             # 68 % interval where it exists (one-sided at ell = 0), else +- the error
@@ -352,18 +462,22 @@ def chart(res, path):
             hi = np.array([(np.nan if c[1] is None else c[1]) - y_ for y_, c in zip(y, ci)])
             ax.errorbar(Pm, y, [lo, hi], marker=mk, ls="-", capsize=3, label=f"{dim}D (q_max d_small = {top[0]['qd']:.2g})")
         ax.set_xscale("log")
-        ax.set_xlabel("pressure P · d_small^(d−1) (ε / d_small)")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.set_xlabel("pressure P · d_small^d / ε (dimensionless)")
         ax.set_ylabel("ℓ / d_small")
-        ax.set_title(f"screening length vs pressure — {proto} field")
+        ax.set_ylim(bottom=0)
+        ax.set_title(f"ℓ vs pressure — {proto} field")
         ax.legend(fontsize=7)
-    fig.suptitle("Does ℓ remove the q_max drift of the fitted moduli? (errors: 1σ; ℓ: 68 % interval)")
+    fig.suptitle("Does ℓ remove the q_max drift of the fitted moduli? (68 % intervals; open markers: without ℓ)")
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
 def update_readme(paragraph: str) -> None:
     text = README.read_text()
-    block = f"{MARK_START}\n{paragraph}\n{MARK_END}"
+    item = textwrap.fill(paragraph, width=90, initial_indent="- ", subsequent_indent="  ",
+                         break_on_hyphens=False, break_long_words=False)
+    block = f"{MARK_START}\n{item}\n{MARK_END}"
     if MARK_START in text:
         text = re.sub(re.escape(MARK_START) + r".*?" + re.escape(MARK_END), lambda _: block, text, flags=re.S)
     else:
@@ -385,6 +499,8 @@ def main():
     files = {k: f"benchmarks/results/{tag}.{k}" for k in ("json", "png", "md")}
     if a.from_json:
         res = json.loads((OUT / f"{tag}.json").read_text())
+        res["verdict"] = verdict(res)
+        write_json(OUT / f"{tag}.json", res)
     else:
         cfg = CONFIG["quick" if a.quick else "full"]
         t0 = time.perf_counter()
@@ -419,10 +535,9 @@ def main():
         write_json(OUT / f"{tag}.json", res)
     write_markdown(res, OUT / f"{tag}.md")
     chart(res, OUT / f"{tag}.png")
-    para = verdict_paragraph(res)
-    print(para)
+    print(verdict_paragraph(res))
     if a.readme:
-        update_readme(para)
+        update_readme(readme_paragraph(res))
     print(f"wrote {files['json']}, {files['png']}, {files['md']}")
 
 
