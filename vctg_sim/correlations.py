@@ -329,6 +329,9 @@ class StressCorrelation(RunningMean):
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
         self.protocol = protocol
         self.subtract_mean = protocol == "paper"
+        #: also record each packing's density field and mean stress with the force-balanced
+        #: protocol (the other protocol's field is then known exactly; error budgets use it)
+        self.keep_density = False
         self.n = voigt_size(self.dim)
         q, qn = self._q, np.linalg.norm(self._q, axis=1)
         self._dV = float(np.prod(_TWO_PI / self.L))                 # q-space cell volume
@@ -377,9 +380,10 @@ class StressCorrelation(RunningMean):
         pos, sv, L, _ = _extract(packing, self.dim)
         if not np.allclose(L, self.L, rtol=1e-12, atol=0):
             raise ValueError(f"packing box {L} differs from the accumulator's box {self.L}")
-        if self.subtract_mean:
+        if self.subtract_mean or self.keep_density:
             self.last_mean_stress = sv.mean(axis=0)
             self.last_density = fourier_sum(pos, np.ones((pos.shape[0], 1)), L, self._nvec)[:, 0]
+        if self.subtract_mean:
             sv = sv - self.last_mean_stress
         return fourier_sum(pos, sv, L, self._nvec)
 

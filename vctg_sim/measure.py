@@ -114,6 +114,7 @@ def _measure(scene, packings, paths, progress, log):
     if "correlations" in scene.measure:
         sc = StressCorrelation(scene.q_max, d, n_theta=scene.n_theta, n_phi=scene.n_phi,
                                protocol=scene.correlation_protocol)
+        sc.keep_density = "protocol" in scene.systematics
         idx, nb, tc, pc = _angular_bins(sc.q, d, scene.n_theta, scene.n_phi)
         prof, fields, density, mean_stress = [], [], [], []
         for p in tqdm(packings, desc="correlations", unit="packing", disable=not progress):
@@ -122,16 +123,17 @@ def _measure(scene, packings, paths, progress, log):
             fields.append(F)
             Cp = (F[:, :, None] * np.conj(F[:, None, :])).real
             prof.append(_bin_mean(Cp, idx, nb))
-            if sc.subtract_mean:
+            if sc.last_density is not None:
                 density.append(sc.last_density)
                 mean_stress.append(sc.last_mean_stress)
         prof = np.array(prof)                                         # [P, nb, n, n]
         out["q"], out["q_n"] = sc.q, sc.n_vectors
         out["C"], out["C_err"] = sc.C.real, sc.C_err.real
         out["fields"] = np.array(fields)                              # [P, nq, n] complex
-        if sc.subtract_mean:
+        if density:
             out["density_fields"] = np.array(density)                 # [P, nq] complex
             out["mean_stress"] = np.array(mean_stress)                # [P, n]
+        if sc.subtract_mean:
             out["C_leak"] = sc.C_leak.real
         out.update(gauss_check(sc.q, out["fields"]))
         out["ang_bin"] = idx

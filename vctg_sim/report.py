@@ -170,6 +170,27 @@ def adequacy_notes(fitres) -> list:
     return out
 
 
+def budget_lines(b: dict) -> list:
+    """The error budget of the selected class: statistical and systematic errors apart."""
+    sources = list(next(iter(b["params"].values()))["syst"]) if b["params"] else []
+    L = [f"## Error budget ({b['class']})\n",
+         f"Statistical and systematic errors are reported apart. {b['rule']}.\n",
+         "| parameter | value | stat | " + " | ".join(f"syst ({s})" for s in sources) + " | syst total |",
+         "|---|---|---|" + "---|" * len(sources) + "---|"]
+    for n, r in b["params"].items():
+        L.append(f"| {n} | {r['value']:.5g} | {r['stat']:.2g} | "
+                 + " | ".join(f"{r['syst'][s]:.2g}" for s in sources) + f" | {r['syst_total']:.2g} |")
+    L.append("")
+    for v in b["variants"]:
+        if "error" in v:
+            L.append(f"- {v['label']} (q_max = {v['q_max']:.4g}): **refit failed** — {v['error']}")
+        else:
+            vals = ", ".join(f"{n} = {fmt_value(x, v['stat'][n])}" for n, x in v["values"].items())
+            L.append(f"- {v['label']} (q_max = {v['q_max']:.4g}): {vals}")
+    L.append("")
+    return L
+
+
 def correlation_protocol_lines(scene, data) -> list:
     """The correlation protocol and the Gauss-law residual of the measured fields."""
     if "gauss_residual" not in data:
@@ -222,6 +243,8 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
                  "`data.npz`.\n")
     else:
         _fit_lines(L, scene, fitres)
+        if "budget" in fitres:
+            L.extend(budget_lines(fitres["budget"]))
     if "mechanics" in summary:
         L.extend(mechanics_report_lines(summary["mechanics"], scene.dim))
     warned = [("jamming", w) for w in summary["ensemble_warnings"]] + \

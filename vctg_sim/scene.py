@@ -44,6 +44,10 @@ Scene keys (unknown keys are rejected, with a suggestion for near misses)::
     workers   = 2                # processes (optional)
     method    = "fire"           # jamming minimiser (optional)
     bootstrap = 0                # bootstrap resamples over packings for the selected class
+    systematics = []             # error budget of the selected class: "q_max" (refits at
+                                 # 0.7 and 0.85 q_max), "protocol" (refit on the other
+                                 # correlation protocol of the same packings); stat and syst
+                                 # are reported apart (vctg_sim.scene_budget)
     screening = "off"            # grain-scale length ell in C(q) = C_0/(1 + ell^2 q^2): "off",
                                  # "on" (every class with ell) or "auto" (kept only when the
                                  # likelihood-ratio test at SIGNIFICANCE asks for it)
@@ -103,6 +107,7 @@ from vctg_sim import plot
 from vctg_sim.dirlock import DirectoryLock, check_output_dir
 from vctg_sim.ensemble import ensemble_paths, load_ensemble, make_ensemble
 from vctg_sim.measure import measure_scene
+from vctg_sim.scene_budget import SYSTEMATICS
 from vctg_sim.mechanics_scene import mechanics_summary
 from vctg_sim.packing import PHI_J, check_jam_args, jamming_note
 from vctg_sim.report import fmt_value, ensemble_summary, write_data, write_fit_json, write_report
@@ -125,7 +130,8 @@ class SceneError(ValueError):
 
 
 _TOP_KEYS = {"name", "dim", "n", "phi", "A_G", "packings", "seed", "measure", "q_max", "classes",
-             "ftol", "workers", "method", "bootstrap", "screening", "correlations", "response"}
+             "ftol", "workers", "method", "bootstrap", "screening", "systematics", "correlations",
+             "response"}
 _CORR_KEYS = {"n_theta", "n_phi", "protocol", "leak"}
 CORRELATION_PROTOCOLS = ("force_balanced", "paper")
 LEAK_MODES = ("model", "ignore")
@@ -149,6 +155,7 @@ class Scene:
     workers: int = 2
     method: str = "fire"
     bootstrap: int = 0
+    systematics: tuple = ()
     n_theta: int = 36
     n_phi: int | None = None
     correlation_protocol: str = "force_balanced"
@@ -282,6 +289,11 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     except ValueError as exc:
         raise SceneError(f"{src}: {exc}") from None
     bootstrap = _get(data, "bootstrap", int, src, default=0, lo=0)
+    systematics = data.get("systematics", [])
+    if (not isinstance(systematics, list) or any(x not in SYSTEMATICS for x in systematics)
+            or len(set(systematics)) != len(systematics)):
+        raise SceneError(f"{src}: key 'systematics' must be a list of distinct values from "
+                         f"{list(SYSTEMATICS)}, got {systematics!r}")
     screening = _get(data, "screening", str, src, default="off")
     if screening not in SCREENING_MODES:
         raise SceneError(f"{src}: key 'screening' must be one of {list(SCREENING_MODES)}, got {screening!r}")
@@ -336,7 +348,8 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     nm = _get(data, "name", str, src, default=name or "scene")
     return Scene(name=nm, dim=dim, n=n, phi=phi, A_G=A_G, packings=packings, seed=seed,
                  measure=measure, q_max=q_max, classes=tuple(resolved), ftol=ftol,
-                 workers=workers, method=method, bootstrap=bootstrap, n_theta=n_theta,
+                 workers=workers, method=method, bootstrap=bootstrap,
+                 systematics=tuple(x for x in SYSTEMATICS if x in systematics), n_theta=n_theta,
                  n_phi=n_phi, correlation_protocol=corr_protocol, leak=leak, response=resp, screening=screening,
                  source=source)
 

@@ -10,6 +10,7 @@ from vctg_theory.defaults import SIGNIFICANCE
 from vctg_theory.fit import CorrelationData, ResponseData, select_class
 
 from .correlations import mean_subtraction_leak
+from .scene_budget import error_budget
 
 __all__ = ["fit_scene", "fit_failure", "BACKEND"]
 
@@ -51,6 +52,10 @@ def fit_scene(scene, data: dict) -> dict:
                        criterion="lrt", alpha=SIGNIFICANCE, objective=objective,
                        bootstrap=scene.bootstrap, seed=scene.seed, screening=scene.screening)
     out = sel.summary()
+    if scene.systematics:
+        t_b = time.perf_counter()
+        out["budget"] = error_budget(scene, data, corr, resp, sel.best, objective)
+        out["budget"]["time_s"] = time.perf_counter() - t_b
     out["backend"] = BACKEND
     out["report_text"] = sel.report()
     out["fit_time_s"] = time.perf_counter() - t

@@ -1,0 +1,74 @@
+"""The scene's error budget (vctg_sim.scene_budget): stat and syst apart, the other protocol
+of the same packings reconstructed exactly, refit failures recorded, the key validated."""
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import vctg_theory as vt
+from vctg_sim.correlations import fourier_sum
+from vctg_sim.scene import SceneError, parse_scene
+from vctg_sim.scene_budget import alternate_protocol_data, error_budget
+from vctg_theory.fit import CorrelationData, fit_correlations
+from vctg_theory.sampler import StressFieldSampler
+
+
+def measured(P=12, seed=1):
+    """Force-balanced theory fields R with a point set's density and mean stresses (2D)."""
+    smp = StressFieldSampler(vt.moduli("isotropic", 2), {"lam": 1.0, "mu": 0.5}, 32)
+    qf = smp.q.reshape(-1, 2)
+    qn = np.linalg.norm(qf, axis=1)
+    keep = (qn > 0) & (qn <= smp.nyquist_q_max()) & ~smp.nyquist.ravel()
+    q = qf[keep]
+    rng = np.random.default_rng(seed)
+    R = np.array([smp.fourier(rng).reshape(-1, 3)[keep] for _ in range(P)])
+    nv = np.rint(q / (2 * np.pi)).astype(int)
+    rho = np.array([fourier_sum(rng.random((200, 2)), np.ones((200, 1)), np.ones(2), nv)[:, 0] for _ in range(P)])
+    sb = np.c_[np.full(P, 0.03), np.full(P, 0.03), np.zeros(P)] + 0.005 * rng.normal(size=(P, 3))
+    return {"q": q, "fields": R, "density_fields": rho, "mean_stress": sb}
+
+
+def test_alternate_protocol_is_exact_both_ways():
+    d = measured(P=4)
+    fb = SimpleNamespace(subtract_mean=False)
+    label, alt = alternate_protocol_data(fb, d)
+    R = d["fields"]
+    assert label == "paper+leak"
+    C_R = (R[..., :, None] * np.conj(R[..., None, :])).mean(0)
+    assert np.abs(alt.C - alt.leak - C_R).max() <= 1e-10 * np.abs(C_R).max()
+    paper = dict(d, fields=R - d["mean_stress"][:, None, :] * d["density_fields"][:, :, None])
+    label, back = alternate_protocol_data(SimpleNamespace(subtract_mean=True), paper)
+    assert label == "force_balanced" and np.abs(back.C - C_R).max() <= 1e-10 * np.abs(C_R).max()
+
+
+def test_budget_keeps_stat_and_syst_apart_and_records_failed_refits():
+    d = measured()
+    corr = CorrelationData.from_fields(d["q"], d["fields"])
+    q_max = 60.0
+    best = fit_correlations(corr, q_max=q_max)
+    scene = SimpleNamespace(systematics=("q_max", "protocol"), q_max=q_max, subtract_mean=False)
+    b = error_budget(scene, d, corr, None, best, "whittle")
+    K = b["params"]["K"]
+    assert K["value"] == best.params["K"] and K["stat"] == best.error("K")
+    shifts = [abs(v["values"]["K"] - K["value"]) for v in b["variants"] if v["source"] == "q_max"]
+    assert len(shifts) == 2 and K["syst"]["q_max"] == max(shifts) > 0
+    assert np.isclose(K["syst_total"], np.hypot(K["syst"]["q_max"], K["syst"]["protocol"]))
+    # the two protocols of the same fields agree within the statistical error
+    assert K["syst"]["protocol"] < 3 * K["stat"], b
+    assert not b["failed"]
+    # a cut-off below every lattice point cannot be refitted: recorded, not raised, not dropped
+    tiny = SimpleNamespace(systematics=("q_max",), q_max=7.0, subtract_mean=False)
+    best7 = fit_correlations(corr, q_max=7.0)
+    b7 = error_budget(tiny, d, corr, None, best7, "whittle")
+    assert len(b7["failed"]) == 2 and all("error" in v for v in b7["variants"])
+    assert b7["params"]["K"]["syst"]["q_max"] == 0.0
+
+
+def test_systematics_key_validated():
+    base = {"dim": 2, "n": 128, "phi": 0.88, "packings": 2}
+    assert parse_scene(dict(base), source="t.toml").systematics == ()
+    s = parse_scene(dict(base, systematics=["protocol", "q_max"]), source="t.toml")
+    assert s.systematics == ("q_max", "protocol")
+    for bad in (["size"], "q_max", ["q_max", "q_max"]):
+        with pytest.raises(SceneError, match="key 'systematics'"):
+            parse_scene(dict(base, systematics=bad), source="t.toml")
