@@ -8,9 +8,9 @@ Ensembles (``vctg_sim.ensemble.make_ensemble``, cached and resumable under
 3D N=1024 x 6 at phi = 0.66, 0.69, 0.73 (``--quick``: 2D N=256 x 4 at 0.86, 0.92; 3D N=256
 x 4 at 0.70).  Each packing's Fourier field is measured once up to q_max d_small = 2
 (:class:`vctg_sim.correlations.StressCorrelation`) with the scene default protocol
-(``subtract_mean = true``: each packing's mean grain stress subtracted, the paper's protocol)
-and with the raw force-balanced field (``subtract_mean = false``; issue 9: the mean
-subtraction adds -sigma_bar rho(q), a density leak).  On these fields, for q_max d_small in
+``"force_balanced"`` (the raw lattice sum, divergence free up to grain-scale terms) and with
+the paper's ``"paper"`` protocol (each packing's mean grain stress subtracted; issue 9: that
+adds -sigma_bar rho(q), a density leak, fitted here as measured, without the leak model).  On these fields, for q_max d_small in
 0.5 ... 2 (values with fewer than three |q| shells are skipped: with two, ell and K trade
 off along a valley and the fit can run off to K, ell -> infinity), the isotropic class is fitted by the Whittle likelihood without and with ell
 (:func:`vctg_theory.fit.fit_correlations`, ``screened``); the test of ell = 0 is
@@ -51,8 +51,8 @@ WORK = HERE / "work"
 README = HERE.parent / "README.md"
 QD = (0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)        # q_max * d_small
 MIN_SHELLS = 3      # fewer |q| shells: ell and K trade off along a valley (K -> inf, ell -> inf)
-PROTOCOLS = {"mean-subtracted": True, "raw": False}  # subtract_mean; the first is the scene default
-PRIMARY = "mean-subtracted"
+PROTOCOLS = {"force_balanced": "force-balanced field", "paper": "paper protocol (mean subtracted)"}
+PRIMARY, SECONDARY = "force_balanced", "paper"   # PRIMARY: the scene default
 CONFIG = {
     "full": {2: {"n": 1024, "packings": 8, "phis": (0.85, 0.87, 0.90, 0.94)},
              3: {"n": 1024, "packings": 6, "phis": (0.66, 0.69, 0.73)}},
@@ -76,9 +76,10 @@ def ensemble(dim, n, phi, packings, workers, progress):
                   "time_s": time.perf_counter() - t, "warnings": list(er.warnings)}
 
 
-def fields(packings, dim, q_max, subtract_mean):
-    """``CorrelationData`` of the packings' Fourier fields up to ``q_max``."""
-    sc = StressCorrelation(q_max, dim, protocol="paper" if subtract_mean else "force_balanced")
+def fields(packings, dim, q_max, protocol):
+    """``CorrelationData`` of the packings' Fourier fields up to ``q_max`` (``protocol`` of
+    :class:`StressCorrelation`)."""
+    sc = StressCorrelation(q_max, dim, protocol=protocol)
     F = np.array([sc.field(p) for p in packings])
     return CorrelationData.from_fields(sc.q, F)
 
@@ -166,10 +167,10 @@ def state(dim, n, phi, packings, workers, progress):
            "phi": {"mean": P["phi"][0], "sem": P["phi"][1]},
            "z_minus_ziso": {"mean": P["z_minus_ziso"][0], "sem": P["z_minus_ziso"][1]},
            "default_q_max": default_q_max(n, dim), "ensemble": ens, "protocols": {}}
-    for proto, sm in PROTOCOLS.items():
+    for proto in PROTOCOLS:
         log = WarningLog()
         with log:
-            data = fields(used, dim, q_top * (1 + 1e-9), sm)
+            data = fields(used, dim, q_top * (1 + 1e-9), proto)
             rows, skipped = [], []
             for x in QD:
                 q_max = x / d_small
@@ -182,7 +183,7 @@ def state(dim, n, phi, packings, workers, progress):
             qd_def = default_q_max(n, dim)
             dp, ds, dt = fit_pair(data, qd_def)
         out["protocols"][proto] = {
-            "subtract_mean": sm, "rows": rows, "skipped_q_max": skipped, "drift": drift,
+            "protocol": proto, "rows": rows, "skipped_q_max": skipped, "drift": drift,
             "at_default_q_max": {"q_max": qd_def, "qd": qd_def * d_small, "p_value": dt["p_value"],
                                  "kept": bool(dt["p_value"] < SIGNIFICANCE),
                                  "ell_over_d": ds.ell["value"] / d_small,
@@ -279,24 +280,24 @@ def verdict_paragraph(res) -> str:
                f"{e['vs_low_within_2sigma']} of {e['n_states']} within 2σ), at "
                f"{min(e['K_err_inflation_at_top']):.1f}–{max(e['K_err_inflation_at_top']):.1f}× the error")
         if dim == 3:
-            txt += (f"; ν (pinned at {min(e['nu_at_top_plain']):.3g}–{max(e['nu_at_top_plain']):.3g} in this field) "
+            txt += (f"; ν ({min(e['nu_at_top_plain']):.3g}–{max(e['nu_at_top_plain']):.3g} at the top q_max) "
                     f"moves by {rng(e['nu_drift_before'], '{:+.3f}')} without ℓ and by "
                     f"{rng(e['nu_drift_after'], '{:+.3f}')} with it")
         ells = ", ".join(fmt(a, b, 2) for a, b in zip(e["ell_over_d_at_top"], e["ell_over_d_err_at_top"]))
-        c, cr = e["combined"][PRIMARY], e["combined"]["raw"]
+        c, cr = e["combined"][PRIMARY], e["combined"][SECONDARY]
         cm = lambda d, f=100, nd=1: f"{f * d['value']:+.{nd}f} ± {f * d['se']:.{nd}f}"
         txt += (f"; combined over the states (inverse-variance weights) {cm(c['K_plain'])} % without ℓ → "
-                f"{cm(c['K_screened_vs_low'])} % with ℓ (raw force-balanced field: {cm(cr['K_plain'])} → "
+                f"{cm(c['K_screened_vs_low'])} % with ℓ (paper protocol: {cm(cr['K_plain'])} → "
                 f"{cm(cr['K_screened_vs_low'])} %)")
         if dim == 3:
-            txt += (f"; raw-field ν drifts by {cm(cr['nu_plain'], 1, 3)} without ℓ and {cm(cr['nu_screened'], 1, 3)} "
+            txt += (f"; ν drifts by {cm(c['nu_plain'], 1, 3)} without ℓ and {cm(c['nu_screened'], 1, 3)} "
                     f"with it")
         txt += (f"; ℓ/d_small = {ells} at φ − φ_J = {rng(e['phi_minus_phiJ'], '{:.3g}')} "
                 f"(P = {rng(e['pressure'], '{:.3g}')} ε/L^{dim}), kept by the test at the scene's default "
                 f"q_max in {e['kept_at_default_q_max']} of {e['n_states']} states.")
         parts.append(txt)
     head = (f"**Screening length** (`benchmarks/bench_screening.py`{' --quick' if res['quick'] else ''}, "
-            f"`{res['files']['md']}`; mean-subtracted field, the scene default): ")
+            f"`{res['files']['md']}`; {PROTOCOLS[PRIMARY]}, the scene default): ")
     return head + " ".join(parts)
 
 
@@ -327,11 +328,11 @@ def readme_paragraph(res) -> str:
         e = v.get(f"{dim}D")
         if not e:
             continue
-        c, cr = e["combined"][PRIMARY], e["combined"]["raw"]
+        c, cr = e["combined"][PRIMARY], e["combined"][SECONDARY]
         cfg = res["config"][str(dim)]
         drift.append(f"{dim}D (N = {cfg['n']} × {cfg['packings']}, {e['n_states']} states, q_max d_small "
                      f"{e['qd_lo']:.2g} → {e['qd_hi']:.2g}): {cm(c['K_plain'])} without ℓ, {cm(c['K_screened_vs_low'])} "
-                     f"with ℓ, {judge(c['K_plain'], c['K_screened_vs_low'])} (raw force-balanced field: "
+                     f"with ℓ, {judge(c['K_plain'], c['K_screened_vs_low'])} (paper protocol: "
                      f"{cm(cr['K_plain'])} → {cm(cr['K_screened_vs_low'])}, "
                      f"{judge(cr['K_plain'], cr['K_screened_vs_low'])})")
         ss = sorted((s for s in res["states"] if s["dim"] == dim and "skipped" not in s),
@@ -339,23 +340,27 @@ def readme_paragraph(res) -> str:
         ells.append(f"{fmt_ell(ss[0])} at φ − φ_J = {ss[0]['phi_minus_phiJ']:.2g} to {fmt_ell(ss[-1])} at "
                     f"{ss[-1]['phi_minus_phiJ']:.2g} ({dim}D)")
         y = [s["protocols"][PRIMARY]["rows"][-1]["ell_over_d"] for s in ss]
-        trend.append("falls" if all(np.diff(y) < 0) else ("rises" if all(np.diff(y) > 0) else "is not monotonic"))
+        trend.append("falls" if y[-1] < y[0] else "rises")
         kept += e["kept_at_default_q_max"]
         n_states += e["n_states"]
         infl += e["K_err_inflation_at_top"]
-    nu = v.get("3D", {}).get("combined", {}).get("raw", {}).get("nu_plain")
-    nu_s = v.get("3D", {}).get("combined", {}).get("raw", {}).get("nu_screened")
+    nu = v.get("3D", {}).get("combined", {}).get(PRIMARY, {}).get("nu_plain")
+    nu_s = v.get("3D", {}).get("combined", {}).get(PRIMARY, {}).get("nu_screened")
+    nu_p = [s["protocols"][SECONDARY]["rows"][-1]["nu_plain"] for s in res["states"]
+            if s["dim"] == 3 and "skipped" not in s]
     same = nu is not None and abs(nu["value"] - nu_s["value"]) < nu["se"]
     nu_txt = ("" if nu is None else
-              f" ν (raw field; the mean-subtracted one pins it at 1/2) drifts by {nu['value']:+.3f} ± {nu['se']:.3f} "
+              f" ν drifts by {nu['value']:+.3f} ± {nu['se']:.3f} "
               f"without ℓ and {nu_s['value']:+.3f} ± {nu_s['se']:.3f} with it"
-              + (": ℓ, an isotropic envelope, leaves ν's drift as it is." if same else "."))
-    trend_txt = trend[0] if len(set(trend)) == 1 else " / ".join(trend)
+              + (": ℓ, an isotropic envelope, leaves ν's drift as it is" if same else "")
+              + ("." if not nu_p else f" (the paper protocol puts ν at {min(nu_p):.3g})." if max(nu_p) - min(nu_p) < 5e-4
+                 else f" (the paper protocol puts ν at {min(nu_p):.3g}–{max(nu_p):.3g})."))
+    trend_txt = (trend[0] if len(set(trend)) == 1 else " / ".join(trend)) + " from the lowest to the highest pressure"
     return (f"**Screening length ℓ** (`benchmarks/bench_screening.py`{' --quick' if res['quick'] else ''}; "
             f"tables and chart: `{res['files']['md']}`, `.png`). Change of the fitted K between the smallest and "
-            f"the largest q_max, combined over states with jackknife errors, in the scene-default mean-subtracted "
-            f"field: " + "; ".join(drift) + f". With ℓ the long-wavelength K comes at {min(infl):.1f}–{max(infl):.1f}× "
-            f"the statistical error.{nu_txt} ℓ/d_small {trend_txt} with pressure: " + "; ".join(ells)
+            f"the largest q_max, combined over states with jackknife errors, in the scene-default "
+            f"{PROTOCOLS[PRIMARY]}: " + "; ".join(drift) + f". With ℓ the long-wavelength K comes at {min(infl):.1f}–{max(infl):.1f}× "
+            f"the statistical error.{nu_txt} ℓ/d_small {trend_txt}: " + "; ".join(ells)
             + f". At the default q_max the likelihood-ratio test (α = {v['alpha']}) keeps ℓ in {kept} of "
             f"{n_states} states, so scenes default to `screening = \"off\"`; use `\"auto\"` when q_max d_small "
             "approaches 2.")
@@ -374,7 +379,7 @@ def write_markdown(res, path):
          "(fewer than 10 packings).\n",
          "## Verdict\n", readme_paragraph(res) + "\n", "Per state:\n", verdict_paragraph(res) + "\n"]
     for proto in PROTOCOLS:
-        L.append(f"## Protocol: {proto} field (subtract_mean = {str(PROTOCOLS[proto]).lower()})"
+        L.append(f"## {PROTOCOLS[proto]} (`correlations.protocol = \"{proto}\"`)"
                  + (" — the scene default" if proto == PRIMARY else "") + "\n")
         L.append("| dim | φ_nom | φ − φ_J | z − z_iso | P (ε/L^d) | d_small | q_max d_small | K drift without ℓ "
                  "| K drift with ℓ (both ends) | K with ℓ (top) vs without (low) | ν drift without ℓ | ν drift with ℓ "
@@ -445,7 +450,7 @@ def chart(res, path):
             if nm == "nu":
                 ax.axhline(0.5, color="grey", lw=0.8, ls=":")
                 ax.set_ylim(0.3, 0.52)       # the same scale in both fields: 1/2 is the bound
-            ax.set_title(f"{title} — {proto} field")
+            ax.set_title(f"{title} — {PROTOCOLS[proto]}", fontsize=9)
             ax.legend(fontsize=6, ncol=2)
         ax = axs[i, 3]
         for dim, mk in ((2, "o"), (3, "^")):
@@ -466,7 +471,7 @@ def chart(res, path):
         ax.set_xlabel("pressure P · d_small^d / ε (dimensionless)")
         ax.set_ylabel("ℓ / d_small")
         ax.set_ylim(bottom=0)
-        ax.set_title(f"ℓ vs pressure — {proto} field")
+        ax.set_title(f"ℓ vs pressure — {PROTOCOLS[proto]}", fontsize=9)
         ax.legend(fontsize=7)
     fig.suptitle("Does ℓ remove the q_max drift of the fitted moduli? (68 % intervals; open markers: without ℓ)")
     fig.savefig(path, dpi=110)
