@@ -25,7 +25,7 @@ def _evaluate(sf, values: dict) -> list:
     return [complex(e.subs(env).evalf()) for _, e in sf["result"]]
 
 
-@pytest.mark.parametrize("dim,name", [(2, "square"), (3, "cubic"), (3, "hexagonal"),
+@pytest.mark.parametrize("dim,name", [(2, "square"), (3, "cubic"), pytest.param(3, "hexagonal", marks=pytest.mark.slow),
                                       pytest.param(3, "general", marks=pytest.mark.slow)])
 def test_structured_form_equals_the_kernels(dim, name):
     m = vt.moduli(name, dim)

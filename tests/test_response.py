@@ -109,6 +109,7 @@ def test_unconverged_relax_recorded_and_left_out(pk2):
     assert R.records[0]["used"] is False and R.summary()["unconverged"] == 1
 
 
+@pytest.mark.slow
 def test_3d_smoke():
     p = jam(3, 256, phi=0.69, seed=2)
     R = PointForceResponse(F=1e-3 * _fbar(p), max_centres=1, n_grid=8, n_theta=6).compute(p)

@@ -29,7 +29,7 @@ def test_symbolic_angle_rotation_equals_rotated_fields():
     np.testing.assert_allclose(G, np.einsum("ab,nbk,lk->nal", K, G0, Q), atol=1e-13)
 
 
-@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("dim", [2, pytest.param(3, marks=pytest.mark.slow)])
 def test_rotating_isotropic_changes_nothing(dim):
     rng = np.random.default_rng(1)
     Q, _ = np.linalg.qr(rng.normal(size=(dim, dim)))
