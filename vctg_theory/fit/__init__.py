@@ -9,7 +9,8 @@ Layers (each module imports only those above it in this list)::
     engine       minimize(spec, terms, starts): multi-start, IRLS, lmfit, Tolerances
     uncertainty  Fisher / sandwich covariances, profile likelihood, bootstrap, derived moduli
     result       FitResult -- summary() is the fit.json schema
-    fits         fit(spec, terms), fit_correlations, fit_profile, fit_joint, make_lmfit_model
+    fits         fit(spec, terms), fit_correlations, fit_profile, fit_joint, fit_response,
+                 make_lmfit_model
     selection    select_class, SelectionResult, check_classes, screening_test (ell = 0 LRT)
     synthetic    synthetic_correlation_data, synthetic_response_data (data + kernels only)
 
@@ -17,7 +18,8 @@ The prediction layer (:mod:`vctg_theory` outside this package) never imports it.
 """
 from .data import AngularProfileData, CorrelationData, PointForceProtocol, ResponseData
 from .engine import DEFAULT_TOLERANCES, FitError, Optimum, Tolerances, minimize
-from .fits import fit, fit_correlations, fit_joint, fit_profile, make_lmfit_model
+from .fits import (fit, fit_correlations, fit_joint, fit_profile, fit_response, make_lmfit_model,
+                   response_scale_param)
 from .result import FitResult
 from .selection import (SCREENING_MODES, SelectionResult, check_classes, lrt_p_value, screening_line,
                         screening_test, select_class)
@@ -28,7 +30,8 @@ from .terms import CorrelationTerm, ProfileTerm, ResponseTerm, Term
 
 __all__ = ["AngularProfileData", "CorrelationData", "PointForceProtocol", "ResponseData",
            "DEFAULT_TOLERANCES", "FitError", "Optimum", "Tolerances", "minimize",
-           "fit", "fit_correlations", "fit_joint", "fit_profile", "make_lmfit_model",
+           "fit", "fit_correlations", "fit_joint", "fit_profile", "fit_response", "response_scale_param",
+           "make_lmfit_model",
            "FitResult", "SelectionResult", "check_classes", "select_class", "SCREENING_MODES",
            "lrt_p_value", "screening_line", "screening_test",
            "ELL2", "NU_MAX", "NU_MIN", "ClassSpec", "K_nu_from_iso", "fitter_classes", "iso_from_K_nu",

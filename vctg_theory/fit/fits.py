@@ -1,6 +1,7 @@
-"""Fits: :func:`fit` (a class spec and a list of terms -> :class:`FitResult`) and the three
-conveniences built on it -- :func:`fit_correlations`, :func:`fit_profile`, :func:`fit_joint`
--- plus :func:`make_lmfit_model` (a plain :class:`lmfit.Model` of the correlator).
+"""Fits: :func:`fit` (a class spec and a list of terms -> :class:`FitResult`) and the four
+conveniences built on it -- :func:`fit_correlations`, :func:`fit_profile`, :func:`fit_joint`,
+:func:`fit_response` (the response alone, its scale held) -- plus :func:`make_lmfit_model` (a
+plain :class:`lmfit.Model` of the correlator).
 
 Start points: ``init`` (one fit-coordinate dict, or a list of them) or, by default, an
 isotropic guess from the data's amplitude at ``nu_ref``; each is combined with the
@@ -30,7 +31,8 @@ from .result import FitResult
 from .spec import ELL2, ClassSpec, as_spec
 from .terms import CorrelationTerm, ProfileTerm, ResponseTerm
 
-__all__ = ["fit", "fit_correlations", "fit_profile", "fit_joint", "make_lmfit_model",
+__all__ = ["fit", "fit_correlations", "fit_profile", "fit_joint", "fit_response", "response_scale_param",
+           "make_lmfit_model",
            "ROTATION_STARTS", "JOINT_NU_STARTS", "ELL_STARTS"]
 
 ROTATION_STARTS = (0.0, 0.4, -0.4)
@@ -135,6 +137,37 @@ def fit_joint(data: CorrelationData, response: ResponseData, cls="isotropic", q_
     spec = as_spec(cls, data.dim, rotated, screened)
     terms = [CorrelationTerm(data, q_max, objective, weights), ResponseTerm(response, n_max, fit_offset)]
     return fit(spec, terms, init, starts, fixed, profile, bootstrap, seed, nu_ref, tolerances)
+
+
+def response_scale_param(spec: ClassSpec) -> str:
+    """The parameter a response-only fit holds: the stress response to a given force is the
+    same for ``Lambda^-1`` and ``c Lambda^-1`` (equilibrium and compatibility fix the stress;
+    the compliance scale drops out), so one scale must be held -- ``K`` (isotropic), else the
+    class's first parameter."""
+    return "K" if spec.iso else spec.class_names[0]
+
+
+def fit_response(response: ResponseData, cls="isotropic", rotated=False, init=None, nu_ref=NU_REF,
+                 fixed=(), n_max=None, fit_offset=False, profile="auto", starts=None,
+                 tolerances: Tolerances = DEFAULT_TOLERANCES) -> FitResult:
+    """Fit class ``cls`` to the angular point-force response alone (its chi^2).
+
+    The response fixes ``Lambda^-1`` up to its scale (:func:`response_scale_param` is held
+    at its start value: ``K = 1`` by default, or ``init``'s), so an isotropic fit gives ``nu``
+    only -- in 2D and 3D alike; ``K`` (and ``lam``, ``mu``) are reported as not identified.
+    ``n_max``, ``fit_offset`` as in :func:`fit_joint`; starts: three ``nu`` (isotropic)."""
+    if not isinstance(response, ResponseData):
+        raise ValueError(f"response must be a ResponseData, got {type(response).__name__}")
+    spec = as_spec(cls, response.dim, rotated)
+    if spec.screened:
+        raise ValueError(f"class {spec.label}: the response does not depend on the screening "
+                         "length; fit it unscreened (screened=False)")
+    scale = response_scale_param(spec)
+    res = fit(spec, [ResponseTerm(response, n_max, fit_offset)], init, starts, set(fixed) | {scale},
+              profile, 0, 0, nu_ref, tolerances)
+    res.notes.append(f"response only: the scale of Lambda^-1 is not seen; {scale} held at "
+                     f"{res.params[scale]:.4g}")
+    return res
 
 
 def make_lmfit_model(cls, dim, rotated=False, screened=False):

@@ -142,8 +142,10 @@ def bootstrap(opt: Optimum, n_boot: int, seed) -> dict:
 def derived_isotropic(params: dict, dim: int, cov, names, nu_identified: bool, nu_interval=None) -> dict:
     """``K, nu, lam, mu, lam_over_mu`` of an isotropic fit with delta-method errors from
     ``cov`` over ``names``; ``nu_interval``: a profile interval dict of ``nu`` (its end at
-    1/2 makes ``lam``, ``lam/mu`` one-sided)."""
+    1/2 makes ``lam``, ``lam/mu`` one-sided).  ``K`` held (not in ``names``: a response-only
+    fit) -> ``K``, ``lam``, ``mu`` not identified, without errors."""
     K, nu = params["K"], params["nu"]
+    K_free = "K" in names
     lam, mu = iso_from_K_nu(K, nu, dim)
     out = {"K": {"value": K}, "nu": {"value": nu}, "lam": {"value": float(lam)},
            "mu": {"value": float(mu)}, "lam_over_mu": {"value": float(lam / mu)}}
@@ -161,13 +163,16 @@ def derived_isotropic(params: dict, dim: int, cov, names, nu_identified: bool, n
         J = np.stack([(f(K * (1 + h), nu) - f(K * (1 - h), nu)) / (2 * h * K),
                       (f(K, nu + h) - f(K, nu - h)) / (2 * h)], 1)
         cj = J @ c @ J.T
-        out["K"]["stderr"] = float(math.sqrt(max(c[0, 0], 0)))
+        out["K"]["stderr"] = float(math.sqrt(max(c[0, 0], 0))) if K_free else None
         out["nu"]["stderr"] = float(math.sqrt(max(c[1, 1], 0))) if nu_identified else None
         for i, k in enumerate(("lam", "mu", "lam_over_mu")):
-            out[k]["stderr"] = float(math.sqrt(max(cj[i, i], 0))) if nu_identified else None
-    for k in ("nu", "lam", "mu", "lam_over_mu"):
+            ok = nu_identified and (K_free or k == "lam_over_mu")
+            out[k]["stderr"] = float(math.sqrt(max(cj[i, i], 0))) if ok else None
+    for k in ("nu", "lam_over_mu"):
         out[k]["identified"] = bool(nu_identified)
-    out["K"]["identified"] = True
+    for k in ("lam", "mu"):
+        out[k]["identified"] = bool(nu_identified and K_free)
+    out["K"]["identified"] = K_free
     if nu_interval is not None and nu_identified:
         a, b = nu_interval["ci68"]
         out["nu"]["ci68"] = [a, b]

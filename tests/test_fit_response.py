@@ -1,0 +1,65 @@
+"""Response-only fits (fit_response): the stress response does not see the scale of
+Lambda^-1, so one scale parameter is held; the rest is recovered from synthetic responses."""
+import numpy as np
+import pytest
+
+from vctg_theory import moduli
+from vctg_theory.fit import (ClassSpec, K_nu_from_iso, ResponseTerm, fit_response, response_scale_param,
+                             synthetic_correlation_data, synthetic_response_data)
+
+ISO2 = dict(lam=3.0, mu=1.0)
+ISO3 = dict(lam=2.0, mu=1.0)
+RECT2 = dict(L11=3.0, L12=1.0, L22=2.0, L33=2.0)
+
+
+def test_response_is_blind_to_the_scale_of_lambda():
+    """sigma = G f with G the same for Lambda^-1 and c Lambda^-1 (any class): the reason the
+    scale is held."""
+    rd = synthetic_response_data(moduli("rectangular", 2), RECT2, rel_noise=0.0, n_max=16)
+    spec, term = ClassSpec("rectangular", 2), ResponseTerm(rd, n_max=16)
+    a = term.model(spec, RECT2)
+    b = term.model(spec, {k: 3.7 * v for k, v in RECT2.items()})
+    c = term.model(spec, {**RECT2, "L22": 2.5})
+    assert np.allclose(a, b, rtol=1e-10, atol=1e-12 * np.abs(a).max())
+    assert np.abs(a - c).max() > 1e-2 * np.abs(a).max()          # the ratios are seen
+
+
+@pytest.mark.parametrize("dim, vals, n_max, seed", [(2, ISO2, 24, 0), (3, ISO3, 6, 1)])
+def test_fit_response_recovers_nu(dim, vals, n_max, seed):
+    nu0 = K_nu_from_iso(**vals, dim=dim)[1]
+    rd = synthetic_response_data(moduli("isotropic", dim), vals, rel_noise=0.02, seed=seed, n_max=n_max)
+    r = fit_response(rd, n_max=n_max, profile=False)
+    assert r.success and r.vary == {"K": False, "nu": True}
+    assert abs(r.params["nu"] - nu0) < 3 * r.stderr["nu"] and r.stderr["nu"] < 0.02
+    d = r.derived
+    assert not d["K"]["identified"] and d["K"]["stderr"] is None
+    assert not d["lam"]["identified"] and not d["mu"]["identified"] and d["mu"]["stderr"] is None
+    # lam/mu = 2 nu / (1 - 2 nu) depends on nu only: its delta-method error from nu's
+    nu = r.params["nu"]
+    assert d["lam_over_mu"]["stderr"] == pytest.approx(2 / (1 - 2 * nu) ** 2 * r.stderr["nu"], rel=1e-5)
+    assert any("K held" in n for n in r.notes)
+
+
+def test_fit_response_held_scale_sets_the_scale_only():
+    """Rectangular 2D: L11 held; the other parameters follow it in proportion (only ratios
+    are measured) and are recovered at the true L11."""
+    assert response_scale_param(ClassSpec("rectangular", 2)) == "L11"
+    assert response_scale_param(ClassSpec("isotropic", 3)) == "K"
+    rd = synthetic_response_data(moduli("rectangular", 2), RECT2, rel_noise=0.02, seed=15, n_max=24)
+    r1 = fit_response(rd, "rectangular", init=dict(RECT2), n_max=24)
+    r2 = fit_response(rd, "rectangular", init={k: 2 * v for k, v in RECT2.items()}, n_max=24)
+    assert not r1.vary["L11"] and r1.params["L11"] == 3.0
+    for k in ("L12", "L22", "L33"):
+        assert abs(r1.params[k] - RECT2[k]) < 3.5 * r1.stderr[k], k
+        assert r2.params[k] == pytest.approx(2 * r1.params[k], rel=1e-4), k
+
+
+def test_fit_response_bad_input():
+    d = synthetic_correlation_data(moduli("isotropic", 2), ISO2, 8, 4, seed=0)
+    with pytest.raises(ValueError, match="response must be a ResponseData"):
+        fit_response(d)
+    rd = synthetic_response_data(moduli("isotropic", 2), ISO2, rel_noise=0.02, seed=0, n_max=8)
+    with pytest.raises(ValueError, match="screening length"):
+        fit_response(rd, ClassSpec("isotropic", 2, screened=True), n_max=8)
+    with pytest.raises(ValueError, match="is 3D but the data are 2D"):
+        fit_response(rd, ClassSpec("isotropic", 3), n_max=8)
