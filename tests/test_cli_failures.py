@@ -262,9 +262,9 @@ def _start_jam(out: Path):
         if proc.poll() is not None:
             pytest.fail(f"vctg jam ended early: {proc.communicate()}")
         kids = _children(proc.pid)
-        # signal only once the run is under way (manifest written, both workers up): under
-        # load a signal during start-up was seen to take > 20 s to act (left for a later fix)
-        if len(kids) >= 2 and (out / "manifest.json").exists():
+        # signal as soon as both workers exist: a signal landing in the interpreter's
+        # at-fork hooks used to be lost (the pool now forks with SIGINT/SIGTERM held)
+        if len(kids) >= 2:
             return proc, kids
         time.sleep(0.1)
     proc.kill()

@@ -30,7 +30,7 @@ import threading
 import time
 
 __all__ = ["WorkerPool", "Terminated", "signals_as_exceptions", "exit_status", "signal_name",
-           "PARENT_POLL_S"]
+           "PARENT_POLL_S", "HELD_SIGNALS"]
 
 #: seconds between a worker's checks that its parent is alive
 PARENT_POLL_S = 0.25
@@ -77,11 +77,22 @@ def signals_as_exceptions():
         signal.signal(signal.SIGTERM, old)
 
 
+#: held while the pool forks its workers (see :class:`WorkerPool`)
+HELD_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _ready() -> None:
+    """A task that does nothing (submitted once per worker to fork them all at start-up)."""
+
+
 def _watch_parent(parent_pid: int) -> None:
     """Pool initializer (top level, so that it pickles): ignore SIGINT, default SIGTERM, and
-    exit as soon as ``parent_pid`` is no longer our parent."""
+    exit as soon as ``parent_pid`` is no longer our parent.  The worker was forked with
+    :data:`HELD_SIGNALS` blocked; they are unblocked only once their dispositions are set
+    (a Ctrl-C that arrived meanwhile is discarded, a SIGTERM then ends the worker)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, HELD_SIGNALS)
 
     def watch():
         while os.getppid() == parent_pid:
@@ -101,8 +112,26 @@ class WorkerPool:
         if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
         self._before = {p.pid for p in mp.active_children()}
-        self.executor = cf.ProcessPoolExecutor(max_workers=workers, initializer=_watch_parent,
-                                               initargs=(os.getpid(),))
+        # Fork every worker now, with SIGINT/SIGTERM held: a signal that lands while the
+        # interpreter runs its at-fork hooks is reported as "Exception ignored" and lost --
+        # the run then ignores a Ctrl-C until all its packings are done (measured: 6 of 6
+        # start-up interrupts under load).  Held signals are delivered on unblocking.
+        main = threading.current_thread() is threading.main_thread()
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS) if main else None
+        self.executor = None
+        try:
+            try:
+                self.executor = cf.ProcessPoolExecutor(max_workers=workers, initializer=_watch_parent,
+                                                       initargs=(os.getpid(),))
+                for _ in range(workers):
+                    self.executor.submit(_ready)
+            finally:
+                if old is not None:
+                    signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        except BaseException:
+            if self.executor is not None:
+                self.terminate()
+            raise
 
     def worker_pids(self) -> list:
         """PIDs of this pool's live worker processes (children started after the pool)."""
