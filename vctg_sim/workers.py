@@ -114,8 +114,9 @@ class WorkerPool:
         self._before = {p.pid for p in mp.active_children()}
         # Fork every worker now, with SIGINT/SIGTERM held: a signal that lands while the
         # interpreter runs its at-fork hooks is reported as "Exception ignored" and lost --
-        # the run then ignores a Ctrl-C until all its packings are done (measured: 6 of 6
-        # start-up interrupts under load).  Held signals are delivered on unblocking.
+        # the run then ignores a Ctrl-C until all its packings are done (reproduced on the
+        # first start-up interrupt tried under load; CI failed on it twice).  Held signals
+        # are delivered on unblocking.
         main = threading.current_thread() is threading.main_thread()
         old = signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS) if main else None
         self.executor = None
