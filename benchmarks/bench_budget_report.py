@@ -3,13 +3,12 @@ and nu, issue 9 part 3), from its JSON only: every number printed here is copied
 ``benchmarks/results/bench_budget[_quick].json``."""
 from __future__ import annotations
 
-import re
-import textwrap
 from pathlib import Path
 
 import numpy as np
 
 from vctg_theory.fileio import atomic_write, atomic_write_text
+from readme_block import bullet, replace_block
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 MARK_START, MARK_END = "<!-- budget:begin -->", "<!-- budget:end -->"
@@ -228,14 +227,4 @@ def chart(res, path):
 
 
 def update_readme(paragraph: str) -> None:
-    text = README.read_text()
-    item = textwrap.fill(paragraph, width=90, initial_indent="- ", subsequent_indent="  ",
-                         break_on_hyphens=False, break_long_words=False)
-    block = f"{MARK_START}\n{item}\n{MARK_END}"
-    if MARK_START in text:
-        text = re.sub(re.escape(MARK_START) + r".*?" + re.escape(MARK_END), lambda _: block, text, flags=re.S)
-    elif SCREEN_END in text:
-        text = text.replace(SCREEN_END, SCREEN_END + "\n" + block, 1)
-    else:
-        raise SystemExit(f"README.md has neither {MARK_START} nor {SCREEN_END}: add the markers where the paragraph goes")
-    atomic_write_text(README, text)
+    replace_block(MARK_START, MARK_END, bullet(paragraph), after=SCREEN_END)

@@ -29,8 +29,6 @@ import argparse
 import json
 import os
 import platform
-import re
-import textwrap
 import time
 from pathlib import Path
 
@@ -44,6 +42,7 @@ from vctg_theory.warnlog import WarningLog
 from vctg_sim.correlations import StressCorrelation
 from vctg_sim.ensemble import ensemble_paths, make_ensemble
 from vctg_sim.packing import PHI_J, Packing
+from readme_block import bullet, replace_block
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results"
@@ -479,15 +478,7 @@ def chart(res, path):
 
 
 def update_readme(paragraph: str) -> None:
-    text = README.read_text()
-    item = textwrap.fill(paragraph, width=90, initial_indent="- ", subsequent_indent="  ",
-                         break_on_hyphens=False, break_long_words=False)
-    block = f"{MARK_START}\n{item}\n{MARK_END}"
-    if MARK_START in text:
-        text = re.sub(re.escape(MARK_START) + r".*?" + re.escape(MARK_END), lambda _: block, text, flags=re.S)
-    else:
-        raise SystemExit(f"README.md has no {MARK_START} marker: add one where the paragraph goes")
-    atomic_write_text(README, text)
+    replace_block(MARK_START, MARK_END, bullet(paragraph))
 
 
 def main():

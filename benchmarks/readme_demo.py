@@ -16,7 +16,8 @@ import sys
 from pathlib import Path
 
 from vctg_sim.report import fmt_value
-from vctg_theory.fileio import atomic_write_text, write_json
+from vctg_theory.fileio import write_json
+from readme_block import replace_block
 
 HERE = Path(__file__).resolve().parent
 RESULT = HERE / "results" / "demo.json"
@@ -51,12 +52,7 @@ def sentence(r: dict) -> str:
 
 
 def update_readme(text: str) -> None:
-    old = README.read_text()
-    if MARK_START not in old or MARK_END not in old:
-        raise SystemExit(f"README.md has no {MARK_START} ... {MARK_END} markers")
-    head, rest = old.split(MARK_START, 1)
-    _, tail = rest.split(MARK_END, 1)
-    atomic_write_text(README, f"{head}{MARK_START}{text}{MARK_END}{tail}")
+    replace_block(MARK_START, MARK_END, text)
 
 
 def main(argv=None) -> int:
