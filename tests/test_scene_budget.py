@@ -7,6 +7,7 @@ import pytest
 
 import vctg_theory as vt
 from vctg_sim.correlations import fourier_sum
+from vctg_sim.report import budget_lines
 from vctg_sim.scene import SceneError, parse_scene
 from vctg_sim.scene_budget import alternate_protocol_data, error_budget
 from vctg_theory.fit import CorrelationData, fit_correlations
@@ -61,7 +62,10 @@ def test_budget_keeps_stat_and_syst_apart_and_records_failed_refits():
     best7 = fit_correlations(corr, q_max=7.0)
     b7 = error_budget(tiny, d, corr, None, best7, "whittle")
     assert len(b7["failed"]) == 2 and all("error" in v for v in b7["variants"])
-    assert b7["params"]["K"]["syst"]["q_max"] == 0.0
+    assert b7["params"]["K"]["syst"]["q_max"] is None and b7["unavailable"] == ["q_max"]
+    assert b7["params"]["K"]["syst_total"] == 0.0
+    text = "\n".join(budget_lines(b7))
+    assert "n/a (refit failed)" in text and "Unavailable systematics" in text and "q_max" in text
 
 
 def test_systematics_key_validated():

@@ -179,8 +179,12 @@ def budget_lines(b: dict) -> list:
          "|---|---|---|" + "---|" * len(sources) + "---|"]
     for n, r in b["params"].items():
         L.append(f"| {n} | {r['value']:.5g} | {r['stat']:.2g} | "
-                 + " | ".join(f"{r['syst'][s]:.2g}" for s in sources) + f" | {r['syst_total']:.2g} |")
+                 + " | ".join("n/a (refit failed)" if r["syst"][s] is None else f"{r['syst'][s]:.2g}"
+                              for s in sources) + f" | {r['syst_total']:.2g} |")
     L.append("")
+    if b.get("unavailable"):
+        L.append(f"**Unavailable systematics** (every refit failed; not included in the total): "
+                 f"{', '.join(b['unavailable'])}.\n")
     for v in b["variants"]:
         if "error" in v:
             L.append(f"- {v['label']} (q_max = {v['q_max']:.4g}): **refit failed** — {v['error']}")

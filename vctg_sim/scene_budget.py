@@ -59,7 +59,8 @@ def error_budget(scene, data: dict, corr: CorrelationData, resp, best, objective
     if "protocol" in scene.systematics:
         label, alt = alternate_protocol_data(scene, data)
         variants.append(("protocol", label, alt, scene.q_max))
-    rows, shifts = [], {s: {n: 0.0 for n in names} for s in scene.systematics}
+    # None: no refit of that source succeeded -- unavailable, never reported as 0
+    rows, shifts = [], {s: {n: None for n in names} for s in scene.systematics}
     for source, label, c, qm in variants:
         row = {"source": source, "label": label, "q_max": qm}
         try:
@@ -72,15 +73,17 @@ def error_budget(scene, data: dict, corr: CorrelationData, resp, best, objective
         row["stat"] = {n: r.error(n) for n in names}
         row["success"] = bool(r.success)
         for n in names:
-            shifts[source][n] = max(shifts[source][n], abs(r.params[n] - best.params[n]))
+            shifts[source][n] = max(shifts[source][n] or 0.0, abs(r.params[n] - best.params[n]))
         rows.append(row)
     params = {}
     for n in names:
         syst = {s: shifts[s][n] for s in scene.systematics}
         params[n] = {"value": best.params[n], "stat": best.error(n), "syst": syst,
-                     "syst_total": float(np.sqrt(sum(v ** 2 for v in syst.values())))}
+                     "syst_total": float(np.sqrt(sum(v ** 2 for v in syst.values() if v is not None)))}
+    unavailable = [s for s in scene.systematics if all(shifts[s][n] is None for n in names)]
     return {"class": best.name, "params": params, "variants": rows,
-            "failed": [r["label"] for r in rows if "error" in r],
+            "failed": [r["label"] for r in rows if "error" in r], "unavailable": unavailable,
             "rule": ("stat: the fit's standard error over packings; syst per source: the largest "
-                     "|shift| of the refitted value from the reported one; syst_total: their "
-                     "quadrature sum (a scale, not a confidence interval)")}
+                     "|shift| of the refitted value from the reported one (null: every refit of "
+                     "that source failed); syst_total: the quadrature sum of the available ones "
+                     "(a scale, not a confidence interval)")}
