@@ -255,8 +255,15 @@ def _start_jam(out: Path):
     """A real ``vctg jam`` long enough to be interrupted; returns it once both workers run."""
     cmd = [sys.executable, "-m", "vctg_sim.cli", "jam", "--dim", "2", "--n", "4096", "--phi",
            "0.9", "--packings", "8", "--workers", "2", "--quiet", "--out", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=ROOT, start_new_session=True)
+    # As a terminal starts it: a background job of a non-interactive shell (CI scripts run
+    # with '&') inherits SIGINT *ignored*, which exec keeps and Python then respects -- the
+    # jam would rightly ignore the Ctrl-C.  A handled signal is reset to default on exec.
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                cwd=ROOT, start_new_session=True)
+    finally:
+        signal.signal(signal.SIGINT, old)
     t = time.time()
     while time.time() - t < 60:
         if proc.poll() is not None:
