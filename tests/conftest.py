@@ -103,6 +103,28 @@ def effective_W(m, values) -> np.ndarray:
     return m.effective_compliance(**values)
 
 
+def theory_fields_with_density(dim, grid, P, seed, n_points=200):
+    """Stand-ins for a scene's correlation measurement: ``P`` force-balanced theory fields
+    ``R [P, nq, n]`` (isotropic lam = 1, mu = 0.5; sampler lattice up to Nyquist), the density
+    fields ``rho [P, nq]`` of ``n_points`` uniform points, mean stresses ``sb [P, n]``
+    (normal components 0.03 + noise), and ``q [nq, d]``."""
+    from vctg_sim.correlations import fourier_sum
+    from vctg_theory.sampler import StressFieldSampler
+    smp = StressFieldSampler(vt.moduli("isotropic", dim), {"lam": 1.0, "mu": 0.5}, grid)
+    qf = smp.q.reshape(-1, dim)
+    qn = np.linalg.norm(qf, axis=1)
+    keep = (qn > 0) & (qn <= smp.nyquist_q_max()) & ~smp.nyquist.ravel()
+    q, nv = qf[keep], np.rint(qf[keep] / (2 * np.pi)).astype(int)
+    rng = np.random.default_rng(seed)
+    R = np.array([smp.fourier(rng).reshape(-1, smp.n)[keep] for _ in range(P)])
+    pos = rng.random((P, n_points, dim))
+    rho = np.array([fourier_sum(pos[p], np.ones((n_points, 1)), np.ones(dim), nv)[:, 0] for p in range(P)])
+    sb = np.zeros((P, smp.n))
+    sb[:, :dim] = 0.03
+    sb += 0.005 * rng.normal(size=(P, smp.n))
+    return q, R, rho, sb
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)

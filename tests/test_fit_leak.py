@@ -6,30 +6,17 @@ mean_subtraction_leak) recovers them, in agreement with the fit of R."""
 import numpy as np
 import pytest
 
-import vctg_theory as vt
-from vctg_sim.correlations import fourier_sum, mean_subtraction_leak
+from conftest import theory_fields_with_density
+from vctg_sim.correlations import mean_subtraction_leak
 from vctg_theory.fit import CorrelationData, fit_correlations
 from vctg_theory.fit.spec import K_nu_from_iso
-from vctg_theory.sampler import StressFieldSampler
 
 
 def paper_fields(dim, grid, P, seed):
-    vals = {"lam": 1.0, "mu": 0.5}
-    smp = StressFieldSampler(vt.moduli("isotropic", dim), vals, grid)
-    qf = smp.q.reshape(-1, dim)
-    qn = np.linalg.norm(qf, axis=1)
-    keep = (qn > 0) & (qn <= smp.nyquist_q_max()) & ~smp.nyquist.ravel()
-    q, nv = qf[keep], np.rint(qf[keep] / (2 * np.pi)).astype(int)
-    rng = np.random.default_rng(seed)
-    n = smp.n
-    R = np.array([smp.fourier(rng).reshape(-1, n)[keep] for _ in range(P)])
-    pos = rng.random((P, 200, dim))
-    rho = np.array([fourier_sum(pos[p], np.ones((200, 1)), np.ones(dim), nv)[:, 0] for p in range(P)])
-    sb = np.zeros((P, n))
-    sb[:, :dim] = 0.03
-    sb += 0.005 * rng.normal(size=(P, n))
+    """(q, R, F = R - sigma_bar rho, the per-packing leak of F, (K, nu) of the theory)."""
+    q, R, rho, sb = theory_fields_with_density(dim, grid, P, seed)
     F = R - sb[:, None, :] * rho[:, :, None]
-    return q, R, F, mean_subtraction_leak(F, rho, sb), K_nu_from_iso(vals["lam"], vals["mu"], dim)
+    return q, R, F, mean_subtraction_leak(F, rho, sb), K_nu_from_iso(1.0, 0.5, dim)
 
 
 @pytest.mark.parametrize("dim,grid,P", [(2, 32, 16), (3, 12, 12)])

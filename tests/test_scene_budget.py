@@ -5,27 +5,16 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import vctg_theory as vt
-from vctg_sim.correlations import fourier_sum
+from conftest import theory_fields_with_density
 from vctg_sim.report import budget_lines
 from vctg_sim.scene import SceneError, parse_scene
 from vctg_sim.scene_budget import alternate_protocol_data, error_budget
 from vctg_theory.fit import CorrelationData, fit_correlations
-from vctg_theory.sampler import StressFieldSampler
 
 
 def measured(P=12, seed=1):
-    """Force-balanced theory fields R with a point set's density and mean stresses (2D)."""
-    smp = StressFieldSampler(vt.moduli("isotropic", 2), {"lam": 1.0, "mu": 0.5}, 32)
-    qf = smp.q.reshape(-1, 2)
-    qn = np.linalg.norm(qf, axis=1)
-    keep = (qn > 0) & (qn <= smp.nyquist_q_max()) & ~smp.nyquist.ravel()
-    q = qf[keep]
-    rng = np.random.default_rng(seed)
-    R = np.array([smp.fourier(rng).reshape(-1, 3)[keep] for _ in range(P)])
-    nv = np.rint(q / (2 * np.pi)).astype(int)
-    rho = np.array([fourier_sum(rng.random((200, 2)), np.ones((200, 1)), np.ones(2), nv)[:, 0] for _ in range(P)])
-    sb = np.c_[np.full(P, 0.03), np.full(P, 0.03), np.zeros(P)] + 0.005 * rng.normal(size=(P, 3))
+    """A scene's force-balanced fields with density fields and mean stresses (2D)."""
+    q, R, rho, sb = theory_fields_with_density(2, 32, P, seed)
     return {"q": q, "fields": R, "density_fields": rho, "mean_stress": sb}
 
 
