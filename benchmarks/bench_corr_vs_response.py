@@ -60,10 +60,10 @@ from vctg_theory.fit import (NU_MAX, ClassSpec, CorrelationData, CorrelationTerm
 from vctg_theory.stats import mean_sem  # noqa: E402
 from vctg_theory.warnlog import WarningLog  # noqa: E402
 from vctg_sim.correlations import StressCorrelation  # noqa: E402
-from vctg_sim.ensemble import make_ensemble  # noqa: E402
 from vctg_sim.packing import PHI_J, Packing  # noqa: E402
 from vctg_sim.response import PointForceResponse  # noqa: E402
 from vctg_sim.workers import WorkerPool  # noqa: E402
+from benchcommon import jackknife_se, jammed_ensemble  # noqa: E402
 
 OUT = HERE / "results"
 WORK = HERE / "work"
@@ -89,16 +89,7 @@ def ensemble_dir(dim, n, phi, packings) -> Path:
 
 
 def ensemble(dim, n, phi, packings, workers):
-    out = ensemble_dir(dim, n, phi, packings)
-    t = time.perf_counter()
-    er = make_ensemble(dim, n, phi=phi, n_packings=packings, base_seed=0, out_dir=out,
-                       workers=workers, progress=False)
-    paths = [p for p in er.paths if p.exists()]
-    pk = [(Packing.load(p), p) for p in paths]
-    used = [(p, pth) for p, pth in pk if p.converged and p.jammed]
-    return used, {"dir": str(out.relative_to(HERE.parent)), "made": len(er.computed),
-                  "reused": len(er.skipped), "not_used": len(pk) - len(used),
-                  "time_s": time.perf_counter() - t, "warnings": list(er.warnings)}
+    return jammed_ensemble(ensemble_dir(dim, n, phi, packings), dim, n, phi, packings, workers)
 
 
 # ----------------------------------------------------------------------------- measurements
@@ -210,11 +201,6 @@ def identification(corr, resp, q_max, p) -> dict:
     return out
 
 
-def jk_se(x) -> float:
-    x = np.asarray(x, float)
-    return float(np.sqrt((x.size - 1) / x.size * np.sum((x - x.mean()) ** 2)))
-
-
 def response_chi2(resp, nu, K=1.0) -> dict:
     """chi^2 of the response at (K, nu) (K does not matter) and the model / residuals."""
     spec, term = ClassSpec("isotropic", resp.dim), ResponseTerm(resp)
@@ -232,7 +218,7 @@ def difference(a: dict, b: dict, jk_a, jk_b) -> dict:
     out = {"value": v, "err_a": ea, "err_b": eb, "combined_err": comb,
            "sigma_combined": v / comb if comb else None}
     if jk_a is not None and jk_b is not None:
-        pe = jk_se(np.asarray(jk_a) - np.asarray(jk_b))
+        pe = jackknife_se(np.asarray(jk_a) - np.asarray(jk_b))
         out.update(paired_jk_err=pe, sigma_paired=v / pe if pe > 0 else None)
     return out
 
@@ -269,10 +255,10 @@ def fit_state(corr, theta, per_packing, protocol, q_max, dim):
         jk["nu_resp"].append(r.params["nu"])
     out["jackknife"] = {k: np.array(v) for k, v in jk.items()}
     out["jackknife_time_s"] = time.perf_counter() - t
-    out["corr"]["K"]["jk_err"] = jk_se(jk["K_corr"])
-    out["resp"]["nu"]["jk_err"] = jk_se(jk["nu_resp"])
+    out["corr"]["K"]["jk_err"] = jackknife_se(jk["K_corr"])
+    out["resp"]["nu"]["jk_err"] = jackknife_se(jk["nu_resp"])
     if dim == 3:
-        out["corr"]["nu"]["jk_err"] = jk_se(jk["nu_corr"])
+        out["corr"]["nu"]["jk_err"] = jackknife_se(jk["nu_corr"])
         out["nu_corr_minus_resp"] = difference(out["corr"]["nu"], out["resp"]["nu"], jk["nu_corr"], jk["nu_resp"])
     out["nu_joint_minus_resp"] = difference(out["joint"]["nu"], out["resp"]["nu"], None, None)
     out["K_joint_minus_corr"] = difference(out["joint"]["K"], out["corr"]["K"], None, None)

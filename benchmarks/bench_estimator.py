@@ -51,9 +51,9 @@ from vctg_theory.fit import NU_MAX, CorrelationData, fit_correlations, transvers
 from vctg_theory.stats import mean_sem_scalar
 from vctg_theory.warnlog import WarningLog
 from vctg_sim.correlations import StressCorrelation, mean_subtraction_leak
-from vctg_sim.ensemble import make_ensemble
 from vctg_sim.measure import gauss_check
-from vctg_sim.packing import PHI_J, Packing
+from vctg_sim.packing import PHI_J
+from benchcommon import jackknife_se, jammed_ensemble
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results"
@@ -73,15 +73,9 @@ CONFIG = {
 # ----------------------------------------------------------------------------- ensembles and fields
 def ensemble(dim, n, phi, packings, workers, progress):
     """Jammed, converged packings of one state (made or reused under benchmarks/work)."""
-    out = WORK / f"estimator-{dim}d-n{n}-phi{phi:.4f}"
-    t = time.perf_counter()
-    er = make_ensemble(dim, n, phi=phi, n_packings=packings, base_seed=0, out_dir=out,
-                       workers=workers, progress=progress)
-    pk = [Packing.load(p) for p in er.paths if p.exists()]      # the first `packings` of the folder
-    used = [p for p in pk if p.converged and p.jammed]
-    return used, {"dir": str(out.relative_to(HERE.parent)), "made": len(er.computed),
-                  "reused": len(er.skipped), "not_used": len(pk) - len(used),
-                  "time_s": time.perf_counter() - t, "warnings": list(er.warnings)}
+    used, info = jammed_ensemble(WORK / f"estimator-{dim}d-n{n}-phi{phi:.4f}", dim, n, phi, packings,
+                                 workers, progress)
+    return [p for p, _ in used], info
 
 
 def measure(packings, dim, q_top):
@@ -160,12 +154,6 @@ def jackknife(data, q_max, dim):
     return {e: {nm: np.array(v) for nm, v in x.items()} for e, x in out.items()}
 
 
-def jk_se(x):
-    x = np.asarray(x, float)
-    P = x.size
-    return float(np.sqrt((P - 1) / P * np.sum((x - x.mean()) ** 2)))
-
-
 def differences(est, jk, dim):
     """(x) - (a) for x in (b), (c): value, combined error, paired jackknife error, sigmas."""
     out = {}
@@ -179,7 +167,7 @@ def differences(est, jk, dim):
         for nm in (("K", "nu") if dim == 3 else ("K",)):
             v = b[nm] - a[nm]
             comb = float(np.hypot(a[f"{nm}_err"], b[f"{nm}_err"]))
-            paired = jk_se(jk[x][nm] - jk[REF][nm])
+            paired = jackknife_se(jk[x][nm] - jk[REF][nm])
             out[x][nm] = {"value": v, "relative": v / a[nm] if nm == "K" else None,
                           "combined_err": comb, "sigma_combined": v / comb if comb > 0 else None,
                           "paired_jk_err": paired, "sigma_paired": v / paired if paired > 0 else None}
@@ -191,9 +179,9 @@ def differences(est, jk, dim):
                                   if abs(bias["sigma_paired"] or 0) >= AGREE_SIGMA else None)
     for e in est:
         if "failed" not in est[e]:
-            est[e]["K_jk_err"] = jk_se(jk[e]["K"])
+            est[e]["K_jk_err"] = jackknife_se(jk[e]["K"])
             if dim == 3:
-                est[e]["nu_jk_err"] = jk_se(jk[e]["nu"])
+                est[e]["nu_jk_err"] = jackknife_se(jk[e]["nu"])
     return out
 
 

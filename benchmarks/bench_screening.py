@@ -40,8 +40,8 @@ from vctg_theory.fit import CorrelationData, fit_correlations, screening_test
 from vctg_theory.stats import mean_sem_scalar
 from vctg_theory.warnlog import WarningLog
 from vctg_sim.correlations import StressCorrelation
-from vctg_sim.ensemble import ensemble_paths, make_ensemble
-from vctg_sim.packing import PHI_J, Packing
+from vctg_sim.packing import PHI_J
+from benchcommon import jammed_ensemble
 from readme_block import bullet, replace_block
 
 HERE = Path(__file__).resolve().parent
@@ -64,15 +64,9 @@ MARK_START, MARK_END = "<!-- bench_screening:start -->", "<!-- bench_screening:e
 # ----------------------------------------------------------------------------- ensembles
 def ensemble(dim, n, phi, packings, workers, progress):
     """Jammed, converged packings of one state (made or reused under benchmarks/work)."""
-    out = WORK / f"screening-{dim}d-n{n}-phi{phi:.4f}"
-    t = time.perf_counter()
-    er = make_ensemble(dim, n, phi=phi, n_packings=packings, base_seed=0, out_dir=out,
-                       workers=workers, progress=progress)
-    pk = [Packing.load(p) for p in ensemble_paths(out)]
-    used = [p for p in pk if p.converged and p.jammed]
-    return used, {"dir": str(out.relative_to(HERE.parent)), "made": len(er.computed),
-                  "reused": len(er.skipped), "not_used": len(pk) - len(used),
-                  "time_s": time.perf_counter() - t, "warnings": list(er.warnings)}
+    used, info = jammed_ensemble(WORK / f"screening-{dim}d-n{n}-phi{phi:.4f}", dim, n, phi, packings,
+                                 workers, progress)
+    return [p for p, _ in used], info
 
 
 def fields(packings, dim, q_max, protocol):
