@@ -109,3 +109,18 @@ def test_warnings_in_the_objective_are_recorded_not_lost():
     lines = r.summary()["warnings"]
     assert len(lines) == 1 and lines[0].startswith("RuntimeWarning: digits lost in the model (x")
     assert "warning: RuntimeWarning" in r.report()
+
+
+def test_refit_started_on_the_nu_bound_leaves_it():
+    """A refit from an optimum at nu = 1/2 (the budget's protocol refit of a mean-subtracted
+    fit) used to stay there: lmfit's bound transform has zero slope on the bound.  Started on
+    the bound, the fit must reach the optimum a start in the interior reaches."""
+    data = _data3("isotropic", dict(lam=1.5, mu=1.0), seed=4)     # nu = 0.3
+    spec = ClassSpec("isotropic", 3)
+    term = CorrelationTerm(data, None, "whittle")
+    inner = fit(spec, [term], init={"K": 1.0, "nu": 0.2}, starts=[{}], profile=False)
+    edge = fit(spec, [term], init={"K": inner.params["K"], "nu": 0.5}, starts=[{}], profile=False)
+    assert 0.2 < inner.params["nu"] < 0.4
+    assert abs(edge.params["nu"] - inner.params["nu"]) < 1e-4
+    held = fit(spec, [term], init={"K": 1.0, "nu": 0.5}, starts=[{}], fixed=("nu",), profile=False)
+    assert held.params["nu"] == 0.5                      # a held nu stays where it is put

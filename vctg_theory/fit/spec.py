@@ -34,6 +34,7 @@ __all__ = ["ClassSpec", "as_spec", "iso_from_K_nu", "K_nu_from_iso", "transverse
            "voigt_rotation", "fitter_classes", "screening_envelope", "NU_MIN", "NU_MAX", "ELL2"]
 
 NU_MIN, NU_MAX = -0.999, 0.5
+NU_EDGE = 1e-3     # free nu starts at least this far inside the bounds
 NU_EVAL_MAX = 0.5 - 1e-9        # nu = 1/2 exactly is lam = inf; evaluate just below
 NU_START_MAX = 0.45             # start points stay this far inside the incompressible bound
 START_MAX_COND = 1e4            # start points: cond(W) at most this (interior, well conditioned)
@@ -305,7 +306,10 @@ class ClassSpec:
             if nm == "K":
                 P.add(nm, value=v, min=1e-12 * abs(v) if v > 0 else 1e-300, vary=vary)
             elif nm == "nu":
-                P.add(nm, value=float(np.clip(v, NU_MIN, NU_MAX)), min=NU_MIN, max=NU_MAX, vary=vary)
+                # a free start on (or within NU_EDGE of) a bound could not leave it: lmfit's
+                # bound transform has zero slope there (a refit from an optimum at nu = 1/2)
+                lo, hi = (NU_MIN + NU_EDGE, NU_MAX - NU_EDGE) if vary else (NU_MIN, NU_MAX)
+                P.add(nm, value=float(np.clip(v, lo, hi)), min=NU_MIN, max=NU_MAX, vary=vary)
             elif nm == "theta0":
                 P.add(nm, value=v, min=-np.pi / 2, max=np.pi / 2, vary=vary)
             elif nm in ("alpha", "gamma"):
