@@ -193,7 +193,9 @@ def normalisation_tests(res: dict) -> dict:
             for tt in (tk, td):
                 tt["constant"] = tt["p_constant"] is not None and tt["p_constant"] > P_CONSTANT
                 tt["pulls"] = {f"{f:g}": (tt["mean"] - f) / tt["err"] for f in CANDIDATE_FACTORS}
-                tt["consistent_factors"] = [f for f in CANDIDATE_FACTORS if abs(tt["mean"] - f) / tt["err"] < PULL_OK]
+                # a factor can explain the rows only if one factor fits them all
+                tt["consistent_factors"] = [f for f in CANDIDATE_FACTORS if tt["constant"]
+                                            and abs(tt["mean"] - f) / tt["err"] < PULL_OK]
             t["factor_2d"] = {"K": tk, "K_N_over_P2": td, "rows": [key(r) for r in r2],
                               "finite_size_factor": [fsf, fse]}
         r3 = sorted([r for r in rows if r["dim"] == 3], key=lambda r: r["A_G_paper"])
@@ -276,6 +278,14 @@ def row_line(r, match) -> str:
             f"{p['K']:.3g} / {_f(r['K']['value'] * s, (r['K']['stderr'] or 0) * s)} | {kfb} | {rat} | {pnu} / {_nu(r)} |")
 
 
+def _fs_text(fs, n_paper) -> str:
+    f, e = fs
+    if e is None:
+        return ""
+    return (f" Finite size (bench_budget's K N/P_G² = a + b/N series) moves K from our N to N = {n_paper} "
+            f"by a factor {f:.3f} ± {e:.2g}.")
+
+
 def verdict_lines(res) -> list:
     L = []
     for state in ("printed", "matched"):
@@ -286,14 +296,15 @@ def verdict_lines(res) -> list:
                      f"(per row {', '.join(f'{v:.3g}' for v in fk['values'])}; constant: "
                      f"{'yes' if fk['constant'] else 'no'}, p = {fk['p_constant']:.2g}); on K N/P_G² "
                      f"{fd['mean']:.3g} ± {fd['err']:.2g} (p = {fd['p_constant']:.2g}). Candidate factors "
-                     f"within {PULL_OK:g}σ: K {fk['consistent_factors'] or 'none'}, K N/P_G² {fd['consistent_factors'] or 'none'}.")
+                     f"within {PULL_OK:g}σ: K {fk['consistent_factors'] or 'none'}, K N/P_G² {fd['consistent_factors'] or 'none'}."
+                     + _fs_text(t["factor_2d"]["finite_size_factor"], 8192))
         if "gap_3d" in t:
             g = t["gap_3d"]
             of = g["one_factor"]
             L.append(f"- **3D gap ({state}):** K_ours/K_paper = " + ", ".join(
                 f"{v:.3g} ± {e:.2g} ({k})" for v, e, k in zip(g["ours_over_paper"], g["err"], g["rows"]))
                 + (f"; one factor for both rows: {'yes' if of['constant'] else 'no'} (χ² = {of['chi2']:.3g}, "
-                   f"p = {of['p_constant']:.2g})" if of else "") + ".")
+                   f"p = {of['p_constant']:.2g})" if of else "") + "." + _fs_text(g["finite_size_factor"], 27000))
         for d, pr in t.get("pressure", {}).items():
             L.append(f"- **P_G normalisation {d}D ({state}):** P_paper/P_ours = "
                      + ", ".join(f"{v:.3f} ± {e:.2g}" for v, e in zip(pr["paper_over_ours"], pr["err"]))
