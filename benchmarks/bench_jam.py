@@ -1,22 +1,33 @@
-"""Benchmark: packing generation with vctg_sim.jam vs jax-md (FIRE) on CPU.
+"""Benchmark: packing generation, vctg_sim.jam against jax-md (FIRE, CPU), by a fair protocol.
 
-    python benchmarks/bench_jam.py            # full: jam 2D N=1024, 8192 (phi=0.88),
-                                              # 3D N=4096 (phi=0.69); scaling 512..32768
-    python benchmarks/bench_jam.py --quick    # smaller sizes, for CI / a quick look
-    python benchmarks/bench_jam.py --no-jax   # skip the jax-md peer
-    python benchmarks/bench_jam.py --validate # 2D N=8192 at the paper's A_G vs its table
-    python benchmarks/bench_jam.py --replot   # redraw the PNG from the saved JSON
+    python benchmarks/bench_jam.py             # rows 2D N=1024 (5 seeds), 8192 (3), 32768 (1)
+                                               # at phi=0.88; 3D N=4096 (2), 27000 (1) at 0.69
+    python benchmarks/bench_jam.py --quick     # 2D N=1024 (3), 4096 (2); 3D N=1024 (2)
+    python benchmarks/bench_jam.py --rows 2:1024:0.88:5,3:4096:0.69:2
+    python benchmarks/bench_jam.py --readme    # README block from the saved JSON
+    python benchmarks/bench_jam.py --validate  # 2D N=8192 at the paper's A_G vs its table
 
-Both codes start from the same initial positions (numpy.random.default_rng(seed)) and
-the same radii, and convergence is judged by the same criterion
-``max_g |F_g| / mean contact force <= ftol`` evaluated by vctg's numpy code on the peer's
-positions every ``check_every`` FIRE steps. jax-md keeps plain float64 positions, so
-below ~1e-12 (2D, N >= 4096) it can hit the float64 force floor; then it is reported as
-stalled with its best residual. The jax-md set-up follows DESIGN.md section 8
-(float64, OrderedSparse neighbour list, skin 0.2 small diameters, dt_start 0.1 tau,
-dt_max 0.4 tau); its jit compile time is reported separately.
+The protocol (issue 11):
 
-Results: benchmarks/results/bench_jam[_quick].json and .png
+* **The peer as its documentation runs it** (``bench_jam_peer.py``): float64, the soft-sphere
+  neighbour-list energy, ``minimize.fire_descent`` with its own FIRE parameters, the
+  neighbour list allocated outside the timed loop, a jitted ``lax.fori_loop`` chunk.
+* **Same start, same stop**: both start from ``default_rng(seed).random((n, d))`` with the
+  same radii and stop at the same relative residual ``max_g |F_g| / mean contact force <=
+  ftol`` = 1e-10, which float64 jax-md reaches (at 1e-12 it can stall on the float64 force
+  floor; vctg's compensated positions reach it -- reported as a capability, not a ratio).
+* **Fresh processes, interleaved**: every run is its own ``python`` process; per seed the
+  order alternates (vctg first on even seeds); the load average is recorded around each run.
+* **Times apart**: vctg's number is the whole ``jam()`` call (minimisation *and* its
+  analysis: rattlers, contact forces, grain stresses -- work jax-md does not do). jax-md's
+  ``run`` is its chunks only; import, neighbour allocation + FIRE init (``setup``), jit
+  compile, and the host-side residual check are reported separately.  Ratios are of CPU
+  seconds (``time.process_time``, all threads) and of wall seconds.
+* **Ensemble**: 20 packings of 2D N = 1024 in one process per code; jax-md compiles once and
+  reuses a template neighbour list; its total includes compile and setup.
+
+Results: benchmarks/results/bench_jam[_quick].json and .png; ``--readme`` copies the table
+into README.md between ``<!-- bench_jam:begin -->`` and ``<!-- bench_jam:end -->``.
 """
 from __future__ import annotations
 
@@ -24,6 +35,7 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import sys
 import time
 
@@ -32,241 +44,286 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from vctg_sim.packing import bidisperse_radii, jam  # noqa: E402
+from vctg_sim.packing import jam  # noqa: E402
 from vctg_theory.fileio import atomic_write_text  # noqa: E402
-from vctg_sim.potential import SoftSpheres  # noqa: E402
+
+FTOL = 1e-10
+ROWS_FULL = "2:1024:0.88:5,2:8192:0.88:3,2:32768:0.88:1,3:4096:0.69:2,3:27000:0.69:1"
+ROWS_QUICK = "2:1024:0.88:3,2:4096:0.88:2,3:1024:0.69:2"
+ENSEMBLE = (2, 1024, 0.88, 20)
+FIRE_PARAMETERS = {
+    "vctg": "FIRE 2.0 (minimize.fire): dt0 0.05 tau, dt_max 0.5 tau, dt_min 0.001 tau, n_delay 20, "
+            "f_inc 1.1, f_dec 0.5, alpha0 0.25, f_alpha 0.99, half step back on P <= 0, step cap 0.5 a_min",
+    "jax-md": "FIRE (minimize.fire_descent): dt_start 0.1 tau, dt_max 0.4 tau, n_min 5, f_inc 1.1, "
+              "f_dec 0.5, alpha_start 0.1, f_alpha 0.99, no step back or step cap",
+}
 
 
-def _timer():
-    return time.perf_counter(), time.process_time()
-
-
-def _since(t):
-    return time.perf_counter() - t[0], time.process_time() - t[1]
-
-
-# ----------------------------------------------------------------------------- vctg
-def run_vctg(dim, n, phi, seed, ftol):
-    t = _timer()
+# ------------------------------------------------------------------- one run (child process)
+def child_vctg(dim, n, phi, seed, ftol) -> dict:
+    t = (time.perf_counter(), time.process_time())
     p = jam(dim, n, phi=phi, seed=seed, ftol=ftol)
-    wall, cpu = _since(t)
-    return dict(code="vctg", dim=dim, n=n, phi=phi, seed=seed, ftol=ftol, wall_s=wall,
-                cpu_s=cpu, compile_s=0.0, n_iter=p.n_iter, converged=p.converged,
-                reason=p.reason, residual=p.force_residual, z_minus_ziso=p.z_minus_ziso,
-                pressure=p.pressure, phi_after_rattlers=p.phi,
-                us_per_iter=1e6 * wall / max(p.n_iter, 1)), p
-
-
-def bare_numpy_forces(x, radii, i, j):
-    """A plain numpy pair-force evaluation over the same pair list (row fancy-indexing,
-    minimum image by rint, bincount). One vctg force evaluation is the true floor of a
-    FIRE iteration; this shows what a straightforward numpy version costs."""
-    dr = x[i] - x[j]
-    dr -= np.rint(dr)
-    r = np.sqrt((dr * dr).sum(1))
-    a = radii[i] + radii[j]
-    fr = np.maximum(1.0 - r / a, 0.0) / (a * r)
-    f = dr * fr[:, None]
-    out = np.empty_like(x)
-    for k in range(x.shape[1]):
-        out[:, k] = np.bincount(i, f[:, k], x.shape[0]) - np.bincount(j, f[:, k], x.shape[0])
-    return out
-
-
-def eval_timings(p, reps=200):
-    """Per-evaluation times at the jammed state: vctg SoftSpheres.forces and the bare
-    numpy evaluation over the same pair list."""
+    wall, cpu = time.perf_counter() - t[0], time.process_time() - t[1]
+    from vctg_sim.potential import SoftSpheres
     s = SoftSpheres(p.radii)
-    x = p.positions.copy()
-    s.forces(x)
-    i, j = s.nl.i, s.nl.j
-    out = {}
-    for name, fn in (("softspheres_forces", lambda: s.forces(x)),
-                     ("bare_numpy_forces", lambda: bare_numpy_forces(x, p.radii, i, j))):
-        fn()
-        t = time.perf_counter()
-        for _ in range(reps):
-            fn()
-        out[name + "_us"] = 1e6 * (time.perf_counter() - t) / reps
-    out["n_pairs"] = int(i.size)
-    return out
+    s.forces(p.positions)
+    return {"run_s": wall, "run_cpu_s": cpu, "n_iter": p.n_iter, "converged": p.converged,
+            "reason": p.reason, "residual": p.force_residual, "z_minus_ziso": p.z_minus_ziso,
+            "n_pairs": int(s.nl.i.size)}
 
 
-# ----------------------------------------------------------------------------- jax-md
-def jax_available():
+def child_vctg_ensemble(dim, n, phi, seeds, ftol) -> dict:
+    t = (time.perf_counter(), time.process_time())
+    recs = [child_vctg(dim, n, phi, s, ftol) for s in seeds]
+    return {"packings": recs, "total_s": time.perf_counter() - t[0], "total_cpu_s": time.process_time() - t[1]}
+
+
+def child(argv) -> int:
+    code, what, dim, n, phi, seeds, ftol = argv
+    dim, n, phi, ftol = int(dim), int(n), float(phi), float(ftol)
+    seeds = [int(s) for s in seeds.split(",")]
+    if code == "vctg":
+        out = child_vctg(dim, n, phi, seeds[0], ftol) if what == "one" else child_vctg_ensemble(dim, n, phi, seeds, ftol)
+    else:
+        import bench_jam_peer as peer
+        out = peer.run_one(dim, n, phi, seeds[0], ftol) if what == "one" else peer.run_ensemble(dim, n, phi, seeds, ftol)
+        if what == "ensemble":
+            out["total_s"] = sum(out[f"{k}_s"] for k in ("setup", "compile", "run", "check"))
+            out["total_cpu_s"] = sum(out[f"{k}_cpu_s"] for k in ("setup", "compile", "run", "check"))
+    print("RESULT " + json.dumps(out, default=float), flush=True)
+    return 0
+
+
+def spawn(code, what, dim, n, phi, seeds, ftol, timeout) -> dict:
+    """Run one child in a fresh process; its record plus the load around it."""
+    la0 = os.getloadavg()[0]
+    cmd = [sys.executable, os.path.abspath(__file__), "--child", code, what, str(dim), str(n), str(phi),
+           ",".join(map(str, seeds)), repr(ftol)]
+    t = time.perf_counter()
     try:
-        import jax  # noqa: F401
-        import jax_md  # noqa: F401
-        return True
-    except Exception as e:  # pragma: no cover - depends on the environment
-        print(f"jax-md unavailable ({type(e).__name__}: {e}); skipping the peer")
-        return False
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=HERE)
+    except subprocess.TimeoutExpired:
+        return {"code": code, "error": f"timeout after {timeout} s", "dim": dim, "n": n, "seeds": seeds}
+    line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
+    rec = {"code": code, "what": what, "dim": dim, "n": n, "phi": phi, "seeds": seeds, "ftol": ftol,
+           "process_wall_s": time.perf_counter() - t, "load_before": la0, "load_after": os.getloadavg()[0]}
+    if p.returncode != 0 or not line:
+        rec["error"] = (p.stderr.strip().splitlines() or ["no output"])[-1]
+        return rec
+    rec.update(json.loads(line[-1][7:]))
+    return rec
 
 
-MILESTONES = (1e-8, 1e-10, 1e-12)
+# ------------------------------------------------------------------- the protocol (parent)
+def parse_rows(text):
+    rows = []
+    for item in text.split(","):
+        try:
+            d, n, phi, k = item.split(":")
+            rows.append((int(d), int(n), float(phi), int(k)))
+        except ValueError:
+            raise SystemExit(f"bench_jam: --rows item {item!r} is not dim:n:phi:seeds (e.g. 2:1024:0.88:5)")
+    return rows
 
 
-def run_jaxmd(dim, n, phi, seed, ftol, check_every=200, max_steps=400_000,
-              stall_checks=40):
-    import jax
-    jax.config.update("jax_enable_x64", True)
-    import jax.numpy as jnp
-    from jax_md import energy, minimize, partition, space
-
-    radii = bidisperse_radii(dim, n, phi)
-    x0 = np.random.default_rng(seed).random((n, dim))
-    a_s, a_l = radii.min(), radii.max()
-    species = jnp.asarray((radii > a_s * 1.2).astype(np.int32))
-    sigma = jnp.array([[2 * a_s, a_s + a_l], [a_s + a_l, 2 * a_l]])
-    tau = 2 * a_s
-    disp, shift = space.periodic(1.0)
-    nbr_fn, e_fn = energy.soft_sphere_neighbor_list(
-        disp, 1.0, species=species, sigma=sigma, epsilon=1.0, alpha=2.0,
-        dr_threshold=0.2 * 2 * a_s, format=partition.OrderedSparse)
-    init_fn, apply_fn = minimize.fire_descent(e_fn, shift, dt_start=0.1 * tau,
-                                              dt_max=0.4 * tau)
-    ref = SoftSpheres(radii)
-
-    def make_chunk():
-        def chunk(state, nbrs):
-            def body(_, c):
-                st, nb = c
-                nb = nb.update(st.position)
-                st = apply_fn(st, neighbor=nb)
-                return st, nb
-            return jax.lax.fori_loop(0, check_every, body, (state, nbrs))
-        return jax.jit(chunk)
-
-    t = _timer()
-    R = jnp.asarray(x0)
-    nbrs = nbr_fn.allocate(R)
-    state = init_fn(R, neighbor=nbrs)
-    compile_s = 0.0
-    tc = time.perf_counter()
-    chunk = make_chunk().lower(state, nbrs).compile()
-    compile_s += time.perf_counter() - tc
-    steps, best, best_check, checks, reason, res = 0, np.inf, 0, 0, None, np.inf
-    n_realloc = 0
-    milestones = {}               # tolerance -> (wall s excl. compile, steps) first reached
-    while reason is None:
-        new_state, new_nbrs = chunk(state, nbrs)
-        if bool(new_nbrs.did_buffer_overflow):
-            n_realloc += 1
-            tc = time.perf_counter()
-            nbrs = nbr_fn.allocate(state.position)
-            chunk = make_chunk().lower(state, nbrs).compile()
-            compile_s += time.perf_counter() - tc
-            continue
-        state, nbrs = new_state, new_nbrs
-        steps += check_every
-        checks += 1
-        xs = np.asarray(state.position)
-        F = np.asarray(state.force)
-        nc, fmean = ref.contact_stats(xs)
-        scale = fmean if nc else 1.0 / (2 * a_s)
-        res = float(np.sqrt((F * F).sum(1).max())) / scale
-        for tol in MILESTONES:
-            if res <= tol and str(tol) not in milestones:
-                milestones[str(tol)] = (_since(t)[0] - compile_s, steps)
-        if res <= ftol:
-            reason = "converged"
-        elif res < 0.5 * best:
-            best, best_check = res, checks
-        elif checks - best_check > stall_checks:
-            reason = "stalled"
-        if steps >= max_steps and reason is None:
-            reason = "max_iter"
-    wall, cpu = _since(t)
-    run_wall = wall - compile_s
-    return dict(code="jax-md", dim=dim, n=n, phi=phi, seed=seed, ftol=ftol,
-                wall_s=wall, cpu_s=cpu, compile_s=compile_s, run_s=run_wall,
-                n_iter=steps, converged=reason == "converged", reason=reason,
-                residual=res, best_residual=min(best, res), n_realloc=n_realloc,
-                milestones=milestones,
-                us_per_iter=1e6 * run_wall / max(steps, 1))
+def memory_bandwidth_gbs(mb=256, reps=5) -> float:
+    """Streaming copy bandwidth (read + write bytes / s) of this machine, measured now."""
+    a = np.ones(mb * 2 ** 20 // 8)
+    b = np.empty_like(a)
+    best = np.inf
+    for _ in range(reps):
+        t = time.perf_counter()
+        np.copyto(b, a)
+        best = min(best, time.perf_counter() - t)
+    return 2 * a.nbytes / best / 1e9
 
 
-# ----------------------------------------------------------------------------- main
-def ensemble_ratios(j, r, packings=20):
-    """Per-ensemble ratio: jax-md compiles once per shape, so a ``packings``-packing
-    ensemble costs ``compile + packings * run`` against ``packings * vctg`` (from this
-    run's per-packing timings; a neighbour-capacity overflow would add recompiles)."""
-    return {f"ensemble{packings}_jaxmd_s": j["compile_s"] + packings * j["run_s"],
-            f"ensemble{packings}_vctg_s": packings * r["wall_s"],
-            f"speedup_vctg_vs_jaxmd_ensemble{packings}": (j["compile_s"] + packings * j["run_s"]) / (packings * r["wall_s"])}
+def floor_us(dim, n, n_pairs, bw_gbs) -> float:
+    """Bytes a fused FIRE iteration must stream at least -- positions, radii, forces and
+    velocities (read + write, 8 d + 1 doubles per grain) and the pair list (two int32 per
+    pair) -- over the measured bandwidth."""
+    return 1e6 * (8 * n * (8 * dim + 1) + 8 * n_pairs) / (bw_gbs * 1e9)
+
+
+def summarise(rows) -> list:
+    out = []
+    for d, n, phi, recs in rows:
+        v = [r for r in recs if r["code"] == "vctg" and "error" not in r]
+        j = [r for r in recs if r["code"] == "jax-md" and "error" not in r]
+        s = {"dim": d, "n": n, "phi": phi, "seeds": len({r["seeds"][0] for r in recs}),
+             "errors": [r["error"] for r in recs if "error" in r]}
+        pairs = [(a, b) for a in v for b in j if a["seeds"] == b["seeds"]]
+        if pairs:
+            cpu = [b["run_cpu_s"] / a["run_cpu_s"] for a, b in pairs]
+            wall = [b["run_s"] / a["run_s"] for a, b in pairs]
+            it = [b["n_iter"] / a["n_iter"] for a, b in pairs]
+            s.update({"cpu_ratio": [float(np.median(cpu)), min(cpu), max(cpu)],
+                      "wall_ratio": [float(np.median(wall)), min(wall), max(wall)],
+                      "iter_ratio_jax_over_vctg": [float(np.median(it)), min(it), max(it)]})
+        for name, rs in (("vctg", v), ("jax-md", j)):
+            if rs:
+                s[name] = {"run_cpu_s": float(np.median([r["run_cpu_s"] for r in rs])),
+                           "run_s": float(np.median([r["run_s"] for r in rs])),
+                           "n_iter": float(np.median([r["n_iter"] for r in rs])),
+                           "us_per_iter": float(np.median([1e6 * r["run_s"] / r["n_iter"] for r in rs])),
+                           "all_converged": all(r["converged"] for r in rs),
+                           "residual_max": max(r["residual"] for r in rs)}
+                if name == "jax-md":
+                    s[name].update({k: float(np.median([r[k] for r in rs])) for k in
+                                    ("import_s", "setup_s", "setup_cpu_s", "compile_s", "compile_cpu_s", "check_s")})
+                else:
+                    s[name]["n_pairs"] = int(np.median([r["n_pairs"] for r in rs]))
+        out.append(s)
+    return out
 
 
 def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["--child"]:
+        return child(argv[1:])
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="small sizes only")
-    ap.add_argument("--no-jax", action="store_true", help="skip jax-md")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--ftol", type=float, default=1e-12)
-    ap.add_argument("--replot", action="store_true", help="redraw the PNG from the JSON")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--rows", default=None, help="dim:n:phi:seeds,... (default: the issue's rows)")
+    ap.add_argument("--no-jax", action="store_true", help="vctg only")
+    ap.add_argument("--no-ensemble", action="store_true")
+    ap.add_argument("--ftol", type=float, default=FTOL)
+    ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per child process")
+    ap.add_argument("--readme", action="store_true", help="README block from the saved JSON")
     ap.add_argument("--validate", action="store_true",
-                    help="2D N=8192 packings at the paper's A_G (one seed each) vs "
-                         "shared/reference/paper_table2.json -> bench_jam_validation.json")
+                    help="2D N=8192 packings at the paper's A_G vs shared/reference/paper_table2.json")
     args = ap.parse_args(argv)
-
-    if args.quick:
-        cases = [(2, 1024, 0.88), (2, 4096, 0.88), (3, 1024, 0.69)]
-        scaling = [512, 1024, 2048, 4096]
-    else:
-        cases = [(2, 1024, 0.88), (2, 8192, 0.88), (3, 4096, 0.69)]
-        scaling = [512, 1024, 2048, 4096, 8192, 16384, 32768]
     stem = os.path.join(HERE, "results", "bench_jam" + ("_quick" if args.quick else ""))
     if args.validate:
-        validate(os.path.join(HERE, "results", "bench_jam_validation.json"), args.seed)
-        return
-    if args.replot:
+        validate(os.path.join(HERE, "results", "bench_jam_validation.json"), 0)
+        return 0
+    if args.readme:
         with open(stem + ".json") as fh:
-            _plot(json.load(fh), stem + ".png")
-        return
-    use_jax = (not args.no_jax) and jax_available()
-    out = dict(machine=dict(platform=platform.platform(), python=sys.version.split()[0],
-                            cpus=os.cpu_count(), loadavg=os.getloadavg()),
-               ftol=args.ftol, seed=args.seed, cases=[], scaling=[])
-    try:
-        import jax_md  # noqa: F401
-        import jax
-        out["machine"]["jax"] = jax.__version__
-    except Exception:
-        pass
-
-    for dim, n, phi in cases:
-        r, p = run_vctg(dim, n, phi, args.seed, args.ftol)
-        r.update(eval_timings(p))
-        # time to the looser milestone tolerance too (separate run, same start)
-        r["milestones"] = {str(args.ftol): (r["wall_s"], r["n_iter"])}
-        for tol in MILESTONES:
-            if tol > args.ftol:
-                rr, _ = run_vctg(dim, n, phi, args.seed, tol)
-                r["milestones"][str(tol)] = (rr["wall_s"], rr["n_iter"])
-        print(_fmt(r), flush=True)
-        out["cases"].append(r)
-        if use_jax:
-            j = run_jaxmd(dim, n, phi, args.seed, args.ftol)
-            j["speedup_vctg_vs_jaxmd_total"] = j["wall_s"] / r["wall_s"]
-            j["speedup_vctg_vs_jaxmd_excl_compile"] = j["run_s"] / r["wall_s"]
-            j.update(ensemble_ratios(j, r))
-            j["speedup_at_milestones_incl_compile"] = {
-                k: (v[0] + j["compile_s"]) / r["milestones"][k][0]
-                for k, v in j["milestones"].items() if k in r["milestones"]}
-            print(_fmt(j), flush=True)
-            out["cases"].append(j)
-
-    for n in scaling:
-        r, p = run_vctg(2, n, 0.88, args.seed, args.ftol)
-        r.update(eval_timings(p, reps=50 if n > 8192 else 200))
-        print("scaling", _fmt(r), flush=True)
-        out["scaling"].append(r)
+            readme_block(json.load(fh))
+        return 0
+    rows = parse_rows(args.rows or (ROWS_QUICK if args.quick else ROWS_FULL))
+    use_jax = not args.no_jax
+    out = {"protocol": __doc__.split("The protocol (issue 11):", 1)[1].split("Results:")[0].strip(),
+           "fire_parameters": FIRE_PARAMETERS, "ftol": args.ftol,
+           "machine": {"platform": platform.platform(), "python": sys.version.split()[0], "cpus": os.cpu_count(),
+                       "loadavg_start": os.getloadavg()},
+           "bandwidth_gbs": memory_bandwidth_gbs(), "runs": [], "rows": []}
+    t0 = time.perf_counter()
+    done = []
+    for d, n, phi, k in rows:
+        recs = []
+        for seed in range(k):
+            order = ["vctg", "jax-md"] if seed % 2 == 0 else ["jax-md", "vctg"]
+            for code in order:
+                if code == "jax-md" and not use_jax:
+                    continue
+                r = spawn(code, "one", d, n, phi, [seed], args.ftol, args.timeout)
+                print(json.dumps({k2: r.get(k2) for k2 in ("code", "dim", "n", "seeds", "run_cpu_s", "run_s", "n_iter",
+                                                           "reason", "residual", "compile_s", "error")}, default=float),
+                      flush=True)
+                recs.append(r)
+        out["runs"] += recs
+        done.append((d, n, phi, recs))
+    out["rows"] = summarise(done)
+    for s in out["rows"]:
+        if "vctg" in s:
+            s["floor_us"] = floor_us(s["dim"], s["n"], s["vctg"]["n_pairs"], out["bandwidth_gbs"])
+    if not args.no_ensemble:
+        d, n, phi, k = ENSEMBLE
+        ens = {c: spawn(c, "ensemble", d, n, phi, list(range(k)), args.ftol, args.timeout)
+               for c in (["vctg", "jax-md"] if use_jax else ["vctg"])}
+        out["ensemble"] = ens
+        if use_jax and all("error" not in e for e in ens.values()):
+            out["ensemble_cpu_ratio"] = ens["jax-md"]["total_cpu_s"] / ens["vctg"]["total_cpu_s"]
+            out["ensemble_wall_ratio"] = ens["jax-md"]["total_s"] / ens["vctg"]["total_s"]
+    capability = (2, 4096 if args.quick else 8192, 0.88)
+    out["capability_1e-12"] = {c: spawn(c, "one", *capability, [0], 1e-12, args.timeout)
+                               for c in (["vctg", "jax-md"] if use_jax else ["vctg"])}
+    out["wall_s_total"] = time.perf_counter() - t0
     out["machine"]["loadavg_end"] = os.getloadavg()
-
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
-    stem = os.path.join(HERE, "results", "bench_jam" + ("_quick" if args.quick else ""))
     atomic_write_text(stem + ".json", json.dumps(out, indent=1, default=float))
-    _plot(out, stem + ".png")
+    plot(out, stem + ".png")
+    for line in table_lines(out):
+        print(line)
     print("wrote", stem + ".json", stem + ".png")
+    return 0
+
+
+# ------------------------------------------------------------------- text and figure
+def _rng(x, nd=2):
+    return f"{x[0]:.{nd}f}× ({x[1]:.{nd}f}–{x[2]:.{nd}f})" if x[1] != x[2] else f"{x[0]:.{nd}f}×"
+
+
+def table_lines(out) -> list:
+    L = ["| row | seeds | vctg CPU s (jam) | jax-md CPU s (run) | jax-md compile / setup CPU s | CPU ratio jax/vctg "
+         "| wall ratio | iterations jax/vctg | µs/iter vctg / jax / floor |", "|---|---|---|---|---|---|---|---|---|"]
+    for s in out["rows"]:
+        v, j = s.get("vctg"), s.get("jax-md")
+        if not v:
+            continue
+        L.append(f"| {s['dim']}D N={s['n']} φ={s['phi']} | {s['seeds']} | {v['run_cpu_s']:.3g} | "
+                 + (f"{j['run_cpu_s']:.3g} | {j['compile_cpu_s']:.3g} / {j['setup_cpu_s']:.3g} | {_rng(s['cpu_ratio'])} | "
+                    f"{_rng(s['wall_ratio'])} | {_rng(s['iter_ratio_jax_over_vctg'])} | " if j and "cpu_ratio" in s
+                    else "— | — | — | — | — | ")
+                 + f"{v['us_per_iter']:.0f} / {j['us_per_iter']:.0f} / {s['floor_us']:.0f} |" if j else
+                 f"{v['us_per_iter']:.0f} / — / {s['floor_us']:.0f} |")
+    if "ensemble_cpu_ratio" in out:
+        e = out["ensemble"]
+        L.append(f"\nEnsemble (2D N=1024, {len(e['vctg']['packings'])} packings, one process each): vctg "
+                 f"{e['vctg']['total_cpu_s']:.1f} CPU s, jax-md {e['jax-md']['total_cpu_s']:.1f} CPU s including "
+                 f"compile {e['jax-md']['compile_cpu_s']:.1f} and setup {e['jax-md']['setup_cpu_s']:.1f}: ratio "
+                 f"{out['ensemble_cpu_ratio']:.2f}× CPU, {out['ensemble_wall_ratio']:.2f}× wall.")
+    cap = out.get("capability_1e-12", {})
+    if cap:
+        L.append("\nAt ftol = 1e-12 (2D N=" + str(next(iter(cap.values()))["n"]) + "): " + "; ".join(
+            f"{c} {'reached' if r.get('converged') else 'did not reach'} it ({r.get('reason', r.get('error'))}, "
+            f"residual {r.get('residual', float('nan')):.2g})" for c, r in cap.items()) + ".")
+    L.append(f"\nLoad average {out['machine']['loadavg_start'][0]:.2f} → {out['machine']['loadavg_end'][0]:.2f}; "
+             f"memory bandwidth {out['bandwidth_gbs']:.1f} GB/s (copy, measured in the run).")
+    return L
+
+
+def readme_block(out) -> None:
+    from readme_block import replace_block
+    text = ("\n" + "\n".join(table_lines(out)) + "\n\n(From `benchmarks/results/bench_jam.json`, written by "
+            "`python benchmarks/bench_jam.py`; protocol in its docstring.)\n")
+    replace_block("<!-- bench_jam:begin -->", "<!-- bench_jam:end -->", text)
+    print("README.md: bench_jam block")
+
+
+def plot(out, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = [s for s in out["rows"] if "vctg" in s]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11.5, 4.2))
+    xx = np.arange(len(rows))
+    a1.bar(xx - 0.2, [s["vctg"]["run_cpu_s"] for s in rows], 0.4, label="vctg jam()")
+    jr = [s["jax-md"]["run_cpu_s"] if "jax-md" in s else np.nan for s in rows]
+    jc = [s["jax-md"]["compile_cpu_s"] if "jax-md" in s else np.nan for s in rows]
+    a1.bar(xx + 0.2, jr, 0.4, label="jax-md run")
+    a1.bar(xx + 0.2, jc, 0.4, bottom=jr, label="jax-md compile", alpha=0.5)
+    a1.set_xticks(xx, [f"{s['dim']}D N={s['n']}" for s in rows], fontsize=8)
+    a1.set_yscale("log")
+    a1.set_ylabel("CPU s per packing (median over seeds)")
+    a1.set_title(f"jam to ftol = {out['ftol']:g}, same start, fresh processes", fontsize=9)
+    a1.legend(fontsize=8)
+    for d, mk in ((2, "o"), (3, "s")):
+        rd = [s for s in rows if s["dim"] == d]
+        if not rd:
+            continue
+        n = [s["n"] for s in rd]
+        a2.loglog(n, [s["vctg"]["us_per_iter"] for s in rd], mk + "-", color="C0", label=f"vctg {d}D")
+        jj = [(s["n"], s["jax-md"]["us_per_iter"]) for s in rd if "jax-md" in s]
+        if jj:
+            a2.loglog(*zip(*jj), mk + "-", color="C1", label=f"jax-md {d}D")
+        a2.loglog(n, [s["floor_us"] for s in rd], mk + ":", color="gray", label=f"streaming floor {d}D")
+    a2.set_xlabel("N")
+    a2.set_ylabel("µs per FIRE iteration (wall)")
+    a2.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 PAPER_TABLE = os.path.join(os.path.dirname(os.path.dirname(HERE)), "shared", "reference",
@@ -280,9 +337,9 @@ def validate(path, seed, n2d=8192):
         rows = [r for r in json.load(fh)["rows"] if r["dim"] == 2]
     out = []
     for row in rows:
-        t = _timer()
+        t = (time.perf_counter(), time.process_time())
         p = jam(2, n2d, A_G=row["A_G"], seed=seed)
-        wall, cpu = _since(t)
+        wall, cpu = time.perf_counter() - t[0], time.process_time() - t[1]
         rec = dict(A_G=row["A_G"], n=n2d, seed=seed, phi_nominal=p.phi_nominal,
                    converged=p.converged, reason=p.reason, residual=p.force_residual,
                    z_minus_ziso=p.z_minus_ziso, pressure=p.pressure, phi=p.phi,
@@ -298,67 +355,5 @@ def validate(path, seed, n2d=8192):
     print("wrote", path)
 
 
-def _fmt(r):
-    s = (f"{r['code']:7s} d={r['dim']} N={r['n']:6d} phi={r['phi']}: wall {r['wall_s']:.2f}s"
-         f" cpu {r['cpu_s']:.2f}s iters {r['n_iter']} ({r['us_per_iter']:.0f} us/it)"
-         f" {r['reason']} res={r['residual']:.2e}")
-    if r["code"] == "jax-md":
-        s += f" compile {r['compile_s']:.2f}s realloc {r['n_realloc']}"
-    if "softspheres_forces_us" in r:
-        s += (f" | eval {r['softspheres_forces_us']:.0f} us, bare numpy "
-              f"{r['bare_numpy_forces_us']:.0f} us, pairs {r['n_pairs']}")
-    if "milestones" in r:
-        s += " | to tol: " + ", ".join(f"{k}: {v[0]:.2f}s/{v[1]}it"
-                                       for k, v in sorted(r["milestones"].items()))
-    if "z_minus_ziso" in r:
-        s += f" | z-ziso {r['z_minus_ziso']:.3f} P {r['pressure']:.2f}"
-    return s
-
-
-def _plot(out, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
-    labels, ours, peer_run, peer_comp = [], [], [], []
-    cases = out["cases"]
-    for r in cases:
-        if r["code"] != "vctg":
-            continue
-        labels.append(f"{r['dim']}D N={r['n']}\nphi={r['phi']}")
-        ours.append(r["wall_s"])
-        j = [c for c in cases if c["code"] == "jax-md" and c["n"] == r["n"]
-             and c["dim"] == r["dim"]]
-        peer_run.append(j[0]["run_s"] if j else np.nan)
-        peer_comp.append(j[0]["compile_s"] if j else np.nan)
-    xx = np.arange(len(labels))
-    a1.bar(xx - 0.2, ours, 0.4, label="vctg (numpy/scipy)")
-    a1.bar(xx + 0.2, peer_run, 0.4, label="jax-md run")
-    a1.bar(xx + 0.2, peer_comp, 0.4, bottom=peer_run, label="jax-md compile")
-    a1.set_xticks(xx, labels)
-    a1.set_ylabel("wall time per packing [s]")
-    a1.set_title(f"jam to ftol={out['ftol']:g} (same start)")
-    a1.legend()
-    sc = out["scaling"]
-    if sc:
-        n = np.array([r["n"] for r in sc])
-        a2.loglog(n, [r["us_per_iter"] for r in sc], "o-", label="vctg FIRE iteration (avg)")
-        a2.loglog(n, [r["softspheres_forces_us"] for r in sc], "s-",
-                  label="vctg force evaluation")
-        a2.loglog(n, [r["bare_numpy_forces_us"] for r in sc], "^--",
-                  label="naive numpy pair forces (x[i]-x[j], rint, bincount)")
-        jx = [c for c in cases if c["code"] == "jax-md" and c["dim"] == 2]
-        if jx:
-            a2.loglog([c["n"] for c in jx], [c["us_per_iter"] for c in jx], "kx", ms=9,
-                      label="jax-md FIRE iteration")
-        a2.set_xlabel("N (2D, phi=0.88)")
-        a2.set_ylabel("time [us]")
-        a2.legend(fontsize=8)
-        a2.set_title("per-iteration cost")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-
-
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
