@@ -14,6 +14,12 @@ Conventions (DESIGN.md sections 1, 2, 5):
   packings (:func:`mean_subtraction_leak`).  ``C_ab(q) = <Delta sigma_a(q)
   Delta sigma_b(-q)>_p = <Delta sigma_a(q) conj(Delta sigma_b(q))>_p`` (the fields are real).
 
+General periodic cell: ``box`` may be a :class:`vctg_sim.cell.Cell` ``h`` (sheared or
+rectangular; a :class:`~vctg_sim.packing.Packing` with a ``cell`` brings its own).  The
+lattice is then ``q = 2 pi h^-T n`` (lab frame; angular and radial profiles bin these lab
+``q``) and the lattice sum is the unit-cube sum over the reduced coordinates
+``s = h^-1 r`` (``q . r = 2 pi n . s``).  Real-space maps still need an orthogonal box.
+
 Units: grain stresses are force moments (force x length, energy scale eps = 1, L = 1);
 ``Delta sigma(q)`` has the same units, ``C`` their square.  ``q`` is in units of 1/L.
 
@@ -44,6 +50,7 @@ from vctg_theory.stable import divergence_operator
 from vctg_theory.voigt import check_dim, stress_to_voigt, voigt_labels, voigt_size
 
 from .accumulate import RunningMean
+from .cell import Cell
 from .packing import Packing
 from .space import wrap
 
@@ -61,6 +68,9 @@ _TWO_PI = 2.0 * np.pi
 # ----------------------------------------------------------------------------- inputs
 def box_lengths(box, dim: int) -> np.ndarray:
     """Box side lengths ``[d]`` from a scalar ``L``, a ``[d]`` vector or a diagonal ``[d, d]``."""
+    if isinstance(box, Cell):
+        raise ValueError("box: a general Cell has no side lengths; this operation needs an "
+                         "orthogonal box (a scalar or [d] side lengths)")
     b = np.asarray(box, dtype=float)
     if b.ndim == 0:
         b = np.full(dim, float(b))
@@ -93,7 +103,8 @@ def _as_voigt(stresses, dim: int, n_grains: int) -> np.ndarray:
 @dataclass(frozen=True)
 class StressField:
     """Raw stress data: ``positions [N, d]`` (box units), ``stresses [N, d, d]`` or Voigt
-    ``[N, n]`` (force moments), ``box`` (scalar or ``[d]``), optional boolean ``mask [N]``
+    ``[N, n]`` (force moments), ``box`` (scalar, ``[d]`` or a general
+    :class:`~vctg_sim.cell.Cell`), optional boolean ``mask [N]``
     of grains to use (e.g. non-rattlers).  Use it for experimental data."""
     positions: np.ndarray
     stresses: np.ndarray
@@ -102,10 +113,10 @@ class StressField:
 
 
 def _extract(obj, dim: int | None = None):
-    """-> (positions [M, d], Voigt stresses [M, n], box lengths [d], dim) of the grains that
-    carry stress (non-rattlers of a Packing, ``mask`` of a StressField)."""
+    """-> (positions [M, d], Voigt stresses [M, n], box lengths [d] or a Cell, dim) of the
+    grains that carry stress (non-rattlers of a Packing, ``mask`` of a StressField)."""
     if isinstance(obj, Packing):
-        pos, sig, box = obj.positions, obj.grain_stress, obj.box
+        pos, sig, box = obj.positions, obj.grain_stress, obj.space
         mask = ~np.asarray(obj.rattler, dtype=bool)
     elif isinstance(obj, StressField):
         pos, sig, box, mask = obj.positions, obj.stresses, obj.box, obj.mask
@@ -125,6 +136,10 @@ def _extract(obj, dim: int | None = None):
         pos, sv = pos[mask], sv[mask]
     if pos.shape[0] == 0:
         raise ValueError("packing has no stress-carrying grains")
+    if isinstance(box, Cell):
+        if box.dim != d:
+            raise ValueError(f"packing has dim {d} but its cell is {box.dim}D")
+        return pos, sv, box, d
     return pos, sv, box_lengths(box, d), d
 
 
@@ -133,8 +148,13 @@ def q_lattice(q_max: float, box=1.0, dim: int = 2):
     """Lattice wave vectors ``q = 2 pi n / L`` with ``0 < |q| <= q_max``.
 
     Returns ``(q [nq, d] float, nvec [nq, d] int)`` in lexicographic order of ``nvec``.
+    ``box`` a :class:`~vctg_sim.cell.Cell`: ``q = 2 pi h^-T n`` (:meth:`Cell.q_lattice`).
     """
     dim = check_dim(dim)
+    if isinstance(box, Cell):
+        if box.dim != dim:
+            raise ValueError(f"box is a {box.dim}D cell but dim = {dim}")
+        return box.q_lattice(q_max)
     q_max = float(q_max)
     if not np.isfinite(q_max) or q_max <= 0:
         raise ValueError(f"q_max must be finite and > 0, got {q_max}")
@@ -322,9 +342,12 @@ class StressCorrelation(RunningMean):
                  n_theta: int | None = None, n_phi: int | None = None,
                  n_radial: int | None = None):
         self.dim = check_dim(dim)
-        self.L = box_lengths(box, self.dim)
+        #: the general cell (None: the orthogonal box of side lengths ``L``)
+        self.cell = box if isinstance(box, Cell) else None
+        self.L = None if self.cell is not None else box_lengths(box, self.dim)
         self.q_max = float(q_max)
-        self._q, self._nvec = q_lattice(q_max, self.L, self.dim)   # validates q_max
+        self._q, self._nvec = q_lattice(q_max, self.L if self.cell is None else self.cell,
+                                        self.dim)                    # validates q_max
         if protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
         self.protocol = protocol
@@ -334,7 +357,12 @@ class StressCorrelation(RunningMean):
         self.keep_density = False
         self.n = voigt_size(self.dim)
         q, qn = self._q, np.linalg.norm(self._q, axis=1)
-        self._dV = float(np.prod(_TWO_PI / self.L))                 # q-space cell volume
+        if self.cell is None:
+            self._dV = float(np.prod(_TWO_PI / self.L))             # q-space cell volume
+            spans = self.L
+        else:
+            self._dV = float(np.prod(np.full(self.dim, _TWO_PI))) / self.cell.volume
+            spans = self.cell.plane_spacing       # |reciprocal vector k| = 2 pi / w_k
         for name, v in (("n_theta", n_theta), ("n_phi", n_phi), ("n_radial", n_radial)):
             if v is not None and (int(v) != v or v < 1):
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
@@ -344,8 +372,8 @@ class StressCorrelation(RunningMean):
             raise ValueError("n_phi is only used in 3D")
         self.n_theta = int(n_theta or (36 if self.dim == 2 else 18))
         self.n_phi = None if n_phi is None else int(n_phi)
-        q_lo = np.pi / self.L.max()             # half the smallest lattice wave number
-        self.n_radial = int(n_radial or max(1, round((self.q_max - q_lo) / (_TWO_PI / self.L.min()))))
+        q_lo = np.pi / spans.max()              # half the smallest lattice wave number
+        self.n_radial = int(n_radial or max(1, round((self.q_max - q_lo) / (_TWO_PI / spans.min()))))
         phi = np.arctan2(q[:, 1], q[:, 0])
         if self.dim == 2:
             self.theta_edges = np.linspace(-np.pi, np.pi, self.n_theta + 1)
@@ -378,8 +406,18 @@ class StressCorrelation(RunningMean):
     def field(self, packing) -> np.ndarray:
         """``Delta sigma(q) [nq, n]`` complex of one packing (no accumulation)."""
         pos, sv, L, _ = _extract(packing, self.dim)
-        if not np.allclose(L, self.L, rtol=1e-12, atol=0):
-            raise ValueError(f"packing box {L} differs from the accumulator's box {self.L}")
+        if self.cell is None:
+            if isinstance(L, Cell):
+                raise ValueError(f"packing lives in the general cell {L!r}; build the "
+                                 "accumulator with box=packing.space")
+            if not np.allclose(L, self.L, rtol=1e-12, atol=0):
+                raise ValueError(f"packing box {L} differs from the accumulator's box {self.L}")
+        else:
+            if not self.cell.same_as(L):
+                raise ValueError(f"packing cell {L!r} differs from the accumulator's cell "
+                                 f"{self.cell!r}")
+            # q . r = 2 pi n . s: the unit-cube lattice sum of the reduced coordinates
+            pos, L = self.cell.reduced(pos), np.ones(self.dim)
         if self.subtract_mean or self.keep_density:
             self.last_mean_stress = sv.mean(axis=0)
             self.last_density = fourier_sum(pos, np.ones((pos.shape[0], 1)), L, self._nvec)[:, 0]
@@ -415,7 +453,7 @@ class StressCorrelation(RunningMean):
 
     @property
     def n_vectors(self) -> np.ndarray:
-        """Integer lattice vectors ``[nq, d]`` with ``q = 2 pi n / L``."""
+        """Integer lattice vectors ``[nq, d]`` with ``q = 2 pi n / L`` (``2 pi h^-T n``)."""
         return self._nvec
 
     @property
@@ -489,6 +527,9 @@ class StressCorrelation(RunningMean):
         axis (default the smallest power of two >= 2 M + 1).  Returns ``(coords [n_grid]`` per
         axis, centred on 0, as a list, ``value [n_grid]*d + [n, n]`` real)``."""
         self._require()
+        if self.cell is not None:
+            raise ValueError("real_space needs an orthogonal box; this accumulator has a "
+                             f"general cell {self.cell!r}")
         M = np.abs(self._nvec).max(axis=0)
         if n_grid is None:
             n_grid = int(2 ** np.ceil(np.log2(2 * M.max() + 1)))
@@ -565,6 +606,9 @@ class RealSpaceCorrelation(RunningMean):
         if reset:
             self.reset()
         pos, sv, L, _ = _extract(packing, self.dim)
+        if isinstance(L, Cell):
+            raise ValueError(f"real-space maps need an orthogonal box; the packing lives in "
+                             f"the general cell {L!r}")
         if not np.allclose(L, self.L, rtol=1e-12, atol=0):
             raise ValueError(f"packing box {L} differs from the accumulator's box {self.L}")
         f = coarse_grain(pos, sv, L, self.n_grid, self.normalize)

@@ -25,6 +25,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .cell import Cell, as_cell
 from .minimize import METHODS, force_residual, minimize
 from .npzfile import write_npz
 from .potential import SoftSpheres
@@ -161,6 +162,11 @@ class Packing:
     hit its cap is never reported jammed (check ``converged`` / ``reason``).
     wall_time: seconds of the call that made it; *not* saved (a file holds results only,
     so identical runs write identical bytes; ensembles keep timings beside the packings).
+    cell ``[d, d]`` or None: a general periodic cell ``h`` (columns = cell vectors, box
+    units; :class:`vctg_sim.cell.Cell`); positions are then lab-frame, wrapped so that
+    their reduced coordinates ``h^-1 x`` lie in ``[0, 1)``, ``box`` is the side of the
+    cube of the same volume (``det h = box^d``: phi and pressure use it) and code that
+    needs the geometry uses :attr:`space`.  None (the default): the cube of side ``box``.
     """
     positions: np.ndarray
     radii: np.ndarray
@@ -187,6 +193,7 @@ class Packing:
     wall_time: float = 0.0
     external_force: np.ndarray | None = None
     positions_lo: np.ndarray | None = None
+    cell: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -201,8 +208,15 @@ class Packing:
         return int((~self.rattler).sum())
 
     _ARRAYS = ("positions", "radii", "rattler", "contacts", "contact_forces", "grain_stress")
-    _OPTIONAL = ("external_force", "positions_lo")
+    _OPTIONAL = ("external_force", "positions_lo", "cell")
     _NOT_SAVED = ("wall_time",)
+
+    @property
+    def space(self):
+        """The periodic geometry: the box side ``box`` (float) for the cube, else the
+        :class:`~vctg_sim.cell.Cell` of ``cell`` -- what :class:`~vctg_sim.potential.SoftSpheres`
+        and the correlation accumulators take as ``box``."""
+        return self.box if self.cell is None else Cell(self.cell)
 
     @property
     def rigid(self) -> bool:
@@ -265,12 +279,21 @@ def _validate_positions(x, n=None, dim=None, name="positions"):
     return x
 
 
+def _wrap_into(space, x, lo):
+    """Compensated positions wrapped into the cube of side ``space`` or the Cell ``space``."""
+    if isinstance(space, Cell):
+        return space.wrap_compensated(x, lo)
+    return wrap_compensated(x, lo, space)
+
+
 def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, ftol,
                    seed, method, wall_time) -> Packing:
+    """``box``: the cube side (float) or a :class:`~vctg_sim.cell.Cell`."""
     n = radii.size
+    cell = box if isinstance(box, Cell) else None
     # Wrap into [0, box) and recompute everything on the stored coordinates. Positions
     # are compensated (x + x_lo, see vecops.two_sum_add) so wrapping is exact.
-    xw, lo = wrap_compensated(res.x, res.x_lo, box)
+    xw, lo = _wrap_into(box, res.x, res.x_lo)
     n_iter = int(res.n_iter)
     for _ in range(3):
         if not res.converged or force_residual(model, xw, f_ext, lo) <= ftol:
@@ -278,7 +301,7 @@ def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, f
         res = minimize(model, xw, method=method, f_ext=f_ext, ftol=ftol, max_iter=2000,
                        x0_lo=lo)
         n_iter += int(res.n_iter)
-        xw, lo = wrap_compensated(res.x, res.x_lo, box)
+        xw, lo = _wrap_into(box, res.x, res.x_lo)
     res.n_iter = n_iter
     model.nl.build(xw)
     c_all, f_all, dr_all, a_all = model.contacts(xw, lo)
@@ -288,9 +311,12 @@ def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, f
     sig = grain_stress(n, c, f, dr, a, radii)
     nr = int((~rattler).sum())
     z = 2.0 * c.shape[0] / nr if nr else 0.0
-    pressure = float(np.trace(sig, axis1=1, axis2=2).sum()) / (dim * box ** dim)
+    volume = box ** dim if cell is None else cell.volume
+    if cell is not None:
+        box = cell.side
+    pressure = float(np.trace(sig, axis1=1, axis2=2).sum()) / (dim * volume)
     vol = grain_volume(radii, dim)
-    phi = float(vol[~rattler].sum()) / box ** dim
+    phi = float(vol[~rattler].sum()) / volume
     energy = model.energy(xw, lo)
     resid = force_residual(model, xw, f_ext, lo)
     converged = bool(res.converged and resid <= ftol)
@@ -306,7 +332,8 @@ def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, f
                    reason=reason, force_residual=float(resid), ftol=float(ftol),
                    jammed=jammed, seed=seed, n_iter=int(res.n_iter), method=method,
                    wall_time=float(wall_time),
-                   external_force=None if f_ext is None else np.array(f_ext, dtype=float))
+                   external_force=None if f_ext is None else np.array(f_ext, dtype=float),
+                   cell=None if cell is None else np.array(cell.h))
 
 
 def _is_int(v) -> bool:
@@ -318,11 +345,12 @@ def _is_real(v) -> bool:
 
 
 def check_jam_args(dim, n, phi=None, A_G=None, *, seed=0, ftol=1e-12, method="fire",
-                   max_iter=None, skin=None) -> dict:
+                   max_iter=None, skin=None, cell=None) -> dict:
     """Validate the arguments of :func:`jam` (same meaning and defaults) without jamming.
 
     Returns them normalised: ``dim``, ``n`` int; ``phi`` and ``A_G`` float, both filled in
-    (``phi = n A_G / L^d``, ``L = 1``); ``ftol`` float; the rest as given.  Raises
+    (``phi = n A_G / L^d``, ``L = 1``, or ``L^d = det h`` for a ``cell``); ``ftol`` float;
+    ``cell`` a :class:`~vctg_sim.cell.Cell` or None; the rest as given.  Raises
     ``ValueError`` naming the first bad argument and the expected form.  The one home of
     these rules (:func:`vctg_sim.ensemble.make_ensemble` checks with it before it writes
     a manifest).
@@ -335,6 +363,9 @@ def check_jam_args(dim, n, phi=None, A_G=None, *, seed=0, ftol=1e-12, method="fi
     if (phi is None) == (A_G is None):
         raise ValueError("give exactly one of phi and A_G")
     box = 1.0
+    if cell is not None:
+        cell = as_cell(cell, dim, "cell")
+        box = cell.side
     if phi is None:
         if not (_is_real(A_G) and math.isfinite(A_G) and A_G > 0):
             raise ValueError(f"A_G must be a finite number > 0, got {A_G!r}")
@@ -345,7 +376,7 @@ def check_jam_args(dim, n, phi=None, A_G=None, *, seed=0, ftol=1e-12, method="fi
         raise ValueError(f"phi must be in (0, 1.5], got {phi!r}")
     phi = float(phi)
     d_max = 2.0 * bidisperse_radii(dim, n, phi, box).max()
-    if d_max >= 0.5 * box:
+    if d_max >= (0.5 * box if cell is None else cell.max_cutoff):
         raise ValueError(f"n = {n} is too few grains for phi = {phi:.4g} in {dim}D: the large "
                          f"grain diameter {d_max:.3g} L reaches half the box (minimum image "
                          "ill-defined); use more grains or a lower phi")
@@ -366,13 +397,13 @@ def check_jam_args(dim, n, phi=None, A_G=None, *, seed=0, ftol=1e-12, method="fi
                       f"(> {100 * MAX_OVERLAP:.0f} %), outside the near-jamming regime",
                       ImplausibleInputWarning, stacklevel=3)
     return dict(dim=dim, n=n, phi=phi, A_G=phi * box ** dim / n, seed=seed,
-                ftol=float(ftol), method=method, max_iter=max_iter, skin=skin)
+                ftol=float(ftol), method=method, max_iter=max_iter, skin=skin, cell=cell)
 
 
 def jam(dim: int, n: int, phi: float | None = None, A_G: float | None = None,
         seed: int = 0, ftol: float = 1e-12, method: str = "fire",
         max_iter: int | None = None, skin: float | None = None,
-        initial_positions=None) -> Packing:
+        initial_positions=None, cell=None) -> Packing:
     """Generate one packing.
 
     Parameters
@@ -387,27 +418,34 @@ def jam(dim: int, n: int, phi: float | None = None, A_G: float | None = None,
     max_iter : minimiser iteration cap, >= 1 (default: minimiser's own).
     skin : Verlet skin (default 0.2 small diameters).
     initial_positions : optional ``[n, dim]`` start instead of the random draw.
+    cell : optional general periodic cell ``h [dim, dim]`` (or a :class:`~vctg_sim.cell.Cell`;
+        columns = cell vectors, box units): grains are drawn uniformly in it (reduced
+        coordinates ``rng.random((n, dim))``, lab frame ``h s``) and ``phi = N A_G / det h``.
+        None (default): the unit cube, today's code path.
 
     Returns a :class:`Packing`; check ``converged`` and ``jammed``.  Bad arguments: see
     :func:`check_jam_args`.
     """
     t0 = time.perf_counter()
     a = check_jam_args(dim, n, phi, A_G, seed=seed, ftol=ftol, method=method,
-                       max_iter=max_iter, skin=skin)
+                       max_iter=max_iter, skin=skin, cell=cell)
     dim, n, phi, A_G, ftol = a["dim"], a["n"], a["phi"], a["A_G"], a["ftol"]
-    box = 1.0
+    space = box = 1.0 if a["cell"] is None else a["cell"]
+    if a["cell"] is not None:
+        box = space.side
     radii = bidisperse_radii(dim, n, phi, box)
     if initial_positions is None:
         rng = np.random.default_rng(seed)
-        x0 = rng.random((n, dim)) * box
+        x0 = (rng.random((n, dim)) * box if a["cell"] is None
+              else space.lab(rng.random((n, dim))))
     else:
         x0 = _validate_positions(initial_positions, n, dim, "initial_positions")
     try:
-        model = SoftSpheres(radii, box, 1.0, skin)
+        model = SoftSpheres(radii, space, 1.0, skin)
     except ValueError as e:
         raise ValueError(f"n={n}, phi={phi}: {e}") from None
     res = minimize(model, x0, method=method, ftol=ftol, max_iter=max_iter)
-    return _build_packing(model, res.x, radii, box, dim, res, None, phi_nominal=phi,
+    return _build_packing(model, res.x, radii, space, dim, res, None, phi_nominal=phi,
                           A_G=A_G, ftol=ftol, seed=seed, method=method,
                           wall_time=time.perf_counter() - t0)
 
@@ -436,13 +474,14 @@ def relax(packing: Packing, external_force=None, method: str = "cg",
     f_ext = None
     if external_force is not None:
         f_ext = _validate_positions(external_force, packing.n, packing.dim, "external_force")
-    model = SoftSpheres(radii, packing.box, 1.0, skin)
+    space = packing.space
+    model = SoftSpheres(radii, space, 1.0, skin)
     lo = packing.positions_lo
     if lo is not None:
         lo = _validate_positions(lo, packing.n, packing.dim, "packing.positions_lo")
     res = minimize(model, x0, method=method, f_ext=f_ext, ftol=ftol, max_iter=max_iter,
                    x0_lo=lo)
-    return _build_packing(model, res.x, radii, packing.box, packing.dim, res, f_ext,
+    return _build_packing(model, res.x, radii, space, packing.dim, res, f_ext,
                           phi_nominal=packing.phi_nominal, A_G=packing.A_G, ftol=ftol,
                           seed=packing.seed, method=method,
                           wall_time=time.perf_counter() - t0)

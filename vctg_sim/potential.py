@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as _sparse
 
+from .cell import Cell
 from .neighbors import NeighborList
 from .space import minimum_image
 from .vecops import rownorm2
@@ -117,7 +118,8 @@ class SoftSpheres:
     Parameters
     ----------
     radii : ``[n]`` grain radii (box units), all > 0.
-    box : box side ``L``.
+    box : box side ``L``, or a general periodic :class:`~vctg_sim.cell.Cell` (sheared or
+        rectangular; the neighbour list then stores lattice shifts ``h n``).
     eps : energy scale.
     skin : Verlet skin (default 0.2 small-grain diameters, as the jax-md peer).
 
@@ -138,12 +140,18 @@ class SoftSpheres:
             raise ValueError("radii must be a 1-d array of at least 2 grains")
         if not np.all(np.isfinite(self.radii)) or np.any(self.radii <= 0):
             raise ValueError("radii must be finite and > 0")
-        self.box = float(box)
+        self.cell = box if isinstance(box, Cell) else None
+        self.box = box if self.cell is not None else float(box)
         self.eps = float(eps)
-        if 2.0 * self.radii.max() >= 0.5 * self.box:
+        if self.cell is None and 2.0 * self.radii.max() >= 0.5 * self.box:
             raise ValueError(
                 f"largest contact distance {2 * self.radii.max():.3g} >= box/2: the minimum"
                 " image convention is ill-defined (too few grains for this packing fraction)")
+        if self.cell is not None and 2.0 * self.radii.max() >= self.cell.max_cutoff:
+            raise ValueError(
+                f"largest contact distance {2 * self.radii.max():.3g} >= the cell's minimum-image"
+                f" bound {self.cell.max_cutoff:.3g} (half the smallest lattice-plane spacing):"
+                " too few grains, or remap the cell (Cell.remapped)")
         self.n = self.radii.size
         self.nl = NeighborList(self.radii, self.box, skin, neighbor_method)
         self._version = -1
