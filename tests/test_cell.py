@@ -266,3 +266,26 @@ def test_accumulator_refuses_a_packing_from_another_cell(sheared):
         StressCorrelation(4 * np.pi, p.dim, box=Cell(np.eye(p.dim))).compute(p)
     with pytest.raises(ValueError, match="orthogonal box"):
         StressCorrelation(4 * np.pi, p.dim, box=p.space).compute(p).real_space()
+
+
+def test_hessian_moduli_in_a_sheared_cell_match_its_finite_differences():
+    """The contact network and the strained-cell relaxation both take the general cell:
+    the Hessian-route tensors of a sheared packing equal its quasi-static differences."""
+    from vctg_sim.mechanics import ElasticModuli
+    from vctg_sim.strained_cell import finite_difference_moduli
+    p = jam(2, 64, phi=0.86, seed=1, cell=triclinic(2))
+    assert p.jammed
+    m = ElasticModuli().compute(p)
+    fd = finite_difference_moduli(p, step=1e-6)
+    assert fd.all_converged and not fd.contacts_changed
+    for name in ("stress_response", "energy"):
+        ref = getattr(m, name)
+        assert np.abs(getattr(fd, name) - ref).max() < 1e-4 * np.abs(ref).max(), name
+
+
+def test_point_force_response_refuses_a_general_cell(sheared):
+    from vctg_sim.response import PointForceResponse, point_force
+    with pytest.raises(ValueError, match="general cell"):
+        point_force(sheared, np.full(sheared.dim, 0.5), 1.0)
+    with pytest.raises(ValueError, match="general cell"):
+        PointForceResponse().compute(sheared)

@@ -98,7 +98,8 @@ def contact_network(packing: Packing, eps: float = 1.0) -> ContactNetwork:
 
     Separations come from the compensated positions ``positions + positions_lo`` with the
     minimum image of the cubic box (pairs are shorter than half the box, which the pair
-    law already requires).
+    law already requires) or of the packing's general :class:`~vctg_sim.cell.Cell`
+    (``volume = det h``).
     """
     if not isinstance(packing, Packing):
         raise ValueError(f"packing must be a Packing, got {type(packing).__name__}")
@@ -109,8 +110,14 @@ def contact_network(packing: Packing, eps: float = 1.0) -> ContactNetwork:
     compact[keep] = np.arange(keep.size)
     ci, cj = packing.contacts[:, 0], packing.contacts[:, 1]
     x = np.asarray(packing.positions, dtype=np.float64)
-    box = float(packing.box)
-    dr = displacement(x[ci], x[cj], box)
+    if packing.cell is None:
+        box = float(packing.box)
+        dr = displacement(x[ci], x[cj], box)
+        volume = box ** packing.dim
+    else:
+        cell = packing.space
+        dr = cell.displacement(x[ci], x[cj])
+        volume = cell.volume
     if packing.positions_lo is not None:
         lo = np.asarray(packing.positions_lo, dtype=np.float64)
         dr += lo[ci] - lo[cj]
@@ -118,7 +125,7 @@ def contact_network(packing: Packing, eps: float = 1.0) -> ContactNetwork:
     if np.any(i < 0) or np.any(j < 0):
         raise ValueError("packing.contacts reference rattlers; expected the non-rattler network")
     return ContactNetwork(i=i, j=j, dr=dr, a_ij=packing.radii[ci] + packing.radii[cj],
-                          eps=float(eps), volume=box ** packing.dim, n=int(keep.size),
+                          eps=float(eps), volume=volume, n=int(keep.size),
                           grains=keep)
 
 

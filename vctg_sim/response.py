@@ -73,6 +73,9 @@ def point_force(packing, centre, F: float, r0: float = POINT_FORCE["r0"],
     ``y = centre_y - a`` gets ``+F y_hat``).  Only non-rattlers are loaded.  ValueError if
     the disc or the line holds no grain or they overlap.
     """
+    if packing.cell is not None:
+        raise ValueError("point_force: the protocol's disc and line geometry is defined for the "
+                         "cube only; this packing has a general cell (packing.cell)")
     pos = np.asarray(packing.positions, dtype=float)
     n, dim = pos.shape
     L = float(packing.box)
@@ -251,6 +254,9 @@ class PointForceResponse(RunningMean):
         """
         if not isinstance(packing, Packing):
             raise ValueError(f"packing must be a Packing, got {type(packing).__name__}")
+        if packing.cell is not None:
+            raise ValueError("PointForceResponse: maps and sectors are defined for the cube "
+                             "only; this packing has a general cell (packing.cell)")
         if reset:
             self.reset()
         if relax_fn is None:

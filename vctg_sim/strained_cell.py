@@ -1,14 +1,14 @@
 """A packing's non-rattler network in a homogeneously deformed periodic cell, re-minimised.
 
-The simulator's cell is the unit cube; a deformed cell ``h = F L`` (``F = I + eps``) is
-handled here in reduced coordinates: every candidate pair keeps its reference separation
-``r0 = x_i - x_j + shift`` (minimum image in the undeformed cube, from the simulator's
+The packing's cell ``h0`` (the unit cube, or its general :class:`~vctg_sim.cell.Cell`) is
+deformed to ``h = F h0`` (``F = I + eps``) and handled here through fixed separations: every candidate pair keeps its reference separation
+``r0 = x_i - x_j + shift`` (minimum image in the undeformed cell, from the simulator's
 :class:`~vctg_sim.neighbors.NeighborList` with a skin) and in the deformed cell becomes
 ``F r0 + u_i - u_j``, with ``u`` the non-affine displacements (lab frame). The energy is
 the same one-sided harmonic law, re-minimised over ``u`` by Newton's method (sparse solve
 with one grain pinned; the piecewise-smooth energy converges in a few steps from the
 affine start) to a force residual at the float64 floor. The Cauchy stress is the virial
-over the deformed volume ``det F L^d``.
+over the deformed volume ``det F det h0``.
 
 :func:`finite_difference_moduli` uses it for the quasi-static tensors by central
 differences: the stress-response tensor ``d tau/d eps`` from the stress, and the energy
@@ -78,7 +78,7 @@ class StrainedCell:
         lo = (None if packing.positions_lo is None
               else np.asarray(packing.positions_lo, dtype=np.float64)[keep])
         radii = np.asarray(packing.radii, dtype=np.float64)[keep]
-        nl = NeighborList(radii, packing.box, skin, "brute" if keep.size <= 2000 else "auto")
+        nl = NeighborList(radii, packing.space, skin, "brute" if keep.size <= 2000 else "auto")
         nl.build(x)
         r0 = x[nl.i] - x[nl.j] + nl.shift
         if lo is not None:
@@ -89,7 +89,8 @@ class StrainedCell:
         self.i, self.j, self.a_ij, self.r0 = nl.i, nl.j, nl.a_ij, r0
         self.skin = nl.skin
         self.eps = float(eps)
-        self.volume0 = float(packing.box) ** packing.dim
+        self.volume0 = (float(packing.box) ** packing.dim if packing.cell is None
+                        else packing.space.volume)
         self.ftol = float(ftol)
         self.max_newton = int(max_newton)
 
