@@ -289,3 +289,19 @@ def test_point_force_response_refuses_a_general_cell(sheared):
         point_force(sheared, np.full(sheared.dim, 0.5), 1.0)
     with pytest.raises(ValueError, match="general cell"):
         PointForceResponse().compute(sheared)
+
+
+def test_cell_packing_round_trips_through_its_file(sheared, tmp_path):
+    p = sheared
+    path = tmp_path / "p.npz"
+    p.save(path)
+    q = type(p).load(path)
+    assert np.array_equal(q.cell, p.cell) and q.space.same_as(p.space)
+    for k in ("positions", "positions_lo", "contacts", "contact_forces", "grain_stress"):
+        assert np.array_equal(getattr(q, k), getattr(p, k)), k
+    # a cube packing's file has no cell entry (its bytes are today's)
+    cube = jam(p.dim, 32 if p.dim == 2 else 64, phi=PHI[p.dim], seed=0)
+    cube.save(tmp_path / "c.npz")
+    with np.load(tmp_path / "c.npz") as z:
+        assert "cell" not in z.files
+    assert type(p).load(tmp_path / "c.npz").cell is None

@@ -82,3 +82,18 @@ def test_bad_arguments_name_themselves(p2d):
         simple_shear(p2d, float("nan"), 0.01)
     with pytest.raises(ValueError, match="packing must be a Packing"):
         simple_shear("p", 0.1, 0.01)
+
+
+def test_3d_small_strain_modulus_agrees_with_the_newton_strained_cell():
+    p = jam(3, 64, phi=0.68, seed=0)
+    assert p.jammed
+    h = 1e-6
+    up, down = simple_shear(p, h, h), simple_shear(p, -h, -h)
+    assert up.converged.all() and down.converged.all() and up.contacts_made[1] == 0
+    G = (up.shear_stress[1] - down.shear_stress[1]) / (2 * h)
+    cell = StrainedCell(p)
+    E = np.zeros((3, 3))
+    E[0, 1] = E[1, 0] = 0.5
+    s0, sp, sm = cell.relax(0 * E), cell.relax(h * E), cell.relax(-h * E)
+    G_newton = (sp.stress - sm.stress)[0, 1] / (2 * h) + 0.5 * (s0.stress[1, 1] - s0.stress[0, 0])
+    assert G > 0 and abs(G - G_newton) < 1e-5 * G, (G, G_newton)
