@@ -283,12 +283,33 @@ def test_hessian_moduli_in_a_sheared_cell_match_its_finite_differences():
         assert np.abs(getattr(fd, name) - ref).max() < 1e-4 * np.abs(ref).max(), name
 
 
-def test_point_force_response_refuses_a_general_cell(sheared):
-    from vctg_sim.response import PointForceResponse, point_force
-    with pytest.raises(ValueError, match="general cell"):
-        point_force(sheared, np.full(sheared.dim, 0.5), 1.0)
-    with pytest.raises(ValueError, match="general cell"):
-        PointForceResponse().compute(sheared)
+def test_point_force_response_in_a_cell_identity_and_remap_invariance():
+    """h = I gives the cube's response bit for bit; the same sheared packing represented in
+    the remapped cell h M gives the same response (disc, line, relaxation, maps)."""
+    from vctg_sim.response import PointForceResponse
+    cube = jam(2, 256, phi=0.88, seed=6)
+    kw = dict(F=0.05, max_centres=1, extent=0.25, n_grid=8)
+    r0 = PointForceResponse(**kw).compute(cube)
+    r1 = PointForceResponse(**kw).compute(dataclasses.replace(cube, cell=np.eye(2)))
+    assert np.array_equal(r0.map, r1.map) and np.array_equal(r0.angular()[1], r1.angular()[1])
+    p = jam(2, 256, phi=0.88, seed=6, cell=simple_shear_cell(2, 0.3))
+    assert p.jammed
+    h2 = Cell(p.space.h @ np.array([[1, -1], [0, 1]]))          # tilt 0.3 -> -0.7
+    x2, lo2 = h2.wrap_compensated(p.positions, p.positions_lo)
+    p2 = evaluate(p, x2, lo2, h2)
+    # the nominal centre h (1/2, 1/2) depends on the cell representation: give it explicitly
+    c = p.space.lab([0.5, 0.5])
+    ra = PointForceResponse(centre=c, **kw).compute(p)
+    rb = PointForceResponse(centre=c, **kw).compute(p2)
+    assert ra.records[0]["centre_grain"] == rb.records[0]["centre_grain"]
+    assert ra.records[0]["n_disc"] == rb.records[0]["n_disc"] and ra.records[0]["converged"]
+    scale = np.abs(ra.map).max()
+    assert scale > 0 and np.abs(rb.map - ra.map).max() < 1e-6 * scale
+    # the centre sits at h (1/2, 1/2); the map must fit the minimum-image domain
+    with pytest.raises(ValueError, match="largest map half-width"):
+        PointForceResponse(F=0.05, extent=0.45).compute(p2)
+    with pytest.raises(ValueError, match="lattice planes y = const"):
+        PointForceResponse(F=0.05).compute(dataclasses.replace(p, cell=p.cell.T.copy()))
 
 
 def test_cell_packing_round_trips_through_its_file(sheared, tmp_path):

@@ -30,6 +30,11 @@ Protocol (DESIGN.md section 5; supplement "Additional details on the response co
   ``0.075 <= r <= 0.3``; 2D sectors in ``theta = atan2(y, x)`` over ``(-pi, pi]``, 3D
   cones in the polar angle from ``+y`` (axis of the force) over ``[0, pi]``.
 
+General periodic cell (a packing with ``cell``, :mod:`vctg_sim.cell`): the same protocol
+in the lab frame, with the cell's minimum image, the nominal centre at the cell's centre and
+the map half-width limited to the minimum-image domain (:func:`periodic_geometry`); the
+line / plane ``y = c_y - a`` must be a lattice plane (e.g. simple shear of x by y).
+
 Units: F in eps/L (mean contact force of an N = 8192, phi = 0.88 packing ~ 0.1; the paper
 uses F ~ 10); response maps in force moment / volume (divide by F for a Green's function).
 Every relaxation is reported in ``records`` (convergence, residual, contacts broken/made);
@@ -57,7 +62,7 @@ from .minimize import METHODS
 from .packing import Packing, relax
 from .space import displacement, minimum_image
 
-__all__ = ["point_force", "PointForceResponse", "mirror_signs", "contact_set"]
+__all__ = ["point_force", "PointForceResponse", "mirror_signs", "contact_set", "periodic_geometry"]
 
 
 def mirror_signs(dim: int) -> np.ndarray:
@@ -73,12 +78,9 @@ def point_force(packing, centre, F: float, r0: float = POINT_FORCE["r0"],
     ``y = centre_y - a`` gets ``+F y_hat``).  Only non-rattlers are loaded.  ValueError if
     the disc or the line holds no grain or they overlap.
     """
-    if packing.cell is not None:
-        raise ValueError("point_force: the protocol's disc and line geometry is defined for the "
-                         "cube only; this packing has a general cell (packing.cell)")
     pos = np.asarray(packing.positions, dtype=float)
     n, dim = pos.shape
-    L = float(packing.box)
+    disp, y_period, _, _ = periodic_geometry(packing)
     c = np.asarray(centre, dtype=float)
     if c.shape != (dim,):
         raise ValueError(f"centre must have shape ({dim},), got {c.shape}")
@@ -87,9 +89,9 @@ def point_force(packing, centre, F: float, r0: float = POINT_FORCE["r0"],
     if not (r0 > 0 and a > 0):
         raise ValueError(f"r0 and a must be > 0, got r0={r0!r}, a={a!r}")
     live = ~np.asarray(packing.rattler, dtype=bool)
-    rel = displacement(pos, c, L)
+    rel = disp(pos, c)
     disc = np.nonzero(live & (np.linalg.norm(rel, axis=1) <= r0))[0]
-    dy_line = minimum_image(pos[:, 1] - (c[1] - a), L)
+    dy_line = minimum_image(pos[:, 1] - (c[1] - a), y_period)
     line = np.nonzero(live & (np.abs(dy_line) < np.asarray(packing.radii)))[0]
     if disc.size == 0:
         raise ValueError(f"no non-rattler grain within r0={r0} of centre {c}")
@@ -103,6 +105,30 @@ def point_force(packing, centre, F: float, r0: float = POINT_FORCE["r0"],
     f[line, 1] = F / line.size
     f[line[-1], 1] -= f[:, 1].sum()          # exact balance up to one rounding
     return f, disc, line
+
+
+def periodic_geometry(packing: Packing):
+    """The protocol's periodic geometry for ``packing``: ``(displacement(a, b) -> minimum
+    image a - b [.., d], y period of the compensating line / plane, nominal centre [d],
+    largest map half-width)``.
+
+    Cube of side L: ``L``, the box centre, ``L / 2``.  A general
+    :class:`~vctg_sim.cell.Cell` needs lattice planes ``y = const`` (every cell vector but
+    the second has zero y component, e.g. simple shear of x by y); the y period is then
+    ``h_yy``, the centre ``h (1/2, ..)`` and the half-width that of the largest centred
+    cube inside the minimum-image domain ``|h^-1 r|_k <= 1/2``, ``1 / (2 max_k
+    |row k of h^-1|_1)``.
+    """
+    if packing.cell is None:
+        L = float(packing.box)
+        return (lambda a, b: displacement(a, b, L)), L, np.full(packing.dim, L / 2), L / 2
+    cell = packing.space
+    if np.any(np.delete(cell.h[1], 1) != 0):
+        raise ValueError("point-force response in a general cell needs lattice planes y = const "
+                         "(cell vectors other than the second with zero y component, e.g. simple "
+                         f"shear of x by y); got h = {cell.h.tolist()}")
+    half = 0.5 / float(np.abs(cell.h_inv).sum(axis=1).max())
+    return cell.displacement, float(cell.h[1, 1]), cell.lab(np.full(packing.dim, 0.5)), half
 
 
 def contact_set(packing: Packing) -> set:
@@ -211,7 +237,7 @@ class PointForceResponse(RunningMean):
         return out / vol[:, None]
 
     def _fields(self, pos, sig, c):
-        rel = displacement(pos, c, self._L)
+        rel = self._disp(pos, c)
         sv = stress_to_voigt(np.asarray(sig, dtype=float))
         m, a = self._grid_sum(rel, sv), self._sector_sum(rel, sv)
         if self.symmetrize:
@@ -229,11 +255,11 @@ class PointForceResponse(RunningMean):
     # -- data
     def centres_for(self, packing) -> np.ndarray:
         """Indices of the grains used as disc centres for ``packing`` (closest first)."""
-        L = float(packing.box)
-        c0 = np.full(packing.dim, L / 2) if self.centre is None else self.centre
+        disp, _, middle, _ = periodic_geometry(packing)
+        c0 = middle if self.centre is None else self.centre
         if c0.shape != (packing.dim,):
             raise ValueError(f"centre must have shape ({packing.dim},), got {c0.shape}")
-        d = np.linalg.norm(displacement(packing.positions, c0, L), axis=1)
+        d = np.linalg.norm(disp(packing.positions, c0), axis=1)
         idx = np.nonzero(~np.asarray(packing.rattler, bool) & (d <= self.r0))[0]
         idx = idx[np.argsort(d[idx], kind="stable")]
         if idx.size == 0:   # small 3D packings: fall back to the nearest non-rattler
@@ -254,9 +280,6 @@ class PointForceResponse(RunningMean):
         """
         if not isinstance(packing, Packing):
             raise ValueError(f"packing must be a Packing, got {type(packing).__name__}")
-        if packing.cell is not None:
-            raise ValueError("PointForceResponse: maps and sectors are defined for the cube "
-                             "only; this packing has a general cell (packing.cell)")
         if reset:
             self.reset()
         if relax_fn is None:
@@ -266,13 +289,23 @@ class PointForceResponse(RunningMean):
             self.dim = dim
         elif dim != self.dim:
             raise ValueError(f"packing has dim {dim} but earlier packings had dim {self.dim}")
+        disp, _, _, half = periodic_geometry(packing)
+        # the box side identifies the cube; a general cell is identified by its matrix
+        key = L if packing.cell is None else tuple(np.ravel(packing.cell).tolist())
         if self._L is None:
-            self._L = L
-            self._ext = L / 2 if self.extent is None else float(self.extent)
+            if packing.cell is not None:
+                if self.extent is not None and self.extent > half:
+                    raise ValueError(f"extent {self.extent} exceeds {half:.4g}, the largest map "
+                                     "half-width inside this cell's minimum-image domain")
+                if self.annulus[1] >= packing.space.max_cutoff:
+                    raise ValueError(f"annulus outer radius {self.annulus[1]} >= the cell's "
+                                     f"minimum-image bound {packing.space.max_cutoff:.4g}")
+            self._L, self._disp = key, disp
+            self._ext = half if self.extent is None else float(self.extent)
             self.protocol = replace(self.protocol, box=L)
             self._theta_edges = self.protocol.sector_edges(dim)
-        elif L != self._L:
-            raise ValueError(f"packing box {L} differs from earlier packings' box {self._L}")
+        elif key != self._L:
+            raise ValueError(f"packing box {key} differs from earlier packings' box {self._L}")
         pos0 = np.asarray(packing.positions, dtype=float)
         base_contacts = contact_set(packing)
         rat0 = np.asarray(packing.rattler, bool)
