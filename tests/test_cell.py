@@ -233,7 +233,7 @@ def test_energy_and_stress_are_continuous_across_a_cell_remap(sheared):
     idx = np.array([key[tuple(M.T @ n)] for n in sa.n_vectors])
     assert idx.size == sb.n_vectors.shape[0]
     assert np.allclose(sb.q[idx], sa.q, rtol=0, atol=1e-12)
-    assert np.allclose(sb.C[idx], sa.C, rtol=0, atol=1e-11 * np.abs(sa.C).max())
+    assert np.allclose(sb.C[idx], sa.C, rtol=0, atol=1e-13 * np.abs(sa.C).max())   # 8e-15 measured
 
 
 def test_rigid_rotation_of_packing_and_cell_rotates_stress_and_fields(sheared):
@@ -245,14 +245,14 @@ def test_rigid_rotation_of_packing_and_cell_rotates_stress_and_fields(sheared):
     assert np.array_equal(q.contacts, p.contacts)
     assert np.isclose(q.energy, p.energy, rtol=1e-12)
     scale = np.abs(p.grain_stress).max()
-    assert np.allclose(q.grain_stress, R @ p.grain_stress @ R.T, rtol=0, atol=1e-12 * scale)
+    assert np.allclose(q.grain_stress, R @ p.grain_stress @ R.T, rtol=0, atol=1e-13 * scale)  # 4e-14
     sa = StressCorrelation(4 * np.pi, d, box=p.space).compute(p)
     sb = StressCorrelation(4 * np.pi, d, box=q.space).compute(q)
     assert np.array_equal(sa.n_vectors, sb.n_vectors)
     assert np.allclose(sb.q, sa.q @ R.T, rtol=0, atol=1e-12)           # q' = R q
     Fa, Fb = voigt_to_stress(sa.last_field), voigt_to_stress(sb.last_field)
     fscale = np.abs(Fa).max()
-    assert np.allclose(Fb, R @ Fa @ R.T, rtol=0, atol=1e-11 * fscale)   # sigma'(Rq) = R sigma(q) R^T
+    assert np.allclose(Fb, R @ Fa @ R.T, rtol=0, atol=1e-12 * fscale)   # sigma'(Rq) = R sigma(q) R^T
     # C(q) = sigma(q) sigma(q)^H: rotation invariants (tr sigma tr sigma^*) agree at R q
     ta, tb = np.trace(Fa, axis1=1, axis2=2), np.trace(Fb, axis1=1, axis2=2)
     assert np.allclose(np.abs(tb) ** 2, np.abs(ta) ** 2, rtol=1e-10, atol=1e-12 * fscale ** 2)

@@ -1,0 +1,52 @@
+"""Measures of a packing's anisotropy: contact fabric, deviatoric stress, principal axes.
+
+* :func:`fabric_tensor` -- ``R = <n (x) n>`` over the non-rattler contacts, ``n`` the unit
+  contact normal (lab frame, minimum image of the packing's cube or cell); ``tr R = 1``,
+  ``R = I / d`` for an isotropic network.
+* :func:`deviator` / :func:`anisotropy` -- ``t - (tr t / d) I`` and ``|dev t| / (tr t / d)``
+  (Frobenius norm): for the cell stress the deviatoric stress over the pressure, for the
+  fabric its anisotropy.
+* :func:`principal_angle` -- 2D angle of the major principal axis, in ``(-pi/2, pi/2]``.
+
+Shapes: tensors ``[d, d]`` (or stacks ``[..., d, d]``); dimensionless except the stress.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .hessian import contact_network
+from .packing import Packing
+
+__all__ = ["fabric_tensor", "deviator", "anisotropy", "principal_angle"]
+
+
+def fabric_tensor(packing: Packing) -> np.ndarray:
+    """Contact fabric ``<n (x) n>`` ``[d, d]`` over the non-rattler contacts of ``packing``
+    (ValueError if it has none)."""
+    net = contact_network(packing)
+    n = net.dr / net.r[:, None]
+    return n.T @ n / n.shape[0]
+
+
+def deviator(t) -> np.ndarray:
+    """Traceless part ``t - (tr t / d) I`` of ``t [..., d, d]``."""
+    t = np.asarray(t, dtype=np.float64)
+    d = t.shape[-1]
+    return t - (np.trace(t, axis1=-2, axis2=-1) / d)[..., None, None] * np.eye(d)
+
+
+def anisotropy(t) -> np.ndarray:
+    """``|dev t| / (tr t / d)`` (Frobenius norm) of ``t [..., d, d]`` -> ``[...]``; for the
+    cell stress the deviatoric stress over the pressure."""
+    t = np.asarray(t, dtype=np.float64)
+    d = t.shape[-1]
+    return np.linalg.norm(deviator(t), axis=(-2, -1)) / (np.trace(t, axis1=-2, axis2=-1) / d)
+
+
+def principal_angle(t) -> np.ndarray:
+    """Angle of the major principal axis of 2D ``t [..., 2, 2]`` from x, in
+    ``(-pi/2, pi/2]``: ``atan2(2 t_xy, t_xx - t_yy) / 2``."""
+    t = np.asarray(t, dtype=np.float64)
+    if t.shape[-2:] != (2, 2):
+        raise ValueError(f"principal_angle needs 2D tensors [..., 2, 2], got {t.shape}")
+    return 0.5 * np.arctan2(2.0 * t[..., 0, 1], t[..., 0, 0] - t[..., 1, 1])
