@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from vctg_sim.cell import Cell, as_cell, simple_shear_cell
-from vctg_sim.correlations import StressCorrelation, gauss_residual, q_lattice
+from vctg_sim.correlations import RealSpaceCorrelation, StressCorrelation, gauss_residual, q_lattice
 from vctg_sim.neighbors import find_pairs, find_pairs_in_cell
 from vctg_sim.packing import bidisperse_radii, jam, relax
 from vctg_sim.potential import SoftSpheres
-from vctg_theory.voigt import voigt_to_stress
+from vctg_theory.voigt import stress_to_voigt, voigt_to_stress
 
 PHI = {2: 0.88, 3: 0.69}
 N = {2: 256, 3: 216}
@@ -264,8 +264,39 @@ def test_accumulator_refuses_a_packing_from_another_cell(sheared):
         StressCorrelation(4 * np.pi, p.dim).compute(p)
     with pytest.raises(ValueError, match="differs from the accumulator's cell"):
         StressCorrelation(4 * np.pi, p.dim, box=Cell(np.eye(p.dim))).compute(p)
-    with pytest.raises(ValueError, match="orthogonal box"):
-        StressCorrelation(4 * np.pi, p.dim, box=p.space).compute(p).real_space()
+    with pytest.raises(ValueError, match="box=packing.space"):
+        RealSpaceCorrelation(8, p.dim).compute(p)
+
+
+def test_real_space_maps_in_a_cell_identity_total_and_rotation(sheared):
+    """h = I: the cube's maps bit for bit; the reduced grid tiles the cell (the volume-
+    normalised field integrates to the total force moment); a rigid rotation of packing
+    and cell rotates the field cell by cell, sigma' = R sigma R^T."""
+    p = sheared
+    d = p.dim
+    cube = jam(d, 64, phi=PHI[d], seed=0)
+    eye = dataclasses.replace(cube, cell=np.eye(d))
+    a, b = RealSpaceCorrelation(8, d).compute(cube), RealSpaceCorrelation(8, d, box=eye.space).compute(eye)
+    assert np.array_equal(a.map, b.map) and np.array_equal(a.last_field, b.last_field)
+    sa = StressCorrelation(4 * np.pi, d).compute(cube)
+    sb = StressCorrelation(4 * np.pi, d, box=eye.space).compute(eye)
+    assert all(np.array_equal(u, v) for u, v in zip(sa.real_space()[0], sb.real_space()[0]))
+    assert np.array_equal(sa.real_space()[1], sb.real_space()[1])
+    ng = 6
+    rs = RealSpaceCorrelation(ng, d, box=p.space).compute(p)
+    total = rs.last_field.reshape(-1, rs.n).sum(axis=0) * p.space.volume / ng ** d
+    live = ~p.rattler
+    assert np.allclose(total, stress_to_voigt(p.grain_stress[live].sum(axis=0)), rtol=1e-13)
+    R = rotation(d)
+    q = evaluate(p, p.positions @ R.T, p.positions_lo @ R.T, p.space.rotated(R))
+    rq = RealSpaceCorrelation(ng, d, box=q.space).compute(q)
+    fa, fb = voigt_to_stress(rs.last_field), voigt_to_stress(rq.last_field)
+    assert np.allclose(fb, R @ fa @ R.T, rtol=0, atol=1e-12 * np.abs(fa).max())
+    # the Fourier route's real-space map in the cell: C(s = 0) = (1/V) sum_q C(q)
+    sc = StressCorrelation(4 * np.pi, d, box=p.space).compute(p)
+    coords, val = sc.real_space()
+    centre = tuple(len(c) // 2 for c in coords)
+    assert np.allclose(val[centre], sc.C.sum(axis=0).real / p.space.volume, rtol=1e-12)
 
 
 def test_hessian_moduli_in_a_sheared_cell_match_its_finite_differences():

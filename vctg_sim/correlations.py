@@ -18,7 +18,8 @@ General periodic cell: ``box`` may be a :class:`vctg_sim.cell.Cell` ``h`` (shear
 rectangular; a :class:`~vctg_sim.packing.Packing` with a ``cell`` brings its own).  The
 lattice is then ``q = 2 pi h^-T n`` (lab frame; angular and radial profiles bin these lab
 ``q``) and the lattice sum is the unit-cube sum over the reduced coordinates
-``s = h^-1 r`` (``q . r = 2 pi n . s``).  Real-space maps still need an orthogonal box.
+``s = h^-1 r`` (``q . r = 2 pi n . s``); real-space grids tile the cell in reduced
+coordinates.
 
 Units: grain stresses are force moments (force x length, energy scale eps = 1, L = 1);
 ``Delta sigma(q)`` has the same units, ``C`` their square.  ``q`` is in units of 1/L.
@@ -311,6 +312,24 @@ def mean_subtraction_leak(fields, density, mean_stress) -> np.ndarray:
              + (np.abs(rho) ** 2)[:, :, None, None] * (sb[:, :, None] * sb[:, None, :])[:, None])
 
 
+def _frame(pos, space, cell, L):
+    """A packing's positions ``[N, d]`` and side lengths ``[d]`` in an accumulator's frame:
+    the lab frame of its orthogonal box ``L`` (``cell`` None), else the reduced coordinates
+    (unit cube) of its general ``cell`` -- ``q . r = 2 pi n . s`` makes the lattice sum a
+    unit-cube sum, and a reduced grid tiles the cell.  ``space``: the packing's box lengths
+    or Cell (from :func:`_extract`); ValueError if it is not the accumulator's."""
+    if cell is None:
+        if isinstance(space, Cell):
+            raise ValueError(f"packing lives in the general cell {space!r}; build the "
+                             "accumulator with box=packing.space")
+        if not np.allclose(space, L, rtol=1e-12, atol=0):
+            raise ValueError(f"packing box {space} differs from the accumulator's box {L}")
+        return pos, space
+    if not cell.same_as(space):
+        raise ValueError(f"packing cell {space!r} differs from the accumulator's cell {cell!r}")
+    return cell.reduced(pos), np.ones(cell.dim)
+
+
 def _bin_matrix(idx, n_bins) -> sps.csr_matrix:
     """Sparse ``[n_bins, nq]`` 0/1 matrix summing lattice points into bins (idx < 0: dropped)."""
     ok = idx >= 0
@@ -406,18 +425,7 @@ class StressCorrelation(RunningMean):
     def field(self, packing) -> np.ndarray:
         """``Delta sigma(q) [nq, n]`` complex of one packing (no accumulation)."""
         pos, sv, L, _ = _extract(packing, self.dim)
-        if self.cell is None:
-            if isinstance(L, Cell):
-                raise ValueError(f"packing lives in the general cell {L!r}; build the "
-                                 "accumulator with box=packing.space")
-            if not np.allclose(L, self.L, rtol=1e-12, atol=0):
-                raise ValueError(f"packing box {L} differs from the accumulator's box {self.L}")
-        else:
-            if not self.cell.same_as(L):
-                raise ValueError(f"packing cell {L!r} differs from the accumulator's cell "
-                                 f"{self.cell!r}")
-            # q . r = 2 pi n . s: the unit-cube lattice sum of the reduced coordinates
-            pos, L = self.cell.reduced(pos), np.ones(self.dim)
+        pos, L = _frame(pos, L, self.cell, self.L)
         if self.subtract_mean or self.keep_density:
             self.last_mean_stress = sv.mean(axis=0)
             self.last_density = fourier_sum(pos, np.ones((pos.shape[0], 1)), L, self._nvec)[:, 0]
@@ -525,11 +533,9 @@ class StressCorrelation(RunningMean):
         i.e. coarse-grained on the scale ``2 pi / q_max``):
         ``C(r) = (1/V) sum_q C(q) exp(-i q.r)`` on a periodic grid of ``n_grid`` points per
         axis (default the smallest power of two >= 2 M + 1).  Returns ``(coords [n_grid]`` per
-        axis, centred on 0, as a list, ``value [n_grid]*d + [n, n]`` real)``."""
+        axis, centred on 0, as a list, ``value [n_grid]*d + [n, n]`` real)``.  General cell:
+        the grid and ``coords`` are reduced offsets ``s`` (lab offset ``h s``)."""
         self._require()
-        if self.cell is not None:
-            raise ValueError("real_space needs an orthogonal box; this accumulator has a "
-                             f"general cell {self.cell!r}")
         M = np.abs(self._nvec).max(axis=0)
         if n_grid is None:
             n_grid = int(2 ** np.ceil(np.log2(2 * M.max() + 1)))
@@ -539,8 +545,10 @@ class StressCorrelation(RunningMean):
         A = np.zeros((n_grid,) * self.dim + (self.n, self.n), dtype=complex)
         A[tuple((self._nvec % n_grid).T)] = self.C
         axes = tuple(range(self.dim))
-        val = np.fft.fftshift(np.fft.fftn(A, axes=axes), axes=axes).real / np.prod(self.L)
-        coords = [(np.arange(n_grid) - n_grid // 2) * (L / n_grid) for L in self.L]
+        vol = np.prod(self.L) if self.cell is None else self.cell.volume
+        val = np.fft.fftshift(np.fft.fftn(A, axes=axes), axes=axes).real / vol
+        spans = self.L if self.cell is None else np.ones(self.dim)
+        coords = [(np.arange(n_grid) - n_grid // 2) * (L / n_grid) for L in spans]
         return coords, val
 
 
@@ -584,14 +592,19 @@ class RealSpaceCorrelation(RunningMean):
     ``G_ab(r) = mean_x Delta f_a(x + r) Delta f_b(x) = ifft(F_a conj F_b) / N_cells``
     (circular, so ``G(0) = mean_x Delta f_a Delta f_b`` -- Parseval), averaged over packings.
     ``map`` is ``[n_grid]*d + [n, n]`` with ``r = 0`` at index ``n_grid // 2`` (fftshift);
-    ``coords`` gives the cell offsets per axis; ``map_err`` the standard error.
+    ``coords`` gives the cell offsets per axis; ``map_err`` the standard error.  ``box`` a
+    general :class:`~vctg_sim.cell.Cell`: the grid tiles the cell in reduced coordinates
+    (``coords`` are reduced offsets ``s``, lab offset ``h s``; 'volume' divides by the
+    grid cell's volume ``det h / n_grid^d``).
     """
 
     def __init__(self, n_grid: int, dim: int, box=1.0, normalize: str = "volume"):
         self.dim = check_dim(dim)
         if int(n_grid) != n_grid or n_grid < 2:
             raise ValueError(f"n_grid must be an integer >= 2, got {n_grid!r}")
-        self.n_grid, self.L, self.normalize = int(n_grid), box_lengths(box, self.dim), normalize
+        self.cell = box if isinstance(box, Cell) else None
+        self.L = None if self.cell is not None else box_lengths(box, self.dim)
+        self.n_grid, self.normalize = int(n_grid), normalize
         self.n = voigt_size(self.dim)
         self.reset()
 
@@ -606,12 +619,10 @@ class RealSpaceCorrelation(RunningMean):
         if reset:
             self.reset()
         pos, sv, L, _ = _extract(packing, self.dim)
-        if isinstance(L, Cell):
-            raise ValueError(f"real-space maps need an orthogonal box; the packing lives in "
-                             f"the general cell {L!r}")
-        if not np.allclose(L, self.L, rtol=1e-12, atol=0):
-            raise ValueError(f"packing box {L} differs from the accumulator's box {self.L}")
+        pos, L = _frame(pos, L, self.cell, self.L)
         f = coarse_grain(pos, sv, L, self.n_grid, self.normalize)
+        if self.cell is not None and self.normalize == "volume":
+            f = f / self.cell.volume          # the reduced grid cell has volume 1 / n_grid^d
         axes = tuple(range(self.dim))
         df = f - f.mean(axis=axes)
         F = np.fft.fftn(df, axes=axes)
@@ -622,7 +633,8 @@ class RealSpaceCorrelation(RunningMean):
 
     @property
     def coords(self):
-        return [(np.arange(self.n_grid) - self.n_grid // 2) * (L / self.n_grid) for L in self.L]
+        spans = self.L if self.cell is None else np.ones(self.dim)
+        return [(np.arange(self.n_grid) - self.n_grid // 2) * (L / self.n_grid) for L in spans]
 
     @property
     def map(self) -> np.ndarray:
