@@ -13,7 +13,7 @@ import pytest
 from vctg_sim.cell import Cell, as_cell, simple_shear_cell
 from vctg_sim.correlations import RealSpaceCorrelation, StressCorrelation, gauss_residual, q_lattice
 from vctg_sim.neighbors import find_pairs, find_pairs_in_cell
-from vctg_sim.packing import bidisperse_radii, jam, relax
+from vctg_sim.packing import Packing, bidisperse_radii, jam, relax
 from vctg_sim.potential import SoftSpheres
 from vctg_theory.voigt import stress_to_voigt, voigt_to_stress
 
@@ -357,3 +357,19 @@ def test_cell_packing_round_trips_through_its_file(sheared, tmp_path):
     with np.load(tmp_path / "c.npz") as z:
         assert "cell" not in z.files
     assert type(p).load(tmp_path / "c.npz").cell is None
+
+
+def test_ensemble_in_a_cell_records_it_and_resumes(tmp_path):
+    from vctg_sim.ensemble import make_ensemble
+    h = simple_shear_cell(2, 0.25).h
+    kw = dict(phi=0.88, n_packings=2, base_seed=3, out_dir=tmp_path, progress=False, workers=1)
+    r = make_ensemble(2, 64, cell=h, **kw)
+    ps = [Packing.load(path) for path in r.paths]
+    assert all(np.array_equal(p.cell, h) and p.converged for p in ps)
+    direct = jam(2, 64, phi=0.88, seed=ps[0].seed, cell=h)
+    assert np.array_equal(direct.positions, ps[0].positions)
+    assert make_ensemble(2, 64, cell=h, **kw).skipped == [0, 1]
+    with pytest.raises(ValueError, match="different parameters"):
+        make_ensemble(2, 64, cell=simple_shear_cell(2, 0.3).h, **kw)
+    with pytest.raises(ValueError, match="cell"):
+        make_ensemble(2, 64, cell=np.eye(3), **dict(kw, out_dir=tmp_path / "bad"))

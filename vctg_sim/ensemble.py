@@ -156,14 +156,16 @@ def _read_timings(path: Path) -> dict:
 def make_ensemble(dim: int, n: int, phi: float | None = None, A_G: float | None = None, *,
                   n_packings: int = 8, base_seed: int = 0, out_dir="vctg-ensemble",
                   ftol: float = 1e-12, method: str = "fire", max_iter: int | None = None,
-                  skin: float | None = None, executor: cf.Executor | None = None,
+                  skin: float | None = None, cell=None, executor: cf.Executor | None = None,
                   workers: int = 2, progress: bool = True, lock: bool = True) -> EnsembleResult:
     """Jam ``n_packings`` packings of ``n`` grains in ``dim`` dimensions and save them.
 
     Forwarded to :func:`vctg_sim.packing.jam` (same meaning and checks): ``dim`` (2 or 3),
     ``n`` (>= 2), exactly one of ``phi`` (nominal packing fraction in (0, 1.5]) and
     ``A_G`` (mean grain area/volume, box L = 1), ``ftol`` (> 0), ``method`` (``'fire'``,
-    ``'cg'`` or ``'lbfgs'``), ``max_iter`` (None or >= 1), ``skin`` (None or > 0).
+    ``'cg'`` or ``'lbfgs'``), ``max_iter`` (None or >= 1), ``skin`` (None or > 0),
+    ``cell`` (None: the unit cube; or a general periodic cell ``h [dim, dim]`` /
+    :class:`vctg_sim.cell.Cell`, recorded in the manifest).
     ``n_packings`` (>= 1) packings, seeds from ``base_seed`` (non-negative int, see
     :func:`packing_seed`), saved in ``out_dir``.  ``executor``: any
     ``concurrent.futures.Executor``; default a local ``ProcessPoolExecutor(workers)``
@@ -181,7 +183,7 @@ def make_ensemble(dim: int, n: int, phi: float | None = None, A_G: float | None 
     Returns an :class:`EnsembleResult`.
     """
     a = check_jam_args(dim, n, phi, A_G, ftol=ftol, method=method, max_iter=max_iter,
-                       skin=skin)
+                       skin=skin, cell=cell)
     for name, v in (("n_packings", n_packings), ("workers", workers)):
         if not (_is_count(v) and v >= 1):
             raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
@@ -203,6 +205,8 @@ def make_ensemble(dim: int, n: int, phi: float | None = None, A_G: float | None 
         params["max_iter"] = int(max_iter)
     if skin is not None:
         params["skin"] = float(skin)
+    if a["cell"] is not None:
+        params["cell"] = a["cell"].h.tolist()
     manifest = _canon({"format": _FORMAT, "base_seed": int(base_seed), "seed_rule": SEED_RULE,
                        "jam_params": params, "n_packings": n_packings})
 
