@@ -36,7 +36,12 @@ from .response import contact_set
 from .vecops import two_sum_add
 
 __all__ = ["StrainCurve", "simple_shear", "uniaxial_compression", "shear_step", "affine_step",
-           "cell_stress"]
+           "cell_stress", "strain_steps", "CURVE_ARRAYS"]
+
+#: the array fields of a :class:`StrainCurve` (what a saved curve file holds)
+CURVE_ARRAYS = ("strain", "stress", "pressure", "shear_stress", "stress_ratio",
+                "deviatoric_ratio", "fabric", "energy", "n_contacts", "contacts_made",
+                "contacts_broken", "converged", "remapped", "residual", "cells")
 
 
 def cell_stress(packing: Packing) -> np.ndarray:
@@ -128,9 +133,10 @@ def shear_step(packing: Packing, d_gamma: float, method: str = "fire",
                        max_iter, remap)
 
 
-def _check_path(packing, total, step, names):
-    if not isinstance(packing, Packing):
-        raise ValueError(f"packing must be a Packing, got {type(packing).__name__}")
+def strain_steps(total, step, names=("gamma_max", "d_gamma")) -> int:
+    """Number of steps ``round(total / step)`` of a strain path, after checking both are
+    finite numbers of the same sign, ``step != 0`` and ``|step| <= |total|`` (unless
+    ``total = 0``: no step); ValueError naming ``names`` otherwise."""
     for name, v in zip(names, (total, step)):
         if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
                 or not math.isfinite(v):
@@ -143,6 +149,11 @@ def _check_path(packing, total, step, names):
     if total != 0 and n_steps < 1:
         raise ValueError(f"|{names[1]}| = {abs(step)!r} exceeds |{names[0]}| = {abs(total)!r}")
     return n_steps
+
+
+def _check_packing(packing):
+    if not isinstance(packing, Packing):
+        raise ValueError(f"packing must be a Packing, got {type(packing).__name__}")
 
 
 def _follow(packing, F, n_steps, strain, method, ftol, max_iter, keep_packings) -> StrainCurve:
@@ -186,7 +197,8 @@ def simple_shear(packing: Packing, gamma_max: float, d_gamma: float, method: str
     ``method``/``ftol``/``max_iter`` go to :func:`vctg_sim.packing.relax` (``ftol`` None: the
     packing's own).  An unconverged step is recorded (``converged`` False), not raised.
     """
-    n = _check_path(packing, gamma_max, d_gamma, ("gamma_max", "d_gamma"))
+    _check_packing(packing)
+    n = strain_steps(gamma_max, d_gamma, ("gamma_max", "d_gamma"))
     return _follow(packing, _simple_shear_F(packing.dim, d_gamma), n,
                    np.arange(n + 1) * float(d_gamma), method, ftol, max_iter, keep_packings)
 
@@ -199,7 +211,8 @@ def uniaxial_compression(packing: Packing, strain_max: float, d_strain: float, a
     ``1 - (1 - d_strain)^k`` (``L/L0 = 1 - strain``); negative values stretch.  Arguments
     as :func:`simple_shear`.
     """
-    n = _check_path(packing, strain_max, d_strain, ("strain_max", "d_strain"))
+    _check_packing(packing)
+    n = strain_steps(strain_max, d_strain, ("strain_max", "d_strain"))
     if not (isinstance(axis, (int, np.integer)) and 0 <= axis < packing.dim):
         raise ValueError(f"axis must be an integer in [0, {packing.dim}), got {axis!r}")
     if not d_strain < 1:
