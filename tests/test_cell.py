@@ -373,3 +373,24 @@ def test_ensemble_in_a_cell_records_it_and_resumes(tmp_path):
         make_ensemble(2, 64, cell=simple_shear_cell(2, 0.3).h, **kw)
     with pytest.raises(ValueError, match="cell"):
         make_ensemble(2, 64, cell=np.eye(3), **dict(kw, out_dir=tmp_path / "bad"))
+
+
+def test_default_skin_is_capped_by_the_cell_bound_and_search_stays_exact():
+    """A few large grains in a strongly sheared cell: the default skin would reach past the
+    minimum-image bound, so it is capped there; every contact is still found (brute force
+    over all 5^d images)."""
+    from vctg_sim.neighbors import NeighborList
+    cell = simple_shear_cell(2, 0.5)
+    radii = np.full(12, 0.2)                   # 2 a = 0.4 < bound 0.447; skin 0.08 would not fit
+    nl = NeighborList(radii, cell)
+    assert 0 < nl.skin <= nl.max_skin < 0.2 * 2 * 0.2
+    rng = np.random.default_rng(0)
+    x = cell.lab(rng.random((12, 2)))
+    nl.build(x)
+    found = {(int(i), int(j)) for i, j in zip(nl.i, nl.j)}
+    g = np.arange(-2, 3)
+    images = cell.lab(np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2))
+    for i in range(12):
+        for j in range(i + 1, 12):
+            dmin = np.linalg.norm(x[i] - x[j] + images, axis=1).min()
+            assert ((i, j) in found) == (dmin < 0.4 + nl.skin), (i, j, dmin)

@@ -145,15 +145,17 @@ class NeighborList:
         self.radii = np.asarray(radii, dtype=np.float64)
         self.cell = box if isinstance(box, Cell) else None
         self.box = box if self.cell is not None else float(box)
+        # the (adaptive) skin must keep the search radius inside the cell's minimum-image bound
+        self.max_skin = (np.inf if self.cell is None
+                         else 0.999 * (self.cell.max_cutoff - 2.0 * float(self.radii.max())))
         if skin is None:
             skin = 0.2 * 2.0 * float(self.radii.min())   # 0.2 small diameters
+            if self.cell is not None:
+                skin = min(skin, self.max_skin)
         if not skin > 0:
             raise ValueError(f"skin must be > 0, got {skin!r}")
         self.skin = float(skin)
         self.base_skin = self.skin
-        # the adaptive skin must keep the search radius inside the cell's minimum-image bound
-        self.max_skin = (np.inf if self.cell is None
-                         else 0.999 * (self.cell.max_cutoff - 2.0 * float(self.radii.max())))
         self.adaptive = adaptive
         self.method = method
         self._calls = 0
