@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vctg_sim.packing import Packing
 from vctg_sim.scene import SceneError, default_scene_path, load_scene, parse_scene, run_scene
 
 BASE = {"dim": 2, "n": 128, "phi": 0.88, "packings": 2}
@@ -183,3 +184,31 @@ def test_shipped_scenes_parse_and_3d_classes_are_ordered_by_size():
     s = parse_scene({"dim": 3, "n": 1024, "phi": 0.69, "packings": 6,
                      "classes": ["tetragonal", "hexagonal", "isotropic", "cubic"]}, source="t.toml")
     assert s.classes == ("isotropic", "cubic", "hexagonal", "tetragonal")
+
+
+def test_shear_table_parsed_and_validated():
+    base = {"dim": 2, "n": 64, "phi": 0.88, "packings": 2}
+    s = parse_scene(dict(base), source="t.toml")
+    assert s.shear == {} and "shear" not in s.to_dict()     # no shear: the record of before
+    s = parse_scene(dict(base, shear={"gamma": 0.1}), source="t.toml")
+    assert s.shear == {"gamma": 0.1, "d_gamma": 0.005} and s.to_dict()["shear"] == s.shear
+    for bad, msg in (({"gamma": -0.1}, "shear.gamma"), ({"d_gamma": 0.01}, "missing required key"),
+                     ({"gamma": 0.1, "d_gamma": 0.2}, "exceeds"), ({"gama": 0.1}, "did you mean")):
+        with pytest.raises(SceneError, match=msg):
+            parse_scene(dict(base, shear=bad), source="t.toml")
+
+
+@pytest.mark.slow
+def test_tiny_sheared_scene_measures_in_the_sheared_cell(tmp_path):
+    s = parse_scene({"dim": 2, "n": 64, "phi": 0.9, "packings": 2, "q_max": 13.0,
+                     "classes": ["isotropic"], "shear": {"gamma": 0.02, "d_gamma": 0.01}})
+    res = run_scene(s, tmp_path, progress=False, figures=False)
+    sh = res["shear"]
+    assert sh["gamma"] == 0.02 and sh["n_jammed"] == 2 and math.isfinite(sh["stress_ratio"]["mean"])
+    assert res["sheared_now"] == [0, 1] and (tmp_path / "sheared" / "curve_00001.npz").is_file()
+    with np.load(tmp_path / "data.npz") as d:
+        q, qn = d["q"], d["q_n"]
+    h = Packing.load(tmp_path / "sheared" / "packing_00000.npz").cell
+    assert np.isclose(h[0, 1], 0.02) and np.allclose(q @ h / (2 * np.pi), qn, atol=1e-12)
+    res2 = run_scene(s, tmp_path, progress=False, figures=False)
+    assert res2["sheared_now"] == [] and res2["sheared_reused"] == [0, 1]

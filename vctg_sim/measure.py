@@ -112,8 +112,9 @@ def _measure(scene, packings, paths, progress, log):
     out["packing_mean_contact_force"] = np.array(
         [np.linalg.norm(p.contact_forces, axis=1).mean() for p in packings])
     if "correlations" in scene.measure:
-        sc = StressCorrelation(scene.q_max, d, n_theta=scene.n_theta, n_phi=scene.n_phi,
-                               protocol=scene.correlation_protocol)
+        # the packings' periodic geometry (the box, or the common cell of a sheared scene)
+        sc = StressCorrelation(scene.q_max, d, box=packings[0].space, n_theta=scene.n_theta,
+                               n_phi=scene.n_phi, protocol=scene.correlation_protocol)
         sc.keep_density = "protocol" in scene.systematics
         idx, nb, tc, pc = _angular_bins(sc.q, d, scene.n_theta, scene.n_phi)
         prof, fields, density, mean_stress = [], [], [], []

@@ -58,7 +58,7 @@ class StrainCurve:
     ``strain [k]`` (simple shear: ``gamma``; uniaxial: ``1 - L/L0`` along the axis);
     ``stress [k, d, d]``; ``pressure [k]``; ``shear_stress [k]`` (``-sigma_xy``);
     ``stress_ratio [k]`` (``tau / P``); ``deviatoric_ratio [k]`` (``|dev sigma| / P``);
-    ``fabric [k, d, d]``; ``energy [k]``; ``n_contacts [k]``; ``contacts_made [k]``,
+    ``fabric [k, d, d]`` (NaN without contacts); ``energy [k]``; ``n_contacts [k]``; ``contacts_made [k]``,
     ``contacts_broken [k]`` (0 at the start); ``converged [k]`` bool; ``remapped [k]`` bool;
     ``residual [k]``; ``cells [k, d, d]``; ``packings`` (every state's Packing if
     ``keep_packings``, else only the last).
@@ -177,7 +177,8 @@ def _follow(packing, F, n_steps, strain, method, ftol, max_iter, keep_packings) 
     return StrainCurve(
         strain=np.asarray(strain, dtype=np.float64), stress=sig, pressure=P,
         shear_stress=-sig[:, 0, 1], stress_ratio=ratio, deviatoric_ratio=dev,
-        fabric=np.array([fabric_tensor(s) for s in states]),
+        fabric=np.array([fabric_tensor(s) if s.contacts.shape[0] else np.full((s.dim, s.dim), np.nan)
+                         for s in states]),
         energy=np.array([s.energy for s in states]),
         n_contacts=np.array([s.contacts.shape[0] for s in states]),
         contacts_made=np.array(made), contacts_broken=np.array(broken),

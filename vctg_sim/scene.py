@@ -71,6 +71,11 @@ Scene keys (unknown keys are rejected, with a suggestion for near misses)::
     symmetrize  = false          # mirror-average about the y axis
     r0 = 0.05  a = 0.45  annulus = [0.075, 0.3]
 
+    [shear]                      # optional: shear every jammed packing before measuring
+    gamma   = 0.1                # quasi-static simple shear (x along y) to this strain ...
+    d_gamma = 0.005              # ... in these steps, re-minimised at each
+                                 # (vctg_sim.shear_ensemble, in DIR/sheared, resumable)
+
 Fitting goes through :func:`fit_scene`, i.e. :func:`vctg_theory.selection.select_class` /
 :mod:`vctg_theory.fit` only (Whittle likelihood of the lattice correlations, joint with the
 angular response on the annulus when measured; the isotropic class in ``(K, nu)``, reported
@@ -109,7 +114,11 @@ from vctg_sim.ensemble import ensemble_paths, load_ensemble, make_ensemble
 from vctg_sim.measure import measure_scene
 from vctg_sim.scene_budget import SYSTEMATICS
 from vctg_sim.mechanics_scene import mechanics_summary
-from vctg_sim.packing import PHI_J, check_jam_args, jamming_note
+from vctg_sim.anisotropy import anisotropy, fabric_tensor
+from vctg_sim.packing import PHI_J, Packing, check_jam_args, jamming_note
+from vctg_sim.quasistatic import cell_stress, strain_steps
+from vctg_sim.shear_ensemble import shear_ensemble
+from vctg_theory.stats import mean_sem_scalar
 from vctg_sim.report import fmt_value, ensemble_summary, write_data, write_fit_json, write_report
 from vctg_sim.scene_fit import fit_failure, fit_scene
 
@@ -119,6 +128,7 @@ __all__ = ["Scene", "SceneError", "load_scene", "parse_scene", "default_scene_pa
 
 RUN_LOG_NAME = "run_log.json"
 ENSEMBLE_SUBDIR = "ensemble"
+SHEAR_SUBDIR = "sheared"
 
 _TWO_PI = 2.0 * np.pi
 MEASUREMENTS = ("correlations", "response", "hessian")
@@ -131,7 +141,8 @@ class SceneError(ValueError):
 
 _TOP_KEYS = {"name", "dim", "n", "phi", "A_G", "packings", "seed", "measure", "q_max", "classes",
              "ftol", "workers", "method", "bootstrap", "screening", "systematics", "correlations",
-             "response"}
+             "response", "shear"}
+_SHEAR_KEYS = {"gamma", "d_gamma"}
 _CORR_KEYS = {"n_theta", "n_phi", "protocol", "leak"}
 CORRELATION_PROTOCOLS = ("force_balanced", "paper")
 LEAK_MODES = ("model", "ignore")
@@ -162,6 +173,7 @@ class Scene:
     leak: str = "model"
     response: dict = field(default_factory=dict)
     screening: str = "off"
+    shear: dict = field(default_factory=dict)
     source: str | None = None
 
     @property
@@ -188,6 +200,8 @@ class Scene:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["measure"], d["classes"] = list(self.measure), list(self.classes)
+        if not self.shear:          # a scene without shear records what it did before
+            del d["shear"]
         return d
 
 
@@ -345,13 +359,27 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
             raise SceneError(f"{src}: key 'response.{k}' must be even, got {resp[k]}")
     if not resp["a"] > resp["r0"]:
         raise SceneError(f"{src}: key 'response.a' must be > response.r0")
+    sh = data.get("shear", {})
+    if not isinstance(sh, dict):
+        raise SceneError(f"{src}: 'shear' must be a table")
+    _check_keys(sh, _SHEAR_KEYS, "shear.", src)
+    shear = {}
+    if sh:
+        gamma = _get(sh, "gamma", float, src, "shear.", required=True, lo=0.0, lo_open=True, hi=10.0)
+        d_gamma = _get(sh, "d_gamma", float, src, "shear.", default=min(0.005, gamma), lo=0.0,
+                       lo_open=True)
+        try:
+            strain_steps(gamma, d_gamma, ("shear.gamma", "shear.d_gamma"))
+        except ValueError as exc:
+            raise SceneError(f"{src}: key {exc}") from None
+        shear = {"gamma": gamma, "d_gamma": d_gamma}
     nm = _get(data, "name", str, src, default=name or "scene")
     return Scene(name=nm, dim=dim, n=n, phi=phi, A_G=A_G, packings=packings, seed=seed,
                  measure=measure, q_max=q_max, classes=tuple(resolved), ftol=ftol,
                  workers=workers, method=method, bootstrap=bootstrap,
                  systematics=tuple(x for x in SYSTEMATICS if x in systematics), n_theta=n_theta,
                  n_phi=n_phi, correlation_protocol=corr_protocol, leak=leak, response=resp, screening=screening,
-                 source=source)
+                 shear=shear, source=source)
 
 
 def load_scene(path) -> Scene:
@@ -381,6 +409,8 @@ def run_scene(scene: Scene, out_dir="vctg-out", progress: bool = True, figures: 
     ``ensemble_jammed_now``, ``ensemble_reused``: also written to ``run_log.json``)."""
     out = check_output_dir(out_dir, "out_dir")
     check_output_dir(out / ENSEMBLE_SUBDIR, "out_dir/ensemble")
+    if scene.shear:
+        check_output_dir(out / SHEAR_SUBDIR, "out_dir/sheared")
     with DirectoryLock(out):
         return _run_scene(scene, out, progress, figures)
 
@@ -413,6 +443,15 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
             raise RuntimeError(f"{shortfall}; need >= 2 jammed packings (in {ens_dir}); "
                                "raise phi (or A_G) further above phi_J")
     packings, paths = [u[0] for u in use], [u[1] for u in use]
+    shear_info = None
+    if scene.shear:
+        packings, paths, shear_info = _shear_stage(scene, out, ens_dir, paths, progress)
+        timings["shear"] = shear_info.pop("wall_s")
+        if len(packings) < len(use):
+            shortfall = (f"{shortfall + '; ' if shortfall else ''}{len(use) - len(packings)} "
+                         f"packings are not jammed after the shear to gamma = {scene.shear['gamma']}")
+        if len(packings) < 2:
+            raise RuntimeError(f"{shortfall}; need >= 2 jammed sheared packings (in {out / SHEAR_SUBDIR})")
     t1 = time.perf_counter()
     data = measure_scene(scene, packings, paths, progress)
     timings["measure"] = time.perf_counter() - t1
@@ -431,6 +470,8 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
                "ensemble_warnings": list(er.warnings), "measurement_warnings": list(data["warnings"])}
     if "hessian" in scene.measure:
         summary["mechanics"] = mechanics_summary(data, fitres, scene.dim, scene.n)
+    if shear_info is not None:
+        summary["shear"] = {k: v for k, v in shear_info.items() if k not in ("computed", "skipped")}
     figs = []
     if figures:
         t3 = time.perf_counter()
@@ -449,11 +490,37 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
     write_fit_json(out / "fit.json", result)
     run_log = {"timings_s": timings, "fit_timings_s": fit_timings,
                "ensemble_jammed_now": er.computed, "ensemble_reused": er.skipped}
+    if shear_info is not None:
+        run_log.update(sheared_now=shear_info["computed"], sheared_reused=shear_info["skipped"])
     write_json(out / RUN_LOG_NAME, run_log)
     ens_info = {"dir": str(ens_dir), "jammed_now": len(er.computed), "reused": len(er.skipped),
                 "not_converged": not_conv}
     write_report(out / "report.md", scene, summary, fitres, data, timings, ens_info)
     return {**result, **run_log}
+
+
+def _shear_stage(scene, out, ens_dir, paths, progress):
+    """Shear the scene's jammed packings (``paths``) into ``out/sheared``; returns the
+    jammed sheared packings, their paths and a summary (strain, ``tau/P``,
+    ``|dev sigma|/P`` and fabric anisotropy as mean +- s.e., ``k`` sheared now / reused,
+    ``wall_s``)."""
+    t0 = time.perf_counter()
+    ks = [int(Path(p).stem.split("_")[1]) for p in paths]
+    sr = shear_ensemble(ens_dir, out / SHEAR_SUBDIR, scene.shear["gamma"], scene.shear["d_gamma"],
+                        method=scene.method, only=ks, workers=scene.workers, progress=progress)
+    sheared = [(Packing.load(p), p) for p in sr.paths]
+    sheared = [(pk, p) for pk, p in sheared if pk.jammed]
+    sig = [cell_stress(pk) for pk, _ in sheared]
+    info = {"gamma": scene.shear["gamma"], "d_gamma": scene.shear["d_gamma"], "dir": SHEAR_SUBDIR,
+            "n_jammed": len(sheared), "not_converged": sr.not_converged,
+            "computed": sr.computed, "skipped": sr.skipped, "warnings": list(sr.warnings),
+            "wall_s": time.perf_counter() - t0}
+    for name, vals in (("stress_ratio", [-s[0, 1] / (np.trace(s) / scene.dim) for s in sig]),
+                       ("deviatoric_ratio", [anisotropy(s) for s in sig]),
+                       ("fabric_anisotropy", [anisotropy(fabric_tensor(pk)) for pk, _ in sheared])):
+        m, e = mean_sem_scalar(vals) if vals else (float("nan"), None)
+        info[name] = {"mean": m, "sem": e}
+    return [u[0] for u in sheared], [u[1] for u in sheared], info
 
 
 #: keys of the fit summaries that hold wall times (moved from fit.json to run_log.json)

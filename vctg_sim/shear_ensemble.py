@@ -102,7 +102,7 @@ def _done(out: Path, k: int, seed) -> bool:
 
 def shear_ensemble(source_dir, out_dir, gamma_max: float, d_gamma: float, *,
                    method: str = "fire", ftol: float | None = None,
-                   max_iter: int | None = None, executor: cf.Executor | None = None,
+                   max_iter: int | None = None, only=None, executor: cf.Executor | None = None,
                    workers: int = 2, progress: bool = True,
                    lock: bool = True) -> ShearEnsembleResult:
     """Shear every packing of the ensemble in ``source_dir`` to ``gamma_max`` in steps
@@ -110,8 +110,10 @@ def shear_ensemble(source_dir, out_dir, gamma_max: float, d_gamma: float, *,
 
     ``gamma_max``, ``d_gamma``, ``method``, ``ftol``, ``max_iter``: as
     :func:`vctg_sim.quasistatic.simple_shear`; ``executor`` / ``workers`` / ``progress`` /
-    ``lock``: as :func:`vctg_sim.ensemble.make_ensemble`.  All arguments are checked before
-    anything is written.
+    ``lock``: as :func:`vctg_sim.ensemble.make_ensemble`.  ``only``: the ``k`` to shear
+    (default every packing on disk; e.g. only the jammed ones) -- a packing's result does
+    not depend on which others are sheared.  All arguments are checked before anything is
+    written.
     """
     strain_steps(gamma_max, d_gamma)
     if method not in METHODS:
@@ -148,6 +150,12 @@ def shear_ensemble(source_dir, out_dir, gamma_max: float, d_gamma: float, *,
                                  f"parameters ({', '.join(diff)}); use another out_dir")
         write_json(mpath, manifest)
         ks = [int(p.stem.split("_")[1]) for p in sources]
+        if only is not None:
+            missing = sorted(set(only) - set(ks))
+            if missing:
+                raise ValueError(f"only: packings {missing} are not in {src}")
+            sources = [p for k, p in zip(ks, sources) if k in set(only)]
+            ks = [k for k in ks if k in set(only)]
         res = ShearEnsembleResult(out_dir=out, paths=[packing_path(out, k) for k in ks],
                                   curve_paths=[curve_path(out, k) for k in ks])
         seeds = {k: Packing.load(p).seed for k, p in zip(ks, sources)}
