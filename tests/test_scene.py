@@ -202,7 +202,9 @@ def test_shear_table_parsed_and_validated():
 def test_tiny_sheared_scene_measures_in_the_sheared_cell(tmp_path):
     s = parse_scene({"dim": 2, "n": 64, "phi": 0.9, "packings": 2, "q_max": 13.0,
                      "classes": ["isotropic"], "shear": {"gamma": 0.02, "d_gamma": 0.01}})
-    res = run_scene(s, tmp_path, progress=False, figures=False)
+    res = run_scene(s, tmp_path, progress=False)
+    assert "stress_strain.png" in res["figures"] and (tmp_path / "figures" / "stress_strain.png").is_file()
+    assert "Sheared quasi-statically" in (tmp_path / "report.md").read_text()
     sh = res["shear"]
     assert sh["gamma"] == 0.02 and sh["n_jammed"] == 2 and math.isfinite(sh["stress_ratio"]["mean"])
     assert res["sheared_now"] == [0, 1] and (tmp_path / "sheared" / "curve_00001.npz").is_file()

@@ -233,6 +233,14 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
     L.append("")
     L.append(f"Ensemble folder `{ens_info['dir']}`: {ens_info['jammed_now']} packings jammed now, "
              f"{ens_info['reused']} reused; {ens_info['not_converged']} not converged (excluded).\n")
+    if "shear" in summary:
+        sh = summary["shear"]
+        L.append(f"Sheared quasi-statically (simple shear, x along y) to γ = {sh['gamma']:g} in steps "
+                 f"{sh['d_gamma']:g} (folder `{sh['dir']}`; {sh['n_jammed']} jammed after the shear, "
+                 f"{len(sh['not_converged'])} with an unconverged step); measured in the sheared cell: "
+                 f"τ/P = {fmt_value(sh['stress_ratio']['mean'], sh['stress_ratio']['sem'])}, "
+                 f"|dev σ|/P = {fmt_value(sh['deviatoric_ratio']['mean'], sh['deviatoric_ratio']['sem'])}, "
+                 f"fabric anisotropy = {fmt_value(sh['fabric_anisotropy']['mean'], sh['fabric_anisotropy']['sem'])}.\n")
     L.extend(correlation_protocol_lines(scene, data))
     if "response" in scene.measure:
         L.append(f"Response: F = {scene.response['force']:g} × mean contact force, "

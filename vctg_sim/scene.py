@@ -116,6 +116,7 @@ from vctg_sim.scene_budget import SYSTEMATICS
 from vctg_sim.mechanics_scene import mechanics_summary
 from vctg_sim.anisotropy import anisotropy, fabric_tensor
 from vctg_sim.packing import PHI_J, Packing, check_jam_args, jamming_note
+from vctg_sim.plot_shear import fig_stress_strain
 from vctg_sim.quasistatic import cell_stress, strain_steps
 from vctg_sim.shear_ensemble import shear_ensemble
 from vctg_theory.stats import mean_sem_scalar
@@ -471,7 +472,8 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
     if "hessian" in scene.measure:
         summary["mechanics"] = mechanics_summary(data, fitres, scene.dim, scene.n)
     if shear_info is not None:
-        summary["shear"] = {k: v for k, v in shear_info.items() if k not in ("computed", "skipped")}
+        summary["shear"] = {k: v for k, v in shear_info.items()
+                            if k not in ("computed", "skipped", "curves")}
     figs = []
     if figures:
         t3 = time.perf_counter()
@@ -482,6 +484,9 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
         else:
             figs = plot.scene_figures(scene, data, fitres, fig_dir,
                                       progress=lambda name: _stage(progress, f"figure: {name} ..."))
+        if shear_info is not None:
+            fig_dir.mkdir(exist_ok=True)
+            figs = list(figs) + [fig_stress_strain(shear_info["curves"], fig_dir / "stress_strain.png")]
         plot.remove_stale_figures(fig_dir, figs)
         timings["figures"] = time.perf_counter() - t3
     summary["figures"] = [Path(f).name for f in figs]
@@ -508,16 +513,17 @@ def _shear_stage(scene, out, ens_dir, paths, progress):
     ks = [int(Path(p).stem.split("_")[1]) for p in paths]
     sr = shear_ensemble(ens_dir, out / SHEAR_SUBDIR, scene.shear["gamma"], scene.shear["d_gamma"],
                         method=scene.method, only=ks, workers=scene.workers, progress=progress)
-    sheared = [(Packing.load(p), p) for p in sr.paths]
-    sheared = [(pk, p) for pk, p in sheared if pk.jammed]
-    sig = [cell_stress(pk) for pk, _ in sheared]
+    done = [(Packing.load(p), p, c) for p, c in zip(sr.paths, sr.curve_paths)]
+    sheared = [u for u in done if u[0].jammed]
+    sig = [cell_stress(u[0]) for u in sheared]
     info = {"gamma": scene.shear["gamma"], "d_gamma": scene.shear["d_gamma"], "dir": SHEAR_SUBDIR,
             "n_jammed": len(sheared), "not_converged": sr.not_converged,
             "computed": sr.computed, "skipped": sr.skipped, "warnings": list(sr.warnings),
+            "curves": [u[2] for u in sheared],
             "wall_s": time.perf_counter() - t0}
     for name, vals in (("stress_ratio", [-s[0, 1] / (np.trace(s) / scene.dim) for s in sig]),
                        ("deviatoric_ratio", [anisotropy(s) for s in sig]),
-                       ("fabric_anisotropy", [anisotropy(fabric_tensor(pk)) for pk, _ in sheared])):
+                       ("fabric_anisotropy", [anisotropy(fabric_tensor(u[0])) for u in sheared])):
         m, e = mean_sem_scalar(vals) if vals else (float("nan"), None)
         info[name] = {"mean": m, "sem": e}
     return [u[0] for u in sheared], [u[1] for u in sheared], info
