@@ -11,6 +11,9 @@ orthorhombic box may be given as side lengths ``[dim]``: every function broadcas
 * :func:`wrap` -- positions into ``[0, L)``.
 * :func:`wrap_compensated` -- compensated positions ``x + lo`` into ``[0, L)`` without
   losing the low-order part (:func:`vctg_sim.vecops.two_sum_add`).
+
+A general (sheared, triclinic) cell has the same rules in reduced coordinates:
+:class:`vctg_sim.cell.Cell`.
 """
 from __future__ import annotations
 
