@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from vctg_sim.packing import jam, relax
-from vctg_sim.anisotropy import anisotropy, deviator, fabric_tensor, principal_angle
+from vctg_sim.anisotropy import anisotropy, cell_stress, deviator, fabric_tensor, principal_angle
 from vctg_sim.cell import Cell
 from vctg_sim.packing import Packing
-from vctg_sim.quasistatic import cell_stress, shear_step, simple_shear, uniaxial_compression
+from vctg_sim.quasistatic import shear_step, simple_shear, uniaxial_compression
 from vctg_sim.strained_cell import StrainedCell
 
 

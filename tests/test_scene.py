@@ -210,6 +210,10 @@ def test_tiny_sheared_scene_measures_in_the_sheared_cell(tmp_path):
     assert res["sheared_now"] == [0, 1] and (tmp_path / "sheared" / "curve_00001.npz").is_file()
     with np.load(tmp_path / "data.npz") as d:
         q, qn = d["q"], d["q_n"]
+        fab, sig = d["packing_fabric"], d["packing_stress"]
+    assert fab.shape == sig.shape == (2, 2, 2) and np.allclose(np.trace(fab, axis1=1, axis2=2), 1.0)
+    tau_over_p = -sig[:, 0, 1] / (np.trace(sig, axis1=1, axis2=2) / 2)
+    assert np.isclose(tau_over_p.mean(), sh["stress_ratio"]["mean"], rtol=1e-12)
     h = Packing.load(tmp_path / "sheared" / "packing_00000.npz").cell
     assert np.isclose(h[0, 1], 0.02) and np.allclose(q @ h / (2 * np.pi), qn, atol=1e-12)
     res2 = run_scene(s, tmp_path, progress=False, figures=False)

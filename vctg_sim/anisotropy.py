@@ -1,5 +1,7 @@
 """Measures of a packing's anisotropy: contact fabric, deviatoric stress, principal axes.
 
+* :func:`cell_stress` -- the cell's Cauchy stress ``sum_g sigma_g / V`` (compressive
+  positive, as the grain stresses).
 * :func:`fabric_tensor` -- ``R = <n (x) n>`` over the non-rattler contacts, ``n`` the unit
   contact normal (lab frame, minimum image of the packing's cube or cell); ``tr R = 1``,
   ``R = I / d`` for an isotropic network.
@@ -8,7 +10,8 @@
   fabric its anisotropy.
 * :func:`principal_angle` -- 2D angle of the major principal axis, in ``(-pi/2, pi/2]``.
 
-Shapes: tensors ``[d, d]`` (or stacks ``[..., d, d]``); dimensionless except the stress.
+Shapes: tensors ``[d, d]`` (or stacks ``[..., d, d]``); dimensionless except the stress
+(``eps / L^d``).
 """
 from __future__ import annotations
 
@@ -17,7 +20,14 @@ import numpy as np
 from .hessian import contact_network
 from .packing import Packing
 
-__all__ = ["fabric_tensor", "deviator", "anisotropy", "principal_angle"]
+__all__ = ["cell_stress", "fabric_tensor", "deviator", "anisotropy", "principal_angle"]
+
+
+def cell_stress(packing: Packing) -> np.ndarray:
+    """Cauchy stress of the cell ``sum_g sigma_g / V`` ``[d, d]`` (compressive positive,
+    ``eps / L^d``; ``V = det h`` or ``box^d``)."""
+    volume = packing.space.volume if packing.cell is not None else packing.box ** packing.dim
+    return packing.grain_stress.sum(axis=0) / volume
 
 
 def fabric_tensor(packing: Packing) -> np.ndarray:

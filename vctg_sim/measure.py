@@ -1,7 +1,8 @@
 """Scene measurements: stress correlations and point-force response of a scene's packings.
 
 :func:`measure_scene` returns a flat dict of arrays and scalars (written as ``data.npz`` by
-:func:`vctg_sim.scene.run_scene`): per-packing scalars; for ``"correlations"`` the lattice
+:func:`vctg_sim.scene.run_scene`): per-packing scalars and tensors (``packing_stress``,
+the cell's stress ``[P, d, d]``; ``packing_fabric``, the contact fabric ``[P, d, d]``); for ``"correlations"`` the lattice
 ``C(q)`` up to ``q_max``, per-packing Fourier fields, angular profiles (plain means over the
 lattice points of each angular bin: :func:`_angular_bins`, :func:`_bin_mean`) and
 real-space maps; for ``"response"`` the point-force response maps and angular response
@@ -25,6 +26,7 @@ from vctg_theory.kernels import correlator
 from vctg_theory.stats import mean_sem
 from vctg_theory.warnlog import WarningLog
 
+from .anisotropy import cell_stress, fabric_tensor
 from .correlations import StressCorrelation, gauss_residual
 from .mechanics_scene import PREFIX as MECHANICS_PREFIX, measure_mechanics
 from .packing import Packing
@@ -111,6 +113,9 @@ def _measure(scene, packings, paths, progress, log):
     out["packing_rattler_fraction"] = np.array([np.mean(p.rattler) for p in packings])
     out["packing_mean_contact_force"] = np.array(
         [np.linalg.norm(p.contact_forces, axis=1).mean() for p in packings])
+    # anisotropy per packing: the cell's stress tensor [P, d, d] and the contact fabric
+    out["packing_stress"] = np.array([cell_stress(p) for p in packings])
+    out["packing_fabric"] = np.array([fabric_tensor(p) for p in packings])
     if "correlations" in scene.measure:
         # the packings' periodic geometry (the box, or the common cell of a sheared scene)
         sc = StressCorrelation(scene.q_max, d, box=packings[0].space, n_theta=scene.n_theta,

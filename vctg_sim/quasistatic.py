@@ -30,25 +30,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .anisotropy import anisotropy, fabric_tensor
+from .anisotropy import anisotropy, cell_stress, fabric_tensor
 from .packing import Packing, relax
 from .response import contact_set
 from .vecops import two_sum_add
 
 __all__ = ["StrainCurve", "simple_shear", "uniaxial_compression", "shear_step", "affine_step",
-           "cell_stress", "strain_steps", "CURVE_ARRAYS"]
+           "strain_steps", "CURVE_ARRAYS"]
 
 #: the array fields of a :class:`StrainCurve` (what a saved curve file holds)
 CURVE_ARRAYS = ("strain", "stress", "pressure", "shear_stress", "stress_ratio",
                 "deviatoric_ratio", "fabric", "energy", "n_contacts", "contacts_made",
                 "contacts_broken", "converged", "remapped", "residual", "cells")
-
-
-def cell_stress(packing: Packing) -> np.ndarray:
-    """Cauchy stress of the cell ``sum_g sigma_g / V`` ``[d, d]`` (compressive positive,
-    ``eps / L^d``; ``V = det h`` or ``box^d``)."""
-    volume = packing.space.volume if packing.cell is not None else packing.box ** packing.dim
-    return packing.grain_stress.sum(axis=0) / volume
 
 
 @dataclass

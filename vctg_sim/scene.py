@@ -114,10 +114,10 @@ from vctg_sim.ensemble import ensemble_paths, load_ensemble, make_ensemble
 from vctg_sim.measure import measure_scene
 from vctg_sim.scene_budget import SYSTEMATICS
 from vctg_sim.mechanics_scene import mechanics_summary
-from vctg_sim.anisotropy import anisotropy, fabric_tensor
+from vctg_sim.anisotropy import anisotropy, cell_stress, fabric_tensor
 from vctg_sim.packing import PHI_J, Packing, check_jam_args, jamming_note
 from vctg_sim.plot_shear import fig_stress_strain
-from vctg_sim.quasistatic import cell_stress, strain_steps
+from vctg_sim.quasistatic import strain_steps
 from vctg_sim.shear_ensemble import shear_ensemble
 from vctg_theory.stats import mean_sem_scalar
 from vctg_sim.report import fmt_value, ensemble_summary, write_data, write_fit_json, write_report
