@@ -218,3 +218,19 @@ def test_tiny_sheared_scene_measures_in_the_sheared_cell(tmp_path):
     assert np.isclose(h[0, 1], 0.02) and np.allclose(q @ h / (2 * np.pi), qn, atol=1e-12)
     res2 = run_scene(s, tmp_path, progress=False, figures=False)
     assert res2["sheared_now"] == [] and res2["sheared_reused"] == [0, 1]
+
+
+def test_aspect_key_jams_in_a_rectangular_cell(tmp_path):
+    base = {"dim": 2, "n": 64, "phi": 0.9, "packings": 2, "q_max": 13.0, "classes": ["isotropic"]}
+    assert parse_scene(dict(base)).cell is None and "aspect" not in parse_scene(dict(base)).to_dict()
+    for bad in (0.1, "wide", 7.0):
+        with pytest.raises(SceneError, match="aspect"):
+            parse_scene(dict(base, aspect=bad), source="t.toml")
+    s = parse_scene(dict(base, aspect=1.5))
+    assert np.allclose(np.diag(s.cell.h), [1.5 ** 0.5, 1.5 ** -0.5]) and np.isclose(s.cell.volume, 1.0)
+    run_scene(s, tmp_path, progress=False, figures=False)
+    p = Packing.load(tmp_path / "ensemble" / "packing_00000.npz")
+    assert np.array_equal(p.cell, s.cell.h)
+    with np.load(tmp_path / "data.npz") as d:
+        # the lattice of the rectangular cell: q_x = 2 pi n_x / L_x
+        assert np.allclose(d["q"][:, 0], 2 * np.pi * d["q_n"][:, 0] / s.cell.h[0, 0], atol=1e-12)

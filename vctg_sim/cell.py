@@ -31,7 +31,7 @@ import numpy as np
 from .space import wrap
 from .vecops import two_sum_add
 
-__all__ = ["Cell", "as_cell", "simple_shear_cell", "fold_reduced"]
+__all__ = ["Cell", "as_cell", "simple_shear_cell", "aspect_cell", "fold_reduced"]
 
 _TWO_PI = 2.0 * np.pi
 
@@ -226,6 +226,19 @@ def simple_shear_cell(dim: int, gamma: float, side: float = 1.0) -> Cell:
     h = np.eye(dim) * float(side)
     h[0, 1] = float(gamma) * float(side)
     return Cell(h)
+
+
+def aspect_cell(dim: int, aspect: float) -> Cell:
+    """Rectangular cell of unit volume whose x side is ``aspect`` times each other side:
+    ``h = diag(a, 1, ..) a^(-1/d)`` (an anisotropically compressed box)."""
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+    if isinstance(aspect, bool) or not isinstance(aspect, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(aspect) or not aspect > 0:
+        raise ValueError(f"aspect must be a finite number > 0, got {aspect!r}")
+    sides = np.ones(dim)
+    sides[0] = float(aspect)
+    return Cell(np.diag(sides * float(aspect) ** (-1.0 / dim)))
 
 
 def fold_reduced(cell: Cell, x) -> np.ndarray:

@@ -36,6 +36,8 @@ Scene keys (unknown keys are rejected, with a suggestion for near misses)::
     n         = 1024             # required, grains per packing (>= 16)
     phi       = 0.88             # exactly one of phi (nominal N A_G / L^d) and A_G
     packings  = 10               # >= 2 (error bars are standard errors over packings)
+    aspect    = 1.0              # optional: jam in a rectangular cell of unit volume whose
+                                 # x side is aspect x the others (anisotropic compression)
     seed      = 0                # base seed of the ensemble
     measure   = ["correlations", "response"]   # and/or "hessian" (mechanical moduli)
     q_max     = 50.0             # |q| cutoff of correlations and fits (1/L); grain scale excluded
@@ -115,6 +117,7 @@ from vctg_sim.measure import measure_scene
 from vctg_sim.scene_budget import SYSTEMATICS
 from vctg_sim.mechanics_scene import mechanics_summary
 from vctg_sim.anisotropy import anisotropy, cell_stress, fabric_tensor
+from vctg_sim.cell import aspect_cell
 from vctg_sim.packing import PHI_J, Packing, check_jam_args, jamming_note
 from vctg_sim.plot_shear import fig_stress_strain
 from vctg_sim.quasistatic import strain_steps
@@ -142,7 +145,7 @@ class SceneError(ValueError):
 
 _TOP_KEYS = {"name", "dim", "n", "phi", "A_G", "packings", "seed", "measure", "q_max", "classes",
              "ftol", "workers", "method", "bootstrap", "screening", "systematics", "correlations",
-             "response", "shear"}
+             "response", "shear", "aspect"}
 _SHEAR_KEYS = {"gamma", "d_gamma"}
 _CORR_KEYS = {"n_theta", "n_phi", "protocol", "leak"}
 CORRELATION_PROTOCOLS = ("force_balanced", "paper")
@@ -175,6 +178,7 @@ class Scene:
     response: dict = field(default_factory=dict)
     screening: str = "off"
     shear: dict = field(default_factory=dict)
+    aspect: float | None = None
     source: str | None = None
 
     @property
@@ -201,9 +205,16 @@ class Scene:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["measure"], d["classes"] = list(self.measure), list(self.classes)
-        if not self.shear:          # a scene without shear records what it did before
-            del d["shear"]
+        for k in ("shear", "aspect"):   # a scene without them records what it did before
+            if not d[k]:
+                del d[k]
         return d
+
+    @property
+    def cell(self):
+        """The periodic cell the packings are jammed in: None (the unit cube) or the
+        :func:`~vctg_sim.cell.aspect_cell` of ``aspect``."""
+        return None if self.aspect is None else aspect_cell(self.dim, self.aspect)
 
 
 def _suggest(key, known):
@@ -299,8 +310,10 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     if phi_nom < PHI_J[dim]:
         raise SceneError(f"{src}: key '{'phi' if phi is not None else 'A_G'}': {jamming_note(dim, phi_nom)}: "
                          "the packings would not be jammed (a scene measures jammed solids)")
+    aspect = _get(data, "aspect", float, src, lo=0.2, hi=5.0)
     try:     # the jamming arguments, checked as jam will check them (warnings pass through)
-        check_jam_args(dim, n, phi, A_G, seed=seed, ftol=ftol, method=method)
+        check_jam_args(dim, n, phi, A_G, seed=seed, ftol=ftol, method=method,
+                       cell=None if aspect is None else aspect_cell(dim, aspect))
     except ValueError as exc:
         raise SceneError(f"{src}: {exc}") from None
     bootstrap = _get(data, "bootstrap", int, src, default=0, lo=0)
@@ -380,7 +393,7 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
                  workers=workers, method=method, bootstrap=bootstrap,
                  systematics=tuple(x for x in SYSTEMATICS if x in systematics), n_theta=n_theta,
                  n_phi=n_phi, correlation_protocol=corr_protocol, leak=leak, response=resp, screening=screening,
-                 shear=shear, source=source)
+                 shear=shear, aspect=aspect, source=source)
 
 
 def load_scene(path) -> Scene:
@@ -427,7 +440,7 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
     ens_dir = out / ENSEMBLE_SUBDIR
     er = make_ensemble(scene.dim, scene.n, phi=scene.phi, A_G=scene.A_G, n_packings=scene.packings,
                        base_seed=scene.seed, out_dir=ens_dir, ftol=scene.ftol, progress=progress,
-                       workers=scene.workers, method=scene.method)
+                       workers=scene.workers, method=scene.method, cell=scene.cell)
     timings["ensemble"] = time.perf_counter() - t0
     allp = list(load_ensemble(ens_dir))
     use = [(pk, pth) for pk, pth in zip(allp, ensemble_paths(ens_dir)) if pk.converged and pk.jammed]
