@@ -12,6 +12,12 @@ alone (imports excluded) and reports a hash of the positions: the two codes must
 identical packings.  Cell path (current tree only, same process order): ``cell = I``
 (the general code with the identity cell) and a simple shear ``gamma = 0.1``.
 
+Same-process check (``--same-process``, default on): the baseline package is also
+imported in this process under another name (``vctg_sim_baseline``: its modules import
+each other relatively) and ``jam`` of both codes alternates seed by seed, timed with
+``time.process_time`` -- no process start-up, the same interpreter and caches, so the
+ratio is far less noisy than across processes.
+
 Results: benchmarks/results/bench_cell[_quick].json and .png
 """
 from __future__ import annotations
@@ -67,6 +73,32 @@ def run_child(tree, dim, n, phi, seed, kind):
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+def same_process(base_tree, dim, n, phi, seeds):
+    """Alternate ``jam`` of the baseline (imported as ``vctg_sim_baseline``) and of the
+    current code in this process; returns rows with CPU seconds and position hashes."""
+    import hashlib
+    import importlib
+    import shutil
+    import time
+    alias = os.path.join(base_tree, "_alias")
+    if not os.path.isdir(os.path.join(alias, "vctg_sim_baseline")):
+        shutil.copytree(os.path.join(base_tree, "vctg_sim"), os.path.join(alias, "vctg_sim_baseline"))
+    sys.path.insert(0, alias)
+    base = importlib.import_module("vctg_sim_baseline.packing")
+    from vctg_sim.packing import jam
+    rows = []
+    for seed in seeds:
+        for label, fn in (("baseline", base.jam), ("current", jam), ("baseline", base.jam), ("current", jam)):
+            t = time.process_time()
+            p = fn(dim, n, phi=phi, seed=seed)
+            rows.append(dict(label=label, seed=seed, cpu_s=time.process_time() - t, n_iter=p.n_iter,
+                             sha=hashlib.sha256(p.positions.tobytes()).hexdigest()[:16]))
+            r = rows[-1]
+            print(f"same process  seed {seed}  {label:9s} {r['cpu_s']:6.2f} s cpu  {r['n_iter']} it  {r['sha']}")
+    sys.path.remove(alias)
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--baseline-rev", default="main", help="git revision of the baseline code")
@@ -74,6 +106,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3, help="seeds 0..repeats-1")
     ap.add_argument("--quick", action="store_true", help="N = 256, one repeat")
     ap.add_argument("--replot", action="store_true")
+    ap.add_argument("--no-subprocess", action="store_true", help="only the same-process check")
     a = ap.parse_args(argv)
     stem = os.path.join(HERE, "results", "bench_cell" + ("_quick" if a.quick else ""))
     if a.replot:
@@ -85,7 +118,8 @@ def main(argv=None):
     rows = []
     with tempfile.TemporaryDirectory() as base:
         export_tree(a.baseline_rev, base)
-        for seed in range(repeats):
+        same = same_process(base, dim, n, phi, range(repeats))
+        for seed in (range(0) if a.no_subprocess else range(repeats)):
             for tree, kind, label in ((base, "cube", "baseline"), (ROOT, "cube", "current"),
                                       (ROOT, "identity", "cell = I"), (ROOT, "shear", "shear 0.1")):
                 r = run_child(tree, dim, n, phi, seed, kind)
@@ -93,7 +127,19 @@ def main(argv=None):
                 rows.append(r)
                 print(f"seed {seed}  {label:10s} {r['wall_s']:7.2f} s wall {r['cpu_s']:7.2f} s cpu  {r['n_iter']:6d} it  "
                       f"{1e6 * r['wall_s'] / r['n_iter']:6.1f} us/it  jammed={r['jammed']}  {r['sha']}")
-    out = dict(dim=dim, n=n, phi=phi, baseline_rev=a.baseline_rev, rows=rows)
+    out = dict(dim=dim, n=n, phi=phi, baseline_rev=a.baseline_rev, rows=rows, same_process_rows=same)
+    sb = [r for r in same if r["label"] == "baseline"]
+    sc = [r for r in same if r["label"] == "current"]
+    sr = np.array([c["cpu_s"] / b["cpu_s"] for b, c in zip(sb, sc)])
+    out["same_process_current_over_baseline_cpu"] = dict(per_run=sr.tolist(), median=float(np.median(sr)),
+                                                        mean=float(sr.mean()))
+    out["same_process_identical_packings"] = all(b["sha"] == c["sha"] for b, c in zip(sb, sc))
+    print(f"same process: current / baseline CPU per run {np.round(sr, 3).tolist()} (median "
+          f"{np.median(sr):.3f}); identical packings: {out['same_process_identical_packings']}")
+    if not rows:
+        os.makedirs(os.path.dirname(stem), exist_ok=True)
+        atomic_write_text(stem + "_same_process.json", json.dumps(out, indent=1, default=float))
+        return
     by = {lab: [r for r in rows if r["label"] == lab] for lab in ("baseline", "current", "cell = I", "shear 0.1")}
     out["identical_default_packings"] = all(b["sha"] == c["sha"] and b["n_iter"] == c["n_iter"]
                                             for b, c in zip(by["baseline"], by["current"]))
