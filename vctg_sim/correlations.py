@@ -14,6 +14,13 @@ Conventions (DESIGN.md sections 1, 2, 5):
   packings (:func:`mean_subtraction_leak`).  ``C_ab(q) = <Delta sigma_a(q)
   Delta sigma_b(-q)>_p = <Delta sigma_a(q) conj(Delta sigma_b(q))>_p`` (the fields are real).
 
+General periodic cell: ``box`` may be a :class:`vctg_sim.cell.Cell` ``h`` (sheared or
+rectangular; a :class:`~vctg_sim.packing.Packing` with a ``cell`` brings its own).  The
+lattice is then ``q = 2 pi h^-T n`` (lab frame; angular and radial profiles bin these lab
+``q``) and the lattice sum is the unit-cube sum over the reduced coordinates
+``s = h^-1 r`` (``q . r = 2 pi n . s``); real-space grids tile the cell in reduced
+coordinates.
+
 Units: grain stresses are force moments (force x length, energy scale eps = 1, L = 1);
 ``Delta sigma(q)`` has the same units, ``C`` their square.  ``q`` is in units of 1/L.
 
@@ -44,6 +51,7 @@ from vctg_theory.stable import divergence_operator
 from vctg_theory.voigt import check_dim, stress_to_voigt, voigt_labels, voigt_size
 
 from .accumulate import RunningMean
+from .cell import Cell
 from .packing import Packing
 from .space import wrap
 
@@ -61,6 +69,9 @@ _TWO_PI = 2.0 * np.pi
 # ----------------------------------------------------------------------------- inputs
 def box_lengths(box, dim: int) -> np.ndarray:
     """Box side lengths ``[d]`` from a scalar ``L``, a ``[d]`` vector or a diagonal ``[d, d]``."""
+    if isinstance(box, Cell):
+        raise ValueError("box: a general Cell has no side lengths; this operation needs an "
+                         "orthogonal box (a scalar or [d] side lengths)")
     b = np.asarray(box, dtype=float)
     if b.ndim == 0:
         b = np.full(dim, float(b))
@@ -93,7 +104,8 @@ def _as_voigt(stresses, dim: int, n_grains: int) -> np.ndarray:
 @dataclass(frozen=True)
 class StressField:
     """Raw stress data: ``positions [N, d]`` (box units), ``stresses [N, d, d]`` or Voigt
-    ``[N, n]`` (force moments), ``box`` (scalar or ``[d]``), optional boolean ``mask [N]``
+    ``[N, n]`` (force moments), ``box`` (scalar, ``[d]`` or a general
+    :class:`~vctg_sim.cell.Cell`), optional boolean ``mask [N]``
     of grains to use (e.g. non-rattlers).  Use it for experimental data."""
     positions: np.ndarray
     stresses: np.ndarray
@@ -102,10 +114,10 @@ class StressField:
 
 
 def _extract(obj, dim: int | None = None):
-    """-> (positions [M, d], Voigt stresses [M, n], box lengths [d], dim) of the grains that
-    carry stress (non-rattlers of a Packing, ``mask`` of a StressField)."""
+    """-> (positions [M, d], Voigt stresses [M, n], box lengths [d] or a Cell, dim) of the
+    grains that carry stress (non-rattlers of a Packing, ``mask`` of a StressField)."""
     if isinstance(obj, Packing):
-        pos, sig, box = obj.positions, obj.grain_stress, obj.box
+        pos, sig, box = obj.positions, obj.grain_stress, obj.space
         mask = ~np.asarray(obj.rattler, dtype=bool)
     elif isinstance(obj, StressField):
         pos, sig, box, mask = obj.positions, obj.stresses, obj.box, obj.mask
@@ -125,6 +137,10 @@ def _extract(obj, dim: int | None = None):
         pos, sv = pos[mask], sv[mask]
     if pos.shape[0] == 0:
         raise ValueError("packing has no stress-carrying grains")
+    if isinstance(box, Cell):
+        if box.dim != d:
+            raise ValueError(f"packing has dim {d} but its cell is {box.dim}D")
+        return pos, sv, box, d
     return pos, sv, box_lengths(box, d), d
 
 
@@ -133,8 +149,13 @@ def q_lattice(q_max: float, box=1.0, dim: int = 2):
     """Lattice wave vectors ``q = 2 pi n / L`` with ``0 < |q| <= q_max``.
 
     Returns ``(q [nq, d] float, nvec [nq, d] int)`` in lexicographic order of ``nvec``.
+    ``box`` a :class:`~vctg_sim.cell.Cell`: ``q = 2 pi h^-T n`` (:meth:`Cell.q_lattice`).
     """
     dim = check_dim(dim)
+    if isinstance(box, Cell):
+        if box.dim != dim:
+            raise ValueError(f"box is a {box.dim}D cell but dim = {dim}")
+        return box.q_lattice(q_max)
     q_max = float(q_max)
     if not np.isfinite(q_max) or q_max <= 0:
         raise ValueError(f"q_max must be finite and > 0, got {q_max}")
@@ -291,6 +312,24 @@ def mean_subtraction_leak(fields, density, mean_stress) -> np.ndarray:
              + (np.abs(rho) ** 2)[:, :, None, None] * (sb[:, :, None] * sb[:, None, :])[:, None])
 
 
+def _frame(pos, space, cell, L):
+    """A packing's positions ``[N, d]`` and side lengths ``[d]`` in an accumulator's frame:
+    the lab frame of its orthogonal box ``L`` (``cell`` None), else the reduced coordinates
+    (unit cube) of its general ``cell`` -- ``q . r = 2 pi n . s`` makes the lattice sum a
+    unit-cube sum, and a reduced grid tiles the cell.  ``space``: the packing's box lengths
+    or Cell (from :func:`_extract`); ValueError if it is not the accumulator's."""
+    if cell is None:
+        if isinstance(space, Cell):
+            raise ValueError(f"packing lives in the general cell {space!r}; build the "
+                             "accumulator with box=packing.space")
+        if not np.allclose(space, L, rtol=1e-12, atol=0):
+            raise ValueError(f"packing box {space} differs from the accumulator's box {L}")
+        return pos, space
+    if not cell.same_as(space):
+        raise ValueError(f"packing cell {space!r} differs from the accumulator's cell {cell!r}")
+    return cell.reduced(pos), np.ones(cell.dim)
+
+
 def _bin_matrix(idx, n_bins) -> sps.csr_matrix:
     """Sparse ``[n_bins, nq]`` 0/1 matrix summing lattice points into bins (idx < 0: dropped)."""
     ok = idx >= 0
@@ -322,9 +361,12 @@ class StressCorrelation(RunningMean):
                  n_theta: int | None = None, n_phi: int | None = None,
                  n_radial: int | None = None):
         self.dim = check_dim(dim)
-        self.L = box_lengths(box, self.dim)
+        #: the general cell (None: the orthogonal box of side lengths ``L``)
+        self.cell = box if isinstance(box, Cell) else None
+        self.L = None if self.cell is not None else box_lengths(box, self.dim)
         self.q_max = float(q_max)
-        self._q, self._nvec = q_lattice(q_max, self.L, self.dim)   # validates q_max
+        self._q, self._nvec = q_lattice(q_max, self.L if self.cell is None else self.cell,
+                                        self.dim)                    # validates q_max
         if protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
         self.protocol = protocol
@@ -334,7 +376,12 @@ class StressCorrelation(RunningMean):
         self.keep_density = False
         self.n = voigt_size(self.dim)
         q, qn = self._q, np.linalg.norm(self._q, axis=1)
-        self._dV = float(np.prod(_TWO_PI / self.L))                 # q-space cell volume
+        if self.cell is None:
+            self._dV = float(np.prod(_TWO_PI / self.L))             # q-space cell volume
+            spans = self.L
+        else:
+            self._dV = float(np.prod(np.full(self.dim, _TWO_PI))) / self.cell.volume
+            spans = self.cell.plane_spacing       # |reciprocal vector k| = 2 pi / w_k
         for name, v in (("n_theta", n_theta), ("n_phi", n_phi), ("n_radial", n_radial)):
             if v is not None and (int(v) != v or v < 1):
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
@@ -344,8 +391,8 @@ class StressCorrelation(RunningMean):
             raise ValueError("n_phi is only used in 3D")
         self.n_theta = int(n_theta or (36 if self.dim == 2 else 18))
         self.n_phi = None if n_phi is None else int(n_phi)
-        q_lo = np.pi / self.L.max()             # half the smallest lattice wave number
-        self.n_radial = int(n_radial or max(1, round((self.q_max - q_lo) / (_TWO_PI / self.L.min()))))
+        q_lo = np.pi / spans.max()              # half the smallest lattice wave number
+        self.n_radial = int(n_radial or max(1, round((self.q_max - q_lo) / (_TWO_PI / spans.min()))))
         phi = np.arctan2(q[:, 1], q[:, 0])
         if self.dim == 2:
             self.theta_edges = np.linspace(-np.pi, np.pi, self.n_theta + 1)
@@ -378,8 +425,7 @@ class StressCorrelation(RunningMean):
     def field(self, packing) -> np.ndarray:
         """``Delta sigma(q) [nq, n]`` complex of one packing (no accumulation)."""
         pos, sv, L, _ = _extract(packing, self.dim)
-        if not np.allclose(L, self.L, rtol=1e-12, atol=0):
-            raise ValueError(f"packing box {L} differs from the accumulator's box {self.L}")
+        pos, L = _frame(pos, L, self.cell, self.L)
         if self.subtract_mean or self.keep_density:
             self.last_mean_stress = sv.mean(axis=0)
             self.last_density = fourier_sum(pos, np.ones((pos.shape[0], 1)), L, self._nvec)[:, 0]
@@ -415,7 +461,7 @@ class StressCorrelation(RunningMean):
 
     @property
     def n_vectors(self) -> np.ndarray:
-        """Integer lattice vectors ``[nq, d]`` with ``q = 2 pi n / L``."""
+        """Integer lattice vectors ``[nq, d]`` with ``q = 2 pi n / L`` (``2 pi h^-T n``)."""
         return self._nvec
 
     @property
@@ -487,7 +533,8 @@ class StressCorrelation(RunningMean):
         i.e. coarse-grained on the scale ``2 pi / q_max``):
         ``C(r) = (1/V) sum_q C(q) exp(-i q.r)`` on a periodic grid of ``n_grid`` points per
         axis (default the smallest power of two >= 2 M + 1).  Returns ``(coords [n_grid]`` per
-        axis, centred on 0, as a list, ``value [n_grid]*d + [n, n]`` real)``."""
+        axis, centred on 0, as a list, ``value [n_grid]*d + [n, n]`` real)``.  General cell:
+        the grid and ``coords`` are reduced offsets ``s`` (lab offset ``h s``)."""
         self._require()
         M = np.abs(self._nvec).max(axis=0)
         if n_grid is None:
@@ -498,8 +545,10 @@ class StressCorrelation(RunningMean):
         A = np.zeros((n_grid,) * self.dim + (self.n, self.n), dtype=complex)
         A[tuple((self._nvec % n_grid).T)] = self.C
         axes = tuple(range(self.dim))
-        val = np.fft.fftshift(np.fft.fftn(A, axes=axes), axes=axes).real / np.prod(self.L)
-        coords = [(np.arange(n_grid) - n_grid // 2) * (L / n_grid) for L in self.L]
+        vol = np.prod(self.L) if self.cell is None else self.cell.volume
+        val = np.fft.fftshift(np.fft.fftn(A, axes=axes), axes=axes).real / vol
+        spans = self.L if self.cell is None else np.ones(self.dim)
+        coords = [(np.arange(n_grid) - n_grid // 2) * (L / n_grid) for L in spans]
         return coords, val
 
 
@@ -543,14 +592,19 @@ class RealSpaceCorrelation(RunningMean):
     ``G_ab(r) = mean_x Delta f_a(x + r) Delta f_b(x) = ifft(F_a conj F_b) / N_cells``
     (circular, so ``G(0) = mean_x Delta f_a Delta f_b`` -- Parseval), averaged over packings.
     ``map`` is ``[n_grid]*d + [n, n]`` with ``r = 0`` at index ``n_grid // 2`` (fftshift);
-    ``coords`` gives the cell offsets per axis; ``map_err`` the standard error.
+    ``coords`` gives the cell offsets per axis; ``map_err`` the standard error.  ``box`` a
+    general :class:`~vctg_sim.cell.Cell`: the grid tiles the cell in reduced coordinates
+    (``coords`` are reduced offsets ``s``, lab offset ``h s``; 'volume' divides by the
+    grid cell's volume ``det h / n_grid^d``).
     """
 
     def __init__(self, n_grid: int, dim: int, box=1.0, normalize: str = "volume"):
         self.dim = check_dim(dim)
         if int(n_grid) != n_grid or n_grid < 2:
             raise ValueError(f"n_grid must be an integer >= 2, got {n_grid!r}")
-        self.n_grid, self.L, self.normalize = int(n_grid), box_lengths(box, self.dim), normalize
+        self.cell = box if isinstance(box, Cell) else None
+        self.L = None if self.cell is not None else box_lengths(box, self.dim)
+        self.n_grid, self.normalize = int(n_grid), normalize
         self.n = voigt_size(self.dim)
         self.reset()
 
@@ -565,9 +619,10 @@ class RealSpaceCorrelation(RunningMean):
         if reset:
             self.reset()
         pos, sv, L, _ = _extract(packing, self.dim)
-        if not np.allclose(L, self.L, rtol=1e-12, atol=0):
-            raise ValueError(f"packing box {L} differs from the accumulator's box {self.L}")
+        pos, L = _frame(pos, L, self.cell, self.L)
         f = coarse_grain(pos, sv, L, self.n_grid, self.normalize)
+        if self.cell is not None and self.normalize == "volume":
+            f = f / self.cell.volume          # the reduced grid cell has volume 1 / n_grid^d
         axes = tuple(range(self.dim))
         df = f - f.mean(axis=axes)
         F = np.fft.fftn(df, axes=axes)
@@ -578,7 +633,8 @@ class RealSpaceCorrelation(RunningMean):
 
     @property
     def coords(self):
-        return [(np.arange(self.n_grid) - self.n_grid // 2) * (L / self.n_grid) for L in self.L]
+        spans = self.L if self.cell is None else np.ones(self.dim)
+        return [(np.arange(self.n_grid) - self.n_grid // 2) * (L / self.n_grid) for L in spans]
 
     @property
     def map(self) -> np.ndarray:
