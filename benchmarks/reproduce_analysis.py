@@ -339,6 +339,10 @@ def write_markdown(path: Path, res: dict) -> None:
             L.append(f"- {d}D: {m['error']}")
             continue
         L.append(f"- {d}D: a = {m['a']:.4g}, φ_c = {m['phi_c']:.5f} (χ²/dof = {m['chi2']:.3g}/{m['dof']}).")
+    if "frozen_from" in res["matching"]:
+        L.append(f"- The matched runs use the φ_nom of `{res['matching']['frozen_from']['file']}` (the first pass; "
+                 "this pass added packings to the same ensembles), so the φ_nom below can differ from the ones run "
+                 "in the 4th decimal.")
     for k, m in res["matching"]["rows"].items():
         L.append(f"- {k}: target z − z_iso = {m['z_target']:.3g}: φ_nom {m['phi_printed']:.4f} → "
                  f"{m['phi_match']:.4f} ± {m['phi_match_err']:.2g}" + (" (extrapolated)" if m["extrapolated"] else ""))

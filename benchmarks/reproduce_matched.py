@@ -86,11 +86,33 @@ def run_rows(scenes, table, args, tag, phi_match=None, progress=True) -> list:
         print(f"[{state}] {sc.name}: N = {sc.n}, phi_nom = {sc.phi_nominal:.5f}, {sc.packings} packings "
               f"-> {d}", flush=True)
         t = time.perf_counter()
-        res = run_scene(sc, d, progress=progress)
+        res = finished_run(sc, d)
+        reused = res is not None
+        if not reused:
+            res = run_scene(sc, d, progress=progress)
         r = row_with_force_balanced(sc, res, d / "data.npz", ref)
-        r["state"], r["wall_s"] = state, time.perf_counter() - t
+        r["state"], r["wall_s"], r["reused"] = state, time.perf_counter() - t, reused
         rows.append(r)
     return rows
+
+
+SAME_RUN_KEYS = ("name", "dim", "n", "phi", "A_G", "packings", "seed", "measure", "q_max", "classes",
+                 "systematics", "correlation_protocol", "leak")
+
+
+def finished_run(scene, d: Path):
+    """The earlier result in ``d`` (fit.json + run_log.json) when it was made by the same scene
+    (the keys of ``SAME_RUN_KEYS`` and the response force/centres), else None: a rerun that
+    adds packings to other rows does not re-measure the finished ones."""
+    try:
+        res = json.loads((d / "fit.json").read_text())
+        log = json.loads((d / "run_log.json").read_text())
+    except (OSError, ValueError):
+        return None
+    old, new = res.get("scene", {}), json.loads(json.dumps(scene.to_dict()))
+    same = all(old.get(k) == new.get(k) for k in SAME_RUN_KEYS) and all(
+        old.get("response", {}).get(k) == new.get("response", {}).get(k) for k in ("force", "max_centres"))
+    return {**res, **log} if same and not res["fit"].get("error") else None
 
 
 def ref_key(ref: dict) -> str:
@@ -111,6 +133,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(HERE / "results" / "reproduce"))
     ap.add_argument("--tag", default=None)
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--match-from", default=None,
+                    help="reuse the matched phi_nom of an earlier result JSON (so that a rerun with more "
+                         "packings extends the same matched ensembles)")
     args = ap.parse_args(argv)
     if args.quick:
         args.n2d, args.n3d, args.packings_2d, args.packings_3d, args.centres = 512, 512, 4, 4, 2
@@ -136,6 +161,14 @@ def main(argv=None) -> int:
     res["printed"] = printed
     res["matching"] = ana.match_states(printed)
     phi_match = {k: m["phi_match"] for k, m in res["matching"]["rows"].items() if m.get("phi_match")}
+    if args.match_from:
+        try:
+            frozen = json.loads(Path(args.match_from).read_text())["matching"]["rows"]
+        except (OSError, ValueError, KeyError) as exc:
+            print(f"reproduce_matched: cannot read --match-from {args.match_from} ({exc})", file=sys.stderr)
+            return 2
+        phi_match = {k: m["phi_match"] for k, m in frozen.items() if m.get("phi_match")}
+        res["matching"]["frozen_from"] = {"file": str(args.match_from), "phi_match": phi_match}
     todo = [s for s in scenes if ref_key(paper_row(resized(s, args.n2d if s.dim == 2 else args.n3d), table)) in phi_match]
     res["matched"] = run_rows(todo, table, args, tag, phi_match=phi_match, progress=progress)
     ana.add_ratios(res, args.max_ratio_err)
