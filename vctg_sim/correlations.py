@@ -35,25 +35,24 @@ Main objects
   errors, angular profiles (2D: theta; 3D: (theta, Phi) for Hammer plots), radial
   profiles, pressure correlation, inverse transform to real space.
 * :func:`coarse_grain` and :class:`RealSpaceCorrelation` -- box-averaged stress field on
-  a grid and its real-space correlation map by FFT.
+  a grid and its real-space correlation map by FFT (in :mod:`vctg_sim.realspace`; the input
+  types in :mod:`vctg_sim.stressdata`; both re-exported here).
 * :func:`hammer` -- the paper's Hammer projection, :func:`divergence` -- ``q_i C_(ij),b``
   (Gauss-law check), :func:`gauss_residual` -- ``|q . sigma(q)| / (|q| |sigma(q)|)`` of
   measured fields, :func:`mean_subtraction_leak` -- what the paper protocol adds to ``C``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import scipy.sparse as sps
 
 from vctg_theory.stable import divergence_operator
-from vctg_theory.voigt import check_dim, stress_to_voigt, voigt_labels, voigt_size
+from vctg_theory.voigt import check_dim, voigt_labels, voigt_size
 
 from .accumulate import RunningMean
 from .cell import Cell
-from .packing import Packing
-from .space import wrap
+from .realspace import RealSpaceCorrelation, coarse_grain
+from .stressdata import StressField, accumulator_frame, box_lengths, extract_stress_grains
 
 __all__ = [
     "q_lattice", "fourier_sum", "fourier_sum_direct", "StressField", "StressCorrelation",
@@ -64,84 +63,6 @@ __all__ = [
 PROTOCOLS = ("force_balanced", "paper")
 
 _TWO_PI = 2.0 * np.pi
-
-
-# ----------------------------------------------------------------------------- inputs
-def box_lengths(box, dim: int) -> np.ndarray:
-    """Box side lengths ``[d]`` from a scalar ``L``, a ``[d]`` vector or a diagonal ``[d, d]``."""
-    if isinstance(box, Cell):
-        raise ValueError("box: a general Cell has no side lengths; this operation needs an "
-                         "orthogonal box (a scalar or [d] side lengths)")
-    b = np.asarray(box, dtype=float)
-    if b.ndim == 0:
-        b = np.full(dim, float(b))
-    elif b.shape == (dim, dim):
-        if np.any(b - np.diag(np.diag(b))):
-            raise ValueError("box: only orthorhombic (diagonal) boxes are supported")
-        b = np.diag(b).copy()
-    elif b.shape != (dim,):
-        raise ValueError(f"box must be a scalar, shape ({dim},) or ({dim},{dim}); got {b.shape}")
-    if not np.all(np.isfinite(b)) or np.any(b <= 0):
-        raise ValueError(f"box lengths must be finite and > 0, got {b}")
-    return b
-
-
-def _as_voigt(stresses, dim: int, n_grains: int) -> np.ndarray:
-    """Per-grain stresses ``[N, d, d]`` or Voigt ``[N, n]`` -> Voigt ``[N, n]`` float64."""
-    s = np.asarray(stresses, dtype=float)
-    n = voigt_size(dim)
-    if s.ndim == 3 and s.shape[1:] == (dim, dim):
-        s = stress_to_voigt(s)
-    elif not (s.ndim == 2 and s.shape[1] == n):
-        raise ValueError(f"stresses must have shape (N, {dim}, {dim}) or (N, {n}); got {s.shape}")
-    if s.shape[0] != n_grains:
-        raise ValueError(f"stresses has {s.shape[0]} grains but positions has {n_grains}")
-    if not np.all(np.isfinite(s)):
-        raise ValueError("stresses contain non-finite values")
-    return s
-
-
-@dataclass(frozen=True)
-class StressField:
-    """Raw stress data: ``positions [N, d]`` (box units), ``stresses [N, d, d]`` or Voigt
-    ``[N, n]`` (force moments), ``box`` (scalar, ``[d]`` or a general
-    :class:`~vctg_sim.cell.Cell`), optional boolean ``mask [N]``
-    of grains to use (e.g. non-rattlers).  Use it for experimental data."""
-    positions: np.ndarray
-    stresses: np.ndarray
-    box: object = 1.0
-    mask: np.ndarray | None = None
-
-
-def _extract(obj, dim: int | None = None):
-    """-> (positions [M, d], Voigt stresses [M, n], box lengths [d] or a Cell, dim) of the
-    grains that carry stress (non-rattlers of a Packing, ``mask`` of a StressField)."""
-    if isinstance(obj, Packing):
-        pos, sig, box = obj.positions, obj.grain_stress, obj.space
-        mask = ~np.asarray(obj.rattler, dtype=bool)
-    elif isinstance(obj, StressField):
-        pos, sig, box, mask = obj.positions, obj.stresses, obj.box, obj.mask
-    else:
-        raise ValueError(f"packing must be a Packing or a StressField; got {type(obj).__name__}")
-    pos = np.asarray(pos, dtype=float)
-    if pos.ndim != 2 or pos.shape[1] not in (2, 3):
-        raise ValueError(f"positions must have shape (N, 2) or (N, 3); got {pos.shape}")
-    d = pos.shape[1]
-    if dim is not None and d != dim:
-        raise ValueError(f"packing has dim {d} but the accumulator was built for dim {dim}")
-    sv = _as_voigt(sig, d, pos.shape[0])
-    if mask is not None:
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != (pos.shape[0],):
-            raise ValueError(f"mask/rattler must have shape ({pos.shape[0]},); got {mask.shape}")
-        pos, sv = pos[mask], sv[mask]
-    if pos.shape[0] == 0:
-        raise ValueError("packing has no stress-carrying grains")
-    if isinstance(box, Cell):
-        if box.dim != d:
-            raise ValueError(f"packing has dim {d} but its cell is {box.dim}D")
-        return pos, sv, box, d
-    return pos, sv, box_lengths(box, d), d
 
 
 # ----------------------------------------------------------------------------- lattice
@@ -312,24 +233,6 @@ def mean_subtraction_leak(fields, density, mean_stress) -> np.ndarray:
              + (np.abs(rho) ** 2)[:, :, None, None] * (sb[:, :, None] * sb[:, None, :])[:, None])
 
 
-def _frame(pos, space, cell, L):
-    """A packing's positions ``[N, d]`` and side lengths ``[d]`` in an accumulator's frame:
-    the lab frame of its orthogonal box ``L`` (``cell`` None), else the reduced coordinates
-    (unit cube) of its general ``cell`` -- ``q . r = 2 pi n . s`` makes the lattice sum a
-    unit-cube sum, and a reduced grid tiles the cell.  ``space``: the packing's box lengths
-    or Cell (from :func:`_extract`); ValueError if it is not the accumulator's."""
-    if cell is None:
-        if isinstance(space, Cell):
-            raise ValueError(f"packing lives in the general cell {space!r}; build the "
-                             "accumulator with box=packing.space")
-        if not np.allclose(space, L, rtol=1e-12, atol=0):
-            raise ValueError(f"packing box {space} differs from the accumulator's box {L}")
-        return pos, space
-    if not cell.same_as(space):
-        raise ValueError(f"packing cell {space!r} differs from the accumulator's cell {cell!r}")
-    return cell.reduced(pos), np.ones(cell.dim)
-
-
 def _bin_matrix(idx, n_bins) -> sps.csr_matrix:
     """Sparse ``[n_bins, nq]`` 0/1 matrix summing lattice points into bins (idx < 0: dropped)."""
     ok = idx >= 0
@@ -424,8 +327,8 @@ class StressCorrelation(RunningMean):
 
     def field(self, packing) -> np.ndarray:
         """``Delta sigma(q) [nq, n]`` complex of one packing (no accumulation)."""
-        pos, sv, L, _ = _extract(packing, self.dim)
-        pos, L = _frame(pos, L, self.cell, self.L)
+        pos, sv, L, _ = extract_stress_grains(packing, self.dim)
+        pos, L = accumulator_frame(pos, L, self.cell, self.L)
         if self.subtract_mean or self.keep_density:
             self.last_mean_stress = sv.mean(axis=0)
             self.last_density = fourier_sum(pos, np.ones((pos.shape[0], 1)), L, self._nvec)[:, 0]
@@ -550,96 +453,3 @@ class StressCorrelation(RunningMean):
         spans = self.L if self.cell is None else np.ones(self.dim)
         coords = [(np.arange(n_grid) - n_grid // 2) * (L / n_grid) for L in spans]
         return coords, val
-
-
-# ----------------------------------------------------------------------------- real space
-def coarse_grain(positions, stresses, box=1.0, n_grid: int = 32, normalize: str = "volume"):
-    """Box-average per-grain stresses onto a periodic grid.
-
-    ``positions [N, d]``, ``stresses [N, d, d]`` or Voigt ``[N, n]``, ``n_grid`` cells per
-    axis.  ``normalize='volume'``: sum of grain force moments in a cell divided by the cell
-    volume (a stress, force / length^{d-1}; its FFT times the cell volume approximates the
-    lattice sum at small q); ``'mean'``: mean over grains in the cell (empty cells 0).
-    Returns ``[n_grid]*d + [n]``.
-    """
-    r = np.asarray(positions, dtype=float)
-    if r.ndim != 2 or r.shape[1] not in (2, 3):
-        raise ValueError(f"positions must have shape (N, 2|3); got {r.shape}")
-    dim = r.shape[1]
-    sv = _as_voigt(stresses, dim, r.shape[0])
-    if int(n_grid) != n_grid or n_grid < 1:
-        raise ValueError(f"n_grid must be a positive integer, got {n_grid!r}")
-    if normalize not in ("volume", "mean"):
-        raise ValueError(f"normalize must be 'volume' or 'mean', got {normalize!r}")
-    n_grid, L = int(n_grid), box_lengths(box, dim)
-    cell = np.floor(wrap(r / L, 1.0) * n_grid).astype(int) % n_grid
-    flat = np.ravel_multi_index(tuple(cell.T), (n_grid,) * dim)
-    nc = n_grid ** dim
-    out = np.stack([np.bincount(flat, weights=sv[:, a], minlength=nc) for a in range(sv.shape[1])], -1)
-    if normalize == "volume":
-        out /= np.prod(L) / nc
-    else:
-        cnt = np.bincount(flat, minlength=nc)
-        out = np.divide(out, cnt[:, None], out=np.zeros_like(out), where=cnt[:, None] > 0)
-    return out.reshape((n_grid,) * dim + (sv.shape[1],))
-
-
-class RealSpaceCorrelation(RunningMean):
-    """Real-space correlation map of the box-averaged stress field, by FFT (freud style).
-
-    For each packing the field ``f = coarse_grain(...)`` (non-rattlers) has its cell mean
-    removed, ``Delta f``; the map is
-    ``G_ab(r) = mean_x Delta f_a(x + r) Delta f_b(x) = ifft(F_a conj F_b) / N_cells``
-    (circular, so ``G(0) = mean_x Delta f_a Delta f_b`` -- Parseval), averaged over packings.
-    ``map`` is ``[n_grid]*d + [n, n]`` with ``r = 0`` at index ``n_grid // 2`` (fftshift);
-    ``coords`` gives the cell offsets per axis; ``map_err`` the standard error.  ``box`` a
-    general :class:`~vctg_sim.cell.Cell`: the grid tiles the cell in reduced coordinates
-    (``coords`` are reduced offsets ``s``, lab offset ``h s``; 'volume' divides by the
-    grid cell's volume ``det h / n_grid^d``).
-    """
-
-    def __init__(self, n_grid: int, dim: int, box=1.0, normalize: str = "volume"):
-        self.dim = check_dim(dim)
-        if int(n_grid) != n_grid or n_grid < 2:
-            raise ValueError(f"n_grid must be an integer >= 2, got {n_grid!r}")
-        self.cell = box if isinstance(box, Cell) else None
-        self.L = None if self.cell is not None else box_lengths(box, self.dim)
-        self.n_grid, self.normalize = int(n_grid), normalize
-        self.n = voigt_size(self.dim)
-        self.reset()
-
-    def reset(self):
-        """Forget all accumulated packings; returns self."""
-        super().reset()
-        self.last_field = self.last_density = self.last_mean_stress = None
-        return self
-
-    def compute(self, packing, reset: bool = False):
-        """Add one packing (``Packing`` or :class:`StressField`); returns self."""
-        if reset:
-            self.reset()
-        pos, sv, L, _ = _extract(packing, self.dim)
-        pos, L = _frame(pos, L, self.cell, self.L)
-        f = coarse_grain(pos, sv, L, self.n_grid, self.normalize)
-        if self.cell is not None and self.normalize == "volume":
-            f = f / self.cell.volume          # the reduced grid cell has volume 1 / n_grid^d
-        axes = tuple(range(self.dim))
-        df = f - f.mean(axis=axes)
-        F = np.fft.fftn(df, axes=axes)
-        G = np.fft.ifftn(F[..., :, None] * np.conj(F[..., None, :]), axes=axes).real / self.n_grid ** self.dim
-        self._add(G=np.fft.fftshift(G, axes=axes))
-        self.last_field = f
-        return self
-
-    @property
-    def coords(self):
-        spans = self.L if self.cell is None else np.ones(self.dim)
-        return [(np.arange(self.n_grid) - self.n_grid // 2) * (L / self.n_grid) for L in spans]
-
-    @property
-    def map(self) -> np.ndarray:
-        return self._mean("G")
-
-    @property
-    def map_err(self) -> np.ndarray:
-        return self._sem("G")
