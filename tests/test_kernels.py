@@ -211,6 +211,66 @@ def test_bad_inputs():
             np.ones((1, 2)), **{f"L{a}{b}": (1.0 if a == b else 0.0) * (-1) for a in (1, 2, 3) for b in (1, 2, 3)})
 
 
+BLOCK_CASES = [("correlator", 3, "general", "projector"), ("green", 3, "general", "projector"),
+               ("correlator", 2, "general", "projector"), ("green", 2, "isotropic", "projector"),
+               ("correlator", 3, "isotropic", "closed"), ("green", 2, "general", "closed")]
+
+
+@pytest.mark.parametrize("what,dim,name,form", BLOCK_CASES)
+def test_blocked_equals_unblocked(what, dim, name, form, rng):
+    """The generated kernel evaluates q in blocks of BLOCK points: with the default block
+    (q count not a multiple of it, a pinch point on the last point of a block), with a small
+    odd block and with one block holding every point the results agree to 1e-15 of the
+    largest entry, and ``out=`` (a strided view) receives the same numbers."""
+    from vctg_theory.codegen import BLOCK, compile_source
+    m = vt.moduli(name, dim)
+    K = Kernel(m, what, form)
+    K._build()
+    args = K._args(random_values(m, rng))[0]
+    n = 2 * BLOCK + 37
+    q = rng.normal(size=(n, dim))
+    q[BLOCK - 1] = 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        outs = {}
+        for block in (BLOCK, 37, n):
+            fn = compile_source(K.source, "kernel")
+            fn.__globals__["BLOCK"] = block
+            outs[block] = fn(q, *args)
+        one = outs[n]
+        buf = np.zeros((n,) + one.shape[1:], dtype=complex)
+        strided = K._fn(q, *args, out=buf.imag)
+    finite = np.ones(n, bool)
+    finite[BLOCK - 1] = False
+    assert np.all(np.isfinite(one[finite])) and not np.any(np.isfinite(one[~finite]))
+    scale = np.abs(one[finite]).max()
+    for block, out in outs.items():
+        assert out.shape == one.shape
+        assert np.abs(out[finite] - one[finite]).max() <= 1e-15 * scale, block
+        assert not np.any(np.isfinite(out[~finite]))
+    assert np.shares_memory(strided, buf) and np.array_equal(buf.imag[finite], outs[BLOCK][finite])
+    assert not np.any(buf.real)
+
+
+def test_generated_kernel_checks_its_input():
+    """The generated function itself names a bad ``q`` or ``out``; the pinch point q = 0 is
+    NaN through the public API, alone and inside a batch."""
+    m = vt.moduli("general", 3)
+    v = {p: (2.5 if p[1] == p[2] else 0.1) for p in m.params}
+    K = vt.correlator(m)
+    K(np.ones((1, 3)), **v)
+    args = K._args(v)[0]
+    for bad in (np.ones((4, 2)), np.ones(4), np.float64(1.0)):
+        with pytest.raises(ValueError, match=r"q must have shape \(\.\.\., 3\)"):
+            K._fn(bad, *args)
+    for bad_out in (np.empty((4, 6, 5)), np.empty((5, 6, 6)), np.empty((4, 6, 6), dtype=np.float32)):
+        with pytest.raises(ValueError, match="out must be float64 of shape"):
+            K._fn(np.ones((4, 3)), *args, out=bad_out)
+    with pytest.raises(ValueError, match="shape"):
+        K(np.ones((4, 2)), **v)
+    assert np.all(np.isnan(K(np.zeros(3), **v)))
+    assert np.all(np.isnan(vt.green(m)(np.zeros((2, 3)), **v)))
+
+
 def test_forms_agree(rng):
     """closed and projector kernels of the same class agree."""
     for dim, name in ((2, "rectangular"), (3, "isotropic")):

@@ -7,7 +7,8 @@ Which symbolic form a kernel is generated from (``form``):
   denominator, monomials in the numerator: no cancellation anywhere, so it is accurate
   entry by entry).  In 3D it is the cancelled projector, affordable for small classes.
 * ``'projector'`` — the structured gauge-free expression
-  ``W - W T^T adj(K) T W / det K`` with ``K = T W T^T``, common subexpressions shared.
+  ``W - W T^T adj(K) T W / det K`` with ``K = T W T^T``, evaluated block by block on
+  stacked arrays (:func:`vctg_theory.codegen.generate_projector_source`).
   ``K/|q|^2`` has a condition number bounded by that of ``W`` for every direction, so
   the matrix is accurate to ~1e-15 relative to its norm everywhere, including on and
   near the coordinate planes where the Morera and Maxwell gauges degenerate (the
@@ -30,7 +31,7 @@ import warnings
 import numpy as np
 import sympy as sp
 
-from .codegen import cached_kernel, generate_source
+from .codegen import cached_kernel, generate_projector_source, generate_source
 from .correlators import projector_route, pressure_correlation as _pressure_sym
 from .greens import green_projector
 from .moduli import ModulusClass, moduli
@@ -84,48 +85,6 @@ def symbolic_green(m: ModulusClass, form: str = "closed") -> sp.Matrix:
     return green_projector(m.compliance, m.dim, simplify=(form != "projector"))
 
 
-def structured_projector(W: sp.Matrix, dim: int, what: str):
-    """``(stages, matrix)`` of the gauge-free form with named intermediates:
-    ``K = T W T^T``, its adjugate ``a`` and determinant, ``V = W T^T``; then
-    ``C = W - V a V^T / det`` or ``G / i = V a / det``."""
-    qs = q_symbols(dim)
-    T = divergence_matrix(qs)
-    n = voigt_size(dim)
-    Kx = (T * W * T.T).applyfunc(sp.expand)
-    stages = []
-    k = sp.zeros(dim, dim)
-    for j in range(dim):
-        for l in range(j, dim):
-            k[j, l] = k[l, j] = sp.Symbol(f"k{j}{l}")
-            stages.append((k[j, l], Kx[j, l]))
-    adj = k.adjugate()
-    a = sp.zeros(dim, dim)
-    for j in range(dim):
-        for l in range(j, dim):
-            a[j, l] = a[l, j] = sp.Symbol(f"a{j}{l}")
-            stages.append((a[j, l], sp.expand(adj[j, l])))
-    det = sp.Symbol("det")
-    stages.append((det, sum(k[0, l] * a[l, 0] for l in range(dim))))
-    stages.append((sp.Symbol("inv_det"), 1 / det))
-    inv_det = sp.Symbol("inv_det")
-    Vx = (W * T.T).applyfunc(sp.expand)
-    V = sp.zeros(n, dim)
-    for b in range(n):
-        for l in range(dim):
-            if Vx[b, l] != 0:
-                V[b, l] = sp.Symbol(f"v{b}{l}")
-                stages.append((V[b, l], Vx[b, l]))
-    Vax = (V * a).applyfunc(sp.expand)
-    if what == "green":
-        return stages, (Vax * inv_det)
-    U = sp.zeros(n, dim)
-    for b in range(n):
-        for l in range(dim):
-            U[b, l] = sp.Symbol(f"u{b}{l}")
-            stages.append((U[b, l], Vax[b, l] * inv_det))
-    return stages, (W - (U * V.T).applyfunc(sp.expand))
-
-
 class Kernel:
     """A generated numpy kernel for one class and one quantity.
 
@@ -162,8 +121,8 @@ class Kernel:
         qs = q_symbols(t.dim)
         desc = f"{self.what} of class {t.name!r} ({t.dim}D), form {self.form!r}, Lambda^-1 = {list(t.matrix)}"
         if self.form == "projector":
-            stages, expr = structured_projector(t.compliance, t.dim, self.what)
-            return generate_source(expr, qs, t.symbols, "kernel", desc, stages)
+            return generate_projector_source(t.compliance, divergence_matrix(qs), qs, t.symbols,
+                                             self.what, "kernel", desc)
         if self.what == "correlator":
             expr = symbolic_correlator(t, "closed")
         else:  # G = i * (real rational matrix); generate the real factor
@@ -221,10 +180,14 @@ class Kernel:
             else:
                 if self._fn is None:
                     self._build()
-                out = self._fn(q, *args)
                 if self.what == "green":
-                    out = 1j * out
-        zero = ~np.any(q != 0, axis=-1)
+                    # the kernel writes the real factor straight into the imaginary part
+                    n = voigt_size(self.m.dim)
+                    out = np.zeros(q.shape[:-1] + (n, self.m.dim), dtype=complex)
+                    self._fn(q, *args, out=out.reshape(-1, n, self.m.dim).imag)
+                else:
+                    out = self._fn(q, *args)
+        zero = ~q.any(axis=-1)
         if np.any(zero):
             out[zero] = np.nan
         return out
