@@ -6,6 +6,9 @@ Side by side in one run (issue 2 / issue 5):
    function with an empty kernel cache, and the warm (cached) cost in the same process.
 2. Evaluation of all components at 10^6 q-points: generated kernels vs the baseline,
    batched ``numpy.linalg.solve`` on the gauge-free projector (same formula, no codegen).
+   The routes run interleaved, one call each per round, ``--repeat`` rounds; the JSON keeps
+   the minimum wall and CPU (process) time per route and the load average before/after,
+   since the machine is shared: ratios come from the same rounds, never across runs.
 3. Time vs error near the coordinate planes and axes (distance 1e-1 ... 1e-12, and on
    them): generated closed form, generated projector, numerical gauge-fixed Morera and
    Maxwell ``B(q)^{-1}``, the numpy projector baseline, against an mpmath (50 digits)
@@ -35,13 +38,21 @@ from vctg_theory.stable import divergence_operator
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def timed(fn, *args, repeat=3, **kw):
-    best = np.inf
+def interleaved(fns: dict, repeat: int):
+    """Each callable once per round, ``repeat`` rounds, so a change of the machine's load
+    hits every route alike: ``(min wall s, min CPU s, last output)`` per route."""
+    wall, cpu, out = {k: [] for k in fns}, {k: [] for k in fns}, {}
     for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn(*args, **kw)
-        best = min(best, time.perf_counter() - t)
-    return best, out
+        for k, f in fns.items():
+            t, c = time.perf_counter(), time.process_time()
+            out[k] = f()
+            cpu[k].append(time.process_time() - c)
+            wall[k].append(time.perf_counter() - t)
+            out[k] = out[k] if k in KEEP else None
+    return {k: min(v) for k, v in wall.items()}, {k: min(v) for k, v in cpu.items()}, out
+
+
+KEEP = ("correlator kernel", "correlator baseline", "green kernel", "green baseline")
 
 
 def baseline_projector(q, W):
@@ -111,6 +122,7 @@ def near_planes(rng, n, delta):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer points (CI-sized run)")
+    ap.add_argument("--repeat", type=int, default=5, help="interleaved rounds of the 10^6-point timing")
     args = ap.parse_args(argv)
     n_eval = 10 ** 5 if args.quick else 10 ** 6
     n_acc = 40 if args.quick else 200
@@ -149,20 +161,37 @@ def main(argv=None):
         q = rng.normal(size=(n_eval, 3))
         Ck, Gk = correlator(m), green(m)
         Ck(q3, **vals), Gk(q3, **vals)
-        t_k, Cout = timed(Ck, q, **vals)
-        t_b, Cb = timed(baseline_projector, q, S)
-        t_gk, Gout = timed(Gk, q, **vals)
-        t_gb, Gb = timed(baseline_green, q, S)
-        ev = {"correlator_kernel_s": t_k, "correlator_baseline_s": t_b, "correlator_speedup": t_b / t_k,
-              "green_kernel_s": t_gk, "green_baseline_s": t_gb, "green_speedup": t_gb / t_gk,
-              "max_abs_diff_C": float(np.abs(Cout - Cb).max()), "max_abs_diff_G": float(np.abs(Gout - Gb).max())}
         iso = moduli("isotropic", 3)
         Ci = correlator(iso)
         Ci(q3, lam=2.0, mu=1.0)
-        ev["isotropic_closed_kernel_s"] = timed(Ci, q, lam=2.0, mu=1.0)[0]
-        ev["isotropic_baseline_s"] = timed(baseline_projector, q, iso.effective_compliance(lam=2.0, mu=1.0))[0]
+        S_iso = iso.effective_compliance(lam=2.0, mu=1.0)
+        routes = {"correlator kernel": lambda: Ck(q, **vals), "correlator baseline": lambda: baseline_projector(q, S),
+                  "green kernel": lambda: Gk(q, **vals), "green baseline": lambda: baseline_green(q, S),
+                  "isotropic closed kernel": lambda: Ci(q, lam=2.0, mu=1.0),
+                  "isotropic baseline": lambda: baseline_projector(q, S_iso)}
+        load_before = os.getloadavg()
+        wall, cpu, out = interleaved(routes, repeat=args.repeat)
+        load_after = os.getloadavg()
+        Cout, Cb, Gout, Gb = (out[k] for k in KEEP)
+        ev = {"repeat": args.repeat, "timing": "routes interleaved round by round; min over rounds",
+              "load_avg_1_5_15_before": load_before, "load_avg_1_5_15_after": load_after,
+              "correlator_kernel_s": wall["correlator kernel"], "correlator_baseline_s": wall["correlator baseline"],
+              "correlator_speedup": wall["correlator baseline"] / wall["correlator kernel"],
+              "green_kernel_s": wall["green kernel"], "green_baseline_s": wall["green baseline"],
+              "green_speedup": wall["green baseline"] / wall["green kernel"],
+              "isotropic_closed_kernel_s": wall["isotropic closed kernel"],
+              "isotropic_baseline_s": wall["isotropic baseline"],
+              "isotropic_speedup": wall["isotropic baseline"] / wall["isotropic closed kernel"],
+              "cpu_s": cpu,
+              "cpu_speedup": {w: cpu[f"{w} baseline"] / cpu[f"{w} kernel" if w != "isotropic" else "isotropic closed kernel"]
+                              for w in ("correlator", "green", "isotropic")},
+              "max_abs_diff_C": float(np.abs(Cout - Cb).max()), "max_abs_diff_G": float(np.abs(Gout - Gb).max()),
+              # per q: max_ab |kernel - baseline| / max_ab |baseline|
+              "max_rel_diff_C": float(rel_error(Cout, Cb).max()),
+              "max_rel_diff_G": float(rel_error(Gout, Gb).max())}
+        del Cout, Cb, Gout, Gb, out
         report["evaluation"] = ev
-        print(f"evaluation at {n_eval} q-points:", {k: (f"{v:.3g}") for k, v in ev.items()})
+        print(f"evaluation at {n_eval} q-points:", {k: (f"{v:.3g}" if isinstance(v, float) else v) for k, v in ev.items()})
 
         # 3. time vs error near coordinate planes/axes
         classes = {"isotropic": (iso, dict(lam=2.0, mu=1.0)),
@@ -180,7 +209,8 @@ def main(argv=None):
                    "numpy projector": lambda qq: baseline_projector(qq, W),
                    "Morera B^-1 numeric": lambda qq: morera(qq, W), "Maxwell B^-1 numeric": lambda qq: maxwell(qq, W)}
             qbig = rng.normal(size=(n_eval // 10, 3))
-            times = {k: timed(f, qbig, repeat=2)[0] * 10 for k, f in fns.items()}  # per n_eval points
+            times = {k: t * 10 for k, t in  # per n_eval points
+                     interleaved({k: (lambda f=f: f(qbig)) for k, f in fns.items()}, repeat=2)[0].items()}
             rows = {}
             for d in deltas:
                 qq = near_planes(rng, n_acc, d)
