@@ -1,10 +1,14 @@
 """sympy -> readable, vectorised numpy source, cached in memory and on disk.
 
-A kernel is a plain Python function ``kernel(q, p1, p2, ...)``: ``q`` has shape
+A kernel is a plain Python function ``kernel(q, p1, p2, ..., out=None)``: ``q`` has shape
 ``[..., d]`` and the parameters are scalars; it returns a float64 array
-``[..., rows, cols]``.  The source carries a header naming the expression it was
-generated from and the sympy version, uses common-subexpression elimination, and is
-kept under the cache directory (``$VCTG_CACHE_DIR/kernels``, default
+``[..., rows, cols]`` (written into ``out`` ``[N, rows, cols]`` when given) and evaluates
+``q`` in blocks of ``BLOCK`` points so that a block's temporaries stay in cache.  Two
+generators: :func:`generate_source` prints any matrix entry by entry;
+:func:`generate_projector_source` prints the gauge-free projector as a few stacked numpy
+operations per block (its parameter-only factors formed once per call).  The source
+carries a header naming the expression it was generated from and the sympy version, uses
+common-subexpression elimination, and is kept under the cache directory (``$VCTG_CACHE_DIR/kernels``, default
 ``~/.cache/vctg/kernels``) so a second use in a new process costs one ``exec``.  Files are
 written atomically.
 
@@ -26,11 +30,13 @@ from sympy.printing.numpy import NumPyPrinter
 
 from .fileio import atomic_write_text
 
-__all__ = ["generate_source", "generate_projector_source", "compile_source", "cached_kernel", "cache_dir", "cache_path",
-           "derivation_hash", "clear_memory_cache", "CODEGEN_VERSION", "DERIVATION_SOURCES"]
+__all__ = ["generate_source", "generate_projector_source", "compile_source", "cached_kernel", "cache_dir",
+           "cache_path", "derivation_hash", "clear_memory_cache", "CODEGEN_VERSION", "DERIVATION_SOURCES"]
 
 CODEGEN_VERSION = "5"
-BLOCK = 2048  # q-points per block: temporaries stay in cache (measured: 2048 best of 512..65536)
+# q-points per block: temporaries stay in cache (v4 entry-by-entry kernels: 2048 best of
+# 512..65536; the stacked projector kernels: 2048-4096, flat within the noise of a loaded machine)
+BLOCK = 2048
 _MEMO: dict[str, object] = {}
 
 #: Files of this package whose text determines a generated kernel: the symbolic layer the
@@ -105,7 +111,7 @@ class _Printer(NumPyPrinter):
 
 def generate_source(matrix: sp.Matrix, q_syms, params, func_name: str, description: str,
                     stages=()) -> str:
-    """Source of ``func_name(q, *params)`` evaluating ``matrix`` ``[rows, cols]``.
+    """Source of ``func_name(q, *params, out=None)`` evaluating ``matrix`` ``[rows, cols]``.
 
     ``stages`` is an optional sequence of ``(symbol, expression)`` intermediate
     assignments (evaluated in order) that ``matrix`` may refer to; this keeps structured
