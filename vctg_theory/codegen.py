@@ -153,7 +153,7 @@ def generate_source(matrix: sp.Matrix, q_syms, params, func_name: str, descripti
         lines.append(f"    out[:, {a}, {b}] = {pr.doprint(expr)}")
     # Blocks keep every temporary in cache: numpy expression evaluation is memory bound.
     lines += _outer_function(func_name, description, len(q_syms), rows, cols, pnames,
-                             f"flat[s:s + BLOCK], out[s:s + BLOCK]" + "".join(f", {p}" for p in pnames),
+                             "flat[s:s + BLOCK], out[s:s + BLOCK]" + "".join(f", {p}" for p in pnames),
                              zero_fill=True)
     return _header(description, pr, ()) + "\n".join(lines) + "\n"
 
