@@ -219,9 +219,9 @@ def generate_projector_source(W: sp.Matrix, T: sp.Matrix, q_syms, params, what: 
     of ``G = i V K^-1``.  The parameter-only factors (``W``, the coefficients of ``K`` in the
     monomials ``q_i q_j`` and of ``V`` in ``q``) are formed once per call with common
     subexpressions shared; per block of points ``K`` and ``V`` are two BLAS products,
-    ``K^-1 = adj(K) / det(K)`` is written out symbolically, and ``V K^-1`` and the
-    symmetric ``W - (V K^-1) V^T`` are evaluated on stacked ``[component, point]`` arrays
-    (a handful of numpy calls per block instead of one per entry and operation).
+    ``K^-1 = adj(K) / det(K)`` is written out symbolically, and ``U = V K^-1`` and
+    ``W - U V^T`` are one ``einsum`` each on stacked ``[component, point]`` arrays (a
+    handful of numpy calls per block instead of one per entry and operation).
     """
     if what not in ("correlator", "green"):
         raise ValueError(f"what must be 'correlator' or 'green', got {what!r}")
@@ -283,19 +283,15 @@ def generate_projector_source(W: sp.Matrix, T: sp.Matrix, q_syms, params, what: 
     lines += [
         f"    inv_k *= 1.0/({det})",
         f"    v = (v_coef @ q).reshape({n}, {d}, m)  # V = W T^T",
-        "    u = v[:, 0, None] * inv_k[0]  # U = V K^-1",
-        *[f"    u += v[:, {l}, None] * inv_k[{l}]" for l in range(1, d)],
+        # one einsum pass per product: no [n, d, m] temporaries per term
+        '    u = np.einsum("bkp,klp->blp", v, inv_k)  # U = V K^-1',
     ]
     if what == "green":
         lines.append("    out[...] = u.transpose(2, 0, 1)")
     else:
         lines += [
-            f"    c = np.empty(({n}, {n}, m))",
-            f"    for r in range({n}):  # C = W - U V^T: upper triangle of row r, mirrored",
-            "        row = np.multiply(u[r, 0], v[r:, 0], out=c[r, r:])",
-            *[f"        row += u[r, {l}] * v[r:, {l}]" for l in range(1, d)],
-            "        np.subtract(w[r, r:, None], row, out=row)",
-            "        c[r + 1:, r] = row[1:]",
+            '    c = np.einsum("alp,blp->abp", u, v)  # C = W - U V^T',
+            "    np.subtract(w[:, :, None], c, out=c)",
             "    out[...] = c.transpose(2, 0, 1)",
         ]
     lines += _outer_function(func_name, description, d, rows, cols, pnames,
