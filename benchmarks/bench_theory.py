@@ -123,7 +123,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer points (CI-sized run)")
     ap.add_argument("--repeat", type=int, default=5, help="interleaved rounds of the 10^6-point timing")
+    ap.add_argument("--readme", action="store_true", help="README block from the saved JSON")
     args = ap.parse_args(argv)
+    if args.readme:
+        readme_block(json.loads((RESULTS / "bench_theory.json").read_text()))
+        return
     n_eval = 10 ** 5 if args.quick else 10 ** 6
     n_acc = 40 if args.quick else 200
     RESULTS.mkdir(parents=True, exist_ok=True)
@@ -260,6 +264,23 @@ def main(argv=None):
     atomic_write_text(RESULTS / "bench_theory.json", json.dumps(report, indent=1))
     plot(report, RESULTS / "bench_theory.png")
     print("wrote", RESULTS / "bench_theory.json", RESULTS / "bench_theory.png")
+
+
+def readme_block(report) -> None:
+    """The README's kernel timing sentence, copied from ``bench_theory.json``."""
+    from readme_block import replace_block
+    e, c = report["evaluation"], report["cold_generation_s"]
+    la = f"{e['load_avg_1_5_15_before'][0]:.1f}-{e['load_avg_1_5_15_after'][0]:.1f}"
+    text = (f"{report['n_eval']:.0e} q-points, 3D general 21-parameter class, routes interleaved over "
+            f"{e['repeat']} rounds (minimum), load average {la}: the generated correlator and Green's function "
+            f"kernels take {e['correlator_kernel_s']:.2f} s and {e['green_kernel_s']:.2f} s, "
+            f"{e['correlator_speedup']:.1f}x and {e['green_speedup']:.1f}x faster than batched numpy on the "
+            f"gauge-free projector (CPU {e['cpu_speedup']['correlator']:.1f}x, {e['cpu_speedup']['green']:.1f}x; "
+            f"agreeing to {e['max_rel_diff_C']:.1e} / {e['max_rel_diff_G']:.1e} relative); the isotropic closed "
+            f"form {e['isotropic_speedup']:.1f}x. Cold derive + generate: correlator {c['correlator']:.2f} s, "
+            f"Green's function {c['green']:.2f} s. (From `benchmarks/results/bench_theory.json`.)")
+    replace_block("<!-- bench_theory:begin -->", "<!-- bench_theory:end -->", text)
+    print("README.md: bench_theory block")
 
 
 def plot(report, path):
