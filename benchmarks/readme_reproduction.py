@@ -21,7 +21,7 @@ RESULTS = HERE / "results"
 FORMS = HERE.parent / "derivations" / "paper_forms.md"
 SCREEN = HERE.parent / "derivations" / "screening_forms.md"
 START, END = "<!-- reproduction:begin -->", "<!-- reproduction:end -->"
-AFTER = "<!-- budget:end -->"
+AFTER = None          # the markers sit at the end of README.md
 
 
 def errata(path: Path = FORMS) -> tuple[list, list]:
@@ -116,8 +116,17 @@ def section(res: dict) -> str:
          f"{cfg['packings']['3']} (the paper: 8192 and 27000); P_G and K are scaled to the paper's N (both ∝ N). "
          f"K is fitted with the paper's protocol (mean subtracted, leak not modelled) as the paper did; "
          f"K÷K_ref is relative to 2D A_G = 1.07e-4 / 3D 2.56e-5. From `benchmarks/results/reproduce/"
-         f"matched_{res['tag']}.json` (wall {res['wall_s_total'] / 60:.0f} min).", ""]
+         f"matched_{res['tag']}.json` (its last pass took {res['wall_s_total'] / 60:.0f} min; finished rows of "
+         f"earlier passes are reused).", ""]
     L += table(res)
+    errs = [(r["state"], r["dim"], r["A_G_paper"], r["ratios"]["K"]) for st in ("printed", "matched")
+            for r in res[st] if "K" in r.get("ratios", {})]
+    bad = [e for e in errs if not e[3]["ok"]]
+    L += ["", f"Statistical error of the K ratios: {min(e[3]['rel_err'] for e in errs) * 100:.1f}–"
+          f"{max(e[3]['rel_err'] for e in errs) * 100:.1f} % (target {cfg['max_ratio_err'] * 100:.0f} %)"
+          + ("; above the target: " + ", ".join(f"{d}D A_G {a:.3g} ({s}) {x['rel_err'] * 100:.1f} %, would need "
+                                               f"{x['packings_needed']} packings" for s, d, a, x in bad) if bad else "")
+          + "."]
     L += ["", "Normalisations, tested by computation at the matched state (printed state in the JSON):", ""]
     L += [v for v in verdict_lines({"normalisation": {"matched": res["normalisation"]["matched"]}})]
     L += ["", f"Errata the derivations found in the paper's body and supplement ({len(er)}; from "
