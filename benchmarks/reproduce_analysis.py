@@ -296,7 +296,8 @@ def verdict_lines(res) -> list:
                      f"(per row {', '.join(f'{v:.3g}' for v in fk['values'])}; constant: "
                      f"{'yes' if fk['constant'] else 'no'}, p = {fk['p_constant']:.2g}); on K N/P_G² "
                      f"{fd['mean']:.3g} ± {fd['err']:.2g} (p = {fd['p_constant']:.2g}). Candidate factors "
-                     f"within {PULL_OK:g}σ: K {fk['consistent_factors'] or 'none'}, K N/P_G² {fd['consistent_factors'] or 'none'}."
+                     f"within {PULL_OK:g}σ: K {fk['consistent_factors'] or 'none'}, K N/P_G² {fd['consistent_factors'] or 'none'} "
+                     f"(pulls of K: {', '.join(f'{c} {p:+.1f}σ' for c, p in fk['pulls'].items())}; statistical errors only)."
                      + _fs_text(t["factor_2d"]["finite_size_factor"], 8192))
         if "gap_3d" in t:
             g = t["gap_3d"]
