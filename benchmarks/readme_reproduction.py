@@ -15,6 +15,7 @@ from pathlib import Path
 
 from readme_block import replace_block
 from reproduce_analysis import verdict_lines
+from reproduce_paper import fmt_value
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
@@ -32,12 +33,6 @@ def errata(path: Path = FORMS) -> tuple[list, list]:
     items = [m.group(1).strip() for m in re.finditer(r"^- (.+)$", block, flags=re.M)]
     screening = [i for i in items if "(Screening" in i]
     return [i for i in items if i not in screening], screening
-
-
-def _f(v, e=None, nd=3):
-    if v is None:
-        return "—"
-    return f"{v:.{nd}g}" if e is None else f"{v:.{nd}g} ± {e:.2g}"
 
 
 def _ratio(r):
@@ -63,14 +58,14 @@ def table(res: dict) -> list:
                 cells.append("not run")
                 continue
             s = r["scale_to_paper_N"]
-            c = (f"{_f(r['z_minus_ziso']['mean'], r['z_minus_ziso']['sem'])} / {r['P_G']['mean'] * s:.3g} / "
-                 f"{_f(r['K']['value'] * s, r['K']['stderr'] * s)} / {_ratio(r)}")
+            c = (f"{fmt_value(r['z_minus_ziso']['mean'], r['z_minus_ziso']['sem'])} / {r['P_G']['mean'] * s:.3g} / "
+                 f"{fmt_value(r['K']['value'] * s, r['K']['stderr'] * s)} / {_ratio(r)}")
             cells.append((f"{r['phi_nominal']:.4f} / " if state == "matched" else "") + c)
         m = st.get("matched")
         if m:
             nu, fb = m["nu"], m["force_balanced"].get("nu", {})
-            nus = _f(nu["value"], nu.get("stderr")) if nu["identified"] else "not identified"
-            fbs = _f(fb.get("value"), fb.get("stderr")) if fb.get("value") is not None else "—"
+            nus = fmt_value(nu["value"], nu.get("stderr")) if nu["identified"] else "not identified"
+            fbs = fmt_value(fb.get("value"), fb.get("stderr")) if fb.get("value") is not None else "—"
             cells.append(f"{nus} / {fbs}")
         else:
             cells.append("—")

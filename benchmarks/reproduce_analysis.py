@@ -18,6 +18,8 @@ from scipy import stats
 
 from vctg_theory.fileio import atomic_write_text
 
+from reproduce_paper import fmt_value
+
 HERE = Path(__file__).resolve().parent
 BUDGET = HERE / "results" / "bench_budget.json"
 REF_A_G = {2: 1.07e-4, 3: 2.56e-5}
@@ -247,12 +249,6 @@ def normalisation_tests(res: dict) -> dict:
 
 # -- text and figure -------------------------------------------------------------------------
 
-def _f(v, e=None, nd=3):
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "—"
-    return f"{v:.{nd}g}" if e is None else f"{v:.{nd}g} ± {e:.2g}"
-
-
 def _nu(r):
     nu = r["nu"]
     if not nu["identified"]:
@@ -260,7 +256,7 @@ def _nu(r):
     ci = nu.get("ci68")
     if nu.get("stderr") is None and ci and None not in ci:
         return f"{nu['value']:.3g} [{ci[0]:.3g}, {ci[1]:.3g}]"
-    return _f(nu["value"], nu["stderr"])
+    return fmt_value(nu["value"], nu["stderr"])
 
 
 def row_line(r, match) -> str:
@@ -268,14 +264,14 @@ def row_line(r, match) -> str:
     z = r["z_minus_ziso"]
     zpull = (z["mean"] - p["z_minus_ziso"]) / z["sem"] if z["sem"] else float("nan")
     fb = r["force_balanced"]
-    kfb = _f(fb["K"]["value"] * s, (fb["K"]["stderr"] or 0) * s) if "K" in fb else "—"
+    kfb = fmt_value(fb["K"]["value"] * s, (fb["K"]["stderr"] or 0) * s) if "K" in fb else "—"
     rk = r.get("ratios", {}).get("K")
     rat = (f"{rk['paper']:.3f} / {rk['ours']:.3f} ± {rk['err']:.2g}" + ("" if rk["ok"] else " (> 5 %)")) if rk else "ref"
     pnu = "—" if p["nu"] is None else (f"{p['nu'][0]}–{p['nu'][1]}" if isinstance(p["nu"], list) else f"{p['nu']}")
     return (f"| {r['dim']} | {p['A_G']:.3g} | {r['state']} | {r['phi_nominal']:.4f} | {r['N']} × {r['packings']} | "
-            f"{p['z_minus_ziso']:.3g} / {_f(z['mean'], z['sem'])} ({zpull:+.1f}σ) | {p['phi']:.3f} / "
-            f"{_f(r['phi']['mean'], r['phi']['sem'], 4)} | {p['P_G']:.3g} / {_f(r['P_G']['mean'] * s, (r['P_G']['sem'] or 0) * s)} | "
-            f"{p['K']:.3g} / {_f(r['K']['value'] * s, (r['K']['stderr'] or 0) * s)} | {kfb} | {rat} | {pnu} / {_nu(r)} |")
+            f"{p['z_minus_ziso']:.3g} / {fmt_value(z['mean'], z['sem'])} ({zpull:+.1f}σ) | {p['phi']:.3f} / "
+            f"{fmt_value(r['phi']['mean'], r['phi']['sem'], 4)} | {p['P_G']:.3g} / {fmt_value(r['P_G']['mean'] * s, (r['P_G']['sem'] or 0) * s)} | "
+            f"{p['K']:.3g} / {fmt_value(r['K']['value'] * s, (r['K']['stderr'] or 0) * s)} | {kfb} | {rat} | {pnu} / {_nu(r)} |")
 
 
 def _fs_text(fs, n_paper) -> str:

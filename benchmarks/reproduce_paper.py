@@ -104,7 +104,8 @@ def ratios(rows: list) -> None:
             r["P_G_ratio"] = [r["paper"]["P_G"] / pp0, r["P_G"]["mean"] / p0]
 
 
-def _f(v, e=None, nd=3):
+def fmt_value(v, e=None, nd=3):
+    """``v`` (and ``± e``) to ``nd`` significant figures; None or non-finite -> a dash."""
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "—"
     return f"{v:.{nd}g}" if e is None else f"{v:.{nd}g} ± {e:.2g}"
@@ -124,15 +125,15 @@ def write_markdown(path: Path, res: dict) -> None:
         if nu["identified"]:
             ci = nu["ci68"]      # the profile-likelihood interval where the covariance one is none
             nus = (f"{nu['value']:.3g} [{ci[0]:.3g}, {ci[1]:.3g}]" if ci and None not in ci
-                   else _f(nu["value"], nu["stderr"]))
+                   else fmt_value(nu["value"], nu["stderr"]))
         pnu = "—" if p["nu"] is None else (f"{p['nu'][0]}–{p['nu'][1]}" if isinstance(p["nu"], list) else f"{p['nu']}")
         rat = (f"{r['P_G_ratio'][0]:.3f} / {r['P_G_ratio'][1]:.3f} | {r['K_ratio'][0]:.3f} / {r['K_ratio'][1]:.3f}"
                if "K_ratio" in r else "— | —")
         L.append(f"| {r['dim']} | {p['A_G']:.3g} | {r['N']} × {r['packings']} | {p['phi']:.3f} / "
-                 f"{_f(r['phi']['mean'], r['phi']['sem'], 4)} | {p['z_minus_ziso']:.3g} / "
-                 f"{_f(r['z_minus_ziso']['mean'], r['z_minus_ziso']['sem'])} | {p['P_G']:.3g} / "
-                 f"{_f(r['P_G']['mean'] * s, (r['P_G']['sem'] or 0) * s)} | {p['K']:.3g} / "
-                 f"{_f(r['K']['value'] * s, (r['K']['stderr'] or 0) * s)} | {rat} | {pnu} / {nus} |")
+                 f"{fmt_value(r['phi']['mean'], r['phi']['sem'], 4)} | {p['z_minus_ziso']:.3g} / "
+                 f"{fmt_value(r['z_minus_ziso']['mean'], r['z_minus_ziso']['sem'])} | {p['P_G']:.3g} / "
+                 f"{fmt_value(r['P_G']['mean'] * s, (r['P_G']['sem'] or 0) * s)} | {p['K']:.3g} / "
+                 f"{fmt_value(r['K']['value'] * s, (r['K']['stderr'] or 0) * s)} | {rat} | {pnu} / {nus} |")
     L += ["", "Dimensionless K·N/P_G² (no normalisation convention enters): "
           + ", ".join(f"{r['scene']}: paper {r['K_N_over_P2_paper']:.3g}, ours {r['K_N_over_P2']:.3g}"
                       for r in res["rows"]) + ".", "",
