@@ -16,6 +16,7 @@ without halving the best residual.
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -24,22 +25,19 @@ from vctg_sim.potential import SoftSpheres
 
 
 class Clock:
-    """Accumulated wall and CPU seconds of named phases."""
+    """Accumulated wall and CPU seconds of named phases (``with clock.phase(name): ...``)."""
 
     def __init__(self):
         self.wall, self.cpu = {}, {}
 
+    @contextmanager
     def phase(self, name):
-        clock = self
-
-        class _P:
-            def __enter__(self):
-                self.t = (time.perf_counter(), time.process_time())
-
-            def __exit__(self, *exc):
-                clock.wall[name] = clock.wall.get(name, 0.0) + time.perf_counter() - self.t[0]
-                clock.cpu[name] = clock.cpu.get(name, 0.0) + time.process_time() - self.t[1]
-        return _P()
+        t, c = time.perf_counter(), time.process_time()
+        try:
+            yield
+        finally:
+            self.wall[name] = self.wall.get(name, 0.0) + time.perf_counter() - t
+            self.cpu[name] = self.cpu.get(name, 0.0) + time.process_time() - c
 
 
 def initial_positions(dim, n, seed):
