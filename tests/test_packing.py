@@ -276,7 +276,7 @@ def test_boundary_pairs_separation_exact():
     x = np.array([[0.99512345678901234, 0.5], [0.00312345678901234, 0.5 + 1e-3]])
     s.forces(x)
     dr, r = s._separations(x)
-    k = 0 if s.nl.i[0] == 0 else None
+    k = 0 if s.pairs[0][0] == 0 else None
     assert k == 0
     exact = Fr(x[0, 0]) - Fr(x[1, 0]) - 1
     assert abs(Fr(dr[0, 0]) - exact) <= Fr(2.0 ** -60)

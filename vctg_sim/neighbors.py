@@ -184,8 +184,12 @@ class NeighborList:
         d = np.asarray(positions) - self.x_ref
         return float(np.sqrt(rownorm2(d).max())) if d.size else 0.0
 
-    def update(self, positions) -> bool:
+    def update(self, positions, bound: float | None = None) -> bool:
         """Rebuild if needed (max displacement > skin/2). Returns True if rebuilt.
+
+        ``bound``: optional upper bound on every grain's displacement since the build
+        (box units), known to the caller; at or below ``skin/2`` it settles the question
+        without a pass over ``positions`` (the decision is the same as without it).
 
         Adaptive skin (``adaptive=True``): if the list lived fewer than 16 updates the
         skin grows x1.5 (at most 4x the base skin, e.g. while random initial overlaps
@@ -195,6 +199,8 @@ class NeighborList:
             self.build(positions)
             return True
         self._calls += 1
+        if bound is not None and bound <= 0.5 * self.skin:
+            return False
         d = np.abs(np.asarray(positions) - self.x_ref).max() if self.x_ref.size else 0.0
         # cheap bound first: |d| <= sqrt(dim) * max component
         if d * np.sqrt(self.x_ref.shape[1]) <= 0.5 * self.skin:

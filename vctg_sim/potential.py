@@ -34,6 +34,7 @@ __all__ = [
     "energy_and_forces",
     "SoftSpheres",
     "OVERLAP_NOISE",
+    "CONTACT_SKIN",
 ]
 
 
@@ -111,6 +112,9 @@ def energy_and_forces(positions, radii, i, j, shift=None, box: float = 1.0,
 #: relative overlaps below this are float64 round-off (positions carry ~1e-16 error)
 OVERLAP_NOISE = 1e-13
 
+#: default contact-subset margin of :class:`SoftSpheres`, in units of the Verlet skin
+CONTACT_SKIN = 0.25
+
 
 class SoftSpheres:
     """Fast force/energy evaluator for the one-sided harmonic law with a Verlet list.
@@ -122,19 +126,29 @@ class SoftSpheres:
         rectangular; the neighbour list then stores lattice shifts ``h n``).
     eps : energy scale.
     skin : Verlet skin (default 0.2 small-grain diameters, as the jax-md peer).
+    contact_skin : margin of the *contact subset* (box units; default ``CONTACT_SKIN``
+        times the skin; ``0`` evaluates the whole Verlet list, as before): the pairs of
+        the Verlet list closer than ``a_ij + contact_skin``.  While no grain has moved
+        more than ``contact_skin / 2`` since the subset was taken, no pair outside it can
+        touch, so its force is exactly zero and leaving it out changes no bit of the net
+        forces (the subset keeps the list's pair order, and adding ``+-0.0`` to a sum is
+        exact).  Near jamming the subset is the contact network plus a thin shell
+        (measured: about 0.75 (2D) / 0.5 (3D) of the Verlet list), and it lives for many
+        iterations because the grains barely move.
 
     Calling :meth:`forces` / :meth:`energy_forces` with positions ``[n, dim]``
     (unwrapped allowed; optional compensated low part ``lo [n, dim]``) updates the
-    neighbour list when needed. Per-pair arrays that only change at a rebuild
-    (``1/a_ij``, boundary-pair indices and shifts) are cached, so one evaluation is
-    ``2 dim`` column gathers (``np.take``), ~10 elementwise passes and ``dim``
-    sparse-incidence (CSC) scatters (no BLAS, no Python loop over pairs). Pairs across the
-    periodic boundary get exact separations (TwoSum), so forces are accurate to
-    ~1e-14 of the mean contact force even at N ~ 3e4.
+    neighbour list and the subset when needed.  Per-pair arrays that only change at a
+    rebuild (``1/a_ij``, flat gather indices, boundary-pair indices and shifts, the signed
+    incidence matrix) are cached, so one evaluation is two flat gathers, ~9 elementwise
+    passes and one sparse-incidence (CSC) scatter for all components (no BLAS, no Python
+    loop over pairs or components).  Pairs across the periodic boundary get exact
+    separations (TwoSum), so forces are accurate to ~1e-14 of the mean contact force even
+    at N ~ 3e4.
     """
 
     def __init__(self, radii, box: float = 1.0, eps: float = 1.0, skin: float | None = None,
-                 neighbor_method: str = "auto"):
+                 neighbor_method: str = "auto", contact_skin: float | None = None):
         self.radii = np.asarray(radii, dtype=np.float64)
         if self.radii.ndim != 1 or self.radii.size < 2:
             raise ValueError("radii must be a 1-d array of at least 2 grains")
@@ -154,71 +168,131 @@ class SoftSpheres:
                 " too few grains, or remap the cell (Cell.remapped)")
         self.n = self.radii.size
         self.nl = NeighborList(self.radii, self.box, skin, neighbor_method)
+        if contact_skin is None:
+            contact_skin = CONTACT_SKIN * self.nl.base_skin
+        if not (np.isfinite(contact_skin) and contact_skin >= 0):
+            raise ValueError(f"contact_skin must be finite and >= 0 (box units), got {contact_skin!r}")
+        self.contact_skin = float(contact_skin)
         self._version = -1
+        self._subset_ref = None       # positions [n, dim] where the contact subset was taken
         self.n_evals = 0
+        self.n_subset_builds = 0
+
+    # ----------------------------------------------------------------- pair bookkeeping
+    def _activate(self, i, j, shift, a_ij):
+        """Make pairs ``i, j [m]`` (shifts ``[m, dim]``, contact distances ``[m]``) the
+        evaluated set: flat gather indices, boundary pairs, ``1/a`` and the incidence matrix."""
+        n, dim, m = self.n, shift.shape[1], i.size
+        self._i, self._j, self._a = i, j, a_ij
+        comp = np.arange(dim)[:, None]
+        # component-major flat indices into x.reshape(-1) (x is [n, dim], C order)
+        self._I = (i[None, :] * dim + comp).reshape(-1)
+        self._J = (j[None, :] * dim + comp).reshape(-1)
+        self._inv_a = 1.0 / a_ij
+        self._eps_inv_a = self.eps * self._inv_a
+        self._eps_inv_a2 = self._eps_inv_a * self._inv_a
+        # only pairs across the periodic boundary need an image shift
+        shift_flat = np.ascontiguousarray(shift.T).reshape(-1)
+        self._bpos = np.flatnonzero(shift_flat)
+        self._bshift = shift_flat[self._bpos]
+        self._bI, self._bJ = self._I[self._bpos], self._J[self._bpos]
+        # signed incidence matrix [n dim, dim m] in CSC form: one product scatters +f to
+        # (i, k) and -f to (j, k) for every component in one C loop, in pair order
+        ind = np.empty(2 * dim * m, dtype=np.int64)
+        ind[0::2] = self._I
+        ind[1::2] = self._J
+        data = np.empty(2 * dim * m)
+        data[0::2] = 1.0
+        data[1::2] = -1.0
+        self._B = _sparse.csc_matrix((data, ind, np.arange(0, 2 * dim * m + 1, 2)),
+                                     shape=(n * dim, dim * m))
+
+    def _take_subset(self, x):
+        """Restrict the evaluated set to the Verlet pairs closer than ``a_ij + contact_skin``."""
+        nl = self.nl
+        self._activate(nl.i, nl.j, nl.shift, nl.a_ij)
+        _, r = self._separations_active(x, None)
+        keep = np.flatnonzero(r < nl.a_ij + self.contact_skin)
+        self._activate(nl.i[keep], nl.j[keep], nl.shift[keep], nl.a_ij[keep])
+        self._subset_ref = x.copy()
+        # displacement since the Verlet build, to bound it later without a pass over x
+        self._moved_at_subset = nl.max_displacement(x)
+        self.n_subset_builds += 1
+
+    def _subset_bound(self, x):
+        """An upper bound on any grain's displacement since the subset was taken, or None
+        when it may exceed ``contact_skin / 2`` (the subset must be retaken)."""
+        if self._subset_ref is None or self._subset_ref.shape != x.shape:
+            return None
+        half = 0.5 * self.contact_skin
+        d = np.abs(x - self._subset_ref).max() * np.sqrt(x.shape[1])   # >= the Euclidean max
+        if d > half:
+            d = float(np.sqrt(rownorm2(x - self._subset_ref).max()))
+            if d > half:
+                return None
+        return d
 
     def _refresh(self, x):
-        self.nl.update(x)
-        if self._version != self.nl.n_builds:
-            nl = self.nl
-            self._inv_a = 1.0 / nl.a_ij
-            self._eps_inv_a = self.eps * self._inv_a
-            self._eps_inv_a2 = self._eps_inv_a * self._inv_a
-            # only pairs across the periodic boundary need an image shift
-            self._shift_idx = [np.flatnonzero(nl.shift[:, k]) for k in range(x.shape[1])]
-            self._shift_val = [nl.shift[idx, k] for k, idx in enumerate(self._shift_idx)]
-            # signed incidence matrix [n, m] in CSC form: B @ f_k scatters +f to i and
-            # -f to j in one C loop (~1.6x faster than two weighted bincounts)
-            m = nl.i.size
-            ind = np.empty(2 * m, dtype=np.int64)
-            ind[0::2] = nl.i
-            ind[1::2] = nl.j
-            data = np.empty(2 * m)
-            data[0::2] = 1.0
-            data[1::2] = -1.0
-            self._B = _sparse.csc_matrix((data, ind, np.arange(0, 2 * m + 1, 2)),
-                                         shape=(self.n, m))
-            self._ib = [nl.i[idx] for idx in self._shift_idx]
-            self._jb = [nl.j[idx] for idx in self._shift_idx]
-            self._version = nl.n_builds
+        if self.contact_skin == 0.0:
+            self.nl.update(x)
+            if self._version != self.nl.n_builds:
+                self._activate(self.nl.i, self.nl.j, self.nl.shift, self.nl.a_ij)
+                self._version = self.nl.n_builds
+            return
+        moved = self._subset_bound(x) if self._version == self.nl.n_builds else None
+        # while the subset holds, (its bound + the displacement at which it was taken) bounds
+        # the Verlet-list displacement: the list then skips its own pass over x
+        bound = None if moved is None else (moved + self._moved_at_subset) * (1.0 + 1e-12)
+        self.nl.update(x, bound)
+        if moved is None or self._version != self.nl.n_builds:
+            self._version = self.nl.n_builds
+            self._take_subset(x)
+
+    @property
+    def pairs(self):
+        """The evaluated pairs ``(i [m], j [m])`` (the contact subset, or the whole Verlet
+        list with ``contact_skin=0``), in Verlet-list order."""
+        return self._i, self._j
 
     def _separations(self, x, lo=None):
         """Pair separations ``dr [dim, m]`` (component-major) and distances ``r [m]``."""
         self._refresh(x)
-        nl = self.nl
-        i, j = nl.i, nl.j
+        return self._separations_active(x, lo)
+
+    def _separations_active(self, x, lo):
         dim = x.shape[1]
-        dr = np.empty((dim, i.size))
-        for k in range(dim):          # np.take on a contiguous column is ~10x x[i]
-            xk = np.ascontiguousarray(x[:, k])
-            np.subtract(np.take(xk, i), np.take(xk, j), out=dr[k])
-            lodiff = None
-            if lo is not None:
-                lk = np.ascontiguousarray(lo[:, k])
-                lodiff = np.take(lk, i) - np.take(lk, j)
-                dr[k] += lodiff
-            idx = self._shift_idx[k]
-            if idx.size:
-                # Pairs across the boundary: x_i - x_j ~ +-L rounds at ulp(L) ~ 1e-16,
-                # which the stiffness eps/a^2 turns into a 1e-12 force error. Recover the
-                # exact rounding error (TwoSum), add the shift exactly (Sterbenz), then it.
-                a = np.take(xk, self._ib[k])
-                b = np.take(xk, self._jb[k])
-                d = a - b
-                bb = d - a
-                e = (a - (d - bb)) - (b + bb)
-                d += self._shift_val[k]
-                d += e
-                if lodiff is not None:
-                    d += lodiff[idx]
-                dr[k, idx] = d
-        r2 = dr[0] * dr[0]
-        for k in range(1, dim):
-            r2 += dr[k] * dr[k]
+        xf = x.reshape(-1)
+        dr = xf[self._I]              # fancy indexing: ~2x np.take on numpy 2.x
+        dr -= xf[self._J]
+        lodiff = None
+        if lo is not None:
+            lf = np.ascontiguousarray(lo, dtype=np.float64).reshape(-1)
+            lodiff = lf[self._I]
+            lodiff -= lf[self._J]
+            dr += lodiff
+        if self._bpos.size:
+            # Pairs across the boundary: x_i - x_j ~ +-L rounds at ulp(L) ~ 1e-16, which
+            # the stiffness eps/a^2 turns into a 1e-12 force error. Recover the exact
+            # rounding error (TwoSum), add the shift exactly (Sterbenz), then it.
+            a = xf[self._bI]
+            b = xf[self._bJ]
+            d = a - b
+            bb = d - a
+            e = (a - (d - bb)) - (b + bb)
+            d += self._bshift
+            d += e
+            if lodiff is not None:
+                d += lodiff[self._bpos]
+            dr[self._bpos] = d
+        dr = dr.reshape(dim, -1)
+        sq = dr * dr
+        r2 = sq[0] + sq[1]
+        for k in range(2, dim):
+            r2 += sq[k]
         return dr, np.sqrt(r2, out=r2)
 
     def _pair(self, x, lo=None):
-        """Per-pair ``(dr [dim, m] (component-major), r, overlap, |f|/r)``.
+        """Per-pair ``(dr [dim, m] (component-major), r, overlap, |f|/r)`` on :attr:`pairs`.
 
         ``lo`` ``[n, dim]`` (optional) is the low-order part of compensated positions
         ``x + lo`` (see :func:`vctg_sim.vecops.two_sum_add`): separations are then accurate to ~1e-18
@@ -235,7 +309,7 @@ class SoftSpheres:
 
     def _fr(self, x, lo=None):
         """Hot path: ``(dr [dim, m], |f|/r [m])`` with
-        ``|f|/r = max(eps/(a r) - eps/a^2, 0)`` (5 array passes instead of 8)."""
+        ``|f|/r = max(eps/(a r) - eps/a^2, 0)`` (4 array passes instead of 8)."""
         dr, r = self._separations(x, lo)
         with np.errstate(divide="ignore", invalid="ignore"):
             fr = np.divide(self._eps_inv_a, r, out=r)
@@ -245,19 +319,20 @@ class SoftSpheres:
             fr[~np.isfinite(fr)] = 0.0
         return dr, fr
 
-    def _scatter_forces(self, fT, n):
-        """Net forces ``[n, dim]`` from pair forces ``fT [dim, m]`` (on i from j)."""
-        out = np.empty((n, fT.shape[0]))
-        if fT.shape[1] == 0:
-            out[:] = 0.0
-            return out
-        for k in range(fT.shape[0]):
-            out[:, k] = self._B @ fT[k]
-        return out
+    def _scatter_forces(self, f, n):
+        """Net forces ``[n, dim]`` from pair forces ``f [dim, m]`` (on i from j)."""
+        if f.shape[1] == 0:
+            return np.zeros((n, f.shape[0]))
+        return (self._B @ f.reshape(-1)).reshape(n, f.shape[0])
+
+    @staticmethod
+    def _positions(x):
+        x = np.asarray(x, dtype=np.float64)
+        return x if x.flags.c_contiguous else np.ascontiguousarray(x)
 
     def forces(self, x, lo=None) -> np.ndarray:
         """Net force on every grain ``[n, dim]`` at positions ``x (+ lo)``."""
-        x = np.asarray(x, dtype=np.float64)
+        x = self._positions(x)
         dr, fr = self._fr(x, lo)
         dr *= fr
         self.n_evals += 1
@@ -265,7 +340,7 @@ class SoftSpheres:
 
     def energy_forces(self, x, lo=None):
         """``(energy, forces [n, dim])``."""
-        x = np.asarray(x, dtype=np.float64)
+        x = self._positions(x)
         dr, r, ov, fr = self._pair(x, lo)
         e = 0.5 * self.eps * float(np.einsum("i,i->", ov, ov))
         dr *= fr
@@ -273,7 +348,7 @@ class SoftSpheres:
         return e, self._scatter_forces(dr, x.shape[0])
 
     def energy(self, x, lo=None) -> float:
-        x = np.asarray(x, dtype=np.float64)
+        x = self._positions(x)
         _, _, ov, _ = self._pair(x, lo)
         return 0.5 * self.eps * float(np.einsum("i,i->", ov, ov))
 
@@ -284,7 +359,7 @@ class SoftSpheres:
         not count as contacts here, so an unjammed state whose residual overlaps are
         pure round-off is recognised as force free.
         """
-        x = np.asarray(x, dtype=np.float64)
+        x = self._positions(x)
         _, r, ov, fr = self._pair(x, lo)
         m = ov > OVERLAP_NOISE
         nc = int(m.sum())
@@ -296,9 +371,8 @@ class SoftSpheres:
         Returns ``(contacts [c, 2], f [c, dim] on contacts[:,0] from contacts[:,1],
         dr [c, dim] = x_i - x_j (periodic), a_ij [c])``.
         """
-        x = np.asarray(x, dtype=np.float64)
+        x = self._positions(x)
         dr, r, ov, fr = self._pair(x, lo)
         m = ov > 0.0
-        nl = self.nl
         drm = np.ascontiguousarray(dr[:, m].T)
-        return (np.stack([nl.i[m], nl.j[m]], axis=1), drm * fr[m, None], drm, nl.a_ij[m])
+        return (np.stack([self._i[m], self._j[m]], axis=1), drm * fr[m, None], drm, self._a[m])
