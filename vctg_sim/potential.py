@@ -116,6 +116,42 @@ OVERLAP_NOISE = 1e-13
 CONTACT_SKIN = 0.25
 
 
+#: a contact subset that expires within this many evaluations widens its margin x1.5
+SUBSET_MIN_LIFE = 20
+
+
+class _PairSet:
+    """The evaluated pairs ``i, j [m]`` (shifts ``[m, dim]``, contact distances ``a [m]``)
+    with what one force evaluation needs: component-major flat gather indices ``I, J
+    [dim m]`` into ``x.reshape(-1)`` (``x [n, dim]`` in C order), the boundary pairs' flat
+    positions, indices and shifts, ``1/a``, ``eps/a``, ``eps/a^2``, and the signed
+    incidence matrix ``B [n dim, dim m]`` (CSC) that scatters +f to ``(i, k)`` and -f to
+    ``(j, k)`` for every component in one C loop, in pair order."""
+
+    def __init__(self, i, j, shift, a, n, eps):
+        dim, m = shift.shape[1], i.size
+        self.i, self.j, self.a = i, j, a
+        comp = np.arange(dim)[:, None]
+        self.I = (i[None, :] * dim + comp).reshape(-1)
+        self.J = (j[None, :] * dim + comp).reshape(-1)
+        self.inv_a = 1.0 / a
+        self.eps_inv_a = eps * self.inv_a
+        self.eps_inv_a2 = self.eps_inv_a * self.inv_a
+        # only pairs across the periodic boundary need an image shift
+        shift_flat = np.ascontiguousarray(shift.T).reshape(-1)
+        self.bpos = np.flatnonzero(shift_flat)
+        self.bshift = shift_flat[self.bpos]
+        self.bI, self.bJ = self.I[self.bpos], self.J[self.bpos]
+        ind = np.empty(2 * dim * m, dtype=np.int64)
+        ind[0::2] = self.I
+        ind[1::2] = self.J
+        data = np.empty(2 * dim * m)
+        data[0::2] = 1.0
+        data[1::2] = -1.0
+        self.B = _sparse.csc_matrix((data, ind, np.arange(0, 2 * dim * m + 1, 2)),
+                                    shape=(n * dim, dim * m))
+
+
 class SoftSpheres:
     """Fast force/energy evaluator for the one-sided harmonic law with a Verlet list.
 
@@ -173,58 +209,63 @@ class SoftSpheres:
         if not (np.isfinite(contact_skin) and contact_skin >= 0):
             raise ValueError(f"contact_skin must be finite and >= 0 (box units), got {contact_skin!r}")
         self.contact_skin = float(contact_skin)
+        self._skin_c = self.contact_skin     # current (adaptive) subset margin
         self._version = -1
-        self._subset_ref = None       # positions [n, dim] where the contact subset was taken
+        self._full = self._act = None        # _PairSet of the Verlet list / the evaluated pairs
+        self._subset_ref = None              # positions [n, dim] where the subset was taken
         self.n_evals = 0
         self.n_subset_builds = 0
 
     # ----------------------------------------------------------------- pair bookkeeping
-    def _activate(self, i, j, shift, a_ij):
-        """Make pairs ``i, j [m]`` (shifts ``[m, dim]``, contact distances ``[m]``) the
-        evaluated set: flat gather indices, boundary pairs, ``1/a`` and the incidence matrix."""
-        n, dim, m = self.n, shift.shape[1], i.size
-        self._i, self._j, self._a = i, j, a_ij
-        comp = np.arange(dim)[:, None]
-        # component-major flat indices into x.reshape(-1) (x is [n, dim], C order)
-        self._I = (i[None, :] * dim + comp).reshape(-1)
-        self._J = (j[None, :] * dim + comp).reshape(-1)
-        self._inv_a = 1.0 / a_ij
-        self._eps_inv_a = self.eps * self._inv_a
-        self._eps_inv_a2 = self._eps_inv_a * self._inv_a
-        # only pairs across the periodic boundary need an image shift
-        shift_flat = np.ascontiguousarray(shift.T).reshape(-1)
-        self._bpos = np.flatnonzero(shift_flat)
-        self._bshift = shift_flat[self._bpos]
-        self._bI, self._bJ = self._I[self._bpos], self._J[self._bpos]
-        # signed incidence matrix [n dim, dim m] in CSC form: one product scatters +f to
-        # (i, k) and -f to (j, k) for every component in one C loop, in pair order
-        ind = np.empty(2 * dim * m, dtype=np.int64)
-        ind[0::2] = self._I
-        ind[1::2] = self._J
-        data = np.empty(2 * dim * m)
-        data[0::2] = 1.0
-        data[1::2] = -1.0
-        self._B = _sparse.csc_matrix((data, ind, np.arange(0, 2 * dim * m + 1, 2)),
-                                     shape=(n * dim, dim * m))
+    def _refresh(self, x):
+        nl = self.nl
+        subset = self._act is not None and self._act is not self._full
+        moved = self._subset_bound(x) if subset and self._version == nl.n_builds else None
+        if moved is not None:
+            # while the subset holds, (its bound + the displacement at which it was taken)
+            # bounds the Verlet-list displacement: the list skips its own pass over x
+            self._subset_calls += 1
+            nl.update(x, (moved + self._moved_at_subset) * (1.0 + 1e-12))
+        else:
+            nl.update(x)
+        if self._version != nl.n_builds:
+            self._version = nl.n_builds
+            self._full = _PairSet(nl.i, nl.j, nl.shift, nl.a_ij, self.n, self.eps)
+            self._act = self._full
+            # a new Verlet list: try the subset again, with a margin shrunk towards the base
+            self._skin_c = max(self._skin_c / 1.5, self.contact_skin)
+            if self._skin_c < nl.skin:
+                self._take_subset(x)
+        elif subset and moved is None:
+            # the subset expired: a short-lived one widens the margin (as the Verlet skin)
+            if self._subset_calls < SUBSET_MIN_LIFE:
+                self._skin_c *= 1.5
+            if self._skin_c < nl.skin:
+                self._take_subset(x)
+            else:
+                self._act = self._full
 
     def _take_subset(self, x):
-        """Restrict the evaluated set to the Verlet pairs closer than ``a_ij + contact_skin``."""
-        nl = self.nl
-        self._activate(nl.i, nl.j, nl.shift, nl.a_ij)
+        """Evaluate only the Verlet pairs closer than ``a_ij + margin``."""
+        full = self._full
+        self._act = full
         _, r = self._separations_active(x, None)
-        keep = np.flatnonzero(r < nl.a_ij + self.contact_skin)
-        self._activate(nl.i[keep], nl.j[keep], nl.shift[keep], nl.a_ij[keep])
+        keep = np.flatnonzero(r < full.a + self._skin_c)
+        nl = self.nl
+        self._act = _PairSet(nl.i[keep], nl.j[keep], nl.shift[keep], nl.a_ij[keep],
+                             self.n, self.eps)
         self._subset_ref = x.copy()
+        self._subset_calls = 0
         # displacement since the Verlet build, to bound it later without a pass over x
         self._moved_at_subset = nl.max_displacement(x)
         self.n_subset_builds += 1
 
     def _subset_bound(self, x):
         """An upper bound on any grain's displacement since the subset was taken, or None
-        when it may exceed ``contact_skin / 2`` (the subset must be retaken)."""
-        if self._subset_ref is None or self._subset_ref.shape != x.shape:
+        when it may exceed half the margin (the subset must be retaken)."""
+        if self._subset_ref.shape != x.shape:
             return None
-        half = 0.5 * self.contact_skin
+        half = 0.5 * self._skin_c
         d = np.abs(x - self._subset_ref).max() * np.sqrt(x.shape[1])   # >= the Euclidean max
         if d > half:
             d = float(np.sqrt(rownorm2(x - self._subset_ref).max()))
@@ -232,27 +273,11 @@ class SoftSpheres:
                 return None
         return d
 
-    def _refresh(self, x):
-        if self.contact_skin == 0.0:
-            self.nl.update(x)
-            if self._version != self.nl.n_builds:
-                self._activate(self.nl.i, self.nl.j, self.nl.shift, self.nl.a_ij)
-                self._version = self.nl.n_builds
-            return
-        moved = self._subset_bound(x) if self._version == self.nl.n_builds else None
-        # while the subset holds, (its bound + the displacement at which it was taken) bounds
-        # the Verlet-list displacement: the list then skips its own pass over x
-        bound = None if moved is None else (moved + self._moved_at_subset) * (1.0 + 1e-12)
-        self.nl.update(x, bound)
-        if moved is None or self._version != self.nl.n_builds:
-            self._version = self.nl.n_builds
-            self._take_subset(x)
-
     @property
     def pairs(self):
         """The evaluated pairs ``(i [m], j [m])`` (the contact subset, or the whole Verlet
         list with ``contact_skin=0``), in Verlet-list order."""
-        return self._i, self._j
+        return self._act.i, self._act.j
 
     def _separations(self, x, lo=None):
         """Pair separations ``dr [dim, m]`` (component-major) and distances ``r [m]``."""
@@ -260,30 +285,31 @@ class SoftSpheres:
         return self._separations_active(x, lo)
 
     def _separations_active(self, x, lo):
+        ps = self._act
         dim = x.shape[1]
         xf = x.reshape(-1)
-        dr = xf[self._I]              # fancy indexing: ~2x np.take on numpy 2.x
-        dr -= xf[self._J]
+        dr = xf[ps.I]                 # fancy indexing: ~2x np.take on numpy 2.x
+        dr -= xf[ps.J]
         lodiff = None
         if lo is not None:
             lf = np.ascontiguousarray(lo, dtype=np.float64).reshape(-1)
-            lodiff = lf[self._I]
-            lodiff -= lf[self._J]
+            lodiff = lf[ps.I]
+            lodiff -= lf[ps.J]
             dr += lodiff
-        if self._bpos.size:
+        if ps.bpos.size:
             # Pairs across the boundary: x_i - x_j ~ +-L rounds at ulp(L) ~ 1e-16, which
             # the stiffness eps/a^2 turns into a 1e-12 force error. Recover the exact
             # rounding error (TwoSum), add the shift exactly (Sterbenz), then it.
-            a = xf[self._bI]
-            b = xf[self._bJ]
+            a = xf[ps.bI]
+            b = xf[ps.bJ]
             d = a - b
             bb = d - a
             e = (a - (d - bb)) - (b + bb)
-            d += self._bshift
+            d += ps.bshift
             d += e
             if lodiff is not None:
-                d += lodiff[self._bpos]
-            dr[self._bpos] = d
+                d += lodiff[ps.bpos]
+            dr[ps.bpos] = d
         dr = dr.reshape(dim, -1)
         sq = dr * dr
         r2 = sq[0] + sq[1]
@@ -299,10 +325,10 @@ class SoftSpheres:
         instead of the ~1e-16 rounding of coordinates in [0, 1).
         """
         dr, r = self._separations(x, lo)
-        ov = 1.0 - r * self._inv_a
+        ov = 1.0 - r * self._act.inv_a
         np.maximum(ov, 0.0, out=ov)
         with np.errstate(divide="ignore", invalid="ignore"):
-            fr = self._eps_inv_a * ov / r
+            fr = self._act.eps_inv_a * ov / r
         if not np.all(r > 0):
             fr[r == 0] = 0.0          # coincident centres: no defined direction
         return dr, r, ov, fr
@@ -312,8 +338,8 @@ class SoftSpheres:
         ``|f|/r = max(eps/(a r) - eps/a^2, 0)`` (4 array passes instead of 8)."""
         dr, r = self._separations(x, lo)
         with np.errstate(divide="ignore", invalid="ignore"):
-            fr = np.divide(self._eps_inv_a, r, out=r)
-        fr -= self._eps_inv_a2
+            fr = np.divide(self._act.eps_inv_a, r, out=r)
+        fr -= self._act.eps_inv_a2
         np.maximum(fr, 0.0, out=fr)
         if not fr.max(initial=0.0) < np.inf:   # coincident centres (r = 0): no direction
             fr[~np.isfinite(fr)] = 0.0
@@ -323,7 +349,7 @@ class SoftSpheres:
         """Net forces ``[n, dim]`` from pair forces ``f [dim, m]`` (on i from j)."""
         if f.shape[1] == 0:
             return np.zeros((n, f.shape[0]))
-        return (self._B @ f.reshape(-1)).reshape(n, f.shape[0])
+        return (self._act.B @ f.reshape(-1)).reshape(n, f.shape[0])
 
     @staticmethod
     def _positions(x):
@@ -375,4 +401,5 @@ class SoftSpheres:
         dr, r, ov, fr = self._pair(x, lo)
         m = ov > 0.0
         drm = np.ascontiguousarray(dr[:, m].T)
-        return (np.stack([self._i[m], self._j[m]], axis=1), drm * fr[m, None], drm, self._a[m])
+        ps = self._act
+        return (np.stack([ps.i[m], ps.j[m]], axis=1), drm * fr[m, None], drm, ps.a[m])
