@@ -35,7 +35,8 @@ from scipy.optimize import minimize as sp_minimize
 from .vecops import dot, rownorm2, two_sum_add
 
 __all__ = ["MinimizeResult", "fire", "conjugate_gradient", "lbfgs", "force_residual",
-           "minimize", "METHODS"]
+           "minimize", "METHODS", "ConvergenceMonitor", "finish_minimization", "step_positions",
+           "check_minimizer_inputs"]
 
 #: the minimisers :func:`minimize` dispatches to
 METHODS = ("fire", "cg", "lbfgs")
@@ -72,7 +73,7 @@ def force_residual(model, x, f_ext=None, x_lo=None) -> float:
     return float(np.sqrt(rownorm2(F).max())) / scale
 
 
-def _check_inputs(x, f_ext):
+def check_minimizer_inputs(x, f_ext):
     x = np.array(x, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] not in (2, 3):
         raise ValueError(f"positions must have shape [n, 2] or [n, 3], got {x.shape}")
@@ -87,8 +88,8 @@ def _check_inputs(x, f_ext):
     return x, f_ext
 
 
-class _Monitor:
-    """Convergence / stall bookkeeping shared by the minimisers."""
+class ConvergenceMonitor:
+    """Convergence / stall bookkeeping shared by the minimisers (and :mod:`vctg_sim.fire_many`)."""
 
     def __init__(self, model, ftol, stall_window, check_every):
         self.model, self.ftol = model, ftol
@@ -100,9 +101,12 @@ class _Monitor:
 
     def residual(self, it, x, F, lo=None):
         """Relative residual for net force ``F`` (already including f_ext)."""
+        return self.residual_of_max(it, x, float(np.sqrt(rownorm2(F).max())), lo)
+
+    def residual_of_max(self, it, x, fmax, lo=None):
+        """Relative residual from ``fmax = max_g |F_g|`` (units of force)."""
         if self.scale is None or it % self.check_every == 0:
             self.scale, _ = _force_scale(self.model, x, lo)
-        fmax = float(np.sqrt(rownorm2(F).max()))
         res = fmax / self.scale
         if res <= self.ftol:          # confirm with a fresh force scale
             self.scale, _ = _force_scale(self.model, x, lo)
@@ -153,14 +157,14 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         stiffness eps/a^2 times the 1e-16 coordinate rounding is a force of order
         1e-12 of the mean contact force).
     """
-    x, f_ext = _check_inputs(x0, f_ext)
+    x, f_ext = check_minimizer_inputs(x0, f_ext)
     lo = None if x0_lo is None else np.array(x0_lo, dtype=np.float64)
     a_min = float(model.radii.min())
     tau = 2.0 * a_min / np.sqrt(model.eps)
     dt0 = 0.05 * tau if dt is None else float(dt)
     dt_max, dt_min = dt_max_factor * dt0, dt_min_factor * dt0
     max_step = 0.5 * a_min if max_step is None else float(max_step)
-    mon = _Monitor(model, ftol, stall_window, check_every=50)
+    mon = ConvergenceMonitor(model, ftol, stall_window, check_every=50)
 
     v = np.zeros_like(x)
     F = model.forces(x, lo)
@@ -189,7 +193,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
                 if dtc * f_dec >= dt_min:
                     dtc *= f_dec
                 alpha = alpha0
-            _step(x, lo, -0.5 * dtc * v)        # half step back
+            step_positions(x, lo, -0.5 * dtc * v)        # half step back
             v[:] = 0.0
         # semi-implicit Euler with FIRE mixing of the updated velocity
         v += dtc * F
@@ -203,7 +207,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         smax = np.abs(step).max()
         if smax > max_step:
             step *= max_step / smax
-        _step(x, lo, step)
+        step_positions(x, lo, step)
         if lo is None and res < compensate_below:
             lo = np.zeros_like(x)
         F = model.forces(x, lo)
@@ -211,17 +215,17 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
             F += f_ext
         res = mon.residual(it, x, F, lo)
         reason = mon.status(it, res)
-    return _finish(model, x, lo, f_ext, reason, it, mon)
+    return finish_minimization(model, x, lo, f_ext, reason, it, mon)
 
 
-def _step(x, lo, step):
+def step_positions(x, lo, step):
     if lo is None:
         x += step
     else:
         two_sum_add(x, lo, step)
 
 
-def _finish(model, x, lo, f_ext, reason, it, mon):
+def finish_minimization(model, x, lo, f_ext, reason, it, mon):
     res = force_residual(model, x, f_ext, lo)
     e = model.energy(x, lo)
     if f_ext is not None:
@@ -293,12 +297,12 @@ def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int
     whenever the direction is not a descent direction. ``x0_lo``, ``compensate_below``:
     compensated positions as in :func:`fire`.
     """
-    x, f_ext = _check_inputs(x0, f_ext)
+    x, f_ext = check_minimizer_inputs(x0, f_ext)
     lo = None if x0_lo is None else np.array(x0_lo, dtype=np.float64)
     a_min = float(model.radii.min())
     max_step = 0.1 * a_min if max_step is None else float(max_step)
     restart_every = x.size if restart_every is None else int(restart_every)
-    mon = _Monitor(model, ftol, stall_window, check_every=10)
+    mon = ConvergenceMonitor(model, ftol, stall_window, check_every=10)
 
     F = model.forces(x, lo)
     if f_ext is not None:
@@ -325,7 +329,7 @@ def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int
         if not s0 > 0:
             s0 = max_step / dmax
         s, Fn = _line_search(model, x, lo, d, g0d, f_ext, s0)
-        _step(x, lo, s * d)
+        step_positions(x, lo, s * d)
         s_prev = s
         ggn = float(dot(Fn, Fn))
         beta = max(0.0, (ggn - float(dot(Fn, F))) / gg) if gg > 0 else 0.0
@@ -342,7 +346,7 @@ def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int
             if f_ext is not None:
                 F += f_ext
             d, gg = F.copy(), float(dot(F, F))
-    return _finish(model, x, lo, f_ext, reason, it, mon)
+    return finish_minimization(model, x, lo, f_ext, reason, it, mon)
 
 
 def minimize(model, x0, method: str = "fire", f_ext=None, ftol: float = 1e-12,
@@ -364,7 +368,7 @@ def minimize(model, x0, method: str = "fire", f_ext=None, ftol: float = 1e-12,
 def lbfgs(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 50_000) -> MinimizeResult:
     """scipy L-BFGS-B; often stops at the float64 energy resolution before ``ftol``
     (then ``converged=False, reason='stalled'``)."""
-    x, f_ext = _check_inputs(x0, f_ext)
+    x, f_ext = check_minimizer_inputs(x0, f_ext)
     shape = x.shape
 
     def fun(z):
@@ -379,6 +383,6 @@ def lbfgs(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 50_000) ->
     r = sp_minimize(fun, x.ravel(), jac=True, method="L-BFGS-B",
                     options=dict(maxiter=max_iter, gtol=ftol * scale * 0.1, ftol=0.0,
                                  maxcor=20, maxls=50))
-    mon = _Monitor(model, ftol, 0, 1)
+    mon = ConvergenceMonitor(model, ftol, 0, 1)
     reason = "converged" if r.success else ("max_iter" if r.nit >= max_iter else "stalled")
-    return _finish(model, r.x.reshape(shape), None, f_ext, reason, int(r.nit), mon)
+    return finish_minimization(model, r.x.reshape(shape), None, f_ext, reason, int(r.nit), mon)

@@ -26,12 +26,13 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .cell import Cell, as_cell
+from .fire_many import fire_many
 from .minimize import METHODS, force_residual, minimize
 from .npzfile import write_npz
 from .potential import SoftSpheres
 from .space import wrap_compensated
 
-__all__ = ["Packing", "jam", "relax", "bidisperse_radii", "grain_volume",
+__all__ = ["Packing", "jam", "jam_many", "relax", "bidisperse_radii", "grain_volume",
            "remove_rattlers", "grain_stress", "is_rigid", "check_jam_args", "PHI_J",
            "MAX_OVERLAP", "mean_overlap_estimate", "ImplausibleInputWarning", "jamming_note"]
 
@@ -429,7 +430,16 @@ def jam(dim: int, n: int, phi: float | None = None, A_G: float | None = None,
     t0 = time.perf_counter()
     a = check_jam_args(dim, n, phi, A_G, seed=seed, ftol=ftol, method=method,
                        max_iter=max_iter, skin=skin, cell=cell)
-    dim, n, phi, A_G, ftol = a["dim"], a["n"], a["phi"], a["A_G"], a["ftol"]
+    space, radii, x0, model = _jam_start(a, seed, initial_positions)
+    res = minimize(model, x0, method=method, ftol=a["ftol"], max_iter=max_iter)
+    return _build_packing(model, res.x, radii, space, a["dim"], res, None, phi_nominal=a["phi"],
+                          A_G=a["A_G"], ftol=a["ftol"], seed=seed, method=method,
+                          wall_time=time.perf_counter() - t0)
+
+
+def _jam_start(a, seed, initial_positions=None):
+    """``(space, radii [n], x0 [n, dim], model)`` for checked :func:`jam` arguments ``a``."""
+    dim, n, phi = a["dim"], a["n"], a["phi"]
     space = box = 1.0 if a["cell"] is None else a["cell"]
     if a["cell"] is not None:
         box = space.side
@@ -441,13 +451,39 @@ def jam(dim: int, n: int, phi: float | None = None, A_G: float | None = None,
     else:
         x0 = _validate_positions(initial_positions, n, dim, "initial_positions")
     try:
-        model = SoftSpheres(radii, space, 1.0, skin)
+        model = SoftSpheres(radii, space, 1.0, a["skin"])
     except ValueError as e:
         raise ValueError(f"n={n}, phi={phi}: {e}") from None
-    res = minimize(model, x0, method=method, ftol=ftol, max_iter=max_iter)
-    return _build_packing(model, res.x, radii, space, dim, res, None, phi_nominal=phi,
-                          A_G=A_G, ftol=ftol, seed=seed, method=method,
-                          wall_time=time.perf_counter() - t0)
+    return space, radii, x0, model
+
+
+def jam_many(dim: int, n: int, phi: float | None = None, A_G: float | None = None,
+             seeds=(0,), ftol: float = 1e-12, max_iter: int | None = None,
+             skin: float | None = None, cell=None) -> list:
+    """:func:`jam` (FIRE) for every seed in ``seeds``, minimised together in one vectorised
+    loop (:func:`vctg_sim.fire_many.fire_many`): the packings are those of
+    ``[jam(dim, n, phi, A_G, seed=s, ...) for s in seeds]`` bit for bit, for less per-call
+    overhead at small ``n``.  ``wall_time`` of each packing is the batch's wall time over the
+    number of packings.  Arguments as :func:`jam`; ``seeds`` a non-empty sequence of
+    non-negative ints.  Returns a list of :class:`Packing` in the order of ``seeds``.
+    """
+    t0 = time.perf_counter()
+    seeds = list(seeds)
+    if not seeds:
+        raise ValueError("seeds must be a non-empty sequence of non-negative integers")
+    args = [check_jam_args(dim, n, phi, A_G, seed=s, ftol=ftol, method="fire",
+                           max_iter=max_iter, skin=skin, cell=cell) for s in seeds]
+    starts = [_jam_start(a, s) for a, s in zip(args, seeds)]
+    results = fire_many([st[3] for st in starts], [st[2] for st in starts], ftol=args[0]["ftol"],
+                        max_iter=200_000 if max_iter is None else max_iter)
+    wall = (time.perf_counter() - t0) / len(seeds)
+    out = []
+    for a, s, (space, radii, _, model), res in zip(args, seeds, starts, results):
+        t1 = time.perf_counter()
+        out.append(_build_packing(model, res.x, radii, space, a["dim"], res, None,
+                                  phi_nominal=a["phi"], A_G=a["A_G"], ftol=a["ftol"], seed=s,
+                                  method="fire", wall_time=wall + time.perf_counter() - t1))
+    return out
 
 
 def relax(packing: Packing, external_force=None, method: str = "cg",

@@ -35,6 +35,7 @@ __all__ = [
     "SoftSpheres",
     "OVERLAP_NOISE",
     "CONTACT_SKIN",
+    "PairSet",
 ]
 
 
@@ -120,7 +121,7 @@ CONTACT_SKIN = 0.25
 SUBSET_MIN_LIFE = 20
 
 
-class _PairSet:
+class PairSet:
     """The evaluated pairs ``i, j [m]`` (shifts ``[m, dim]``, contact distances ``a [m]``)
     with what one force evaluation needs: component-major flat gather indices ``I, J
     [dim m]`` into ``x.reshape(-1)`` (``x [n, dim]`` in C order), the boundary pairs' flat
@@ -211,7 +212,7 @@ class SoftSpheres:
         self.contact_skin = float(contact_skin)
         self._skin_c = self.contact_skin     # current (adaptive) subset margin
         self._version = -1
-        self._full = self._act = None        # _PairSet of the Verlet list / the evaluated pairs
+        self._full = self._act = None        # PairSet of the Verlet list / the evaluated pairs
         self._subset_ref = None              # positions [n, dim] where the subset was taken
         self.n_evals = 0
         self.n_subset_builds = 0
@@ -230,7 +231,7 @@ class SoftSpheres:
             nl.update(x)
         if self._version != nl.n_builds:
             self._version = nl.n_builds
-            self._full = _PairSet(nl.i, nl.j, nl.shift, nl.a_ij, self.n, self.eps)
+            self._full = PairSet(nl.i, nl.j, nl.shift, nl.a_ij, self.n, self.eps)
             self._act = self._full
             # a new Verlet list: try the subset again, with a margin shrunk towards the base
             self._skin_c = max(self._skin_c / 1.5, self.contact_skin)
@@ -252,7 +253,7 @@ class SoftSpheres:
         _, r = self._separations_active(x, None)
         keep = np.flatnonzero(r < full.a + self._skin_c)
         nl = self.nl
-        self._act = _PairSet(nl.i[keep], nl.j[keep], nl.shift[keep], nl.a_ij[keep],
+        self._act = PairSet(nl.i[keep], nl.j[keep], nl.shift[keep], nl.a_ij[keep],
                              self.n, self.eps)
         self._subset_ref = x.copy()
         self._subset_calls = 0
@@ -272,6 +273,12 @@ class SoftSpheres:
             if d > half:
                 return None
         return d
+
+    def pair_set(self, x) -> PairSet:
+        """Update the Verlet list and the contact subset for positions ``x [n, dim]`` and
+        return the evaluated :class:`PairSet` (a new object whenever the set changed)."""
+        self._refresh(self._positions(x))
+        return self._act
 
     @property
     def pairs(self):
