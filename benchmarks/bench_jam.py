@@ -305,6 +305,9 @@ def plot(out, path):
     a1.bar(xx + 0.2, jc, 0.4, bottom=jr, label="jax-md compile", alpha=0.5)
     a1.set_xticks(xx, [f"{s['dim']}D N={s['n']}" for s in rows], fontsize=8)
     a1.set_yscale("log")
+    # log bars start at 0: without an explicit floor the smallest bar can fall below the axis
+    low = np.nanmin([s["vctg"]["run_cpu_s"] for s in rows] + jr)
+    a1.set_ylim(bottom=0.5 * low)
     a1.set_ylabel("CPU s per packing (median over seeds)")
     a1.set_title(f"jam to ftol = {out['ftol']:g}, same start, fresh processes", fontsize=9)
     a1.legend(fontsize=8)
