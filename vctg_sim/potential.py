@@ -169,9 +169,11 @@ class SoftSpheres:
         more than ``contact_skin / 2`` since the subset was taken, no pair outside it can
         touch, so its force is exactly zero and leaving it out changes no bit of the net
         forces (the subset keeps the list's pair order, and adding ``+-0.0`` to a sum is
-        exact).  Near jamming the subset is the contact network plus a thin shell
-        (measured: about 0.75 (2D) / 0.5 (3D) of the Verlet list), and it lives for many
-        iterations because the grains barely move.
+        exact).  The margin adapts (x1.5 when a subset expires within
+        ``SUBSET_MIN_LIFE`` evaluations, shrunk back at each Verlet rebuild); at or above the
+        current skin the whole list is used.  Measured over a 2D N = 1024 jam: 0.77 of the
+        Verlet list early (when the adaptive skin is large), 0.89 at the end; 3D N = 1000:
+        0.84 at the end; a subset is retaken every ~50 iterations.
 
     Calling :meth:`forces` / :meth:`energy_forces` with positions ``[n, dim]``
     (unwrapped allowed; optional compensated low part ``lo [n, dim]``) updates the
