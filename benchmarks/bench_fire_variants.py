@@ -1,0 +1,202 @@
+"""Benchmark: where the FIRE iteration counts of vctg and jax-md differ (issue 11, part 2).
+
+    python benchmarks/bench_fire_variants.py            # 2D N=1024 (5 seeds), 8192 (3 seeds)
+    python benchmarks/bench_fire_variants.py --quick    # 2D N=1024 (3 seeds)
+
+vctg's default minimiser is FIRE 2.0 (Guenole et al. 2020: semi-implicit Euler, half step
+back on P <= 0, initial delay, dt_min, step cap; dt0 0.05 tau, dt_max 0.5 tau, alpha0 0.25,
+n_delay 20); jax-md's ``fire_descent`` is FIRE 1 (Bitzek et al. 2006: velocity Verlet, no
+step back; dt_start 0.1 tau, dt_max 0.4 tau, alpha_start 0.1, n_min 5).  Iteration counts are
+deterministic (no timing, so this runs on a loaded machine).  From the same starts
+(``default_rng(seed).random((n, d))``) to the same stop (``max_g |F_g| / <|f_c|> <= 1e-10``)
+it counts the iterations of
+
+* ``vctg``: :func:`vctg_sim.minimize.fire` as :func:`vctg_sim.packing.jam` runs it;
+* ``fire2_jaxmd_parameters``: the same FIRE 2.0 code with jax-md's parameters (dt0 0.1 tau,
+  dt_max 0.4 tau, alpha0 0.1, n_delay 5, no step cap): separates *parameters* from *variant*;
+* ``fire1_numpy``: jax-md's FIRE 1 step (``jax_md.minimize.fire_descent``, transcribed below
+  line by line, its ``+1e-6`` in the force norm included) on vctg's force model, tested
+  every 100 steps as the peer is: the same algorithm in the other code;
+* ``jax-md``: the peer's own counts for the same seeds, read from ``bench_jam.json``.
+
+If ``fire1_numpy`` reproduces ``jax-md`` (in distribution: the paths are chaotic), the
+iteration ratio of the two codes is the FIRE variant, not the implementation.  Results:
+``benchmarks/results/bench_fire_variants[_quick].json`` and ``.png``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+from vctg_sim.minimize import fire  # noqa: E402
+from vctg_sim.packing import bidisperse_radii  # noqa: E402
+from vctg_sim.potential import SoftSpheres  # noqa: E402
+from vctg_theory.fileio import write_json  # noqa: E402
+
+FTOL = 1e-10
+VARIANTS = ("vctg", "fire2_jaxmd_parameters", "fire1_numpy")
+
+
+def relative_residual(model, x, F) -> float:
+    """``max_g |F_g| / <|f_c|>`` (vctg's criterion, as the peer checks it)."""
+    nc, fmean = model.contact_stats(x)
+    return float(np.sqrt((F * F).sum(1).max())) / (fmean if nc else 1.0 / (2 * model.radii.min()))
+
+
+def fire1_jaxmd(model, x0, ftol, dt_start, dt_max, n_min=5, f_inc=1.1, f_dec=0.5,
+                alpha_start=0.1, f_alpha=0.99, check_every=100, max_steps=400_000,
+                stall_checks=200):
+    """jax-md's ``fire_descent`` step (velocity Verlet, unit mass) with the peer's stop rule.
+
+    Returns ``(n_steps, reason, history [(step, residual)])``."""
+    R = np.array(x0, dtype=np.float64)
+    P = np.zeros_like(R)
+    F = model.forces(R)
+    dt, alpha, n_pos = dt_start, alpha_start, 0
+    steps, best, best_check, checks, hist = 0, np.inf, 0, 0, []
+    while True:
+        for _ in range(check_every):
+            # simulate.nve velocity Verlet
+            P += 0.5 * dt * F
+            R += dt * P
+            F = model.forces(R)
+            P += 0.5 * dt * F
+            F_norm = np.sqrt(np.sum(F ** 2) + 1e-6)
+            P_norm = np.sqrt(np.sum(P ** 2))
+            F_dot_P = np.sum(F * P)
+            P = P + alpha * (F * P_norm / F_norm - P)
+            n_pos = n_pos + 1 if F_dot_P >= 0 else 0
+            if F_dot_P > 0 and n_pos > n_min:
+                dt = min(dt * f_inc, dt_max)
+                alpha *= f_alpha
+            if F_dot_P < 0:
+                dt *= f_dec
+                alpha = alpha_start
+            if F_dot_P < 0:
+                P[:] = 0.0
+        steps += check_every
+        checks += 1
+        res = relative_residual(model, R, F)
+        hist.append((steps, res))
+        if res <= ftol:
+            return steps, "converged", hist
+        if res < 0.5 * best:
+            best, best_check = res, checks
+        elif checks - best_check > stall_checks:
+            return steps, "stalled", hist
+        if steps >= max_steps:
+            return steps, "max_iter", hist
+
+
+def run_variant(variant, dim, n, phi, seed):
+    radii = bidisperse_radii(dim, n, phi)
+    x0 = np.random.default_rng(seed).random((n, dim))
+    model = SoftSpheres(radii)
+    tau = 2.0 * radii.min()
+    t = time.process_time()
+    if variant == "vctg":
+        r = fire(model, x0, ftol=FTOL)
+        out = (r.n_iter, r.reason, r.history)
+    elif variant == "fire2_jaxmd_parameters":
+        r = fire(model, x0, ftol=FTOL, dt=0.1 * tau, dt_max_factor=4.0, dt_min_factor=0.0,
+                 n_delay=5, alpha0=0.1, max_step=np.inf)
+        out = (r.n_iter, r.reason, r.history)
+    else:
+        out = fire1_jaxmd(model, x0, FTOL, dt_start=0.1 * tau, dt_max=0.4 * tau)
+    return {"variant": variant, "dim": dim, "n": n, "phi": phi, "seed": seed, "n_iter": int(out[0]),
+            "reason": out[1], "history": [[int(a), float(b)] for a, b in out[2]],
+            "cpu_s": time.process_time() - t}
+
+
+def peer_counts(path):
+    """``{(dim, n, seed): n_iter}`` of the jax-md runs in a bench_jam JSON."""
+    if not os.path.exists(path):
+        return {}
+    with open(path) as fh:
+        d = json.load(fh)
+    return {(r["dim"], r["n"], r["seeds"][0]): r["n_iter"] for r in d["runs"]
+            if r.get("code") == "jax-md" and r.get("what") == "one" and "n_iter" in r}
+
+
+def summary(recs, peer):
+    rows = []
+    for key in sorted({(r["dim"], r["n"], r["phi"]) for r in recs}):
+        dim, n, phi = key
+        seeds = sorted({r["seed"] for r in recs if (r["dim"], r["n"]) == (dim, n)})
+        row = {"dim": dim, "n": n, "phi": phi, "seeds": seeds}
+        for v in VARIANTS:
+            its = [r["n_iter"] for r in recs if (r["dim"], r["n"], r["variant"]) == (dim, n, v)]
+            row[v] = {"n_iter": its, "mean": float(np.mean(its)),
+                      "sem": float(np.std(its, ddof=1) / np.sqrt(len(its))) if len(its) > 1 else None}
+        its = [peer[(dim, n, s)] for s in seeds if (dim, n, s) in peer]
+        row["jax-md"] = {"n_iter": its, "mean": float(np.mean(its)) if its else None,
+                         "sem": float(np.std(its, ddof=1) / np.sqrt(len(its))) if len(its) > 1 else None}
+        rows.append(row)
+    return rows
+
+
+def plot(rows, recs, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    names = list(VARIANTS) + ["jax-md"]
+    w = 0.8 / len(names)
+    for k, v in enumerate(names):
+        m = [r[v]["mean"] or np.nan for r in rows]
+        e = [r[v]["sem"] or 0.0 for r in rows]
+        a1.bar(np.arange(len(rows)) + k * w, m, w, yerr=e, label=v, capsize=3)
+    a1.set_xticks(np.arange(len(rows)) + 0.4 - w / 2)
+    a1.set_xticklabels([f"{r['dim']}D N={r['n']}" for r in rows])
+    a1.set_ylabel("FIRE iterations to 1e-10 (mean +- s.e. over seeds)")
+    a1.legend(fontsize=8)
+    big = max(rows, key=lambda r: r["n"])
+    for v in VARIANTS:
+        for r in recs:
+            if (r["n"], r["variant"], r["seed"]) == (big["n"], v, big["seeds"][0]) and r["history"]:
+                h = np.array(r["history"])
+                a2.semilogy(h[:, 0], h[:, 1], label=v)
+    a2.axhline(FTOL, color="k", lw=0.8, ls=":")
+    a2.set_xlabel("iteration")
+    a2.set_ylabel("max |F| / <|f_c|>")
+    a2.set_title(f"{big['dim']}D N={big['n']}, seed {big['seeds'][0]}")
+    a2.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args(argv)
+    cases = [(2, 1024, 0.88, 3)] if args.quick else [(2, 1024, 0.88, 5), (2, 8192, 0.88, 3)]
+    tag = "_quick" if args.quick else ""
+    out = os.path.join(HERE, "results", f"bench_fire_variants{tag}.json")
+    recs = []
+    for dim, n, phi, k in cases:
+        for seed in range(k):
+            for v in VARIANTS:
+                r = run_variant(v, dim, n, phi, seed)
+                recs.append(r)
+                print(f"{dim}D N={n} seed {seed} {v:24s} {r['n_iter']:7d} iterations ({r['reason']})",
+                      flush=True)
+    rows = summary(recs, peer_counts(os.path.join(HERE, "results", "bench_jam.json")))
+    write_json(out, {"ftol": FTOL, "variants": VARIANTS, "rows": rows, "runs": recs})
+    plot(rows, recs, out.replace(".json", ".png"))
+    for r in rows:
+        print(f"{r['dim']}D N={r['n']}: " + ", ".join(
+            f"{v} {r[v]['mean']:.0f}" for v in list(VARIANTS) + ["jax-md"] if r[v]["mean"]))
+    print("wrote", out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
