@@ -1,17 +1,21 @@
-"""Benchmark: where the FIRE iteration counts of vctg and jax-md differ (issue 11, part 2).
+"""Benchmark: where the FIRE iteration counts of vctg and jax-md differ (issue 11, part 2),
+and whether vctg's FIRE parameters change the ensemble they make.
 
     python benchmarks/bench_fire_variants.py            # 2D N=1024 (5 seeds), 8192 (3 seeds)
-    python benchmarks/bench_fire_variants.py --quick    # 2D N=1024 (3 seeds)
+                                                        # + ensembles 2D N=512 x 24, 3D N=512 x 12
+    python benchmarks/bench_fire_variants.py --quick    # 2D N=1024 (3 seeds), 2D N=256 x 12
 
 vctg's default minimiser is FIRE 2.0 (Guenole et al. 2020: semi-implicit Euler, half step
-back on P <= 0, initial delay, dt_min, step cap; dt0 0.05 tau, dt_max 0.5 tau, alpha0 0.25,
-n_delay 20); jax-md's ``fire_descent`` is FIRE 1 (Bitzek et al. 2006: velocity Verlet, no
+back on P <= 0, initial delay, dt_min, step cap; dt0 0.05 tau, dt_max 0.5 tau, alpha0 0.1,
+n_delay 5); jax-md's ``fire_descent`` is FIRE 1 (Bitzek et al. 2006: velocity Verlet, no
 step back; dt_start 0.1 tau, dt_max 0.4 tau, alpha_start 0.1, n_min 5).  Iteration counts are
 deterministic (no timing, so this runs on a loaded machine).  From the same starts
 (``default_rng(seed).random((n, d))``) to the same stop (``max_g |F_g| / <|f_c|> <= 1e-10``)
 it counts the iterations of
 
 * ``vctg``: :func:`vctg_sim.minimize.fire` as :func:`vctg_sim.packing.jam` runs it;
+* ``fire2_lammps_parameters``: the same with LAMMPS's alpha0 0.25 and n_delay 20 (vctg's
+  defaults before 2026-12-17);
 * ``fire2_jaxmd_parameters``: the same FIRE 2.0 code with jax-md's parameters (dt0 0.1 tau,
   dt_max 0.4 tau, alpha0 0.1, n_delay 5, no step cap): separates *parameters* from *variant*;
 * ``fire1_numpy``: jax-md's FIRE 1 step (``jax_md.minimize.fire_descent``, transcribed below
@@ -20,7 +24,12 @@ it counts the iterations of
 * ``jax-md``: the peer's own counts for the same seeds, read from ``bench_jam.json``.
 
 If ``fire1_numpy`` reproduces ``jax-md`` (in distribution: the paths are chaotic), the
-iteration ratio of the two codes is the FIRE variant, not the implementation.  Results:
+iteration ratio of the two codes is the FIRE variant, not the implementation.
+
+Ensemble check: parameters pick which minimum a start falls into, so the two parameter sets
+(``vctg``, ``fire2_lammps_parameters``) jam the same seeds and the means of z - z_iso, the
+virial pressure and the non-rattler phi are compared (Welch t, |t| < 3 expected).
+Finished runs are cached in the JSON (keyed by variant, dim, n, seed).  Results:
 ``benchmarks/results/bench_fire_variants[_quick].json`` and ``.png``.
 """
 from __future__ import annotations
@@ -37,12 +46,13 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from vctg_sim.minimize import fire  # noqa: E402
-from vctg_sim.packing import bidisperse_radii  # noqa: E402
+from vctg_sim.packing import bidisperse_radii, grain_volume, remove_rattlers  # noqa: E402
 from vctg_sim.potential import SoftSpheres  # noqa: E402
 from vctg_theory.fileio import write_json  # noqa: E402
 
 FTOL = 1e-10
-VARIANTS = ("vctg", "fire2_jaxmd_parameters", "fire1_numpy")
+VARIANTS = ("vctg", "fire2_lammps_parameters", "fire2_jaxmd_parameters", "fire1_numpy")
+LAMMPS = dict(alpha0=0.25, n_delay=20)
 
 
 def relative_residual(model, x, F) -> float:
@@ -105,6 +115,9 @@ def run_variant(variant, dim, n, phi, seed):
     if variant == "vctg":
         r = fire(model, x0, ftol=FTOL)
         out = (r.n_iter, r.reason, r.history)
+    elif variant == "fire2_lammps_parameters":
+        r = fire(model, x0, ftol=FTOL, **LAMMPS)
+        out = (r.n_iter, r.reason, r.history)
     elif variant == "fire2_jaxmd_parameters":
         r = fire(model, x0, ftol=FTOL, dt=0.1 * tau, dt_max_factor=4.0, dt_min_factor=0.0,
                  n_delay=5, alpha0=0.1, max_step=np.inf)
@@ -114,6 +127,42 @@ def run_variant(variant, dim, n, phi, seed):
     return {"variant": variant, "dim": dim, "n": n, "phi": phi, "seed": seed, "n_iter": int(out[0]),
             "reason": out[1], "history": [[int(a), float(b)] for a, b in out[2]],
             "cpu_s": time.process_time() - t}
+
+
+def ensemble_stats(variant, dim, n, phi, seed):
+    """z - z_iso, virial pressure and non-rattler phi of one packing jammed by ``variant``
+    (``vctg`` or ``fire2_lammps_parameters``) to 1e-12."""
+    radii = bidisperse_radii(dim, n, phi)
+    model = SoftSpheres(radii)
+    x0 = np.random.default_rng(seed).random((n, dim))
+    r = fire(model, x0, ftol=1e-12, **({} if variant == "vctg" else LAMMPS))
+    c, f, dr, _ = model.contacts(r.x, r.x_lo)
+    rattler = remove_rattlers(n, c, dim)
+    keep = ~(rattler[c[:, 0]] | rattler[c[:, 1]])
+    nr = int((~rattler).sum())
+    vol = grain_volume(radii, dim)
+    return {"variant": variant, "dim": dim, "n": n, "phi_nominal": phi, "seed": seed,
+            "converged": bool(r.converged), "n_iter": int(r.n_iter),
+            "z_minus_ziso": 2.0 * keep.sum() / nr - 2 * dim if nr else float("nan"),
+            "pressure": float(np.einsum("ij,ij->", f[keep], dr[keep])) / dim,
+            "phi": float(vol[~rattler].sum())}
+
+
+def compare_ensembles(recs):
+    """Welch t of the means of the two parameter sets, per (dim, n) and quantity."""
+    out = []
+    for dim, n in sorted({(r["dim"], r["n"]) for r in recs}):
+        row = {"dim": dim, "n": n}
+        for q in ("z_minus_ziso", "pressure", "phi", "n_iter"):
+            a, b = ([r[q] for r in recs if (r["dim"], r["n"], r["variant"]) == (dim, n, v) and r["converged"]]
+                    for v in ("vctg", "fire2_lammps_parameters"))
+            ma, mb = np.mean(a), np.mean(b)
+            se = np.sqrt(np.var(a, ddof=1) / len(a) + np.var(b, ddof=1) / len(b))
+            row[q] = {"vctg": [float(ma), float(np.std(a, ddof=1) / np.sqrt(len(a)))],
+                      "fire2_lammps_parameters": [float(mb), float(np.std(b, ddof=1) / np.sqrt(len(b)))],
+                      "t": float((ma - mb) / se) if se > 0 else 0.0, "packings": [len(a), len(b)]}
+        out.append(row)
+    return out
 
 
 def peer_counts(path):
@@ -178,22 +227,39 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
     cases = [(2, 1024, 0.88, 3)] if args.quick else [(2, 1024, 0.88, 5), (2, 8192, 0.88, 3)]
+    ensembles = [(2, 256, 0.88, 12)] if args.quick else [(2, 512, 0.88, 24), (3, 512, 0.69, 12)]
     tag = "_quick" if args.quick else ""
     out = os.path.join(HERE, "results", f"bench_fire_variants{tag}.json")
-    recs = []
+    old = {}
+    if os.path.exists(out):
+        with open(out) as fh:
+            old = json.load(fh)
+    cache = {(r["variant"], r["dim"], r["n"], r["seed"]): r for r in old.get("runs", [])}
+    ecache = {(r["variant"], r["dim"], r["n"], r["seed"]): r for r in old.get("ensemble_runs", [])}
+    recs, erecs = [], []
     for dim, n, phi, k in cases:
         for seed in range(k):
             for v in VARIANTS:
-                r = run_variant(v, dim, n, phi, seed)
+                r = cache.get((v, dim, n, seed)) or run_variant(v, dim, n, phi, seed)
                 recs.append(r)
                 print(f"{dim}D N={n} seed {seed} {v:24s} {r['n_iter']:7d} iterations ({r['reason']})",
                       flush=True)
+    for dim, n, phi, k in ensembles:
+        for seed in range(k):
+            for v in ("vctg", "fire2_lammps_parameters"):
+                erecs.append(ecache.get((v, dim, n, seed)) or ensemble_stats(v, dim, n, phi, seed))
+        write_json(out, {**old, "ensemble_runs": erecs})      # checkpoint the slow part
     rows = summary(recs, peer_counts(os.path.join(HERE, "results", "bench_jam.json")))
-    write_json(out, {"ftol": FTOL, "variants": VARIANTS, "rows": rows, "runs": recs})
+    same = compare_ensembles(erecs)
+    write_json(out, {"ftol": FTOL, "variants": VARIANTS, "lammps_parameters": LAMMPS, "rows": rows,
+                     "ensembles": same, "runs": recs, "ensemble_runs": erecs})
     plot(rows, recs, out.replace(".json", ".png"))
     for r in rows:
         print(f"{r['dim']}D N={r['n']}: " + ", ".join(
             f"{v} {r[v]['mean']:.0f}" for v in list(VARIANTS) + ["jax-md"] if r[v]["mean"]))
+    for r in same:
+        print(f"ensemble {r['dim']}D N={r['n']}: " + ", ".join(
+            f"{q} t = {r[q]['t']:+.2f}" for q in ("z_minus_ziso", "pressure", "phi", "n_iter")))
     print("wrote", out)
     return 0
 

@@ -52,8 +52,8 @@ ROWS_FULL = "2:1024:0.88:5,2:8192:0.88:3,2:32768:0.88:1,3:4096:0.69:2,3:27000:0.
 ROWS_QUICK = "2:1024:0.88:3,2:4096:0.88:2,3:1024:0.69:2"
 ENSEMBLE = (2, 1024, 0.88, 20)
 FIRE_PARAMETERS = {
-    "vctg": "FIRE 2.0 (minimize.fire): dt0 0.05 tau, dt_max 0.5 tau, dt_min 0.001 tau, n_delay 20, "
-            "f_inc 1.1, f_dec 0.5, alpha0 0.25, f_alpha 0.99, half step back on P <= 0, step cap 0.5 a_min",
+    "vctg": "FIRE 2.0 (minimize.fire): dt0 0.05 tau, dt_max 0.5 tau, dt_min 0.001 tau, n_delay 5, "
+            "f_inc 1.1, f_dec 0.5, alpha0 0.1, f_alpha 0.99, half step back on P <= 0, step cap 0.5 a_min",
     "jax-md": "FIRE (minimize.fire_descent): dt_start 0.1 tau, dt_max 0.4 tau, n_min 5, f_inc 1.1, "
               "f_dec 0.5, alpha_start 0.1, f_alpha 0.99, no step back or step cap",
 }

@@ -76,3 +76,25 @@ def test_unknown_method():
     s, x0 = _system(n=16)
     with pytest.raises(ValueError, match="method"):
         minimize(s, x0, method="newton")
+
+
+def test_fire_parameters_make_the_same_ensemble():
+    # the FIRE parameters choose which minimum a start falls into, not the ensemble: the
+    # defaults (alpha0 0.1, n_delay 5) and LAMMPS's (0.25, 20) give the same mean z - z_iso
+    from vctg_sim.packing import bidisperse_radii, remove_rattlers
+    radii = bidisperse_radii(2, 128, 0.88)
+    dz = {}
+    for name, kw in (("default", {}), ("lammps", dict(alpha0=0.25, n_delay=20))):
+        z = []
+        for seed in range(14):
+            s = SoftSpheres(radii)
+            r = fire(s, np.random.default_rng(100 + seed).random((128, 2)), ftol=1e-10, **kw)
+            assert r.converged
+            c = s.contacts(r.x, r.x_lo)[0]
+            rat = remove_rattlers(128, c, 2)
+            z.append(2.0 * (~(rat[c[:, 0]] | rat[c[:, 1]])).sum() / (~rat).sum() - 4.0)
+        dz[name] = np.array(z)
+    a, b = dz["default"], dz["lammps"]
+    t = (a.mean() - b.mean()) / np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
+    assert abs(t) < 3.5, (a.mean(), b.mean(), t)
+    assert not np.array_equal(a, b)            # the paths (and minima) do differ

@@ -142,7 +142,7 @@ class _State:
 
 def fire_many(models, x0s, ftol: float = 1e-12, max_iter: int = 200_000,
               dt: float | None = None, dt_max_factor: float = 10.0, dt_min_factor: float = 0.02,
-              n_delay: int = 20, f_inc: float = 1.1, f_dec: float = 0.5, alpha0: float = 0.25,
+              n_delay: int = 5, f_inc: float = 1.1, f_dec: float = 0.5, alpha0: float = 0.1,
               f_alpha: float = 0.99, max_step: float | None = None,
               stall_window: int = 20_000, compensate_below: float = 1e-8) -> list:
     """:func:`vctg_sim.minimize.fire` for every ``(models[p], x0s[p])`` in one loop.

@@ -17,9 +17,15 @@ A minimiser that stops for any other reason returns ``converged=False`` and a
 ``stall_window`` iterations; typically the float64 floor), ``'nonfinite'``.
 ``KeyboardInterrupt`` is never caught.
 
-FIRE 2.0: Guenole et al., Comput. Mater. Sci. 175, 109584 (2020), with LAMMPS defaults
-(semi-implicit Euler, dtmax = 10 dt0, dtmin = 0.02 dt0, Ndelay = 20, finc = 1.1,
-fdec = 0.5, alpha0 = 0.25, falpha = 0.99, half step back when P = F.v <= 0). Unit
+FIRE 2.0: Guenole et al., Comput. Mater. Sci. 175, 109584 (2020): semi-implicit Euler,
+half step back when P = F.v <= 0, LAMMPS's dtmax = 10 dt0, dtmin = 0.02 dt0, finc = 1.1,
+fdec = 0.5, falpha = 0.99, but Bitzek's (and jax-md's) Ndelay = 5 and alpha0 = 0.1 instead
+of LAMMPS's 20 and 0.25: from the same starts to 1e-10 they need 1.6x fewer iterations at
+2D N = 8192 (8780 vs 14202, 3 seeds; LAMMPS's values sit on a residual plateau ~1e-2),
+1.3x fewer at 3D N = 1000 (4 seeds) and as many at 2D N = 1024 (3394 vs 3402, 5 seeds);
+the packings differ, the ensemble does not (2D N = 512 x 24 / 3D N = 512 x 12: Welch t of
+z - z_iso -0.20 / +0.64, pressure +0.15 / +0.51, phi 0.00 / -0.24;
+benchmarks/bench_fire_variants.py).  Unit
 mass; the time step is given in units of the contact time ``tau = d_small sqrt(m/eps)``
 (DESIGN.md section 8): ``dt0 = 0.05 tau`` so that ``dtmax = 0.5 tau`` (jax-md's FIRE is
 known to converge with ``dtmax = 0.4 tau`` and to fail at ``1.0 tau``; here 0.5 tau was
@@ -134,7 +140,7 @@ class ConvergenceMonitor:
 
 def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
          dt: float | None = None, dt_max_factor: float = 10.0, dt_min_factor: float = 0.02,
-         n_delay: int = 20, f_inc: float = 1.1, f_dec: float = 0.5, alpha0: float = 0.25,
+         n_delay: int = 5, f_inc: float = 1.1, f_dec: float = 0.5, alpha0: float = 0.1,
          f_alpha: float = 0.99, max_step: float | None = None,
          stall_window: int = 20_000, x0_lo=None,
          compensate_below: float = 1e-8) -> MinimizeResult:
