@@ -4,6 +4,7 @@ and whether vctg's FIRE parameters change the ensemble they make.
     python benchmarks/bench_fire_variants.py            # 2D N=1024 (5 seeds), 8192 (3 seeds)
                                                         # + ensembles 2D N=512 x 24, 3D N=512 x 12
     python benchmarks/bench_fire_variants.py --quick    # 2D N=1024 (3 seeds), 2D N=256 x 12
+    python benchmarks/bench_fire_variants.py --readme   # README block from the saved JSON
 
 vctg's default minimiser is FIRE 2.0 (Guenole et al. 2020: semi-implicit Euler, half step
 back on P <= 0, initial delay, dt_min, step cap; dt0 0.05 tau, dt_max 0.5 tau, alpha0 0.1,
@@ -222,10 +223,38 @@ def plot(rows, recs, path):
     fig.savefig(path, dpi=120)
 
 
+def readme_text(d) -> str:
+    """One README paragraph from a saved result ``d``."""
+    rows = d["rows"]
+    it = "; ".join(f"{r['dim']}D N={r['n']} ({len(r['seeds'])} seeds): " + ", ".join(
+        f"{v} {r[v]['mean']:.0f}" for v in list(VARIANTS) + ["jax-md"] if r[v]["mean"]) for r in rows)
+    ens = "; ".join(f"{e['dim']}D N={e['n']} x {e['z_minus_ziso']['packings'][0]}: t = "
+                    + ", ".join(f"{e[q]['t']:+.2f} ({q})" for q in ("z_minus_ziso", "pressure", "phi"))
+                    for e in d["ensembles"])
+    return (f"**FIRE iterations** (`bench_fire_variants.py`; same starts, stop at {d['ftol']:g}; mean "
+            f"iterations): {it}. vctg's FIRE 2.0 now uses alpha0 = 0.1 and n_delay = 5; with LAMMPS's "
+            f"{d['lammps_parameters']['alpha0']} / {d['lammps_parameters']['n_delay']} "
+            "(`fire2_lammps_parameters`, vctg's earlier default) large packings sit on a residual plateau "
+            "near 1e-2; jax-md's FIRE 1 transcribed onto vctg's forces (`fire1_numpy`) needs "
+            + " and ".join(f"{r['fire1_numpy']['mean'] / r['jax-md']['mean']:.2f}x" for r in rows if r["jax-md"]["mean"])
+            + " of jax-md's iterations, so most of the iteration gap between the codes was the parameters, "
+            f"not the implementation. The two parameter sets make the same ensemble (Welch t of the means, {ens}). "
+            "(From `benchmarks/results/bench_fire_variants.json`.)")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--readme", action="store_true", help="README block from the saved JSON")
     args = ap.parse_args(argv)
+    if args.readme:
+        from readme_block import bullet, replace_block
+        with open(os.path.join(HERE, "results", "bench_fire_variants.json")) as fh:
+            text = bullet(readme_text(json.load(fh)))
+        replace_block("<!-- fire_variants:begin -->", "<!-- fire_variants:end -->", text,
+                      after="<!-- bench_jam:end -->")
+        print("README.md: fire_variants block")
+        return 0
     cases = [(2, 1024, 0.88, 3)] if args.quick else [(2, 1024, 0.88, 5), (2, 8192, 0.88, 3)]
     ensembles = [(2, 256, 0.88, 12)] if args.quick else [(2, 512, 0.88, 24), (3, 512, 0.69, 12)]
     tag = "_quick" if args.quick else ""

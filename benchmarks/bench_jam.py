@@ -186,6 +186,9 @@ def main(argv=None):
     ap.add_argument("--rows", default=None, help="dim:n:phi:seeds,... (default: the issue's rows)")
     ap.add_argument("--no-jax", action="store_true", help="vctg only")
     ap.add_argument("--no-ensemble", action="store_true")
+    ap.add_argument("--no-capability", action="store_true", help="skip the 1e-12 capability line")
+    ap.add_argument("--merge", action="store_true",
+                    help="keep the saved JSON's other rows, ensemble and capability (rows run apart)")
     ap.add_argument("--ftol", type=float, default=FTOL)
     ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per child process")
     ap.add_argument("--readme", action="store_true", help="README block from the saved JSON")
@@ -202,11 +205,21 @@ def main(argv=None):
         return 0
     rows = parse_rows(args.rows or (ROWS_QUICK if args.quick else ROWS_FULL))
     use_jax = not args.no_jax
+    old = {}
+    if args.merge and os.path.exists(stem + ".json"):
+        with open(stem + ".json") as fh:
+            old = json.load(fh)
     out = {"protocol": __doc__.split("The protocol (issue 11):", 1)[1].split("Results:")[0].strip(),
            "fire_parameters": FIRE_PARAMETERS, "ftol": args.ftol,
            "machine": {"platform": platform.platform(), "python": sys.version.split()[0], "cpus": os.cpu_count(),
                        "loadavg_start": os.getloadavg()},
            "bandwidth_gbs": memory_bandwidth_gbs(), "runs": [], "rows": []}
+    # rows run in another invocation (with its own load record per run) are kept
+    new_rows = {(d, n) for d, n, _, _ in rows}
+    kept = [r for r in old.get("runs", []) if (r["dim"], r["n"]) not in new_rows]
+    out["invocations"] = old.get("invocations", []) + [
+        {"rows": [list(r) for r in rows], "loadavg_start": out["machine"]["loadavg_start"],
+         "bandwidth_gbs": out["bandwidth_gbs"]}]
     t0 = time.perf_counter()
     done = []
     for d, n, phi, k in rows:
@@ -223,10 +236,19 @@ def main(argv=None):
                 recs.append(r)
         out["runs"] += recs
         done.append((d, n, phi, recs))
+    for key in dict.fromkeys((r["dim"], r["n"], r["phi"]) for r in kept):
+        done.append((*key, [r for r in kept if (r["dim"], r["n"], r["phi"]) == key]))
+    done.sort(key=lambda t: (t[0], t[1]))
+    out["runs"] = kept + out["runs"]
     out["rows"] = summarise(done)
     for s in out["rows"]:
         if "vctg" in s:
-            s["floor_us"] = floor_us(s["dim"], s["n"], s["vctg"]["n_pairs"], out["bandwidth_gbs"])
+            # the least loaded bandwidth measurement of all invocations: the floor is a bound
+            bw = max(i["bandwidth_gbs"] for i in out["invocations"])
+            s["floor_us"] = floor_us(s["dim"], s["n"], s["vctg"]["n_pairs"], bw)
+    for key in ("ensemble", "ensemble_cpu_ratio", "ensemble_wall_ratio", "capability_1e-12"):
+        if key in old:
+            out[key] = old[key]
     if not args.no_ensemble:
         d, n, phi, k = ENSEMBLE
         ens = {c: spawn(c, "ensemble", d, n, phi, list(range(k)), args.ftol, args.timeout)
@@ -235,11 +257,13 @@ def main(argv=None):
         if use_jax and all("error" not in e for e in ens.values()):
             out["ensemble_cpu_ratio"] = ens["jax-md"]["total_cpu_s"] / ens["vctg"]["total_cpu_s"]
             out["ensemble_wall_ratio"] = ens["jax-md"]["total_s"] / ens["vctg"]["total_s"]
-    capability = (2, 4096 if args.quick else 8192, 0.88)
-    out["capability_1e-12"] = {c: spawn(c, "one", *capability, [0], 1e-12, args.timeout)
-                               for c in (["vctg", "jax-md"] if use_jax else ["vctg"])}
+    if not args.no_capability:
+        capability = (2, 4096 if args.quick else 8192, 0.88)
+        out["capability_1e-12"] = {c: spawn(c, "one", *capability, [0], 1e-12, args.timeout)
+                                   for c in (["vctg", "jax-md"] if use_jax else ["vctg"])}
     out["wall_s_total"] = time.perf_counter() - t0
     out["machine"]["loadavg_end"] = os.getloadavg()
+    out["invocations"][-1]["loadavg_end"] = out["machine"]["loadavg_end"]
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     atomic_write_text(stem + ".json", json.dumps(out, indent=1, default=float))
     plot(out, stem + ".png")
@@ -278,8 +302,12 @@ def table_lines(out) -> list:
         L.append("\nAt ftol = 1e-12 (2D N=" + str(next(iter(cap.values()))["n"]) + "): " + "; ".join(
             f"{c} {'reached' if r.get('converged') else 'did not reach'} it ({r.get('reason', r.get('error'))}, "
             f"residual {r.get('residual', float('nan')):.2g})" for c, r in cap.items()) + ".")
-    L.append(f"\nLoad average {out['machine']['loadavg_start'][0]:.2f} → {out['machine']['loadavg_end'][0]:.2f}; "
-             f"memory bandwidth {out['bandwidth_gbs']:.1f} GB/s (copy, measured in the run).")
+    runs = out.get("invocations") or [{"rows": "all", "loadavg_start": out["machine"]["loadavg_start"],
+                                       "loadavg_end": out["machine"]["loadavg_end"], "bandwidth_gbs": out["bandwidth_gbs"]}]
+    L.append("\n" + "; ".join(
+        f"rows {', '.join(f'{r[0]}D N={r[1]}' for r in i['rows']) if i['rows'] != 'all' else 'all'}: load average "
+        f"{i['loadavg_start'][0]:.2f} → {i.get('loadavg_end', [float('nan')])[0]:.2f}, memory bandwidth "
+        f"{i['bandwidth_gbs']:.1f} GB/s (copy, measured in the run)" for i in runs) + ".")
     return L
 
 
