@@ -1,0 +1,97 @@
+"""Benchmark: jam() of this checkout against an earlier commit, same run, fresh processes.
+
+    python benchmarks/bench_jam_versions.py                      # baseline 04fe3d9, default rows
+    python benchmarks/bench_jam_versions.py --baseline COMMIT --rows 2:1024:0.88:3,3:4096:0.69:1
+
+The baseline is exported with ``git archive`` into a temporary folder; every packing is its
+own ``python`` process, with the two codes alternating first; each records CPU seconds
+(``time.process_time``) of ``jam(dim, n, phi, seed, ftol=1e-10)``, its FIRE iterations and a
+checksum of the positions.  Reported per row: CPU ratio baseline/current, iteration ratio,
+and µs per iteration ratio (which separates the cost of an iteration from the number of
+iterations, e.g. after a change of FIRE parameters), with ranges over seeds, and the load
+average around each run.  Results: ``benchmarks/results/bench_jam_versions.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)
+
+from vctg_theory.fileio import write_json  # noqa: E402
+
+ROWS = "2:1024:0.88:3,2:8192:0.88:2,3:4096:0.69:1"
+CHILD = ("import time, numpy as np; from vctg_sim.packing import jam; t = time.process_time(); "
+         "p = jam({dim}, {n}, phi={phi}, seed={seed}, ftol=1e-10); c = time.process_time() - t; "
+         "print(c, p.n_iter, int(p.converged), float(np.abs(p.positions).sum()))")
+
+
+def run(path, dim, n, phi, seed):
+    la = os.getloadavg()[0]
+    out = subprocess.run([sys.executable, "-c", CHILD.format(dim=dim, n=n, phi=phi, seed=seed)],
+                         capture_output=True, text=True, cwd=tempfile.gettempdir(),
+                         env=dict(os.environ, PYTHONPATH=path))
+    if out.returncode != 0:
+        return {"error": out.stderr.strip().splitlines()[-1] if out.stderr.strip() else "no output"}
+    cpu, it, conv, chk = out.stdout.split()
+    return {"cpu_s": float(cpu), "n_iter": int(it), "converged": bool(int(conv)), "checksum": float(chk),
+            "load_before": la, "load_after": os.getloadavg()[0]}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--baseline", default="04fe3d9")
+    ap.add_argument("--rows", default=ROWS)
+    args = ap.parse_args(argv)
+    rows = [tuple(t(v) for t, v in zip((int, int, float, int), r.split(":"))) for r in args.rows.split(",")]
+    rev = subprocess.run(["git", "-C", ROOT, "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    with tempfile.TemporaryDirectory() as tmp:
+        arch = subprocess.run(["git", "-C", ROOT, "archive", args.baseline], capture_output=True)
+        if arch.returncode != 0:
+            sys.exit(f"bench_jam_versions: cannot export --baseline {args.baseline!r}: "
+                     + arch.stderr.decode().strip())
+        subprocess.run(["tar", "-x", "-C", tmp], input=arch.stdout, check=True)
+        paths = {"baseline": tmp, "current": ROOT}
+        runs, table = [], []
+        for dim, n, phi, k in rows:
+            recs = []
+            for seed in range(k):
+                order = ["baseline", "current"] if seed % 2 == 0 else ["current", "baseline"]
+                rec = {"dim": dim, "n": n, "phi": phi, "seed": seed}
+                for who in order:
+                    rec[who] = run(paths[who], dim, n, phi, seed)
+                print(json.dumps(rec), flush=True)
+                recs.append(rec)
+            ok = [r for r in recs if "error" not in r["baseline"] and "error" not in r["current"]]
+            row = {"dim": dim, "n": n, "phi": phi, "seeds": k, "errors": len(recs) - len(ok)}
+            for name, f in (("cpu_ratio", lambda r: r["baseline"]["cpu_s"] / r["current"]["cpu_s"]),
+                            ("iter_ratio", lambda r: r["baseline"]["n_iter"] / r["current"]["n_iter"]),
+                            ("us_per_iter_ratio", lambda r: (r["baseline"]["cpu_s"] / r["baseline"]["n_iter"])
+                             / (r["current"]["cpu_s"] / r["current"]["n_iter"]))):
+                v = [f(r) for r in ok]
+                row[name] = [float(np.median(v)), min(v), max(v)] if v else None
+            row["same_packings"] = [r["baseline"]["checksum"] == r["current"]["checksum"] for r in ok]
+            table.append(row)
+            runs += recs
+    res = {"baseline": args.baseline, "current": rev, "ftol": 1e-10, "rows": table, "runs": runs}
+    path = os.path.join(HERE, "results", "bench_jam_versions.json")
+    write_json(path, res)
+    for r in table:
+        if r["cpu_ratio"]:
+            print(f"{r['dim']}D N={r['n']} ({r['seeds']} seeds): CPU baseline/current "
+                  f"{r['cpu_ratio'][0]:.2f}x ({r['cpu_ratio'][1]:.2f}-{r['cpu_ratio'][2]:.2f}), iterations "
+                  f"{r['iter_ratio'][0]:.2f}x, us/iteration {r['us_per_iter_ratio'][0]:.2f}x")
+    print("wrote", path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
