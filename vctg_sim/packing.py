@@ -463,7 +463,9 @@ def jam_many(dim: int, n: int, phi: float | None = None, A_G: float | None = Non
     """:func:`jam` (FIRE) for every seed in ``seeds``, minimised together in one vectorised
     loop (:func:`vctg_sim.fire_many.fire_many`): the packings are those of
     ``[jam(dim, n, phi, A_G, seed=s, ...) for s in seeds]`` bit for bit, for less per-call
-    overhead at small ``n``.  ``wall_time`` of each packing is the batch's wall time over the
+    overhead at small ``n`` (measured on a loaded 2-core machine: 1.2x less CPU than separate
+    calls at 2D N = 256 x 10, 0.9x at N = 1024 x 6, where the elementwise work dominates; so
+    :func:`vctg_sim.ensemble.make_ensemble` keeps one packing per task).  ``wall_time`` of each packing is the batch's wall time over the
     number of packings.  Arguments as :func:`jam`; ``seeds`` a non-empty sequence of
     non-negative ints.  Returns a list of :class:`Packing` in the order of ``seeds``.
     """
