@@ -91,11 +91,23 @@ def screening_envelope(q, ell2) -> np.ndarray:
 
 
 def transverse_basis(q) -> np.ndarray:
-    """Orthonormal basis ``E [nq, n, n-d]`` of ``{s : q_i s_ij = 0}`` (Voigt, tensor comps)."""
+    """Projector ``E [nq, n, n-d]`` on the transverse stresses ``{s : q_i s_ij = 0}``: for a
+    Voigt vector ``s`` of tensor components, ``E^T s`` are the coordinates of its orthogonal
+    projection on that subspace in the tensor (Frobenius) metric ``<s, t> = s_ij t_ij``, in
+    an orthonormal basis.  ``E = W^(1/2) U`` with ``W`` the Voigt weights (1 normal, 2 shear)
+    and ``U`` an orthonormal null basis of ``T W^(-1/2)`` (Mandel coordinates).
+
+    Why the tensor metric: a measured field has a non-transverse (Gauss-residual) part, and
+    only a rotation-invariant metric projects it out the same way in every frame, so that a
+    packing rotated with its cell gives the same likelihood.  The plain Voigt metric (shear
+    components counted once) changed a real packing's Whittle deviance by ~2 % under a rigid
+    rotation.  On exactly transverse data the two give the same likelihood (a change of
+    basis of the same subspace)."""
     T = divergence_operator(q)
-    _, _, Vh = np.linalg.svd(T)
+    w = np.sqrt(R_weights(T.shape[-2]))
+    _, _, Vh = np.linalg.svd(T / w)
     d = T.shape[-2]
-    return np.swapaxes(Vh[:, d:, :], -1, -2)
+    return w[:, None] * np.swapaxes(Vh[:, d:, :], -1, -2)
 
 
 def fitter_classes(dim: int) -> tuple:
