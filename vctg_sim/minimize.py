@@ -173,6 +173,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
     mon = ConvergenceMonitor(model, ftol, stall_window, check_every=50)
 
     v = np.zeros_like(x)
+    tmp, step = np.empty_like(x), np.empty_like(x)     # reused: no temporaries per iteration
     F = model.forces(x, lo)
     if f_ext is not None:
         F += f_ext
@@ -202,15 +203,15 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
             step_positions(x, lo, -0.5 * dtc * v)        # half step back
             v[:] = 0.0
         # semi-implicit Euler with FIRE mixing of the updated velocity
-        v += dtc * F
+        v += np.multiply(F, dtc, out=tmp)
         if P > 0.0:
             vn = np.sqrt(dot(v, v))
             fn = np.sqrt(dot(F, F))
             if fn > 0.0:
                 v *= 1.0 - alpha
-                v += (alpha * vn / fn) * F
-        step = dtc * v
-        smax = np.abs(step).max()
+                v += np.multiply(F, alpha * vn / fn, out=tmp)
+        np.multiply(v, dtc, out=step)
+        smax = np.abs(step, out=tmp).max()
         if smax > max_step:
             step *= max_step / smax
         step_positions(x, lo, step)
