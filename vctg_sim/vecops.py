@@ -22,10 +22,15 @@ def dot(a: np.ndarray, b: np.ndarray) -> float:
 def rownorm2(a: np.ndarray) -> np.ndarray:
     """Row-wise squared norms ``[n]`` of ``a [n, dim]`` (units of ``a`` squared).
 
-    A loop over the ``dim`` columns: faster than ``einsum('ij,ij->i')`` for dim 2, 3."""
-    out = a[:, 0] * a[:, 0]
-    for k in range(1, a.shape[1]):
-        out += a[:, k] * a[:, k]
+    Squares in one contiguous pass, then the ``dim`` columns added in order (the same
+    rounding as ``a0^2 + a1^2 (+ a2^2)``): 1.5-1.7x faster than squaring strided columns, and
+    faster than ``einsum('ij,ij->i')`` (which, in 3D, also rounds differently)."""
+    sq = a * a
+    if a.shape[1] == 1:
+        return sq[:, 0].copy()
+    out = sq[:, 0] + sq[:, 1]
+    for k in range(2, a.shape[1]):
+        out += sq[:, k]
     return out
 
 
