@@ -1,0 +1,192 @@
+"""Rotated symmetry classes on rotated and sheared data (issue 10, parts 3 and 5).
+
+* a packing rigidly rotated together with its cell gives the rotated correlations (two
+  routes: measuring the rotated packing, rotating the measured data), its likelihood is
+  that of the original at the rotated class parameters, and the rotated class recovers the
+  rotation angle;
+* on data drawn from a rotated anisotropic class the fit recovers the known angle and
+  anisotropy within errors;
+* the 2D gauge direction (invisible to correlations) changes the response only.
+"""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from vctg_sim.correlations import StressCorrelation
+from vctg_sim.emergent_anisotropy import (compliance_harmonics, fit_rotated, gauge_shift,
+                                          harmonics_with_errors, rotate_correlation_data, wrap_axis)
+from vctg_sim.packing import jam, relax
+from vctg_theory.fit import ClassSpec, CorrelationData, CorrelationTerm, fit_correlations, synthetic_correlation_data
+from vctg_theory.fit.spec import transverse_basis
+from vctg_theory.moduli import moduli
+from vctg_theory.voigt import R_weights
+
+RECT_ROT = ClassSpec("rectangular", 2, rotated=True)
+#: an anisotropic rectangular Lambda^-1 (stiffer along x): a2 = 12/37, theta_stiff = 0
+RECT = {"L11": 3.0, "L12": 1.0, "L22": 1.5, "L33": 1.0}
+
+
+def rot(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s], [s, c]])
+
+
+def axis_diff(a, b):
+    return float(wrap_axis(a - b))
+
+
+def test_harmonics_of_known_classes():
+    """Isotropic: no anisotropy; rectangular with L11 > L22: stiff along x, and the class
+    rotated by theta0 has its stiff axis at theta0 with the same a2; square: only a4."""
+    iso = compliance_harmonics(ClassSpec("isotropic", 2), {"K": 1.0, "nu": 0.3})
+    assert iso["a2"] < 1e-12 and iso["a4"] < 1e-12
+    h0 = compliance_harmonics(RECT_ROT, {**RECT, "theta0": 0.0})
+    assert np.isclose(h0["a2"], 12 / 37, rtol=1e-12) and abs(h0["theta_stiff"]) < 1e-12
+    for th in (0.3, -1.1):
+        h = compliance_harmonics(RECT_ROT, {**RECT, "theta0": th})
+        assert np.isclose(h["a2"], h0["a2"], rtol=1e-12) and abs(axis_diff(h["theta_stiff"], th)) < 1e-12
+    sq = compliance_harmonics(ClassSpec("square", 2), {"L11": 3.0, "L12": 1.0, "L33": 0.6})
+    assert sq["a2"] < 1e-12 and sq["a4"] > 0.1
+
+
+def test_gauge_shift_is_invisible_to_correlations_but_not_to_the_response():
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(40, 2))
+    p = {**RECT, "theta0": 0.4}
+    C0, G0 = RECT_ROT.correlator(q, p), RECT_ROT.green(q, p)
+    for t in (0.07, -0.12):
+        pt = gauge_shift(RECT_ROT, p, t)
+        assert RECT_ROT.feasible(pt)
+        assert np.abs(RECT_ROT.correlator(q, pt) - C0).max() < 1e-13 * np.abs(C0).max()
+        assert np.abs(RECT_ROT.green(q, pt) - G0).max() > 1e-3 * np.abs(G0).max()
+        assert np.isclose(compliance_harmonics(RECT_ROT, pt)["a2"], compliance_harmonics(RECT_ROT, p)["a2"])
+
+
+@pytest.fixture(scope="module")
+def packings():
+    return [jam(2, 128, phi=0.88, seed=s) for s in range(4)]
+
+
+def rotated_packing(p, R):
+    """``p`` rigidly rotated by ``R`` with its cell (no grain moves relative to the others:
+    the relaxation starts converged)."""
+    h = np.eye(2) * p.box if p.cell is None else p.cell
+    out = relax(dataclasses.replace(p, positions=p.positions @ R.T,
+                                    positions_lo=None if p.positions_lo is None else p.positions_lo @ R.T,
+                                    cell=R @ h), ftol=1e-6)
+    assert out.n_iter == 0
+    return out
+
+
+def transverse_deviance(data, spec, p, q_max, metric):
+    """2D Whittle deviance on the transverse component, projected with the plain Voigt
+    metric (what :class:`CorrelationTerm` does) or the tensor (Frobenius) metric ``W``."""
+    d = data.select(q_max)
+    E = transverse_basis(d.q)[:, :, 0]
+    if metric == "tensor":
+        w = R_weights(2)
+        E = E / np.sqrt(np.einsum("qa,a,qa->q", E, w, E))[:, None] * w
+    lam = (np.einsum("qa,qab,qb->q", E, d.C, E).real
+           / np.einsum("qa,qab,qb->q", E, spec.correlator(d.q, p).real, E))
+    return float(np.sum(2 * d.n_packings * (lam - 1 - np.log(lam))))
+
+
+@pytest.fixture(scope="module")
+def rotated_pair(packings):
+    alpha = 0.61
+    R = rot(alpha)
+    q_max = 6 * np.pi
+    sc = StressCorrelation(q_max, 2)
+    data = CorrelationData.from_fields(sc.q, np.array([sc.field(p) for p in packings]))
+    rp = [rotated_packing(p, R) for p in packings]
+    sr = StressCorrelation(q_max, 2, box=rp[0].space)
+    measured = CorrelationData.from_fields(sr.q, np.array([sr.field(p) for p in rp]))
+    return alpha, q_max, data, measured
+
+
+def test_rigidly_rotated_packings_give_the_rotated_correlations(rotated_pair):
+    """Two routes to the data of the rotated packings: measured on the rotated packings in
+    their rotated cell, and the measured data rotated (q' = R q, C' = Rv C Rv^T)."""
+    alpha, q_max, data, measured = rotated_pair
+    rotated = rotate_correlation_data(data, rot(alpha))
+    assert np.allclose(measured.q, rotated.q, rtol=0, atol=1e-12)
+    assert np.allclose(measured.C, rotated.C, rtol=0, atol=1e-11 * np.abs(data.C).max())
+    assert np.allclose(measured.samples, rotated.samples, rtol=0, atol=1e-11 * np.abs(data.C).max())
+
+
+def test_tensor_metric_transverse_likelihood_is_rotation_invariant_on_real_packings(rotated_pair):
+    """Projected with the tensor metric the transverse likelihood of the rotated packings at
+    theta0 + alpha is that of the original at theta0, to rounding."""
+    alpha, q_max, data, measured = rotated_pair
+    p = {**RECT, "theta0": 0.2}
+    a = transverse_deviance(data, RECT_ROT, p, q_max, "tensor")
+    b = transverse_deviance(measured, RECT_ROT, {**p, "theta0": 0.2 + alpha}, q_max, "tensor")
+    assert np.isclose(a, b, rtol=1e-10)
+
+
+@pytest.mark.xfail(strict=True, reason="CorrelationTerm projects on the transverse subspace in the "
+                   "plain Voigt metric (transverse_basis: SVD), which a rotation does not preserve; "
+                   "real packings have a non-transverse (Gauss-residual) part, so their Whittle "
+                   "deviance changes by ~2 % under a rigid rotation (N = 128, q_max = 6 pi)")
+def test_whittle_deviance_is_rotation_invariant_on_real_packings(rotated_pair):
+    alpha, q_max, data, measured = rotated_pair
+    p = {**RECT, "theta0": 0.2}
+    r0 = CorrelationTerm(data, q_max).residual(RECT_ROT, p)
+    r1 = CorrelationTerm(measured, q_max).residual(RECT_ROT, {**p, "theta0": 0.2 + alpha})
+    assert np.isclose(r1 @ r1, r0 @ r0, rtol=1e-6)
+
+
+def test_whittle_deviance_is_rotation_invariant_on_transverse_data():
+    """Exactly transverse fields (the theory's): the fit layer's likelihood of the rotated
+    data at theta0 + alpha equals the original's at theta0, and a free fit of the rotated
+    data turns the fitted stiff axis by alpha."""
+    alpha, q_max = 0.61, 8 * np.pi
+    data = synthetic_correlation_data(moduli("rectangular", 2), RECT, grid=16, n_samples=8,
+                                      q_max=q_max, seed=5)
+    rotated = rotate_correlation_data(data, rot(alpha))
+    f0 = fit_rotated(data, q_max=q_max)
+    p1 = {**f0.params, "theta0": f0.params["theta0"] + alpha}
+    r0 = CorrelationTerm(data, q_max).residual(RECT_ROT, f0.params)
+    r1 = CorrelationTerm(rotated, q_max).residual(RECT_ROT, p1)
+    assert np.isclose(r1 @ r1, r0 @ r0, rtol=1e-10)
+    f1 = fit_rotated(rotated, q_max=q_max)
+    assert np.isclose(f1.deviance, f0.deviance, rtol=1e-6)
+    h0, h1 = compliance_harmonics(RECT_ROT, f0.params), compliance_harmonics(RECT_ROT, f1.params)
+    assert np.isclose(h1["a2"], h0["a2"], rtol=1e-4)
+    assert abs(axis_diff(h1["theta_stiff"], h0["theta_stiff"] + alpha)) < 1e-4
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.5, -1.2])
+def test_rotated_class_recovers_a_known_angle_on_synthetic_data(alpha):
+    """Gaussian fields of the rectangular class (stiff axis x), rotated by alpha: the
+    fitted stiff axis is alpha and a2 is the true 12/37, each within 3 errors, and the
+    errors are small enough for that to mean something (< 0.1 rad, < 0.05)."""
+    data = synthetic_correlation_data(moduli("rectangular", 2), RECT, grid=32, n_samples=16,
+                                      q_max=16 * np.pi, seed=11)
+    f = fit_rotated(rotate_correlation_data(data, rot(alpha)), q_max=16 * np.pi)
+    h = harmonics_with_errors(f)
+    assert h["theta_stiff_err"] < 0.1 and h["a2_err"] < 0.05
+    assert abs(axis_diff(h["theta_stiff"], alpha)) < 3 * h["theta_stiff_err"]
+    assert abs(h["a2"] - 12 / 37) < 3 * h["a2_err"]
+
+
+def test_fit_rotated_beats_the_isotropic_start():
+    """The rotated fit from the unrotated optimum and an angle grid reaches a deviance no
+    higher than the fit layer's default (isotropic) start, and on this sample well below it
+    (the default stops in a poorer optimum with a2 biased low)."""
+    q_max = 16 * np.pi
+    data = rotate_correlation_data(synthetic_correlation_data(moduli("rectangular", 2), RECT, grid=32,
+                                                              n_samples=16, q_max=q_max, seed=0), rot(-np.pi / 4))
+    default = fit_correlations(data, RECT_ROT, q_max=q_max)
+    f = fit_rotated(data, q_max=q_max)
+    assert f.deviance < default.deviance - 5
+    h = harmonics_with_errors(f)
+    assert abs(h["a2"] - 12 / 37) < 3 * h["a2_err"] and abs(axis_diff(h["theta_stiff"], -np.pi / 4)) < 3 * h["theta_stiff_err"]
+
+
+def test_rotate_correlation_data_rejects_a_reflection():
+    data = synthetic_correlation_data(moduli("isotropic", 2), {"lam": 1.0, "mu": 1.0}, grid=8,
+                                      n_samples=2, seed=0)
+    with pytest.raises(ValueError, match="proper"):
+        rotate_correlation_data(data, np.diag([1.0, -1.0]))
