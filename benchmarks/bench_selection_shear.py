@@ -554,8 +554,12 @@ def plot(out, path):
     a.set_title(r"$\Lambda$ anisotropy vs fabric and stress", fontsize=9)
     a.legend(fontsize=7)
     a = ax[1, 1]
-    a.errorbar(g, [an[k]["theta_stiff"] for k in gk], yerr=[an[k]["theta_stiff_err"] or 0 for k in gk], marker="o",
-               capsize=3, label=r"stiff axis of $\Lambda^{-1}$ (correlations)")
+    sig = np.array([an[k]["a2"] > 2 * (an[k]["a2_err"] or np.inf) for k in gk])
+    th, the = np.array([an[k]["theta_stiff"] for k in gk]), np.array([an[k]["theta_stiff_err"] or 0 for k in gk])
+    a.errorbar(g[sig], th[sig], yerr=the[sig], marker="o", capsize=3, ls="none", color="C0",
+               label=r"stiff axis of $\Lambda^{-1}$ (correlations; $a_2 > 2\sigma$)")
+    a.errorbar(g[~sig], th[~sig], yerr=the[~sig], marker="o", mfc="none", capsize=3, ls="none", color="C0",
+               label=r"same, $a_2 < 2\sigma$ (axis undefined)")
     a.errorbar(g, [te[k]["stress_angle"]["value"] for k in gk], yerr=[te[k]["stress_angle"]["err"] for k in gk],
                marker="v", capsize=3, label="major principal axis of stress")
     a.errorbar(g, [te[k]["fabric_angle"]["value"] for k in gk], yerr=[te[k]["fabric_angle"]["err"] for k in gk],

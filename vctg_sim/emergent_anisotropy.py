@@ -126,15 +126,16 @@ def harmonics_with_errors(fit: FitResult) -> dict:
     return out
 
 
-def fit_rotated(data: CorrelationData, name: str = "rectangular", q_max=None, **kwargs) -> FitResult:
-    """The class ``name`` in rotated axes fitted to ``data`` (:func:`fit_correlations`):
-    started from the optimum of the unrotated class at each angle of :data:`ANGLE_STARTS`
-    (see the module docstring).  ``kwargs``: passed to both fits (``objective``,
-    ``profile``, ...)."""
-    flat = fit_correlations(data, name, q_max=q_max, **kwargs)
-    return fit_correlations(data, ClassSpec(name, data.dim, rotated=True), q_max=q_max,
-                            init=dict(flat.params), starts=[{"theta0": float(v)} for v in ANGLE_STARTS]
-                            if data.dim == 2 else None, **kwargs)
+def fit_rotated(data: CorrelationData, name: str = "rectangular", q_max=None, objective: str = "whittle",
+                profile="auto") -> FitResult:
+    """The class ``name`` in rotated axes fitted to ``data`` (:func:`fit_correlations` with
+    ``q_max``, ``objective``, ``profile``): started from the optimum of the unrotated class
+    at each angle of :data:`ANGLE_STARTS` (2D; 3D: the fit layer's Euler-angle starts), see
+    the module docstring."""
+    flat = fit_correlations(data, name, q_max=q_max, objective=objective, profile=profile)
+    starts = [{"theta0": float(v)} for v in ANGLE_STARTS] if data.dim == 2 else None
+    return fit_correlations(data, ClassSpec(name, data.dim, rotated=True), q_max=q_max, objective=objective,
+                            init=dict(flat.params), starts=starts, profile=profile)
 
 
 def gauge_shift(spec: ClassSpec, p: dict, t: float) -> dict:
