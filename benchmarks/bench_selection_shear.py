@@ -1,14 +1,15 @@
 """Symmetry-class selection where it matters: unsheared vs quasi-statically sheared 2D
 packings (issue 10, part 3).
 
-    python benchmarks/bench_selection_shear.py [--quick] [--replot]
+    python benchmarks/bench_selection_shear.py [--quick | --n1024] [--replot]
 
 Ensembles (made or reused under ``benchmarks/work/selection_shear-...``, resumable: a rerun
 jams, shears, measures and fits nothing that is cached there): 2D N = 256 at phi = 0.88;
 the first ``pool`` jammed packings are sheared (:func:`vctg_sim.quasistatic.simple_shear`,
 steps ``d_gamma``) and their states kept at every strain of ``gammas``; the rest stay
 unsheared (false-positive ensembles only).  ``--quick``: N = 128, fewer packings, strains
-and fits (writes ``*_quick`` files).
+and fits (writes ``*_quick`` files); ``--n1024``: N = 1024 (four times the lattice points
+per packing under the same q_max rule), 20 + 20 packings (``*_n1024`` files).
 
 Selection: :func:`vctg_theory.fit.select_class` as the scene calls it (Whittle likelihood,
 likelihood-ratio tests at ``alpha = SIGNIFICANCE`` on Bartlett-corrected deviances, the
@@ -62,13 +63,14 @@ from vctg_theory.fileio import atomic_write_text, write_json  # noqa: E402
 from vctg_theory.fit import (ClassSpec, CorrelationData, ResponseData, ResponseTerm,  # noqa: E402
                              fit_correlations, fit_joint, fit_response, select_class,
                              synthetic_correlation_data)
-from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
+from vctg_theory.fit.spec import NU_MAX, iso_from_K_nu  # noqa: E402
 from vctg_theory.moduli import NESTED_CLASSES, moduli  # noqa: E402
 from vctg_theory.stats import mean_sem  # noqa: E402
 from vctg_theory.warnlog import WarningLog  # noqa: E402
 from vctg_sim.anisotropy import anisotropy, cell_stress, fabric_tensor, principal_angle  # noqa: E402
+from vctg_sim.cell_response_model import CellPointForceModel  # noqa: E402
 from vctg_sim.correlations import StressCorrelation  # noqa: E402
-from vctg_sim.emergent_anisotropy import ANGLE_STARTS, fit_rotated, gauge_shift, harmonics_with_errors  # noqa: E402
+from vctg_sim.emergent_anisotropy import ANGLE_STARTS, fit_rotated, gauge_shift, harmonics_with_errors, wrap_axis  # noqa: E402
 from vctg_sim.ensemble import make_ensemble  # noqa: E402
 from vctg_sim.npzfile import write_npz  # noqa: E402
 from vctg_sim.packing import Packing  # noqa: E402
@@ -88,10 +90,13 @@ ANISO = ClassSpec("rectangular", 2, rotated=True)
 N_MAX = 32
 CONFIG = {
     "full": dict(n=256, phi=0.88, pool=40, extra=96, gammas=(0.0, 0.01, 0.02, 0.05, 0.1, 0.2),
-                 d_gamma=0.01, packings=(4, 8, 16, 32), synthetic=100, synthetic_packings=8,
+                 d_gamma=0.01, chunk_packings=8, packings=(4, 8, 16, 32), synthetic=100, synthetic_packings=8,
                  response_packings=16, centres=4, response_gammas=(0.2, 0.0)),
+    "n1024": dict(n=1024, phi=0.88, pool=20, extra=20, gammas=(0.0, 0.02, 0.05, 0.1), d_gamma=0.01,
+                  chunk_packings=8, packings=(4, 8, 16), synthetic=30, synthetic_packings=8, response_packings=8, centres=2,
+                  response_gammas=(0.1,)),
     "quick": dict(n=128, phi=0.88, pool=8, extra=8, gammas=(0.0, 0.05, 0.1), d_gamma=0.025,
-                  packings=(4,), synthetic=8, synthetic_packings=4, response_packings=3, centres=2,
+                  chunk_packings=4, packings=(4,), synthetic=8, synthetic_packings=4, response_packings=3, centres=2,
                   response_gammas=(0.1,)),
 }
 
@@ -286,7 +291,7 @@ def asymmetry(ang, theta):
     return ang - mirror_signs(2) * ang[..., mirror_pairs(theta), :]
 
 
-def cross_check(corr: CorrelationData, per_packing: np.ndarray, theta, protocol, q_max) -> dict:
+def cross_check(corr: CorrelationData, per_packing: np.ndarray, theta, protocol, q_max, cell) -> dict:
     m, s = mean_sem(per_packing)
     resp = ResponseData(theta, m, s, F=1.0, protocol=protocol, n_packings=per_packing.shape[0]).floored()
     grid = [{"theta0": float(v)} for v in ANGLE_STARTS]
@@ -336,19 +341,28 @@ def cross_check(corr: CorrelationData, per_packing: np.ndarray, theta, protocol,
     am, ae = mean_sem(asym)
     pred = asymmetry(prof["model"], theta)
     pred_free = asymmetry(rr.optimum.objective.terms[0].model(ANISO, dict(rr.params)), theta)
+    # the same with the images of the cell's lattice (sheared: shifted by gamma L along x)
+    images = CellPointForceModel(protocol, cell, N_MAX)
+    iso = ClassSpec("isotropic", 2)
+    p_iso = {"K": 1.0, "nu": min(rri.params["nu"], NU_MAX - 1e-6)}
+    pred_images_iso = asymmetry(images.response(lambda qq: iso.green(qq, p_iso)), theta)
+    pred_images_corr = asymmetry(images.response(lambda qq: ANISO.green(qq, prof["params"])), theta)
     half = np.cos(np.asarray(theta)) > 0               # each mirror pair once
     z0 = (am / ae)[half]
     zp = ((am - pred) / ae)[half]
     out["asymmetry"] = {"theta": np.asarray(theta), "measured": am, "measured_err": ae,
                         "predicted_corr": pred, "predicted_resp_fit": pred_free,
                         "chi2_vs_zero": float(np.sum(z0 ** 2)), "chi2_vs_corr_prediction": float(np.sum(zp ** 2)),
+                        "chi2_vs_response_fit": float(np.sum((((am - pred_free) / ae)[half]) ** 2)),
+                        "predicted_images_isotropic": pred_images_iso, "predicted_images_corr": pred_images_corr,
+                        "chi2_vs_images_isotropic": float(np.sum((((am - pred_images_iso) / ae)[half]) ** 2)),
+                        "chi2_vs_images_corr": float(np.sum((((am - pred_images_corr) / ae)[half]) ** 2)),
                         "n": int(z0.size)}
     return out
 
 
 # ----------------------------------------------------------------------------- main
-def run(cfg, quick: bool) -> dict:
-    tag = "quick" if quick else "full"
+def run(cfg, tag: str) -> dict:
     work = WORK / f"selection_shear-2d-n{cfg['n']}-phi{cfg['phi']:.4f}-dg{cfg['d_gamma']:.4f}"
     fits_dir = work / "fits"
     q_max = default_q_max(cfg["n"], 2)
@@ -401,11 +415,21 @@ def run(cfg, quick: bool) -> dict:
                        "lrt_aic_bic": {c: rate([r["chosen_by"][c] for r in recs]) for c in ("lrt", "aic", "bic")}}
     print(f"  FP synthetic P={Ps}: {fp['synthetic']['detected']}/{fp['synthetic']['ensembles']} = "
           f"{fp['synthetic']['rate']:.3f} +- {fp['synthetic']['binomial_err']:.3f} {fp['synthetic']['chosen']}", flush=True)
+    real = [fp[f"real_P{P}"] for P in cfg["packings"]]
+    k_all, m_all = sum(v["detected"] for v in real), sum(v["ensembles"] for v in real)
+    fp_all = {"detected": k_all, "ensembles": m_all, "rate": k_all / m_all,
+              "binomial_err": math.sqrt(k_all / m_all * (1 - k_all / m_all) / m_all), "wilson68": wilson(k_all, m_all),
+              "p_at_least_this_many_if_rate_alpha": float(stats.binom.sf(k_all - 1, m_all, SIGNIFICANCE))}
+    for k, v in fp.items():
+        v["p_at_least_this_many_if_rate_alpha"] = float(stats.binom.sf(v["detected"] - 1, v["ensembles"], SIGNIFICANCE))
     for k, v in fp.items():
         pv = np.array(v["p_iso_vs_rect_rot"])
         v["p_iso_vs_rect_rot_below_alpha"] = float(np.mean(pv < SIGNIFICANCE))
         v["p_iso_vs_rect_rot_ks_uniform_p"] = float(stats.kstest(pv, "uniform").pvalue) if pv.size > 2 else None
     out["false_positive"] = fp
+    out["false_positive_real_all_P"] = fp_all
+    print(f"  FP real, all P: {k_all}/{m_all} = {fp_all['rate']:.3f} +- {fp_all['binomial_err']:.3f}; "
+          f"P(>= {k_all} | rate = alpha) = {fp_all['p_at_least_this_many_if_rate_alpha']:.3g}", flush=True)
     out["false_positive_time_s"] = time.perf_counter() - t
 
     # b. power and fitted anisotropy vs gamma
@@ -424,7 +448,7 @@ def run(cfg, quick: bool) -> dict:
                                  "bic": rate([r["chosen_by"]["bic"] for r in recs])}
         aniso[gk] = cached(fits_dir / f"aniso2_g{gk}_{key(q_max, F.shape[0])}.json",
                            lambda: aniso_fit(CorrelationData.from_fields(q, F), q_max))
-        Pc = max(cfg["packings"])
+        Pc = cfg["chunk_packings"]
         chunks = [cached(fits_dir / f"aniso2_g{gk}_P{Pc}_{i}_{key(q_max, c)}.json",
                          lambda c=c: aniso_fit(CorrelationData.from_fields(q, F[c]), q_max))
                   for i, c in enumerate(disjoint(F.shape[0], Pc))]
@@ -441,6 +465,13 @@ def run(cfg, quick: bool) -> dict:
         aniso[gk]["p_iso_min_all_packings"] = full_sel["p_iso_min"]
         tens[gk] = tensors(states[g])
         a = aniso[gk]
+        for other in ("stress_angle", "fabric_angle"):
+            d = float(wrap_axis(a["theta_stiff"] - tens[gk][other]["value"]))
+            e = math.hypot(a["theta_stiff_err"] or 0, tens[gk][other]["err"])
+            a[f"theta_stiff_minus_{other}"] = {"value": d, "err": e, "sigma": d / e if e > 0 else None,
+                                               "a2_significant": bool(a["a2"] > 2 * (a["a2_err"] or np.inf))}
+        a["a2_over_fabric_anisotropy"] = a["a2"] / tens[gk]["fabric_anisotropy"]["value"]
+        a["a2_over_deviatoric_stress_ratio"] = a["a2"] / tens[gk]["stress_deviatoric_ratio"]["value"]
         print(f"  gamma={g:.3f}: detection " + ", ".join(f"P={P}: {power[gk][str(P)]['detected']}/"
               f"{power[gk][str(P)]['ensembles']}" for P in cfg["packings"])
               + f"; all {F.shape[0]}: {full_sel['chosen']} (scene classes: {scene_sel['chosen']}); a2 = {a['a2']:.3f} +- {a['a2_err'] or float('nan'):.3f}, "
@@ -473,7 +504,8 @@ def run(cfg, quick: bool) -> dict:
         protocol = PointForceResponse().protocol
         theta = protocol.sector_centres(2)
         q, F = fields[g]
-        cc = cross_check(CorrelationData.from_fields(q, F), per, theta, protocol, q_max)
+        cc = cross_check(CorrelationData.from_fields(q, F), per, theta, protocol, q_max, states[g][0].space
+                         if states[g][0].cell is not None else np.eye(2))
         cc.update(unconverged=int(sum(r["unconverged"] for r in res)),
                   contacts_broken=int(sum(r["contacts_broken"] for r in res)))
         out["response"][gk] = cc
@@ -483,7 +515,9 @@ def run(cfg, quick: bool) -> dict:
               f"{cc['harmonics']['resp']['a2']:.3f} ({cc['difference']['a2']['sigma']}); chi2 resp: free "
               f"{rc2['free_rect_rot']['chi2']:.1f}, corr-Lambda {rc2['corr_lambda_gauge_profiled']['chi2']:.1f}, iso "
               f"{rc2['isotropic']['chi2']:.1f} on {rc2['n_data']}; asym chi2 vs 0 {cc['asymmetry']['chi2_vs_zero']:.1f}, "
-              f"vs corr pred {cc['asymmetry']['chi2_vs_corr_prediction']:.1f} (n {cc['asymmetry']['n']})", flush=True)
+              f"vs corr pred {cc['asymmetry']['chi2_vs_corr_prediction']:.1f}, vs iso+cell images "
+              f"{cc['asymmetry']['chi2_vs_images_isotropic']:.1f}, vs corr+cell images {cc['asymmetry']['chi2_vs_images_corr']:.1f} "
+              f"(n {cc['asymmetry']['n']})", flush=True)
     out["response_time_s"] = time.perf_counter() - t
     out["warnings"] = log.lines
     out["wall_s_total"] = time.perf_counter() - t0
@@ -577,11 +611,12 @@ def plot(out, path):
     for comp, col in zip(range(3), ("C0", "C1", "C2")):
         a.errorbar(th, np.array(asy["measured"])[:, comp], yerr=np.array(asy["measured_err"])[:, comp], fmt="o",
                    ms=3, color=col, label=f"measured {['xx', 'yy', 'xy'][comp]}")
-        a.plot(th, np.array(asy["predicted_corr"])[:, comp], color=col, lw=1.2)
+        a.plot(th, np.array(asy["predicted_images_corr"])[:, comp], color=col, lw=1.2)
+        a.plot(th, np.array(asy["predicted_images_isotropic"])[:, comp], color=col, lw=0.8, ls=":")
     a.axhline(0, color="k", lw=0.5)
     a.set_xlabel(r"$\theta$ (sector)")
     a.set_ylabel(r"$r(\theta) - s\, r(\pi - \theta)$ per unit force")
-    a.set_title(rf"response mirror asymmetry, $\gamma$ = {float(rk):g} (lines: corr.-fitted $\Lambda$)", fontsize=9)
+    a.set_title(rf"response mirror asymmetry, $\gamma$ = {float(rk):g}" "\n(solid: corr.-fitted $\Lambda$, dotted: isotropic; both with the cell's images)", fontsize=9)
     a.legend(fontsize=6)
     fig.suptitle(f"selection on sheared packings: 2D N = {cfg['n']}, phi = {cfg['phi']}, q_max = {out['q_max']:.3g}, "
                  f"d_gamma = {cfg['d_gamma']}")
@@ -593,13 +628,15 @@ def plot(out, path):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--n1024", action="store_true", help="the N = 1024 ensembles (more q per packing)")
     ap.add_argument("--replot", action="store_true")
     a = ap.parse_args(argv)
-    stem = OUT / ("bench_selection_shear" + ("_quick" if a.quick else ""))
+    name = "quick" if a.quick else "n1024" if a.n1024 else "full"
+    stem = OUT / ("bench_selection_shear" + ("" if name == "full" else f"_{name}"))
     if a.replot:
         plot(json.loads(stem.with_suffix(".json").read_text()), stem.with_suffix(".png"))
         return
-    out = run(CONFIG["quick" if a.quick else "full"], a.quick)
+    out = run(CONFIG[name], name)
     OUT.mkdir(exist_ok=True)
     atomic_write_text(stem.with_suffix(".json"), json.dumps(out, indent=1, default=_jsonable))
     plot(out, stem.with_suffix(".png"))

@@ -13,12 +13,18 @@ import dataclasses
 import numpy as np
 import pytest
 
+from vctg_sim.cell import simple_shear_cell
+from vctg_sim.cell_response_model import CellPointForceModel
 from vctg_sim.correlations import StressCorrelation
+from vctg_sim.response import mirror_signs
+from vctg_theory.pointforce import PointForceModel, PointForceProtocol
 from vctg_sim.emergent_anisotropy import (compliance_harmonics, fit_rotated, gauge_shift,
                                           harmonics_with_errors, rotate_correlation_data, wrap_axis)
 from vctg_sim.packing import jam, relax
 from vctg_theory.fit import ClassSpec, CorrelationData, CorrelationTerm, fit_correlations, synthetic_correlation_data
-from vctg_theory.fit.spec import transverse_basis
+from vctg_theory.defaults import SIGNIFICANCE, default_q_max
+from vctg_theory.fit import select_class
+from vctg_theory.fit.spec import iso_from_K_nu, transverse_basis
 from vctg_theory.moduli import moduli
 from vctg_theory.voigt import R_weights
 
@@ -185,8 +191,41 @@ def test_fit_rotated_beats_the_isotropic_start():
     assert abs(h["a2"] - 12 / 37) < 3 * h["a2_err"] and abs(axis_diff(h["theta_stiff"], -np.pi / 4)) < 3 * h["theta_stiff_err"]
 
 
+def test_selection_with_rotated_candidates_keeps_isotropic_theory_data_isotropic():
+    """False positives on the isotropic theory's own fields (8 per ensemble, the N = 256
+    packings' lattice): the selection over the nested and rotated classes at alpha = 0.01
+    picks isotropic in at least 7 of 8 ensembles (a test calibrated at alpha has P(>= 2 of
+    8) = 0.003; benchmarks/bench_selection_shear measured 1 of 100)."""
+    q_max = default_q_max(256, 2)
+    lam, mu = iso_from_K_nu(1.0, 0.3, 2)
+    chosen = [select_class(synthetic_correlation_data(moduli("isotropic", 2), {"lam": lam, "mu": mu}, grid=20,
+                                                      n_samples=8, q_max=q_max, seed=2000 + s),
+                           classes=["isotropic", "square", "rectangular", "general"], q_max=q_max,
+                           rotated=("square", "rectangular"), alpha=SIGNIFICANCE).chosen for s in range(8)]
+    assert sum(c != "isotropic" for c in chosen) <= 1, chosen
+
+
 def test_rotate_correlation_data_rejects_a_reflection():
     data = synthetic_correlation_data(moduli("isotropic", 2), {"lam": 1.0, "mu": 1.0}, grid=8,
                                       n_samples=2, seed=0)
     with pytest.raises(ValueError, match="proper"):
         rotate_correlation_data(data, np.diag([1.0, -1.0]))
+
+
+def test_cell_response_model_reproduces_the_cube_and_sheared_images_break_the_mirror():
+    """h = I: the cube model bit for bit up to rounding; an isotropic Lambda is mirror
+    symmetric there and stays so under x -> -x images, but a sheared cell's images break the
+    symmetry (growing with gamma) -- the asymmetry the cross-check must not credit to Lambda."""
+    pr = PointForceProtocol()
+    iso = ClassSpec("isotropic", 2)
+    green = lambda q: iso.green(q, {"K": 1.0, "nu": 0.3})
+    cube = PointForceModel(pr, 2, 16).response(green)
+    cell = CellPointForceModel(pr, np.eye(2), 16).response(green)
+    assert np.allclose(cell, cube, rtol=0, atol=1e-13 * np.abs(cube).max())
+    th = pr.sector_centres(2)
+    j = [int(np.argmin(np.abs(np.angle(np.exp(1j * (th - (np.pi - t))))))) for t in th]
+    asym = [np.abs(r - mirror_signs(2) * r[j]).max() / np.abs(r).max()
+            for r in (CellPointForceModel(pr, simple_shear_cell(2, g), 16).response(green) for g in (0.0, 0.1, 0.2))]
+    assert asym[0] < 1e-13 and 1e-3 < asym[1] < asym[2]
+    with pytest.raises(ValueError, match="lattice plane"):
+        CellPointForceModel(pr, [[1.0, 0.0], [0.2, 1.0]])
