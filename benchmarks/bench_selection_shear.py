@@ -2,6 +2,7 @@
 packings (issue 10, part 3).
 
     python benchmarks/bench_selection_shear.py [--quick | --n1024] [--replot]
+    python benchmarks/bench_selection_shear.py --synthetic3d 20     # 3D false positives only
 
 Ensembles (made or reused under ``benchmarks/work/selection_shear-...``, resumable: a rerun
 jams, shears, measures and fits nothing that is cached there): 2D N = 256 at phi = 0.88;
@@ -530,6 +531,11 @@ def aniso_fit_iso_K(fields, q, q_max) -> float:
 
 
 # ----------------------------------------------------------------------------- figure
+def werr(r) -> list:
+    """Asymmetric error bars ``[[below], [above]]`` of the Wilson 68 % intervals of rates ``r``."""
+    return [[x["rate"] - x["wilson68"][0] for x in r], [x["wilson68"][1] - x["rate"] for x in r]]
+
+
 def plot(out, path):
     import matplotlib
     matplotlib.use("Agg")
@@ -541,19 +547,19 @@ def plot(out, path):
     a = ax[0, 0]
     for P in cfg["packings"]:
         r = [out["power"][k][str(P)] for k in gk]
-        a.errorbar(g, [x["rate"] for x in r], yerr=[x["binomial_err"] for x in r], marker="o", capsize=3,
+        a.errorbar(g, [x["rate"] for x in r], yerr=werr(r), marker="o", capsize=3,
                    label=f"P = {P} ({r[0]['ensembles']} ens. at gamma=0)")
     a.axhline(out["alpha"], color="k", ls=":", lw=1, label=f"alpha = {out['alpha']}")
     a.set_xscale("symlog", linthresh=0.01)
     a.set_xlabel(r"shear strain $\gamma$")
-    a.set_ylabel("P(select anisotropic)")
+    a.set_ylabel("P(select anisotropic)  (Wilson 68 % bars)")
     a.set_title("power curve (LRT selection, rotated classes)", fontsize=9)
     a.legend(fontsize=7)
     a = ax[0, 1]
     Ps = np.array(cfg["packings"])
     for k in gk:
         r = [out["power"][k][str(P)] for P in Ps]
-        a.errorbar(Ps, [x["rate"] for x in r], yerr=[x["binomial_err"] for x in r], marker="s", capsize=3,
+        a.errorbar(Ps, [x["rate"] for x in r], yerr=werr(r), marker="s", capsize=3,
                    label=rf"$\gamma$ = {float(k):g}")
     a.axhline(out["alpha"], color="k", ls=":", lw=1)
     a.set_xscale("log", base=2)
@@ -564,7 +570,7 @@ def plot(out, path):
     a = ax[0, 2]
     fp = out["false_positive"]
     names = list(fp)
-    a.errorbar(range(len(names)), [fp[n]["rate"] for n in names], yerr=[fp[n]["binomial_err"] for n in names],
+    a.errorbar(range(len(names)), [fp[n]["rate"] for n in names], yerr=werr([fp[n] for n in names]),
                fmt="o", capsize=4)
     a.axhline(out["alpha"], color="k", ls=":", lw=1, label="alpha")
     a.set_xticks(range(len(names)))
@@ -616,7 +622,7 @@ def plot(out, path):
     a.axhline(0, color="k", lw=0.5)
     a.set_xlabel(r"$\theta$ (sector)")
     a.set_ylabel(r"$r(\theta) - s\, r(\pi - \theta)$ per unit force")
-    a.set_title(rf"response mirror asymmetry, $\gamma$ = {float(rk):g}" "\n(solid: corr.-fitted $\Lambda$, dotted: isotropic; both with the cell's images)", fontsize=9)
+    a.set_title(rf"response mirror asymmetry, $\gamma$ = {float(rk):g}" "\n(solid: corr. $\Lambda$, dotted: isotropic; cell images)", fontsize=9)
     a.legend(fontsize=6)
     fig.suptitle(f"selection on sheared packings: 2D N = {cfg['n']}, phi = {cfg['phi']}, q_max = {out['q_max']:.3g}, "
                  f"d_gamma = {cfg['d_gamma']}")
@@ -625,12 +631,43 @@ def plot(out, path):
     plt.close(fig)
 
 
+def synthetic_3d(m: int) -> dict:
+    """3D false positives on the isotropic theory's fields (no 3D packings: the 3D sheared
+    ensembles are beyond this machine's budget): ``m`` ensembles of 8 fields, 12^3 grid,
+    q_max = 4 pi, candidates isotropic, cubic, tetragonal + cubic rotated (Euler angles)."""
+    q_max = 4 * np.pi
+    lam, mu = iso_from_K_nu(1.0, 0.3, 3)
+    work = WORK / "selection_shear-3d-synthetic"
+    recs = []
+    for s in range(m):
+        def one(s=s):
+            d = synthetic_correlation_data(moduli("isotropic", 3), {"lam": lam, "mu": mu}, grid=12, n_samples=8,
+                                           q_max=q_max, seed=3000 + s)
+            sel = select_class(d, classes=["isotropic", "cubic", "tetragonal"], q_max=q_max, rotated=("cubic",),
+                               alpha=SIGNIFICANCE)
+            return {"chosen": sel.chosen, "chosen_by": dict(sel.chosen_by), "time_s": sel.timing["fits"]}
+        recs.append(cached(work / f"fp_synth3d_{s}_{key(q_max)}.json", one))
+    out = {**rate([r["chosen"] for r in recs]), "alpha": SIGNIFICANCE, "P": 8, "grid": 12, "q_max": q_max,
+           "aic": rate([r["chosen_by"]["aic"] for r in recs]), "bic": rate([r["chosen_by"]["bic"] for r in recs]),
+           "select_time_s_mean": float(np.mean([r["time_s"] for r in recs]))}
+    out["p_at_least_this_many_if_rate_alpha"] = float(stats.binom.sf(out["detected"] - 1, m, SIGNIFICANCE))
+    print(f"3D synthetic FP: {out['detected']}/{m} = {out['rate']:.3f} +- {out['binomial_err']:.3f} "
+          f"(alpha {SIGNIFICANCE}; {out['chosen']}; {out['select_time_s_mean']:.1f} s per selection)")
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--n1024", action="store_true", help="the N = 1024 ensembles (more q per packing)")
+    ap.add_argument("--synthetic3d", type=int, metavar="M", default=0,
+                    help="only the 3D false-positive rate on M isotropic-theory ensembles")
     ap.add_argument("--replot", action="store_true")
     a = ap.parse_args(argv)
+    if a.synthetic3d:
+        OUT.mkdir(exist_ok=True)
+        write_json(OUT / "bench_selection_shear_3d_synthetic.json", synthetic_3d(a.synthetic3d))
+        return
     name = "quick" if a.quick else "n1024" if a.n1024 else "full"
     stem = OUT / ("bench_selection_shear" + ("" if name == "full" else f"_{name}"))
     if a.replot:
