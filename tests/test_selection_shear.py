@@ -17,6 +17,8 @@ from vctg_sim.cell import simple_shear_cell
 from vctg_sim.cell_response_model import CellPointForceModel
 from vctg_sim.correlations import StressCorrelation
 from vctg_sim.response import mirror_signs
+from vctg_sim.scene import parse_scene
+from vctg_sim.scene_fit import fit_scene, rotated_candidates
 from vctg_theory.pointforce import PointForceModel, PointForceProtocol
 from vctg_sim.emergent_anisotropy import (compliance_harmonics, fit_rotated, gauge_shift,
                                           harmonics_with_errors, rotate_correlation_data, wrap_axis)
@@ -229,3 +231,21 @@ def test_cell_response_model_reproduces_the_cube_and_sheared_images_break_the_mi
     assert asym[0] < 1e-13 and 1e-3 < asym[1] < asym[2]
     with pytest.raises(ValueError, match="lattice plane"):
         CellPointForceModel(pr, [[1.0, 0.0], [0.2, 1.0]])
+
+
+def test_sheared_scene_fits_its_anisotropic_candidates_in_rotated_axes_too(packings):
+    """A scene with a [shear] table puts the rotated versions of its anisotropic candidates
+    among the classes select_class compares; the same scene without shear does not."""
+    base = {"dim": 2, "n": 128, "phi": 0.88, "packings": 4, "q_max": 6 * np.pi,
+            "classes": ["isotropic", "square", "rectangular"]}
+    sheared = parse_scene(dict(base, shear={"gamma": 0.05, "d_gamma": 0.01}), source="t.toml")
+    plain = parse_scene(dict(base), source="t.toml")
+    assert rotated_candidates(sheared) == ("square", "rectangular") and rotated_candidates(plain) == ()
+    sc = StressCorrelation(6 * np.pi, 2)
+    data = {"q": sc.q, "fields": np.array([sc.field(p) for p in packings])}
+    with_rot, without = fit_scene(sheared, data), fit_scene(plain, data)
+    assert {"square_rotated", "rectangular_rotated"} <= set(with_rot["candidates"])
+    assert not any(c.endswith("_rotated") for c in without["candidates"])
+    # the rotated classes contain the axis-aligned ones: never a worse optimum
+    fits = with_rot["fits"]
+    assert fits["rectangular_rotated"]["deviance"] <= fits["rectangular"]["deviance"] * (1 + 1e-6)

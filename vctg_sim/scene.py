@@ -76,7 +76,7 @@ Scene keys (unknown keys are rejected, with a suggestion for near misses)::
     [shear]                      # optional: shear every jammed packing before measuring
     gamma   = 0.1                # quasi-static simple shear (x along y) to this strain ...
     d_gamma = 0.005              # ... in these steps, re-minimised at each
-                                 # (vctg_sim.shear_ensemble, in DIR/sheared, resumable)
+                                 # (DIR/sheared, resumable); classes also fitted rotated
 
 Fitting goes through :func:`fit_scene`, i.e. :func:`vctg_theory.selection.select_class` /
 :mod:`vctg_theory.fit` only (Whittle likelihood of the lattice correlations, joint with the

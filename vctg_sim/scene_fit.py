@@ -12,7 +12,7 @@ from vctg_theory.fit import CorrelationData, ResponseData, select_class
 from .correlations import mean_subtraction_leak
 from .scene_budget import error_budget
 
-__all__ = ["fit_scene", "fit_failure", "BACKEND"]
+__all__ = ["fit_scene", "fit_failure", "rotated_candidates", "BACKEND"]
 
 BACKEND = "vctg_theory.fit.select_class"
 
@@ -37,6 +37,18 @@ def scene_fit_data(scene, data: dict):
     return corr, resp
 
 
+def rotated_candidates(scene) -> tuple:
+    """The candidate classes also fitted in rotated axes: for a sheared scene every
+    anisotropic candidate but ``general`` (rotation invariant) -- simple shear turns the
+    principal axes to ``-pi/4``, which an axis-aligned class cannot follow (2D N = 256, 40
+    packings at gamma = 0.05: the rotated rectangular class is selected at p = 0.0015, the
+    axis-aligned candidates keep isotropic at p = 0.12; benchmarks/bench_selection_shear);
+    none for any other scene, which pays nothing."""
+    if not scene.shear:
+        return ()
+    return tuple(c for c in scene.classes if c not in ("isotropic", "general"))
+
+
 def fit_scene(scene, data: dict) -> dict:
     """Fit the scene's candidate classes and select the smallest adequate one (Whittle
     likelihood of the lattice correlations, joint with the response chi^2 when measured).
@@ -50,6 +62,7 @@ def fit_scene(scene, data: dict) -> dict:
     t = time.perf_counter()
     sel = select_class(corr, classes=list(scene.classes), q_max=scene.q_max, response=resp,
                        criterion="lrt", alpha=SIGNIFICANCE, objective=objective,
+                       rotated=rotated_candidates(scene),
                        bootstrap=scene.bootstrap, seed=scene.seed, screening=scene.screening)
     out = sel.summary()
     if scene.systematics:
