@@ -269,14 +269,18 @@ def profiled_gauge_chi2(resp: ResponseData, p_corr: dict) -> dict:
         return float(r @ r)
     L = ANISO.m.numeric(**ANISO.values(p_corr))
     scale = float(np.abs(np.linalg.inv(L)).max())
-    ts = np.linspace(-2, 2, 81) * scale
+    mag = np.logspace(-3, 3, 61)
+    ts = np.concatenate([-mag[::-1], [0.0], mag]) * scale      # feasible t: a bounded interval
     vals = [chi2(t) for t in ts]
     i = int(np.argmin(vals))
     lo, hi = ts[max(i - 1, 0)], ts[min(i + 1, ts.size - 1)]
     r = optimize.minimize_scalar(chi2, bounds=(lo, hi), method="bounded",
                                  options={"xatol": 1e-6 * scale})
     q = gauge_shift(ANISO, p_corr, r.x)
-    return {"chi2": float(r.fun), "t": float(r.x), "params": q, "model": term.model(ANISO, q)}
+    feasible = ts[np.array(vals) < 1e30]
+    return {"chi2": float(r.fun), "t": float(r.x), "t_feasible": [float(feasible.min()), float(feasible.max())],
+            "t_at_edge": bool(i in (0, ts.size - 1) or vals[max(i - 1, 0)] >= 1e30 or vals[min(i + 1, ts.size - 1)] >= 1e30),
+            "params": q, "model": term.model(ANISO, q)}
 
 
 def mirror_pairs(theta):
@@ -335,7 +339,8 @@ def cross_check(corr: CorrelationData, per_packing: np.ndarray, theta, protocol,
     out["response_chi2"] = {
         "n_data": rdof, "free_rect_rot": {"chi2": dev_r, "nfree": rr.nfree},
         "isotropic": {"chi2": rri.deviance, "nfree": rri.nfree, "nu": rri.params["nu"]},
-        "corr_lambda_gauge_profiled": {"chi2": prof["chi2"], "nfree": 1, "t": prof["t"]},
+        "corr_lambda_gauge_profiled": {"chi2": prof["chi2"], "nfree": 1, "t": prof["t"],
+                                       "t_feasible": prof["t_feasible"], "t_at_feasibility_edge": prof["t_at_edge"]},
         "p_corr_vs_free": float(stats.chi2.sf(max(prof["chi2"] - dev_r, 0), rr.nfree - 1)),
         "p_iso_vs_free": float(stats.chi2.sf(max(rri.deviance - dev_r, 0), rr.nfree - rri.nfree))}
     asym = asymmetry(per_packing, theta)
