@@ -40,7 +40,25 @@ c. Response cross-check, at the largest strain and at gamma = 0 (control; ``--qu
    see, ``Lambda -> Lambda + t det``) profiled, against the free response fit; the
    response's mirror asymmetry ``x -> -x`` measured and predicted.
 
-Results: benchmarks/results/bench_selection_shear[_quick].{json,png}
+Results: benchmarks/results/bench_selection_shear[_quick|_n1024].{json,png}
+(and ``_3d_synthetic.json``).
+
+Measured (2 shared cores, alpha = 0.01; errors binomial / delta method / jackknife):
+
+* false positives, real unsheared 2D N = 256: 2/34 (P = 4), 2/17 (P = 8), 0/8, 0/4
+  (P = 16, 32) -- 4/63 = 0.063 +- 0.031, P(>= 4 | rate alpha) = 0.004 (the P = 8 and P = 4
+  partitions share packings); N = 1024: 0/17; isotropic theory fields: 1/100 (2D N = 256
+  lattice), 1/30 (N = 1024 lattice), 0/20 (3D, rotated cubic among the candidates);
+* power: 2D N = 256 x 40 detects only at gamma = 0.05 (p = 0.0015; at 0.1, 0.2: p = 0.08,
+  0.02); N = 1024 at gamma = 0.1: 3/5 (P = 4), 2/2 (P = 8), 1/1 (P = 16), at 0.02 1/5, 1/2,
+  1/1; the scene's axis-aligned candidates keep isotropic everywhere (p >= 0.06);
+* a2 (N = 1024 x 20): 0.076 +- 0.037 (gamma 0, the noise floor of an amplitude), 0.134
+  +- 0.029 (0.02), 0.088 +- 0.032 (0.05), 0.203 +- 0.026 (0.1); 2-3x |dev sigma| / P and
+  5-12x the fabric anisotropy; the stiff axis within 0.4-1.2 sigma of the stress axis
+  (-0.845 +- 0.059 vs -0.763 +- 0.030 rad at gamma 0.1);
+* response (N = 1024 x 8, 2 centres, gamma 0.1): a2 0.176 +- 0.148 vs 0.203 +- 0.026 from
+  correlations (0.18 sigma), one-Lambda LRT p = 0.26; the response alone does not resolve
+  the anisotropy (isotropic vs free: p = 0.42).
 """
 from __future__ import annotations
 

@@ -22,8 +22,10 @@ its angular harmonics are the natural anisotropy measures::
 * :func:`fit_rotated` -- a rotated class fitted to correlations from the unrotated class's
   optimum and a grid of axis angles.  Why not the fit layer's default start: an isotropic
   start is a fixed point of rotations (no gradient in ``theta0``), and from it the
-  minimiser stops 12-45 deviance units above the optimum on anisotropic synthetic data
-  (rectangular, ``a2 = 0.32``, 16 fields, 98 ``q``), with ``a2`` biased low by up to 0.2.
+  minimiser stopped 15-46 deviance units above the optimum in 4 of 5 anisotropic synthetic
+  samples (rectangular, ``a2 = 0.32``, 16 fields, 98 ``q``), with ``a2`` low by up to 0.21.
+  :func:`vctg_theory.fit.select_class` is not affected: it starts each class from the
+  classes it contains.
 * :func:`gauge_shift` -- the one direction of ``Lambda`` that 2D correlations cannot see,
   ``Lambda -> Lambda + t G`` with the action ``t <Sigma| R G |Sigma> = 2 t det sigma`` (zero on
   every transverse stress ``m m^T``, rotation invariant); the point-force response does
