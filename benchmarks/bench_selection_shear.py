@@ -51,7 +51,8 @@ Measured (2 shared cores, alpha = 0.01; errors binomial / delta method / jackkni
   lattice), 1/30 (N = 1024 lattice), 0/20 (3D, rotated cubic among the candidates);
 * power: 2D N = 256 x 40 detects only at gamma = 0.05 (p = 0.0015; at 0.1, 0.2: p = 0.08,
   0.02); N = 1024 at gamma = 0.1: 3/5 (P = 4), 2/2 (P = 8), 1/1 (P = 16), at 0.02 1/5, 1/2,
-  1/1; the scene's axis-aligned candidates keep isotropic everywhere (p >= 0.06);
+  1/1; the scene's axis-aligned candidates keep isotropic everywhere (min p 0.017 at N = 1024,
+  gamma = 0.1, where the rotated candidates give p < 1e-4);
 * a2 (N = 1024 x 20): 0.076 +- 0.037 (gamma 0, the noise floor of an amplitude), 0.134
   +- 0.029 (0.02), 0.088 +- 0.032 (0.05), 0.203 +- 0.026 (0.1); 2-3x |dev sigma| / P and
   5-12x the fabric anisotropy; the stiff axis within 0.4-1.2 sigma of the stress axis
