@@ -28,7 +28,7 @@ from vctg_theory.defaults import SIGNIFICANCE, default_q_max
 from vctg_theory.fit import select_class
 from vctg_theory.fit.spec import iso_from_K_nu, transverse_basis
 from vctg_theory.moduli import moduli
-from vctg_theory.voigt import R_weights
+from vctg_theory.stable import divergence_operator
 
 RECT_ROT = ClassSpec("rectangular", 2, rotated=True)
 #: an anisotropic rectangular Lambda^-1 (stiffer along x): a2 = 12/37, theta_stiff = 0
@@ -88,13 +88,15 @@ def rotated_packing(p, R):
 
 
 def transverse_deviance(data, spec, p, q_max, metric):
-    """2D Whittle deviance on the transverse component, projected with the plain Voigt
-    metric (what :class:`CorrelationTerm` does) or the tensor (Frobenius) metric ``W``."""
+    """2D Whittle deviance on the transverse component, projected with the tensor
+    (Frobenius) metric (:func:`~vctg_theory.fit.spec.transverse_basis`, what
+    :class:`CorrelationTerm` does) or the plain Voigt metric (shear counted once; before)."""
     d = data.select(q_max)
-    E = transverse_basis(d.q)[:, :, 0]
     if metric == "tensor":
-        w = R_weights(2)
-        E = E / np.sqrt(np.einsum("qa,a,qa->q", E, w, E))[:, None] * w
+        E = transverse_basis(d.q)[:, :, 0]
+    else:
+        _, _, Vh = np.linalg.svd(divergence_operator(d.q))
+        E = Vh[:, 2, :]
     lam = (np.einsum("qa,qab,qb->q", E, d.C, E).real
            / np.einsum("qa,qab,qb->q", E, spec.correlator(d.q, p).real, E))
     return float(np.sum(2 * d.n_packings * (lam - 1 - np.log(lam))))
@@ -131,18 +133,21 @@ def test_tensor_metric_transverse_likelihood_is_rotation_invariant_on_real_packi
     a = transverse_deviance(data, RECT_ROT, p, q_max, "tensor")
     b = transverse_deviance(measured, RECT_ROT, {**p, "theta0": 0.2 + alpha}, q_max, "tensor")
     assert np.isclose(a, b, rtol=1e-10)
+    # the plain Voigt metric projects the non-transverse part frame-dependently
+    a = transverse_deviance(data, RECT_ROT, p, q_max, "voigt")
+    b = transverse_deviance(measured, RECT_ROT, {**p, "theta0": 0.2 + alpha}, q_max, "voigt")
+    assert not np.isclose(a, b, rtol=1e-4)
 
 
-@pytest.mark.xfail(strict=True, reason="CorrelationTerm projects on the transverse subspace in the "
-                   "plain Voigt metric (transverse_basis: SVD), which a rotation does not preserve; "
-                   "real packings have a non-transverse (Gauss-residual) part, so their Whittle "
-                   "deviance changes by ~2 % under a rigid rotation (N = 128, q_max = 6 pi)")
 def test_whittle_deviance_is_rotation_invariant_on_real_packings(rotated_pair):
+    """The fit layer's own likelihood (transverse projection in the tensor metric, see
+    vctg_theory.fit.spec.transverse_basis) is rotation invariant on real packings, whose
+    fields have a non-transverse part; in the plain Voigt metric it moved by ~2 %."""
     alpha, q_max, data, measured = rotated_pair
     p = {**RECT, "theta0": 0.2}
     r0 = CorrelationTerm(data, q_max).residual(RECT_ROT, p)
     r1 = CorrelationTerm(measured, q_max).residual(RECT_ROT, {**p, "theta0": 0.2 + alpha})
-    assert np.isclose(r1 @ r1, r0 @ r0, rtol=1e-6)
+    assert np.isclose(r1 @ r1, r0 @ r0, rtol=1e-9)
 
 
 def test_whittle_deviance_is_rotation_invariant_on_transverse_data():
