@@ -159,8 +159,12 @@ def _jsonable(x):
     raise TypeError(type(x))
 
 
+#: changes of the fit layer that change cached fits (not the packings): part of every fit key
+FIT_LAYER = "transverse projection: tensor metric"
+
+
 def key(*parts) -> str:
-    return hashlib.sha1(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    return hashlib.sha1(json.dumps((FIT_LAYER,) + parts, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
 
 # ----------------------------------------------------------------------------- packings
