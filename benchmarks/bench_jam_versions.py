@@ -2,6 +2,7 @@
 
     python benchmarks/bench_jam_versions.py                      # baseline 04fe3d9, default rows
     python benchmarks/bench_jam_versions.py --baseline COMMIT --rows 2:1024:0.88:3,3:4096:0.69:1
+    python benchmarks/bench_jam_versions.py --readme             # README line from the saved JSON
 
 The baseline is exported with ``git archive`` into a temporary folder; every packing is its
 own ``python`` process, with the two codes alternating first; each records CPU seconds
@@ -46,11 +47,33 @@ def run(path, dim, n, phi, seed):
             "load_before": la, "load_after": os.getloadavg()[0]}
 
 
+def readme_text(d) -> str:
+    rows = "; ".join(
+        f"{r['dim']}D N={r['n']} ({r['seeds']} seeds): CPU {r['cpu_ratio'][0]:.2f}x ({r['cpu_ratio'][1]:.2f}-"
+        f"{r['cpu_ratio'][2]:.2f}), iterations {r['iter_ratio'][0]:.2f}x, us per iteration "
+        f"{r['us_per_iter_ratio'][0]:.2f}x" for r in d["rows"] if r["cpu_ratio"])
+    loads = [x for r in d["runs"] for w in ("baseline", "current") if "load_before" in r[w]
+             for x in (r[w]["load_before"], r[w]["load_after"])]
+    return (f"**Simulator against commit {d['baseline']}** (`bench_jam_versions.py`: the baseline exported "
+            f"with git archive, fresh interleaved processes, jam() to {d['ftol']:g}, load {min(loads):.1f}-"
+            f"{max(loads):.1f}; ratios baseline/current, median and range over seeds): {rows}. "
+            "(From `benchmarks/results/bench_jam_versions.json`.)")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--baseline", default="04fe3d9")
     ap.add_argument("--rows", default=ROWS)
+    ap.add_argument("--readme", action="store_true", help="README line from the saved JSON")
     args = ap.parse_args(argv)
+    if args.readme:
+        from readme_block import bullet, replace_block
+        with open(os.path.join(HERE, "results", "bench_jam_versions.json")) as fh:
+            text = bullet(readme_text(json.load(fh)))
+        replace_block("<!-- bench_jam_versions:begin -->", "<!-- bench_jam_versions:end -->", text,
+                      after="<!-- fire_variants:end -->")
+        print("README.md: bench_jam_versions block")
+        return 0
     rows = [tuple(t(v) for t, v in zip((int, int, float, int), r.split(":"))) for r in args.rows.split(",")]
     rev = subprocess.run(["git", "-C", ROOT, "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
     with tempfile.TemporaryDirectory() as tmp:
