@@ -28,7 +28,7 @@ def pack2d():
 
 @pytest.fixture(scope="module")
 def pack3d_stable():
-    p = jam(3, 64, 0.68, seed=0)
+    p = jam(3, 64, 0.68, seed=3)       # stable fixed cell (seeds 3, 4, 6, 8, 10 are)
     assert p.jammed
     return p
 

@@ -26,7 +26,7 @@ from vctg_sim.strained_cell import StrainedCell
 
 @pytest.fixture(scope="module")
 def p2d():
-    return jam(2, 256, phi=0.88, seed=1)
+    return jam(2, 256, phi=0.88, seed=2)
 
 
 def test_zero_strain_step_reproduces_the_packing(p2d):

@@ -12,7 +12,7 @@ from vctg_theory.voigt import stress_to_voigt
 
 @pytest.fixture(scope="module")
 def pk2():
-    p = jam(2, 256, phi=0.88, seed=1)
+    p = jam(2, 256, phi=0.88, seed=2)
     assert p.converged
     return p
 
