@@ -248,7 +248,10 @@ class HessianModes:
             self.n_negative = int((w < -tol).sum())
             w, v = w[:k], v[:, :k]
         else:
-            w, v = splinalg.eigsh(H, k=k, sigma=-tol, which="LM")
+            # a seeded start vector: ARPACK's own is drawn from a process-wide stream, so the
+            # result depended on what ran before (a 1e-8 agreement test failed once in ~10 runs)
+            v0 = np.random.default_rng(0).standard_normal(ndof)
+            w, v = splinalg.eigsh(H, k=k, sigma=-tol, which="LM", v0=v0)
             order = np.argsort(w)
             w, v = w[order], v[:, order]
             self.method = "eigsh"
