@@ -22,7 +22,7 @@ import numpy as np
 
 from .minimize import (ConvergenceMonitor, MinimizeResult, check_minimizer_inputs,
                        finish_minimization, step_positions)
-from .potential import SoftSpheres
+from .potential import SoftSpheres, flat_separations, force_over_distance
 from .vecops import dot, rownorm2
 
 __all__ = ["BatchForces", "fire_many"]
@@ -35,7 +35,10 @@ class BatchForces:
     rows ``offsets[p]:offsets[p+1]``, each block C-contiguous) and the optional compensated
     low part ``LO`` (same shape; rows of packings without compensation are zero, which
     changes no bit) returns ``F [sum n_p, dim]`` (units ``eps / L``).  Each model updates its
-    own neighbour list and contact subset on its own block, exactly as in a single run.
+    own neighbour list and contact subset on its own block, exactly as in a single run; the
+    stacked pairs are held in the flat fields of a :class:`~vctg_sim.potential.PairSet`
+    (``I, J, bpos, bI, bJ, bshift, eps_inv_a, eps_inv_a2``), so the evaluation is the single
+    code's (:func:`~vctg_sim.potential.flat_separations`, :func:`~vctg_sim.potential.force_over_distance`).
     """
 
     def __init__(self, models):
@@ -55,24 +58,23 @@ class BatchForces:
         moff = np.concatenate([[0], np.cumsum(m)])
         M = int(moff[-1])
         goff = self.offsets[:-1] * dim
-        self._I = np.concatenate([(ps.I + g).reshape(dim, -1) for ps, g in zip(sets, goff)],
+        self.I = np.concatenate([(ps.I + g).reshape(dim, -1) for ps, g in zip(sets, goff)],
                                  axis=1).reshape(-1)
-        self._J = np.concatenate([(ps.J + g).reshape(dim, -1) for ps, g in zip(sets, goff)],
+        self.J = np.concatenate([(ps.J + g).reshape(dim, -1) for ps, g in zip(sets, goff)],
                                  axis=1).reshape(-1)
         # boundary pairs: local flat position k m_p + c -> global k M + moff_p + c
         bpos = [(ps.bpos // max(mp, 1)) * M + moff[p] + ps.bpos % max(mp, 1)
                 for p, (ps, mp) in enumerate(zip(sets, m))]
-        self._bpos = np.concatenate(bpos).astype(np.int64)
-        self._bI = np.concatenate([ps.bI + g for ps, g in zip(sets, goff)]).astype(np.int64)
-        self._bJ = np.concatenate([ps.bJ + g for ps, g in zip(sets, goff)]).astype(np.int64)
-        self._bshift = np.concatenate([ps.bshift for ps in sets])
-        self._eps_inv_a = np.concatenate([ps.eps_inv_a for ps in sets])
-        self._eps_inv_a2 = np.concatenate([ps.eps_inv_a2 for ps in sets])
+        self.bpos = np.concatenate(bpos).astype(np.int64)
+        self.bI = np.concatenate([ps.bI + g for ps, g in zip(sets, goff)]).astype(np.int64)
+        self.bJ = np.concatenate([ps.bJ + g for ps, g in zip(sets, goff)]).astype(np.int64)
+        self.bshift = np.concatenate([ps.bshift for ps in sets])
+        self.eps_inv_a = np.concatenate([ps.eps_inv_a for ps in sets])
+        self.eps_inv_a2 = np.concatenate([ps.eps_inv_a2 for ps in sets])
         self._ind = np.empty(2 * dim * M, dtype=np.int64)
-        self._ind[0::2] = self._I
-        self._ind[1::2] = self._J
+        self._ind[0::2] = self.I
+        self._ind[1::2] = self.J
         self._w = np.empty(2 * dim * M)
-        self._M = M
 
     def forces(self, X, LO=None) -> np.ndarray:
         dim = X.shape[1]
@@ -83,44 +85,13 @@ class BatchForces:
             self._sets = sets
         for m in self.models:
             m.n_evals += 1
-        xf = X.reshape(-1)
-        dr = xf[self._I]
-        dr -= xf[self._J]
-        lodiff = None
-        if LO is not None:
-            lf = LO.reshape(-1)
-            lodiff = lf[self._I]
-            lodiff -= lf[self._J]
-            dr += lodiff
-        if self._bpos.size:
-            # the exact boundary separations of SoftSpheres._separations_active
-            a = xf[self._bI]
-            b = xf[self._bJ]
-            d = a - b
-            bb = d - a
-            e = (a - (d - bb)) - (b + bb)
-            d += self._bshift
-            d += e
-            if lodiff is not None:
-                d += lodiff[self._bpos]
-            dr[self._bpos] = d
-        dr = dr.reshape(dim, -1)
-        sq = dr * dr
-        r = sq[0] + sq[1]
-        for k in range(2, dim):
-            r += sq[k]
-        np.sqrt(r, out=r)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            fr = np.divide(self._eps_inv_a, r, out=r)
-        fr -= self._eps_inv_a2
-        np.maximum(fr, 0.0, out=fr)
-        if not fr.max(initial=0.0) < np.inf:   # coincident centres (r = 0): no direction
-            fr[~np.isfinite(fr)] = 0.0
+        dr, r = flat_separations(self, X, LO)
+        fr = force_over_distance(self, r)
         dr *= fr
         f = dr.reshape(-1)
         np.copyto(self._w[0::2], f)
         np.negative(f, out=self._w[1::2])
-        return np.bincount(self._ind, weights=self._w, minlength=xf.size).reshape(X.shape)
+        return np.bincount(self._ind, weights=self._w, minlength=X.size).reshape(X.shape)
 
 
 class _State:

@@ -36,6 +36,8 @@ __all__ = [
     "OVERLAP_NOISE",
     "CONTACT_SKIN",
     "PairSet",
+    "flat_separations",
+    "force_over_distance",
 ]
 
 
@@ -151,6 +153,55 @@ class PairSet:
         data[1::2] = -1.0
         self.B = _sparse.csc_matrix((data, ind, np.arange(0, 2 * dim * m + 1, 2)),
                                     shape=(n * dim, dim * m))
+
+
+def flat_separations(ps, x, lo=None):
+    """Separations ``dr [dim, m]`` (component-major) and distances ``r [m]`` of the pairs of
+    ``ps`` (a :class:`PairSet`, or any object with its flat fields ``I, J, bpos, bI, bJ,
+    bshift``) at positions ``x [n, dim]`` (C order, box units) plus the optional compensated
+    low part ``lo [n, dim]``."""
+    dim = x.shape[1]
+    xf = x.reshape(-1)
+    dr = xf[ps.I]                     # fancy indexing: ~2x np.take on numpy 2.x
+    dr -= xf[ps.J]
+    lodiff = None
+    if lo is not None:
+        lf = np.ascontiguousarray(lo, dtype=np.float64).reshape(-1)
+        lodiff = lf[ps.I]
+        lodiff -= lf[ps.J]
+        dr += lodiff
+    if ps.bpos.size:
+        # Pairs across the boundary: x_i - x_j ~ +-L rounds at ulp(L) ~ 1e-16, which
+        # the stiffness eps/a^2 turns into a 1e-12 force error. Recover the exact
+        # rounding error (TwoSum), add the shift exactly (Sterbenz), then it.
+        a = xf[ps.bI]
+        b = xf[ps.bJ]
+        d = a - b
+        bb = d - a
+        e = (a - (d - bb)) - (b + bb)
+        d += ps.bshift
+        d += e
+        if lodiff is not None:
+            d += lodiff[ps.bpos]
+        dr[ps.bpos] = d
+    dr = dr.reshape(dim, -1)
+    sq = dr * dr
+    r2 = sq[0] + sq[1]
+    for k in range(2, dim):
+        r2 += sq[k]
+    return dr, np.sqrt(r2, out=r2)
+
+
+def force_over_distance(ps, r):
+    """``|f|/r = max(eps/(a r) - eps/a^2, 0)`` ``[m]`` from distances ``r [m]`` (overwritten)
+    and the fields ``eps_inv_a, eps_inv_a2`` of ``ps``; coincident centres get no force."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fr = np.divide(ps.eps_inv_a, r, out=r)
+    fr -= ps.eps_inv_a2
+    np.maximum(fr, 0.0, out=fr)
+    if not fr.max(initial=0.0) < np.inf:   # coincident centres (r = 0): no direction
+        fr[~np.isfinite(fr)] = 0.0
+    return fr
 
 
 class SoftSpheres:
@@ -294,37 +345,7 @@ class SoftSpheres:
         return self._separations_active(x, lo)
 
     def _separations_active(self, x, lo):
-        ps = self._act
-        dim = x.shape[1]
-        xf = x.reshape(-1)
-        dr = xf[ps.I]                 # fancy indexing: ~2x np.take on numpy 2.x
-        dr -= xf[ps.J]
-        lodiff = None
-        if lo is not None:
-            lf = np.ascontiguousarray(lo, dtype=np.float64).reshape(-1)
-            lodiff = lf[ps.I]
-            lodiff -= lf[ps.J]
-            dr += lodiff
-        if ps.bpos.size:
-            # Pairs across the boundary: x_i - x_j ~ +-L rounds at ulp(L) ~ 1e-16, which
-            # the stiffness eps/a^2 turns into a 1e-12 force error. Recover the exact
-            # rounding error (TwoSum), add the shift exactly (Sterbenz), then it.
-            a = xf[ps.bI]
-            b = xf[ps.bJ]
-            d = a - b
-            bb = d - a
-            e = (a - (d - bb)) - (b + bb)
-            d += ps.bshift
-            d += e
-            if lodiff is not None:
-                d += lodiff[ps.bpos]
-            dr[ps.bpos] = d
-        dr = dr.reshape(dim, -1)
-        sq = dr * dr
-        r2 = sq[0] + sq[1]
-        for k in range(2, dim):
-            r2 += sq[k]
-        return dr, np.sqrt(r2, out=r2)
+        return flat_separations(self._act, x, lo)
 
     def _pair(self, x, lo=None):
         """Per-pair ``(dr [dim, m] (component-major), r, overlap, |f|/r)`` on :attr:`pairs`.
@@ -346,13 +367,7 @@ class SoftSpheres:
         """Hot path: ``(dr [dim, m], |f|/r [m])`` with
         ``|f|/r = max(eps/(a r) - eps/a^2, 0)`` (4 array passes instead of 8)."""
         dr, r = self._separations(x, lo)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            fr = np.divide(self._act.eps_inv_a, r, out=r)
-        fr -= self._act.eps_inv_a2
-        np.maximum(fr, 0.0, out=fr)
-        if not fr.max(initial=0.0) < np.inf:   # coincident centres (r = 0): no direction
-            fr[~np.isfinite(fr)] = 0.0
-        return dr, fr
+        return dr, force_over_distance(self._act, r)
 
     def _scatter_forces(self, f, n):
         """Net forces ``[n, dim]`` from pair forces ``f [dim, m]`` (on i from j)."""
