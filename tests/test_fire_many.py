@@ -78,6 +78,42 @@ def test_contact_subset_changes_no_bit_of_the_forces():
     assert sub.n_subset_builds > 1
 
 
+def test_pair_set_gather_and_scatter_are_the_pairwise_loops():
+    # G x = x[I] - x[J] and S f = sum_p +-f_p in pair order: the sparse forms must be the
+    # plain gathers and the plain accumulation bit for bit
+    from vctg_sim.potential import flat_separations
+    rng = np.random.default_rng(4)
+    for dim, n, phi in ((2, 300, 0.9), (3, 200, 0.7)):
+        radii = bidisperse_radii(dim, n, phi)
+        model = SoftSpheres(radii)
+        x = rng.random((n, dim)) + rng.integers(-1, 2, size=(n, dim))     # unwrapped
+        lo = rng.normal(scale=1e-17, size=x.shape)
+        ps = model.pair_set(x)
+        xf, lf = x.reshape(-1), lo.reshape(-1)
+        ref = (xf[ps.I] - xf[ps.J]) + (lf[ps.I] - lf[ps.J])
+        a, b = xf[ps.bI], xf[ps.bJ]
+        d = a - b
+        bb = d - a
+        e = (a - (d - bb)) - (b + bb)     # TwoSum error of the boundary pairs
+        ref[ps.bpos] = ((d + ps.bshift) + e) + (lf[ps.bI] - lf[ps.bJ])
+        dr, r = flat_separations(ps, x, lo)
+        assert ps.bpos.size > 0 and np.array_equal(dr.reshape(-1), ref)
+        f = rng.normal(size=dr.size)
+        acc = np.zeros(n * dim)
+        for p in range(f.size):           # pair by pair, as the incidence matrix reads
+            acc[ps.I[p]] += f[p]
+            acc[ps.J[p]] -= f[p]
+        assert np.array_equal(ps.S @ f, acc)
+
+
+def test_forces_reject_positions_of_the_wrong_shape():
+    model = SoftSpheres(bidisperse_radii(2, 16, 0.5))
+    with pytest.raises(ValueError, match="positions must have shape"):
+        model.forces(np.zeros((15, 2)))
+    with pytest.raises(ValueError, match="lo"):
+        model.forces(np.random.default_rng(0).random((16, 2)), np.zeros((16, 3)))
+
+
 def test_bad_batch_inputs():
     radii = bidisperse_radii(2, 16, 0.5)
     with pytest.raises(ValueError, match="x0s"):

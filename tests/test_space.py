@@ -72,3 +72,17 @@ def test_vector_helpers_match_numpy():
         a, b = rng.normal(size=(37, dim)), rng.normal(size=(37, dim))
         assert dot(a, b) == pytest.approx(float(np.sum(a * b)), rel=1e-14)
         assert np.allclose(rownorm2(a), np.sum(a * a, axis=1), rtol=1e-15, atol=0)
+
+
+def test_direct_c_kernels_give_the_public_routes_bits():
+    # vecops calls numpy's einsum and scipy's CSR mat-vec C loops directly (no Python
+    # dispatch); they must be the public routes bit for bit
+    import scipy.sparse as sparse
+    from vctg_sim.vecops import csr_matvec
+    rng = np.random.default_rng(5)
+    for dim in (2, 3):
+        a, b = rng.normal(size=(1001, dim)), rng.normal(size=(1001, dim))
+        assert dot(a, b) == float(np.einsum("ij,ij->", a, b))
+    A = sparse.random(300, 200, density=0.05, format="csr", random_state=3)
+    x = rng.normal(size=200)
+    assert np.array_equal(csr_matvec(A, x), A @ x)

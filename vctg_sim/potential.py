@@ -24,7 +24,7 @@ import scipy.sparse as _sparse
 from .cell import Cell
 from .neighbors import NeighborList
 from .space import minimum_image
-from .vecops import rownorm2
+from .vecops import csr_matvec, rownorm2
 
 __all__ = [
     "pair_separations",
@@ -128,8 +128,11 @@ class PairSet:
     with what one force evaluation needs: component-major flat gather indices ``I, J
     [dim m]`` into ``x.reshape(-1)`` (``x [n, dim]`` in C order), the boundary pairs' flat
     positions, indices and shifts, ``1/a``, ``eps/a``, ``eps/a^2``, and the signed
-    incidence matrix ``B [n dim, dim m]`` (CSC) that scatters +f to ``(i, k)`` and -f to
-    ``(j, k)`` for every component in one C loop, in pair order."""
+    incidence matrix ``B [n dim, dim m]`` (+1 at ``(i, k)``, -1 at ``(j, k)`` for pair
+    component ``k m + p``) in the two forms one evaluation uses: the gather ``G = B^T``
+    (CSR; ``G x = x[I] - x[J]`` in one C loop, the same bits as two gathers and a
+    subtraction) and the scatter ``S = B`` (CSR, columns sorted: row sums in pair order,
+    the same bits as accumulating +f / -f pair by pair)."""
 
     def __init__(self, i, j, shift, a, n, eps):
         dim, m = shift.shape[1], i.size
@@ -151,39 +154,34 @@ class PairSet:
         data = np.empty(2 * dim * m)
         data[0::2] = 1.0
         data[1::2] = -1.0
-        self.B = _sparse.csc_matrix((data, ind, np.arange(0, 2 * dim * m + 1, 2)),
-                                    shape=(n * dim, dim * m))
+        self.G = _sparse.csr_matrix((data, ind, np.arange(0, 2 * dim * m + 1, 2)),
+                                    shape=(dim * m, n * dim))
+        self.S = self.G.T.tocsr()
+        self.S.sort_indices()
 
 
 def flat_separations(ps, x, lo=None):
     """Separations ``dr [dim, m]`` (component-major) and distances ``r [m]`` of the pairs of
-    ``ps`` (a :class:`PairSet`, or any object with its flat fields ``I, J, bpos, bI, bJ,
-    bshift``) at positions ``x [n, dim]`` (C order, box units) plus the optional compensated
-    low part ``lo [n, dim]``."""
+    ``ps`` (a :class:`PairSet`, or any object with its fields ``G, bpos, bI, bJ, bshift``)
+    at positions ``x [n, dim]`` (C order, box units, ``n dim = G.shape[1]``) plus the
+    optional compensated low part ``lo [n, dim]`` (same shape)."""
     dim = x.shape[1]
     xf = x.reshape(-1)
-    dr = xf[ps.I]                     # fancy indexing: ~2x np.take on numpy 2.x
-    dr -= xf[ps.J]
-    lodiff = None
-    if lo is not None:
-        lf = np.ascontiguousarray(lo, dtype=np.float64).reshape(-1)
-        lodiff = lf[ps.I]
-        lodiff -= lf[ps.J]
-        dr += lodiff
+    dr = csr_matvec(ps.G, xf)          # x[I] - x[J]
     if ps.bpos.size:
         # Pairs across the boundary: x_i - x_j ~ +-L rounds at ulp(L) ~ 1e-16, which
         # the stiffness eps/a^2 turns into a 1e-12 force error. Recover the exact
         # rounding error (TwoSum), add the shift exactly (Sterbenz), then it.
         a = xf[ps.bI]
         b = xf[ps.bJ]
-        d = a - b
+        d = dr[ps.bpos]                # = a - b
         bb = d - a
         e = (a - (d - bb)) - (b + bb)
         d += ps.bshift
         d += e
-        if lodiff is not None:
-            d += lodiff[ps.bpos]
         dr[ps.bpos] = d
+    if lo is not None:
+        dr += csr_matvec(ps.G, np.ascontiguousarray(lo, dtype=np.float64).reshape(-1))
     dr = dr.reshape(dim, -1)
     sq = dr * dr
     r2 = sq[0] + sq[1]
@@ -341,6 +339,9 @@ class SoftSpheres:
 
     def _separations(self, x, lo=None):
         """Pair separations ``dr [dim, m]`` (component-major) and distances ``r [m]``."""
+        if lo is not None and np.shape(lo) != x.shape:
+            raise ValueError(f"lo (the compensated low part) must have the positions' shape"
+                             f" {x.shape}, got {np.shape(lo)}")
         self._refresh(x)
         return self._separations_active(x, lo)
 
@@ -373,11 +374,13 @@ class SoftSpheres:
         """Net forces ``[n, dim]`` from pair forces ``f [dim, m]`` (on i from j)."""
         if f.shape[1] == 0:
             return np.zeros((n, f.shape[0]))
-        return (self._act.B @ f.reshape(-1)).reshape(n, f.shape[0])
+        return csr_matvec(self._act.S, f.reshape(-1)).reshape(n, f.shape[0])
 
-    @staticmethod
-    def _positions(x):
+    def _positions(self, x):
         x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 2 or x.shape[0] != self.n or x.shape[1] not in (2, 3):
+            raise ValueError(f"positions must have shape [{self.n}, 2] or [{self.n}, 3]"
+                             f" (one row per grain), got {x.shape}")
         return x if x.flags.c_contiguous else np.ascontiguousarray(x)
 
     def forces(self, x, lo=None) -> np.ndarray:
