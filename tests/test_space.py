@@ -86,3 +86,17 @@ def test_direct_c_kernels_give_the_public_routes_bits():
     A = sparse.random(300, 200, density=0.05, format="csr", random_state=3)
     x = rng.normal(size=200)
     assert np.array_equal(csr_matvec(A, x), A @ x)
+    # the pair incidence, its transpose by scipy's C loop and by the numpy fallback
+    from vctg_sim.vecops import SignedIncidence, _transpose_by_sort
+    I, J = rng.integers(0, 50, size=(2, 400))
+    J[J == I] = (J[J == I] + 1) % 50
+    G = SignedIncidence.pairs(I, J, 50, transpose=True)
+    S = G.T
+    ref = G.tosparse().T.tocsr()
+    ref.sort_indices()
+    for got in (S, SignedIncidence(*_transpose_by_sort(400, 50, G.indptr, G.indices, G.data),
+                                   (50, 400))):
+        assert np.array_equal(got.indptr, ref.indptr)
+        assert np.array_equal(got.indices, ref.indices) and np.array_equal(got.data, ref.data)
+    y = rng.normal(size=50)
+    assert np.array_equal(G @ y, y[I] - y[J])

@@ -19,12 +19,11 @@ Shapes: ``x0s`` a sequence of ``[n_p, dim]`` start positions (box units); every 
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as _sparse
 
 from .minimize import (ConvergenceMonitor, MinimizeResult, check_minimizer_inputs,
                        finish_minimization, step_positions)
 from .potential import SoftSpheres, flat_separations, force_over_distance
-from .vecops import dot, rownorm2
+from .vecops import SignedIncidence, dot, rownorm2
 
 __all__ = ["BatchForces", "fire_many"]
 
@@ -38,7 +37,7 @@ class BatchForces:
     changes no bit) returns ``F [sum n_p, dim]`` (units ``eps / L``).  Each model updates its
     own neighbour list and contact subset on its own block, exactly as in a single run; the
     stacked pairs are held in the flat fields of a :class:`~vctg_sim.potential.PairSet`
-    (``G, bpos, bI, bJ, bshift, eps_inv_a, eps_inv_a2``), so the evaluation is the single
+    (``G, bpos, bI, bJ, bshift, eps_inv_a, eps_inv_a2, zeros``), so the evaluation is the single
     code's (:func:`~vctg_sim.potential.flat_separations`, :func:`~vctg_sim.potential.force_over_distance`).
     """
 
@@ -72,14 +71,12 @@ class BatchForces:
         self.bshift = np.concatenate([ps.bshift for ps in sets])
         self.eps_inv_a = np.concatenate([ps.eps_inv_a for ps in sets])
         self.eps_inv_a2 = np.concatenate([ps.eps_inv_a2 for ps in sets])
+        self.zeros = np.zeros(M)
         self._ind = np.empty(2 * dim * M, dtype=np.int64)
         self._ind[0::2] = self.I
         self._ind[1::2] = self.J
         self._w = np.empty(2 * dim * M)
-        self._w[0::2] = 1.0
-        self._w[1::2] = -1.0
-        self.G = _sparse.csr_matrix((self._w.copy(), self._ind, np.arange(0, 2 * dim * M + 1, 2)),
-                                    shape=(dim * M, int(self.offsets[-1]) * dim))
+        self.G = SignedIncidence.pairs(self.I, self.J, int(self.offsets[-1]) * dim, transpose=True)
 
     def forces(self, X, LO=None) -> np.ndarray:
         dim = X.shape[1]

@@ -94,6 +94,10 @@ def check_minimizer_inputs(x, f_ext):
     return x, f_ext
 
 
+#: FIRE computes its exact residual at least every this many iterations
+CHECK_EVERY = 10
+
+
 class ConvergenceMonitor:
     """Convergence / stall bookkeeping shared by the minimisers (and :mod:`vctg_sim.fire_many`)."""
 
@@ -108,6 +112,16 @@ class ConvergenceMonitor:
     def residual(self, it, x, F, lo=None):
         """Relative residual for net force ``F`` (already including f_ext)."""
         return self.residual_of_max(it, x, float(np.sqrt(rownorm2(F).max())), lo)
+
+    def residual_if_near(self, it, x, F, fnorm, threshold, lo=None):
+        """:meth:`residual`, or None when it is certainly above ``threshold`` (>= ftol):
+        ``max_g |F_g| >= |F| / sqrt(n)`` with ``fnorm = |F|`` (the whole array's norm, which
+        FIRE has anyway), so the per-grain norms are only needed near the threshold and
+        every ``CHECK_EVERY``-th iteration (stall and history bookkeeping)."""
+        if (it % CHECK_EVERY and self.scale is not None and np.isfinite(fnorm)
+                and fnorm * (1.0 - 1e-12) > threshold * self.scale * np.sqrt(F.shape[0])):
+            return None
+        return self.residual(it, x, F, lo)
 
     def residual_of_max(self, it, x, fmax, lo=None):
         """Relative residual from ``fmax = max_g |F_g|`` (units of force)."""
@@ -174,12 +188,18 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
 
     v = np.zeros_like(x)
     tmp, step = np.empty_like(x), np.empty_like(x)     # reused: no temporaries per iteration
+    work = tuple(np.empty_like(x) for _ in range(3))   # for compensated steps
     F = model.forces(x, lo)
     if f_ext is not None:
         F += f_ext
+    fn = np.sqrt(dot(F, F))
     dtc, alpha, n_pos, n_neg = dt0, alpha0, 0, 0
     res = mon.residual(0, x, F, lo)
     reason = mon.status(0, res) if res > ftol else "converged"
+    # an optional model member: a bound on the next step's displacements saves the
+    # model its own displacement tests (same decisions)
+    hint = getattr(model, "displacement_hint", None)
+    root_dim = float(np.sqrt(x.shape[1]))
     it = 0
     while reason is None:
         if it >= max_iter:
@@ -187,6 +207,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
             break
         it += 1
         P = float(dot(F, v))
+        stepped_back = P <= 0.0
         if P > 0.0:
             n_pos += 1
             n_neg = 0
@@ -200,13 +221,12 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
                 if dtc * f_dec >= dt_min:
                     dtc *= f_dec
                 alpha = alpha0
-            step_positions(x, lo, -0.5 * dtc * v)        # half step back
+            step_positions(x, lo, -0.5 * dtc * v, work)  # half step back
             v[:] = 0.0
         # semi-implicit Euler with FIRE mixing of the updated velocity
         v += np.multiply(F, dtc, out=tmp)
         if P > 0.0:
             vn = np.sqrt(dot(v, v))
-            fn = np.sqrt(dot(F, F))
             if fn > 0.0:
                 v *= 1.0 - alpha
                 v += np.multiply(F, alpha * vn / fn, out=tmp)
@@ -214,22 +234,30 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         smax = np.abs(step, out=tmp).max()
         if smax > max_step:
             step *= max_step / smax
-        step_positions(x, lo, step)
-        if lo is None and res < compensate_below:
+            smax = max_step
+        step_positions(x, lo, step, work)
+        if lo is None and res is not None and res < compensate_below:
             lo = np.zeros_like(x)
+        if hint is not None and not stepped_back:
+            hint(root_dim * float(smax))       # every grain moved <= sqrt(dim) max|step_k|
         F = model.forces(x, lo)
         if f_ext is not None:
             F += f_ext
-        res = mon.residual(it, x, F, lo)
-        reason = mon.status(it, res)
+        fn = np.sqrt(dot(F, F))
+        # None: certainly above ftol (and above compensate_below while uncompensated)
+        res = mon.residual_if_near(it, x, F, fn, ftol if lo is not None
+                                   else max(ftol, compensate_below), lo)
+        reason = None if res is None else mon.status(it, res)
     return finish_minimization(model, x, lo, f_ext, reason, it, mon)
 
 
-def step_positions(x, lo, step):
+def step_positions(x, lo, step, work=None):
+    """``x (+ lo) += step`` in place (compensated when ``lo`` is given; ``work``: scratch
+    arrays for :func:`~vctg_sim.vecops.two_sum_add`)."""
     if lo is None:
         x += step
     else:
-        two_sum_add(x, lo, step)
+        two_sum_add(x, lo, step, work)
 
 
 def finish_minimization(model, x, lo, f_ext, reason, it, mon):

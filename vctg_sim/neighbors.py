@@ -162,6 +162,9 @@ class NeighborList:
         self.n_builds = 0
         self.x_ref = None
         self.i = self.j = self.shift = self.a_ij = None
+        #: an upper bound on every grain's displacement since the build, as established by
+        #: the last :meth:`update` (box units; None before the first build)
+        self.displacement_bound = None
 
     def build(self, positions) -> None:
         """(Re)build the list from ``positions [n, dim]`` (unwrapped allowed)."""
@@ -178,6 +181,7 @@ class NeighborList:
         self.x_ref = x.copy()
         self.n_builds += 1
         self._calls = 0
+        self.displacement_bound = 0.0
 
     def max_displacement(self, positions) -> float:
         """Largest displacement of any grain since the last build."""
@@ -200,12 +204,15 @@ class NeighborList:
             return True
         self._calls += 1
         if bound is not None and bound <= 0.5 * self.skin:
+            self.displacement_bound = bound
             return False
         d = np.abs(np.asarray(positions) - self.x_ref).max() if self.x_ref.size else 0.0
         # cheap bound first: |d| <= sqrt(dim) * max component
-        if d * np.sqrt(self.x_ref.shape[1]) <= 0.5 * self.skin:
+        self.displacement_bound = d * np.sqrt(self.x_ref.shape[1])
+        if self.displacement_bound <= 0.5 * self.skin:
             return False
-        if self.max_displacement(positions) > 0.5 * self.skin:
+        self.displacement_bound = self.max_displacement(positions)
+        if self.displacement_bound > 0.5 * self.skin:
             if self.adaptive:
                 if self._calls < 16:
                     self.skin = min(1.5 * self.skin, 4.0 * self.base_skin, self.max_skin)

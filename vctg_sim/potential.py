@@ -19,12 +19,11 @@ grain ``j`` (repulsive, parallel to ``x_i - x_j``); grain ``j`` receives ``-f_ij
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as _sparse
 
 from .cell import Cell
 from .neighbors import NeighborList
 from .space import minimum_image
-from .vecops import csr_matvec, rownorm2
+from .vecops import SignedIncidence, csr_matvec, rownorm2
 
 __all__ = [
     "pair_separations",
@@ -141,6 +140,7 @@ class PairSet:
         self.I = (i[None, :] * dim + comp).reshape(-1)
         self.J = (j[None, :] * dim + comp).reshape(-1)
         self.inv_a = 1.0 / a
+        self.zeros = np.zeros(m)       # max(., 0) against an array: 3x faster than a scalar
         self.eps_inv_a = eps * self.inv_a
         self.eps_inv_a2 = self.eps_inv_a * self.inv_a
         # only pairs across the periodic boundary need an image shift
@@ -148,16 +148,8 @@ class PairSet:
         self.bpos = np.flatnonzero(shift_flat)
         self.bshift = shift_flat[self.bpos]
         self.bI, self.bJ = self.I[self.bpos], self.J[self.bpos]
-        ind = np.empty(2 * dim * m, dtype=np.int64)
-        ind[0::2] = self.I
-        ind[1::2] = self.J
-        data = np.empty(2 * dim * m)
-        data[0::2] = 1.0
-        data[1::2] = -1.0
-        self.G = _sparse.csr_matrix((data, ind, np.arange(0, 2 * dim * m + 1, 2)),
-                                    shape=(dim * m, n * dim))
-        self.S = self.G.T.tocsr()
-        self.S.sort_indices()
+        self.G = SignedIncidence.pairs(self.I, self.J, n * dim, transpose=True)
+        self.S = SignedIncidence.pairs(self.I, self.J, n * dim)
 
 
 def flat_separations(ps, x, lo=None):
@@ -192,11 +184,11 @@ def flat_separations(ps, x, lo=None):
 
 def force_over_distance(ps, r):
     """``|f|/r = max(eps/(a r) - eps/a^2, 0)`` ``[m]`` from distances ``r [m]`` (overwritten)
-    and the fields ``eps_inv_a, eps_inv_a2`` of ``ps``; coincident centres get no force."""
+    and the fields ``eps_inv_a, eps_inv_a2, zeros`` of ``ps``; coincident centres get no force."""
     with np.errstate(divide="ignore", invalid="ignore"):
         fr = np.divide(ps.eps_inv_a, r, out=r)
     fr -= ps.eps_inv_a2
-    np.maximum(fr, 0.0, out=fr)
+    np.maximum(fr, ps.zeros, out=fr)
     if not fr.max(initial=0.0) < np.inf:   # coincident centres (r = 0): no direction
         fr[~np.isfinite(fr)] = 0.0
     return fr
@@ -267,19 +259,43 @@ class SoftSpheres:
         self._subset_ref = None              # positions [n, dim] where the subset was taken
         self.n_evals = 0
         self.n_subset_builds = 0
+        self._hint = self._since_subset = None
+        self._length = (float(np.abs(self.cell.h).sum(axis=0).max()) if self.cell is not None
+                        else self.box)
 
     # ----------------------------------------------------------------- pair bookkeeping
+    def displacement_hint(self, bound: float) -> None:
+        """Tell the model that no grain will have moved more than ``bound`` (box units,
+        Euclidean) between its previous evaluation and the next one (a minimiser knows
+        this from its step).  Accumulated, such hints settle the contact-subset and
+        Verlet-list displacement tests without a pass over the positions while they stay
+        below the thresholds; beyond them the exact tests run, so every decision (and
+        every bit of the forces) is the same as without hints.  One hint covers one
+        evaluation."""
+        self._hint = float(bound)
+
     def _refresh(self, x):
         nl = self.nl
+        hint, self._hint = self._hint, None
+        if hint is not None:
+            # rounding of x += step (|x| up to ~100 L): far below any skin
+            hint = hint * (1.0 + 1e-12) + 1e-13 * self._length
         subset = self._act is not None and self._act is not self._full
-        moved = self._subset_bound(x) if subset and self._version == nl.n_builds else None
+        moved = None
+        if subset and self._version == nl.n_builds:
+            moved = (self._since_subset + hint
+                     if hint is not None and self._since_subset is not None else None)
+            if moved is None or moved > 0.5 * self._skin_c:
+                moved = self._subset_bound(x)          # exact; None once the subset expired
+            self._since_subset = moved
         if moved is not None:
             # while the subset holds, (its bound + the displacement at which it was taken)
             # bounds the Verlet-list displacement: the list skips its own pass over x
             self._subset_calls += 1
             nl.update(x, (moved + self._moved_at_subset) * (1.0 + 1e-12))
         else:
-            nl.update(x)
+            nl.update(x, None if hint is None or nl.displacement_bound is None
+                      else nl.displacement_bound + hint)
         if self._version != nl.n_builds:
             self._version = nl.n_builds
             self._full = PairSet(nl.i, nl.j, nl.shift, nl.a_ij, self.n, self.eps)
@@ -308,6 +324,7 @@ class SoftSpheres:
                              self.n, self.eps)
         self._subset_ref = x.copy()
         self._subset_calls = 0
+        self._since_subset = 0.0
         # displacement since the Verlet build, to bound it later without a pass over x
         self._moved_at_subset = nl.max_displacement(x)
         self.n_subset_builds += 1
