@@ -53,7 +53,9 @@ ROWS_QUICK = "2:1024:0.88:3,2:4096:0.88:2,3:1024:0.69:2"
 ENSEMBLE = (2, 1024, 0.88, 20)
 FIRE_PARAMETERS = {
     "vctg": "FIRE 2.0 (minimize.fire): dt0 0.05 tau, dt_max 0.5 tau, dt_min 0.001 tau, n_delay 5, "
-            "f_inc 1.1, f_dec 0.5, alpha0 0.1, f_alpha 0.99, half step back on P <= 0, step cap 0.5 a_min",
+            "f_inc 1.1, f_dec 0.5, alpha0 0.1, f_alpha 0.99, half step back on P <= 0, step cap 0.5 a_min; "
+            "below residual 1e-5 a Newton polish (sparse Newton steps on the contact Hessian, "
+            "vctg_sim.newton; its solves are in jam()'s time, not in the iteration count)",
     "jax-md": "FIRE (minimize.fire_descent): dt_start 0.1 tau, dt_max 0.4 tau, n_min 5, f_inc 1.1, "
               "f_dec 0.5, alpha_start 0.1, f_alpha 0.99, no step back or step cap",
 }
@@ -69,7 +71,7 @@ def child_vctg(dim, n, phi, seed, ftol) -> dict:
     s.forces(p.positions)
     return {"run_s": wall, "run_cpu_s": cpu, "n_iter": p.n_iter, "converged": p.converged,
             "reason": p.reason, "residual": p.force_residual, "z_minus_ziso": p.z_minus_ziso,
-            "n_pairs": int(s.nl.i.size)}
+            "n_pairs": int(s.nl.i.size), "newton": getattr(p, "newton", "not tried")}
 
 
 def child_vctg_ensemble(dim, n, phi, seeds, ftol) -> dict:
@@ -115,6 +117,15 @@ def spawn(code, what, dim, n, phi, seeds, ftol, timeout) -> dict:
 
 
 # ------------------------------------------------------------------- the protocol (parent)
+def _commit() -> str:
+    """The vctg commit this invocation measures (rows kept by --merge may be older)."""
+    try:
+        return subprocess.run(["git", "-C", HERE, "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
 def parse_rows(text):
     rows = []
     for item in text.split(","):
@@ -217,9 +228,11 @@ def main(argv=None):
     # rows run in another invocation (with its own load record per run) are kept
     new_rows = {(d, n) for d, n, _, _ in rows}
     kept = [r for r in old.get("runs", []) if (r["dim"], r["n"]) not in new_rows]
-    out["invocations"] = old.get("invocations", []) + [
+    # earlier invocations whose rows are all rerun here are superseded
+    out["invocations"] = [i for i in old.get("invocations", [])
+                          if not {(r[0], r[1]) for r in i["rows"]} <= new_rows] + [
         {"rows": [list(r) for r in rows], "loadavg_start": out["machine"]["loadavg_start"],
-         "bandwidth_gbs": out["bandwidth_gbs"]}]
+         "bandwidth_gbs": out["bandwidth_gbs"], "commit": _commit()}]
     t0 = time.perf_counter()
     done = []
     for d, n, phi, k in rows:
@@ -305,7 +318,8 @@ def table_lines(out) -> list:
     runs = out.get("invocations") or [{"rows": "all", "loadavg_start": out["machine"]["loadavg_start"],
                                        "loadavg_end": out["machine"]["loadavg_end"], "bandwidth_gbs": out["bandwidth_gbs"]}]
     L.append("\n" + "; ".join(
-        f"rows {', '.join(f'{r[0]}D N={r[1]}' for r in i['rows']) if i['rows'] != 'all' else 'all'}: load average "
+        f"rows {', '.join(f'{r[0]}D N={r[1]}' for r in i['rows']) if i['rows'] != 'all' else 'all'}"
+        f" (vctg {i.get('commit', 'c1929e7')}): load average "
         f"{i['loadavg_start'][0]:.2f} → {i.get('loadavg_end', [float('nan')])[0]:.2f}, memory bandwidth "
         f"{i['bandwidth_gbs']:.1f} GB/s (copy, measured in the run)" for i in runs) + ".")
     return L

@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .minimize import (ConvergenceMonitor, MinimizeResult, check_minimizer_inputs,
-                       finish_minimization, step_positions)
+from .minimize import (ConvergenceMonitor, MinimizeResult, PolishSchedule,
+                       check_minimizer_inputs, finish_minimization, step_positions)
+from .newton import NEWTON_BELOW
 from .potential import SoftSpheres, flat_separations, force_over_distance
 from .vecops import SignedIncidence, dot, rownorm2
 
@@ -117,7 +118,8 @@ def fire_many(models, x0s, ftol: float = 1e-12, max_iter: int = 200_000,
               dt: float | None = None, dt_max_factor: float = 10.0, dt_min_factor: float = 0.02,
               n_delay: int = 5, f_inc: float = 1.1, f_dec: float = 0.5, alpha0: float = 0.1,
               f_alpha: float = 0.99, max_step: float | None = None,
-              stall_window: int = 20_000, compensate_below: float = 1e-8) -> list:
+              stall_window: int = 20_000, compensate_below: float = 1e-8,
+              newton_below: float | None = NEWTON_BELOW) -> list:
     """:func:`vctg_sim.minimize.fire` for every ``(models[p], x0s[p])`` in one loop.
 
     Same parameters and defaults as :func:`~vctg_sim.minimize.fire` (no ``f_ext``, no
@@ -133,6 +135,8 @@ def fire_many(models, x0s, ftol: float = 1e-12, max_iter: int = 200_000,
             raise ValueError(f"x0s[{p}] must have shape [{m.n}, {xs[0].shape[1]}], got {x.shape}")
     states = [_State(k, m, ftol, stall_window, dt, dt_max_factor, dt_min_factor, alpha0, max_step)
               for k, m in enumerate(models)]
+    for s in states:
+        s.polish = PolishSchedule(s.model, newton_below, ftol, None)
     results = [None] * len(models)
     X = np.concatenate(xs)
     LO = np.zeros_like(X)
@@ -224,6 +228,12 @@ def _check(states, bf, X, LO, F, it, ftol, results, first=False):
             reason = s.mon.status(0, s.res) if s.res > ftol else "converged"
         else:
             reason = s.mon.status(it, s.res)
+        if reason is None and s.polish.due(s.res):
+            # the single run's hand-over, on this packing's rows (views: polished in place)
+            new_lo, reason = s.polish.run(X[b], lo)
+            if reason is not None:
+                LO[b] = new_lo
+                s.compensated = True
         if reason is None:
             live.append(s.k)
         else:
@@ -235,4 +245,4 @@ def _finish(s, bf, X, LO, p, reason, it) -> MinimizeResult:
     o = bf.offsets
     x = X[o[p]:o[p + 1]].copy()
     lo = LO[o[p]:o[p + 1]].copy() if s.compensated else None
-    return finish_minimization(s.model, x, lo, None, reason, it, s.mon)
+    return s.polish.annotate(finish_minimization(s.model, x, lo, None, reason, it, s.mon))

@@ -15,7 +15,16 @@ full overlap) - with zero external force a contact-free state is an exact minimu
 A minimiser that stops for any other reason returns ``converged=False`` and a
 ``reason``: ``'max_iter'``, ``'stalled'`` (no improvement of the residual over
 ``stall_window`` iterations; typically the float64 floor), ``'nonfinite'``.
-``KeyboardInterrupt`` is never caught.
+``KeyboardInterrupt`` is never caught.  FIRE evaluates the per-grain residual only where
+it can matter (below ``|F| / sqrt(n)``-bound thresholds) and every ``CHECK_EVERY``-th
+iteration, so its stall bookkeeping has that granularity.
+
+FIRE hands the last decades to a Newton polish (:mod:`vctg_sim.newton`): once the
+residual is below ``newton_below`` (default 1e-5), sparse Newton steps on the contact
+Hessian reach ``ftol`` in 2-3 solves, accepted only when no contact but marginal ones
+changed on the way (else FIRE goes on from the same state, bit for bit).  Measured: 20-40 %
+fewer FIRE iterations, final residuals ~5e-14 instead of just below ``ftol``, the same
+minimum as FIRE run on (``tests/test_newton.py``).
 
 FIRE 2.0: Guenole et al., Comput. Mater. Sci. 175, 109584 (2020): semi-implicit Euler,
 half step back when P = F.v <= 0, LAMMPS's dtmax = 10 dt0, dtmin = 0.02 dt0, finc = 1.1,
@@ -38,11 +47,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize as sp_minimize
 
+from .newton import NEWTON_BELOW, newton_polish
 from .vecops import dot, rownorm2, two_sum_add
 
 __all__ = ["MinimizeResult", "fire", "conjugate_gradient", "lbfgs", "force_residual",
            "minimize", "METHODS", "ConvergenceMonitor", "finish_minimization", "step_positions",
-           "check_minimizer_inputs"]
+           "check_minimizer_inputs", "PolishSchedule"]
 
 #: the minimisers :func:`minimize` dispatches to
 METHODS = ("fire", "cg", "lbfgs")
@@ -60,6 +70,8 @@ class MinimizeResult:
     energy: float                # U(x) - sum f_ext . x  (the minimised function)
     history: list = field(default_factory=list)   # (iter, residual) samples
     x_lo: np.ndarray | None = None   # low-order part of compensated positions x + x_lo
+    newton: str = "not tried"        # the Newton polish's outcome (vctg_sim.newton)
+    newton_steps: int = 0            # its linear solves
 
 
 def _force_scale(model, x, lo=None):
@@ -157,7 +169,8 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
          n_delay: int = 5, f_inc: float = 1.1, f_dec: float = 0.5, alpha0: float = 0.1,
          f_alpha: float = 0.99, max_step: float | None = None,
          stall_window: int = 20_000, x0_lo=None,
-         compensate_below: float = 1e-8) -> MinimizeResult:
+         compensate_below: float = 1e-8,
+         newton_below: float | None = NEWTON_BELOW) -> MinimizeResult:
     """FIRE 2.0 minimisation (see module docstring).
 
     Parameters
@@ -176,9 +189,15 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         which removes the float64 floor (~1e-12 relative at N ~ 4096 in 2D, where the
         stiffness eps/a^2 times the 1e-16 coordinate rounding is a force of order
         1e-12 of the mean contact force).
+    newton_below : once the residual is below this (and above ``ftol``), one attempt at
+        :func:`~vctg_sim.newton.newton_polish` (sparse Newton steps on the contact
+        Hessian, for models with ``contacts``); accepted only if it reaches ``ftol``
+        without changing the contacts, else FIRE goes on from the same state.  None: FIRE
+        only.  The outcome is in ``MinimizeResult.newton``.
     """
     x, f_ext = check_minimizer_inputs(x0, f_ext)
     lo = None if x0_lo is None else np.array(x0_lo, dtype=np.float64)
+    polish = PolishSchedule(model, newton_below, ftol, f_ext)
     a_min = float(model.radii.min())
     tau = 2.0 * a_min / np.sqrt(model.eps)
     dt0 = 0.05 * tau if dt is None else float(dt)
@@ -244,11 +263,49 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         if f_ext is not None:
             F += f_ext
         fn = np.sqrt(dot(F, F))
-        # None: certainly above ftol (and above compensate_below while uncompensated)
-        res = mon.residual_if_near(it, x, F, fn, ftol if lo is not None
-                                   else max(ftol, compensate_below), lo)
+        # None: certainly above ftol, above compensate_below while uncompensated and above
+        # newton_below while the polish is pending
+        res = mon.residual_if_near(it, x, F, fn, max(ftol if lo is not None else
+                                                     max(ftol, compensate_below),
+                                                     polish.threshold), lo)
         reason = None if res is None else mon.status(it, res)
-    return finish_minimization(model, x, lo, f_ext, reason, it, mon)
+        if reason is None and res is not None and polish.due(res):
+            lo, reason = polish.run(x, lo)
+    return polish.annotate(finish_minimization(model, x, lo, f_ext, reason, it, mon))
+
+
+class PolishSchedule:
+    """When and how a minimiser hands over to the Newton polish (one attempt)."""
+
+    def __init__(self, model, newton_below, ftol, f_ext):
+        self.model, self.ftol, self.f_ext = model, ftol, f_ext
+        usable = newton_below is not None and hasattr(model, "contacts")
+        self.pending = usable and newton_below > ftol
+        self.threshold = float(newton_below) if self.pending else 0.0
+        self.outcome = None
+
+    def due(self, res) -> bool:
+        return self.pending and res < self.threshold
+
+    def run(self, x, lo):
+        """Polish ``x (+ lo)`` in place; returns ``(lo, reason)``: the low part (restored
+        to None on failure if it was None) and ``'converged'`` or None (go on)."""
+        self.pending, self.threshold = False, 0.0
+        plain = lo is None
+        work_lo = np.zeros_like(x) if plain else lo
+        model, f_ext = self.model, self.f_ext
+        self.outcome = newton_polish(model, x, work_lo,
+                                     lambda xx, ll: force_residual(model, xx, f_ext, ll),
+                                     self.ftol, f_ext)
+        if self.outcome.converged:
+            return work_lo, "converged"
+        return (None if plain else lo), None
+
+    def annotate(self, result: MinimizeResult) -> MinimizeResult:
+        if self.outcome is not None:
+            result.newton = self.outcome.reason
+            result.newton_steps = self.outcome.steps
+        return result
 
 
 def step_positions(x, lo, step, work=None):

@@ -195,6 +195,7 @@ class Packing:
     external_force: np.ndarray | None = None
     positions_lo: np.ndarray | None = None
     cell: np.ndarray | None = None
+    newton: str = "not tried"      # the minimiser's Newton polish (vctg_sim.newton)
 
     @property
     def n(self) -> int:
@@ -334,7 +335,8 @@ def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, f
                    jammed=jammed, seed=seed, n_iter=int(res.n_iter), method=method,
                    wall_time=float(wall_time),
                    external_force=None if f_ext is None else np.array(f_ext, dtype=float),
-                   cell=None if cell is None else np.array(cell.h))
+                   cell=None if cell is None else np.array(cell.h),
+                   newton=getattr(res, "newton", "not tried"))
 
 
 def _is_int(v) -> bool:

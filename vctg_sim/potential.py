@@ -435,6 +435,14 @@ class SoftSpheres:
         nc = int(m.sum())
         return nc, (float(np.mean(fr[m] * r[m])) if nc else 0.0)
 
+    def pair_gaps(self, x, lo=None):
+        """``(pairs [m, 2] (i < j), 1 - r/a [m])`` for the evaluated pairs at ``x (+ lo)``:
+        positive for overlapping pairs, negative for gaps (relative to ``a_ij``)."""
+        x = self._positions(x)
+        _, r = self._separations(x, lo)
+        ps = self._act
+        return np.stack([ps.i, ps.j], axis=1), 1.0 - r * ps.inv_a
+
     def contacts(self, x, lo=None):
         """Contacts (``overlap > 0``) at ``x (+ lo)`` from the current Verlet list.
 

@@ -7,6 +7,19 @@ helpers are unit-agnostic).  numpy only.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as _sparse
+
+# numpy's and scipy's C loops behind einsum, CSR @ vector and CSR -> CSC (private names:
+# each is checked against its public route below and replaced by it if missing or unequal)
+try:
+    from numpy._core._multiarray_umath import c_einsum as _c_einsum
+except ImportError:
+    _c_einsum = None
+try:
+    from scipy.sparse._sparsetools import csr_matvec as _c_csr_matvec
+    from scipy.sparse._sparsetools import csr_tocsc as _c_csr_tocsc
+except ImportError:
+    _c_csr_matvec = _c_csr_tocsc = None
 
 __all__ = ["dot", "rownorm2", "two_sum_add", "csr_matvec", "SignedIncidence"]
 
@@ -31,43 +44,36 @@ def _c_kernels():
     a, b = rng.standard_normal((7, 3)), rng.standard_normal((7, 3))
     einsum = np.einsum
     try:
-        from numpy._core._multiarray_umath import c_einsum
-        if c_einsum("ij,ij->", a, b) == np.einsum("ij,ij->", a, b):
-            einsum = c_einsum
+        if _c_einsum is not None and _c_einsum("ij,ij->", a, b) == np.einsum("ij,ij->", a, b):
+            einsum = _c_einsum
     except Exception:          # noqa: BLE001 -- any failure means: use the public route
         pass
-    import scipy.sparse as sparse
 
     def matvec_public(A, x):
         return (A.tosparse() if isinstance(A, SignedIncidence) else A) @ x
-    matvec = matvec_public
-    try:
-        from scipy.sparse._sparsetools import csr_matvec as c_matvec
 
-        def matvec_c(A, x):
-            y = np.zeros(A.shape[0])
-            c_matvec(A.shape[0], A.shape[1], A.indptr, A.indices, A.data, x, y)
-            return y
-        A = sparse.random(9, 5, density=0.5, format="csr", random_state=1)
+    def matvec_c(A, x):
+        y = np.zeros(A.shape[0])
+        _c_csr_matvec(A.shape[0], A.shape[1], A.indptr, A.indices, A.data, x, y)
+        return y
+
+    def transpose_c(n_row, n_col, Ap, Aj, Ax):
+        Bp = np.empty(n_col + 1, dtype=Ap.dtype)
+        Bi = np.empty(Aj.size, dtype=Ap.dtype)
+        Bx = np.empty(Ax.size, dtype=Ax.dtype)
+        _c_csr_tocsc(n_row, n_col, Ap, Aj, Ax, Bp, Bi, Bx)
+        return Bp, Bi, Bx
+
+    matvec, transpose = matvec_public, _transpose_by_sort
+    try:
+        A = _sparse.random(9, 5, density=0.5, format="csr", random_state=1)
         xv = rng.standard_normal(5)
-        if np.array_equal(matvec_c(A, xv), A @ xv):
+        if _c_csr_matvec is not None and np.array_equal(matvec_c(A, xv), A @ xv):
             matvec = matvec_c
-    except Exception:          # noqa: BLE001
-        pass
-    transpose = transpose_sort = _transpose_by_sort
-    try:
-        from scipy.sparse._sparsetools import csr_tocsc
-
-        def transpose_c(n_row, n_col, Ap, Aj, Ax):
-            Bp = np.empty(n_col + 1, dtype=Ap.dtype)
-            Bi = np.empty(Aj.size, dtype=Ap.dtype)
-            Bx = np.empty(Ax.size, dtype=Ax.dtype)
-            csr_tocsc(n_row, n_col, Ap, Aj, Ax, Bp, Bi, Bx)
-            return Bp, Bi, Bx
-        A = sparse.random(9, 5, density=0.5, format="csr", random_state=2)
-        ref, got = transpose_sort(9, 5, A.indptr, A.indices, A.data), transpose_c(
-            9, 5, A.indptr, A.indices, A.data)
-        if all(np.array_equal(u, v) for u, v in zip(ref, got)):
+        ref = _transpose_by_sort(9, 5, A.indptr, A.indices, A.data)
+        if _c_csr_tocsc is not None and all(
+                np.array_equal(u, v)
+                for u, v in zip(ref, transpose_c(9, 5, A.indptr, A.indices, A.data))):
             transpose = transpose_c
     except Exception:          # noqa: BLE001
         pass
@@ -131,8 +137,7 @@ class SignedIncidence:
                                (n_col, n_row))
 
     def tosparse(self):
-        import scipy.sparse as sparse
-        return sparse.csr_matrix((self.data, self.indices, self.indptr), shape=self.shape)
+        return _sparse.csr_matrix((self.data, self.indices, self.indptr), shape=self.shape)
 
     def __matmul__(self, x):
         return csr_matvec(self, np.ascontiguousarray(x, dtype=np.float64))

@@ -1,0 +1,129 @@
+"""Newton polish: the last decades of a minimisation by sparse Newton steps.
+
+Near a minimum of the one-sided harmonic energy the contact network no longer changes and
+the energy is smooth; FIRE still needs ~25 % of its iterations for the last five decades of
+the residual (2D N = 1024: ~600 of ~2800 from 1e-5 to 1e-10), where Newton's method on the
+sparse Hessian of the contacts converges quadratically in 2-3 solves (to ~5e-14).
+
+Step: ``H dx = F`` with ``H`` the pair Hessian of the current contacts
+(:func:`vctg_sim.contact_hessian.pair_hessian`: normal stiffness and the tension term) plus
+``mu = 1e-10 <k>`` on the diagonal, which pins the zero modes (rattlers, which carry no
+force and stay put; the global translation, projected out of ``F`` first) and changes the
+step by a relative ~1e-10 / lambda_min elsewhere.  Steps are compensated
+(:func:`~vctg_sim.vecops.two_sum_add`).
+
+The polish is accepted only if it reaches ``ftol`` within ``max_steps`` solves and every
+pair that entered or left the set of contacts on the way is *marginal* at the end
+(``|1 - r/a| <= MARGINAL``: a contact being made or broken at round-off level, the kink of
+the one-sided law).  Otherwise the positions are restored and the caller goes on as
+without it (the reason is returned, never silent).  Measured against FIRE run on to the
+same ``ftol`` from the same state: the same contacts but for such marginal pairs, and
+positions equal to ~1e-12 of the box without a marginal pair, up to ~1e-7 with one (the
+position of a grain held by a contact at the kink is that soft).
+
+Shapes: positions ``x, lo [n, dim]`` (box units), forces ``[n, dim]`` (``eps / L``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sparse
+import scipy.sparse.linalg as splinalg
+
+from .contact_hessian import ContactNetwork, pair_hessian
+from .vecops import two_sum_add
+
+__all__ = ["NewtonOutcome", "newton_polish", "NEWTON_BELOW"]
+
+#: FIRE hands over to the Newton polish once its residual is below this
+NEWTON_BELOW = 1e-5
+
+#: a pair whose contact status changed during the polish must end within this relative
+#: distance of touching, ``|1 - r/a|``
+MARGINAL = 1e-6
+
+
+@dataclass
+class NewtonOutcome:
+    """``converged``: reached ``ftol`` (positions updated in place); else ``reason``
+    (``'contacts changed'``, ``'not converged'``, ``'no contacts'``, ``'singular'``) and the
+    positions are as before.  ``steps``: linear solves done; ``residual``: the last one."""
+    converged: bool
+    reason: str
+    steps: int
+    residual: float
+
+
+def _contact_set(c):
+    return np.unique(np.sort(c, axis=1), axis=0)
+
+
+def _only_marginal_changes(model, x, lo, start) -> bool:
+    """Every pair in exactly one of ``start`` (the initial contacts) and the contacts at
+    ``x (+ lo)`` is within ``MARGINAL`` of touching there."""
+    pairs, gap = model.pair_gaps(x, lo)
+    pairs = np.sort(pairs, axis=1)
+    now = pairs[gap > 0.0]
+    changed = np.concatenate([start, _contact_set(now)])
+    changed, count = np.unique(changed, axis=0, return_counts=True)
+    changed = changed[count == 1]
+    if changed.shape[0] == 0:
+        return True
+    # the gap of each changed pair at x (a pair absent from the evaluated set is far apart)
+    key = pairs[:, 0] * model.n + pairs[:, 1]
+    order = np.argsort(key)
+    want = changed[:, 0] * model.n + changed[:, 1]
+    at = np.searchsorted(key[order], want)
+    found = (at < key.size) & (key[order][np.minimum(at, key.size - 1)] == want)
+    if not found.all():
+        return False
+    return bool(np.all(np.abs(gap[order][at]) <= MARGINAL))
+
+
+def newton_polish(model, x, lo, residual, ftol: float, f_ext=None,
+                  max_steps: int = 6) -> NewtonOutcome:
+    """Polish ``x (+ lo)`` in place to ``residual(x, lo) <= ftol`` by sparse Newton steps.
+
+    model : a :class:`~vctg_sim.potential.SoftSpheres` (``forces``, ``contacts``, ``eps``).
+    x, lo : ``[n, dim]`` positions and their compensated low part (both updated in place;
+        ``lo`` must be an array, zeros for plain positions).
+    residual : ``residual(x, lo) -> float``, the caller's convergence measure.
+    f_ext : optional constant external force ``[n, dim]``.
+    """
+    n, dim = x.shape
+    x0, lo0 = x.copy(), lo.copy()
+    c0, _, _, _ = model.contacts(x, lo)
+    if c0.shape[0] == 0:
+        return NewtonOutcome(False, "no contacts", 0, float("nan"))
+    start = _contact_set(c0)
+    res = float("nan")
+    for step in range(1, max_steps + 1):
+        c, _, dr, a = model.contacts(x, lo)
+        net = ContactNetwork(i=c[:, 0], j=c[:, 1], dr=dr, a_ij=a, eps=model.eps, volume=1.0,
+                             n=n, grains=np.arange(n))
+        H = pair_hessian(net)
+        mu = 1e-10 * float(np.mean(model.eps / a ** 2))
+        F = model.forces(x, lo)
+        if f_ext is not None:
+            F += f_ext
+        touching = np.bincount(c.ravel(), minlength=n) > 0
+        F[touching] -= F[touching].mean(axis=0)          # no net translation
+        try:
+            dx = splinalg.spsolve((H + mu * sparse.identity(n * dim, format="csr")).tocsc(),
+                                  F.reshape(-1), permc_spec="MMD_AT_PLUS_A")
+        except RuntimeError:                              # SuperLU: exactly singular
+            x[...], lo[...] = x0, lo0
+            return NewtonOutcome(False, "singular", step, res)
+        if not np.all(np.isfinite(dx)):
+            x[...], lo[...] = x0, lo0
+            return NewtonOutcome(False, "singular", step, res)
+        two_sum_add(x, lo, dx.reshape(n, dim))
+        res = residual(x, lo)
+        if res <= ftol:
+            if not _only_marginal_changes(model, x, lo, start):
+                x[...], lo[...] = x0, lo0
+                return NewtonOutcome(False, "contacts changed", step, res)
+            return NewtonOutcome(True, "converged", step, res)
+    x[...], lo[...] = x0, lo0
+    return NewtonOutcome(False, "not converged", max_steps, res)
