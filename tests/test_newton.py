@@ -27,7 +27,7 @@ def test_polished_packing_is_the_fire_packing(dim, n, phi):
         x0 = np.random.default_rng(seed).random((n, dim))
         ref_model, model = SoftSpheres(radii), SoftSpheres(radii)
         ref = fire(ref_model, x0, ftol=1e-12, newton_below=None)
-        got = fire(model, x0, ftol=1e-12)
+        got = fire(model, x0, ftol=1e-12, newton_below=1e-5)    # 'auto' is off in 3D
         assert ref.converged and got.converged and ref.newton == "not tried"
         if got.newton != "converged":
             # a failed polish leaves FIRE's path: the very same packing
@@ -68,3 +68,11 @@ def test_polish_is_reported_and_can_be_switched_off():
     off = fire(SoftSpheres(radii), x0, ftol=1e-12, newton_below=None)
     assert on.newton in ("converged", "contacts changed", "not converged", "singular")
     assert on.newton_steps >= 1 and off.newton == "not tried" and off.newton_steps == 0
+
+
+def test_polish_defaults_to_two_dimensions():
+    radii = bidisperse_radii(3, 64, 0.69)
+    r = fire(SoftSpheres(radii), np.random.default_rng(0).random((64, 3)), ftol=1e-10)
+    assert r.newton == "not tried"
+    with pytest.raises(ValueError, match="newton_below"):
+        fire(SoftSpheres(radii), np.random.default_rng(0).random((64, 3)), newton_below="on")

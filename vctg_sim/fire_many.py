@@ -22,7 +22,6 @@ import numpy as np
 
 from .minimize import (ConvergenceMonitor, MinimizeResult, PolishSchedule,
                        check_minimizer_inputs, finish_minimization, step_positions)
-from .newton import NEWTON_BELOW
 from .potential import SoftSpheres, flat_separations, force_over_distance
 from .vecops import SignedIncidence, dot, rownorm2
 
@@ -119,7 +118,7 @@ def fire_many(models, x0s, ftol: float = 1e-12, max_iter: int = 200_000,
               n_delay: int = 5, f_inc: float = 1.1, f_dec: float = 0.5, alpha0: float = 0.1,
               f_alpha: float = 0.99, max_step: float | None = None,
               stall_window: int = 20_000, compensate_below: float = 1e-8,
-              newton_below: float | None = NEWTON_BELOW) -> list:
+              newton_below: float | None | str = "auto") -> list:
     """:func:`vctg_sim.minimize.fire` for every ``(models[p], x0s[p])`` in one loop.
 
     Same parameters and defaults as :func:`~vctg_sim.minimize.fire` (no ``f_ext``, no
@@ -136,7 +135,7 @@ def fire_many(models, x0s, ftol: float = 1e-12, max_iter: int = 200_000,
     states = [_State(k, m, ftol, stall_window, dt, dt_max_factor, dt_min_factor, alpha0, max_step)
               for k, m in enumerate(models)]
     for s in states:
-        s.polish = PolishSchedule(s.model, newton_below, ftol, None)
+        s.polish = PolishSchedule(s.model, newton_below, ftol, None, xs[0].shape[1])
     results = [None] * len(models)
     X = np.concatenate(xs)
     LO = np.zeros_like(X)

@@ -22,9 +22,10 @@ iteration, so its stall bookkeeping has that granularity.
 FIRE hands the last decades to a Newton polish (:mod:`vctg_sim.newton`): once the
 residual is below ``newton_below`` (default 1e-5), sparse Newton steps on the contact
 Hessian reach ``ftol`` in 2-3 solves, accepted only when no contact but marginal ones
-changed on the way (else FIRE goes on from the same state, bit for bit).  Measured: 20-40 %
-fewer FIRE iterations, final residuals ~5e-14 instead of just below ``ftol``, the same
-minimum as FIRE run on (``tests/test_newton.py``).
+changed on the way (else FIRE goes on from the same state, bit for bit).  Measured in 2D:
+20-40 % fewer FIRE iterations, final residuals ~5e-14 instead of just below ``ftol``, the
+same minimum as FIRE run on (``tests/test_newton.py``).  Off by default in 3D (the
+factorisation costs more than it saves there).
 
 FIRE 2.0: Guenole et al., Comput. Mater. Sci. 175, 109584 (2020): semi-implicit Euler,
 half step back when P = F.v <= 0, LAMMPS's dtmax = 10 dt0, dtmin = 0.02 dt0, finc = 1.1,
@@ -170,7 +171,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
          f_alpha: float = 0.99, max_step: float | None = None,
          stall_window: int = 20_000, x0_lo=None,
          compensate_below: float = 1e-8,
-         newton_below: float | None = NEWTON_BELOW) -> MinimizeResult:
+         newton_below: float | None | str = "auto") -> MinimizeResult:
     """FIRE 2.0 minimisation (see module docstring).
 
     Parameters
@@ -193,11 +194,14 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         :func:`~vctg_sim.newton.newton_polish` (sparse Newton steps on the contact
         Hessian, for models with ``contacts``); accepted only if it reaches ``ftol``
         without changing the contacts, else FIRE goes on from the same state.  None: FIRE
-        only.  The outcome is in ``MinimizeResult.newton``.
+        only; ``'auto'`` (default): ``NEWTON_BELOW`` in 2D, None in 3D, where the sparse
+        factorisation's fill makes it a loss (3D N = 4096: 6.5 s per factorisation, 45 CPU
+        s with the polish against 27 s without; 2D N = 8192: 0.3-0.5 s, 18 s against 22 s).
+        The outcome is in ``MinimizeResult.newton``.
     """
     x, f_ext = check_minimizer_inputs(x0, f_ext)
     lo = None if x0_lo is None else np.array(x0_lo, dtype=np.float64)
-    polish = PolishSchedule(model, newton_below, ftol, f_ext)
+    polish = PolishSchedule(model, newton_below, ftol, f_ext, x.shape[1])
     a_min = float(model.radii.min())
     tau = 2.0 * a_min / np.sqrt(model.eps)
     dt0 = 0.05 * tau if dt is None else float(dt)
@@ -277,8 +281,12 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
 class PolishSchedule:
     """When and how a minimiser hands over to the Newton polish (one attempt)."""
 
-    def __init__(self, model, newton_below, ftol, f_ext):
+    def __init__(self, model, newton_below, ftol, f_ext, dim):
         self.model, self.ftol, self.f_ext = model, ftol, f_ext
+        if isinstance(newton_below, str):
+            if newton_below != "auto":
+                raise ValueError(f"newton_below must be a float, None or 'auto', got {newton_below!r}")
+            newton_below = NEWTON_BELOW if dim == 2 else None
         usable = newton_below is not None and hasattr(model, "contacts")
         self.pending = usable and newton_below > ftol
         self.threshold = float(newton_below) if self.pending else 0.0

@@ -5,7 +5,8 @@ the energy is smooth; FIRE still needs ~25 % of its iterations for the last five
 the residual (2D N = 1024: ~600 of ~2800 from 1e-5 to 1e-10), where Newton's method on the
 sparse Hessian of the contacts converges quadratically in 2-3 solves (to ~5e-14).
 
-Step: ``H dx = F`` with ``H`` the pair Hessian of the current contacts
+Step: ``H dx = F`` (SuperLU in symmetric mode; the factors are reused while the contacts
+stay the same and each such step contracts the residual 10x) with ``H`` the pair Hessian of the current contacts
 (:func:`vctg_sim.contact_hessian.pair_hessian`: normal stiffness and the tension term) plus
 ``mu = 1e-10 <k>`` on the diagonal, which pins the zero modes (rattlers, which carry no
 force and stay put; the global translation, projected out of ``F`` first) and changes the
@@ -48,11 +49,18 @@ MARGINAL = 1e-6
 class NewtonOutcome:
     """``converged``: reached ``ftol`` (positions updated in place); else ``reason``
     (``'contacts changed'``, ``'not converged'``, ``'no contacts'``, ``'singular'``) and the
-    positions are as before.  ``steps``: linear solves done; ``residual``: the last one."""
+    positions are as before.  ``steps``: linear solves done;
+    ``factorizations``: Hessian factorizations among them; ``residual``: the last one."""
     converged: bool
     reason: str
     steps: int
     residual: float
+    factorizations: int = 0
+
+
+def _pair_keys(c, n):
+    """Sorted scalar keys ``min(i, j) n + max(i, j)`` of contacts ``c [m, 2]``."""
+    return np.sort(np.minimum(c[:, 0], c[:, 1]) * n + np.maximum(c[:, 0], c[:, 1]))
 
 
 def _contact_set(c):
@@ -97,24 +105,34 @@ def newton_polish(model, x, lo, residual, ftol: float, f_ext=None,
     if c0.shape[0] == 0:
         return NewtonOutcome(False, "no contacts", 0, float("nan"))
     start = _contact_set(c0)
-    res = float("nan")
+    res = prev = residual(x, lo)
+    lu, lu_keys, factorizations = None, None, 0
     for step in range(1, max_steps + 1):
         c, _, dr, a = model.contacts(x, lo)
-        net = ContactNetwork(i=c[:, 0], j=c[:, 1], dr=dr, a_ij=a, eps=model.eps, volume=1.0,
-                             n=n, grains=np.arange(n))
-        H = pair_hessian(net)
-        mu = 1e-10 * float(np.mean(model.eps / a ** 2))
         F = model.forces(x, lo)
         if f_ext is not None:
             F += f_ext
         touching = np.bincount(c.ravel(), minlength=n) > 0
         F[touching] -= F[touching].mean(axis=0)          # no net translation
-        try:
-            dx = splinalg.spsolve((H + mu * sparse.identity(n * dim, format="csr")).tocsc(),
-                                  F.reshape(-1), permc_spec="MMD_AT_PLUS_A")
-        except RuntimeError:                              # SuperLU: exactly singular
-            x[...], lo[...] = x0, lo0
-            return NewtonOutcome(False, "singular", step, res)
+        keys = _pair_keys(c, n)
+        if lu is not None and not np.array_equal(keys, lu_keys):
+            lu = None         # a contact made or broken: the old factors miss its stiffness
+        if lu is None:
+            lu_keys = keys
+            net = ContactNetwork(i=c[:, 0], j=c[:, 1], dr=dr, a_ij=a, eps=model.eps, volume=1.0,
+                                 n=n, grains=np.arange(n))
+            mu = 1e-10 * float(np.mean(model.eps / a ** 2))
+            A = (pair_hessian(net) + mu * sparse.identity(n * dim, format="csr")).tocsc()
+            try:
+                # symmetric mode (no row pivoting) keeps the fill-reducing symmetric
+                # ordering: 30x faster than the default at 2D N = 8192 (0.3 s vs 10 s)
+                lu = splinalg.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                   options=dict(SymmetricMode=True))
+            except RuntimeError:                          # SuperLU: exactly singular
+                x[...], lo[...] = x0, lo0
+                return NewtonOutcome(False, "singular", step, res)
+            factorizations += 1
+        dx = lu.solve(F.reshape(-1))
         if not np.all(np.isfinite(dx)):
             x[...], lo[...] = x0, lo0
             return NewtonOutcome(False, "singular", step, res)
@@ -124,6 +142,11 @@ def newton_polish(model, x, lo, residual, ftol: float, f_ext=None,
             if not _only_marginal_changes(model, x, lo, start):
                 x[...], lo[...] = x0, lo0
                 return NewtonOutcome(False, "contacts changed", step, res)
-            return NewtonOutcome(True, "converged", step, res)
+            return NewtonOutcome(True, "converged", step, res, factorizations)
+        # a step with the old factors (a chord step) must contract the residual 10x,
+        # else the Hessian is refactored at the new positions
+        if res > 0.1 * prev:
+            lu = None
+        prev = res
     x[...], lo[...] = x0, lo0
-    return NewtonOutcome(False, "not converged", max_steps, res)
+    return NewtonOutcome(False, "not converged", max_steps, res, factorizations)
