@@ -228,8 +228,9 @@ def main(argv=None):
     # rows run in another invocation (with its own load record per run) are kept
     new_rows = {(d, n) for d, n, _, _ in rows}
     kept = [r for r in old.get("runs", []) if (r["dim"], r["n"]) not in new_rows]
-    # earlier invocations whose rows are all rerun here are superseded
-    out["invocations"] = [i for i in old.get("invocations", [])
+    # rows rerun here are superseded in the earlier invocations' records (all of them: dropped)
+    out["invocations"] = [dict(i, rows=[r for r in i["rows"] if (r[0], r[1]) not in new_rows])
+                          for i in old.get("invocations", [])
                           if not {(r[0], r[1]) for r in i["rows"]} <= new_rows] + [
         {"rows": [list(r) for r in rows], "loadavg_start": out["machine"]["loadavg_start"],
          "bandwidth_gbs": out["bandwidth_gbs"], "commit": _commit()}]
