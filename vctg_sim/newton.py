@@ -58,33 +58,23 @@ class NewtonOutcome:
     factorizations: int = 0
 
 
-def _pair_keys(c, n):
-    """Sorted scalar keys ``min(i, j) n + max(i, j)`` of contacts ``c [m, 2]``."""
-    return np.sort(np.minimum(c[:, 0], c[:, 1]) * n + np.maximum(c[:, 0], c[:, 1]))
-
-
-def _contact_set(c):
-    return np.unique(np.sort(c, axis=1), axis=0)
+def _pair_keys(pairs, n):
+    """Scalar keys ``min(i, j) n + max(i, j)`` ``[m]`` of pairs ``[m, 2]``."""
+    return np.minimum(pairs[:, 0], pairs[:, 1]) * n + np.maximum(pairs[:, 0], pairs[:, 1])
 
 
 def _only_marginal_changes(model, x, lo, start) -> bool:
-    """Every pair in exactly one of ``start`` (the initial contacts) and the contacts at
-    ``x (+ lo)`` is within ``MARGINAL`` of touching there."""
+    """Every pair in exactly one of ``start`` (the sorted keys of the initial contacts) and
+    the contacts at ``x (+ lo)`` is within ``MARGINAL`` of touching there."""
     pairs, gap = model.pair_gaps(x, lo)
-    pairs = np.sort(pairs, axis=1)
-    now = pairs[gap > 0.0]
-    changed = np.concatenate([start, _contact_set(now)])
-    changed, count = np.unique(changed, axis=0, return_counts=True)
-    changed = changed[count == 1]
-    if changed.shape[0] == 0:
+    key = _pair_keys(pairs, model.n)
+    changed = np.setxor1d(start, key[gap > 0.0])
+    if changed.size == 0:
         return True
     # the gap of each changed pair at x (a pair absent from the evaluated set is far apart)
-    key = pairs[:, 0] * model.n + pairs[:, 1]
     order = np.argsort(key)
-    want = changed[:, 0] * model.n + changed[:, 1]
-    at = np.searchsorted(key[order], want)
-    found = (at < key.size) & (key[order][np.minimum(at, key.size - 1)] == want)
-    if not found.all():
+    at = np.minimum(np.searchsorted(key[order], changed), key.size - 1)
+    if not np.array_equal(key[order][at], changed):
         return False
     return bool(np.all(np.abs(gap[order][at]) <= MARGINAL))
 
@@ -101,20 +91,21 @@ def newton_polish(model, x, lo, residual, ftol: float, f_ext=None,
     """
     n, dim = x.shape
     x0, lo0 = x.copy(), lo.copy()
-    c0, _, _, _ = model.contacts(x, lo)
-    if c0.shape[0] == 0:
+    c, _, dr, a = model.contacts(x, lo)
+    if c.shape[0] == 0:
         return NewtonOutcome(False, "no contacts", 0, float("nan"))
-    start = _contact_set(c0)
+    start = np.sort(_pair_keys(c, n))
     res = prev = residual(x, lo)
     lu, lu_keys, factorizations = None, None, 0
     for step in range(1, max_steps + 1):
-        c, _, dr, a = model.contacts(x, lo)
+        if step > 1:
+            c, _, dr, a = model.contacts(x, lo)
         F = model.forces(x, lo)
         if f_ext is not None:
             F += f_ext
         touching = np.bincount(c.ravel(), minlength=n) > 0
         F[touching] -= F[touching].mean(axis=0)          # no net translation
-        keys = _pair_keys(c, n)
+        keys = np.sort(_pair_keys(c, n))
         if lu is not None and not np.array_equal(keys, lu_keys):
             lu = None         # a contact made or broken: the old factors miss its stiffness
         if lu is None:
