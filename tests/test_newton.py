@@ -59,6 +59,8 @@ def test_failed_polish_restores_the_positions():
     out = newton_polish(model, x, lo, lambda a, b: force_residual(model, a, None, b), 1e-12)
     assert not out.converged and out.reason in ("contacts changed", "not converged")
     assert np.array_equal(x, x0) and np.array_equal(lo, lo0)
+    with pytest.raises(ValueError, match="lo"):
+        newton_polish(model, x, None, lambda a, b: 0.0, 1e-12)
 
 
 def test_polish_is_reported_and_can_be_switched_off():

@@ -89,6 +89,10 @@ def newton_polish(model, x, lo, residual, ftol: float, f_ext=None,
     residual : ``residual(x, lo) -> float``, the caller's convergence measure.
     f_ext : optional constant external force ``[n, dim]``.
     """
+    if not (isinstance(x, np.ndarray) and x.ndim == 2 and isinstance(lo, np.ndarray)
+            and lo.shape == x.shape):
+        raise ValueError("x and lo must be [n, dim] arrays of the same shape (lo: zeros for plain"
+                         f" positions), got {np.shape(x)} and {np.shape(lo)}")
     n, dim = x.shape
     x0, lo0 = x.copy(), lo.copy()
     c, _, dr, a = model.contacts(x, lo)
