@@ -37,7 +37,7 @@ class BatchForces:
     changes no bit) returns ``F [sum n_p, dim]`` (units ``eps / L``).  Each model updates its
     own neighbour list and contact subset on its own block, exactly as in a single run; the
     stacked pairs are held in the flat fields of a :class:`~vctg_sim.potential.PairSet`
-    (``G, bpos, bI, bJ, bshift, eps_inv_a, eps_inv_a2, zeros``), so the evaluation is the single
+    (``G, bpos, bI, bJ, bshift, eps_inv_a, eps_inv_a2, zeros, r_finite``), so the evaluation is the single
     code's (:func:`~vctg_sim.potential.flat_separations`, :func:`~vctg_sim.potential.force_over_distance`).
     """
 
@@ -72,6 +72,7 @@ class BatchForces:
         self.eps_inv_a = np.concatenate([ps.eps_inv_a for ps in sets])
         self.eps_inv_a2 = np.concatenate([ps.eps_inv_a2 for ps in sets])
         self.zeros = np.zeros(M)
+        self.r_finite = max(ps.r_finite for ps in sets)
         self._ind = np.empty(2 * dim * M, dtype=np.int64)
         self._ind[0::2] = self.I
         self._ind[1::2] = self.J

@@ -43,6 +43,7 @@ fastest, 0.6 tau already fails in 3D and 0.8 tau is ~10x slower in 2D).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -131,8 +132,8 @@ class ConvergenceMonitor:
         ``max_g |F_g| >= |F| / sqrt(n)`` with ``fnorm = |F|`` (the whole array's norm, which
         FIRE has anyway), so the per-grain norms are only needed near the threshold and
         every ``CHECK_EVERY``-th iteration (stall and history bookkeeping)."""
-        if (it % CHECK_EVERY and self.scale is not None and np.isfinite(fnorm)
-                and fnorm * (1.0 - 1e-12) > threshold * self.scale * np.sqrt(F.shape[0])):
+        if (it % CHECK_EVERY and self.scale is not None and math.isfinite(fnorm)
+                and fnorm * (1.0 - 1e-12) > threshold * self.scale * math.sqrt(F.shape[0])):
             return None
         return self.residual(it, x, F, lo)
 

@@ -145,11 +145,13 @@ class PairSet:
         self.eps_inv_a2 = self.eps_inv_a * self.inv_a
         # only pairs across the periodic boundary need an image shift
         shift_flat = np.ascontiguousarray(shift.T).reshape(-1)
-        self.bpos = np.flatnonzero(shift_flat)
+        self.bpos = np.flatnonzero(shift_flat != 0.0)    # 3x faster than on the floats
         self.bshift = shift_flat[self.bpos]
         self.bI, self.bJ = self.I[self.bpos], self.J[self.bpos]
         self.G = SignedIncidence.pairs(self.I, self.J, n * dim, transpose=True)
-        self.S = SignedIncidence.pairs(self.I, self.J, n * dim)
+        self.S = self.G.T
+        # eps/(a r) is finite for every r above this (no overflow; r = 0 is coincident centres)
+        self.r_finite = float(self.eps_inv_a.max(initial=0.0)) * 1e-300
 
 
 def flat_separations(ps, x, lo=None):
@@ -184,7 +186,13 @@ def flat_separations(ps, x, lo=None):
 
 def force_over_distance(ps, r):
     """``|f|/r = max(eps/(a r) - eps/a^2, 0)`` ``[m]`` from distances ``r [m]`` (overwritten)
-    and the fields ``eps_inv_a, eps_inv_a2, zeros`` of ``ps``; coincident centres get no force."""
+    and the fields ``eps_inv_a, eps_inv_a2, zeros, r_finite`` of ``ps``; coincident centres get
+    no force."""
+    if r.min(initial=np.inf) > ps.r_finite:
+        # the common case, without an errstate context (which costs as much as a pass)
+        fr = np.divide(ps.eps_inv_a, r, out=r)
+        fr -= ps.eps_inv_a2
+        return np.maximum(fr, ps.zeros, out=fr)
     with np.errstate(divide="ignore", invalid="ignore"):
         fr = np.divide(ps.eps_inv_a, r, out=r)
     fr -= ps.eps_inv_a2
