@@ -216,7 +216,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
     F = model.forces(x, lo)
     if f_ext is not None:
         F += f_ext
-    fn = np.sqrt(dot(F, F))
+    fn = math.sqrt(dot(F, F))
     dtc, alpha, n_pos, n_neg = dt0, alpha0, 0, 0
     res = mon.residual(0, x, F, lo)
     reason = mon.status(0, res) if res > ftol else "converged"
@@ -236,7 +236,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
             n_pos += 1
             n_neg = 0
             if n_pos > n_delay:
-                dtc = min(dtc * f_inc, dt_max)
+                dtc = dtc * f_inc if dtc * f_inc < dt_max else dt_max
                 alpha *= f_alpha
         else:
             n_pos = 0
@@ -250,7 +250,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         # semi-implicit Euler with FIRE mixing of the updated velocity
         v += np.multiply(F, dtc, out=tmp)
         if P > 0.0:
-            vn = np.sqrt(dot(v, v))
+            vn = math.sqrt(dot(v, v))
             if fn > 0.0:
                 v *= 1.0 - alpha
                 v += np.multiply(F, alpha * vn / fn, out=tmp)
@@ -259,7 +259,10 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         if smax > max_step:
             step *= max_step / smax
             smax = max_step
-        step_positions(x, lo, step, work)
+        if lo is None:
+            x += step
+        else:
+            two_sum_add(x, lo, step, work)
         if lo is None and res is not None and res < compensate_below:
             lo = np.zeros_like(x)
         if hint is not None and not stepped_back:
@@ -267,7 +270,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         F = model.forces(x, lo)
         if f_ext is not None:
             F += f_ext
-        fn = np.sqrt(dot(F, F))
+        fn = math.sqrt(dot(F, F))
         # None: certainly above ftol, above compensate_below while uncompensated and above
         # newton_below while the polish is pending
         res = mon.residual_if_near(it, x, F, fn, max(ftol if lo is not None else
