@@ -37,7 +37,7 @@ class BatchForces:
     changes no bit) returns ``F [sum n_p, dim]`` (units ``eps / L``).  Each model updates its
     own neighbour list and contact subset on its own block, exactly as in a single run; the
     stacked pairs are held in the flat fields of a :class:`~vctg_sim.potential.PairSet`
-    (``G, bpos, bI, bJ, bshift, eps_inv_a, eps_inv_a2, zeros, r_finite``), so the evaluation is the single
+    (``G, bpos, bIJ, bshift, eps_inv_a, eps_inv_a2, zeros, r_finite``), so the evaluation is the single
     code's (:func:`~vctg_sim.potential.flat_separations`, :func:`~vctg_sim.potential.force_over_distance`).
     """
 
@@ -66,8 +66,8 @@ class BatchForces:
         bpos = [(ps.bpos // max(mp, 1)) * M + moff[p] + ps.bpos % max(mp, 1)
                 for p, (ps, mp) in enumerate(zip(sets, m))]
         self.bpos = np.concatenate(bpos).astype(np.int64)
-        self.bI = np.concatenate([ps.bI + g for ps, g in zip(sets, goff)]).astype(np.int64)
-        self.bJ = np.concatenate([ps.bJ + g for ps, g in zip(sets, goff)]).astype(np.int64)
+        self.bIJ = np.concatenate([ps.bI + g for ps, g in zip(sets, goff)]
+                                  + [ps.bJ + g for ps, g in zip(sets, goff)]).astype(np.int64)
         self.bshift = np.concatenate([ps.bshift for ps in sets])
         self.eps_inv_a = np.concatenate([ps.eps_inv_a for ps in sets])
         self.eps_inv_a2 = np.concatenate([ps.eps_inv_a2 for ps in sets])

@@ -147,7 +147,9 @@ class PairSet:
         shift_flat = np.ascontiguousarray(shift.T).reshape(-1)
         self.bpos = np.flatnonzero(shift_flat != 0.0)    # 3x faster than on the floats
         self.bshift = shift_flat[self.bpos]
-        self.bI, self.bJ = self.I[self.bpos], self.J[self.bpos]
+        # the boundary pairs' flat indices [bI, bJ]: both endpoints in one gather
+        self.bIJ = np.concatenate([self.I[self.bpos], self.J[self.bpos]])
+        self.bI, self.bJ = self.bIJ[:self.bpos.size], self.bIJ[self.bpos.size:]
         self.G = SignedIncidence.pairs(self.I, self.J, n * dim, transpose=True)
         self.S = self.G.T
         # eps/(a r) is finite for every r above this (no overflow; r = 0 is coincident centres)
@@ -156,7 +158,7 @@ class PairSet:
 
 def flat_separations(ps, x, lo=None):
     """Separations ``dr [dim, m]`` (component-major) and distances ``r [m]`` of the pairs of
-    ``ps`` (a :class:`PairSet`, or any object with its fields ``G, bpos, bI, bJ, bshift``)
+    ``ps`` (a :class:`PairSet`, or any object with its fields ``G, bpos, bIJ, bshift``)
     at positions ``x [n, dim]`` (C order, box units, ``n dim = G.shape[1]``) plus the
     optional compensated low part ``lo [n, dim]`` (same shape)."""
     dim = x.shape[1]
@@ -166,8 +168,9 @@ def flat_separations(ps, x, lo=None):
         # Pairs across the boundary: x_i - x_j ~ +-L rounds at ulp(L) ~ 1e-16, which
         # the stiffness eps/a^2 turns into a 1e-12 force error. Recover the exact
         # rounding error (TwoSum), add the shift exactly (Sterbenz), then it.
-        a = xf[ps.bI]
-        b = xf[ps.bJ]
+        nb = ps.bpos.size
+        ab = xf[ps.bIJ]
+        a, b = ab[:nb], ab[nb:]
         d = dr[ps.bpos]                # = a - b
         bb = d - a
         e = (a - (d - bb)) - (b + bb)
