@@ -106,6 +106,33 @@ def test_pair_set_gather_and_scatter_are_the_pairwise_loops():
         assert np.array_equal(ps.S @ f, acc)
 
 
+def test_pair_subset_is_the_pair_set_of_the_kept_pairs():
+    # PairSet.subset selects a contact subset's arrays from the Verlet list's; they must be
+    # the arrays PairSet builds from the kept pairs, array for array
+    from vctg_sim.potential import PairSet
+    rng = np.random.default_rng(5)
+    for dim, n, phi in ((2, 300, 0.9), (3, 200, 0.7)):
+        model = SoftSpheres(bidisperse_radii(dim, n, phi))
+        x = rng.random((n, dim)) + rng.integers(-1, 2, size=(n, dim))
+        model.pair_set(x)
+        nl = model.nl
+        full = PairSet(nl.i, nl.j, nl.shift, nl.a_ij, n, model.eps)
+        for keep in (np.flatnonzero(rng.random(full.i.size) < 0.7), np.arange(full.i.size),
+                     np.zeros(0, dtype=np.int64)):
+            sub = full.subset(keep)
+            ref = PairSet(nl.i[keep], nl.j[keep], nl.shift[keep], nl.a_ij[keep], n, model.eps)
+            for name in ("i", "j", "a", "I", "J", "inv_a", "zeros", "eps_inv_a", "eps_inv_a2",
+                         "bpos", "bshift", "bI", "bJ", "bIJ"):
+                assert np.array_equal(getattr(sub, name), getattr(ref, name)), name
+            for name in ("G", "S"):
+                A, B = getattr(sub, name), getattr(ref, name)
+                assert A.shape == B.shape
+                assert all(np.array_equal(getattr(A, f), getattr(B, f))
+                           for f in ("indptr", "indices", "data")), name
+            assert sub.r_finite >= ref.r_finite
+        assert full.bpos.size > 0
+
+
 def test_forces_reject_positions_of_the_wrong_shape():
     model = SoftSpheres(bidisperse_radii(2, 16, 0.5))
     with pytest.raises(ValueError, match="positions must have shape"):

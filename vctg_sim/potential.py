@@ -155,6 +155,36 @@ class PairSet:
         # eps/(a r) is finite for every r above this (no overflow; r = 0 is coincident centres)
         self.r_finite = float(self.eps_inv_a.max(initial=0.0)) * 1e-300
 
+    def subset(self, keep) -> "PairSet":
+        """The pair set of the pairs ``keep`` (ascending indices ``[k]`` into this set): the
+        same arrays as ``PairSet(i[keep], j[keep], shift[keep], a[keep], n, eps)``, selected
+        from this set's instead of recomputed (a contact subset is retaken every ~50
+        evaluations; ``r_finite`` stays this set's, a valid bound for any subset)."""
+        keep = np.asarray(keep, dtype=np.int64)
+        m, k = self.i.size, keep.size
+        dim = self.I.size // m if m else 0
+        sub = PairSet.__new__(PairSet)
+        sub.i, sub.j, sub.a = self.i[keep], self.j[keep], self.a[keep]
+        rows = (np.arange(dim)[:, None] * m + keep[None, :]).reshape(-1)   # component-major
+        sub.I, sub.J = self.I[rows], self.J[rows]
+        sub.inv_a, sub.zeros = self.inv_a[keep], np.zeros(k)
+        sub.eps_inv_a, sub.eps_inv_a2 = self.eps_inv_a[keep], self.eps_inv_a2[keep]
+        # boundary entries: flat position c m + p -> c k + rank(p) for kept pairs p
+        rank = np.full(m, -1, dtype=np.int64)
+        rank[keep] = np.arange(k)
+        comp, q = np.divmod(self.bpos, max(m, 1))
+        q = rank[q]
+        inside = q >= 0
+        sub.bpos = (comp * k + q)[inside]
+        sub.bshift = self.bshift[inside]
+        nb = sub.bpos.size
+        sub.bIJ = np.concatenate([self.bI[inside], self.bJ[inside]])
+        sub.bI, sub.bJ = sub.bIJ[:nb], sub.bIJ[nb:]
+        sub.G = SignedIncidence.pairs(sub.I, sub.J, self.G.shape[1], transpose=True)
+        sub.S = sub.G.T
+        sub.r_finite = self.r_finite
+        return sub
+
 
 def flat_separations(ps, x, lo=None):
     """Separations ``dr [dim, m]`` (component-major) and distances ``r [m]`` of the pairs of
@@ -329,15 +359,12 @@ class SoftSpheres:
         full = self._full
         self._act = full
         _, r = self._separations_active(x, None)
-        keep = np.flatnonzero(r < full.a + self._skin_c)
-        nl = self.nl
-        self._act = PairSet(nl.i[keep], nl.j[keep], nl.shift[keep], nl.a_ij[keep],
-                             self.n, self.eps)
+        self._act = full.subset(np.flatnonzero(r < full.a + self._skin_c))
         self._subset_ref = x.copy()
         self._subset_calls = 0
         self._since_subset = 0.0
         # displacement since the Verlet build, to bound it later without a pass over x
-        self._moved_at_subset = nl.max_displacement(x)
+        self._moved_at_subset = self.nl.max_displacement(x)
         self.n_subset_builds += 1
 
     def _subset_bound(self, x):
