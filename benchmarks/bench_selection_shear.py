@@ -167,6 +167,14 @@ def key(*parts) -> str:
     return hashlib.sha1(json.dumps((FIT_LAYER,) + parts, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
 
+#: the selection rule (select_class's multiplicity): part of the key of every selection record
+SELECTION_RULE = "multiplicity: bonferroni"
+
+
+def skey(*parts) -> str:
+    return key(SELECTION_RULE, *parts)
+
+
 # ----------------------------------------------------------------------------- packings
 def state_dir(work: Path, gamma: float) -> Path:
     return work / "sheared" / f"g{gamma:.4f}"
@@ -238,8 +246,10 @@ def select_record(data: CorrelationData, q_max, classes=CLASSES, rotated=ROTATED
     p_iso = min((t["p_value"] for t in sel.lrt if t["small"] == "isotropic"), default=float("nan"))
     p_rect = next((t["p_value"] for t in sel.lrt
                    if t["small"] == "isotropic" and t["large"] == "rectangular_rotated"), None)
+    thr = next(r["p_threshold"] for r in sel.table if r["class"] == "isotropic")
     return {"chosen": sel.chosen, "chosen_by": dict(sel.chosen_by), "p_iso_min": p_iso,
-            "p_iso_vs_rect_rot": p_rect, "time_s": sel.timing["fits"]}
+            "p_iso_vs_rect_rot": p_rect, "p_iso_threshold": thr, "multiplicity": sel.multiplicity,
+            "lrt": sel.lrt, "time_s": sel.timing["fits"]}
 
 
 def disjoint(n: int, size: int) -> list:
@@ -420,7 +430,7 @@ def run(cfg, tag: str) -> dict:
     t = time.perf_counter()
     fp = {}
     for P in cfg["packings"]:
-        recs = [cached(fits_dir / f"fp_real_P{P}_{i}_{key(q_max, chunk)}.json",
+        recs = [cached(fits_dir / f"fp_real_P{P}_{i}_{skey(q_max, chunk)}.json",
                        lambda c=chunk: select_record(CorrelationData.from_fields(qx, unsheared[c]), q_max))
                 for i, chunk in enumerate(disjoint(unsheared.shape[0], P))]
         fp[f"real_P{P}"] = {**rate([r["chosen"] for r in recs]), "P": P,
@@ -434,7 +444,7 @@ def run(cfg, tag: str) -> dict:
     lam, mu = iso_from_K_nu(K0, 0.3, 2)
     Ps = cfg["synthetic_packings"]
     grid = int(2 * math.ceil(q_max / (2 * math.pi)) + 2) * 2
-    recs = [cached(fits_dir / f"fp_synth_P{Ps}_{s}_{key(q_max, K0, grid)}.json",
+    recs = [cached(fits_dir / f"fp_synth_P{Ps}_{s}_{skey(q_max, K0, grid)}.json",
                    lambda s=s: select_record(synthetic_correlation_data(
                        moduli("isotropic", 2), {"lam": lam, "mu": mu}, grid=grid, n_samples=Ps,
                        q_max=q_max, seed=1000 + s), q_max))
@@ -469,7 +479,7 @@ def run(cfg, tag: str) -> dict:
         gk = f"{g:.4f}"
         power[gk] = {}
         for P in cfg["packings"]:
-            recs = [cached(fits_dir / f"power_g{gk}_P{P}_{i}_{key(q_max, chunk)}.json",
+            recs = [cached(fits_dir / f"power_g{gk}_P{P}_{i}_{skey(q_max, chunk)}.json",
                            lambda c=chunk: select_record(CorrelationData.from_fields(q, F[c]), q_max))
                     for i, chunk in enumerate(disjoint(F.shape[0], P))]
             power[gk][str(P)] = {**rate([r["chosen"] for r in recs]), "P": P,
@@ -485,10 +495,10 @@ def run(cfg, tag: str) -> dict:
         th = np.array([c["theta_stiff"] for c in chunks])
         aniso[gk]["chunks"] = {"P": Pc, "a2": a2, "theta_stiff": th,
                                "a2_mean": float(a2.mean()), "a2_sem": float(a2.std(ddof=1) / math.sqrt(a2.size)) if a2.size > 1 else None}
-        full_sel = cached(fits_dir / f"select_all_g{gk}_{key(q_max, F.shape[0])}.json",
+        full_sel = cached(fits_dir / f"select_all_g{gk}_{skey(q_max, F.shape[0])}.json",
                           lambda: select_record(CorrelationData.from_fields(q, F), q_max))
         aniso[gk]["selected_all_packings"] = full_sel["chosen"]
-        scene_sel = cached(fits_dir / f"select_scene_classes_g{gk}_{key(q_max, F.shape[0])}.json",
+        scene_sel = cached(fits_dir / f"select_scene_classes_g{gk}_{skey(q_max, F.shape[0])}.json",
                            lambda: select_record(CorrelationData.from_fields(q, F), q_max, SCENE_CLASSES, ()))
         aniso[gk]["selected_all_packings_scene_default_classes"] = scene_sel["chosen"]
         aniso[gk]["p_iso_min_all_packings"] = full_sel["p_iso_min"]
@@ -574,7 +584,7 @@ def synthetic_3d(m: int) -> dict:
             sel = select_class(d, classes=["isotropic", "cubic", "tetragonal"], q_max=q_max, rotated=("cubic",),
                                alpha=SIGNIFICANCE)
             return {"chosen": sel.chosen, "chosen_by": dict(sel.chosen_by), "time_s": sel.timing["fits"]}
-        recs.append(cached(work / f"fp_synth3d_{s}_{key(q_max)}.json", one))
+        recs.append(cached(work / f"fp_synth3d_{s}_{skey(q_max)}.json", one))
     out = {**rate([r["chosen"] for r in recs]), "alpha": SIGNIFICANCE, "P": 8, "grid": 12, "q_max": q_max,
            "aic": rate([r["chosen_by"]["aic"] for r in recs]), "bic": rate([r["chosen_by"]["bic"] for r in recs]),
            "select_time_s_mean": float(np.mean([r["time_s"] for r in recs]))}

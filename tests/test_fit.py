@@ -294,3 +294,40 @@ def test_joint_fit_offsets_profiled():
     assert r.nfree == r0.nfree + 3
     assert np.allclose(r.response_offsets, [0.5, -1.0, 0.0], atol=0.2)   # noise 0.24 per sector
     assert abs(r.params["nu"] - r0.params["nu"]) < r0.stderr["nu"]
+
+
+def test_multiplicity_bonferroni_runs_each_of_k_tests_at_alpha_over_k():
+    # the selection leaves a class if any of its k tests rejects; run at alpha each, that
+    # happens up to k alpha of the time under the class (the 2D N = 256 false-positive
+    # excess); Bonferroni runs each at alpha / k.  Deviances are set so that isotropic's
+    # tests (vs square, rectangular, general) have p = p_sq, 0.5, 0.5 and nothing else is
+    # significant.
+    from types import SimpleNamespace
+    from scipy import stats
+    from vctg_theory.fit import SelectionResult
+    names = ["isotropic", "square", "rectangular", "general"]
+    specs = [ClassSpec(c, 2) for c in names]
+    k = {c: len(s.fit_names) for c, s in zip(names, specs)}
+
+    def result(p_sq, multiplicity):
+        dev = {"general": 100.0}
+        dev["rectangular"] = dev["general"] + stats.chi2.isf(0.9, k["general"] - k["rectangular"])
+        dev["square"] = dev["rectangular"] + stats.chi2.isf(0.9, k["rectangular"] - k["square"])
+        dev["isotropic"] = dev["square"] + stats.chi2.isf(p_sq, k["square"] - k["isotropic"])
+        fits = {c: SimpleNamespace(deviance=dev[c], deviance_corrected=dev[c], nfree=k[c], ndata=500,
+                                   success=True) for c in names}
+        return SelectionResult(fits, specs, "lrt", 0.01, multiplicity=multiplicity)
+
+    p_iso = {t["large"]: t["p_value"] for t in result(0.005, "none").lrt if t["small"] == "isotropic"}
+    assert p_iso["square"] == pytest.approx(0.005) and min(p_iso["rectangular"], p_iso["general"]) > 0.01
+    # between alpha / 3 and alpha: only the uncorrected rule leaves isotropic
+    assert result(0.005, "none").chosen == "square"
+    sel = result(0.005, "bonferroni")
+    assert sel.chosen == "isotropic"
+    row = next(r for r in sel.table if r["class"] == "isotropic")
+    assert row["tests"] == 3 and row["p_threshold"] == pytest.approx(0.01 / 3)
+    assert sel.multiplicity == "bonferroni" and "Bonferroni" in sel.rule
+    # below alpha / 3 both leave it
+    assert result(0.001, "none").chosen == result(0.001, "bonferroni").chosen == "square"
+    with pytest.raises(ValueError, match="multiplicity"):
+        result(0.005, "holm")

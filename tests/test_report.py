@@ -59,7 +59,11 @@ def test_report_has_rule_selected_column_definitions_and_shortfall(tmp_path):
                  {"dir": "ensemble", "jammed_now": 0, "reused": 4, "not_converged": 1})
     text = (tmp_path / "report.md").read_text()
     assert "## Quantities and conventions" in text and "How to read the table" in text
-    assert "min p ≥ α = 0.01" in text and "| selected |" in text
+    assert "min p ≥ threshold" in text and "α = 0.01 per test" in text and "| selected |" in text
+    fitres = dict(_fitres(), multiplicity="bonferroni")
+    write_report(tmp_path / "report_b.md", scene, summary, fitres, {"x": np.zeros(1)}, {"total": 1.0},
+                 {"dir": "ensemble", "jammed_now": 0, "reused": 4, "not_converged": 1})
+    assert "Bonferroni, so a true class is left with probability ≤ α" in (tmp_path / "report_b.md").read_text()
     assert "| isotropic | 2 | 110.00 | 109.00 |" in text and "**yes** |" in text
     assert "Incomplete ensemble:** only 3 of the scene's 4" in text
     assert "isotropic is adequate although square" in text

@@ -92,16 +92,19 @@ def _fit_lines(L, scene, fitres):
              f"lattice correlations, plus the response χ² when measured), *corrected* its Bartlett-corrected "
              f"value used by the tests; ΔAIC, ΔBIC relative to the best class; *min p vs larger*: the smallest "
              f"p-value of the likelihood-ratio tests of this class against every larger candidate that contains "
-             f"it (Δ corrected deviance, χ² with Δk dof); *adequate*: min p ≥ α = {alpha} (no containing class "
-             f"fits significantly better). The selected class is the smallest adequate one.\n")
-    L.append("| class | k | deviance | corrected | ΔAIC | ΔBIC | min p vs larger | adequate | selected |\n"
-             "|---|---|---|---|---|---|---|---|---|")
+             f"it (Δ corrected deviance, χ² with Δk dof); *threshold*: the level each of those tests is run at "
+             f"({threshold_words(fitres)}); *adequate*: min p ≥ threshold (no containing class fits "
+             f"significantly better). The selected class is the smallest adequate one.\n")
+    L.append("| class | k | deviance | corrected | ΔAIC | ΔBIC | min p vs larger | threshold | adequate | selected |\n"
+             "|---|---|---|---|---|---|---|---|---|---|")
     for row in fitres["table"]:
         p = row["min_p_vs_larger"]
         dc = row.get("deviance_corrected")
+        thr = row.get("p_threshold", alpha)
         L.append(f"| {row['class']} | {row['nfree']} | {row['deviance']:.2f} | "
                  f"{'—' if dc is None else f'{dc:.2f}'} | {row['delta_aic']:.2f} | "
                  f"{row['delta_bic']:.2f} | {'— (largest)' if p is None else f'{p:.3g}'} | "
+                 f"{'—' if p is None else f'{thr:.3g}'} | "
                  f"{'yes' if row['adequate'] else 'no'} | {'**yes**' if row['class'] == sel else ''} |")
     L.append("")
     L.extend(adequacy_notes(fitres))
@@ -150,6 +153,15 @@ def _fit_lines(L, scene, fitres):
             L.append("")
 
 
+def threshold_words(fitres) -> str:
+    """How the selection's per-test level follows from α (the summary's ``multiplicity``)."""
+    alpha = fitres.get("alpha")
+    if fitres.get("multiplicity", "none") == "bonferroni":
+        return (f"α / (number of tests of the class), α = {alpha}: Bonferroni, so a true class is left "
+                f"with probability ≤ α")
+    return f"α = {alpha} per test, no multiplicity correction"
+
+
 def adequacy_notes(fitres) -> list:
     """Explain rows that look contradictory: a class not adequate while a class nested in it
     is (possible: the test against the largest class spends more dof on the small one)."""
@@ -158,8 +170,9 @@ def adequacy_notes(fitres) -> list:
     for t in fitres["lrt"]:
         small, large = rows.get(t["small"]), rows.get(t["large"])
         if small and large and small["adequate"] and not large["adequate"]:
+            level = large.get("p_threshold", fitres["alpha"])
             beaten = [u for u in fitres["lrt"] if u["small"] == large["class"]
-                      and u["p_value"] is not None and u["p_value"] < fitres["alpha"]]
+                      and u["p_value"] is not None and u["p_value"] < level]
             by = ", ".join(f"{u['large']} (p = {u['p_value']:.3g})" for u in beaten) or "a larger class"
             out.append(f"- {small['class']} is adequate although {large['class']}, which contains it, is not: "
                        f"{large['class']} is beaten by {by}, while the same larger class does not beat "

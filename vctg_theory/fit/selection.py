@@ -15,7 +15,15 @@ Candidates are compared by
 * AIC and BIC.
 
 ``criterion='lrt'`` (default) returns the smallest candidate that no containing candidate
-beats at level ``alpha``; ``'aic'``/``'bic'`` the minimiser.  :meth:`SelectionResult.summary`
+beats at level ``alpha``; ``'aic'``/``'bic'`` the minimiser.  A candidate is tested against
+every candidate containing it (in 2D with the rotated square and rectangular classes: five
+tests of the isotropic class), so ``multiplicity='bonferroni'`` (default) runs each of a
+candidate's ``k`` tests at ``alpha / k``: the probability of leaving a true class, the
+selection's false-positive rate, is then at most ``alpha`` (Bonferroni; the nested tests
+are positively correlated, so it is below).  ``'none'`` tests each at ``alpha``; its
+false-positive rate is up to ``k alpha`` -- measured on unsheared 2D N = 256 packings:
+4/63 at alpha = 0.01 with five tests, 1/63 with the correction
+(``benchmarks/bench_selection_shear.py``).  :meth:`SelectionResult.summary`
 is the ``fit`` entry of ``fit.json``.
 
 The screening length (``screening='auto'``): every class is a candidate with and without
@@ -47,9 +55,10 @@ from .spec import ELL2, ClassSpec, fitter_classes
 from .terms import OBJECTIVES, CorrelationTerm, ResponseTerm
 
 __all__ = ["select_class", "SelectionResult", "check_classes", "lrt_p_value", "screening_test", "screening_line",
-           "CRITERIA", "SCREENING_MODES"]
+           "CRITERIA", "SCREENING_MODES", "MULTIPLICITY"]
 
 CRITERIA = ("lrt", "aic", "bic")
+MULTIPLICITY = ("bonferroni", "none")
 SCREENING_MODES = ("off", "on", "auto")
 
 
@@ -102,13 +111,17 @@ def check_classes(classes, dim: int) -> list:
 class SelectionResult:
     """``chosen`` (label), ``fits`` {label: :class:`FitResult`}, ``table`` (one row per
     candidate), ``lrt`` (pairwise tests), ``chosen_by`` (per criterion), ``criterion``,
-    ``alpha``, ``screening`` (mode), ``screening_tests`` (:func:`screening_test` per class
-    fitted both ways); ``summary()`` (the ``fit.json`` schema), ``report()``."""
+    ``alpha``, ``multiplicity`` (``'bonferroni'``: a candidate's ``k`` tests each at
+    ``alpha / k``; ``'none'``: at ``alpha``), ``screening`` (mode), ``screening_tests``
+    (:func:`screening_test` per class fitted both ways); ``summary()`` (the ``fit.json``
+    schema), ``report()``."""
 
     def __init__(self, fits: dict, specs: list, criterion: str, alpha: float, timing=None,
-                 screening: str = "off"):
+                 screening: str = "off", multiplicity: str = "bonferroni"):
+        if multiplicity not in MULTIPLICITY:
+            raise ValueError(f"multiplicity must be one of {MULTIPLICITY}, got {multiplicity!r}")
         self.fits, self.specs, self.criterion, self.alpha = fits, specs, criterion, alpha
-        self.screening = screening
+        self.screening, self.multiplicity = screening, multiplicity
         self.timing = dict(timing or {})
         labels = [s.label for s in specs]
         self.lrt = []
@@ -131,7 +144,12 @@ class SelectionResult:
         size = lambda lb: (fits[lb].nfree, labels.index(lb))
         self.chosen_by = {"aic": min(labels, key=lambda lb: (aic[lb],) + size(lb)),
                           "bic": min(labels, key=lambda lb: (bic[lb],) + size(lb))}
-        adequate = {lb: all(t["p_value"] >= alpha for t in self.lrt if t["small"] == lb and t["df"] > 0)
+        n_tests = {lb: sum(1 for t in self.lrt if t["small"] == lb and t["df"] > 0) for lb in labels}
+        # each of a candidate's tests at alpha / k: its family-wise error (leaving it when true) <= alpha
+        self.p_threshold = {lb: alpha / max(n_tests[lb], 1) if multiplicity == "bonferroni" else alpha
+                            for lb in labels}
+        adequate = {lb: all(t["p_value"] >= self.p_threshold[lb]
+                            for t in self.lrt if t["small"] == lb and t["df"] > 0)
                     for lb in labels}
         ok = [lb for lb in labels if adequate[lb]]
         self.chosen_by["lrt"] = min(ok, key=size) if ok else max(labels, key=size)
@@ -146,6 +164,7 @@ class SelectionResult:
                                "delta_aic": float(aic[lb] - min(aic.values())),
                                "delta_bic": float(bic[lb] - min(bic.values())),
                                "min_p_vs_larger": float(min((t["p_value"] for t in tests), default=float("nan"))),
+                               "tests": int(n_tests[lb]), "p_threshold": float(self.p_threshold[lb]),
                                "adequate": bool(adequate[lb]), "success": bool(f.success)})
 
     @property
@@ -163,8 +182,10 @@ class SelectionResult:
     @property
     def rule(self) -> str:
         if self.criterion == "lrt":
+            level = (f"p < {self.alpha} / k (Bonferroni over a class's k tests: false-positive rate "
+                     f"<= {self.alpha})" if self.multiplicity == "bonferroni" else f"p < {self.alpha} per test")
             return (f"smallest class that no containing candidate beats in a likelihood-ratio test at "
-                    f"p < {self.alpha} (Bartlett-corrected deviance = -2 log L)")
+                    f"{level} (Bartlett-corrected deviance = -2 log L)")
         return f"minimum {self.criterion.upper()} (Bartlett-corrected deviance)"
 
     def summary(self) -> dict:
@@ -176,7 +197,7 @@ class SelectionResult:
                                                                      "p_value", "null")}
         return to_jsonable({
             "schema": SCHEMA, "selected": self.chosen, "criterion": self.criterion,
-            "alpha": self.alpha, "rule": self.rule, "chosen_by": dict(self.chosen_by),
+            "alpha": self.alpha, "multiplicity": self.multiplicity, "rule": self.rule, "chosen_by": dict(self.chosen_by),
             "candidates": [s.label for s in self.specs], "table": self.table, "lrt": self.lrt,
             "screening": self.screening_summary, "fits": fits,
             "timing_s": self.timing})
@@ -186,13 +207,15 @@ class SelectionResult:
         return screening_line(to_jsonable(self.screening_summary), self.chosen)
 
     def report(self) -> str:
-        lines = [f"Model selection ({self.criterion}, alpha = {self.alpha}): chosen {self.chosen}  "
+        lines = [f"Model selection ({self.criterion}, alpha = {self.alpha}, {self.multiplicity}): chosen {self.chosen}  "
                  f"[AIC: {self.chosen_by['aic']}, BIC: {self.chosen_by['bic']}, LRT: {self.chosen_by['lrt']}]",
-                 f"  {'class':24s} {'k':>3s} {'deviance':>11s} {'dAIC':>8s} {'dBIC':>8s} {'min p (vs larger)':>18s}"]
+                 f"  {'class':24s} {'k':>3s} {'deviance':>11s} {'dAIC':>8s} {'dBIC':>8s} {'min p (vs larger)':>18s}"
+                 f" {'p threshold':>12s}"]
         for r in self.table:
             p = r["min_p_vs_larger"]
+            thr = f"{r['p_threshold']:.3g}" if r["tests"] else "—"
             lines.append(f"  {r['class']:24s} {r['nfree']:3d} {r['deviance']:11.4g} {r['delta_aic']:8.3g} "
-                         f"{r['delta_bic']:8.3g} {('—' if not math.isfinite(p) else f'{p:.3g}'):>18s}")
+                         f"{r['delta_bic']:8.3g} {('—' if not math.isfinite(p) else f'{p:.3g}'):>18s} {thr:>12s}")
         if self.screening != "off":
             lines.append(self.screening_line())
         lines += ["", self.best.report()]
@@ -218,14 +241,17 @@ def screening_line(screening: dict, selected: str) -> str:
 def select_class(data: CorrelationData, classes=None, q_max=None, response: ResponseData | None = None,
                  criterion="lrt", alpha=SIGNIFICANCE, rotated=(), objective="whittle", weights="model",
                  nu_ref=NU_REF, profile="auto", n_max=None, fit_offset=False, bootstrap=0, seed=0,
-                 tolerances: Tolerances = DEFAULT_TOLERANCES, screening="off") -> SelectionResult:
+                 tolerances: Tolerances = DEFAULT_TOLERANCES, screening="off",
+                 multiplicity="bonferroni") -> SelectionResult:
     """Fit the candidate ``classes`` (default ``NESTED_CLASSES[dim]``; any the fitter
     supports, :func:`check_classes`) and pick the smallest supported one.  ``rotated``: class
     names also fitted in rotated axes.  ``response``: joint correlation + response fits (2D:
     identifies the gauge direction).  ``bootstrap``: resamples over packings for the chosen
     class (its fit is redone with them).  ``screening``: ``'off'`` (no screening length),
     ``'on'`` (every class with ``ell``), ``'auto'`` (both; ``ell`` kept only when the
-    likelihood-ratio test at ``alpha`` asks for it)."""
+    likelihood-ratio test at ``alpha`` asks for it).  ``multiplicity``: ``'bonferroni'``
+    (default; a candidate's ``k`` tests each at ``alpha / k``, so the selection's
+    false-positive rate is <= ``alpha``) or ``'none'`` (each at ``alpha``)."""
     if not isinstance(data, CorrelationData):
         raise ValueError(f"data must be a CorrelationData, got {type(data).__name__}")
     if response is not None and not isinstance(response, ResponseData):
@@ -245,6 +271,8 @@ def select_class(data: CorrelationData, classes=None, q_max=None, response: Resp
         raise ValueError(f"profile must be one of {PROFILE_RULES}, got {profile!r}")
     if screening not in SCREENING_MODES:
         raise ValueError(f"screening must be one of {SCREENING_MODES}, got {screening!r}")
+    if multiplicity not in MULTIPLICITY:
+        raise ValueError(f"multiplicity must be one of {MULTIPLICITY}, got {multiplicity!r}")
     t0 = time.perf_counter()
     terms = [CorrelationTerm(data, q_max, objective, weights)]
     if response is not None:
@@ -270,7 +298,7 @@ def select_class(data: CorrelationData, classes=None, q_max=None, response: Resp
                            f"({base.deviance:.6g}): the optimiser did not reach the nested optimum")
         fits[spec.label] = f
     timing = {"fits": time.perf_counter() - t0}
-    sel = SelectionResult(fits, specs, criterion, alpha, timing, screening)
+    sel = SelectionResult(fits, specs, criterion, alpha, timing, screening, multiplicity)
     if bootstrap:
         best = sel.best
         t = time.perf_counter()
