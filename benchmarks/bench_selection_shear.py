@@ -2,7 +2,6 @@
 packings (issue 10, part 3).
 
     python benchmarks/bench_selection_shear.py [--quick | --n1024] [--replot]
-    python benchmarks/bench_selection_shear.py --synthetic3d 20     # 3D false positives only
 
 Ensembles (made or reused under ``benchmarks/work/selection_shear-...``, resumable: a rerun
 jams, shears, measures and fits nothing that is cached there): 2D N = 256 at phi = 0.88;
@@ -43,23 +42,24 @@ c. Response cross-check, at the largest strain and at gamma = 0 (control; ``--qu
 Results: benchmarks/results/bench_selection_shear[_quick|_n1024].{json,png}
 (and ``_3d_synthetic.json``).
 
-Measured (2 shared cores, alpha = 0.01; errors binomial / delta method / jackknife):
+Measured (2 shared cores, alpha = 0.01, Bonferroni over a class's tests -- five for
+isotropic; errors binomial / delta method / jackknife):
 
-* false positives, real unsheared 2D N = 256: 2/34 (P = 4), 2/17 (P = 8), 0/8, 0/4
-  (P = 16, 32) -- 4/63 = 0.063 +- 0.031, P(>= 4 | rate alpha) = 0.004 (the P = 8 and P = 4
-  partitions share packings); N = 1024: 0/17; isotropic theory fields: 1/100 (2D N = 256
-  lattice), 1/30 (N = 1024 lattice), 0/20 (3D, rotated cubic among the candidates);
-* power: 2D N = 256 x 40 detects only at gamma = 0.05 (p = 0.0015; at 0.1, 0.2: p = 0.08,
-  0.02); N = 1024 at gamma = 0.1: 3/5 (P = 4), 2/2 (P = 8), 1/1 (P = 16), at 0.02 1/5, 1/2,
-  1/1; the scene's axis-aligned candidates keep isotropic everywhere (min p 0.017 at N = 1024,
-  gamma = 0.1, where the rotated candidates give p < 1e-4);
-* a2 (N = 1024 x 20): 0.076 +- 0.037 (gamma 0, the noise floor of an amplitude), 0.134
-  +- 0.029 (0.02), 0.088 +- 0.032 (0.05), 0.203 +- 0.026 (0.1); 2-3x |dev sigma| / P and
-  5-12x the fabric anisotropy; the stiff axis within 0.4-1.2 sigma of the stress axis
-  (-0.845 +- 0.059 vs -0.763 +- 0.030 rad at gamma 0.1);
-* response (N = 1024 x 8, 2 centres, gamma 0.1): a2 0.176 +- 0.148 vs 0.203 +- 0.026 from
-  correlations (0.18 sigma), one-Lambda LRT p = 0.26; the response alone does not resolve
-  the anisotropy (isotropic vs free: p = 0.42).
+* false positives, real unsheared 2D N = 256: 1/34 (P = 4), 0/17 (P = 8), 0/8, 0/4 (P = 16,
+  32) -- 1/63 = 0.016 +- 0.016, P(>= 1 | rate alpha) = 0.47; isotropic theory fields 0/100.
+  Without the correction (each test at alpha) the same fits gave 4/63 = 0.063 +- 0.031,
+  P(>= 4 | alpha) = 0.004: the excess was the five tests, not the fits;
+* power: 2D N = 256 x 40 detects only at gamma = 0.05 (P = 16: 1/2; all 40 packings: p =
+  0.0013; at 0.1, 0.2: p = 0.07, 0.02, not detected at alpha / 5);
+* a2 (N = 256 x 40): 0.067 +- 0.048 (gamma 0), 0.185 +- 0.044 (0.05), 0.121 +- 0.040 (0.1),
+  0.115 +- 0.040 (0.2); the stiff axis vs the stress axis: -0.914 +- 0.190 vs -0.854 +- 0.041
+  rad (0.1), -0.541 +- 0.085 vs -0.765 +- 0.037 (0.2);
+* response (N = 256 x 16, 4 centres, gamma 0.2): a2 0.116 vs 0.115 from correlations,
+  one-Lambda LRT p = 0.26;
+* N = 1024 (``--n1024``): see its JSON (``_n1024``) and the README.
+
+3D: ``bench_selection_shear3d.py`` (real sheared 3D packings, and ``--synthetic M``: the
+isotropic theory's 3D fields).
 """
 from __future__ import annotations
 
@@ -181,10 +181,10 @@ def state_dir(work: Path, gamma: float) -> Path:
 
 
 def make_states(cfg, work: Path, log: WarningLog) -> dict:
-    """Jam ``pool + extra`` packings; shear the first ``pool`` jammed ones, keeping the state
-    at every strain of ``gammas``; returns timings and counts."""
+    """Jam ``pool + extra`` packings (``cfg['dim']``, default 2); shear the first ``pool``
+    jammed ones, keeping the state at every strain of ``gammas``; returns timings and counts."""
     t = time.perf_counter()
-    er = make_ensemble(2, cfg["n"], phi=cfg["phi"], n_packings=cfg["pool"] + cfg["extra"] + 4,
+    er = make_ensemble(cfg.get("dim", 2), cfg["n"], phi=cfg["phi"], n_packings=cfg["pool"] + cfg["extra"] + 4,
                        base_seed=0, out_dir=work / "ensemble", workers=1, progress=False)
     t_jam = time.perf_counter() - t
     jammed = [p for p in er.paths if Packing.load(p).jammed]
@@ -213,8 +213,8 @@ def make_states(cfg, work: Path, log: WarningLog) -> dict:
 
 
 def fields_of(packings, q_max):
-    """``(q [nq, 2], fields [P, nq, 3])`` of packings sharing one periodic geometry."""
-    sc = StressCorrelation(q_max, 2, box=packings[0].space)
+    """``(q [nq, d], fields [P, nq, d(d+1)/2])`` of packings sharing one periodic geometry."""
+    sc = StressCorrelation(q_max, packings[0].dim, box=packings[0].space)
     return sc.q, np.array([sc.field(p) for p in packings])
 
 
@@ -568,44 +568,12 @@ def aniso_fit_iso_K(fields, q, q_max) -> float:
                                   profile=False).params["K"])
 
 
-# ----------------------------------------------------------------------------- figure
-def synthetic_3d(m: int) -> dict:
-    """3D false positives on the isotropic theory's fields (no 3D packings: the 3D sheared
-    ensembles are beyond this machine's budget): ``m`` ensembles of 8 fields, 12^3 grid,
-    q_max = 4 pi, candidates isotropic, cubic, tetragonal + cubic rotated (Euler angles)."""
-    q_max = 4 * np.pi
-    lam, mu = iso_from_K_nu(1.0, 0.3, 3)
-    work = WORK / "selection_shear-3d-synthetic"
-    recs = []
-    for s in range(m):
-        def one(s=s):
-            d = synthetic_correlation_data(moduli("isotropic", 3), {"lam": lam, "mu": mu}, grid=12, n_samples=8,
-                                           q_max=q_max, seed=3000 + s)
-            sel = select_class(d, classes=["isotropic", "cubic", "tetragonal"], q_max=q_max, rotated=("cubic",),
-                               alpha=SIGNIFICANCE)
-            return {"chosen": sel.chosen, "chosen_by": dict(sel.chosen_by), "time_s": sel.timing["fits"]}
-        recs.append(cached(work / f"fp_synth3d_{s}_{skey(q_max)}.json", one))
-    out = {**rate([r["chosen"] for r in recs]), "alpha": SIGNIFICANCE, "P": 8, "grid": 12, "q_max": q_max,
-           "aic": rate([r["chosen_by"]["aic"] for r in recs]), "bic": rate([r["chosen_by"]["bic"] for r in recs]),
-           "select_time_s_mean": float(np.mean([r["time_s"] for r in recs]))}
-    out["p_at_least_this_many_if_rate_alpha"] = float(stats.binom.sf(out["detected"] - 1, m, SIGNIFICANCE))
-    print(f"3D synthetic FP: {out['detected']}/{m} = {out['rate']:.3f} +- {out['binomial_err']:.3f} "
-          f"(alpha {SIGNIFICANCE}; {out['chosen']}; {out['select_time_s_mean']:.1f} s per selection)")
-    return out
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--n1024", action="store_true", help="the N = 1024 ensembles (more q per packing)")
-    ap.add_argument("--synthetic3d", type=int, metavar="M", default=0,
-                    help="only the 3D false-positive rate on M isotropic-theory ensembles")
     ap.add_argument("--replot", action="store_true")
     a = ap.parse_args(argv)
-    if a.synthetic3d:
-        OUT.mkdir(exist_ok=True)
-        write_json(OUT / "bench_selection_shear_3d_synthetic.json", synthetic_3d(a.synthetic3d))
-        return
     name = "quick" if a.quick else "n1024" if a.n1024 else "full"
     stem = OUT / ("bench_selection_shear" + ("" if name == "full" else f"_{name}"))
     if a.replot:

@@ -1,0 +1,256 @@
+"""Symmetry-class selection on 3D packings: unsheared vs quasi-statically sheared (issue 10,
+part 3 in 3D).
+
+    python benchmarks/bench_selection_shear3d.py [--quick]
+    python benchmarks/bench_selection_shear3d.py --synthetic 20   # the isotropic theory's fields
+
+Ensembles (made or reused under ``benchmarks/work/selection_shear-3d-...``, resumable as the
+2D benchmark's, whose helpers this script uses): 3D N = 512 at phi = 0.69; the first
+``pool`` jammed packings are sheared in the xy plane (:func:`vctg_sim.quasistatic.simple_shear`,
+``x += d_gamma y`` per step) and their states kept at every strain of ``gammas``; the rest
+stay unsheared.
+
+Selection: :func:`vctg_theory.fit.select_class` (Whittle likelihood, Bartlett-corrected
+likelihood-ratio tests at ``alpha = SIGNIFICANCE``, Bonferroni over a class's tests, the
+scene's ``q_max`` rule), candidates isotropic, cubic and hexagonal plus the rotated
+hexagonal class (a transversely isotropic ``Lambda^-1`` whose axis is free: three Euler
+angles).  "Detected" = anything but isotropic chosen.
+
+a. False positives: disjoint ensembles of ``P`` unsheared packings, binomial and Wilson
+   68 % errors, ``P(>= k | rate alpha)``.
+b. Power: the detection rate vs gamma and P over disjoint ensembles of the sheared pool.
+c. On the whole pool at each gamma: the isotropic class's smallest p-value, the chosen
+   class, the rotated hexagonal fit's axis ``n = Q e_z`` against the principal axes of the
+   mean cell stress (the angle to the nearest one), ``|dev sigma| / P`` and the fabric
+   anisotropy (jackknife errors over packings).
+
+Results: benchmarks/results/bench_selection_shear_3d[_quick].{json,png}.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+from vctg_theory.defaults import SIGNIFICANCE, default_q_max  # noqa: E402
+from vctg_theory.fileio import write_json  # noqa: E402
+from vctg_theory.fit import ClassSpec, CorrelationData, select_class, synthetic_correlation_data  # noqa: E402
+from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
+from vctg_theory.moduli import moduli  # noqa: E402
+from vctg_theory.warnlog import WarningLog  # noqa: E402
+from vctg_sim.anisotropy import anisotropy, cell_stress, fabric_tensor  # noqa: E402
+from vctg_sim.packing import Packing  # noqa: E402
+from benchcommon import jackknife_se  # noqa: E402
+from bench_selection_shear import (WORK, cached, disjoint, fields_of, make_states, rate,  # noqa: E402
+                                   select_record, skey, state_dir, wilson)
+
+OUT = HERE / "results"
+CLASSES = ("isotropic", "cubic", "hexagonal")
+ROTATED = ("hexagonal",)
+AXIAL = ClassSpec("hexagonal", 3, rotated=True)
+CONFIG = {
+    "full": dict(dim=3, n=512, phi=0.69, pool=32, extra=64, gammas=(0.0, 0.05, 0.1, 0.2), d_gamma=0.01,
+                 packings=(8, 16, 32)),
+    "quick": dict(dim=3, n=256, phi=0.69, pool=4, extra=4, gammas=(0.0, 0.1), d_gamma=0.05, packings=(4,)),
+}
+
+
+def whole_pool(data: CorrelationData, q_max) -> dict:
+    """Selection on all packings plus the rotated hexagonal fit's symmetry axis (lab frame)."""
+    sel = select_class(data, classes=list(CLASSES), q_max=q_max, rotated=ROTATED, alpha=SIGNIFICANCE)
+    rec = {"chosen": sel.chosen, "chosen_by": dict(sel.chosen_by), "lrt": sel.lrt,
+           "p_iso_min": min(t["p_value"] for t in sel.lrt if t["small"] == "isotropic"),
+           "p_iso_threshold": next(r["p_threshold"] for r in sel.table if r["class"] == "isotropic")}
+    f = sel.fits[AXIAL.label]
+    rec["axis"] = AXIAL.Q(f.params)[:, 2].tolist()
+    rec["axial_params"] = {k: float(v) for k, v in f.params.items()}
+    rec["delta_deviance_iso_axial"] = float(sel.fits["isotropic"].deviance_corrected - f.deviance_corrected)
+    return rec
+
+
+def axis_vs_stress(axis, sigma) -> dict:
+    """Angles (rad) between the fitted axis and the principal axes of ``sigma [3, 3]``
+    (eigenvalues ascending: the most compressive last), and the nearest axis."""
+    w, v = np.linalg.eigh(sigma)
+    ang = [float(np.arccos(min(1.0, abs(float(np.dot(axis, v[:, k])))))) for k in range(3)]
+    return {"eigenvalues": w.tolist(), "eigenvectors": v.T.tolist(), "angles": ang,
+            "nearest": int(np.argmin(ang)), "angle_to_nearest": float(min(ang))}
+
+
+def tensors(packings) -> dict:
+    """``|dev sigma| / P``, the fabric anisotropy and the shear-stress ratio ``-sigma_xy / P``
+    of the mean over packings, with jackknife errors."""
+    S = np.array([cell_stress(p) for p in packings])
+    R = np.array([fabric_tensor(p) for p in packings])
+    out = {}
+    for name, T, fn in (("stress_deviatoric_ratio", S, anisotropy), ("fabric_anisotropy", R, anisotropy),
+                        ("stress_ratio", S, lambda s: -s[0, 1] / (np.trace(s) / 3))):
+        loo = np.array([fn(np.delete(T, j, 0).mean(0)) for j in range(len(packings))], float)
+        out[name] = {"value": float(fn(T.mean(0))), "err": jackknife_se(loo)}
+    out["mean_stress"] = S.mean(0).tolist()
+    return out
+
+
+def run(cfg, tag: str) -> dict:
+    work = WORK / f"selection_shear-3d-n{cfg['n']}-phi{cfg['phi']:.4f}-dg{cfg['d_gamma']:.4f}"
+    fits_dir = work / "fits"
+    q_max = default_q_max(cfg["n"], 3)
+    log = WarningLog()
+    t0 = time.perf_counter()
+    info = make_states(cfg, work, log)
+    print(f"[{tag}] packings: {info['pool']} sheared + {info['extra']} unsheared "
+          f"(jam {info['jam_s']:.0f} s, shear {info['shear_s']:.0f} s)", flush=True)
+    states = {g: [Packing.load(p) for p in sorted(state_dir(work, g).glob("packing_*.npz"))][: info["pool"]]
+              for g in cfg["gammas"]}
+    ok = [all(states[g][k].jammed for g in cfg["gammas"]) for k in range(info["pool"])]
+    states = {g: [p for p, o in zip(v, ok) if o] for g, v in states.items()}
+    extra = [Packing.load(p) for p in info.pop("extra_paths")]
+    out = {"tag": tag, "config": cfg, "q_max": q_max, "alpha": SIGNIFICANCE, "classes": CLASSES,
+           "rotated": ROTATED, "packings_info": info, "pool_used": int(sum(ok))}
+    fields = {g: fields_of(v, q_max) for g, v in states.items()}
+    qx, fx = fields_of(extra, q_max)
+    if not np.allclose(qx, fields[0.0][0], rtol=0, atol=1e-12):
+        raise RuntimeError("the unsheared cube's q lattice differs from the h = I cell's")
+    unsheared = np.concatenate([fields[0.0][1], fx])
+    out["n_unsheared"] = int(unsheared.shape[0])
+    out["n_q_half"] = int(CorrelationData.from_fields(qx, fx[:2]).select(q_max).q.shape[0])
+    sel = lambda q, F: select_record(CorrelationData.from_fields(q, F), q_max, CLASSES, ROTATED)
+
+    t = time.perf_counter()
+    fp = {}
+    for P in cfg["packings"]:
+        recs = [cached(fits_dir / f"fp_real_P{P}_{i}_{skey(q_max, chunk)}.json", lambda c=chunk: sel(qx, unsheared[c]))
+                for i, chunk in enumerate(disjoint(unsheared.shape[0], P))]
+        fp[str(P)] = {**rate([r["chosen"] for r in recs]), "P": P, "p_iso_min": [r["p_iso_min"] for r in recs],
+                      "select_time_s_mean": float(np.mean([r["time_s"] for r in recs]))}
+        print(f"  FP P={P}: {fp[str(P)]['detected']}/{fp[str(P)]['ensembles']} {fp[str(P)]['chosen']}", flush=True)
+    k_all = sum(v["detected"] for v in fp.values())
+    m_all = sum(v["ensembles"] for v in fp.values())
+    out["false_positive"] = fp
+    out["false_positive_all_P"] = {"detected": k_all, "ensembles": m_all, "rate": k_all / max(m_all, 1),
+                                   "wilson68": wilson(k_all, m_all),
+                                   "p_at_least_this_many_if_rate_alpha":
+                                       float(stats.binom.sf(k_all - 1, m_all, SIGNIFICANCE))}
+    out["false_positive_time_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    power, pool = {}, {}
+    for g in cfg["gammas"]:
+        q, F = fields[g]
+        gk = f"{g:.4f}"
+        power[gk] = {}
+        for P in cfg["packings"]:
+            recs = [cached(fits_dir / f"power_g{gk}_P{P}_{i}_{skey(q_max, chunk)}.json", lambda c=chunk: sel(q, F[c]))
+                    for i, chunk in enumerate(disjoint(F.shape[0], P))]
+            power[gk][str(P)] = {**rate([r["chosen"] for r in recs]), "P": P,
+                                 "p_iso_min": [r["p_iso_min"] for r in recs]}
+        rec = cached(fits_dir / f"pool_g{gk}_{skey(q_max, F.shape[0])}.json",
+                     lambda: whole_pool(CorrelationData.from_fields(q, F), q_max))
+        tens = tensors(states[g])
+        pool[gk] = {**rec, "tensors": tens,
+                    "axis_vs_stress": axis_vs_stress(np.array(rec["axis"]), np.array(tens["mean_stress"]))}
+        a = pool[gk]
+        print(f"  gamma {g}: power " + ", ".join(f"P={P} {power[gk][str(P)]['detected']}/{power[gk][str(P)]['ensembles']}"
+                                                 for P in cfg["packings"])
+              + f"; all {F.shape[0]}: {a['chosen']} (p_iso {a['p_iso_min']:.3g}, threshold {a['p_iso_threshold']:.3g}); "
+              f"|dev s|/P {tens['stress_deviatoric_ratio']['value']:.3f}; axis {np.round(a['axis'], 3).tolist()}, "
+              f"{math.degrees(a['axis_vs_stress']['angle_to_nearest']):.0f} deg from stress axis "
+              f"{a['axis_vs_stress']['nearest']}", flush=True)
+    out["power"], out["pool"] = power, pool
+    out["power_time_s"] = time.perf_counter() - t
+    out["warnings"] = log.lines
+    out["wall_s_total"] = time.perf_counter() - t0
+    return out
+
+
+def synthetic_3d(m: int) -> dict:
+    """3D false positives on the isotropic theory's fields (no misspecification): ``m``
+    ensembles of 8 fields, 12^3 grid,
+    q_max = 4 pi, candidates isotropic, cubic, tetragonal + cubic rotated (Euler angles)."""
+    q_max = 4 * np.pi
+    lam, mu = iso_from_K_nu(1.0, 0.3, 3)
+    work = WORK / "selection_shear-3d-synthetic"
+    recs = []
+    for s in range(m):
+        def one(s=s):
+            d = synthetic_correlation_data(moduli("isotropic", 3), {"lam": lam, "mu": mu}, grid=12, n_samples=8,
+                                           q_max=q_max, seed=3000 + s)
+            sel = select_class(d, classes=["isotropic", "cubic", "tetragonal"], q_max=q_max, rotated=("cubic",),
+                               alpha=SIGNIFICANCE)
+            return {"chosen": sel.chosen, "chosen_by": dict(sel.chosen_by), "time_s": sel.timing["fits"]}
+        recs.append(cached(work / f"fp_synth3d_{s}_{skey(q_max)}.json", one))
+    out = {**rate([r["chosen"] for r in recs]), "alpha": SIGNIFICANCE, "P": 8, "grid": 12, "q_max": q_max,
+           "aic": rate([r["chosen_by"]["aic"] for r in recs]), "bic": rate([r["chosen_by"]["bic"] for r in recs]),
+           "select_time_s_mean": float(np.mean([r["time_s"] for r in recs]))}
+    out["p_at_least_this_many_if_rate_alpha"] = float(stats.binom.sf(out["detected"] - 1, m, SIGNIFICANCE))
+    print(f"3D synthetic FP: {out['detected']}/{m} = {out['rate']:.3f} +- {out['binomial_err']:.3f} "
+          f"(alpha {SIGNIFICANCE}; {out['chosen']}; {out['select_time_s_mean']:.1f} s per selection)")
+    return out
+
+
+def plot(out, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    g = [float(k) for k in out["power"]]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    for P in out["config"]["packings"]:
+        r = [out["power"][k][str(P)] for k in out["power"]]
+        rate_ = [v["rate"] for v in r]
+        lo = [v["rate"] - v["wilson68"][0] for v in r]
+        hi = [v["wilson68"][1] - v["rate"] for v in r]
+        a1.errorbar(g, rate_, yerr=[lo, hi], marker="o", capsize=3, label=f"P = {P} packings")
+    a1.axhline(out["alpha"], color="k", ls=":", lw=1, label=f"alpha = {out['alpha']}")
+    a1.set_xlabel("shear strain gamma")
+    a1.set_ylabel("detection rate (not isotropic)")
+    a1.set_ylim(-0.05, 1.05)
+    a1.legend(fontsize=8)
+    a1.set_title(f"3D N = {out['config']['n']}: power (Wilson 68 %)")
+    p = [max(out["pool"][k]["p_iso_min"], 1e-300) for k in out["pool"]]
+    a2.semilogy(g, p, "o-", label="isotropic: smallest p (all packings)")
+    a2.semilogy(g, [out["pool"][k]["p_iso_threshold"] for k in out["pool"]], "k:", label="Bonferroni threshold")
+    a2.set_xlabel("shear strain gamma")
+    a2.set_ylabel("p")
+    ax = a2.twinx()
+    ax.errorbar(g, [out["pool"][k]["tensors"]["stress_deviatoric_ratio"]["value"] for k in out["pool"]],
+                yerr=[out["pool"][k]["tensors"]["stress_deviatoric_ratio"]["err"] for k in out["pool"]],
+                color="C3", marker="s", capsize=3, label="|dev sigma| / P")
+    ax.set_ylabel("|dev sigma| / P", color="C3")
+    a2.legend(fontsize=8, loc="upper left")
+    a2.set_title(f"whole pool ({out['pool_used']} packings)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--synthetic", type=int, metavar="M", default=0,
+                    help="only the false-positive rate on M ensembles of the isotropic theory's 3D fields")
+    args = ap.parse_args(argv)
+    if args.synthetic:
+        OUT.mkdir(parents=True, exist_ok=True)
+        write_json(OUT / "bench_selection_shear_3d_synthetic.json", synthetic_3d(args.synthetic))
+        return 0
+    tag = "quick" if args.quick else "full"
+    out = run(CONFIG[tag], tag)
+    stem = OUT / ("bench_selection_shear_3d" + ("_quick" if args.quick else ""))
+    OUT.mkdir(parents=True, exist_ok=True)
+    write_json(stem.with_suffix(".json"), out)
+    plot(out, stem.with_suffix(".png"))
+    print("wrote", stem.with_suffix(".json"), stem.with_suffix(".png"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
