@@ -78,6 +78,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 from vctg_theory.defaults import POINT_FORCE, SIGNIFICANCE, default_q_max  # noqa: E402
+from vctg_theory.pointforce import PointForceModel  # noqa: E402
 from vctg_theory.fileio import atomic_write_text, write_json  # noqa: E402
 from vctg_theory.fit import (ClassSpec, CorrelationData, ResponseData, ResponseTerm,  # noqa: E402
                              fit_correlations, fit_joint, fit_response, select_class,
@@ -87,7 +88,6 @@ from vctg_theory.moduli import NESTED_CLASSES, moduli  # noqa: E402
 from vctg_theory.stats import mean_sem  # noqa: E402
 from vctg_theory.warnlog import WarningLog  # noqa: E402
 from vctg_sim.anisotropy import anisotropy, cell_stress, fabric_tensor, principal_angle  # noqa: E402
-from vctg_sim.cell_response_model import CellPointForceModel  # noqa: E402
 from vctg_sim.correlations import StressCorrelation  # noqa: E402
 from vctg_sim.emergent_anisotropy import ANGLE_STARTS, fit_rotated, gauge_shift, harmonics_with_errors, wrap_axis  # noqa: E402
 from vctg_sim.ensemble import make_ensemble  # noqa: E402
@@ -331,7 +331,8 @@ def asymmetry(ang, theta):
 
 def cross_check(corr: CorrelationData, per_packing: np.ndarray, theta, protocol, q_max, cell) -> dict:
     m, s = mean_sem(per_packing)
-    resp = ResponseData(theta, m, s, F=1.0, protocol=protocol, n_packings=per_packing.shape[0]).floored()
+    # the model's force images on the packings' own lattice (a sheared cell's, shifted by gamma L)
+    resp = ResponseData(theta, m, s, F=1.0, protocol=protocol, n_packings=per_packing.shape[0], h=cell).floored()
     grid = [{"theta0": float(v)} for v in ANGLE_STARTS]
     t0 = time.perf_counter()
     log = WarningLog()
@@ -381,7 +382,7 @@ def cross_check(corr: CorrelationData, per_packing: np.ndarray, theta, protocol,
     pred = asymmetry(prof["model"], theta)
     pred_free = asymmetry(rr.optimum.objective.terms[0].model(ANISO, dict(rr.params)), theta)
     # the same with the images of the cell's lattice (sheared: shifted by gamma L along x)
-    images = CellPointForceModel(protocol, cell, N_MAX)
+    images = PointForceModel(protocol, 2, N_MAX, h=cell)
     iso = ClassSpec("isotropic", 2)
     p_iso = {"K": 1.0, "nu": min(rri.params["nu"], NU_MAX - 1e-6)}
     pred_images_iso = asymmetry(images.response(lambda qq: iso.green(qq, p_iso)), theta)

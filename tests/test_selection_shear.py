@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from vctg_sim.cell import simple_shear_cell
-from vctg_sim.cell_response_model import CellPointForceModel
 from vctg_sim.correlations import StressCorrelation
-from vctg_sim.response import mirror_signs
+from vctg_sim.quasistatic import shear_step
+from vctg_sim.response import PointForceResponse, mirror_signs
 from vctg_sim.scene import parse_scene
 from vctg_sim.scene_fit import fit_scene, rotated_candidates
 from vctg_theory.pointforce import PointForceModel, PointForceProtocol
@@ -25,7 +25,7 @@ from vctg_sim.emergent_anisotropy import (compliance_harmonics, fit_rotated, gau
 from vctg_sim.packing import jam, relax
 from vctg_theory.fit import ClassSpec, CorrelationData, CorrelationTerm, fit_correlations, synthetic_correlation_data
 from vctg_theory.defaults import SIGNIFICANCE, default_q_max
-from vctg_theory.fit import select_class
+from vctg_theory.fit import ResponseData, ResponseTerm, select_class
 from vctg_theory.fit.spec import iso_from_K_nu, transverse_basis
 from vctg_theory.moduli import moduli
 from vctg_theory.stable import divergence_operator
@@ -219,23 +219,69 @@ def test_rotate_correlation_data_rejects_a_reflection():
         rotate_correlation_data(data, np.diag([1.0, -1.0]))
 
 
-def test_cell_response_model_reproduces_the_cube_and_sheared_images_break_the_mirror():
-    """h = I: the cube model bit for bit up to rounding; an isotropic Lambda is mirror
-    symmetric there and stays so under x -> -x images, but a sheared cell's images break the
-    symmetry (growing with gamma) -- the asymmetry the cross-check must not credit to Lambda."""
+def test_point_force_model_on_a_cell_lattice():
+    """PointForceModel(h=...): the images of the force on the lattice of a general cell.
+    h = I reproduces the cube model to rounding (2D and 3D); the 2D sheared-cell sum equals
+    a direct evaluation of the sector averages of exp(-i q.r) on q = 2 pi h^-T n (the
+    separable reduced-coordinate route is not used there); an isotropic Lambda is mirror
+    symmetric in the cube but a sheared cell's images break the symmetry, growing with gamma
+    (the asymmetry the cross-check must not credit to Lambda)."""
     pr = PointForceProtocol()
+    for dim, nm, par in ((2, 16, {"K": 1.0, "nu": 0.3}), (3, 6, {"K": 1.0, "nu": 0.3})):
+        iso = ClassSpec("isotropic", dim)
+        green = lambda q, iso=iso, par=par: iso.green(q, par)
+        cube = PointForceModel(pr, dim, nm).response(green)
+        cell = PointForceModel(pr, dim, nm, h=np.eye(dim)).response(green)
+        assert np.allclose(cell, cube, rtol=0, atol=1e-13 * np.abs(cube).max())
     iso = ClassSpec("isotropic", 2)
     green = lambda q: iso.green(q, {"K": 1.0, "nu": 0.3})
-    cube = PointForceModel(pr, 2, 16).response(green)
-    cell = CellPointForceModel(pr, np.eye(2), 16).response(green)
-    assert np.allclose(cell, cube, rtol=0, atol=1e-13 * np.abs(cube).max())
+    h = simple_shear_cell(2, 0.15)
+    model = PointForceModel(pr, 2, 8, h=h)
+    # direct: the same quadrature nodes (Gauss-Legendre in r with weight r, 8 uniform in theta)
+    xr, wr = np.polynomial.legendre.leggauss(10)
+    r1, r2 = pr.annulus
+    r = 0.5 * (r2 - r1) * xr + 0.5 * (r2 + r1)
+    edges = pr.sector_edges(2)
+    S = []
+    for s_ in range(pr.n_theta):
+        th = edges[s_] + (np.arange(8) + 0.5) / 8 * (edges[s_ + 1] - edges[s_])
+        R, T = np.meshgrid(r, th, indexing="ij")
+        w = np.broadcast_to((wr * r)[:, None], R.shape).ravel()
+        pts = np.stack([R * np.cos(T), R * np.sin(T)], -1).reshape(-1, 2)
+        S.append((w / w.sum()) @ np.exp(-1j * pts @ model.q.T))
+    direct = (np.array(S) @ model.fourier_stress(green)).real / np.linalg.det(h.h)
+    assert np.allclose(model.response(green), direct, rtol=0, atol=1e-12 * np.abs(direct).max())
     th = pr.sector_centres(2)
     j = [int(np.argmin(np.abs(np.angle(np.exp(1j * (th - (np.pi - t))))))) for t in th]
-    asym = [np.abs(r - mirror_signs(2) * r[j]).max() / np.abs(r).max()
-            for r in (CellPointForceModel(pr, simple_shear_cell(2, g), 16).response(green) for g in (0.0, 0.1, 0.2))]
+    asym = [np.abs(r_ - mirror_signs(2) * r_[j]).max() / np.abs(r_).max()
+            for r_ in (PointForceModel(pr, 2, 16, h=simple_shear_cell(2, g)).response(green) for g in (0.0, 0.1, 0.2))]
     assert asym[0] < 1e-13 and 1e-3 < asym[1] < asym[2]
     with pytest.raises(ValueError, match="lattice plane"):
-        CellPointForceModel(pr, [[1.0, 0.0], [0.2, 1.0]])
+        PointForceModel(pr, 2, 8, h=[[1.0, 0.0], [0.2, 1.0]])
+    with pytest.raises(ValueError, match="det h > 0"):
+        PointForceModel(pr, 2, 8, h=[[1.0, 0.0], [0.0, -1.0]])
+    with pytest.raises(ValueError, match=r"\[2, 2\] cell matrix"):
+        PointForceModel(pr, 2, 8, h=np.eye(3))
+
+
+def test_response_data_carries_the_cell_into_the_fit(packings):
+    """ResponseData(h=...) -> ResponseTerm's model on that cell's lattice; a sheared
+    packing's PointForceResponse records its cell and from_measurement passes it on."""
+    sheared, _ = shear_step(packings[0], 0.05)
+    resp = PointForceResponse(F=1e-3, max_centres=1, n_theta=8).compute(sheared)
+    assert resp.n_packings == 1 and np.array_equal(resp.cell, sheared.cell)
+    assert np.array_equal(ResponseData.from_measurement(resp).h, sheared.cell)
+    assert PointForceResponse(F=1e-3, max_centres=1, n_theta=8).compute(packings[0]).cell is None
+    pr = PointForceProtocol()
+    h = simple_shear_cell(2, 0.2)
+    rd = ResponseData(pr.sector_centres(2), np.zeros((pr.n_theta, 3)), np.ones((pr.n_theta, 3)),
+                      F=1.0, protocol=pr, h=h)
+    term = ResponseTerm(rd, n_max=8)
+    assert np.array_equal(term.forward.q, PointForceModel(pr, 2, 8, h=h).q)
+    assert np.array_equal(rd.floored().h, h.h)
+    assert ResponseTerm(ResponseData(rd.theta, rd.value, rd.err, 1.0, pr), n_max=8).forward.h is None
+    with pytest.raises(ValueError, match="lattice plane"):
+        ResponseData(rd.theta, rd.value, rd.err, 1.0, pr, h=[[1.0, 0.0], [0.2, 1.0]])
 
 
 def test_sheared_scene_fits_its_anisotropic_candidates_in_rotated_axes_too(packings):

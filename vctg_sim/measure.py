@@ -90,7 +90,7 @@ def _response_task(path, params):
     th, ang, _ = r.angular()
     # normalise by F so packings with different mean contact forces average consistently
     return {"map": r.map / F, "ang": ang / F, "bg": r.background, "coords": r.coords,
-            "theta": th}, r.records, F, log.counts
+            "theta": th, "cell": r.cell}, r.records, F, log.counts
 
 
 def measure_scene(scene, packings: list, paths: list, progress: bool = True) -> dict:
@@ -180,6 +180,9 @@ def _measure(scene, packings, paths, progress, log):
         out["resp_unconverged"] = sum(not r["converged"] for r in recs)
         out["resp_contacts_broken"] = sum(r["contacts_broken"] for r in recs)
         out["resp_packings_used"] = len(res)
+        cells = [r["cell"] for r in res if r["cell"] is not None]
+        if cells:       # a general cell (all the scene's packings share it): the model's lattice
+            out["resp_cell"] = cells[0]
     if "hessian" in scene.measure:
         ens = measure_mechanics(packings, scene.workers, progress)
         log.update(ens.warnings)

@@ -156,7 +156,8 @@ class PointForceResponse(RunningMean):
     (Voigt response, mean / s.e. over packings), ``background`` (the field without force,
     same grid), ``coords``, ``angular()``, ``records`` (one dict per relaxation, with the
     warnings raised during it as ``"warnings"``: list of ``"Category: message"``),
-    ``n_packings``, ``n_relaxations``.
+    ``n_packings``, ``n_relaxations``, ``cell`` (the packings' cell matrix ``[d, d]``, None
+    for the cube: :class:`vctg_theory.fit.ResponseData` puts the model's images on its lattice).
     """
 
     def __init__(self, F: float = 10.0, r0: float = POINT_FORCE["r0"],
@@ -205,6 +206,8 @@ class PointForceResponse(RunningMean):
         super().reset()
         self.records = []
         self._L = None
+        #: the packings' cell matrix ``[d, d]`` (None: the cube), for the model's image lattice
+        self.cell = None
         return self
 
     # -- binning
@@ -301,6 +304,7 @@ class PointForceResponse(RunningMean):
                     raise ValueError(f"annulus outer radius {self.annulus[1]} >= the cell's "
                                      f"minimum-image bound {packing.space.max_cutoff:.4g}")
             self._L, self._disp = key, disp
+            self.cell = None if packing.cell is None else np.array(packing.cell, dtype=np.float64)
             self._ext = half if self.extent is None else float(self.extent)
             self.protocol = replace(self.protocol, box=L)
             self._theta_edges = self.protocol.sector_edges(dim)

@@ -33,7 +33,8 @@ def scene_fit_data(scene, data: dict):
     resp = None
     if "resp_ang" in data:
         resp = ResponseData(data["resp_theta"], data["resp_ang"], data["resp_ang_err"], F=1.0,
-                            protocol=scene.protocol, n_packings=int(data["resp_packings_used"])).floored()
+                            protocol=scene.protocol, n_packings=int(data["resp_packings_used"]),
+                            h=data.get("resp_cell")).floored()
     return corr, resp
 
 

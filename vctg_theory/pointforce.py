@@ -6,7 +6,9 @@ measurement :mod:`vctg_sim.response`, the fit's response term and the synthetic 
 response the measurement reports.  numpy/scipy.special only (a prediction, not inference).
 
 Model: ``sigma(r) = (1/V) sum_{q != 0} G(q) f(q) exp(-i q.r)`` on the periodic lattice
-``q = 2 pi n / L``, with ``f(q)`` the Fourier transform of the applied force density:
+``q = 2 pi n / L`` (or, for a general periodic cell ``h`` -- columns the cell vectors, e.g. a
+sheared packing's -- ``q = 2 pi h^-T n`` and ``V = det h``: the images of the force sit on the
+cell's lattice, which a sheared cell shifts along x by ``gamma L`` per period in y), with ``f(q)`` the Fourier transform of the applied force density:
 ``-F y_hat`` times the disc (ball) form factor of radius ``r0`` at the origin, plus
 ``+F y_hat exp(-i q_y a)`` on the line (plane) ``y = -a`` (only ``q_perp = 0`` modes).  The
 uniform ``q = 0`` part is not predicted.  The response is averaged over ``n_theta``
@@ -24,7 +26,27 @@ from scipy import special
 from .defaults import POINT_FORCE
 from .voigt import check_dim, voigt_size
 
-__all__ = ["PointForceProtocol", "PointForceModel"]
+__all__ = ["PointForceProtocol", "PointForceModel", "check_cell_matrix"]
+
+
+def check_cell_matrix(h, dim: int) -> np.ndarray:
+    """``h [dim, dim]`` (columns the cell vectors, box units; or an object with that matrix as
+    its ``h``, e.g. a ``vctg_sim.cell.Cell``) as a float array: finite, ``det h > 0``, and
+    ``y = const`` a lattice plane (every column but the second with zero y component), which
+    the protocol's counter-force line needs.  ValueError naming ``h``."""
+    try:
+        h = np.array(getattr(h, "h", h), dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"h must be a [{dim}, {dim}] cell matrix, got {h!r}") from None
+    if h.shape != (dim, dim) or not np.all(np.isfinite(h)):
+        raise ValueError(f"h must be a finite [{dim}, {dim}] cell matrix (columns the cell vectors), "
+                         f"got shape {h.shape}")
+    if not np.linalg.det(h) > 0:
+        raise ValueError(f"h must have det h > 0 (a right-handed cell), got det = {np.linalg.det(h):.4g}")
+    if np.any(np.delete(h[1], 1) != 0):
+        raise ValueError("h: the counter-force line y = const must be a lattice plane (every cell vector "
+                         f"but the second with zero y component, e.g. simple shear of x by y); got {h.tolist()}")
+    return h
 
 
 @dataclass(frozen=True)
@@ -83,13 +105,16 @@ class PointForceProtocol:
 class PointForceModel:
     """Sector-averaged response of the protocol for any Green's function.
 
-    ``PointForceModel(protocol, dim, n_max=None)``: ``n_max`` lattice modes per axis
-    (default 64 in 2D, 14 in 3D; 2D 32 -> 64 -> 96 changes the model by 2e-3, 1e-3 relative).
+    ``PointForceModel(protocol, dim, n_max=None, h=None)``: ``n_max`` lattice modes per axis
+    (default 64 in 2D, 14 in 3D; 2D 32 -> 64 -> 96 changes the model by 2e-3, 1e-3 relative);
+    ``h`` ``[d, d]``: the periodic cell (columns the cell vectors, box units; None: the cube of
+    side ``protocol.box``).  The counter-force line (plane) ``y = -a`` must be a lattice plane
+    of the cell: every cell vector but the second has zero y component (simple shear of x by y).
     :meth:`response` ``(green, F)`` -> ``[n_theta, n]`` stress (units of F / L^d)
     with ``green(q [m, d]) -> G [m, n, d]`` complex (:func:`vctg_theory.green`).
     """
 
-    def __init__(self, protocol: PointForceProtocol, dim: int, n_max: int | None = None):
+    def __init__(self, protocol: PointForceProtocol, dim: int, n_max: int | None = None, h=None):
         if not isinstance(protocol, PointForceProtocol):
             raise ValueError(f"protocol must be a PointForceProtocol, got {type(protocol).__name__}")
         d = self.dim = check_dim(dim)
@@ -98,26 +123,38 @@ class PointForceModel:
         n_max = int(n_max or (64 if d == 2 else 14))
         if n_max < 1:
             raise ValueError(f"n_max must be a positive integer, got {n_max!r}")
+        self.h = None if h is None else check_cell_matrix(h, d)
         L = protocol.box
         ax = np.arange(-n_max, n_max + 1)
         nv = np.stack(np.meshgrid(*([ax] * d), indexing="ij"), -1).reshape(-1, d)
         nz = np.any(nv != 0, axis=1)
-        k = 2 * np.pi / L
-        q = nv[nz] * k
+        if self.h is None:
+            k = 2 * np.pi / L
+            q = nv[nz] * k
+            k1, to_reduced, V = ax * k, None, L ** d
+        else:
+            # q . r = 2 pi n . s with s = h^-1 r: the phases stay separable in reduced coordinates
+            h_inv = np.linalg.inv(self.h)
+            q = 2 * np.pi * nv[nz] @ h_inv
+            k1, to_reduced, V = 2 * np.pi * ax, h_inv, float(np.linalg.det(self.h))
         x = np.linalg.norm(q, axis=1) * protocol.r0
         form = 2 * special.j1(x) / x if d == 2 else 3 * (np.sin(x) - x * np.cos(x)) / x ** 3
         f = np.zeros(q.shape, complex)
         f[:, 1] = -form
+        # the line's modes: q normal to the plane y = -a, i.e. n = 0 but along the second axis
+        # (for a cell the plane is spanned by the other cell vectors)
         line = np.all(np.delete(nv[nz], 1, axis=1) == 0, axis=1)
         f[line, 1] += np.exp(-1j * q[line, 1] * protocol.a)
-        #: lattice ``q [m, d]``, force density per unit force ``f [m, d]``, box volume ``V``
-        self.q, self.f_unit, self.V = q, f, L ** d
+        #: lattice ``q [m, d]``, force density per unit force ``f [m, d]``, cell volume ``V``
+        self.q, self.f_unit, self.V = q, f, V
         self.n_vectors = nv[nz]
-        self.S = self._sector_phases(ax * k)[:, nz]
+        self.S = self._sector_phases(k1, to_reduced)[:, nz]
 
-    def _sector_phases(self, k1, nr=10, nt=8, nphi=16):
+    def _sector_phases(self, k1, to_reduced=None, nr=10, nt=8, nphi=16):
         """Sector averages of ``exp(-i q.r)`` on the product lattice ``k1^d`` -> ``[nb, nq]``
-        (separable per axis: only ``npts x len(k1)`` exponentials per sector)."""
+        (separable per axis: only ``npts x len(k1)`` exponentials per sector); with
+        ``to_reduced`` (``h^-1``) the quadrature points are taken to reduced coordinates
+        first (``q.r = k1_n . s``)."""
         d, pr = self.dim, self.protocol
         r1, r2 = pr.annulus
         xr, wr = np.polynomial.legendre.leggauss(nr)
@@ -140,6 +177,8 @@ class PointForceModel:
                 sn = np.sqrt(1 - Cc ** 2)
                 pts = np.stack([R * sn * np.cos(Ph), R * Cc, R * sn * np.sin(Ph)], -1).reshape(-1, 3)
             w = W.ravel() / W.sum()
+            if to_reduced is not None:
+                pts = pts @ to_reduced.T
             e = [np.exp(-1j * pts[:, i:i + 1] * k1[None, :]) for i in range(d)]   # [npts, m]
             A = (e[0] * w[:, None])[:, :, None] * e[1][:, None, :]                 # [npts, m, m]
             if d == 2:

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..defaults import RESPONSE_ERROR_FLOOR
-from ..pointforce import PointForceProtocol
+from ..pointforce import PointForceProtocol, check_cell_matrix
 from ..stats import mean_sem
 from ..voigt import voigt_size
 
@@ -221,7 +221,9 @@ class ResponseData:
     ``theta [nt]`` sector centres (2D: ``atan2(y, x)``; 3D: polar angle from ``+y``),
     ``value [nt, n]``, ``err [nt, n]`` (stress response to a total force ``F``: ``-F y_hat``
     on the disc of radius ``protocol.r0`` at the origin, ``+F y_hat`` on ``y = -protocol.a``),
-    ``protocol`` (:class:`PointForceProtocol`, its ``n_theta`` must equal ``nt``), ``n_packings``.
+    ``protocol`` (:class:`PointForceProtocol`, its ``n_theta`` must equal ``nt``), ``n_packings``,
+    ``h``: the packings' periodic cell ``[d, d]`` (columns the cell vectors, box units; None:
+    the cube of side ``protocol.box``), whose lattice the model's force images sit on.
     """
     theta: np.ndarray
     value: np.ndarray
@@ -229,6 +231,7 @@ class ResponseData:
     F: float
     protocol: PointForceProtocol = field(default_factory=PointForceProtocol)
     n_packings: int = 1
+    h: np.ndarray | None = None
 
     def __post_init__(self):
         self.theta = np.asarray(self.theta, float)
@@ -246,6 +249,8 @@ class ResponseData:
             raise ValueError(f"F must be finite and non-zero, got {self.F!r}")
         if isinstance(self.n_packings, bool) or int(self.n_packings) != self.n_packings or self.n_packings < 1:
             raise ValueError(f"n_packings must be a positive integer, got {self.n_packings!r}")
+        if self.h is not None:
+            self.h = check_cell_matrix(self.h, self.dim)
 
     @property
     def dim(self) -> int:
@@ -254,9 +259,11 @@ class ResponseData:
     @classmethod
     def from_measurement(cls, resp, error_floor: float = RESPONSE_ERROR_FLOOR) -> "ResponseData":
         """From a ``vctg_sim.response.PointForceResponse`` (``angular(), F, protocol,
-        n_packings``), errors floored as in :meth:`floored`."""
+        n_packings``, ``cell``: the packings' cell matrix or None), errors floored as in
+        :meth:`floored`."""
         th, v, e = resp.angular()
-        return cls(th, v, e, resp.F, resp.protocol, resp.n_packings).floored(error_floor)
+        return cls(th, v, e, resp.F, resp.protocol, resp.n_packings,
+                   getattr(resp, "cell", None)).floored(error_floor)
 
     def floored(self, fraction: float = RESPONSE_ERROR_FLOOR) -> "ResponseData":
         """Copy with every standard error floored at ``fraction`` x its component's median
@@ -267,4 +274,4 @@ class ResponseData:
         err = self.err
         if fraction > 0:
             err = np.maximum(err, fraction * np.nanmedian(err, axis=0, keepdims=True))
-        return ResponseData(self.theta, self.value, err, self.F, self.protocol, self.n_packings)
+        return ResponseData(self.theta, self.value, err, self.F, self.protocol, self.n_packings, self.h)

@@ -266,7 +266,8 @@ class ProfileTerm:
 
 
 class ResponseTerm:
-    """chi^2 of the angular point-force response (:class:`~vctg_theory.pointforce.PointForceModel`).
+    """chi^2 of the angular point-force response (:class:`~vctg_theory.pointforce.PointForceModel`
+    on the lattice of the data's cell ``resp.h``).
 
     ``n_max``: lattice modes per axis of the model; ``fit_offset``: one uniform stress
     offset per component (a uniform change the theory's ``q = 0`` mode cannot fix), profiled
@@ -283,7 +284,7 @@ class ResponseTerm:
         self.resp = resp
         self.dim = resp.dim
         self.n = voigt_size(self.dim)
-        self.forward = PointForceModel(resp.protocol, self.dim, n_max)
+        self.forward = PointForceModel(resp.protocol, self.dim, n_max, h=resp.h)
         self.y = resp.value.ravel()
         self.err = _error_vector(resp.err.ravel())
         self.fit_offset = bool(fit_offset)
