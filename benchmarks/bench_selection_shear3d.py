@@ -29,6 +29,7 @@ Results: benchmarks/results/bench_selection_shear_3d[_quick].{json,png}.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -50,6 +51,7 @@ from vctg_theory.warnlog import WarningLog  # noqa: E402
 from vctg_sim.anisotropy import anisotropy, cell_stress, fabric_tensor  # noqa: E402
 from vctg_sim.packing import Packing  # noqa: E402
 from benchcommon import jackknife_se  # noqa: E402
+from readme_block import bullet, replace_block  # noqa: E402
 from bench_selection_shear import (WORK, cached, disjoint, fields_of, make_states, rate,  # noqa: E402
                                    select_record, skey, state_dir, wilson)
 
@@ -197,6 +199,63 @@ def synthetic_3d(m: int) -> dict:
     return out
 
 
+def _rate(v) -> str:
+    return f"{v['detected']}/{v['ensembles']}"
+
+
+def readme_text() -> str:
+    """The README paragraph from the 2D (N = 256, 1024), 3D and 3D-synthetic result files."""
+    r = {k: json.loads((OUT / f"bench_selection_shear{k}.json").read_text())
+         for k in ("", "_n1024", "_3d", "_3d_synthetic")}
+    d2, d4, d3, syn = r[""], r["_n1024"], r["_3d"], r["_3d_synthetic"]
+    alpha = d2["alpha"]
+
+    def fp2(d):
+        a = d["false_positive_real_all_P"]
+        return (f"{a['detected']}/{a['ensembles']} unsheared ensembles (P = "
+                + ", ".join(f"{d['false_positive'][f'real_P{P}']['P']}: {_rate(d['false_positive'][f'real_P{P}'])}"
+                            for P in d["config"]["packings"])
+                + f"; P(≥ {a['detected']} | α) = {a['p_at_least_this_many_if_rate_alpha']:.2f}), isotropic-theory "
+                f"fields {_rate(d['false_positive']['synthetic'])}")
+
+    def power2(d):
+        return "; ".join(f"γ = {float(g):g}: " + ", ".join(f"{_rate(v)} (P = {P})" for P, v in d["power"][g].items())
+                         for g in d["power"] if float(g) > 0)
+
+    def aniso2(d):
+        out = []
+        for g, a in d["anisotropy"].items():
+            t = d["tensors"][g]
+            out.append(f"γ = {float(g):g}: a2 = {a['a2']:.3f} ± {a['a2_err']:.3f}, stiff axis {a['theta_stiff']:.2f} ± "
+                       f"{a['theta_stiff_err']:.2f} rad vs stress axis {t['stress_angle']['value']:.2f} ± "
+                       f"{t['stress_angle']['err']:.2f} (all packings: {a['selected_all_packings']})")
+        return "; ".join(out)
+
+    g4 = max(d4["response"], key=float)
+    cc = d4["response"][g4]
+    a3 = d3["false_positive_all_P"]
+    pool = "; ".join(f"γ = {float(g):g}: {v['chosen']} (p = {v['p_iso_min']:.2g}, |dev σ|/P = "
+                     f"{v['tensors']['stress_deviatoric_ratio']['value']:.3f}, axis "
+                     f"{math.degrees(v['axis_vs_stress']['angle_to_nearest']):.0f}° from stress axis "
+                     f"{v['axis_vs_stress']['nearest'] + 1} of 3 (ascending))" for g, v in d3["pool"].items())
+    text = (f"**Class selection on real packings** (`benchmarks/bench_selection_shear.py`, "
+            f"`bench_selection_shear3d.py`; α = {alpha}, Bonferroni over a class's tests, rotated classes among "
+            f"the candidates; rates are detections / disjoint ensembles). False positives: 2D N = 256 {fp2(d2)}; "
+            f"2D N = 1024 {fp2(d4)}; 3D N = {d3['config']['n']} {a3['detected']}/{a3['ensembles']} "
+            f"(P(≥ {a3['detected']} | α) = {a3['p_at_least_this_many_if_rate_alpha']:.2f}), 3D isotropic-theory "
+            f"fields {_rate(syn)}. "
+            f"Power (not isotropic) in simple shear, 2D N = 1024: {power2(d4)}; 2D N = 256: {power2(d2)}; "
+            f"3D N = {d3['config']['n']}: " + "; ".join(
+                f"γ = {float(g):g}: " + ", ".join(f"{_rate(v)} (P = {P})" for P, v in d3["power"][g].items())
+                for g in d3["power"] if float(g) > 0)
+            + f". Fitted anisotropy, 2D N = 1024: {aniso2(d4)}. 3D whole pool ({d3['pool_used']} packings): {pool}. "
+            f"Response cross-check (2D N = 1024, γ = {float(g4):g}, {cc['n_response_packings']} packings, force "
+            f"images on the sheared cell's lattice): a2 {cc['harmonics']['resp']['a2']:.3f} (response) vs "
+            f"{cc['harmonics']['corr']['a2']:.3f} (correlations), {abs(cc['difference']['a2']['sigma']):.2f} σ apart; "
+            f"one-Λ likelihood-ratio test p = {cc['consistency_lrt']['p_value']:.2f}.")
+    return text
+
+
 def plot(out, path):
     import matplotlib
     matplotlib.use("Agg")
@@ -235,9 +294,15 @@ def plot(out, path):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--readme", action="store_true", help="the README block from the saved result files")
     ap.add_argument("--synthetic", type=int, metavar="M", default=0,
                     help="only the false-positive rate on M ensembles of the isotropic theory's 3D fields")
     args = ap.parse_args(argv)
+    if args.readme:
+        replace_block("<!-- selection_shear:begin -->", "<!-- selection_shear:end -->", bullet(readme_text()),
+                      after="<!-- bench_screening:end -->")
+        print("README.md: selection_shear block")
+        return 0
     if args.synthetic:
         OUT.mkdir(parents=True, exist_ok=True)
         write_json(OUT / "bench_selection_shear_3d_synthetic.json", synthetic_3d(args.synthetic))
