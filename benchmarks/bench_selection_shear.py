@@ -72,6 +72,7 @@ import math
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 from scipy import optimize, stats
@@ -404,10 +405,15 @@ def cross_check(corr: CorrelationData, per_packing: np.ndarray, theta, protocol,
 
 
 # ----------------------------------------------------------------------------- main
-def run(cfg, tag: str) -> dict:
-    work = WORK / f"selection_shear-2d-n{cfg['n']}-phi{cfg['phi']:.4f}-dg{cfg['d_gamma']:.4f}"
-    fits_dir = work / "fits"
-    q_max = default_q_max(cfg["n"], 2)
+def prepare(cfg, tag: str, classes, rotated):
+    """Make or reuse the packings of ``cfg`` (``cfg['dim']``, default 2) and measure their
+    fields: a namespace with ``work, fits_dir, q_max, log, t0, states {gamma: [Packing]}``
+    (the pool's packings jammed at every strain; ``ok``: which of the pool are), ``fields
+    {gamma: (q, F)}``, ``qx`` (the lattice), ``unsheared [P, nq, n]`` (the pool at gamma = 0
+    and the extra packings) and the result dict ``out`` begun."""
+    dim = cfg.get("dim", 2)
+    work = WORK / f"selection_shear-{dim}d-n{cfg['n']}-phi{cfg['phi']:.4f}-dg{cfg['d_gamma']:.4f}"
+    q_max = default_q_max(cfg["n"], dim)
     log = WarningLog()
     t0 = time.perf_counter()
     info = make_states(cfg, work, log)
@@ -415,12 +421,11 @@ def run(cfg, tag: str) -> dict:
           f"(jam {info['jam_s']:.0f} s, shear {info['shear_s']:.0f} s)", flush=True)
     states = {g: [Packing.load(p) for p in sorted(state_dir(work, g).glob("packing_*.npz"))][: info["pool"]]
               for g in cfg["gammas"]}
-    states = {g: [p for p in v] for g, v in states.items()}
     ok = [all(states[g][k].jammed for g in cfg["gammas"]) for k in range(info["pool"])]
     states = {g: [p for p, o in zip(v, ok) if o] for g, v in states.items()}
     extra = [Packing.load(p) for p in info.pop("extra_paths")]
-    out = {"tag": tag, "config": cfg, "q_max": q_max, "alpha": SIGNIFICANCE, "classes": CLASSES,
-           "rotated": ROTATED, "packings_info": info, "pool_used": int(sum(ok))}
+    out = {"tag": tag, "config": cfg, "q_max": q_max, "alpha": SIGNIFICANCE, "classes": classes,
+           "rotated": rotated, "packings_info": info, "pool_used": int(sum(ok))}
     fields = {g: fields_of(v, q_max) for g, v in states.items()}
     qx, fx = fields_of(extra, q_max)
     if not np.allclose(qx, fields[0.0][0], rtol=0, atol=1e-12):
@@ -428,6 +433,15 @@ def run(cfg, tag: str) -> dict:
     unsheared = np.concatenate([fields[0.0][1], fx])
     out["n_unsheared"] = int(unsheared.shape[0])
     out["n_q_half"] = int(CorrelationData.from_fields(qx, fx[:2]).select(q_max).q.shape[0])
+    return SimpleNamespace(work=work, fits_dir=work / "fits", q_max=q_max, log=log, t0=t0, states=states,
+                           ok=ok, fields=fields, qx=qx, unsheared=unsheared, out=out)
+
+
+def run(cfg, tag: str) -> dict:
+    st = prepare(cfg, tag, CLASSES, ROTATED)
+    work, fits_dir, q_max, log, t0, states = st.work, st.fits_dir, st.q_max, st.log, st.t0, st.states
+    fields, qx, unsheared, out, ok = st.fields, st.qx, st.unsheared, st.out, st.ok
+    info = out["packings_info"]
 
     # a. false positives: real unsheared ensembles and the isotropic theory's fields
     t = time.perf_counter()

@@ -42,18 +42,16 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
-from vctg_theory.defaults import SIGNIFICANCE, default_q_max  # noqa: E402
+from vctg_theory.defaults import SIGNIFICANCE  # noqa: E402
 from vctg_theory.fileio import write_json  # noqa: E402
 from vctg_theory.fit import ClassSpec, CorrelationData, select_class, synthetic_correlation_data  # noqa: E402
 from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
 from vctg_theory.moduli import moduli  # noqa: E402
-from vctg_theory.warnlog import WarningLog  # noqa: E402
 from vctg_sim.anisotropy import anisotropy, cell_stress, fabric_tensor  # noqa: E402
-from vctg_sim.packing import Packing  # noqa: E402
 from benchcommon import jackknife_se  # noqa: E402
 from readme_block import bullet, replace_block  # noqa: E402
-from bench_selection_shear import (WORK, cached, disjoint, fields_of, make_states, rate,  # noqa: E402
-                                   select_record, skey, state_dir, wilson)
+from bench_selection_shear import (WORK, cached, disjoint, prepare, rate, select_record,  # noqa: E402
+                                   skey, wilson)
 
 OUT = HERE / "results"
 CLASSES = ("isotropic", "cubic", "hexagonal")
@@ -103,28 +101,9 @@ def tensors(packings) -> dict:
 
 
 def run(cfg, tag: str) -> dict:
-    work = WORK / f"selection_shear-3d-n{cfg['n']}-phi{cfg['phi']:.4f}-dg{cfg['d_gamma']:.4f}"
-    fits_dir = work / "fits"
-    q_max = default_q_max(cfg["n"], 3)
-    log = WarningLog()
-    t0 = time.perf_counter()
-    info = make_states(cfg, work, log)
-    print(f"[{tag}] packings: {info['pool']} sheared + {info['extra']} unsheared "
-          f"(jam {info['jam_s']:.0f} s, shear {info['shear_s']:.0f} s)", flush=True)
-    states = {g: [Packing.load(p) for p in sorted(state_dir(work, g).glob("packing_*.npz"))][: info["pool"]]
-              for g in cfg["gammas"]}
-    ok = [all(states[g][k].jammed for g in cfg["gammas"]) for k in range(info["pool"])]
-    states = {g: [p for p, o in zip(v, ok) if o] for g, v in states.items()}
-    extra = [Packing.load(p) for p in info.pop("extra_paths")]
-    out = {"tag": tag, "config": cfg, "q_max": q_max, "alpha": SIGNIFICANCE, "classes": CLASSES,
-           "rotated": ROTATED, "packings_info": info, "pool_used": int(sum(ok))}
-    fields = {g: fields_of(v, q_max) for g, v in states.items()}
-    qx, fx = fields_of(extra, q_max)
-    if not np.allclose(qx, fields[0.0][0], rtol=0, atol=1e-12):
-        raise RuntimeError("the unsheared cube's q lattice differs from the h = I cell's")
-    unsheared = np.concatenate([fields[0.0][1], fx])
-    out["n_unsheared"] = int(unsheared.shape[0])
-    out["n_q_half"] = int(CorrelationData.from_fields(qx, fx[:2]).select(q_max).q.shape[0])
+    st = prepare(cfg, tag, CLASSES, ROTATED)
+    fits_dir, q_max, log, t0, states = st.fits_dir, st.q_max, st.log, st.t0, st.states
+    fields, qx, unsheared, out = st.fields, st.qx, st.unsheared, st.out
     sel = lambda q, F: select_record(CorrelationData.from_fields(q, F), q_max, CLASSES, ROTATED)
 
     t = time.perf_counter()
