@@ -178,6 +178,10 @@ def synthetic_3d(m: int) -> dict:
     return out
 
 
+#: the principal axes of the cell stress by eigenvalue, ascending (compressive positive)
+AXIS_NAMES = ("least compressive", "intermediate", "most compressive")
+
+
 def _rate(v) -> str:
     return f"{v['detected']}/{v['ensembles']}"
 
@@ -197,9 +201,14 @@ def readme_text() -> str:
                 + f"; P(≥ {a['detected']} | α) = {a['p_at_least_this_many_if_rate_alpha']:.2f}), isotropic-theory "
                 f"fields {_rate(d['false_positive']['synthetic'])}")
 
-    def power2(d):
-        return "; ".join(f"γ = {float(g):g}: " + ", ".join(f"{_rate(v)} (P = {P})" for P, v in d["power"][g].items())
-                         for g in d["power"] if float(g) > 0)
+    def power2(d, only_detected=False):
+        rows = [g for g in d["power"] if float(g) > 0
+                and (not only_detected or any(v["detected"] for v in d["power"][g].values()))]
+        if not rows:
+            return "none at any strain"
+        text = "; ".join(f"γ = {float(g):g}: " + ", ".join(f"{_rate(v)} (P = {P})" for P, v in d["power"][g].items())
+                         for g in rows)
+        return text + ("; none at the other strains" if only_detected and len(rows) < len(d["power"]) - 1 else "")
 
     def aniso2(d):
         out = []
@@ -214,16 +223,17 @@ def readme_text() -> str:
     cc = d4["response"][g4]
     a3 = d3["false_positive_all_P"]
     pool = "; ".join(f"γ = {float(g):g}: {v['chosen']} (p = {v['p_iso_min']:.2g}, |dev σ|/P = "
-                     f"{v['tensors']['stress_deviatoric_ratio']['value']:.3f}, axis "
-                     f"{math.degrees(v['axis_vs_stress']['angle_to_nearest']):.0f}° from stress axis "
-                     f"{v['axis_vs_stress']['nearest'] + 1} of 3 (ascending))" for g, v in d3["pool"].items())
+                     f"{v['tensors']['stress_deviatoric_ratio']['value']:.3f}, rotated-hexagonal axis "
+                     f"{math.degrees(v['axis_vs_stress']['angle_to_nearest']):.0f}° from the "
+                     f"{AXIS_NAMES[v['axis_vs_stress']['nearest']]} principal stress axis)" for g, v in d3["pool"].items())
     text = (f"**Class selection on real packings** (`benchmarks/bench_selection_shear.py`, "
             f"`bench_selection_shear3d.py`; α = {alpha}, Bonferroni over a class's tests, rotated classes among "
             f"the candidates; rates are detections / disjoint ensembles). False positives: 2D N = 256 {fp2(d2)}; "
             f"2D N = 1024 {fp2(d4)}; 3D N = {d3['config']['n']} {a3['detected']}/{a3['ensembles']} "
             f"(P(≥ {a3['detected']} | α) = {a3['p_at_least_this_many_if_rate_alpha']:.2f}), 3D isotropic-theory "
             f"fields {_rate(syn)}. "
-            f"Power (not isotropic) in simple shear, 2D N = 1024: {power2(d4)}; 2D N = 256: {power2(d2)}; "
+            f"Power (not isotropic) in simple shear, 2D N = 1024: {power2(d4)}; 2D N = 256: "
+            f"{power2(d2, only_detected=True)}; "
             f"3D N = {d3['config']['n']}: " + "; ".join(
                 f"γ = {float(g):g}: " + ", ".join(f"{_rate(v)} (P = {P})" for P, v in d3["power"][g].items())
                 for g in d3["power"] if float(g) > 0)
