@@ -21,8 +21,9 @@ a. False positives: disjoint ensembles of ``P`` unsheared packings, binomial and
 b. Power: the detection rate vs gamma and P over disjoint ensembles of the sheared pool.
 c. On the whole pool at each gamma: the isotropic class's smallest p-value, the chosen
    class, the rotated hexagonal fit's axis ``n = Q e_z`` against the principal axes of the
-   mean cell stress (the angle to the nearest one), ``|dev sigma| / P`` and the fabric
-   anisotropy (jackknife errors over packings).
+   mean cell stress (the angle to the nearest one, its error from the fit's covariance of
+   the Euler angles by the delta method), ``|dev sigma| / P`` and the fabric anisotropy
+   (jackknife errors over packings).
 
 Results: benchmarks/results/bench_selection_shear_3d[_quick].{json,png}.
 """
@@ -73,17 +74,36 @@ def whole_pool(data: CorrelationData, q_max) -> dict:
     f = sel.fits[AXIAL.label]
     rec["axis"] = AXIAL.Q(f.params)[:, 2].tolist()
     rec["axial_params"] = {k: float(v) for k, v in f.params.items()}
+    # the axis n = Rz(alpha) Ry(beta) e_z depends on (alpha, beta) only: their covariance
+    names = list(f.covar_names or [])
+    if f.covar is not None and "alpha" in names and "beta" in names:
+        k = [names.index("alpha"), names.index("beta")]
+        rec["axial_angle_covar"] = np.asarray(f.covar)[np.ix_(k, k)].tolist()
     rec["delta_deviance_iso_axial"] = float(sel.fits["isotropic"].deviance_corrected - f.deviance_corrected)
     return rec
 
 
-def axis_vs_stress(axis, sigma) -> dict:
-    """Angles (rad) between the fitted axis and the principal axes of ``sigma [3, 3]``
-    (eigenvalues ascending: the most compressive last), and the nearest axis."""
+def axis_vs_stress(rec, sigma) -> dict:
+    """Angles (rad) between the fitted axis ``rec['axis']`` and the principal axes of
+    ``sigma [3, 3]`` (eigenvalues ascending: the most compressive last), the nearest axis,
+    and the angle's error from the fit's (alpha, beta) covariance (delta method; the stress
+    axes' own error is left out)."""
     w, v = np.linalg.eigh(sigma)
-    ang = [float(np.arccos(min(1.0, abs(float(np.dot(axis, v[:, k])))))) for k in range(3)]
+    angle = lambda n, k: float(np.arccos(min(1.0, abs(float(np.dot(n, v[:, k]))))))
+    axis = np.array(rec["axis"])
+    ang = [angle(axis, k) for k in range(3)]
+    k = int(np.argmin(ang))
+    err = None
+    if rec.get("axial_angle_covar") is not None:
+        p, h = dict(rec["axial_params"]), 1e-6
+        grad = []
+        for name in ("alpha", "beta"):
+            up, dn = dict(p, **{name: p[name] + h}), dict(p, **{name: p[name] - h})
+            grad.append((angle(AXIAL.Q(up)[:, 2], k) - angle(AXIAL.Q(dn)[:, 2], k)) / (2 * h))
+        g = np.array(grad)
+        err = float(np.sqrt(max(g @ np.array(rec["axial_angle_covar"]) @ g, 0.0)))
     return {"eigenvalues": w.tolist(), "eigenvectors": v.T.tolist(), "angles": ang,
-            "nearest": int(np.argmin(ang)), "angle_to_nearest": float(min(ang))}
+            "nearest": k, "angle_to_nearest": ang[k], "angle_to_nearest_err": err}
 
 
 def tensors(packings) -> dict:
@@ -134,18 +154,18 @@ def run(cfg, tag: str) -> dict:
                     for i, chunk in enumerate(disjoint(F.shape[0], P))]
             power[gk][str(P)] = {**rate([r["chosen"] for r in recs]), "P": P,
                                  "p_iso_min": [r["p_iso_min"] for r in recs]}
-        rec = cached(fits_dir / f"pool_g{gk}_{skey(q_max, F.shape[0])}.json",
+        rec = cached(fits_dir / f"pool_g{gk}_{skey(q_max, F.shape[0], 'axis covariance')}.json",
                      lambda: whole_pool(CorrelationData.from_fields(q, F), q_max))
         tens = tensors(states[g])
         pool[gk] = {**rec, "tensors": tens,
-                    "axis_vs_stress": axis_vs_stress(np.array(rec["axis"]), np.array(tens["mean_stress"]))}
+                    "axis_vs_stress": axis_vs_stress(rec, np.array(tens["mean_stress"]))}
         a = pool[gk]
         print(f"  gamma {g}: power " + ", ".join(f"P={P} {power[gk][str(P)]['detected']}/{power[gk][str(P)]['ensembles']}"
                                                  for P in cfg["packings"])
               + f"; all {F.shape[0]}: {a['chosen']} (p_iso {a['p_iso_min']:.3g}, threshold {a['p_iso_threshold']:.3g}); "
               f"|dev s|/P {tens['stress_deviatoric_ratio']['value']:.3f}; axis {np.round(a['axis'], 3).tolist()}, "
-              f"{math.degrees(a['axis_vs_stress']['angle_to_nearest']):.0f} deg from stress axis "
-              f"{a['axis_vs_stress']['nearest']}", flush=True)
+              f"{_deg(a['axis_vs_stress'])} from the {AXIS_NAMES[a['axis_vs_stress']['nearest']]} stress axis",
+              flush=True)
     out["power"], out["pool"] = power, pool
     out["power_time_s"] = time.perf_counter() - t
     out["warnings"] = log.lines
@@ -180,6 +200,11 @@ def synthetic_3d(m: int) -> dict:
 
 #: the principal axes of the cell stress by eigenvalue, ascending (compressive positive)
 AXIS_NAMES = ("least compressive", "intermediate", "most compressive")
+
+
+def _deg(a) -> str:
+    e = a.get("angle_to_nearest_err")
+    return f"{math.degrees(a['angle_to_nearest']):.0f}°" + ("" if e is None else f" ± {math.degrees(e):.0f}°")
 
 
 def _rate(v) -> str:
@@ -224,7 +249,7 @@ def readme_text() -> str:
     a3 = d3["false_positive_all_P"]
     pool = "; ".join(f"γ = {float(g):g}: {v['chosen']} (p = {v['p_iso_min']:.2g}, |dev σ|/P = "
                      f"{v['tensors']['stress_deviatoric_ratio']['value']:.3f}, rotated-hexagonal axis "
-                     f"{math.degrees(v['axis_vs_stress']['angle_to_nearest']):.0f}° from the "
+                     f"{_deg(v['axis_vs_stress'])} from the "
                      f"{AXIS_NAMES[v['axis_vs_stress']['nearest']]} principal stress axis)" for g, v in d3["pool"].items())
     text = (f"**Class selection on real packings** (`benchmarks/bench_selection_shear.py`, "
             f"`bench_selection_shear3d.py`; α = {alpha}, Bonferroni over a class's tests, rotated classes among "
