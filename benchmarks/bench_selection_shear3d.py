@@ -24,6 +24,12 @@ c. On the whole pool at each gamma: the isotropic class's smallest p-value, the 
    mean cell stress (the angle to the nearest one, its error from the fit's covariance of
    the Euler angles by the delta method), ``|dev sigma| / P`` and the fabric anisotropy
    (jackknife errors over packings).
+d. Response cross-check at ``response_gammas``: the point-force response of
+   ``response_packings`` of the same packings (``centres`` force centres each, force images
+   on the cell's lattice); the rotated hexagonal class fitted to the correlations, the
+   response and both; the one-Lambda likelihood-ratio test.  The protocol's cones about the
+   force axis y average the xy-plane mirror asymmetry of simple shear away: there is no 3D
+   asymmetry comparison.
 
 Results: benchmarks/results/bench_selection_shear_3d[_quick].{json,png}.
 """
@@ -43,16 +49,21 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
-from vctg_theory.defaults import SIGNIFICANCE  # noqa: E402
+from vctg_theory.defaults import POINT_FORCE, SIGNIFICANCE  # noqa: E402
 from vctg_theory.fileio import write_json  # noqa: E402
-from vctg_theory.fit import ClassSpec, CorrelationData, select_class, synthetic_correlation_data  # noqa: E402
+from vctg_theory.fit import (ClassSpec, CorrelationData, ResponseData, fit_correlations,  # noqa: E402
+                             fit_joint, fit_response, select_class, synthetic_correlation_data)
 from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
 from vctg_theory.moduli import moduli  # noqa: E402
+from vctg_theory.stats import mean_sem  # noqa: E402
 from vctg_sim.anisotropy import anisotropy, cell_stress, fabric_tensor  # noqa: E402
+from vctg_sim.npzfile import write_npz  # noqa: E402
+from vctg_sim.packing import Packing  # noqa: E402
+from vctg_sim.response import PointForceResponse  # noqa: E402
 from benchcommon import jackknife_se  # noqa: E402
 from readme_block import bullet, replace_block  # noqa: E402
 from bench_selection_shear import (WORK, cached, disjoint, prepare, rate, select_record,  # noqa: E402
-                                   skey, wilson)
+                                   skey, state_dir, wilson)
 
 OUT = HERE / "results"
 CLASSES = ("isotropic", "cubic", "hexagonal")
@@ -60,8 +71,9 @@ ROTATED = ("hexagonal",)
 AXIAL = ClassSpec("hexagonal", 3, rotated=True)
 CONFIG = {
     "full": dict(dim=3, n=512, phi=0.69, pool=32, extra=64, gammas=(0.0, 0.05, 0.1, 0.2), d_gamma=0.01,
-                 packings=(8, 16, 32)),
-    "quick": dict(dim=3, n=256, phi=0.69, pool=4, extra=4, gammas=(0.0, 0.1), d_gamma=0.05, packings=(4,)),
+                 packings=(8, 16, 32), response_packings=8, centres=2, response_gammas=(0.2,)),
+    "quick": dict(dim=3, n=256, phi=0.69, pool=4, extra=4, gammas=(0.0, 0.1), d_gamma=0.05, packings=(4,),
+                  response_packings=2, centres=1, response_gammas=(0.1,)),
 }
 
 
@@ -120,6 +132,61 @@ def tensors(packings) -> dict:
     return out
 
 
+def centres_3d(cell, k: int) -> np.ndarray:
+    """``k`` lab points ``h (1/2 + j/m)`` on an ``m^3 >= k`` grid of reduced coordinates."""
+    m = math.ceil(k ** (1 / 3) - 1e-9)
+    g = np.stack(np.meshgrid(*[np.arange(m)] * 3, indexing="ij"), -1).reshape(-1, 3)[:k]
+    return np.mod(0.5 + g / m, 1.0) @ cell.h.T
+
+
+def response_3d(path, centres: int) -> dict:
+    """Point-force response per unit force of one packing, mean over ``centres`` centres."""
+    p = Packing.load(path)
+    F = POINT_FORCE["force"] * float(np.linalg.norm(p.contact_forces, axis=1).mean())
+    angs, n_bad = [], 0
+    for c in centres_3d(p.space, centres):
+        r = PointForceResponse(F=F, centre=c, max_centres=1).compute(p)
+        n_bad += sum(not x["converged"] for x in r.records)
+        if r.n_packings:
+            angs.append(r.angular()[1] / F)
+    return {"ang": np.mean(angs, 0) if angs else None, "unconverged": n_bad}
+
+
+def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max) -> dict:
+    """The rotated hexagonal Lambda from the correlations against the response of the same
+    packings (force images on the cell's lattice): separate and joint fits, the one-Lambda
+    likelihood-ratio test ``dev_joint - dev_corr - dev_resp``, and the response's own test
+    isotropic vs rotated hexagonal.  The cones about y average the xy-plane mirror asymmetry
+    of simple shear away, so no asymmetry is compared here."""
+    protocol = PointForceResponse().protocol
+    m, e = mean_sem(per_packing)
+    resp = ResponseData(protocol.sector_centres(3), m, e, F=1.0, protocol=protocol,
+                        n_packings=per_packing.shape[0], h=cell).floored()
+    # one start each, from the correlation optimum (a 3D response evaluation is ~50 ms on the
+    # 29^3 image lattice; the rotated class's multistart would take many minutes per fit)
+    rc = fit_correlations(corr, AXIAL, q_max=q_max)
+    rr = fit_response(resp, AXIAL, init=dict(rc.params), starts=[{}])
+    ri = fit_response(resp, "isotropic")
+    rj = min((fit_joint(corr, resp, AXIAL, q_max=q_max, init=dict(rc.params), starts=[{}]),
+              fit_joint(corr, resp, AXIAL, q_max=q_max, init=dict(rr.params), starts=[{}])),
+             key=lambda f: f.deviance)
+    # the separate fits must not end above what the joint optimum offers them
+    rr = min((rr, fit_response(resp, AXIAL, init=dict(rj.params), starts=[{}])), key=lambda f: f.deviance)
+    rc = min((rc, fit_correlations(corr, AXIAL, q_max=q_max, init=dict(rj.params), starts=[{}])),
+             key=lambda f: f.deviance)
+    dd = rj.deviance - rc.deviance - rr.deviance
+    df = rc.nfree + rr.nfree - rj.nfree
+    return {"n_response_packings": int(per_packing.shape[0]), "n_data": int(resp.value.size),
+            "consistency_lrt": {"delta_deviance": float(dd), "df": int(df),
+                                "p_value": float(stats.chi2.sf(max(dd, 0.0), df)),
+                                "dev_corr": rc.deviance, "dev_resp": rr.deviance, "dev_joint": rj.deviance},
+            "response_iso_vs_axial": {"chi2_iso": ri.deviance, "chi2_axial": rr.deviance,
+                                      "p_value": float(stats.chi2.sf(max(ri.deviance - rr.deviance, 0.0),
+                                                                     rr.nfree - ri.nfree))},
+            "axis_corr": AXIAL.Q(rc.params)[:, 2].tolist(), "axis_resp": AXIAL.Q(rr.params)[:, 2].tolist(),
+            "axis_joint": AXIAL.Q(rj.params)[:, 2].tolist()}
+
+
 def run(cfg, tag: str) -> dict:
     st = prepare(cfg, tag, CLASSES, ROTATED)
     fits_dir, q_max, log, t0, states = st.fits_dir, st.q_max, st.log, st.t0, st.states
@@ -168,6 +235,38 @@ def run(cfg, tag: str) -> dict:
               flush=True)
     out["power"], out["pool"] = power, pool
     out["power_time_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    out["response"] = {}
+    for g in cfg["response_gammas"]:
+        gk = f"{g:.4f}"
+        paths = [p for p, o in zip(sorted(state_dir(st.work, g).glob("packing_*.npz")), st.ok) if o]
+        rdir = st.work / "response" / f"g{gk}-c{cfg['centres']}"
+        rdir.mkdir(parents=True, exist_ok=True)
+        per, bad = [], 0
+        for pth in paths[: cfg["response_packings"]]:
+            f = rdir / (pth.stem + ".npz")
+            if not f.exists():
+                with log:
+                    r = response_3d(pth, cfg["centres"])
+                if r["ang"] is None:
+                    continue
+                write_npz(f, {"ang": r["ang"], "unconverged": r["unconverged"]})
+            with np.load(f) as z:
+                per.append(np.array(z["ang"]))
+                bad += int(z["unconverged"])
+        q, F = fields[g]
+        cell = states[g][0].space if states[g][0].cell is not None else np.eye(3)
+        with log:
+            cc = cross_check_3d(CorrelationData.from_fields(q, F), np.array(per), cell, q_max)
+        cc["unconverged_relaxations"] = bad
+        out["response"][gk] = cc
+        lrt, ria = cc["consistency_lrt"], cc["response_iso_vs_axial"]
+        print(f"  response gamma {g} ({cc['n_response_packings']} packings): one-Lambda LRT dd = "
+              f"{lrt['delta_deviance']:.2f} on {lrt['df']} df, p = {lrt['p_value']:.3g}; response alone iso vs "
+              f"axial p = {ria['p_value']:.3g}; axes corr {np.round(cc['axis_corr'], 2).tolist()} resp "
+              f"{np.round(cc['axis_resp'], 2).tolist()}", flush=True)
+    out["response_time_s"] = time.perf_counter() - t
     out["warnings"] = log.lines
     out["wall_s_total"] = time.perf_counter() - t0
     return out
@@ -267,6 +366,12 @@ def readme_text() -> str:
             f"images on the sheared cell's lattice): a2 {cc['harmonics']['resp']['a2']:.3f} (response) vs "
             f"{cc['harmonics']['corr']['a2']:.3f} (correlations), {abs(cc['difference']['a2']['sigma']):.2f} σ apart; "
             f"one-Λ likelihood-ratio test p = {cc['consistency_lrt']['p_value']:.2f}.")
+    for g, c3 in d3.get("response", {}).items():
+        lrt, ria = c3["consistency_lrt"], c3["response_iso_vs_axial"]
+        text += (f" 3D (γ = {float(g):g}, {c3['n_response_packings']} packings, rotated hexagonal): one-Λ test "
+                 f"p = {lrt['p_value']:.2g} (Δdeviance {lrt['delta_deviance']:.1f} on {lrt['df']} dof); the response "
+                 f"alone, isotropic vs rotated hexagonal: p = {ria['p_value']:.2g} (the protocol's cones about y "
+                 f"average the shear's xy asymmetry away).")
     return text
 
 
