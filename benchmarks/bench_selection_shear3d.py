@@ -71,7 +71,7 @@ ROTATED = ("hexagonal",)
 AXIAL = ClassSpec("hexagonal", 3, rotated=True)
 CONFIG = {
     "full": dict(dim=3, n=512, phi=0.69, pool=32, extra=64, gammas=(0.0, 0.05, 0.1, 0.2), d_gamma=0.01,
-                 packings=(8, 16, 32), response_packings=8, centres=2, response_gammas=(0.2,)),
+                 packings=(8, 16, 32), response_packings=8, centres=2, response_gammas=(0.2, 0.0)),
     "quick": dict(dim=3, n=256, phi=0.69, pool=4, extra=4, gammas=(0.0, 0.1), d_gamma=0.05, packings=(4,),
                   response_packings=2, centres=1, response_gammas=(0.1,)),
 }
@@ -258,7 +258,8 @@ def run(cfg, tag: str) -> dict:
         q, F = fields[g]
         cell = states[g][0].space if states[g][0].cell is not None else np.eye(3)
         with log:
-            cc = cross_check_3d(CorrelationData.from_fields(q, F), np.array(per), cell, q_max)
+            cc = cached(fits_dir / f"xcheck_g{gk}_{skey(q_max, len(per), cfg['centres'])}.json",
+                        lambda: cross_check_3d(CorrelationData.from_fields(q, F), np.array(per), cell, q_max))
         cc["unconverged_relaxations"] = bad
         out["response"][gk] = cc
         lrt, ria = cc["consistency_lrt"], cc["response_iso_vs_axial"]
