@@ -369,7 +369,8 @@ def readme_text() -> str:
             f"one-Λ likelihood-ratio test p = {cc['consistency_lrt']['p_value']:.2f}.")
     for g, c3 in d3.get("response", {}).items():
         lrt, ria = c3["consistency_lrt"], c3["response_iso_vs_axial"]
-        text += (f" 3D (γ = {float(g):g}, {c3['n_response_packings']} packings, rotated hexagonal): one-Λ test "
+        text += (f" 3D (γ = {float(g):g}, {c3['n_response_packings']} packings, rotated hexagonal, single-start "
+                 f"fits -- the rotated 3D fits have several optima, so a rejection may be the optimiser's): one-Λ test "
                  f"p = {lrt['p_value']:.2g} (Δdeviance {lrt['delta_deviance']:.1f} on {lrt['df']} dof); the response "
                  f"alone, isotropic vs rotated hexagonal: p = {ria['p_value']:.2g} (the protocol's cones about y "
                  f"average the shear's xy asymmetry away).")
