@@ -259,10 +259,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         if smax > max_step:
             step *= max_step / smax
             smax = max_step
-        if lo is None:
-            x += step
-        else:
-            two_sum_add(x, lo, step, work)
+        step_positions(x, lo, step, work)
         if lo is None and res is not None and res < compensate_below:
             lo = np.zeros_like(x)
         if hint is not None and not stepped_back:
