@@ -150,10 +150,14 @@ class PairSet:
         # the boundary pairs' flat indices [bI, bJ]: both endpoints in one gather
         self.bIJ = np.concatenate([self.I[self.bpos], self.J[self.bpos]])
         self.bI, self.bJ = self.bIJ[:self.bpos.size], self.bIJ[self.bpos.size:]
-        self.G = SignedIncidence.pairs(self.I, self.J, n * dim, transpose=True)
-        self.S = self.G.T
+        self._incidence(n * dim)
         # eps/(a r) is finite for every r above this (no overflow; r = 0 is coincident centres)
         self.r_finite = float(self.eps_inv_a.max(initial=0.0)) * 1e-300
+
+    def _incidence(self, n_rows):
+        """The gather ``G`` and the scatter ``S = G^T`` of the pairs ``I, J`` (``n_rows = n dim``)."""
+        self.G = SignedIncidence.pairs(self.I, self.J, n_rows, transpose=True)
+        self.S = self.G.T
 
     def subset(self, keep) -> "PairSet":
         """The pair set of the pairs ``keep`` (ascending indices ``[k]`` into this set): the
@@ -180,8 +184,7 @@ class PairSet:
         nb = sub.bpos.size
         sub.bIJ = np.concatenate([self.bI[inside], self.bJ[inside]])
         sub.bI, sub.bJ = sub.bIJ[:nb], sub.bIJ[nb:]
-        sub.G = SignedIncidence.pairs(sub.I, sub.J, self.G.shape[1], transpose=True)
-        sub.S = sub.G.T
+        sub._incidence(self.G.shape[1])
         sub.r_finite = self.r_finite
         return sub
 
