@@ -53,7 +53,7 @@ import numpy as np
 from dataclasses import replace
 
 from vctg_theory.defaults import POINT_FORCE
-from vctg_theory.pointforce import PointForceProtocol
+from vctg_theory.pointforce import PointForceProtocol, check_cell_matrix
 from vctg_theory.voigt import stress_to_voigt, voigt_labels, voigt_pairs, voigt_size
 from vctg_theory.warnlog import WarningLog
 
@@ -123,10 +123,7 @@ def periodic_geometry(packing: Packing):
         L = float(packing.box)
         return (lambda a, b: displacement(a, b, L)), L, np.full(packing.dim, L / 2), L / 2
     cell = packing.space
-    if np.any(np.delete(cell.h[1], 1) != 0):
-        raise ValueError("point-force response in a general cell needs lattice planes y = const "
-                         "(cell vectors other than the second with zero y component, e.g. simple "
-                         f"shear of x by y); got h = {cell.h.tolist()}")
+    check_cell_matrix(cell.h, packing.dim)       # y = const lattice planes for the line
     half = 0.5 / float(np.abs(cell.h_inv).sum(axis=1).max())
     return cell.displacement, float(cell.h[1, 1]), cell.lab(np.full(packing.dim, 0.5)), half
 

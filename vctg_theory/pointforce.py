@@ -8,7 +8,8 @@ response the measurement reports.  numpy/scipy.special only (a prediction, not i
 Model: ``sigma(r) = (1/V) sum_{q != 0} G(q) f(q) exp(-i q.r)`` on the periodic lattice
 ``q = 2 pi n / L`` (or, for a general periodic cell ``h`` -- columns the cell vectors, e.g. a
 sheared packing's -- ``q = 2 pi h^-T n`` and ``V = det h``: the images of the force sit on the
-cell's lattice, which a sheared cell shifts along x by ``gamma L`` per period in y), with ``f(q)`` the Fourier transform of the applied force density:
+cell's lattice, which a sheared cell shifts along x by ``gamma L`` per period in y), with
+``f(q)`` the Fourier transform of the applied force density:
 ``-F y_hat`` times the disc (ball) form factor of radius ``r0`` at the origin, plus
 ``+F y_hat exp(-i q_y a)`` on the line (plane) ``y = -a`` (only ``q_perp = 0`` modes).  The
 uniform ``q = 0`` part is not predicted.  The response is averaged over ``n_theta``
@@ -44,8 +45,9 @@ def check_cell_matrix(h, dim: int) -> np.ndarray:
     if not np.linalg.det(h) > 0:
         raise ValueError(f"h must have det h > 0 (a right-handed cell), got det = {np.linalg.det(h):.4g}")
     if np.any(np.delete(h[1], 1) != 0):
-        raise ValueError("h: the counter-force line y = const must be a lattice plane (every cell vector "
-                         f"but the second with zero y component, e.g. simple shear of x by y); got {h.tolist()}")
+        raise ValueError("h: the point-force protocol's counter-force line needs lattice planes y = const "
+                         "(every cell vector but the second with zero y component, e.g. simple shear of x "
+                         f"by y); got {h.tolist()}")
     return h
 
 
