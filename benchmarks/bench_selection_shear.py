@@ -268,14 +268,15 @@ def aniso_fit(data: CorrelationData, q_max) -> dict:
 
 # ----------------------------------------------------------------------------- response
 def nominal_centres(cell, k: int) -> np.ndarray:
-    """``k`` lab points ``h (1/2 + j/m)`` (grid in reduced coordinates, ``m^2 >= k``)."""
-    m = math.ceil(math.sqrt(k) - 1e-9)
-    g = np.stack(np.meshgrid(np.arange(m), np.arange(m), indexing="ij"), -1).reshape(-1, 2)[:k]
+    """``k`` lab points ``h (1/2 + j/m)`` (grid in reduced coordinates, ``m^d >= k``)."""
+    d = cell.h.shape[0]
+    m = math.ceil(k ** (1.0 / d) - 1e-9)
+    g = np.stack(np.meshgrid(*[np.arange(m)] * d, indexing="ij"), -1).reshape(-1, d)[:k]
     return np.mod(0.5 + g / m, 1.0) @ cell.h.T
 
 
 def response_of(path: Path, centres: int) -> dict:
-    """Per unit force, mean over ``centres`` centres: ``ang [n_theta, 3]``, records."""
+    """Per unit force, mean over ``centres`` centres: ``ang [n_theta, n]``, records."""
     p = Packing.load(path)
     F = POINT_FORCE["force"] * float(np.linalg.norm(p.contact_forces, axis=1).mean())
     angs, recs = [], []

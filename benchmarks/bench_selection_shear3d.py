@@ -49,7 +49,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
-from vctg_theory.defaults import POINT_FORCE, SIGNIFICANCE  # noqa: E402
+from vctg_theory.defaults import SIGNIFICANCE  # noqa: E402
 from vctg_theory.fileio import write_json  # noqa: E402
 from vctg_theory.fit import (ClassSpec, CorrelationData, ResponseData, fit_correlations,  # noqa: E402
                              fit_joint, fit_response, select_class, synthetic_correlation_data)
@@ -58,12 +58,11 @@ from vctg_theory.moduli import moduli  # noqa: E402
 from vctg_theory.stats import mean_sem  # noqa: E402
 from vctg_sim.anisotropy import anisotropy, cell_stress, fabric_tensor  # noqa: E402
 from vctg_sim.npzfile import write_npz  # noqa: E402
-from vctg_sim.packing import Packing  # noqa: E402
 from vctg_sim.response import PointForceResponse  # noqa: E402
 from benchcommon import jackknife_se  # noqa: E402
 from readme_block import bullet, replace_block  # noqa: E402
-from bench_selection_shear import (WORK, cached, disjoint, prepare, rate, select_record,  # noqa: E402
-                                   skey, state_dir, wilson)
+from bench_selection_shear import (WORK, cached, disjoint, prepare, rate, response_of,  # noqa: E402
+                                   select_record, skey, state_dir, wilson)
 
 OUT = HERE / "results"
 CLASSES = ("isotropic", "cubic", "hexagonal")
@@ -130,26 +129,6 @@ def tensors(packings) -> dict:
         out[name] = {"value": float(fn(T.mean(0))), "err": jackknife_se(loo)}
     out["mean_stress"] = S.mean(0).tolist()
     return out
-
-
-def centres_3d(cell, k: int) -> np.ndarray:
-    """``k`` lab points ``h (1/2 + j/m)`` on an ``m^3 >= k`` grid of reduced coordinates."""
-    m = math.ceil(k ** (1 / 3) - 1e-9)
-    g = np.stack(np.meshgrid(*[np.arange(m)] * 3, indexing="ij"), -1).reshape(-1, 3)[:k]
-    return np.mod(0.5 + g / m, 1.0) @ cell.h.T
-
-
-def response_3d(path, centres: int) -> dict:
-    """Point-force response per unit force of one packing, mean over ``centres`` centres."""
-    p = Packing.load(path)
-    F = POINT_FORCE["force"] * float(np.linalg.norm(p.contact_forces, axis=1).mean())
-    angs, n_bad = [], 0
-    for c in centres_3d(p.space, centres):
-        r = PointForceResponse(F=F, centre=c, max_centres=1).compute(p)
-        n_bad += sum(not x["converged"] for x in r.records)
-        if r.n_packings:
-            angs.append(r.angular()[1] / F)
-    return {"ang": np.mean(angs, 0) if angs else None, "unconverged": n_bad}
 
 
 def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max) -> dict:
@@ -248,7 +227,7 @@ def run(cfg, tag: str) -> dict:
             f = rdir / (pth.stem + ".npz")
             if not f.exists():
                 with log:
-                    r = response_3d(pth, cfg["centres"])
+                    r = response_of(pth, cfg["centres"])
                 if r["ang"] is None:
                     continue
                 write_npz(f, {"ang": r["ang"], "unconverged": r["unconverged"]})
