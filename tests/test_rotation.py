@@ -3,6 +3,8 @@ import numpy as np
 import pytest
 
 from vctg_theory import correlator, green, moduli
+from vctg_theory.fit import ClassSpec
+from vctg_theory.pointforce import PointForceModel, PointForceProtocol
 
 
 def _voigt_rotation_2d(th):
@@ -40,3 +42,24 @@ def test_rotating_isotropic_changes_nothing(dim):
 def test_non_orthogonal_rotation_is_rejected():
     with pytest.raises(ValueError, match="orthogonal"):
         moduli("cubic", 3, rotation=np.diag([1.0, 2.0, 1.0]))
+
+
+@pytest.mark.parametrize("name,dim", [("hexagonal", 3), ("cubic", 3), ("rectangular", 2)])
+def test_response_with_rotations_after_the_sums_equals_the_rotated_green_function(name, dim):
+    """PointForceModel.response(green, rotation=(Q, Rv)) rotates the force and the sector sums
+    instead of every G(q); it must equal the response of the lab-frame ClassSpec.green
+    (Rv G(q Q) Q^T) at random rotated parameters, and a wrong rotation must not."""
+    rng = np.random.default_rng(7)
+    spec = ClassSpec(name, dim, rotated=True)
+    p = spec.isotropic_start(1.0, 0.3)
+    for k in spec.class_names:
+        p[k] *= 1 + 0.2 * rng.uniform(-1, 1)
+    p.update({a: float(rng.uniform(-1.2, 1.2)) for a in spec.angles})
+    assert spec.feasible(p)
+    model = PointForceModel(PointForceProtocol(), dim, 6 if dim == 3 else 16)
+    lab = model.response(lambda q: spec.green(q, p))
+    g, rotation = spec.green_in_frame(p)
+    framed = model.response(g, 1.0, rotation)
+    assert np.allclose(framed, lab, rtol=0, atol=1e-13 * np.abs(lab).max())
+    wrong = model.response(g, 1.0, (rotation[0].T, rotation[1]))
+    assert np.abs(wrong - lab).max() > 1e-3 * np.abs(lab).max()

@@ -12,6 +12,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from scipy import special
 
 from vctg_sim.cell import simple_shear_cell
 from vctg_sim.correlations import StressCorrelation
@@ -237,7 +238,17 @@ def test_point_force_model_on_a_cell_lattice():
     green = lambda q: iso.green(q, {"K": 1.0, "nu": 0.3})
     h = simple_shear_cell(2, 0.15)
     model = PointForceModel(pr, 2, 8, h=h)
-    # direct: the same quadrature nodes (Gauss-Legendre in r with weight r, 8 uniform in theta)
+    # direct: the whole lattice q = 2 pi h^-T n, n != 0, |n_i| <= 8 (the model sums half of it
+    # and doubles the real part), its force density built here from the protocol's definition,
+    # and the same quadrature nodes (Gauss-Legendre in r with weight r, 8 uniform in theta)
+    ax = np.arange(-8, 9)
+    nv = np.stack(np.meshgrid(ax, ax, indexing="ij"), -1).reshape(-1, 2)
+    nv = nv[np.any(nv != 0, axis=1)]
+    q = 2 * np.pi * nv @ np.linalg.inv(h.h)
+    x = np.linalg.norm(q, axis=1) * pr.r0
+    f = np.zeros(q.shape, complex)
+    f[:, 1] = -2 * special.j1(x) / x + np.where(nv[:, 0] == 0, np.exp(-1j * q[:, 1] * pr.a), 0)
+    sigma = np.einsum("qad,qd->qa", green(q), f)
     xr, wr = np.polynomial.legendre.leggauss(10)
     r1, r2 = pr.annulus
     r = 0.5 * (r2 - r1) * xr + 0.5 * (r2 + r1)
@@ -248,8 +259,9 @@ def test_point_force_model_on_a_cell_lattice():
         R, T = np.meshgrid(r, th, indexing="ij")
         w = np.broadcast_to((wr * r)[:, None], R.shape).ravel()
         pts = np.stack([R * np.cos(T), R * np.sin(T)], -1).reshape(-1, 2)
-        S.append((w / w.sum()) @ np.exp(-1j * pts @ model.q.T))
-    direct = (np.array(S) @ model.fourier_stress(green)).real / np.linalg.det(h.h)
+        S.append((w / w.sum()) @ np.exp(-1j * pts @ q.T))
+    direct = (np.array(S) @ sigma).real / np.linalg.det(h.h)
+    assert model.q.shape[0] == nv.shape[0] // 2
     assert np.allclose(model.response(green), direct, rtol=0, atol=1e-12 * np.abs(direct).max())
     th = pr.sector_centres(2)
     j = [int(np.argmin(np.abs(np.angle(np.exp(1j * (th - (np.pi - t))))))) for t in th]

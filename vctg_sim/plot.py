@@ -367,6 +367,7 @@ def _response_map(rt, spec, p, coords):
     n_max = int(np.abs(nv).max())
     full = np.zeros((2 * n_max + 1,) * d + (sq.shape[1],), complex)
     full[tuple((nv + n_max).T)] = sq
+    full[tuple((n_max - nv).T)] = sq.conj()      # the model holds half the lattice (real field)
     k1 = k * np.arange(-n_max, n_max + 1)
     h = coords[1] - coords[0]
     E = np.exp(-1j * k1[:, None] * coords[None, :]) * np.sinc(k1 * h / (2 * np.pi))[:, None]

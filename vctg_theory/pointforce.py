@@ -147,10 +147,16 @@ class PointForceModel:
         # (for a cell the plane is spanned by the other cell vectors)
         line = np.all(np.delete(nv[nz], 1, axis=1) == 0, axis=1)
         f[line, 1] += np.exp(-1j * q[line, 1] * protocol.a)
-        #: lattice ``q [m, d]``, force density per unit force ``f [m, d]``, cell volume ``V``
-        self.q, self.f_unit, self.V = q, f, V
-        self.n_vectors = nv[nz]
-        self.S = self._sector_phases(k1, to_reduced)[:, nz]
+        # the stress is real: sigma(-q) = conj(sigma(q)) and S(-q) = conj(S(q)), so the sum over
+        # the lattice is twice the real part of the sum over the half with the first nonzero
+        # component of n positive (half the Green's function evaluations)
+        span = 2 * n_max + 1
+        half = (nv[nz] @ (span ** np.arange(d - 1, -1, -1))) > 0
+        #: half lattice ``q [m, d]`` (n lexicographically positive), force density per unit
+        #: force ``f [m, d]``, cell volume ``V``
+        self.q, self.f_unit, self.V = q[half], f[half], V
+        self.n_vectors = nv[nz][half]
+        self.S = self._sector_phases(k1, to_reduced)[:, np.flatnonzero(nz)[half]]
 
     def _sector_phases(self, k1, to_reduced=None, nr=10, nt=8, nphi=16):
         """Sector averages of ``exp(-i q.r)`` on the product lattice ``k1^d`` -> ``[nb, nq]``
@@ -189,14 +195,27 @@ class PointForceModel:
                 S[s] = (A.reshape(A.shape[0], -1).T @ e[2]).ravel()
         return S
 
-    def fourier_stress(self, green, F: float = 1.0) -> np.ndarray:
-        """``sigma(q) = G(q) f(q)`` ``[m, n]`` complex on the model's lattice ``self.q``."""
-        G = green(self.q)
+    def fourier_stress(self, green, F: float = 1.0, rotation=None) -> np.ndarray:
+        """``sigma(q) = G(q) f(q)`` ``[m, n]`` complex on the model's half lattice ``self.q``;
+        with ``rotation = (Q [d, d], Rv [n, n])`` ``green`` is given in the frame rotated by
+        ``Q`` and the result is that frame's ``G(q Q) Q^T f(q)`` (rotate it to the lab with
+        ``Rv``, as :meth:`response` does after the sector sums)."""
+        q, f = self.q, self.f_unit
+        if rotation is not None:
+            Q = np.asarray(rotation[0], float)
+            q, f = q @ Q, f @ Q
+        G = green(q)
         if G.shape != (self.q.shape[0], self.n, self.dim):
             raise ValueError(f"green(q) must return shape ({self.q.shape[0]}, {self.n}, {self.dim}), "
                              f"got {G.shape}")
-        return float(F) * np.einsum("qad,qd->qa", G, self.f_unit)
+        return float(F) * np.einsum("qad,qd->qa", G, f)
 
-    def response(self, green, F: float = 1.0) -> np.ndarray:
-        """Sector-averaged response ``[n_theta, n]`` (Voigt, tensor components) to force ``F``."""
-        return (self.S @ self.fourier_stress(green, F)).real / self.V
+    def response(self, green, F: float = 1.0, rotation=None) -> np.ndarray:
+        """Sector-averaged response ``[n_theta, n]`` (Voigt, tensor components) to force ``F``.
+
+        ``rotation = (Q, Rv)``: ``green`` is the Green's function in axes rotated by ``Q``
+        (``[d, d]``; ``Rv [n, n]`` its Voigt rotation), i.e. the lab one is
+        ``Rv G(q Q) Q^T`` (:meth:`vctg_theory.fit.ClassSpec.green`); the rotations are applied to
+        the ``[m, d]`` force and the ``[n_theta, n]`` sector sums instead of ``m`` matrices."""
+        out = 2 * (self.S @ self.fourier_stress(green, F, rotation)).real / self.V
+        return out if rotation is None else out @ np.asarray(rotation[1], float).T

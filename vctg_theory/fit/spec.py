@@ -196,6 +196,15 @@ class ClassSpec:
         Rv = voigt_rotation(Q)
         return Rv @ self._G(q @ Q, **self.values(p)) @ Q.T
 
+    def green_in_frame(self, p):
+        """``(green, rotation)``: the Green's function ``q [m, d] -> [m, n, d]`` in the class's
+        own axes and ``rotation = (Q, Rv)`` (None unrotated), so that :meth:`green` is
+        ``Rv green(q Q) Q^T`` -- for sums over q that can apply the rotations once
+        (:meth:`vctg_theory.pointforce.PointForceModel.response`)."""
+        vals, Q = self.values(p), self.Q(p)
+        G = lambda q: self._G(q, **vals)   # noqa: E731
+        return G, (None if Q is None else (Q, voigt_rotation(Q)))
+
     def voigt_matrix(self, p) -> np.ndarray:
         """``Lambda^{-1}`` ``[n, n]`` (Voigt, tensor components) in the lab frame."""
         L = self.m.numeric(**self.values(p))

@@ -294,7 +294,8 @@ class ResponseTerm:
 
     def model(self, spec, p):
         """Model response ``[n_theta, n]`` (no offsets)."""
-        return self.forward.response(lambda q: spec.green(q, p), self.resp.F)
+        green, rotation = spec.green_in_frame(p)
+        return self.forward.response(green, self.resp.F, rotation)
 
     def offsets(self, spec, p) -> np.ndarray:
         """Best uniform offsets ``[n]`` (weighted mean of data - model); zeros unless ``fit_offset``."""
