@@ -331,3 +331,60 @@ def test_multiplicity_bonferroni_runs_each_of_k_tests_at_alpha_over_k():
     assert result(0.001, "none").chosen == result(0.001, "bonferroni").chosen == "square"
     with pytest.raises(ValueError, match="multiplicity"):
         result(0.005, "holm")
+
+
+def test_a_class_nothing_contains_is_adequate_only_if_it_beats_the_rejected_classes_inside_it():
+    # 3D candidates isotropic, cubic, hexagonal and rotated hexagonal: nothing contains cubic, so
+    # it passes no test vacuously.  With isotropic beaten only by the rotated hexagonal class
+    # and cubic fitting exactly as badly as isotropic, the old rule chose cubic; the adequate
+    # class is the rotated hexagonal one.  When cubic does beat isotropic, cubic is chosen.
+    from types import SimpleNamespace
+    from scipy import stats
+    from vctg_theory.fit import SelectionResult
+    specs = [ClassSpec("isotropic", 3), ClassSpec("cubic", 3), ClassSpec("hexagonal", 3),
+             ClassSpec("hexagonal", 3, rotated=True)]
+    k = {s.label: len(s.fit_names) for s in specs}
+    assert k["hexagonal_rotated"] == k["hexagonal"] + 2      # the axis only (axial class)
+
+    def result(dev_cubic):
+        dev = {"hexagonal_rotated": 100.0, "hexagonal": 100.0 + stats.chi2.isf(1e-5, 2)}
+        dev["isotropic"] = dev["hexagonal"] + 0.5
+        dev["cubic"] = dev_cubic(dev["isotropic"])
+        fits = {lb: SimpleNamespace(deviance=d, deviance_corrected=d, nfree=k[lb], ndata=500, success=True)
+                for lb, d in dev.items()}
+        return SelectionResult(fits, specs, "lrt", 0.01)
+
+    sel = result(lambda d_iso: d_iso - 1e-3)
+    rows = {r["class"]: r for r in sel.table}
+    assert rows["cubic"]["tests"] == 0 and rows["cubic"]["passes"] and not rows["cubic"]["accounts"]
+    assert not rows["isotropic"]["passes"] and not rows["hexagonal"]["passes"]
+    assert sel.chosen == "hexagonal_rotated" and rows["hexagonal_rotated"]["adequate"]
+    assert "beats every rejected class it contains" in sel.rule
+    # cubic explains the evidence against isotropic (p = 1e-6 on 1 dof): the smallest adequate
+    assert result(lambda d_iso: d_iso - stats.chi2.isf(1e-6, 1)).chosen == "cubic"
+
+
+def test_the_axial_class_has_no_third_euler_angle():
+    # rotations about the hexagonal axis change no Lambda^-1 (transverse isotropy): the
+    # rotated hexagonal class has the two axis angles only; a tetragonal one keeps gamma,
+    # which does change its Lambda^-1
+    from vctg_theory.fit.spec import _euler_zyz, voigt_rotation, R_weights
+    w = R_weights(3)
+    hexa, tet = ClassSpec("hexagonal", 3, rotated=True), ClassSpec("tetragonal", 3, rotated=True)
+    assert hexa.axial and hexa.angles == ["alpha", "beta"] and not tet.axial and "gamma" in tet.angles
+    for spec in (hexa, tet):
+        p = spec.isotropic_start(1.0, 0.3)
+        p.update({nm: 0.1 * (i + 1) for i, nm in enumerate(spec.class_names)})
+        p.update(alpha=0.7, beta=-0.4)
+        L = spec.m.numeric(**spec.values(p))
+        lab = []
+        for g in (0.0, 1.1):
+            Rv = voigt_rotation(_euler_zyz(0.7, -0.4, g))
+            lab.append((Rv @ (L / w[None, :]) @ Rv.T) * w[None, :])
+        if spec.axial:
+            assert np.allclose(lab[0], lab[1], rtol=0, atol=1e-12)
+            assert np.allclose(spec.voigt_matrix(p), lab[1], rtol=0, atol=1e-12)
+            assert np.allclose(spec.Q(p)[:, 2], [np.cos(0.7) * np.sin(-0.4), np.sin(0.7) * np.sin(-0.4),
+                                                  np.cos(-0.4)])
+        else:
+            assert np.abs(lab[0] - lab[1]).max() > 1e-3

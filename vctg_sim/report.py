@@ -94,7 +94,8 @@ def _fit_lines(L, scene, fitres):
              f"p-value of the likelihood-ratio tests of this class against every larger candidate that contains "
              f"it (Δ corrected deviance, χ² with Δk dof); *threshold*: the level each of those tests is run at "
              f"({threshold_words(fitres)}); *adequate*: min p ≥ threshold (no containing class fits "
-             f"significantly better). The selected class is the smallest adequate one.\n")
+             f"significantly better) and the class beats, at their thresholds, the classes it contains that "
+             f"are beaten. The selected class is the smallest adequate one.\n")
     L.append("| class | k | deviance | corrected | ΔAIC | ΔBIC | min p vs larger | threshold | adequate | selected |\n"
              "|---|---|---|---|---|---|---|---|---|---|")
     for row in fitres["table"]:
@@ -167,9 +168,17 @@ def adequacy_notes(fitres) -> list:
     is (possible: the test against the largest class spends more dof on the small one)."""
     rows = {r["class"]: r for r in fitres["table"]}
     out = []
+    for r in fitres["table"]:
+        if r.get("passes") and not r.get("accounts", True):
+            lost = [t for t in fitres["lrt"] if t["large"] == r["class"] and not rows[t["small"]].get("passes", True)
+                    and t["p_value"] is not None
+                    and t["p_value"] >= rows[t["small"]].get("p_threshold", fitres["alpha"])]
+            why = ", ".join(f"{t['small']} (p = {t['p_value']:.3g})" for t in lost)
+            out.append(f"- {r['class']} is not adequate although no containing candidate beats it: it does not "
+                       f"beat {why}, which a larger class does beat, so it does not account for that evidence.")
     for t in fitres["lrt"]:
         small, large = rows.get(t["small"]), rows.get(t["large"])
-        if small and large and small["adequate"] and not large["adequate"]:
+        if small and large and small["adequate"] and not large["adequate"] and not large.get("passes", False):
             level = large.get("p_threshold", fitres["alpha"])
             beaten = [u for u in fitres["lrt"] if u["small"] == large["class"]
                       and u["p_value"] is not None and u["p_value"] < level]

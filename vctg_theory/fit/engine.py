@@ -223,7 +223,7 @@ def _minimize_recorded(spec, objective, starts, fixed, scale_covar, tolerances, 
             if t.reweights:
                 t.prepare(spec, res.params.valuesdict())
         dev = objective.deviance(res.params.valuesdict())
-    p = {k: float(v) for k, v in res.params.valuesdict().items()}
+    p = spec.wrap_angles({k: float(v) for k, v in res.params.valuesdict().items()})
     if not np.isfinite(dev):
         raise FitError(f"class {spec.label}: the minimiser ended at an infeasible point")
     vary = {nm: bool(res.params[nm].vary) for nm in spec.fit_names}

@@ -14,8 +14,12 @@ Candidates are compared by
   the complex Wishart at the packing count; without it small ensembles over-reject);
 * AIC and BIC.
 
-``criterion='lrt'`` (default) returns the smallest candidate that no containing candidate
-beats at level ``alpha``; ``'aic'``/``'bic'`` the minimiser.  A candidate is tested against
+``criterion='lrt'`` (default) returns the smallest *adequate* candidate: no containing
+candidate beats it at level ``alpha`` (it ``passes``), and it beats, at their levels, every
+contained candidate that does not pass (it ``accounts`` for the evidence against them --
+otherwise a candidate nothing contains, such as 3D cubic beside the rotated hexagonal class,
+would pass vacuously and be chosen while fitting no better than the rejected isotropic class
+inside it); ``'aic'``/``'bic'`` the minimiser.  A candidate is tested against
 every candidate containing it (in 2D with the rotated square and rectangular classes: five
 tests of the isotropic class), so ``multiplicity='bonferroni'`` (default) runs each of a
 candidate's ``k`` tests at ``alpha / k``: the probability of leaving a true class, the
@@ -148,9 +152,17 @@ class SelectionResult:
         # each of a candidate's tests at alpha / k: its family-wise error (leaving it when true) <= alpha
         self.p_threshold = {lb: alpha / max(n_tests[lb], 1) if multiplicity == "bonferroni" else alpha
                             for lb in labels}
-        adequate = {lb: all(t["p_value"] >= self.p_threshold[lb]
-                            for t in self.lrt if t["small"] == lb and t["df"] > 0)
+        passes = {lb: all(t["p_value"] >= self.p_threshold[lb]
+                          for t in self.lrt if t["small"] == lb and t["df"] > 0)
+                  for lb in labels}
+        # a class must also account for the evidence against every class it contains: a
+        # candidate that nothing contains (3D cubic beside rotated hexagonal) passes no test
+        # vacuously, and without this it would be chosen while fitting no better than the
+        # rejected isotropic class inside it
+        accounts = {lb: all(t["p_value"] < self.p_threshold[t["small"]]
+                            for t in self.lrt if t["large"] == lb and t["df"] > 0 and not passes[t["small"]])
                     for lb in labels}
+        adequate = {lb: passes[lb] and accounts[lb] for lb in labels}
         ok = [lb for lb in labels if adequate[lb]]
         self.chosen_by["lrt"] = min(ok, key=size) if ok else max(labels, key=size)
         self.chosen = self.chosen_by[criterion]
@@ -165,6 +177,7 @@ class SelectionResult:
                                "delta_bic": float(bic[lb] - min(bic.values())),
                                "min_p_vs_larger": float(min((t["p_value"] for t in tests), default=float("nan"))),
                                "tests": int(n_tests[lb]), "p_threshold": float(self.p_threshold[lb]),
+                               "passes": bool(passes[lb]), "accounts": bool(accounts[lb]),
                                "adequate": bool(adequate[lb]), "success": bool(f.success)})
 
     @property
@@ -185,7 +198,8 @@ class SelectionResult:
             level = (f"p < {self.alpha} / k (Bonferroni over a class's k tests: false-positive rate "
                      f"<= {self.alpha})" if self.multiplicity == "bonferroni" else f"p < {self.alpha} per test")
             return (f"smallest class that no containing candidate beats in a likelihood-ratio test at "
-                    f"{level} (Bartlett-corrected deviance = -2 log L)")
+                    f"{level} and that beats every rejected class it contains "
+                    f"(Bartlett-corrected deviance = -2 log L)")
         return f"minimum {self.criterion.upper()} (Bartlett-corrected deviance)"
 
     def summary(self) -> dict:

@@ -121,8 +121,9 @@ class ClassSpec:
     """A symmetry class in fit coordinates.
 
     ``ClassSpec(name, dim, rotated=False, screened=False)``.  ``fit_names``: fit parameters
-    (isotropic: ``K, nu``; others: the class's ``Lab``; rotated: plus ``theta0`` or ``alpha,
-    beta, gamma``; screened: plus ``ell2``); ``values(p)`` -> class parameter dict;
+    (isotropic: ``K, nu``; others: the class's ``Lab``; rotated: plus ``theta0`` or the z-y-z
+    Euler angles ``alpha, beta, gamma`` -- only ``alpha, beta`` for an ``axial`` class, whose axis
+    ``Q e_z = (cos a sin b, sin a sin b, cos b)`` is all a rotation changes; screened: plus ``ell2``); ``values(p)`` -> class parameter dict;
     ``correlator(q, p)`` ``[nq, n, n]``; ``green(q, p)`` ``[nq, n, d]`` complex (independent
     of ``ell2``); ``voigt_matrix(p)`` the (rotated) ``Lambda^{-1}``.
     """
@@ -141,15 +142,34 @@ class ClassSpec:
         if not isinstance(screened, bool):
             raise ValueError(f"screened must be True or False, got {screened!r}")
         self.screened = screened
-        self.angles = (["theta0"] if self.dim == 2 else ["alpha", "beta", "gamma"]) if rotated else []
-        self.class_names = ["K", "nu"] if self.iso else list(self.m.params)
-        self.fit_names = self.class_names + self.angles + ([ELL2] if screened else [])
-        self._C, self._G = correlator(self.m), green(self.m)
         n = voigt_size(self.dim)
         zero = self.m.numeric(**{k: 0.0 for k in self.m.params})
         #: ``[n_params, n, n]``: d L / d(class parameter) -- every class is linear in its parameters
         self.basis = np.stack([self.m.numeric(**{k: float(k == j) for k in self.m.params}) - zero
                                for j in self.m.params]).reshape(len(self.m.params), n, n)
+        #: 3D classes symmetric under every rotation about their z axis (hexagonal: transversely
+        #: isotropic): the third Euler angle turns nothing, so a rotated one has only the axis
+        #: angles ``alpha, beta`` -- a free ``gamma`` would be a flat direction of every fit and a
+        #: dof counted in every likelihood-ratio test that the data cannot see
+        self.axial = self.dim == 3 and not self.iso and self._invariant_about_z()
+        if not rotated:
+            self.angles = []
+        else:
+            self.angles = ["theta0"] if self.dim == 2 else ["alpha", "beta"] + ([] if self.axial else ["gamma"])
+        self.class_names = ["K", "nu"] if self.iso else list(self.m.params)
+        self.fit_names = self.class_names + self.angles + ([ELL2] if screened else [])
+        self._C, self._G = correlator(self.m), green(self.m)
+
+    def _invariant_about_z(self) -> bool:
+        """True when rotations about z by generic angles leave every ``Lambda^{-1}`` of the class
+        unchanged (checked on ``basis`` through the same Voigt rotation :meth:`voigt_matrix` uses)."""
+        w = R_weights(self.dim)
+        for t in (0.37, 1.91):
+            Rv = voigt_rotation(_euler_zyz(t, 0.0, 0.0))
+            for B in self.basis:
+                if not np.allclose((Rv @ (B / w[None, :]) @ Rv.T) * w[None, :], B, rtol=0, atol=1e-12):
+                    return False
+        return True
 
     @property
     def label(self) -> str:
@@ -170,13 +190,23 @@ class ClassSpec:
             return {"lam": float(lam), "mu": float(mu)}
         return {k: float(p[k]) for k in self.m.params}
 
+    def wrap_angles(self, p) -> dict:
+        """``p`` with the angles reduced to one period (the same rotation, so the same model):
+        ``theta0`` to ``[-pi/2, pi/2)`` (a 2D rotation by pi is ``-I``, which leaves every
+        fourth-rank tensor unchanged), 3D Euler angles to ``[-pi, pi)``."""
+        out = dict(p)
+        period = math.pi if self.dim == 2 else 2 * math.pi
+        for a in self.angles:
+            out[a] = float((out[a] + period / 2) % period - period / 2)
+        return out
+
     def Q(self, p):
         """Rotation ``[d, d]`` of the symmetry axes, or None for an unrotated class."""
         if not self.rotated:
             return None
         if self.dim == 2:
             return _rot2(p["theta0"])
-        return _euler_zyz(p["alpha"], p["beta"], p["gamma"])
+        return _euler_zyz(p["alpha"], p["beta"], 0.0 if self.axial else p["gamma"])
 
     def correlator(self, q, p) -> np.ndarray:
         Q = self.Q(p)
@@ -331,12 +361,12 @@ class ClassSpec:
                 # bound transform has zero slope there (a refit from an optimum at nu = 1/2)
                 lo, hi = (NU_MIN + NU_EDGE, NU_MAX - NU_EDGE) if vary else (NU_MIN, NU_MAX)
                 P.add(nm, value=float(np.clip(v, lo, hi)), min=NU_MIN, max=NU_MAX, vary=vary)
-            elif nm == "theta0":
-                P.add(nm, value=v, min=-np.pi / 2, max=np.pi / 2, vary=vary)
-            elif nm in ("alpha", "gamma"):
-                P.add(nm, value=v, min=-np.pi, max=np.pi, vary=vary)
-            elif nm == "beta":
-                P.add(nm, value=v, min=-np.pi / 2, max=np.pi / 2, vary=vary)
+            elif nm in self.angles:
+                # unbounded: the rotation is periodic in every angle, and a bound (the old
+                # beta in [-pi/2, pi/2], theta0 in [-pi/2, pi/2]) is a real orientation where
+                # lmfit's bound transform has zero slope -- fits stopped there, on a false
+                # optimum with the axis pinned in a plane; :meth:`wrap_angles` reduces after
+                P.add(nm, value=v, vary=vary)
             elif nm == ELL2:
                 if not v >= 0:
                     raise ValueError(f"init: {ELL2} must be >= 0 (ell^2, units L^2), got {v!r}")
