@@ -388,3 +388,27 @@ def test_the_axial_class_has_no_third_euler_angle():
                                                   np.cos(-0.4)])
         else:
             assert np.abs(lab[0] - lab[1]).max() > 1e-3
+
+
+def test_a_rotated_3d_fit_finds_an_axis_in_the_xy_plane_from_its_default_start():
+    # synthetic hexagonal fields with the axis rotated to (alpha, beta) = (-2, 1) rad: the old
+    # starts (all angles 0, +-0.4: axes within 23 degrees of z) and a 6-axis grid from the
+    # isotropic guess both stopped in other optima (674 against 492); the default start -- the
+    # general class's fit projected on the rotated class -- reaches the optimum the fit started
+    # at the truth reaches, with the axis within 3 degrees
+    from vctg_theory.fit.spec import _euler_zyz
+    from vctg_sim.emergent_anisotropy import rotate_correlation_data
+    hexa, rot = ClassSpec("hexagonal", 3), ClassSpec("hexagonal", 3, rotated=True)
+    p = hexa.isotropic_start(1.0, 0.3)
+    p["L33"] *= 2.5
+    p["L55"] *= 0.5
+    data = synthetic_correlation_data(moduli("hexagonal", 3), hexa.values(p), grid=6, n_samples=8, seed=3,
+                                      q_max=0.95 * np.pi * 6)
+    R = _euler_zyz(-2.0, 1.0, 0.0)
+    d = rotate_correlation_data(data, R)
+    f = fit_correlations(d, rot, profile=False)
+    truth = fit_correlations(d, rot, init={**p, "alpha": -2.0, "beta": 1.0}, starts=[{}], profile=False)
+    old = fit_correlations(d, rot, starts=[{"alpha": v, "beta": v} for v in (0.0, 0.4, -0.4)], profile=False)
+    assert f.deviance <= truth.deviance + 1e-6 * truth.deviance
+    assert old.deviance > truth.deviance + 50
+    assert abs(rot.Q(f.params)[:, 2] @ R[:, 2]) > np.cos(np.radians(3))

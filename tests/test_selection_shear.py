@@ -186,15 +186,18 @@ def test_rotated_class_recovers_a_known_angle_on_synthetic_data(alpha):
 
 
 def test_fit_rotated_beats_the_isotropic_start():
-    """The rotated fit from the unrotated optimum and an angle grid reaches a deviance no
-    higher than the fit layer's default (isotropic) start, and on this sample well below it
-    (the default stops in a poorer optimum with a2 biased low)."""
+    """The rotated fit from the unrotated optimum and an angle grid, and the fit layer's
+    default start (the general class's fit projected on the rotated class), reach the same
+    optimum; the old default -- the isotropic guess under theta0 = 0, +-0.4 -- stops in a poorer
+    one on this sample (a2 biased low)."""
     q_max = 16 * np.pi
     data = rotate_correlation_data(synthetic_correlation_data(moduli("rectangular", 2), RECT, grid=32,
                                                               n_samples=16, q_max=q_max, seed=0), rot(-np.pi / 4))
     default = fit_correlations(data, RECT_ROT, q_max=q_max)
+    old = fit_correlations(data, RECT_ROT, q_max=q_max, starts=[{"theta0": v} for v in (0.0, 0.4, -0.4)])
     f = fit_rotated(data, q_max=q_max)
-    assert f.deviance < default.deviance - 5
+    assert f.deviance < old.deviance - 5
+    assert abs(default.deviance - f.deviance) < 1e-6 * f.deviance
     h = harmonics_with_errors(f)
     assert abs(h["a2"] - 12 / 37) < 3 * h["a2_err"] and abs(axis_diff(h["theta_stiff"], -np.pi / 4)) < 3 * h["theta_stiff_err"]
 

@@ -5,9 +5,11 @@ plain :class:`lmfit.Model` of the correlator).
 
 Start points: ``init`` (one fit-coordinate dict, or a list of them) or, by default, an
 isotropic guess from the data's amplitude at ``nu_ref``; each is combined with the
-``starts`` overrides (default: three axis angles for rotated classes, three ``nu`` for
-isotropic joint fits).  Identification: in 2D every class's ``C(q)`` depends on the action
-only through one quartic form, so correlation-only 2D fits hold the gauge parameter
+``starts`` overrides (default: a grid of orientations for rotated classes,
+:func:`rotation_starts`; three ``nu`` for isotropic joint fits); repeats of one model are
+dropped.  A rotated class without ``init`` starts from the general class's fit projected on it
+over all orientations, its three best orientations (:func:`general_starts`).
+Identification: in 2D every class's ``C(q)`` depends on the action only through one quartic form, so correlation-only 2D fits hold the gauge parameter
 (``nu`` isotropic, ``L12`` otherwise) at its start value; :func:`fit_joint` frees it.
 
 Screened classes (``screened=True``, fit coordinate ``ell2 = ell^2``): a start at the bound
@@ -19,6 +21,7 @@ length is seen only through ``|q|``: angular profiles cannot fit it (ValueError)
 from __future__ import annotations
 
 import inspect
+import math
 
 import lmfit
 import numpy as np
@@ -33,9 +36,34 @@ from .terms import CorrelationTerm, ProfileTerm, ResponseTerm
 
 __all__ = ["fit", "fit_correlations", "fit_profile", "fit_joint", "fit_response", "response_scale_param",
            "make_lmfit_model",
-           "ROTATION_STARTS", "JOINT_NU_STARTS", "ELL_STARTS"]
+           "ROTATION_STARTS", "AXIS_STARTS_3D", "TWIST_STARTS_3D", "rotation_starts", "general_starts", "JOINT_NU_STARTS",
+           "ELL_STARTS"]
 
-ROTATION_STARTS = (0.0, 0.4, -0.4)
+ROTATION_STARTS = (0.0, math.pi / 4, -math.pi / 4, math.pi / 2)   # 2D theta0: the circle mod pi
+AXIS_STARTS_3D = 6          # 3D: axis directions spread over the half sphere (axial classes)
+TWIST_STARTS_3D = (0.0, math.pi / 4)     # 3D non-axial classes: gamma at each axis
+
+
+def rotation_starts(spec: ClassSpec) -> list:
+    """Angle overrides spreading a rotated class's start orientations over all rotations.
+
+    2D: ``theta0`` at :data:`ROTATION_STARTS`.  3D: the axis ``Q e_z`` at
+    :data:`AXIS_STARTS_3D` directions of a Fibonacci half sphere (``alpha`` the azimuth,
+    ``beta`` the polar angle; ``-n`` is the same axis for these classes' even tensors), and for
+    a class that is not axial ``gamma`` at each of :data:`TWIST_STARTS_3D`.  Why a grid: on
+    sheared 3D packings the rotated hexagonal correlation fit has an optimum per principal
+    stress direction (deviance 138.0 and 143.4 on 32 packings), and the old starts -- all
+    three angles at 0 and +-0.4, axes within 23 degrees of z -- ended at 173.9."""
+    if spec.dim == 2:
+        return [{"theta0": v} for v in ROTATION_STARTS]
+    out = []
+    n = AXIS_STARTS_3D
+    for k in range(n):
+        beta = math.acos(1 - (k + 0.5) / n)
+        alpha = (k * math.pi * (3 - math.sqrt(5))) % (2 * math.pi) - math.pi
+        for g in ((0.0,) if spec.axial else TWIST_STARTS_3D):
+            out.append({"alpha": alpha, "beta": beta} | ({} if spec.axial else {"gamma": g}))
+    return out
 JOINT_NU_STARTS = (None, 0.0, 0.45)     # None: nu_ref
 ELL_STARTS = (0.1, 1.0)                 # (ell q_max)^2 of the screening-length starts
 
@@ -68,10 +96,51 @@ def _screening_starts(terms, bases):
 
 def _default_overrides(spec, terms, nu_ref):
     if spec.rotated:
-        return [{a: v for a in spec.angles} for v in ROTATION_STARTS]
+        return rotation_starts(spec)
     if spec.iso and any(t.name == "response" for t in terms):
         return [{"nu": nu_ref if v is None else v} for v in JOINT_NU_STARTS]
     return [{}]
+
+
+def general_starts(spec: ClassSpec, terms, fixed=(), nu_ref=NU_REF,
+                   tolerances: Tolerances = DEFAULT_TOLERANCES, general: FitResult | None = None,
+                   k: int = 3) -> list:
+    """Starts for the rotated class ``spec``: the fit of the general class (of the same
+    dimension and screening; ``general`` if already fitted) projected on ``spec`` over all
+    orientations, its ``k`` best distinct orientations (:meth:`ClassSpec.projections_rotated`),
+    each made feasible by :meth:`ClassSpec.interior` when it is not."""
+    if general is None:
+        gspec = ClassSpec("general", spec.dim, False, spec.screened)
+        general = fit(gspec, terms, None, None, set(fixed) - set(spec.angles) - set(spec.class_names),
+                      False, 0, 0, nu_ref, tolerances)
+    out = []
+    for p in spec.projections_rotated(general.voigt_matrix, k=k):
+        if spec.screened and ELL2 in general.params:
+            p[ELL2] = general.params[ELL2]
+        if not spec.feasible(p):
+            q = spec.interior(spec.m.numeric(**spec.values(p)))    # in p's class frame: keep its angles
+            p = {**q, **{a: p[a] for a in spec.angles}} | ({ELL2: p[ELL2]} if spec.screened else {})
+        out.append(p)
+    return out
+
+
+def _distinct(spec, pts) -> list:
+    """``pts`` without repeats of the same model: a rotation-invariant (isotropic) base under
+    every orientation override is one start, not one per orientation."""
+    if not spec.rotated or len(pts) < 2:
+        return pts
+    out, seen = [], []
+    for p in pts:
+        try:
+            key = np.concatenate([spec.voigt_matrix(p).ravel(), [p[k] for k in p if k not in spec.angles
+                                                                 and k not in spec.class_names]])
+        except (KeyError, ValueError):
+            out.append(p)
+            continue
+        if not any(key.shape == k.shape and np.allclose(key, k, rtol=1e-12, atol=1e-14) for k in seen):
+            seen.append(key)
+            out.append(p)
+    return out
 
 
 def fit(spec: ClassSpec, terms, init=None, starts=None, fixed=(), profile="auto", bootstrap=0,
@@ -89,7 +158,17 @@ def fit(spec: ClassSpec, terms, init=None, starts=None, fixed=(), profile="auto"
     if spec.dim == 2 and not any(t.name == "response" for t in terms):
         fx.add(spec.gauge_param())
     over = _default_overrides(spec, terms, nu_ref) if starts is None else list(starts)
-    pts = [{**b, **o} for b in _bases(spec, terms, init, nu_ref, fx) for o in (over or [{}])]
+    if (spec.rotated and init is None and starts is None and not set(spec.angles) & fx
+            and any(t.name == "correlation" for t in terms)):
+        # the isotropic guess is rotation invariant (every orientation starts at one point, where
+        # the angles have zero gradient), and on a grid of orientations the axis has many local
+        # optima (3D synthetic hexagonal: 6 axes missed one at 48 degrees); the general class
+        # needs no angles, and its Lambda^-1 projected on the rotated class lands within ~5 degrees
+        # (its three best distinct orientations: on sheared 3D packings the best projection
+        # alone found the optimum about the other principal stress axis, 143.2 against 138.0)
+        init = general_starts(spec, terms, fx, nu_ref, tolerances)
+        over = [{}]
+    pts = _distinct(spec, [{**b, **o} for b in _bases(spec, terms, init, nu_ref, fx) for o in (over or [{}])])
     opt = minimize(spec, terms, pts, fx, tolerances=tolerances)
     return FitResult.from_optimum(opt, profile=profile, bootstrap=bootstrap, seed=seed)
 

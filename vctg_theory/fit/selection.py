@@ -53,7 +53,7 @@ from ..moduli import NESTED_CLASSES
 from ..voigt import check_dim
 from .data import CorrelationData, ResponseData
 from .engine import DEFAULT_TOLERANCES, Tolerances
-from .fits import fit
+from .fits import fit, general_starts, rotation_starts
 from .result import PROFILE_RULES, SCHEMA, FitResult
 from .spec import ELL2, ClassSpec, fitter_classes
 from .terms import OBJECTIVES, CorrelationTerm, ResponseTerm
@@ -296,7 +296,7 @@ def select_class(data: CorrelationData, classes=None, q_max=None, response: Resp
     specs = [ClassSpec(c, dim, False, scr) for c in names for scr in variants] + \
         [ClassSpec(c, dim, True, scr) for c in rot if c != "general" for scr in variants]
     specs.sort(key=lambda s: (len(s.fit_names), s.rotated, s.screened))
-    fits = {}
+    fits, general = {}, {}
     for spec in specs:
         inner = [fits[s.label] for s in specs if s.label in fits and spec.contains(s)]
         base = min(inner, key=lambda f: f.deviance) if inner else None
@@ -306,7 +306,20 @@ def select_class(data: CorrelationData, classes=None, q_max=None, response: Resp
         twin = fits.get(spec.unscreened().label) if spec.screened else None
         if init and twin is not None and twin is not base:     # nested in its twin at ell = 0 too
             init.append({**twin.params, ELL2: 0.0})
-        f = fit(spec, terms, init=init or None, profile=profile, nu_ref=nu_ref, tolerances=tolerances)
+        starts = None
+        if spec.rotated:
+            # the contained fits' Lambda under a grid of orientations, and the general class's
+            # fit projected over all orientations (:func:`general_starts`; fitted once)
+            key = spec.screened
+            if key not in general:
+                general[key] = fit(ClassSpec("general", dim, False, spec.screened), terms, profile=False,
+                                   nu_ref=nu_ref, tolerances=tolerances)
+            grid = rotation_starts(spec)
+            init = [{**b, **o} for b in (init or [spec.initial(K_guess, nu_ref)]) for o in grid]
+            init.extend(general_starts(spec, terms, nu_ref=nu_ref, tolerances=tolerances, general=general[key]))
+            starts = [{}]
+        f = fit(spec, terms, init=init or None, starts=starts, profile=profile, nu_ref=nu_ref,
+                tolerances=tolerances)
         if base is not None and f.deviance > base.deviance + 1e-6 * abs(base.deviance):
             f.notes.append(f"deviance {f.deviance:.6g} above the contained class {base.name} "
                            f"({base.deviance:.6g}): the optimiser did not reach the nested optimum")

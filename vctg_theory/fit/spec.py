@@ -293,6 +293,66 @@ class ClassSpec:
             out[ELL2] = 0.0
         return out
 
+    def project_rotated(self, L, n_axes: int = 400, k: int = 1, separation: float = 30.0):
+        """:meth:`projections_rotated` with ``k = 1``: the best one (a dict)."""
+        return self.projections_rotated(L, n_axes, k, separation)[0]
+
+    def projections_rotated(self, L, n_axes: int = 400, k: int = 3, separation: float = 30.0) -> list:
+        """Fit coordinates (angles included) of the best least-squares approximation of a lab
+        ``Lambda^{-1}`` ``L [n, n]`` by this rotated class: :meth:`project` in the class frame
+        of each of ``n_axes`` axis directions (a Fibonacci sphere; for a class that is not
+        axial, with ``gamma`` every 15 degrees at each), the smallest Frobenius residual kept.
+        A start for the rotated fit from a fit of a class containing every orientation.
+        Returns up to ``k`` of them, best first, with orientations at least ``separation``
+        degrees apart (the axis angle, sign-blind, for an axial class; else the angle of
+        ``Q1^T Q2``): a sheared packing's ``Lambda^{-1}`` has a good approximation about each
+        principal stress direction, each with its own class parameters."""
+        if not self.rotated:
+            return self.project(L)
+        L = np.asarray(L, float)
+        w = R_weights(self.dim)
+        A = self.basis.reshape(self.basis.shape[0], -1).T
+        zero = self.m.numeric(**{k: 0.0 for k in self.m.params}).ravel()
+        if self.dim == 2:
+            angles = [{"theta0": t} for t in np.linspace(-np.pi / 2, np.pi / 2, 180, endpoint=False)]
+        else:
+            angles = []
+            for k in range(n_axes):
+                b = math.acos(1 - 2 * (k + 0.5) / n_axes)
+                a = (k * math.pi * (3 - math.sqrt(5))) % (2 * math.pi) - math.pi
+                for g in ((0.0,) if self.axial else np.radians(np.arange(0, 180, 15))):
+                    angles.append({"alpha": a, "beta": b} | ({} if self.axial else {"gamma": float(g)}))
+        scored = []
+        for ang in angles:
+            Q = self.Q(ang)
+            Rv = voigt_rotation(Q.T)            # lab -> class frame
+            Lc = ((Rv @ (L / w[None, :]) @ Rv.T) * w[None, :]).ravel()
+            x, *_ = np.linalg.lstsq(A, Lc - zero, rcond=None)
+            scored.append((float(np.sum((A @ x + zero - Lc) ** 2)), x, ang, Q))
+        scored.sort(key=lambda t: t[0])
+        cos_sep = math.cos(math.radians(separation))
+
+        def far(Q1, Q2):
+            if self.dim == 3 and self.axial:
+                return abs(float(Q1[:, 2] @ Q2[:, 2])) < cos_sep
+            return (np.trace(Q1.T @ Q2) - (self.dim - 2)) / 2 < cos_sep if self.dim == 3 else \
+                abs(math.cos(2 * math.atan2(Q1[1, 0] * Q2[0, 0] - Q1[0, 0] * Q2[1, 0],
+                                            Q1[0, 0] * Q2[0, 0] + Q1[1, 0] * Q2[1, 0]))) < math.cos(
+                                                math.radians(2 * separation))
+        kept = []
+        for t in scored:
+            if all(far(t[3], u[3]) for u in kept):
+                kept.append(t)
+                if len(kept) == k:
+                    break
+        out = []
+        for _, x, ang, _ in kept:
+            p = dict(zip(self.m.params, (float(v) for v in x))) | {a: float(ang[a]) for a in self.angles}
+            if self.screened:
+                p[ELL2] = 0.0
+            out.append(p)
+        return out
+
     def isotropic_start(self, K, nu=0.25) -> dict:
         """The isotropic ``(K, nu)`` point in this class's coordinates (angles 0)."""
         lam, mu = iso_from_K_nu(K, min(nu, NU_START_MAX), self.dim)
