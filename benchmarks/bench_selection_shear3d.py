@@ -68,6 +68,10 @@ OUT = HERE / "results"
 CLASSES = ("isotropic", "cubic", "hexagonal")
 ROTATED = ("hexagonal",)
 AXIAL = ClassSpec("hexagonal", 3, rotated=True)
+# the response cross-check's classes: the rotated hexagonal one of the selection, and the
+# monoclinic class with its two-fold axis along z -- exactly the symmetry simple shear in the
+# xy plane keeps (13 parameters, no angles)
+XCHECK_CLASSES = (AXIAL, ClassSpec("monoclinic", 3))
 CONFIG = {
     "full": dict(dim=3, n=512, phi=0.69, pool=32, extra=64, gammas=(0.0, 0.05, 0.1, 0.2), d_gamma=0.01,
                  packings=(8, 16, 32), response_packings=8, centres=2, response_gammas=(0.2, 0.0)),
@@ -131,39 +135,46 @@ def tensors(packings) -> dict:
     return out
 
 
-def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max) -> dict:
-    """The rotated hexagonal Lambda from the correlations against the response of the same
+def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max, cls: ClassSpec) -> dict:
+    """``Lambda`` of class ``cls`` from the correlations against the response of the same
     packings (force images on the cell's lattice): separate and joint fits, the one-Lambda
     likelihood-ratio test ``dev_joint - dev_corr - dev_resp``, and the response's own test
-    isotropic vs rotated hexagonal.  The cones about y average the xy-plane mirror asymmetry
-    of simple shear away, so no asymmetry is compared here."""
+    isotropic vs ``cls``.  The correlation fit uses the fit layer's default starts (for a
+    rotated class the general class's fit projected over all orientations); the response and
+    joint fits start from it and from each other's optimum, and the separate fits are refitted
+    from the joint optimum (they must not end above what it offers them).  The cones about y
+    average the xy-plane mirror asymmetry of simple shear away, so no asymmetry is compared."""
     protocol = PointForceResponse().protocol
     m, e = mean_sem(per_packing)
     resp = ResponseData(protocol.sector_centres(3), m, e, F=1.0, protocol=protocol,
                         n_packings=per_packing.shape[0], h=cell).floored()
-    # one start each, from the correlation optimum (a 3D response evaluation is ~50 ms on the
-    # 29^3 image lattice; the rotated class's multistart would take many minutes per fit)
-    rc = fit_correlations(corr, AXIAL, q_max=q_max)
-    rr = fit_response(resp, AXIAL, init=dict(rc.params), starts=[{}])
-    ri = fit_response(resp, "isotropic")
-    rj = min((fit_joint(corr, resp, AXIAL, q_max=q_max, init=dict(rc.params), starts=[{}]),
-              fit_joint(corr, resp, AXIAL, q_max=q_max, init=dict(rr.params), starts=[{}])),
+    t0 = time.perf_counter()
+    rc = fit_correlations(corr, cls, q_max=q_max, profile=False)
+    rr = fit_response(resp, cls, init=dict(rc.params), starts=[{}], profile=False)
+    ri = fit_response(resp, "isotropic", profile=False)
+    joints = [fit_joint(corr, resp, cls, q_max=q_max, init=dict(f.params), starts=[{}], profile=False)
+              for f in (rc, rr)]
+    rj = min(joints, key=lambda f: f.deviance)
+    rr = min((rr, fit_response(resp, cls, init=dict(rj.params), starts=[{}], profile=False)),
              key=lambda f: f.deviance)
-    # the separate fits must not end above what the joint optimum offers them
-    rr = min((rr, fit_response(resp, AXIAL, init=dict(rj.params), starts=[{}])), key=lambda f: f.deviance)
-    rc = min((rc, fit_correlations(corr, AXIAL, q_max=q_max, init=dict(rj.params), starts=[{}])),
+    rc = min((rc, fit_correlations(corr, cls, q_max=q_max, init=dict(rj.params), starts=[{}], profile=False)),
              key=lambda f: f.deviance)
     dd = rj.deviance - rc.deviance - rr.deviance
     df = rc.nfree + rr.nfree - rj.nfree
-    return {"n_response_packings": int(per_packing.shape[0]), "n_data": int(resp.value.size),
-            "consistency_lrt": {"delta_deviance": float(dd), "df": int(df),
-                                "p_value": float(stats.chi2.sf(max(dd, 0.0), df)),
-                                "dev_corr": rc.deviance, "dev_resp": rr.deviance, "dev_joint": rj.deviance},
-            "response_iso_vs_axial": {"chi2_iso": ri.deviance, "chi2_axial": rr.deviance,
-                                      "p_value": float(stats.chi2.sf(max(ri.deviance - rr.deviance, 0.0),
-                                                                     rr.nfree - ri.nfree))},
-            "axis_corr": AXIAL.Q(rc.params)[:, 2].tolist(), "axis_resp": AXIAL.Q(rr.params)[:, 2].tolist(),
-            "axis_joint": AXIAL.Q(rj.params)[:, 2].tolist()}
+    out = {"class": cls.label, "n_response_packings": int(per_packing.shape[0]), "n_data": int(resp.value.size),
+           "consistency_lrt": {"delta_deviance": float(dd), "df": int(df),
+                               "p_value": float(stats.chi2.sf(max(dd, 0.0), df)),
+                               "dev_corr": rc.deviance, "dev_resp": rr.deviance, "dev_joint": rj.deviance,
+                               "dev_joint_starts": [f.deviance for f in joints]},
+           "response_iso_vs_class": {"chi2_iso": ri.deviance, "chi2_class": rr.deviance,
+                                     "p_value": float(stats.chi2.sf(max(ri.deviance - rr.deviance, 0.0),
+                                                                    rr.nfree - ri.nfree))},
+           "L_corr": rc.voigt_matrix.tolist(), "L_resp": rr.voigt_matrix.tolist(), "L_joint": rj.voigt_matrix.tolist(),
+           "time_s": time.perf_counter() - t0}
+    if cls.rotated:
+        out.update(axis_corr=cls.Q(rc.params)[:, 2].tolist(), axis_resp=cls.Q(rr.params)[:, 2].tolist(),
+                   axis_joint=cls.Q(rj.params)[:, 2].tolist())
+    return out
 
 
 def run(cfg, tag: str) -> dict:
@@ -236,16 +247,18 @@ def run(cfg, tag: str) -> dict:
                 bad += int(z["unconverged"])
         q, F = fields[g]
         cell = states[g][0].space if states[g][0].cell is not None else np.eye(3)
-        with log:
-            cc = cached(fits_dir / f"xcheck_g{gk}_{skey(q_max, len(per), cfg['centres'])}.json",
-                        lambda: cross_check_3d(CorrelationData.from_fields(q, F), np.array(per), cell, q_max))
-        cc["unconverged_relaxations"] = bad
-        out["response"][gk] = cc
-        lrt, ria = cc["consistency_lrt"], cc["response_iso_vs_axial"]
-        print(f"  response gamma {g} ({cc['n_response_packings']} packings): one-Lambda LRT dd = "
-              f"{lrt['delta_deviance']:.2f} on {lrt['df']} df, p = {lrt['p_value']:.3g}; response alone iso vs "
-              f"axial p = {ria['p_value']:.3g}; axes corr {np.round(cc['axis_corr'], 2).tolist()} resp "
-              f"{np.round(cc['axis_resp'], 2).tolist()}", flush=True)
+        out["response"][gk] = {}
+        for cls in XCHECK_CLASSES:
+            with log:
+                cc = cached(fits_dir / f"xcheck_{cls.label}_g{gk}_{skey(q_max, len(per), cfg['centres'])}.json",
+                            lambda cls=cls: cross_check_3d(CorrelationData.from_fields(q, F), np.array(per), cell,
+                                                           q_max, cls))
+            cc["unconverged_relaxations"] = bad
+            out["response"][gk][cls.label] = cc
+            lrt, ric = cc["consistency_lrt"], cc["response_iso_vs_class"]
+            print(f"  response gamma {g} ({cc['n_response_packings']} packings), {cls.label}: one-Lambda LRT dd = "
+                  f"{lrt['delta_deviance']:.2f} on {lrt['df']} df, p = {lrt['p_value']:.3g}; response alone iso vs "
+                  f"{cls.label} p = {ric['p_value']:.3g} ({cc['time_s']:.0f} s)", flush=True)
     out["response_time_s"] = time.perf_counter() - t
     out["warnings"] = log.lines
     out["wall_s_total"] = time.perf_counter() - t0
@@ -346,13 +359,15 @@ def readme_text() -> str:
             f"images on the sheared cell's lattice): a2 {cc['harmonics']['resp']['a2']:.3f} (response) vs "
             f"{cc['harmonics']['corr']['a2']:.3f} (correlations), {abs(cc['difference']['a2']['sigma']):.2f} σ apart; "
             f"one-Λ likelihood-ratio test p = {cc['consistency_lrt']['p_value']:.2f}.")
-    for g, c3 in d3.get("response", {}).items():
-        lrt, ria = c3["consistency_lrt"], c3["response_iso_vs_axial"]
-        text += (f" 3D (γ = {float(g):g}, {c3['n_response_packings']} packings, rotated hexagonal, single-start "
-                 f"fits -- the rotated 3D fits have several optima, so a rejection may be the optimiser's): one-Λ test "
-                 f"p = {lrt['p_value']:.2g} (Δdeviance {lrt['delta_deviance']:.1f} on {lrt['df']} dof); the response "
-                 f"alone, isotropic vs rotated hexagonal: p = {ria['p_value']:.2g} (the protocol's cones about y "
-                 f"average the shear's xy asymmetry away).")
+    for g, per_class in d3.get("response", {}).items():
+        parts = []
+        for label, c3 in per_class.items():
+            lrt, ric = c3["consistency_lrt"], c3["response_iso_vs_class"]
+            parts.append(f"{label}: one-Λ test p = {lrt['p_value']:.2g} (Δdeviance {lrt['delta_deviance']:.1f} on "
+                         f"{lrt['df']} dof), the response alone isotropic vs {label} p = {ric['p_value']:.2g}")
+        n = next(iter(per_class.values()))["n_response_packings"]
+        text += (f" 3D (γ = {float(g):g}, {n} packings; the protocol's cones about y average the shear's xy "
+                 f"asymmetry away): " + "; ".join(parts) + ".")
     return text
 
 
