@@ -9,8 +9,8 @@ isotropic guess from the data's amplitude at ``nu_ref``; each is combined with t
 :func:`rotation_starts`; three ``nu`` for isotropic joint fits); repeats of one model are
 dropped.  A rotated class without ``init`` starts from the general class's fit projected on it
 over all orientations, its three best orientations (:func:`general_starts`).
-Identification: in 2D every class's ``C(q)`` depends on the action only through one quartic form, so correlation-only 2D fits hold the gauge parameter
-(``nu`` isotropic, ``L12`` otherwise) at its start value; :func:`fit_joint` frees it.
+Identification: in 2D every class's ``C(q)`` depends on the action only through one quartic
+form, so correlation-only 2D fits hold the gauge parameter (``nu`` isotropic, ``L12`` otherwise) at its start value; :func:`fit_joint` frees it.
 
 Screened classes (``screened=True``, fit coordinate ``ell2 = ell^2``): a start at the bound
 ``ell2 = 0`` could not leave it (lmfit's bound transform has zero slope there), so a start
@@ -36,8 +36,8 @@ from .terms import CorrelationTerm, ProfileTerm, ResponseTerm
 
 __all__ = ["fit", "fit_correlations", "fit_profile", "fit_joint", "fit_response", "response_scale_param",
            "make_lmfit_model",
-           "ROTATION_STARTS", "AXIS_STARTS_3D", "TWIST_STARTS_3D", "rotation_starts", "general_starts", "JOINT_NU_STARTS",
-           "ELL_STARTS"]
+           "ROTATION_STARTS", "AXIS_STARTS_3D", "TWIST_STARTS_3D", "rotation_starts", "general_starts",
+           "JOINT_NU_STARTS", "ELL_STARTS"]
 
 ROTATION_STARTS = (0.0, math.pi / 4, -math.pi / 4, math.pi / 2)   # 2D theta0: the circle mod pi
 AXIS_STARTS_3D = 6          # 3D: axis directions spread over the half sphere (axial classes)
@@ -49,11 +49,13 @@ def rotation_starts(spec: ClassSpec) -> list:
 
     2D: ``theta0`` at :data:`ROTATION_STARTS`.  3D: the axis ``Q e_z`` at
     :data:`AXIS_STARTS_3D` directions of a Fibonacci half sphere (``alpha`` the azimuth,
-    ``beta`` the polar angle; ``-n`` is the same axis for these classes' even tensors), and for
-    a class that is not axial ``gamma`` at each of :data:`TWIST_STARTS_3D`.  Why a grid: on
-    sheared 3D packings the rotated hexagonal correlation fit has an optimum per principal
-    stress direction (deviance 138.0 and 143.4 on 32 packings), and the old starts -- all
-    three angles at 0 and +-0.4, axes within 23 degrees of z -- ended at 173.9."""
+    ``beta`` the polar angle; a half sphere because ``-n`` is the same axis for every class
+    with a two-fold axis normal to z, all but monoclinic), and for a class that is not axial
+    ``gamma`` at each of :data:`TWIST_STARTS_3D`.  Why a grid: on sheared 3D packings the
+    rotated hexagonal correlation fit has an optimum per principal stress direction
+    (deviance 138.0 and 143.4 on 32 packings), and the old starts -- all three angles at 0
+    and +-0.4, axes within 23 degrees of z -- ended at 173.9.  A grid alone does not find the
+    optimum from the isotropic guess (:func:`general_starts` does)."""
     if spec.dim == 2:
         return [{"theta0": v} for v in ROTATION_STARTS]
     out = []
