@@ -26,8 +26,9 @@ c. On the whole pool at each gamma: the isotropic class's smallest p-value, the 
    (jackknife errors over packings).
 d. Response cross-check at ``response_gammas``: the point-force response of
    ``response_packings`` of the same packings (``centres`` force centres each, force images
-   on the cell's lattice); the rotated hexagonal class fitted to the correlations, the
-   response and both; the one-Lambda likelihood-ratio test.  The protocol's cones about the
+   on the cell's lattice); the rotated hexagonal class and the monoclinic class (two-fold
+   axis z: the symmetry simple shear in xy keeps) each fitted to the correlations, the
+   response and both; the one-Lambda likelihood-ratio test per class.  The protocol's cones about the
    force axis y average the xy-plane mirror asymmetry of simple shear away: there is no 3D
    asymmetry comparison.
 
