@@ -3,6 +3,7 @@ part 3 in 3D).
 
     python benchmarks/bench_selection_shear3d.py [--quick]
     python benchmarks/bench_selection_shear3d.py --synthetic 20   # the isotropic theory's fields
+    python benchmarks/bench_selection_shear3d.py --linearity      # is the response linear in F?
 
 Ensembles (made or reused under ``benchmarks/work/selection_shear-3d-...``, resumable as the
 2D benchmark's, whose helpers this script uses): 3D N = 512 at phi = 0.69; the first
@@ -50,7 +51,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
-from vctg_theory.defaults import SIGNIFICANCE  # noqa: E402
+from vctg_theory.defaults import POINT_FORCE, SIGNIFICANCE  # noqa: E402
 from vctg_theory.fileio import write_json  # noqa: E402
 from vctg_theory.fit import (ClassSpec, CorrelationData, ResponseData, fit_correlations,  # noqa: E402
                              fit_joint, fit_response, select_class, synthetic_correlation_data)
@@ -59,10 +60,11 @@ from vctg_theory.moduli import moduli  # noqa: E402
 from vctg_theory.stats import mean_sem  # noqa: E402
 from vctg_sim.anisotropy import anisotropy, cell_stress, fabric_tensor  # noqa: E402
 from vctg_sim.npzfile import write_npz  # noqa: E402
+from vctg_sim.packing import Packing  # noqa: E402
 from vctg_sim.response import PointForceResponse  # noqa: E402
 from benchcommon import jackknife_se  # noqa: E402
 from readme_block import bullet, replace_block  # noqa: E402
-from bench_selection_shear import (WORK, cached, disjoint, prepare, rate, response_of,  # noqa: E402
+from bench_selection_shear import (WORK, cached, disjoint, nominal_centres, prepare, rate, response_of,  # noqa: E402
                                    select_record, skey, state_dir, wilson)
 
 OUT = HERE / "results"
@@ -266,6 +268,41 @@ def run(cfg, tag: str) -> dict:
     return out
 
 
+def linearity(cfg, n_packings: int = 8, scales=(1.0, 0.25, -1.0)) -> dict:
+    """Is the measured response linear?  At each of ``cfg['response_gammas']``, for the first
+    ``n_packings`` jammed packings (one centre each), the response per unit force at the
+    standard force times each of ``scales``: the largest difference from the standard one
+    relative to its largest component, the contacts broken, and the mean over sectors of
+    |mean difference| / s.e. over packings (a plastic event or a broken contact would show
+    as a difference comparable to the s.e.)."""
+    st = prepare(cfg, "linearity", CLASSES, ROTATED)
+    out = {"scales": list(scales), "n_packings": n_packings}
+    for g in cfg["response_gammas"]:
+        paths = [p for p, o in zip(sorted(state_dir(st.work, g).glob("packing_*.npz")), st.ok) if o][:n_packings]
+        angs = {s: [] for s in scales}
+        broken = {s: 0 for s in scales}
+        for pth in paths:
+            pk = Packing.load(pth)
+            F0 = POINT_FORCE["force"] * float(np.linalg.norm(pk.contact_forces, axis=1).mean())
+            c = nominal_centres(pk.space, 1)[0]
+            for s in scales:
+                r = PointForceResponse(F=F0 * s, centre=c, max_centres=1).compute(pk)
+                angs[s].append(r.angular()[1] / (F0 * s))
+                broken[s] += int(sum(x["contacts_broken"] for x in r.records))
+        A = {s: np.array(v) for s, v in angs.items()}
+        ref = A[scales[0]]
+        sem = ref.std(0, ddof=1) / math.sqrt(ref.shape[0])
+        out[f"{g:.4f}"] = {
+            str(s): {"max_rel_diff": float(np.abs(A[s] - ref).max() / np.abs(ref).max()),
+                     "diff_over_sem": float(np.mean(np.abs((A[s] - ref).mean(0)) / sem)),
+                     "contacts_broken": broken[s]}
+            for s in scales[1:]} | {"contacts_broken_standard": broken[scales[0]]}
+        print(f"  linearity gamma {g}: " + ", ".join(
+            f"x{s}: max rel diff {v['max_rel_diff']:.1e}, |diff|/se {v['diff_over_sem']:.1e}, broken "
+            f"{v['contacts_broken']}" for s, v in out[f"{g:.4f}"].items() if isinstance(v, dict)), flush=True)
+    return out
+
+
 def synthetic_3d(m: int) -> dict:
     """3D false positives on the isotropic theory's fields (no misspecification): ``m``
     ensembles of 8 fields, 12^3 grid,
@@ -413,11 +450,17 @@ def main(argv=None):
     ap.add_argument("--readme", action="store_true", help="the README block from the saved result files")
     ap.add_argument("--synthetic", type=int, metavar="M", default=0,
                     help="only the false-positive rate on M ensembles of the isotropic theory's 3D fields")
+    ap.add_argument("--linearity", action="store_true",
+                    help="only the response's linearity in the force (F x 1, 1/4, -1) on the response packings")
     args = ap.parse_args(argv)
     if args.readme:
         replace_block("<!-- selection_shear:begin -->", "<!-- selection_shear:end -->", bullet(readme_text()),
                       after="<!-- bench_screening:end -->")
         print("README.md: selection_shear block")
+        return 0
+    if args.linearity:
+        OUT.mkdir(parents=True, exist_ok=True)
+        write_json(OUT / "bench_selection_shear_3d_linearity.json", linearity(CONFIG["full"]))
         return 0
     if args.synthetic:
         OUT.mkdir(parents=True, exist_ok=True)
