@@ -412,3 +412,21 @@ def test_a_rotated_3d_fit_finds_an_axis_in_the_xy_plane_from_its_default_start()
     assert f.deviance <= truth.deviance + 1e-6 * truth.deviance
     assert old.deviance > truth.deviance + 50
     assert abs(rot.Q(f.params)[:, 2] @ R[:, 2]) > np.cos(np.radians(3))
+
+
+def test_projections_rotated_recovers_an_exact_rotated_lambda_and_returns_k_distinct_orientations():
+    # an exact rotated hexagonal Lambda^-1: the best projection's axis is within the 400-point
+    # grid's spacing (~10 degrees) of the truth and its class parameters near the truth; k = 3
+    # orientations come back, pairwise at least 30 degrees apart (sign-blind axes)
+    spec = ClassSpec("hexagonal", 3, rotated=True)
+    p = spec.isotropic_start(1.0, 0.3)
+    p["L33"] *= 2.0
+    p.update(alpha=0.3, beta=1.0)
+    out = spec.projections_rotated(spec.voigt_matrix(p), k=3)
+    assert len(out) == 3
+    axes = [spec.Q(o)[:, 2] for o in out]
+    assert abs(axes[0] @ spec.Q(p)[:, 2]) > np.cos(np.radians(10))
+    for i in range(3):
+        for j in range(i):
+            assert abs(axes[i] @ axes[j]) < np.cos(np.radians(30))
+    assert abs(out[0]["L33"] - p["L33"]) < 0.1 * p["L33"]

@@ -53,7 +53,7 @@ from ..moduli import NESTED_CLASSES
 from ..voigt import check_dim
 from .data import CorrelationData, ResponseData
 from .engine import DEFAULT_TOLERANCES, Tolerances
-from .fits import fit, general_starts, rotation_starts
+from .fits import fit, general_starts
 from .result import PROFILE_RULES, SCHEMA, FitResult
 from .spec import ELL2, ClassSpec, fitter_classes
 from .terms import OBJECTIVES, CorrelationTerm, ResponseTerm
@@ -308,14 +308,15 @@ def select_class(data: CorrelationData, classes=None, q_max=None, response: Resp
             init.append({**twin.params, ELL2: 0.0})
         starts = None
         if spec.rotated:
-            # the contained fits' Lambda under a grid of orientations, and the general class's
-            # fit projected over all orientations (:func:`general_starts`; fitted once)
+            # the contained fits' Lambda in their own axes, and the general class's fit projected
+            # over all orientations (:func:`general_starts`; fitted once).  A grid of orientations
+            # on the contained fits as well (6 axes: 25 starts) ended 0.24 lower in deviance on a
+            # sheared 3D pool of 32 packings, at 65 s per rotated fit against 8 s
             key = spec.screened
             if key not in general:
                 general[key] = fit(ClassSpec("general", dim, False, spec.screened), terms, profile=False,
                                    nu_ref=nu_ref, tolerances=tolerances)
-            grid = rotation_starts(spec)
-            init = [{**b, **o} for b in (init or [spec.initial(K_guess, nu_ref)]) for o in grid]
+            init = [{**b, **{a: 0.0 for a in spec.angles}} for b in (init or [])]
             init.extend(general_starts(spec, terms, nu_ref=nu_ref, tolerances=tolerances, general=general[key]))
             starts = [{}]
         f = fit(spec, terms, init=init or None, starts=starts, profile=profile, nu_ref=nu_ref,

@@ -317,9 +317,9 @@ class ClassSpec:
             angles = [{"theta0": t} for t in np.linspace(-np.pi / 2, np.pi / 2, 180, endpoint=False)]
         else:
             angles = []
-            for k in range(n_axes):
-                b = math.acos(1 - 2 * (k + 0.5) / n_axes)
-                a = (k * math.pi * (3 - math.sqrt(5))) % (2 * math.pi) - math.pi
+            for j in range(n_axes):
+                b = math.acos(1 - 2 * (j + 0.5) / n_axes)
+                a = (j * math.pi * (3 - math.sqrt(5))) % (2 * math.pi) - math.pi
                 for g in ((0.0,) if self.axial else np.radians(np.arange(0, 180, 15))):
                     angles.append({"alpha": a, "beta": b} | ({} if self.axial else {"gamma": float(g)}))
         scored = []
