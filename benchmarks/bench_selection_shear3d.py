@@ -27,9 +27,9 @@ c. On the whole pool at each gamma: the isotropic class's smallest p-value, the 
    (jackknife errors over packings).
 d. Response cross-check at ``response_gammas``: the point-force response of
    ``response_packings`` of the same packings (``centres`` force centres each, force images
-   on the cell's lattice); the rotated hexagonal class and the monoclinic class (two-fold
-   axis z: the symmetry simple shear in xy keeps) each fitted to the correlations, the
-   response and both; the one-Lambda likelihood-ratio test per class.  The protocol's cones about the
+   on the cell's lattice); the rotated hexagonal class (with ``--monoclinic`` also the
+   monoclinic class, two-fold axis z: the symmetry simple shear in xy keeps) fitted to the
+   correlations, the response and both; the one-Lambda likelihood-ratio test per class.  The protocol's cones about the
    force axis y average the xy-plane mirror asymmetry of simple shear away: there is no 3D
    asymmetry comparison.
 
@@ -74,7 +74,8 @@ AXIAL = ClassSpec("hexagonal", 3, rotated=True)
 # the response cross-check's classes: the rotated hexagonal one of the selection, and the
 # monoclinic class with its two-fold axis along z -- exactly the symmetry simple shear in the
 # xy plane keeps (13 parameters, no angles)
-XCHECK_CLASSES = (AXIAL, ClassSpec("monoclinic", 3))
+XCHECK_CLASSES = (AXIAL,)
+MONOCLINIC = ClassSpec("monoclinic", 3)     # --monoclinic: also this class (~15 min per strain)
 CONFIG = {
     "full": dict(dim=3, n=512, phi=0.69, pool=32, extra=64, gammas=(0.0, 0.05, 0.1, 0.2), d_gamma=0.01,
                  packings=(8, 16, 32), response_packings=8, centres=2, response_gammas=(0.2, 0.0)),
@@ -251,7 +252,7 @@ def run(cfg, tag: str) -> dict:
         q, F = fields[g]
         cell = states[g][0].space if states[g][0].cell is not None else np.eye(3)
         out["response"][gk] = {}
-        for cls in XCHECK_CLASSES:
+        for cls in XCHECK_CLASSES + ((MONOCLINIC,) if cfg.get("monoclinic") else ()):
             with log:
                 cc = cached(fits_dir / f"xcheck_{cls.label}_g{gk}_{skey(q_max, len(per), cfg['centres'])}.json",
                             lambda cls=cls: cross_check_3d(CorrelationData.from_fields(q, F), np.array(per), cell,
@@ -452,6 +453,8 @@ def main(argv=None):
                     help="only the false-positive rate on M ensembles of the isotropic theory's 3D fields")
     ap.add_argument("--linearity", action="store_true",
                     help="only the response's linearity in the force (F x 1, 1/4, -1) on the response packings")
+    ap.add_argument("--monoclinic", action="store_true",
+                    help="the response cross-check in the monoclinic class (axis z) as well (slow)")
     args = ap.parse_args(argv)
     if args.readme:
         replace_block("<!-- selection_shear:begin -->", "<!-- selection_shear:end -->", bullet(readme_text()),
@@ -467,7 +470,7 @@ def main(argv=None):
         write_json(OUT / "bench_selection_shear_3d_synthetic.json", synthetic_3d(args.synthetic))
         return 0
     tag = "quick" if args.quick else "full"
-    out = run(CONFIG[tag], tag)
+    out = run({**CONFIG[tag], "monoclinic": args.monoclinic}, tag)
     stem = OUT / ("bench_selection_shear_3d" + ("_quick" if args.quick else ""))
     OUT.mkdir(parents=True, exist_ok=True)
     write_json(stem.with_suffix(".json"), out)
