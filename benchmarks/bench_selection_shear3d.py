@@ -453,6 +453,8 @@ def main(argv=None):
                     help="only the false-positive rate on M ensembles of the isotropic theory's 3D fields")
     ap.add_argument("--linearity", action="store_true",
                     help="only the response's linearity in the force (F x 1, 1/4, -1) on the response packings")
+    ap.add_argument("--no-response", action="store_true",
+                    help="skip the response cross-check (selection, power and pool only)")
     ap.add_argument("--monoclinic", action="store_true",
                     help="the response cross-check in the monoclinic class (axis z) as well (slow)")
     args = ap.parse_args(argv)
@@ -470,7 +472,10 @@ def main(argv=None):
         write_json(OUT / "bench_selection_shear_3d_synthetic.json", synthetic_3d(args.synthetic))
         return 0
     tag = "quick" if args.quick else "full"
-    out = run({**CONFIG[tag], "monoclinic": args.monoclinic}, tag)
+    cfg = {**CONFIG[tag], "monoclinic": args.monoclinic}
+    if args.no_response:
+        cfg["response_gammas"] = ()
+    out = run(cfg, tag)
     stem = OUT / ("bench_selection_shear_3d" + ("_quick" if args.quick else ""))
     OUT.mkdir(parents=True, exist_ok=True)
     write_json(stem.with_suffix(".json"), out)
