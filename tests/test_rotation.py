@@ -63,3 +63,39 @@ def test_response_with_rotations_after_the_sums_equals_the_rotated_green_functio
     assert np.allclose(framed, lab, rtol=0, atol=1e-13 * np.abs(lab).max())
     wrong = model.response(g, 1.0, (rotation[0].T, rotation[1]))
     assert np.abs(wrong - lab).max() > 1e-3 * np.abs(lab).max()
+
+
+def test_rotation_and_projection_inputs_are_checked():
+    spec = ClassSpec("hexagonal", 3, rotated=True)
+    model = PointForceModel(PointForceProtocol(), 3, 4)
+    g, rotation = spec.green_in_frame({**spec.isotropic_start(1.0, 0.3), "alpha": 0.2, "beta": 0.3})
+    with pytest.raises(ValueError, match="rotation must be"):
+        model.response(g, 1.0, (np.eye(2), rotation[1]))
+    with pytest.raises(ValueError, match="rotation must be"):
+        model.response(g, 1.0, "not a pair")
+    with pytest.raises(ValueError, match=r"L must be a finite \(6, 6\)"):
+        spec.projections_rotated(np.eye(3))
+    with pytest.raises(ValueError, match="positive integers"):
+        spec.projections_rotated(np.eye(6), k=0)
+    # an unrotated class: the plain projection, as a one-element list / a dict
+    plain = ClassSpec("hexagonal", 3)
+    L = spec.voigt_matrix({**spec.isotropic_start(1.0, 0.3), "alpha": 0.0, "beta": 0.0})
+    assert plain.projections_rotated(L) == [plain.project(L)] and plain.project_rotated(L) == plain.project(L)
+
+
+def test_2d_projection_orientations_are_separated_mod_pi():
+    # rectangular, rotated by 0.4: the best orientation reproduces Lambda^-1 (0.4, or 0.4 - pi/2
+    # with L11 and L22 swapped -- the same tensor), and the three are at least 30 degrees apart
+    # modulo pi (the old rule counted theta and theta + pi/2 as one and dropped it)
+    spec = ClassSpec("rectangular", 2, rotated=True)
+    p = spec.isotropic_start(1.0, 0.3)
+    p["L22"] *= 2.0
+    p["theta0"] = 0.4
+    out = spec.projections_rotated(spec.voigt_matrix(p), k=3)
+    th = [o["theta0"] for o in out]
+    L = spec.voigt_matrix(p)
+    assert np.allclose(spec.voigt_matrix(out[0]), L, rtol=0, atol=2e-2 * np.abs(L).max())
+    assert min(abs(np.sin(t - 0.4)) for t in th) < np.sin(np.radians(2))
+    for i in range(3):
+        for j in range(i):
+            assert np.cos(2 * (th[i] - th[j])) < np.cos(np.radians(60)) + 1e-12

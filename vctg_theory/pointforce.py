@@ -202,7 +202,7 @@ class PointForceModel:
         ``Rv``, as :meth:`response` does after the sector sums)."""
         q, f = self.q, self.f_unit
         if rotation is not None:
-            Q = np.asarray(rotation[0], float)
+            Q = self._rotation(rotation)[0]
             q, f = q @ Q, f @ Q
         G = green(q)
         if G.shape != (self.q.shape[0], self.n, self.dim):
@@ -218,4 +218,16 @@ class PointForceModel:
         ``Rv G(q Q) Q^T`` (:meth:`vctg_theory.fit.ClassSpec.green`); the rotations are applied to
         the ``[m, d]`` force and the ``[n_theta, n]`` sector sums instead of ``m`` matrices."""
         out = 2 * (self.S @ self.fourier_stress(green, F, rotation)).real / self.V
-        return out if rotation is None else out @ np.asarray(rotation[1], float).T
+        return out if rotation is None else out @ self._rotation(rotation)[1].T
+
+    def _rotation(self, rotation):
+        """``(Q [d, d], Rv [n, n])`` checked (ValueError naming the expected form)."""
+        try:
+            Q, Rv = (np.asarray(r, float) for r in rotation)
+        except (TypeError, ValueError):
+            raise ValueError(f"rotation must be a pair (Q [{self.dim}, {self.dim}], Rv [{self.n}, {self.n}])") from None
+        if Q.shape != (self.dim, self.dim) or Rv.shape != (self.n, self.n) \
+                or not np.allclose(Q @ Q.T, np.eye(self.dim), atol=1e-10):
+            raise ValueError(f"rotation must be (Q, Rv) with Q a ({self.dim}, {self.dim}) rotation and Rv "
+                             f"({self.n}, {self.n}); got shapes {Q.shape}, {Rv.shape}")
+        return Q, Rv

@@ -316,7 +316,7 @@ def select_class(data: CorrelationData, classes=None, q_max=None, response: Resp
             if key not in general:
                 general[key] = fit(ClassSpec("general", dim, False, spec.screened), terms, profile=False,
                                    nu_ref=nu_ref, tolerances=tolerances)
-            init = [{**b, **{a: 0.0 for a in spec.angles}} for b in (init or [])]
+            init = list(init or [])      # starts_from's points are in their own axes (angles 0)
             init.extend(general_starts(spec, terms, nu_ref=nu_ref, tolerances=tolerances, general=general[key]))
             starts = [{}]
         f = fit(spec, terms, init=init or None, starts=starts, profile=profile, nu_ref=nu_ref,

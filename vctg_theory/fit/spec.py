@@ -30,7 +30,7 @@ from ..moduli import class_names, moduli
 from ..stable import divergence_operator
 from ..voigt import R_weights, check_dim, stress_to_voigt, voigt_size, voigt_to_stress
 
-__all__ = ["ClassSpec", "as_spec", "iso_from_K_nu", "K_nu_from_iso", "transverse_basis",
+__all__ = ["ClassSpec", "as_spec", "iso_from_K_nu", "K_nu_from_iso", "transverse_basis", "rotate_compliance",
            "voigt_rotation", "fitter_classes", "screening_envelope", "NU_MIN", "NU_MAX", "ELL2"]
 
 NU_MIN, NU_MAX = -0.999, 0.5
@@ -60,6 +60,13 @@ def voigt_rotation(Q) -> np.ndarray:
     d = Q.shape[0]
     n = voigt_size(d)
     return np.stack([stress_to_voigt(Q @ voigt_to_stress(e) @ Q.T) for e in np.eye(n)], 1)
+
+
+def rotate_compliance(L, Rv, dim) -> np.ndarray:
+    """``Lambda^{-1}`` ``L [n, n]`` (Voigt, tensor components) in axes turned by the Voigt
+    rotation ``Rv``: rotated through ``W = L R^-1`` as ``W -> Rv W Rv^T``."""
+    w = R_weights(dim)
+    return (Rv @ (L / w[None, :]) @ Rv.T) * w[None, :]
 
 
 def _rot2(t):
@@ -163,11 +170,10 @@ class ClassSpec:
     def _invariant_about_z(self) -> bool:
         """True when rotations about z by generic angles leave every ``Lambda^{-1}`` of the class
         unchanged (checked on ``basis`` through the same Voigt rotation :meth:`voigt_matrix` uses)."""
-        w = R_weights(self.dim)
         for t in (0.37, 1.91):
             Rv = voigt_rotation(_euler_zyz(t, 0.0, 0.0))
             for B in self.basis:
-                if not np.allclose((Rv @ (B / w[None, :]) @ Rv.T) * w[None, :], B, rtol=0, atol=1e-12):
+                if not np.allclose(rotate_compliance(B, Rv, 3), B, rtol=0, atol=1e-12):
                     return False
         return True
 
@@ -241,9 +247,7 @@ class ClassSpec:
         Q = self.Q(p)
         if Q is None:
             return L
-        w = R_weights(self.dim)     # rotate through W = L R^-1: W -> Rv W Rv^T
-        Rv = voigt_rotation(Q)
-        return (Rv @ (L / w[None, :]) @ Rv.T) * w[None, :]
+        return rotate_compliance(L, voigt_rotation(Q), self.dim)
 
     def feasible(self, p) -> bool:
         """True when the action ``sym(R Lambda)`` at ``p`` is positive definite and finite."""
@@ -307,12 +311,16 @@ class ClassSpec:
         degrees apart (the axis angle, sign-blind, for an axial class; else the angle of
         ``Q1^T Q2``): a sheared packing's ``Lambda^{-1}`` has a good approximation about each
         principal stress direction, each with its own class parameters."""
-        if not self.rotated:
-            return self.project(L)
         L = np.asarray(L, float)
-        w = R_weights(self.dim)
+        n = voigt_size(self.dim)
+        if L.shape != (n, n) or not np.all(np.isfinite(L)):
+            raise ValueError(f"L must be a finite ({n}, {n}) Lambda^-1 (Voigt), got shape {L.shape}")
+        if int(k) != k or k < 1 or int(n_axes) != n_axes or n_axes < 1:
+            raise ValueError(f"k and n_axes must be positive integers, got k={k!r}, n_axes={n_axes!r}")
+        if not self.rotated:
+            return [self.project(L)]
         A = self.basis.reshape(self.basis.shape[0], -1).T
-        zero = self.m.numeric(**{k: 0.0 for k in self.m.params}).ravel()
+        zero = self.m.numeric(**{nm: 0.0 for nm in self.m.params}).ravel()
         if self.dim == 2:
             angles = [{"theta0": t} for t in np.linspace(-np.pi / 2, np.pi / 2, 180, endpoint=False)]
         else:
@@ -325,20 +333,19 @@ class ClassSpec:
         scored = []
         for ang in angles:
             Q = self.Q(ang)
-            Rv = voigt_rotation(Q.T)            # lab -> class frame
-            Lc = ((Rv @ (L / w[None, :]) @ Rv.T) * w[None, :]).ravel()
+            Lc = rotate_compliance(L, voigt_rotation(Q.T), self.dim).ravel()     # lab -> class frame
             x, *_ = np.linalg.lstsq(A, Lc - zero, rcond=None)
             scored.append((float(np.sum((A @ x + zero - Lc) ** 2)), x, ang, Q))
         scored.sort(key=lambda t: t[0])
         cos_sep = math.cos(math.radians(separation))
 
         def far(Q1, Q2):
-            if self.dim == 3 and self.axial:
+            if self.dim == 2:       # orientations mod pi: 2 x the angle between them
+                return math.cos(2 * math.atan2(Q1[1, 0], Q1[0, 0]) - 2 * math.atan2(Q2[1, 0], Q2[0, 0])) \
+                    < math.cos(math.radians(2 * separation))
+            if self.axial:          # sign-blind axes
                 return abs(float(Q1[:, 2] @ Q2[:, 2])) < cos_sep
-            return (np.trace(Q1.T @ Q2) - (self.dim - 2)) / 2 < cos_sep if self.dim == 3 else \
-                abs(math.cos(2 * math.atan2(Q1[1, 0] * Q2[0, 0] - Q1[0, 0] * Q2[1, 0],
-                                            Q1[0, 0] * Q2[0, 0] + Q1[1, 0] * Q2[1, 0]))) < math.cos(
-                                                math.radians(2 * separation))
+            return (np.trace(Q1.T @ Q2) - 1) / 2 < cos_sep      # the angle of Q1^T Q2
         kept = []
         for t in scored:
             if all(far(t[3], u[3]) for u in kept):
