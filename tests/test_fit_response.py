@@ -1,9 +1,13 @@
 """Response-only fits (fit_response): the stress response does not see the scale of
 Lambda^-1, so one scale parameter is held; the rest is recovered from synthetic responses."""
+import dataclasses
+
 import numpy as np
 import pytest
 
 from vctg_theory import moduli
+from vctg_theory.fit.result import FitResult
+from vctg_theory.moduli import NotPositiveDefinite
 from vctg_theory.fit import (ClassSpec, K_nu_from_iso, ResponseTerm, fit_response, response_scale_param,
                              synthetic_correlation_data, synthetic_response_data)
 
@@ -63,3 +67,22 @@ def test_fit_response_bad_input():
         fit_response(rd, ClassSpec("isotropic", 2, screened=True), n_max=8)
     with pytest.raises(ValueError, match="is 3D but the data are 2D"):
         fit_response(rd, ClassSpec("isotropic", 3), n_max=8)
+
+
+def test_an_optimum_on_the_positive_definite_boundary_gets_a_note_not_a_crash():
+    """A response fit can end where Lambda^-1 is barely positive definite (a 2D sheared
+    packing's rectangular fit ended at L33 = 0.027 beside L11 ~ 1e5); the Fisher covariance's
+    central difference then steps outside, which raised from deep in the Green's function.
+    Now: no Fisher covariance, a note that says why, and the deviance kept."""
+    rd = synthetic_response_data(moduli("rectangular", 2), RECT2, rel_noise=0.02, seed=3, n_max=16)
+    r = fit_response(rd, "rectangular", init=dict(RECT2), n_max=16, profile=False)
+    edge = dict(r.optimum.params, L33=0.4e-9)        # step 1e-6 x 1e-3: the lower point has L33 < 0
+    spec = r.optimum.spec
+    spec.m.effective_compliance(**spec.values(edge))               # the point itself is feasible
+    with pytest.raises(NotPositiveDefinite):
+        spec.m.effective_compliance(**spec.values(dict(edge, L33=-0.6e-9)))
+    res = FitResult.from_optimum(dataclasses.replace(r.optimum, params=edge), profile=False)
+    assert res.covar_model_method != "fisher"
+    assert any("no Fisher covariance" in n and "boundary" in n for n in res.notes)
+    assert res.deviance == r.optimum.deviance
+    assert isinstance(NotPositiveDefinite("x"), ValueError)     # callers catching ValueError still do

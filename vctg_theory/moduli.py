@@ -34,7 +34,7 @@ import sympy as sp
 from .voigt import (R_matrix, R_weights, check_dim, tensor_to_voigt_matrix,
                     voigt_matrix_to_tensor, voigt_size)
 
-__all__ = ["ModulusClass", "moduli", "from_matrix", "class_names", "NESTED_CLASSES"]
+__all__ = ["ModulusClass", "moduli", "from_matrix", "class_names", "NESTED_CLASSES", "NotPositiveDefinite"]
 
 
 def _sym(name: str) -> sp.Symbol:
@@ -252,7 +252,7 @@ class ModulusClass:
                 raise ValueError(f"{what}: Voigt matrix has non-finite entries")
             ev = np.linalg.eigvalsh(W)
             if ev.min() <= 1e-13 * np.abs(ev).max():
-                raise ValueError(f"{what}: the action sym(R Lambda) is not positive definite "
+                raise NotPositiveDefinite(f"{what}: the action sym(R Lambda) is not positive definite "
                                  f"(eigenvalues of W = L R^-1: {np.array2string(ev, precision=4)})")
             return W
         return effective_compliance_of(L, self.dim, what=what)
@@ -299,6 +299,11 @@ def _rotation_matrix(rotation, dim: int) -> sp.Matrix:
     return Q
 
 
+class NotPositiveDefinite(ValueError):
+    """The action ``sym(R Lambda)`` of a modulus tensor is not positive definite: the point
+    lies outside the physical region (a ``ValueError``, so callers that check input catch it)."""
+
+
 def effective_compliance_of(L: np.ndarray, dim: int, what: str = "Lambda^{-1}") -> np.ndarray:
     """Numeric ``W = sym(R L^{-1})^{-1}`` ``[n, n]`` for a Voigt ``L``, with a positivity check."""
     n = voigt_size(check_dim(dim))
@@ -315,7 +320,7 @@ def effective_compliance_of(L: np.ndarray, dim: int, what: str = "Lambda^{-1}") 
     M = 0.5 * (RL + RL.T)
     ev = np.linalg.eigvalsh(M)
     if ev.min() <= 1e-13 * np.abs(ev).max():
-        raise ValueError(f"{what}: the action sym(R Lambda) is not positive definite "
+        raise NotPositiveDefinite(f"{what}: the action sym(R Lambda) is not positive definite "
                          f"(eigenvalues {np.array2string(ev, precision=4)})")
     W = np.linalg.inv(M)
     return 0.5 * (W + W.T)

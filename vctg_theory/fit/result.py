@@ -21,6 +21,7 @@ import numpy as np
 
 from ..defaults import SANDWICH_MIN_PACKINGS
 from ..fileio import to_jsonable
+from ..moduli import NotPositiveDefinite
 from ..warnlog import WarningLog
 from .engine import Optimum
 from .spec import ELL2, NU_MAX
@@ -110,7 +111,14 @@ class FitResult:
 
     def _covariances(self):
         opt = self.optimum
-        fisher, sandwich, names = covariances(opt)
+        try:
+            fisher, sandwich, names = covariances(opt)
+        except NotPositiveDefinite as e:
+            # the optimum sits within a finite-difference step of the boundary of positive
+            # definite Lambda: a curvature there is not an error bar
+            self.notes.append("no Fisher covariance: a finite-difference step from the optimum leaves the "
+                              f"region of positive-definite Lambda (the optimum is on its boundary): {e}")
+            fisher, sandwich, names = None, None, opt.free_names
         self.covar_names = names
         if all(t.fisher_exact for t in opt.terms) and fisher is not None:
             self.covar_model, self.covar_model_method = fisher, "fisher"
