@@ -27,6 +27,7 @@ from vctg_sim.packing import jam, relax
 from vctg_theory.fit import ClassSpec, CorrelationData, CorrelationTerm, fit_correlations, synthetic_correlation_data
 from vctg_theory.defaults import SIGNIFICANCE, default_q_max
 from vctg_theory.fit import ResponseData, ResponseTerm, select_class
+from vctg_theory.fit.result import FitResult
 from vctg_theory.fit.spec import iso_from_K_nu, transverse_basis
 from vctg_theory.moduli import moduli
 from vctg_theory.stable import divergence_operator
@@ -184,6 +185,21 @@ def test_rotated_class_recovers_a_known_angle_on_synthetic_data(alpha):
     assert abs(axis_diff(h["theta_stiff"], alpha)) < 3 * h["theta_stiff_err"]
     assert abs(h["a2"] - 12 / 37) < 3 * h["a2_err"]
 
+
+
+def test_harmonic_errors_at_the_positive_definite_boundary_are_none_and_said():
+    """A fit whose optimum lies within a finite-difference step of the boundary of
+    positive-definite Lambda (the 2D selection benchmark's gamma = 0.2 response fit ended at
+    L33 = 0.027 beside L11 ~ 1e5): the harmonics are reported, their errors are None and
+    ``error_method`` says why -- the delta method used to raise from the kernel."""
+    data = synthetic_correlation_data(moduli("rectangular", 2), RECT, grid=16, n_samples=8, q_max=8 * np.pi, seed=5)
+    f = fit_rotated(data, q_max=8 * np.pi, profile=False)
+    assert harmonics_with_errors(f)["a2_err"] is not None
+    edge = FitResult.from_optimum(dataclasses.replace(f.optimum, params=dict(f.params, L33=0.4e-9)), profile=False)
+    assert edge.covar is not None                     # lmfit's covariance is still there to propagate
+    h = harmonics_with_errors(edge)
+    assert np.isfinite(h["a2"]) and h["a2_err"] is None and h["theta_stiff_err"] is None
+    assert "boundary" in h["error_method"]
 
 def test_fit_rotated_beats_the_isotropic_start():
     """The rotated fit from the unrotated optimum and an angle grid, and the fit layer's

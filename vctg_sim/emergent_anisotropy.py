@@ -43,6 +43,7 @@ import numpy as np
 
 from vctg_theory.fit import ClassSpec, CorrelationData, FitResult, fit_correlations
 from vctg_theory.fit.spec import voigt_rotation
+from vctg_theory.moduli import NotPositiveDefinite
 from vctg_theory.voigt import R_weights
 
 __all__ = ["compliance_harmonics", "harmonics_with_errors", "fit_rotated", "gauge_shift", "rotate_correlation_data",
@@ -116,8 +117,15 @@ def harmonics_with_errors(fit: FitResult) -> dict:
     J = np.empty((len(h), len(names)))
     for j, nm in enumerate(names):
         s = _FD_STEP * max(abs(p[nm]), 1e-3)
-        hp = compliance_harmonics(spec, {**p, nm: p[nm] + s})
-        hm = compliance_harmonics(spec, {**p, nm: p[nm] - s})
+        try:
+            hp = compliance_harmonics(spec, {**p, nm: p[nm] + s})
+            hm = compliance_harmonics(spec, {**p, nm: p[nm] - s})
+        except NotPositiveDefinite:
+            # the optimum is within a step of the boundary of positive-definite Lambda: no
+            # derivative there, so no error bar (said, not guessed)
+            out.update({f"{k}_err": None for k in h})
+            out["error_method"] = "none: the optimum is on the boundary of positive-definite Lambda"
+            return out
         for i, k in enumerate(h):
             per = periods[k]
             d = hp[k] - hm[k] if per is None else _angle_diff(hp[k], hm[k], per)
