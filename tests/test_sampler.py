@@ -121,3 +121,16 @@ def test_bad_inputs():
         synthetic_correlation_data(m, ISO2, 8, 2, q_max=1.0)   # below 2 pi / L
     with pytest.raises(ValueError):
         sample_stress_fields(m, ISO2, 8, space="nope")
+
+
+@pytest.mark.parametrize("dim, grid", [(2, 8), (3, 6)])
+def test_synthetic_default_q_max_keeps_no_nyquist_sample(dim, grid):
+    """A Nyquist sample (a component of q at +-pi grid / L) is real, not complex Gaussian,
+    and after a rotation the half-space rule keeps both members of its pair (a Whittle
+    deviance of ~3e4 each): the default q_max stops strictly inside; the points inside stay."""
+    vals = ISO2 if dim == 2 else {"lam": 2.0, "mu": 1.0}
+    d = synthetic_correlation_data(moduli("isotropic", dim), vals, grid, 2, seed=0)
+    nyq = np.pi * grid
+    assert not np.any(np.isclose(np.abs(d.q), nyq, rtol=1e-9))
+    inside = synthetic_correlation_data(moduli("isotropic", dim), vals, grid, 2, seed=0, q_max=nyq * (1 - 1e-6))
+    assert d.q.shape == inside.q.shape

@@ -23,15 +23,19 @@ def synthetic_correlation_data(m, values, grid=32, n_samples=16, q_max=None, see
     ``(1 + ell^2 q^2)^(-1/2)``, so its correlator is ``C(q) / (1 + ell^2 q^2)`` (``ell = 0``:
     the same fields as without it).
 
-    ``q [nq, d]``: lattice points ``0 < |q| <= q_max`` (default the largest sphere inside the
-    grid's Nyquist cube); ``C [nq, n, n]`` complex mean over ``n_samples`` fields of
-    ``sigma(q) sigma(q)^H``; ``C_err`` complex standard error; the per-sample ``C`` when
+    ``q [nq, d]``: lattice points ``0 < |q| <= q_max`` (default: strictly inside the largest
+    sphere in the grid's Nyquist cube, so no Nyquist sample); ``C [nq, n, n]`` complex mean
+    over ``n_samples`` fields of ``sigma(q) sigma(q)^H``; ``C_err`` complex standard error; the per-sample ``C`` when
     ``keep_samples`` (bootstrap, sandwich errors).
     """
     smp = StressFieldSampler(m, values, grid, box)
     qf = smp.q.reshape(-1, smp.dim)
     qn = np.linalg.norm(qf, axis=1)
-    q_max = smp.nyquist_q_max() if q_max is None else float(q_max)
+    if q_max is None:
+        # strictly inside: a Nyquist sample is real, not complex Gaussian, and after a rotation
+        # the half-space rule would keep both members of its pair
+        q_max = smp.nyquist_q_max() * (1 - 1e-9)
+    q_max = float(q_max)
     if not np.isfinite(q_max) or q_max <= 0:
         raise ValueError(f"q_max must be finite and > 0, got {q_max}")
     keep = (qn > 0) & (qn <= q_max * (1 + 1e-12))
