@@ -139,7 +139,7 @@ def tensors(packings) -> dict:
     return out
 
 
-def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max, cls: ClassSpec) -> dict:
+def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max, cls: ClassSpec, sem=None) -> dict:
     """``Lambda`` of class ``cls`` from the correlations against the response of the same
     packings (force images on the cell's lattice): separate and joint fits, the one-Lambda
     likelihood-ratio test ``dev_joint - dev_corr - dev_resp``, and the response's own test
@@ -147,9 +147,12 @@ def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max, cls: ClassSp
     rotated class the general class's fit projected over all orientations); the response and
     joint fits start from it and from each other's optimum, and the separate fits are refitted
     from the joint optimum (they must not end above what it offers them).  The cones about y
-    average the xy-plane mirror asymmetry of simple shear away, so no asymmetry is compared."""
+    average the xy-plane mirror asymmetry of simple shear away, so no asymmetry is compared.
+    ``sem [n_theta, n]``: the response's standard errors when they are known (a calibration's
+    control, ``bench_one_lambda_3d.py``); default their estimate over the packings."""
     protocol = PointForceResponse().protocol
     m, e = mean_sem(per_packing)
+    e = e if sem is None else np.asarray(sem, float)
     resp = ResponseData(protocol.sector_centres(3), m, e, F=1.0, protocol=protocol,
                         n_packings=per_packing.shape[0], h=cell).floored()
     t0 = time.perf_counter()
@@ -179,6 +182,29 @@ def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max, cls: ClassSp
         out.update(axis_corr=cls.Q(rc.params)[:, 2].tolist(), axis_resp=cls.Q(rr.params)[:, 2].tolist(),
                    axis_joint=cls.Q(rj.params)[:, 2].tolist())
     return out
+
+
+def measured_response(st, cfg, g) -> tuple:
+    """The point-force response per unit force of the first ``cfg['response_packings']``
+    jammed packings of the pool at strain ``g`` (``cfg['centres']`` centres each, their mean),
+    measured once and kept under ``st.work / 'response'``: ``(per [P, n_theta, n],
+    unconverged relaxations)``."""
+    paths = [p for p, o in zip(sorted(state_dir(st.work, g).glob("packing_*.npz")), st.ok) if o]
+    rdir = st.work / "response" / f"g{g:.4f}-c{cfg['centres']}"
+    rdir.mkdir(parents=True, exist_ok=True)
+    per, bad = [], 0
+    for pth in paths[: cfg["response_packings"]]:
+        f = rdir / (pth.stem + ".npz")
+        if not f.exists():
+            with st.log:
+                r = response_of(pth, cfg["centres"])
+            if r["ang"] is None:
+                continue
+            write_npz(f, {"ang": r["ang"], "unconverged": r["unconverged"]})
+        with np.load(f) as z:
+            per.append(np.array(z["ang"]))
+            bad += int(z["unconverged"])
+    return np.array(per), bad
 
 
 def run(cfg, tag: str) -> dict:
@@ -234,28 +260,14 @@ def run(cfg, tag: str) -> dict:
     out["response"] = {}
     for g in cfg["response_gammas"]:
         gk = f"{g:.4f}"
-        paths = [p for p, o in zip(sorted(state_dir(st.work, g).glob("packing_*.npz")), st.ok) if o]
-        rdir = st.work / "response" / f"g{gk}-c{cfg['centres']}"
-        rdir.mkdir(parents=True, exist_ok=True)
-        per, bad = [], 0
-        for pth in paths[: cfg["response_packings"]]:
-            f = rdir / (pth.stem + ".npz")
-            if not f.exists():
-                with log:
-                    r = response_of(pth, cfg["centres"])
-                if r["ang"] is None:
-                    continue
-                write_npz(f, {"ang": r["ang"], "unconverged": r["unconverged"]})
-            with np.load(f) as z:
-                per.append(np.array(z["ang"]))
-                bad += int(z["unconverged"])
+        per, bad = measured_response(st, cfg, g)
         q, F = fields[g]
         cell = states[g][0].space if states[g][0].cell is not None else np.eye(3)
         out["response"][gk] = {}
         for cls in XCHECK_CLASSES + ((MONOCLINIC,) if cfg.get("monoclinic") else ()):
             with log:
                 cc = cached(fits_dir / f"xcheck_{cls.label}_g{gk}_{skey(q_max, len(per), cfg['centres'])}.json",
-                            lambda cls=cls: cross_check_3d(CorrelationData.from_fields(q, F), np.array(per), cell,
+                            lambda cls=cls: cross_check_3d(CorrelationData.from_fields(q, F), per, cell,
                                                            q_max, cls))
             cc["unconverged_relaxations"] = bad
             out["response"][gk][cls.label] = cc
