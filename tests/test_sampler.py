@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 from vctg_theory import correlator, moduli
-from vctg_theory.fit import PointForceProtocol, synthetic_correlation_data, synthetic_response_data
+from vctg_theory.fit import (ClassSpec, PointForceProtocol, fit_correlations, model_correlation_data,
+                             synthetic_correlation_data, synthetic_response_data)
+from vctg_theory.fit.data import half_space
 from vctg_theory.sampler import StressFieldSampler, lattice, sample_stress_fields
 from vctg_theory.stable import divergence_operator
 
@@ -134,3 +136,36 @@ def test_synthetic_default_q_max_keeps_no_nyquist_sample(dim, grid):
     assert not np.any(np.isclose(np.abs(d.q), nyq, rtol=1e-9))
     inside = synthetic_correlation_data(moduli("isotropic", dim), vals, grid, 2, seed=0, q_max=nyq * (1 - 1e-6))
     assert d.q.shape == inside.q.shape
+
+
+def test_model_correlation_data_has_the_model_covariance_on_a_sheared_lattice():
+    """Fields drawn on a sheared cell's lattice q = 2 pi h^-T n (which the grid sampler cannot
+    give): the mean of sigma sigma^H over many samples is the class's C(q) (to its s.e.), the
+    stress is transverse (q . sigma = 0), and an isotropic fit recovers K, nu."""
+    spec = ClassSpec("isotropic", 3)
+    p = {"K": 1.3, "nu": 0.3}
+    h = np.array([[1.0, 0.2, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    n = np.stack(np.meshgrid(*[np.arange(-2, 3)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    q = 2 * np.pi * n @ np.linalg.inv(h)                      # rows: (h^-T n)^T
+    q = q[(np.linalg.norm(q, axis=1) > 0) & half_space(q)]
+    d = model_correlation_data(spec, p, q, n_samples=4000, seed=1)
+    C = spec.correlator(q, p)
+    z = np.abs(d.C - C).real / np.maximum(d.C_err.real, 1e-300)
+    assert np.median(z[np.abs(C) > 1e-9 * np.abs(C).max()]) < 1.5
+    S = model_correlation_data(spec, p, q, n_samples=2, seed=1).samples          # [P, nq, n, n]
+    D = divergence_operator(q)                                                  # [nq, d, n]
+    div = np.einsum("qan,pqnm,qbm->pqab", D, S, np.conj(D))                     # E|q . sigma|^2
+    assert np.abs(div).max() < 1e-10 * np.abs(S).max()
+    fit = fit_correlations(model_correlation_data(spec, p, q, n_samples=16, seed=2), spec, profile=False)
+    for k in ("K", "nu"):
+        assert abs(fit.params[k] - p[k]) < 3 * fit.stderr[k]
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.zeros((1, 3)), "non-zero"),
+    (np.array([[1.0, 0, 0], [-1.0, 0, 0]]), "one member"),
+    (np.ones((2, 2)), "shape"),
+])
+def test_model_correlation_data_rejects_bad_lattices(bad, match):
+    with pytest.raises(ValueError, match=match):
+        model_correlation_data(ClassSpec("isotropic", 3), {"K": 1.0, "nu": 0.3}, bad)

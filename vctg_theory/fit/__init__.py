@@ -12,7 +12,8 @@ Layers (each module imports only those above it in this list)::
     fits         fit(spec, terms), fit_correlations, fit_profile, fit_joint, fit_response,
                  make_lmfit_model
     selection    select_class, SelectionResult, check_classes, screening_test (ell = 0 LRT)
-    synthetic    synthetic_correlation_data, synthetic_response_data (data + kernels only)
+    synthetic    synthetic_correlation_data, model_correlation_data (any lattice),
+                 synthetic_response_data (data + kernels only)
 
 The prediction layer (:mod:`vctg_theory` outside this package) never imports it.
 """
@@ -25,7 +26,7 @@ from .selection import (SCREENING_MODES, SelectionResult, check_classes, lrt_p_v
                         screening_test, select_class)
 from .spec import (ELL2, NU_MAX, NU_MIN, ClassSpec, K_nu_from_iso, fitter_classes, iso_from_K_nu,
                    screening_envelope, transverse_basis)
-from .synthetic import synthetic_correlation_data, synthetic_response_data
+from .synthetic import model_correlation_data, synthetic_correlation_data, synthetic_response_data
 from .terms import CorrelationTerm, ProfileTerm, ResponseTerm, Term
 
 __all__ = ["AngularProfileData", "CorrelationData", "PointForceProtocol", "ResponseData",
@@ -35,5 +36,5 @@ __all__ = ["AngularProfileData", "CorrelationData", "PointForceProtocol", "Respo
            "FitResult", "SelectionResult", "check_classes", "select_class", "SCREENING_MODES",
            "lrt_p_value", "screening_line", "screening_test",
            "ELL2", "NU_MAX", "NU_MIN", "ClassSpec", "K_nu_from_iso", "fitter_classes", "iso_from_K_nu",
-           "screening_envelope", "transverse_basis", "synthetic_correlation_data", "synthetic_response_data",
+           "screening_envelope", "transverse_basis", "synthetic_correlation_data", "model_correlation_data", "synthetic_response_data",
            "CorrelationTerm", "ProfileTerm", "ResponseTerm", "Term"]

@@ -10,10 +10,10 @@ from ..kernels import green
 from ..pointforce import PointForceModel, PointForceProtocol
 from ..sampler import StressFieldSampler
 from ..voigt import check_dim
-from .data import CorrelationData, ResponseData
-from .spec import screening_envelope
+from .data import CorrelationData, ResponseData, half_space
+from .spec import ClassSpec, screening_envelope
 
-__all__ = ["synthetic_correlation_data", "synthetic_response_data"]
+__all__ = ["synthetic_correlation_data", "model_correlation_data", "synthetic_response_data"]
 
 
 def synthetic_correlation_data(m, values, grid=32, n_samples=16, q_max=None, seed=None,
@@ -55,6 +55,39 @@ def synthetic_correlation_data(m, values, grid=32, n_samples=16, q_max=None, see
         samples[p] = s[:, :, None] * np.conj(s[:, None, :])
     return CorrelationData.from_samples(qf[keep], samples, box=smp.L, keep_samples=keep_samples)
 
+
+
+def model_correlation_data(spec: ClassSpec, p: dict, q, n_samples: int = 16, seed=None, box: float = 1.0,
+                           keep_samples: bool = True) -> CorrelationData:
+    """Correlation data on any lattice -- a sheared cell's ``q = 2 pi h^-T n``, say, which the
+    grid sampler of :func:`synthetic_correlation_data` cannot give: per sample and point an
+    independent circular complex Gaussian ``sigma(q) [n]`` with covariance ``C(q)`` of
+    ``spec`` at fit coordinates ``p`` (:meth:`ClassSpec.correlator`; ``C`` has rank
+    ``n - d``, so ``sigma = U sqrt(max(w, 0)) z`` from its eigen-decomposition).  That is
+    what the Whittle likelihood assumes of one member of each ``+-q`` pair, so ``q [nq, d]``
+    must hold one member of each pair (:func:`~vctg_theory.fit.data.half_space`) and no
+    ``q = 0``.  Same units as the data the model was fitted to (``box`` passed on)."""
+    if not isinstance(spec, ClassSpec):
+        raise ValueError(f"spec must be a ClassSpec, got {type(spec).__name__}")
+    q = np.asarray(q, float)
+    if q.ndim != 2 or q.shape[1] != spec.dim or q.shape[0] == 0:
+        raise ValueError(f"q must have shape (nq, {spec.dim}) with nq >= 1, got {q.shape}")
+    if not np.all(np.isfinite(q)) or np.any(np.linalg.norm(q, axis=1) == 0):
+        raise ValueError("q must be finite and non-zero (q = 0 carries no fluctuation)")
+    if not np.all(half_space(q)):
+        raise ValueError("q must hold one member of each +-q pair (half_space(q) all True): "
+                         "sigma(-q) = conj sigma(q) is not an independent draw")
+    if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 1:
+        raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
+    C = spec.correlator(q, p)
+    C = 0.5 * (C + np.conj(np.swapaxes(C, -1, -2)))
+    w, U = np.linalg.eigh(C)
+    A = U * np.sqrt(np.maximum(w, 0.0))[:, None, :]                  # C = A A^H
+    rng = np.random.default_rng(seed)
+    nq, n = q.shape[0], C.shape[-1]
+    z = (rng.standard_normal((int(n_samples), nq, n)) + 1j * rng.standard_normal((int(n_samples), nq, n))) / np.sqrt(2)
+    fields = np.einsum("qij,pqj->pqi", A, z)
+    return CorrelationData.from_fields(q, fields, box=box, keep_samples=keep_samples)
 
 def synthetic_response_data(m, values, F=10.0, rel_noise=0.02, protocol: PointForceProtocol | None = None,
                             seed=None, n_max=None, n_packings=16) -> ResponseData:
