@@ -23,7 +23,14 @@ the null hypothesis, at the real data's sizes and noise:
     cross-check's procedure: estimated weights);
   - ``wild``: the real residuals ``r_k`` (packing ``k`` minus the mean) with random signs
     (Rademacher wild bootstrap, times ``sqrt(P / (P - 1))``): the real covariance between
-    sectors and components and the real tails; errors estimated.
+    sectors and components and the real tails; errors estimated;
+  - ``correlated``: Gaussian, full rank, each datum's s.d. the real one and the components of
+    a sector correlated as the real data's pooled correlation (the normal components at
+    +0.41); errors estimated.
+
+``--gls``: the cross-check's response chi^2 with that pooled correlation
+(:meth:`vctg_theory.fit.ResponseData.from_packings`) instead of independent errors -- the
+real statistic and the replicates alike (results ``..._gls``).
 
 Each replicate runs :func:`bench_selection_shear3d.cross_check_3d` as on the real data.  Per
 test (the isotropic class's one-Lambda test, 1 df, and the rotated hexagonal class's, with
@@ -53,7 +60,7 @@ sys.path.insert(0, str(HERE))
 from vctg_theory.defaults import SIGNIFICANCE  # noqa: E402
 from vctg_theory.fileio import write_json  # noqa: E402
 from vctg_theory.fit import ClassSpec, CorrelationData, ResponseData, ResponseTerm, fit_joint  # noqa: E402
-from vctg_theory.fit import synthetic_correlation_data  # noqa: E402
+from vctg_theory.fit import model_correlation_data, synthetic_correlation_data  # noqa: E402
 from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
 from vctg_theory.moduli import moduli  # noqa: E402
 from vctg_theory.stats import mean_sem  # noqa: E402
@@ -63,35 +70,60 @@ from bench_selection_shear3d import AXIAL, CLASSES, CONFIG, ROTATED, cross_check
 
 OUT = HERE / "results"
 ISO = ClassSpec("isotropic", 3)
-NOISE = ("known", "estimated", "wild")
+NOISE = ("known", "estimated", "wild", "correlated")
 SEED0 = 7100
 
 
-def real_data(cfg) -> dict:
-    """The real gamma = 0 correlations and per-packing response, the lattice check, and the
-    null's truth (joint isotropic fit)."""
+def real_data(cfg, gamma: float = 0.0, correlated: bool = False) -> dict:
+    """The real correlations and per-packing response at strain ``gamma``, and the null's
+    truth with a sampler of synthetic correlations: at gamma = 0 the joint isotropic fit, the
+    grid sampler's fields (its 12^3 lattice checked to be the real one); at gamma > 0 the joint
+    rotated hexagonal fit of the real cross-check, fields on the sheared cell's own lattice
+    (:func:`vctg_theory.fit.model_correlation_data`)."""
     st = prepare(cfg, "one-lambda calibration", CLASSES, ROTATED)
-    per, bad = measured_response(st, cfg, 0.0)
-    q, F = st.fields[0.0]
+    per, bad = measured_response(st, cfg, gamma)
+    q, F = st.fields[gamma]
     corr = CorrelationData.from_fields(q, F)
-    synth = synthetic_correlation_data(moduli("isotropic", 3), {"lam": 1.0, "mu": 1.0}, grid=12, n_samples=1,
-                                       q_max=st.q_max, seed=0).select(st.q_max)
-    real_q = corr.select(st.q_max).q
-
-    def rows(a):
-        return a[np.lexsort(np.round(a, 9).T)]
-    if real_q.shape != synth.q.shape or not np.allclose(rows(real_q), rows(synth.q), atol=1e-9):
-        raise RuntimeError("the synthetic lattice (grid 12, box 1) is not the real data's q lattice "
-                           f"({synth.q.shape[0]} vs {real_q.shape[0]} points)")
+    pk = st.states[gamma][0]
+    cell = pk.space if pk.cell is not None else np.eye(3)
     protocol = PointForceResponse().protocol
-    m, e = mean_sem(per)
-    resp = ResponseData(protocol.sector_centres(3), m, e, F=1.0, protocol=protocol, n_packings=per.shape[0],
-                        h=np.eye(3)).floored()
-    truth = fit_joint(corr, resp, ISO, q_max=st.q_max, profile=False)
-    lam, mu = iso_from_K_nu(truth.params["K"], truth.params["nu"], 3)
-    return {"st": st, "per": per, "unconverged": bad, "corr": corr, "resp": resp,
-            "truth": {"lam": float(lam), "mu": float(mu)},
-            "truth_params": {k: float(truth.params[k]) for k in ("K", "nu")}}
+    if correlated:
+        resp = ResponseData.from_packings(per, 1.0, protocol, h=cell)
+    else:
+        m, e = mean_sem(per)
+        resp = ResponseData(protocol.sector_centres(3), m, e, F=1.0, protocol=protocol, n_packings=per.shape[0],
+                            h=cell).floored()
+    gls = "gls_" if correlated else ""
+    out = {"st": st, "correlated": correlated, "gamma": gamma, "per": per, "unconverged": bad, "corr": corr, "resp": resp, "cell": cell}
+    if gamma == 0.0:
+        synth = synthetic_correlation_data(moduli("isotropic", 3), {"lam": 1.0, "mu": 1.0}, grid=12, n_samples=1,
+                                           q_max=st.q_max, seed=0).select(st.q_max)
+        real_q = corr.select(st.q_max).q
+
+        def rows(a):
+            return a[np.lexsort(np.round(a, 9).T)]
+        if real_q.shape != synth.q.shape or not np.allclose(rows(real_q), rows(synth.q), atol=1e-9):
+            raise RuntimeError("the synthetic lattice (grid 12, box 1) is not the real data's q lattice "
+                               f"({synth.q.shape[0]} vs {real_q.shape[0]} points)")
+        truth = fit_joint(corr, resp, ISO, q_max=st.q_max, profile=False)
+        lam, mu = iso_from_K_nu(truth.params["K"], truth.params["nu"], 3)
+        values = {"lam": float(lam), "mu": float(mu)}
+        out.update(truth_spec=ISO, truth=values, truth_params={k: float(truth.params[k]) for k in ("K", "nu")},
+                   key=skey(st.q_max, per.shape[0], cfg["centres"], values, SEED0), prefix=gls,
+                   draw_corr=lambda seed: synthetic_correlation_data(
+                       moduli("isotropic", 3), values, grid=12, n_samples=corr.n_packings, q_max=st.q_max,
+                       seed=seed, keep_samples=False))
+    else:
+        base = skey(st.q_max, per.shape[0], cfg["centres"], gamma, SEED0)
+        xc = cached(st.work / "one_lambda" / f"real_{gls}g{gamma:.4f}_{AXIAL.label}_{base}.json",
+                    lambda: cross_check_3d(corr, per, cell, st.q_max, AXIAL, correlated=correlated))
+        tp = {k: float(v) for k, v in xc["params_joint"].items()}
+        q_sel = corr.select(st.q_max).q
+        out.update(truth_spec=AXIAL, truth=tp, truth_params=tp, real_xcheck=xc,
+                   key=skey(base, tp), prefix=f"{gls}g{gamma:.4f}_",
+                   draw_corr=lambda seed: model_correlation_data(AXIAL, tp, q_sel, corr.n_packings, seed,
+                                                                 keep_samples=False))
+    return out
 
 
 def draw_response(kind: str, model, per, rng) -> tuple:
@@ -102,6 +134,11 @@ def draw_response(kind: str, model, per, rng) -> tuple:
     if kind in ("known", "estimated"):
         draws = model[None] + s[None] * rng.standard_normal(per.shape)
         return draws, (s / math.sqrt(P) if kind == "known" else None)
+    if kind == "correlated":
+        # Gaussian, full rank, with the real data's pooled within-sector correlation
+        R = ResponseData.from_packings(per, 1.0, PointForceResponse().protocol).component_corr
+        noise = rng.standard_normal(per.shape) @ np.linalg.cholesky(R).T
+        return model[None] + s[None] * noise, None
     if kind == "wild":
         r = per - per.mean(0, keepdims=True)
         signs = rng.choice((-1.0, 1.0), size=(P,) + (1,) * (per.ndim - 1))
@@ -112,13 +149,12 @@ def draw_response(kind: str, model, per, rng) -> tuple:
 def replicate(cls: ClassSpec, kind: str, s: int, rd: dict) -> dict:
     st, per = rd["st"], rd["per"]
     # the same seed for every noise model: known and estimated see the same draws
-    corr = synthetic_correlation_data(moduli("isotropic", 3), rd["truth"], grid=12, n_samples=rd["corr"].n_packings,
-                                      q_max=st.q_max, seed=SEED0 + s, keep_samples=False)
-    model = ResponseTerm(rd["resp"]).model(ISO, rd["truth_params"])
+    corr = rd["draw_corr"](SEED0 + s)
+    model = ResponseTerm(rd["resp"]).model(rd["truth_spec"], rd["truth_params"])
     # its own stream: the field sampler draws from default_rng(seed), and the response noise
     # must not reuse those numbers (it made the two data sets agree: one-Lambda mean 0.02)
     draws, sem = draw_response(kind, model, per, np.random.default_rng([SEED0 + s, 1]))
-    cc = cross_check_3d(corr, draws, np.eye(3), st.q_max, cls, sem=sem)
+    cc = cross_check_3d(corr, draws, rd["cell"], st.q_max, cls, sem=sem, correlated=rd["correlated"])
     return {"seed": SEED0 + s, "consistency_lrt": cc["consistency_lrt"],
             "response_iso_vs_class": cc["response_iso_vs_class"], "time_s": cc["time_s"]}
 
@@ -141,27 +177,30 @@ def summary(stat: np.ndarray, df: int, real: float | None) -> dict:
     return out
 
 
-def run(cfg, tag: str, n_iso: int, n_rot: int) -> dict:
+def run(cfg, tag: str, n_iso: int, n_rot: int, gamma: float = 0.0, kinds=NOISE, correlated: bool = False) -> dict:
     t0 = time.perf_counter()
-    rd = real_data(cfg)
-    st = rd["st"]
+    rd = real_data(cfg, gamma, correlated)
+    st, key, pre = rd["st"], rd["key"], rd["prefix"]
     work = st.work / "one_lambda"
-    key = skey(st.q_max, rd["per"].shape[0], cfg["centres"], rd["truth"], SEED0)
     real = {}
-    for cls in (ISO, AXIAL):
-        real[cls.label] = cached(work / f"real_{cls.label}_{key}.json",
-                                 lambda cls=cls: cross_check_3d(rd["corr"], rd["per"], np.eye(3), st.q_max, cls))
+    # at gamma > 0 the isotropic class is rejected outright: only the rotated class's test
+    classes = ((ISO, n_iso), (AXIAL, n_rot)) if gamma == 0.0 else ((AXIAL, n_rot),)
+    for cls, _ in classes:
+        real[cls.label] = rd["real_xcheck"] if gamma != 0.0 else cached(
+            work / f"real_{pre}{cls.label}_{key}.json",
+            lambda cls=cls: cross_check_3d(rd["corr"], rd["per"], rd["cell"], st.q_max, cls, correlated=correlated))
         lrt = real[cls.label]["consistency_lrt"]
-        print(f"[{tag}] real gamma 0, {cls.label}: one-Lambda dd {lrt['delta_deviance']:.2f} on {lrt['df']} df, "
+        print(f"[{tag}] real gamma {gamma}, {cls.label}: one-Lambda dd {lrt['delta_deviance']:.2f} on {lrt['df']} df, "
               f"p {lrt['p_value']:.3g}", flush=True)
-    jobs = [(cls, kind, s) for cls, n in ((ISO, n_iso), (AXIAL, n_rot)) for s in range(n) for kind in NOISE]
+    jobs = [(cls, kind, s) for cls, n in classes for s in range(n) for kind in kinds]
     recs = {}
     with tqdm(jobs, desc="replicates", unit="fit", file=sys.stderr) as bar:
         for cls, kind, s in bar:
             bar.set_postfix_str(f"{cls.label} {kind} {s}")
             recs.setdefault((cls.label, kind), []).append(cached(
-                work / f"rep_{cls.label}_{kind}_{s}_{key}.json", lambda: replicate(cls, kind, s, rd)))
-    out = {"tag": tag, "config": cfg, "alpha": SIGNIFICANCE, "q_max": st.q_max,
+                work / f"rep_{pre}{cls.label}_{kind}_{s}_{key}.json", lambda: replicate(cls, kind, s, rd)))
+    out = {"tag": tag, "gamma": gamma, "response_errors": "within-sector correlation pooled" if correlated
+           else "independent", "config": cfg, "alpha": SIGNIFICANCE, "q_max": st.q_max,
            "n_response_packings": int(rd["per"].shape[0]), "n_corr_packings": int(rd["corr"].n_packings),
            "truth": rd["truth"], "truth_K_nu": rd["truth_params"], "unconverged_relaxations": rd["unconverged"],
            "response_per_packing_sd_over_mean_abs": float(np.median(rd["per"].std(0, ddof=1) / np.abs(rd["per"]).mean(0))),
@@ -196,7 +235,7 @@ def plot(out, path):
     labels = sorted({k.split("/")[0] for k in out["tests"]})
     fig, axes = plt.subplots(1, len(labels), figsize=(5.2 * len(labels), 4.2), squeeze=False)
     for ax, label in zip(axes[0], labels):
-        for kind, c in zip(NOISE, ("C0", "C1", "C2")):
+        for kind, c in zip(NOISE, ("C0", "C1", "C2", "C4")):
             t = out["tests"].get(f"{label}/{kind}")
             if t is None:
                 continue
@@ -208,7 +247,7 @@ def plot(out, path):
         o = next(iter(out["tests"][k]["one_lambda"] for k in out["tests"] if k.startswith(label + "/")))
         ax.axhline(o["df"], color="k", lw=1, label=f"df = {o['df']}")
         ax.axhline(o["chi2_quantile_1_minus_alpha"], color="k", ls="--", lw=1, label="chi2 99% quantile")
-        ax.axhline(o["real"], color="C3", lw=2, label=f"real gamma 0: {o['real']:.1f}")
+        ax.axhline(o["real"], color="C3", lw=2, label=f"real gamma {out.get('gamma', 0.0)}: {o['real']:.1f}")
         ax.set_xticks(range(len(NOISE)), NOISE)
         ax.set_title(f"one-Lambda LRT, {label} (dotted: replicates' 99% quantile)", fontsize=9)
         ax.set_ylabel("delta deviance")
@@ -223,16 +262,29 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--replicates", type=int, default=40, help="replicates per noise model, isotropic test")
     ap.add_argument("--rotated", type=int, default=8, help="replicates per noise model, rotated hexagonal test")
+    ap.add_argument("--gamma", type=float, default=0.0,
+                    help="strain of the real data (one of the benchmark's response_gammas); > 0: the "
+                         "rotated hexagonal test only, its null the joint rotated hexagonal fit")
+    ap.add_argument("--kinds", default=",".join(NOISE), help=f"noise models, comma-separated, of {NOISE}")
+    ap.add_argument("--gls", action="store_true", help="the response chi^2 with the pooled component correlation")
     ap.add_argument("--replot", action="store_true")
     a = ap.parse_args(argv)
+    kinds = tuple(k for k in a.kinds.split(",") if k)
     if a.replicates < 2 or a.rotated < 0:
         ap.error("--replicates must be >= 2 and --rotated >= 0")
+    if not kinds or any(k not in NOISE for k in kinds):
+        ap.error(f"--kinds must be a comma-separated subset of {NOISE}, got {a.kinds!r}")
     name = "quick" if a.quick else "full"
-    stem = OUT / ("bench_one_lambda_3d" + ("_quick" if a.quick else ""))
+    if a.gamma not in CONFIG[name]["gammas"]:
+        ap.error(f"--gamma must be one of {CONFIG[name]['gammas']}, got {a.gamma}")
+    if a.gamma != 0.0 and a.rotated < 2:
+        ap.error("--gamma > 0 tests the rotated class only: give --rotated >= 2")
+    stem = OUT / ("bench_one_lambda_3d" + ("_quick" if a.quick else "") + (f"_g{a.gamma:.4f}" if a.gamma else "")
+                 + ("_gls" if a.gls else ""))
     if a.replot:
         plot(json.loads(stem.with_suffix(".json").read_text()), stem.with_suffix(".png"))
         return
-    out = run(CONFIG[name], name, a.replicates, a.rotated)
+    out = run(CONFIG[name], name, a.replicates, a.rotated, a.gamma, kinds, a.gls)
     OUT.mkdir(exist_ok=True)
     write_json(stem.with_suffix(".json"), out)
     plot(out, stem.with_suffix(".png"))

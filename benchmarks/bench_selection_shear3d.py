@@ -139,7 +139,8 @@ def tensors(packings) -> dict:
     return out
 
 
-def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max, cls: ClassSpec, sem=None) -> dict:
+def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max, cls: ClassSpec, sem=None,
+                   correlated: bool = False) -> dict:
     """``Lambda`` of class ``cls`` from the correlations against the response of the same
     packings (force images on the cell's lattice): separate and joint fits, the one-Lambda
     likelihood-ratio test ``dev_joint - dev_corr - dev_resp``, and the response's own test
@@ -149,12 +150,21 @@ def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max, cls: ClassSp
     from the joint optimum (they must not end above what it offers them).  The cones about y
     average the xy-plane mirror asymmetry of simple shear away, so no asymmetry is compared.
     ``sem [n_theta, n]``: the response's standard errors when they are known (a calibration's
-    control, ``bench_one_lambda_3d.py``); default their estimate over the packings."""
+    control, ``bench_one_lambda_3d.py``); default their estimate over the packings.
+    ``correlated``: the response chi^2 with the components' correlation within a sector
+    pooled over sectors (:meth:`ResponseData.from_packings`; ``bench_one_lambda_3d.py``
+    measured what treating them as independent does to the test)."""
     protocol = PointForceResponse().protocol
-    m, e = mean_sem(per_packing)
-    e = e if sem is None else np.asarray(sem, float)
-    resp = ResponseData(protocol.sector_centres(3), m, e, F=1.0, protocol=protocol,
-                        n_packings=per_packing.shape[0], h=cell).floored()
+    if correlated:
+        resp = ResponseData.from_packings(per_packing, 1.0, protocol, h=cell)
+        if sem is not None:
+            resp = ResponseData(resp.theta, resp.value, np.asarray(sem, float), 1.0, protocol, resp.n_packings,
+                                resp.h, resp.component_corr).floored()
+    else:
+        m, e = mean_sem(per_packing)
+        e = e if sem is None else np.asarray(sem, float)
+        resp = ResponseData(protocol.sector_centres(3), m, e, F=1.0, protocol=protocol,
+                            n_packings=per_packing.shape[0], h=cell).floored()
     t0 = time.perf_counter()
     rc = fit_correlations(corr, cls, q_max=q_max, profile=False)
     rr = fit_response(resp, cls, init=dict(rc.params), starts=[{}], profile=False)
@@ -169,6 +179,8 @@ def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max, cls: ClassSp
     dd = rj.deviance - rc.deviance - rr.deviance
     df = rc.nfree + rr.nfree - rj.nfree
     out = {"class": cls.label, "n_response_packings": int(per_packing.shape[0]), "n_data": int(resp.value.size),
+           "response_errors": "within-sector correlation pooled" if correlated else "independent",
+           "component_corr": None if resp.component_corr is None else resp.component_corr.tolist(),
            "consistency_lrt": {"delta_deviance": float(dd), "df": int(df),
                                "p_value": float(stats.chi2.sf(max(dd, 0.0), df)),
                                "dev_corr": rc.deviance, "dev_resp": rr.deviance, "dev_joint": rj.deviance,
@@ -177,6 +189,7 @@ def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max, cls: ClassSp
                                      "p_value": float(stats.chi2.sf(max(ri.deviance - rr.deviance, 0.0),
                                                                     rr.nfree - ri.nfree))},
            "L_corr": rc.voigt_matrix.tolist(), "L_resp": rr.voigt_matrix.tolist(), "L_joint": rj.voigt_matrix.tolist(),
+           "params_joint": {k: float(v) for k, v in rj.params.items()},
            "time_s": time.perf_counter() - t0}
     if cls.rotated:
         out.update(axis_corr=cls.Q(rc.params)[:, 2].tolist(), axis_resp=cls.Q(rr.params)[:, 2].tolist(),

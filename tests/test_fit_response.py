@@ -8,7 +8,8 @@ import pytest
 from vctg_theory import moduli
 from vctg_theory.fit.result import FitResult
 from vctg_theory.moduli import NotPositiveDefinite
-from vctg_theory.fit import (ClassSpec, K_nu_from_iso, ResponseTerm, fit_response, response_scale_param,
+from vctg_theory.stats import mean_sem
+from vctg_theory.fit import (ClassSpec, K_nu_from_iso, ResponseData, ResponseTerm, fit_response, response_scale_param,
                              synthetic_correlation_data, synthetic_response_data)
 
 ISO2 = dict(lam=3.0, mu=1.0)
@@ -86,3 +87,59 @@ def test_an_optimum_on_the_positive_definite_boundary_gets_a_note_not_a_crash():
     assert any("no Fisher covariance" in n and "boundary" in n for n in res.notes)
     assert res.deviance == r.optimum.deviance
     assert isinstance(NotPositiveDefinite("x"), ValueError)     # callers catching ValueError still do
+
+
+def _packings_with_correlated_components(rng, P=8, rho=0.6, dim=3, n_max=6):
+    """Per-packing responses: the isotropic theory's plus Gaussian noise whose normal
+    components correlate at ``rho`` within a sector (s.d. 0.5 x the median |response|)."""
+    rd = synthetic_response_data(moduli("isotropic", dim), ISO3 if dim == 3 else ISO2, rel_noise=0.0, n_max=n_max)
+    n = rd.value.shape[1]
+    R = np.eye(n)
+    k = dim                                    # the normal components come first (Voigt)
+    R[:k, :k] = rho + (1 - rho) * np.eye(k)
+    s = 0.5 * np.median(np.abs(rd.value))
+    noise = s * rng.standard_normal((P,) + rd.value.shape) @ np.linalg.cholesky(R).T
+    return rd, rd.value[None] + noise, R
+
+
+def test_response_from_packings_pools_the_component_correlation():
+    """from_packings: without ``correlated`` it is the mean, the s.e. over packings and the
+    floor (the old route, exactly); with it the pooled correlation recovers the true one
+    (40 packings x 24 sectors: 936 dof, s.e. ~0.03) and has a unit diagonal."""
+    rng = np.random.default_rng(4)
+    rd, per, R = _packings_with_correlated_components(rng, P=40)
+    plain = ResponseData.from_packings(per, 10.0, rd.protocol, correlated=False)
+    m, e = mean_sem(per)
+    old = ResponseData(rd.theta, m, e, 10.0, rd.protocol, 40).floored()
+    assert plain.component_corr is None
+    assert np.array_equal(plain.value, old.value) and np.array_equal(plain.err, old.err)
+    corr = ResponseData.from_packings(per, 10.0, rd.protocol)
+    assert np.allclose(np.diag(corr.component_corr), 1.0)
+    assert np.abs(corr.component_corr - R).max() < 0.12
+    with pytest.raises(ValueError, match="per_packing"):
+        ResponseData.from_packings(per[:2], 10.0, rd.protocol)
+    with pytest.raises(ValueError, match="correlation matrix"):
+        ResponseData(rd.theta, m, e, 10.0, rd.protocol, 40, component_corr=2 * np.eye(6))
+
+
+def test_correlated_response_chi2_is_the_block_covariance_quadratic_form():
+    """Two routes: the term's whitened residual's norm equals r^T C^-1 r with C the
+    block-diagonal covariance (sector blocks D R D) built in full; with R = 1 the term is the
+    independent one."""
+    rng = np.random.default_rng(5)
+    rd, per, _ = _packings_with_correlated_components(rng)
+    data = ResponseData.from_packings(per, 10.0, rd.protocol)
+    spec, p = ClassSpec("isotropic", 3), {"K": 1.0, "nu": 0.27}
+    t = ResponseTerm(data, n_max=6)
+    r = (data.value - t.model(spec, p)).ravel()
+    D = data.err.ravel()
+    C = np.zeros((r.size, r.size))
+    n = data.value.shape[1]
+    for i in range(data.value.shape[0]):
+        sl = slice(i * n, (i + 1) * n)
+        C[sl, sl] = D[sl, None] * data.component_corr * D[None, sl]
+    assert np.isclose(np.sum(t.residual(spec, p) ** 2), r @ np.linalg.solve(C, r), rtol=1e-10)
+    ident = ResponseData(data.theta, data.value, data.err, 10.0, data.protocol, 8, component_corr=np.eye(n))
+    plain = ResponseData(data.theta, data.value, data.err, 10.0, data.protocol, 8)
+    assert np.allclose(ResponseTerm(ident, n_max=6).residual(spec, p), ResponseTerm(plain, n_max=6).residual(spec, p),
+                       rtol=1e-12, atol=0)

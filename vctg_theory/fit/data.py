@@ -224,6 +224,11 @@ class ResponseData:
     ``protocol`` (:class:`PointForceProtocol`, its ``n_theta`` must equal ``nt``), ``n_packings``,
     ``h``: the packings' periodic cell ``[d, d]`` (columns the cell vectors, box units; None:
     the cube of side ``protocol.box``), whose lattice the model's force images sit on.
+    ``component_corr [n, n]``: the correlation between the ``n`` components of one sector's
+    response, the same in every sector (:meth:`from_packings` pools it over sectors); None:
+    independent errors.  Why: the normal components share a sector's contact forces, and on
+    3D N = 512 packings their errors correlate at +0.41 -- treated as independent, the
+    response chi^2 understates the noise along a pressure-like change of the model.
     """
     theta: np.ndarray
     value: np.ndarray
@@ -232,6 +237,7 @@ class ResponseData:
     protocol: PointForceProtocol = field(default_factory=PointForceProtocol)
     n_packings: int = 1
     h: np.ndarray | None = None
+    component_corr: np.ndarray | None = None
 
     def __post_init__(self):
         self.theta = np.asarray(self.theta, float)
@@ -251,10 +257,49 @@ class ResponseData:
             raise ValueError(f"n_packings must be a positive integer, got {self.n_packings!r}")
         if self.h is not None:
             self.h = check_cell_matrix(self.h, self.dim)
+        if self.component_corr is not None:
+            R = np.asarray(self.component_corr, float)
+            n = self.value.shape[1]
+            if R.shape != (n, n) or not np.all(np.isfinite(R)) or not np.allclose(R, R.T, atol=1e-12):
+                raise ValueError(f"component_corr must be a finite symmetric ({n}, {n}) matrix, got shape {R.shape}")
+            if not np.allclose(np.diag(R), 1.0, atol=1e-9) or np.linalg.eigvalsh(R).min() <= 1e-9:
+                raise ValueError("component_corr must be a correlation matrix: unit diagonal, positive definite")
+            if not np.all(np.isfinite(self.err)) or np.any(self.err <= 0):
+                raise ValueError("component_corr needs a finite, positive err in every sector and component")
+            self.component_corr = R
 
     @property
     def dim(self) -> int:
         return 2 if self.value.shape[1] == 3 else 3
+
+    @classmethod
+    def from_packings(cls, per_packing, F: float, protocol: PointForceProtocol, h=None,
+                      error_floor: float = RESPONSE_ERROR_FLOOR, correlated: bool = True) -> "ResponseData":
+        """From the responses of single packings ``per_packing [P, n_theta, n]`` (each to the
+        total force ``F``): their mean, its standard error over the packings (floored as in
+        :meth:`floored`) and, with ``correlated``, the components' correlation within a sector
+        pooled over the sectors (``(P - 1) n_theta`` degrees of freedom: from 8 packings a
+        sector's own 6 x 6 correlation is noise, the pooled one is not)."""
+        a = np.asarray(per_packing, float)
+        if a.ndim != 3 or a.shape[0] < 3 or a.shape[2] not in (3, 6):
+            raise ValueError(f"per_packing must have shape (P >= 3, n_theta, 3 or 6), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("per_packing must be finite")
+        P = a.shape[0]
+        m, sd = a.mean(0), a.std(0, ddof=1)
+        R = None
+        if correlated:
+            ok = np.all(sd > 0, axis=1)
+            if not np.any(ok):
+                raise ValueError("per_packing: no sector whose components all vary over the packings")
+            z = (a[:, ok] - m[ok]) / sd[ok]
+            R = np.einsum("kti,ktj->ij", z, z) / ((P - 1) * int(ok.sum()))
+            R = 0.5 * (R + R.T)
+            d = np.sqrt(np.diag(R))
+            R = R / d[:, None] / d[None, :]
+        dim = 2 if a.shape[2] == 3 else 3
+        out = cls(protocol.sector_centres(dim), m, sd / np.sqrt(P), F, protocol, P, h).floored(error_floor)
+        return cls(out.theta, out.value, out.err, F, protocol, P, out.h, R)
 
     @classmethod
     def from_measurement(cls, resp, error_floor: float = RESPONSE_ERROR_FLOOR) -> "ResponseData":
@@ -274,4 +319,5 @@ class ResponseData:
         err = self.err
         if fraction > 0:
             err = np.maximum(err, fraction * np.nanmedian(err, axis=0, keepdims=True))
-        return ResponseData(self.theta, self.value, err, self.F, self.protocol, self.n_packings, self.h)
+        return ResponseData(self.theta, self.value, err, self.F, self.protocol, self.n_packings, self.h,
+                            self.component_corr)

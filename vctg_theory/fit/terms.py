@@ -271,7 +271,9 @@ class ResponseTerm:
 
     ``n_max``: lattice modes per axis of the model; ``fit_offset``: one uniform stress
     offset per component (a uniform change the theory's ``q = 0`` mode cannot fix), profiled
-    out analytically and counted in ``extra_dof``.  Held fixed under the bootstrap.
+    out analytically and counted in ``extra_dof``.  Held fixed under the bootstrap.  With
+    ``resp.component_corr`` the chi^2 is generalised least squares within each sector
+    (covariance ``D R D``); sectors stay independent of each other.
     """
     name = "response"
     bartlett = 1.0
@@ -287,6 +289,12 @@ class ResponseTerm:
         self.forward = PointForceModel(resp.protocol, self.dim, n_max, h=resp.h)
         self.y = resp.value.ravel()
         self.err = _error_vector(resp.err.ravel())
+        # correlated components: whiten each sector by the inverse Cholesky factor of its
+        # covariance D R D (D its errors, R the pooled component correlation)
+        self.whiten = None
+        if resp.component_corr is not None:
+            D = resp.err[:, :, None] * resp.err[:, None, :]
+            self.whiten = np.linalg.inv(np.linalg.cholesky(D * resp.component_corr[None]))   # [nt, n, n]
         self.fit_offset = bool(fit_offset)
         self.extra_dof = self.n if self.fit_offset else 0
         self.ndata = self.n_residuals = self.y.size
@@ -301,8 +309,11 @@ class ResponseTerm:
         """Best uniform offsets ``[n]`` (weighted mean of data - model); zeros unless ``fit_offset``."""
         if not self.fit_offset:
             return np.zeros(self.n)
-        w = 1.0 / self.err.reshape(-1, self.n) ** 2
         d = self.y.reshape(-1, self.n) - self.model(spec, p)
+        if self.whiten is not None:
+            Ci = np.swapaxes(self.whiten, 1, 2) @ self.whiten             # [nt, n, n] inverse covariances
+            return np.linalg.solve(Ci.sum(0), np.einsum("tij,tj->i", Ci, d))
+        w = 1.0 / self.err.reshape(-1, self.n) ** 2
         return (w * d).sum(0) / w.sum(0)
 
     def prepare(self, spec, p):
@@ -310,6 +321,9 @@ class ResponseTerm:
 
     def residual(self, spec, p):
         m = self.model(spec, p) + self.offsets(spec, p)[None, :]
+        if self.whiten is not None:
+            d = self.y.reshape(-1, self.n) - m
+            return np.einsum("tij,tj->ti", self.whiten, d).ravel()
         return (self.y - m.ravel()) / self.err
 
     def information(self, spec, p, names):
