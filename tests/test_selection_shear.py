@@ -222,7 +222,7 @@ def test_selection_with_rotated_candidates_keeps_isotropic_theory_data_isotropic
     """False positives on the isotropic theory's own fields (8 per ensemble, the N = 256
     packings' lattice): the selection over the nested and rotated classes at alpha = 0.01
     picks isotropic in at least 7 of 8 ensembles (a test calibrated at alpha has P(>= 2 of
-    8) = 0.003; benchmarks/bench_selection_shear measured 1 of 100)."""
+    8) = 0.003; benchmarks/bench_selection_shear measured 0 of 100)."""
     q_max = default_q_max(256, 2)
     lam, mu = iso_from_K_nu(1.0, 0.3, 2)
     chosen = [select_class(synthetic_correlation_data(moduli("isotropic", 2), {"lam": lam, "mu": mu}, grid=20,
