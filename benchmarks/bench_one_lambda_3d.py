@@ -228,6 +228,30 @@ def run(cfg, tag: str, n_iso: int, n_rot: int, gamma: float = 0.0, kinds=NOISE, 
     return out
 
 
+def leave_one_out(cfg, gamma: float = 0.0) -> dict:
+    """The real one-Lambda test of the rotated hexagonal class with each response packing
+    left out in turn (the correlations keep every packing), beside each packing's share of
+    the response's residual energy ``sum_i z_ki^2`` (``z`` its deviation from the mean over
+    the s.d. over packings; ``1 / P`` each if no packing stands out)."""
+    rd = real_data(cfg, gamma)
+    st, per = rd["st"], rd["per"]
+    z = ((per - per.mean(0)) / per.std(0, ddof=1)).reshape(per.shape[0], -1)
+    share = (z ** 2).sum(1) / (z ** 2).sum()
+    key = skey(st.q_max, per.shape[0], cfg["centres"], gamma, "loo")
+    rows = []
+    for k in tqdm(range(per.shape[0]), desc="leave one out", unit="fit", file=sys.stderr):
+        keep = np.delete(np.arange(per.shape[0]), k)
+        cc = cached(st.work / "one_lambda" / f"loo_g{gamma:.4f}_{k}_{key}.json",
+                    lambda keep=keep: cross_check_3d(rd["corr"], per[keep], rd["cell"], st.q_max, AXIAL))
+        lrt = cc["consistency_lrt"]
+        rows.append({"left_out": k, "energy_share": float(share[k]), "delta_deviance": lrt["delta_deviance"],
+                     "df": lrt["df"], "p_value": lrt["p_value"],
+                     "response_iso_vs_class_p": cc["response_iso_vs_class"]["p_value"], "time_s": cc["time_s"]})
+        print(f"  gamma {gamma}: without packing {k} (energy share {share[k]:.3f}): one-Lambda dd "
+              f"{lrt['delta_deviance']:.2f}, p {lrt['p_value']:.3g}", flush=True)
+    return {"gamma": gamma, "n_response_packings": int(per.shape[0]), "rows": rows}
+
+
 def plot(out, path):
     import matplotlib
     matplotlib.use("Agg")
@@ -267,6 +291,8 @@ def main(argv=None):
                          "rotated hexagonal test only, its null the joint rotated hexagonal fit")
     ap.add_argument("--kinds", default=",".join(NOISE), help=f"noise models, comma-separated, of {NOISE}")
     ap.add_argument("--gls", action="store_true", help="the response chi^2 with the pooled component correlation")
+    ap.add_argument("--leave-one-out", action="store_true",
+                    help="the real rotated hexagonal test with each response packing left out in turn")
     ap.add_argument("--replot", action="store_true")
     a = ap.parse_args(argv)
     kinds = tuple(k for k in a.kinds.split(",") if k)
@@ -281,6 +307,11 @@ def main(argv=None):
         ap.error("--gamma > 0 tests the rotated class only: give --rotated >= 2")
     stem = OUT / ("bench_one_lambda_3d" + ("_quick" if a.quick else "") + (f"_g{a.gamma:.4f}" if a.gamma else "")
                  + ("_gls" if a.gls else ""))
+    if a.leave_one_out:
+        loo = leave_one_out(CONFIG[name], a.gamma)
+        OUT.mkdir(exist_ok=True)
+        write_json(stem.parent / (stem.name.replace("bench_one_lambda_3d", "bench_one_lambda_3d_loo") + ".json"), loo)
+        return
     if a.replot:
         plot(json.loads(stem.with_suffix(".json").read_text()), stem.with_suffix(".png"))
         return

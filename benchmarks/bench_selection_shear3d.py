@@ -31,7 +31,9 @@ d. Response cross-check at ``response_gammas``: the point-force response of
    monoclinic class, two-fold axis z: the symmetry simple shear in xy keeps) fitted to the
    correlations, the response and both; the one-Lambda likelihood-ratio test per class.  The protocol's cones about the
    force axis y average the xy-plane mirror asymmetry of simple shear away: there is no 3D
-   asymmetry comparison.
+   asymmetry comparison.  Its chi^2 p-value assumes independent response errors of known
+   size; ``bench_one_lambda_3d.py`` measures the test's null distribution by a parametric
+   bootstrap and gives the bootstrap p-value of the real statistic (the README quotes both).
 
 Results: benchmarks/results/bench_selection_shear_3d[_quick].{json,png}.
 """
@@ -432,7 +434,44 @@ def readme_text() -> str:
         n = next(iter(per_class.values()))["n_response_packings"]
         text += (f" 3D (γ = {float(g):g}, {n} packings; the protocol's cones about y average the shear's xy "
                  f"asymmetry away): " + "; ".join(parts) + ".")
-    return text
+    return text + calibration_text()
+
+
+def calibration_text() -> str:
+    """The sentence on the 3D one-Lambda test's calibration (``bench_one_lambda_3d.py``
+    result files; empty if there are none)."""
+    parts = []
+    for suffix in ("", "_g0.2000"):
+        f = OUT / f"bench_one_lambda_3d{suffix}.json"
+        if not f.exists():
+            continue
+        c = json.loads(f.read_text())
+        t = c["tests"]
+        rot = t.get(f"{AXIAL.label}/wild")
+        if rot is None:
+            continue
+        o = rot["one_lambda"]
+        s = (f"γ = {c['gamma']:g}: rotated-hexagonal Δdeviance {o['real']:.1f}, χ² p = {o['real_p_chi2']:.2g}, "
+             f"bootstrap p = {o['real_p_bootstrap']:.2g} ({o['replicates']} replicates, their "
+             f"{100 * (1 - c['alpha']):.0f} % quantile {o['quantile_1_minus_alpha']:.1f} against χ²'s "
+             f"{o['chi2_quantile_1_minus_alpha']:.1f}, rejecting at α in {o['rejected']}/{o['replicates']})")
+        known = t.get(f"{AXIAL.label}/known")
+        if known is not None:
+            k = known["one_lambda"]
+            s += (f"; with Gaussian errors of known size the same test rejects in {k['rejected']}/{k['replicates']} "
+                  f"(mean Δ/df {k['mean_over_df']:.2f})")
+        iso = {kind: t[f"isotropic/{kind}"]["one_lambda"] for kind in ("known", "estimated", "wild")
+               if f"isotropic/{kind}" in t}
+        if iso:
+            s += ("; the isotropic class's one-Λ test (1 dof) has mean Δ/df " + ", ".join(
+                f"{v['mean_over_df']:.2f} and rejects in {v['rejected']}/{v['replicates']} ({kind} errors)"
+                for kind, v in iso.items()))
+        parts.append(s)
+    if not parts:
+        return ""
+    return (" Calibration of the 3D one-Λ test by a parametric bootstrap under its null (`bench_one_lambda_3d.py`: "
+            "the joint fit as truth, its synthetic fields, its response plus the real per-packing residuals with "
+            "random signs): " + "; ".join(parts) + ".")
 
 
 def plot(out, path):
