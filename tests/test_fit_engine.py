@@ -8,7 +8,7 @@ import pytest
 from vctg_theory import moduli
 from vctg_theory.fit import (ClassSpec, CorrelationTerm, FitError, fit, minimize, select_class,
                              synthetic_correlation_data)
-from vctg_theory.fit.engine import PENALTY, Objective
+from vctg_theory.fit.engine import PENALTY, Objective, Tolerances
 from vctg_theory.fit.spec import START_MAX_COND
 
 TWO_PI = 2 * np.pi
@@ -124,3 +124,18 @@ def test_refit_started_on_the_nu_bound_leaves_it():
     assert abs(edge.params["nu"] - inner.params["nu"]) < 1e-4
     held = fit(spec, [term], init={"K": 1.0, "nu": 0.5}, starts=[{}], fixed=("nu",), profile=False)
     assert held.params["nu"] == 0.5                      # a held nu stays where it is put
+
+
+def test_a_start_that_stalls_far_above_the_best_is_reported():
+    """Best-of-starts keeps the best; a start cut off by the evaluation limit far from the
+    optimum (here 8 evaluations from L44 x 100) must appear in the notes, and an ordinary
+    spread of starts must not."""
+    d = _data3("cubic", dict(L11=4.0, L12=1.5, L44=1.0))
+    spec = ClassSpec("cubic", 3)
+    truth = {"L11": 4.0, "L12": 1.5, "L44": 1.0}
+    tol = Tolerances(max_nfev=8)
+    opt = minimize(spec, [CorrelationTerm(d)], [truth, {"L11": 4.0, "L12": 1.5, "L44": 100.0}], tolerances=tol)
+    assert opt.start == 0 and opt.start_deviances[1] > 2 * opt.deviance
+    assert any("stalled far above" in n and "start 1" in n for n in opt.notes)
+    near = minimize(spec, [CorrelationTerm(d)], [truth, {"L11": 4.2, "L12": 1.5, "L44": 1.05}])
+    assert not any("stalled" in n for n in near.notes)

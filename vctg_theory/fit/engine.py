@@ -32,6 +32,12 @@ __all__ = ["Tolerances", "DEFAULT_TOLERANCES", "Objective", "Optimum", "FitError
 PENALTY = 1e8
 
 
+#: a start whose deviance ends above the best by more than this x max(|best|, 1) is reported
+#: as stalled (local optima of real data differ by ~1-5 % of the deviance; a stalled start by
+#: orders of magnitude: one monoclinic joint start ended at 2.5e9 beside 335)
+STALLED_START_GAP = 1.0
+
+
 @dataclass(frozen=True)
 class Tolerances:
     """Stopping rules of the minimiser (lmfit ``leastsq``: MINPACK's Levenberg-Marquardt).
@@ -218,6 +224,12 @@ def _minimize_recorded(spec, objective, starts, fixed, scale_covar, tolerances, 
         raise FitError(f"no feasible start point for class {spec.label} among {len(starts)} "
                        f"(the action sym(R Lambda) is not positive definite at any of them)")
     dev, res = best
+    # best-of-starts keeps the best; a start that stalled far above it is said, not hidden
+    far = [(i, d) for i, d in enumerate(devs) if d is not None and i != best_i and np.isfinite(dev)
+           and d > dev + STALLED_START_GAP * max(abs(dev), 1.0)]
+    if far:
+        notes.append(f"{len(far)} of {len(starts)} starts stalled far above the best deviance {dev:.6g}: "
+                     + ", ".join(f"start {i} at {d:.4g}" for i, d in far))
     if any(t.reweights for t in objective.terms):      # weights of the winning start
         for t in objective.terms:
             if t.reweights:
