@@ -55,8 +55,8 @@ sys.path.insert(0, str(HERE))
 
 from vctg_theory.defaults import POINT_FORCE, SIGNIFICANCE  # noqa: E402
 from vctg_theory.fileio import write_json  # noqa: E402
-from vctg_theory.fit import (ClassSpec, CorrelationData, ResponseData, fit_correlations,  # noqa: E402
-                             fit_joint, fit_response, select_class, synthetic_correlation_data)
+from vctg_theory.fit import ClassSpec, CorrelationData, ResponseData, select_class, synthetic_correlation_data  # noqa: E402
+from vctg_theory.fit.consistency import one_lambda_fits, one_lambda_record  # noqa: E402
 from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
 from vctg_theory.moduli import moduli  # noqa: E402
 from vctg_theory.stats import mean_sem  # noqa: E402
@@ -168,31 +168,12 @@ def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max, cls: ClassSp
         resp = ResponseData(protocol.sector_centres(3), m, e, F=1.0, protocol=protocol,
                             n_packings=per_packing.shape[0], h=cell).floored()
     t0 = time.perf_counter()
-    rc = fit_correlations(corr, cls, q_max=q_max, profile=False)
-    rr = fit_response(resp, cls, init=dict(rc.params), starts=[{}], profile=False)
-    ri = fit_response(resp, "isotropic", profile=False)
-    joints = [fit_joint(corr, resp, cls, q_max=q_max, init=dict(f.params), starts=[{}], profile=False)
-              for f in (rc, rr)]
-    rj = min(joints, key=lambda f: f.deviance)
-    rr = min((rr, fit_response(resp, cls, init=dict(rj.params), starts=[{}], profile=False)),
-             key=lambda f: f.deviance)
-    rc = min((rc, fit_correlations(corr, cls, q_max=q_max, init=dict(rj.params), starts=[{}], profile=False)),
-             key=lambda f: f.deviance)
-    dd = rj.deviance - rc.deviance - rr.deviance
-    df = rc.nfree + rr.nfree - rj.nfree
+    f = one_lambda_fits(corr, resp, cls, q_max)
+    rc, rr, rj = f["corr"], f["resp"], f["joint"]
     out = {"class": cls.label, "n_response_packings": int(per_packing.shape[0]), "n_data": int(resp.value.size),
            "response_errors": "within-sector correlation pooled" if correlated else "independent",
            "component_corr": None if resp.component_corr is None else resp.component_corr.tolist(),
-           "consistency_lrt": {"delta_deviance": float(dd), "df": int(df),
-                               "p_value": float(stats.chi2.sf(max(dd, 0.0), df)),
-                               "dev_corr": rc.deviance, "dev_resp": rr.deviance, "dev_joint": rj.deviance,
-                               "dev_joint_starts": [f.deviance for f in joints]},
-           "response_iso_vs_class": {"chi2_iso": ri.deviance, "chi2_class": rr.deviance,
-                                     "p_value": float(stats.chi2.sf(max(ri.deviance - rr.deviance, 0.0),
-                                                                    rr.nfree - ri.nfree))},
-           "L_corr": rc.voigt_matrix.tolist(), "L_resp": rr.voigt_matrix.tolist(), "L_joint": rj.voigt_matrix.tolist(),
-           "params_joint": {k: float(v) for k, v in rj.params.items()},
-           "time_s": time.perf_counter() - t0}
+           **one_lambda_record(f), "time_s": time.perf_counter() - t0}
     if cls.rotated:
         out.update(axis_corr=cls.Q(rc.params)[:, 2].tolist(), axis_resp=cls.Q(rr.params)[:, 2].tolist(),
                    axis_joint=cls.Q(rj.params)[:, 2].tolist())

@@ -14,6 +14,7 @@ Layers (each module imports only those above it in this list)::
     selection    select_class, SelectionResult, check_classes, screening_test (ell = 0 LRT)
     synthetic    synthetic_correlation_data, model_correlation_data (any lattice),
                  synthetic_response_data (data + kernels only)
+    consistency  one_lambda_test: one Lambda for correlations and response? (bootstrap-calibrated)
 
 The prediction layer (:mod:`vctg_theory` outside this package) never imports it.
 """
@@ -27,6 +28,7 @@ from .selection import (SCREENING_MODES, SelectionResult, check_classes, lrt_p_v
 from .spec import (ELL2, NU_MAX, NU_MIN, ClassSpec, K_nu_from_iso, fitter_classes, iso_from_K_nu,
                    screening_envelope, transverse_basis)
 from .synthetic import model_correlation_data, synthetic_correlation_data, synthetic_response_data
+from .consistency import one_lambda_test
 from .terms import CorrelationTerm, ProfileTerm, ResponseTerm, Term
 
 __all__ = ["AngularProfileData", "CorrelationData", "PointForceProtocol", "ResponseData",
@@ -36,5 +38,5 @@ __all__ = ["AngularProfileData", "CorrelationData", "PointForceProtocol", "Respo
            "FitResult", "SelectionResult", "check_classes", "select_class", "SCREENING_MODES",
            "lrt_p_value", "screening_line", "screening_test",
            "ELL2", "NU_MAX", "NU_MIN", "ClassSpec", "K_nu_from_iso", "fitter_classes", "iso_from_K_nu",
-           "screening_envelope", "transverse_basis", "synthetic_correlation_data", "model_correlation_data", "synthetic_response_data",
+           "screening_envelope", "transverse_basis", "synthetic_correlation_data", "model_correlation_data", "one_lambda_test", "synthetic_response_data",
            "CorrelationTerm", "ProfileTerm", "ResponseTerm", "Term"]
