@@ -3,6 +3,15 @@
     python benchmarks/bench_one_lambda_3d.py [--replicates 40] [--rotated 8] [--quick]
     python benchmarks/bench_one_lambda_3d.py --replot
 
+The result files were made by (each run resumable; the last one only summarises):
+
+    python benchmarks/bench_one_lambda_3d.py --replicates 100 --rotated 0
+    python benchmarks/bench_one_lambda_3d.py --replicates 6 --rotated 4 --kinds known,estimated
+    python benchmarks/bench_one_lambda_3d.py --replicates 6 --rotated 16 --kinds wild
+    python benchmarks/bench_one_lambda_3d.py --replicates 100 --rotated 16 --cached-only
+    python benchmarks/bench_one_lambda_3d.py --gamma 0.2 --rotated 12 --kinds wild
+    python benchmarks/bench_one_lambda_3d.py --leave-one-out
+
 ``bench_selection_shear3d.py`` tests whether one ``Lambda`` describes both the correlations
 and the point-force response of the same packings (likelihood-ratio test ``dev_joint -
 dev_corr - dev_resp``).  On *unsheared* packings -- its control -- the rotated hexagonal
@@ -177,7 +186,8 @@ def summary(stat: np.ndarray, df: int, real: float | None) -> dict:
     return out
 
 
-def run(cfg, tag: str, n_iso: int, n_rot: int, gamma: float = 0.0, kinds=NOISE, correlated: bool = False) -> dict:
+def run(cfg, tag: str, n_iso: int, n_rot: int, gamma: float = 0.0, kinds=NOISE, correlated: bool = False,
+        cached_only: bool = False) -> dict:
     t0 = time.perf_counter()
     rd = real_data(cfg, gamma, correlated)
     st, key, pre = rd["st"], rd["key"], rd["prefix"]
@@ -197,8 +207,10 @@ def run(cfg, tag: str, n_iso: int, n_rot: int, gamma: float = 0.0, kinds=NOISE, 
     with tqdm(jobs, desc="replicates", unit="fit", file=sys.stderr) as bar:
         for cls, kind, s in bar:
             bar.set_postfix_str(f"{cls.label} {kind} {s}")
-            recs.setdefault((cls.label, kind), []).append(cached(
-                work / f"rep_{pre}{cls.label}_{kind}_{s}_{key}.json", lambda: replicate(cls, kind, s, rd)))
+            path = work / f"rep_{pre}{cls.label}_{kind}_{s}_{key}.json"
+            if cached_only and not path.exists():
+                continue
+            recs.setdefault((cls.label, kind), []).append(cached(path, lambda: replicate(cls, kind, s, rd)))
     out = {"tag": tag, "gamma": gamma, "response_errors": "within-sector correlation pooled" if correlated
            else "independent", "config": cfg, "alpha": SIGNIFICANCE, "q_max": st.q_max,
            "n_response_packings": int(rd["per"].shape[0]), "n_corr_packings": int(rd["corr"].n_packings),
@@ -293,6 +305,8 @@ def main(argv=None):
     ap.add_argument("--gls", action="store_true", help="the response chi^2 with the pooled component correlation")
     ap.add_argument("--leave-one-out", action="store_true",
                     help="the real rotated hexagonal test with each response packing left out in turn")
+    ap.add_argument("--cached-only", action="store_true",
+                    help="summarise the replicates already computed (up to the counts given), run none")
     ap.add_argument("--replot", action="store_true")
     a = ap.parse_args(argv)
     kinds = tuple(k for k in a.kinds.split(",") if k)
@@ -315,7 +329,7 @@ def main(argv=None):
     if a.replot:
         plot(json.loads(stem.with_suffix(".json").read_text()), stem.with_suffix(".png"))
         return
-    out = run(CONFIG[name], name, a.replicates, a.rotated, a.gamma, kinds, a.gls)
+    out = run(CONFIG[name], name, a.replicates, a.rotated, a.gamma, kinds, a.gls, a.cached_only)
     OUT.mkdir(exist_ok=True)
     write_json(stem.with_suffix(".json"), out)
     plot(out, stem.with_suffix(".png"))
