@@ -1,16 +1,17 @@
 """Response-only fits (fit_response): the stress response does not see the scale of
 Lambda^-1, so one scale parameter is held; the rest is recovered from synthetic responses."""
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
 
 from vctg_theory import moduli
+from vctg_theory.fit import (ClassSpec, K_nu_from_iso, PointForceProtocol, ResponseData, ResponseTerm, fit_response,
+                             response_scale_param, synthetic_correlation_data, synthetic_response_data)
 from vctg_theory.fit.result import FitResult
 from vctg_theory.moduli import NotPositiveDefinite
 from vctg_theory.stats import mean_sem
-from vctg_theory.fit import (ClassSpec, K_nu_from_iso, ResponseData, ResponseTerm, fit_response, response_scale_param,
-                             synthetic_correlation_data, synthetic_response_data)
 
 ISO2 = dict(lam=3.0, mu=1.0)
 ISO3 = dict(lam=2.0, mu=1.0)
@@ -143,3 +144,24 @@ def test_correlated_response_chi2_is_the_block_covariance_quadratic_form():
     plain = ResponseData(data.theta, data.value, data.err, 10.0, data.protocol, 8)
     assert np.allclose(ResponseTerm(ident, n_max=6).residual(spec, p), ResponseTerm(plain, n_max=6).residual(spec, p),
                        rtol=1e-12, atol=0)
+
+
+def test_floor_follows_the_median_rule_and_leaves_a_component_without_errors_alone():
+    """floored(): max(err, 0.5 x the component's median over finite errors); a component
+    with no finite error (a single packing has no s.e.) stays NaN without an All-NaN warning."""
+    import warnings
+    pr = PointForceProtocol()
+    rng = np.random.default_rng(0)
+    e = rng.random((pr.n_theta, 3))
+    e[3, 1] = np.nan
+    e[:, 2] = np.nan
+    f = ResponseData(pr.sector_centres(2), np.zeros((pr.n_theta, 3)), e, 1.0, pr).floored(0.5)
+    for j in (0, 1):
+        col = e[:, j]
+        ok = np.isfinite(col)
+        assert np.allclose(f.err[ok, j], np.maximum(col[ok], 0.5 * np.median(col[ok])))
+    assert np.isnan(f.err[3, 1]) and np.all(np.isnan(f.err[:, 2]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ResponseData(pr.sector_centres(2), np.zeros((pr.n_theta, 3)), np.full((pr.n_theta, 3), np.nan), 1.0,
+                     pr).floored()

@@ -318,6 +318,10 @@ class ResponseData:
             raise ValueError(f"fraction must be finite and >= 0, got {fraction!r}")
         err = self.err
         if fraction > 0:
-            err = np.maximum(err, fraction * np.nanmedian(err, axis=0, keepdims=True))
+            # a component with no finite error (one packing: no s.e.) has no median to floor at
+            fin = np.isfinite(err)
+            med = np.array([np.median(err[fin[:, j], j]) if fin[:, j].any() else np.nan
+                            for j in range(err.shape[1])])
+            err = np.where(np.isfinite(med)[None, :], np.maximum(err, fraction * med[None, :]), err)
         return ResponseData(self.theta, self.value, err, self.F, self.protocol, self.n_packings, self.h,
                             self.component_corr)
