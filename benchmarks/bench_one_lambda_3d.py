@@ -172,7 +172,7 @@ def summary(stat: np.ndarray, df: int, real: float | None) -> dict:
     stat = np.asarray(stat, float)
     p = stats.chi2.sf(np.maximum(stat, 0.0), df)
     k, m = int((p < SIGNIFICANCE).sum()), int(stat.size)
-    out = {"replicates": m, "df": df, "mean_over_df": float(stat.mean() / df),
+    out = {"replicates": m, "df": df, "values": stat.tolist(), "mean_over_df": float(stat.mean() / df),
            "mean_over_df_err": float(stat.std(ddof=1) / math.sqrt(m) / df) if m > 1 else None,
            "rejected": k, "rate": k / m, "wilson68": wilson(k, m),
            "rate_at_0.05": float((p < 0.05).mean()),
@@ -270,23 +270,25 @@ def plot(out, path):
     import matplotlib.pyplot as plt
     labels = sorted({k.split("/")[0] for k in out["tests"]})
     fig, axes = plt.subplots(1, len(labels), figsize=(5.2 * len(labels), 4.2), squeeze=False)
+    rng = np.random.default_rng(0)
     for ax, label in zip(axes[0], labels):
-        for kind, c in zip(NOISE, ("C0", "C1", "C2", "C4")):
-            t = out["tests"].get(f"{label}/{kind}")
-            if t is None:
-                continue
-            o = t["one_lambda"]
-            ax.axhline(o["quantile_1_minus_alpha"], color=c, ls=":", lw=1)
-            ax.bar(NOISE.index(kind), o["mean_over_df"] * o["df"], color=c, alpha=0.6,
-                   label=f"{kind}: mean {o['mean_over_df'] * o['df']:.1f}, p<{out['alpha']} "
-                         f"{o['rejected']}/{o['replicates']}")
-        o = next(iter(out["tests"][k]["one_lambda"] for k in out["tests"] if k.startswith(label + "/")))
+        kinds = [k for k in NOISE if f"{label}/{k}" in out["tests"]]
+        for x, kind in enumerate(kinds):
+            o = out["tests"][f"{label}/{kind}"]["one_lambda"]
+            v = np.asarray(o["values"])
+            c = f"C{NOISE.index(kind)}"
+            ax.scatter(x + 0.15 * rng.standard_normal(v.size), v, s=10, color=c, alpha=0.6,
+                       label=f"{kind}: mean {v.mean():.1f}, p<{out['alpha']} {o['rejected']}/{o['replicates']}")
+            ax.hlines(v.mean(), x - 0.35, x + 0.35, color=c, lw=2)
+        o = out["tests"][f"{label}/{kinds[0]}"]["one_lambda"]
         ax.axhline(o["df"], color="k", lw=1, label=f"df = {o['df']}")
-        ax.axhline(o["chi2_quantile_1_minus_alpha"], color="k", ls="--", lw=1, label="chi2 99% quantile")
-        ax.axhline(o["real"], color="C3", lw=2, label=f"real gamma {out.get('gamma', 0.0)}: {o['real']:.1f}")
-        ax.set_xticks(range(len(NOISE)), NOISE)
-        ax.set_title(f"one-Lambda LRT, {label} (dotted: replicates' 99% quantile)", fontsize=9)
-        ax.set_ylabel("delta deviance")
+        ax.axhline(o["chi2_quantile_1_minus_alpha"], color="k", ls="--", lw=1,
+                   label=f"chi2 {100 * (1 - out['alpha']):.0f} % quantile")
+        ax.axhline(o["real"], color="C3", lw=2, label=f"real data, gamma {out.get('gamma', 0.0)}: {o['real']:.1f}")
+        ax.set_xticks(range(len(kinds)), kinds)
+        ax.set_yscale("symlog", linthresh=1.0)
+        ax.set_title(f"one-Lambda LRT under its null, {label} (bar: mean)", fontsize=9)
+        ax.set_ylabel("delta deviance (replicates)")
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -327,12 +329,13 @@ def main(argv=None):
         write_json(stem.parent / (stem.name.replace("bench_one_lambda_3d", "bench_one_lambda_3d_loo") + ".json"), loo)
         return
     if a.replot:
-        plot(json.loads(stem.with_suffix(".json").read_text()), stem.with_suffix(".png"))
+        plot(json.loads(Path(f"{stem}.json").read_text()), Path(f"{stem}.png"))
         return
     out = run(CONFIG[name], name, a.replicates, a.rotated, a.gamma, kinds, a.gls, a.cached_only)
     OUT.mkdir(exist_ok=True)
-    write_json(stem.with_suffix(".json"), out)
-    plot(out, stem.with_suffix(".png"))
+    # not with_suffix: the strain's decimal point in the name would be taken for one
+    write_json(Path(f"{stem}.json"), out)
+    plot(out, Path(f"{stem}.png"))
     print(f"wrote {stem}.json/.png ({out['wall_s']:.0f} s)")
 
 

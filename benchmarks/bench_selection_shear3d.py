@@ -448,6 +448,12 @@ def calibration_text() -> str:
                 f"{v['mean_over_df']:.2f} and rejects in {v['rejected']}/{v['replicates']} ({kind} errors)"
                 for kind, v in iso.items()))
         parts.append(s)
+    loo = OUT / "bench_one_lambda_3d_loo.json"
+    if parts and loo.exists():
+        rows = json.loads(loo.read_text())["rows"]
+        dd = [r["delta_deviance"] for r in rows]
+        parts[0] += (f"; leaving out one of the {len(rows)} response packings at a time moves the γ = 0 statistic "
+                     f"between {min(dd):.1f} and {max(dd):.1f}")
     if not parts:
         return ""
     return (" Calibration of the 3D one-Λ test by a parametric bootstrap under its null (`bench_one_lambda_3d.py`: "
