@@ -40,10 +40,12 @@ POINTS = {3: np.array([[0.7, -0.4, 0.5], [1.1, 0.3, -0.9], [-0.5, 1.2, 0.8]]),
           2: np.array([[0.7, -0.4], [1.1, 0.3], [-0.5, 1.2]])}
 
 
-def bound(v: float) -> str:
-    """A rounding-level number as a decade bound (stable across machines)."""
+def bound(v: float, step: int = 3) -> str:
+    """A rounding-level number as a bound ``< 1e(k step)`` (stable across machines: the
+    quadrature estimates of two machines' LAPACK builds, 9.8e-15 and 1.02e-14, straddled a
+    single decade and the generated document differed)."""
     v = abs(float(v))
-    return "0" if v == 0 else f"< 1e{math.ceil(math.log10(v))}"
+    return "0" if v == 0 else f"< 1e{step * math.ceil(math.log10(v) / step)}"
 
 
 def sig(v: float) -> str:
@@ -348,7 +350,7 @@ def realspace_rows() -> list[dict]:
                   f"G^L = delta A - d d B with the A, B shown; two lengths, 1/sqrt(kappa0) (transverse) and "
                   f"1/sqrt(kappa0/2) (longitudinal). Checks: radial residuals of -lap A + kappa A = 0 and "
                   f"2 lap B - A - kappa B = const (30 digits) {bound(c['ode'])}; flux through radius 1e-3 equals the "
-                  f"identity to {sig(c['flux'])} (the induced charge inside); the angular representation "
+                  f"identity to {bound(c['flux'], 1)} (the induced charge inside); the angular representation "
                   f"(screening_realspace) equals it to {bound(c['rep'])}")
         if not osc:
             notes += f"; decay rate {sig(c['rate'])} vs sqrt(kappa0/2) = {sig(c['rate_expected'])}"

@@ -19,21 +19,36 @@ import vctg_theory as vt
 from vctg_theory import screening as S
 from vctg_theory.greens import vacuum_green_real
 from vctg_theory.potentials import position_symbols
-from vctg_theory.screening_realspace import (C0_2D, EULER, ScreenedGreenRealSpace, radial_pole_2d,
+from vctg_theory.screening_realspace import (C0_2D, EULER, ScreenedGreenRealSpace, _poles,
+                                             _semisimple_eigenvectors, radial_pole_2d,
                                              unscreened_potential_real)
 from vctg_theory.stable import divergence_operator
 from vctg_theory.voigt import voigt_pairs
 
 
+def dyad_at_angle(u, v, cos):
+    """``u w^T`` with ``w`` in the plane of ``u, v`` at angle ``arccos(cos)`` to ``u``."""
+    e = u / np.linalg.norm(u)
+    p = v - (v @ e) * e
+    p /= np.linalg.norm(p)
+    return np.outer(u, np.linalg.norm(u) * (cos * e + np.sqrt(1 - cos ** 2) * p))
+
+
 def kappas(rng, dim):
     """Named screening tensors: symmetric positive definite, non-symmetric (positive
-    symmetric part), rank-one symmetric and non-symmetric dyads, indefinite."""
+    symmetric part), rank-one symmetric and non-symmetric dyads, indefinite.  The
+    non-symmetric dyad ``a b^T`` is at cos(a, b) = 0.7: ``A(u)^-1 a b^T`` has the one non-zero
+    eigenvalue ``a.b - (a.u)(b.u)/2``, which vanishes (a nilpotent, non-diagonalisable
+    matrix) in some direction iff |cos(a, b)| < 1/3, and the test is about the PDE, not that
+    edge (test_a_dyad_turns_defective_exactly_where_the_criterion_says is).  Its double zero
+    eigenvalue is what one machine's LAPACK returned with parallel eigenvectors (condition
+    number inf): ``_poles`` rebuilds such an eigenspace from the null space."""
     A = rng.normal(size=(dim, dim))
     pd = A @ A.T + 0.5 * np.eye(dim)
     u, v = rng.normal(size=dim), rng.normal(size=dim)
     B = rng.normal(size=(dim, dim))
     return {"sym": pd, "nonsym": pd + 0.3 * rng.normal(size=(dim, dim)),
-            "rank1": 1.3 * np.outer(u, u), "rank1_nonsym": np.outer(u, v),
+            "rank1": 1.3 * np.outer(u, u), "rank1_nonsym": dyad_at_angle(u, v, 0.7),
             "indefinite": (B + B.T) / 2 + 0.2 * np.diag([1.0, -1.0, 0.5][:dim])}
 
 
@@ -246,6 +261,34 @@ def second_derivatives(R_cls, p, h):
 
 
 SLOW3 = pytest.mark.slow
+def test_a_dyad_turns_defective_exactly_where_the_criterion_says(rng):
+    """kappa = a b^T (unit a, b, c = a.b): in the a-b plane n = cos t e1 + sin t e2 (e1, e2
+    along a + b, a - b) gives (a.n)(b.n) = (c + cos 2t) / 2, so A(n)^-1 kappa is nilpotent
+    (defective) at cos 2t = 3c, which exists iff |c| <= 1/3.  There the pole decomposition
+    either refuses (condition number over 1e10) or reports a condition number of at least
+    1e6 (rounding leaves a defective matrix's eigenvectors ~sqrt(eps) apart); at c = 0.7 no
+    direction comes near (condition numbers below 1e3 over 2000 random directions)."""
+    u, v = rng.normal(size=3), rng.normal(size=3)
+    kap = dyad_at_angle(u, v, 0.2)
+    a, b = kap[:, 0] / np.linalg.norm(kap[:, 0]), kap[0] / np.linalg.norm(kap[0])
+    c = a @ b
+    e1, e2 = (a + b) / np.linalg.norm(a + b), (a - b) / np.linalg.norm(a - b)
+    t = np.arccos(3 * c) / 2
+    n = (np.cos(t) * e1 + np.sin(t) * e2)[None]
+    assert abs((n[0] @ a) * (n[0] @ b) - 2 * c) < 1e-12
+    M = (np.eye(3) - 0.5 * n.T @ n) @ np.outer(a, b)
+    assert abs(np.trace(M)) < 1e-12 and np.linalg.matrix_rank(M) == 1      # rank one, trace 0: nilpotent
+    try:
+        cond = _poles(n, np.outer(a, b), False)[3][0]
+        assert cond >= 1e6
+    except ValueError as e:
+        assert "not diagonalisable" in str(e)
+    ok = dyad_at_angle(u, v, 0.7)
+    dirs = rng.normal(size=(2000, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    assert np.all(_poles(dirs, ok, False)[3] < 1e3)
+
+
 PDE_CASES = ([(2, k) for k in ("sym", "nonsym", "rank1", "rank1_nonsym", "indefinite")]
              + [(3, "nonsym")] + [pytest.param(3, k, marks=SLOW3) for k in ("sym", "rank1", "rank1_nonsym", "indefinite")])
 
@@ -499,3 +542,19 @@ def test_gradient_correlator_numeric(dim, rng):
     for bad in (-0.1, np.nan, [0.1, 0.2], 1j):
         with pytest.raises(ValueError, match="ell"):
             C(q, bad, **v)
+
+
+def test_a_repeated_eigenvalue_gets_a_whole_eigenspace(rng):
+    """A rank-one non-symmetric kappa: A(u)^-1 kappa has 0 twice (a whole 2D eigenspace).
+    Whatever basis LAPACK returns, the rebuilt one spans it: M V = V diag(mu) and V is well
+    conditioned, in every direction sampled."""
+    u, v = rng.normal(size=3), rng.normal(size=3)
+    kap = dyad_at_angle(u, v, 0.7)
+    dirs = rng.normal(size=(50, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    for n in dirs:
+        M = (np.eye(3) - 0.5 * np.outer(n, n)) @ kap
+        mu = np.linalg.eigvals(M)
+        V = _semisimple_eigenvectors(M, mu)
+        assert V is not None and np.linalg.cond(V) < 1e3
+        assert np.allclose(M @ V, V * mu[None, :], atol=1e-9 * np.abs(M).max())

@@ -151,6 +151,28 @@ def unscreened_potential_real(r) -> tuple[np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------------------
 # pole decomposition along directions
 # --------------------------------------------------------------------------------------
+def _semisimple_eigenvectors(M: np.ndarray, mu: np.ndarray):
+    """Eigenvectors ``[d, d]`` of ``M [d, d]`` (eigenvalues ``mu [d]``) with each cluster of
+    equal eigenvalues spanned by the null space of ``M - lambda I`` (SVD), or None if a
+    cluster's null space is smaller than its multiplicity (``M`` is defective)."""
+    scale = max(float(np.abs(M).max()), 1e-300)
+    tol = 1e-9 * scale
+    V = np.zeros(M.shape, dtype=complex)
+    done = np.zeros(len(mu), bool)
+    for j in range(len(mu)):
+        if done[j]:
+            continue
+        members = np.flatnonzero(~done & (np.abs(mu - mu[j]) <= tol))
+        lam = mu[members].mean()
+        _, sv, vh = np.linalg.svd(M - lam * np.eye(len(mu)))
+        null = vh[sv <= 1e3 * tol].conj()
+        if null.shape[0] < members.size:
+            return None
+        V[:, members] = null[: members.size].T
+        done[members] = True
+    return V
+
+
 def _poles(u: np.ndarray, kappa: np.ndarray, symmetric: bool):
     """``(mu [N, d], left [N, d, d], right [N, d, d], cond [N])`` with
     ``(q^2 A + kappa)^{-1} = left diag(1/(q^2 + mu)) right`` at unit vectors ``u`` ``[N, d]``;
@@ -165,8 +187,18 @@ def _poles(u: np.ndarray, kappa: np.ndarray, symmetric: bool):
         return (mu.astype(complex), left.astype(complex), np.swapaxes(left, -1, -2).astype(complex),
                 np.ones(len(u)))
     Ainv = eye - 0.5 * uu
-    mu, V = np.linalg.eig(Ainv @ kappa)
-    cond = np.linalg.cond(V)
+    M = Ainv @ kappa
+    mu, V = np.linalg.eig(M)
+    with np.errstate(all="ignore"):
+        cond = np.linalg.cond(V)
+    for i in np.flatnonzero(~(cond < 1e10)):
+        # a repeated eigenvalue (a rank-deficient kappa: 0 twice) can come back from LAPACK
+        # with parallel eigenvectors although its eigenspace is whole; rebuild it from the
+        # null space of M - lambda I, and call it defective only if that space is too small
+        Vi = _semisimple_eigenvectors(M[i], mu[i])
+        if Vi is not None:
+            V[i] = Vi
+            cond[i] = np.linalg.cond(Vi)
     if not np.all(cond < 1e10):
         raise ValueError("kappa: A(u)^-1 kappa is not diagonalisable in some direction u "
                          f"(eigenvector condition number {np.max(cond):.2e}); the pole "
