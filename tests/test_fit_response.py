@@ -149,7 +149,6 @@ def test_correlated_response_chi2_is_the_block_covariance_quadratic_form():
 def test_floor_follows_the_median_rule_and_leaves_a_component_without_errors_alone():
     """floored(): max(err, 0.5 x the component's median over finite errors); a component
     with no finite error (a single packing has no s.e.) stays NaN without an All-NaN warning."""
-    import warnings
     pr = PointForceProtocol()
     rng = np.random.default_rng(0)
     e = rng.random((pr.n_theta, 3))
