@@ -5,9 +5,10 @@ calibration by a parametric bootstrap.
 Why a bootstrap: the chi^2 p-value assumes response errors that are independent between
 sectors and components and of known size.  On 3D N = 512 packings (8 packings, 24 cones x
 6 components) neither holds: under Gaussian errors of the measured sizes the rotated
-hexagonal class's test is calibrated (mean statistic / df 0.5-0.8), but with the real
-per-packing residuals -- which share structure across the whole response -- it rejects an
-isotropic truth in most replicates (``benchmarks/bench_one_lambda_3d.py``).  The bootstrap
+hexagonal class's test is calibrated or conservative (mean statistic / df 0.5-0.8), but
+with the real per-packing residuals -- which share structure across the whole response -- its
+mean statistic / df is 2.6 and it rejects an isotropic truth at alpha = 0.01 in 5 of 16
+replicates (``benchmarks/bench_one_lambda_3d.py``).  The bootstrap
 keeps that structure: a replicate is the joint fit's correlations (Gaussian fields on the
 data's own lattice, :func:`~vctg_theory.fit.synthetic.model_correlation_data`) and its
 response plus the measured per-packing residuals with random signs (a Rademacher wild
