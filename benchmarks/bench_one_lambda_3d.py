@@ -69,7 +69,7 @@ sys.path.insert(0, str(HERE))
 from vctg_theory.defaults import SIGNIFICANCE  # noqa: E402
 from vctg_theory.fileio import write_json  # noqa: E402
 from vctg_theory.fit import ClassSpec, CorrelationData, ResponseData, ResponseTerm, fit_joint  # noqa: E402
-from vctg_theory.fit import model_correlation_data, synthetic_correlation_data  # noqa: E402
+from vctg_theory.fit import FitError, model_correlation_data, synthetic_correlation_data  # noqa: E402
 from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
 from vctg_theory.moduli import moduli  # noqa: E402
 from vctg_theory.stats import mean_sem  # noqa: E402
@@ -163,7 +163,10 @@ def replicate(cls: ClassSpec, kind: str, s: int, rd: dict) -> dict:
     # its own stream: the field sampler draws from default_rng(seed), and the response noise
     # must not reuse those numbers (it made the two data sets agree: one-Lambda mean 0.02)
     draws, sem = draw_response(kind, model, per, np.random.default_rng([SEED0 + s, 1]))
-    cc = cross_check_3d(corr, draws, rd["cell"], st.q_max, cls, sem=sem, correlated=rd["correlated"])
+    try:
+        cc = cross_check_3d(corr, draws, rd["cell"], st.q_max, cls, sem=sem, correlated=rd["correlated"])
+    except FitError as e:       # kept (cached) and counted in the summary, not retried
+        return {"seed": SEED0 + s, "failed": str(e)}
     return {"seed": SEED0 + s, "consistency_lrt": cc["consistency_lrt"],
             "response_iso_vs_class": cc["response_iso_vs_class"], "time_s": cc["time_s"]}
 
@@ -218,11 +221,14 @@ def run(cfg, tag: str, n_iso: int, n_rot: int, gamma: float = 0.0, kinds=NOISE, 
            "response_per_packing_sd_over_mean_abs": float(np.median(rd["per"].std(0, ddof=1) / np.abs(rd["per"]).mean(0))),
            "real": {c: {k: v for k, v in r.items() if not k.startswith("L_")} for c, r in real.items()},
            "tests": {}}
-    for (label, kind), rs in recs.items():
+    for (label, kind), all_rs in recs.items():
+        rs = [r for r in all_rs if "failed" not in r]
+        failed = [r["failed"] for r in all_rs if "failed" in r]
         lrt = [r["consistency_lrt"]["delta_deviance"] for r in rs]
         t = {"one_lambda": summary(lrt, rs[0]["consistency_lrt"]["df"],
                                    real[label]["consistency_lrt"]["delta_deviance"]),
-             "time_s_mean": float(np.mean([r["time_s"] for r in rs]))}
+             "time_s_mean": float(np.mean([r["time_s"] for r in rs])), "failed": len(failed),
+             "failures": failed}
         if label == AXIAL.label:
             ric = [r["response_iso_vs_class"]["chi2_iso"] - r["response_iso_vs_class"]["chi2_class"] for r in rs]
             rr = real[label]["response_iso_vs_class"]
@@ -232,7 +238,7 @@ def run(cfg, tag: str, n_iso: int, n_rot: int, gamma: float = 0.0, kinds=NOISE, 
         print(f"  {label:18s} {kind:9s}: one-Lambda mean/df {o['mean_over_df']:.2f}, p<{SIGNIFICANCE} "
               f"{o['rejected']}/{o['replicates']}, 99% quantile {o['quantile_1_minus_alpha']:.1f} "
               f"(chi2 {o['chi2_quantile_1_minus_alpha']:.1f}); real {o['real']:.2f}: bootstrap p "
-              f"{o['real_p_bootstrap']:.3g} (chi2 p {o['real_p_chi2']:.3g})"
+              f"{o['real_p_bootstrap']:.3g} (chi2 p {o['real_p_chi2']:.3g}); {t['failed']} replicate fits failed"
               + (f"; response iso vs class mean/df {t['response_iso_vs_class']['mean_over_df']:.2f}, "
                  f"real bootstrap p {t['response_iso_vs_class']['real_p_bootstrap']:.3g}"
                  if "response_iso_vs_class" in t else ""), flush=True)
@@ -287,6 +293,9 @@ def plot(out, path):
         ax.axhline(o["real"], color="C3", lw=2, label=f"real data, gamma {out.get('gamma', 0.0)}: {o['real']:.1f}")
         ax.set_xticks(range(len(kinds)), kinds)
         ax.set_yscale("symlog", linthresh=1.0)
+        top = max([o["real"], o["chi2_quantile_1_minus_alpha"]]
+                  + [max(out["tests"][f"{label}/{k}"]["one_lambda"]["values"]) for k in kinds])
+        ax.set_ylim(-0.2, 1.6 * top)
         ax.set_title(f"one-Lambda LRT under its null, {label} (bar: mean)", fontsize=9)
         ax.set_ylabel("delta deviance (replicates)")
         ax.legend(fontsize=7)

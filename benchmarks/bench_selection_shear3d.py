@@ -435,7 +435,9 @@ def calibration_text() -> str:
         s = (f"γ = {c['gamma']:g}: rotated-hexagonal Δdeviance {o['real']:.1f}, χ² p = {o['real_p_chi2']:.2g}, "
              f"bootstrap p = {o['real_p_bootstrap']:.2g} ({o['replicates']} replicates, their "
              f"{100 * (1 - c['alpha']):.0f} % quantile {o['quantile_1_minus_alpha']:.1f} against χ²'s "
-             f"{o['chi2_quantile_1_minus_alpha']:.1f}, rejecting at α in {o['rejected']}/{o['replicates']})")
+             f"{o['chi2_quantile_1_minus_alpha']:.1f}, rejecting at α in {o['rejected']}/{o['replicates']}"
+             + (f"; {rot['failed']} more replicates' fits failed and are left out" if rot.get("failed") else "")
+             + ")")
         known = t.get(f"{AXIAL.label}/known")
         if known is not None:
             k = known["one_lambda"]

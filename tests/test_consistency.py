@@ -7,6 +7,7 @@ import pytest
 from vctg_theory import moduli
 from vctg_theory.fit import (ClassSpec, PointForceProtocol, one_lambda_test, synthetic_correlation_data,
                              synthetic_response_data)
+import vctg_theory.fit.consistency as C
 from vctg_theory.fit.consistency import wild_response
 from vctg_theory.fit.spec import iso_from_K_nu
 
@@ -68,3 +69,33 @@ def test_one_lambda_test_refuses_bad_input():
     with pytest.raises(ValueError, match="2D"):
         one_lambda_test(corr, per[..., :3], PointForceProtocol(), n_max=N_MAX)
     assert ClassSpec("isotropic", 3).dim == 3
+
+
+def test_a_failing_bootstrap_replicate_is_counted_not_fatal(monkeypatch):
+    """A replicate whose minimiser fails (a FitError from the fits) is counted in n_failed
+    with its message and left out of the p-value; only if every replicate fails is it an
+    error."""
+    corr, per, protocol = _data(0.3, 0.3, seed=3)
+    real = C.one_lambda_fits
+    calls = {"n": 0}
+
+    def flaky(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 2:                       # the first replicate (call 1 is the real data)
+            raise C.FitError("class isotropic: the minimiser ended at an infeasible point")
+        return real(*args, **kwargs)
+    monkeypatch.setattr(C, "one_lambda_fits", flaky)
+    out = C.one_lambda_test(corr, per, protocol, "isotropic", q_max=Q_MAX, n_boot=2, seed=1, n_max=N_MAX)
+    b = out["bootstrap"]
+    assert b["n_failed"] == 1 and "infeasible" in b["failures"][0]["error"] and len(b["null"]) == 1
+    assert b["p_value"] in (0.5, 1.0)
+    calls["n"] = 0
+
+    def real_then_failing(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] > 1:
+            raise C.FitError("x")
+        return real(*args, **kwargs)
+    monkeypatch.setattr(C, "one_lambda_fits", real_then_failing)
+    with pytest.raises(C.FitError, match="every one of the 2 bootstrap replicates failed"):
+        C.one_lambda_test(corr, per, protocol, "isotropic", q_max=Q_MAX, n_boot=2, seed=1, n_max=N_MAX)

@@ -23,6 +23,7 @@ import numpy as np
 from scipy import stats
 
 from .data import CorrelationData, PointForceProtocol, ResponseData
+from .engine import FitError
 from .fits import fit_correlations, fit_joint, fit_response
 from .spec import ClassSpec, as_spec
 from .synthetic import model_correlation_data
@@ -93,7 +94,9 @@ def one_lambda_test(corr: CorrelationData, per_packing, protocol: PointForceProt
     Returns the statistic, its chi^2 p-value, the response alone's test isotropic vs
     ``cls``, the fitted Voigt matrices and, with ``n_boot`` > 0, the statistic's bootstrap
     null distribution (``n_boot`` replicates under the joint fit, seeded by ``seed``) and
-    the bootstrap p-value ``(1 + #{replicates >= real}) / (1 + n_boot)``.  ``progress``: an
+    the bootstrap p-value ``(1 + #{replicates >= real}) / (1 + B)`` over the ``B`` replicates
+    whose fits succeeded (a replicate whose minimiser fails is counted in ``n_failed`` with its
+    error, not dropped silently).  ``progress``: an
     optional callable ``progress(i, n_boot)`` after each replicate."""
     if not isinstance(corr, CorrelationData):
         raise ValueError(f"corr must be a CorrelationData, got {type(corr).__name__}")
@@ -115,19 +118,25 @@ def one_lambda_test(corr: CorrelationData, per_packing, protocol: PointForceProt
         dd = out["consistency_lrt"]["delta_deviance"]
         q = corr.select(q_max).q
         ss = np.random.SeedSequence(seed)
-        null = []
+        null, failures = [], []
         for i, child in enumerate(ss.spawn(int(n_boot))):
             c_seed, r_seed = child.spawn(2)
             c_star = model_correlation_data(spec, truth, q, corr.n_packings, np.random.default_rng(c_seed),
                                             box=corr.box, keep_samples=False)
             r_star = ResponseData.from_packings(wild_response(model, per, np.random.default_rng(r_seed)), F,
                                                 protocol, h=h, correlated=correlated)
-            null.append(one_lambda_fits(c_star, r_star, spec, q_max, n_max)["delta_deviance"])
+            try:
+                null.append(one_lambda_fits(c_star, r_star, spec, q_max, n_max)["delta_deviance"])
+            except FitError as e:      # counted and said; the p-value is over the others
+                failures.append({"replicate": i, "error": str(e)})
             if progress is not None:
                 progress(i + 1, int(n_boot))
         null = np.array(null)
+        if null.size == 0:
+            raise FitError(f"every one of the {n_boot} bootstrap replicates failed: {failures[0]['error']}")
         out["bootstrap"] = {"n_boot": int(n_boot), "seed": seed, "null": null.tolist(),
-                            "p_value": float((1 + np.sum(null >= dd - 1e-9)) / (1 + n_boot)),
+                            "n_failed": len(failures), "failures": failures,
+                            "p_value": float((1 + np.sum(null >= dd - 1e-9)) / (1 + null.size)),
                             "mean_over_df": float(null.mean() / max(out["consistency_lrt"]["df"], 1)),
                             "quantile_99": float(np.quantile(null, 0.99))}
     out["time_s"] = time.perf_counter() - t0
