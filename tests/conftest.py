@@ -49,6 +49,10 @@ def _session_cache_dir() -> Path:
 
 SESSION_CACHE_DIR = _session_cache_dir()
 os.environ["VCTG_CACHE_DIR"] = str(SESSION_CACHE_DIR)
+# sympy's factorisation of the 3D cubic closed forms takes 3-7 s at PYTHONHASHSEED=0 and ran
+# past 10 min under one random seed in a fresh-clone CI: the xdist workers (spawned after
+# this import, inheriting the environment) get a fixed seed; a run without -n keeps its own
+os.environ.setdefault("PYTHONHASHSEED", "0")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
