@@ -72,7 +72,6 @@ from vctg_theory.fit import ClassSpec, CorrelationData, ResponseData, ResponseTe
 from vctg_theory.fit import FitError, model_correlation_data, synthetic_correlation_data  # noqa: E402
 from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
 from vctg_theory.moduli import moduli  # noqa: E402
-from vctg_theory.stats import mean_sem  # noqa: E402
 from vctg_sim.response import PointForceResponse  # noqa: E402
 from bench_selection_shear import cached, prepare, skey, wilson  # noqa: E402
 from bench_selection_shear3d import AXIAL, CLASSES, CONFIG, ROTATED, cross_check_3d, measured_response  # noqa: E402
@@ -96,12 +95,7 @@ def real_data(cfg, gamma: float = 0.0, correlated: bool = False) -> dict:
     pk = st.states[gamma][0]
     cell = pk.space if pk.cell is not None else np.eye(3)
     protocol = PointForceResponse().protocol
-    if correlated:
-        resp = ResponseData.from_packings(per, 1.0, protocol, h=cell)
-    else:
-        m, e = mean_sem(per)
-        resp = ResponseData(protocol.sector_centres(3), m, e, F=1.0, protocol=protocol, n_packings=per.shape[0],
-                            h=cell).floored()
+    resp = ResponseData.from_packings(per, 1.0, protocol, h=cell, correlated=correlated)
     gls = "gls_" if correlated else ""
     out = {"st": st, "correlated": correlated, "gamma": gamma, "per": per, "unconverged": bad, "corr": corr, "resp": resp, "cell": cell}
     if gamma == 0.0:

@@ -59,7 +59,6 @@ from vctg_theory.fit import ClassSpec, CorrelationData, ResponseData, select_cla
 from vctg_theory.fit.consistency import one_lambda_fits, one_lambda_record  # noqa: E402
 from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
 from vctg_theory.moduli import moduli  # noqa: E402
-from vctg_theory.stats import mean_sem  # noqa: E402
 from vctg_sim.anisotropy import anisotropy, cell_stress, fabric_tensor  # noqa: E402
 from vctg_sim.npzfile import write_npz  # noqa: E402
 from vctg_sim.packing import Packing  # noqa: E402
@@ -157,16 +156,10 @@ def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max, cls: ClassSp
     pooled over sectors (:meth:`ResponseData.from_packings`; ``bench_one_lambda_3d.py``
     measured what treating them as independent does to the test)."""
     protocol = PointForceResponse().protocol
-    if correlated:
-        resp = ResponseData.from_packings(per_packing, 1.0, protocol, h=cell)
-        if sem is not None:
-            resp = ResponseData(resp.theta, resp.value, np.asarray(sem, float), 1.0, protocol, resp.n_packings,
-                                resp.h, resp.component_corr).floored()
-    else:
-        m, e = mean_sem(per_packing)
-        e = e if sem is None else np.asarray(sem, float)
-        resp = ResponseData(protocol.sector_centres(3), m, e, F=1.0, protocol=protocol,
-                            n_packings=per_packing.shape[0], h=cell).floored()
+    resp = ResponseData.from_packings(per_packing, 1.0, protocol, h=cell, correlated=correlated)
+    if sem is not None:
+        resp = ResponseData(resp.theta, resp.value, np.asarray(sem, float), 1.0, protocol, resp.n_packings,
+                            resp.h, resp.component_corr).floored()
     t0 = time.perf_counter()
     f = one_lambda_fits(corr, resp, cls, q_max)
     rc, rr, rj = f["corr"], f["resp"], f["joint"]

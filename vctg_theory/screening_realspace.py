@@ -191,7 +191,10 @@ def _poles(u: np.ndarray, kappa: np.ndarray, symmetric: bool):
     mu, V = np.linalg.eig(M)
     with np.errstate(all="ignore"):
         cond = np.linalg.cond(V)
-    for i in np.flatnonzero(~(cond < 1e10)):
+    bad = np.flatnonzero(~(cond < 1e10))
+    if bad.size:
+        V = V.astype(complex)          # a rebuilt eigenspace comes back complex
+    for i in bad:
         # a repeated eigenvalue (a rank-deficient kappa: 0 twice) can come back from LAPACK
         # with parallel eigenvectors although its eigenspace is whole; rebuild it from the
         # null space of M - lambda I, and call it defective only if that space is too small

@@ -38,5 +38,6 @@ __all__ = ["AngularProfileData", "CorrelationData", "PointForceProtocol", "Respo
            "FitResult", "SelectionResult", "check_classes", "select_class", "SCREENING_MODES",
            "lrt_p_value", "screening_line", "screening_test",
            "ELL2", "NU_MAX", "NU_MIN", "ClassSpec", "K_nu_from_iso", "fitter_classes", "iso_from_K_nu",
-           "screening_envelope", "transverse_basis", "synthetic_correlation_data", "model_correlation_data", "one_lambda_test", "synthetic_response_data",
+           "screening_envelope", "transverse_basis", "synthetic_correlation_data", "model_correlation_data",
+           "synthetic_response_data", "one_lambda_test",
            "CorrelationTerm", "ProfileTerm", "ResponseTerm", "Term"]

@@ -8,8 +8,7 @@ sectors and components and of known size.  On 3D N = 512 packings (8 packings, 2
 hexagonal class's test is calibrated or conservative (mean statistic / df 0.5-0.8), but
 with the real per-packing residuals -- which share structure across the whole response -- its
 mean statistic / df is 2.8 and it rejects an isotropic truth at alpha = 0.01 in 13 of 32
-replicates (``benchmarks/bench_one_lambda_3d.py``).  The bootstrap
-keeps that structure: a replicate is the joint fit's correlations (Gaussian fields on the
+replicates (``benchmarks/bench_one_lambda_3d.py``).  The bootstrap keeps that structure: a replicate is the joint fit's correlations (Gaussian fields on the
 data's own lattice, :func:`~vctg_theory.fit.synthetic.model_correlation_data`) and its
 response plus the measured per-packing residuals with random signs (a Rademacher wild
 bootstrap), refitted exactly as the data were.
@@ -96,8 +95,8 @@ def one_lambda_test(corr: CorrelationData, per_packing, protocol: PointForceProt
     null distribution (``n_boot`` replicates under the joint fit, seeded by ``seed``) and
     the bootstrap p-value ``(1 + #{replicates >= real}) / (1 + B)`` over the ``B`` replicates
     whose fits succeeded (a replicate whose minimiser fails is counted in ``n_failed`` with its
-    error, not dropped silently).  ``progress``: an
-    optional callable ``progress(i, n_boot)`` after each replicate."""
+    error, not dropped silently).  ``progress``: an optional callable ``progress(i, n_boot)``
+    after each replicate."""
     if not isinstance(corr, CorrelationData):
         raise ValueError(f"corr must be a CorrelationData, got {type(corr).__name__}")
     spec = as_spec(cls, corr.dim)

@@ -25,8 +25,8 @@ def synthetic_correlation_data(m, values, grid=32, n_samples=16, q_max=None, see
 
     ``q [nq, d]``: lattice points ``0 < |q| <= q_max`` (default: strictly inside the largest
     sphere in the grid's Nyquist cube, so no Nyquist sample); ``C [nq, n, n]`` complex mean
-    over ``n_samples`` fields of ``sigma(q) sigma(q)^H``; ``C_err`` complex standard error; the per-sample ``C`` when
-    ``keep_samples`` (bootstrap, sandwich errors).
+    over ``n_samples`` fields of ``sigma(q) sigma(q)^H``; ``C_err`` complex standard error;
+    the per-sample ``C`` when ``keep_samples`` (bootstrap, sandwich errors).
     """
     smp = StressFieldSampler(m, values, grid, box)
     qf = smp.q.reshape(-1, smp.dim)
