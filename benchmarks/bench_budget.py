@@ -2,9 +2,9 @@
 
     python benchmarks/bench_budget.py [--quick] [--workers 2] [--readme] [--from-json]
 
-Every number comes from scenes run by :func:`vctg_sim.scene.run_scene` (scene TOMLs written
+Every number comes from scenes run by :func:`vctg_sim.scene.run.run_scene` (scene TOMLs written
 into ``benchmarks/work/budget[_quick]/``) with ``systematics = ["q_max", "protocol"]``, so the
-per-scene part of the budget is the scene's own (:mod:`vctg_sim.scene_budget`): the
+per-scene part of the budget is the scene's own (:mod:`vctg_sim.scene.budget`): the
 statistical error over packings, the shift when the selected class is refitted at 0.7 and
 0.85 q_max, and the shift on the other correlation protocol of the same packings (scenes
 measure the force-balanced field; the other is the paper's mean-subtracted field with its
@@ -58,10 +58,10 @@ sys.path.insert(0, str(HERE.parent))
 
 from vctg_theory.defaults import default_q_max  # noqa: E402
 from vctg_theory.fileio import atomic_write_text, write_json  # noqa: E402
-from vctg_sim.ensemble import MANIFEST_NAME, ensemble_paths, packing_path  # noqa: E402
-from vctg_sim.packing import Packing  # noqa: E402
-from vctg_sim.response import PointForceResponse  # noqa: E402
-from vctg_sim.scene import ENSEMBLE_SUBDIR, load_scene, parse_scene, run_scene  # noqa: E402
+from vctg_sim.ensemble.jammed_ensemble import MANIFEST_NAME, ensemble_paths, packing_path  # noqa: E402
+from vctg_sim.packing.jammed import Packing  # noqa: E402
+from vctg_sim.observables.point_force_response import PointForceResponse  # noqa: E402
+from vctg_sim.scene.run import ENSEMBLE_SUBDIR, load_scene, parse_scene, run_scene  # noqa: E402
 from bench_budget_report import (MODULI, chart, fmt, readme_paragraph, update_readme, verdict,  # noqa: E402
                                  write_markdown)
 

@@ -42,11 +42,11 @@ from vctg_theory.fileio import atomic_write_text  # noqa: E402
 CHILD = r"""
 import hashlib, json, sys, time
 import numpy as np
-from vctg_sim.packing import jam
+from vctg_sim.packing.jammed import jam
 dim, n, phi, seed, kind = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
 kw = {}
-if kind != "cube":                       # the baseline tree has no vctg_sim.cell
-    from vctg_sim.cell import simple_shear_cell
+if kind != "cube":                       # the baseline tree has no vctg_sim.packing.cell
+    from vctg_sim.packing.cell import simple_shear_cell
     kw = {"cell": np.eye(dim) if kind == "identity" else simple_shear_cell(dim, 0.1)}
 t, c = time.perf_counter(), time.process_time()
 p = jam(dim, n, phi=phi, seed=seed, **kw)
@@ -85,7 +85,7 @@ def same_process(base_tree, dim, n, phi, seeds):
         shutil.copytree(os.path.join(base_tree, "vctg_sim"), os.path.join(alias, "vctg_sim_baseline"))
     sys.path.insert(0, alias)
     base = importlib.import_module("vctg_sim_baseline.packing")
-    from vctg_sim.packing import jam
+    from vctg_sim.packing.jammed import jam
     rows = []
     for seed in seeds:
         for label, fn in (("baseline", base.jam), ("current", jam), ("baseline", base.jam), ("current", jam)):

@@ -11,7 +11,7 @@ phi = 0.88 (12 packings) and 0.85 (8).  ``--quick``: 3D N = 256 x 4 at 0.69, 2D 
 
 Measured on each packing: the force-balanced Fourier field up to the default ``q_max``
 (:func:`vctg_theory.defaults.default_q_max`, the scene rule) and the point-force response
-(:class:`vctg_sim.response.PointForceResponse`, F = 1e-3 x the packing's mean contact force,
+(:class:`vctg_sim.observables.point_force_response.PointForceResponse`, F = 1e-3 x the packing's mean contact force,
 the scene default) at ``centres`` force centres per packing.  The centres are the grains
 nearest ``centres`` nominal points spread over the box (a grid of spacing L/m, m^d >= centres)
 rather than the scene's grains inside one disc at the box centre: in 3D at N = 2048 the ball
@@ -59,10 +59,10 @@ from vctg_theory.fit import (NU_MAX, ClassSpec, CorrelationData, CorrelationTerm
                              ResponseTerm, fit_correlations, fit_joint, fit_response)
 from vctg_theory.stats import mean_sem  # noqa: E402
 from vctg_theory.warnlog import WarningLog  # noqa: E402
-from vctg_sim.correlations import StressCorrelation  # noqa: E402
-from vctg_sim.packing import PHI_J, Packing  # noqa: E402
-from vctg_sim.response import PointForceResponse  # noqa: E402
-from vctg_sim.workers import WorkerPool  # noqa: E402
+from vctg_sim.observables.stress_correlation import StressCorrelation  # noqa: E402
+from vctg_sim.packing.jammed import PHI_J, Packing  # noqa: E402
+from vctg_sim.observables.point_force_response import PointForceResponse  # noqa: E402
+from vctg_sim.ensemble.workers import WorkerPool  # noqa: E402
 from benchcommon import jackknife_se, jammed_ensemble  # noqa: E402
 
 OUT = HERE / "results"

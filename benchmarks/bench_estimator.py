@@ -2,7 +2,7 @@
 
     python benchmarks/bench_estimator.py [--quick] [--workers 1] [--from-json]
 
-Ensembles (``vctg_sim.ensemble.make_ensemble``, cached and resumable under
+Ensembles (``vctg_sim.ensemble.jammed_ensemble.make_ensemble``, cached and resumable under
 ``benchmarks/work/estimator-*``): 2D N = 1024 x 12 packings at phi = 0.88 and 3D N = 2048 x 8
 at phi = 0.69 (N = 2048 rather than 1024 in 3D: at N = 1024, L / d_small = 11 and
 q_max d_small = 0.5 holds no lattice vector).  ``--quick``: 2D N = 256 x 6, 3D N = 256 x 4.
@@ -10,10 +10,10 @@ The bench_screening ensembles are not reused: none is at phi = 0.88 in 2D, and i
 N = 1024 set has too few lattice shells at small q_max.
 
 Each packing's Fourier field is measured once up to q_max d_small = 2 with
-:class:`vctg_sim.correlations.StressCorrelation` in both protocols: ``'force_balanced'``
+:class:`vctg_sim.observables.stress_correlation.StressCorrelation` in both protocols: ``'force_balanced'``
 (the raw lattice sum) and ``'paper'`` (each packing's mean grain stress subtracted; its
 density ``rho(q)`` and mean stress give the per-packing leak,
-:func:`vctg_sim.correlations.mean_subtraction_leak`).  The isotropic class is fitted by the
+:func:`vctg_sim.observables.stress_correlation.mean_subtraction_leak`).  The isotropic class is fitted by the
 Whittle likelihood (:func:`vctg_theory.fit.fit_correlations`) with three estimators:
 
 * (a) ``force_balanced`` -- the raw field;
@@ -26,7 +26,7 @@ Differences (c) - (a) and (b) - (a) are given in units of the combined error
 ``hypot(err_a, err_x)`` (as if independent) and of the paired jackknife error over packings
 (the estimators share the packings, so the paired error is the one that tests them).  The
 Gauss residual ``|q . sigma(q)| / (|q| |sigma(q)|)`` of fields (a) and (b) per |q| shell
-(:func:`vctg_sim.measure.gauss_check`) and the leak-to-signal ratio on the transverse
+(:func:`vctg_sim.scene.measure.gauss_check`) and the leak-to-signal ratio on the transverse
 subspace (what the Whittle likelihood sees) are recorded; fit wall times per estimator are
 in the JSON.
 
@@ -50,9 +50,9 @@ from vctg_theory.fileio import atomic_write_text, write_json
 from vctg_theory.fit import NU_MAX, CorrelationData, fit_correlations, transverse_basis
 from vctg_theory.stats import mean_sem_scalar
 from vctg_theory.warnlog import WarningLog
-from vctg_sim.correlations import StressCorrelation, mean_subtraction_leak
-from vctg_sim.measure import gauss_check
-from vctg_sim.packing import PHI_J
+from vctg_sim.observables.stress_correlation import StressCorrelation, mean_subtraction_leak
+from vctg_sim.scene.measure import gauss_check
+from vctg_sim.packing.jammed import PHI_J
 from benchcommon import jackknife_se, jammed_ensemble
 
 HERE = Path(__file__).resolve().parent

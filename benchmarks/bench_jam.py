@@ -44,7 +44,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from vctg_sim.packing import jam  # noqa: E402
+from vctg_sim.packing.jammed import jam  # noqa: E402
 from vctg_theory.fileio import atomic_write_text  # noqa: E402
 
 FTOL = 1e-10
@@ -55,7 +55,7 @@ FIRE_PARAMETERS = {
     "vctg": "FIRE 2.0 (minimize.fire): dt0 0.05 tau, dt_max 0.5 tau, dt_min 0.001 tau, n_delay 5, "
             "f_inc 1.1, f_dec 0.5, alpha0 0.1, f_alpha 0.99, half step back on P <= 0, step cap 0.5 a_min; "
             "below residual 1e-5 a Newton polish (sparse Newton steps on the contact Hessian, "
-            "vctg_sim.newton; its solves are in jam()'s time, not in the iteration count)",
+            "vctg_sim.packing.newton; its solves are in jam()'s time, not in the iteration count)",
     "jax-md": "FIRE (minimize.fire_descent): dt_start 0.1 tau, dt_max 0.4 tau, n_min 5, f_inc 1.1, "
               "f_dec 0.5, alpha_start 0.1, f_alpha 0.99, no step back or step cap",
 }
@@ -66,7 +66,7 @@ def child_vctg(dim, n, phi, seed, ftol) -> dict:
     t = (time.perf_counter(), time.process_time())
     p = jam(dim, n, phi=phi, seed=seed, ftol=ftol)
     wall, cpu = time.perf_counter() - t[0], time.process_time() - t[1]
-    from vctg_sim.potential import SoftSpheres
+    from vctg_sim.packing.pair_potential import SoftSpheres
     s = SoftSpheres(p.radii)
     s.forces(p.positions)
     return {"run_s": wall, "run_cpu_s": cpu, "n_iter": p.n_iter, "converged": p.converged,

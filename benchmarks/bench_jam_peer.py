@@ -20,8 +20,8 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from vctg_sim.packing import bidisperse_radii
-from vctg_sim.potential import SoftSpheres
+from vctg_sim.packing.jammed import bidisperse_radii
+from vctg_sim.packing.pair_potential import SoftSpheres
 
 
 class Clock:

@@ -30,14 +30,14 @@ sys.path.insert(0, ROOT)
 from vctg_theory.fileio import write_json  # noqa: E402
 
 ROWS = "2:1024:0.88:3,2:8192:0.88:2,3:4096:0.69:1"
-CHILD = ("import time, numpy as np; from vctg_sim.packing import jam; t = time.process_time(); "
+CHILD = ("import time, numpy as np; from vctg_sim.packing.jammed import jam; t = time.process_time(); "
          "p = jam({dim}, {n}, phi={phi}, seed={seed}, ftol=1e-10); c = time.process_time() - t; "
          "print(c, p.n_iter, int(p.converged), float(np.abs(p.positions).sum()))")
 
 
 # the current code with its Newton polish switched off (fire's last default, newton_below):
 # separates the cost of an iteration from the polish's saving of iterations
-NO_POLISH = ("import vctg_sim.minimize as M; assert M.fire.__code__.co_varnames[M.fire.__code__.co_argcount - 1]"
+NO_POLISH = ("import vctg_sim.packing.minimize as M; assert M.fire.__code__.co_varnames[M.fire.__code__.co_argcount - 1]"
              " == 'newton_below'; M.fire.__defaults__ = M.fire.__defaults__[:-1] + (None,); ")
 
 

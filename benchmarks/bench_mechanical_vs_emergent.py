@@ -1,9 +1,9 @@
 """Benchmark: mechanical (Hessian) moduli beside the emergent moduli over a phi series
 (issue 14, part 3), 2D and 3D, on the same packings.
 
-Every state is a scene run through :func:`vctg_sim.scene.run_scene` with
+Every state is a scene run through :func:`vctg_sim.scene.run.run_scene` with
 ``measure = [..., "hessian"]`` -- the one pipeline: the mechanical moduli
-(:mod:`vctg_sim.mechanics_scene`, stress-response and energy tensors, the cell-stability
+(:mod:`vctg_sim.scene.mechanics`, stress-response and energy tensors, the cell-stability
 inclusion rule) and the emergent ``K, nu`` of the fit (2D: correlations jointly with the
 point-force response, which alone identifies ``nu``; 3D: correlations) come from the same
 packings.  The scenes are the paper scenes (``vctg_sim/scenes/paper/``) resized as
@@ -40,8 +40,8 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from vctg_sim.mechanics_ensemble import INCLUSION_RULE  # noqa: E402
-from vctg_sim.scene import ENSEMBLE_SUBDIR, parse_scene, run_scene  # noqa: E402
+from vctg_sim.mechanics.moduli_ensemble import INCLUSION_RULE  # noqa: E402
+from vctg_sim.scene.run import ENSEMBLE_SUBDIR, parse_scene, run_scene  # noqa: E402
 from vctg_theory.fileio import atomic_write, atomic_write_text, write_json  # noqa: E402
 
 OUT = HERE / "results"
@@ -218,7 +218,7 @@ def verdicts(rows: list) -> list:
                        f"{closest(ke)}.")
         unst = [(r["phi_nominal"], r["excluded"]["cell_unstable"], r["packings"]) for r in rows if r["dim"] == d]
         if unst:
-            out.append(f"- {d}D packings excluded as cell-unstable (rule of vctg_sim.mechanics_ensemble): "
+            out.append(f"- {d}D packings excluded as cell-unstable (rule of vctg_sim.mechanics.moduli_ensemble): "
                        + ", ".join(f"{u[1]}/{u[2]} at {u[0]:.4g}" for u in unst) + ".")
     return out
 
@@ -251,7 +251,7 @@ def write_markdown(path: Path, res: dict) -> None:
     L = [f"# Mechanical vs emergent moduli over a φ series (`{res['tag']}`)\n",
          "`benchmarks/bench_mechanical_vs_emergent.py" + (" --quick" if res["quick"] else "") + "`: every row "
          "is a scene (`vctg_sim/scenes/paper/` template, resized; `measure` + `\"hessian\"`) run by "
-         "`vctg_sim.scene.run_scene`, so the mechanical and the emergent moduli come from the **same packings**. "
+         "`vctg_sim.scene.run.run_scene`, so the mechanical and the emergent moduli come from the **same packings**. "
          "Mechanical: the Hessian elastic tensor of each packing's fixed cell, **stress-response moduli** "
          "(strain, re-minimise, measure the stress), averaged over the packings the stated rule includes "
          f"({res['rule']}); energy-moduli ν in its own column. Emergent: the isotropic fit "

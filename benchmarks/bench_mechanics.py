@@ -1,4 +1,4 @@
-"""Benchmark: mechanical moduli from the Hessian (vctg_sim.mechanics) -- accuracy, speed,
+"""Benchmark: mechanical moduli from the Hessian (vctg_sim.mechanics.elastic_moduli) -- accuracy, speed,
 the G/B scaling near jamming and the mechanical side of the mechanical-vs-emergent table.
 
 1. Accuracy and speed on one packing per dimension: the Hessian route against finite
@@ -39,14 +39,14 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from vctg_sim.hessian import HessianModes  # noqa: E402
-from vctg_sim.mechanics import ElasticModuli  # noqa: E402
-from vctg_sim.mechanics_ensemble import (INCLUSION_RULE, MechanicalEnsemble,  # noqa: E402
+from vctg_sim.mechanics.hessian import HessianModes  # noqa: E402
+from vctg_sim.mechanics.elastic_moduli import ElasticModuli  # noqa: E402
+from vctg_sim.mechanics.moduli_ensemble import (INCLUSION_RULE, MechanicalEnsemble,  # noqa: E402
                                          decompression_series, fit_power_law,
                                          mechanical_record)
-from vctg_sim.ensemble import packing_seed  # noqa: E402
-from vctg_sim.packing import jam  # noqa: E402
-from vctg_sim.strained_cell import finite_difference_moduli  # noqa: E402
+from vctg_sim.ensemble.jammed_ensemble import packing_seed  # noqa: E402
+from vctg_sim.packing.jammed import jam  # noqa: E402
+from vctg_sim.mechanics.strained_cell import finite_difference_moduli  # noqa: E402
 from vctg_theory.fileio import atomic_write, write_json  # noqa: E402
 
 OUT = os.path.join(os.path.dirname(__file__), "results")

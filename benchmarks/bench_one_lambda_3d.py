@@ -72,7 +72,7 @@ from vctg_theory.fit import ClassSpec, CorrelationData, ResponseData, ResponseTe
 from vctg_theory.fit import FitError, model_correlation_data, synthetic_correlation_data  # noqa: E402
 from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
 from vctg_theory.moduli import moduli  # noqa: E402
-from vctg_sim.response import PointForceResponse  # noqa: E402
+from vctg_sim.observables.point_force_response import PointForceResponse  # noqa: E402
 from bench_selection_shear import cached, prepare, skey, wilson  # noqa: E402
 from bench_selection_shear3d import AXIAL, CLASSES, CONFIG, ROTATED, cross_check_3d, measured_response  # noqa: E402
 

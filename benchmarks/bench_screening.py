@@ -3,11 +3,11 @@ without ell on the same ensembles, and ell / d_small against pressure.
 
     python benchmarks/bench_screening.py [--quick] [--workers 1] [--readme]
 
-Ensembles (``vctg_sim.ensemble.make_ensemble``, cached and resumable under
+Ensembles (``vctg_sim.ensemble.jammed_ensemble.make_ensemble``, cached and resumable under
 ``benchmarks/work/screening-*``): 2D N=1024 x 8 packings at phi = 0.85, 0.87, 0.90, 0.94 and
 3D N=1024 x 6 at phi = 0.66, 0.69, 0.73 (``--quick``: 2D N=256 x 4 at 0.86, 0.92; 3D N=256
 x 4 at 0.70).  Each packing's Fourier field is measured once up to q_max d_small = 2
-(:class:`vctg_sim.correlations.StressCorrelation`) with the scene default protocol
+(:class:`vctg_sim.observables.stress_correlation.StressCorrelation`) with the scene default protocol
 ``"force_balanced"`` (the raw lattice sum, divergence free up to grain-scale terms) and with
 the paper's ``"paper"`` protocol (each packing's mean grain stress subtracted; issue 9: that
 adds -sigma_bar rho(q), a density leak, fitted here as measured, without the leak model).  On these fields, for q_max d_small in
@@ -39,8 +39,8 @@ from vctg_theory.fileio import atomic_write_text, write_json
 from vctg_theory.fit import CorrelationData, fit_correlations, screening_test
 from vctg_theory.stats import mean_sem_scalar
 from vctg_theory.warnlog import WarningLog
-from vctg_sim.correlations import StressCorrelation
-from vctg_sim.packing import PHI_J
+from vctg_sim.observables.stress_correlation import StressCorrelation
+from vctg_sim.packing.jammed import PHI_J
 from benchcommon import jammed_ensemble
 from readme_block import bullet, replace_block
 

@@ -5,7 +5,7 @@ packings (issue 10, part 3).
 
 Ensembles (made or reused under ``benchmarks/work/selection_shear-...``, resumable: a rerun
 jams, shears, measures and fits nothing that is cached there): 2D N = 256 at phi = 0.88;
-the first ``pool`` jammed packings are sheared (:func:`vctg_sim.quasistatic.simple_shear`,
+the first ``pool`` jammed packings are sheared (:func:`vctg_sim.mechanics.quasistatic.simple_shear`,
 steps ``d_gamma``) and their states kept at every strain of ``gammas``; the rest stay
 unsheared (false-positive ensembles only).  ``--quick``: N = 128, fewer packings, strains
 and fits (writes ``*_quick`` files); ``--n1024``: N = 1024 (four times the lattice points
@@ -24,9 +24,9 @@ a. False-positive rate: disjoint ensembles of ``P`` unsheared packings (differen
 b. Power: the detection rate vs gamma and P over disjoint ensembles of the sheared pool;
    the fitted anisotropy of ``Lambda^-1`` on the whole pool at each gamma (rectangular,
    rotated: the gauge-invariant harmonics ``a2``, stiff axis ``theta_stiff`` of the uniaxial
-   compliance, :mod:`vctg_sim.emergent_anisotropy`, delta-method errors) against the major
+   compliance, :mod:`vctg_theory.fit.anisotropy`, delta-method errors) against the major
    principal axis of the mean cell stress, ``|dev sigma| / P`` and the fabric anisotropy
-   (:mod:`vctg_sim.anisotropy`; jackknife errors over packings).
+   (:mod:`vctg_sim.mechanics.fabric`; jackknife errors over packings).
 c. Response cross-check, at the largest strain and at gamma = 0 (control; ``--quick``: the
    largest strain only): the point-force
    response of ``response_packings`` of the same packings (F = 1e-3 x mean contact force,
@@ -80,14 +80,14 @@ from vctg_theory.fit.spec import NU_MAX, iso_from_K_nu  # noqa: E402
 from vctg_theory.moduli import NESTED_CLASSES, moduli  # noqa: E402
 from vctg_theory.stats import mean_sem  # noqa: E402
 from vctg_theory.warnlog import WarningLog  # noqa: E402
-from vctg_sim.anisotropy import anisotropy, cell_stress, fabric_tensor, principal_angle  # noqa: E402
-from vctg_sim.correlations import StressCorrelation  # noqa: E402
-from vctg_sim.emergent_anisotropy import ANGLE_STARTS, fit_rotated, gauge_shift, harmonics_with_errors, wrap_axis  # noqa: E402
-from vctg_sim.ensemble import make_ensemble  # noqa: E402
-from vctg_sim.npzfile import write_npz  # noqa: E402
-from vctg_sim.packing import Packing  # noqa: E402
-from vctg_sim.quasistatic import simple_shear  # noqa: E402
-from vctg_sim.response import PointForceResponse, mirror_signs  # noqa: E402
+from vctg_sim.mechanics.fabric import anisotropy, cell_stress, fabric_tensor, principal_angle  # noqa: E402
+from vctg_sim.observables.stress_correlation import StressCorrelation  # noqa: E402
+from vctg_theory.fit.anisotropy import ANGLE_STARTS, fit_rotated, gauge_shift, harmonics_with_errors, wrap_axis  # noqa: E402
+from vctg_sim.ensemble.jammed_ensemble import make_ensemble  # noqa: E402
+from vctg_sim.storage.npzfile import write_npz  # noqa: E402
+from vctg_sim.packing.jammed import Packing  # noqa: E402
+from vctg_sim.mechanics.quasistatic import simple_shear  # noqa: E402
+from vctg_sim.observables.point_force_response import PointForceResponse, mirror_signs  # noqa: E402
 from benchcommon import jackknife_se  # noqa: E402
 from bench_selection_shear_plot import plot  # noqa: E402
 

@@ -7,7 +7,7 @@ part 3 in 3D).
 
 Ensembles (made or reused under ``benchmarks/work/selection_shear-3d-...``, resumable as the
 2D benchmark's, whose helpers this script uses): 3D N = 512 at phi = 0.69; the first
-``pool`` jammed packings are sheared in the xy plane (:func:`vctg_sim.quasistatic.simple_shear`,
+``pool`` jammed packings are sheared in the xy plane (:func:`vctg_sim.mechanics.quasistatic.simple_shear`,
 ``x += d_gamma y`` per step) and their states kept at every strain of ``gammas``; the rest
 stay unsheared.
 
@@ -59,10 +59,10 @@ from vctg_theory.fit import ClassSpec, CorrelationData, ResponseData, select_cla
 from vctg_theory.fit.consistency import one_lambda_fits, one_lambda_record  # noqa: E402
 from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
 from vctg_theory.moduli import moduli  # noqa: E402
-from vctg_sim.anisotropy import anisotropy, cell_stress, fabric_tensor  # noqa: E402
-from vctg_sim.npzfile import write_npz  # noqa: E402
-from vctg_sim.packing import Packing  # noqa: E402
-from vctg_sim.response import PointForceResponse  # noqa: E402
+from vctg_sim.mechanics.fabric import anisotropy, cell_stress, fabric_tensor  # noqa: E402
+from vctg_sim.storage.npzfile import write_npz  # noqa: E402
+from vctg_sim.packing.jammed import Packing  # noqa: E402
+from vctg_sim.observables.point_force_response import PointForceResponse  # noqa: E402
 from benchcommon import jackknife_se  # noqa: E402
 from readme_block import bullet, replace_block  # noqa: E402
 from bench_selection_shear import (WORK, cached, disjoint, nominal_centres, prepare, rate, response_of,  # noqa: E402

@@ -4,7 +4,7 @@
     python benchmarks/bench_shear.py --quick    # N=128, 2 packings, gamma to 0.05
     python benchmarks/bench_shear.py --replot
 
-Each packing (``jam`` seeds 0..k-1) is sheared with :func:`vctg_sim.quasistatic.simple_shear`
+Each packing (``jam`` seeds 0..k-1) is sheared with :func:`vctg_sim.mechanics.quasistatic.simple_shear`
 in steps ``d_gamma``; printed and saved per step: shear stress / pressure, |dev sigma| / P,
 fabric anisotropy, contact changes, energy drops (plastic events), wall time per step,
 and the first step's secant modulus ``(tau_1 - tau_0) / d_gamma``.
@@ -24,9 +24,9 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from vctg_sim.anisotropy import anisotropy  # noqa: E402
-from vctg_sim.packing import jam  # noqa: E402
-from vctg_sim.quasistatic import simple_shear  # noqa: E402
+from vctg_sim.mechanics.fabric import anisotropy  # noqa: E402
+from vctg_sim.packing.jammed import jam  # noqa: E402
+from vctg_sim.mechanics.quasistatic import simple_shear  # noqa: E402
 from vctg_theory.fileio import atomic_write_text  # noqa: E402
 from vctg_theory.stats import mean_sem  # noqa: E402
 

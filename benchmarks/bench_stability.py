@@ -32,8 +32,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from vctg_sim.packing import jam  # noqa: E402
-from vctg_sim.response import PointForceResponse  # noqa: E402
+from vctg_sim.packing.jammed import jam  # noqa: E402
+from vctg_sim.observables.point_force_response import PointForceResponse  # noqa: E402
 from vctg_theory.fileio import atomic_write_text  # noqa: E402
 
 OUT = os.path.join(os.path.dirname(__file__), "results")

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vctg_sim.ensemble import make_ensemble
-from vctg_sim.packing import Packing
+from vctg_sim.ensemble.jammed_ensemble import make_ensemble
+from vctg_sim.packing.jammed import Packing
 
 HERE = Path(__file__).resolve().parent
 

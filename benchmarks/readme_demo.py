@@ -15,7 +15,7 @@ import os
 import sys
 from pathlib import Path
 
-from vctg_sim.report import fmt_value
+from vctg_sim.scene.report import fmt_value
 from vctg_theory.fileio import write_json
 from readme_block import replace_block
 

@@ -8,7 +8,7 @@ normalisations tested by computation.
 Protocol (written here so the JSON, the Markdown and the README say the same thing):
 
 1. **Printed state.** Each shipped paper scene (``vctg_sim/scenes/paper/``) is run through
-   :func:`vctg_sim.scene.run_scene` at ``N`` grains with the row's nominal packing fraction
+   :func:`vctg_sim.scene.run.run_scene` at ``N`` grains with the row's nominal packing fraction
    ``phi_nom = N_paper A_G`` (so ``A_G = phi_nom / N``), the paper's correlation protocol
    (mean subtracted, leak not modelled -- as the paper fitted) and ``systematics =
    ["protocol"]``, which refits the same packings with the force-balanced field.
@@ -45,7 +45,7 @@ import time
 from pathlib import Path
 
 from vctg_theory.fileio import write_json
-from vctg_sim.scene import load_scene, run_scene
+from vctg_sim.scene.run import load_scene, run_scene
 
 from reproduce_paper import REF, SCENES, paper_row, resized, row_result
 import reproduce_analysis as ana

@@ -5,7 +5,7 @@
     python benchmarks/reproduce_paper.py --n2d 2048 --packings 8 --tag n2048
 
 A thin driver: every table row is a scene in ``vctg_sim/scenes/paper/`` and runs through
-:func:`vctg_sim.scene.run_scene` -- the same pipeline, rules and defaults as a user's scene
+:func:`vctg_sim.scene.run.run_scene` -- the same pipeline, rules and defaults as a user's scene
 (usable packings, response error floor, q_max rule, significance level, error method).
 Overrides keep the row's nominal packing fraction ``phi_nom = N A_G`` when ``N`` changes
 (``A_G = phi_nom / N``) and re-apply the default q_max rule.  Each scene's output folder
@@ -32,7 +32,7 @@ import numpy as np
 
 from vctg_theory.defaults import default_q_max
 from vctg_theory.fileio import atomic_write_text, write_json
-from vctg_sim.scene import Scene, load_scene, run_scene
+from vctg_sim.scene.run import Scene, load_scene, run_scene
 
 HERE = Path(__file__).resolve().parent
 SCENES = HERE.parent / "vctg_sim" / "scenes" / "paper"
@@ -114,7 +114,7 @@ def fmt_value(v, e=None, nd=3):
 def write_markdown(path: Path, res: dict) -> None:
     L = [f"# Paper table 'Emergent elastic moduli' vs vctg (`{res['tag']}`)\n",
          f"`benchmarks/reproduce_paper.py {' '.join(res['argv'])}`: every row is a shipped scene "
-         "(`vctg_sim/scenes/paper/`) run by `vctg_sim.scene.run_scene`. P_G and K are scaled to the "
+         "(`vctg_sim/scenes/paper/`) run by `vctg_sim.scene.run.run_scene`. P_G and K are scaled to the "
          "paper's N (×N_paper/N). Each cell: paper / ours (± s.e. over packings).\n",
          "| dim | A_G | N × packings | φ | z − z_iso | P_G | K | P_G/P_G(ref) | K/K(ref) | ν |",
          "|---|---|---|---|---|---|---|---|---|---|"]

@@ -112,7 +112,7 @@ def theory_fields_with_density(dim, grid, P, seed, n_points=200):
     ``R [P, nq, n]`` (isotropic lam = 1, mu = 0.5; sampler lattice up to Nyquist), the density
     fields ``rho [P, nq]`` of ``n_points`` uniform points, mean stresses ``sb [P, n]``
     (normal components 0.03 + noise), and ``q [nq, d]``."""
-    from vctg_sim.correlations import fourier_sum
+    from vctg_sim.observables.stress_correlation import fourier_sum
     from vctg_theory.sampler import StressFieldSampler
     smp = StressFieldSampler(vt.moduli("isotropic", dim), {"lam": 1.0, "mu": 0.5}, grid)
     qf = smp.q.reshape(-1, dim)

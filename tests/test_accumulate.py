@@ -4,7 +4,7 @@ import warnings
 import numpy as np
 import pytest
 
-from vctg_sim.accumulate import RunningMean
+from vctg_sim.observables.accumulate import RunningMean
 from vctg_theory.warnlog import WarningLog
 from vctg_theory.stats import mean_sem
 

@@ -11,7 +11,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("vctg_theory", "vctg_sim")
 FIT_LAYERS = ["data", "spec", "terms", "engine", "uncertainty", "result", "fits", "selection", "synthetic",
-              "consistency"]
+              "consistency", "anisotropy"]
 #: modules whose import inside a function is the point (optional or heavy-and-optional)
 LAZY_OK = {"matplotlib", "matplotlib.pyplot", "dask", "dask.distributed", "distributed", "jax", "jax_md"}
 

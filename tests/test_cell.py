@@ -1,4 +1,4 @@
-"""General periodic cell (vctg_sim.cell): geometry, pair search, packings, correlations.
+"""General periodic cell (vctg_sim.packing.cell): geometry, pair search, packings, correlations.
 
 Identities: the reduced minimum image is the nearest image below the validity bound;
 h = I reproduces the cube code bit for bit; a cell-vector remap h -> h M (M unimodular)
@@ -10,11 +10,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from vctg_sim.cell import Cell, as_cell, simple_shear_cell
-from vctg_sim.correlations import RealSpaceCorrelation, StressCorrelation, gauss_residual, q_lattice
-from vctg_sim.neighbors import find_pairs, find_pairs_in_cell
-from vctg_sim.packing import Packing, bidisperse_radii, jam, relax
-from vctg_sim.potential import SoftSpheres
+from vctg_sim.packing.cell import Cell, as_cell, simple_shear_cell
+from vctg_sim.observables.stress_correlation import RealSpaceCorrelation, StressCorrelation, gauss_residual, q_lattice
+from vctg_sim.packing.neighbors import find_pairs, find_pairs_in_cell
+from vctg_sim.packing.jammed import Packing, bidisperse_radii, jam, relax
+from vctg_sim.packing.pair_potential import SoftSpheres
 from vctg_theory.voigt import stress_to_voigt, voigt_to_stress
 
 PHI = {2: 0.88, 3: 0.69}
@@ -302,8 +302,8 @@ def test_real_space_maps_in_a_cell_identity_total_and_rotation(sheared):
 def test_hessian_moduli_in_a_sheared_cell_match_its_finite_differences():
     """The contact network and the strained-cell relaxation both take the general cell:
     the Hessian-route tensors of a sheared packing equal its quasi-static differences."""
-    from vctg_sim.mechanics import ElasticModuli
-    from vctg_sim.strained_cell import finite_difference_moduli
+    from vctg_sim.mechanics.elastic_moduli import ElasticModuli
+    from vctg_sim.mechanics.strained_cell import finite_difference_moduli
     p = jam(2, 64, phi=0.86, seed=1, cell=triclinic(2))
     assert p.jammed
     m = ElasticModuli().compute(p)
@@ -317,7 +317,7 @@ def test_hessian_moduli_in_a_sheared_cell_match_its_finite_differences():
 def test_point_force_response_in_a_cell_identity_and_remap_invariance():
     """h = I gives the cube's response bit for bit; the same sheared packing represented in
     the remapped cell h M gives the same response (disc, line, relaxation, maps)."""
-    from vctg_sim.response import PointForceResponse
+    from vctg_sim.observables.point_force_response import PointForceResponse
     cube = jam(2, 256, phi=0.88, seed=6)
     kw = dict(F=0.05, max_centres=1, extent=0.25, n_grid=8)
     r0 = PointForceResponse(**kw).compute(cube)
@@ -360,7 +360,7 @@ def test_cell_packing_round_trips_through_its_file(sheared, tmp_path):
 
 
 def test_ensemble_in_a_cell_records_it_and_resumes(tmp_path):
-    from vctg_sim.ensemble import make_ensemble
+    from vctg_sim.ensemble.jammed_ensemble import make_ensemble
     h = simple_shear_cell(2, 0.25).h
     kw = dict(phi=0.88, n_packings=2, base_seed=3, out_dir=tmp_path, progress=False, workers=1)
     r = make_ensemble(2, 64, cell=h, **kw)
@@ -379,7 +379,7 @@ def test_default_skin_is_capped_by_the_cell_bound_and_search_stays_exact():
     """A few large grains in a strongly sheared cell: the default skin would reach past the
     minimum-image bound, so it is capped there; every contact is still found (brute force
     over all 5^d images)."""
-    from vctg_sim.neighbors import NeighborList
+    from vctg_sim.packing.neighbors import NeighborList
     cell = simple_shear_cell(2, 0.5)
     radii = np.full(12, 0.2)                   # 2 a = 0.4 < bound 0.447; skin 0.08 would not fit
     nl = NeighborList(radii, cell)

@@ -17,10 +17,10 @@ from pathlib import Path
 import pytest
 
 from vctg_sim.cli import EXIT_INCOMPLETE, EXIT_USAGE, main
-from vctg_sim.dirlock import LOCK_NAME, DirectoryBusy, DirectoryLock, check_output_dir
-from vctg_sim.ensemble import MANIFEST_NAME, make_ensemble
-from vctg_sim.packing import PHI_J, ImplausibleInputWarning, check_jam_args, jam, relax
-from vctg_sim.scene import SceneError, parse_scene
+from vctg_sim.storage.dirlock import LOCK_NAME, DirectoryBusy, DirectoryLock, check_output_dir
+from vctg_sim.ensemble.jammed_ensemble import MANIFEST_NAME, make_ensemble
+from vctg_sim.packing.jammed import PHI_J, ImplausibleInputWarning, check_jam_args, jam, relax
+from vctg_sim.scene.run import SceneError, parse_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 JAM = ["jam", "--dim", "2", "--n", "64", "--packings", "2", "--workers", "1", "--quiet"]
@@ -195,7 +195,7 @@ def test_lock_refuses_a_second_holder_and_releases(tmp_path):
         pass
 
 
-_HOLD = ("import sys, time; from vctg_sim.dirlock import DirectoryLock; "
+_HOLD = ("import sys, time; from vctg_sim.storage.dirlock import DirectoryLock; "
          "DirectoryLock(sys.argv[1], command='holder').acquire(); print('locked', flush=True); "
          "time.sleep(60)")
 
@@ -330,7 +330,7 @@ def _unjam_first(monkeypatch, how_many):
     """Make the first ``how_many`` packings of every ensemble read back unjammed."""
     from dataclasses import replace
 
-    from vctg_sim import scene as scene_mod
+    from vctg_sim.scene import run as scene_mod
     real = scene_mod.load_ensemble
 
     def load(out_dir, **kw):

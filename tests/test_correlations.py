@@ -1,8 +1,8 @@
-"""Fourier-space and real-space stress correlations (vctg_sim.correlations)."""
+"""Fourier-space and real-space stress correlations (vctg_sim.observables.stress_correlation)."""
 import numpy as np
 import pytest
 
-from vctg_sim.correlations import (RealSpaceCorrelation, StressCorrelation, StressField,
+from vctg_sim.observables.stress_correlation import (RealSpaceCorrelation, StressCorrelation, StressField,
                                    coarse_grain, divergence, fourier_sum, fourier_sum_direct,
                                    hammer, q_lattice)
 
@@ -15,7 +15,7 @@ def _random_field(dim, n, seed=0, box=1.0):
 
 @pytest.fixture(scope="module")
 def packings2d():
-    from vctg_sim.packing import jam
+    from vctg_sim.packing.jammed import jam
     ps = [jam(2, 512, phi=0.88, seed=s) for s in range(3)]
     assert all(p.converged for p in ps)
     return ps
@@ -23,7 +23,7 @@ def packings2d():
 
 @pytest.fixture(scope="module")
 def packings3d():
-    from vctg_sim.packing import jam
+    from vctg_sim.packing.jammed import jam
     ps = [jam(3, 512, phi=0.69, seed=s) for s in range(2)]
     assert all(p.converged for p in ps)
     return ps
@@ -212,7 +212,7 @@ def test_bad_input_errors():
 def test_paper_protocol_leak_is_what_the_mean_subtraction_adds(dim):
     """C(paper) - C_leak equals C(force_balanced) of the same grains, per packing and in the
     mean (the leak is measured from the same fields, density and mean stresses)."""
-    from vctg_sim.correlations import mean_subtraction_leak
+    from vctg_sim.observables.stress_correlation import mean_subtraction_leak
     fields = [_random_field(dim, 150, seed=s) for s in range(4)]
     fb = StressCorrelation(18.0, dim)
     pa = StressCorrelation(18.0, dim, protocol="paper")
@@ -235,8 +235,8 @@ def test_paper_protocol_leak_is_what_the_mean_subtraction_adds(dim):
 def test_gauss_residual_zero_for_divergence_free_fields_small_for_packings(dim):
     """A field in the null space of T(q) has residual ~1e-16; a jammed packing's force-balanced
     field ~ (q a)^2 at the smallest shell, its mean-subtracted field of order 0.1-1."""
-    from vctg_sim.correlations import gauss_residual
-    from vctg_sim.packing import jam
+    from vctg_sim.observables.stress_correlation import gauss_residual
+    from vctg_sim.packing.jammed import jam
     from vctg_theory.stable import divergence_operator
     rng = np.random.default_rng(dim)
     q = rng.normal(size=(20, dim)) * 10

@@ -1,13 +1,13 @@
-"""Resumable, executor-agnostic ensembles (vctg_sim.ensemble) and the ``vctg jam`` CLI."""
+"""Resumable, executor-agnostic ensembles (vctg_sim.ensemble.jammed_ensemble) and the ``vctg jam`` CLI."""
 import concurrent.futures as cf
 import json
 
 import numpy as np
 import pytest
 
-from vctg_sim.ensemble import (MANIFEST_NAME, TIMINGS_NAME, load_ensemble, make_ensemble,
+from vctg_sim.ensemble.jammed_ensemble import (MANIFEST_NAME, TIMINGS_NAME, load_ensemble, make_ensemble,
                                packing_path, packing_seed)
-from vctg_sim.packing import Packing
+from vctg_sim.packing.jammed import Packing
 
 PARAMS = dict(dim=2, n=128, phi=0.88, base_seed=3, ftol=1e-12)
 K = 4

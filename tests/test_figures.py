@@ -19,10 +19,10 @@ from matplotlib.image import AxesImage  # noqa: E402
 
 from vctg_theory.fit import ClassSpec  # noqa: E402
 from vctg_theory.pointforce import PointForceModel  # noqa: E402
-from vctg_sim import plot  # noqa: E402
-from vctg_sim.correlations import q_lattice  # noqa: E402
-from vctg_sim.measure import theory_bins  # noqa: E402
-from vctg_sim.scene import parse_scene  # noqa: E402
+from vctg_sim.scene import figures as plot
+from vctg_sim.observables.stress_correlation import q_lattice  # noqa: E402
+from vctg_sim.scene.measure import theory_bins  # noqa: E402
+from vctg_sim.scene.run import parse_scene  # noqa: E402
 
 ISO = {"K": 0.05, "nu": 0.3}
 

@@ -6,10 +6,10 @@ import inspect
 import numpy as np
 import pytest
 
-from vctg_sim.fire_many import BatchForces, fire_many
-from vctg_sim.minimize import fire
-from vctg_sim.packing import bidisperse_radii, jam, jam_many
-from vctg_sim.potential import SoftSpheres
+from vctg_sim.packing.fire_many import BatchForces, fire_many
+from vctg_sim.packing.minimize import fire
+from vctg_sim.packing.jammed import bidisperse_radii, jam, jam_many
+from vctg_sim.packing.pair_potential import SoftSpheres
 
 
 @pytest.mark.parametrize("dim,n,phi,seeds", [(2, 128, 0.88, [0, 1, 2]), (3, 128, 0.70, [3, 4]),
@@ -81,7 +81,7 @@ def test_contact_subset_changes_no_bit_of_the_forces():
 def test_pair_set_gather_and_scatter_are_the_pairwise_loops():
     # G x = x[I] - x[J] and S f = sum_p +-f_p in pair order: the sparse forms must be the
     # plain gathers and the plain accumulation bit for bit
-    from vctg_sim.potential import flat_separations
+    from vctg_sim.packing.pair_potential import flat_separations
     rng = np.random.default_rng(4)
     for dim, n, phi in ((2, 300, 0.9), (3, 200, 0.7)):
         radii = bidisperse_radii(dim, n, phi)
@@ -109,7 +109,7 @@ def test_pair_set_gather_and_scatter_are_the_pairwise_loops():
 def test_pair_subset_is_the_pair_set_of_the_kept_pairs():
     # PairSet.subset selects a contact subset's arrays from the Verlet list's; they must be
     # the arrays PairSet builds from the kept pairs, array for array
-    from vctg_sim.potential import PairSet
+    from vctg_sim.packing.pair_potential import PairSet
     rng = np.random.default_rng(5)
     for dim, n, phi in ((2, 300, 0.9), (3, 200, 0.7)):
         model = SoftSpheres(bidisperse_radii(dim, n, phi))

@@ -212,7 +212,7 @@ def test_bootstrap_and_wls_errors():
 
 
 def test_profile_and_measurement_adapters():
-    sc_mod = pytest.importorskip("vctg_sim.correlations")
+    sc_mod = pytest.importorskip("vctg_sim.observables.stress_correlation")
     from vctg_theory.sampler import StressFieldSampler
     smp = StressFieldSampler(moduli("isotropic", 2), ISO2, 32)
     sc = sc_mod.StressCorrelation(q_max=TWO_PI * 8, dim=2, n_theta=24)
@@ -397,7 +397,7 @@ def test_a_rotated_3d_fit_finds_an_axis_in_the_xy_plane_from_its_default_start()
     # general class's fit projected on the rotated class -- reaches the optimum the fit started
     # at the truth reaches, with the axis within 3 degrees
     from vctg_theory.fit.spec import _euler_zyz
-    from vctg_sim.emergent_anisotropy import rotate_correlation_data
+    from vctg_theory.fit.anisotropy import rotate_correlation_data
     hexa, rot = ClassSpec("hexagonal", 3), ClassSpec("hexagonal", 3, rotated=True)
     p = hexa.isotropic_start(1.0, 0.3)
     p["L33"] *= 2.5

@@ -1,13 +1,13 @@
 """The paper protocol's mean-subtraction leak, modelled in the fit: Gaussian theory fields R
 (known moduli) turned into the paper's field F = R - sigma_bar rho(q) with a real point set's
 density rho and per-packing mean stresses sigma_bar.  Fitting F as if it were R biases the
-moduli; adding the leak measured from the same "packings" (vctg_sim.correlations.
+moduli; adding the leak measured from the same "packings" (vctg_sim.observables.stress_correlation.
 mean_subtraction_leak) recovers them, in agreement with the fit of R."""
 import numpy as np
 import pytest
 
 from conftest import theory_fields_with_density
-from vctg_sim.correlations import mean_subtraction_leak
+from vctg_sim.observables.stress_correlation import mean_subtraction_leak
 from vctg_theory.fit import CorrelationData, fit_correlations
 from vctg_theory.fit.spec import K_nu_from_iso
 

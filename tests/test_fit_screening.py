@@ -16,9 +16,9 @@ from vctg_theory.fit import (ELL2, ClassSpec, K_nu_from_iso, fit_correlations, f
 from vctg_theory.sampler import StressFieldSampler
 from vctg_theory.screening import gradient_correlator
 from vctg_theory.fit.spec import screening_envelope
-from vctg_sim.report import write_report
-from vctg_sim.scene import SceneError, parse_scene
-from vctg_sim.scene_fit import fit_scene
+from vctg_sim.scene.report import write_report
+from vctg_sim.scene.run import SceneError, parse_scene
+from vctg_sim.scene.fit import fit_scene
 
 TWO_PI = 2 * np.pi
 ISO2 = dict(lam=1.0, mu=1.0)

@@ -1,4 +1,4 @@
-"""Mechanical moduli from the Hessian (vctg_sim.hessian / mechanics / strained_cell /
+"""Mechanical moduli from the Hessian (vctg_sim.mechanics.hessian / mechanics / strained_cell /
 mechanics_ensemble): every check compares two independent routes or recovers a known
 value."""
 from __future__ import annotations
@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from vctg_sim.hessian import (ContactNetwork, HessianModes, affine_energy_tensor,
+from vctg_sim.mechanics.hessian import (ContactNetwork, HessianModes, affine_energy_tensor,
                               affine_force_field, born_tensor, contact_network, pair_hessian,
                               virial_stress)
-from vctg_sim.mechanics import (ElasticModuli, isotropic_moduli, mandel_eigenvalues,
+from vctg_sim.mechanics.elastic_moduli import (ElasticModuli, isotropic_moduli, mandel_eigenvalues,
                                 prestress_tensor)
-from vctg_sim.mechanics_ensemble import (INCLUSION_RULE, MechanicalEnsemble,
+from vctg_sim.mechanics.moduli_ensemble import (INCLUSION_RULE, MechanicalEnsemble,
                                          decompression_series, fit_power_law)
-from vctg_sim.packing import jam
-from vctg_sim.strained_cell import StrainedCell, finite_difference_moduli
+from vctg_sim.packing.jammed import jam
+from vctg_sim.mechanics.strained_cell import StrainedCell, finite_difference_moduli
 from vctg_theory.voigt import tensor_to_voigt_matrix
 
 

@@ -6,13 +6,13 @@ import json
 import numpy as np
 import pytest
 
-import vctg_sim.measure as measure_mod
-from vctg_sim.ensemble import load_ensemble
-from vctg_sim.mechanics import IsotropicModuli
-from vctg_sim.mechanics_ensemble import INCLUSION_RULE, MechanicalEnsemble
-from vctg_sim.mechanics_scene import emergent_moduli, shear_over_bulk_from_nu
-from vctg_sim.plot_mechanics import fig_mechanics
-from vctg_sim.scene import SceneError, parse_scene, run_scene
+import vctg_sim.scene.measure as measure_mod
+from vctg_sim.ensemble.jammed_ensemble import load_ensemble
+from vctg_sim.mechanics.elastic_moduli import IsotropicModuli
+from vctg_sim.mechanics.moduli_ensemble import INCLUSION_RULE, MechanicalEnsemble
+from vctg_sim.scene.mechanics import emergent_moduli, shear_over_bulk_from_nu
+from vctg_sim.scene.figures_mechanics import fig_mechanics
+from vctg_sim.scene.run import SceneError, parse_scene, run_scene
 
 BASE = {"dim": 2, "n": 64, "phi": 0.88, "packings": 3, "q_max": 20.0, "seed": 3}
 

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from vctg_sim.minimize import conjugate_gradient, fire, force_residual, minimize
-from vctg_sim.packing import bidisperse_radii
-from vctg_sim.potential import SoftSpheres
+from vctg_sim.packing.minimize import conjugate_gradient, fire, force_residual, minimize
+from vctg_sim.packing.jammed import bidisperse_radii
+from vctg_sim.packing.pair_potential import SoftSpheres
 
 
 def _system(n=96, dim=2, phi=0.9, seed=0):
@@ -81,7 +81,7 @@ def test_unknown_method():
 def test_fire_parameters_make_the_same_ensemble():
     # the FIRE parameters choose which minimum a start falls into, not the ensemble: the
     # defaults (alpha0 0.1, n_delay 5) and LAMMPS's (0.25, 20) give the same mean z - z_iso
-    from vctg_sim.packing import bidisperse_radii, remove_rattlers
+    from vctg_sim.packing.jammed import bidisperse_radii, remove_rattlers
     radii = bidisperse_radii(2, 128, 0.88)
     dz = {}
     for name, kw in (("default", {}), ("lammps", dict(alpha0=0.25, n_delay=20))):

@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vctg_sim.minimize import fire, force_residual
-from vctg_sim.newton import MARGINAL, newton_polish
-from vctg_sim.packing import bidisperse_radii
-from vctg_sim.potential import SoftSpheres
+from vctg_sim.packing.minimize import fire, force_residual
+from vctg_sim.packing.newton import MARGINAL, newton_polish
+from vctg_sim.packing.jammed import bidisperse_radii
+from vctg_sim.packing.pair_potential import SoftSpheres
 
 
 def _contacts(model, x, lo):

@@ -4,10 +4,10 @@ import os
 import numpy as np
 import pytest
 
-from vctg_sim.minimize import conjugate_gradient, fire, force_residual
-from vctg_sim.neighbors import NeighborList, find_pairs
-from vctg_sim.packing import Packing, bidisperse_radii, jam, relax
-from vctg_sim.potential import SoftSpheres, energy_and_forces, pair_force_vectors
+from vctg_sim.packing.minimize import conjugate_gradient, fire, force_residual
+from vctg_sim.packing.neighbors import NeighborList, find_pairs
+from vctg_sim.packing.jammed import Packing, bidisperse_radii, jam, relax
+from vctg_sim.packing.pair_potential import SoftSpheres, energy_and_forces, pair_force_vectors
 
 
 @pytest.fixture(scope="module")

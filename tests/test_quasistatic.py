@@ -1,8 +1,8 @@
-"""Quasi-static deformation (vctg_sim.quasistatic): identities and an independent second route.
+"""Quasi-static deformation (vctg_sim.mechanics.quasistatic): identities and an independent second route.
 
 * a zero-strain step reproduces the packing bit for bit (no iteration);
 * the small-strain shear modulus d tau / d gamma of the protocol (FIRE in a sheared cell,
-  cell neighbour lists) equals the Newton route of vctg_sim.strained_cell (fixed pair
+  cell neighbour lists) equals the Newton route of vctg_sim.mechanics.strained_cell (fixed pair
   network, symmetric strain) plus the rotation term (sigma_yy - sigma_xx) / 2;
 * across the Lees-Edwards remap (tilt 0.5 -> -0.5) energy and stress are continuous:
   the remapped and the un-remapped cell give the same state;
@@ -16,12 +16,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from vctg_sim.packing import jam, relax
-from vctg_sim.anisotropy import anisotropy, cell_stress, deviator, fabric_tensor, principal_angle
-from vctg_sim.cell import Cell
-from vctg_sim.packing import Packing
-from vctg_sim.quasistatic import shear_step, simple_shear, uniaxial_compression
-from vctg_sim.strained_cell import StrainedCell
+from vctg_sim.packing.jammed import jam, relax
+from vctg_sim.mechanics.fabric import anisotropy, cell_stress, deviator, fabric_tensor, principal_angle
+from vctg_sim.packing.cell import Cell
+from vctg_sim.packing.jammed import Packing
+from vctg_sim.mechanics.quasistatic import shear_step, simple_shear, uniaxial_compression
+from vctg_sim.mechanics.strained_cell import StrainedCell
 
 
 @pytest.fixture(scope="module")

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from vctg_sim.report import adequacy_notes, definitions, write_report
-from vctg_sim.scene import parse_scene
+from vctg_sim.scene.report import adequacy_notes, definitions, write_report
+from vctg_sim.scene.run import parse_scene
 
 
 def _param(v, e=None):

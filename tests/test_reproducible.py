@@ -10,12 +10,12 @@ import zipfile
 import numpy as np
 import pytest
 
-from vctg_sim.ensemble import MANIFEST_NAME, TIMINGS_NAME, make_ensemble
-from vctg_sim.npzfile import ZIP_EPOCH, write_npz
-from vctg_sim.packing import Packing
-from vctg_sim.plot import FIGURE_NAMES, remove_stale_figures
-from vctg_sim.report import write_data, write_fit_json
-from vctg_sim.scene import RUN_LOG_NAME, parse_scene, run_scene
+from vctg_sim.ensemble.jammed_ensemble import MANIFEST_NAME, TIMINGS_NAME, make_ensemble
+from vctg_sim.storage.npzfile import ZIP_EPOCH, write_npz
+from vctg_sim.packing.jammed import Packing
+from vctg_sim.scene.figures import FIGURE_NAMES, remove_stale_figures
+from vctg_sim.scene.report import write_data, write_fit_json
+from vctg_sim.scene.run import RUN_LOG_NAME, parse_scene, run_scene
 
 PARAMS = dict(dim=2, n=64, phi=0.88, n_packings=2, base_seed=5, workers=1, progress=False)
 

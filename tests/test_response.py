@@ -1,12 +1,12 @@
-"""Point-force response protocol (vctg_sim.response)."""
+"""Point-force response protocol (vctg_sim.observables.point_force_response)."""
 import dataclasses
 
 import numpy as np
 import pytest
 
-from vctg_sim.correlations import divergence, fourier_sum, q_lattice
-from vctg_sim.packing import jam, relax
-from vctg_sim.response import PointForceResponse, mirror_signs, point_force
+from vctg_sim.observables.stress_correlation import divergence, fourier_sum, q_lattice
+from vctg_sim.packing.jammed import jam, relax
+from vctg_sim.observables.point_force_response import PointForceResponse, mirror_signs, point_force
 from vctg_theory.voigt import stress_to_voigt
 
 

@@ -61,7 +61,7 @@ def test_covariance_is_the_kernel():
 def test_matches_measurement_code():
     """Feeding sampled cells to vctg_sim's StressCorrelation (grain force moments = cell
     volume x stress) reproduces the sampler's own Fourier data exactly."""
-    sc_mod = pytest.importorskip("vctg_sim.correlations")
+    sc_mod = pytest.importorskip("vctg_sim.observables.stress_correlation")
     m = moduli("isotropic", 2)
     smp = StressFieldSampler(m, ISO2, 16)
     r, s = smp.real(seed=5, return_fourier=True)

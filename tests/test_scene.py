@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vctg_sim.packing import Packing
-from vctg_sim.scene import SceneError, default_scene_path, load_scene, parse_scene, run_scene
+from vctg_sim.packing.jammed import Packing
+from vctg_sim.scene.run import SceneError, default_scene_path, load_scene, parse_scene, run_scene
 
 BASE = {"dim": 2, "n": 128, "phi": 0.88, "packings": 2}
 
@@ -137,7 +137,7 @@ def test_cli_reports_scene_errors(tmp_path, capsys):
 def test_fit_failure_is_reported_not_substituted(tmp_path, monkeypatch, capsys):
     """A fit that raises is recorded (fit.json, report.md, stderr), nothing else is fitted
     in its place, the measurements are still written, and ``vctg run`` exits non-zero."""
-    from vctg_sim import scene as scene_mod
+    from vctg_sim.scene import run as scene_mod
     from vctg_sim.cli import main
 
     def boom(*args, **kwargs):

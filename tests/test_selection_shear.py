@@ -14,16 +14,16 @@ import numpy as np
 import pytest
 from scipy import special
 
-from vctg_sim.cell import simple_shear_cell
-from vctg_sim.correlations import StressCorrelation
-from vctg_sim.quasistatic import shear_step
-from vctg_sim.response import PointForceResponse, mirror_signs
-from vctg_sim.scene import parse_scene
-from vctg_sim.scene_fit import fit_scene, rotated_candidates
+from vctg_sim.packing.cell import simple_shear_cell
+from vctg_sim.observables.stress_correlation import StressCorrelation
+from vctg_sim.mechanics.quasistatic import shear_step
+from vctg_sim.observables.point_force_response import PointForceResponse, mirror_signs
+from vctg_sim.scene.run import parse_scene
+from vctg_sim.scene.fit import fit_scene, rotated_candidates
 from vctg_theory.pointforce import PointForceModel, PointForceProtocol
-from vctg_sim.emergent_anisotropy import (compliance_harmonics, fit_rotated, gauge_shift,
+from vctg_theory.fit.anisotropy import (compliance_harmonics, fit_rotated, gauge_shift,
                                           harmonics_with_errors, rotate_correlation_data, wrap_axis)
-from vctg_sim.packing import jam, relax
+from vctg_sim.packing.jammed import jam, relax
 from vctg_theory.fit import ClassSpec, CorrelationData, CorrelationTerm, fit_correlations, synthetic_correlation_data
 from vctg_theory.defaults import SIGNIFICANCE, default_q_max
 from vctg_theory.fit import ResponseData, ResponseTerm, select_class

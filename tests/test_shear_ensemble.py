@@ -1,12 +1,12 @@
-"""Sheared ensembles (vctg_sim.shear_ensemble): the same result as shearing each packing
+"""Sheared ensembles (vctg_sim.ensemble.sheared_ensemble): the same result as shearing each packing
 directly, resumable, parameters checked against the folder's manifest."""
 import numpy as np
 import pytest
 
-from vctg_sim.ensemble import load_ensemble, make_ensemble
-from vctg_sim.packing import Packing
-from vctg_sim.quasistatic import CURVE_ARRAYS, simple_shear
-from vctg_sim.shear_ensemble import curve_path, load_curve, shear_ensemble
+from vctg_sim.ensemble.jammed_ensemble import load_ensemble, make_ensemble
+from vctg_sim.packing.jammed import Packing
+from vctg_sim.mechanics.quasistatic import CURVE_ARRAYS, simple_shear
+from vctg_sim.ensemble.sheared_ensemble import curve_path, load_curve, shear_ensemble
 
 
 @pytest.fixture(scope="module")

@@ -4,8 +4,8 @@ from fractions import Fraction as Fr
 import numpy as np
 import pytest
 
-from vctg_sim.space import displacement, image_shift, minimum_image, wrap, wrap_compensated
-from vctg_sim.vecops import dot, rownorm2, two_sum_add
+from vctg_sim.packing.space import displacement, image_shift, minimum_image, wrap, wrap_compensated
+from vctg_sim.packing.vecops import dot, rownorm2, two_sum_add
 
 
 @pytest.mark.parametrize("box", [1.0, 0.37, np.array([1.0, 2.5, 0.7])])
@@ -78,7 +78,7 @@ def test_direct_c_kernels_give_the_public_routes_bits():
     # vecops calls numpy's einsum and scipy's CSR mat-vec C loops directly (no Python
     # dispatch); they must be the public routes bit for bit
     import scipy.sparse as sparse
-    from vctg_sim.vecops import csr_matvec
+    from vctg_sim.packing.vecops import csr_matvec
     rng = np.random.default_rng(5)
     for dim in (2, 3):
         a, b = rng.normal(size=(1001, dim)), rng.normal(size=(1001, dim))
@@ -87,7 +87,7 @@ def test_direct_c_kernels_give_the_public_routes_bits():
     x = rng.normal(size=200)
     assert np.array_equal(csr_matvec(A, x), A @ x)
     # the pair incidence, its transpose by scipy's C loop and by the numpy fallback
-    from vctg_sim.vecops import SignedIncidence, _transpose_by_sort
+    from vctg_sim.packing.vecops import SignedIncidence, _transpose_by_sort
     I, J = rng.integers(0, 50, size=(2, 400))
     J[J == I] = (J[J == I] + 1) % 50
     G = SignedIncidence.pairs(I, J, 50, transpose=True)

@@ -5,8 +5,8 @@
 import numpy as np
 import pytest
 
-from vctg_sim.packing import UNJAMMED_ENERGY_PER_GRAIN, jam, relax
-from vctg_sim.response import PointForceResponse, contact_set, point_force
+from vctg_sim.packing.jammed import UNJAMMED_ENERGY_PER_GRAIN, jam, relax
+from vctg_sim.observables.point_force_response import PointForceResponse, contact_set, point_force
 
 DIM = 2
 N = 128

@@ -1,7 +1,7 @@
 """``vctg`` command line: ``vctg jam``, ``vctg demo``, ``vctg run``, ``vctg derive``.
 
-``jam`` is implemented here (``vctg_sim.ensemble.make_ensemble``); ``demo``/``run`` are
-``vctg_sim.scene.demo_main``/``run_main`` and ``derive`` is
+``jam`` is implemented here (``vctg_sim.ensemble.jammed_ensemble.make_ensemble``); ``demo``/``run`` are
+``vctg_sim.scene.run.demo_main``/``run_main`` and ``derive`` is
 ``vctg_theory.derive_cli.derive_main``, each receiving the parsed ``argparse.Namespace``.
 For ``derive``, ``--class`` is stored as ``args.cls`` (``class`` is a Python keyword).
 
@@ -19,7 +19,7 @@ How a command ends (:func:`main`'s return value is the exit status):
 
 Every error is one line on stderr (``vctg CMD: error: ...``); ``--debug`` adds the
 traceback.  Warnings are one line each (``vctg CMD: warning: ...``), each distinct
-message once.  Pool workers never outlive the command (:mod:`vctg_sim.workers`).
+message once.  Pool workers never outlive the command (:mod:`vctg_sim.ensemble.workers`).
 """
 from __future__ import annotations
 
@@ -35,11 +35,11 @@ from pathlib import Path
 
 from vctg_theory.derive_cli import DERIVE_FORMS, derive_main
 from vctg_theory.moduli import class_names
-from vctg_sim.dirlock import DirectoryBusy, check_output_dir
-from vctg_sim.ensemble import make_ensemble, saved_count
-from vctg_sim.packing import jamming_note
-from vctg_sim.scene import ENSEMBLE_SUBDIR, SceneError, demo_main, run_main
-from vctg_sim.workers import Terminated, exit_status, signal_name, signals_as_exceptions
+from vctg_sim.storage.dirlock import DirectoryBusy, check_output_dir
+from vctg_sim.ensemble.jammed_ensemble import make_ensemble, saved_count
+from vctg_sim.packing.jammed import jamming_note
+from vctg_sim.scene.run import ENSEMBLE_SUBDIR, SceneError, demo_main, run_main
+from vctg_sim.ensemble.workers import Terminated, exit_status, signal_name, signals_as_exceptions
 
 __all__ = ["main", "build_parser", "package_version", "EXIT_OK", "EXIT_INCOMPLETE", "EXIT_USAGE"]
 

@@ -1,7 +1,7 @@
 """The point-force protocol and its prediction: the angular stress response on an annulus.
 
 :class:`PointForceProtocol` is the one value type of the protocol's geometry (used by the
-measurement :mod:`vctg_sim.response`, the fit's response term and the synthetic data);
+measurement :mod:`vctg_sim.observables.point_force_response`, the fit's response term and the synthetic data);
 :class:`PointForceModel` turns a Green's function ``G(q)`` into the sector-averaged
 response the measurement reports.  numpy/scipy.special only (a prediction, not inference).
 
@@ -32,7 +32,7 @@ __all__ = ["PointForceProtocol", "PointForceModel", "check_cell_matrix"]
 
 def check_cell_matrix(h, dim: int) -> np.ndarray:
     """``h [dim, dim]`` (columns the cell vectors, box units; or an object with that matrix as
-    its ``h``, e.g. a ``vctg_sim.cell.Cell``) as a float array: finite, ``det h > 0``, and
+    its ``h``, e.g. a ``vctg_sim.packing.cell.Cell``) as a float array: finite, ``det h > 0``, and
     ``y = const`` a lattice plane (every column but the second with zero y component), which
     the protocol's counter-force line needs.  ValueError naming ``h``."""
     try:

@@ -15,6 +15,7 @@ Layers (each module imports only those above it in this list)::
     synthetic    synthetic_correlation_data, model_correlation_data (any lattice),
                  synthetic_response_data (data + kernels only)
     consistency  one_lambda_test: one Lambda for correlations and response? (bootstrap-calibrated)
+    anisotropy   gauge-invariant anisotropy of a fitted 2D Lambda^-1, rotated fits, rotated data
 
 The prediction layer (:mod:`vctg_theory` outside this package) never imports it.
 """

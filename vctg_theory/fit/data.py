@@ -4,7 +4,7 @@
 * :class:`AngularProfileData` -- bin-centre angular profiles;
 * :class:`ResponseData` -- the angular point-force response on the annulus, with its
   :class:`~vctg_theory.pointforce.PointForceProtocol` (the one protocol type, shared with
-  :mod:`vctg_sim.response`; re-exported here).
+  :mod:`vctg_sim.observables.point_force_response`; re-exported here).
 
 Each ``from_measurement`` adapter reads the public attributes of the simulator's
 accumulators (``StressCorrelation``: ``q, C, C_err, n_packings, L``;
@@ -128,7 +128,7 @@ class CorrelationData:
 
     @classmethod
     def from_measurement(cls, sc, samples=None) -> "CorrelationData":
-        """From a ``vctg_sim.correlations.StressCorrelation`` (``q, C, C_err, n_packings, L``);
+        """From a ``vctg_sim.observables.stress_correlation.StressCorrelation`` (``q, C, C_err, n_packings, L``);
         ``samples`` (per-packing C) optional."""
         if samples is not None:
             return cls.from_samples(sc.q, samples, box=sc.L)
@@ -303,7 +303,7 @@ class ResponseData:
 
     @classmethod
     def from_measurement(cls, resp, error_floor: float = RESPONSE_ERROR_FLOOR) -> "ResponseData":
-        """From a ``vctg_sim.response.PointForceResponse`` (``angular(), F, protocol,
+        """From a ``vctg_sim.observables.point_force_response.PointForceResponse`` (``angular(), F, protocol,
         n_packings``, ``cell``: the packings' cell matrix or None), errors floored as in
         :meth:`floored`."""
         th, v, e = resp.angular()
