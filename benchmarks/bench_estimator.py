@@ -34,6 +34,7 @@ Writes ``benchmarks/results/bench_estimator[_quick].json``, ``.png`` and ``.md``
 ``--packings-3d N`` (a power check: more 3D packings from the same cached folder, the first
 N) writes them with the suffix ``_p3d<N>``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,28 +45,33 @@ import time
 from pathlib import Path
 
 import numpy as np
+from benchcommon import jackknife_se, jammed_ensemble
 
+from vctg_sim.observables.stress_correlation import StressCorrelation, mean_subtraction_leak
+from vctg_sim.packing.jammed import PHI_J
+from vctg_sim.scene.measure import gauss_check
 from vctg_theory.defaults import SANDWICH_MIN_PACKINGS
 from vctg_theory.fileio import atomic_write_text, write_json
 from vctg_theory.fit import NU_MAX, CorrelationData, fit_correlations, transverse_basis
 from vctg_theory.stats import mean_sem_scalar
 from vctg_theory.warnlog import WarningLog
-from vctg_sim.observables.stress_correlation import StressCorrelation, mean_subtraction_leak
-from vctg_sim.scene.measure import gauss_check
-from vctg_sim.packing.jammed import PHI_J
-from benchcommon import jackknife_se, jammed_ensemble
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results"
 WORK = HERE / "work"
-QD = (0.5, 1.0, 1.5, 2.0)                       # q_max * d_small
-ESTIMATORS = {"force_balanced": "(a) force-balanced field",
-              "paper_leak_ignored": "(b) paper protocol, leak ignored",
-              "paper_leak_modelled": "(c) paper protocol, leak modelled"}
+QD = (0.5, 1.0, 1.5, 2.0)  # q_max * d_small
+ESTIMATORS = {
+    "force_balanced": "(a) force-balanced field",
+    "paper_leak_ignored": "(b) paper protocol, leak ignored",
+    "paper_leak_modelled": "(c) paper protocol, leak modelled",
+}
 REF = "force_balanced"
-AGREE_SIGMA = 2.0                               # |difference| below this many errors: agree
+AGREE_SIGMA = 2.0  # |difference| below this many errors: agree
 CONFIG = {
-    "full": {2: {"n": 1024, "packings": 12, "phi": 0.88}, 3: {"n": 2048, "packings": 8, "phi": 0.69}},
+    "full": {
+        2: {"n": 1024, "packings": 12, "phi": 0.88},
+        3: {"n": 2048, "packings": 8, "phi": 0.69},
+    },
     "quick": {2: {"n": 256, "packings": 6, "phi": 0.88}, 3: {"n": 256, "packings": 4, "phi": 0.69}},
 }
 
@@ -73,8 +79,9 @@ CONFIG = {
 # ----------------------------------------------------------------------------- ensembles and fields
 def ensemble(dim, n, phi, packings, workers, progress):
     """Jammed, converged packings of one state (made or reused under benchmarks/work)."""
-    used, info = jammed_ensemble(WORK / f"estimator-{dim}d-n{n}-phi{phi:.4f}", dim, n, phi, packings,
-                                 workers, progress)
+    used, info = jammed_ensemble(
+        WORK / f"estimator-{dim}d-n{n}-phi{phi:.4f}", dim, n, phi, packings, workers, progress
+    )
     return [p for p, _ in used], info
 
 
@@ -86,7 +93,7 @@ def measure(packings, dim, q_top):
     diagnostics."""
     t = time.perf_counter()
     fb = StressCorrelation(q_top, dim)
-    Fa = np.array([fb.field(p) for p in packings])                       # [P, nq, n]
+    Fa = np.array([fb.field(p) for p in packings])  # [P, nq, n]
     t_fb = time.perf_counter() - t
     t = time.perf_counter()
     pp = StressCorrelation(q_top, dim, protocol="paper")
@@ -96,26 +103,34 @@ def measure(packings, dim, q_top):
         rho.append(pp.last_density)
         sbar.append(pp.last_mean_stress)
     Fb = np.array(Fb)
-    leak = mean_subtraction_leak(Fb, np.array(rho), np.array(sbar))    # [P, nq, n, n]
+    leak = mean_subtraction_leak(Fb, np.array(rho), np.array(sbar))  # [P, nq, n, n]
     t_pp = time.perf_counter() - t
     q = fb.q
-    data = {"force_balanced": CorrelationData.from_fields(q, Fa),
-            "paper_leak_ignored": CorrelationData.from_fields(q, Fb),
-            "paper_leak_modelled": CorrelationData.from_fields(q, Fb, leak_samples=leak)}
+    data = {
+        "force_balanced": CorrelationData.from_fields(q, Fa),
+        "paper_leak_ignored": CorrelationData.from_fields(q, Fb),
+        "paper_leak_modelled": CorrelationData.from_fields(q, Fb, leak_samples=leak),
+    }
     Ca = data["force_balanced"].C
-    ident = float(np.abs(data["paper_leak_ignored"].C - data["paper_leak_modelled"].leak - Ca).max()
-                  / np.abs(Ca).max())
+    ident = float(
+        np.abs(data["paper_leak_ignored"].C - data["paper_leak_modelled"].leak - Ca).max()
+        / np.abs(Ca).max()
+    )
     ga, gb = gauss_check(q, Fa), gauss_check(q, Fb)
     # what the Whittle likelihood sees: the leak against the signal on {q_i sigma_ij = 0}
     E = transverse_basis(q)
-    proj = lambda C: np.einsum("qak,qab,qak->q", E, C.real, E)          # trace on the subspace
+    proj = lambda C: np.einsum("qak,qab,qak->q", E, C.real, E)  # trace on the subspace
     ratio = proj(data["paper_leak_modelled"].leak) / proj(Ca)
     shell = np.rint(np.linalg.norm(q, axis=1) / (2 * np.pi)).astype(int)
-    info = {"time_s_force_balanced": t_fb, "time_s_paper_with_leak": t_pp,
-            "identity_rel_err": ident,
-            "gauss_q": ga["gauss_q"], "gauss_force_balanced": ga["gauss_residual"],
-            "gauss_paper": gb["gauss_residual"],
-            "leak_to_signal": [float(np.median(ratio[shell == k])) for k in np.unique(shell)]}
+    info = {
+        "time_s_force_balanced": t_fb,
+        "time_s_paper_with_leak": t_pp,
+        "identity_rel_err": ident,
+        "gauss_q": ga["gauss_q"],
+        "gauss_force_balanced": ga["gauss_residual"],
+        "gauss_paper": gb["gauss_residual"],
+        "leak_to_signal": [float(np.median(ratio[shell == k])) for k in np.unique(shell)],
+    }
     return q, data, info
 
 
@@ -128,15 +143,25 @@ def fit_one(data, q_max, dim, profile="auto"):
         try:
             r = fit_correlations(data, "isotropic", q_max=q_max, profile=profile)
         except (np.linalg.LinAlgError, ValueError, RuntimeError) as e:
-            return {"failed": f"{type(e).__name__}: {e}", "fit_time_s": time.perf_counter() - t,
-                    "warnings": log.lines}
-    rec = {"K": r.params["K"], "K_err": r.error("K"), "success": bool(r.success),
-           "error_method": r.error_method, "fit_time_s": time.perf_counter() - t,
-           "timing_breakdown_s": dict(r.timing),
-           "warnings": log.lines + list(r.warnings.lines), "notes": list(r.notes)}
+            return {
+                "failed": f"{type(e).__name__}: {e}",
+                "fit_time_s": time.perf_counter() - t,
+                "warnings": log.lines,
+            }
+    rec = {
+        "K": r.params["K"],
+        "K_err": r.error("K"),
+        "success": bool(r.success),
+        "error_method": r.error_method,
+        "fit_time_s": time.perf_counter() - t,
+        "timing_breakdown_s": dict(r.timing),
+        "warnings": log.lines + list(r.warnings.lines),
+        "notes": list(r.notes),
+    }
     if dim == 3:
-        rec.update(nu=r.params["nu"], nu_err=r.error("nu"),
-                   nu_ci68=r.intervals.get("nu", {}).get("ci68"))
+        rec.update(
+            nu=r.params["nu"], nu_err=r.error("nu"), nu_ci68=r.intervals.get("nu", {}).get("ci68")
+        )
     return rec
 
 
@@ -164,19 +189,27 @@ def differences(est, jk, dim):
             out[x] = {"failed": a.get("failed") or b.get("failed")}
             continue
         out[x] = {}
-        for nm in (("K", "nu") if dim == 3 else ("K",)):
+        for nm in ("K", "nu") if dim == 3 else ("K",):
             v = b[nm] - a[nm]
             comb = float(np.hypot(a[f"{nm}_err"], b[f"{nm}_err"]))
             paired = jackknife_se(jk[x][nm] - jk[REF][nm])
-            out[x][nm] = {"value": v, "relative": v / a[nm] if nm == "K" else None,
-                          "combined_err": comb, "sigma_combined": v / comb if comb > 0 else None,
-                          "paired_jk_err": paired, "sigma_paired": v / paired if paired > 0 else None}
+            out[x][nm] = {
+                "value": v,
+                "relative": v / a[nm] if nm == "K" else None,
+                "combined_err": comb,
+                "sigma_combined": v / comb if comb > 0 else None,
+                "paired_jk_err": paired,
+                "sigma_paired": v / paired if paired > 0 else None,
+            }
         kd = out[x]["K"]
         if x == "paper_leak_modelled" and "K" in out.get("paper_leak_ignored", {}):
             # only where the paper protocol's bias is resolved (beyond the agreement threshold, paired)
             bias = out["paper_leak_ignored"]["K"]
-            kd["bias_removed"] = (1 - kd["value"] / bias["value"]
-                                  if abs(bias["sigma_paired"] or 0) >= AGREE_SIGMA else None)
+            kd["bias_removed"] = (
+                1 - kd["value"] / bias["value"]
+                if abs(bias["sigma_paired"] or 0) >= AGREE_SIGMA
+                else None
+            )
     for e in est:
         if "failed" not in est[e]:
             est[e]["K_jk_err"] = jackknife_se(jk[e]["K"])
@@ -189,39 +222,72 @@ def state(dim, n, phi, packings, workers, progress):
     t0 = time.perf_counter()
     used, ens = ensemble(dim, n, phi, packings, workers, progress)
     if len(used) < (3 if dim == 3 else 2):
-        return {"dim": dim, "n": n, "phi_nominal": phi, "ensemble": ens,
-                "skipped": f"only {len(used)} jammed packings"}
+        return {
+            "dim": dim,
+            "n": n,
+            "phi_nominal": phi,
+            "ensemble": ens,
+            "skipped": f"only {len(used)} jammed packings",
+        }
     d_small = 2 * float(np.min(used[0].radii))
-    P = {k: mean_sem_scalar(np.array([getattr(p, k) for p in used]))
-         for k in ("pressure", "phi", "z_minus_ziso")}
+    P = {
+        k: mean_sem_scalar(np.array([getattr(p, k) for p in used]))
+        for k in ("pressure", "phi", "z_minus_ziso")
+    }
     log = WarningLog()
     with log:
         q, data, info = measure(used, dim, QD[-1] / d_small * (1 + 1e-9))
     qn = np.linalg.norm(q, axis=1)
-    fit_one(data[REF], QD[-1] / d_small, dim)      # warm-up (kernel caches): fit times compare like with like
+    fit_one(
+        data[REF], QD[-1] / d_small, dim
+    )  # warm-up (kernel caches): fit times compare like with like
     rows, skipped = [], []
     for x in QD:
         q_max = x / d_small
         inside = qn <= q_max * (1 + 1e-12)
         if not np.any(inside):
-            skipped.append({"qd": x, "q_max": q_max, "reason": "no lattice vector (2 pi / L > q_max)"})
+            skipped.append(
+                {"qd": x, "q_max": q_max, "reason": "no lattice vector (2 pi / L > q_max)"}
+            )
             continue
         est = {e: fit_one(d, q_max, dim) for e, d in data.items()}
         with log:
-            jk = jackknife(data, q_max, dim) if not any("failed" in v for v in est.values()) else None
+            jk = (
+                jackknife(data, q_max, dim)
+                if not any("failed" in v for v in est.values())
+                else None
+            )
         diff = differences(est, jk, dim) if jk is not None else {}
-        rows.append({"qd": x, "q_max": q_max, "n_q": int(inside.sum()),
-                     "n_shells": int(np.unique(np.round(qn[inside], 9)).size),
-                     "estimators": est, "differences": diff})
-    return {"dim": dim, "n": n, "phi_nominal": phi, "phi_minus_phiJ": phi - PHI_J[dim],
-            "n_packings": len(used), "d_small": d_small,
-            "pressure": {"mean": P["pressure"][0], "sem": P["pressure"][1]},
-            "phi": {"mean": P["phi"][0], "sem": P["phi"][1]},
-            "z_minus_ziso": {"mean": P["z_minus_ziso"][0], "sem": P["z_minus_ziso"][1]},
-            "error_rule": (f"sandwich errors from {SANDWICH_MIN_PACKINGS} packings on, model (Fisher) "
-                           f"errors below"),
-            "ensemble": ens, "measure": info, "rows": rows, "skipped_q_max": skipped,
-            "warnings": log.lines, "time_s": time.perf_counter() - t0}
+        rows.append(
+            {
+                "qd": x,
+                "q_max": q_max,
+                "n_q": int(inside.sum()),
+                "n_shells": int(np.unique(np.round(qn[inside], 9)).size),
+                "estimators": est,
+                "differences": diff,
+            }
+        )
+    return {
+        "dim": dim,
+        "n": n,
+        "phi_nominal": phi,
+        "phi_minus_phiJ": phi - PHI_J[dim],
+        "n_packings": len(used),
+        "d_small": d_small,
+        "pressure": {"mean": P["pressure"][0], "sem": P["pressure"][1]},
+        "phi": {"mean": P["phi"][0], "sem": P["phi"][1]},
+        "z_minus_ziso": {"mean": P["z_minus_ziso"][0], "sem": P["z_minus_ziso"][1]},
+        "error_rule": (
+            f"sandwich errors from {SANDWICH_MIN_PACKINGS} packings on, model (Fisher) errors below"
+        ),
+        "ensemble": ens,
+        "measure": info,
+        "rows": rows,
+        "skipped_q_max": skipped,
+        "warnings": log.lines,
+        "time_s": time.perf_counter() - t0,
+    }
 
 
 # ----------------------------------------------------------------------------- verdict
@@ -238,33 +304,57 @@ def verdict(res) -> dict:
                 ds = [d for d in ds if d]
                 e[f"{x}_{nm}_sigma_combined"] = [d["sigma_combined"] for d in ds]
                 e[f"{x}_{nm}_sigma_paired"] = [d["sigma_paired"] for d in ds]
-                e[f"{x}_{nm}_within_combined"] = sum(abs(d["sigma_combined"] or 0) < AGREE_SIGMA for d in ds)
-                e[f"{x}_{nm}_within_paired"] = sum(abs(d["sigma_paired"] or 0) < AGREE_SIGMA for d in ds)
-            e[f"{x}_K_relative_pct"] = [100 * r["differences"][x]["K"]["relative"]
-                                        for r in s["rows"] if "K" in r["differences"].get(x, {})]
-        e["bias_removed_pct"] = [100 * r["differences"]["paper_leak_modelled"]["K"]["bias_removed"]
-                                 for r in s["rows"]
-                                 if (r["differences"].get("paper_leak_modelled", {}).get("K") or {}).get("bias_removed")
-                                 is not None]
-        e["gauss_first_shell"] = {"force_balanced": s["measure"]["gauss_force_balanced"][0],
-                                  "paper": s["measure"]["gauss_paper"][0]}
-        e["gauss_max"] = {"force_balanced": float(np.max(s["measure"]["gauss_force_balanced"])),
-                          "paper": float(np.max(s["measure"]["gauss_paper"]))}
-        e["leak_to_signal_range"] = [float(np.min(s["measure"]["leak_to_signal"])),
-                                     float(np.max(s["measure"]["leak_to_signal"]))]
+                e[f"{x}_{nm}_within_combined"] = sum(
+                    abs(d["sigma_combined"] or 0) < AGREE_SIGMA for d in ds
+                )
+                e[f"{x}_{nm}_within_paired"] = sum(
+                    abs(d["sigma_paired"] or 0) < AGREE_SIGMA for d in ds
+                )
+            e[f"{x}_K_relative_pct"] = [
+                100 * r["differences"][x]["K"]["relative"]
+                for r in s["rows"]
+                if "K" in r["differences"].get(x, {})
+            ]
+        e["bias_removed_pct"] = [
+            100 * r["differences"]["paper_leak_modelled"]["K"]["bias_removed"]
+            for r in s["rows"]
+            if (r["differences"].get("paper_leak_modelled", {}).get("K") or {}).get("bias_removed")
+            is not None
+        ]
+        e["gauss_first_shell"] = {
+            "force_balanced": s["measure"]["gauss_force_balanced"][0],
+            "paper": s["measure"]["gauss_paper"][0],
+        }
+        e["gauss_max"] = {
+            "force_balanced": float(np.max(s["measure"]["gauss_force_balanced"])),
+            "paper": float(np.max(s["measure"]["gauss_paper"])),
+        }
+        e["leak_to_signal_range"] = [
+            float(np.min(s["measure"]["leak_to_signal"])),
+            float(np.max(s["measure"]["leak_to_signal"])),
+        ]
         if s["dim"] == 3:
             e["nu"] = {x: [r["estimators"][x].get("nu") for r in s["rows"]] for x in ESTIMATORS}
         # reported error against the scatter over packings (nu pinned at 1/2: no scatter, left out)
         e["jk_over_reported"] = {
-            f"{x}_{nm}": [r["estimators"][x][f"{nm}_jk_err"] / r["estimators"][x][f"{nm}_err"] for r in s["rows"]
-                          if "failed" not in r["estimators"][x]
-                          and not (nm == "nu" and r["estimators"][x]["nu"] >= NU_MAX - 1e-6)]
-            for x in ESTIMATORS for nm in names}
+            f"{x}_{nm}": [
+                r["estimators"][x][f"{nm}_jk_err"] / r["estimators"][x][f"{nm}_err"]
+                for r in s["rows"]
+                if "failed" not in r["estimators"][x]
+                and not (nm == "nu" and r["estimators"][x]["nu"] >= NU_MAX - 1e-6)
+            ]
+            for x in ESTIMATORS
+            for nm in names
+        }
         top = s["rows"][-1]["differences"].get("paper_leak_modelled", {}).get("K")
-        e["paired_resolution_K_pct_top"] = (None if not top else
-                                            100 * AGREE_SIGMA * top["paired_jk_err"]
-                                            / s["rows"][-1]["estimators"][REF]["K"])
-        e["fit_time_s"] = {x: sum(r["estimators"][x]["fit_time_s"] for r in s["rows"]) for x in ESTIMATORS}
+        e["paired_resolution_K_pct_top"] = (
+            None
+            if not top
+            else 100 * AGREE_SIGMA * top["paired_jk_err"] / s["rows"][-1]["estimators"][REF]["K"]
+        )
+        e["fit_time_s"] = {
+            x: sum(r["estimators"][x]["fit_time_s"] for r in s["rows"]) for x in ESTIMATORS
+        }
         v[f"{s['dim']}D"] = e
     return v
 
@@ -283,31 +373,41 @@ def verdict_text(res) -> list:
             continue
         m = e["n_q_max"]
         qd = ", ".join(f"{x:g}" for x in e["qd"])
-        head = (f"**{s['dim']}D** (N = {s['n']} × {s['n_packings']} packings, φ = {s['phi_nominal']}, "
-                f"q_max d_small = {qd}): ")
+        head = (
+            f"**{s['dim']}D** (N = {s['n']} × {s['n_packings']} packings, φ = {s['phi_nominal']}, "
+            f"q_max d_small = {qd}): "
+        )
         c, b = "paper_leak_modelled", "paper_leak_ignored"
-        txt = (head + f"(c) − (a) in K: {sig_list(e[f'{c}_K_sigma_combined'])} combined σ "
-               f"({e[f'{c}_K_within_combined']} of {m} within {AGREE_SIGMA:g} σ), "
-               f"{sig_list(e[f'{c}_K_sigma_paired'])} paired σ ({e[f'{c}_K_within_paired']} of {m} within); "
-               f"relative {', '.join(f'{x:+.1f}' for x in e[f'{c}_K_relative_pct'])} %. "
-               f"(b) − (a) in K: {sig_list(e[f'{b}_K_sigma_combined'])} combined σ, "
-               f"{sig_list(e[f'{b}_K_sigma_paired'])} paired σ; relative "
-               f"{', '.join(f'{x:+.1f}' for x in e[f'{b}_K_relative_pct'])} %. Where that bias is resolved "
-               f"(≥ {AGREE_SIGMA:g} paired σ, {len(e['bias_removed_pct'])} of {m} q_max) the leak model removes "
-               f"{', '.join(f'{x:.0f}' for x in e['bias_removed_pct']) or '—'} % of it.")
+        txt = (
+            head + f"(c) − (a) in K: {sig_list(e[f'{c}_K_sigma_combined'])} combined σ "
+            f"({e[f'{c}_K_within_combined']} of {m} within {AGREE_SIGMA:g} σ), "
+            f"{sig_list(e[f'{c}_K_sigma_paired'])} paired σ ({e[f'{c}_K_within_paired']} of {m} within); "
+            f"relative {', '.join(f'{x:+.1f}' for x in e[f'{c}_K_relative_pct'])} %. "
+            f"(b) − (a) in K: {sig_list(e[f'{b}_K_sigma_combined'])} combined σ, "
+            f"{sig_list(e[f'{b}_K_sigma_paired'])} paired σ; relative "
+            f"{', '.join(f'{x:+.1f}' for x in e[f'{b}_K_relative_pct'])} %. Where that bias is resolved "
+            f"(≥ {AGREE_SIGMA:g} paired σ, {len(e['bias_removed_pct'])} of {m} q_max) the leak model removes "
+            f"{', '.join(f'{x:.0f}' for x in e['bias_removed_pct']) or '—'} % of it."
+        )
         if s["dim"] == 3:
             nus = lambda x: ", ".join("—" if y is None else f"{y:.3f}" for y in e["nu"][x])
-            txt += (f" ν: (a) {nus(REF)}; (b) {nus(b)}; (c) {nus(c)}; (c) − (a) "
-                    f"{sig_list(e[f'{c}_nu_sigma_combined'])} combined σ, {sig_list(e[f'{c}_nu_sigma_paired'])} "
-                    f"paired σ.")
+            txt += (
+                f" ν: (a) {nus(REF)}; (b) {nus(b)}; (c) {nus(c)}; (c) − (a) "
+                f"{sig_list(e[f'{c}_nu_sigma_combined'])} combined σ, {sig_list(e[f'{c}_nu_sigma_paired'])} "
+                f"paired σ."
+            )
         jr = e["jk_over_reported"]
         rng = lambda xs: "—" if not xs else f"{min(xs):.2g}–{max(xs):.2g}"
-        txt += (f" Jackknife s.e. / reported s.e. of K: (a) {rng(jr[f'{REF}_K'])}, (b) {rng(jr[f'{b}_K'])}, "
-                f"(c) {rng(jr[f'{c}_K'])}.")
-        txt += (f" Gauss residual at the first shell: (a) {e['gauss_first_shell']['force_balanced']:.3g}, "
-                f"(b) {e['gauss_first_shell']['paper']:.3g} (largest over shells ≤ q_max d_small = 2: "
-                f"{e['gauss_max']['force_balanced']:.3g} / {e['gauss_max']['paper']:.3g}); leak / signal "
-                f"on the transverse subspace {e['leak_to_signal_range'][0]:.2g}–{e['leak_to_signal_range'][1]:.2g}.")
+        txt += (
+            f" Jackknife s.e. / reported s.e. of K: (a) {rng(jr[f'{REF}_K'])}, (b) {rng(jr[f'{b}_K'])}, "
+            f"(c) {rng(jr[f'{c}_K'])}."
+        )
+        txt += (
+            f" Gauss residual at the first shell: (a) {e['gauss_first_shell']['force_balanced']:.3g}, "
+            f"(b) {e['gauss_first_shell']['paper']:.3g} (largest over shells ≤ q_max d_small = 2: "
+            f"{e['gauss_max']['force_balanced']:.3g} / {e['gauss_max']['paper']:.3g}); leak / signal "
+            f"on the transverse subspace {e['leak_to_signal_range'][0]:.2g}–{e['leak_to_signal_range'][1]:.2g}."
+        )
         out.append(txt)
     return out
 
@@ -327,25 +427,35 @@ def agreement_summary(res) -> str:
         pair = all(e[f"{c}_{nm}_within_paired"] == m for nm in names)
         what = " and ".join(names).replace("nu", "ν")
         if comb and pair:
-            parts.append(f"{dim}D: (c) and (a) agree in {what} within {AGREE_SIGMA:g} σ at every q_max, combined "
-                         "and paired errors alike")
+            parts.append(
+                f"{dim}D: (c) and (a) agree in {what} within {AGREE_SIGMA:g} σ at every q_max, combined "
+                "and paired errors alike"
+            )
         elif comb:
-            parts.append(f"{dim}D: (c) and (a) agree in {what} within the combined errors at every q_max, but "
-                         f"the paired jackknife test (same packings) resolves a difference beyond "
-                         f"{AGREE_SIGMA:g} σ at some q_max — the leak model does not reproduce the "
-                         "force-balanced estimate exactly")
+            parts.append(
+                f"{dim}D: (c) and (a) agree in {what} within the combined errors at every q_max, but "
+                f"the paired jackknife test (same packings) resolves a difference beyond "
+                f"{AGREE_SIGMA:g} σ at some q_max — the leak model does not reproduce the "
+                "force-balanced estimate exactly"
+            )
         elif pair:
-            parts.append(f"{dim}D: (c) and (a) differ in {what} beyond {AGREE_SIGMA:g} combined σ at some q_max but "
-                         f"lie within {AGREE_SIGMA:g} paired σ at every q_max — not resolved at this ensemble size")
+            parts.append(
+                f"{dim}D: (c) and (a) differ in {what} beyond {AGREE_SIGMA:g} combined σ at some q_max but "
+                f"lie within {AGREE_SIGMA:g} paired σ at every q_max — not resolved at this ensemble size"
+            )
         else:
-            parts.append(f"{dim}D: (c) and (a) differ in {what} beyond {AGREE_SIGMA:g} σ at some q_max, combined "
-                         "and paired — a finding: the modelled leak does not recover the force-balanced moduli there")
+            parts.append(
+                f"{dim}D: (c) and (a) differ in {what} beyond {AGREE_SIGMA:g} σ at some q_max, combined "
+                "and paired — a finding: the modelled leak does not recover the force-balanced moduli there"
+            )
         jr = e["jk_over_reported"][f"{c}_K"]
         res_pct = e["paired_resolution_K_pct_top"]
         if jr and max(jr) > 1.5:
-            parts[-1] += (f" (caveat: the scatter of (c)'s K over packings is up to {max(jr):.1f}× its reported "
-                          f"error, so the combined-σ test flatters it; the paired test at this ensemble size "
-                          f"resolves only |ΔK| ≳ {res_pct:.0f} % at the largest q_max)")
+            parts[-1] += (
+                f" (caveat: the scatter of (c)'s K over packings is up to {max(jr):.1f}× its reported "
+                f"error, so the combined-σ test flatters it; the paired test at this ensemble size "
+                f"resolves only |ΔK| ≳ {res_pct:.0f} % at the largest q_max)"
+            )
         elif res_pct is not None:
             parts[-1] += f" (the paired test resolves |ΔK| ≳ {res_pct:.1f} % at the largest q_max)"
     return "; ".join(parts) + "."
@@ -359,36 +469,56 @@ def fmt(v, e=None, nd=4):
 
 
 def write_markdown(res, path):
-    sizes = ", ".join(f"{s['dim']}D N = {s['n']} × {s.get('n_packings', '—')}" for s in res["states"])
-    L = [f"# Estimator check: force-balanced field vs the paper protocol with and without its leak "
-         f"({sizes})\n",
-         "Every number below is in `" + res["files"]["json"] + "` (`" + res["command"] + "`). Isotropic class, Whittle likelihood of the lattice "
-         "correlations, the same packings for all three estimators: (a) the force-balanced field, (b) the "
-         "paper's mean-subtracted field fitted as is, (c) the paper's field with its measured mean leak "
-         "added to the model. Errors: the fit's reported errors (" + res["error_rule"] + "); "
-         "'combined σ' divides a difference by hypot(err_a, err_x), as if the fits were independent; "
-         "'paired σ' by the jackknife error of the difference over packings (the fits share the packings, "
-         f"so this is the test); '(jk …)' beside an estimate is its own jackknife error. Agreement threshold {AGREE_SIGMA:g} σ. 2D correlations fix K_2D only (ν "
-         "is a gauge); 3D fixes K and ν. K in ε²-units of the kernel normalisation (DESIGN section 5).\n",
-         "## Verdict\n", agreement_summary(res) + "\n"]
+    sizes = ", ".join(
+        f"{s['dim']}D N = {s['n']} × {s.get('n_packings', '—')}" for s in res["states"]
+    )
+    L = [
+        f"# Estimator check: force-balanced field vs the paper protocol with and without its leak "
+        f"({sizes})\n",
+        "Every number below is in `"
+        + res["files"]["json"]
+        + "` (`"
+        + res["command"]
+        + "`). Isotropic class, Whittle likelihood of the lattice "
+        "correlations, the same packings for all three estimators: (a) the force-balanced field, (b) the "
+        "paper's mean-subtracted field fitted as is, (c) the paper's field with its measured mean leak "
+        "added to the model. Errors: the fit's reported errors (" + res["error_rule"] + "); "
+        "'combined σ' divides a difference by hypot(err_a, err_x), as if the fits were independent; "
+        "'paired σ' by the jackknife error of the difference over packings (the fits share the packings, "
+        f"so this is the test); '(jk …)' beside an estimate is its own jackknife error. Agreement threshold {AGREE_SIGMA:g} σ. 2D correlations fix K_2D only (ν "
+        "is a gauge); 3D fixes K and ν. K in ε²-units of the kernel normalisation (DESIGN section 5).\n",
+        "## Verdict\n",
+        agreement_summary(res) + "\n",
+    ]
     L += [t + "\n" for t in verdict_text(res)]
     for s in res["states"]:
         if "skipped" in s:
             L.append(f"## {s['dim']}D: skipped ({s['skipped']})\n")
             continue
         dim = s["dim"]
-        L.append(f"## {dim}D, N = {s['n']}, φ_nom = {s['phi_nominal']} ({s['n_packings']} packings)\n")
-        L.append(f"φ − φ_J = {s['phi_minus_phiJ']:.3g}, z − z_iso = {fmt(s['z_minus_ziso']['mean'], s['z_minus_ziso']['sem'], 3)}, "
-                 f"P = {fmt(s['pressure']['mean'], s['pressure']['sem'], 3)} ε/L^{dim}, d_small = {s['d_small']:.4g} L. "
-                 f"Identity C_paper − leak = C_force-balanced: max relative deviation "
-                 f"{s['measure']['identity_rel_err']:.1e}. Field measurement {s['measure']['time_s_force_balanced']:.2f} s "
-                 f"(force-balanced) / {s['measure']['time_s_paper_with_leak']:.2f} s (paper + leak)."
-                 + (f" Skipped q_max d_small: {', '.join(str(x['qd']) for x in s['skipped_q_max'])} (no lattice vector)."
-                    if s["skipped_q_max"] else "") + "\n")
-        hdr = "| q_max d_small | shells | " + " | ".join(
-            f"{k[:3]} K" + (" , ν" if dim == 3 else "") for k in ("(a)", "(b)", "(c)")) + \
-            " | (c)−(a) K σ comb / paired | (b)−(a) K σ comb / paired |" + \
-            (" (c)−(a) ν σ comb / paired |" if dim == 3 else "") + " fit time a / b / c (s) |"
+        L.append(
+            f"## {dim}D, N = {s['n']}, φ_nom = {s['phi_nominal']} ({s['n_packings']} packings)\n"
+        )
+        L.append(
+            f"φ − φ_J = {s['phi_minus_phiJ']:.3g}, z − z_iso = {fmt(s['z_minus_ziso']['mean'], s['z_minus_ziso']['sem'], 3)}, "
+            f"P = {fmt(s['pressure']['mean'], s['pressure']['sem'], 3)} ε/L^{dim}, d_small = {s['d_small']:.4g} L. "
+            f"Identity C_paper − leak = C_force-balanced: max relative deviation "
+            f"{s['measure']['identity_rel_err']:.1e}. Field measurement {s['measure']['time_s_force_balanced']:.2f} s "
+            f"(force-balanced) / {s['measure']['time_s_paper_with_leak']:.2f} s (paper + leak)."
+            + (
+                f" Skipped q_max d_small: {', '.join(str(x['qd']) for x in s['skipped_q_max'])} (no lattice vector)."
+                if s["skipped_q_max"]
+                else ""
+            )
+            + "\n"
+        )
+        hdr = (
+            "| q_max d_small | shells | "
+            + " | ".join(f"{k[:3]} K" + (" , ν" if dim == 3 else "") for k in ("(a)", "(b)", "(c)"))
+            + " | (c)−(a) K σ comb / paired | (b)−(a) K σ comb / paired |"
+            + (" (c)−(a) ν σ comb / paired |" if dim == 3 else "")
+            + " fit time a / b / c (s) |"
+        )
         L.append(hdr)
         L.append("|" + "---|" * (hdr.count("|") - 1))
         for r in s["rows"]:
@@ -405,27 +535,43 @@ def write_markdown(res, path):
                         c += f" [{e['nu_ci68'][0]:.3f}, {e['nu_ci68'][1]:.3f}]"
                 cells.append(c)
             d = r["differences"]
-            sc = lambda x, nm: ("—" if nm not in d.get(x, {}) else
-                                f"{fmt_s(d[x][nm]['sigma_combined'])} / {fmt_s(d[x][nm]['sigma_paired'])}")
-            row = f"| {r['qd']:g} | {r['n_shells']} | " + " | ".join(cells) + \
-                f" | {sc('paper_leak_modelled', 'K')} | {sc('paper_leak_ignored', 'K')} |"
+            sc = lambda x, nm: (
+                "—"
+                if nm not in d.get(x, {})
+                else f"{fmt_s(d[x][nm]['sigma_combined'])} / {fmt_s(d[x][nm]['sigma_paired'])}"
+            )
+            row = (
+                f"| {r['qd']:g} | {r['n_shells']} | "
+                + " | ".join(cells)
+                + f" | {sc('paper_leak_modelled', 'K')} | {sc('paper_leak_ignored', 'K')} |"
+            )
             if dim == 3:
                 row += f" {sc('paper_leak_modelled', 'nu')} |"
-            row += " " + " / ".join(f"{r['estimators'][x]['fit_time_s']:.2f}" for x in ESTIMATORS) + " |"
+            row += (
+                " "
+                + " / ".join(f"{r['estimators'][x]['fit_time_s']:.2f}" for x in ESTIMATORS)
+                + " |"
+            )
             L.append(row)
         L.append("")
         m = s["measure"]
-        L.append("Gauss residual per |q| shell (median over packings and lattice points), (a) / (b), and the "
-                 "leak-to-signal ratio on the transverse subspace:\n")
+        L.append(
+            "Gauss residual per |q| shell (median over packings and lattice points), (a) / (b), and the "
+            "leak-to-signal ratio on the transverse subspace:\n"
+        )
         L.append("| |q| d_small | (a) force-balanced | (b) paper | leak / signal |")
         L.append("|---|---|---|---|")
-        for qv, ga, gb, ls in zip(m["gauss_q"], m["gauss_force_balanced"], m["gauss_paper"], m["leak_to_signal"]):
+        for qv, ga, gb, ls in zip(
+            m["gauss_q"], m["gauss_force_balanced"], m["gauss_paper"], m["leak_to_signal"]
+        ):
             L.append(f"| {qv * s['d_small']:.3g} | {ga:.3g} | {gb:.3g} | {ls:.3g} |")
         L.append("")
         if s["warnings"]:
             L.append("Warnings recorded: " + "; ".join(s["warnings"]) + "\n")
-    L.append(f"Wall time {res['time_s']:.0f} s; load average {res['machine']['loadavg']} → "
-             f"{res['machine']['loadavg_end']}.\n")
+    L.append(
+        f"Wall time {res['time_s']:.0f} s; load average {res['machine']['loadavg']} → "
+        f"{res['machine']['loadavg_end']}.\n"
+    )
     atomic_write_text(path, "\n".join(L) + "\n")
 
 
@@ -433,7 +579,11 @@ def fmt_s(x):
     return "—" if x is None else f"{x:+.1f}"
 
 
-COLOURS = {"force_balanced": "#0072B2", "paper_leak_ignored": "#D55E00", "paper_leak_modelled": "#009E73"}
+COLOURS = {
+    "force_balanced": "#0072B2",
+    "paper_leak_ignored": "#D55E00",
+    "paper_leak_modelled": "#009E73",
+}
 OFFSET = {"force_balanced": -0.02, "paper_leak_ignored": 0.0, "paper_leak_modelled": 0.02}
 
 
@@ -444,11 +594,21 @@ def _estimate_panel(ax, s, nm):
         ok = [r for r in rows if "failed" not in r["estimators"][e]]
         xs = np.array([r["qd"] for r in ok]) + OFFSET[e]
         y = np.array([r["estimators"][e][nm] for r in ok])
-        err = np.array([np.nan if r["estimators"][e][f"{nm}_err"] is None else r["estimators"][e][f"{nm}_err"]
-                        for r in ok])
-        if nm == "nu":      # the 68 % profile interval where there is one (one-sided at 1/2)
-            ci = [r["estimators"][e]["nu_ci68"] or [y_ - e_, y_ + e_] for r, y_, e_ in zip(ok, y, err)]
-            yerr = np.array([[y_ - c[0] for y_, c in zip(y, ci)], [c[1] - y_ for y_, c in zip(y, ci)]])
+        err = np.array(
+            [
+                np.nan
+                if r["estimators"][e][f"{nm}_err"] is None
+                else r["estimators"][e][f"{nm}_err"]
+                for r in ok
+            ]
+        )
+        if nm == "nu":  # the 68 % profile interval where there is one (one-sided at 1/2)
+            ci = [
+                r["estimators"][e]["nu_ci68"] or [y_ - e_, y_ + e_] for r, y_, e_ in zip(ok, y, err)
+            ]
+            yerr = np.array(
+                [[y_ - c[0] for y_, c in zip(y, ci)], [c[1] - y_ for y_, c in zip(y, ci)]]
+            )
         else:
             yerr = err
         ax.errorbar(xs, y, yerr, color=COLOURS[e], marker="o", ms=4, capsize=3, label=label)
@@ -456,8 +616,10 @@ def _estimate_panel(ax, s, nm):
         ax.axhline(0.5, color="grey", lw=0.8, ls=":")
     ax.set_xlabel("q_max · d_small")
     ax.set_ylabel("K (ε², kernel normalisation)" if nm == "K" else "ν (68 % interval)")
-    ax.set_title(f"{s['dim']}D N = {s['n']} × {s['n_packings']}, φ = {s['phi_nominal']}: "
-                 f"{'K' if nm == 'K' else 'ν'} vs q_max")
+    ax.set_title(
+        f"{s['dim']}D N = {s['n']} × {s['n_packings']}, φ = {s['phi_nominal']}: "
+        f"{'K' if nm == 'K' else 'ν'} vs q_max"
+    )
     ax.legend(fontsize=7, loc="best")
 
 
@@ -467,12 +629,22 @@ def _difference_panel(ax, s):
         for nm, ls in zip(("K", "nu") if dim == 3 else ("K",), ("-", "--")):
             for kind, fill in (("sigma_paired", True), ("sigma_combined", False)):
                 ok = [r for r in rows if nm in r["differences"].get(x_est, {})]
-                y = [np.nan if r["differences"][x_est][nm][kind] is None else r["differences"][x_est][nm][kind]
-                     for r in ok]
-                ax.plot([r["qd"] for r in ok], y, marker=mk, ls=ls, color=COLOURS[x_est],
-                        mfc=COLOURS[x_est] if fill else "white",
-                        label=f"{ESTIMATORS[x_est][:3]} − (a), {'ν' if nm == 'nu' else 'K'}, "
-                              f"{'paired' if fill else 'combined'} σ")
+                y = [
+                    np.nan
+                    if r["differences"][x_est][nm][kind] is None
+                    else r["differences"][x_est][nm][kind]
+                    for r in ok
+                ]
+                ax.plot(
+                    [r["qd"] for r in ok],
+                    y,
+                    marker=mk,
+                    ls=ls,
+                    color=COLOURS[x_est],
+                    mfc=COLOURS[x_est] if fill else "white",
+                    label=f"{ESTIMATORS[x_est][:3]} − (a), {'ν' if nm == 'nu' else 'K'}, "
+                    f"{'paired' if fill else 'combined'} σ",
+                )
     ax.axhspan(-AGREE_SIGMA, AGREE_SIGMA, color="grey", alpha=0.15, lw=0)
     ax.axhline(0, color="grey", lw=0.8)
     ax.set_xlabel("q_max · d_small")
@@ -484,11 +656,27 @@ def _difference_panel(ax, s):
 def _gauss_panel(ax, s):
     m = s["measure"]
     qd = np.array(m["gauss_q"]) * s["d_small"]
-    ax.semilogy(qd, m["gauss_force_balanced"], "o-", color=COLOURS["force_balanced"],
-                label="Gauss residual, (a) force-balanced field")
-    ax.semilogy(qd, m["gauss_paper"], "s-", color=COLOURS["paper_leak_ignored"], label="Gauss residual, (b) paper field")
-    ax.semilogy(qd, np.abs(m["leak_to_signal"]), "^--", color=COLOURS["paper_leak_modelled"],
-                label="|leak| / signal on the transverse subspace")
+    ax.semilogy(
+        qd,
+        m["gauss_force_balanced"],
+        "o-",
+        color=COLOURS["force_balanced"],
+        label="Gauss residual, (a) force-balanced field",
+    )
+    ax.semilogy(
+        qd,
+        m["gauss_paper"],
+        "s-",
+        color=COLOURS["paper_leak_ignored"],
+        label="Gauss residual, (b) paper field",
+    )
+    ax.semilogy(
+        qd,
+        np.abs(m["leak_to_signal"]),
+        "^--",
+        color=COLOURS["paper_leak_modelled"],
+        label="|leak| / signal on the transverse subspace",
+    )
     ax.set_xlabel("|q| · d_small (shell centre)")
     ax.set_ylabel("|q·σ(q)| / (|q| |σ(q)|), ratio (dimensionless)")
     ax.set_title(f"{s['dim']}D: Gauss-law residual per |q| shell")
@@ -497,8 +685,10 @@ def _gauss_panel(ax, s):
 
 def chart(res, path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     states = {s["dim"]: s for s in res["states"] if "skipped" not in s}
     fig, axs = plt.subplots(3, 3, figsize=(17, 14), layout="constrained")
     for i, dim in enumerate((2, 3)):
@@ -513,41 +703,64 @@ def chart(res, path):
         _estimate_panel(axs[2, 0], states[3], "nu")
     else:
         axs[2, 0].axis("off")
-    ax = axs[2, 1]          # are the reported errors the scatter over packings?
+    ax = axs[2, 1]  # are the reported errors the scatter over packings?
     for dim, ls in ((2, "-"), (3, "--")):
         if dim not in states:
             continue
         for e in ESTIMATORS:
             for nm, mk in zip(("K", "nu") if dim == 3 else ("K",), ("o", "^")):
                 # a nu pinned at the bound 1/2 has no jackknife scatter: not an error estimate
-                ok = [r for r in states[dim]["rows"] if r["estimators"][e].get(f"{nm}_jk_err") is not None
-                      and not (nm == "nu" and r["estimators"][e]["nu"] >= NU_MAX - 1e-6)]
-                ax.plot([r["qd"] for r in ok], [r["estimators"][e][f"{nm}_jk_err"] / r["estimators"][e][f"{nm}_err"]
-                                                for r in ok],
-                        marker=mk, ls=ls, color=COLOURS[e], label=f"{dim}D {'ν' if nm == 'nu' else 'K'} {ESTIMATORS[e][:3]}")
+                ok = [
+                    r
+                    for r in states[dim]["rows"]
+                    if r["estimators"][e].get(f"{nm}_jk_err") is not None
+                    and not (nm == "nu" and r["estimators"][e]["nu"] >= NU_MAX - 1e-6)
+                ]
+                ax.plot(
+                    [r["qd"] for r in ok],
+                    [
+                        r["estimators"][e][f"{nm}_jk_err"] / r["estimators"][e][f"{nm}_err"]
+                        for r in ok
+                    ],
+                    marker=mk,
+                    ls=ls,
+                    color=COLOURS[e],
+                    label=f"{dim}D {'ν' if nm == 'nu' else 'K'} {ESTIMATORS[e][:3]}",
+                )
     ax.axhline(1, color="grey", lw=0.8)
     ax.set_yscale("log")
     ax.set_xlabel("q_max · d_small")
     ax.set_ylabel("jackknife s.e. / reported s.e. (ν at the bound ½ left out)")
-    methods = ", ".join(f"{d}D: {states[d]['rows'][0]['estimators'][REF].get('error_method', '?')}"
-                        for d in sorted(states) if states[d]["rows"])
+    methods = ", ".join(
+        f"{d}D: {states[d]['rows'][0]['estimators'][REF].get('error_method', '?')}"
+        for d in sorted(states)
+        if states[d]["rows"]
+    )
     ax.set_title(f"Reported errors against the scatter over packings ({methods})")
     ax.legend(fontsize=6, ncol=2)
-    ax = axs[2, 2]          # fit wall time (speed beside accuracy)
+    ax = axs[2, 2]  # fit wall time (speed beside accuracy)
     for dim, ls in ((2, "-"), (3, "--")):
         if dim not in states:
             continue
         for e in ESTIMATORS:
             rows = states[dim]["rows"]
-            ax.plot([r["qd"] for r in rows], [r["estimators"][e]["fit_time_s"] for r in rows], marker="o", ls=ls,
-                    color=COLOURS[e], label=f"{dim}D {ESTIMATORS[e][:3]}")
+            ax.plot(
+                [r["qd"] for r in rows],
+                [r["estimators"][e]["fit_time_s"] for r in rows],
+                marker="o",
+                ls=ls,
+                color=COLOURS[e],
+                label=f"{dim}D {ESTIMATORS[e][:3]}",
+            )
     ax.set_yscale("log")
     ax.set_xlabel("q_max · d_small")
     ax.set_ylabel("fit wall time (s, incl. profile intervals)")
     ax.set_title("Fit wall time per estimator (shared 2-core machine)")
     ax.legend(fontsize=7, ncol=2)
-    fig.suptitle("Corrected paper protocol vs force-balanced field: isotropic Whittle fits on the same packings "
-                 "(error bars: reported 1σ / 68 %)")
+    fig.suptitle(
+        "Corrected paper protocol vs force-balanced field: isotropic Whittle fits on the same packings "
+        "(error bars: reported 1σ / 68 %)"
+    )
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
@@ -557,8 +770,10 @@ def print_state(s):
         print(f"  skipped: {s['skipped']}")
         return
     m = s["measure"]
-    print(f"  Gauss residual first shell (a) {m['gauss_force_balanced'][0]:.3g}  (b) {m['gauss_paper'][0]:.3g}; "
-          f"identity {m['identity_rel_err']:.1e}")
+    print(
+        f"  Gauss residual first shell (a) {m['gauss_force_balanced'][0]:.3g}  (b) {m['gauss_paper'][0]:.3g}; "
+        f"identity {m['identity_rel_err']:.1e}"
+    )
     for r in s["rows"]:
         line = f"  q_max d_small = {r['qd']:g} ({r['n_shells']} shells):"
         for e in ESTIMATORS:
@@ -572,8 +787,10 @@ def print_state(s):
         d = r["differences"]
         for xe in ("paper_leak_modelled", "paper_leak_ignored"):
             if "K" in d.get(xe, {}):
-                line += (f" | {ESTIMATORS[xe][:3]}-(a) K {fmt_s(d[xe]['K']['sigma_combined'])} comb / "
-                         f"{fmt_s(d[xe]['K']['sigma_paired'])} paired sigma")
+                line += (
+                    f" | {ESTIMATORS[xe][:3]}-(a) K {fmt_s(d[xe]['K']['sigma_combined'])} comb / "
+                    f"{fmt_s(d[xe]['K']['sigma_paired'])} paired sigma"
+                )
         print(line, flush=True)
     print(f"  ({s['time_s']:.0f} s)", flush=True)
 
@@ -581,38 +798,66 @@ def print_state(s):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="small ensembles (about a minute)")
-    ap.add_argument("--workers", type=int, default=1, help="jamming processes (default 1: shared cores)")
+    ap.add_argument(
+        "--workers", type=int, default=1, help="jamming processes (default 1: shared cores)"
+    )
     ap.add_argument("--no-progress", action="store_true")
-    ap.add_argument("--from-json", action="store_true", help="rewrite md/png from the saved JSON only")
-    ap.add_argument("--packings-3d", type=int, default=None,
-                    help="3D packings instead of the configured number (a power check; output tag _p3d<N>)")
+    ap.add_argument(
+        "--from-json", action="store_true", help="rewrite md/png from the saved JSON only"
+    )
+    ap.add_argument(
+        "--packings-3d",
+        type=int,
+        default=None,
+        help="3D packings instead of the configured number (a power check; output tag _p3d<N>)",
+    )
     a = ap.parse_args()
     cfg = {d: dict(v) for d, v in CONFIG["quick" if a.quick else "full"].items()}
     if a.packings_3d is not None:
         if a.packings_3d < 3:
             raise SystemExit(f"--packings-3d must be >= 3 (Whittle in 3D), got {a.packings_3d}")
         cfg[3]["packings"] = a.packings_3d
-    tag = "bench_estimator" + ("_quick" if a.quick else "") + (
-        f"_p3d{a.packings_3d}" if a.packings_3d is not None else "")
+    tag = (
+        "bench_estimator"
+        + ("_quick" if a.quick else "")
+        + (f"_p3d{a.packings_3d}" if a.packings_3d is not None else "")
+    )
     OUT.mkdir(exist_ok=True)
     WORK.mkdir(exist_ok=True)
     files = {k: f"benchmarks/results/{tag}.{k}" for k in ("json", "png", "md")}
-    command = "python benchmarks/bench_estimator.py" + (" --quick" if a.quick else "") + (
-        f" --packings-3d {a.packings_3d}" if a.packings_3d is not None else "")
+    command = (
+        "python benchmarks/bench_estimator.py"
+        + (" --quick" if a.quick else "")
+        + (f" --packings-3d {a.packings_3d}" if a.packings_3d is not None else "")
+    )
     if a.from_json:
         res = json.loads((OUT / f"{tag}.json").read_text())
         res["command"] = command
     else:
         t0 = time.perf_counter()
-        res = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
-                           "loadavg": [round(x, 2) for x in os.getloadavg()]},
-               "quick": a.quick, "config": {str(k): dict(v) for k, v in cfg.items()},
-               "qd_grid": list(QD), "estimators": ESTIMATORS, "reference": REF, "agree_sigma": AGREE_SIGMA,
-               "error_rule": f"sandwich from {SANDWICH_MIN_PACKINGS} packings on, model (Fisher) below",
-               "files": files, "command": command, "states": []}
+        res = {
+            "machine": {
+                "platform": platform.platform(),
+                "cpus": os.cpu_count(),
+                "loadavg": [round(x, 2) for x in os.getloadavg()],
+            },
+            "quick": a.quick,
+            "config": {str(k): dict(v) for k, v in cfg.items()},
+            "qd_grid": list(QD),
+            "estimators": ESTIMATORS,
+            "reference": REF,
+            "agree_sigma": AGREE_SIGMA,
+            "error_rule": f"sandwich from {SANDWICH_MIN_PACKINGS} packings on, model (Fisher) below",
+            "files": files,
+            "command": command,
+            "states": [],
+        }
         for dim in (2, 3):
             c = cfg[dim]
-            print(f"{dim}D N={c['n']} x {c['packings']} phi={c['phi']}: ensemble, fields, fits ...", flush=True)
+            print(
+                f"{dim}D N={c['n']} x {c['packings']} phi={c['phi']}: ensemble, fields, fits ...",
+                flush=True,
+            )
             s = state(dim, c["n"], c["phi"], c["packings"], a.workers, not a.no_progress)
             res["states"].append(s)
             print_state(s)

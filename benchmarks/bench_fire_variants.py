@@ -33,6 +33,7 @@ virial pressure and the non-rattler phi are compared (Welch t, |t| < 3 expected)
 Finished runs are cached in the JSON (keyed by variant, dim, n, seed).  Results:
 ``benchmarks/results/bench_fire_variants[_quick].json`` and ``.png``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,8 +47,8 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from vctg_sim.packing.minimize import fire  # noqa: E402
 from vctg_sim.packing.jammed import bidisperse_radii, grain_volume, remove_rattlers  # noqa: E402
+from vctg_sim.packing.minimize import fire  # noqa: E402
 from vctg_sim.packing.pair_potential import SoftSpheres  # noqa: E402
 from vctg_theory.fileio import write_json  # noqa: E402
 
@@ -62,9 +63,21 @@ def relative_residual(model, x, F) -> float:
     return float(np.sqrt((F * F).sum(1).max())) / (fmean if nc else 1.0 / (2 * model.radii.min()))
 
 
-def fire1_jaxmd(model, x0, ftol, dt_start, dt_max, n_min=5, f_inc=1.1, f_dec=0.5,
-                alpha_start=0.1, f_alpha=0.99, check_every=100, max_steps=400_000,
-                stall_checks=200):
+def fire1_jaxmd(
+    model,
+    x0,
+    ftol,
+    dt_start,
+    dt_max,
+    n_min=5,
+    f_inc=1.1,
+    f_dec=0.5,
+    alpha_start=0.1,
+    f_alpha=0.99,
+    check_every=100,
+    max_steps=400_000,
+    stall_checks=200,
+):
     """jax-md's ``fire_descent`` step (velocity Verlet, unit mass) with the peer's stop rule.
 
     Returns ``(n_steps, reason, history [(step, residual)])``."""
@@ -80,8 +93,8 @@ def fire1_jaxmd(model, x0, ftol, dt_start, dt_max, n_min=5, f_inc=1.1, f_dec=0.5
             R += dt * P
             F = model.forces(R)
             P += 0.5 * dt * F
-            F_norm = np.sqrt(np.sum(F ** 2) + 1e-6)
-            P_norm = np.sqrt(np.sum(P ** 2))
+            F_norm = np.sqrt(np.sum(F**2) + 1e-6)
+            P_norm = np.sqrt(np.sum(P**2))
             F_dot_P = np.sum(F * P)
             P = P + alpha * (F * P_norm / F_norm - P)
             n_pos = n_pos + 1 if F_dot_P >= 0 else 0
@@ -120,14 +133,31 @@ def run_variant(variant, dim, n, phi, seed):
         r = fire(model, x0, ftol=FTOL, **LAMMPS)
         out = (r.n_iter, r.reason, r.history)
     elif variant == "fire2_jaxmd_parameters":
-        r = fire(model, x0, ftol=FTOL, dt=0.1 * tau, dt_max_factor=4.0, dt_min_factor=0.0,
-                 n_delay=5, alpha0=0.1, max_step=np.inf)
+        r = fire(
+            model,
+            x0,
+            ftol=FTOL,
+            dt=0.1 * tau,
+            dt_max_factor=4.0,
+            dt_min_factor=0.0,
+            n_delay=5,
+            alpha0=0.1,
+            max_step=np.inf,
+        )
         out = (r.n_iter, r.reason, r.history)
     else:
         out = fire1_jaxmd(model, x0, FTOL, dt_start=0.1 * tau, dt_max=0.4 * tau)
-    return {"variant": variant, "dim": dim, "n": n, "phi": phi, "seed": seed, "n_iter": int(out[0]),
-            "reason": out[1], "history": [[int(a), float(b)] for a, b in out[2]],
-            "cpu_s": time.process_time() - t}
+    return {
+        "variant": variant,
+        "dim": dim,
+        "n": n,
+        "phi": phi,
+        "seed": seed,
+        "n_iter": int(out[0]),
+        "reason": out[1],
+        "history": [[int(a), float(b)] for a, b in out[2]],
+        "cpu_s": time.process_time() - t,
+    }
 
 
 def ensemble_stats(variant, dim, n, phi, seed):
@@ -142,11 +172,18 @@ def ensemble_stats(variant, dim, n, phi, seed):
     keep = ~(rattler[c[:, 0]] | rattler[c[:, 1]])
     nr = int((~rattler).sum())
     vol = grain_volume(radii, dim)
-    return {"variant": variant, "dim": dim, "n": n, "phi_nominal": phi, "seed": seed,
-            "converged": bool(r.converged), "n_iter": int(r.n_iter),
-            "z_minus_ziso": 2.0 * keep.sum() / nr - 2 * dim if nr else float("nan"),
-            "pressure": float(np.einsum("ij,ij->", f[keep], dr[keep])) / dim,
-            "phi": float(vol[~rattler].sum())}
+    return {
+        "variant": variant,
+        "dim": dim,
+        "n": n,
+        "phi_nominal": phi,
+        "seed": seed,
+        "converged": bool(r.converged),
+        "n_iter": int(r.n_iter),
+        "z_minus_ziso": 2.0 * keep.sum() / nr - 2 * dim if nr else float("nan"),
+        "pressure": float(np.einsum("ij,ij->", f[keep], dr[keep])) / dim,
+        "phi": float(vol[~rattler].sum()),
+    }
 
 
 def compare_ensembles(recs):
@@ -155,13 +192,22 @@ def compare_ensembles(recs):
     for dim, n in sorted({(r["dim"], r["n"]) for r in recs}):
         row = {"dim": dim, "n": n}
         for q in ("z_minus_ziso", "pressure", "phi", "n_iter"):
-            a, b = ([r[q] for r in recs if (r["dim"], r["n"], r["variant"]) == (dim, n, v) and r["converged"]]
-                    for v in ("vctg", "fire2_lammps_parameters"))
+            a, b = (
+                [
+                    r[q]
+                    for r in recs
+                    if (r["dim"], r["n"], r["variant"]) == (dim, n, v) and r["converged"]
+                ]
+                for v in ("vctg", "fire2_lammps_parameters")
+            )
             ma, mb = np.mean(a), np.mean(b)
             se = np.sqrt(np.var(a, ddof=1) / len(a) + np.var(b, ddof=1) / len(b))
-            row[q] = {"vctg": [float(ma), float(np.std(a, ddof=1) / np.sqrt(len(a)))],
-                      "fire2_lammps_parameters": [float(mb), float(np.std(b, ddof=1) / np.sqrt(len(b)))],
-                      "t": float((ma - mb) / se) if se > 0 else 0.0, "packings": [len(a), len(b)]}
+            row[q] = {
+                "vctg": [float(ma), float(np.std(a, ddof=1) / np.sqrt(len(a)))],
+                "fire2_lammps_parameters": [float(mb), float(np.std(b, ddof=1) / np.sqrt(len(b)))],
+                "t": float((ma - mb) / se) if se > 0 else 0.0,
+                "packings": [len(a), len(b)],
+            }
         out.append(row)
     return out
 
@@ -172,8 +218,11 @@ def peer_counts(path):
         return {}
     with open(path) as fh:
         d = json.load(fh)
-    return {(r["dim"], r["n"], r["seeds"][0]): r["n_iter"] for r in d["runs"]
-            if r.get("code") == "jax-md" and r.get("what") == "one" and "n_iter" in r}
+    return {
+        (r["dim"], r["n"], r["seeds"][0]): r["n_iter"]
+        for r in d["runs"]
+        if r.get("code") == "jax-md" and r.get("what") == "one" and "n_iter" in r
+    }
 
 
 def summary(recs, peer):
@@ -184,19 +233,27 @@ def summary(recs, peer):
         row = {"dim": dim, "n": n, "phi": phi, "seeds": seeds}
         for v in VARIANTS:
             its = [r["n_iter"] for r in recs if (r["dim"], r["n"], r["variant"]) == (dim, n, v)]
-            row[v] = {"n_iter": its, "mean": float(np.mean(its)),
-                      "sem": float(np.std(its, ddof=1) / np.sqrt(len(its))) if len(its) > 1 else None}
+            row[v] = {
+                "n_iter": its,
+                "mean": float(np.mean(its)),
+                "sem": float(np.std(its, ddof=1) / np.sqrt(len(its))) if len(its) > 1 else None,
+            }
         its = [peer[(dim, n, s)] for s in seeds if (dim, n, s) in peer]
-        row["jax-md"] = {"n_iter": its, "mean": float(np.mean(its)) if its else None,
-                         "sem": float(np.std(its, ddof=1) / np.sqrt(len(its))) if len(its) > 1 else None}
+        row["jax-md"] = {
+            "n_iter": its,
+            "mean": float(np.mean(its)) if its else None,
+            "sem": float(np.std(its, ddof=1) / np.sqrt(len(its))) if len(its) > 1 else None,
+        }
         rows.append(row)
     return rows
 
 
 def plot(rows, recs, path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
     names = list(VARIANTS) + ["jax-md"]
     w = 0.8 / len(names)
@@ -226,20 +283,31 @@ def plot(rows, recs, path):
 def readme_text(d) -> str:
     """One README paragraph from a saved result ``d``."""
     rows = d["rows"]
-    it = "; ".join(f"{r['dim']}D N={r['n']} ({len(r['seeds'])} seeds): " + ", ".join(
-        f"{v} {r[v]['mean']:.0f}" for v in list(VARIANTS) + ["jax-md"] if r[v]["mean"]) for r in rows)
-    ens = "; ".join(f"{e['dim']}D N={e['n']} x {e['z_minus_ziso']['packings'][0]}: t = "
-                    + ", ".join(f"{e[q]['t']:+.2f} ({q})" for q in ("z_minus_ziso", "pressure", "phi"))
-                    for e in d["ensembles"])
-    return (f"**FIRE iterations** (`bench_fire_variants.py`; same starts, stop at {d['ftol']:g}; mean "
-            f"iterations): {it}. vctg's FIRE 2.0 now uses alpha0 = 0.1 and n_delay = 5; with LAMMPS's "
-            f"{d['lammps_parameters']['alpha0']} / {d['lammps_parameters']['n_delay']} "
-            "(`fire2_lammps_parameters`, vctg's earlier default) large packings sit on a residual plateau "
-            "near 1e-2; jax-md's FIRE 1 transcribed onto vctg's forces (`fire1_numpy`) needs "
-            + " and ".join(f"{r['fire1_numpy']['mean'] / r['jax-md']['mean']:.2f}x" for r in rows if r["jax-md"]["mean"])
-            + " of jax-md's iterations, so most of the iteration gap between the codes was the parameters, "
-            f"not the implementation. The two parameter sets make the same ensemble (Welch t of the means, {ens}). "
-            "(From `benchmarks/results/bench_fire_variants.json`.)")
+    it = "; ".join(
+        f"{r['dim']}D N={r['n']} ({len(r['seeds'])} seeds): "
+        + ", ".join(f"{v} {r[v]['mean']:.0f}" for v in list(VARIANTS) + ["jax-md"] if r[v]["mean"])
+        for r in rows
+    )
+    ens = "; ".join(
+        f"{e['dim']}D N={e['n']} x {e['z_minus_ziso']['packings'][0]}: t = "
+        + ", ".join(f"{e[q]['t']:+.2f} ({q})" for q in ("z_minus_ziso", "pressure", "phi"))
+        for e in d["ensembles"]
+    )
+    return (
+        f"**FIRE iterations** (`bench_fire_variants.py`; same starts, stop at {d['ftol']:g}; mean "
+        f"iterations): {it}. vctg's FIRE 2.0 now uses alpha0 = 0.1 and n_delay = 5; with LAMMPS's "
+        f"{d['lammps_parameters']['alpha0']} / {d['lammps_parameters']['n_delay']} "
+        "(`fire2_lammps_parameters`, vctg's earlier default) large packings sit on a residual plateau "
+        "near 1e-2; jax-md's FIRE 1 transcribed onto vctg's forces (`fire1_numpy`) needs "
+        + " and ".join(
+            f"{r['fire1_numpy']['mean'] / r['jax-md']['mean']:.2f}x"
+            for r in rows
+            if r["jax-md"]["mean"]
+        )
+        + " of jax-md's iterations, so most of the iteration gap between the codes was the parameters, "
+        f"not the implementation. The two parameter sets make the same ensemble (Welch t of the means, {ens}). "
+        "(From `benchmarks/results/bench_fire_variants.json`.)"
+    )
 
 
 def main(argv=None):
@@ -249,10 +317,15 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.readme:
         from readme_block import bullet, replace_block
+
         with open(os.path.join(HERE, "results", "bench_fire_variants.json")) as fh:
             text = bullet(readme_text(json.load(fh)))
-        replace_block("<!-- fire_variants:begin -->", "<!-- fire_variants:end -->", text,
-                      after="<!-- bench_jam:end -->")
+        replace_block(
+            "<!-- fire_variants:begin -->",
+            "<!-- fire_variants:end -->",
+            text,
+            after="<!-- bench_jam:end -->",
+        )
         print("README.md: fire_variants block")
         return 0
     cases = [(2, 1024, 0.88, 3)] if args.quick else [(2, 1024, 0.88, 5), (2, 8192, 0.88, 3)]
@@ -271,24 +344,44 @@ def main(argv=None):
             for v in VARIANTS:
                 r = cache.get((v, dim, n, seed)) or run_variant(v, dim, n, phi, seed)
                 recs.append(r)
-                print(f"{dim}D N={n} seed {seed} {v:24s} {r['n_iter']:7d} iterations ({r['reason']})",
-                      flush=True)
+                print(
+                    f"{dim}D N={n} seed {seed} {v:24s} {r['n_iter']:7d} iterations ({r['reason']})",
+                    flush=True,
+                )
     for dim, n, phi, k in ensembles:
         for seed in range(k):
             for v in ("vctg", "fire2_lammps_parameters"):
                 erecs.append(ecache.get((v, dim, n, seed)) or ensemble_stats(v, dim, n, phi, seed))
-        write_json(out, {**old, "ensemble_runs": erecs})      # checkpoint the slow part
+        write_json(out, {**old, "ensemble_runs": erecs})  # checkpoint the slow part
     rows = summary(recs, peer_counts(os.path.join(HERE, "results", "bench_jam.json")))
     same = compare_ensembles(erecs)
-    write_json(out, {"ftol": FTOL, "variants": VARIANTS, "lammps_parameters": LAMMPS, "rows": rows,
-                     "ensembles": same, "runs": recs, "ensemble_runs": erecs})
+    write_json(
+        out,
+        {
+            "ftol": FTOL,
+            "variants": VARIANTS,
+            "lammps_parameters": LAMMPS,
+            "rows": rows,
+            "ensembles": same,
+            "runs": recs,
+            "ensemble_runs": erecs,
+        },
+    )
     plot(rows, recs, out.replace(".json", ".png"))
     for r in rows:
-        print(f"{r['dim']}D N={r['n']}: " + ", ".join(
-            f"{v} {r[v]['mean']:.0f}" for v in list(VARIANTS) + ["jax-md"] if r[v]["mean"]))
+        print(
+            f"{r['dim']}D N={r['n']}: "
+            + ", ".join(
+                f"{v} {r[v]['mean']:.0f}" for v in list(VARIANTS) + ["jax-md"] if r[v]["mean"]
+            )
+        )
     for r in same:
-        print(f"ensemble {r['dim']}D N={r['n']}: " + ", ".join(
-            f"{q} t = {r[q]['t']:+.2f}" for q in ("z_minus_ziso", "pressure", "phi", "n_iter")))
+        print(
+            f"ensemble {r['dim']}D N={r['n']}: "
+            + ", ".join(
+                f"{q} t = {r[q]['t']:+.2f}" for q in ("z_minus_ziso", "pressure", "phi", "n_iter")
+            )
+        )
     print("wrote", out)
     return 0
 

@@ -10,6 +10,7 @@
 
 Writes benchmarks/results/bench_fit.json and bench_fit.png.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,8 +23,7 @@ import numpy as np
 
 from vctg_theory import moduli
 from vctg_theory.fileio import atomic_write_text
-from vctg_theory.fit import K_nu_from_iso, fit_correlations
-from vctg_theory.fit import synthetic_correlation_data
+from vctg_theory.fit import K_nu_from_iso, fit_correlations, synthetic_correlation_data
 
 OUT = os.path.join(os.path.dirname(__file__), "results")
 TWO_PI = 2 * np.pi
@@ -33,32 +33,72 @@ def cost_vs_width(dim, quick):
     if dim == 2:
         m, v, grid, P, nq, names = moduli("isotropic", 2), dict(lam=1.0, mu=1.0), 32, 16, 8, ["K"]
     else:
-        m, v, grid, P, nq, names = moduli("isotropic", 3), dict(lam=2.0, mu=1.0), 12, 8, 5, ["K", "nu"]
+        m, v, grid, P, nq, names = (
+            moduli("isotropic", 3),
+            dict(lam=2.0, mu=1.0),
+            12,
+            8,
+            5,
+            ["K", "nu"],
+        )
     d = synthetic_correlation_data(m, v, grid, P, q_max=TWO_PI * nq, seed=1)
     rows = []
     t = time.perf_counter()
     r = fit_correlations(d, "isotropic", profile=False)
     t_fit = time.perf_counter() - t
     for nm in names:
-        rows.append({"dim": dim, "param": nm, "method": "lmfit + Fisher", "time_s": t_fit,
-                     "width68": 2 * r.error(nm, "model")})
-        rows.append({"dim": dim, "param": nm, "method": "sandwich (incl. fit)", "time_s": t_fit,
-                     "width68": 2 * r.stderr_sandwich[nm]})
+        rows.append(
+            {
+                "dim": dim,
+                "param": nm,
+                "method": "lmfit + Fisher",
+                "time_s": t_fit,
+                "width68": 2 * r.error(nm, "model"),
+            }
+        )
+        rows.append(
+            {
+                "dim": dim,
+                "param": nm,
+                "method": "sandwich (incl. fit)",
+                "time_s": t_fit,
+                "width68": 2 * r.stderr_sandwich[nm],
+            }
+        )
     if dim == 3:
         t = time.perf_counter()
         rp = fit_correlations(d, "isotropic", profile=True)
         lo, hi = rp.intervals["nu"]["ci68"]
-        rows.append({"dim": dim, "param": "nu", "method": "profile likelihood",
-                     "time_s": time.perf_counter() - t, "width68": hi - lo})
-    for B in ((20, 50) if quick else (50, 200)):
+        rows.append(
+            {
+                "dim": dim,
+                "param": "nu",
+                "method": "profile likelihood",
+                "time_s": time.perf_counter() - t,
+                "width68": hi - lo,
+            }
+        )
+    for B in (20, 50) if quick else (50, 200):
         t = time.perf_counter()
         rb = fit_correlations(d, "isotropic", profile=False, bootstrap=B, seed=2)
         tb = time.perf_counter() - t
         for nm in names:
             a, b = rb.bootstrap["ci68"][nm]
-            rows.append({"dim": dim, "param": nm, "method": f"bootstrap B={B}", "time_s": tb,
-                         "width68": b - a})
-    return rows, {"grid": grid, "n_packings": P, "q_max": TWO_PI * nq, "n_q_half": int(d.select().q.shape[0])}
+            rows.append(
+                {
+                    "dim": dim,
+                    "param": nm,
+                    "method": f"bootstrap B={B}",
+                    "time_s": tb,
+                    "width68": b - a,
+                }
+            )
+    return rows, {
+        "grid": grid,
+        "n_packings": P,
+        "q_max": TWO_PI * nq,
+        "n_q_half": int(d.select().q.shape[0]),
+    }
 
 
 def error_vs_packings(dim, quick):
@@ -78,7 +118,8 @@ def error_vs_packings(dim, quick):
             d = synthetic_correlation_data(m, v, grid, P, q_max=TWO_PI * nq, seed=100 * P + s)
             r = fit_correlations(d, "isotropic", profile=False)
             if dim == 2:
-                est.append([r.params["K"]]); err.append([r.stderr["K"]])
+                est.append([r.params["K"]])
+                err.append([r.stderr["K"]])
             else:
                 est.append([r.params["K"], r.derived["lam"]["value"], r.derived["mu"]["value"]])
                 err.append([r.stderr["K"], r.derived["lam"]["stderr"], r.derived["mu"]["stderr"]])
@@ -86,11 +127,18 @@ def error_vs_packings(dim, quick):
         names = ["K"] if dim == 2 else ["K", "lam", "mu"]
         truth = [K0] if dim == 2 else [K0, v["lam"], v["mu"]]
         for i, nm in enumerate(names):
-            out.append({"dim": dim, "P": P, "param": nm, "truth": truth[i],
-                        "mean_estimate": float(est[:, i].mean()),
-                        "reported_stderr": float(err[:, i].mean()),
-                        "scatter_over_seeds": float(est[:, i].std(ddof=1)),
-                        "rel_error_rms": float(np.sqrt(np.mean((est[:, i] / truth[i] - 1) ** 2)))})
+            out.append(
+                {
+                    "dim": dim,
+                    "P": P,
+                    "param": nm,
+                    "truth": truth[i],
+                    "mean_estimate": float(est[:, i].mean()),
+                    "reported_stderr": float(err[:, i].mean()),
+                    "scatter_over_seeds": float(est[:, i].std(ddof=1)),
+                    "rel_error_rms": float(np.sqrt(np.mean((est[:, i] / truth[i] - 1) ** 2))),
+                }
+            )
     return out
 
 
@@ -99,8 +147,14 @@ def main():
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args()
     os.makedirs(OUT, exist_ok=True)
-    res = {"machine": platform.platform(), "cpus": os.cpu_count(), "quick": a.quick,
-           "cost_vs_width": [], "setup": {}, "error_vs_packings": []}
+    res = {
+        "machine": platform.platform(),
+        "cpus": os.cpu_count(),
+        "quick": a.quick,
+        "cost_vs_width": [],
+        "setup": {},
+        "error_vs_packings": [],
+    }
     for dim in (2, 3):
         rows, setup = cost_vs_width(dim, a.quick)
         res["cost_vs_width"] += rows
@@ -109,24 +163,43 @@ def main():
     print("cost vs 68% interval width (same data set per dimension)")
     print(f"  {'dim':3s} {'param':5s} {'method':24s} {'time [s]':>9s} {'width68':>10s}")
     for r in res["cost_vs_width"]:
-        print(f"  {r['dim']:<3d} {r['param']:5s} {r['method']:24s} {r['time_s']:9.3f} {r['width68']:10.4g}")
+        print(
+            f"  {r['dim']:<3d} {r['param']:5s} {r['method']:24s} {r['time_s']:9.3f} {r['width68']:10.4g}"
+        )
     print("packings vs standard error (reported = mean Fisher error; scatter = std over seeds)")
-    print(f"  {'dim':3s} {'param':5s} {'P':>4s} {'truth':>8s} {'mean':>8s} {'reported':>9s} {'scatter':>9s}")
+    print(
+        f"  {'dim':3s} {'param':5s} {'P':>4s} {'truth':>8s} {'mean':>8s} {'reported':>9s} {'scatter':>9s}"
+    )
     for r in res["error_vs_packings"]:
-        print(f"  {r['dim']:<3d} {r['param']:5s} {r['P']:4d} {r['truth']:8.4g} {r['mean_estimate']:8.4g} "
-              f"{r['reported_stderr']:9.3g} {r['scatter_over_seeds']:9.3g}")
+        print(
+            f"  {r['dim']:<3d} {r['param']:5s} {r['P']:4d} {r['truth']:8.4g} {r['mean_estimate']:8.4g} "
+            f"{r['reported_stderr']:9.3g} {r['scatter_over_seeds']:9.3g}"
+        )
     atomic_write_text(os.path.join(OUT, "bench_fit.json"), json.dumps(res, indent=1))
     try:
         import matplotlib
+
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
+
         fig, ax = plt.subplots(1, 2, figsize=(11, 4))
         for r in res["cost_vs_width"]:
-            mk = {"lmfit + Fisher": "o", "sandwich (incl. fit)": "s", "profile likelihood": "^"}.get(r["method"], "x")
-            ax[0].scatter(r["time_s"], r["width68"] / (1 if r["param"] != "K" else 1), marker=mk,
-                          label=f"{r['dim']}D {r['param']} {r['method']}")
-        ax[0].set_xscale("log"); ax[0].set_xlabel("time [s]"); ax[0].set_ylabel("68% interval width")
-        ax[0].set_title("cost vs interval width"); ax[0].legend(fontsize=6)
+            mk = {
+                "lmfit + Fisher": "o",
+                "sandwich (incl. fit)": "s",
+                "profile likelihood": "^",
+            }.get(r["method"], "x")
+            ax[0].scatter(
+                r["time_s"],
+                r["width68"] / (1 if r["param"] != "K" else 1),
+                marker=mk,
+                label=f"{r['dim']}D {r['param']} {r['method']}",
+            )
+        ax[0].set_xscale("log")
+        ax[0].set_xlabel("time [s]")
+        ax[0].set_ylabel("68% interval width")
+        ax[0].set_title("cost vs interval width")
+        ax[0].legend(fontsize=6)
         for dim, nm in ((2, "K"), (3, "K"), (3, "mu"), (3, "lam")):
             rr = [r for r in res["error_vs_packings"] if r["dim"] == dim and r["param"] == nm]
             if not rr:
@@ -134,14 +207,16 @@ def main():
             P = np.array([r["P"] for r in rr])
             rep = np.array([r["reported_stderr"] / r["truth"] for r in rr])
             sc = np.array([r["scatter_over_seeds"] / r["truth"] for r in rr])
-            l, = ax[1].loglog(P, rep, "o-", label=f"{dim}D {nm} reported")
+            (l,) = ax[1].loglog(P, rep, "o-", label=f"{dim}D {nm} reported")
             ax[1].loglog(P, sc, "x--", color=l.get_color(), label=f"{dim}D {nm} scatter")
         ax[1].loglog(P, rep[0] * np.sqrt(P[0] / P), "k:", label="1/sqrt(P)")
-        ax[1].set_xlabel("packings P"); ax[1].set_ylabel("relative standard error")
-        ax[1].legend(fontsize=6); ax[1].set_title("packings vs standard error")
+        ax[1].set_xlabel("packings P")
+        ax[1].set_ylabel("relative standard error")
+        ax[1].legend(fontsize=6)
+        ax[1].set_title("packings vs standard error")
         fig.tight_layout()
         fig.savefig(os.path.join(OUT, "bench_fit.png"), dpi=120)
-    except Exception as e:     # plotting is optional
+    except Exception as e:  # plotting is optional
         print("plot skipped:", e)
 
 

@@ -29,6 +29,7 @@ The protocol (issue 11):
 Results: benchmarks/results/bench_jam[_quick].json and .png; ``--readme`` copies the table
 into README.md between ``<!-- bench_jam:begin -->`` and ``<!-- bench_jam:end -->``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,11 +54,11 @@ ROWS_QUICK = "2:1024:0.88:3,2:4096:0.88:2,3:1024:0.69:2"
 ENSEMBLE = (2, 1024, 0.88, 20)
 FIRE_PARAMETERS = {
     "vctg": "FIRE 2.0 (minimize.fire): dt0 0.05 tau, dt_max 0.5 tau, dt_min 0.001 tau, n_delay 5, "
-            "f_inc 1.1, f_dec 0.5, alpha0 0.1, f_alpha 0.99, half step back on P <= 0, step cap 0.5 a_min; "
-            "below residual 1e-5 a Newton polish (sparse Newton steps on the contact Hessian, "
-            "vctg_sim.packing.newton; its solves are in jam()'s time, not in the iteration count)",
+    "f_inc 1.1, f_dec 0.5, alpha0 0.1, f_alpha 0.99, half step back on P <= 0, step cap 0.5 a_min; "
+    "below residual 1e-5 a Newton polish (sparse Newton steps on the contact Hessian, "
+    "vctg_sim.packing.newton; its solves are in jam()'s time, not in the iteration count)",
     "jax-md": "FIRE (minimize.fire_descent): dt_start 0.1 tau, dt_max 0.4 tau, n_min 5, f_inc 1.1, "
-              "f_dec 0.5, alpha_start 0.1, f_alpha 0.99, no step back or step cap",
+    "f_dec 0.5, alpha_start 0.1, f_alpha 0.99, no step back or step cap",
 }
 
 
@@ -67,17 +68,30 @@ def child_vctg(dim, n, phi, seed, ftol) -> dict:
     p = jam(dim, n, phi=phi, seed=seed, ftol=ftol)
     wall, cpu = time.perf_counter() - t[0], time.process_time() - t[1]
     from vctg_sim.packing.pair_potential import SoftSpheres
+
     s = SoftSpheres(p.radii)
     s.forces(p.positions)
-    return {"run_s": wall, "run_cpu_s": cpu, "n_iter": p.n_iter, "converged": p.converged,
-            "reason": p.reason, "residual": p.force_residual, "z_minus_ziso": p.z_minus_ziso,
-            "n_pairs": int(s.nl.i.size), "newton": getattr(p, "newton", "not tried")}
+    return {
+        "run_s": wall,
+        "run_cpu_s": cpu,
+        "n_iter": p.n_iter,
+        "converged": p.converged,
+        "reason": p.reason,
+        "residual": p.force_residual,
+        "z_minus_ziso": p.z_minus_ziso,
+        "n_pairs": int(s.nl.i.size),
+        "newton": getattr(p, "newton", "not tried"),
+    }
 
 
 def child_vctg_ensemble(dim, n, phi, seeds, ftol) -> dict:
     t = (time.perf_counter(), time.process_time())
     recs = [child_vctg(dim, n, phi, s, ftol) for s in seeds]
-    return {"packings": recs, "total_s": time.perf_counter() - t[0], "total_cpu_s": time.process_time() - t[1]}
+    return {
+        "packings": recs,
+        "total_s": time.perf_counter() - t[0],
+        "total_cpu_s": time.process_time() - t[1],
+    }
 
 
 def child(argv) -> int:
@@ -85,13 +99,24 @@ def child(argv) -> int:
     dim, n, phi, ftol = int(dim), int(n), float(phi), float(ftol)
     seeds = [int(s) for s in seeds.split(",")]
     if code == "vctg":
-        out = child_vctg(dim, n, phi, seeds[0], ftol) if what == "one" else child_vctg_ensemble(dim, n, phi, seeds, ftol)
+        out = (
+            child_vctg(dim, n, phi, seeds[0], ftol)
+            if what == "one"
+            else child_vctg_ensemble(dim, n, phi, seeds, ftol)
+        )
     else:
         import bench_jam_peer as peer
-        out = peer.run_one(dim, n, phi, seeds[0], ftol) if what == "one" else peer.run_ensemble(dim, n, phi, seeds, ftol)
+
+        out = (
+            peer.run_one(dim, n, phi, seeds[0], ftol)
+            if what == "one"
+            else peer.run_ensemble(dim, n, phi, seeds, ftol)
+        )
         if what == "ensemble":
             out["total_s"] = sum(out[f"{k}_s"] for k in ("setup", "compile", "run", "check"))
-            out["total_cpu_s"] = sum(out[f"{k}_cpu_s"] for k in ("setup", "compile", "run", "check"))
+            out["total_cpu_s"] = sum(
+                out[f"{k}_cpu_s"] for k in ("setup", "compile", "run", "check")
+            )
     print("RESULT " + json.dumps(out, default=float), flush=True)
     return 0
 
@@ -99,16 +124,42 @@ def child(argv) -> int:
 def spawn(code, what, dim, n, phi, seeds, ftol, timeout) -> dict:
     """Run one child in a fresh process; its record plus the load around it."""
     la0 = os.getloadavg()[0]
-    cmd = [sys.executable, os.path.abspath(__file__), "--child", code, what, str(dim), str(n), str(phi),
-           ",".join(map(str, seeds)), repr(ftol)]
+    cmd = [
+        sys.executable,
+        os.path.abspath(__file__),
+        "--child",
+        code,
+        what,
+        str(dim),
+        str(n),
+        str(phi),
+        ",".join(map(str, seeds)),
+        repr(ftol),
+    ]
     t = time.perf_counter()
     try:
         p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=HERE)
     except subprocess.TimeoutExpired:
-        return {"code": code, "error": f"timeout after {timeout} s", "dim": dim, "n": n, "seeds": seeds}
+        return {
+            "code": code,
+            "error": f"timeout after {timeout} s",
+            "dim": dim,
+            "n": n,
+            "seeds": seeds,
+        }
     line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
-    rec = {"code": code, "what": what, "dim": dim, "n": n, "phi": phi, "seeds": seeds, "ftol": ftol,
-           "process_wall_s": time.perf_counter() - t, "load_before": la0, "load_after": os.getloadavg()[0]}
+    rec = {
+        "code": code,
+        "what": what,
+        "dim": dim,
+        "n": n,
+        "phi": phi,
+        "seeds": seeds,
+        "ftol": ftol,
+        "process_wall_s": time.perf_counter() - t,
+        "load_before": la0,
+        "load_after": os.getloadavg()[0],
+    }
     if p.returncode != 0 or not line:
         rec["error"] = (p.stderr.strip().splitlines() or ["no output"])[-1]
         return rec
@@ -120,8 +171,12 @@ def spawn(code, what, dim, n, phi, seeds, ftol, timeout) -> dict:
 def _commit() -> str:
     """The vctg commit this invocation measures (rows kept by --merge may be older)."""
     try:
-        return subprocess.run(["git", "-C", HERE, "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
+        return subprocess.run(
+            ["git", "-C", HERE, "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -133,13 +188,15 @@ def parse_rows(text):
             d, n, phi, k = item.split(":")
             rows.append((int(d), int(n), float(phi), int(k)))
         except ValueError:
-            raise SystemExit(f"bench_jam: --rows item {item!r} is not dim:n:phi:seeds (e.g. 2:1024:0.88:5)")
+            raise SystemExit(
+                f"bench_jam: --rows item {item!r} is not dim:n:phi:seeds (e.g. 2:1024:0.88:5)"
+            )
     return rows
 
 
 def memory_bandwidth_gbs(mb=256, reps=5) -> float:
     """Streaming copy bandwidth (read + write bytes / s) of this machine, measured now."""
-    a = np.ones(mb * 2 ** 20 // 8)
+    a = np.ones(mb * 2**20 // 8)
     b = np.empty_like(a)
     best = np.inf
     for _ in range(reps):
@@ -161,27 +218,49 @@ def summarise(rows) -> list:
     for d, n, phi, recs in rows:
         v = [r for r in recs if r["code"] == "vctg" and "error" not in r]
         j = [r for r in recs if r["code"] == "jax-md" and "error" not in r]
-        s = {"dim": d, "n": n, "phi": phi, "seeds": len({r["seeds"][0] for r in recs}),
-             "errors": [r["error"] for r in recs if "error" in r]}
+        s = {
+            "dim": d,
+            "n": n,
+            "phi": phi,
+            "seeds": len({r["seeds"][0] for r in recs}),
+            "errors": [r["error"] for r in recs if "error" in r],
+        }
         pairs = [(a, b) for a in v for b in j if a["seeds"] == b["seeds"]]
         if pairs:
             cpu = [b["run_cpu_s"] / a["run_cpu_s"] for a, b in pairs]
             wall = [b["run_s"] / a["run_s"] for a, b in pairs]
             it = [b["n_iter"] / a["n_iter"] for a, b in pairs]
-            s.update({"cpu_ratio": [float(np.median(cpu)), min(cpu), max(cpu)],
-                      "wall_ratio": [float(np.median(wall)), min(wall), max(wall)],
-                      "iter_ratio_jax_over_vctg": [float(np.median(it)), min(it), max(it)]})
+            s.update(
+                {
+                    "cpu_ratio": [float(np.median(cpu)), min(cpu), max(cpu)],
+                    "wall_ratio": [float(np.median(wall)), min(wall), max(wall)],
+                    "iter_ratio_jax_over_vctg": [float(np.median(it)), min(it), max(it)],
+                }
+            )
         for name, rs in (("vctg", v), ("jax-md", j)):
             if rs:
-                s[name] = {"run_cpu_s": float(np.median([r["run_cpu_s"] for r in rs])),
-                           "run_s": float(np.median([r["run_s"] for r in rs])),
-                           "n_iter": float(np.median([r["n_iter"] for r in rs])),
-                           "us_per_iter": float(np.median([1e6 * r["run_s"] / r["n_iter"] for r in rs])),
-                           "all_converged": all(r["converged"] for r in rs),
-                           "residual_max": max(r["residual"] for r in rs)}
+                s[name] = {
+                    "run_cpu_s": float(np.median([r["run_cpu_s"] for r in rs])),
+                    "run_s": float(np.median([r["run_s"] for r in rs])),
+                    "n_iter": float(np.median([r["n_iter"] for r in rs])),
+                    "us_per_iter": float(np.median([1e6 * r["run_s"] / r["n_iter"] for r in rs])),
+                    "all_converged": all(r["converged"] for r in rs),
+                    "residual_max": max(r["residual"] for r in rs),
+                }
                 if name == "jax-md":
-                    s[name].update({k: float(np.median([r[k] for r in rs])) for k in
-                                    ("import_s", "setup_s", "setup_cpu_s", "compile_s", "compile_cpu_s", "check_s")})
+                    s[name].update(
+                        {
+                            k: float(np.median([r[k] for r in rs]))
+                            for k in (
+                                "import_s",
+                                "setup_s",
+                                "setup_cpu_s",
+                                "compile_s",
+                                "compile_cpu_s",
+                                "check_s",
+                            )
+                        }
+                    )
                 else:
                     s[name]["n_pairs"] = int(np.median([r["n_pairs"] for r in rs]))
         out.append(s)
@@ -198,13 +277,19 @@ def main(argv=None):
     ap.add_argument("--no-jax", action="store_true", help="vctg only")
     ap.add_argument("--no-ensemble", action="store_true")
     ap.add_argument("--no-capability", action="store_true", help="skip the 1e-12 capability line")
-    ap.add_argument("--merge", action="store_true",
-                    help="keep the saved JSON's other rows, ensemble and capability (rows run apart)")
+    ap.add_argument(
+        "--merge",
+        action="store_true",
+        help="keep the saved JSON's other rows, ensemble and capability (rows run apart)",
+    )
     ap.add_argument("--ftol", type=float, default=FTOL)
     ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per child process")
     ap.add_argument("--readme", action="store_true", help="README block from the saved JSON")
-    ap.add_argument("--validate", action="store_true",
-                    help="2D N=8192 packings at the paper's A_G vs shared/reference/paper_table2.json")
+    ap.add_argument(
+        "--validate",
+        action="store_true",
+        help="2D N=8192 packings at the paper's A_G vs shared/reference/paper_table2.json",
+    )
     args = ap.parse_args(argv)
     stem = os.path.join(HERE, "results", "bench_jam" + ("_quick" if args.quick else ""))
     if args.validate:
@@ -220,20 +305,36 @@ def main(argv=None):
     if args.merge and os.path.exists(stem + ".json"):
         with open(stem + ".json") as fh:
             old = json.load(fh)
-    out = {"protocol": __doc__.split("The protocol (issue 11):", 1)[1].split("Results:")[0].strip(),
-           "fire_parameters": FIRE_PARAMETERS, "ftol": args.ftol,
-           "machine": {"platform": platform.platform(), "python": sys.version.split()[0], "cpus": os.cpu_count(),
-                       "loadavg_start": os.getloadavg()},
-           "bandwidth_gbs": memory_bandwidth_gbs(), "runs": [], "rows": []}
+    out = {
+        "protocol": __doc__.split("The protocol (issue 11):", 1)[1].split("Results:")[0].strip(),
+        "fire_parameters": FIRE_PARAMETERS,
+        "ftol": args.ftol,
+        "machine": {
+            "platform": platform.platform(),
+            "python": sys.version.split()[0],
+            "cpus": os.cpu_count(),
+            "loadavg_start": os.getloadavg(),
+        },
+        "bandwidth_gbs": memory_bandwidth_gbs(),
+        "runs": [],
+        "rows": [],
+    }
     # rows run in another invocation (with its own load record per run) are kept
     new_rows = {(d, n) for d, n, _, _ in rows}
     kept = [r for r in old.get("runs", []) if (r["dim"], r["n"]) not in new_rows]
     # rows rerun here are superseded in the earlier invocations' records (all of them: dropped)
-    out["invocations"] = [dict(i, rows=[r for r in i["rows"] if (r[0], r[1]) not in new_rows])
-                          for i in old.get("invocations", [])
-                          if not {(r[0], r[1]) for r in i["rows"]} <= new_rows] + [
-        {"rows": [list(r) for r in rows], "loadavg_start": out["machine"]["loadavg_start"],
-         "bandwidth_gbs": out["bandwidth_gbs"], "commit": _commit()}]
+    out["invocations"] = [
+        dict(i, rows=[r for r in i["rows"] if (r[0], r[1]) not in new_rows])
+        for i in old.get("invocations", [])
+        if not {(r[0], r[1]) for r in i["rows"]} <= new_rows
+    ] + [
+        {
+            "rows": [list(r) for r in rows],
+            "loadavg_start": out["machine"]["loadavg_start"],
+            "bandwidth_gbs": out["bandwidth_gbs"],
+            "commit": _commit(),
+        }
+    ]
     t0 = time.perf_counter()
     done = []
     for d, n, phi, k in rows:
@@ -244,9 +345,28 @@ def main(argv=None):
                 if code == "jax-md" and not use_jax:
                     continue
                 r = spawn(code, "one", d, n, phi, [seed], args.ftol, args.timeout)
-                print(json.dumps({k2: r.get(k2) for k2 in ("code", "dim", "n", "seeds", "run_cpu_s", "run_s", "n_iter",
-                                                           "reason", "residual", "compile_s", "error")}, default=float),
-                      flush=True)
+                print(
+                    json.dumps(
+                        {
+                            k2: r.get(k2)
+                            for k2 in (
+                                "code",
+                                "dim",
+                                "n",
+                                "seeds",
+                                "run_cpu_s",
+                                "run_s",
+                                "n_iter",
+                                "reason",
+                                "residual",
+                                "compile_s",
+                                "error",
+                            )
+                        },
+                        default=float,
+                    ),
+                    flush=True,
+                )
                 recs.append(r)
         out["runs"] += recs
         done.append((d, n, phi, recs))
@@ -265,16 +385,20 @@ def main(argv=None):
             out[key] = old[key]
     if not args.no_ensemble:
         d, n, phi, k = ENSEMBLE
-        ens = {c: spawn(c, "ensemble", d, n, phi, list(range(k)), args.ftol, args.timeout)
-               for c in (["vctg", "jax-md"] if use_jax else ["vctg"])}
+        ens = {
+            c: spawn(c, "ensemble", d, n, phi, list(range(k)), args.ftol, args.timeout)
+            for c in (["vctg", "jax-md"] if use_jax else ["vctg"])
+        }
         out["ensemble"] = ens
         if use_jax and all("error" not in e for e in ens.values()):
             out["ensemble_cpu_ratio"] = ens["jax-md"]["total_cpu_s"] / ens["vctg"]["total_cpu_s"]
             out["ensemble_wall_ratio"] = ens["jax-md"]["total_s"] / ens["vctg"]["total_s"]
     if not args.no_capability:
         capability = (2, 4096 if args.quick else 8192, 0.88)
-        out["capability_1e-12"] = {c: spawn(c, "one", *capability, [0], 1e-12, args.timeout)
-                                   for c in (["vctg", "jax-md"] if use_jax else ["vctg"])}
+        out["capability_1e-12"] = {
+            c: spawn(c, "one", *capability, [0], 1e-12, args.timeout)
+            for c in (["vctg", "jax-md"] if use_jax else ["vctg"])
+        }
     out["wall_s_total"] = time.perf_counter() - t0
     out["machine"]["loadavg_end"] = os.getloadavg()
     out["invocations"][-1]["loadavg_end"] = out["machine"]["loadavg_end"]
@@ -293,51 +417,89 @@ def _rng(x, nd=2):
 
 
 def table_lines(out) -> list:
-    L = ["| row | seeds | vctg CPU s (jam) | jax-md CPU s (run) | jax-md compile / setup CPU s | CPU ratio jax/vctg "
-         "| wall ratio | iterations jax/vctg | µs/iter vctg / jax / floor |", "|---|---|---|---|---|---|---|---|---|"]
+    L = [
+        "| row | seeds | vctg CPU s (jam) | jax-md CPU s (run) | jax-md compile / setup CPU s | CPU ratio jax/vctg "
+        "| wall ratio | iterations jax/vctg | µs/iter vctg / jax / floor |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for s in out["rows"]:
         v, j = s.get("vctg"), s.get("jax-md")
         if not v:
             continue
-        L.append(f"| {s['dim']}D N={s['n']} φ={s['phi']} | {s['seeds']} | {v['run_cpu_s']:.3g} | "
-                 + (f"{j['run_cpu_s']:.3g} | {j['compile_cpu_s']:.3g} / {j['setup_cpu_s']:.3g} | {_rng(s['cpu_ratio'])} | "
-                    f"{_rng(s['wall_ratio'])} | {_rng(s['iter_ratio_jax_over_vctg'])} | " if j and "cpu_ratio" in s
-                    else "— | — | — | — | — | ")
-                 + f"{v['us_per_iter']:.0f} / {j['us_per_iter']:.0f} / {s['floor_us']:.0f} |" if j else
-                 f"{v['us_per_iter']:.0f} / — / {s['floor_us']:.0f} |")
+        L.append(
+            f"| {s['dim']}D N={s['n']} φ={s['phi']} | {s['seeds']} | {v['run_cpu_s']:.3g} | "
+            + (
+                f"{j['run_cpu_s']:.3g} | {j['compile_cpu_s']:.3g} / {j['setup_cpu_s']:.3g} | {_rng(s['cpu_ratio'])} | "
+                f"{_rng(s['wall_ratio'])} | {_rng(s['iter_ratio_jax_over_vctg'])} | "
+                if j and "cpu_ratio" in s
+                else "— | — | — | — | — | "
+            )
+            + f"{v['us_per_iter']:.0f} / {j['us_per_iter']:.0f} / {s['floor_us']:.0f} |"
+            if j
+            else f"{v['us_per_iter']:.0f} / — / {s['floor_us']:.0f} |"
+        )
     if "ensemble_cpu_ratio" in out:
         e = out["ensemble"]
-        L.append(f"\nEnsemble (2D N=1024, {len(e['vctg']['packings'])} packings, one process each): vctg "
-                 f"{e['vctg']['total_cpu_s']:.1f} CPU s, jax-md {e['jax-md']['total_cpu_s']:.1f} CPU s including "
-                 f"compile {e['jax-md']['compile_cpu_s']:.1f} and setup {e['jax-md']['setup_cpu_s']:.1f}: ratio "
-                 f"{out['ensemble_cpu_ratio']:.2f}× CPU, {out['ensemble_wall_ratio']:.2f}× wall.")
+        L.append(
+            f"\nEnsemble (2D N=1024, {len(e['vctg']['packings'])} packings, one process each): vctg "
+            f"{e['vctg']['total_cpu_s']:.1f} CPU s, jax-md {e['jax-md']['total_cpu_s']:.1f} CPU s including "
+            f"compile {e['jax-md']['compile_cpu_s']:.1f} and setup {e['jax-md']['setup_cpu_s']:.1f}: ratio "
+            f"{out['ensemble_cpu_ratio']:.2f}× CPU, {out['ensemble_wall_ratio']:.2f}× wall."
+        )
     cap = out.get("capability_1e-12", {})
     if cap:
-        L.append("\nAt ftol = 1e-12 (2D N=" + str(next(iter(cap.values()))["n"]) + "): " + "; ".join(
-            f"{c} {'reached' if r.get('converged') else 'did not reach'} it ({r.get('reason', r.get('error'))}, "
-            f"residual {r.get('residual', float('nan')):.2g})" for c, r in cap.items()) + ".")
-    runs = out.get("invocations") or [{"rows": "all", "loadavg_start": out["machine"]["loadavg_start"],
-                                       "loadavg_end": out["machine"]["loadavg_end"], "bandwidth_gbs": out["bandwidth_gbs"]}]
-    L.append("\n" + "; ".join(
-        f"rows {', '.join(f'{r[0]}D N={r[1]}' for r in i['rows']) if i['rows'] != 'all' else 'all'}"
-        f" (vctg {i.get('commit', 'c1929e7')}): load average "
-        f"{i['loadavg_start'][0]:.2f} → {i.get('loadavg_end', [float('nan')])[0]:.2f}, memory bandwidth "
-        f"{i['bandwidth_gbs']:.1f} GB/s (copy, measured in the run)" for i in runs) + ".")
+        L.append(
+            "\nAt ftol = 1e-12 (2D N="
+            + str(next(iter(cap.values()))["n"])
+            + "): "
+            + "; ".join(
+                f"{c} {'reached' if r.get('converged') else 'did not reach'} it ({r.get('reason', r.get('error'))}, "
+                f"residual {r.get('residual', float('nan')):.2g})"
+                for c, r in cap.items()
+            )
+            + "."
+        )
+    runs = out.get("invocations") or [
+        {
+            "rows": "all",
+            "loadavg_start": out["machine"]["loadavg_start"],
+            "loadavg_end": out["machine"]["loadavg_end"],
+            "bandwidth_gbs": out["bandwidth_gbs"],
+        }
+    ]
+    L.append(
+        "\n"
+        + "; ".join(
+            f"rows {', '.join(f'{r[0]}D N={r[1]}' for r in i['rows']) if i['rows'] != 'all' else 'all'}"
+            f" (vctg {i.get('commit', 'c1929e7')}): load average "
+            f"{i['loadavg_start'][0]:.2f} → {i.get('loadavg_end', [float('nan')])[0]:.2f}, memory bandwidth "
+            f"{i['bandwidth_gbs']:.1f} GB/s (copy, measured in the run)"
+            for i in runs
+        )
+        + "."
+    )
     return L
 
 
 def readme_block(out) -> None:
     from readme_block import replace_block
-    text = ("\n" + "\n".join(table_lines(out)) + "\n\n(From `benchmarks/results/bench_jam.json`, written by "
-            "`python benchmarks/bench_jam.py`; protocol in its docstring.)\n")
+
+    text = (
+        "\n"
+        + "\n".join(table_lines(out))
+        + "\n\n(From `benchmarks/results/bench_jam.json`, written by "
+        "`python benchmarks/bench_jam.py`; protocol in its docstring.)\n"
+    )
     replace_block("<!-- bench_jam:begin -->", "<!-- bench_jam:end -->", text)
     print("README.md: bench_jam block")
 
 
 def plot(out, path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     rows = [s for s in out["rows"] if "vctg" in s]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11.5, 4.2))
     xx = np.arange(len(rows))
@@ -359,11 +521,15 @@ def plot(out, path):
         if not rd:
             continue
         n = [s["n"] for s in rd]
-        a2.loglog(n, [s["vctg"]["us_per_iter"] for s in rd], mk + "-", color="C0", label=f"vctg {d}D")
+        a2.loglog(
+            n, [s["vctg"]["us_per_iter"] for s in rd], mk + "-", color="C0", label=f"vctg {d}D"
+        )
         jj = [(s["n"], s["jax-md"]["us_per_iter"]) for s in rd if "jax-md" in s]
         if jj:
             a2.loglog(*zip(*jj), mk + "-", color="C1", label=f"jax-md {d}D")
-        a2.loglog(n, [s["floor_us"] for s in rd], mk + ":", color="gray", label=f"streaming floor {d}D")
+        a2.loglog(
+            n, [s["floor_us"] for s in rd], mk + ":", color="gray", label=f"streaming floor {d}D"
+        )
     a2.set_xlabel("N")
     a2.set_ylabel("µs per FIRE iteration (wall)")
     a2.legend(fontsize=7)
@@ -372,13 +538,16 @@ def plot(out, path):
     plt.close(fig)
 
 
-PAPER_TABLE = os.path.join(os.path.dirname(os.path.dirname(HERE)), "shared", "reference",
-                           "paper_table2.json")
+PAPER_TABLE = os.path.join(
+    os.path.dirname(os.path.dirname(HERE)), "shared", "reference", "paper_table2.json"
+)
 
 
 def validate(path, seed, n2d=8192):
     """Packing characteristics at the paper's 2D A_G values (N = 8192, one packing each)."""
-    table = PAPER_TABLE if os.path.exists(PAPER_TABLE) else "/work/shared/reference/paper_table2.json"
+    table = (
+        PAPER_TABLE if os.path.exists(PAPER_TABLE) else "/work/shared/reference/paper_table2.json"
+    )
     with open(table) as fh:
         rows = [r for r in json.load(fh)["rows"] if r["dim"] == 2]
     out = []
@@ -386,18 +555,38 @@ def validate(path, seed, n2d=8192):
         t = (time.perf_counter(), time.process_time())
         p = jam(2, n2d, A_G=row["A_G"], seed=seed)
         wall, cpu = time.perf_counter() - t[0], time.process_time() - t[1]
-        rec = dict(A_G=row["A_G"], n=n2d, seed=seed, phi_nominal=p.phi_nominal,
-                   converged=p.converged, reason=p.reason, residual=p.force_residual,
-                   z_minus_ziso=p.z_minus_ziso, pressure=p.pressure, phi=p.phi,
-                   mean_contact_force=float(np.linalg.norm(p.contact_forces, axis=1).mean()),
-                   rattler_fraction=float(p.rattler.mean()), n_iter=p.n_iter, wall_s=wall,
-                   cpu_s=cpu, paper=dict(z_minus_ziso=row["z_minus_ziso"], P_G=row["P_G"],
-                                         phi=row["phi"]))
+        rec = dict(
+            A_G=row["A_G"],
+            n=n2d,
+            seed=seed,
+            phi_nominal=p.phi_nominal,
+            converged=p.converged,
+            reason=p.reason,
+            residual=p.force_residual,
+            z_minus_ziso=p.z_minus_ziso,
+            pressure=p.pressure,
+            phi=p.phi,
+            mean_contact_force=float(np.linalg.norm(p.contact_forces, axis=1).mean()),
+            rattler_fraction=float(p.rattler.mean()),
+            n_iter=p.n_iter,
+            wall_s=wall,
+            cpu_s=cpu,
+            paper=dict(z_minus_ziso=row["z_minus_ziso"], P_G=row["P_G"], phi=row["phi"]),
+        )
         print(json.dumps(rec), flush=True)
         out.append(rec)
-    atomic_write_text(path, json.dumps(dict(note="one packing per A_G (vctg jam, FIRE, ftol "
-                                                 "1e-12); the paper averages 239 packings at "
-                                                 "N=8192", rows=out), indent=1))
+    atomic_write_text(
+        path,
+        json.dumps(
+            dict(
+                note="one packing per A_G (vctg jam, FIRE, ftol "
+                "1e-12); the paper averages 239 packings at "
+                "N=8192",
+                rows=out,
+            ),
+            indent=1,
+        ),
+    )
     print("wrote", path)
 
 

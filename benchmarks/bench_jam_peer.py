@@ -13,6 +13,7 @@ on the peer's positions) every ``check_every`` = 100 steps; a run stops at ``fto
 ``max_steps``, or when ``stall_checks`` = 200 checks (20000 steps, vctg's ``stall_window``) pass
 without halving the best residual.
 """
+
 from __future__ import annotations
 
 import time
@@ -49,6 +50,7 @@ def build(dim, n, phi, clock, check_every):
     """jax-md pieces for one (dim, n, phi): ``(jnp, nbr_fn, init_fn, chunk_fn, radii)``."""
     with clock.phase("import"):
         import jax
+
         jax.config.update("jax_enable_x64", True)
         import jax.numpy as jnp
         from jax_md import energy, minimize, partition, space
@@ -59,8 +61,15 @@ def build(dim, n, phi, clock, check_every):
     tau = 2 * a_s
     disp, shift = space.periodic(1.0)
     nbr_fn, e_fn = energy.soft_sphere_neighbor_list(
-        disp, 1.0, species=species, sigma=sigma, epsilon=1.0, alpha=2.0,
-        dr_threshold=0.2 * 2 * a_s, format=partition.OrderedSparse)
+        disp,
+        1.0,
+        species=species,
+        sigma=sigma,
+        epsilon=1.0,
+        alpha=2.0,
+        dr_threshold=0.2 * 2 * a_s,
+        format=partition.OrderedSparse,
+    )
     init_fn, apply_fn = minimize.fire_descent(e_fn, shift, dt_start=0.1 * tau, dt_max=0.4 * tau)
 
     def chunk(state, nbrs):
@@ -68,7 +77,9 @@ def build(dim, n, phi, clock, check_every):
             st, nb = c
             nb = nb.update(st.position)
             return apply_fn(st, neighbor=nb), nb
+
         return jax.lax.fori_loop(0, check_every, body, (state, nbrs))
+
     return jnp, nbr_fn, jax.jit(init_fn), jax.jit(chunk), radii
 
 
@@ -84,7 +95,7 @@ def relax(x0, pieces, clock, ftol, check_every, max_steps, stall_checks, nbrs=No
         nbrs = nbr_fn.allocate(R) if nbrs is None else nbrs.update(R)
         if bool(nbrs.did_buffer_overflow):
             nbrs, compiled = nbr_fn.allocate(R), None
-    if compiled is None:                # the jitted init's first call compiles it
+    if compiled is None:  # the jitted init's first call compiles it
         with clock.phase("compile"):
             init_fn(R, neighbor=nbrs).position.block_until_ready()
     with clock.phase("setup"):
@@ -102,7 +113,7 @@ def relax(x0, pieces, clock, ftol, check_every, max_steps, stall_checks, nbrs=No
             n_realloc += 1
             with clock.phase("setup"):
                 nbrs = nbr_fn.allocate(state.position)
-            compiled = None              # a new capacity: the compiled shapes are stale
+            compiled = None  # a new capacity: the compiled shapes are stale
             continue
         state, nbrs = new_state, new_nbrs
         steps += check_every
@@ -119,19 +130,32 @@ def relax(x0, pieces, clock, ftol, check_every, max_steps, stall_checks, nbrs=No
             reason = "stalled"
         if steps >= max_steps and reason is None:
             reason = "max_iter"
-    return {"n_iter": steps, "converged": reason == "converged", "reason": reason, "residual": res,
-            "n_realloc": n_realloc}, nbrs, compiled
+    return (
+        {
+            "n_iter": steps,
+            "converged": reason == "converged",
+            "reason": reason,
+            "residual": res,
+            "n_realloc": n_realloc,
+        },
+        nbrs,
+        compiled,
+    )
 
 
 def run_one(dim, n, phi, seed, ftol, check_every=100, max_steps=400_000, stall_checks=200) -> dict:
     """One packing in this (fresh) process; times by phase (see the module docstring)."""
     clock = Clock()
     pieces = build(dim, n, phi, clock, check_every)
-    rec, _, _ = relax(initial_positions(dim, n, seed), pieces, clock, ftol, check_every, max_steps, stall_checks)
+    rec, _, _ = relax(
+        initial_positions(dim, n, seed), pieces, clock, ftol, check_every, max_steps, stall_checks
+    )
     return {**rec, **_times(clock)}
 
 
-def run_ensemble(dim, n, phi, seeds, ftol, check_every=100, max_steps=400_000, stall_checks=200) -> dict:
+def run_ensemble(
+    dim, n, phi, seeds, ftol, check_every=100, max_steps=400_000, stall_checks=200
+) -> dict:
     """``len(seeds)`` packings in one process: the neighbour list is allocated once (a
     template, updated for each new start) and the chunk compiled once per shape."""
     clock = Clock()
@@ -139,8 +163,17 @@ def run_ensemble(dim, n, phi, seeds, ftol, check_every=100, max_steps=400_000, s
     nbrs = compiled = None
     recs = []
     for s in seeds:
-        rec, nbrs, compiled = relax(initial_positions(dim, n, s), pieces, clock, ftol, check_every,
-                                    max_steps, stall_checks, nbrs, compiled)
+        rec, nbrs, compiled = relax(
+            initial_positions(dim, n, s),
+            pieces,
+            clock,
+            ftol,
+            check_every,
+            max_steps,
+            stall_checks,
+            nbrs,
+            compiled,
+        )
         recs.append(rec)
     return {"packings": recs, **_times(clock)}
 

@@ -12,6 +12,7 @@ and µs per iteration ratio (which separates the cost of an iteration from the n
 iterations, e.g. after a change of FIRE parameters), with ranges over seeds, and the load
 average around each run.  Results: ``benchmarks/results/bench_jam_versions.json``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,47 +31,76 @@ sys.path.insert(0, ROOT)
 from vctg_theory.fileio import write_json  # noqa: E402
 
 ROWS = "2:1024:0.88:3,2:8192:0.88:2,3:4096:0.69:1"
-CHILD = ("import time, numpy as np; from vctg_sim.packing.jammed import jam; t = time.process_time(); "
-         "p = jam({dim}, {n}, phi={phi}, seed={seed}, ftol=1e-10); c = time.process_time() - t; "
-         "print(c, p.n_iter, int(p.converged), float(np.abs(p.positions).sum()))")
+CHILD = (
+    "import time, numpy as np; from vctg_sim.packing.jammed import jam; t = time.process_time(); "
+    "p = jam({dim}, {n}, phi={phi}, seed={seed}, ftol=1e-10); c = time.process_time() - t; "
+    "print(c, p.n_iter, int(p.converged), float(np.abs(p.positions).sum()))"
+)
 
 
 # the current code with its Newton polish switched off (fire's last default, newton_below):
 # separates the cost of an iteration from the polish's saving of iterations
-NO_POLISH = ("import vctg_sim.packing.minimize as M; assert M.fire.__code__.co_varnames[M.fire.__code__.co_argcount - 1]"
-             " == 'newton_below'; M.fire.__defaults__ = M.fire.__defaults__[:-1] + (None,); ")
+NO_POLISH = (
+    "import vctg_sim.packing.minimize as M; assert M.fire.__code__.co_varnames[M.fire.__code__.co_argcount - 1]"
+    " == 'newton_below'; M.fire.__defaults__ = M.fire.__defaults__[:-1] + (None,); "
+)
 
 
 def run(path, dim, n, phi, seed, prefix=""):
     la = os.getloadavg()[0]
-    out = subprocess.run([sys.executable, "-c", prefix + CHILD.format(dim=dim, n=n, phi=phi, seed=seed)],
-                         capture_output=True, text=True, cwd=tempfile.gettempdir(),
-                         env=dict(os.environ, PYTHONPATH=path))
+    out = subprocess.run(
+        [sys.executable, "-c", prefix + CHILD.format(dim=dim, n=n, phi=phi, seed=seed)],
+        capture_output=True,
+        text=True,
+        cwd=tempfile.gettempdir(),
+        env=dict(os.environ, PYTHONPATH=path),
+    )
     if out.returncode != 0:
         return {"error": out.stderr.strip().splitlines()[-1] if out.stderr.strip() else "no output"}
     cpu, it, conv, chk = out.stdout.split()
-    return {"cpu_s": float(cpu), "n_iter": int(it), "converged": bool(int(conv)), "checksum": float(chk),
-            "load_before": la, "load_after": os.getloadavg()[0]}
+    return {
+        "cpu_s": float(cpu),
+        "n_iter": int(it),
+        "converged": bool(int(conv)),
+        "checksum": float(chk),
+        "load_before": la,
+        "load_after": os.getloadavg()[0],
+    }
 
 
 def _row_text(r, tag=""):
     c, i, u = r["cpu_ratio" + tag], r["iter_ratio" + tag], r["us_per_iter_ratio" + tag]
     same = r.get("same_packings" + tag) or []
-    return (f"CPU {c[0]:.2f}x ({c[1]:.2f}-{c[2]:.2f}), iterations {i[0]:.2f}x, us per iteration {u[0]:.2f}x"
-            + (", the same packings bit for bit" if same and all(same) else ""))
+    return (
+        f"CPU {c[0]:.2f}x ({c[1]:.2f}-{c[2]:.2f}), iterations {i[0]:.2f}x, us per iteration {u[0]:.2f}x"
+        + (", the same packings bit for bit" if same and all(same) else "")
+    )
 
 
 def readme_text(d, name="bench_jam_versions.json") -> str:
     rows = "; ".join(
         f"{r['dim']}D N={r['n']} ({r['seeds']} seeds): {_row_text(r)}"
-        + (f" [without the Newton polish: {_row_text(r, '_no_polish')}]" if r.get("cpu_ratio_no_polish") else "")
-        for r in d["rows"] if r["cpu_ratio"])
-    loads = [x for r in d["runs"] for w in ("baseline", "current", "current_no_polish")
-             if w in r and "load_before" in r[w] for x in (r[w]["load_before"], r[w]["load_after"])]
-    return (f"**Simulator against commit {d['baseline']}** (`bench_jam_versions.py`: the baseline exported "
-            f"with git archive, fresh interleaved processes, jam() to {d['ftol']:g}, load {min(loads):.1f}-"
-            f"{max(loads):.1f}; ratios baseline/current, median and range over seeds): {rows}. "
-            f"(From `benchmarks/results/{name}`.)")
+        + (
+            f" [without the Newton polish: {_row_text(r, '_no_polish')}]"
+            if r.get("cpu_ratio_no_polish")
+            else ""
+        )
+        for r in d["rows"]
+        if r["cpu_ratio"]
+    )
+    loads = [
+        x
+        for r in d["runs"]
+        for w in ("baseline", "current", "current_no_polish")
+        if w in r and "load_before" in r[w]
+        for x in (r[w]["load_before"], r[w]["load_after"])
+    ]
+    return (
+        f"**Simulator against commit {d['baseline']}** (`bench_jam_versions.py`: the baseline exported "
+        f"with git archive, fresh interleaved processes, jam() to {d['ftol']:g}, load {min(loads):.1f}-"
+        f"{max(loads):.1f}; ratios baseline/current, median and range over seeds): {rows}. "
+        f"(From `benchmarks/results/{name}`.)"
+    )
 
 
 def main(argv=None):
@@ -78,27 +108,45 @@ def main(argv=None):
     ap.add_argument("--baseline", default="04fe3d9")
     ap.add_argument("--rows", default=ROWS)
     ap.add_argument("--readme", action="store_true", help="README lines from the saved JSON files")
-    ap.add_argument("--no-polish", action="store_true",
-                    help="also run the current code without its Newton polish")
+    ap.add_argument(
+        "--no-polish",
+        action="store_true",
+        help="also run the current code without its Newton polish",
+    )
     args = ap.parse_args(argv)
     if args.readme:
         from readme_block import bullet, replace_block
+
         text = ""
-        for name in sorted(f for f in os.listdir(os.path.join(HERE, "results"))
-                           if f.startswith("bench_jam_versions") and f.endswith(".json")):
+        for name in sorted(
+            f
+            for f in os.listdir(os.path.join(HERE, "results"))
+            if f.startswith("bench_jam_versions") and f.endswith(".json")
+        ):
             with open(os.path.join(HERE, "results", name)) as fh:
                 text += bullet(readme_text(json.load(fh), name))
-        replace_block("<!-- bench_jam_versions:begin -->", "<!-- bench_jam_versions:end -->", text,
-                      after="<!-- fire_variants:end -->")
+        replace_block(
+            "<!-- bench_jam_versions:begin -->",
+            "<!-- bench_jam_versions:end -->",
+            text,
+            after="<!-- fire_variants:end -->",
+        )
         print("README.md: bench_jam_versions block")
         return 0
-    rows = [tuple(t(v) for t, v in zip((int, int, float, int), r.split(":"))) for r in args.rows.split(",")]
-    rev = subprocess.run(["git", "-C", ROOT, "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    rows = [
+        tuple(t(v) for t, v in zip((int, int, float, int), r.split(":")))
+        for r in args.rows.split(",")
+    ]
+    rev = subprocess.run(
+        ["git", "-C", ROOT, "rev-parse", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
     with tempfile.TemporaryDirectory() as tmp:
         arch = subprocess.run(["git", "-C", ROOT, "archive", args.baseline], capture_output=True)
         if arch.returncode != 0:
-            sys.exit(f"bench_jam_versions: cannot export --baseline {args.baseline!r}: "
-                     + arch.stderr.decode().strip())
+            sys.exit(
+                f"bench_jam_versions: cannot export --baseline {args.baseline!r}: "
+                + arch.stderr.decode().strip()
+            )
         subprocess.run(["tar", "-x", "-C", tmp], input=arch.stdout, check=True)
         paths = {"baseline": tmp, "current": ROOT, "current_no_polish": ROOT}
         codes = ["baseline", "current"] + (["current_no_polish"] if args.no_polish else [])
@@ -109,8 +157,14 @@ def main(argv=None):
                 order = codes if seed % 2 == 0 else codes[::-1]
                 rec = {"dim": dim, "n": n, "phi": phi, "seed": seed}
                 for who in order:
-                    rec[who] = run(paths[who], dim, n, phi, seed,
-                                   NO_POLISH if who == "current_no_polish" else "")
+                    rec[who] = run(
+                        paths[who],
+                        dim,
+                        n,
+                        phi,
+                        seed,
+                        NO_POLISH if who == "current_no_polish" else "",
+                    )
                 print(json.dumps(rec), flush=True)
                 recs.append(rec)
             ok = [r for r in recs if all("error" not in r[c] for c in codes)]
@@ -118,24 +172,40 @@ def main(argv=None):
             for cur, tag in (("current", ""), ("current_no_polish", "_no_polish")):
                 if cur not in codes:
                     continue
-                for name, f in (("cpu_ratio", lambda r: r["baseline"]["cpu_s"] / r[cur]["cpu_s"]),
-                                ("iter_ratio", lambda r: r["baseline"]["n_iter"] / r[cur]["n_iter"]),
-                                ("us_per_iter_ratio", lambda r: (r["baseline"]["cpu_s"] / r["baseline"]["n_iter"])
-                                 / (r[cur]["cpu_s"] / r[cur]["n_iter"]))):
+                for name, f in (
+                    ("cpu_ratio", lambda r: r["baseline"]["cpu_s"] / r[cur]["cpu_s"]),
+                    ("iter_ratio", lambda r: r["baseline"]["n_iter"] / r[cur]["n_iter"]),
+                    (
+                        "us_per_iter_ratio",
+                        lambda r: (
+                            (r["baseline"]["cpu_s"] / r["baseline"]["n_iter"])
+                            / (r[cur]["cpu_s"] / r[cur]["n_iter"])
+                        ),
+                    ),
+                ):
                     v = [f(r) for r in ok]
                     row[name + tag] = [float(np.median(v)), min(v), max(v)] if v else None
-                row["same_packings" + tag] = [r["baseline"]["checksum"] == r[cur]["checksum"] for r in ok]
+                row["same_packings" + tag] = [
+                    r["baseline"]["checksum"] == r[cur]["checksum"] for r in ok
+                ]
             table.append(row)
             runs += recs
     res = {"baseline": args.baseline, "current": rev, "ftol": 1e-10, "rows": table, "runs": runs}
-    path = os.path.join(HERE, "results", "bench_jam_versions" + ("" if args.baseline == "04fe3d9" else
-                                                                 "_" + args.baseline) + ".json")
+    path = os.path.join(
+        HERE,
+        "results",
+        "bench_jam_versions"
+        + ("" if args.baseline == "04fe3d9" else "_" + args.baseline)
+        + ".json",
+    )
     write_json(path, res)
     for r in table:
         if r["cpu_ratio"]:
-            print(f"{r['dim']}D N={r['n']} ({r['seeds']} seeds): CPU baseline/current "
-                  f"{r['cpu_ratio'][0]:.2f}x ({r['cpu_ratio'][1]:.2f}-{r['cpu_ratio'][2]:.2f}), iterations "
-                  f"{r['iter_ratio'][0]:.2f}x, us/iteration {r['us_per_iter_ratio'][0]:.2f}x")
+            print(
+                f"{r['dim']}D N={r['n']} ({r['seeds']} seeds): CPU baseline/current "
+                f"{r['cpu_ratio'][0]:.2f}x ({r['cpu_ratio'][1]:.2f}-{r['cpu_ratio'][2]:.2f}), iterations "
+                f"{r['iter_ratio'][0]:.2f}x, us/iteration {r['us_per_iter_ratio'][0]:.2f}x"
+            )
     print("wrote", path)
     return 0
 

@@ -24,6 +24,7 @@ the G/B scaling near jamming and the mechanical side of the mechanical-vs-emerge
 
 Writes benchmarks/results/bench_mechanics[_quick].json and .png.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,14 +40,18 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from vctg_sim.mechanics.hessian import HessianModes  # noqa: E402
-from vctg_sim.mechanics.elastic_moduli import ElasticModuli  # noqa: E402
-from vctg_sim.mechanics.moduli_ensemble import (INCLUSION_RULE, MechanicalEnsemble,  # noqa: E402
-                                         decompression_series, fit_power_law,
-                                         mechanical_record)
 from vctg_sim.ensemble.jammed_ensemble import packing_seed  # noqa: E402
-from vctg_sim.packing.jammed import jam  # noqa: E402
+from vctg_sim.mechanics.elastic_moduli import ElasticModuli  # noqa: E402
+from vctg_sim.mechanics.hessian import HessianModes  # noqa: E402
+from vctg_sim.mechanics.moduli_ensemble import (
+    INCLUSION_RULE,
+    MechanicalEnsemble,  # noqa: E402
+    decompression_series,
+    fit_power_law,
+    mechanical_record,
+)
 from vctg_sim.mechanics.strained_cell import finite_difference_moduli  # noqa: E402
+from vctg_sim.packing.jammed import jam  # noqa: E402
 from vctg_theory.fileio import atomic_write, write_json  # noqa: E402
 
 OUT = os.path.join(os.path.dirname(__file__), "results")
@@ -69,6 +74,7 @@ def jaxmd_energy_tensor(p):
     """jax-md's linear-strain energy tensor of the packing's non-rattlers:
     ``(C [d,d,d,d], converged, compile_s, run_s)``."""
     import jax
+
     jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
     from jax_md import elasticity, energy, space
@@ -81,9 +87,15 @@ def jaxmd_energy_tensor(p):
     box = jnp.eye(p.dim) * p.box
     disp, _ = space.periodic_general(box, fractional_coordinates=True)
     neighbor_fn, energy_fn = energy.soft_sphere_neighbor_list(
-        disp, box, species=jnp.asarray(large.astype(np.int32)),
-        sigma=jnp.asarray(r_sp[:, None] + r_sp[None, :]), epsilon=1.0, alpha=2.0,
-        dr_threshold=0.2 * 2 * radii.min(), fractional_coordinates=True)
+        disp,
+        box,
+        species=jnp.asarray(large.astype(np.int32)),
+        sigma=jnp.asarray(r_sp[:, None] + r_sp[None, :]),
+        epsilon=1.0,
+        alpha=2.0,
+        dr_threshold=0.2 * 2 * radii.min(),
+        fractional_coordinates=True,
+    )
     R = jnp.asarray(x / p.box)
     nbrs = neighbor_fn.allocate(R)
     if nbrs.did_buffer_overflow:
@@ -107,46 +119,80 @@ def accuracy_and_speed(dim, n, phi, seed, use_jax):
     fd_attempts = []
     for step in (1e-6, 1e-7, 1e-8):
         t_fd, fd = _median_time(lambda: finite_difference_moduli(p, step=step, energy=True), 1)
-        fd_attempts.append(dict(step=step, contacts_changed=fd.contacts_changed, wall_s=t_fd,
-                                err_stress_response=float(
-                                    np.abs(fd.stress_response - m.stress_response).max()
-                                    / np.abs(m.stress_response).max()),
-                                err_energy=float(np.abs(fd.energy - m.energy).max()
-                                                 / np.abs(m.energy).max())))
+        fd_attempts.append(
+            dict(
+                step=step,
+                contacts_changed=fd.contacts_changed,
+                wall_s=t_fd,
+                err_stress_response=float(
+                    np.abs(fd.stress_response - m.stress_response).max()
+                    / np.abs(m.stress_response).max()
+                ),
+                err_energy=float(np.abs(fd.energy - m.energy).max() / np.abs(m.energy).max()),
+            )
+        )
         if not fd.contacts_changed:
             break
     t_fd_stress, _ = _median_time(lambda: finite_difference_moduli(p, step=1e-6, energy=False), 1)
     t_modes, hm = _median_time(lambda: HessianModes(n_modes=8).compute(p), 1)
-    row = dict(dim=dim, n=n, phi=phi, seed=seed, n_nonrattlers=p.n_nonrattlers,
-               pressure=p.pressure, cell_stable=m.cell_stable,
-               hessian_s=t_ours, fd_s=t_fd, fd_stress_only_s=t_fd_stress, modes_s=t_modes,
-               speedup_vs_fd=t_fd / t_ours, speedup_vs_fd_stress_only=t_fd_stress / t_ours,
-               fd_step=fd.step, fd_attempts=fd_attempts,
-               fd_contacts_changed=fd.contacts_changed, fd_max_residual=fd.max_residual,
-               err_stress_response_vs_fd=float(np.abs(fd.stress_response - m.stress_response).max()
-                                               / np.abs(m.stress_response).max()),
-               err_energy_vs_fd=float(np.abs(fd.energy - m.energy).max() / np.abs(m.energy).max()),
-               solve_residual=m.solve_residual, force_residual=m.force_residual,
-               hessian_n_zero=hm.n_zero, hessian_n_negative=hm.n_negative,
-               hessian_psd=hm.positive_semidefinite, hessian_rigid_spectrum=hm.rigid_spectrum,
-               hessian_lowest=hm.eigenvalues, hessian_k_med=hm.k_med)
+    row = dict(
+        dim=dim,
+        n=n,
+        phi=phi,
+        seed=seed,
+        n_nonrattlers=p.n_nonrattlers,
+        pressure=p.pressure,
+        cell_stable=m.cell_stable,
+        hessian_s=t_ours,
+        fd_s=t_fd,
+        fd_stress_only_s=t_fd_stress,
+        modes_s=t_modes,
+        speedup_vs_fd=t_fd / t_ours,
+        speedup_vs_fd_stress_only=t_fd_stress / t_ours,
+        fd_step=fd.step,
+        fd_attempts=fd_attempts,
+        fd_contacts_changed=fd.contacts_changed,
+        fd_max_residual=fd.max_residual,
+        err_stress_response_vs_fd=float(
+            np.abs(fd.stress_response - m.stress_response).max() / np.abs(m.stress_response).max()
+        ),
+        err_energy_vs_fd=float(np.abs(fd.energy - m.energy).max() / np.abs(m.energy).max()),
+        solve_residual=m.solve_residual,
+        force_residual=m.force_residual,
+        hessian_n_zero=hm.n_zero,
+        hessian_n_negative=hm.n_negative,
+        hessian_psd=hm.positive_semidefinite,
+        hessian_rigid_spectrum=hm.rigid_spectrum,
+        hessian_lowest=hm.eigenvalues,
+        hessian_k_med=hm.k_med,
+    )
     if use_jax:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             C, conv, compile_s, run_s = jaxmd_energy_tensor(p)
-        row.update(jaxmd_warnings=sorted({f"{w.category.__name__}: {w.message}" for w in caught}),
-                   jaxmd_converged=conv, jaxmd_compile_s=compile_s, jaxmd_run_s=run_s,
-                   speedup_vs_jaxmd=run_s / t_ours,
-                   err_energy_vs_jaxmd=float(np.abs(C - m.energy).max() / np.abs(m.energy).max()))
-    print(f"[accuracy] {dim}D N={n}: Hessian {t_ours * 1e3:.1f} ms; FD (step {fd.step:.0e}, "
-          f"contacts changed: {fd.contacts_changed}) {t_fd:.2f} s "
-          f"(x{row['speedup_vs_fd']:.0f}); |B - B_fd|/|B| {row['err_stress_response_vs_fd']:.2e}, "
-          f"|C - C_fd|/|C| {row['err_energy_vs_fd']:.2e}"
-          + (f"; jax-md run {row['jaxmd_run_s']:.3f} s (x{row['speedup_vs_jaxmd']:.1f}), compile "
-             f"{row['jaxmd_compile_s']:.1f} s, |C - C_jaxmd|/|C| {row['err_energy_vs_jaxmd']:.2e}"
-             if use_jax else "")
-          + f"; Hessian zero modes {hm.n_zero}, lowest non-trivial {hm.lowest_nontrivial[0]:.3g}"
-          f" (k_med {hm.k_med:.3g})", flush=True)
+        row.update(
+            jaxmd_warnings=sorted({f"{w.category.__name__}: {w.message}" for w in caught}),
+            jaxmd_converged=conv,
+            jaxmd_compile_s=compile_s,
+            jaxmd_run_s=run_s,
+            speedup_vs_jaxmd=run_s / t_ours,
+            err_energy_vs_jaxmd=float(np.abs(C - m.energy).max() / np.abs(m.energy).max()),
+        )
+    print(
+        f"[accuracy] {dim}D N={n}: Hessian {t_ours * 1e3:.1f} ms; FD (step {fd.step:.0e}, "
+        f"contacts changed: {fd.contacts_changed}) {t_fd:.2f} s "
+        f"(x{row['speedup_vs_fd']:.0f}); |B - B_fd|/|B| {row['err_stress_response_vs_fd']:.2e}, "
+        f"|C - C_fd|/|C| {row['err_energy_vs_fd']:.2e}"
+        + (
+            f"; jax-md run {row['jaxmd_run_s']:.3f} s (x{row['speedup_vs_jaxmd']:.1f}), compile "
+            f"{row['jaxmd_compile_s']:.1f} s, |C - C_jaxmd|/|C| {row['err_energy_vs_jaxmd']:.2e}"
+            if use_jax
+            else ""
+        )
+        + f"; Hessian zero modes {hm.n_zero}, lowest non-trivial {hm.lowest_nontrivial[0]:.3g}"
+        f" (k_med {hm.k_med:.3g})",
+        flush=True,
+    )
     return row
 
 
@@ -196,25 +242,44 @@ def gb_series(dim, n, seeds, deltas, executor):
     fits["B_all"] = fit_power_law(x, B)
     fits["pressure_all"] = fit_power_law(x, p)
     fits["z_minus_ziso_all"] = fit_power_law(x, dz)
-    unstable_frac = [float(np.mean(~stable[np.isfinite(x[:, k]), k])) if np.isfinite(x[:, k]).any()
-                     else None for k in range(len(deltas))]
-    out = dict(dim=dim, n=n, seeds=list(seeds), deltas=list(deltas),
-               phi_J=[h["phi_J"] for h in hist], dphi=x, cell_stable=stable, G_over_B=gb,
-               G=G, B=B, pressure=p, z_minus_ziso=dz, hessian_lowest_nontrivial=lowest,
-               n_levels_reached=[len(h["records"]) for h in hist],
-               hessian_rigid_spectrum=[[r.get("hessian_rigid_spectrum") for r in h["records"]]
-                                       for h in hist],
-               unstable_fraction=unstable_frac, fits=fits, wall_s=time.perf_counter() - t)
+    unstable_frac = [
+        float(np.mean(~stable[np.isfinite(x[:, k]), k])) if np.isfinite(x[:, k]).any() else None
+        for k in range(len(deltas))
+    ]
+    out = dict(
+        dim=dim,
+        n=n,
+        seeds=list(seeds),
+        deltas=list(deltas),
+        phi_J=[h["phi_J"] for h in hist],
+        dphi=x,
+        cell_stable=stable,
+        G_over_B=gb,
+        G=G,
+        B=B,
+        pressure=p,
+        z_minus_ziso=dz,
+        hessian_lowest_nontrivial=lowest,
+        n_levels_reached=[len(h["records"]) for h in hist],
+        hessian_rigid_spectrum=[
+            [r.get("hessian_rigid_spectrum") for r in h["records"]] for h in hist
+        ],
+        unstable_fraction=unstable_frac,
+        fits=fits,
+        wall_s=time.perf_counter() - t,
+    )
     f_all, f_rule = fits["G_over_B_ratio_of_means_all"], fits["G_over_B_ratio_of_means_rule"]
-    print(f"[G/B] {dim}D N={n}, {len(seeds)} histories: phi_J = {np.nanmean(out['phi_J']):.4f} "
-          f"+- {np.nanstd(out['phi_J'], ddof=1) / np.sqrt(len(seeds)):.4f}; G/B exponent "
-          f"{f_all['exponent']:.3f} +- {f_all['error']:.3f} (all), {f_rule['exponent']:.3f} +- "
-          f"{f_rule['error']:.3f} (rule); p {fits['pressure_all']['exponent']:.3f} +- "
-          f"{fits['pressure_all']['error']:.3f}; G {fits['G_all']['exponent']:.3f} +- "
-          f"{fits['G_all']['error']:.3f}; B {fits['B_all']['exponent']:.3f}; z - z_iso "
-          f"{fits['z_minus_ziso_all']['exponent']:.3f}; unstable fraction per level "
-          f"{[None if u is None else round(u, 2) for u in unstable_frac]} ({out['wall_s']:.0f} s)",
-          flush=True)
+    print(
+        f"[G/B] {dim}D N={n}, {len(seeds)} histories: phi_J = {np.nanmean(out['phi_J']):.4f} "
+        f"+- {np.nanstd(out['phi_J'], ddof=1) / np.sqrt(len(seeds)):.4f}; G/B exponent "
+        f"{f_all['exponent']:.3f} +- {f_all['error']:.3f} (all), {f_rule['exponent']:.3f} +- "
+        f"{f_rule['error']:.3f} (rule); p {fits['pressure_all']['exponent']:.3f} +- "
+        f"{fits['pressure_all']['error']:.3f}; G {fits['G_all']['exponent']:.3f} +- "
+        f"{fits['G_all']['error']:.3f}; B {fits['B_all']['exponent']:.3f}; z - z_iso "
+        f"{fits['z_minus_ziso_all']['exponent']:.3f}; unstable fraction per level "
+        f"{[None if u is None else round(u, 2) for u in unstable_frac]} ({out['wall_s']:.0f} s)",
+        flush=True,
+    )
     return out
 
 
@@ -232,14 +297,25 @@ def _emergent(dim, A_G, n):
         with open(os.path.join(REPRODUCE, name)) as fh:
             rows = json.load(fh).get("rows", [])
         for r in rows:
-            if (r.get("dim") == dim and r.get("N") == n and r.get("A_G_paper") is not None
-                    and np.isclose(r["A_G_paper"], A_G, rtol=1e-3)):
-                return dict(N=r["N"], packings=r["packings"], K=r["K"]["value"],
-                            K_sem=r["K"]["stderr"], nu=r["nu"]["value"],
-                            nu_sem=r["nu"]["stderr"], nu_identified=r["nu"]["identified"],
-                            P_G=r["P_G"]["mean"], K_N_over_P2=r.get("K_N_over_P2"),
-                            objective=r.get("objective"),
-                            source=f"benchmarks/results/reproduce/{name}")
+            if (
+                r.get("dim") == dim
+                and r.get("N") == n
+                and r.get("A_G_paper") is not None
+                and np.isclose(r["A_G_paper"], A_G, rtol=1e-3)
+            ):
+                return dict(
+                    N=r["N"],
+                    packings=r["packings"],
+                    K=r["K"]["value"],
+                    K_sem=r["K"]["stderr"],
+                    nu=r["nu"]["value"],
+                    nu_sem=r["nu"]["stderr"],
+                    nu_identified=r["nu"]["identified"],
+                    P_G=r["P_G"]["mean"],
+                    K_N_over_P2=r.get("K_N_over_P2"),
+                    objective=r.get("objective"),
+                    source=f"benchmarks/results/reproduce/{name}",
+                )
     return None
 
 
@@ -249,44 +325,76 @@ def paper_states(dim, n, packings, executor):
         phi = n_paper * A_G
         t = time.perf_counter()
         # the paper scenes' ensembles: A_G rescaled to keep phi_nom, seeds packing_seed(0, k)
-        futs = [executor.submit(_jam_task, dim, n, n_paper * A_G / n, packing_seed(0, k))
-                for k in range(packings)]
+        futs = [
+            executor.submit(_jam_task, dim, n, n_paper * A_G / n, packing_seed(0, k))
+            for k in range(packings)
+        ]
         pk = [f.result() for f in futs]
         ens = MechanicalEnsemble(modes=False).compute(pk)
         s, sa = ens.summary, ens.summary_all_solved
 
         def g(summ, k):
             return (summ[k]["mean"], summ[k]["sem"]) if k in summ else (None, None)
-        row = dict(dim=dim, n=n, A_G_paper=A_G, phi_nominal=phi, packings=packings,
-                   excluded=ens.excluded, rule=INCLUSION_RULE,
-                   mean_rule={k: g(s, k) for k in ("phi", "z", "pressure", "stress_response_bulk",
-                                                     "stress_response_shear",
-                                                     "stress_response_shear_over_bulk",
-                                                     "stress_response_K_paper",
-                                                     "stress_response_nu_paper",
-                                                     "stress_response_poisson_standard",
-                                                     "energy_shear_over_bulk", "energy_nu_paper",
-                                                     "stress_response_anisotropy")},
-                   mean_all_solved={k: g(sa, k) for k in ("stress_response_shear_over_bulk",
-                                                            "stress_response_nu_paper",
-                                                            "stress_response_K_paper", "pressure")},
-                   seeds=[p.seed for p in pk], emergent=_emergent(dim, A_G, n),
-                   wall_s=time.perf_counter() - t)
+
+        row = dict(
+            dim=dim,
+            n=n,
+            A_G_paper=A_G,
+            phi_nominal=phi,
+            packings=packings,
+            excluded=ens.excluded,
+            rule=INCLUSION_RULE,
+            mean_rule={
+                k: g(s, k)
+                for k in (
+                    "phi",
+                    "z",
+                    "pressure",
+                    "stress_response_bulk",
+                    "stress_response_shear",
+                    "stress_response_shear_over_bulk",
+                    "stress_response_K_paper",
+                    "stress_response_nu_paper",
+                    "stress_response_poisson_standard",
+                    "energy_shear_over_bulk",
+                    "energy_nu_paper",
+                    "stress_response_anisotropy",
+                )
+            },
+            mean_all_solved={
+                k: g(sa, k)
+                for k in (
+                    "stress_response_shear_over_bulk",
+                    "stress_response_nu_paper",
+                    "stress_response_K_paper",
+                    "pressure",
+                )
+            },
+            seeds=[p.seed for p in pk],
+            emergent=_emergent(dim, A_G, n),
+            wall_s=time.perf_counter() - t,
+        )
         if s["n"]:
             # dimensionless: K_mech / P and the emergent K N / P^2 (K is a stress-fluctuation
             # amplitude, units stress^2 x volume: not a modulus)
             row["K_mech_over_P"] = s["stress_response_K_paper"]["mean"] / s["pressure"]["mean"]
         e = row["emergent"]
         mr = row["mean_rule"]
-        print(f"[states] {dim}D N={n} phi_nom={phi:.4f}: {s['n']}/{packings} included "
-              f"(excluded {ens.excluded}); G/B = {mr['stress_response_shear_over_bulk'][0]:.4f}"
-              f" +- {mr['stress_response_shear_over_bulk'][1]:.4f}, nu_paper = "
-              f"{mr['stress_response_nu_paper'][0]:.4f} +- {mr['stress_response_nu_paper'][1]:.4f},"
-              f" K_mech = {mr['stress_response_K_paper'][0]:.4g}, P = {mr['pressure'][0]:.4g}"
-              + (f"; emergent (N={e['N']}, {e['objective']}): K = {e['K']:.4g}, nu = "
-                 f"{e['nu']:.3f} +- {e['nu_sem'] if e['nu_sem'] is None else round(e['nu_sem'], 3)}"
-                 f" (identified: {e['nu_identified']}), P_G = {e['P_G']:.4g}" if e else ""),
-              flush=True)
+        print(
+            f"[states] {dim}D N={n} phi_nom={phi:.4f}: {s['n']}/{packings} included "
+            f"(excluded {ens.excluded}); G/B = {mr['stress_response_shear_over_bulk'][0]:.4f}"
+            f" +- {mr['stress_response_shear_over_bulk'][1]:.4f}, nu_paper = "
+            f"{mr['stress_response_nu_paper'][0]:.4f} +- {mr['stress_response_nu_paper'][1]:.4f},"
+            f" K_mech = {mr['stress_response_K_paper'][0]:.4g}, P = {mr['pressure'][0]:.4g}"
+            + (
+                f"; emergent (N={e['N']}, {e['objective']}): K = {e['K']:.4g}, nu = "
+                f"{e['nu']:.3f} +- {e['nu_sem'] if e['nu_sem'] is None else round(e['nu_sem'], 3)}"
+                f" (identified: {e['nu_identified']}), P_G = {e['P_G']:.4g}"
+                if e
+                else ""
+            ),
+            flush=True,
+        )
         rows.append(row)
     return rows
 
@@ -294,6 +402,7 @@ def paper_states(dim, n, packings, executor):
 # -------------------------------------------------------------------------------- figure
 def plot(res, path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -314,17 +423,33 @@ def plot(res, path):
         ax[0, 0].scatter(x[~st], (G / B)[~st], s=9, color=c, marker="x", alpha=0.35)
         f = s["fits"]["G_over_B_ratio_of_means_all"]
         X, Y = np.asarray(f["X"], float), np.asarray(f["Y"], float)
-        ax[0, 0].plot(X, Y, "o-", color=c, label=f"{d}D N={s['n']}: mean G / mean B, "
-                      f"slope {f['exponent']:.2f} ± {f['error']:.2f}")
-        ax[0, 1].plot(X, level_mean(s["pressure"]), "s-", color=c,
-                      label=f"{d}D p (slope {s['fits']['pressure_all']['exponent']:.2f})")
-        ax[0, 1].plot(X, level_mean(G), "^-", color=c, alpha=0.7,
-                      label=f"{d}D G (slope {s['fits']['G_all']['exponent']:.2f})")
+        ax[0, 0].plot(
+            X,
+            Y,
+            "o-",
+            color=c,
+            label=f"{d}D N={s['n']}: mean G / mean B, slope {f['exponent']:.2f} ± {f['error']:.2f}",
+        )
+        ax[0, 1].plot(
+            X,
+            level_mean(s["pressure"]),
+            "s-",
+            color=c,
+            label=f"{d}D p (slope {s['fits']['pressure_all']['exponent']:.2f})",
+        )
+        ax[0, 1].plot(
+            X,
+            level_mean(G),
+            "^-",
+            color=c,
+            alpha=0.7,
+            label=f"{d}D G (slope {s['fits']['G_all']['exponent']:.2f})",
+        )
         ax[0, 1].plot(X, level_mean(B), "v--", color=c, alpha=0.7, label=f"{d}D B")
         uf = [np.nan if u is None else u for u in s["unstable_fraction"]]
         ax[1, 0].plot(level_mean(x), uf, "o-", color=c, label=f"{d}D N={s['n']}")
     xx = np.geomspace(1e-3, 1e-1, 10)
-    ax[0, 0].plot(xx, 0.8 * xx ** 0.5, "k:", label="slope 1/2")
+    ax[0, 0].plot(xx, 0.8 * xx**0.5, "k:", label="slope 1/2")
     for a in (ax[0, 0], ax[0, 1]):
         a.set_xscale("log")
         a.set_yscale("log")
@@ -362,8 +487,12 @@ def main():
     ap.add_argument("--no-jax", action="store_true", help="skip the jax-md peer")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--replot", action="store_true", help="redraw the PNG from the JSON")
-    ap.add_argument("--only", nargs="+", choices=("series", "states", "accuracy"),
-                    help="recompute only these sections; the others are kept from the JSON")
+    ap.add_argument(
+        "--only",
+        nargs="+",
+        choices=("series", "states", "accuracy"),
+        help="recompute only these sections; the others are kept from the JSON",
+    )
     args = ap.parse_args()
     tag = "_quick" if args.quick else ""
     jpath = os.path.join(OUT, f"bench_mechanics{tag}.json")
@@ -375,6 +504,7 @@ def main():
     use_jax = not args.no_jax
     if use_jax:
         import importlib.util
+
         if importlib.util.find_spec("jax") is None or importlib.util.find_spec("jax_md") is None:
             print("jax-md unavailable; skipping the peer")
             use_jax = False
@@ -394,26 +524,48 @@ def main():
     if args.only:
         with open(jpath) as fh:
             old = json.load(fh)
-    res = dict(host=platform.node(), python=platform.python_version(), quick=args.quick,
-               workers=args.workers, rule=INCLUSION_RULE,
-               definitions=("stress_response = d tau/d eps after re-minimisation (Cauchy, "
-                            "tension positive); energy = (1/V) d2U/d eps2 of the relaxed "
-                            "energy (jax-md's tensor); bulk = T_iijj/d^2, shear = "
-                            "(T_ijij - T_iijj/d)/((d-1)(d+2)); G/B, nu, K use stress_response"))
+    res = dict(
+        host=platform.node(),
+        python=platform.python_version(),
+        quick=args.quick,
+        workers=args.workers,
+        rule=INCLUSION_RULE,
+        definitions=(
+            "stress_response = d tau/d eps after re-minimisation (Cauchy, "
+            "tension positive); energy = (1/V) d2U/d eps2 of the relaxed "
+            "energy (jax-md's tensor); bulk = T_iijj/d^2, shear = "
+            "(T_ijij - T_iijj/d)/((d-1)(d+2)); G/B, nu, K use stress_response"
+        ),
+    )
     # the process pool forks: run it before jax (multithreaded) is imported
     with cf.ProcessPoolExecutor(max_workers=args.workers) as ex:
         t = time.perf_counter()
-        res["series"] = ([gb_series(d, n, list(seeds), deltas, ex) for d, n, seeds in ser]
-                         if "series" in sections else old["series"])
-        res["series_wall_s"] = time.perf_counter() - t if "series" in sections else old.get("series_wall_s")
+        res["series"] = (
+            [gb_series(d, n, list(seeds), deltas, ex) for d, n, seeds in ser]
+            if "series" in sections
+            else old["series"]
+        )
+        res["series_wall_s"] = (
+            time.perf_counter() - t if "series" in sections else old.get("series_wall_s")
+        )
         t = time.perf_counter()
-        res["states"] = ([row for d in (2, 3) for row in paper_states(d, *states[d], ex)]
-                         if "states" in sections else old["states"])
-        res["states_wall_s"] = time.perf_counter() - t if "states" in sections else old.get("states_wall_s")
+        res["states"] = (
+            [row for d in (2, 3) for row in paper_states(d, *states[d], ex)]
+            if "states" in sections
+            else old["states"]
+        )
+        res["states_wall_s"] = (
+            time.perf_counter() - t if "states" in sections else old.get("states_wall_s")
+        )
     t = time.perf_counter()
-    res["accuracy"] = ([accuracy_and_speed(d, n, phi, s, use_jax) for d, n, phi, s in acc]
-                       if "accuracy" in sections else old["accuracy"])
-    res["accuracy_wall_s"] = time.perf_counter() - t if "accuracy" in sections else old.get("accuracy_wall_s")
+    res["accuracy"] = (
+        [accuracy_and_speed(d, n, phi, s, use_jax) for d, n, phi, s in acc]
+        if "accuracy" in sections
+        else old["accuracy"]
+    )
+    res["accuracy_wall_s"] = (
+        time.perf_counter() - t if "accuracy" in sections else old.get("accuracy_wall_s")
+    )
     res["recomputed_sections"] = sorted(sections)
     res["total_wall_s"] = time.perf_counter() - t0
     os.makedirs(OUT, exist_ok=True)

@@ -49,6 +49,7 @@ the real statistic's bootstrap p-value ``(1 + #{replicates >= real}) / (1 + R)``
 
 Results: benchmarks/results/bench_one_lambda_3d[_quick].{json,png}.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -66,15 +67,31 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
+from bench_selection_shear import cached, prepare, skey, wilson  # noqa: E402
+from bench_selection_shear3d import (
+    AXIAL,
+    CLASSES,
+    CONFIG,
+    ROTATED,
+    cross_check_3d,
+    measured_response,
+)  # noqa: E402
+
+from vctg_sim.observables.point_force_response import PointForceResponse  # noqa: E402
 from vctg_theory.defaults import SIGNIFICANCE  # noqa: E402
 from vctg_theory.fileio import write_json  # noqa: E402
-from vctg_theory.fit import ClassSpec, CorrelationData, ResponseData, ResponseTerm, fit_joint  # noqa: E402
-from vctg_theory.fit import FitError, model_correlation_data, synthetic_correlation_data  # noqa: E402
+from vctg_theory.fit import (  # noqa: E402  # noqa: E402
+    ClassSpec,
+    CorrelationData,
+    FitError,
+    ResponseData,
+    ResponseTerm,
+    fit_joint,
+    model_correlation_data,
+    synthetic_correlation_data,
+)
 from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
 from vctg_theory.moduli import moduli  # noqa: E402
-from vctg_sim.observables.point_force_response import PointForceResponse  # noqa: E402
-from bench_selection_shear import cached, prepare, skey, wilson  # noqa: E402
-from bench_selection_shear3d import AXIAL, CLASSES, CONFIG, ROTATED, cross_check_3d, measured_response  # noqa: E402
 
 OUT = HERE / "results"
 ISO = ClassSpec("isotropic", 3)
@@ -97,35 +114,73 @@ def real_data(cfg, gamma: float = 0.0, correlated: bool = False) -> dict:
     protocol = PointForceResponse().protocol
     resp = ResponseData.from_packings(per, 1.0, protocol, h=cell, correlated=correlated)
     gls = "gls_" if correlated else ""
-    out = {"st": st, "correlated": correlated, "gamma": gamma, "per": per, "unconverged": bad, "corr": corr, "resp": resp, "cell": cell}
+    out = {
+        "st": st,
+        "correlated": correlated,
+        "gamma": gamma,
+        "per": per,
+        "unconverged": bad,
+        "corr": corr,
+        "resp": resp,
+        "cell": cell,
+    }
     if gamma == 0.0:
-        synth = synthetic_correlation_data(moduli("isotropic", 3), {"lam": 1.0, "mu": 1.0}, grid=12, n_samples=1,
-                                           q_max=st.q_max, seed=0).select(st.q_max)
+        synth = synthetic_correlation_data(
+            moduli("isotropic", 3),
+            {"lam": 1.0, "mu": 1.0},
+            grid=12,
+            n_samples=1,
+            q_max=st.q_max,
+            seed=0,
+        ).select(st.q_max)
         real_q = corr.select(st.q_max).q
 
         def rows(a):
             return a[np.lexsort(np.round(a, 9).T)]
+
         if real_q.shape != synth.q.shape or not np.allclose(rows(real_q), rows(synth.q), atol=1e-9):
-            raise RuntimeError("the synthetic lattice (grid 12, box 1) is not the real data's q lattice "
-                               f"({synth.q.shape[0]} vs {real_q.shape[0]} points)")
+            raise RuntimeError(
+                "the synthetic lattice (grid 12, box 1) is not the real data's q lattice "
+                f"({synth.q.shape[0]} vs {real_q.shape[0]} points)"
+            )
         truth = fit_joint(corr, resp, ISO, q_max=st.q_max, profile=False)
         lam, mu = iso_from_K_nu(truth.params["K"], truth.params["nu"], 3)
         values = {"lam": float(lam), "mu": float(mu)}
-        out.update(truth_spec=ISO, truth=values, truth_params={k: float(truth.params[k]) for k in ("K", "nu")},
-                   key=skey(st.q_max, per.shape[0], cfg["centres"], values, SEED0), prefix=gls,
-                   draw_corr=lambda seed: synthetic_correlation_data(
-                       moduli("isotropic", 3), values, grid=12, n_samples=corr.n_packings, q_max=st.q_max,
-                       seed=seed, keep_samples=False))
+        out.update(
+            truth_spec=ISO,
+            truth=values,
+            truth_params={k: float(truth.params[k]) for k in ("K", "nu")},
+            key=skey(st.q_max, per.shape[0], cfg["centres"], values, SEED0),
+            prefix=gls,
+            draw_corr=lambda seed: synthetic_correlation_data(
+                moduli("isotropic", 3),
+                values,
+                grid=12,
+                n_samples=corr.n_packings,
+                q_max=st.q_max,
+                seed=seed,
+                keep_samples=False,
+            ),
+        )
     else:
         base = skey(st.q_max, per.shape[0], cfg["centres"], gamma, SEED0)
-        xc = cached(st.work / "one_lambda" / f"real_{gls}g{gamma:.4f}_{AXIAL.label}_{base}.json",
-                    lambda: cross_check_3d(corr, per, cell, st.q_max, AXIAL, correlated=correlated))
+        xc = cached(
+            st.work / "one_lambda" / f"real_{gls}g{gamma:.4f}_{AXIAL.label}_{base}.json",
+            lambda: cross_check_3d(corr, per, cell, st.q_max, AXIAL, correlated=correlated),
+        )
         tp = {k: float(v) for k, v in xc["params_joint"].items()}
         q_sel = corr.select(st.q_max).q
-        out.update(truth_spec=AXIAL, truth=tp, truth_params=tp, real_xcheck=xc,
-                   key=skey(base, tp), prefix=f"{gls}g{gamma:.4f}_",
-                   draw_corr=lambda seed: model_correlation_data(AXIAL, tp, q_sel, corr.n_packings, seed,
-                                                                 keep_samples=False))
+        out.update(
+            truth_spec=AXIAL,
+            truth=tp,
+            truth_params=tp,
+            real_xcheck=xc,
+            key=skey(base, tp),
+            prefix=f"{gls}g{gamma:.4f}_",
+            draw_corr=lambda seed: model_correlation_data(
+                AXIAL, tp, q_sel, corr.n_packings, seed, keep_samples=False
+            ),
+        )
     return out
 
 
@@ -158,24 +213,37 @@ def replicate(cls: ClassSpec, kind: str, s: int, rd: dict) -> dict:
     # must not reuse those numbers (it made the two data sets agree: one-Lambda mean 0.02)
     draws, sem = draw_response(kind, model, per, np.random.default_rng([SEED0 + s, 1]))
     try:
-        cc = cross_check_3d(corr, draws, rd["cell"], st.q_max, cls, sem=sem, correlated=rd["correlated"])
-    except FitError as e:       # kept (cached) and counted in the summary, not retried
+        cc = cross_check_3d(
+            corr, draws, rd["cell"], st.q_max, cls, sem=sem, correlated=rd["correlated"]
+        )
+    except FitError as e:  # kept (cached) and counted in the summary, not retried
         return {"seed": SEED0 + s, "failed": str(e)}
-    return {"seed": SEED0 + s, "consistency_lrt": cc["consistency_lrt"],
-            "response_iso_vs_class": cc["response_iso_vs_class"], "time_s": cc["time_s"]}
+    return {
+        "seed": SEED0 + s,
+        "consistency_lrt": cc["consistency_lrt"],
+        "response_iso_vs_class": cc["response_iso_vs_class"],
+        "time_s": cc["time_s"],
+    }
 
 
 def summary(stat: np.ndarray, df: int, real: float | None) -> dict:
     stat = np.asarray(stat, float)
     p = stats.chi2.sf(np.maximum(stat, 0.0), df)
     k, m = int((p < SIGNIFICANCE).sum()), int(stat.size)
-    out = {"replicates": m, "df": df, "values": stat.tolist(), "mean_over_df": float(stat.mean() / df),
-           "mean_over_df_err": float(stat.std(ddof=1) / math.sqrt(m) / df) if m > 1 else None,
-           "rejected": k, "rate": k / m, "wilson68": wilson(k, m),
-           "rate_at_0.05": float((p < 0.05).mean()),
-           "quantile_1_minus_alpha": float(np.quantile(stat, 1 - SIGNIFICANCE)),
-           "chi2_quantile_1_minus_alpha": float(stats.chi2.isf(SIGNIFICANCE, df)),
-           "ks_p_vs_chi2": float(stats.kstest(stat, stats.chi2(df).cdf).pvalue)}
+    out = {
+        "replicates": m,
+        "df": df,
+        "values": stat.tolist(),
+        "mean_over_df": float(stat.mean() / df),
+        "mean_over_df_err": float(stat.std(ddof=1) / math.sqrt(m) / df) if m > 1 else None,
+        "rejected": k,
+        "rate": k / m,
+        "wilson68": wilson(k, m),
+        "rate_at_0.05": float((p < 0.05).mean()),
+        "quantile_1_minus_alpha": float(np.quantile(stat, 1 - SIGNIFICANCE)),
+        "chi2_quantile_1_minus_alpha": float(stats.chi2.isf(SIGNIFICANCE, df)),
+        "ks_p_vs_chi2": float(stats.kstest(stat, stats.chi2(df).cdf).pvalue),
+    }
     if real is not None:
         out["real"] = real
         out["real_p_chi2"] = float(stats.chi2.sf(max(real, 0.0), df))
@@ -183,8 +251,16 @@ def summary(stat: np.ndarray, df: int, real: float | None) -> dict:
     return out
 
 
-def run(cfg, tag: str, n_iso: int, n_rot: int, gamma: float = 0.0, kinds=NOISE, correlated: bool = False,
-        cached_only: bool = False) -> dict:
+def run(
+    cfg,
+    tag: str,
+    n_iso: int,
+    n_rot: int,
+    gamma: float = 0.0,
+    kinds=NOISE,
+    correlated: bool = False,
+    cached_only: bool = False,
+) -> dict:
     t0 = time.perf_counter()
     rd = real_data(cfg, gamma, correlated)
     st, key, pre = rd["st"], rd["key"], rd["prefix"]
@@ -193,12 +269,22 @@ def run(cfg, tag: str, n_iso: int, n_rot: int, gamma: float = 0.0, kinds=NOISE, 
     # at gamma > 0 the isotropic class is rejected outright: only the rotated class's test
     classes = ((ISO, n_iso), (AXIAL, n_rot)) if gamma == 0.0 else ((AXIAL, n_rot),)
     for cls, _ in classes:
-        real[cls.label] = rd["real_xcheck"] if gamma != 0.0 else cached(
-            work / f"real_{pre}{cls.label}_{key}.json",
-            lambda cls=cls: cross_check_3d(rd["corr"], rd["per"], rd["cell"], st.q_max, cls, correlated=correlated))
+        real[cls.label] = (
+            rd["real_xcheck"]
+            if gamma != 0.0
+            else cached(
+                work / f"real_{pre}{cls.label}_{key}.json",
+                lambda cls=cls: cross_check_3d(
+                    rd["corr"], rd["per"], rd["cell"], st.q_max, cls, correlated=correlated
+                ),
+            )
+        )
         lrt = real[cls.label]["consistency_lrt"]
-        print(f"[{tag}] real gamma {gamma}, {cls.label}: one-Lambda dd {lrt['delta_deviance']:.2f} on {lrt['df']} df, "
-              f"p {lrt['p_value']:.3g}", flush=True)
+        print(
+            f"[{tag}] real gamma {gamma}, {cls.label}: one-Lambda dd {lrt['delta_deviance']:.2f} on {lrt['df']} df, "
+            f"p {lrt['p_value']:.3g}",
+            flush=True,
+        )
     jobs = [(cls, kind, s) for cls, n in classes for s in range(n) for kind in kinds]
     recs = {}
     with tqdm(jobs, desc="replicates", unit="fit", file=sys.stderr) as bar:
@@ -207,35 +293,65 @@ def run(cfg, tag: str, n_iso: int, n_rot: int, gamma: float = 0.0, kinds=NOISE, 
             path = work / f"rep_{pre}{cls.label}_{kind}_{s}_{key}.json"
             if cached_only and not path.exists():
                 continue
-            recs.setdefault((cls.label, kind), []).append(cached(path, lambda: replicate(cls, kind, s, rd)))
-    out = {"tag": tag, "gamma": gamma, "response_errors": "within-sector correlation pooled" if correlated
-           else "independent", "config": cfg, "alpha": SIGNIFICANCE, "q_max": st.q_max,
-           "n_response_packings": int(rd["per"].shape[0]), "n_corr_packings": int(rd["corr"].n_packings),
-           "truth": rd["truth"], "truth_K_nu": rd["truth_params"], "unconverged_relaxations": rd["unconverged"],
-           "response_per_packing_sd_over_mean_abs": float(np.median(rd["per"].std(0, ddof=1) / np.abs(rd["per"]).mean(0))),
-           "real": {c: {k: v for k, v in r.items() if not k.startswith("L_")} for c, r in real.items()},
-           "tests": {}}
+            recs.setdefault((cls.label, kind), []).append(
+                cached(path, lambda: replicate(cls, kind, s, rd))
+            )
+    out = {
+        "tag": tag,
+        "gamma": gamma,
+        "response_errors": "within-sector correlation pooled" if correlated else "independent",
+        "config": cfg,
+        "alpha": SIGNIFICANCE,
+        "q_max": st.q_max,
+        "n_response_packings": int(rd["per"].shape[0]),
+        "n_corr_packings": int(rd["corr"].n_packings),
+        "truth": rd["truth"],
+        "truth_K_nu": rd["truth_params"],
+        "unconverged_relaxations": rd["unconverged"],
+        "response_per_packing_sd_over_mean_abs": float(
+            np.median(rd["per"].std(0, ddof=1) / np.abs(rd["per"]).mean(0))
+        ),
+        "real": {
+            c: {k: v for k, v in r.items() if not k.startswith("L_")} for c, r in real.items()
+        },
+        "tests": {},
+    }
     for (label, kind), all_rs in recs.items():
         rs = [r for r in all_rs if "failed" not in r]
         failed = [r["failed"] for r in all_rs if "failed" in r]
         lrt = [r["consistency_lrt"]["delta_deviance"] for r in rs]
-        t = {"one_lambda": summary(lrt, rs[0]["consistency_lrt"]["df"],
-                                   real[label]["consistency_lrt"]["delta_deviance"]),
-             "time_s_mean": float(np.mean([r["time_s"] for r in rs])), "failed": len(failed),
-             "failures": failed}
+        t = {
+            "one_lambda": summary(
+                lrt,
+                rs[0]["consistency_lrt"]["df"],
+                real[label]["consistency_lrt"]["delta_deviance"],
+            ),
+            "time_s_mean": float(np.mean([r["time_s"] for r in rs])),
+            "failed": len(failed),
+            "failures": failed,
+        }
         if label == AXIAL.label:
-            ric = [r["response_iso_vs_class"]["chi2_iso"] - r["response_iso_vs_class"]["chi2_class"] for r in rs]
+            ric = [
+                r["response_iso_vs_class"]["chi2_iso"] - r["response_iso_vs_class"]["chi2_class"]
+                for r in rs
+            ]
             rr = real[label]["response_iso_vs_class"]
             t["response_iso_vs_class"] = summary(ric, 5, rr["chi2_iso"] - rr["chi2_class"])
         out["tests"][f"{label}/{kind}"] = t
         o = t["one_lambda"]
-        print(f"  {label:18s} {kind:9s}: one-Lambda mean/df {o['mean_over_df']:.2f}, p<{SIGNIFICANCE} "
-              f"{o['rejected']}/{o['replicates']}, 99% quantile {o['quantile_1_minus_alpha']:.1f} "
-              f"(chi2 {o['chi2_quantile_1_minus_alpha']:.1f}); real {o['real']:.2f}: bootstrap p "
-              f"{o['real_p_bootstrap']:.3g} (chi2 p {o['real_p_chi2']:.3g}); {t['failed']} replicate fits failed"
-              + (f"; response iso vs class mean/df {t['response_iso_vs_class']['mean_over_df']:.2f}, "
-                 f"real bootstrap p {t['response_iso_vs_class']['real_p_bootstrap']:.3g}"
-                 if "response_iso_vs_class" in t else ""), flush=True)
+        print(
+            f"  {label:18s} {kind:9s}: one-Lambda mean/df {o['mean_over_df']:.2f}, p<{SIGNIFICANCE} "
+            f"{o['rejected']}/{o['replicates']}, 99% quantile {o['quantile_1_minus_alpha']:.1f} "
+            f"(chi2 {o['chi2_quantile_1_minus_alpha']:.1f}); real {o['real']:.2f}: bootstrap p "
+            f"{o['real_p_bootstrap']:.3g} (chi2 p {o['real_p_chi2']:.3g}); {t['failed']} replicate fits failed"
+            + (
+                f"; response iso vs class mean/df {t['response_iso_vs_class']['mean_over_df']:.2f}, "
+                f"real bootstrap p {t['response_iso_vs_class']['real_p_bootstrap']:.3g}"
+                if "response_iso_vs_class" in t
+                else ""
+            ),
+            flush=True,
+        )
     out["wall_s"] = time.perf_counter() - t0
     return out
 
@@ -248,26 +364,41 @@ def leave_one_out(cfg, gamma: float = 0.0) -> dict:
     rd = real_data(cfg, gamma)
     st, per = rd["st"], rd["per"]
     z = ((per - per.mean(0)) / per.std(0, ddof=1)).reshape(per.shape[0], -1)
-    share = (z ** 2).sum(1) / (z ** 2).sum()
+    share = (z**2).sum(1) / (z**2).sum()
     key = skey(st.q_max, per.shape[0], cfg["centres"], gamma, "loo")
     rows = []
     for k in tqdm(range(per.shape[0]), desc="leave one out", unit="fit", file=sys.stderr):
         keep = np.delete(np.arange(per.shape[0]), k)
-        cc = cached(st.work / "one_lambda" / f"loo_g{gamma:.4f}_{k}_{key}.json",
-                    lambda keep=keep: cross_check_3d(rd["corr"], per[keep], rd["cell"], st.q_max, AXIAL))
+        cc = cached(
+            st.work / "one_lambda" / f"loo_g{gamma:.4f}_{k}_{key}.json",
+            lambda keep=keep: cross_check_3d(rd["corr"], per[keep], rd["cell"], st.q_max, AXIAL),
+        )
         lrt = cc["consistency_lrt"]
-        rows.append({"left_out": k, "energy_share": float(share[k]), "delta_deviance": lrt["delta_deviance"],
-                     "df": lrt["df"], "p_value": lrt["p_value"],
-                     "response_iso_vs_class_p": cc["response_iso_vs_class"]["p_value"], "time_s": cc["time_s"]})
-        print(f"  gamma {gamma}: without packing {k} (energy share {share[k]:.3f}): one-Lambda dd "
-              f"{lrt['delta_deviance']:.2f}, p {lrt['p_value']:.3g}", flush=True)
+        rows.append(
+            {
+                "left_out": k,
+                "energy_share": float(share[k]),
+                "delta_deviance": lrt["delta_deviance"],
+                "df": lrt["df"],
+                "p_value": lrt["p_value"],
+                "response_iso_vs_class_p": cc["response_iso_vs_class"]["p_value"],
+                "time_s": cc["time_s"],
+            }
+        )
+        print(
+            f"  gamma {gamma}: without packing {k} (energy share {share[k]:.3f}): one-Lambda dd "
+            f"{lrt['delta_deviance']:.2f}, p {lrt['p_value']:.3g}",
+            flush=True,
+        )
     return {"gamma": gamma, "n_response_packings": int(per.shape[0]), "rows": rows}
 
 
 def plot(out, path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     labels = sorted({k.split("/")[0] for k in out["tests"]})
     fig, axes = plt.subplots(1, len(labels), figsize=(5.2 * len(labels), 4.2), squeeze=False)
     rng = np.random.default_rng(0)
@@ -277,18 +408,36 @@ def plot(out, path):
             o = out["tests"][f"{label}/{kind}"]["one_lambda"]
             v = np.asarray(o["values"])
             c = f"C{NOISE.index(kind)}"
-            ax.scatter(x + 0.15 * rng.standard_normal(v.size), v, s=10, color=c, alpha=0.6,
-                       label=f"{kind}: mean {v.mean():.1f}, p<{out['alpha']} {o['rejected']}/{o['replicates']}")
+            ax.scatter(
+                x + 0.15 * rng.standard_normal(v.size),
+                v,
+                s=10,
+                color=c,
+                alpha=0.6,
+                label=f"{kind}: mean {v.mean():.1f}, p<{out['alpha']} {o['rejected']}/{o['replicates']}",
+            )
             ax.hlines(v.mean(), x - 0.35, x + 0.35, color=c, lw=2)
         o = out["tests"][f"{label}/{kinds[0]}"]["one_lambda"]
         ax.axhline(o["df"], color="k", lw=1, label=f"df = {o['df']}")
-        ax.axhline(o["chi2_quantile_1_minus_alpha"], color="k", ls="--", lw=1,
-                   label=f"chi2 {100 * (1 - out['alpha']):.0f} % quantile")
-        ax.axhline(o["real"], color="C3", lw=2, label=f"real data, gamma {out.get('gamma', 0.0)}: {o['real']:.1f}")
+        ax.axhline(
+            o["chi2_quantile_1_minus_alpha"],
+            color="k",
+            ls="--",
+            lw=1,
+            label=f"chi2 {100 * (1 - out['alpha']):.0f} % quantile",
+        )
+        ax.axhline(
+            o["real"],
+            color="C3",
+            lw=2,
+            label=f"real data, gamma {out.get('gamma', 0.0)}: {o['real']:.1f}",
+        )
         ax.set_xticks(range(len(kinds)), kinds)
         ax.set_yscale("symlog", linthresh=1.0)
-        top = max([o["real"], o["chi2_quantile_1_minus_alpha"]]
-                  + [max(out["tests"][f"{label}/{k}"]["one_lambda"]["values"]) for k in kinds])
+        top = max(
+            [o["real"], o["chi2_quantile_1_minus_alpha"]]
+            + [max(out["tests"][f"{label}/{k}"]["one_lambda"]["values"]) for k in kinds]
+        )
         ax.set_ylim(-0.2, 1.6 * top)
         ax.set_title(f"one-Lambda LRT under its null, {label} (bar: mean)", fontsize=9)
         ax.set_ylabel("delta deviance (replicates)")
@@ -299,19 +448,41 @@ def plot(out, path):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--replicates", type=int, default=40, help="replicates per noise model, isotropic test")
-    ap.add_argument("--rotated", type=int, default=8, help="replicates per noise model, rotated hexagonal test")
-    ap.add_argument("--gamma", type=float, default=0.0,
-                    help="strain of the real data (one of the benchmark's response_gammas); > 0: the "
-                         "rotated hexagonal test only, its null the joint rotated hexagonal fit")
-    ap.add_argument("--kinds", default=",".join(NOISE), help=f"noise models, comma-separated, of {NOISE}")
-    ap.add_argument("--gls", action="store_true", help="the response chi^2 with the pooled component correlation")
-    ap.add_argument("--leave-one-out", action="store_true",
-                    help="the real rotated hexagonal test with each response packing left out in turn")
-    ap.add_argument("--cached-only", action="store_true",
-                    help="summarise the replicates already computed (up to the counts given), run none")
+    ap.add_argument(
+        "--replicates", type=int, default=40, help="replicates per noise model, isotropic test"
+    )
+    ap.add_argument(
+        "--rotated", type=int, default=8, help="replicates per noise model, rotated hexagonal test"
+    )
+    ap.add_argument(
+        "--gamma",
+        type=float,
+        default=0.0,
+        help="strain of the real data (one of the benchmark's response_gammas); > 0: the "
+        "rotated hexagonal test only, its null the joint rotated hexagonal fit",
+    )
+    ap.add_argument(
+        "--kinds", default=",".join(NOISE), help=f"noise models, comma-separated, of {NOISE}"
+    )
+    ap.add_argument(
+        "--gls",
+        action="store_true",
+        help="the response chi^2 with the pooled component correlation",
+    )
+    ap.add_argument(
+        "--leave-one-out",
+        action="store_true",
+        help="the real rotated hexagonal test with each response packing left out in turn",
+    )
+    ap.add_argument(
+        "--cached-only",
+        action="store_true",
+        help="summarise the replicates already computed (up to the counts given), run none",
+    )
     ap.add_argument("--replot", action="store_true")
     a = ap.parse_args(argv)
     kinds = tuple(k for k in a.kinds.split(",") if k)
@@ -324,12 +495,20 @@ def main(argv=None):
         ap.error(f"--gamma must be one of {CONFIG[name]['gammas']}, got {a.gamma}")
     if a.gamma != 0.0 and a.rotated < 2:
         ap.error("--gamma > 0 tests the rotated class only: give --rotated >= 2")
-    stem = OUT / ("bench_one_lambda_3d" + ("_quick" if a.quick else "") + (f"_g{a.gamma:.4f}" if a.gamma else "")
-                 + ("_gls" if a.gls else ""))
+    stem = OUT / (
+        "bench_one_lambda_3d"
+        + ("_quick" if a.quick else "")
+        + (f"_g{a.gamma:.4f}" if a.gamma else "")
+        + ("_gls" if a.gls else "")
+    )
     if a.leave_one_out:
         loo = leave_one_out(CONFIG[name], a.gamma)
         OUT.mkdir(exist_ok=True)
-        write_json(stem.parent / (stem.name.replace("bench_one_lambda_3d", "bench_one_lambda_3d_loo") + ".json"), loo)
+        write_json(
+            stem.parent
+            / (stem.name.replace("bench_one_lambda_3d", "bench_one_lambda_3d_loo") + ".json"),
+            loo,
+        )
         return
     if a.replot:
         plot(json.loads(Path(f"{stem}.json").read_text()), Path(f"{stem}.png"))

@@ -37,6 +37,7 @@ d. Response cross-check at ``response_gammas``: the point-force response of
 
 Results: benchmarks/results/bench_selection_shear_3d[_quick].{json,png}.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,20 +54,38 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
+from bench_selection_shear import (
+    WORK,
+    cached,
+    disjoint,
+    nominal_centres,
+    prepare,
+    rate,
+    response_of,  # noqa: E402
+    select_record,
+    skey,
+    state_dir,
+    wilson,
+)
+from benchcommon import jackknife_se  # noqa: E402
+from readme_block import bullet, replace_block  # noqa: E402
+
+from vctg_sim.mechanics.fabric import anisotropy, cell_stress, fabric_tensor  # noqa: E402
+from vctg_sim.observables.point_force_response import PointForceResponse  # noqa: E402
+from vctg_sim.packing.jammed import Packing  # noqa: E402
+from vctg_sim.storage.npzfile import write_npz  # noqa: E402
 from vctg_theory.defaults import POINT_FORCE, SIGNIFICANCE  # noqa: E402
 from vctg_theory.fileio import write_json  # noqa: E402
-from vctg_theory.fit import ClassSpec, CorrelationData, ResponseData, select_class, synthetic_correlation_data  # noqa: E402
+from vctg_theory.fit import (
+    ClassSpec,
+    CorrelationData,
+    ResponseData,
+    select_class,
+    synthetic_correlation_data,
+)  # noqa: E402
 from vctg_theory.fit.consistency import one_lambda_fits, one_lambda_record  # noqa: E402
 from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
 from vctg_theory.moduli import moduli  # noqa: E402
-from vctg_sim.mechanics.fabric import anisotropy, cell_stress, fabric_tensor  # noqa: E402
-from vctg_sim.storage.npzfile import write_npz  # noqa: E402
-from vctg_sim.packing.jammed import Packing  # noqa: E402
-from vctg_sim.observables.point_force_response import PointForceResponse  # noqa: E402
-from benchcommon import jackknife_se  # noqa: E402
-from readme_block import bullet, replace_block  # noqa: E402
-from bench_selection_shear import (WORK, cached, disjoint, nominal_centres, prepare, rate, response_of,  # noqa: E402
-                                   select_record, skey, state_dir, wilson)
 
 OUT = HERE / "results"
 CLASSES = ("isotropic", "cubic", "hexagonal")
@@ -76,21 +95,49 @@ AXIAL = ClassSpec("hexagonal", 3, rotated=True)
 # monoclinic class with its two-fold axis along z -- exactly the symmetry simple shear in the
 # xy plane keeps (13 parameters, no angles)
 XCHECK_CLASSES = (AXIAL,)
-MONOCLINIC = ClassSpec("monoclinic", 3)     # --monoclinic: also this class (~15 min per strain)
+MONOCLINIC = ClassSpec("monoclinic", 3)  # --monoclinic: also this class (~15 min per strain)
 CONFIG = {
-    "full": dict(dim=3, n=512, phi=0.69, pool=32, extra=64, gammas=(0.0, 0.05, 0.1, 0.2), d_gamma=0.01,
-                 packings=(8, 16, 32), response_packings=8, centres=2, response_gammas=(0.2, 0.0)),
-    "quick": dict(dim=3, n=256, phi=0.69, pool=4, extra=4, gammas=(0.0, 0.1), d_gamma=0.05, packings=(4,),
-                  response_packings=2, centres=1, response_gammas=(0.1,)),
+    "full": dict(
+        dim=3,
+        n=512,
+        phi=0.69,
+        pool=32,
+        extra=64,
+        gammas=(0.0, 0.05, 0.1, 0.2),
+        d_gamma=0.01,
+        packings=(8, 16, 32),
+        response_packings=8,
+        centres=2,
+        response_gammas=(0.2, 0.0),
+    ),
+    "quick": dict(
+        dim=3,
+        n=256,
+        phi=0.69,
+        pool=4,
+        extra=4,
+        gammas=(0.0, 0.1),
+        d_gamma=0.05,
+        packings=(4,),
+        response_packings=2,
+        centres=1,
+        response_gammas=(0.1,),
+    ),
 }
 
 
 def whole_pool(data: CorrelationData, q_max) -> dict:
     """Selection on all packings plus the rotated hexagonal fit's symmetry axis (lab frame)."""
-    sel = select_class(data, classes=list(CLASSES), q_max=q_max, rotated=ROTATED, alpha=SIGNIFICANCE)
-    rec = {"chosen": sel.chosen, "chosen_by": dict(sel.chosen_by), "lrt": sel.lrt,
-           "p_iso_min": min(t["p_value"] for t in sel.lrt if t["small"] == "isotropic"),
-           "p_iso_threshold": next(r["p_threshold"] for r in sel.table if r["class"] == "isotropic")}
+    sel = select_class(
+        data, classes=list(CLASSES), q_max=q_max, rotated=ROTATED, alpha=SIGNIFICANCE
+    )
+    rec = {
+        "chosen": sel.chosen,
+        "chosen_by": dict(sel.chosen_by),
+        "lrt": sel.lrt,
+        "p_iso_min": min(t["p_value"] for t in sel.lrt if t["small"] == "isotropic"),
+        "p_iso_threshold": next(r["p_threshold"] for r in sel.table if r["class"] == "isotropic"),
+    }
     f = sel.fits[AXIAL.label]
     rec["axis"] = AXIAL.Q(f.params)[:, 2].tolist()
     rec["axial_params"] = {k: float(v) for k, v in f.params.items()}
@@ -99,7 +146,9 @@ def whole_pool(data: CorrelationData, q_max) -> dict:
     if f.covar is not None and "alpha" in names and "beta" in names:
         k = [names.index("alpha"), names.index("beta")]
         rec["axial_angle_covar"] = np.asarray(f.covar)[np.ix_(k, k)].tolist()
-    rec["delta_deviance_iso_axial"] = float(sel.fits["isotropic"].deviance_corrected - f.deviance_corrected)
+    rec["delta_deviance_iso_axial"] = float(
+        sel.fits["isotropic"].deviance_corrected - f.deviance_corrected
+    )
     return rec
 
 
@@ -122,8 +171,14 @@ def axis_vs_stress(rec, sigma) -> dict:
             grad.append((angle(AXIAL.Q(up)[:, 2], k) - angle(AXIAL.Q(dn)[:, 2], k)) / (2 * h))
         g = np.array(grad)
         err = float(np.sqrt(max(g @ np.array(rec["axial_angle_covar"]) @ g, 0.0)))
-    return {"eigenvalues": w.tolist(), "eigenvectors": v.T.tolist(), "angles": ang,
-            "nearest": k, "angle_to_nearest": ang[k], "angle_to_nearest_err": err}
+    return {
+        "eigenvalues": w.tolist(),
+        "eigenvectors": v.T.tolist(),
+        "angles": ang,
+        "nearest": k,
+        "angle_to_nearest": ang[k],
+        "angle_to_nearest_err": err,
+    }
 
 
 def tensors(packings) -> dict:
@@ -132,16 +187,26 @@ def tensors(packings) -> dict:
     S = np.array([cell_stress(p) for p in packings])
     R = np.array([fabric_tensor(p) for p in packings])
     out = {}
-    for name, T, fn in (("stress_deviatoric_ratio", S, anisotropy), ("fabric_anisotropy", R, anisotropy),
-                        ("stress_ratio", S, lambda s: -s[0, 1] / (np.trace(s) / 3))):
+    for name, T, fn in (
+        ("stress_deviatoric_ratio", S, anisotropy),
+        ("fabric_anisotropy", R, anisotropy),
+        ("stress_ratio", S, lambda s: -s[0, 1] / (np.trace(s) / 3)),
+    ):
         loo = np.array([fn(np.delete(T, j, 0).mean(0)) for j in range(len(packings))], float)
         out[name] = {"value": float(fn(T.mean(0))), "err": jackknife_se(loo)}
     out["mean_stress"] = S.mean(0).tolist()
     return out
 
 
-def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max, cls: ClassSpec, sem=None,
-                   correlated: bool = False) -> dict:
+def cross_check_3d(
+    corr: CorrelationData,
+    per_packing,
+    cell,
+    q_max,
+    cls: ClassSpec,
+    sem=None,
+    correlated: bool = False,
+) -> dict:
     """``Lambda`` of class ``cls`` from the correlations against the response of the same
     packings (force images on the cell's lattice): separate and joint fits, the one-Lambda
     likelihood-ratio test ``dev_joint - dev_corr - dev_resp``, and the response's own test
@@ -158,18 +223,34 @@ def cross_check_3d(corr: CorrelationData, per_packing, cell, q_max, cls: ClassSp
     protocol = PointForceResponse().protocol
     resp = ResponseData.from_packings(per_packing, 1.0, protocol, h=cell, correlated=correlated)
     if sem is not None:
-        resp = ResponseData(resp.theta, resp.value, np.asarray(sem, float), 1.0, protocol, resp.n_packings,
-                            resp.h, resp.component_corr).floored()
+        resp = ResponseData(
+            resp.theta,
+            resp.value,
+            np.asarray(sem, float),
+            1.0,
+            protocol,
+            resp.n_packings,
+            resp.h,
+            resp.component_corr,
+        ).floored()
     t0 = time.perf_counter()
     f = one_lambda_fits(corr, resp, cls, q_max)
     rc, rr, rj = f["corr"], f["resp"], f["joint"]
-    out = {"class": cls.label, "n_response_packings": int(per_packing.shape[0]), "n_data": int(resp.value.size),
-           "response_errors": "within-sector correlation pooled" if correlated else "independent",
-           "component_corr": None if resp.component_corr is None else resp.component_corr.tolist(),
-           **one_lambda_record(f), "time_s": time.perf_counter() - t0}
+    out = {
+        "class": cls.label,
+        "n_response_packings": int(per_packing.shape[0]),
+        "n_data": int(resp.value.size),
+        "response_errors": "within-sector correlation pooled" if correlated else "independent",
+        "component_corr": None if resp.component_corr is None else resp.component_corr.tolist(),
+        **one_lambda_record(f),
+        "time_s": time.perf_counter() - t0,
+    }
     if cls.rotated:
-        out.update(axis_corr=cls.Q(rc.params)[:, 2].tolist(), axis_resp=cls.Q(rr.params)[:, 2].tolist(),
-                   axis_joint=cls.Q(rj.params)[:, 2].tolist())
+        out.update(
+            axis_corr=cls.Q(rc.params)[:, 2].tolist(),
+            axis_resp=cls.Q(rr.params)[:, 2].tolist(),
+            axis_joint=cls.Q(rj.params)[:, 2].tolist(),
+        )
     return out
 
 
@@ -205,18 +286,33 @@ def run(cfg, tag: str) -> dict:
     t = time.perf_counter()
     fp = {}
     for P in cfg["packings"]:
-        recs = [cached(fits_dir / f"fp_real_P{P}_{i}_{skey(q_max, chunk)}.json", lambda c=chunk: sel(qx, unsheared[c]))
-                for i, chunk in enumerate(disjoint(unsheared.shape[0], P))]
-        fp[str(P)] = {**rate([r["chosen"] for r in recs]), "P": P, "p_iso_min": [r["p_iso_min"] for r in recs],
-                      "select_time_s_mean": float(np.mean([r["time_s"] for r in recs]))}
-        print(f"  FP P={P}: {fp[str(P)]['detected']}/{fp[str(P)]['ensembles']} {fp[str(P)]['chosen']}", flush=True)
+        recs = [
+            cached(
+                fits_dir / f"fp_real_P{P}_{i}_{skey(q_max, chunk)}.json",
+                lambda c=chunk: sel(qx, unsheared[c]),
+            )
+            for i, chunk in enumerate(disjoint(unsheared.shape[0], P))
+        ]
+        fp[str(P)] = {
+            **rate([r["chosen"] for r in recs]),
+            "P": P,
+            "p_iso_min": [r["p_iso_min"] for r in recs],
+            "select_time_s_mean": float(np.mean([r["time_s"] for r in recs])),
+        }
+        print(
+            f"  FP P={P}: {fp[str(P)]['detected']}/{fp[str(P)]['ensembles']} {fp[str(P)]['chosen']}",
+            flush=True,
+        )
     k_all = sum(v["detected"] for v in fp.values())
     m_all = sum(v["ensembles"] for v in fp.values())
     out["false_positive"] = fp
-    out["false_positive_all_P"] = {"detected": k_all, "ensembles": m_all, "rate": k_all / max(m_all, 1),
-                                   "wilson68": wilson(k_all, m_all),
-                                   "p_at_least_this_many_if_rate_alpha":
-                                       float(stats.binom.sf(k_all - 1, m_all, SIGNIFICANCE))}
+    out["false_positive_all_P"] = {
+        "detected": k_all,
+        "ensembles": m_all,
+        "rate": k_all / max(m_all, 1),
+        "wilson68": wilson(k_all, m_all),
+        "p_at_least_this_many_if_rate_alpha": float(stats.binom.sf(k_all - 1, m_all, SIGNIFICANCE)),
+    }
     out["false_positive_time_s"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -226,22 +322,40 @@ def run(cfg, tag: str) -> dict:
         gk = f"{g:.4f}"
         power[gk] = {}
         for P in cfg["packings"]:
-            recs = [cached(fits_dir / f"power_g{gk}_P{P}_{i}_{skey(q_max, chunk)}.json", lambda c=chunk: sel(q, F[c]))
-                    for i, chunk in enumerate(disjoint(F.shape[0], P))]
-            power[gk][str(P)] = {**rate([r["chosen"] for r in recs]), "P": P,
-                                 "p_iso_min": [r["p_iso_min"] for r in recs]}
-        rec = cached(fits_dir / f"pool_g{gk}_{skey(q_max, F.shape[0], 'axis covariance')}.json",
-                     lambda: whole_pool(CorrelationData.from_fields(q, F), q_max))
+            recs = [
+                cached(
+                    fits_dir / f"power_g{gk}_P{P}_{i}_{skey(q_max, chunk)}.json",
+                    lambda c=chunk: sel(q, F[c]),
+                )
+                for i, chunk in enumerate(disjoint(F.shape[0], P))
+            ]
+            power[gk][str(P)] = {
+                **rate([r["chosen"] for r in recs]),
+                "P": P,
+                "p_iso_min": [r["p_iso_min"] for r in recs],
+            }
+        rec = cached(
+            fits_dir / f"pool_g{gk}_{skey(q_max, F.shape[0], 'axis covariance')}.json",
+            lambda: whole_pool(CorrelationData.from_fields(q, F), q_max),
+        )
         tens = tensors(states[g])
-        pool[gk] = {**rec, "tensors": tens,
-                    "axis_vs_stress": axis_vs_stress(rec, np.array(tens["mean_stress"]))}
+        pool[gk] = {
+            **rec,
+            "tensors": tens,
+            "axis_vs_stress": axis_vs_stress(rec, np.array(tens["mean_stress"])),
+        }
         a = pool[gk]
-        print(f"  gamma {g}: power " + ", ".join(f"P={P} {power[gk][str(P)]['detected']}/{power[gk][str(P)]['ensembles']}"
-                                                 for P in cfg["packings"])
-              + f"; all {F.shape[0]}: {a['chosen']} (p_iso {a['p_iso_min']:.3g}, threshold {a['p_iso_threshold']:.3g}); "
-              f"|dev s|/P {tens['stress_deviatoric_ratio']['value']:.3f}; axis {np.round(a['axis'], 3).tolist()}, "
-              f"{_deg(a['axis_vs_stress'])} from the {AXIS_NAMES[a['axis_vs_stress']['nearest']]} stress axis",
-              flush=True)
+        print(
+            f"  gamma {g}: power "
+            + ", ".join(
+                f"P={P} {power[gk][str(P)]['detected']}/{power[gk][str(P)]['ensembles']}"
+                for P in cfg["packings"]
+            )
+            + f"; all {F.shape[0]}: {a['chosen']} (p_iso {a['p_iso_min']:.3g}, threshold {a['p_iso_threshold']:.3g}); "
+            f"|dev s|/P {tens['stress_deviatoric_ratio']['value']:.3f}; axis {np.round(a['axis'], 3).tolist()}, "
+            f"{_deg(a['axis_vs_stress'])} from the {AXIS_NAMES[a['axis_vs_stress']['nearest']]} stress axis",
+            flush=True,
+        )
     out["power"], out["pool"] = power, pool
     out["power_time_s"] = time.perf_counter() - t
 
@@ -255,15 +369,22 @@ def run(cfg, tag: str) -> dict:
         out["response"][gk] = {}
         for cls in XCHECK_CLASSES + ((MONOCLINIC,) if cfg.get("monoclinic") else ()):
             with log:
-                cc = cached(fits_dir / f"xcheck_{cls.label}_g{gk}_{skey(q_max, len(per), cfg['centres'])}.json",
-                            lambda cls=cls: cross_check_3d(CorrelationData.from_fields(q, F), per, cell,
-                                                           q_max, cls))
+                cc = cached(
+                    fits_dir
+                    / f"xcheck_{cls.label}_g{gk}_{skey(q_max, len(per), cfg['centres'])}.json",
+                    lambda cls=cls: cross_check_3d(
+                        CorrelationData.from_fields(q, F), per, cell, q_max, cls
+                    ),
+                )
             cc["unconverged_relaxations"] = bad
             out["response"][gk][cls.label] = cc
             lrt, ric = cc["consistency_lrt"], cc["response_iso_vs_class"]
-            print(f"  response gamma {g} ({cc['n_response_packings']} packings), {cls.label}: one-Lambda LRT dd = "
-                  f"{lrt['delta_deviance']:.2f} on {lrt['df']} df, p = {lrt['p_value']:.3g}; response alone iso vs "
-                  f"{cls.label} p = {ric['p_value']:.3g} ({cc['time_s']:.0f} s)", flush=True)
+            print(
+                f"  response gamma {g} ({cc['n_response_packings']} packings), {cls.label}: one-Lambda LRT dd = "
+                f"{lrt['delta_deviance']:.2f} on {lrt['df']} df, p = {lrt['p_value']:.3g}; response alone iso vs "
+                f"{cls.label} p = {ric['p_value']:.3g} ({cc['time_s']:.0f} s)",
+                flush=True,
+            )
     out["response_time_s"] = time.perf_counter() - t
     out["warnings"] = log.lines
     out["wall_s_total"] = time.perf_counter() - t0
@@ -280,7 +401,9 @@ def linearity(cfg, n_packings: int = 8, scales=(1.0, 0.25, -1.0)) -> dict:
     st = prepare(cfg, "linearity", CLASSES, ROTATED)
     out = {"scales": list(scales), "n_packings": n_packings}
     for g in cfg["response_gammas"]:
-        paths = [p for p, o in zip(sorted(state_dir(st.work, g).glob("packing_*.npz")), st.ok) if o][:n_packings]
+        paths = [
+            p for p, o in zip(sorted(state_dir(st.work, g).glob("packing_*.npz")), st.ok) if o
+        ][:n_packings]
         angs = {s: [] for s in scales}
         broken = {s: 0 for s in scales}
         for pth in paths:
@@ -295,13 +418,23 @@ def linearity(cfg, n_packings: int = 8, scales=(1.0, 0.25, -1.0)) -> dict:
         ref = A[scales[0]]
         sem = ref.std(0, ddof=1) / math.sqrt(ref.shape[0])
         out[f"{g:.4f}"] = {
-            str(s): {"max_rel_diff": float(np.abs(A[s] - ref).max() / np.abs(ref).max()),
-                     "diff_over_sem": float(np.mean(np.abs((A[s] - ref).mean(0)) / sem)),
-                     "contacts_broken": broken[s]}
-            for s in scales[1:]} | {"contacts_broken_standard": broken[scales[0]]}
-        print(f"  linearity gamma {g}: " + ", ".join(
-            f"x{s}: max rel diff {v['max_rel_diff']:.1e}, |diff|/se {v['diff_over_sem']:.1e}, broken "
-            f"{v['contacts_broken']}" for s, v in out[f"{g:.4f}"].items() if isinstance(v, dict)), flush=True)
+            str(s): {
+                "max_rel_diff": float(np.abs(A[s] - ref).max() / np.abs(ref).max()),
+                "diff_over_sem": float(np.mean(np.abs((A[s] - ref).mean(0)) / sem)),
+                "contacts_broken": broken[s],
+            }
+            for s in scales[1:]
+        } | {"contacts_broken_standard": broken[scales[0]]}
+        print(
+            f"  linearity gamma {g}: "
+            + ", ".join(
+                f"x{s}: max rel diff {v['max_rel_diff']:.1e}, |diff|/se {v['diff_over_sem']:.1e}, broken "
+                f"{v['contacts_broken']}"
+                for s, v in out[f"{g:.4f}"].items()
+                if isinstance(v, dict)
+            ),
+            flush=True,
+        )
     return out
 
 
@@ -314,19 +447,47 @@ def synthetic_3d(m: int) -> dict:
     work = WORK / "selection_shear-3d-synthetic"
     recs = []
     for s in range(m):
+
         def one(s=s):
-            d = synthetic_correlation_data(moduli("isotropic", 3), {"lam": lam, "mu": mu}, grid=12, n_samples=8,
-                                           q_max=q_max, seed=3000 + s)
-            sel = select_class(d, classes=["isotropic", "cubic", "tetragonal"], q_max=q_max, rotated=("cubic",),
-                               alpha=SIGNIFICANCE)
-            return {"chosen": sel.chosen, "chosen_by": dict(sel.chosen_by), "time_s": sel.timing["fits"]}
+            d = synthetic_correlation_data(
+                moduli("isotropic", 3),
+                {"lam": lam, "mu": mu},
+                grid=12,
+                n_samples=8,
+                q_max=q_max,
+                seed=3000 + s,
+            )
+            sel = select_class(
+                d,
+                classes=["isotropic", "cubic", "tetragonal"],
+                q_max=q_max,
+                rotated=("cubic",),
+                alpha=SIGNIFICANCE,
+            )
+            return {
+                "chosen": sel.chosen,
+                "chosen_by": dict(sel.chosen_by),
+                "time_s": sel.timing["fits"],
+            }
+
         recs.append(cached(work / f"fp_synth3d_{s}_{skey(q_max)}.json", one))
-    out = {**rate([r["chosen"] for r in recs]), "alpha": SIGNIFICANCE, "P": 8, "grid": 12, "q_max": q_max,
-           "aic": rate([r["chosen_by"]["aic"] for r in recs]), "bic": rate([r["chosen_by"]["bic"] for r in recs]),
-           "select_time_s_mean": float(np.mean([r["time_s"] for r in recs]))}
-    out["p_at_least_this_many_if_rate_alpha"] = float(stats.binom.sf(out["detected"] - 1, m, SIGNIFICANCE))
-    print(f"3D synthetic FP: {out['detected']}/{m} = {out['rate']:.3f} +- {out['binomial_err']:.3f} "
-          f"(alpha {SIGNIFICANCE}; {out['chosen']}; {out['select_time_s_mean']:.1f} s per selection)")
+    out = {
+        **rate([r["chosen"] for r in recs]),
+        "alpha": SIGNIFICANCE,
+        "P": 8,
+        "grid": 12,
+        "q_max": q_max,
+        "aic": rate([r["chosen_by"]["aic"] for r in recs]),
+        "bic": rate([r["chosen_by"]["bic"] for r in recs]),
+        "select_time_s_mean": float(np.mean([r["time_s"] for r in recs])),
+    }
+    out["p_at_least_this_many_if_rate_alpha"] = float(
+        stats.binom.sf(out["detected"] - 1, m, SIGNIFICANCE)
+    )
+    print(
+        f"3D synthetic FP: {out['detected']}/{m} = {out['rate']:.3f} +- {out['binomial_err']:.3f} "
+        f"(alpha {SIGNIFICANCE}; {out['chosen']}; {out['select_time_s_mean']:.1f} s per selection)"
+    )
     return out
 
 
@@ -336,7 +497,9 @@ AXIS_NAMES = ("least compressive", "intermediate", "most compressive")
 
 def _deg(a) -> str:
     e = a.get("angle_to_nearest_err")
-    return f"{math.degrees(a['angle_to_nearest']):.0f}°" + ("" if e is None else f" ± {math.degrees(e):.0f}°")
+    return f"{math.degrees(a['angle_to_nearest']):.0f}°" + (
+        "" if e is None else f" ± {math.degrees(e):.0f}°"
+    )
 
 
 def _rate(v) -> str:
@@ -345,69 +508,101 @@ def _rate(v) -> str:
 
 def readme_text() -> str:
     """The README paragraph from the 2D (N = 256, 1024), 3D and 3D-synthetic result files."""
-    r = {k: json.loads((OUT / f"bench_selection_shear{k}.json").read_text())
-         for k in ("", "_n1024", "_3d", "_3d_synthetic")}
+    r = {
+        k: json.loads((OUT / f"bench_selection_shear{k}.json").read_text())
+        for k in ("", "_n1024", "_3d", "_3d_synthetic")
+    }
     d2, d4, d3, syn = r[""], r["_n1024"], r["_3d"], r["_3d_synthetic"]
     alpha = d2["alpha"]
 
     def fp2(d):
         a = d["false_positive_real_all_P"]
-        return (f"{a['detected']}/{a['ensembles']} unsheared ensembles (P = "
-                + ", ".join(f"{d['false_positive'][f'real_P{P}']['P']}: {_rate(d['false_positive'][f'real_P{P}'])}"
-                            for P in d["config"]["packings"])
-                + f"; P(≥ {a['detected']} | α) = {a['p_at_least_this_many_if_rate_alpha']:.2f}), isotropic-theory "
-                f"fields {_rate(d['false_positive']['synthetic'])}")
+        return (
+            f"{a['detected']}/{a['ensembles']} unsheared ensembles (P = "
+            + ", ".join(
+                f"{d['false_positive'][f'real_P{P}']['P']}: {_rate(d['false_positive'][f'real_P{P}'])}"
+                for P in d["config"]["packings"]
+            )
+            + f"; P(≥ {a['detected']} | α) = {a['p_at_least_this_many_if_rate_alpha']:.2f}), isotropic-theory "
+            f"fields {_rate(d['false_positive']['synthetic'])}"
+        )
 
     def power2(d, only_detected=False):
-        rows = [g for g in d["power"] if float(g) > 0
-                and (not only_detected or any(v["detected"] for v in d["power"][g].values()))]
+        rows = [
+            g
+            for g in d["power"]
+            if float(g) > 0
+            and (not only_detected or any(v["detected"] for v in d["power"][g].values()))
+        ]
         if not rows:
             return "none at any strain"
-        text = "; ".join(f"γ = {float(g):g}: " + ", ".join(f"{_rate(v)} (P = {P})" for P, v in d["power"][g].items())
-                         for g in rows)
-        return text + ("; none at the other strains" if only_detected and len(rows) < len(d["power"]) - 1 else "")
+        text = "; ".join(
+            f"γ = {float(g):g}: "
+            + ", ".join(f"{_rate(v)} (P = {P})" for P, v in d["power"][g].items())
+            for g in rows
+        )
+        return text + (
+            "; none at the other strains"
+            if only_detected and len(rows) < len(d["power"]) - 1
+            else ""
+        )
 
     def aniso2(d):
         out = []
         for g, a in d["anisotropy"].items():
             t = d["tensors"][g]
-            out.append(f"γ = {float(g):g}: a2 = {a['a2']:.3f} ± {a['a2_err']:.3f}, stiff axis {a['theta_stiff']:.2f} ± "
-                       f"{a['theta_stiff_err']:.2f} rad vs stress axis {t['stress_angle']['value']:.2f} ± "
-                       f"{t['stress_angle']['err']:.2f} (all packings: {a['selected_all_packings']})")
+            out.append(
+                f"γ = {float(g):g}: a2 = {a['a2']:.3f} ± {a['a2_err']:.3f}, stiff axis {a['theta_stiff']:.2f} ± "
+                f"{a['theta_stiff_err']:.2f} rad vs stress axis {t['stress_angle']['value']:.2f} ± "
+                f"{t['stress_angle']['err']:.2f} (all packings: {a['selected_all_packings']})"
+            )
         return "; ".join(out)
 
     g4 = max(d4["response"], key=float)
     cc = d4["response"][g4]
     a3 = d3["false_positive_all_P"]
-    pool = "; ".join(f"γ = {float(g):g}: {v['chosen']} (p = {v['p_iso_min']:.2g}, |dev σ|/P = "
-                     f"{v['tensors']['stress_deviatoric_ratio']['value']:.3f}, rotated-hexagonal axis "
-                     f"{_deg(v['axis_vs_stress'])} from the "
-                     f"{AXIS_NAMES[v['axis_vs_stress']['nearest']]} principal stress axis)" for g, v in d3["pool"].items())
-    text = (f"**Class selection on real packings** (`benchmarks/bench_selection_shear.py`, "
-            f"`bench_selection_shear3d.py`; α = {alpha}, Bonferroni over a class's tests, rotated classes among "
-            f"the candidates; rates are detections / disjoint ensembles). False positives: 2D N = 256 {fp2(d2)}; "
-            f"2D N = 1024 {fp2(d4)}; 3D N = {d3['config']['n']} {a3['detected']}/{a3['ensembles']} "
-            f"(P(≥ {a3['detected']} | α) = {a3['p_at_least_this_many_if_rate_alpha']:.2f}), 3D isotropic-theory "
-            f"fields {_rate(syn)}. "
-            f"Power (not isotropic) in simple shear, 2D N = 1024: {power2(d4)}; 2D N = 256: "
-            f"{power2(d2, only_detected=True)}; "
-            f"3D N = {d3['config']['n']}: " + "; ".join(
-                f"γ = {float(g):g}: " + ", ".join(f"{_rate(v)} (P = {P})" for P, v in d3["power"][g].items())
-                for g in d3["power"] if float(g) > 0)
-            + f". Fitted anisotropy, 2D N = 1024: {aniso2(d4)}. 3D whole pool ({d3['pool_used']} packings): {pool}. "
-            f"Response cross-check (2D N = 1024, γ = {float(g4):g}, {cc['n_response_packings']} packings, force "
-            f"images on the sheared cell's lattice): a2 {cc['harmonics']['resp']['a2']:.3f} (response) vs "
-            f"{cc['harmonics']['corr']['a2']:.3f} (correlations), {abs(cc['difference']['a2']['sigma']):.2f} σ apart; "
-            f"one-Λ likelihood-ratio test p = {cc['consistency_lrt']['p_value']:.2f}.")
+    pool = "; ".join(
+        f"γ = {float(g):g}: {v['chosen']} (p = {v['p_iso_min']:.2g}, |dev σ|/P = "
+        f"{v['tensors']['stress_deviatoric_ratio']['value']:.3f}, rotated-hexagonal axis "
+        f"{_deg(v['axis_vs_stress'])} from the "
+        f"{AXIS_NAMES[v['axis_vs_stress']['nearest']]} principal stress axis)"
+        for g, v in d3["pool"].items()
+    )
+    text = (
+        f"**Class selection on real packings** (`benchmarks/bench_selection_shear.py`, "
+        f"`bench_selection_shear3d.py`; α = {alpha}, Bonferroni over a class's tests, rotated classes among "
+        f"the candidates; rates are detections / disjoint ensembles). False positives: 2D N = 256 {fp2(d2)}; "
+        f"2D N = 1024 {fp2(d4)}; 3D N = {d3['config']['n']} {a3['detected']}/{a3['ensembles']} "
+        f"(P(≥ {a3['detected']} | α) = {a3['p_at_least_this_many_if_rate_alpha']:.2f}), 3D isotropic-theory "
+        f"fields {_rate(syn)}. "
+        f"Power (not isotropic) in simple shear, 2D N = 1024: {power2(d4)}; 2D N = 256: "
+        f"{power2(d2, only_detected=True)}; "
+        f"3D N = {d3['config']['n']}: "
+        + "; ".join(
+            f"γ = {float(g):g}: "
+            + ", ".join(f"{_rate(v)} (P = {P})" for P, v in d3["power"][g].items())
+            for g in d3["power"]
+            if float(g) > 0
+        )
+        + f". Fitted anisotropy, 2D N = 1024: {aniso2(d4)}. 3D whole pool ({d3['pool_used']} packings): {pool}. "
+        f"Response cross-check (2D N = 1024, γ = {float(g4):g}, {cc['n_response_packings']} packings, force "
+        f"images on the sheared cell's lattice): a2 {cc['harmonics']['resp']['a2']:.3f} (response) vs "
+        f"{cc['harmonics']['corr']['a2']:.3f} (correlations), {abs(cc['difference']['a2']['sigma']):.2f} σ apart; "
+        f"one-Λ likelihood-ratio test p = {cc['consistency_lrt']['p_value']:.2f}."
+    )
     for g, per_class in d3.get("response", {}).items():
         parts = []
         for label, c3 in per_class.items():
             lrt, ric = c3["consistency_lrt"], c3["response_iso_vs_class"]
-            parts.append(f"{label}: one-Λ test p = {lrt['p_value']:.2g} (Δdeviance {lrt['delta_deviance']:.1f} on "
-                         f"{lrt['df']} dof), the response alone isotropic vs {label} p = {ric['p_value']:.2g}")
+            parts.append(
+                f"{label}: one-Λ test p = {lrt['p_value']:.2g} (Δdeviance {lrt['delta_deviance']:.1f} on "
+                f"{lrt['df']} dof), the response alone isotropic vs {label} p = {ric['p_value']:.2g}"
+            )
         n = next(iter(per_class.values()))["n_response_packings"]
-        text += (f" 3D (γ = {float(g):g}, {n} packings; the protocol's cones about y average the shear's xy "
-                 f"asymmetry away): " + "; ".join(parts) + ".")
+        text += (
+            f" 3D (γ = {float(g):g}, {n} packings; the protocol's cones about y average the shear's xy "
+            f"asymmetry away): " + "; ".join(parts) + "."
+        )
     return text + calibration_text()
 
 
@@ -425,41 +620,59 @@ def calibration_text() -> str:
         if rot is None:
             continue
         o = rot["one_lambda"]
-        s = (f"γ = {c['gamma']:g}: rotated-hexagonal Δdeviance {o['real']:.1f}, χ² p = {o['real_p_chi2']:.2g}, "
-             f"bootstrap p = {o['real_p_bootstrap']:.2g} ({o['replicates']} replicates, their "
-             f"{100 * (1 - c['alpha']):.0f} % quantile {o['quantile_1_minus_alpha']:.1f} against χ²'s "
-             f"{o['chi2_quantile_1_minus_alpha']:.1f}, rejecting at α in {o['rejected']}/{o['replicates']}"
-             + (f"; {rot['failed']} more replicates' fits failed and are left out" if rot.get("failed") else "")
-             + ")")
+        s = (
+            f"γ = {c['gamma']:g}: rotated-hexagonal Δdeviance {o['real']:.1f}, χ² p = {o['real_p_chi2']:.2g}, "
+            f"bootstrap p = {o['real_p_bootstrap']:.2g} ({o['replicates']} replicates, their "
+            f"{100 * (1 - c['alpha']):.0f} % quantile {o['quantile_1_minus_alpha']:.1f} against χ²'s "
+            f"{o['chi2_quantile_1_minus_alpha']:.1f}, rejecting at α in {o['rejected']}/{o['replicates']}"
+            + (
+                f"; {rot['failed']} more replicates' fits failed and are left out"
+                if rot.get("failed")
+                else ""
+            )
+            + ")"
+        )
         known = t.get(f"{AXIAL.label}/known")
         if known is not None:
             k = known["one_lambda"]
-            s += (f"; with Gaussian errors of known size the same test rejects in {k['rejected']}/{k['replicates']} "
-                  f"(mean Δ/df {k['mean_over_df']:.2f})")
-        iso = {kind: t[f"isotropic/{kind}"]["one_lambda"] for kind in ("known", "estimated", "wild")
-               if f"isotropic/{kind}" in t}
+            s += (
+                f"; with Gaussian errors of known size the same test rejects in {k['rejected']}/{k['replicates']} "
+                f"(mean Δ/df {k['mean_over_df']:.2f})"
+            )
+        iso = {
+            kind: t[f"isotropic/{kind}"]["one_lambda"]
+            for kind in ("known", "estimated", "wild")
+            if f"isotropic/{kind}" in t
+        }
         if iso:
-            s += ("; the isotropic class's one-Λ test (1 dof) has mean Δ/df " + ", ".join(
+            s += "; the isotropic class's one-Λ test (1 dof) has mean Δ/df " + ", ".join(
                 f"{v['mean_over_df']:.2f} and rejects in {v['rejected']}/{v['replicates']} ({kind} errors)"
-                for kind, v in iso.items()))
+                for kind, v in iso.items()
+            )
         parts.append(s)
     loo = OUT / "bench_one_lambda_3d_loo.json"
     if parts and loo.exists():
         rows = json.loads(loo.read_text())["rows"]
         dd = [r["delta_deviance"] for r in rows]
-        parts[0] += (f"; leaving out one of the {len(rows)} response packings at a time moves the γ = 0 statistic "
-                     f"between {min(dd):.1f} and {max(dd):.1f}")
+        parts[0] += (
+            f"; leaving out one of the {len(rows)} response packings at a time moves the γ = 0 statistic "
+            f"between {min(dd):.1f} and {max(dd):.1f}"
+        )
     if not parts:
         return ""
-    return (" Calibration of the 3D one-Λ test by a parametric bootstrap under its null (`bench_one_lambda_3d.py`: "
-            "the joint fit as truth, its synthetic fields, its response plus the real per-packing residuals with "
-            "random signs): " + "; ".join(parts) + ".")
+    return (
+        " Calibration of the 3D one-Λ test by a parametric bootstrap under its null (`bench_one_lambda_3d.py`: "
+        "the joint fit as truth, its synthetic fields, its response plus the real per-packing residuals with "
+        "random signs): " + "; ".join(parts) + "."
+    )
 
 
 def plot(out, path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     g = [float(k) for k in out["power"]]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
     for P in out["config"]["packings"]:
@@ -476,13 +689,24 @@ def plot(out, path):
     a1.set_title(f"3D N = {out['config']['n']}: power (Wilson 68 %)")
     p = [max(out["pool"][k]["p_iso_min"], 1e-300) for k in out["pool"]]
     a2.semilogy(g, p, "o-", label="isotropic: smallest p (all packings)")
-    a2.semilogy(g, [out["pool"][k]["p_iso_threshold"] for k in out["pool"]], "k:", label="Bonferroni threshold")
+    a2.semilogy(
+        g,
+        [out["pool"][k]["p_iso_threshold"] for k in out["pool"]],
+        "k:",
+        label="Bonferroni threshold",
+    )
     a2.set_xlabel("shear strain gamma")
     a2.set_ylabel("p")
     ax = a2.twinx()
-    ax.errorbar(g, [out["pool"][k]["tensors"]["stress_deviatoric_ratio"]["value"] for k in out["pool"]],
-                yerr=[out["pool"][k]["tensors"]["stress_deviatoric_ratio"]["err"] for k in out["pool"]],
-                color="C3", marker="s", capsize=3, label="|dev sigma| / P")
+    ax.errorbar(
+        g,
+        [out["pool"][k]["tensors"]["stress_deviatoric_ratio"]["value"] for k in out["pool"]],
+        yerr=[out["pool"][k]["tensors"]["stress_deviatoric_ratio"]["err"] for k in out["pool"]],
+        color="C3",
+        marker="s",
+        capsize=3,
+        label="|dev sigma| / P",
+    )
     ax.set_ylabel("|dev sigma| / P", color="C3")
     a2.legend(fontsize=8, loc="upper left")
     a2.set_title(f"whole pool ({out['pool_used']} packings)")
@@ -492,21 +716,43 @@ def plot(out, path):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--readme", action="store_true", help="the README block from the saved result files")
-    ap.add_argument("--synthetic", type=int, metavar="M", default=0,
-                    help="only the false-positive rate on M ensembles of the isotropic theory's 3D fields")
-    ap.add_argument("--linearity", action="store_true",
-                    help="only the response's linearity in the force (F x 1, 1/4, -1) on the response packings")
-    ap.add_argument("--no-response", action="store_true",
-                    help="skip the response cross-check (selection, power and pool only)")
-    ap.add_argument("--monoclinic", action="store_true",
-                    help="the response cross-check in the monoclinic class (axis z) as well (slow)")
+    ap.add_argument(
+        "--readme", action="store_true", help="the README block from the saved result files"
+    )
+    ap.add_argument(
+        "--synthetic",
+        type=int,
+        metavar="M",
+        default=0,
+        help="only the false-positive rate on M ensembles of the isotropic theory's 3D fields",
+    )
+    ap.add_argument(
+        "--linearity",
+        action="store_true",
+        help="only the response's linearity in the force (F x 1, 1/4, -1) on the response packings",
+    )
+    ap.add_argument(
+        "--no-response",
+        action="store_true",
+        help="skip the response cross-check (selection, power and pool only)",
+    )
+    ap.add_argument(
+        "--monoclinic",
+        action="store_true",
+        help="the response cross-check in the monoclinic class (axis z) as well (slow)",
+    )
     args = ap.parse_args(argv)
     if args.readme:
-        replace_block("<!-- selection_shear:begin -->", "<!-- selection_shear:end -->", bullet(readme_text()),
-                      after="<!-- bench_screening:end -->")
+        replace_block(
+            "<!-- selection_shear:begin -->",
+            "<!-- selection_shear:end -->",
+            bullet(readme_text()),
+            after="<!-- bench_screening:end -->",
+        )
         print("README.md: selection_shear block")
         return 0
     if args.linearity:

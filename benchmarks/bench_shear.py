@@ -11,6 +11,7 @@ and the first step's secant modulus ``(tau_1 - tau_0) / d_gamma``.
 
 Results: benchmarks/results/bench_shear[_quick].json and .png
 """
+
 from __future__ import annotations
 
 import argparse
@@ -25,14 +26,16 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from vctg_sim.mechanics.fabric import anisotropy  # noqa: E402
-from vctg_sim.packing.jammed import jam  # noqa: E402
 from vctg_sim.mechanics.quasistatic import simple_shear  # noqa: E402
+from vctg_sim.packing.jammed import jam  # noqa: E402
 from vctg_theory.fileio import atomic_write_text  # noqa: E402
 from vctg_theory.stats import mean_sem  # noqa: E402
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--replot", action="store_true")
     a = ap.parse_args(argv)
@@ -49,21 +52,43 @@ def main(argv=None):
         c = simple_shear(p, gmax, dg)
         wall = time.perf_counter() - t
         fab = np.array([anisotropy(f) for f in c.fabric])
-        runs.append(dict(seed=seed, jammed=bool(p.jammed), wall_s=wall, s_per_step=wall / (c.strain.size - 1),
-                         strain=c.strain.tolist(), stress_ratio=c.stress_ratio.tolist(),
-                         deviatoric_ratio=c.deviatoric_ratio.tolist(), fabric_anisotropy=fab.tolist(),
-                         pressure=c.pressure.tolist(), contacts_made=c.contacts_made.tolist(),
-                         contacts_broken=c.contacts_broken.tolist(), plastic_events=c.plastic_events.tolist(),
-                         all_converged=bool(c.converged.all()), max_residual=float(c.residual.max()),
-                         G_first_step=float((c.shear_stress[1] - c.shear_stress[0]) / dg)))
+        runs.append(
+            dict(
+                seed=seed,
+                jammed=bool(p.jammed),
+                wall_s=wall,
+                s_per_step=wall / (c.strain.size - 1),
+                strain=c.strain.tolist(),
+                stress_ratio=c.stress_ratio.tolist(),
+                deviatoric_ratio=c.deviatoric_ratio.tolist(),
+                fabric_anisotropy=fab.tolist(),
+                pressure=c.pressure.tolist(),
+                contacts_made=c.contacts_made.tolist(),
+                contacts_broken=c.contacts_broken.tolist(),
+                plastic_events=c.plastic_events.tolist(),
+                all_converged=bool(c.converged.all()),
+                max_residual=float(c.residual.max()),
+                G_first_step=float((c.shear_stress[1] - c.shear_stress[0]) / dg),
+            )
+        )
         r = runs[-1]
-        print(f"seed {seed}: {wall:6.1f} s ({r['s_per_step']:.2f} s/step), converged {r['all_converged']}, "
-              f"tau/P at gamma={gmax}: {r['stress_ratio'][-1]:.3f}, plastic events {len(r['plastic_events'])}, "
-              f"contacts changed {sum(r['contacts_made']) + sum(r['contacts_broken'])}")
+        print(
+            f"seed {seed}: {wall:6.1f} s ({r['s_per_step']:.2f} s/step), converged {r['all_converged']}, "
+            f"tau/P at gamma={gmax}: {r['stress_ratio'][-1]:.3f}, plastic events {len(r['plastic_events'])}, "
+            f"contacts changed {sum(r['contacts_made']) + sum(r['contacts_broken'])}"
+        )
     ratio = np.array([r["stress_ratio"] for r in runs])
     m, e = mean_sem(ratio, axis=0)
-    out = dict(dim=2, n=n, phi=0.88, gamma_max=gmax, d_gamma=dg, runs=runs,
-               mean_stress_ratio=np.asarray(m).tolist(), sem_stress_ratio=np.asarray(e).tolist())
+    out = dict(
+        dim=2,
+        n=n,
+        phi=0.88,
+        gamma_max=gmax,
+        d_gamma=dg,
+        runs=runs,
+        mean_stress_ratio=np.asarray(m).tolist(),
+        sem_stress_ratio=np.asarray(e).tolist(),
+    )
     print(f"<tau/P> at gamma = {gmax}: {m[-1]:.3f} +- {e[-1]:.3f} over {k} packings")
     os.makedirs(os.path.dirname(stem), exist_ok=True)
     atomic_write_text(stem + ".json", json.dumps(out, indent=1, default=float))
@@ -72,8 +97,10 @@ def main(argv=None):
 
 def plot(out, path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(1, 2, figsize=(8, 3.2))
     for r in out["runs"]:
         ax[0].plot(r["strain"], r["stress_ratio"], lw=1, label=f"seed {r['seed']}")
@@ -83,7 +110,9 @@ def plot(out, path):
     ax[0].legend(fontsize=7)
     ax[1].set_xlabel(r"$\gamma$")
     ax[1].set_ylabel("fabric anisotropy |dev R| / (tr R / d)")
-    fig.suptitle(f"quasi-static simple shear, 2D N={out['n']}, phi={out['phi']}, d_gamma={out['d_gamma']}")
+    fig.suptitle(
+        f"quasi-static simple shear, 2D N={out['n']}, phi={out['phi']}, d_gamma={out['d_gamma']}"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

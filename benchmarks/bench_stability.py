@@ -19,6 +19,7 @@ stored in the JSON (``failure_table``).
 
 Writes benchmarks/results/bench_stability[_quick].json and .png.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,8 +33,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from vctg_sim.packing.jammed import jam  # noqa: E402
 from vctg_sim.observables.point_force_response import PointForceResponse  # noqa: E402
+from vctg_sim.packing.jammed import jam  # noqa: E402
 from vctg_theory.fileio import atomic_write_text  # noqa: E402
 
 OUT = os.path.join(os.path.dirname(__file__), "results")
@@ -51,12 +52,23 @@ def _since(t):
 def _row(p, wall, cpu):
     nr = p.n_nonrattlers
     nc = int(p.contacts.shape[0])
-    return dict(phi=p.phi_nominal, seed=p.seed, jammed=p.jammed, converged=p.converged,
-                reason=p.reason, n_iter=p.n_iter, force_residual=p.force_residual,
-                z_minus_ziso=p.z_minus_ziso if nr else None, pressure=p.pressure,
-                energy_per_grain=p.energy / p.n, n_nonrattlers=nr, n_contacts=nc,
-                isostatic_excess=(nc - (DIM * (nr - 1) + 1)) if nr else None,
-                cpu_s=cpu, wall_s=wall)
+    return dict(
+        phi=p.phi_nominal,
+        seed=p.seed,
+        jammed=p.jammed,
+        converged=p.converged,
+        reason=p.reason,
+        n_iter=p.n_iter,
+        force_residual=p.force_residual,
+        z_minus_ziso=p.z_minus_ziso if nr else None,
+        pressure=p.pressure,
+        energy_per_grain=p.energy / p.n,
+        n_nonrattlers=nr,
+        n_contacts=nc,
+        isostatic_excess=(nc - (DIM * (nr - 1) + 1)) if nr else None,
+        cpu_s=cpu,
+        wall_s=wall,
+    )
 
 
 def run(n, phi, seed, ftol):
@@ -103,50 +115,78 @@ def part_approach(quick):
             for s in seeds:
                 phi = (phij[s] if mode == "per_seed" else pj_mean) + d
                 rr.append(run(n, phi, s, ftol)[1])
-            jam_r = [r for r in rr if r["jammed"] and r["converged"]]   # verified jammed
+            jam_r = [r for r in rr if r["jammed"] and r["converged"]]  # verified jammed
             flag_unconv = [r for r in rr if r["jammed"] and not r["converged"]]
-            rows.append(dict(
-                mode=mode, dphi=d, packings=len(rr),
-                fraction_unjammed=1 - len(jam_r) / len(rr),
-                converged_fraction=sum(r["converged"] for r in rr) / len(rr),
-                reasons=sorted({r["reason"] for r in rr}),
-                n_iter_mean=float(np.mean([r["n_iter"] for r in rr])),
-                n_iter_max=int(max(r["n_iter"] for r in rr)),
-                cpu_s_mean=float(np.mean([r["cpu_s"] for r in rr])),
-                z_minus_ziso_mean=(float(np.mean([r["z_minus_ziso"] for r in jam_r]))
-                                   if jam_r else None),
-                isostatic_excess_min=(int(min(r["isostatic_excess"] for r in jam_r))
-                                      if jam_r else None),
-                pressure_mean=float(np.mean([r["pressure"] for r in jam_r])) if jam_r else 0.0,
-                force_residual_max=float(max(r["force_residual"] for r in rr)),
-                jammed_and_unconverged=len(flag_unconv),
-                isostatic_excess_min_flag_unconverged=(int(min(r["isostatic_excess"] for r in flag_unconv))
-                                                       if flag_unconv else None),
-                fraction_jammed_flag=sum(r["jammed"] for r in rr) / len(rr),
-                runs=rr))
+            rows.append(
+                dict(
+                    mode=mode,
+                    dphi=d,
+                    packings=len(rr),
+                    fraction_unjammed=1 - len(jam_r) / len(rr),
+                    converged_fraction=sum(r["converged"] for r in rr) / len(rr),
+                    reasons=sorted({r["reason"] for r in rr}),
+                    n_iter_mean=float(np.mean([r["n_iter"] for r in rr])),
+                    n_iter_max=int(max(r["n_iter"] for r in rr)),
+                    cpu_s_mean=float(np.mean([r["cpu_s"] for r in rr])),
+                    z_minus_ziso_mean=(
+                        float(np.mean([r["z_minus_ziso"] for r in jam_r])) if jam_r else None
+                    ),
+                    isostatic_excess_min=(
+                        int(min(r["isostatic_excess"] for r in jam_r)) if jam_r else None
+                    ),
+                    pressure_mean=float(np.mean([r["pressure"] for r in jam_r])) if jam_r else 0.0,
+                    force_residual_max=float(max(r["force_residual"] for r in rr)),
+                    jammed_and_unconverged=len(flag_unconv),
+                    isostatic_excess_min_flag_unconverged=(
+                        int(min(r["isostatic_excess"] for r in flag_unconv))
+                        if flag_unconv
+                        else None
+                    ),
+                    fraction_jammed_flag=sum(r["jammed"] for r in rr) / len(rr),
+                    runs=rr,
+                )
+            )
     # a too-small iteration budget at the hardest point: must be reported, never silent
     budget = []
     for s in seeds:
         t = _timer()
         p = jam(DIM, n, phi=phij[s] + 0.001, seed=s, ftol=ftol, max_iter=2000)
         budget.append(_row(p, *_since(t)))
-    budget_row = dict(max_iter=2000, dphi=0.001, packings=len(budget),
-                      converged_fraction=sum(r["converged"] for r in budget) / len(budget),
-                      reasons=sorted({r["reason"] for r in budget}),
-                      residual_min=float(min((r["force_residual"] for r in budget if not r["converged"]),
-                                             default=float("nan"))),
-                      jammed_flag_fraction=sum(r["jammed"] for r in budget) / len(budget))
-    return dict(n=n, dim=DIM, ftol=ftol, seeds=seeds, bisection_steps=steps, budget=budget_row,
-                phi_J_per_seed={str(k): v for k, v in phij.items()}, phi_J_mean=pj_mean,
-                phi_J_std=float(pj.std(ddof=1)), phi_J_resolution=0.08 / 2 ** steps,
-                rows=rows, bisection=trails)
+    budget_row = dict(
+        max_iter=2000,
+        dphi=0.001,
+        packings=len(budget),
+        converged_fraction=sum(r["converged"] for r in budget) / len(budget),
+        reasons=sorted({r["reason"] for r in budget}),
+        residual_min=float(
+            min((r["force_residual"] for r in budget if not r["converged"]), default=float("nan"))
+        ),
+        jammed_flag_fraction=sum(r["jammed"] for r in budget) / len(budget),
+    )
+    return dict(
+        n=n,
+        dim=DIM,
+        ftol=ftol,
+        seeds=seeds,
+        bisection_steps=steps,
+        budget=budget_row,
+        phi_J_per_seed={str(k): v for k, v in phij.items()},
+        phi_J_mean=pj_mean,
+        phi_J_std=float(pj.std(ddof=1)),
+        phi_J_resolution=0.08 / 2**steps,
+        rows=rows,
+        bisection=trails,
+    )
 
 
 def part_response(quick):
     n = 512
     seeds = [300] if quick else [300, 301]
-    ratios = [1e-4, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1, 3, 10] if quick else \
-        [1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1, 0.3, 1, 3, 10]
+    ratios = (
+        [1e-4, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1, 3, 10]
+        if quick
+        else [1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1, 0.3, 1, 3, 10]
+    )
     out = []
     for s in seeds:
         p = jam(DIM, n, phi=0.88, seed=s, ftol=1e-12)
@@ -154,27 +194,41 @@ def part_response(quick):
         m0 = int(p.contacts.shape[0])
         ref = None
         for r in ratios:
-            resp = PointForceResponse(F=r * fbar, max_centres=1, n_grid=16, ftol=1e-11,
-                                      skip_unconverged=False)
+            resp = PointForceResponse(
+                F=r * fbar, max_centres=1, n_grid=16, ftol=1e-11, skip_unconverged=False
+            )
             t = _timer()
-            resp.compute(p)          # relaxation warnings are recorded in rec["warnings"]
+            resp.compute(p)  # relaxation warnings are recorded in rec["warnings"]
             wall, cpu = _since(t)
             rec = resp.records[0]
             R = resp.map / (r * fbar)
             if ref is None:
                 ref = R
             lin = float(np.linalg.norm(R - ref) / np.linalg.norm(ref))
-            out.append(dict(seed=s, F_over_fbar=r, F=r * fbar, fbar=fbar, contacts=m0,
-                            contacts_broken=rec["contacts_broken"],
-                            contacts_made=rec["contacts_made"],
-                            fraction_changed=(rec["contacts_broken"] + rec["contacts_made"]) / m0,
-                            rattlers_changed=rec["rattlers_changed"],
-                            converged=rec["converged"], reason=rec["reason"],
-                            force_residual=rec["force_residual"], n_iter=rec["n_iter"],
-                            linearity_error=lin, cpu_s=cpu, wall_s=wall,
-                            warnings=rec["warnings"]))
-    return dict(n=n, phi=0.88, relax_method="cg", relax_ftol=1e-11, F0_over_fbar=ratios[0],
-                rows=out)
+            out.append(
+                dict(
+                    seed=s,
+                    F_over_fbar=r,
+                    F=r * fbar,
+                    fbar=fbar,
+                    contacts=m0,
+                    contacts_broken=rec["contacts_broken"],
+                    contacts_made=rec["contacts_made"],
+                    fraction_changed=(rec["contacts_broken"] + rec["contacts_made"]) / m0,
+                    rattlers_changed=rec["rattlers_changed"],
+                    converged=rec["converged"],
+                    reason=rec["reason"],
+                    force_residual=rec["force_residual"],
+                    n_iter=rec["n_iter"],
+                    linearity_error=lin,
+                    cpu_s=cpu,
+                    wall_s=wall,
+                    warnings=rec["warnings"],
+                )
+            )
+    return dict(
+        n=n, phi=0.88, relax_method="cg", relax_ftol=1e-11, F0_over_fbar=ratios[0], rows=out
+    )
 
 
 def failure_table(ap, rs):
@@ -192,61 +246,90 @@ def failure_table(ap, rs):
     near = [r for r in ap["rows"] if 0 < r["dphi"] <= 0.003]
     n_runs = sum(r["packings"] for r in near)
     n_stalled = sum(x["reason"] == "stalled" for r in near for x in r["runs"])
-    st_res = [x["force_residual"] for r in ap["rows"] for x in r["runs"] if x["reason"] == "stalled"]
+    st_res = [
+        x["force_residual"] for r in ap["rows"] for x in r["runs"] if x["reason"] == "stalled"
+    ]
     n_flag_bad = sum(r["jammed_and_unconverged"] for r in ap["rows"])
-    worst_flag = min((r["isostatic_excess_min_flag_unconverged"] for r in ap["rows"]
-                      if r.get("isostatic_excess_min_flag_unconverged") is not None), default=None)
-    min_ok = min((r["isostatic_excess_min"] for r in ap["rows"]
-                  if r["isostatic_excess_min"] is not None), default=None)
+    worst_flag = min(
+        (
+            r["isostatic_excess_min_flag_unconverged"]
+            for r in ap["rows"]
+            if r.get("isostatic_excess_min_flag_unconverged") is not None
+        ),
+        default=None,
+    )
+    min_ok = min(
+        (r["isostatic_excess_min"] for r in ap["rows"] if r["isostatic_excess_min"] is not None),
+        default=None,
+    )
     return [
-        dict(regime="below phi_J (phi < phi_J)",
-             fails="no rigid network: the minimum is a zero-energy (unjammed) state",
-             detection="energy per grain < 1e-16 after minimisation (UNJAMMED_ENERGY_PER_GRAIN)",
-             reports=f"Packing.jammed=False, z=0, pressure=0; at phi_J_mean-0.003 "
-                     f"{unj.get(-0.003, float('nan')):.0%} of packings unjammed"),
-        dict(regime=f"phi -> phi_J+ (dphi 0.1 -> 0.001, N={ap['n']})",
-             fails=f"iterations grow {it_far:.0f} -> {it_near:.0f} (per-seed phi_J); "
-                   f"phi_J scatters between seeds (std {ap['phi_J_std']:.2g})"
-                   + (" and is not monotone in phi for one seed (some per-seed phi_J + dphi "
-                      "runs unjammed)" if any(r["fraction_unjammed"] > 0 for r in per) else "")
-                   + f", so at phi_J_mean+0.001 {unj.get(0.001, float('nan')):.0%} "
-                   f"are not verified jammed; z - z_iso -> "
-                   f"{per[-1]['z_minus_ziso_mean'] if per[-1]['z_minus_ziso_mean'] is not None else float('nan'):.3g}, "
-                   f"pressure -> {per[-1]['pressure_mean']:.3g} (from {per[0]['pressure_mean']:.3g}); "
-                   f"minimiser failures: {', '.join(fails) if fails else 'none'} "
-                   f"({n_stalled} of {n_runs} runs within dphi <= 0.003, FIRE stall_window 20000) "
-                   + (f"mostly a slowly decaying, hypostatic state; stalled residuals "
-                      f"{min(st_res):.2g} ... {max(st_res):.2g}" if st_res else ""),
-             detection="relative force criterion max|F|/<|f_c|> (scales with the vanishing "
-                       "stress); stall detection; rattler removal; energy threshold; with "
-                       f"max_iter=2000 at dphi=0.001 {1 - ap['budget']['converged_fraction']:.0%} "
-                       f"unconverged, reasons {ap['budget']['reasons']}, unconverged residual >= "
-                       f"{ap['budget']['residual_min']:.2g}",
-             reports="Packing.converged=False + reason ('stalled'|'max_iter'|'nonfinite') + "
-                     "force_residual; jammed, z_minus_ziso, pressure.  CAVEAT: jammed is set from "
-                     "the energy alone, so a stalled run can be flagged jammed=True: "
-                     + (f"{n_flag_bad} such runs here, N_c - (d(N'-1)+1) down to {worst_flag} "
-                        "(hypostatic)" if n_flag_bad else "none in this run (the full N=512 run has some)")
-                     + " -- require jammed and converged.  Verified (jammed and converged) "
-                     f"packings: min isostatic excess N_c - (d(N'-1)+1) = {min_ok}"),
-        dict(regime=f"point force F/fbar = {rs['rows'][0]['F_over_fbar']:g} -> "
-                    f"{rs['rows'][-1]['F_over_fbar']:g} (N={rs['n']})",
-             fails="(fraction changed = (broken + made) / contacts before) "
-                   f"contacts first change at F/fbar = {first_change}; linearity error > 1e-2 "
-                   f"from F/fbar = {first_nonlin}; at F/fbar = {big['F_over_fbar']:g} "
-                   f"{big['fraction_changed']:.1%} of contacts changed, linearity error "
-                   f"{big['linearity_error']:.2g}; unconverged relaxations at F/fbar = {uncon or 'none'}",
-             detection="contact sets before/after each relax compared; relax convergence",
-             reports="PointForceResponse.records[i]: contacts_broken, contacts_made, "
-                     "rattlers_changed, converged, reason, force_residual; summary(); "
-                     "unconverged relaxations left out with a warning (skip_unconverged)"),
+        dict(
+            regime="below phi_J (phi < phi_J)",
+            fails="no rigid network: the minimum is a zero-energy (unjammed) state",
+            detection="energy per grain < 1e-16 after minimisation (UNJAMMED_ENERGY_PER_GRAIN)",
+            reports=f"Packing.jammed=False, z=0, pressure=0; at phi_J_mean-0.003 "
+            f"{unj.get(-0.003, float('nan')):.0%} of packings unjammed",
+        ),
+        dict(
+            regime=f"phi -> phi_J+ (dphi 0.1 -> 0.001, N={ap['n']})",
+            fails=f"iterations grow {it_far:.0f} -> {it_near:.0f} (per-seed phi_J); "
+            f"phi_J scatters between seeds (std {ap['phi_J_std']:.2g})"
+            + (
+                " and is not monotone in phi for one seed (some per-seed phi_J + dphi "
+                "runs unjammed)"
+                if any(r["fraction_unjammed"] > 0 for r in per)
+                else ""
+            )
+            + f", so at phi_J_mean+0.001 {unj.get(0.001, float('nan')):.0%} "
+            f"are not verified jammed; z - z_iso -> "
+            f"{per[-1]['z_minus_ziso_mean'] if per[-1]['z_minus_ziso_mean'] is not None else float('nan'):.3g}, "
+            f"pressure -> {per[-1]['pressure_mean']:.3g} (from {per[0]['pressure_mean']:.3g}); "
+            f"minimiser failures: {', '.join(fails) if fails else 'none'} "
+            f"({n_stalled} of {n_runs} runs within dphi <= 0.003, FIRE stall_window 20000) "
+            + (
+                f"mostly a slowly decaying, hypostatic state; stalled residuals "
+                f"{min(st_res):.2g} ... {max(st_res):.2g}"
+                if st_res
+                else ""
+            ),
+            detection="relative force criterion max|F|/<|f_c|> (scales with the vanishing "
+            "stress); stall detection; rattler removal; energy threshold; with "
+            f"max_iter=2000 at dphi=0.001 {1 - ap['budget']['converged_fraction']:.0%} "
+            f"unconverged, reasons {ap['budget']['reasons']}, unconverged residual >= "
+            f"{ap['budget']['residual_min']:.2g}",
+            reports="Packing.converged=False + reason ('stalled'|'max_iter'|'nonfinite') + "
+            "force_residual; jammed, z_minus_ziso, pressure.  CAVEAT: jammed is set from "
+            "the energy alone, so a stalled run can be flagged jammed=True: "
+            + (
+                f"{n_flag_bad} such runs here, N_c - (d(N'-1)+1) down to {worst_flag} (hypostatic)"
+                if n_flag_bad
+                else "none in this run (the full N=512 run has some)"
+            )
+            + " -- require jammed and converged.  Verified (jammed and converged) "
+            f"packings: min isostatic excess N_c - (d(N'-1)+1) = {min_ok}",
+        ),
+        dict(
+            regime=f"point force F/fbar = {rs['rows'][0]['F_over_fbar']:g} -> "
+            f"{rs['rows'][-1]['F_over_fbar']:g} (N={rs['n']})",
+            fails="(fraction changed = (broken + made) / contacts before) "
+            f"contacts first change at F/fbar = {first_change}; linearity error > 1e-2 "
+            f"from F/fbar = {first_nonlin}; at F/fbar = {big['F_over_fbar']:g} "
+            f"{big['fraction_changed']:.1%} of contacts changed, linearity error "
+            f"{big['linearity_error']:.2g}; unconverged relaxations at F/fbar = {uncon or 'none'}",
+            detection="contact sets before/after each relax compared; relax convergence",
+            reports="PointForceResponse.records[i]: contacts_broken, contacts_made, "
+            "rattlers_changed, converged, reason, force_residual; summary(); "
+            "unconverged relaxations left out with a warning (skip_unconverged)",
+        ),
     ]
 
 
 def plot(res, path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(1, 4, figsize=(18, 4.2))
     ap = res["approach"]
     tw = ax[0].twinx()
@@ -256,69 +339,113 @@ def plot(res, path):
         v = [r for r in ap["rows"] if r["mode"] == mode and r["dphi"] > 0]
         d = [r["dphi"] for r in v]
         ax[0].loglog(d, [r["n_iter_mean"] for r in v], mk, label=f"iterations ({mode})")
-        ax[1].loglog(d, [r["z_minus_ziso_mean"] or np.nan for r in v], mk, label=f"z - z_iso ({mode})")
-        ax[1].loglog(d, [r["pressure_mean"] or np.nan for r in v], mk, alpha=0.6,
-                     label=f"pressure ({mode})")
-        tw.plot(d, [r["fraction_unjammed"] for r in v], mk, color="C3", alpha=0.6,
-                label=f"not verified jammed ({mode})")
+        ax[1].loglog(
+            d, [r["z_minus_ziso_mean"] or np.nan for r in v], mk, label=f"z - z_iso ({mode})"
+        )
+        ax[1].loglog(
+            d, [r["pressure_mean"] or np.nan for r in v], mk, alpha=0.6, label=f"pressure ({mode})"
+        )
+        tw.plot(
+            d,
+            [r["fraction_unjammed"] for r in v],
+            mk,
+            color="C3",
+            alpha=0.6,
+            label=f"not verified jammed ({mode})",
+        )
     dd = np.array([0.001, 0.1])
-    ax[1].loglog(dd, 3 * dd ** 0.5, ":", color="gray", label="~ dphi^1/2")
-    ax[0].set_xlabel("phi - phi_J"); ax[0].set_ylabel("FIRE iterations")
-    ax[0].legend(fontsize=7, loc="upper center"); tw.legend(fontsize=7, loc="center right")
-    ax[0].set_title(f"approach to phi_J = {ap['phi_J_mean']:.4f} +- {ap['phi_J_std']:.3f} (N={ap['n']})")
-    ax[1].set_xlabel("phi - phi_J"); ax[1].legend(fontsize=7); ax[1].set_title("z - z_iso, pressure")
+    ax[1].loglog(dd, 3 * dd**0.5, ":", color="gray", label="~ dphi^1/2")
+    ax[0].set_xlabel("phi - phi_J")
+    ax[0].set_ylabel("FIRE iterations")
+    ax[0].legend(fontsize=7, loc="upper center")
+    tw.legend(fontsize=7, loc="center right")
+    ax[0].set_title(
+        f"approach to phi_J = {ap['phi_J_mean']:.4f} +- {ap['phi_J_std']:.3f} (N={ap['n']})"
+    )
+    ax[1].set_xlabel("phi - phi_J")
+    ax[1].legend(fontsize=7)
+    ax[1].set_title("z - z_iso, pressure")
     rs = res["response"]
     for s in sorted({r["seed"] for r in rs["rows"]}):
         v = [r for r in rs["rows"] if r["seed"] == s]
         F = [r["F_over_fbar"] for r in v]
         ax[2].loglog(F, [max(r["fraction_changed"], 1e-5) for r in v], "o-", label=f"seed {s}")
-        ax[3].loglog(F[1:], [max(r["linearity_error"], 1e-12) for r in v[1:]], "o-", label=f"seed {s}")
+        ax[3].loglog(
+            F[1:], [max(r["linearity_error"], 1e-12) for r in v[1:]], "o-", label=f"seed {s}"
+        )
         bad = [r for r in v if not r["converged"]]
-        ax[3].loglog([r["F_over_fbar"] for r in bad], [max(r["linearity_error"], 1e-12) for r in bad],
-                     "rx", ms=10, label="relax unconverged" if s == v[0]["seed"] else None)
-    ax[2].set_xlabel("F / fbar"); ax[2].set_ylabel("fraction of contacts changed (floor 1e-5)")
-    ax[2].set_title("point force: contacts changed"); ax[2].legend(fontsize=7)
-    ax[3].set_xlabel("F / fbar"); ax[3].set_ylabel("|R(F)/F - R(F0)/F0| / |R(F0)/F0|")
+        ax[3].loglog(
+            [r["F_over_fbar"] for r in bad],
+            [max(r["linearity_error"], 1e-12) for r in bad],
+            "rx",
+            ms=10,
+            label="relax unconverged" if s == v[0]["seed"] else None,
+        )
+    ax[2].set_xlabel("F / fbar")
+    ax[2].set_ylabel("fraction of contacts changed (floor 1e-5)")
+    ax[2].set_title("point force: contacts changed")
+    ax[2].legend(fontsize=7)
+    ax[3].set_xlabel("F / fbar")
+    ax[3].set_ylabel("|R(F)/F - R(F0)/F0| / |R(F0)/F0|")
     ax[3].axhline(1e-2, color="gray", lw=0.5)
-    ax[3].set_title("linearity error"); ax[3].legend(fontsize=7)
+    ax[3].set_title("linearity error")
+    ax[3].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
 
 def report(res):
     ap = res["approach"]
-    print(f"phi_J (2D N={ap['n']}, bisection {ap['bisection_steps']} steps, resolution "
-          f"{ap['phi_J_resolution']:.1g}): mean {ap['phi_J_mean']:.4f}, std {ap['phi_J_std']:.4f} "
-          f"over {len(ap['seeds'])} seeds (O'Hern: 0.84)")
-    print("unjam = fraction not verified jammed (jammed and converged); Jflag!conv = flagged "
-          "jammed but unconverged; z-ziso, Nc-iso (min N_c - d(N'-1) - 1), pressure over verified")
-    print(f"{'mode':>13} {'dphi':>7} {'unjam':>5} {'Jflag!conv':>10} {'conv':>5} {'iter':>7} {'itmax':>7} {'cpu s':>6} "
-          f"{'z-ziso':>7} {'Nc-iso':>6} {'pressure':>9} {'resid max':>9} reasons")
+    print(
+        f"phi_J (2D N={ap['n']}, bisection {ap['bisection_steps']} steps, resolution "
+        f"{ap['phi_J_resolution']:.1g}): mean {ap['phi_J_mean']:.4f}, std {ap['phi_J_std']:.4f} "
+        f"over {len(ap['seeds'])} seeds (O'Hern: 0.84)"
+    )
+    print(
+        "unjam = fraction not verified jammed (jammed and converged); Jflag!conv = flagged "
+        "jammed but unconverged; z-ziso, Nc-iso (min N_c - d(N'-1) - 1), pressure over verified"
+    )
+    print(
+        f"{'mode':>13} {'dphi':>7} {'unjam':>5} {'Jflag!conv':>10} {'conv':>5} {'iter':>7} {'itmax':>7} {'cpu s':>6} "
+        f"{'z-ziso':>7} {'Nc-iso':>6} {'pressure':>9} {'resid max':>9} reasons"
+    )
     for r in ap["rows"]:
         z = r["z_minus_ziso_mean"]
-        print(f"{r['mode']:>13} {r['dphi']:7.3f} {r['fraction_unjammed']:5.2f} "
-              f"{r.get('jammed_and_unconverged', 0):10d} "
-              f"{r['converged_fraction']:5.2f} {r['n_iter_mean']:7.0f} {r['n_iter_max']:7d} "
-              f"{r['cpu_s_mean']:6.2f} {(z if z is not None else float('nan')):7.3f} "
-              f"{str(r['isostatic_excess_min']):>6} {r['pressure_mean']:9.3g} "
-              f"{r['force_residual_max']:9.2g} {','.join(r['reasons'])}")
+        print(
+            f"{r['mode']:>13} {r['dphi']:7.3f} {r['fraction_unjammed']:5.2f} "
+            f"{r.get('jammed_and_unconverged', 0):10d} "
+            f"{r['converged_fraction']:5.2f} {r['n_iter_mean']:7.0f} {r['n_iter_max']:7d} "
+            f"{r['cpu_s_mean']:6.2f} {(z if z is not None else float('nan')):7.3f} "
+            f"{str(r['isostatic_excess_min']):>6} {r['pressure_mean']:9.3g} "
+            f"{r['force_residual_max']:9.2g} {','.join(r['reasons'])}"
+        )
     b = ap.get("budget")
     if b:
-        print(f"max_iter={b['max_iter']} at dphi={b['dphi']}: converged {b['converged_fraction']:.2f}, "
-              f"reasons {b['reasons']}, min residual {b['residual_min']:.2g} (reported, not silent)")
+        print(
+            f"max_iter={b['max_iter']} at dphi={b['dphi']}: converged {b['converged_fraction']:.2f}, "
+            f"reasons {b['reasons']}, min residual {b['residual_min']:.2g} (reported, not silent)"
+        )
     rs = res["response"]
-    print(f"\npoint force, 2D N={rs['n']} phi=0.88, relax CG ftol {rs['relax_ftol']:g}, F0/fbar = "
-          f"{rs['F0_over_fbar']:g}")
-    print(f"{'seed':>4} {'F/fbar':>7} {'broken':>6} {'made':>5} {'frac chg':>8} {'conv':>5} "
-          f"{'resid':>8} {'iter':>6} {'lin err':>8} {'cpu s':>6}")
+    print(
+        f"\npoint force, 2D N={rs['n']} phi=0.88, relax CG ftol {rs['relax_ftol']:g}, F0/fbar = "
+        f"{rs['F0_over_fbar']:g}"
+    )
+    print(
+        f"{'seed':>4} {'F/fbar':>7} {'broken':>6} {'made':>5} {'frac chg':>8} {'conv':>5} "
+        f"{'resid':>8} {'iter':>6} {'lin err':>8} {'cpu s':>6}"
+    )
     for r in rs["rows"]:
-        print(f"{r['seed']:4d} {r['F_over_fbar']:7.0e} {r['contacts_broken']:6d} {r['contacts_made']:5d} "
-              f"{r['fraction_changed']:8.4f} {str(r['converged']):>5} {r['force_residual']:8.1e} "
-              f"{r['n_iter']:6d} {r['linearity_error']:8.1e} {r['cpu_s']:6.2f}")
+        print(
+            f"{r['seed']:4d} {r['F_over_fbar']:7.0e} {r['contacts_broken']:6d} {r['contacts_made']:5d} "
+            f"{r['fraction_changed']:8.4f} {str(r['converged']):>5} {r['force_residual']:8.1e} "
+            f"{r['n_iter']:6d} {r['linearity_error']:8.1e} {r['cpu_s']:6.2f}"
+        )
     print("\nwhat fails | how it is detected | what is reported")
     for t in res["failure_table"]:
-        print(f"- {t['regime']}\n    fails:    {t['fails']}\n    detected: {t['detection']}"
-              f"\n    reported: {t['reports']}")
+        print(
+            f"- {t['regime']}\n    fails:    {t['fails']}\n    detected: {t['detection']}"
+            f"\n    reported: {t['reports']}"
+        )
 
 
 def main():
@@ -332,14 +459,22 @@ def main():
             res = json.load(fh)
         res["failure_table"] = failure_table(res["approach"], res["response"])
         report(res)
-        atomic_write_text(os.path.join(OUT, f"bench_stability{suf}.json"), json.dumps(res, indent=1))
+        atomic_write_text(
+            os.path.join(OUT, f"bench_stability{suf}.json"), json.dumps(res, indent=1)
+        )
         plot(res, os.path.join(OUT, f"bench_stability{suf}.png"))
         return
     t0 = _timer()
-    res = {"machine": {"platform": platform.platform(), "python": platform.python_version(),
-                       "cpus": os.cpu_count(), "loadavg": list(os.getloadavg()),
-                       "note": "shared, loaded 2-core box: compare CPU times and ratios"},
-           "quick": a.quick}
+    res = {
+        "machine": {
+            "platform": platform.platform(),
+            "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+            "loadavg": list(os.getloadavg()),
+            "note": "shared, loaded 2-core box: compare CPU times and ratios",
+        },
+        "quick": a.quick,
+    }
     res["approach"] = part_approach(a.quick)
     print(f"approach done {_since(t0)[0]:.0f}s", flush=True)
     res["response"] = part_response(a.quick)
@@ -350,8 +485,10 @@ def main():
     report(res)
     print(f"\ntotal: wall {wall:.0f} s, CPU {cpu:.0f} s")
     os.makedirs(OUT, exist_ok=True)
-    atomic_write_text(os.path.join(OUT, f"bench_stability{suf}.json"),
-                      json.dumps(res, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o)))
+    atomic_write_text(
+        os.path.join(OUT, f"bench_stability{suf}.json"),
+        json.dumps(res, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o)),
+    )
     plot(res, os.path.join(OUT, f"bench_stability{suf}.png"))
 
 

@@ -7,6 +7,7 @@
 ``benchmarks/results/demo.json`` (atomic write) and the README sentence between
 ``<!-- demo:begin -->`` and ``<!-- demo:end -->`` is regenerated from that file.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -15,9 +16,10 @@ import os
 import sys
 from pathlib import Path
 
+from readme_block import replace_block
+
 from vctg_sim.scene.report import fmt_value
 from vctg_theory.fileio import write_json
-from readme_block import replace_block
 
 HERE = Path(__file__).resolve().parent
 RESULT = HERE / "results" / "demo.json"
@@ -35,20 +37,33 @@ def condense(run_dir: Path, note: str) -> dict:
     sel = fit["fit"]["selected"]
     params = fit["fit"]["fits"][sel]["params"]
     ens = fit["ensemble"]
-    return {"scene": fit["scene"]["name"], "selected": sel, "n_packings": fit["n_packings"],
-            "protocol": fit["scene"]["correlation_protocol"],
-            "params": {k: {"value": v["value"], "stderr": v["stderr"]} for k, v in params.items() if v["vary"]},
-            "phi": ens["phi"]["mean"], "z_minus_ziso": ens["z_minus_ziso"]["mean"],
-            "wall_s": log["timings_s"]["total"], "timings_s": log["timings_s"],
-            "cpu_count": os.cpu_count(), "load_note": note}
+    return {
+        "scene": fit["scene"]["name"],
+        "selected": sel,
+        "n_packings": fit["n_packings"],
+        "protocol": fit["scene"]["correlation_protocol"],
+        "params": {
+            k: {"value": v["value"], "stderr": v["stderr"]} for k, v in params.items() if v["vary"]
+        },
+        "phi": ens["phi"]["mean"],
+        "z_minus_ziso": ens["z_minus_ziso"]["mean"],
+        "wall_s": log["timings_s"]["total"],
+        "timings_s": log["timings_s"],
+        "cpu_count": os.cpu_count(),
+        "load_note": note,
+    }
 
 
 def sentence(r: dict) -> str:
-    moduli = ", ".join(f"{k} = {fmt_value(p['value'], p['stderr'])}" for k, p in r["params"].items())
-    return (f"Measured ({r['load_note']}): {r['wall_s']:.0f} s wall; {r['n_packings']} packings at "
-            f"φ = {r['phi']:.4f}, z − z_iso = {r['z_minus_ziso']:.3f}; correlations protocol "
-            f"`{r['protocol']}`; selected class **{r['selected']}** ({moduli}). "
-            f"(From `benchmarks/results/demo.json`, written by `benchmarks/readme_demo.py`.)")
+    moduli = ", ".join(
+        f"{k} = {fmt_value(p['value'], p['stderr'])}" for k, p in r["params"].items()
+    )
+    return (
+        f"Measured ({r['load_note']}): {r['wall_s']:.0f} s wall; {r['n_packings']} packings at "
+        f"φ = {r['phi']:.4f}, z − z_iso = {r['z_minus_ziso']:.3f}; correlations protocol "
+        f"`{r['protocol']}`; selected class **{r['selected']}** ({moduli}). "
+        f"(From `benchmarks/results/demo.json`, written by `benchmarks/readme_demo.py`.)"
+    )
 
 
 def update_readme(text: str) -> None:

@@ -32,23 +32,23 @@ Scene folders are resumable (``--workdir/<scene>_<tag>/``); results go to
 ``K ∝ N`` (no 1/N in C(q)) with the finite-size slope of ``K N / P_G^2`` measured by
 ``bench_budget.py`` (``benchmarks/results/bench_budget.json``) quoted as the correction.
 """
+
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import json
-import math
 import os
 import platform
 import sys
 import time
 from pathlib import Path
 
-from vctg_theory.fileio import write_json
-from vctg_sim.scene.run import load_scene, run_scene
-
-from reproduce_paper import REF, SCENES, paper_row, resized, row_result
 import reproduce_analysis as ana
+from reproduce_paper import REF, SCENES, paper_row, resized, row_result
+
+from vctg_sim.scene.run import load_scene, run_scene
+from vctg_theory.fileio import write_json
 
 HERE = Path(__file__).resolve().parent
 
@@ -61,10 +61,15 @@ def row_with_force_balanced(scene, res, data_path, ref) -> dict:
     alt = [v for v in budget.get("variants", []) if v["source"] == "protocol"]
     if alt and "values" in alt[0]:
         v, s = alt[0]["values"], alt[0]["stat"]
-        r["force_balanced"] = {"label": alt[0]["label"], "K": {"value": v["K"], "stderr": s["K"]},
-                               "nu": {"value": v.get("nu"), "stderr": s.get("nu")}}
+        r["force_balanced"] = {
+            "label": alt[0]["label"],
+            "K": {"value": v["K"], "stderr": s["K"]},
+            "nu": {"value": v.get("nu"), "stderr": s.get("nu")},
+        }
     else:
-        r["force_balanced"] = {"error": alt[0].get("error", "no protocol variant") if alt else "no budget"}
+        r["force_balanced"] = {
+            "error": alt[0].get("error", "no protocol variant") if alt else "no budget"
+        }
     r["shortfall"] = res.get("shortfall")
     return r
 
@@ -80,11 +85,16 @@ def run_rows(scenes, table, args, tag, phi_match=None, progress=True) -> list:
         sc = dataclasses.replace(sc, systematics=("protocol",))
         state = "printed"
         if phi_match is not None:
-            sc = dataclasses.replace(sc, name=f"{sc.name}-matched", phi=phi_match[ref_key(ref)], A_G=None)
+            sc = dataclasses.replace(
+                sc, name=f"{sc.name}-matched", phi=phi_match[ref_key(ref)], A_G=None
+            )
             state = "matched"
         d = Path(args.workdir) / f"{sc.name}_{tag}"
-        print(f"[{state}] {sc.name}: N = {sc.n}, phi_nom = {sc.phi_nominal:.5f}, {sc.packings} packings "
-              f"-> {d}", flush=True)
+        print(
+            f"[{state}] {sc.name}: N = {sc.n}, phi_nom = {sc.phi_nominal:.5f}, {sc.packings} packings "
+            f"-> {d}",
+            flush=True,
+        )
         t = time.perf_counter()
         res = finished_run(sc, d)
         reused = res is not None
@@ -96,8 +106,21 @@ def run_rows(scenes, table, args, tag, phi_match=None, progress=True) -> list:
     return rows
 
 
-SAME_RUN_KEYS = ("name", "dim", "n", "phi", "A_G", "packings", "seed", "measure", "q_max", "classes",
-                 "systematics", "correlation_protocol", "leak")
+SAME_RUN_KEYS = (
+    "name",
+    "dim",
+    "n",
+    "phi",
+    "A_G",
+    "packings",
+    "seed",
+    "measure",
+    "q_max",
+    "classes",
+    "systematics",
+    "correlation_protocol",
+    "leak",
+)
 
 
 def finished_run(scene, d: Path):
@@ -111,7 +134,9 @@ def finished_run(scene, d: Path):
         return None
     old, new = res.get("scene", {}), json.loads(json.dumps(scene.to_dict()))
     same = all(old.get(k) == new.get(k) for k in SAME_RUN_KEYS) and all(
-        old.get("response", {}).get(k) == new.get("response", {}).get(k) for k in ("force", "max_centres"))
+        old.get("response", {}).get(k) == new.get("response", {}).get(k)
+        for k in ("force", "max_centres")
+    )
     return {**res, **log} if same and not res["fit"].get("error") else None
 
 
@@ -121,7 +146,9 @@ def ref_key(ref: dict) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="2D and 3D at N = 512, 4 packings, 2 centres")
+    ap.add_argument(
+        "--quick", action="store_true", help="2D and 3D at N = 512, 4 packings, 2 centres"
+    )
     ap.add_argument("--n2d", type=int, default=4096)
     ap.add_argument("--n3d", type=int, default=2048)
     ap.add_argument("--packings-2d", type=int, default=6)
@@ -133,9 +160,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(HERE / "results" / "reproduce"))
     ap.add_argument("--tag", default=None)
     ap.add_argument("--no-progress", action="store_true")
-    ap.add_argument("--match-from", default=None,
-                    help="reuse the matched phi_nom of an earlier result JSON (so that a rerun with more "
-                         "packings extends the same matched ensembles)")
+    ap.add_argument(
+        "--match-from",
+        default=None,
+        help="reuse the matched phi_nom of an earlier result JSON (so that a rerun with more "
+        "packings extends the same matched ensembles)",
+    )
     args = ap.parse_args(argv)
     if args.quick:
         args.n2d, args.n3d, args.packings_2d, args.packings_3d, args.centres = 512, 512, 4, 4, 2
@@ -150,26 +180,48 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    res = {"tag": tag, "argv": sys.argv[1:] if argv is None else list(argv), "reference": str(REF),
-           "config": {"n": {"2": args.n2d, "3": args.n3d}, "packings": {"2": args.packings_2d, "3": args.packings_3d},
-                      "centres": args.centres, "max_ratio_err": args.max_ratio_err,
-                      "matching": "z_minus_ziso", "match_law": "z - z_iso = a (phi_nom - phi_c)^(1/2)"},
-           "machine": {"platform": platform.platform(), "python": platform.python_version(),
-                       "cpus": os.cpu_count(), "loadavg_start": [round(x, 2) for x in os.getloadavg()]}}
+    res = {
+        "tag": tag,
+        "argv": sys.argv[1:] if argv is None else list(argv),
+        "reference": str(REF),
+        "config": {
+            "n": {"2": args.n2d, "3": args.n3d},
+            "packings": {"2": args.packings_2d, "3": args.packings_3d},
+            "centres": args.centres,
+            "max_ratio_err": args.max_ratio_err,
+            "matching": "z_minus_ziso",
+            "match_law": "z - z_iso = a (phi_nom - phi_c)^(1/2)",
+        },
+        "machine": {
+            "platform": platform.platform(),
+            "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+            "loadavg_start": [round(x, 2) for x in os.getloadavg()],
+        },
+    }
     progress = not args.no_progress
     printed = run_rows(scenes, table, args, tag, progress=progress)
     res["printed"] = printed
     res["matching"] = ana.match_states(printed)
-    phi_match = {k: m["phi_match"] for k, m in res["matching"]["rows"].items() if m.get("phi_match")}
+    phi_match = {
+        k: m["phi_match"] for k, m in res["matching"]["rows"].items() if m.get("phi_match")
+    }
     if args.match_from:
         try:
             frozen = json.loads(Path(args.match_from).read_text())["matching"]["rows"]
         except (OSError, ValueError, KeyError) as exc:
-            print(f"reproduce_matched: cannot read --match-from {args.match_from} ({exc})", file=sys.stderr)
+            print(
+                f"reproduce_matched: cannot read --match-from {args.match_from} ({exc})",
+                file=sys.stderr,
+            )
             return 2
         phi_match = {k: m["phi_match"] for k, m in frozen.items() if m.get("phi_match")}
         res["matching"]["frozen_from"] = {"file": str(args.match_from), "phi_match": phi_match}
-    todo = [s for s in scenes if ref_key(paper_row(resized(s, args.n2d if s.dim == 2 else args.n3d), table)) in phi_match]
+    todo = [
+        s
+        for s in scenes
+        if ref_key(paper_row(resized(s, args.n2d if s.dim == 2 else args.n3d), table)) in phi_match
+    ]
     res["matched"] = run_rows(todo, table, args, tag, phi_match=phi_match, progress=progress)
     ana.add_ratios(res, args.max_ratio_err)
     res["normalisation"] = ana.normalisation_tests(res)

@@ -4,6 +4,7 @@
 
 Same as ``vctg derive``; see :mod:`vctg_theory.derive_cli`.
 """
+
 import sys
 from pathlib import Path
 

@@ -8,6 +8,7 @@ Tiers: ``python -m pytest -q -m "not slow"`` is the quick tier; ``python -m pyte
 runs everything.  ``--update-golden`` (alias ``--update``) rewrites the golden kernel
 sources under ``tests/golden/`` instead of failing on a difference.
 """
+
 from __future__ import annotations
 
 import atexit
@@ -24,14 +25,14 @@ def _remove_orphaned_caches() -> None:
     name carries the session's pid; a dir whose process is gone is removed."""
     for d in Path(tempfile.gettempdir()).glob(CACHE_PREFIX + "*"):
         try:
-            pid = int(d.name[len(CACHE_PREFIX):].split("-")[0])
+            pid = int(d.name[len(CACHE_PREFIX) :].split("-")[0])
             os.kill(pid, 0)
         except ValueError:
-            continue               # not ours
+            continue  # not ours
         except ProcessLookupError:
             shutil.rmtree(d, ignore_errors=True)
         except PermissionError:
-            continue               # alive, another user's
+            continue  # alive, another user's
 
 
 def _session_cache_dir() -> Path:
@@ -61,15 +62,23 @@ import vctg_theory as vt  # noqa: E402
 
 
 def pytest_addoption(parser):
-    parser.addoption("--update-golden", "--update", action="store_true", dest="update_golden",
-                     help="rewrite tests/golden/ from the symbolic layer instead of diffing")
+    parser.addoption(
+        "--update-golden",
+        "--update",
+        action="store_true",
+        dest="update_golden",
+        help="rewrite tests/golden/ from the symbolic layer instead of diffing",
+    )
+
 
 ALL_CLASSES = [(d, name) for d in (2, 3) for name in vt.class_names(d)]
 # The 3D cubic closed forms cost 12-100 s of sympy (measured over PYTHONHASHSEED 0-5:
 # 17, 17, 19, 13, 98, 23 s CPU for C alone): the per-class tests run them in the slow tier.
 SLOW_CLASSES = {(3, "cubic")}
-CLASS_CASES = [pytest.param(d, name, marks=pytest.mark.slow) if (d, name) in SLOW_CLASSES else (d, name)
-               for d, name in ALL_CLASSES]
+CLASS_CASES = [
+    pytest.param(d, name, marks=pytest.mark.slow) if (d, name) in SLOW_CLASSES else (d, name)
+    for d, name in ALL_CLASSES
+]
 
 
 def random_values(m, rng, spread: float = 0.4) -> dict:
@@ -81,7 +90,11 @@ def random_values(m, rng, spread: float = 0.4) -> dict:
             if p in ("lam", "mu"):
                 v[p] = float(rng.uniform(0.3, 2.0))
             elif p.startswith("L") and len(p) == 3 and p[1:].isdigit():
-                v[p] = float(rng.uniform(2.0, 3.0)) if p[1] == p[2] else float(rng.uniform(-spread, spread))
+                v[p] = (
+                    float(rng.uniform(2.0, 3.0))
+                    if p[1] == p[2]
+                    else float(rng.uniform(-spread, spread))
+                )
             else:  # e.g. a rotation angle
                 v[p] = float(rng.uniform(0, 2 * np.pi))
         try:
@@ -114,6 +127,7 @@ def theory_fields_with_density(dim, grid, P, seed, n_points=200):
     (normal components 0.03 + noise), and ``q [nq, d]``."""
     from vctg_sim.observables.stress_correlation import fourier_sum
     from vctg_theory.sampler import StressFieldSampler
+
     smp = StressFieldSampler(vt.moduli("isotropic", dim), {"lam": 1.0, "mu": 0.5}, grid)
     qf = smp.q.reshape(-1, dim)
     qn = np.linalg.norm(qf, axis=1)
@@ -122,7 +136,9 @@ def theory_fields_with_density(dim, grid, P, seed, n_points=200):
     rng = np.random.default_rng(seed)
     R = np.array([smp.fourier(rng).reshape(-1, smp.n)[keep] for _ in range(P)])
     pos = rng.random((P, n_points, dim))
-    rho = np.array([fourier_sum(pos[p], np.ones((n_points, 1)), np.ones(dim), nv)[:, 0] for p in range(P)])
+    rho = np.array(
+        [fourier_sum(pos[p], np.ones((n_points, 1)), np.ones(dim), nv)[:, 0] for p in range(P)]
+    )
     sb = np.zeros((P, smp.n))
     sb[:, :dim] = 0.03
     sb += 0.005 * rng.normal(size=(P, smp.n))

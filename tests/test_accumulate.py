@@ -1,12 +1,13 @@
 """The running-mean accumulator base and the recorded-warnings log."""
+
 import warnings
 
 import numpy as np
 import pytest
 
 from vctg_sim.observables.accumulate import RunningMean
-from vctg_theory.warnlog import WarningLog
 from vctg_theory.stats import mean_sem
+from vctg_theory.warnlog import WarningLog
 
 
 class _Stack(RunningMean):
@@ -52,7 +53,7 @@ def test_warning_log_records_counts_and_merges():
         for _ in range(3):
             warnings.warn("digits lost", RuntimeWarning)
         warnings.warn("once")
-        np.log(np.zeros(1))                      # numpy's own RuntimeWarning
+        np.log(np.zeros(1))  # numpy's own RuntimeWarning
     assert log.lines[0] == "RuntimeWarning: digits lost (x3)"
     assert log.lines[1] == "UserWarning: once"
     assert any(line.startswith("RuntimeWarning: divide by zero") for line in log.lines)

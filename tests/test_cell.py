@@ -5,15 +5,21 @@ h = I reproduces the cube code bit for bit; a cell-vector remap h -> h M (M unim
 and a rigid rotation (x, h) -> (R x, R h) leave the physics invariant (energy, contacts)
 or covariant (stress R sigma R^T, fields R sigma(q) R^T at R q) to rounding.
 """
+
 import dataclasses
 
 import numpy as np
 import pytest
 
+from vctg_sim.observables.stress_correlation import (
+    RealSpaceCorrelation,
+    StressCorrelation,
+    gauss_residual,
+    q_lattice,
+)
 from vctg_sim.packing.cell import Cell, as_cell, simple_shear_cell
-from vctg_sim.observables.stress_correlation import RealSpaceCorrelation, StressCorrelation, gauss_residual, q_lattice
-from vctg_sim.packing.neighbors import find_pairs, find_pairs_in_cell
 from vctg_sim.packing.jammed import Packing, bidisperse_radii, jam, relax
+from vctg_sim.packing.neighbors import find_pairs, find_pairs_in_cell
 from vctg_sim.packing.pair_potential import SoftSpheres
 from vctg_theory.voigt import stress_to_voigt, voigt_to_stress
 
@@ -47,8 +53,10 @@ def sheared(request):
 def pair_of(request):
     """The same (dim, n, phi, seed) jammed in the default cube and in a sheared cell."""
     d = request.param
-    return (jam(d, N[d], phi=PHI[d], seed=4),
-            jam(d, N[d], phi=PHI[d], seed=4, cell=simple_shear_cell(d, 0.4)))
+    return (
+        jam(d, N[d], phi=PHI[d], seed=4),
+        jam(d, N[d], phi=PHI[d], seed=4, cell=simple_shear_cell(d, 0.4)),
+    )
 
 
 def evaluate(packing, positions, lo, cell):
@@ -148,7 +156,7 @@ def test_cell_pair_search_kdtree_equals_brute_force(dim):
     n = 900
     cell = triclinic(dim)
     radii = bidisperse_radii(dim, n, PHI[dim], cell.side)
-    x = cell.lab(rng.random((n, dim))) + rng.normal(size=(n, dim)) * 0.3    # unwrapped
+    x = cell.lab(rng.random((n, dim))) + rng.normal(size=(n, dim)) * 0.3  # unwrapped
     skin = 0.4 * radii.min()
     res = [find_pairs_in_cell(x, radii, skin, cell, m) for m in ("brute", "kdtree")]
     keys = [np.lexsort((i, j)) for i, j, _ in res]
@@ -158,7 +166,10 @@ def test_cell_pair_search_kdtree_equals_brute_force(dim):
     # identity cell: bit for bit the cube search, both methods
     xi = rng.random((n, dim))
     for m in ("brute", "kdtree"):
-        a, b = find_pairs(xi, radii, skin, 1.0, m), find_pairs_in_cell(xi, radii, skin, Cell(np.eye(dim)), m)
+        a, b = (
+            find_pairs(xi, radii, skin, 1.0, m),
+            find_pairs_in_cell(xi, radii, skin, Cell(np.eye(dim)), m),
+        )
         assert all(np.array_equal(u, v) for u, v in zip(a, b))
 
 
@@ -171,13 +182,19 @@ def test_identity_cell_reproduces_the_cube_bit_for_bit(dim, n):
     assert p0.jammed and p0.cell is None and np.array_equal(p1.cell, np.eye(dim))
     for k in ("positions", "positions_lo", "contacts", "contact_forces", "grain_stress", "rattler"):
         assert np.array_equal(getattr(p0, k), getattr(p1, k)), k
-    assert (p0.pressure, p0.energy, p0.n_iter, p0.force_residual) == \
-           (p1.pressure, p1.energy, p1.n_iter, p1.force_residual)
+    assert (p0.pressure, p0.energy, p0.n_iter, p0.force_residual) == (
+        p1.pressure,
+        p1.energy,
+        p1.n_iter,
+        p1.force_residual,
+    )
     s0 = StressCorrelation(4 * np.pi, dim).compute(p0)
     s1 = StressCorrelation(4 * np.pi, dim, box=p1.space).compute(p1)
     assert np.array_equal(s0.q, s1.q) and np.array_equal(s0.C, s1.C)
-    assert all(np.array_equal(a, b, equal_nan=True)
-               for a, b in zip(s0.angular_profile(), s1.angular_profile()))
+    assert all(
+        np.array_equal(a, b, equal_nan=True)
+        for a, b in zip(s0.angular_profile(), s1.angular_profile())
+    )
 
 
 def test_sheared_packing_is_force_balanced_at_the_minimiser_tolerance(sheared):
@@ -215,17 +232,21 @@ def test_energy_and_stress_are_continuous_across_a_cell_remap(sheared):
     p = sheared
     d = p.dim
     M = np.eye(d, dtype=int)
-    M[0, 1] = -1                           # c_1 -> c_1 - c_0 (a Lees-Edwards-like remap)
+    M[0, 1] = -1  # c_1 -> c_1 - c_0 (a Lees-Edwards-like remap)
     if d == 3:
         M[1, 2] = 1
     h2 = Cell(p.space.h @ M)
     x2, lo2 = h2.wrap_compensated(p.positions, p.positions_lo)
     moved = np.any(x2 != p.positions, axis=1)
-    assert moved.sum() > 10                # the new cell folds grains differently
+    assert moved.sum() > 10  # the new cell folds grains differently
     q = evaluate(p, x2, lo2, h2)
     assert np.isclose(q.energy, p.energy, rtol=1e-13)
-    assert np.allclose(q.grain_stress, p.grain_stress, rtol=0, atol=1e-13 * np.abs(p.grain_stress).max())
-    assert np.array_equal(q.contacts, p.contacts) and q.pressure == pytest.approx(p.pressure, rel=1e-13)
+    assert np.allclose(
+        q.grain_stress, p.grain_stress, rtol=0, atol=1e-13 * np.abs(p.grain_stress).max()
+    )
+    assert np.array_equal(q.contacts, p.contacts) and q.pressure == pytest.approx(
+        p.pressure, rel=1e-13
+    )
     # the Fourier lattice is the same set of q, relabelled n' = M^T n
     sa = StressCorrelation(4 * np.pi, d, box=p.space).compute(p)
     sb = StressCorrelation(4 * np.pi, d, box=q.space).compute(q)
@@ -233,7 +254,7 @@ def test_energy_and_stress_are_continuous_across_a_cell_remap(sheared):
     idx = np.array([key[tuple(M.T @ n)] for n in sa.n_vectors])
     assert idx.size == sb.n_vectors.shape[0]
     assert np.allclose(sb.q[idx], sa.q, rtol=0, atol=1e-12)
-    assert np.allclose(sb.C[idx], sa.C, rtol=0, atol=1e-13 * np.abs(sa.C).max())   # 8e-15 measured
+    assert np.allclose(sb.C[idx], sa.C, rtol=0, atol=1e-13 * np.abs(sa.C).max())  # 8e-15 measured
 
 
 def test_rigid_rotation_of_packing_and_cell_rotates_stress_and_fields(sheared):
@@ -245,17 +266,19 @@ def test_rigid_rotation_of_packing_and_cell_rotates_stress_and_fields(sheared):
     assert np.array_equal(q.contacts, p.contacts)
     assert np.isclose(q.energy, p.energy, rtol=1e-12)
     scale = np.abs(p.grain_stress).max()
-    assert np.allclose(q.grain_stress, R @ p.grain_stress @ R.T, rtol=0, atol=1e-13 * scale)  # 4e-14
+    assert np.allclose(
+        q.grain_stress, R @ p.grain_stress @ R.T, rtol=0, atol=1e-13 * scale
+    )  # 4e-14
     sa = StressCorrelation(4 * np.pi, d, box=p.space).compute(p)
     sb = StressCorrelation(4 * np.pi, d, box=q.space).compute(q)
     assert np.array_equal(sa.n_vectors, sb.n_vectors)
-    assert np.allclose(sb.q, sa.q @ R.T, rtol=0, atol=1e-12)           # q' = R q
+    assert np.allclose(sb.q, sa.q @ R.T, rtol=0, atol=1e-12)  # q' = R q
     Fa, Fb = voigt_to_stress(sa.last_field), voigt_to_stress(sb.last_field)
     fscale = np.abs(Fa).max()
-    assert np.allclose(Fb, R @ Fa @ R.T, rtol=0, atol=1e-12 * fscale)   # sigma'(Rq) = R sigma(q) R^T
+    assert np.allclose(Fb, R @ Fa @ R.T, rtol=0, atol=1e-12 * fscale)  # sigma'(Rq) = R sigma(q) R^T
     # C(q) = sigma(q) sigma(q)^H: rotation invariants (tr sigma tr sigma^*) agree at R q
     ta, tb = np.trace(Fa, axis1=1, axis2=2), np.trace(Fb, axis1=1, axis2=2)
-    assert np.allclose(np.abs(tb) ** 2, np.abs(ta) ** 2, rtol=1e-10, atol=1e-12 * fscale ** 2)
+    assert np.allclose(np.abs(tb) ** 2, np.abs(ta) ** 2, rtol=1e-10, atol=1e-12 * fscale**2)
 
 
 def test_accumulator_refuses_a_packing_from_another_cell(sheared):
@@ -276,7 +299,10 @@ def test_real_space_maps_in_a_cell_identity_total_and_rotation(sheared):
     d = p.dim
     cube = jam(d, 64, phi=PHI[d], seed=0)
     eye = dataclasses.replace(cube, cell=np.eye(d))
-    a, b = RealSpaceCorrelation(8, d).compute(cube), RealSpaceCorrelation(8, d, box=eye.space).compute(eye)
+    a, b = (
+        RealSpaceCorrelation(8, d).compute(cube),
+        RealSpaceCorrelation(8, d, box=eye.space).compute(eye),
+    )
     assert np.array_equal(a.map, b.map) and np.array_equal(a.last_field, b.last_field)
     sa = StressCorrelation(4 * np.pi, d).compute(cube)
     sb = StressCorrelation(4 * np.pi, d, box=eye.space).compute(eye)
@@ -284,7 +310,7 @@ def test_real_space_maps_in_a_cell_identity_total_and_rotation(sheared):
     assert np.array_equal(sa.real_space()[1], sb.real_space()[1])
     ng = 6
     rs = RealSpaceCorrelation(ng, d, box=p.space).compute(p)
-    total = rs.last_field.reshape(-1, rs.n).sum(axis=0) * p.space.volume / ng ** d
+    total = rs.last_field.reshape(-1, rs.n).sum(axis=0) * p.space.volume / ng**d
     live = ~p.rattler
     assert np.allclose(total, stress_to_voigt(p.grain_stress[live].sum(axis=0)), rtol=1e-13)
     R = rotation(d)
@@ -304,6 +330,7 @@ def test_hessian_moduli_in_a_sheared_cell_match_its_finite_differences():
     the Hessian-route tensors of a sheared packing equal its quasi-static differences."""
     from vctg_sim.mechanics.elastic_moduli import ElasticModuli
     from vctg_sim.mechanics.strained_cell import finite_difference_moduli
+
     p = jam(2, 64, phi=0.86, seed=1, cell=triclinic(2))
     assert p.jammed
     m = ElasticModuli().compute(p)
@@ -318,6 +345,7 @@ def test_point_force_response_in_a_cell_identity_and_remap_invariance():
     """h = I gives the cube's response bit for bit; the same sheared packing represented in
     the remapped cell h M gives the same response (disc, line, relaxation, maps)."""
     from vctg_sim.observables.point_force_response import PointForceResponse
+
     cube = jam(2, 256, phi=0.88, seed=6)
     kw = dict(F=0.05, max_centres=1, extent=0.25, n_grid=8)
     r0 = PointForceResponse(**kw).compute(cube)
@@ -325,7 +353,7 @@ def test_point_force_response_in_a_cell_identity_and_remap_invariance():
     assert np.array_equal(r0.map, r1.map) and np.array_equal(r0.angular()[1], r1.angular()[1])
     p = jam(2, 256, phi=0.88, seed=6, cell=simple_shear_cell(2, 0.3))
     assert p.jammed
-    h2 = Cell(p.space.h @ np.array([[1, -1], [0, 1]]))          # tilt 0.3 -> -0.7
+    h2 = Cell(p.space.h @ np.array([[1, -1], [0, 1]]))  # tilt 0.3 -> -0.7
     x2, lo2 = h2.wrap_compensated(p.positions, p.positions_lo)
     p2 = evaluate(p, x2, lo2, h2)
     # the nominal centre h (1/2, 1/2) depends on the cell representation: give it explicitly
@@ -361,6 +389,7 @@ def test_cell_packing_round_trips_through_its_file(sheared, tmp_path):
 
 def test_ensemble_in_a_cell_records_it_and_resumes(tmp_path):
     from vctg_sim.ensemble.jammed_ensemble import make_ensemble
+
     h = simple_shear_cell(2, 0.25).h
     kw = dict(phi=0.88, n_packings=2, base_seed=3, out_dir=tmp_path, progress=False, workers=1)
     r = make_ensemble(2, 64, cell=h, **kw)
@@ -380,8 +409,9 @@ def test_default_skin_is_capped_by_the_cell_bound_and_search_stays_exact():
     minimum-image bound, so it is capped there; every contact is still found (brute force
     over all 5^d images)."""
     from vctg_sim.packing.neighbors import NeighborList
+
     cell = simple_shear_cell(2, 0.5)
-    radii = np.full(12, 0.2)                   # 2 a = 0.4 < bound 0.447; skin 0.08 would not fit
+    radii = np.full(12, 0.2)  # 2 a = 0.4 < bound 0.447; skin 0.08 would not fit
     nl = NeighborList(radii, cell)
     assert 0 < nl.skin <= nl.max_skin < 0.2 * 2 * 0.2
     rng = np.random.default_rng(0)

@@ -3,6 +3,7 @@ refused before any file is written; workers that die with their parent; one run 
 output directory; no success reported for unjammed packings.
 
 The process tests start the real CLI (``python -m vctg_sim.cli``) and signal it."""
+
 from __future__ import annotations
 
 import json
@@ -17,10 +18,10 @@ from pathlib import Path
 import pytest
 
 from vctg_sim.cli import EXIT_INCOMPLETE, EXIT_USAGE, main
-from vctg_sim.storage.dirlock import LOCK_NAME, DirectoryBusy, DirectoryLock, check_output_dir
 from vctg_sim.ensemble.jammed_ensemble import MANIFEST_NAME, make_ensemble
 from vctg_sim.packing.jammed import PHI_J, ImplausibleInputWarning, check_jam_args, jam, relax
 from vctg_sim.scene.run import SceneError, parse_scene
+from vctg_sim.storage.dirlock import LOCK_NAME, DirectoryBusy, DirectoryLock, check_output_dir
 
 ROOT = Path(__file__).resolve().parents[1]
 JAM = ["jam", "--dim", "2", "--n", "64", "--packings", "2", "--workers", "1", "--quiet"]
@@ -68,15 +69,18 @@ def check_writable(d) -> bool:
 
 
 # --------------------------------------------------------------------------- exit-code table
-@pytest.mark.parametrize("extra,words", [
-    (["--phi", "2.0"], ["phi must be in (0, 1.5]"]),
-    (["--phi", "nan"], ["--phi", "finite"]),
-    (["--phi", "0.9", "--n", "3"], ["n = 3 is too few grains"]),
-    (["--phi", "0.9", "--method", "bogus"], ["--method", "bogus"]),
-    (["--phi", "0.9", "--seed", "-1"], ["--seed", "non-negative"]),
-    (["--phi", "0.9", "--A-G", "1e-3"], ["exactly one of --phi and --A-G"]),
-    (["--phi", "0.9", "--packings", "0"], ["--packings", "positive"]),
-])
+@pytest.mark.parametrize(
+    "extra,words",
+    [
+        (["--phi", "2.0"], ["phi must be in (0, 1.5]"]),
+        (["--phi", "nan"], ["--phi", "finite"]),
+        (["--phi", "0.9", "--n", "3"], ["n = 3 is too few grains"]),
+        (["--phi", "0.9", "--method", "bogus"], ["--method", "bogus"]),
+        (["--phi", "0.9", "--seed", "-1"], ["--seed", "non-negative"]),
+        (["--phi", "0.9", "--A-G", "1e-3"], ["exactly one of --phi and --A-G"]),
+        (["--phi", "0.9", "--packings", "0"], ["--packings", "positive"]),
+    ],
+)
 def test_jam_bad_arguments_one_line_nothing_written(tmp_path, capsys, extra, words):
     """Refused in the parent before a worker starts or a file is written (exit 2); the
     corrected command then works in the same folder."""
@@ -94,8 +98,11 @@ def test_jam_bad_arguments_one_line_nothing_written(tmp_path, capsys, extra, wor
 def test_unusable_out_is_one_line(tmp_path, capsys, cmd):
     afile = tmp_path / "afile"
     afile.write_text("x")
-    for out, word in ((afile, "is not a directory"), (afile / "sub", "is not a directory"),
-                      (_unwritable_dir(tmp_path) / "vctg-out", "not writable")):
+    for out, word in (
+        (afile, "is not a directory"),
+        (afile / "sub", "is not a directory"),
+        (_unwritable_dir(tmp_path) / "vctg-out", "not writable"),
+    ):
         rc, _, err = _cli(capsys, cmd + ["--out", str(out)])
         assert rc == EXIT_USAGE, (out, err)
         _one_error_line(err, "--out", word)
@@ -106,11 +113,14 @@ def test_derive_bad_arguments(tmp_path, capsys, monkeypatch):
 
     def no_derivation(*a, **k):
         raise AssertionError("derived before the arguments were checked")
+
     monkeypatch.setattr(derive_cli, "derive_text", no_derivation)
-    for args, words in ((["--write-kernel", str(tmp_path / "no" / "k.py")], ["--write-kernel", "does not exist"]),
-                        (["--write-kernel", str(tmp_path)], ["--write-kernel", "is a directory"]),
-                        (["--class", "bogus"], ["unknown symmetry class 'bogus'", "square"]),
-                        (["--dim", "3", "--class", "square"], ["cubic", "hexagonal"])):
+    for args, words in (
+        (["--write-kernel", str(tmp_path / "no" / "k.py")], ["--write-kernel", "does not exist"]),
+        (["--write-kernel", str(tmp_path)], ["--write-kernel", "is a directory"]),
+        (["--class", "bogus"], ["unknown symmetry class 'bogus'", "square"]),
+        (["--dim", "3", "--class", "square"], ["cubic", "hexagonal"]),
+    ):
         rc, out, err = _cli(capsys, ["derive"] + args)
         assert rc == EXIT_USAGE and out == ""
         _one_error_line(err, *words)
@@ -138,8 +148,22 @@ def test_debug_shows_the_traceback(tmp_path, capsys):
 # --------------------------------------------------------------------------- no false success
 @pytest.mark.parametrize("dim,phi", [(2, 0.2), (3, 0.3)])
 def test_jam_below_jamming_exits_nonzero_naming_phi_J(tmp_path, capsys, dim, phi):
-    args = ["jam", "--dim", str(dim), "--n", "64", "--packings", "1", "--workers", "1", "--quiet",
-            "--phi", str(phi), "--out", str(tmp_path / "o")]
+    args = [
+        "jam",
+        "--dim",
+        str(dim),
+        "--n",
+        "64",
+        "--packings",
+        "1",
+        "--workers",
+        "1",
+        "--quiet",
+        "--phi",
+        str(phi),
+        "--out",
+        str(tmp_path / "o"),
+    ]
     rc, text, err = _cli(capsys, args)
     assert rc == EXIT_INCOMPLETE
     assert "0 jammed" in text and "jammed=False" in text
@@ -161,12 +185,30 @@ def test_implausible_phi_warns_naming_phi(tmp_path, capsys):
     with pytest.warns(ImplausibleInputWarning, match=r"phi = 0.9 .*3D"):
         check_jam_args(3, 64, 0.9)
     import warnings
+
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_jam_args(2, 64, 0.9)              # the paper's regime: no warning
+        check_jam_args(2, 64, 0.9)  # the paper's regime: no warning
         check_jam_args(3, 64, 0.66)
-    rc, _, err = _cli(capsys, ["jam", "--dim", "2", "--n", "32", "--packings", "1", "--workers",
-                               "1", "--quiet", "--phi", "1.5", "--out", str(tmp_path / "o")])
+    rc, _, err = _cli(
+        capsys,
+        [
+            "jam",
+            "--dim",
+            "2",
+            "--n",
+            "32",
+            "--packings",
+            "1",
+            "--workers",
+            "1",
+            "--quiet",
+            "--phi",
+            "1.5",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+    )
     warn = [ln for ln in err.splitlines() if "warning" in ln]
     assert len(warn) == 1 and "phi = 1.5" in warn[0] and "Traceback" not in err
 
@@ -191,19 +233,22 @@ def test_lock_refuses_a_second_holder_and_releases(tmp_path):
         with pytest.raises(DirectoryBusy, match=rf"pid {os.getpid()}.*first"):
             DirectoryLock(tmp_path).acquire()
     assert not (tmp_path / LOCK_NAME).exists()
-    with DirectoryLock(tmp_path):               # free again
+    with DirectoryLock(tmp_path):  # free again
         pass
 
 
-_HOLD = ("import sys, time; from vctg_sim.storage.dirlock import DirectoryLock; "
-         "DirectoryLock(sys.argv[1], command='holder').acquire(); print('locked', flush=True); "
-         "time.sleep(60)")
+_HOLD = (
+    "import sys, time; from vctg_sim.storage.dirlock import DirectoryLock; "
+    "DirectoryLock(sys.argv[1], command='holder').acquire(); print('locked', flush=True); "
+    "time.sleep(60)"
+)
 
 
 def test_second_cli_run_refused_naming_the_holder_then_stale_lock_taken_over(tmp_path, capsys):
     out = tmp_path / "ens"
-    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(out)], stdout=subprocess.PIPE,
-                              text=True, cwd=ROOT)
+    holder = subprocess.Popen(
+        [sys.executable, "-c", _HOLD, str(out)], stdout=subprocess.PIPE, text=True, cwd=ROOT
+    )
     try:
         assert holder.stdout.readline().strip() == "locked"
         rc, _, err = _cli(capsys, JAM + ["--phi", "0.88", "--out", str(out)])
@@ -237,7 +282,7 @@ def _children(pid: int) -> list:
             stat = (d / "stat").read_text()
         except OSError:
             continue
-        fields = stat[stat.rindex(")") + 2:].split()
+        fields = stat[stat.rindex(")") + 2 :].split()
         if int(fields[1]) == pid:
             kids.append(int(d.name))
     return kids
@@ -248,20 +293,43 @@ def _alive(pid: int) -> bool:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
         return False
-    return stat[stat.rindex(")") + 2] != "Z"      # a zombie has exited
+    return stat[stat.rindex(")") + 2] != "Z"  # a zombie has exited
 
 
 def _start_jam(out: Path):
     """A real ``vctg jam`` long enough to be interrupted; returns it once both workers run."""
-    cmd = [sys.executable, "-m", "vctg_sim.cli", "jam", "--dim", "2", "--n", "4096", "--phi",
-           "0.9", "--packings", "8", "--workers", "2", "--quiet", "--out", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "vctg_sim.cli",
+        "jam",
+        "--dim",
+        "2",
+        "--n",
+        "4096",
+        "--phi",
+        "0.9",
+        "--packings",
+        "8",
+        "--workers",
+        "2",
+        "--quiet",
+        "--out",
+        str(out),
+    ]
     # As a terminal starts it: a background job of a non-interactive shell (CI scripts run
     # with '&') inherits SIGINT *ignored*, which exec keeps and Python then respects -- the
     # jam would rightly ignore the Ctrl-C.  A handled signal is reset to default on exec.
     old = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                cwd=ROOT, start_new_session=True)
+        proc = subprocess.Popen(
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=ROOT,
+            start_new_session=True,
+        )
     finally:
         signal.signal(signal.SIGINT, old)
     t = time.time()
@@ -295,14 +363,16 @@ def test_kill_9_leaves_no_orphaned_worker(tmp_path):
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     left = _gone_within(kids, 5.0)
-    for p in left:                                   # clean up before failing
+    for p in left:  # clean up before failing
         os.kill(p, signal.SIGKILL)
     assert left == [], f"workers {left} survived their parent's kill -9"
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
-@pytest.mark.parametrize("sig,status,group", [(signal.SIGTERM, 143, False), (signal.SIGINT, 130, True)])
+@pytest.mark.parametrize(
+    "sig,status,group", [(signal.SIGTERM, 143, False), (signal.SIGINT, 130, True)]
+)
 def test_sigterm_and_ctrl_c_one_line_exit_status_no_orphans(tmp_path, sig, status, group):
     """SIGTERM to the parent / Ctrl-C to the whole process group (as a terminal sends it):
     one line naming the saved packings and the resume, exit 128 + signal, no traceback from
@@ -331,11 +401,13 @@ def _unjam_first(monkeypatch, how_many):
     from dataclasses import replace
 
     from vctg_sim.scene import run as scene_mod
+
     real = scene_mod.load_ensemble
 
     def load(out_dir, **kw):
         for k, p in enumerate(real(out_dir, **kw)):
             yield replace(p, jammed=False) if k < how_many else p
+
     monkeypatch.setattr(scene_mod, "load_ensemble", load)
 
 
@@ -345,8 +417,12 @@ def test_scene_with_too_few_jammed_packings_fails_naming_phi_J(tmp_path, capsys,
     scene.write_text("dim = 2\nn = 64\nphi = 0.88\npackings = 2\nworkers = 1\n")
     rc, _, err = _cli(capsys, ["run", str(scene), "--out", str(tmp_path / "o")])
     assert rc == EXIT_INCOMPLETE
-    line = _one_error_line(err, "only 0 of the scene's 2 packings are jammed", "phi_J ~ 0.84",
-                           "need >= 2 jammed packings")
+    line = _one_error_line(
+        err,
+        "only 0 of the scene's 2 packings are jammed",
+        "phi_J ~ 0.84",
+        "need >= 2 jammed packings",
+    )
     assert "Traceback" not in line and not (tmp_path / "o" / "fit.json").exists()
 
 

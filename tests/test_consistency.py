@@ -1,13 +1,19 @@
 """The one-Lambda test (vctg_theory.fit.consistency): correlations and the point-force
 response of the same packings, one Lambda or two?  Its statistic, its bootstrap null
 distribution and its errors, on synthetic 3D data of known truth."""
+
 import numpy as np
 import pytest
 
-from vctg_theory import moduli
-from vctg_theory.fit import (ClassSpec, PointForceProtocol, one_lambda_test, synthetic_correlation_data,
-                             synthetic_response_data)
 import vctg_theory.fit.consistency as C
+from vctg_theory import moduli
+from vctg_theory.fit import (
+    ClassSpec,
+    PointForceProtocol,
+    one_lambda_test,
+    synthetic_correlation_data,
+    synthetic_response_data,
+)
 from vctg_theory.fit.consistency import wild_response
 from vctg_theory.fit.spec import iso_from_K_nu
 
@@ -19,11 +25,17 @@ def _data(nu_corr, nu_resp, seed=0, P=8):
     """Correlations of the isotropic class at nu_corr (8 fields, grid 8) and P per-packing
     responses at nu_resp with Gaussian noise of 3 % of the largest component."""
     lam, mu = iso_from_K_nu(1.0, nu_corr, 3)
-    corr = synthetic_correlation_data(moduli("isotropic", 3), {"lam": lam, "mu": mu}, 8, 8, q_max=Q_MAX, seed=seed)
+    corr = synthetic_correlation_data(
+        moduli("isotropic", 3), {"lam": lam, "mu": mu}, 8, 8, q_max=Q_MAX, seed=seed
+    )
     lam, mu = iso_from_K_nu(1.0, nu_resp, 3)
-    clean = synthetic_response_data(moduli("isotropic", 3), {"lam": lam, "mu": mu}, F=1.0, rel_noise=0.0, n_max=N_MAX)
+    clean = synthetic_response_data(
+        moduli("isotropic", 3), {"lam": lam, "mu": mu}, F=1.0, rel_noise=0.0, n_max=N_MAX
+    )
     rng = np.random.default_rng(seed + 100)
-    per = clean.value[None] + 0.03 * np.abs(clean.value).max() * rng.standard_normal((P,) + clean.value.shape)
+    per = clean.value[None] + 0.03 * np.abs(clean.value).max() * rng.standard_normal(
+        (P,) + clean.value.shape
+    )
     return corr, per, clean.protocol
 
 
@@ -33,11 +45,15 @@ def test_one_lambda_test_accepts_one_lambda_and_rejects_two():
     ones) on 1 df and the bootstrap p-value is not small; nu 0.4 vs 0.1: chi^2 p < 1e-4 and
     every bootstrap replicate under the joint fit lies below the statistic (p = 1 / (1 + B))."""
     corr, per, protocol = _data(0.3, 0.3)
-    ok = one_lambda_test(corr, per, protocol, "isotropic", q_max=Q_MAX, n_boot=4, seed=1, n_max=N_MAX)
+    ok = one_lambda_test(
+        corr, per, protocol, "isotropic", q_max=Q_MAX, n_boot=4, seed=1, n_max=N_MAX
+    )
     lrt = ok["consistency_lrt"]
     assert lrt["df"] == 1 and lrt["delta_deviance"] > -1e-6
     assert ok["bootstrap"]["p_value"] > 0.2 and len(ok["bootstrap"]["null"]) == 4
-    bad = one_lambda_test(*_data(0.4, 0.1)[:2], protocol, "isotropic", q_max=Q_MAX, n_boot=4, seed=1, n_max=N_MAX)
+    bad = one_lambda_test(
+        *_data(0.4, 0.1)[:2], protocol, "isotropic", q_max=Q_MAX, n_boot=4, seed=1, n_max=N_MAX
+    )
     assert bad["consistency_lrt"]["p_value"] < 1e-4
     assert bad["bootstrap"]["p_value"] == pytest.approx(1 / 5)
     assert max(bad["bootstrap"]["null"]) < bad["consistency_lrt"]["delta_deviance"]
@@ -47,8 +63,12 @@ def test_one_lambda_bootstrap_is_reproducible_and_its_replicates_keep_the_measur
     """The same seed gives the same null distribution; a wild replicate's per-packing spread
     is the measured one (|r_k| kept, signs drawn) and its mean is centred on the model."""
     corr, per, protocol = _data(0.3, 0.3, seed=2)
-    a = one_lambda_test(corr, per, protocol, "isotropic", q_max=Q_MAX, n_boot=2, seed=7, n_max=N_MAX)
-    b = one_lambda_test(corr, per, protocol, "isotropic", q_max=Q_MAX, n_boot=2, seed=7, n_max=N_MAX)
+    a = one_lambda_test(
+        corr, per, protocol, "isotropic", q_max=Q_MAX, n_boot=2, seed=7, n_max=N_MAX
+    )
+    b = one_lambda_test(
+        corr, per, protocol, "isotropic", q_max=Q_MAX, n_boot=2, seed=7, n_max=N_MAX
+    )
     assert a["bootstrap"]["null"] == b["bootstrap"]["null"]
     model = np.zeros(per.shape[1:])
     draws = np.array([wild_response(model, per, np.random.default_rng(s)) for s in range(400)])
@@ -81,11 +101,14 @@ def test_a_failing_bootstrap_replicate_is_counted_not_fatal(monkeypatch):
 
     def flaky(*args, **kwargs):
         calls["n"] += 1
-        if calls["n"] == 2:                       # the first replicate (call 1 is the real data)
+        if calls["n"] == 2:  # the first replicate (call 1 is the real data)
             raise C.FitError("class isotropic: the minimiser ended at an infeasible point")
         return real(*args, **kwargs)
+
     monkeypatch.setattr(C, "one_lambda_fits", flaky)
-    out = C.one_lambda_test(corr, per, protocol, "isotropic", q_max=Q_MAX, n_boot=2, seed=1, n_max=N_MAX)
+    out = C.one_lambda_test(
+        corr, per, protocol, "isotropic", q_max=Q_MAX, n_boot=2, seed=1, n_max=N_MAX
+    )
     b = out["bootstrap"]
     assert b["n_failed"] == 1 and "infeasible" in b["failures"][0]["error"] and len(b["null"]) == 1
     assert b["p_value"] in (0.5, 1.0)
@@ -96,6 +119,9 @@ def test_a_failing_bootstrap_replicate_is_counted_not_fatal(monkeypatch):
         if calls["n"] > 1:
             raise C.FitError("x")
         return real(*args, **kwargs)
+
     monkeypatch.setattr(C, "one_lambda_fits", real_then_failing)
     with pytest.raises(C.FitError, match="every one of the 2 bootstrap replicates failed"):
-        C.one_lambda_test(corr, per, protocol, "isotropic", q_max=Q_MAX, n_boot=2, seed=1, n_max=N_MAX)
+        C.one_lambda_test(
+            corr, per, protocol, "isotropic", q_max=Q_MAX, n_boot=2, seed=1, n_max=N_MAX
+        )

@@ -1,10 +1,19 @@
 """Fourier-space and real-space stress correlations (vctg_sim.observables.stress_correlation)."""
+
 import numpy as np
 import pytest
 
-from vctg_sim.observables.stress_correlation import (RealSpaceCorrelation, StressCorrelation, StressField,
-                                   coarse_grain, divergence, fourier_sum, fourier_sum_direct,
-                                   hammer, q_lattice)
+from vctg_sim.observables.stress_correlation import (
+    RealSpaceCorrelation,
+    StressCorrelation,
+    StressField,
+    coarse_grain,
+    divergence,
+    fourier_sum,
+    fourier_sum_direct,
+    hammer,
+    q_lattice,
+)
 
 
 def _random_field(dim, n, seed=0, box=1.0):
@@ -16,6 +25,7 @@ def _random_field(dim, n, seed=0, box=1.0):
 @pytest.fixture(scope="module")
 def packings2d():
     from vctg_sim.packing.jammed import jam
+
     ps = [jam(2, 512, phi=0.88, seed=s) for s in range(3)]
     assert all(p.converged for p in ps)
     return ps
@@ -24,13 +34,16 @@ def packings2d():
 @pytest.fixture(scope="module")
 def packings3d():
     from vctg_sim.packing.jammed import jam
+
     ps = [jam(3, 512, phi=0.69, seed=s) for s in range(2)]
     assert all(p.converged for p in ps)
     return ps
 
 
-@pytest.mark.parametrize("dim,q_max,box", [(2, 60.0, 1.0), (3, 30.0, 1.0), (2, 40.0, (1.0, 1.5)),
-                                           (3, 25.0, (1.0, 0.8, 1.2))])
+@pytest.mark.parametrize(
+    "dim,q_max,box",
+    [(2, 60.0, 1.0), (3, 30.0, 1.0), (2, 40.0, (1.0, 1.5)), (3, 25.0, (1.0, 0.8, 1.2))],
+)
 def test_fast_estimator_equals_direct_sum(dim, q_max, box):
     L = np.broadcast_to(np.asarray(box, float), (dim,))
     f = _random_field(dim, 300, seed=dim)
@@ -43,9 +56,17 @@ def test_fast_estimator_equals_direct_sum(dim, q_max, box):
     assert np.max(np.abs(fast - direct)) <= 1e-10 * np.max(np.abs(direct))
     # complex weights take the full-cube path
     w = f.stresses + 1j * f.stresses[::-1]
-    assert np.max(np.abs(fourier_sum(r, w, L, nv) - fourier_sum_direct(r, w, q))) <= 1e-10 * np.abs(w).sum()
+    assert (
+        np.max(np.abs(fourier_sum(r, w, L, nv) - fourier_sum_direct(r, w, q)))
+        <= 1e-10 * np.abs(w).sum()
+    )
     # small chunks give the same answer
-    assert np.allclose(fourier_sum(r, f.stresses, L, nv, max_bytes=1e4), fast, rtol=0, atol=1e-10 * np.abs(fast).max())
+    assert np.allclose(
+        fourier_sum(r, f.stresses, L, nv, max_bytes=1e4),
+        fast,
+        rtol=0,
+        atol=1e-10 * np.abs(fast).max(),
+    )
 
 
 def test_q_lattice_symmetric_and_complete():
@@ -80,7 +101,7 @@ def test_C_hermitian_psd_and_accumulator_equals_stacked_mean(dim):
     assert np.allclose(C[minus], np.conj(C), atol=1e-10 * np.abs(C).max())
     # the pressure correlation is the trace block / d^2
     PP, _ = sc.pressure_correlation()
-    assert np.allclose(PP, C[:, :dim, :dim].sum((1, 2)).real / dim ** 2, rtol=1e-10)
+    assert np.allclose(PP, C[:, :dim, :dim].sum((1, 2)).real / dim**2, rtol=1e-10)
     # reset
     sc.compute(fields[0], reset=True)
     assert sc.n_packings == 1 and np.all(np.isnan(sc.C_err.real))
@@ -119,12 +140,16 @@ def test_gauss_law_transversality(packings2d, packings3d):
         a = np.mean([p.radii.mean() for p in ps])
         ratios = {}
         for sub in (False, True):
-            sc = StressCorrelation(2 * np.pi * 1.0001, dim, protocol="paper" if sub else "force_balanced")
+            sc = StressCorrelation(
+                2 * np.pi * 1.0001, dim, protocol="paper" if sub else "force_balanced"
+            )
             for p in ps:
                 sc.compute(p)
             qn = np.linalg.norm(sc.q, axis=1)
             D = divergence(sc.q, sc.C).reshape(len(qn), -1)
-            ratios[sub] = np.max(np.linalg.norm(D, axis=1) / (qn * np.linalg.norm(sc.C.reshape(len(qn), -1), axis=1)))
+            ratios[sub] = np.max(
+                np.linalg.norm(D, axis=1) / (qn * np.linalg.norm(sc.C.reshape(len(qn), -1), axis=1))
+            )
         bound = (2 * np.pi * a) ** 2
         assert ratios[False] < bound, (dim, ratios, bound)
         assert ratios[True] > 3 * ratios[False], (dim, ratios)
@@ -155,20 +180,24 @@ def test_real_space_parseval_and_inverse():
         maps.append(dg)
         c0 = n_grid // 2
         if rs.n_packings == 1:  # first packing: G(0) = mean_x df_a df_b (Parseval)
-            assert np.allclose(rs.map[c0, c0], np.einsum("xya,xyb->ab", dg, dg) / n_grid ** 2)
+            assert np.allclose(rs.map[c0, c0], np.einsum("xya,xyb->ab", dg, dg) / n_grid**2)
             # explicit circular correlation at a shift
             sh = np.roll(dg, (2, -3), axis=(0, 1))  # df(x - r) with r = (2, -3)
-            assert np.allclose(rs.map[c0 + 2, c0 - 3], np.einsum("xya,xyb->ab", dg, sh) / n_grid ** 2)
+            assert np.allclose(rs.map[c0 + 2, c0 - 3], np.einsum("xya,xyb->ab", dg, sh) / n_grid**2)
     # coarse grain conserves the total force moment
     f = fields[0]
-    assert np.allclose(coarse_grain(f.positions, f.stresses, 1.0, n_grid).sum((0, 1)) / n_grid ** 2,
-                       f.stresses.sum(0))
+    assert np.allclose(
+        coarse_grain(f.positions, f.stresses, 1.0, n_grid).sum((0, 1)) / n_grid**2,
+        f.stresses.sum(0),
+    )
     # inverse lattice transform: C(r) sums back to C(q) (discrete Parseval on the grid)
     sc = StressCorrelation(2 * np.pi * 5, dim)
     for f in fields:
         sc.compute(f)
     coords, Cr = sc.real_space(32)
-    assert np.allclose(Cr.sum((0, 1)) * (1 / 32) ** 2, 0.0, atol=1e-9 * np.abs(Cr).max())  # no q = 0
+    assert np.allclose(
+        Cr.sum((0, 1)) * (1 / 32) ** 2, 0.0, atol=1e-9 * np.abs(Cr).max()
+    )  # no q = 0
     back = np.fft.ifftn(np.fft.ifftshift(Cr, axes=(0, 1)), axes=(0, 1))
     idx = tuple((sc.n_vectors % 32).T)
     assert np.allclose(back[idx], sc.C, atol=1e-9 * np.abs(sc.C).max())
@@ -178,9 +207,9 @@ def test_real_space_parseval_and_inverse():
 def test_hammer_projection():
     hx, hy = hammer(np.pi / 2, 0.0)
     assert np.isclose(hx, 0) and np.isclose(hy, 0)
-    hx, hy = hammer(np.pi, 0.0)               # alpha = pi/2
+    hx, hy = hammer(np.pi, 0.0)  # alpha = pi/2
     assert np.isclose(hx, 0) and np.isclose(hy, np.sqrt(2))
-    hx, hy = hammer(np.pi / 2, np.pi)         # equator edge: H_x = 2 sqrt 2
+    hx, hy = hammer(np.pi / 2, np.pi)  # equator edge: H_x = 2 sqrt 2
     assert np.isclose(hx, 2 * np.sqrt(2)) and np.isclose(hy, 0)
 
 
@@ -188,7 +217,7 @@ def test_bad_input_errors():
     with pytest.raises(ValueError, match="q_max"):
         StressCorrelation(0.0, 2)
     with pytest.raises(ValueError, match="q_max"):
-        StressCorrelation(1.0, 2)             # below 2 pi / L
+        StressCorrelation(1.0, 2)  # below 2 pi / L
     with pytest.raises(ValueError, match="dim"):
         StressCorrelation(10.0, 4)
     sc = StressCorrelation(10.0, 2)
@@ -213,19 +242,24 @@ def test_paper_protocol_leak_is_what_the_mean_subtraction_adds(dim):
     """C(paper) - C_leak equals C(force_balanced) of the same grains, per packing and in the
     mean (the leak is measured from the same fields, density and mean stresses)."""
     from vctg_sim.observables.stress_correlation import mean_subtraction_leak
+
     fields = [_random_field(dim, 150, seed=s) for s in range(4)]
     fb = StressCorrelation(18.0, dim)
     pa = StressCorrelation(18.0, dim, protocol="paper")
     for f in fields:
         fb.compute(f)
         pa.compute(f)
-        one = mean_subtraction_leak(pa.last_field[None], pa.last_density[None], pa.last_mean_stress[None])[0]
+        one = mean_subtraction_leak(
+            pa.last_field[None], pa.last_density[None], pa.last_mean_stress[None]
+        )[0]
         R, F = fb.last_field, pa.last_field
         direct = F[:, :, None] * np.conj(F[:, None, :]) - R[:, :, None] * np.conj(R[:, None, :])
         assert np.abs(one - direct).max() <= 1e-10 * np.abs(direct).max()
-        assert np.allclose(one, np.conj(np.swapaxes(one, -1, -2)), rtol=0, atol=1e-12 * np.abs(one).max())
+        assert np.allclose(
+            one, np.conj(np.swapaxes(one, -1, -2)), rtol=0, atol=1e-12 * np.abs(one).max()
+        )
     scale = np.abs(fb.C).max()
-    assert fb.C_leak is None and np.abs(pa.C_leak).max() > 0.1 * scale     # the leak is not small
+    assert fb.C_leak is None and np.abs(pa.C_leak).max() > 0.1 * scale  # the leak is not small
     assert np.abs(pa.C - pa.C_leak - fb.C).max() <= 1e-10 * scale
     with pytest.raises(ValueError, match="protocol must be one of"):
         StressCorrelation(18.0, dim, protocol="mean_subtracted")
@@ -238,10 +272,15 @@ def test_gauss_residual_zero_for_divergence_free_fields_small_for_packings(dim):
     from vctg_sim.observables.stress_correlation import gauss_residual
     from vctg_sim.packing.jammed import jam
     from vctg_theory.stable import divergence_operator
+
     rng = np.random.default_rng(dim)
     q = rng.normal(size=(20, dim)) * 10
-    null = np.array([np.linalg.svd(T)[2][dim:].T for T in divergence_operator(q)])   # [nq, n, n-d]
-    F = np.einsum("qak,qk->qa", null, rng.normal(size=(20, null.shape[2])) + 1j * rng.normal(size=(20, null.shape[2])))
+    null = np.array([np.linalg.svd(T)[2][dim:].T for T in divergence_operator(q)])  # [nq, n, n-d]
+    F = np.einsum(
+        "qak,qk->qa",
+        null,
+        rng.normal(size=(20, null.shape[2])) + 1j * rng.normal(size=(20, null.shape[2])),
+    )
     assert gauss_residual(q, F).max() < 1e-14
     p = jam(dim, 256 if dim == 2 else 216, phi=0.88 if dim == 2 else 0.69, seed=1)
     assert p.converged

@@ -1,17 +1,17 @@
 """Correlators: Airy / Morera / Maxwell / gauge-free equivalence, Gauss's law, the paper's
 K_2D, K_3D relations, positivity and rank."""
+
 import numpy as np
 import pytest
 import sympy as sp
+from conftest import CLASS_CASES, generic_q, random_values
 
 import vctg_theory as vt
-from vctg_theory.correlators import pressure_correlation, projector_route, psi_route
+from vctg_theory.correlators import projector_route, psi_route
 from vctg_theory.greens import vacuum_compliance
 from vctg_theory.kernels import symbolic_correlator
 from vctg_theory.potentials import potential_map, q_symbols
 from vctg_theory.voigt import R_weights, divergence_matrix
-
-from conftest import CLASS_CASES, generic_q, random_values
 
 
 def _zero(M):
@@ -21,8 +21,11 @@ def _zero(M):
 @pytest.fixture(scope="module")
 def cubic_routes():
     m = vt.moduli("cubic", 3)
-    return m, {"projector": projector_route(m.compliance, 3), "morera": psi_route(m, "morera"),
-               "maxwell": psi_route(m, "maxwell")}
+    return m, {
+        "projector": projector_route(m.compliance, 3),
+        "morera": psi_route(m, "morera"),
+        "maxwell": psi_route(m, "maxwell"),
+    }
 
 
 @pytest.mark.slow
@@ -110,8 +113,8 @@ def test_psd_and_rank(dim, name, rng):
         ev = np.linalg.eigvalsh(C)
         top = ev[:, -1:]
         assert np.all(ev >= -1e-12 * top)
-        assert np.all(ev[:, :dim] <= 1e-12 * top)          # d zero modes
-        assert np.all(ev[:, dim:] > 1e-6 * top)            # n - d positive
+        assert np.all(ev[:, :dim] <= 1e-12 * top)  # d zero modes
+        assert np.all(ev[:, dim:] > 1e-6 * top)  # n - d positive
         assert np.allclose(K(3.7 * q, **v), C, rtol=1e-12, atol=1e-14 * np.abs(C).max())
 
 
@@ -156,7 +159,7 @@ def test_3d_depends_on_lam_and_mu_separately():
     l1, u1, u2 = 1.0, 1.0, 0.8
     # solve K3(l2, u2) = K3(l1, u1) for l2: 4u(3l+2u) = 9K(l+2u)
     K = K3(l1, u1)
-    l2 = (18 * K * u2 - 8 * u2 ** 2) / (12 * u2 - 9 * K)
+    l2 = (18 * K * u2 - 8 * u2**2) / (12 * u2 - 9 * K)
     assert l2 > 0 and abs(K3(l2, u2) - K) < 1e-14
     q = np.array([[0.3, 0.5, 0.8], [1.0, 0.2, -0.4]])
     C = vt.correlator(m)
@@ -169,7 +172,7 @@ def test_3d_depends_on_lam_and_mu_separately():
     K2 = lambda l, u: u * (l + u) / (l + 2 * u)
     Kt = K2(1.0, 1.0)
     u2 = 0.9
-    l2 = (Kt * 2 * u2 - u2 ** 2) / (u2 - Kt)  # u(l+u) = K(l+2u)
+    l2 = (Kt * 2 * u2 - u2**2) / (u2 - Kt)  # u(l+u) = K(l+2u)
     q2 = np.array([[0.3, 0.5], [1.0, -0.2]])
     C2d = vt.correlator(m2)
     assert np.allclose(C2d(q2, lam=1.0, mu=1.0), C2d(q2, lam=l2, mu=u2), rtol=1e-12, atol=1e-15)

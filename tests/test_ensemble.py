@@ -1,12 +1,19 @@
 """Resumable, executor-agnostic ensembles (vctg_sim.ensemble.jammed_ensemble) and the ``vctg jam`` CLI."""
+
 import concurrent.futures as cf
 import json
 
 import numpy as np
 import pytest
 
-from vctg_sim.ensemble.jammed_ensemble import (MANIFEST_NAME, TIMINGS_NAME, load_ensemble, make_ensemble,
-                               packing_path, packing_seed)
+from vctg_sim.ensemble.jammed_ensemble import (
+    MANIFEST_NAME,
+    TIMINGS_NAME,
+    load_ensemble,
+    make_ensemble,
+    packing_path,
+    packing_seed,
+)
 from vctg_sim.packing.jammed import Packing
 
 PARAMS = dict(dim=2, n=128, phi=0.88, base_seed=3, ftol=1e-12)
@@ -35,7 +42,7 @@ def reference(tmp_path_factory):
 
 def test_seeds_deterministic_and_distinct():
     s = [packing_seed(0, k) for k in range(100)]
-    assert len(set(s)) == 100 and all(0 <= x < 2 ** 63 for x in s)
+    assert len(set(s)) == 100 and all(0 <= x < 2**63 for x in s)
     assert s == [packing_seed(0, k) for k in range(100)]
     ss = np.random.SeedSequence(0).spawn(3)[2]
     assert packing_seed(0, 2) == int(ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
@@ -58,8 +65,9 @@ def test_resume_bit_identical_no_duplicates(reference, tmp_path):
     assert r2.skipped == [0, 1] and r2.computed == [2, 3]
     assert [w for w in r2.warnings if "unreadable" in w and "packing_00002" in w]
     assert all(isinstance(r2.summaries[k]["warnings"], list) for k in r2.computed)
-    assert _files(tmp_path) == ([MANIFEST_NAME] + [f"packing_{k:05d}.npz" for k in range(K)]
-                                + [TIMINGS_NAME])
+    assert _files(tmp_path) == (
+        [MANIFEST_NAME] + [f"packing_{k:05d}.npz" for k in range(K)] + [TIMINGS_NAME]
+    )
     for p, q in zip(load_ensemble(tmp_path, strict=True), ref):
         _same(p, q)
     assert json.loads((tmp_path / MANIFEST_NAME).read_text())["n_packings"] == K
@@ -89,26 +97,28 @@ def test_bad_arguments(tmp_path):
     assert not (tmp_path / MANIFEST_NAME).exists()
 
 
-@pytest.mark.parametrize("kw,word", [
-    (dict(method="newton"), "method"),
-    (dict(ftol=0.0), "ftol"),
-    (dict(ftol=float("nan")), "ftol"),
-    (dict(max_iter=0), "max_iter"),
-    (dict(max_iter=2.5), "max_iter"),
-    (dict(skin=-0.01), "skin"),
-    (dict(base_seed=-1), "base_seed"),
-    (dict(base_seed=1.5), "base_seed"),
-    (dict(workers=0), "workers"),
-    (dict(n=1), "n must"),
-    (dict(phi=2.0), "phi"),
-    (dict(phi=None, A_G=-1e-3), "A_G"),
-    (dict(executor="pool"), "executor"),
-])
+@pytest.mark.parametrize(
+    "kw,word",
+    [
+        (dict(method="newton"), "method"),
+        (dict(ftol=0.0), "ftol"),
+        (dict(ftol=float("nan")), "ftol"),
+        (dict(max_iter=0), "max_iter"),
+        (dict(max_iter=2.5), "max_iter"),
+        (dict(skin=-0.01), "skin"),
+        (dict(base_seed=-1), "base_seed"),
+        (dict(base_seed=1.5), "base_seed"),
+        (dict(workers=0), "workers"),
+        (dict(n=1), "n must"),
+        (dict(phi=2.0), "phi"),
+        (dict(phi=None, A_G=-1e-3), "A_G"),
+        (dict(executor="pool"), "executor"),
+    ],
+)
 def test_bad_value_writes_nothing_and_corrected_rerun_works(kw, word, tmp_path):
     """Every argument is checked before the manifest is written: a bad value leaves the
     folder empty, so the corrected call into the same folder is not refused."""
-    args = dict(dim=2, n=32, phi=0.88, n_packings=1, out_dir=tmp_path, progress=False,
-                workers=1)
+    args = dict(dim=2, n=32, phi=0.88, n_packings=1, out_dir=tmp_path, progress=False, workers=1)
     with pytest.raises(ValueError, match=word):
         make_ensemble(**{**args, **kw})
     assert list(tmp_path.iterdir()) == []
@@ -119,11 +129,11 @@ def test_bad_value_writes_nothing_and_corrected_rerun_works(kw, word, tmp_path):
 
 def test_typo_is_a_type_error_and_leaves_no_manifest(tmp_path):
     with pytest.raises(TypeError, match="metod"):
-        make_ensemble(2, 32, phi=0.88, n_packings=1, out_dir=tmp_path, progress=False,
-                      metod="cg")
+        make_ensemble(2, 32, phi=0.88, n_packings=1, out_dir=tmp_path, progress=False, metod="cg")
     assert not (tmp_path / MANIFEST_NAME).exists()
-    res = make_ensemble(2, 32, phi=0.88, n_packings=1, out_dir=tmp_path, progress=False,
-                        workers=1, method="cg")
+    res = make_ensemble(
+        2, 32, phi=0.88, n_packings=1, out_dir=tmp_path, progress=False, workers=1, method="cg"
+    )
     assert res.computed == [0] and Packing.load(res.paths[0]).method == "cg"
 
 
@@ -131,6 +141,7 @@ def test_files_get_the_umask_mode(tmp_path):
     """manifest and packings are readable by others (0644 under umask 022), not mkstemp's
     private 0600."""
     import os
+
     old = os.umask(0o022)
     try:
         make_ensemble(n_packings=1, out_dir=tmp_path, progress=False, workers=1, **PARAMS)
@@ -173,11 +184,15 @@ def test_any_executor_thread_pool(reference, tmp_path):
 def test_dask_local_cluster_same_packings(reference, tmp_path):
     distributed = pytest.importorskip("distributed")
     _, ref = reference
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
-        res = make_ensemble(n_packings=K, out_dir=tmp_path, executor=client.get_executor(),
-                            progress=False, **PARAMS)
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        res = make_ensemble(
+            n_packings=K, out_dir=tmp_path, executor=client.get_executor(), progress=False, **PARAMS
+        )
     assert res.computed == list(range(K))
     for p, q in zip(load_ensemble(tmp_path, strict=True), ref):
         _same(p, q)
@@ -185,9 +200,28 @@ def test_dask_local_cluster_same_packings(reference, tmp_path):
 
 def test_cli_jam_smoke(tmp_path, capsys):
     from vctg_sim.cli import main
+
     out = tmp_path / "ens"
-    rc = main(["jam", "--dim", "2", "--n", "64", "--phi", "0.88", "--packings", "2", "--seed", "0",
-               "--out", str(out), "--workers", "2", "--quiet"])
+    rc = main(
+        [
+            "jam",
+            "--dim",
+            "2",
+            "--n",
+            "64",
+            "--phi",
+            "0.88",
+            "--packings",
+            "2",
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+            "--quiet",
+        ]
+    )
     assert rc == 0
     assert _files(out) == [MANIFEST_NAME, "packing_00000.npz", "packing_00001.npz", TIMINGS_NAME]
     text = capsys.readouterr().out
@@ -196,9 +230,43 @@ def test_cli_jam_smoke(tmp_path, capsys):
     assert [p.seed for p in ps] == [packing_seed(0, 0), packing_seed(0, 1)]
     assert all(p.positions.shape == (64, 2) for p in ps)
     # resume with the same command: nothing new; a different phi is refused with exit 2
-    assert main(["jam", "--dim", "2", "--n", "64", "--phi", "0.88", "--packings", "2",
-                 "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "jam",
+                "--dim",
+                "2",
+                "--n",
+                "64",
+                "--phi",
+                "0.88",
+                "--packings",
+                "2",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert "0 new" in capsys.readouterr().out
-    assert main(["jam", "--dim", "2", "--n", "64", "--phi", "0.9", "--packings", "2",
-                 "--out", str(out), "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "jam",
+                "--dim",
+                "2",
+                "--n",
+                "64",
+                "--phi",
+                "0.9",
+                "--packings",
+                "2",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     assert "different parameters" in capsys.readouterr().err

@@ -1,4 +1,5 @@
 """The batched FIRE loop and the contact subset change no bit of a packing."""
+
 from __future__ import annotations
 
 import inspect
@@ -7,13 +8,14 @@ import numpy as np
 import pytest
 
 from vctg_sim.packing.fire_many import BatchForces, fire_many
-from vctg_sim.packing.minimize import fire
 from vctg_sim.packing.jammed import bidisperse_radii, jam, jam_many
+from vctg_sim.packing.minimize import fire
 from vctg_sim.packing.pair_potential import SoftSpheres
 
 
-@pytest.mark.parametrize("dim,n,phi,seeds", [(2, 128, 0.88, [0, 1, 2]), (3, 128, 0.70, [3, 4]),
-                                             (2, 64, 0.80, [0, 1, 5])])
+@pytest.mark.parametrize(
+    "dim,n,phi,seeds", [(2, 128, 0.88, [0, 1, 2]), (3, 128, 0.70, [3, 4]), (2, 64, 0.80, [0, 1, 5])]
+)
 def test_jam_many_equals_one_at_a_time(dim, n, phi, seeds):
     # a loop that steps every packing with its own FIRE state must give the packings of
     # separate runs bit for bit (positions, compensated low parts, iteration counts)
@@ -55,13 +57,13 @@ def test_batch_forces_equal_single_forces_and_reference():
     for n in (50, 80):
         radii = bidisperse_radii(3, n, 0.75)
         models.append(SoftSpheres(radii))
-        xs.append(rng.random((n, 3)) + rng.integers(-2, 3, size=(n, 3)))   # unwrapped
+        xs.append(rng.random((n, 3)) + rng.integers(-2, 3, size=(n, 3)))  # unwrapped
     X = np.concatenate(xs)
     F = BatchForces(models).forces(X)
     o = [0, 50, 130]
     for p, (radii_model, x) in enumerate(zip(models, xs)):
         ref = SoftSpheres(radii_model.radii, contact_skin=0.0).forces(x)
-        assert np.array_equal(F[o[p]:o[p + 1]], ref)
+        assert np.array_equal(F[o[p] : o[p + 1]], ref)
 
 
 def test_contact_subset_changes_no_bit_of_the_forces():
@@ -73,7 +75,7 @@ def test_contact_subset_changes_no_bit_of_the_forces():
     for _ in range(30):
         f1, f2 = full.forces(x), sub.forces(x)
         assert np.array_equal(f1, f2)
-        assert sub.pairs[0].size < sub.nl.i.size      # a strict subset of its Verlet list
+        assert sub.pairs[0].size < sub.nl.i.size  # a strict subset of its Verlet list
         x = x + rng.normal(scale=1e-2 * radii.min(), size=x.shape)
     assert sub.n_subset_builds > 1
 
@@ -82,11 +84,12 @@ def test_pair_set_gather_and_scatter_are_the_pairwise_loops():
     # G x = x[I] - x[J] and S f = sum_p +-f_p in pair order: the sparse forms must be the
     # plain gathers and the plain accumulation bit for bit
     from vctg_sim.packing.pair_potential import flat_separations
+
     rng = np.random.default_rng(4)
     for dim, n, phi in ((2, 300, 0.9), (3, 200, 0.7)):
         radii = bidisperse_radii(dim, n, phi)
         model = SoftSpheres(radii)
-        x = rng.random((n, dim)) + rng.integers(-1, 2, size=(n, dim))     # unwrapped
+        x = rng.random((n, dim)) + rng.integers(-1, 2, size=(n, dim))  # unwrapped
         lo = rng.normal(scale=1e-17, size=x.shape)
         ps = model.pair_set(x)
         xf, lf = x.reshape(-1), lo.reshape(-1)
@@ -94,13 +97,13 @@ def test_pair_set_gather_and_scatter_are_the_pairwise_loops():
         a, b = xf[ps.bI], xf[ps.bJ]
         d = a - b
         bb = d - a
-        e = (a - (d - bb)) - (b + bb)     # TwoSum error of the boundary pairs
+        e = (a - (d - bb)) - (b + bb)  # TwoSum error of the boundary pairs
         ref[ps.bpos] = ((d + ps.bshift) + e) + (lf[ps.bI] - lf[ps.bJ])
         dr, r = flat_separations(ps, x, lo)
         assert ps.bpos.size > 0 and np.array_equal(dr.reshape(-1), ref)
         f = rng.normal(size=dr.size)
         acc = np.zeros(n * dim)
-        for p in range(f.size):           # pair by pair, as the incidence matrix reads
+        for p in range(f.size):  # pair by pair, as the incidence matrix reads
             acc[ps.I[p]] += f[p]
             acc[ps.J[p]] -= f[p]
         assert np.array_equal(ps.S @ f, acc)
@@ -110,6 +113,7 @@ def test_pair_subset_is_the_pair_set_of_the_kept_pairs():
     # PairSet.subset selects a contact subset's arrays from the Verlet list's; they must be
     # the arrays PairSet builds from the kept pairs, array for array
     from vctg_sim.packing.pair_potential import PairSet
+
     rng = np.random.default_rng(5)
     for dim, n, phi in ((2, 300, 0.9), (3, 200, 0.7)):
         model = SoftSpheres(bidisperse_radii(dim, n, phi))
@@ -117,18 +121,37 @@ def test_pair_subset_is_the_pair_set_of_the_kept_pairs():
         model.pair_set(x)
         nl = model.nl
         full = PairSet(nl.i, nl.j, nl.shift, nl.a_ij, n, model.eps)
-        for keep in (np.flatnonzero(rng.random(full.i.size) < 0.7), np.arange(full.i.size),
-                     np.zeros(0, dtype=np.int64)):
+        for keep in (
+            np.flatnonzero(rng.random(full.i.size) < 0.7),
+            np.arange(full.i.size),
+            np.zeros(0, dtype=np.int64),
+        ):
             sub = full.subset(keep)
             ref = PairSet(nl.i[keep], nl.j[keep], nl.shift[keep], nl.a_ij[keep], n, model.eps)
-            for name in ("i", "j", "a", "I", "J", "inv_a", "zeros", "eps_inv_a", "eps_inv_a2",
-                         "bpos", "bshift", "bI", "bJ", "bIJ"):
+            for name in (
+                "i",
+                "j",
+                "a",
+                "I",
+                "J",
+                "inv_a",
+                "zeros",
+                "eps_inv_a",
+                "eps_inv_a2",
+                "bpos",
+                "bshift",
+                "bI",
+                "bJ",
+                "bIJ",
+            ):
                 assert np.array_equal(getattr(sub, name), getattr(ref, name)), name
             for name in ("G", "S"):
                 A, B = getattr(sub, name), getattr(ref, name)
                 assert A.shape == B.shape
-                assert all(np.array_equal(getattr(A, f), getattr(B, f))
-                           for f in ("indptr", "indices", "data")), name
+                assert all(
+                    np.array_equal(getattr(A, f), getattr(B, f))
+                    for f in ("indptr", "indices", "data")
+                ), name
             assert sub.r_finite >= ref.r_finite
         assert full.bpos.size > 0
 

@@ -1,15 +1,28 @@
 """Fits of emergent moduli on sampled Gaussian fields: recovery, interval coverage,
 model selection rates, nu -> 1/2, response, bootstrap, adapters, bad input."""
+
 import json
 
 import numpy as np
 import pytest
 
 from vctg_theory import moduli
-from vctg_theory.fit import (AngularProfileData, ClassSpec, CorrelationData, K_nu_from_iso,
-                             PointForceProtocol, ResponseData, fit_correlations, fit_joint,
-                             fit_profile, iso_from_K_nu, make_lmfit_model, select_class,
-                             synthetic_correlation_data, synthetic_response_data)
+from vctg_theory.fit import (
+    AngularProfileData,
+    ClassSpec,
+    CorrelationData,
+    K_nu_from_iso,
+    PointForceProtocol,
+    ResponseData,
+    fit_correlations,
+    fit_joint,
+    fit_profile,
+    iso_from_K_nu,
+    make_lmfit_model,
+    select_class,
+    synthetic_correlation_data,
+    synthetic_response_data,
+)
 
 TWO_PI = 2 * np.pi
 ISO2 = dict(lam=1.0, mu=1.0)
@@ -19,8 +32,9 @@ CUB3 = dict(L11=4.0, L12=1.5, L44=1.0)
 
 
 def data2(name, vals, seed, grid=16, P=12, nq=6, rotation=None):
-    return synthetic_correlation_data(moduli(name, 2, rotation=rotation), vals, grid, P,
-                                      q_max=TWO_PI * nq, seed=seed)
+    return synthetic_correlation_data(
+        moduli(name, 2, rotation=rotation), vals, grid, P, q_max=TWO_PI * nq, seed=seed
+    )
 
 
 def data3(name, vals, seed, grid=8, P=8, nq=3):
@@ -44,13 +58,15 @@ def test_recover_K_2d_isotropic():
     K0 = K_nu_from_iso(**ISO2, dim=2)[0]
     assert r.success and not r.vary["nu"]
     assert abs(r.params["K"] - K0) < 3 * r.stderr["K"] and abs(r.params["K"] / K0 - 1) < 0.05
-    assert r.derived["lam"]["identified"] is False            # lam, mu not identified in 2D
-    assert r.error("K", "model") / K0 == pytest.approx(1 / np.sqrt(d.select().q.shape[0] * 16), rel=0.15)
+    assert r.derived["lam"]["identified"] is False  # lam, mu not identified in 2D
+    assert r.error("K", "model") / K0 == pytest.approx(
+        1 / np.sqrt(d.select().q.shape[0] * 16), rel=0.15
+    )
 
 
 def test_recover_2d_rectangular_in_the_true_gauge():
     d = data2("rectangular", RECT2, seed=5, grid=32, P=16, nq=8)
-    r = fit_correlations(d, "rectangular", init=dict(RECT2))    # gauge L12 held at the truth
+    r = fit_correlations(d, "rectangular", init=dict(RECT2))  # gauge L12 held at the truth
     assert not r.vary["L12"] and r.params["L12"] == 1.0
     for k in ("L11", "L22", "L33"):
         assert abs(r.params[k] - RECT2[k]) < 3.5 * r.stderr[k], k
@@ -63,7 +79,9 @@ def test_2d_gauge_direction_is_invisible():
     b = fit_correlations(d, "rectangular", init=dict(RECT2, L12=0.4))
     assert a.deviance == pytest.approx(b.deviance, rel=1e-6, abs=1e-6)
     q = d.q[:20]
-    assert np.allclose(a.spec.correlator(q, a.params), b.spec.correlator(q, b.params), rtol=1e-5, atol=1e-8)
+    assert np.allclose(
+        a.spec.correlator(q, a.params), b.spec.correlator(q, b.params), rtol=1e-5, atol=1e-8
+    )
 
 
 def test_recover_3d_isotropic_lam_mu():
@@ -103,7 +121,7 @@ def test_coverage_2d_K():
         hit_s += abs(r.params["K"] - K0) < r.error("K", "sandwich")
     print(f"coverage 2D K: model {hit / 200:.3f}, sandwich {hit_s / 200:.3f}")
     assert 0.63 <= hit / 200 <= 0.73
-    assert 0.60 <= hit_s / 200 <= 0.76        # sandwich from 12 packings is itself noisy
+    assert 0.60 <= hit_s / 200 <= 0.76  # sandwich from 12 packings is itself noisy
 
 
 @pytest.mark.slow
@@ -111,8 +129,9 @@ def test_coverage_3d_K_nu():
     K0, nu0 = K_nu_from_iso(**ISO3, dim=3)
     n, hK, hn = 100, 0, 0
     for s in range(n):
-        r = fit_correlations(data3("isotropic", ISO3, seed=2000 + s, grid=8, P=6, nq=3), "isotropic",
-                             profile=False)
+        r = fit_correlations(
+            data3("isotropic", ISO3, seed=2000 + s, grid=8, P=6, nq=3), "isotropic", profile=False
+        )
         hK += abs(r.params["K"] - K0) < r.stderr["K"]
         hn += abs(r.params["nu"] - nu0) < r.stderr["nu"]
     rate = (hK + hn) / (2 * n)
@@ -124,10 +143,14 @@ def test_coverage_3d_K_nu():
 @pytest.mark.slow
 def test_selection_2d_rates():
     iso = [select_class(data2("isotropic", ISO2, seed=3000 + s)).chosen for s in range(20)]
-    rect = [select_class(data2("rectangular", RECT2, seed=3100 + s, grid=24, P=16, nq=8)).chosen
-            for s in range(20)]
+    rect = [
+        select_class(data2("rectangular", RECT2, seed=3100 + s, grid=24, P=16, nq=8)).chosen
+        for s in range(20)
+    ]
     r_iso, r_rect = iso.count("isotropic") / 20, rect.count("rectangular") / 20
-    print(f"selection 2D: isotropic true -> isotropic {r_iso:.2f}; rectangular true -> rectangular {r_rect:.2f}")
+    print(
+        f"selection 2D: isotropic true -> isotropic {r_iso:.2f}; rectangular true -> rectangular {r_rect:.2f}"
+    )
     assert r_iso >= 0.9 and r_rect >= 0.9
     assert "general" not in iso
 
@@ -135,9 +158,13 @@ def test_selection_2d_rates():
 @pytest.mark.slow
 def test_selection_3d_rates():
     cl = ("isotropic", "cubic", "tetragonal")
-    iso = [select_class(data3("isotropic", ISO3, seed=4000 + s), classes=cl).chosen for s in range(10)]
+    iso = [
+        select_class(data3("isotropic", ISO3, seed=4000 + s), classes=cl).chosen for s in range(10)
+    ]
     cub = [select_class(data3("cubic", CUB3, seed=4100 + s), classes=cl).chosen for s in range(10)]
-    print(f"selection 3D: iso -> iso {iso.count('isotropic') / 10:.1f}, cubic -> cubic {cub.count('cubic') / 10:.1f}")
+    print(
+        f"selection 3D: iso -> iso {iso.count('isotropic') / 10:.1f}, cubic -> cubic {cub.count('cubic') / 10:.1f}"
+    )
     assert iso.count("isotropic") >= 9 and cub.count("cubic") >= 9
 
 
@@ -146,10 +173,16 @@ def test_selection_rotated_and_evidence_table():
     s = select_class(d, rotated=["rectangular"])
     assert s.chosen == "rectangular_rotated"
     assert [r["class"] for r in s.table][:3] == ["isotropic", "square", "rectangular"]
-    assert {r["class"] for r in s.table} == {"isotropic", "square", "rectangular", "rectangular_rotated", "general"}
+    assert {r["class"] for r in s.table} == {
+        "isotropic",
+        "square",
+        "rectangular",
+        "rectangular_rotated",
+        "general",
+    }
     js = json.loads(json.dumps(s.summary()))
     assert js["selected"] == "rectangular_rotated" and "lrt" in js and len(js["table"]) == 5
-    assert js["fits"]["rectangular_rotated"] == s.best.summary()      # one schema
+    assert js["fits"]["rectangular_rotated"] == s.best.summary()  # one schema
     assert "chosen rectangular_rotated" in s.report()
 
 
@@ -160,7 +193,7 @@ def test_nu_half_3d_bound_honest():
     lo, hi = r.intervals["nu"]["ci68"]
     assert r.success and r.params["nu"] > 0.45
     assert hi == 0.5 and r.intervals["nu"]["at_bound"] and lo < 0.5
-    assert r.derived["lam"]["stderr"] is None                  # no fake symmetric error on lam
+    assert r.derived["lam"]["stderr"] is None  # no fake symmetric error on lam
     assert abs(r.derived["mu"]["value"] - 1.0) < 0.15
     js = r.summary()
     assert js["params"]["nu"]["at_bound"] and json.dumps(js)
@@ -214,6 +247,7 @@ def test_bootstrap_and_wls_errors():
 def test_profile_and_measurement_adapters():
     sc_mod = pytest.importorskip("vctg_sim.observables.stress_correlation")
     from vctg_theory.sampler import StressFieldSampler
+
     smp = StressFieldSampler(moduli("isotropic", 2), ISO2, 32)
     sc = sc_mod.StressCorrelation(q_max=TWO_PI * 8, dim=2, n_theta=24)
     fields = []
@@ -237,7 +271,12 @@ def test_lmfit_model_wrapper():
     model, spec = make_lmfit_model("isotropic", 2)
     q = np.array([[1.0, 2.0], [0.5, -1.0]])
     y = model.eval(model.make_params(K=0.5, nu=0.25), q=q)
-    assert np.allclose(y, spec.correlator(q, {"K": 0.5, "nu": 0.25})[:, [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]].ravel())
+    assert np.allclose(
+        y,
+        spec.correlator(q, {"K": 0.5, "nu": 0.25})[
+            :, [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]
+        ].ravel(),
+    )
 
 
 def test_summary_json_and_report():
@@ -250,7 +289,7 @@ def test_summary_json_and_report():
 def test_bad_input():
     d = data2("isotropic", ISO2, seed=1)
     with pytest.raises(ValueError):
-        CorrelationData(d.q, d.C[:-1], None, 3)                 # mismatched shapes
+        CorrelationData(d.q, d.C[:-1], None, 3)  # mismatched shapes
     with pytest.raises(ValueError):
         CorrelationData(d.q[:, :1], d.C, None, 3)
     with pytest.raises(ValueError):
@@ -260,39 +299,46 @@ def test_bad_input():
     with pytest.raises(ValueError):
         fit_correlations(d, "isotropic", q_max=-1.0)
     with pytest.raises(ValueError):
-        fit_correlations(d, "hexagonal")                        # unknown in 2D
+        fit_correlations(d, "hexagonal")  # unknown in 2D
     with pytest.raises(ValueError):
         fit_correlations(d, "cubic")
     with pytest.raises(ValueError):
         fit_correlations(d, "isotropic", objective="nope")
     with pytest.raises(ValueError):
-        fit_correlations(d, ClassSpec("isotropic", 3))          # dimension mismatch
+        fit_correlations(d, ClassSpec("isotropic", 3))  # dimension mismatch
     with pytest.raises(ValueError):
         select_class(d, classes=("isotropic", "cubic"))
     with pytest.raises(ValueError):
         select_class(d, criterion="nope")
     d3 = data3("isotropic", ISO3, seed=1, P=2)
     with pytest.raises(ValueError):
-        fit_correlations(d3, "isotropic")                       # Whittle needs P >= 3 in 3D
+        fit_correlations(d3, "isotropic")  # Whittle needs P >= 3 in 3D
     nos = CorrelationData(d.q, d.C, d.C_err, d.n_packings)
     with pytest.raises(ValueError):
-        fit_correlations(nos, "isotropic", bootstrap=5)         # bootstrap needs per-packing data
+        fit_correlations(nos, "isotropic", bootstrap=5)  # bootstrap needs per-packing data
     with pytest.raises(ValueError):
         ResponseData(np.zeros(4), np.zeros((4, 3)), np.ones((3, 3)), F=1.0)
     with pytest.raises(ValueError):
-        fit_joint(d, synthetic_response_data(moduli("isotropic", 3), ISO3, protocol=PointForceProtocol(n_theta=4),
-                                             n_max=4), "isotropic")
+        fit_joint(
+            d,
+            synthetic_response_data(
+                moduli("isotropic", 3), ISO3, protocol=PointForceProtocol(n_theta=4), n_max=4
+            ),
+            "isotropic",
+        )
 
 
 def test_joint_fit_offsets_profiled():
     m, v = moduli("isotropic", 2), dict(lam=3.0, mu=1.0)
     d = data2("isotropic", v, seed=12)
     rd = synthetic_response_data(m, v, rel_noise=0.02, seed=13, n_max=24)
-    shifted = ResponseData(rd.theta, rd.value + np.array([0.5, -1.0, 0.0]), rd.err, rd.F, rd.protocol)
+    shifted = ResponseData(
+        rd.theta, rd.value + np.array([0.5, -1.0, 0.0]), rd.err, rd.F, rd.protocol
+    )
     r0 = fit_joint(d, rd, "isotropic", n_max=24, profile=False)
     r = fit_joint(d, shifted, "isotropic", n_max=24, fit_offset=True, profile=False)
     assert r.nfree == r0.nfree + 3
-    assert np.allclose(r.response_offsets, [0.5, -1.0, 0.0], atol=0.2)   # noise 0.24 per sector
+    assert np.allclose(r.response_offsets, [0.5, -1.0, 0.0], atol=0.2)  # noise 0.24 per sector
     assert abs(r.params["nu"] - r0.params["nu"]) < r0.stderr["nu"]
 
 
@@ -303,8 +349,11 @@ def test_multiplicity_bonferroni_runs_each_of_k_tests_at_alpha_over_k():
     # tests (vs square, rectangular, general) have p = p_sq, 0.5, 0.5 and nothing else is
     # significant.
     from types import SimpleNamespace
+
     from scipy import stats
+
     from vctg_theory.fit import SelectionResult
+
     names = ["isotropic", "square", "rectangular", "general"]
     specs = [ClassSpec(c, 2) for c in names]
     k = {c: len(s.fit_names) for c, s in zip(names, specs)}
@@ -314,12 +363,21 @@ def test_multiplicity_bonferroni_runs_each_of_k_tests_at_alpha_over_k():
         dev["rectangular"] = dev["general"] + stats.chi2.isf(0.9, k["general"] - k["rectangular"])
         dev["square"] = dev["rectangular"] + stats.chi2.isf(0.9, k["rectangular"] - k["square"])
         dev["isotropic"] = dev["square"] + stats.chi2.isf(p_sq, k["square"] - k["isotropic"])
-        fits = {c: SimpleNamespace(deviance=dev[c], deviance_corrected=dev[c], nfree=k[c], ndata=500,
-                                   success=True) for c in names}
+        fits = {
+            c: SimpleNamespace(
+                deviance=dev[c], deviance_corrected=dev[c], nfree=k[c], ndata=500, success=True
+            )
+            for c in names
+        }
         return SelectionResult(fits, specs, "lrt", 0.01, multiplicity=multiplicity)
 
-    p_iso = {t["large"]: t["p_value"] for t in result(0.005, "none").lrt if t["small"] == "isotropic"}
-    assert p_iso["square"] == pytest.approx(0.005) and min(p_iso["rectangular"], p_iso["general"]) > 0.01
+    p_iso = {
+        t["large"]: t["p_value"] for t in result(0.005, "none").lrt if t["small"] == "isotropic"
+    }
+    assert (
+        p_iso["square"] == pytest.approx(0.005)
+        and min(p_iso["rectangular"], p_iso["general"]) > 0.01
+    )
     # between alpha / 3 and alpha: only the uncorrected rule leaves isotropic
     assert result(0.005, "none").chosen == "square"
     sel = result(0.005, "bonferroni")
@@ -339,19 +397,30 @@ def test_a_class_nothing_contains_is_adequate_only_if_it_beats_the_rejected_clas
     # and cubic fitting exactly as badly as isotropic, the old rule chose cubic; the adequate
     # class is the rotated hexagonal one.  When cubic does beat isotropic, cubic is chosen.
     from types import SimpleNamespace
+
     from scipy import stats
+
     from vctg_theory.fit import SelectionResult
-    specs = [ClassSpec("isotropic", 3), ClassSpec("cubic", 3), ClassSpec("hexagonal", 3),
-             ClassSpec("hexagonal", 3, rotated=True)]
+
+    specs = [
+        ClassSpec("isotropic", 3),
+        ClassSpec("cubic", 3),
+        ClassSpec("hexagonal", 3),
+        ClassSpec("hexagonal", 3, rotated=True),
+    ]
     k = {s.label: len(s.fit_names) for s in specs}
-    assert k["hexagonal_rotated"] == k["hexagonal"] + 2      # the axis only (axial class)
+    assert k["hexagonal_rotated"] == k["hexagonal"] + 2  # the axis only (axial class)
 
     def result(dev_cubic):
         dev = {"hexagonal_rotated": 100.0, "hexagonal": 100.0 + stats.chi2.isf(1e-5, 2)}
         dev["isotropic"] = dev["hexagonal"] + 0.5
         dev["cubic"] = dev_cubic(dev["isotropic"])
-        fits = {lb: SimpleNamespace(deviance=d, deviance_corrected=d, nfree=k[lb], ndata=500, success=True)
-                for lb, d in dev.items()}
+        fits = {
+            lb: SimpleNamespace(
+                deviance=d, deviance_corrected=d, nfree=k[lb], ndata=500, success=True
+            )
+            for lb, d in dev.items()
+        }
         return SelectionResult(fits, specs, "lrt", 0.01)
 
     sel = result(lambda d_iso: d_iso - 1e-3)
@@ -368,10 +437,13 @@ def test_the_axial_class_has_no_third_euler_angle():
     # rotations about the hexagonal axis change no Lambda^-1 (transverse isotropy): the
     # rotated hexagonal class has the two axis angles only; a tetragonal one keeps gamma,
     # which does change its Lambda^-1
-    from vctg_theory.fit.spec import _euler_zyz, voigt_rotation, R_weights
+    from vctg_theory.fit.spec import R_weights, _euler_zyz, voigt_rotation
+
     w = R_weights(3)
     hexa, tet = ClassSpec("hexagonal", 3, rotated=True), ClassSpec("tetragonal", 3, rotated=True)
-    assert hexa.axial and hexa.angles == ["alpha", "beta"] and not tet.axial and "gamma" in tet.angles
+    assert (
+        hexa.axial and hexa.angles == ["alpha", "beta"] and not tet.axial and "gamma" in tet.angles
+    )
     for spec in (hexa, tet):
         p = spec.isotropic_start(1.0, 0.3)
         p.update({nm: 0.1 * (i + 1) for i, nm in enumerate(spec.class_names)})
@@ -384,8 +456,10 @@ def test_the_axial_class_has_no_third_euler_angle():
         if spec.axial:
             assert np.allclose(lab[0], lab[1], rtol=0, atol=1e-12)
             assert np.allclose(spec.voigt_matrix(p), lab[1], rtol=0, atol=1e-12)
-            assert np.allclose(spec.Q(p)[:, 2], [np.cos(0.7) * np.sin(-0.4), np.sin(0.7) * np.sin(-0.4),
-                                                  np.cos(-0.4)])
+            assert np.allclose(
+                spec.Q(p)[:, 2],
+                [np.cos(0.7) * np.sin(-0.4), np.sin(0.7) * np.sin(-0.4), np.cos(-0.4)],
+            )
         else:
             assert np.abs(lab[0] - lab[1]).max() > 1e-3
 
@@ -396,19 +470,25 @@ def test_a_rotated_3d_fit_finds_an_axis_in_the_xy_plane_from_its_default_start()
     # isotropic guess both stopped in other optima (674 against 492); the default start -- the
     # general class's fit projected on the rotated class -- reaches the optimum the fit started
     # at the truth reaches, with the axis within 3 degrees
-    from vctg_theory.fit.spec import _euler_zyz
     from vctg_theory.fit.anisotropy import rotate_correlation_data
+    from vctg_theory.fit.spec import _euler_zyz
+
     hexa, rot = ClassSpec("hexagonal", 3), ClassSpec("hexagonal", 3, rotated=True)
     p = hexa.isotropic_start(1.0, 0.3)
     p["L33"] *= 2.5
     p["L55"] *= 0.5
-    data = synthetic_correlation_data(moduli("hexagonal", 3), hexa.values(p), grid=6, n_samples=8, seed=3,
-                                      q_max=0.95 * np.pi * 6)
+    data = synthetic_correlation_data(
+        moduli("hexagonal", 3), hexa.values(p), grid=6, n_samples=8, seed=3, q_max=0.95 * np.pi * 6
+    )
     R = _euler_zyz(-2.0, 1.0, 0.0)
     d = rotate_correlation_data(data, R)
     f = fit_correlations(d, rot, profile=False)
-    truth = fit_correlations(d, rot, init={**p, "alpha": -2.0, "beta": 1.0}, starts=[{}], profile=False)
-    old = fit_correlations(d, rot, starts=[{"alpha": v, "beta": v} for v in (0.0, 0.4, -0.4)], profile=False)
+    truth = fit_correlations(
+        d, rot, init={**p, "alpha": -2.0, "beta": 1.0}, starts=[{}], profile=False
+    )
+    old = fit_correlations(
+        d, rot, starts=[{"alpha": v, "beta": v} for v in (0.0, 0.4, -0.4)], profile=False
+    )
     assert f.deviance <= truth.deviance + 1e-6 * truth.deviance
     assert old.deviance > truth.deviance + 50
     assert abs(rot.Q(f.params)[:, 2] @ R[:, 2]) > np.cos(np.radians(3))

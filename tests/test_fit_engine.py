@@ -1,13 +1,21 @@
 """The fit engine where fits fail: infeasible points, bound-hugging start points, nested
 classes that are a partial order, warnings inside the objective."""
+
 import warnings
 
 import numpy as np
 import pytest
 
 from vctg_theory import moduli
-from vctg_theory.fit import (ClassSpec, CorrelationTerm, FitError, fit, minimize, select_class,
-                             synthetic_correlation_data)
+from vctg_theory.fit import (
+    ClassSpec,
+    CorrelationTerm,
+    FitError,
+    fit,
+    minimize,
+    select_class,
+    synthetic_correlation_data,
+)
 from vctg_theory.fit.engine import PENALTY, Objective, Tolerances
 from vctg_theory.fit.spec import START_MAX_COND
 
@@ -19,7 +27,10 @@ def _data3(name, vals, seed=1, P=8):
 
 
 def test_containment_is_the_partial_order_of_the_classes():
-    S = {c: ClassSpec(c, 3) for c in ("isotropic", "cubic", "hexagonal", "tetragonal", "orthorhombic", "general")}
+    S = {
+        c: ClassSpec(c, 3)
+        for c in ("isotropic", "cubic", "hexagonal", "tetragonal", "orthorhombic", "general")
+    }
     assert S["cubic"].contains(S["isotropic"]) and S["hexagonal"].contains(S["isotropic"])
     assert S["tetragonal"].contains(S["cubic"]) and S["tetragonal"].contains(S["hexagonal"])
     assert not S["cubic"].contains(S["hexagonal"]) and not S["hexagonal"].contains(S["cubic"])
@@ -27,9 +38,11 @@ def test_containment_is_the_partial_order_of_the_classes():
     assert S["orthorhombic"].contains(S["tetragonal"]) and S["general"].contains(S["orthorhombic"])
     rot = ClassSpec("cubic", 3, rotated=True)
     assert rot.contains(S["cubic"]) and rot.contains(S["isotropic"]) and S["general"].contains(rot)
-    assert not S["tetragonal"].contains(rot)                 # a rotated class is in no fixed-axes one
+    assert not S["tetragonal"].contains(rot)  # a rotated class is in no fixed-axes one
     two = {c: ClassSpec(c, 2) for c in ("isotropic", "square", "rectangular", "general")}
-    assert two["rectangular"].contains(two["square"]) and two["general"].contains(two["rectangular"])
+    assert two["rectangular"].contains(two["square"]) and two["general"].contains(
+        two["rectangular"]
+    )
 
 
 def test_infeasible_point_is_a_rejected_step_of_the_right_length():
@@ -37,13 +50,15 @@ def test_infeasible_point_is_a_rejected_step_of_the_right_length():
     d = _data3("cubic", dict(L11=4.0, L12=1.5, L44=1.0))
     spec = ClassSpec("cubic", 3)
     obj = Objective(spec, [CorrelationTerm(d)])
-    bad = spec.parameters({"L11": 1.0, "L12": 3.0, "L44": 1.0})     # L11 - L12 < 0: not positive definite
+    bad = spec.parameters(
+        {"L11": 1.0, "L12": 3.0, "L44": 1.0}
+    )  # L11 - L12 < 0: not positive definite
     good = spec.parameters({"L11": 4.0, "L12": 1.5, "L44": 1.0})
     r_bad, r_good = obj(bad), obj(good)
     assert r_bad.shape == r_good.shape == (obj.n_residuals,)
     assert np.all(r_bad == PENALTY) and np.all(np.isfinite(r_good)) and obj.rejected == 1
-    assert obj.n_residuals == d.select().q.shape[0] * 3          # one per transverse eigenvalue
-    assert obj.ndata == d.select().q.shape[0] * 9                # real dof of a 3x3 Hermitian per q
+    assert obj.n_residuals == d.select().q.shape[0] * 3  # one per transverse eigenvalue
+    assert obj.ndata == d.select().q.shape[0] * 9  # real dof of a 3x3 Hermitian per q
 
 
 def test_no_feasible_start_is_a_clear_error():
@@ -56,8 +71,11 @@ def test_no_feasible_start_is_a_clear_error():
 def test_infeasible_start_is_skipped_and_recorded():
     d = _data3("cubic", dict(L11=4.0, L12=1.5, L44=1.0))
     spec = ClassSpec("cubic", 3)
-    opt = minimize(spec, [CorrelationTerm(d)], [{"L11": 1.0, "L12": 3.0, "L44": 1.0},
-                                                 {"L11": 4.0, "L12": 1.0, "L44": 1.0}])
+    opt = minimize(
+        spec,
+        [CorrelationTerm(d)],
+        [{"L11": 1.0, "L12": 3.0, "L44": 1.0}, {"L11": 4.0, "L12": 1.0, "L44": 1.0}],
+    )
     assert opt.start == 1 and opt.start_deviances[0] is None
     assert any("start 0" in n and "infeasible" in n for n in opt.notes)
 
@@ -83,8 +101,12 @@ def test_3d_multi_class_selection_near_incompressibility():
     sel = select_class(d, classes=["isotropic", "cubic", "hexagonal", "tetragonal"])
     assert set(sel.fits) == {"isotropic", "cubic", "hexagonal", "tetragonal"}
     assert sel.fits["isotropic"].params["nu"] > 0.45
-    for small, big in (("isotropic", "cubic"), ("isotropic", "hexagonal"), ("cubic", "tetragonal"),
-                       ("hexagonal", "tetragonal")):
+    for small, big in (
+        ("isotropic", "cubic"),
+        ("isotropic", "hexagonal"),
+        ("cubic", "tetragonal"),
+        ("hexagonal", "tetragonal"),
+    ):
         assert sel.fits[big].deviance <= sel.fits[small].deviance * (1 + 1e-6), (small, big)
     assert sel.chosen == "isotropic"
     assert all(f.success for f in sel.fits.values())
@@ -100,12 +122,13 @@ class _WarningTerm(CorrelationTerm):
 
 
 def test_warnings_in_the_objective_are_recorded_not_lost():
-    d = synthetic_correlation_data(moduli("isotropic", 2), dict(lam=1.0, mu=1.0), 16, 8,
-                                   q_max=TWO_PI * 4, seed=2)
+    d = synthetic_correlation_data(
+        moduli("isotropic", 2), dict(lam=1.0, mu=1.0), 16, 8, q_max=TWO_PI * 4, seed=2
+    )
     with warnings.catch_warnings(record=True) as outside:
         warnings.simplefilter("always")
         r = fit(ClassSpec("isotropic", 2), [_WarningTerm(d)])
-    assert not outside                                     # recorded inside, not leaked
+    assert not outside  # recorded inside, not leaked
     lines = r.summary()["warnings"]
     assert len(lines) == 1 and lines[0].startswith("RuntimeWarning: digits lost in the model (x")
     assert "warning: RuntimeWarning" in r.report()
@@ -115,7 +138,7 @@ def test_refit_started_on_the_nu_bound_leaves_it():
     """A refit from an optimum at nu = 1/2 (the budget's protocol refit of a mean-subtracted
     fit) used to stay there: lmfit's bound transform has zero slope on the bound.  Started on
     the bound, the fit must reach the optimum a start in the interior reaches."""
-    data = _data3("isotropic", dict(lam=1.5, mu=1.0), seed=4)     # nu = 0.3
+    data = _data3("isotropic", dict(lam=1.5, mu=1.0), seed=4)  # nu = 0.3
     spec = ClassSpec("isotropic", 3)
     term = CorrelationTerm(data, None, "whittle")
     inner = fit(spec, [term], init={"K": 1.0, "nu": 0.2}, starts=[{}], profile=False)
@@ -123,7 +146,7 @@ def test_refit_started_on_the_nu_bound_leaves_it():
     assert 0.2 < inner.params["nu"] < 0.4
     assert abs(edge.params["nu"] - inner.params["nu"]) < 1e-4
     held = fit(spec, [term], init={"K": 1.0, "nu": 0.5}, starts=[{}], fixed=("nu",), profile=False)
-    assert held.params["nu"] == 0.5                      # a held nu stays where it is put
+    assert held.params["nu"] == 0.5  # a held nu stays where it is put
 
 
 def test_a_start_that_stalls_far_above_the_best_is_reported():
@@ -134,7 +157,9 @@ def test_a_start_that_stalls_far_above_the_best_is_reported():
     spec = ClassSpec("cubic", 3)
     truth = {"L11": 4.0, "L12": 1.5, "L44": 1.0}
     tol = Tolerances(max_nfev=8)
-    opt = minimize(spec, [CorrelationTerm(d)], [truth, {"L11": 4.0, "L12": 1.5, "L44": 100.0}], tolerances=tol)
+    opt = minimize(
+        spec, [CorrelationTerm(d)], [truth, {"L11": 4.0, "L12": 1.5, "L44": 100.0}], tolerances=tol
+    )
     assert opt.start == 0 and opt.start_deviances[1] > 2 * opt.deviance
     assert any("stalled far above" in n and "start 1" in n for n in opt.notes)
     near = minimize(spec, [CorrelationTerm(d)], [truth, {"L11": 4.2, "L12": 1.5, "L44": 1.05}])

@@ -3,10 +3,11 @@
 density rho and per-packing mean stresses sigma_bar.  Fitting F as if it were R biases the
 moduli; adding the leak measured from the same "packings" (vctg_sim.observables.stress_correlation.
 mean_subtraction_leak) recovers them, in agreement with the fit of R."""
+
 import numpy as np
 import pytest
-
 from conftest import theory_fields_with_density
+
 from vctg_sim.observables.stress_correlation import mean_subtraction_leak
 from vctg_theory.fit import CorrelationData, fit_correlations
 from vctg_theory.fit.spec import K_nu_from_iso
@@ -28,7 +29,9 @@ def test_modelled_leak_recovers_the_force_balanced_moduli(dim, grid, P):
     for r in (raw, corrected):
         assert abs(r.params["K"] - K) < 3.5 * r.error("K"), (dim, r.params, r.error("K"))
     # the two routes agree with each other within their combined errors
-    assert abs(raw.params["K"] - corrected.params["K"]) < 3 * np.hypot(raw.error("K"), corrected.error("K"))
+    assert abs(raw.params["K"] - corrected.params["K"]) < 3 * np.hypot(
+        raw.error("K"), corrected.error("K")
+    )
     # ignoring the leak is a many-sigma bias (2D measured +13 sigma)
     assert abs(paper.params["K"] - K) > 5 * paper.error("K"), (dim, paper.params)
 

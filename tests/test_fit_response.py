@@ -1,5 +1,6 @@
 """Response-only fits (fit_response): the stress response does not see the scale of
 Lambda^-1, so one scale parameter is held; the rest is recovered from synthetic responses."""
+
 import dataclasses
 import warnings
 
@@ -7,8 +8,17 @@ import numpy as np
 import pytest
 
 from vctg_theory import moduli
-from vctg_theory.fit import (ClassSpec, K_nu_from_iso, PointForceProtocol, ResponseData, ResponseTerm, fit_response,
-                             response_scale_param, synthetic_correlation_data, synthetic_response_data)
+from vctg_theory.fit import (
+    ClassSpec,
+    K_nu_from_iso,
+    PointForceProtocol,
+    ResponseData,
+    ResponseTerm,
+    fit_response,
+    response_scale_param,
+    synthetic_correlation_data,
+    synthetic_response_data,
+)
 from vctg_theory.fit.result import FitResult
 from vctg_theory.moduli import NotPositiveDefinite
 from vctg_theory.stats import mean_sem
@@ -27,13 +37,15 @@ def test_response_is_blind_to_the_scale_of_lambda():
     b = term.model(spec, {k: 3.7 * v for k, v in RECT2.items()})
     c = term.model(spec, {**RECT2, "L22": 2.5})
     assert np.allclose(a, b, rtol=1e-10, atol=1e-12 * np.abs(a).max())
-    assert np.abs(a - c).max() > 1e-2 * np.abs(a).max()          # the ratios are seen
+    assert np.abs(a - c).max() > 1e-2 * np.abs(a).max()  # the ratios are seen
 
 
 @pytest.mark.parametrize("dim, vals, n_max, seed", [(2, ISO2, 24, 0), (3, ISO3, 6, 1)])
 def test_fit_response_recovers_nu(dim, vals, n_max, seed):
     nu0 = K_nu_from_iso(**vals, dim=dim)[1]
-    rd = synthetic_response_data(moduli("isotropic", dim), vals, rel_noise=0.02, seed=seed, n_max=n_max)
+    rd = synthetic_response_data(
+        moduli("isotropic", dim), vals, rel_noise=0.02, seed=seed, n_max=n_max
+    )
     r = fit_response(rd, n_max=n_max, profile=False)
     assert r.success and r.vary == {"K": False, "nu": True}
     assert abs(r.params["nu"] - nu0) < 3 * r.stderr["nu"] and r.stderr["nu"] < 0.02
@@ -42,7 +54,9 @@ def test_fit_response_recovers_nu(dim, vals, n_max, seed):
     assert not d["lam"]["identified"] and not d["mu"]["identified"] and d["mu"]["stderr"] is None
     # lam/mu = 2 nu / (1 - 2 nu) depends on nu only: its delta-method error from nu's
     nu = r.params["nu"]
-    assert d["lam_over_mu"]["stderr"] == pytest.approx(2 / (1 - 2 * nu) ** 2 * r.stderr["nu"], rel=1e-5)
+    assert d["lam_over_mu"]["stderr"] == pytest.approx(
+        2 / (1 - 2 * nu) ** 2 * r.stderr["nu"], rel=1e-5
+    )
     assert any("K held" in n for n in r.notes)
 
 
@@ -78,25 +92,27 @@ def test_an_optimum_on_the_positive_definite_boundary_gets_a_note_not_a_crash():
     Now: no Fisher covariance, a note that says why, and the deviance kept."""
     rd = synthetic_response_data(moduli("rectangular", 2), RECT2, rel_noise=0.02, seed=3, n_max=16)
     r = fit_response(rd, "rectangular", init=dict(RECT2), n_max=16, profile=False)
-    edge = dict(r.optimum.params, L33=0.4e-9)        # step 1e-6 x 1e-3: the lower point has L33 < 0
+    edge = dict(r.optimum.params, L33=0.4e-9)  # step 1e-6 x 1e-3: the lower point has L33 < 0
     spec = r.optimum.spec
-    spec.m.effective_compliance(**spec.values(edge))               # the point itself is feasible
+    spec.m.effective_compliance(**spec.values(edge))  # the point itself is feasible
     with pytest.raises(NotPositiveDefinite):
         spec.m.effective_compliance(**spec.values(dict(edge, L33=-0.6e-9)))
     res = FitResult.from_optimum(dataclasses.replace(r.optimum, params=edge), profile=False)
     assert res.covar_model_method != "fisher"
     assert any("no Fisher covariance" in n and "boundary" in n for n in res.notes)
     assert res.deviance == r.optimum.deviance
-    assert isinstance(NotPositiveDefinite("x"), ValueError)     # callers catching ValueError still do
+    assert isinstance(NotPositiveDefinite("x"), ValueError)  # callers catching ValueError still do
 
 
 def _packings_with_correlated_components(rng, P=8, rho=0.6, dim=3, n_max=6):
     """Per-packing responses: the isotropic theory's plus Gaussian noise whose normal
     components correlate at ``rho`` within a sector (s.d. 0.5 x the median |response|)."""
-    rd = synthetic_response_data(moduli("isotropic", dim), ISO3 if dim == 3 else ISO2, rel_noise=0.0, n_max=n_max)
+    rd = synthetic_response_data(
+        moduli("isotropic", dim), ISO3 if dim == 3 else ISO2, rel_noise=0.0, n_max=n_max
+    )
     n = rd.value.shape[1]
     R = np.eye(n)
-    k = dim                                    # the normal components come first (Voigt)
+    k = dim  # the normal components come first (Voigt)
     R[:k, :k] = rho + (1 - rho) * np.eye(k)
     s = 0.5 * np.median(np.abs(rd.value))
     noise = s * rng.standard_normal((P,) + rd.value.shape) @ np.linalg.cholesky(R).T
@@ -140,10 +156,16 @@ def test_correlated_response_chi2_is_the_block_covariance_quadratic_form():
         sl = slice(i * n, (i + 1) * n)
         C[sl, sl] = D[sl, None] * data.component_corr * D[None, sl]
     assert np.isclose(np.sum(t.residual(spec, p) ** 2), r @ np.linalg.solve(C, r), rtol=1e-10)
-    ident = ResponseData(data.theta, data.value, data.err, 10.0, data.protocol, 8, component_corr=np.eye(n))
+    ident = ResponseData(
+        data.theta, data.value, data.err, 10.0, data.protocol, 8, component_corr=np.eye(n)
+    )
     plain = ResponseData(data.theta, data.value, data.err, 10.0, data.protocol, 8)
-    assert np.allclose(ResponseTerm(ident, n_max=6).residual(spec, p), ResponseTerm(plain, n_max=6).residual(spec, p),
-                       rtol=1e-12, atol=0)
+    assert np.allclose(
+        ResponseTerm(ident, n_max=6).residual(spec, p),
+        ResponseTerm(plain, n_max=6).residual(spec, p),
+        rtol=1e-12,
+        atol=0,
+    )
 
 
 def test_floor_follows_the_median_rule_and_leaves_a_component_without_errors_alone():
@@ -162,5 +184,10 @@ def test_floor_follows_the_median_rule_and_leaves_a_component_without_errors_alo
     assert np.isnan(f.err[3, 1]) and np.all(np.isnan(f.err[:, 2]))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        ResponseData(pr.sector_centres(2), np.zeros((pr.n_theta, 3)), np.full((pr.n_theta, 3), np.nan), 1.0,
-                     pr).floored()
+        ResponseData(
+            pr.sector_centres(2),
+            np.zeros((pr.n_theta, 3)),
+            np.full((pr.n_theta, 3), np.nan),
+            1.0,
+            pr,
+        ).floored()

@@ -2,23 +2,35 @@
 gradient-term correlator, ell = 0 is exactly the unscreened fit, a known ell and the moduli
 are recovered from sampled fields, the boundary likelihood-ratio test keeps ell when it is
 there and drops it (at the nominal rate) when it is not; summary, report line, scene key."""
+
 import json
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from vctg_theory import moduli
-from vctg_theory.defaults import SIGNIFICANCE
-from vctg_theory.fit import (ELL2, ClassSpec, K_nu_from_iso, fit_correlations, fit_joint,
-                             fit_profile, AngularProfileData, lrt_p_value, screening_test,
-                             select_class, synthetic_correlation_data, synthetic_response_data)
-from vctg_theory.sampler import StressFieldSampler
-from vctg_theory.screening import gradient_correlator
-from vctg_theory.fit.spec import screening_envelope
+from vctg_sim.scene.fit import fit_scene
 from vctg_sim.scene.report import write_report
 from vctg_sim.scene.run import SceneError, parse_scene
-from vctg_sim.scene.fit import fit_scene
+from vctg_theory import moduli
+from vctg_theory.defaults import SIGNIFICANCE
+from vctg_theory.fit import (
+    ELL2,
+    AngularProfileData,
+    ClassSpec,
+    K_nu_from_iso,
+    fit_correlations,
+    fit_joint,
+    fit_profile,
+    lrt_p_value,
+    screening_test,
+    select_class,
+    synthetic_correlation_data,
+    synthetic_response_data,
+)
+from vctg_theory.fit.spec import screening_envelope
+from vctg_theory.sampler import StressFieldSampler
+from vctg_theory.screening import gradient_correlator
 
 TWO_PI = 2 * np.pi
 ISO2 = dict(lam=1.0, mu=1.0)
@@ -28,19 +40,28 @@ ISO3 = dict(lam=2.0, mu=1.0)
 # P = 8 < SANDWICH_MIN_PACKINGS: the reported errors are the exact (Fisher) ones; a sandwich
 # over 12 packings scatters by ~40 % and would make 3-sigma checks flaky
 def data2(ell, seed, grid=16, P=8, nq=7):
-    return synthetic_correlation_data(moduli("isotropic", 2), ISO2, grid, P, q_max=TWO_PI * nq,
-                                      seed=seed, ell=ell)
+    return synthetic_correlation_data(
+        moduli("isotropic", 2), ISO2, grid, P, q_max=TWO_PI * nq, seed=seed, ell=ell
+    )
 
 
 def data3(ell, seed, grid=8, P=8, nq=3):
-    return synthetic_correlation_data(moduli("isotropic", 3), ISO3, grid, P, q_max=TWO_PI * nq,
-                                      seed=seed, ell=ell)
+    return synthetic_correlation_data(
+        moduli("isotropic", 3), ISO3, grid, P, q_max=TWO_PI * nq, seed=seed, ell=ell
+    )
 
 
 # ----------------------------------------------------------------------------- the model
 # (3D cubic kernels cost 12-100 s of sympy: conftest SLOW_CLASSES; the rotation is checked in 2D)
-@pytest.mark.parametrize("dim,name,rotated", [(2, "isotropic", False), (2, "rectangular", True),
-                                              (2, "square", False), (3, "isotropic", False)])
+@pytest.mark.parametrize(
+    "dim,name,rotated",
+    [
+        (2, "isotropic", False),
+        (2, "rectangular", True),
+        (2, "square", False),
+        (3, "isotropic", False),
+    ],
+)
 def test_screened_model_is_the_gradient_term_correlator(dim, name, rotated, rng):
     """The fit layer's screened correlator equals the theory layer's (derived from the action)
     and is exactly the unscreened one at ell2 = 0; the Green's function does not see ell."""
@@ -51,14 +72,18 @@ def test_screened_model_is_the_gradient_term_correlator(dim, name, rotated, rng)
         p.update({a: 0.3 + 0.2 * i for i, a in enumerate(plain.angles)})
     assert np.array_equal(scr.correlator(q, {**p, ELL2: 0.0}), plain.correlator(q, p))
     ell = 0.07
-    got = scr.correlator(q, {**p, ELL2: ell ** 2})
+    got = scr.correlator(q, {**p, ELL2: ell**2})
     if not rotated:
         ref = gradient_correlator(plain.m, form="projector")(q, ell, **plain.values(p))
         np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
     # the envelope: C (1 + ell^2 q^2) is the unscreened correlator at every q
-    np.testing.assert_allclose(got * (1 + ell ** 2 * (q * q).sum(1))[:, None, None], plain.correlator(q, p),
-                               rtol=1e-12, atol=1e-14 * np.abs(got).max())
-    assert np.array_equal(scr.green(q, {**p, ELL2: ell ** 2}), plain.green(q, p))
+    np.testing.assert_allclose(
+        got * (1 + ell**2 * (q * q).sum(1))[:, None, None],
+        plain.correlator(q, p),
+        rtol=1e-12,
+        atol=1e-14 * np.abs(got).max(),
+    )
+    assert np.array_equal(scr.green(q, {**p, ELL2: ell**2}), plain.green(q, p))
     assert scr.contains(plain) and not plain.contains(scr) and scr.label.endswith("_screened")
 
 
@@ -76,8 +101,10 @@ def test_synthetic_fields_carry_the_envelope():
     m = moduli("isotropic", 2)
     d0 = synthetic_correlation_data(m, ISO2, 16, 64, q_max=TWO_PI * 6, seed=5)
     d1 = synthetic_correlation_data(m, ISO2, 16, 64, q_max=TWO_PI * 6, seed=5, ell=0.04)
-    env = 1 / (1 + 0.04 ** 2 * (d1.q ** 2).sum(1))
-    np.testing.assert_allclose(d1.C, d0.C * env[:, None, None], rtol=1e-12, atol=1e-14)  # same draws
+    env = 1 / (1 + 0.04**2 * (d1.q**2).sum(1))
+    np.testing.assert_allclose(
+        d1.C, d0.C * env[:, None, None], rtol=1e-12, atol=1e-14
+    )  # same draws
     with pytest.raises(ValueError, match="ell"):
         synthetic_correlation_data(m, ISO2, 8, 2, ell=-0.1)
 
@@ -139,7 +166,9 @@ def test_joint_fit_sees_ell_through_the_correlations_only():
     assert abs(r.ell["value"] - 0.03) < 3 * r.ell["stderr"] and r.vary["nu"]
     K_true, nu_true = K_nu_from_iso(1.0, 1.0, 2)
     assert abs(r.params["nu"] - nu_true) < 3 * r.error("nu")
-    prof = AngularProfileData(np.linspace(-np.pi, np.pi, 9)[:-1], np.ones((8, 3, 3)), np.ones((8, 3, 3)), 4)
+    prof = AngularProfileData(
+        np.linspace(-np.pi, np.pi, 9)[:-1], np.ones((8, 3, 3)), np.ones((8, 3, 3)), 4
+    )
     with pytest.raises(ValueError, match="screening length"):
         fit_profile(prof, ClassSpec("isotropic", 2, screened=True))
 
@@ -154,8 +183,10 @@ def test_boundary_lrt_has_the_nominal_size():
     ps, at0 = [], 0
     for seed in range(n):
         d = data2(0.0, 100 + seed, grid=16, P=12, nq=6)
-        t = screening_test(fit_correlations(d, "isotropic", profile=False),
-                           fit_correlations(d, "isotropic", screened=True, profile=False))
+        t = screening_test(
+            fit_correlations(d, "isotropic", profile=False),
+            fit_correlations(d, "isotropic", screened=True, profile=False),
+        )
         ps.append(t["p_value"])
         at0 += t["delta_deviance"] < 0.05
     ps = np.array(ps)
@@ -168,7 +199,9 @@ def test_boundary_lrt_has_the_nominal_size():
 def test_boundary_p_value_is_the_mixture():
     x = 3.2
     assert lrt_p_value(x, 1, boundary=True) == pytest.approx(0.5 * stats.chi2.sf(x, 1))
-    assert lrt_p_value(x, 2, boundary=True) == pytest.approx(0.5 * (stats.chi2.sf(x, 1) + stats.chi2.sf(x, 2)))
+    assert lrt_p_value(x, 2, boundary=True) == pytest.approx(
+        0.5 * (stats.chi2.sf(x, 1) + stats.chi2.sf(x, 2))
+    )
     assert lrt_p_value(0.0, 1, boundary=True) == 1.0 and lrt_p_value(-1e-9, 1, boundary=True) == 1.0
     assert lrt_p_value(x, 1) == pytest.approx(stats.chi2.sf(x, 1))
 
@@ -196,7 +229,7 @@ def _scene_data(ell, P=8, seed=0):
     smp = StressFieldSampler(moduli("isotropic", 2), ISO2, 16)
     qf = smp.q.reshape(-1, 2)
     keep = (np.linalg.norm(qf, axis=1) > 0) & (np.linalg.norm(qf, axis=1) <= TWO_PI * 7)
-    amp = np.sqrt(screening_envelope(qf[keep], ell ** 2))[:, None]
+    amp = np.sqrt(screening_envelope(qf[keep], ell**2))[:, None]
     rng = np.random.default_rng(seed)
     fields = np.array([smp.fourier(rng).reshape(-1, 3)[keep] * amp for _ in range(P)])
     return {"q": qf[keep], "fields": fields}
@@ -213,12 +246,26 @@ def test_scene_key_validated_and_fit_and_report_carry_ell(tmp_path):
     fitres = fit_scene(scene, _scene_data(0.03))
     assert fitres["selected"] == "isotropic_screened" and fitres["screening"]["kept"]
     stat = {"mean": 1.0, "sem": 0.1}
-    summary = {"n_packings": 8, "shortfall": None, "figures": [], "ensemble_warnings": [],
-               "measurement_warnings": [],
-               "ensemble": {k: stat for k in ("phi", "z_minus_ziso", "pressure", "rattler_fraction",
-                                              "mean_contact_force")}}
-    write_report(tmp_path / "report.md", scene, summary, fitres, {}, {"total": 1.0},
-                 {"dir": "ensemble", "jammed_now": 0, "reused": 8, "not_converged": 0})
+    summary = {
+        "n_packings": 8,
+        "shortfall": None,
+        "figures": [],
+        "ensemble_warnings": [],
+        "measurement_warnings": [],
+        "ensemble": {
+            k: stat
+            for k in ("phi", "z_minus_ziso", "pressure", "rattler_fraction", "mean_contact_force")
+        },
+    }
+    write_report(
+        tmp_path / "report.md",
+        scene,
+        summary,
+        fitres,
+        {},
+        {"total": 1.0},
+        {"dir": "ensemble", "jammed_now": 0, "reused": 8, "not_converged": 0},
+    )
     text = (tmp_path / "report.md").read_text()
     line = [ln for ln in text.splitlines() if ln.startswith("Screening length ell")]
     assert len(line) == 1 and "kept for isotropic_screened" in line[0] and "p = " in line[0]
@@ -239,8 +286,12 @@ def test_bad_input():
 def test_too_few_shells_is_noted_and_the_interval_is_open():
     """Two |q| shells cannot separate K from ell: the fit says so, and the 68 % interval of
     ell has no finite upper end (reported as unbounded, not as a number)."""
-    d = synthetic_correlation_data(moduli("isotropic", 2), ISO2, 16, 8, q_max=TWO_PI * 1.5, seed=0, ell=0.05)
+    d = synthetic_correlation_data(
+        moduli("isotropic", 2), ISO2, 16, 8, q_max=TWO_PI * 1.5, seed=0, ell=0.05
+    )
     r = fit_correlations(d, "isotropic", screened=True)
     assert any("2 |q| shell" in n for n in r.notes)
     assert r.ell["ci68"][1] == np.inf and r.summary()["ell"]["ci68"][1] is None
-    assert not any("shell" in n for n in fit_correlations(data2(0.05, 0), "isotropic", screened=True).notes)
+    assert not any(
+        "shell" in n for n in fit_correlations(data2(0.05, 0), "isotropic", screened=True).notes
+    )

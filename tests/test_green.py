@@ -1,19 +1,24 @@
 """Green's functions: Gauss's law, compatibility of the response's E field, two routes,
 and the real-space vacuum Green's functions (divergence, unit flux, Laplace kernels)."""
+
 import itertools
 
 import numpy as np
 import pytest
 import sympy as sp
+from conftest import CLASS_CASES, random_values
 from scipy import integrate
 
 import vctg_theory as vt
-from vctg_theory.greens import (green_projector, green_psi_route, laplace_kernels,
-                                vacuum_compliance, vacuum_green_real)
+from vctg_theory.greens import (
+    green_projector,
+    green_psi_route,
+    laplace_kernels,
+    vacuum_compliance,
+    vacuum_green_real,
+)
 from vctg_theory.potentials import position_symbols, q_symbols
 from vctg_theory.voigt import R_weights, divergence_matrix, voigt_to_stress
-
-from conftest import CLASS_CASES, random_values
 
 
 def _T(q):
@@ -71,7 +76,9 @@ def test_response_E_field_is_compatible(dim, name, rng):
         inc = _incompatibility(E, q)
         assert np.abs(inc).max() <= 1e-12 * np.abs(E).max() * q @ q
         # a generic (non-gradient) symmetric tensor is not compatible: the check has teeth
-        assert np.abs(_incompatibility(voigt_to_stress(rng.normal(size=len(Sigma))), q)).max() > 1e-3
+        assert (
+            np.abs(_incompatibility(voigt_to_stress(rng.normal(size=len(Sigma))), q)).max() > 1e-3
+        )
 
 
 @pytest.mark.slow
@@ -104,12 +111,15 @@ def test_vacuum_green_q_space():
     """Lambda^-1 = 1: G(q) = (i/q^2)[q_i d_jk + q_j d_ik - q_i q_j q_k/q^2]."""
     for dim in (2, 3):
         q = q_symbols(dim)
-        q2 = sum(x ** 2 for x in q)
+        q2 = sum(x**2 for x in q)
         G = green_projector(vacuum_compliance(dim), dim)
         from vctg_theory.voigt import voigt_pairs
+
         for a, (i, j) in enumerate(voigt_pairs(dim)):
             for k in range(dim):
-                want = sp.I / q2 * (q[i] * int(j == k) + q[j] * int(i == k) - q[i] * q[j] * q[k] / q2)
+                want = (
+                    sp.I / q2 * (q[i] * int(j == k) + q[j] * int(i == k) - q[i] * q[j] * q[k] / q2)
+                )
                 assert sp.cancel(G[a, k] - want) == 0
 
 
@@ -120,7 +130,7 @@ def test_laplace_kernels():
         lap = lambda f: sp.diff(f, r, 2) + (dim - 1) / r * sp.diff(f, r)
         assert sp.simplify(lap(g2)) == 0
         assert sp.simplify(-lap(g4) - g2) == 0
-        area = 2 * sp.pi * r if dim == 2 else 4 * sp.pi * r ** 2
+        area = 2 * sp.pi * r if dim == 2 else 4 * sp.pi * r**2
         assert sp.simplify(-sp.diff(g2, r) * area) == 1
 
 
@@ -153,17 +163,23 @@ def test_vacuum_green_real_unit_flux(dim, real_greens):
     for rad in (0.3, 2.0):
         for j, k in itertools.product(range(dim), repeat=2):
             if dim == 2:
+
                 def integrand(t):
                     n = np.array([np.cos(t), np.sin(t)])
                     g = np.array(f(*(rad * n)), dtype=float)
                     return n @ g[:, j, k] * rad
+
                 val = integrate.quad(integrand, 0, 2 * np.pi, epsabs=1e-13, epsrel=1e-13)[0]
             else:
+
                 def integrand(p, t):
                     n = np.array([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)])
                     g = np.array(f(*(rad * n)), dtype=float)
-                    return n @ g[:, j, k] * rad ** 2 * np.sin(t)
-                val = integrate.dblquad(integrand, 0, np.pi, 0, 2 * np.pi, epsabs=1e-11, epsrel=1e-11)[0]
+                    return n @ g[:, j, k] * rad**2 * np.sin(t)
+
+                val = integrate.dblquad(
+                    integrand, 0, np.pi, 0, 2 * np.pi, epsabs=1e-11, epsrel=1e-11
+                )[0]
             assert abs(val - (1.0 if j == k else 0.0)) < 1e-9
 
 
@@ -178,4 +194,5 @@ def test_green_errors_and_pinch_point():
         G(np.ones((4, 2)), lam=1.0, mu=-1.0)
     with pytest.raises(ValueError, match="what"):
         from vctg_theory.kernels import Kernel
+
         Kernel(m, "response")

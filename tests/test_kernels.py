@@ -9,6 +9,7 @@ structured gauge-free projector ``W - W T^T adj(K) T W / det K`` with ``K = T W 
 Neither inverts the gauge-fixed ``B(q) = A^T M A``, which is singular on the coordinate
 planes (Morera/Maxwell A(q) lose rank) and ill-conditioned near them.
 """
+
 import functools
 import time
 
@@ -16,23 +17,24 @@ import mpmath
 import numpy as np
 import pytest
 import sympy as sp
+from conftest import ALL_CLASSES, random_values
 
 import vctg_theory as vt
 from vctg_theory.kernels import Kernel, symbolic_correlator, symbolic_green
 from vctg_theory.potentials import potential_map, q_symbols
 from vctg_theory.voigt import R_weights, divergence_matrix
 
-from conftest import ALL_CLASSES, random_values
-
 SYM_CLASSES = [(d, n) for d, n in ALL_CLASSES if n != "general_nonsymmetric"]
 # the mpmath reference of a 3D class with 2..9 parameters costs 1-5 s to lambdify: the
 # quick tier checks the 3D classes whose reference is formed as mpmath matrices
 QUICK_3D = ("monoclinic", "general", "general_nonsymmetric")
-GEN_CASES = [(d, n) if d == 2 or n in QUICK_3D else pytest.param(d, n, marks=pytest.mark.slow)
-             for d, n in ALL_CLASSES]
+GEN_CASES = [
+    (d, n) if d == 2 or n in QUICK_3D else pytest.param(d, n, marks=pytest.mark.slow)
+    for d, n in ALL_CLASSES
+]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _mp_fn(m, what, form):
     expr = symbolic_correlator(m, form) if what == "correlator" else symbolic_green(m, form)
     return sp.lambdify(tuple(q_symbols(m.dim)) + tuple(m.symbols), expr, "mpmath")
@@ -46,10 +48,12 @@ def _mp_eval(fn, q, args, dps):
 
 def _mp_W(m, values):
     """W = sym(R Lambda)^-1 in mpmath from the exact binary parameter values (no numpy)."""
-    L = mpmath.matrix(sp.lambdify(m.symbols, m.matrix, "mpmath")(*[mpmath.mpf(values[p]) for p in m.params]))
+    L = mpmath.matrix(
+        sp.lambdify(m.symbols, m.matrix, "mpmath")(*[mpmath.mpf(values[p]) for p in m.params])
+    )
     n = L.rows
     w = [1] * m.dim + [2] * (n - m.dim)
-    RL = mpmath.diag(w) * L ** -1
+    RL = mpmath.diag(w) * L**-1
     return ((RL + RL.T) / 2) ** -1
 
 
@@ -100,14 +104,27 @@ def _near_plane_points(dim):
             pts += [(1.0, e), (e, 1.0), (-0.7, e), (e, -2.0)]
         return np.array(pts)
     for e in (0.0, 1e-8, 1e-10, 1e-12):
-        pts += [(0.6, 0.8, e), (0.6, e, -0.8), (e, 0.5, 0.9),            # planes
-                (1.0, e, e), (e, 1.0, 0.0), (e, e, -1.0), (1.0, e, 0.0),  # axes
-                (0.6, 0.8, e * 0.37), (2.0, -e, 3.0 * e)]
+        pts += [
+            (0.6, 0.8, e),
+            (0.6, e, -0.8),
+            (e, 0.5, 0.9),  # planes
+            (1.0, e, e),
+            (e, 1.0, 0.0),
+            (e, e, -1.0),
+            (1.0, e, 0.0),  # axes
+            (0.6, 0.8, e * 0.37),
+            (2.0, -e, 3.0 * e),
+        ]
     return np.array(pts)
 
 
-ACCURACY_CASES = [(2, "isotropic"), (2, "general"), (3, "isotropic"),
-                  pytest.param(3, "cubic", marks=pytest.mark.slow), (3, "general")]
+ACCURACY_CASES = [
+    (2, "isotropic"),
+    (2, "general"),
+    (3, "isotropic"),
+    pytest.param(3, "cubic", marks=pytest.mark.slow),
+    (3, "general"),
+]
 
 
 @pytest.mark.parametrize("what", ("correlator", "green"))
@@ -154,7 +171,13 @@ def test_numerically_inverted_morera_B_fails_near_planes():
     A_sym = potential_map(3, "morera")
     qs = q_symbols(3)
     failures = 0
-    for q in [(0.6, 0.8, 0.0), (0.6, 0.8, 1e-8), (0.6, 0.8, 1e-10), (0.6, 0.8, 1e-12), (1.0, 0.0, 0.0)]:
+    for q in [
+        (0.6, 0.8, 0.0),
+        (0.6, 0.8, 1e-8),
+        (0.6, 0.8, 1e-10),
+        (0.6, 0.8, 1e-12),
+        (1.0, 0.0, 0.0),
+    ]:
         q = np.array(q)
         ref = _mp_eval(fn, q, [1.3, 0.7], 40).real
         A = np.array(A_sym.subs(dict(zip(qs, q))), dtype=complex)
@@ -208,12 +231,19 @@ def test_bad_inputs():
         vt.correlator(m, form="fast")
     with pytest.raises(ValueError, match="positive definite|singular"):
         vt.correlator(vt.moduli("general_nonsymmetric", 2))(
-            np.ones((1, 2)), **{f"L{a}{b}": (1.0 if a == b else 0.0) * (-1) for a in (1, 2, 3) for b in (1, 2, 3)})
+            np.ones((1, 2)),
+            **{f"L{a}{b}": (1.0 if a == b else 0.0) * (-1) for a in (1, 2, 3) for b in (1, 2, 3)},
+        )
 
 
-BLOCK_CASES = [("correlator", 3, "general", "projector"), ("green", 3, "general", "projector"),
-               ("correlator", 2, "general", "projector"), ("green", 2, "isotropic", "projector"),
-               ("correlator", 3, "isotropic", "closed"), ("green", 2, "general", "closed")]
+BLOCK_CASES = [
+    ("correlator", 3, "general", "projector"),
+    ("green", 3, "general", "projector"),
+    ("correlator", 2, "general", "projector"),
+    ("green", 2, "isotropic", "projector"),
+    ("correlator", 3, "isotropic", "closed"),
+    ("green", 2, "general", "closed"),
+]
 
 
 @pytest.mark.parametrize("what,dim,name,form", BLOCK_CASES)
@@ -223,6 +253,7 @@ def test_blocked_equals_unblocked(what, dim, name, form, rng):
     odd block and with one block holding every point the results agree to 1e-15 of the
     largest entry, and ``out=`` (a strided view) receives the same numbers."""
     from vctg_theory.codegen import BLOCK, compile_source
+
     m = vt.moduli(name, dim)
     K = Kernel(m, what, form)
     K._build()
@@ -262,7 +293,11 @@ def test_generated_kernel_checks_its_input():
     for bad in (np.ones((4, 2)), np.ones(4), np.float64(1.0)):
         with pytest.raises(ValueError, match=r"q must have shape \(\.\.\., 3\)"):
             K._fn(bad, *args)
-    for bad_out in (np.empty((4, 6, 5)), np.empty((5, 6, 6)), np.empty((4, 6, 6), dtype=np.float32)):
+    for bad_out in (
+        np.empty((4, 6, 5)),
+        np.empty((5, 6, 6)),
+        np.empty((4, 6, 6), dtype=np.float32),
+    ):
         with pytest.raises(ValueError, match="out must be float64 of shape"):
             K._fn(np.ones((4, 3)), *args, out=bad_out)
     with pytest.raises(ValueError, match="shape"):
@@ -285,6 +320,7 @@ def test_forms_agree(rng):
 def _voigt_rotation(Q):
     """K [n, n] with Sigma' = K Sigma for sigma' = Q sigma Q^T (tensor-component Voigt)."""
     from vctg_theory.voigt import voigt_pairs
+
     d = Q.shape[0]
     P = voigt_pairs(d)
     K = np.zeros((len(P), len(P)))
@@ -309,7 +345,7 @@ def test_rotated_class_covariance(rng):
         v = random_values(m, rng)
         q = rng.normal(size=(8, dim))
         Cr = vt.correlator(r)(q, **v)
-        C0 = vt.correlator(m)(q @ Q, **v)           # rows: Q^T q
+        C0 = vt.correlator(m)(q @ Q, **v)  # rows: Q^T q
         K = _voigt_rotation(Q)
         assert np.allclose(Cr, K @ C0 @ K.T, rtol=1e-10, atol=1e-12 * np.abs(Cr).max())
         assert not np.allclose(Cr, vt.correlator(m)(q, **v), atol=1e-6)
@@ -317,8 +353,12 @@ def test_rotated_class_covariance(rng):
     Q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
     q = rng.normal(size=(5, 3))
     iso = vt.moduli("isotropic", 3)
-    assert np.allclose(vt.correlator(iso.rotated(Q))(q, lam=1.1, mu=0.6),
-                       vt.correlator(iso)(q, lam=1.1, mu=0.6), rtol=1e-10, atol=1e-13)
+    assert np.allclose(
+        vt.correlator(iso.rotated(Q))(q, lam=1.1, mu=0.6),
+        vt.correlator(iso)(q, lam=1.1, mu=0.6),
+        rtol=1e-10,
+        atol=1e-13,
+    )
 
 
 def test_cached_second_use_is_fast():
@@ -336,16 +376,20 @@ def test_derive_cli(tmp_path, capsys):
     import argparse
 
     from vctg_theory.derive_cli import derive_main
+
     out = tmp_path / "kernel.py"
-    args = argparse.Namespace(dim=2, cls="isotropic", what="pressure", format="markdown",
-                              write_kernel=str(out))
+    args = argparse.Namespace(
+        dim=2, cls="isotropic", what="pressure", format="markdown", write_kernel=str(out)
+    )
     setattr(args, "class", "isotropic")
     assert derive_main(args) == 0
     text = capsys.readouterr().out
     assert "\\Delta P" in text and "\\mu" in text
     src = out.read_text()
     assert src.startswith("# Generated by vctg_theory.codegen") and "def kernel" in src
-    bad = argparse.Namespace(dim=3, class_="nonsense", what="green", format="markdown", write_kernel=None)
+    bad = argparse.Namespace(
+        dim=3, class_="nonsense", what="green", format="markdown", write_kernel=None
+    )
     assert derive_main(bad) == 2
     assert "unknown symmetry class" in capsys.readouterr().err
 
@@ -356,7 +400,10 @@ def test_derive_cli_latex_3d(capsys):
     import argparse
 
     from vctg_theory.derive_cli import derive_main
-    args = argparse.Namespace(dim=3, class_="isotropic", what="correlator", format="latex", write_kernel=None)
+
+    args = argparse.Namespace(
+        dim=3, class_="isotropic", what="correlator", format="latex", write_kernel=None
+    )
     assert derive_main(args) == 0
     text = capsys.readouterr().out
     assert text.count("&=") == 21 and "C_{xxyz}" in text
@@ -365,6 +412,7 @@ def test_derive_cli_latex_3d(capsys):
 def _source_copy(tmp_path, edit=None):
     """A copy of the derivation sources under ``tmp_path``; ``edit`` = (file, old, new)."""
     from vctg_theory import codegen
+
     tmp_path.mkdir()
     for name in codegen.DERIVATION_SOURCES:
         (tmp_path / name).write_text((codegen.SOURCE_ROOT / name).read_text())
@@ -380,13 +428,16 @@ def test_cache_key_hashes_derivation_sources(tmp_path, monkeypatch):
     """An edit to one symbolic module (a coefficient in moduli.py) changes the cache path of
     every kernel, and a kernel cached under the old sources is not served under the new."""
     from vctg_theory import codegen
+
     monkeypatch.setenv("VCTG_CACHE_DIR", str(tmp_path / "cache"))
     K = vt.correlator(vt.moduli("isotropic", 2))
     same = _source_copy(tmp_path / "a")
-    edited = _source_copy(tmp_path / "b", ("moduli.py", "import itertools", "import itertools  # edited"))
+    edited = _source_copy(
+        tmp_path / "b", ("moduli.py", "import itertools", "import itertools  # edited")
+    )
     monkeypatch.setattr(codegen, "SOURCE_ROOT", same)
     path_same = codegen.cache_path(K.cache_key)
-    assert path_same == codegen.cache_path(K.cache_key)        # deterministic
+    assert path_same == codegen.cache_path(K.cache_key)  # deterministic
     # a copy of today's sources is today's sources: same key as the installed package
     monkeypatch.setattr(codegen, "SOURCE_ROOT", codegen.SOURCE_ROOT)
     assert codegen.cache_path(K.cache_key) == path_same
@@ -394,7 +445,7 @@ def test_cache_key_hashes_derivation_sources(tmp_path, monkeypatch):
     assert codegen.cache_path(K.cache_key) != path_same
     monkeypatch.setattr(codegen, "SOURCE_ROOT", same)
     monkeypatch.setattr(codegen, "DERIVATION_SOURCES", codegen.DERIVATION_SOURCES[:-1])
-    assert codegen.cache_path(K.cache_key) != path_same          # the list itself is hashed
+    assert codegen.cache_path(K.cache_key) != path_same  # the list itself is hashed
 
     # stale entry: a kernel built under the old sources stays on disk but is not served
     monkeypatch.setattr(codegen, "DERIVATION_SOURCES", codegen.DERIVATION_SOURCES)
@@ -405,7 +456,7 @@ def test_cache_key_hashes_derivation_sources(tmp_path, monkeypatch):
     assert src == stale and codegen.cache_path("probe").read_text() == stale
     codegen.clear_memory_cache()
     fn, src = codegen.cached_kernel("probe", lambda: pytest.fail("cache hit expected"))
-    assert src == stale                                          # same sources: served from disk
+    assert src == stale  # same sources: served from disk
     monkeypatch.setattr(codegen, "SOURCE_ROOT", edited)
     codegen.clear_memory_cache()
     fn, src = codegen.cached_kernel("probe", lambda: fresh)
@@ -420,6 +471,7 @@ def test_derivation_sources_cover_kernel_imports():
     import ast
 
     from vctg_theory import codegen
+
     root = codegen.SOURCE_ROOT
 
     def local_imports(name):
@@ -430,7 +482,9 @@ def test_derivation_sources_cover_kernel_imports():
                 out.add(node.module.split(".")[0] + ".py")
         return {n for n in out if (root / n).exists()}
 
-    users = {p.name for p in root.glob("*.py") if "codegen.py" in local_imports(p.name)} | {"codegen.py"}
+    users = {p.name for p in root.glob("*.py") if "codegen.py" in local_imports(p.name)} | {
+        "codegen.py"
+    }
     assert "kernels.py" in users
     closure, todo = set(), list(users)
     while todo:
@@ -438,5 +492,7 @@ def test_derivation_sources_cover_kernel_imports():
         if n not in closure:
             closure.add(n)
             todo += list(local_imports(n))
-    assert closure - {"fileio.py"} <= set(codegen.DERIVATION_SOURCES), closure - set(codegen.DERIVATION_SOURCES)
+    assert closure - {"fileio.py"} <= set(codegen.DERIVATION_SOURCES), closure - set(
+        codegen.DERIVATION_SOURCES
+    )
     assert all((root / n).exists() for n in codegen.DERIVATION_SOURCES)

@@ -1,21 +1,37 @@
 """Mechanical moduli from the Hessian (vctg_sim.mechanics.hessian / mechanics / strained_cell /
 mechanics_ensemble): every check compares two independent routes or recovers a known
 value."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import sympy as sp
 
-from vctg_sim.mechanics.hessian import (ContactNetwork, HessianModes, affine_energy_tensor,
-                              affine_force_field, born_tensor, contact_network, pair_hessian,
-                              virial_stress)
-from vctg_sim.mechanics.elastic_moduli import (ElasticModuli, isotropic_moduli, mandel_eigenvalues,
-                                prestress_tensor)
-from vctg_sim.mechanics.moduli_ensemble import (INCLUSION_RULE, MechanicalEnsemble,
-                                         decompression_series, fit_power_law)
-from vctg_sim.packing.jammed import jam
+from vctg_sim.mechanics.elastic_moduli import (
+    ElasticModuli,
+    isotropic_moduli,
+    mandel_eigenvalues,
+    prestress_tensor,
+)
+from vctg_sim.mechanics.hessian import (
+    ContactNetwork,
+    HessianModes,
+    affine_energy_tensor,
+    affine_force_field,
+    born_tensor,
+    contact_network,
+    pair_hessian,
+    virial_stress,
+)
+from vctg_sim.mechanics.moduli_ensemble import (
+    INCLUSION_RULE,
+    MechanicalEnsemble,
+    decompression_series,
+    fit_power_law,
+)
 from vctg_sim.mechanics.strained_cell import StrainedCell, finite_difference_moduli
+from vctg_sim.packing.jammed import jam
 from vctg_theory.voigt import tensor_to_voigt_matrix
 
 
@@ -28,7 +44,7 @@ def pack2d():
 
 @pytest.fixture(scope="module")
 def pack3d_stable():
-    p = jam(3, 64, 0.68, seed=3)       # stable fixed cell (seeds 3, 4, 6, 8, 10 are)
+    p = jam(3, 64, 0.68, seed=3)  # stable fixed cell (seeds 3, 4, 6, 8, 10 are)
     assert p.jammed
     return p
 
@@ -46,8 +62,16 @@ def _shifted(net: ContactNetwork, du=None, strain=None) -> ContactNetwork:
         dr = dr @ (np.eye(net.dim) + strain).T
     if du is not None:
         dr = dr + du[net.i] - du[net.j]
-    return ContactNetwork(i=net.i, j=net.j, dr=dr, a_ij=net.a_ij, eps=net.eps,
-                          volume=net.volume, n=net.n, grains=net.grains)
+    return ContactNetwork(
+        i=net.i,
+        j=net.j,
+        dr=dr,
+        a_ij=net.a_ij,
+        eps=net.eps,
+        volume=net.volume,
+        n=net.n,
+        grains=net.grains,
+    )
 
 
 @pytest.mark.parametrize("which", ["pack2d", "pack3d_stable"])
@@ -62,7 +86,9 @@ def test_hessian_and_affine_force_field_are_derivatives_of_the_forces(which, req
     assert np.abs(Hdu + dF.ravel()).max() < 1e-5 * np.abs(Hdu).max()
     E = rng.normal(size=(net.dim, net.dim))
     E = 0.5 * (E + E.T)
-    dF = (_shifted(net, strain=h * E).net_force() - _shifted(net, strain=-h * E).net_force()) / (2 * h)
+    dF = (_shifted(net, strain=h * E).net_force() - _shifted(net, strain=-h * E).net_force()) / (
+        2 * h
+    )
     XiE = np.einsum("gkl,kl->g", affine_force_field(net), E)
     assert np.abs(XiE + dF.ravel()).max() < 1e-5 * np.abs(XiE).max()
 
@@ -74,17 +100,27 @@ def test_born_term_of_a_dilute_pair_equals_its_symbolic_second_derivative():
     dim, vol, eps_e = 3, 2.5, 1.3
     r0 = np.array([0.031, -0.017, 0.022])
     a = 1.02 * np.linalg.norm(r0)
-    net = ContactNetwork(i=np.array([0]), j=np.array([1]), dr=r0[None], a_ij=np.array([a]),
-                         eps=eps_e, volume=vol, n=2, grains=np.arange(2))
+    net = ContactNetwork(
+        i=np.array([0]),
+        j=np.array([1]),
+        dr=r0[None],
+        a_ij=np.array([a]),
+        eps=eps_e,
+        volume=vol,
+        n=2,
+        grains=np.arange(2),
+    )
     pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
     syms = sp.symbols("e0:6")
     e = sp.zeros(dim, dim)
     for s, (i, j) in zip(syms, pairs):
         e[i, j] = e[j, i] = s
     rs = sp.Matrix([sp.Float(c, 30) for c in r0])
-    law = lambda r: sp.Float(eps_e, 30) / 2 * (1 - r / sp.Float(a, 30)) ** 2   # noqa: E731
-    routes = {"linear": law(sp.sqrt(((sp.eye(dim) + e) * rs).dot((sp.eye(dim) + e) * rs))),
-              "lagrangian": law(sp.sqrt(rs.dot((sp.eye(dim) + 2 * e) * rs)))}
+    law = lambda r: sp.Float(eps_e, 30) / 2 * (1 - r / sp.Float(a, 30)) ** 2  # noqa: E731
+    routes = {
+        "linear": law(sp.sqrt(((sp.eye(dim) + e) * rs).dot((sp.eye(dim) + e) * rs))),
+        "lagrangian": law(sp.sqrt(rs.dot((sp.eye(dim) + 2 * e) * rs))),
+    }
     zero = {s: 0 for s in syms}
     T = {}
     for name, expr in routes.items():
@@ -95,8 +131,8 @@ def test_born_term_of_a_dilute_pair_equals_its_symbolic_second_derivative():
         T4 = np.zeros((dim,) * 4)
         for p, (i, j) in enumerate(pairs):
             for q, (k, l) in enumerate(pairs):
-                for (ii, jj) in {(i, j), (j, i)}:
-                    for (kk, ll) in {(k, l), (l, k)}:
+                for ii, jj in {(i, j), (j, i)}:
+                    for kk, ll in {(k, l), (l, k)}:
                         T4[ii, jj, kk, ll] = Tv[p, q]
         T[name] = T4
     scale = np.abs(T["lagrangian"]).max()
@@ -110,7 +146,9 @@ def test_pressure_and_prestress_relations(pack2d):
     m = ElasticModuli().compute(pack2d)
     assert m.pressure == pytest.approx(pack2d.pressure, rel=1e-12)
     # two routes to the affine Lagrangian tensor: the K-block route minus S(tau) vs nnnn
-    assert np.abs(m.affine - prestress_tensor(m.stress) - m.born).max() < 1e-10 * np.abs(m.born).max()
+    assert (
+        np.abs(m.affine - prestress_tensor(m.stress) - m.born).max() < 1e-10 * np.abs(m.born).max()
+    )
     iso_e, iso_b = m.isotropic("energy"), m.isotropic("stress_response")
     # under prestress: the stress-response bulk/shear differ by O(p) (exact for tau = -p I)
     p_iso = -np.trace(m.stress) / 2
@@ -149,8 +187,16 @@ def test_hessian_psd_with_exactly_d_translational_zero_modes(which, request):
     net = contact_network(p)
     g = 5
     keep = (net.i != g) & (net.j != g)
-    cut = ContactNetwork(i=net.i[keep], j=net.j[keep], dr=net.dr[keep], a_ij=net.a_ij[keep],
-                         eps=net.eps, volume=net.volume, n=net.n, grains=net.grains)
+    cut = ContactNetwork(
+        i=net.i[keep],
+        j=net.j[keep],
+        dr=net.dr[keep],
+        a_ij=net.a_ij[keep],
+        eps=net.eps,
+        volume=net.volume,
+        n=net.n,
+        grains=net.grains,
+    )
     hm_cut = HessianModes(n_modes=10).compute(cut)
     assert hm_cut.n_zero == 2 * p.dim and not hm_cut.rigid_spectrum
 
@@ -174,7 +220,10 @@ def test_unstable_cell_detected_by_both_routes_and_excluded(pack3d_stable, pack3
     assert "Mandel eigenvalues" in ens.rule and ens.rule == INCLUSION_RULE
     arr = ens.as_arrays()
     assert arr["hessian_stress_response_voigt"].shape == (2, 6, 6)
-    assert list(arr["hessian_included"]) == [True, False] and arr["hessian_excluded_cell_unstable"] == 1
+    assert (
+        list(arr["hessian_included"]) == [True, False]
+        and arr["hessian_excluded_cell_unstable"] == 1
+    )
     assert arr["hessian_mean_pressure"] == pytest.approx(pack3d_stable.pressure)
     assert np.allclose(arr["hessian_stress_response_voigt"][1], bad.voigt("stress_response"))
 
@@ -183,8 +232,9 @@ def test_isotropic_projection_recovers_lame_constants():
     lam, mu = 3.0, 0.7
     for d in (2, 3):
         e = np.eye(d)
-        T = lam * np.einsum("ij,kl->ijkl", e, e) + mu * (np.einsum("ik,jl->ijkl", e, e)
-                                                           + np.einsum("il,jk->ijkl", e, e))
+        T = lam * np.einsum("ij,kl->ijkl", e, e) + mu * (
+            np.einsum("ik,jl->ijkl", e, e) + np.einsum("il,jk->ijkl", e, e)
+        )
         iso = isotropic_moduli(T)
         assert iso.lam == pytest.approx(lam) and iso.shear == pytest.approx(mu)
         assert iso.bulk == pytest.approx(lam + 2 * mu / d) and iso.anisotropy < 1e-14
@@ -200,8 +250,9 @@ def test_bulk_modulus_matches_the_compression_curve(pack2d):
     m = ElasticModuli().compute(pack2d)
     B = m.isotropic("stress_response").bulk
     dphi = 1e-5
-    b = jam(2, pack2d.n, pack2d.phi_nominal - dphi, seed=pack2d.seed,
-            initial_positions=pack2d.positions)
+    b = jam(
+        2, pack2d.n, pack2d.phi_nominal - dphi, seed=pack2d.seed, initial_positions=pack2d.positions
+    )
     assert b.jammed and np.array_equal(b.contacts, pack2d.contacts)
     slope = pack2d.phi_nominal * (pack2d.pressure - b.pressure) / dphi
     assert slope == pytest.approx(B - pack2d.pressure, rel=1e-4)
@@ -210,10 +261,10 @@ def test_bulk_modulus_matches_the_compression_curve(pack2d):
 def test_power_law_fit_recovers_a_known_exponent():
     rng = np.random.default_rng(0)
     x = np.tile(np.geomspace(1e-3, 1e-1, 6), (12, 1)) * rng.uniform(0.9, 1.1, (12, 6))
-    y = 0.8 * x ** 0.5 * rng.lognormal(0, 0.1, x.shape)
+    y = 0.8 * x**0.5 * rng.lognormal(0, 0.1, x.shape)
     f = fit_power_law(x, y, n_boot=400)
     assert abs(f["exponent"] - 0.5) < 3 * f["error"] and f["error"] < 0.03
-    y[:, -1] = -1.0                       # a level with a negative mean is not used
+    y[:, -1] = -1.0  # a level with a negative mean is not used
     assert not fit_power_law(x, y, n_boot=10)["levels_used"][-1]
 
 
@@ -269,10 +320,16 @@ def test_energy_tensor_agrees_with_jax_md(pack2d):
     r_sp = np.array([radii[~large][0], radii[large][0]])
     box = jnp.eye(p.dim) * p.box
     disp, _ = space.periodic_general(box, fractional_coordinates=True)
-    efn = energy.soft_sphere_pair(disp, species=jnp.asarray(large.astype(np.int32)),
-                                  sigma=jnp.asarray(r_sp[:, None] + r_sp[None, :]),
-                                  epsilon=1.0, alpha=2.0)
-    C, converged = elasticity.athermal_moduli(efn, check_convergence=True)(jnp.asarray(x / p.box), box)
+    efn = energy.soft_sphere_pair(
+        disp,
+        species=jnp.asarray(large.astype(np.int32)),
+        sigma=jnp.asarray(r_sp[:, None] + r_sp[None, :]),
+        epsilon=1.0,
+        alpha=2.0,
+    )
+    C, converged = elasticity.athermal_moduli(efn, check_convergence=True)(
+        jnp.asarray(x / p.box), box
+    )
     C = np.asarray(C)
     m = ElasticModuli().compute(p)
     assert bool(converged)

@@ -1,6 +1,7 @@
 """The scene key ``measure = [..., "hessian"]``: mechanical moduli computed only when asked,
 written to data.npz / fit.json / report.md, and equal to MechanicalEnsemble on the same
 packings (scene route with a worker pool vs the direct in-process route)."""
+
 import json
 
 import numpy as np
@@ -10,8 +11,8 @@ import vctg_sim.scene.measure as measure_mod
 from vctg_sim.ensemble.jammed_ensemble import load_ensemble
 from vctg_sim.mechanics.elastic_moduli import IsotropicModuli
 from vctg_sim.mechanics.moduli_ensemble import INCLUSION_RULE, MechanicalEnsemble
-from vctg_sim.scene.mechanics import emergent_moduli, shear_over_bulk_from_nu
 from vctg_sim.scene.figures_mechanics import fig_mechanics
+from vctg_sim.scene.mechanics import emergent_moduli, shear_over_bulk_from_nu
 from vctg_sim.scene.run import SceneError, parse_scene, run_scene
 
 BASE = {"dim": 2, "n": 64, "phi": 0.88, "packings": 3, "q_max": 20.0, "seed": 3}
@@ -36,8 +37,11 @@ def test_hessian_scene_writes_arrays_and_report_and_matches_the_direct_route(hes
     packs = [p for p in load_ensemble(out / "ensemble") if p.converged and p.jammed][:P]
     assert [p.seed for p in packs] == list(data["packing_seed"])
     ens = MechanicalEnsemble().compute(packs)
-    np.testing.assert_allclose(data["hessian_stress_response_K_paper"],
-                               [r["stress_response_K_paper"] for r in ens.records], rtol=1e-10)
+    np.testing.assert_allclose(
+        data["hessian_stress_response_K_paper"],
+        [r["stress_response_K_paper"] for r in ens.records],
+        rtol=1e-10,
+    )
     mech = json.loads((out / "fit.json").read_text())["mechanics"]
     assert mech["n_included"] == int(ens.included.sum())
     assert mech["excluded"] == ens.excluded and mech["rule"] == INCLUSION_RULE == ens.rule
@@ -45,9 +49,11 @@ def test_hessian_scene_writes_arrays_and_report_and_matches_the_direct_route(hes
         for q in ("K_paper", "nu_paper", "shear_over_bulk"):
             got = mech["included"]["stress_response"][q]["mean"]
             assert got == pytest.approx(ens.summary[f"stress_response_{q}"]["mean"], rel=1e-10), q
-    for q in ("K_paper", "nu_paper"):     # rule 3 not applied: every solved packing
+    for q in ("K_paper", "nu_paper"):  # rule 3 not applied: every solved packing
         got = mech["all_solved"]["stress_response"][q]["mean"]
-        assert got == pytest.approx(ens.summary_all_solved[f"stress_response_{q}"]["mean"], rel=1e-10)
+        assert got == pytest.approx(
+            ens.summary_all_solved[f"stress_response_{q}"]["mean"], rel=1e-10
+        )
     report = (out / "report.md").read_text()
     sec = report.split("## Mechanical moduli", 1)[1].split("\n## ", 1)[0]
     assert "stress-response moduli" in sec and INCLUSION_RULE in sec
@@ -60,6 +66,7 @@ def test_hessian_scene_writes_arrays_and_report_and_matches_the_direct_route(hes
 def test_scene_without_hessian_computes_and_writes_none(tmp_path, monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("a scene without 'hessian' must not compute mechanical moduli")
+
     monkeypatch.setattr(measure_mod, "measure_mechanics", refuse)
     run_scene(parse_scene({**BASE, "workers": 1}), tmp_path, progress=False, figures=False)
     with np.load(tmp_path / "data.npz") as d:
@@ -68,13 +75,19 @@ def test_scene_without_hessian_computes_and_writes_none(tmp_path, monkeypatch):
     assert "Mechanical moduli" not in (tmp_path / "report.md").read_text()
 
 
-@pytest.mark.parametrize("measure, match", [
-    (["correlations", "hesian"], r"key 'measure' must be a non-empty list of \['correlations', "
-                                 r"'response', 'hessian'\], got \['correlations', 'hesian'\]"),
-    (["hessian"], r"key 'measure' must include 'correlations'"),
-    ([], r"key 'measure' must be a non-empty list"),
-    (["correlations", 3], r"key 'measure' must be a non-empty list"),
-])
+@pytest.mark.parametrize(
+    "measure, match",
+    [
+        (
+            ["correlations", "hesian"],
+            r"key 'measure' must be a non-empty list of \['correlations', "
+            r"'response', 'hessian'\], got \['correlations', 'hesian'\]",
+        ),
+        (["hessian"], r"key 'measure' must include 'correlations'"),
+        ([], r"key 'measure' must be a non-empty list"),
+        (["correlations", 3], r"key 'measure' must be a non-empty list"),
+    ],
+)
 def test_bad_measure_values_rejected_at_parse_in_one_line(measure, match):
     with pytest.raises(SceneError, match=match) as exc:
         parse_scene({**BASE, "measure": measure}, source="t.toml")
@@ -93,8 +106,9 @@ def test_emergent_shear_over_bulk_equals_the_isotropic_tensor_projection(dim):
     for nu in (-0.3, 0.0, 0.25, 0.45, 0.499):
         mu = 1.7
         lam = 2 * nu * mu / (1 - 2 * nu)
-        T = (lam * np.einsum("ij,kl->ijkl", e, e)
-             + mu * (np.einsum("ik,jl->ijkl", e, e) + np.einsum("il,jk->ijkl", e, e)))
+        T = lam * np.einsum("ij,kl->ijkl", e, e) + mu * (
+            np.einsum("ik,jl->ijkl", e, e) + np.einsum("il,jk->ijkl", e, e)
+        )
         iso = IsotropicModuli(T)
         assert iso.nu_paper == pytest.approx(nu, abs=1e-12)
         assert shear_over_bulk_from_nu(nu, dim) == pytest.approx(iso.shear_over_bulk, rel=1e-12)
@@ -102,12 +116,16 @@ def test_emergent_shear_over_bulk_equals_the_isotropic_tensor_projection(dim):
 
 
 def test_emergent_moduli_error_and_fallback_to_the_isotropic_fit():
-    iso = {"derived": {"K": {"value": 2.0, "stderr": 0.1},
-                       "nu": {"value": 0.4, "stderr": 0.02, "identified": True}}}
+    iso = {
+        "derived": {
+            "K": {"value": 2.0, "stderr": 0.1},
+            "nu": {"value": 0.4, "stderr": 0.02, "identified": True},
+        }
+    }
     fitres = {"selected": "square", "fits": {"isotropic": iso, "square": {"derived": {}}}}
     e = emergent_moduli(fitres, 3, 100, pressure=4.0)
     assert e["class"] == "isotropic" and "square" in e["source"]
-    h = 1e-4   # delta-method error against a wider central difference
+    h = 1e-4  # delta-method error against a wider central difference
     slope = (shear_over_bulk_from_nu(0.4 + h, 3) - shear_over_bulk_from_nu(0.4 - h, 3)) / (2 * h)
     assert e["G_over_B"]["stderr"] == pytest.approx(abs(slope) * 0.02, rel=1e-6)
     assert e["K_N_over_P2"] == pytest.approx(2.0 * 100 / 16)
@@ -119,7 +137,7 @@ def test_mechanics_figure_marks_the_excluded_and_the_emergent_band(hessian_run):
     with np.load(out / "data.npz") as d:
         data = {k: d[k] for k in d.files}
     data["hessian_included"] = data["hessian_included"].copy()
-    data["hessian_included"][0] = False           # one packing excluded by hand
+    data["hessian_included"][0] = False  # one packing excluded by hand
     fitres = json.loads((out / "fit.json").read_text())["fit"]
     fitres["fits"]["isotropic"]["derived"]["nu"].update(identified=True, stderr=0.01, value=0.45)
     fig = fig_mechanics(scene, data, fitres)
@@ -132,4 +150,5 @@ def test_mechanics_figure_marks_the_excluded_and_the_emergent_band(hessian_run):
     n_excl = int((~data["hessian_included"]).sum())
     assert n_excl >= 1 and sum(len(line.get_xdata()) for line in x_excl) == 2 * n_excl  # per tensor
     import matplotlib.pyplot as plt
+
     plt.close(fig)

@@ -1,9 +1,10 @@
 """Minimiser-level tests: FIRE 2.0 / CG agree, external forces, interrupts, reasons."""
+
 import numpy as np
 import pytest
 
-from vctg_sim.packing.minimize import conjugate_gradient, fire, force_residual, minimize
 from vctg_sim.packing.jammed import bidisperse_radii
+from vctg_sim.packing.minimize import conjugate_gradient, fire, force_residual, minimize
 from vctg_sim.packing.pair_potential import SoftSpheres
 
 
@@ -82,6 +83,7 @@ def test_fire_parameters_make_the_same_ensemble():
     # the FIRE parameters choose which minimum a start falls into, not the ensemble: the
     # defaults (alpha0 0.1, n_delay 5) and LAMMPS's (0.25, 20) give the same mean z - z_iso
     from vctg_sim.packing.jammed import bidisperse_radii, remove_rattlers
+
     radii = bidisperse_radii(2, 128, 0.88)
     dz = {}
     for name, kw in (("default", {}), ("lammps", dict(alpha0=0.25, n_delay=20))):
@@ -97,4 +99,4 @@ def test_fire_parameters_make_the_same_ensemble():
     a, b = dz["default"], dz["lammps"]
     t = (a.mean() - b.mean()) / np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
     assert abs(t) < 3.5, (a.mean(), b.mean(), t)
-    assert not np.array_equal(a, b)            # the paths (and minima) do differ
+    assert not np.array_equal(a, b)  # the paths (and minima) do differ

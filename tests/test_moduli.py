@@ -1,17 +1,28 @@
 """Symmetry classes of Lambda^-1: registry, parameters, positivity, rotation, errors."""
+
 import numpy as np
 import pytest
 import sympy as sp
+from conftest import ALL_CLASSES, random_values
 
 import vctg_theory as vt
 from vctg_theory.voigt import R_weights
 
-from conftest import ALL_CLASSES, random_values
-
-N_PARAMS = {(2, "isotropic"): 2, (2, "square"): 3, (2, "rectangular"): 4, (2, "general"): 6,
-            (2, "general_nonsymmetric"): 9, (3, "isotropic"): 2, (3, "cubic"): 3, (3, "hexagonal"): 5,
-            (3, "tetragonal"): 6, (3, "orthorhombic"): 9, (3, "monoclinic"): 13, (3, "general"): 21,
-            (3, "general_nonsymmetric"): 36}
+N_PARAMS = {
+    (2, "isotropic"): 2,
+    (2, "square"): 3,
+    (2, "rectangular"): 4,
+    (2, "general"): 6,
+    (2, "general_nonsymmetric"): 9,
+    (3, "isotropic"): 2,
+    (3, "cubic"): 3,
+    (3, "hexagonal"): 5,
+    (3, "tetragonal"): 6,
+    (3, "orthorhombic"): 9,
+    (3, "monoclinic"): 13,
+    (3, "general"): 21,
+    (3, "general_nonsymmetric"): 36,
+}
 
 
 @pytest.mark.parametrize("dim,name", ALL_CLASSES)
@@ -54,7 +65,11 @@ def test_isotropic_matrix_is_papers():
         n = m.n
         for a in range(n):
             for b in range(n):
-                want = (lam + 2 * mu if a == b else lam) if (a < dim and b < dim) else (2 * mu if a == b else 0)
+                want = (
+                    (lam + 2 * mu if a == b else lam)
+                    if (a < dim and b < dim)
+                    else (2 * mu if a == b else 0)
+                )
                 assert sp.expand(m.matrix[a, b] - want) == 0
 
 

@@ -1,12 +1,13 @@
 """The Newton polish lands on the minimum FIRE was converging to, or changes nothing."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from vctg_sim.packing.jammed import bidisperse_radii
 from vctg_sim.packing.minimize import fire, force_residual
 from vctg_sim.packing.newton import MARGINAL, newton_polish
-from vctg_sim.packing.jammed import bidisperse_radii
 from vctg_sim.packing.pair_potential import SoftSpheres
 
 
@@ -27,7 +28,7 @@ def test_polished_packing_is_the_fire_packing(dim, n, phi):
         x0 = np.random.default_rng(seed).random((n, dim))
         ref_model, model = SoftSpheres(radii), SoftSpheres(radii)
         ref = fire(ref_model, x0, ftol=1e-12, newton_below=None)
-        got = fire(model, x0, ftol=1e-12, newton_below=1e-5)    # 'auto' is off in 3D
+        got = fire(model, x0, ftol=1e-12, newton_below=1e-5)  # 'auto' is off in 3D
         assert ref.converged and got.converged and ref.newton == "not tried"
         if got.newton != "converged":
             # a failed polish leaves FIRE's path: the very same packing
@@ -41,11 +42,11 @@ def test_polished_packing_is_the_fire_packing(dim, n, phi):
         for p in in_a ^ in_b:
             assert abs(b[p]) <= MARGINAL and abs(a.get(p, 0.0)) <= 1e-6
         d = (got.x + got.x_lo) - (ref.x + (0.0 if ref.x_lo is None else ref.x_lo))
-        d -= np.round(d)                  # the same grain may sit in another image
-        d -= d.mean(axis=0)               # and the packing may drift as a whole
+        d -= np.round(d)  # the same grain may sit in another image
+        d -= d.mean(axis=0)  # and the packing may drift as a whole
         tol = 1e-9 if in_a == in_b else 1e-3 * radii.min()
         assert np.abs(d).max() < tol
-    assert polished >= 2                  # the polish is the normal path, not the exception
+    assert polished >= 2  # the polish is the normal path, not the exception
 
 
 def test_failed_polish_restores_the_positions():

@@ -1,12 +1,13 @@
 """Tests for the packing half of vctg_sim: pair law, neighbour list, minimisers, jam/relax."""
+
 import os
 
 import numpy as np
 import pytest
 
+from vctg_sim.packing.jammed import Packing, bidisperse_radii, jam, relax
 from vctg_sim.packing.minimize import conjugate_gradient, fire, force_residual
 from vctg_sim.packing.neighbors import NeighborList, find_pairs
-from vctg_sim.packing.jammed import Packing, bidisperse_radii, jam, relax
 from vctg_sim.packing.pair_potential import SoftSpheres, energy_and_forces, pair_force_vectors
 
 
@@ -32,16 +33,20 @@ def test_forces_are_minus_energy_gradient():
     g = np.zeros_like(x)
     for a in range(n):
         for k in range(dim):
-            xp = x.copy(); xp[a, k] += h
-            xm = x.copy(); xm[a, k] -= h
-            g[a, k] = (energy_and_forces(xp, radii, i, j)[0]
-                       - energy_and_forces(xm, radii, i, j)[0]) / (2 * h)
+            xp = x.copy()
+            xp[a, k] += h
+            xm = x.copy()
+            xm[a, k] -= h
+            g[a, k] = (
+                energy_and_forces(xp, radii, i, j)[0] - energy_and_forces(xm, radii, i, j)[0]
+            ) / (2 * h)
     assert np.allclose(f, -g, atol=1e-5 * np.abs(f).max())
     # Newton's third law: net force zero
     assert np.allclose(f.sum(0), 0, atol=1e-12)
     # pair forces are repulsive along x_i - x_j
     fij = pair_force_vectors(x, radii, i, j)
-    dr = x[i] - x[j]; dr -= np.rint(dr)
+    dr = x[i] - x[j]
+    dr -= np.rint(dr)
     assert np.all(np.einsum("ij,ij->i", fij, dr) >= 0)
 
 
@@ -108,12 +113,12 @@ def _check_packing(p):
     a = p.radii[p.contacts[:, 0]] + p.radii[p.contacts[:, 1]]
     fmag = (1 - r / a) / a
     assert np.allclose(np.linalg.norm(p.contact_forces, axis=1), fmag, rtol=1e-10)
-    p_vir = np.sum(fmag * r) / (d * p.box ** d)
+    p_vir = np.sum(fmag * r) / (d * p.box**d)
     assert p.pressure > 0
-    assert np.isclose(np.trace(s, axis1=1, axis2=2).sum() / (d * p.box ** d), p_vir, rtol=1e-12)
+    assert np.isclose(np.trace(s, axis1=1, axis2=2).sum() / (d * p.box**d), p_vir, rtol=1e-12)
     assert np.isclose(p.pressure, p_vir, rtol=1e-12)
     # phi after rattler removal
-    vol = np.pi * p.radii ** 2 if d == 2 else 4 / 3 * np.pi * p.radii ** 3
+    vol = np.pi * p.radii**2 if d == 2 else 4 / 3 * np.pi * p.radii**3
     assert np.isclose(p.phi, vol[nr].sum()) and p.phi <= p.phi_nominal + 1e-15
     assert np.isclose(vol.sum(), p.phi_nominal)
     assert np.all((p.positions >= 0) & (p.positions < 1))
@@ -130,7 +135,7 @@ def test_jam_2d_properties(p2d):
 def test_jam_3d_properties(p3d):
     _check_packing(p3d)
     assert p3d.grain_stress.shape == (256, 3, 3)
-    assert 0.8 < p3d.z_minus_ziso < 2.5      # 3D, phi=0.69 is deep in the jammed phase
+    assert 0.8 < p3d.z_minus_ziso < 2.5  # 3D, phi=0.69 is deep in the jammed phase
 
 
 def test_cg_jams_too():
@@ -231,20 +236,26 @@ def test_save_load_roundtrip_and_errors(p2d, tmp_path):
     assert np.array_equal(Packing.load(path).external_force, f)
 
 
-@pytest.mark.parametrize("kw,word", [
-    (dict(dim=2, n=1, phi=0.9), "n"),
-    (dict(dim=4, n=10, phi=0.9), "dim"),
-    (dict(dim=2, n=10, phi=0.0), "phi"),
-    (dict(dim=2, n=10, phi=-1.0), "phi"),
-    (dict(dim=2, n=10, phi=3.0), "phi"),
-    (dict(dim=2, n=10, phi=float("nan")), "phi"),
-    (dict(dim=2, n=10), "phi"),
-    (dict(dim=2, n=10, phi=0.9, A_G=0.01), "phi"),
-    (dict(dim=2, n=10, A_G=-1.0), "A_G"),
-    (dict(dim=2, n=2, phi=0.9), "box"),
-    (dict(dim=2, n=10, phi=0.9, initial_positions=np.full((10, 2), np.nan)), "initial_positions"),
-    (dict(dim=2, n=10, phi=0.9, initial_positions=np.zeros((9, 2))), "initial_positions"),
-])
+@pytest.mark.parametrize(
+    "kw,word",
+    [
+        (dict(dim=2, n=1, phi=0.9), "n"),
+        (dict(dim=4, n=10, phi=0.9), "dim"),
+        (dict(dim=2, n=10, phi=0.0), "phi"),
+        (dict(dim=2, n=10, phi=-1.0), "phi"),
+        (dict(dim=2, n=10, phi=3.0), "phi"),
+        (dict(dim=2, n=10, phi=float("nan")), "phi"),
+        (dict(dim=2, n=10), "phi"),
+        (dict(dim=2, n=10, phi=0.9, A_G=0.01), "phi"),
+        (dict(dim=2, n=10, A_G=-1.0), "A_G"),
+        (dict(dim=2, n=2, phi=0.9), "box"),
+        (
+            dict(dim=2, n=10, phi=0.9, initial_positions=np.full((10, 2), np.nan)),
+            "initial_positions",
+        ),
+        (dict(dim=2, n=10, phi=0.9, initial_positions=np.zeros((9, 2))), "initial_positions"),
+    ],
+)
 def test_bad_inputs(kw, word):
     with pytest.raises(ValueError, match=word):
         jam(**kw)
@@ -272,6 +283,7 @@ def test_boundary_pairs_separation_exact():
     """x_i - x_j ~ 1 across the boundary would round at 1e-16 (a 1e-12 relative force
     error at N ~ 1e4); the evaluator recovers the separation to ~ulp(dr)."""
     from fractions import Fraction as Fr
+
     s = SoftSpheres(np.array([0.006, 0.006]))
     x = np.array([[0.99512345678901234, 0.5], [0.00312345678901234, 0.5 + 1e-3]])
     s.forces(x)
@@ -279,4 +291,4 @@ def test_boundary_pairs_separation_exact():
     k = 0 if s.pairs[0][0] == 0 else None
     assert k == 0
     exact = Fr(x[0, 0]) - Fr(x[1, 0]) - 1
-    assert abs(Fr(dr[0, 0]) - exact) <= Fr(2.0 ** -60)
+    assert abs(Fr(dr[0, 0]) - exact) <= Fr(2.0**-60)

@@ -4,6 +4,7 @@ file exactly, so the record of agreements and disagreements with the paper canno
 from the code.  Slow: every comparison runs (sympy simplification of the 3D forms, flux
 quadratures), about 1-2 minutes.
 """
+
 from __future__ import annotations
 
 import difflib
@@ -16,7 +17,9 @@ DERIVATIONS = Path(__file__).resolve().parents[1] / "derivations"
 
 
 def load_generator():
-    spec = importlib.util.spec_from_file_location("derive_paper_forms", DERIVATIONS / "derive_paper_forms.py")
+    spec = importlib.util.spec_from_file_location(
+        "derive_paper_forms", DERIVATIONS / "derive_paper_forms.py"
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -30,7 +33,16 @@ def test_paper_forms_regenerates_identically(tmp_path):
     committed = (DERIVATIONS / "paper_forms.md").read_text()
     fresh = out.read_text()
     if fresh != committed:
-        diff = "".join(difflib.unified_diff(committed.splitlines(keepends=True), fresh.splitlines(keepends=True),
-                                            "derivations/paper_forms.md", "regenerated"))
-        pytest.fail("derivations/paper_forms.md is out of date; regenerate with "
-                    f"`python derivations/derive_paper_forms.py`:\n{diff}", pytrace=False)
+        diff = "".join(
+            difflib.unified_diff(
+                committed.splitlines(keepends=True),
+                fresh.splitlines(keepends=True),
+                "derivations/paper_forms.md",
+                "regenerated",
+            )
+        )
+        pytest.fail(
+            "derivations/paper_forms.md is out of date; regenerate with "
+            f"`python derivations/derive_paper_forms.py`:\n{diff}",
+            pytrace=False,
+        )

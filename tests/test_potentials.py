@@ -1,11 +1,15 @@
 """Stress potentials: gauge invariance (real space and Fourier), Airy freedom, the
 paper's A(q) (transcribed here only as the thing checked), Gauss's law of A(q)."""
-import itertools
 
 import sympy as sp
 
-from vctg_theory.potentials import (gauge_map, position_symbols, potential_map, q_symbols,
-                                    stress_from_potential)
+from vctg_theory.potentials import (
+    gauge_map,
+    position_symbols,
+    potential_map,
+    q_symbols,
+    stress_from_potential,
+)
 from vctg_theory.voigt import divergence_matrix
 
 
@@ -20,8 +24,11 @@ def test_gauge_invariance_real_space_3d():
     psi = [sp.Function(f"psi{k}")(*x) for k in range(6)]
     lam = [sp.Function(f"l{k}")(*x) for k in range(3)]
     from vctg_theory.voigt import voigt_pairs
-    shifted = [psi[a] + sp.diff(lam[j], x[i]) + sp.diff(lam[i], x[j])
-               for a, (i, j) in enumerate(voigt_pairs(3))]
+
+    shifted = [
+        psi[a] + sp.diff(lam[j], x[i]) + sp.diff(lam[i], x[j])
+        for a, (i, j) in enumerate(voigt_pairs(3))
+    ]
     s0 = stress_from_potential(3, psi, d)
     s1 = stress_from_potential(3, shifted, d)
     assert all(sp.expand(a - b) == 0 for a, b in zip(s0, s1))
@@ -42,6 +49,7 @@ def test_gauge_invariance_fourier_3d():
     # gauge_map is the Fourier image of psi -> psi + d l + d l
     lam = sp.symbols("l0:3")
     from vctg_theory.voigt import voigt_pairs
+
     dpsi = gauge_map() * sp.Matrix(lam)
     for a, (i, j) in enumerate(voigt_pairs(3)):
         assert sp.expand(dpsi[a] - (-sp.I * q[i] * lam[j] - sp.I * q[j] * lam[i])) == 0
@@ -85,12 +93,19 @@ def test_paper_A_up_to_sign():
     """The paper's printed A(q) (transcribed: eq. D_psi_relation_2d and eq. matrixA_definition)
     equals the derived one up to the overall sign (-i)^2 = -1 of two derivatives."""
     qx, qy = q_symbols(2)
-    paper2 = sp.Matrix([qy ** 2, qx ** 2, -qx * qy])
+    paper2 = sp.Matrix([qy**2, qx**2, -qx * qy])
     assert (potential_map(2) + paper2).applyfunc(sp.expand) == sp.zeros(3, 1)
     qx, qy, qz = q_symbols(3)
-    paper3 = sp.Matrix([[0, 0, -2 * qy * qz], [0, -2 * qx * qz, 0], [-2 * qx * qy, 0, 0],
-                        [-qz ** 2, qy * qz, qx * qz], [qy * qz, -qy ** 2, qx * qy],
-                        [qx * qz, qx * qy, -qx ** 2]])
+    paper3 = sp.Matrix(
+        [
+            [0, 0, -2 * qy * qz],
+            [0, -2 * qx * qz, 0],
+            [-2 * qx * qy, 0, 0],
+            [-(qz**2), qy * qz, qx * qz],
+            [qy * qz, -(qy**2), qx * qy],
+            [qx * qz, qx * qy, -(qx**2)],
+        ]
+    )
     assert (potential_map(3, "morera") + paper3).applyfunc(sp.expand) == sp.zeros(6, 3)
 
 
@@ -122,6 +137,7 @@ def test_gauge_fixings_degenerate_on_planes():
 
 def test_bad_gauge():
     import pytest
+
     with pytest.raises(ValueError, match="gauge"):
         potential_map(2, "morera")
     with pytest.raises(ValueError, match="gauge"):

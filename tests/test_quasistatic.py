@@ -11,17 +11,23 @@
 * fabric and stress of a compressed hexagonal crystal in a rectangular cell: R = I/2,
   isotropic stress with the closed-form pressure 3 N r f / (2 V).
 """
+
 import dataclasses
 
 import numpy as np
 import pytest
 
-from vctg_sim.packing.jammed import jam, relax
-from vctg_sim.mechanics.fabric import anisotropy, cell_stress, deviator, fabric_tensor, principal_angle
-from vctg_sim.packing.cell import Cell
-from vctg_sim.packing.jammed import Packing
+from vctg_sim.mechanics.fabric import (
+    anisotropy,
+    cell_stress,
+    deviator,
+    fabric_tensor,
+    principal_angle,
+)
 from vctg_sim.mechanics.quasistatic import shear_step, simple_shear, uniaxial_compression
 from vctg_sim.mechanics.strained_cell import StrainedCell
+from vctg_sim.packing.cell import Cell
+from vctg_sim.packing.jammed import Packing, jam, relax
 
 
 @pytest.fixture(scope="module")
@@ -48,14 +54,14 @@ def test_small_strain_modulus_agrees_with_the_newton_strained_cell(p2d):
     assert up.contacts_made[1] == up.contacts_broken[1] == down.contacts_made[1] == 0
     G = (up.shear_stress[1] - down.shear_stress[1]) / (2 * h)
     cell = StrainedCell(p2d)
-    E = np.array([[0.0, 0.5], [0.5, 0.0]])            # symmetric part of simple shear
+    E = np.array([[0.0, 0.5], [0.5, 0.0]])  # symmetric part of simple shear
     s0, sp, sm = cell.relax(0 * E), cell.relax(h * E), cell.relax(-h * E)
-    assert np.allclose(s0.stress, -cell_stress(p2d), rtol=0, atol=1e-12)   # tension vs compression
+    assert np.allclose(s0.stress, -cell_stress(p2d), rtol=0, atol=1e-12)  # tension vs compression
     rotation = 0.5 * (s0.stress[1, 1] - s0.stress[0, 0])
     G_newton = (sp.stress - sm.stress)[0, 1] / (2 * h) + rotation
     assert G > 0
     assert abs(G - G_newton) < 1e-6 * G, (G, G_newton)
-    assert abs(rotation) > 1e-4 * G           # the rotation term is resolved, not negligible
+    assert abs(rotation) > 1e-4 * G  # the rotation term is resolved, not negligible
     # linear response: two successive small steps give the same increment
     two = simple_shear(p2d, 2 * h, h)
     inc = np.diff(two.shear_stress)
@@ -68,8 +74,8 @@ def test_stress_and_energy_continuous_across_the_lees_edwards_remap():
     assert c.converged.all() and not c.remapped.any()
     at_half = c.packings[-1]
     assert np.isclose(at_half.cell[0, 1], 0.5, rtol=0, atol=1e-12)
-    a, ra = shear_step(at_half, 0.05, method="cg")                    # tilt 0.55 -> -0.45
-    b, rb = shear_step(at_half, 0.05, method="cg", remap=False)       # tilt 0.55 kept
+    a, ra = shear_step(at_half, 0.05, method="cg")  # tilt 0.55 -> -0.45
+    b, rb = shear_step(at_half, 0.05, method="cg", remap=False)  # tilt 0.55 kept
     assert ra and not rb
     assert np.isclose(a.cell[0, 1], -0.45, rtol=0, atol=1e-12) and np.isclose(b.cell[0, 1], 0.55)
     assert a.converged and b.converged
@@ -115,7 +121,7 @@ def test_uniaxial_step_equals_the_newton_strained_cell_at_finite_strain(p2d):
     assert np.allclose(c.cells[1], np.diag([1.0, 1.0 - eps]), rtol=0, atol=1e-16)
     s = StrainedCell(p2d).relax(np.diag([0.0, -eps]))
     assert s.converged
-    ref = -s.stress                               # tension positive -> compressive positive
+    ref = -s.stress  # tension positive -> compressive positive
     assert np.abs(c.stress[1] - ref).max() < 1e-8 * np.abs(ref).max()
     # compression along y: pressure up, sigma_yy grows more than sigma_xx
     dsig = c.stress[1] - c.stress[0]
@@ -134,13 +140,34 @@ def _hexagonal_crystal(nx=8, ny=8, overlap=0.02):
     x = np.stack([(i + 0.5 * (j % 2)) * s, j * s * np.sqrt(3) / 2], -1).reshape(-1, 2)
     n = x.shape[0]
     radius = 0.5 * s / (1.0 - overlap)
-    placeholder = dict(rattler=np.zeros(n, bool), contacts=np.zeros((0, 2), int),
-                       contact_forces=np.zeros((0, 2)), grain_stress=np.zeros((n, 2, 2)),
-                       z=0.0, pressure=0.0, phi=0.0, phi_nominal=0.0, A_G=0.0, energy=0.0,
-                       converged=False, reason="", force_residual=np.inf, ftol=1e-12,
-                       jammed=False, seed=None, n_iter=0, method="fire")
-    p = Packing(positions=x, radii=np.full(n, radius), box=cell.side, dim=2,
-                cell=np.array(cell.h), **placeholder)
+    placeholder = dict(
+        rattler=np.zeros(n, bool),
+        contacts=np.zeros((0, 2), int),
+        contact_forces=np.zeros((0, 2)),
+        grain_stress=np.zeros((n, 2, 2)),
+        z=0.0,
+        pressure=0.0,
+        phi=0.0,
+        phi_nominal=0.0,
+        A_G=0.0,
+        energy=0.0,
+        converged=False,
+        reason="",
+        force_residual=np.inf,
+        ftol=1e-12,
+        jammed=False,
+        seed=None,
+        n_iter=0,
+        method="fire",
+    )
+    p = Packing(
+        positions=x,
+        radii=np.full(n, radius),
+        box=cell.side,
+        dim=2,
+        cell=np.array(cell.h),
+        **placeholder,
+    )
     return p, s, radius
 
 
@@ -152,7 +179,7 @@ def test_hexagonal_crystal_fabric_and_stress_are_isotropic_with_closed_form_pres
     assert np.allclose(R, np.eye(2) / 2, rtol=0, atol=1e-15) and np.isclose(np.trace(R), 1.0)
     sig = cell_stress(p)
     a = 2 * radius
-    f = (1.0 / a) * (1.0 - s / a)                 # one-sided harmonic contact force
+    f = (1.0 / a) * (1.0 - s / a)  # one-sided harmonic contact force
     P = 3 * p.n * s * f / (2 * p.space.volume)
     assert np.isclose(p.pressure, P, rtol=1e-13)
     assert np.allclose(sig, P * np.eye(2), rtol=0, atol=1e-13 * P)
@@ -178,5 +205,7 @@ def test_jam_in_an_aspect_ratio_cell_uses_the_rectangular_kd_tree():
     cell = Cell(np.diag([np.sqrt(1.5), 1 / np.sqrt(1.5)]))
     p = jam(2, 512, phi=0.88, seed=2, cell=cell)
     assert p.jammed and p.force_residual <= p.ftol
-    assert np.all(cell.reduced(p.positions) >= -1e-15) and np.all(cell.reduced(p.positions) < 1 + 1e-15)
+    assert np.all(cell.reduced(p.positions) >= -1e-15) and np.all(
+        cell.reduced(p.positions) < 1 + 1e-15
+    )
     assert anisotropy(cell_stress(p)) < 0.2 and anisotropy(fabric_tensor(p)) < 0.2

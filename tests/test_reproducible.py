@@ -1,5 +1,6 @@
 """Reproducible files: identical inputs give byte-identical packings, data.npz and fit.json;
 files get the user's umask; a rerun removes the figures it no longer makes."""
+
 from __future__ import annotations
 
 import hashlib
@@ -11,11 +12,11 @@ import numpy as np
 import pytest
 
 from vctg_sim.ensemble.jammed_ensemble import MANIFEST_NAME, TIMINGS_NAME, make_ensemble
-from vctg_sim.storage.npzfile import ZIP_EPOCH, write_npz
 from vctg_sim.packing.jammed import Packing
 from vctg_sim.scene.figures import FIGURE_NAMES, remove_stale_figures
 from vctg_sim.scene.report import write_data, write_fit_json
 from vctg_sim.scene.run import RUN_LOG_NAME, parse_scene, run_scene
+from vctg_sim.storage.npzfile import ZIP_EPOCH, write_npz
 
 PARAMS = dict(dim=2, n=64, phi=0.88, n_packings=2, base_seed=5, workers=1, progress=False)
 
@@ -32,7 +33,11 @@ def umask_022():
 
 
 def test_npz_members_have_fixed_timestamps_and_load_back(tmp_path):
-    arrays = {"x": np.arange(6.0).reshape(2, 3), "c": np.array([1 + 2j]), "s": np.array(["a", "bc"])}
+    arrays = {
+        "x": np.arange(6.0).reshape(2, 3),
+        "c": np.array([1 + 2j]),
+        "s": np.array(["a", "bc"]),
+    }
     for compress in (False, True):
         f = tmp_path / f"a{int(compress)}.npz"
         write_npz(f, arrays, compress=compress)
@@ -56,7 +61,7 @@ def test_two_identical_ensembles_are_byte_identical_timings_apart(tmp_path):
     assert sorted(t) == [p.name for p in ra.paths]
     assert all(v["wall_time_s"] > 0 for v in t.values())
     p = Packing.load(ra.paths[0])
-    assert p.wall_time == 0.0                     # not stored in the file
+    assert p.wall_time == 0.0  # not stored in the file
 
 
 def test_scene_writers_respect_the_umask(tmp_path, umask_022):
@@ -79,8 +84,18 @@ def test_remove_stale_figures_only_touches_scene_figures(tmp_path):
 def test_two_runs_of_a_scene_write_identical_files(tmp_path, umask_022):
     """Byte-identical data.npz, fit.json and packings from two runs into two folders; every
     output 0644 under umask 022; a stale response figure is removed by the rerun."""
-    scene = parse_scene({"dim": 2, "n": 64, "phi": 0.88, "packings": 2, "q_max": 13.0,
-                         "workers": 1, "classes": ["isotropic"]}, source="repro.toml")
+    scene = parse_scene(
+        {
+            "dim": 2,
+            "n": 64,
+            "phi": 0.88,
+            "packings": 2,
+            "q_max": 13.0,
+            "workers": 1,
+            "classes": ["isotropic"],
+        },
+        source="repro.toml",
+    )
     a, b = tmp_path / "a", tmp_path / "b"
     (b / "figures").mkdir(parents=True)
     (b / "figures" / "response_maps.png").write_bytes(b"from an earlier run")
@@ -91,8 +106,16 @@ def test_two_runs_of_a_scene_write_identical_files(tmp_path, umask_022):
         assert _sha(a / rel) == _sha(b / rel), rel
     names = {p.name for p in (b / "figures").iterdir()}
     assert "response_maps.png" not in names and "notes.png" in names
-    outputs = ["data.npz", "fit.json", "report.md", RUN_LOG_NAME, "ensemble/packing_00000.npz",
-               f"ensemble/{MANIFEST_NAME}", f"ensemble/{TIMINGS_NAME}", "figures/pinch_points.png"]
+    outputs = [
+        "data.npz",
+        "fit.json",
+        "report.md",
+        RUN_LOG_NAME,
+        "ensemble/packing_00000.npz",
+        f"ensemble/{MANIFEST_NAME}",
+        f"ensemble/{TIMINGS_NAME}",
+        "figures/pinch_points.png",
+    ]
     for rel in outputs:
         assert (a / rel).stat().st_mode & 0o777 == 0o644, rel
     log = json.loads((a / RUN_LOG_NAME).read_text())

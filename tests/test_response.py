@@ -1,12 +1,13 @@
 """Point-force response protocol (vctg_sim.observables.point_force_response)."""
+
 import dataclasses
 
 import numpy as np
 import pytest
 
+from vctg_sim.observables.point_force_response import PointForceResponse, mirror_signs, point_force
 from vctg_sim.observables.stress_correlation import divergence, fourier_sum, q_lattice
 from vctg_sim.packing.jammed import jam, relax
-from vctg_sim.observables.point_force_response import PointForceResponse, mirror_signs, point_force
 from vctg_theory.voigt import stress_to_voigt
 
 
@@ -41,8 +42,9 @@ def test_zero_force_zero_response(pk2):
     R = PointForceResponse(F=0.0, max_centres=2, n_grid=16).compute(pk2)
     assert R.n_packings == 1 and R.n_relaxations == 2
     assert np.all(R.map == 0) and np.all(R.angular()[1] == 0)
-    assert all(r["contacts_broken"] == 0 and r["contacts_made"] == 0 and r["converged"]
-               for r in R.records)
+    assert all(
+        r["contacts_broken"] == 0 and r["contacts_made"] == 0 and r["converged"] for r in R.records
+    )
     assert np.abs(R.background).max() > 0
 
 
@@ -54,8 +56,10 @@ def test_linear_in_small_force(pk2):
     R1 = PointForceResponse(F=F, max_centres=2, n_grid=16).compute(pk2)
     R2 = PointForceResponse(F=2 * F, max_centres=2, n_grid=16).compute(pk2)
     for R in (R1, R2):
-        assert all(r["converged"] and r["contacts_broken"] == 0 and r["contacts_made"] == 0
-                   for r in R.records)
+        assert all(
+            r["converged"] and r["contacts_broken"] == 0 and r["contacts_made"] == 0
+            for r in R.records
+        )
     m1, m2 = R1.map, R2.map
     assert np.linalg.norm(m2 - 2 * m1) < 1e-3 * np.linalg.norm(m2)
     a1, a2 = R1.angular()[1], R2.angular()[1]
@@ -63,6 +67,7 @@ def test_linear_in_small_force(pk2):
     assert np.linalg.norm(m1) > 0
     # the fit reads the measurement through the one protocol type (geometry and box)
     from vctg_theory.fit import ResponseData
+
     rd = ResponseData.from_measurement(R1, error_floor=0.0)
     assert rd.protocol == R1.protocol and rd.protocol.box == pk2.box and rd.F == F
     assert np.array_equal(rd.value, a1) and rd.theta.size == R1.protocol.n_theta
@@ -86,7 +91,9 @@ def test_response_obeys_gauss_law(pk2):
 
 
 def test_symmetrize_mirror(pk2):
-    R = PointForceResponse(F=1e-3 * _fbar(pk2), max_centres=1, n_grid=16, symmetrize=True).compute(pk2)
+    R = PointForceResponse(F=1e-3 * _fbar(pk2), max_centres=1, n_grid=16, symmetrize=True).compute(
+        pk2
+    )
     m = R.map
     flipped = m[::-1] * mirror_signs(2)
     assert np.allclose(m, flipped, atol=1e-12 * np.abs(m).max())
@@ -100,8 +107,10 @@ def test_symmetrize_mirror(pk2):
 
 def test_unconverged_relax_recorded_and_left_out(pk2):
     def bad_relax(p, external_force=None, **kw):
-        return dataclasses.replace(relax(p, external_force=external_force, **kw),
-                                   converged=False, reason="max_iter")
+        return dataclasses.replace(
+            relax(p, external_force=external_force, **kw), converged=False, reason="max_iter"
+        )
+
     R = PointForceResponse(F=1e-3, max_centres=1, n_grid=8)
     with pytest.warns(UserWarning, match="did not converge"):
         R.compute(pk2, relax_fn=bad_relax)

@@ -1,4 +1,5 @@
 """Rotated symmetry classes (symmetry axes not along the box axes)."""
+
 import numpy as np
 import pytest
 
@@ -10,7 +11,9 @@ from vctg_theory.pointforce import PointForceModel, PointForceProtocol
 def _voigt_rotation_2d(th):
     """Sigma'(Voigt) = K Sigma for sigma' = Q sigma Q^T (tensor components)."""
     c, s = np.cos(th), np.sin(th)
-    return np.array([[c * c, s * s, -2 * c * s], [s * s, c * c, 2 * c * s], [c * s, -c * s, c * c - s * s]])
+    return np.array(
+        [[c * c, s * s, -2 * c * s], [s * s, c * c, 2 * c * s], [c * s, -c * s, c * c - s * s]]
+    )
 
 
 def test_symbolic_angle_rotation_equals_rotated_fields():
@@ -36,7 +39,9 @@ def test_rotating_isotropic_changes_nothing(dim):
     rng = np.random.default_rng(1)
     Q, _ = np.linalg.qr(rng.normal(size=(dim, dim)))
     m = moduli("isotropic", dim, rotation=Q)
-    np.testing.assert_allclose(m.numeric(lam=2.0, mu=1.0), moduli("isotropic", dim).numeric(lam=2.0, mu=1.0), atol=1e-12)
+    np.testing.assert_allclose(
+        m.numeric(lam=2.0, mu=1.0), moduli("isotropic", dim).numeric(lam=2.0, mu=1.0), atol=1e-12
+    )
 
 
 def test_non_orthogonal_rotation_is_rejected():
@@ -80,7 +85,9 @@ def test_rotation_and_projection_inputs_are_checked():
     # an unrotated class: the plain projection, as a one-element list / a dict
     plain = ClassSpec("hexagonal", 3)
     L = spec.voigt_matrix({**spec.isotropic_start(1.0, 0.3), "alpha": 0.0, "beta": 0.0})
-    assert plain.projections_rotated(L) == [plain.project(L)] and plain.project_rotated(L) == plain.project(L)
+    assert plain.projections_rotated(L) == [plain.project(L)] and plain.project_rotated(
+        L
+    ) == plain.project(L)
 
 
 def test_2d_projection_orientations_are_separated_mod_pi():

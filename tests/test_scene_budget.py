@@ -1,14 +1,15 @@
 """The scene's error budget (vctg_sim.scene.budget): stat and syst apart, the other protocol
 of the same packings reconstructed exactly, refit failures recorded, the key validated."""
+
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
-
 from conftest import theory_fields_with_density
+
+from vctg_sim.scene.budget import alternate_protocol_data, error_budget
 from vctg_sim.scene.report import budget_lines
 from vctg_sim.scene.run import SceneError, parse_scene
-from vctg_sim.scene.budget import alternate_protocol_data, error_budget
 from vctg_theory.fit import CorrelationData, fit_correlations
 
 

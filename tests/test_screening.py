@@ -7,6 +7,7 @@ rank-one dyad), Gauss's law with the induced charge, the real-space representati
 the isotropic closed forms, the PDE residual, the delta-function weight (flux), the large-r
 behaviour and an FFT inverse transform.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -19,9 +20,15 @@ import vctg_theory as vt
 from vctg_theory import screening as S
 from vctg_theory.greens import vacuum_green_real
 from vctg_theory.potentials import position_symbols
-from vctg_theory.screening_realspace import (C0_2D, EULER, ScreenedGreenRealSpace, _poles,
-                                             _semisimple_eigenvectors, radial_pole_2d,
-                                             unscreened_potential_real)
+from vctg_theory.screening_realspace import (
+    C0_2D,
+    EULER,
+    ScreenedGreenRealSpace,
+    _poles,
+    _semisimple_eigenvectors,
+    radial_pole_2d,
+    unscreened_potential_real,
+)
 from vctg_theory.stable import divergence_operator
 from vctg_theory.voigt import voigt_pairs
 
@@ -31,7 +38,7 @@ def dyad_at_angle(u, v, cos):
     e = u / np.linalg.norm(u)
     p = v - (v @ e) * e
     p /= np.linalg.norm(p)
-    return np.outer(u, np.linalg.norm(u) * (cos * e + np.sqrt(1 - cos ** 2) * p))
+    return np.outer(u, np.linalg.norm(u) * (cos * e + np.sqrt(1 - cos**2) * p))
 
 
 def kappas(rng, dim):
@@ -47,9 +54,13 @@ def kappas(rng, dim):
     pd = A @ A.T + 0.5 * np.eye(dim)
     u, v = rng.normal(size=dim), rng.normal(size=dim)
     B = rng.normal(size=(dim, dim))
-    return {"sym": pd, "nonsym": pd + 0.3 * rng.normal(size=(dim, dim)),
-            "rank1": 1.3 * np.outer(u, u), "rank1_nonsym": dyad_at_angle(u, v, 0.7),
-            "indefinite": (B + B.T) / 2 + 0.2 * np.diag([1.0, -1.0, 0.5][:dim])}
+    return {
+        "sym": pd,
+        "nonsym": pd + 0.3 * rng.normal(size=(dim, dim)),
+        "rank1": 1.3 * np.outer(u, u),
+        "rank1_nonsym": dyad_at_angle(u, v, 0.7),
+        "indefinite": (B + B.T) / 2 + 0.2 * np.diag([1.0, -1.0, 0.5][:dim]),
+    }
 
 
 def direct(m, values, q, kap):
@@ -60,14 +71,19 @@ def direct(m, values, q, kap):
     return Gp, 1j * np.einsum("ab,...kb,...kl->...al", W, T, Gp)
 
 
-CLASSES = [(2, "isotropic", {"lam": 0.7, "mu": 1.1}), (3, "isotropic", {"lam": 0.4, "mu": 0.9}),
-           (2, "general_nonsymmetric", None), (3, "general", None)]
+CLASSES = [
+    (2, "isotropic", {"lam": 0.7, "mu": 1.1}),
+    (3, "isotropic", {"lam": 0.4, "mu": 0.9}),
+    (2, "general_nonsymmetric", None),
+    (3, "general", None),
+]
 
 
 def class_values(dim, name, values, rng):
     m = vt.moduli(name, dim)
     if values is None:
         from conftest import random_values
+
         values = random_values(m, rng)
     return m, values
 
@@ -78,20 +94,20 @@ def class_values(dim, name, values, rng):
 @pytest.mark.parametrize("dim", [2, 3])
 def test_debye_huckel_derivation(dim):
     dh = S.debye_huckel(dim)
-    assert dh.energy_residual == 0                      # field energy = 1/2 phi . rho
-    assert dh.gauss_factor == 2                         # d_i[d_i phi_j + d_j phi_i] = -2 rho_j
-    expect = 2 * dh.beta * dh.rho_bar * dh.Q.T          # kappa_jk = 2 beta <rho_j> Q_k
+    assert dh.energy_residual == 0  # field energy = 1/2 phi . rho
+    assert dh.gauss_factor == 2  # d_i[d_i phi_j + d_j phi_i] = -2 rho_j
+    expect = 2 * dh.beta * dh.rho_bar * dh.Q.T  # kappa_jk = 2 beta <rho_j> Q_k
     assert (dh.kappa - expect).applyfunc(sp.expand) == sp.zeros(dim, dim)
     # the operator acting on a plane wave reproduces the real-space linearised equation
     q = vt.potentials.q_symbols(dim)
-    q2 = sum(v ** 2 for v in q)
+    q2 = sum(v**2 for v in q)
     L = q2 * sp.eye(dim) + sp.Matrix(q) * sp.Matrix(q).T + dh.kappa
     assert (dh.fourier_operator - L).applyfunc(sp.expand) == sp.zeros(dim, dim)
     # the induced charge to second order: Boltzmann factor exp(-beta Q.phi), not exp(+...)
     eps = sp.Symbol("eps")
     x = sum(dh.Q[k] * dh.phi[k] for k in range(dim)) * dh.beta
     second = sp.diff(dh.rho_induced[0].subs({p: eps * p for p in dh.phi}), eps, 2).subs(eps, 0) / 2
-    assert sp.expand(second - dh.rho_bar[0] * x ** 2 / 2) == 0
+    assert sp.expand(second - dh.rho_bar[0] * x**2 / 2) == 0
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -99,8 +115,10 @@ def test_screened_operator_vacuum_is_paper_operator(dim):
     q = vt.potentials.q_symbols(dim)
     kap = S.kappa_symbols(dim)
     L = S.screened_operator(vt.greens.vacuum_compliance(dim), dim, kap)
-    q2 = sum(v ** 2 for v in q)
-    assert (L - q2 * sp.eye(dim) - sp.Matrix(q) * sp.Matrix(q).T - kap).applyfunc(sp.expand) == sp.zeros(dim, dim)
+    q2 = sum(v**2 for v in q)
+    assert (L - q2 * sp.eye(dim) - sp.Matrix(q) * sp.Matrix(q).T - kap).applyfunc(
+        sp.expand
+    ) == sp.zeros(dim, dim)
 
 
 # --------------------------------------------------------------------------------------
@@ -112,8 +130,15 @@ def test_kernels_match_direct_solve(dim, name, values, rng):
     q = rng.normal(size=(7, dim))
     for kap in kappas(rng, dim).values():
         Gp, Gs = direct(m, values, q, kap)
-        assert np.allclose(S.screened_potential_green(m)(q, kap, **values), Gp, rtol=1e-12, atol=1e-12 * np.abs(Gp).max())
-        assert np.allclose(S.screened_green(m)(q, kap, **values), Gs, rtol=1e-12, atol=1e-12 * np.abs(Gs).max())
+        assert np.allclose(
+            S.screened_potential_green(m)(q, kap, **values),
+            Gp,
+            rtol=1e-12,
+            atol=1e-12 * np.abs(Gp).max(),
+        )
+        assert np.allclose(
+            S.screened_green(m)(q, kap, **values), Gs, rtol=1e-12, atol=1e-12 * np.abs(Gs).max()
+        )
 
 
 @pytest.mark.parametrize("dim,name,values", CLASSES)
@@ -125,8 +150,11 @@ def test_kappa_zero_and_large_q_reduce_to_unscreened(dim, name, values, rng):
     assert np.allclose(Gs(q, np.zeros((dim, dim)), **values), G0, rtol=1e-11, atol=1e-12)
     # |q|^2 >> |kappa|: relative deviation ~ |kappa|/q^2 (x10 in q -> /100)
     kap = kappas(rng, dim)["nonsym"]
-    dev = [np.abs(Gs(s * q, kap, **values) - vt.green(m, form="projector")(s * q, **values)).max()
-           / np.abs(vt.green(m, form="projector")(s * q, **values)).max() for s in (10.0, 100.0)]
+    dev = [
+        np.abs(Gs(s * q, kap, **values) - vt.green(m, form="projector")(s * q, **values)).max()
+        / np.abs(vt.green(m, form="projector")(s * q, **values)).max()
+        for s in (10.0, 100.0)
+    ]
     assert dev[0] < 0.1 and 80 < dev[0] / dev[1] < 120
 
 
@@ -136,7 +164,7 @@ def test_vacuum_potential_at_kappa_zero_is_unscreened(dim, rng):
     m = vt.moduli("isotropic", dim)
     q = rng.normal(size=(5, dim))
     q2 = (q * q).sum(-1)[:, None, None]
-    ref = 2 * np.eye(dim) / q2 - q[:, :, None] * q[:, None, :] / q2 ** 2
+    ref = 2 * np.eye(dim) / q2 - q[:, :, None] * q[:, None, :] / q2**2
     # vacuum Lambda^-1 = 1: lam = 0, 2 mu = 1
     got = S.screened_potential_green(m)(q, np.zeros((dim, dim)), lam=0.0, mu=0.5)
     assert np.allclose(got, ref, rtol=1e-13, atol=0)
@@ -156,11 +184,16 @@ def test_gauss_law_and_perfect_screening(dim, name, values, rng):
         assert np.allclose(lhs, np.eye(dim) - kap @ Gp / 2, atol=1e-12)
     kap = kappas(rng, dim)["nonsym"]
     q0 = np.zeros((1, dim))
-    assert np.allclose(S.screened_potential_green(m)(q0, kap, **values)[0], 2 * np.linalg.inv(kap), rtol=1e-13)
+    assert np.allclose(
+        S.screened_potential_green(m)(q0, kap, **values)[0], 2 * np.linalg.inv(kap), rtol=1e-13
+    )
     assert np.all(S.screened_green(m)(q0, kap, **values) == 0)
     small = 1e-4 * q
-    ratio = np.abs(S.screened_green(m)(small, kap, **values)).max() / np.abs(S.screened_green(m)(1e-3 * q, kap, **values)).max()
-    assert 0.09 < ratio < 0.11                          # linear in q
+    ratio = (
+        np.abs(S.screened_green(m)(small, kap, **values)).max()
+        / np.abs(S.screened_green(m)(1e-3 * q, kap, **values)).max()
+    )
+    assert 0.09 < ratio < 0.11  # linear in q
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -178,9 +211,11 @@ def test_rank_one_q_to_zero_is_sherman_morrison(dim, rng):
     Aa, bA = Ainv @ a, b @ Ainv
     P = Ainv - Aa[:, :, None] * bA[:, None, :] / np.einsum("k,nk->n", b, Aa)[:, None, None]
     G = S.screened_potential_green(m)
-    err = [np.abs(qs ** 2 * G(qs * u, np.outer(a, b), **values) - 2 * P).max() / np.abs(P).max()
-           for qs in (1e-2, 2e-3)]
-    assert err[1] < 1e-3 and 20 < err[0] / err[1] < 30         # -> P, corrections O(q^2)
+    err = [
+        np.abs(qs**2 * G(qs * u, np.outer(a, b), **values) - 2 * P).max() / np.abs(P).max()
+        for qs in (1e-2, 2e-3)
+    ]
+    assert err[1] < 1e-3 and 20 < err[0] / err[1] < 30  # -> P, corrections O(q^2)
     # far below the screening scale the adjugate form hands over to LU (3D: det ~ q^4); the
     # reported bound covers the actual error and is warned about when above WARN_ERROR
     qs = 1e-5
@@ -188,7 +223,7 @@ def test_rank_one_q_to_zero_is_sherman_morrison(dim, rng):
         warnings.simplefilter("always")
         got = G(qs * u, np.outer(a, b), **values)
     assert G.last_method == "stable"
-    actual = np.abs(qs ** 2 * got - 2 * P).max() / np.abs(P).max()
+    actual = np.abs(qs**2 * got - 2 * P).max() / np.abs(P).max()
     assert actual < G.last_error_bound + err[1] * 1e-4
     warned = [w for w in rec if issubclass(w.category, vt.kernels.AccuracyWarning)]
     assert bool(warned) == (G.last_error_bound > vt.kernels.WARN_ERROR)
@@ -213,7 +248,9 @@ def test_kernel_bad_input(dim):
     with pytest.raises(ValueError, match="q: .*q = 0 with a singular kappa"):
         G(np.zeros((1, dim)), np.zeros((dim, dim)), **v)
     with pytest.raises(ValueError, match="q: .*q = 0 with a singular kappa"):
-        S.screened_potential_green(m)(np.zeros((3, dim)), np.outer(np.ones(dim), np.arange(dim)), **v)
+        S.screened_potential_green(m)(
+            np.zeros((3, dim)), np.outer(np.ones(dim), np.arange(dim)), **v
+        )
     # vacuum, kappa = -k: pole at |q|^2 = k (transverse modes)
     vac = {"lam": 0.0, "mu": 0.5}
     with pytest.raises(ValueError, match="q: .*real pole"):
@@ -231,9 +268,15 @@ def closed_form(dim, sign, k0):
     return lambda pts: np.array([np.array(f(*p), dtype=float) for p in pts])
 
 
-@pytest.mark.parametrize("dim,sign", [(2, 1), pytest.param(2, -1, marks=pytest.mark.slow),
-                                      pytest.param(3, 1, marks=pytest.mark.slow),
-                                      pytest.param(3, -1, marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "dim,sign",
+    [
+        (2, 1),
+        pytest.param(2, -1, marks=pytest.mark.slow),
+        pytest.param(3, 1, marks=pytest.mark.slow),
+        pytest.param(3, -1, marks=pytest.mark.slow),
+    ],
+)
 def test_realspace_matches_isotropic_closed_form(dim, sign, rng):
     k0 = 1.7
     pts = rng.normal(size=(3, dim)) * 1.5
@@ -254,13 +297,30 @@ def second_derivatives(R_cls, p, h):
     pts = [p] + [p + s * h * np.eye(dim)[a] for a in range(dim) for s in (-2, -1, 1, 2)]
     R = R_cls.compute(np.array(pts))
     g = R.potential_gradient
-    H = np.array([(g[1 + 4 * a] - 8 * g[2 + 4 * a] + 8 * g[3 + 4 * a] - g[4 + 4 * a]) / (12 * h) for a in range(dim)])
-    dG = np.array([(R.potential[1 + 4 * a] - 8 * R.potential[2 + 4 * a] + 8 * R.potential[3 + 4 * a]
-                    - R.potential[4 + 4 * a]) / (12 * h) for a in range(dim)])
-    return R.potential[0], g[0], dG, H, R.error_estimate          # H[a, b, j, k] = d_a d_b G_jk
+    H = np.array(
+        [
+            (g[1 + 4 * a] - 8 * g[2 + 4 * a] + 8 * g[3 + 4 * a] - g[4 + 4 * a]) / (12 * h)
+            for a in range(dim)
+        ]
+    )
+    dG = np.array(
+        [
+            (
+                R.potential[1 + 4 * a]
+                - 8 * R.potential[2 + 4 * a]
+                + 8 * R.potential[3 + 4 * a]
+                - R.potential[4 + 4 * a]
+            )
+            / (12 * h)
+            for a in range(dim)
+        ]
+    )
+    return R.potential[0], g[0], dG, H, R.error_estimate  # H[a, b, j, k] = d_a d_b G_jk
 
 
 SLOW3 = pytest.mark.slow
+
+
 def test_a_dyad_turns_defective_exactly_where_the_criterion_says(rng):
     """kappa = a b^T (unit a, b, c = a.b): in the a-b plane n = cos t e1 + sin t e2 (e1, e2
     along a + b, a - b) gives (a.n)(b.n) = (c + cos 2t) / 2, so A(n)^-1 kappa is nilpotent
@@ -277,7 +337,9 @@ def test_a_dyad_turns_defective_exactly_where_the_criterion_says(rng):
     n = (np.cos(t) * e1 + np.sin(t) * e2)[None]
     assert abs((n[0] @ a) * (n[0] @ b) - 2 * c) < 1e-12
     M = (np.eye(3) - 0.5 * n.T @ n) @ np.outer(a, b)
-    assert abs(np.trace(M)) < 1e-12 and np.linalg.matrix_rank(M) == 1      # rank one, trace 0: nilpotent
+    assert (
+        abs(np.trace(M)) < 1e-12 and np.linalg.matrix_rank(M) == 1
+    )  # rank one, trace 0: nilpotent
     try:
         cond = _poles(n, np.outer(a, b), False)[3][0]
         assert cond >= 1e6
@@ -289,8 +351,11 @@ def test_a_dyad_turns_defective_exactly_where_the_criterion_says(rng):
     assert np.all(_poles(dirs, ok, False)[3] < 1e3)
 
 
-PDE_CASES = ([(2, k) for k in ("sym", "nonsym", "rank1", "rank1_nonsym", "indefinite")]
-             + [(3, "nonsym")] + [pytest.param(3, k, marks=SLOW3) for k in ("sym", "rank1", "rank1_nonsym", "indefinite")])
+PDE_CASES = (
+    [(2, k) for k in ("sym", "nonsym", "rank1", "rank1_nonsym", "indefinite")]
+    + [(3, "nonsym")]
+    + [pytest.param(3, k, marks=SLOW3) for k in ("sym", "rank1", "rank1_nonsym", "indefinite")]
+)
 
 
 @pytest.mark.parametrize("dim,name", PDE_CASES)
@@ -322,9 +387,9 @@ def flux(kap, dim, eps, nodes=24):
         t, wt = np.polynomial.legendre.leggauss(4)
         ph = 2 * np.pi * np.arange(8) / 8
         T, P = np.meshgrid(t, ph, indexing="ij")
-        st = np.sqrt(1 - T ** 2)
+        st = np.sqrt(1 - T**2)
         n = np.stack([st * np.cos(P), st * np.sin(P), T], -1).reshape(-1, 3)
-        w = (wt[:, None] * np.full(8, 2 * np.pi / 8)).ravel() * eps ** 2
+        w = (wt[:, None] * np.full(8, 2 * np.pi / 8)).ravel() * eps**2
     sv = ScreenedGreenRealSpace(kap, dim).compute(eps * n).stress
     sig = np.zeros((len(n), dim, dim, dim))
     for a, (i, j) in enumerate(voigt_pairs(dim)):
@@ -341,12 +406,19 @@ def test_realspace_delta_weight(dim, rng):
     kap = kappas(rng, dim)["nonsym"]
     eps = 0.02
     F = flux(kap, dim, eps)
-    I = eps ** 2 * (-3 / 8 * (np.log(eps) - 0.5) + 1 / 16 + np.pi * C0_2D) if dim == 2 else 5 / 12 * eps ** 2
+    I = (
+        eps**2 * (-3 / 8 * (np.log(eps) - 0.5) + 1 / 16 + np.pi * C0_2D)
+        if dim == 2
+        else 5 / 12 * eps**2
+    )
     p = np.full((1, dim), eps / 2 / np.sqrt(dim))
-    corr = ScreenedGreenRealSpace(kap, dim).compute(p).potential[0] / 2 - unscreened_potential_real(p)[0][0]
-    vol = np.pi * eps ** 2 if dim == 2 else 4 / 3 * np.pi * eps ** 3
+    corr = (
+        ScreenedGreenRealSpace(kap, dim).compute(p).potential[0] / 2
+        - unscreened_potential_real(p)[0][0]
+    )
+    vol = np.pi * eps**2 if dim == 2 else 4 / 3 * np.pi * eps**3
     expect = np.eye(dim) - kap @ (I * np.eye(dim) + vol * corr)
-    assert np.abs(F - np.eye(dim)).max() < 10 * I * np.abs(kap).max()          # -> delta
+    assert np.abs(F - np.eye(dim)).max() < 10 * I * np.abs(kap).max()  # -> delta
     assert np.abs(F - expect).max() < 2e-3 * np.abs(F - np.eye(dim)).max()
 
 
@@ -354,9 +426,9 @@ def test_realspace_total_screening_2d(rng):
     """Positive definite kappa: the induced cloud neutralises the test charge, the flux through
     a large circle vanishes (it is delta_jk at small radius, previous test)."""
     kap = kappas(rng, 2)["sym"]
-    m = np.sqrt(np.linalg.eigvalsh(kap).min() / 2)          # slowest screening mass (bound)
+    m = np.sqrt(np.linalg.eigvalsh(kap).min() / 2)  # slowest screening mass (bound)
     f2, f4 = (np.abs(flux(kap, 2, R / m, nodes=16)).max() for R in (2.0, 4.0))
-    assert f2 < 0.3 and f4 < 0.2 * f2                                  # measured 0.20, 0.028
+    assert f2 < 0.3 and f4 < 0.2 * f2  # measured 0.20, 0.028
 
 
 @pytest.mark.slow
@@ -375,7 +447,7 @@ def test_realspace_rank_one_large_r_3d(rng):
     Ainv = np.eye(3) - 0.5 * u[:, :, None] * u[:, None, :]
     Aa = Ainv @ a
     P = Ainv - Aa[:, :, None] * Aa[:, None, :] / (Aa @ a)[:, None, None]
-    limit = 2 * P.mean(0) * 2 * np.pi / (8 * np.pi ** 2)          # r G^phi, G^phi = 2 G^L
+    limit = 2 * P.mean(0) * 2 * np.pi / (8 * np.pi**2)  # r G^phi, G^phi = 2 G^L
     errs = []
     for r in (4.0, 8.0, 16.0):
         R = ScreenedGreenRealSpace(kap, 3).compute((r * rhat)[None])
@@ -389,13 +461,13 @@ def test_realspace_pd_kappa_decays_exponentially(dim, rng):
     kap = kappas(rng, dim)["sym"]
     rhat = rng.normal(size=dim)
     rhat /= np.linalg.norm(rhat)
-    mmin = np.sqrt(np.linalg.eigvalsh(kap).min() / 2)     # slowest mass >= sqrt(min eig/2)
+    mmin = np.sqrt(np.linalg.eigvalsh(kap).min() / 2)  # slowest mass >= sqrt(min eig/2)
     rs = np.array([6.0, 9.0]) / mmin
     R = ScreenedGreenRealSpace(kap, dim).compute(rs[:, None] * rhat)
     G0, _ = unscreened_potential_real(rs[:, None] * rhat)
     g = np.abs(R.potential).max(axis=(1, 2))
     assert g[0] < 1e-2 * np.abs(2 * G0[0]).max()
-    assert g[1] < g[0] * np.exp(-2.0)                       # faster than e^{-mmin r} at least
+    assert g[1] < g[0] * np.exp(-2.0)  # faster than e^{-mmin r} at least
 
 
 @pytest.mark.parametrize("dim", [2, pytest.param(3, marks=pytest.mark.slow)])
@@ -415,18 +487,23 @@ def test_realspace_kappa_to_zero_is_unscreened(dim, rng):
 def test_unscreened_2d_constant_is_the_angular_average(rng):
     """(1/4 pi^2) int A^-1(u) (-gamma - ln|r u.rhat|) dtheta = G^L_0 with c0 of the docstring."""
     from scipy import integrate
+
     p = rng.normal(size=2)
     r = np.linalg.norm(p)
     rhat = p / r
     out = np.zeros((2, 2))
     for j in range(2):
         for k in range(2):
+
             def f(th):
                 u = np.array([np.cos(th), np.sin(th)])
                 return ((j == k) - u[j] * u[k] / 2) * (-EULER - np.log(r * abs(u @ rhat)))
-            t0 = np.arctan2(rhat[1], rhat[0]) + np.pi / 2             # where u . rhat = 0
-            out[j, k] = sum(integrate.quad(f, t0 + s * np.pi, t0 + (s + 1) * np.pi, limit=200, epsabs=1e-13)[0]
-                            for s in (0, 1)) / (4 * np.pi ** 2)
+
+            t0 = np.arctan2(rhat[1], rhat[0]) + np.pi / 2  # where u . rhat = 0
+            out[j, k] = sum(
+                integrate.quad(f, t0 + s * np.pi, t0 + (s + 1) * np.pi, limit=200, epsabs=1e-13)[0]
+                for s in (0, 1)
+            ) / (4 * np.pi**2)
     G0, _ = unscreened_potential_real(p[None])
     assert np.abs(out - G0[0]).max() < 1e-10
 
@@ -436,6 +513,7 @@ def test_radial_pole_2d_against_quadrature(mu):
     """D(mu, s) + ln-subtraction against direct Fourier quadrature (weight='cos'); negative mu
     against the principal value; the three regimes join smoothly."""
     from scipy import integrate
+
     for s in (0.05, 0.8, 3.0, 9.0):
         D, dD = radial_pole_2d(mu, s)
         if np.isreal(mu) and mu < 0:
@@ -443,16 +521,22 @@ def test_radial_pole_2d_against_quadrature(mu):
             # PV: q/(q^2 - k^2) = [1/(q - k) + 1/(q + k)]/2, Cauchy weight on [0, Q], regular tail
             Q = 60.0
             f = lambda q: 0.5 * np.cos(q * s)
-            ref = (integrate.quad(lambda q: f(q) / (q + k), 0, Q, limit=500)[0]
-                   + integrate.quad(f, 0, Q, weight="cauchy", wvar=k, limit=500)[0]
-                   + integrate.quad(lambda q: q / (q * q - k * k), Q, np.inf, weight="cos", wvar=s, limit=500)[0])
+            ref = (
+                integrate.quad(lambda q: f(q) / (q + k), 0, Q, limit=500)[0]
+                + integrate.quad(f, 0, Q, weight="cauchy", wvar=k, limit=500)[0]
+                + integrate.quad(
+                    lambda q: q / (q * q - k * k), Q, np.inf, weight="cos", wvar=s, limit=500
+                )[0]
+            )
             got = D.real - EULER - np.log(s)
             assert abs(got - ref) < 1e-7
             continue
         fr = lambda q: (q / (q * q + mu)).real
         fi = lambda q: (q / (q * q + mu)).imag
-        ref = complex(integrate.quad(fr, 0, np.inf, weight="cos", wvar=s, limit=500)[0],
-                      integrate.quad(fi, 0, np.inf, weight="cos", wvar=s, limit=500)[0])
+        ref = complex(
+            integrate.quad(fr, 0, np.inf, weight="cos", wvar=s, limit=500)[0],
+            integrate.quad(fi, 0, np.inf, weight="cos", wvar=s, limit=500)[0],
+        )
         assert abs(D - EULER - np.log(s) - ref) < 1e-7
         h = 1e-5 * s
         fd = (radial_pole_2d(mu, s + h)[0] - radial_pole_2d(mu, s - h)[0]) / (2 * h)
@@ -462,7 +546,9 @@ def test_radial_pole_2d_against_quadrature(mu):
     for zb in (2.0, 40.0):
         s0 = zb / abs(b)
         lo, hi = radial_pole_2d(mu, s0 * (1 - 1e-12)), radial_pole_2d(mu, s0 * (1 + 1e-12))
-        assert abs(lo[0] - hi[0]) < 1e-9 * (1 + abs(lo[0])) and abs(lo[1] - hi[1]) < 1e-9 * (1 + abs(lo[1]))
+        assert abs(lo[0] - hi[0]) < 1e-9 * (1 + abs(lo[0])) and abs(lo[1] - hi[1]) < 1e-9 * (
+            1 + abs(lo[1])
+        )
 
 
 def fft_potential(kap, c, dim, N, Lb):
@@ -472,10 +558,12 @@ def fft_potential(kap, c, dim, N, Lb):
     q2 = (q * q).sum(-1)[..., None, None]
     base = q2 * np.eye(dim) + q[..., :, None] * q[..., None, :]
     F = 2 * (np.linalg.inv(base + kap) - np.linalg.inv(base + c * np.eye(dim)))
-    return np.fft.fftn(F, axes=tuple(range(dim))).real / Lb ** dim, Lb / N
+    return np.fft.fftn(F, axes=tuple(range(dim))).real / Lb**dim, Lb / N
 
 
-@pytest.mark.parametrize("dim,N,Lb,tol", [(2, 256, 24.0, 1e-5), pytest.param(3, 64, 16.0, 1e-3, marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "dim,N,Lb,tol", [(2, 256, 24.0, 1e-5), pytest.param(3, 64, 16.0, 1e-3, marks=pytest.mark.slow)]
+)
 def test_realspace_agrees_with_fft(dim, N, Lb, tol, rng):
     kap = kappas(rng, dim)["nonsym"] + 0.5 * np.eye(dim)
     c = 1.5
@@ -485,7 +573,10 @@ def test_realspace_agrees_with_fft(dim, N, Lb, tol, rng):
     R = ScreenedGreenRealSpace(kap, dim).compute(pts)
     ref = closed_form(dim, 1, c)(pts)
     for k, i in enumerate(idx):
-        assert np.abs(Gf[tuple(i)] + ref[k] - R.potential[k]).max() < tol * np.abs(R.potential[k]).max()
+        assert (
+            np.abs(Gf[tuple(i)] + ref[k] - R.potential[k]).max()
+            < tol * np.abs(R.potential[k]).max()
+        )
 
 
 def test_realspace_bad_input():
@@ -505,17 +596,24 @@ def test_realspace_bad_input():
 # --------------------------------------------------------------------------------------
 # the grain-scale length in the correlations (gradient term)
 # --------------------------------------------------------------------------------------
-@pytest.mark.parametrize("dim,name", [(2, "isotropic"), (2, "general"), pytest.param(3, "isotropic", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "dim,name",
+    [(2, "isotropic"), (2, "general"), pytest.param(3, "isotropic", marks=pytest.mark.slow)],
+)
 def test_gradient_action_scales_correlator_and_keeps_response(dim, name):
     """Derived from the action: the constrained covariance with M (1 + ell^2 q^2) is C_0/(1 +
     ell^2 q^2) exactly, and the mean response (Lagrange-multiplier route) is unchanged."""
     m = vt.moduli(name, dim)
-    vals = {sym: sp.Rational(3 + i, 7) if sym.name in ("lam", "mu") or sym.name[1] == sym.name[2] else sp.Rational(1, 9 + i)
-            for i, sym in enumerate(m.symbols)}
-    W = m.compliance.subs(vals)                     # exact rational moduli: the identity is for any W
+    vals = {
+        sym: sp.Rational(3 + i, 7)
+        if sym.name in ("lam", "mu") or sym.name[1] == sym.name[2]
+        else sp.Rational(1, 9 + i)
+        for i, sym in enumerate(m.symbols)
+    }
+    W = m.compliance.subs(vals)  # exact rational moduli: the identity is for any W
     q = vt.potentials.q_symbols(dim)
     ell = sp.Symbol("ell", positive=True)
-    s = 1 + ell ** 2 * sum(v ** 2 for v in q)
+    s = 1 + ell**2 * sum(v**2 for v in q)
     Cl = S.gradient_action_correlator(W, dim, ell)
     C0 = vt.correlators.projector_route(W, dim, simplify=False)
     subs = {**{v: sp.Rational(2 + i, 5) for i, v in enumerate(q)}, ell: sp.Rational(3, 4)}
@@ -532,13 +630,16 @@ def test_gradient_correlator_numeric(dim, rng):
     q = rng.normal(size=(5, dim))
     C = S.gradient_correlator(m, form="projector")
     C0 = vt.correlator(m, form="projector")(q, **v)
-    assert np.array_equal(C(q, 0.0, **v), C0)                        # ell = 0: today's correlator
+    assert np.array_equal(C(q, 0.0, **v), C0)  # ell = 0: today's correlator
     Cl = C(q, 0.3, **v)
     T = divergence_operator(q)
-    assert np.abs(np.einsum("...ja,...ab->...jb", T, Cl)).max() < 1e-12 * np.abs(Cl).max()   # Gauss
+    assert np.abs(np.einsum("...ja,...ab->...jb", T, Cl)).max() < 1e-12 * np.abs(Cl).max()  # Gauss
     # the envelope: at fixed direction, C (1 + ell^2 q^2) does not depend on |q|
-    assert np.allclose(C(3 * q, 0.3, **v) * (1 + 0.09 * 9 * (q * q).sum(-1))[:, None, None],
-                       Cl * (1 + 0.09 * (q * q).sum(-1))[:, None, None], rtol=1e-12)
+    assert np.allclose(
+        C(3 * q, 0.3, **v) * (1 + 0.09 * 9 * (q * q).sum(-1))[:, None, None],
+        Cl * (1 + 0.09 * (q * q).sum(-1))[:, None, None],
+        rtol=1e-12,
+    )
     for bad in (-0.1, np.nan, [0.1, 0.2], 1j):
         with pytest.raises(ValueError, match="ell"):
             C(q, bad, **v)

@@ -8,28 +8,43 @@
   anisotropy within errors;
 * the 2D gauge direction (invisible to correlations) changes the response only.
 """
+
 import dataclasses
 
 import numpy as np
 import pytest
 from scipy import special
 
-from vctg_sim.packing.cell import simple_shear_cell
-from vctg_sim.observables.stress_correlation import StressCorrelation
 from vctg_sim.mechanics.quasistatic import shear_step
 from vctg_sim.observables.point_force_response import PointForceResponse, mirror_signs
-from vctg_sim.scene.run import parse_scene
-from vctg_sim.scene.fit import fit_scene, rotated_candidates
-from vctg_theory.pointforce import PointForceModel, PointForceProtocol
-from vctg_theory.fit.anisotropy import (compliance_harmonics, fit_rotated, gauge_shift,
-                                          harmonics_with_errors, rotate_correlation_data, wrap_axis)
+from vctg_sim.observables.stress_correlation import StressCorrelation
+from vctg_sim.packing.cell import simple_shear_cell
 from vctg_sim.packing.jammed import jam, relax
-from vctg_theory.fit import ClassSpec, CorrelationData, CorrelationTerm, fit_correlations, synthetic_correlation_data
+from vctg_sim.scene.fit import fit_scene, rotated_candidates
+from vctg_sim.scene.run import parse_scene
 from vctg_theory.defaults import SIGNIFICANCE, default_q_max
-from vctg_theory.fit import ResponseData, ResponseTerm, select_class
+from vctg_theory.fit import (
+    ClassSpec,
+    CorrelationData,
+    CorrelationTerm,
+    ResponseData,
+    ResponseTerm,
+    fit_correlations,
+    select_class,
+    synthetic_correlation_data,
+)
+from vctg_theory.fit.anisotropy import (
+    compliance_harmonics,
+    fit_rotated,
+    gauge_shift,
+    harmonics_with_errors,
+    rotate_correlation_data,
+    wrap_axis,
+)
 from vctg_theory.fit.result import FitResult
 from vctg_theory.fit.spec import iso_from_K_nu, transverse_basis
 from vctg_theory.moduli import moduli
+from vctg_theory.pointforce import PointForceModel, PointForceProtocol
 from vctg_theory.stable import divergence_operator
 
 RECT_ROT = ClassSpec("rectangular", 2, rotated=True)
@@ -55,7 +70,10 @@ def test_harmonics_of_known_classes():
     assert np.isclose(h0["a2"], 12 / 37, rtol=1e-12) and abs(h0["theta_stiff"]) < 1e-12
     for th in (0.3, -1.1):
         h = compliance_harmonics(RECT_ROT, {**RECT, "theta0": th})
-        assert np.isclose(h["a2"], h0["a2"], rtol=1e-12) and abs(axis_diff(h["theta_stiff"], th)) < 1e-12
+        assert (
+            np.isclose(h["a2"], h0["a2"], rtol=1e-12)
+            and abs(axis_diff(h["theta_stiff"], th)) < 1e-12
+        )
     sq = compliance_harmonics(ClassSpec("square", 2), {"L11": 3.0, "L12": 1.0, "L33": 0.6})
     assert sq["a2"] < 1e-12 and sq["a4"] > 0.1
 
@@ -70,7 +88,9 @@ def test_gauge_shift_is_invisible_to_correlations_but_not_to_the_response():
         assert RECT_ROT.feasible(pt)
         assert np.abs(RECT_ROT.correlator(q, pt) - C0).max() < 1e-13 * np.abs(C0).max()
         assert np.abs(RECT_ROT.green(q, pt) - G0).max() > 1e-3 * np.abs(G0).max()
-        assert np.isclose(compliance_harmonics(RECT_ROT, pt)["a2"], compliance_harmonics(RECT_ROT, p)["a2"])
+        assert np.isclose(
+            compliance_harmonics(RECT_ROT, pt)["a2"], compliance_harmonics(RECT_ROT, p)["a2"]
+        )
 
 
 @pytest.fixture(scope="module")
@@ -82,9 +102,15 @@ def rotated_packing(p, R):
     """``p`` rigidly rotated by ``R`` with its cell (no grain moves relative to the others:
     the relaxation starts converged)."""
     h = np.eye(2) * p.box if p.cell is None else p.cell
-    out = relax(dataclasses.replace(p, positions=p.positions @ R.T,
-                                    positions_lo=None if p.positions_lo is None else p.positions_lo @ R.T,
-                                    cell=R @ h), ftol=1e-6)
+    out = relax(
+        dataclasses.replace(
+            p,
+            positions=p.positions @ R.T,
+            positions_lo=None if p.positions_lo is None else p.positions_lo @ R.T,
+            cell=R @ h,
+        ),
+        ftol=1e-6,
+    )
     assert out.n_iter == 0
     return out
 
@@ -99,8 +125,9 @@ def transverse_deviance(data, spec, p, q_max, metric):
     else:
         _, _, Vh = np.linalg.svd(divergence_operator(d.q))
         E = Vh[:, 2, :]
-    lam = (np.einsum("qa,qab,qb->q", E, d.C, E).real
-           / np.einsum("qa,qab,qb->q", E, spec.correlator(d.q, p).real, E))
+    lam = np.einsum("qa,qab,qb->q", E, d.C, E).real / np.einsum(
+        "qa,qab,qb->q", E, spec.correlator(d.q, p).real, E
+    )
     return float(np.sum(2 * d.n_packings * (lam - 1 - np.log(lam))))
 
 
@@ -157,8 +184,9 @@ def test_whittle_deviance_is_rotation_invariant_on_transverse_data():
     data at theta0 + alpha equals the original's at theta0, and a free fit of the rotated
     data turns the fitted stiff axis by alpha."""
     alpha, q_max = 0.61, 8 * np.pi
-    data = synthetic_correlation_data(moduli("rectangular", 2), RECT, grid=16, n_samples=8,
-                                      q_max=q_max, seed=5)
+    data = synthetic_correlation_data(
+        moduli("rectangular", 2), RECT, grid=16, n_samples=8, q_max=q_max, seed=5
+    )
     rotated = rotate_correlation_data(data, rot(alpha))
     f0 = fit_rotated(data, q_max=q_max)
     p1 = {**f0.params, "theta0": f0.params["theta0"] + alpha}
@@ -177,8 +205,9 @@ def test_rotated_class_recovers_a_known_angle_on_synthetic_data(alpha):
     """Gaussian fields of the rectangular class (stiff axis x), rotated by alpha: the
     fitted stiff axis is alpha and a2 is the true 12/37, each within 3 errors, and the
     errors are small enough for that to mean something (< 0.1 rad, < 0.05)."""
-    data = synthetic_correlation_data(moduli("rectangular", 2), RECT, grid=32, n_samples=16,
-                                      q_max=16 * np.pi, seed=11)
+    data = synthetic_correlation_data(
+        moduli("rectangular", 2), RECT, grid=32, n_samples=16, q_max=16 * np.pi, seed=11
+    )
     f = fit_rotated(rotate_correlation_data(data, rot(alpha)), q_max=16 * np.pi)
     h = harmonics_with_errors(f)
     assert h["theta_stiff_err"] < 0.1 and h["a2_err"] < 0.05
@@ -186,20 +215,24 @@ def test_rotated_class_recovers_a_known_angle_on_synthetic_data(alpha):
     assert abs(h["a2"] - 12 / 37) < 3 * h["a2_err"]
 
 
-
 def test_harmonic_errors_at_the_positive_definite_boundary_are_none_and_said():
     """A fit whose optimum lies within a finite-difference step of the boundary of
     positive-definite Lambda (the 2D selection benchmark's gamma = 0.2 response fit ended at
     L33 = 0.027 beside L11 ~ 1e5): the harmonics are reported, their errors are None and
     ``error_method`` says why -- the delta method used to raise from the kernel."""
-    data = synthetic_correlation_data(moduli("rectangular", 2), RECT, grid=16, n_samples=8, q_max=8 * np.pi, seed=5)
+    data = synthetic_correlation_data(
+        moduli("rectangular", 2), RECT, grid=16, n_samples=8, q_max=8 * np.pi, seed=5
+    )
     f = fit_rotated(data, q_max=8 * np.pi, profile=False)
     assert harmonics_with_errors(f)["a2_err"] is not None
-    edge = FitResult.from_optimum(dataclasses.replace(f.optimum, params=dict(f.params, L33=0.4e-9)), profile=False)
-    assert edge.covar is not None                     # lmfit's covariance is still there to propagate
+    edge = FitResult.from_optimum(
+        dataclasses.replace(f.optimum, params=dict(f.params, L33=0.4e-9)), profile=False
+    )
+    assert edge.covar is not None  # lmfit's covariance is still there to propagate
     h = harmonics_with_errors(edge)
     assert np.isfinite(h["a2"]) and h["a2_err"] is None and h["theta_stiff_err"] is None
     assert "boundary" in h["error_method"]
+
 
 def test_fit_rotated_beats_the_isotropic_start():
     """The rotated fit from the unrotated optimum and an angle grid, and the fit layer's
@@ -207,15 +240,24 @@ def test_fit_rotated_beats_the_isotropic_start():
     optimum; the old default -- the isotropic guess under theta0 = 0, +-0.4 -- stops in a poorer
     one on this sample (a2 biased low)."""
     q_max = 16 * np.pi
-    data = rotate_correlation_data(synthetic_correlation_data(moduli("rectangular", 2), RECT, grid=32,
-                                                              n_samples=16, q_max=q_max, seed=0), rot(-np.pi / 4))
+    data = rotate_correlation_data(
+        synthetic_correlation_data(
+            moduli("rectangular", 2), RECT, grid=32, n_samples=16, q_max=q_max, seed=0
+        ),
+        rot(-np.pi / 4),
+    )
     default = fit_correlations(data, RECT_ROT, q_max=q_max)
-    old = fit_correlations(data, RECT_ROT, q_max=q_max, starts=[{"theta0": v} for v in (0.0, 0.4, -0.4)])
+    old = fit_correlations(
+        data, RECT_ROT, q_max=q_max, starts=[{"theta0": v} for v in (0.0, 0.4, -0.4)]
+    )
     f = fit_rotated(data, q_max=q_max)
     assert f.deviance < old.deviance - 5
     assert abs(default.deviance - f.deviance) < 1e-6 * f.deviance
     h = harmonics_with_errors(f)
-    assert abs(h["a2"] - 12 / 37) < 3 * h["a2_err"] and abs(axis_diff(h["theta_stiff"], -np.pi / 4)) < 3 * h["theta_stiff_err"]
+    assert (
+        abs(h["a2"] - 12 / 37) < 3 * h["a2_err"]
+        and abs(axis_diff(h["theta_stiff"], -np.pi / 4)) < 3 * h["theta_stiff_err"]
+    )
 
 
 def test_selection_with_rotated_candidates_keeps_isotropic_theory_data_isotropic():
@@ -225,16 +267,30 @@ def test_selection_with_rotated_candidates_keeps_isotropic_theory_data_isotropic
     8) = 0.003; benchmarks/bench_selection_shear measured 0 of 100)."""
     q_max = default_q_max(256, 2)
     lam, mu = iso_from_K_nu(1.0, 0.3, 2)
-    chosen = [select_class(synthetic_correlation_data(moduli("isotropic", 2), {"lam": lam, "mu": mu}, grid=20,
-                                                      n_samples=8, q_max=q_max, seed=2000 + s),
-                           classes=["isotropic", "square", "rectangular", "general"], q_max=q_max,
-                           rotated=("square", "rectangular"), alpha=SIGNIFICANCE).chosen for s in range(8)]
+    chosen = [
+        select_class(
+            synthetic_correlation_data(
+                moduli("isotropic", 2),
+                {"lam": lam, "mu": mu},
+                grid=20,
+                n_samples=8,
+                q_max=q_max,
+                seed=2000 + s,
+            ),
+            classes=["isotropic", "square", "rectangular", "general"],
+            q_max=q_max,
+            rotated=("square", "rectangular"),
+            alpha=SIGNIFICANCE,
+        ).chosen
+        for s in range(8)
+    ]
     assert sum(c != "isotropic" for c in chosen) <= 1, chosen
 
 
 def test_rotate_correlation_data_rejects_a_reflection():
-    data = synthetic_correlation_data(moduli("isotropic", 2), {"lam": 1.0, "mu": 1.0}, grid=8,
-                                      n_samples=2, seed=0)
+    data = synthetic_correlation_data(
+        moduli("isotropic", 2), {"lam": 1.0, "mu": 1.0}, grid=8, n_samples=2, seed=0
+    )
     with pytest.raises(ValueError, match="proper"):
         rotate_correlation_data(data, np.diag([1.0, -1.0]))
 
@@ -284,8 +340,13 @@ def test_point_force_model_on_a_cell_lattice():
     assert np.allclose(model.response(green), direct, rtol=0, atol=1e-12 * np.abs(direct).max())
     th = pr.sector_centres(2)
     j = [int(np.argmin(np.abs(np.angle(np.exp(1j * (th - (np.pi - t))))))) for t in th]
-    asym = [np.abs(r_ - mirror_signs(2) * r_[j]).max() / np.abs(r_).max()
-            for r_ in (PointForceModel(pr, 2, 16, h=simple_shear_cell(2, g)).response(green) for g in (0.0, 0.1, 0.2))]
+    asym = [
+        np.abs(r_ - mirror_signs(2) * r_[j]).max() / np.abs(r_).max()
+        for r_ in (
+            PointForceModel(pr, 2, 16, h=simple_shear_cell(2, g)).response(green)
+            for g in (0.0, 0.1, 0.2)
+        )
+    ]
     assert asym[0] < 1e-13 and 1e-3 < asym[1] < asym[2]
     with pytest.raises(ValueError, match="lattice plane"):
         PointForceModel(pr, 2, 8, h=[[1.0, 0.0], [0.2, 1.0]])
@@ -305,12 +366,20 @@ def test_response_data_carries_the_cell_into_the_fit(packings):
     assert PointForceResponse(F=1e-3, max_centres=1, n_theta=8).compute(packings[0]).cell is None
     pr = PointForceProtocol()
     h = simple_shear_cell(2, 0.2)
-    rd = ResponseData(pr.sector_centres(2), np.zeros((pr.n_theta, 3)), np.ones((pr.n_theta, 3)),
-                      F=1.0, protocol=pr, h=h)
+    rd = ResponseData(
+        pr.sector_centres(2),
+        np.zeros((pr.n_theta, 3)),
+        np.ones((pr.n_theta, 3)),
+        F=1.0,
+        protocol=pr,
+        h=h,
+    )
     term = ResponseTerm(rd, n_max=8)
     assert np.array_equal(term.forward.q, PointForceModel(pr, 2, 8, h=h).q)
     assert np.array_equal(rd.floored().h, h.h)
-    assert ResponseTerm(ResponseData(rd.theta, rd.value, rd.err, 1.0, pr), n_max=8).forward.h is None
+    assert (
+        ResponseTerm(ResponseData(rd.theta, rd.value, rd.err, 1.0, pr), n_max=8).forward.h is None
+    )
     with pytest.raises(ValueError, match="lattice plane"):
         ResponseData(rd.theta, rd.value, rd.err, 1.0, pr, h=[[1.0, 0.0], [0.2, 1.0]])
 
@@ -318,11 +387,19 @@ def test_response_data_carries_the_cell_into_the_fit(packings):
 def test_sheared_scene_fits_its_anisotropic_candidates_in_rotated_axes_too(packings):
     """A scene with a [shear] table puts the rotated versions of its anisotropic candidates
     among the classes select_class compares; the same scene without shear does not."""
-    base = {"dim": 2, "n": 128, "phi": 0.88, "packings": 4, "q_max": 6 * np.pi,
-            "classes": ["isotropic", "square", "rectangular"]}
+    base = {
+        "dim": 2,
+        "n": 128,
+        "phi": 0.88,
+        "packings": 4,
+        "q_max": 6 * np.pi,
+        "classes": ["isotropic", "square", "rectangular"],
+    }
     sheared = parse_scene(dict(base, shear={"gamma": 0.05, "d_gamma": 0.01}), source="t.toml")
     plain = parse_scene(dict(base), source="t.toml")
-    assert rotated_candidates(sheared) == ("square", "rectangular") and rotated_candidates(plain) == ()
+    assert (
+        rotated_candidates(sheared) == ("square", "rectangular") and rotated_candidates(plain) == ()
+    )
     sc = StressCorrelation(6 * np.pi, 2)
     data = {"q": sc.q, "fields": np.array([sc.field(p) for p in packings])}
     with_rot, without = fit_scene(sheared, data), fit_scene(plain, data)

@@ -1,12 +1,13 @@
 """Sheared ensembles (vctg_sim.ensemble.sheared_ensemble): the same result as shearing each packing
 directly, resumable, parameters checked against the folder's manifest."""
+
 import numpy as np
 import pytest
 
 from vctg_sim.ensemble.jammed_ensemble import load_ensemble, make_ensemble
-from vctg_sim.packing.jammed import Packing
-from vctg_sim.mechanics.quasistatic import CURVE_ARRAYS, simple_shear
 from vctg_sim.ensemble.sheared_ensemble import curve_path, load_curve, shear_ensemble
+from vctg_sim.mechanics.quasistatic import CURVE_ARRAYS, simple_shear
+from vctg_sim.packing.jammed import Packing
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +22,7 @@ def test_sheared_ensemble_equals_direct_shear_and_resumes(source, tmp_path):
     r = shear_ensemble(source, tmp_path, **kw)
     assert r.computed == [0, 1] and r.skipped == []
     src = list(load_ensemble(source))
-    out = list(load_ensemble(tmp_path))            # the output folder is an ensemble folder
+    out = list(load_ensemble(tmp_path))  # the output folder is an ensemble folder
     for k, (p, q) in enumerate(zip(src, out)):
         c = simple_shear(p, 0.02, 0.01)
         assert q.seed == p.seed and np.isclose(q.cell[0, 1], 0.02, rtol=0, atol=1e-15)

@@ -1,4 +1,5 @@
 """Periodic space (minimum image, wrapping) and the vector helpers of the hot loops."""
+
 from fractions import Fraction as Fr
 
 import numpy as np
@@ -50,16 +51,16 @@ def test_compensated_positions():
     for _ in range(1000):
         two_sum_add(hi, lo, np.full((4, 2), 1e-17))
         plain += 1e-17
-    assert np.all(plain == 0.7)                       # float64 loses every step
+    assert np.all(plain == 0.7)  # float64 loses every step
     assert np.allclose((hi - 0.7) + lo, 1e-14, rtol=1e-12, atol=0)
     # wrapping compensated positions is exact
     x = np.array([[-0.3, 1.2], [0.5, -1e-18]])
     l0 = np.array([[1e-18, -2e-18], [3e-18, 0.0]])
     w, lw = wrap_compensated(x, l0, 1.0)
     assert np.all((w >= 0) & (w < 1))
-    for idx in np.ndindex(x.shape):    # w + lw == x + l0 + integer, to ~1e-32
+    for idx in np.ndindex(x.shape):  # w + lw == x + l0 + integer, to ~1e-32
         d = Fr(w[idx]) + Fr(lw[idx]) - Fr(x[idx]) - Fr(l0[idx])
-        assert abs(d - round(d)) < Fr(1, 10 ** 30)
+        assert abs(d - round(d)) < Fr(1, 10**30)
     # plain positions already inside the box stay plain (no low part is invented)
     inside = np.array([[0.1, 0.2]])
     w, lw = wrap_compensated(inside, None, 1.0)
@@ -78,7 +79,9 @@ def test_direct_c_kernels_give_the_public_routes_bits():
     # vecops calls numpy's einsum and scipy's CSR mat-vec C loops directly (no Python
     # dispatch); they must be the public routes bit for bit
     import scipy.sparse as sparse
+
     from vctg_sim.packing.vecops import csr_matvec
+
     rng = np.random.default_rng(5)
     for dim in (2, 3):
         a, b = rng.normal(size=(1001, dim)), rng.normal(size=(1001, dim))
@@ -88,14 +91,17 @@ def test_direct_c_kernels_give_the_public_routes_bits():
     assert np.array_equal(csr_matvec(A, x), A @ x)
     # the pair incidence, its transpose by scipy's C loop and by the numpy fallback
     from vctg_sim.packing.vecops import SignedIncidence, _transpose_by_sort
+
     I, J = rng.integers(0, 50, size=(2, 400))
     J[J == I] = (J[J == I] + 1) % 50
     G = SignedIncidence.pairs(I, J, 50, transpose=True)
     S = G.T
     ref = G.tosparse().T.tocsr()
     ref.sort_indices()
-    for got in (S, SignedIncidence(*_transpose_by_sort(400, 50, G.indptr, G.indices, G.data),
-                                   (50, 400))):
+    for got in (
+        S,
+        SignedIncidence(*_transpose_by_sort(400, 50, G.indptr, G.indices, G.data), (50, 400)),
+    ):
         assert np.array_equal(got.indptr, ref.indptr)
         assert np.array_equal(got.indices, ref.indices) and np.array_equal(got.data, ref.data)
     y = rng.normal(size=50)

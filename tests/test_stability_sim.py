@@ -2,11 +2,12 @@
 
 (benchmarks/bench_stability.py charts the same regimes; these are the cheap checks.)
 """
+
 import numpy as np
 import pytest
 
-from vctg_sim.packing.jammed import UNJAMMED_ENERGY_PER_GRAIN, jam, relax
 from vctg_sim.observables.point_force_response import PointForceResponse, contact_set, point_force
+from vctg_sim.packing.jammed import UNJAMMED_ENERGY_PER_GRAIN, jam, relax
 
 DIM = 2
 N = 128
@@ -35,14 +36,14 @@ def test_too_small_max_iter_is_reported_not_silent(method):
     assert p.converged is False
     assert p.reason == "max_iter"
     assert p.n_iter <= 50
-    assert p.force_residual > p.ftol          # the reported residual says why
+    assert p.force_residual > p.ftol  # the reported residual says why
     # relax under a force with a tiny budget: same contract
     q = jam(DIM, N, phi=0.88, seed=1, ftol=1e-11)
     assert q.converged
     live = ~q.rattler
     f = np.zeros((N, DIM))
     f[live] = np.random.default_rng(0).normal(size=(live.sum(), DIM))
-    f[live] -= f[live].mean(axis=0)               # zero net force
+    f[live] -= f[live].mean(axis=0)  # zero net force
     f *= 1e-2 * np.linalg.norm(q.contact_forces, axis=1).mean()
     r = relax(q, external_force=f, max_iter=3)
     assert r.converged is False and r.reason == "max_iter" and r.force_residual > r.ftol
@@ -89,8 +90,9 @@ def test_contact_breaking_force_is_recorded():
     fbar = float(np.linalg.norm(p.contact_forces, axis=1).mean())
     out = {}
     for ratio in (1e-4, 3.0):
-        resp = PointForceResponse(F=ratio * fbar, max_centres=1, n_grid=8, ftol=1e-10,
-                                  skip_unconverged=False)
+        resp = PointForceResponse(
+            F=ratio * fbar, max_centres=1, n_grid=8, ftol=1e-10, skip_unconverged=False
+        )
         resp.compute(p)
         rec = resp.records[0]
         # the record matches an independent relaxation with the same force
@@ -105,8 +107,8 @@ def test_contact_breaking_force_is_recorded():
         assert s["contacts_broken"] == rec["contacts_broken"]
         assert s["contacts_made"] == rec["contacts_made"]
         out[ratio] = rec
-    assert out[1e-4]["contacts_broken"] + out[1e-4]["contacts_made"] == 0    # linear regime
-    assert out[3.0]["contacts_broken"] + out[3.0]["contacts_made"] > 0       # reported
+    assert out[1e-4]["contacts_broken"] + out[1e-4]["contacts_made"] == 0  # linear regime
+    assert out[3.0]["contacts_broken"] + out[3.0]["contacts_made"] > 0  # reported
 
 
 # A deterministic near-phi_J case (2D N=512, seed 211, phi = phi_J(seed) + 0.003 from

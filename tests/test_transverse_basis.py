@@ -1,4 +1,5 @@
 """The transverse projection of the Whittle likelihood uses the tensor (Frobenius) metric."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -26,15 +27,15 @@ def test_projection_is_frobenius_orthogonal_and_rotation_invariant(dim):
     n, k = E.shape[1], E.shape[2]
     assert k == n - dim
     w = R_weights(dim)
-    s = rng.normal(size=(40, n))                         # generic, not transverse
+    s = rng.normal(size=(40, n))  # generic, not transverse
     c = np.einsum("qak,qa->qk", E, s)
     # the residual s - P s is Frobenius-orthogonal to every transverse stress
     T = divergence_operator(q)
     _, _, Vh = np.linalg.svd(T)
-    V = np.swapaxes(Vh[:, dim:, :], -1, -2)             # a (non-orthonormal in W) transverse basis
+    V = np.swapaxes(Vh[:, dim:, :], -1, -2)  # a (non-orthonormal in W) transverse basis
     G = np.einsum("qak,a,qal->qkl", E / w[:, None], w, E / w[:, None])
-    assert np.allclose(G, np.eye(k))                     # E W^-1 is W-orthonormal ...
-    Ps = np.einsum("qak,qk->qa", E / w[:, None], c)      # ... and spans the transverse subspace
+    assert np.allclose(G, np.eye(k))  # E W^-1 is W-orthonormal ...
+    Ps = np.einsum("qak,qk->qa", E / w[:, None], c)  # ... and spans the transverse subspace
     assert np.allclose(np.einsum("qia,qa->qi", T, Ps), 0, atol=1e-12)
     assert np.allclose(np.einsum("qak,qa,a->qk", V, s - Ps, w), 0, atol=1e-12)
     # a rigid rotation of q and s changes the coordinates by an orthogonal matrix per q

@@ -11,6 +11,7 @@ Subpackages, from the bottom up:
 * :mod:`vctg_sim.scene` -- the scene file and its pipeline (measure, fit, report, figures);
 * :mod:`vctg_sim.cli` -- the ``vctg`` command.
 """
+
 from vctg_sim.packing import Cell, Packing, jam, relax
 
 __all__ = ["Cell", "Packing", "jam", "relax"]

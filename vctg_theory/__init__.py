@@ -10,8 +10,17 @@ Public API::
     G = green(m)                        # G(q, **values) -> complex (..., n, d)
     pressure_correlation(m)             # sympy expression (K_2D, K_3D for isotropic)
 """
-from .kernels import correlator, green, pressure_correlation
-from .moduli import ModulusClass, class_names, from_matrix, moduli, NESTED_CLASSES
 
-__all__ = ["ModulusClass", "class_names", "from_matrix", "moduli", "NESTED_CLASSES",
-           "correlator", "green", "pressure_correlation"]
+from .kernels import correlator, green, pressure_correlation
+from .moduli import NESTED_CLASSES, ModulusClass, class_names, from_matrix, moduli
+
+__all__ = [
+    "ModulusClass",
+    "class_names",
+    "from_matrix",
+    "moduli",
+    "NESTED_CLASSES",
+    "correlator",
+    "green",
+    "pressure_correlation",
+]

@@ -14,6 +14,7 @@ Route 2, gauge free (Lagrange multiplier / constrained Gaussian): the Gaussian
 ``C = W - W T^T (T W T^T)^{-1} T W``.  ``T W T^T`` (``[d, d]``) is positive definite for
 every ``q != 0``, so this route never degenerates.
 """
+
 from __future__ import annotations
 
 import sympy as sp
@@ -22,13 +23,23 @@ from .moduli import ModulusClass
 from .potentials import potential_map, q_symbols
 from .voigt import divergence_matrix, voigt_size
 
-__all__ = ["action_matrix", "B_matrix", "B_inverse", "psi_route", "projector_route",
-           "pressure_vector", "pressure_correlation", "symmetric_symbol_matrix"]
+__all__ = [
+    "action_matrix",
+    "B_matrix",
+    "B_inverse",
+    "psi_route",
+    "projector_route",
+    "pressure_vector",
+    "pressure_correlation",
+    "symmetric_symbol_matrix",
+]
 
 
 def symmetric_symbol_matrix(n: int, prefix: str = "w") -> sp.Matrix:
     """A generic symmetric ``[n, n]`` matrix of real symbols ``w11, w12, ...``."""
-    return sp.Matrix(n, n, lambda a, b: sp.Symbol(f"{prefix}{min(a, b) + 1}{max(a, b) + 1}", real=True))
+    return sp.Matrix(
+        n, n, lambda a, b: sp.Symbol(f"{prefix}{min(a, b) + 1}{max(a, b) + 1}", real=True)
+    )
 
 
 def action_matrix(m: ModulusClass) -> sp.Matrix:
@@ -50,8 +61,9 @@ def B_inverse(B: sp.Matrix) -> sp.Matrix:
     return (B.adjugate() / det).applyfunc(sp.cancel)
 
 
-def psi_route(m: ModulusClass, gauge: str | None = None, M: sp.Matrix | None = None,
-              simplify: bool = True) -> sp.Matrix:
+def psi_route(
+    m: ModulusClass, gauge: str | None = None, M: sp.Matrix | None = None, simplify: bool = True
+) -> sp.Matrix:
     """Route 1: ``C = A B^{-1} A^T`` ``[n, n]`` (sympy, functions of ``q_symbols``).
 
     ``M`` may be given (e.g. a generic symmetric symbol matrix) instead of the class's.
@@ -76,7 +88,7 @@ def projector_route(W: sp.Matrix, dim: int, q=None, simplify: bool = True) -> sp
     K = (T * W * T.T).applyfunc(sp.expand)
     det = sp.expand(K.det(method="berkowitz"))
     WT = W * T.T
-    num = (W * det - WT * K.adjugate() * WT.T)
+    num = W * det - WT * K.adjugate() * WT.T
     if not simplify:
         return num / det
     det_f = sp.factor(det)

@@ -13,12 +13,19 @@ layer, :mod:`vctg_theory.fit`, the simulator and the scene parser all agree:
   which would give that sector all the weight);
 * :data:`NU_REF` -- the Poisson-like ratio of an isotropic starting guess.
 """
+
 from __future__ import annotations
 
 import math
 
-__all__ = ["default_q_max", "POINT_FORCE", "SIGNIFICANCE", "SANDWICH_MIN_PACKINGS",
-           "RESPONSE_ERROR_FLOOR", "NU_REF"]
+__all__ = [
+    "default_q_max",
+    "POINT_FORCE",
+    "SIGNIFICANCE",
+    "SANDWICH_MIN_PACKINGS",
+    "RESPONSE_ERROR_FLOOR",
+    "NU_REF",
+]
 
 SIGNIFICANCE = 0.01
 SANDWICH_MIN_PACKINGS = 10
@@ -29,8 +36,16 @@ NU_REF = 0.25
 #: disc (ball) of radius r0 at the centre, +F y_hat on the line (plane) y = -a; the angular
 #: response is averaged over n_theta sectors of the annulus r1 <= r <= r2.  force is F in units
 #: of the packing's mean contact force (1e-3: inside the measured linear regime).
-POINT_FORCE = {"force": 1e-3, "r0": 0.05, "a": 0.45, "annulus": (0.075, 0.3), "n_theta": 24,
-               "n_grid": 32, "max_centres": 8, "symmetrize": False}
+POINT_FORCE = {
+    "force": 1e-3,
+    "r0": 0.05,
+    "a": 0.45,
+    "annulus": (0.075, 0.3),
+    "n_theta": 24,
+    "n_grid": 32,
+    "max_centres": 8,
+    "symmetrize": False,
+}
 
 
 def default_q_max(n: int, dim: int) -> float:

@@ -22,6 +22,7 @@ order and normalisation as there), never transcribed:
 The output says which form it is; progress lines (one per stage, with times) go to
 stderr when ``progress`` is given.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,16 +39,29 @@ from .moduli import class_names, moduli
 from .potentials import q_symbols
 from .voigt import divergence_matrix, voigt_labels
 
-__all__ = ["derive_main", "derive_text", "structured_form", "build_parser", "main",
-           "DERIVE_FORMS", "resolve_form", "check_kernel_path"]
+__all__ = [
+    "derive_main",
+    "derive_text",
+    "structured_form",
+    "build_parser",
+    "main",
+    "DERIVE_FORMS",
+    "resolve_form",
+    "check_kernel_path",
+]
 
 DERIVE_FORMS = ("auto", "closed", "structured")
 WHATS = ("correlator", "green", "pressure")
 #: measured wall time of the cancelled closed form on a shared 2-core machine, for the note
 #: printed before a slow derivation (3D; other classes are a few seconds)
-CLOSED_FORM_COST = {"cubic": "~30 s to 2 min", "hexagonal": "more than 5 min",
-                    "tetragonal": "more than 5 min", "orthorhombic": "more than 5 min",
-                    "monoclinic": "more than 5 min", "general": "more than 5 min"}
+CLOSED_FORM_COST = {
+    "cubic": "~30 s to 2 min",
+    "hexagonal": "more than 5 min",
+    "tetragonal": "more than 5 min",
+    "orthorhombic": "more than 5 min",
+    "monoclinic": "more than 5 min",
+    "general": "more than 5 min",
+}
 
 
 def resolve_form(dim: int, name: str, form: str = "auto") -> str:
@@ -106,7 +120,7 @@ def structured_form(m, what: str, progress=None) -> dict:
     stage_a = [(a[j, l], adj[j, l]) for j in range(dim) for l in range(j, dim)]
     D = sp.Symbol("D")
     stage_d = [(D, sp.expand(sum(k[0, l] * a[l, 0] for l in range(dim))))]
-    say(f"adj(K), det K: cofactors of the k")
+    say("adj(K), det K: cofactors of the k")
 
     Vx = (W * T.T).applyfunc(sp.expand)
     V = sp.zeros(len(lab), dim)
@@ -118,10 +132,15 @@ def structured_form(m, what: str, progress=None) -> dict:
                 stage_v.append((V[b, j], Vx[b, j]))
     say(f"V = W T^T: {len(stage_v)} non-zero entries")
 
-    stages = [(r"$K = T W T^{\mathsf T}$ (symmetric; $T_{j,b}$: $(T\Sigma)_j = q_i \sigma_{ij}$)", stage_k),
-              (r"$a = \operatorname{adj} K$ (symmetric)", stage_a),
-              (r"$D = \det K$", stage_d),
-              (r"$V = W T^{\mathsf T}$", stage_v)]
+    stages = [
+        (
+            r"$K = T W T^{\mathsf T}$ (symmetric; $T_{j,b}$: $(T\Sigma)_j = q_i \sigma_{ij}$)",
+            stage_k,
+        ),
+        (r"$a = \operatorname{adj} K$ (symmetric)", stage_a),
+        (r"$D = \det K$", stage_d),
+        (r"$V = W T^{\mathsf T}$", stage_v),
+    ]
     result = []
     if what == "correlator":
         VaV = (V * a * V.T).applyfunc(sp.expand)
@@ -137,11 +156,19 @@ def structured_form(m, what: str, progress=None) -> dict:
         p = pressure_vector(dim)
         ux = (V.T * p).applyfunc(sp.expand)
         u = sp.Matrix([sp.Symbol(f"u_{{{ax[j]}}}") for j in range(dim)])
-        stages.append((r"$u = V^{\mathsf T} p$, $P = p\cdot\Sigma = \mathrm{tr}\,\sigma/d$",
-                       [(u[j], ux[j]) for j in range(dim)]))
+        stages.append(
+            (
+                r"$u = V^{\mathsf T} p$, $P = p\cdot\Sigma = \mathrm{tr}\,\sigma/d$",
+                [(u[j], ux[j]) for j in range(dim)],
+            )
+        )
         wpp = sp.expand((p.T * W * p)[0, 0])
-        result.append((r"\langle \Delta P(\mathbf q)\Delta P(-\mathbf q)\rangle",
-                       wpp - sp.expand((u.T * a * u)[0, 0]) / D))
+        result.append(
+            (
+                r"\langle \Delta P(\mathbf q)\Delta P(-\mathbf q)\rangle",
+                wpp - sp.expand((u.T * a * u)[0, 0]) / D,
+            )
+        )
     say(f"result: {len(result)} entries")
     return {"stages": stages, "result": result}
 
@@ -152,17 +179,19 @@ def _closed_rows(m, what: str, progress=None) -> list:
     ax = _axes(m.dim)
     rows = []
     if what == "pressure":
-        rows.append((r"\langle \Delta P(\mathbf q)\Delta P(-\mathbf q)\rangle", pressure_correlation(m)))
+        rows.append(
+            (r"\langle \Delta P(\mathbf q)\Delta P(-\mathbf q)\rangle", pressure_correlation(m))
+        )
     elif what == "correlator":
         C = symbolic_correlator(m, "closed")
-        say(f"cancelled C(q)")
+        say("cancelled C(q)")
         n = len(lab)
         for a in range(n):
             for b in range(a, n):
                 rows.append((f"C_{{{lab[a]}{lab[b]}}}", sp.factor(C[a, b])))
     else:
         G = symbolic_green(m, "closed")
-        say(f"cancelled G(q)")
+        say("cancelled G(q)")
         for a in range(len(lab)):
             for k in range(m.dim):
                 rows.append((f"G_{{{lab[a]}{ax[k]}}}", sp.factor(G[a, k])))
@@ -170,8 +199,14 @@ def _closed_rows(m, what: str, progress=None) -> list:
     return rows
 
 
-def derive_text(dim: int, name: str, what: str = "correlator", fmt: str = "markdown",
-                form: str = "auto", progress=None) -> str:
+def derive_text(
+    dim: int,
+    name: str,
+    what: str = "correlator",
+    fmt: str = "markdown",
+    form: str = "auto",
+    progress=None,
+) -> str:
     """The exact forms as a Markdown (LaTeX math) or plain LaTeX document string.
 
     ``form``: see the module docstring; ``progress(text)`` receives one line per stage."""
@@ -182,35 +217,54 @@ def derive_text(dim: int, name: str, what: str = "correlator", fmt: str = "markd
     if dim not in (2, 3):
         raise ValueError(f"dim must be 2 or 3, got {dim!r}")
     if name not in class_names(dim):
-        raise ValueError(f"unknown symmetry class {name!r} in {dim}D; classes: "
-                         f"{', '.join(class_names(dim))}")
+        raise ValueError(
+            f"unknown symmetry class {name!r} in {dim}D; classes: {', '.join(class_names(dim))}"
+        )
     m = moduli(name, dim)
     if not m.major_symmetric:
-        raise ValueError(f"class {name!r} has no major symmetry: its closed forms are those of "
-                         "'general' evaluated at the effective compliance W = sym(R Lambda)^-1")
+        raise ValueError(
+            f"class {name!r} has no major symmetry: its closed forms are those of "
+            "'general' evaluated at the effective compliance W = sym(R Lambda)^-1"
+        )
     kind = resolve_form(dim, name, form)
     lab = voigt_labels(dim)
-    conv = ("Voigt order " + ", ".join(lab) + r"; Fourier convention $\partial_j \leftrightarrow -i q_j$; "
-            r"$C = \langle \delta\Sigma_a(\mathbf q)\,\delta\Sigma_b(-\mathbf q)\rangle$ in the paper's "
-            r"normalisation; $W$ is the effective compliance ($W = \Lambda^{-1} R^{-1}$ for this class)")
+    conv = (
+        "Voigt order "
+        + ", ".join(lab)
+        + r"; Fourier convention $\partial_j \leftrightarrow -i q_j$; "
+        r"$C = \langle \delta\Sigma_a(\mathbf q)\,\delta\Sigma_b(-\mathbf q)\rangle$ in the paper's "
+        r"normalisation; $W$ is the effective compliance ($W = \Lambda^{-1} R^{-1}$ for this class)"
+    )
     title = f"{what} of class {m.name!r} ({dim}D), parameters {', '.join(m.params)}"
     if kind == "closed":
         note = "Form: closed -- every entry a cancelled, factored fraction."
         stages, rows = [], _closed_rows(m, what, progress)
     else:
         cost = CLOSED_FORM_COST.get(name, "a few seconds")
-        note = ("Form: structured exact -- the gauge-free projector with named intermediates; "
-                "every line is exact, and substituting them gives the cancelled closed form "
-                f"(`--form closed`; for this class {cost} of computer algebra).")
+        note = (
+            "Form: structured exact -- the gauge-free projector with named intermediates; "
+            "every line is exact, and substituting them gives the cancelled closed form "
+            f"(`--form closed`; for this class {cost} of computer algebra)."
+        )
         sf = structured_form(m, what, progress)
         stages, rows = sf["stages"], sf["result"]
-    final = {"correlator": r"$C = W - V a V^{\mathsf T}/D$",
-             "green": r"$G = i\, V a / D$",
-             "pressure": r"$\langle \Delta P \Delta P\rangle = p^{\mathsf T} W p - u^{\mathsf T} a u / D$"}[what]
+    final = {
+        "correlator": r"$C = W - V a V^{\mathsf T}/D$",
+        "green": r"$G = i\, V a / D$",
+        "pressure": r"$\langle \Delta P \Delta P\rangle = p^{\mathsf T} W p - u^{\mathsf T} a u / D$",
+    }[what]
     out = []
     if fmt == "markdown":
-        out += [f"# {title}", "", note, "", conv, "",
-                r"$\Lambda^{-1} = " + _tex(m.matrix) + "$", ""]
+        out += [
+            f"# {title}",
+            "",
+            note,
+            "",
+            conv,
+            "",
+            r"$\Lambda^{-1} = " + _tex(m.matrix) + "$",
+            "",
+        ]
         if stages:
             out += [r"$W = " + _tex(m.compliance) + "$", ""]
             for head, entries in stages:
@@ -222,8 +276,12 @@ def derive_text(dim: int, name: str, what: str = "correlator", fmt: str = "markd
             out.append(f"$$ {lhs} = {_tex(e)} $$")
             out.append("")
     else:
-        out += [f"% {title}", f"% {note}", f"% {conv}",
-                r"\[ \Lambda^{-1} = " + _tex(m.matrix) + r" \]"]
+        out += [
+            f"% {title}",
+            f"% {note}",
+            f"% {conv}",
+            r"\[ \Lambda^{-1} = " + _tex(m.matrix) + r" \]",
+        ]
         if stages:
             out.append(r"\[ W = " + _tex(m.compliance) + r" \]")
             for head, entries in stages:
@@ -280,22 +338,28 @@ def derive_main(args) -> int:
 def _derive(args) -> int:
     name, dim = _class_name(args), int(args.dim)
     what, fmt = args.what, args.format
-    form = getattr(args, "form", None) or "auto"      # older callers' namespaces lack it
+    form = getattr(args, "form", None) or "auto"  # older callers' namespaces lack it
     kernel_path = check_kernel_path(args.write_kernel) if args.write_kernel else None
     if what not in WHATS:
         raise ValueError(f"what must be correlator, green or pressure, got {what!r}")
     if dim not in (2, 3) or name not in class_names(dim):
-        raise ValueError(f"unknown symmetry class {name!r} in {dim}D; classes: "
-                         f"{', '.join(class_names(dim)) if dim in (2, 3) else '(dim must be 2 or 3)'}")
+        raise ValueError(
+            f"unknown symmetry class {name!r} in {dim}D; classes: "
+            f"{', '.join(class_names(dim)) if dim in (2, 3) else '(dim must be 2 or 3)'}"
+        )
     kind = resolve_form(dim, name, form)
     t0 = time.perf_counter()
 
     def progress(text):
-        print(f"vctg derive: [{time.perf_counter() - t0:5.1f} s] {text}", file=sys.stderr, flush=True)
+        print(
+            f"vctg derive: [{time.perf_counter() - t0:5.1f} s] {text}", file=sys.stderr, flush=True
+        )
 
     if kind == "closed" and dim == 3 and name in CLOSED_FORM_COST:
-        progress(f"closed form of 3D {name}: expect {CLOSED_FORM_COST[name]} "
-                 "(--form structured takes seconds)")
+        progress(
+            f"closed form of 3D {name}: expect {CLOSED_FORM_COST[name]} "
+            "(--form structured takes seconds)"
+        )
     else:
         progress(f"{what} of {dim}D {name}, {kind} form (seconds)")
     text = derive_text(dim, name, what, fmt, form, progress)
@@ -308,15 +372,23 @@ def _derive(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="derive_class", description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="derive_class",
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     p.add_argument("--dim", type=int, choices=(2, 3), default=2, help="dimension")
     p.add_argument("--class", dest="cls", default="isotropic", help="class name")
     p.add_argument("--what", choices=WHATS, default="correlator", help="quantity")
     p.add_argument("--format", choices=("markdown", "latex"), default="markdown", help="output")
     p.add_argument("--form", choices=DERIVE_FORMS, default="auto", help="exact form")
-    p.add_argument("--write-kernel", dest="write_kernel", default=None, metavar="PATH",
-                   help="write the generated kernel source here")
+    p.add_argument(
+        "--write-kernel",
+        dest="write_kernel",
+        default=None,
+        metavar="PATH",
+        help="write the generated kernel source here",
+    )
     return p
 
 

@@ -1,5 +1,6 @@
 """Files: atomic writes and JSON-safe conversion -- the one home of both for the project
 (the kernel cache here, packings, ensembles and scene outputs in :mod:`vctg_sim`)."""
+
 from __future__ import annotations
 
 import json

@@ -15,6 +15,7 @@ Vacuum (``Lambda^{-1} = 1``, ``W = R^{-1}``) in real space:
 ``G_ijk(r) = -delta_jk d_i g2 - delta_ik d_j g2 - d_i d_j d_k g4`` where
 ``-lap g2 = delta`` and ``-lap g4 = g2`` (Fourier symbols ``1/q^2`` and ``1/q^4``).
 """
+
 from __future__ import annotations
 
 import sympy as sp
@@ -23,8 +24,14 @@ from .correlators import projector_route
 from .potentials import position_symbols, q_symbols
 from .voigt import R_matrix, check_dim, divergence_matrix, voigt_pairs
 
-__all__ = ["green_projector", "green_psi_route", "vacuum_compliance", "voigt_to_tensor3",
-           "laplace_kernels", "vacuum_green_real"]
+__all__ = [
+    "green_projector",
+    "green_psi_route",
+    "vacuum_compliance",
+    "voigt_to_tensor3",
+    "laplace_kernels",
+    "vacuum_green_real",
+]
 
 
 def green_projector(W: sp.Matrix, dim: int, q=None, simplify: bool = True) -> sp.Matrix:
@@ -93,7 +100,7 @@ def laplace_kernels(dim: int):
     r = sp.Symbol("r", positive=True)
     if check_dim(dim) == 3:
         return r, 1 / (4 * sp.pi * r), -r / (8 * sp.pi)
-    return r, -sp.log(r) / (2 * sp.pi), r ** 2 * (sp.log(r) - 1) / (8 * sp.pi)
+    return r, -sp.log(r) / (2 * sp.pi), r**2 * (sp.log(r) - 1) / (8 * sp.pi)
 
 
 def vacuum_green_real(dim: int):
@@ -103,7 +110,7 @@ def vacuum_green_real(dim: int):
     dim = check_dim(dim)
     x = position_symbols(dim)
     r_sym, g2, g4 = laplace_kernels(dim)
-    rr = sp.sqrt(sum(c ** 2 for c in x))
+    rr = sp.sqrt(sum(c**2 for c in x))
     g2 = g2.subs(r_sym, rr)
     g4 = g4.subs(r_sym, rr)
     d = lambda e, a: sp.diff(e, x[a])

@@ -24,6 +24,7 @@ itself) and records ``last_method`` / ``last_error_bound``; an estimated error a
 
 Kernels are generated only when first asked for, then cached (memory and disk).
 """
+
 from __future__ import annotations
 
 import warnings
@@ -32,19 +33,27 @@ import numpy as np
 import sympy as sp
 
 from .codegen import cached_kernel, generate_projector_source, generate_source
-from .correlators import projector_route, pressure_correlation as _pressure_sym
+from .correlators import pressure_correlation as _pressure_sym
+from .correlators import projector_route
 from .greens import green_projector
 from .moduli import ModulusClass, moduli
 from .potentials import potential_map, q_symbols
 from .stable import stable_correlator, stable_green
 from .voigt import R_weights, divergence_matrix, voigt_size
 
-__all__ = ["correlator", "green", "pressure_correlation", "Kernel", "symbolic_correlator",
-           "symbolic_green", "AccuracyWarning"]
+__all__ = [
+    "correlator",
+    "green",
+    "pressure_correlation",
+    "Kernel",
+    "symbolic_correlator",
+    "symbolic_green",
+    "AccuracyWarning",
+]
 
 FORMS = ("auto", "closed", "projector")
-COND_SWITCH = 100.0   # above this cond(W) the projector kernel hands over to the stable route
-WARN_ERROR = 1e-8     # estimated relative error above which a call warns
+COND_SWITCH = 100.0  # above this cond(W) the projector kernel hands over to the stable route
+WARN_ERROR = 1e-8  # estimated relative error above which a call warns
 
 
 class AccuracyWarning(RuntimeWarning):
@@ -121,8 +130,9 @@ class Kernel:
         qs = q_symbols(t.dim)
         desc = f"{self.what} of class {t.name!r} ({t.dim}D), form {self.form!r}, Lambda^-1 = {list(t.matrix)}"
         if self.form == "projector":
-            return generate_projector_source(t.compliance, divergence_matrix(qs), qs, t.symbols,
-                                             self.what, "kernel", desc)
+            return generate_projector_source(
+                t.compliance, divergence_matrix(qs), qs, t.symbols, self.what, "kernel", desc
+            )
         if self.what == "correlator":
             expr = symbolic_correlator(t, "closed")
         else:  # G = i * (real rational matrix); generate the real factor
@@ -159,19 +169,25 @@ class Kernel:
             return "closed", (10 * eps if self.m.name == "isotropic" else 10 * cond * eps)
         if cond > COND_SWITCH:
             return "stable", 10 * cond * eps
-        return "projector", 10 * cond ** 2 * eps
+        return "projector", 10 * cond**2 * eps
 
     def __call__(self, q, **values):
         q = np.asarray(q, dtype=float)
         if q.ndim < 1 or q.shape[-1] != self.m.dim:
-            raise ValueError(f"q must have shape (..., {self.m.dim}) for a {self.m.dim}D class, got {q.shape}")
+            raise ValueError(
+                f"q must have shape (..., {self.m.dim}) for a {self.m.dim}D class, got {q.shape}"
+            )
         args, W = self._args(values)
         method, bound = self._method(W)
         self.last_method, self.last_error_bound = method, bound
         if bound > WARN_ERROR:
-            warnings.warn(f"{self!r} at {values}: estimated relative error {bound:.1e} "
-                          f"(cond(W) = {np.linalg.cond(W):.2e}; the moduli are near incompressibility "
-                          "or loss of positive definiteness)", AccuracyWarning, stacklevel=2)
+            warnings.warn(
+                f"{self!r} at {values}: estimated relative error {bound:.1e} "
+                f"(cond(W) = {np.linalg.cond(W):.2e}; the moduli are near incompressibility "
+                "or loss of positive definiteness)",
+                AccuracyWarning,
+                stacklevel=2,
+            )
         with np.errstate(divide="ignore", invalid="ignore"):
             if method == "stable":
                 M = np.linalg.inv(W)
@@ -212,6 +228,8 @@ def pressure_correlation(m: ModulusClass) -> sp.Expr:
     """``<dP(q) dP(-q)>`` as a sympy expression (``K_2D``, ``K_3D`` for isotropic
     classes; direction dependent in general)."""
     if not m.major_symmetric:
-        raise ValueError(f"class {m.name!r} has no major symmetry: its pressure correlator has no "
-                         "compact closed form; evaluate p^T C(q) p with correlator(m) numerically")
+        raise ValueError(
+            f"class {m.name!r} has no major symmetry: its pressure correlator has no "
+            "compact closed form; evaluate p^T C(q) p with correlator(m) numerically"
+        )
     return _pressure_sym(m)

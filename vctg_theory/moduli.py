@@ -22,6 +22,7 @@ Parameter names ``Lab`` use 1-based indices in *this* Voigt order (3D: 1=xx 2=yy
 the lower triangle follows from major symmetry, ``L[b, a] = L[a, b] R[a] / R[b]``.
 Isotropic classes use ``lam``, ``mu`` (diagonal ``lam + 2 mu``, shear ``2 mu``).
 """
+
 from __future__ import annotations
 
 import itertools
@@ -31,10 +32,23 @@ from functools import cached_property
 import numpy as np
 import sympy as sp
 
-from .voigt import (R_matrix, R_weights, check_dim, tensor_to_voigt_matrix,
-                    voigt_matrix_to_tensor, voigt_size)
+from .voigt import (
+    R_matrix,
+    R_weights,
+    check_dim,
+    tensor_to_voigt_matrix,
+    voigt_matrix_to_tensor,
+    voigt_size,
+)
 
-__all__ = ["ModulusClass", "moduli", "from_matrix", "class_names", "NESTED_CLASSES", "NotPositiveDefinite"]
+__all__ = [
+    "ModulusClass",
+    "moduli",
+    "from_matrix",
+    "class_names",
+    "NESTED_CLASSES",
+    "NotPositiveDefinite",
+]
 
 
 def _sym(name: str) -> sp.Symbol:
@@ -60,8 +74,12 @@ def _params(*names: str) -> dict[str, sp.Symbol]:
     return {nm: _sym(nm) for nm in names}
 
 
-def _upper(dim: int, spec: dict[tuple[int, int], str | sp.Expr], p: dict[str, sp.Symbol]) -> sp.Matrix:
-    return _from_upper(dim, {k: (p[v] if isinstance(v, str) else v.subs(p)) for k, v in spec.items()})
+def _upper(
+    dim: int, spec: dict[tuple[int, int], str | sp.Expr], p: dict[str, sp.Symbol]
+) -> sp.Matrix:
+    return _from_upper(
+        dim, {k: (p[v] if isinstance(v, str) else v.subs(p)) for k, v in spec.items()}
+    )
 
 
 def _isotropic(dim):
@@ -103,23 +121,50 @@ def _general_nonsym(dim):
 
 def _cubic():
     p = _params("L11", "L12", "L44")
-    spec = {(1, 1): "L11", (2, 2): "L11", (3, 3): "L11", (1, 2): "L12", (1, 3): "L12",
-            (2, 3): "L12", (4, 4): "L44", (5, 5): "L44", (6, 6): "L44"}
+    spec = {
+        (1, 1): "L11",
+        (2, 2): "L11",
+        (3, 3): "L11",
+        (1, 2): "L12",
+        (1, 3): "L12",
+        (2, 3): "L12",
+        (4, 4): "L44",
+        (5, 5): "L44",
+        (6, 6): "L44",
+    }
     return p, _upper(3, spec, p)
 
 
 def _hexagonal():
     # transversely isotropic about z; the xy shear is fixed by in-plane isotropy
     p = _params("L11", "L12", "L13", "L33", "L55")
-    spec = {(1, 1): "L11", (2, 2): "L11", (3, 3): "L33", (1, 2): "L12", (1, 3): "L13",
-            (2, 3): "L13", (4, 4): p["L11"] - p["L12"], (5, 5): "L55", (6, 6): "L55"}
+    spec = {
+        (1, 1): "L11",
+        (2, 2): "L11",
+        (3, 3): "L33",
+        (1, 2): "L12",
+        (1, 3): "L13",
+        (2, 3): "L13",
+        (4, 4): p["L11"] - p["L12"],
+        (5, 5): "L55",
+        (6, 6): "L55",
+    }
     return p, _upper(3, spec, p)
 
 
 def _tetragonal():
     p = _params("L11", "L12", "L13", "L33", "L44", "L55")
-    spec = {(1, 1): "L11", (2, 2): "L11", (3, 3): "L33", (1, 2): "L12", (1, 3): "L13",
-            (2, 3): "L13", (4, 4): "L44", (5, 5): "L55", (6, 6): "L55"}
+    spec = {
+        (1, 1): "L11",
+        (2, 2): "L11",
+        (3, 3): "L33",
+        (1, 2): "L12",
+        (1, 3): "L13",
+        (2, 3): "L13",
+        (4, 4): "L44",
+        (5, 5): "L55",
+        (6, 6): "L55",
+    }
     return p, _upper(3, spec, p)
 
 
@@ -158,8 +203,12 @@ _REGISTRY = {
         "general_nonsymmetric": lambda: _general_nonsym(3),
     },
 }
-_ALIASES = {"orthotropic": "rectangular", "transversely_isotropic": "hexagonal",
-            "triclinic": "general", "iso": "isotropic"}
+_ALIASES = {
+    "orthotropic": "rectangular",
+    "transversely_isotropic": "hexagonal",
+    "triclinic": "general",
+    "iso": "isotropic",
+}
 
 #: Nested chains of symmetry classes, smallest first (for model selection).
 NESTED_CLASSES = {
@@ -211,8 +260,10 @@ class ModulusClass:
         non-symmetric class use :meth:`effective_compliance` numerically.
         """
         if not self.major_symmetric:
-            raise ValueError(f"class {self.name!r} has no major symmetry: its effective "
-                             "compliance is formed numerically (effective_compliance)")
+            raise ValueError(
+                f"class {self.name!r} has no major symmetry: its effective "
+                "compliance is formed numerically (effective_compliance)"
+            )
         return sp.Matrix(self.matrix * R_matrix(self.dim).inv())
 
     def _values_vector(self, values: dict) -> np.ndarray:
@@ -221,7 +272,8 @@ class ModulusClass:
         if missing or extra:
             raise ValueError(
                 f"class {self.name!r} ({self.dim}D) takes parameters {self.params}; "
-                f"missing {missing}, unexpected {extra}")
+                f"missing {missing}, unexpected {extra}"
+            )
         out = []
         for p in self.params:
             v = np.asarray(values[p], dtype=float)
@@ -252,12 +304,14 @@ class ModulusClass:
                 raise ValueError(f"{what}: Voigt matrix has non-finite entries")
             ev = np.linalg.eigvalsh(W)
             if ev.min() <= 1e-13 * np.abs(ev).max():
-                raise NotPositiveDefinite(f"{what}: the action sym(R Lambda) is not positive definite "
-                                 f"(eigenvalues of W = L R^-1: {np.array2string(ev, precision=4)})")
+                raise NotPositiveDefinite(
+                    f"{what}: the action sym(R Lambda) is not positive definite "
+                    f"(eigenvalues of W = L R^-1: {np.array2string(ev, precision=4)})"
+                )
             return W
         return effective_compliance_of(L, self.dim, what=what)
 
-    def rotated(self, rotation, name: str | None = None) -> "ModulusClass":
+    def rotated(self, rotation, name: str | None = None) -> ModulusClass:
         """The class with symmetry axes rotated by ``rotation`` (``[d, d]`` orthogonal,
         numeric or sympy; a scalar angle symbol/str in 2D means a rotation about z).
 
@@ -275,15 +329,22 @@ class ModulusClass:
             Tr[i, j, k, l] = s
         L = tensor_to_voigt_matrix(Tr, d).applyfunc(sp.expand)
         extra = sorted((s for s in Q.free_symbols if s not in self.symbols), key=lambda s: s.name)
-        return ModulusClass(name or f"{self.name}_rotated", d, self.params + tuple(s.name for s in extra),
-                            self.symbols + tuple(extra), L)
+        return ModulusClass(
+            name or f"{self.name}_rotated",
+            d,
+            self.params + tuple(s.name for s in extra),
+            self.symbols + tuple(extra),
+            L,
+        )
 
     def __repr__(self) -> str:
         return f"ModulusClass({self.name!r}, dim={self.dim}, params={self.params})"
 
 
 def _rotation_matrix(rotation, dim: int) -> sp.Matrix:
-    if isinstance(rotation, (str, sp.Symbol)) or (np.ndim(rotation) == 0 and not isinstance(rotation, sp.MatrixBase)):
+    if isinstance(rotation, (str, sp.Symbol)) or (
+        np.ndim(rotation) == 0 and not isinstance(rotation, sp.MatrixBase)
+    ):
         if dim != 2:
             raise ValueError("a scalar rotation angle is only meaningful in 2D; pass a 3x3 matrix")
         t = _sym(rotation) if isinstance(rotation, str) else sp.sympify(rotation)
@@ -320,8 +381,10 @@ def effective_compliance_of(L: np.ndarray, dim: int, what: str = "Lambda^{-1}") 
     M = 0.5 * (RL + RL.T)
     ev = np.linalg.eigvalsh(M)
     if ev.min() <= 1e-13 * np.abs(ev).max():
-        raise NotPositiveDefinite(f"{what}: the action sym(R Lambda) is not positive definite "
-                         f"(eigenvalues {np.array2string(ev, precision=4)})")
+        raise NotPositiveDefinite(
+            f"{what}: the action sym(R Lambda) is not positive definite "
+            f"(eigenvalues {np.array2string(ev, precision=4)})"
+        )
     W = np.linalg.inv(M)
     return 0.5 * (W + W.T)
 
@@ -336,7 +399,9 @@ def moduli(name: str, dim: int, rotation=None) -> ModulusClass:
     dim = check_dim(dim)
     key = _ALIASES.get(name, name) if isinstance(name, str) else name
     if key not in _REGISTRY[dim]:
-        raise ValueError(f"unknown symmetry class {name!r} in {dim}D; known: {sorted(_REGISTRY[dim])}")
+        raise ValueError(
+            f"unknown symmetry class {name!r} in {dim}D; known: {sorted(_REGISTRY[dim])}"
+        )
     cache_key = (key, dim)
     if cache_key not in _BUILT:
         p, L = _REGISTRY[dim][key]()

@@ -16,6 +16,7 @@ uniform ``q = 0`` part is not predicted.  The response is averaged over ``n_thet
 sectors of the annulus ``r1 <= r <= r2`` (2D: sectors of ``theta = atan2(y, x)`` over
 ``(-pi, pi]``; 3D: cones of the polar angle from ``+y`` over ``[0, pi]``).
 """
+
 from __future__ import annotations
 
 import math
@@ -40,14 +41,20 @@ def check_cell_matrix(h, dim: int) -> np.ndarray:
     except (TypeError, ValueError):
         raise ValueError(f"h must be a [{dim}, {dim}] cell matrix, got {h!r}") from None
     if h.shape != (dim, dim) or not np.all(np.isfinite(h)):
-        raise ValueError(f"h must be a finite [{dim}, {dim}] cell matrix (columns the cell vectors), "
-                         f"got shape {h.shape}")
+        raise ValueError(
+            f"h must be a finite [{dim}, {dim}] cell matrix (columns the cell vectors), "
+            f"got shape {h.shape}"
+        )
     if not np.linalg.det(h) > 0:
-        raise ValueError(f"h must have det h > 0 (a right-handed cell), got det = {np.linalg.det(h):.4g}")
+        raise ValueError(
+            f"h must have det h > 0 (a right-handed cell), got det = {np.linalg.det(h):.4g}"
+        )
     if np.any(np.delete(h[1], 1) != 0):
-        raise ValueError("h: the point-force protocol's counter-force line needs lattice planes y = const "
-                         "(every cell vector but the second with zero y component, e.g. simple shear of x "
-                         f"by y); got {h.tolist()}")
+        raise ValueError(
+            "h: the point-force protocol's counter-force line needs lattice planes y = const "
+            "(every cell vector but the second with zero y component, e.g. simple shear of x "
+            f"by y); got {h.tolist()}"
+        )
     return h
 
 
@@ -59,6 +66,7 @@ class PointForceProtocol:
     (plane) ``y = -a``; ``annulus = (r1, r2)`` of the angular response; ``n_theta`` sectors
     (even); ``box`` the periodic box side ``L``.  Defaults: :data:`vctg_theory.defaults.POINT_FORCE`.
     """
+
     r0: float = POINT_FORCE["r0"]
     a: float = POINT_FORCE["a"]
     annulus: tuple = POINT_FORCE["annulus"]
@@ -68,17 +76,30 @@ class PointForceProtocol:
     def __post_init__(self):
         for name in ("r0", "a", "box"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"PointForceProtocol: {name} must be a finite number > 0, got {v!r}")
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not math.isfinite(v)
+                or v <= 0
+            ):
+                raise ValueError(
+                    f"PointForceProtocol: {name} must be a finite number > 0, got {v!r}"
+                )
         if not self.a > self.r0:
-            raise ValueError(f"PointForceProtocol: a must be > r0, got a={self.a!r}, r0={self.r0!r}")
+            raise ValueError(
+                f"PointForceProtocol: a must be > r0, got a={self.a!r}, r0={self.r0!r}"
+            )
         try:
             r1, r2 = (float(x) for x in self.annulus)
         except (TypeError, ValueError):
-            raise ValueError(f"PointForceProtocol: annulus must be (r_in, r_out), got {self.annulus!r}") from None
+            raise ValueError(
+                f"PointForceProtocol: annulus must be (r_in, r_out), got {self.annulus!r}"
+            ) from None
         if not 0 <= r1 < r2 <= self.box / 2:
-            raise ValueError(f"PointForceProtocol: annulus must satisfy 0 <= r_in < r_out <= box/2, "
-                             f"got {self.annulus!r}")
+            raise ValueError(
+                f"PointForceProtocol: annulus must satisfy 0 <= r_in < r_out <= box/2, "
+                f"got {self.annulus!r}"
+            )
         n = self.n_theta
         if isinstance(n, bool) or int(n) != n or n < 2 or n % 2:
             raise ValueError(f"PointForceProtocol: n_theta must be an even integer >= 2, got {n!r}")
@@ -100,8 +121,13 @@ class PointForceProtocol:
         return 0.5 * (e[1:] + e[:-1])
 
     def to_dict(self) -> dict:
-        return {"r0": self.r0, "a": self.a, "annulus": list(self.annulus), "n_theta": self.n_theta,
-                "box": self.box}
+        return {
+            "r0": self.r0,
+            "a": self.a,
+            "annulus": list(self.annulus),
+            "n_theta": self.n_theta,
+            "box": self.box,
+        }
 
 
 class PointForceModel:
@@ -118,7 +144,9 @@ class PointForceModel:
 
     def __init__(self, protocol: PointForceProtocol, dim: int, n_max: int | None = None, h=None):
         if not isinstance(protocol, PointForceProtocol):
-            raise ValueError(f"protocol must be a PointForceProtocol, got {type(protocol).__name__}")
+            raise ValueError(
+                f"protocol must be a PointForceProtocol, got {type(protocol).__name__}"
+            )
         d = self.dim = check_dim(dim)
         self.protocol = protocol
         self.n = voigt_size(d)
@@ -133,14 +161,14 @@ class PointForceModel:
         if self.h is None:
             k = 2 * np.pi / L
             q = nv[nz] * k
-            k1, to_reduced, V = ax * k, None, L ** d
+            k1, to_reduced, V = ax * k, None, L**d
         else:
             # q . r = 2 pi n . s with s = h^-1 r: the phases stay separable in reduced coordinates
             h_inv = np.linalg.inv(self.h)
             q = 2 * np.pi * nv[nz] @ h_inv
             k1, to_reduced, V = 2 * np.pi * ax, h_inv, float(np.linalg.det(self.h))
         x = np.linalg.norm(q, axis=1) * protocol.r0
-        form = 2 * special.j1(x) / x if d == 2 else 3 * (np.sin(x) - x * np.cos(x)) / x ** 3
+        form = 2 * special.j1(x) / x if d == 2 else 3 * (np.sin(x) - x * np.cos(x)) / x**3
         f = np.zeros(q.shape, complex)
         f[:, 1] = -form
         # the line's modes: q normal to the plane y = -a, i.e. n = 0 but along the second axis
@@ -170,25 +198,29 @@ class PointForceModel:
         wr = wr * r ** (d - 1)
         edges = pr.sector_edges(d)
         m = k1.size
-        S = np.empty((pr.n_theta, m ** d), complex)
+        S = np.empty((pr.n_theta, m**d), complex)
         for s in range(pr.n_theta):
             if d == 2:
                 th = edges[s] + (np.arange(nt) + 0.5) / nt * (edges[s + 1] - edges[s])
                 R, T = np.meshgrid(r, th, indexing="ij")
                 W = np.broadcast_to(wr[:, None], R.shape)
                 pts = np.stack([R * np.cos(T), R * np.sin(T)], -1).reshape(-1, 2)
-            else:   # polar angle from +y, uniform in cos within the cone
-                c = np.cos(edges[s]) + (np.arange(nt) + 0.5) / nt * (np.cos(edges[s + 1]) - np.cos(edges[s]))
+            else:  # polar angle from +y, uniform in cos within the cone
+                c = np.cos(edges[s]) + (np.arange(nt) + 0.5) / nt * (
+                    np.cos(edges[s + 1]) - np.cos(edges[s])
+                )
                 ph = (np.arange(nphi) + 0.5) / nphi * 2 * np.pi
                 R, Cc, Ph = np.meshgrid(r, c, ph, indexing="ij")
                 W = np.broadcast_to(wr[:, None, None], R.shape)
-                sn = np.sqrt(1 - Cc ** 2)
-                pts = np.stack([R * sn * np.cos(Ph), R * Cc, R * sn * np.sin(Ph)], -1).reshape(-1, 3)
+                sn = np.sqrt(1 - Cc**2)
+                pts = np.stack([R * sn * np.cos(Ph), R * Cc, R * sn * np.sin(Ph)], -1).reshape(
+                    -1, 3
+                )
             w = W.ravel() / W.sum()
             if to_reduced is not None:
                 pts = pts @ to_reduced.T
-            e = [np.exp(-1j * pts[:, i:i + 1] * k1[None, :]) for i in range(d)]   # [npts, m]
-            A = (e[0] * w[:, None])[:, :, None] * e[1][:, None, :]                 # [npts, m, m]
+            e = [np.exp(-1j * pts[:, i : i + 1] * k1[None, :]) for i in range(d)]  # [npts, m]
+            A = (e[0] * w[:, None])[:, :, None] * e[1][:, None, :]  # [npts, m, m]
             if d == 2:
                 S[s] = A.sum(0).ravel()
             else:
@@ -206,8 +238,10 @@ class PointForceModel:
             q, f = q @ Q, f @ Q
         G = green(q)
         if G.shape != (self.q.shape[0], self.n, self.dim):
-            raise ValueError(f"green(q) must return shape ({self.q.shape[0]}, {self.n}, {self.dim}), "
-                             f"got {G.shape}")
+            raise ValueError(
+                f"green(q) must return shape ({self.q.shape[0]}, {self.n}, {self.dim}), "
+                f"got {G.shape}"
+            )
         return float(F) * np.einsum("qad,qd->qa", G, f)
 
     def response(self, green, F: float = 1.0, rotation=None) -> np.ndarray:
@@ -225,9 +259,16 @@ class PointForceModel:
         try:
             Q, Rv = (np.asarray(r, float) for r in rotation)
         except (TypeError, ValueError):
-            raise ValueError(f"rotation must be a pair (Q [{self.dim}, {self.dim}], Rv [{self.n}, {self.n}])") from None
-        if Q.shape != (self.dim, self.dim) or Rv.shape != (self.n, self.n) \
-                or not np.allclose(Q @ Q.T, np.eye(self.dim), atol=1e-10):
-            raise ValueError(f"rotation must be (Q, Rv) with Q a ({self.dim}, {self.dim}) rotation and Rv "
-                             f"({self.n}, {self.n}); got shapes {Q.shape}, {Rv.shape}")
+            raise ValueError(
+                f"rotation must be a pair (Q [{self.dim}, {self.dim}], Rv [{self.n}, {self.n}])"
+            ) from None
+        if (
+            Q.shape != (self.dim, self.dim)
+            or Rv.shape != (self.n, self.n)
+            or not np.allclose(Q @ Q.T, np.eye(self.dim), atol=1e-10)
+        ):
+            raise ValueError(
+                f"rotation must be (Q, Rv) with Q a ({self.dim}, {self.dim}) rotation and Rv "
+                f"({self.n}, {self.n}); got shapes {Q.shape}, {Rv.shape}"
+            )
         return Q, Rv

@@ -14,6 +14,7 @@ Everything here is derived from the Levi-Civita expressions, not transcribed; th
 paper's printed ``A(q)`` is a check (tests), equal up to the overall sign that the
 ``-q q`` of two derivatives produces (the sign of psi is a convention).
 """
+
 from __future__ import annotations
 
 import itertools
@@ -22,8 +23,14 @@ import sympy as sp
 
 from .voigt import check_dim, voigt_pairs
 
-__all__ = ["q_symbols", "position_symbols", "stress_from_potential", "potential_map",
-           "gauge_map", "GAUGES"]
+__all__ = [
+    "q_symbols",
+    "position_symbols",
+    "stress_from_potential",
+    "potential_map",
+    "gauge_map",
+    "GAUGES",
+]
 
 GAUGES = {2: ("airy",), 3: ("morera", "maxwell", "full")}
 

@@ -24,6 +24,7 @@ makes ``sigma(r)`` real.  Modes on the Nyquist planes (``|n_i| = N_i/2`` for eve
 ``N_i``) are set to zero: there ``-n mod N`` is not ``-q`` and no real field is transverse at
 both; the default ``q_max`` of :func:`vctg_theory.fit.synthetic.synthetic_correlation_data` (:func:`nyquist_q_max`) stays inside them.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -79,7 +80,7 @@ class StressFieldSampler:
         self.n = voigt_size(self.dim)
         self.shape, self.L = _grid_spec(grid, box, self.dim)
         self.values = dict(values)
-        m.effective_compliance(**self.values)            # names + positivity
+        m.effective_compliance(**self.values)  # names + positivity
         self.q, self.nvec = lattice(self.shape, self.L)
         self.V = float(np.prod(self.L))
         self.cell = self.V / float(np.prod(self.shape))
@@ -91,8 +92,8 @@ class StressFieldSampler:
         C = 0.5 * (C + np.swapaxes(C, -1, -2))
         w, U = np.linalg.eigh(C)
         w = np.clip(w, 0.0, None)
-        w[:, :self.dim] = 0.0          # rank n - d: drop the d rounding-level (non-transverse) modes
-        U[:, :, :self.dim] = 0.0
+        w[:, : self.dim] = 0.0  # rank n - d: drop the d rounding-level (non-transverse) modes
+        U[:, :, : self.dim] = 0.0
         self._F = (U * np.sqrt(w)[:, None, :]).reshape(self.shape + (self.n, self.n))
         self.C_theory = C.reshape(self.shape + (self.n, self.n))
         self._conj = _conj_index(self.shape)
@@ -117,8 +118,10 @@ class StressFieldSampler:
         rng = self.rng(seed)
         if n_samples is not None:
             return np.stack([self.fourier(rng) for _ in range(int(n_samples))])
-        z = (rng.standard_normal(self.shape + (self.n,))
-             + 1j * rng.standard_normal(self.shape + (self.n,))) / np.sqrt(2.0)
+        z = (
+            rng.standard_normal(self.shape + (self.n,))
+            + 1j * rng.standard_normal(self.shape + (self.n,))
+        ) / np.sqrt(2.0)
         s = np.einsum("...ab,...b->...a", self._F, z)
         s = (s + np.conj(s[self._conj])) / np.sqrt(2.0)
         s[(0,) * self.dim] = 0.0

@@ -44,6 +44,7 @@ order local term ``ell^2 d_k Sigma^T M d_k Sigma`` gives ``C(q; Lambda^-1, ell) 
 C(q; Lambda^-1) / (1 + ell^2 q^2)`` for every class and leaves the mean response unchanged;
 :class:`GradientCorrelator` is its numpy model.
 """
+
 from __future__ import annotations
 
 import functools
@@ -54,23 +55,38 @@ import numpy as np
 import sympy as sp
 
 from .codegen import cached_kernel, generate_source
-from .greens import laplace_kernels, vacuum_compliance
 from .correlators import projector_route
+from .greens import laplace_kernels, vacuum_compliance
 from .kernels import WARN_ERROR, AccuracyWarning, correlator
 from .moduli import ModulusClass, moduli
 from .potentials import position_symbols, q_symbols
 from .stable import divergence_operator
 from .voigt import R_weights, check_dim, divergence_matrix, voigt_pairs, voigt_size
 
-__all__ = ["kappa_symbols", "screened_operator", "screened_potential_symbolic",
-           "screened_green_symbolic", "DebyeHuckel", "debye_huckel", "yukawa",
-           "isotropic_radial", "isotropic_screened_potential", "isotropic_screened_stress", "real_space_operator",
-           "check_kappa", "ScreenedKernel", "screened_potential_green", "screened_green",
-           "gradient_action_correlator", "GradientCorrelator", "gradient_correlator"]
+__all__ = [
+    "kappa_symbols",
+    "screened_operator",
+    "screened_potential_symbolic",
+    "screened_green_symbolic",
+    "DebyeHuckel",
+    "debye_huckel",
+    "yukawa",
+    "isotropic_radial",
+    "isotropic_screened_potential",
+    "isotropic_screened_stress",
+    "real_space_operator",
+    "check_kappa",
+    "ScreenedKernel",
+    "screened_potential_green",
+    "screened_green",
+    "gradient_action_correlator",
+    "GradientCorrelator",
+    "gradient_correlator",
+]
 
 AXES = "xyz"
-POLE_TOL = 1e-13          # |det kappa| / ||kappa||^d below this: kappa is singular
-STABLE_SWITCH = 1e-10     # estimated error of the generated adjugate form above which LU takes over
+POLE_TOL = 1e-13  # |det kappa| / ||kappa||^d below this: kappa is singular
+STABLE_SWITCH = 1e-10  # estimated error of the generated adjugate form above which LU takes over
 
 
 # --------------------------------------------------------------------------------------
@@ -91,7 +107,9 @@ def screened_operator(W: sp.Matrix, dim: int, kappa: sp.Matrix | None = None, q=
     return (2 * T * W * T.T + kappa).applyfunc(sp.expand)
 
 
-def screened_potential_symbolic(W: sp.Matrix, dim: int, kappa: sp.Matrix | None = None) -> sp.Matrix:
+def screened_potential_symbolic(
+    W: sp.Matrix, dim: int, kappa: sp.Matrix | None = None
+) -> sp.Matrix:
     """``G^phi(q) = 2 L(q)^{-1}`` ``[d, d]`` as adjugate over determinant (uncancelled)."""
     L = screened_operator(W, dim, kappa)
     return 2 * L.adjugate() / L.det(method="berkowitz")
@@ -118,6 +136,7 @@ class DebyeHuckel:
     amplitudes, the equation reads ``fourier_operator c = 0`` away from the test charge);
     ``kappa`` ``[d, d]``; symbols ``beta``, ``Q`` and ``rho_bar`` (``<rho>``).
     """
+
     dim: int
     x: tuple
     phi: tuple
@@ -141,9 +160,15 @@ def debye_huckel(dim: int) -> DebyeHuckel:
     x = position_symbols(dim)
     phi = tuple(sp.Function(f"phi_{AXES[j]}")(*x) for j in range(dim))
     E = sp.Matrix(dim, dim, lambda i, j: -(sp.diff(phi[j], x[i]) + sp.diff(phi[i], x[j])) / 2)
-    gauss = sp.Matrix([sum(sp.diff(E[i, j], x[i]) for i in range(dim)) for j in range(dim)])  # = rho_j
-    divergence = sp.Matrix([sum(sp.diff(sp.diff(phi[j], x[i]) + sp.diff(phi[i], x[j]), x[i])
-                                for i in range(dim)) for j in range(dim)])
+    gauss = sp.Matrix(
+        [sum(sp.diff(E[i, j], x[i]) for i in range(dim)) for j in range(dim)]
+    )  # = rho_j
+    divergence = sp.Matrix(
+        [
+            sum(sp.diff(sp.diff(phi[j], x[i]) + sp.diff(phi[i], x[j]), x[i]) for i in range(dim))
+            for j in range(dim)
+        ]
+    )
     gauss_factor = sp.cancel(-(divergence[0] / gauss[0]))
 
     # energy: one Fourier mode phi = (a + i b) e^{-i q.x}, d <-> -i q
@@ -160,22 +185,40 @@ def debye_huckel(dim: int) -> DebyeHuckel:
     beta = sp.Symbol("beta", positive=True)
     Q = sp.Matrix([sp.Symbol(f"Q_{AXES[j]}", real=True) for j in range(dim)])
     rho_bar = sp.Matrix([sp.Symbol(f"rhobar_{AXES[j]}", real=True) for j in range(dim)])
-    energy = sum(Q[k] * phi[k] for k in range(dim))          # +Q.phi (step 2)
+    energy = sum(Q[k] * phi[k] for k in range(dim))  # +Q.phi (step 2)
     rho_induced = rho_bar * (sp.exp(-beta * energy) - 1)
     rhs_nonlinear = -gauss_factor * rho_induced
     eps = sp.Symbol("epsilon")
     # first order in phi: f(0) + f'(0) along phi -> eps phi (a Taylor step, not a series call)
     rhs_linear = rhs_nonlinear.applyfunc(
-        lambda e: sp.expand(sum(sp.diff(e.subs({p: eps * p for p in phi}), eps, n).subs(eps, 0) for n in (0, 1))))
+        lambda e: sp.expand(
+            sum(sp.diff(e.subs({p: eps * p for p in phi}), eps, n).subs(eps, 0) for n in (0, 1))
+        )
+    )
 
     # plane wave phi_k = c_k exp(-i q.x): each d_a -> -i q_a, so (divergence - rhs) = -(O c) e^{..}
     cs = sp.symbols(f"c_0:{dim}")
     resid = [_plane_wave(divergence[j] - rhs_linear[j], phi, cs, x, q) for j in range(dim)]
     O = sp.Matrix(dim, dim, lambda j, k: sp.expand(-resid[j]).coeff(cs[k]))
-    q2 = sum(v ** 2 for v in q)
+    q2 = sum(v**2 for v in q)
     kappa = (O - (q2 * sp.eye(dim) + sp.Matrix(q) * sp.Matrix(q).T)).applyfunc(sp.expand)
-    return DebyeHuckel(dim, x, phi, E, energy_residual, divergence, gauss_factor, rho_induced,
-                       rhs_nonlinear, rhs_linear, O, kappa, beta, Q, rho_bar)
+    return DebyeHuckel(
+        dim,
+        x,
+        phi,
+        E,
+        energy_residual,
+        divergence,
+        gauss_factor,
+        rho_induced,
+        rhs_nonlinear,
+        rhs_linear,
+        O,
+        kappa,
+        beta,
+        Q,
+        rho_bar,
+    )
 
 
 def _plane_wave(expr: sp.Expr, phi, cs, x, q) -> sp.Expr:
@@ -188,7 +231,9 @@ def _plane_wave(expr: sp.Expr, phi, cs, x, q) -> sp.Expr:
         sub[der] = factor * cs[k]
     out = sp.expand(expr.subs(sub).subs({phi[k]: cs[k] for k in range(len(phi))}))
     if out.free_symbols & set(x):
-        raise RuntimeError("plane-wave substitution left position dependence: not constant-coefficient")
+        raise RuntimeError(
+            "plane-wave substitution left position dependence: not constant-coefficient"
+        )
     return out
 
 
@@ -224,7 +269,7 @@ def _isotropic_symbol(dim: int, kap: sp.Expr):
     qq = sp.Matrix(q) * sp.Matrix(q).T
     if (Linv - a * sp.eye(dim) - b * qq).applyfunc(sp.cancel) != sp.zeros(dim, dim):
         raise RuntimeError("isotropic inverse is not of the form a delta + b q q")
-    q2 = sum(v ** 2 for v in q)
+    q2 = sum(v**2 for v in q)
     to_p = lambda e: sp.cancel(e.subs(q[0], sp.sqrt(p - q2 + q[0] ** 2)))
     return p, to_p(a), to_p(b)
 
@@ -254,7 +299,12 @@ def isotropic_radial(dim: int, sign: int = 1):
     k0 = sp.Symbol("kappa0", positive=True)
     p, a, b = _isotropic_symbol(dim, sign * k0)
     r = sp.Symbol("r", positive=True)
-    return _transform_partial_fractions(dim, a, p, r), _transform_partial_fractions(dim, b, p, r), r, k0
+    return (
+        _transform_partial_fractions(dim, a, p, r),
+        _transform_partial_fractions(dim, b, p, r),
+        r,
+        k0,
+    )
 
 
 def isotropic_screened_potential(dim: int, sign: int = 1):
@@ -262,7 +312,7 @@ def isotropic_screened_potential(dim: int, sign: int = 1):
     ``kappa = sign * kappa0 * delta`` (:func:`isotropic_radial`); returns ``(G, x, kappa0)``."""
     A, B, r, k0 = isotropic_radial(dim, sign)
     x = position_symbols(dim)
-    rr = sp.sqrt(sum(v ** 2 for v in x))
+    rr = sp.sqrt(sum(v**2 for v in x))
     A, B = A.subs(r, rr), B.subs(r, rr)
     G = sp.Matrix(dim, dim, lambda j, k: 2 * ((A if j == k else 0) - sp.diff(B, x[j], x[k])))
     return G, x, k0
@@ -273,9 +323,17 @@ def isotropic_screened_stress(dim: int, sign: int = 1):
     (vacuum), with ``(G, x, kappa0)`` as in :func:`isotropic_screened_potential`."""
     G, x, k0 = isotropic_screened_potential(dim, sign)
     pairs = voigt_pairs(dim)
-    S = sp.Matrix(len(pairs), dim,
-                  lambda a, k: -(sp.diff(G[pairs[a][1], k], x[pairs[a][0]])
-                                 + sp.diff(G[pairs[a][0], k], x[pairs[a][1]])) / 2)
+    S = sp.Matrix(
+        len(pairs),
+        dim,
+        lambda a, k: (
+            -(
+                sp.diff(G[pairs[a][1], k], x[pairs[a][0]])
+                + sp.diff(G[pairs[a][0], k], x[pairs[a][1]])
+            )
+            / 2
+        ),
+    )
     return S, x, k0
 
 
@@ -284,8 +342,18 @@ def real_space_operator(G: sp.Matrix, kappa: sp.Matrix, x) -> sp.Matrix:
     for the potential Green's function (whose source is ``delta_jk delta(x)``)."""
     d = len(x)
     lap = lambda e: sum(sp.diff(e, v, 2) for v in x)
-    return sp.Matrix(d, d, lambda j, k: (-lap(G[j, k]) - sum(sp.diff(G[l, k], x[j], x[l]) for l in range(d))
-                                        + sum(kappa[j, l] * G[l, k] for l in range(d))) / 2)
+    return sp.Matrix(
+        d,
+        d,
+        lambda j, k: (
+            (
+                -lap(G[j, k])
+                - sum(sp.diff(G[l, k], x[j], x[l]) for l in range(d))
+                + sum(kappa[j, l] * G[l, k] for l in range(d))
+            )
+            / 2
+        ),
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -296,8 +364,10 @@ def check_kappa(kappa, dim: int) -> np.ndarray:
     dim = check_dim(dim)
     arr = np.asarray(kappa)
     if arr.shape != (dim, dim):
-        raise ValueError(f"kappa must be a real [{dim}, {dim}] matrix in {dim}D (isotropic: "
-                         f"k * np.eye({dim})), got shape {arr.shape}")
+        raise ValueError(
+            f"kappa must be a real [{dim}, {dim}] matrix in {dim}D (isotropic: "
+            f"k * np.eye({dim})), got shape {arr.shape}"
+        )
     if np.iscomplexobj(arr) or not np.issubdtype(arr.dtype, np.number):
         raise ValueError(f"kappa must be real, got dtype {arr.dtype}")
     arr = arr.astype(np.float64)
@@ -355,9 +425,11 @@ class ScreenedKernel:
         t = self._target
         kap = kappa_symbols(t.dim)
         params = tuple(t.symbols) + tuple(kap)
-        desc = (f"screened {self.what} Green's function of class {t.name!r} ({t.dim}D): "
-                f"{'2 (2 T W T^T + kappa)^-1' if self.what == 'potential' else 'W T^T 2 (2 T W T^T + kappa)^-1 (times i)'}"
-                f", W = Lambda^-1 R^-1, Lambda^-1 = {list(t.matrix)}, kappa = {list(kap)}")
+        desc = (
+            f"screened {self.what} Green's function of class {t.name!r} ({t.dim}D): "
+            f"{'2 (2 T W T^T + kappa)^-1' if self.what == 'potential' else 'W T^T 2 (2 T W T^T + kappa)^-1 (times i)'}"
+            f", W = Lambda^-1 R^-1, Lambda^-1 = {list(t.matrix)}, kappa = {list(kap)}"
+        )
 
         def builder():
             stages, expr = _structured(t.compliance, t.dim, kap, self.what)
@@ -390,10 +462,15 @@ class ScreenedKernel:
         bad = (det == 0) | ~np.isfinite(det) | (kap_singular & ~np.any(q != 0, axis=-1))
         if np.any(bad):
             q0 = q[bad][0]
-            why = ("q = 0 with a singular kappa (no screening of some charge component)"
-                   if not np.any(q0) else "a real pole (kappa is not positive definite)")
-            raise ValueError(f"q: the screened Green's function is undefined at {int(bad.sum())} "
-                             f"point(s), first q = {q0.tolist()}: det(2 T W T^T + kappa) = 0, {why}")
+            why = (
+                "q = 0 with a singular kappa (no screening of some charge component)"
+                if not np.any(q0)
+                else "a real pole (kappa is not positive definite)"
+            )
+            raise ValueError(
+                f"q: the screened Green's function is undefined at {int(bad.sum())} "
+                f"point(s), first q = {q0.tolist()}: det(2 T W T^T + kappa) = 0, {why}"
+            )
         if self._fn is None:
             self._build()
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -407,14 +484,22 @@ class ScreenedKernel:
         bound = float(adj_err[~hand].max()) if np.any(~hand) else 0.0
         if np.any(hand):
             Gp = 2 * np.linalg.solve(L[hand], np.broadcast_to(np.eye(dim), L[hand].shape))
-            out[hand] = Gp if self.what == "potential" else np.einsum("ab,nkb,nkl->nal", W, T[hand], Gp)
+            out[hand] = (
+                Gp if self.what == "potential" else np.einsum("ab,nkb,nkl->nal", W, T[hand], Gp)
+            )
             bound = max(bound, float((10 * eps * np.linalg.cond(L[hand])).max()))
-        self.last_method = "generated" if not np.any(hand) else ("stable" if np.all(hand) else "mixed")
+        self.last_method = (
+            "generated" if not np.any(hand) else ("stable" if np.all(hand) else "mixed")
+        )
         self.last_error_bound = bound
         if bound > WARN_ERROR:
-            warnings.warn(f"{self!r}: estimated relative error {bound:.1e} (L = 2 T W T^T + kappa "
-                          "nearly singular: q far below the screening scale of a singular kappa, "
-                          "or next to a real pole)", AccuracyWarning, stacklevel=2)
+            warnings.warn(
+                f"{self!r}: estimated relative error {bound:.1e} (L = 2 T W T^T + kappa "
+                "nearly singular: q far below the screening scale of a singular kappa, "
+                "or next to a real pole)",
+                AccuracyWarning,
+                stacklevel=2,
+            )
         return out if self.what == "potential" else 1j * out
 
     def __repr__(self):
@@ -451,7 +536,7 @@ def gradient_action_correlator(W: sp.Matrix, dim: int, ell: sp.Symbol | None = N
     """
     q = q_symbols(dim)
     ell = sp.Symbol("ell", nonnegative=True) if ell is None else ell
-    return projector_route(W / (1 + ell ** 2 * sum(v ** 2 for v in q)), dim, simplify=False)
+    return projector_route(W / (1 + ell**2 * sum(v**2 for v in q)), dim, simplify=False)
 
 
 class GradientCorrelator:
@@ -465,8 +550,15 @@ class GradientCorrelator:
 
     def __call__(self, q, ell, **values):
         ell_arr = np.asarray(ell)
-        if ell_arr.ndim != 0 or not np.isfinite(ell_arr) or np.iscomplexobj(ell_arr) or float(ell_arr) < 0:
-            raise ValueError(f"ell must be a finite real scalar >= 0 (a length, units of L), got {ell!r}")
+        if (
+            ell_arr.ndim != 0
+            or not np.isfinite(ell_arr)
+            or np.iscomplexobj(ell_arr)
+            or float(ell_arr) < 0
+        ):
+            raise ValueError(
+                f"ell must be a finite real scalar >= 0 (a length, units of L), got {ell!r}"
+            )
         q = np.asarray(q, dtype=float)
         C = self._C(q, **values)
         return C / (1 + float(ell_arr) ** 2 * (q * q).sum(-1))[..., None, None]

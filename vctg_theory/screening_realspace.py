@@ -28,6 +28,7 @@ azimuth by the trapezoid rule, checked against every other node) or in the angle
 graded towards ``s = 0``, folded about principal-value crossings of a rank-one ``kappa``),
 each panel bisected until it agrees with its halves to ``TOL`` of the unscreened potential.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -35,8 +36,8 @@ from functools import cache
 
 import numpy as np
 import scipy.special as sc
-from scipy.optimize import brentq
 import sympy as sp
+from scipy.optimize import brentq
 
 from .greens import laplace_kernels
 from .kernels import WARN_ERROR, AccuracyWarning
@@ -47,9 +48,9 @@ from .voigt import check_dim, voigt_pairs
 __all__ = ["ScreenedGreenRealSpace", "radial_pole_2d", "unscreened_potential_real"]
 
 EULER = float(np.euler_gamma)
-C0_2D = (6 * np.log(2) - 6 * EULER - 1) / (16 * np.pi)   # see module docstring
-ZERO_MODE = 1e-12      # |mu| below this times ||kappa||: an exact zero mode
-TOL = 1e-13            # quadrature goal relative to the unscreened potential at the point
+C0_2D = (6 * np.log(2) - 6 * EULER - 1) / (16 * np.pi)  # see module docstring
+ZERO_MODE = 1e-12  # |mu| below this times ||kappa||: an exact zero mode
+TOL = 1e-13  # quadrature goal relative to the unscreened potential at the point
 _SERIES_Z, _ASYMP_Z, _NTERMS = 2.0, 40.0, 24
 _GL = np.polynomial.legendre.leggauss(10)
 
@@ -127,14 +128,17 @@ def radial_pole_2d(mu, s):
 def _unscreened_functions(dim: int):
     x = position_symbols(dim)
     r_sym, g2, g4 = laplace_kernels(dim)
-    rr = sp.sqrt(sum(v ** 2 for v in x))
+    rr = sp.sqrt(sum(v**2 for v in x))
     g2, g4 = g2.subs(r_sym, rr), g4.subs(r_sym, rr)
     # [q^2 + q q]^{-1} = delta/q^2 - q q/(2 q^4),  q q/q^4 <-> -d d g4
     G = sp.Matrix(dim, dim, lambda j, k: (g2 if j == k else 0) + sp.diff(g4, x[j], x[k]) / 2)
-    if dim == 2:   # the constant of the angular representation (module docstring)
+    if dim == 2:  # the constant of the angular representation (module docstring)
         G += sp.eye(2) * (sp.Rational(3, 8) / sp.pi * (sp.log(2) - sp.EulerGamma))
     grad = [G.diff(x[a]) for a in range(dim)]
-    return (sp.lambdify(x, G, "numpy"), sp.lambdify(x, sp.Array([list(g.tolist()) for g in grad]), "numpy"))
+    return (
+        sp.lambdify(x, G, "numpy"),
+        sp.lambdify(x, sp.Array([list(g.tolist()) for g in grad]), "numpy"),
+    )
 
 
 def unscreened_potential_real(r) -> tuple[np.ndarray, np.ndarray]:
@@ -181,11 +185,15 @@ def _poles(u: np.ndarray, kappa: np.ndarray, symmetric: bool):
     uu = u[:, :, None] * u[:, None, :]
     eye = np.eye(dim)
     if symmetric:
-        Ah = eye + (1 / np.sqrt(2) - 1) * uu                    # A^{-1/2}
+        Ah = eye + (1 / np.sqrt(2) - 1) * uu  # A^{-1/2}
         mu, U = np.linalg.eigh(Ah @ kappa @ Ah)
         left = Ah @ U
-        return (mu.astype(complex), left.astype(complex), np.swapaxes(left, -1, -2).astype(complex),
-                np.ones(len(u)))
+        return (
+            mu.astype(complex),
+            left.astype(complex),
+            np.swapaxes(left, -1, -2).astype(complex),
+            np.ones(len(u)),
+        )
     Ainv = eye - 0.5 * uu
     M = Ainv @ kappa
     mu, V = np.linalg.eig(M)
@@ -193,7 +201,7 @@ def _poles(u: np.ndarray, kappa: np.ndarray, symmetric: bool):
         cond = np.linalg.cond(V)
     bad = np.flatnonzero(~(cond < 1e10))
     if bad.size:
-        V = V.astype(complex)          # a rebuilt eigenspace comes back complex
+        V = V.astype(complex)  # a rebuilt eigenspace comes back complex
     for i in bad:
         # a repeated eigenvalue (a rank-deficient kappa: 0 twice) can come back from LAPACK
         # with parallel eigenvectors although its eigenspace is whole; rebuild it from the
@@ -203,9 +211,11 @@ def _poles(u: np.ndarray, kappa: np.ndarray, symmetric: bool):
             V[i] = Vi
             cond[i] = np.linalg.cond(Vi)
     if not np.all(cond < 1e10):
-        raise ValueError("kappa: A(u)^-1 kappa is not diagonalisable in some direction u "
-                         f"(eigenvector condition number {np.max(cond):.2e}); the pole "
-                         "decomposition needs a diagonalisable kappa")
+        raise ValueError(
+            "kappa: A(u)^-1 kappa is not diagonalisable in some direction u "
+            f"(eigenvector condition number {np.max(cond):.2e}); the pole "
+            "decomposition needs a diagonalisable kappa"
+        )
     return mu, V, np.linalg.inv(V) @ Ainv, cond
 
 
@@ -223,15 +233,19 @@ def _adaptive(g, edges: np.ndarray, atol: float, max_rounds: int = 40, max_panel
         nodes = (a + b)[:, None] / 2 + (b - a)[:, None] / 2 * x[None, :]
         vals = g(nodes.ravel()).reshape(len(a), len(x), -1)
         wts = w[None, :] * ((b - a) / 2)[:, None]
-        floor = 100 * eps * np.einsum("pnk,pn->p", np.abs(vals[..., :-1]), wts) + 10 * vals[..., -1] @ w * (b - a) / 2
+        floor = (
+            100 * eps * np.einsum("pnk,pn->p", np.abs(vals[..., :-1]), wts)
+            + 10 * vals[..., -1] @ w * (b - a) / 2
+        )
         return np.einsum("pnk,pn->pk", vals[..., :-1], wts), floor
+
     a, b = edges[:-1].astype(float), edges[1:].astype(float)
     I, _ = rule(a, b)
     total, err = 0.0, 0.0
     for _ in range(max_rounds):
         m = (a + b) / 2
         n = len(a)
-        Ih, ah = rule(np.concatenate([a, m]), np.concatenate([m, b]))     # both halves, one call
+        Ih, ah = rule(np.concatenate([a, m]), np.concatenate([m, b]))  # both halves, one call
         Il, Ir, al, ar = Ih[:n], Ih[n:], ah[:n], ah[n:]
         e = np.abs(I - Il - Ir).max(axis=1)
         ok = (e <= atol * (b - a) / length) | (e <= al + ar)
@@ -282,7 +296,11 @@ class ScreenedGreenRealSpace:
         if not (np.isfinite(resolution) and resolution > 0):
             raise ValueError(f"resolution must be a positive number, got {resolution!r}")
         self.resolution = float(resolution)
-        self.symmetric = bool(np.allclose(self.kappa, self.kappa.T, rtol=0, atol=1e-14 * (1 + np.abs(self.kappa).max())))
+        self.symmetric = bool(
+            np.allclose(
+                self.kappa, self.kappa.T, rtol=0, atol=1e-14 * (1 + np.abs(self.kappa).max())
+            )
+        )
         self._scale = float(np.sqrt(np.linalg.norm(self.kappa, 2)))
         self._potential = self._gradient = None
         self._error = None
@@ -293,15 +311,15 @@ class ScreenedGreenRealSpace:
         ``[N, d*d]`` and ``r u_a`` times the gradient part ``[N, d*d*d]``, prefactors included
         (module docstring; the factor 2 counts ``u`` and ``-u``)."""
         mu, left, right, cond = _poles(u, self.kappa, self.symmetric)
-        zero = np.abs(mu) <= ZERO_MODE * max(self._scale ** 2, np.finfo(float).tiny)
+        zero = np.abs(mu) <= ZERO_MODE * max(self._scale**2, np.finfo(float).tiny)
         if self.dim == 3:
             b = np.sqrt(mu)
             e = np.exp(-b * s[:, None])
             f_pot, f_grad = b * e, mu * e
-            c_pot, c_grad = -2 / (16 * np.pi ** 2), 2 / (16 * np.pi ** 2)
+            c_pot, c_grad = -2 / (16 * np.pi**2), 2 / (16 * np.pi**2)
         else:
             f_pot, f_grad = radial_pole_2d(np.where(zero, 1.0, mu), s[:, None])
-            c_pot = c_grad = 2 / (4 * np.pi ** 2)
+            c_pot = c_grad = 2 / (4 * np.pi**2)
         f_pot = np.where(zero, 0, f_pot)
         f_grad = np.where(zero, 0, f_grad)
         Cp = ((left * f_pot[:, None, :]) @ right).real
@@ -309,10 +327,16 @@ class ScreenedGreenRealSpace:
         n = len(u)
         grad = (r * u)[:, :, None, None] * Cg[:, None]
         # rounding of the decomposition: eps cond(V) times the size of the pole terms
-        size = np.linalg.norm(left, axis=1) * np.linalg.norm(right, axis=2)          # [N, d]
-        noise = 10 * np.finfo(float).eps * cond * ((np.abs(f_pot) * abs(c_pot) + r * np.abs(f_grad) * abs(c_grad))
-                                                   * size).sum(1)
-        return np.concatenate([c_pot * Cp.reshape(n, -1), c_grad * grad.reshape(n, -1), noise[:, None]], axis=1)
+        size = np.linalg.norm(left, axis=1) * np.linalg.norm(right, axis=2)  # [N, d]
+        noise = (
+            10
+            * np.finfo(float).eps
+            * cond
+            * ((np.abs(f_pot) * abs(c_pot) + r * np.abs(f_grad) * abs(c_grad)) * size).sum(1)
+        )
+        return np.concatenate(
+            [c_pot * Cp.reshape(n, -1), c_grad * grad.reshape(n, -1), noise[:, None]], axis=1
+        )
 
     def _crossings_2d(self, F: np.ndarray) -> list[float]:
         """Angles ``gamma`` (``u = cos(gamma) rhat + sin(gamma) e1``) where the screened pole of a
@@ -326,10 +350,13 @@ class ScreenedGreenRealSpace:
         def f(g):
             u = np.array([np.cos(g), np.sin(g)]) @ F
             return float(np.trace((np.eye(2) - 0.5 * np.outer(u, u)) @ self.kappa))
+
         grid = np.linspace(-np.pi / 2, np.pi / 2, 361)
         vals = np.array([f(g) for g in grid])
-        return [brentq(f, grid[i], grid[i + 1], xtol=1e-15)
-                for i in np.nonzero(vals[:-1] * vals[1:] < 0)[0]]
+        return [
+            brentq(f, grid[i], grid[i + 1], xtol=1e-15)
+            for i in np.nonzero(vals[:-1] * vals[1:] < 0)[0]
+        ]
 
     def _integrals(self, p: np.ndarray, atol: float):
         """``(potential correction [d, d], gradient correction [d, d, d], error estimate)``."""
@@ -337,12 +364,12 @@ class ScreenedGreenRealSpace:
         r = float(np.linalg.norm(p))
         F = _frame(p / r)
         rs = r * self._scale
-        h = min(0.25, 1.0 / max(rs, 1e-300)) / self.resolution       # panel width in |s|/r
+        h = min(0.25, 1.0 / max(rs, 1e-300)) / self.resolution  # panel width in |s|/r
         if d == 3:
             total, err = self._integrals_3d(F, r, rs, h, atol)
         else:
             total, err = self._integrals_2d(F, r, h, atol)
-        return total[:d * d].reshape(d, d), total[d * d:].reshape(d, d, d) / r, err
+        return total[: d * d].reshape(d, d), total[d * d :].reshape(d, d, d) / r, err
 
     def _integrals_3d(self, F, r, rs, h, atol):
         edges = np.linspace(0.0, 1.0, int(np.ceil(1.0 / h)) + 1)
@@ -350,17 +377,26 @@ class ScreenedGreenRealSpace:
         while True:
             ph = 2 * np.pi * np.arange(nphi) / nphi
 
-            def g(t):        # azimuthal trapezoid, full and every other node
+            def g(t):  # azimuthal trapezoid, full and every other node
                 T, P = np.meshgrid(t, ph, indexing="ij")
-                st = np.sqrt(1 - T ** 2)
+                st = np.sqrt(1 - T**2)
                 u = np.stack([T, st * np.cos(P), st * np.sin(P)], axis=-1).reshape(-1, 3) @ F
                 v = self._values(u, r * T.ravel(), r).reshape(len(t), nphi, -1)
-                return np.concatenate([v[..., :-1].mean(1), v[:, ::2, :-1].mean(1), v[..., -1:].mean(1)],
-                                      axis=1) * 2 * np.pi
+                return (
+                    np.concatenate(
+                        [v[..., :-1].mean(1), v[:, ::2, :-1].mean(1), v[..., -1:].mean(1)], axis=1
+                    )
+                    * 2
+                    * np.pi
+                )
+
             both, err = _adaptive(g, edges, atol)
             k = both.size // 2
             err_phi = np.abs(both[:k] - both[k:]).max()
-            if err_phi <= max(atol, 100 * np.finfo(float).eps * np.abs(both[:k]).max()) or nphi >= 4096:
+            if (
+                err_phi <= max(atol, 100 * np.finfo(float).eps * np.abs(both[:k]).max())
+                or nphi >= 4096
+            ):
                 return both[:k], err + err_phi
             nphi *= 2
 
@@ -368,8 +404,9 @@ class ScreenedGreenRealSpace:
         def g(gam):
             u = np.stack([np.cos(gam), np.sin(gam)], axis=-1) @ F
             return self._values(u, r * np.cos(gam), r)
+
         hw = h * np.pi / 2
-        ends = hw * 2.0 ** -np.arange(20, 0, -1)                      # graded towards s = 0
+        ends = hw * 2.0 ** -np.arange(20, 0, -1)  # graded towards s = 0
         crossings = self._crossings_2d(F)
         pts = sorted([-np.pi / 2, np.pi / 2] + crossings)
         total, err = 0.0, 0.0
@@ -388,7 +425,7 @@ class ScreenedGreenRealSpace:
             total, err = total + v, err + e
         return total, err
 
-    def compute(self, r) -> "ScreenedGreenRealSpace":
+    def compute(self, r) -> ScreenedGreenRealSpace:
         r = np.asarray(r, dtype=float)
         if r.ndim != 2 or r.shape[1] != self.dim:
             raise ValueError(f"r must have shape (m, {self.dim}), got {r.shape}")
@@ -409,8 +446,12 @@ class ScreenedGreenRealSpace:
         self._gradient = 2 * (dG0 + grad)
         self._error = float(err)
         if err > WARN_ERROR:
-            warnings.warn(f"ScreenedGreenRealSpace: quadrature error estimate {err:.1e} relative to the "
-                          "unscreened potential (raise resolution)", AccuracyWarning, stacklevel=2)
+            warnings.warn(
+                f"ScreenedGreenRealSpace: quadrature error estimate {err:.1e} relative to the "
+                "unscreened potential (raise resolution)",
+                AccuracyWarning,
+                stacklevel=2,
+            )
         return self
 
     def _need(self):
@@ -431,7 +472,9 @@ class ScreenedGreenRealSpace:
     def stress(self) -> np.ndarray:
         self._need()
         g = self._gradient
-        return np.stack([-(g[:, i, j, :] + g[:, j, i, :]) / 2 for i, j in voigt_pairs(self.dim)], axis=1)
+        return np.stack(
+            [-(g[:, i, j, :] + g[:, j, i, :]) / 2 for i, j in voigt_pairs(self.dim)], axis=1
+        )
 
     @property
     def error_estimate(self) -> float:

@@ -15,6 +15,7 @@ the potential route ``G = (1 - C M) G_p`` with ``G_p = i T^T (T T^T)^{-1}``.
 
 Cost: one batched ``n x n`` solve per q-point (slower than the generated kernels).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -43,14 +44,14 @@ def _blocks(q, fn, out_shape_tail, dtype=float):
     flat = q.reshape(-1, q.shape[-1])
     out = np.empty((flat.shape[0],) + out_shape_tail, dtype=dtype)
     for s in range(0, flat.shape[0], _BLOCK):
-        out[s:s + _BLOCK] = fn(flat[s:s + _BLOCK])
+        out[s : s + _BLOCK] = fn(flat[s : s + _BLOCK])
     return out.reshape(q.shape[:-1] + out_shape_tail)
 
 
 def _projectors(q):
-    T = divergence_operator(q)                                   # [m, d, n]
+    T = divergence_operator(q)  # [m, d, n]
     TTt = np.einsum("mja,mka->mjk", T, T)
-    X = np.linalg.solve(TTt, T)                                  # (T T^T)^-1 T  [m, d, n]
+    X = np.linalg.solve(TTt, T)  # (T T^T)^-1 T  [m, d, n]
     P = np.einsum("mja,mjb->mab", T, X)
     Q = np.eye(T.shape[-1])[None] - P
     return T, X, P, Q
@@ -75,7 +76,8 @@ def stable_green(q: np.ndarray, M: np.ndarray) -> np.ndarray:
 
     def block(qb):
         X, C = _constrained(qb, M)
-        Gp = np.swapaxes(X, 1, 2)                                # T^T (T T^T)^-1  [m, n, d]
+        Gp = np.swapaxes(X, 1, 2)  # T^T (T T^T)^-1  [m, n, d]
         return 1j * (Gp - np.einsum("mab,bc,mcd->mad", C, M, Gp))
+
     q = np.asarray(q, dtype=float)
     return _blocks(q, block, (M.shape[0], q.shape[-1]), dtype=complex)

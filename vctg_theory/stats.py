@@ -1,6 +1,7 @@
 """Ensemble statistics: mean and standard error over packings -- the one home of that rule.
 
 numpy only (no scipy.stats): the prediction layer and the simulator both use it."""
+
 from __future__ import annotations
 
 import math

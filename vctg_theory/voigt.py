@@ -10,15 +10,24 @@ Conventions (DESIGN.md section 1), tensor components without engineering factors
   ``L[a, b] = T[i, j, k, l] * R[b]`` with ``a = (ij)``, ``b = (kl)``.  The paper's isotropic
   ``Lambda^{-1}`` (shear diagonal ``2 mu``) is of this form.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import sympy as sp
 
 __all__ = [
-    "voigt_pairs", "voigt_labels", "voigt_size", "R_weights", "R_matrix",
-    "check_dim", "tensor_to_voigt_matrix", "voigt_matrix_to_tensor",
-    "stress_to_voigt", "voigt_to_stress", "divergence_matrix",
+    "voigt_pairs",
+    "voigt_labels",
+    "voigt_size",
+    "R_weights",
+    "R_matrix",
+    "check_dim",
+    "tensor_to_voigt_matrix",
+    "voigt_matrix_to_tensor",
+    "stress_to_voigt",
+    "voigt_to_stress",
+    "divergence_matrix",
 ]
 
 _PAIRS = {
@@ -78,9 +87,20 @@ def voigt_matrix_to_tensor(L, dim: int):
     w = R_weights(dim)
     if isinstance(L, sp.MatrixBase):
         return sp.MutableDenseNDimArray(
-            [[[[L[idx[i, j], idx[k, l]] / sp.Integer(int(w[idx[k, l]]))
-                for l in range(dim)] for k in range(dim)] for j in range(dim)]
-             for i in range(dim)])
+            [
+                [
+                    [
+                        [
+                            L[idx[i, j], idx[k, l]] / sp.Integer(int(w[idx[k, l]]))
+                            for l in range(dim)
+                        ]
+                        for k in range(dim)
+                    ]
+                    for j in range(dim)
+                ]
+                for i in range(dim)
+            ]
+        )
     L = np.asarray(L, dtype=float)
     return L[np.ix_(idx.ravel(), idx.ravel())].reshape(dim, dim, dim, dim) / w[idx][None, None]
 
@@ -93,10 +113,17 @@ def tensor_to_voigt_matrix(T, dim: int):
     dim = check_dim(dim)
     pairs = voigt_pairs(dim)
     if isinstance(T, (sp.NDimArray, sp.MatrixBase)) or (
-            not isinstance(T, np.ndarray) and any(isinstance(x, sp.Basic) for x in np.ravel(np.array(T, dtype=object)))):
-        return sp.Matrix(len(pairs), len(pairs),
-                         lambda a, b: T[pairs[a][0], pairs[a][1], pairs[b][0], pairs[b][1]]
-                         * (1 if pairs[b][0] == pairs[b][1] else 2))
+        not isinstance(T, np.ndarray)
+        and any(isinstance(x, sp.Basic) for x in np.ravel(np.array(T, dtype=object)))
+    ):
+        return sp.Matrix(
+            len(pairs),
+            len(pairs),
+            lambda a, b: (
+                T[pairs[a][0], pairs[a][1], pairs[b][0], pairs[b][1]]
+                * (1 if pairs[b][0] == pairs[b][1] else 2)
+            ),
+        )
     T = np.asarray(T, dtype=float)
     w = R_weights(dim)
     return np.array([[T[i, j, k, l] for (k, l) in pairs] for (i, j) in pairs]) * w[None, :]

@@ -10,6 +10,7 @@ announces a loss of digits); it records them and carries them in what it returns
 Inside the block every warning is recorded (``simplefilter("always")``, so repeats are
 counted, not dropped by the once-per-location rule) and none reaches the outer handlers.
 """
+
 from __future__ import annotations
 
 import re
@@ -62,7 +63,7 @@ class WarningLog:
     def __len__(self) -> int:
         return len(self.counts)
 
-    def __enter__(self) -> "WarningLog":
+    def __enter__(self) -> WarningLog:
         cm = warnings.catch_warnings(record=True)
         caught = cm.__enter__()
         warnings.simplefilter("always")

@@ -36,6 +36,7 @@ seeds of existing packings do not depend on it) and refuses a mismatch with a
 ``ValueError`` naming the differing parameters.  Files that load and carry the expected
 seed, dim and n are skipped; unreadable or inconsistent files are recomputed (warning).
 """
+
 from __future__ import annotations
 
 import concurrent.futures as cf
@@ -49,15 +50,23 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from vctg_sim.ensemble.workers import WorkerPool
+from vctg_sim.packing.jammed import Packing, check_jam_args, jam
+from vctg_sim.storage.dirlock import DirectoryLock
 from vctg_theory.fileio import write_json
 from vctg_theory.warnlog import WarningLog
 
-from vctg_sim.storage.dirlock import DirectoryLock
-from vctg_sim.packing.jammed import Packing, check_jam_args, jam
-from vctg_sim.ensemble.workers import WorkerPool
-
-__all__ = ["packing_seed", "make_ensemble", "load_ensemble", "ensemble_paths", "EnsembleResult",
-           "MANIFEST_NAME", "TIMINGS_NAME", "packing_path", "saved_count"]
+__all__ = [
+    "packing_seed",
+    "make_ensemble",
+    "load_ensemble",
+    "ensemble_paths",
+    "EnsembleResult",
+    "MANIFEST_NAME",
+    "TIMINGS_NAME",
+    "packing_path",
+    "saved_count",
+]
 
 MANIFEST_NAME = "manifest.json"
 TIMINGS_NAME = "timings.json"
@@ -93,6 +102,7 @@ class EnsembleResult:
     ``summaries[k]`` a few scalars of each computed packing and the warnings raised while
     jamming it; ``warnings`` all warnings of the run (jamming and file checks) as
     deduplicated ``"Category: message"`` lines with counts."""
+
     out_dir: Path
     paths: list
     computed: list = field(default_factory=list)
@@ -153,11 +163,25 @@ def _read_timings(path: Path) -> dict:
     return t if isinstance(t, dict) else {}
 
 
-def make_ensemble(dim: int, n: int, phi: float | None = None, A_G: float | None = None, *,
-                  n_packings: int = 8, base_seed: int = 0, out_dir="vctg-ensemble",
-                  ftol: float = 1e-12, method: str = "fire", max_iter: int | None = None,
-                  skin: float | None = None, cell=None, executor: cf.Executor | None = None,
-                  workers: int = 2, progress: bool = True, lock: bool = True) -> EnsembleResult:
+def make_ensemble(
+    dim: int,
+    n: int,
+    phi: float | None = None,
+    A_G: float | None = None,
+    *,
+    n_packings: int = 8,
+    base_seed: int = 0,
+    out_dir="vctg-ensemble",
+    ftol: float = 1e-12,
+    method: str = "fire",
+    max_iter: int | None = None,
+    skin: float | None = None,
+    cell=None,
+    executor: cf.Executor | None = None,
+    workers: int = 2,
+    progress: bool = True,
+    lock: bool = True,
+) -> EnsembleResult:
     """Jam ``n_packings`` packings of ``n`` grains in ``dim`` dimensions and save them.
 
     Forwarded to :func:`vctg_sim.packing.jammed.jam` (same meaning and checks): ``dim`` (2 or 3),
@@ -182,8 +206,9 @@ def make_ensemble(dim: int, n: int, phi: float | None = None, A_G: float | None 
     not an error here: they are listed in ``unjammed`` (callers decide).
     Returns an :class:`EnsembleResult`.
     """
-    a = check_jam_args(dim, n, phi, A_G, ftol=ftol, method=method, max_iter=max_iter,
-                       skin=skin, cell=cell)
+    a = check_jam_args(
+        dim, n, phi, A_G, ftol=ftol, method=method, max_iter=max_iter, skin=skin, cell=cell
+    )
     for name, v in (("n_packings", n_packings), ("workers", workers)):
         if not (_is_count(v) and v >= 1):
             raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
@@ -191,48 +216,70 @@ def make_ensemble(dim: int, n: int, phi: float | None = None, A_G: float | None 
     if not isinstance(out_dir, (str, os.PathLike)):
         raise ValueError(f"out_dir must be a path (str or os.PathLike), got {out_dir!r}")
     if executor is not None and not isinstance(executor, cf.Executor):
-        raise ValueError("executor must be None or a concurrent.futures.Executor, "
-                         f"got {type(executor).__name__}")
+        raise ValueError(
+            f"executor must be None or a concurrent.futures.Executor, got {type(executor).__name__}"
+        )
     for name, v in (("progress", progress), ("lock", lock)):
         if not isinstance(v, bool):
             raise ValueError(f"{name} must be True or False, got {v!r}")
     dim, n, n_packings = a["dim"], a["n"], int(n_packings)
     # phi / A_G as given (the other one is derived by jam); max_iter / skin only when set,
     # so manifests of runs with the defaults stay comparable
-    params = dict(dim=dim, n=n, phi=None if phi is None else float(phi),
-                  A_G=None if A_G is None else float(A_G), ftol=a["ftol"], method=method)
+    params = dict(
+        dim=dim,
+        n=n,
+        phi=None if phi is None else float(phi),
+        A_G=None if A_G is None else float(A_G),
+        ftol=a["ftol"],
+        method=method,
+    )
     if max_iter is not None:
         params["max_iter"] = int(max_iter)
     if skin is not None:
         params["skin"] = float(skin)
     if a["cell"] is not None:
         params["cell"] = a["cell"].h.tolist()
-    manifest = _canon({"format": _FORMAT, "base_seed": int(base_seed), "seed_rule": SEED_RULE,
-                       "jam_params": params, "n_packings": n_packings})
+    manifest = _canon(
+        {
+            "format": _FORMAT,
+            "base_seed": int(base_seed),
+            "seed_rule": SEED_RULE,
+            "jam_params": params,
+            "n_packings": n_packings,
+        }
+    )
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with contextlib.ExitStack() as stack:
         if lock:
             stack.enter_context(DirectoryLock(out))
-        return _run(out, manifest, params, dim, n, n_packings, base_seed, executor, workers,
-                    progress, stack)
+        return _run(
+            out, manifest, params, dim, n, n_packings, base_seed, executor, workers, progress, stack
+        )
 
 
-def _run(out, manifest, params, dim, n, n_packings, base_seed, executor, workers, progress,
-         stack) -> EnsembleResult:
+def _run(
+    out, manifest, params, dim, n, n_packings, base_seed, executor, workers, progress, stack
+) -> EnsembleResult:
     """The body of :func:`make_ensemble` once the arguments are checked and ``out`` is
     locked (``stack`` owns the lock and, here, the pool)."""
     mpath = out / MANIFEST_NAME
     if mpath.exists():
         old = _read_manifest(mpath)
-        diff = sorted(k for k in set(old) | set(manifest) if k != "n_packings"
-                      and old.get(k) != manifest.get(k))
+        diff = sorted(
+            k
+            for k in set(old) | set(manifest)
+            if k != "n_packings" and old.get(k) != manifest.get(k)
+        )
         if diff:
-            detail = "; ".join(f"{k}: folder has {old.get(k)!r}, requested {manifest.get(k)!r}"
-                               for k in diff)
-            raise ValueError(f"out_dir {out} holds an ensemble made with different parameters "
-                             f"({detail}); use another out_dir")
+            detail = "; ".join(
+                f"{k}: folder has {old.get(k)!r}, requested {manifest.get(k)!r}" for k in diff
+            )
+            raise ValueError(
+                f"out_dir {out} holds an ensemble made with different parameters "
+                f"({detail}); use another out_dir"
+            )
         manifest["n_packings"] = max(int(old.get("n_packings", 0)), n_packings)
     write_json(mpath, manifest)
 
@@ -257,8 +304,16 @@ def _run(out, manifest, params, dim, n, n_packings, base_seed, executor, workers
         executor = stack.enter_context(WorkerPool(int(workers))).executor
     tpath = out / TIMINGS_NAME
     timings = _read_timings(tpath)
-    bar = stack.enter_context(tqdm(total=n_packings, initial=len(res.skipped), disable=not progress,
-                                   unit="packing", desc=f"jam {dim}D N={n}", smoothing=0.1))
+    bar = stack.enter_context(
+        tqdm(
+            total=n_packings,
+            initial=len(res.skipped),
+            disable=not progress,
+            unit="packing",
+            desc=f"jam {dim}D N={n}",
+            smoothing=0.1,
+        )
+    )
     futures, errors = {}, {}
     try:
         for k in todo:
@@ -282,13 +337,22 @@ def _run(out, manifest, params, dim, n, n_packings, base_seed, executor, workers
             packing_log = WarningLog()
             packing_log.update(counts)
             log.update(counts)
-            res.summaries[k] = {"seed": seeds[k], "converged": bool(p.converged),
-                                "jammed": bool(p.jammed), "z": float(p.z),
-                                "pressure": float(p.pressure), "phi": float(p.phi),
-                                "warnings": packing_log.lines}
+            res.summaries[k] = {
+                "seed": seeds[k],
+                "converged": bool(p.converged),
+                "jammed": bool(p.jammed),
+                "z": float(p.z),
+                "pressure": float(p.pressure),
+                "phi": float(p.phi),
+                "warnings": packing_log.lines,
+            }
             bar.update(1)
-            bar.set_postfix(not_conv=len(res.not_converged), unjammed=len(res.unjammed),
-                            failed=len(errors), refresh=False)
+            bar.set_postfix(
+                not_conv=len(res.not_converged),
+                unjammed=len(res.unjammed),
+                failed=len(errors),
+                refresh=False,
+            )
     except BaseException:
         for f in futures:
             f.cancel()
@@ -299,8 +363,10 @@ def _run(out, manifest, params, dim, n, n_packings, base_seed, executor, workers
     res.warnings = log.lines
     if errors:
         ks = sorted(errors)
-        raise RuntimeError(f"{len(ks)} of {len(todo)} packings failed (k = {ks}); first error: "
-                           f"{errors[ks[0]]!r}.  Saved packings are kept; rerun to retry.")
+        raise RuntimeError(
+            f"{len(ks)} of {len(todo)} packings failed (k = {ks}); first error: "
+            f"{errors[ks[0]]!r}.  Saved packings are kept; rerun to retry."
+        )
     return res
 
 
@@ -338,7 +404,9 @@ def load_ensemble(out_dir, converged_only: bool = False, strict: bool = False):
         m = _read_manifest(out / MANIFEST_NAME)
         missing = [k for k in range(int(m["n_packings"])) if not packing_path(out, k).exists()]
         if missing:
-            raise ValueError(f"out_dir {out}: packings {missing} are missing (resume make_ensemble)")
+            raise ValueError(
+                f"out_dir {out}: packings {missing} are missing (resume make_ensemble)"
+            )
     for p in paths:
         pk = Packing.load(p)
         if converged_only and not pk.converged:

@@ -20,6 +20,7 @@ seed) are skipped.  ``out_dir`` is locked for the call
 (``ShearEnsembleResult.warnings``); a task that raised is reported in a ``RuntimeError``
 after all others are saved.
 """
+
 from __future__ import annotations
 
 import concurrent.futures as cf
@@ -31,16 +32,15 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from vctg_sim.ensemble.jammed_ensemble import MANIFEST_NAME, ensemble_paths, packing_path
+from vctg_sim.ensemble.workers import WorkerPool
+from vctg_sim.mechanics.quasistatic import CURVE_ARRAYS, simple_shear, strain_steps
+from vctg_sim.packing.jammed import Packing
+from vctg_sim.packing.minimize import METHODS
+from vctg_sim.storage.dirlock import DirectoryLock
+from vctg_sim.storage.npzfile import write_npz
 from vctg_theory.fileio import write_json
 from vctg_theory.warnlog import WarningLog
-
-from vctg_sim.storage.dirlock import DirectoryLock
-from vctg_sim.ensemble.jammed_ensemble import MANIFEST_NAME, ensemble_paths, packing_path
-from vctg_sim.packing.minimize import METHODS
-from vctg_sim.storage.npzfile import write_npz
-from vctg_sim.packing.jammed import Packing
-from vctg_sim.mechanics.quasistatic import CURVE_ARRAYS, simple_shear, strain_steps
-from vctg_sim.ensemble.workers import WorkerPool
 
 __all__ = ["shear_ensemble", "ShearEnsembleResult", "curve_path", "load_curve", "FORMAT"]
 
@@ -73,6 +73,7 @@ class ShearEnsembleResult:
     of every ``k``; ``computed`` / ``skipped`` (sheared now / found done);
     ``not_converged`` (computed ``k`` with an unconverged step); ``warnings`` (all
     warnings of the run, ``"Category: message"`` lines with counts)."""
+
     out_dir: Path
     paths: list
     curve_paths: list
@@ -86,8 +87,9 @@ def _shear_task(k: int, path: str, gamma_max, d_gamma, method, ftol, max_iter):
     """Worker: shear one packing -> ``(k, final Packing, {curve arrays}, {warning: count})``.
     Top level so that process pools can pickle it."""
     with WarningLog() as log:
-        c = simple_shear(Packing.load(path), gamma_max, d_gamma, method=method, ftol=ftol,
-                         max_iter=max_iter)
+        c = simple_shear(
+            Packing.load(path), gamma_max, d_gamma, method=method, ftol=ftol, max_iter=max_iter
+        )
     return k, c.packings[-1], {name: getattr(c, name) for name in CURVE_ARRAYS}, log.counts
 
 
@@ -100,11 +102,21 @@ def _done(out: Path, k: int, seed) -> bool:
     return p.seed == seed
 
 
-def shear_ensemble(source_dir, out_dir, gamma_max: float, d_gamma: float, *,
-                   method: str = "fire", ftol: float | None = None,
-                   max_iter: int | None = None, only=None, executor: cf.Executor | None = None,
-                   workers: int = 2, progress: bool = True,
-                   lock: bool = True) -> ShearEnsembleResult:
+def shear_ensemble(
+    source_dir,
+    out_dir,
+    gamma_max: float,
+    d_gamma: float,
+    *,
+    method: str = "fire",
+    ftol: float | None = None,
+    max_iter: int | None = None,
+    only=None,
+    executor: cf.Executor | None = None,
+    workers: int = 2,
+    progress: bool = True,
+    lock: bool = True,
+) -> ShearEnsembleResult:
     """Shear every packing of the ensemble in ``source_dir`` to ``gamma_max`` in steps
     ``d_gamma`` and save the results in ``out_dir`` (see the module docstring).
 
@@ -120,21 +132,34 @@ def shear_ensemble(source_dir, out_dir, gamma_max: float, d_gamma: float, *,
         raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}")
     if ftol is not None and not (np.isfinite(ftol) and ftol > 0):
         raise ValueError(f"ftol must be None or a finite number > 0, got {ftol!r}")
-    if max_iter is not None and (isinstance(max_iter, bool) or int(max_iter) != max_iter
-                                 or max_iter < 1):
+    if max_iter is not None and (
+        isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 1
+    ):
         raise ValueError(f"max_iter must be None or an integer >= 1, got {max_iter!r}")
     if isinstance(workers, bool) or int(workers) != workers or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     src = Path(source_dir)
-    sources = ensemble_paths(src)                  # ValueError if not an ensemble folder
+    sources = ensemble_paths(src)  # ValueError if not an ensemble folder
     src_manifest = json.loads((src / MANIFEST_NAME).read_text())
     src_manifest.pop("n_packings", None)
-    protocol = {"gamma_max": float(gamma_max), "d_gamma": float(d_gamma), "method": method,
-                "ftol": None if ftol is None else float(ftol),
-                "max_iter": None if max_iter is None else int(max_iter)}
-    manifest = json.loads(json.dumps({"format": FORMAT, "source": src_manifest,
-                                      "protocol": protocol, "n_packings": len(sources)},
-                                     sort_keys=True))
+    protocol = {
+        "gamma_max": float(gamma_max),
+        "d_gamma": float(d_gamma),
+        "method": method,
+        "ftol": None if ftol is None else float(ftol),
+        "max_iter": None if max_iter is None else int(max_iter),
+    }
+    manifest = json.loads(
+        json.dumps(
+            {
+                "format": FORMAT,
+                "source": src_manifest,
+                "protocol": protocol,
+                "n_packings": len(sources),
+            },
+            sort_keys=True,
+        )
+    )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with contextlib.ExitStack() as stack:
@@ -143,11 +168,16 @@ def shear_ensemble(source_dir, out_dir, gamma_max: float, d_gamma: float, *,
         mpath = out / MANIFEST_NAME
         if mpath.exists():
             old = json.loads(mpath.read_text())
-            diff = sorted(k for k in set(old) | set(manifest) if k != "n_packings"
-                          and old.get(k) != manifest.get(k))
+            diff = sorted(
+                k
+                for k in set(old) | set(manifest)
+                if k != "n_packings" and old.get(k) != manifest.get(k)
+            )
             if diff:
-                raise ValueError(f"out_dir {out} holds a sheared ensemble made with different "
-                                 f"parameters ({', '.join(diff)}); use another out_dir")
+                raise ValueError(
+                    f"out_dir {out} holds a sheared ensemble made with different "
+                    f"parameters ({', '.join(diff)}); use another out_dir"
+                )
         write_json(mpath, manifest)
         ks = [int(p.stem.split("_")[1]) for p in sources]
         if only is not None:
@@ -156,8 +186,11 @@ def shear_ensemble(source_dir, out_dir, gamma_max: float, d_gamma: float, *,
                 raise ValueError(f"only: packings {missing} are not in {src}")
             sources = [p for k, p in zip(ks, sources) if k in set(only)]
             ks = [k for k in ks if k in set(only)]
-        res = ShearEnsembleResult(out_dir=out, paths=[packing_path(out, k) for k in ks],
-                                  curve_paths=[curve_path(out, k) for k in ks])
+        res = ShearEnsembleResult(
+            out_dir=out,
+            paths=[packing_path(out, k) for k in ks],
+            curve_paths=[curve_path(out, k) for k in ks],
+        )
         seeds = {k: Packing.load(p).seed for k, p in zip(ks, sources)}
         todo = [k for k in ks if not _done(out, k, seeds[k])]
         res.skipped = [k for k in ks if k not in todo]
@@ -165,12 +198,22 @@ def shear_ensemble(source_dir, out_dir, gamma_max: float, d_gamma: float, *,
         if todo:
             if executor is None:
                 executor = stack.enter_context(WorkerPool(int(workers))).executor
-            bar = stack.enter_context(tqdm(total=len(ks), initial=len(res.skipped),
-                                           disable=not progress, unit="packing",
-                                           desc=f"shear to {gamma_max}"))
+            bar = stack.enter_context(
+                tqdm(
+                    total=len(ks),
+                    initial=len(res.skipped),
+                    disable=not progress,
+                    unit="packing",
+                    desc=f"shear to {gamma_max}",
+                )
+            )
             src_of = dict(zip(ks, sources))
-            futures = {executor.submit(_shear_task, k, str(src_of[k]), gamma_max, d_gamma,
-                                       method, ftol, max_iter): k for k in todo}
+            futures = {
+                executor.submit(
+                    _shear_task, k, str(src_of[k]), gamma_max, d_gamma, method, ftol, max_iter
+                ): k
+                for k in todo
+            }
             errors = {}
             try:
                 for fut in cf.as_completed(futures):
@@ -194,8 +237,10 @@ def shear_ensemble(source_dir, out_dir, gamma_max: float, d_gamma: float, *,
                 raise
             if errors:
                 bad = sorted(errors)
-                raise RuntimeError(f"{len(bad)} of {len(todo)} shears failed (k = {bad}); first "
-                                   f"error: {errors[bad[0]]!r}.  Saved ones are kept; rerun to retry.")
+                raise RuntimeError(
+                    f"{len(bad)} of {len(todo)} shears failed (k = {bad}); first "
+                    f"error: {errors[bad[0]]!r}.  Saved ones are kept; rerun to retry."
+                )
         res.computed.sort()
         res.not_converged.sort()
         res.warnings = log.lines

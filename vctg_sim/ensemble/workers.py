@@ -19,6 +19,7 @@ workers
 stopped either way unwinds through its ``finally`` blocks: workers terminated, directory
 lock released, and a one-line message (:func:`exit_status` gives 130 / 143).
 """
+
 from __future__ import annotations
 
 import concurrent.futures as cf
@@ -29,8 +30,15 @@ import signal
 import threading
 import time
 
-__all__ = ["WorkerPool", "Terminated", "signals_as_exceptions", "exit_status", "signal_name",
-           "PARENT_POLL_S", "HELD_SIGNALS"]
+__all__ = [
+    "WorkerPool",
+    "Terminated",
+    "signals_as_exceptions",
+    "exit_status",
+    "signal_name",
+    "PARENT_POLL_S",
+    "HELD_SIGNALS",
+]
 
 #: seconds between a worker's checks that its parent is alive
 PARENT_POLL_S = 0.25
@@ -122,8 +130,9 @@ class WorkerPool:
         self.executor = None
         try:
             try:
-                self.executor = cf.ProcessPoolExecutor(max_workers=workers, initializer=_watch_parent,
-                                                       initargs=(os.getpid(),))
+                self.executor = cf.ProcessPoolExecutor(
+                    max_workers=workers, initializer=_watch_parent, initargs=(os.getpid(),)
+                )
                 for _ in range(workers):
                     self.executor.submit(_ready)
             finally:
@@ -147,7 +156,7 @@ class WorkerPool:
         for p in kids:
             p.join(timeout=5)
 
-    def __enter__(self) -> "WorkerPool":
+    def __enter__(self) -> WorkerPool:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -40,20 +40,36 @@ Voigt matrices (project convention, DESIGN.md section 1): ``L[a, b] = T_ijkl R_b
 ``lam + 2 mu``, normal off-diagonal ``lam``, shear diagonal ``2 mu`` like the paper's
 ``Lambda^{-1}``. Units ``eps/L^d``.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sparse
 import scipy.sparse.linalg as splinalg
 
+from vctg_sim.mechanics.hessian import (
+    ContactNetwork,
+    affine_energy_tensor,
+    affine_force_field,
+    born_tensor,
+    contact_network,
+    pair_hessian,
+    symmetrize_minor,
+    virial_stress,
+)
+from vctg_sim.packing.jammed import Packing
 from vctg_theory.voigt import tensor_to_voigt_matrix, voigt_pairs
 
-from vctg_sim.mechanics.hessian import (ContactNetwork, affine_energy_tensor, affine_force_field, born_tensor,
-                      contact_network, pair_hessian, symmetrize_minor, virial_stress)
-from vctg_sim.packing.jammed import Packing
-
-__all__ = ["ElasticModuli", "IsotropicModuli", "isotropic_moduli", "mandel_matrix",
-           "mandel_eigenvalues", "prestress_tensor", "nonaffine_solve", "paper_K_nu"]
+__all__ = [
+    "ElasticModuli",
+    "IsotropicModuli",
+    "isotropic_moduli",
+    "mandel_matrix",
+    "mandel_eigenvalues",
+    "prestress_tensor",
+    "nonaffine_solve",
+    "paper_K_nu",
+]
 
 
 def prestress_tensor(tau: np.ndarray) -> np.ndarray:
@@ -61,8 +77,12 @@ def prestress_tensor(tau: np.ndarray) -> np.ndarray:
     ``[d, d, d, d]`` for a symmetric stress ``tau [d, d]``."""
     tau = np.asarray(tau, dtype=np.float64)
     e = np.eye(tau.shape[0])
-    return 0.25 * (np.einsum("ik,jl->ijkl", e, tau) + np.einsum("il,jk->ijkl", e, tau)
-                   + np.einsum("jk,il->ijkl", e, tau) + np.einsum("jl,ik->ijkl", e, tau))
+    return 0.25 * (
+        np.einsum("ik,jl->ijkl", e, tau)
+        + np.einsum("il,jk->ijkl", e, tau)
+        + np.einsum("jk,il->ijkl", e, tau)
+        + np.einsum("jl,ik->ijkl", e, tau)
+    )
 
 
 def mandel_matrix(T: np.ndarray) -> np.ndarray:
@@ -102,23 +122,37 @@ class IsotropicModuli:
         iijj = float(np.einsum("iijj->", T))
         ijij = float(np.einsum("ijij->", T))
         self.dim = d
-        self.bulk = iijj / d ** 2
+        self.bulk = iijj / d**2
         self.shear = (ijij - iijj / d) / ((d - 1) * (d + 2))
         self.lam = self.bulk - 2.0 * self.shear / d
         e = np.eye(d)
-        iso = (self.lam * np.einsum("ij,kl->ijkl", e, e)
-               + self.shear * (np.einsum("ik,jl->ijkl", e, e) + np.einsum("il,jk->ijkl", e, e)))
+        iso = self.lam * np.einsum("ij,kl->ijkl", e, e) + self.shear * (
+            np.einsum("ik,jl->ijkl", e, e) + np.einsum("il,jk->ijkl", e, e)
+        )
         self.anisotropy = float(np.linalg.norm(T - iso) / np.linalg.norm(T))
         with np.errstate(divide="ignore", invalid="ignore"):
             self.shear_over_bulk = self.shear / self.bulk
             self.K_paper, self.nu_paper = paper_K_nu(self.lam, self.shear, d)
-            self.poisson_standard = (self.lam / (self.lam + 2 * self.shear) if d == 2
-                                     else self.lam / (2 * (self.lam + self.shear)))
+            self.poisson_standard = (
+                self.lam / (self.lam + 2 * self.shear)
+                if d == 2
+                else self.lam / (2 * (self.lam + self.shear))
+            )
 
     def as_dict(self) -> dict:
-        return {k: float(getattr(self, k)) for k in
-                ("bulk", "shear", "lam", "shear_over_bulk", "K_paper", "nu_paper",
-                 "poisson_standard", "anisotropy")}
+        return {
+            k: float(getattr(self, k))
+            for k in (
+                "bulk",
+                "shear",
+                "lam",
+                "shear_over_bulk",
+                "K_paper",
+                "nu_paper",
+                "poisson_standard",
+                "anisotropy",
+            )
+        }
 
 
 def isotropic_moduli(T: np.ndarray) -> IsotropicModuli:
@@ -155,21 +189,23 @@ def nonaffine_solve(H: sparse.spmatrix, rhs: np.ndarray, dim: int):
     diag = H.diagonal().reshape(n, dim).sum(axis=1)
     pin = int(np.argmax(diag))
     keep = np.ones(ndof, dtype=bool)
-    keep[dim * pin: dim * pin + dim] = False
+    keep[dim * pin : dim * pin + dim] = False
     Hr = H.tocsr()[keep][:, keep].tocsc()
     try:
         lu = splinalg.splu(Hr, permc_spec="MMD_AT_PLUS_A")
     except RuntimeError as e:
-        raise ValueError(f"Hessian with one grain pinned is singular ({e}): the contact "
-                         "network is not rigid") from None
+        raise ValueError(
+            f"Hessian with one grain pinned is singular ({e}): the contact network is not rigid"
+        ) from None
     u = np.zeros((ndof, rhs.shape[1]))
     u[keep] = lu.solve(np.ascontiguousarray(rhs[keep]))
     u3 = u.reshape(n, dim, -1)
     u3 -= u3.mean(axis=0, keepdims=True)
     res = float(np.linalg.norm(H @ u - rhs) / np.linalg.norm(rhs))
     if not np.isfinite(res):
-        raise ValueError("non-affine solve produced non-finite values: the contact network "
-                         "is not rigid")
+        raise ValueError(
+            "non-affine solve produced non-finite values: the contact network is not rigid"
+        )
     return u, res
 
 
@@ -208,13 +244,15 @@ class ElasticModuli:
 
     TENSORS = ("born", "affine", "nonaffine", "energy", "lagrangian", "stress_response")
 
-    def compute(self, system) -> "ElasticModuli":
+    def compute(self, system) -> ElasticModuli:
         if isinstance(system, Packing):
             net = contact_network(system, self.eps)
         elif isinstance(system, ContactNetwork):
             net = system
         else:
-            raise ValueError(f"system must be a Packing or ContactNetwork, got {type(system).__name__}")
+            raise ValueError(
+                f"system must be a Packing or ContactNetwork, got {type(system).__name__}"
+            )
         d = net.dim
         pairs = voigt_pairs(d)
         H = pair_hessian(net)
@@ -222,8 +260,10 @@ class ElasticModuli:
         rhs = np.stack([Xi[:, k, l] for (k, l) in pairs], axis=1)
         u, res = nonaffine_solve(H, rhs, d)
         if res > self.solve_rtol:
-            raise ValueError(f"non-affine solve residual {res:.3g} > solve_rtol "
-                             f"{self.solve_rtol:.3g}: Hessian too ill-conditioned or not rigid")
+            raise ValueError(
+                f"non-affine solve residual {res:.3g} > solve_rtol "
+                f"{self.solve_rtol:.3g}: Hessian too ill-conditioned or not rigid"
+            )
         na = np.zeros((d,) * 4)
         for b, (k, l) in enumerate(pairs):
             col = np.einsum("gij,g->ij", Xi, u[:, b])

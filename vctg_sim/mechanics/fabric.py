@@ -13,6 +13,7 @@
 Shapes: tensors ``[d, d]`` (or stacks ``[..., d, d]``); dimensionless except the stress
 (``eps / L^d``).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -26,7 +27,7 @@ __all__ = ["cell_stress", "fabric_tensor", "deviator", "anisotropy", "principal_
 def cell_stress(packing: Packing) -> np.ndarray:
     """Cauchy stress of the cell ``sum_g sigma_g / V`` ``[d, d]`` (compressive positive,
     ``eps / L^d``; ``V = det h`` or ``box^d``)."""
-    volume = packing.space.volume if packing.cell is not None else packing.box ** packing.dim
+    volume = packing.space.volume if packing.cell is not None else packing.box**packing.dim
     return packing.grain_stress.sum(axis=0) / volume
 
 

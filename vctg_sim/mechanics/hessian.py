@@ -22,6 +22,7 @@ compact indices ``0 .. n-1`` and their contacts ``c = (i, j)`` with separations
 Units: lengths in box units ``L``, energies in ``eps``; ``H`` in ``eps/L^2``, ``Xi`` in
 ``eps/L``, tensors in ``eps/L^d``. float64 throughout.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -31,9 +32,17 @@ from vctg_sim.packing.contact_hessian import ContactNetwork, pair_blocks, pair_h
 from vctg_sim.packing.jammed import Packing
 from vctg_sim.packing.space import displacement
 
-__all__ = ["ContactNetwork", "contact_network", "pair_hessian", "affine_force_field",
-           "affine_energy_tensor", "born_tensor", "virial_stress", "symmetrize_minor",
-           "HessianModes"]
+__all__ = [
+    "ContactNetwork",
+    "contact_network",
+    "pair_hessian",
+    "affine_force_field",
+    "affine_energy_tensor",
+    "born_tensor",
+    "virial_stress",
+    "symmetrize_minor",
+    "HessianModes",
+]
 
 
 def contact_network(packing: Packing, eps: float = 1.0) -> ContactNetwork:
@@ -56,7 +65,7 @@ def contact_network(packing: Packing, eps: float = 1.0) -> ContactNetwork:
     if packing.cell is None:
         box = float(packing.box)
         dr = displacement(x[ci], x[cj], box)
-        volume = box ** packing.dim
+        volume = box**packing.dim
     else:
         cell = packing.space
         dr = cell.displacement(x[ci], x[cj])
@@ -67,9 +76,16 @@ def contact_network(packing: Packing, eps: float = 1.0) -> ContactNetwork:
     i, j = compact[ci], compact[cj]
     if np.any(i < 0) or np.any(j < 0):
         raise ValueError("packing.contacts reference rattlers; expected the non-rattler network")
-    return ContactNetwork(i=i, j=j, dr=dr, a_ij=packing.radii[ci] + packing.radii[cj],
-                          eps=float(eps), volume=volume, n=int(keep.size),
-                          grains=keep)
+    return ContactNetwork(
+        i=i,
+        j=j,
+        dr=dr,
+        a_ij=packing.radii[ci] + packing.radii[cj],
+        eps=float(eps),
+        volume=volume,
+        n=int(keep.size),
+        grains=keep,
+    )
 
 
 def symmetrize_minor(T: np.ndarray) -> np.ndarray:
@@ -109,7 +125,7 @@ def born_tensor(net: ContactNetwork) -> np.ndarray:
     ``(1/V) sum_c (k_c + f_c/r_c) r_c^2 n n n n`` (full minor and major symmetry)."""
     r = net.r
     n_hat = net.dr / r[:, None]
-    w = (net.stiffness + net.force / r) * r ** 2
+    w = (net.stiffness + net.force / r) * r**2
     return np.einsum("c,ci,cj,ck,cl->ijkl", w, n_hat, n_hat, n_hat, n_hat) / net.volume
 
 
@@ -149,10 +165,12 @@ class HessianModes:
         self.zero_tol = float(zero_tol)
         self.dense_max = int(dense_max)
 
-    def compute(self, system) -> "HessianModes":
+    def compute(self, system) -> HessianModes:
         net = contact_network(system) if isinstance(system, Packing) else system
         if not isinstance(net, ContactNetwork):
-            raise ValueError(f"system must be a Packing or ContactNetwork, got {type(system).__name__}")
+            raise ValueError(
+                f"system must be a Packing or ContactNetwork, got {type(system).__name__}"
+            )
         H = pair_hessian(net)
         d, ndof = net.dim, H.shape[0]
         k = min(self.n_modes, ndof)
@@ -181,9 +199,11 @@ class HessianModes:
             T[a::d, a] = 1.0 / np.sqrt(net.n)
         Z = v[:, zero]
         # singular values of T^T Z are cosines of the principal angles between the spaces
-        self.translation_overlap = (float(np.sum(np.linalg.svd(T.T @ Z, compute_uv=False) ** 2)) / d
-                                    if Z.shape[1] else 0.0)
+        self.translation_overlap = (
+            float(np.sum(np.linalg.svd(T.T @ Z, compute_uv=False) ** 2)) / d if Z.shape[1] else 0.0
+        )
         self.positive_semidefinite = self.n_negative == 0
-        self.rigid_spectrum = bool(self.positive_semidefinite and self.n_zero == d
-                                   and self.translation_overlap > 1 - 1e-8)
+        self.rigid_spectrum = bool(
+            self.positive_semidefinite and self.n_zero == d and self.translation_overlap > 1 - 1e-8
+        )
         return self

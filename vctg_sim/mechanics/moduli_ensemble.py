@@ -16,6 +16,7 @@ rule 3 is visible.
 Units as in :mod:`vctg_sim.mechanics.elastic_moduli` (``eps/L^d``; at fixed ``phi`` moduli and pressure
 grow like ``N`` because ``L = 1``).
 """
+
 from __future__ import annotations
 
 import math
@@ -23,27 +24,44 @@ import math
 import numpy as np
 from tqdm.auto import tqdm
 
+from vctg_sim.mechanics.elastic_moduli import ElasticModuli
+from vctg_sim.mechanics.hessian import HessianModes
+from vctg_sim.packing.jammed import Packing, jam
 from vctg_theory.stats import mean_sem
 from vctg_theory.warnlog import WarningLog
 
-from vctg_sim.mechanics.hessian import HessianModes
-from vctg_sim.mechanics.elastic_moduli import ElasticModuli
-from vctg_sim.packing.jammed import Packing, jam
+__all__ = [
+    "INCLUSION_RULE",
+    "SCALARS",
+    "mechanical_record",
+    "logged_record",
+    "included",
+    "MechanicalEnsemble",
+    "decompression_series",
+    "fit_power_law",
+]
 
-__all__ = ["INCLUSION_RULE", "SCALARS", "mechanical_record", "logged_record", "included",
-           "MechanicalEnsemble",
-           "decompression_series", "fit_power_law"]
-
-INCLUSION_RULE = ("a packing enters averages iff it is jammed (converged, rigid), its "
-                  "non-affine solve succeeded, and all Mandel eigenvalues of its "
-                  "stress-response tensor are > 0 (fixed cell stable to homogeneous strain)")
+INCLUSION_RULE = (
+    "a packing enters averages iff it is jammed (converged, rigid), its "
+    "non-affine solve succeeded, and all Mandel eigenvalues of its "
+    "stress-response tensor are > 0 (fixed cell stable to homogeneous strain)"
+)
 
 #: per-tensor isotropic quantities recorded as ``<tensor>_<name>``
-ISO_KEYS = ("bulk", "shear", "lam", "shear_over_bulk", "K_paper", "nu_paper",
-            "poisson_standard", "anisotropy")
+ISO_KEYS = (
+    "bulk",
+    "shear",
+    "lam",
+    "shear_over_bulk",
+    "K_paper",
+    "nu_paper",
+    "poisson_standard",
+    "anisotropy",
+)
 TENSORS = ("stress_response", "energy")
-SCALARS = (("pressure", "phi", "phi_nominal", "z", "cell_min_eigenvalue")
-           + tuple(f"{t}_{k}" for t in TENSORS for k in ISO_KEYS))
+SCALARS = ("pressure", "phi", "phi_nominal", "z", "cell_min_eigenvalue") + tuple(
+    f"{t}_{k}" for t in TENSORS for k in ISO_KEYS
+)
 
 
 def mechanical_record(packing: Packing, modes: bool = False, solve_rtol: float = 1e-8) -> dict:
@@ -57,10 +75,17 @@ def mechanical_record(packing: Packing, modes: bool = False, solve_rtol: float =
     ``modes=True`` also ``hessian_n_zero``, ``hessian_n_negative``,
     ``hessian_lowest_nontrivial``, ``hessian_rigid_spectrum`` (:class:`HessianModes`).
     """
-    rec = {"ok": False, "reason": "", "jammed": bool(packing.jammed), "cell_stable": False,
-           "pressure": float(packing.pressure), "phi": float(packing.phi),
-           "phi_nominal": float(packing.phi_nominal), "z": float(packing.z),
-           "seed": packing.seed}
+    rec = {
+        "ok": False,
+        "reason": "",
+        "jammed": bool(packing.jammed),
+        "cell_stable": False,
+        "pressure": float(packing.pressure),
+        "phi": float(packing.phi),
+        "phi_nominal": float(packing.phi_nominal),
+        "z": float(packing.z),
+        "seed": packing.seed,
+    }
     if not packing.jammed:
         rec["reason"] = "not jammed"
         return rec
@@ -69,17 +94,25 @@ def mechanical_record(packing: Packing, modes: bool = False, solve_rtol: float =
     except ValueError as e:
         rec["reason"] = f"solve failed: {e}"
         return rec
-    rec.update(ok=True, cell_stable=m.cell_stable, solve_residual=m.solve_residual,
-               force_residual=m.force_residual, cell_eigenvalues=m.cell_eigenvalues,
-               cell_min_eigenvalue=float(m.cell_eigenvalues[0]))
+    rec.update(
+        ok=True,
+        cell_stable=m.cell_stable,
+        solve_residual=m.solve_residual,
+        force_residual=m.force_residual,
+        cell_eigenvalues=m.cell_eigenvalues,
+        cell_min_eigenvalue=float(m.cell_eigenvalues[0]),
+    )
     for t in TENSORS:
         rec[f"{t}_voigt"] = m.voigt(t)
         rec.update({f"{t}_{k}": v for k, v in m.isotropic(t).as_dict().items()})
     if modes:
         hm = HessianModes().compute(m.network)
-        rec.update(hessian_n_zero=hm.n_zero, hessian_n_negative=hm.n_negative,
-                   hessian_lowest_nontrivial=float(hm.lowest_nontrivial[0]),
-                   hessian_rigid_spectrum=hm.rigid_spectrum)
+        rec.update(
+            hessian_n_zero=hm.n_zero,
+            hessian_n_negative=hm.n_negative,
+            hessian_lowest_nontrivial=float(hm.lowest_nontrivial[0]),
+            hessian_rigid_spectrum=hm.rigid_spectrum,
+        )
     return rec
 
 
@@ -126,14 +159,15 @@ class MechanicalEnsemble:
     the per-packing computations warned, in this process or the executor's).
     """
 
-    def __init__(self, modes: bool = False, solve_rtol: float = 1e-8, executor=None,
-                 progress: bool = False):
+    def __init__(
+        self, modes: bool = False, solve_rtol: float = 1e-8, executor=None, progress: bool = False
+    ):
         self.modes = bool(modes)
         self.solve_rtol = float(solve_rtol)
         self.executor = executor
         self.progress = bool(progress)
 
-    def compute(self, packings) -> "MechanicalEnsemble":
+    def compute(self, packings) -> MechanicalEnsemble:
         packings = list(packings)
         if not packings or not all(isinstance(p, Packing) for p in packings):
             raise ValueError("packings must be a non-empty sequence of Packing")
@@ -141,8 +175,10 @@ class MechanicalEnsemble:
         if self.executor is None:
             out = [logged_record(p, self.modes, self.solve_rtol) for p in tqdm(packings, **bar)]
         else:
-            futs = [self.executor.submit(logged_record, p, self.modes, self.solve_rtol)
-                    for p in packings]
+            futs = [
+                self.executor.submit(logged_record, p, self.modes, self.solve_rtol)
+                for p in packings
+            ]
             out = [f.result() for f in tqdm(futs, **bar)]
         recs = [r for r, _ in out]
         self.warnings = WarningLog()
@@ -167,13 +203,15 @@ class MechanicalEnsemble:
         ``<prefix>excluded_<reason>`` counts, and ``<prefix>mean_<scalar>`` /
         ``<prefix>sem_<scalar>`` over the included packings."""
         recs = self.records
-        out = {f"{prefix}{k}": np.array([r.get(k, np.nan) for r in recs], dtype=float)
-               for k in SCALARS}
+        out = {
+            f"{prefix}{k}": np.array([r.get(k, np.nan) for r in recs], dtype=float) for k in SCALARS
+        }
         nv = next((r["stress_response_voigt"].shape[0] for r in recs if r["ok"]), None)
         if nv is not None:
             for t in TENSORS:
                 out[f"{prefix}{t}_voigt"] = np.stack(
-                    [r[f"{t}_voigt"] if r["ok"] else np.full((nv, nv), np.nan) for r in recs])
+                    [r[f"{t}_voigt"] if r["ok"] else np.full((nv, nv), np.nan) for r in recs]
+                )
         out[f"{prefix}ok"] = np.array([r["ok"] for r in recs])
         out[f"{prefix}cell_stable"] = np.array([r["cell_stable"] for r in recs])
         out[f"{prefix}included"] = self.included.copy()
@@ -185,8 +223,15 @@ class MechanicalEnsemble:
         return out
 
 
-def decompression_series(dim: int, n: int, seed: int, deltas, phi_start: float | None = None,
-                         ftol: float = 1e-12, method: str = "fire") -> tuple[list, float]:
+def decompression_series(
+    dim: int,
+    n: int,
+    seed: int,
+    deltas,
+    phi_start: float | None = None,
+    ftol: float = 1e-12,
+    method: str = "fire",
+) -> tuple[list, float]:
     """Follow one packing from ``phi_start`` towards jamming.
 
     Jam at ``phi_start`` (default ``phi_J + 0.1`` with the O'Hern estimates 0.84 / 0.64),
@@ -221,8 +266,7 @@ def decompression_series(dim: int, n: int, seed: int, deltas, phi_start: float |
         target = phi_J + delta
         if target >= p.phi_nominal:
             continue
-        q = jam(dim, n, target, seed=seed, ftol=ftol, method=method,
-                initial_positions=p.positions)
+        q = jam(dim, n, target, seed=seed, ftol=ftol, method=method, initial_positions=p.positions)
         if not q.jammed:
             break
         p = q
@@ -252,8 +296,10 @@ def fit_power_law(x, y, mask=None, denominator=None, n_boot: int = 2000, seed: i
     y = np.asarray(y, dtype=float)
     den = np.ones_like(y) if denominator is None else np.asarray(denominator, dtype=float)
     if x.shape != y.shape or x.ndim != 2 or den.shape != y.shape:
-        raise ValueError("x, y (and denominator) must be 2-d arrays of the same shape, got "
-                         f"{x.shape}, {y.shape}, {den.shape}")
+        raise ValueError(
+            "x, y (and denominator) must be 2-d arrays of the same shape, got "
+            f"{x.shape}, {y.shape}, {den.shape}"
+        )
     finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(den)
     mask = finite if mask is None else np.asarray(mask, bool) & finite
 
@@ -273,6 +319,12 @@ def fit_power_law(x, y, mask=None, denominator=None, n_boot: int = 2000, seed: i
     rng = np.random.default_rng(seed)
     boots = [slope(rng.integers(0, x.shape[0], x.shape[0]))[0] for _ in range(n_boot)]
     boots = np.array([v for v in boots if np.isfinite(v)])
-    return {"exponent": float(b), "error": float(boots.std(ddof=1)) if boots.size > 1 else math.nan,
-            "prefactor": float(math.exp(a)) if np.isfinite(a) else math.nan,
-            "levels_used": use, "X": X, "Y": Y, "n_rows": int(x.shape[0])}
+    return {
+        "exponent": float(b),
+        "error": float(boots.std(ddof=1)) if boots.size > 1 else math.nan,
+        "prefactor": float(math.exp(a)) if np.isfinite(a) else math.nan,
+        "levels_used": use,
+        "X": X,
+        "Y": Y,
+        "n_rows": int(x.shape[0]),
+    }

@@ -22,6 +22,7 @@ the cell is a plastic event.
 
 Units: box units and ``eps``; stresses ``eps / L^d``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -31,17 +32,38 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vctg_sim.mechanics.fabric import anisotropy, cell_stress, fabric_tensor
-from vctg_sim.packing.jammed import Packing, relax
 from vctg_sim.observables.point_force_response import contact_set
+from vctg_sim.packing.jammed import Packing, relax
 from vctg_sim.packing.vecops import two_sum_add
 
-__all__ = ["StrainCurve", "simple_shear", "uniaxial_compression", "shear_step", "affine_step",
-           "strain_steps", "CURVE_ARRAYS"]
+__all__ = [
+    "StrainCurve",
+    "simple_shear",
+    "uniaxial_compression",
+    "shear_step",
+    "affine_step",
+    "strain_steps",
+    "CURVE_ARRAYS",
+]
 
 #: the array fields of a :class:`StrainCurve` (what a saved curve file holds)
-CURVE_ARRAYS = ("strain", "stress", "pressure", "shear_stress", "stress_ratio",
-                "deviatoric_ratio", "fabric", "energy", "n_contacts", "contacts_made",
-                "contacts_broken", "converged", "remapped", "residual", "cells")
+CURVE_ARRAYS = (
+    "strain",
+    "stress",
+    "pressure",
+    "shear_stress",
+    "stress_ratio",
+    "deviatoric_ratio",
+    "fabric",
+    "energy",
+    "n_contacts",
+    "contacts_made",
+    "contacts_broken",
+    "converged",
+    "remapped",
+    "residual",
+    "cells",
+)
 
 
 @dataclass
@@ -56,6 +78,7 @@ class StrainCurve:
     ``residual [k]``; ``cells [k, d, d]``; ``packings`` (every state's Packing if
     ``keep_packings``, else only the last).
     """
+
     strain: np.ndarray
     stress: np.ndarray
     pressure: np.ndarray
@@ -86,8 +109,14 @@ def _as_cell_packing(packing: Packing) -> Packing:
     return dataclasses.replace(packing, cell=np.eye(packing.dim) * float(packing.box))
 
 
-def affine_step(packing: Packing, F, method: str = "fire", ftol: float | None = None,
-                max_iter: int | None = None, remap: bool = True):
+def affine_step(
+    packing: Packing,
+    F,
+    method: str = "fire",
+    ftol: float | None = None,
+    max_iter: int | None = None,
+    remap: bool = True,
+):
     """One quasi-static step: the affine deformation ``F [d, d]`` of the cell and the
     grains, a remap to the reduced cell if it changes the cell (``remap=False`` keeps the
     deformed cell, valid while the cutoffs stay below its minimum-image bound), then
@@ -99,16 +128,16 @@ def affine_step(packing: Packing, F, method: str = "fire", ftol: float | None = 
     F = np.asarray(F, dtype=np.float64)
     cell = p.space.deformed(F)
     x = np.array(p.positions, dtype=np.float64)
-    lo = (np.zeros_like(x) if p.positions_lo is None
-          else np.array(p.positions_lo, dtype=np.float64))
-    two_sum_add(x, lo, (x + lo) @ (F - np.eye(d)).T)           # F x - x, compensated
+    lo = np.zeros_like(x) if p.positions_lo is None else np.array(p.positions_lo, dtype=np.float64)
+    two_sum_add(x, lo, (x + lo) @ (F - np.eye(d)).T)  # F x - x, compensated
     reduced, M = cell.remapped()
     remapped = remap and not np.array_equal(M, np.eye(d, dtype=np.int64))
     if remapped:
         cell = reduced
     x, lo = cell.wrap_compensated(x, lo)
-    start = dataclasses.replace(p, positions=x, positions_lo=lo, cell=np.array(cell.h),
-                                external_force=None)
+    start = dataclasses.replace(
+        p, positions=x, positions_lo=lo, cell=np.array(cell.h), external_force=None
+    )
     return relax(start, method=method, ftol=ftol, max_iter=max_iter), remapped
 
 
@@ -118,12 +147,19 @@ def _simple_shear_F(dim: int, d_gamma: float) -> np.ndarray:
     return F
 
 
-def shear_step(packing: Packing, d_gamma: float, method: str = "fire",
-               ftol: float | None = None, max_iter: int | None = None, remap: bool = True):
+def shear_step(
+    packing: Packing,
+    d_gamma: float,
+    method: str = "fire",
+    ftol: float | None = None,
+    max_iter: int | None = None,
+    remap: bool = True,
+):
     """:func:`affine_step` with the simple shear ``F = I + d_gamma e_x e_y^T``; once the
     tilt exceeds 1/2 the cell is remapped (Lees-Edwards)."""
-    return affine_step(packing, _simple_shear_F(packing.dim, d_gamma), method, ftol,
-                       max_iter, remap)
+    return affine_step(
+        packing, _simple_shear_F(packing.dim, d_gamma), method, ftol, max_iter, remap
+    )
 
 
 def strain_steps(total, step, names=("gamma_max", "d_gamma")) -> int:
@@ -131,13 +167,18 @@ def strain_steps(total, step, names=("gamma_max", "d_gamma")) -> int:
     finite numbers of the same sign, ``step != 0`` and ``|step| <= |total|`` (unless
     ``total = 0``: no step); ValueError naming ``names`` otherwise."""
     for name, v in zip(names, (total, step)):
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
-                or not math.isfinite(v):
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, (int, float, np.integer, np.floating))
+            or not math.isfinite(v)
+        ):
             raise ValueError(f"{name} must be a finite number, got {v!r}")
     if step == 0:
         raise ValueError(f"{names[1]} must be nonzero")
     if total != 0 and np.sign(total) != np.sign(step):
-        raise ValueError(f"{names[0]} ({total!r}) and {names[1]} ({step!r}) must have the same sign")
+        raise ValueError(
+            f"{names[0]} ({total!r}) and {names[1]} ({step!r}) must have the same sign"
+        )
     n_steps = int(round(total / step))
     if total != 0 and n_steps < 1:
         raise ValueError(f"|{names[1]}| = {abs(step)!r} exceeds |{names[0]}| = {abs(total)!r}")
@@ -168,22 +209,39 @@ def _follow(packing, F, n_steps, strain, method, ftol, max_iter, keep_packings) 
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio, dev = -sig[:, 0, 1] / P, anisotropy(sig)
     return StrainCurve(
-        strain=np.asarray(strain, dtype=np.float64), stress=sig, pressure=P,
-        shear_stress=-sig[:, 0, 1], stress_ratio=ratio, deviatoric_ratio=dev,
-        fabric=np.array([fabric_tensor(s) if s.contacts.shape[0] else np.full((s.dim, s.dim), np.nan)
-                         for s in states]),
+        strain=np.asarray(strain, dtype=np.float64),
+        stress=sig,
+        pressure=P,
+        shear_stress=-sig[:, 0, 1],
+        stress_ratio=ratio,
+        deviatoric_ratio=dev,
+        fabric=np.array(
+            [
+                fabric_tensor(s) if s.contacts.shape[0] else np.full((s.dim, s.dim), np.nan)
+                for s in states
+            ]
+        ),
         energy=np.array([s.energy for s in states]),
         n_contacts=np.array([s.contacts.shape[0] for s in states]),
-        contacts_made=np.array(made), contacts_broken=np.array(broken),
-        converged=np.array([s.converged for s in states]), remapped=np.array(remaps),
+        contacts_made=np.array(made),
+        contacts_broken=np.array(broken),
+        converged=np.array([s.converged for s in states]),
+        remapped=np.array(remaps),
         residual=np.array([s.force_residual for s in states]),
         cells=np.array([s.cell for s in states]),
-        packings=states if keep_packings else [states[-1]])
+        packings=states if keep_packings else [states[-1]],
+    )
 
 
-def simple_shear(packing: Packing, gamma_max: float, d_gamma: float, method: str = "fire",
-                 ftol: float | None = None, max_iter: int | None = None,
-                 keep_packings: bool = False) -> StrainCurve:
+def simple_shear(
+    packing: Packing,
+    gamma_max: float,
+    d_gamma: float,
+    method: str = "fire",
+    ftol: float | None = None,
+    max_iter: int | None = None,
+    keep_packings: bool = False,
+) -> StrainCurve:
     """Shear ``packing`` quasi-statically (x by y) to ``gamma_max`` in steps ``d_gamma``.
 
     ``gamma_max`` and ``d_gamma`` finite with the same sign (``gamma_max = 0``: the start
@@ -193,13 +251,28 @@ def simple_shear(packing: Packing, gamma_max: float, d_gamma: float, method: str
     """
     _check_packing(packing)
     n = strain_steps(gamma_max, d_gamma, ("gamma_max", "d_gamma"))
-    return _follow(packing, _simple_shear_F(packing.dim, d_gamma), n,
-                   np.arange(n + 1) * float(d_gamma), method, ftol, max_iter, keep_packings)
+    return _follow(
+        packing,
+        _simple_shear_F(packing.dim, d_gamma),
+        n,
+        np.arange(n + 1) * float(d_gamma),
+        method,
+        ftol,
+        max_iter,
+        keep_packings,
+    )
 
 
-def uniaxial_compression(packing: Packing, strain_max: float, d_strain: float, axis: int = 1,
-                         method: str = "fire", ftol: float | None = None,
-                         max_iter: int | None = None, keep_packings: bool = False) -> StrainCurve:
+def uniaxial_compression(
+    packing: Packing,
+    strain_max: float,
+    d_strain: float,
+    axis: int = 1,
+    method: str = "fire",
+    ftol: float | None = None,
+    max_iter: int | None = None,
+    keep_packings: bool = False,
+) -> StrainCurve:
     """Compress ``packing`` quasi-statically along ``axis`` (lateral sides fixed): each step
     ``F = I - d_strain e_a e_a^T``; ``round(strain_max / d_strain)`` steps, recorded strain
     ``1 - (1 - d_strain)^k`` (``L/L0 = 1 - strain``); negative values stretch.  Arguments

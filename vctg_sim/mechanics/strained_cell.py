@@ -18,18 +18,18 @@ change the contact set (then the response is not linear); the result says whethe
 
 Shapes: ``strain [d, d]`` symmetric; positions ``[n, d]``; units box units and ``eps``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from vctg_theory.voigt import R_weights, voigt_matrix_to_tensor, voigt_pairs
-
-from vctg_sim.mechanics.hessian import ContactNetwork, pair_hessian, virial_stress
 from vctg_sim.mechanics.elastic_moduli import nonaffine_solve
-from vctg_sim.packing.neighbors import NeighborList
+from vctg_sim.mechanics.hessian import ContactNetwork, pair_hessian, virial_stress
 from vctg_sim.packing.jammed import Packing
+from vctg_sim.packing.neighbors import NeighborList
+from vctg_theory.voigt import R_weights, voigt_matrix_to_tensor, voigt_pairs
 
 __all__ = ["CellState", "StrainedCell", "FiniteDifferenceModuli", "finite_difference_moduli"]
 
@@ -40,6 +40,7 @@ class CellState:
     (tension positive) ``[d, d]``, ``volume``, ``contacts`` (sorted candidate-pair indices
     with overlap > 0), ``residual`` (max net force / mean contact force), ``converged``,
     ``n_newton``, ``displacement`` ``[n, d]`` non-affine part (lab frame)."""
+
     energy: float
     stress: np.ndarray
     volume: float
@@ -67,16 +68,25 @@ class StrainedCell:
     :meth:`relax` ``(strain [d, d])`` returns a :class:`CellState`.
     """
 
-    def __init__(self, packing: Packing, skin: float | None = None, eps: float = 1.0,
-                 ftol: float = 1e-13, max_newton: int = 40):
+    def __init__(
+        self,
+        packing: Packing,
+        skin: float | None = None,
+        eps: float = 1.0,
+        ftol: float = 1e-13,
+        max_newton: int = 40,
+    ):
         if not isinstance(packing, Packing):
             raise ValueError(f"packing must be a Packing, got {type(packing).__name__}")
         keep = np.flatnonzero(~packing.rattler)
         if keep.size < 2:
             raise ValueError("packing has fewer than 2 non-rattlers")
         x = np.asarray(packing.positions, dtype=np.float64)[keep]
-        lo = (None if packing.positions_lo is None
-              else np.asarray(packing.positions_lo, dtype=np.float64)[keep])
+        lo = (
+            None
+            if packing.positions_lo is None
+            else np.asarray(packing.positions_lo, dtype=np.float64)[keep]
+        )
         radii = np.asarray(packing.radii, dtype=np.float64)[keep]
         nl = NeighborList(radii, packing.space, skin, "brute" if keep.size <= 2000 else "auto")
         nl.build(x)
@@ -89,16 +99,24 @@ class StrainedCell:
         self.i, self.j, self.a_ij, self.r0 = nl.i, nl.j, nl.a_ij, r0
         self.skin = nl.skin
         self.eps = float(eps)
-        self.volume0 = (float(packing.box) ** packing.dim if packing.cell is None
-                        else packing.space.volume)
+        self.volume0 = (
+            float(packing.box) ** packing.dim if packing.cell is None else packing.space.volume
+        )
         self.ftol = float(ftol)
         self.max_newton = int(max_newton)
 
     def _network(self, F, u) -> ContactNetwork:
         dr = self.r0 @ F.T + (u[self.i] - u[self.j])
-        return ContactNetwork(i=self.i, j=self.j, dr=dr, a_ij=self.a_ij, eps=self.eps,
-                              volume=self.volume0 * float(np.linalg.det(F)), n=self.n,
-                              grains=self.grains)
+        return ContactNetwork(
+            i=self.i,
+            j=self.j,
+            dr=dr,
+            a_ij=self.a_ij,
+            eps=self.eps,
+            volume=self.volume0 * float(np.linalg.det(F)),
+            n=self.n,
+            grains=self.grains,
+        )
 
     def relax(self, strain) -> CellState:
         """Re-minimise the non-affine displacements in the cell ``F = I + strain``."""
@@ -123,18 +141,27 @@ class StrainedCell:
             else:
                 stall += 1
                 if best <= 1e3 * self.ftol and stall >= 2:
-                    converged = True          # float64 floor reached
+                    converged = True  # float64 floor reached
                     break
             step, _ = nonaffine_solve(pair_hessian(net), -g[:, None], d)
             u = u + step[:, 0].reshape(self.n, d)
             if np.abs(u).max() > 0.5 * self.skin:
-                raise ValueError("strain too large for the candidate-pair skin "
-                                 f"(non-affine displacement > skin/2 = {0.5 * self.skin:.3g})")
+                raise ValueError(
+                    "strain too large for the candidate-pair skin "
+                    f"(non-affine displacement > skin/2 = {0.5 * self.skin:.3g})"
+                )
         net = self._network(F, u)
         ov = np.maximum(1.0 - net.r / self.a_ij, 0.0)
-        return CellState(energy=0.5 * self.eps * float(ov @ ov), stress=virial_stress(net),
-                         volume=net.volume, contacts=np.flatnonzero(ov > 0), residual=res,
-                         converged=converged, n_newton=it, displacement=u)
+        return CellState(
+            energy=0.5 * self.eps * float(ov @ ov),
+            stress=virial_stress(net),
+            volume=net.volume,
+            contacts=np.flatnonzero(ov > 0),
+            residual=res,
+            converged=converged,
+            n_newton=it,
+            displacement=u,
+        )
 
 
 @dataclass
@@ -144,6 +171,7 @@ class FiniteDifferenceModuli:
     ``step``; ``contacts_changed`` (some strained state has another contact set than the
     unstrained one: the difference is then not a linear response); ``max_residual``;
     ``all_converged``; ``n_relaxations``."""
+
     stress_response: np.ndarray
     energy: np.ndarray
     step: float
@@ -153,8 +181,9 @@ class FiniteDifferenceModuli:
     n_relaxations: int
 
 
-def finite_difference_moduli(packing: Packing, step: float = 1e-6, energy: bool = True,
-                             cell: StrainedCell | None = None) -> FiniteDifferenceModuli:
+def finite_difference_moduli(
+    packing: Packing, step: float = 1e-6, energy: bool = True, cell: StrainedCell | None = None
+) -> FiniteDifferenceModuli:
     """Strain the cell by ``+- step`` along each Voigt basis strain (and pairs of them
     for the energy cross terms), re-minimise (:class:`StrainedCell`), difference.
 
@@ -205,9 +234,15 @@ def finite_difference_moduli(packing: Packing, step: float = 1e-6, energy: bool 
         C = voigt_matrix_to_tensor(M / R_weights(d)[:, None], d)
     else:
         C = np.full((d,) * 4, np.nan)
-    changed = any(s.contacts.shape != ref.contacts.shape or np.any(s.contacts != ref.contacts)
-                  for s in states)
+    changed = any(
+        s.contacts.shape != ref.contacts.shape or np.any(s.contacts != ref.contacts) for s in states
+    )
     return FiniteDifferenceModuli(
-        stress_response=voigt_matrix_to_tensor(L, d), energy=C, step=h,
-        contacts_changed=bool(changed), max_residual=max(s.residual for s in states),
-        all_converged=all(s.converged for s in states), n_relaxations=len(states))
+        stress_response=voigt_matrix_to_tensor(L, d),
+        energy=C,
+        step=h,
+        contacts_changed=bool(changed),
+        max_residual=max(s.residual for s in states),
+        all_converged=all(s.converged for s in states),
+        n_relaxations=len(states),
+    )

@@ -11,6 +11,7 @@ the constructor, ``compute(data, reset=False)`` adds one packing and returns ``s
 Complex arrays: real and imaginary parts are accumulated separately, so the "standard
 error" of a complex mean is ``s.e.(Re) + 1j s.e.(Im)`` (as :func:`vctg_theory.stats.mean_sem`).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -61,8 +62,9 @@ class RunningMean:
                 d = x - self._means[k]
                 self._means[k] = self._means[k] + d / self._n
                 d2 = x - self._means[k]
-                self._m2[k] = self._m2[k] + (d.real * d2.real + 1j * d.imag * d2.imag
-                                             if np.iscomplexobj(d) else d * d2)
+                self._m2[k] = self._m2[k] + (
+                    d.real * d2.real + 1j * d.imag * d2.imag if np.iscomplexobj(d) else d * d2
+                )
 
     def _mean(self, key: str) -> np.ndarray:
         """Mean over packings of array ``key`` (same shape as one sample)."""

@@ -4,16 +4,16 @@ and per-grain stresses, e.g. experimental data) or a :class:`~vctg_sim.packing.j
 (:func:`extract_stress_grains`), and the frame an accumulator sums them in
 (:func:`accumulator_frame`: the lab frame of an orthogonal box, or the reduced coordinates
 of a general :class:`~vctg_sim.packing.cell.Cell`).  Units: box units, force moments."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from vctg_theory.voigt import stress_to_voigt, voigt_size
-
 from vctg_sim.packing.cell import Cell
 from vctg_sim.packing.jammed import Packing
+from vctg_theory.voigt import stress_to_voigt, voigt_size
 
 __all__ = ["StressField", "box_lengths", "as_voigt", "extract_stress_grains", "accumulator_frame"]
 
@@ -21,8 +21,10 @@ __all__ = ["StressField", "box_lengths", "as_voigt", "extract_stress_grains", "a
 def box_lengths(box, dim: int) -> np.ndarray:
     """Box side lengths ``[d]`` from a scalar ``L``, a ``[d]`` vector or a diagonal ``[d, d]``."""
     if isinstance(box, Cell):
-        raise ValueError("box: a general Cell has no side lengths; this operation needs an "
-                         "orthogonal box (a scalar or [d] side lengths)")
+        raise ValueError(
+            "box: a general Cell has no side lengths; this operation needs an "
+            "orthogonal box (a scalar or [d] side lengths)"
+        )
     b = np.asarray(box, dtype=float)
     if b.ndim == 0:
         b = np.full(dim, float(b))
@@ -58,6 +60,7 @@ class StressField:
     ``[N, n]`` (force moments), ``box`` (scalar, ``[d]`` or a general
     :class:`~vctg_sim.packing.cell.Cell`), optional boolean ``mask [N]``
     of grains to use (e.g. non-rattlers).  Use it for experimental data."""
+
     positions: np.ndarray
     stresses: np.ndarray
     box: object = 1.0
@@ -103,8 +106,10 @@ def accumulator_frame(pos, space, cell, L):
     or Cell (from :func:`extract_stress_grains`); ValueError if it is not the accumulator's."""
     if cell is None:
         if isinstance(space, Cell):
-            raise ValueError(f"packing lives in the general cell {space!r}; build the "
-                             "accumulator with box=packing.space")
+            raise ValueError(
+                f"packing lives in the general cell {space!r}; build the "
+                "accumulator with box=packing.space"
+            )
         if not np.allclose(space, L, rtol=1e-12, atol=0):
             raise ValueError(f"packing box {space} differs from the accumulator's box {L}")
         return pos, space

@@ -44,23 +44,22 @@ F ~ 1e-2 fbar (N = 512); at N = 2048, F = 10 fbar converges (ftol 1e-10) but ~28
 contacts change, and at F = 100 fbar (the paper's F / fbar) CG stalls at a residual ~5
 with ~90% of the contacts changed -- check ``summary()`` before trusting a large-F average.
 """
+
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 
-from dataclasses import replace
-
+from vctg_sim.observables.accumulate import RunningMean
+from vctg_sim.packing.jammed import Packing, relax
+from vctg_sim.packing.minimize import METHODS
+from vctg_sim.packing.space import displacement, minimum_image
 from vctg_theory.defaults import POINT_FORCE
 from vctg_theory.pointforce import PointForceProtocol, check_cell_matrix
 from vctg_theory.voigt import stress_to_voigt, voigt_labels, voigt_pairs, voigt_size
 from vctg_theory.warnlog import WarningLog
-
-from vctg_sim.observables.accumulate import RunningMean
-from vctg_sim.packing.minimize import METHODS
-from vctg_sim.packing.jammed import Packing, relax
-from vctg_sim.packing.space import displacement, minimum_image
 
 __all__ = ["point_force", "PointForceResponse", "mirror_signs", "contact_set", "periodic_geometry"]
 
@@ -70,8 +69,9 @@ def mirror_signs(dim: int) -> np.ndarray:
     return np.array([(-1.0) ** ((i == 0) + (j == 0)) for i, j in voigt_pairs(dim)])
 
 
-def point_force(packing, centre, F: float, r0: float = POINT_FORCE["r0"],
-                a: float = POINT_FORCE["a"]):
+def point_force(
+    packing, centre, F: float, r0: float = POINT_FORCE["r0"], a: float = POINT_FORCE["a"]
+):
     """External force field of the protocol: ``(f_ext [n, d], disc_idx, line_idx)``.
 
     ``centre [d]`` (box units), ``F`` total force (the disc gets ``-F y_hat``, the line/plane
@@ -98,12 +98,14 @@ def point_force(packing, centre, F: float, r0: float = POINT_FORCE["r0"],
     if line.size == 0:
         raise ValueError(f"no non-rattler grain crosses the line y = {c[1] - a}")
     if np.intersect1d(disc, line).size:
-        raise ValueError(f"the disc (r0={r0}) and the compensating line (a={a}) share grains; "
-                         "increase a or decrease r0")
+        raise ValueError(
+            f"the disc (r0={r0}) and the compensating line (a={a}) share grains; "
+            "increase a or decrease r0"
+        )
     f = np.zeros((n, dim))
     f[disc, 1] = -F / disc.size
     f[line, 1] = F / line.size
-    f[line[-1], 1] -= f[:, 1].sum()          # exact balance up to one rounding
+    f[line[-1], 1] -= f[:, 1].sum()  # exact balance up to one rounding
     return f, disc, line
 
 
@@ -123,7 +125,7 @@ def periodic_geometry(packing: Packing):
         L = float(packing.box)
         return (lambda a, b: displacement(a, b, L)), L, np.full(packing.dim, L / 2), L / 2
     cell = packing.space
-    check_cell_matrix(cell.h, packing.dim)       # y = const lattice planes for the line
+    check_cell_matrix(cell.h, packing.dim)  # y = const lattice planes for the line
     half = 0.5 / float(np.abs(cell.h_inv).sum(axis=1).max())
     return cell.displacement, float(cell.h[1, 1]), cell.lab(np.full(packing.dim, 0.5)), half
 
@@ -157,14 +159,24 @@ class PointForceResponse(RunningMean):
     for the cube: :class:`vctg_theory.fit.ResponseData` puts the model's images on its lattice).
     """
 
-    def __init__(self, F: float = 10.0, r0: float = POINT_FORCE["r0"],
-                 a: float = POINT_FORCE["a"], n_grid: int = POINT_FORCE["n_grid"],
-                 extent: float | None = None, max_centres: int | None = None,
-                 symmetrize: bool = False, annulus=POINT_FORCE["annulus"],
-                 n_theta: int = POINT_FORCE["n_theta"], centre=None, method: str = "cg",
-                 ftol: float | None = 1e-10,
-                 max_iter: int | None = None, skin: float | None = None,
-                 skip_unconverged: bool = True):
+    def __init__(
+        self,
+        F: float = 10.0,
+        r0: float = POINT_FORCE["r0"],
+        a: float = POINT_FORCE["a"],
+        n_grid: int = POINT_FORCE["n_grid"],
+        extent: float | None = None,
+        max_centres: int | None = None,
+        symmetrize: bool = False,
+        annulus=POINT_FORCE["annulus"],
+        n_theta: int = POINT_FORCE["n_theta"],
+        centre=None,
+        method: str = "cg",
+        ftol: float | None = 1e-10,
+        max_iter: int | None = None,
+        skin: float | None = None,
+        skip_unconverged: bool = True,
+    ):
         if not np.isfinite(F):
             raise ValueError(f"F must be finite, got {F!r}")
         if int(n_grid) != n_grid or n_grid < 2 or n_grid % 2:
@@ -177,12 +189,14 @@ class PointForceResponse(RunningMean):
         if extent is not None and not extent > 0:
             raise ValueError(f"extent must be > 0, got {extent!r}")
         if method not in METHODS:
-            raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))}, "
-                             f"got {method!r}")
+            raise ValueError(
+                f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}"
+            )
         if ftol is not None and not (np.isfinite(ftol) and ftol > 0):
             raise ValueError(f"ftol must be None or a finite number > 0, got {ftol!r}")
-        if max_iter is not None and (isinstance(max_iter, bool) or int(max_iter) != max_iter
-                                     or max_iter < 1):
+        if max_iter is not None and (
+            isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 1
+        ):
             raise ValueError(f"max_iter must be None or an integer >= 1, got {max_iter!r}")
         if skin is not None and not (np.isfinite(skin) and skin > 0):
             raise ValueError(f"skin must be None or a finite number > 0, got {skin!r}")
@@ -215,8 +229,9 @@ class PointForceResponse(RunningMean):
         ok = np.all((cell >= 0) & (cell < ng), axis=1)
         flat = np.ravel_multi_index(tuple(cell[ok].T), (ng,) * dim)
         w = sv[ok]
-        out = np.stack([np.bincount(flat, weights=w[:, k], minlength=ng ** dim)
-                        for k in range(w.shape[1])], -1)
+        out = np.stack(
+            [np.bincount(flat, weights=w[:, k], minlength=ng**dim) for k in range(w.shape[1])], -1
+        )
         return out.reshape((ng,) * dim + (w.shape[1],)) / (2 * ext / ng) ** dim
 
     def _sector_sum(self, rel, sv):
@@ -226,14 +241,19 @@ class PointForceResponse(RunningMean):
         if self.dim == 2:
             th = np.arctan2(rel[ok, 1], rel[ok, 0])
             edges = self._theta_edges
-            vol = np.diff(edges) * (r2 ** 2 - r1 ** 2) / 2
+            vol = np.diff(edges) * (r2**2 - r1**2) / 2
         else:
             th = np.arccos(np.clip(rel[ok, 1] / r[ok], -1, 1))
             edges = self._theta_edges
-            vol = (2 * np.pi / 3) * (r2 ** 3 - r1 ** 3) * -np.diff(np.cos(edges))
+            vol = (2 * np.pi / 3) * (r2**3 - r1**3) * -np.diff(np.cos(edges))
         ib = np.clip(np.searchsorted(edges, th, side="left") - 1, 0, self.n_theta - 1)
-        out = np.stack([np.bincount(ib, weights=sv[ok, k], minlength=self.n_theta)
-                        for k in range(sv.shape[1])], -1)
+        out = np.stack(
+            [
+                np.bincount(ib, weights=sv[ok, k], minlength=self.n_theta)
+                for k in range(sv.shape[1])
+            ],
+            -1,
+        )
         return out / vol[:, None]
 
     def _fields(self, pos, sig, c):
@@ -245,10 +265,10 @@ class PointForceResponse(RunningMean):
             # (the centre grain) are mirrored exactly: cell i -> n_grid - 1 - i along x
             s = mirror_signs(self.dim)
             m = 0.5 * (m + m[::-1] * s)
-            if self.dim == 2:   # theta -> pi - theta: bin i -> (n/2 - 1 - i) mod n
+            if self.dim == 2:  # theta -> pi - theta: bin i -> (n/2 - 1 - i) mod n
                 j = (self.n_theta // 2 - 1 - np.arange(self.n_theta)) % self.n_theta
                 a = 0.5 * (a + a[j] * s)
-            else:               # polar angle from +y is invariant under x -> -x
+            else:  # polar angle from +y is invariant under x -> -x
                 a = 0.5 * (a + a * s)
         return m, a
 
@@ -262,7 +282,7 @@ class PointForceResponse(RunningMean):
         d = np.linalg.norm(disp(packing.positions, c0), axis=1)
         idx = np.nonzero(~np.asarray(packing.rattler, bool) & (d <= self.r0))[0]
         idx = idx[np.argsort(d[idx], kind="stable")]
-        if idx.size == 0:   # small 3D packings: fall back to the nearest non-rattler
+        if idx.size == 0:  # small 3D packings: fall back to the nearest non-rattler
             live = np.nonzero(~np.asarray(packing.rattler, bool))[0]
             if live.size == 0:
                 raise ValueError("packing has no non-rattler grains")
@@ -295,11 +315,15 @@ class PointForceResponse(RunningMean):
         if self._L is None:
             if packing.cell is not None:
                 if self.extent is not None and self.extent > half:
-                    raise ValueError(f"extent {self.extent} exceeds {half:.4g}, the largest map "
-                                     "half-width inside this cell's minimum-image domain")
+                    raise ValueError(
+                        f"extent {self.extent} exceeds {half:.4g}, the largest map "
+                        "half-width inside this cell's minimum-image domain"
+                    )
                 if self.annulus[1] >= packing.space.max_cutoff:
-                    raise ValueError(f"annulus outer radius {self.annulus[1]} >= the cell's "
-                                     f"minimum-image bound {packing.space.max_cutoff:.4g}")
+                    raise ValueError(
+                        f"annulus outer radius {self.annulus[1]} >= the cell's "
+                        f"minimum-image bound {packing.space.max_cutoff:.4g}"
+                    )
             self._L, self._disp = key, disp
             self.cell = None if packing.cell is None else np.array(packing.cell, dtype=np.float64)
             self._ext = half if self.extent is None else float(self.extent)
@@ -315,23 +339,39 @@ class PointForceResponse(RunningMean):
             c = pos0[g].copy()
             f_ext, disc, line = point_force(packing, c, self.F, self.r0, self.a)
             with WarningLog() as log:
-                new = relax_fn(packing, external_force=f_ext, method=self.method,
-                               ftol=self.ftol, max_iter=self.max_iter, skin=self.skin)
+                new = relax_fn(
+                    packing,
+                    external_force=f_ext,
+                    method=self.method,
+                    ftol=self.ftol,
+                    max_iter=self.max_iter,
+                    skin=self.skin,
+                )
             if not isinstance(new, Packing):
                 raise TypeError(f"relax_fn must return a Packing, got {type(new).__name__}")
             cs = contact_set(new)
-            rec = {"seed": packing.seed, "centre_grain": int(g),
-                   "n_disc": int(disc.size), "n_line": int(line.size),
-                   "total_external_force": f_ext.sum(axis=0).tolist(),
-                   "converged": bool(new.converged), "reason": str(new.reason),
-                   "force_residual": float(new.force_residual), "n_iter": int(new.n_iter),
-                   "contacts_broken": len(base_contacts - cs), "contacts_made": len(cs - base_contacts),
-                   "rattlers_changed": int(np.sum(np.asarray(new.rattler, bool) != rat0)),
-                   "used": True, "warnings": log.lines}
+            rec = {
+                "seed": packing.seed,
+                "centre_grain": int(g),
+                "n_disc": int(disc.size),
+                "n_line": int(line.size),
+                "total_external_force": f_ext.sum(axis=0).tolist(),
+                "converged": bool(new.converged),
+                "reason": str(new.reason),
+                "force_residual": float(new.force_residual),
+                "n_iter": int(new.n_iter),
+                "contacts_broken": len(base_contacts - cs),
+                "contacts_made": len(cs - base_contacts),
+                "rattlers_changed": int(np.sum(np.asarray(new.rattler, bool) != rat0)),
+                "used": True,
+                "warnings": log.lines,
+            }
             if not rec["converged"] and self.skip_unconverged:
                 rec["used"] = False
-                warnings.warn(f"relax did not converge (seed {rec['seed']}, centre grain {g}: "
-                              f"{rec['reason']}, residual {rec['force_residual']:.3g}); left out")
+                warnings.warn(
+                    f"relax did not converge (seed {rec['seed']}, centre grain {g}: "
+                    f"{rec['reason']}, residual {rec['force_residual']:.3g}); left out"
+                )
             self.records.append(rec)
             if not rec["used"]:
                 continue
@@ -388,10 +428,13 @@ class PointForceResponse(RunningMean):
         log = WarningLog()
         for x in r:
             log.update(x["warnings"])
-        return {"relaxations": len(r), "unconverged": sum(not x["converged"] for x in r),
-                "used": sum(x["used"] for x in r),
-                "contacts_broken": sum(x["contacts_broken"] for x in r),
-                "contacts_made": sum(x["contacts_made"] for x in r),
-                "max_force_residual": max((x["force_residual"] for x in r), default=np.nan),
-                "n_voigt": voigt_size(self.dim) if self.dim else None,
-                "warnings": log.lines}
+        return {
+            "relaxations": len(r),
+            "unconverged": sum(not x["converged"] for x in r),
+            "used": sum(x["used"] for x in r),
+            "contacts_broken": sum(x["contacts_broken"] for x in r),
+            "contacts_made": sum(x["contacts_made"] for x in r),
+            "max_force_residual": max((x["force_residual"] for x in r), default=np.nan),
+            "n_voigt": voigt_size(self.dim) if self.dim else None,
+            "warnings": log.lines,
+        }

@@ -2,16 +2,21 @@
 periodic grid) and :class:`RealSpaceCorrelation` (the correlation map of that field by FFT,
 accumulated over packings, freud style).  Units: box units; stresses are force moments
 (``'volume'``: per unit volume)."""
+
 from __future__ import annotations
 
 import numpy as np
 
-from vctg_theory.voigt import check_dim, voigt_size
-
 from vctg_sim.observables.accumulate import RunningMean
+from vctg_sim.observables.grain_stress import (
+    accumulator_frame,
+    as_voigt,
+    box_lengths,
+    extract_stress_grains,
+)
 from vctg_sim.packing.cell import Cell
 from vctg_sim.packing.space import wrap
-from vctg_sim.observables.grain_stress import accumulator_frame, as_voigt, box_lengths, extract_stress_grains
+from vctg_theory.voigt import check_dim, voigt_size
 
 __all__ = ["coarse_grain", "RealSpaceCorrelation"]
 
@@ -37,8 +42,10 @@ def coarse_grain(positions, stresses, box=1.0, n_grid: int = 32, normalize: str 
     n_grid, L = int(n_grid), box_lengths(box, dim)
     cell = np.floor(wrap(r / L, 1.0) * n_grid).astype(int) % n_grid
     flat = np.ravel_multi_index(tuple(cell.T), (n_grid,) * dim)
-    nc = n_grid ** dim
-    out = np.stack([np.bincount(flat, weights=sv[:, a], minlength=nc) for a in range(sv.shape[1])], -1)
+    nc = n_grid**dim
+    out = np.stack(
+        [np.bincount(flat, weights=sv[:, a], minlength=nc) for a in range(sv.shape[1])], -1
+    )
     if normalize == "volume":
         out /= np.prod(L) / nc
     else:
@@ -85,11 +92,14 @@ class RealSpaceCorrelation(RunningMean):
         pos, L = accumulator_frame(pos, L, self.cell, self.L)
         f = coarse_grain(pos, sv, L, self.n_grid, self.normalize)
         if self.cell is not None and self.normalize == "volume":
-            f = f / self.cell.volume          # the reduced grid cell has volume 1 / n_grid^d
+            f = f / self.cell.volume  # the reduced grid cell has volume 1 / n_grid^d
         axes = tuple(range(self.dim))
         df = f - f.mean(axis=axes)
         F = np.fft.fftn(df, axes=axes)
-        G = np.fft.ifftn(F[..., :, None] * np.conj(F[..., None, :]), axes=axes).real / self.n_grid ** self.dim
+        G = (
+            np.fft.ifftn(F[..., :, None] * np.conj(F[..., None, :]), axes=axes).real
+            / self.n_grid**self.dim
+        )
         self._add(G=np.fft.fftshift(G, axes=axes))
         self.last_field = f
         return self

@@ -41,23 +41,38 @@ Main objects
   (Gauss-law check), :func:`gauss_residual` -- ``|q . sigma(q)| / (|q| |sigma(q)|)`` of
   measured fields, :func:`mean_subtraction_leak` -- what the paper protocol adds to ``C``.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sps
 
+from vctg_sim.observables.accumulate import RunningMean
+from vctg_sim.observables.grain_stress import (
+    StressField,
+    accumulator_frame,
+    box_lengths,
+    extract_stress_grains,
+)
+from vctg_sim.observables.realspace_map import RealSpaceCorrelation, coarse_grain
+from vctg_sim.packing.cell import Cell
 from vctg_theory.stable import divergence_operator
 from vctg_theory.voigt import check_dim, voigt_labels, voigt_size
 
-from vctg_sim.observables.accumulate import RunningMean
-from vctg_sim.packing.cell import Cell
-from vctg_sim.observables.realspace_map import RealSpaceCorrelation, coarse_grain
-from vctg_sim.observables.grain_stress import StressField, accumulator_frame, box_lengths, extract_stress_grains
-
 __all__ = [
-    "q_lattice", "fourier_sum", "fourier_sum_direct", "StressField", "StressCorrelation",
-    "coarse_grain", "RealSpaceCorrelation", "hammer", "divergence", "box_lengths",
-    "gauss_residual", "mean_subtraction_leak", "PROTOCOLS",
+    "q_lattice",
+    "fourier_sum",
+    "fourier_sum_direct",
+    "StressField",
+    "StressCorrelation",
+    "coarse_grain",
+    "RealSpaceCorrelation",
+    "hammer",
+    "divergence",
+    "box_lengths",
+    "gauss_residual",
+    "mean_subtraction_leak",
+    "PROTOCOLS",
 ]
 
 PROTOCOLS = ("force_balanced", "paper")
@@ -83,8 +98,10 @@ def q_lattice(q_max: float, box=1.0, dim: int = 2):
     L = box_lengths(box, dim)
     M = np.floor(q_max * L / _TWO_PI * (1 + 1e-12)).astype(int)
     if np.all(M == 0) or q_max < _TWO_PI / L.max() * (1 - 1e-12):
-        raise ValueError(f"q_max = {q_max} is below the smallest lattice wave number 2 pi / L = "
-                         f"{_TWO_PI / L.max():.6g}; no q vectors")
+        raise ValueError(
+            f"q_max = {q_max} is below the smallest lattice wave number 2 pi / L = "
+            f"{_TWO_PI / L.max():.6g}; no q vectors"
+        )
     axes = [np.arange(-m, m + 1) for m in M]
     nvec = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dim)
     q = nvec * (_TWO_PI / L)
@@ -106,7 +123,7 @@ def fourier_sum_direct(positions, weights, q, chunk: int = 2048) -> np.ndarray:
         raise ValueError(f"shapes positions {r.shape}, weights {w.shape}, q {q.shape} do not match")
     out = np.empty((q.shape[0], w.shape[1]), dtype=complex)
     for s in range(0, q.shape[0], chunk):
-        out[s:s + chunk] = np.exp(1j * (q[s:s + chunk] @ r.T)) @ w
+        out[s : s + chunk] = np.exp(1j * (q[s : s + chunk] @ r.T)) @ w
     return out
 
 
@@ -139,25 +156,25 @@ def fourier_sum(positions, weights, box, nvec, max_bytes: float = 64e6) -> np.nd
     M = np.abs(nvec).max(axis=0).astype(int)
     lo = -M.copy()
     if real:
-        lo[-1] = 0                     # last axis: n >= 0 only
+        lo[-1] = 0  # last axis: n >= 0 only
     sizes = M - lo + 1
-    theta = _TWO_PI * r / L            # [N, d]
+    theta = _TWO_PI * r / L  # [N, d]
     cube = np.zeros((m,) + tuple(sizes), dtype=complex)
     per_grain = 16.0 * m * int(np.prod(sizes[:-1])) * 2
     chunk = max(1, int(max_bytes // max(per_grain, 1)))
     for s in range(0, r.shape[0], chunk):
-        th = theta[s:s + chunk]
+        th = theta[s : s + chunk]
         E = [np.exp(1j * np.outer(th[:, k], np.arange(lo[k], M[k] + 1))) for k in range(dim)]
-        A = w[s:s + chunk].astype(complex)[:, :, None] * E[0][:, None, :]      # [c, m, X]
+        A = w[s : s + chunk].astype(complex)[:, :, None] * E[0][:, None, :]  # [c, m, X]
         if dim == 3:
-            A = A[:, :, :, None] * E[1][:, None, None, :]                       # [c, m, X, Y]
+            A = A[:, :, :, None] * E[1][:, None, None, :]  # [c, m, X, Y]
         A = A.reshape(A.shape[0], -1)
         cube += (A.T @ E[-1]).reshape(cube.shape)
     idx = nvec - lo
     if real:
         neg = nvec[:, -1] < 0
         idx = np.where(neg[:, None], -nvec - lo, idx)
-    out = cube[(slice(None),) + tuple(idx.T)].T                                  # [nq, m]
+    out = cube[(slice(None),) + tuple(idx.T)].T  # [nq, m]
     if real:
         out[neg] = np.conj(out[neg])
     return np.ascontiguousarray(out)
@@ -207,8 +224,10 @@ def gauss_residual(q, fields) -> np.ndarray:
     d = q.shape[1]
     n = voigt_size(d)
     if f.shape[-2:] != (q.shape[0], n):
-        raise ValueError(f"fields must have shape (..., {q.shape[0]}, {n}) for q of shape {q.shape}; "
-                         f"got {f.shape}")
+        raise ValueError(
+            f"fields must have shape (..., {q.shape[0]}, {n}) for q of shape {q.shape}; "
+            f"got {f.shape}"
+        )
     div = np.einsum("qja,...qa->...qj", divergence_operator(q), f)
     w = np.r_[np.ones(d), np.full(n - d, 2.0)]
     norm_f = np.sqrt(np.einsum("a,...a->...", w, np.abs(f) ** 2))
@@ -226,11 +245,16 @@ def mean_subtraction_leak(fields, density, mean_stress) -> np.ndarray:
     """
     F, rho, sb = np.asarray(fields), np.asarray(density), np.asarray(mean_stress, dtype=float)
     if F.ndim != 3 or rho.shape != F.shape[:2] or sb.shape != (F.shape[0], F.shape[2]):
-        raise ValueError(f"fields [P, nq, n], density [P, nq], mean_stress [P, n] expected; got "
-                         f"{F.shape}, {rho.shape}, {sb.shape}")
+        raise ValueError(
+            f"fields [P, nq, n], density [P, nq], mean_stress [P, n] expected; got "
+            f"{F.shape}, {rho.shape}, {sb.shape}"
+        )
     a = (rho[:, :, None] * sb[:, None, :])[..., :, None] * np.conj(F)[..., None, :]
-    return -(a + np.conj(np.swapaxes(a, -1, -2))
-             + (np.abs(rho) ** 2)[:, :, None, None] * (sb[:, :, None] * sb[:, None, :])[:, None])
+    return -(
+        a
+        + np.conj(np.swapaxes(a, -1, -2))
+        + (np.abs(rho) ** 2)[:, :, None, None] * (sb[:, :, None] * sb[:, None, :])[:, None]
+    )
 
 
 def _bin_matrix(idx, n_bins) -> sps.csr_matrix:
@@ -260,16 +284,24 @@ class StressCorrelation(RunningMean):
     :meth:`pressure_correlation`, :meth:`real_space`.
     """
 
-    def __init__(self, q_max: float, dim: int, box=1.0, protocol: str = "force_balanced",
-                 n_theta: int | None = None, n_phi: int | None = None,
-                 n_radial: int | None = None):
+    def __init__(
+        self,
+        q_max: float,
+        dim: int,
+        box=1.0,
+        protocol: str = "force_balanced",
+        n_theta: int | None = None,
+        n_phi: int | None = None,
+        n_radial: int | None = None,
+    ):
         self.dim = check_dim(dim)
         #: the general cell (None: the orthogonal box of side lengths ``L``)
         self.cell = box if isinstance(box, Cell) else None
         self.L = None if self.cell is not None else box_lengths(box, self.dim)
         self.q_max = float(q_max)
-        self._q, self._nvec = q_lattice(q_max, self.L if self.cell is None else self.cell,
-                                        self.dim)                    # validates q_max
+        self._q, self._nvec = q_lattice(
+            q_max, self.L if self.cell is None else self.cell, self.dim
+        )  # validates q_max
         if protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
         self.protocol = protocol
@@ -280,11 +312,11 @@ class StressCorrelation(RunningMean):
         self.n = voigt_size(self.dim)
         q, qn = self._q, np.linalg.norm(self._q, axis=1)
         if self.cell is None:
-            self._dV = float(np.prod(_TWO_PI / self.L))             # q-space cell volume
+            self._dV = float(np.prod(_TWO_PI / self.L))  # q-space cell volume
             spans = self.L
         else:
             self._dV = float(np.prod(np.full(self.dim, _TWO_PI))) / self.cell.volume
-            spans = self.cell.plane_spacing       # |reciprocal vector k| = 2 pi / w_k
+            spans = self.cell.plane_spacing  # |reciprocal vector k| = 2 pi / w_k
         for name, v in (("n_theta", n_theta), ("n_phi", n_phi), ("n_radial", n_radial)):
             if v is not None and (int(v) != v or v < 1):
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
@@ -294,19 +326,25 @@ class StressCorrelation(RunningMean):
             raise ValueError("n_phi is only used in 3D")
         self.n_theta = int(n_theta or (36 if self.dim == 2 else 18))
         self.n_phi = None if n_phi is None else int(n_phi)
-        q_lo = np.pi / spans.max()              # half the smallest lattice wave number
-        self.n_radial = int(n_radial or max(1, round((self.q_max - q_lo) / (_TWO_PI / spans.min()))))
+        q_lo = np.pi / spans.max()  # half the smallest lattice wave number
+        self.n_radial = int(
+            n_radial or max(1, round((self.q_max - q_lo) / (_TWO_PI / spans.min())))
+        )
         phi = np.arctan2(q[:, 1], q[:, 0])
         if self.dim == 2:
             self.theta_edges = np.linspace(-np.pi, np.pi, self.n_theta + 1)
-            it = np.clip(np.searchsorted(self.theta_edges, phi, side="left") - 1, 0, self.n_theta - 1)
+            it = np.clip(
+                np.searchsorted(self.theta_edges, phi, side="left") - 1, 0, self.n_theta - 1
+            )
             ang_idx, n_ang = it, self.n_theta
             self._dOmega = np.full(n_ang, _TWO_PI / self.n_theta)
         else:
             theta = np.arccos(np.clip(q[:, 2] / qn, -1, 1))
             self.theta_edges = np.linspace(0, np.pi, self.n_theta + 1)
             self.phi_edges = np.linspace(-np.pi, np.pi, self.n_phi + 1)
-            it = np.clip(np.searchsorted(self.theta_edges, theta, side="right") - 1, 0, self.n_theta - 1)
+            it = np.clip(
+                np.searchsorted(self.theta_edges, theta, side="right") - 1, 0, self.n_theta - 1
+            )
             ip = np.clip(np.searchsorted(self.phi_edges, phi, side="left") - 1, 0, self.n_phi - 1)
             ang_idx, n_ang = it * self.n_phi + ip, self.n_theta * self.n_phi
             dcos = -np.diff(np.cos(self.theta_edges))
@@ -341,18 +379,23 @@ class StressCorrelation(RunningMean):
         if reset:
             self.reset()
         F = self.field(packing)
-        Cp = F[:, :, None] * np.conj(F[:, None, :])                          # [nq, n, n]
+        Cp = F[:, :, None] * np.conj(F[:, None, :])  # [nq, n, n]
         flat = Cp.reshape(Cp.shape[0], -1)
-        dP = F[:, :self.dim].sum(axis=1) / self.dim
+        dP = F[:, : self.dim].sum(axis=1) / self.dim
         PP = np.abs(dP) ** 2
         extra = {}
         if self.subtract_mean:
-            extra["leak"] = mean_subtraction_leak(F[None], self.last_density[None],
-                                                  self.last_mean_stress[None])[0]
-        self._add(C=Cp, **extra,
-                      ang=(self._Bang @ flat).reshape(-1, self.n, self.n),
-                      rad=(self._Brad @ flat).reshape(-1, self.n, self.n),
-                      PP=PP, PPm=np.array(PP.mean()))
+            extra["leak"] = mean_subtraction_leak(
+                F[None], self.last_density[None], self.last_mean_stress[None]
+            )[0]
+        self._add(
+            C=Cp,
+            **extra,
+            ang=(self._Bang @ flat).reshape(-1, self.n, self.n),
+            rad=(self._Brad @ flat).reshape(-1, self.n, self.n),
+            PP=PP,
+            PPm=np.array(PP.mean()),
+        )
         self.last_field = F
         return self
 
@@ -443,7 +486,9 @@ class StressCorrelation(RunningMean):
         if n_grid is None:
             n_grid = int(2 ** np.ceil(np.log2(2 * M.max() + 1)))
         if int(n_grid) != n_grid or n_grid < 2 * M.max() + 1:
-            raise ValueError(f"n_grid must be an integer >= 2 M + 1 = {2 * M.max() + 1}, got {n_grid}")
+            raise ValueError(
+                f"n_grid must be an integer >= 2 M + 1 = {2 * M.max() + 1}, got {n_grid}"
+            )
         n_grid = int(n_grid)
         A = np.zeros((n_grid,) * self.dim + (self.n, self.n), dtype=complex)
         A[tuple((self._nvec % n_grid).T)] = self.C

@@ -4,11 +4,55 @@ minimisers (FIRE, CG, L-BFGS, Newton polish, batched FIRE) and the jammed :class
 Lengths in units of the box side (``L = 1`` for native packings), energies in units of the
 contact energy ``epsilon = 1``; positions ``[n, dim]``, radii ``[n]``.
 """
-from vctg_sim.packing.jammed import Packing, jam, jam_many, relax, check_jam_args, bidisperse_radii, remove_rattlers, grain_stress, grain_volume, is_rigid, jamming_note, ImplausibleInputWarning, PHI_J, DIAMETER_RATIO, MAX_OVERLAP
-from vctg_sim.packing.cell import Cell, as_cell, simple_shear_cell, aspect_cell
-from vctg_sim.packing.pair_potential import SoftSpheres
-from vctg_sim.packing.neighbors import NeighborList
-from vctg_sim.packing.minimize import minimize, MinimizeResult, force_residual, METHODS
-from vctg_sim.packing.fire_many import fire_many
 
-__all__ = ["Packing", "jam", "jam_many", "relax", "check_jam_args", "bidisperse_radii", "remove_rattlers", "grain_stress", "grain_volume", "is_rigid", "jamming_note", "ImplausibleInputWarning", "PHI_J", "DIAMETER_RATIO", "MAX_OVERLAP", "Cell", "as_cell", "simple_shear_cell", "aspect_cell", "SoftSpheres", "NeighborList", "minimize", "MinimizeResult", "force_residual", "METHODS", "fire_many"]
+from vctg_sim.packing.cell import Cell, as_cell, aspect_cell, simple_shear_cell
+from vctg_sim.packing.fire_many import fire_many
+from vctg_sim.packing.jammed import (
+    DIAMETER_RATIO,
+    MAX_OVERLAP,
+    PHI_J,
+    ImplausibleInputWarning,
+    Packing,
+    bidisperse_radii,
+    check_jam_args,
+    grain_stress,
+    grain_volume,
+    is_rigid,
+    jam,
+    jam_many,
+    jamming_note,
+    relax,
+    remove_rattlers,
+)
+from vctg_sim.packing.minimize import METHODS, MinimizeResult, force_residual, minimize
+from vctg_sim.packing.neighbors import NeighborList
+from vctg_sim.packing.pair_potential import SoftSpheres
+
+__all__ = [
+    "Packing",
+    "jam",
+    "jam_many",
+    "relax",
+    "check_jam_args",
+    "bidisperse_radii",
+    "remove_rattlers",
+    "grain_stress",
+    "grain_volume",
+    "is_rigid",
+    "jamming_note",
+    "ImplausibleInputWarning",
+    "PHI_J",
+    "DIAMETER_RATIO",
+    "MAX_OVERLAP",
+    "Cell",
+    "as_cell",
+    "simple_shear_cell",
+    "aspect_cell",
+    "SoftSpheres",
+    "NeighborList",
+    "minimize",
+    "MinimizeResult",
+    "force_residual",
+    "METHODS",
+    "fire_many",
+]

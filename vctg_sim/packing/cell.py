@@ -24,6 +24,7 @@ The unit cube is ``Cell(np.eye(d))``; the simulator's default path (a scalar ``b
 does not construct a Cell at all, and ``Cell(np.eye(d))`` reproduces it bit for bit
 (``h^-1 = I`` exactly, products with 0/1 are exact).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -51,7 +52,9 @@ class Cell:
             raise ValueError("cell h contains NaN or inf")
         det = float(np.linalg.det(h))
         if not det > 0:
-            raise ValueError(f"cell h must have det h > 0 (right-handed cell vectors), got {det:.6g}")
+            raise ValueError(
+                f"cell h must have det h > 0 (right-handed cell vectors), got {det:.6g}"
+            )
         h.setflags(write=False)
         self.h = h
         self.h_inv = np.linalg.inv(h)
@@ -62,7 +65,7 @@ class Cell:
     def __repr__(self) -> str:
         return f"Cell({self.h.tolist()!r})"
 
-    def same_as(self, other: "Cell") -> bool:
+    def same_as(self, other: Cell) -> bool:
         """True if ``other`` has the identical cell matrix."""
         return isinstance(other, Cell) and np.array_equal(self.h, other.h)
 
@@ -131,7 +134,7 @@ class Cell:
         x = x.copy()
         lo = lo.copy()
         two_sum_add(x, lo, -(k @ self.h.T))
-        k = np.floor(self.reduced(x + lo))     # rounding can leave s = -tiny or s = 1
+        k = np.floor(self.reduced(x + lo))  # rounding can leave s = -tiny or s = 1
         if k.any():
             two_sum_add(x, lo, -(k @ self.h.T))
         return x, lo
@@ -155,23 +158,26 @@ class Cell:
         qn = np.linalg.norm(q, axis=1)
         keep = (qn > 0) & (qn <= q_max * (1 + 1e-12))
         if not keep.any():
-            raise ValueError(f"q_max = {q_max} is below the smallest lattice wave number of "
-                             f"the cell; no q vectors")
+            raise ValueError(
+                f"q_max = {q_max} is below the smallest lattice wave number of "
+                f"the cell; no q vectors"
+            )
         return q[keep], nvec[keep]
 
     # -- transformations
-    def deformed(self, F) -> "Cell":
+    def deformed(self, F) -> Cell:
         """The cell ``F h`` after the affine deformation ``F [d, d]`` (lab frame)."""
         F = np.asarray(F, dtype=np.float64)
         if F.shape != (self.dim, self.dim):
             raise ValueError(f"F must have shape ({self.dim}, {self.dim}), got {F.shape}")
         return Cell(F @ self.h)
 
-    def rotated(self, R) -> "Cell":
+    def rotated(self, R) -> Cell:
         """The cell ``R h`` rigidly rotated by the proper rotation ``R [d, d]``."""
         R = np.asarray(R, dtype=np.float64)
-        if R.shape != (self.dim, self.dim) or not np.allclose(R @ R.T, np.eye(self.dim),
-                                                              atol=1e-12):
+        if R.shape != (self.dim, self.dim) or not np.allclose(
+            R @ R.T, np.eye(self.dim), atol=1e-12
+        ):
             raise ValueError(f"R must be a ({self.dim}, {self.dim}) rotation matrix")
         return self.deformed(R)
 
@@ -233,8 +239,12 @@ def aspect_cell(dim: int, aspect: float) -> Cell:
     ``h = diag(a, 1, ..) a^(-1/d)`` (an anisotropically compressed box)."""
     if dim not in (2, 3):
         raise ValueError(f"dim must be 2 or 3, got {dim!r}")
-    if isinstance(aspect, bool) or not isinstance(aspect, (int, float, np.integer, np.floating)) \
-            or not np.isfinite(aspect) or not aspect > 0:
+    if (
+        isinstance(aspect, bool)
+        or not isinstance(aspect, (int, float, np.integer, np.floating))
+        or not np.isfinite(aspect)
+        or not aspect > 0
+    ):
         raise ValueError(f"aspect must be a finite number > 0, got {aspect!r}")
     sides = np.ones(dim)
     sides[0] = float(aspect)
@@ -245,4 +255,3 @@ def fold_reduced(cell: Cell, x) -> np.ndarray:
     """Reduced coordinates of ``x [n, d]`` folded into ``[0, 1)`` exactly (as
     ``scipy.spatial.cKDTree(boxsize=1)`` requires) -> ``[n, d]``."""
     return wrap(cell.reduced(x), 1.0)
-

@@ -11,6 +11,7 @@ blocks ``K_c = k_c n n^T - (f_c / r_c)(I - n n^T)``.  Built from a packing by
 
 Units: ``H`` in ``eps/L^2``.  float64 throughout.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -30,6 +31,7 @@ class ContactNetwork:
     volume : cell volume ``L^d``. n : number of grains. grains : ``[n]`` indices of these
     grains in the packing they came from (``arange(n)`` if built directly).
     """
+
     i: np.ndarray
     j: np.ndarray
     dr: np.ndarray
@@ -51,7 +53,7 @@ class ContactNetwork:
     @property
     def stiffness(self) -> np.ndarray:
         """``k_c = eps / a^2`` ``[m]`` for contacts (overlap > 0), 0 for pairs apart."""
-        return np.where(self.r < self.a_ij, self.eps / self.a_ij ** 2, 0.0)
+        return np.where(self.r < self.a_ij, self.eps / self.a_ij**2, 0.0)
 
     @property
     def force(self) -> np.ndarray:
@@ -63,8 +65,9 @@ class ContactNetwork:
         fvec = (self.force / self.r)[:, None] * self.dr
         out = np.zeros((self.n, self.dim))
         for a in range(self.dim):
-            out[:, a] = (np.bincount(self.i, fvec[:, a], self.n)
-                         - np.bincount(self.j, fvec[:, a], self.n))
+            out[:, a] = np.bincount(self.i, fvec[:, a], self.n) - np.bincount(
+                self.j, fvec[:, a], self.n
+            )
         return out
 
     def force_residual(self) -> float:

@@ -16,12 +16,19 @@ order of the CSC product of :class:`~vctg_sim.packing.pair_potential.SoftSpheres
 Shapes: ``x0s`` a sequence of ``[n_p, dim]`` start positions (box units); every model a
 :class:`~vctg_sim.packing.pair_potential.SoftSpheres` of the same ``dim``.  No external force.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from vctg_sim.packing.minimize import (ConvergenceMonitor, MinimizeResult, PolishSchedule,
-                       check_minimizer_inputs, finish_minimization, step_positions)
+from vctg_sim.packing.minimize import (
+    ConvergenceMonitor,
+    MinimizeResult,
+    PolishSchedule,
+    check_minimizer_inputs,
+    finish_minimization,
+    step_positions,
+)
 from vctg_sim.packing.pair_potential import SoftSpheres, flat_separations, force_over_distance
 from vctg_sim.packing.vecops import SignedIncidence, dot, rownorm2
 
@@ -58,16 +65,21 @@ class BatchForces:
         moff = np.concatenate([[0], np.cumsum(m)])
         M = int(moff[-1])
         goff = self.offsets[:-1] * dim
-        self.I = np.concatenate([(ps.I + g).reshape(dim, -1) for ps, g in zip(sets, goff)],
-                                 axis=1).reshape(-1)
-        self.J = np.concatenate([(ps.J + g).reshape(dim, -1) for ps, g in zip(sets, goff)],
-                                 axis=1).reshape(-1)
+        self.I = np.concatenate(
+            [(ps.I + g).reshape(dim, -1) for ps, g in zip(sets, goff)], axis=1
+        ).reshape(-1)
+        self.J = np.concatenate(
+            [(ps.J + g).reshape(dim, -1) for ps, g in zip(sets, goff)], axis=1
+        ).reshape(-1)
         # boundary pairs: local flat position k m_p + c -> global k M + moff_p + c
-        bpos = [(ps.bpos // max(mp, 1)) * M + moff[p] + ps.bpos % max(mp, 1)
-                for p, (ps, mp) in enumerate(zip(sets, m))]
+        bpos = [
+            (ps.bpos // max(mp, 1)) * M + moff[p] + ps.bpos % max(mp, 1)
+            for p, (ps, mp) in enumerate(zip(sets, m))
+        ]
         self.bpos = np.concatenate(bpos).astype(np.int64)
-        self.bIJ = np.concatenate([ps.bI + g for ps, g in zip(sets, goff)]
-                                  + [ps.bJ + g for ps, g in zip(sets, goff)]).astype(np.int64)
+        self.bIJ = np.concatenate(
+            [ps.bI + g for ps, g in zip(sets, goff)] + [ps.bJ + g for ps, g in zip(sets, goff)]
+        ).astype(np.int64)
         self.bshift = np.concatenate([ps.bshift for ps in sets])
         self.eps_inv_a = np.concatenate([ps.eps_inv_a for ps in sets])
         self.eps_inv_a2 = np.concatenate([ps.eps_inv_a2 for ps in sets])
@@ -82,7 +94,7 @@ class BatchForces:
     def forces(self, X, LO=None) -> np.ndarray:
         dim = X.shape[1]
         o = self.offsets
-        sets = [m.pair_set(X[o[p]:o[p + 1]]) for p, m in enumerate(self.models)]
+        sets = [m.pair_set(X[o[p] : o[p + 1]]) for p, m in enumerate(self.models)]
         if any(a is not b for a, b in zip(sets, self._sets)):
             self._stack(sets, dim)
             self._sets = sets
@@ -100,8 +112,9 @@ class BatchForces:
 class _State:
     """One packing's FIRE state (the locals of :func:`vctg_sim.packing.minimize.fire`)."""
 
-    def __init__(self, k, model, ftol, stall_window, dt, dt_max_factor, dt_min_factor,
-                 alpha0, max_step):
+    def __init__(
+        self, k, model, ftol, stall_window, dt, dt_max_factor, dt_min_factor, alpha0, max_step
+    ):
         self.k, self.model = k, model
         a_min = float(model.radii.min())
         tau = 2.0 * a_min / np.sqrt(model.eps)
@@ -114,12 +127,24 @@ class _State:
         self.res = None
 
 
-def fire_many(models, x0s, ftol: float = 1e-12, max_iter: int = 200_000,
-              dt: float | None = None, dt_max_factor: float = 10.0, dt_min_factor: float = 0.02,
-              n_delay: int = 5, f_inc: float = 1.1, f_dec: float = 0.5, alpha0: float = 0.1,
-              f_alpha: float = 0.99, max_step: float | None = None,
-              stall_window: int = 20_000, compensate_below: float = 1e-8,
-              newton_below: float | None | str = "auto") -> list:
+def fire_many(
+    models,
+    x0s,
+    ftol: float = 1e-12,
+    max_iter: int = 200_000,
+    dt: float | None = None,
+    dt_max_factor: float = 10.0,
+    dt_min_factor: float = 0.02,
+    n_delay: int = 5,
+    f_inc: float = 1.1,
+    f_dec: float = 0.5,
+    alpha0: float = 0.1,
+    f_alpha: float = 0.99,
+    max_step: float | None = None,
+    stall_window: int = 20_000,
+    compensate_below: float = 1e-8,
+    newton_below: float | None | str = "auto",
+) -> list:
     """:func:`vctg_sim.packing.minimize.fire` for every ``(models[p], x0s[p])`` in one loop.
 
     Same parameters and defaults as :func:`~vctg_sim.packing.minimize.fire` (no ``f_ext``, no
@@ -129,12 +154,16 @@ def fire_many(models, x0s, ftol: float = 1e-12, max_iter: int = 200_000,
     models = list(models)
     xs = [check_minimizer_inputs(x0, None)[0] for x0 in x0s]
     if len(xs) != len(models):
-        raise ValueError(f"x0s must hold one [n, dim] array per model ({len(models)}), got {len(xs)}")
+        raise ValueError(
+            f"x0s must hold one [n, dim] array per model ({len(models)}), got {len(xs)}"
+        )
     for p, (m, x) in enumerate(zip(models, xs)):
         if x.shape[0] != m.n or x.shape[1] != xs[0].shape[1]:
             raise ValueError(f"x0s[{p}] must have shape [{m.n}, {xs[0].shape[1]}], got {x.shape}")
-    states = [_State(k, m, ftol, stall_window, dt, dt_max_factor, dt_min_factor, alpha0, max_step)
-              for k, m in enumerate(models)]
+    states = [
+        _State(k, m, ftol, stall_window, dt, dt_max_factor, dt_min_factor, alpha0, max_step)
+        for k, m in enumerate(models)
+    ]
     for s in states:
         s.polish = PolishSchedule(s.model, newton_below, ftol, None, xs[0].shape[1])
     results = [None] * len(models)
@@ -146,7 +175,7 @@ def fire_many(models, x0s, ftol: float = 1e-12, max_iter: int = 200_000,
     it = 0
     live = _check(states, bf, X, LO, F, it, ftol, results, first=True)
     while live:
-        if len(live) < len(states):          # somebody stopped: restack the others
+        if len(live) < len(states):  # somebody stopped: restack the others
             keep = [p for p, s in enumerate(states) if s.k in live]
             o = bf.offsets
             rows = np.concatenate([np.arange(o[p], o[p + 1]) for p in keep])
@@ -199,7 +228,9 @@ def fire_many(models, x0s, ftol: float = 1e-12, max_iter: int = 200_000,
         cap = np.array([s.max_step for s in states])
         over = smax > cap
         if over.any():
-            step *= np.repeat(np.where(over, cap / np.where(over, smax, 1.0), 1.0), bf.sizes)[:, None]
+            step *= np.repeat(np.where(over, cap / np.where(over, smax, 1.0), 1.0), bf.sizes)[
+                :, None
+            ]
         if not any(s.compensated for s in states):
             X += step
         else:
@@ -243,6 +274,6 @@ def _check(states, bf, X, LO, F, it, ftol, results, first=False):
 
 def _finish(s, bf, X, LO, p, reason, it) -> MinimizeResult:
     o = bf.offsets
-    x = X[o[p]:o[p + 1]].copy()
-    lo = LO[o[p]:o[p + 1]].copy() if s.compensated else None
+    x = X[o[p] : o[p + 1]].copy()
+    lo = LO[o[p] : o[p + 1]].copy() if s.compensated else None
     return s.polish.annotate(finish_minimization(s.model, x, lo, None, reason, it, s.mon))

@@ -13,6 +13,7 @@ force on ``g`` and ``r_gc`` the vector from ``g``'s centre to the contact point
 (compressive positive); pressure ``P = sum_g tr sigma_g / (d L^d)``. Units: ``L = 1``,
 ``eps = 1``.
 """
+
 from __future__ import annotations
 
 import json
@@ -28,13 +29,27 @@ import numpy as np
 from vctg_sim.packing.cell import Cell, as_cell
 from vctg_sim.packing.fire_many import fire_many
 from vctg_sim.packing.minimize import METHODS, force_residual, minimize
-from vctg_sim.storage.npzfile import write_npz
 from vctg_sim.packing.pair_potential import SoftSpheres
 from vctg_sim.packing.space import wrap_compensated
+from vctg_sim.storage.npzfile import write_npz
 
-__all__ = ["Packing", "jam", "jam_many", "relax", "bidisperse_radii", "grain_volume",
-           "remove_rattlers", "grain_stress", "is_rigid", "check_jam_args", "PHI_J",
-           "MAX_OVERLAP", "mean_overlap_estimate", "ImplausibleInputWarning", "jamming_note"]
+__all__ = [
+    "Packing",
+    "jam",
+    "jam_many",
+    "relax",
+    "bidisperse_radii",
+    "grain_volume",
+    "remove_rattlers",
+    "grain_stress",
+    "is_rigid",
+    "check_jam_args",
+    "PHI_J",
+    "MAX_OVERLAP",
+    "mean_overlap_estimate",
+    "ImplausibleInputWarning",
+    "jamming_note",
+]
 
 DIAMETER_RATIO = 1.4
 FORMAT = "vctg.Packing"
@@ -62,17 +77,19 @@ def mean_overlap_estimate(dim: int, phi: float) -> float:
 
 def jamming_note(dim: int, phi: float) -> str:
     """``phi`` against the jamming threshold, for messages about unjammed packings."""
-    return (f"phi = {phi:.4g} is {'below' if phi < PHI_J[dim] else 'above'} the jamming threshold "
-            f"phi_J ~ {PHI_J[dim]} ({dim}D bidisperse) by {abs(phi - PHI_J[dim]):.3g}")
+    return (
+        f"phi = {phi:.4g} is {'below' if phi < PHI_J[dim] else 'above'} the jamming threshold "
+        f"phi_J ~ {PHI_J[dim]} ({dim}D bidisperse) by {abs(phi - PHI_J[dim]):.3g}"
+    )
 
 
 def grain_volume(radii, dim: int) -> np.ndarray:
     """Area (2D) or volume (3D) of grains of the given radii ``[n]``."""
     radii = np.asarray(radii, dtype=np.float64)
     if dim == 2:
-        return np.pi * radii ** 2
+        return np.pi * radii**2
     if dim == 3:
-        return (4.0 / 3.0) * np.pi * radii ** 3
+        return (4.0 / 3.0) * np.pi * radii**3
     raise ValueError(f"dim must be 2 or 3, got {dim!r}")
 
 
@@ -82,7 +99,7 @@ def bidisperse_radii(dim: int, n: int, phi: float, box: float = 1.0) -> np.ndarr
     n_s = n // 2
     n_l = n - n_s
     unit = grain_volume(np.array([1.0]), dim)[0]
-    a_s = (phi * box ** dim / (unit * (n_s + n_l * DIAMETER_RATIO ** dim))) ** (1.0 / dim)
+    a_s = (phi * box**dim / (unit * (n_s + n_l * DIAMETER_RATIO**dim))) ** (1.0 / dim)
     radii = np.full(n, a_s)
     radii[n_s:] *= DIAMETER_RATIO
     return radii
@@ -116,16 +133,16 @@ def grain_stress(n: int, contacts, f, dr, a_ij, radii) -> np.ndarray:
     if contacts.shape[0] == 0:
         return out
     i, j = contacts[:, 0], contacts[:, 1]
-    outer = dr[:, :, None] * f[:, None, :]                      # [m, dim, dim]
+    outer = dr[:, :, None] * f[:, None, :]  # [m, dim, dim]
     wi = (radii[i] / a_ij)[:, None, None]
     wj = (radii[j] / a_ij)[:, None, None]
     flat = out.reshape(n, dim * dim)
     for k in range(dim * dim):
         a, b = divmod(k, dim)
-        flat[:, k] = (np.bincount(i, (wi[:, 0, 0] * outer[:, a, b]), n)
-                      + np.bincount(j, (wj[:, 0, 0] * outer[:, a, b]), n))
+        flat[:, k] = np.bincount(i, (wi[:, 0, 0] * outer[:, a, b]), n) + np.bincount(
+            j, (wj[:, 0, 0] * outer[:, a, b]), n
+        )
     return flat.reshape(n, dim, dim)
-
 
 
 def _numpy_scalar(o):
@@ -169,6 +186,7 @@ class Packing:
     cube of the same volume (``det h = box^d``: phi and pressure use it) and code that
     needs the geometry uses :attr:`space`.  None (the default): the cube of side ``box``.
     """
+
     positions: np.ndarray
     radii: np.ndarray
     box: float
@@ -195,7 +213,7 @@ class Packing:
     external_force: np.ndarray | None = None
     positions_lo: np.ndarray | None = None
     cell: np.ndarray | None = None
-    newton: str = "not tried"      # the minimiser's Newton polish (vctg_sim.packing.newton)
+    newton: str = "not tried"  # the minimiser's Newton polish (vctg_sim.packing.newton)
 
     @property
     def n(self) -> int:
@@ -231,20 +249,27 @@ class Packing:
         ``os.replace`` in the same directory).  Byte-reproducible: no wall time, fixed zip
         timestamps (:func:`vctg_sim.storage.npzfile.write_npz`)."""
         path = os.fspath(path)
-        meta = {f.name: getattr(self, f.name) for f in fields(self)
-                if f.name not in self._ARRAYS + self._OPTIONAL + self._NOT_SAVED}
-        meta.update(format=FORMAT, version=FORMAT_VERSION,
-                    optional=[k for k in self._OPTIONAL if getattr(self, k) is not None])
+        meta = {
+            f.name: getattr(self, f.name)
+            for f in fields(self)
+            if f.name not in self._ARRAYS + self._OPTIONAL + self._NOT_SAVED
+        }
+        meta.update(
+            format=FORMAT,
+            version=FORMAT_VERSION,
+            optional=[k for k in self._OPTIONAL if getattr(self, k) is not None],
+        )
         arrays = {k: getattr(self, k) for k in self._ARRAYS}
         for k in meta["optional"]:
             arrays[k] = getattr(self, k)
         # NaN/inf (e.g. a nonfinite residual) stay NaN/inf: JSON's extension round-trips
-        arrays["meta"] = np.frombuffer(json.dumps(meta, default=_numpy_scalar).encode(),
-                                       dtype=np.uint8)
+        arrays["meta"] = np.frombuffer(
+            json.dumps(meta, default=_numpy_scalar).encode(), dtype=np.uint8
+        )
         write_npz(path, arrays)
 
     @classmethod
-    def load(cls, path) -> "Packing":
+    def load(cls, path) -> Packing:
         """Read a file written by :meth:`save`; ValueError naming the file otherwise."""
         path = os.fspath(path)
         try:
@@ -262,11 +287,21 @@ class Packing:
                     raise ValueError("inconsistent array shapes")
         except FileNotFoundError:
             raise
-        except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile,
-                json.JSONDecodeError, UnicodeDecodeError) as e:
+        except (
+            ValueError,
+            KeyError,
+            OSError,
+            EOFError,
+            zipfile.BadZipFile,
+            json.JSONDecodeError,
+            UnicodeDecodeError,
+        ) as e:
             raise ValueError(f"{path!r} is not a readable vctg Packing file ({e})") from e
-        kw = {f.name: meta[f.name] for f in fields(cls)
-              if f.name not in cls._ARRAYS + cls._OPTIONAL + cls._NOT_SAVED and f.name in meta}
+        kw = {
+            f.name: meta[f.name]
+            for f in fields(cls)
+            if f.name not in cls._ARRAYS + cls._OPTIONAL + cls._NOT_SAVED and f.name in meta
+        }
         return cls(**arrays, **kw)
 
 
@@ -288,8 +323,9 @@ def _wrap_into(space, x, lo):
     return wrap_compensated(x, lo, space)
 
 
-def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, ftol,
-                   seed, method, wall_time) -> Packing:
+def _build_packing(
+    model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, ftol, seed, method, wall_time
+) -> Packing:
     """``box``: the cube side (float) or a :class:`~vctg_sim.packing.cell.Cell`."""
     n = radii.size
     cell = box if isinstance(box, Cell) else None
@@ -300,8 +336,7 @@ def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, f
     for _ in range(3):
         if not res.converged or force_residual(model, xw, f_ext, lo) <= ftol:
             break
-        res = minimize(model, xw, method=method, f_ext=f_ext, ftol=ftol, max_iter=2000,
-                       x0_lo=lo)
+        res = minimize(model, xw, method=method, f_ext=f_ext, ftol=ftol, max_iter=2000, x0_lo=lo)
         n_iter += int(res.n_iter)
         xw, lo = _wrap_into(box, res.x, res.x_lo)
     res.n_iter = n_iter
@@ -313,7 +348,7 @@ def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, f
     sig = grain_stress(n, c, f, dr, a, radii)
     nr = int((~rattler).sum())
     z = 2.0 * c.shape[0] / nr if nr else 0.0
-    volume = box ** dim if cell is None else cell.volume
+    volume = box**dim if cell is None else cell.volume
     if cell is not None:
         box = cell.side
     pressure = float(np.trace(sig, axis1=1, axis2=2).sum()) / (dim * volume)
@@ -327,16 +362,35 @@ def _build_packing(model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, f
     # 24 contacts short of rigidity at N=512), so energy alone does not mean jammed
     rigid = is_rigid(c.shape[0], nr, dim)
     jammed = bool(converged and energy / n > UNJAMMED_ENERGY_PER_GRAIN and nr > 0 and rigid)
-    return Packing(positions=xw, positions_lo=lo, radii=radii.copy(), box=float(box), dim=int(dim),
-                   rattler=rattler, contacts=c, contact_forces=f, grain_stress=sig,
-                   z=float(z), pressure=pressure, phi=phi, phi_nominal=float(phi_nominal),
-                   A_G=float(A_G), energy=float(energy), converged=converged,
-                   reason=reason, force_residual=float(resid), ftol=float(ftol),
-                   jammed=jammed, seed=seed, n_iter=int(res.n_iter), method=method,
-                   wall_time=float(wall_time),
-                   external_force=None if f_ext is None else np.array(f_ext, dtype=float),
-                   cell=None if cell is None else np.array(cell.h),
-                   newton=getattr(res, "newton", "not tried"))
+    return Packing(
+        positions=xw,
+        positions_lo=lo,
+        radii=radii.copy(),
+        box=float(box),
+        dim=int(dim),
+        rattler=rattler,
+        contacts=c,
+        contact_forces=f,
+        grain_stress=sig,
+        z=float(z),
+        pressure=pressure,
+        phi=phi,
+        phi_nominal=float(phi_nominal),
+        A_G=float(A_G),
+        energy=float(energy),
+        converged=converged,
+        reason=reason,
+        force_residual=float(resid),
+        ftol=float(ftol),
+        jammed=jammed,
+        seed=seed,
+        n_iter=int(res.n_iter),
+        method=method,
+        wall_time=float(wall_time),
+        external_force=None if f_ext is None else np.array(f_ext, dtype=float),
+        cell=None if cell is None else np.array(cell.h),
+        newton=getattr(res, "newton", "not tried"),
+    )
 
 
 def _is_int(v) -> bool:
@@ -344,11 +398,24 @@ def _is_int(v) -> bool:
 
 
 def _is_real(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(
+        v, (bool, np.bool_)
+    )
 
 
-def check_jam_args(dim, n, phi=None, A_G=None, *, seed=0, ftol=1e-12, method="fire",
-                   max_iter=None, skin=None, cell=None) -> dict:
+def check_jam_args(
+    dim,
+    n,
+    phi=None,
+    A_G=None,
+    *,
+    seed=0,
+    ftol=1e-12,
+    method="fire",
+    max_iter=None,
+    skin=None,
+    cell=None,
+) -> dict:
     """Validate the arguments of :func:`jam` (same meaning and defaults) without jamming.
 
     Returns them normalised: ``dim``, ``n`` int; ``phi`` and ``A_G`` float, both filled in
@@ -372,7 +439,7 @@ def check_jam_args(dim, n, phi=None, A_G=None, *, seed=0, ftol=1e-12, method="fi
     if phi is None:
         if not (_is_real(A_G) and math.isfinite(A_G) and A_G > 0):
             raise ValueError(f"A_G must be a finite number > 0, got {A_G!r}")
-        phi = n * float(A_G) / box ** dim
+        phi = n * float(A_G) / box**dim
     if not (_is_real(phi) and math.isfinite(phi)):
         raise ValueError(f"phi must be a finite number, got {phi!r}")
     if not 0.0 < phi <= 1.5:
@@ -380,9 +447,11 @@ def check_jam_args(dim, n, phi=None, A_G=None, *, seed=0, ftol=1e-12, method="fi
     phi = float(phi)
     d_max = 2.0 * bidisperse_radii(dim, n, phi, box).max()
     if d_max >= (0.5 * box if cell is None else cell.max_cutoff):
-        raise ValueError(f"n = {n} is too few grains for phi = {phi:.4g} in {dim}D: the large "
-                         f"grain diameter {d_max:.3g} L reaches half the box (minimum image "
-                         "ill-defined); use more grains or a lower phi")
+        raise ValueError(
+            f"n = {n} is too few grains for phi = {phi:.4g} in {dim}D: the large "
+            f"grain diameter {d_max:.3g} L reaches half the box (minimum image "
+            "ill-defined); use more grains or a lower phi"
+        )
     if not (_is_int(seed) and seed >= 0):
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     if not (_is_real(ftol) and math.isfinite(ftol) and ftol > 0):
@@ -395,18 +464,40 @@ def check_jam_args(dim, n, phi=None, A_G=None, *, seed=0, ftol=1e-12, method="fi
         raise ValueError(f"skin must be None or a finite number > 0, got {skin!r}")
     overlap = mean_overlap_estimate(dim, phi)
     if overlap > MAX_OVERLAP:
-        warnings.warn(f"phi = {phi:.4g} is far above jamming (phi_J ~ {PHI_J[dim]} in {dim}D): "
-                      f"grains overlap by ~{100 * overlap:.0f} % of their contact distance "
-                      f"(> {100 * MAX_OVERLAP:.0f} %), outside the near-jamming regime",
-                      ImplausibleInputWarning, stacklevel=3)
-    return dict(dim=dim, n=n, phi=phi, A_G=phi * box ** dim / n, seed=seed,
-                ftol=float(ftol), method=method, max_iter=max_iter, skin=skin, cell=cell)
+        warnings.warn(
+            f"phi = {phi:.4g} is far above jamming (phi_J ~ {PHI_J[dim]} in {dim}D): "
+            f"grains overlap by ~{100 * overlap:.0f} % of their contact distance "
+            f"(> {100 * MAX_OVERLAP:.0f} %), outside the near-jamming regime",
+            ImplausibleInputWarning,
+            stacklevel=3,
+        )
+    return dict(
+        dim=dim,
+        n=n,
+        phi=phi,
+        A_G=phi * box**dim / n,
+        seed=seed,
+        ftol=float(ftol),
+        method=method,
+        max_iter=max_iter,
+        skin=skin,
+        cell=cell,
+    )
 
 
-def jam(dim: int, n: int, phi: float | None = None, A_G: float | None = None,
-        seed: int = 0, ftol: float = 1e-12, method: str = "fire",
-        max_iter: int | None = None, skin: float | None = None,
-        initial_positions=None, cell=None) -> Packing:
+def jam(
+    dim: int,
+    n: int,
+    phi: float | None = None,
+    A_G: float | None = None,
+    seed: int = 0,
+    ftol: float = 1e-12,
+    method: str = "fire",
+    max_iter: int | None = None,
+    skin: float | None = None,
+    initial_positions=None,
+    cell=None,
+) -> Packing:
     """Generate one packing.
 
     Parameters
@@ -430,13 +521,35 @@ def jam(dim: int, n: int, phi: float | None = None, A_G: float | None = None,
     :func:`check_jam_args`.
     """
     t0 = time.perf_counter()
-    a = check_jam_args(dim, n, phi, A_G, seed=seed, ftol=ftol, method=method,
-                       max_iter=max_iter, skin=skin, cell=cell)
+    a = check_jam_args(
+        dim,
+        n,
+        phi,
+        A_G,
+        seed=seed,
+        ftol=ftol,
+        method=method,
+        max_iter=max_iter,
+        skin=skin,
+        cell=cell,
+    )
     space, radii, x0, model = _jam_start(a, seed, initial_positions)
     res = minimize(model, x0, method=method, ftol=a["ftol"], max_iter=max_iter)
-    return _build_packing(model, res.x, radii, space, a["dim"], res, None, phi_nominal=a["phi"],
-                          A_G=a["A_G"], ftol=a["ftol"], seed=seed, method=method,
-                          wall_time=time.perf_counter() - t0)
+    return _build_packing(
+        model,
+        res.x,
+        radii,
+        space,
+        a["dim"],
+        res,
+        None,
+        phi_nominal=a["phi"],
+        A_G=a["A_G"],
+        ftol=a["ftol"],
+        seed=seed,
+        method=method,
+        wall_time=time.perf_counter() - t0,
+    )
 
 
 def _jam_start(a, seed, initial_positions=None):
@@ -448,8 +561,7 @@ def _jam_start(a, seed, initial_positions=None):
     radii = bidisperse_radii(dim, n, phi, box)
     if initial_positions is None:
         rng = np.random.default_rng(seed)
-        x0 = (rng.random((n, dim)) * box if a["cell"] is None
-              else space.lab(rng.random((n, dim))))
+        x0 = rng.random((n, dim)) * box if a["cell"] is None else space.lab(rng.random((n, dim)))
     else:
         x0 = _validate_positions(initial_positions, n, dim, "initial_positions")
     try:
@@ -459,9 +571,17 @@ def _jam_start(a, seed, initial_positions=None):
     return space, radii, x0, model
 
 
-def jam_many(dim: int, n: int, phi: float | None = None, A_G: float | None = None,
-             seeds=(0,), ftol: float = 1e-12, max_iter: int | None = None,
-             skin: float | None = None, cell=None) -> list:
+def jam_many(
+    dim: int,
+    n: int,
+    phi: float | None = None,
+    A_G: float | None = None,
+    seeds=(0,),
+    ftol: float = 1e-12,
+    max_iter: int | None = None,
+    skin: float | None = None,
+    cell=None,
+) -> list:
     """:func:`jam` (FIRE) for every seed in ``seeds``, minimised together in one vectorised
     loop (:func:`vctg_sim.packing.fire_many.fire_many`): the packings are those of
     ``[jam(dim, n, phi, A_G, seed=s, ...) for s in seeds]`` bit for bit, for less per-call
@@ -475,24 +595,60 @@ def jam_many(dim: int, n: int, phi: float | None = None, A_G: float | None = Non
     seeds = list(seeds)
     if not seeds:
         raise ValueError("seeds must be a non-empty sequence of non-negative integers")
-    args = [check_jam_args(dim, n, phi, A_G, seed=s, ftol=ftol, method="fire",
-                           max_iter=max_iter, skin=skin, cell=cell) for s in seeds]
+    args = [
+        check_jam_args(
+            dim,
+            n,
+            phi,
+            A_G,
+            seed=s,
+            ftol=ftol,
+            method="fire",
+            max_iter=max_iter,
+            skin=skin,
+            cell=cell,
+        )
+        for s in seeds
+    ]
     starts = [_jam_start(a, s) for a, s in zip(args, seeds)]
-    results = fire_many([st[3] for st in starts], [st[2] for st in starts], ftol=args[0]["ftol"],
-                        max_iter=200_000 if max_iter is None else max_iter)
+    results = fire_many(
+        [st[3] for st in starts],
+        [st[2] for st in starts],
+        ftol=args[0]["ftol"],
+        max_iter=200_000 if max_iter is None else max_iter,
+    )
     wall = (time.perf_counter() - t0) / len(seeds)
     out = []
     for a, s, (space, radii, _, model), res in zip(args, seeds, starts, results):
         t1 = time.perf_counter()
-        out.append(_build_packing(model, res.x, radii, space, a["dim"], res, None,
-                                  phi_nominal=a["phi"], A_G=a["A_G"], ftol=a["ftol"], seed=s,
-                                  method="fire", wall_time=wall + time.perf_counter() - t1))
+        out.append(
+            _build_packing(
+                model,
+                res.x,
+                radii,
+                space,
+                a["dim"],
+                res,
+                None,
+                phi_nominal=a["phi"],
+                A_G=a["A_G"],
+                ftol=a["ftol"],
+                seed=s,
+                method="fire",
+                wall_time=wall + time.perf_counter() - t1,
+            )
+        )
     return out
 
 
-def relax(packing: Packing, external_force=None, method: str = "cg",
-          ftol: float | None = None, max_iter: int | None = None,
-          skin: float | None = None) -> Packing:
+def relax(
+    packing: Packing,
+    external_force=None,
+    method: str = "cg",
+    ftol: float | None = None,
+    max_iter: int | None = None,
+    skin: float | None = None,
+) -> Packing:
     """Re-minimise ``packing`` from its positions, optionally under a constant external
     force ``[n, dim]`` (the minimised function is ``U - sum_g f_ext_g . x_g``).
 
@@ -519,9 +675,19 @@ def relax(packing: Packing, external_force=None, method: str = "cg",
     lo = packing.positions_lo
     if lo is not None:
         lo = _validate_positions(lo, packing.n, packing.dim, "packing.positions_lo")
-    res = minimize(model, x0, method=method, f_ext=f_ext, ftol=ftol, max_iter=max_iter,
-                   x0_lo=lo)
-    return _build_packing(model, res.x, radii, space, packing.dim, res, f_ext,
-                          phi_nominal=packing.phi_nominal, A_G=packing.A_G, ftol=ftol,
-                          seed=packing.seed, method=method,
-                          wall_time=time.perf_counter() - t0)
+    res = minimize(model, x0, method=method, f_ext=f_ext, ftol=ftol, max_iter=max_iter, x0_lo=lo)
+    return _build_packing(
+        model,
+        res.x,
+        radii,
+        space,
+        packing.dim,
+        res,
+        f_ext,
+        phi_nominal=packing.phi_nominal,
+        A_G=packing.A_G,
+        ftol=ftol,
+        seed=packing.seed,
+        method=method,
+        wall_time=time.perf_counter() - t0,
+    )

@@ -41,6 +41,7 @@ mass; the time step is given in units of the contact time ``tau = d_small sqrt(m
 known to converge with ``dtmax = 0.4 tau`` and to fail at ``1.0 tau``; here 0.5 tau was
 fastest, 0.6 tau already fails in 3D and 0.8 tau is ~10x slower in 2D).
 """
+
 from __future__ import annotations
 
 import math
@@ -52,9 +53,20 @@ from scipy.optimize import minimize as sp_minimize
 from vctg_sim.packing.newton import NEWTON_BELOW, newton_polish
 from vctg_sim.packing.vecops import dot, rownorm2, two_sum_add
 
-__all__ = ["MinimizeResult", "fire", "conjugate_gradient", "lbfgs", "force_residual",
-           "minimize", "METHODS", "ConvergenceMonitor", "finish_minimization", "step_positions",
-           "check_minimizer_inputs", "PolishSchedule"]
+__all__ = [
+    "MinimizeResult",
+    "fire",
+    "conjugate_gradient",
+    "lbfgs",
+    "force_residual",
+    "minimize",
+    "METHODS",
+    "ConvergenceMonitor",
+    "finish_minimization",
+    "step_positions",
+    "check_minimizer_inputs",
+    "PolishSchedule",
+]
 
 #: the minimisers :func:`minimize` dispatches to
 METHODS = ("fire", "cg", "lbfgs")
@@ -63,17 +75,18 @@ METHODS = ("fire", "cg", "lbfgs")
 @dataclass
 class MinimizeResult:
     """Outcome of a minimisation. ``x`` ``[n, dim]`` final (unwrapped) positions."""
+
     x: np.ndarray
     converged: bool
     reason: str
     n_iter: int
     n_force_evals: int
-    residual: float              # max |net force| / mean contact force (see module doc)
-    energy: float                # U(x) - sum f_ext . x  (the minimised function)
-    history: list = field(default_factory=list)   # (iter, residual) samples
-    x_lo: np.ndarray | None = None   # low-order part of compensated positions x + x_lo
-    newton: str = "not tried"        # the Newton polish's outcome (vctg_sim.packing.newton)
-    newton_steps: int = 0            # its linear solves
+    residual: float  # max |net force| / mean contact force (see module doc)
+    energy: float  # U(x) - sum f_ext . x  (the minimised function)
+    history: list = field(default_factory=list)  # (iter, residual) samples
+    x_lo: np.ndarray | None = None  # low-order part of compensated positions x + x_lo
+    newton: str = "not tried"  # the Newton polish's outcome (vctg_sim.packing.newton)
+    newton_steps: int = 0  # its linear solves
 
 
 def _force_scale(model, x, lo=None):
@@ -132,8 +145,12 @@ class ConvergenceMonitor:
         ``max_g |F_g| >= |F| / sqrt(n)`` with ``fnorm = |F|`` (the whole array's norm, which
         FIRE has anyway), so the per-grain norms are only needed near the threshold and
         every ``CHECK_EVERY``-th iteration (stall and history bookkeeping)."""
-        if (it % CHECK_EVERY and self.scale is not None and math.isfinite(fnorm)
-                and fnorm * (1.0 - 1e-12) > threshold * self.scale * math.sqrt(F.shape[0])):
+        if (
+            it % CHECK_EVERY
+            and self.scale is not None
+            and math.isfinite(fnorm)
+            and fnorm * (1.0 - 1e-12) > threshold * self.scale * math.sqrt(F.shape[0])
+        ):
             return None
         return self.residual(it, x, F, lo)
 
@@ -142,7 +159,7 @@ class ConvergenceMonitor:
         if self.scale is None or it % self.check_every == 0:
             self.scale, _ = _force_scale(self.model, x, lo)
         res = fmax / self.scale
-        if res <= self.ftol:          # confirm with a fresh force scale
+        if res <= self.ftol:  # confirm with a fresh force scale
             self.scale, _ = _force_scale(self.model, x, lo)
             res = fmax / self.scale
         return res
@@ -159,20 +176,34 @@ class ConvergenceMonitor:
             self.best, self.best_iter = res, it
         else:
             # near the float64 floor (within 1e3 ftol) give up sooner
-            window = (self.stall_window if self.best > 1e3 * self.ftol
-                      else min(self.stall_window, 2000))
+            window = (
+                self.stall_window if self.best > 1e3 * self.ftol else min(self.stall_window, 2000)
+            )
             if it - self.best_iter > window:
                 return "stalled"
         return None
 
 
-def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
-         dt: float | None = None, dt_max_factor: float = 10.0, dt_min_factor: float = 0.02,
-         n_delay: int = 5, f_inc: float = 1.1, f_dec: float = 0.5, alpha0: float = 0.1,
-         f_alpha: float = 0.99, max_step: float | None = None,
-         stall_window: int = 20_000, x0_lo=None,
-         compensate_below: float = 1e-8,
-         newton_below: float | None | str = "auto") -> MinimizeResult:
+def fire(
+    model,
+    x0,
+    f_ext=None,
+    ftol: float = 1e-12,
+    max_iter: int = 200_000,
+    dt: float | None = None,
+    dt_max_factor: float = 10.0,
+    dt_min_factor: float = 0.02,
+    n_delay: int = 5,
+    f_inc: float = 1.1,
+    f_dec: float = 0.5,
+    alpha0: float = 0.1,
+    f_alpha: float = 0.99,
+    max_step: float | None = None,
+    stall_window: int = 20_000,
+    x0_lo=None,
+    compensate_below: float = 1e-8,
+    newton_below: float | None | str = "auto",
+) -> MinimizeResult:
     """FIRE 2.0 minimisation (see module docstring).
 
     Parameters
@@ -211,8 +242,8 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
     mon = ConvergenceMonitor(model, ftol, stall_window, check_every=50)
 
     v = np.zeros_like(x)
-    tmp, step = np.empty_like(x), np.empty_like(x)     # reused: no temporaries per iteration
-    work = tuple(np.empty_like(x) for _ in range(3))   # for compensated steps
+    tmp, step = np.empty_like(x), np.empty_like(x)  # reused: no temporaries per iteration
+    work = tuple(np.empty_like(x) for _ in range(3))  # for compensated steps
     F = model.forces(x, lo)
     if f_ext is not None:
         F += f_ext
@@ -241,7 +272,7 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         else:
             n_pos = 0
             n_neg += 1
-            if it > n_delay:          # initial delay: no dt/alpha changes at the start
+            if it > n_delay:  # initial delay: no dt/alpha changes at the start
                 if dtc * f_dec >= dt_min:
                     dtc *= f_dec
                 alpha = alpha0
@@ -263,16 +294,21 @@ def fire(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 200_000,
         if lo is None and res is not None and res < compensate_below:
             lo = np.zeros_like(x)
         if hint is not None and not stepped_back:
-            hint(root_dim * float(smax))       # every grain moved <= sqrt(dim) max|step_k|
+            hint(root_dim * float(smax))  # every grain moved <= sqrt(dim) max|step_k|
         F = model.forces(x, lo)
         if f_ext is not None:
             F += f_ext
         fn = math.sqrt(dot(F, F))
         # None: certainly above ftol, above compensate_below while uncompensated and above
         # newton_below while the polish is pending
-        res = mon.residual_if_near(it, x, F, fn, max(ftol if lo is not None else
-                                                     max(ftol, compensate_below),
-                                                     polish.threshold), lo)
+        res = mon.residual_if_near(
+            it,
+            x,
+            F,
+            fn,
+            max(ftol if lo is not None else max(ftol, compensate_below), polish.threshold),
+            lo,
+        )
         reason = None if res is None else mon.status(it, res)
         if reason is None and res is not None and polish.due(res):
             lo, reason = polish.run(x, lo)
@@ -286,7 +322,9 @@ class PolishSchedule:
         self.model, self.ftol, self.f_ext = model, ftol, f_ext
         if isinstance(newton_below, str):
             if newton_below != "auto":
-                raise ValueError(f"newton_below must be a float, None or 'auto', got {newton_below!r}")
+                raise ValueError(
+                    f"newton_below must be a float, None or 'auto', got {newton_below!r}"
+                )
             newton_below = NEWTON_BELOW if dim == 2 else None
         usable = newton_below is not None and hasattr(model, "contacts")
         self.pending = usable and newton_below > ftol
@@ -303,9 +341,9 @@ class PolishSchedule:
         plain = lo is None
         work_lo = np.zeros_like(x) if plain else lo
         model, f_ext = self.model, self.f_ext
-        self.outcome = newton_polish(model, x, work_lo,
-                                     lambda xx, ll: force_residual(model, xx, f_ext, ll),
-                                     self.ftol, f_ext)
+        self.outcome = newton_polish(
+            model, x, work_lo, lambda xx, ll: force_residual(model, xx, f_ext, ll), self.ftol, f_ext
+        )
         if self.outcome.converged:
             return work_lo, "converged"
         return (None if plain else lo), None
@@ -334,9 +372,17 @@ def finish_minimization(model, x, lo, f_ext, reason, it, mon):
     converged = reason == "converged" and res <= mon.ftol
     if reason == "converged" and not converged:
         reason = "stalled"
-    return MinimizeResult(x=x, converged=converged, reason=reason, n_iter=it,
-                          n_force_evals=model.n_evals, residual=res,
-                          energy=e, history=mon.history, x_lo=lo)
+    return MinimizeResult(
+        x=x,
+        converged=converged,
+        reason=reason,
+        n_iter=it,
+        n_force_evals=model.n_evals,
+        residual=res,
+        energy=e,
+        history=mon.history,
+        x_lo=lo,
+    )
 
 
 def _line_search(model, x, xlo, d, g0d, f_ext, s0, max_evals=20, rtol=1e-3):
@@ -345,6 +391,7 @@ def _line_search(model, x, xlo, d, g0d, f_ext, s0, max_evals=20, rtol=1e-3):
 
     ``g0d = d . grad(x) < 0``. Returns ``(s, F_at_s)`` with F the net force incl. f_ext.
     """
+
     def dphi(s):
         if xlo is None:
             F = model.forces(x + s * d)
@@ -381,13 +428,21 @@ def _line_search(model, x, xlo, d, g0d, f_ext, s0, max_evals=20, rtol=1e-3):
             if not (lo < s_new < hi):
                 s_new = 0.5 * (lo + hi)
             s = s_new
-    return best[1], best[2]          # the evaluated point closest to the line minimum
+    return best[1], best[2]  # the evaluated point closest to the line minimum
 
 
-def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 100_000,
-                       max_step: float | None = None, restart_every: int | None = None,
-                       stall_window: int = 5_000, x0_lo=None,
-                       compensate_below: float = 1e-8) -> MinimizeResult:
+def conjugate_gradient(
+    model,
+    x0,
+    f_ext=None,
+    ftol: float = 1e-12,
+    max_iter: int = 100_000,
+    max_step: float | None = None,
+    restart_every: int | None = None,
+    stall_window: int = 5_000,
+    x0_lo=None,
+    compensate_below: float = 1e-8,
+) -> MinimizeResult:
     """Polak-Ribiere (PR+) nonlinear conjugate gradient.
 
     The line search zeroes the directional derivative (forces only, no energies:
@@ -414,14 +469,14 @@ def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int
     reason = mon.status(0, res) if res > ftol else "converged"
     it = 0
     s_prev = None
-    k = float(model.eps) / (2.0 * a_min) ** 2        # largest pair stiffness
+    k = float(model.eps) / (2.0 * a_min) ** 2  # largest pair stiffness
     while reason is None:
         if it >= max_iter:
             reason = "max_iter"
             break
         it += 1
         g0d = -float(dot(F, d))
-        if g0d >= 0.0:                # not a descent direction: restart
+        if g0d >= 0.0:  # not a descent direction: restart
             d = F.copy()
             g0d = -gg
         dmax = np.abs(d).max()
@@ -450,17 +505,25 @@ def conjugate_gradient(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int
     return finish_minimization(model, x, lo, f_ext, reason, it, mon)
 
 
-def minimize(model, x0, method: str = "fire", f_ext=None, ftol: float = 1e-12,
-             max_iter: int | None = None, x0_lo=None) -> MinimizeResult:
+def minimize(
+    model,
+    x0,
+    method: str = "fire",
+    f_ext=None,
+    ftol: float = 1e-12,
+    max_iter: int | None = None,
+    x0_lo=None,
+) -> MinimizeResult:
     """Dispatch to :func:`fire`, :func:`conjugate_gradient` (``'cg'``) or
     ``'lbfgs'`` (scipy L-BFGS-B on ``U - f_ext.x``, optional)."""
     if method == "fire":
-        return fire(model, x0, f_ext, ftol, max_iter=200_000 if max_iter is None else max_iter,
-                    x0_lo=x0_lo)
+        return fire(
+            model, x0, f_ext, ftol, max_iter=200_000 if max_iter is None else max_iter, x0_lo=x0_lo
+        )
     if method == "cg":
-        return conjugate_gradient(model, x0, f_ext, ftol,
-                                  max_iter=100_000 if max_iter is None else max_iter,
-                                  x0_lo=x0_lo)
+        return conjugate_gradient(
+            model, x0, f_ext, ftol, max_iter=100_000 if max_iter is None else max_iter, x0_lo=x0_lo
+        )
     if method == "lbfgs":
         return lbfgs(model, x0, f_ext, ftol, max_iter=50_000 if max_iter is None else max_iter)
     raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}")
@@ -481,9 +544,13 @@ def lbfgs(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 50_000) ->
         return e, -F.ravel()
 
     scale, _ = _force_scale(model, x)
-    r = sp_minimize(fun, x.ravel(), jac=True, method="L-BFGS-B",
-                    options=dict(maxiter=max_iter, gtol=ftol * scale * 0.1, ftol=0.0,
-                                 maxcor=20, maxls=50))
+    r = sp_minimize(
+        fun,
+        x.ravel(),
+        jac=True,
+        method="L-BFGS-B",
+        options=dict(maxiter=max_iter, gtol=ftol * scale * 0.1, ftol=0.0, maxcor=20, maxls=50),
+    )
     mon = ConvergenceMonitor(model, ftol, 0, 1)
     reason = "converged" if r.success else ("max_iter" if r.nit >= max_iter else "stalled")
     return finish_minimization(model, r.x.reshape(shape), None, f_ext, reason, int(r.nit), mon)

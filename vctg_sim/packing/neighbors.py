@@ -22,6 +22,7 @@ adaptive skin is capped there).  A scalar ``box`` runs the cube code unchanged.
 Units: box units (box side ``box``, default 1). Shapes: positions ``[n, dim]``, radii
 ``[n]``, pairs ``[m]``.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -100,9 +101,11 @@ def find_pairs_in_cell(positions, radii, skin: float, cell: Cell, method: str = 
     n = x.shape[0]
     rmax = 2.0 * float(radii.max()) + skin
     if rmax >= cell.max_cutoff:
-        raise ValueError(f"pair search radius {rmax:.4g} >= the cell's minimum-image bound "
-                         f"{cell.max_cutoff:.4g} (half the smallest lattice-plane spacing); "
-                         "remap the cell (Cell.remapped) or use more grains")
+        raise ValueError(
+            f"pair search radius {rmax:.4g} >= the cell's minimum-image bound "
+            f"{cell.max_cutoff:.4g} (half the smallest lattice-plane spacing); "
+            "remap the cell (Cell.remapped) or use more grains"
+        )
     rs = rmax * float(np.linalg.norm(cell.h_inv, 2))
     if method == "auto":
         method = "brute" if (n <= BRUTE_FORCE_MAX_N or rs > 0.25) else "kdtree"
@@ -140,16 +143,25 @@ class NeighborList:
     n_builds : number of (re)builds so far.
     """
 
-    def __init__(self, radii, box: float = 1.0, skin: float | None = None,
-                 method: str = "auto", adaptive: bool = True):
+    def __init__(
+        self,
+        radii,
+        box: float = 1.0,
+        skin: float | None = None,
+        method: str = "auto",
+        adaptive: bool = True,
+    ):
         self.radii = np.asarray(radii, dtype=np.float64)
         self.cell = box if isinstance(box, Cell) else None
         self.box = box if self.cell is not None else float(box)
         # the (adaptive) skin must keep the search radius inside the cell's minimum-image bound
-        self.max_skin = (np.inf if self.cell is None
-                         else 0.999 * (self.cell.max_cutoff - 2.0 * float(self.radii.max())))
+        self.max_skin = (
+            np.inf
+            if self.cell is None
+            else 0.999 * (self.cell.max_cutoff - 2.0 * float(self.radii.max()))
+        )
         if skin is None:
-            skin = 0.2 * 2.0 * float(self.radii.min())   # 0.2 small diameters
+            skin = 0.2 * 2.0 * float(self.radii.min())  # 0.2 small diameters
             if self.cell is not None:
                 skin = min(skin, self.max_skin)
         if not skin > 0:

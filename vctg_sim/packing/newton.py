@@ -24,6 +24,7 @@ position of a grain held by a contact at the kink is that soft).
 
 Shapes: positions ``x, lo [n, dim]`` (box units), forces ``[n, dim]`` (``eps / L``).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -51,6 +52,7 @@ class NewtonOutcome:
     (``'contacts changed'``, ``'not converged'``, ``'no contacts'``, ``'singular'``) and the
     positions are as before.  ``steps``: linear solves done;
     ``factorizations``: Hessian factorizations among them; ``residual``: the last one."""
+
     converged: bool
     reason: str
     steps: int
@@ -79,8 +81,9 @@ def _only_marginal_changes(model, x, lo, start) -> bool:
     return bool(np.all(np.abs(gap[order][at]) <= MARGINAL))
 
 
-def newton_polish(model, x, lo, residual, ftol: float, f_ext=None,
-                  max_steps: int = 6) -> NewtonOutcome:
+def newton_polish(
+    model, x, lo, residual, ftol: float, f_ext=None, max_steps: int = 6
+) -> NewtonOutcome:
     """Polish ``x (+ lo)`` in place to ``residual(x, lo) <= ftol`` by sparse Newton steps.
 
     model : a :class:`~vctg_sim.packing.pair_potential.SoftSpheres` (``forces``, ``contacts``, ``eps``).
@@ -89,10 +92,16 @@ def newton_polish(model, x, lo, residual, ftol: float, f_ext=None,
     residual : ``residual(x, lo) -> float``, the caller's convergence measure.
     f_ext : optional constant external force ``[n, dim]``.
     """
-    if not (isinstance(x, np.ndarray) and x.ndim == 2 and isinstance(lo, np.ndarray)
-            and lo.shape == x.shape):
-        raise ValueError("x and lo must be [n, dim] arrays of the same shape (lo: zeros for plain"
-                         f" positions), got {np.shape(x)} and {np.shape(lo)}")
+    if not (
+        isinstance(x, np.ndarray)
+        and x.ndim == 2
+        and isinstance(lo, np.ndarray)
+        and lo.shape == x.shape
+    ):
+        raise ValueError(
+            "x and lo must be [n, dim] arrays of the same shape (lo: zeros for plain"
+            f" positions), got {np.shape(x)} and {np.shape(lo)}"
+        )
     n, dim = x.shape
     x0, lo0 = x.copy(), lo.copy()
     c, _, dr, a = model.contacts(x, lo)
@@ -108,22 +117,34 @@ def newton_polish(model, x, lo, residual, ftol: float, f_ext=None,
         if f_ext is not None:
             F += f_ext
         touching = np.bincount(c.ravel(), minlength=n) > 0
-        F[touching] -= F[touching].mean(axis=0)          # no net translation
+        F[touching] -= F[touching].mean(axis=0)  # no net translation
         keys = np.sort(_pair_keys(c, n))
         if lu is not None and not np.array_equal(keys, lu_keys):
-            lu = None         # a contact made or broken: the old factors miss its stiffness
+            lu = None  # a contact made or broken: the old factors miss its stiffness
         if lu is None:
             lu_keys = keys
-            net = ContactNetwork(i=c[:, 0], j=c[:, 1], dr=dr, a_ij=a, eps=model.eps, volume=1.0,
-                                 n=n, grains=np.arange(n))
-            mu = 1e-10 * float(np.mean(model.eps / a ** 2))
+            net = ContactNetwork(
+                i=c[:, 0],
+                j=c[:, 1],
+                dr=dr,
+                a_ij=a,
+                eps=model.eps,
+                volume=1.0,
+                n=n,
+                grains=np.arange(n),
+            )
+            mu = 1e-10 * float(np.mean(model.eps / a**2))
             A = (pair_hessian(net) + mu * sparse.identity(n * dim, format="csr")).tocsc()
             try:
                 # symmetric mode (no row pivoting) keeps the fill-reducing symmetric
                 # ordering: 30x faster than the default at 2D N = 8192 (0.3 s vs 10 s)
-                lu = splinalg.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                                   options=dict(SymmetricMode=True))
-            except RuntimeError:                          # SuperLU: exactly singular
+                lu = splinalg.splu(
+                    A,
+                    permc_spec="MMD_AT_PLUS_A",
+                    diag_pivot_thresh=0.0,
+                    options=dict(SymmetricMode=True),
+                )
+            except RuntimeError:  # SuperLU: exactly singular
                 x[...], lo[...] = x0, lo0
                 return NewtonOutcome(False, "singular", step, res)
             factorizations += 1

@@ -16,6 +16,7 @@ apply the minimum image convention (:func:`vctg_sim.packing.space.minimum_image`
 Sign convention: ``pair_force_vectors`` returns ``f_ij``, the force ON grain ``i`` FROM
 grain ``j`` (repulsive, parallel to ``x_i - x_j``); grain ``j`` receives ``-f_ij``.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -77,8 +78,9 @@ def pair_energy_terms(dr: np.ndarray, a_ij: np.ndarray, eps: float = 1.0):
     return r, overlap, fr
 
 
-def pair_force_vectors(positions, radii, i, j, shift=None, box: float = 1.0,
-                       eps: float = 1.0) -> np.ndarray:
+def pair_force_vectors(
+    positions, radii, i, j, shift=None, box: float = 1.0, eps: float = 1.0
+) -> np.ndarray:
     """Force on ``i`` from ``j`` for every listed pair, ``[m, dim]`` (zero if apart)."""
     radii = np.asarray(radii, dtype=np.float64)
     dr = pair_separations(positions, i, j, shift, box)
@@ -95,13 +97,13 @@ def accumulate_pair_forces(f_ij: np.ndarray, i, j, n: int) -> np.ndarray:
     dim = f_ij.shape[1]
     out = np.empty((n, dim))
     for k in range(dim):
-        out[:, k] = (np.bincount(i, weights=f_ij[:, k], minlength=n)
-                     - np.bincount(j, weights=f_ij[:, k], minlength=n))
+        out[:, k] = np.bincount(i, weights=f_ij[:, k], minlength=n) - np.bincount(
+            j, weights=f_ij[:, k], minlength=n
+        )
     return out
 
 
-def energy_and_forces(positions, radii, i, j, shift=None, box: float = 1.0,
-                      eps: float = 1.0):
+def energy_and_forces(positions, radii, i, j, shift=None, box: float = 1.0, eps: float = 1.0):
     """``(energy, forces [n, dim])`` for the listed pairs."""
     x = np.asarray(positions, dtype=np.float64)
     radii = np.asarray(radii, dtype=np.float64)
@@ -140,16 +142,16 @@ class PairSet:
         self.I = (i[None, :] * dim + comp).reshape(-1)
         self.J = (j[None, :] * dim + comp).reshape(-1)
         self.inv_a = 1.0 / a
-        self.zeros = np.zeros(m)       # max(., 0) against an array: 3x faster than a scalar
+        self.zeros = np.zeros(m)  # max(., 0) against an array: 3x faster than a scalar
         self.eps_inv_a = eps * self.inv_a
         self.eps_inv_a2 = self.eps_inv_a * self.inv_a
         # only pairs across the periodic boundary need an image shift
         shift_flat = np.ascontiguousarray(shift.T).reshape(-1)
-        self.bpos = np.flatnonzero(shift_flat != 0.0)    # 3x faster than on the floats
+        self.bpos = np.flatnonzero(shift_flat != 0.0)  # 3x faster than on the floats
         self.bshift = shift_flat[self.bpos]
         # the boundary pairs' flat indices [bI, bJ]: both endpoints in one gather
         self.bIJ = np.concatenate([self.I[self.bpos], self.J[self.bpos]])
-        self.bI, self.bJ = self.bIJ[:self.bpos.size], self.bIJ[self.bpos.size:]
+        self.bI, self.bJ = self.bIJ[: self.bpos.size], self.bIJ[self.bpos.size :]
         self._incidence(n * dim)
         # eps/(a r) is finite for every r above this (no overflow; r = 0 is coincident centres)
         self.r_finite = float(self.eps_inv_a.max(initial=0.0)) * 1e-300
@@ -159,7 +161,7 @@ class PairSet:
         self.G = SignedIncidence.pairs(self.I, self.J, n_rows, transpose=True)
         self.S = self.G.T
 
-    def subset(self, keep) -> "PairSet":
+    def subset(self, keep) -> PairSet:
         """The pair set of the pairs ``keep`` (ascending indices ``[k]`` into this set): the
         same arrays as ``PairSet(i[keep], j[keep], shift[keep], a[keep], n, eps)``, selected
         from this set's instead of recomputed (a contact subset is retaken every ~50
@@ -169,7 +171,7 @@ class PairSet:
         dim = self.I.size // m if m else 0
         sub = PairSet.__new__(PairSet)
         sub.i, sub.j, sub.a = self.i[keep], self.j[keep], self.a[keep]
-        rows = (np.arange(dim)[:, None] * m + keep[None, :]).reshape(-1)   # component-major
+        rows = (np.arange(dim)[:, None] * m + keep[None, :]).reshape(-1)  # component-major
         sub.I, sub.J = self.I[rows], self.J[rows]
         sub.inv_a, sub.zeros = self.inv_a[keep], np.zeros(k)
         sub.eps_inv_a, sub.eps_inv_a2 = self.eps_inv_a[keep], self.eps_inv_a2[keep]
@@ -196,7 +198,7 @@ def flat_separations(ps, x, lo=None):
     optional compensated low part ``lo [n, dim]`` (same shape)."""
     dim = x.shape[1]
     xf = x.reshape(-1)
-    dr = csr_matvec(ps.G, xf)          # x[I] - x[J]
+    dr = csr_matvec(ps.G, xf)  # x[I] - x[J]
     if ps.bpos.size:
         # Pairs across the boundary: x_i - x_j ~ +-L rounds at ulp(L) ~ 1e-16, which
         # the stiffness eps/a^2 turns into a 1e-12 force error. Recover the exact
@@ -204,7 +206,7 @@ def flat_separations(ps, x, lo=None):
         nb = ps.bpos.size
         ab = xf[ps.bIJ]
         a, b = ab[:nb], ab[nb:]
-        d = dr[ps.bpos]                # = a - b
+        d = dr[ps.bpos]  # = a - b
         bb = d - a
         e = (a - (d - bb)) - (b + bb)
         d += ps.bshift
@@ -233,7 +235,7 @@ def force_over_distance(ps, r):
         fr = np.divide(ps.eps_inv_a, r, out=r)
     fr -= ps.eps_inv_a2
     np.maximum(fr, ps.zeros, out=fr)
-    if not fr.max(initial=0.0) < np.inf:   # coincident centres (r = 0): no direction
+    if not fr.max(initial=0.0) < np.inf:  # coincident centres (r = 0): no direction
         fr[~np.isfinite(fr)] = 0.0
     return fr
 
@@ -271,8 +273,15 @@ class SoftSpheres:
     at N ~ 3e4.
     """
 
-    def __init__(self, radii, box: float = 1.0, eps: float = 1.0, skin: float | None = None,
-                 neighbor_method: str = "auto", contact_skin: float | None = None):
+    def __init__(
+        self,
+        radii,
+        box: float = 1.0,
+        eps: float = 1.0,
+        skin: float | None = None,
+        neighbor_method: str = "auto",
+        contact_skin: float | None = None,
+    ):
         self.radii = np.asarray(radii, dtype=np.float64)
         if self.radii.ndim != 1 or self.radii.size < 2:
             raise ValueError("radii must be a 1-d array of at least 2 grains")
@@ -284,28 +293,33 @@ class SoftSpheres:
         if self.cell is None and 2.0 * self.radii.max() >= 0.5 * self.box:
             raise ValueError(
                 f"largest contact distance {2 * self.radii.max():.3g} >= box/2: the minimum"
-                " image convention is ill-defined (too few grains for this packing fraction)")
+                " image convention is ill-defined (too few grains for this packing fraction)"
+            )
         if self.cell is not None and 2.0 * self.radii.max() >= self.cell.max_cutoff:
             raise ValueError(
                 f"largest contact distance {2 * self.radii.max():.3g} >= the cell's minimum-image"
                 f" bound {self.cell.max_cutoff:.3g} (half the smallest lattice-plane spacing):"
-                " too few grains, or remap the cell (Cell.remapped)")
+                " too few grains, or remap the cell (Cell.remapped)"
+            )
         self.n = self.radii.size
         self.nl = NeighborList(self.radii, self.box, skin, neighbor_method)
         if contact_skin is None:
             contact_skin = CONTACT_SKIN * self.nl.base_skin
         if not (np.isfinite(contact_skin) and contact_skin >= 0):
-            raise ValueError(f"contact_skin must be finite and >= 0 (box units), got {contact_skin!r}")
+            raise ValueError(
+                f"contact_skin must be finite and >= 0 (box units), got {contact_skin!r}"
+            )
         self.contact_skin = float(contact_skin)
-        self._skin_c = self.contact_skin     # current (adaptive) subset margin
+        self._skin_c = self.contact_skin  # current (adaptive) subset margin
         self._version = -1
-        self._full = self._act = None        # PairSet of the Verlet list / the evaluated pairs
-        self._subset_ref = None              # positions [n, dim] where the subset was taken
+        self._full = self._act = None  # PairSet of the Verlet list / the evaluated pairs
+        self._subset_ref = None  # positions [n, dim] where the subset was taken
         self.n_evals = 0
         self.n_subset_builds = 0
         self._hint = self._since_subset = None
-        self._length = (float(np.abs(self.cell.h).sum(axis=0).max()) if self.cell is not None
-                        else self.box)
+        self._length = (
+            float(np.abs(self.cell.h).sum(axis=0).max()) if self.cell is not None else self.box
+        )
 
     # ----------------------------------------------------------------- pair bookkeeping
     def displacement_hint(self, bound: float) -> None:
@@ -327,10 +341,13 @@ class SoftSpheres:
         subset = self._act is not None and self._act is not self._full
         moved = None
         if subset and self._version == nl.n_builds:
-            moved = (self._since_subset + hint
-                     if hint is not None and self._since_subset is not None else None)
+            moved = (
+                self._since_subset + hint
+                if hint is not None and self._since_subset is not None
+                else None
+            )
             if moved is None or moved > 0.5 * self._skin_c:
-                moved = self._subset_bound(x)          # exact; None once the subset expired
+                moved = self._subset_bound(x)  # exact; None once the subset expired
             self._since_subset = moved
         if moved is not None:
             # while the subset holds, (its bound + the displacement at which it was taken)
@@ -338,8 +355,12 @@ class SoftSpheres:
             self._subset_calls += 1
             nl.update(x, (moved + self._moved_at_subset) * (1.0 + 1e-12))
         else:
-            nl.update(x, None if hint is None or nl.displacement_bound is None
-                      else nl.displacement_bound + hint)
+            nl.update(
+                x,
+                None
+                if hint is None or nl.displacement_bound is None
+                else nl.displacement_bound + hint,
+            )
         if self._version != nl.n_builds:
             self._version = nl.n_builds
             self._full = PairSet(nl.i, nl.j, nl.shift, nl.a_ij, self.n, self.eps)
@@ -376,7 +397,7 @@ class SoftSpheres:
         if self._subset_ref.shape != x.shape:
             return None
         half = 0.5 * self._skin_c
-        d = np.abs(x - self._subset_ref).max() * np.sqrt(x.shape[1])   # >= the Euclidean max
+        d = np.abs(x - self._subset_ref).max() * np.sqrt(x.shape[1])  # >= the Euclidean max
         if d > half:
             d = float(np.sqrt(rownorm2(x - self._subset_ref).max()))
             if d > half:
@@ -398,8 +419,10 @@ class SoftSpheres:
     def _separations(self, x, lo=None):
         """Pair separations ``dr [dim, m]`` (component-major) and distances ``r [m]``."""
         if lo is not None and np.shape(lo) != x.shape:
-            raise ValueError(f"lo (the compensated low part) must have the positions' shape"
-                             f" {x.shape}, got {np.shape(lo)}")
+            raise ValueError(
+                f"lo (the compensated low part) must have the positions' shape"
+                f" {x.shape}, got {np.shape(lo)}"
+            )
         self._refresh(x)
         return self._separations_active(x, lo)
 
@@ -419,7 +442,7 @@ class SoftSpheres:
         with np.errstate(divide="ignore", invalid="ignore"):
             fr = self._act.eps_inv_a * ov / r
         if not np.all(r > 0):
-            fr[r == 0] = 0.0          # coincident centres: no defined direction
+            fr[r == 0] = 0.0  # coincident centres: no defined direction
         return dr, r, ov, fr
 
     def _fr(self, x, lo=None):
@@ -437,8 +460,10 @@ class SoftSpheres:
     def _positions(self, x):
         x = np.asarray(x, dtype=np.float64)
         if x.ndim != 2 or x.shape[0] != self.n or x.shape[1] not in (2, 3):
-            raise ValueError(f"positions must have shape [{self.n}, 2] or [{self.n}, 3]"
-                             f" (one row per grain), got {x.shape}")
+            raise ValueError(
+                f"positions must have shape [{self.n}, 2] or [{self.n}, 3]"
+                f" (one row per grain), got {x.shape}"
+            )
         return x if x.flags.c_contiguous else np.ascontiguousarray(x)
 
     def forces(self, x, lo=None) -> np.ndarray:

@@ -15,6 +15,7 @@ orthorhombic box may be given as side lengths ``[dim]``: every function broadcas
 A general (sheared, triclinic) cell has the same rules in reduced coordinates:
 :class:`vctg_sim.packing.cell.Cell`.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -69,7 +70,7 @@ def wrap_compensated(x: np.ndarray, lo: np.ndarray | None, box=1.0):
     x = x.copy()
     lo = lo.copy()
     two_sum_add(x, lo, -k * box)
-    over = x >= box                   # rounding can land exactly on box
+    over = x >= box  # rounding can land exactly on box
     if over.any():
         two_sum_add(x, lo, -box * over)
     under = x < 0

@@ -4,6 +4,7 @@ compensated (TwoSum) addition.
 Shapes: ``[n, dim]`` arrays of positions, forces or displacements (any units; the
 helpers are unit-agnostic).  numpy only.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -46,7 +47,7 @@ def _c_kernels():
     try:
         if _c_einsum is not None and _c_einsum("ij,ij->", a, b) == np.einsum("ij,ij->", a, b):
             einsum = _c_einsum
-    except Exception:          # noqa: BLE001 -- any failure means: use the public route
+    except Exception:  # noqa: BLE001 -- any failure means: use the public route
         pass
 
     def matvec_public(A, x):
@@ -72,10 +73,11 @@ def _c_kernels():
             matvec = matvec_c
         ref = _transpose_by_sort(9, 5, A.indptr, A.indices, A.data)
         if _c_csr_tocsc is not None and all(
-                np.array_equal(u, v)
-                for u, v in zip(ref, transpose_c(9, 5, A.indptr, A.indices, A.data))):
+            np.array_equal(u, v)
+            for u, v in zip(ref, transpose_c(9, 5, A.indptr, A.indices, A.data))
+        ):
             transpose = transpose_c
-    except Exception:          # noqa: BLE001
+    except Exception:  # noqa: BLE001
         pass
     return einsum, matvec, transpose
 
@@ -118,7 +120,7 @@ class SignedIncidence:
         (row ``c`` = ``e_I - e_J``).  Within a row the columns are ascending, so a row sum is
         accumulated in pair order."""
         m = I.size
-        itype = np.int32 if max(2 * m, n_rows) < 2 ** 31 - 1 else np.int64
+        itype = np.int32 if max(2 * m, n_rows) < 2**31 - 1 else np.int64
         ind = np.empty(2 * m, dtype=itype)
         ind[0::2] = I
         ind[1::2] = J
@@ -133,8 +135,9 @@ class SignedIncidence:
         """The transpose (CSR, columns ascending within a row): scipy's O(nnz) CSR -> CSC
         conversion, or a stable argsort where that is unavailable."""
         n_row, n_col = self.shape
-        return SignedIncidence(*_transpose(n_row, n_col, self.indptr, self.indices, self.data),
-                               (n_col, n_row))
+        return SignedIncidence(
+            *_transpose(n_row, n_col, self.indptr, self.indices, self.data), (n_col, n_row)
+        )
 
     def tosparse(self):
         return _sparse.csr_matrix((self.data, self.indices, self.indptr), shape=self.shape)
@@ -172,8 +175,8 @@ def two_sum_add(hi: np.ndarray, lo: np.ndarray, step, work=None) -> None:
     np.subtract(s, bb, out=e)
     np.subtract(hi, e, out=e)
     np.subtract(step, bb, out=bb)
-    e += bb                        # the exact error of hi + step
+    e += bb  # the exact error of hi + step
     lo += e
-    np.add(s, lo, out=hi)          # renormalise: hi = s + lo, lo = the part hi lost
+    np.add(s, lo, out=hi)  # renormalise: hi = s + lo, lo = the part hi lost
     np.subtract(hi, s, out=bb)
     lo -= bb

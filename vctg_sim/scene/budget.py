@@ -15,13 +15,13 @@ dropped.  The total systematic error is the quadrature sum of the spreads (state
 the spreads are not independent Gaussian errors, so it is a scale, not a confidence
 interval).  Statistical errors are the fit's (``FitResult.error``).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from vctg_theory.fit import CorrelationData, CorrelationTerm, ResponseTerm, fit
-
 from vctg_sim.observables.stress_correlation import mean_subtraction_leak
+from vctg_theory.fit import CorrelationData, CorrelationTerm, ResponseTerm, fit
 
 __all__ = ["SYSTEMATICS", "Q_MAX_FACTORS", "error_budget", "alternate_protocol_data"]
 
@@ -33,11 +33,14 @@ def alternate_protocol_data(scene, data: dict) -> tuple[str, CorrelationData]:
     """``(label, CorrelationData)`` of the protocol the scene did *not* use, from the same
     packings' fields [P, nq, n], density fields [P, nq] and mean stresses [P, n]."""
     F, rho, sb = data["fields"], data["density_fields"], data["mean_stress"]
-    if scene.subtract_mean:                       # measured: the paper's F = R - sigma_bar rho
-        return "force_balanced", CorrelationData.from_fields(data["q"], F + sb[:, None, :] * rho[:, :, None])
+    if scene.subtract_mean:  # measured: the paper's F = R - sigma_bar rho
+        return "force_balanced", CorrelationData.from_fields(
+            data["q"], F + sb[:, None, :] * rho[:, :, None]
+        )
     paper = F - sb[:, None, :] * rho[:, :, None]
-    return "paper+leak", CorrelationData.from_fields(data["q"], paper,
-                                                     leak_samples=mean_subtraction_leak(paper, rho, sb))
+    return "paper+leak", CorrelationData.from_fields(
+        data["q"], paper, leak_samples=mean_subtraction_leak(paper, rho, sb)
+    )
 
 
 def _refit(best, corr, q_max, resp, objective):
@@ -78,12 +81,23 @@ def error_budget(scene, data: dict, corr: CorrelationData, resp, best, objective
     params = {}
     for n in names:
         syst = {s: shifts[s][n] for s in scene.systematics}
-        params[n] = {"value": best.params[n], "stat": best.error(n), "syst": syst,
-                     "syst_total": float(np.sqrt(sum(v ** 2 for v in syst.values() if v is not None)))}
+        params[n] = {
+            "value": best.params[n],
+            "stat": best.error(n),
+            "syst": syst,
+            "syst_total": float(np.sqrt(sum(v**2 for v in syst.values() if v is not None))),
+        }
     unavailable = [s for s in scene.systematics if all(shifts[s][n] is None for n in names)]
-    return {"class": best.name, "params": params, "variants": rows,
-            "failed": [r["label"] for r in rows if "error" in r], "unavailable": unavailable,
-            "rule": ("stat: the fit's standard error over packings; syst per source: the largest "
-                     "|shift| of the refitted value from the reported one (null: every refit of "
-                     "that source failed); syst_total: the quadrature sum of the available ones "
-                     "(a scale, not a confidence interval)")}
+    return {
+        "class": best.name,
+        "params": params,
+        "variants": rows,
+        "failed": [r["label"] for r in rows if "error" in r],
+        "unavailable": unavailable,
+        "rule": (
+            "stat: the fit's standard error over packings; syst per source: the largest "
+            "|shift| of the refitted value from the reported one (null: every refit of "
+            "that source failed); syst_total: the quadrature sum of the available ones "
+            "(a scale, not a confidence interval)"
+        ),
+    }

@@ -6,6 +6,7 @@ Units: ``nu``, ``G/B`` dimensionless; the lowest Mandel eigenvalue of the stress
 tensor (the stiffness of the softest homogeneous strain of the fixed cell) over the
 packing's pressure, dimensionless.  Colours: Okabe-Ito (as :mod:`vctg_sim.scene.figures`).
 """
+
 from __future__ import annotations
 
 import textwrap
@@ -21,8 +22,10 @@ _BLUE, _ORANGE, _GREEN, _GREY = "#0072B2", "#D55E00", "#009E73", "0.45"
 
 def _plt():
     import matplotlib
+
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
+
     return plt
 
 
@@ -31,8 +34,9 @@ def _band(ax, e, label):
     if e is None or not e["identified"]:
         return
     v = e["value"]
-    lo_hi = e.get("ci68") or ([v - e["stderr"], v + e["stderr"]] if e.get("stderr") is not None
-                              else None)
+    lo_hi = e.get("ci68") or (
+        [v - e["stderr"], v + e["stderr"]] if e.get("stderr") is not None else None
+    )
     ax.axhline(v, color=_GREEN, lw=1.5, label=label)
     if lo_hi:
         ax.axhspan(lo_hi[0], lo_hi[1], color=_GREEN, alpha=0.18, lw=0)
@@ -46,20 +50,43 @@ def fig_mechanics(scene, data, fitres, path=None):
     inc = np.asarray(data[f"{PREFIX}included"], bool)
     k = np.arange(inc.size)
     fig, axs = plt.subplots(1, 3, figsize=(12, 3.9), layout="constrained")
-    for ax, key, lab, ekey in ((axs[0], "nu_paper", r"$\nu = \lambda/(2(\lambda+\mu))$", "nu"),
-                               (axs[1], "shear_over_bulk", r"$G/B$", "G_over_B")):
-        for t, mk, c, name in (("stress_response", "o", _BLUE, "mechanical, stress response"),
-                               ("energy", "s", _ORANGE, "mechanical, energy")):
+    for ax, key, lab, ekey in (
+        (axs[0], "nu_paper", r"$\nu = \lambda/(2(\lambda+\mu))$", "nu"),
+        (axs[1], "shear_over_bulk", r"$G/B$", "G_over_B"),
+    ):
+        for t, mk, c, name in (
+            ("stress_response", "o", _BLUE, "mechanical, stress response"),
+            ("energy", "s", _ORANGE, "mechanical, energy"),
+        ):
             v = np.asarray(data[f"{PREFIX}{t}_{key}"], float)
-            ax.plot(k[inc], v[inc], mk, color=c, ms=5, label=name,
-                    mfc=c if t == "stress_response" else "none")
-            ax.plot(k[~inc], v[~inc], "x", color=_GREY, ms=6,
-                    label="excluded by the rule (cell unstable)" if t == "energy" else None)
+            ax.plot(
+                k[inc],
+                v[inc],
+                mk,
+                color=c,
+                ms=5,
+                label=name,
+                mfc=c if t == "stress_response" else "none",
+            )
+            ax.plot(
+                k[~inc],
+                v[~inc],
+                "x",
+                color=_GREY,
+                ms=6,
+                label="excluded by the rule (cell unstable)" if t == "energy" else None,
+            )
             if inc.any():
-                ax.axhline(v[inc].mean(), color=c, lw=1, ls="--",
-                           label="mean over included packings" if t == "stress_response" else None)
-        _band(ax, None if em is None else em[ekey],
-              f"emergent ({em['class']}) ± 68 %" if em else None)
+                ax.axhline(
+                    v[inc].mean(),
+                    color=c,
+                    lw=1,
+                    ls="--",
+                    label="mean over included packings" if t == "stress_response" else None,
+                )
+        _band(
+            ax, None if em is None else em[ekey], f"emergent ({em['class']}) ± 68 %" if em else None
+        )
         if key == "nu_paper":
             ax.axhline(0.5, color="k", lw=0.8, ls=":", label=r"$\nu = 1/2$ ($G/B = 0$)")
         ax.set_ylabel(lab)
@@ -79,14 +106,25 @@ def fig_mechanics(scene, data, fitres, path=None):
             if lab_ not in labels:
                 handles.append(h)
                 labels.append(lab_)
-    fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 5), fontsize=8,
-               frameon=False)
-    em_txt = ("no emergent K, ν (fit failed or no isotropic fit)" if em is None else
-              f"emergent from the {em['source']} ({em['class']})"
-              + ("" if em["nu"]["identified"] else "; ν not identified by these data (no band)"))
-    title = (f"Mechanical moduli (Hessian) vs emergent: {scene.dim}D, N = {scene.n}, nominal "
-             f"φ = {scene.phi_nominal:.4g}; {summ['n_included']} of {summ['n_packings']} packings "
-             f"included; {em_txt}")
+    fig.legend(
+        handles,
+        labels,
+        loc="outside lower center",
+        ncol=min(len(labels), 5),
+        fontsize=8,
+        frameon=False,
+    )
+    em_txt = (
+        "no emergent K, ν (fit failed or no isotropic fit)"
+        if em is None
+        else f"emergent from the {em['source']} ({em['class']})"
+        + ("" if em["nu"]["identified"] else "; ν not identified by these data (no band)")
+    )
+    title = (
+        f"Mechanical moduli (Hessian) vs emergent: {scene.dim}D, N = {scene.n}, nominal "
+        f"φ = {scene.phi_nominal:.4g}; {summ['n_included']} of {summ['n_packings']} packings "
+        f"included; {em_txt}"
+    )
     fig.suptitle(textwrap.fill(title, 150), fontsize=9)
     if path is None:
         return fig

@@ -5,6 +5,7 @@ with its plastic events (energy drops) marked, and the contacts changed per step
 Reads the curve files of :mod:`vctg_sim.ensemble.sheared_ensemble`.  Units: dimensionless.
 Colours: Okabe-Ito (as :mod:`vctg_sim.scene.figures`).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,8 +20,10 @@ _COLOURS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#
 def fig_stress_strain(curve_paths, path):
     """Write the figure for the curves in ``curve_paths`` to ``path``; returns ``path``."""
     import matplotlib
+
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
+
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(8.4, 3.3))
     for k, cp in enumerate(curve_paths):
         c = load_curve(cp)

@@ -2,15 +2,15 @@
 other fitter) and the ``fit`` entry of ``fit.json`` -- which *is*
 :meth:`vctg_theory.fit.SelectionResult.summary` (:func:`fit_scene`), or the failure record
 when the fit raised (:func:`fit_failure`)."""
+
 from __future__ import annotations
 
 import time
 
-from vctg_theory.defaults import SIGNIFICANCE
-from vctg_theory.fit import CorrelationData, ResponseData, select_class
-
 from vctg_sim.observables.stress_correlation import mean_subtraction_leak
 from vctg_sim.scene.budget import error_budget
+from vctg_theory.defaults import SIGNIFICANCE
+from vctg_theory.fit import CorrelationData, ResponseData, select_class
 
 __all__ = ["fit_scene", "fit_failure", "rotated_candidates", "BACKEND"]
 
@@ -32,9 +32,15 @@ def scene_fit_data(scene, data: dict):
     corr = CorrelationData.from_fields(data["q"], data["fields"], leak_samples=leak)
     resp = None
     if "resp_ang" in data:
-        resp = ResponseData(data["resp_theta"], data["resp_ang"], data["resp_ang_err"], F=1.0,
-                            protocol=scene.protocol, n_packings=int(data["resp_packings_used"]),
-                            h=data.get("resp_cell")).floored()
+        resp = ResponseData(
+            data["resp_theta"],
+            data["resp_ang"],
+            data["resp_ang_err"],
+            F=1.0,
+            protocol=scene.protocol,
+            n_packings=int(data["resp_packings_used"]),
+            h=data.get("resp_cell"),
+        ).floored()
     return corr, resp
 
 
@@ -61,10 +67,19 @@ def fit_scene(scene, data: dict) -> dict:
     n_min = scene.dim * (scene.dim - 1) // 2
     objective = "whittle" if corr.n_packings >= n_min else "wls"
     t = time.perf_counter()
-    sel = select_class(corr, classes=list(scene.classes), q_max=scene.q_max, response=resp,
-                       criterion="lrt", alpha=SIGNIFICANCE, objective=objective,
-                       rotated=rotated_candidates(scene),
-                       bootstrap=scene.bootstrap, seed=scene.seed, screening=scene.screening)
+    sel = select_class(
+        corr,
+        classes=list(scene.classes),
+        q_max=scene.q_max,
+        response=resp,
+        criterion="lrt",
+        alpha=SIGNIFICANCE,
+        objective=objective,
+        rotated=rotated_candidates(scene),
+        bootstrap=scene.bootstrap,
+        seed=scene.seed,
+        screening=scene.screening,
+    )
     out = sel.summary()
     if scene.systematics:
         t_b = time.perf_counter()
@@ -74,13 +89,19 @@ def fit_scene(scene, data: dict) -> dict:
     out["report_text"] = sel.report()
     out["fit_time_s"] = time.perf_counter() - t
     if objective == "wls":
-        out["objective_note"] = (f"{corr.n_packings} packings: too few for the Whittle likelihood "
-                                 f"(needs >= {n_min} in {scene.dim}D); fitted by weighted least squares "
-                                 "(objective='wls')")
+        out["objective_note"] = (
+            f"{corr.n_packings} packings: too few for the Whittle likelihood "
+            f"(needs >= {n_min} in {scene.dim}D); fitted by weighted least squares "
+            "(objective='wls')"
+        )
     return out
 
 
 def fit_failure(exc: BaseException) -> dict:
     """The ``fit`` entry of ``fit.json`` when the fit raised: no fits, no selection."""
-    return {"backend": BACKEND, "error": {"type": type(exc).__name__, "message": str(exc)},
-            "fits": {}, "selected": None}
+    return {
+        "backend": BACKEND,
+        "error": {"type": type(exc).__name__, "message": str(exc)},
+        "fits": {},
+        "selected": None,
+    }

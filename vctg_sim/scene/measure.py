@@ -15,6 +15,7 @@ recorded, never silenced: ``out["warnings"]`` lists them as deduplicated
 ``"Category: message"`` lines with counts; each response relaxation record carries its
 own (``"warnings"``).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -22,16 +23,16 @@ import contextlib
 import numpy as np
 from tqdm.auto import tqdm
 
+from vctg_sim.ensemble.workers import WorkerPool
+from vctg_sim.mechanics.fabric import cell_stress, fabric_tensor
+from vctg_sim.observables.point_force_response import PointForceResponse
+from vctg_sim.observables.stress_correlation import StressCorrelation, gauss_residual
+from vctg_sim.packing.jammed import Packing
+from vctg_sim.scene.mechanics import PREFIX as MECHANICS_PREFIX
+from vctg_sim.scene.mechanics import measure_mechanics
 from vctg_theory.kernels import correlator
 from vctg_theory.stats import mean_sem
 from vctg_theory.warnlog import WarningLog
-
-from vctg_sim.mechanics.fabric import cell_stress, fabric_tensor
-from vctg_sim.observables.stress_correlation import StressCorrelation, gauss_residual
-from vctg_sim.scene.mechanics import PREFIX as MECHANICS_PREFIX, measure_mechanics
-from vctg_sim.packing.jammed import Packing
-from vctg_sim.observables.point_force_response import PointForceResponse
-from vctg_sim.ensemble.workers import WorkerPool
 
 __all__ = ["measure_scene", "theory_bins", "gauss_check"]
 
@@ -55,7 +56,9 @@ def _bin_mean(values, idx, nb):
     """Mean of ``values [nq, ...]`` over lattice points in each bin -> ``[nb, ...]`` (NaN if empty)."""
     flat = values.reshape(values.shape[0], -1)
     cnt = np.bincount(idx, minlength=nb).astype(float)
-    out = np.stack([np.bincount(idx, weights=flat[:, k], minlength=nb) for k in range(flat.shape[1])], -1)
+    out = np.stack(
+        [np.bincount(idx, weights=flat[:, k], minlength=nb) for k in range(flat.shape[1])], -1
+    )
     with np.errstate(invalid="ignore", divide="ignore"):
         out = out / cnt[:, None]
     out[cnt == 0] = np.nan
@@ -66,11 +69,13 @@ def gauss_check(q, fields, box: float = 1.0) -> dict:
     """Gauss-law residual of measured fields per |q| shell: ``gauss_q [ns]`` (shell
     centres, width ``2 pi / L``) and ``gauss_residual [ns]``, the median over packings and
     lattice points of ``|q . sigma(q)| / (|q| |sigma(q)|)`` (``fields [P, nq, n]``)."""
-    r = gauss_residual(q, fields)                                       # [P, nq]
+    r = gauss_residual(q, fields)  # [P, nq]
     shell = np.rint(np.linalg.norm(q, axis=1) * box / (2 * np.pi)).astype(int)
     ks = np.unique(shell)
-    return {"gauss_q": ks * 2 * np.pi / box,
-            "gauss_residual": np.array([np.median(r[:, shell == k]) for k in ks])}
+    return {
+        "gauss_q": ks * 2 * np.pi / box,
+        "gauss_residual": np.array([np.median(r[:, shell == k]) for k in ks]),
+    }
 
 
 def _response_task(path, params):
@@ -80,17 +85,35 @@ def _response_task(path, params):
     p = Packing.load(path)
     fbar = float(np.linalg.norm(p.contact_forces, axis=1).mean())
     F = params["force"] * fbar
-    r = PointForceResponse(F=F, r0=params["r0"], a=params["a"], n_grid=params["n_grid"],
-                           max_centres=params["max_centres"], symmetrize=params["symmetrize"],
-                           annulus=tuple(params["annulus"]), n_theta=params["n_theta"])
+    r = PointForceResponse(
+        F=F,
+        r0=params["r0"],
+        a=params["a"],
+        n_grid=params["n_grid"],
+        max_centres=params["max_centres"],
+        symmetrize=params["symmetrize"],
+        annulus=tuple(params["annulus"]),
+        n_theta=params["n_theta"],
+    )
     with WarningLog() as log:
         r.compute(p)
     if r.n_packings == 0:
         return None, r.records, F, log.counts
     th, ang, _ = r.angular()
     # normalise by F so packings with different mean contact forces average consistently
-    return {"map": r.map / F, "ang": ang / F, "bg": r.background, "coords": r.coords,
-            "theta": th, "cell": r.cell}, r.records, F, log.counts
+    return (
+        {
+            "map": r.map / F,
+            "ang": ang / F,
+            "bg": r.background,
+            "coords": r.coords,
+            "theta": th,
+            "cell": r.cell,
+        },
+        r.records,
+        F,
+        log.counts,
+    )
 
 
 def measure_scene(scene, packings: list, paths: list, progress: bool = True) -> dict:
@@ -112,14 +135,21 @@ def _measure(scene, packings, paths, progress, log):
     out["packing_pressure"] = np.array([p.pressure for p in packings])
     out["packing_rattler_fraction"] = np.array([np.mean(p.rattler) for p in packings])
     out["packing_mean_contact_force"] = np.array(
-        [np.linalg.norm(p.contact_forces, axis=1).mean() for p in packings])
+        [np.linalg.norm(p.contact_forces, axis=1).mean() for p in packings]
+    )
     # anisotropy per packing: the cell's stress tensor [P, d, d] and the contact fabric
     out["packing_stress"] = np.array([cell_stress(p) for p in packings])
     out["packing_fabric"] = np.array([fabric_tensor(p) for p in packings])
     if "correlations" in scene.measure:
         # the packings' periodic geometry (the box, or the common cell of a sheared scene)
-        sc = StressCorrelation(scene.q_max, d, box=packings[0].space, n_theta=scene.n_theta,
-                               n_phi=scene.n_phi, protocol=scene.correlation_protocol)
+        sc = StressCorrelation(
+            scene.q_max,
+            d,
+            box=packings[0].space,
+            n_theta=scene.n_theta,
+            n_phi=scene.n_phi,
+            protocol=scene.correlation_protocol,
+        )
         sc.keep_density = "protocol" in scene.systematics
         idx, nb, tc, pc = _angular_bins(sc.q, d, scene.n_theta, scene.n_phi)
         prof, fields, density, mean_stress = [], [], [], []
@@ -132,13 +162,13 @@ def _measure(scene, packings, paths, progress, log):
             if sc.last_density is not None:
                 density.append(sc.last_density)
                 mean_stress.append(sc.last_mean_stress)
-        prof = np.array(prof)                                         # [P, nb, n, n]
+        prof = np.array(prof)  # [P, nb, n, n]
         out["q"], out["q_n"] = sc.q, sc.n_vectors
         out["C"], out["C_err"] = sc.C.real, sc.C_err.real
-        out["fields"] = np.array(fields)                              # [P, nq, n] complex
+        out["fields"] = np.array(fields)  # [P, nq, n] complex
         if density:
-            out["density_fields"] = np.array(density)                 # [P, nq] complex
-            out["mean_stress"] = np.array(mean_stress)                # [P, n]
+            out["density_fields"] = np.array(density)  # [P, nq] complex
+            out["mean_stress"] = np.array(mean_stress)  # [P, n]
         if sc.subtract_mean:
             out["C_leak"] = sc.C_leak.real
         out.update(gauss_check(sc.q, out["fields"]))
@@ -157,11 +187,15 @@ def _measure(scene, packings, paths, progress, log):
         params = dict(scene.response)
         res, recs, forces = [], [], []
         # workers die with this process and are terminated on an interrupt (WorkerPool)
-        with (WorkerPool(scene.workers) if scene.workers > 1 else contextlib.nullcontext()) as pool:
-            it = (pool.executor.map(_response_task, paths, [params] * len(paths)) if pool
-                  else (_response_task(pth, params) for pth in paths))
-            for r, rec, F, counts in tqdm(it, total=len(paths), desc="response",
-                                          unit="packing", disable=not progress):
+        with WorkerPool(scene.workers) if scene.workers > 1 else contextlib.nullcontext() as pool:
+            it = (
+                pool.executor.map(_response_task, paths, [params] * len(paths))
+                if pool
+                else (_response_task(pth, params) for pth in paths)
+            )
+            for r, rec, F, counts in tqdm(
+                it, total=len(paths), desc="response", unit="packing", disable=not progress
+            ):
                 log.update(counts)
                 recs.extend(rec)
                 forces.append(F)
@@ -181,7 +215,7 @@ def _measure(scene, packings, paths, progress, log):
         out["resp_contacts_broken"] = sum(r["contacts_broken"] for r in recs)
         out["resp_packings_used"] = len(res)
         cells = [r["cell"] for r in res if r["cell"] is not None]
-        if cells:       # a general cell (all the scene's packings share it): the model's lattice
+        if cells:  # a general cell (all the scene's packings share it): the model's lattice
             out["resp_cell"] = cells[0]
     if "hessian" in scene.measure:
         ens = measure_mechanics(packings, scene.workers, progress)
@@ -198,4 +232,3 @@ def theory_bins(m, values, q, idx, nb, kernel=None):
     (default ``correlator(m)``) ``C(q, **values) -> [nq, n, n]``.  Returns ``[nb, n, n]``."""
     C = (kernel or correlator(m))(q, **values)
     return _bin_mean(C, idx, nb)
-

@@ -25,6 +25,7 @@ is reported as ``poisson_standard``.  The emergent ``K`` is a stress-fluctuation
 ``nu``, ``G/B`` and the trends of ``K/P`` (mechanical) and ``K N / P^2`` (emergent, as
 ``benchmarks/reproduce_paper.py``) compare.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -32,31 +33,45 @@ import math
 
 import numpy as np
 
+from vctg_sim.ensemble.workers import WorkerPool
+from vctg_sim.mechanics.moduli_ensemble import INCLUSION_RULE, TENSORS, MechanicalEnsemble
 from vctg_theory.stats import mean_sem
 
-from vctg_sim.mechanics.moduli_ensemble import INCLUSION_RULE, TENSORS, MechanicalEnsemble
-from vctg_sim.ensemble.workers import WorkerPool
-
-__all__ = ["PREFIX", "COMPARED_TENSOR", "QUANTITIES", "measure_mechanics", "mechanics_summary",
-           "emergent_moduli", "shear_over_bulk_from_nu", "report_lines"]
+__all__ = [
+    "PREFIX",
+    "COMPARED_TENSOR",
+    "QUANTITIES",
+    "measure_mechanics",
+    "mechanics_summary",
+    "emergent_moduli",
+    "shear_over_bulk_from_nu",
+    "report_lines",
+]
 
 PREFIX = "hessian_"
 #: the mechanical tensor set beside the emergent moduli
 COMPARED_TENSOR = "stress_response"
 #: per-tensor quantities summarised (suffixes of ``hessian_<tensor>_<q>``), with labels
-QUANTITIES = (("nu_paper", "ν = λ/(2(λ+μ))"), ("shear_over_bulk", "G/B"),
-              ("poisson_standard", "Poisson ratio (2D λ/(λ+2μ), 3D λ/(2(λ+μ)))"),
-              ("K_paper", "K (paper's formula in λ, μ)"), ("bulk", "bulk modulus B"),
-              ("shear", "shear modulus G (orientation average)"),
-              ("anisotropy", "anisotropy ‖C − C_iso‖/‖C‖"))
+QUANTITIES = (
+    ("nu_paper", "ν = λ/(2(λ+μ))"),
+    ("shear_over_bulk", "G/B"),
+    ("poisson_standard", "Poisson ratio (2D λ/(λ+2μ), 3D λ/(2(λ+μ)))"),
+    ("K_paper", "K (paper's formula in λ, μ)"),
+    ("bulk", "bulk modulus B"),
+    ("shear", "shear modulus G (orientation average)"),
+    ("anisotropy", "anisotropy ‖C − C_iso‖/‖C‖"),
+)
 
 
-def measure_mechanics(packings: list, workers: int = 1, progress: bool = True) -> MechanicalEnsemble:
+def measure_mechanics(
+    packings: list, workers: int = 1, progress: bool = True
+) -> MechanicalEnsemble:
     """The computed :class:`MechanicalEnsemble` of ``packings`` (``workers`` processes);
     ``.as_arrays(PREFIX)`` goes into ``data.npz``, ``.warnings`` into the scene's log."""
-    with (WorkerPool(workers) if workers > 1 else contextlib.nullcontext()) as pool:
-        return MechanicalEnsemble(executor=pool.executor if pool else None,
-                                  progress=progress).compute(packings)
+    with WorkerPool(workers) if workers > 1 else contextlib.nullcontext() as pool:
+        return MechanicalEnsemble(
+            executor=pool.executor if pool else None, progress=progress
+        ).compute(packings)
 
 
 def _stats(values) -> dict | None:
@@ -101,18 +116,34 @@ def emergent_moduli(fitres: dict, dim: int, n: int, pressure: float) -> dict | N
     K, nu = der["K"], der["nu"]
     gb = float(shear_over_bulk_from_nu(nu["value"], dim))
     h = 1e-6
-    slope = float((shear_over_bulk_from_nu(nu["value"] + h, dim)
-                   - shear_over_bulk_from_nu(nu["value"] - h, dim)) / (2 * h))
+    slope = float(
+        (
+            shear_over_bulk_from_nu(nu["value"] + h, dim)
+            - shear_over_bulk_from_nu(nu["value"] - h, dim)
+        )
+        / (2 * h)
+    )
     gb_err = abs(slope) * nu["stderr"] if nu.get("stderr") is not None else None
     ci = nu.get("ci68")
     gb_ci = sorted(float(shear_over_bulk_from_nu(x, dim)) for x in ci) if ci else None
-    return {"class": cls, "source": source,
-            "K": {"value": K["value"], "stderr": K.get("stderr")},
-            "nu": {"value": nu["value"], "stderr": nu.get("stderr"), "ci68": ci,
-                   "identified": bool(nu.get("identified", False))},
-            "G_over_B": {"value": gb, "stderr": gb_err, "ci68": gb_ci,
-                         "identified": bool(nu.get("identified", False))},
-            "K_N_over_P2": K["value"] * n / pressure ** 2}
+    return {
+        "class": cls,
+        "source": source,
+        "K": {"value": K["value"], "stderr": K.get("stderr")},
+        "nu": {
+            "value": nu["value"],
+            "stderr": nu.get("stderr"),
+            "ci68": ci,
+            "identified": bool(nu.get("identified", False)),
+        },
+        "G_over_B": {
+            "value": gb,
+            "stderr": gb_err,
+            "ci68": gb_ci,
+            "identified": bool(nu.get("identified", False)),
+        },
+        "K_N_over_P2": K["value"] * n / pressure**2,
+    }
 
 
 def mechanics_summary(data: dict, fitres: dict, dim: int, n: int) -> dict:
@@ -120,15 +151,22 @@ def mechanics_summary(data: dict, fitres: dict, dim: int, n: int) -> dict:
     and the fit summary ``fitres`` (see the module docstring)."""
     inc = np.asarray(data[f"{PREFIX}included"], bool)
     ok = np.asarray(data[f"{PREFIX}ok"], bool)
-    excluded = {k: int(data[f"{PREFIX}excluded_{k}"])
-                for k in ("not_jammed", "solve_failed", "cell_unstable")}
+    excluded = {
+        k: int(data[f"{PREFIX}excluded_{k}"])
+        for k in ("not_jammed", "solve_failed", "cell_unstable")
+    }
     ens_P = float(np.mean(data["packing_pressure"]))
-    return {"compared_tensor": COMPARED_TENSOR, "rule": INCLUSION_RULE,
-            "n_packings": int(inc.size), "n_included": int(inc.sum()), "excluded": excluded,
-            "pressure": _stats(np.asarray(data[f"{PREFIX}pressure"], float)[inc]),
-            "included": _tensor_stats(data, inc) if inc.any() else None,
-            "all_solved": _tensor_stats(data, ok) if ok.any() else None,
-            "emergent": emergent_moduli(fitres, dim, n, ens_P)}
+    return {
+        "compared_tensor": COMPARED_TENSOR,
+        "rule": INCLUSION_RULE,
+        "n_packings": int(inc.size),
+        "n_included": int(inc.sum()),
+        "excluded": excluded,
+        "pressure": _stats(np.asarray(data[f"{PREFIX}pressure"], float)[inc]),
+        "included": _tensor_stats(data, inc) if inc.any() else None,
+        "all_solved": _tensor_stats(data, ok) if ok.any() else None,
+        "emergent": emergent_moduli(fitres, dim, n, ens_P),
+    }
 
 
 def _fmt(st, nd=4) -> str:
@@ -143,9 +181,10 @@ def _fmt_emergent(e, dim: int) -> str:
     if e is None:
         return "—"
     if not e.get("identified", True):
-        return "not identified" + (" (2D correlations fix K only: measure \"response\" too)"
-                                   if dim == 2 else "")
-    v = 0.0 if abs(e["value"]) < 1e-9 else e["value"]     # G/B at nu = 1/2 (clipped)
+        return "not identified" + (
+            ' (2D correlations fix K only: measure "response" too)' if dim == 2 else ""
+        )
+    v = 0.0 if abs(e["value"]) < 1e-9 else e["value"]  # G/B at nu = 1/2 (clipped)
     txt = f"{v:.4g}" + (f" ± {e['stderr']:.2g}" if e.get("stderr") is not None else "")
     if e.get("ci68"):
         a, b = e["ci68"]
@@ -156,21 +195,25 @@ def _fmt_emergent(e, dim: int) -> str:
 def report_lines(summary: dict, dim: int) -> list:
     """Markdown lines of the "Mechanical moduli" section of ``report.md``."""
     s = summary
-    L = ["## Mechanical moduli\n",
-         "Hessian elastic tensor of each packing's fixed periodic cell, C = C_aff − Ξᵀ H⁺ Ξ / V "
-         "(`vctg_sim.mechanics.elastic_moduli`; per-packing arrays `hessian_*` in `data.npz`). The comparison uses the "
-         "**stress-response moduli** (strain the cell, re-minimise, measure the stress: B = −V dP/dV, G the "
-         "orientation-averaged simple-shear modulus); the **energy moduli** (second strain derivative of the "
-         "relaxed energy, jax-md's tensor) differ from them by O(P): B_sr = B_en + P(d−1)/d, "
-         "G_sr = G_en − P/2 under hydrostatic P. Mechanical K and ν are the paper's variables on the "
-         "mechanical Lamé constants (ν = λ/(2(λ+μ)); in 2D the ordinary Poisson ratio is the separate row).\n",
-         f"Packings: {s['n_included']} of {s['n_packings']} included; excluded: "
-         f"{s['excluded']['not_jammed']} not jammed, {s['excluded']['solve_failed']} with a failed "
-         f"non-affine solve, {s['excluded']['cell_unstable']} with a fixed cell unstable to homogeneous "
-         f"strain. Rule: {s['rule']}.\n"]
+    L = [
+        "## Mechanical moduli\n",
+        "Hessian elastic tensor of each packing's fixed periodic cell, C = C_aff − Ξᵀ H⁺ Ξ / V "
+        "(`vctg_sim.mechanics.elastic_moduli`; per-packing arrays `hessian_*` in `data.npz`). The comparison uses the "
+        "**stress-response moduli** (strain the cell, re-minimise, measure the stress: B = −V dP/dV, G the "
+        "orientation-averaged simple-shear modulus); the **energy moduli** (second strain derivative of the "
+        "relaxed energy, jax-md's tensor) differ from them by O(P): B_sr = B_en + P(d−1)/d, "
+        "G_sr = G_en − P/2 under hydrostatic P. Mechanical K and ν are the paper's variables on the "
+        "mechanical Lamé constants (ν = λ/(2(λ+μ)); in 2D the ordinary Poisson ratio is the separate row).\n",
+        f"Packings: {s['n_included']} of {s['n_packings']} included; excluded: "
+        f"{s['excluded']['not_jammed']} not jammed, {s['excluded']['solve_failed']} with a failed "
+        f"non-affine solve, {s['excluded']['cell_unstable']} with a fixed cell unstable to homogeneous "
+        f"strain. Rule: {s['rule']}.\n",
+    ]
     e = s["emergent"]
     head = "emergent (fit)" if e is None else f"emergent ({e['class']}: {e['source']})"
-    L.append(f"| quantity | mechanical, stress response | mechanical, energy | {head} |\n|---|---|---|---|")
+    L.append(
+        f"| quantity | mechanical, stress response | mechanical, energy | {head} |\n|---|---|---|---|"
+    )
     inc = s["included"] or {t: {} for t in TENSORS}
     sr, en = inc["stress_response"], inc["energy"]
     units = f"ε/L^{dim}"
@@ -181,20 +224,28 @@ def report_lines(summary: dict, dim: int) -> list:
         elif e is not None and key == "shear_over_bulk":
             em = _fmt_emergent(e["G_over_B"], dim)
         elif e is not None and key == "K_paper":
-            em = _fmt_emergent({**e["K"], "identified": True}, dim) + " ε² (a fluctuation amplitude)"
+            em = (
+                _fmt_emergent({**e["K"], "identified": True}, dim) + " ε² (a fluctuation amplitude)"
+            )
         unit = f" ({units})" if key in ("K_paper", "bulk", "shear") else ""
         L.append(f"| {label}{unit} | {_fmt(sr.get(key))} | {_fmt(en.get(key))} | {em} |")
     kn = "—" if e is None else f"K N/P² = {e['K_N_over_P2']:.4g}"
-    L.append(f"| dimensionless K: K/P (mechanical), K N/P² (emergent) | {_fmt(sr.get('K_over_P'))} | "
-             f"{_fmt(en.get('K_over_P'))} | {kn} |")
+    L.append(
+        f"| dimensionless K: K/P (mechanical), K N/P² (emergent) | {_fmt(sr.get('K_over_P'))} | "
+        f"{_fmt(en.get('K_over_P'))} | {kn} |"
+    )
     L.append("")
     alls = s["all_solved"]
     if alls is not None and s["n_included"] < s["n_packings"]:
         a = alls["stress_response"]
         n_solved = s["n_packings"] - s["excluded"]["not_jammed"] - s["excluded"]["solve_failed"]
-        L.append(f"Without the cell-stability rule (all {n_solved} solved packings): ν = {_fmt(a['nu_paper'])}, G/B = {_fmt(a['shear_over_bulk'])}, "
-                 f"K/P = {_fmt(a['K_over_P'])} (stress response).\n")
-    L.append("Units differ: the emergent K (ε²) measures stress fluctuations, the mechanical K "
-             f"({units}) a stiffness; they share the formula in (λ, μ), not a scale. ν and G/B are "
-             "dimensionless and compare directly; ν = 1/2 (G/B = 0) is the incompressible limit.\n")
+        L.append(
+            f"Without the cell-stability rule (all {n_solved} solved packings): ν = {_fmt(a['nu_paper'])}, G/B = {_fmt(a['shear_over_bulk'])}, "
+            f"K/P = {_fmt(a['K_over_P'])} (stress response).\n"
+        )
+    L.append(
+        "Units differ: the emergent K (ε²) measures stress fluctuations, the mechanical K "
+        f"({units}) a stiffness; they share the formula in (λ, μ), not a scale. ν and G/B are "
+        "dimensionless and compare directly; ν = 1/2 (G/B = 0) is the incompressible limit.\n"
+    )
     return L

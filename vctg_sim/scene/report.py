@@ -1,5 +1,6 @@
 """Scene outputs: ``data.npz``, ``fit.json`` and ``report.md`` (all written atomically with
 :func:`vctg_theory.fileio.atomic_write`), and the ensemble summary they report."""
+
 from __future__ import annotations
 
 import json
@@ -7,15 +8,21 @@ from pathlib import Path
 
 import numpy as np
 
-from vctg_theory.fit import screening_line
-from vctg_theory.stats import mean_sem_scalar
-from vctg_theory.fileio import atomic_write_text, to_jsonable
-
 from vctg_sim.scene.mechanics import report_lines as mechanics_report_lines
 from vctg_sim.storage.npzfile import write_npz
+from vctg_theory.fileio import atomic_write_text, to_jsonable
+from vctg_theory.fit import screening_line
+from vctg_theory.stats import mean_sem_scalar
 
-__all__ = ["ensemble_summary", "write_report", "write_data", "write_fit_json", "definitions",
-           "adequacy_notes", "fmt_value"]
+__all__ = [
+    "ensemble_summary",
+    "write_report",
+    "write_data",
+    "write_fit_json",
+    "definitions",
+    "adequacy_notes",
+    "fmt_value",
+]
 
 
 _atomic_write_text = atomic_write_text
@@ -43,9 +50,13 @@ def fmt_value(v, e=None, nd=4):
 
 def ensemble_summary(data: dict, dim: int) -> dict:
     out = {}
-    for k, key in (("phi", "packing_phi"), ("z_minus_ziso", "packing_z_minus_ziso"),
-                   ("pressure", "packing_pressure"), ("rattler_fraction", "packing_rattler_fraction"),
-                   ("mean_contact_force", "packing_mean_contact_force")):
+    for k, key in (
+        ("phi", "packing_phi"),
+        ("z_minus_ziso", "packing_z_minus_ziso"),
+        ("pressure", "packing_pressure"),
+        ("rattler_fraction", "packing_rattler_fraction"),
+        ("mean_contact_force", "packing_mean_contact_force"),
+    ):
         m, e = mean_sem_scalar(data[key])
         out[k] = {"mean": m, "sem": e}
     return out
@@ -53,7 +64,7 @@ def ensemble_summary(data: dict, dim: int) -> dict:
 
 def definitions(dim: int) -> list:
     """Markdown lines defining every quantity the report prints (conventions and units)."""
-    K = (r"K_2D = μ(λ+μ)/(λ+2μ)" if dim == 2 else r"K_3D = (4μ/9)(3λ+2μ)/(λ+2μ)")
+    K = r"K_2D = μ(λ+μ)/(λ+2μ)" if dim == 2 else r"K_3D = (4μ/9)(3λ+2μ)/(λ+2μ)"
     return [
         "## Quantities and conventions\n",
         "Units: box side L = 1, energy ε = 1 (harmonic contact stiffness); forces in ε/L.",
@@ -63,7 +74,8 @@ def definitions(dim: int) -> list:
         f"Σ_g tr σ_g / (d L^d), in ε/L^{dim}.",
         "- **C_ab(q)** = ⟨δΣ_a(q) δΣ_b(−q)⟩ over packings, δΣ(q) = Σ_g (σ_g − σ̄) e^{i q·r_g} summed over "
         "the non-rattlers without a 1/N (σ_g: grain force moment, ε); Voigt order "
-        + ("xx, yy, xy" if dim == 2 else "xx, yy, zz, xy, xz, yz") + "; C in ε². In this normalisation "
+        + ("xx, yy, xy" if dim == 2 else "xx, yy, zz, xy, xz, yz")
+        + "; C in ε². In this normalisation "
         "C and every modulus below grow with N at fixed φ, so compare system sizes through ratios (ν, λ/μ) "
         "or per grain.",
         "- **Λ⁻¹**: the emergent modulus tensor of the stress-only theory, C = W − W Tᵀ(T W Tᵀ)⁻¹ T W with "
@@ -83,51 +95,67 @@ def definitions(dim: int) -> list:
 def _fit_lines(L, scene, fitres):
     """The "Fits" section of report.md (appended to ``L``), from the fit schema
     (:meth:`vctg_theory.fit.SelectionResult.summary`)."""
-    L.append(f"Backend: `{fitres['backend']}`. Candidate classes: {', '.join(fitres['candidates'])}.\n")
+    L.append(
+        f"Backend: `{fitres['backend']}`. Candidate classes: {', '.join(fitres['candidates'])}.\n"
+    )
     if fitres.get("objective_note"):
         L.append(f"Objective: {fitres['objective_note']}.\n")
     alpha = fitres.get("alpha")
     sel = fitres["selected"]
-    L.append(f"How to read the table: *k* free parameters; *deviance* −2 log L (Whittle likelihood of the "
-             f"lattice correlations, plus the response χ² when measured), *corrected* its Bartlett-corrected "
-             f"value used by the tests; ΔAIC, ΔBIC relative to the best class; *min p vs larger*: the smallest "
-             f"p-value of the likelihood-ratio tests of this class against every larger candidate that contains "
-             f"it (Δ corrected deviance, χ² with Δk dof); *threshold*: the level each of those tests is run at "
-             f"({threshold_words(fitres)}); *adequate*: min p ≥ threshold (no containing class fits "
-             f"significantly better) and the class beats, at their thresholds, the classes it contains that "
-             f"are beaten. The selected class is the smallest adequate one.\n")
-    L.append("| class | k | deviance | corrected | ΔAIC | ΔBIC | min p vs larger | threshold | adequate | selected |\n"
-             "|---|---|---|---|---|---|---|---|---|---|")
+    L.append(
+        f"How to read the table: *k* free parameters; *deviance* −2 log L (Whittle likelihood of the "
+        f"lattice correlations, plus the response χ² when measured), *corrected* its Bartlett-corrected "
+        f"value used by the tests; ΔAIC, ΔBIC relative to the best class; *min p vs larger*: the smallest "
+        f"p-value of the likelihood-ratio tests of this class against every larger candidate that contains "
+        f"it (Δ corrected deviance, χ² with Δk dof); *threshold*: the level each of those tests is run at "
+        f"({threshold_words(fitres)}); *adequate*: min p ≥ threshold (no containing class fits "
+        f"significantly better) and the class beats, at their thresholds, the classes it contains that "
+        f"are beaten. The selected class is the smallest adequate one.\n"
+    )
+    L.append(
+        "| class | k | deviance | corrected | ΔAIC | ΔBIC | min p vs larger | threshold | adequate | selected |\n"
+        "|---|---|---|---|---|---|---|---|---|---|"
+    )
     for row in fitres["table"]:
         p = row["min_p_vs_larger"]
         dc = row.get("deviance_corrected")
         thr = row.get("p_threshold", alpha)
-        L.append(f"| {row['class']} | {row['nfree']} | {row['deviance']:.2f} | "
-                 f"{'—' if dc is None else f'{dc:.2f}'} | {row['delta_aic']:.2f} | "
-                 f"{row['delta_bic']:.2f} | {'— (largest)' if p is None else f'{p:.3g}'} | "
-                 f"{'—' if p is None else f'{thr:.3g}'} | "
-                 f"{'yes' if row['adequate'] else 'no'} | {'**yes**' if row['class'] == sel else ''} |")
+        L.append(
+            f"| {row['class']} | {row['nfree']} | {row['deviance']:.2f} | "
+            f"{'—' if dc is None else f'{dc:.2f}'} | {row['delta_aic']:.2f} | "
+            f"{row['delta_bic']:.2f} | {'— (largest)' if p is None else f'{p:.3g}'} | "
+            f"{'—' if p is None else f'{thr:.3g}'} | "
+            f"{'yes' if row['adequate'] else 'no'} | {'**yes**' if row['class'] == sel else ''} |"
+        )
     L.append("")
     L.extend(adequacy_notes(fitres))
-    L.append(f"**Selected class: {sel}** — {fitres['rule']}. Lowest AIC: {fitres['chosen_by']['aic']}; "
-             f"lowest BIC: {fitres['chosen_by']['bic']}.\n")
+    L.append(
+        f"**Selected class: {sel}** — {fitres['rule']}. Lowest AIC: {fitres['chosen_by']['aic']}; "
+        f"lowest BIC: {fitres['chosen_by']['bic']}.\n"
+    )
     if fitres.get("screening") and fitres["screening"]["mode"] != "off":
         L.append(screening_line(fitres["screening"], sel) + "\n")
     for t in fitres["lrt"]:
         p = "n/a" if t["p_value"] is None else f"{t['p_value']:.3g}"
-        L.append(f"- {t['small']} vs {t['large']}: Δdeviance = {t['delta_deviance']:.2f} on "
-                 f"{t['df']} dof, p = {p}")
+        L.append(
+            f"- {t['small']} vs {t['large']}: Δdeviance = {t['delta_deviance']:.2f} on "
+            f"{t['df']} dof, p = {p}"
+        )
     L.append("")
     for cls, f in fitres["fits"].items():
         L.append(f"### {cls}{' (selected)' if cls == sel else ''}\n")
         L.append("| parameter | value ± 1σ | 68 % interval |\n|---|---|---|")
         for k, p in f["params"].items():
             if not p["vary"]:
-                L.append(f"| {k} | {fmt_value(p['value'])} (held fixed: not identified by these data) | — |")
+                L.append(
+                    f"| {k} | {fmt_value(p['value'])} (held fixed: not identified by these data) | — |"
+                )
                 continue
             meth = f" ({p['stderr_method']})" if p["stderr_method"] else ""
             ci = p["ci68"]
-            cis = "—" if not ci or None in ci else f"[{ci[0]:.4g}, {ci[1]:.4g}] ({p['ci68_method']})"
+            cis = (
+                "—" if not ci or None in ci else f"[{ci[0]:.4g}, {ci[1]:.4g}] ({p['ci68_method']})"
+            )
             if p["at_bound"]:
                 cis += " — at its bound: one-sided"
             L.append(f"| {k} | {fmt_value(p['value'], p['stderr'])}{meth} | {cis} |")
@@ -145,8 +173,10 @@ def _fit_lines(L, scene, fitres):
             L.append("")
         b = f["bootstrap"]
         if b:
-            L.append(f"Bootstrap over packings: {b['n']} resamples ({b['n_failed']} failed); the response "
-                     "data are held fixed.\n")
+            L.append(
+                f"Bootstrap over packings: {b['n']} resamples ({b['n_failed']} failed); the response "
+                "data are held fixed.\n"
+            )
             L.append("| parameter | bootstrap std | 16–84 % |\n|---|---|---|")
             for k, st in b["stderr"].items():
                 ci = b["ci68"][k] or [None, None]
@@ -158,8 +188,10 @@ def threshold_words(fitres) -> str:
     """How the selection's per-test level follows from α (the summary's ``multiplicity``)."""
     alpha = fitres.get("alpha")
     if fitres.get("multiplicity", "none") == "bonferroni":
-        return (f"α / (number of tests of the class), α = {alpha}: Bonferroni, so a true class is left "
-                f"with probability ≤ α")
+        return (
+            f"α / (number of tests of the class), α = {alpha}: Bonferroni, so a true class is left "
+            f"with probability ≤ α"
+        )
     return f"α = {alpha} per test, no multiplicity correction"
 
 
@@ -170,23 +202,46 @@ def adequacy_notes(fitres) -> list:
     out = []
     for r in fitres["table"]:
         if r.get("passes") and not r.get("accounts", True):
-            lost = [t for t in fitres["lrt"] if t["large"] == r["class"] and not rows[t["small"]].get("passes", True)
-                    and t["p_value"] is not None
-                    and t["p_value"] >= rows[t["small"]].get("p_threshold", fitres["alpha"])]
+            lost = [
+                t
+                for t in fitres["lrt"]
+                if t["large"] == r["class"]
+                and not rows[t["small"]].get("passes", True)
+                and t["p_value"] is not None
+                and t["p_value"] >= rows[t["small"]].get("p_threshold", fitres["alpha"])
+            ]
             why = ", ".join(f"{t['small']} (p = {t['p_value']:.3g})" for t in lost)
-            out.append(f"- {r['class']} is not adequate although no containing candidate beats it: it does not "
-                       f"beat {why}, which a larger class does beat, so it does not account for that evidence.")
+            out.append(
+                f"- {r['class']} is not adequate although no containing candidate beats it: it does not "
+                f"beat {why}, which a larger class does beat, so it does not account for that evidence."
+            )
     for t in fitres["lrt"]:
         small, large = rows.get(t["small"]), rows.get(t["large"])
-        if small and large and small["adequate"] and not large["adequate"] and not large.get("passes", False):
+        if (
+            small
+            and large
+            and small["adequate"]
+            and not large["adequate"]
+            and not large.get("passes", False)
+        ):
             level = large.get("p_threshold", fitres["alpha"])
-            beaten = [u for u in fitres["lrt"] if u["small"] == large["class"]
-                      and u["p_value"] is not None and u["p_value"] < level]
-            by = ", ".join(f"{u['large']} (p = {u['p_value']:.3g})" for u in beaten) or "a larger class"
-            out.append(f"- {small['class']} is adequate although {large['class']}, which contains it, is not: "
-                       f"{large['class']} is beaten by {by}, while the same larger class does not beat "
-                       f"{small['class']} at α — its gain over {small['class']} is spread over more "
-                       "degrees of freedom. Not a contradiction: each row is its own test.")
+            beaten = [
+                u
+                for u in fitres["lrt"]
+                if u["small"] == large["class"]
+                and u["p_value"] is not None
+                and u["p_value"] < level
+            ]
+            by = (
+                ", ".join(f"{u['large']} (p = {u['p_value']:.3g})" for u in beaten)
+                or "a larger class"
+            )
+            out.append(
+                f"- {small['class']} is adequate although {large['class']}, which contains it, is not: "
+                f"{large['class']} is beaten by {by}, while the same larger class does not beat "
+                f"{small['class']} at α — its gain over {small['class']} is spread over more "
+                "degrees of freedom. Not a contradiction: each row is its own test."
+            )
     if out:
         out.append("")
     return out
@@ -195,18 +250,29 @@ def adequacy_notes(fitres) -> list:
 def budget_lines(b: dict) -> list:
     """The error budget of the selected class: statistical and systematic errors apart."""
     sources = list(next(iter(b["params"].values()))["syst"]) if b["params"] else []
-    L = [f"## Error budget ({b['class']})\n",
-         f"Statistical and systematic errors are reported apart. {b['rule']}.\n",
-         "| parameter | value | stat | " + " | ".join(f"syst ({s})" for s in sources) + " | syst total |",
-         "|---|---|---|" + "---|" * len(sources) + "---|"]
+    L = [
+        f"## Error budget ({b['class']})\n",
+        f"Statistical and systematic errors are reported apart. {b['rule']}.\n",
+        "| parameter | value | stat | "
+        + " | ".join(f"syst ({s})" for s in sources)
+        + " | syst total |",
+        "|---|---|---|" + "---|" * len(sources) + "---|",
+    ]
     for n, r in b["params"].items():
-        L.append(f"| {n} | {r['value']:.5g} | {r['stat']:.2g} | "
-                 + " | ".join("n/a (refit failed)" if r["syst"][s] is None else f"{r['syst'][s]:.2g}"
-                              for s in sources) + f" | {r['syst_total']:.2g} |")
+        L.append(
+            f"| {n} | {r['value']:.5g} | {r['stat']:.2g} | "
+            + " | ".join(
+                "n/a (refit failed)" if r["syst"][s] is None else f"{r['syst'][s]:.2g}"
+                for s in sources
+            )
+            + f" | {r['syst_total']:.2g} |"
+        )
     L.append("")
     if b.get("unavailable"):
-        L.append(f"**Unavailable systematics** (every refit failed; not included in the total): "
-                 f"{', '.join(b['unavailable'])}.\n")
+        L.append(
+            f"**Unavailable systematics** (every refit failed; not included in the total): "
+            f"{', '.join(b['unavailable'])}.\n"
+        )
     for v in b["variants"]:
         if "error" in v:
             L.append(f"- {v['label']} (q_max = {v['q_max']:.4g}): **refit failed** — {v['error']}")
@@ -223,76 +289,107 @@ def correlation_protocol_lines(scene, data) -> list:
         return []
     g, qg = np.asarray(data["gauss_residual"]), np.asarray(data["gauss_q"])
     if scene.subtract_mean:
-        what = ("the paper's (each packing's mean grain stress subtracted, which adds −σ̄ ρ(q), not "
-                "divergence free); " + ("the leak measured from the same packings is added to the fitted "
-                                        "model" if scene.models_leak else "the leak is not modelled (as in the paper)"))
+        what = (
+            "the paper's (each packing's mean grain stress subtracted, which adds −σ̄ ρ(q), not "
+            "divergence free); "
+            + (
+                "the leak measured from the same packings is added to the fitted model"
+                if scene.models_leak
+                else "the leak is not modelled (as in the paper)"
+            )
+        )
     else:
         what = "force balanced (the raw lattice sum of grain stresses)"
-    return [f"Correlations: protocol {what}. Gauss-law residual |q·σ(q)| / (|q| |σ(q)|) of the measured "
-            f"fields (median per |q| shell): {g[0]:.3g} at |q| = {qg[0]:.3g}/L, {g[-1]:.3g} at "
-            f"{qg[-1]:.3g}/L (0 for a divergence-free field; O((q a)²) from the grain scale).\n"]
+    return [
+        f"Correlations: protocol {what}. Gauss-law residual |q·σ(q)| / (|q| |σ(q)|) of the measured "
+        f"fields (median per |q| shell): {g[0]:.3g} at |q| = {qg[0]:.3g}/L, {g[-1]:.3g} at "
+        f"{qg[-1]:.3g}/L (0 for a divergence-free field; O((q a)²) from the grain scale).\n"
+    ]
 
 
 def write_report(path, scene, summary, fitres, data, timings, ens_info):
     L = []
     L.append(f"# vctg scene `{scene.name}`\n")
-    L.append(f"{scene.dim}D, N = {scene.n}, nominal φ = N·A_G = {scene.phi_nominal:.4g} "
-             f"(A_G = {scene.phi_nominal / scene.n:.4g} L^{scene.dim}), {summary['n_packings']} packings "
-             f"(seed {scene.seed}); measured: {', '.join(scene.measure)}; "
-             f"q_max = {scene.q_max:.4g}/L = {scene.q_max / (2 * np.pi):.3g} × 2π/L.\n")
+    L.append(
+        f"{scene.dim}D, N = {scene.n}, nominal φ = N·A_G = {scene.phi_nominal:.4g} "
+        f"(A_G = {scene.phi_nominal / scene.n:.4g} L^{scene.dim}), {summary['n_packings']} packings "
+        f"(seed {scene.seed}); measured: {', '.join(scene.measure)}; "
+        f"q_max = {scene.q_max:.4g}/L = {scene.q_max / (2 * np.pi):.3g} × 2π/L.\n"
+    )
     if summary.get("shortfall"):
-        L.append(f"**Incomplete ensemble:** {summary['shortfall']}; the results below use "
-                 f"{summary['n_packings']} packings.\n")
+        L.append(
+            f"**Incomplete ensemble:** {summary['shortfall']}; the results below use "
+            f"{summary['n_packings']} packings.\n"
+        )
     L.extend(definitions(scene.dim))
     L.append("## Ensemble\n")
     s = summary["ensemble"]
     L.append("| quantity | mean ± s.e. |\n|---|---|")
     L.append(f"| φ (after rattler removal) | {fmt_value(s['phi']['mean'], s['phi']['sem'])} |")
     L.append(f"| z − z_iso | {fmt_value(s['z_minus_ziso']['mean'], s['z_minus_ziso']['sem'])} |")
-    L.append(f"| pressure P (virial, ε/L^{scene.dim}) | {fmt_value(s['pressure']['mean'], s['pressure']['sem'])} |")
-    L.append(f"| rattler fraction | {fmt_value(s['rattler_fraction']['mean'], s['rattler_fraction']['sem'])} |")
-    L.append(f"| mean contact force (ε/L) | {fmt_value(s['mean_contact_force']['mean'], s['mean_contact_force']['sem'])} |")
+    L.append(
+        f"| pressure P (virial, ε/L^{scene.dim}) | {fmt_value(s['pressure']['mean'], s['pressure']['sem'])} |"
+    )
+    L.append(
+        f"| rattler fraction | {fmt_value(s['rattler_fraction']['mean'], s['rattler_fraction']['sem'])} |"
+    )
+    L.append(
+        f"| mean contact force (ε/L) | {fmt_value(s['mean_contact_force']['mean'], s['mean_contact_force']['sem'])} |"
+    )
     L.append("")
-    L.append(f"Ensemble folder `{ens_info['dir']}`: {ens_info['jammed_now']} packings jammed now, "
-             f"{ens_info['reused']} reused; {ens_info['not_converged']} not converged (excluded).\n")
+    L.append(
+        f"Ensemble folder `{ens_info['dir']}`: {ens_info['jammed_now']} packings jammed now, "
+        f"{ens_info['reused']} reused; {ens_info['not_converged']} not converged (excluded).\n"
+    )
     if "shear" in summary:
         sh = summary["shear"]
-        L.append(f"Sheared quasi-statically (simple shear, x along y) to γ = {sh['gamma']:g} in steps "
-                 f"{sh['d_gamma']:g} (folder `{sh['dir']}`; {sh['n_jammed']} jammed after the shear, "
-                 f"{len(sh['not_converged'])} with an unconverged step); measured in the sheared cell: "
-                 f"τ/P = {fmt_value(sh['stress_ratio']['mean'], sh['stress_ratio']['sem'])}, "
-                 f"|dev σ|/P = {fmt_value(sh['deviatoric_ratio']['mean'], sh['deviatoric_ratio']['sem'])}, "
-                 f"fabric anisotropy = {fmt_value(sh['fabric_anisotropy']['mean'], sh['fabric_anisotropy']['sem'])}.\n")
+        L.append(
+            f"Sheared quasi-statically (simple shear, x along y) to γ = {sh['gamma']:g} in steps "
+            f"{sh['d_gamma']:g} (folder `{sh['dir']}`; {sh['n_jammed']} jammed after the shear, "
+            f"{len(sh['not_converged'])} with an unconverged step); measured in the sheared cell: "
+            f"τ/P = {fmt_value(sh['stress_ratio']['mean'], sh['stress_ratio']['sem'])}, "
+            f"|dev σ|/P = {fmt_value(sh['deviatoric_ratio']['mean'], sh['deviatoric_ratio']['sem'])}, "
+            f"fabric anisotropy = {fmt_value(sh['fabric_anisotropy']['mean'], sh['fabric_anisotropy']['sem'])}.\n"
+        )
     L.extend(correlation_protocol_lines(scene, data))
     if "response" in scene.measure:
-        L.append(f"Response: F = {scene.response['force']:g} × mean contact force, "
-                 f"{int(data['resp_relaxations'])} relaxations ({int(data['resp_unconverged'])} unconverged, "
-                 f"{int(data['resp_contacts_broken'])} contacts broken), "
-                 f"{int(data['resp_packings_used'])} packings used.\n")
+        L.append(
+            f"Response: F = {scene.response['force']:g} × mean contact force, "
+            f"{int(data['resp_relaxations'])} relaxations ({int(data['resp_unconverged'])} unconverged, "
+            f"{int(data['resp_contacts_broken'])} contacts broken), "
+            f"{int(data['resp_packings_used'])} packings used.\n"
+        )
     L.append("## Fits\n")
     if "error" in fitres:
         e = fitres["error"]
-        L.append(f"**The fit failed** (`{fitres['backend']}`): `{e['type']}: {e['message']}`. "
-                 "No class is selected and no substitute fit was made; the measurements are in "
-                 "`data.npz`.\n")
+        L.append(
+            f"**The fit failed** (`{fitres['backend']}`): `{e['type']}: {e['message']}`. "
+            "No class is selected and no substitute fit was made; the measurements are in "
+            "`data.npz`.\n"
+        )
     else:
         _fit_lines(L, scene, fitres)
         if "budget" in fitres:
             L.extend(budget_lines(fitres["budget"]))
     if "mechanics" in summary:
         L.extend(mechanics_report_lines(summary["mechanics"], scene.dim))
-    warned = [("jamming", w) for w in summary["ensemble_warnings"]] + \
-        [("measurement", w) for w in summary["measurement_warnings"]]
+    warned = [("jamming", w) for w in summary["ensemble_warnings"]] + [
+        ("measurement", w) for w in summary["measurement_warnings"]
+    ]
     if warned:
         L.append("## Warnings\n")
         L.append("Recorded, not silenced (fit warnings are listed with each fit above).\n")
         L += [f"- {where}: {w}" for where, w in warned]
         L.append("")
     L.append("## Files\n")
-    L.append("- `data.npz` — measured arrays (per-packing scalars, C(q) on the lattice, angular "
-             "profiles, real-space maps, response maps and angular response).")
-    L.append("- `fit.json` — scene, ensemble summary, fits of every class, selection evidence "
-             "(byte-identical for identical inputs).")
+    L.append(
+        "- `data.npz` — measured arrays (per-packing scalars, C(q) on the lattice, angular "
+        "profiles, real-space maps, response maps and angular response)."
+    )
+    L.append(
+        "- `fit.json` — scene, ensemble summary, fits of every class, selection evidence "
+        "(byte-identical for identical inputs)."
+    )
     L.append("- `run_log.json` — this run's wall times and which packings it jammed or reused.")
     L.append("- `figures/` — " + ", ".join(f"`{f}`" for f in summary.get("figures", [])))
     L.append("")

@@ -11,6 +11,7 @@ command, start time) so that a refused run can name it in one line
 ``check_output_dir`` is the up-front test of an ``--out`` argument (before any work or any
 file is written): it must be a directory or creatable as one, and writable.
 """
+
 from __future__ import annotations
 
 import errno
@@ -38,8 +39,10 @@ class DirectoryBusy(RuntimeError):
         cmd = holder.get("command") or "?"
         since = holder.get("started")
         when = f" since {since}" if since else ""
-        super().__init__(f"{directory} is in use by another vctg run (pid {pid}{when}: {cmd}); "
-                         "wait for it to finish or choose another output directory")
+        super().__init__(
+            f"{directory} is in use by another vctg run (pid {pid}{when}: {cmd}); "
+            "wait for it to finish or choose another output directory"
+        )
 
 
 def _writable(directory: Path) -> bool:
@@ -99,8 +102,13 @@ class DirectoryLock:
     def __init__(self, directory, command: str | None = None):
         self.directory = Path(directory)
         self.path = self.directory / LOCK_NAME
-        self.command = command if command is not None else " ".join(
-            [Path(sys.argv[0]).name] + sys.argv[1:]) if sys.argv and sys.argv[0] else "python"
+        self.command = (
+            command
+            if command is not None
+            else " ".join([Path(sys.argv[0]).name] + sys.argv[1:])
+            if sys.argv and sys.argv[0]
+            else "python"
+        )
         self.taken_over = None
         self._fd = None
 
@@ -108,7 +116,7 @@ class DirectoryLock:
     def held(self) -> bool:
         return self._fd is not None
 
-    def acquire(self) -> "DirectoryLock":
+    def acquire(self) -> DirectoryLock:
         if self._fd is not None:
             raise RuntimeError(f"lock on {self.directory} already held by this object")
         self.directory.mkdir(parents=True, exist_ok=True)
@@ -133,8 +141,12 @@ class DirectoryLock:
                 continue
             old = _read_holder(fd)
             self.taken_over = old or None
-            info = {"pid": os.getpid(), "host": socket.gethostname(), "command": self.command,
-                    "started": time.strftime("%Y-%m-%d %H:%M:%S")}
+            info = {
+                "pid": os.getpid(),
+                "host": socket.gethostname(),
+                "command": self.command,
+                "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+            }
             os.ftruncate(fd, 0)
             os.lseek(fd, 0, os.SEEK_SET)
             os.write(fd, (json.dumps(info) + "\n").encode("utf-8"))
@@ -153,7 +165,7 @@ class DirectoryLock:
             fd, self._fd = self._fd, None
             os.close(fd)
 
-    def __enter__(self) -> "DirectoryLock":
+    def __enter__(self) -> DirectoryLock:
         return self.acquire()
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -7,6 +7,7 @@ the same format (``numpy.load`` reads it unchanged) with a fixed member timestam
 atomically through :func:`vctg_theory.fileio.atomic_write` (so the file also gets the
 user's umask).
 """
+
 from __future__ import annotations
 
 import zipfile

@@ -19,26 +19,83 @@ Layers (each module imports only those above it in this list)::
 
 The prediction layer (:mod:`vctg_theory` outside this package) never imports it.
 """
+
+from .consistency import one_lambda_test
 from .data import AngularProfileData, CorrelationData, PointForceProtocol, ResponseData
 from .engine import DEFAULT_TOLERANCES, FitError, Optimum, Tolerances, minimize
-from .fits import (fit, fit_correlations, fit_joint, fit_profile, fit_response, make_lmfit_model,
-                   response_scale_param)
+from .fits import (
+    fit,
+    fit_correlations,
+    fit_joint,
+    fit_profile,
+    fit_response,
+    make_lmfit_model,
+    response_scale_param,
+)
 from .result import FitResult
-from .selection import (SCREENING_MODES, SelectionResult, check_classes, lrt_p_value, screening_line,
-                        screening_test, select_class)
-from .spec import (ELL2, NU_MAX, NU_MIN, ClassSpec, K_nu_from_iso, fitter_classes, iso_from_K_nu,
-                   screening_envelope, transverse_basis)
+from .selection import (
+    SCREENING_MODES,
+    SelectionResult,
+    check_classes,
+    lrt_p_value,
+    screening_line,
+    screening_test,
+    select_class,
+)
+from .spec import (
+    ELL2,
+    NU_MAX,
+    NU_MIN,
+    ClassSpec,
+    K_nu_from_iso,
+    fitter_classes,
+    iso_from_K_nu,
+    screening_envelope,
+    transverse_basis,
+)
 from .synthetic import model_correlation_data, synthetic_correlation_data, synthetic_response_data
-from .consistency import one_lambda_test
 from .terms import CorrelationTerm, ProfileTerm, ResponseTerm, Term
 
-__all__ = ["AngularProfileData", "CorrelationData", "PointForceProtocol", "ResponseData",
-           "DEFAULT_TOLERANCES", "FitError", "Optimum", "Tolerances", "minimize",
-           "fit", "fit_correlations", "fit_joint", "fit_profile", "fit_response", "response_scale_param",
-           "make_lmfit_model",
-           "FitResult", "SelectionResult", "check_classes", "select_class", "SCREENING_MODES",
-           "lrt_p_value", "screening_line", "screening_test",
-           "ELL2", "NU_MAX", "NU_MIN", "ClassSpec", "K_nu_from_iso", "fitter_classes", "iso_from_K_nu",
-           "screening_envelope", "transverse_basis", "synthetic_correlation_data", "model_correlation_data",
-           "synthetic_response_data", "one_lambda_test",
-           "CorrelationTerm", "ProfileTerm", "ResponseTerm", "Term"]
+__all__ = [
+    "AngularProfileData",
+    "CorrelationData",
+    "PointForceProtocol",
+    "ResponseData",
+    "DEFAULT_TOLERANCES",
+    "FitError",
+    "Optimum",
+    "Tolerances",
+    "minimize",
+    "fit",
+    "fit_correlations",
+    "fit_joint",
+    "fit_profile",
+    "fit_response",
+    "response_scale_param",
+    "make_lmfit_model",
+    "FitResult",
+    "SelectionResult",
+    "check_classes",
+    "select_class",
+    "SCREENING_MODES",
+    "lrt_p_value",
+    "screening_line",
+    "screening_test",
+    "ELL2",
+    "NU_MAX",
+    "NU_MIN",
+    "ClassSpec",
+    "K_nu_from_iso",
+    "fitter_classes",
+    "iso_from_K_nu",
+    "screening_envelope",
+    "transverse_basis",
+    "synthetic_correlation_data",
+    "model_correlation_data",
+    "synthetic_response_data",
+    "one_lambda_test",
+    "CorrelationTerm",
+    "ProfileTerm",
+    "ResponseTerm",
+    "Term",
+]

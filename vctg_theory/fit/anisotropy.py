@@ -35,6 +35,7 @@ its angular harmonics are the natural anisotropy measures::
 
 Units: ``a2``, ``a4`` dimensionless; angles in radians from x.
 """
+
 from __future__ import annotations
 
 import math
@@ -48,8 +49,15 @@ from vctg_theory.fit.spec import ClassSpec, voigt_rotation
 from vctg_theory.moduli import NotPositiveDefinite
 from vctg_theory.voigt import R_weights
 
-__all__ = ["compliance_harmonics", "harmonics_with_errors", "fit_rotated", "gauge_shift", "rotate_correlation_data",
-           "wrap_axis", "N_ANGLES"]
+__all__ = [
+    "compliance_harmonics",
+    "harmonics_with_errors",
+    "fit_rotated",
+    "gauge_shift",
+    "rotate_correlation_data",
+    "wrap_axis",
+    "N_ANGLES",
+]
 
 #: Voigt matrix ``M`` of the action ``2 det sigma = Sigma^T M Sigma`` (2D, tensor components)
 _DET_ACTION = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -2.0]])
@@ -73,13 +81,15 @@ def _compliance(spec: ClassSpec, p: dict) -> tuple[np.ndarray, np.ndarray]:
     ``psi`` over ``[0, pi)``, up to the class's overall scale."""
     psi = np.arange(N_ANGLES) * (np.pi / N_ANGLES)
     m = np.stack([np.cos(psi), np.sin(psi)], -1)
-    q = np.stack([m[:, 1], -m[:, 0]], -1)                  # unit q perpendicular to m
-    C = spec.correlator(q, p).real                        # [nq, 3, 3]
+    q = np.stack([m[:, 1], -m[:, 0]], -1)  # unit q perpendicular to m
+    C = spec.correlator(q, p).real  # [nq, 3, 3]
     P = np.stack([m[:, 0] ** 2, m[:, 1] ** 2, m[:, 0] * m[:, 1]], -1) * R_weights(2)
-    g = np.einsum("qa,qab,qb->q", P, C, P)               # <|psi|^2> |q|^4 at |q| = 1
+    g = np.einsum("qa,qab,qb->q", P, C, P)  # <|psi|^2> |q|^4 at |q| = 1
     if np.any(g <= 0):
-        raise ValueError(f"{spec.label}: the model correlator is not positive on the transverse "
-                         "subspace at these parameters")
+        raise ValueError(
+            f"{spec.label}: the model correlator is not positive on the transverse "
+            "subspace at these parameters"
+        )
     return psi, 1.0 / g
 
 
@@ -87,16 +97,22 @@ def compliance_harmonics(spec: ClassSpec, p: dict) -> dict:
     """``{a2, theta_stiff, a4, psi4}`` of the 2D class ``spec`` at fit coordinates ``p``
     (see the module docstring; ``psi4`` in ``(-pi/4, pi/4]``)."""
     if spec.dim != 2:
-        raise ValueError(f"compliance_harmonics is 2D only (the Airy quartic form); got a "
-                         f"{spec.dim}D class {spec.label}")
+        raise ValueError(
+            f"compliance_harmonics is 2D only (the Airy quartic form); got a "
+            f"{spec.dim}D class {spec.label}"
+        )
     _, S = _compliance(spec, p)
-    c = np.fft.rfft(S) / S.size                          # S(psi) = sum_k c_k e^{2 i k psi}
+    c = np.fft.rfft(S) / S.size  # S(psi) = sum_k c_k e^{2 i k psi}
     s0 = c[0].real
     a2, a4 = 2 * abs(c[1]) / s0, 2 * abs(c[2]) / s0
-    psi2 = -np.angle(c[1]) / 2                            # max of the two-fold part
+    psi2 = -np.angle(c[1]) / 2  # max of the two-fold part
     psi4 = -np.angle(c[2]) / 4
-    return {"a2": float(a2), "theta_stiff": float(wrap_axis(psi2 + np.pi / 2)),
-            "a4": float(a4), "psi4": float(np.mod(psi4 + np.pi / 4, np.pi / 2) - np.pi / 4)}
+    return {
+        "a2": float(a2),
+        "theta_stiff": float(wrap_axis(psi2 + np.pi / 2)),
+        "a4": float(a4),
+        "psi4": float(np.mod(psi4 + np.pi / 4, np.pi / 2) - np.pi / 4),
+    }
 
 
 def _angle_diff(a, b, period):
@@ -134,20 +150,34 @@ def harmonics_with_errors(fit: FitResult) -> dict:
             J[i, j] = d / (2 * s)
     V = J @ np.asarray(cov) @ J.T
     for i, k in enumerate(h):
-        out[f"{k}_err"] = float(math.sqrt(V[i, i])) if np.isfinite(V[i, i]) and V[i, i] >= 0 else None
+        out[f"{k}_err"] = (
+            float(math.sqrt(V[i, i])) if np.isfinite(V[i, i]) and V[i, i] >= 0 else None
+        )
     return out
 
 
-def fit_rotated(data: CorrelationData, name: str = "rectangular", q_max=None, objective: str = "whittle",
-                profile="auto") -> FitResult:
+def fit_rotated(
+    data: CorrelationData,
+    name: str = "rectangular",
+    q_max=None,
+    objective: str = "whittle",
+    profile="auto",
+) -> FitResult:
     """The class ``name`` in rotated axes fitted to ``data`` (:func:`fit_correlations` with
     ``q_max``, ``objective``, ``profile``): started from the optimum of the unrotated class
     at each angle of :data:`ANGLE_STARTS` (2D; 3D: the fit layer's Euler-angle starts), see
     the module docstring."""
     flat = fit_correlations(data, name, q_max=q_max, objective=objective, profile=profile)
     starts = [{"theta0": float(v)} for v in ANGLE_STARTS] if data.dim == 2 else None
-    return fit_correlations(data, ClassSpec(name, data.dim, rotated=True), q_max=q_max, objective=objective,
-                            init=dict(flat.params), starts=starts, profile=profile)
+    return fit_correlations(
+        data,
+        ClassSpec(name, data.dim, rotated=True),
+        q_max=q_max,
+        objective=objective,
+        init=dict(flat.params),
+        starts=starts,
+        profile=profile,
+    )
 
 
 def gauge_shift(spec: ClassSpec, p: dict, t: float) -> dict:
@@ -158,10 +188,17 @@ def gauge_shift(spec: ClassSpec, p: dict, t: float) -> dict:
     (to rounding), the Green's function is not.  ``t`` in units of ``Lambda`` (inverse
     moduli); raises ``numpy.linalg.LinAlgError`` where ``Lambda + t G`` is singular."""
     if spec.dim != 2 or spec.name != "rectangular" or spec.screened:
-        raise ValueError(f"gauge_shift: needs the 2D rectangular class (rotated or not), got {spec.label}")
+        raise ValueError(
+            f"gauge_shift: needs the 2D rectangular class (rotated or not), got {spec.label}"
+        )
     L = spec.m.numeric(**spec.values(p))
     Lt = np.linalg.inv(np.linalg.inv(L) + float(t) * _DET_ACTION / R_weights(2)[:, None])
-    out = {"L11": float(Lt[0, 0]), "L12": float(Lt[0, 1]), "L22": float(Lt[1, 1]), "L33": float(Lt[2, 2])}
+    out = {
+        "L11": float(Lt[0, 0]),
+        "L12": float(Lt[0, 1]),
+        "L22": float(Lt[1, 1]),
+        "L33": float(Lt[2, 2]),
+    }
     if spec.rotated:
         out["theta0"] = float(p["theta0"])
     return out
@@ -174,7 +211,11 @@ def rotate_correlation_data(data: CorrelationData, R) -> CorrelationData:
     rotated ``C_err`` is recomputed from them when present)."""
     R = np.asarray(R, dtype=np.float64)
     d = data.dim
-    if R.shape != (d, d) or not np.allclose(R @ R.T, np.eye(d), atol=1e-12) or np.linalg.det(R) <= 0:
+    if (
+        R.shape != (d, d)
+        or not np.allclose(R @ R.T, np.eye(d), atol=1e-12)
+        or np.linalg.det(R) <= 0
+    ):
         raise ValueError(f"R must be a proper ({d}, {d}) rotation matrix")
     Rv = voigt_rotation(R)
     rot = lambda C: np.einsum("ab,...bc,dc->...ad", Rv, C, Rv)

@@ -13,6 +13,7 @@ data's own lattice, :func:`~vctg_theory.fit.synthetic.model_correlation_data`) a
 response plus the measured per-packing residuals with random signs (a Rademacher wild
 bootstrap), refitted exactly as the data were.
 """
+
 from __future__ import annotations
 
 import math
@@ -31,8 +32,9 @@ from .terms import ResponseTerm
 __all__ = ["one_lambda_test", "one_lambda_fits", "one_lambda_record", "wild_response"]
 
 
-def one_lambda_fits(corr: CorrelationData, resp: ResponseData, cls: ClassSpec, q_max=None,
-                    n_max=None) -> dict:
+def one_lambda_fits(
+    corr: CorrelationData, resp: ResponseData, cls: ClassSpec, q_max=None, n_max=None
+) -> dict:
     """The separate and joint fits of ``cls`` and the one-Lambda statistic.
 
     The correlation fit uses the fit layer's default starts (a rotated class: the general
@@ -43,17 +45,31 @@ def one_lambda_fits(corr: CorrelationData, resp: ResponseData, cls: ClassSpec, q
     rc = fit_correlations(corr, cls, q_max=q_max, **kw)
     rr = fit_response(resp, cls, init=dict(rc.params), starts=[{}], n_max=n_max, **kw)
     ri = fit_response(resp, "isotropic", n_max=n_max, **kw)
-    joints = [fit_joint(corr, resp, cls, q_max=q_max, init=dict(f.params), starts=[{}], n_max=n_max, **kw)
-              for f in (rc, rr)]
+    joints = [
+        fit_joint(corr, resp, cls, q_max=q_max, init=dict(f.params), starts=[{}], n_max=n_max, **kw)
+        for f in (rc, rr)
+    ]
     rj = min(joints, key=lambda f: f.deviance)
-    rr = min((rr, fit_response(resp, cls, init=dict(rj.params), starts=[{}], n_max=n_max, **kw)),
-             key=lambda f: f.deviance)
-    rc = min((rc, fit_correlations(corr, cls, q_max=q_max, init=dict(rj.params), starts=[{}], **kw)),
-             key=lambda f: f.deviance)
+    rr = min(
+        (rr, fit_response(resp, cls, init=dict(rj.params), starts=[{}], n_max=n_max, **kw)),
+        key=lambda f: f.deviance,
+    )
+    rc = min(
+        (rc, fit_correlations(corr, cls, q_max=q_max, init=dict(rj.params), starts=[{}], **kw)),
+        key=lambda f: f.deviance,
+    )
     dd = rj.deviance - rc.deviance - rr.deviance
     df = rc.nfree + rr.nfree - rj.nfree
-    return {"corr": rc, "resp": rr, "joint": rj, "resp_isotropic": ri, "joint_starts": joints,
-            "delta_deviance": float(dd), "df": int(df), "p_chi2": float(stats.chi2.sf(max(dd, 0.0), df))}
+    return {
+        "corr": rc,
+        "resp": rr,
+        "joint": rj,
+        "resp_isotropic": ri,
+        "joint_starts": joints,
+        "delta_deviance": float(dd),
+        "df": int(df),
+        "p_chi2": float(stats.chi2.sf(max(dd, 0.0), df)),
+    }
 
 
 def one_lambda_record(f: dict) -> dict:
@@ -62,17 +78,33 @@ def one_lambda_record(f: dict) -> dict:
     ``response_iso_vs_class`` (the response alone, isotropic vs the class), the Voigt
     matrices and the joint fit's parameters."""
     rc, rr, rj, ri = f["corr"], f["resp"], f["joint"], f["resp_isotropic"]
-    return {"consistency_lrt": {"delta_deviance": f["delta_deviance"], "df": f["df"], "p_value": f["p_chi2"],
-                                "dev_corr": rc.deviance, "dev_resp": rr.deviance, "dev_joint": rj.deviance,
-                                "dev_joint_starts": [j.deviance for j in f["joint_starts"]]},
-            "response_iso_vs_class": {"chi2_iso": ri.deviance, "chi2_class": rr.deviance,
-                                      "p_value": float(stats.chi2.sf(max(ri.deviance - rr.deviance, 0.0),
-                                                                     rr.nfree - ri.nfree))},
-            "L_corr": rc.voigt_matrix.tolist(), "L_resp": rr.voigt_matrix.tolist(), "L_joint": rj.voigt_matrix.tolist(),
-            "params_joint": {k: float(v) for k, v in rj.params.items()}}
+    return {
+        "consistency_lrt": {
+            "delta_deviance": f["delta_deviance"],
+            "df": f["df"],
+            "p_value": f["p_chi2"],
+            "dev_corr": rc.deviance,
+            "dev_resp": rr.deviance,
+            "dev_joint": rj.deviance,
+            "dev_joint_starts": [j.deviance for j in f["joint_starts"]],
+        },
+        "response_iso_vs_class": {
+            "chi2_iso": ri.deviance,
+            "chi2_class": rr.deviance,
+            "p_value": float(
+                stats.chi2.sf(max(ri.deviance - rr.deviance, 0.0), rr.nfree - ri.nfree)
+            ),
+        },
+        "L_corr": rc.voigt_matrix.tolist(),
+        "L_resp": rr.voigt_matrix.tolist(),
+        "L_joint": rj.voigt_matrix.tolist(),
+        "params_joint": {k: float(v) for k, v in rj.params.items()},
+    }
 
 
-def wild_response(model: np.ndarray, per_packing: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def wild_response(
+    model: np.ndarray, per_packing: np.ndarray, rng: np.random.Generator
+) -> np.ndarray:
     """Per-packing responses ``[P, n_theta, n]``: ``model [n_theta, n]`` plus the measured
     residuals ``per_packing - mean`` with one random sign per packing, times ``sqrt(P / (P -
     1))`` (so the mean's covariance is the measured one over ``P``)."""
@@ -82,9 +114,20 @@ def wild_response(model: np.ndarray, per_packing: np.ndarray, rng: np.random.Gen
     return model[None] + math.sqrt(P / (P - 1)) * signs * (per - per.mean(0, keepdims=True))
 
 
-def one_lambda_test(corr: CorrelationData, per_packing, protocol: PointForceProtocol, cls="isotropic",
-                    q_max=None, h=None, F: float = 1.0, n_boot: int = 0, seed=0, correlated: bool = False,
-                    n_max=None, progress=None) -> dict:
+def one_lambda_test(
+    corr: CorrelationData,
+    per_packing,
+    protocol: PointForceProtocol,
+    cls="isotropic",
+    q_max=None,
+    h=None,
+    F: float = 1.0,
+    n_boot: int = 0,
+    seed=0,
+    correlated: bool = False,
+    n_max=None,
+    progress=None,
+) -> dict:
     """One ``Lambda`` of class ``cls`` for the correlations ``corr`` and the per-packing
     point-force responses ``per_packing [P, n_theta, n]`` (each to the total force ``F``,
     the protocol ``protocol``, the cell ``h``; :meth:`ResponseData.from_packings`, with the
@@ -108,9 +151,13 @@ def one_lambda_test(corr: CorrelationData, per_packing, protocol: PointForceProt
     if resp.dim != corr.dim:
         raise ValueError(f"per_packing is {resp.dim}D but corr is {corr.dim}D")
     f = one_lambda_fits(corr, resp, spec, q_max, n_max)
-    out = {"class": spec.label, "n_response_packings": int(per.shape[0]), "n_data": int(resp.value.size),
-           "response_errors": "within-sector correlation pooled" if correlated else "independent",
-           **one_lambda_record(f)}
+    out = {
+        "class": spec.label,
+        "n_response_packings": int(per.shape[0]),
+        "n_data": int(resp.value.size),
+        "response_errors": "within-sector correlation pooled" if correlated else "independent",
+        **one_lambda_record(f),
+    }
     if n_boot:
         truth = dict(f["joint"].params)
         model = ResponseTerm(resp, n_max).model(spec, truth)
@@ -120,23 +167,42 @@ def one_lambda_test(corr: CorrelationData, per_packing, protocol: PointForceProt
         null, failures = [], []
         for i, child in enumerate(ss.spawn(int(n_boot))):
             c_seed, r_seed = child.spawn(2)
-            c_star = model_correlation_data(spec, truth, q, corr.n_packings, np.random.default_rng(c_seed),
-                                            box=corr.box, keep_samples=False)
-            r_star = ResponseData.from_packings(wild_response(model, per, np.random.default_rng(r_seed)), F,
-                                                protocol, h=h, correlated=correlated)
+            c_star = model_correlation_data(
+                spec,
+                truth,
+                q,
+                corr.n_packings,
+                np.random.default_rng(c_seed),
+                box=corr.box,
+                keep_samples=False,
+            )
+            r_star = ResponseData.from_packings(
+                wild_response(model, per, np.random.default_rng(r_seed)),
+                F,
+                protocol,
+                h=h,
+                correlated=correlated,
+            )
             try:
                 null.append(one_lambda_fits(c_star, r_star, spec, q_max, n_max)["delta_deviance"])
-            except FitError as e:      # counted and said; the p-value is over the others
+            except FitError as e:  # counted and said; the p-value is over the others
                 failures.append({"replicate": i, "error": str(e)})
             if progress is not None:
                 progress(i + 1, int(n_boot))
         null = np.array(null)
         if null.size == 0:
-            raise FitError(f"every one of the {n_boot} bootstrap replicates failed: {failures[0]['error']}")
-        out["bootstrap"] = {"n_boot": int(n_boot), "seed": seed, "null": null.tolist(),
-                            "n_failed": len(failures), "failures": failures,
-                            "p_value": float((1 + np.sum(null >= dd - 1e-9)) / (1 + null.size)),
-                            "mean_over_df": float(null.mean() / max(out["consistency_lrt"]["df"], 1)),
-                            "quantile_99": float(np.quantile(null, 0.99))}
+            raise FitError(
+                f"every one of the {n_boot} bootstrap replicates failed: {failures[0]['error']}"
+            )
+        out["bootstrap"] = {
+            "n_boot": int(n_boot),
+            "seed": seed,
+            "null": null.tolist(),
+            "n_failed": len(failures),
+            "failures": failures,
+            "p_value": float((1 + np.sum(null >= dd - 1e-9)) / (1 + null.size)),
+            "mean_over_df": float(null.mean() / max(out["consistency_lrt"]["df"], 1)),
+            "quantile_99": float(np.quantile(null, 0.99)),
+        }
     out["time_s"] = time.perf_counter() - t0
     return out

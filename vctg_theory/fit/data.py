@@ -10,6 +10,7 @@ Each ``from_measurement`` adapter reads the public attributes of the simulator's
 accumulators (``StressCorrelation``: ``q, C, C_err, n_packings, L``;
 ``PointForceResponse``: ``angular(), F, protocol, n_packings``).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -21,8 +22,13 @@ from ..pointforce import PointForceProtocol, check_cell_matrix
 from ..stats import mean_sem
 from ..voigt import voigt_size
 
-__all__ = ["CorrelationData", "AngularProfileData", "ResponseData", "PointForceProtocol",
-           "half_space"]
+__all__ = [
+    "CorrelationData",
+    "AngularProfileData",
+    "ResponseData",
+    "PointForceProtocol",
+    "half_space",
+]
 
 
 def half_space(q) -> np.ndarray:
@@ -47,6 +53,7 @@ class CorrelationData:
     leak, measured from the same packings; the correlation term adds it to the model), with
     its per-packing ``leak_samples [P, nq, n, n]`` when ``samples`` are kept.
     """
+
     q: np.ndarray
     C: np.ndarray
     C_err: np.ndarray | None
@@ -64,8 +71,10 @@ class CorrelationData:
         d = self.q.shape[1]
         n = voigt_size(d)
         if self.C.shape != (self.q.shape[0], n, n):
-            raise ValueError(f"C must have shape ({self.q.shape[0]}, {n}, {n}) for q of shape "
-                             f"{self.q.shape}; got {self.C.shape}")
+            raise ValueError(
+                f"C must have shape ({self.q.shape[0]}, {n}, {n}) for q of shape "
+                f"{self.q.shape}; got {self.C.shape}"
+            )
         if self.C_err is not None:
             self.C_err = np.asarray(self.C_err)
             if self.C_err.shape != self.C.shape:
@@ -73,9 +82,15 @@ class CorrelationData:
         if self.samples is not None:
             self.samples = np.asarray(self.samples)
             if self.samples.ndim != 4 or self.samples.shape[1:] != self.C.shape:
-                raise ValueError(f"samples must have shape (P,) + {self.C.shape}, got {self.samples.shape}")
+                raise ValueError(
+                    f"samples must have shape (P,) + {self.C.shape}, got {self.samples.shape}"
+                )
             self.n_packings = self.samples.shape[0]
-        if isinstance(self.n_packings, bool) or int(self.n_packings) != self.n_packings or self.n_packings < 1:
+        if (
+            isinstance(self.n_packings, bool)
+            or int(self.n_packings) != self.n_packings
+            or self.n_packings < 1
+        ):
             raise ValueError(f"n_packings must be a positive integer, got {self.n_packings!r}")
         self.n_packings = int(self.n_packings)
         if not np.all(np.isfinite(self.C)):
@@ -85,14 +100,18 @@ class CorrelationData:
         if self.leak_samples is not None:
             self.leak_samples = np.asarray(self.leak_samples)
             if self.leak_samples.shape != (self.n_packings,) + self.C.shape:
-                raise ValueError(f"leak_samples must have shape ({self.n_packings},) + {self.C.shape}, "
-                                 f"got {self.leak_samples.shape}")
+                raise ValueError(
+                    f"leak_samples must have shape ({self.n_packings},) + {self.C.shape}, "
+                    f"got {self.leak_samples.shape}"
+                )
             if self.leak is None:
                 self.leak = self.leak_samples.mean(axis=0)
         if self.leak is not None:
             self.leak = np.asarray(self.leak)
             if self.leak.shape != self.C.shape or not np.all(np.isfinite(self.leak)):
-                raise ValueError(f"leak must be finite with the shape of C {self.C.shape}, got {self.leak.shape}")
+                raise ValueError(
+                    f"leak must be finite with the shape of C {self.C.shape}, got {self.leak.shape}"
+                )
 
     @property
     def dim(self) -> int:
@@ -103,7 +122,9 @@ class CorrelationData:
         return voigt_size(self.dim)
 
     @classmethod
-    def from_samples(cls, q, samples, box=1.0, keep_samples=True, leak_samples=None) -> "CorrelationData":
+    def from_samples(
+        cls, q, samples, box=1.0, keep_samples=True, leak_samples=None
+    ) -> CorrelationData:
         """From per-packing correlators ``samples [P, nq, n, n]`` (and optionally their leaks,
         same shape)."""
         s = np.asarray(samples)
@@ -113,28 +134,39 @@ class CorrelationData:
         if s.shape[0] < 2:
             err = np.full(mean.shape, np.nan + 1j * np.nan)
         leak = None if leak_samples is None else np.asarray(leak_samples).mean(axis=0)
-        return cls(q, mean, err, s.shape[0], s if keep_samples else None, box, leak,
-                   leak_samples if keep_samples else None)
+        return cls(
+            q,
+            mean,
+            err,
+            s.shape[0],
+            s if keep_samples else None,
+            box,
+            leak,
+            leak_samples if keep_samples else None,
+        )
 
     @classmethod
-    def from_fields(cls, q, fields, box=1.0, keep_samples=True, leak_samples=None) -> "CorrelationData":
+    def from_fields(
+        cls, q, fields, box=1.0, keep_samples=True, leak_samples=None
+    ) -> CorrelationData:
         """From per-packing Fourier fields ``fields [P, nq, n]`` (``Delta sigma^p(q)``);
         ``leak_samples [P, nq, n, n]`` optional (see the class docstring)."""
         f = np.asarray(fields)
         if f.ndim != 3:
             raise ValueError(f"fields must have shape (P, nq, n), got {f.shape}")
-        return cls.from_samples(q, f[..., :, None] * np.conj(f[..., None, :]), box, keep_samples,
-                                leak_samples)
+        return cls.from_samples(
+            q, f[..., :, None] * np.conj(f[..., None, :]), box, keep_samples, leak_samples
+        )
 
     @classmethod
-    def from_measurement(cls, sc, samples=None) -> "CorrelationData":
+    def from_measurement(cls, sc, samples=None) -> CorrelationData:
         """From a ``vctg_sim.observables.stress_correlation.StressCorrelation`` (``q, C, C_err, n_packings, L``);
         ``samples`` (per-packing C) optional."""
         if samples is not None:
             return cls.from_samples(sc.q, samples, box=sc.L)
         return cls(sc.q, sc.C, sc.C_err, sc.n_packings, None, sc.L)
 
-    def select(self, q_max=None, half=True) -> "CorrelationData":
+    def select(self, q_max=None, half=True) -> CorrelationData:
         """Points with ``0 < |q| <= q_max`` (and one of each ``+-q`` pair if ``half``)."""
         qn = np.linalg.norm(self.q, axis=1)
         keep = qn > 0
@@ -147,21 +179,31 @@ class CorrelationData:
             keep &= half_space(self.q)
         if not np.any(keep):
             raise ValueError(f"no data points with 0 < |q| <= q_max = {q_max}")
-        return CorrelationData(self.q[keep], self.C[keep],
-                               None if self.C_err is None else self.C_err[keep], self.n_packings,
-                               None if self.samples is None else self.samples[:, keep], self.box,
-                               None if self.leak is None else self.leak[keep],
-                               None if self.leak_samples is None else self.leak_samples[:, keep])
+        return CorrelationData(
+            self.q[keep],
+            self.C[keep],
+            None if self.C_err is None else self.C_err[keep],
+            self.n_packings,
+            None if self.samples is None else self.samples[:, keep],
+            self.box,
+            None if self.leak is None else self.leak[keep],
+            None if self.leak_samples is None else self.leak_samples[:, keep],
+        )
 
-    def resample(self, idx) -> "CorrelationData":
+    def resample(self, idx) -> CorrelationData:
         """Bootstrap replicate: the packings ``idx`` (needs ``samples``)."""
         if self.samples is None:
             raise ValueError("bootstrap needs per-packing samples (CorrelationData.samples)")
         idx = np.asarray(idx)
         if self.leak is not None and self.leak_samples is None:
             raise ValueError("bootstrap of leak-corrected data needs per-packing leak_samples")
-        return CorrelationData.from_samples(self.q, self.samples[idx], self.box, True,
-                                            None if self.leak is None else self.leak_samples[idx])
+        return CorrelationData.from_samples(
+            self.q,
+            self.samples[idx],
+            self.box,
+            True,
+            None if self.leak is None else self.leak_samples[idx],
+        )
 
 
 @dataclass
@@ -173,6 +215,7 @@ class AngularProfileData:
     mean in the bin, model ``C(theta)``) or ``'integral'`` (``int q^{d-1} dq C``: model
     ``C(theta) q_max^d / d``).  Antipodal bins duplicate each other; only half are used.
     """
+
     theta: np.ndarray
     value: np.ndarray
     err: np.ndarray
@@ -188,7 +231,7 @@ class AngularProfileData:
             raise ValueError("kind='integral' needs q_max")
 
     @classmethod
-    def from_measurement(cls, sc, kind="mean") -> "AngularProfileData":
+    def from_measurement(cls, sc, kind="mean") -> AngularProfileData:
         """From ``StressCorrelation.angular_profile(kind)``."""
         out = sc.angular_profile(kind)
         if len(out) == 3:
@@ -207,7 +250,9 @@ class AngularProfileData:
         else:
             p = np.asarray(self.phi, float)
             T, Pp = np.meshgrid(t, p, indexing="ij")
-            qh = np.stack([np.sin(T) * np.cos(Pp), np.sin(T) * np.sin(Pp), np.cos(T)], -1).reshape(-1, 3)
+            qh = np.stack([np.sin(T) * np.cos(Pp), np.sin(T) * np.sin(Pp), np.cos(T)], -1).reshape(
+                -1, 3
+            )
             keep = (T < np.pi / 2).ravel()
             v, e = v.reshape((-1,) + v.shape[-2:]), e.reshape((-1,) + e.shape[-2:])
         keep &= np.all(np.isfinite(v.real), axis=(-1, -2))
@@ -230,6 +275,7 @@ class ResponseData:
     3D N = 512 packings their errors correlate at +0.41 -- treated as independent, the
     response chi^2 understates the noise along a pressure-like change of the model.
     """
+
     theta: np.ndarray
     value: np.ndarray
     err: np.ndarray
@@ -244,28 +290,52 @@ class ResponseData:
         self.value = np.asarray(self.value, float)
         self.err = np.asarray(self.err, float)
         if not isinstance(self.protocol, PointForceProtocol):
-            raise ValueError(f"protocol must be a PointForceProtocol, got {type(self.protocol).__name__}")
-        if self.value.ndim != 2 or self.value.shape[0] != self.theta.size or self.value.shape[1] not in (3, 6):
-            raise ValueError(f"value must have shape ({self.theta.size}, 3 or 6), got {self.value.shape}")
+            raise ValueError(
+                f"protocol must be a PointForceProtocol, got {type(self.protocol).__name__}"
+            )
+        if (
+            self.value.ndim != 2
+            or self.value.shape[0] != self.theta.size
+            or self.value.shape[1] not in (3, 6)
+        ):
+            raise ValueError(
+                f"value must have shape ({self.theta.size}, 3 or 6), got {self.value.shape}"
+            )
         if self.err.shape != self.value.shape:
             raise ValueError(f"err shape {self.err.shape} != value shape {self.value.shape}")
         if self.theta.size != self.protocol.n_theta:
-            raise ValueError(f"theta has {self.theta.size} sectors but protocol.n_theta = {self.protocol.n_theta}")
+            raise ValueError(
+                f"theta has {self.theta.size} sectors but protocol.n_theta = {self.protocol.n_theta}"
+            )
         if not (np.isfinite(self.F) and self.F != 0):
             raise ValueError(f"F must be finite and non-zero, got {self.F!r}")
-        if isinstance(self.n_packings, bool) or int(self.n_packings) != self.n_packings or self.n_packings < 1:
+        if (
+            isinstance(self.n_packings, bool)
+            or int(self.n_packings) != self.n_packings
+            or self.n_packings < 1
+        ):
             raise ValueError(f"n_packings must be a positive integer, got {self.n_packings!r}")
         if self.h is not None:
             self.h = check_cell_matrix(self.h, self.dim)
         if self.component_corr is not None:
             R = np.asarray(self.component_corr, float)
             n = self.value.shape[1]
-            if R.shape != (n, n) or not np.all(np.isfinite(R)) or not np.allclose(R, R.T, atol=1e-12):
-                raise ValueError(f"component_corr must be a finite symmetric ({n}, {n}) matrix, got shape {R.shape}")
+            if (
+                R.shape != (n, n)
+                or not np.all(np.isfinite(R))
+                or not np.allclose(R, R.T, atol=1e-12)
+            ):
+                raise ValueError(
+                    f"component_corr must be a finite symmetric ({n}, {n}) matrix, got shape {R.shape}"
+                )
             if not np.allclose(np.diag(R), 1.0, atol=1e-9) or np.linalg.eigvalsh(R).min() <= 1e-9:
-                raise ValueError("component_corr must be a correlation matrix: unit diagonal, positive definite")
+                raise ValueError(
+                    "component_corr must be a correlation matrix: unit diagonal, positive definite"
+                )
             if not np.all(np.isfinite(self.err)) or np.any(self.err <= 0):
-                raise ValueError("component_corr needs a finite, positive err in every sector and component")
+                raise ValueError(
+                    "component_corr needs a finite, positive err in every sector and component"
+                )
             self.component_corr = R
 
     @property
@@ -273,8 +343,15 @@ class ResponseData:
         return 2 if self.value.shape[1] == 3 else 3
 
     @classmethod
-    def from_packings(cls, per_packing, F: float, protocol: PointForceProtocol, h=None,
-                      error_floor: float = RESPONSE_ERROR_FLOOR, correlated: bool = True) -> "ResponseData":
+    def from_packings(
+        cls,
+        per_packing,
+        F: float,
+        protocol: PointForceProtocol,
+        h=None,
+        error_floor: float = RESPONSE_ERROR_FLOOR,
+        correlated: bool = True,
+    ) -> ResponseData:
         """From the responses of single packings ``per_packing [P, n_theta, n]`` (each to the
         total force ``F``): their mean, its standard error over the packings (floored as in
         :meth:`floored`) and, with ``correlated``, the components' correlation within a sector
@@ -282,7 +359,9 @@ class ResponseData:
         sector's own 6 x 6 correlation is noise, the pooled one is not)."""
         a = np.asarray(per_packing, float)
         if a.ndim != 3 or a.shape[0] < 3 or a.shape[2] not in (3, 6):
-            raise ValueError(f"per_packing must have shape (P >= 3, n_theta, 3 or 6), got {a.shape}")
+            raise ValueError(
+                f"per_packing must have shape (P >= 3, n_theta, 3 or 6), got {a.shape}"
+            )
         if not np.all(np.isfinite(a)):
             raise ValueError("per_packing must be finite")
         P = a.shape[0]
@@ -291,26 +370,31 @@ class ResponseData:
         if correlated:
             ok = np.all(sd > 0, axis=1)
             if not np.any(ok):
-                raise ValueError("per_packing: no sector whose components all vary over the packings")
+                raise ValueError(
+                    "per_packing: no sector whose components all vary over the packings"
+                )
             z = (a[:, ok] - m[ok]) / sd[ok]
             R = np.einsum("kti,ktj->ij", z, z) / ((P - 1) * int(ok.sum()))
             R = 0.5 * (R + R.T)
             d = np.sqrt(np.diag(R))
             R = R / d[:, None] / d[None, :]
         dim = 2 if a.shape[2] == 3 else 3
-        out = cls(protocol.sector_centres(dim), m, sd / np.sqrt(P), F, protocol, P, h).floored(error_floor)
+        out = cls(protocol.sector_centres(dim), m, sd / np.sqrt(P), F, protocol, P, h).floored(
+            error_floor
+        )
         return cls(out.theta, out.value, out.err, F, protocol, P, out.h, R)
 
     @classmethod
-    def from_measurement(cls, resp, error_floor: float = RESPONSE_ERROR_FLOOR) -> "ResponseData":
+    def from_measurement(cls, resp, error_floor: float = RESPONSE_ERROR_FLOOR) -> ResponseData:
         """From a ``vctg_sim.observables.point_force_response.PointForceResponse`` (``angular(), F, protocol,
         n_packings``, ``cell``: the packings' cell matrix or None), errors floored as in
         :meth:`floored`."""
         th, v, e = resp.angular()
-        return cls(th, v, e, resp.F, resp.protocol, resp.n_packings,
-                   getattr(resp, "cell", None)).floored(error_floor)
+        return cls(
+            th, v, e, resp.F, resp.protocol, resp.n_packings, getattr(resp, "cell", None)
+        ).floored(error_floor)
 
-    def floored(self, fraction: float = RESPONSE_ERROR_FLOOR) -> "ResponseData":
+    def floored(self, fraction: float = RESPONSE_ERROR_FLOOR) -> ResponseData:
         """Copy with every standard error floored at ``fraction`` x its component's median
         error (a s.e. over few packings can be ~0 by accident in one sector, which would give
         that sector all the weight); ``fraction = 0`` leaves them."""
@@ -320,8 +404,20 @@ class ResponseData:
         if fraction > 0:
             # a component with no finite error (one packing: no s.e.) has no median to floor at
             fin = np.isfinite(err)
-            med = np.array([np.median(err[fin[:, j], j]) if fin[:, j].any() else np.nan
-                            for j in range(err.shape[1])])
+            med = np.array(
+                [
+                    np.median(err[fin[:, j], j]) if fin[:, j].any() else np.nan
+                    for j in range(err.shape[1])
+                ]
+            )
             err = np.where(np.isfinite(med)[None, :], np.maximum(err, fraction * med[None, :]), err)
-        return ResponseData(self.theta, self.value, err, self.F, self.protocol, self.n_packings, self.h,
-                            self.component_corr)
+        return ResponseData(
+            self.theta,
+            self.value,
+            err,
+            self.F,
+            self.protocol,
+            self.n_packings,
+            self.h,
+            self.component_corr,
+        )

@@ -16,18 +16,27 @@ Robustness, by construction:
 * every warning raised during the minimisation is recorded (``Optimum.warnings``), never
   silenced.
 """
+
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
 import lmfit
+import numpy as np
 
 from ..warnlog import WarningLog
 from .spec import ClassSpec
 
-__all__ = ["Tolerances", "DEFAULT_TOLERANCES", "Objective", "Optimum", "FitError", "minimize", "refit"]
+__all__ = [
+    "Tolerances",
+    "DEFAULT_TOLERANCES",
+    "Objective",
+    "Optimum",
+    "FitError",
+    "minimize",
+    "refit",
+]
 
 PENALTY = 1e8
 
@@ -49,6 +58,7 @@ class Tolerances:
     start wins and a winner that hit the limit is reported as not converged);
     ``irls_iterations``: re-weightings of terms whose weights depend on the model (WLS with
     model weights)."""
+
     xtol: float = 1e-10
     ftol: float = 1e-12
     max_nfev: int | None = None
@@ -78,7 +88,9 @@ class Objective:
             raise ValueError("terms: nothing to fit (empty list)")
         for t in self.terms:
             if t.dim != spec.dim:
-                raise ValueError(f"terms: a {t.dim}D {t.name} term for the {spec.dim}D class {spec.label}")
+                raise ValueError(
+                    f"terms: a {t.dim}D {t.name} term for the {spec.dim}D class {spec.label}"
+                )
         self.n_residuals = sum(t.n_residuals for t in self.terms)
         self.ndata = sum(t.ndata for t in self.terms)
         self.rejected = 0
@@ -87,7 +99,9 @@ class Objective:
         """Concatenated residuals at fit coordinates ``p`` (raises on an infeasible point)."""
         r = np.concatenate([t.residual(self.spec, p) for t in self.terms])
         if r.size != self.n_residuals:
-            raise RuntimeError(f"residual length {r.size} != {self.n_residuals} (a term changed size)")
+            raise RuntimeError(
+                f"residual length {r.size} != {self.n_residuals} (a term changed size)"
+            )
         return r
 
     def deviance(self, p) -> float:
@@ -127,6 +141,7 @@ class Optimum:
     and ``deviance_parts``; ``ndata``; ``nfree`` (free parameters plus those profiled out in
     terms); ``success``/``message`` (lmfit's convergence); ``start`` index of the winning start and
     ``start_deviances``; ``rejected_steps``; ``nfev``; ``notes``, ``warnings``; ``timing``."""
+
     spec: ClassSpec
     objective: Objective
     params: dict
@@ -163,18 +178,33 @@ class Optimum:
 def _lmfit_minimize(objective, params, scale_covar, tol: Tolerances):
     mini = lmfit.Minimizer(objective, params, scale_covar=scale_covar, nan_policy="raise")
     n_free = sum(1 for p in params.values() if p.vary)
-    return mini.minimize(method="leastsq", xtol=tol.xtol, ftol=tol.ftol, max_nfev=tol.nfev_limit(n_free))
+    return mini.minimize(
+        method="leastsq", xtol=tol.xtol, ftol=tol.ftol, max_nfev=tol.nfev_limit(n_free)
+    )
 
 
-def refit(objective: Objective, init: dict, fixed, scale_covar: bool,
-          tolerances: Tolerances = DEFAULT_TOLERANCES):
+def refit(
+    objective: Objective,
+    init: dict,
+    fixed,
+    scale_covar: bool,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+):
     """Minimise ``objective`` from ``init`` with ``fixed`` parameters held (no IRLS, one start);
     returns the lmfit ``MinimizerResult``.  Used by the profile likelihood."""
-    return _lmfit_minimize(objective, objective.spec.parameters(init, fixed), scale_covar, tolerances)
+    return _lmfit_minimize(
+        objective, objective.spec.parameters(init, fixed), scale_covar, tolerances
+    )
 
 
-def minimize(spec: ClassSpec, terms, starts, fixed=(), scale_covar=None,
-             tolerances: Tolerances = DEFAULT_TOLERANCES) -> Optimum:
+def minimize(
+    spec: ClassSpec,
+    terms,
+    starts,
+    fixed=(),
+    scale_covar=None,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+) -> Optimum:
     """Best fit of ``spec`` to ``terms`` over the start points ``starts`` (list of complete
     fit-coordinate dicts).  ``fixed``: parameters held at their start values.
     ``scale_covar``: scale lmfit's covariance by the reduced chi^2 (default: only when some
@@ -186,8 +216,10 @@ def minimize(spec: ClassSpec, terms, starts, fixed=(), scale_covar=None,
         scale_covar = not all(t.fisher_exact for t in objective.terms)
     fixed = frozenset(fixed)
     log = WarningLog()
-    with log:       # every evaluation of the objective, also after the loop, is recorded
-        return _minimize_recorded(spec, objective, starts, fixed, bool(scale_covar), tolerances, log)
+    with log:  # every evaluation of the objective, also after the loop, is recorded
+        return _minimize_recorded(
+            spec, objective, starts, fixed, bool(scale_covar), tolerances, log
+        )
 
 
 def _minimize_recorded(spec, objective, starts, fixed, scale_covar, tolerances, log) -> Optimum:
@@ -207,7 +239,7 @@ def _minimize_recorded(spec, objective, starts, fixed, scale_covar, tolerances, 
         res = _lmfit_minimize(objective, params, scale_covar, tolerances)
         nfev += res.nfev
         if any(t.reweights for t in objective.terms):
-            for _ in range(tolerances.irls_iterations):   # IRLS: re-weight at the fit, refit
+            for _ in range(tolerances.irls_iterations):  # IRLS: re-weight at the fit, refit
                 for t in objective.terms:
                     if t.reweights:
                         t.prepare(spec, res.params.valuesdict())
@@ -216,21 +248,33 @@ def _minimize_recorded(spec, objective, starts, fixed, scale_covar, tolerances, 
         dev = objective.deviance(res.params.valuesdict())
         devs.append(dev)
         if not res.success or not np.isfinite(dev):
-            notes.append(f"start {i}: {res.message} after {res.nfev} evaluations"
-                         + ("" if np.isfinite(dev) else " (ended at an infeasible point)"))
+            notes.append(
+                f"start {i}: {res.message} after {res.nfev} evaluations"
+                + ("" if np.isfinite(dev) else " (ended at an infeasible point)")
+            )
         if best is None or dev < best[0]:
             best, best_i = (dev, res), i
     if best is None:
-        raise FitError(f"no feasible start point for class {spec.label} among {len(starts)} "
-                       f"(the action sym(R Lambda) is not positive definite at any of them)")
+        raise FitError(
+            f"no feasible start point for class {spec.label} among {len(starts)} "
+            f"(the action sym(R Lambda) is not positive definite at any of them)"
+        )
     dev, res = best
     # best-of-starts keeps the best; a start that stalled far above it is said, not hidden
-    far = [(i, d) for i, d in enumerate(devs) if d is not None and i != best_i and np.isfinite(dev)
-           and d > dev + STALLED_START_GAP * max(abs(dev), 1.0)]
+    far = [
+        (i, d)
+        for i, d in enumerate(devs)
+        if d is not None
+        and i != best_i
+        and np.isfinite(dev)
+        and d > dev + STALLED_START_GAP * max(abs(dev), 1.0)
+    ]
     if far:
-        notes.append(f"{len(far)} of {len(starts)} starts stalled far above the best deviance {dev:.6g}: "
-                     + ", ".join(f"start {i} at {d:.4g}" for i, d in far))
-    if any(t.reweights for t in objective.terms):      # weights of the winning start
+        notes.append(
+            f"{len(far)} of {len(starts)} starts stalled far above the best deviance {dev:.6g}: "
+            + ", ".join(f"start {i} at {d:.4g}" for i, d in far)
+        )
+    if any(t.reweights for t in objective.terms):  # weights of the winning start
         for t in objective.terms:
             if t.reweights:
                 t.prepare(spec, res.params.valuesdict())
@@ -241,19 +285,42 @@ def _minimize_recorded(spec, objective, starts, fixed, scale_covar, tolerances, 
     vary = {nm: bool(res.params[nm].vary) for nm in spec.fit_names}
     free = [nm for nm in spec.fit_names if vary[nm]]
     cov = res.covar
-    stderr = {nm: (float(res.params[nm].stderr) if res.params[nm].stderr is not None else float("nan"))
-              for nm in free}
+    stderr = {
+        nm: (float(res.params[nm].stderr) if res.params[nm].stderr is not None else float("nan"))
+        for nm in free
+    }
     if cov is None and free:
-        notes.append("lmfit could not estimate the covariance (singular Jacobian or a parameter at "
-                     "its bound)")
+        notes.append(
+            "lmfit could not estimate the covariance (singular Jacobian or a parameter at "
+            "its bound)"
+        )
     if objective.rejected:
         notes.append(f"{objective.rejected} infeasible trial points were rejected as steps")
-    opt = Optimum(spec, objective, p, vary, stderr, cov, list(res.var_names), dev,
-                  objective.parts(p), objective.ndata,
-                  len(free) + sum(t.extra_dof for t in objective.terms),
-                  bool(res.success), str(res.message), best_i,
-                  devs, objective.rejected, nfev, notes, log, {"fit": time.perf_counter() - t0},
-                  fixed, scale_covar, tolerances)
+    opt = Optimum(
+        spec,
+        objective,
+        p,
+        vary,
+        stderr,
+        cov,
+        list(res.var_names),
+        dev,
+        objective.parts(p),
+        objective.ndata,
+        len(free) + sum(t.extra_dof for t in objective.terms),
+        bool(res.success),
+        str(res.message),
+        best_i,
+        devs,
+        objective.rejected,
+        nfev,
+        notes,
+        log,
+        {"fit": time.perf_counter() - t0},
+        fixed,
+        scale_covar,
+        tolerances,
+    )
     return opt
 
 

@@ -18,6 +18,7 @@ without a positive ``ell2`` is tried at each ``(ell q_max)^2`` of :data:`ELL_STA
 ``ell2`` is held fixed).  The
 length is seen only through ``|q|``: angular profiles cannot fit it (ValueError).
 """
+
 from __future__ import annotations
 
 import inspect
@@ -34,14 +35,26 @@ from .result import FitResult
 from .spec import ELL2, ClassSpec, as_spec
 from .terms import CorrelationTerm, ProfileTerm, ResponseTerm
 
-__all__ = ["fit", "fit_correlations", "fit_profile", "fit_joint", "fit_response", "response_scale_param",
-           "make_lmfit_model",
-           "ROTATION_STARTS", "AXIS_STARTS_3D", "TWIST_STARTS_3D", "rotation_starts", "general_starts",
-           "JOINT_NU_STARTS", "ELL_STARTS"]
+__all__ = [
+    "fit",
+    "fit_correlations",
+    "fit_profile",
+    "fit_joint",
+    "fit_response",
+    "response_scale_param",
+    "make_lmfit_model",
+    "ROTATION_STARTS",
+    "AXIS_STARTS_3D",
+    "TWIST_STARTS_3D",
+    "rotation_starts",
+    "general_starts",
+    "JOINT_NU_STARTS",
+    "ELL_STARTS",
+]
 
-ROTATION_STARTS = (0.0, math.pi / 4, -math.pi / 4, math.pi / 2)   # 2D theta0: the circle mod pi
-AXIS_STARTS_3D = 6          # 3D: axis directions spread over the half sphere (axial classes)
-TWIST_STARTS_3D = (0.0, math.pi / 4)     # 3D non-axial classes: gamma at each axis
+ROTATION_STARTS = (0.0, math.pi / 4, -math.pi / 4, math.pi / 2)  # 2D theta0: the circle mod pi
+AXIS_STARTS_3D = 6  # 3D: axis directions spread over the half sphere (axial classes)
+TWIST_STARTS_3D = (0.0, math.pi / 4)  # 3D non-axial classes: gamma at each axis
 
 
 def rotation_starts(spec: ClassSpec) -> list:
@@ -63,11 +76,13 @@ def rotation_starts(spec: ClassSpec) -> list:
     for k in range(n):
         beta = math.acos(1 - (k + 0.5) / n)
         alpha = (k * math.pi * (3 - math.sqrt(5))) % (2 * math.pi) - math.pi
-        for g in ((0.0,) if spec.axial else TWIST_STARTS_3D):
+        for g in (0.0,) if spec.axial else TWIST_STARTS_3D:
             out.append({"alpha": alpha, "beta": beta} | ({} if spec.axial else {"gamma": g}))
     return out
-JOINT_NU_STARTS = (None, 0.0, 0.45)     # None: nu_ref
-ELL_STARTS = (0.1, 1.0)                 # (ell q_max)^2 of the screening-length starts
+
+
+JOINT_NU_STARTS = (None, 0.0, 0.45)  # None: nu_ref
+ELL_STARTS = (0.1, 1.0)  # (ell q_max)^2 of the screening-length starts
 
 
 def _bases(spec, terms, init, nu_ref, fixed=()):
@@ -92,7 +107,7 @@ def _screening_starts(terms, bases):
         if float(b.get(ELL2, 0.0)) != 0:
             out.append(b)
         else:
-            out.extend({**b, ELL2: x / q_max ** 2} for x in ELL_STARTS)
+            out.extend({**b, ELL2: x / q_max**2} for x in ELL_STARTS)
     return out
 
 
@@ -104,23 +119,41 @@ def _default_overrides(spec, terms, nu_ref):
     return [{}]
 
 
-def general_starts(spec: ClassSpec, terms, fixed=(), nu_ref=NU_REF,
-                   tolerances: Tolerances = DEFAULT_TOLERANCES, general: FitResult | None = None,
-                   k: int = 3) -> list:
+def general_starts(
+    spec: ClassSpec,
+    terms,
+    fixed=(),
+    nu_ref=NU_REF,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+    general: FitResult | None = None,
+    k: int = 3,
+) -> list:
     """Starts for the rotated class ``spec``: the fit of the general class (of the same
     dimension and screening; ``general`` if already fitted) projected on ``spec`` over all
     orientations, its ``k`` best distinct orientations (:meth:`ClassSpec.projections_rotated`),
     each made feasible by :meth:`ClassSpec.interior` when it is not."""
     if general is None:
         gspec = ClassSpec("general", spec.dim, False, spec.screened)
-        general = fit(gspec, terms, None, None, set(fixed) - set(spec.angles) - set(spec.class_names),
-                      False, 0, 0, nu_ref, tolerances)
+        general = fit(
+            gspec,
+            terms,
+            None,
+            None,
+            set(fixed) - set(spec.angles) - set(spec.class_names),
+            False,
+            0,
+            0,
+            nu_ref,
+            tolerances,
+        )
     out = []
     for p in spec.projections_rotated(general.voigt_matrix, k=k):
         if spec.screened and ELL2 in general.params:
             p[ELL2] = general.params[ELL2]
         if not spec.feasible(p):
-            q = spec.interior(spec.m.numeric(**spec.values(p)))    # in p's class frame: keep its angles
+            q = spec.interior(
+                spec.m.numeric(**spec.values(p))
+            )  # in p's class frame: keep its angles
             p = {**q, **{a: p[a] for a in spec.angles}} | ({ELL2: p[ELL2]} if spec.screened else {})
         out.append(p)
     return out
@@ -134,34 +167,57 @@ def _distinct(spec, pts) -> list:
     out, seen = [], []
     for p in pts:
         try:
-            key = np.concatenate([spec.voigt_matrix(p).ravel(), [p[k] for k in p if k not in spec.angles
-                                                                 and k not in spec.class_names]])
+            key = np.concatenate(
+                [
+                    spec.voigt_matrix(p).ravel(),
+                    [p[k] for k in p if k not in spec.angles and k not in spec.class_names],
+                ]
+            )
         except (KeyError, ValueError):
             out.append(p)
             continue
-        if not any(key.shape == k.shape and np.allclose(key, k, rtol=1e-12, atol=1e-14) for k in seen):
+        if not any(
+            key.shape == k.shape and np.allclose(key, k, rtol=1e-12, atol=1e-14) for k in seen
+        ):
             seen.append(key)
             out.append(p)
     return out
 
 
-def fit(spec: ClassSpec, terms, init=None, starts=None, fixed=(), profile="auto", bootstrap=0,
-        seed=0, nu_ref=NU_REF, tolerances: Tolerances = DEFAULT_TOLERANCES) -> FitResult:
+def fit(
+    spec: ClassSpec,
+    terms,
+    init=None,
+    starts=None,
+    fixed=(),
+    profile="auto",
+    bootstrap=0,
+    seed=0,
+    nu_ref=NU_REF,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+) -> FitResult:
     """Fit ``spec`` to ``terms`` (see the module docstring for start points) and attach the
     uncertainties (:meth:`FitResult.from_optimum`: ``profile``, ``bootstrap``, ``seed``).
     ``fixed``: parameters held at their start values.  2D correlation/profile-only fits hold
     the gauge parameter as well."""
     terms = list(terms)
     if spec.screened and not any(t.name == "correlation" for t in terms):
-        raise ValueError(f"class {spec.label}: the screening length is seen only in the |q| "
-                         "dependence of lattice correlations; these terms have none (fit it "
-                         "unscreened, screened=False)")
+        raise ValueError(
+            f"class {spec.label}: the screening length is seen only in the |q| "
+            "dependence of lattice correlations; these terms have none (fit it "
+            "unscreened, screened=False)"
+        )
     fx = set(fixed)
     if spec.dim == 2 and not any(t.name == "response" for t in terms):
         fx.add(spec.gauge_param())
     over = _default_overrides(spec, terms, nu_ref) if starts is None else list(starts)
-    if (spec.rotated and init is None and starts is None and not set(spec.angles) & fx
-            and any(t.name == "correlation" for t in terms)):
+    if (
+        spec.rotated
+        and init is None
+        and starts is None
+        and not set(spec.angles) & fx
+        and any(t.name == "correlation" for t in terms)
+    ):
         # the isotropic guess is rotation invariant (every orientation starts at one point, where
         # the angles have zero gradient), and on a grid of orientations the axis has many local
         # optima (3D synthetic hexagonal: 6 axes missed one at 48 degrees); the general class
@@ -170,15 +226,30 @@ def fit(spec: ClassSpec, terms, init=None, starts=None, fixed=(), profile="auto"
         # alone found the optimum about the other principal stress axis, 143.2 against 138.0)
         init = general_starts(spec, terms, fx, nu_ref, tolerances)
         over = [{}]
-    pts = _distinct(spec, [{**b, **o} for b in _bases(spec, terms, init, nu_ref, fx) for o in (over or [{}])])
+    pts = _distinct(
+        spec, [{**b, **o} for b in _bases(spec, terms, init, nu_ref, fx) for o in (over or [{}])]
+    )
     opt = minimize(spec, terms, pts, fx, tolerances=tolerances)
     return FitResult.from_optimum(opt, profile=profile, bootstrap=bootstrap, seed=seed)
 
 
-def fit_correlations(data: CorrelationData, cls="isotropic", q_max=None, objective="whittle",
-                     weights="model", rotated=False, init=None, nu_ref=NU_REF, fixed=(),
-                     bootstrap=0, seed=0, profile="auto", starts=None,
-                     tolerances: Tolerances = DEFAULT_TOLERANCES, screened=False) -> FitResult:
+def fit_correlations(
+    data: CorrelationData,
+    cls="isotropic",
+    q_max=None,
+    objective="whittle",
+    weights="model",
+    rotated=False,
+    init=None,
+    nu_ref=NU_REF,
+    fixed=(),
+    bootstrap=0,
+    seed=0,
+    profile="auto",
+    starts=None,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+    screened=False,
+) -> FitResult:
     """Fit class ``cls`` (name or :class:`ClassSpec`) to lattice correlations at
     ``0 < |q| <= q_max``.  ``objective``: ``'whittle'`` (default) or ``'wls'``
     (``weights='model'|'data'``); ``rotated``: fit the class in rotated axes; ``screened``:
@@ -191,8 +262,15 @@ def fit_correlations(data: CorrelationData, cls="isotropic", q_max=None, objecti
     return fit(spec, [term], init, starts, fixed, profile, bootstrap, seed, nu_ref, tolerances)
 
 
-def fit_profile(prof: AngularProfileData, cls="isotropic", rotated=False, init=None,
-                nu_ref=NU_REF, fixed=(), tolerances: Tolerances = DEFAULT_TOLERANCES) -> FitResult:
+def fit_profile(
+    prof: AngularProfileData,
+    cls="isotropic",
+    rotated=False,
+    init=None,
+    nu_ref=NU_REF,
+    fixed=(),
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+) -> FitResult:
     """WLS fit of an angular profile (bin-centre model; the components are correlated, so
     the errors are indicative only)."""
     term = ProfileTerm(prof)
@@ -200,10 +278,26 @@ def fit_profile(prof: AngularProfileData, cls="isotropic", rotated=False, init=N
     return fit(spec, [term], init, None, fixed, False, 0, 0, nu_ref, tolerances)
 
 
-def fit_joint(data: CorrelationData, response: ResponseData, cls="isotropic", q_max=None,
-              objective="whittle", weights="model", rotated=False, init=None, nu_ref=NU_REF,
-              fixed=(), n_max=None, fit_offset=False, bootstrap=0, seed=0, profile="auto",
-              starts=None, tolerances: Tolerances = DEFAULT_TOLERANCES, screened=False) -> FitResult:
+def fit_joint(
+    data: CorrelationData,
+    response: ResponseData,
+    cls="isotropic",
+    q_max=None,
+    objective="whittle",
+    weights="model",
+    rotated=False,
+    init=None,
+    nu_ref=NU_REF,
+    fixed=(),
+    n_max=None,
+    fit_offset=False,
+    bootstrap=0,
+    seed=0,
+    profile="auto",
+    starts=None,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+    screened=False,
+) -> FitResult:
     """Joint fit of correlations (fix the scale ``K``) and the angular point-force response
     (fixes the ratios, ``nu``; all parameters free in 2D as well): correlation deviance +
     response chi^2.  ``n_max``: response lattice modes per axis; ``fit_offset``: profile out
@@ -216,7 +310,10 @@ def fit_joint(data: CorrelationData, response: ResponseData, cls="isotropic", q_
     if response.dim != data.dim:
         raise ValueError(f"response is {response.dim}D but correlations are {data.dim}D")
     spec = as_spec(cls, data.dim, rotated, screened)
-    terms = [CorrelationTerm(data, q_max, objective, weights), ResponseTerm(response, n_max, fit_offset)]
+    terms = [
+        CorrelationTerm(data, q_max, objective, weights),
+        ResponseTerm(response, n_max, fit_offset),
+    ]
     return fit(spec, terms, init, starts, fixed, profile, bootstrap, seed, nu_ref, tolerances)
 
 
@@ -228,9 +325,19 @@ def response_scale_param(spec: ClassSpec) -> str:
     return "K" if spec.iso else spec.class_names[0]
 
 
-def fit_response(response: ResponseData, cls="isotropic", rotated=False, init=None, nu_ref=NU_REF,
-                 fixed=(), n_max=None, fit_offset=False, profile="auto", starts=None,
-                 tolerances: Tolerances = DEFAULT_TOLERANCES) -> FitResult:
+def fit_response(
+    response: ResponseData,
+    cls="isotropic",
+    rotated=False,
+    init=None,
+    nu_ref=NU_REF,
+    fixed=(),
+    n_max=None,
+    fit_offset=False,
+    profile="auto",
+    starts=None,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+) -> FitResult:
     """Fit class ``cls`` to the angular point-force response alone (its chi^2).
 
     The response fixes ``Lambda^-1`` up to its scale (:func:`response_scale_param` is held
@@ -241,13 +348,27 @@ def fit_response(response: ResponseData, cls="isotropic", rotated=False, init=No
         raise ValueError(f"response must be a ResponseData, got {type(response).__name__}")
     spec = as_spec(cls, response.dim, rotated)
     if spec.screened:
-        raise ValueError(f"class {spec.label}: the response does not depend on the screening "
-                         "length; fit it unscreened (screened=False)")
+        raise ValueError(
+            f"class {spec.label}: the response does not depend on the screening "
+            "length; fit it unscreened (screened=False)"
+        )
     scale = response_scale_param(spec)
-    res = fit(spec, [ResponseTerm(response, n_max, fit_offset)], init, starts, set(fixed) | {scale},
-              profile, 0, 0, nu_ref, tolerances)
-    res.notes.append(f"response only: the scale of Lambda^-1 is not seen; {scale} held at "
-                     f"{res.params[scale]:.4g}")
+    res = fit(
+        spec,
+        [ResponseTerm(response, n_max, fit_offset)],
+        init,
+        starts,
+        set(fixed) | {scale},
+        profile,
+        0,
+        0,
+        nu_ref,
+        tolerances,
+    )
+    res.notes.append(
+        f"response only: the scale of Lambda^-1 is not seen; {scale} held at "
+        f"{res.params[scale]:.4g}"
+    )
     return res
 
 
@@ -264,5 +385,6 @@ def make_lmfit_model(cls, dim, rotated=False, screened=False):
 
     func.__signature__ = inspect.Signature(
         [inspect.Parameter("q", inspect.Parameter.POSITIONAL_OR_KEYWORD)]
-        + [inspect.Parameter(nm, inspect.Parameter.KEYWORD_ONLY, default=1.0) for nm in names])
+        + [inspect.Parameter(nm, inspect.Parameter.KEYWORD_ONLY, default=1.0) for nm in names]
+    )
     return lmfit.Model(func, independent_vars=["q"], param_names=names), spec

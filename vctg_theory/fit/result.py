@@ -11,6 +11,7 @@ Screened fits add ``ell2``'s interval (profile likelihood, lower end at 0, where
 covariance interval reaches 0) and the derived length ``ell`` (summary: ``screened``,
 ``ell``; absent fields of older files mean an unscreened fit).
 """
+
 from __future__ import annotations
 
 import math
@@ -44,16 +45,22 @@ def screening_notes(opt: Optimum) -> list:
     :data:`ELL_DEGENERATE` (the envelope ``1/(ell^2 q^2)`` everywhere: only ``K/ell^2``)."""
     if not (opt.spec.screened and opt.vary[ELL2]):
         return []
-    qn = np.concatenate([np.linalg.norm(t.data.q, axis=1) for t in opt.terms if t.name == "correlation"])
+    qn = np.concatenate(
+        [np.linalg.norm(t.data.q, axis=1) for t in opt.terms if t.name == "correlation"]
+    )
     shells = np.unique(np.round(qn / qn.max(), 9)).size
     out = []
     if shells < 3:
-        out.append(f"ell: the correlations span only {shells} |q| shell(s); ell and the moduli are "
-                   "nearly degenerate (need >= 3)")
+        out.append(
+            f"ell: the correlations span only {shells} |q| shell(s); ell and the moduli are "
+            "nearly degenerate (need >= 3)"
+        )
     x = math.sqrt(max(opt.params[ELL2], 0.0)) * float(qn.min())
     if x > ELL_DEGENERATE:
-        out.append(f"ell: ell * q_min = {x:.3g} > {ELL_DEGENERATE}: C ~ K / (ell q)^2 on every point, only "
-                   "K / ell^2 is determined (K and ell are not)")
+        out.append(
+            f"ell: ell * q_min = {x:.3g} > {ELL_DEGENERATE}: C ~ K / (ell q)^2 on every point, only "
+            "K / ell^2 is determined (K and ell are not)"
+        )
     return out
 
 
@@ -67,6 +74,7 @@ class FitResult:
     lam_over_mu`` with errors); ``bootstrap`` (dict or None); ``notes``; ``warnings``
     (recorded, deduplicated); ``timing``.  :meth:`error` gives the reported 1-sigma errors.
     """
+
     optimum: Optimum
     covar_model: np.ndarray | None = None
     covar_model_method: str = "lmfit"
@@ -81,7 +89,7 @@ class FitResult:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_optimum(cls, opt: Optimum, profile="auto", bootstrap: int = 0, seed=0) -> "FitResult":
+    def from_optimum(cls, opt: Optimum, profile="auto", bootstrap: int = 0, seed=0) -> FitResult:
         """Uncertainties of ``opt``.  ``profile``: profile-likelihood intervals of ``nu``
         (isotropic, ``nu`` free) and ``ell2`` (screened): ``"auto"`` only where the covariance
         interval reaches the bound (``nu = 1/2``, ``ell2 = 0``) or is undefined, ``True``
@@ -98,15 +106,22 @@ class FitResult:
                 res.bootstrap = run_bootstrap(opt, bootstrap, seed)
                 res.timing["bootstrap"] = res.bootstrap["time_s"]
                 if res.bootstrap["n_failed"]:
-                    res.notes.append(f"bootstrap: {res.bootstrap['n_failed']} of {int(bootstrap)} "
-                                     f"replicates failed ({res.bootstrap['failures']})")
+                    res.notes.append(
+                        f"bootstrap: {res.bootstrap['n_failed']} of {int(bootstrap)} "
+                        f"replicates failed ({res.bootstrap['failures']})"
+                    )
         res.notes += screening_notes(opt)
         g = opt.spec.gauge_param()
         if g is not None and not opt.vary[g]:
-            res.notes.append(f"2D correlations fix the action only up to one direction: {g} held at "
-                             f"{opt.params[g]:.4g} (gauge); "
-                             + ("only K_2D is identified, lam and mu are not" if opt.spec.iso else
-                                "fit the response jointly (fit_joint) to identify it"))
+            res.notes.append(
+                f"2D correlations fix the action only up to one direction: {g} held at "
+                f"{opt.params[g]:.4g} (gauge); "
+                + (
+                    "only K_2D is identified, lam and mu are not"
+                    if opt.spec.iso
+                    else "fit the response jointly (fit_joint) to identify it"
+                )
+            )
         return res
 
     def _covariances(self):
@@ -116,8 +131,10 @@ class FitResult:
         except NotPositiveDefinite as e:
             # the optimum sits within a finite-difference step of the boundary of positive
             # definite Lambda: a curvature there is not an error bar
-            self.notes.append("no Fisher covariance: a finite-difference step from the optimum leaves the "
-                              f"region of positive-definite Lambda (the optimum is on its boundary): {e}")
+            self.notes.append(
+                "no Fisher covariance: a finite-difference step from the optimum leaves the "
+                f"region of positive-definite Lambda (the optimum is on its boundary): {e}"
+            )
             fisher, sandwich, names = None, None, opt.free_names
         self.covar_names = names
         if all(t.fisher_exact for t in opt.terms) and fisher is not None:
@@ -138,8 +155,10 @@ class FitResult:
     def _stderr(self, cov) -> dict:
         if cov is None:
             return {}
-        return {nm: float(math.sqrt(cov[i, i])) if cov[i, i] >= 0 and np.isfinite(cov[i, i]) else None
-                for i, nm in enumerate(self.covar_names)}
+        return {
+            nm: float(math.sqrt(cov[i, i])) if cov[i, i] >= 0 and np.isfinite(cov[i, i]) else None
+            for i, nm in enumerate(self.covar_names)
+        }
 
     @property
     def stderr_model(self) -> dict:
@@ -168,7 +187,9 @@ class FitResult:
             return ((self.bootstrap or {}).get("stderr") or {}).get(name)
         src = {"model": self.stderr_model, "sandwich": self.stderr_sandwich}
         if method not in src:
-            raise ValueError(f"method must be 'auto', 'model', 'sandwich' or 'bootstrap', got {method!r}")
+            raise ValueError(
+                f"method must be 'auto', 'model', 'sandwich' or 'bootstrap', got {method!r}"
+            )
         return src[method].get(name)
 
     def _intervals(self, profile):
@@ -176,12 +197,21 @@ class FitResult:
         for nm in opt.free_names:
             e = self.error(nm)
             if e is not None and np.isfinite(e):
-                self.intervals[nm] = {"ci68": [opt.params[nm] - e, opt.params[nm] + e],
-                                      "method": self.error_method, "at_bound": False, "bound": None}
+                self.intervals[nm] = {
+                    "ci68": [opt.params[nm] - e, opt.params[nm] + e],
+                    "method": self.error_method,
+                    "at_bound": False,
+                    "bound": None,
+                }
         if opt.spec.screened and opt.vary[ELL2] and profile is not False:
             e = self.error(ELL2)
-            if not (profile == "auto" and e is not None and np.isfinite(e) and opt.params[ELL2] - 2 * e > 0):
-                if e is None or not np.isfinite(e) or e <= 0:     # step scale: (ell q_max)^2 ~ 0.1
+            if not (
+                profile == "auto"
+                and e is not None
+                and np.isfinite(e)
+                and opt.params[ELL2] - 2 * e > 0
+            ):
+                if e is None or not np.isfinite(e) or e <= 0:  # step scale: (ell q_max)^2 ~ 0.1
                     q = [t.data.q for t in opt.terms if t.name == "correlation"][0]
                     e = 0.1 / float(np.max(np.sum(q * q, axis=1)))
                 t = time.perf_counter()
@@ -190,14 +220,21 @@ class FitResult:
         if not (opt.spec.iso and opt.vary["nu"]) or profile is False:
             return
         e = self.error("nu")
-        if profile == "auto" and e is not None and np.isfinite(e) and opt.params["nu"] + 2 * e < NU_MAX:
+        if (
+            profile == "auto"
+            and e is not None
+            and np.isfinite(e)
+            and opt.params["nu"] + 2 * e < NU_MAX
+        ):
             return
         t = time.perf_counter()
         self.intervals["nu"] = profile_interval(opt, "nu", e, lower=-0.999, upper=NU_MAX)
         self.timing["profile"] = time.perf_counter() - t
         if self.intervals["nu"]["bound"] == "upper":
-            self.notes.append("nu: the 68 % profile interval reaches the bound 1/2 (incompressible "
-                              "limit): the data give a lower bound only")
+            self.notes.append(
+                "nu: the 68 % profile interval reaches the bound 1/2 (incompressible "
+                "limit): the data give a lower bound only"
+            )
 
     def _derive(self):
         opt = self.optimum
@@ -205,10 +242,16 @@ class FitResult:
             self.derived["ell"] = self.ell
         if not opt.spec.iso:
             return
-        self.derived = self.derived | derived_isotropic(opt.params, opt.spec.dim, self.covar, self.covar_names,
-                                         opt.vary["nu"], self.intervals.get("nu")
-                                         if self.intervals.get("nu", {}).get("method") == "profile likelihood"
-                                         else None)
+        self.derived = self.derived | derived_isotropic(
+            opt.params,
+            opt.spec.dim,
+            self.covar,
+            self.covar_names,
+            opt.vary["nu"],
+            self.intervals.get("nu")
+            if self.intervals.get("nu", {}).get("method") == "profile likelihood"
+            else None,
+        )
 
     # ------------------------------------------------------------------ views
     @property
@@ -223,8 +266,14 @@ class FitResult:
         if not opt.spec.screened:
             return None
         if not opt.vary[ELL2]:
-            return {"value": float(np.sqrt(max(opt.params[ELL2], 0.0))), "units": "L", "stderr": None,
-                    "ci68": None, "at_bound": False, "held": True}
+            return {
+                "value": float(np.sqrt(max(opt.params[ELL2], 0.0))),
+                "units": "L",
+                "stderr": None,
+                "ci68": None,
+                "at_bound": False,
+                "held": True,
+            }
         return derived_length(opt.params[ELL2], self.error(ELL2), self.intervals.get(ELL2))
 
     @property
@@ -263,7 +312,10 @@ class FitResult:
     def deviance_corrected(self) -> float:
         """Deviance with the correlation part divided by its Bartlett factor (used by model
         selection; equals ``deviance`` for large ``n_packings``)."""
-        return sum(v / (self.bartlett if k == "correlation" else 1.0) for k, v in self.deviance_parts.items())
+        return sum(
+            v / (self.bartlett if k == "correlation" else 1.0)
+            for k, v in self.deviance_parts.items()
+        )
 
     @property
     def ndata(self) -> int:
@@ -299,8 +351,11 @@ class FitResult:
     def objective_name(self) -> str:
         parts = []
         for t in self.optimum.terms:
-            parts.append(t.objective if t.name == "correlation" else
-                         ("wls-profile" if t.name == "profile" else "response"))
+            parts.append(
+                t.objective
+                if t.name == "correlation"
+                else ("wls-profile" if t.name == "profile" else "response")
+            )
         return "+".join(parts)
 
     @property
@@ -319,58 +374,104 @@ class FitResult:
         sb = (self.bootstrap or {}).get("stderr") or {}
         for nm, v in opt.params.items():
             iv = self.intervals.get(nm, {})
-            par[nm] = {"value": v, "vary": opt.vary[nm], "identified": opt.vary[nm],
-                       "stderr": self.error(nm) if opt.vary[nm] else None,
-                       "stderr_method": self.error_method if opt.vary[nm] else None,
-                       "stderr_model": sm.get(nm), "stderr_sandwich": ss.get(nm),
-                       "stderr_bootstrap": sb.get(nm),
-                       "ci68": iv.get("ci68"), "ci68_method": iv.get("method"),
-                       "at_bound": bool(iv.get("at_bound", False))}
-        out = {"schema": SCHEMA, "class": self.name, "base_class": opt.spec.name,
-               "rotated": opt.spec.rotated, "screened": opt.spec.screened, "ell": self.ell,
-               "dim": opt.spec.dim, "objective": self.objective_name,
-               "terms": [{"name": t.name, "ndata": t.ndata, "n_packings": t.n_packings}
-                         for t in opt.terms],
-               "params": par, "class_values": self.values,
-               "lambda_inv_voigt": self.voigt_matrix, "derived": self.derived,
-               "covariance": {"names": self.covar_names, "method": self.error_method,
-                              "model_method": self.covar_model_method, "reported": self.covar},
-               "deviance": self.deviance, "deviance_parts": self.deviance_parts,
-               "bartlett": self.bartlett, "deviance_corrected": self.deviance_corrected,
-               "ndata": self.ndata, "nfree": self.nfree, "aic": self.aic, "bic": self.bic,
-               "success": self.success, "message": opt.message, "n_packings": self.n_packings,
-               "q_max": self.q_max,
-               "start": {"index": opt.start, "deviances": opt.start_deviances,
-                         "rejected_steps": opt.rejected_steps, "nfev": opt.nfev},
-               "response_offsets": self.response_offsets,
-               "bootstrap": None if not self.bootstrap else
-               {k: self.bootstrap[k] for k in ("n", "n_failed", "failures", "stderr", "ci68", "seed")},
-               "notes": list(self.notes), "warnings": self.warnings.lines,
-               "timing_s": dict(self.timing)}
+            par[nm] = {
+                "value": v,
+                "vary": opt.vary[nm],
+                "identified": opt.vary[nm],
+                "stderr": self.error(nm) if opt.vary[nm] else None,
+                "stderr_method": self.error_method if opt.vary[nm] else None,
+                "stderr_model": sm.get(nm),
+                "stderr_sandwich": ss.get(nm),
+                "stderr_bootstrap": sb.get(nm),
+                "ci68": iv.get("ci68"),
+                "ci68_method": iv.get("method"),
+                "at_bound": bool(iv.get("at_bound", False)),
+            }
+        out = {
+            "schema": SCHEMA,
+            "class": self.name,
+            "base_class": opt.spec.name,
+            "rotated": opt.spec.rotated,
+            "screened": opt.spec.screened,
+            "ell": self.ell,
+            "dim": opt.spec.dim,
+            "objective": self.objective_name,
+            "terms": [
+                {"name": t.name, "ndata": t.ndata, "n_packings": t.n_packings} for t in opt.terms
+            ],
+            "params": par,
+            "class_values": self.values,
+            "lambda_inv_voigt": self.voigt_matrix,
+            "derived": self.derived,
+            "covariance": {
+                "names": self.covar_names,
+                "method": self.error_method,
+                "model_method": self.covar_model_method,
+                "reported": self.covar,
+            },
+            "deviance": self.deviance,
+            "deviance_parts": self.deviance_parts,
+            "bartlett": self.bartlett,
+            "deviance_corrected": self.deviance_corrected,
+            "ndata": self.ndata,
+            "nfree": self.nfree,
+            "aic": self.aic,
+            "bic": self.bic,
+            "success": self.success,
+            "message": opt.message,
+            "n_packings": self.n_packings,
+            "q_max": self.q_max,
+            "start": {
+                "index": opt.start,
+                "deviances": opt.start_deviances,
+                "rejected_steps": opt.rejected_steps,
+                "nfev": opt.nfev,
+            },
+            "response_offsets": self.response_offsets,
+            "bootstrap": None
+            if not self.bootstrap
+            else {
+                k: self.bootstrap[k]
+                for k in ("n", "n_failed", "failures", "stderr", "ci68", "seed")
+            },
+            "notes": list(self.notes),
+            "warnings": self.warnings.lines,
+            "timing_s": dict(self.timing),
+        }
         return to_jsonable(out)
 
     def report(self) -> str:
         """Readable text of :meth:`summary`."""
         s = self.summary()
         fmt = lambda x: "—" if x is None else f"{x:.4g}"
-        lines = [f"Fit: class {s['class']} ({s['dim']}D), objective {s['objective']}, "
-                 f"{s['n_packings']} packings, q_max = {s['q_max']}",
-                 f"  deviance {fmt(s['deviance'])} on {s['ndata']} data, {s['nfree']} free "
-                 f"(AIC {fmt(s['aic'])}, BIC {fmt(s['bic'])}); "
-                 f"{'converged' if s['success'] else 'NOT CONVERGED'}; errors: {s['covariance']['method']}",
-                 f"  {'param':8s} {'value':>11s} {'err(model)':>11s} {'err(sandw)':>11s} "
-                 f"{'err(boot)':>11s}  68% interval"]
+        lines = [
+            f"Fit: class {s['class']} ({s['dim']}D), objective {s['objective']}, "
+            f"{s['n_packings']} packings, q_max = {s['q_max']}",
+            f"  deviance {fmt(s['deviance'])} on {s['ndata']} data, {s['nfree']} free "
+            f"(AIC {fmt(s['aic'])}, BIC {fmt(s['bic'])}); "
+            f"{'converged' if s['success'] else 'NOT CONVERGED'}; errors: {s['covariance']['method']}",
+            f"  {'param':8s} {'value':>11s} {'err(model)':>11s} {'err(sandw)':>11s} "
+            f"{'err(boot)':>11s}  68% interval",
+        ]
         for nm, p in s["params"].items():
-            ci = "" if p["ci68"] is None else f"[{fmt(p['ci68'][0])}, {fmt(p['ci68'][1])}] ({p['ci68_method']})"
+            ci = (
+                ""
+                if p["ci68"] is None
+                else f"[{fmt(p['ci68'][0])}, {fmt(p['ci68'][1])}] ({p['ci68_method']})"
+            )
             if p["at_bound"]:
                 ci += " one-sided: at bound"
             if not p["vary"]:
                 ci = "held fixed: not identified by these data"
-            lines.append(f"  {nm:8s} {fmt(p['value']):>11s} {fmt(p['stderr_model']):>11s} "
-                         f"{fmt(p['stderr_sandwich']):>11s} {fmt(p['stderr_bootstrap']):>11s}  {ci}")
+            lines.append(
+                f"  {nm:8s} {fmt(p['value']):>11s} {fmt(p['stderr_model']):>11s} "
+                f"{fmt(p['stderr_sandwich']):>11s} {fmt(p['stderr_bootstrap']):>11s}  {ci}"
+            )
         for nm, d in s["derived"].items():
-            lines.append(f"  {nm:8s} {fmt(d.get('value')):>11s} ± {fmt(d.get('stderr'))}"
-                         + ("" if d.get("identified", True) else "  (not identified)"))
+            lines.append(
+                f"  {nm:8s} {fmt(d.get('value')):>11s} ± {fmt(d.get('stderr'))}"
+                + ("" if d.get("identified", True) else "  (not identified)")
+            )
         lines += [f"  note: {n_}" for n_ in s["notes"]]
         lines += [f"  warning: {w}" for w in s["warnings"]]
         return "\n".join(lines)

@@ -39,12 +39,12 @@ under the null: its statistic is ``1/2 chi^2_{df-1} + 1/2 chi^2_df`` (Self & Lia
 counts the unscreened candidate counts as the smaller.  ``'on'``: only screened candidates;
 ``'off'`` (default): none.
 """
+
 from __future__ import annotations
 
 import math
 import time
 
-import numpy as np
 from scipy import stats
 
 from ..defaults import NU_REF, SIGNIFICANCE
@@ -58,8 +58,17 @@ from .result import PROFILE_RULES, SCHEMA, FitResult
 from .spec import ELL2, ClassSpec, fitter_classes
 from .terms import OBJECTIVES, CorrelationTerm, ResponseTerm
 
-__all__ = ["select_class", "SelectionResult", "check_classes", "lrt_p_value", "screening_test", "screening_line",
-           "CRITERIA", "SCREENING_MODES", "MULTIPLICITY"]
+__all__ = [
+    "select_class",
+    "SelectionResult",
+    "check_classes",
+    "lrt_p_value",
+    "screening_test",
+    "screening_line",
+    "CRITERIA",
+    "SCREENING_MODES",
+    "MULTIPLICITY",
+]
 
 CRITERIA = ("lrt", "aic", "bic")
 MULTIPLICITY = ("bonferroni", "none")
@@ -83,12 +92,20 @@ def screening_test(unscreened: FitResult, screened: FitResult) -> dict:
     """The likelihood-ratio test of ``ell = 0`` for one class: ``{class, screened_class,
     delta_deviance, df, p_value, null, ell}`` on Bartlett-corrected deviances."""
     if not screened.spec.screened or unscreened.spec.label != screened.spec.unscreened().label:
-        raise ValueError(f"screening_test: {screened.name} is not the screened twin of {unscreened.name}")
+        raise ValueError(
+            f"screening_test: {screened.name} is not the screened twin of {unscreened.name}"
+        )
     dd = unscreened.deviance_corrected - screened.deviance_corrected
     df = screened.nfree - unscreened.nfree
-    return {"class": unscreened.name, "screened_class": screened.name, "delta_deviance": float(dd),
-            "df": int(df), "p_value": lrt_p_value(dd, df, boundary=True),
-            "null": "1/2 chi2_0 + 1/2 chi2_1", "ell": screened.ell}
+    return {
+        "class": unscreened.name,
+        "screened_class": screened.name,
+        "delta_deviance": float(dd),
+        "df": int(df),
+        "p_value": lrt_p_value(dd, df, boundary=True),
+        "null": "1/2 chi2_0 + 1/2 chi2_1",
+        "ell": screened.ell,
+    }
 
 
 def check_classes(classes, dim: int) -> list:
@@ -104,8 +121,10 @@ def check_classes(classes, dim: int) -> list:
         if not isinstance(c, str):
             raise ValueError(f"classes: entries must be class names (str), got {c!r}")
         if c not in supported:
-            raise ValueError(f"classes: {c!r} is not a class the {dim}D fitter supports; "
-                             f"supported: {list(supported)}")
+            raise ValueError(
+                f"classes: {c!r} is not a class the {dim}D fitter supports; "
+                f"supported: {list(supported)}"
+            )
         if c in out:
             raise ValueError(f"classes: {c!r} is listed twice")
         out.append(c)
@@ -120,8 +139,16 @@ class SelectionResult:
     (:func:`screening_test` per class fitted both ways); ``summary()`` (the ``fit.json``
     schema), ``report()``."""
 
-    def __init__(self, fits: dict, specs: list, criterion: str, alpha: float, timing=None,
-                 screening: str = "off", multiplicity: str = "bonferroni"):
+    def __init__(
+        self,
+        fits: dict,
+        specs: list,
+        criterion: str,
+        alpha: float,
+        timing=None,
+        screening: str = "off",
+        multiplicity: str = "bonferroni",
+    ):
         if multiplicity not in MULTIPLICITY:
             raise ValueError(f"multiplicity must be one of {MULTIPLICITY}, got {multiplicity!r}")
         self.fits, self.specs, self.criterion, self.alpha = fits, specs, criterion, alpha
@@ -136,32 +163,61 @@ class SelectionResult:
                     dd = fs.deviance_corrected - fb.deviance_corrected
                     df = fb.nfree - fs.nfree
                     boundary = big.screened and not small.screened
-                    self.lrt.append({"small": small.label, "large": big.label,
-                                     "delta_deviance": float(dd), "df": int(df),
-                                     "p_value": lrt_p_value(dd, df, boundary),
-                                     "null": (f"1/2 chi2_{df - 1} + 1/2 chi2_{df}" if boundary
-                                              else f"chi2_{df}")})
-        self.screening_tests = [screening_test(fits[s.unscreened().label], fits[s.label])
-                                for s in specs if s.screened and s.unscreened().label in fits]
+                    self.lrt.append(
+                        {
+                            "small": small.label,
+                            "large": big.label,
+                            "delta_deviance": float(dd),
+                            "df": int(df),
+                            "p_value": lrt_p_value(dd, df, boundary),
+                            "null": (
+                                f"1/2 chi2_{df - 1} + 1/2 chi2_{df}" if boundary else f"chi2_{df}"
+                            ),
+                        }
+                    )
+        self.screening_tests = [
+            screening_test(fits[s.unscreened().label], fits[s.label])
+            for s in specs
+            if s.screened and s.unscreened().label in fits
+        ]
         aic = {lb: fits[lb].deviance_corrected + 2 * fits[lb].nfree for lb in labels}
-        bic = {lb: fits[lb].deviance_corrected + fits[lb].nfree * math.log(fits[lb].ndata) for lb in labels}
+        bic = {
+            lb: fits[lb].deviance_corrected + fits[lb].nfree * math.log(fits[lb].ndata)
+            for lb in labels
+        }
         size = lambda lb: (fits[lb].nfree, labels.index(lb))
-        self.chosen_by = {"aic": min(labels, key=lambda lb: (aic[lb],) + size(lb)),
-                          "bic": min(labels, key=lambda lb: (bic[lb],) + size(lb))}
-        n_tests = {lb: sum(1 for t in self.lrt if t["small"] == lb and t["df"] > 0) for lb in labels}
+        self.chosen_by = {
+            "aic": min(labels, key=lambda lb: (aic[lb],) + size(lb)),
+            "bic": min(labels, key=lambda lb: (bic[lb],) + size(lb)),
+        }
+        n_tests = {
+            lb: sum(1 for t in self.lrt if t["small"] == lb and t["df"] > 0) for lb in labels
+        }
         # each of a candidate's tests at alpha / k: its family-wise error (leaving it when true) <= alpha
-        self.p_threshold = {lb: alpha / max(n_tests[lb], 1) if multiplicity == "bonferroni" else alpha
-                            for lb in labels}
-        passes = {lb: all(t["p_value"] >= self.p_threshold[lb]
-                          for t in self.lrt if t["small"] == lb and t["df"] > 0)
-                  for lb in labels}
+        self.p_threshold = {
+            lb: alpha / max(n_tests[lb], 1) if multiplicity == "bonferroni" else alpha
+            for lb in labels
+        }
+        passes = {
+            lb: all(
+                t["p_value"] >= self.p_threshold[lb]
+                for t in self.lrt
+                if t["small"] == lb and t["df"] > 0
+            )
+            for lb in labels
+        }
         # a class must also account for the evidence against every class it contains: a
         # candidate that nothing contains (3D cubic beside rotated hexagonal) passes no test
         # vacuously, and without this it would be chosen while fitting no better than the
         # rejected isotropic class inside it
-        accounts = {lb: all(t["p_value"] < self.p_threshold[t["small"]]
-                            for t in self.lrt if t["large"] == lb and t["df"] > 0 and not passes[t["small"]])
-                    for lb in labels}
+        accounts = {
+            lb: all(
+                t["p_value"] < self.p_threshold[t["small"]]
+                for t in self.lrt
+                if t["large"] == lb and t["df"] > 0 and not passes[t["small"]]
+            )
+            for lb in labels
+        }
         adequate = {lb: passes[lb] and accounts[lb] for lb in labels}
         ok = [lb for lb in labels if adequate[lb]]
         self.chosen_by["lrt"] = min(ok, key=size) if ok else max(labels, key=size)
@@ -170,15 +226,27 @@ class SelectionResult:
         for lb in labels:
             f = fits[lb]
             tests = [t for t in self.lrt if t["small"] == lb]
-            self.table.append({"class": lb, "nfree": int(f.nfree), "deviance": float(f.deviance),
-                               "deviance_corrected": float(f.deviance_corrected),
-                               "aic": float(aic[lb]), "bic": float(bic[lb]),
-                               "delta_aic": float(aic[lb] - min(aic.values())),
-                               "delta_bic": float(bic[lb] - min(bic.values())),
-                               "min_p_vs_larger": float(min((t["p_value"] for t in tests), default=float("nan"))),
-                               "tests": int(n_tests[lb]), "p_threshold": float(self.p_threshold[lb]),
-                               "passes": bool(passes[lb]), "accounts": bool(accounts[lb]),
-                               "adequate": bool(adequate[lb]), "success": bool(f.success)})
+            self.table.append(
+                {
+                    "class": lb,
+                    "nfree": int(f.nfree),
+                    "deviance": float(f.deviance),
+                    "deviance_corrected": float(f.deviance_corrected),
+                    "aic": float(aic[lb]),
+                    "bic": float(bic[lb]),
+                    "delta_aic": float(aic[lb] - min(aic.values())),
+                    "delta_bic": float(bic[lb] - min(bic.values())),
+                    "min_p_vs_larger": float(
+                        min((t["p_value"] for t in tests), default=float("nan"))
+                    ),
+                    "tests": int(n_tests[lb]),
+                    "p_threshold": float(self.p_threshold[lb]),
+                    "passes": bool(passes[lb]),
+                    "accounts": bool(accounts[lb]),
+                    "adequate": bool(adequate[lb]),
+                    "success": bool(f.success),
+                }
+            )
 
     @property
     def best(self) -> FitResult:
@@ -189,17 +257,27 @@ class SelectionResult:
         """``{mode, kept, ell, tests}``: whether the selected class carries ``ell`` and its
         value (units L), and the ``ell = 0`` test of every class fitted both ways."""
         best = self.best
-        return {"mode": self.screening, "kept": bool(best.spec.screened), "ell": best.ell,
-                "tests": self.screening_tests}
+        return {
+            "mode": self.screening,
+            "kept": bool(best.spec.screened),
+            "ell": best.ell,
+            "tests": self.screening_tests,
+        }
 
     @property
     def rule(self) -> str:
         if self.criterion == "lrt":
-            level = (f"p < {self.alpha} / k (Bonferroni over a class's k tests: false-positive rate "
-                     f"<= {self.alpha})" if self.multiplicity == "bonferroni" else f"p < {self.alpha} per test")
-            return (f"smallest class that no containing candidate beats in a likelihood-ratio test at "
-                    f"{level} and that beats every rejected class it contains "
-                    f"(Bartlett-corrected deviance = -2 log L)")
+            level = (
+                f"p < {self.alpha} / k (Bonferroni over a class's k tests: false-positive rate "
+                f"<= {self.alpha})"
+                if self.multiplicity == "bonferroni"
+                else f"p < {self.alpha} per test"
+            )
+            return (
+                f"smallest class that no containing candidate beats in a likelihood-ratio test at "
+                f"{level} and that beats every rejected class it contains "
+                f"(Bartlett-corrected deviance = -2 log L)"
+            )
         return f"minimum {self.criterion.upper()} (Bartlett-corrected deviance)"
 
     def summary(self) -> dict:
@@ -207,29 +285,45 @@ class SelectionResult:
         :meth:`FitResult.summary`."""
         fits = {lb: f.summary() for lb, f in self.fits.items()}
         for t in self.screening_tests:
-            fits[t["screened_class"]]["ell_lrt"] = {k: t[k] for k in ("class", "delta_deviance", "df",
-                                                                     "p_value", "null")}
-        return to_jsonable({
-            "schema": SCHEMA, "selected": self.chosen, "criterion": self.criterion,
-            "alpha": self.alpha, "multiplicity": self.multiplicity, "rule": self.rule, "chosen_by": dict(self.chosen_by),
-            "candidates": [s.label for s in self.specs], "table": self.table, "lrt": self.lrt,
-            "screening": self.screening_summary, "fits": fits,
-            "timing_s": self.timing})
+            fits[t["screened_class"]]["ell_lrt"] = {
+                k: t[k] for k in ("class", "delta_deviance", "df", "p_value", "null")
+            }
+        return to_jsonable(
+            {
+                "schema": SCHEMA,
+                "selected": self.chosen,
+                "criterion": self.criterion,
+                "alpha": self.alpha,
+                "multiplicity": self.multiplicity,
+                "rule": self.rule,
+                "chosen_by": dict(self.chosen_by),
+                "candidates": [s.label for s in self.specs],
+                "table": self.table,
+                "lrt": self.lrt,
+                "screening": self.screening_summary,
+                "fits": fits,
+                "timing_s": self.timing,
+            }
+        )
 
     def screening_line(self) -> str:
         """One line on the screening length (:func:`screening_line` of the summary)."""
         return screening_line(to_jsonable(self.screening_summary), self.chosen)
 
     def report(self) -> str:
-        lines = [f"Model selection ({self.criterion}, alpha = {self.alpha}, {self.multiplicity}): chosen {self.chosen}  "
-                 f"[AIC: {self.chosen_by['aic']}, BIC: {self.chosen_by['bic']}, LRT: {self.chosen_by['lrt']}]",
-                 f"  {'class':24s} {'k':>3s} {'deviance':>11s} {'dAIC':>8s} {'dBIC':>8s} {'min p (vs larger)':>18s}"
-                 f" {'p threshold':>12s}"]
+        lines = [
+            f"Model selection ({self.criterion}, alpha = {self.alpha}, {self.multiplicity}): chosen {self.chosen}  "
+            f"[AIC: {self.chosen_by['aic']}, BIC: {self.chosen_by['bic']}, LRT: {self.chosen_by['lrt']}]",
+            f"  {'class':24s} {'k':>3s} {'deviance':>11s} {'dAIC':>8s} {'dBIC':>8s} {'min p (vs larger)':>18s}"
+            f" {'p threshold':>12s}",
+        ]
         for r in self.table:
             p = r["min_p_vs_larger"]
             thr = f"{r['p_threshold']:.3g}" if r["tests"] else "—"
-            lines.append(f"  {r['class']:24s} {r['nfree']:3d} {r['deviance']:11.4g} {r['delta_aic']:8.3g} "
-                         f"{r['delta_bic']:8.3g} {('—' if not math.isfinite(p) else f'{p:.3g}'):>18s} {thr:>12s}")
+            lines.append(
+                f"  {r['class']:24s} {r['nfree']:3d} {r['deviance']:11.4g} {r['delta_aic']:8.3g} "
+                f"{r['delta_bic']:8.3g} {('—' if not math.isfinite(p) else f'{p:.3g}'):>18s} {thr:>12s}"
+            )
         if self.screening != "off":
             lines.append(self.screening_line())
         lines += ["", self.best.report()]
@@ -244,19 +338,47 @@ def screening_line(screening: dict, selected: str) -> str:
         return "Screening length ell: not fitted (screening = off)."
     t = next((u for u in screening["tests"] if selected in (u["class"], u["screened_class"])), None)
     e = screening["ell"] if screening["kept"] else (t["ell"] if t else None)
-    end = lambda x: "unbounded" if x is None or not math.isfinite(x) else f"{x:.3g}"   # JSON: inf -> null
-    val = "—" if e is None else (f"{e['value']:.4g}" + (f" ± {e['stderr']:.2g}" if e["stderr"] else "")
-                                 + (f" (68 %: {end(e['ci68'][0])} to {end(e['ci68'][1])})" if e["ci68"] else ""))
+    end = lambda x: (
+        "unbounded" if x is None or not math.isfinite(x) else f"{x:.3g}"
+    )  # JSON: inf -> null
+    val = (
+        "—"
+        if e is None
+        else (
+            f"{e['value']:.4g}"
+            + (f" ± {e['stderr']:.2g}" if e["stderr"] else "")
+            + (f" (68 %: {end(e['ci68'][0])} to {end(e['ci68'][1])})" if e["ci68"] else "")
+        )
+    )
     verdict = "kept" if screening["kept"] else "dropped"
-    p = "" if t is None else f"; likelihood-ratio test of ell = 0: p = {t['p_value']:.3g} (null {t['null']})"
+    p = (
+        ""
+        if t is None
+        else f"; likelihood-ratio test of ell = 0: p = {t['p_value']:.3g} (null {t['null']})"
+    )
     return f"Screening length ell (screening = {mode}): {verdict} for {selected}; ell = {val} L{p}."
 
 
-def select_class(data: CorrelationData, classes=None, q_max=None, response: ResponseData | None = None,
-                 criterion="lrt", alpha=SIGNIFICANCE, rotated=(), objective="whittle", weights="model",
-                 nu_ref=NU_REF, profile="auto", n_max=None, fit_offset=False, bootstrap=0, seed=0,
-                 tolerances: Tolerances = DEFAULT_TOLERANCES, screening="off",
-                 multiplicity="bonferroni") -> SelectionResult:
+def select_class(
+    data: CorrelationData,
+    classes=None,
+    q_max=None,
+    response: ResponseData | None = None,
+    criterion="lrt",
+    alpha=SIGNIFICANCE,
+    rotated=(),
+    objective="whittle",
+    weights="model",
+    nu_ref=NU_REF,
+    profile="auto",
+    n_max=None,
+    fit_offset=False,
+    bootstrap=0,
+    seed=0,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+    screening="off",
+    multiplicity="bonferroni",
+) -> SelectionResult:
     """Fit the candidate ``classes`` (default ``NESTED_CLASSES[dim]``; any the fitter
     supports, :func:`check_classes`) and pick the smallest supported one.  ``rotated``: class
     names also fitted in rotated axes.  ``response``: joint correlation + response fits (2D:
@@ -293,18 +415,19 @@ def select_class(data: CorrelationData, classes=None, q_max=None, response: Resp
         terms.append(ResponseTerm(response, n_max, fit_offset))
     K_guess = terms[0].amplitude_guess()
     variants = {"off": (False,), "on": (True,), "auto": (False, True)}[screening]
-    specs = [ClassSpec(c, dim, False, scr) for c in names for scr in variants] + \
-        [ClassSpec(c, dim, True, scr) for c in rot if c != "general" for scr in variants]
+    specs = [ClassSpec(c, dim, False, scr) for c in names for scr in variants] + [
+        ClassSpec(c, dim, True, scr) for c in rot if c != "general" for scr in variants
+    ]
     specs.sort(key=lambda s: (len(s.fit_names), s.rotated, s.screened))
     fits, general = {}, {}
     for spec in specs:
         inner = [fits[s.label] for s in specs if s.label in fits and spec.contains(s)]
         base = min(inner, key=lambda f: f.deviance) if inner else None
         init = None if base is None else spec.starts_from(base.voigt_matrix, K_guess, nu_ref)
-        if init and base.spec.screened:         # carry the contained fit's length
+        if init and base.spec.screened:  # carry the contained fit's length
             init = [{**p, ELL2: base.params[ELL2]} for p in init]
         twin = fits.get(spec.unscreened().label) if spec.screened else None
-        if init and twin is not None and twin is not base:     # nested in its twin at ell = 0 too
+        if init and twin is not None and twin is not base:  # nested in its twin at ell = 0 too
             init.append({**twin.params, ELL2: 0.0})
         starts = None
         if spec.rotated:
@@ -314,23 +437,50 @@ def select_class(data: CorrelationData, classes=None, q_max=None, response: Resp
             # sheared 3D pool of 32 packings, at 65 s per rotated fit against 8 s
             key = spec.screened
             if key not in general:
-                general[key] = fit(ClassSpec("general", dim, False, spec.screened), terms, profile=False,
-                                   nu_ref=nu_ref, tolerances=tolerances)
-            init = list(init or [])      # starts_from's points are in their own axes (angles 0)
-            init.extend(general_starts(spec, terms, nu_ref=nu_ref, tolerances=tolerances, general=general[key]))
+                general[key] = fit(
+                    ClassSpec("general", dim, False, spec.screened),
+                    terms,
+                    profile=False,
+                    nu_ref=nu_ref,
+                    tolerances=tolerances,
+                )
+            init = list(init or [])  # starts_from's points are in their own axes (angles 0)
+            init.extend(
+                general_starts(
+                    spec, terms, nu_ref=nu_ref, tolerances=tolerances, general=general[key]
+                )
+            )
             starts = [{}]
-        f = fit(spec, terms, init=init or None, starts=starts, profile=profile, nu_ref=nu_ref,
-                tolerances=tolerances)
+        f = fit(
+            spec,
+            terms,
+            init=init or None,
+            starts=starts,
+            profile=profile,
+            nu_ref=nu_ref,
+            tolerances=tolerances,
+        )
         if base is not None and f.deviance > base.deviance + 1e-6 * abs(base.deviance):
-            f.notes.append(f"deviance {f.deviance:.6g} above the contained class {base.name} "
-                           f"({base.deviance:.6g}): the optimiser did not reach the nested optimum")
+            f.notes.append(
+                f"deviance {f.deviance:.6g} above the contained class {base.name} "
+                f"({base.deviance:.6g}): the optimiser did not reach the nested optimum"
+            )
         fits[spec.label] = f
     timing = {"fits": time.perf_counter() - t0}
     sel = SelectionResult(fits, specs, criterion, alpha, timing, screening, multiplicity)
     if bootstrap:
         best = sel.best
         t = time.perf_counter()
-        fits[sel.chosen] = fit(best.spec, terms, init=dict(best.params), starts=[{}], profile=profile,
-                               bootstrap=bootstrap, seed=seed, nu_ref=nu_ref, tolerances=tolerances)
+        fits[sel.chosen] = fit(
+            best.spec,
+            terms,
+            init=dict(best.params),
+            starts=[{}],
+            profile=profile,
+            bootstrap=bootstrap,
+            seed=seed,
+            nu_ref=nu_ref,
+            tolerances=tolerances,
+        )
         sel.timing["bootstrap"] = time.perf_counter() - t
     return sel

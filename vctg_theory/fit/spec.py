@@ -18,27 +18,40 @@
   there is finite; in ``ell`` the model is even and its information at 0 vanishes, in
   ``log ell`` the nested point is at infinity.
 """
+
 from __future__ import annotations
 
 import math
 
-import numpy as np
 import lmfit
+import numpy as np
 
 from ..kernels import correlator, green
 from ..moduli import class_names, moduli
 from ..stable import divergence_operator
 from ..voigt import R_weights, check_dim, stress_to_voigt, voigt_size, voigt_to_stress
 
-__all__ = ["ClassSpec", "as_spec", "iso_from_K_nu", "K_nu_from_iso", "transverse_basis", "rotate_compliance",
-           "voigt_rotation", "fitter_classes", "screening_envelope", "NU_MIN", "NU_MAX", "ELL2"]
+__all__ = [
+    "ClassSpec",
+    "as_spec",
+    "iso_from_K_nu",
+    "K_nu_from_iso",
+    "transverse_basis",
+    "rotate_compliance",
+    "voigt_rotation",
+    "fitter_classes",
+    "screening_envelope",
+    "NU_MIN",
+    "NU_MAX",
+    "ELL2",
+]
 
 NU_MIN, NU_MAX = -0.999, 0.5
-NU_EDGE = 1e-3     # free nu starts at least this far inside the bounds
-NU_EVAL_MAX = 0.5 - 1e-9        # nu = 1/2 exactly is lam = inf; evaluate just below
-NU_START_MAX = 0.45             # start points stay this far inside the incompressible bound
-START_MAX_COND = 1e4            # start points: cond(W) at most this (interior, well conditioned)
-ELL2 = "ell2"                   # the screening fit coordinate ell^2 (units L^2)
+NU_EDGE = 1e-3  # free nu starts at least this far inside the bounds
+NU_EVAL_MAX = 0.5 - 1e-9  # nu = 1/2 exactly is lam = inf; evaluate just below
+NU_START_MAX = 0.45  # start points stay this far inside the incompressible bound
+START_MAX_COND = 1e4  # start points: cond(W) at most this (interior, well conditioned)
+ELL2 = "ell2"  # the screening fit coordinate ell^2 (units L^2)
 
 
 # ============================================================================ conversions
@@ -51,7 +64,11 @@ def iso_from_K_nu(K, nu, dim):
 
 def K_nu_from_iso(lam, mu, dim):
     """``(K, nu)``: ``K_2D = mu(lam+mu)/(lam+2mu)``, ``K_3D = (4mu/9)(3lam+2mu)/(lam+2mu)``."""
-    K = mu * (lam + mu) / (lam + 2 * mu) if dim == 2 else (4 * mu / 9) * (3 * lam + 2 * mu) / (lam + 2 * mu)
+    K = (
+        mu * (lam + mu) / (lam + 2 * mu)
+        if dim == 2
+        else (4 * mu / 9) * (3 * lam + 2 * mu) / (lam + 2 * mu)
+    )
     return K, lam / (2 * (lam + mu))
 
 
@@ -78,6 +95,7 @@ def _euler_zyz(a, b, g):
     def rz(t):
         c, s = math.cos(t), math.sin(t)
         return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
     c, s = math.cos(b), math.sin(b)
     ry = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
     return rz(a) @ ry @ rz(g)
@@ -137,10 +155,12 @@ class ClassSpec:
 
     def __init__(self, name, dim, rotated=False, screened=False):
         self.dim = check_dim(dim)
-        self.m = moduli(name, self.dim)         # ValueError for unknown classes
+        self.m = moduli(name, self.dim)  # ValueError for unknown classes
         if not self.m.major_symmetric:
-            raise ValueError(f"class {name!r} has no major symmetry; the fitter supports "
-                             f"{list(fitter_classes(self.dim))}")
+            raise ValueError(
+                f"class {name!r} has no major symmetry; the fitter supports "
+                f"{list(fitter_classes(self.dim))}"
+            )
         self.name = self.m.name
         self.iso = self.name == "isotropic"
         if rotated and self.iso:
@@ -152,8 +172,12 @@ class ClassSpec:
         n = voigt_size(self.dim)
         zero = self.m.numeric(**{k: 0.0 for k in self.m.params})
         #: ``[n_params, n, n]``: d L / d(class parameter) -- every class is linear in its parameters
-        self.basis = np.stack([self.m.numeric(**{k: float(k == j) for k in self.m.params}) - zero
-                               for j in self.m.params]).reshape(len(self.m.params), n, n)
+        self.basis = np.stack(
+            [
+                self.m.numeric(**{k: float(k == j) for k in self.m.params}) - zero
+                for j in self.m.params
+            ]
+        ).reshape(len(self.m.params), n, n)
         #: 3D classes symmetric under every rotation about their z axis (hexagonal: transversely
         #: isotropic): the third Euler angle turns nothing, so a rotated one has only the axis
         #: angles ``alpha, beta`` -- a free ``gamma`` would be a flat direction of every fit and a
@@ -162,7 +186,11 @@ class ClassSpec:
         if not rotated:
             self.angles = []
         else:
-            self.angles = ["theta0"] if self.dim == 2 else ["alpha", "beta"] + ([] if self.axial else ["gamma"])
+            self.angles = (
+                ["theta0"]
+                if self.dim == 2
+                else ["alpha", "beta"] + ([] if self.axial else ["gamma"])
+            )
         self.class_names = ["K", "nu"] if self.iso else list(self.m.params)
         self.fit_names = self.class_names + self.angles + ([ELL2] if screened else [])
         self._C, self._G = correlator(self.m), green(self.m)
@@ -179,12 +207,16 @@ class ClassSpec:
 
     @property
     def label(self) -> str:
-        return self.name + ("_rotated" if self.rotated else "") + ("_screened" if self.screened else "")
+        return (
+            self.name
+            + ("_rotated" if self.rotated else "")
+            + ("_screened" if self.screened else "")
+        )
 
     def __repr__(self):
         return f"ClassSpec({self.name!r}, dim={self.dim}, rotated={self.rotated}, screened={self.screened})"
 
-    def unscreened(self) -> "ClassSpec":
+    def unscreened(self) -> ClassSpec:
         """The same class without ``ell2`` (itself when not screened)."""
         return ClassSpec(self.name, self.dim, self.rotated) if self.screened else self
 
@@ -238,7 +270,7 @@ class ClassSpec:
         ``Rv green(q Q) Q^T`` -- for sums over q that can apply the rotations once
         (:meth:`vctg_theory.pointforce.PointForceModel.response`)."""
         vals, Q = self.values(p), self.Q(p)
-        G = lambda q: self._G(q, **vals)   # noqa: E731
+        G = lambda q: self._G(q, **vals)  # noqa: E731
         return G, (None if Q is None else (Q, voigt_rotation(Q)))
 
     def voigt_matrix(self, p) -> np.ndarray:
@@ -258,7 +290,7 @@ class ClassSpec:
         return True
 
     # -- containment
-    def contains(self, other: "ClassSpec") -> bool:
+    def contains(self, other: ClassSpec) -> bool:
         """True when every ``Lambda^{-1}`` of ``other`` is one of this class (and they differ).
 
         Unrotated classes: the span of ``other.basis`` lies in the span of ``self.basis``
@@ -301,7 +333,9 @@ class ClassSpec:
         """:meth:`projections_rotated` with ``k = 1``: the best one (a dict)."""
         return self.projections_rotated(L, n_axes, k, separation)[0]
 
-    def projections_rotated(self, L, n_axes: int = 400, k: int = 3, separation: float = 30.0) -> list:
+    def projections_rotated(
+        self, L, n_axes: int = 400, k: int = 3, separation: float = 30.0
+    ) -> list:
         """Fit coordinates (angles included) of the best least-squares approximation of a lab
         ``Lambda^{-1}`` ``L [n, n]`` by this rotated class: :meth:`project` in the class frame
         of each of ``n_axes`` axis directions (a Fibonacci sphere; for a class that is not
@@ -314,38 +348,48 @@ class ClassSpec:
         L = np.asarray(L, float)
         n = voigt_size(self.dim)
         if L.shape != (n, n) or not np.all(np.isfinite(L)):
-            raise ValueError(f"L must be a finite ({n}, {n}) Lambda^-1 (Voigt), got shape {L.shape}")
+            raise ValueError(
+                f"L must be a finite ({n}, {n}) Lambda^-1 (Voigt), got shape {L.shape}"
+            )
         if int(k) != k or k < 1 or int(n_axes) != n_axes or n_axes < 1:
-            raise ValueError(f"k and n_axes must be positive integers, got k={k!r}, n_axes={n_axes!r}")
+            raise ValueError(
+                f"k and n_axes must be positive integers, got k={k!r}, n_axes={n_axes!r}"
+            )
         if not self.rotated:
             return [self.project(L)]
         A = self.basis.reshape(self.basis.shape[0], -1).T
         zero = self.m.numeric(**{nm: 0.0 for nm in self.m.params}).ravel()
         if self.dim == 2:
-            angles = [{"theta0": t} for t in np.linspace(-np.pi / 2, np.pi / 2, 180, endpoint=False)]
+            angles = [
+                {"theta0": t} for t in np.linspace(-np.pi / 2, np.pi / 2, 180, endpoint=False)
+            ]
         else:
             angles = []
             for j in range(n_axes):
                 b = math.acos(1 - 2 * (j + 0.5) / n_axes)
                 a = (j * math.pi * (3 - math.sqrt(5))) % (2 * math.pi) - math.pi
-                for g in ((0.0,) if self.axial else np.radians(np.arange(0, 180, 15))):
-                    angles.append({"alpha": a, "beta": b} | ({} if self.axial else {"gamma": float(g)}))
+                for g in (0.0,) if self.axial else np.radians(np.arange(0, 180, 15)):
+                    angles.append(
+                        {"alpha": a, "beta": b} | ({} if self.axial else {"gamma": float(g)})
+                    )
         scored = []
         for ang in angles:
             Q = self.Q(ang)
-            Lc = rotate_compliance(L, voigt_rotation(Q.T), self.dim).ravel()     # lab -> class frame
+            Lc = rotate_compliance(L, voigt_rotation(Q.T), self.dim).ravel()  # lab -> class frame
             x, *_ = np.linalg.lstsq(A, Lc - zero, rcond=None)
             scored.append((float(np.sum((A @ x + zero - Lc) ** 2)), x, ang, Q))
         scored.sort(key=lambda t: t[0])
         cos_sep = math.cos(math.radians(separation))
 
         def far(Q1, Q2):
-            if self.dim == 2:       # orientations mod pi: 2 x the angle between them
-                return math.cos(2 * math.atan2(Q1[1, 0], Q1[0, 0]) - 2 * math.atan2(Q2[1, 0], Q2[0, 0])) \
-                    < math.cos(math.radians(2 * separation))
-            if self.axial:          # sign-blind axes
+            if self.dim == 2:  # orientations mod pi: 2 x the angle between them
+                return math.cos(
+                    2 * math.atan2(Q1[1, 0], Q1[0, 0]) - 2 * math.atan2(Q2[1, 0], Q2[0, 0])
+                ) < math.cos(math.radians(2 * separation))
+            if self.axial:  # sign-blind axes
                 return abs(float(Q1[:, 2] @ Q2[:, 2])) < cos_sep
-            return (np.trace(Q1.T @ Q2) - 1) / 2 < cos_sep      # the angle of Q1^T Q2
+            return (np.trace(Q1.T @ Q2) - 1) / 2 < cos_sep  # the angle of Q1^T Q2
+
         kept = []
         for t in scored:
             if all(far(t[3], u[3]) for u in kept):
@@ -354,7 +398,9 @@ class ClassSpec:
                     break
         out = []
         for _, x, ang, _ in kept:
-            p = dict(zip(self.m.params, (float(v) for v in x))) | {a: float(ang[a]) for a in self.angles}
+            p = dict(zip(self.m.params, (float(v) for v in x))) | {
+                a: float(ang[a]) for a in self.angles
+            }
             if self.screened:
                 p[ELL2] = 0.0
             out.append(p)
@@ -386,7 +432,10 @@ class ClassSpec:
         the isotropic ``(K_guess, nu_ref)`` point; infeasible ones are dropped."""
         cands = []
         p0 = self.project(L)
-        if self.feasible(p0) and np.linalg.cond(self.m.effective_compliance(**self.values(p0))) <= START_MAX_COND:
+        if (
+            self.feasible(p0)
+            and np.linalg.cond(self.m.effective_compliance(**self.values(p0))) <= START_MAX_COND
+        ):
             cands.append(p0)
         cands.append(self.interior(L))
         if K_guess is not None:
@@ -413,12 +462,15 @@ class ClassSpec:
         """lmfit Parameters at ``init`` (fit coordinates) with the class's bounds."""
         unknown = set(fixed) - set(self.fit_names)
         if unknown:
-            raise ValueError(f"fixed: {sorted(unknown)} are not parameters of {self.label} "
-                             f"({self.fit_names})")
+            raise ValueError(
+                f"fixed: {sorted(unknown)} are not parameters of {self.label} ({self.fit_names})"
+            )
         P = lmfit.Parameters()
         for nm in self.fit_names:
             if nm not in init:
-                raise ValueError(f"init: missing parameter {nm!r} of {self.label} ({self.fit_names})")
+                raise ValueError(
+                    f"init: missing parameter {nm!r} of {self.label} ({self.fit_names})"
+                )
             v = float(init[nm])
             vary = nm not in fixed
             if nm == "K":

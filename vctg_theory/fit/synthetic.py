@@ -2,6 +2,7 @@
 scene" the fit layer is tested on): Gaussian stress fields with the kernel's correlations
 (:class:`vctg_theory.sampler.StressFieldSampler`) -> :class:`CorrelationData`; the theory's
 point-force response plus noise -> :class:`ResponseData`.  Every random step takes ``seed``."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,8 +17,9 @@ from .spec import ClassSpec, screening_envelope
 __all__ = ["synthetic_correlation_data", "model_correlation_data", "synthetic_response_data"]
 
 
-def synthetic_correlation_data(m, values, grid=32, n_samples=16, q_max=None, seed=None,
-                               box=1.0, keep_samples=True, ell=0.0) -> CorrelationData:
+def synthetic_correlation_data(
+    m, values, grid=32, n_samples=16, q_max=None, seed=None, box=1.0, keep_samples=True, ell=0.0
+) -> CorrelationData:
     """Sampled-field correlation data for class ``m`` (a ``ModulusClass``) at ``values``;
     ``ell`` (units L, >= 0): the screening length -- each field is multiplied by
     ``(1 + ell^2 q^2)^(-1/2)``, so its correlator is ``C(q) / (1 + ell^2 q^2)`` (``ell = 0``:
@@ -43,7 +45,12 @@ def synthetic_correlation_data(m, values, grid=32, n_samples=16, q_max=None, see
         raise ValueError(f"no lattice q with 0 < |q| <= q_max = {q_max}")
     if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 1:
         raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
-    if not (isinstance(ell, (int, float)) and not isinstance(ell, bool) and np.isfinite(ell) and ell >= 0):
+    if not (
+        isinstance(ell, (int, float))
+        and not isinstance(ell, bool)
+        and np.isfinite(ell)
+        and ell >= 0
+    ):
         raise ValueError(f"ell must be a finite number >= 0 (a length, units of L), got {ell!r}")
     amp = np.sqrt(screening_envelope(qf[keep], float(ell) ** 2))[:, None]
     rng = smp.rng(seed)
@@ -56,9 +63,15 @@ def synthetic_correlation_data(m, values, grid=32, n_samples=16, q_max=None, see
     return CorrelationData.from_samples(qf[keep], samples, box=smp.L, keep_samples=keep_samples)
 
 
-
-def model_correlation_data(spec: ClassSpec, p: dict, q, n_samples: int = 16, seed=None, box: float = 1.0,
-                           keep_samples: bool = True) -> CorrelationData:
+def model_correlation_data(
+    spec: ClassSpec,
+    p: dict,
+    q,
+    n_samples: int = 16,
+    seed=None,
+    box: float = 1.0,
+    keep_samples: bool = True,
+) -> CorrelationData:
     """Correlation data on any lattice -- a sheared cell's ``q = 2 pi h^-T n``, say, which the
     grid sampler of :func:`synthetic_correlation_data` cannot give: per sample and point an
     independent circular complex Gaussian ``sigma(q) [n]`` with covariance ``C(q)`` of
@@ -75,22 +88,36 @@ def model_correlation_data(spec: ClassSpec, p: dict, q, n_samples: int = 16, see
     if not np.all(np.isfinite(q)) or np.any(np.linalg.norm(q, axis=1) == 0):
         raise ValueError("q must be finite and non-zero (q = 0 carries no fluctuation)")
     if not np.all(half_space(q)):
-        raise ValueError("q must hold one member of each +-q pair (half_space(q) all True): "
-                         "sigma(-q) = conj sigma(q) is not an independent draw")
+        raise ValueError(
+            "q must hold one member of each +-q pair (half_space(q) all True): "
+            "sigma(-q) = conj sigma(q) is not an independent draw"
+        )
     if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 1:
         raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
     C = spec.correlator(q, p)
     C = 0.5 * (C + np.conj(np.swapaxes(C, -1, -2)))
     w, U = np.linalg.eigh(C)
-    A = U * np.sqrt(np.maximum(w, 0.0))[:, None, :]                  # C = A A^H
+    A = U * np.sqrt(np.maximum(w, 0.0))[:, None, :]  # C = A A^H
     rng = np.random.default_rng(seed)
     nq, n = q.shape[0], C.shape[-1]
-    z = (rng.standard_normal((int(n_samples), nq, n)) + 1j * rng.standard_normal((int(n_samples), nq, n))) / np.sqrt(2)
+    z = (
+        rng.standard_normal((int(n_samples), nq, n))
+        + 1j * rng.standard_normal((int(n_samples), nq, n))
+    ) / np.sqrt(2)
     fields = np.einsum("qij,pqj->pqi", A, z)
     return CorrelationData.from_fields(q, fields, box=box, keep_samples=keep_samples)
 
-def synthetic_response_data(m, values, F=10.0, rel_noise=0.02, protocol: PointForceProtocol | None = None,
-                            seed=None, n_max=None, n_packings=16) -> ResponseData:
+
+def synthetic_response_data(
+    m,
+    values,
+    F=10.0,
+    rel_noise=0.02,
+    protocol: PointForceProtocol | None = None,
+    seed=None,
+    n_max=None,
+    n_packings=16,
+) -> ResponseData:
     """Theory angular response of the point-force ``protocol`` (default
     :class:`PointForceProtocol`) for class ``m`` at ``values`` and total force ``F``, plus
     Gaussian noise of standard deviation ``rel_noise * max|response|`` (reported as ``err``)."""
@@ -103,5 +130,11 @@ def synthetic_response_data(m, values, F=10.0, rel_noise=0.02, protocol: PointFo
     clean = PointForceModel(protocol, d, n_max).response(lambda q: G(q, **vals), F)
     rng = np.random.default_rng(seed)
     s = rel_noise * np.abs(clean).max()
-    return ResponseData(protocol.sector_centres(d), clean + s * rng.standard_normal(clean.shape),
-                        np.full(clean.shape, s), F, protocol, n_packings)
+    return ResponseData(
+        protocol.sector_centres(d),
+        clean + s * rng.standard_normal(clean.shape),
+        np.full(clean.shape, s),
+        F,
+        protocol,
+        n_packings,
+    )

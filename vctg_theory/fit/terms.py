@@ -14,6 +14,7 @@ subspace ``{q_i sigma_ij = 0}`` (rank 1 in 2D, 3 in 3D; basis ``E``); the devian
 ``M^{-1} E^T C_hat E`` and the residuals are the signed deviance residuals (``k`` per ``q``).
 Only one of each ``+-q`` pair is used (``C(-q) = conj C(q)`` per packing).
 """
+
 from __future__ import annotations
 
 from typing import Protocol
@@ -35,19 +36,20 @@ _FD_STEP = 1e-6
 
 class Term(Protocol):
     """What the engine needs of one term of the objective."""
-    name: str             #: "correlation", "profile" or "response"
-    ndata: int            #: real data degrees of freedom (BIC)
-    n_residuals: int      #: length of :meth:`residual` (constant: lmfit needs a fixed size)
+
+    name: str  #: "correlation", "profile" or "response"
+    ndata: int  #: real data degrees of freedom (BIC)
+    n_residuals: int  #: length of :meth:`residual` (constant: lmfit needs a fixed size)
     n_packings: int
-    bartlett: float       #: E[deviance]/dof at the truth (selection divides by it); 1 if exact
-    reweights: bool       #: :meth:`prepare` changes the weights (iteratively re-weighted)
-    fisher_exact: bool    #: 2 H^-1 is the exact covariance (likelihood terms)
-    extra_dof: int        #: parameters profiled out inside the term (counted in nfree)
+    bartlett: float  #: E[deviance]/dof at the truth (selection divides by it); 1 if exact
+    reweights: bool  #: :meth:`prepare` changes the weights (iteratively re-weighted)
+    fisher_exact: bool  #: 2 H^-1 is the exact covariance (likelihood terms)
+    extra_dof: int  #: parameters profiled out inside the term (counted in nfree)
 
     def prepare(self, spec: ClassSpec, p: dict) -> None: ...
     def residual(self, spec: ClassSpec, p: dict) -> np.ndarray: ...
     def information(self, spec: ClassSpec, p: dict, names: list): ...
-    def resample(self, idx) -> "Term": ...
+    def resample(self, idx) -> Term: ...
 
 
 def _finite_difference(fn, p, names):
@@ -79,6 +81,7 @@ class CorrelationTerm:
     weighted by ``weights='data'`` (measured ``C_err``) or ``'model'`` (Gaussian-field variance
     ``(C_aa C_bb + C_ab^2)/2P`` of the model, re-weighted; floored at the measured s.e.)).
     """
+
     name = "correlation"
     extra_dof = 0
 
@@ -101,24 +104,31 @@ class CorrelationTerm:
             self.E = transverse_basis(data.q)
             self.k = self.E.shape[-1]
             if self.P < self.k:
-                raise ValueError(f"objective='whittle' needs n_packings >= {self.k} in {self.dim}D "
-                                 f"(got {self.P}); use objective='wls'")
+                raise ValueError(
+                    f"objective='whittle' needs n_packings >= {self.k} in {self.dim}D "
+                    f"(got {self.P}); use objective='wls'"
+                )
             ch = np.einsum("qak,qab,qbl->qkl", self.E, data.C, self.E)
             self.chat = 0.5 * (ch + np.conj(np.swapaxes(ch, -1, -2)))
-            self.ndata = self.chat.shape[0] * self.k * self.k     # real dof of a k x k Hermitian
-            self.n_residuals = self.chat.shape[0] * self.k        # one per eigenvalue
+            self.ndata = self.chat.shape[0] * self.k * self.k  # real dof of a k x k Hermitian
+            self.n_residuals = self.chat.shape[0] * self.k  # one per eigenvalue
             # Bartlett factor: E[deviance_q] / k^2 at the truth for a complex Wishart with
             # P degrees of freedom (1 + O(1/P); 3D, P = 8: 1.14); selection divides by it so
             # that likelihood-ratio statistics are chi^2.
             P, k = self.P, self.k
-            self.bartlett = float(2 * P * (k * np.log(P) - sum(special.digamma(P - i) for i in range(k))) / k ** 2)
+            self.bartlett = float(
+                2 * P * (k * np.log(P) - sum(special.digamma(P - i) for i in range(k))) / k**2
+            )
         else:
             self.iu = np.triu_indices(n)
             self.y = data.C.real[:, self.iu[0], self.iu[1]].ravel()
             if data.C_err is None and weights == "data":
                 raise ValueError("weights='data' needs C_err")
-            self.err_data = (data.C_err.real[:, self.iu[0], self.iu[1]].ravel() if data.C_err is not None
-                             else np.full(self.y.shape, np.nan))
+            self.err_data = (
+                data.C_err.real[:, self.iu[0], self.iu[1]].ravel()
+                if data.C_err is not None
+                else np.full(self.y.shape, np.nan)
+            )
             self.err = None
             self.ndata = self.n_residuals = self.y.size
             self.bartlett = 1.0
@@ -164,7 +174,9 @@ class CorrelationTerm:
         M = 0.5 * (M + np.swapaxes(M, -1, -2))
         if self.k == 1:
             if np.any(M[:, 0, 0] <= 0):
-                raise np.linalg.LinAlgError("model correlator not positive on the transverse subspace")
+                raise np.linalg.LinAlgError(
+                    "model correlator not positive on the transverse subspace"
+                )
             lam = (self.chat[:, 0, 0].real / M[:, 0, 0])[:, None]
         else:
             Lc = np.linalg.cholesky(M)
@@ -189,7 +201,7 @@ class CorrelationTerm:
                 self.prepare(spec, p)
             m0 = C0[:, self.iu[0], self.iu[1]].ravel()
             J = np.stack([d[:, self.iu[0], self.iu[1]].ravel() for d in dC], 1)
-            w = 1.0 / self.err ** 2
+            w = 1.0 / self.err**2
             H = 2 * J.T @ (J * w[:, None])
             g = None
             if S is not None:
@@ -211,17 +223,26 @@ class CorrelationTerm:
             H = np.empty((k, k))
             for i in range(k):
                 for j in range(k):
-                    H[i, j] = 2 * self.P * np.trace(Mi @ Dm[i] @ Mi @ Dm[j], axis1=-2, axis2=-1).sum().real
-        Cg = np.cov(g, rowvar=False).reshape(k, k) / g.shape[0] if g is not None and g.shape[0] >= 3 else None
+                    H[i, j] = (
+                        2
+                        * self.P
+                        * np.trace(Mi @ Dm[i] @ Mi @ Dm[j], axis1=-2, axis2=-1).sum().real
+                    )
+        Cg = (
+            np.cov(g, rowvar=False).reshape(k, k) / g.shape[0]
+            if g is not None and g.shape[0] >= 3
+            else None
+        )
         return H, Cg
 
-    def resample(self, idx) -> "CorrelationTerm":
+    def resample(self, idx) -> CorrelationTerm:
         return CorrelationTerm(self.source.resample(idx), self.q_max, self.objective, self.weights)
 
 
 class ProfileTerm:
     """WLS on angular-profile bins (bin-centre model); the components are correlated, so
     its errors are indicative only."""
+
     name = "profile"
     bartlett = 1.0
     reweights = False
@@ -237,7 +258,7 @@ class ProfileTerm:
         self.iu = np.triu_indices(voigt_size(self.dim))
         self.y = v.real[:, self.iu[0], self.iu[1]].ravel()
         self.err = _error_vector(e.real[:, self.iu[0], self.iu[1]].ravel())
-        self.factor = 1.0 if prof.kind == "mean" else prof.q_max ** self.dim / self.dim
+        self.factor = 1.0 if prof.kind == "mean" else prof.q_max**self.dim / self.dim
         self.ndata = self.n_residuals = self.y.size
         self.n_packings = prof.n_packings
 
@@ -261,7 +282,7 @@ class ProfileTerm:
         J = np.stack(_finite_difference(lambda pp: self.residual(spec, pp), p, names), 1)
         return 2 * J.T @ J, None
 
-    def resample(self, idx) -> "ProfileTerm":
+    def resample(self, idx) -> ProfileTerm:
         return self
 
 
@@ -275,6 +296,7 @@ class ResponseTerm:
     ``resp.component_corr`` the chi^2 is generalised least squares within each sector
     (covariance ``D R D``); sectors stay independent of each other.
     """
+
     name = "response"
     bartlett = 1.0
     reweights = False
@@ -294,7 +316,9 @@ class ResponseTerm:
         self.whiten = None
         if resp.component_corr is not None:
             D = resp.err[:, :, None] * resp.err[:, None, :]
-            self.whiten = np.linalg.inv(np.linalg.cholesky(D * resp.component_corr[None]))   # [nt, n, n]
+            self.whiten = np.linalg.inv(
+                np.linalg.cholesky(D * resp.component_corr[None])
+            )  # [nt, n, n]
         self.fit_offset = bool(fit_offset)
         self.extra_dof = self.n if self.fit_offset else 0
         self.ndata = self.n_residuals = self.y.size
@@ -311,7 +335,7 @@ class ResponseTerm:
             return np.zeros(self.n)
         d = self.y.reshape(-1, self.n) - self.model(spec, p)
         if self.whiten is not None:
-            Ci = np.swapaxes(self.whiten, 1, 2) @ self.whiten             # [nt, n, n] inverse covariances
+            Ci = np.swapaxes(self.whiten, 1, 2) @ self.whiten  # [nt, n, n] inverse covariances
             return np.linalg.solve(Ci.sum(0), np.einsum("tij,tj->i", Ci, d))
         w = 1.0 / self.err.reshape(-1, self.n) ** 2
         return (w * d).sum(0) / w.sum(0)
@@ -331,5 +355,5 @@ class ResponseTerm:
         J = np.stack(_finite_difference(lambda pp: self.residual(spec, pp), p, names), 1)
         return 2 * J.T @ J, 4 * J.T @ J
 
-    def resample(self, idx) -> "ResponseTerm":
+    def resample(self, idx) -> ResponseTerm:
         return self

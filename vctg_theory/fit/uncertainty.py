@@ -11,6 +11,7 @@
 * :func:`derived_length` -- the screening length ``ell = sqrt(ell2)`` with its error and
   interval (one-sided when the ``ell2`` interval reaches 0).
 """
+
 from __future__ import annotations
 
 import math
@@ -56,8 +57,15 @@ def covariances(opt: Optimum):
     return fisher, sandwich, names
 
 
-def profile_interval(opt: Optimum, name: str, scale: float, level: float = 1.0, n_grid: int = 25,
-                     lower=NU_MIN, upper=NU_MAX) -> dict:
+def profile_interval(
+    opt: Optimum,
+    name: str,
+    scale: float,
+    level: float = 1.0,
+    n_grid: int = 25,
+    lower=NU_MIN,
+    upper=NU_MAX,
+) -> dict:
     """68 % profile-likelihood interval of ``name``: ``{x: dev(x) - dev_min <= level}`` with
     the other free parameters re-fitted at each ``x``; ``scale`` is the step scale (a standard
     error).  Returns ``{"ci68": [lo, hi], "method", "at_bound", "bound"}`` where ``bound`` names
@@ -91,15 +99,19 @@ def profile_interval(opt: Optimum, name: str, scale: float, level: float = 1.0, 
             step *= 2
         else:
             return bound, True
-        if not np.isfinite(fx):        # infeasible beyond: the feasible edge bounds the interval
+        if not np.isfinite(fx):  # infeasible beyond: the feasible edge bounds the interval
             return x, False
         return float(brentq(f, a, x, xtol=0.01 * s, rtol=1e-6, maxiter=30)), False
 
     lo, lo_b = edge(-1)
     hi, hi_b = edge(+1)
     bound = "upper" if hi_b else ("lower" if lo_b else None)
-    return {"ci68": [lo, hi], "method": "profile likelihood", "at_bound": bool(hi_b or lo_b),
-            "bound": bound}
+    return {
+        "ci68": [lo, hi],
+        "method": "profile likelihood",
+        "at_bound": bool(hi_b or lo_b),
+        "bound": bound,
+    }
 
 
 def bootstrap(opt: Optimum, n_boot: int, seed) -> dict:
@@ -119,27 +131,45 @@ def bootstrap(opt: Optimum, n_boot: int, seed) -> dict:
     if opt.spec.screened and opt.vary[ELL2] and opt.params[ELL2] <= 0:
         # a start on the bound ell2 = 0 cannot leave it (zero slope of lmfit's bound transform)
         q_max = float(np.linalg.norm(corr[0].data.q, axis=1).max())
-        starts.append({**opt.params, ELL2: 0.1 / q_max ** 2})
+        starts.append({**opt.params, ELL2: 0.1 / q_max**2})
     for _ in range(int(n_boot)):
         idx = rng.integers(0, P, P)
         try:
-            r = minimize(opt.spec, [tm.resample(idx) for tm in opt.terms], starts,
-                         opt.fixed, opt.scale_covar, opt.tolerances)
+            r = minimize(
+                opt.spec,
+                [tm.resample(idx) for tm in opt.terms],
+                starts,
+                opt.fixed,
+                opt.scale_covar,
+                opt.tolerances,
+            )
             vals.append([r.params[nm] for nm in names])
         except (FitError, ValueError, np.linalg.LinAlgError) as exc:
             key = f"{type(exc).__name__}: {exc}"
             failures[key] = failures.get(key, 0) + 1
     v = np.array(vals).reshape(len(vals), len(names))
     ok = v.shape[0] >= 2
-    return {"n": int(v.shape[0]), "n_failed": int(sum(failures.values())), "failures": failures,
-            "seed": seed if isinstance(seed, (int, type(None))) else None,
-            "stderr": {nm: (float(v[:, i].std(ddof=1)) if ok else None) for i, nm in enumerate(names)},
-            "ci68": {nm: ([float(np.percentile(v[:, i], 16)), float(np.percentile(v[:, i], 84))] if ok
-                          else None) for i, nm in enumerate(names)},
-            "time_s": time.perf_counter() - t}
+    return {
+        "n": int(v.shape[0]),
+        "n_failed": int(sum(failures.values())),
+        "failures": failures,
+        "seed": seed if isinstance(seed, (int, type(None))) else None,
+        "stderr": {nm: (float(v[:, i].std(ddof=1)) if ok else None) for i, nm in enumerate(names)},
+        "ci68": {
+            nm: (
+                [float(np.percentile(v[:, i], 16)), float(np.percentile(v[:, i], 84))]
+                if ok
+                else None
+            )
+            for i, nm in enumerate(names)
+        },
+        "time_s": time.perf_counter() - t,
+    }
 
 
-def derived_isotropic(params: dict, dim: int, cov, names, nu_identified: bool, nu_interval=None) -> dict:
+def derived_isotropic(
+    params: dict, dim: int, cov, names, nu_identified: bool, nu_interval=None
+) -> dict:
     """``K, nu, lam, mu, lam_over_mu`` of an isotropic fit with delta-method errors from
     ``cov`` over ``names``; ``nu_interval``: a profile interval dict of ``nu`` (its end at
     1/2 makes ``lam``, ``lam/mu`` one-sided).  ``K`` held (not in ``names``: a response-only
@@ -147,8 +177,13 @@ def derived_isotropic(params: dict, dim: int, cov, names, nu_identified: bool, n
     K, nu = params["K"], params["nu"]
     K_free = "K" in names
     lam, mu = iso_from_K_nu(K, nu, dim)
-    out = {"K": {"value": K}, "nu": {"value": nu}, "lam": {"value": float(lam)},
-           "mu": {"value": float(mu)}, "lam_over_mu": {"value": float(lam / mu)}}
+    out = {
+        "K": {"value": K},
+        "nu": {"value": nu},
+        "lam": {"value": float(lam)},
+        "mu": {"value": float(mu)},
+        "lam_over_mu": {"value": float(lam / mu)},
+    }
     if cov is not None:
         c = np.zeros((2, 2))
         for i, a in enumerate(("K", "nu")):
@@ -160,8 +195,14 @@ def derived_isotropic(params: dict, dim: int, cov, names, nu_identified: bool, n
         def f(K_, nu_):
             l, m_ = iso_from_K_nu(K_, nu_, dim)
             return np.array([l, m_, l / m_])
-        J = np.stack([(f(K * (1 + h), nu) - f(K * (1 - h), nu)) / (2 * h * K),
-                      (f(K, nu + h) - f(K, nu - h)) / (2 * h)], 1)
+
+        J = np.stack(
+            [
+                (f(K * (1 + h), nu) - f(K * (1 - h), nu)) / (2 * h * K),
+                (f(K, nu + h) - f(K, nu - h)) / (2 * h),
+            ],
+            1,
+        )
         cj = J @ c @ J.T
         out["K"]["stderr"] = float(math.sqrt(max(c[0, 0], 0))) if K_free else None
         out["nu"]["stderr"] = float(math.sqrt(max(c[1, 1], 0))) if nu_identified else None
@@ -177,7 +218,9 @@ def derived_isotropic(params: dict, dim: int, cov, names, nu_identified: bool, n
         a, b = nu_interval["ci68"]
         out["nu"]["ci68"] = [a, b]
         ends = [iso_from_K_nu(K, x, dim) for x in (a, b)]
-        out["lam_over_mu"]["ci68"] = [float(e[0] / e[1]) if x < NU_MAX else None for e, x in zip(ends, (a, b))]
+        out["lam_over_mu"]["ci68"] = [
+            float(e[0] / e[1]) if x < NU_MAX else None for e, x in zip(ends, (a, b))
+        ]
         if nu_interval["bound"] == "upper":
             for k in ("lam", "lam_over_mu"):
                 out[k]["stderr"] = None
