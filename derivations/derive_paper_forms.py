@@ -9,10 +9,12 @@ fixed seed, no timings or dates).
 Everything labelled DERIVED comes from :mod:`vctg_theory` (Levi-Civita potentials,
 gauge-free projector, Lagrange-multiplier Green's function).  Everything inside the
 ``PRINTED_*`` functions below is a TRANSCRIPTION of the paper
-(../shared/paper/emergent-elasticity-jammed-solids.tex), typed in only as the thing being
+(the paper, Emergent elasticity in jammed solids, and its supplement), typed in only as the
+thing being
 checked; library code never uses it.
 
-Conventions: Voigt order, R, ``d_j <-> -i q_j`` (DESIGN.md sections 1-2).  Angles: 2D
+Conventions: Voigt order, R, ``d_j <-> -i q_j`` (docs/conventions.md: Voigt order, Fourier sign).
+Angles: 2D
 ``q = (cos t, sin t)``; 3D ``q = (sin t cos P, sin t sin P, cos t)`` (t polar, P azimuth;
 the printed 3D forms were tested against this and against x<->y swapped azimuth; see the
 document).
@@ -83,7 +85,8 @@ def equal(a, b, symbols) -> bool:
 
 SHORT = {
     "lam": "typo: (K2/K1)(2K1+K1) = 3 lam mu/(lam+2mu); the identity is lam = (K2/K1)(2K1+K2).",
-    "xxyz": "overall sign: derived = -printed. The printed 21-entry matrix fails Gauss's law; with the "
+    "xxyz": "overall sign: derived = -printed. The printed 21-entry matrix fails Gauss's law; with "
+    "the "
     "sign fixed (and the two below) it satisfies it. Derived passes Gauss and three routes agree.",
     "yyxz": "overall sign: derived = -printed (x<->y image of C_xxyz).",
     "xyyz": "prefactor sin(Phi) should be cos(Phi) (x<->y image of the printed, correct, C_xyxz).",
@@ -383,7 +386,6 @@ def potentials_section():
     sec = "Stress potentials A(q)"
     A2 = potential_map(2)
     P2 = PRINTED_A_2D()
-    q2 = q_symbols(2)
     sign = (
         "+1"
         if (A2 - P2).applyfunc(sp.expand) == sp.zeros(3, 1)
@@ -416,8 +418,10 @@ def potentials_section():
         A3,
         P3,
         ("AGREES" + (" (up to overall sign -1)" if sign == "-1" else "")) if sign else "DISAGREES",
-        f"Derived from sigma_ij = eps_iab eps_jcd d_a d_c psi_bd restricted to the off-diagonal psi "
-        f"(Morera: diagonal set to zero, as in the paper; Maxwell zeroes the off-diagonal). Checks: "
+        "Derived from sigma_ij = eps_iab eps_jcd d_a d_c psi_bd restricted to the off-diagonal "
+        "psi "
+        "(Morera: diagonal set to zero, as in the paper; Maxwell zeroes the off-diagonal). "
+        "Checks: "
         f"A_full(q) * gauge_map(q) = 0: {gauge_ok}; q_i A_ij = 0 (Gauss): {gauss_ok}.",
     )
 
@@ -469,7 +473,8 @@ def correlators_2d_section():
             d,
             pe,
             "AGREES" if ok else "DISAGREES",
-            f"routes (Airy psi, projector, closed) identical: {routes}; Gauss q_i C_ij,kl = 0: {gauss}; "
+            f"routes (Airy psi, projector, closed) identical: {routes}; Gauss q_i C_ij,kl = 0: "
+            f"{gauss}; "
             f"C/K_2D free of lam, mu (depends on lam, mu only through K_2D): {only_K}.",
         )
     # C_iso = 4 K_2D C_vacuum, and the paper's tensor C^vacuum
@@ -545,14 +550,14 @@ def correlators_3d_section():
         sp.Eq(sp.Symbol(r"\frac{K_2}{K_1}(2K_1+K_1)"), sp.factor(rel["lam"])),
         "AGREES" if oklam else "DISAGREES",
         short=SHORT["lam"],
-        notes=f"As printed, (K2/K1)(2K1+K1) = {sp.factor(rel['lam'])} != lam. The relation that holds is "
+        notes=f"As printed, (K2/K1)(2K1+K1) = {sp.factor(rel['lam'])} != lam. The relation that "
+        "holds is "
         f"lam = (K2/K1)(2K1 + K2) (checked: {corr}); a typo in the paper.",
     )
 
     printed = PRINTED_3D_CORRELATORS(K1, K2)
     lab = voigt_labels(3)
     conv = {"std": {}, "swap": {}}
-    sub_std = None
     derived = {}
     for key in printed:
         a, b = _vi(lab, key[:2]), _vi(lab, key[2:])
@@ -611,7 +616,10 @@ def correlators_3d_section():
     Rfix = np.array(
         sp.lambdify((lam, mu, th, Ph), Tq * Pfix, "mpmath")(*vals).tolist(), dtype=float
     )
-    fix_note = f"With the corrections listed, the 6x6 matrix satisfies Gauss's law (max residual {np.abs(Rfix).max():.2g})."
+    fix_note = (
+        "With the corrections listed, the 6x6 matrix satisfies Gauss's law "
+        f"(max residual {np.abs(Rfix).max():.2g})."
+    )
     for key, pe in printed.items():
         d = derived[key]
         ok = conv["std"][key]
@@ -681,7 +689,8 @@ def green_2d_section():
     T = divergence_matrix(q_symbols(2))
     gauss = (-sp.I * T * G).applyfunc(sp.cancel) == sp.eye(2)
     ev = (
-        f"Derived (Lagrange-multiplier G = i W T^T (T W T^T)^-1) equals the potential route (1 - C M) G_p: "
+        "Derived (Lagrange-multiplier G = i W T^T (T W T^T)^-1) equals the potential route (1 - C "
+        "M) G_p: "
         f"{routes}; -i q_i G_ijk = delta_jk: {gauss}."
     )
     Gv = green_projector(vacuum_compliance(2), 2)
@@ -722,7 +731,8 @@ def green_2d_section():
     gm = (-sp.I * T * Pm).applyfunc(sp.factor)
     record(
         sec,
-        "G_ijk, main-text form G = Gvac + nu/(1-nu)(Gvac + (i d_ij q_k - i d_ik q_j - i d_jk q_i)/q^2)",
+        "G_ijk, main-text form G = Gvac + nu/(1-nu)(Gvac + (i d_ij q_k - i d_ik q_j - i d_jk "
+        "q_i)/q^2)",
         G,
         Pm,
         "AGREES" if ok else "DISAGREES",
@@ -753,7 +763,8 @@ def green_2d_section():
         + (
             " The printed general formula gives -G: it satisfies +i q_i G_ijk = delta_jk, i.e. it "
             "uses the supplement's inverse transform e^{+i q.r} (d <-> +i q), whereas the printed "
-            "vacuum G^2D(q) (eq. 2d_response_vacuum_general) uses d <-> -i q (DESIGN.md). Same "
+            "vacuum G^2D(q) (eq. 2d_response_vacuum_general) uses d <-> -i q "
+            "(docs/conventions.md). Same "
             "physics, opposite sign conventions inside one paper."
             if neg
             else ""
@@ -802,14 +813,14 @@ def green_real_section():
             for k in range(dim)
         )
         flux = flux_check(G, dim)
-        # potential route: G_ijk = -1/2 (d_i Gphi_jk + d_j Gphi_ik), Gphi from the printed potential Green's fn
+        # potential route: G_ijk = -1/2 (d_i Gphi_jk + d_j Gphi_ik), Gphi from the printed potential
+        # Green's fn
         Pp = PRINTED_POTENTIAL_GREEN(dim)
         from_phi = all(
             sp.simplify(-(sp.diff(Pp(j, k), x[i]) + sp.diff(Pp(i, k), x[j])) / 2 - G[i][j][k]) == 0
             for i, j, k in itertools.product(range(dim), repeat=3)
         )
         r, g2, g4 = laplace_kernels(dim)
-        Gd = sp.Matrix(dim, dim, lambda j, k: 0)
         rr = sp.sqrt(sum(c**2 for c in x))
         # derived potential Green's function: Fourier symbol 2/q^2 d_jk - q_j q_k/q^4
         Gphi = sp.Matrix(
@@ -843,11 +854,13 @@ def green_real_section():
             f"derived by inverse-transforming i[q_i d_jk + q_j d_ik - q_i q_j q_k/q^2]/q^2 with "
             f"-lap g2 = delta, -lap g4 = g2. Checks: d_i G_ijk = 0 away from 0: {div0}; flux "
             f"oint n_i G_ijk dS = delta_jk (quadrature, max error {flux:.1e}); equals "
-            f"-1/2(d_i G^phi_jk + d_j G^phi_ik) from the printed potential Green's function: {from_phi}.",
+            "-1/2(d_i G^phi_jk + d_j G^phi_ik) from the printed potential Green's function: "
+            f"{from_phi}.",
         )
         record(
             sec,
-            f"{dim}D potential Green's function G^phi_ij(R) (eq. potgreenexp{'2D' if dim == 2 else ''})",
+            f"{dim}D potential Green's function G^phi_ij(R) (eq. "
+            f"potgreenexp{'2D' if dim == 2 else ''})",
             Gphi,
             Pphi,
             "AGREES" if const_ok else "DISAGREES",
@@ -896,9 +909,11 @@ def write_doc(out: Path = OUT):
         "Generated by `python derivations/derive_paper_forms.py` (do not edit by hand). "
         "DERIVED forms come from `vctg_theory` (Levi-Civita stress potentials, gauge-free "
         "projector, Lagrange-multiplier Green's function); PRINTED forms are transcriptions of "
-        "`shared/paper/emergent-elasticity-jammed-solids.tex`, typed into the script only for "
-        "this comparison. Conventions: DESIGN.md sections 1-2 (Voigt order xx, yy, [zz,] xy[, xz, yz]; "
-        "R; d_j <-> -i q_j). 2D angles: q = (cos t, sin t); 3D: q = (sin t cos P, sin t sin P, cos t).",
+        "the paper (Emergent elasticity in jammed solids), typed into the script only for "
+        "this comparison. Conventions: docs/conventions.md: Voigt order, Fourier sign (Voigt order "
+        "xx, yy, [zz,] xy[, xz, yz]; "
+        "R; d_j <-> -i q_j). 2D angles: q = (cos t, sin t); 3D: q = (sin t cos P, sin t sin P, cos "
+        "t).",
         "",
     ]
     dis = [r for r in RESULTS if r["verdict"].startswith("DISAGREES")]

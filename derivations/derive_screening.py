@@ -6,7 +6,7 @@ Everything DERIVED comes from :mod:`vctg_theory.screening` (the Debye-Hueckel eq
 from the appendix's field equations, the q-space Green's functions, the isotropic closed
 forms) and :mod:`vctg_theory.screening_realspace` (the exact angular representation for any
 kappa).  Everything inside the ``PRINTED_*`` functions is a TRANSCRIPTION of
-../shared/paper/emergent-elasticity-jammed-solids.tex (appendix A4), typed in only to be
+the paper's supplement (appendix A4), typed in only to be
 checked.  ``screening_records()`` feeds the verdicts into paper_forms.md
 (derive_paper_forms.py).  Deterministic: fixed points and tensors, no timings; numbers at the
 rounding level are printed as bounds (``< 1e-k``).
@@ -185,7 +185,8 @@ def sphere_flux(G, x, eps) -> np.ndarray:
 
 def flux_text(F) -> str:
     off = np.abs(F - np.diag(np.diag(F))).max()
-    return f"{sig(np.diag(F).mean())} delta (diagonal spread {bound(np.ptp(np.diag(F)))}, off-diagonal {bound(off)})"
+    spread = bound(np.ptp(np.diag(F)))
+    return f"{sig(np.diag(F).mean())} delta (diagonal spread {spread}, off-diagonal {bound(off)})"
 
 
 def unscreened_L(dim, p):
@@ -227,12 +228,16 @@ def derivation_rows(dh) -> list[dict]:
             derived_energy,
             PRINTED_ENERGY(Q, phi),
             "DISAGREES",
-            f"Derived from the appendix's E_ij = -1/2(d_i phi_j + d_j phi_i) and d_i E_ij = rho_j: per "
-            f"Fourier mode E_ij E_ij^* - Re(phi^* . rho) = {dh.energy_residual} (symbolic), so the field "
-            "energy 1/2 int E E is 1/2 int phi . rho and a test charge Q sits at energy +Q.phi. Like "
+            "Derived from the appendix's E_ij = -1/2(d_i phi_j + d_j phi_i) and d_i E_ij = rho_j: "
+            "per "
+            f"Fourier mode E_ij E_ij^* - Re(phi^* . rho) = {dh.energy_residual} (symbolic), so the "
+            "field "
+            "energy 1/2 int E E is 1/2 int phi . rho and a test charge Q sits at energy +Q.phi. "
+            "Like "
             "vector charges then repel (Q . G^phi(R) Q > 0, G^phi positive definite), as like "
             "Coulomb charges do; -Q.phi would make them attract.",
-            "sign: the energy is +Q.phi (field energy 1/2 int phi.rho); the printed sign cancels against "
+            "sign: the energy is +Q.phi (field energy 1/2 int phi.rho); the printed sign cancels "
+            "against "
             "the sign of the printed Boltzmann bracket at linear order.",
         )
     )
@@ -246,7 +251,8 @@ def derivation_rows(dh) -> list[dict]:
     diff2 = sp.factor(second(rho_p[0]) - second(dh.rho_induced[0]))
     out.append(
         row(
-            "nonlinear Debye-Hueckel equation d_i[d_i phi_j + d_j phi_i] = -rho_j = -<rho_j>[1 - e^{beta Q.phi}]",
+            "nonlinear Debye-Hueckel equation d_i[d_i phi_j + d_j phi_i] = -rho_j = -<rho_j>[1 - "
+            "e^{beta Q.phi}]",
             sp.Eq(
                 sp.Symbol("d_i[d_i phi_j + d_j phi_i]"),
                 -dh.gauss_factor * dh.rho_induced[0],
@@ -254,12 +260,17 @@ def derivation_rows(dh) -> list[dict]:
             ),
             sp.Eq(sp.Symbol("d_i[d_i phi_j + d_j phi_i]"), -c_p * rho_p[0], evaluate=False),
             "DISAGREES",
-            f"Derived: the divergence of E = -1/2(d phi + d phi) gives d_i[d_i phi_j + d_j phi_i] = -{dh.gauss_factor} rho_j "
-            f"(printed: factor 1), and carriers at energy +Q.phi give rho_j = <rho_j>(e^(-beta Q.phi) - 1). "
-            f"The printed rho_j agrees to first order in phi: {same1}; at second order printed - derived "
-            f"= {sp.latex(diff2)} (x component). The factor 2 is the one the appendix's own unscreened "
+            "Derived: the divergence of E = -1/2(d phi + d phi) gives d_i[d_i phi_j + d_j phi_i] "
+            f"= -{dh.gauss_factor} rho_j "
+            "(printed: factor 1), and carriers at energy +Q.phi give rho_j = <rho_j>(e^(-beta "
+            "Q.phi) - 1). "
+            f"The printed rho_j agrees to first order in phi: {same1}; at second order printed - "
+            "derived "
+            f"= {sp.latex(diff2)} (x component). The factor 2 is the one the appendix's own "
+            "unscreened "
             "potential Green's function (eq. potgreenexp, AGREES in this file) requires.",
-            "Gauss factor 2 missing (d_i[d_i phi_j + d_j phi_i] = -2 rho_j); Boltzmann factor e^{+beta Q.phi} "
+            "Gauss factor 2 missing (d_i[d_i phi_j + d_j phi_i] = -2 rho_j); Boltzmann factor "
+            "e^{+beta Q.phi} "
             "with 1 - e: agrees with the derived e^{-beta Q.phi} - 1 only to first order.",
         )
     )
@@ -271,7 +282,8 @@ def derivation_rows(dh) -> list[dict]:
             dh.rhs_linear[0],
             lin_p[0],
             "DISAGREES",
-            f"Derived right side (first order in phi of -2 rho_j): derived/printed = {ratio}; same sign and "
+            f"Derived right side (first order in phi of -2 rho_j): derived/printed = {ratio}; same "
+            "sign and "
             "index order (j on <rho>, k on Q and phi); the factor 2 is the Gauss factor above.",
             "factor 2 (from d_i E_ij = rho_j with E = -1/2(d phi + d phi)).",
         )
@@ -287,8 +299,10 @@ def derivation_rows(dh) -> list[dict]:
             dh.fourier_operator,
             Lp,
             "AGREES" if ok else "DISAGREES",
-            f"Plane waves phi_k = c_k e^(-i q.x) in the derived linearised equation give [q^2 delta_jk + q_j q_k + "
-            f"kappa_jk] c_k = 0 with the kappa below; same operator and index placement as printed: {ok}. "
+            "Plane waves phi_k = c_k e^(-i q.x) in the derived linearised equation give [q^2 "
+            "delta_jk + q_j q_k + "
+            "kappa_jk] c_k = 0 with the kappa below; same operator and index placement as "
+            f"printed: {ok}. "
             "('= 0' holds away from the test charge; with it the right side is 2 Q^t_j.)",
         )
     )
@@ -303,12 +317,17 @@ def derivation_rows(dh) -> list[dict]:
             dh.kappa,
             kp,
             "DISAGREES",
-            f"Derived kappa_jk = 2 beta <rho_j> Q_k. The printed linearised line itself, Fourier transformed, gives "
-            f"kappa_jk = {sp.latex(from_printed_line[0, 1])} for (j, k) = (x, y), i.e. + beta <rho_j> Q_k: the printed "
-            "definition has the opposite sign and the transposed index order even relative to the line it is read "
-            f"from. For one carrier species (<rho> = n Q) Tr kappa = {sp.latex(tr_d)} > 0 derived (screening), "
+            "Derived kappa_jk = 2 beta <rho_j> Q_k. The printed linearised line itself, Fourier "
+            "transformed, gives "
+            f"kappa_jk = {sp.latex(from_printed_line[0, 1])} for (j, k) = (x, y), i.e. + beta "
+            "<rho_j> Q_k: the printed "
+            "definition has the opposite sign and the transposed index order even relative to the "
+            "line it is read "
+            f"from. For one carrier species (<rho> = n Q) Tr kappa = {sp.latex(tr_d)} > 0 derived "
+            "(screening), "
             f"{sp.latex(tr_p)} < 0 printed (an ordinary electrolyte would anti-screen).",
-            "sign, index order and factor 2: derived kappa_jk = 2 beta <rho_j> Q_k (the printed linearised line "
+            "sign, index order and factor 2: derived kappa_jk = 2 beta <rho_j> Q_k (the printed "
+            "linearised line "
             "gives +beta <rho_j> Q_k).",
         )
     )
@@ -324,12 +343,18 @@ def derivation_rows(dh) -> list[dict]:
             S.screened_potential_symbolic(vacuum_compliance(d), d),
             PRINTED_G_Q(q, kap),
             "DISAGREES",
-            f"Derived G^phi = 2 [q^2 delta + q q + kappa]^-1 (phi_j = G^phi_jk Q_k); at kappa = 0 it equals the "
-            f"appendix's unscreened 2/q^2 delta - q q/q^4 (eq. potgreenexp): {ok_d}; derived/printed = {ratio}: "
-            "the printed form is half of it (the Gauss factor again). The stress response it implies, "
-            "G^sigma = i W T^T G^phi with -i q_i G^sigma_ijk = delta_jk - kappa_jl G^phi_lk/2, is generated for "
-            "every class (vctg_theory.screening.screened_green) and reduces to today's green(m) at kappa = 0.",
-            "factor 2: at kappa = 0 the printed form is half the appendix's own unscreened potential "
+            "Derived G^phi = 2 [q^2 delta + q q + kappa]^-1 (phi_j = G^phi_jk Q_k); at kappa = 0 "
+            "it equals the "
+            f"appendix's unscreened 2/q^2 delta - q q/q^4 (eq. potgreenexp): {ok_d}; "
+            f"derived/printed = {ratio}: "
+            "the printed form is half of it (the Gauss factor again). The stress response it "
+            "implies, "
+            "G^sigma = i W T^T G^phi with -i q_i G^sigma_ijk = delta_jk - kappa_jl G^phi_lk/2, is "
+            "generated for "
+            "every class (vctg_theory.screening.screened_green) and reduces to today's green(m) at "
+            "kappa = 0.",
+            "factor 2: at kappa = 0 the printed form is half the appendix's own unscreened "
+            "potential "
             "Green's function.",
         )
     )
@@ -435,7 +460,6 @@ def realspace_rows() -> list[dict]:
         sign = -1 if osc else 1
         A, B, c = iso[(dim, sign)]
         pc = printed_real_checks(dim, osc)
-        r = sp.Symbol("r", positive=True)
         derived = sp.Eq(
             sp.Symbol(r"G^L_{jk}"),
             sp.Symbol(r"\delta_{jk}") * A - sp.Symbol(r"\partial_j\partial_k") * sp.simplify(B),
@@ -445,49 +469,66 @@ def realspace_rows() -> list[dict]:
         kg = S.kappa_symbols(dim)
         printed = PRINTED_3D(kg, x, osc)[0, 1] if dim == 3 else PRINTED_2D(kg, x)[0, 1]
         notes = (
-            f"The printed form is the Green's function of no operator: applying -lap - d d^T + kappa to it leaves a "
-            f"residual {sig(pc['res']['isotropic'])} (kappa = {'-' if osc else ''}1.3 delta) and {sig(pc['res']['dyad'])} "
-            f"(kappa = {'-' if osc else ''}2 a a^T) relative to its terms at r ~ 1; its delta weight (flux of "
-            f"-(d_i G_jk + d_j G_ik) through a circle/sphere of radius 1e-3) is {flux_text(pc['flux'])} "
-            f"instead of the identity; at kappa = {'-' if osc else ''}1e-6 delta it differs from the unscreened "
-            f"(q^2 + q q)^-1 by {sig(pc['lim'])} (relative); at |r| = 12 and 24 its largest entry is "
+            "The printed form is the Green's function of no operator: applying -lap - d d^T + "
+            "kappa to it leaves a "
+            f"residual {sig(pc['res']['isotropic'])} (kappa = {'-' if osc else ''}1.3 delta) and "
+            f"{sig(pc['res']['dyad'])} "
+            f"(kappa = {'-' if osc else ''}2 a a^T) relative to its terms at r ~ 1; its delta "
+            "weight (flux of "
+            "-(d_i G_jk + d_j G_ik) through a circle/sphere of radius 1e-3) is "
+            f"{flux_text(pc['flux'])} "
+            f"instead of the identity; at kappa = {'-' if osc else ''}1e-6 delta it differs from "
+            "the unscreened "
+            f"(q^2 + q q)^-1 by {sig(pc['lim'])} (relative); at |r| = 12 and 24 its largest entry "
+            "is "
             f"{sig(pc['tail'][0])}, {sig(pc['tail'][1])}"
             + (
                 " (a 1/r tail: no screening)."
                 if not osc and dim == 3
                 else (
-                    " (no decay; the 2D form also has no kappa -> 0 limit: 2 pi K0 does not cancel the logarithm)."
+                    " (no decay; the 2D form also has no kappa -> 0 limit: 2 pi K0 does not cancel "
+                    "the logarithm)."
                     if dim == 2
                     else "."
                 )
             )
         )
         notes += (
-            f" Derived instead (isotropic kappa = {'-' if osc else ''}kappa0 delta, partial fractions in q^2): "
-            f"G^L = delta A - d d B with the A, B shown; two lengths, 1/sqrt(kappa0) (transverse) and "
-            f"1/sqrt(kappa0/2) (longitudinal). Checks: radial residuals of -lap A + kappa A = 0 and "
-            f"2 lap B - A - kappa B = const (30 digits) {bound(c['ode'])}; flux through radius 1e-3 equals the "
-            f"identity to {bound(c['flux'], 1)} (the induced charge inside); the angular representation "
+            f" Derived instead (isotropic kappa = {'-' if osc else ''}kappa0 delta, partial "
+            "fractions in q^2): "
+            "G^L = delta A - d d B with the A, B shown; two lengths, 1/sqrt(kappa0) (transverse) "
+            "and "
+            "1/sqrt(kappa0/2) (longitudinal). Checks: radial residuals of -lap A + kappa A = 0 "
+            "and "
+            f"2 lap B - A - kappa B = const (30 digits) {bound(c['ode'])}; flux through radius "
+            "1e-3 equals the "
+            f"identity to {bound(c['flux'], 1)} (the induced charge inside); the angular "
+            "representation "
             f"(screening_realspace) equals it to {bound(c['rep'])}"
         )
         if not osc:
             notes += f"; decay rate {sig(c['rate'])} vs sqrt(kappa0/2) = {sig(c['rate_expected'])}"
         notes += (
-            ". No closed form exists for a general kappa (direction-dependent poles mu_n(u) of (q^2 A(u) + kappa)); "
-            "the exact angular representation's PDE residual (4th-order differences of its exact gradient, "
+            ". No closed form exists for a general kappa (direction-dependent poles mu_n(u) of "
+            "(q^2 A(u) + kappa)); "
+            "the exact angular representation's PDE residual (4th-order differences of its exact "
+            "gradient, "
             f"|r| ~ 1): {gen_note}."
         )
         short = {
             (
                 3,
                 False,
-            ): "not a Green's function of the printed operator (PDE residual O(1), wrong delta weight, wrong "
-            "kappa -> 0 limit, 1/r tail for positive kappa); derived isotropic form has two lengths.",
+            ): "not a Green's function of the printed operator (PDE residual O(1), wrong delta "
+            "weight, wrong "
+            "kappa -> 0 limit, 1/r tail for positive kappa); derived isotropic form has two "
+            "lengths.",
             (3, True): "same defects as the kappa > 0 form (cosine branch).",
             (
                 2,
                 False,
-            ): "PDE residual O(1), no kappa -> 0 limit (coefficient 2 pi on K0), no decay; derived isotropic "
+            ): "PDE residual O(1), no kappa -> 0 limit (coefficient 2 pi on K0), no decay; derived "
+            "isotropic "
             "form -(1/2pi) K0 structure with two lengths.",
         }[(dim, osc)]
         out.append(row(label, derived, printed, "DISAGREES", notes, short))
@@ -514,9 +555,12 @@ def realspace_rows() -> list[dict]:
             lhs,
             rhs,
             "AGREES",
-            f"Principal branch, checked at x = 0.5, 1.7, 4.2 to {bound(err)} (mpmath, 30 digits). Its real part over 2 pi, "
-            f"-Y0/4, is the derived principal-value kernel of 1/(q^2 - k^2) (vctg_theory.screening.yukawa) to "
-            f"{bound(pv_err)}; the imaginary part (J0) solves the homogeneous equation everywhere and carries no "
+            f"Principal branch, checked at x = 0.5, 1.7, 4.2 to {bound(err)} (mpmath, 30 digits). "
+            "Its real part over 2 pi, "
+            "-Y0/4, is the derived principal-value kernel of 1/(q^2 - k^2) "
+            "(vctg_theory.screening.yukawa) to "
+            f"{bound(pv_err)}; the imaginary part (J0) solves the homogeneous equation everywhere "
+            "and carries no "
             "delta weight, so a real Green's function keeps only -Y0/4: oscillating, as printed.",
         )
     )
@@ -526,9 +570,12 @@ def realspace_rows() -> list[dict]:
             sp.Symbol(r"\mu_n(\hat u)"),
             sp.Symbol(r"\kappa_{ij}"),
             "AGREES",
-            "Derived: along each direction u the poles are the eigenvalues mu_n(u) of (1 + u u)^-1 kappa; even an "
-            "isotropic kappa gives two lengths (1/sqrt(kappa0), 1/sqrt(kappa0/2)) and the rank-one dyad screens one "
-            "charge component only (q -> 0: q^2 G^phi -> the Sherman-Morrison projector, tested). The printed "
+            "Derived: along each direction u the poles are the eigenvalues mu_n(u) of (1 + u u)^-1 "
+            "kappa; even an "
+            "isotropic kappa gives two lengths (1/sqrt(kappa0), 1/sqrt(kappa0/2)) and the rank-one "
+            "dyad screens one "
+            "charge component only (q -> 0: q^2 G^phi -> the Sherman-Morrison projector, tested). "
+            "The printed "
             "real-space forms, with the single sqrt(|Tr kappa|/2), do not share this property.",
         )
     )
@@ -546,42 +593,53 @@ def screening_records() -> tuple:
 def derivation_text() -> list[str]:
     dh = S.debye_huckel(3)
     d = 3
-    q = q_symbols(d)
     L = S.screened_operator(vacuum_compliance(d), d)
     lines = [
         "## Derivation (vctg_theory.screening)",
         "",
-        "1. Potential and Gauss's law (appendix): $E_{ij} = -\\tfrac12(\\partial_i\\varphi_j + \\partial_j\\varphi_i)$, "
-        "$\\partial_i E_{ij} = \\rho_j$, hence $\\partial_i[\\partial_i\\varphi_j + \\partial_j\\varphi_i] = "
+        "1. Potential and Gauss's law (appendix): $E_{ij} = -\\tfrac12(\\partial_i\\varphi_j + "
+        "\\partial_j\\varphi_i)$, "
+        "$\\partial_i E_{ij} = \\rho_j$, hence $\\partial_i[\\partial_i\\varphi_j + "
+        "\\partial_j\\varphi_i] = "
         f"-{dh.gauss_factor}\\rho_j$.",
-        f"2. Energy: per Fourier mode $E_{{ij}}E_{{ij}}^* - \\mathrm{{Re}}(\\varphi^*\\cdot\\rho) = {dh.energy_residual}$, so a "
+        f"2. Energy: per Fourier mode $E_{{ij}}E_{{ij}}^* - \\mathrm{{Re}}(\\varphi^*\\cdot\\rho) "
+        f"= {dh.energy_residual}$, so a "
         "test charge has energy $+\\mathbf Q\\cdot\\boldsymbol\\varphi$.",
         f"3. Boltzmann carriers: $\\rho_x = {sp.latex(dh.rho_induced[0])}$ "
         "(x component; rhobar = <rho>), linearised "
-        f"$\\partial_i[\\partial_i\\varphi_j+\\partial_j\\varphi_i] = {sp.latex(dh.rhs_linear[0])}$.",
-        f"4. Plane waves: $[q^2\\delta_{{jk}} + q_jq_k + \\kappa_{{jk}}]\\varphi_k = 2Q^t_j$ with $\\kappa = {sp.latex(dh.kappa)}$.",
+        "$\\partial_i[\\partial_i\\varphi_j+\\partial_j\\varphi_i] = "
+        f"{sp.latex(dh.rhs_linear[0])}$.",
+        f"4. Plane waves: $[q^2\\delta_{{jk}} + q_jq_k + \\kappa_{{jk}}]\\varphi_k = 2Q^t_j$ with "
+        f"$\\kappa = {sp.latex(dh.kappa)}$.",
         "5. Green's functions (any class, $K = TWT^T$, vacuum $2K = q^2 + qq$): "
         "$G^\\varphi = 2(2K + \\kappa)^{-1}$, $G^\\sigma = iWT^TG^\\varphi$, "
         "$-iq_iG^\\sigma_{ijk} = \\delta_{jk} - \\kappa_{jl}G^\\varphi_{lk}/2$; vacuum operator "
         f"$L = {sp.latex(L)}$.",
         "",
-        "Real space, isotropic $\\kappa = \\pm\\kappa_0\\delta$: $G^\\varphi/2 = \\delta_{jk}A(r) - \\partial_j\\partial_k B(r)$:",
+        "Real space, isotropic $\\kappa = \\pm\\kappa_0\\delta$: $G^\\varphi/2 = \\delta_{jk}A(r) "
+        "- \\partial_j\\partial_k B(r)$:",
         "",
     ]
     for dim in (3, 2):
         for sign in (1, -1):
             A, B, r, k0 = S.isotropic_radial(dim, sign)
             lines.append(
-                f"- {dim}D, $\\kappa = {'+' if sign > 0 else '-'}\\kappa_0\\delta$: $A = {sp.latex(A)}$, "
+                f"- {dim}D, $\\kappa = {'+' if sign > 0 else '-'}\\kappa_0\\delta$: $A = "
+                f"{sp.latex(A)}$, "
                 f"$B = {sp.latex(sp.simplify(B))}$"
             )
     lines += [
         "",
-        "Any $\\kappa$ (vctg_theory.screening_realspace): along $\\hat u$, $(q^2A + \\kappa)^{-1} = "
-        "\\sum_n R_n/(q^2 + \\mu_n)$, $A = 1 + \\hat u\\hat u$; 3D $G^L = (3\\delta + \\hat r\\hat r)/(16\\pi r) - "
-        "\\frac{1}{16\\pi^2}\\oint \\sum_n R_n\\sqrt{\\mu_n}e^{-\\sqrt{\\mu_n}|r\\cdot\\hat u|}d\\hat u$; 2D "
-        "$G^L = (-3\\ln r\\,\\delta + \\hat r\\hat r)/(8\\pi) + c_0\\delta + \\frac{1}{4\\pi^2}\\oint\\sum_n R_n "
-        "D(\\mu_n, |r\\cdot\\hat u|)d\\theta$ with $D$ the elementary radial integral minus $-\\gamma - \\ln s$. "
+        "Any $\\kappa$ (vctg_theory.screening_realspace): along $\\hat u$, $(q^2A + \\kappa)^{-1} "
+        "= "
+        "\\sum_n R_n/(q^2 + \\mu_n)$, $A = 1 + \\hat u\\hat u$; 3D $G^L = (3\\delta + \\hat r\\hat "
+        "r)/(16\\pi r) - "
+        "\\frac{1}{16\\pi^2}\\oint \\sum_n R_n\\sqrt{\\mu_n}e^{-\\sqrt{\\mu_n}|r\\cdot\\hat "
+        "u|}d\\hat u$; 2D "
+        "$G^L = (-3\\ln r\\,\\delta + \\hat r\\hat r)/(8\\pi) + c_0\\delta + "
+        "\\frac{1}{4\\pi^2}\\oint\\sum_n R_n "
+        "D(\\mu_n, |r\\cdot\\hat u|)d\\theta$ with $D$ the elementary radial integral minus "
+        "$-\\gamma - \\ln s$. "
         "Negative $\\mu$: principal value. Checked adaptive quadrature.",
         "",
     ]
@@ -593,8 +651,10 @@ def write_doc(records, out: Path = OUT):
     lines = [
         "# Screening in vector charge theory: the appendix regenerated and checked",
         "",
-        "Generated by `python derivations/derive_screening.py` (do not edit by hand). Conventions: DESIGN.md "
-        "(d <-> -i q); appendix A4 of `shared/paper/emergent-elasticity-jammed-solids.tex` transcribed in the "
+        "Generated by `python derivations/derive_screening.py` (do not edit by hand). Conventions: "
+        "docs/conventions.md "
+        "(d <-> -i q); appendix A4 of the paper (Emergent elasticity in jammed solids) transcribed "
+        "in the "
         "script's PRINTED_* functions only.",
         "",
         f"{len(records)} comparisons, {len(records) - len(dis)} agree, {len(dis)} disagree.",

@@ -42,7 +42,7 @@ def test_running_mean_equals_batch_mean_and_sem(complex_):
 def test_running_mean_requires_packings():
     acc = _Stack()
     with pytest.raises(ValueError, match="compute"):
-        acc.x
+        _ = acc.x
     acc.compute(np.ones(2))
     with pytest.raises(ValueError, match="at least 3 packings, have 1"):
         acc._require(3)

@@ -88,9 +88,11 @@ def _own_target(target, name):
 
 def test_prediction_layer_imports_no_inference():
     code = (
-        "import sys, vctg_theory, vctg_theory.kernels, vctg_theory.sampler, vctg_theory.pointforce, "
+        "import sys, vctg_theory, vctg_theory.kernels, vctg_theory.sampler, "
+        "vctg_theory.pointforce, "
         "vctg_theory.stable, vctg_theory.greens, vctg_theory.correlators, vctg_theory.derive_cli\n"
-        "bad = [m for m in ('lmfit', 'scipy.stats', 'vctg_theory.fit', 'vctg_sim') if m in sys.modules]\n"
+        "bad = [m for m in ('lmfit', 'scipy.stats', 'vctg_theory.fit', 'vctg_sim') if m in "
+        "sys.modules]\n"
         "print(bad); sys.exit(1 if bad else 0)"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
@@ -163,7 +165,7 @@ def test_fit_layers_import_downwards():
 
 def test_imports_at_module_top():
     for mod, rows in IMPORTS.items():
-        for target, name, top, line in rows:
+        for target, _name, top, line in rows:
             if not top and target not in LAZY_OK:
                 # a guarded top-level block (try/if) counts as top; a function body does not
                 tree = (

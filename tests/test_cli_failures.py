@@ -395,7 +395,8 @@ def test_sigterm_and_ctrl_c_one_line_exit_status_no_orphans(tmp_path, sig, statu
     assert not (out / LOCK_NAME).exists()
 
 
-# --------------------------------------------------------------------------- scenes short of jammed packings
+# --------------------------------------------------------------------------- scenes short of jammed
+# packings
 def _unjam_first(monkeypatch, how_many):
     """Make the first ``how_many`` packings of every ensemble read back unjammed."""
     from dataclasses import replace

@@ -230,7 +230,7 @@ def test_bad_input_errors():
     with pytest.raises(ValueError, match="box"):
         sc.compute(_random_field(2, 50, box=2.0))
     with pytest.raises(ValueError, match="compute"):
-        sc.C
+        _ = sc.C
     with pytest.raises(ValueError, match="n_theta"):
         StressCorrelation(10.0, 2, n_theta=0)
     with pytest.raises(ValueError, match="packing"):

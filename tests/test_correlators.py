@@ -104,7 +104,6 @@ def test_psd_and_rank(dim, name, rng):
     """C(q) is positive semi-definite with rank n - d (d Gauss constraints) for valid Lambda^-1,
     and C(q) is homogeneous of degree 0 in q (pinch point)."""
     m = vt.moduli(name, dim)
-    n = dim * (dim + 1) // 2
     for _ in range(3):
         v = random_values(m, rng, spread=0.8)
         q = rng.normal(size=(20, dim))

@@ -1,4 +1,5 @@
-"""Resumable, executor-agnostic ensembles (vctg_sim.ensemble.jammed_ensemble) and the ``vctg jam`` CLI."""
+"""Resumable, executor-agnostic ensembles (vctg_sim.ensemble.jammed_ensemble) and the
+``vctg jam`` CLI."""
 
 import concurrent.futures as cf
 import json

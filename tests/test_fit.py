@@ -149,7 +149,8 @@ def test_selection_2d_rates():
     ]
     r_iso, r_rect = iso.count("isotropic") / 20, rect.count("rectangular") / 20
     print(
-        f"selection 2D: isotropic true -> isotropic {r_iso:.2f}; rectangular true -> rectangular {r_rect:.2f}"
+        f"selection 2D: isotropic true -> isotropic {r_iso:.2f}; rectangular true -> rectangular "
+        f"{r_rect:.2f}"
     )
     assert r_iso >= 0.9 and r_rect >= 0.9
     assert "general" not in iso
@@ -163,7 +164,8 @@ def test_selection_3d_rates():
     ]
     cub = [select_class(data3("cubic", CUB3, seed=4100 + s), classes=cl).chosen for s in range(10)]
     print(
-        f"selection 3D: iso -> iso {iso.count('isotropic') / 10:.1f}, cubic -> cubic {cub.count('cubic') / 10:.1f}"
+        f"selection 3D: iso -> iso {iso.count('isotropic') / 10:.1f}, cubic -> cubic "
+        f"{cub.count('cubic') / 10:.1f}"
     )
     assert iso.count("isotropic") >= 9 and cub.count("cubic") >= 9
 

@@ -206,7 +206,8 @@ def test_boundary_p_value_is_the_mixture():
     assert lrt_p_value(x, 1) == pytest.approx(stats.chi2.sf(x, 1))
 
 
-# ----------------------------------------------------------------------------- schema, scene, report
+# ----------------------------------------------------------------------------- schema, scene,
+# report
 def test_summary_fields_are_added_and_old_ones_kept():
     d = data2(0.03, 2)
     sel = select_class(d, ["isotropic"], screening="auto")

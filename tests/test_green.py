@@ -27,7 +27,7 @@ def _T(q):
 
 @pytest.mark.parametrize("dim,name", CLASS_CASES)
 def test_gauss_law_green_every_class(dim, name, rng):
-    """-i q_i G_ijk(q) = delta_jk to 1e-12 (DESIGN.md section 2)."""
+    """-i q_i G_ijk(q) = delta_jk to 1e-12 (docs/conventions.md: Fourier sign)."""
     m = vt.moduli(name, dim)
     v = random_values(m, rng)
     q = rng.normal(size=(40, dim))

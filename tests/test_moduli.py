@@ -55,7 +55,7 @@ def test_major_symmetry_and_compliance(dim, name, rng):
         assert np.allclose(Wsym, W)
     else:
         with pytest.raises(ValueError, match="major symmetry"):
-            m.compliance
+            _ = m.compliance
 
 
 def test_isotropic_matrix_is_papers():

@@ -1,4 +1,5 @@
-"""Quasi-static deformation (vctg_sim.mechanics.quasistatic): identities and an independent second route.
+"""Quasi-static deformation (vctg_sim.mechanics.quasistatic): identities and an independent
+second route.
 
 * a zero-strain step reproduces the packing bit for bit (no iteration);
 * the small-strain shear modulus d tau / d gamma of the protocol (FIRE in a sheared cell,

@@ -74,7 +74,8 @@ def test_linear_in_small_force(pk2):
 
 
 def test_response_obeys_gauss_law(pk2):
-    """-i q_i d sigma_ij(q) = f_j(q) (DESIGN section 2, compressive-positive grain stress);
+    """-i q_i d sigma_ij(q) = f_j(q) (docs/conventions.md: Fourier sign, compressive-positive
+    grain stress);
     measured relative error 4% in 2D at |q| <= 4 pi (grain-size corrections)."""
     g = PointForceResponse().centres_for(pk2)[0]
     f, _, _ = point_force(pk2, pk2.positions[g], 1e-3 * _fbar(pk2))
@@ -144,4 +145,4 @@ def test_bad_input(pk2):
     with pytest.raises(ValueError, match="dim"):
         R.compute(p3)
     with pytest.raises(ValueError, match="compute"):
-        PointForceResponse().map
+        _ = PointForceResponse().map

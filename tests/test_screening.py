@@ -590,7 +590,7 @@ def test_realspace_bad_input():
     with pytest.raises(ValueError, match="r: .*r = 0"):
         R.compute(np.zeros((1, 2)))
     with pytest.raises(RuntimeError, match="compute"):
-        ScreenedGreenRealSpace(np.eye(2), 2).potential
+        _ = ScreenedGreenRealSpace(np.eye(2), 2).potential
 
 
 # --------------------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""Rotated symmetry classes on rotated and sheared data (issue 10, parts 3 and 5).
+"""Rotated symmetry classes on rotated and sheared data.
 
 * a packing rigidly rotated together with its cell gives the rotated correlations (two
   routes: measuring the rotated packing, rotating the measured data), its likelihood is

@@ -4,7 +4,8 @@ Plain constants and one rule (no imports beyond the standard library), so the pr
 layer, :mod:`vctg_theory.fit`, the simulator and the scene parser all agree:
 
 * :func:`default_q_max` -- the q cutoff of correlations and fits;
-* :data:`POINT_FORCE` -- the point-force response protocol (:class:`vctg_theory.pointforce.PointForceProtocol`);
+* :data:`POINT_FORCE` -- the point-force response protocol
+  (:class:`vctg_theory.pointforce.PointForceProtocol`);
 * :data:`SIGNIFICANCE` -- the level of the likelihood-ratio tests that select a class;
 * :data:`SANDWICH_MIN_PACKINGS` -- from this many packings on, reported errors are the
   sandwich (per-packing score) errors; below it the model (Fisher) errors;

@@ -5,7 +5,7 @@
 (``markdown`` or ``latex``), ``form`` (:data:`DERIVE_FORMS`) and ``write_kernel`` (a path,
 or None: where to write the generated numpy kernel source).
 
-Two exact forms, derived here from the compliance ``W`` (DESIGN.md sections 1-2; Voigt
+Two exact forms, derived here from the compliance ``W`` (docs/conventions.md: Voigt order, Fourier sign; Voigt
 order and normalisation as there), never transcribed:
 
 * ``closed`` -- every entry one cancelled, factored fraction (:func:`symbolic_correlator`
@@ -52,8 +52,8 @@ __all__ = [
 
 DERIVE_FORMS = ("auto", "closed", "structured")
 WHATS = ("correlator", "green", "pressure")
-#: measured wall time of the cancelled closed form on a shared 2-core machine, for the note
-#: printed before a slow derivation (3D; other classes are a few seconds)
+#: the order of magnitude of the computer algebra behind the cancelled closed form, for the
+#: note printed before a slow derivation (3D; other classes take seconds)
 CLOSED_FORM_COST = {
     "cubic": "~30 s to 2 min",
     "hexagonal": "more than 5 min",

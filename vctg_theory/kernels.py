@@ -128,7 +128,10 @@ class Kernel:
         written)."""
         t = self._target
         qs = q_symbols(t.dim)
-        desc = f"{self.what} of class {t.name!r} ({t.dim}D), form {self.form!r}, Lambda^-1 = {list(t.matrix)}"
+        desc = (
+            f"{self.what} of class {t.name!r} ({t.dim}D), form {self.form!r}, "
+            f"Lambda^-1 = {list(t.matrix)}"
+        )
         if self.form == "projector":
             return generate_projector_source(
                 t.compliance, divergence_matrix(qs), qs, t.symbols, self.what, "kernel", desc

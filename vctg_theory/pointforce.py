@@ -1,7 +1,8 @@
 """The point-force protocol and its prediction: the angular stress response on an annulus.
 
 :class:`PointForceProtocol` is the one value type of the protocol's geometry (used by the
-measurement :mod:`vctg_sim.observables.point_force_response`, the fit's response term and the synthetic data);
+measurement :mod:`vctg_sim.observables.point_force_response`, the fit's response term and the
+synthetic data);
 :class:`PointForceModel` turns a Green's function ``G(q)`` into the sector-averaged
 response the measurement reports.  numpy/scipy.special only (a prediction, not inference).
 
@@ -64,7 +65,8 @@ class PointForceProtocol:
 
     ``r0`` disc (ball) radius of the applied force; ``a`` distance of the counter-force line
     (plane) ``y = -a``; ``annulus = (r1, r2)`` of the angular response; ``n_theta`` sectors
-    (even); ``box`` the periodic box side ``L``.  Defaults: :data:`vctg_theory.defaults.POINT_FORCE`.
+    (even); ``box`` the periodic box side ``L``.  Defaults:
+    :data:`vctg_theory.defaults.POINT_FORCE`.
     """
 
     r0: float = POINT_FORCE["r0"]

@@ -5,7 +5,8 @@ correlations are the kernel ``C(q)`` of :func:`vctg_theory.correlator`, with Gau
 ``q_i sigma_ij(q) = 0`` exact at every lattice ``q``.
 
 Fourier normalisation (the same lattice-sum convention as the measurement,
-DESIGN.md sections 2 and 5; grid cell volume ``v = V / N_cells`` plays the grain volume)::
+docs/conventions.md: Fourier sign, measurements; grid cell volume ``v = V / N_cells`` plays the
+grain volume)::
 
     sigma(q) = sum_cells v sigma(r_c) exp(+i q.r_c)          q = 2 pi n / L
     sigma(r_c) = (1/V) sum_q sigma(q) exp(-i q.r_c)
@@ -22,7 +23,8 @@ Hermitian-symmetrised ``sigma(q) <- (sigma(q) + conj sigma(-q)) / sqrt 2`` (self
 Nyquist points: ``sqrt 2 Re sigma``), which keeps the covariance ``C`` (C is even in q) and
 makes ``sigma(r)`` real.  Modes on the Nyquist planes (``|n_i| = N_i/2`` for even
 ``N_i``) are set to zero: there ``-n mod N`` is not ``-q`` and no real field is transverse at
-both; the default ``q_max`` of :func:`vctg_theory.fit.synthetic.synthetic_correlation_data` (:func:`nyquist_q_max`) stays inside them.
+both; the default ``q_max`` of :func:`vctg_theory.fit.synthetic.synthetic_correlation_data`
+(:func:`nyquist_q_max`) stays inside them.
 """
 
 from __future__ import annotations

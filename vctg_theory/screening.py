@@ -425,9 +425,13 @@ class ScreenedKernel:
         t = self._target
         kap = kappa_symbols(t.dim)
         params = tuple(t.symbols) + tuple(kap)
+        form = (
+            "2 (2 T W T^T + kappa)^-1"
+            if self.what == "potential"
+            else "W T^T 2 (2 T W T^T + kappa)^-1 (times i)"
+        )
         desc = (
-            f"screened {self.what} Green's function of class {t.name!r} ({t.dim}D): "
-            f"{'2 (2 T W T^T + kappa)^-1' if self.what == 'potential' else 'W T^T 2 (2 T W T^T + kappa)^-1 (times i)'}"
+            f"screened {self.what} Green's function of class {t.name!r} ({t.dim}D): {form}"
             f", W = Lambda^-1 R^-1, Lambda^-1 = {list(t.matrix)}, kappa = {list(kap)}"
         )
 
@@ -519,7 +523,7 @@ def screened_green(m: ModulusClass) -> ScreenedKernel:
 
 
 # --------------------------------------------------------------------------------------
-# a grain-scale length in the correlations (issue 13, deliverable 3, theory part)
+# a grain-scale length in the correlations
 # --------------------------------------------------------------------------------------
 def gradient_action_correlator(W: sp.Matrix, dim: int, ell: sp.Symbol | None = None) -> sp.Matrix:
     """Correlator of the action with the lowest-order length term, ``S = sum_q Sigma^T M

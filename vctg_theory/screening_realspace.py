@@ -377,7 +377,7 @@ class ScreenedGreenRealSpace:
         while True:
             ph = 2 * np.pi * np.arange(nphi) / nphi
 
-            def g(t):  # azimuthal trapezoid, full and every other node
+            def g(t, ph=ph, nphi=nphi):  # azimuthal trapezoid, full and every other node
                 T, P = np.meshgrid(t, ph, indexing="ij")
                 st = np.sqrt(1 - T**2)
                 u = np.stack([T, st * np.cos(P), st * np.sin(P)], axis=-1).reshape(-1, 3) @ F
@@ -414,7 +414,7 @@ class ScreenedGreenRealSpace:
         half = [min(hw, 0.5 * min(abs(c - q) for q in pts if q != c)) for c in crossings]
         for c, w in zip(crossings, half):
             fold_edges = np.concatenate([[0.0], w * 2.0 ** -np.arange(16, -1, -1)])
-            v, e = _adaptive(lambda x: g(c + x) + g(c - x), fold_edges, atol)
+            v, e = _adaptive(lambda x, c=c: g(c + x) + g(c - x), fold_edges, atol)
             total, err = total + v, err + e
         cuts = sorted([(-np.pi / 2, 0.0), (np.pi / 2, 0.0)] + list(zip(crossings, half)))
         for (a, wa), (b, wb) in zip(cuts[:-1], cuts[1:]):

@@ -2,11 +2,14 @@
 (:func:`vctg_sim.mechanics.quasistatic.simple_shear`), resumable, on any Executor.
 
 ``shear_ensemble(source_dir, out_dir, gamma_max, d_gamma)`` shears packing ``k`` of the
-ensemble in ``source_dir`` (:func:`vctg_sim.ensemble.jammed_ensemble.make_ensemble`) to ``gamma_max`` and
+ensemble in ``source_dir`` (:func:`vctg_sim.ensemble.jammed_ensemble.make_ensemble`) to
+``gamma_max`` and
 saves, atomically and at once, the final state as ``out_dir/packing_{k:05d}.npz`` (a
 :class:`~vctg_sim.packing.jammed.Packing` with its sheared ``cell``: ``out_dir`` is itself an
-ensemble folder, :func:`vctg_sim.ensemble.jammed_ensemble.load_ensemble` reads it) and the stress-strain
-record as ``out_dir/curve_{k:05d}.npz`` (the arrays :data:`~vctg_sim.mechanics.quasistatic.CURVE_ARRAYS`).
+ensemble folder, :func:`vctg_sim.ensemble.jammed_ensemble.load_ensemble` reads it) and the
+stress-strain
+record as ``out_dir/curve_{k:05d}.npz`` (the arrays
+:data:`~vctg_sim.mechanics.quasistatic.CURVE_ARRAYS`).
 
 Seeds.  The protocol has no random step: packing ``k`` keeps the seed of its source, and
 the result depends only on the source packing and the protocol parameters, so a resumed
@@ -122,7 +125,8 @@ def shear_ensemble(
 
     ``gamma_max``, ``d_gamma``, ``method``, ``ftol``, ``max_iter``: as
     :func:`vctg_sim.mechanics.quasistatic.simple_shear`; ``executor`` / ``workers`` / ``progress`` /
-    ``lock``: as :func:`vctg_sim.ensemble.jammed_ensemble.make_ensemble`.  ``only``: the ``k`` to shear
+    ``lock``: as :func:`vctg_sim.ensemble.jammed_ensemble.make_ensemble`.  ``only``: the ``k`` to
+    shear
     (default every packing on disk; e.g. only the jammed ones) -- a packing's result does
     not depend on which others are sheared.  All arguments are checked before anything is
     written.

@@ -35,7 +35,7 @@ angle-averaged ``G``), ``lam = K_bulk - 2 mu / d`` (the isotropic part
 ``mu(stress_response) = mu(energy) - p/2``. Comparisons with O'Hern et al. (2003) use the
 stress-response moduli (their ``B = phi dp/dphi`` and shear stress per shear strain).
 
-Voigt matrices (project convention, DESIGN.md section 1): ``L[a, b] = T_ijkl R_b``
+Voigt matrices (project convention, docs/conventions.md: Voigt order): ``L[a, b] = T_ijkl R_b``
 (``vctg_theory.voigt.tensor_to_voigt_matrix``); the isotropic ``L`` has diagonal
 ``lam + 2 mu``, normal off-diagonal ``lam``, shear diagonal ``2 mu`` like the paper's
 ``Lambda^{-1}``. Units ``eps/L^d``.
@@ -163,7 +163,7 @@ def isotropic_moduli(T: np.ndarray) -> IsotropicModuli:
 def paper_K_nu(lam, mu, dim: int):
     """The paper's ``(K, nu)`` from Lame constants: ``nu = lam/(2(lam + mu))``,
     ``K_2D = mu (lam + mu)/(lam + 2 mu)``, ``K_3D = (4 mu/9)(3 lam + 2 mu)/(lam + 2 mu)``
-    (DESIGN.md section 1; the emergent moduli are reported in the same variables)."""
+    (docs/conventions.md: Voigt order; the emergent moduli are reported in the same variables)."""
     if dim == 2:
         K = mu * (lam + mu) / (lam + 2 * mu)
     elif dim == 3:

@@ -3,7 +3,7 @@
 Everything here works on a :class:`ContactNetwork`: the non-rattler grains of a packing in
 compact indices ``0 .. n-1`` and their contacts ``c = (i, j)`` with separations
 ``r_c = x_i - x_j`` (periodic minimum image, box units). For the one-sided harmonic law
-``V(r) = (eps/2)(1 - r/a)^2`` (DESIGN.md section 4) each contact has the normal stiffness
+``V(r) = (eps/2)(1 - r/a)^2`` (docs/conventions.md: packings) each contact has the normal stiffness
 ``k_c = V'' = eps/a^2`` and the contact force ``f_c = -V'(r) = (eps/a)(1 - r/a) >= 0``.
 
 * Hessian ``H = d^2 U / dx dx`` ``[n d, n d]`` (sparse CSR, grain-major: row ``d i + a``):

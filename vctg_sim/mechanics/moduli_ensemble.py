@@ -7,13 +7,15 @@ Inclusion rule (:data:`INCLUSION_RULE`, applied by :func:`included` and
 1. ``Packing.jammed`` (converged and rigid),
 2. the non-affine solve succeeded (rigid Hessian, relative residual <= ``solve_rtol``),
 3. its fixed cell is stable to homogeneous strain: every eigenvalue of the Mandel form of
-   the stress-response tensor is > 0 (:attr:`vctg_sim.mechanics.elastic_moduli.ElasticModuli.cell_stable`).
+   the stress-response tensor is > 0
+   (:attr:`vctg_sim.mechanics.elastic_moduli.ElasticModuli.cell_stable`).
 
 Excluded packings are counted per reason and stay in ``records`` with their values; the
 summary also reports the averages over all packings that passed 1 and 2, so the effect of
 rule 3 is visible.
 
-Units as in :mod:`vctg_sim.mechanics.elastic_moduli` (``eps/L^d``; at fixed ``phi`` moduli and pressure
+Units as in :mod:`vctg_sim.mechanics.elastic_moduli` (``eps/L^d``; at fixed ``phi`` moduli and
+pressure
 grow like ``N`` because ``L = 1``).
 """
 

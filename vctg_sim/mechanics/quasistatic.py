@@ -1,7 +1,7 @@
 """Quasi-static deformation of a jammed packing in a general periodic cell: simple shear
 and uniaxial compression.
 
-Protocol (issue 10, part 2): starting from a packing (cube or :class:`~vctg_sim.packing.cell.Cell`),
+Protocol: starting from a packing (cube or :class:`~vctg_sim.packing.cell.Cell`),
 each step applies an affine deformation ``F`` to the cell and to every grain (``h -> F h``,
 ``x -> F x``), remaps the cell once it is skewed past the reduced form
 (:meth:`Cell.remapped`: for simple shear the Lees-Edwards equivalent tilt in
@@ -73,7 +73,8 @@ class StrainCurve:
     ``strain [k]`` (simple shear: ``gamma``; uniaxial: ``1 - L/L0`` along the axis);
     ``stress [k, d, d]``; ``pressure [k]``; ``shear_stress [k]`` (``-sigma_xy``);
     ``stress_ratio [k]`` (``tau / P``); ``deviatoric_ratio [k]`` (``|dev sigma| / P``);
-    ``fabric [k, d, d]`` (NaN without contacts); ``energy [k]``; ``n_contacts [k]``; ``contacts_made [k]``,
+    ``fabric [k, d, d]`` (NaN without contacts); ``energy [k]``; ``n_contacts [k]``; ``contacts_made
+    [k]``,
     ``contacts_broken [k]`` (0 at the start); ``converged [k]`` bool; ``remapped [k]`` bool;
     ``residual [k]``; ``cells [k, d, d]``; ``packings`` (every state's Packing if
     ``keep_packings``, else only the last).

@@ -1,7 +1,8 @@
 """A packing's non-rattler network in a homogeneously deformed periodic cell, re-minimised.
 
 The packing's cell ``h0`` (the unit cube, or its general :class:`~vctg_sim.packing.cell.Cell`) is
-deformed to ``h = F h0`` (``F = I + eps``) and handled here through fixed separations: every candidate pair keeps its reference separation
+deformed to ``h = F h0`` (``F = I + eps``) and handled here through fixed separations: every
+candidate pair keeps its reference separation
 ``r0 = x_i - x_j + shift`` (minimum image in the undeformed cell, from the simulator's
 :class:`~vctg_sim.packing.neighbors.NeighborList` with a skin) and in the deformed cell becomes
 ``F r0 + u_i - u_j``, with ``u`` the non-affine displacements (lab frame). The energy is
@@ -129,7 +130,7 @@ class StrainedCell:
         best, stall, res = np.inf, 0, np.inf
         converged = False
         it = 0
-        for it in range(1, self.max_newton + 1):
+        for it in range(1, self.max_newton + 1):  # noqa: B007 (read after the loop)
             net = self._network(F, u)
             g = -net.net_force().ravel()
             res = net.force_residual()

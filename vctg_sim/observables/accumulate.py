@@ -4,7 +4,8 @@
 arrays, one sample per packing, and gives the standard error of the mean over packings.
 The measurement classes (:class:`vctg_sim.observables.stress_correlation.StressCorrelation`,
 :class:`vctg_sim.observables.stress_correlation.RealSpaceCorrelation`,
-:class:`vctg_sim.observables.point_force_response.PointForceResponse`) build on it, freud style: parameters in
+:class:`vctg_sim.observables.point_force_response.PointForceResponse`) build on it, freud style:
+parameters in
 the constructor, ``compute(data, reset=False)`` adds one packing and returns ``self``
 (``reset=True`` forgets the earlier ones first), results as properties.
 

@@ -1,6 +1,7 @@
 """Stress response of jammed packings to a localised ("point") force (paper, Fig. "geometry").
 
-Protocol (DESIGN.md section 5; supplement "Additional details on the response computation"):
+Protocol (docs/conventions.md: measurements; supplement "Additional details on the response
+computation"):
 
 * A force ``-F y_hat`` is spread equally over the non-rattler grains whose centres lie
   within a disc (3D: ball) of radius ``r0 = 0.05`` around a centre ``c``; a compensating
@@ -370,7 +371,8 @@ class PointForceResponse(RunningMean):
                 rec["used"] = False
                 warnings.warn(
                     f"relax did not converge (seed {rec['seed']}, centre grain {g}: "
-                    f"{rec['reason']}, residual {rec['force_residual']:.3g}); left out"
+                    f"{rec['reason']}, residual {rec['force_residual']:.3g}); left out",
+                    stacklevel=2,
                 )
             self.records.append(rec)
             if not rec["used"]:

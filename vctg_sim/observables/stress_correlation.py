@@ -1,6 +1,6 @@
 """Fourier-space and real-space stress correlations of jammed packings.
 
-Conventions (DESIGN.md sections 1, 2, 5):
+Conventions (docs/conventions.md: Voigt order, Fourier sign, measurements):
 
 * Voigt order 2D ``(xx, yy, xy)``, 3D ``(xx, yy, zz, xy, xz, yz)``, tensor components.
 * Forward transform as a lattice sum over grains, ``f(q) = sum_g f_g exp(+i q.r_g)``,
@@ -35,7 +35,8 @@ Main objects
   errors, angular profiles (2D: theta; 3D: (theta, Phi) for Hammer plots), radial
   profiles, pressure correlation, inverse transform to real space.
 * :func:`coarse_grain` and :class:`RealSpaceCorrelation` -- box-averaged stress field on
-  a grid and its real-space correlation map by FFT (in :mod:`vctg_sim.observables.realspace_map`; the input
+  a grid and its real-space correlation map by FFT (in :mod:`vctg_sim.observables.realspace_map`;
+  the input
   types in :mod:`vctg_sim.observables.grain_stress`; both re-exported here).
 * :func:`hammer` -- the paper's Hammer projection, :func:`divergence` -- ``q_i C_(ij),b``
   (Gauss-law check), :func:`gauss_residual` -- ``|q . sigma(q)| / (|q| |sigma(q)|)`` of
@@ -202,7 +203,7 @@ def divergence(q, C) -> np.ndarray:
     of :func:`vctg_theory.stable.divergence_operator`.  For the raw (not mean-subtracted)
     lattice sum force balance makes this vanish up to grain-size corrections relative to
     ``|q| |C|``; under an external force ``-i q_i sigma_ij(q) = f_j(q)`` (Gauss's law,
-    DESIGN section 2)."""
+    docs/conventions.md: Fourier sign)."""
     q = np.asarray(q, dtype=float)
     C = np.asarray(C)
     if C.ndim == 2:
@@ -270,8 +271,9 @@ class StressCorrelation(RunningMean):
 
     Parameters (constructor): ``q_max`` (> 0, units 1/L), ``dim``, ``box`` (default 1),
     ``protocol`` (``'force_balanced'``, default: the raw lattice sum, divergence free up to
-    grain-scale terms; ``'paper'``: each packing's mean grain stress subtracted, DESIGN
-    section 5, the leak it adds measured as ``C_leak``), angular bins ``n_theta`` (2D: bins of ``theta = atan2(q_y, q_x)`` over
+    grain-scale terms; ``'paper'``: each packing's mean grain stress subtracted, docs/conventions.md
+    section 5, the leak it adds measured as ``C_leak``), angular bins ``n_theta`` (2D: bins of
+    ``theta = atan2(q_y, q_x)`` over
     ``(-pi, pi]``, default 36; 3D: bins of the polar angle over ``[0, pi]``, default 18)
     and ``n_phi`` (3D azimuth bins over ``(-pi, pi]``, default 36), ``n_radial`` (|q| bins
     over ``[pi / L, q_max]``, default width about the lattice spacing ``2 pi / L``).

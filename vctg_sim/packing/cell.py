@@ -144,7 +144,8 @@ class Cell:
         """Fourier lattice ``q = 2 pi h^-T n`` with ``0 < |q| <= q_max`` (1/box units).
 
         Returns ``(q [nq, d], nvec [nq, d] int)`` in lexicographic order of ``nvec``
-        (the order of :func:`vctg_sim.observables.stress_correlation.q_lattice`, which it reproduces for
+        (the order of :func:`vctg_sim.observables.stress_correlation.q_lattice`, which it reproduces
+        for
         ``h = I``).  ``|n_k| <= |c_k| q_max / 2 pi`` with ``c_k`` the k-th cell vector.
         """
         q_max = float(q_max)

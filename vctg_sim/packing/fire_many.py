@@ -44,8 +44,10 @@ class BatchForces:
     changes no bit) returns ``F [sum n_p, dim]`` (units ``eps / L``).  Each model updates its
     own neighbour list and contact subset on its own block, exactly as in a single run; the
     stacked pairs are held in the flat fields of a :class:`~vctg_sim.packing.pair_potential.PairSet`
-    (``G, bpos, bIJ, bshift, eps_inv_a, eps_inv_a2, zeros, r_finite``), so the evaluation is the single
-    code's (:func:`~vctg_sim.packing.pair_potential.flat_separations`, :func:`~vctg_sim.packing.pair_potential.force_over_distance`).
+    (``G, bpos, bIJ, bshift, eps_inv_a, eps_inv_a2, zeros, r_finite``), so the evaluation is the
+    single
+    code's (:func:`~vctg_sim.packing.pair_potential.flat_separations`,
+    :func:`~vctg_sim.packing.pair_potential.force_over_distance`).
     """
 
     def __init__(self, models):

@@ -3,12 +3,13 @@
 :func:`jam` places ``n`` grains (50:50 bidisperse, diameter ratio 1:1.4) uniformly at
 random in the periodic unit box (``numpy.random.default_rng(seed)``), sizes them from the
 nominal packing fraction ``phi = N A_G / L^d`` and minimises the one-sided harmonic
-energy (DESIGN.md section 4). :func:`relax` re-minimises an existing packing, optionally
+energy (docs/conventions.md: packings). :func:`relax` re-minimises an existing packing, optionally
 under a constant external force field (the response protocol). Both return a
 :class:`Packing`: contact network without rattlers, contact forces, grain force-moment
 tensors and summary numbers.
 
-Conventions (DESIGN.md section 3): ``sigma_g = - sum_c r_gc (x) f_gc`` with ``f_gc`` the
+Conventions (docs/conventions.md: stress sign): ``sigma_g = - sum_c r_gc (x) f_gc`` with ``f_gc``
+the
 force on ``g`` and ``r_gc`` the vector from ``g``'s centre to the contact point
 (compressive positive); pressure ``P = sum_g tr sigma_g / (d L^d)``. Units: ``L = 1``,
 ``eps = 1``.
@@ -234,7 +235,8 @@ class Packing:
     @property
     def space(self):
         """The periodic geometry: the box side ``box`` (float) for the cube, else the
-        :class:`~vctg_sim.packing.cell.Cell` of ``cell`` -- what :class:`~vctg_sim.packing.pair_potential.SoftSpheres`
+        :class:`~vctg_sim.packing.cell.Cell` of ``cell`` -- what
+        :class:`~vctg_sim.packing.pair_potential.SoftSpheres`
         and the correlation accumulators take as ``box``."""
         return self.box if self.cell is None else Cell(self.cell)
 
@@ -422,7 +424,8 @@ def check_jam_args(
     (``phi = n A_G / L^d``, ``L = 1``, or ``L^d = det h`` for a ``cell``); ``ftol`` float;
     ``cell`` a :class:`~vctg_sim.packing.cell.Cell` or None; the rest as given.  Raises
     ``ValueError`` naming the first bad argument and the expected form.  The one home of
-    these rules (:func:`vctg_sim.ensemble.jammed_ensemble.make_ensemble` checks with it before it writes
+    these rules (:func:`vctg_sim.ensemble.jammed_ensemble.make_ensemble` checks with it before it
+    writes
     a manifest).
     """
     if not (_is_int(dim) and dim in (2, 3)):
@@ -512,7 +515,8 @@ def jam(
     max_iter : minimiser iteration cap, >= 1 (default: minimiser's own).
     skin : Verlet skin (default 0.2 small diameters).
     initial_positions : optional ``[n, dim]`` start instead of the random draw.
-    cell : optional general periodic cell ``h [dim, dim]`` (or a :class:`~vctg_sim.packing.cell.Cell`;
+    cell : optional general periodic cell ``h [dim, dim]`` (or a
+    :class:`~vctg_sim.packing.cell.Cell`;
         columns = cell vectors, box units): grains are drawn uniformly in it (reduced
         coordinates ``rng.random((n, dim))``, lab frame ``h s``) and ``phi = N A_G / det h``.
         None (default): the unit cube, today's code path.
@@ -585,9 +589,10 @@ def jam_many(
     """:func:`jam` (FIRE) for every seed in ``seeds``, minimised together in one vectorised
     loop (:func:`vctg_sim.packing.fire_many.fire_many`): the packings are those of
     ``[jam(dim, n, phi, A_G, seed=s, ...) for s in seeds]`` bit for bit, for less per-call
-    overhead at small ``n`` (measured on a loaded 2-core machine: 1.2x less CPU than separate
-    calls at 2D N = 256 x 10, 0.9x at N = 1024 x 6, where the elementwise work dominates; so
-    :func:`vctg_sim.ensemble.jammed_ensemble.make_ensemble` keeps one packing per task).  ``wall_time`` of each packing is the batch's wall time over the
+    overhead at small ``n`` (a gain only where the per-call overhead dominates; where the
+    elementwise work dominates it is none, so
+    :func:`vctg_sim.ensemble.jammed_ensemble.make_ensemble` keeps one packing per task).
+    ``wall_time`` of each packing is the batch's wall time over the
     number of packings.  Arguments as :func:`jam`; ``seeds`` a non-empty sequence of
     non-negative ints.  Returns a list of :class:`Packing` in the order of ``seeds``.
     """

@@ -7,7 +7,7 @@ Both minimise ``U(x) - sum_g f_ext_g . x_g`` for a force model: a
 in box units and may be unwrapped; the optional constant external force ``f_ext`` is
 ``[n, dim]`` (units ``eps/L``).
 
-Convergence (DESIGN.md section 4): ``max_g |F_g + f_ext_g| / <|f_c|> <= ftol``, with
+Convergence (docs/conventions.md: packings): ``max_g |F_g + f_ext_g| / <|f_c|> <= ftol``, with
 ``<|f_c|>`` the mean contact-force magnitude. With no contacts at all the criterion is
 ``max_g |F_g + f_ext_g| <= ftol * eps / a_min`` (``eps/a_min`` is the force scale of a
 full overlap) - with zero external force a contact-free state is an exact minimum.
@@ -30,14 +30,12 @@ factorisation costs more than it saves there).
 FIRE 2.0: Guenole et al., Comput. Mater. Sci. 175, 109584 (2020): semi-implicit Euler,
 half step back when P = F.v <= 0, LAMMPS's dtmax = 10 dt0, dtmin = 0.02 dt0, finc = 1.1,
 fdec = 0.5, falpha = 0.99, but Bitzek's (and jax-md's) Ndelay = 5 and alpha0 = 0.1 instead
-of LAMMPS's 20 and 0.25: from the same starts to 1e-10 they need 1.6x fewer iterations at
-2D N = 8192 (8780 vs 14202, 3 seeds; LAMMPS's values sit on a residual plateau ~1e-2),
-1.3x fewer at 3D N = 1000 (4 seeds) and as many at 2D N = 1024 (3394 vs 3402, 5 seeds);
-the packings differ, the ensemble does not (2D N = 512 x 24 / 3D N = 512 x 12: Welch t of
-z - z_iso -0.20 / +0.64, pressure +0.15 / +0.51, phi 0.00 / -0.24;
-benchmarks/bench_fire_variants.py).  Unit
+of LAMMPS's 20 and 0.25: from the same starts they need fewer iterations (LAMMPS's values
+sit on a residual plateau at large N), and the packings differ while the ensemble does not
+(z, pressure and phi by Welch t; ``benchmarks/bench_fire_variants.py`` measures both).  Unit
 mass; the time step is given in units of the contact time ``tau = d_small sqrt(m/eps)``
-(DESIGN.md section 8): ``dt0 = 0.05 tau`` so that ``dtmax = 0.5 tau`` (jax-md's FIRE is
+(as for jax-md, the peer benchmark): ``dt0 = 0.05 tau`` so that ``dtmax = 0.5 tau`` (jax-md's FIRE
+is
 known to converge with ``dtmax = 0.4 tau`` and to fail at ``1.0 tau``; here 0.5 tau was
 fastest, 0.6 tau already fails in 3D and 0.8 tau is ~10x slower in 2D).
 """
@@ -126,7 +124,8 @@ CHECK_EVERY = 10
 
 
 class ConvergenceMonitor:
-    """Convergence / stall bookkeeping shared by the minimisers (and :mod:`vctg_sim.packing.fire_many`)."""
+    """Convergence / stall bookkeeping shared by the minimisers (and
+    :mod:`vctg_sim.packing.fire_many`)."""
 
     def __init__(self, model, ftol, stall_window, check_every):
         self.model, self.ftol = model, ftol
@@ -214,7 +213,7 @@ def fire(
         ``tau = 2 a_min sqrt(1/eps)``.
     max_step : cap on any grain's displacement per step (LAMMPS ``dmax``), default
         ``0.5 * a_min``; protects the first steps from random-overlap blow-ups
-        (0.1 a_min costs ~1.5x more iterations in 3D).
+        (a smaller cap costs iterations in 3D).
     stall_window : iterations without halving the best residual before ``'stalled'``.
     x0_lo : optional low-order part of compensated start positions.
     compensate_below : once the residual is below this, positions are carried as
@@ -227,8 +226,7 @@ def fire(
         Hessian, for models with ``contacts``); accepted only if it reaches ``ftol``
         without changing the contacts, else FIRE goes on from the same state.  None: FIRE
         only; ``'auto'`` (default): ``NEWTON_BELOW`` in 2D, None in 3D, where the sparse
-        factorisation's fill makes it a loss (3D N = 4096: 6.5 s per factorisation, 45 CPU
-        s with the polish against 27 s without; 2D N = 8192: 0.3-0.5 s, 18 s against 22 s).
+        factorisation's fill makes it cost more than the FIRE iterations it saves.
         The outcome is in ``MinimizeResult.newton``.
     """
     x, f_ext = check_minimizer_inputs(x0, f_ext)

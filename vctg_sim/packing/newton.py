@@ -6,7 +6,8 @@ the residual (2D N = 1024: ~600 of ~2800 from 1e-5 to 1e-10), where Newton's met
 sparse Hessian of the contacts converges quadratically in 2-3 solves (to ~5e-14).
 
 Step: ``H dx = F`` (SuperLU in symmetric mode; the factors are reused while the contacts
-stay the same and each such step contracts the residual 10x) with ``H`` the pair Hessian of the current contacts
+stay the same and each such step contracts the residual 10x) with ``H`` the pair Hessian of the
+current contacts
 (:func:`vctg_sim.packing.contact_hessian.pair_hessian`: normal stiffness and the tension term) plus
 ``mu = 1e-10 <k>`` on the diagonal, which pins the zero modes (rattlers, which carry no
 force and stay put; the global translation, projected out of ``F`` first) and changes the
@@ -86,7 +87,8 @@ def newton_polish(
 ) -> NewtonOutcome:
     """Polish ``x (+ lo)`` in place to ``residual(x, lo) <= ftol`` by sparse Newton steps.
 
-    model : a :class:`~vctg_sim.packing.pair_potential.SoftSpheres` (``forces``, ``contacts``, ``eps``).
+    model : a :class:`~vctg_sim.packing.pair_potential.SoftSpheres` (``forces``, ``contacts``,
+    ``eps``).
     x, lo : ``[n, dim]`` positions and their compensated low part (both updated in place;
         ``lo`` must be an array, zeros for plain positions).
     residual : ``residual(x, lo) -> float``, the caller's convergence measure.
@@ -137,7 +139,7 @@ def newton_polish(
             A = (pair_hessian(net) + mu * sparse.identity(n * dim, format="csr")).tocsc()
             try:
                 # symmetric mode (no row pivoting) keeps the fill-reducing symmetric
-                # ordering: 30x faster than the default at 2D N = 8192 (0.3 s vs 10 s)
+                # ordering: much less fill than the default on contact Hessians
                 lu = splinalg.splu(
                     A,
                     permc_spec="MMD_AT_PLUS_A",

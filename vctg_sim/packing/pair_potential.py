@@ -1,4 +1,4 @@
-"""One-sided harmonic pair law for soft frictionless grains (DESIGN.md section 4).
+"""One-sided harmonic pair law for soft frictionless grains (docs/conventions.md: packings).
 
     V(r) = (eps/2) (1 - r/a_ij)^2   for r < a_ij,   0 otherwise,
 
@@ -142,12 +142,12 @@ class PairSet:
         self.I = (i[None, :] * dim + comp).reshape(-1)
         self.J = (j[None, :] * dim + comp).reshape(-1)
         self.inv_a = 1.0 / a
-        self.zeros = np.zeros(m)  # max(., 0) against an array: 3x faster than a scalar
+        self.zeros = np.zeros(m)  # max(., 0) against an array is faster than against a scalar
         self.eps_inv_a = eps * self.inv_a
         self.eps_inv_a2 = self.eps_inv_a * self.inv_a
         # only pairs across the periodic boundary need an image shift
         shift_flat = np.ascontiguousarray(shift.T).reshape(-1)
-        self.bpos = np.flatnonzero(shift_flat != 0.0)  # 3x faster than on the floats
+        self.bpos = np.flatnonzero(shift_flat != 0.0)  # faster than on the floats
         self.bshift = shift_flat[self.bpos]
         # the boundary pairs' flat indices [bI, bJ]: both endpoints in one gather
         self.bIJ = np.concatenate([self.I[self.bpos], self.J[self.bpos]])
@@ -157,7 +157,8 @@ class PairSet:
         self.r_finite = float(self.eps_inv_a.max(initial=0.0)) * 1e-300
 
     def _incidence(self, n_rows):
-        """The gather ``G`` and the scatter ``S = G^T`` of the pairs ``I, J`` (``n_rows = n dim``)."""
+        """The gather ``G`` and the scatter ``S = G^T`` of the pairs ``I, J``
+        (``n_rows = n dim``)."""
         self.G = SignedIncidence.pairs(self.I, self.J, n_rows, transpose=True)
         self.S = self.G.T
 
@@ -433,7 +434,8 @@ class SoftSpheres:
         """Per-pair ``(dr [dim, m] (component-major), r, overlap, |f|/r)`` on :attr:`pairs`.
 
         ``lo`` ``[n, dim]`` (optional) is the low-order part of compensated positions
-        ``x + lo`` (see :func:`vctg_sim.packing.vecops.two_sum_add`): separations are then accurate to ~1e-18
+        ``x + lo`` (see :func:`vctg_sim.packing.vecops.two_sum_add`): separations are then accurate
+        to ~1e-18
         instead of the ~1e-16 rounding of coordinates in [0, 1).
         """
         dr, r = self._separations(x, lo)

@@ -150,7 +150,7 @@ def rownorm2(a: np.ndarray) -> np.ndarray:
     """Row-wise squared norms ``[n]`` of ``a [n, dim]`` (units of ``a`` squared).
 
     Squares in one contiguous pass, then the ``dim`` columns added in order (the same
-    rounding as ``a0^2 + a1^2 (+ a2^2)``): 1.5-1.7x faster than squaring strided columns, and
+    rounding as ``a0^2 + a1^2 (+ a2^2)``): faster than squaring strided columns, and
     faster than ``einsum('ij,ij->i')`` (which, in 3D, also rounds differently)."""
     sq = a * a
     if a.shape[1] == 1:

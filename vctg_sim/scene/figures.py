@@ -9,7 +9,8 @@ palettes are colour-blind safe (Okabe-Ito lines, a red-blue diverging map).
 
 Units (``L = 1`` box side, ``eps = 1`` energy): ``q`` in ``2 pi / L`` (the lattice index),
 positions in ``L`` (the small-grain diameter ``d_s`` is quoted), ``C(q)`` in ``eps^2``
-(:mod:`vctg_sim.observables.stress_correlation`), real-space ``C(r)`` in ``eps^2 / L^d``, response per unit
+(:mod:`vctg_sim.observables.stress_correlation`), real-space ``C(r)`` in ``eps^2 / L^d``, response
+per unit
 force in ``1 / L^(d-1)``, background stress in ``eps / L^d``.
 
 Each ``fig_*(scene, data, fitres, path)`` writes one figure (``path=None``: returns the open
@@ -536,7 +537,8 @@ def fig_response_maps(scene, data, fitres, path=None):
         )
     _title(
         fig,
-        f"Point-force response: −F ŷ spread over the disc r0 = {rp['r0']} L (circle) at the centre, "
+        f"Point-force response: −F ŷ spread over the disc r0 = {rp['r0']} L (circle) at the "
+        "centre, "
         f"+F ŷ on the line y = −{rp['a']} L (dashed); measured and theory share a colour scale "
         "(98th percentile of |σ/F|; arrows: values beyond it near the force)"
         + ("; z = 0 slice" if dim == 3 else ""),

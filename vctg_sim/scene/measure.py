@@ -2,11 +2,13 @@
 
 :func:`measure_scene` returns a flat dict of arrays and scalars (written as ``data.npz`` by
 :func:`vctg_sim.scene.run.run_scene`): per-packing scalars and tensors (``packing_stress``,
-the cell's stress ``[P, d, d]``; ``packing_fabric``, the contact fabric ``[P, d, d]``); for ``"correlations"`` the lattice
+the cell's stress ``[P, d, d]``; ``packing_fabric``, the contact fabric ``[P, d, d]``); for
+``"correlations"`` the lattice
 ``C(q)`` up to ``q_max``, per-packing Fourier fields, angular profiles (plain means over the
 lattice points of each angular bin: :func:`_angular_bins`, :func:`_bin_mean`) and
 real-space maps; for ``"response"`` the point-force response maps and angular response
-(:mod:`vctg_sim.observables.point_force_response`, one process-pool task per packing: :func:`_response_task`); for
+(:mod:`vctg_sim.observables.point_force_response`, one process-pool task per packing:
+:func:`_response_task`); for
 ``"hessian"`` the mechanical moduli, ``hessian_*`` (:mod:`vctg_sim.scene.mechanics`).
 :func:`theory_bins`: a class's correlator averaged over the same bins (for the figures).
 
@@ -53,7 +55,8 @@ def _angular_bins(q, dim, n_theta, n_phi):
 
 
 def _bin_mean(values, idx, nb):
-    """Mean of ``values [nq, ...]`` over lattice points in each bin -> ``[nb, ...]`` (NaN if empty)."""
+    """Mean of ``values [nq, ...]`` over lattice points in each bin -> ``[nb, ...]`` (NaN if
+    empty)."""
     flat = values.reshape(values.shape[0], -1)
     cnt = np.bincount(idx, minlength=nb).astype(float)
     out = np.stack(

@@ -8,7 +8,8 @@ sectors and components and of known size.  On 3D N = 512 packings (8 packings, 2
 hexagonal class's test is calibrated or conservative (mean statistic / df 0.5-0.8), but
 with the real per-packing residuals -- which share structure across the whole response -- its
 mean statistic / df is 2.8 and it rejects an isotropic truth at alpha = 0.01 in 13 of 32
-replicates (``benchmarks/bench_one_lambda_3d.py``).  The bootstrap keeps that structure: a replicate is the joint fit's correlations (Gaussian fields on the
+replicates (``benchmarks/bench_one_lambda_3d.py``).  The bootstrap keeps that structure: a replicate
+is the joint fit's correlations (Gaussian fields on the
 data's own lattice, :func:`~vctg_theory.fit.synthetic.model_correlation_data`) and its
 response plus the measured per-packing residuals with random signs (a Rademacher wild
 bootstrap), refitted exactly as the data were.

@@ -45,7 +45,8 @@ class CorrelationData:
     """Measured correlator on lattice ``q``.
 
     ``q [nq, d]`` (1/L); ``C [nq, n, n]`` complex mean over packings of
-    ``Delta sigma(q) Delta sigma(q)^H`` (DESIGN section 5 normalisation: the kernel's);
+    ``Delta sigma(q) Delta sigma(q)^H`` (docs/conventions.md: measurements normalisation: the
+    kernel's);
     ``C_err`` complex standard error (real part: s.e. of Re C); ``n_packings``; optional
     ``samples [P, nq, n, n]`` per-packing ``C`` (for the bootstrap and sandwich errors);
     ``box`` side(s) ``L``; optional ``leak [nq, n, n]`` complex, a known additive term of the
@@ -160,7 +161,8 @@ class CorrelationData:
 
     @classmethod
     def from_measurement(cls, sc, samples=None) -> CorrelationData:
-        """From a ``vctg_sim.observables.stress_correlation.StressCorrelation`` (``q, C, C_err, n_packings, L``);
+        """From a ``vctg_sim.observables.stress_correlation.StressCorrelation`` (``q, C, C_err,
+        n_packings, L``);
         ``samples`` (per-packing C) optional."""
         if samples is not None:
             return cls.from_samples(sc.q, samples, box=sc.L)
@@ -305,7 +307,8 @@ class ResponseData:
             raise ValueError(f"err shape {self.err.shape} != value shape {self.value.shape}")
         if self.theta.size != self.protocol.n_theta:
             raise ValueError(
-                f"theta has {self.theta.size} sectors but protocol.n_theta = {self.protocol.n_theta}"
+                f"theta has {self.theta.size} sectors but protocol.n_theta = "
+                f"{self.protocol.n_theta}"
             )
         if not (np.isfinite(self.F) and self.F != 0):
             raise ValueError(f"F must be finite and non-zero, got {self.F!r}")
@@ -326,7 +329,8 @@ class ResponseData:
                 or not np.allclose(R, R.T, atol=1e-12)
             ):
                 raise ValueError(
-                    f"component_corr must be a finite symmetric ({n}, {n}) matrix, got shape {R.shape}"
+                    f"component_corr must be a finite symmetric ({n}, {n}) matrix, got shape "
+                    f"{R.shape}"
                 )
             if not np.allclose(np.diag(R), 1.0, atol=1e-9) or np.linalg.eigvalsh(R).min() <= 1e-9:
                 raise ValueError(
@@ -386,7 +390,8 @@ class ResponseData:
 
     @classmethod
     def from_measurement(cls, resp, error_floor: float = RESPONSE_ERROR_FLOOR) -> ResponseData:
-        """From a ``vctg_sim.observables.point_force_response.PointForceResponse`` (``angular(), F, protocol,
+        """From a ``vctg_sim.observables.point_force_response.PointForceResponse`` (``angular(), F,
+        protocol,
         n_packings``, ``cell``: the packings' cell matrix or None), errors floored as in
         :meth:`floored`."""
         th, v, e = resp.angular()

@@ -10,7 +10,8 @@ isotropic guess from the data's amplitude at ``nu_ref``; each is combined with t
 dropped.  A rotated class without ``init`` starts from the general class's fit projected on it
 over all orientations, its three best orientations (:func:`general_starts`).
 Identification: in 2D every class's ``C(q)`` depends on the action only through one quartic
-form, so correlation-only 2D fits hold the gauge parameter (``nu`` isotropic, ``L12`` otherwise) at its start value; :func:`fit_joint` frees it.
+form, so correlation-only 2D fits hold the gauge parameter (``nu`` isotropic, ``L12`` otherwise) at
+its start value; :func:`fit_joint` frees it.
 
 Screened classes (``screened=True``, fit coordinate ``ell2 = ell^2``): a start at the bound
 ``ell2 = 0`` could not leave it (lmfit's bound transform has zero slope there), so a start

@@ -58,7 +58,8 @@ def screening_notes(opt: Optimum) -> list:
     x = math.sqrt(max(opt.params[ELL2], 0.0)) * float(qn.min())
     if x > ELL_DEGENERATE:
         out.append(
-            f"ell: ell * q_min = {x:.3g} > {ELL_DEGENERATE}: C ~ K / (ell q)^2 on every point, only "
+            f"ell: ell * q_min = {x:.3g} > {ELL_DEGENERATE}: C ~ K / (ell q)^2 on every point, "
+            "only "
             "K / ell^2 is determined (K and ell are not)"
         )
     return out
@@ -147,7 +148,8 @@ class FitResult:
 
     @property
     def error_method(self) -> str:
-        """``"sandwich"`` from SANDWICH_MIN_PACKINGS packings on (when available), else ``"model"``."""
+        """``"sandwich"`` from SANDWICH_MIN_PACKINGS packings on (when available), else
+        ``"model"``."""
         if self.covar_sandwich is not None and self.n_packings >= SANDWICH_MIN_PACKINGS:
             return "sandwich"
         return "model"
@@ -449,7 +451,8 @@ class FitResult:
             f"{s['n_packings']} packings, q_max = {s['q_max']}",
             f"  deviance {fmt(s['deviance'])} on {s['ndata']} data, {s['nfree']} free "
             f"(AIC {fmt(s['aic'])}, BIC {fmt(s['bic'])}); "
-            f"{'converged' if s['success'] else 'NOT CONVERGED'}; errors: {s['covariance']['method']}",
+            f"{'converged' if s['success'] else 'NOT CONVERGED'}; errors: "
+            f"{s['covariance']['method']}",
             f"  {'param':8s} {'value':>11s} {'err(model)':>11s} {'err(sandw)':>11s} "
             f"{'err(boot)':>11s}  68% interval",
         ]

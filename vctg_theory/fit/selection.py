@@ -25,9 +25,8 @@ tests of the isotropic class), so ``multiplicity='bonferroni'`` (default) runs e
 candidate's ``k`` tests at ``alpha / k``: the probability of leaving a true class, the
 selection's false-positive rate, is then at most ``alpha`` (Bonferroni; the nested tests
 are positively correlated, so it is below).  ``'none'`` tests each at ``alpha``; its
-false-positive rate is up to ``k alpha`` -- measured on unsheared 2D N = 256 packings:
-4/63 at alpha = 0.01 with five tests, 1/63 with the correction
-(``benchmarks/bench_selection_shear.py``).  :meth:`SelectionResult.summary`
+false-positive rate is up to ``k alpha`` (``benchmarks/bench_selection_shear.py`` measures
+both on unsheared packings).  :meth:`SelectionResult.summary`
 is the ``fit`` entry of ``fit.json``.
 
 The screening length (``screening='auto'``): every class is a candidate with and without
@@ -193,7 +192,8 @@ class SelectionResult:
         n_tests = {
             lb: sum(1 for t in self.lrt if t["small"] == lb and t["df"] > 0) for lb in labels
         }
-        # each of a candidate's tests at alpha / k: its family-wise error (leaving it when true) <= alpha
+        # each of a candidate's tests at alpha / k: its family-wise error (leaving it when true) <=
+        # alpha
         self.p_threshold = {
             lb: alpha / max(n_tests[lb], 1) if multiplicity == "bonferroni" else alpha
             for lb in labels
@@ -312,9 +312,12 @@ class SelectionResult:
 
     def report(self) -> str:
         lines = [
-            f"Model selection ({self.criterion}, alpha = {self.alpha}, {self.multiplicity}): chosen {self.chosen}  "
-            f"[AIC: {self.chosen_by['aic']}, BIC: {self.chosen_by['bic']}, LRT: {self.chosen_by['lrt']}]",
-            f"  {'class':24s} {'k':>3s} {'deviance':>11s} {'dAIC':>8s} {'dBIC':>8s} {'min p (vs larger)':>18s}"
+            f"Model selection ({self.criterion}, alpha = {self.alpha}, {self.multiplicity}): "
+            f"chosen {self.chosen}  "
+            f"[AIC: {self.chosen_by['aic']}, BIC: {self.chosen_by['bic']}, LRT: "
+            f"{self.chosen_by['lrt']}]",
+            f"  {'class':24s} {'k':>3s} {'deviance':>11s} {'dAIC':>8s} {'dBIC':>8s} "
+            f"{'min p (vs larger)':>18s}"
             f" {'p threshold':>12s}",
         ]
         for r in self.table:
@@ -322,7 +325,8 @@ class SelectionResult:
             thr = f"{r['p_threshold']:.3g}" if r["tests"] else "—"
             lines.append(
                 f"  {r['class']:24s} {r['nfree']:3d} {r['deviance']:11.4g} {r['delta_aic']:8.3g} "
-                f"{r['delta_bic']:8.3g} {('—' if not math.isfinite(p) else f'{p:.3g}'):>18s} {thr:>12s}"
+                f"{r['delta_bic']:8.3g} {('—' if not math.isfinite(p) else f'{p:.3g}'):>18s} "
+                f"{thr:>12s}"
             )
         if self.screening != "off":
             lines.append(self.screening_line())
@@ -433,8 +437,8 @@ def select_class(
         if spec.rotated:
             # the contained fits' Lambda in their own axes, and the general class's fit projected
             # over all orientations (:func:`general_starts`; fitted once).  A grid of orientations
-            # on the contained fits as well (6 axes: 25 starts) ended 0.24 lower in deviance on a
-            # sheared 3D pool of 32 packings, at 65 s per rotated fit against 8 s
+            # on the contained fits as well gains little deviance on sheared 3D data at many
+            # times the cost
             key = spec.screened
             if key not in general:
                 general[key] = fit(

@@ -148,7 +148,8 @@ class ClassSpec:
     ``ClassSpec(name, dim, rotated=False, screened=False)``.  ``fit_names``: fit parameters
     (isotropic: ``K, nu``; others: the class's ``Lab``; rotated: plus ``theta0`` or the z-y-z
     Euler angles ``alpha, beta, gamma`` -- only ``alpha, beta`` for an ``axial`` class, whose axis
-    ``Q e_z = (cos a sin b, sin a sin b, cos b)`` is all a rotation changes; screened: plus ``ell2``); ``values(p)`` -> class parameter dict;
+    ``Q e_z = (cos a sin b, sin a sin b, cos b)`` is all a rotation changes; screened: plus
+    ``ell2``); ``values(p)`` -> class parameter dict;
     ``correlator(q, p)`` ``[nq, n, n]``; ``green(q, p)`` ``[nq, n, d]`` complex (independent
     of ``ell2``); ``voigt_matrix(p)`` the (rotated) ``Lambda^{-1}``.
     """
@@ -197,7 +198,8 @@ class ClassSpec:
 
     def _invariant_about_z(self) -> bool:
         """True when rotations about z by generic angles leave every ``Lambda^{-1}`` of the class
-        unchanged (checked on ``basis`` through the same Voigt rotation :meth:`voigt_matrix` uses)."""
+        unchanged (checked on ``basis`` through the same Voigt rotation :meth:`voigt_matrix`
+        uses)."""
         for t in (0.37, 1.91):
             Rv = voigt_rotation(_euler_zyz(t, 0.0, 0.0))
             for B in self.basis:
@@ -214,7 +216,10 @@ class ClassSpec:
         )
 
     def __repr__(self):
-        return f"ClassSpec({self.name!r}, dim={self.dim}, rotated={self.rotated}, screened={self.screened})"
+        return (
+            f"ClassSpec({self.name!r}, dim={self.dim}, rotated={self.rotated}, "
+            f"screened={self.screened})"
+        )
 
     def unscreened(self) -> ClassSpec:
         """The same class without ``ell2`` (itself when not screened)."""

@@ -330,7 +330,8 @@ class ResponseTerm:
         return self.forward.response(green, self.resp.F, rotation)
 
     def offsets(self, spec, p) -> np.ndarray:
-        """Best uniform offsets ``[n]`` (weighted mean of data - model); zeros unless ``fit_offset``."""
+        """Best uniform offsets ``[n]`` (weighted mean of data - model); zeros unless
+        ``fit_offset``."""
         if not self.fit_offset:
             return np.zeros(self.n)
         d = self.y.reshape(-1, self.n) - self.model(spec, p)
