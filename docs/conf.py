@@ -1,0 +1,77 @@
+"""Sphinx configuration of the vctg documentation.
+
+Build (from the repository root, after ``pip install -e ".[docs]"``)::
+
+    python -m sphinx -W --keep-going -b html docs docs/_build/html
+
+The pages under ``docs/_generated/`` (scene keys, CLI reference, results) are written by
+``docs/generate.py`` at the start of every build, from the code and from the result files in
+``benchmarks/results/`` and ``derivations/``: they are never edited by hand.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+DOCS = Path(__file__).resolve().parent
+ROOT = DOCS.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(DOCS))
+
+import generate  # noqa: E402  (docs/generate.py)
+
+project = "vctg"
+author = "the vctg developers"
+copyright = "the vctg developers"
+try:
+    from importlib.metadata import version as _version
+    release = _version("vctg")
+except Exception:  # noqa: BLE001 - not installed: the build still works from the tree
+    release = "unknown"
+version = release
+
+extensions = [
+    "myst_nb",                  # MyST markdown pages (and notebooks, for the tutorials)
+    "sphinx.ext.autodoc",
+    "sphinx.ext.napoleon",
+    "sphinx.ext.mathjax",
+]
+
+# no network at build time: no intersphinx, MathJax is the only remote asset (loaded by the
+# reader's browser, not by the build)
+nitpicky = True
+nitpick_ignore = [
+    # types named in numpy-style docstrings that live outside this project; without
+    # intersphinx they cannot resolve (listed one by one: nothing of ours is ignored)
+]
+nitpick_ignore_regex = []
+
+source_suffix = {".md": "myst-nb", ".ipynb": "myst-nb"}
+exclude_patterns = ["_build", "**/.ipynb_checkpoints"]
+
+myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
+myst_heading_anchors = 3
+myst_dmath_double_inline = True
+
+# notebooks are executed in the build only when a tutorial asks for it (none yet)
+nb_execution_mode = "off"
+
+autodoc_default_options = {"members": True, "show-inheritance": True}
+autodoc_member_order = "bysource"
+autodoc_typehints = "description"
+autodoc_typehints_format = "short"
+napoleon_numpy_docstring = True
+napoleon_google_docstring = False
+napoleon_use_rtype = False
+
+html_theme = "alabaster"
+html_title = "vctg"
+html_static_path: list = []
+
+
+def _generate(app) -> None:
+    generate.main(["--out", str(DOCS / "_generated")])
+
+
+def setup(app):
+    app.connect("builder-inited", _generate)
