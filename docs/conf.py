@@ -41,13 +41,22 @@ extensions = [
 # reader's browser, not by the build)
 nitpicky = True
 nitpick_ignore = [
-    # types named in numpy-style docstrings that live outside this project; without
+    # types of other packages named in signatures and numpy-style docstrings; without
     # intersphinx they cannot resolve (listed one by one: nothing of ours is ignored)
+    ("py:class", "numpy.ndarray"),
+    ("py:class", "sympy.Symbol"),
+    ("py:class", "sympy.Matrix"),
+    ("py:class", "sympy.core.symbol.Symbol"),
+    ("py:class", "sympy.core.expr.Expr"),
+    ("py:class", "sympy.matrices.dense.MutableDenseMatrix"),
+    ("py:class", "lmfit.Model"),
+    ("py:class", "lmfit.parameter.Parameters"),
 ]
 nitpick_ignore_regex = []
 
 source_suffix = {".md": "myst-nb", ".ipynb": "myst-nb"}
-exclude_patterns = ["_build", "**/.ipynb_checkpoints"]
+# the generated fragments that pages {include} are not pages of their own
+exclude_patterns = ["_build", "**/.ipynb_checkpoints", "_generated/*.md"]
 
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3

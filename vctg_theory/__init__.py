@@ -1,5 +1,5 @@
 """vctg_theory: symbolic derivations and generated numpy kernels for the vector charge
-theory of granular mechanics (VCTG).  Never imports :mod:`vctg_sim`; the inference layer
+theory of granular mechanics (VCTG).  Never imports ``vctg_sim``; the inference layer
 :mod:`vctg_theory.fit` is a subpackage that nothing here imports (``import vctg_theory`` loads
 no lmfit).
 

@@ -25,7 +25,7 @@ SANDWICH_MIN_PACKINGS = 10
 RESPONSE_ERROR_FLOOR = 0.5
 NU_REF = 0.25
 
-#: point-force protocol, lengths in units of the box side L: a force -F y_hat spread over a
+#: The point-force protocol, lengths in units of the box side L. A force -F y_hat spread over a
 #: disc (ball) of radius r0 at the centre, +F y_hat on the line (plane) y = -a; the angular
 #: response is averaged over n_theta sectors of the annulus r1 <= r <= r2.  force is F in units
 #: of the packing's mean contact force (1e-3: inside the measured linear regime).

@@ -146,7 +146,7 @@ class Kernel:
         """``(method, estimated max relative error)`` that a call with ``values`` uses.
 
         The generated projector loses ~``cond(W)^2 eps``; above ``cond(W) = 100`` the
-        call switches to the stable M-route (:mod:`vctg_theory.stable`, ~``cond(W) eps``).
+        call switches to the stable M-route (``vctg_theory.stable``, ~``cond(W) eps``).
         Isotropic closed forms cancel ``lambda`` symbolically and stay at ~``eps``.
         """
         W = self._args(values)[1]

@@ -181,9 +181,11 @@ class ModulusClass:
     ----------
     name : str
     dim : int
-    params : tuple of str          parameter names, in a fixed order
+    params : tuple of str
+        Parameter names, in a fixed order.
     symbols : tuple of sympy.Symbol
-    matrix : sympy.Matrix ``[n, n]``  Voigt ``Lambda^{-1}`` (linear in the parameters)
+    matrix : sympy.Matrix
+        ``[n, n]`` Voigt ``Lambda^{-1}`` (linear in the parameters).
     """
 
     name: str

@@ -1,4 +1,4 @@
-"""Data containers of the fit layer (plain arrays; never imports :mod:`vctg_sim`).
+"""Data containers of the fit layer (plain arrays; never imports ``vctg_sim``).
 
 * :class:`CorrelationData` -- lattice ``q``, mean ``C``, ``C_err``, optional per-packing ``C``;
 * :class:`AngularProfileData` -- bin-centre angular profiles;

@@ -154,8 +154,8 @@ class ClassSpec:
         #: ``[n_params, n, n]``: d L / d(class parameter) -- every class is linear in its parameters
         self.basis = np.stack([self.m.numeric(**{k: float(k == j) for k in self.m.params}) - zero
                                for j in self.m.params]).reshape(len(self.m.params), n, n)
-        #: 3D classes symmetric under every rotation about their z axis (hexagonal: transversely
-        #: isotropic): the third Euler angle turns nothing, so a rotated one has only the axis
+        #: True for the 3D classes symmetric under every rotation about their z axis (hexagonal,
+        #: transversely isotropic): the third Euler angle turns nothing, so a rotated one has only the axis
         #: angles ``alpha, beta`` -- a free ``gamma`` would be a flat direction of every fit and a
         #: dof counted in every likelihood-ratio test that the data cannot see
         self.axial = self.dim == 3 and not self.iso and self._invariant_about_z()
@@ -215,6 +215,8 @@ class ClassSpec:
         return _euler_zyz(p["alpha"], p["beta"], 0.0 if self.axial else p["gamma"])
 
     def correlator(self, q, p) -> np.ndarray:
+        """The class's correlator ``C(q)`` ``[nq, n, n]`` at fit coordinates ``p`` (rotated
+        and screened when the spec is)."""
         Q = self.Q(p)
         if Q is None:
             C = self._C(q, **self.values(p))
@@ -226,6 +228,8 @@ class ClassSpec:
         return C
 
     def green(self, q, p) -> np.ndarray:
+        """The class's Green's function ``G(q)`` ``[nq, n, d]`` (complex) at fit coordinates
+        ``p`` (rotated when the spec is; independent of ``ell2``)."""
         Q = self.Q(p)
         if Q is None:
             return self._G(q, **self.values(p))
@@ -234,7 +238,7 @@ class ClassSpec:
 
     def green_in_frame(self, p):
         """``(green, rotation)``: the Green's function ``q [m, d] -> [m, n, d]`` in the class's
-        own axes and ``rotation = (Q, Rv)`` (None unrotated), so that :meth:`green` is
+        own axes and ``rotation = (Q, Rv)`` (None unrotated), so that :meth:`~vctg_theory.fit.ClassSpec.green` is
         ``Rv green(q Q) Q^T`` -- for sums over q that can apply the rotations once
         (:meth:`vctg_theory.pointforce.PointForceModel.response`)."""
         vals, Q = self.values(p), self.Q(p)

@@ -62,7 +62,7 @@ def model_correlation_data(spec: ClassSpec, p: dict, q, n_samples: int = 16, see
     """Correlation data on any lattice -- a sheared cell's ``q = 2 pi h^-T n``, say, which the
     grid sampler of :func:`synthetic_correlation_data` cannot give: per sample and point an
     independent circular complex Gaussian ``sigma(q) [n]`` with covariance ``C(q)`` of
-    ``spec`` at fit coordinates ``p`` (:meth:`ClassSpec.correlator`; ``C`` has rank
+    ``spec`` at fit coordinates ``p`` (:meth:`~vctg_theory.fit.ClassSpec.correlator`; ``C`` has rank
     ``n - d``, so ``sigma = U sqrt(max(w, 0)) z`` from its eigen-decomposition).  That is
     what the Whittle likelihood assumes of one member of each ``+-q`` pair, so ``q [nq, d]``
     must hold one member of each pair (:func:`~vctg_theory.fit.data.half_space`) and no

@@ -37,15 +37,17 @@ class Term(Protocol):
     """What the engine needs of one term of the objective."""
     name: str             #: "correlation", "profile" or "response"
     ndata: int            #: real data degrees of freedom (BIC)
-    n_residuals: int      #: length of :meth:`residual` (constant: lmfit needs a fixed size)
+    n_residuals: int      #: length of :meth:`~vctg_theory.fit.Term.residual` (constant: lmfit needs a fixed size)
     n_packings: int
     bartlett: float       #: E[deviance]/dof at the truth (selection divides by it); 1 if exact
-    reweights: bool       #: :meth:`prepare` changes the weights (iteratively re-weighted)
+    reweights: bool       #: :meth:`~vctg_theory.fit.Term.prepare` changes the weights (iteratively re-weighted)
     fisher_exact: bool    #: 2 H^-1 is the exact covariance (likelihood terms)
     extra_dof: int        #: parameters profiled out inside the term (counted in nfree)
 
-    def prepare(self, spec: ClassSpec, p: dict) -> None: ...
-    def residual(self, spec: ClassSpec, p: dict) -> np.ndarray: ...
+    def prepare(self, spec: ClassSpec, p: dict) -> None:
+        """Called before each fit iteration at ``p`` (a re-weighting term updates its weights)."""
+    def residual(self, spec: ClassSpec, p: dict) -> np.ndarray:
+        """The term's residual vector at ``p`` (length ``n_residuals``)."""
     def information(self, spec: ClassSpec, p: dict, names: list): ...
     def resample(self, idx) -> "Term": ...
 
