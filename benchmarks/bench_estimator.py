@@ -369,7 +369,7 @@ def write_markdown(res, path):
          "'combined σ' divides a difference by hypot(err_a, err_x), as if the fits were independent; "
          "'paired σ' by the jackknife error of the difference over packings (the fits share the packings, "
          f"so this is the test); '(jk …)' beside an estimate is its own jackknife error. Agreement threshold {AGREE_SIGMA:g} σ. 2D correlations fix K_2D only (ν "
-         "is a gauge); 3D fixes K and ν. K in ε²-units of the kernel normalisation (DESIGN section 5).\n",
+         "is a gauge); 3D fixes K and ν. K in ε²-units of the kernel normalisation (docs/conventions.md, correlation estimator).\n",
          "## Verdict\n", agreement_summary(res) + "\n"]
     L += [t + "\n" for t in verdict_text(res)]
     for s in res["states"]:

@@ -5,7 +5,7 @@
 (``markdown`` or ``latex``), ``form`` (:data:`DERIVE_FORMS`) and ``write_kernel`` (a path,
 or None: where to write the generated numpy kernel source).
 
-Two exact forms, derived here from the compliance ``W`` (DESIGN.md sections 1-2; Voigt
+Two exact forms, derived here from the compliance ``W`` (docs/conventions.md; Voigt
 order and normalisation as there), never transcribed:
 
 * ``closed`` -- every entry one cancelled, factored fraction (:func:`symbolic_correlator`

@@ -1,6 +1,6 @@
 """Point-force Green's functions G_ijk(q) for any class, and vacuum real-space forms.
 
-Mean response to an external force density (DESIGN.md section 2):
+Mean response to an external force density (docs/conventions.md, Fourier transform):
 ``sigma(q) = G(q) f(q)`` with ``-i q_i G_ijk(q) = delta_jk``.
 
 Route 1, gauge free (Lagrange multiplier phi, the supplement's route): the mean of the

@@ -1,6 +1,6 @@
 """Stress potentials and the maps A(q) from potentials to Voigt stress.
 
-Fourier convention (DESIGN.md section 2): ``d_j <-> -i q_j``.
+Fourier convention (docs/conventions.md, Fourier transform): ``d_j <-> -i q_j``.
 
 * 2D, Airy:  ``sigma_ij = eps_ia eps_jb d_a d_b psi``  ->  ``Sigma(q) = A(q) psi(q)``,
   ``A`` of shape ``[3, 1]``.

@@ -5,7 +5,7 @@ correlations are the kernel ``C(q)`` of :func:`vctg_theory.correlator`, with Gau
 ``q_i sigma_ij(q) = 0`` exact at every lattice ``q``.
 
 Fourier normalisation (the same lattice-sum convention as the measurement,
-DESIGN.md sections 2 and 5; grid cell volume ``v = V / N_cells`` plays the grain volume)::
+docs/conventions.md (Fourier transform, correlation estimator); grid cell volume ``v = V / N_cells`` plays the grain volume)::
 
     sigma(q) = sum_cells v sigma(r_c) exp(+i q.r_c)          q = 2 pi n / L
     sigma(r_c) = (1/V) sum_q sigma(q) exp(-i q.r_c)

@@ -1,6 +1,6 @@
 """Voigt order, the weight matrix R, and tensor <-> Voigt conversions.
 
-Conventions (DESIGN.md section 1), tensor components without engineering factors:
+Conventions (docs/conventions.md), tensor components without engineering factors:
 
 * 2D: ``(xx, yy, xy)``; 3D: ``(xx, yy, zz, xy, xz, yz)`` (the paper's order, *not*
   the crystallographers' ``yz, xz, xy``).

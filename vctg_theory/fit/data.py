@@ -39,7 +39,7 @@ class CorrelationData:
     """Measured correlator on lattice ``q``.
 
     ``q [nq, d]`` (1/L); ``C [nq, n, n]`` complex mean over packings of
-    ``Delta sigma(q) Delta sigma(q)^H`` (DESIGN section 5 normalisation: the kernel's);
+    ``Delta sigma(q) Delta sigma(q)^H`` (the normalisation of docs/conventions.md, correlation estimator: the kernel's);
     ``C_err`` complex standard error (real part: s.e. of Re C); ``n_packings``; optional
     ``samples [P, nq, n, n]`` per-packing ``C`` (for the bootstrap and sandwich errors);
     ``box`` side(s) ``L``; optional ``leak [nq, n, n]`` complex, a known additive term of the
