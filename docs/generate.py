@@ -351,11 +351,18 @@ RESULT_PAGES = [
         render_performance,
         intro="Speed of packing generation and of the generated theory kernels. Absolute times "
               "depend on the machine and its load; the ratios are measured within one run.",
-        figures=[Figure("bench_jam.png", "CPU seconds per packing of vctg's `jam()` and of jax-md's "
-                        "FIRE (run and compile apart) for every row of the table above, and their ratio.",
+        figures=[Figure("bench_jam.png", "Left: CPU seconds per packing (median over seeds) of vctg's "
+                        "`jam()` and of jax-md's run, with jax-md's compile stacked on top, jammed to ftol = "
+                        "1e-10 from the same start in fresh processes, for every row of the table above. Right: "
+                        "wall µs per FIRE iteration against N for both codes in 2D and 3D, with the "
+                        "memory-streaming floor measured in the same run.",
                         "benchmarks/results/bench_jam.json", "python benchmarks/bench_jam.py"),
-                 Figure("bench_theory.png", "Speed and accuracy of the generated correlator and Green's "
-                        "function kernels against batched numpy linear algebra.",
+                 Figure("bench_theory.png", "Top: largest relative error against mpmath of the 3D "
+                        "isotropic, cubic and general correlators as q approaches a coordinate plane or axis, "
+                        "for the generated kernels, the batched numpy projector and the numerically inverted "
+                        "Morera and Maxwell B(q)⁻¹; right, the error near incompressibility (λ/μ → ∞) with and "
+                        "without the hand-over to the stable route, against the reported bound. Bottom: time "
+                        "per 10⁶ q-points against the worst error of each route.",
                         "benchmarks/results/bench_theory.json", "python benchmarks/bench_theory.py")]),
     ResultPage(
         "reproduction", "Reproduction of the paper's table",
@@ -375,9 +382,11 @@ RESULT_PAGES = [
         "python benchmarks/bench_screening.py",
         ["benchmarks/results/bench_screening.md", "benchmarks/results/bench_screening.json"],
         render_screening,
-        figures=[Figure("bench_screening.png", "Fitted K (relative to its value without ℓ at the "
-                        "smallest q_max) and ν against q_max·d_small, with and without the screening "
-                        "length ℓ, in both correlation protocols; and ℓ/d_small against pressure.",
+        figures=[Figure("bench_screening.png", "Top row, force-balanced field; bottom row, the paper's "
+                        "mean-subtracted field. Left to right: the fitted 2D K and 3D K (relative to K without ℓ "
+                        "at the smallest q_max) and the 3D ν against q_max·d_small, with ℓ (filled) and without "
+                        "(open), one curve per φ; and ℓ/d_small against the dimensionless pressure. 68 % "
+                        "intervals.",
                         "benchmarks/results/bench_screening.json", "python benchmarks/bench_screening.py")]),
     ResultPage(
         "selection", "Class selection on sheared packings",
@@ -390,13 +399,18 @@ RESULT_PAGES = [
         render_selection,
         intro="False-positive rate and power of the class selection on real packings, unsheared "
               "and in simple shear, and the one-Λ test of correlations against response.",
-        figures=[Figure("bench_selection_shear_n1024.png", "2D N = 1024: detection rate of anisotropy "
-                        "and the fitted anisotropy (amplitude a2, stiff axis against the stress axis) "
-                        "against the shear strain γ.",
+        figures=[Figure("bench_selection_shear_n1024.png", "2D N = 1024, φ = 0.88. Top: the rate at which an "
+                        "anisotropic class is selected against the shear strain γ (Wilson 68 % bars) and against "
+                        "the ensemble size P, and the false-positive rate of unsheared and synthetic isotropic "
+                        "ensembles (α dotted). Bottom: the anisotropy a2 of the fitted Λ⁻¹ beside the fabric "
+                        "and stress anisotropy, the stiff axis of Λ⁻¹ against the principal axes of stress "
+                        "and fabric, and the mirror asymmetry of the point-force response at γ = 0.1.",
                         "benchmarks/results/bench_selection_shear_n1024.json",
                         "python benchmarks/bench_selection_shear.py"),
-                 Figure("bench_selection_shear_3d.png", "3D N = 512: detection rate and selected class "
-                        "against the shear strain γ.",
+                 Figure("bench_selection_shear_3d.png", "3D N = 512. Left: the rate at which a class other "
+                        "than isotropic is selected against the shear strain γ, for P = 8, 16 and 32 packings "
+                        "(Wilson 68 % bars). Right: for the whole pool of 32 packings, the smallest p-value "
+                        "of the isotropic class against the Bonferroni threshold, and |dev σ|/P.",
                         "benchmarks/results/bench_selection_shear_3d.json",
                         "python benchmarks/bench_selection_shear3d.py")]),
     ResultPage(
@@ -404,16 +418,22 @@ RESULT_PAGES = [
         "python benchmarks/bench_budget.py",
         ["benchmarks/results/bench_budget.md", "benchmarks/results/bench_budget.json"],
         render_budget,
-        figures=[Figure("bench_budget.png", "Statistical and systematic errors of K and ν, source by "
-                        "source, for each dimension and estimator.",
+        figures=[Figure("bench_budget.png", "One row per dimension and estimator. Left two "
+                        "columns: the statistical error of K (in % of K) and of ν (absolute) beside each "
+                        "systematic (q_max, protocol, N, response force, centres) and their quadrature total. "
+                        "Right two columns: K·N/P² and ν against 1/N with the a + b/N extrapolation to "
+                        "1/N → 0.",
                         "benchmarks/results/bench_budget.json", "python benchmarks/bench_budget.py")]),
     ResultPage(
         "mechanics", "Mechanical against emergent moduli",
         "python benchmarks/bench_mechanical_vs_emergent.py",
         ["benchmarks/results/mechanical_vs_emergent.md", "benchmarks/results/mechanical_vs_emergent.json"],
         render_mechanics,
-        figures=[Figure("mechanical_vs_emergent.png", "Mechanical (Hessian) and emergent (fitted) ν, "
-                        "G/B and K/K_ref over the φ series of the table above.",
+        figures=[Figure("mechanical_vs_emergent.png", "Top 2D, bottom 3D, N = 1024, against the nominal φ "
+                        "(grey line: φ_J). Left: ν = λ/(2(λ+μ)) of the mechanical stress-response and energy "
+                        "tensors and of the emergent fit (68 % intervals). Middle: G/B = μ/(λ + 2μ/d). Right: "
+                        "mechanical and emergent K relative to their values at the densest state, beside P "
+                        "and P²; mean ± s.e. over the included packings.",
                         "benchmarks/results/mechanical_vs_emergent.json",
                         "python benchmarks/bench_mechanical_vs_emergent.py")]),
     ResultPage(
