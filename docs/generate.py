@@ -271,6 +271,9 @@ def render_performance() -> str:
         L += ["- " + versions.readme_text(_json(name), name)]
     L += ["", "## Theory kernels", ""]
     L += [_captured(theory.readme_block, _json("bench_theory.json")), ""]
+    L += ["## The demo", "", "`vctg demo` (the default scene, 2D N = 1024 × 16 packings) end to end, "
+          "condensed by `benchmarks/readme_demo.py` from a run's `fit.json` and `run_log.json`:", "",
+          _bench("readme_demo").sentence(_json("demo.json")), ""]
     return "\n".join(L)
 
 
@@ -345,11 +348,13 @@ RESULT_PAGES = [
     ResultPage(
         "performance", "Performance",
         "python benchmarks/bench_jam.py; python benchmarks/bench_fire_variants.py; "
-        "python benchmarks/bench_jam_versions.py; python benchmarks/bench_theory.py",
+        "python benchmarks/bench_jam_versions.py; python benchmarks/bench_theory.py; "
+        "vctg demo && python benchmarks/readme_demo.py vctg-out",
         ["benchmarks/results/bench_jam.json", "benchmarks/results/bench_fire_variants.json",
-         "benchmarks/results/bench_jam_versions*.json", "benchmarks/results/bench_theory.json"],
+         "benchmarks/results/bench_jam_versions*.json", "benchmarks/results/bench_theory.json",
+         "benchmarks/results/demo.json"],
         render_performance,
-        intro="Speed of packing generation and of the generated theory kernels. Absolute times "
+        intro="Speed of packing generation, of the generated theory kernels and of the demo. Absolute times "
               "depend on the machine and its load; the ratios are measured within one run.",
         figures=[Figure("bench_jam.png", "Left: CPU seconds per packing (median over seeds) of vctg's "
                         "`jam()` and of jax-md's run, with jax-md's compile stacked on top, jammed to ftol = "
