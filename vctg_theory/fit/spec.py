@@ -252,6 +252,8 @@ class ClassSpec:
         return _euler_zyz(p["alpha"], p["beta"], 0.0 if self.axial else p["gamma"])
 
     def correlator(self, q, p) -> np.ndarray:
+        """The class's correlator ``C(q)`` ``[nq, n, n]`` at fit coordinates ``p`` (rotated
+        and screened when the spec is)."""
         Q = self.Q(p)
         if Q is None:
             C = self._C(q, **self.values(p))
@@ -263,6 +265,8 @@ class ClassSpec:
         return C
 
     def green(self, q, p) -> np.ndarray:
+        """The class's Green's function ``G(q)`` ``[nq, n, d]`` (complex) at fit coordinates
+        ``p`` (rotated when the spec is; independent of ``ell2``)."""
         Q = self.Q(p)
         if Q is None:
             return self._G(q, **self.values(p))
@@ -271,7 +275,7 @@ class ClassSpec:
 
     def green_in_frame(self, p):
         """``(green, rotation)``: the Green's function ``q [m, d] -> [m, n, d]`` in the class's
-        own axes and ``rotation = (Q, Rv)`` (None unrotated), so that :meth:`green` is
+        own axes and ``rotation = (Q, Rv)`` (None unrotated), so that :meth:`~vctg_theory.fit.ClassSpec.green` is
         ``Rv green(q Q) Q^T`` -- for sums over q that can apply the rotations once
         (:meth:`vctg_theory.pointforce.PointForceModel.response`)."""
         vals, Q = self.values(p), self.Q(p)

@@ -46,8 +46,12 @@ class Term(Protocol):
     fisher_exact: bool  #: 2 H^-1 is the exact covariance (likelihood terms)
     extra_dof: int  #: parameters profiled out inside the term (counted in nfree)
 
-    def prepare(self, spec: ClassSpec, p: dict) -> None: ...
-    def residual(self, spec: ClassSpec, p: dict) -> np.ndarray: ...
+    def prepare(self, spec: ClassSpec, p: dict) -> None:
+        """Called before each fit iteration at ``p`` (a re-weighting term updates its weights)."""
+
+    def residual(self, spec: ClassSpec, p: dict) -> np.ndarray:
+        """The term's residual vector at ``p`` (length ``n_residuals``)."""
+
     def information(self, spec: ClassSpec, p: dict, names: list): ...
     def resample(self, idx) -> Term: ...
 
