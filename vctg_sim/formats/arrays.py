@@ -36,6 +36,7 @@ from vctg_sim.packing import (METHODS, Cell, Packing, SoftSpheres, grain_volume,
                               relax as relax_packing)
 
 __all__ = ["packing_from_arrays", "packing_from_jax_md", "grain_radii", "read_npz", "read_csv",
+           "cube_or_cell",
            "cell_matrix", "EVALUATED"]
 
 #: ``Packing.method`` of a packing evaluated at the given positions (zero iterations)
@@ -69,7 +70,7 @@ def grain_radii(n: int, source: str, *, radius=None, diameter=None, types=None,
                      f"radii_by_type= or diameters_by_type= (a map from type to size)")
 
 
-def _space_of(h: np.ndarray):
+def cube_or_cell(h: np.ndarray):
     """The cube side (float) when ``h`` is ``L I``, else the :class:`Cell` ``h``."""
     d = h.shape[0]
     if np.all(h == np.eye(d) * h[0, 0]):
@@ -80,7 +81,7 @@ def _space_of(h: np.ndarray):
 def _stub(x, radii, h, d, ftol):
     """A Packing holding only the geometry, for :func:`~vctg_sim.packing.relax` to evaluate."""
     n = radii.size
-    space = _space_of(h)
+    space = cube_or_cell(h)
     volume = float(np.linalg.det(h))
     vol = grain_volume(radii, d)
     return Packing(positions=x, radii=radii, box=volume ** (1.0 / d), dim=d,
