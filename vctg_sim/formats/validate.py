@@ -161,7 +161,7 @@ def wrap_into_cell(x, cell: Cell, outside: str, source: str) -> np.ndarray:
     if outside == "refuse":
         raise ValueError(msg + "; pass outside='wrap' to fold them in periodically")
     if outside == "warn":
-        warnings.warn(msg + "; folded in periodically", UserWarning, stacklevel=4)
+        warnings.warn(msg + "; folded in periodically", UserWarning, stacklevel=3)
     return cell.wrap(x)
 
 
@@ -195,7 +195,7 @@ def check_overlaps(overlap, source: str, max_overlap: float) -> None:
         warnings.warn(f"{source}: contacts overlap by {100 * mean:.0f} % of their contact "
                       f"distance on average (> {100 * MAX_MEAN_OVERLAP:.0f} %), far from the "
                       f"near-jamming regime of the harmonic theory", ImplausibleInputWarning,
-                      stacklevel=4)
+                      stacklevel=3)
 
 
 def check_contacts_present(n_nonrattlers: int, n: int, source: str) -> None:
@@ -204,7 +204,7 @@ def check_contacts_present(n_nonrattlers: int, n: int, source: str) -> None:
         warnings.warn(f"{source}: no force-bearing contact network (all {n} grains are "
                       f"rattlers); if the packing should be jammed, the radii may be half "
                       f"their true value (a radius read as a diameter?)",
-                      ImplausibleInputWarning, stacklevel=4)
+                      ImplausibleInputWarning, stacklevel=3)
 
 
 def sizes_from_types(types, source: str, radii_by_type=None, diameters_by_type=None):
