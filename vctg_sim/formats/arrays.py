@@ -175,7 +175,8 @@ def packing_from_arrays(positions, radii, cell, *, dim: int | None = None, origi
     if origin is not None:
         o = np.asarray(origin, dtype=np.float64)
         if o.shape != (x.shape[1],) or not np.all(np.isfinite(o)):
-            raise ValueError(f"{source}: origin must be {x.shape[1]} finite numbers, got {o.tolist()}")
+            raise ValueError(f"{source}: origin must be {x.shape[1]} finite numbers, "
+                             f"got {o.tolist()}")
         x = x - o
     x, h, d = resolve_dimension(x, h, dim, source)
     check_periodic(periodic, d, source)
@@ -369,7 +370,8 @@ def _csv_cell(line, path):
     try:
         v = np.array([float(t) for t in vals])
     except ValueError:
-        raise ValueError(f"{path}: cannot read the numbers of the '# {key}:' line: {rest.strip()!r}") from None
+        raise ValueError(f"{path}: cannot read the numbers of the '# {key}:' line: "
+                         f"{rest.strip()!r}") from None
     if key == "box":
         return v[0] if v.size == 1 else v
     if v.size not in (4, 9):
@@ -430,7 +432,8 @@ def read_csv(path, cell=None, *, delimiter: str | None = None, radii_by_type=Non
             try:
                 cols[name].append(float(t))
             except ValueError:
-                raise ValueError(f"{path} line {lineno}: column {name} is not a number: {t!r}") from None
+                raise ValueError(f"{path} line {lineno}: column {name} is not a number: "
+                                 f"{t!r}") from None
     axes = ["x", "y"] + (["z"] if "z" in cols else [])
     positions = np.column_stack([cols[a] for a in axes])
     source = f"{path} frame 0"

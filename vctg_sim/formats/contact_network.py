@@ -106,7 +106,8 @@ def _contact_arrays(contacts, forces, contact_points, n, D, source):
                          f"from j), got {f.shape}")
     bad = ~np.all(np.isfinite(f), axis=1)
     if bad.any():
-        raise ValueError(f"{source}: forces contain NaN or inf (first: contact {int(np.flatnonzero(bad)[0])})")
+        raise ValueError(f"{source}: forces contain NaN or inf (first: contact "
+                         f"{int(np.flatnonzero(bad)[0])})")
     p = None
     if contact_points is not None:
         p = np.array(contact_points, dtype=np.float64)
@@ -164,7 +165,8 @@ def force_network(positions, radii, cell, contacts, forces, *, contact_points=No
                                        and v > 0):
             raise ValueError(f"{source}: {name} must be a finite number > 0, got {v!r}")
     if unbalanced not in UNBALANCED_POLICIES:
-        raise ValueError(f"{source}: unbalanced must be one of {UNBALANCED_POLICIES}, got {unbalanced!r}")
+        raise ValueError(f"{source}: unbalanced must be one of {UNBALANCED_POLICIES}, "
+                         f"got {unbalanced!r}")
     x, r, h = x * length_scale, r * length_scale, h * length_scale
     pts = None if pts is None else pts * length_scale
     f = f * force_scale

@@ -65,7 +65,8 @@ def read_extxyz(path, *, frames=None, radii_by_type=None, diameters_by_type=None
     try:
         images = ase_io.read(path, index=index, format="extxyz")
     except (OSError, ValueError, KeyError, IndexError) as e:
-        raise ValueError(f"{path}: not a readable extended XYZ file ({type(e).__name__}: {e})") from None
+        raise ValueError(f"{path}: not a readable extended XYZ file "
+                         f"({type(e).__name__}: {e})") from None
     if not isinstance(images, list):
         images = [images]
     out = []

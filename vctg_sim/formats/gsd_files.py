@@ -143,9 +143,10 @@ def read_gsd(path, *, frames=None, radii_by_type=None, diameters_by_type=None,
                                 or traj.file.chunk_exists(frame=0, name="particles/diameter"))
                 radius = (0.5 * np.asarray(frame.particles.diameter, dtype=np.float64)
                           if has_diameter else None)
+            by_radius = radii_by_type is not None
             radii = grain_radii(n, source, radius=radius, types=types,
-                                radii_by_type=type_map if radii_by_type is not None else None,
-                                diameters_by_type=type_map if diameters_by_type is not None else None)
+                                radii_by_type=type_map if by_radius else None,
+                                diameters_by_type=None if by_radius else type_map)
             out.append(packing_from_arrays(x, radii, h, origin=origin, source=source, **options))
     return out
 

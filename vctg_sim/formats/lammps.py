@@ -385,7 +385,8 @@ def write_lammps_dump(path, packings, *, timesteps=None, stress: bool = True) ->
         else:
             buf.write("ITEM: BOX BOUNDS xy xz yz pp pp pp\n")
             xlo, xhi, ylo, yhi = 0.0, h[0, 0], 0.0, h[1, 1]
-            buf.write(f"{_num(xlo + min(0.0, xy, xz, xy + xz))} {_num(xhi + max(0.0, xy, xz, xy + xz))} {_num(xy)}\n")
+            lo_x, hi_x = min(0.0, xy, xz, xy + xz), max(0.0, xy, xz, xy + xz)
+            buf.write(f"{_num(xlo + lo_x)} {_num(xhi + hi_x)} {_num(xy)}\n")
             buf.write(f"{_num(ylo + min(0.0, yz))} {_num(yhi + max(0.0, yz))} {_num(xz)}\n")
             buf.write(f"{_num(zlo)} {_num(zhi)} {_num(yz)}\n")
         types, _ = size_classes(fr.radii)
@@ -416,7 +417,8 @@ def write_lammps_data(path, packing, *, density: float = 1.0) -> None:
     n_types = max(1, classes.size)
     lines = [f"vctg packing: {packing.n} grains, {packing.dim}D (atom_style sphere)", "",
              f"{packing.n} atoms", f"{n_types} atom types", "",
-             f"0.0 {_num(h[0, 0])} xlo xhi", f"0.0 {_num(h[1, 1])} ylo yhi", f"{_num(zlo)} {_num(zhi)} zlo zhi"]
+             f"0.0 {_num(h[0, 0])} xlo xhi", f"0.0 {_num(h[1, 1])} ylo yhi",
+             f"{_num(zlo)} {_num(zhi)} zlo zhi"]
     if h[0, 1] != 0.0 or h[0, 2] != 0.0 or h[1, 2] != 0.0:
         lines.append(f"{_num(h[0, 1])} {_num(h[0, 2])} {_num(h[1, 2])} xy xz yz")
     lines += ["", "Atoms # sphere", ""]
