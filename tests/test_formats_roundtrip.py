@@ -416,3 +416,27 @@ def test_round_trip_agreement_numbers(tmp_path):
     for kind, name, a in rows:
         print(f"{kind:14s} {name:12s} " + " ".join(f"{k} {v:.2e}" for k, v in a.items()))
     assert max(max(a.values()) for _, _, a in rows) <= RTOL
+
+
+def test_lammps_dump_general_triclinic_abc_origin(tmp_path):
+    """``BOX BOUNDS abc origin`` (a rotated cell and an origin): the same packing, rotated."""
+    p = native("3d-triclinic")
+    c, s_ = np.cos(0.4), np.sin(0.4)
+    rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    h = rot @ cell_matrix(p)
+    origin = np.array([0.3, -1.0, 2.0])
+    x = p.positions @ rot.T + origin
+    lines = ["ITEM: TIMESTEP", "7", "ITEM: NUMBER OF ATOMS", str(p.n),
+             "ITEM: BOX BOUNDS abc origin pp pp pp"]
+    lines += [" ".join(num(v) for v in list(h[:, k]) + [origin[k]]) for k in range(3)]
+    lines.append("ITEM: ATOMS id x y z radius")
+    lines += [f"{g + 1} {num(x[g, 0])} {num(x[g, 1])} {num(x[g, 2])} {num(p.radii[g])}"
+              for g in range(p.n)]
+    path = tmp_path / "general.dump"
+    path.write_text("\n".join(lines) + "\n")
+    (q,) = read_lammps_dump(path)
+    np.testing.assert_allclose(cell_matrix(q), h, atol=1e-15)
+    np.testing.assert_array_equal(q.contacts, p.contacts)
+    rotated = np.einsum("ia,gab,jb->gij", rot, p.grain_stress, rot)
+    assert np.abs(q.grain_stress - rotated).max() <= RTOL * np.abs(p.grain_stress).max()
+    assert q.pressure == pytest.approx(p.pressure, rel=RTOL)
