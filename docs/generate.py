@@ -417,7 +417,8 @@ def render_estimator() -> str:
         )
     parts.append(
         "## Correlations against the point-force response\n\nFrom "
-        "`benchmarks/results/bench_corr_vs_response.md` (`python benchmarks/bench_corr_vs_response.py`):\n\n"
+        "`benchmarks/results/bench_corr_vs_response.md` (`python "
+        "benchmarks/bench_corr_vs_response.py`):\n\n"
         + _demote(_drop_title((RESULTS / "bench_corr_vs_response.md").read_text()))
     )
     return "\n".join(parts)
@@ -438,14 +439,17 @@ RESULT_PAGES = [
             "benchmarks/results/demo.json",
         ],
         render_performance,
-        intro="Speed of packing generation, of the generated theory kernels and of the demo. Absolute times "
+        intro="Speed of packing generation, of the generated theory kernels and of the demo. "
+        "Absolute times "
         "depend on the machine and its load; the ratios are measured within one run.",
         figures=[
             Figure(
                 "bench_jam.png",
                 "Left: CPU seconds per packing (median over seeds) of vctg's "
-                "`jam()` and of jax-md's run, with jax-md's compile stacked on top, jammed to ftol = "
-                "1e-10 from the same start in fresh processes, for every row of the table above. Right: "
+                "`jam()` and of jax-md's run, with jax-md's compile stacked on top, jammed to ftol "
+                "= "
+                "1e-10 from the same start in fresh processes, for every row of the table above. "
+                "Right: "
                 "wall µs per FIRE iteration against N for both codes in 2D and 3D, with the "
                 "memory-streaming floor measured in the same run.",
                 "benchmarks/results/bench_jam.json",
@@ -454,10 +458,14 @@ RESULT_PAGES = [
             Figure(
                 "bench_theory.png",
                 "Top: largest relative error against mpmath of the 3D "
-                "isotropic, cubic and general correlators as q approaches a coordinate plane or axis, "
-                "for the generated kernels, the batched numpy projector and the numerically inverted "
-                "Morera and Maxwell B(q)⁻¹; right, the error near incompressibility (λ/μ → ∞) with and "
-                "without the hand-over to the stable route, against the reported bound. Bottom: time "
+                "isotropic, cubic and general correlators as q approaches a coordinate plane or "
+                "axis, "
+                "for the generated kernels, the batched numpy projector and the numerically "
+                "inverted "
+                "Morera and Maxwell B(q)⁻¹; right, the error near incompressibility (λ/μ → ∞) with "
+                "and "
+                "without the hand-over to the stable route, against the reported bound. Bottom: "
+                "time "
                 "per 10⁶ q-points against the worst error of each route.",
                 "benchmarks/results/bench_theory.json",
                 "python benchmarks/bench_theory.py",
@@ -496,8 +504,10 @@ RESULT_PAGES = [
             Figure(
                 "bench_screening.png",
                 "Top row, force-balanced field; bottom row, the paper's "
-                "mean-subtracted field. Left to right: the fitted 2D K and 3D K (relative to K without ℓ "
-                "at the smallest q_max) and the 3D ν against q_max·d_small, with ℓ (filled) and without "
+                "mean-subtracted field. Left to right: the fitted 2D K and 3D K (relative to K "
+                "without ℓ "
+                "at the smallest q_max) and the 3D ν against q_max·d_small, with ℓ (filled) and "
+                "without "
                 "(open), one curve per φ; and ℓ/d_small against the dimensionless pressure. 68 % "
                 "intervals.",
                 "benchmarks/results/bench_screening.json",
@@ -524,9 +534,12 @@ RESULT_PAGES = [
             Figure(
                 "bench_selection_shear_n1024.png",
                 "2D N = 1024, φ = 0.88. Top: the rate at which an "
-                "anisotropic class is selected against the shear strain γ (Wilson 68 % bars) and against "
-                "the ensemble size P, and the false-positive rate of unsheared and synthetic isotropic "
-                "ensembles (α dotted). Bottom: the anisotropy a2 of the fitted Λ⁻¹ beside the fabric "
+                "anisotropic class is selected against the shear strain γ (Wilson 68 % bars) and "
+                "against "
+                "the ensemble size P, and the false-positive rate of unsheared and synthetic "
+                "isotropic "
+                "ensembles (α dotted). Bottom: the anisotropy a2 of the fitted Λ⁻¹ beside the "
+                "fabric "
                 "and stress anisotropy, the stiff axis of Λ⁻¹ against the principal axes of stress "
                 "and fabric, and the mirror asymmetry of the point-force response at γ = 0.1.",
                 "benchmarks/results/bench_selection_shear_n1024.json",
@@ -535,8 +548,10 @@ RESULT_PAGES = [
             Figure(
                 "bench_selection_shear_3d.png",
                 "3D N = 512. Left: the rate at which a class other "
-                "than isotropic is selected against the shear strain γ, for P = 8, 16 and 32 packings "
-                "(Wilson 68 % bars). Right: for the whole pool of 32 packings, the smallest p-value "
+                "than isotropic is selected against the shear strain γ, for P = 8, 16 and 32 "
+                "packings "
+                "(Wilson 68 % bars). Right: for the whole pool of 32 packings, the smallest "
+                "p-value "
                 "of the isotropic class against the Bonferroni threshold, and |dev σ|/P.",
                 "benchmarks/results/bench_selection_shear_3d.json",
                 "python benchmarks/bench_selection_shear3d.py",
@@ -554,7 +569,8 @@ RESULT_PAGES = [
                 "bench_budget.png",
                 "One row per dimension and estimator. Left two "
                 "columns: the statistical error of K (in % of K) and of ν (absolute) beside each "
-                "systematic (q_max, protocol, N, response force, centres) and their quadrature total. "
+                "systematic (q_max, protocol, N, response force, centres) and their quadrature "
+                "total. "
                 "Right two columns: K·N/P² and ν against 1/N with the a + b/N extrapolation to "
                 "1/N → 0.",
                 "benchmarks/results/bench_budget.json",
@@ -575,8 +591,10 @@ RESULT_PAGES = [
             Figure(
                 "mechanical_vs_emergent.png",
                 "Top 2D, bottom 3D, N = 1024, against the nominal φ "
-                "(grey line: φ_J). Left: ν = λ/(2(λ+μ)) of the mechanical stress-response and energy "
-                "tensors and of the emergent fit (68 % intervals). Middle: G/B = μ/(λ + 2μ/d). Right: "
+                "(grey line: φ_J). Left: ν = λ/(2(λ+μ)) of the mechanical stress-response and "
+                "energy "
+                "tensors and of the emergent fit (68 % intervals). Middle: G/B = μ/(λ + 2μ/d). "
+                "Right: "
                 "mechanical and emergent K relative to their values at the densest state, beside P "
                 "and P²; mean ± s.e. over the included packings.",
                 "benchmarks/results/mechanical_vs_emergent.json",
@@ -587,7 +605,8 @@ RESULT_PAGES = [
     ResultPage(
         "estimator",
         "Estimator checks",
-        "python benchmarks/bench_estimator.py; python benchmarks/bench_estimator.py --packings-3d 24; "
+        "python benchmarks/bench_estimator.py; python benchmarks/bench_estimator.py --packings-3d "
+        "24; "
         "python benchmarks/bench_corr_vs_response.py",
         [
             "benchmarks/results/bench_estimator.md",
@@ -595,7 +614,8 @@ RESULT_PAGES = [
             "benchmarks/results/bench_corr_vs_response.md",
         ],
         render_estimator,
-        intro="The force-balanced field against the paper's mean-subtracted field (with and without "
+        intro="The force-balanced field against the paper's mean-subtracted field (with and "
+        "without "
         "its leak modelled), and the correlations against the point-force response of the "
         "same packings.",
     ),

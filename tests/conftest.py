@@ -54,6 +54,8 @@ os.environ["VCTG_CACHE_DIR"] = str(SESSION_CACHE_DIR)
 # past 10 min under one random seed in a fresh-clone CI: the xdist workers (spawned after
 # this import, inheriting the environment) get a fixed seed; a run without -n keeps its own
 os.environ.setdefault("PYTHONHASHSEED", "0")
+# figures render off screen in every test process (before anything imports matplotlib)
+os.environ.setdefault("MPLBACKEND", "Agg")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

@@ -76,6 +76,7 @@ def test_scenes_page_includes_the_generated_reference():
 
 def test_cli_reference_lists_every_subcommand_option_and_default(generated):
     import argparse
+
     from vctg_sim.cli import build_parser
 
     text = (generated / "cli.md").read_text()
@@ -174,7 +175,8 @@ def test_pages_point_only_inside_the_repository(generated):
         ):
             m = re.search(bad, text)
             assert m is None, (
-                f"{p} points outside the repository: {text[max(0, m.start() - 40) : m.end() + 40]!r}"
+                f"{p} points outside the repository: "
+                f"{text[max(0, m.start() - 40) : m.end() + 40]!r}"
             )
 
 

@@ -8,21 +8,18 @@ about the figures, not about a simulation."""
 
 from __future__ import annotations
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+from matplotlib.collections import PathCollection, QuadMesh
+from matplotlib.colors import to_rgb
 
-matplotlib.use("Agg", force=True)
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-from matplotlib.collections import PathCollection, QuadMesh  # noqa: E402
-from matplotlib.colors import to_rgb  # noqa: E402
-
-from vctg_sim.observables.stress_correlation import q_lattice  # noqa: E402
+from vctg_sim.observables.stress_correlation import q_lattice
 from vctg_sim.scene import figures as plot
-from vctg_sim.scene.measure import theory_bins  # noqa: E402
-from vctg_sim.scene.run import parse_scene  # noqa: E402
-from vctg_theory.fit import ClassSpec  # noqa: E402
-from vctg_theory.pointforce import PointForceModel  # noqa: E402
+from vctg_sim.scene.measure import theory_bins
+from vctg_sim.scene.run import parse_scene
+from vctg_theory.fit import ClassSpec
+from vctg_theory.pointforce import PointForceModel
 
 ISO = {"K": 0.05, "nu": 0.3}
 

@@ -1,24 +1,20 @@
 """vctg_sim.formats.contact_network: grain stresses from measured contact forces, the
 per-grain balance check, and the correlation measurement run on a ForceNetwork."""
+
 import functools
 
 import numpy as np
 import pytest
 
-from vctg_sim.correlations import StressCorrelation
 from vctg_sim.formats import ForceNetwork, cell_matrix, force_network
-from vctg_sim.packing import ImplausibleInputWarning, Packing, jam, relax
-from vctg_sim.stressdata import extract_stress_grains
-
-try:
-    from vctg_sim.packing import simple_shear_cell
-except ImportError:     # exported by the face of the restructured vctg_sim.packing package
-    from vctg_sim.cell import simple_shear_cell
+from vctg_sim.observables.grain_stress import extract_stress_grains
+from vctg_sim.observables.stress_correlation import StressCorrelation
+from vctg_sim.packing import ImplausibleInputWarning, Packing, jam, relax, simple_shear_cell
 
 RTOL = 1e-12
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def native(kind):
     if kind == "2d":
         return jam(2, 64, phi=0.88, seed=1)
@@ -97,8 +93,16 @@ def test_max_residual_flags_or_refuses():
     quiet = force_network(p.positions, p.radii, 1.0, c, f)
     assert not quiet.unbalanced.any() and quiet.converged and quiet.force_residual > 0.01
     with pytest.raises(ValueError, match="grains out of force balance above max_residual") as e:
-        force_network(p.positions, p.radii, 1.0, c, f, max_residual=0.1, unbalanced="refuse",
-                      source="run7.csv frame 0")
+        force_network(
+            p.positions,
+            p.radii,
+            1.0,
+            c,
+            f,
+            max_residual=0.1,
+            unbalanced="refuse",
+            source="run7.csv frame 0",
+        )
     assert "\n" not in str(e.value) and "run7.csv frame 0" in str(e.value)
 
 
@@ -111,18 +115,29 @@ def test_min_force_makes_rattlers_recursively():
     net = force_network(p.positions, p.radii, 1.0, c, f)
     assert net.rattler[0] and np.all(net.grain_stress[0] == 0)
     assert not np.any((net.contacts == 0).any(axis=1))
-    tiny = force_network(p.positions, p.radii, 1.0, c, p.contact_forces,
-                         min_force=np.linalg.norm(p.contact_forces, axis=1).max())
+    tiny = force_network(
+        p.positions,
+        p.radii,
+        1.0,
+        c,
+        p.contact_forces,
+        min_force=np.linalg.norm(p.contact_forces, axis=1).max(),
+    )
     assert tiny.rattler.all() and tiny.contacts.shape[0] == 0
 
 
 def test_length_and_force_scales():
     p = native("3d")
-    net = force_network(p.positions, p.radii, 1.0, p.contacts, p.contact_forces,
-                        length_scale=1e-3, force_scale=2.0)      # mm -> m, a force unit
+    net = force_network(
+        p.positions, p.radii, 1.0, p.contacts, p.contact_forces, length_scale=1e-3, force_scale=2.0
+    )  # mm -> m, a force unit
     assert net.box == pytest.approx(1e-3)
-    np.testing.assert_allclose(net.grain_stress, 2e-3 * p.grain_stress, rtol=0,
-                               atol=RTOL * 2e-3 * np.abs(p.grain_stress).max())
+    np.testing.assert_allclose(
+        net.grain_stress,
+        2e-3 * p.grain_stress,
+        rtol=0,
+        atol=RTOL * 2e-3 * np.abs(p.grain_stress).max(),
+    )
 
 
 def test_save_and_load_keep_the_network(tmp_path):
@@ -134,7 +149,7 @@ def test_save_and_load_keep_the_network(tmp_path):
     np.testing.assert_array_equal(back.grain_residual, net.grain_residual)
     np.testing.assert_array_equal(back.contact_points, net.contact_points)
     np.testing.assert_array_equal(back.grain_stress, net.grain_stress)
-    plain = Packing.load(tmp_path / "net.npz")        # any Packing reader takes it
+    plain = Packing.load(tmp_path / "net.npz")  # any Packing reader takes it
     np.testing.assert_array_equal(plain.grain_stress, net.grain_stress)
 
 
@@ -144,16 +159,19 @@ def test_a_network_can_be_re_minimised_as_a_harmonic_packing():
     assert type(r) is Packing and r.converged
 
 
-@pytest.mark.parametrize("bad, match", [
-    ("self", "joins grain 3 to itself"),
-    ("range", r"contact indices must lie in \[0, 64\)"),
-    ("float_contacts", "contacts must be \\[m, 2\\] integer"),
-    ("force_shape", "forces must be \\[m, 2\\]"),
-    ("nan_force", "forces contain NaN or inf"),
-    ("points", "contact_points must be"),
-    ("policy", "unbalanced must be one of"),
-    ("scale", "force_scale must be a finite number > 0"),
-])
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        ("self", "joins grain 3 to itself"),
+        ("range", r"contact indices must lie in \[0, 64\)"),
+        ("float_contacts", "contacts must be \\[m, 2\\] integer"),
+        ("force_shape", "forces must be \\[m, 2\\]"),
+        ("nan_force", "forces contain NaN or inf"),
+        ("points", "contact_points must be"),
+        ("policy", "unbalanced must be one of"),
+        ("scale", "force_scale must be a finite number > 0"),
+    ],
+)
 def test_network_input_errors(bad, match):
     p = native("2d")
     c, f = p.contacts.copy(), p.contact_forces.copy()

@@ -1,21 +1,26 @@
 """vctg_sim.formats: native packings exported to every format (with the format's own
 library where there is one: gsd, ASE) and read back give the same packing -- positions,
 radii, cell, contacts, rattlers, grain stresses, pressure -- to 1e-12 relative."""
+
 import functools
 
 import numpy as np
 import pytest
 
-from vctg_sim.formats import (ForceNetwork, cell_matrix, packing_from_arrays, packing_from_jax_md,
-                              read_csv, read_lammps_data, read_lammps_dump, read_npz,
-                              write_lammps_data, write_lammps_dump)
+from vctg_sim.formats import (
+    ForceNetwork,
+    cell_matrix,
+    packing_from_arrays,
+    packing_from_jax_md,
+    read_csv,
+    read_lammps_data,
+    read_lammps_dump,
+    read_npz,
+    write_lammps_data,
+    write_lammps_dump,
+)
 from vctg_sim.formats.validate import UnbalancedInputWarning
-from vctg_sim.packing import Cell, jam
-
-try:
-    from vctg_sim.packing import simple_shear_cell
-except ImportError:     # exported by the face of the restructured vctg_sim.packing package
-    from vctg_sim.cell import simple_shear_cell
+from vctg_sim.packing import Cell, jam, simple_shear_cell
 
 gsd_files = pytest.importorskip("vctg_sim.formats.gsd_files")
 extxyz = pytest.importorskip("vctg_sim.formats.extxyz")
@@ -30,7 +35,7 @@ def num(v) -> str:
     return repr(float(v))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def native(kind):
     """Small jammed packings (each ~0.05 s): 2D / 3D cubes, a sheared 2D cell, a
     triclinic 3D cell, a 2D packing with a rattler."""
@@ -41,8 +46,13 @@ def native(kind):
     if kind == "2d-shear":
         return jam(2, 64, phi=0.88, seed=2, cell=simple_shear_cell(2, 0.3))
     if kind == "3d-triclinic":
-        return jam(3, 64, phi=0.70, seed=2,
-                   cell=Cell([[1.0, 0.2, 0.1], [0.0, 1.0, -0.15], [0.0, 0.0, 1.0]]))
+        return jam(
+            3,
+            64,
+            phi=0.70,
+            seed=2,
+            cell=Cell([[1.0, 0.2, 0.1], [0.0, 1.0, -0.15], [0.0, 0.0, 1.0]]),
+        )
     if kind == "2d-rattler":
         return jam(2, 64, phi=0.86, seed=3)
     raise KeyError(kind)
@@ -54,11 +64,14 @@ KINDS = ("2d", "3d", "2d-shear", "3d-triclinic")
 def agreement(p, q):
     """Relative differences of q from p (the numbers the report quotes)."""
     scale = np.abs(p.grain_stress).max()
-    return dict(positions=float(np.abs(q.positions - p.positions).max()),
-                stress=float(np.abs(q.grain_stress - p.grain_stress).max() / scale),
-                pressure=abs(q.pressure / p.pressure - 1.0),
-                forces=float(np.abs(q.contact_forces - p.contact_forces).max()
-                             / np.abs(p.contact_forces).max()))
+    return dict(
+        positions=float(np.abs(q.positions - p.positions).max()),
+        stress=float(np.abs(q.grain_stress - p.grain_stress).max() / scale),
+        pressure=abs(q.pressure / p.pressure - 1.0),
+        forces=float(
+            np.abs(q.contact_forces - p.contact_forces).max() / np.abs(p.contact_forces).max()
+        ),
+    )
 
 
 def assert_same_packing(p, q, rtol=RTOL, exact_positions=True):
@@ -151,8 +164,15 @@ def _hand_written_dump(p, path, gamma_lines):
     lines.append("ITEM: ATOMS " + " ".join(cols))
     types = np.where(p.radii > p.radii.min(), 2, 1)
     for g in order:
-        vals = {"radius": repr(float(p.radii[g])), "zs": repr(float(s[g, 2])), "type": str(types[g]),
-                "ys": repr(float(s[g, 1])), "id": str(g + 1), "xs": repr(float(s[g, 0])), "vx": "0.5"}
+        vals = {
+            "radius": repr(float(p.radii[g])),
+            "zs": repr(float(s[g, 2])),
+            "type": str(types[g]),
+            "ys": repr(float(s[g, 1])),
+            "id": str(g + 1),
+            "xs": repr(float(s[g, 0])),
+            "vx": "0.5",
+        }
         lines.append(" ".join(vals[c] for c in cols))
     path.write_text("\n".join(lines) + "\n")
 
@@ -162,10 +182,13 @@ def test_hand_written_dump_shuffled_scaled_triclinic(tmp_path):
 
     def box(h):
         xy, xz, yz = h[0, 1], h[0, 2], h[1, 2]
-        return ["ITEM: BOX BOUNDS xy xz yz pp pp pp",
-                f"{num(min(0, xy, xz, xy + xz))} {num(h[0, 0] + max(0, xy, xz, xy + xz))} {num(xy)}",
-                f"{num(min(0, yz))} {num(h[1, 1] + max(0, yz))} {num(xz)}",
-                f"0.0 {num(h[2, 2])} {num(yz)}"]
+        return [
+            "ITEM: BOX BOUNDS xy xz yz pp pp pp",
+            f"{num(min(0, xy, xz, xy + xz))} {num(h[0, 0] + max(0, xy, xz, xy + xz))} {num(xy)}",
+            f"{num(min(0, yz))} {num(h[1, 1] + max(0, yz))} {num(xz)}",
+            f"0.0 {num(h[2, 2])} {num(yz)}",
+        ]
+
     path = tmp_path / "hand.dump"
     _hand_written_dump(p, path, box)
     (q,) = read_lammps_dump(path)
@@ -188,7 +211,9 @@ def test_lammps_dump_orthogonal_origin_and_unwrapped(tmp_path):
     lines += [f"{num(lo)} {num(lo + 1.0)}" for lo in shift]
     lines.append("ITEM: ATOMS id type xu yu zu diameter")
     for g in range(p.n):
-        lines.append(f"{g + 1} 1 {num(xu[g, 0])} {num(xu[g, 1])} {num(xu[g, 2])} {num(2 * p.radii[g])}")
+        lines.append(
+            f"{g + 1} 1 {num(xu[g, 0])} {num(xu[g, 1])} {num(xu[g, 2])} {num(2 * p.radii[g])}"
+        )
     path = tmp_path / "u.dump"
     path.write_text("\n".join(lines) + "\n")
     (q,) = read_lammps_dump(path)
@@ -198,10 +223,28 @@ def test_lammps_dump_orthogonal_origin_and_unwrapped(tmp_path):
 def test_lammps_data_atomic_style_with_type_map(tmp_path):
     p = native("2d")
     types = np.where(p.radii > p.radii.min(), 2, 1)
-    lines = ["LAMMPS data", "", f"{p.n} atoms", "2 atom types", "", "0 1 xlo xhi", "0 1 ylo yhi",
-             "-0.5 0.5 zlo zhi", "", "Masses", "", "1 1.0", "2 1.96", "", "Atoms # atomic", ""]
+    lines = [
+        "LAMMPS data",
+        "",
+        f"{p.n} atoms",
+        "2 atom types",
+        "",
+        "0 1 xlo xhi",
+        "0 1 ylo yhi",
+        "-0.5 0.5 zlo zhi",
+        "",
+        "Masses",
+        "",
+        "1 1.0",
+        "2 1.96",
+        "",
+        "Atoms # atomic",
+        "",
+    ]
     for g in range(p.n):
-        lines.append(f"{g + 1} {types[g]} {num(p.positions[g, 0])} {num(p.positions[g, 1])} 0.0 0 0 0")
+        lines.append(
+            f"{g + 1} {types[g]} {num(p.positions[g, 0])} {num(p.positions[g, 1])} 0.0 0 0 0"
+        )
     path = tmp_path / "atomic.data"
     path.write_text("\n".join(lines) + "\n")
     (q,) = read_lammps_data(path, diameters_by_type={1: 2 * p.radii.min(), 2: 2 * p.radii.max()})
@@ -219,7 +262,7 @@ def test_gsd_round_trip(tmp_path, kind, precision):
     assert len(qs) == 2
     for q in qs:
         assert_same_packing(p, q)
-    with gsd_hoomd.open(str(path)) as traj:      # what HOOMD / OVITO see
+    with gsd_hoomd.open(str(path)) as traj:  # what HOOMD / OVITO see
         f = traj[1]
         assert f.configuration.dimensions == p.dim
         np.testing.assert_allclose(f.particles.diameter, 2 * p.radii, rtol=1e-7)
@@ -247,8 +290,14 @@ def test_gsd_written_by_gsd_alone(tmp_path, kind):
     if p.dim == 2:
         f.configuration.box = [R[0, 0], R[1, 1], 0.0, R[0, 1] / R[1, 1], 0.0, 0.0]
     else:
-        f.configuration.box = [R[0, 0], R[1, 1], R[2, 2], R[0, 1] / R[1, 1], R[0, 2] / R[2, 2],
-                               R[1, 2] / R[2, 2]]
+        f.configuration.box = [
+            R[0, 0],
+            R[1, 1],
+            R[2, 2],
+            R[0, 1] / R[1, 1],
+            R[0, 2] / R[2, 2],
+            R[1, 2] / R[2, 2],
+        ]
     centred = p.positions - 0.5 * R.sum(axis=1)
     f.particles.N = p.n
     f.particles.position = np.column_stack([centred, np.zeros(p.n)]) if p.dim == 2 else centred
@@ -257,7 +306,7 @@ def test_gsd_written_by_gsd_alone(tmp_path, kind):
     path = tmp_path / "hoomd.gsd"
     with gsd_hoomd.open(str(path), "w") as traj:
         traj.append(f)
-    sizes = {"small": float(p.radii.min()), 1: float(p.radii.max())}   # by name or type id
+    sizes = {"small": float(p.radii.min()), 1: float(p.radii.max())}  # by name or type id
     with pytest.warns(UnbalancedInputWarning):
         (q,) = gsd_files.read_gsd(path, radii_by_type=sizes)
     assert q.dim == p.dim
@@ -277,7 +326,7 @@ def test_extxyz_round_trip(tmp_path, kind):
     qs = extxyz.read_extxyz(path)
     assert len(qs) == 2
     assert_same_packing(p, qs[0])
-    atoms = ase_io.read(str(path), index=0)           # ASE parses what the writer wrote
+    atoms = ase_io.read(str(path), index=0)  # ASE parses what the writer wrote
     np.testing.assert_array_equal(atoms.arrays["radius"], p.radii)
     np.testing.assert_array_equal(atoms.arrays["grain_stress"].shape, (p.n, 3 if p.dim == 2 else 6))
 
@@ -287,15 +336,16 @@ def test_extxyz_written_by_ase(tmp_path, kind):
     """ASE's own writer (8 decimals): read back to that precision, per-species sizes,
     relax=True re-balances."""
     from ase import Atoms
+
     p = native(kind)
     h = np.zeros((3, 3))
-    h[:p.dim, :p.dim] = cell_matrix(p)
+    h[: p.dim, : p.dim] = cell_matrix(p)
     x = np.column_stack([p.positions, np.zeros(p.n)]) if p.dim == 2 else p.positions
     symbols = np.where(p.radii > p.radii.min(), "Cu", "Ni")
     atoms = Atoms(symbols=list(symbols), positions=x, cell=h.T, pbc=[True, True, p.dim == 3])
     path = tmp_path / "ase.xyz"
     ase_io.write(str(path), [atoms, atoms], format="extxyz")
-    sizes = {"Ni": float(p.radii.min()), 29: float(p.radii.max())}     # symbol or number
+    sizes = {"Ni": float(p.radii.min()), 29: float(p.radii.max())}  # symbol or number
     with pytest.warns(UnbalancedInputWarning):
         qs = extxyz.read_extxyz(path, radii_by_type=sizes)
     assert len(qs) == 2 and qs[0].dim == p.dim
@@ -309,8 +359,9 @@ def test_extxyz_written_by_ase(tmp_path, kind):
 def test_npz_round_trip_multiframe(tmp_path, kind):
     p = native(kind)
     path = tmp_path / "p.npz"
-    np.savez(path, positions=np.stack([p.positions, p.positions]), radii=p.radii,
-             cell=cell_matrix(p))
+    np.savez(
+        path, positions=np.stack([p.positions, p.positions]), radii=p.radii, cell=cell_matrix(p)
+    )
     qs = read_npz(path)
     assert len(qs) == 2
     for q in qs:
@@ -329,8 +380,9 @@ def test_csv_round_trip(tmp_path):
     h = cell_matrix(p)
     rows = [f"{num(x)},{num(y)},{num(2 * r)}" for (x, y), r in zip(p.positions, p.radii)]
     cell_line = "# cell: " + " ".join(repr(float(v)) for v in h.reshape(-1))
-    (tmp_path / "p.csv").write_text("\n".join(["# photoelastic run 3", cell_line,
-                                               "x,y,diameter"] + rows) + "\n")
+    (tmp_path / "p.csv").write_text(
+        "\n".join(["# photoelastic run 3", cell_line, "x,y,diameter"] + rows) + "\n"
+    )
     (q,) = read_csv(tmp_path / "p.csv")
     assert_same_packing(p, q)
 
@@ -341,7 +393,7 @@ def test_jax_md_arrays_periodic_general_fractional():
     s = Cell(h).reduced(p.positions)
     species = (p.radii > p.radii.min()).astype(np.int32)
     d = np.array([2 * p.radii.min(), 2 * p.radii.max()])
-    sigma = 0.5 * (d[:, None] + d[None, :])          # jax-md's additive pair sigma
+    sigma = 0.5 * (d[:, None] + d[None, :])  # jax-md's additive pair sigma
     q = packing_from_jax_md(s, h, species=species, sigma=sigma, fractional_coordinates=True)
     assert_same_packing(p, q, exact_positions=False)
     r = packing_from_jax_md(p.positions, h, species=species, diameters=d)
@@ -363,11 +415,13 @@ def test_box_side_not_one_and_length_scale(tmp_path, kind):
     s = 2.5
     big = packing_from_arrays(p.positions * s, p.radii * s, cell_matrix(p) * s)
     assert big.box == pytest.approx(s * p.box, rel=1e-15)
-    np.testing.assert_allclose(big.grain_stress, p.grain_stress, rtol=0,
-                               atol=RTOL * np.abs(p.grain_stress).max())
-    assert big.pressure == pytest.approx(p.pressure / s ** p.dim, rel=RTOL)
-    np.testing.assert_allclose(big.contact_forces, p.contact_forces / s, rtol=0,
-                               atol=RTOL * np.abs(p.contact_forces).max())
+    np.testing.assert_allclose(
+        big.grain_stress, p.grain_stress, rtol=0, atol=RTOL * np.abs(p.grain_stress).max()
+    )
+    assert big.pressure == pytest.approx(p.pressure / s**p.dim, rel=RTOL)
+    np.testing.assert_allclose(
+        big.contact_forces, p.contact_forces / s, rtol=0, atol=RTOL * np.abs(p.contact_forces).max()
+    )
     path = tmp_path / "big.dump"
     write_lammps_dump(path, big)
     (back,) = read_lammps_dump(path, length_scale=1 / s)
@@ -383,7 +437,7 @@ def test_2d_stored_as_3d(third):
     h[:2, :2] = cell_matrix(p)
     h[2, 2] = {"zero": 0.0, "unit": 1.0, "tilted": 1.0}[third]
     if third == "tilted":
-        h[0, 2], h[1, 2] = 0.3, -0.2      # a tilted third vector does not change one layer
+        h[0, 2], h[1, 2] = 0.3, -0.2  # a tilted third vector does not change one layer
     x = np.column_stack([p.positions, np.full(p.n, 0.25)])
     q = packing_from_arrays(x, p.radii, h)
     assert_same_packing(p, q)
@@ -395,8 +449,9 @@ def test_force_network_of_a_read_packing_matches(tmp_path):
     write_lammps_dump(tmp_path / "p.dump", p)
     (q,) = read_lammps_dump(tmp_path / "p.dump")
     net = ForceNetwork.from_packing(q)
-    np.testing.assert_allclose(net.grain_stress, p.grain_stress, rtol=0,
-                               atol=RTOL * np.abs(p.grain_stress).max())
+    np.testing.assert_allclose(
+        net.grain_stress, p.grain_stress, rtol=0, atol=RTOL * np.abs(p.grain_stress).max()
+    )
 
 
 def test_round_trip_agreement_numbers(tmp_path):
@@ -407,9 +462,11 @@ def test_round_trip_agreement_numbers(tmp_path):
         write_lammps_dump(tmp_path / "a.dump", p)
         gsd_files.write_gsd(tmp_path / "a.gsd", p)
         extxyz.write_extxyz(tmp_path / "a.xyz", p)
-        routes = {"lammps dump": read_lammps_dump(tmp_path / "a.dump")[0],
-                  "gsd": gsd_files.read_gsd(tmp_path / "a.gsd")[0],
-                  "extxyz": extxyz.read_extxyz(tmp_path / "a.xyz")[0]}
+        routes = {
+            "lammps dump": read_lammps_dump(tmp_path / "a.dump")[0],
+            "gsd": gsd_files.read_gsd(tmp_path / "a.gsd")[0],
+            "extxyz": extxyz.read_extxyz(tmp_path / "a.xyz")[0],
+        }
         for name, q in routes.items():
             a = agreement(p, q)
             rows.append((kind, name, a))
@@ -426,12 +483,19 @@ def test_lammps_dump_general_triclinic_abc_origin(tmp_path):
     h = rot @ cell_matrix(p)
     origin = np.array([0.3, -1.0, 2.0])
     x = p.positions @ rot.T + origin
-    lines = ["ITEM: TIMESTEP", "7", "ITEM: NUMBER OF ATOMS", str(p.n),
-             "ITEM: BOX BOUNDS abc origin pp pp pp"]
+    lines = [
+        "ITEM: TIMESTEP",
+        "7",
+        "ITEM: NUMBER OF ATOMS",
+        str(p.n),
+        "ITEM: BOX BOUNDS abc origin pp pp pp",
+    ]
     lines += [" ".join(num(v) for v in list(h[:, k]) + [origin[k]]) for k in range(3)]
     lines.append("ITEM: ATOMS id x y z radius")
-    lines += [f"{g + 1} {num(x[g, 0])} {num(x[g, 1])} {num(x[g, 2])} {num(p.radii[g])}"
-              for g in range(p.n)]
+    lines += [
+        f"{g + 1} {num(x[g, 0])} {num(x[g, 1])} {num(x[g, 2])} {num(p.radii[g])}"
+        for g in range(p.n)
+    ]
     path = tmp_path / "general.dump"
     path.write_text("\n".join(lines) + "\n")
     (q,) = read_lammps_dump(path)

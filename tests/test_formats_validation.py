@@ -1,12 +1,21 @@
 """vctg_sim.formats: every bad input gives a one-line message naming the file (and frame)
 or argument and what to do, or a recorded warning."""
+
 import functools
 
 import numpy as np
 import pytest
 
-from vctg_sim.formats import (cell_matrix, packing_from_arrays, packing_from_jax_md, read_csv,
-                              read_lammps_data, read_lammps_dump, read_npz, write_lammps_dump)
+from vctg_sim.formats import (
+    cell_matrix,
+    packing_from_arrays,
+    packing_from_jax_md,
+    read_csv,
+    read_lammps_data,
+    read_lammps_dump,
+    read_npz,
+    write_lammps_dump,
+)
 from vctg_sim.formats.validate import UnbalancedInputWarning
 from vctg_sim.packing import ImplausibleInputWarning, jam
 
@@ -14,7 +23,7 @@ gsd_files = pytest.importorskip("vctg_sim.formats.gsd_files")
 extxyz = pytest.importorskip("vctg_sim.formats.extxyz")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def native(dim):
     return jam(2, 64, phi=0.88, seed=1) if dim == 2 else jam(3, 64, phi=0.70, seed=1)
 
@@ -35,14 +44,17 @@ def dump_of(p, tmp_path, name="p.dump"):
 
 
 # ----------------------------------------------------------------------------- array checks
-@pytest.mark.parametrize("bad, match", [
-    ("nan_position", "positions contain NaN or inf"),
-    ("inf_radius", "radii must be finite and > 0"),
-    ("zero_radius", "radii must be finite and > 0"),
-    ("negative_radius", "radii must be finite and > 0"),
-    ("short_radii", "radii must have shape"),
-    ("one_column", "positions must have shape"),
-])
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        ("nan_position", "positions contain NaN or inf"),
+        ("inf_radius", "radii must be finite and > 0"),
+        ("zero_radius", "radii must be finite and > 0"),
+        ("negative_radius", "radii must be finite and > 0"),
+        ("short_radii", "radii must have shape"),
+        ("one_column", "positions must have shape"),
+    ],
+)
 def test_array_values(bad, match):
     p = native(2)
     x, r = p.positions.copy(), p.radii.copy()
@@ -63,13 +75,16 @@ def test_array_values(bad, match):
     one_line(e, "input.npz frame 3")
 
 
-@pytest.mark.parametrize("cell, match", [
-    (None, "no periodic cell given"),
-    ([[1.0, 0.0], [0.0, -1.0]], "det h"),
-    ([[1.0, np.nan], [0.0, 1.0]], "NaN or inf"),
-    (np.ones((2, 3)), "cell must be a side L"),
-    (np.eye(3), "positions are 2D but the cell is 3D"),
-])
+@pytest.mark.parametrize(
+    "cell, match",
+    [
+        (None, "no periodic cell given"),
+        ([[1.0, 0.0], [0.0, -1.0]], "det h"),
+        ([[1.0, np.nan], [0.0, 1.0]], "NaN or inf"),
+        (np.ones((2, 3)), "cell must be a side L"),
+        (np.eye(3), "positions are 2D but the cell is 3D"),
+    ],
+)
 def test_cell_checks(cell, match):
     p = native(2)
     with pytest.raises(ValueError, match=match) as e:
@@ -90,7 +105,7 @@ def test_dimension_mismatches():
     one_line(e, "c")
     flat = np.column_stack([p2.positions, np.zeros(p2.n)])
     h = np.eye(3)
-    h[2, 0] = 0.1          # the first cell vector leaves the plane of the layer
+    h[2, 0] = 0.1  # the first cell vector leaves the plane of the layer
     with pytest.raises(ValueError, match="leave the xy plane") as e:
         packing_from_arrays(flat, p2.radii, h, source="d")
     one_line(e, "d")
@@ -100,7 +115,7 @@ def test_outside_the_cell_policies():
     p = native(2)
     x = p.positions.copy()
     x[5] += [1.0, -2.0]
-    q = packing_from_arrays(x, p.radii, 1.0)          # wrap (default): the same packing
+    q = packing_from_arrays(x, p.radii, 1.0)  # wrap (default): the same packing
     np.testing.assert_array_equal(q.contacts, p.contacts)
     with pytest.warns(UserWarning, match="1 of 64 grains lie outside the cell"):
         packing_from_arrays(x, p.radii, 1.0, outside="warn", source="w")
@@ -117,8 +132,9 @@ def test_overlaps_implausible_for_the_potential():
         packing_from_arrays(p.positions, 2 * p.radii, 1.0, source="diameters.csv frame 0")
     one_line(e, "diameters.csv frame 0", "radii are radii")
     with pytest.warns(ImplausibleInputWarning, match="on average"):
-        packing_from_arrays(p.positions, 1.2 * p.radii, 1.0, max_overlap=None,
-                            max_residual=1e3, source="squeezed")
+        packing_from_arrays(
+            p.positions, 1.2 * p.radii, 1.0, max_overlap=None, max_residual=1e3, source="squeezed"
+        )
 
 
 def test_no_contact_network_warns():
@@ -148,14 +164,17 @@ def test_too_few_grains_for_the_box():
     one_line(e, "tiny")
 
 
-@pytest.mark.parametrize("kw, match", [
-    (dict(length_scale=0.0), "length_scale must be a finite number > 0"),
-    (dict(length_scale=2.0, unit_box=True), "not both"),
-    (dict(ftol=-1.0), "ftol must be"),
-    (dict(method="newton"), "method must be one of"),
-    (dict(max_residual=np.nan), "max_residual must be"),
-    (dict(dim=4), "dim must be None, 2 or 3"),
-])
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(length_scale=0.0), "length_scale must be a finite number > 0"),
+        (dict(length_scale=2.0, unit_box=True), "not both"),
+        (dict(ftol=-1.0), "ftol must be"),
+        (dict(method="newton"), "method must be one of"),
+        (dict(max_residual=np.nan), "max_residual must be"),
+        (dict(dim=4), "dim must be None, 2 or 3"),
+    ],
+)
 def test_bad_options(kw, match):
     p = native(2)
     with pytest.raises(ValueError, match=match) as e:
@@ -169,8 +188,9 @@ def test_jax_md_size_arguments():
         packing_from_jax_md(p.positions, 1.0)
     one_line(e, "jax-md arrays")
     with pytest.raises(ValueError, match="not additive"):
-        packing_from_jax_md(p.positions, 1.0, species=np.zeros(p.n, int),
-                            sigma=[[1.0, 1.5], [1.5, 1.4]])
+        packing_from_jax_md(
+            p.positions, 1.0, species=np.zeros(p.n, int), sigma=[[1.0, 1.5], [1.5, 1.4]]
+        )
     with pytest.raises(ValueError, match="species must be"):
         packing_from_jax_md(p.positions, 1.0, species=np.full(p.n, 2), diameters=[0.1, 0.14])
 
@@ -227,7 +247,7 @@ def test_dump_without_coordinates_and_duplicate_ids(tmp_path):
         read_lammps_dump(path)
     one_line(e, path)
     lines = text.splitlines()
-    lines[-1] = "1" + lines[-1][lines[-1].index(" "):]
+    lines[-1] = "1" + lines[-1][lines[-1].index(" ") :]
     path.write_text("\n".join(lines) + "\n")
     with pytest.raises(ValueError, match="duplicate atom ids") as e:
         read_lammps_dump(path)
@@ -247,26 +267,33 @@ def test_data_file_errors(tmp_path):
     with pytest.raises(ValueError, match="no Atoms section") as e:
         read_lammps_data(path)
     one_line(e, path)
-    path.write_text("title\n\n3 atoms\n0 1 xlo xhi\n0 1 ylo yhi\n-0.5 0.5 zlo zhi\n\n"
-                    "Atoms # sphere\n\n1 1 0.1 1 0.1 0.1 0\n2 1 0.1 1 0.5 0.5 0\n")
+    path.write_text(
+        "title\n\n3 atoms\n0 1 xlo xhi\n0 1 ylo yhi\n-0.5 0.5 zlo zhi\n\n"
+        "Atoms # sphere\n\n1 1 0.1 1 0.1 0.1 0\n2 1 0.1 1 0.5 0.5 0\n"
+    )
     with pytest.raises(ValueError, match="has 2 rows but the header says 3") as e:
         read_lammps_data(path)
     one_line(e, path)
-    path.write_text("title\n\n2 atoms\n0 1 xlo xhi\n0 1 ylo yhi\n-0.5 0.5 zlo zhi\n\n"
-                    "Atoms # ellipsoid\n\n1 1 1 1 0.1 0.1 0\n2 1 1 1 0.5 0.5 0\n")
+    path.write_text(
+        "title\n\n2 atoms\n0 1 xlo xhi\n0 1 ylo yhi\n-0.5 0.5 zlo zhi\n\n"
+        "Atoms # ellipsoid\n\n1 1 1 1 0.1 0.1 0\n2 1 1 1 0.5 0.5 0\n"
+    )
     with pytest.raises(ValueError, match="atom style 'ellipsoid' is not supported") as e:
         read_lammps_data(path)
     one_line(e, path)
-    path.write_text("title\n\n2 atoms\n0 1 xlo xhi\n0 1 ylo yhi\n-0.5 0.5 zlo zhi\n\n"
-                    "Atoms # sphere\n\n1 1 0.0 1 0.1 0.1 0\n2 1 0.2 1 0.5 0.5 0\n")
+    path.write_text(
+        "title\n\n2 atoms\n0 1 xlo xhi\n0 1 ylo yhi\n-0.5 0.5 zlo zhi\n\n"
+        "Atoms # sphere\n\n1 1 0.0 1 0.1 0.1 0\n2 1 0.2 1 0.5 0.5 0\n"
+    )
     with pytest.raises(ValueError, match="point particle") as e:
         read_lammps_data(path)
     one_line(e, path, "frame 0")
 
 
-# ----------------------------------------------------------------------------- GSD, extxyz, npz, csv
+# ------------------------------------------------------------------------- GSD, extxyz, npz, csv
 def test_gsd_without_diameter_chunk(tmp_path):
     import gsd.hoomd
+
     p = native(2)
     f = gsd.hoomd.Frame()
     f.configuration.box = [1, 1, 0, 0, 0, 0]
@@ -291,7 +318,7 @@ def test_gsd_not_a_gsd_file(tmp_path):
 
 def test_extxyz_without_lattice(tmp_path):
     path = tmp_path / "nolat.xyz"
-    path.write_text('2\nProperties=species:S:1:pos:R:3:radius:R:1\nH 0 0 0 0.1\nH 0.5 0.5 0 0.1\n')
+    path.write_text("2\nProperties=species:S:1:pos:R:3:radius:R:1\nH 0 0 0 0.1\nH 0.5 0.5 0 0.1\n")
     with pytest.raises(ValueError, match="no Lattice") as e:
         extxyz.read_extxyz(path)
     one_line(e, path, "frame 0")
@@ -334,9 +361,11 @@ def test_csv_errors(tmp_path):
 def test_missing_optional_package_names_the_extra(monkeypatch, tmp_path):
     monkeypatch.setattr(gsd_files, "gsd_hoomd", None)
     monkeypatch.setattr(extxyz, "ase_io", None)
-    for call in (lambda: gsd_files.read_gsd(tmp_path / "a.gsd"),
-                 lambda: gsd_files.write_gsd(tmp_path / "a.gsd", native(2)),
-                 lambda: extxyz.read_extxyz(tmp_path / "a.xyz")):
+    for call in (
+        lambda: gsd_files.read_gsd(tmp_path / "a.gsd"),
+        lambda: gsd_files.write_gsd(tmp_path / "a.gsd", native(2)),
+        lambda: extxyz.read_extxyz(tmp_path / "a.xyz"),
+    ):
         with pytest.raises(ImportError, match=r'pip install "vctg\[io\]"') as e:
             call()
         one_line(e)

@@ -25,27 +25,57 @@ Writers: :func:`write_lammps_dump`, :func:`write_lammps_data`, :func:`write_gsd`
 :func:`write_extxyz` (per-grain stresses as extra columns / log chunks).  The GSD and
 extended XYZ modules load their optional package only when first used.
 """
+
 from __future__ import annotations
 
 import importlib
 
-from vctg_sim.formats.arrays import (cell_matrix, grain_radii, packing_from_arrays,
-                                     packing_from_jax_md, read_csv, read_npz)
+from vctg_sim.formats.arrays import (
+    cell_matrix,
+    grain_radii,
+    packing_from_arrays,
+    packing_from_jax_md,
+    read_csv,
+    read_npz,
+)
 from vctg_sim.formats.contact_network import ForceNetwork, force_network
-from vctg_sim.formats.lammps import (read_lammps_data, read_lammps_dump, write_lammps_data,
-                                     write_lammps_dump)
-from vctg_sim.formats.validate import (MAX_CONTACT_OVERLAP, MAX_MEAN_OVERLAP,
-                                       UnbalancedInputWarning)
+from vctg_sim.formats.lammps import (
+    read_lammps_data,
+    read_lammps_dump,
+    write_lammps_data,
+    write_lammps_dump,
+)
+from vctg_sim.formats.validate import MAX_CONTACT_OVERLAP, MAX_MEAN_OVERLAP, UnbalancedInputWarning
 
 #: names served by the modules of optional packages, imported on first use
-_LAZY = {"read_gsd": "gsd_files", "write_gsd": "gsd_files",
-         "read_extxyz": "extxyz", "write_extxyz": "extxyz"}
+_LAZY = {
+    "read_gsd": "gsd_files",
+    "write_gsd": "gsd_files",
+    "read_extxyz": "extxyz",
+    "write_extxyz": "extxyz",
+}
 
-__all__ = ["packing_from_arrays", "packing_from_jax_md", "grain_radii", "cell_matrix",
-           "read_npz", "read_csv", "read_lammps_dump", "read_lammps_data", "write_lammps_dump",
-           "write_lammps_data", "read_gsd", "write_gsd", "read_extxyz", "write_extxyz",
-           "ForceNetwork", "force_network", "UnbalancedInputWarning", "MAX_MEAN_OVERLAP",
-           "MAX_CONTACT_OVERLAP"]
+__all__ = [
+    "packing_from_arrays",
+    "packing_from_jax_md",
+    "grain_radii",
+    "cell_matrix",
+    "read_npz",
+    "read_csv",
+    "read_lammps_dump",
+    "read_lammps_data",
+    "write_lammps_dump",
+    "write_lammps_data",
+    "read_gsd",
+    "write_gsd",
+    "read_extxyz",
+    "write_extxyz",
+    "ForceNetwork",
+    "force_network",
+    "UnbalancedInputWarning",
+    "MAX_MEAN_OVERLAP",
+    "MAX_CONTACT_OVERLAP",
+]
 
 
 def __getattr__(name):

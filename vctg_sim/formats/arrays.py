@@ -19,6 +19,7 @@ whatever the input's potential was, so contact forces are in ``eps`` per length 
 grain force moments ``sigma_g`` in ``eps`` (unchanged by a length rescaling: ``r ~ s``,
 ``f ~ 1/s``) and the pressure in ``eps`` per length unit to the power ``d``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -28,16 +29,32 @@ import warnings
 
 import numpy as np
 
-from vctg_sim.formats.validate import (MAX_CONTACT_OVERLAP, UnbalancedInputWarning,
-                                       as_cell_matrix, as_positions, as_radii,
-                                       check_contacts_present, check_overlaps, check_periodic,
-                                       resolve_dimension, sizes_from_types, wrap_into_cell)
-from vctg_sim.packing import (METHODS, Cell, Packing, SoftSpheres, grain_volume,
-                              relax as relax_packing)
+from vctg_sim.formats.validate import (
+    MAX_CONTACT_OVERLAP,
+    UnbalancedInputWarning,
+    as_cell_matrix,
+    as_positions,
+    as_radii,
+    check_contacts_present,
+    check_overlaps,
+    check_periodic,
+    resolve_dimension,
+    sizes_from_types,
+    wrap_into_cell,
+)
+from vctg_sim.packing import METHODS, Cell, Packing, SoftSpheres, grain_volume
+from vctg_sim.packing import relax as relax_packing
 
-__all__ = ["packing_from_arrays", "packing_from_jax_md", "grain_radii", "read_npz", "read_csv",
-           "cube_or_cell",
-           "cell_matrix", "EVALUATED"]
+__all__ = [
+    "packing_from_arrays",
+    "packing_from_jax_md",
+    "grain_radii",
+    "read_npz",
+    "read_csv",
+    "cube_or_cell",
+    "cell_matrix",
+    "EVALUATED",
+]
 
 #: ``Packing.method`` of a packing evaluated at the given positions (zero iterations)
 EVALUATED = "evaluated"
@@ -51,23 +68,34 @@ def cell_matrix(packing: Packing) -> np.ndarray:
     return np.eye(packing.dim) * float(packing.box)
 
 
-def grain_radii(n: int, source: str, *, radius=None, diameter=None, types=None,
-                radii_by_type=None, diameters_by_type=None) -> np.ndarray:
+def grain_radii(
+    n: int,
+    source: str,
+    *,
+    radius=None,
+    diameter=None,
+    types=None,
+    radii_by_type=None,
+    diameters_by_type=None,
+) -> np.ndarray:
     """Radii ``[n]`` from whatever size information a file has, in this order: a per-type
     map given by the user (``radii_by_type`` or ``diameters_by_type``, applied to
     ``types [n]``), a per-grain ``radius [n]``, a per-grain ``diameter [n]``.  ValueError
     naming ``source`` when there is none."""
     if radii_by_type is not None or diameters_by_type is not None:
         if types is None:
-            raise ValueError(f"{source}: a per-type size map was given but the data have no "
-                             f"type column")
+            raise ValueError(
+                f"{source}: a per-type size map was given but the data have no type column"
+            )
         return sizes_from_types(types, source, radii_by_type, diameters_by_type)
     if radius is not None:
         return np.asarray(radius, dtype=np.float64)
     if diameter is not None:
         return 0.5 * np.asarray(diameter, dtype=np.float64)
-    raise ValueError(f"{source}: no grain sizes (no radius or diameter per grain); give "
-                     f"radii_by_type= or diameters_by_type= (a map from type to size)")
+    raise ValueError(
+        f"{source}: no grain sizes (no radius or diameter per grain); give "
+        f"radii_by_type= or diameters_by_type= (a map from type to size)"
+    )
 
 
 def cube_or_cell(h: np.ndarray):
@@ -84,13 +112,31 @@ def _stub(x, radii, h, d, ftol):
     space = cube_or_cell(h)
     volume = float(np.linalg.det(h))
     vol = grain_volume(radii, d)
-    return Packing(positions=x, radii=radii, box=volume ** (1.0 / d), dim=d,
-                   rattler=np.zeros(n, dtype=bool), contacts=np.zeros((0, 2), dtype=np.int64),
-                   contact_forces=np.zeros((0, d)), grain_stress=np.zeros((n, d, d)), z=0.0,
-                   pressure=0.0, phi=0.0, phi_nominal=float(vol.sum()) / volume,
-                   A_G=float(vol.mean()), energy=0.0, converged=False, reason="not evaluated",
-                   force_residual=math.nan, ftol=ftol, jammed=False, seed=None, n_iter=0,
-                   method=EVALUATED, cell=None if isinstance(space, float) else np.array(h))
+    return Packing(
+        positions=x,
+        radii=radii,
+        box=volume ** (1.0 / d),
+        dim=d,
+        rattler=np.zeros(n, dtype=bool),
+        contacts=np.zeros((0, 2), dtype=np.int64),
+        contact_forces=np.zeros((0, d)),
+        grain_stress=np.zeros((n, d, d)),
+        z=0.0,
+        pressure=0.0,
+        phi=0.0,
+        phi_nominal=float(vol.sum()) / volume,
+        A_G=float(vol.mean()),
+        energy=0.0,
+        converged=False,
+        reason="not evaluated",
+        force_residual=math.nan,
+        ftol=ftol,
+        jammed=False,
+        seed=None,
+        n_iter=0,
+        method=EVALUATED,
+        cell=None if isinstance(space, float) else np.array(h),
+    )
 
 
 def _contact_overlaps(p: Packing) -> np.ndarray:
@@ -113,19 +159,35 @@ def _worst_grain(p: Packing):
 
 
 def _positive(name, v, source):
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(v) or not v > 0:
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, (int, float, np.integer, np.floating))
+        or not math.isfinite(v)
+        or not v > 0
+    ):
         raise ValueError(f"{source}: {name} must be a finite number > 0, got {v!r}")
     return float(v)
 
 
-def packing_from_arrays(positions, radii, cell, *, dim: int | None = None, origin=None,
-                        fractional: bool = False, length_scale: float = 1.0,
-                        unit_box: bool = False, outside: str = "wrap", periodic=None,
-                        relax: bool = False, ftol: float = 1e-12, method: str = "cg",
-                        max_residual: float | None = None,
-                        max_overlap: float | None = MAX_CONTACT_OVERLAP,
-                        source: str = "arrays") -> Packing:
+def packing_from_arrays(
+    positions,
+    radii,
+    cell,
+    *,
+    dim: int | None = None,
+    origin=None,
+    fractional: bool = False,
+    length_scale: float = 1.0,
+    unit_box: bool = False,
+    outside: str = "wrap",
+    periodic=None,
+    relax: bool = False,
+    ftol: float = 1e-12,
+    method: str = "cg",
+    max_residual: float | None = None,
+    max_overlap: float | None = MAX_CONTACT_OVERLAP,
+    source: str = "arrays",
+) -> Packing:
     """A :class:`~vctg_sim.packing.Packing` of grains at ``positions`` under the harmonic
     potential (see the module docstring for what is computed and the units).
 
@@ -169,22 +231,27 @@ def packing_from_arrays(positions, radii, cell, *, dim: int | None = None, origi
     h = as_cell_matrix(cell, x.shape[1], source)
     if fractional:
         if h.shape[0] != x.shape[1]:
-            raise ValueError(f"{source}: fractional positions have {x.shape[1]} columns but "
-                             f"the cell is {h.shape[0]}D")
+            raise ValueError(
+                f"{source}: fractional positions have {x.shape[1]} columns but "
+                f"the cell is {h.shape[0]}D"
+            )
         x = x @ h.T
     if origin is not None:
         o = np.asarray(origin, dtype=np.float64)
         if o.shape != (x.shape[1],) or not np.all(np.isfinite(o)):
-            raise ValueError(f"{source}: origin must be {x.shape[1]} finite numbers, "
-                             f"got {o.tolist()}")
+            raise ValueError(
+                f"{source}: origin must be {x.shape[1]} finite numbers, got {o.tolist()}"
+            )
         x = x - o
     x, h, d = resolve_dimension(x, h, dim, source)
     check_periodic(periodic, d, source)
     scale = _positive("length_scale", length_scale, source)
     det = float(np.linalg.det(h))
     if not det > 0:
-        raise ValueError(f"{source}: the cell has det h = {det:.6g} <= 0 (cell vectors are the "
-                         f"columns of h and must be right-handed): {h.tolist()}")
+        raise ValueError(
+            f"{source}: the cell has det h = {det:.6g} <= 0 (cell vectors are the "
+            f"columns of h and must be right-handed): {h.tolist()}"
+        )
     if unit_box:
         if scale != 1.0:
             raise ValueError(f"{source}: give length_scale or unit_box, not both")
@@ -205,34 +272,52 @@ def packing_from_arrays(positions, radii, cell, *, dim: int | None = None, origi
         raise ValueError(f"{source}: {e}") from None
     check_overlaps(_contact_overlaps(p), source, max_overlap)
     balanced = bool(p.force_residual <= ftol)
-    p = dataclasses.replace(p, ftol=ftol, converged=balanced, jammed=bool(p.jammed and balanced),
-                            reason="balanced" if balanced else "unbalanced", method=EVALUATED,
-                            n_iter=0, seed=None)
+    p = dataclasses.replace(
+        p,
+        ftol=ftol,
+        converged=balanced,
+        jammed=bool(p.jammed and balanced),
+        reason="balanced" if balanced else "unbalanced",
+        method=EVALUATED,
+        n_iter=0,
+        seed=None,
+    )
     if relax:
         p = relax_packing(p, method=method, ftol=ftol)
     check_contacts_present(p.n_nonrattlers, n, source)
     if max_residual is not None and not p.force_residual <= max_residual:
         g, res = _worst_grain(p)
-        raise ValueError(f"{source}: not mechanically balanced under the harmonic potential: "
-                         f"force residual {p.force_residual:.3g} > max_residual = "
-                         f"{max_residual:.3g} (worst grain {g}: {res:.3g}); pass relax=True to "
-                         f"re-minimise, or raise max_residual")
+        raise ValueError(
+            f"{source}: not mechanically balanced under the harmonic potential: "
+            f"force residual {p.force_residual:.3g} > max_residual = "
+            f"{max_residual:.3g} (worst grain {g}: {res:.3g}); pass relax=True to "
+            f"re-minimise, or raise max_residual"
+        )
     if not relax and not balanced and max_residual is None:
         g, res = _worst_grain(p)
-        warnings.warn(f"{source}: force residual {p.force_residual:.3g} > ftol = {ftol:.3g} "
-                      f"under the harmonic potential (worst grain {g}); relax=True re-minimises, "
-                      f"max_residual= refuses", UnbalancedInputWarning, stacklevel=2)
+        warnings.warn(
+            f"{source}: force residual {p.force_residual:.3g} > ftol = {ftol:.3g} "
+            f"under the harmonic potential (worst grain {g}); relax=True re-minimises, "
+            f"max_residual= refuses",
+            UnbalancedInputWarning,
+            stacklevel=2,
+        )
     return p
 
 
 # ----------------------------------------------------------------------------- jax-md
 def _jax_md_radii(n, source, species, diameters, diameter, sigma):
-    given = [k for k, v in (("diameters", diameters), ("diameter", diameter), ("sigma", sigma))
-             if v is not None]
+    given = [
+        k
+        for k, v in (("diameters", diameters), ("diameter", diameter), ("sigma", sigma))
+        if v is not None
+    ]
     if len(given) != 1:
-        raise ValueError(f"{source}: give exactly one of diameters (per species, with species), "
-                         f"diameter (scalar or per grain) and sigma (jax-md's pair contact "
-                         f"distance: scalar or [S, S] per species pair); got {given or 'none'}")
+        raise ValueError(
+            f"{source}: give exactly one of diameters (per species, with species), "
+            f"diameter (scalar or per grain) and sigma (jax-md's pair contact "
+            f"distance: scalar or [S, S] per species pair); got {given or 'none'}"
+        )
     if diameter is not None:
         return 0.5 * np.broadcast_to(np.asarray(diameter, dtype=np.float64), (n,))
     if sigma is not None:
@@ -244,25 +329,43 @@ def _jax_md_radii(n, source, species, diameters, diameter, sigma):
         diag = np.diag(s)
         additive = 0.5 * (diag[:, None] + diag[None, :])
         if not np.allclose(s, additive, rtol=1e-12, atol=0):
-            raise ValueError(f"{source}: sigma is not additive (sigma_ab != (sigma_aa + "
-                             f"sigma_bb)/2), so no radii reproduce it; the toolkit's contact "
-                             f"distance is the sum of radii")
+            raise ValueError(
+                f"{source}: sigma is not additive (sigma_ab != (sigma_aa + "
+                f"sigma_bb)/2), so no radii reproduce it; the toolkit's contact "
+                f"distance is the sum of radii"
+            )
         diameters = diag
     if species is None:
-        raise ValueError(f"{source}: per-species sizes need species [n] (integer species of "
-                         f"each grain)")
+        raise ValueError(
+            f"{source}: per-species sizes need species [n] (integer species of each grain)"
+        )
     sp_ = np.asarray(species)
     dia = np.asarray(diameters, dtype=np.float64).reshape(-1)
-    if sp_.shape != (n,) or not np.issubdtype(sp_.dtype, np.integer) or sp_.min() < 0 \
-            or sp_.max() >= dia.size:
-        raise ValueError(f"{source}: species must be [n] integers in [0, {dia.size}) (one "
-                         f"size per species given), got shape {sp_.shape}")
+    if (
+        sp_.shape != (n,)
+        or not np.issubdtype(sp_.dtype, np.integer)
+        or sp_.min() < 0
+        or sp_.max() >= dia.size
+    ):
+        raise ValueError(
+            f"{source}: species must be [n] integers in [0, {dia.size}) (one "
+            f"size per species given), got shape {sp_.shape}"
+        )
     return 0.5 * dia[sp_]
 
 
-def packing_from_jax_md(R, box, *, species=None, diameters=None, diameter=None, sigma=None,
-                        fractional_coordinates: bool = False, source: str = "jax-md arrays",
-                        **options) -> Packing:
+def packing_from_jax_md(
+    R,
+    box,
+    *,
+    species=None,
+    diameters=None,
+    diameter=None,
+    sigma=None,
+    fractional_coordinates: bool = False,
+    source: str = "jax-md arrays",
+    **options,
+) -> Packing:
     """A Packing from jax-md's arrays (numpy or jax arrays).
 
     ``R [n, d]``: positions; with ``space.periodic(box_size)`` lab-frame in ``[0, L)``
@@ -277,8 +380,14 @@ def packing_from_jax_md(R, box, *, species=None, diameters=None, diameter=None, 
     """
     x = as_positions(np.asarray(R), source)
     radii = _jax_md_radii(x.shape[0], source, species, diameters, diameter, sigma)
-    return packing_from_arrays(x, radii, np.asarray(box, dtype=np.float64),
-                               fractional=fractional_coordinates, source=source, **options)
+    return packing_from_arrays(
+        x,
+        radii,
+        np.asarray(box, dtype=np.float64),
+        fractional=fractional_coordinates,
+        source=source,
+        **options,
+    )
 
 
 # ----------------------------------------------------------------------------- npz
@@ -293,8 +402,9 @@ def _first_key(z, keys):
     return None
 
 
-def read_npz(path, *, fractional: bool | None = None, radii_by_type=None,
-             diameters_by_type=None, **options) -> list:
+def read_npz(
+    path, *, fractional: bool | None = None, radii_by_type=None, diameters_by_type=None, **options
+) -> list:
     """Packings from a ``.npz`` of arrays -> list of :class:`~vctg_sim.packing.Packing`.
 
     Keys (first match wins): positions ``positions`` | ``R`` | ``pos`` -- ``[n, D]`` or
@@ -318,8 +428,10 @@ def read_npz(path, *, fractional: bool | None = None, radii_by_type=None,
         return [Packing.load(path)]
     pk, ck = _first_key(z, _POSITION_KEYS), _first_key(z, _CELL_KEYS)
     if pk is None or ck is None:
-        raise ValueError(f"{path}: needs positions (one of {', '.join(_POSITION_KEYS)}) and a "
-                         f"cell (one of {', '.join(_CELL_KEYS)}); has {', '.join(sorted(z))}")
+        raise ValueError(
+            f"{path}: needs positions (one of {', '.join(_POSITION_KEYS)}) and a "
+            f"cell (one of {', '.join(_CELL_KEYS)}); has {', '.join(sorted(z))}"
+        )
     pos = np.asarray(z[pk], dtype=np.float64)
     frames = pos[None] if pos.ndim == 2 else pos
     if frames.ndim != 3:
@@ -339,28 +451,57 @@ def read_npz(path, *, fractional: bool | None = None, radii_by_type=None,
     for k in range(nf):
         source = f"{path} frame {k}"
         if radii_by_type is not None or diameters_by_type is not None:
-            types = per_frame(z.get("species", z.get("types")), k) \
-                if ("species" in z or "types" in z) else None
-            radii = grain_radii(n, source, types=types, radii_by_type=radii_by_type,
-                                diameters_by_type=diameters_by_type)
+            types = (
+                per_frame(z.get("species", z.get("types")), k)
+                if ("species" in z or "types" in z)
+                else None
+            )
+            radii = grain_radii(
+                n,
+                source,
+                types=types,
+                radii_by_type=radii_by_type,
+                diameters_by_type=diameters_by_type,
+            )
         elif "radii" in z or "radius" in z:
             radii = per_frame(z.get("radii", z.get("radius")), k)
         else:
             species = z.get("species", z.get("types"))
-            radii = _jax_md_radii(n, source, None if species is None else per_frame(species, k),
-                                  z.get("diameters"),
-                                  None if "diameter" not in z else per_frame(z["diameter"], k),
-                                  z.get("sigma"))
-        out.append(packing_from_arrays(frames[k], radii, cells[k] if per_frame_cell else cells,
-                                       origin=z.get("origin"), fractional=fractional,
-                                       source=source, **options))
+            radii = _jax_md_radii(
+                n,
+                source,
+                None if species is None else per_frame(species, k),
+                z.get("diameters"),
+                None if "diameter" not in z else per_frame(z["diameter"], k),
+                z.get("sigma"),
+            )
+        out.append(
+            packing_from_arrays(
+                frames[k],
+                radii,
+                cells[k] if per_frame_cell else cells,
+                origin=z.get("origin"),
+                fractional=fractional,
+                source=source,
+                **options,
+            )
+        )
     return out
 
 
 # ----------------------------------------------------------------------------- csv
-_CSV_NAMES = {"x": "x", "y": "y", "z": "z", "radius": "radius", "r": "radius",
-              "radii": "radius", "diameter": "diameter", "d": "diameter",
-              "type": "type", "species": "type"}
+_CSV_NAMES = {
+    "x": "x",
+    "y": "y",
+    "z": "z",
+    "radius": "radius",
+    "r": "radius",
+    "radii": "radius",
+    "diameter": "diameter",
+    "d": "diameter",
+    "type": "type",
+    "species": "type",
+}
 
 
 def _csv_cell(line, path):
@@ -370,19 +511,29 @@ def _csv_cell(line, path):
     try:
         v = np.array([float(t) for t in vals])
     except ValueError:
-        raise ValueError(f"{path}: cannot read the numbers of the '# {key}:' line: "
-                         f"{rest.strip()!r}") from None
+        raise ValueError(
+            f"{path}: cannot read the numbers of the '# {key}:' line: {rest.strip()!r}"
+        ) from None
     if key == "box":
         return v[0] if v.size == 1 else v
     if v.size not in (4, 9):
-        raise ValueError(f"{path}: '# cell:' needs 4 (2D) or 9 (3D) numbers, row-major h with "
-                         f"the cell vectors as columns; got {v.size}")
+        raise ValueError(
+            f"{path}: '# cell:' needs 4 (2D) or 9 (3D) numbers, row-major h with "
+            f"the cell vectors as columns; got {v.size}"
+        )
     k = int(round(math.sqrt(v.size)))
     return v.reshape(k, k)
 
 
-def read_csv(path, cell=None, *, delimiter: str | None = None, radii_by_type=None,
-             diameters_by_type=None, **options) -> list:
+def read_csv(
+    path,
+    cell=None,
+    *,
+    delimiter: str | None = None,
+    radii_by_type=None,
+    diameters_by_type=None,
+    **options,
+) -> list:
     """One packing from a CSV / whitespace table -> ``[Packing]``.
 
     A header row names the columns (any order, case-insensitive): ``x y [z]``, and a size
@@ -412,12 +563,16 @@ def read_csv(path, cell=None, *, delimiter: str | None = None, radii_by_type=Non
             header = [_CSV_NAMES.get(t.lower()) for t in tokens]
             missing = [c for c in ("x", "y") if c not in header]
             if missing:
-                raise ValueError(f"{path} line {lineno}: the header must name the columns x, y "
-                                 f"[, z] and a size (radius or diameter); got {tokens}")
+                raise ValueError(
+                    f"{path} line {lineno}: the header must name the columns x, y "
+                    f"[, z] and a size (radius or diameter); got {tokens}"
+                )
             continue
         if len(tokens) != len(header):
-            raise ValueError(f"{path} line {lineno}: {len(tokens)} values but the header has "
-                             f"{len(header)} columns")
+            raise ValueError(
+                f"{path} line {lineno}: {len(tokens)} values but the header has "
+                f"{len(header)} columns"
+            )
         rows.append((lineno, tokens))
     if header is None or not rows:
         raise ValueError(f"{path}: no header row and data rows found")
@@ -432,13 +587,23 @@ def read_csv(path, cell=None, *, delimiter: str | None = None, radii_by_type=Non
             try:
                 cols[name].append(float(t))
             except ValueError:
-                raise ValueError(f"{path} line {lineno}: column {name} is not a number: "
-                                 f"{t!r}") from None
+                raise ValueError(
+                    f"{path} line {lineno}: column {name} is not a number: {t!r}"
+                ) from None
     axes = ["x", "y"] + (["z"] if "z" in cols else [])
     positions = np.column_stack([cols[a] for a in axes])
     source = f"{path} frame 0"
-    radii = grain_radii(positions.shape[0], source, radius=cols.get("radius"),
-                        diameter=cols.get("diameter"), types=cols.get("type"),
-                        radii_by_type=radii_by_type, diameters_by_type=diameters_by_type)
-    return [packing_from_arrays(positions, radii, cell if cell is not None else file_cell,
-                                source=source, **options)]
+    radii = grain_radii(
+        positions.shape[0],
+        source,
+        radius=cols.get("radius"),
+        diameter=cols.get("diameter"),
+        types=cols.get("type"),
+        radii_by_type=radii_by_type,
+        diameters_by_type=diameters_by_type,
+    )
+    return [
+        packing_from_arrays(
+            positions, radii, cell if cell is not None else file_cell, source=source, **options
+        )
+    ]

@@ -17,6 +17,7 @@ significant digits, so a round trip gives back the same float64 positions.
 Units: lengths as in the file (ASE's Angstrom or whatever the file's unit is);
 stresses recomputed in ``eps = 1``.
 """
+
 from __future__ import annotations
 
 import os
@@ -28,7 +29,7 @@ from vctg_sim.formats.geometry import MAX_SIZE_CLASSES, embed_3d, export_frame, 
 
 try:
     import ase.io as ase_io
-except ImportError:            # the optional io extra
+except ImportError:  # the optional io extra
     ase_io = None
 
 __all__ = ["read_extxyz", "write_extxyz", "SIZE_COLUMNS", "SPECIES"]
@@ -36,8 +37,9 @@ __all__ = ["read_extxyz", "write_extxyz", "SIZE_COLUMNS", "SPECIES"]
 #: per-atom columns taken as sizes, in order of preference: (name, factor to a radius)
 SIZE_COLUMNS = (("radius", 1.0), ("radii", 1.0), ("diameter", 0.5))
 #: placeholder species of the size classes the writer labels (smallest first)
-SPECIES = ("H", "He", "Li", "Be", "B", "C", "N", "O", "F", "Ne", "Na", "Mg", "Al", "Si", "P",
-           "S")[:MAX_SIZE_CLASSES]
+SPECIES = ("H", "He", "Li", "Be", "B", "C", "N", "O", "F", "Ne", "Na", "Mg", "Al", "Si", "P", "S")[
+    :MAX_SIZE_CLASSES
+]
 
 
 def _require_ase():
@@ -45,8 +47,9 @@ def _require_ase():
         raise ImportError('extended XYZ files need the ase package: pip install "vctg[io]"')
 
 
-def read_extxyz(path, *, frames=None, radii_by_type=None, diameters_by_type=None,
-                **options) -> list:
+def read_extxyz(
+    path, *, frames=None, radii_by_type=None, diameters_by_type=None, **options
+) -> list:
     """Packings from an extended XYZ file (through ``ase.io.read(path, index=':')``) ->
     list of Packing, one per frame.
 
@@ -65,8 +68,9 @@ def read_extxyz(path, *, frames=None, radii_by_type=None, diameters_by_type=None
     try:
         images = ase_io.read(path, index=index, format="extxyz")
     except (OSError, ValueError, KeyError, IndexError) as e:
-        raise ValueError(f"{path}: not a readable extended XYZ file "
-                         f"({type(e).__name__}: {e})") from None
+        raise ValueError(
+            f"{path}: not a readable extended XYZ file ({type(e).__name__}: {e})"
+        ) from None
     if not isinstance(images, list):
         images = [images]
     out = []
@@ -75,8 +79,10 @@ def read_extxyz(path, *, frames=None, radii_by_type=None, diameters_by_type=None
         n = len(atoms)
         h = np.array(atoms.cell.array, dtype=np.float64).T
         if not h[:2, :2].any():
-            raise ValueError(f"{source}: no Lattice (periodic cell) in the comment line; the "
-                             f"toolkit needs periodic packings")
+            raise ValueError(
+                f"{source}: no Lattice (periodic cell) in the comment line; the "
+                f"toolkit needs periodic packings"
+            )
         lower = {key.lower(): key for key in atoms.arrays}
         radius = None
         for name, factor in SIZE_COLUMNS:
@@ -88,13 +94,27 @@ def read_extxyz(path, *, frames=None, radii_by_type=None, diameters_by_type=None
         if type_map is not None:
             numbers = atoms.get_atomic_numbers()
             by_number = {str(z): s for z, s in zip(numbers, types)}
-            type_map = {**{by_number[str(key)]: v for key, v in dict(type_map).items()
-                           if str(key) in by_number}, **dict(type_map)}
-        radii = grain_radii(n, source, radius=radius, types=types,
-                            radii_by_type=type_map if radii_by_type is not None else None,
-                            diameters_by_type=type_map if diameters_by_type is not None else None)
-        out.append(packing_from_arrays(atoms.positions, radii, h, periodic=list(atoms.pbc),
-                                       source=source, **options))
+            type_map = {
+                **{
+                    by_number[str(key)]: v
+                    for key, v in dict(type_map).items()
+                    if str(key) in by_number
+                },
+                **dict(type_map),
+            }
+        radii = grain_radii(
+            n,
+            source,
+            radius=radius,
+            types=types,
+            radii_by_type=type_map if radii_by_type is not None else None,
+            diameters_by_type=type_map if diameters_by_type is not None else None,
+        )
+        out.append(
+            packing_from_arrays(
+                atoms.positions, radii, h, periodic=list(atoms.pbc), source=source, **options
+            )
+        )
     return out
 
 
@@ -120,7 +140,7 @@ def write_extxyz(path, packings, *, stress: bool = True) -> None:
     for p in packings:
         fr = export_frame(p)
         h = np.zeros((3, 3))
-        h[:fr.dim, :fr.dim] = fr.h
+        h[: fr.dim, : fr.dim] = fr.h
         if fr.dim == 2:
             h[2, 2] = float(np.sqrt(fr.h[0, 0] * fr.h[1, 1]))
         lattice = " ".join(_num(v) for v in h.T.reshape(-1))
@@ -129,7 +149,7 @@ def write_extxyz(path, packings, *, stress: bool = True) -> None:
             props += f":grain_stress:R:{fr.voigt.shape[1]}:rattler:I:1"
         pbc = "T T T" if fr.dim == 3 else "T T F"
         cls, classes = size_classes(fr.radii)
-        names = np.array(SPECIES[:classes.size] if classes.size else ["X"])[cls]
+        names = np.array(SPECIES[: classes.size] if classes.size else ["X"])[cls]
         x = embed_3d(fr.positions)
         out.append(str(p.n))
         out.append(f'Lattice="{lattice}" Properties={props} pbc="{pbc}" vctg_dim={fr.dim}')

@@ -4,19 +4,25 @@ per-grain Voigt stresses in that frame, 3D embeddings of 2D packings and size cl
 
 Shapes: ``n`` grains, ``d`` = 2 or 3; cell matrices have the cell vectors as columns.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from vctg_theory.voigt import stress_to_voigt, voigt_labels
-
 from vctg_sim.formats.arrays import cell_matrix
 from vctg_sim.packing import Packing
+from vctg_theory.voigt import stress_to_voigt, voigt_labels
 
-__all__ = ["ExportFrame", "export_frame", "upper_triangular", "size_classes", "embed_3d",
-           "MAX_SIZE_CLASSES"]
+__all__ = [
+    "ExportFrame",
+    "export_frame",
+    "upper_triangular",
+    "size_classes",
+    "embed_3d",
+    "MAX_SIZE_CLASSES",
+]
 
 #: at most this many distinct radii get a type (species) each; more (polydisperse) all
 #: get one type and the radius column carries the sizes
@@ -46,6 +52,7 @@ class ExportFrame:
     ``xx, yy, xy``, 3D ``xx, yy, zz, xy, xz, yz``; units eps); ``voigt_labels``;
     ``rattler [n]`` bool; ``rotation [d, d]`` (lab vector ``v`` -> ``rotation.T @ v``;
     the identity for cells already upper triangular)."""
+
     dim: int
     h: np.ndarray
     positions: np.ndarray
@@ -71,10 +78,16 @@ def export_frame(packing: Packing) -> ExportFrame:
     if not np.array_equal(Q, np.eye(packing.dim)):
         x = x @ Q
         sig = np.einsum("ai,gab,bj->gij", Q, sig, Q)
-    return ExportFrame(dim=packing.dim, h=R, positions=np.ascontiguousarray(x),
-                       radii=np.asarray(packing.radii, dtype=np.float64),
-                       voigt=stress_to_voigt(sig), voigt_labels=voigt_labels(packing.dim),
-                       rattler=np.asarray(packing.rattler, dtype=bool), rotation=Q)
+    return ExportFrame(
+        dim=packing.dim,
+        h=R,
+        positions=np.ascontiguousarray(x),
+        radii=np.asarray(packing.radii, dtype=np.float64),
+        voigt=stress_to_voigt(sig),
+        voigt_labels=voigt_labels(packing.dim),
+        rattler=np.asarray(packing.rattler, dtype=bool),
+        rotation=Q,
+    )
 
 
 def size_classes(radii):

@@ -18,6 +18,7 @@ chunks; ``precision='double'`` (gsd >= 4) writes positions and diameters as floa
 
 Units: lengths as in the file (HOOMD's length unit); stresses recomputed in ``eps = 1``.
 """
+
 from __future__ import annotations
 
 import inspect
@@ -31,7 +32,7 @@ from vctg_sim.formats.geometry import embed_3d, export_frame, size_classes
 
 try:
     import gsd.hoomd as gsd_hoomd
-except ImportError:            # the optional io extra
+except ImportError:  # the optional io extra
     gsd_hoomd = None
 
 __all__ = ["read_gsd", "write_gsd", "hoomd_box_matrix", "LOG_PREFIX", "type_names"]
@@ -63,8 +64,11 @@ def type_names(k: int) -> list:
 def _exact_geometry(frame, n, source):
     """``(x [n, d], radius [n], h [d, d])`` from vctg's log chunks, or None."""
     log = frame.log
-    keys = (f"particles/{LOG_PREFIX}/position", f"particles/{LOG_PREFIX}/radius",
-            f"{LOG_PREFIX}/cell")
+    keys = (
+        f"particles/{LOG_PREFIX}/position",
+        f"particles/{LOG_PREFIX}/radius",
+        f"{LOG_PREFIX}/cell",
+    )
     if not all(k in log for k in keys):
         return None
     x, r, h = (np.asarray(log[k], dtype=np.float64) for k in keys)
@@ -78,15 +82,20 @@ def _exact_geometry(frame, n, source):
     pos = np.asarray(frame.particles.position, dtype=np.float64)[:, :d]
     L = float(np.abs(h).max())
     if np.abs(lab - pos).max() > 1e-5 * L:
-        warnings.warn(f"{source}: the exact vctg positions in the log chunks do not match "
-                      f"particles/position (frame changed after it was written); using "
-                      f"particles/position", UserWarning, stacklevel=3)
+        warnings.warn(
+            f"{source}: the exact vctg positions in the log chunks do not match "
+            f"particles/position (frame changed after it was written); using "
+            f"particles/position",
+            UserWarning,
+            stacklevel=3,
+        )
         return None
     return x, r, h
 
 
-def read_gsd(path, *, frames=None, radii_by_type=None, diameters_by_type=None,
-             exact: bool = True, **options) -> list:
+def read_gsd(
+    path, *, frames=None, radii_by_type=None, diameters_by_type=None, exact: bool = True, **options
+) -> list:
     """Packings from a HOOMD-blue GSD file -> list of Packing, one per frame.
 
     ``particles.position [N, 3]``, sizes from ``particles.diameter`` (the chunk must be in
@@ -108,12 +117,19 @@ def read_gsd(path, *, frames=None, radii_by_type=None, diameters_by_type=None,
     with traj:
         idx = range(len(traj))
         try:
-            chosen = (list(idx) if frames is None else [idx[frames]] if isinstance(frames, int)
-                      else list(idx[frames]) if isinstance(frames, slice)
-                      else [idx[k] for k in frames])
+            chosen = (
+                list(idx)
+                if frames is None
+                else [idx[frames]]
+                if isinstance(frames, int)
+                else list(idx[frames])
+                if isinstance(frames, slice)
+                else [idx[k] for k in frames]
+            )
         except (IndexError, TypeError):
-            raise ValueError(f"{path}: frames={frames!r} does not select from the {len(traj)} "
-                             f"frames of the file") from None
+            raise ValueError(
+                f"{path}: frames={frames!r} does not select from the {len(traj)} frames of the file"
+            ) from None
         for k in chosen:
             frame = traj[k]
             source = f"{path} frame {k} (step {int(frame.configuration.step)})"
@@ -124,9 +140,14 @@ def read_gsd(path, *, frames=None, radii_by_type=None, diameters_by_type=None,
             types = [names[t] for t in typeid] if typeid.size == n and names else None
             type_map = radii_by_type if radii_by_type is not None else diameters_by_type
             if type_map is not None:
-                type_map = {**dict(type_map), **{names[i]: v for i, v in dict(type_map).items()
-                                                 if isinstance(i, (int, np.integer))
-                                                 and 0 <= i < len(names)}}
+                type_map = {
+                    **dict(type_map),
+                    **{
+                        names[i]: v
+                        for i, v in dict(type_map).items()
+                        if isinstance(i, (int, np.integer)) and 0 <= i < len(names)
+                    },
+                }
             geometry = _exact_geometry(frame, n, source) if exact else None
             if geometry is not None:
                 x, radius, h = geometry
@@ -136,17 +157,27 @@ def read_gsd(path, *, frames=None, radii_by_type=None, diameters_by_type=None,
                 x = np.asarray(frame.particles.position, dtype=np.float64).reshape(n, 3)
                 if dims == 2:
                     if np.any(x[:, 2] != 0.0):
-                        raise ValueError(f"{source}: a 2D frame (dimensions = 2) has particles "
-                                         f"with z != 0")
+                        raise ValueError(
+                            f"{source}: a 2D frame (dimensions = 2) has particles with z != 0"
+                        )
                     x = x[:, :2]
-                has_diameter = (traj.file.chunk_exists(frame=k, name="particles/diameter")
-                                or traj.file.chunk_exists(frame=0, name="particles/diameter"))
-                radius = (0.5 * np.asarray(frame.particles.diameter, dtype=np.float64)
-                          if has_diameter else None)
+                has_diameter = traj.file.chunk_exists(
+                    frame=k, name="particles/diameter"
+                ) or traj.file.chunk_exists(frame=0, name="particles/diameter")
+                radius = (
+                    0.5 * np.asarray(frame.particles.diameter, dtype=np.float64)
+                    if has_diameter
+                    else None
+                )
             by_radius = radii_by_type is not None
-            radii = grain_radii(n, source, radius=radius, types=types,
-                                radii_by_type=type_map if by_radius else None,
-                                diameters_by_type=None if by_radius else type_map)
+            radii = grain_radii(
+                n,
+                source,
+                radius=radius,
+                types=types,
+                radii_by_type=type_map if by_radius else None,
+                diameters_by_type=None if by_radius else type_map,
+            )
             out.append(packing_from_arrays(x, radii, h, origin=origin, source=source, **options))
     return out
 
@@ -157,8 +188,10 @@ def _open_for_write(path, precision):
     if "precision" in inspect.signature(gsd_hoomd.open).parameters:
         return gsd_hoomd.open(path, "w", precision=precision)
     if precision == "double":
-        raise ValueError("precision='double' needs gsd >= 4 (this gsd writes float32 only); "
-                         "precision='single' keeps the exact values in log chunks")
+        raise ValueError(
+            "precision='double' needs gsd >= 4 (this gsd writes float32 only); "
+            "precision='single' keeps the exact values in log chunks"
+        )
     return gsd_hoomd.open(path, "w")
 
 

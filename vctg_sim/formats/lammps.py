@@ -21,6 +21,7 @@ Units: lengths as in the file (LAMMPS ``units``; use ``length_scale`` / ``unit_b
 the toolkit's ``eps = 1`` whatever pair style made the file.  2D runs (``dimension 2``)
 write ``z = 0`` and a z extent: a flat third coordinate gives a 2D packing.
 """
+
 from __future__ import annotations
 
 import gzip
@@ -32,8 +33,14 @@ import numpy as np
 from vctg_sim.formats.arrays import grain_radii, packing_from_arrays
 from vctg_sim.formats.geometry import embed_3d, export_frame, size_classes
 
-__all__ = ["read_lammps_dump", "read_lammps_data", "write_lammps_dump", "write_lammps_data",
-           "dump_box", "DATA_STYLES"]
+__all__ = [
+    "read_lammps_dump",
+    "read_lammps_data",
+    "write_lammps_dump",
+    "write_lammps_data",
+    "dump_box",
+    "DATA_STYLES",
+]
 
 #: the Atoms-section columns of the atom styles the data reader knows (trailing image
 #: flags ``ix iy iz`` are allowed after any of them)
@@ -49,8 +56,12 @@ DATA_STYLES = {
 }
 
 #: coordinate column sets of a dump, in order of preference: (names, scaled)
-_COORDS = ((("x", "y", "z"), False), (("xu", "yu", "zu"), False),
-           (("xs", "ys", "zs"), True), (("xsu", "ysu", "zsu"), True))
+_COORDS = (
+    (("x", "y", "z"), False),
+    (("xu", "yu", "zu"), False),
+    (("xs", "ys", "zs"), True),
+    (("xsu", "ysu", "zsu"), True),
+)
 
 
 def _open_text(path):
@@ -81,8 +92,9 @@ def dump_box(header_tokens, rows, where):
     tilted = "xy" in header_tokens
     need = 3 if tilted else 2
     if any(len(v) < need for v in vals):
-        raise ValueError(f"{where}: BOX BOUNDS rows need {need} numbers ('lo hi"
-                         f"{' tilt' if tilted else ''}')")
+        raise ValueError(
+            f"{where}: BOX BOUNDS rows need {need} numbers ('lo hi{' tilt' if tilted else ''}')"
+        )
     (xlo, xhi), (ylo, yhi), (zlo, zhi) = (v[:2] for v in vals)
     xy = xz = yz = 0.0
     if tilted:
@@ -108,8 +120,10 @@ def _dump_frames(path):
             continue
         where = f"{path} line {i + 1}"
         if not line.startswith("ITEM:"):
-            raise ValueError(f"{where}: expected an 'ITEM:' line, got {line[:60]!r}; is this a "
-                             f"LAMMPS dump (dump atom/custom) file?")
+            raise ValueError(
+                f"{where}: expected an 'ITEM:' line, got {line[:60]!r}; is this a "
+                f"LAMMPS dump (dump atom/custom) file?"
+            )
         item = line[5:].strip()
         nxt = lines[i + 1].strip() if i + 1 < len(lines) else ""
         if item.startswith("TIMESTEP"):
@@ -119,22 +133,24 @@ def _dump_frames(path):
             cur["n"] = int(_floats([nxt], where)[0])
             i += 2
         elif item.startswith("BOX BOUNDS"):
-            cur["box"] = (item.split()[2:], lines[i + 1:i + 4], where)
+            cur["box"] = (item.split()[2:], lines[i + 1 : i + 4], where)
             i += 4
         elif item.startswith("ATOMS"):
             if "n" not in cur or "box" not in cur:
                 raise ValueError(f"{where}: ITEM: ATOMS before NUMBER OF ATOMS and BOX BOUNDS")
             n = cur["n"]
-            rows = lines[i + 1:i + 1 + n]
+            rows = lines[i + 1 : i + 1 + n]
             if len(rows) < n or any(not r.strip() or r.startswith("ITEM:") for r in rows):
-                raise ValueError(f"{where}: ITEM: ATOMS has fewer rows than NUMBER OF ATOMS "
-                                 f"= {n} (truncated file?)")
+                raise ValueError(
+                    f"{where}: ITEM: ATOMS has fewer rows than NUMBER OF ATOMS "
+                    f"= {n} (truncated file?)"
+                )
             cur["columns"], cur["rows"] = item.split()[1:], rows
             frames.append(cur)
             cur = {"timestep": cur["timestep"], "line": cur["line"]}
             i += 1 + n
         else:
-            i += 2             # ITEM: UNITS / TIME and other one-value items
+            i += 2  # ITEM: UNITS / TIME and other one-value items
     if not frames:
         raise ValueError(f"{path}: no 'ITEM: ATOMS' frame found; is this a LAMMPS dump file?")
     return frames
@@ -145,16 +161,35 @@ def _select(frames, which, path):
         return list(enumerate(frames))
     idx = range(len(frames))
     try:
-        chosen = [idx[which]] if isinstance(which, int) else (
-            list(idx[which]) if isinstance(which, slice) else [idx[k] for k in which])
+        chosen = (
+            [idx[which]]
+            if isinstance(which, int)
+            else (list(idx[which]) if isinstance(which, slice) else [idx[k] for k in which])
+        )
     except (IndexError, TypeError):
-        raise ValueError(f"{path}: frames={which!r} does not select from the {len(frames)} "
-                         f"frames of the file") from None
+        raise ValueError(
+            f"{path}: frames={which!r} does not select from the {len(frames)} frames of the file"
+        ) from None
     return [(k, frames[k]) for k in chosen]
 
 
-def read_lammps_dump(path, *, frames=None, radii_by_type=None, diameters_by_type=None,
-                     **options) -> list:
+def _dump_column(table, cols, name, source, numeric=True):
+    """Column ``name`` of a dump frame's ``table`` (object array ``[n, len(cols)]``) as float64
+    (or str), None if the frame has no such column."""
+    if name not in cols:
+        return None
+    v = table[:, cols.index(name)]
+    if not numeric:
+        return v.astype(str)
+    try:
+        return v.astype(np.float64)
+    except ValueError:
+        raise ValueError(f"{source}: column {name} is not numeric") from None
+
+
+def read_lammps_dump(
+    path, *, frames=None, radii_by_type=None, diameters_by_type=None, **options
+) -> list:
     """Packings from a LAMMPS dump text file (``.gz`` too) -> list of Packing, one per frame.
 
     Per frame: ``ITEM: TIMESTEP``, ``ITEM: NUMBER OF ATOMS``, ``ITEM: BOX BOUNDS`` (orthogonal
@@ -180,23 +215,14 @@ def read_lammps_dump(path, *, frames=None, radii_by_type=None, diameters_by_type
         except ValueError:
             table = None
         if table is None or table.ndim != 2 or table.shape[1] != len(cols):
-            raise ValueError(f"{source}: ITEM: ATOMS rows do not all have the {len(cols)} "
-                             f"columns {' '.join(cols)}")
-
-        def col(name, numeric=True):
-            if name not in cols:
-                return None
-            v = table[:, cols.index(name)]
-            if not numeric:
-                return v.astype(str)
-            try:
-                return v.astype(np.float64)
-            except ValueError:
-                raise ValueError(f"{source}: column {name} is not numeric") from None
+            raise ValueError(
+                f"{source}: ITEM: ATOMS rows do not all have the {len(cols)} "
+                f"columns {' '.join(cols)}"
+            )
 
         order = np.arange(table.shape[0])
         if "id" in cols:
-            ids = col("id")
+            ids = _dump_column(table, cols, "id", source)
             order = np.argsort(ids, kind="stable")
             if np.unique(ids).size != ids.size:
                 raise ValueError(f"{source}: duplicate atom ids")
@@ -207,25 +233,52 @@ def read_lammps_dump(path, *, frames=None, radii_by_type=None, diameters_by_type
                 found = (names if names[2] in cols else names[:2]), scaled
                 break
         if found is None:
-            raise ValueError(f"{source}: no coordinate columns (x y z, xu yu zu, xs ys zs or "
-                             f"xsu ysu zsu) among {' '.join(cols)}")
+            raise ValueError(
+                f"{source}: no coordinate columns (x y z, xu yu zu, xs ys zs or "
+                f"xsu ysu zsu) among {' '.join(cols)}"
+            )
         names, scaled = found
-        x = np.column_stack([col(c) for c in names])
+        x = np.column_stack([_dump_column(table, cols, c, source) for c in names])
         h, origin, periodic = dump_box(*fr["box"][:2], fr["box"][2])
         D = x.shape[1]
         h, origin = h[:D, :D], origin[:D]
-        radii = grain_radii(x.shape[0], source, radius=col("radius"), diameter=col("diameter"),
-                            types=col("type", numeric=False), radii_by_type=radii_by_type,
-                            diameters_by_type=diameters_by_type)
-        out.append(packing_from_arrays(x, radii, h, fractional=scaled,
-                                       origin=None if scaled else origin, periodic=periodic,
-                                       source=source, **options))
+        radii = grain_radii(
+            x.shape[0],
+            source,
+            radius=_dump_column(table, cols, "radius", source),
+            diameter=_dump_column(table, cols, "diameter", source),
+            types=_dump_column(table, cols, "type", source, numeric=False),
+            radii_by_type=radii_by_type,
+            diameters_by_type=diameters_by_type,
+        )
+        out.append(
+            packing_from_arrays(
+                x,
+                radii,
+                h,
+                fractional=scaled,
+                origin=None if scaled else origin,
+                periodic=periodic,
+                source=source,
+                **options,
+            )
+        )
     return out
 
 
 # ----------------------------------------------------------------------------- data files
-_HEADER_KEYS = ("atoms", "atom types", "xlo xhi", "ylo yhi", "zlo zhi", "xy xz yz", "avec",
-                "bvec", "cvec", "abc origin")
+_HEADER_KEYS = (
+    "atoms",
+    "atom types",
+    "xlo xhi",
+    "ylo yhi",
+    "zlo zhi",
+    "xy xz yz",
+    "avec",
+    "bvec",
+    "cvec",
+    "abc origin",
+)
 
 
 def _header_key(body):
@@ -235,8 +288,9 @@ def _header_key(body):
     return None
 
 
-def read_lammps_data(path, *, atom_style: str | None = None, radii_by_type=None,
-                     diameters_by_type=None, **options) -> list:
+def read_lammps_data(
+    path, *, atom_style: str | None = None, radii_by_type=None, diameters_by_type=None, **options
+) -> list:
     """The packing of a LAMMPS data file (``read_data`` format) -> ``[Packing]``.
 
     Header: ``N atoms``, ``xlo xhi`` / ``ylo yhi`` / ``zlo zhi`` and optionally ``xy xz yz``
@@ -254,7 +308,7 @@ def read_lammps_data(path, *, atom_style: str | None = None, radii_by_type=None,
     with _open_text(path) as fh:
         lines = fh.read().splitlines()
     header, sections, current = {}, {}, None
-    for lineno, raw in enumerate(lines[1:], 2):       # line 1 is the title
+    for lineno, raw in enumerate(lines[1:], 2):  # line 1 is the title
         body, _, comment = raw.partition("#")
         body = body.strip()
         if not body:
@@ -262,7 +316,7 @@ def read_lammps_data(path, *, atom_style: str | None = None, radii_by_type=None,
         where = f"{path} line {lineno}"
         key = _header_key(body) if current is None else None
         if key is not None:
-            header[key] = _floats(body[:-len(key)].split(), where)
+            header[key] = _floats(body[: -len(key)].split(), where)
             continue
         if body[0].isalpha():
             current = body
@@ -280,26 +334,34 @@ def read_lammps_data(path, *, atom_style: str | None = None, radii_by_type=None,
     rows = sections["Atoms"]["rows"]
     n_expected = int(header.get("atoms", [len(rows)])[0])
     if len(rows) != n_expected:
-        raise ValueError(f"{source}: the Atoms section has {len(rows)} rows but the header "
-                         f"says {n_expected} atoms")
+        raise ValueError(
+            f"{source}: the Atoms section has {len(rows)} rows but the header "
+            f"says {n_expected} atoms"
+        )
     style = atom_style or sections["Atoms"]["style"]
     if style is None:
         width = len(rows[0][1]) if rows else 0
         style = {7: "sphere", 10: "sphere", 5: "atomic", 8: "atomic"}.get(width)
         if style is None:
-            raise ValueError(f"{source}: the Atoms section names no atom style and has "
-                             f"{width} columns; pass atom_style= (one of {', '.join(DATA_STYLES)})")
+            raise ValueError(
+                f"{source}: the Atoms section names no atom style and has "
+                f"{width} columns; pass atom_style= (one of {', '.join(DATA_STYLES)})"
+            )
     style = style.split()[0]
     if style not in DATA_STYLES:
-        raise ValueError(f"{source}: atom style {style!r} is not supported (supported: "
-                         f"{', '.join(DATA_STYLES)}); pass atom_style= if the comment is wrong")
+        raise ValueError(
+            f"{source}: atom style {style!r} is not supported (supported: "
+            f"{', '.join(DATA_STYLES)}); pass atom_style= if the comment is wrong"
+        )
     names = DATA_STYLES[style]
     table = []
     for lineno, tokens in rows:
         if len(tokens) not in (len(names), len(names) + 3):
-            raise ValueError(f"{path} line {lineno}: {len(tokens)} values, atom style {style} "
-                             f"has {len(names)} (+ 3 image flags)")
-        table.append(tokens[:len(names)])
+            raise ValueError(
+                f"{path} line {lineno}: {len(tokens)} values, atom style {style} "
+                f"has {len(names)} (+ 3 image flags)"
+            )
+        table.append(tokens[: len(names)])
     table = np.array(table, dtype=object)
 
     def col(name):
@@ -309,18 +371,25 @@ def read_lammps_data(path, *, atom_style: str | None = None, radii_by_type=None,
     table = table[order]
     x = np.column_stack([col(c) for c in ("x", "y", "z")])
     types = table[:, names.index("type")].astype(str)
-    labels = {str(int(float(t[0]))): t[1] for _, t in
-              sections.get("Atom Type Labels", {"rows": []})["rows"] if len(t) >= 2}
+    labels = {
+        str(int(float(t[0]))): t[1]
+        for _, t in sections.get("Atom Type Labels", {"rows": []})["rows"]
+        if len(t) >= 2
+    }
     type_map = radii_by_type if radii_by_type is not None else diameters_by_type
     if type_map is not None and labels:
         type_map = dict(type_map)
         for num, label in labels.items():
             if label in type_map and num not in type_map:
                 type_map[num] = type_map[label]
-    radii = grain_radii(x.shape[0], source,
-                        diameter=col("diameter") if "diameter" in names else None, types=types,
-                        radii_by_type=type_map if radii_by_type is not None else None,
-                        diameters_by_type=type_map if diameters_by_type is not None else None)
+    radii = grain_radii(
+        x.shape[0],
+        source,
+        diameter=col("diameter") if "diameter" in names else None,
+        types=types,
+        radii_by_type=type_map if radii_by_type is not None else None,
+        diameters_by_type=type_map if diameters_by_type is not None else None,
+    )
     if "avec" in header:
         h = np.array([header["avec"], header["bvec"], header["cvec"]]).T
         origin = np.array(header.get("abc origin", [0.0, 0.0, 0.0]))
@@ -415,15 +484,23 @@ def write_lammps_data(path, packing, *, density: float = 1.0) -> None:
     x = embed_3d(fr.positions)
     types, classes = size_classes(fr.radii)
     n_types = max(1, classes.size)
-    lines = [f"vctg packing: {packing.n} grains, {packing.dim}D (atom_style sphere)", "",
-             f"{packing.n} atoms", f"{n_types} atom types", "",
-             f"0.0 {_num(h[0, 0])} xlo xhi", f"0.0 {_num(h[1, 1])} ylo yhi",
-             f"{_num(zlo)} {_num(zhi)} zlo zhi"]
+    lines = [
+        f"vctg packing: {packing.n} grains, {packing.dim}D (atom_style sphere)",
+        "",
+        f"{packing.n} atoms",
+        f"{n_types} atom types",
+        "",
+        f"0.0 {_num(h[0, 0])} xlo xhi",
+        f"0.0 {_num(h[1, 1])} ylo yhi",
+        f"{_num(zlo)} {_num(zhi)} zlo zhi",
+    ]
     if h[0, 1] != 0.0 or h[0, 2] != 0.0 or h[1, 2] != 0.0:
         lines.append(f"{_num(h[0, 1])} {_num(h[0, 2])} {_num(h[1, 2])} xy xz yz")
     lines += ["", "Atoms # sphere", ""]
     for g in range(packing.n):
-        lines.append(f"{g + 1} {types[g] + 1} {_num(2.0 * fr.radii[g])} {_num(float(density))} "
-                     f"{_num(x[g, 0])} {_num(x[g, 1])} {_num(x[g, 2])}")
+        lines.append(
+            f"{g + 1} {types[g] + 1} {_num(2.0 * fr.radii[g])} {_num(float(density))} "
+            f"{_num(x[g, 0])} {_num(x[g, 1])} {_num(x[g, 2])}"
+        )
     with open(path, "w") as fh:
         fh.write("\n".join(lines) + "\n")

@@ -11,6 +11,7 @@ dimension of the packing (2 or 3; data stored as 3D with a flat third coordinate
 ``d = 2``).  Cell matrices ``h [d, d]`` have the cell vectors as *columns* (the
 convention of :class:`~vctg_sim.packing.Cell`); lengths are in the units of the input.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -20,10 +21,20 @@ import numpy as np
 from vctg_sim.packing import Cell, ImplausibleInputWarning
 
 __all__ = [
-    "MAX_MEAN_OVERLAP", "MAX_CONTACT_OVERLAP", "OUTSIDE_POLICIES",
-    "UnbalancedInputWarning", "ImplausibleInputWarning",
-    "as_positions", "as_radii", "as_cell_matrix", "resolve_dimension", "wrap_into_cell",
-    "check_overlaps", "check_contacts_present", "sizes_from_types", "check_periodic",
+    "MAX_MEAN_OVERLAP",
+    "MAX_CONTACT_OVERLAP",
+    "OUTSIDE_POLICIES",
+    "UnbalancedInputWarning",
+    "ImplausibleInputWarning",
+    "as_positions",
+    "as_radii",
+    "as_cell_matrix",
+    "resolve_dimension",
+    "wrap_into_cell",
+    "check_overlaps",
+    "check_contacts_present",
+    "sizes_from_types",
+    "check_periodic",
 ]
 
 #: mean contact overlap ``1 - r/a_ij`` above which an input packing is implausible for the
@@ -50,13 +61,16 @@ def as_positions(positions, source: str) -> np.ndarray:
     except (TypeError, ValueError) as e:
         raise ValueError(f"{source}: positions are not numbers ({e})") from None
     if x.ndim != 2 or x.shape[1] not in (2, 3) or x.shape[0] < 2:
-        raise ValueError(f"{source}: positions must have shape [n, 2] or [n, 3] with n >= 2, "
-                         f"got {x.shape}")
+        raise ValueError(
+            f"{source}: positions must have shape [n, 2] or [n, 3] with n >= 2, got {x.shape}"
+        )
     bad = ~np.all(np.isfinite(x), axis=1)
     if bad.any():
         g = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"{source}: positions contain NaN or inf ({int(bad.sum())} grains, "
-                         f"first grain {g}: {x[g].tolist()}); remove or repair those rows")
+        raise ValueError(
+            f"{source}: positions contain NaN or inf ({int(bad.sum())} grains, "
+            f"first grain {g}: {x[g].tolist()}); remove or repair those rows"
+        )
     return x
 
 
@@ -74,9 +88,11 @@ def as_radii(radii, n: int, source: str) -> np.ndarray:
     bad = ~np.isfinite(r) | (r <= 0)
     if bad.any():
         g = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"{source}: radii must be finite and > 0 ({int(bad.sum())} bad, first "
-                         f"grain {g}: {r[g]!r}); a zero diameter marks a point particle, give "
-                         f"the grain sizes (a radius/diameter column or a per-type size map)")
+        raise ValueError(
+            f"{source}: radii must be finite and > 0 ({int(bad.sum())} bad, first "
+            f"grain {g}: {r[g]!r}); a zero diameter marks a point particle, give "
+            f"the grain sizes (a radius/diameter column or a per-type size map)"
+        )
     return r
 
 
@@ -89,8 +105,10 @@ def as_cell_matrix(cell, ncols: int, source: str) -> np.ndarray:
     if isinstance(cell, Cell):
         return np.array(cell.h)
     if cell is None:
-        raise ValueError(f"{source}: no periodic cell given; pass cell= (a side L, side "
-                         f"lengths [d] or a [d, d] matrix with the cell vectors as columns)")
+        raise ValueError(
+            f"{source}: no periodic cell given; pass cell= (a side L, side "
+            f"lengths [d] or a [d, d] matrix with the cell vectors as columns)"
+        )
     try:
         c = np.array(cell, dtype=np.float64)
     except (TypeError, ValueError) as e:
@@ -102,8 +120,10 @@ def as_cell_matrix(cell, ncols: int, source: str) -> np.ndarray:
     elif c.ndim == 1 and c.size in (2, 3):
         c = np.diag(c)
     elif not (c.ndim == 2 and c.shape[0] == c.shape[1] and c.shape[0] in (2, 3)):
-        raise ValueError(f"{source}: cell must be a side L, side lengths [d] or a [d, d] "
-                         f"matrix (d = 2 or 3), got shape {c.shape}")
+        raise ValueError(
+            f"{source}: cell must be a side L, side lengths [d] or a [d, d] "
+            f"matrix (d = 2 or 3), got shape {c.shape}"
+        )
     return c
 
 
@@ -121,24 +141,32 @@ def resolve_dimension(x, h, dim, source: str):
         raise ValueError(f"{source}: dim must be None, 2 or 3, got {dim!r}")
     if D == 2:
         if k != 2:
-            raise ValueError(f"{source}: positions are 2D but the cell is {k}D; give a 2D cell "
-                             f"(side lengths [2] or a [2, 2] matrix)")
+            raise ValueError(
+                f"{source}: positions are 2D but the cell is {k}D; give a 2D cell "
+                f"(side lengths [2] or a [2, 2] matrix)"
+            )
         if dim == 3:
             raise ValueError(f"{source}: dim=3 requested but the positions have 2 columns")
         return x, h, 2
     flat = bool(np.ptp(x[:, 2]) == 0.0)
     if dim == 3 or (dim is None and not flat):
         if k != 3:
-            raise ValueError(f"{source}: positions are 3D (z varies by {np.ptp(x[:, 2]):.3g}) "
-                             f"but the cell is {k}D; give a 3D cell")
+            raise ValueError(
+                f"{source}: positions are 3D (z varies by {np.ptp(x[:, 2]):.3g}) "
+                f"but the cell is {k}D; give a 3D cell"
+            )
         return x, h, 3
     if not flat:
-        raise ValueError(f"{source}: dim=2 requested but the third coordinate varies by "
-                         f"{np.ptp(x[:, 2]):.3g}; drop dim=2 to read a 3D packing")
+        raise ValueError(
+            f"{source}: dim=2 requested but the third coordinate varies by "
+            f"{np.ptp(x[:, 2]):.3g}; drop dim=2 to read a 3D packing"
+        )
     if k == 3 and (h[2, 0] != 0.0 or h[2, 1] != 0.0):
-        raise ValueError(f"{source}: the positions are flat in z (2D) but the first two cell "
-                         f"vectors leave the xy plane (h[2, :2] = {h[2, :2].tolist()}); "
-                         f"rotate the data so the layer is the xy plane")
+        raise ValueError(
+            f"{source}: the positions are flat in z (2D) but the first two cell "
+            f"vectors leave the xy plane (h[2, :2] = {h[2, :2].tolist()}); "
+            f"rotate the data so the layer is the xy plane"
+        )
     return np.ascontiguousarray(x[:, :2]), np.array(h[:2, :2]), 2
 
 
@@ -156,8 +184,10 @@ def wrap_into_cell(x, cell: Cell, outside: str, source: str) -> np.ndarray:
     if not out.any():
         return x
     g = int(np.flatnonzero(out)[0])
-    msg = (f"{source}: {int(out.sum())} of {x.shape[0]} grains lie outside the cell (first: "
-           f"grain {g} at reduced coordinates {np.round(s[g], 6).tolist()})")
+    msg = (
+        f"{source}: {int(out.sum())} of {x.shape[0]} grains lie outside the cell (first: "
+        f"grain {g} at reduced coordinates {np.round(s[g], 6).tolist()})"
+    )
     if outside == "refuse":
         raise ValueError(msg + "; pass outside='wrap' to fold them in periodically")
     if outside == "warn":
@@ -173,9 +203,11 @@ def check_periodic(periodic, dim: int, source: str) -> None:
     axes = "xyz"
     bad = [axes[k] for k, p in enumerate(list(periodic)[:dim]) if not p]
     if bad:
-        raise ValueError(f"{source}: the cell is not periodic along {', '.join(bad)}; the "
-                         f"toolkit's packings are periodic in every direction (walls and "
-                         f"free surfaces are not supported)")
+        raise ValueError(
+            f"{source}: the cell is not periodic along {', '.join(bad)}; the "
+            f"toolkit's packings are periodic in every direction (walls and "
+            f"free surfaces are not supported)"
+        )
 
 
 def check_overlaps(overlap, source: str, max_overlap: float) -> None:
@@ -186,25 +218,33 @@ def check_overlaps(overlap, source: str, max_overlap: float) -> None:
         return
     worst = float(overlap.max())
     if max_overlap is not None and worst > max_overlap:
-        raise ValueError(f"{source}: a contact overlaps by {100 * worst:.0f} % of its contact "
-                         f"distance (> max_overlap = {100 * max_overlap:.0f} %); check that "
-                         f"radii are radii (not diameters) and positions and sizes share one "
-                         f"length unit, or raise max_overlap")
+        raise ValueError(
+            f"{source}: a contact overlaps by {100 * worst:.0f} % of its contact "
+            f"distance (> max_overlap = {100 * max_overlap:.0f} %); check that "
+            f"radii are radii (not diameters) and positions and sizes share one "
+            f"length unit, or raise max_overlap"
+        )
     mean = float(overlap.mean())
     if mean > MAX_MEAN_OVERLAP:
-        warnings.warn(f"{source}: contacts overlap by {100 * mean:.0f} % of their contact "
-                      f"distance on average (> {100 * MAX_MEAN_OVERLAP:.0f} %), far from the "
-                      f"near-jamming regime of the harmonic theory", ImplausibleInputWarning,
-                      stacklevel=3)
+        warnings.warn(
+            f"{source}: contacts overlap by {100 * mean:.0f} % of their contact "
+            f"distance on average (> {100 * MAX_MEAN_OVERLAP:.0f} %), far from the "
+            f"near-jamming regime of the harmonic theory",
+            ImplausibleInputWarning,
+            stacklevel=3,
+        )
 
 
 def check_contacts_present(n_nonrattlers: int, n: int, source: str) -> None:
     """Warn when every grain is a rattler (no force-bearing network at all)."""
     if n_nonrattlers == 0:
-        warnings.warn(f"{source}: no force-bearing contact network (all {n} grains are "
-                      f"rattlers); if the packing should be jammed, the radii may be half "
-                      f"their true value (a radius read as a diameter?)",
-                      ImplausibleInputWarning, stacklevel=3)
+        warnings.warn(
+            f"{source}: no force-bearing contact network (all {n} grains are "
+            f"rattlers); if the packing should be jammed, the radii may be half "
+            f"their true value (a radius read as a diameter?)",
+            ImplausibleInputWarning,
+            stacklevel=3,
+        )
 
 
 def sizes_from_types(types, source: str, radii_by_type=None, diameters_by_type=None):
@@ -214,8 +254,9 @@ def sizes_from_types(types, source: str, radii_by_type=None, diameters_by_type=N
     ``1`` or ``'1'``)."""
     if (radii_by_type is None) == (diameters_by_type is None):
         raise ValueError(f"{source}: give exactly one of radii_by_type and diameters_by_type")
-    mapping, factor = ((radii_by_type, 1.0) if radii_by_type is not None
-                       else (diameters_by_type, 0.5))
+    mapping, factor = (
+        (radii_by_type, 1.0) if radii_by_type is not None else (diameters_by_type, 0.5)
+    )
     lookup = {}
     for k, v in dict(mapping).items():
         lookup[k] = v
@@ -231,6 +272,8 @@ def sizes_from_types(types, source: str, radii_by_type=None, diameters_by_type=N
             continue
         out[g] = float(v) * factor
     if missing:
-        raise ValueError(f"{source}: type {missing[0]!r} has no size in the per-type map (known "
-                         f"types: {', '.join(map(repr, dict(mapping)))}); add it")
+        raise ValueError(
+            f"{source}: type {missing[0]!r} has no size in the per-type map (known "
+            f"types: {', '.join(map(repr, dict(mapping)))}); add it"
+        )
     return out
