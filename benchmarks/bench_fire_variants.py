@@ -14,7 +14,7 @@ deterministic (no timing, so this runs on a loaded machine).  From the same star
 (``default_rng(seed).random((n, d))``) to the same stop (``max_g |F_g| / <|f_c|> <= 1e-10``)
 it counts the iterations of
 
-* ``vctg``: :func:`vctg_sim.packing.minimize.fire` as :func:`vctg_sim.packing.jammed.jam` runs it;
+* ``vctg``: :func:`vctg_sim.packing.minimizers.fire` as :func:`vctg_sim.packing.jammed.jam` runs it;
 * ``fire2_lammps_parameters``: the same with LAMMPS's alpha0 0.25 and n_delay 20 (vctg's
   defaults before 2026-12-17);
 * ``fire2_jaxmd_parameters``: the same FIRE 2.0 code with jax-md's parameters (dt0 0.1 tau,
@@ -48,7 +48,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from vctg_sim.packing.jammed import bidisperse_radii, grain_volume, remove_rattlers  # noqa: E402
-from vctg_sim.packing.minimize import fire  # noqa: E402
+from vctg_sim.packing.minimizers import fire  # noqa: E402
 from vctg_sim.packing.pair_potential import SoftSpheres  # noqa: E402
 from vctg_theory.fileio import write_json  # noqa: E402
 

@@ -41,7 +41,7 @@ CHILD = (
 # the current code with its Newton polish switched off (fire's last default, newton_below):
 # separates the cost of an iteration from the polish's saving of iterations
 NO_POLISH = (
-    "import vctg_sim.packing.minimize as M; assert M.fire.__code__.co_varnames[M.fire.__code__.co_argcount - 1]"
+    "import vctg_sim.packing.minimizers as M; assert M.fire.__code__.co_varnames[M.fire.__code__.co_argcount - 1]"
     " == 'newton_below'; M.fire.__defaults__ = M.fire.__defaults__[:-1] + (None,); "
 )
 

@@ -35,7 +35,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from vctg_sim.observables.stress_correlation import StressCorrelation  # noqa: E402
 from vctg_sim.packing.jammed import bidisperse_radii, jam  # noqa: E402
-from vctg_sim.packing.minimize import minimize  # noqa: E402
+from vctg_sim.packing.minimizers import minimize  # noqa: E402
 from vctg_sim.packing.pair_potential import SoftSpheres  # noqa: E402
 from vctg_theory.fileio import atomic_write_text  # noqa: E402
 from vctg_theory.fit import CorrelationData, fit_correlations  # noqa: E402

@@ -7,9 +7,9 @@ import inspect
 import numpy as np
 import pytest
 
-from vctg_sim.packing.fire_many import BatchForces, fire_many
+from vctg_sim.packing.batched_fire import BatchForces, fire_many
 from vctg_sim.packing.jammed import bidisperse_radii, jam, jam_many
-from vctg_sim.packing.minimize import fire
+from vctg_sim.packing.minimizers import fire
 from vctg_sim.packing.pair_potential import SoftSpheres
 
 

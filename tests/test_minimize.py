@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from vctg_sim.packing.jammed import bidisperse_radii
-from vctg_sim.packing.minimize import conjugate_gradient, fire, force_residual, minimize
+from vctg_sim.packing.minimizers import conjugate_gradient, fire, force_residual, minimize
 from vctg_sim.packing.pair_potential import SoftSpheres
 
 

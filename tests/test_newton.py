@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vctg_sim.packing.jammed import bidisperse_radii
-from vctg_sim.packing.minimize import fire, force_residual
+from vctg_sim.packing.minimizers import fire, force_residual
 from vctg_sim.packing.newton import MARGINAL, newton_polish
 from vctg_sim.packing.pair_potential import SoftSpheres
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vctg_sim.packing.jammed import Packing, bidisperse_radii, jam, relax
-from vctg_sim.packing.minimize import conjugate_gradient, fire, force_residual
+from vctg_sim.packing.minimizers import conjugate_gradient, fire, force_residual
 from vctg_sim.packing.neighbors import NeighborList, find_pairs
 from vctg_sim.packing.pair_potential import SoftSpheres, energy_and_forces, pair_force_vectors
 

@@ -39,7 +39,7 @@ from vctg_sim.ensemble.jammed_ensemble import MANIFEST_NAME, ensemble_paths, pac
 from vctg_sim.ensemble.workers import WorkerPool
 from vctg_sim.mechanics.quasistatic import CURVE_ARRAYS, simple_shear, strain_steps
 from vctg_sim.packing.jammed import Packing
-from vctg_sim.packing.minimize import METHODS
+from vctg_sim.packing.minimizers import METHODS
 from vctg_sim.storage.dirlock import DirectoryLock
 from vctg_sim.storage.npzfile import write_npz
 from vctg_theory.fileio import write_json

@@ -55,7 +55,7 @@ import numpy as np
 
 from vctg_sim.observables.accumulate import RunningMean
 from vctg_sim.packing.jammed import Packing, relax
-from vctg_sim.packing.minimize import METHODS
+from vctg_sim.packing.minimizers import METHODS
 from vctg_sim.packing.space import displacement, minimum_image
 from vctg_theory.defaults import POINT_FORCE
 from vctg_theory.pointforce import PointForceProtocol, check_cell_matrix

@@ -5,8 +5,8 @@ Lengths in units of the box side (``L = 1`` for native packings), energies in un
 contact energy ``epsilon = 1``; positions ``[n, dim]``, radii ``[n]``.
 """
 
+from vctg_sim.packing.batched_fire import fire_many
 from vctg_sim.packing.cell import Cell, as_cell, aspect_cell, simple_shear_cell
-from vctg_sim.packing.fire_many import fire_many
 from vctg_sim.packing.jammed import (
     DIAMETER_RATIO,
     MAX_OVERLAP,
@@ -24,7 +24,7 @@ from vctg_sim.packing.jammed import (
     relax,
     remove_rattlers,
 )
-from vctg_sim.packing.minimize import METHODS, MinimizeResult, force_residual, minimize
+from vctg_sim.packing.minimizers import METHODS, MinimizeResult, force_residual, minimize
 from vctg_sim.packing.neighbors import NeighborList
 from vctg_sim.packing.pair_potential import SoftSpheres
 

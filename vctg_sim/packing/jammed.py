@@ -27,9 +27,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from vctg_sim.packing.batched_fire import fire_many
 from vctg_sim.packing.cell import Cell, as_cell
-from vctg_sim.packing.fire_many import fire_many
-from vctg_sim.packing.minimize import METHODS, force_residual, minimize
+from vctg_sim.packing.minimizers import METHODS, force_residual, minimize
 from vctg_sim.packing.pair_potential import SoftSpheres
 from vctg_sim.packing.space import wrap_compensated
 from vctg_sim.storage.npzfile import write_npz
@@ -587,7 +587,7 @@ def jam_many(
     cell=None,
 ) -> list:
     """:func:`jam` (FIRE) for every seed in ``seeds``, minimised together in one vectorised
-    loop (:func:`vctg_sim.packing.fire_many.fire_many`): the packings are those of
+    loop (:func:`vctg_sim.packing.batched_fire.fire_many`): the packings are those of
     ``[jam(dim, n, phi, A_G, seed=s, ...) for s in seeds]`` bit for bit, for less per-call
     overhead at small ``n`` (a gain only where the per-call overhead dominates; where the
     elementwise work dominates it is none, so

@@ -99,12 +99,12 @@ import difflib
 import math
 import sys
 import time
+import tomllib
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
-import tomllib
 
 from vctg_sim.ensemble.jammed_ensemble import ensemble_paths, load_ensemble, make_ensemble
 from vctg_sim.ensemble.sheared_ensemble import shear_ensemble

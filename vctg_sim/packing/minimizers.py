@@ -125,7 +125,7 @@ CHECK_EVERY = 10
 
 class ConvergenceMonitor:
     """Convergence / stall bookkeeping shared by the minimisers (and
-    :mod:`vctg_sim.packing.fire_many`)."""
+    :mod:`vctg_sim.packing.batched_fire`)."""
 
     def __init__(self, model, ftol, stall_window, check_every):
         self.model, self.ftol = model, ftol

@@ -1,6 +1,6 @@
 """FIRE on many packings at once: one vectorised loop, each packing with its own FIRE state.
 
-At small N a FIRE iteration of :func:`vctg_sim.packing.minimize.fire` is dominated by per-call
+At small N a FIRE iteration of :func:`vctg_sim.packing.minimizers.fire` is dominated by per-call
 overhead (~60 numpy calls on arrays of a few thousand elements).  :func:`fire_many` advances
 an ensemble of independent packings in one loop: the force evaluation and the vector
 updates run once on the stacked arrays ``[sum n_p, dim]``; each packing keeps its own time
@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vctg_sim.packing.minimize import (
+from vctg_sim.packing.minimizers import (
     ConvergenceMonitor,
     MinimizeResult,
     PolishSchedule,
@@ -112,7 +112,7 @@ class BatchForces:
 
 
 class _State:
-    """One packing's FIRE state (the locals of :func:`vctg_sim.packing.minimize.fire`)."""
+    """One packing's FIRE state (the locals of :func:`vctg_sim.packing.minimizers.fire`)."""
 
     def __init__(
         self, k, model, ftol, stall_window, dt, dt_max_factor, dt_min_factor, alpha0, max_step
@@ -147,10 +147,10 @@ def fire_many(
     compensate_below: float = 1e-8,
     newton_below: float | None | str = "auto",
 ) -> list:
-    """:func:`vctg_sim.packing.minimize.fire` for every ``(models[p], x0s[p])`` in one loop.
+    """:func:`vctg_sim.packing.minimizers.fire` for every ``(models[p], x0s[p])`` in one loop.
 
-    Same parameters and defaults as :func:`~vctg_sim.packing.minimize.fire` (no ``f_ext``, no
-    ``x0_lo``); returns the list of :class:`~vctg_sim.packing.minimize.MinimizeResult` in input
+    Same parameters and defaults as :func:`~vctg_sim.packing.minimizers.fire` (no ``f_ext``, no
+    ``x0_lo``); returns the list of :class:`~vctg_sim.packing.minimizers.MinimizeResult` in input
     order, identical to one-at-a-time runs.
     """
     models = list(models)
