@@ -73,9 +73,15 @@ def test_polish_is_reported_and_can_be_switched_off():
     assert on.newton_steps >= 1 and off.newton == "not tried" and off.newton_steps == 0
 
 
-def test_polish_defaults_to_two_dimensions():
+def test_auto_polish_in_3d_is_the_floor_polish():
+    """3D 'auto': no float64 polish; the floor polish (double-double forces) near ftol."""
     radii = bidisperse_radii(3, 64, 0.69)
-    r = fire(SoftSpheres(radii), np.random.default_rng(0).random((64, 3)), ftol=1e-10)
-    assert r.newton == "not tried"
+    x0 = np.random.default_rng(0).random((64, 3))
+    r = fire(SoftSpheres(radii), x0, ftol=1e-10)
+    assert r.converged and r.newton == "converged" and r.residual_kind == "double-double"
+    off = fire(SoftSpheres(radii), x0, ftol=1e-10, newton_below=None)
+    assert off.newton == "not tried" and off.residual_kind == "float64"
+    # the two reach the same minimum (the polish only finishes what FIRE does)
+    assert np.abs(r.x - off.x).max() < 1e-8
     with pytest.raises(ValueError, match="newton_below"):
         fire(SoftSpheres(radii), np.random.default_rng(0).random((64, 3)), newton_below="on")

@@ -278,4 +278,6 @@ def _finish(s, bf, X, LO, p, reason, it) -> MinimizeResult:
     o = bf.offsets
     x = X[o[p] : o[p + 1]].copy()
     lo = LO[o[p] : o[p + 1]].copy() if s.compensated else None
-    return s.polish.annotate(finish_minimization(s.model, x, lo, None, reason, it, s.mon))
+    return s.polish.annotate(
+        finish_minimization(s.model, x, lo, None, reason, it, s.mon, s.polish.residual_kind)
+    )

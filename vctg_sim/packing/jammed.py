@@ -29,7 +29,7 @@ import numpy as np
 
 from vctg_sim.packing.batched_fire import fire_many
 from vctg_sim.packing.cell import Cell, as_cell
-from vctg_sim.packing.minimizers import METHODS, force_residual, minimize
+from vctg_sim.packing.minimizers import METHODS, minimize, residual_of
 from vctg_sim.packing.pair_potential import SoftSpheres
 from vctg_sim.packing.space import wrap_compensated
 from vctg_sim.storage.npzfile import write_npz
@@ -336,7 +336,7 @@ def _build_packing(
     xw, lo = _wrap_into(box, res.x, res.x_lo)
     n_iter = int(res.n_iter)
     for _ in range(3):
-        if not res.converged or force_residual(model, xw, f_ext, lo) <= ftol:
+        if not res.converged or residual_of(res)(model, xw, f_ext, lo) <= ftol:
             break
         res = minimize(model, xw, method=method, f_ext=f_ext, ftol=ftol, max_iter=2000, x0_lo=lo)
         n_iter += int(res.n_iter)
@@ -357,7 +357,7 @@ def _build_packing(
     vol = grain_volume(radii, dim)
     phi = float(vol[~rattler].sum()) / volume
     energy = model.energy(xw, lo)
-    resid = force_residual(model, xw, f_ext, lo)
+    resid = residual_of(res)(model, xw, f_ext, lo)
     converged = bool(res.converged and resid <= ftol)
     reason = res.reason if res.converged == converged else "stalled"
     # a stalled run near phi_J can keep finite energy while hypostatic (measured: up to

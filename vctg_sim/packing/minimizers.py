@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize as sp_minimize
 
+from vctg_sim.packing.accurate_forces import accurate_net_forces
 from vctg_sim.packing.newton import NEWTON_BELOW, newton_polish
 from vctg_sim.packing.vecops import dot, rownorm2, two_sum_add
 
@@ -85,6 +86,9 @@ class MinimizeResult:
     x_lo: np.ndarray | None = None  # low-order part of compensated positions x + x_lo
     newton: str = "not tried"  # the Newton polish's outcome (vctg_sim.packing.newton)
     newton_steps: int = 0  # its linear solves
+    # 'float64', or 'double-double' when the residual is resolved below the float64 floor
+    # (vctg_sim.packing.accurate_forces) by the floor polish of a stalled run
+    residual_kind: str = "float64"
 
 
 def _force_scale(model, x, lo=None):
@@ -102,6 +106,41 @@ def force_residual(model, x, f_ext=None, x_lo=None) -> float:
         F = F + f_ext
     scale, _ = _force_scale(model, x, x_lo)
     return float(np.sqrt(rownorm2(F).max())) / scale
+
+
+def accurate_force_residual(model, x, f_ext=None, x_lo=None) -> float:
+    """:func:`force_residual` with the net forces of
+    :func:`~vctg_sim.packing.accurate_forces.accurate_net_forces` (overlaps in double-double:
+    resolved below the float64 floor of ~1e-16 / overlap)."""
+    F, _, _ = accurate_net_forces(model, x, x_lo, f_ext)
+    scale, _ = _force_scale(model, x, x_lo)
+    return float(np.sqrt(rownorm2(F).max())) / scale
+
+
+def residual_of(result: MinimizeResult):
+    """The residual function a result's convergence was decided with."""
+    return accurate_force_residual if result.residual_kind == "double-double" else force_residual
+
+
+def floor_polish(model, x, lo, f_ext, ftol):
+    """Newton steps with double-double forces from a run that stalled: if its float64
+    residual sat at the rounding floor, they reach ``ftol`` in one or two solves.
+
+    ``x, lo`` ``[n, dim]`` are updated in place on success (``lo`` must be an array).
+    Returns the :class:`~vctg_sim.packing.newton.NewtonOutcome`; 3D uses the
+    conjugate-gradient solver (no fill), 2D the factorisation.
+    """
+    return newton_polish(
+        model,
+        x,
+        lo,
+        lambda xx, ll: accurate_force_residual(model, xx, f_ext, ll),
+        ftol,
+        f_ext,
+        max_steps=4,
+        solver="lu" if x.shape[1] == 2 else "cg",
+        forces=lambda xx, ll: accurate_net_forces(model, xx, ll, f_ext)[0],
+    )
 
 
 def check_minimizer_inputs(x, f_ext):
@@ -310,24 +349,35 @@ def fire(
         reason = None if res is None else mon.status(it, res)
         if reason is None and res is not None and polish.due(res):
             lo, reason = polish.run(x, lo)
-    return polish.annotate(finish_minimization(model, x, lo, f_ext, reason, it, mon))
+    return polish.annotate(
+        finish_minimization(model, x, lo, f_ext, reason, it, mon, polish.residual_kind)
+    )
 
 
 class PolishSchedule:
-    """When and how a minimiser hands over to the Newton polish (one attempt)."""
+    """When and how a minimiser hands over to the Newton polish (one attempt).
+
+    ``'auto'``: in 2D the float64 polish below ``NEWTON_BELOW`` (its factorisation is
+    cheap); in 3D the floor polish (:func:`floor_polish`: double-double forces, conjugate
+    gradients) once the residual is within ``FLOOR_POLISH_WITHIN`` of ``ftol``, where near
+    jamming float64 rounding alone would hold the residual above ``ftol``.
+    """
 
     def __init__(self, model, newton_below, ftol, f_ext, dim):
         self.model, self.ftol, self.f_ext = model, ftol, f_ext
+        self.floor = False
         if isinstance(newton_below, str):
             if newton_below != "auto":
                 raise ValueError(
                     f"newton_below must be a float, None or 'auto', got {newton_below!r}"
                 )
-            newton_below = NEWTON_BELOW if dim == 2 else None
+            self.floor = dim == 3
+            newton_below = NEWTON_BELOW if dim == 2 else FLOOR_POLISH_WITHIN * ftol
         usable = newton_below is not None and hasattr(model, "contacts")
         self.pending = usable and newton_below > ftol
         self.threshold = float(newton_below) if self.pending else 0.0
         self.outcome = None
+        self.residual_kind = "float64"
 
     def due(self, res) -> bool:
         return self.pending and res < self.threshold
@@ -339,6 +389,12 @@ class PolishSchedule:
         plain = lo is None
         work_lo = np.zeros_like(x) if plain else lo
         model, f_ext = self.model, self.f_ext
+        if self.floor:
+            self.outcome = floor_polish(model, x, work_lo, f_ext, self.ftol)
+            if self.outcome.converged:
+                self.residual_kind = "double-double"
+                return work_lo, "converged"
+            return (None if plain else lo), None
         self.outcome = newton_polish(
             model, x, work_lo, lambda xx, ll: force_residual(model, xx, f_ext, ll), self.ftol, f_ext
         )
@@ -348,8 +404,12 @@ class PolishSchedule:
 
     def annotate(self, result: MinimizeResult) -> MinimizeResult:
         if self.outcome is not None:
-            result.newton = self.outcome.reason
-            result.newton_steps = self.outcome.steps
+            if result.newton.startswith("floor polish"):  # both ran: keep both outcomes
+                result.newton = f"{self.outcome.reason}; {result.newton}"
+                result.newton_steps += self.outcome.steps
+            else:
+                result.newton = self.outcome.reason
+                result.newton_steps = self.outcome.steps
         return result
 
 
@@ -362,15 +422,36 @@ def step_positions(x, lo, step, work=None):
         two_sum_add(x, lo, step, work)
 
 
-def finish_minimization(model, x, lo, f_ext, reason, it, mon):
-    res = force_residual(model, x, f_ext, lo)
-    e = model.energy(x, lo)
-    if f_ext is not None:
-        e -= float(dot(f_ext, x))
+#: a stalled run goes to the floor polish only if its float64 residual is within this factor
+#: of ftol (near the rounding floor; farther out the state itself is not balanced)
+FLOOR_POLISH_WITHIN = 1e3
+
+
+def finish_minimization(model, x, lo, f_ext, reason, it, mon, residual_kind="float64"):
+    """The :class:`MinimizeResult` of a run that ended for ``reason``; a stalled run near the
+    float64 floor gets one :func:`floor_polish` first. ``residual_kind``: how a polish
+    before this decided convergence (``'double-double'``: judged with accurate forces)."""
+    accurate = residual_kind == "double-double"
+    res = (accurate_force_residual if accurate else force_residual)(model, x, f_ext, lo)
     converged = reason == "converged" and res <= mon.ftol
     if reason == "converged" and not converged:
         reason = "stalled"
-    return MinimizeResult(
+    kind, floor = residual_kind, None
+    if (
+        reason == "stalled"
+        and not accurate
+        and hasattr(model, "contacts")
+        and res <= FLOOR_POLISH_WITHIN * mon.ftol
+    ):
+        work_lo = np.zeros_like(x) if lo is None else lo
+        floor = floor_polish(model, x, work_lo, f_ext, mon.ftol)
+        if floor.converged:
+            lo, kind, reason, converged = work_lo, "double-double", "converged", True
+            res = floor.residual
+    e = model.energy(x, lo)
+    if f_ext is not None:
+        e -= float(dot(f_ext, x))
+    result = MinimizeResult(
         x=x,
         converged=converged,
         reason=reason,
@@ -380,7 +461,12 @@ def finish_minimization(model, x, lo, f_ext, reason, it, mon):
         energy=e,
         history=mon.history,
         x_lo=lo,
+        residual_kind=kind,
     )
+    if floor is not None:
+        result.newton = f"floor polish: {floor.reason}"
+        result.newton_steps = floor.steps
+    return result
 
 
 def _line_search(model, x, xlo, d, g0d, f_ext, s0, max_evals=20, rtol=1e-3):

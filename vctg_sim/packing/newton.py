@@ -37,10 +37,16 @@ import scipy.sparse.linalg as splinalg
 from vctg_sim.packing.contact_hessian import ContactNetwork, pair_hessian
 from vctg_sim.packing.vecops import two_sum_add
 
-__all__ = ["NewtonOutcome", "newton_polish", "NEWTON_BELOW"]
+__all__ = ["NewtonOutcome", "newton_polish", "NEWTON_BELOW", "SOLVERS", "CG_RTOL"]
 
 #: FIRE hands over to the Newton polish once its residual is below this
 NEWTON_BELOW = 1e-5
+
+#: the linear solvers of a Newton step
+SOLVERS = ("lu", "cg")
+
+#: relative residual of a conjugate-gradient Newton step
+CG_RTOL = 1e-6
 
 #: a pair whose contact status changed during the polish must end within this relative
 #: distance of touching, ``|1 - r/a|``
@@ -59,6 +65,34 @@ class NewtonOutcome:
     steps: int
     residual: float
     factorizations: int = 0
+
+
+def _factorize(A):
+    """SuperLU factors of ``A`` (CSC), None if it is exactly singular."""
+    try:
+        # symmetric mode (no row pivoting) keeps the fill-reducing symmetric
+        # ordering: much less fill than the default on contact Hessians
+        return splinalg.splu(
+            A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True)
+        )
+    except RuntimeError:
+        return None
+
+
+class _JacobiCG:
+    """``solve(F)``: ``A^-1 F`` by conjugate gradients preconditioned by ``diag(A)``, to
+    ``CG_RTOL`` relative; NaN where it does not converge (the caller then gives up)."""
+
+    def __init__(self, A):
+        self.A = A
+        d = A.diagonal()
+        self.M = sparse.diags(1.0 / np.where(d > 0.0, d, 1.0))
+
+    def solve(self, F):
+        dx, info = splinalg.cg(
+            self.A, F, rtol=CG_RTOL, atol=0.0, M=self.M, maxiter=10 * self.A.shape[0]
+        )
+        return dx if info == 0 else np.full_like(F, np.nan)
 
 
 def _pair_keys(pairs, n):
@@ -83,7 +117,15 @@ def _only_marginal_changes(model, x, lo, start) -> bool:
 
 
 def newton_polish(
-    model, x, lo, residual, ftol: float, f_ext=None, max_steps: int = 6
+    model,
+    x,
+    lo,
+    residual,
+    ftol: float,
+    f_ext=None,
+    max_steps: int = 6,
+    solver: str = "lu",
+    forces=None,
 ) -> NewtonOutcome:
     """Polish ``x (+ lo)`` in place to ``residual(x, lo) <= ftol`` by sparse Newton steps.
 
@@ -93,7 +135,16 @@ def newton_polish(
         ``lo`` must be an array, zeros for plain positions).
     residual : ``residual(x, lo) -> float``, the caller's convergence measure.
     f_ext : optional constant external force ``[n, dim]``.
+    solver : ``'lu'`` (sparse factorisation, reused across chord steps) or ``'cg'``
+        (conjugate gradients preconditioned by the Hessian's diagonal, to ``CG_RTOL`` of the
+        force: an inexact Newton step without the factorisation's fill, for large 3D
+        packings).
+    forces : optional ``forces(x, lo) -> [n, dim]`` net forces including ``f_ext`` (e.g.
+        :func:`~vctg_sim.packing.accurate_forces.accurate_net_forces`, whose overlaps are
+        resolved below the float64 floor); default the model's own.
     """
+    if solver not in SOLVERS:
+        raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
     if not (
         isinstance(x, np.ndarray)
         and x.ndim == 2
@@ -115,9 +166,12 @@ def newton_polish(
     for step in range(1, max_steps + 1):
         if step > 1:
             c, _, dr, a = model.contacts(x, lo)
-        F = model.forces(x, lo)
-        if f_ext is not None:
-            F += f_ext
+        if forces is None:
+            F = model.forces(x, lo)
+            if f_ext is not None:
+                F += f_ext
+        else:
+            F = forces(x, lo)
         touching = np.bincount(c.ravel(), minlength=n) > 0
         F[touching] -= F[touching].mean(axis=0)  # no net translation
         keys = np.sort(_pair_keys(c, n))
@@ -136,17 +190,9 @@ def newton_polish(
                 grains=np.arange(n),
             )
             mu = 1e-10 * float(np.mean(model.eps / a**2))
-            A = (pair_hessian(net) + mu * sparse.identity(n * dim, format="csr")).tocsc()
-            try:
-                # symmetric mode (no row pivoting) keeps the fill-reducing symmetric
-                # ordering: much less fill than the default on contact Hessians
-                lu = splinalg.splu(
-                    A,
-                    permc_spec="MMD_AT_PLUS_A",
-                    diag_pivot_thresh=0.0,
-                    options=dict(SymmetricMode=True),
-                )
-            except RuntimeError:  # SuperLU: exactly singular
+            A = pair_hessian(net) + mu * sparse.identity(n * dim, format="csr")
+            lu = _JacobiCG(A.tocsr()) if solver == "cg" else _factorize(A.tocsc())
+            if lu is None:  # SuperLU: exactly singular
                 x[...], lo[...] = x0, lo0
                 return NewtonOutcome(False, "singular", step, res)
             factorizations += 1
