@@ -141,7 +141,7 @@ def test_gauss_law_transversality(packings2d, packings3d):
         ratios = {}
         for sub in (False, True):
             sc = StressCorrelation(
-                2 * np.pi * 1.0001, dim, protocol="paper" if sub else "force_balanced"
+                2 * np.pi * 1.0001, dim, estimator="paper" if sub else "force_balanced"
             )
             for p in ps:
                 sc.compute(p)
@@ -245,7 +245,7 @@ def test_paper_protocol_leak_is_what_the_mean_subtraction_adds(dim):
 
     fields = [_random_field(dim, 150, seed=s) for s in range(4)]
     fb = StressCorrelation(18.0, dim)
-    pa = StressCorrelation(18.0, dim, protocol="paper")
+    pa = StressCorrelation(18.0, dim, estimator="paper")
     for f in fields:
         fb.compute(f)
         pa.compute(f)
@@ -261,8 +261,12 @@ def test_paper_protocol_leak_is_what_the_mean_subtraction_adds(dim):
     scale = np.abs(fb.C).max()
     assert fb.C_leak is None and np.abs(pa.C_leak).max() > 0.1 * scale  # the leak is not small
     assert np.abs(pa.C - pa.C_leak - fb.C).max() <= 1e-10 * scale
-    with pytest.raises(ValueError, match="protocol must be one of"):
-        StressCorrelation(18.0, dim, protocol="mean_subtracted")
+    with pytest.raises(ValueError, match="estimator must be one of"):
+        StressCorrelation(18.0, dim, estimator="mean_subtracted")
+    # the old keyword still works, warned about
+    with pytest.warns(DeprecationWarning, match="estimator"):
+        old = StressCorrelation(18.0, dim, protocol="paper")
+    assert old.estimator == "paper" and old.subtract_mean
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -287,7 +291,7 @@ def test_gauss_residual_zero_for_divergence_free_fields_small_for_packings(dim):
     a = p.radii.mean()
     res = {}
     for proto in ("force_balanced", "paper"):
-        sc = StressCorrelation(2 * np.pi * 1.0001, dim, protocol=proto).compute(p)
+        sc = StressCorrelation(2 * np.pi * 1.0001, dim, estimator=proto).compute(p)
         res[proto] = np.median(gauss_residual(sc.q, sc.last_field))
     assert res["force_balanced"] < (2 * np.pi * a) ** 2, res
     assert res["paper"] > 0.05 and res["paper"] > 5 * res["force_balanced"], res

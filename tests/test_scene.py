@@ -195,22 +195,23 @@ def test_fit_failure_is_reported_not_substituted(tmp_path, monkeypatch, capsys):
     assert (out / "data.npz").is_file() and (out / "figures" / "ensemble.png").is_file()
 
 
-def test_correlation_protocol_and_leak_keys_parsed_and_validated():
+def test_correlation_estimator_and_leak_keys_parsed_and_validated():
     base = {"dim": 2, "n": 128, "phi": 0.88, "packings": 2}
     s = parse_scene(dict(base), source="t.toml")
-    assert s.correlation_protocol == "force_balanced" and not s.subtract_mean and not s.models_leak
-    s = parse_scene(dict(base, correlations={"protocol": "paper"}), source="t.toml")
+    assert s.estimator == "force_balanced" and not s.subtract_mean and not s.models_leak
+    s = parse_scene(dict(base, correlations={"estimator": "paper"}), source="t.toml")
     assert s.subtract_mean and s.models_leak  # the leak modelled by default
     s = parse_scene(
-        dict(base, correlations={"protocol": "paper", "leak": "ignore"}), source="t.toml"
+        dict(base, correlations={"estimator": "paper", "leak": "ignore"}), source="t.toml"
     )
     assert s.subtract_mean and not s.models_leak
     bad = [
-        ({"protocol": "mean"}, "correlations.protocol"),
-        ({"protocol": 1}, "correlations.protocol"),
-        ({"protocol": "paper", "leak": "fit"}, "correlations.leak"),
-        ({"leak": "model"}, "only used with correlations.protocol"),
-        ({"subtract_mean": True}, "replaced by 'correlations.protocol'"),
+        ({"estimator": "mean"}, "correlations.estimator"),
+        ({"estimator": 1}, "correlations.estimator"),
+        ({"estimator": "paper", "leak": "fit"}, "correlations.leak"),
+        ({"leak": "model"}, "only used with correlations.estimator"),
+        ({"subtract_mean": True}, "replaced by 'correlations.estimator'"),
+        ({"protocol": "paper", "estimator": "paper"}, "the same key"),
     ]
     for corr, msg in bad:
         with pytest.raises(SceneError, match=msg):

@@ -6,9 +6,9 @@ Conventions (DESIGN.md sections 1, 2, 5):
 * Forward transform as a lattice sum over grains, ``f(q) = sum_g f_g exp(+i q.r_g)``,
   on the box lattice ``q = 2 pi n / L`` with ``0 < |q| <= q_max`` (``n`` integer vector).
 * ``Delta sigma^p(q) = sum_g sigma_g exp(+i q.r_g)`` over the non-rattlers of packing
-  ``p``, no ``1/N`` factor (protocol ``'force_balanced'``, the default: force balance makes
+  ``p``, no ``1/N`` factor (estimator ``'force_balanced'``, the default: force balance makes
   ``q_i sigma_ij(q)`` vanish up to grain-scale corrections, as the theory's Gauss law
-  demands).  Protocol ``'paper'`` subtracts each packing's mean grain stress first, which
+  demands).  Estimator ``'paper'`` subtracts each packing's mean grain stress first, which
   adds ``-sigma_bar rho(q)`` (``rho(q) = sum_g exp(+i q.r_g)``), a term that is *not*
   divergence free; its contribution to ``C`` (the leak) is measured alongside from the same
   packings (:func:`mean_subtraction_leak`).  ``C_ab(q) = <Delta sigma_a(q)
@@ -39,10 +39,12 @@ Main objects
   types in :mod:`vctg_sim.observables.grain_stress`; both re-exported here).
 * :func:`hammer` -- the paper's Hammer projection, :func:`divergence` -- ``q_i C_(ij),b``
   (Gauss-law check), :func:`gauss_residual` -- ``|q . sigma(q)| / (|q| |sigma(q)|)`` of
-  measured fields, :func:`mean_subtraction_leak` -- what the paper protocol adds to ``C``.
+  measured fields, :func:`mean_subtraction_leak` -- what the paper estimator adds to ``C``.
 """
 
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 import scipy.sparse as sps
@@ -72,10 +74,11 @@ __all__ = [
     "box_lengths",
     "gauss_residual",
     "mean_subtraction_leak",
-    "PROTOCOLS",
+    "ESTIMATORS",
 ]
 
-PROTOCOLS = ("force_balanced", "paper")
+#: the correlation estimators (``StressCorrelation(estimator=...)``)
+ESTIMATORS = ("force_balanced", "paper")
 
 _TWO_PI = 2.0 * np.pi
 
@@ -269,7 +272,7 @@ class StressCorrelation(RunningMean):
     """Accumulate ``C_ab(q) = <Delta sigma_a(q) Delta sigma_b(-q)>`` over packings (freud style).
 
     Parameters (constructor): ``q_max`` (> 0, units 1/L), ``dim``, ``box`` (default 1),
-    ``protocol`` (``'force_balanced'``, default: the raw lattice sum, divergence free up to
+    ``estimator`` (``'force_balanced'``, default: the raw lattice sum, divergence free up to
     grain-scale terms; ``'paper'``: each packing's mean grain stress subtracted, DESIGN
     section 5, the leak it adds measured as ``C_leak``), angular bins ``n_theta`` (2D: bins of ``theta = atan2(q_y, q_x)`` over
     ``(-pi, pi]``, default 36; 3D: bins of the polar angle over ``[0, pi]``, default 18)
@@ -289,10 +292,12 @@ class StressCorrelation(RunningMean):
         q_max: float,
         dim: int,
         box=1.0,
-        protocol: str = "force_balanced",
+        estimator: str = "force_balanced",
         n_theta: int | None = None,
         n_phi: int | None = None,
         n_radial: int | None = None,
+        *,
+        protocol: str | None = None,
     ):
         self.dim = check_dim(dim)
         #: the general cell (None: the orthogonal box of side lengths ``L``)
@@ -302,12 +307,19 @@ class StressCorrelation(RunningMean):
         self._q, self._nvec = q_lattice(
             q_max, self.L if self.cell is None else self.cell, self.dim
         )  # validates q_max
-        if protocol not in PROTOCOLS:
-            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
-        self.protocol = protocol
-        self.subtract_mean = protocol == "paper"
+        if protocol is not None:  # the old name of the estimator argument
+            warnings.warn(
+                "StressCorrelation(protocol=...) is now StressCorrelation(estimator=...)",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            estimator = protocol
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
+        self.estimator = estimator
+        self.subtract_mean = estimator == "paper"
         #: also record each packing's density field and mean stress with the force-balanced
-        #: protocol (the other protocol's field is then known exactly; error budgets use it)
+        #: estimator (the other estimator's field is then known exactly; error budgets use it)
         self.keep_density = False
         self.n = voigt_size(self.dim)
         q, qn = self._q, np.linalg.norm(self._q, axis=1)

@@ -45,6 +45,7 @@ __all__ = [
     "is_rigid",
     "check_jam_args",
     "PHI_J",
+    "check_jammable",
     "MAX_OVERLAP",
     "mean_overlap_estimate",
     "ImplausibleInputWarning",
@@ -81,6 +82,15 @@ def jamming_note(dim: int, phi: float) -> str:
         f"phi = {phi:.4g} is {'below' if phi < PHI_J[dim] else 'above'} the jamming threshold "
         f"phi_J ~ {PHI_J[dim]} ({dim}D bidisperse) by {abs(phi - PHI_J[dim]):.3g}"
     )
+
+
+def check_jammable(dim: int, phi: float) -> None:
+    """Refuse a nominal packing fraction ``phi`` below the jamming threshold ``PHI_J[dim]``
+    (``ValueError`` with :func:`jamming_note`): the packings would not be jammed.  The one
+    rule ``vctg jam`` and a scene both apply before anything is jammed (:func:`jam` itself
+    jams any ``phi``)."""
+    if phi < PHI_J[dim]:
+        raise ValueError(f"{jamming_note(dim, phi)}: the packings would not be jammed")
 
 
 def grain_volume(radii, dim: int) -> np.ndarray:

@@ -5,8 +5,9 @@ class, and the systematic spreads the scene asks for (``systematics``), kept apa
   ``Q_MAX_FACTORS x q_max`` (the measurement ends at ``q_max``, so only smaller cut-offs
   exist); the spread is the largest shift from the reported value.  The continuum theory
   has no grain scale: a modulus that moves with ``q_max`` carries that dependence here.
-* ``"protocol"`` -- the selected class refitted on the other correlation protocol of the
-  same packings: the force-balanced field and the paper's mean-subtracted field with its
+* ``"protocol"`` -- the selected class refitted on the other correlation estimator of the
+  same packings (the systematic keeps its name; the scene's estimator is
+  ``correlations.estimator``): the force-balanced field and the paper's mean-subtracted field with its
   measured leak modelled (which should agree; the spread says how well they do).  Needs the
   packings' density fields and mean stresses, which the measurement keeps when asked.
 
@@ -30,7 +31,7 @@ Q_MAX_FACTORS = (0.7, 0.85)
 
 
 def alternate_protocol_data(scene, data: dict) -> tuple[str, CorrelationData]:
-    """``(label, CorrelationData)`` of the protocol the scene did *not* use, from the same
+    """``(label, CorrelationData)`` of the estimator the scene did *not* use, from the same
     packings' fields [P, nq, n], density fields [P, nq] and mean stresses [P, n]."""
     F, rho, sb = data["fields"], data["density_fields"], data["mean_stress"]
     if scene.subtract_mean:  # measured: the paper's F = R - sigma_bar rho

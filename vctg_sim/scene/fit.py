@@ -21,7 +21,7 @@ def scene_fit_data(scene, data: dict):
     """``(CorrelationData, ResponseData or None)`` of a scene's measurements (``data.npz``
     arrays): the per-packing Fourier fields, and the angular response per unit force with
     its standard errors floored by :meth:`ResponseData.floored` (the one rule).  With the
-    paper protocol and ``leak = "model"`` the correlation data carry the mean-subtraction
+    paper estimator and ``leak = "model"`` the correlation data carry the mean-subtraction
     leak of every packing (from its density field and mean stress), which the fit adds to
     the model."""
     if "fields" not in data:

@@ -148,7 +148,7 @@ def _measure(scene, packings, paths, progress, log):
             box=packings[0].space,
             n_theta=scene.n_theta,
             n_phi=scene.n_phi,
-            protocol=scene.correlation_protocol,
+            estimator=scene.estimator,
         )
         sc.keep_density = "protocol" in scene.systematics
         idx, nb, tc, pc = _angular_bins(sc.q, d, scene.n_theta, scene.n_phi)

@@ -283,8 +283,8 @@ def budget_lines(b: dict) -> list:
     return L
 
 
-def correlation_protocol_lines(scene, data) -> list:
-    """The correlation protocol and the Gauss-law residual of the measured fields."""
+def correlation_estimator_lines(scene, data) -> list:
+    """The correlation estimator and the Gauss-law residual of the measured fields."""
     if "gauss_residual" not in data:
         return []
     g, qg = np.asarray(data["gauss_residual"]), np.asarray(data["gauss_q"])
@@ -301,7 +301,7 @@ def correlation_protocol_lines(scene, data) -> list:
     else:
         what = "force balanced (the raw lattice sum of grain stresses)"
     return [
-        f"Correlations: protocol {what}. Gauss-law residual |q·σ(q)| / (|q| |σ(q)|) of the measured "
+        f"Correlations: estimator {what}. Gauss-law residual |q·σ(q)| / (|q| |σ(q)|) of the measured "
         f"fields (median per |q| shell): {g[0]:.3g} at |q| = {qg[0]:.3g}/L, {g[-1]:.3g} at "
         f"{qg[-1]:.3g}/L (0 for a divergence-free field; O((q a)²) from the grain scale).\n"
     ]
@@ -351,7 +351,7 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
             f"|dev σ|/P = {fmt_value(sh['deviatoric_ratio']['mean'], sh['deviatoric_ratio']['sem'])}, "
             f"fabric anisotropy = {fmt_value(sh['fabric_anisotropy']['mean'], sh['fabric_anisotropy']['sem'])}.\n"
         )
-    L.extend(correlation_protocol_lines(scene, data))
+    L.extend(correlation_estimator_lines(scene, data))
     if "response" in scene.measure:
         L.append(
             f"Response: F = {scene.response['force']:g} × mean contact force, "
