@@ -34,6 +34,10 @@ LAZY_OK = {
     "jax",
     "jax_md",
 }
+#: modules whose imports inside functions are the point: the command line imports the
+#: numerical stack only in the handler of the command that needs it (``vctg --help`` and
+#: ``vctg --version`` load none of it; tests/test_cli_scenes.py checks that)
+LAZY_MODULES = {"vctg_sim.cli"}
 
 
 def _modules():
@@ -163,6 +167,8 @@ def test_fit_layers_import_downwards():
 
 def test_imports_at_module_top():
     for mod, rows in IMPORTS.items():
+        if mod in LAZY_MODULES:
+            continue
         for target, name, top, line in rows:
             if not top and target not in LAZY_OK:
                 # a guarded top-level block (try/if) counts as top; a function body does not

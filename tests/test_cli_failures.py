@@ -147,28 +147,19 @@ def test_debug_shows_the_traceback(tmp_path, capsys):
 
 # --------------------------------------------------------------------------- no false success
 @pytest.mark.parametrize("dim,phi", [(2, 0.2), (3, 0.3)])
-def test_jam_below_jamming_exits_nonzero_naming_phi_J(tmp_path, capsys, dim, phi):
-    args = [
-        "jam",
-        "--dim",
-        str(dim),
-        "--n",
-        "64",
-        "--packings",
-        "1",
-        "--workers",
-        "1",
-        "--quiet",
-        "--phi",
-        str(phi),
-        "--out",
-        str(tmp_path / "o"),
-    ]
-    rc, text, err = _cli(capsys, args)
-    assert rc == EXIT_INCOMPLETE
-    assert "0 jammed" in text and "jammed=False" in text
-    line = [ln for ln in err.splitlines() if "not jammed" in ln]
-    assert line and f"phi_J ~ {PHI_J[dim]}" in line[0] and "below" in line[0]
+def test_jam_below_jamming_refused_before_jamming_naming_phi_J(tmp_path, capsys, dim, phi):
+    """``vctg jam`` refuses what a scene refuses (the same check_jammable), before anything
+    is jammed or written: exit 2, one line naming the argument and phi_J."""
+    out = tmp_path / "o"
+    base = ["jam", "--dim", str(dim), "--n", "64", "--packings", "1", "--workers", "1"]
+    for arg in (["--phi", str(phi)], ["--A-G", str(phi / 64)]):
+        rc, text, err = _cli(capsys, base + ["--quiet", *arg, "--out", str(out)])
+        assert rc == EXIT_USAGE and text == ""
+        line = _one_error_line(err, arg[0], f"phi_J ~ {PHI_J[dim]}", "below")
+        assert "would not be jammed" in line
+        assert not out.exists()
+    with pytest.raises(SceneError, match=rf"'phi'.*phi = {phi:g} is below.*phi_J ~ {PHI_J[dim]}"):
+        parse_scene({"dim": dim, "n": 64, "phi": phi, "packings": 2})
 
 
 def test_scene_below_jamming_fails_early_naming_phi_J():

@@ -263,8 +263,7 @@ def test_scene_key_validated_and_fit_and_report_carry_ell(tmp_path):
         summary,
         fitres,
         {},
-        {"total": 1.0},
-        {"dir": "ensemble", "jammed_now": 0, "reused": 8, "not_converged": 0},
+        {"dir": "ensemble", "not_converged": 0},
     )
     text = (tmp_path / "report.md").read_text()
     line = [ln for ln in text.splitlines() if ln.startswith("Screening length ell")]

@@ -115,8 +115,7 @@ def test_report_has_rule_selected_column_definitions_and_shortfall(tmp_path):
         summary,
         _fitres(),
         {"x": np.zeros(1)},
-        {"total": 1.0},
-        {"dir": "ensemble", "jammed_now": 0, "reused": 4, "not_converged": 1},
+        {"dir": "ensemble", "not_converged": 1},
     )
     text = (tmp_path / "report.md").read_text()
     assert "## Quantities and conventions" in text and "How to read the table" in text
@@ -128,8 +127,7 @@ def test_report_has_rule_selected_column_definitions_and_shortfall(tmp_path):
         summary,
         fitres,
         {"x": np.zeros(1)},
-        {"total": 1.0},
-        {"dir": "ensemble", "jammed_now": 0, "reused": 4, "not_converged": 1},
+        {"dir": "ensemble", "not_converged": 1},
     )
     assert (
         "Bonferroni, so a true class is left with probability ≤ α"

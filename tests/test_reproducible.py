@@ -120,3 +120,35 @@ def test_two_runs_of_a_scene_write_identical_files(tmp_path, umask_022):
         assert (a / rel).stat().st_mode & 0o777 == 0o644, rel
     log = json.loads((a / RUN_LOG_NAME).read_text())
     assert log["timings_s"]["total"] > 0 and log["ensemble_jammed_now"] == [0, 1]
+
+
+def test_report_fit_and_data_identical_however_the_scene_path_is_typed(tmp_path, monkeypatch):
+    """One scene run by its absolute path into one folder and by a relative path into
+    another: report.md, fit.json and data.npz are byte-identical; the paths, wall times and
+    the reuse record are in run_log.json only."""
+    from vctg_sim.scene.run import load_scene
+
+    (tmp_path / "scenes").mkdir()
+    scene_file = tmp_path / "scenes" / "tiny.toml"
+    scene_file.write_text(
+        "dim = 2\nn = 64\nphi = 0.88\npackings = 2\nq_max = 13.0\nworkers = 1\nseed = 3\n"
+        'classes = ["isotropic"]\nmeasure = ["correlations"]\n'
+    )
+    a = tmp_path / "runs" / "a"
+    run_scene(load_scene(scene_file.absolute()), a, progress=False, figures=False)
+    monkeypatch.chdir(tmp_path / "scenes")
+    run_scene(load_scene("tiny.toml"), "../elsewhere/b", progress=False, figures=False)
+    b = tmp_path / "elsewhere" / "b"
+    for rel in ("report.md", "fit.json", "data.npz"):
+        assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
+    text = (a / "report.md").read_text() + (a / "fit.json").read_text()
+    assert str(tmp_path) not in text and "tiny.toml" not in text and "## Wall time" not in text
+    log_a = json.loads((a / RUN_LOG_NAME).read_text())
+    log_b = json.loads((b / RUN_LOG_NAME).read_text())
+    assert log_a["scene_file"] == log_b["scene_file"] == str(scene_file)
+    assert log_a["out_dir"] == str(a) and log_b["out_dir"] == str(b.absolute())
+    assert log_a["ensemble_jammed_now"] == [0, 1] and log_a["timings_s"]["total"] > 0
+    # a rerun that reuses every packing writes the same report again
+    run_scene(load_scene(scene_file), a, progress=False, figures=False)
+    assert (a / "report.md").read_bytes() == (b / "report.md").read_bytes()
+    assert json.loads((a / RUN_LOG_NAME).read_text())["ensemble_reused"] == [0, 1]

@@ -1,9 +1,17 @@
-"""``vctg`` command line: ``vctg jam``, ``vctg demo``, ``vctg run``, ``vctg derive``.
+"""``vctg`` command line: ``vctg jam``, ``vctg demo``, ``vctg run``, ``vctg scenes``,
+``vctg scene``, ``vctg derive``.
 
-``jam`` is implemented here (``vctg_sim.ensemble.jammed_ensemble.make_ensemble``); ``demo``/``run`` are
-``vctg_sim.scene.run.demo_main``/``run_main`` and ``derive`` is
-``vctg_theory.derive_cli.derive_main``, each receiving the parsed ``argparse.Namespace``.
-For ``derive``, ``--class`` is stored as ``args.cls`` (``class`` is a Python keyword).
+``jam`` is implemented here (``vctg_sim.ensemble.jammed_ensemble.make_ensemble``);
+``demo``/``run``/``scenes``/``scene`` are ``vctg_sim.scene.run.demo_main``/``run_main``/
+``scenes_main``/``scene_main`` and ``derive`` is ``vctg_theory.derive_cli.derive_main``,
+each receiving the parsed ``argparse.Namespace``.  For ``derive``, ``--class`` is stored as
+``args.cls`` (``class`` is a Python keyword).
+
+This module imports only the standard library: the numerical stack (numpy, scipy, sympy,
+matplotlib) is imported by the handler of the command that needs it, so ``vctg --help``
+and ``vctg --version`` answer at once.  The few names the parser shows (minimisers,
+derivable classes, derivation forms) are spelled here; a test checks them against their
+homes.
 
 How a command ends (:func:`main`'s return value is the exit status):
 
@@ -34,27 +42,37 @@ import warnings
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-from vctg_sim.ensemble.jammed_ensemble import make_ensemble, saved_count
-from vctg_sim.ensemble.workers import Terminated, exit_status, signal_name, signals_as_exceptions
-from vctg_sim.packing.jammed import jamming_note
-from vctg_sim.scene.run import ENSEMBLE_SUBDIR, SceneError, demo_main, run_main
-from vctg_sim.storage.dirlock import DirectoryBusy, check_output_dir
-from vctg_theory.derive_cli import DERIVE_FORMS, derive_main
-from vctg_theory.moduli import class_names
-
-__all__ = ["main", "build_parser", "package_version", "EXIT_OK", "EXIT_INCOMPLETE", "EXIT_USAGE"]
+__all__ = [
+    "main",
+    "build_parser",
+    "package_version",
+    "EXIT_OK",
+    "EXIT_INCOMPLETE",
+    "EXIT_USAGE",
+    "JAM_METHODS",
+    "DERIVE_CLASSES",
+    "DERIVE_FORMS",
+]
 
 EXIT_OK, EXIT_INCOMPLETE, EXIT_USAGE = 0, 1, 2
-#: errors that mean "refused before any work" (exit 2); anything else is exit 1
+#: errors that mean "refused before any work" (exit 2; with SceneError, a ValueError, and
+#: DirectoryBusy, checked by name in :func:`_is_usage_error`); anything else is exit 1
 _USAGE_ERRORS = (
     ValueError,
-    SceneError,
-    DirectoryBusy,
     FileNotFoundError,
     NotADirectoryError,
     PermissionError,
     IsADirectoryError,
 )
+#: ``vctg jam --method`` (:data:`vctg_sim.packing.minimize.METHODS`)
+JAM_METHODS = ("fire", "cg", "lbfgs")
+#: ``vctg derive --class`` (:func:`vctg_theory.derive_cli.derivable_classes`)
+DERIVE_CLASSES = {
+    2: ("isotropic", "square", "rectangular", "general"),
+    3: ("isotropic", "cubic", "hexagonal", "tetragonal", "orthorhombic", "monoclinic", "general"),
+}
+#: ``vctg derive --form`` (:data:`vctg_theory.derive_cli.DERIVE_FORMS`)
+DERIVE_FORMS = ("auto", "closed", "structured")
 
 
 def package_version() -> str:
@@ -94,8 +112,20 @@ def _finite_float(s: str) -> float:
 
 
 def _jam_main(args) -> int:
+    from vctg_sim.ensemble.jammed_ensemble import make_ensemble
+    from vctg_sim.packing.jammed import check_jam_args, check_jammable, jamming_note
+    from vctg_sim.storage.dirlock import check_output_dir
+
     if (args.phi is None) == (args.A_G is None):
         raise ValueError("give exactly one of --phi and --A-G")
+    # refused as a scene with this phi is refused, before anything is jammed or written
+    norm = check_jam_args(
+        args.dim, args.n, args.phi, args.A_G, seed=args.seed, ftol=args.ftol, method=args.method
+    )
+    try:
+        check_jammable(args.dim, norm["phi"])
+    except ValueError as exc:
+        raise ValueError(f"{'--phi' if args.phi is not None else '--A-G'}: {exc}") from None
     check_output_dir(args.out, "--out")
     res = make_ensemble(
         args.dim,
@@ -144,9 +174,13 @@ def _jam_main(args) -> int:
 
 def _interrupt_note(args) -> str:
     """What an interrupted command leaves behind, in one clause."""
+    from vctg_sim.ensemble.jammed_ensemble import saved_count
+
     if args.command == "jam":
         folder = Path(args.out)
     elif args.command in ("run", "demo"):
+        from vctg_sim.scene.run import ENSEMBLE_SUBDIR
+
         folder = Path(args.out) / ENSEMBLE_SUBDIR
     else:
         return "nothing was written"
@@ -154,6 +188,18 @@ def _interrupt_note(args) -> str:
     if total == 0:
         return f"no packings saved in {folder}"
     return f"saved {saved} of {total} packings in {folder}; rerun the same command to resume"
+
+
+def _handler(module: str, name: str):
+    """A command handler imported when the command runs (``module.name(args)``)."""
+
+    def run(args):
+        import importlib
+
+        return getattr(importlib.import_module(module), name)(args)
+
+    run.__qualname__ = f"{module}.{name}"
+    return run
 
 
 def _d(text: str) -> str:
@@ -224,9 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=1e-12,
         help=_d("force tolerance: max |net force| / mean contact force"),
     )
-    j.add_argument(
-        "--method", default="fire", choices=("fire", "cg", "lbfgs"), help=_d("minimiser")
-    )
+    j.add_argument("--method", default="fire", choices=JAM_METHODS, help=_d("minimiser"))
     j.add_argument("--quiet", action="store_true", help="no progress bar")
     j.set_defaults(func=_jam_main)
 
@@ -234,19 +278,52 @@ def build_parser() -> argparse.ArgumentParser:
         "demo", help="run the demonstration scene", parents=[common], formatter_class=fmt
     )
     d.add_argument("--out", default="vctg-out", help=_d("output folder"))
-    d.set_defaults(func=demo_main)
+    d.set_defaults(func=_handler("vctg_sim.scene.run", "demo_main"))
 
-    r = sub.add_parser("run", help="run a scene file", parents=[common], formatter_class=fmt)
+    r = sub.add_parser(
+        "run", help="run a scene file or a shipped scene", parents=[common], formatter_class=fmt
+    )
     r.add_argument(
         "scene",
         nargs="?",
         default=None,
-        help="scene TOML file (default: the built-in default scene)",
+        help="scene TOML file, or the name of a shipped scene such as 3d_classes or "
+        "paper/2d_AG1.04e-4 ('vctg scenes' lists them; default: the built-in default scene)",
     )
     r.add_argument("--out", default="vctg-out", help=_d("output folder"))
-    r.set_defaults(func=run_main)
+    r.set_defaults(func=_handler("vctg_sim.scene.run", "run_main"))
 
-    names = "; ".join(f"{dd}D: {', '.join(class_names(dd))}" for dd in (2, 3))
+    ls = sub.add_parser(
+        "scenes",
+        help="list the shipped scenes (run one with vctg run NAME)",
+        parents=[common],
+        formatter_class=fmt,
+    )
+    ls.set_defaults(func=_handler("vctg_sim.scene.run", "scenes_main"))
+
+    sc = sub.add_parser(
+        "scene",
+        help="print a scene template or the key reference, or check a scene file",
+        parents=[common],
+        formatter_class=fmt,
+    )
+    sc.add_argument(
+        "scene", nargs="?", default=None, help="scene TOML file or shipped scene name to check"
+    )
+    sc.add_argument(
+        "--template",
+        action="store_true",
+        help="print a commented scene with every key at its default",
+    )
+    sc.add_argument(
+        "--dim", type=int, choices=(2, 3), default=2, help=_d("dimension of the --template")
+    )
+    sc.add_argument(
+        "--reference", action="store_true", help="print the Markdown table of the scene keys"
+    )
+    sc.set_defaults(func=_handler("vctg_sim.scene.run", "scene_main"))
+
+    names = "; ".join(f"{dd}D: {', '.join(DERIVE_CLASSES[dd])}" for dd in (2, 3))
     v = sub.add_parser(
         "derive",
         parents=[common],
@@ -287,7 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PATH",
         help="also write the generated numpy kernel source to PATH",
     )
-    v.set_defaults(func=derive_main)
+    v.set_defaults(func=_handler("vctg_theory.derive_cli", "derive_main"))
     return p
 
 
@@ -319,6 +396,15 @@ def _one_line_warnings(prog: str):
         yield
 
 
+def _is_usage_error(exc: BaseException) -> bool:
+    """Whether ``exc`` means "refused before any work" (exit 2)."""
+    if isinstance(exc, _USAGE_ERRORS):
+        return True
+    from vctg_sim.storage.dirlock import DirectoryBusy
+
+    return isinstance(exc, DirectoryBusy)
+
+
 def main(argv=None) -> int:
     """Run one command; returns its exit status (also for usage errors, --help, --version)."""
     try:
@@ -326,6 +412,13 @@ def main(argv=None) -> int:
     except SystemExit as exc:  # argparse: usage error (2), --help / --version (0)
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     prog = f"vctg {args.command}"
+    from vctg_sim.ensemble.workers import (
+        Terminated,
+        exit_status,
+        signal_name,
+        signals_as_exceptions,
+    )
+
     with signals_as_exceptions(), _one_line_warnings(prog):
         try:
             return int(args.func(args) or 0)
@@ -339,7 +432,7 @@ def main(argv=None) -> int:
         except Exception as exc:  # noqa: BLE001 - the CLI's one place that reports errors
             if args.debug:
                 traceback.print_exc()
-            usage = isinstance(exc, _USAGE_ERRORS)
+            usage = _is_usage_error(exc)
             kind = (
                 "error"
                 if usage or isinstance(exc, RuntimeError)

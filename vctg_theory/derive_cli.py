@@ -48,6 +48,8 @@ __all__ = [
     "DERIVE_FORMS",
     "resolve_form",
     "check_kernel_path",
+    "derivable_classes",
+    "tex_name",
 ]
 
 DERIVE_FORMS = ("auto", "closed", "structured")
@@ -79,10 +81,31 @@ def _axes(dim):
 
 #: LaTeX names of the wave-vector symbols (sympy's ``qx`` -> ``q_x``)
 _Q_NAMES = {q: f"q_{{{a}}}" for a, q in zip("xyz", q_symbols(3))}
+#: LaTeX names of the modulus parameters that are not spelled as LaTeX (``lam`` is lambda)
+_PARAM_TEX = {"lam": r"\lambda", "mu": r"\mu"}
+
+
+def tex_name(param: str) -> str:
+    """The LaTeX symbol of a modulus parameter: ``lam`` -> ``\\lambda``, ``mu`` -> ``\\mu``,
+    ``L12`` -> ``L_{12}`` (Voigt indices)."""
+    if param in _PARAM_TEX:
+        return _PARAM_TEX[param]
+    if param.startswith("L") and param[1:].isdigit():
+        return f"L_{{{param[1:]}}}"
+    return param
+
+
+def derivable_classes(dim: int) -> tuple:
+    """The classes ``vctg derive`` derives in ``dim`` D: the built-in classes with major
+    symmetry (a class without it has the closed forms of ``general`` at its effective
+    compliance)."""
+    return tuple(c for c in class_names(dim) if moduli(c, dim).major_symmetric)
 
 
 def _tex(e) -> str:
-    return sp.latex(e, symbol_names=_Q_NAMES)
+    names = dict(_Q_NAMES)
+    names.update({s: tex_name(s.name) for s in e.free_symbols if s.name in _PARAM_TEX})
+    return sp.latex(e, symbol_names=names)
 
 
 def _sym_matrix(prefix: str, dim: int) -> sp.Matrix:
@@ -218,7 +241,8 @@ def derive_text(
         raise ValueError(f"dim must be 2 or 3, got {dim!r}")
     if name not in class_names(dim):
         raise ValueError(
-            f"unknown symmetry class {name!r} in {dim}D; classes: {', '.join(class_names(dim))}"
+            f"unknown symmetry class {name!r} in {dim}D; classes: "
+            f"{', '.join(derivable_classes(dim))}"
         )
     m = moduli(name, dim)
     if not m.major_symmetric:
@@ -235,7 +259,11 @@ def derive_text(
         r"$C = \langle \delta\Sigma_a(\mathbf q)\,\delta\Sigma_b(-\mathbf q)\rangle$ in the paper's "
         r"normalisation; $W$ is the effective compliance ($W = \Lambda^{-1} R^{-1}$ for this class)"
     )
-    title = f"{what} of class {m.name!r} ({dim}D), parameters {', '.join(m.params)}"
+    if fmt == "markdown":
+        pars = ", ".join(f"{p} (${tex_name(p)}$)" for p in m.params)
+    else:
+        pars = ", ".join(f"{p} ({tex_name(p)})" for p in m.params)
+    title = f"{what} of class {m.name!r} ({dim}D), parameters {pars}"
     if kind == "closed":
         note = "Form: closed -- every entry a cancelled, factored fraction."
         stages, rows = [], _closed_rows(m, what, progress)
@@ -342,10 +370,14 @@ def _derive(args) -> int:
     kernel_path = check_kernel_path(args.write_kernel) if args.write_kernel else None
     if what not in WHATS:
         raise ValueError(f"what must be correlator, green or pressure, got {what!r}")
-    if dim not in (2, 3) or name not in class_names(dim):
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+    if name not in derivable_classes(dim):
+        known = name in class_names(dim)
         raise ValueError(
-            f"unknown symmetry class {name!r} in {dim}D; classes: "
-            f"{', '.join(class_names(dim)) if dim in (2, 3) else '(dim must be 2 or 3)'}"
+            f"{'class' if known else 'unknown symmetry class'} {name!r} "
+            f"{'has no major symmetry and is not derived' if known else f'in {dim}D'}; "
+            f"classes: {', '.join(derivable_classes(dim))}"
         )
     kind = resolve_form(dim, name, form)
     t0 = time.perf_counter()

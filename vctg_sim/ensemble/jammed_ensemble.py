@@ -131,10 +131,24 @@ def _canon(d: dict) -> dict:
 
 
 def _read_manifest(path: Path) -> dict:
+    """The manifest in ``path``; ``ValueError`` naming the file and what to do otherwise."""
+    todo = (
+        "delete it (the packings beside it are checked and reused) or choose another "
+        "output folder"
+    )
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"out_dir: cannot read manifest {path}: {exc}") from exc
+        m = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(
+            f"{path}: cannot read the ensemble manifest ({exc.strerror or exc}); {todo}"
+        ) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(
+            f"{path}: the ensemble manifest is not valid JSON (truncated? {exc}); {todo}"
+        ) from None
+    if not isinstance(m, dict) or not isinstance(m.get("n_packings"), int):
+        raise ValueError(f"{path}: not an ensemble manifest (no n_packings); {todo}")
+    return m
 
 
 def _valid_file(path: Path, seed: int, dim: int, n: int, log: WarningLog):

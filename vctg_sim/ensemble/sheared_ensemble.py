@@ -26,6 +26,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -56,15 +57,19 @@ def load_curve(path) -> dict:
     """The arrays of a saved curve ``{name: array}`` (:data:`CURVE_ARRAYS`); ValueError
     naming the file if it is not one."""
     try:
-        with np.load(path, allow_pickle=False) as z:
+        # opened here: np.load leaves its own handle open on a truncated file
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
             missing = [k for k in CURVE_ARRAYS if k not in z.files]
             if missing:
                 raise ValueError(f"missing arrays {missing}")
             return {k: np.array(z[k]) for k in CURVE_ARRAYS}
     except FileNotFoundError:
         raise
-    except (ValueError, OSError, EOFError) as e:
-        raise ValueError(f"{path!r} is not a readable shear curve ({e})") from e
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
+        raise ValueError(
+            f"{path!r} is not a readable shear curve ({e}); delete it (rerunning the shear "
+            "recomputes it)"
+        ) from e
 
 
 @dataclass

@@ -283,7 +283,9 @@ class Packing:
         """Read a file written by :meth:`save`; ValueError naming the file otherwise."""
         path = os.fspath(path)
         try:
-            with np.load(path, allow_pickle=False) as z:
+            # the file is opened here, not by np.load: np.load leaves its own handle open
+            # when the zip directory of a truncated file cannot be read
+            with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
                 meta = json.loads(bytes(z["meta"]).decode())
                 if meta.get("format") != FORMAT:
                     raise ValueError("format tag missing")
@@ -306,7 +308,10 @@ class Packing:
             json.JSONDecodeError,
             UnicodeDecodeError,
         ) as e:
-            raise ValueError(f"{path!r} is not a readable vctg Packing file ({e})") from e
+            raise ValueError(
+                f"{path!r} is not a readable vctg Packing file ({e}); delete it (vctg jam or "
+                "vctg run on its folder recomputes a missing packing)"
+            ) from e
         kw = {
             f.name: meta[f.name]
             for f in fields(cls)

@@ -307,7 +307,11 @@ def correlation_estimator_lines(scene, data) -> list:
     ]
 
 
-def write_report(path, scene, summary, fitres, data, timings, ens_info):
+def write_report(path, scene, summary, fitres, data, ens_info):
+    """``report.md``: what the scene measured and fitted.  It depends only on the scene and
+    the results -- no paths, wall times or which packings this run reused (those are in
+    ``run_log.json``) -- so identical scenes give byte-identical reports.  ``ens_info``:
+    ``dir`` (the ensemble folder, relative to the output folder) and ``not_converged``."""
     L = []
     L.append(f"# vctg scene `{scene.name}`\n")
     L.append(
@@ -338,8 +342,8 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
     )
     L.append("")
     L.append(
-        f"Ensemble folder `{ens_info['dir']}`: {ens_info['jammed_now']} packings jammed now, "
-        f"{ens_info['reused']} reused; {ens_info['not_converged']} not converged (excluded).\n"
+        f"Ensemble folder `{ens_info['dir']}`: {ens_info['not_converged']} packings not "
+        "converged (excluded); which packings this run jammed or reused: `run_log.json`.\n"
     )
     if "shear" in summary:
         sh = summary["shear"]
@@ -390,10 +394,10 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
         "- `fit.json` — scene, ensemble summary, fits of every class, selection evidence "
         "(byte-identical for identical inputs)."
     )
-    L.append("- `run_log.json` — this run's wall times and which packings it jammed or reused.")
+    L.append(
+        "- `run_log.json` — this run's wall times, which packings it jammed or reused, the "
+        "scene file and the output folder."
+    )
     L.append("- `figures/` — " + ", ".join(f"`{f}`" for f in summary.get("figures", [])))
-    L.append("")
-    L.append("## Wall time (this run; also in run_log.json)\n")
-    L.append(" · ".join(f"{k} {v:.1f} s" for k, v in timings.items()))
     L.append("")
     _atomic_write_text(Path(path), "\n".join(L) + "\n")

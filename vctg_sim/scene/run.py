@@ -25,6 +25,7 @@ Shipped scenes (``vctg_sim/scenes/**.toml``) are run by name: :func:`shipped_sce
 from __future__ import annotations
 
 import difflib
+import os
 import sys
 import time
 from importlib import resources
@@ -317,18 +318,24 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
         "fit_timings_s": fit_timings,
         "ensemble_jammed_now": er.computed,
         "ensemble_reused": er.skipped,
+        # where this run read and wrote (fit.json and report.md name neither)
+        "scene_file": _scene_file(scene.source),
+        "out_dir": os.path.abspath(out),
+        "scene_notes": list(scene.notes),
     }
     if shear_info is not None:
         run_log.update(sheared_now=shear_info["computed"], sheared_reused=shear_info["skipped"])
     write_json(out / RUN_LOG_NAME, run_log)
-    ens_info = {
-        "dir": str(ens_dir),
-        "jammed_now": len(er.computed),
-        "reused": len(er.skipped),
-        "not_converged": not_conv,
-    }
-    write_report(out / "report.md", scene, summary, fitres, data, timings, ens_info)
+    ens_info = {"dir": ENSEMBLE_SUBDIR, "not_converged": not_conv}
+    write_report(out / "report.md", scene, summary, fitres, data, ens_info)
     return {**result, **run_log}
+
+
+def _scene_file(source):
+    """A scene's source for run_log.json: a file's absolute path, else as given."""
+    if source is not None and Path(source).is_file():
+        return os.path.abspath(source)
+    return source
 
 
 def _shear_stage(scene, out, ens_dir, paths, progress):
@@ -435,8 +442,9 @@ def _main(scene_path, out) -> int:
 
 
 def run_main(args) -> int:
-    """``vctg run [scene.toml] --out DIR`` (no scene: the built-in default scene)."""
-    return _main(args.scene or default_scene_path(), args.out)
+    """``vctg run [SCENE] --out DIR``: ``SCENE`` a scene file or a shipped scene's name
+    (:func:`resolve_scene`; none: the built-in default scene)."""
+    return _main(resolve_scene(args.scene) if args.scene else default_scene_path(), args.out)
 
 
 def demo_main(args) -> int:

@@ -4,7 +4,7 @@
 manager).  The exclusion itself is a kernel ``flock`` on that file, so it is released by
 the kernel whatever happens to the holder (``kill -9`` included): a lock file whose
 ``flock`` can be taken is stale and is taken over -- e.g. one left by a process that no
-longer exists (its PID is reported).  The file records the holder (``pid``, host,
+longer exists; a one-line note on stderr names its holder.  The file records the holder (``pid``, host,
 command, start time) so that a refused run can name it in one line
 (:class:`DirectoryBusy`).
 
@@ -66,17 +66,24 @@ def check_output_dir(path, name: str = "--out") -> Path:
     p = Path(path)
     if p.exists():
         if not p.is_dir():
-            raise ValueError(f"{name} {p} exists and is not a directory")
+            raise ValueError(
+                f"{name} {p} exists and is not a directory; choose a directory (new or existing)"
+            )
         if not _writable(p):
-            raise ValueError(f"{name} {p} is not writable")
+            raise ValueError(f"{name} {p} is not writable; choose a folder you can write to")
         return p
     anc = p.absolute().parent
     while not anc.exists():
         anc = anc.parent
     if not anc.is_dir():
-        raise ValueError(f"{name} {p} cannot be created: {anc} is not a directory")
+        raise ValueError(
+            f"{name} {p} cannot be created: {anc} is not a directory; choose another folder"
+        )
     if not _writable(anc):
-        raise ValueError(f"{name} {p} cannot be created: {anc} is not writable")
+        raise ValueError(
+            f"{name} {p} cannot be created: {anc} is not writable; choose a folder you can "
+            "write to"
+        )
     return p
 
 
@@ -88,6 +95,17 @@ def _read_holder(fd: int) -> dict:
         return info if isinstance(info, dict) else {}
     except (OSError, ValueError):
         return {}
+
+
+def _note_taken_over(path: Path, holder: dict) -> None:
+    """One line on stderr: a stale lock (its holder ended without releasing it) was taken."""
+    since = f" since {holder['started']}" if holder.get("started") else ""
+    print(
+        f"vctg: note: took over the stale lock {path} of pid {holder.get('pid', '?')}{since} "
+        f"({holder.get('command') or '?'}), which ended without releasing it",
+        file=sys.stderr,
+        flush=True,
+    )
 
 
 class DirectoryLock:
@@ -141,6 +159,8 @@ class DirectoryLock:
                 continue
             old = _read_holder(fd)
             self.taken_over = old or None
+            if old:
+                _note_taken_over(self.path, old)
             info = {
                 "pid": os.getpid(),
                 "host": socket.gethostname(),
