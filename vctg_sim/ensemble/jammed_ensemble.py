@@ -133,8 +133,7 @@ def _canon(d: dict) -> dict:
 def _read_manifest(path: Path) -> dict:
     """The manifest in ``path``; ``ValueError`` naming the file and what to do otherwise."""
     todo = (
-        "delete it (the packings beside it are checked and reused) or choose another "
-        "output folder"
+        "delete it (the packings beside it are checked and reused) or choose another output folder"
     )
     try:
         m = json.loads(path.read_text(encoding="utf-8"))

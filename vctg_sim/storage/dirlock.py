@@ -81,8 +81,7 @@ def check_output_dir(path, name: str = "--out") -> Path:
         )
     if not _writable(anc):
         raise ValueError(
-            f"{name} {p} cannot be created: {anc} is not writable; choose a folder you can "
-            "write to"
+            f"{name} {p} cannot be created: {anc} is not writable; choose a folder you can write to"
         )
     return p
 
