@@ -332,9 +332,11 @@ def check_kernel_path(path) -> Path:
         raise ValueError(f"--write-kernel {p} is a directory; give a file path")
     parent = p.absolute().parent
     if not parent.is_dir():
-        raise ValueError(f"--write-kernel {p}: folder {parent} does not exist")
+        raise ValueError(
+            f"--write-kernel {p}: folder {parent} does not exist; create it or give another path"
+        )
     if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise ValueError(f"--write-kernel {p} is not writable")
+        raise ValueError(f"--write-kernel {p} is not writable; give a path you can write to")
     return p
 
 

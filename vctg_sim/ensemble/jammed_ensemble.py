@@ -400,7 +400,9 @@ def ensemble_paths(out_dir) -> list:
     out = Path(out_dir)
     mpath = out / MANIFEST_NAME
     if not mpath.exists():
-        raise ValueError(f"out_dir {out} has no {MANIFEST_NAME}; not an ensemble folder")
+        raise ValueError(
+            f"{out} has no {MANIFEST_NAME}: not an ensemble folder (vctg jam --out makes one)"
+        )
     m = _read_manifest(mpath)
     return [p for p in (packing_path(out, k) for k in range(int(m["n_packings"]))) if p.exists()]
 

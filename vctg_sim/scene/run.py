@@ -128,18 +128,14 @@ def resolve_scene(arg) -> Path:
 
 
 def _leading_comment(text: str) -> str:
-    """The first sentence-ish line of a TOML file's leading comment block."""
+    """The first sentence of a TOML file's leading comment block, on one line."""
     lines = []
     for ln in text.splitlines():
         s = ln.strip()
         if not s.startswith("#"):
             break
         lines.append(s.lstrip("#").strip())
-    line = " ".join(lines)
-    for stop in (". ", "; "):
-        if stop in line:
-            line = line.split(stop, 1)[0]
-    return line.rstrip(".")
+    return " ".join(lines).split(". ", 1)[0].rstrip(".")
 
 
 def scene_listing() -> list:
