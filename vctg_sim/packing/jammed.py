@@ -46,6 +46,7 @@ __all__ = [
     "is_rigid",
     "check_jam_args",
     "PHI_J",
+    "check_jammable",
     "MAX_OVERLAP",
     "mean_overlap_estimate",
     "ImplausibleInputWarning",
@@ -82,6 +83,15 @@ def jamming_note(dim: int, phi: float) -> str:
         f"phi = {phi:.4g} is {'below' if phi < PHI_J[dim] else 'above'} the jamming threshold "
         f"phi_J ~ {PHI_J[dim]} ({dim}D bidisperse) by {abs(phi - PHI_J[dim]):.3g}"
     )
+
+
+def check_jammable(dim: int, phi: float) -> None:
+    """Refuse a nominal packing fraction ``phi`` below the jamming threshold ``PHI_J[dim]``
+    (``ValueError`` with :func:`jamming_note`): the packings would not be jammed.  The one
+    rule ``vctg jam`` and a scene both apply before anything is jammed (:func:`jam` itself
+    jams any ``phi``)."""
+    if phi < PHI_J[dim]:
+        raise ValueError(f"{jamming_note(dim, phi)}: the packings would not be jammed")
 
 
 def grain_volume(radii, dim: int) -> np.ndarray:
@@ -275,7 +285,9 @@ class Packing:
         """Read a file written by :meth:`save`; ValueError naming the file otherwise."""
         path = os.fspath(path)
         try:
-            with np.load(path, allow_pickle=False) as z:
+            # the file is opened here, not by np.load: np.load leaves its own handle open
+            # when the zip directory of a truncated file cannot be read
+            with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
                 meta = json.loads(bytes(z["meta"]).decode())
                 if meta.get("format") != FORMAT:
                     raise ValueError("format tag missing")
@@ -298,7 +310,10 @@ class Packing:
             json.JSONDecodeError,
             UnicodeDecodeError,
         ) as e:
-            raise ValueError(f"{path!r} is not a readable vctg Packing file ({e})") from e
+            raise ValueError(
+                f"{path!r} is not a readable vctg Packing file ({e}); delete it (vctg jam or "
+                "vctg run on its folder recomputes a missing packing)"
+            ) from e
         kw = {
             f.name: meta[f.name]
             for f in fields(cls)

@@ -283,8 +283,8 @@ def budget_lines(b: dict) -> list:
     return L
 
 
-def correlation_protocol_lines(scene, data) -> list:
-    """The correlation protocol and the Gauss-law residual of the measured fields."""
+def correlation_estimator_lines(scene, data) -> list:
+    """The correlation estimator and the Gauss-law residual of the measured fields."""
     if "gauss_residual" not in data:
         return []
     g, qg = np.asarray(data["gauss_residual"]), np.asarray(data["gauss_q"])
@@ -301,13 +301,17 @@ def correlation_protocol_lines(scene, data) -> list:
     else:
         what = "force balanced (the raw lattice sum of grain stresses)"
     return [
-        f"Correlations: protocol {what}. Gauss-law residual |q·σ(q)| / (|q| |σ(q)|) of the measured "
+        f"Correlations: estimator {what}. Gauss-law residual |q·σ(q)| / (|q| |σ(q)|) of the measured "
         f"fields (median per |q| shell): {g[0]:.3g} at |q| = {qg[0]:.3g}/L, {g[-1]:.3g} at "
         f"{qg[-1]:.3g}/L (0 for a divergence-free field; O((q a)²) from the grain scale).\n"
     ]
 
 
-def write_report(path, scene, summary, fitres, data, timings, ens_info):
+def write_report(path, scene, summary, fitres, data, ens_info):
+    """``report.md``: what the scene measured and fitted.  It depends only on the scene and
+    the results -- no paths, wall times or which packings this run reused (those are in
+    ``run_log.json``) -- so identical scenes give byte-identical reports.  ``ens_info``:
+    ``dir`` (the ensemble folder, relative to the output folder) and ``not_converged``."""
     L = []
     L.append(f"# vctg scene `{scene.name}`\n")
     L.append(
@@ -338,8 +342,8 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
     )
     L.append("")
     L.append(
-        f"Ensemble folder `{ens_info['dir']}`: {ens_info['jammed_now']} packings jammed now, "
-        f"{ens_info['reused']} reused; {ens_info['not_converged']} not converged (excluded).\n"
+        f"Ensemble folder `{ens_info['dir']}`: {ens_info['not_converged']} packings not "
+        "converged (excluded); which packings this run jammed or reused: `run_log.json`.\n"
     )
     if "shear" in summary:
         sh = summary["shear"]
@@ -351,7 +355,7 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
             f"|dev σ|/P = {fmt_value(sh['deviatoric_ratio']['mean'], sh['deviatoric_ratio']['sem'])}, "
             f"fabric anisotropy = {fmt_value(sh['fabric_anisotropy']['mean'], sh['fabric_anisotropy']['sem'])}.\n"
         )
-    L.extend(correlation_protocol_lines(scene, data))
+    L.extend(correlation_estimator_lines(scene, data))
     if "response" in scene.measure:
         L.append(
             f"Response: F = {scene.response['force']:g} × mean contact force, "
@@ -390,10 +394,10 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
         "- `fit.json` — scene, ensemble summary, fits of every class, selection evidence "
         "(byte-identical for identical inputs)."
     )
-    L.append("- `run_log.json` — this run's wall times and which packings it jammed or reused.")
+    L.append(
+        "- `run_log.json` — this run's wall times, which packings it jammed or reused, the "
+        "scene file and the output folder."
+    )
     L.append("- `figures/` — " + ", ".join(f"`{f}`" for f in summary.get("figures", [])))
-    L.append("")
-    L.append("## Wall time (this run; also in run_log.json)\n")
-    L.append(" · ".join(f"{k} {v:.1f} s" for k, v in timings.items()))
     L.append("")
     _atomic_write_text(Path(path), "\n".join(L) + "\n")
