@@ -1,11 +1,13 @@
 """``vctg derive``: print closed forms for any built-in class of Lambda^{-1}.
 
 ``derive_main(args)`` is the handler the CLI calls; ``args`` has attributes ``dim``,
-``cls`` (or ``class_`` / ``class``: the class name), ``what`` (``correlator``, ``green`` or ``pressure``), ``format``
+``cls`` (or ``class_`` / ``class``: the class name), ``what`` (``correlator``, ``green`` or
+``pressure``), ``format``
 (``markdown`` or ``latex``), ``form`` (:data:`DERIVE_FORMS`) and ``write_kernel`` (a path,
 or None: where to write the generated numpy kernel source).
 
-Two exact forms, derived here from the compliance ``W`` (docs/conventions.md: Voigt order, Fourier sign; Voigt
+Two exact forms, derived here from the compliance ``W`` (docs/conventions.md: Voigt order, Fourier
+sign; Voigt
 order and normalisation as there), never transcribed:
 
 * ``closed`` -- every entry one cancelled, factored fraction (:func:`symbolic_correlator`
@@ -256,7 +258,8 @@ def derive_text(
         "Voigt order "
         + ", ".join(lab)
         + r"; Fourier convention $\partial_j \leftrightarrow -i q_j$; "
-        r"$C = \langle \delta\Sigma_a(\mathbf q)\,\delta\Sigma_b(-\mathbf q)\rangle$ in the paper's "
+        r"$C = \langle \delta\Sigma_a(\mathbf q)\,\delta\Sigma_b(-\mathbf q)\rangle$ in the "
+        r"paper's "
         r"normalisation; $W$ is the effective compliance ($W = \Lambda^{-1} R^{-1}$ for this class)"
     )
     if fmt == "markdown":
@@ -279,7 +282,8 @@ def derive_text(
     final = {
         "correlator": r"$C = W - V a V^{\mathsf T}/D$",
         "green": r"$G = i\, V a / D$",
-        "pressure": r"$\langle \Delta P \Delta P\rangle = p^{\mathsf T} W p - u^{\mathsf T} a u / D$",
+        "pressure": r"$\langle \Delta P \Delta P\rangle = p^{\mathsf T} W p - u^{\mathsf T} a u / "
+        r"D$",
     }[what]
     out = []
     if fmt == "markdown":

@@ -276,7 +276,8 @@ class ClassSpec:
     def green_in_frame(self, p):
         """``(green, rotation)``: the Green's function ``q [m, d] -> [m, n, d]`` in the class's
         own axes and ``rotation = (Q, Rv)`` (None unrotated), so that
-        :meth:`~vctg_theory.fit.ClassSpec.green` is ``Rv green(q Q) Q^T`` -- for sums over q that can apply the rotations once
+        :meth:`~vctg_theory.fit.ClassSpec.green` is ``Rv green(q Q) Q^T`` -- for sums over q that
+        can apply the rotations once
         (:meth:`vctg_theory.pointforce.PointForceModel.response`)."""
         vals, Q = self.values(p), self.Q(p)
         G = lambda q: self._G(q, **vals)  # noqa: E731
