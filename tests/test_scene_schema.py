@@ -383,6 +383,8 @@ def _field(scene, key):
         return scene.response[key.name]
     if key.table == "shear":
         return scene.shear[key.name]
+    if key.table == "ensemble":
+        return scene.ensemble[key.name]
     return getattr(scene, key.attr)
 
 
@@ -395,23 +397,25 @@ def test_documented_defaults_are_the_ones_the_parser_applies(dim, n):
     given = {"dim": dim, "n": n, "phi": phi, "packings": 2}
     s = parse_scene(dict(given), name="stem")
     sh = parse_scene(dict(given, shear={"gamma": 0.003}), name="stem")
+    imported = {"dim": dim, "n": n, "packings": 2, "ensemble": {"files": ["p/*.gsd"]}}
+    en = parse_scene(imported, name="stem")
     ctx = {"dim": dim, "n": n, "name": "stem", "gamma": 0.003}
     checked = 0
     for key in KEYS:
-        if key.path in given or key.path == "shear.gamma":  # given: required
+        if key.path in given or key.path in ("shear.gamma", "ensemble.files"):  # required
             assert key.default is REQUIRED or key.path == "phi", key.path
             continue
         assert key.default is not REQUIRED, key.path
-        scene = sh if key.table == "shear" else s
+        scene = {"shear": sh, "ensemble": en}.get(key.table, s)
         want = key.default_for(ctx)
         got = _field(scene, key)
-        if key.kind == "list" or key.kind == "pair":
+        if (key.kind == "list" or key.kind == "pair") and want is not None:
             got, want = list(got), list(want)
         if dim not in key.dims:
             want = None
         assert got == want and type(got) is type(want), (key.path, got, want)
         checked += 1
-    assert checked == len(KEYS) - len(given) - 1
+    assert checked == len(KEYS) - len(given) - 2
     # the rules say what they compute: q_max 2 pi M, M = clip(round(n^(1/d)/4), 2, 8)
     m = max(2, min(8, round(n ** (1 / dim) / 4)))
     assert s.q_max == key_default("q_max", dim, n) == 2 * math.pi * m

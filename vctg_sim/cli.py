@@ -293,6 +293,44 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="vctg-out", help=_d("output folder"))
     r.set_defaults(func=_handler("vctg_sim.scene.run", "run_main"))
 
+    m = sub.add_parser(
+        "measure",
+        help="measure, fit and report packings made elsewhere (LAMMPS, HOOMD, ASE, npz, CSV)",
+        parents=[common],
+        formatter_class=fmt,
+    )
+    m.add_argument("files", nargs="+", help="packing files or globs (every frame one packing)")
+    m.add_argument(
+        "--format",
+        default="auto",
+        choices=("auto", "npz", "csv", "lammps-dump", "lammps-data", "gsd", "extxyz"),
+        help=_d("file format ('auto': from the file names)"),
+    )
+    m.add_argument("--out", default="vctg-out", help=_d("output folder"))
+    m.add_argument(
+        "--classes",
+        default=None,
+        help="candidate classes, comma-separated (default: the scene default, isotropic)",
+    )
+    m.add_argument(
+        "--measure",
+        default="correlations",
+        help=_d("what to measure, comma-separated: correlations, response, hessian"),
+    )
+    m.add_argument("--relax", action="store_true", help="re-minimise each packing first")
+    m.add_argument(
+        "--max-residual",
+        type=float,
+        default=1e-6,
+        help=_d("largest force-balance residual of a packing that is measured"),
+    )
+    m.add_argument(
+        "--type-diameters",
+        default=None,
+        help="grain diameters per type for files without sizes, e.g. 1=1.0,2=1.4",
+    )
+    m.set_defaults(func=_handler("vctg_sim.scene.run", "measure_main"))
+
     ls = sub.add_parser(
         "scenes",
         help="list the shipped scenes (run one with vctg run NAME)",

@@ -132,7 +132,8 @@ def measure_scene(scene, packings: list, paths: list, progress: bool = True) -> 
 def _measure(scene, packings, paths, progress, log):
     d = scene.dim
     out = {}
-    out["packing_seed"] = np.array([p.seed for p in packings])
+    # -1: a packing read from a file (no seed)
+    out["packing_seed"] = np.array([-1 if p.seed is None else p.seed for p in packings])
     out["packing_phi"] = np.array([p.phi for p in packings])
     out["packing_z_minus_ziso"] = np.array([p.z - 2 * d for p in packings])
     out["packing_pressure"] = np.array([p.pressure for p in packings])

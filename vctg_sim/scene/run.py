@@ -29,13 +29,16 @@ import os
 import sys
 import time
 import tomllib
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from vctg_sim.ensemble.imported_ensemble import import_ensemble, source_files
 from vctg_sim.ensemble.jammed_ensemble import ensemble_paths, load_ensemble, make_ensemble
 from vctg_sim.ensemble.sheared_ensemble import shear_ensemble
+from vctg_sim.formats.dispatch import read_packings
 from vctg_sim.mechanics.fabric import anisotropy, cell_stress, fabric_tensor
 from vctg_sim.packing.jammed import Packing, jamming_note
 from vctg_sim.scene import figures as plot
@@ -57,6 +60,7 @@ from vctg_sim.scene.schema import (
     parse_scene,
     scene_reference_markdown,
     scene_template,
+    type_diameters,
 )
 from vctg_sim.storage.dirlock import DirectoryLock, check_output_dir
 from vctg_theory.fileio import write_json
@@ -203,30 +207,66 @@ def _stage(progress: bool, text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
 
+def _imported_stage(scene: Scene, ens_dir: Path, progress: bool):
+    """The packings of ``[ensemble] files``, saved as native packing files in ``ens_dir``:
+    ``(scene, [(packing, path)], warnings)``; the scene's ``phi`` becomes the packings'
+    mean nominal packing fraction (read, not asked for)."""
+    e = scene.ensemble
+    src = Path(scene.source).parent if scene.source and Path(scene.source).is_file() else None
+    options = {"relax": e["relax"], "length_scale": e["length_scale"], "unit_box": e["unit_box"]}
+    if e["relax"]:
+        options["ftol"] = scene.ftol
+    diameters = type_diameters(e["type_diameters"])
+    if diameters is not None:
+        options["diameters_by_type"] = diameters
+    imp = import_ensemble(
+        e["files"],
+        ens_dir,
+        dim=scene.dim,
+        n=scene.n,
+        packings=scene.packings,
+        fmt=e["format"],
+        base=src,
+        max_residual=e["max_residual"],
+        reader_options=options,
+        progress=progress,
+    )
+    phi = float(np.mean([p.phi_nominal for p in imp.packings]))
+    notes = list(imp.warnings) + [f"{f} frame {k}: left out: {why}" for f, k, why in imp.rejected]
+    return replace(scene, phi=phi), list(zip(imp.packings, imp.paths)), notes
+
+
 def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
     timings = {}
     t0 = time.perf_counter()
     ens_dir = out / ENSEMBLE_SUBDIR
-    er = make_ensemble(
-        scene.dim,
-        scene.n,
-        phi=scene.phi,
-        A_G=scene.A_G,
-        n_packings=scene.packings,
-        base_seed=scene.seed,
-        out_dir=ens_dir,
-        ftol=scene.ftol,
-        progress=progress,
-        workers=scene.workers,
-        method=scene.method,
-        cell=scene.cell,
-    )
+    if scene.ensemble:
+        scene, use, ens_warnings = _imported_stage(scene, ens_dir, progress)
+        allp, er = [u[0] for u in use], None
+    else:
+        er = make_ensemble(
+            scene.dim,
+            scene.n,
+            phi=scene.phi,
+            A_G=scene.A_G,
+            n_packings=scene.packings,
+            base_seed=scene.seed,
+            out_dir=ens_dir,
+            ftol=scene.ftol,
+            progress=progress,
+            workers=scene.workers,
+            method=scene.method,
+            cell=scene.cell,
+        )
+        ens_warnings = list(er.warnings)
+        allp = list(load_ensemble(ens_dir))
+        use = [
+            (pk, pth)
+            for pk, pth in zip(allp, ensemble_paths(ens_dir))
+            if pk.converged and pk.jammed
+        ]
+        use = use[: scene.packings]
     timings["ensemble"] = time.perf_counter() - t0
-    allp = list(load_ensemble(ens_dir))
-    use = [
-        (pk, pth) for pk, pth in zip(allp, ensemble_paths(ens_dir)) if pk.converged and pk.jammed
-    ]
-    use = use[: scene.packings]
     n_unconv = sum(not pk.converged for pk in allp)
     n_unjammed = sum(pk.converged and not pk.jammed for pk in allp)
     not_conv = len(allp) - len(use)
@@ -274,7 +314,7 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
         "ensemble": ensemble_summary(data, scene.dim),
         "ensemble_dir": ENSEMBLE_SUBDIR,
         "shortfall": shortfall,
-        "ensemble_warnings": list(er.warnings),
+        "ensemble_warnings": ens_warnings,
         "measurement_warnings": list(data["warnings"]),
     }
     if "hessian" in scene.measure:
@@ -312,8 +352,8 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
     run_log = {
         "timings_s": timings,
         "fit_timings_s": fit_timings,
-        "ensemble_jammed_now": er.computed,
-        "ensemble_reused": er.skipped,
+        "ensemble_jammed_now": [] if er is None else er.computed,
+        "ensemble_reused": [] if er is None else er.skipped,
         # where this run read and wrote (fit.json and report.md name neither)
         "scene_file": _scene_file(scene.source),
         "out_dir": os.path.abspath(out),
@@ -434,6 +474,49 @@ def _main(scene_path, out) -> int:
     check_output_dir(out, "--out")
     res = run_scene(scene, out)
     _print_summary(res, out)
+    return 1 if (res["fit"].get("error") or res["shortfall"]) else 0
+
+
+def measure_scene_table(files, fmt="auto", classes=None, measure=("correlations",), **ensemble):
+    """The scene table of ``vctg measure``: the files' packings (``dim`` and ``n`` from the
+    first frame, every frame counted) with ``[ensemble]`` keys ``ensemble`` (``relax``,
+    ``max_residual``, ``type_diameters``, ...)."""
+    paths = source_files(list(files), Path.cwd())
+    options = {"relax": False}
+    if ensemble.get("type_diameters"):
+        options["diameters_by_type"] = type_diameters(ensemble["type_diameters"])
+    frames = [read_packings(p, fmt, **options) for p in paths]
+    first = frames[0][0]
+    table = {
+        "name": "measure",
+        "dim": first.dim,
+        "n": first.n,
+        "packings": max(2, sum(len(f) for f in frames)),
+        "measure": list(measure),
+        "ensemble": {"files": [str(p) for p in paths], "format": fmt, **ensemble},
+    }
+    if classes:
+        table["classes"] = list(classes)
+    return table
+
+
+def measure_main(args) -> int:
+    """``vctg measure FILES... --format F --out DIR``: measurement, fit, report and figures
+    on packings made elsewhere."""
+    ensemble = {"relax": bool(args.relax), "max_residual": float(args.max_residual)}
+    if args.type_diameters:
+        ensemble["type_diameters"] = [e.strip() for e in args.type_diameters.split(",")]
+    table = measure_scene_table(
+        args.files,
+        args.format,
+        classes=[c.strip() for c in args.classes.split(",")] if args.classes else None,
+        measure=[m.strip() for m in args.measure.split(",")],
+        **ensemble,
+    )
+    scene = parse_scene(table, source="vctg measure", name="measure")
+    check_output_dir(args.out, "--out")
+    res = run_scene(scene, args.out)
+    _print_summary(res, args.out)
     return 1 if (res["fit"].get("error") or res["shortfall"]) else 0
 
 

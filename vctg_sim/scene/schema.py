@@ -43,6 +43,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from vctg_sim.formats.dispatch import FORMATS
 from vctg_sim.mechanics.quasistatic import strain_steps
 from vctg_sim.packing.cell import aspect_cell
 from vctg_sim.packing.jammed import PHI_J, check_jam_args, check_jammable
@@ -82,7 +83,10 @@ TABLES = {
     "correlations": "stress correlations C(q) (measured always: the fit needs them)",
     "response": 'point-force response (used when measure has "response")',
     "shear": "quasi-static simple shear of every jammed packing before measuring",
+    "ensemble": "packings made elsewhere: files to read instead of jamming (then no phi/A_G)",
 }
+#: the formats ``ensemble.format`` takes
+ENSEMBLE_FORMATS = ("auto", *FORMATS)
 #: old key -> (new key, what the note says); accepted, with a note in Scene.notes
 RENAMED_KEYS = {
     ("correlations", "protocol"): "estimator",
@@ -408,6 +412,64 @@ KEYS: tuple[Key, ...] = (
         lo=0.0,
         lo_open=True,
     ),
+    # ------------------------------------------------------------------ [ensemble]
+    Key(
+        "ensemble",
+        "files",
+        "list",
+        REQUIRED,
+        "globs of the files to read (relative to the scene file's folder); every frame is "
+        "one packing, in file order",
+    ),
+    Key(
+        "ensemble",
+        "format",
+        "str",
+        "auto",
+        "file format ('auto': from the file name)",
+        choices=ENSEMBLE_FORMATS,
+    ),
+    Key(
+        "ensemble",
+        "relax",
+        "bool",
+        False,
+        "re-minimise each packing under the harmonic law before measuring (else as given)",
+    ),
+    Key(
+        "ensemble",
+        "max_residual",
+        "float",
+        1e-6,
+        "largest force-balance residual (relative to the mean contact force) a packing may "
+        "have to be measured; the others are listed and left out",
+        lo=0.0,
+        lo_open=True,
+    ),
+    Key(
+        "ensemble",
+        "length_scale",
+        "float",
+        1.0,
+        "multiplies every length read (file units -> the scene's units)",
+        lo=0.0,
+        lo_open=True,
+    ),
+    Key(
+        "ensemble",
+        "unit_box",
+        "bool",
+        False,
+        "rescale each packing so that its cell has volume 1 (the native normalisation)",
+    ),
+    Key(
+        "ensemble",
+        "type_diameters",
+        "list",
+        None,
+        'grain diameters per particle type, as "TYPE=DIAMETER" entries, for files that '
+        "carry types but no sizes",
+    ),
 )
 
 _BY_TABLE: dict[str, dict[str, Key]] = {}
@@ -466,6 +528,8 @@ class Scene:
     estimator: str = _default("correlations.estimator")
     leak: str = _default("correlations.leak")
     response: dict = field(default_factory=_response_defaults)
+    #: ``[ensemble]``: the files an imported ensemble is read from (empty: jam one)
+    ensemble: dict = field(default_factory=dict)
     screening: str = _default("screening")
     shear: dict = field(default_factory=dict)
     aspect: float | None = _default("aspect")
@@ -523,7 +587,7 @@ class Scene:
         d = asdict(self)
         del d["source"], d["notes"]
         d["measure"], d["classes"] = list(self.measure), list(self.classes)
-        for k in ("shear", "aspect", "description"):  # unset: the record of before
+        for k in ("shear", "aspect", "description", "ensemble"):  # unset: as before
             if not d[k]:
                 del d[k]
         return d
@@ -699,6 +763,59 @@ def _renamed(tbl: dict, table: str, src: str, notes: list) -> dict:
     return tbl
 
 
+def _check_jamming(dim, n, phi, A_G, top, src):
+    """The jamming keys, checked as :func:`~vctg_sim.packing.jam` checks them."""
+    try:
+        check_jammable(dim, phi if phi is not None else n * A_G)
+    except ValueError as exc:
+        raise SceneError(
+            f"{src}: key '{'phi' if phi is not None else 'A_G'}': {exc} "
+            "(a scene measures jammed solids)"
+        ) from None
+    try:  # the jamming arguments, checked as jam will check them (warnings pass through)
+        check_jam_args(
+            dim,
+            n,
+            phi,
+            A_G,
+            seed=top["seed"],
+            ftol=top["ftol"],
+            method=top["method"],
+            cell=None if top["aspect"] is None else aspect_cell(dim, top["aspect"]),
+        )
+    except ValueError as exc:
+        raise SceneError(f"{src}: {exc}") from None
+
+
+def type_diameters(entries) -> dict | None:
+    """``{type: diameter}`` from ``"TYPE=DIAMETER"`` entries (None for None); a type that
+    is an integer is keyed by the integer."""
+    if entries is None:
+        return None
+    out = {}
+    for e in entries:
+        t, _, d = str(e).partition("=")
+        t = t.strip()
+        out[int(t) if t.lstrip("-").isdigit() else t] = float(d)
+    return out
+
+
+def _type_diameters(entries, src):
+    if entries is None:
+        return
+    for e in entries:
+        t, eq, d = str(e).partition("=")
+        try:
+            ok = bool(eq) and t.strip() != "" and float(d) > 0.0
+        except ValueError:
+            ok = False
+        if not ok:
+            raise SceneError(
+                f"{src}: key 'ensemble.type_diameters' entries must read \"TYPE=DIAMETER\" "
+                f"with a diameter > 0, got {e!r}"
+            )
+
+
 def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) -> Scene:
     """Validate a scene table (as read from TOML) against :data:`KEYS` and return a
     :class:`Scene`; ``name``: the default scene name (the file stem).
@@ -720,7 +837,18 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
             raise SceneError(f"{src}: missing required key {k!r}")
         ctx[k] = _typed(key, data[k], src)
     dim, n = ctx["dim"], ctx["n"]
-    if ("phi" in data) == ("A_G" in data):
+    ens_in = tables["ensemble"]
+    _check_keys(ens_in, set(_BY_TABLE["ensemble"]), "ensemble.", src)
+    ensemble = _read_table(ens_in, "ensemble", dict(ctx), src) if ens_in else {}
+    if ensemble:
+        _type_diameters(ensemble["type_diameters"], src)
+        for k in ("phi", "A_G", "aspect"):
+            if k in data:
+                raise SceneError(
+                    f"{src}: key {k!r} is not used with [ensemble] files (the packings are "
+                    "read, not jammed); remove it"
+                )
+    elif ("phi" in data) == ("A_G" in data):
         raise SceneError(f"{src}: give exactly one of the keys 'phi' and 'A_G'")
     top = _read_table(data, "", ctx, src)
     phi, A_G = top["phi"], top["A_G"]
@@ -728,26 +856,8 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
         raise SceneError(
             f"{src}: key 'A_G' gives a nominal packing fraction n*A_G = {n * A_G:.4g} > 1.5"
         )
-    try:
-        check_jammable(dim, phi if phi is not None else n * A_G)
-    except ValueError as exc:
-        raise SceneError(
-            f"{src}: key '{'phi' if phi is not None else 'A_G'}': {exc} "
-            "(a scene measures jammed solids)"
-        ) from None
-    try:  # the jamming arguments, checked as jam will check them (warnings pass through)
-        check_jam_args(
-            dim,
-            n,
-            phi,
-            A_G,
-            seed=top["seed"],
-            ftol=top["ftol"],
-            method=top["method"],
-            cell=None if top["aspect"] is None else aspect_cell(dim, top["aspect"]),
-        )
-    except ValueError as exc:
-        raise SceneError(f"{src}: {exc}") from None
+    if not ensemble:
+        _check_jamming(dim, n, phi, A_G, top, src)
 
     corr_in = tables["correlations"]
     _check_keys(corr_in, set(_BY_TABLE["correlations"]), "correlations.", src)
@@ -804,6 +914,7 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
         response=resp,
         screening=top["screening"],
         shear=shear,
+        ensemble=ensemble,
         aspect=top["aspect"],
         description=top["description"],
         source=source,
@@ -926,7 +1037,7 @@ def scene_template(dim: int = 2) -> str:
     if dim not in (2, 3):
         raise ValueError(f"dim must be 2 or 3, got {dim!r}")
     req = _TEMPLATE_REQUIRED[dim]
-    ctx = {"dim": dim, "n": req["n"], "name": None, "gamma": 0.1}
+    ctx = {"dim": dim, "n": req["n"], "name": None, "gamma": 0.1, "files": ["packings/*.gsd"]}
     out = [
         f"# vctg scene, {dim}D: every key at its default (vctg scene --template --dim {dim}).",
         "# Required keys hold example values; a commented-out key is unset or follows its rule.",
@@ -938,10 +1049,16 @@ def scene_template(dim: int = 2) -> str:
             continue
         if key.table != current:
             current = key.table
-            out += ["", f"[{key.table}]  # optional: {TABLES[key.table]}"]
+            # a table that replaces jamming is shown commented out, whole
+            hash_ = "# " if key.table == "ensemble" else ""
+            out += ["", f"{hash_}[{key.table}]  # optional: {TABLES[key.table]}"]
         out.append("")
         d = key.default
-        if key.name == "dim":
+        if key.table == "ensemble":
+            value = ctx["files"] if d is REQUIRED else key.default_for(ctx)
+            what = "required in [ensemble]" if d is REQUIRED else "default"
+            out += _template_key(key, "..." if value is None else value, False, what)
+        elif key.name == "dim":
             out += _template_key(key, dim, True, "required")
         elif d is REQUIRED and key.table == "":
             out += _template_key(key, req[key.name], True, "required")
