@@ -4,6 +4,7 @@
 
 from vctg_sim.ensemble.jammed_ensemble import (
     EnsembleResult,
+    cached_ensemble,
     ensemble_paths,
     load_ensemble,
     make_ensemble,
@@ -12,10 +13,25 @@ from vctg_sim.ensemble.jammed_ensemble import (
     saved_count,
 )
 from vctg_sim.ensemble.sheared_ensemble import ShearEnsembleResult, load_curve, shear_ensemble
+from vctg_sim.ensemble.sheared_pool import (
+    fields_of,
+    load_pool,
+    make_states,
+    pool_dir,
+    pool_responses,
+    state_dir,
+)
 from vctg_sim.ensemble.workers import Terminated, WorkerPool, exit_status
 
 __all__ = [
     "make_ensemble",
+    "cached_ensemble",
+    "load_pool",
+    "pool_dir",
+    "state_dir",
+    "make_states",
+    "fields_of",
+    "pool_responses",
     "load_ensemble",
     "EnsembleResult",
     "ensemble_paths",

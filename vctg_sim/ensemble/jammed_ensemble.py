@@ -43,6 +43,7 @@ import concurrent.futures as cf
 import contextlib
 import json
 import os
+import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,6 +58,7 @@ from vctg_theory.fileio import write_json
 from vctg_theory.warnlog import WarningLog
 
 __all__ = [
+    "cached_ensemble",
     "packing_seed",
     "make_ensemble",
     "load_ensemble",
@@ -412,3 +414,35 @@ def load_ensemble(out_dir, converged_only: bool = False, strict: bool = False):
         if converged_only and not pk.converged:
             continue
         yield pk
+
+
+def cached_ensemble(
+    out_dir, dim: int, n: int, phi: float, packings: int, workers: int = 1, progress=False
+):
+    """The first ``packings`` packings of the ensemble in ``out_dir`` (``base_seed`` 0):
+    jammed now or reused from an earlier call (:func:`make_ensemble`, resumable).
+
+    Returns ``(used, info)``: ``used`` the converged jammed ones as ``[(Packing, path)]``;
+    ``info`` ``{"dir", "made", "reused", "not_used", "time_s", "warnings"}`` (the folder, how
+    many were jammed now / reused / not used, the wall time in s and the run's warnings)."""
+    t = time.perf_counter()
+    er = make_ensemble(
+        dim,
+        n,
+        phi=phi,
+        n_packings=packings,
+        base_seed=0,
+        out_dir=out_dir,
+        workers=workers,
+        progress=progress,
+    )
+    pk = [(Packing.load(p), p) for p in er.paths if p.exists()]
+    used = [(p, pth) for p, pth in pk if p.converged and p.jammed]
+    return used, {
+        "dir": str(out_dir),
+        "made": len(er.computed),
+        "reused": len(er.skipped),
+        "not_used": len(pk) - len(used),
+        "time_s": time.perf_counter() - t,
+        "warnings": list(er.warnings),
+    }

@@ -8,12 +8,21 @@ from vctg_sim.mechanics.elastic_moduli import (
     isotropic_moduli,
     paper_K_nu,
 )
-from vctg_sim.mechanics.fabric import anisotropy, cell_stress, fabric_tensor, principal_angle
+from vctg_sim.mechanics.fabric import (
+    anisotropy,
+    cell_stress,
+    fabric_tensor,
+    principal_angle,
+    shear_stress_ratio,
+    tensor_summary,
+)
 from vctg_sim.mechanics.hessian import HessianModes, contact_network, virial_stress
 from vctg_sim.mechanics.moduli_ensemble import (
     MechanicalEnsemble,
+    decompression_history,
     decompression_series,
     fit_power_law,
+    level_table,
 )
 from vctg_sim.mechanics.quasistatic import (
     StrainCurve,
@@ -41,7 +50,11 @@ __all__ = [
     "fabric_tensor",
     "anisotropy",
     "principal_angle",
+    "shear_stress_ratio",
+    "tensor_summary",
     "MechanicalEnsemble",
     "decompression_series",
+    "decompression_history",
+    "level_table",
     "fit_power_law",
 ]

@@ -31,6 +31,8 @@ from vctg_theory.stats import mean_sem
 from vctg_theory.warnlog import WarningLog
 
 __all__ = [
+    "decompression_history",
+    "level_table",
     "INCLUSION_RULE",
     "SCALARS",
     "mechanical_record",
@@ -242,17 +244,36 @@ def decompression_series(
     stress-response bulk modulus ``-V dP/dV``; in the simulator's fixed unit box, where
     ``phi`` changes the grain size, ``phi dp/dphi = B - p`` (shrinking the grains is an
     isotropic expansion followed by a rescaling of lengths, which multiplies ``p`` by
-    ``phi_new / phi``). Stops at the first state that is not jammed.
+    ``phi_new / phi``). A target at or above the current ``phi`` is skipped; stops at the
+    first state that is not jammed.
 
     Returns ``(packings, phi_J)``: the jammed states in order and this packing's ``phi_J``
-    extrapolated from the last of them (``nan`` if none).
+    extrapolated from the last of them (``nan`` if none).  The target each state was jammed
+    for is in :func:`decompression_history` (skipped targets make the ``k``-th state not
+    the ``k``-th target's).
     """
+    packings, _, phi_J = decompression_history(dim, n, seed, deltas, phi_start, ftol, method)
+    return packings, phi_J
+
+
+def decompression_history(
+    dim: int,
+    n: int,
+    seed: int,
+    deltas,
+    phi_start: float | None = None,
+    ftol: float = 1e-12,
+    method: str = "fire",
+) -> tuple[list, list, float]:
+    """:func:`decompression_series` with the target of each state: ``(packings, levels,
+    phi_J)``, ``levels[i]`` the index into ``deltas`` of the target ``packings[i]`` was
+    jammed for (increasing; a skipped target has no state)."""
     deltas = np.asarray(deltas, dtype=float)
     if deltas.ndim != 1 or deltas.size == 0 or np.any(deltas <= 0) or np.any(np.diff(deltas) >= 0):
         raise ValueError("deltas must be a non-empty, strictly decreasing 1-d array of values > 0")
     phi0 = {2: 0.84, 3: 0.64}[dim] + 0.1 if phi_start is None else float(phi_start)
     p = jam(dim, n, phi0, seed=seed, ftol=ftol, method=method)
-    out = []
+    out, levels = [], []
     phi_J = math.nan
 
     def estimate(pk):
@@ -260,9 +281,9 @@ def decompression_series(
         return pk.phi_nominal * (1.0 - pk.pressure / (bulk - pk.pressure))
 
     if not p.jammed:
-        return out, phi_J
+        return out, levels, phi_J
     phi_J = estimate(p)
-    for delta in deltas:
+    for k, delta in enumerate(deltas):
         target = phi_J + delta
         if target >= p.phi_nominal:
             continue
@@ -271,11 +292,26 @@ def decompression_series(
             break
         p = q
         out.append(p)
+        levels.append(k)
         try:
             phi_J = estimate(p)
         except ValueError:
             break
-    return out, phi_J
+    return out, levels, phi_J
+
+
+def level_table(histories, n_levels: int, key: str) -> np.ndarray:
+    """``[S, K]`` table of ``record[key]`` per history (row) and target level (column):
+    ``histories[s]["records"]`` are one history's per-state records, each with its target
+    index ``"level"`` (:func:`decompression_history`) and ``"ok"``; NaN where a history has
+    no (ok) state at a level.  Columns are targets, not positions in the history: a history
+    that skipped its first target has NaN in column 0."""
+    out = np.full((len(histories), int(n_levels)), np.nan)
+    for s, h in enumerate(histories):
+        for r in h["records"]:
+            if r["ok"]:
+                out[s, r["level"]] = r[key]
+    return out
 
 
 def fit_power_law(x, y, mask=None, denominator=None, n_boot: int = 2000, seed: int = 0) -> dict:

@@ -4,7 +4,12 @@
 
 from vctg_sim.observables.accumulate import RunningMean
 from vctg_sim.observables.grain_stress import StressField, extract_stress_grains
-from vctg_sim.observables.point_force_response import PointForceResponse, point_force
+from vctg_sim.observables.point_force_response import (
+    PointForceResponse,
+    centred_responses,
+    nominal_centres,
+    point_force,
+)
 from vctg_sim.observables.realspace_map import RealSpaceCorrelation, coarse_grain
 from vctg_sim.observables.stress_correlation import (
     StressCorrelation,
@@ -28,5 +33,7 @@ __all__ = [
     "coarse_grain",
     "PointForceResponse",
     "point_force",
+    "nominal_centres",
+    "centred_responses",
     "RunningMean",
 ]

@@ -47,6 +47,8 @@ with ~90% of the contacts changed -- check ``summary()`` before trusting a large
 
 from __future__ import annotations
 
+import math
+import time
 import warnings
 from dataclasses import replace
 
@@ -61,7 +63,15 @@ from vctg_theory.pointforce import PointForceProtocol, check_cell_matrix
 from vctg_theory.voigt import stress_to_voigt, voigt_labels, voigt_pairs, voigt_size
 from vctg_theory.warnlog import WarningLog
 
-__all__ = ["point_force", "PointForceResponse", "mirror_signs", "contact_set", "periodic_geometry"]
+__all__ = [
+    "point_force",
+    "PointForceResponse",
+    "mirror_signs",
+    "contact_set",
+    "periodic_geometry",
+    "nominal_centres",
+    "centred_responses",
+]
 
 
 def mirror_signs(dim: int) -> np.ndarray:
@@ -438,3 +448,55 @@ class PointForceResponse(RunningMean):
             "n_voigt": voigt_size(self.dim) if self.dim else None,
             "warnings": log.lines,
         }
+
+
+def nominal_centres(space, k: int, dim: int | None = None) -> np.ndarray:
+    """``k`` force centres ``[k, d]`` spread over a periodic geometry: the lab points
+    ``h (1/2 + j / m)`` of an ``m^d >= k`` grid in reduced coordinates (mod 1), the cell's
+    centre first.  ``space``: a :class:`~vctg_sim.packing.cell.Cell` (its matrix ``h``, a
+    sheared cell too), or the cube's side ``box`` with ``dim`` (``h = box I``) -- what
+    :attr:`Packing.space <vctg_sim.packing.jammed.Packing.space>` gives; lengths in ``L``."""
+    if k < 1:
+        raise ValueError(f"k must be >= 1 centres, got {k}")
+    if hasattr(space, "h"):
+        h = np.asarray(space.h, dtype=np.float64)
+    elif dim is None:
+        raise ValueError("nominal_centres: a cube's side needs dim (the packing's dimension)")
+    else:
+        h = float(space) * np.eye(dim)
+    d = h.shape[0]
+    m = math.ceil(k ** (1.0 / d) - 1e-9)
+    g = np.stack(np.meshgrid(*[np.arange(m)] * d, indexing="ij"), -1).reshape(-1, d)[:k]
+    return np.mod(0.5 + g / m, 1.0) @ h.T
+
+
+def centred_responses(packing: Packing, k: int, force: float = POINT_FORCE["force"]) -> dict:
+    """The point-force response of ``packing`` at its ``k`` :func:`nominal_centres`, one
+    centre at a time, per unit force: the force is ``force`` times the mean contact force.
+
+    Returns ``{"ang" [k_ok, n_theta, n] (the angular responses per unit force of the
+    centres whose relaxation converged), "theta" [n_theta] (rad), "records" (every centre's
+    relaxation record), "F" (the force applied, eps / L), "protocol", "time_s", "warnings"
+    (counts)}``; an unconverged centre is recorded and left out of ``ang``."""
+    F = force * float(np.linalg.norm(packing.contact_forces, axis=1).mean())
+    angs, recs = [], []
+    protocol = None
+    t = time.perf_counter()
+    with WarningLog() as log:
+        for c in nominal_centres(packing.space, k, packing.dim):
+            r = PointForceResponse(F=F, centre=c, max_centres=1).compute(packing)
+            protocol = r.protocol
+            recs.extend(r.records)
+            if r.n_packings:
+                angs.append(r.angular()[1] / F)
+    protocol = protocol if protocol is not None else PointForceResponse().protocol
+    return {
+        "ang": np.array(angs),
+        "theta": protocol.sector_centres(packing.dim),
+        "records": recs,
+        "F": F,
+        "protocol": protocol,
+        "time_s": time.perf_counter() - t,
+        "warnings": log.counts,
+        "warning_lines": log.lines,
+    }

@@ -37,10 +37,12 @@ from .selection import (
     SCREENING_MODES,
     SelectionResult,
     check_classes,
+    detection_rate,
     lrt_p_value,
     screening_line,
     screening_test,
     select_class,
+    selection_record,
 )
 from .spec import (
     ELL2,
@@ -57,6 +59,8 @@ from .synthetic import model_correlation_data, synthetic_correlation_data, synth
 from .terms import CorrelationTerm, ProfileTerm, ResponseTerm, Term
 
 __all__ = [
+    "selection_record",
+    "detection_rate",
     "AngularProfileData",
     "CorrelationData",
     "PointForceProtocol",

@@ -50,6 +50,7 @@ from scipy import stats
 from ..defaults import NU_REF, SIGNIFICANCE
 from ..fileio import to_jsonable
 from ..moduli import NESTED_CLASSES
+from ..stats import binomial_rate
 from ..voigt import check_dim
 from .data import CorrelationData, ResponseData
 from .engine import DEFAULT_TOLERANCES, Tolerances
@@ -68,6 +69,8 @@ __all__ = [
     "CRITERIA",
     "SCREENING_MODES",
     "MULTIPLICITY",
+    "selection_record",
+    "detection_rate",
 ]
 
 CRITERIA = ("lrt", "aic", "bic")
@@ -484,3 +487,47 @@ def select_class(
         )
         sel.timing["bootstrap"] = time.perf_counter() - t
     return sel
+
+
+def selection_record(
+    data: CorrelationData, q_max, classes, rotated=(), alpha: float = SIGNIFICANCE
+) -> dict:
+    """:func:`select_class` on ``data`` (``classes``, ``rotated``, ``q_max``, ``alpha``) as a
+    JSON-ready record: ``chosen``, ``chosen_by`` (per criterion), ``p_iso_min`` (the
+    isotropic class's smallest test p-value), ``p_iso_vs_rect_rot`` (its test against the
+    rotated rectangular class, None without it), ``p_iso_threshold`` (its Bonferroni
+    threshold), ``multiplicity``, ``lrt`` (every test) and ``time_s`` (the fits' wall time)."""
+    sel = select_class(data, classes=list(classes), q_max=q_max, rotated=rotated, alpha=alpha)
+    p_iso = min((t["p_value"] for t in sel.lrt if t["small"] == "isotropic"), default=math.nan)
+    p_rect = next(
+        (
+            t["p_value"]
+            for t in sel.lrt
+            if t["small"] == "isotropic" and t["large"] == "rectangular_rotated"
+        ),
+        None,
+    )
+    thr = next(r["p_threshold"] for r in sel.table if r["class"] == "isotropic")
+    return {
+        "chosen": sel.chosen,
+        "chosen_by": dict(sel.chosen_by),
+        "p_iso_min": p_iso,
+        "p_iso_vs_rect_rot": p_rect,
+        "p_iso_threshold": thr,
+        "multiplicity": sel.multiplicity,
+        "lrt": sel.lrt,
+        "time_s": sel.timing["fits"],
+    }
+
+
+def detection_rate(chosen: list, null: str = "isotropic") -> dict:
+    """How often a selection chose anything but ``null`` over ensembles: ``detected``,
+    ``ensembles``, ``rate`` with its binomial error and Wilson 68 % interval
+    (:func:`vctg_theory.stats.binomial_rate`), and the count of each class ``chosen``."""
+    k, m = sum(c != null for c in chosen), len(chosen)
+    return {
+        "detected": k,
+        "ensembles": m,
+        **binomial_rate(k, m),
+        "chosen": {c: chosen.count(c) for c in sorted(set(chosen))},
+    }
