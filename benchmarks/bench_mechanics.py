@@ -1,5 +1,6 @@
-"""Benchmark: mechanical moduli from the Hessian (vctg_sim.mechanics.elastic_moduli) -- accuracy, speed,
-the G/B scaling near jamming and the mechanical side of the mechanical-vs-emergent table.
+"""Benchmark: mechanical moduli from the Hessian (vctg_sim.mechanics.elastic_moduli) --
+accuracy, speed, the G/B scaling near jamming and the mechanical side of the
+mechanical-vs-emergent table.
 
 1. Accuracy and speed on one packing per dimension: the Hessian route against finite
    differences of the quasi-static stress (strain the cell, re-minimise by Newton, the
@@ -8,9 +9,14 @@ the G/B scaling near jamming and the mechanical side of the mechanical-vs-emerge
 2. Hessian spectrum: positive semi-definite, exactly d zero modes (translations), lowest
    non-trivial eigenvalues (per packing, from the series of 3).
 3. G/B against phi - phi_J (O'Hern et al. 2003: exponent 1/2 for harmonic contacts):
-   per seed a decompression history (``decompression_series``) with its own phi_J; the
-   exponent of mean(G/B) over seeds (bootstrap error over seeds), with all solved packings
-   and with the inclusion rule (cell-unstable packings excluded); also p, G, B, z - z_iso.
+   per seed a decompression history (``decompression_history``) with its own phi_J, each
+   state in the column of the target it was jammed for (a history that skipped a target
+   leaves that column empty); the exponent of mean(G/B) over seeds (bootstrap error over
+   seeds: the statistical error), with all solved packings and with the inclusion rule
+   (cell-unstable packings excluded); also p, G, B, z - z_iso.  Systematic errors, apart
+   from the statistical ones: the spread of the exponent over the fit window (all target
+   levels, without the largest, without the smallest, without both) and over the packing
+   selection (all solved vs the inclusion rule), half the range of each.
 4. Mechanical moduli at the paper's states (2D phi_nom = 8192 A_G for A_G = 1.05e-4,
    1.07e-4; 3D 27000 A_G for A_G = 2.44e-5, 2.56e-5), on the paper scenes' ensembles
    (same A_G rescaling to keep phi_nom, seeds ``packing_seed(0, k)``): B, G, G/B, the
@@ -21,40 +27,43 @@ the G/B scaling near jamming and the mechanical side of the mechanical-vs-emerge
 
     python benchmarks/bench_mechanics.py [--quick] [--no-jax] [--workers 2]
                                          [--only series|states|accuracy ...] [--replot]
+                                         [--series-n N] [--out DIR]
 
-Writes benchmarks/results/bench_mechanics[_quick].json and .png.
+Writes benchmarks/results/bench_mechanics[_quick].json and .png; ``--series-n N`` (G/B
+series at N grains instead of 512, series only) writes ``bench_mechanics_series_n{N}``.
+The full series: ``python benchmarks/bench_mechanics.py --only series`` (2D and 3D N = 512,
+8 and 6 histories).
 """
 
 from __future__ import annotations
 
-import argparse
 import concurrent.futures as cf
+import importlib.util
 import json
 import os
 import platform
-import sys
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
-from vctg_sim.ensemble.jammed_ensemble import packing_seed  # noqa: E402
-from vctg_sim.mechanics.elastic_moduli import ElasticModuli  # noqa: E402
-from vctg_sim.mechanics.hessian import HessianModes  # noqa: E402
+from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
+from vctg_sim.ensemble.jammed_ensemble import packing_seed
+from vctg_sim.mechanics.elastic_moduli import ElasticModuli
+from vctg_sim.mechanics.hessian import HessianModes
 from vctg_sim.mechanics.moduli_ensemble import (
     INCLUSION_RULE,
-    MechanicalEnsemble,  # noqa: E402
-    decompression_series,
+    MechanicalEnsemble,
+    decompression_history,
     fit_power_law,
+    level_table,
     mechanical_record,
 )
-from vctg_sim.mechanics.strained_cell import finite_difference_moduli  # noqa: E402
-from vctg_sim.packing.jammed import jam  # noqa: E402
-from vctg_theory.fileio import atomic_write, write_json  # noqa: E402
+from vctg_sim.mechanics.strained_cell import finite_difference_moduli
+from vctg_sim.packing.jammed import jam
 
-OUT = os.path.join(os.path.dirname(__file__), "results")
+OUT = Path(__file__).resolve().parent / "results"
 REPRODUCE = os.path.join(OUT, "reproduce")
 PHI_J = {2: 0.84, 3: 0.64}
 PAPER_STATES = {2: [(1.05e-4, 8192), (1.07e-4, 8192)], 3: [(2.44e-5, 27000), (2.56e-5, 27000)]}
@@ -118,7 +127,9 @@ def accuracy_and_speed(dim, n, phi, seed, use_jax):
     # (flagged); retry with a smaller step, keep every attempt in the record
     fd_attempts = []
     for step in (1e-6, 1e-7, 1e-8):
-        t_fd, fd = _median_time(lambda: finite_difference_moduli(p, step=step, energy=True), 1)
+        t_fd, fd = _median_time(
+            lambda step=step: finite_difference_moduli(p, step=step, energy=True), 1
+        )
         fd_attempts.append(
             dict(
                 step=step,
@@ -198,12 +209,14 @@ def accuracy_and_speed(dim, n, phi, seed, use_jax):
 
 # ------------------------------------------------------------------------- 3. G/B series
 def series_task(dim, n, seed, deltas):
-    """One decompression history: per-level records (top level for process pools)."""
+    """One decompression history: per-state records, each with the index ``level`` of the
+    target it was jammed for (top level for process pools)."""
     t = time.perf_counter()
-    pk, phi_J = decompression_series(dim, n, seed, deltas)
+    pk, levels, phi_J = decompression_history(dim, n, seed, deltas)
     recs = []
-    for p in pk:
+    for p, level in zip(pk, levels, strict=True):
         r = mechanical_record(p, modes=True)
+        r["level"] = level
         r["dphi"] = p.phi_nominal - phi_J
         r["z_minus_ziso"] = p.z - 2 * dim
         recs.append({k: v for k, v in r.items() if not k.endswith("_voigt")})
@@ -212,12 +225,55 @@ def series_task(dim, n, seed, deltas):
 
 def _level_arrays(histories, deltas, key):
     """``[S, K]`` array of ``key`` per history and target level (NaN where missing)."""
-    out = np.full((len(histories), len(deltas)), np.nan)
-    for s, h in enumerate(histories):
-        for k, r in enumerate(h["records"]):
-            if r["ok"]:
-                out[s, k] = r[key]
-    return out
+    return level_table(histories, len(deltas), key)
+
+
+#: fit windows of the G/B exponent over the target levels (column slices)
+WINDOWS = {
+    "all levels": (0, None),
+    "without the largest dphi": (1, None),
+    "without the smallest dphi": (0, -1),
+    "without both": (1, -1),
+}
+
+
+def exponent_systematics(x, G, B, stable) -> dict:
+    """The G/B exponent (ratio of level means) over :data:`WINDOWS` x packing selections
+    (all solved, the inclusion rule): each fit, and the systematic errors -- half the range
+    of the exponent over the windows (selection: all solved), over the selections (window:
+    all levels) and over every combination -- apart from the statistical (bootstrap) error
+    of the baseline (all levels, all solved)."""
+    K = x.shape[1]
+    fits = {}
+    for sel, mask in (("all solved", np.ones_like(stable, bool)), ("rule", stable)):
+        for name, (lo, hi) in WINDOWS.items():
+            cols = np.zeros(K, bool)
+            cols[lo:hi] = True
+            f = fit_power_law(x, G, mask & cols[None, :], denominator=B)
+            fits[f"{sel} / {name}"] = {
+                "exponent": f["exponent"],
+                "error": f["error"],
+                "levels_used": f["levels_used"],
+            }
+
+    def half_range(keys):
+        v = [fits[k]["exponent"] for k in keys if np.isfinite(fits[k]["exponent"])]
+        return float((max(v) - min(v)) / 2) if len(v) > 1 else None
+
+    base = fits["all solved / all levels"]
+    return {
+        "fits": fits,
+        "exponent": base["exponent"],
+        "statistical": base["error"],
+        "systematic_window": half_range([f"all solved / {w}" for w in WINDOWS]),
+        "systematic_selection": half_range(["all solved / all levels", "rule / all levels"]),
+        "systematic_all": half_range(list(fits)),
+        "definition": (
+            "statistical: bootstrap s.d. over histories of the baseline (all levels, all "
+            "solved); systematic: half the range of the exponent over the fit windows, over "
+            "the selections, over every combination"
+        ),
+    }
 
 
 def gb_series(dim, n, seeds, deltas, executor):
@@ -242,6 +298,7 @@ def gb_series(dim, n, seeds, deltas, executor):
     fits["B_all"] = fit_power_law(x, B)
     fits["pressure_all"] = fit_power_law(x, p)
     fits["z_minus_ziso_all"] = fit_power_law(x, dz)
+    syst = exponent_systematics(x, G, B, stable)
     unstable_frac = [
         float(np.mean(~stable[np.isfinite(x[:, k]), k])) if np.isfinite(x[:, k]).any() else None
         for k in range(len(deltas))
@@ -266,6 +323,8 @@ def gb_series(dim, n, seeds, deltas, executor):
         ],
         unstable_fraction=unstable_frac,
         fits=fits,
+        G_over_B_exponent_errors=syst,
+        alignment="by target level: column k holds the state jammed for deltas[k]",
         wall_s=time.perf_counter() - t,
     )
     f_all, f_rule = fits["G_over_B_ratio_of_means_all"], fits["G_over_B_ratio_of_means_rule"]
@@ -278,6 +337,16 @@ def gb_series(dim, n, seeds, deltas, executor):
         f"{fits['G_all']['error']:.3f}; B {fits['B_all']['exponent']:.3f}; z - z_iso "
         f"{fits['z_minus_ziso_all']['exponent']:.3f}; unstable fraction per level "
         f"{[None if u is None else round(u, 2) for u in unstable_frac]} ({out['wall_s']:.0f} s)",
+        flush=True,
+    )
+
+    def fmt(v):
+        return "n/a" if v is None else f"{v:.3f}"
+
+    print(
+        f"[G/B] {dim}D exponent {fmt(syst['exponent'])} +- {fmt(syst['statistical'])} (stat) "
+        f"+- {fmt(syst['systematic_window'])} (window) +- {fmt(syst['systematic_selection'])} "
+        f"(selection); all combinations: +- {fmt(syst['systematic_all'])}",
         flush=True,
     )
     return out
@@ -462,7 +531,7 @@ def plot(res, path):
     ax[1, 0].set_ylabel("fraction with a negative Mandel eigenvalue")
     ax[1, 0].legend(fontsize=8)
     labels, ours, fd, jx = [], [], [], []
-    for r in res["accuracy"]:
+    for r in res.get("accuracy", []):
         labels.append(f"{r['dim']}D N={r['n']}")
         ours.append(r["hessian_s"])
         fd.append(r["fd_s"])
@@ -477,37 +546,46 @@ def plot(res, path):
     ax[1, 1].legend(fontsize=7)
     fig.suptitle("Mechanical moduli from the Hessian: G/B scaling, cell stability, speed")
     fig.tight_layout()
-    atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=110))
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true")
+def main(argv=None):
+    ap = benchmark_parser(__doc__, OUT)
     ap.add_argument("--no-jax", action="store_true", help="skip the jax-md peer")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--replot", action="store_true", help="redraw the PNG from the JSON")
     ap.add_argument(
         "--only",
         nargs="+",
         choices=("series", "states", "accuracy"),
         help="recompute only these sections; the others are kept from the JSON",
     )
-    args = ap.parse_args()
+    ap.add_argument(
+        "--series-n",
+        type=int,
+        default=None,
+        help="the G/B series at N grains (series only; own result file)",
+    )
+    args = ap.parse_args(argv)
+    out_dir = args.out
     tag = "_quick" if args.quick else ""
-    jpath = os.path.join(OUT, f"bench_mechanics{tag}.json")
-    ppath = os.path.join(OUT, f"bench_mechanics{tag}.png")
+    if args.series_n is not None:
+        if args.quick or (args.only and args.only != ["series"]):
+            ap.error("--series-n: the G/B series only (no --quick, --only series)")
+        args.only = ["series"]
+        tag = f"_series_n{args.series_n}"
+    jpath = os.path.join(out_dir, f"bench_mechanics{tag}.json")
+    ppath = os.path.join(out_dir, f"bench_mechanics{tag}.png")
     if args.replot:
         with open(jpath) as fh:
             plot(json.load(fh), ppath)
         return
     use_jax = not args.no_jax
-    if use_jax:
-        import importlib.util
-
-        if importlib.util.find_spec("jax") is None or importlib.util.find_spec("jax_md") is None:
-            print("jax-md unavailable; skipping the peer")
-            use_jax = False
+    if use_jax and (
+        importlib.util.find_spec("jax") is None or importlib.util.find_spec("jax_md") is None
+    ):
+        print("jax-md unavailable; skipping the peer (pip install jax-md to compare)")
+        use_jax = False
     if args.quick:
         acc = [(2, 128, 0.86, 1), (3, 128, 0.68, 1)]
         ser = [(2, 128, range(4)), (3, 128, range(3))]
@@ -515,13 +593,14 @@ def main():
         states = {2: (256, 4), 3: (256, 3)}
     else:
         acc = [(2, 256, 0.86, 1), (2, 1024, 0.86, 1), (3, 256, 0.68, 1), (3, 1024, 0.68, 1)]
-        ser = [(2, 512, range(8)), (3, 512, range(6))]
+        n_ser = args.series_n or 512
+        ser = [(2, n_ser, range(8)), (3, n_ser, range(6))]
         deltas = list(np.geomspace(0.08, 0.001, 8))
         states = {2: (1024, 6), 3: (1024, 6)}
     t0 = time.perf_counter()
     sections = set(args.only or ("series", "states", "accuracy"))
     old = {}
-    if args.only:
+    if args.only and args.series_n is None:
         with open(jpath) as fh:
             old = json.load(fh)
     res = dict(
@@ -537,6 +616,11 @@ def main():
             "(T_ijij - T_iijj/d)/((d-1)(d+2)); G/B, nu, K use stress_response"
         ),
     )
+    if args.series_n is not None:
+        res["note"] = (
+            f"the G/B series alone at N = {args.series_n} (the full series is N = 512: "
+            "python benchmarks/bench_mechanics.py --only series)"
+        )
     # the process pool forks: run it before jax (multithreaded) is imported
     with cf.ProcessPoolExecutor(max_workers=args.workers) as ex:
         t = time.perf_counter()
@@ -548,28 +632,29 @@ def main():
         res["series_wall_s"] = (
             time.perf_counter() - t if "series" in sections else old.get("series_wall_s")
         )
+        if args.series_n is None:
+            t = time.perf_counter()
+            res["states"] = (
+                [row for d in (2, 3) for row in paper_states(d, *states[d], ex)]
+                if "states" in sections
+                else old["states"]
+            )
+            res["states_wall_s"] = (
+                time.perf_counter() - t if "states" in sections else old.get("states_wall_s")
+            )
+    if args.series_n is None:
         t = time.perf_counter()
-        res["states"] = (
-            [row for d in (2, 3) for row in paper_states(d, *states[d], ex)]
-            if "states" in sections
-            else old["states"]
+        res["accuracy"] = (
+            [accuracy_and_speed(d, n, phi, s, use_jax) for d, n, phi, s in acc]
+            if "accuracy" in sections
+            else old["accuracy"]
         )
-        res["states_wall_s"] = (
-            time.perf_counter() - t if "states" in sections else old.get("states_wall_s")
+        res["accuracy_wall_s"] = (
+            time.perf_counter() - t if "accuracy" in sections else old.get("accuracy_wall_s")
         )
-    t = time.perf_counter()
-    res["accuracy"] = (
-        [accuracy_and_speed(d, n, phi, s, use_jax) for d, n, phi, s in acc]
-        if "accuracy" in sections
-        else old["accuracy"]
-    )
-    res["accuracy_wall_s"] = (
-        time.perf_counter() - t if "accuracy" in sections else old.get("accuracy_wall_s")
-    )
     res["recomputed_sections"] = sorted(sections)
     res["total_wall_s"] = time.perf_counter() - t0
-    os.makedirs(OUT, exist_ok=True)
-    write_json(jpath, res)
+    write_result(jpath, res, __file__, args)
     with open(jpath) as fh:
         plot(json.load(fh), ppath)
     print(f"wrote {jpath} and {ppath} ({res['total_wall_s']:.0f} s)")
