@@ -212,9 +212,13 @@ def test_result_records_provenance_and_goes_stale(repo):
     _git(repo, "commit", "-qam", "two")
     row = next(r for r in stale_results(res) if r["file"] == "a.json")
     assert row["status"] == "stale" and row["changed"] == ["bench.py"]
-    # written from an uncommitted source: said so
+    # a new run from an uncommitted source: said so (the process's first look at the tree)
     (repo / "bench.py").write_text("X = 3\n")
-    write_result(res / "b.json", {}, repo / "bench.py")
+    code = "import sys; from vctg_sim.benchmarking import write_result; "
+    code += "write_result(sys.argv[1], {}, sys.argv[2])"
+    subprocess.run(
+        [sys.executable, "-c", code, str(res / "b.json"), str(repo / "bench.py")], check=True
+    )
     row = next(r for r in stale_results(res) if r["file"] == "b.json")
     assert row["status"] == "uncommitted sources" and row["changed"] == ["bench.py"]
     cli = [sys.executable, "-m", "vctg_sim.benchmarking", "--check-stale", str(res)]

@@ -53,6 +53,7 @@ __all__ = [
     "loaded_sources",
     "provenance",
     "replace_block",
+    "repo_path",
     "repo_root",
     "save_figure",
     "stale_results",
@@ -83,6 +84,16 @@ def repo_root(path) -> Path | None:
     p = Path(path).resolve()
     top = _git(p if p.is_dir() else p.parent, "rev-parse", "--show-toplevel")
     return Path(top) if top else None
+
+
+def repo_path(path) -> str:
+    """``path`` relative to the top of its git work tree (posix), else as given: a result
+    names its files without the machine's folders."""
+    root = repo_root(path)
+    try:
+        return Path(path).resolve().relative_to(root).as_posix() if root else str(path)
+    except ValueError:
+        return str(path)
 
 
 def git_commit(root) -> str | None:
@@ -118,28 +129,38 @@ def loaded_sources(root, script=None) -> list:
     return sorted(out)
 
 
-def _dirty(root, sources) -> list:
-    """Those of ``sources`` that differ from ``HEAD`` in the work tree (or are untracked)."""
-    if not sources:
-        return []
-    changed = _git(root, "diff", "--name-only", "HEAD", "--", *sources) or ""
-    untracked = _git(root, "ls-files", "--others", "--exclude-standard", "--", *sources) or ""
-    return sorted({s for s in (changed + "\n" + untracked).splitlines() if s})
+_SNAPSHOTS: dict = {}
+
+
+def _snapshot(root) -> tuple:
+    """``(commit, files differing from it)`` of the repository at ``root``, taken once per
+    process: at the first call (:func:`benchmark_parser` makes it as a script starts), so
+    a source edited while a long run goes on does not make its result look uncommitted,
+    and one edited before it does."""
+    key = os.fspath(root)
+    if key not in _SNAPSHOTS:
+        commit = git_commit(root)
+        changed = _git(root, "diff", "--name-only", "HEAD") or "" if commit else ""
+        untracked = _git(root, "ls-files", "--others", "--exclude-standard") or "" if commit else ""
+        files = {f for f in (changed + "\n" + untracked).splitlines() if f}
+        _SNAPSHOTS[key] = (commit, frozenset(files))
+    return _SNAPSHOTS[key]
 
 
 def provenance(script, params=None, root=None) -> dict:
     """The provenance record of a result made now by ``script`` (a path) with ``params``
     (anything JSON-able: the parsed arguments, the configuration); see the module
-    docstring for the keys."""
+    docstring for the keys.  The commit and the uncommitted files are those of the
+    process's first look at the repository (:func:`benchmark_parser`)."""
     script = Path(script).resolve()
     root = repo_root(script) if root is None else Path(root)
-    commit = git_commit(root)
+    commit, changed = _snapshot(root) if root is not None else (None, frozenset())
     sources = loaded_sources(root, script) if root is not None else []
     rel = script.relative_to(root).as_posix() if root is not None else script.name
     return {
         "script": rel,
         "commit": commit,
-        "dirty": _dirty(root, sources) if commit else [],
+        "dirty": sorted(set(sources) & changed),
         "sources": sources,
         "params": params,
         "version": library_version(),
@@ -176,17 +197,33 @@ def save_figure(fig, path, dpi: int = 110) -> None:
 
 # ------------------------------------------------------------------------ arguments
 def benchmark_parser(
-    doc: str | None, results, work=None, quick: str | None = "small sizes, few seeds"
+    doc: str | None,
+    results,
+    work=None,
+    quick: str | None = "small sizes, few seeds",
+    readme=None,
 ) -> argparse.ArgumentParser:
     """The benchmarks' common parser: ``--quick`` (help ``quick``; None: no quick flag),
-    ``--replot`` (redraw figures/tables from the saved result), ``--out DIR`` (where results
-    go, default ``results``) and, with ``work``, ``--work DIR`` (caches and ensembles,
-    default ``work``).  The script adds its own flags."""
+    ``--smoke`` (with ``--quick``: smaller still -- every code path once, numbers not meant
+    to be read; the test suite's mode), ``--replot`` (redraw figures/tables from the saved
+    result), ``--out DIR`` (where results go, default ``results``), with ``work`` also
+    ``--work DIR`` (caches and ensembles, default ``work``), and with ``readme`` (a Markdown
+    path) ``--readme`` (rewrite the script's marked block from the saved result) and
+    ``--readme-file PATH`` (the file holding the block, default ``readme``).  The script adds
+    its own flags."""
+    root = repo_root(Path(results).parent if not Path(results).exists() else results)
+    if root is not None:
+        _snapshot(root)
     ap = argparse.ArgumentParser(
         description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     if quick is not None:
         ap.add_argument("--quick", action="store_true", help=quick)
+        ap.add_argument(
+            "--smoke",
+            action="store_true",
+            help="with --quick: the smallest sizes that run every code path (test suite)",
+        )
     ap.add_argument(
         "--replot", action="store_true", help="redraw figures and tables from the saved result"
     )
@@ -199,6 +236,16 @@ def benchmark_parser(
             type=Path,
             default=Path(work),
             help=f"cache and ensemble folder (default {work})",
+        )
+    if readme is not None:
+        ap.add_argument(
+            "--readme", action="store_true", help="rewrite the marked block from the saved result"
+        )
+        ap.add_argument(
+            "--readme-file",
+            type=Path,
+            default=Path(readme),
+            help=f"the Markdown file holding the block (default {readme})",
         )
     return ap
 
