@@ -125,3 +125,20 @@ def test_a_failing_bootstrap_replicate_is_counted_not_fatal(monkeypatch):
         C.one_lambda_test(
             corr, per, protocol, "isotropic", q_max=Q_MAX, n_boot=2, seed=1, n_max=N_MAX
         )
+
+
+@pytest.mark.slow
+def test_known_standard_errors_replace_the_estimated_ones():
+    """``sem`` equal to the estimate over the packings gives the same statistic; a sem
+    twice as large halves every response chi^2 term, so the response deviances shrink."""
+    corr, per, protocol = _data(0.3, 0.3, P=6)
+    kw = dict(cls="isotropic", q_max=Q_MAX, n_max=N_MAX)
+    base = one_lambda_test(corr, per, protocol, **kw)
+    sem = per.std(0, ddof=1) / np.sqrt(per.shape[0])
+    same = one_lambda_test(corr, per, protocol, sem=sem, **kw)
+    assert same["consistency_lrt"]["delta_deviance"] == pytest.approx(
+        base["consistency_lrt"]["delta_deviance"], rel=1e-6, abs=1e-9
+    )
+    wide = one_lambda_test(corr, per, protocol, sem=2 * sem, **kw)
+    assert wide["consistency_lrt"]["dev_resp"] < base["consistency_lrt"]["dev_resp"]
+    assert set(base["params_corr"]) == set(base["params_resp"]) == {"K", "nu"}

@@ -206,8 +206,8 @@ def benchmark_parser(
     """The benchmarks' common parser: ``--quick`` (help ``quick``; None: no quick flag),
     ``--smoke`` (with ``--quick``: smaller still -- every code path once, numbers not meant
     to be read; the test suite's mode), ``--replot`` (redraw figures/tables from the saved
-    result), ``--out DIR`` (where results go, default ``results``), with ``work`` also
-    ``--work DIR`` (caches and ensembles, default ``work``), and with ``readme`` (a Markdown
+    result), ``--out DIR`` (where results go, default ``results``), ``--work DIR`` (caches
+    and ensembles, default ``work`` or ``results/../work``), and with ``readme`` (a Markdown
     path) ``--readme`` (rewrite the script's marked block from the saved result) and
     ``--readme-file PATH`` (the file holding the block, default ``readme``).  The script adds
     its own flags."""
@@ -230,13 +230,10 @@ def benchmark_parser(
     ap.add_argument(
         "--out", type=Path, default=Path(results), help=f"result folder (default {results})"
     )
-    if work is not None:
-        ap.add_argument(
-            "--work",
-            type=Path,
-            default=Path(work),
-            help=f"cache and ensemble folder (default {work})",
-        )
+    work = Path(results).parent / "work" if work is None else Path(work)
+    ap.add_argument(
+        "--work", type=Path, default=work, help=f"cache and ensemble folder (default {work})"
+    )
     if readme is not None:
         ap.add_argument(
             "--readme", action="store_true", help="rewrite the marked block from the saved result"

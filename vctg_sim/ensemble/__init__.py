@@ -15,10 +15,12 @@ from vctg_sim.ensemble.jammed_ensemble import (
 from vctg_sim.ensemble.sheared_ensemble import ShearEnsembleResult, load_curve, shear_ensemble
 from vctg_sim.ensemble.sheared_pool import (
     fields_of,
+    fit_key,
     load_pool,
     make_states,
     pool_dir,
     pool_responses,
+    selection_key,
     state_dir,
 )
 from vctg_sim.ensemble.workers import Terminated, WorkerPool, exit_status
@@ -32,6 +34,8 @@ __all__ = [
     "make_states",
     "fields_of",
     "pool_responses",
+    "fit_key",
+    "selection_key",
     "load_ensemble",
     "EnsembleResult",
     "ensemble_paths",

@@ -11,7 +11,8 @@ Layout under ``pool_dir(work_root, cfg)``: ``ensemble/`` (the jammed ensemble, b
 packing_{k:05d}.npz`` (pool packing ``k`` at strain ``gamma``, its sheared cell in the
 file), ``sheared/curve_{k:05d}.npz`` (its stress-strain record), ``response/g{gamma:.4f}-c
 {centres}/packing_{k:05d}.npz`` (its point-force response, :func:`pool_responses`) and
-``fits/`` (JSON records of the studies' fits).
+``fits/`` (JSON records of the studies' fits, named by :func:`fit_key` /
+:func:`selection_key`).
 """
 
 from __future__ import annotations
@@ -27,12 +28,17 @@ from vctg_sim.mechanics.quasistatic import simple_shear
 from vctg_sim.observables.point_force_response import centred_responses
 from vctg_sim.observables.stress_correlation import StressCorrelation
 from vctg_sim.packing.jammed import Packing
+from vctg_sim.storage.jsoncache import cache_key
 from vctg_sim.storage.npzfile import write_npz
 from vctg_theory.defaults import default_q_max
 from vctg_theory.fit import CorrelationData
 from vctg_theory.warnlog import WarningLog
 
 __all__ = [
+    "FIT_LAYER",
+    "SELECTION_RULE",
+    "fit_key",
+    "selection_key",
     "pool_dir",
     "state_dir",
     "make_states",
@@ -40,6 +46,24 @@ __all__ = [
     "load_pool",
     "pool_responses",
 ]
+
+
+#: the fit layer's changes that change cached fits (not the packings): part of every fit key
+FIT_LAYER = "transverse projection: tensor metric"
+#: the selection rule (select_class's multiplicity): part of every selection record's key
+SELECTION_RULE = "multiplicity: bonferroni"
+
+
+def fit_key(*parts) -> str:
+    """Key of a cached fit record: :func:`~vctg_sim.storage.jsoncache.cache_key` of
+    :data:`FIT_LAYER` and ``parts`` (the fit's parameters)."""
+    return cache_key(FIT_LAYER, *parts)
+
+
+def selection_key(*parts) -> str:
+    """Key of a cached selection record: :func:`fit_key` of :data:`SELECTION_RULE` and
+    ``parts``."""
+    return fit_key(SELECTION_RULE, *parts)
 
 
 def pool_dir(work_root, cfg) -> Path:

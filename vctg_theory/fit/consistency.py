@@ -76,7 +76,7 @@ def one_lambda_record(f: dict) -> dict:
     """The JSON-ready record of :func:`one_lambda_fits`' result ``f``: ``consistency_lrt``
     (statistic, df, chi^2 p-value, the three deviances and the joint fit's start deviances),
     ``response_iso_vs_class`` (the response alone, isotropic vs the class), the Voigt
-    matrices and the joint fit's parameters."""
+    matrices and the fits' parameters (``params_corr``, ``params_resp``, ``params_joint``)."""
     rc, rr, rj, ri = f["corr"], f["resp"], f["joint"], f["resp_isotropic"]
     return {
         "consistency_lrt": {
@@ -99,6 +99,8 @@ def one_lambda_record(f: dict) -> dict:
         "L_resp": rr.voigt_matrix.tolist(),
         "L_joint": rj.voigt_matrix.tolist(),
         "params_joint": {k: float(v) for k, v in rj.params.items()},
+        "params_corr": {k: float(v) for k, v in rc.params.items()},
+        "params_resp": {k: float(v) for k, v in rr.params.items()},
     }
 
 
@@ -127,11 +129,14 @@ def one_lambda_test(
     correlated: bool = False,
     n_max=None,
     progress=None,
+    sem=None,
 ) -> dict:
     """One ``Lambda`` of class ``cls`` for the correlations ``corr`` and the per-packing
     point-force responses ``per_packing [P, n_theta, n]`` (each to the total force ``F``,
     the protocol ``protocol``, the cell ``h``; :meth:`ResponseData.from_packings`, with the
-    pooled component correlation if ``correlated``).
+    pooled component correlation if ``correlated``).  ``sem [n_theta, n]``: the response's
+    standard errors when they are known (a calibration's control), floored as the data's
+    would be; default their estimate over the packings.
 
     Returns the statistic, its chi^2 p-value, the response alone's test isotropic vs
     ``cls``, the fitted Voigt matrices and, with ``n_boot`` > 0, the statistic's bootstrap
@@ -148,6 +153,17 @@ def one_lambda_test(
     per = np.asarray(per_packing, float)
     t0 = time.perf_counter()
     resp = ResponseData.from_packings(per, F, protocol, h=h, correlated=correlated)
+    if sem is not None:
+        resp = ResponseData(
+            resp.theta,
+            resp.value,
+            np.asarray(sem, float),
+            resp.F,
+            protocol,
+            resp.n_packings,
+            resp.h,
+            resp.component_corr,
+        ).floored()
     if resp.dim != corr.dim:
         raise ValueError(f"per_packing is {resp.dim}D but corr is {corr.dim}D")
     f = one_lambda_fits(corr, resp, spec, q_max, n_max)
@@ -156,6 +172,7 @@ def one_lambda_test(
         "n_response_packings": int(per.shape[0]),
         "n_data": int(resp.value.size),
         "response_errors": "within-sector correlation pooled" if correlated else "independent",
+        "component_corr": None if resp.component_corr is None else resp.component_corr.tolist(),
         **one_lambda_record(f),
     }
     if n_boot:
