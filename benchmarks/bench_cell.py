@@ -12,18 +12,22 @@ alone (imports excluded) and reports a hash of the positions: the two codes must
 identical packings.  Cell path (current tree only, same process order): ``cell = I``
 (the general code with the identity cell) and a simple shear ``gamma = 0.1``.
 
-Same-process check (``--same-process``, default on): the baseline package is also
-imported in this process under another name (``vctg_sim_baseline``: its modules import
-each other relatively) and ``jam`` of both codes alternates seed by seed, timed with
-``time.process_time`` -- no process start-up, the same interpreter and caches, so the
-ratio is far less noisy than across processes.
+Same-process check (default on): the baseline package is also imported in this process
+(:func:`load_baseline`: under its own name ``vctg_sim`` while it loads, the current modules
+set aside and put back after, so its absolute imports find its own files) and ``jam`` of
+both codes alternates seed by seed, timed with ``time.process_time`` -- no process
+start-up, the same interpreter and caches, so the ratio is far less noisy than across
+processes.  A baseline import made lazily inside a function at call time would find the
+current code; the result says whether the baseline's ``jam`` came from its own tree
+(``same_process_baseline_distinct``).
 
 Results: benchmarks/results/bench_cell[_quick].json and .png
 """
 
 from __future__ import annotations
 
-import argparse
+import importlib
+import importlib.util
 import io
 import json
 import os
@@ -31,20 +35,22 @@ import subprocess
 import sys
 import tarfile
 import tempfile
+from pathlib import Path
 
 import numpy as np
 
+from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-sys.path.insert(0, ROOT)
-
-from vctg_theory.fileio import atomic_write_text  # noqa: E402
+OUT = Path(HERE) / "results"
 
 CHILD = r"""
 import hashlib, json, sys, time
 import numpy as np
 from vctg_sim.packing.jammed import jam
-dim, n, phi, seed, kind = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
+dim, n, phi, seed = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
+kind = sys.argv[5]
 kw = {}
 if kind != "cube":                       # the baseline tree has no vctg_sim.packing.cell
     from vctg_sim.packing.cell import simple_shear_cell
@@ -52,7 +58,8 @@ if kind != "cube":                       # the baseline tree has no vctg_sim.pac
 t, c = time.perf_counter(), time.process_time()
 p = jam(dim, n, phi=phi, seed=seed, **kw)
 wall, cpu = time.perf_counter() - t, time.process_time() - c
-print(json.dumps(dict(wall_s=wall, cpu_s=cpu, n_iter=p.n_iter, jammed=p.jammed, residual=p.force_residual,
+print(json.dumps(dict(wall_s=wall, cpu_s=cpu, n_iter=p.n_iter, jammed=p.jammed,
+                      residual=p.force_residual,
                       sha=hashlib.sha256(p.positions.tobytes()).hexdigest()[:16])))
 """
 
@@ -82,22 +89,44 @@ def run_child(tree, dim, n, phi, seed, kind):
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+def load_baseline(pkg_dir):
+    """The ``vctg_sim.packing`` module of the tree at ``pkg_dir`` (a ``vctg_sim`` folder),
+    imported in this process: the current ``vctg_sim`` modules are set aside while it loads
+    (its absolute imports then resolve in its own folder) and restored after; the baseline's
+    modules keep their references to each other.  ``_jam_file``: where its ``jam`` lives."""
+    mine = {k: m for k, m in sys.modules.items() if k == "vctg_sim" or k.startswith("vctg_sim.")}
+    for k in mine:
+        del sys.modules[k]
+    try:
+        spec = importlib.util.spec_from_file_location(
+            "vctg_sim", os.path.join(pkg_dir, "__init__.py"), submodule_search_locations=[pkg_dir]
+        )
+        pkg = importlib.util.module_from_spec(spec)
+        sys.modules["vctg_sim"] = pkg
+        spec.loader.exec_module(pkg)
+        packing = importlib.import_module("vctg_sim.packing")
+        packing._jam_file = sys.modules[packing.jam.__module__].__file__
+    finally:
+        for k in [k for k in sys.modules if k == "vctg_sim" or k.startswith("vctg_sim.")]:
+            del sys.modules[k]
+        sys.modules.update(mine)
+    return packing
+
+
 def same_process(base_tree, dim, n, phi, seeds):
-    """Alternate ``jam`` of the baseline (imported as ``vctg_sim_baseline``) and of the
-    current code in this process; returns rows with CPU seconds and position hashes."""
+    """Alternate ``jam`` of the baseline (:func:`load_baseline`) and of the current code in
+    this process; returns ``(rows with CPU seconds and position hashes, whether the
+    baseline's jam came from its own tree)``."""
     import hashlib
-    import importlib
-    import shutil
     import time
 
-    alias = os.path.join(base_tree, "_alias")
-    if not os.path.isdir(os.path.join(alias, "vctg_sim_baseline")):
-        shutil.copytree(
-            os.path.join(base_tree, "vctg_sim"), os.path.join(alias, "vctg_sim_baseline")
-        )
-    sys.path.insert(0, alias)
-    base = importlib.import_module("vctg_sim_baseline.packing")
+    base = load_baseline(os.path.join(base_tree, "vctg_sim"))
     from vctg_sim.packing.jammed import jam
+
+    jam_file = base._jam_file
+    distinct = os.path.realpath(jam_file).startswith(os.path.realpath(base_tree))
+    if not distinct:
+        print(f"same process: the baseline's jam is the current code ({jam_file})")
 
     rows = []
     for seed in seeds:
@@ -120,34 +149,37 @@ def same_process(base_tree, dim, n, phi, seeds):
             )
             r = rows[-1]
             print(
-                f"same process  seed {seed}  {label:9s} {r['cpu_s']:6.2f} s cpu  {r['n_iter']} it  {r['sha']}"
+                f"same process  seed {seed}  {label:9s} {r['cpu_s']:6.2f} s cpu  {r['n_iter']} it  "
+                f"{r['sha']}"
             )
-    sys.path.remove(alias)
-    return rows
+    return rows, distinct
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    ap = benchmark_parser(__doc__, OUT, quick="N = 256, one repeat")
     ap.add_argument("--baseline-rev", default="main", help="git revision of the baseline code")
     ap.add_argument("--n", type=int, default=1024)
     ap.add_argument("--repeats", type=int, default=3, help="seeds 0..repeats-1")
-    ap.add_argument("--quick", action="store_true", help="N = 256, one repeat")
-    ap.add_argument("--replot", action="store_true")
     ap.add_argument("--no-subprocess", action="store_true", help="only the same-process check")
     a = ap.parse_args(argv)
-    stem = os.path.join(HERE, "results", "bench_cell" + ("_quick" if a.quick else ""))
+    stem = os.path.join(a.out, "bench_cell" + ("_quick" if a.quick else ""))
     if a.replot:
         with open(stem + ".json") as f:
             plot(json.load(f), stem + ".png")
         return
     n, repeats = (256, 1) if a.quick else (a.n, a.repeats)
+    if a.quick and a.smoke:
+        n = 64
+    if subprocess.run(
+        ["git", "-C", ROOT, "rev-parse", "--verify", "-q", a.baseline_rev], capture_output=True
+    ).returncode:
+        print(f"--baseline-rev: {a.baseline_rev!r} is not a revision of {ROOT}", file=sys.stderr)
+        return 2
     dim, phi = 2, 0.88
     rows = []
     with tempfile.TemporaryDirectory() as base:
         export_tree(a.baseline_rev, base)
-        same = same_process(base, dim, n, phi, range(repeats))
+        same, distinct = same_process(base, dim, n, phi, range(repeats))
         for seed in range(0) if a.no_subprocess else range(repeats):
             for tree, kind, label in (
                 (base, "cube", "baseline"),
@@ -159,26 +191,35 @@ def main(argv=None):
                 r.update(label=label, seed=seed)
                 rows.append(r)
                 print(
-                    f"seed {seed}  {label:10s} {r['wall_s']:7.2f} s wall {r['cpu_s']:7.2f} s cpu  {r['n_iter']:6d} it  "
-                    f"{1e6 * r['wall_s'] / r['n_iter']:6.1f} us/it  jammed={r['jammed']}  {r['sha']}"
+                    f"seed {seed}  {label:10s} {r['wall_s']:7.2f} s wall {r['cpu_s']:7.2f} s cpu  "
+                    f"{r['n_iter']:6d} it  "
+                    f"{1e6 * r['wall_s'] / r['n_iter']:6.1f} us/it  jammed={r['jammed']}  "
+                    f"{r['sha']}"
                 )
     out = dict(
-        dim=dim, n=n, phi=phi, baseline_rev=a.baseline_rev, rows=rows, same_process_rows=same
+        dim=dim,
+        n=n,
+        phi=phi,
+        baseline_rev=a.baseline_rev,
+        rows=rows,
+        same_process_rows=same,
+        same_process_baseline_distinct=distinct,
     )
     sb = [r for r in same if r["label"] == "baseline"]
     sc = [r for r in same if r["label"] == "current"]
-    sr = np.array([c["cpu_s"] / b["cpu_s"] for b, c in zip(sb, sc)])
+    sr = np.array([c["cpu_s"] / b["cpu_s"] for b, c in zip(sb, sc, strict=False)])
     out["same_process_current_over_baseline_cpu"] = dict(
         per_run=sr.tolist(), median=float(np.median(sr)), mean=float(sr.mean())
     )
-    out["same_process_identical_packings"] = all(b["sha"] == c["sha"] for b, c in zip(sb, sc))
+    out["same_process_identical_packings"] = all(
+        b["sha"] == c["sha"] for b, c in zip(sb, sc, strict=False)
+    )
     print(
         f"same process: current / baseline CPU per run {np.round(sr, 3).tolist()} (median "
         f"{np.median(sr):.3f}); identical packings: {out['same_process_identical_packings']}"
     )
     if not rows:
-        os.makedirs(os.path.dirname(stem), exist_ok=True)
-        atomic_write_text(stem + "_same_process.json", json.dumps(out, indent=1, default=float))
+        write_result(stem + "_same_process.json", out, __file__, a)
         return
     by = {
         lab: [r for r in rows if r["label"] == lab]
@@ -186,10 +227,10 @@ def main(argv=None):
     }
     out["identical_default_packings"] = all(
         b["sha"] == c["sha"] and b["n_iter"] == c["n_iter"]
-        for b, c in zip(by["baseline"], by["current"])
+        for b, c in zip(by["baseline"], by["current"], strict=False)
     )
     out["identity_cell_identical"] = all(
-        b["sha"] == c["sha"] for b, c in zip(by["current"], by["cell = I"])
+        b["sha"] == c["sha"] for b, c in zip(by["current"], by["cell = I"], strict=False)
     )
     for lab, rs in by.items():
         t = np.array([r["wall_s"] for r in rs])
@@ -205,7 +246,7 @@ def main(argv=None):
             ratio = np.array(
                 [
                     c[key] / b[key] / (c["n_iter"] / b["n_iter"])
-                    for b, c in zip(by["baseline"], by[lab])
+                    for b, c in zip(by["baseline"], by[lab], strict=False)
                 ]
             )
             out[f"{lab} / baseline, {key} per iteration"] = dict(
@@ -213,12 +254,12 @@ def main(argv=None):
             )
     ratio = np.array(out["current / baseline, cpu_s per iteration"]["per_seed"])
     print(
-        f"current / baseline CPU time per seed {np.round(ratio, 3).tolist()} (median {np.median(ratio):.3f}); "
+        f"current / baseline CPU time per seed {np.round(ratio, 3).tolist()} (median "
+        f"{np.median(ratio):.3f}); "
         f"identical packings: {out['identical_default_packings']}; cell = I identical: "
         f"{out['identity_cell_identical']}"
     )
-    os.makedirs(os.path.dirname(stem), exist_ok=True)
-    atomic_write_text(stem + ".json", json.dumps(out, indent=1, default=float))
+    write_result(stem + ".json", out, __file__, a)
     plot(out, stem + ".png")
 
 
@@ -238,9 +279,9 @@ def plot(out, path):
     ax.set_ylabel("FIRE CPU time per iteration (us)")
     ax.set_title(f"{out['dim']}D jam N={out['n']}, phi={out['phi']}")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

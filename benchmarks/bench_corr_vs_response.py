@@ -11,7 +11,8 @@ phi = 0.88 (12 packings) and 0.85 (8).  ``--quick``: 3D N = 256 x 4 at 0.69, 2D 
 
 Measured on each packing: the force-balanced Fourier field up to the default ``q_max``
 (:func:`vctg_theory.defaults.default_q_max`, the scene rule) and the point-force response
-(:class:`vctg_sim.observables.point_force_response.PointForceResponse`, F = 1e-3 x the packing's mean contact force,
+(:class:`vctg_sim.observables.point_force_response.PointForceResponse`, F = 1e-3 x the packing's
+mean contact force,
 the scene default) at ``centres`` force centres per packing.  The centres are the grains
 nearest ``centres`` nominal points spread over the box (a grid of spacing L/m, m^d >= centres)
 rather than the scene's grains inside one disc at the box centre: in 3D at N = 2048 the ball
@@ -40,7 +41,6 @@ Writes ``benchmarks/results/bench_corr_vs_response[_quick].{json,png,md}``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -51,30 +51,33 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-
-from benchcommon import jackknife_se, jammed_ensemble  # noqa: E402
-
-from vctg_sim.ensemble.workers import WorkerPool  # noqa: E402
-from vctg_sim.observables.point_force_response import PointForceResponse  # noqa: E402
-from vctg_sim.observables.stress_correlation import StressCorrelation  # noqa: E402
-from vctg_sim.packing.jammed import PHI_J, Packing  # noqa: E402
-from vctg_theory.defaults import POINT_FORCE, default_q_max  # noqa: E402
-from vctg_theory.fileio import atomic_write, atomic_write_text, write_json  # noqa: E402
+from vctg_sim.benchmarking import benchmark_parser, repo_path, save_figure, write_result
+from vctg_sim.ensemble.jammed_ensemble import cached_ensemble
+from vctg_sim.ensemble.workers import WorkerPool
+from vctg_sim.observables.point_force_response import (
+    PointForceResponse,
+    centred_responses,
+    nominal_centres,
+)
+from vctg_sim.observables.stress_correlation import StressCorrelation
+from vctg_sim.packing.jammed import PHI_J, Packing
+from vctg_theory.defaults import POINT_FORCE, default_q_max
+from vctg_theory.fileio import atomic_write_text, write_json
 from vctg_theory.fit import (
     NU_MAX,
     ClassSpec,
     CorrelationData,
     CorrelationTerm,
-    ResponseData,  # noqa: E402
+    ResponseData,
     ResponseTerm,
     fit_correlations,
     fit_joint,
     fit_response,
 )
-from vctg_theory.stats import mean_sem  # noqa: E402
-from vctg_theory.warnlog import WarningLog  # noqa: E402
+from vctg_theory.stats import jackknife_se, mean_sem
+from vctg_theory.warnlog import WarningLog
+
+HERE = Path(__file__).resolve().parent
 
 OUT = HERE / "results"
 WORK = HERE / "work"
@@ -86,6 +89,7 @@ CONFIG = {
         "states": [(3, 2048, 0.69, 8), (3, 2048, 0.66, 8), (2, 1024, 0.88, 12), (2, 1024, 0.85, 8)],
     },
     "quick": {"centres": 4, "states": [(3, 256, 0.69, 4), (2, 256, 0.88, 6), (2, 256, 0.86, 4)]},
+    "smoke": {"centres": 1, "states": [(3, 128, 0.69, 4), (2, 128, 0.88, 4)]},
 }
 
 
@@ -106,47 +110,25 @@ def ensemble_dir(dim, n, phi, packings) -> Path:
 
 
 def ensemble(dim, n, phi, packings, workers):
-    return jammed_ensemble(ensemble_dir(dim, n, phi, packings), dim, n, phi, packings, workers)
+    out = ensemble_dir(dim, n, phi, packings)
+    used, info = cached_ensemble(out, dim, n, phi, packings, workers)
+    info["dir"] = repo_path(out)
+    return used, info
 
 
 # ----------------------------------------------------------------------------- measurements
-def nominal_centres(dim: int, k: int, box: float) -> np.ndarray:
-    """``k`` points ``[k, d]`` of the grid ``box * (1/2 + j/m)`` (mod box), ``m^d >= k``, the
-    box centre first."""
-    m = math.ceil(k ** (1 / dim) - 1e-9)
-    g = np.stack(np.meshgrid(*([np.arange(m)] * dim), indexing="ij"), -1).reshape(-1, dim)
-    return np.mod(box * (0.5 + g[:k] / m), box)
-
-
 def response_task(path, k, force):
     """Worker: the response of one packing at ``k`` centres (one grain each) -> per unit
-    force ``ang [k, n_theta, n]``, records, wall time, warnings."""
-    p = Packing.load(path)
-    F = force * float(np.linalg.norm(p.contact_forces, axis=1).mean())
-    angs, recs = [], []
-    t = time.perf_counter()
-    with WarningLog() as log:
-        for c in nominal_centres(p.dim, k, float(p.box)):
-            r = PointForceResponse(F=F, centre=c, max_centres=1).compute(p)
-            recs.extend(r.records)
-            if r.n_packings:  # else: unconverged, recorded and left out
-                angs.append(r.angular()[1] / F)
-    return {
-        "ang": np.array(angs),
-        "theta": r.protocol.sector_centres(p.dim),
-        "records": recs,
-        "F": F,
-        "time_s": time.perf_counter() - t,
-        "warnings": log.counts,
-        "protocol": r.protocol,
-    }
+    force ``ang [k, n_theta, n]``, records, wall time, warnings
+    (:func:`vctg_sim.observables.point_force_response.centred_responses`)."""
+    return centred_responses(Packing.load(path), k, force)
 
 
 def linearity(path, force):
     """Response per unit force at F and 2F, one centre: max relative difference."""
     p = Packing.load(path)
     F = force * float(np.linalg.norm(p.contact_forces, axis=1).mean())
-    c = nominal_centres(p.dim, 1, float(p.box))[0]
+    c = nominal_centres(p.space, 1, p.dim)[0]
     a = [
         PointForceResponse(F=f, centre=c, max_centres=1).compute(p).angular()[1] / f
         for f in (F, 2 * F)
@@ -412,7 +394,8 @@ def verdicts(states) -> list:
         rn = f["resp"]["nu"]
         ratios.append(rn["jk_err"] / rn["stderr"])
         chi = (
-            f"response χ²/dof {ev['chi2_resp'] / ev['dof']:.2f} at ν_resp (dof {ev['dof']}; errors estimated "
+            f"response χ²/dof {ev['chi2_resp'] / ev['dof']:.2f} at ν_resp (dof {ev['dof']}; errors "
+            "estimated "
             f"from {P} packings inflate it by ≈ (P−1)/(P−3) = {_f(chi_exp, 2)} before the floor)"
         )
         if d == 3:
@@ -425,11 +408,16 @@ def verdicts(states) -> list:
             nu3.append((s["phi"], x["value"], x["sigma_combined"], x.get("sigma_paired"), lab))
             xj = f["nu_joint_minus_corr"]
             out.append(
-                f"- **{head}: ν_corr = {_est(c)}, ν_resp = {_est(r)}; ν_corr − ν_resp = {x['value']:+.3f}: "
-                f"{_s(x['sigma_combined'])} σ with the reported errors, {_s(x.get('sigma_paired'))} σ paired "
-                f"jackknife ({_s(s_jk)} σ with unpaired jackknife errors) → {lab}.** ν_corr over q_max ∓ 2π/L: "
-                f"{lo:.3f}–{hi:.3f}. Joint ν = {_est(f['joint']['nu'])}, K = {_est(f['joint']['K'], 4)} "
-                f"(joint − corr: ν {_s(xj['sigma_combined'])} σ, K {_s(f['K_joint_minus_corr']['sigma_combined'])} σ). "
+                f"- **{head}: ν_corr = {_est(c)}, ν_resp = {_est(r)}; ν_corr − ν_resp = "
+                f"{x['value']:+.3f}: "
+                f"{_s(x['sigma_combined'])} σ with the reported errors, "
+                f"{_s(x.get('sigma_paired'))} σ paired "
+                f"jackknife ({_s(s_jk)} σ with unpaired jackknife errors) → {lab}.** ν_corr over "
+                "q_max ∓ 2π/L: "
+                f"{lo:.3f}–{hi:.3f}. Joint ν = {_est(f['joint']['nu'])}, K = "
+                f"{_est(f['joint']['K'], 4)} "
+                f"(joint − corr: ν {_s(xj['sigma_combined'])} σ, K "
+                f"{_s(f['K_joint_minus_corr']['sigma_combined'])} σ). "
                 f"Residuals: {chi}; {ev['chi2_other'] / ev['dof']:.2f} at ν_corr (Δχ² = "
                 f"{ev['chi2_other'] - ev['chi2_resp']:.1f}). Identifies: {idtxt}."
             )
@@ -439,9 +427,12 @@ def verdicts(states) -> list:
             out.append(
                 f"- **{head}: K_corr = {_est(f['corr']['K'], 4)}, ν_resp = {_est(rn)}; joint K = "
                 f"{_est(f['joint']['K'], 4)}, ν = {_est(f['joint']['nu'])}** (joint − separate: K "
-                f"{_s(xk['sigma_combined'])} σ, ν {_s(xn['sigma_combined'])} σ; K_corr over q_max ∓ 2π/L: "
-                f"{lo:.4g}–{hi:.4g}). Identifies: {idtxt} -- no parameter is fixed by both, so the joint fit is the "
-                f"two fits side by side, and 2D offers no correlation-vs-response test of a shared modulus. "
+                f"{_s(xk['sigma_combined'])} σ, ν {_s(xn['sigma_combined'])} σ; K_corr over q_max "
+                "∓ 2π/L: "
+                f"{lo:.4g}–{hi:.4g}). Identifies: {idtxt} -- no parameter is fixed by both, so the "
+                "joint fit is the "
+                "two fits side by side, and 2D offers no correlation-vs-response test of a shared "
+                "modulus. "
                 f"Residuals: {chi}."
             )
     if nu3:
@@ -452,7 +443,8 @@ def verdicts(states) -> list:
                 for phi, dv, sc, sp, lab in nu3
             )
             + (
-                ". The difference changes sign between the states: no constant offset between the two routes."
+                ". The difference changes sign between the states: no constant offset between the "
+                "two routes."
                 if len({np.sign(x[1]) for x in nu3}) > 1
                 else "."
             )
@@ -460,11 +452,15 @@ def verdicts(states) -> list:
     if ratios:
         pmin, pmax = min(s["packings"] for s in states), max(s["packings"] for s in states)
         out.append(
-            f"- The response fit's reported ν error (χ² Fisher, sectors and components taken as independent) "
-            f"is {min(ratios):.1f}–{max(ratios):.1f}× smaller than its jackknife error over packings at every "
+            "- The response fit's reported ν error (χ² Fisher, sectors and components taken as "
+            "independent) "
+            f"is {min(ratios):.1f}–{max(ratios):.1f}× smaller than its jackknife error over "
+            "packings at every "
             f"state (a jackknife over {pmin}–{pmax} packings is itself uncertain by about "
-            f"{100 / math.sqrt(2 * (pmax - 1)):.0f}–{100 / math.sqrt(2 * (pmin - 1)):.0f} %): consistent with the sectors and components of one "
-            "packing's response being correlated, which the χ² ignores. Differences in units of the reported "
+            f"{100 / math.sqrt(2 * (pmax - 1)):.0f}–{100 / math.sqrt(2 * (pmin - 1)):.0f} %): "
+            "consistent with the sectors and components of one "
+            "packing's response being correlated, which the χ² ignores. Differences in units of "
+            "the reported "
             "errors are overstated accordingly; the paired jackknife is free of this."
         )
     return out
@@ -475,14 +471,22 @@ def write_markdown(path: Path, res: dict) -> None:
     L = (
         [
             f"# Correlations vs point-force response on the same packings (`{res['tag']}`)\n",
-            f"`benchmarks/bench_corr_vs_response.py{' --quick' if res['quick'] else ''}` (issue 9, deliverable 2). "
-            "Isotropic class; correlations: force-balanced field, Whittle likelihood, default q_max (scene rule); "
-            f"response: F = {FORCE:g} × mean contact force, {res['centres']} centres per packing (grains nearest points "
-            "spread over the box), mean over centres per packing, s.e. over packings, floored as the scenes do; "
-            "response-only fit holds K (the response is blind to the scale of Λ). Errors: reported (sandwich from 10 "
-            "packings on, Fisher below; response: χ² Fisher); [..] 68 % profile interval where ν nears 1/2; jk: "
-            "jackknife over packings. σ combined: difference / hypot(errors), each the interval half facing the "
-            f"other value where an interval exists; σ paired: over the paired jackknife. Agreement below {AGREE_SIGMA:g} σ. "
+            f"`benchmarks/bench_corr_vs_response.py{' --quick' if res['quick'] else ''}` (issue 9, "
+            "deliverable 2). "
+            "Isotropic class; correlations: force-balanced field, Whittle likelihood, default "
+            "q_max (scene rule); "
+            f"response: F = {FORCE:g} × mean contact force, {res['centres']} centres per packing "
+            "(grains nearest points "
+            "spread over the box), mean over centres per packing, s.e. over packings, floored as "
+            "the scenes do; "
+            "response-only fit holds K (the response is blind to the scale of Λ). Errors: reported "
+            "(sandwich from 10 "
+            "packings on, Fisher below; response: χ² Fisher); [..] 68 % profile interval where ν "
+            "nears 1/2; jk: "
+            "jackknife over packings. σ combined: difference / hypot(errors), each the interval "
+            "half facing the "
+            "other value where an interval exists; σ paired: over the paired jackknife. Agreement "
+            f"below {AGREE_SIGMA:g} σ. "
             "ν = λ/(2(λ+μ)).\n",
             "## Verdict\n",
         ]
@@ -490,7 +494,8 @@ def write_markdown(path: Path, res: dict) -> None:
         + [""]
     )
     L += [
-        "| dim | φ | N × P | q_max | z − z_iso | P | K corr | ν corr | ν resp | K joint | ν joint | "
+        "| dim | φ | N × P | q_max | z − z_iso | P | K corr | ν corr | ν resp | K joint | ν joint "
+        "| "
         "resp χ²/dof | ν resp (offset) | ν corr at q_max ∓ 2π |",
         "|" + "---|" * 14,
     ]
@@ -503,10 +508,13 @@ def write_markdown(path: Path, res: dict) -> None:
             for v in f["variants"]["corr_q_max"].values()
         )
         L.append(
-            f"| {s['dim']} | {s['phi']:.4g} | {s['n']} × {s['packings']} | {s['measure']['q_max']:.4g} | "
+            f"| {s['dim']} | {s['phi']:.4g} | {s['n']} × {s['packings']} | "
+            f"{s['measure']['q_max']:.4g} | "
             f"{s['z_minus_ziso'][0]:.3f} | {s['pressure'][0]:.3g} | {_est(f['corr']['K'], 4)} | "
-            f"{_est(f['corr']['nu']) if s['dim'] == 3 else 'n.i. (gauge)'} | {_est(f['resp']['nu'])} | "
-            f"{_est(f['joint']['K'], 4)} | {_est(f['joint']['nu'])} | {f['resp']['chi2_dof']:.2f} | "
+            f"{_est(f['corr']['nu']) if s['dim'] == 3 else 'n.i. (gauge)'} | "
+            f"{_est(f['resp']['nu'])} | "
+            f"{_est(f['joint']['K'], 4)} | {_est(f['joint']['nu'])} | {f['resp']['chi2_dof']:.2f} "
+            "| "
             f"{_est(f['variants']['resp_offset']['nu'])} | {qv}{'' if s['dim'] == 3 else ' (K)'} |"
         )
     L += [
@@ -519,7 +527,8 @@ def write_markdown(path: Path, res: dict) -> None:
         for k, v in s["fits"]["identification"].items():
             H = np.asarray(v["H_scaled"])
             L.append(
-                f"| {s['dim']} | {s['phi']:.4g} | {k} | {H[0, 0]:.3g} | {H[0, 1]:.3g} | {H[1, 1]:.3g} | "
+                f"| {s['dim']} | {s['phi']:.4g} | {k} | {H[0, 0]:.3g} | {H[0, 1]:.3g} | "
+                f"{H[1, 1]:.3g} | "
                 + (
                     "K, ν"
                     if v["identifies_both"]
@@ -535,15 +544,19 @@ def write_markdown(path: Path, res: dict) -> None:
         "",
         "## Measurement\n",
         "| dim | φ | ensemble | relaxations (unconverged) | grains per force disc | "
-        "contacts broken | F vs 2F (rel.) | worker wall s / relaxation | response wall s | fits + jackknife s |",
+        "contacts broken | F vs 2F (rel.) | worker wall s / relaxation | response wall s | fits + "
+        "jackknife s |",
         "|" + "---|" * 10,
     ]
     for s in res["states"]:
         m = s["measure"]
         L.append(
-            f"| {s['dim']} | {s['phi']:.4g} | {s['ensemble']['dir']} ({s['ensemble']['made']} jammed now) | "
-            f"{m['relaxations']} ({m['unconverged']}) | {m['disc_grains_mean']:.2f} | {m['contacts_broken']} | "
-            f"{m['linearity_F_2F_rel']:.1e} | {m['resp_cpu_s_per_relaxation']:.2f} | {m['resp_wall_s']:.0f} | "
+            f"| {s['dim']} | {s['phi']:.4g} | {s['ensemble']['dir']} ({s['ensemble']['made']} "
+            "jammed now) | "
+            f"{m['relaxations']} ({m['unconverged']}) | {m['disc_grains_mean']:.2f} | "
+            f"{m['contacts_broken']} | "
+            f"{m['linearity_F_2F_rel']:.1e} | {m['resp_cpu_s_per_relaxation']:.2f} | "
+            f"{m['resp_wall_s']:.0f} | "
             f"{s['fits']['fit_time_s'] + s['fits']['jackknife_time_s']:.0f} |"
         )
     warn = [
@@ -558,10 +571,12 @@ def write_markdown(path: Path, res: dict) -> None:
     jam = sum(s["ensemble"]["time_s"] for s in res["states"])
     L += [
         "",
-        f"Figure: `{res['tag']}.png` (per state: the estimates; the response with the model at ν_resp "
+        f"Figure: `{res['tag']}.png` (per state: the estimates; the response with the model at "
+        "ν_resp "
         "(solid) and at ν_corr (3D) / ν_joint (2D) (dashed); the normalised residuals at both).",
         "",
-        f"Wall time {res['wall_s_total']:.0f} s (of which making ensembles {jam:.0f} s; a rerun reuses them), "
+        f"Wall time {res['wall_s_total']:.0f} s (of which making ensembles {jam:.0f} s; a rerun "
+        "reuses them), "
         f"{res['workers']} workers, load average "
         f"{res['machine']['loadavg_start']} → {res['machine']['loadavg_end']}.",
         "",
@@ -580,7 +595,7 @@ def plot(res: dict, path: Path) -> None:
         len(states), 3, figsize=(14, 3.6 * len(states)), squeeze=False, layout="constrained"
     )
     colors = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9"]
-    for row, s in zip(axs, states):
+    for row, s in zip(axs, states, strict=False):
         f, d = s["fits"], s["dim"]
         ax = row[0]
         items = [
@@ -590,7 +605,7 @@ def plot(res: dict, path: Path) -> None:
             ("ν joint", f["joint"]["nu"]),
         ]
         items = [x for x in items if x is not None]
-        for i, (lab, e) in enumerate(items):
+        for i, (_lab, e) in enumerate(items):
             v = e["value"]
             lo, hi = (
                 (v - e["ci68"][0], e["ci68"][1] - v)
@@ -654,26 +669,27 @@ def plot(res: dict, path: Path) -> None:
         for a in row:
             a.tick_params(labelsize=7)
     fig.suptitle(f"Correlations vs point-force response, same packings ({res['tag']})", fontsize=10)
-    atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=100))
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true")
+    global OUT, WORK
+    ap = benchmark_parser(__doc__, OUT, WORK)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--replot", action="store_true", help="redraw .png and .md from the JSON")
     args = ap.parse_args(argv)
+    OUT, WORK = args.out, args.work
     tag = "bench_corr_vs_response" + ("_quick" if args.quick else "")
     jpath, ppath, mpath = OUT / f"{tag}.json", OUT / f"{tag}.png", OUT / f"{tag}.md"
     if args.replot:
         res = json.loads(jpath.read_text())
         res["verdicts"] = verdicts(res["states"])
+        # verdicts recomputed from the saved numbers: their provenance is kept
         write_json(jpath, res)
         plot(res, ppath)
         write_markdown(mpath, res)
         return 0
-    cfg = CONFIG["quick" if args.quick else "full"]
+    cfg = CONFIG[("smoke" if args.smoke else "quick") if args.quick else "full"]
     t0 = time.perf_counter()
     res = {
         "tag": tag,
@@ -695,7 +711,8 @@ def main(argv=None) -> int:
         used, ens = ensemble(dim, n, phi, packings, args.workers)
         used = used[:packings]
         print(
-            f"{dim}D N = {n} phi = {phi}: {len(used)} packings ({ens['dir']}, {ens['made']} jammed now)",
+            f"{dim}D N = {n} phi = {phi}: {len(used)} packings ({ens['dir']}, {ens['made']} jammed "
+            "now)",
             flush=True,
         )
         corr, (theta, per_packing, proto), minfo = measure(
@@ -727,8 +744,7 @@ def main(argv=None) -> int:
     res["wall_s_total"] = time.perf_counter() - t0
     res["machine"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
     res["verdicts"] = verdicts(res["states"])
-    OUT.mkdir(parents=True, exist_ok=True)
-    write_json(jpath, res)
+    write_result(jpath, res, __file__, args)
     res = json.loads(jpath.read_text())
     plot(res, ppath)
     write_markdown(mpath, res)

@@ -10,10 +10,12 @@ The bench_screening ensembles are not reused: none is at phi = 0.88 in 2D, and i
 N = 1024 set has too few lattice shells at small q_max.
 
 Each packing's Fourier field is measured once up to q_max d_small = 2 with
-:class:`vctg_sim.observables.stress_correlation.StressCorrelation` in both protocols: ``'force_balanced'``
+:class:`vctg_sim.observables.stress_correlation.StressCorrelation` in both protocols:
+``'force_balanced'``
 (the raw lattice sum) and ``'paper'`` (each packing's mean grain stress subtracted; its
 density ``rho(q)`` and mean stress give the per-packing leak,
-:func:`vctg_sim.observables.stress_correlation.mean_subtraction_leak`).  The isotropic class is fitted by the
+:func:`vctg_sim.observables.stress_correlation.mean_subtraction_leak`).  The isotropic class is
+fitted by the
 Whittle likelihood (:func:`vctg_theory.fit.fit_correlations`) with three estimators:
 
 * (a) ``force_balanced`` -- the raw field;
@@ -37,7 +39,6 @@ N) writes them with the suffix ``_p3d<N>``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -45,15 +46,16 @@ import time
 from pathlib import Path
 
 import numpy as np
-from benchcommon import jackknife_se, jammed_ensemble
 
+from vctg_sim.benchmarking import benchmark_parser, repo_path, save_figure, write_result
+from vctg_sim.ensemble.jammed_ensemble import cached_ensemble
 from vctg_sim.observables.stress_correlation import StressCorrelation, mean_subtraction_leak
 from vctg_sim.packing.jammed import PHI_J
 from vctg_sim.scene.measure import gauss_check
 from vctg_theory.defaults import SANDWICH_MIN_PACKINGS
-from vctg_theory.fileio import atomic_write_text, write_json
+from vctg_theory.fileio import atomic_write_text
 from vctg_theory.fit import NU_MAX, CorrelationData, fit_correlations, transverse_basis
-from vctg_theory.stats import mean_sem_scalar
+from vctg_theory.stats import jackknife_se, mean_sem_scalar
 from vctg_theory.warnlog import WarningLog
 
 HERE = Path(__file__).resolve().parent
@@ -73,15 +75,16 @@ CONFIG = {
         3: {"n": 2048, "packings": 8, "phi": 0.69},
     },
     "quick": {2: {"n": 256, "packings": 6, "phi": 0.88}, 3: {"n": 256, "packings": 4, "phi": 0.69}},
+    "smoke": {2: {"n": 64, "packings": 4, "phi": 0.88}, 3: {"n": 64, "packings": 5, "phi": 0.69}},
 }
 
 
 # ----------------------------------------------------------------------------- ensembles and fields
 def ensemble(dim, n, phi, packings, workers, progress):
     """Jammed, converged packings of one state (made or reused under benchmarks/work)."""
-    used, info = jammed_ensemble(
-        WORK / f"estimator-{dim}d-n{n}-phi{phi:.4f}", dim, n, phi, packings, workers, progress
-    )
+    out = WORK / f"estimator-{dim}d-n{n}-phi{phi:.4f}"
+    used, info = cached_ensemble(out, dim, n, phi, packings, workers, progress)
+    info["dir"] = repo_path(out)
     return [p for p, _ in used], info
 
 
@@ -119,7 +122,10 @@ def measure(packings, dim, q_top):
     ga, gb = gauss_check(q, Fa), gauss_check(q, Fb)
     # what the Whittle likelihood sees: the leak against the signal on {q_i sigma_ij = 0}
     E = transverse_basis(q)
-    proj = lambda C: np.einsum("qak,qab,qak->q", E, C.real, E)  # trace on the subspace
+
+    def proj(C):
+        return np.einsum("qak,qab,qak->q", E, C.real, E)  # trace on the subspace
+
     ratio = proj(data["paper_leak_modelled"].leak) / proj(Ca)
     shell = np.rint(np.linalg.norm(q, axis=1) / (2 * np.pi)).astype(int)
     info = {
@@ -203,7 +209,8 @@ def differences(est, jk, dim):
             }
         kd = out[x]["K"]
         if x == "paper_leak_modelled" and "K" in out.get("paper_leak_ignored", {}):
-            # only where the paper protocol's bias is resolved (beyond the agreement threshold, paired)
+            # only where the paper protocol's bias is resolved (beyond the agreement threshold,
+            # paired)
             bias = out["paper_leak_ignored"]["K"]
             kd["bias_removed"] = (
                 1 - kd["value"] / bias["value"]
@@ -381,32 +388,46 @@ def verdict_text(res) -> list:
         txt = (
             head + f"(c) − (a) in K: {sig_list(e[f'{c}_K_sigma_combined'])} combined σ "
             f"({e[f'{c}_K_within_combined']} of {m} within {AGREE_SIGMA:g} σ), "
-            f"{sig_list(e[f'{c}_K_sigma_paired'])} paired σ ({e[f'{c}_K_within_paired']} of {m} within); "
+            f"{sig_list(e[f'{c}_K_sigma_paired'])} paired σ ({e[f'{c}_K_within_paired']} of {m} "
+            "within); "
             f"relative {', '.join(f'{x:+.1f}' for x in e[f'{c}_K_relative_pct'])} %. "
             f"(b) − (a) in K: {sig_list(e[f'{b}_K_sigma_combined'])} combined σ, "
             f"{sig_list(e[f'{b}_K_sigma_paired'])} paired σ; relative "
-            f"{', '.join(f'{x:+.1f}' for x in e[f'{b}_K_relative_pct'])} %. Where that bias is resolved "
-            f"(≥ {AGREE_SIGMA:g} paired σ, {len(e['bias_removed_pct'])} of {m} q_max) the leak model removes "
+            f"{', '.join(f'{x:+.1f}' for x in e[f'{b}_K_relative_pct'])} %. Where that bias is "
+            "resolved "
+            f"(≥ {AGREE_SIGMA:g} paired σ, {len(e['bias_removed_pct'])} of {m} q_max) the leak "
+            "model removes "
             f"{', '.join(f'{x:.0f}' for x in e['bias_removed_pct']) or '—'} % of it."
         )
         if s["dim"] == 3:
-            nus = lambda x: ", ".join("—" if y is None else f"{y:.3f}" for y in e["nu"][x])
+
+            def nus(x, e=e):
+                return ", ".join("—" if y is None else f"{y:.3f}" for y in e["nu"][x])
+
             txt += (
                 f" ν: (a) {nus(REF)}; (b) {nus(b)}; (c) {nus(c)}; (c) − (a) "
-                f"{sig_list(e[f'{c}_nu_sigma_combined'])} combined σ, {sig_list(e[f'{c}_nu_sigma_paired'])} "
+                f"{sig_list(e[f'{c}_nu_sigma_combined'])} combined σ, "
+                f"{sig_list(e[f'{c}_nu_sigma_paired'])} "
                 f"paired σ."
             )
         jr = e["jk_over_reported"]
-        rng = lambda xs: "—" if not xs else f"{min(xs):.2g}–{max(xs):.2g}"
+
+        def rng(xs):
+            return "—" if not xs else f"{min(xs):.2g}–{max(xs):.2g}"
+
         txt += (
-            f" Jackknife s.e. / reported s.e. of K: (a) {rng(jr[f'{REF}_K'])}, (b) {rng(jr[f'{b}_K'])}, "
+            f" Jackknife s.e. / reported s.e. of K: (a) {rng(jr[f'{REF}_K'])}, (b) "
+            f"{rng(jr[f'{b}_K'])}, "
             f"(c) {rng(jr[f'{c}_K'])}."
         )
         txt += (
-            f" Gauss residual at the first shell: (a) {e['gauss_first_shell']['force_balanced']:.3g}, "
+            " Gauss residual at the first shell: (a) "
+            f"{e['gauss_first_shell']['force_balanced']:.3g}, "
             f"(b) {e['gauss_first_shell']['paper']:.3g} (largest over shells ≤ q_max d_small = 2: "
-            f"{e['gauss_max']['force_balanced']:.3g} / {e['gauss_max']['paper']:.3g}); leak / signal "
-            f"on the transverse subspace {e['leak_to_signal_range'][0]:.2g}–{e['leak_to_signal_range'][1]:.2g}."
+            f"{e['gauss_max']['force_balanced']:.3g} / {e['gauss_max']['paper']:.3g}); leak / "
+            "signal "
+            "on the transverse subspace "
+            f"{e['leak_to_signal_range'][0]:.2g}–{e['leak_to_signal_range'][1]:.2g}."
         )
         out.append(txt)
     return out
@@ -428,31 +449,38 @@ def agreement_summary(res) -> str:
         what = " and ".join(names).replace("nu", "ν")
         if comb and pair:
             parts.append(
-                f"{dim}D: (c) and (a) agree in {what} within {AGREE_SIGMA:g} σ at every q_max, combined "
+                f"{dim}D: (c) and (a) agree in {what} within {AGREE_SIGMA:g} σ at every q_max, "
+                "combined "
                 "and paired errors alike"
             )
         elif comb:
             parts.append(
-                f"{dim}D: (c) and (a) agree in {what} within the combined errors at every q_max, but "
+                f"{dim}D: (c) and (a) agree in {what} within the combined errors at every q_max, "
+                "but "
                 f"the paired jackknife test (same packings) resolves a difference beyond "
                 f"{AGREE_SIGMA:g} σ at some q_max — the leak model does not reproduce the "
                 "force-balanced estimate exactly"
             )
         elif pair:
             parts.append(
-                f"{dim}D: (c) and (a) differ in {what} beyond {AGREE_SIGMA:g} combined σ at some q_max but "
-                f"lie within {AGREE_SIGMA:g} paired σ at every q_max — not resolved at this ensemble size"
+                f"{dim}D: (c) and (a) differ in {what} beyond {AGREE_SIGMA:g} combined σ at some "
+                "q_max but "
+                f"lie within {AGREE_SIGMA:g} paired σ at every q_max — not resolved at this "
+                "ensemble size"
             )
         else:
             parts.append(
-                f"{dim}D: (c) and (a) differ in {what} beyond {AGREE_SIGMA:g} σ at some q_max, combined "
-                "and paired — a finding: the modelled leak does not recover the force-balanced moduli there"
+                f"{dim}D: (c) and (a) differ in {what} beyond {AGREE_SIGMA:g} σ at some q_max, "
+                "combined "
+                "and paired — a finding: the modelled leak does not recover the force-balanced "
+                "moduli there"
             )
         jr = e["jk_over_reported"][f"{c}_K"]
         res_pct = e["paired_resolution_K_pct_top"]
         if jr and max(jr) > 1.5:
             parts[-1] += (
-                f" (caveat: the scatter of (c)'s K over packings is up to {max(jr):.1f}× its reported "
+                f" (caveat: the scatter of (c)'s K over packings is up to {max(jr):.1f}× its "
+                "reported "
                 f"error, so the combined-σ test flatters it; the paired test at this ensemble size "
                 f"resolves only |ΔK| ≳ {res_pct:.0f} % at the largest q_max)"
             )
@@ -480,13 +508,19 @@ def write_markdown(res, path):
         + "` (`"
         + res["command"]
         + "`). Isotropic class, Whittle likelihood of the lattice "
-        "correlations, the same packings for all three estimators: (a) the force-balanced field, (b) the "
-        "paper's mean-subtracted field fitted as is, (c) the paper's field with its measured mean leak "
+        "correlations, the same packings for all three estimators: (a) the force-balanced field, "
+        "(b) the "
+        "paper's mean-subtracted field fitted as is, (c) the paper's field with its measured mean "
+        "leak "
         "added to the model. Errors: the fit's reported errors (" + res["error_rule"] + "); "
-        "'combined σ' divides a difference by hypot(err_a, err_x), as if the fits were independent; "
-        "'paired σ' by the jackknife error of the difference over packings (the fits share the packings, "
-        f"so this is the test); '(jk …)' beside an estimate is its own jackknife error. Agreement threshold {AGREE_SIGMA:g} σ. 2D correlations fix K_2D only (ν "
-        "is a gauge); 3D fixes K and ν. K in ε²-units of the kernel normalisation (DESIGN section 5).\n",
+        "'combined σ' divides a difference by hypot(err_a, err_x), as if the fits were "
+        "independent; "
+        "'paired σ' by the jackknife error of the difference over packings (the fits share the "
+        "packings, "
+        "so this is the test); '(jk …)' beside an estimate is its own jackknife error. Agreement "
+        f"threshold {AGREE_SIGMA:g} σ. 2D correlations fix K_2D only (ν "
+        "is a gauge); 3D fixes K and ν. K in ε²-units of the kernel normalisation (DESIGN section "
+        "5).\n",
         "## Verdict\n",
         agreement_summary(res) + "\n",
     ]
@@ -500,13 +534,17 @@ def write_markdown(res, path):
             f"## {dim}D, N = {s['n']}, φ_nom = {s['phi_nominal']} ({s['n_packings']} packings)\n"
         )
         L.append(
-            f"φ − φ_J = {s['phi_minus_phiJ']:.3g}, z − z_iso = {fmt(s['z_minus_ziso']['mean'], s['z_minus_ziso']['sem'], 3)}, "
-            f"P = {fmt(s['pressure']['mean'], s['pressure']['sem'], 3)} ε/L^{dim}, d_small = {s['d_small']:.4g} L. "
+            f"φ − φ_J = {s['phi_minus_phiJ']:.3g}, z − z_iso = "
+            f"{fmt(s['z_minus_ziso']['mean'], s['z_minus_ziso']['sem'], 3)}, "
+            f"P = {fmt(s['pressure']['mean'], s['pressure']['sem'], 3)} ε/L^{dim}, d_small = "
+            f"{s['d_small']:.4g} L. "
             f"Identity C_paper − leak = C_force-balanced: max relative deviation "
-            f"{s['measure']['identity_rel_err']:.1e}. Field measurement {s['measure']['time_s_force_balanced']:.2f} s "
+            f"{s['measure']['identity_rel_err']:.1e}. Field measurement "
+            f"{s['measure']['time_s_force_balanced']:.2f} s "
             f"(force-balanced) / {s['measure']['time_s_paper_with_leak']:.2f} s (paper + leak)."
             + (
-                f" Skipped q_max d_small: {', '.join(str(x['qd']) for x in s['skipped_q_max'])} (no lattice vector)."
+                f" Skipped q_max d_small: {', '.join(str(x['qd']) for x in s['skipped_q_max'])} "
+                "(no lattice vector)."
                 if s["skipped_q_max"]
                 else ""
             )
@@ -535,11 +573,14 @@ def write_markdown(res, path):
                         c += f" [{e['nu_ci68'][0]:.3f}, {e['nu_ci68'][1]:.3f}]"
                 cells.append(c)
             d = r["differences"]
-            sc = lambda x, nm: (
-                "—"
-                if nm not in d.get(x, {})
-                else f"{fmt_s(d[x][nm]['sigma_combined'])} / {fmt_s(d[x][nm]['sigma_paired'])}"
-            )
+
+            def sc(x, nm, d=d):
+                return (
+                    "—"
+                    if nm not in d.get(x, {})
+                    else f"{fmt_s(d[x][nm]['sigma_combined'])} / {fmt_s(d[x][nm]['sigma_paired'])}"
+                )
+
             row = (
                 f"| {r['qd']:g} | {r['n_shells']} | "
                 + " | ".join(cells)
@@ -556,13 +597,18 @@ def write_markdown(res, path):
         L.append("")
         m = s["measure"]
         L.append(
-            "Gauss residual per |q| shell (median over packings and lattice points), (a) / (b), and the "
+            "Gauss residual per |q| shell (median over packings and lattice points), (a) / (b), "
+            "and the "
             "leak-to-signal ratio on the transverse subspace:\n"
         )
         L.append("| |q| d_small | (a) force-balanced | (b) paper | leak / signal |")
         L.append("|---|---|---|---|")
         for qv, ga, gb, ls in zip(
-            m["gauss_q"], m["gauss_force_balanced"], m["gauss_paper"], m["leak_to_signal"]
+            m["gauss_q"],
+            m["gauss_force_balanced"],
+            m["gauss_paper"],
+            m["leak_to_signal"],
+            strict=False,
         ):
             L.append(f"| {qv * s['d_small']:.3g} | {ga:.3g} | {gb:.3g} | {ls:.3g} |")
         L.append("")
@@ -604,10 +650,14 @@ def _estimate_panel(ax, s, nm):
         )
         if nm == "nu":  # the 68 % profile interval where there is one (one-sided at 1/2)
             ci = [
-                r["estimators"][e]["nu_ci68"] or [y_ - e_, y_ + e_] for r, y_, e_ in zip(ok, y, err)
+                r["estimators"][e]["nu_ci68"] or [y_ - e_, y_ + e_]
+                for r, y_, e_ in zip(ok, y, err, strict=False)
             ]
             yerr = np.array(
-                [[y_ - c[0] for y_, c in zip(y, ci)], [c[1] - y_ for y_, c in zip(y, ci)]]
+                [
+                    [y_ - c[0] for y_, c in zip(y, ci, strict=False)],
+                    [c[1] - y_ for y_, c in zip(y, ci, strict=False)],
+                ]
             )
         else:
             yerr = err
@@ -626,7 +676,7 @@ def _estimate_panel(ax, s, nm):
 def _difference_panel(ax, s):
     rows, dim = s["rows"], s["dim"]
     for x_est, mk in (("paper_leak_modelled", "o"), ("paper_leak_ignored", "s")):
-        for nm, ls in zip(("K", "nu") if dim == 3 else ("K",), ("-", "--")):
+        for nm, ls in zip(("K", "nu") if dim == 3 else ("K",), ("-", "--"), strict=False):
             for kind, fill in (("sigma_paired", True), ("sigma_combined", False)):
                 ok = [r for r in rows if nm in r["differences"].get(x_est, {})]
                 y = [
@@ -708,7 +758,7 @@ def chart(res, path):
         if dim not in states:
             continue
         for e in ESTIMATORS:
-            for nm, mk in zip(("K", "nu") if dim == 3 else ("K",), ("o", "^")):
+            for nm, mk in zip(("K", "nu") if dim == 3 else ("K",), ("o", "^"), strict=False):
                 # a nu pinned at the bound 1/2 has no jackknife scatter: not an error estimate
                 ok = [
                     r
@@ -758,10 +808,11 @@ def chart(res, path):
     ax.set_title("Fit wall time per estimator (shared 2-core machine)")
     ax.legend(fontsize=7, ncol=2)
     fig.suptitle(
-        "Corrected paper protocol vs force-balanced field: isotropic Whittle fits on the same packings "
+        "Corrected paper protocol vs force-balanced field: isotropic Whittle fits on the same "
+        "packings "
         "(error bars: reported 1σ / 68 %)"
     )
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -771,7 +822,8 @@ def print_state(s):
         return
     m = s["measure"]
     print(
-        f"  Gauss residual first shell (a) {m['gauss_force_balanced'][0]:.3g}  (b) {m['gauss_paper'][0]:.3g}; "
+        f"  Gauss residual first shell (a) {m['gauss_force_balanced'][0]:.3g}  (b) "
+        f"{m['gauss_paper'][0]:.3g}; "
         f"identity {m['identity_rel_err']:.1e}"
     )
     for r in s["rows"]:
@@ -795,24 +847,25 @@ def print_state(s):
     print(f"  ({s['time_s']:.0f} s)", flush=True)
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="small ensembles (about a minute)")
+def main(argv=None):
+    global OUT, WORK
+    ap = benchmark_parser(__doc__, OUT, WORK, quick="small ensembles (about a minute)")
     ap.add_argument(
         "--workers", type=int, default=1, help="jamming processes (default 1: shared cores)"
     )
     ap.add_argument("--no-progress", action="store_true")
-    ap.add_argument(
-        "--from-json", action="store_true", help="rewrite md/png from the saved JSON only"
-    )
+    ap.add_argument("--from-json", action="store_true", help="the same as --replot")
     ap.add_argument(
         "--packings-3d",
         type=int,
         default=None,
         help="3D packings instead of the configured number (a power check; output tag _p3d<N>)",
     )
-    a = ap.parse_args()
-    cfg = {d: dict(v) for d, v in CONFIG["quick" if a.quick else "full"].items()}
+    a = ap.parse_args(argv)
+    OUT, WORK = a.out, a.work
+    a.from_json = a.from_json or a.replot
+    size = ("smoke" if a.smoke else "quick") if a.quick else "full"
+    cfg = {d: dict(v) for d, v in CONFIG[size].items()}
     if a.packings_3d is not None:
         if a.packings_3d < 3:
             raise SystemExit(f"--packings-3d must be >= 3 (Whittle in 3D), got {a.packings_3d}")
@@ -822,9 +875,9 @@ def main():
         + ("_quick" if a.quick else "")
         + (f"_p3d{a.packings_3d}" if a.packings_3d is not None else "")
     )
-    OUT.mkdir(exist_ok=True)
-    WORK.mkdir(exist_ok=True)
-    files = {k: f"benchmarks/results/{tag}.{k}" for k in ("json", "png", "md")}
+    OUT.mkdir(parents=True, exist_ok=True)
+    WORK.mkdir(parents=True, exist_ok=True)
+    files = {k: repo_path(OUT / f"{tag}.{k}") for k in ("json", "png", "md")}
     command = (
         "python benchmarks/bench_estimator.py"
         + (" --quick" if a.quick else "")
@@ -847,7 +900,9 @@ def main():
             "estimators": ESTIMATORS,
             "reference": REF,
             "agree_sigma": AGREE_SIGMA,
-            "error_rule": f"sandwich from {SANDWICH_MIN_PACKINGS} packings on, model (Fisher) below",
+            "error_rule": (
+                f"sandwich from {SANDWICH_MIN_PACKINGS} packings on, model (Fisher) below"
+            ),
             "files": files,
             "command": command,
             "states": [],
@@ -864,7 +919,7 @@ def main():
         res["time_s"] = time.perf_counter() - t0
         res["machine"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
         res["verdict"] = verdict(res)
-        write_json(OUT / f"{tag}.json", res)
+        write_result(OUT / f"{tag}.json", res, __file__, a)
     write_markdown(res, OUT / f"{tag}.md")
     chart(res, OUT / f"{tag}.png")
     print(agreement_summary(res))

@@ -36,22 +36,28 @@ Finished runs are cached in the JSON (keyed by variant, dim, n, seed).  Results:
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
+from vctg_sim.benchmarking import (
+    benchmark_parser,
+    bullet,
+    replace_block,
+    save_figure,
+    write_result,
+)
+from vctg_sim.packing.jammed import bidisperse_radii, grain_volume, remove_rattlers
+from vctg_sim.packing.minimize import fire
+from vctg_sim.packing.pair_potential import SoftSpheres
+from vctg_theory.fileio import write_json
+
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
-
-from vctg_sim.packing.jammed import bidisperse_radii, grain_volume, remove_rattlers  # noqa: E402
-from vctg_sim.packing.minimize import fire  # noqa: E402
-from vctg_sim.packing.pair_potential import SoftSpheres  # noqa: E402
-from vctg_theory.fileio import write_json  # noqa: E402
-
+OUT = Path(HERE) / "results"
+README = Path(HERE).parent / "README.md"
 FTOL = 1e-10
 VARIANTS = ("vctg", "fire2_lammps_parameters", "fire2_jaxmd_parameters", "fire1_numpy")
 LAMMPS = dict(alpha0=0.25, n_delay=20)
@@ -277,7 +283,7 @@ def plot(rows, recs, path):
     a2.set_title(f"{big['dim']}D N={big['n']}, seed {big['seeds'][0]}")
     a2.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
 
 
 def readme_text(d) -> str:
@@ -297,41 +303,54 @@ def readme_text(d) -> str:
         f"**FIRE iterations** (`bench_fire_variants.py`; same starts, stop at {d['ftol']:g}; mean "
         f"iterations): {it}. vctg's FIRE 2.0 now uses alpha0 = 0.1 and n_delay = 5; with LAMMPS's "
         f"{d['lammps_parameters']['alpha0']} / {d['lammps_parameters']['n_delay']} "
-        "(`fire2_lammps_parameters`, vctg's earlier default) large packings sit on a residual plateau "
+        "(`fire2_lammps_parameters`, vctg's earlier default) large packings sit on a residual "
+        "plateau "
         "near 1e-2; jax-md's FIRE 1 transcribed onto vctg's forces (`fire1_numpy`) needs "
         + " and ".join(
             f"{r['fire1_numpy']['mean'] / r['jax-md']['mean']:.2f}x"
             for r in rows
             if r["jax-md"]["mean"]
         )
-        + " of jax-md's iterations, so most of the iteration gap between the codes was the parameters, "
-        f"not the implementation. The two parameter sets make the same ensemble (Welch t of the means, {ens}). "
+        + " of jax-md's iterations, so most of the iteration gap between the codes was the "
+        "parameters, "
+        "not the implementation. The two parameter sets make the same ensemble (Welch t of the "
+        f"means, {ens}). "
         "(From `benchmarks/results/bench_fire_variants.json`.)"
     )
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--readme", action="store_true", help="README block from the saved JSON")
+    ap = benchmark_parser(__doc__, OUT, readme=README)
+    ap.add_argument(
+        "--jam-result",
+        type=Path,
+        default=OUT / "bench_jam.json",
+        help="bench_jam's result holding the jax-md peer's counts (default %(default)s)",
+    )
     args = ap.parse_args(argv)
+    tag = "_quick" if args.quick else ""
+    out = os.path.join(args.out, f"bench_fire_variants{tag}.json")
+    if args.replot:
+        with open(out) as fh:
+            d = json.load(fh)
+        plot(d["rows"], d["runs"], out.replace(".json", ".png"))
+        return 0
     if args.readme:
-        from readme_block import bullet, replace_block
-
-        with open(os.path.join(HERE, "results", "bench_fire_variants.json")) as fh:
+        with open(os.path.join(args.out, "bench_fire_variants.json")) as fh:
             text = bullet(readme_text(json.load(fh)))
         replace_block(
+            args.readme_file,
             "<!-- fire_variants:begin -->",
             "<!-- fire_variants:end -->",
             text,
             after="<!-- bench_jam:end -->",
         )
-        print("README.md: fire_variants block")
+        print(f"{args.readme_file}: fire_variants block")
         return 0
     cases = [(2, 1024, 0.88, 3)] if args.quick else [(2, 1024, 0.88, 5), (2, 8192, 0.88, 3)]
     ensembles = [(2, 256, 0.88, 12)] if args.quick else [(2, 512, 0.88, 24), (3, 512, 0.69, 12)]
-    tag = "_quick" if args.quick else ""
-    out = os.path.join(HERE, "results", f"bench_fire_variants{tag}.json")
+    if args.quick and args.smoke:
+        cases, ensembles = [(2, 128, 0.88, 1)], [(2, 64, 0.88, 3)]
     old = {}
     if os.path.exists(out):
         with open(out) as fh:
@@ -353,9 +372,9 @@ def main(argv=None):
             for v in ("vctg", "fire2_lammps_parameters"):
                 erecs.append(ecache.get((v, dim, n, seed)) or ensemble_stats(v, dim, n, phi, seed))
         write_json(out, {**old, "ensemble_runs": erecs})  # checkpoint the slow part
-    rows = summary(recs, peer_counts(os.path.join(HERE, "results", "bench_jam.json")))
+    rows = summary(recs, peer_counts(args.jam_result))
     same = compare_ensembles(erecs)
-    write_json(
+    write_result(
         out,
         {
             "ftol": FTOL,
@@ -366,6 +385,8 @@ def main(argv=None):
             "runs": recs,
             "ensemble_runs": erecs,
         },
+        __file__,
+        args,
     )
     plot(rows, recs, out.replace(".json", ".png"))
     for r in rows:

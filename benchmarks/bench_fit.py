@@ -6,26 +6,26 @@
 2. Number of packings vs standard error of the fitted moduli: reported error (mean over
    seeds) and the actual scatter over seeds, against 1/sqrt(P).
 
-    python benchmarks/bench_fit.py [--quick]
+    python benchmarks/bench_fit.py [--quick] [--replot] [--out DIR]
 
-Writes benchmarks/results/bench_fit.json and bench_fit.png.
+Writes benchmarks/results/bench_fit[_quick].json and .png.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
 import time
+from pathlib import Path
 
 import numpy as np
 
+from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
 from vctg_theory import moduli
-from vctg_theory.fileio import atomic_write_text
 from vctg_theory.fit import K_nu_from_iso, fit_correlations, synthetic_correlation_data
 
-OUT = os.path.join(os.path.dirname(__file__), "results")
+OUT = Path(__file__).resolve().parent / "results"
 TWO_PI = 2 * np.pi
 
 
@@ -142,11 +142,13 @@ def error_vs_packings(dim, quick):
     return out
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true")
-    a = ap.parse_args()
-    os.makedirs(OUT, exist_ok=True)
+def main(argv=None):
+    a = benchmark_parser(__doc__, OUT).parse_args(argv)
+    stem = "bench_fit" + ("_quick" if a.quick else "")
+    jpath, ppath = a.out / f"{stem}.json", a.out / f"{stem}.png"
+    if a.replot:
+        plot(json.loads(jpath.read_text()), ppath)
+        return
     res = {
         "machine": platform.platform(),
         "cpus": os.cpu_count(),
@@ -164,18 +166,25 @@ def main():
     print(f"  {'dim':3s} {'param':5s} {'method':24s} {'time [s]':>9s} {'width68':>10s}")
     for r in res["cost_vs_width"]:
         print(
-            f"  {r['dim']:<3d} {r['param']:5s} {r['method']:24s} {r['time_s']:9.3f} {r['width68']:10.4g}"
+            f"  {r['dim']:<3d} {r['param']:5s} {r['method']:24s} {r['time_s']:9.3f} "
+            f"{r['width68']:10.4g}"
         )
     print("packings vs standard error (reported = mean Fisher error; scatter = std over seeds)")
     print(
-        f"  {'dim':3s} {'param':5s} {'P':>4s} {'truth':>8s} {'mean':>8s} {'reported':>9s} {'scatter':>9s}"
+        f"  {'dim':3s} {'param':5s} {'P':>4s} {'truth':>8s} {'mean':>8s} {'reported':>9s} "
+        f"{'scatter':>9s}"
     )
     for r in res["error_vs_packings"]:
         print(
-            f"  {r['dim']:<3d} {r['param']:5s} {r['P']:4d} {r['truth']:8.4g} {r['mean_estimate']:8.4g} "
+            f"  {r['dim']:<3d} {r['param']:5s} {r['P']:4d} {r['truth']:8.4g} "
+            f"{r['mean_estimate']:8.4g} "
             f"{r['reported_stderr']:9.3g} {r['scatter_over_seeds']:9.3g}"
         )
-    atomic_write_text(os.path.join(OUT, "bench_fit.json"), json.dumps(res, indent=1))
+    write_result(jpath, res, __file__, a)
+    plot(res, ppath)
+
+
+def plot(res, path):
     try:
         import matplotlib
 
@@ -207,15 +216,16 @@ def main():
             P = np.array([r["P"] for r in rr])
             rep = np.array([r["reported_stderr"] / r["truth"] for r in rr])
             sc = np.array([r["scatter_over_seeds"] / r["truth"] for r in rr])
-            (l,) = ax[1].loglog(P, rep, "o-", label=f"{dim}D {nm} reported")
-            ax[1].loglog(P, sc, "x--", color=l.get_color(), label=f"{dim}D {nm} scatter")
+            (line,) = ax[1].loglog(P, rep, "o-", label=f"{dim}D {nm} reported")
+            ax[1].loglog(P, sc, "x--", color=line.get_color(), label=f"{dim}D {nm} scatter")
         ax[1].loglog(P, rep[0] * np.sqrt(P[0] / P), "k:", label="1/sqrt(P)")
         ax[1].set_xlabel("packings P")
         ax[1].set_ylabel("relative standard error")
         ax[1].legend(fontsize=6)
         ax[1].set_title("packings vs standard error")
         fig.tight_layout()
-        fig.savefig(os.path.join(OUT, "bench_fit.png"), dpi=120)
+        save_figure(fig, path, dpi=120)
+        plt.close(fig)
     except Exception as e:  # plotting is optional
         print("plot skipped:", e)
 

@@ -9,7 +9,7 @@
 
 The protocol (issue 11):
 
-* **The peer as its documentation runs it** (``bench_jam_peer.py``): float64, the soft-sphere
+* **The peer as its documentation runs it** (the jax-md section below): float64, the soft-sphere
   neighbour-list energy, ``minimize.fire_descent`` with its own FIRE parameters, the
   neighbour list allocated outside the timed loop, a jitted ``lax.fori_loop`` chunk.
 * **Same start, same stop**: both start from ``default_rng(seed).random((n, d))`` with the
@@ -26,32 +26,46 @@ The protocol (issue 11):
 * **Ensemble**: 20 packings of 2D N = 1024 in one process per code; jax-md compiles once and
   reuses a template neighbour list; its total includes compile and setup.
 
+Without jax-md installed (``pip install jax-md``) the peer is skipped, and said so.
+
 Results: benchmarks/results/bench_jam[_quick].json and .png; ``--readme`` copies the table
-into README.md between ``<!-- bench_jam:begin -->`` and ``<!-- bench_jam:end -->``.
+into README.md (``--readme-file``) between ``<!-- bench_jam:begin -->`` and
+``<!-- bench_jam:end -->``.
 """
 
 from __future__ import annotations
 
-import argparse
+import importlib.util
 import json
 import os
 import platform
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
+from vctg_sim.benchmarking import (
+    benchmark_parser,
+    replace_block,
+    save_figure,
+    write_result,
+)
+from vctg_sim.packing.jammed import bidisperse_radii, jam
+from vctg_sim.packing.pair_potential import SoftSpheres
 
-from vctg_sim.packing.jammed import jam  # noqa: E402
-from vctg_theory.fileio import atomic_write_text  # noqa: E402
+HERE = os.path.dirname(os.path.abspath(__file__))
+OUT = Path(HERE) / "results"
+README = Path(HERE).parent / "README.md"
 
 FTOL = 1e-10
 ROWS_FULL = "2:1024:0.88:5,2:8192:0.88:3,2:32768:0.88:1,3:4096:0.69:2,3:27000:0.69:1"
 ROWS_QUICK = "2:1024:0.88:3,2:4096:0.88:2,3:1024:0.69:2"
+ROWS_SMOKE = "2:128:0.88:1,3:128:0.69:1"
 ENSEMBLE = (2, 1024, 0.88, 20)
+ENSEMBLE_SMOKE = (2, 128, 0.88, 2)
 FIRE_PARAMETERS = {
     "vctg": "FIRE 2.0 (minimize.fire): dt0 0.05 tau, dt_max 0.5 tau, dt_min 0.001 tau, n_delay 5, "
     "f_inc 1.1, f_dec 0.5, alpha0 0.1, f_alpha 0.99, half step back on P <= 0, step cap 0.5 a_min; "
@@ -67,8 +81,6 @@ def child_vctg(dim, n, phi, seed, ftol) -> dict:
     t = (time.perf_counter(), time.process_time())
     p = jam(dim, n, phi=phi, seed=seed, ftol=ftol)
     wall, cpu = time.perf_counter() - t[0], time.process_time() - t[1]
-    from vctg_sim.packing.pair_potential import SoftSpheres
-
     s = SoftSpheres(p.radii)
     s.forces(p.positions)
     return {
@@ -105,12 +117,10 @@ def child(argv) -> int:
             else child_vctg_ensemble(dim, n, phi, seeds, ftol)
         )
     else:
-        import bench_jam_peer as peer
-
         out = (
-            peer.run_one(dim, n, phi, seeds[0], ftol)
+            run_one(dim, n, phi, seeds[0], ftol)
             if what == "one"
-            else peer.run_ensemble(dim, n, phi, seeds, ftol)
+            else run_ensemble(dim, n, phi, seeds, ftol)
         )
         if what == "ensemble":
             out["total_s"] = sum(out[f"{k}_s"] for k in ("setup", "compile", "run", "check"))
@@ -190,7 +200,7 @@ def parse_rows(text):
         except ValueError:
             raise SystemExit(
                 f"bench_jam: --rows item {item!r} is not dim:n:phi:seeds (e.g. 2:1024:0.88:5)"
-            )
+            ) from None
     return rows
 
 
@@ -271,8 +281,7 @@ def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["--child"]:
         return child(argv[1:])
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true")
+    ap = benchmark_parser(__doc__, OUT, readme=README)
     ap.add_argument("--rows", default=None, help="dim:n:phi:seeds,... (default: the issue's rows)")
     ap.add_argument("--no-jax", action="store_true", help="vctg only")
     ap.add_argument("--no-ensemble", action="store_true")
@@ -284,23 +293,32 @@ def main(argv=None):
     )
     ap.add_argument("--ftol", type=float, default=FTOL)
     ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per child process")
-    ap.add_argument("--readme", action="store_true", help="README block from the saved JSON")
     ap.add_argument(
         "--validate",
         action="store_true",
         help="2D N=8192 packings at the paper's A_G vs shared/reference/paper_table2.json",
     )
     args = ap.parse_args(argv)
-    stem = os.path.join(HERE, "results", "bench_jam" + ("_quick" if args.quick else ""))
+    stem = os.path.join(args.out, "bench_jam" + ("_quick" if args.quick else ""))
     if args.validate:
-        validate(os.path.join(HERE, "results", "bench_jam_validation.json"), 0)
+        validate(os.path.join(args.out, "bench_jam_validation.json"), 0, args)
         return 0
     if args.readme:
         with open(stem + ".json") as fh:
-            readme_block(json.load(fh))
+            readme_block(json.load(fh), args.readme_file)
         return 0
-    rows = parse_rows(args.rows or (ROWS_QUICK if args.quick else ROWS_FULL))
+    if args.replot:
+        with open(stem + ".json") as fh:
+            plot(json.load(fh), stem + ".png")
+        return 0
+    smoke = args.quick and args.smoke
+    rows = parse_rows(
+        args.rows or (ROWS_SMOKE if smoke else ROWS_QUICK if args.quick else ROWS_FULL)
+    )
     use_jax = not args.no_jax
+    if use_jax and not all(importlib.util.find_spec(m) for m in ("jax", "jax_md")):
+        print("jax-md is not installed: the peer is skipped (pip install jax-md to compare)")
+        use_jax = False
     old = {}
     if args.merge and os.path.exists(stem + ".json"):
         with open(stem + ".json") as fh:
@@ -315,7 +333,7 @@ def main(argv=None):
             "cpus": os.cpu_count(),
             "loadavg_start": os.getloadavg(),
         },
-        "bandwidth_gbs": memory_bandwidth_gbs(),
+        "bandwidth_gbs": memory_bandwidth_gbs(16 if smoke else 256),
         "runs": [],
         "rows": [],
     }
@@ -384,7 +402,7 @@ def main(argv=None):
         if key in old:
             out[key] = old[key]
     if not args.no_ensemble:
-        d, n, phi, k = ENSEMBLE
+        d, n, phi, k = ENSEMBLE_SMOKE if smoke else ENSEMBLE
         ens = {
             c: spawn(c, "ensemble", d, n, phi, list(range(k)), args.ftol, args.timeout)
             for c in (["vctg", "jax-md"] if use_jax else ["vctg"])
@@ -394,7 +412,7 @@ def main(argv=None):
             out["ensemble_cpu_ratio"] = ens["jax-md"]["total_cpu_s"] / ens["vctg"]["total_cpu_s"]
             out["ensemble_wall_ratio"] = ens["jax-md"]["total_s"] / ens["vctg"]["total_s"]
     if not args.no_capability:
-        capability = (2, 4096 if args.quick else 8192, 0.88)
+        capability = (2, 256 if smoke else 4096 if args.quick else 8192, 0.88)
         out["capability_1e-12"] = {
             c: spawn(c, "one", *capability, [0], 1e-12, args.timeout)
             for c in (["vctg", "jax-md"] if use_jax else ["vctg"])
@@ -402,8 +420,7 @@ def main(argv=None):
     out["wall_s_total"] = time.perf_counter() - t0
     out["machine"]["loadavg_end"] = os.getloadavg()
     out["invocations"][-1]["loadavg_end"] = out["machine"]["loadavg_end"]
-    os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
-    atomic_write_text(stem + ".json", json.dumps(out, indent=1, default=float))
+    write_result(stem + ".json", out, __file__, args)
     plot(out, stem + ".png")
     for line in table_lines(out):
         print(line)
@@ -418,7 +435,8 @@ def _rng(x, nd=2):
 
 def table_lines(out) -> list:
     L = [
-        "| row | seeds | vctg CPU s (jam) | jax-md CPU s (run) | jax-md compile / setup CPU s | CPU ratio jax/vctg "
+        "| row | seeds | vctg CPU s (jam) | jax-md CPU s (run) | jax-md compile / setup CPU s | "
+        "CPU ratio jax/vctg "
         "| wall ratio | iterations jax/vctg | µs/iter vctg / jax / floor |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
@@ -429,7 +447,8 @@ def table_lines(out) -> list:
         L.append(
             f"| {s['dim']}D N={s['n']} φ={s['phi']} | {s['seeds']} | {v['run_cpu_s']:.3g} | "
             + (
-                f"{j['run_cpu_s']:.3g} | {j['compile_cpu_s']:.3g} / {j['setup_cpu_s']:.3g} | {_rng(s['cpu_ratio'])} | "
+                f"{j['run_cpu_s']:.3g} | {j['compile_cpu_s']:.3g} / {j['setup_cpu_s']:.3g} | "
+                f"{_rng(s['cpu_ratio'])} | "
                 f"{_rng(s['wall_ratio'])} | {_rng(s['iter_ratio_jax_over_vctg'])} | "
                 if j and "cpu_ratio" in s
                 else "— | — | — | — | — | "
@@ -441,9 +460,12 @@ def table_lines(out) -> list:
     if "ensemble_cpu_ratio" in out:
         e = out["ensemble"]
         L.append(
-            f"\nEnsemble (2D N=1024, {len(e['vctg']['packings'])} packings, one process each): vctg "
-            f"{e['vctg']['total_cpu_s']:.1f} CPU s, jax-md {e['jax-md']['total_cpu_s']:.1f} CPU s including "
-            f"compile {e['jax-md']['compile_cpu_s']:.1f} and setup {e['jax-md']['setup_cpu_s']:.1f}: ratio "
+            f"\nEnsemble (2D N=1024, {len(e['vctg']['packings'])} packings, one process each): "
+            "vctg "
+            f"{e['vctg']['total_cpu_s']:.1f} CPU s, jax-md {e['jax-md']['total_cpu_s']:.1f} CPU s "
+            "including "
+            f"compile {e['jax-md']['compile_cpu_s']:.1f} and setup "
+            f"{e['jax-md']['setup_cpu_s']:.1f}: ratio "
             f"{out['ensemble_cpu_ratio']:.2f}× CPU, {out['ensemble_wall_ratio']:.2f}× wall."
         )
     cap = out.get("capability_1e-12", {})
@@ -453,7 +475,8 @@ def table_lines(out) -> list:
             + str(next(iter(cap.values()))["n"])
             + "): "
             + "; ".join(
-                f"{c} {'reached' if r.get('converged') else 'did not reach'} it ({r.get('reason', r.get('error'))}, "
+                f"{c} {'reached' if r.get('converged') else 'did not reach'} it "
+                f"({r.get('reason', r.get('error'))}, "
                 f"residual {r.get('residual', float('nan')):.2g})"
                 for c, r in cap.items()
             )
@@ -470,9 +493,11 @@ def table_lines(out) -> list:
     L.append(
         "\n"
         + "; ".join(
-            f"rows {', '.join(f'{r[0]}D N={r[1]}' for r in i['rows']) if i['rows'] != 'all' else 'all'}"
+            "rows "
+            f"{', '.join(f'{r[0]}D N={r[1]}' for r in i['rows']) if i['rows'] != 'all' else 'all'}"
             f" (vctg {i.get('commit', 'c1929e7')}): load average "
-            f"{i['loadavg_start'][0]:.2f} → {i.get('loadavg_end', [float('nan')])[0]:.2f}, memory bandwidth "
+            f"{i['loadavg_start'][0]:.2f} → {i.get('loadavg_end', [float('nan')])[0]:.2f}, memory "
+            "bandwidth "
             f"{i['bandwidth_gbs']:.1f} GB/s (copy, measured in the run)"
             for i in runs
         )
@@ -481,17 +506,15 @@ def table_lines(out) -> list:
     return L
 
 
-def readme_block(out) -> None:
-    from readme_block import replace_block
-
+def readme_block(out, path) -> None:
     text = (
         "\n"
         + "\n".join(table_lines(out))
         + "\n\n(From `benchmarks/results/bench_jam.json`, written by "
         "`python benchmarks/bench_jam.py`; protocol in its docstring.)\n"
     )
-    replace_block("<!-- bench_jam:begin -->", "<!-- bench_jam:end -->", text)
-    print("README.md: bench_jam block")
+    replace_block(path, "<!-- bench_jam:begin -->", "<!-- bench_jam:end -->", text)
+    print(f"{path}: bench_jam block")
 
 
 def plot(out, path):
@@ -526,7 +549,7 @@ def plot(out, path):
         )
         jj = [(s["n"], s["jax-md"]["us_per_iter"]) for s in rd if "jax-md" in s]
         if jj:
-            a2.loglog(*zip(*jj), mk + "-", color="C1", label=f"jax-md {d}D")
+            a2.loglog(*zip(*jj, strict=False), mk + "-", color="C1", label=f"jax-md {d}D")
         a2.loglog(
             n, [s["floor_us"] for s in rd], mk + ":", color="gray", label=f"streaming floor {d}D"
         )
@@ -534,7 +557,7 @@ def plot(out, path):
     a2.set_ylabel("µs per FIRE iteration (wall)")
     a2.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -543,7 +566,7 @@ PAPER_TABLE = os.path.join(
 )
 
 
-def validate(path, seed, n2d=8192):
+def validate(path, seed, args, n2d=8192):
     """Packing characteristics at the paper's 2D A_G values (N = 8192, one packing each)."""
     table = (
         PAPER_TABLE if os.path.exists(PAPER_TABLE) else "/work/shared/reference/paper_table2.json"
@@ -575,19 +598,195 @@ def validate(path, seed, n2d=8192):
         )
         print(json.dumps(rec), flush=True)
         out.append(rec)
-    atomic_write_text(
+    write_result(
         path,
-        json.dumps(
-            dict(
-                note="one packing per A_G (vctg jam, FIRE, ftol "
-                "1e-12); the paper averages 239 packings at "
-                "N=8192",
-                rows=out,
-            ),
-            indent=1,
+        dict(
+            note="one packing per A_G (vctg jam, FIRE, ftol 1e-12); the paper averages 239 "
+            "packings at N=8192",
+            rows=out,
         ),
+        __file__,
+        args,
     )
     print("wrote", path)
+
+
+# ------------------------------------------------------------------- the jax-md peer
+# The jax-md peer of ``bench_jam.py``, run as jax-md's own notebooks run FIRE: float64, a
+# soft-sphere neighbour-list energy, ``minimize.fire_descent``, the neighbour list allocated
+# once outside the timed loop and updated inside a jitted ``lax.fori_loop`` chunk.
+#
+# Timed apart (seconds, wall and CPU): ``import_s`` (jax, jax_md), ``setup_s`` (allocate the
+# neighbour list, ``init`` the FIRE state), ``compile_s`` (``jit(...).lower().compile()``,
+# plus recompiles after a neighbour-buffer overflow), ``run_s`` (the chunks only) and
+# ``check_s`` (the host-side residual test between chunks, the same numpy code as vctg's
+# criterion -- excluded from ``run_s``, reported so that it can be added back).
+#
+# The residual is vctg's: ``max_g |F_g| / mean contact force`` (``SoftSpheres.contact_stats``
+# on the peer's positions) every ``check_every`` = 100 steps; a run stops at ``ftol``, at
+# ``max_steps``, or when ``stall_checks`` = 200 checks (20000 steps, vctg's ``stall_window``) pass
+# without halving the best residual.
+
+
+class Clock:
+    """Accumulated wall and CPU seconds of named phases (``with clock.phase(name): ...``)."""
+
+    def __init__(self):
+        self.wall, self.cpu = {}, {}
+
+    @contextmanager
+    def phase(self, name):
+        t, c = time.perf_counter(), time.process_time()
+        try:
+            yield
+        finally:
+            self.wall[name] = self.wall.get(name, 0.0) + time.perf_counter() - t
+            self.cpu[name] = self.cpu.get(name, 0.0) + time.process_time() - c
+
+
+def initial_positions(dim, n, seed):
+    """The start both codes use: ``default_rng(seed).random((n, dim))`` (vctg's ``jam``)."""
+    return np.random.default_rng(seed).random((n, dim))
+
+
+def build(dim, n, phi, clock, check_every):
+    """jax-md pieces for one (dim, n, phi): ``(jnp, nbr_fn, init_fn, chunk_fn, radii)``."""
+    with clock.phase("import"):
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+        import jax.numpy as jnp
+        from jax_md import energy, minimize, partition, space
+    radii = bidisperse_radii(dim, n, phi)
+    a_s, a_l = radii.min(), radii.max()
+    species = jnp.asarray((radii > a_s * 1.2).astype(np.int32))
+    sigma = jnp.array([[2 * a_s, a_s + a_l], [a_s + a_l, 2 * a_l]])
+    tau = 2 * a_s
+    disp, shift = space.periodic(1.0)
+    nbr_fn, e_fn = energy.soft_sphere_neighbor_list(
+        disp,
+        1.0,
+        species=species,
+        sigma=sigma,
+        epsilon=1.0,
+        alpha=2.0,
+        dr_threshold=0.2 * 2 * a_s,
+        format=partition.OrderedSparse,
+    )
+    init_fn, apply_fn = minimize.fire_descent(e_fn, shift, dt_start=0.1 * tau, dt_max=0.4 * tau)
+
+    def chunk(state, nbrs):
+        def body(_, c):
+            st, nb = c
+            nb = nb.update(st.position)
+            return apply_fn(st, neighbor=nb), nb
+
+        return jax.lax.fori_loop(0, check_every, body, (state, nbrs))
+
+    return jnp, nbr_fn, jax.jit(init_fn), jax.jit(chunk), radii
+
+
+def relax(x0, pieces, clock, ftol, check_every, max_steps, stall_checks, nbrs=None, compiled=None):
+    """FIRE from ``x0 [n, dim]`` to ``ftol``; ``nbrs``/``compiled`` from an earlier packing
+    of the same shape are reused (a template list, compiled once).  Returns
+    ``(record, nbrs, compiled)``."""
+    jnp, nbr_fn, init_fn, chunk_fn, radii = pieces
+    ref = SoftSpheres(radii)
+    a_s = radii.min()
+    with clock.phase("setup"):
+        R = jnp.asarray(x0)
+        nbrs = nbr_fn.allocate(R) if nbrs is None else nbrs.update(R)
+        if bool(nbrs.did_buffer_overflow):
+            nbrs, compiled = nbr_fn.allocate(R), None
+    if compiled is None:  # the jitted init's first call compiles it
+        with clock.phase("compile"):
+            init_fn(R, neighbor=nbrs).position.block_until_ready()
+    with clock.phase("setup"):
+        state = init_fn(R, neighbor=nbrs)
+        state.position.block_until_ready()
+    steps, best, best_check, checks, reason, res, n_realloc = 0, np.inf, 0, 0, None, np.inf, 0
+    while reason is None:
+        if compiled is None:
+            with clock.phase("compile"):
+                compiled = chunk_fn.lower(state, nbrs).compile()
+        with clock.phase("run"):
+            new_state, new_nbrs = compiled(state, nbrs)
+            new_state.position.block_until_ready()
+        if bool(new_nbrs.did_buffer_overflow):
+            n_realloc += 1
+            with clock.phase("setup"):
+                nbrs = nbr_fn.allocate(state.position)
+            compiled = None  # a new capacity: the compiled shapes are stale
+            continue
+        state, nbrs = new_state, new_nbrs
+        steps += check_every
+        checks += 1
+        with clock.phase("check"):
+            xs, F = np.asarray(state.position), np.asarray(state.force)
+            nc, fmean = ref.contact_stats(xs)
+            res = float(np.sqrt((F * F).sum(1).max())) / (fmean if nc else 1.0 / (2 * a_s))
+        if res <= ftol:
+            reason = "converged"
+        elif res < 0.5 * best:
+            best, best_check = res, checks
+        elif checks - best_check > stall_checks:
+            reason = "stalled"
+        if steps >= max_steps and reason is None:
+            reason = "max_iter"
+    return (
+        {
+            "n_iter": steps,
+            "converged": reason == "converged",
+            "reason": reason,
+            "residual": res,
+            "n_realloc": n_realloc,
+        },
+        nbrs,
+        compiled,
+    )
+
+
+def run_one(dim, n, phi, seed, ftol, check_every=100, max_steps=400_000, stall_checks=200) -> dict:
+    """One packing in this (fresh) process; times by phase (see the module docstring)."""
+    clock = Clock()
+    pieces = build(dim, n, phi, clock, check_every)
+    rec, _, _ = relax(
+        initial_positions(dim, n, seed), pieces, clock, ftol, check_every, max_steps, stall_checks
+    )
+    return {**rec, **_times(clock)}
+
+
+def run_ensemble(
+    dim, n, phi, seeds, ftol, check_every=100, max_steps=400_000, stall_checks=200
+) -> dict:
+    """``len(seeds)`` packings in one process: the neighbour list is allocated once (a
+    template, updated for each new start) and the chunk compiled once per shape."""
+    clock = Clock()
+    pieces = build(dim, n, phi, clock, check_every)
+    nbrs = compiled = None
+    recs = []
+    for s in seeds:
+        rec, nbrs, compiled = relax(
+            initial_positions(dim, n, s),
+            pieces,
+            clock,
+            ftol,
+            check_every,
+            max_steps,
+            stall_checks,
+            nbrs,
+            compiled,
+        )
+        recs.append(rec)
+    return {"packings": recs, **_times(clock)}
+
+
+def _times(clock) -> dict:
+    out = {}
+    for k in ("import", "setup", "compile", "run", "check"):
+        out[f"{k}_s"] = clock.wall.get(k, 0.0)
+        out[f"{k}_cpu_s"] = clock.cpu.get(k, 0.0)
+    return out
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
     python benchmarks/bench_jam_versions.py                      # baseline 04fe3d9, default rows
     python benchmarks/bench_jam_versions.py --baseline COMMIT --rows 2:1024:0.88:3,3:4096:0.69:1
     python benchmarks/bench_jam_versions.py --readme             # README line from the saved JSON
+    python benchmarks/bench_jam_versions.py --quick              # 2D N=256, one seed
 
 The baseline is exported with ``git archive`` into a temporary folder; every packing is its
 own ``python`` process, with the two codes alternating first; each records CPU seconds
@@ -15,24 +16,31 @@ average around each run.  Results: ``benchmarks/results/bench_jam_versions.json`
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
 import sys
 import tempfile
+from pathlib import Path
 
 import numpy as np
 
+from vctg_sim.benchmarking import benchmark_parser, bullet, replace_block, write_result
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-sys.path.insert(0, ROOT)
-
-from vctg_theory.fileio import write_json  # noqa: E402
+OUT = Path(HERE) / "results"
+README = Path(ROOT) / "README.md"
 
 ROWS = "2:1024:0.88:3,2:8192:0.88:2,3:4096:0.69:1"
+ROWS_QUICK = "2:256:0.88:1"
+ROWS_SMOKE = "2:64:0.88:1"
+# jam's home: vctg_sim.packing.jammed since the subpackages, vctg_sim.packing before
 CHILD = (
-    "import time, numpy as np; from vctg_sim.packing.jammed import jam; t = time.process_time(); "
+    "import time, numpy as np\n"
+    "try:\n    from vctg_sim.packing.jammed import jam\n"
+    "except ImportError:\n    from vctg_sim.packing import jam\n"
+    "t = time.process_time(); "
     "p = jam({dim}, {n}, phi={phi}, seed={seed}, ftol=1e-10); c = time.process_time() - t; "
     "print(c, p.n_iter, int(p.converged), float(np.abs(p.positions).sum()))"
 )
@@ -41,7 +49,8 @@ CHILD = (
 # the current code with its Newton polish switched off (fire's last default, newton_below):
 # separates the cost of an iteration from the polish's saving of iterations
 NO_POLISH = (
-    "import vctg_sim.packing.minimize as M; assert M.fire.__code__.co_varnames[M.fire.__code__.co_argcount - 1]"
+    "import vctg_sim.packing.minimize as M; assert "
+    "M.fire.__code__.co_varnames[M.fire.__code__.co_argcount - 1]"
     " == 'newton_below'; M.fire.__defaults__ = M.fire.__defaults__[:-1] + (None,); "
 )
 
@@ -72,8 +81,8 @@ def _row_text(r, tag=""):
     c, i, u = r["cpu_ratio" + tag], r["iter_ratio" + tag], r["us_per_iter_ratio" + tag]
     same = r.get("same_packings" + tag) or []
     return (
-        f"CPU {c[0]:.2f}x ({c[1]:.2f}-{c[2]:.2f}), iterations {i[0]:.2f}x, us per iteration {u[0]:.2f}x"
-        + (", the same packings bit for bit" if same and all(same) else "")
+        f"CPU {c[0]:.2f}x ({c[1]:.2f}-{c[2]:.2f}), iterations {i[0]:.2f}x, us per iteration "
+        f"{u[0]:.2f}x" + (", the same packings bit for bit" if same and all(same) else "")
     )
 
 
@@ -96,46 +105,50 @@ def readme_text(d, name="bench_jam_versions.json") -> str:
         for x in (r[w]["load_before"], r[w]["load_after"])
     ]
     return (
-        f"**Simulator against commit {d['baseline']}** (`bench_jam_versions.py`: the baseline exported "
-        f"with git archive, fresh interleaved processes, jam() to {d['ftol']:g}, load {min(loads):.1f}-"
+        f"**Simulator against commit {d['baseline']}** (`bench_jam_versions.py`: the baseline "
+        "exported "
+        f"with git archive, fresh interleaved processes, jam() to {d['ftol']:g}, load "
+        f"{min(loads):.1f}-"
         f"{max(loads):.1f}; ratios baseline/current, median and range over seeds): {rows}. "
         f"(From `benchmarks/results/{name}`.)"
     )
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = benchmark_parser(__doc__, OUT, quick="2D N=256, one seed", readme=README)
     ap.add_argument("--baseline", default="04fe3d9")
-    ap.add_argument("--rows", default=ROWS)
-    ap.add_argument("--readme", action="store_true", help="README lines from the saved JSON files")
+    ap.add_argument("--rows", default=None, help=f"dim:n:phi:seeds,... (default {ROWS})")
     ap.add_argument(
         "--no-polish",
         action="store_true",
         help="also run the current code without its Newton polish",
     )
     args = ap.parse_args(argv)
+    if args.replot:
+        print("bench_jam_versions: no figure to redraw (the result is a table: --readme)")
+        return 0
     if args.readme:
-        from readme_block import bullet, replace_block
-
         text = ""
         for name in sorted(
             f
-            for f in os.listdir(os.path.join(HERE, "results"))
+            for f in os.listdir(args.out)
             if f.startswith("bench_jam_versions") and f.endswith(".json")
         ):
-            with open(os.path.join(HERE, "results", name)) as fh:
+            with open(os.path.join(args.out, name)) as fh:
                 text += bullet(readme_text(json.load(fh), name))
         replace_block(
+            args.readme_file,
             "<!-- bench_jam_versions:begin -->",
             "<!-- bench_jam_versions:end -->",
             text,
             after="<!-- fire_variants:end -->",
         )
-        print("README.md: bench_jam_versions block")
+        print(f"{args.readme_file}: bench_jam_versions block")
         return 0
+    text = args.rows or ((ROWS_SMOKE if args.smoke else ROWS_QUICK) if args.quick else ROWS)
     rows = [
-        tuple(t(v) for t, v in zip((int, int, float, int), r.split(":")))
-        for r in args.rows.split(",")
+        tuple(t(v) for t, v in zip((int, int, float, int), r.split(":"), strict=True))
+        for r in text.split(",")
     ]
     rev = subprocess.run(
         ["git", "-C", ROOT, "rev-parse", "HEAD"], capture_output=True, text=True
@@ -173,11 +186,11 @@ def main(argv=None):
                 if cur not in codes:
                     continue
                 for name, f in (
-                    ("cpu_ratio", lambda r: r["baseline"]["cpu_s"] / r[cur]["cpu_s"]),
-                    ("iter_ratio", lambda r: r["baseline"]["n_iter"] / r[cur]["n_iter"]),
+                    ("cpu_ratio", lambda r, cur=cur: r["baseline"]["cpu_s"] / r[cur]["cpu_s"]),
+                    ("iter_ratio", lambda r, cur=cur: r["baseline"]["n_iter"] / r[cur]["n_iter"]),
                     (
                         "us_per_iter_ratio",
-                        lambda r: (
+                        lambda r, cur=cur: (
                             (r["baseline"]["cpu_s"] / r["baseline"]["n_iter"])
                             / (r[cur]["cpu_s"] / r[cur]["n_iter"])
                         ),
@@ -192,18 +205,19 @@ def main(argv=None):
             runs += recs
     res = {"baseline": args.baseline, "current": rev, "ftol": 1e-10, "rows": table, "runs": runs}
     path = os.path.join(
-        HERE,
-        "results",
+        args.out,
         "bench_jam_versions"
         + ("" if args.baseline == "04fe3d9" else "_" + args.baseline)
+        + ("_quick" if args.quick else "")
         + ".json",
     )
-    write_json(path, res)
+    write_result(path, res, __file__, args)
     for r in table:
         if r["cpu_ratio"]:
             print(
                 f"{r['dim']}D N={r['n']} ({r['seeds']} seeds): CPU baseline/current "
-                f"{r['cpu_ratio'][0]:.2f}x ({r['cpu_ratio'][1]:.2f}-{r['cpu_ratio'][2]:.2f}), iterations "
+                f"{r['cpu_ratio'][0]:.2f}x ({r['cpu_ratio'][1]:.2f}-{r['cpu_ratio'][2]:.2f}), "
+                "iterations "
                 f"{r['iter_ratio'][0]:.2f}x, us/iteration {r['us_per_iter_ratio'][0]:.2f}x"
             )
     print("wrote", path)

@@ -25,7 +25,6 @@ Writes benchmarks/results/mechanical_vs_emergent[_quick].json, .md and .png.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -38,14 +37,13 @@ from pathlib import Path
 import numpy as np
 import tomllib
 
+from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
+from vctg_sim.mechanics.moduli_ensemble import INCLUSION_RULE
+from vctg_sim.scene.run import ENSEMBLE_SUBDIR, parse_scene, run_scene
+from vctg_theory.fileio import atomic_write_text, write_json
+
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-
-from vctg_sim.mechanics.moduli_ensemble import INCLUSION_RULE  # noqa: E402
-from vctg_sim.scene.run import ENSEMBLE_SUBDIR, parse_scene, run_scene  # noqa: E402
-from vctg_theory.fileio import atomic_write, atomic_write_text, write_json  # noqa: E402
-
-OUT = HERE / "results"
+OUT = RESULTS = HERE / "results"
 WORK = HERE / "work"
 PAPER_SCENES = HERE.parent / "vctg_sim" / "scenes" / "paper"
 PHI_J = {2: 0.84, 3: 0.64}
@@ -219,7 +217,8 @@ def verdicts(rows: list) -> list:
             out.append(
                 f"- {d}D mechanical ν (stress response) runs from {mnu[0][0]:.3f} at φ_nom = "
                 f"{rs[0]['phi_nominal']:.4g} to {mnu[-1][0]:.3f} at {rs[-1]['phi_nominal']:.4g}: "
-                f"below 1/2 at every state, {'falling' if mnu[-1][0] < mnu[0][0] else 'rising'} with φ "
+                f"below 1/2 at every state, {'falling' if mnu[-1][0] < mnu[0][0] else 'rising'} "
+                "with φ "
                 f"(G/B from {rs[0]['mech_stress_response']['shear_over_bulk'][0]:.3f} to "
                 f"{rs[-1]['mech_stress_response']['shear_over_bulk'][0]:.3f})."
             )
@@ -233,7 +232,8 @@ def verdicts(rows: list) -> list:
             if ci:
                 inside = ci[0] <= m[0] <= ci[1]
                 txt = (
-                    f"the mechanical {m[0]:.3f} is {'inside' if inside else 'outside'} the emergent "
+                    f"the mechanical {m[0]:.3f} is {'inside' if inside else 'outside'} the "
+                    "emergent "
                     f"68 % profile interval [{ci[0]:.3f}, {ci[1]:.3f}]"
                 )
                 agree = inside
@@ -246,7 +246,8 @@ def verdicts(rows: list) -> list:
             err = "" if e.get("stderr") is None else f" ± {e['stderr']:.2g}"
             n_agree += bool(agree)
             out.append(
-                f"- {d}D φ_nom = {r['phi_nominal']:.4g}: emergent ν = {e['value']:.3f}{err}; {txt} → "
+                f"- {d}D φ_nom = {r['phi_nominal']:.4g}: emergent ν = {e['value']:.3f}{err}; {txt} "
+                "→ "
                 f"ν {'agrees' if agree else 'does not agree'}."
             )
         if ident:
@@ -270,7 +271,8 @@ def verdicts(rows: list) -> list:
                 )
 
             out.append(
-                f"- **{d}D ν in sum: agrees at {n_agree} of {len(ident)} states**; the emergent ν reaches "
+                f"- **{d}D ν in sum: agrees at {n_agree} of {len(ident)} states**; the emergent ν "
+                "reaches "
                 f"the bound 1/2 at {at_bound} of them (G/B = 0). With φ the mechanical ν "
                 f"{trend(mech)}, the emergent ν {trend(emer)}."
             )
@@ -287,7 +289,7 @@ def verdicts(rows: list) -> list:
         if len(kr) >= 2:
             phi, km, ke, pr = min(kr)
 
-            def closest(v):
+            def closest(v, pr=pr):
                 return min(
                     (("P", pr), ("P²", pr**2), ("P^0.5", pr**0.5)),
                     key=lambda c: abs(math.log(v / c[1])),
@@ -308,7 +310,8 @@ def verdicts(rows: list) -> list:
         ]
         if unst:
             out.append(
-                f"- {d}D packings excluded as cell-unstable (rule of vctg_sim.mechanics.moduli_ensemble): "
+                f"- {d}D packings excluded as cell-unstable (rule of "
+                "vctg_sim.mechanics.moduli_ensemble): "
                 + ", ".join(f"{u[1]}/{u[2]} at {u[0]:.4g}" for u in unst)
                 + "."
             )
@@ -346,17 +349,24 @@ def write_markdown(path: Path, res: dict) -> None:
         + (" --quick" if res["quick"] else "")
         + "`: every row "
         'is a scene (`vctg_sim/scenes/paper/` template, resized; `measure` + `"hessian"`) run by '
-        "`vctg_sim.scene.run.run_scene`, so the mechanical and the emergent moduli come from the **same packings**. "
-        "Mechanical: the Hessian elastic tensor of each packing's fixed cell, **stress-response moduli** "
-        "(strain, re-minimise, measure the stress), averaged over the packings the stated rule includes "
+        "`vctg_sim.scene.run.run_scene`, so the mechanical and the emergent moduli come from the "
+        "**same packings**. "
+        "Mechanical: the Hessian elastic tensor of each packing's fixed cell, **stress-response "
+        "moduli** "
+        "(strain, re-minimise, measure the stress), averaged over the packings the stated rule "
+        "includes "
         f"({res['rule']}); energy-moduli ν in its own column. Emergent: the isotropic fit "
-        "(2D: correlations jointly with the point-force response; 3D: correlations). ν = λ/(2(λ+μ)) for both "
+        "(2D: correlations jointly with the point-force response; 3D: correlations). ν = "
+        "λ/(2(λ+μ)) for both "
         "(the paper's variable; not the 2D Poisson ratio); G/B = μ/(λ+2μ/d), emergent from its ν. "
-        "K/K_ref: K over its value at the densest state of the same dimension (mechanical K from the Lamé "
+        "K/K_ref: K over its value at the densest state of the same dimension (mechanical K from "
+        "the Lamé "
         "constants, emergent K fitted; their units differ, ε/L^d vs ε², so only ratios compare). "
         "n.i.: not identified by the data.\n",
-        "| dim | φ_nom | N × packings (incl.) | φ | z − z_iso | P (ε/L^d) | ν mech (stress resp.) | "
-        "ν mech (energy) | ν emergent | G/B mech | G/B emergent | K/K_ref mech | K/K_ref emergent | "
+        "| dim | φ_nom | N × packings (incl.) | φ | z − z_iso | P (ε/L^d) | ν mech (stress resp.) "
+        "| "
+        "ν mech (energy) | ν emergent | G/B mech | G/B emergent | K/K_ref mech | K/K_ref emergent "
+        "| "
         "P/P_ref | 2D/3D Poisson mech |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -381,14 +391,17 @@ def write_markdown(path: Path, res: dict) -> None:
     if res.get("cross_check"):
         L += ["## Cross-check with bench_mechanics.py (same packings, other route)\n"]
         L += [
-            f"- {c['dim']}D φ_nom = {c['phi_nominal']:.4g}: stress-response K here {c['K_here']:.6g} "
+            f"- {c['dim']}D φ_nom = {c['phi_nominal']:.4g}: stress-response K here "
+            f"{c['K_here']:.6g} "
             f"({c['included_here']} included), bench_mechanics.json {c['K_bench']:.6g} "
             f"({c['included_bench']} included), relative difference {c['rel_diff']:.1e}"
             + (
                 ""
                 if c["same_packings"]
-                else f" -- not the same packings: bench_mechanics jammed at φ_nom = {c['phi_nominal_bench']!r}, "
-                f"the scene at {c['phi_nominal']!r} (A_G vs φ route); jamming is chaotic in its inputs, "
+                else " -- not the same packings: bench_mechanics jammed at φ_nom = "
+                f"{c['phi_nominal_bench']!r}, "
+                f"the scene at {c['phi_nominal']!r} (A_G vs φ route); jamming is chaotic in its "
+                "inputs, "
                 "so this difference is packing-to-packing scatter, not a difference of routes"
             )
             for c in res["cross_check"]
@@ -404,7 +417,7 @@ def write_markdown(path: Path, res: dict) -> None:
 def cross_check(rows: list) -> list:
     """Stress-response K at states that bench_mechanics.py also computed (same N, seeds,
     packings): the scene route against the benchmark's direct MechanicalEnsemble."""
-    p = OUT / "bench_mechanics.json"
+    p = RESULTS / "bench_mechanics.json"
     if not p.is_file():
         return []
     out = []
@@ -448,18 +461,18 @@ def plot(res: dict, path: Path) -> None:
         len(dims), 3, figsize=(13, 3.8 * len(dims)), squeeze=False, layout="constrained"
     )
     blue, orange, green, black = "#0072B2", "#D55E00", "#009E73", "#000000"
-    for row, d in zip(axs, dims):
+    for row, d in zip(axs, dims, strict=False):
         rs = sorted([r for r in res["rows"] if r["dim"] == d], key=lambda r: r["phi_nominal"])
         x = np.array([r["phi_nominal"] for r in rs])
 
-        def col(get):
+        def col(get, rs=rs):
             v = [get(r) for r in rs]
             return (
                 np.array([np.nan if a is None else a[0] for a in v]),
                 np.array([np.nan if a is None or a[1] is None else a[1] for a in v]),
             )
 
-        def emergent(key):
+        def emergent(key, rs=rs):
             m, lo, hi = [], [], []
             for r in rs:
                 e = r["emergent"][key] if r["emergent"] else None
@@ -477,11 +490,11 @@ def plot(res: dict, path: Path) -> None:
             (row[0], "nu_paper", "nu", r"$\nu = \lambda/(2(\lambda+\mu))$"),
             (row[1], "shear_over_bulk", "G_over_B", r"$G/B = \mu/(\lambda+2\mu/d)$"),
         ):
-            m, s = col(lambda r: r["mech_stress_response"][key])
+            m, s = col(lambda r, key=key: r["mech_stress_response"][key])
             ax.errorbar(
                 x, m, s, fmt="o-", color=blue, capsize=2, label="mechanical, stress response"
             )
-            m, s = col(lambda r: r["mech_energy"][key])
+            m, s = col(lambda r, key=key: r["mech_energy"][key])
             ax.errorbar(
                 x, m, s, fmt="s--", color=orange, mfc="none", capsize=2, label="mechanical, energy"
             )
@@ -522,31 +535,34 @@ def plot(res: dict, path: Path) -> None:
         f"({res['tag']}; mean ± s.e. over included packings)",
         fontsize=10,
     )
-    atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=110))
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument(
-        "--quick", action="store_true", help="N = 512, 4 (2D) / 3 (3D) packings, 2 states per dim"
+    global OUT, WORK
+    ap = benchmark_parser(
+        __doc__, OUT, WORK, quick="N = 512, 4 (2D) / 3 (3D) packings, 2 states per dim"
     )
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--only", choices=("2d", "3d"), default=None)
-    ap.add_argument("--replot", action="store_true", help="redraw .png and .md from the JSON")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
+    OUT, WORK = args.out, args.work
     tag = "mechanical_vs_emergent" + ("_quick" if args.quick else "")
     jpath, ppath, mpath = OUT / f"{tag}.json", OUT / f"{tag}.png", OUT / f"{tag}.md"
     if args.replot:
         res = json.loads(jpath.read_text())
         res["verdicts"] = verdicts(res["rows"])
         res["cross_check"] = cross_check(res["rows"])
+        # recomputed from the saved rows: their provenance is kept
         write_json(jpath, res)
         plot(res, ppath)
         write_markdown(mpath, res)
         return 0
     n, packs, centres = (512, {2: 4, 3: 3}, 2) if args.quick else (1024, {2: 6, 3: 6}, 2)
+    if args.quick and args.smoke:
+        n, packs, centres = 128, {2: 3, 3: 4}, 1
     states = QUICK_STATES if args.quick else STATES
     t0 = time.perf_counter()
     res = {
@@ -571,7 +587,8 @@ def main(argv=None) -> int:
             dest = WORK / tag / scene.name
             reused = reuse_ensemble(scene, dest)
             print(
-                f"{scene.name}: {d}D N = {n} x {scene.packings}, phi_nom = {scene.phi_nominal:.4g}, "
+                f"{scene.name}: {d}D N = {n} x {scene.packings}, phi_nom = "
+                f"{scene.phi_nominal:.4g}, "
                 f"measure {list(scene.measure)}"
                 + (f" (ensemble copied from {reused})" if reused else ""),
                 flush=True,
@@ -594,7 +611,8 @@ def main(argv=None) -> int:
             row = res["rows"][-1]
             print(
                 f"  nu mech {_fmt(row['mech_stress_response']['nu_paper'])}, emergent "
-                f"{_fmt_em(row['emergent'], 'nu')}; G/B mech {_fmt(row['mech_stress_response']['shear_over_bulk'])};"
+                f"{_fmt_em(row['emergent'], 'nu')}; G/B mech "
+                f"{_fmt(row['mech_stress_response']['shear_over_bulk'])};"
                 f" {row['included']}/{row['packings']} included ({r['timings_s']['total']:.0f} s)",
                 flush=True,
             )
@@ -603,8 +621,7 @@ def main(argv=None) -> int:
     res["cross_check"] = cross_check(res["rows"])
     res["wall_s_total"] = time.perf_counter() - t0
     res["machine"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
-    OUT.mkdir(parents=True, exist_ok=True)
-    write_json(jpath, res)
+    write_result(jpath, res, __file__, args)
     res = json.loads(jpath.read_text())
     plot(res, ppath)
     write_markdown(mpath, res)

@@ -228,13 +228,28 @@ def _level_arrays(histories, deltas, key):
     return level_table(histories, len(deltas), key)
 
 
-#: fit windows of the G/B exponent over the target levels (column slices)
+#: fit windows of the G/B exponent: slices of the levels the baseline fit uses (those with
+#: at least two histories), so dropping "the largest dphi" drops a level that counted
 WINDOWS = {
     "all levels": (0, None),
     "without the largest dphi": (1, None),
     "without the smallest dphi": (0, -1),
     "without both": (1, -1),
 }
+
+
+def _array(a) -> np.ndarray:
+    """A saved ``[S, K]`` table (null for NaN) back as floats."""
+    return np.array([[np.nan if v is None else v for v in row] for row in a], float)
+
+
+def refit_series(s: dict) -> None:
+    """The fits and systematics of a saved series ``s`` redone from its arrays, in place."""
+    x, G, B = _array(s["dphi"]), _array(s["G"]), _array(s["B"])
+    stable = np.array(s["cell_stable"], bool)
+    s["fits"]["G_over_B_ratio_of_means_all"] = fit_power_law(x, G, denominator=B)
+    s["fits"]["G_over_B_ratio_of_means_rule"] = fit_power_law(x, G, stable, denominator=B)
+    s["G_over_B_exponent_errors"] = exponent_systematics(x, G, B, stable)
 
 
 def exponent_systematics(x, G, B, stable) -> dict:
@@ -244,11 +259,12 @@ def exponent_systematics(x, G, B, stable) -> dict:
     all levels) and over every combination -- apart from the statistical (bootstrap) error
     of the baseline (all levels, all solved)."""
     K = x.shape[1]
+    usable = np.flatnonzero(np.isfinite(x).sum(0) >= 2)
     fits = {}
     for sel, mask in (("all solved", np.ones_like(stable, bool)), ("rule", stable)):
         for name, (lo, hi) in WINDOWS.items():
             cols = np.zeros(K, bool)
-            cols[lo:hi] = True
+            cols[usable[lo:hi]] = True
             f = fit_power_law(x, G, mask & cols[None, :], denominator=B)
             fits[f"{sel} / {name}"] = {
                 "exponent": f["exponent"],
@@ -263,6 +279,7 @@ def exponent_systematics(x, G, B, stable) -> dict:
     base = fits["all solved / all levels"]
     return {
         "fits": fits,
+        "levels_in_windows": usable.tolist(),
         "exponent": base["exponent"],
         "statistical": base["error"],
         "systematic_window": half_range([f"all solved / {w}" for w in WINDOWS]),
@@ -561,6 +578,12 @@ def main(argv=None):
         help="recompute only these sections; the others are kept from the JSON",
     )
     ap.add_argument(
+        "--refit",
+        action="store_true",
+        help="redo the series' power-law fits and systematics from the saved arrays (no "
+        "simulation); the result keeps the provenance of the run that made them",
+    )
+    ap.add_argument(
         "--series-n",
         type=int,
         default=None,
@@ -580,13 +603,30 @@ def main(argv=None):
         with open(jpath) as fh:
             plot(json.load(fh), ppath)
         return
+    if args.refit:
+        with open(jpath) as fh:
+            res = json.load(fh)
+        for s in res["series"]:
+            refit_series(s)
+        made = res.pop("provenance", None)
+        res["refit_of"] = {"provenance": made, "sections": res.get("recomputed_sections")}
+        write_result(jpath, res, __file__, args)
+        with open(jpath) as fh:
+            plot(json.load(fh), ppath)
+        print(f"refitted {jpath} from its saved arrays")
+        return
     use_jax = not args.no_jax
     if use_jax and (
         importlib.util.find_spec("jax") is None or importlib.util.find_spec("jax_md") is None
     ):
         print("jax-md unavailable; skipping the peer (pip install jax-md to compare)")
         use_jax = False
-    if args.quick:
+    if args.quick and args.smoke:
+        acc = [(2, 64, 0.86, 1), (3, 64, 0.68, 1)]
+        ser = [(2, 64, range(2)), (3, 64, range(2))]
+        deltas = list(np.geomspace(0.05, 0.01, 3))
+        states = {2: (64, 3), 3: (64, 3)}
+    elif args.quick:
         acc = [(2, 128, 0.86, 1), (3, 128, 0.68, 1)]
         ser = [(2, 128, range(4)), (3, 128, range(3))]
         deltas = list(np.geomspace(0.05, 0.005, 3))

@@ -41,7 +41,9 @@ the null hypothesis, at the real data's sizes and noise:
 (:meth:`vctg_theory.fit.ResponseData.from_packings`) instead of independent errors -- the
 real statistic and the replicates alike (results ``..._gls``).
 
-Each replicate runs :func:`bench_selection_shear3d.cross_check_3d` as on the real data.  Per
+Each replicate runs :func:`vctg_theory.fit.one_lambda_test` as the cross-check of
+``bench_selection_shear3d.py`` runs it on the real data (the same pool: :data:`POOLS` is that
+benchmark's ``CONFIG``, a test checks it).  Per
 test (the isotropic class's one-Lambda test, 1 df, and the rotated hexagonal class's, with
 its response-alone test isotropic vs rotated hexagonal) and noise model: the mean statistic
 / df, the rate of p < alpha with its Wilson interval, the empirical 1 - alpha quantile, and
@@ -52,7 +54,6 @@ Results: benchmarks/results/bench_one_lambda_3d[_quick].{json,png}.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -63,24 +64,12 @@ import numpy as np
 from scipy import stats
 from tqdm import tqdm
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-sys.path.insert(0, str(HERE))
-
-from bench_selection_shear import cached, prepare, skey, wilson  # noqa: E402
-from bench_selection_shear3d import (
-    AXIAL,
-    CLASSES,
-    CONFIG,
-    ROTATED,
-    cross_check_3d,
-    measured_response,
-)  # noqa: E402
-
-from vctg_sim.observables.point_force_response import PointForceResponse  # noqa: E402
-from vctg_theory.defaults import SIGNIFICANCE  # noqa: E402
-from vctg_theory.fileio import write_json  # noqa: E402
-from vctg_theory.fit import (  # noqa: E402  # noqa: E402
+from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
+from vctg_sim.ensemble.sheared_pool import load_pool, pool_responses, selection_key
+from vctg_sim.observables.point_force_response import PointForceResponse
+from vctg_sim.storage.jsoncache import cached_json
+from vctg_theory.defaults import SIGNIFICANCE
+from vctg_theory.fit import (
     ClassSpec,
     CorrelationData,
     FitError,
@@ -88,12 +77,93 @@ from vctg_theory.fit import (  # noqa: E402  # noqa: E402
     ResponseTerm,
     fit_joint,
     model_correlation_data,
+    one_lambda_test,
     synthetic_correlation_data,
 )
-from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
-from vctg_theory.moduli import moduli  # noqa: E402
+from vctg_theory.fit.spec import iso_from_K_nu
+from vctg_theory.moduli import moduli
+from vctg_theory.stats import wilson_interval
 
+HERE = Path(__file__).resolve().parent
 OUT = HERE / "results"
+WORK = HERE / "work"
+#: the sheared 3D pool of bench_selection_shear3d.py (its CONFIG, checked equal by a test) and
+#: its selection's candidates
+POOLS = {
+    "full": dict(
+        dim=3,
+        n=512,
+        phi=0.69,
+        pool=32,
+        extra=64,
+        gammas=(0.0, 0.05, 0.1, 0.2),
+        d_gamma=0.01,
+        packings=(8, 16, 32),
+        response_packings=8,
+        centres=2,
+        response_gammas=(0.2, 0.0),
+    ),
+    "quick": dict(
+        dim=3,
+        n=256,
+        phi=0.69,
+        pool=4,
+        extra=4,
+        gammas=(0.0, 0.1),
+        d_gamma=0.05,
+        packings=(4,),
+        response_packings=3,
+        centres=1,
+        response_gammas=(0.1,),
+    ),
+    "smoke": dict(
+        dim=3,
+        n=64,
+        phi=0.69,
+        pool=3,
+        extra=3,
+        gammas=(0.0, 0.05),
+        d_gamma=0.05,
+        packings=(3,),
+        response_packings=3,
+        centres=1,
+        response_gammas=(0.05,),
+    ),
+}
+CONFIG = POOLS
+CLASSES = ("isotropic", "cubic", "hexagonal")
+ROTATED = ("hexagonal",)
+AXIAL = ClassSpec("hexagonal", 3, rotated=True)
+cached = cached_json
+skey = selection_key
+wilson = wilson_interval
+
+
+def prepare(cfg, tag: str, classes, rotated):
+    """The pool of ``cfg`` under ``WORK`` and its fields (made or reused)."""
+    return load_pool(cfg, WORK, tag, classes, rotated, SIGNIFICANCE)
+
+
+def measured_response(st, cfg, g) -> tuple:
+    """``(per [P, n_theta, n], unconverged relaxations)``: the pool's cached responses."""
+    per, recs = pool_responses(st, g, cfg["response_packings"], cfg["centres"])
+    return per, sum(r["unconverged"] for r in recs)
+
+
+def cross_check_3d(corr, per_packing, cell, q_max, cls, sem=None, correlated=False) -> dict:
+    """The one-Lambda test of ``bench_selection_shear3d.py``'s cross-check."""
+    return one_lambda_test(
+        corr,
+        per_packing,
+        PointForceResponse().protocol,
+        cls,
+        q_max=q_max,
+        h=cell,
+        correlated=correlated,
+        sem=sem,
+    )
+
+
 ISO = ClassSpec("isotropic", 3)
 NOISE = ("known", "estimated", "wild", "correlated")
 SEED0 = 7100
@@ -281,7 +351,8 @@ def run(
         )
         lrt = real[cls.label]["consistency_lrt"]
         print(
-            f"[{tag}] real gamma {gamma}, {cls.label}: one-Lambda dd {lrt['delta_deviance']:.2f} on {lrt['df']} df, "
+            f"[{tag}] real gamma {gamma}, {cls.label}: one-Lambda dd {lrt['delta_deviance']:.2f} "
+            f"on {lrt['df']} df, "
             f"p {lrt['p_value']:.3g}",
             flush=True,
         )
@@ -294,7 +365,7 @@ def run(
             if cached_only and not path.exists():
                 continue
             recs.setdefault((cls.label, kind), []).append(
-                cached(path, lambda: replicate(cls, kind, s, rd))
+                cached(path, lambda cls=cls, kind=kind, s=s: replicate(cls, kind, s, rd))
             )
     out = {
         "tag": tag,
@@ -340,12 +411,15 @@ def run(
         out["tests"][f"{label}/{kind}"] = t
         o = t["one_lambda"]
         print(
-            f"  {label:18s} {kind:9s}: one-Lambda mean/df {o['mean_over_df']:.2f}, p<{SIGNIFICANCE} "
+            f"  {label:18s} {kind:9s}: one-Lambda mean/df {o['mean_over_df']:.2f}, "
+            f"p<{SIGNIFICANCE} "
             f"{o['rejected']}/{o['replicates']}, 99% quantile {o['quantile_1_minus_alpha']:.1f} "
             f"(chi2 {o['chi2_quantile_1_minus_alpha']:.1f}); real {o['real']:.2f}: bootstrap p "
-            f"{o['real_p_bootstrap']:.3g} (chi2 p {o['real_p_chi2']:.3g}); {t['failed']} replicate fits failed"
+            f"{o['real_p_bootstrap']:.3g} (chi2 p {o['real_p_chi2']:.3g}); {t['failed']} replicate "
+            "fits failed"
             + (
-                f"; response iso vs class mean/df {t['response_iso_vs_class']['mean_over_df']:.2f}, "
+                "; response iso vs class mean/df "
+                f"{t['response_iso_vs_class']['mean_over_df']:.2f}, "
                 f"real bootstrap p {t['response_iso_vs_class']['real_p_bootstrap']:.3g}"
                 if "response_iso_vs_class" in t
                 else ""
@@ -402,7 +476,7 @@ def plot(out, path):
     labels = sorted({k.split("/")[0] for k in out["tests"]})
     fig, axes = plt.subplots(1, len(labels), figsize=(5.2 * len(labels), 4.2), squeeze=False)
     rng = np.random.default_rng(0)
-    for ax, label in zip(axes[0], labels):
+    for ax, label in zip(axes[0], labels, strict=False):
         kinds = [k for k in NOISE if f"{label}/{k}" in out["tests"]]
         for x, kind in enumerate(kinds):
             o = out["tests"][f"{label}/{kind}"]["one_lambda"]
@@ -414,7 +488,8 @@ def plot(out, path):
                 s=10,
                 color=c,
                 alpha=0.6,
-                label=f"{kind}: mean {v.mean():.1f}, p<{out['alpha']} {o['rejected']}/{o['replicates']}",
+                label=f"{kind}: mean {v.mean():.1f}, p<{out['alpha']} "
+                f"{o['rejected']}/{o['replicates']}",
             )
             ax.hlines(v.mean(), x - 0.35, x + 0.35, color=c, lw=2)
         o = out["tests"][f"{label}/{kinds[0]}"]["one_lambda"]
@@ -443,15 +518,13 @@ def plot(out, path):
         ax.set_ylabel("delta deviance (replicates)")
         ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    ap.add_argument("--quick", action="store_true")
+    global OUT, WORK
+    ap = benchmark_parser(__doc__, OUT, WORK)
     ap.add_argument(
         "--replicates", type=int, default=40, help="replicates per noise model, isotropic test"
     )
@@ -483,14 +556,16 @@ def main(argv=None):
         action="store_true",
         help="summarise the replicates already computed (up to the counts given), run none",
     )
-    ap.add_argument("--replot", action="store_true")
     a = ap.parse_args(argv)
+    OUT, WORK = a.out, a.work
+    if a.quick and a.smoke:
+        a.replicates, a.rotated = 2, 2
     kinds = tuple(k for k in a.kinds.split(",") if k)
     if a.replicates < 2 or a.rotated < 0:
         ap.error("--replicates must be >= 2 and --rotated >= 0")
     if not kinds or any(k not in NOISE for k in kinds):
         ap.error(f"--kinds must be a comma-separated subset of {NOISE}, got {a.kinds!r}")
-    name = "quick" if a.quick else "full"
+    name = ("smoke" if a.smoke else "quick") if a.quick else "full"
     if a.gamma not in CONFIG[name]["gammas"]:
         ap.error(f"--gamma must be one of {CONFIG[name]['gammas']}, got {a.gamma}")
     if a.gamma != 0.0 and a.rotated < 2:
@@ -503,20 +578,15 @@ def main(argv=None):
     )
     if a.leave_one_out:
         loo = leave_one_out(CONFIG[name], a.gamma)
-        OUT.mkdir(exist_ok=True)
-        write_json(
-            stem.parent
-            / (stem.name.replace("bench_one_lambda_3d", "bench_one_lambda_3d_loo") + ".json"),
-            loo,
-        )
+        name_loo = stem.name.replace("bench_one_lambda_3d", "bench_one_lambda_3d_loo")
+        write_result(stem.parent / (name_loo + ".json"), loo, __file__, a)
         return
     if a.replot:
         plot(json.loads(Path(f"{stem}.json").read_text()), Path(f"{stem}.png"))
         return
     out = run(CONFIG[name], name, a.replicates, a.rotated, a.gamma, kinds, a.gls, a.cached_only)
-    OUT.mkdir(exist_ok=True)
     # not with_suffix: the strain's decimal point in the name would be taken for one
-    write_json(Path(f"{stem}.json"), out)
+    write_result(Path(f"{stem}.json"), out, __file__, a)
     plot(out, Path(f"{stem}.png"))
     print(f"wrote {stem}.json/.png ({out['wall_s']:.0f} s)")
 

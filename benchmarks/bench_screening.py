@@ -10,9 +10,11 @@ x 4 at 0.70).  Each packing's Fourier field is measured once up to q_max d_small
 (:class:`vctg_sim.observables.stress_correlation.StressCorrelation`) with the scene default protocol
 ``"force_balanced"`` (the raw lattice sum, divergence free up to grain-scale terms) and with
 the paper's ``"paper"`` protocol (each packing's mean grain stress subtracted; issue 9: that
-adds -sigma_bar rho(q), a density leak, fitted here as measured, without the leak model).  On these fields, for q_max d_small in
+adds -sigma_bar rho(q), a density leak, fitted here as measured, without the leak model).  On these
+fields, for q_max d_small in
 0.5 ... 2 (values with fewer than three |q| shells are skipped: with two, ell and K trade
-off along a valley and the fit can run off to K, ell -> infinity), the isotropic class is fitted by the Whittle likelihood without and with ell
+off along a valley and the fit can run off to K, ell -> infinity), the isotropic class is fitted by
+the Whittle likelihood without and with ell
 (:func:`vctg_theory.fit.fit_correlations`, ``screened``); the test of ell = 0 is
 :func:`vctg_theory.fit.screening_test` (1/2 chi^2_0 + 1/2 chi^2_1).  The drift of a modulus
 is its change between the smallest and the largest q_max, with a jackknife error over
@@ -26,7 +28,6 @@ the ``bench_screening`` markers.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -34,15 +35,22 @@ import time
 from pathlib import Path
 
 import numpy as np
-from benchcommon import jammed_ensemble
-from readme_block import bullet, replace_block
 
+from vctg_sim.benchmarking import (
+    benchmark_parser,
+    bullet,
+    replace_block,
+    repo_path,
+    save_figure,
+    write_result,
+)
+from vctg_sim.ensemble.jammed_ensemble import cached_ensemble
 from vctg_sim.observables.stress_correlation import StressCorrelation
 from vctg_sim.packing.jammed import PHI_J
 from vctg_theory.defaults import SIGNIFICANCE, default_q_max
 from vctg_theory.fileio import atomic_write_text, write_json
 from vctg_theory.fit import CorrelationData, fit_correlations, screening_test
-from vctg_theory.stats import mean_sem_scalar
+from vctg_theory.stats import jackknife_se, mean_sem_scalar
 from vctg_theory.warnlog import WarningLog
 
 HERE = Path(__file__).resolve().parent
@@ -62,6 +70,10 @@ CONFIG = {
         2: {"n": 256, "packings": 4, "phis": (0.86, 0.92)},
         3: {"n": 256, "packings": 4, "phis": (0.70,)},
     },
+    "smoke": {
+        2: {"n": 256, "packings": 3, "phis": (0.90,)},
+        3: {"n": 256, "packings": 4, "phis": (0.70,)},
+    },
 }
 MARK_START, MARK_END = "<!-- bench_screening:start -->", "<!-- bench_screening:end -->"
 
@@ -69,9 +81,9 @@ MARK_START, MARK_END = "<!-- bench_screening:start -->", "<!-- bench_screening:e
 # ----------------------------------------------------------------------------- ensembles
 def ensemble(dim, n, phi, packings, workers, progress):
     """Jammed, converged packings of one state (made or reused under benchmarks/work)."""
-    used, info = jammed_ensemble(
-        WORK / f"screening-{dim}d-n{n}-phi{phi:.4f}", dim, n, phi, packings, workers, progress
-    )
+    out = WORK / f"screening-{dim}d-n{n}-phi{phi:.4f}"
+    used, info = cached_ensemble(out, dim, n, phi, packings, workers, progress)
+    info["dir"] = repo_path(out)
     return [p for p, _ in used], info
 
 
@@ -157,7 +169,7 @@ def jackknife_drift(data, q_lo, q_hi, dim):
     res = {}
     for k, v in full.items():
         r = np.array([x[k] for x in reps])
-        se = float(np.sqrt((P - 1) / P * np.sum((r - r.mean()) ** 2)))
+        se = jackknife_se(r)
         res[k] = {"value": float(v), "jackknife_se": se, "sigma": float(v / se) if se > 0 else None}
     res["q_lo"], res["q_hi"], res["names"] = q_lo, q_hi, list(names)
     return res
@@ -316,47 +328,65 @@ def verdict_paragraph(res) -> str:
         e = v.get(f"{dim}D")
         if not e:
             continue
-        rng = lambda xs, f="{:+.1f}": ", ".join(f.format(x) for x in xs)
-        sig = lambda xs: ", ".join("—" if x is None else f"{x:+.1f}" for x in xs)
+
+        def rng(xs, f="{:+.1f}"):
+            return ", ".join(f.format(x) for x in xs)
+
+        def sig(xs):
+            return ", ".join("—" if x is None else f"{x:+.1f}" for x in xs)
+
         cfg = res["config"][str(dim)]
         txt = (
             f"{dim}D (N = {cfg['n']} × {cfg['packings']} packings, {e['n_states']} states, "
-            f"q_max d_small {e['qd_lo']:.2g} → {e['qd_hi']:.2g}): K drifts by {rng(e['K_drift_before_pct'])} % "
-            f"without ℓ ({sig(e['K_drift_before_sigma'])} jackknife σ; {e['before_beyond_2sigma']} of "
-            f"{e['n_states']} beyond 2σ); with ℓ, K at the top q_max differs from the low-q_max K by "
+            f"q_max d_small {e['qd_lo']:.2g} → {e['qd_hi']:.2g}): K drifts by "
+            f"{rng(e['K_drift_before_pct'])} % "
+            f"without ℓ ({sig(e['K_drift_before_sigma'])} jackknife σ; {e['before_beyond_2sigma']} "
+            "of "
+            f"{e['n_states']} beyond 2σ); with ℓ, K at the top q_max differs from the low-q_max K "
+            "by "
             f"{rng(e['K_screened_vs_low_pct'])} % ({sig(e['K_screened_vs_low_sigma'])} σ; "
             f"{e['vs_low_within_2sigma']} of {e['n_states']} within 2σ), at "
-            f"{min(e['K_err_inflation_at_top']):.1f}–{max(e['K_err_inflation_at_top']):.1f}× the error"
+            f"{min(e['K_err_inflation_at_top']):.1f}–{max(e['K_err_inflation_at_top']):.1f}× the "
+            "error"
         )
         if dim == 3:
             txt += (
-                f"; ν ({min(e['nu_at_top_plain']):.3g}–{max(e['nu_at_top_plain']):.3g} at the top q_max) "
+                f"; ν ({min(e['nu_at_top_plain']):.3g}–{max(e['nu_at_top_plain']):.3g} at the top "
+                "q_max) "
                 f"moves by {rng(e['nu_drift_before'], '{:+.3f}')} without ℓ and by "
                 f"{rng(e['nu_drift_after'], '{:+.3f}')} with it"
             )
         ells = ", ".join(
-            fmt(a, b, 2) for a, b in zip(e["ell_over_d_at_top"], e["ell_over_d_err_at_top"])
+            fmt(a, b, 2)
+            for a, b in zip(e["ell_over_d_at_top"], e["ell_over_d_err_at_top"], strict=False)
         )
         c, cr = e["combined"][PRIMARY], e["combined"][SECONDARY]
-        cm = lambda d, f=100, nd=1: f"{f * d['value']:+.{nd}f} ± {f * d['se']:.{nd}f}"
+
+        def cm(d, f=100, nd=1):
+            return f"{f * d['value']:+.{nd}f} ± {f * d['se']:.{nd}f}"
+
         txt += (
-            f"; combined over the states (inverse-variance weights) {cm(c['K_plain'])} % without ℓ → "
+            f"; combined over the states (inverse-variance weights) {cm(c['K_plain'])} % without ℓ "
+            "→ "
             f"{cm(c['K_screened_vs_low'])} % with ℓ (paper protocol: {cm(cr['K_plain'])} → "
             f"{cm(cr['K_screened_vs_low'])} %)"
         )
         if dim == 3:
             txt += (
-                f"; ν drifts by {cm(c['nu_plain'], 1, 3)} without ℓ and {cm(c['nu_screened'], 1, 3)} "
+                f"; ν drifts by {cm(c['nu_plain'], 1, 3)} without ℓ and "
+                f"{cm(c['nu_screened'], 1, 3)} "
                 f"with it"
             )
         txt += (
             f"; ℓ/d_small = {ells} at φ − φ_J = {rng(e['phi_minus_phiJ'], '{:.3g}')} "
-            f"(P = {rng(e['pressure'], '{:.3g}')} ε/L^{dim}), kept by the test at the scene's default "
+            f"(P = {rng(e['pressure'], '{:.3g}')} ε/L^{dim}), kept by the test at the scene's "
+            "default "
             f"q_max in {e['kept_at_default_q_max']} of {e['n_states']} states."
         )
         parts.append(txt)
     head = (
-        f"**Screening length** (`benchmarks/bench_screening.py`{' --quick' if res['quick'] else ''}, "
+        "**Screening length** "
+        f"(`benchmarks/bench_screening.py`{' --quick' if res['quick'] else ''}, "
         f"`{res['files']['md']}`; {PROTOCOLS[PRIMARY]}, the scene default): "
     )
     return head + " ".join(parts)
@@ -376,7 +406,9 @@ def readme_paragraph(res) -> str:
     """The short README verdict: combined drifts, ell/d_small at the lowest and highest
     pressure, the default-q_max test; every number from ``res``."""
     v = res["verdict"]
-    cm = lambda d: f"{100 * d['value']:+.1f} ± {100 * d['se']:.1f} % ({d['sigma']:+.1f} σ)"
+
+    def cm(d):
+        return f"{100 * d['value']:+.1f} ± {100 * d['se']:.1f} % ({d['sigma']:+.1f} σ)"
 
     def judge(before, after):
         if abs(after["sigma"]) < 2:
@@ -396,7 +428,8 @@ def readme_paragraph(res) -> str:
         cfg = res["config"][str(dim)]
         drift.append(
             f"{dim}D (N = {cfg['n']} × {cfg['packings']}, {e['n_states']} states, q_max d_small "
-            f"{e['qd_lo']:.2g} → {e['qd_hi']:.2g}): {cm(c['K_plain'])} without ℓ, {cm(c['K_screened_vs_low'])} "
+            f"{e['qd_lo']:.2g} → {e['qd_hi']:.2g}): {cm(c['K_plain'])} without ℓ, "
+            f"{cm(c['K_screened_vs_low'])} "
             f"with ℓ, {judge(c['K_plain'], c['K_screened_vs_low'])} (paper protocol: "
             f"{cm(cr['K_plain'])} → {cm(cr['K_screened_vs_low'])}, "
             f"{judge(cr['K_plain'], cr['K_screened_vs_low'])})"
@@ -440,16 +473,20 @@ def readme_paragraph(res) -> str:
         trend[0] if len(set(trend)) == 1 else " / ".join(trend)
     ) + " from the lowest to the highest pressure"
     return (
-        f"**Screening length ℓ** (`benchmarks/bench_screening.py`{' --quick' if res['quick'] else ''}; "
-        f"tables and chart: `{res['files']['md']}`, `.png`). Change of the fitted K between the smallest and "
+        "**Screening length ℓ** "
+        f"(`benchmarks/bench_screening.py`{' --quick' if res['quick'] else ''}; "
+        f"tables and chart: `{res['files']['md']}`, `.png`). Change of the fitted K between the "
+        "smallest and "
         f"the largest q_max, combined over states with jackknife errors, in the scene-default "
         f"{PROTOCOLS[PRIMARY]}: "
         + "; ".join(drift)
         + f". With ℓ the long-wavelength K comes at {min(infl):.1f}–{max(infl):.1f}× "
         f"the statistical error.{nu_txt} ℓ/d_small {trend_txt}: "
         + "; ".join(ells)
-        + f". At the default q_max the likelihood-ratio test (α = {v['alpha']}) keeps ℓ in {kept} of "
-        f'{n_states} states, so scenes default to `screening = "off"`; use `"auto"` when q_max d_small '
+        + f". At the default q_max the likelihood-ratio test (α = {v['alpha']}) keeps ℓ in {kept} "
+        "of "
+        f'{n_states} states, so scenes default to `screening = "off"`; use `"auto"` when q_max '
+        "d_small "
         "approaches 2."
     )
 
@@ -461,11 +498,16 @@ def write_markdown(res, path):
         "Every number below is in `"
         + res["files"]["json"]
         + "`. Fits: isotropic class, Whittle likelihood of "
-        "the lattice correlations, each packing's field measured once; ℓ enters as C = C₀/(1 + ℓ²q²) "
-        "(fit coordinate ℓ², ℓ = 0 tested with the boundary null ½χ²₀ + ½χ²₁). Drift = change between the "
-        "smallest and the largest q_max, K relative, ν absolute, ± jackknife s.e. over packings; 'with ℓ "
-        "(both ends)' fits ℓ at the smallest q_max too, where it is not determined; 'with ℓ (top) vs without "
-        "(low)' compares the screened K at the largest q_max with the unscreened K at the smallest. 2D "
+        "the lattice correlations, each packing's field measured once; ℓ enters as C = C₀/(1 + "
+        "ℓ²q²) "
+        "(fit coordinate ℓ², ℓ = 0 tested with the boundary null ½χ²₀ + ½χ²₁). Drift = change "
+        "between the "
+        "smallest and the largest q_max, K relative, ν absolute, ± jackknife s.e. over packings; "
+        "'with ℓ "
+        "(both ends)' fits ℓ at the smallest q_max too, where it is not determined; 'with ℓ (top) "
+        "vs without "
+        "(low)' compares the screened K at the largest q_max with the unscreened K at the "
+        "smallest. 2D "
         "correlations fix K_2D only (ν is a gauge). Errors of single fits: model (Fisher) errors "
         "(fewer than 10 packings).\n",
         "## Verdict\n",
@@ -480,21 +522,28 @@ def write_markdown(res, path):
             + "\n"
         )
         L.append(
-            "| dim | φ_nom | φ − φ_J | z − z_iso | P (ε/L^d) | d_small | q_max d_small | K drift without ℓ "
-            "| K drift with ℓ (both ends) | K with ℓ (top) vs without (low) | ν drift without ℓ | ν drift with ℓ "
+            "| dim | φ_nom | φ − φ_J | z − z_iso | P (ε/L^d) | d_small | q_max d_small | K drift "
+            "without ℓ "
+            "| K drift with ℓ (both ends) | K with ℓ (top) vs without (low) | ν drift without ℓ | "
+            "ν drift with ℓ "
             "| ℓ/d_small (top q_max) | p(ℓ = 0) top | kept at default q_max |"
         )
         L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for s in res["states"]:
             if "skipped" in s:
                 L.append(
-                    f"| {s['dim']} | {s['phi_nominal']} | — | — | — | — | — | skipped: {s['skipped']} | | | | | | | |"
+                    f"| {s['dim']} | {s['phi_nominal']} | — | — | — | — | — | skipped: "
+                    f"{s['skipped']} | | | | | | | |"
                 )
                 continue
             p = s["protocols"][proto]
             dr, top, dq = p["drift"], p["rows"][-1], p["at_default_q_max"]
             nu = (
-                (lambda k: fmt(dr[k]["value"], dr[k]["jackknife_se"], 2) + f" ({fmt_sigma(dr[k])})")
+                (
+                    lambda k, dr=dr: (
+                        fmt(dr[k]["value"], dr[k]["jackknife_se"], 2) + f" ({fmt_sigma(dr[k])})"
+                    )
+                )
                 if s["dim"] == 3
                 else (lambda k: "—")
             )
@@ -509,10 +558,12 @@ def write_markdown(res, path):
                 f"| {s['dim']} | {s['phi_nominal']} | {s['phi_minus_phiJ']:.3g} | "
                 f"{fmt(s['z_minus_ziso']['mean'], s['z_minus_ziso']['sem'])} | "
                 f"{fmt(s['pressure']['mean'], s['pressure']['sem'])} | {s['d_small']:.4g} | "
-                f"{p['rows'][0]['qd']:.2g} → {top['qd']:.2g} | {pct(dr['K_plain'])} | {pct(dr['K_screened'])} | "
+                f"{p['rows'][0]['qd']:.2g} → {top['qd']:.2g} | {pct(dr['K_plain'])} | "
+                f"{pct(dr['K_screened'])} | "
                 f"{pct(dr['K_screened_vs_low'])} | "
                 f"{nu('nu_plain')} | {nu('nu_screened')} | {ell} | {top['p_value']:.2g} | "
-                f"{'yes' if dq['kept'] else 'no'} (q_max d_small = {dq['qd']:.2g}, p = {dq['p_value']:.2g}) |"
+                f"{'yes' if dq['kept'] else 'no'} (q_max d_small = {dq['qd']:.2g}, p = "
+                f"{dq['p_value']:.2g}) |"
             )
         L.append("")
         L.append("K per q_max (without ℓ / with ℓ):\n")
@@ -550,7 +601,7 @@ def chart(res, path):
         for j, (title, dim, nm) in enumerate(cols):
             ax = axs[i, j]
             ss = [s for s in res["states"] if s["dim"] == dim and "skipped" not in s]
-            for c, s in zip(colours, ss):
+            for c, s in zip(colours, ss, strict=False):
                 rows = s["protocols"][proto]["rows"]
                 x = np.array([r["qd"] for r in rows])
                 ref = rows[0]["K_plain"] if nm == "K" else 0.0
@@ -563,14 +614,16 @@ def chart(res, path):
                             for r in rows
                         ]
                     )
-                    # the 68 % interval where there is one (nu: profile likelihood, one-sided at 1/2)
+                    # the 68 % interval where there is one (nu: profile likelihood,
+                    # one-sided at 1/2)
                     ci = [
-                        r[f"{nm}_{tag}_ci68"] or [y_ - e_, y_ + e_] for r, y_, e_ in zip(rows, y, e)
+                        r[f"{nm}_{tag}_ci68"] or [y_ - e_, y_ + e_]
+                        for r, y_, e_ in zip(rows, y, e, strict=False)
                     ]
                     yerr = np.array(
                         [
-                            [y_ - c_[0] for y_, c_ in zip(y, ci)],
-                            [c_[1] - y_ for y_, c_ in zip(y, ci)],
+                            [y_ - c_[0] for y_, c_ in zip(y, ci, strict=False)],
+                            [c_[1] - y_ for y_, c_ in zip(y, ci, strict=False)],
                         ]
                     )
                     ax.errorbar(
@@ -583,7 +636,8 @@ def chart(res, path):
                         ms=4,
                         capsize=2,
                         mfc="white" if tag == "plain" else c,
-                        label=f"φ = {s['phi_nominal']} {'with ℓ' if tag == 'screened' else 'without ℓ'}",
+                        label=f"φ = {s['phi_nominal']} "
+                        f"{'with ℓ' if tag == 'screened' else 'without ℓ'}",
                     )
             ax.set_xlabel("q_max · d_small")
             ax.set_ylabel("K / K(without ℓ, smallest q_max)" if nm == "K" else "ν")
@@ -604,10 +658,12 @@ def chart(res, path):
             ci = [
                 t["ell_over_d_ci68"]
                 or [y_ - (t["ell_over_d_err"] or 0), y_ + (t["ell_over_d_err"] or 0)]
-                for y_, t in zip(y, top)
+                for y_, t in zip(y, top, strict=False)
             ]
-            lo = np.array([y_ - c[0] for y_, c in zip(y, ci)])
-            hi = np.array([(np.nan if c[1] is None else c[1]) - y_ for y_, c in zip(y, ci)])
+            lo = np.array([y_ - c[0] for y_, c in zip(y, ci, strict=False)])
+            hi = np.array(
+                [(np.nan if c[1] is None else c[1]) - y_ for y_, c in zip(y, ci, strict=False)]
+            )
             ax.errorbar(
                 Pm,
                 y,
@@ -625,40 +681,41 @@ def chart(res, path):
         ax.set_title(f"ℓ vs pressure — {PROTOCOLS[proto]}", fontsize=9)
         ax.legend(fontsize=7)
     fig.suptitle(
-        "Does ℓ remove the q_max drift of the fitted moduli? (68 % intervals; open markers: without ℓ)"
+        "Does ℓ remove the q_max drift of the fitted moduli? (68 % intervals; open markers: "
+        "without ℓ)"
     )
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
-def update_readme(paragraph: str) -> None:
-    replace_block(MARK_START, MARK_END, bullet(paragraph))
+def update_readme(paragraph: str, path) -> None:
+    replace_block(path, MARK_START, MARK_END, bullet(paragraph))
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="small ensembles (a few minutes)")
+def main(argv=None):
+    global OUT, WORK
+    ap = benchmark_parser(
+        __doc__, OUT, WORK, quick="small ensembles (a few minutes)", readme=README
+    )
     ap.add_argument(
         "--workers", type=int, default=1, help="jamming processes (default 1: shared cores)"
     )
     ap.add_argument("--no-progress", action="store_true")
-    ap.add_argument(
-        "--readme", action="store_true", help="copy the verdict paragraph into README.md"
-    )
-    ap.add_argument(
-        "--from-json", action="store_true", help="rewrite md/png/README from the saved JSON only"
-    )
-    a = ap.parse_args()
+    ap.add_argument("--from-json", action="store_true", help="the same as --replot")
+    a = ap.parse_args(argv)
+    OUT, WORK = a.out, a.work
+    a.from_json = a.from_json or a.replot
     tag = "bench_screening" + ("_quick" if a.quick else "")
-    OUT.mkdir(exist_ok=True)
-    WORK.mkdir(exist_ok=True)
-    files = {k: f"benchmarks/results/{tag}.{k}" for k in ("json", "png", "md")}
+    OUT.mkdir(parents=True, exist_ok=True)
+    WORK.mkdir(parents=True, exist_ok=True)
+    files = {k: repo_path(OUT / f"{tag}.{k}") for k in ("json", "png", "md")}
     if a.from_json:
         res = json.loads((OUT / f"{tag}.json").read_text())
         res["verdict"] = verdict(res)
+        # the verdict is recomputed from the saved numbers: their provenance is kept
         write_json(OUT / f"{tag}.json", res)
     else:
-        cfg = CONFIG["quick" if a.quick else "full"]
+        cfg = CONFIG[("smoke" if a.smoke else "quick") if a.quick else "full"]
         t0 = time.perf_counter()
         res = {
             "machine": {
@@ -686,27 +743,30 @@ def main():
                 for proto, p in s["protocols"].items():
                     dr = p["drift"]
                     line = (
-                        f"  {proto:15s} K drift {p['rows'][0]['qd']:.2g}->{p['rows'][-1]['qd']:.2g}: "
+                        f"  {proto:15s} K drift "
+                        f"{p['rows'][0]['qd']:.2g}->{p['rows'][-1]['qd']:.2g}: "
                         f"without ell {pct(dr['K_plain'])}, with ell {pct(dr['K_screened'])}; "
-                        f"ell/d_small(top) = {fmt(p['rows'][-1]['ell_over_d'], p['rows'][-1]['ell_over_d_err'], 2)}, "
+                        "ell/d_small(top) = "
+                        f"{fmt(p['rows'][-1]['ell_over_d'], p['rows'][-1]['ell_over_d_err'], 2)}, "
                         f"p = {p['rows'][-1]['p_value']:.2g}"
                     )
                     if dim == 3:
                         line += (
-                            f"; nu drift {fmt(dr['nu_plain']['value'], dr['nu_plain']['jackknife_se'], 2)} -> "
-                            f"{fmt(dr['nu_screened']['value'], dr['nu_screened']['jackknife_se'], 2)}"
+                            "; nu drift "
+                            f"{fmt(dr['nu_plain']['value'], dr['nu_plain']['jackknife_se'], 2)} -> "
+                            + fmt(dr["nu_screened"]["value"], dr["nu_screened"]["jackknife_se"], 2)
                         )
                     print(line, flush=True)
                 print(f"  ({s['time_s']:.0f} s)", flush=True)
         res["time_s"] = time.perf_counter() - t0
         res["machine"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
         res["verdict"] = verdict(res)
-        write_json(OUT / f"{tag}.json", res)
+        write_result(OUT / f"{tag}.json", res, __file__, a)
     write_markdown(res, OUT / f"{tag}.md")
     chart(res, OUT / f"{tag}.png")
     print(verdict_paragraph(res))
     if a.readme:
-        update_readme(readme_paragraph(res))
+        update_readme(readme_paragraph(res), a.readme_file)
     print(f"wrote {files['json']}, {files['png']}, {files['md']}")
 
 

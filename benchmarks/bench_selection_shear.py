@@ -56,57 +56,49 @@ isotropic theory's 3D fields).
 
 from __future__ import annotations
 
-import argparse
-import hashlib
 import json
 import math
-import sys
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 from scipy import optimize, stats
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-
-from bench_selection_shear_plot import plot  # noqa: E402
-from benchcommon import jackknife_se  # noqa: E402
-
-from vctg_sim.ensemble.jammed_ensemble import make_ensemble  # noqa: E402
-from vctg_sim.mechanics.fabric import anisotropy, cell_stress, fabric_tensor, principal_angle  # noqa: E402
-from vctg_sim.mechanics.quasistatic import simple_shear  # noqa: E402
-from vctg_sim.observables.point_force_response import PointForceResponse, mirror_signs  # noqa: E402
-from vctg_sim.observables.stress_correlation import StressCorrelation  # noqa: E402
-from vctg_sim.packing.jammed import Packing  # noqa: E402
-from vctg_sim.storage.npzfile import write_npz  # noqa: E402
-from vctg_theory.defaults import POINT_FORCE, SIGNIFICANCE, default_q_max  # noqa: E402
-from vctg_theory.fileio import atomic_write_text, write_json  # noqa: E402
+from vctg_sim.benchmarking import benchmark_parser, write_result
+from vctg_sim.ensemble.sheared_pool import (
+    fit_key,
+    load_pool,
+    pool_responses,
+    selection_key,
+)
+from vctg_sim.mechanics.fabric import tensor_summary
+from vctg_sim.observables.point_force_response import PointForceResponse, mirror_signs
+from vctg_sim.storage.jsoncache import cached_json, jsonable
+from vctg_theory.defaults import SIGNIFICANCE
 from vctg_theory.fit import (
     ClassSpec,
     CorrelationData,
     ResponseData,
-    ResponseTerm,  # noqa: E402
+    ResponseTerm,
+    detection_rate,
     fit_correlations,
-    fit_joint,
-    fit_response,
-    select_class,
+    selection_record,
     synthetic_correlation_data,
 )
 from vctg_theory.fit.anisotropy import (
-    ANGLE_STARTS,
     fit_rotated,
     gauge_shift,
     harmonics_with_errors,
     wrap_axis,
-)  # noqa: E402
-from vctg_theory.fit.spec import NU_MAX, iso_from_K_nu  # noqa: E402
-from vctg_theory.moduli import NESTED_CLASSES, moduli  # noqa: E402
-from vctg_theory.pointforce import PointForceModel  # noqa: E402
-from vctg_theory.stats import mean_sem  # noqa: E402
-from vctg_theory.warnlog import WarningLog  # noqa: E402
+)
+from vctg_theory.fit.consistency import one_lambda_fits
+from vctg_theory.fit.spec import NU_MAX, iso_from_K_nu
+from vctg_theory.moduli import NESTED_CLASSES, moduli
+from vctg_theory.pointforce import PointForceModel
+from vctg_theory.stats import binomial_rate, disjoint_chunks, mean_sem
+from vctg_theory.warnlog import WarningLog
 
+HERE = Path(__file__).resolve().parent
 OUT = HERE / "results"
 WORK = HERE / "work"
 CLASSES = tuple(NESTED_CLASSES[2])
@@ -148,6 +140,21 @@ CONFIG = {
         centres=2,
         response_gammas=(0.1,),
     ),
+    "smoke": dict(
+        n=128,
+        phi=0.88,
+        pool=4,
+        extra=4,
+        gammas=(0.0, 0.1),
+        d_gamma=0.05,
+        chunk_packings=4,
+        packings=(4,),
+        synthetic=2,
+        synthetic_packings=4,
+        response_packings=3,
+        centres=1,
+        response_gammas=(0.1,),
+    ),
     "quick": dict(
         n=128,
         phi=0.88,
@@ -167,185 +174,20 @@ CONFIG = {
 
 
 # ----------------------------------------------------------------------------- helpers
-def wilson(k: int, m: int, z: float = 1.0):
-    """Wilson score interval (68 % for z = 1) of a binomial rate k / m."""
-    if m == 0:
-        return [float("nan"), float("nan")]
-    r = k / m
-    den = 1 + z * z / m
-    c = (r + z * z / (2 * m)) / den
-    h = z * math.sqrt(r * (1 - r) / m + z * z / (4 * m * m)) / den
-    return [c - h, c + h]
-
-
 def rate(chosen: list) -> dict:
-    k, m = sum(c != "isotropic" for c in chosen), len(chosen)
-    r = k / m if m else float("nan")
-    return {
-        "detected": k,
-        "ensembles": m,
-        "rate": r,
-        "binomial_err": math.sqrt(r * (1 - r) / m) if m else float("nan"),
-        "wilson68": wilson(k, m),
-        "chosen": {c: chosen.count(c) for c in sorted(set(chosen))},
-    }
+    """Detections (anything but isotropic chosen) over ensembles, binomial and Wilson 68 %."""
+    return detection_rate(chosen)
 
 
-def cached(path: Path, fn):
-    """JSON cache: the stored result, or ``fn()`` written atomically."""
-    if path.exists():
-        return json.loads(path.read_text())
-    out = json.loads(json.dumps(fn(), default=_jsonable))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_json(path, out)
-    return out
-
-
-def _jsonable(x):
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    raise TypeError(type(x))
-
-
-#: changes of the fit layer that change cached fits (not the packings): part of every fit key
-FIT_LAYER = "transverse projection: tensor metric"
-
-
-def key(*parts) -> str:
-    return hashlib.sha1(
-        json.dumps((FIT_LAYER,) + parts, sort_keys=True, default=str).encode()
-    ).hexdigest()[:12]
-
-
-#: the selection rule (select_class's multiplicity): part of the key of every selection record
-SELECTION_RULE = "multiplicity: bonferroni"
-
-
-def skey(*parts) -> str:
-    return key(SELECTION_RULE, *parts)
-
-
-# ----------------------------------------------------------------------------- packings
-def state_dir(work: Path, gamma: float) -> Path:
-    return work / "sheared" / f"g{gamma:.4f}"
-
-
-def make_states(cfg, work: Path, log: WarningLog) -> dict:
-    """Jam ``pool + extra`` packings (``cfg['dim']``, default 2); shear the first ``pool``
-    jammed ones, keeping the state at every strain of ``gammas``; returns timings and counts."""
-    t = time.perf_counter()
-    er = make_ensemble(
-        cfg.get("dim", 2),
-        cfg["n"],
-        phi=cfg["phi"],
-        n_packings=cfg["pool"] + cfg["extra"] + 4,
-        base_seed=0,
-        out_dir=work / "ensemble",
-        workers=1,
-        progress=False,
-    )
-    t_jam = time.perf_counter() - t
-    jammed = [p for p in er.paths if Packing.load(p).jammed]
-    pool, extra = jammed[: cfg["pool"]], jammed[cfg["pool"] : cfg["pool"] + cfg["extra"]]
-    gmax, dg = max(cfg["gammas"]), cfg["d_gamma"]
-    steps = {g: int(round(g / dg)) for g in cfg["gammas"]}
-    t = time.perf_counter()
-    n_sheared, unconverged = 0, 0
-    for k, path in enumerate(pool):
-        outs = [state_dir(work, g) / f"packing_{k:05d}.npz" for g in cfg["gammas"]]
-        curve = work / "sheared" / f"curve_{k:05d}.npz"
-        if all(o.exists() for o in outs) and curve.exists():
-            continue
-        with log:
-            c = simple_shear(Packing.load(path), gmax, dg, keep_packings=True)
-        for g, o in zip(cfg["gammas"], outs):
-            o.parent.mkdir(parents=True, exist_ok=True)
-            c.packings[steps[g]].save(o)
-        write_npz(
-            curve,
-            {
-                "strain": c.strain,
-                "stress_ratio": c.stress_ratio,
-                "energy": c.energy,
-                "converged": c.converged,
-            },
-        )
-        n_sheared += 1
-        unconverged += int(not c.converged.all())
-    return {
-        "jam_s": t_jam,
-        "jammed_now": len(er.computed),
-        "shear_s": time.perf_counter() - t,
-        "sheared_now": n_sheared,
-        "sheared_unconverged": unconverged,
-        "pool": len(pool),
-        "extra": len(extra),
-        "extra_paths": [str(p) for p in extra],
-    }
-
-
-def fields_of(packings, q_max):
-    """``(q [nq, d], fields [P, nq, d(d+1)/2])`` of packings sharing one periodic geometry."""
-    sc = StressCorrelation(q_max, packings[0].dim, box=packings[0].space)
-    return sc.q, np.array([sc.field(p) for p in packings])
-
-
-def tensors(packings) -> dict:
-    """Mean cell stress and fabric over the packings: principal angles, ``|dev sigma|/P``
-    and fabric anisotropy, with jackknife errors over packings."""
-    S = np.array([cell_stress(p) for p in packings])
-    R = np.array([fabric_tensor(p) for p in packings])
-    P = len(packings)
-    out = {}
-    for name, T, fn in (
-        ("stress_angle", S, principal_angle),
-        ("fabric_angle", R, principal_angle),
-        ("stress_deviatoric_ratio", S, anisotropy),
-        ("fabric_anisotropy", R, anisotropy),
-    ):
-        full = float(fn(T.mean(0)))
-        loo = np.array([fn(np.delete(T, j, 0).mean(0)) for j in range(P)], float)
-        if "angle" in name:
-            loo = full + (loo - full + np.pi / 2) % np.pi - np.pi / 2
-        out[name] = {"value": full, "err": jackknife_se(loo)}
-    m, e = mean_sem(np.array([anisotropy(r) for r in R]))
-    out["fabric_anisotropy_per_packing"] = {"value": float(m), "err": float(e)}
-    m, e = mean_sem(np.array([-s[0, 1] / (np.trace(s) / 2) for s in S]))
-    out["stress_ratio"] = {"value": float(m), "err": float(e)}
-    return out
+cached = cached_json
+key = fit_key
+skey = selection_key
+disjoint = disjoint_chunks
 
 
 # ----------------------------------------------------------------------------- fits
 def select_record(data: CorrelationData, q_max, classes=CLASSES, rotated=ROTATED) -> dict:
-    sel = select_class(
-        data, classes=list(classes), q_max=q_max, rotated=rotated, alpha=SIGNIFICANCE
-    )
-    p_iso = min((t["p_value"] for t in sel.lrt if t["small"] == "isotropic"), default=float("nan"))
-    p_rect = next(
-        (
-            t["p_value"]
-            for t in sel.lrt
-            if t["small"] == "isotropic" and t["large"] == "rectangular_rotated"
-        ),
-        None,
-    )
-    thr = next(r["p_threshold"] for r in sel.table if r["class"] == "isotropic")
-    return {
-        "chosen": sel.chosen,
-        "chosen_by": dict(sel.chosen_by),
-        "p_iso_min": p_iso,
-        "p_iso_vs_rect_rot": p_rect,
-        "p_iso_threshold": thr,
-        "multiplicity": sel.multiplicity,
-        "lrt": sel.lrt,
-        "time_s": sel.timing["fits"],
-    }
-
-
-def disjoint(n: int, size: int) -> list:
-    return [list(range(i, i + size)) for i in range(0, n - size + 1, size)]
+    return selection_record(data, q_max, classes, rotated, SIGNIFICANCE)
 
 
 def aniso_fit(data: CorrelationData, q_max) -> dict:
@@ -356,34 +198,6 @@ def aniso_fit(data: CorrelationData, q_max) -> dict:
 
 
 # ----------------------------------------------------------------------------- response
-def nominal_centres(cell, k: int) -> np.ndarray:
-    """``k`` lab points ``h (1/2 + j/m)`` (grid in reduced coordinates, ``m^d >= k``)."""
-    d = cell.h.shape[0]
-    m = math.ceil(k ** (1.0 / d) - 1e-9)
-    g = np.stack(np.meshgrid(*[np.arange(m)] * d, indexing="ij"), -1).reshape(-1, d)[:k]
-    return np.mod(0.5 + g / m, 1.0) @ cell.h.T
-
-
-def response_of(path: Path, centres: int) -> dict:
-    """Per unit force, mean over ``centres`` centres: ``ang [n_theta, n]``, records."""
-    p = Packing.load(path)
-    F = POINT_FORCE["force"] * float(np.linalg.norm(p.contact_forces, axis=1).mean())
-    angs, recs = [], []
-    with WarningLog() as log:
-        for c in nominal_centres(p.space, centres):
-            r = PointForceResponse(F=F, centre=c, max_centres=1).compute(p)
-            recs.extend(r.records)
-            if r.n_packings:
-                angs.append(r.angular()[1] / F)
-    return {
-        "ang": np.mean(angs, 0) if angs else None,
-        "n_ok": len(angs),
-        "unconverged": sum(not x["converged"] for x in recs),
-        "contacts_broken": int(sum(x["contacts_broken"] for x in recs)),
-        "warnings": log.lines,
-    }
-
-
 def profiled_gauge_chi2(resp: ResponseData, p_corr: dict) -> dict:
     """Response chi^2 of the correlation-fitted Lambda with only the gauge ``t`` free."""
     term = ResponseTerm(resp, N_MAX)
@@ -445,57 +259,14 @@ def cross_check(
     resp = ResponseData(
         theta, m, s, F=1.0, protocol=protocol, n_packings=per_packing.shape[0], h=cell
     ).floored()
-    grid = [{"theta0": float(v)} for v in ANGLE_STARTS]
     t0 = time.perf_counter()
     log = WarningLog()
     with log:
-        rc = fit_rotated(corr, q_max=q_max)
+        # the separate and joint fits and the one-Lambda statistic, as the library defines
+        # them (starts included); then the correlation optimum's gauge profiled on the response
+        f = one_lambda_fits(corr, resp, ANISO, q_max, N_MAX)
+        rc, rr, rj, rri = f["corr"], f["resp"], f["joint"], f["resp_isotropic"]
         prof = profiled_gauge_chi2(resp, dict(rc.params))
-        rri = fit_response(resp, "isotropic", n_max=N_MAX)
-        # rotated fits: from the correlation optimum (its gauge profiled on the response) at
-        # every axis start, and from the default start; the best deviance wins
-        rr = min(
-            (
-                fit_response(resp, ANISO, init=dict(prof["params"]), starts=[{}], n_max=N_MAX),
-                fit_response(resp, ANISO, n_max=N_MAX),
-            ),
-            key=lambda f: f.deviance,
-        )
-        rj = min(
-            (
-                fit_joint(
-                    corr,
-                    resp,
-                    ANISO,
-                    q_max=q_max,
-                    init=dict(prof["params"]),
-                    starts=[{}],
-                    n_max=N_MAX,
-                ),
-                fit_joint(
-                    corr, resp, ANISO, q_max=q_max, init=dict(rr.params), starts=[{}], n_max=N_MAX
-                ),
-                fit_joint(
-                    corr,
-                    resp,
-                    ANISO,
-                    q_max=q_max,
-                    init=dict(rc.params),
-                    starts=grid[::2],
-                    n_max=N_MAX,
-                ),
-            ),
-            key=lambda f: f.deviance,
-        )
-        # the separate fits must not end above what the joint optimum offers them
-        rr = min(
-            (rr, fit_response(resp, ANISO, init=dict(rj.params), starts=[{}], n_max=N_MAX)),
-            key=lambda f: f.deviance,
-        )
-        rc = min(
-            (rc, fit_correlations(corr, ANISO, q_max=q_max, init=dict(rj.params), starts=[{}])),
-            key=lambda f: f.deviance,
-        )
         hc, hr, hj = harmonics_with_errors(rc), harmonics_with_errors(rr), harmonics_with_errors(rj)
     out = {
         "n_response_packings": int(per_packing.shape[0]),
@@ -504,12 +275,10 @@ def cross_check(
         "response_n_max": N_MAX,
     }
     dev_c, dev_r, dev_j = rc.deviance, rr.deviance, rj.deviance
-    df = rc.nfree + rr.nfree - rj.nfree
-    dd = dev_j - dev_c - dev_r
     out["consistency_lrt"] = {
-        "delta_deviance": dd,
-        "df": int(df),
-        "p_value": float(stats.chi2.sf(max(dd, 0), df)),
+        "delta_deviance": f["delta_deviance"],
+        "df": f["df"],
+        "p_value": f["p_chi2"],
         "dev_corr": dev_c,
         "dev_resp": dev_r,
         "dev_joint": dev_j,
@@ -570,75 +339,22 @@ def cross_check(
 
 # ----------------------------------------------------------------------------- main
 def prepare(cfg, tag: str, classes, rotated):
-    """Make or reuse the packings of ``cfg`` (``cfg['dim']``, default 2) and measure their
-    fields: a namespace with ``work, fits_dir, q_max, log, t0, states {gamma: [Packing]}``
-    (the pool's packings jammed at every strain; ``ok``: which of the pool are), ``fields
-    {gamma: (q, F)}``, ``qx`` (the lattice), ``unsheared [P, nq, n]`` (the pool at gamma = 0
-    and the extra packings) and the result dict ``out`` begun."""
-    dim = cfg.get("dim", 2)
-    work = WORK / f"selection_shear-{dim}d-n{cfg['n']}-phi{cfg['phi']:.4f}-dg{cfg['d_gamma']:.4f}"
-    q_max = default_q_max(cfg["n"], dim)
-    log = WarningLog()
-    t0 = time.perf_counter()
-    info = make_states(cfg, work, log)
+    """The pool of ``cfg`` made or reused under ``WORK`` and its fields
+    (:func:`vctg_sim.ensemble.sheared_pool.load_pool`)."""
+    st = load_pool(cfg, WORK, tag, classes, rotated, SIGNIFICANCE)
+    info = st.info
     print(
         f"[{tag}] packings: {info['pool']} sheared + {info['extra']} unsheared "
         f"(jam {info['jam_s']:.0f} s, shear {info['shear_s']:.0f} s)",
         flush=True,
     )
-    states = {
-        g: [Packing.load(p) for p in sorted(state_dir(work, g).glob("packing_*.npz"))][
-            : info["pool"]
-        ]
-        for g in cfg["gammas"]
-    }
-    ok = [all(states[g][k].jammed for g in cfg["gammas"]) for k in range(info["pool"])]
-    states = {g: [p for p, o in zip(v, ok) if o] for g, v in states.items()}
-    extra = [Packing.load(p) for p in info.pop("extra_paths")]
-    out = {
-        "tag": tag,
-        "config": cfg,
-        "q_max": q_max,
-        "alpha": SIGNIFICANCE,
-        "classes": classes,
-        "rotated": rotated,
-        "packings_info": info,
-        "pool_used": int(sum(ok)),
-    }
-    fields = {g: fields_of(v, q_max) for g, v in states.items()}
-    qx, fx = fields_of(extra, q_max)
-    if not np.allclose(qx, fields[0.0][0], rtol=0, atol=1e-12):
-        raise RuntimeError("the unsheared cube's q lattice differs from the h = I cell's")
-    unsheared = np.concatenate([fields[0.0][1], fx])
-    out["n_unsheared"] = int(unsheared.shape[0])
-    out["n_q_half"] = int(CorrelationData.from_fields(qx, fx[:2]).select(q_max).q.shape[0])
-    return SimpleNamespace(
-        work=work,
-        fits_dir=work / "fits",
-        q_max=q_max,
-        log=log,
-        t0=t0,
-        states=states,
-        ok=ok,
-        fields=fields,
-        qx=qx,
-        unsheared=unsheared,
-        out=out,
-    )
+    return st
 
 
 def run(cfg, tag: str) -> dict:
     st = prepare(cfg, tag, CLASSES, ROTATED)
-    work, fits_dir, q_max, log, t0, states = (
-        st.work,
-        st.fits_dir,
-        st.q_max,
-        st.log,
-        st.t0,
-        st.states,
-    )
-    fields, qx, unsheared, out, ok = st.fields, st.qx, st.unsheared, st.out, st.ok
-    info = out["packings_info"]
+    fits_dir, q_max, log, t0, states = st.fits_dir, st.q_max, st.log, st.t0, st.states
+    fields, qx, unsheared, out = st.fields, st.qx, st.unsheared, st.out
 
     # a. false positives: real unsheared ensembles and the isotropic theory's fields
     t = time.perf_counter()
@@ -697,7 +413,8 @@ def run(cfg, tag: str) -> dict:
     }
     print(
         f"  FP synthetic P={Ps}: {fp['synthetic']['detected']}/{fp['synthetic']['ensembles']} = "
-        f"{fp['synthetic']['rate']:.3f} +- {fp['synthetic']['binomial_err']:.3f} {fp['synthetic']['chosen']}",
+        f"{fp['synthetic']['rate']:.3f} +- {fp['synthetic']['binomial_err']:.3f} "
+        f"{fp['synthetic']['chosen']}",
         flush=True,
     )
     real = [fp[f"real_P{P}"] for P in cfg["packings"]]
@@ -705,16 +422,14 @@ def run(cfg, tag: str) -> dict:
     fp_all = {
         "detected": k_all,
         "ensembles": m_all,
-        "rate": k_all / m_all,
-        "binomial_err": math.sqrt(k_all / m_all * (1 - k_all / m_all) / m_all),
-        "wilson68": wilson(k_all, m_all),
+        **binomial_rate(k_all, m_all),
         "p_at_least_this_many_if_rate_alpha": float(stats.binom.sf(k_all - 1, m_all, SIGNIFICANCE)),
     }
-    for k, v in fp.items():
+    for _k, v in fp.items():
         v["p_at_least_this_many_if_rate_alpha"] = float(
             stats.binom.sf(v["detected"] - 1, v["ensembles"], SIGNIFICANCE)
         )
-    for k, v in fp.items():
+    for _k, v in fp.items():
         pv = np.array(v["p_iso_vs_rect_rot"])
         v["p_iso_vs_rect_rot_below_alpha"] = float(np.mean(pv < SIGNIFICANCE))
         v["p_iso_vs_rect_rot_ks_uniform_p"] = (
@@ -723,7 +438,8 @@ def run(cfg, tag: str) -> dict:
     out["false_positive"] = fp
     out["false_positive_real_all_P"] = fp_all
     print(
-        f"  FP real, all P: {k_all}/{m_all} = {fp_all['rate']:.3f} +- {fp_all['binomial_err']:.3f}; "
+        f"  FP real, all P: {k_all}/{m_all} = {fp_all['rate']:.3f} +- "
+        f"{fp_all['binomial_err']:.3f}; "
         f"P(>= {k_all} | rate = alpha) = {fp_all['p_at_least_this_many_if_rate_alpha']:.3g}",
         flush=True,
     )
@@ -740,7 +456,9 @@ def run(cfg, tag: str) -> dict:
             recs = [
                 cached(
                     fits_dir / f"power_g{gk}_P{P}_{i}_{skey(q_max, chunk)}.json",
-                    lambda c=chunk: select_record(CorrelationData.from_fields(q, F[c]), q_max),
+                    lambda c=chunk, q=q, F=F: select_record(
+                        CorrelationData.from_fields(q, F[c]), q_max
+                    ),
                 )
                 for i, chunk in enumerate(disjoint(F.shape[0], P))
             ]
@@ -752,13 +470,13 @@ def run(cfg, tag: str) -> dict:
             }
         aniso[gk] = cached(
             fits_dir / f"aniso2_g{gk}_{key(q_max, F.shape[0])}.json",
-            lambda: aniso_fit(CorrelationData.from_fields(q, F), q_max),
+            lambda q=q, F=F: aniso_fit(CorrelationData.from_fields(q, F), q_max),
         )
         Pc = cfg["chunk_packings"]
         chunks = [
             cached(
                 fits_dir / f"aniso2_g{gk}_P{Pc}_{i}_{key(q_max, c)}.json",
-                lambda c=c: aniso_fit(CorrelationData.from_fields(q, F[c]), q_max),
+                lambda c=c, q=q, F=F: aniso_fit(CorrelationData.from_fields(q, F[c]), q_max),
             )
             for i, c in enumerate(disjoint(F.shape[0], Pc))
         ]
@@ -773,16 +491,18 @@ def run(cfg, tag: str) -> dict:
         }
         full_sel = cached(
             fits_dir / f"select_all_g{gk}_{skey(q_max, F.shape[0])}.json",
-            lambda: select_record(CorrelationData.from_fields(q, F), q_max),
+            lambda q=q, F=F: select_record(CorrelationData.from_fields(q, F), q_max),
         )
         aniso[gk]["selected_all_packings"] = full_sel["chosen"]
         scene_sel = cached(
             fits_dir / f"select_scene_classes_g{gk}_{skey(q_max, F.shape[0])}.json",
-            lambda: select_record(CorrelationData.from_fields(q, F), q_max, SCENE_CLASSES, ()),
+            lambda q=q, F=F: select_record(
+                CorrelationData.from_fields(q, F), q_max, SCENE_CLASSES, ()
+            ),
         )
         aniso[gk]["selected_all_packings_scene_default_classes"] = scene_sel["chosen"]
         aniso[gk]["p_iso_min_all_packings"] = full_sel["p_iso_min"]
-        tens[gk] = tensors(states[g])
+        tens[gk] = tensor_summary(states[g])
         a = aniso[gk]
         for other in ("stress_angle", "fabric_angle"):
             d = float(wrap_axis(a["theta_stiff"] - tens[gk][other]["value"]))
@@ -803,9 +523,12 @@ def run(cfg, tag: str) -> dict:
                 f"P={P}: {power[gk][str(P)]['detected']}/{power[gk][str(P)]['ensembles']}"
                 for P in cfg["packings"]
             )
-            + f"; all {F.shape[0]}: {full_sel['chosen']} (scene classes: {scene_sel['chosen']}); a2 = {a['a2']:.3f} +- {a['a2_err'] or float('nan'):.3f}, "
-            f"theta_stiff = {a['theta_stiff']:.3f} +- {a['theta_stiff_err'] or float('nan'):.3f}; stress angle "
-            f"{tens[gk]['stress_angle']['value']:.3f} +- {tens[gk]['stress_angle']['err']:.3f}, fabric aniso "
+            + f"; all {F.shape[0]}: {full_sel['chosen']} (scene classes: {scene_sel['chosen']}); "
+            f"a2 = {a['a2']:.3f} +- {a['a2_err'] or float('nan'):.3f}, "
+            f"theta_stiff = {a['theta_stiff']:.3f} +- {a['theta_stiff_err'] or float('nan'):.3f}; "
+            "stress angle "
+            f"{tens[gk]['stress_angle']['value']:.3f} +- {tens[gk]['stress_angle']['err']:.3f}, "
+            "fabric aniso "
             f"{tens[gk]['fabric_anisotropy']['value']:.4f}",
             flush=True,
         )
@@ -816,29 +539,7 @@ def run(cfg, tag: str) -> dict:
     out["response"] = {}
     for g in cfg["response_gammas"]:
         gk = f"{g:.4f}"
-        paths = sorted(state_dir(work, g).glob("packing_*.npz"))[: info["pool"]]
-        paths = [p for p, o in zip(paths, ok) if o][: cfg["response_packings"]]
-        rdir = work / "response" / f"g{gk}-c{cfg['centres']}"
-        rdir.mkdir(parents=True, exist_ok=True)
-        res = []
-        for pth in paths:
-            f = rdir / (pth.stem + ".npz")
-            if not f.exists():
-                r = response_of(pth, cfg["centres"])
-                if r["ang"] is None:
-                    continue
-                write_npz(
-                    f,
-                    {
-                        "ang": r["ang"],
-                        "n_ok": r["n_ok"],
-                        "unconverged": r["unconverged"],
-                        "contacts_broken": r["contacts_broken"],
-                    },
-                )
-            with np.load(f) as z:
-                res.append({k: np.array(z[k]) for k in z.files})
-        per = np.array([r["ang"] for r in res])
+        per, res = pool_responses(st, g, cfg["response_packings"], cfg["centres"])
         protocol = PointForceResponse().protocol
         theta = protocol.sector_centres(2)
         q, F = fields[g]
@@ -857,13 +558,19 @@ def run(cfg, tag: str) -> dict:
         out["response"][gk] = cc
         lrt, rc2 = cc["consistency_lrt"], cc["response_chi2"]
         print(
-            f"  response gamma={g:.3f} ({per.shape[0]} packings): one-Lambda LRT dd = {lrt['delta_deviance']:.2f} "
-            f"on {lrt['df']} df, p = {lrt['p_value']:.3g}; a2 corr {cc['harmonics']['corr']['a2']:.3f} vs resp "
-            f"{cc['harmonics']['resp']['a2']:.3f} ({cc['difference']['a2']['sigma']}); chi2 resp: free "
-            f"{rc2['free_rect_rot']['chi2']:.1f}, corr-Lambda {rc2['corr_lambda_gauge_profiled']['chi2']:.1f}, iso "
-            f"{rc2['isotropic']['chi2']:.1f} on {rc2['n_data']}; asym chi2 vs 0 {cc['asymmetry']['chi2_vs_zero']:.1f}, "
+            f"  response gamma={g:.3f} ({per.shape[0]} packings): one-Lambda LRT dd = "
+            f"{lrt['delta_deviance']:.2f} "
+            f"on {lrt['df']} df, p = {lrt['p_value']:.3g}; a2 corr "
+            f"{cc['harmonics']['corr']['a2']:.3f} vs resp "
+            f"{cc['harmonics']['resp']['a2']:.3f} ({cc['difference']['a2']['sigma']}); chi2 resp: "
+            "free "
+            f"{rc2['free_rect_rot']['chi2']:.1f}, corr-Lambda "
+            f"{rc2['corr_lambda_gauge_profiled']['chi2']:.1f}, iso "
+            f"{rc2['isotropic']['chi2']:.1f} on {rc2['n_data']}; asym chi2 vs 0 "
+            f"{cc['asymmetry']['chi2_vs_zero']:.1f}, "
             f"vs corr pred {cc['asymmetry']['chi2_vs_corr_prediction']:.1f}, vs iso+cell images "
-            f"{cc['asymmetry']['chi2_vs_images_isotropic']:.1f}, vs corr+cell images {cc['asymmetry']['chi2_vs_images_corr']:.1f} "
+            f"{cc['asymmetry']['chi2_vs_images_isotropic']:.1f}, vs corr+cell images "
+            f"{cc['asymmetry']['chi2_vs_images_corr']:.1f} "
             f"(n {cc['asymmetry']['n']})",
             flush=True,
         )
@@ -882,25 +589,214 @@ def aniso_fit_iso_K(fields, q, q_max) -> float:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    ap.add_argument("--quick", action="store_true")
+    global OUT, WORK
+    ap = benchmark_parser(__doc__, OUT, WORK)
     ap.add_argument(
         "--n1024", action="store_true", help="the N = 1024 ensembles (more q per packing)"
     )
-    ap.add_argument("--replot", action="store_true")
     a = ap.parse_args(argv)
+    OUT, WORK = a.out, a.work
     name = "quick" if a.quick else "n1024" if a.n1024 else "full"
     stem = OUT / ("bench_selection_shear" + ("" if name == "full" else f"_{name}"))
     if a.replot:
         plot(json.loads(stem.with_suffix(".json").read_text()), stem.with_suffix(".png"))
         return
-    out = run(CONFIG[name], name)
-    OUT.mkdir(exist_ok=True)
-    atomic_write_text(stem.with_suffix(".json"), json.dumps(out, indent=1, default=_jsonable))
-    plot(out, stem.with_suffix(".png"))
+    out = run(CONFIG["smoke" if a.quick and a.smoke else name], name)
+    write_result(
+        stem.with_suffix(".json"), json.loads(json.dumps(out, default=jsonable)), __file__, a
+    )
+    plot(json.loads(stem.with_suffix(".json").read_text()), stem.with_suffix(".png"))
     print(f"wrote {stem}.json/.png in {out['wall_s_total']:.0f} s")
+
+
+# ----------------------------------------------------------------------------- figures
+def werr(r) -> list:
+    """Asymmetric error bars ``[[below], [above]]`` of the Wilson 68 % intervals of rates ``r``."""
+    return [[x["rate"] - x["wilson68"][0] for x in r], [x["wilson68"][1] - x["rate"] for x in r]]
+
+
+def plot(out, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cfg = out["config"]
+    gk = sorted(out["power"], key=float)
+    g = np.array([float(x) for x in gk])
+    fig, ax = plt.subplots(2, 3, figsize=(13, 7.5))
+    a = ax[0, 0]
+    for P in cfg["packings"]:
+        r = [out["power"][k][str(P)] for k in gk]
+        a.errorbar(
+            g,
+            [x["rate"] for x in r],
+            yerr=werr(r),
+            marker="o",
+            capsize=3,
+            label=f"P = {P} ({r[0]['ensembles']} ens. at gamma=0)",
+        )
+    a.axhline(out["alpha"], color="k", ls=":", lw=1, label=f"alpha = {out['alpha']}")
+    a.set_xscale("symlog", linthresh=0.01)
+    a.set_xlabel(r"shear strain $\gamma$")
+    a.set_ylabel("P(select anisotropic)  (Wilson 68 % bars)")
+    a.set_title("power curve (LRT selection, rotated classes)", fontsize=9)
+    a.legend(fontsize=7)
+    a = ax[0, 1]
+    Ps = np.array(cfg["packings"])
+    for k in gk:
+        r = [out["power"][k][str(P)] for P in Ps]
+        a.errorbar(
+            Ps,
+            [x["rate"] for x in r],
+            yerr=werr(r),
+            marker="s",
+            capsize=3,
+            label=rf"$\gamma$ = {float(k):g}",
+        )
+    a.axhline(out["alpha"], color="k", ls=":", lw=1)
+    a.set_xscale("log", base=2)
+    a.set_xlabel("packings per ensemble P")
+    a.set_ylabel("P(select anisotropic)")
+    a.set_title("power vs ensemble size", fontsize=9)
+    a.legend(fontsize=7)
+    a = ax[0, 2]
+    fp = out["false_positive"]
+    names = list(fp)
+    a.errorbar(
+        range(len(names)),
+        [fp[n]["rate"] for n in names],
+        yerr=werr([fp[n] for n in names]),
+        fmt="o",
+        capsize=4,
+    )
+    a.axhline(out["alpha"], color="k", ls=":", lw=1, label="alpha")
+    a.set_xticks(range(len(names)))
+    a.set_xticklabels([f"{n}\n({fp[n]['ensembles']} ens.)" for n in names], fontsize=7)
+    a.set_ylabel("false-positive rate")
+    a.set_title("unsheared: anything but isotropic chosen", fontsize=9)
+    a.legend(fontsize=7)
+    a = ax[1, 0]
+    an, te = out["anisotropy"], out["tensors"]
+    a.errorbar(
+        g,
+        [an[k]["a2"] for k in gk],
+        yerr=[an[k]["a2_err"] or 0 for k in gk],
+        marker="o",
+        capsize=3,
+        label=r"$a_2$ of $\Lambda^{-1}$ (all packings)",
+    )
+    a.errorbar(
+        g,
+        [an[k]["chunks"]["a2_mean"] for k in gk],
+        yerr=[an[k]["chunks"]["a2_sem"] or 0 for k in gk],
+        marker="x",
+        capsize=3,
+        ls="--",
+        label=rf"$a_2$ mean over P={an[gk[0]]['chunks']['P']} ensembles",
+    )
+    a.errorbar(
+        g,
+        [te[k]["fabric_anisotropy"]["value"] for k in gk],
+        yerr=[te[k]["fabric_anisotropy"]["err"] for k in gk],
+        marker="^",
+        capsize=3,
+        label="fabric anisotropy (mean fabric)",
+    )
+    a.errorbar(
+        g,
+        [te[k]["stress_deviatoric_ratio"]["value"] for k in gk],
+        yerr=[te[k]["stress_deviatoric_ratio"]["err"] for k in gk],
+        marker="v",
+        capsize=3,
+        label=r"$|{\rm dev}\,\sigma|/P$ (mean stress)",
+    )
+    a.set_xlabel(r"$\gamma$")
+    a.set_ylabel("anisotropy")
+    a.set_title(r"$\Lambda$ anisotropy vs fabric and stress", fontsize=9)
+    a.legend(fontsize=7)
+    a = ax[1, 1]
+    sig = np.array([an[k]["a2"] > 2 * (an[k]["a2_err"] or np.inf) for k in gk])
+    th, the = (
+        np.array([an[k]["theta_stiff"] for k in gk]),
+        np.array([an[k]["theta_stiff_err"] or 0 for k in gk]),
+    )
+    a.errorbar(
+        g[sig],
+        th[sig],
+        yerr=the[sig],
+        marker="o",
+        capsize=3,
+        ls="none",
+        color="C0",
+        label=r"stiff axis of $\Lambda^{-1}$ (correlations; $a_2 > 2\sigma$)",
+    )
+    a.errorbar(
+        g[~sig],
+        th[~sig],
+        yerr=the[~sig],
+        marker="o",
+        mfc="none",
+        capsize=3,
+        ls="none",
+        color="C0",
+        label=r"same, $a_2 < 2\sigma$ (axis undefined)",
+    )
+    a.errorbar(
+        g,
+        [te[k]["stress_angle"]["value"] for k in gk],
+        yerr=[te[k]["stress_angle"]["err"] for k in gk],
+        marker="v",
+        capsize=3,
+        label="major principal axis of stress",
+    )
+    a.errorbar(
+        g,
+        [te[k]["fabric_angle"]["value"] for k in gk],
+        yerr=[te[k]["fabric_angle"]["err"] for k in gk],
+        marker="^",
+        capsize=3,
+        label="major axis of fabric",
+    )
+    a.axhline(-np.pi / 4, color="k", ls=":", lw=1, label=r"$-\pi/4$")
+    a.set_ylim(-np.pi / 2, np.pi / 2)
+    a.set_xlabel(r"$\gamma$")
+    a.set_ylabel("angle (rad)")
+    a.set_title("principal axes", fontsize=9)
+    a.legend(fontsize=7)
+    a = ax[1, 2]
+    rk = sorted(out["response"], key=float)[-1]
+    asy = out["response"][rk]["asymmetry"]
+    th = np.array(asy["theta"])
+    for comp, col in zip(range(3), ("C0", "C1", "C2"), strict=False):
+        a.errorbar(
+            th,
+            np.array(asy["measured"])[:, comp],
+            yerr=np.array(asy["measured_err"])[:, comp],
+            fmt="o",
+            ms=3,
+            color=col,
+            label=f"measured {['xx', 'yy', 'xy'][comp]}",
+        )
+        a.plot(th, np.array(asy["predicted_images_corr"])[:, comp], color=col, lw=1.2)
+        a.plot(th, np.array(asy["predicted_images_isotropic"])[:, comp], color=col, lw=0.8, ls=":")
+    a.axhline(0, color="k", lw=0.5)
+    a.set_xlabel(r"$\theta$ (sector)")
+    a.set_ylabel(r"$r(\theta) - s\, r(\pi - \theta)$ per unit force")
+    a.set_title(
+        rf"response mirror asymmetry, $\gamma$ = {float(rk):g}"
+        "\n(solid: corr. $\\Lambda$, dotted: isotropic; cell images)",
+        fontsize=9,
+    )
+    a.legend(fontsize=6)
+    fig.suptitle(
+        f"selection on sheared packings: 2D N = {cfg['n']}, phi = {cfg['phi']}, q_max = "
+        f"{out['q_max']:.3g}, "
+        f"d_gamma = {cfg['d_gamma']}"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

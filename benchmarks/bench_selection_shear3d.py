@@ -7,7 +7,8 @@ part 3 in 3D).
 
 Ensembles (made or reused under ``benchmarks/work/selection_shear-3d-...``, resumable as the
 2D benchmark's, whose helpers this script uses): 3D N = 512 at phi = 0.69; the first
-``pool`` jammed packings are sheared in the xy plane (:func:`vctg_sim.mechanics.quasistatic.simple_shear`,
+``pool`` jammed packings are sheared in the xy plane
+(:func:`vctg_sim.mechanics.quasistatic.simple_shear`,
 ``x += d_gamma y`` per step) and their states kept at every strain of ``gammas``; the rest
 stay unsheared.
 
@@ -29,7 +30,8 @@ d. Response cross-check at ``response_gammas``: the point-force response of
    ``response_packings`` of the same packings (``centres`` force centres each, force images
    on the cell's lattice); the rotated hexagonal class (with ``--monoclinic`` also the
    monoclinic class, two-fold axis z: the symmetry simple shear in xy keeps) fitted to the
-   correlations, the response and both; the one-Lambda likelihood-ratio test per class.  The protocol's cones about the
+   correlations, the response and both; the one-Lambda likelihood-ratio test per class.  The
+   protocol's cones about the
    force axis y average the xy-plane mirror asymmetry of simple shear away: there is no 3D
    asymmetry comparison.  Its chi^2 p-value assumes independent response errors of known
    size; ``bench_one_lambda_3d.py`` measures the test's null distribution by a parametric
@@ -40,53 +42,43 @@ Results: benchmarks/results/bench_selection_shear_3d[_quick].{json,png}.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 from scipy import stats
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-sys.path.insert(0, str(HERE))
-
-from bench_selection_shear import (
-    WORK,
-    cached,
-    disjoint,
-    nominal_centres,
-    prepare,
-    rate,
-    response_of,  # noqa: E402
-    select_record,
-    skey,
-    state_dir,
-    wilson,
+from vctg_sim.benchmarking import (
+    benchmark_parser,
+    bullet,
+    replace_block,
+    save_figure,
+    write_result,
 )
-from benchcommon import jackknife_se  # noqa: E402
-from readme_block import bullet, replace_block  # noqa: E402
-
-from vctg_sim.mechanics.fabric import anisotropy, cell_stress, fabric_tensor  # noqa: E402
-from vctg_sim.observables.point_force_response import PointForceResponse  # noqa: E402
-from vctg_sim.packing.jammed import Packing  # noqa: E402
-from vctg_sim.storage.npzfile import write_npz  # noqa: E402
-from vctg_theory.defaults import POINT_FORCE, SIGNIFICANCE  # noqa: E402
-from vctg_theory.fileio import write_json  # noqa: E402
+from vctg_sim.ensemble.sheared_pool import load_pool, pool_responses, selection_key, state_dir
+from vctg_sim.mechanics.fabric import tensor_summary
+from vctg_sim.observables.point_force_response import PointForceResponse, nominal_centres
+from vctg_sim.packing.jammed import Packing
+from vctg_sim.storage.jsoncache import cached_json
+from vctg_theory.defaults import POINT_FORCE, SIGNIFICANCE
 from vctg_theory.fit import (
     ClassSpec,
     CorrelationData,
-    ResponseData,
+    detection_rate,
+    one_lambda_test,
     select_class,
+    selection_record,
     synthetic_correlation_data,
-)  # noqa: E402
-from vctg_theory.fit.consistency import one_lambda_fits, one_lambda_record  # noqa: E402
-from vctg_theory.fit.spec import iso_from_K_nu  # noqa: E402
-from vctg_theory.moduli import moduli  # noqa: E402
+)
+from vctg_theory.fit.spec import iso_from_K_nu
+from vctg_theory.moduli import moduli
+from vctg_theory.stats import disjoint_chunks, wilson_interval
 
+HERE = Path(__file__).resolve().parent
+WORK = HERE / "work"
+README = HERE.parent / "README.md"
 OUT = HERE / "results"
 CLASSES = ("isotropic", "cubic", "hexagonal")
 ROTATED = ("hexagonal",)
@@ -119,11 +111,47 @@ CONFIG = {
         gammas=(0.0, 0.1),
         d_gamma=0.05,
         packings=(4,),
-        response_packings=2,
+        response_packings=3,
         centres=1,
         response_gammas=(0.1,),
     ),
+    "smoke": dict(
+        dim=3,
+        n=64,
+        phi=0.69,
+        pool=3,
+        extra=3,
+        gammas=(0.0, 0.05),
+        d_gamma=0.05,
+        packings=(3,),
+        response_packings=3,
+        centres=1,
+        response_gammas=(0.05,),
+    ),
 }
+
+
+cached = cached_json
+skey = selection_key
+disjoint = disjoint_chunks
+rate = detection_rate
+
+
+def prepare(cfg, tag: str, classes, rotated):
+    """The pool of ``cfg`` under ``WORK`` and its fields
+    (:func:`vctg_sim.ensemble.sheared_pool.load_pool`)."""
+    st = load_pool(cfg, WORK, tag, classes, rotated, SIGNIFICANCE)
+    info = st.info
+    print(
+        f"[{tag}] packings: {info['pool']} sheared + {info['extra']} unsheared "
+        f"(jam {info['jam_s']:.0f} s, shear {info['shear_s']:.0f} s)",
+        flush=True,
+    )
+    return st
+
+
+def select_record(data: CorrelationData, q_max, classes, rotated) -> dict:
+    return selection_record(data, q_max, classes, rotated, SIGNIFICANCE)
 
 
 def whole_pool(data: CorrelationData, q_max) -> dict:
@@ -158,7 +186,10 @@ def axis_vs_stress(rec, sigma) -> dict:
     and the angle's error from the fit's (alpha, beta) covariance (delta method; the stress
     axes' own error is left out)."""
     w, v = np.linalg.eigh(sigma)
-    angle = lambda n, k: float(np.arccos(min(1.0, abs(float(np.dot(n, v[:, k]))))))
+
+    def angle(n, k):
+        return float(np.arccos(min(1.0, abs(float(np.dot(n, v[:, k]))))))
+
     axis = np.array(rec["axis"])
     ang = [angle(axis, k) for k in range(3)]
     k = int(np.argmin(ang))
@@ -179,23 +210,6 @@ def axis_vs_stress(rec, sigma) -> dict:
         "angle_to_nearest": ang[k],
         "angle_to_nearest_err": err,
     }
-
-
-def tensors(packings) -> dict:
-    """``|dev sigma| / P``, the fabric anisotropy and the shear-stress ratio ``-sigma_xy / P``
-    of the mean over packings, with jackknife errors."""
-    S = np.array([cell_stress(p) for p in packings])
-    R = np.array([fabric_tensor(p) for p in packings])
-    out = {}
-    for name, T, fn in (
-        ("stress_deviatoric_ratio", S, anisotropy),
-        ("fabric_anisotropy", R, anisotropy),
-        ("stress_ratio", S, lambda s: -s[0, 1] / (np.trace(s) / 3)),
-    ):
-        loo = np.array([fn(np.delete(T, j, 0).mean(0)) for j in range(len(packings))], float)
-        out[name] = {"value": float(fn(T.mean(0))), "err": jackknife_se(loo)}
-    out["mean_stress"] = S.mean(0).tolist()
-    return out
 
 
 def cross_check_3d(
@@ -220,68 +234,41 @@ def cross_check_3d(
     ``correlated``: the response chi^2 with the components' correlation within a sector
     pooled over sectors (:meth:`ResponseData.from_packings`; ``bench_one_lambda_3d.py``
     measured what treating them as independent does to the test)."""
-    protocol = PointForceResponse().protocol
-    resp = ResponseData.from_packings(per_packing, 1.0, protocol, h=cell, correlated=correlated)
-    if sem is not None:
-        resp = ResponseData(
-            resp.theta,
-            resp.value,
-            np.asarray(sem, float),
-            1.0,
-            protocol,
-            resp.n_packings,
-            resp.h,
-            resp.component_corr,
-        ).floored()
-    t0 = time.perf_counter()
-    f = one_lambda_fits(corr, resp, cls, q_max)
-    rc, rr, rj = f["corr"], f["resp"], f["joint"]
-    out = {
-        "class": cls.label,
-        "n_response_packings": int(per_packing.shape[0]),
-        "n_data": int(resp.value.size),
-        "response_errors": "within-sector correlation pooled" if correlated else "independent",
-        "component_corr": None if resp.component_corr is None else resp.component_corr.tolist(),
-        **one_lambda_record(f),
-        "time_s": time.perf_counter() - t0,
-    }
+    out = one_lambda_test(
+        corr,
+        per_packing,
+        PointForceResponse().protocol,
+        cls,
+        q_max=q_max,
+        h=cell,
+        correlated=correlated,
+        sem=sem,
+    )
     if cls.rotated:
         out.update(
-            axis_corr=cls.Q(rc.params)[:, 2].tolist(),
-            axis_resp=cls.Q(rr.params)[:, 2].tolist(),
-            axis_joint=cls.Q(rj.params)[:, 2].tolist(),
+            axis_corr=cls.Q(out["params_corr"])[:, 2].tolist(),
+            axis_resp=cls.Q(out["params_resp"])[:, 2].tolist(),
+            axis_joint=cls.Q(out["params_joint"])[:, 2].tolist(),
         )
     return out
 
 
 def measured_response(st, cfg, g) -> tuple:
     """The point-force response per unit force of the first ``cfg['response_packings']``
-    jammed packings of the pool at strain ``g`` (``cfg['centres']`` centres each, their mean),
-    measured once and kept under ``st.work / 'response'``: ``(per [P, n_theta, n],
+    jammed packings of the pool at strain ``g`` (``cfg['centres']`` centres each, their mean;
+    :func:`vctg_sim.ensemble.sheared_pool.pool_responses`): ``(per [P, n_theta, n],
     unconverged relaxations)``."""
-    paths = [p for p, o in zip(sorted(state_dir(st.work, g).glob("packing_*.npz")), st.ok) if o]
-    rdir = st.work / "response" / f"g{g:.4f}-c{cfg['centres']}"
-    rdir.mkdir(parents=True, exist_ok=True)
-    per, bad = [], 0
-    for pth in paths[: cfg["response_packings"]]:
-        f = rdir / (pth.stem + ".npz")
-        if not f.exists():
-            with st.log:
-                r = response_of(pth, cfg["centres"])
-            if r["ang"] is None:
-                continue
-            write_npz(f, {"ang": r["ang"], "unconverged": r["unconverged"]})
-        with np.load(f) as z:
-            per.append(np.array(z["ang"]))
-            bad += int(z["unconverged"])
-    return np.array(per), bad
+    per, recs = pool_responses(st, g, cfg["response_packings"], cfg["centres"])
+    return per, sum(r["unconverged"] for r in recs)
 
 
 def run(cfg, tag: str) -> dict:
     st = prepare(cfg, tag, CLASSES, ROTATED)
     fits_dir, q_max, log, t0, states = st.fits_dir, st.q_max, st.log, st.t0, st.states
     fields, qx, unsheared, out = st.fields, st.qx, st.unsheared, st.out
-    sel = lambda q, F: select_record(CorrelationData.from_fields(q, F), q_max, CLASSES, ROTATED)
+
+    def sel(q, F):
+        return select_record(CorrelationData.from_fields(q, F), q_max, CLASSES, ROTATED)
 
     t = time.perf_counter()
     fp = {}
@@ -300,7 +287,8 @@ def run(cfg, tag: str) -> dict:
             "select_time_s_mean": float(np.mean([r["time_s"] for r in recs])),
         }
         print(
-            f"  FP P={P}: {fp[str(P)]['detected']}/{fp[str(P)]['ensembles']} {fp[str(P)]['chosen']}",
+            f"  FP P={P}: {fp[str(P)]['detected']}/{fp[str(P)]['ensembles']} "
+            f"{fp[str(P)]['chosen']}",
             flush=True,
         )
     k_all = sum(v["detected"] for v in fp.values())
@@ -310,7 +298,7 @@ def run(cfg, tag: str) -> dict:
         "detected": k_all,
         "ensembles": m_all,
         "rate": k_all / max(m_all, 1),
-        "wilson68": wilson(k_all, m_all),
+        "wilson68": wilson_interval(k_all, m_all),
         "p_at_least_this_many_if_rate_alpha": float(stats.binom.sf(k_all - 1, m_all, SIGNIFICANCE)),
     }
     out["false_positive_time_s"] = time.perf_counter() - t
@@ -325,7 +313,7 @@ def run(cfg, tag: str) -> dict:
             recs = [
                 cached(
                     fits_dir / f"power_g{gk}_P{P}_{i}_{skey(q_max, chunk)}.json",
-                    lambda c=chunk: sel(q, F[c]),
+                    lambda c=chunk, q=q, F=F: sel(q, F[c]),
                 )
                 for i, chunk in enumerate(disjoint(F.shape[0], P))
             ]
@@ -336,9 +324,9 @@ def run(cfg, tag: str) -> dict:
             }
         rec = cached(
             fits_dir / f"pool_g{gk}_{skey(q_max, F.shape[0], 'axis covariance')}.json",
-            lambda: whole_pool(CorrelationData.from_fields(q, F), q_max),
+            lambda q=q, F=F: whole_pool(CorrelationData.from_fields(q, F), q_max),
         )
-        tens = tensors(states[g])
+        tens = tensor_summary(states[g])
         pool[gk] = {
             **rec,
             "tensors": tens,
@@ -351,9 +339,12 @@ def run(cfg, tag: str) -> dict:
                 f"P={P} {power[gk][str(P)]['detected']}/{power[gk][str(P)]['ensembles']}"
                 for P in cfg["packings"]
             )
-            + f"; all {F.shape[0]}: {a['chosen']} (p_iso {a['p_iso_min']:.3g}, threshold {a['p_iso_threshold']:.3g}); "
-            f"|dev s|/P {tens['stress_deviatoric_ratio']['value']:.3f}; axis {np.round(a['axis'], 3).tolist()}, "
-            f"{_deg(a['axis_vs_stress'])} from the {AXIS_NAMES[a['axis_vs_stress']['nearest']]} stress axis",
+            + f"; all {F.shape[0]}: {a['chosen']} (p_iso {a['p_iso_min']:.3g}, threshold "
+            f"{a['p_iso_threshold']:.3g}); "
+            f"|dev s|/P {tens['stress_deviatoric_ratio']['value']:.3f}; axis "
+            f"{np.round(a['axis'], 3).tolist()}, "
+            f"{_deg(a['axis_vs_stress'])} from the {AXIS_NAMES[a['axis_vs_stress']['nearest']]} "
+            "stress axis",
             flush=True,
         )
     out["power"], out["pool"] = power, pool
@@ -372,7 +363,7 @@ def run(cfg, tag: str) -> dict:
                 cc = cached(
                     fits_dir
                     / f"xcheck_{cls.label}_g{gk}_{skey(q_max, len(per), cfg['centres'])}.json",
-                    lambda cls=cls: cross_check_3d(
+                    lambda cls=cls, q=q, F=F, per=per, cell=cell: cross_check_3d(
                         CorrelationData.from_fields(q, F), per, cell, q_max, cls
                     ),
                 )
@@ -380,8 +371,10 @@ def run(cfg, tag: str) -> dict:
             out["response"][gk][cls.label] = cc
             lrt, ric = cc["consistency_lrt"], cc["response_iso_vs_class"]
             print(
-                f"  response gamma {g} ({cc['n_response_packings']} packings), {cls.label}: one-Lambda LRT dd = "
-                f"{lrt['delta_deviance']:.2f} on {lrt['df']} df, p = {lrt['p_value']:.3g}; response alone iso vs "
+                f"  response gamma {g} ({cc['n_response_packings']} packings), {cls.label}: "
+                "one-Lambda LRT dd = "
+                f"{lrt['delta_deviance']:.2f} on {lrt['df']} df, p = {lrt['p_value']:.3g}; "
+                "response alone iso vs "
                 f"{cls.label} p = {ric['p_value']:.3g} ({cc['time_s']:.0f} s)",
                 flush=True,
             )
@@ -402,14 +395,18 @@ def linearity(cfg, n_packings: int = 8, scales=(1.0, 0.25, -1.0)) -> dict:
     out = {"scales": list(scales), "n_packings": n_packings}
     for g in cfg["response_gammas"]:
         paths = [
-            p for p, o in zip(sorted(state_dir(st.work, g).glob("packing_*.npz")), st.ok) if o
+            p
+            for p, o in zip(
+                sorted(state_dir(st.work, g).glob("packing_*.npz")), st.ok, strict=False
+            )
+            if o
         ][:n_packings]
         angs = {s: [] for s in scales}
         broken = {s: 0 for s in scales}
         for pth in paths:
             pk = Packing.load(pth)
             F0 = POINT_FORCE["force"] * float(np.linalg.norm(pk.contact_forces, axis=1).mean())
-            c = nominal_centres(pk.space, 1)[0]
+            c = nominal_centres(pk.space, 1, pk.dim)[0]
             for s in scales:
                 r = PointForceResponse(F=F0 * s, centre=c, max_centres=1).compute(pk)
                 angs[s].append(r.angular()[1] / (F0 * s))
@@ -428,7 +425,8 @@ def linearity(cfg, n_packings: int = 8, scales=(1.0, 0.25, -1.0)) -> dict:
         print(
             f"  linearity gamma {g}: "
             + ", ".join(
-                f"x{s}: max rel diff {v['max_rel_diff']:.1e}, |diff|/se {v['diff_over_sem']:.1e}, broken "
+                f"x{s}: max rel diff {v['max_rel_diff']:.1e}, |diff|/se {v['diff_over_sem']:.1e}, "
+                "broken "
                 f"{v['contacts_broken']}"
                 for s, v in out[f"{g:.4f}"].items()
                 if isinstance(v, dict)
@@ -520,10 +518,12 @@ def readme_text() -> str:
         return (
             f"{a['detected']}/{a['ensembles']} unsheared ensembles (P = "
             + ", ".join(
-                f"{d['false_positive'][f'real_P{P}']['P']}: {_rate(d['false_positive'][f'real_P{P}'])}"
+                f"{d['false_positive'][f'real_P{P}']['P']}: "
+                f"{_rate(d['false_positive'][f'real_P{P}'])}"
                 for P in d["config"]["packings"]
             )
-            + f"; P(≥ {a['detected']} | α) = {a['p_at_least_this_many_if_rate_alpha']:.2f}), isotropic-theory "
+            + f"; P(≥ {a['detected']} | α) = {a['p_at_least_this_many_if_rate_alpha']:.2f}), "
+            "isotropic-theory "
             f"fields {_rate(d['false_positive']['synthetic'])}"
         )
 
@@ -552,7 +552,8 @@ def readme_text() -> str:
         for g, a in d["anisotropy"].items():
             t = d["tensors"][g]
             out.append(
-                f"γ = {float(g):g}: a2 = {a['a2']:.3f} ± {a['a2_err']:.3f}, stiff axis {a['theta_stiff']:.2f} ± "
+                f"γ = {float(g):g}: a2 = {a['a2']:.3f} ± {a['a2_err']:.3f}, stiff axis "
+                f"{a['theta_stiff']:.2f} ± "
                 f"{a['theta_stiff_err']:.2f} rad vs stress axis {t['stress_angle']['value']:.2f} ± "
                 f"{t['stress_angle']['err']:.2f} (all packings: {a['selected_all_packings']})"
             )
@@ -570,10 +571,13 @@ def readme_text() -> str:
     )
     text = (
         f"**Class selection on real packings** (`benchmarks/bench_selection_shear.py`, "
-        f"`bench_selection_shear3d.py`; α = {alpha}, Bonferroni over a class's tests, rotated classes among "
-        f"the candidates; rates are detections / disjoint ensembles). False positives: 2D N = 256 {fp2(d2)}; "
+        f"`bench_selection_shear3d.py`; α = {alpha}, Bonferroni over a class's tests, rotated "
+        "classes among "
+        "the candidates; rates are detections / disjoint ensembles). False positives: 2D N = 256 "
+        f"{fp2(d2)}; "
         f"2D N = 1024 {fp2(d4)}; 3D N = {d3['config']['n']} {a3['detected']}/{a3['ensembles']} "
-        f"(P(≥ {a3['detected']} | α) = {a3['p_at_least_this_many_if_rate_alpha']:.2f}), 3D isotropic-theory "
+        f"(P(≥ {a3['detected']} | α) = {a3['p_at_least_this_many_if_rate_alpha']:.2f}), 3D "
+        "isotropic-theory "
         f"fields {_rate(syn)}. "
         f"Power (not isotropic) in simple shear, 2D N = 1024: {power2(d4)}; 2D N = 256: "
         f"{power2(d2, only_detected=True)}; "
@@ -584,10 +588,14 @@ def readme_text() -> str:
             for g in d3["power"]
             if float(g) > 0
         )
-        + f". Fitted anisotropy, 2D N = 1024: {aniso2(d4)}. 3D whole pool ({d3['pool_used']} packings): {pool}. "
-        f"Response cross-check (2D N = 1024, γ = {float(g4):g}, {cc['n_response_packings']} packings, force "
-        f"images on the sheared cell's lattice): a2 {cc['harmonics']['resp']['a2']:.3f} (response) vs "
-        f"{cc['harmonics']['corr']['a2']:.3f} (correlations), {abs(cc['difference']['a2']['sigma']):.2f} σ apart; "
+        + f". Fitted anisotropy, 2D N = 1024: {aniso2(d4)}. 3D whole pool ({d3['pool_used']} "
+        f"packings): {pool}. "
+        f"Response cross-check (2D N = 1024, γ = {float(g4):g}, {cc['n_response_packings']} "
+        "packings, force "
+        f"images on the sheared cell's lattice): a2 {cc['harmonics']['resp']['a2']:.3f} (response) "
+        "vs "
+        f"{cc['harmonics']['corr']['a2']:.3f} (correlations), "
+        f"{abs(cc['difference']['a2']['sigma']):.2f} σ apart; "
         f"one-Λ likelihood-ratio test p = {cc['consistency_lrt']['p_value']:.2f}."
     )
     for g, per_class in d3.get("response", {}).items():
@@ -595,12 +603,15 @@ def readme_text() -> str:
         for label, c3 in per_class.items():
             lrt, ric = c3["consistency_lrt"], c3["response_iso_vs_class"]
             parts.append(
-                f"{label}: one-Λ test p = {lrt['p_value']:.2g} (Δdeviance {lrt['delta_deviance']:.1f} on "
-                f"{lrt['df']} dof), the response alone isotropic vs {label} p = {ric['p_value']:.2g}"
+                f"{label}: one-Λ test p = {lrt['p_value']:.2g} (Δdeviance "
+                f"{lrt['delta_deviance']:.1f} on "
+                f"{lrt['df']} dof), the response alone isotropic vs {label} p = "
+                f"{ric['p_value']:.2g}"
             )
         n = next(iter(per_class.values()))["n_response_packings"]
         text += (
-            f" 3D (γ = {float(g):g}, {n} packings; the protocol's cones about y average the shear's xy "
+            f" 3D (γ = {float(g):g}, {n} packings; the protocol's cones about y average the "
+            "shear's xy "
             f"asymmetry away): " + "; ".join(parts) + "."
         )
     return text + calibration_text()
@@ -621,10 +632,13 @@ def calibration_text() -> str:
             continue
         o = rot["one_lambda"]
         s = (
-            f"γ = {c['gamma']:g}: rotated-hexagonal Δdeviance {o['real']:.1f}, χ² p = {o['real_p_chi2']:.2g}, "
+            f"γ = {c['gamma']:g}: rotated-hexagonal Δdeviance {o['real']:.1f}, χ² p = "
+            f"{o['real_p_chi2']:.2g}, "
             f"bootstrap p = {o['real_p_bootstrap']:.2g} ({o['replicates']} replicates, their "
-            f"{100 * (1 - c['alpha']):.0f} % quantile {o['quantile_1_minus_alpha']:.1f} against χ²'s "
-            f"{o['chi2_quantile_1_minus_alpha']:.1f}, rejecting at α in {o['rejected']}/{o['replicates']}"
+            f"{100 * (1 - c['alpha']):.0f} % quantile {o['quantile_1_minus_alpha']:.1f} against "
+            "χ²'s "
+            f"{o['chi2_quantile_1_minus_alpha']:.1f}, rejecting at α in "
+            f"{o['rejected']}/{o['replicates']}"
             + (
                 f"; {rot['failed']} more replicates' fits failed and are left out"
                 if rot.get("failed")
@@ -636,7 +650,8 @@ def calibration_text() -> str:
         if known is not None:
             k = known["one_lambda"]
             s += (
-                f"; with Gaussian errors of known size the same test rejects in {k['rejected']}/{k['replicates']} "
+                "; with Gaussian errors of known size the same test rejects in "
+                f"{k['rejected']}/{k['replicates']} "
                 f"(mean Δ/df {k['mean_over_df']:.2f})"
             )
         iso = {
@@ -646,7 +661,8 @@ def calibration_text() -> str:
         }
         if iso:
             s += "; the isotropic class's one-Λ test (1 dof) has mean Δ/df " + ", ".join(
-                f"{v['mean_over_df']:.2f} and rejects in {v['rejected']}/{v['replicates']} ({kind} errors)"
+                f"{v['mean_over_df']:.2f} and rejects in {v['rejected']}/{v['replicates']} ({kind} "
+                "errors)"
                 for kind, v in iso.items()
             )
         parts.append(s)
@@ -655,14 +671,17 @@ def calibration_text() -> str:
         rows = json.loads(loo.read_text())["rows"]
         dd = [r["delta_deviance"] for r in rows]
         parts[0] += (
-            f"; leaving out one of the {len(rows)} response packings at a time moves the γ = 0 statistic "
+            f"; leaving out one of the {len(rows)} response packings at a time moves the γ = 0 "
+            "statistic "
             f"between {min(dd):.1f} and {max(dd):.1f}"
         )
     if not parts:
         return ""
     return (
-        " Calibration of the 3D one-Λ test by a parametric bootstrap under its null (`bench_one_lambda_3d.py`: "
-        "the joint fit as truth, its synthetic fields, its response plus the real per-packing residuals with "
+        " Calibration of the 3D one-Λ test by a parametric bootstrap under its null "
+        "(`bench_one_lambda_3d.py`: "
+        "the joint fit as truth, its synthetic fields, its response plus the real per-packing "
+        "residuals with "
         "random signs): " + "; ".join(parts) + "."
     )
 
@@ -711,18 +730,13 @@ def plot(out, path):
     a2.legend(fontsize=8, loc="upper left")
     a2.set_title(f"whole pool ({out['pool_used']} packings)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument(
-        "--readme", action="store_true", help="the README block from the saved result files"
-    )
+    global OUT, WORK
+    ap = benchmark_parser(__doc__, OUT, WORK, readme=README)
     ap.add_argument(
         "--synthetic",
         type=int,
@@ -746,35 +760,39 @@ def main(argv=None):
         help="the response cross-check in the monoclinic class (axis z) as well (slow)",
     )
     args = ap.parse_args(argv)
+    OUT, WORK = args.out, args.work
+    stem = OUT / ("bench_selection_shear_3d" + ("_quick" if args.quick else ""))
     if args.readme:
         replace_block(
+            args.readme_file,
             "<!-- selection_shear:begin -->",
             "<!-- selection_shear:end -->",
             bullet(readme_text()),
             after="<!-- bench_screening:end -->",
         )
-        print("README.md: selection_shear block")
+        print(f"{args.readme_file}: selection_shear block")
+        return 0
+    if args.replot:
+        plot(json.loads(stem.with_suffix(".json").read_text()), stem.with_suffix(".png"))
         return 0
     if args.linearity:
-        OUT.mkdir(parents=True, exist_ok=True)
-        write_json(OUT / "bench_selection_shear_3d_linearity.json", linearity(CONFIG["full"]))
+        lin = linearity(CONFIG["full"])
+        write_result(OUT / "bench_selection_shear_3d_linearity.json", lin, __file__, args)
         return 0
     if args.synthetic:
-        OUT.mkdir(parents=True, exist_ok=True)
-        write_json(OUT / "bench_selection_shear_3d_synthetic.json", synthetic_3d(args.synthetic))
+        syn = synthetic_3d(args.synthetic)
+        write_result(OUT / "bench_selection_shear_3d_synthetic.json", syn, __file__, args)
         return 0
     tag = "quick" if args.quick else "full"
-    cfg = {**CONFIG[tag], "monoclinic": args.monoclinic}
+    cfg = {**CONFIG["smoke" if args.quick and args.smoke else tag], "monoclinic": args.monoclinic}
     if args.no_response:
         cfg["response_gammas"] = ()
     out = run(cfg, tag)
-    stem = OUT / ("bench_selection_shear_3d" + ("_quick" if args.quick else ""))
-    OUT.mkdir(parents=True, exist_ok=True)
-    write_json(stem.with_suffix(".json"), out)
-    plot(out, stem.with_suffix(".png"))
+    write_result(stem.with_suffix(".json"), out, __file__, args)
+    plot(json.loads(stem.with_suffix(".json").read_text()), stem.with_suffix(".png"))
     print("wrote", stem.with_suffix(".json"), stem.with_suffix(".png"))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

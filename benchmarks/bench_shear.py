@@ -4,7 +4,8 @@
     python benchmarks/bench_shear.py --quick    # N=128, 2 packings, gamma to 0.05
     python benchmarks/bench_shear.py --replot
 
-Each packing (``jam`` seeds 0..k-1) is sheared with :func:`vctg_sim.mechanics.quasistatic.simple_shear`
+Each packing (``jam`` seeds 0..k-1) is sheared with
+:func:`vctg_sim.mechanics.quasistatic.simple_shear`
 in steps ``d_gamma``; printed and saved per step: shear stress / pressure, |dev sigma| / P,
 fabric anisotropy, contact changes, energy drops (plastic events), wall time per step,
 and the first step's secant modulus ``(tau_1 - tau_0) / d_gamma``.
@@ -14,32 +15,25 @@ Results: benchmarks/results/bench_shear[_quick].json and .png
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
+from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
+from vctg_sim.mechanics.fabric import anisotropy
+from vctg_sim.mechanics.quasistatic import simple_shear
+from vctg_sim.packing.jammed import jam
+from vctg_theory.stats import mean_sem
 
-from vctg_sim.mechanics.fabric import anisotropy  # noqa: E402
-from vctg_sim.mechanics.quasistatic import simple_shear  # noqa: E402
-from vctg_sim.packing.jammed import jam  # noqa: E402
-from vctg_theory.fileio import atomic_write_text  # noqa: E402
-from vctg_theory.stats import mean_sem  # noqa: E402
+OUT = Path(__file__).resolve().parent / "results"
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--replot", action="store_true")
-    a = ap.parse_args(argv)
-    stem = os.path.join(HERE, "results", "bench_shear" + ("_quick" if a.quick else ""))
+    a = benchmark_parser(__doc__, OUT, quick="N=128, 2 packings, gamma to 0.05").parse_args(argv)
+    stem = os.path.join(a.out, "bench_shear" + ("_quick" if a.quick else ""))
     if a.replot:
         with open(stem + ".json") as f:
             plot(json.load(f), stem + ".png")
@@ -73,8 +67,10 @@ def main(argv=None):
         )
         r = runs[-1]
         print(
-            f"seed {seed}: {wall:6.1f} s ({r['s_per_step']:.2f} s/step), converged {r['all_converged']}, "
-            f"tau/P at gamma={gmax}: {r['stress_ratio'][-1]:.3f}, plastic events {len(r['plastic_events'])}, "
+            f"seed {seed}: {wall:6.1f} s ({r['s_per_step']:.2f} s/step), converged "
+            f"{r['all_converged']}, "
+            f"tau/P at gamma={gmax}: {r['stress_ratio'][-1]:.3f}, plastic events "
+            f"{len(r['plastic_events'])}, "
             f"contacts changed {sum(r['contacts_made']) + sum(r['contacts_broken'])}"
         )
     ratio = np.array([r["stress_ratio"] for r in runs])
@@ -90,8 +86,7 @@ def main(argv=None):
         sem_stress_ratio=np.asarray(e).tolist(),
     )
     print(f"<tau/P> at gamma = {gmax}: {m[-1]:.3f} +- {e[-1]:.3f} over {k} packings")
-    os.makedirs(os.path.dirname(stem), exist_ok=True)
-    atomic_write_text(stem + ".json", json.dumps(out, indent=1, default=float))
+    write_result(stem + ".json", out, __file__, a)
     plot(out, stem + ".png")
 
 
@@ -114,7 +109,7 @@ def plot(out, path):
         f"quasi-static simple shear, 2D N={out['n']}, phi={out['phi']}, d_gamma={out['d_gamma']}"
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 

@@ -15,34 +15,33 @@
 Times are CPU times (time.process_time) of this process with the wall time alongside:
 the machine is a shared, loaded 2-core box (load average recorded in the JSON).
 
-    python benchmarks/bench_simulator.py [--quick]
+    python benchmarks/bench_simulator.py [--quick] [--replot] [--out DIR]
 
 Writes benchmarks/results/bench_simulator[_quick].json and .png.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
-import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
+from vctg_sim.observables.stress_correlation import StressCorrelation
+from vctg_sim.packing.jammed import bidisperse_radii, jam
+from vctg_sim.packing.minimize import minimize
+from vctg_sim.packing.pair_potential import SoftSpheres
+from vctg_theory.fit import CorrelationData, fit_correlations
 
-from vctg_sim.observables.stress_correlation import StressCorrelation  # noqa: E402
-from vctg_sim.packing.jammed import bidisperse_radii, jam  # noqa: E402
-from vctg_sim.packing.minimize import minimize  # noqa: E402
-from vctg_sim.packing.pair_potential import SoftSpheres  # noqa: E402
-from vctg_theory.fileio import atomic_write_text  # noqa: E402
-from vctg_theory.fit import CorrelationData, fit_correlations  # noqa: E402
-
-OUT = os.path.join(os.path.dirname(__file__), "results")
+OUT = Path(__file__).resolve().parent / "results"
 TWO_PI = 2 * np.pi
 PHI = 0.88
+#: --smoke: the quick code paths at the smallest sizes (set by main)
+SMOKE = False
 
 
 def _timer():
@@ -100,13 +99,13 @@ def _fnorm(s):
 
 # ----------------------------------------------------------------------------- (a)
 def part_tolerance(quick):
-    n = 512
+    n = 128 if SMOKE else 512
     tols = (
         [1e-4, 1e-6, 1e-8, 1e-10, 1e-12, 1e-13]
         if quick
         else [1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12, 1e-13]
     )
-    seeds = list(range(100, 104 if quick else 110))
+    seeds = list(range(100, 103 if SMOKE else 104 if quick else 110))
     qm = q_max_default(n)
     packs = {t: [] for t in tols}
     rows = {t: [] for t in tols}
@@ -121,7 +120,7 @@ def part_tolerance(quick):
     out = []
     for t in tols:
         dz, ds, netchg = [], [], 0
-        for p, p0 in zip(packs[t], ref):
+        for p, p0 in zip(packs[t], ref, strict=False):
             dz.append(abs(p.z - p0.z))
             live = ~p0.rattler
             s0 = p0.grain_stress[live]
@@ -161,9 +160,9 @@ def part_tolerance(quick):
 
 # ----------------------------------------------------------------------------- (b)
 def part_methods(quick, fire_cache):
-    n = 512
+    n = 128 if SMOKE else 512
     tols = [1e-8, 1e-12] if quick else [1e-6, 1e-8, 1e-10, 1e-12]
-    seeds = list(range(100, 104 if quick else 110))
+    seeds = list(range(100, 103 if SMOKE else 104 if quick else 110))
     out = []
     for t in tols:
         for m in ("fire", "cg"):
@@ -194,7 +193,7 @@ def part_methods(quick, fire_cache):
 
 # ----------------------------------------------------------------------------- (c)
 def part_skin(quick):
-    n = 512 if quick else 2048
+    n = 128 if SMOKE else 512 if quick else 2048
     skins = [0.05, 0.1, 0.2, 0.4, 0.8]
     seeds = [100, 101] if quick else [100, 101, 102]
     out = []
@@ -240,12 +239,14 @@ def part_skin(quick):
 
 # ----------------------------------------------------------------------------- (d)
 def part_measurement(quick):
-    if quick:
+    if SMOKE:
+        pools = {128: 4, 256: 4}
+    elif quick:
         pools = {256: 12, 512: 12, 1024: 8}
     else:
         pools = {256: 32, 512: 32, 1024: 24, 2048: 16}
     ftol = 1e-10
-    cost, qmax_rows, by_n = [], [], {}
+    qmax_rows, by_n = [], {}
     for n, P_max in pools.items():
         qm = q_max_default(n)
         m_hi = 12 if n >= 1024 else 10
@@ -417,19 +418,14 @@ def plot(res, path):
         f"vctg simulator benchmarks (2D, phi={PHI}); shared loaded 2-core box", fontsize=10
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
 
 
 def report(res):
     print(
-        "\n(a) force tolerance, 2D N=%d phi=%.2f, %d seeds; K_ref = %.4g +- %.2g (ftol 1e-13)"
-        % (
-            res["tolerance"]["n"],
-            PHI,
-            len(res["tolerance"]["seeds"]),
-            res["tolerance"]["K_ref"],
-            res["tolerance"]["K_ref_stderr"],
-        )
+        f"\n(a) force tolerance, 2D N={res['tolerance']['n']:d} phi={PHI:.2f}, "
+        f"{len(res['tolerance']['seeds']):d} seeds; K_ref = {res['tolerance']['K_ref']:.4g} +- "
+        f"{res['tolerance']['K_ref_stderr']:.2g} (ftol 1e-13)"
     )
     print(
         f"{'ftol':>7} {'cpu s':>7} {'wall s':>7} {'ratio':>6} {'iter':>6} {'conv':>5} "
@@ -439,7 +435,8 @@ def report(res):
         print(
             f"{r['ftol']:7.0e} {r['cpu_s_per_packing']:7.3f} {r['wall_s_per_packing']:7.3f} "
             f"{r['cpu_ratio_vs_1e-13']:6.2f} {r['n_iter_mean']:6.0f} "
-            f"{r['converged']:2d}/{r['packings']:<2d} {r['dz_max']:9.2g} {r['dsigma_rel_max']:9.2g} "
+            f"{r['converged']:2d}/{r['packings']:<2d} {r['dz_max']:9.2g} "
+            f"{r['dsigma_rel_max']:9.2g} "
             f"{r['dK_rel']:9.2g} {r['K_stderr_rel']:8.3f} {r['contact_network_changed']}"
         )
     print("\n(b) FIRE vs CG (2D N=512)")
@@ -465,36 +462,39 @@ def report(res):
     print("\n(d) measurement cost (ftol 1e-10): P packings -> CPU s -> s.e.(K)/K")
     for n, v in res["measurement"]["by_n"].items():
         print(
-            f"  N={n}: {v['cpu_s_per_packing']:.2f} CPU s/packing (+{v['corr_cpu_s_per_packing']:.3f} "
+            f"  N={n}: {v['cpu_s_per_packing']:.2f} CPU s/packing "
+            f"(+{v['corr_cpu_s_per_packing']:.3f} "
             f"correlation), q_max={v['q_max'] / TWO_PI:.0f}*2pi; 1% s.e. needs ~"
             f"{v['packings_for_1pct_stderr']:.0f} packings, ~{v['cpu_s_for_1pct_stderr']:.0f} CPU s"
         )
         for r in v["rows"]:
             sc = r["K_scatter_over_groups"]
             print(
-                f"     P={r['P']:3d} cpu={r['cpu_s']:7.2f}s K={r['K']:.4g} se/K={r['K_stderr_rel']:.3f}"
+                f"     P={r['P']:3d} cpu={r['cpu_s']:7.2f}s K={r['K']:.4g} "
+                f"se/K={r['K_stderr_rel']:.3f}"
                 + (f" scatter/K={sc / r['K']:.3f} ({r['groups']} groups)" if sc else "")
             )
     print("  q_max vs bias of K (relative to q_max = 4 pi):")
     for r in res["measurement"]["q_max_bias"]:
         print(
-            f"     N={r['n']:5d} q_max={r['q_max_over_2pi']:2d}*2pi (q d_s={r['q_max_times_d_small']:.2f}) "
+            f"     N={r['n']:5d} q_max={r['q_max_over_2pi']:2d}*2pi (q "
+            f"d_s={r['q_max_times_d_small']:.2f}) "
             f"K={r['K']:.4g}+-{r['K_stderr']:.2g} bias={r['bias_rel_vs_qmin']:+.3f} "
             f"({r['bias_in_stderr']:+.1f} s.e.)"
         )
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--replot", action="store_true", help="redraw the PNG from the JSON")
-    a = ap.parse_args()
+def main(argv=None):
+    global SMOKE
+    a = benchmark_parser(__doc__, OUT).parse_args(argv)
+    out_dir = a.out
+    SMOKE = a.quick and a.smoke
     if a.replot:
         suf = "_quick" if a.quick else ""
-        with open(os.path.join(OUT, f"bench_simulator{suf}.json")) as fh:
+        with open(os.path.join(out_dir, f"bench_simulator{suf}.json")) as fh:
             res = json.load(fh)
         report(res)
-        plot(res, os.path.join(OUT, f"bench_simulator{suf}.png"))
+        plot(res, os.path.join(out_dir, f"bench_simulator{suf}.png"))
         return
     t0 = _timer()
     res = {
@@ -522,10 +522,9 @@ def main():
     res["total_wall_s"], res["total_cpu_s"] = wall, cpu
     report(res)
     print(f"\ntotal: wall {wall:.0f} s, CPU {cpu:.0f} s")
-    os.makedirs(OUT, exist_ok=True)
     suf = "_quick" if a.quick else ""
-    atomic_write_text(os.path.join(OUT, f"bench_simulator{suf}.json"), json.dumps(res, indent=1))
-    plot(res, os.path.join(OUT, f"bench_simulator{suf}.png"))
+    write_result(os.path.join(out_dir, f"bench_simulator{suf}.json"), res, __file__, a)
+    plot(res, os.path.join(out_dir, f"bench_simulator{suf}.png"))
 
 
 if __name__ == "__main__":

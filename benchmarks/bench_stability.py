@@ -15,34 +15,38 @@
 For each: what fails, how the toolkit detects it, what it reports -- printed as a table and
 stored in the JSON (``failure_table``).
 
-    python benchmarks/bench_stability.py [--quick]
+    python benchmarks/bench_stability.py [--quick] [--replot] [--out DIR]
 
 Writes benchmarks/results/bench_stability[_quick].json and .png.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
-import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
+from vctg_sim.observables.point_force_response import PointForceResponse
+from vctg_sim.packing.jammed import jam
+from vctg_theory.fileio import write_json
 
-from vctg_sim.observables.point_force_response import PointForceResponse  # noqa: E402
-from vctg_sim.packing.jammed import jam  # noqa: E402
-from vctg_theory.fileio import atomic_write_text  # noqa: E402
-
-OUT = os.path.join(os.path.dirname(__file__), "results")
+OUT = Path(__file__).resolve().parent / "results"
 DIM = 2
+#: --smoke: the quick code paths at the smallest sizes (set by main)
+SMOKE = False
 
 
 def _timer():
     return time.perf_counter(), time.process_time()
+
+
+def _nan_if_none(x):
+    return float("nan") if x is None else x
 
 
 def _since(t):
@@ -96,10 +100,10 @@ def phi_j_bisection(n, seed, ftol, steps):
 
 
 def part_approach(quick):
-    n = 256 if quick else 512
-    seeds = list(range(200, 204 if quick else 212))
+    n = 64 if SMOKE else 256 if quick else 512
+    seeds = list(range(200, 202 if SMOKE else 204 if quick else 212))
     ftol = 1e-11
-    steps = 8 if quick else 10
+    steps = 4 if SMOKE else 8 if quick else 10
     phij, trails = {}, []
     for s in seeds:
         hi, lo, tr = phi_j_bisection(n, s, ftol, steps)
@@ -180,7 +184,7 @@ def part_approach(quick):
 
 
 def part_response(quick):
-    n = 512
+    n = 128 if SMOKE else 512
     seeds = [300] if quick else [300, 301]
     ratios = (
         [1e-4, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1, 3, 10]
@@ -282,7 +286,7 @@ def failure_table(ap, rs):
             )
             + f", so at phi_J_mean+0.001 {unj.get(0.001, float('nan')):.0%} "
             f"are not verified jammed; z - z_iso -> "
-            f"{per[-1]['z_minus_ziso_mean'] if per[-1]['z_minus_ziso_mean'] is not None else float('nan'):.3g}, "
+            f"{_nan_if_none(per[-1]['z_minus_ziso_mean']):.3g}, "
             f"pressure -> {per[-1]['pressure_mean']:.3g} (from {per[0]['pressure_mean']:.3g}); "
             f"minimiser failures: {', '.join(fails) if fails else 'none'} "
             f"({n_stalled} of {n_runs} runs within dphi <= 0.003, FIRE stall_window 20000) "
@@ -391,7 +395,7 @@ def plot(res, path):
     ax[3].set_title("linearity error")
     ax[3].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
 
 
 def report(res):
@@ -406,7 +410,8 @@ def report(res):
         "jammed but unconverged; z-ziso, Nc-iso (min N_c - d(N'-1) - 1), pressure over verified"
     )
     print(
-        f"{'mode':>13} {'dphi':>7} {'unjam':>5} {'Jflag!conv':>10} {'conv':>5} {'iter':>7} {'itmax':>7} {'cpu s':>6} "
+        f"{'mode':>13} {'dphi':>7} {'unjam':>5} {'Jflag!conv':>10} {'conv':>5} {'iter':>7} "
+        f"{'itmax':>7} {'cpu s':>6} "
         f"{'z-ziso':>7} {'Nc-iso':>6} {'pressure':>9} {'resid max':>9} reasons"
     )
     for r in ap["rows"]:
@@ -422,7 +427,8 @@ def report(res):
     b = ap.get("budget")
     if b:
         print(
-            f"max_iter={b['max_iter']} at dphi={b['dphi']}: converged {b['converged_fraction']:.2f}, "
+            f"max_iter={b['max_iter']} at dphi={b['dphi']}: converged "
+            f"{b['converged_fraction']:.2f}, "
             f"reasons {b['reasons']}, min residual {b['residual_min']:.2g} (reported, not silent)"
         )
     rs = res["response"]
@@ -436,7 +442,8 @@ def report(res):
     )
     for r in rs["rows"]:
         print(
-            f"{r['seed']:4d} {r['F_over_fbar']:7.0e} {r['contacts_broken']:6d} {r['contacts_made']:5d} "
+            f"{r['seed']:4d} {r['F_over_fbar']:7.0e} {r['contacts_broken']:6d} "
+            f"{r['contacts_made']:5d} "
             f"{r['fraction_changed']:8.4f} {str(r['converged']):>5} {r['force_residual']:8.1e} "
             f"{r['n_iter']:6d} {r['linearity_error']:8.1e} {r['cpu_s']:6.2f}"
         )
@@ -448,21 +455,20 @@ def report(res):
         )
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--replot", action="store_true", help="redraw the PNG from the JSON")
-    a = ap.parse_args()
+def main(argv=None):
+    global SMOKE
+    a = benchmark_parser(__doc__, OUT).parse_args(argv)
+    out_dir = a.out
+    SMOKE = a.quick and a.smoke
     suf = "_quick" if a.quick else ""
     if a.replot:
-        with open(os.path.join(OUT, f"bench_stability{suf}.json")) as fh:
+        with open(os.path.join(out_dir, f"bench_stability{suf}.json")) as fh:
             res = json.load(fh)
         res["failure_table"] = failure_table(res["approach"], res["response"])
         report(res)
-        atomic_write_text(
-            os.path.join(OUT, f"bench_stability{suf}.json"), json.dumps(res, indent=1)
-        )
-        plot(res, os.path.join(OUT, f"bench_stability{suf}.png"))
+        # the measured data and their provenance are unchanged: only the table is redrawn
+        write_json(os.path.join(out_dir, f"bench_stability{suf}.json"), res)
+        plot(res, os.path.join(out_dir, f"bench_stability{suf}.png"))
         return
     t0 = _timer()
     res = {
@@ -484,12 +490,8 @@ def main():
     res["total_wall_s"], res["total_cpu_s"] = wall, cpu
     report(res)
     print(f"\ntotal: wall {wall:.0f} s, CPU {cpu:.0f} s")
-    os.makedirs(OUT, exist_ok=True)
-    atomic_write_text(
-        os.path.join(OUT, f"bench_stability{suf}.json"),
-        json.dumps(res, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o)),
-    )
-    plot(res, os.path.join(OUT, f"bench_stability{suf}.png"))
+    write_result(os.path.join(out_dir, f"bench_stability{suf}.json"), res, __file__, a)
+    plot(res, os.path.join(out_dir, f"bench_stability{suf}.png"))
 
 
 if __name__ == "__main__":

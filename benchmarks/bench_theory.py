@@ -14,13 +14,12 @@ Side by side in one run (issue 2 / issue 5):
    Maxwell ``B(q)^{-1}``, the numpy projector baseline, against an mpmath (50 digits)
    evaluation of the projector formula.  Error = max_ab |dC_ab| / max_ab |C_ab| per q.
 
-Usage: ``python benchmarks/bench_theory.py [--quick]``; writes
-``benchmarks/results/bench_theory.json`` and ``bench_theory.png``.
+Usage: ``python benchmarks/bench_theory.py [--quick] [--replot] [--readme] [--out DIR]``;
+writes ``benchmarks/results/bench_theory[_quick].json`` and ``.png``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -33,10 +32,11 @@ import mpmath as mp
 import numpy as np
 import sympy as sp
 
-from vctg_theory.fileio import atomic_write_text
+from vctg_sim.benchmarking import benchmark_parser, replace_block, save_figure, write_result
 from vctg_theory.stable import divergence_operator
 
 RESULTS = Path(__file__).resolve().parent / "results"
+README = RESULTS.parent.parent / "README.md"
 
 
 def interleaved(fns: dict, repeat: int):
@@ -128,19 +128,22 @@ def near_planes(rng, n, delta):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer points (CI-sized run)")
+    ap = benchmark_parser(__doc__, RESULTS, quick="fewer points (CI-sized run)", readme=README)
     ap.add_argument(
         "--repeat", type=int, default=5, help="interleaved rounds of the 10^6-point timing"
     )
-    ap.add_argument("--readme", action="store_true", help="README block from the saved JSON")
     args = ap.parse_args(argv)
+    stem = args.out / ("bench_theory" + ("_quick" if args.quick else ""))
     if args.readme:
-        readme_block(json.loads((RESULTS / "bench_theory.json").read_text()))
+        readme_block(json.loads((args.out / "bench_theory.json").read_text()), args.readme_file)
+        return
+    if args.replot:
+        plot(json.loads(stem.with_suffix(".json").read_text()), stem.with_suffix(".png"))
         return
     n_eval = 10**5 if args.quick else 10**6
     n_acc = 40 if args.quick else 200
-    RESULTS.mkdir(parents=True, exist_ok=True)
+    if args.quick and args.smoke:
+        n_eval, n_acc, args.repeat = 10**4, 10, 1
     rng = np.random.default_rng(0)
     report = {
         "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_version()}",
@@ -251,17 +254,17 @@ def main(argv=None):
             auto, proj = correlator(mc), correlator(mc, form="projector")
             auto(q3, **v), proj(q3, **v)
             fns = {
-                "generated (auto)": lambda qq: auto(qq, **v),
-                "generated projector": lambda qq: proj(qq, **v),
-                "numpy projector": lambda qq: baseline_projector(qq, W),
-                "Morera B^-1 numeric": lambda qq: morera(qq, W),
-                "Maxwell B^-1 numeric": lambda qq: maxwell(qq, W),
+                "generated (auto)": lambda qq, auto=auto, v=v: auto(qq, **v),
+                "generated projector": lambda qq, proj=proj, v=v: proj(qq, **v),
+                "numpy projector": lambda qq, W=W: baseline_projector(qq, W),
+                "Morera B^-1 numeric": lambda qq, W=W: morera(qq, W),
+                "Maxwell B^-1 numeric": lambda qq, W=W: maxwell(qq, W),
             }
             qbig = rng.normal(size=(n_eval // 10, 3))
             times = {
                 k: t * 10
                 for k, t in interleaved(  # per n_eval points
-                    {k: (lambda f=f: f(qbig)) for k, f in fns.items()}, repeat=2
+                    {k: (lambda f=f, qbig=qbig: f(qbig)) for k, f in fns.items()}, repeat=2
                 )[0].items()
             }
             rows = {}
@@ -325,29 +328,33 @@ def main(argv=None):
             )
         os.environ.pop("VCTG_CACHE_DIR")
 
-    atomic_write_text(RESULTS / "bench_theory.json", json.dumps(report, indent=1))
-    plot(report, RESULTS / "bench_theory.png")
-    print("wrote", RESULTS / "bench_theory.json", RESULTS / "bench_theory.png")
+    write_result(stem.with_suffix(".json"), report, __file__, args)
+    plot(report, stem.with_suffix(".png"))
+    print("wrote", stem.with_suffix(".json"), stem.with_suffix(".png"))
 
 
-def readme_block(report) -> None:
-    """The README's kernel timing sentence, copied from ``bench_theory.json``."""
-    from readme_block import replace_block
-
+def readme_block(report, path) -> None:
+    """The README's kernel timing sentence, copied from ``bench_theory.json``, into the
+    marked block of ``path``."""
     e, c = report["evaluation"], report["cold_generation_s"]
     la = f"{e['load_avg_1_5_15_before'][0]:.1f}-{e['load_avg_1_5_15_after'][0]:.1f}"
     text = (
         f"{report['n_eval']:.0e} q-points, 3D general 21-parameter class, routes interleaved over "
-        f"{e['repeat']} rounds (minimum), load average {la}: the generated correlator and Green's function "
+        f"{e['repeat']} rounds (minimum), load average {la}: the generated correlator and Green's "
+        "function "
         f"kernels take {e['correlator_kernel_s']:.2f} s and {e['green_kernel_s']:.2f} s, "
-        f"{e['correlator_speedup']:.1f}x and {e['green_speedup']:.1f}x faster than batched numpy on the "
-        f"gauge-free projector (CPU {e['cpu_speedup']['correlator']:.1f}x, {e['cpu_speedup']['green']:.1f}x; "
-        f"agreeing to {e['max_rel_diff_C']:.1e} / {e['max_rel_diff_G']:.1e} relative); the isotropic closed "
-        f"form {e['isotropic_speedup']:.1f}x. Cold derive + generate: correlator {c['correlator']:.2f} s, "
+        f"{e['correlator_speedup']:.1f}x and {e['green_speedup']:.1f}x faster than batched numpy "
+        "on the "
+        f"gauge-free projector (CPU {e['cpu_speedup']['correlator']:.1f}x, "
+        f"{e['cpu_speedup']['green']:.1f}x; "
+        f"agreeing to {e['max_rel_diff_C']:.1e} / {e['max_rel_diff_G']:.1e} relative); the "
+        "isotropic closed "
+        f"form {e['isotropic_speedup']:.1f}x. Cold derive + generate: correlator "
+        f"{c['correlator']:.2f} s, "
         f"Green's function {c['green']:.2f} s. (From `benchmarks/results/bench_theory.json`.)"
     )
-    replace_block("<!-- bench_theory:begin -->", "<!-- bench_theory:end -->", text)
-    print("README.md: bench_theory block")
+    replace_block(path, "<!-- bench_theory:begin -->", "<!-- bench_theory:end -->", text)
+    print(f"{path}: bench_theory block")
 
 
 def plot(report, path):
@@ -385,7 +392,9 @@ def plot(report, path):
     for col, (cname, res) in enumerate(acc.items()):
         ax = axes[0, col]
         for meth in res["time_per_n_eval_s"]:
-            errs = [max(res["max_rel_error_by_distance"][repr(d)][meth], 1e-17) for d in deltas]
+            # JSON has no NaN: a failed route's error is null
+            errs = [res["max_rel_error_by_distance"][repr(d)][meth] for d in deltas]
+            errs = [np.nan if e is None else max(e, 1e-17) for e in errs]
             errs = [min(e, 1e3) for e in errs]
             ax.loglog(xs, errs, "o-", label=meth)
         ax.axhline(1e-12, color="k", ls=":", lw=1)
@@ -395,7 +404,8 @@ def plot(report, path):
         ax.legend(fontsize=7)
         ax = axes[1, col]
         for meth, t in res["time_per_n_eval_s"].items():
-            worst = max(res["max_rel_error_by_distance"][repr(d)][meth] for d in deltas)
+            e = [res["max_rel_error_by_distance"][repr(d)][meth] for d in deltas]
+            worst = np.nanmax([np.nan if x is None else x for x in e])
             ax.loglog([t], [min(max(worst, 1e-17), 1e3)], "o", ms=9, label=meth)
         ax.axhline(1e-12, color="k", ls=":", lw=1)
         ax.set_xlabel(f"time per {report['n_eval']:.0e} q-points [s]")
@@ -403,7 +413,7 @@ def plot(report, path):
         ax.set_title("time vs error")
         ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
 
 
 if __name__ == "__main__":
