@@ -328,6 +328,7 @@ def main(argv=None):
         help="bench_jam's result holding the jax-md peer's counts (default %(default)s)",
     )
     args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)  # the checkpoints go there before the result
     tag = "_quick" if args.quick else ""
     out = os.path.join(args.out, f"bench_fire_variants{tag}.json")
     if args.replot:

@@ -558,8 +558,8 @@ def main(argv=None):
     )
     a = ap.parse_args(argv)
     OUT, WORK = a.out, a.work
-    if a.quick and a.smoke:
-        a.replicates, a.rotated = 2, 2
+    if a.quick and a.smoke:  # every code path, the fewest fits: two replicates, one noise model
+        a.replicates, a.rotated, a.kinds = 2, 2, "wild"
     kinds = tuple(k for k in a.kinds.split(",") if k)
     if a.replicates < 2 or a.rotated < 0:
         ap.error("--replicates must be >= 2 and --rotated >= 0")

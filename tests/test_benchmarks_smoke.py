@@ -55,7 +55,8 @@ RUNS = {
 }
 NEEDS_PAPER_TABLE = ("reproduce_paper", "reproduce_paper matched")
 
-pytestmark = pytest.mark.bench_smoke
+# in the default run; minutes, so out of the quick tier (-m "not slow")
+pytestmark = [pytest.mark.bench_smoke, pytest.mark.slow]
 
 
 def _results_state():
