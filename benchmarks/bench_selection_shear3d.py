@@ -6,7 +6,7 @@ part 3 in 3D).
     python benchmarks/bench_selection_shear3d.py --linearity      # is the response linear in F?
 
 Ensembles (made or reused under ``benchmarks/work/selection_shear-3d-...``, resumable as the
-2D benchmark's, whose helpers this script uses): 3D N = 512 at phi = 0.69; the first
+2D benchmark's, :mod:`vctg_sim.ensemble.sheared_pool`): 3D N = 512 at phi = 0.69; the first
 ``pool`` jammed packings are sheared in the xy plane
 (:func:`vctg_sim.mechanics.quasistatic.simple_shear`,
 ``x += d_gamma y`` per step) and their states kept at every strain of ``gammas``; the rest
