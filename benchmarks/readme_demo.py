@@ -20,8 +20,7 @@ import sys
 from pathlib import Path
 
 from vctg_sim.benchmarking import benchmark_parser, replace_block, write_result
-from vctg_sim.scene.report import fmt_value
-from vctg_sim.scene.run import default_scene_path, load_scene, run_scene
+from vctg_sim.scene.run import default_scene_path, load_scene, run_scene, summary_lines
 from vctg_theory.defaults import default_q_max
 
 HERE = Path(__file__).resolve().parent
@@ -47,7 +46,8 @@ def condense(run_dir: Path, note: str) -> dict:
         "scene": fit["scene"]["name"],
         "selected": sel,
         "n_packings": fit["n_packings"],
-        "protocol": fit["scene"]["correlation_protocol"],
+        "estimator": fit["scene"]["estimator"],
+        "printed": summary_lines(fit, "vctg-out"),
         "params": {
             k: {"value": v["value"], "stderr": v["stderr"]} for k, v in params.items() if v["vary"]
         },
@@ -61,15 +61,8 @@ def condense(run_dir: Path, note: str) -> dict:
 
 
 def sentence(r: dict) -> str:
-    moduli = ", ".join(
-        f"{k} = {fmt_value(p['value'], p['stderr'])}" for k, p in r["params"].items()
-    )
-    return (
-        f"Measured ({r['load_note']}): {r['wall_s']:.0f} s wall; {r['n_packings']} packings at "
-        f"φ = {r['phi']:.4f}, z − z_iso = {r['z_minus_ziso']:.3f}; correlations protocol "
-        f"`{r['protocol']}`; selected class **{r['selected']}** ({moduli}). "
-        f"(From `benchmarks/results/demo.json`, written by `benchmarks/readme_demo.py`.)"
-    )
+    """The README's block: the lines the demo printed (no timings: those stay in the JSON)."""
+    return "\n```text\n" + "\n".join(r["printed"]) + "\n```\n"
 
 
 def update_readme(text: str, path) -> None:

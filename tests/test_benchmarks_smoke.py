@@ -75,7 +75,15 @@ def test_every_script_has_a_smoke_run():
     assert covered == set(SCRIPTS), f"scripts without a smoke run: {set(SCRIPTS) - covered}"
 
 
-@pytest.mark.parametrize("name", sorted(RUNS))
+#: smoke runs whose fits (3D rotated classes, the paper's matched rows) take minutes even at
+#: n = 64: outside the default run, run by ``python -m pytest -m bench_heavy``
+HEAVY = ("bench_one_lambda_3d", "bench_selection_shear3d", "reproduce_paper matched")
+
+
+@pytest.mark.parametrize(
+    "name",
+    [pytest.param(n, marks=pytest.mark.bench_heavy) if n in HEAVY else n for n in sorted(RUNS)],
+)
 def test_benchmark_quick_mode_runs(name, tmp_path):
     if name in NEEDS_PAPER_TABLE and not PAPER_TABLE.is_file():
         pytest.skip(f"the paper's table {PAPER_TABLE} is not here (VCTG_PAPER_TABLE)")

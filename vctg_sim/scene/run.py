@@ -435,12 +435,30 @@ def split_timings(tree, path: str = "fit") -> dict:
     return out
 
 
-def _print_summary(res, out):
+def summary_lines(res, out) -> list[str]:
+    """The two lines a run prints about its result (``res``: ``run_scene``'s result or the
+    ``fit.json`` it wrote; ``out``: the output folder as named to the user); the selected
+    class's line is absent when the fit failed."""
     e = res["ensemble"]
-    print(
+    lines = [
         f"{out}: {res['n_packings']} packings, phi = {e['phi']['mean']:.4f}, "
         f"z - z_iso = {e['z_minus_ziso']['mean']:.4f}, P = {e['pressure']['mean']:.4g}"
-    )
+    ]
+    if not res["fit"].get("error"):
+        sel = res["fit"]["selected"]
+        f = res["fit"]["fits"][sel]
+        vals = ", ".join(
+            f"{k} = {fmt_value(p['value'], p['stderr'])}"
+            for k, p in f["params"].items()
+            if p["vary"]
+        )
+        lines.append(f"selected class: {sel} ({vals})")
+    return lines
+
+
+def _print_summary(res, out):
+    lines = summary_lines(res, out)
+    print(lines[0])
     err = res["fit"].get("error")
     if err:
         print(
@@ -449,14 +467,7 @@ def _print_summary(res, out):
             file=sys.stderr,
         )
     else:
-        sel = res["fit"]["selected"]
-        f = res["fit"]["fits"][sel]
-        vals = ", ".join(
-            f"{k} = {fmt_value(p['value'], p['stderr'])}"
-            for k, p in f["params"].items()
-            if p["vary"]
-        )
-        print(f"selected class: {sel} ({vals})")
+        print(lines[1])
     print(
         f"wrote {out}/report.md, fit.json, data.npz, figures/ ({len(res['figures'])} figures) "
         f"in {res['timings_s']['total']:.1f} s"
