@@ -20,6 +20,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(DOCS))
 
 import generate  # noqa: E402  (docs/generate.py)
+from informal_fields import informal_fields  # noqa: E402  (docs/informal_fields.py)
 
 project = "vctg"
 author = "the vctg developers"
@@ -53,6 +54,25 @@ nitpick_ignore = [
     ("py:class", "sympy.matrices.dense.MutableDenseMatrix"),
     ("py:class", "lmfit.Model"),
     ("py:class", "lmfit.parameter.Parameters"),
+    ("py:class", "np.ndarray"),  # the annotation as written, where autodoc cannot expand it
+    ("py:class", "pathlib.Path"),
+    ("py:class", "concurrent.futures._base.Executor"),
+    ("py:class", "scipy.sparse._csr.csr_matrix"),
+    ("py:class", "scipy.sparse._matrix.spmatrix"),
+]
+# TEMPORARY, one entry per broken reference in files being rewritten on other branches
+# (remove each entry with the fix in its file; nothing else relies on these):
+nitpick_ignore += [
+    # vctg_sim/scene/run.py:23 -- split_timings is not in run.py's __all__ (undocumented)
+    ("py:func", "split_timings"),
+    # vctg_sim/scene/run.py:24 -- unqualified; vctg_theory.fit.SelectionResult.summary
+    ("py:meth", "SelectionResult.summary"),
+    # vctg_sim/scene/run.py:81 -- moved: vctg_theory.fit.select_class
+    ("py:func", "vctg_theory.selection.select_class"),
+    # vctg_sim/scene/mechanics.py:8 -- PREFIX has no #: comment (undocumented)
+    ("py:data", "PREFIX"),
+    # vctg_sim/scene/mechanics.py:69 -- unqualified; vctg_sim.mechanics.MechanicalEnsemble
+    ("py:class", "MechanicalEnsemble"),
 ]
 nitpick_ignore_regex = []
 
@@ -84,5 +104,36 @@ def _generate(app) -> None:
     generate.main(["--out", str(DOCS / "_generated")])
 
 
+# a package face's public name, e.g. ``vctg_sim.ensemble.make_ensemble``, is documented once,
+# at the module that defines it: a reference to the face name (the import path users write)
+# resolves to that definition; any other missing target still fails the build
+_FACE_TARGETS = {
+    f"{face}.{name}": target
+    for face in generate.API_FACES
+    for name, _, target, _ in generate.face_names(face)
+}
+
+
+def _face_reference(app, env, node, contnode):
+    if node.get("refdomain") != "py":
+        return None
+    target = node.get("reftarget", "")
+    module = node.get("py:module")
+    # a face's own docstring names its public names unqualified
+    for full in (target, f"{module}.{target}") if module else (target,):
+        parts = full.split(".")
+        for k in range(len(parts), 1, -1):
+            canonical = _FACE_TARGETS.get(".".join(parts[:k]))
+            if canonical is not None:
+                new = ".".join([canonical, *parts[k:]])
+                return env.get_domain("py").resolve_xref(
+                    env, node["refdoc"], app.builder, node["reftype"], new, node, contnode
+                )
+    return None
+
+
 def setup(app):
     app.connect("builder-inited", _generate)
+    # before napoleon (priority 500): its numpy parser would read each description as a type
+    app.connect("autodoc-process-docstring", informal_fields, priority=400)
+    app.connect("missing-reference", _face_reference)

@@ -11,6 +11,10 @@ the code and the committed result files.  It writes, under ``--out``:
 ``cli.md``
     the ``vctg`` command-line reference, from the argparse parser
     ``vctg_sim.cli.build_parser()`` (every subcommand, usage line, option, default);
+``api_<package>.md``
+    the public names of each ``vctg_sim`` package face (its ``__all__``), each a
+    cross-reference to the module that defines it (:data:`API_FACES` lists the packages),
+    so a name that is not documented at its module fails the build;
 ``results/*.md`` and ``results/figures/*.png``
     the results pages, rendered from ``benchmarks/results/*.json|*.md`` and
     ``derivations/*.md`` by the same functions of ``benchmarks/`` that write the README's
@@ -24,11 +28,15 @@ computed that is not already in a result file.
 from __future__ import annotations
 
 import argparse
+import ast
 import contextlib
 import dataclasses
 import importlib
+import importlib.util
+import inspect
 import json
 import os
+import pkgutil
 import re
 import shutil
 import sys
@@ -654,12 +662,85 @@ def result_page(page: ResultPage, fig_dir: Path) -> str:
     return "\n".join(L)
 
 
+# ============================================================================ API faces
+#: the package faces whose API page lists their ``__all__`` (the members are documented
+#: once, at the module that defines them)
+API_FACES = (
+    "vctg_sim",
+    "vctg_sim.storage",
+    "vctg_sim.packing",
+    "vctg_sim.observables",
+    "vctg_sim.mechanics",
+    "vctg_sim.ensemble",
+    "vctg_sim.scene",
+    "vctg_sim.formats",
+)
+
+
+def _defining_module(package, name: str) -> tuple[str, bool]:
+    """``(module, documented)`` of ``package.name``: the module that defines it (its
+    ``__module__``, or for data the submodule whose top level assigns it) and whether
+    autodoc documents it there (in the module's ``__all__``, if it has one, and with a
+    docstring; for data a ``#:`` comment above it)."""
+    obj = getattr(package, name)
+    if inspect.isclass(obj) or inspect.isroutine(obj):
+        module = importlib.import_module(obj.__module__)
+        listed = name in getattr(module, "__all__", (name,))  # autodoc follows __all__
+        return obj.__module__, listed and obj.__doc__ is not None
+    for info in pkgutil.iter_modules(package.__path__, package.__name__ + "."):
+        source = Path(importlib.util.find_spec(info.name).origin).read_text()
+        lines = source.splitlines()
+        for node in ast.parse(source).body:
+            targets = (
+                node.targets
+                if isinstance(node, ast.Assign)
+                else [node.target]
+                if isinstance(node, ast.AnnAssign)
+                else []
+            )
+            if any(isinstance(t, ast.Name) and t.id == name for t in targets):
+                above = lines[node.lineno - 2].strip() if node.lineno > 1 else ""
+                listed = name in getattr(importlib.import_module(info.name), "__all__", (name,))
+                return info.name, listed and above.startswith("#:")
+    raise LookupError(f"{package.__name__}.{name}: no submodule defines it")
+
+
+def face_names(package_name: str) -> list[tuple[str, str, str, bool]]:
+    """``[(name, role, target, documented)]`` of a package's ``__all__``: the MyST role
+    (``class``, ``func``, ``data``), the dotted path of the definition and whether autodoc
+    documents it there."""
+    package = importlib.import_module(package_name)
+    rows = []
+    for name in package.__all__:
+        obj = getattr(package, name)
+        role = "class" if inspect.isclass(obj) else "func" if inspect.isroutine(obj) else "data"
+        module, documented = _defining_module(package, name)
+        rows.append((name, role, f"{module}.{name}", documented))
+    return rows
+
+
+def face_page(package_name: str) -> str:
+    """The public-names list of a package face's API page: a cross-reference to each
+    documented name, the dotted path of a name its module does not document yet."""
+    refs = ", ".join(
+        f"{{{role}}}`~{target}`" if documented else f"`{target}` (not documented yet)"
+        for _, role, target, documented in face_names(package_name)
+    )
+    return (
+        HEADER.format(source=f"{package_name}.__all__")
+        + f"Public names of `{package_name}` (its `__all__`), each documented at the module "
+        f"that defines it: {refs}.\n"
+    )
+
+
 # ============================================================================ main
 def generate(out: Path) -> list[Path]:
     """Write every generated page into ``out``; returns the paths written."""
     out = Path(out)
     written = []
-    for name, text in (("scene_keys.md", scene_keys_page()), ("cli.md", cli_page())):
+    pages = [("scene_keys.md", scene_keys_page()), ("cli.md", cli_page())]
+    pages += [(f"api_{p}.md", face_page(p)) for p in API_FACES]
+    for name, text in pages:
         _write(out / name, text)
         written.append(out / name)
     for page in RESULT_PAGES:

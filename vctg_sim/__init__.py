@@ -4,8 +4,8 @@ measured on them.
 Subpackages, from the bottom up:
 
 * :mod:`vctg_sim.storage` -- atomic ``.npz`` files and the output-directory lock;
-* :mod:`vctg_sim.packing` -- cell, pair law, neighbour lists, minimisers, :class:`Packing`,
-  :func:`jam`;
+* :mod:`vctg_sim.packing` -- cell, pair law, neighbour lists, minimisers,
+  :class:`~vctg_sim.packing.jammed.Packing`, :func:`~vctg_sim.packing.jammed.jam`;
 * :mod:`vctg_sim.observables` -- grain stresses, stress correlations, point-force response;
 * :mod:`vctg_sim.mechanics` -- contact Hessian, elastic tensors, quasi-static shear, fabric;
 * :mod:`vctg_sim.ensemble` -- ensembles of packings on any executor, the worker pool;

@@ -56,8 +56,9 @@ def curve_path(out_dir, k: int) -> Path:
 
 
 def load_curve(path) -> dict:
-    """The arrays of a saved curve ``{name: array}`` (:data:`CURVE_ARRAYS`); ValueError
-    naming the file if it is not one."""
+    """The arrays of a saved curve ``{name: array}``
+    (:data:`~vctg_sim.mechanics.quasistatic.CURVE_ARRAYS`); ValueError naming the file if it
+    is not one."""
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in CURVE_ARRAYS if k not in z.files]

@@ -99,7 +99,8 @@ def grain_radii(
 
 
 def cube_or_cell(h: np.ndarray):
-    """The cube side (float) when ``h`` is ``L I``, else the :class:`Cell` ``h``."""
+    """The cube side (float) when ``h`` is ``L I``, else the
+    :class:`~vctg_sim.packing.cell.Cell` ``h``."""
     d = h.shape[0]
     if np.all(h == np.eye(d) * h[0, 0]):
         return float(h[0, 0])
@@ -414,7 +415,8 @@ def read_npz(
     with ``diameters`` (per species) or jax-md's ``sigma``; optional ``origin [D]`` and
     ``fractional_coordinates`` (bool, as jax-md's periodic_general; the ``fractional``
     argument overrides it).  Per-grain arrays may be ``[frames, n]``.  A file
-    written by :meth:`Packing.save` is loaded with :meth:`Packing.load` unchanged.
+    written by :meth:`~vctg_sim.packing.jammed.Packing.save` is loaded with
+    :meth:`~vctg_sim.packing.jammed.Packing.load` unchanged.
     ``radii_by_type`` / ``diameters_by_type`` map ``species`` values to sizes.
     ``options``: those of :func:`packing_from_arrays`.  Lengths as stored (see
     ``length_scale`` / ``unit_box``).

@@ -168,8 +168,8 @@ def force_network(
 
     Parameters
     ----------
-    positions ``[n, D]``, radii ``[n]``, cell (a side, ``[d]`` lengths or ``[d, d]`` with the
-        cell vectors as columns), ``origin``, ``dim``, ``outside``: as
+    positions, radii, cell, origin, dim, outside : positions ``[n, D]``, radii ``[n]``, cell
+        (a side, ``[d]`` lengths or ``[d, d]`` with the cell vectors as columns): as
         :func:`~vctg_sim.formats.arrays.packing_from_arrays` (a flat third coordinate is 2D;
         the forces' and contact points' third components must then be zero).
     contacts : ``[m, 2]`` 0-based grain indices ``(i, j)``.

@@ -9,7 +9,8 @@ on the origin: a particle at reduced coordinates ``s`` sits at ``h s - (a1 + a2 
 Precision: HOOMD writes positions, box and diameters as float32 (about 7 digits), too
 coarse for force balance (a float32 position error of ``1e-7 L`` is a force error of
 ``1e-7 L / (a * overlap)`` of the contact forces, ~1e-4 for near-jamming packings):
-packings read from such files carry a residual (:class:`UnbalancedInputWarning`;
+packings read from such files carry a residual
+(:class:`~vctg_sim.formats.validate.UnbalancedInputWarning`;
 ``relax=True`` re-balances them).  :func:`write_gsd` therefore also stores the exact
 float64 geometry in log chunks (``log/particles/vctg/position``, ``.../radius``,
 ``log/vctg/cell``), which :func:`read_gsd` prefers when they agree with the float32

@@ -3,7 +3,7 @@
 Every check names its ``source`` (a file name and frame, or the argument that was
 passed) and says what to do, in one line: a :class:`ValueError` for input the toolkit
 cannot use, a warning (a subclass of
-:class:`~vctg_sim.packing.ImplausibleInputWarning`, recorded with :mod:`warnings`) for
+:class:`~vctg_sim.packing.ImplausibleInputWarning`, recorded with ``warnings``) for
 input that is valid but physically suspicious.
 
 Shapes: ``n`` grains, ``D`` the number of coordinate columns as given (2 or 3), ``d`` the

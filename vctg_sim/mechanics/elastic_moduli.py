@@ -242,9 +242,11 @@ class ElasticModuli:
         self.eps = float(eps)
         self.solve_rtol = float(solve_rtol)
 
+    #: the names of the tensors :meth:`voigt` and :meth:`isotropic` take
     TENSORS = ("born", "affine", "nonaffine", "energy", "lagrangian", "stress_response")
 
     def compute(self, system) -> ElasticModuli:
+        """Compute every tensor of ``system`` (see the class docstring); returns ``self``."""
         if isinstance(system, Packing):
             net = contact_network(system, self.eps)
         elif isinstance(system, ContactNetwork):

@@ -148,7 +148,8 @@ class HessianModes:
         around ``-zero_tol * k_med`` finds the eigenvalues nearest zero (a negative
         eigenvalue far below zero could then be missed; the dense path cannot miss it).
 
-    :meth:`compute` takes a :class:`ContactNetwork` or a :class:`Packing`. Results:
+    :meth:`compute` takes a :class:`~vctg_sim.packing.contact_hessian.ContactNetwork` or a
+    :class:`~vctg_sim.packing.jammed.Packing`. Results:
     ``eigenvalues [n_modes]`` (ascending, ``eps/L^2``), ``n_zero``, ``n_negative`` (below
     ``-zero_tol k_med``), ``lowest_nontrivial [n_modes - n_zero]``, ``translation_overlap``
     (fraction of the zero-mode space spanned by the ``d`` global translations, 1 on a
@@ -166,6 +167,7 @@ class HessianModes:
         self.dense_max = int(dense_max)
 
     def compute(self, system) -> HessianModes:
+        """Compute the spectrum of ``system`` (see the class docstring); returns ``self``."""
         net = contact_network(system) if isinstance(system, Packing) else system
         if not isinstance(net, ContactNetwork):
             raise ValueError(

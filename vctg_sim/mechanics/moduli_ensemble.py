@@ -8,7 +8,7 @@ Inclusion rule (:data:`INCLUSION_RULE`, applied by :func:`included` and
 2. the non-affine solve succeeded (rigid Hessian, relative residual <= ``solve_rtol``),
 3. its fixed cell is stable to homogeneous strain: every eigenvalue of the Mandel form of
    the stress-response tensor is > 0
-   (:attr:`vctg_sim.mechanics.elastic_moduli.ElasticModuli.cell_stable`).
+   (``cell_stable`` of :class:`~vctg_sim.mechanics.elastic_moduli.ElasticModuli`).
 
 Excluded packings are counted per reason and stay in ``records`` with their values; the
 summary also reports the averages over all packings that passed 1 and 2, so the effect of
@@ -43,6 +43,7 @@ __all__ = [
     "fit_power_law",
 ]
 
+#: which packings enter the ensemble averages (stored with every summary)
 INCLUSION_RULE = (
     "a packing enters averages iff it is jammed (converged, rigid), its "
     "non-affine solve succeeded, and all Mandel eigenvalues of its "
@@ -61,6 +62,7 @@ ISO_KEYS = (
     "anisotropy",
 )
 TENSORS = ("stress_response", "energy")
+#: the per-packing scalars a record holds and a summary averages
 SCALARS = ("pressure", "phi", "phi_nominal", "z", "cell_min_eigenvalue") + tuple(
     f"{t}_{k}" for t in TENSORS for k in ISO_KEYS
 )
@@ -73,9 +75,10 @@ def mechanical_record(packing: Packing, modes: bool = False, solve_rtol: float =
     ``cell_stable``, ``pressure``, ``phi``, ``phi_nominal``, ``z``, ``seed``,
     ``solve_residual``, ``force_residual``, ``cell_eigenvalues [n]``,
     ``cell_min_eigenvalue``, ``<tensor>_voigt [n, n]`` and ``<tensor>_<iso>`` for
-    ``tensor`` in ``stress_response``, ``energy`` and ``iso`` in :data:`ISO_KEYS`; with
+    ``tensor`` in ``stress_response``, ``energy`` and ``iso`` in ``ISO_KEYS``; with
     ``modes=True`` also ``hessian_n_zero``, ``hessian_n_negative``,
-    ``hessian_lowest_nontrivial``, ``hessian_rigid_spectrum`` (:class:`HessianModes`).
+    ``hessian_lowest_nontrivial``, ``hessian_rigid_spectrum``
+    (:class:`~vctg_sim.mechanics.hessian.HessianModes`).
     """
     rec = {
         "ok": False,
@@ -157,7 +160,8 @@ class MechanicalEnsemble:
     ``excluded`` (counts ``not_jammed``, ``solve_failed``, ``cell_unstable``), ``summary``
     (mean and s.e. over included packings of :data:`SCALARS` and of the Voigt matrices),
     ``summary_all_solved`` (the same over every packing that passed rules 1-2),
-    ``rule`` (:data:`INCLUSION_RULE`), ``warnings`` (a :class:`WarningLog` of everything
+    ``rule`` (:data:`INCLUSION_RULE`), ``warnings`` (a
+    :class:`~vctg_theory.warnlog.WarningLog` of everything
     the per-packing computations warned, in this process or the executor's).
     """
 
@@ -170,6 +174,8 @@ class MechanicalEnsemble:
         self.progress = bool(progress)
 
     def compute(self, packings) -> MechanicalEnsemble:
+        """Compute the records and summaries of ``packings`` (see the class docstring);
+        returns ``self``."""
         packings = list(packings)
         if not packings or not all(isinstance(p, Packing) for p in packings):
             raise ValueError("packings must be a non-empty sequence of Packing")

@@ -4,7 +4,7 @@ and uniaxial compression.
 Protocol: starting from a packing (cube or :class:`~vctg_sim.packing.cell.Cell`),
 each step applies an affine deformation ``F`` to the cell and to every grain (``h -> F h``,
 ``x -> F x``), remaps the cell once it is skewed past the reduced form
-(:meth:`Cell.remapped`: for simple shear the Lees-Edwards equivalent tilt in
+(:meth:`~vctg_sim.packing.cell.Cell.remapped`: for simple shear the Lees-Edwards equivalent tilt in
 ``[-1/2, 1/2]``, so the minimum image stays valid) and re-minimises
 (:func:`vctg_sim.packing.jammed.relax`).  :func:`simple_shear`: ``F = I + d_gamma e_x e_y^T``
 (displacement along x proportional to y); :func:`uniaxial_compression`: ``F = I -

@@ -10,7 +10,7 @@ the constructor, ``compute(data, reset=False)`` adds one packing and returns ``s
 (``reset=True`` forgets the earlier ones first), results as properties.
 
 Complex arrays: real and imaginary parts are accumulated separately, so the "standard
-error" of a complex mean is ``s.e.(Re) + 1j s.e.(Im)`` (as :func:`vctg_theory.stats.mean_sem`).
+error" of a complex mean is ``s.e.(Re) + 1j s.e.(Im)`` (as ``vctg_theory.stats.mean_sem``).
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ __all__ = ["RunningMean"]
 class RunningMean:
     """Welford running mean / variance of named arrays over packings (base class).
 
-    Subclasses call :meth:`_add` once per packing with the arrays of that packing (any
-    shapes, the same per name every time), read :meth:`_mean` / :meth:`_sem`, and guard
-    their result properties with :meth:`_require`.  A subclass that keeps more state
+    Subclasses call ``_add`` once per packing with the arrays of that packing (any
+    shapes, the same per name every time), read ``_mean`` / ``_sem``, and guard
+    their result properties with ``_require``.  A subclass that keeps more state
     overrides :meth:`reset` and calls ``super().reset()``.
     """
 

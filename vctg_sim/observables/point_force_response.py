@@ -145,7 +145,8 @@ class PointForceResponse(RunningMean):
     ``n_grid`` (map cells per axis, even, default 32), ``extent`` (map half-width, default
     L/2), ``max_centres`` (None: every grain in the nominal disc), ``symmetrize`` (False),
     ``annulus`` ((0.075, 0.3)), ``n_theta`` (angular bins, even, default 24), ``centre``
-    (nominal disc centre, default the box centre); the relaxation (:func:`relax`):
+    (nominal disc centre, default the box centre); the relaxation
+    (:func:`~vctg_sim.packing.jammed.relax`):
     ``method`` ('cg'), ``ftol`` (default 1e-10; None: the packing's own -- measured: CG at
     N = 2048 stalls at a residual 1.6e-12, the rounding floor, so 1e-12 flags every
     relaxation as unconverged), ``max_iter`` (None: the minimiser's cap), ``skin`` (None:

@@ -85,7 +85,8 @@ class RealSpaceCorrelation(RunningMean):
         return self
 
     def compute(self, packing, reset: bool = False):
-        """Add one packing (``Packing`` or :class:`StressField`); returns self."""
+        """Add one packing (``Packing`` or
+        :class:`~vctg_sim.observables.grain_stress.StressField`); returns self."""
         if reset:
             self.reset()
         pos, sv, L, _ = extract_stress_grains(packing, self.dim)

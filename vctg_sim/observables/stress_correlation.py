@@ -86,7 +86,8 @@ def q_lattice(q_max: float, box=1.0, dim: int = 2):
     """Lattice wave vectors ``q = 2 pi n / L`` with ``0 < |q| <= q_max``.
 
     Returns ``(q [nq, d] float, nvec [nq, d] int)`` in lexicographic order of ``nvec``.
-    ``box`` a :class:`~vctg_sim.packing.cell.Cell`: ``q = 2 pi h^-T n`` (:meth:`Cell.q_lattice`).
+    ``box`` a :class:`~vctg_sim.packing.cell.Cell`: ``q = 2 pi h^-T n``
+    (:meth:`~vctg_sim.packing.cell.Cell.q_lattice`).
     """
     dim = check_dim(dim)
     if isinstance(box, Cell):
@@ -200,7 +201,7 @@ def divergence(q, C) -> np.ndarray:
     """``D[q, j, b] = q_i C_(ij),b`` for Voigt matrices ``C [nq, n, m]`` (first Voigt index
     contracted with q, tensor components) -> ``[nq, d, m]``; a Voigt field ``[nq, n]`` gives
     ``q_i sigma_ij(q)`` ``[nq, d]``.  ``D = T(q) C`` with the divergence operator ``T(q)``
-    of :func:`vctg_theory.stable.divergence_operator`.  For the raw (not mean-subtracted)
+    of ``vctg_theory.stable.divergence_operator``.  For the raw (not mean-subtracted)
     lattice sum force balance makes this vanish up to grain-size corrections relative to
     ``|q| |C|``; under an external force ``-i q_i sigma_ij(q) = f_j(q)`` (Gauss's law,
     docs/conventions.md: Fourier sign)."""
@@ -275,7 +276,7 @@ class StressCorrelation(RunningMean):
     section 5, the leak it adds measured as ``C_leak``), angular bins ``n_theta`` (2D: bins of
     ``theta = atan2(q_y, q_x)`` over
     ``(-pi, pi]``, default 36; 3D: bins of the polar angle over ``[0, pi]``, default 18)
-    and ``n_phi`` (3D azimuth bins over ``(-pi, pi]``, default 36), ``n_radial`` (|q| bins
+    and ``n_phi`` (3D azimuth bins over ``(-pi, pi]``, default 36), ``n_radial`` (``|q|`` bins
     over ``[pi / L, q_max]``, default width about the lattice spacing ``2 pi / L``).
 
     Data (``compute``): a ``Packing`` (non-rattlers used) or :class:`StressField`.
@@ -460,8 +461,8 @@ class StressCorrelation(RunningMean):
 
     def radial_profile(self, kind: str = "integral"):
         """Profile in ``|q|``: ``kind='integral'`` gives ``int dOmega q^{d-1} C(q, Omega)``
-        (the paper's C^rad; independent-of-|q| C makes it ~ q^{d-1}), ``'mean'`` the shell
-        mean.  Returns ``(q_centres [nr], value [nr, n, n], err)``."""
+        (the paper's ``C^rad``; a ``C`` independent of ``|q|`` makes it ``~ q^{d-1}``),
+        ``'mean'`` the shell mean.  Returns ``(q_centres [nr], value [nr, n, n], err)``."""
         dq = np.diff(self.radial_edges)
         v, e = self._profile("rad", self._rad_count, dq, kind)
         return 0.5 * (self.radial_edges[1:] + self.radial_edges[:-1]), v, e

@@ -1,5 +1,6 @@
 """The packing engine: a periodic cell, the soft-sphere pair law, neighbour lists,
-minimisers (FIRE, CG, L-BFGS, Newton polish, batched FIRE) and the jammed :class:`Packing`.
+minimisers (FIRE, CG, L-BFGS, Newton polish, batched FIRE) and the jammed
+:class:`~vctg_sim.packing.jammed.Packing`.
 
 Lengths in units of the box side (``L = 1`` for native packings), energies in units of the
 contact energy ``epsilon = 1``; positions ``[n, dim]``, radii ``[n]``.

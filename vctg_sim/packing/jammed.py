@@ -46,12 +46,14 @@ __all__ = [
     "is_rigid",
     "check_jam_args",
     "PHI_J",
+    "DIAMETER_RATIO",
     "MAX_OVERLAP",
     "mean_overlap_estimate",
     "ImplausibleInputWarning",
     "jamming_note",
 ]
 
+#: diameter ratio of the large to the small grains of the bidisperse mixture
 DIAMETER_RATIO = 1.4
 FORMAT = "vctg.Packing"
 FORMAT_VERSION = 1
@@ -169,7 +171,7 @@ class Packing:
     units ``eps/L``), grain_stress ``[n, dim, dim]`` (zero for rattlers),
     external_force ``[n, dim]`` or None (constant force field the state balances).
     positions_lo ``[n, dim]`` or None: low-order part of the compensated equilibrium
-    positions ``positions + positions_lo`` (|lo| ~ 1e-17). float64 ``positions`` alone
+    positions ``positions + positions_lo`` (``|lo| ~ 1e-17``). float64 ``positions`` alone
     carry a force error ~ (eps/a^2) 1e-16, i.e. ~1e-12 of the mean contact force for
     2D N >= 4096; contact_forces/grain_stress/force_residual are computed with it.
     z: mean contacts per non-rattler; pressure: ``sum_g tr sigma_g / (d L^d)``;
@@ -206,6 +208,7 @@ class Packing:
     reason: str
     force_residual: float
     ftol: float
+    #: converged and mechanically rigid (see the class docstring)
     jammed: bool
     seed: int | None
     n_iter: int
@@ -505,7 +508,8 @@ def jam(
 
     Parameters
     ----------
-    dim : 2 or 3. n : number of grains (>= 2).
+    dim : 2 or 3.
+    n : number of grains (>= 2).
     phi, A_G : exactly one: nominal packing fraction ``phi = n A_G / L^d`` or mean grain
         area/volume ``A_G`` (box units).
     seed : non-negative int; ``numpy.random.default_rng(seed)`` draws the initial
@@ -516,9 +520,9 @@ def jam(
     skin : Verlet skin (default 0.2 small diameters).
     initial_positions : optional ``[n, dim]`` start instead of the random draw.
     cell : optional general periodic cell ``h [dim, dim]`` (or a
-    :class:`~vctg_sim.packing.cell.Cell`;
-        columns = cell vectors, box units): grains are drawn uniformly in it (reduced
-        coordinates ``rng.random((n, dim))``, lab frame ``h s``) and ``phi = N A_G / det h``.
+        :class:`~vctg_sim.packing.cell.Cell`; columns = cell vectors, box units): grains are
+        drawn uniformly in it (reduced coordinates ``rng.random((n, dim))``, lab frame
+        ``h s``) and ``phi = N A_G / det h``.
         None (default): the unit cube, today's code path.
 
     Returns a :class:`Packing`; check ``converged`` and ``jammed``.  Bad arguments: see

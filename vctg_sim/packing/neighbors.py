@@ -135,12 +135,12 @@ class NeighborList:
     """Verlet list with skin for ``n`` grains of the given radii in a periodic box
     (side ``box``) or a general :class:`~vctg_sim.packing.cell.Cell` ``box``.
 
-    Attributes (valid after :meth:`build`)
-    ----------
-    i, j : ``[m]`` int64 pair indices (``i < j``).
-    shift : ``[m, dim]`` image shifts: ``x[i] - x[j] + shift`` is the minimum image.
-    a_ij : ``[m]`` contact distances.
-    n_builds : number of (re)builds so far.
+    Attributes, valid after :meth:`build`:
+
+    * ``i, j`` -- ``[m]`` int64 pair indices (``i < j``);
+    * ``shift`` -- ``[m, dim]`` image shifts: ``x[i] - x[j] + shift`` is the minimum image;
+    * ``a_ij`` -- ``[m]`` contact distances;
+    * ``n_builds`` -- number of (re)builds so far.
     """
 
     def __init__(

@@ -87,8 +87,10 @@ def newton_polish(
 ) -> NewtonOutcome:
     """Polish ``x (+ lo)`` in place to ``residual(x, lo) <= ftol`` by sparse Newton steps.
 
-    model : a :class:`~vctg_sim.packing.pair_potential.SoftSpheres` (``forces``, ``contacts``,
-    ``eps``).
+    Parameters
+    ----------
+    model : a :class:`~vctg_sim.packing.pair_potential.SoftSpheres` (``forces``,
+        ``contacts``, ``eps``).
     x, lo : ``[n, dim]`` positions and their compensated low part (both updated in place;
         ``lo`` must be an array, zeros for plain positions).
     residual : ``residual(x, lo) -> float``, the caller's convergence measure.

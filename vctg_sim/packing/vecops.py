@@ -140,6 +140,7 @@ class SignedIncidence:
         )
 
     def tosparse(self):
+        """The same matrix as a ``scipy.sparse.csr_matrix``."""
         return _sparse.csr_matrix((self.data, self.indices, self.indptr), shape=self.shape)
 
     def __matmul__(self, x):

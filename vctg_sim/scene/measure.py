@@ -5,10 +5,10 @@
 the cell's stress ``[P, d, d]``; ``packing_fabric``, the contact fabric ``[P, d, d]``); for
 ``"correlations"`` the lattice
 ``C(q)`` up to ``q_max``, per-packing Fourier fields, angular profiles (plain means over the
-lattice points of each angular bin: :func:`_angular_bins`, :func:`_bin_mean`) and
+lattice points of each angular bin: ``_angular_bins``, ``_bin_mean``) and
 real-space maps; for ``"response"`` the point-force response maps and angular response
 (:mod:`vctg_sim.observables.point_force_response`, one process-pool task per packing:
-:func:`_response_task`); for
+``_response_task``); for
 ``"hessian"`` the mechanical moduli, ``hessian_*`` (:mod:`vctg_sim.scene.mechanics`).
 :func:`theory_bins`: a class's correlator averaged over the same bins (for the figures).
 
@@ -69,7 +69,7 @@ def _bin_mean(values, idx, nb):
 
 
 def gauss_check(q, fields, box: float = 1.0) -> dict:
-    """Gauss-law residual of measured fields per |q| shell: ``gauss_q [ns]`` (shell
+    """Gauss-law residual of measured fields per ``|q|`` shell: ``gauss_q [ns]`` (shell
     centres, width ``2 pi / L``) and ``gauss_residual [ns]``, the median over packings and
     lattice points of ``|q . sigma(q)| / (|q| |sigma(q)|)`` (``fields [P, nq, n]``)."""
     r = gauss_residual(q, fields)  # [P, nq]
@@ -231,7 +231,7 @@ def theory_bins(m, values, q, idx, nb, kernel=None):
     """A class's correlator averaged over the measurement's angular bins.
 
     ``m`` a :class:`vctg_theory.ModulusClass`, ``values`` its parameter values, ``q [nq, d]``
-    the lattice (1/L), ``idx [nq]`` / ``nb`` the bins of :func:`_angular_bins`; ``kernel``
+    the lattice (1/L), ``idx [nq]`` / ``nb`` the bins of ``_angular_bins``; ``kernel``
     (default ``correlator(m)``) ``C(q, **values) -> [nq, n, n]``.  Returns ``[nb, n, n]``."""
     C = (kernel or correlator(m))(q, **values)
     return _bin_mean(C, idx, nb)

@@ -18,6 +18,7 @@ from vctg_theory.fileio import atomic_write
 
 __all__ = ["write_npz", "ZIP_EPOCH"]
 
+#: the fixed timestamp of every zip member (the zip format's earliest date)
 ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
 
 
