@@ -11,7 +11,11 @@ The pages under ``docs/_generated/`` (scene keys, CLI reference, results) are wr
 
 from __future__ import annotations
 
+import atexit
+import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
@@ -84,8 +88,28 @@ myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3
 myst_dmath_double_inline = True
 
-# notebooks are executed in the build only when a tutorial asks for it (none yet)
-nb_execution_mode = "off"
+# the tutorials (docs/tutorials/*.md, MyST-NB text notebooks) run at every build that has no
+# cached result for their code (a fresh build, e.g. CI, runs them all); an error in a cell
+# fails the build, and each notebook runs in a temporary folder (what it writes is not left
+# in docs/).  The timeout is per cell; each tutorial also sets it in its front matter.
+nb_execution_mode = "cache"
+nb_execution_raise_on_error = True
+nb_execution_show_tb = True
+nb_execution_in_temp = True
+nb_execution_timeout = 60
+nb_merge_streams = True
+
+# The notebook kernels get an IPython profile of their own, made fresh for each build: no
+# startup file or setting of the reader's profile changes what a tutorial prints, and the
+# kernel's start-up notice that it talks to the build over local TCP (ipykernel logs it as
+# a warning on the build's stderr) is not shown.
+_IPYTHONDIR = Path(tempfile.mkdtemp(prefix="vctg-docs-ipython-"))
+(_IPYTHONDIR / "profile_default").mkdir()
+(_IPYTHONDIR / "profile_default" / "ipython_kernel_config.py").write_text(
+    'c.IPKernelApp.log_level = "ERROR"\n'
+)
+os.environ["IPYTHONDIR"] = str(_IPYTHONDIR)
+atexit.register(shutil.rmtree, _IPYTHONDIR, ignore_errors=True)
 
 autodoc_default_options = {"members": True, "show-inheritance": True}
 autodoc_member_order = "bysource"

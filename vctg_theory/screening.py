@@ -31,13 +31,13 @@ appendix's field equations; ``derivations/derive_screening.py`` compares the pri
        G^phi = 2 (2 K + kappa)^{-1},    G^sigma = i W T^T G^phi    ([n, d]),
        -i q_i G^sigma_ijk = delta_jk - kappa_jl G^phi_lk / 2     (test + induced charge).
 
-   ``kappa -> 0`` (or ``|q|^2 >> |kappa|``) gives :func:`vctg_theory.kernels.green`.
+   ``kappa -> 0`` (or ``|q|^2 >> |kappa|``) gives :func:`vctg_theory.green`.
 
 Real space, isotropic ``kappa = k delta`` (closed form, :func:`isotropic_screened_potential`):
 ``G^phi/2 = delta Y_k + (1/k) d_i d_j (Y_{k/2} - Y_k)`` with ``Y_m`` the inverse transform of
 ``1/(q^2 + m)`` (3D ``exp(-sqrt(m) r)/(4 pi r)``, 2D ``K0(sqrt(m) r)/(2 pi)``; for ``m < 0``
 the principal value ``cos(sqrt(-m) r)/(4 pi r)``, ``-Y0(sqrt(-m) r)/4``).  Any other
-``kappa``: :mod:`vctg_theory.screening_realspace` (numerically exact angular integral).
+``kappa``: ``vctg_theory.screening_realspace`` (numerically exact angular integral).
 
 A grain-scale length in the correlations (:func:`gradient_action_correlator`): the lowest
 order local term ``ell^2 d_k Sigma^T M d_k Sigma`` gives ``C(q; Lambda^-1, ell) =
@@ -243,7 +243,8 @@ def _plane_wave(expr: sp.Expr, phi, cs, x, q) -> sp.Expr:
 def yukawa(dim: int, m, r: sp.Symbol) -> sp.Expr:
     """Inverse transform of ``1/(q^2 + m)`` as a function of ``r`` (``m`` a sympy number or
     expression of known sign): ``-lap Y + m Y = delta``.  ``m < 0``: the principal value
-    (real standing wave); ``m = 0``: the harmonic kernel of :func:`greens.laplace_kernels`."""
+    (real standing wave); ``m = 0``: the harmonic kernel of
+    :func:`~vctg_theory.greens.laplace_kernels`."""
     dim = check_dim(dim)
     m = sp.sympify(m)
     if m.is_zero:
@@ -408,7 +409,7 @@ class ScreenedKernel:
     generated adjugate form would lose digits are evaluated by an LU solve instead;
     ``last_method`` (``'generated'``, ``'stable'``, ``'mixed'``) and ``last_error_bound``
     record what a call did, and an estimated error above ``kernels.WARN_ERROR`` warns
-    (:class:`kernels.AccuracyWarning`).
+    (:class:`~vctg_theory.kernels.AccuracyWarning`).
     """
 
     def __init__(self, m: ModulusClass, what: str):
@@ -518,7 +519,7 @@ def screened_potential_green(m: ModulusClass) -> ScreenedKernel:
 
 def screened_green(m: ModulusClass) -> ScreenedKernel:
     """``G^sigma(q, kappa, **values)`` complex ``[..., n, d]``: mean stress response to a
-    force density in the screened medium; ``kappa = 0`` gives :func:`kernels.green`."""
+    force density in the screened medium; ``kappa = 0`` gives :func:`~vctg_theory.green`."""
     return ScreenedKernel(m, "stress")
 
 
@@ -544,7 +545,7 @@ def gradient_action_correlator(W: sp.Matrix, dim: int, ell: sp.Symbol | None = N
 
 
 class GradientCorrelator:
-    """``C(q, ell, **values)`` ``[..., n, n]``: :func:`kernels.correlator` times
+    """``C(q, ell, **values)`` ``[..., n, n]``: :func:`~vctg_theory.correlator` times
     ``1 / (1 + ell^2 |q|^2)`` (:func:`gradient_action_correlator`; ``ell`` in units of L,
     ``ell = 0`` is today's correlator exactly).  A pure numpy model for the fit layer."""
 

@@ -163,10 +163,10 @@ def fit_rotated(
     objective: str = "whittle",
     profile="auto",
 ) -> FitResult:
-    """The class ``name`` in rotated axes fitted to ``data`` (:func:`fit_correlations` with
-    ``q_max``, ``objective``, ``profile``): started from the optimum of the unrotated class
-    at each angle of :data:`ANGLE_STARTS` (2D; 3D: the fit layer's Euler-angle starts), see
-    the module docstring."""
+    """The class ``name`` in rotated axes fitted to ``data``
+    (:func:`~vctg_theory.fit.fit_correlations` with ``q_max``, ``objective``, ``profile``):
+    started from the optimum of the unrotated class at each angle of ``ANGLE_STARTS`` (2D;
+    3D: the fit layer's Euler-angle starts), see the module docstring."""
     flat = fit_correlations(data, name, q_max=q_max, objective=objective, profile=profile)
     starts = [{"theta0": float(v)} for v in ANGLE_STARTS] if data.dim == 2 else None
     return fit_correlations(
