@@ -2,7 +2,9 @@
 
 Build (from the repository root, after ``pip install -e ".[docs]"``)::
 
-    python -m sphinx -W --keep-going -b html docs docs/_build/html
+    python -m sphinx -E -W --keep-going -b html docs docs/_build/html
+
+(``-E``: every page re-read, so every docstring warning shows.)
 
 The pages under ``docs/_generated/`` (scene keys, CLI reference, results) are written by
 ``docs/generate.py`` at the start of every build, from the code and from the result files in
@@ -100,13 +102,15 @@ nb_execution_timeout = 60
 nb_merge_streams = True
 
 # The notebook kernels get an IPython profile of their own, made fresh for each build: no
-# startup file or setting of the reader's profile changes what a tutorial prints, and the
-# kernel's start-up notice that it talks to the build over local TCP (ipykernel logs it as
-# a warning on the build's stderr) is not shown.
+# startup file or setting of the reader's profile changes what a tutorial prints; figures
+# are the inline backend's outputs even when the environment selects another backend (an
+# MPLBACKEND=Agg, as CI and the test suite set, would leave the pages without figures);
+# and the kernel's start-up notice that it talks to the build over local TCP (ipykernel
+# logs it as a warning on the build's stderr) is not shown.
 _IPYTHONDIR = Path(tempfile.mkdtemp(prefix="vctg-docs-ipython-"))
 (_IPYTHONDIR / "profile_default").mkdir()
 (_IPYTHONDIR / "profile_default" / "ipython_kernel_config.py").write_text(
-    'c.IPKernelApp.log_level = "ERROR"\n'
+    'c.IPKernelApp.log_level = "ERROR"\nc.IPKernelApp.matplotlib = "inline"\n'
 )
 os.environ["IPYTHONDIR"] = str(_IPYTHONDIR)
 atexit.register(shutil.rmtree, _IPYTHONDIR, ignore_errors=True)

@@ -208,7 +208,8 @@ def fire(
     Parameters
     ----------
     model : force model (``forces``, ``energy``, ``contact_stats``, ``radii``, ``eps``).
-    x0 : ``[n, dim]`` start positions. f_ext : ``[n, dim]`` constant external force.
+    x0 : ``[n, dim]`` start positions.
+    f_ext : ``[n, dim]`` constant external force.
     dt : initial time step in absolute units; default ``0.05 tau`` with
         ``tau = 2 a_min sqrt(1/eps)``.
     max_step : cap on any grain's displacement per step (LAMMPS ``dmax``), default
