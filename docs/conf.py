@@ -2,7 +2,9 @@
 
 Build (from the repository root, after ``pip install -e ".[docs]"``)::
 
-    python -m sphinx -W --keep-going -b html docs docs/_build/html
+    python -m sphinx -E -W --keep-going -b html docs docs/_build/html
+
+(``-E``: every page re-read, so every docstring warning shows.)
 
 The pages under ``docs/_generated/`` (scene keys, CLI reference, results) are written by
 ``docs/generate.py`` at the start of every build, from the code and from the result files in
@@ -11,7 +13,11 @@ The pages under ``docs/_generated/`` (scene keys, CLI reference, results) are wr
 
 from __future__ import annotations
 
+import atexit
+import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
@@ -20,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(DOCS))
 
 import generate  # noqa: E402  (docs/generate.py)
+from informal_fields import informal_fields  # noqa: E402  (docs/informal_fields.py)
 
 project = "vctg"
 author = "the vctg developers"
@@ -53,6 +60,25 @@ nitpick_ignore = [
     ("py:class", "sympy.matrices.dense.MutableDenseMatrix"),
     ("py:class", "lmfit.Model"),
     ("py:class", "lmfit.parameter.Parameters"),
+    ("py:class", "np.ndarray"),  # the annotation as written, where autodoc cannot expand it
+    ("py:class", "pathlib.Path"),
+    ("py:class", "concurrent.futures._base.Executor"),
+    ("py:class", "scipy.sparse._csr.csr_matrix"),
+    ("py:class", "scipy.sparse._matrix.spmatrix"),
+]
+# TEMPORARY, one entry per broken reference in files being rewritten on other branches
+# (remove each entry with the fix in its file; nothing else relies on these):
+nitpick_ignore += [
+    # vctg_sim/scene/run.py:23 -- split_timings is not in run.py's __all__ (undocumented)
+    ("py:func", "split_timings"),
+    # vctg_sim/scene/run.py:24 -- unqualified; vctg_theory.fit.SelectionResult.summary
+    ("py:meth", "SelectionResult.summary"),
+    # vctg_sim/scene/run.py:81 -- moved: vctg_theory.fit.select_class
+    ("py:func", "vctg_theory.selection.select_class"),
+    # vctg_sim/scene/mechanics.py:8 -- PREFIX has no #: comment (undocumented)
+    ("py:data", "PREFIX"),
+    # vctg_sim/scene/mechanics.py:69 -- unqualified; vctg_sim.mechanics.MechanicalEnsemble
+    ("py:class", "MechanicalEnsemble"),
 ]
 nitpick_ignore_regex = []
 
@@ -64,8 +90,30 @@ myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3
 myst_dmath_double_inline = True
 
-# notebooks are executed in the build only when a tutorial asks for it (none yet)
-nb_execution_mode = "off"
+# the tutorials (docs/tutorials/*.md, MyST-NB text notebooks) run at every build that has no
+# cached result for their code (a fresh build, e.g. CI, runs them all); an error in a cell
+# fails the build, and each notebook runs in a temporary folder (what it writes is not left
+# in docs/).  The timeout is per cell; each tutorial also sets it in its front matter.
+nb_execution_mode = "cache"
+nb_execution_raise_on_error = True
+nb_execution_show_tb = True
+nb_execution_in_temp = True
+nb_execution_timeout = 60
+nb_merge_streams = True
+
+# The notebook kernels get an IPython profile of their own, made fresh for each build: no
+# startup file or setting of the reader's profile changes what a tutorial prints; figures
+# are the inline backend's outputs even when the environment selects another backend (an
+# MPLBACKEND=Agg, as CI and the test suite set, would leave the pages without figures);
+# and the kernel's start-up notice that it talks to the build over local TCP (ipykernel
+# logs it as a warning on the build's stderr) is not shown.
+_IPYTHONDIR = Path(tempfile.mkdtemp(prefix="vctg-docs-ipython-"))
+(_IPYTHONDIR / "profile_default").mkdir()
+(_IPYTHONDIR / "profile_default" / "ipython_kernel_config.py").write_text(
+    'c.IPKernelApp.log_level = "ERROR"\nc.IPKernelApp.matplotlib = "inline"\n'
+)
+os.environ["IPYTHONDIR"] = str(_IPYTHONDIR)
+atexit.register(shutil.rmtree, _IPYTHONDIR, ignore_errors=True)
 
 autodoc_default_options = {"members": True, "show-inheritance": True}
 autodoc_member_order = "bysource"
@@ -84,5 +132,36 @@ def _generate(app) -> None:
     generate.main(["--out", str(DOCS / "_generated")])
 
 
+# a package face's public name, e.g. ``vctg_sim.ensemble.make_ensemble``, is documented once,
+# at the module that defines it: a reference to the face name (the import path users write)
+# resolves to that definition; any other missing target still fails the build
+_FACE_TARGETS = {
+    f"{face}.{name}": target
+    for face in generate.API_FACES
+    for name, _, target, _ in generate.face_names(face)
+}
+
+
+def _face_reference(app, env, node, contnode):
+    if node.get("refdomain") != "py":
+        return None
+    target = node.get("reftarget", "")
+    module = node.get("py:module")
+    # a face's own docstring names its public names unqualified
+    for full in (target, f"{module}.{target}") if module else (target,):
+        parts = full.split(".")
+        for k in range(len(parts), 1, -1):
+            canonical = _FACE_TARGETS.get(".".join(parts[:k]))
+            if canonical is not None:
+                new = ".".join([canonical, *parts[k:]])
+                return env.get_domain("py").resolve_xref(
+                    env, node["refdoc"], app.builder, node["reftype"], new, node, contnode
+                )
+    return None
+
+
 def setup(app):
     app.connect("builder-inited", _generate)
+    # before napoleon (priority 500): its numpy parser would read each description as a type
+    app.connect("autodoc-process-docstring", informal_fields, priority=400)
+    app.connect("missing-reference", _face_reference)

@@ -57,8 +57,9 @@ def curve_path(out_dir, k: int) -> Path:
 
 
 def load_curve(path) -> dict:
-    """The arrays of a saved curve ``{name: array}`` (:data:`CURVE_ARRAYS`); ValueError
-    naming the file if it is not one."""
+    """The arrays of a saved curve ``{name: array}``
+    (:data:`~vctg_sim.mechanics.quasistatic.CURVE_ARRAYS`); ValueError naming the file if it
+    is not one."""
     try:
         # opened here: np.load leaves its own handle open on a truncated file
         with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
