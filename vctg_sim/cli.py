@@ -112,6 +112,7 @@ def _finite_float(s: str) -> float:
 
 
 def _jam_main(args) -> int:
+    from vctg_sim.ensemble.cluster import scheduler_executor
     from vctg_sim.ensemble.jammed_ensemble import make_ensemble
     from vctg_sim.packing.jammed import check_jam_args, check_jammable, jamming_note
     from vctg_sim.storage.dirlock import check_output_dir
@@ -127,19 +128,22 @@ def _jam_main(args) -> int:
     except ValueError as exc:
         raise ValueError(f"{'--phi' if args.phi is not None else '--A-G'}: {exc}") from None
     check_output_dir(args.out, "--out")
-    res = make_ensemble(
-        args.dim,
-        args.n,
-        phi=args.phi,
-        A_G=args.A_G,
-        n_packings=args.packings,
-        base_seed=args.seed,
-        out_dir=args.out,
-        ftol=args.ftol,
-        workers=args.workers,
-        method=args.method,
-        progress=not args.quiet,
-    )
+    cluster = scheduler_executor(args.scheduler) if args.scheduler else contextlib.nullcontext()
+    with cluster as executor:
+        res = make_ensemble(
+            args.dim,
+            args.n,
+            phi=args.phi,
+            A_G=args.A_G,
+            n_packings=args.packings,
+            base_seed=args.seed,
+            out_dir=args.out,
+            ftol=args.ftol,
+            workers=args.workers,
+            method=args.method,
+            progress=not args.quiet,
+            executor=executor,
+        )
     print(
         f"{args.out}: {len(res.paths)} packings ({len(res.computed)} new, "
         f"{len(res.skipped)} already there, {len(res.not_converged)} not converged, "
@@ -217,6 +221,17 @@ class _Parser(argparse.ArgumentParser):
         )
 
 
+def _add_scheduler(parser) -> None:
+    parser.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run the per-packing tasks on the workers of the dask scheduler at ADDRESS "
+        "(e.g. tcp://10.0.0.5:8786; needs the dask extra and vctg on the workers); this "
+        "process writes every file (default: local worker processes)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     fmt = argparse.HelpFormatter
     common = argparse.ArgumentParser(add_help=False)
@@ -264,6 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     j.add_argument("--out", required=True, help="output folder (resumes if it exists)")
     j.add_argument("--workers", type=_positive_int, default=2, help=_d("worker processes"))
+    _add_scheduler(j)
     j.add_argument(
         "--ftol",
         type=_finite_float,
@@ -291,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
         "paper/2d_AG1.04e-4 ('vctg scenes' lists them; default: the built-in default scene)",
     )
     r.add_argument("--out", default="vctg-out", help=_d("output folder"))
+    _add_scheduler(r)
     r.set_defaults(func=_handler("vctg_sim.scene.run", "run_main"))
 
     ls = sub.add_parser(

@@ -1,7 +1,9 @@
 """Ensembles of packings: seeds, files, resumable jamming and shearing on any
-``concurrent.futures.Executor``, and the worker pool that ends cleanly on a signal.
+``concurrent.futures.Executor``, the worker pool that ends cleanly on a signal, and a
+dask cluster as the executor (``--scheduler``).
 """
 
+from vctg_sim.ensemble.cluster import results_in_order, scheduler_executor
 from vctg_sim.ensemble.jammed_ensemble import (
     EnsembleResult,
     ensemble_paths,
@@ -28,4 +30,6 @@ __all__ = [
     "WorkerPool",
     "Terminated",
     "exit_status",
+    "scheduler_executor",
+    "results_in_order",
 ]

@@ -177,11 +177,7 @@ class MechanicalEnsemble:
         if self.executor is None:
             out = [logged_record(p, self.modes, self.solve_rtol) for p in tqdm(packings, **bar)]
         else:
-            futs = [
-                self.executor.submit(logged_record, p, self.modes, self.solve_rtol)
-                for p in packings
-            ]
-            out = [f.result() for f in tqdm(futs, **bar)]
+            out = self._on_executor(packings, bar)
         recs = [r for r, _ in out]
         self.warnings = WarningLog()
         for _, counts in out:
@@ -197,6 +193,34 @@ class MechanicalEnsemble:
         self.summary = _summary([r for r, k in zip(recs, self.included) if k])
         self.summary_all_solved = _summary([r for r in recs if r["ok"]])
         return self
+
+    def _on_executor(self, packings: list, bar: dict) -> list:
+        """``logged_record`` of every packing on ``self.executor``, in order.  Any exception
+        or interrupt here cancels the pending futures (a cluster's would run on otherwise);
+        a task that raised (e.g. its worker died for good) is waited out with the others,
+        then one ``RuntimeError`` names every failed packing (index and seed)."""
+        futs = [
+            self.executor.submit(logged_record, p, self.modes, self.solve_rtol) for p in packings
+        ]
+        out, errors = [], {}
+        try:
+            for i, f in enumerate(tqdm(futs, **bar)):
+                try:
+                    out.append(f.result())
+                except Exception as exc:  # noqa: BLE001 - named once the others are in
+                    errors[i] = exc
+        except BaseException:
+            for f in futs:
+                f.cancel()
+            raise
+        if errors:
+            bad = sorted(errors)
+            names = ", ".join(f"{i} (seed {packings[i].seed})" for i in bad)
+            raise RuntimeError(
+                f"hessian: {len(bad)} of {len(futs)} packings failed (packings {names}); "
+                f"first error: {type(errors[bad[0]]).__name__}: {errors[bad[0]]}"
+            ) from errors[bad[0]]
+        return out
 
     def as_arrays(self, prefix: str = "hessian_") -> dict:
         """Flat dict of arrays for a scene's ``data.npz``: ``<prefix><scalar> [P]`` (NaN

@@ -7,8 +7,8 @@ the cell's stress ``[P, d, d]``; ``packing_fabric``, the contact fabric ``[P, d,
 ``C(q)`` up to ``q_max``, per-packing Fourier fields, angular profiles (plain means over the
 lattice points of each angular bin: :func:`_angular_bins`, :func:`_bin_mean`) and
 real-space maps; for ``"response"`` the point-force response maps and angular response
-(:mod:`vctg_sim.observables.point_force_response`, one process-pool task per packing:
-:func:`_response_task`); for
+(:mod:`vctg_sim.observables.point_force_response`, one task per packing on a local
+process pool or the run's executor: :func:`_response_task`); for
 ``"hessian"`` the mechanical moduli, ``hessian_*`` (:mod:`vctg_sim.scene.mechanics`).
 :func:`theory_bins`: a class's correlator averaged over the same bins (for the figures).
 
@@ -21,10 +21,12 @@ own (``"warnings"``).
 from __future__ import annotations
 
 import contextlib
+from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
+from vctg_sim.ensemble.cluster import results_in_order
 from vctg_sim.ensemble.workers import WorkerPool
 from vctg_sim.mechanics.fabric import cell_stress, fabric_tensor
 from vctg_sim.observables.point_force_response import PointForceResponse
@@ -81,11 +83,13 @@ def gauss_check(q, fields, box: float = 1.0) -> dict:
     }
 
 
-def _response_task(path, params):
+def _response_task(source, params):
     """Worker: point-force response of one packing (top level for process pools).
+    ``source``: the packing's file, or the :class:`Packing` itself (a cluster's workers need
+    no access to the files).
 
     Returns ``(fields or None, records, F, {warning text: count})``."""
-    p = Packing.load(path)
+    p = source if isinstance(source, Packing) else Packing.load(source)
     fbar = float(np.linalg.norm(p.contact_forces, axis=1).mean())
     F = params["force"] * fbar
     r = PointForceResponse(
@@ -119,17 +123,22 @@ def _response_task(path, params):
     )
 
 
-def measure_scene(scene, packings: list, paths: list, progress: bool = True) -> dict:
+def measure_scene(scene, packings: list, paths: list, progress: bool = True, executor=None) -> dict:
     """Measure what the scene asks for; returns a flat dict of arrays/scalars (-> data.npz)
-    plus ``"warnings"`` (list of str, see the module docstring)."""
+    plus ``"warnings"`` (list of str, see the module docstring).
+
+    ``executor``: a ``concurrent.futures.Executor`` (e.g. a dask cluster's) for the
+    per-packing response and Hessian tasks, which then receive the packings themselves;
+    None: a local :class:`WorkerPool` of ``scene.workers`` processes (in this process if 1).
+    A task that fails on the executor is reported naming its packing (``RuntimeError``)."""
     log = WarningLog()
     with log:
-        out = _measure(scene, packings, paths, progress, log)
+        out = _measure(scene, packings, paths, progress, log, executor)
     out["warnings"] = log.lines
     return out
 
 
-def _measure(scene, packings, paths, progress, log):
+def _measure(scene, packings, paths, progress, log, executor):
     d = scene.dim
     out = {}
     out["packing_seed"] = np.array([p.seed for p in packings])
@@ -190,14 +199,24 @@ def _measure(scene, packings, paths, progress, log):
         params = dict(scene.response)
         res, recs, forces = [], [], []
         # workers die with this process and are terminated on an interrupt (WorkerPool)
-        with WorkerPool(scene.workers) if scene.workers > 1 else contextlib.nullcontext() as pool:
-            it = (
-                pool.executor.map(_response_task, paths, [params] * len(paths))
-                if pool
-                else (_response_task(pth, params) for pth in paths)
-            )
+        local_pool = scene.workers > 1 and executor is None
+        with WorkerPool(scene.workers) if local_pool else contextlib.nullcontext() as pool:
+            if executor is not None:
+                it = results_in_order(
+                    executor,
+                    _response_task,
+                    [(pk, params) for pk in packings],
+                    [Path(pth).name for pth in paths],
+                    "response",
+                    progress,
+                )
+            elif pool:
+                it = pool.executor.map(_response_task, paths, [params] * len(paths))
+            else:
+                it = (_response_task(pth, params) for pth in paths)
+            no_bar = not progress or executor is not None  # results_in_order has its own bar
             for r, rec, F, counts in tqdm(
-                it, total=len(paths), desc="response", unit="packing", disable=not progress
+                it, total=len(paths), desc="response", unit="packing", disable=no_bar
             ):
                 log.update(counts)
                 recs.extend(rec)
@@ -221,7 +240,7 @@ def _measure(scene, packings, paths, progress, log):
         if cells:  # a general cell (all the scene's packings share it): the model's lattice
             out["resp_cell"] = cells[0]
     if "hessian" in scene.measure:
-        ens = measure_mechanics(packings, scene.workers, progress)
+        ens = measure_mechanics(packings, scene.workers, progress, executor)
         log.update(ens.warnings)
         out.update(ens.as_arrays(MECHANICS_PREFIX))
     return out

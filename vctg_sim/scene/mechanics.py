@@ -3,7 +3,8 @@
 Only a scene whose ``measure`` lists ``"hessian"`` computes anything here:
 
 * :func:`measure_mechanics` -- :class:`~vctg_sim.mechanics.moduli_ensemble.MechanicalEnsemble` over
-  the scene's packings (a :class:`~vctg_sim.ensemble.workers.WorkerPool` when ``workers > 1``);
+  the scene's packings (a :class:`~vctg_sim.ensemble.workers.WorkerPool` when ``workers > 1``,
+  or the run's executor);
   its :meth:`~vctg_sim.mechanics.moduli_ensemble.MechanicalEnsemble.as_arrays` with the prefix
   :data:`PREFIX` go into ``data.npz`` (per-packing scalars ``[P]``, Voigt matrices
   ``[P, n, n]``, ``hessian_included [P]``, exclusion counts), its warnings into the scene's.
@@ -64,10 +65,13 @@ QUANTITIES = (
 
 
 def measure_mechanics(
-    packings: list, workers: int = 1, progress: bool = True
+    packings: list, workers: int = 1, progress: bool = True, executor=None
 ) -> MechanicalEnsemble:
-    """The computed :class:`MechanicalEnsemble` of ``packings`` (``workers`` processes);
-    ``.as_arrays(PREFIX)`` goes into ``data.npz``, ``.warnings`` into the scene's log."""
+    """The computed :class:`MechanicalEnsemble` of ``packings`` (``workers`` local processes,
+    or the tasks on ``executor`` if given, e.g. a dask cluster's); ``.as_arrays(PREFIX)``
+    goes into ``data.npz``, ``.warnings`` into the scene's log."""
+    if executor is not None:
+        return MechanicalEnsemble(executor=executor, progress=progress).compute(packings)
     with WorkerPool(workers) if workers > 1 else contextlib.nullcontext() as pool:
         return MechanicalEnsemble(
             executor=pool.executor if pool else None, progress=progress

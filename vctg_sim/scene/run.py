@@ -24,6 +24,7 @@ Shipped scenes (``vctg_sim/scenes/**.toml``) are run by name: :func:`shipped_sce
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import os
 import sys
@@ -34,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vctg_sim.ensemble.cluster import scheduler_executor
 from vctg_sim.ensemble.jammed_ensemble import ensemble_paths, load_ensemble, make_ensemble
 from vctg_sim.ensemble.sheared_ensemble import shear_ensemble
 from vctg_sim.mechanics.fabric import anisotropy, cell_stress, fabric_tensor
@@ -184,9 +186,17 @@ def scene_main(args) -> int:
 
 # ============================================================================ main job
 def run_scene(
-    scene: Scene, out_dir="vctg-out", progress: bool = True, figures: bool = True
+    scene: Scene,
+    out_dir="vctg-out",
+    progress: bool = True,
+    figures: bool = True,
+    executor=None,
 ) -> dict:
     """Run a scene end to end into ``out_dir`` (locked for the run).
+
+    ``executor``: a ``concurrent.futures.Executor`` (e.g. ``client.get_executor()`` of a dask
+    cluster) for the per-packing tasks of the jamming, response and Hessian stages; this
+    process still writes every file.  None: local process pools of ``scene.workers``.
 
     Returns the ``fit.json`` content plus this run's log (``timings_s``,
     ``ensemble_jammed_now``, ``ensemble_reused``: also written to ``run_log.json``)."""
@@ -195,7 +205,7 @@ def run_scene(
     if scene.shear:
         check_output_dir(out / SHEAR_SUBDIR, "out_dir/sheared")
     with DirectoryLock(out):
-        return _run_scene(scene, out, progress, figures)
+        return _run_scene(scene, out, progress, figures, executor)
 
 
 def _stage(progress: bool, text: str) -> None:
@@ -203,7 +213,7 @@ def _stage(progress: bool, text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
 
-def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
+def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool, executor) -> dict:
     timings = {}
     t0 = time.perf_counter()
     ens_dir = out / ENSEMBLE_SUBDIR
@@ -220,6 +230,7 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
         workers=scene.workers,
         method=scene.method,
         cell=scene.cell,
+        executor=executor,
     )
     timings["ensemble"] = time.perf_counter() - t0
     allp = list(load_ensemble(ens_dir))
@@ -257,7 +268,7 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool) -> dict:
                 f"{shortfall}; need >= 2 jammed sheared packings (in {out / SHEAR_SUBDIR})"
             )
     t1 = time.perf_counter()
-    data = measure_scene(scene, packings, paths, progress)
+    data = measure_scene(scene, packings, paths, progress, executor)
     timings["measure"] = time.perf_counter() - t1
     write_data(out / "data.npz", data)
     t2 = time.perf_counter()
@@ -428,19 +439,22 @@ def _print_summary(res, out):
         )
 
 
-def _main(scene_path, out) -> int:
-    """Errors propagate (``vctg_sim.cli.main`` prints them in one line)."""
+def _main(scene_path, out, scheduler=None) -> int:
+    """Errors propagate (``vctg_sim.cli.main`` prints them in one line).  ``scheduler``: a
+    dask scheduler's address; its workers run the per-packing tasks."""
     scene = load_scene(scene_path)
     check_output_dir(out, "--out")
-    res = run_scene(scene, out)
+    with scheduler_executor(scheduler) if scheduler else contextlib.nullcontext() as executor:
+        res = run_scene(scene, out, executor=executor)
     _print_summary(res, out)
     return 1 if (res["fit"].get("error") or res["shortfall"]) else 0
 
 
 def run_main(args) -> int:
-    """``vctg run [SCENE] --out DIR``: ``SCENE`` a scene file or a shipped scene's name
-    (:func:`resolve_scene`; none: the built-in default scene)."""
-    return _main(resolve_scene(args.scene) if args.scene else default_scene_path(), args.out)
+    """``vctg run [SCENE] --out DIR [--scheduler ADDRESS]``: ``SCENE`` a scene file or a
+    shipped scene's name (:func:`resolve_scene`; none: the built-in default scene)."""
+    scene = resolve_scene(args.scene) if args.scene else default_scene_path()
+    return _main(scene, args.out, getattr(args, "scheduler", None))
 
 
 def demo_main(args) -> int:
