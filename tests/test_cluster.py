@@ -230,7 +230,9 @@ def test_scene_on_the_cluster_writes_the_files_of_a_local_run(healthy, local, tm
     t0 = time.perf_counter()
     rc = _run(scene_file, tmp_path / "out", "--scheduler", healthy.address)
     print(f"cluster run: {time.perf_counter() - t0:.2f} s", file=sys.stderr)
-    assert rc == 0, capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "warning" not in err, err  # the workers run this environment
     _assert_same_files(tmp_path / "out", ref)
     # every per-packing task of the three stages ran on the cluster's workers
     after = healthy.stage_counts()
@@ -365,4 +367,14 @@ def test_an_unreachable_scheduler_is_one_line_naming_it(tmp_path, capsys, monkey
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"vctg {cmd}: error: --scheduler {address}:"), err
     assert "cannot connect" in err[0]
-    assert not out.exists() or not any(out.iterdir())
+    assert not out.exists()  # refused before anything was written
+
+
+@pytest.mark.slow
+def test_workers_of_other_versions_are_named_in_one_warning(healthy, monkeypatch):
+    # this process compares one package more than the workers report: they differ
+    monkeypatch.setattr(cluster_mod, "_PACKAGES", cluster_mod._PACKAGES + ("pytest",))
+    with pytest.warns(RuntimeWarning, match=r"2 of 2 workers run other versions") as rec:
+        with cluster_mod.scheduler_executor(healthy.address) as ex:
+            assert ex.submit(sum, [1, 2]).result() == 3
+    assert len(rec) == 1 and healthy.address in str(rec[0].message)

@@ -27,7 +27,9 @@ How a command ends (:func:`main`'s return value is the exit status):
 
 Every error is one line on stderr (``vctg CMD: error: ...``); ``--debug`` adds the
 traceback.  Warnings are one line each (``vctg CMD: warning: ...``), each distinct
-message once.  Pool workers never outlive the command (:mod:`vctg_sim.ensemble.workers`).
+message once.  Pool workers never outlive the command (:mod:`vctg_sim.ensemble.workers`);
+with ``--scheduler`` the tasks run on a dask cluster's workers instead, which the command
+leaves running (:mod:`vctg_sim.ensemble.cluster`).
 """
 
 from __future__ import annotations
