@@ -59,7 +59,7 @@ def _kill_group(proc: subprocess.Popen) -> None:
 class Cluster:
     """A dask scheduler and worker processes on 127.0.0.1, each in its own session."""
 
-    def __init__(self, tmp: Path):
+    def __init__(self, tmp: Path, workers: int = 2):
         self.tmp = tmp
         self.file = tmp / "scheduler.json"
         self.client, self.workers = None, []
@@ -77,7 +77,7 @@ class Cluster:
             self.scheduler_file_s = self._wait(self.file.exists, 60, "scheduler file")
             self.address = json.loads(self.file.read_text())["address"]
             self.client = distributed.Client(self.address, timeout=30, set_as_default=False)
-            self.ensure_workers(2)
+            self.ensure_workers(workers)
             self.default_allowed_failures = self.on_scheduler(
                 lambda dask_scheduler: dask_scheduler.allowed_failures
             )
@@ -123,7 +123,8 @@ class Cluster:
                     str(self.tmp),
                 )
             )
-        self.client.wait_for_workers(n, timeout=120)
+        if n:
+            self.client.wait_for_workers(n, timeout=120)
         self._wait(lambda: len(self.client.scheduler_info()["workers"]) == n, 60, "workers")
 
     def on_scheduler(self, fn):
@@ -378,3 +379,16 @@ def test_workers_of_other_versions_are_named_in_one_warning(healthy, monkeypatch
         with cluster_mod.scheduler_executor(healthy.address) as ex:
             assert ex.submit(sum, [1, 2]).result() == 3
     assert len(rec) == 1 and healthy.address in str(rec[0].message)
+
+
+@pytest.mark.slow
+def test_a_scheduler_without_workers_is_refused_naming_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(cluster_mod, "CONNECT_TIMEOUT_S", 1.0)
+    lone = Cluster(tmp_path, workers=0)
+    try:
+        with pytest.raises(ValueError, match=r"no worker joined the scheduler within 1 s") as e:
+            with cluster_mod.scheduler_executor(lone.address):
+                pytest.fail("connected to a scheduler without workers")
+        assert str(e.value).startswith(f"--scheduler {lone.address}:")
+    finally:
+        lone.close()

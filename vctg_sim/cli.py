@@ -130,7 +130,9 @@ def _jam_main(args) -> int:
     except ValueError as exc:
         raise ValueError(f"{'--phi' if args.phi is not None else '--A-G'}: {exc}") from None
     check_output_dir(args.out, "--out")
-    cluster = scheduler_executor(args.scheduler) if args.scheduler else contextlib.nullcontext()
+    cluster = (
+        contextlib.nullcontext() if args.scheduler is None else scheduler_executor(args.scheduler)
+    )
     with cluster as executor:
         res = make_ensemble(
             args.dim,

@@ -73,7 +73,9 @@ def scheduler_executor(address: str, timeout: float | None = None):
     or scipy version differs from this process's give one warning (results may then differ
     from a local run's in the last bits)."""
     if not isinstance(address, str) or not address.strip():
-        raise ValueError(f"scheduler address must be a non-empty string, got {address!r}")
+        raise ValueError(
+            f"--scheduler: give the scheduler's address (e.g. tcp://HOST:8786), got {address!r}"
+        )
     timeout = CONNECT_TIMEOUT_S if timeout is None else float(timeout)
     try:
         import distributed

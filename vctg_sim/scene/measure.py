@@ -129,7 +129,8 @@ def measure_scene(scene, packings: list, paths: list, progress: bool = True, exe
 
     ``executor``: a ``concurrent.futures.Executor`` (e.g. a dask cluster's) for the
     per-packing response and Hessian tasks, which then receive the packings themselves;
-    None: a local :class:`WorkerPool` of ``scene.workers`` processes (in this process if 1).
+    None: a local :class:`~vctg_sim.ensemble.workers.WorkerPool` of ``scene.workers``
+    processes (in this process if 1).
     A task that fails on the executor is reported naming its packing (``RuntimeError``)."""
     log = WarningLog()
     with log:

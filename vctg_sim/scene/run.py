@@ -444,7 +444,8 @@ def _main(scene_path, out, scheduler=None) -> int:
     dask scheduler's address; its workers run the per-packing tasks."""
     scene = load_scene(scene_path)
     check_output_dir(out, "--out")
-    with scheduler_executor(scheduler) if scheduler else contextlib.nullcontext() as executor:
+    cluster = contextlib.nullcontext() if scheduler is None else scheduler_executor(scheduler)
+    with cluster as executor:
         res = run_scene(scene, out, executor=executor)
     _print_summary(res, out)
     return 1 if (res["fit"].get("error") or res["shortfall"]) else 0
