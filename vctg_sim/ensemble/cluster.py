@@ -45,8 +45,8 @@ _PACKAGES = ("vctg", "numpy", "scipy")
 
 
 def environment_versions() -> dict:
-    """``{package: version}`` of :data:`_PACKAGES` in this process (run on each worker by
-    :func:`scheduler_executor`: it also proves that the worker imports vctg)."""
+    """``{package: version}`` of vctg, numpy and scipy in this process (run on each worker
+    by :func:`scheduler_executor`: it also proves that the worker imports vctg)."""
     out = {}
     for name in _PACKAGES:
         try:
