@@ -27,7 +27,9 @@ How a command ends (:func:`main`'s return value is the exit status):
 
 Every error is one line on stderr (``vctg CMD: error: ...``); ``--debug`` adds the
 traceback.  Warnings are one line each (``vctg CMD: warning: ...``), each distinct
-message once.  Pool workers never outlive the command (:mod:`vctg_sim.ensemble.workers`).
+message once.  Pool workers never outlive the command (:mod:`vctg_sim.ensemble.workers`);
+with ``--scheduler`` the tasks run on a dask cluster's workers instead, which the command
+leaves running (:mod:`vctg_sim.ensemble.cluster`).
 """
 
 from __future__ import annotations
@@ -112,6 +114,7 @@ def _finite_float(s: str) -> float:
 
 
 def _jam_main(args) -> int:
+    from vctg_sim.ensemble.cluster import scheduler_executor
     from vctg_sim.ensemble.jammed_ensemble import make_ensemble
     from vctg_sim.packing.jammed import check_jam_args, check_jammable, jamming_note
     from vctg_sim.storage.dirlock import check_output_dir
@@ -127,19 +130,24 @@ def _jam_main(args) -> int:
     except ValueError as exc:
         raise ValueError(f"{'--phi' if args.phi is not None else '--A-G'}: {exc}") from None
     check_output_dir(args.out, "--out")
-    res = make_ensemble(
-        args.dim,
-        args.n,
-        phi=args.phi,
-        A_G=args.A_G,
-        n_packings=args.packings,
-        base_seed=args.seed,
-        out_dir=args.out,
-        ftol=args.ftol,
-        workers=args.workers,
-        method=args.method,
-        progress=not args.quiet,
+    cluster = (
+        contextlib.nullcontext() if args.scheduler is None else scheduler_executor(args.scheduler)
     )
+    with cluster as executor:
+        res = make_ensemble(
+            args.dim,
+            args.n,
+            phi=args.phi,
+            A_G=args.A_G,
+            n_packings=args.packings,
+            base_seed=args.seed,
+            out_dir=args.out,
+            ftol=args.ftol,
+            workers=args.workers,
+            method=args.method,
+            progress=not args.quiet,
+            executor=executor,
+        )
     print(
         f"{args.out}: {len(res.paths)} packings ({len(res.computed)} new, "
         f"{len(res.skipped)} already there, {len(res.not_converged)} not converged, "
@@ -217,6 +225,17 @@ class _Parser(argparse.ArgumentParser):
         )
 
 
+def _add_scheduler(parser) -> None:
+    parser.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run the per-packing tasks on the workers of the dask scheduler at ADDRESS "
+        "(e.g. tcp://10.0.0.5:8786; needs the dask extra and vctg on the workers); this "
+        "process writes every file (default: local worker processes)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     fmt = argparse.HelpFormatter
     common = argparse.ArgumentParser(add_help=False)
@@ -264,6 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     j.add_argument("--out", required=True, help="output folder (resumes if it exists)")
     j.add_argument("--workers", type=_positive_int, default=2, help=_d("worker processes"))
+    _add_scheduler(j)
     j.add_argument(
         "--ftol",
         type=_finite_float,
@@ -291,6 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
         "paper/2d_AG1.04e-4 ('vctg scenes' lists them; default: the built-in default scene)",
     )
     r.add_argument("--out", default="vctg-out", help=_d("output folder"))
+    _add_scheduler(r)
     r.set_defaults(func=_handler("vctg_sim.scene.run", "run_main"))
 
     m = sub.add_parser(
