@@ -33,6 +33,8 @@ LAZY_OK = {
     "distributed",
     "jax",
     "jax_md",
+    # vctg_sim.launch holds the start-up signals, then loads the command line
+    "vctg_sim.cli",
 }
 
 

@@ -159,15 +159,18 @@ def test_keyboard_interrupt_cancels_and_resumes(reference, tmp_path, monkeypatch
     def save_then_interrupt(self, path):
         orig(self, path)
         calls.append(path)
-        raise KeyboardInterrupt
+        if len(calls) == 1:
+            raise KeyboardInterrupt
 
     monkeypatch.setattr(Packing, "save", save_then_interrupt)
     with pytest.raises(KeyboardInterrupt):
         make_ensemble(n_packings=K, out_dir=tmp_path, progress=False, workers=1, **PARAMS)
     monkeypatch.setattr(Packing, "save", orig)
-    assert len(calls) == 1
+    # the interrupted save is done again, with every other result that had arrived
+    saved = sorted(set(calls))
+    assert calls.count(calls[0]) == 2 and saved == sorted(tmp_path.glob("packing_*.npz"))
     res = make_ensemble(n_packings=K, out_dir=tmp_path, progress=False, **PARAMS)
-    assert len(res.skipped) == 1 and len(res.computed) == K - 1
+    assert len(res.skipped) == len(saved) and len(res.computed) == K - len(saved)
     for p, q in zip(load_ensemble(tmp_path, strict=True), ref):
         _same(p, q)
 

@@ -35,7 +35,13 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from vctg_sim.ensemble.jammed_ensemble import make_ensemble, saved_count
-from vctg_sim.ensemble.workers import Terminated, exit_status, signal_name, signals_as_exceptions
+from vctg_sim.ensemble.workers import (
+    Terminated,
+    exit_status,
+    release_held_signals,
+    signal_name,
+    signals_as_exceptions,
+)
 from vctg_sim.packing.jammed import jamming_note
 from vctg_sim.scene.run import ENSEMBLE_SUBDIR, SceneError, demo_main, run_main
 from vctg_sim.storage.dirlock import DirectoryBusy, check_output_dir
@@ -328,6 +334,7 @@ def main(argv=None) -> int:
     prog = f"vctg {args.command}"
     with signals_as_exceptions(), _one_line_warnings(prog):
         try:
+            release_held_signals()  # a signal held at start-up (vctg_sim.launch) lands here
             return int(args.func(args) or 0)
         except (KeyboardInterrupt, Terminated) as exc:
             print(

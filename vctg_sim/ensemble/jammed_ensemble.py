@@ -1,7 +1,7 @@
 """Embarrassingly parallel ensembles of jammed packings, resumable, on any Executor.
 
 ``make_ensemble`` jams ``n_packings`` packings through any ``concurrent.futures.Executor``
-(a local ``ProcessPoolExecutor`` by default; ``dask.distributed``'s
+(a local :class:`vctg_sim.ensemble.workers.WorkerPool` by default; ``dask.distributed``'s
 ``client.get_executor()`` works unchanged) and saves each finished packing at once,
 atomically (``Packing.save``), as ``out_dir/packing_{k:05d}.npz``.  The main process is the
 only writer, so workers need no shared file system.
@@ -24,11 +24,14 @@ Warnings raised while jamming (in the workers) are recorded, not lost: per packi
 ``summaries[k]["warnings"]`` and over the run in ``EnsembleResult.warnings``.
 
 Processes and interrupts.  The default pool is a :class:`vctg_sim.ensemble.workers.WorkerPool`:
-its workers exit when this process dies (also by ``kill -9``) and are terminated when the
-call ends early (``KeyboardInterrupt``, :class:`vctg_sim.ensemble.workers.Terminated`, an error);
-the packings finished so far are on disk.  ``out_dir`` is locked for the call
-(:class:`vctg_sim.storage.dirlock.DirectoryLock`): a second ``make_ensemble`` on the same folder
-while this one runs raises :class:`vctg_sim.storage.dirlock.DirectoryBusy` naming it.
+its workers exit when this process dies (also by ``kill -9``) and are terminated, within
+about two seconds, when the call ends early (``KeyboardInterrupt``,
+:class:`vctg_sim.ensemble.workers.Terminated`, an error); every packing whose result
+reached this process by then -- also one a worker was still sending -- is saved before the
+exception goes on (:func:`vctg_sim.ensemble.workers.stop_and_save`).  ``out_dir`` is
+locked for the call (:class:`vctg_sim.storage.dirlock.DirectoryLock`): a second
+``make_ensemble`` on the same folder while this one runs raises
+:class:`vctg_sim.storage.dirlock.DirectoryBusy` naming it.
 
 Resume.  ``out_dir/manifest.json`` records the run parameters.  A rerun into the same
 folder checks them (all but ``n_packings``, which may grow to extend an ensemble; the
@@ -50,7 +53,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from vctg_sim.ensemble.workers import WorkerPool
+from vctg_sim.ensemble.workers import WorkerPool, stop_and_save
 from vctg_sim.packing.jammed import Packing, check_jam_args, jam
 from vctg_sim.storage.dirlock import DirectoryLock
 from vctg_theory.fileio import write_json
@@ -192,18 +195,19 @@ def make_ensemble(
     :class:`vctg_sim.packing.cell.Cell`, recorded in the manifest).
     ``n_packings`` (>= 1) packings, seeds from ``base_seed`` (non-negative int, see
     :func:`packing_seed`), saved in ``out_dir``.  ``executor``: any
-    ``concurrent.futures.Executor``; default a local ``ProcessPoolExecutor(workers)``
-    (``workers`` >= 1, a :class:`vctg_sim.ensemble.workers.WorkerPool`) owned by this call.
+    ``concurrent.futures.Executor``; default a local pool of ``workers`` (>= 1) processes
+    (a :class:`vctg_sim.ensemble.workers.WorkerPool`) owned by this call.
     ``progress``: a tqdm bar.  ``lock``: hold ``out_dir``'s
     :class:`vctg_sim.storage.dirlock.DirectoryLock` for the call (``DirectoryBusy`` if another
     process holds it).
 
     All arguments are checked before the manifest is written (``ValueError`` naming the
     argument).  A ``KeyboardInterrupt`` (or any ``BaseException``) cancels the pending
-    futures, terminates the own pool's workers (the finished packings are already on
-    disk) and re-raises.  A packing whose task raised is reported in a ``RuntimeError``
-    at the end, after all others are saved; rerunning retries it.  Unjammed packings are
-    not an error here: they are listed in ``unjammed`` (callers decide).
+    futures, terminates the own pool's workers (bounded in time), saves every packing
+    whose result reached this process (also one a worker was sending) and re-raises.  A
+    packing whose task raised is reported in a ``RuntimeError`` at the end, after all
+    others are saved; rerunning retries it.  Unjammed packings are not an error here:
+    they are listed in ``unjammed`` (callers decide).
     Returns an :class:`EnsembleResult`.
     """
     a = check_jam_args(
@@ -300,8 +304,9 @@ def _run(
         res.warnings = log.lines
         return res
 
+    pool = None
     if executor is None:
-        executor = stack.enter_context(WorkerPool(int(workers))).executor
+        executor = pool = stack.enter_context(WorkerPool(int(workers)))
     tpath = out / TIMINGS_NAME
     timings = _read_timings(tpath)
     bar = stack.enter_context(
@@ -314,48 +319,54 @@ def _run(
             smoothing=0.1,
         )
     )
-    futures, errors = {}, {}
+    futures, errors, taken = {}, {}, set()
+
+    def take(fut) -> None:
+        """Save the packing of a finished task (or record its error)."""
+        k = futures[fut]
+        try:
+            _, p, counts = fut.result()
+        except Exception as exc:  # noqa: BLE001 - report after the others are saved
+            taken.add(fut)
+            errors[k] = exc
+            bar.update(1)
+            return
+        p.save(paths[k])
+        taken.add(fut)  # after the save: an interrupt during it leaves the result to save
+        timings[paths[k].name] = {"wall_time_s": float(p.wall_time), "n_iter": int(p.n_iter)}
+        write_json(tpath, dict(sorted(timings.items())))
+        res.computed.append(k)
+        if not p.converged:
+            res.not_converged.append(k)
+        if not p.jammed:
+            res.unjammed.append(k)
+        packing_log = WarningLog()
+        packing_log.update(counts)
+        log.update(counts)
+        res.summaries[k] = {
+            "seed": seeds[k],
+            "converged": bool(p.converged),
+            "jammed": bool(p.jammed),
+            "z": float(p.z),
+            "pressure": float(p.pressure),
+            "phi": float(p.phi),
+            "warnings": packing_log.lines,
+        }
+        bar.update(1)
+        bar.set_postfix(
+            not_conv=len(res.not_converged),
+            unjammed=len(res.unjammed),
+            failed=len(errors),
+            refresh=False,
+        )
+
     try:
         for k in todo:
             futures[executor.submit(_jam_task, k, seeds[k], params)] = k
         for fut in cf.as_completed(futures):
-            k = futures[fut]
-            try:
-                _, p, counts = fut.result()
-            except Exception as exc:  # noqa: BLE001 - report after the others are saved
-                errors[k] = exc
-                bar.update(1)
-                continue
-            p.save(paths[k])
-            timings[paths[k].name] = {"wall_time_s": float(p.wall_time), "n_iter": int(p.n_iter)}
-            write_json(tpath, dict(sorted(timings.items())))
-            res.computed.append(k)
-            if not p.converged:
-                res.not_converged.append(k)
-            if not p.jammed:
-                res.unjammed.append(k)
-            packing_log = WarningLog()
-            packing_log.update(counts)
-            log.update(counts)
-            res.summaries[k] = {
-                "seed": seeds[k],
-                "converged": bool(p.converged),
-                "jammed": bool(p.jammed),
-                "z": float(p.z),
-                "pressure": float(p.pressure),
-                "phi": float(p.phi),
-                "warnings": packing_log.lines,
-            }
-            bar.update(1)
-            bar.set_postfix(
-                not_conv=len(res.not_converged),
-                unjammed=len(res.unjammed),
-                failed=len(errors),
-                refresh=False,
-            )
+            take(fut)
     except BaseException:
-        for f in futures:
-            f.cancel()
+        stop_and_save(futures, pool, taken, take)
         raise
     res.computed.sort()
     res.not_converged.sort()

@@ -2,11 +2,13 @@
 (:func:`vctg_sim.mechanics.quasistatic.simple_shear`), resumable, on any Executor.
 
 ``shear_ensemble(source_dir, out_dir, gamma_max, d_gamma)`` shears packing ``k`` of the
-ensemble in ``source_dir`` (:func:`vctg_sim.ensemble.jammed_ensemble.make_ensemble`) to ``gamma_max`` and
-saves, atomically and at once, the final state as ``out_dir/packing_{k:05d}.npz`` (a
-:class:`~vctg_sim.packing.jammed.Packing` with its sheared ``cell``: ``out_dir`` is itself an
-ensemble folder, :func:`vctg_sim.ensemble.jammed_ensemble.load_ensemble` reads it) and the stress-strain
-record as ``out_dir/curve_{k:05d}.npz`` (the arrays :data:`~vctg_sim.mechanics.quasistatic.CURVE_ARRAYS`).
+ensemble in ``source_dir`` (:func:`vctg_sim.ensemble.jammed_ensemble.make_ensemble`) to
+``gamma_max`` and saves, atomically and at once, the final state as
+``out_dir/packing_{k:05d}.npz`` (a :class:`~vctg_sim.packing.jammed.Packing` with its
+sheared ``cell``: ``out_dir`` is itself an ensemble folder,
+:func:`vctg_sim.ensemble.jammed_ensemble.load_ensemble` reads it) and the stress-strain
+record as ``out_dir/curve_{k:05d}.npz`` (the arrays
+:data:`~vctg_sim.mechanics.quasistatic.CURVE_ARRAYS`).
 
 Seeds.  The protocol has no random step: packing ``k`` keeps the seed of its source, and
 the result depends only on the source packing and the protocol parameters, so a resumed
@@ -16,9 +18,11 @@ Resume.  ``out_dir/manifest.json`` records the source ensemble's manifest (witho
 ``n_packings``) and the protocol; a rerun checks them and refuses a mismatch (ValueError
 naming the parameters); finished ``k`` (both files readable, the packing with the source
 seed) are skipped.  ``out_dir`` is locked for the call
-(:class:`vctg_sim.storage.dirlock.DirectoryLock`).  Warnings raised in the workers are recorded
-(``ShearEnsembleResult.warnings``); a task that raised is reported in a ``RuntimeError``
-after all others are saved.
+(:class:`vctg_sim.storage.dirlock.DirectoryLock`).  An interrupt saves every result that
+reached this process (:func:`vctg_sim.ensemble.workers.stop_and_save`), as
+:func:`~vctg_sim.ensemble.jammed_ensemble.make_ensemble` does.  Warnings raised in the
+workers are recorded (``ShearEnsembleResult.warnings``); a task that raised is reported
+in a ``RuntimeError`` after all others are saved.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from vctg_sim.ensemble.jammed_ensemble import MANIFEST_NAME, ensemble_paths, packing_path
-from vctg_sim.ensemble.workers import WorkerPool
+from vctg_sim.ensemble.workers import WorkerPool, stop_and_save
 from vctg_sim.mechanics.quasistatic import CURVE_ARRAYS, simple_shear, strain_steps
 from vctg_sim.packing.jammed import Packing
 from vctg_sim.packing.minimize import METHODS
@@ -121,11 +125,11 @@ def shear_ensemble(
     ``d_gamma`` and save the results in ``out_dir`` (see the module docstring).
 
     ``gamma_max``, ``d_gamma``, ``method``, ``ftol``, ``max_iter``: as
-    :func:`vctg_sim.mechanics.quasistatic.simple_shear`; ``executor`` / ``workers`` / ``progress`` /
-    ``lock``: as :func:`vctg_sim.ensemble.jammed_ensemble.make_ensemble`.  ``only``: the ``k`` to shear
-    (default every packing on disk; e.g. only the jammed ones) -- a packing's result does
-    not depend on which others are sheared.  All arguments are checked before anything is
-    written.
+    :func:`vctg_sim.mechanics.quasistatic.simple_shear`; ``executor`` / ``workers`` /
+    ``progress`` / ``lock``: as :func:`vctg_sim.ensemble.jammed_ensemble.make_ensemble`.
+    ``only``: the ``k`` to shear (default every packing on disk; e.g. only the jammed
+    ones) -- a packing's result does not depend on which others are sheared.  All
+    arguments are checked before anything is written.
     """
     strain_steps(gamma_max, d_gamma)
     if method not in METHODS:
@@ -184,20 +188,21 @@ def shear_ensemble(
             missing = sorted(set(only) - set(ks))
             if missing:
                 raise ValueError(f"only: packings {missing} are not in {src}")
-            sources = [p for k, p in zip(ks, sources) if k in set(only)]
+            sources = [p for k, p in zip(ks, sources, strict=True) if k in set(only)]
             ks = [k for k in ks if k in set(only)]
         res = ShearEnsembleResult(
             out_dir=out,
             paths=[packing_path(out, k) for k in ks],
             curve_paths=[curve_path(out, k) for k in ks],
         )
-        seeds = {k: Packing.load(p).seed for k, p in zip(ks, sources)}
+        seeds = {k: Packing.load(p).seed for k, p in zip(ks, sources, strict=True)}
         todo = [k for k in ks if not _done(out, k, seeds[k])]
         res.skipped = [k for k in ks if k not in todo]
         log = WarningLog()
         if todo:
+            pool = None
             if executor is None:
-                executor = stack.enter_context(WorkerPool(int(workers))).executor
+                executor = pool = stack.enter_context(WorkerPool(int(workers)))
             bar = stack.enter_context(
                 tqdm(
                     total=len(ks),
@@ -207,33 +212,39 @@ def shear_ensemble(
                     desc=f"shear to {gamma_max}",
                 )
             )
-            src_of = dict(zip(ks, sources))
-            futures = {
-                executor.submit(
-                    _shear_task, k, str(src_of[k]), gamma_max, d_gamma, method, ftol, max_iter
-                ): k
-                for k in todo
-            }
-            errors = {}
-            try:
-                for fut in cf.as_completed(futures):
-                    k = futures[fut]
-                    try:
-                        _, p, curve, counts = fut.result()
-                    except Exception as exc:  # noqa: BLE001 - reported after the others
-                        errors[k] = exc
-                        bar.update(1)
-                        continue
-                    p.save(packing_path(out, k))
-                    write_npz(curve_path(out, k), curve)
-                    res.computed.append(k)
-                    if not np.all(curve["converged"]):
-                        res.not_converged.append(k)
-                    log.update(counts)
+            src_of = dict(zip(ks, sources, strict=True))
+            errors, taken = {}, set()
+
+            def take(fut) -> None:
+                """Save the sheared packing and curve of a finished task (or its error)."""
+                k = futures[fut]
+                try:
+                    _, p, curve, counts = fut.result()
+                except Exception as exc:  # noqa: BLE001 - reported after the others
+                    taken.add(fut)
+                    errors[k] = exc
                     bar.update(1)
+                    return
+                p.save(packing_path(out, k))
+                write_npz(curve_path(out, k), curve)
+                taken.add(fut)
+                res.computed.append(k)
+                if not np.all(curve["converged"]):
+                    res.not_converged.append(k)
+                log.update(counts)
+                bar.update(1)
+
+            futures = {}
+            try:
+                for k in todo:
+                    fut = executor.submit(
+                        _shear_task, k, str(src_of[k]), gamma_max, d_gamma, method, ftol, max_iter
+                    )
+                    futures[fut] = k
+                for fut in cf.as_completed(futures):
+                    take(fut)
             except BaseException:
-                for f in futures:
-                    f.cancel()
+                stop_and_save(futures, pool, taken, take)
                 raise
             if errors:
                 bad = sorted(errors)

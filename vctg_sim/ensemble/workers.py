@@ -1,18 +1,33 @@
-"""Process pools whose workers never outlive the run, and signals as exceptions.
+"""Process pools whose workers never outlive the run and always stop, and signals as
+exceptions.
 
-:class:`WorkerPool` is a ``concurrent.futures.ProcessPoolExecutor`` (as ``.executor``) whose
-workers
+:class:`WorkerPool` is a ``concurrent.futures.Executor`` of ``workers`` local processes
+(``.executor`` is the pool itself).  Each worker talks to the parent over its **own pipe**,
+whose worker end only that worker holds.  That is the point of the class:
+``ProcessPoolExecutor`` collects every worker's results from one shared queue whose write
+end the parent also holds, so a worker killed halfway through writing a result (a packing
+is ~150 KB, more than a pipe holds at once) leaves a partial message that the executor's
+manager thread waits for forever -- and ``shutdown(wait=True)``, and the interpreter's exit
+hook that joins that thread, with it (one Ctrl-C in 23 hung a ``vctg run`` for 622 s that
+way; a loop of terminations while results stream in hangs it most of the time).  Here a
+worker that dies mid-message closes the only write end of its pipe: the parent reads
+end-of-file, fails that task, and goes on.
+
+The workers
 
 * watch their parent: a daemon thread polls ``os.getppid()`` every
   :data:`PARENT_POLL_S` seconds and ends the worker (``os._exit``) once the parent is gone
-  -- the only thing that still works after a ``kill -9`` of the parent (Linux has no
-  portable "die with the parent" for pool workers other than ``prctl``, and a pool's
-  workers are forked by the executor, not by us);
+  -- the only thing that still works after a ``kill -9`` of the parent;
 * ignore ``SIGINT``: Ctrl-C reaches the whole foreground process group, and only the
   parent should answer it (one line, no traceback from every worker);
-* are terminated by :meth:`WorkerPool.terminate` when the parent stops early (interrupt or
-  error): otherwise interpreter exit would wait for every running task to finish (the
-  executor's exit hook joins its manager thread).
+* hold ``SIGTERM`` from the moment a task returns until its result is written, so that
+  :meth:`WorkerPool.terminate` (``SIGTERM``, then ``SIGKILL`` after :data:`TERM_GRACE_S`)
+  lets a result that is being sent arrive: the caller can still save it
+  (:func:`stop_and_save`).
+
+A pool stops within a bounded time, whatever its workers do: :meth:`WorkerPool.terminate`
+waits at most :data:`TERM_GRACE_S` + :data:`KILL_WAIT_S` + :data:`JOIN_S` seconds, and its
+dispatch thread (a daemon) never blocks on a dead worker.
 
 :func:`signals_as_exceptions` turns ``SIGTERM`` into :class:`Terminated` (and leaves
 ``SIGINT`` as ``KeyboardInterrupt``) for the duration of a CLI command, so that a run
@@ -22,26 +37,45 @@ lock released, and a one-line message (:func:`exit_status` gives 130 / 143).
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures as cf
 import contextlib
 import multiprocessing as mp
+import multiprocessing.connection as mpc
 import os
 import signal
 import threading
 import time
+import traceback
+from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.reduction import ForkingPickler
 
 __all__ = [
     "WorkerPool",
+    "BrokenProcessPool",
     "Terminated",
+    "completed_results",
+    "stop_and_save",
     "signals_as_exceptions",
+    "release_held_signals",
     "exit_status",
     "signal_name",
     "PARENT_POLL_S",
+    "TERM_GRACE_S",
+    "KILL_WAIT_S",
+    "JOIN_S",
     "HELD_SIGNALS",
 ]
 
 #: seconds between a worker's checks that its parent is alive
 PARENT_POLL_S = 0.25
+#: seconds :meth:`WorkerPool.terminate` gives ``SIGTERM``-ed workers (one that is writing a
+#: result finishes it) before ``SIGKILL``
+TERM_GRACE_S = 1.0
+#: seconds to wait for ``SIGKILL``-ed workers to be reaped
+KILL_WAIT_S = 1.0
+#: seconds to wait for the dispatch thread once every worker is gone
+JOIN_S = 1.0
 
 
 class Terminated(BaseException):
@@ -85,82 +119,398 @@ def signals_as_exceptions():
         signal.signal(signal.SIGTERM, old)
 
 
-#: held while the pool forks its workers (see :class:`WorkerPool`)
+#: held while the pool forks its workers (see :class:`WorkerPool`), and by the ``vctg``
+#: entry point while it starts (:mod:`vctg_sim.launch`)
 HELD_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
-def _ready() -> None:
-    """A task that does nothing (submitted once per worker to fork them all at start-up)."""
+def release_held_signals() -> None:
+    """Unblock :data:`HELD_SIGNALS` in this (main) thread: one that arrived while they were
+    held is raised here (``KeyboardInterrupt`` / :class:`Terminated` within
+    :func:`signals_as_exceptions`).  Called by :func:`vctg_sim.cli.main` inside its
+    handler, to end the start-up hold of :mod:`vctg_sim.launch`; a no-op without one."""
+    if threading.current_thread() is threading.main_thread():
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, HELD_SIGNALS)
 
 
-def _watch_parent(parent_pid: int) -> None:
-    """Pool initializer (top level, so that it pickles): ignore SIGINT, default SIGTERM, and
-    exit as soon as ``parent_pid`` is no longer our parent.  The worker was forked with
-    :data:`HELD_SIGNALS` blocked; they are unblocked only once their dispositions are set
-    (a Ctrl-C that arrived meanwhile is discarded, a SIGTERM then ends the worker)."""
+def completed_results(futures) -> list:
+    """The futures of ``futures`` that finished with a result (not cancelled, no
+    exception), in the given order -- what a caller stopped by an interrupt still saves
+    after :meth:`WorkerPool.terminate`."""
+    return [f for f in futures if f.done() and not f.cancelled() and f.exception() is None]
+
+
+def stop_and_save(futures, pool, taken, take) -> None:
+    """What a caller that saves results as they come does on an interrupt or error:
+    cancel the ``futures`` not started, stop its own ``pool`` (a :class:`WorkerPool`, or
+    None for an executor it does not own) -- bounded in time, a worker that is sending a
+    result delivers it -- and ``take(future)`` every result that reached this process and
+    is not in ``taken`` (those already saved), so a completed computation is not lost.
+    A second interrupt stops the saving; files written atomically are never left
+    half-written."""
+    for f in futures:
+        f.cancel()
+    if pool is not None:
+        pool.terminate()
+    for f in completed_results(futures):
+        if f not in taken:
+            take(f)
+
+
+# ------------------------------------------------------------------------------ worker side
+def _dumps(obj) -> bytes:
+    return bytes(ForkingPickler.dumps(obj))
+
+
+def _run(fn, args, kwargs) -> tuple:
+    """Run one task -> ``(ok, value, traceback text)``; never raises."""
+    try:
+        return True, fn(*args, **kwargs), None
+    except BaseException as exc:  # noqa: BLE001 - handed to the future in the parent
+        return False, exc, traceback.format_exc()
+
+
+def _pickled(out: tuple) -> bytes:
+    """:func:`_run`'s outcome, pickled (a result or exception that does not pickle
+    becomes a RuntimeError naming it)."""
+    try:
+        return _dumps(out)
+    except Exception as exc:  # noqa: BLE001 - e.g. a lambda in the result
+        what = "result" if out[0] else f"exception {out[1]!r}"
+        err = RuntimeError(f"the task's {what} could not be pickled: {exc!r}")
+        return _dumps((False, err, None))
+
+
+def _worker_main(conn, parent_pid: int) -> None:
+    """A worker: receive ``(fn, args, kwargs)``, send the pickled outcome, until ``None``
+    or a closed pipe.  Forked with :data:`HELD_SIGNALS` blocked, unblocked once SIGINT is
+    ignored and SIGTERM has its default action (a Ctrl-C that arrived meanwhile is
+    discarded, a SIGTERM ends the worker).  SIGTERM is held from the moment a task
+    returns until its outcome is written."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)  # already so when forked by the pool
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, HELD_SIGNALS)
 
     def watch():
         while os.getppid() == parent_pid:
             time.sleep(PARENT_POLL_S)
         os._exit(1)
 
+    # started while the signals are still held, so that the watch thread keeps them
+    # blocked for good: a process-directed SIGTERM goes to a thread that does not block
+    # it, and the main thread's hold during a send must not be bypassed through this one
     threading.Thread(target=watch, name="vctg-parent-watch", daemon=True).start()
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, HELD_SIGNALS)
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):
+            return
+        if task is None:
+            return
+        out = _run(*task)
+        # from here the task is complete: SIGTERM waits until its outcome is sent
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
+        try:
+            conn.send_bytes(_pickled(out))
+        except OSError:  # the parent is gone
+            return
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
-class WorkerPool:
-    """A local process pool of ``workers`` processes tied to this process (see the module
-    docstring).  Use as a context manager: a normal exit shuts the pool down (waiting for
-    its tasks), an exception -- including ``KeyboardInterrupt`` and :class:`Terminated` --
-    terminates the workers at once and cancels what is pending."""
+# ------------------------------------------------------------------------------ parent side
+class _Worker:
+    """A worker process, the parent's end of its pipe, the future it runs (None: idle) and
+    whether it is still usable (False once it exited or its pipe broke)."""
+
+    __slots__ = ("process", "conn", "task", "alive")
+
+    def __init__(self, process, conn):
+        self.process, self.conn, self.task, self.alive = process, conn, None, True
+
+
+class _RemoteTraceback(Exception):
+    """The traceback of an exception raised in a worker (set as its ``__cause__``)."""
+
+    def __str__(self):
+        return self.args[0]
+
+
+def _reap(p) -> int | None:
+    """Exit code of ``p``, collecting it if ``p`` has exited; None while it runs.  A worker
+    closes its sentinel an instant before it can be waited for: the short timeout makes
+    ``join`` wait for the status once the sentinel is ready, and return at once if not."""
+    p.join(_REAP_S)
+    return p.exitcode
+
+
+#: seconds :func:`_reap` waits for a sentinel (then for the exit status, which follows it)
+_REAP_S = 0.01
+
+
+class WorkerPool(cf.Executor):
+    """A local pool of ``workers`` processes tied to this process (see the module
+    docstring); a ``concurrent.futures.Executor`` (``submit``, ``map``, ``shutdown``).
+
+    Use as a context manager: a normal exit shuts the pool down (waiting for its tasks),
+    an exception -- including ``KeyboardInterrupt`` and :class:`Terminated` -- calls
+    :meth:`terminate`.  A worker that dies fails its own task with
+    ``BrokenProcessPool``; the others go on (all gone: every pending task fails)."""
 
     def __init__(self, workers: int):
         if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-        self._before = {p.pid for p in mp.active_children()}
+        self._lock = threading.Lock()  # guards _pending, _stopping, _terminating
+        self._reap = threading.Lock()  # one thread at a time waits for a child's status
+        self._pending = collections.deque()  # (future, pickled task)
+        self._stopping = self._terminating = False
+        self._workers = []
+        self._thread = None
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        ctx = mp.get_context()
         # Fork every worker now, with SIGINT/SIGTERM held: a signal that lands while the
         # interpreter runs its at-fork hooks is reported as "Exception ignored" and lost --
-        # the run then ignores a Ctrl-C until all its packings are done (reproduced on the
-        # first start-up interrupt tried under load; CI failed on it twice).  Held signals
-        # are delivered on unblocking.
+        # the run then ignores a Ctrl-C until all its work is done.  Held signals are
+        # delivered on unblocking.
         main = threading.current_thread() is threading.main_thread()
         old = signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS) if main else None
-        self.executor = None
         try:
             try:
-                self.executor = cf.ProcessPoolExecutor(
-                    max_workers=workers, initializer=_watch_parent, initargs=(os.getpid(),)
-                )
-                for _ in range(workers):
-                    self.executor.submit(_ready)
+                for i in range(workers):
+                    mine, theirs = ctx.Pipe(duplex=True)
+                    p = ctx.Process(
+                        target=_worker_main,
+                        args=(theirs, os.getpid()),
+                        name=f"vctg-worker-{i}",
+                        daemon=True,
+                    )
+                    try:
+                        p.start()
+                    finally:
+                        # the worker's end is the worker's alone: its death is our EOF
+                        theirs.close()
+                    self._workers.append(_Worker(p, mine))
             finally:
                 if old is not None:
                     signal.pthread_sigmask(signal.SIG_SETMASK, old)
+            self._thread = threading.Thread(
+                target=self._dispatch, name="vctg-pool-dispatch", daemon=True
+            )
+            self._thread.start()
         except BaseException:
-            if self.executor is not None:
-                self.terminate()
+            self.terminate()
             raise
 
-    def worker_pids(self) -> list:
-        """PIDs of this pool's live worker processes (children started after the pool)."""
-        return sorted(p.pid for p in mp.active_children() if p.pid not in self._before)
+    # -- the Executor interface
+    @property
+    def executor(self) -> WorkerPool:
+        """The pool itself (kept for ``pool.executor.submit(...)`` callers)."""
+        return self
+
+    def submit(self, fn, /, *args, **kwargs) -> cf.Future:
+        fut = cf.Future()
+        try:
+            payload = _dumps((fn, args, kwargs))
+        except Exception as exc:  # noqa: BLE001 - as ProcessPoolExecutor: on the future
+            fut.set_running_or_notify_cancel()
+            fut.set_exception(exc)
+            return fut
+        with self._lock:
+            if self._stopping:
+                raise RuntimeError("cannot schedule new futures after shutdown")
+            if not any(w.alive for w in self._workers):
+                raise BrokenProcessPool("every worker of the pool has exited")
+            self._pending.append((fut, payload))
+        self._wake()
+        return fut
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        """Stop accepting tasks; the workers stop once the pending tasks are done
+        (``cancel_futures``: cancel those not started).  ``wait``: until then."""
+        with self._lock:
+            self._stopping = True
+            dropped = list(self._pending) if cancel_futures else []
+            if cancel_futures:
+                self._pending.clear()
+        for fut, _ in dropped:
+            fut.cancel()
+        self._wake()
+        if wait and self._thread is not None:
+            self._thread.join()
+            self._stop_processes(signal_first=False)
 
     def terminate(self) -> None:
-        """Cancel pending tasks, ``SIGTERM`` the workers and reap them."""
-        kids = [p for p in mp.active_children() if p.pid not in self._before]
-        for p in kids:
-            p.terminate()
-        self.executor.shutdown(wait=True, cancel_futures=True)
-        for p in kids:
-            p.join(timeout=5)
+        """Cancel pending tasks, ``SIGTERM`` the workers (a worker writing a result finishes
+        it), ``SIGKILL`` those left after :data:`TERM_GRACE_S`, reap them and stop the
+        dispatch thread -- all in bounded time.  Results that arrived meanwhile are on
+        their futures (:func:`completed_results`); running tasks fail with
+        ``BrokenProcessPool``.  Idempotent."""
+        with self._lock:
+            self._stopping = self._terminating = True
+            dropped = list(self._pending)
+            self._pending.clear()
+        for fut, _ in dropped:
+            fut.cancel()
+        self._wake()
+        self._stop_processes(signal_first=True)
+        if self._thread is not None:
+            self._thread.join(JOIN_S)
+
+    def worker_pids(self) -> list:
+        """PIDs of this pool's live worker processes."""
+        with self._reap:
+            return sorted(w.process.pid for w in self._workers if w.process.is_alive())
 
     def __enter__(self) -> WorkerPool:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.executor.shutdown(wait=True)
-        else:
+        if exc_type is not None:
             self.terminate()
+            return
+        try:
+            self.shutdown(wait=True)
+        except BaseException:  # e.g. a Ctrl-C while waiting for the last tasks
+            self.terminate()
+            raise
+
+    # -- internals
+    def _wake(self) -> None:
+        with contextlib.suppress(BlockingIOError, OSError):  # full (a wake-up is queued) / closed
+            os.write(self._wake_w, b"x")
+
+    def _stop_processes(self, signal_first: bool) -> None:
+        """(``SIGTERM``), wait up to :data:`TERM_GRACE_S`, ``SIGKILL`` what is left, wait
+        up to :data:`KILL_WAIT_S`, reap."""
+        procs = [w.process for w in self._workers]
+        if not procs:
+            return
+        if signal_first:
+            for p in procs:
+                with contextlib.suppress(OSError, ValueError):
+                    p.terminate()
+        gone = set(mpc.wait([p.sentinel for p in procs], TERM_GRACE_S))
+        left = [p for p in procs if p.sentinel not in gone]
+        for p in left:
+            with contextlib.suppress(OSError, ValueError):
+                p.kill()
+        if left:
+            mpc.wait([p.sentinel for p in left], KILL_WAIT_S)
+        with self._reap:
+            for p in procs:
+                _reap(p)
+
+    def _next_task(self):
+        """Pop the next pending task that was not cancelled (marked running), or None."""
+        with self._lock:
+            if self._terminating:
+                return None
+            while self._pending:
+                fut, payload = self._pending.popleft()
+                if fut.set_running_or_notify_cancel():
+                    return fut, payload
+        return None
+
+    def _assign(self) -> None:
+        for w in self._workers:
+            if not (w.alive and w.task is None):
+                continue
+            nxt = self._next_task()
+            if nxt is None:
+                return
+            w.task, payload = nxt
+            try:
+                w.conn.send_bytes(payload)
+            except OSError:
+                self._lost(w)
+
+    def _receive(self, w: _Worker) -> None:
+        """Read ``w``'s finished task (a dead worker's half-written message reads as EOF)."""
+        try:
+            data = w.conn.recv_bytes()
+        except (EOFError, OSError):
+            self._fail(w)
+            return
+        fut, w.task = w.task, None
+        try:
+            ok, value, tb = ForkingPickler.loads(data)
+        except Exception as exc:  # noqa: BLE001 - a result class that does not unpickle here
+            ok, value, tb = False, RuntimeError(f"a task's result could not be read: {exc!r}"), None
+        if ok:
+            fut.set_result(value)
+        else:
+            if tb:
+                value.__cause__ = _RemoteTraceback(f'\n"""\n{tb}"""')
+            fut.set_exception(value)
+
+    def _lost(self, w: _Worker) -> None:
+        """``w`` exited: a complete result it sent before is still taken; otherwise its
+        running task fails."""
+        if not w.alive:
+            return
+        if w.task is not None:
+            with contextlib.suppress(OSError):
+                if w.conn.poll(0):
+                    self._receive(w)
+        self._fail(w)
+
+    def _fail(self, w: _Worker) -> None:
+        """``w`` is gone (or its pipe broke): fail the task it was running, if any."""
+        w.alive = False
+        fut, w.task = w.task, None
+        if fut is None:
+            return
+        with self._reap:
+            code = _reap(w.process)
+        how = "was stopped" if self._terminating else f"exited (code {code})"
+        fut.set_exception(
+            BrokenProcessPool(f"worker pid {w.process.pid} {how} while running this task")
+        )
+
+    def _dispatch(self) -> None:
+        """The pool's thread: hand tasks to idle workers, collect results, notice deaths."""
+        try:
+            while True:
+                self._assign()
+                live = [w for w in self._workers if w.alive]
+                busy = [w for w in live if w.task is not None]
+                with self._lock:
+                    done = self._stopping and not self._pending and not busy
+                if done or not live:
+                    break
+                ready = mpc.wait(
+                    [self._wake_r] + [w.conn for w in busy] + [w.process.sentinel for w in live]
+                )
+                if self._wake_r in ready:
+                    with contextlib.suppress(BlockingIOError, OSError):
+                        os.read(self._wake_r, 4096)
+                for w in busy:
+                    if w.conn in ready:
+                        self._receive(w)
+                for w in live:
+                    if w.process.sentinel in ready:
+                        self._lost(w)
+        finally:
+            self._finish()
+
+    def _finish(self) -> None:
+        """Fail what can no longer run; tell live workers to stop; close the pipes."""
+        with self._lock:
+            self._stopping = True
+            left = list(self._pending)
+            self._pending.clear()
+        for fut, _ in left:
+            if fut.set_running_or_notify_cancel():
+                fut.set_exception(BrokenProcessPool("every worker of the pool has exited"))
+        for w in self._workers:
+            if w.task is not None and not w.task.done():
+                w.task.set_exception(BrokenProcessPool("the pool was stopped"))
+                w.task = None
+            if w.alive:
+                with contextlib.suppress(OSError):
+                    w.conn.send(None)
+        for w in self._workers:
+            w.conn.close()

@@ -1,0 +1,151 @@
+"""Interrupts always end: the worker pool stops in bounded time whatever its workers are
+doing (also while they send results), a result being sent still arrives, and a real
+``vctg run`` interrupted at random moments ends within 5 s, loses no saved packing and
+resumes to the same ``data.npz`` bytes (a short version of benchmarks/bench_interrupts.py).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import multiprocessing as mp
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vctg_sim.ensemble import workers
+from vctg_sim.ensemble.workers import WorkerPool, completed_results
+
+ROOT = Path(__file__).resolve().parents[1]
+LIMIT_S = 5.0
+
+
+def _big(k: int, n: int) -> np.ndarray:
+    """A result larger than a pipe holds at once (``n`` float64: ``8 n`` bytes)."""
+    return np.full(n, float(k))
+
+
+def _terminate_within(pool: WorkerPool, limit: float) -> float:
+    """Seconds ``pool.terminate()`` took; fails (without hanging the suite) past ``limit``."""
+    t = time.monotonic()
+    th = threading.Thread(target=pool.terminate, daemon=True)
+    th.start()
+    th.join(limit)
+    assert not th.is_alive(), f"terminate() still blocked after {limit} s"
+    return time.monotonic() - t
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux")
+def test_terminate_while_results_stream_in_is_bounded_and_results_are_whole():
+    """Terminations at random moments while 2 workers stream 1.6 MB results back: each
+    ends within 5 s (the former pool on ProcessPoolExecutor hung in 16 of 20 such trials with
+    160 KB results) and every result that arrived is the right, complete array."""
+    rng = np.random.default_rng(7)
+    n = 200_000
+    for _ in range(8):
+        pool = WorkerPool(2)
+        pids = pool.worker_pids()
+        futs = [pool.submit(_big, k, n) for k in range(400)]
+        time.sleep(rng.uniform(0.0, 0.3))
+        took = _terminate_within(pool, LIMIT_S)
+        assert took < LIMIT_S
+        done = completed_results(futs)
+        for f in done:
+            k = futs.index(f)
+            r = f.result()
+            assert r.shape == (n,) and np.all(r == k)
+        # every future is settled: a result, an error or cancelled -- none left waiting
+        assert all(f.done() for f in futs)
+        assert not any(Path(f"/proc/{p}").exists() and _state(p) != "Z" for p in pids)
+
+
+def _state(pid: int) -> str:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return "gone"
+    return stat[stat.rindex(")") + 2]
+
+
+def test_a_result_being_sent_arrives_whole_despite_sigterm():
+    """A worker that has started sending a result (32 MB: the pipe is full, the worker
+    blocked in the write) and then gets SIGTERM finishes the message before it dies."""
+    ctx = mp.get_context("fork")
+    mine, theirs = ctx.Pipe(duplex=True)
+    p = ctx.Process(target=workers._worker_main, args=(theirs, os.getpid()), daemon=True)
+    p.start()
+    theirs.close()
+    try:
+        n = 4_000_000
+        mine.send((_big, (3, n), {}))
+        assert mine.poll(60), "the worker sent nothing within 60 s"
+        # data is readable: the worker is writing (SIGTERM is held from before pickling)
+        os.kill(p.pid, signal.SIGTERM)
+        time.sleep(0.2)
+        assert p.is_alive(), "the worker died halfway through its message"
+        ok, value, tb = workers.ForkingPickler.loads(mine.recv_bytes())
+        assert ok and tb is None and value.shape == (n,) and np.all(value == 3)
+        p.join(LIMIT_S)
+        assert p.exitcode == -signal.SIGTERM  # the held SIGTERM, delivered after the send
+    finally:
+        if p.is_alive():
+            p.kill()
+        mine.close()
+
+
+def test_pool_basics_errors_and_a_dead_worker():
+    """The pool is an Executor: map, a task's exception (with the remote traceback as its
+    cause), a worker that dies fails its own task only, an unpicklable task fails on its
+    future."""
+    with WorkerPool(2) as pool:
+        assert list(pool.map(pow, range(6), [2] * 6)) == [0, 1, 4, 9, 16, 25]
+        f = pool.submit(int, "x")
+        with pytest.raises(ValueError, match="invalid literal") as info:
+            f.result()
+        assert "Traceback" in str(info.value.__cause__)
+        f = pool.submit(os._exit, 3)
+        with pytest.raises(workers.BrokenProcessPool, match="exited .code 3."):
+            f.result(timeout=30)
+        assert pool.submit(pow, 3, 3).result(timeout=30) == 27
+        assert isinstance(pool.submit(lambda: 1).exception(), Exception)
+    with pytest.raises(RuntimeError, match="after shutdown"):
+        pool.submit(pow, 2, 2)
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location(
+        "bench_interrupts", ROOT / "benchmarks" / "bench_interrupts.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_random_interrupts_of_a_real_run_end_fast_and_resume_identically(tmp_path):
+    """10 interrupts (group SIGINT, SIGINT, SIGTERM) at seeded random moments of a real
+    ``vctg run`` (2D N=256, 8 packings, 2 workers): each ends within 5 s with exit
+    128 + signal and one "saved N of 8" line matching the files, no process left, the
+    lock released, every saved packing valid; every chain of resumed runs completes with
+    the uninterrupted run's data.npz bytes.  Plus one interrupt during start-up."""
+    b = _bench()
+    (tmp_path / "scene.toml").write_text(b.SCENE)
+    ref_bytes, times = b.reference(tmp_path)
+    rng = np.random.default_rng(11)
+    plan = ["group-SIGINT"] * 6 + ["SIGINT"] * 2 + ["SIGTERM"] * 2
+    plan = [plan[i] for i in rng.permutation(len(plan))]
+    records, finals = b.run_trials(tmp_path, plan, ref_bytes, times, rng, progress=print)
+    bad = [(r["trial"], r["problems"]) for r in records + finals if r["problems"]]
+    assert bad == []
+    sig = [r for r in records if r["signalled"]]
+    assert len(sig) >= 8 and all(r["end_s"] <= LIMIT_S for r in sig)
+    assert all(r["identical"] for r in finals) and finals
+    # an interrupt while the command line is still loading: one line, exit 130
+    early = b.trial(tmp_path / "scene.toml", tmp_path / "early", tmp_path / "e.log", 0.3, "SIGINT")
+    assert early["signalled"] and early["problems"] == [] and early["rc"] == 130
+    assert "interrupted by SIGINT" in early["message"]
