@@ -9,7 +9,8 @@ a terminal starts it (its own session and process group, SIGINT at its default) 
 interrupted after a random (seeded) delay by one of: ``SIGINT`` to the process group (what
 Ctrl-C sends), ``SIGINT`` to the main process, ``SIGTERM`` to the main process.  Most
 delays fall in the jamming stage (where packings stream back from the workers; a worker
-killed while sending one used to hang the run), the rest anywhere in the run.
+killed while sending one used to hang the run; counted from the stage's first output),
+the rest anywhere in the run (counted from its launch).
 
 Each trial checks: the run ended within :data:`LIMIT_S` of the signal (a hang is killed
 after :data:`HANG_S`); exit status 128 + signal with exactly one ``interrupted by`` line
@@ -148,12 +149,28 @@ def stage_of(text: str) -> str:
     return name if pos >= 0 else "start-up"
 
 
-def trial(scene: Path, out: Path, log: Path, delay: float, how: str) -> dict:
-    """One run of the scene into ``out``, signalled ``how`` after ``delay`` s."""
+def _wait_for_jamming(proc, log: Path, limit: float) -> bool:
+    """Wait until the run's output shows the jamming stage (its progress bar); False if
+    the run ended or ``limit`` s passed first."""
+    t = time.monotonic()
+    while time.monotonic() - t < limit and proc.poll() is None:
+        with contextlib.suppress(OSError):
+            if b"jam 2D" in log.read_bytes():
+                return True
+        time.sleep(0.01)
+    return False
+
+
+def trial(scene: Path, out: Path, log: Path, delay: float, how: str, after_jam_start=False):
+    """One run of the scene into ``out``, signalled ``how`` after ``delay`` s -- counted
+    from the start of the jamming stage if ``after_jam_start`` (start-up times vary by
+    seconds on a loaded machine; the jamming stage lasts about one)."""
     proc = start_run(scene, out, log)
     t0 = time.monotonic()
-    rec = {"how": how, "delay_s": round(delay, 3)}
+    rec = {"how": how, "delay_s": round(delay, 3), "after_jam_start": bool(after_jam_start)}
     try:
+        if after_jam_start and not _wait_for_jamming(proc, log, HANG_S):
+            delay = 0.0  # nothing to jam: signal at once (or the run already ended)
         proc.wait(timeout=delay)
         rec["signalled"] = False  # finished first
     except subprocess.TimeoutExpired:
@@ -246,7 +263,8 @@ def run_trials(work: Path, plan: list, ref_bytes: bytes, times: dict, rng, progr
     """The trials of ``plan`` (a list of signal kinds) in chains: each chain starts from an
     empty folder, its trials resume it, and once all packings are saved (or a run
     completes) an uninterrupted rerun must complete with the reference ``data.npz``.
-    Delays from ``rng``: 3 in 4 within the jamming still to do, else anywhere in a run.
+    Delays from ``rng``: 3 in 4 within the jamming still to do (from the start of the
+    jamming stage), else anywhere in a run (from its launch).
     Returns ``(trial records, chain-completion records)``."""
     scene = work / "scene.toml"
     records, finals, chain, out = [], [], 0, None
@@ -256,12 +274,12 @@ def run_trials(work: Path, plan: list, ref_bytes: bytes, times: dict, rng, progr
             out = work / f"chain{chain:03d}"
             shutil.rmtree(out, ignore_errors=True)
         left = PACKINGS - check_ensemble(out)[0]
-        if rng.random() < 0.75:
-            jam_left = max(times["jam_s"] * left / PACKINGS, 0.3)
-            delay = times["startup_s"] + rng.uniform(0, jam_left)
+        in_jam = bool(rng.random() < 0.75)
+        if in_jam:
+            delay = rng.uniform(0, max(times["jam_s"] * left / PACKINGS, 0.3))
         else:
             delay = rng.uniform(0, times["wall_s"])
-        rec = trial(scene, out, work / "trial.log", delay, how)
+        rec = trial(scene, out, work / "trial.log", delay, how, after_jam_start=in_jam)
         rec["trial"], rec["chain"] = i, chain
         if rec["completed"]:
             rec["identical"] = (out / "data.npz").read_bytes() == ref_bytes

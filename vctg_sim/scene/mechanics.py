@@ -46,7 +46,13 @@ __all__ = [
     "emergent_moduli",
     "shear_over_bulk_from_nu",
     "report_lines",
+    "agreement",
+    "agreement_sentence",
+    "AGREE_SIGMA",
 ]
+
+#: emergent and mechanical values closer than this many combined standard errors agree
+AGREE_SIGMA = 2.0
 
 PREFIX = "hessian_"
 #: the mechanical tensor set beside the emergent moduli
@@ -192,6 +198,55 @@ def _fmt_emergent(e, dim: int) -> str:
     return txt
 
 
+def agreement(a, sa, b, sb) -> float | None:
+    """``|a - b| / sqrt(sa^2 + sb^2)``: the difference in units of the combined standard
+    error (independent errors); None without finite values and errors."""
+    vals = (a, sa, b, sb)
+    if any(v is None or not math.isfinite(v) for v in vals) or sa**2 + sb**2 <= 0:
+        return None
+    return abs(a - b) / math.sqrt(sa**2 + sb**2)
+
+
+def agreement_sentence(summary: dict) -> str | None:
+    """One sentence: whether the emergent ``nu`` and ``G/B`` agree with the mechanical
+    (stress-response, included packings) ones within :data:`AGREE_SIGMA` combined standard
+    errors, or by how many they differ; None without both sides."""
+    e, inc = summary.get("emergent"), summary.get("included")
+    if e is None or inc is None:
+        return None
+    sr = inc["stress_response"]
+    parts, verdicts = [], []
+    for key, label, mech in (("nu", "ν", "nu_paper"), ("G_over_B", "G/B", "shear_over_bulk")):
+        em, me = e[key], sr.get(mech)
+        if me is None:
+            continue
+        if not em.get("identified", True) or em.get("value") is None:
+            parts.append(f"{label}: emergent not identified, no comparison")
+            continue
+        z = agreement(em["value"], em.get("stderr"), me["mean"], me["sem"])
+        if z is None:
+            parts.append(f"{label}: no error on one side, no comparison")
+            continue
+        verdicts.append(z <= AGREE_SIGMA)
+        word = f"agree within {AGREE_SIGMA:g}σ" if z <= AGREE_SIGMA else f"differ by {z:.1f}σ"
+        parts.append(
+            f"{label} {em['value']:.3g} ± {em['stderr']:.2g} (emergent) vs {me['mean']:.3g} ± "
+            f"{me['sem']:.2g} (mechanical): {word}"
+        )
+    if not parts:
+        return None
+    if verdicts and all(verdicts):
+        head = "Emergent and mechanical moduli agree within errors"
+    elif verdicts:
+        head = "Emergent and mechanical moduli do not agree within errors"
+    else:
+        head = "Emergent and mechanical moduli cannot be compared here"
+    return (
+        f"**{head}** (difference over the combined standard error, √(σ_e² + σ_m²); "
+        f"stress-response moduli of the included packings): {'; '.join(parts)}.\n"
+    )
+
+
 def report_lines(summary: dict, dim: int) -> list:
     """Markdown lines of the "Mechanical moduli" section of ``report.md``."""
     s = summary
@@ -235,6 +290,9 @@ def report_lines(summary: dict, dim: int) -> list:
         f"{_fmt(en.get('K_over_P'))} | {kn} |"
     )
     L.append("")
+    verdict = agreement_sentence(s)
+    if verdict:
+        L.append(verdict)
     alls = s["all_solved"]
     if alls is not None and s["n_included"] < s["n_packings"]:
         a = alls["stress_response"]

@@ -3,7 +3,9 @@
 
 from __future__ import annotations
 
+import copy
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +13,7 @@ import numpy as np
 from vctg_sim.scene.mechanics import report_lines as mechanics_report_lines
 from vctg_sim.storage.npzfile import write_npz
 from vctg_theory.fileio import atomic_write_text, to_jsonable
-from vctg_theory.fit import screening_line
+from vctg_theory.fit import GOF_NULL, screening_line
 from vctg_theory.stats import mean_sem_scalar
 
 __all__ = [
@@ -22,6 +24,8 @@ __all__ = [
     "definitions",
     "adequacy_notes",
     "fmt_value",
+    "plain_notes",
+    "null_unidentified",
 ]
 
 
@@ -36,7 +40,54 @@ def write_data(path, data: dict) -> None:
 
 
 def write_fit_json(path, result: dict) -> None:
-    _atomic_write_text(Path(path), json.dumps(_jsonable(result), indent=2) + "\n")
+    """``result`` -> ``path`` as JSON, atomically, with every unidentified quantity as
+    ``null`` (:func:`null_unidentified`)."""
+    _atomic_write_text(
+        Path(path), json.dumps(_jsonable(null_unidentified(result)), indent=2) + "\n"
+    )
+
+
+def null_unidentified(result: dict) -> dict:
+    """A copy of a ``fit.json`` dict in which every quantity the data do not identify is
+    ``null`` instead of the value it was held at: parameters with ``identified: false``
+    (their ``value``, errors and interval; the value a fit held them at, which evaluates
+    the model but is no result, stays as ``held_at``), derived quantities with
+    ``identified: false``, those entries of ``class_values``, the Λ⁻¹ matrix built with
+    a held parameter, and the emergent ``nu`` / ``G_over_B`` of the ``mechanics`` entry."""
+    out = copy.deepcopy(result)
+    blank = ("value", "stderr", "stderr_model", "stderr_sandwich", "stderr_bootstrap", "ci68")
+    fits = (out.get("fit") or {}).get("fits") or {}
+    for f in fits.values():
+        held = [k for k, p in (f.get("params") or {}).items() if p.get("identified") is False]
+        for k in held:
+            p = f["params"][k]
+            p["held_at"] = p.get("value")
+            for key in blank:
+                if key in p:
+                    p[key] = None
+        for d in (f.get("derived") or {}).values():
+            if isinstance(d, dict) and d.get("identified") is False:
+                for key in blank:
+                    if key in d:
+                        d[key] = None
+        unknown = set(held) | {
+            k
+            for k, d in (f.get("derived") or {}).items()
+            if isinstance(d, dict) and d.get("identified") is False
+        }
+        cv = f.get("class_values")
+        if isinstance(cv, dict):
+            for k in unknown & set(cv):
+                cv[k] = None
+        if held and "lambda_inv_voigt" in f:
+            f["lambda_inv_voigt"] = None
+    em = (out.get("mechanics") or {}).get("emergent") or {}
+    for key in ("nu", "G_over_B"):
+        d = em.get(key)
+        if isinstance(d, dict) and d.get("identified") is False:
+            for k in ("value", "stderr", "ci68"):
+                d[k] = None
+    return out
 
 
 def fmt_value(v, e=None, nd=4):
@@ -62,10 +113,11 @@ def ensemble_summary(data: dict, dim: int) -> dict:
     return out
 
 
-def definitions(dim: int) -> list:
-    """Markdown lines defining every quantity the report prints (conventions and units)."""
+def definitions(dim: int, response: bool = True) -> list:
+    """Markdown lines defining every quantity the report prints (conventions and units);
+    ``response``: the response was measured (else it is not described)."""
     K = r"K_2D = μ(λ+μ)/(λ+2μ)" if dim == 2 else r"K_3D = (4μ/9)(3λ+2μ)/(λ+2μ)"
-    return [
+    L = [
         "## Quantities and conventions\n",
         "Units: box side L = 1, energy ε = 1 (harmonic contact stiffness); forces in ε/L.",
         "",
@@ -86,10 +138,13 @@ def definitions(dim: int) -> list:
         f"**K** and **ν**: **{K}** = ⟨ΔP ΔP⟩, the direction-independent pressure correlation (ε²), and "
         "**ν = λ / (2(λ+μ))** in (−1, 1/2], the Poisson-like ratio of Λ⁻¹ (the 3D Poisson formula, "
         "used in 2D too; it is *not* the 2D Poisson ratio λ/(λ+2μ)). ν = 1/2 is λ/μ → ∞.",
-        "- Response: stress change per unit applied force, σ/F (1/L^{d−1}), averaged over sectors of the "
-        "annulus around the force.",
-        "",
     ]
+    if response:
+        L.append(
+            "- Response: stress change per unit applied force, σ/F (1/L^{d−1}), averaged over "
+            "sectors of the annulus around the force."
+        )
+    return L + [""]
 
 
 def _fit_lines(L, scene, fitres):
@@ -110,19 +165,29 @@ def _fit_lines(L, scene, fitres):
         f"it (Δ corrected deviance, χ² with Δk dof); *threshold*: the level each of those tests is run at "
         f"({threshold_words(fitres)}); *adequate*: min p ≥ threshold (no containing class fits "
         f"significantly better) and the class beats, at their thresholds, the classes it contains that "
-        f"are beaten. The selected class is the smallest adequate one.\n"
+        f"are beaten. The selected class is the smallest adequate one. Goodness of fit of each "
+        f"class on its own: *n data* the real data points, *dev/dof* the corrected deviance per "
+        f"residual degree of freedom (≈ 1 for an adequate model), *GoF p* P(χ² ≥ corrected "
+        f"deviance) with the distribution {GOF_NULL}; a small GoF p says that no candidate "
+        f"describes the data at that level, whichever is selected. AIC = corrected deviance + 2k, "
+        f"BIC = corrected deviance + k ln(n data), the same values as in each fit's entry of "
+        f"`fit.json`.\n"
     )
     L.append(
-        "| class | k | deviance | corrected | ΔAIC | ΔBIC | min p vs larger | threshold | adequate | selected |\n"
-        "|---|---|---|---|---|---|---|---|---|---|"
+        "| class | k | deviance | corrected | n data | dev/dof | GoF p | ΔAIC | ΔBIC | "
+        "min p vs larger | threshold | adequate | selected |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )
     for row in fitres["table"]:
         p = row["min_p_vs_larger"]
         dc = row.get("deviance_corrected")
         thr = row.get("p_threshold", alpha)
+        nd, dpd, gp = row.get("ndata"), row.get("deviance_per_dof"), row.get("gof_p_value")
         L.append(
             f"| {row['class']} | {row['nfree']} | {row['deviance']:.2f} | "
-            f"{'—' if dc is None else f'{dc:.2f}'} | {row['delta_aic']:.2f} | "
+            f"{'—' if dc is None else f'{dc:.2f}'} | {'—' if nd is None else nd} | "
+            f"{'—' if dpd is None else f'{dpd:.3g}'} | {'—' if gp is None else f'{gp:.3g}'} | "
+            f"{row['delta_aic']:.2f} | "
             f"{row['delta_bic']:.2f} | {'— (largest)' if p is None else f'{p:.3g}'} | "
             f"{'—' if p is None else f'{thr:.3g}'} | "
             f"{'yes' if row['adequate'] else 'no'} | {'**yes**' if row['class'] == sel else ''} |"
@@ -148,7 +213,8 @@ def _fit_lines(L, scene, fitres):
         for k, p in f["params"].items():
             if not p["vary"]:
                 L.append(
-                    f"| {k} | {fmt_value(p['value'])} (held fixed: not identified by these data) | — |"
+                    f"| {k} | — (not identified by these data; held at {fmt_value(p['value'])}, "
+                    "which does not change the fitted model) | — |"
                 )
                 continue
             meth = f" ({p['stderr_method']})" if p["stderr_method"] else ""
@@ -162,14 +228,17 @@ def _fit_lines(L, scene, fitres):
         for k, p in f["derived"].items():
             if k in f["params"]:
                 continue
-            ident = "" if p.get("identified", True) else " (not identified)"
-            L.append(f"| {k} (derived) | {fmt_value(p.get('value'), p.get('stderr'))}{ident} | |")
+            if not p.get("identified", True):
+                L.append(f"| {k} (derived) | — (not identified) | |")
+                continue
+            L.append(f"| {k} (derived) | {fmt_value(p.get('value'), p.get('stderr'))} | |")
         L.append("")
-        for n_ in f["notes"]:
+        notes = plain_notes(f["notes"])
+        for n_ in notes:
             L.append(f"- {n_}")
         for w in f["warnings"]:
             L.append(f"- warning: {w}")
-        if f["notes"] or f["warnings"]:
+        if notes or f["warnings"]:
             L.append("")
         b = f["bootstrap"]
         if b:
@@ -182,6 +251,69 @@ def _fit_lines(L, scene, fitres):
                 ci = b["ci68"][k] or [None, None]
                 L.append(f"| {k} | {fmt_value(st)} | {fmt_value(ci[0])} – {fmt_value(ci[1])} |")
             L.append("")
+
+
+_START_FAILED = re.compile(
+    r"start (\d+): (?P<msg>.*) after \d+ evaluations(?P<inf> \(ended at an infeasible point\))?$"
+)
+_STALLED = re.compile(r"(\d+) of (\d+) starts stalled far above the best deviance ([^:]+): (.*)$")
+
+
+def plain_notes(notes) -> list:
+    """A fit's notes as what they mean for the result, without the optimiser's own words
+    (those stay in ``fit.json``): starts that did not converge or ended at an infeasible
+    point become one sentence, a start "at inf" is one that ended infeasible, lmfit's and
+    the covariance's failures say which errors are missing and why; other notes pass."""
+    out, failed, infeasible, n_starts = [], 0, set(), None
+    for n_ in notes:
+        m = _START_FAILED.match(n_)
+        if m:
+            failed += 1
+            if m.group("inf"):
+                infeasible.add(m.group(1))
+            continue
+        m = _STALLED.match(n_)
+        if m:
+            n_starts = int(m.group(2))
+            stalled = re.findall(r"start (\d+) at (\S+?)(?:,|$)", m.group(4))
+            finite = [i for i, d in stalled if d not in ("inf", "nan")]
+            infeasible.update(i for i, d in stalled if d in ("inf", "nan"))
+            if finite:
+                out.append(
+                    f"{len(finite)} of {n_starts} start points converged to a worse local "
+                    f"optimum (deviance far above the best, {m.group(3)}); the best one is "
+                    "reported"
+                )
+            continue
+        if n_.startswith("lmfit could not estimate the covariance"):
+            out.append(
+                "errors not estimated by the optimiser: its Jacobian is singular at the "
+                "optimum or a parameter sits at its bound"
+            )
+        elif n_.startswith("no Fisher covariance"):
+            out.append(
+                "errors not estimated: the fit ended at the positive-definite boundary of "
+                "Λ⁻¹ (a curvature there is no error bar)"
+            )
+        elif re.match(r"\d+ infeasible trial points were rejected as steps$", n_):
+            out.append(
+                f"the optimiser's path reached the positive-definite boundary of Λ⁻¹ "
+                f"({n_.split()[0]} steps rejected there); the optimum itself is inside"
+            )
+        else:
+            out.append(n_)
+    if failed or infeasible:
+        k = len(infeasible)
+        head = f"{failed} start point(s) did not converge" if failed else ""
+        bad = "ended where Λ⁻¹ is not positive definite (no valid model)"
+        tail = f"{k} start(s) {bad}" if k else ""
+        out.insert(
+            0,
+            "; ".join(x for x in (head, tail) if x)
+            + "; the reported fit is the start with the lowest deviance (the optimiser's "
+            "messages are in fit.json)",
+        )
+    return out
 
 
 def threshold_words(fitres) -> str:
@@ -321,7 +453,7 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
             f"**Incomplete ensemble:** {summary['shortfall']}; the results below use "
             f"{summary['n_packings']} packings.\n"
         )
-    L.extend(definitions(scene.dim))
+    L.extend(definitions(scene.dim, response="response" in scene.measure))
     L.append("## Ensemble\n")
     s = summary["ensemble"]
     L.append("| quantity | mean ± s.e. |\n|---|---|")
@@ -382,10 +514,14 @@ def write_report(path, scene, summary, fitres, data, timings, ens_info):
         L += [f"- {where}: {w}" for where, w in warned]
         L.append("")
     L.append("## Files\n")
-    L.append(
-        "- `data.npz` — measured arrays (per-packing scalars, C(q) on the lattice, angular "
-        "profiles, real-space maps, response maps and angular response)."
-    )
+    measured = ["per-packing scalars"]
+    if "correlations" in scene.measure:
+        measured.append("C(q) on the lattice, angular profiles, real-space maps")
+    if "response" in scene.measure:
+        measured.append("response maps and angular response")
+    if "hessian" in scene.measure:
+        measured.append("per-packing mechanical moduli `hessian_*`")
+    L.append(f"- `data.npz` — measured arrays ({'; '.join(measured)}).")
     L.append(
         "- `fit.json` — scene, ensemble summary, fits of every class, selection evidence "
         "(byte-identical for identical inputs)."

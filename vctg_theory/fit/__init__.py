@@ -32,7 +32,7 @@ from .fits import (
     make_lmfit_model,
     response_scale_param,
 )
-from .result import FitResult
+from .result import GOF_NULL, FitResult
 from .selection import (
     SCREENING_MODES,
     SelectionResult,
@@ -80,6 +80,7 @@ __all__ = [
     "SCREENING_MODES",
     "lrt_p_value",
     "screening_line",
+    "GOF_NULL",
     "screening_test",
     "ELL2",
     "NU_MAX",

@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import stats
 
 from ..defaults import SANDWICH_MIN_PACKINGS
 from ..fileio import to_jsonable
@@ -29,14 +30,51 @@ from .spec import ELL2, NU_MAX
 from .uncertainty import bootstrap as run_bootstrap
 from .uncertainty import covariances, derived_isotropic, derived_length, profile_interval
 
-__all__ = ["FitResult", "PROFILE_RULES", "SCHEMA", "ELL_DEGENERATE", "screening_notes"]
+__all__ = [
+    "FitResult",
+    "PROFILE_RULES",
+    "SCHEMA",
+    "GOF_NULL",
+    "aic",
+    "bic",
+    "gof_p_value",
+    "ELL_DEGENERATE",
+    "screening_notes",
+]
 
 SCHEMA = "vctg.fit/1"
+#: the goodness-of-fit distribution and when it holds
+GOF_NULL = (
+    "chi2 with ndata - nfree dof on the Bartlett-corrected deviance (the Whittle deviance is "
+    "relative to the saturated model: data = model gives 0); valid for many packings (the "
+    "corrected Wishart deviance is chi2 up to O(1/P^2) in its mean), independent lattice "
+    "modes, well-estimated response errors, and parameters inside their bounds"
+)
 PROFILE_RULES = ("auto", True, False)
 
 
 #: ell * q_min above this: C ~ K / (ell^2 q^2) on every point, only K / ell^2 is determined
 ELL_DEGENERATE = 3.0
+
+
+def aic(deviance_corrected: float, nfree: int) -> float:
+    """AIC, the one definition (fit entries and the selection table): the Bartlett-corrected
+    deviance ``+ 2 nfree``."""
+    return float(deviance_corrected) + 2 * int(nfree)
+
+
+def bic(deviance_corrected: float, nfree: int, ndata: int) -> float:
+    """BIC, the one definition: the Bartlett-corrected deviance ``+ nfree log(ndata)``."""
+    return float(deviance_corrected) + int(nfree) * math.log(int(ndata))
+
+
+def gof_p_value(deviance_corrected: float, ndata: int, nfree: int) -> float | None:
+    """Goodness of fit ``P(chi2_dof >= deviance_corrected)``, ``dof = ndata - nfree`` (the
+    distribution and when it holds: :data:`GOF_NULL`); None without residual dof."""
+    dof = int(ndata) - int(nfree)
+    if dof <= 0:
+        return None
+    return float(stats.chi2.sf(max(float(deviance_corrected), 0.0), dof))
 
 
 def screening_notes(opt: Optimum) -> list:
@@ -327,11 +365,23 @@ class FitResult:
 
     @property
     def aic(self) -> float:
-        return self.deviance + 2 * self.nfree
+        """:func:`aic` of this fit (on the Bartlett-corrected deviance)."""
+        return aic(self.deviance_corrected, self.nfree)
 
     @property
     def bic(self) -> float:
-        return self.deviance + self.nfree * math.log(self.ndata)
+        """:func:`bic` of this fit (on the Bartlett-corrected deviance)."""
+        return bic(self.deviance_corrected, self.nfree, self.ndata)
+
+    @property
+    def dof(self) -> int:
+        """Residual degrees of freedom ``ndata - nfree``."""
+        return int(self.ndata - self.nfree)
+
+    @property
+    def gof_p_value(self) -> float | None:
+        """:func:`gof_p_value` of this fit."""
+        return gof_p_value(self.deviance_corrected, self.ndata, self.nfree)
 
     @property
     def success(self) -> bool:
@@ -417,6 +467,13 @@ class FitResult:
             "nfree": self.nfree,
             "aic": self.aic,
             "bic": self.bic,
+            "goodness_of_fit": {
+                "ndata": self.ndata,
+                "dof": self.dof,
+                "deviance_per_dof": (self.deviance_corrected / self.dof if self.dof > 0 else None),
+                "p_value": self.gof_p_value,
+                "null": GOF_NULL,
+            },
             "success": self.success,
             "message": opt.message,
             "n_packings": self.n_packings,

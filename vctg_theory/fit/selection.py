@@ -54,7 +54,9 @@ from ..voigt import check_dim
 from .data import CorrelationData, ResponseData
 from .engine import DEFAULT_TOLERANCES, Tolerances
 from .fits import fit, general_starts
-from .result import PROFILE_RULES, SCHEMA, FitResult
+from .result import PROFILE_RULES, SCHEMA, FitResult, gof_p_value
+from .result import aic as aic_of
+from .result import bic as bic_of
 from .spec import ELL2, ClassSpec, fitter_classes
 from .terms import OBJECTIVES, CorrelationTerm, ResponseTerm
 
@@ -180,10 +182,10 @@ class SelectionResult:
             for s in specs
             if s.screened and s.unscreened().label in fits
         ]
-        aic = {lb: fits[lb].deviance_corrected + 2 * fits[lb].nfree for lb in labels}
+        # the one definition of result.py (also each fit entry's aic / bic)
+        aic = {lb: aic_of(fits[lb].deviance_corrected, fits[lb].nfree) for lb in labels}
         bic = {
-            lb: fits[lb].deviance_corrected + fits[lb].nfree * math.log(fits[lb].ndata)
-            for lb in labels
+            lb: bic_of(fits[lb].deviance_corrected, fits[lb].nfree, fits[lb].ndata) for lb in labels
         }
         size = lambda lb: (fits[lb].nfree, labels.index(lb))
         self.chosen_by = {
@@ -225,6 +227,7 @@ class SelectionResult:
         self.table = []
         for lb in labels:
             f = fits[lb]
+            dof = f.ndata - f.nfree
             tests = [t for t in self.lrt if t["small"] == lb]
             self.table.append(
                 {
@@ -232,6 +235,10 @@ class SelectionResult:
                     "nfree": int(f.nfree),
                     "deviance": float(f.deviance),
                     "deviance_corrected": float(f.deviance_corrected),
+                    "ndata": int(f.ndata),
+                    "dof": int(dof),
+                    "deviance_per_dof": float(f.deviance_corrected / dof) if dof > 0 else None,
+                    "gof_p_value": gof_p_value(f.deviance_corrected, f.ndata, f.nfree),
                     "aic": float(aic[lb]),
                     "bic": float(bic[lb]),
                     "delta_aic": float(aic[lb] - min(aic.values())),
