@@ -230,6 +230,8 @@ def trial(scene: Path, out: Path, log: Path, delay: float, how: str, after_jam_s
     elif rec["signalled"] and rec["end_s"] > LIMIT_S:
         problems.append(f"ended {rec['end_s']} s after the signal (> {LIMIT_S} s)")
     rec["problems"] = problems
+    if problems:  # what the run printed, to see where it was
+        rec["output_tail"] = text[-2000:]
     return rec
 
 

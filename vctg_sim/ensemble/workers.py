@@ -44,6 +44,7 @@ import multiprocessing as mp
 import multiprocessing.connection as mpc
 import os
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -65,6 +66,7 @@ __all__ = [
     "KILL_WAIT_S",
     "JOIN_S",
     "HELD_SIGNALS",
+    "REDELIVER_S",
 ]
 
 #: seconds between a worker's checks that its parent is alive
@@ -105,17 +107,55 @@ def _raise_terminated(signum, frame):
     raise Terminated(signum)
 
 
+#: seconds after which an interrupt that Python had to drop is delivered again
+REDELIVER_S = 0.02
+
+
+def _redeliver(signum: int) -> None:
+    time.sleep(REDELIVER_S)
+    signal.pthread_kill(threading.main_thread().ident, signum)
+
+
+def _keep_interrupts(old_hook):
+    """A ``sys.unraisablehook`` that does not lose interrupts.  A signal's exception raised
+    while Python runs a weakref callback, a ``__del__`` or a garbage-collector hook cannot
+    propagate: Python prints "Exception ignored ... KeyboardInterrupt" and goes on, and the
+    run ignores the Ctrl-C (seen once in ~25 interrupts while figures were drawn).  This
+    hook swallows that message and sends the same signal to the main thread again a moment
+    later, where it is raised at an ordinary point; other unraisable errors go to
+    ``old_hook``."""
+
+    def hook(unraisable):
+        exc = unraisable.exc_type
+        if exc is not None and issubclass(exc, (KeyboardInterrupt, Terminated)):
+            signum = (
+                unraisable.exc_value.signum
+                if isinstance(unraisable.exc_value, Terminated)
+                else int(signal.SIGINT)
+            )
+            threading.Thread(target=_redeliver, args=(signum,), daemon=True).start()
+            return
+        old_hook(unraisable)
+
+    return hook
+
+
 @contextlib.contextmanager
 def signals_as_exceptions():
-    """Within the block, ``SIGTERM`` raises :class:`Terminated` in the main thread (restored
-    on exit).  Only in the main thread (signal handlers cannot be set elsewhere)."""
+    """Within the block, ``SIGTERM`` raises :class:`Terminated` in the main thread, and an
+    interrupt that lands where Python cannot raise it is delivered again
+    (:func:`_keep_interrupts`); both restored on exit.  Only in the main thread (signal
+    handlers cannot be set elsewhere)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     old = signal.signal(signal.SIGTERM, _raise_terminated)
+    old_hook = sys.unraisablehook
+    sys.unraisablehook = _keep_interrupts(old_hook)
     try:
         yield
     finally:
+        sys.unraisablehook = old_hook
         signal.signal(signal.SIGTERM, old)
 
 
