@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from vctg_sim.ensemble import workers
-from vctg_sim.ensemble.workers import WorkerPool, completed_results
+from vctg_sim.ensemble.workers import WorkerPool, completed_results, signals_as_exceptions
 
 ROOT = Path(__file__).resolve().parents[1]
 LIMIT_S = 5.0
@@ -114,6 +114,27 @@ def test_pool_basics_errors_and_a_dead_worker():
         assert isinstance(pool.submit(lambda: 1).exception(), Exception)
     with pytest.raises(RuntimeError, match="after shutdown"):
         pool.submit(pow, 2, 2)
+
+
+class _DropsAnInterrupt:
+    """Its finaliser raises KeyboardInterrupt, which Python cannot propagate from there
+    (it prints "Exception ignored" and goes on) -- as when a Ctrl-C lands in a weakref
+    callback."""
+
+    def __del__(self):
+        raise KeyboardInterrupt
+
+
+@pytest.mark.skipif(
+    signal.getsignal(signal.SIGINT) is not signal.default_int_handler,
+    reason="needs Python's own SIGINT handler",
+)
+def test_an_interrupt_python_drops_in_a_finaliser_is_delivered_again():
+    t = time.monotonic()
+    with signals_as_exceptions(), pytest.raises(KeyboardInterrupt):
+        _DropsAnInterrupt()  # finalised at once; its interrupt would be lost
+        time.sleep(5)  # without the re-delivery: no KeyboardInterrupt, pytest.raises fails
+    assert time.monotonic() - t < 2
 
 
 def _bench():
