@@ -48,6 +48,7 @@ import sys
 import threading
 import time
 import traceback
+import weakref
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.reduction import ForkingPickler
 
@@ -285,6 +286,34 @@ def _reap(p) -> int | None:
     return p.exitcode
 
 
+def _wait_all(procs, timeout: float) -> list:
+    """Wait until every process of ``procs`` has exited or ``timeout`` s have passed;
+    returns those still running (``connection.wait`` returns when *any* is ready)."""
+    deadline = time.monotonic() + timeout
+    left = list(procs)
+    while left:
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            break
+        ready = set(mpc.wait([p.sentinel for p in left], remaining))
+        left = [p for p in left if p.sentinel not in ready]
+    return left
+
+
+def _stop_all(procs) -> None:
+    """``SIGTERM`` the live ones of ``procs``, ``SIGKILL`` what is left after
+    :data:`TERM_GRACE_S`, wait up to :data:`KILL_WAIT_S` (never raises)."""
+    live = [p for p in procs if p.exitcode is None]
+    for p in live:
+        with contextlib.suppress(OSError, ValueError):
+            p.terminate()
+    left = _wait_all(live, TERM_GRACE_S)
+    for p in left:
+        with contextlib.suppress(OSError, ValueError):
+            p.kill()
+    _wait_all(left, KILL_WAIT_S)
+
+
 #: seconds :func:`_reap` waits for a sentinel (then for the exit status, which follows it)
 _REAP_S = 0.01
 
@@ -336,6 +365,11 @@ class WorkerPool(cf.Executor):
             finally:
                 if old is not None:
                     signal.pthread_sigmask(signal.SIG_SETMASK, old)
+            # a backstop for a pool left without terminate() -- e.g. an interrupt between
+            # the constructor's return and a ``with`` block's __enter__: at interpreter exit
+            # its workers are stopped in bounded time, before multiprocessing's own exit
+            # hook joins them without a timeout
+            weakref.finalize(self, _stop_all, [w.process for w in self._workers])
             self._thread = threading.Thread(
                 target=self._dispatch, name="vctg-pool-dispatch", daemon=True
             )
@@ -432,13 +466,11 @@ class WorkerPool(cf.Executor):
             for p in procs:
                 with contextlib.suppress(OSError, ValueError):
                     p.terminate()
-        gone = set(mpc.wait([p.sentinel for p in procs], TERM_GRACE_S))
-        left = [p for p in procs if p.sentinel not in gone]
+        left = _wait_all(procs, TERM_GRACE_S)
         for p in left:
             with contextlib.suppress(OSError, ValueError):
                 p.kill()
-        if left:
-            mpc.wait([p.sentinel for p in left], KILL_WAIT_S)
+        _wait_all(left, KILL_WAIT_S)
         with self._reap:
             for p in procs:
                 _reap(p)
