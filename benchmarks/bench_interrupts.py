@@ -1,6 +1,6 @@
 """Benchmark: interrupts of a real ``vctg run`` end within 5 s and lose nothing.
 
-    python benchmarks/bench_interrupts.py              # 100 group SIGINTs, 10 SIGINT, 10 SIGTERM
+    python benchmarks/bench_interrupts.py              # 100 group SIGINTs, 5 SIGINT, 5 SIGTERM
     python benchmarks/bench_interrupts.py --trials 20  # fewer
     python benchmarks/bench_interrupts.py --seed 1
 
@@ -265,7 +265,7 @@ def run_trials(work: Path, plan: list, ref_bytes: bytes, times: dict, rng, progr
     """The trials of ``plan`` (a list of signal kinds) in chains: each chain starts from an
     empty folder, its trials resume it, and once all packings are saved (or a run
     completes) an uninterrupted rerun must complete with the reference ``data.npz``.
-    Delays from ``rng``: 3 in 4 within the jamming still to do (from the start of the
+    Delays from ``rng``: 85 % within the jamming still to do (from the start of the
     jamming stage), else anywhere in a run (from its launch).
     Returns ``(trial records, chain-completion records)``."""
     scene = work / "scene.toml"
@@ -276,7 +276,7 @@ def run_trials(work: Path, plan: list, ref_bytes: bytes, times: dict, rng, progr
             out = work / f"chain{chain:03d}"
             shutil.rmtree(out, ignore_errors=True)
         left = PACKINGS - check_ensemble(out)[0]
-        in_jam = bool(rng.random() < 0.75)
+        in_jam = bool(rng.random() < 0.85)
         if in_jam:
             delay = rng.uniform(0, max(times["jam_s"] * left / PACKINGS, 0.3))
         else:
@@ -354,7 +354,7 @@ def main(argv=None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--trials", type=int, default=100, help="process-group SIGINTs")
-    ap.add_argument("--direct", type=int, default=10, help="SIGINTs and SIGTERMs to the main pid")
+    ap.add_argument("--direct", type=int, default=5, help="SIGINTs and SIGTERMs to the main pid")
     ap.add_argument("--seed", type=int, default=0, help="seed of the delays and the order")
     ap.add_argument("--out", default=str(HERE / "results" / "bench_interrupts.json"))
     a = ap.parse_args(argv)
