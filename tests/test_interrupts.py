@@ -18,7 +18,13 @@ import numpy as np
 import pytest
 
 from vctg_sim.ensemble import workers
-from vctg_sim.ensemble.workers import WorkerPool, completed_results, signals_as_exceptions
+from vctg_sim.ensemble.workers import (
+    Terminated,
+    WorkerPool,
+    call_interruptibly,
+    completed_results,
+    signals_as_exceptions,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 LIMIT_S = 5.0
@@ -135,6 +141,33 @@ def test_an_interrupt_python_drops_in_a_finaliser_is_delivered_again():
         _DropsAnInterrupt()  # finalised at once; its interrupt would be lost
         time.sleep(5)  # without the re-delivery: no KeyboardInterrupt, pytest.raises fails
     assert time.monotonic() - t < 2
+
+
+def _turns_the_interrupt_into_an_error(sig):
+    """As matplotlib's C++ does with a KeyboardInterrupt raised in its callback."""
+    try:
+        os.kill(os.getpid(), sig)
+        time.sleep(5)
+    except (KeyboardInterrupt, Terminated):
+        raise ValueError("Invalid affine transformation matrix") from None
+    return "not interrupted"
+
+
+@pytest.mark.skipif(
+    signal.getsignal(signal.SIGINT) is not signal.default_int_handler,
+    reason="needs Python's own SIGINT handler",
+)
+@pytest.mark.parametrize(
+    "sig,exc", [(signal.SIGINT, KeyboardInterrupt), (signal.SIGTERM, Terminated)]
+)
+def test_an_error_that_follows_an_interrupt_is_that_interrupt(sig, exc):
+    with signals_as_exceptions():
+        with pytest.raises(exc) as info:
+            call_interruptibly(_turns_the_interrupt_into_an_error, sig)
+        assert isinstance(info.value.__cause__, ValueError)
+        # an error without a signal stays the error
+        with pytest.raises(ValueError, match="base 10"):
+            call_interruptibly(int, "x")
 
 
 def _bench():

@@ -37,6 +37,7 @@ from pathlib import Path
 from vctg_sim.ensemble.jammed_ensemble import make_ensemble, saved_count
 from vctg_sim.ensemble.workers import (
     Terminated,
+    call_interruptibly,
     exit_status,
     release_held_signals,
     signal_name,
@@ -335,7 +336,8 @@ def main(argv=None) -> int:
     with signals_as_exceptions(), _one_line_warnings(prog):
         try:
             release_held_signals()  # a signal held at start-up (vctg_sim.launch) lands here
-            return int(args.func(args) or 0)
+            # an error that follows a Ctrl-C / SIGTERM is that interrupt (call_interruptibly)
+            return int(call_interruptibly(args.func, args) or 0)
         except (KeyboardInterrupt, Terminated) as exc:
             print(
                 f"\n{prog}: interrupted by {signal_name(exc)}: {_interrupt_note(args)}",

@@ -59,6 +59,7 @@ __all__ = [
     "completed_results",
     "stop_and_save",
     "signals_as_exceptions",
+    "call_interruptibly",
     "release_held_signals",
     "exit_status",
     "signal_name",
@@ -104,8 +105,37 @@ def signal_name(exc: BaseException) -> str:
     return signal.Signals(exit_status(exc) - 128).name
 
 
+#: signals received within :func:`signals_as_exceptions` (most recent last)
+_received: list = []
+
+
 def _raise_terminated(signum, frame):
+    _received.append(int(signum))
     raise Terminated(signum)
+
+
+def _raise_interrupt(signum, frame):
+    _received.append(int(signum))
+    raise KeyboardInterrupt
+
+
+def call_interruptibly(fn, *args, **kwargs):
+    """``fn(*args, **kwargs)``, where an ``Exception`` that ends it after an interrupt
+    signal arrived (within :func:`signals_as_exceptions`) is re-raised as that interrupt
+    (``KeyboardInterrupt`` / :class:`Terminated`, the error as its cause).  A library can
+    turn the ``KeyboardInterrupt`` raised inside one of its callbacks into an error of its
+    own -- matplotlib's "Invalid affine transformation matrix" (ValueError) once in ~100
+    Ctrl-Cs while figures were drawn -- and the run must still end as interrupted."""
+    before = len(_received)
+    try:
+        return fn(*args, **kwargs)
+    except Exception as exc:
+        if len(_received) == before:
+            raise
+        signum = _received[-1]
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt from exc
+        raise Terminated(signum) from exc
 
 
 #: seconds after which an interrupt that Python had to drop is delivered again
@@ -143,20 +173,28 @@ def _keep_interrupts(old_hook):
 
 @contextlib.contextmanager
 def signals_as_exceptions():
-    """Within the block, ``SIGTERM`` raises :class:`Terminated` in the main thread, and an
-    interrupt that lands where Python cannot raise it is delivered again
-    (:func:`_keep_interrupts`); both restored on exit.  Only in the main thread (signal
+    """Within the block, ``SIGTERM`` raises :class:`Terminated` in the main thread, both it
+    and ``SIGINT`` are recorded (:func:`call_interruptibly`), and an interrupt that lands
+    where Python cannot raise it is delivered again (:func:`_keep_interrupts`); all
+    restored on exit.  Only in the main thread (signal
     handlers cannot be set elsewhere)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     old = signal.signal(signal.SIGTERM, _raise_terminated)
+    # SIGINT keeps its meaning (KeyboardInterrupt), recorded for call_interruptibly; a
+    # SIGINT that the caller ignores (a background job) stays ignored
+    old_int = signal.getsignal(signal.SIGINT)
+    if old_int is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _raise_interrupt)
     old_hook = sys.unraisablehook
     sys.unraisablehook = _keep_interrupts(old_hook)
     try:
         yield
     finally:
         sys.unraisablehook = old_hook
+        if old_int is signal.default_int_handler:
+            signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old)
 
 
