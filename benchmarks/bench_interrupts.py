@@ -1,6 +1,6 @@
 """Benchmark: interrupts of a real ``vctg run`` end within 5 s and lose nothing.
 
-    python benchmarks/bench_interrupts.py              # 100 group SIGINTs, 5 SIGINT, 5 SIGTERM
+    python benchmarks/bench_interrupts.py              # 105 group SIGINTs, 5 SIGINT, 5 SIGTERM
     python benchmarks/bench_interrupts.py --trials 20  # fewer
     python benchmarks/bench_interrupts.py --seed 1
 
@@ -353,7 +353,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--trials", type=int, default=100, help="process-group SIGINTs")
+    ap.add_argument("--trials", type=int, default=105, help="process-group SIGINTs")
     ap.add_argument("--direct", type=int, default=5, help="SIGINTs and SIGTERMs to the main pid")
     ap.add_argument("--seed", type=int, default=0, help="seed of the delays and the order")
     ap.add_argument("--out", default=str(HERE / "results" / "bench_interrupts.json"))
