@@ -47,9 +47,10 @@ def _terminate_within(pool: WorkerPool, limit: float) -> float:
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux")
 def test_terminate_while_results_stream_in_is_bounded_and_results_are_whole():
-    """Terminations at random moments while 2 workers stream 1.6 MB results back: each
-    ends within 5 s (the former pool on ProcessPoolExecutor hung in 16 of 20 such trials with
-    160 KB results) and every result that arrived is the right, complete array."""
+    """Terminations at random moments while 2 workers stream results larger than a pipe
+    holds back (where the former pool on ProcessPoolExecutor hung, waiting for the rest of
+    a half-written result): each ends within 5 s and every result that arrived is the
+    right, complete array."""
     rng = np.random.default_rng(7)
     n = 200_000
     for _ in range(8):

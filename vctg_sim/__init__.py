@@ -19,8 +19,8 @@ __all__ = ["Cell", "Packing", "jam", "relax"]
 
 
 def __getattr__(name):
-    # The face loads vctg_sim.packing (numpy, scipy: over a second) on first use, so that
-    # the ``vctg`` entry point (vctg_sim.launch) starts with its signals held in time.
+    # The face loads vctg_sim.packing (numpy, scipy: slow to import) on first use, so
+    # that the ``vctg`` entry point (vctg_sim.launch) holds its signals before that.
     if name in __all__:
         return getattr(importlib.import_module("vctg_sim.packing"), name)
     raise AttributeError(f"module 'vctg_sim' has no attribute {name!r}")

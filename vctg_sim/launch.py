@@ -1,5 +1,5 @@
 """Entry point of the ``vctg`` executable: :func:`main` holds ``SIGINT`` and ``SIGTERM``
-while the command line loads (numpy, scipy, matplotlib: seconds on a busy machine), then
+while the command line loads (numpy, scipy, matplotlib: slow to import), then
 hands over to :func:`vctg_sim.cli.main`, which releases them inside its signal handling.
 
 Without the hold, a Ctrl-C during start-up ends the program with a ``KeyboardInterrupt``

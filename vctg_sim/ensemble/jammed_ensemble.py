@@ -24,8 +24,9 @@ Warnings raised while jamming (in the workers) are recorded, not lost: per packi
 ``summaries[k]["warnings"]`` and over the run in ``EnsembleResult.warnings``.
 
 Processes and interrupts.  The default pool is a :class:`vctg_sim.ensemble.workers.WorkerPool`:
-its workers exit when this process dies (also by ``kill -9``) and are terminated, within
-about two seconds, when the call ends early (``KeyboardInterrupt``,
+its workers exit when this process dies (also by ``kill -9``) and are terminated, in
+bounded time (:meth:`~vctg_sim.ensemble.workers.WorkerPool.terminate`), when the call ends
+early (``KeyboardInterrupt``,
 :class:`vctg_sim.ensemble.workers.Terminated`, an error); every packing whose result
 reached this process by then -- also one a worker was still sending -- is saved before the
 exception goes on (:func:`vctg_sim.ensemble.workers.stop_and_save`).  ``out_dir`` is

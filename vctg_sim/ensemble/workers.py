@@ -6,10 +6,9 @@ exceptions.
 whose worker end only that worker holds.  That is the point of the class:
 ``ProcessPoolExecutor`` collects every worker's results from one shared queue whose write
 end the parent also holds, so a worker killed halfway through writing a result (a packing
-is ~150 KB, more than a pipe holds at once) leaves a partial message that the executor's
-manager thread waits for forever -- and ``shutdown(wait=True)``, and the interpreter's exit
-hook that joins that thread, with it (one Ctrl-C in 23 hung a ``vctg run`` for 622 s that
-way; a loop of terminations while results stream in hangs it most of the time).  Here a
+is larger than a pipe holds at once) leaves a partial message that the executor's manager
+thread waits for forever -- and ``shutdown(wait=True)``, and the interpreter's exit hook
+that joins that thread, with it.  Here a
 worker that dies mid-message closes the only write end of its pipe: the parent reads
 end-of-file, fails that task, and goes on.
 
@@ -124,8 +123,8 @@ def call_interruptibly(fn, *args, **kwargs):
     signal arrived (within :func:`signals_as_exceptions`) is re-raised as that interrupt
     (``KeyboardInterrupt`` / :class:`Terminated`, the error as its cause).  A library can
     turn the ``KeyboardInterrupt`` raised inside one of its callbacks into an error of its
-    own -- matplotlib's "Invalid affine transformation matrix" (ValueError) once in ~100
-    Ctrl-Cs while figures were drawn -- and the run must still end as interrupted."""
+    own -- matplotlib's "Invalid affine transformation matrix" (a ValueError) for a Ctrl-C
+    while a figure is drawn -- and the run must still end as interrupted."""
     before = len(_received)
     try:
         return fn(*args, **kwargs)
@@ -151,7 +150,7 @@ def _keep_interrupts(old_hook):
     """A ``sys.unraisablehook`` that does not lose interrupts.  A signal's exception raised
     while Python runs a weakref callback, a ``__del__`` or a garbage-collector hook cannot
     propagate: Python prints "Exception ignored ... KeyboardInterrupt" and goes on, and the
-    run ignores the Ctrl-C (seen once in ~25 interrupts while figures were drawn).  This
+    run would ignore the Ctrl-C (it happens while figures are drawn).  This
     hook swallows that message and sends the same signal to the main thread again a moment
     later, where it is raised at an ordinary point; other unraisable errors go to
     ``old_hook``."""
