@@ -40,6 +40,7 @@ import pkgutil
 import re
 import shutil
 import sys
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -355,27 +356,19 @@ def render_performance() -> str:
 
 
 def _captured(fn, *args) -> str:
-    """The text ``fn(*args)`` would write into the README through
-    ``readme_block.replace_block`` (for the scripts whose README writer is not split from its
-    formatter); the README is not touched."""
-    rb = _bench("readme_block")
-    got = []
-    real = rb.replace_block
-    rb.replace_block = lambda start, end, text, after=None: got.append(text)
-    try:
+    """The block ``fn(*args, path)`` writes into the Markdown file ``path`` (for the scripts
+    whose block writer is not split from its formatter), written into a scratch file and
+    returned without its markers; the README is not touched."""
+    with tempfile.TemporaryDirectory() as scratch:
+        path = Path(scratch) / "block.md"
         with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
-            fn(*args)
-    finally:
-        rb.replace_block = real
-    if len(got) != 1:
-        raise RuntimeError(
-            f"{fn.__module__}.{fn.__name__} wrote {len(got)} README blocks, expected 1"
-        )
-    return got[0].strip()
+            fn(*args, path)
+        text = path.read_text()
+    return re.sub(r"<!--.*?-->", "", text).strip()
 
 
 def render_reproduction() -> str:
-    rep = _bench("readme_reproduction")
+    rep = _bench("reproduce_paper")
     res = json.loads((RESULTS / "reproduce" / "matched_n4096-n2048.json").read_text())
     text = rep.section(res)
     return _demote(text.replace("\n## Reproduction\n", "\n", 1).lstrip("\n"))

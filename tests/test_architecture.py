@@ -33,6 +33,8 @@ LAZY_OK = {
     "distributed",
     "jax",
     "jax_md",
+    # vctg_sim.launch holds the start-up signals, then loads the command line
+    "vctg_sim.cli",
 }
 #: modules whose imports inside functions are the point: the command line imports the
 #: numerical stack only in the handler of the command that needs it (``vctg --help`` and

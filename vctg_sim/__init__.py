@@ -10,7 +10,7 @@ Subpackages, from the bottom up:
 * :mod:`vctg_sim.mechanics` -- contact Hessian, elastic tensors, quasi-static shear, fabric;
 * :mod:`vctg_sim.ensemble` -- ensembles of packings on any executor, the worker pool;
 * :mod:`vctg_sim.scene` -- the scene file and its pipeline (measure, fit, report, figures);
-* :mod:`vctg_sim.cli` -- the ``vctg`` command.
+* :mod:`vctg_sim.cli` -- the ``vctg`` command (entry point :mod:`vctg_sim.launch`).
 """
 
 import importlib

@@ -473,14 +473,18 @@ def main(argv=None) -> int:
     prog = f"vctg {args.command}"
     from vctg_sim.ensemble.workers import (
         Terminated,
+        call_interruptibly,
         exit_status,
+        release_held_signals,
         signal_name,
         signals_as_exceptions,
     )
 
     with signals_as_exceptions(), _one_line_warnings(prog):
         try:
-            return int(args.func(args) or 0)
+            release_held_signals()  # a signal held at start-up (vctg_sim.launch) lands here
+            # an error that follows a Ctrl-C / SIGTERM is that interrupt (call_interruptibly)
+            return int(call_interruptibly(args.func, args) or 0)
         except (KeyboardInterrupt, Terminated) as exc:
             print(
                 f"\n{prog}: interrupted by {signal_name(exc)}: {_interrupt_note(args)}",

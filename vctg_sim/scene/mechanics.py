@@ -47,7 +47,13 @@ __all__ = [
     "emergent_moduli",
     "shear_over_bulk_from_nu",
     "report_lines",
+    "agreement",
+    "agreement_sentence",
+    "AGREE_SIGMA",
 ]
+
+#: emergent and mechanical values closer than this many combined standard errors agree
+AGREE_SIGMA = 2.0
 
 PREFIX = "hessian_"
 #: the mechanical tensor set beside the emergent moduli
@@ -196,27 +202,83 @@ def _fmt_emergent(e, dim: int) -> str:
     return txt
 
 
+def agreement(a, sa, b, sb) -> float | None:
+    """``|a - b| / sqrt(sa^2 + sb^2)``: the difference in units of the combined standard
+    error (independent errors); None without finite values and errors."""
+    vals = (a, sa, b, sb)
+    if any(v is None or not math.isfinite(v) for v in vals) or sa**2 + sb**2 <= 0:
+        return None
+    return abs(a - b) / math.sqrt(sa**2 + sb**2)
+
+
+def agreement_sentence(summary: dict) -> str | None:
+    """One sentence: whether the emergent ``nu`` and ``G/B`` agree with the mechanical
+    (stress-response, included packings) ones within :data:`AGREE_SIGMA` combined standard
+    errors, or by how many they differ; None without both sides."""
+    e, inc = summary.get("emergent"), summary.get("included")
+    if e is None or inc is None:
+        return None
+    sr = inc["stress_response"]
+    parts, verdicts = [], []
+    for key, label, mech in (("nu", "ν", "nu_paper"), ("G_over_B", "G/B", "shear_over_bulk")):
+        em, me = e[key], sr.get(mech)
+        if me is None:
+            continue
+        if not em.get("identified", True) or em.get("value") is None:
+            parts.append(f"{label}: emergent not identified, no comparison")
+            continue
+        z = agreement(em["value"], em.get("stderr"), me["mean"], me["sem"])
+        if z is None:
+            parts.append(f"{label}: no error on one side, no comparison")
+            continue
+        verdicts.append(z <= AGREE_SIGMA)
+        word = f"agree within {AGREE_SIGMA:g}σ" if z <= AGREE_SIGMA else f"differ by {z:.1f}σ"
+        parts.append(
+            f"{label} {em['value']:.3g} ± {em['stderr']:.2g} (emergent) vs {me['mean']:.3g} ± "
+            f"{me['sem']:.2g} (mechanical): {word}"
+        )
+    if not parts:
+        return None
+    if verdicts and all(verdicts):
+        head = "Emergent and mechanical moduli agree within errors"
+    elif verdicts:
+        head = "Emergent and mechanical moduli do not agree within errors"
+    else:
+        head = "Emergent and mechanical moduli cannot be compared here"
+    return (
+        f"**{head}** (difference over the combined standard error, √(σ_e² + σ_m²); "
+        f"stress-response moduli of the included packings): {'; '.join(parts)}.\n"
+    )
+
+
 def report_lines(summary: dict, dim: int) -> list:
     """Markdown lines of the "Mechanical moduli" section of ``report.md``."""
     s = summary
     L = [
         "## Mechanical moduli\n",
         "Hessian elastic tensor of each packing's fixed periodic cell, C = C_aff − Ξᵀ H⁺ Ξ / V "
-        "(`vctg_sim.mechanics.elastic_moduli`; per-packing arrays `hessian_*` in `data.npz`). The comparison uses the "
-        "**stress-response moduli** (strain the cell, re-minimise, measure the stress: B = −V dP/dV, G the "
-        "orientation-averaged simple-shear modulus); the **energy moduli** (second strain derivative of the "
+        "(`vctg_sim.mechanics.elastic_moduli`; per-packing arrays `hessian_*` in `data.npz`). The "
+        "comparison uses the "
+        "**stress-response moduli** (strain the cell, re-minimise, measure the stress: B = −V "
+        "dP/dV, G the "
+        "orientation-averaged simple-shear modulus); the **energy moduli** (second strain "
+        "derivative of the "
         "relaxed energy, jax-md's tensor) differ from them by O(P): B_sr = B_en + P(d−1)/d, "
-        "G_sr = G_en − P/2 under hydrostatic P. Mechanical K and ν are the paper's variables on the "
-        "mechanical Lamé constants (ν = λ/(2(λ+μ)); in 2D the ordinary Poisson ratio is the separate row).\n",
+        "G_sr = G_en − P/2 under hydrostatic P. Mechanical K and ν are the paper's variables on "
+        "the "
+        "mechanical Lamé constants (ν = λ/(2(λ+μ)); in 2D the ordinary Poisson ratio is the "
+        "separate row).\n",
         f"Packings: {s['n_included']} of {s['n_packings']} included; excluded: "
         f"{s['excluded']['not_jammed']} not jammed, {s['excluded']['solve_failed']} with a failed "
-        f"non-affine solve, {s['excluded']['cell_unstable']} with a fixed cell unstable to homogeneous "
+        f"non-affine solve, {s['excluded']['cell_unstable']} with a fixed cell unstable to "
+        "homogeneous "
         f"strain. Rule: {s['rule']}.\n",
     ]
     e = s["emergent"]
     head = "emergent (fit)" if e is None else f"emergent ({e['class']}: {e['source']})"
     L.append(
-        f"| quantity | mechanical, stress response | mechanical, energy | {head} |\n|---|---|---|---|"
+        f"| quantity | mechanical, stress response | mechanical, energy | {head} "
+        "|\n|---|---|---|---|"
     )
     inc = s["included"] or {t: {} for t in TENSORS}
     sr, en = inc["stress_response"], inc["energy"]
@@ -239,12 +301,16 @@ def report_lines(summary: dict, dim: int) -> list:
         f"{_fmt(en.get('K_over_P'))} | {kn} |"
     )
     L.append("")
+    verdict = agreement_sentence(s)
+    if verdict:
+        L.append(verdict)
     alls = s["all_solved"]
     if alls is not None and s["n_included"] < s["n_packings"]:
         a = alls["stress_response"]
         n_solved = s["n_packings"] - s["excluded"]["not_jammed"] - s["excluded"]["solve_failed"]
         L.append(
-            f"Without the cell-stability rule (all {n_solved} solved packings): ν = {_fmt(a['nu_paper'])}, G/B = {_fmt(a['shear_over_bulk'])}, "
+            f"Without the cell-stability rule (all {n_solved} solved packings): ν = "
+            f"{_fmt(a['nu_paper'])}, G/B = {_fmt(a['shear_over_bulk'])}, "
             f"K/P = {_fmt(a['K_over_P'])} (stress response).\n"
         )
     L.append(
