@@ -59,6 +59,11 @@ nitpick_ignore = [
     ("py:class", "sympy.core.expr.Expr"),
     ("py:class", "sympy.matrices.dense.MutableDenseMatrix"),
     ("py:class", "lmfit.Model"),
+    ("py:class", "argparse.ArgumentParser"),
+    ("py:class", "concurrent.futures._base.Future"),
+    ("py:class", "concurrent.futures._base.BrokenExecutor"),
+    ("py:class", "types.SimpleNamespace"),
+    ("py:class", "collections.abc.Callable"),
     ("py:class", "lmfit.parameter.Parameters"),
     ("py:class", "np.ndarray"),  # the annotation as written, where autodoc cannot expand it
     ("py:class", "pathlib.Path"),

@@ -112,7 +112,7 @@ def library_version() -> str | None:
 
 def loaded_sources(root, script=None) -> list:
     """Repository paths (relative to ``root``, sorted) of ``script`` and of every loaded
-    module of :data:`PACKAGES` that lives under ``root``."""
+    module of ``PACKAGES`` that lives under ``root``."""
     root = Path(root).resolve()
     out = set()
     files = [script] if script is not None else []
@@ -176,7 +176,7 @@ def _params(params):
 
 def write_result(path, result: dict, script, params=None) -> dict:
     """Write ``result`` (a dict) as JSON to ``path`` atomically, with its provenance
-    (:func:`provenance` of ``script`` and ``params``) under :data:`PROVENANCE_KEY`; the
+    (:func:`provenance` of ``script`` and ``params``) under ``PROVENANCE_KEY``; the
     folder is made if missing.  Returns the record written."""
     if not isinstance(result, dict):
         raise TypeError(f"result must be a dict, got {type(result).__name__}")
@@ -249,7 +249,7 @@ def benchmark_parser(
 
 # ------------------------------------------------------------------- marked blocks
 def bullet(paragraph: str) -> str:
-    """``paragraph`` as a ``- `` list item wrapped at 90 columns (newline-framed)."""
+    """``paragraph`` as a Markdown list item (a leading dash), wrapped at 90 columns."""
     item = textwrap.fill(
         paragraph,
         width=90,

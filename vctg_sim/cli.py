@@ -68,12 +68,12 @@ _USAGE_ERRORS = (
 )
 #: ``vctg jam --method`` (:data:`vctg_sim.packing.minimizers.METHODS`)
 JAM_METHODS = ("fire", "cg", "lbfgs")
-#: ``vctg derive --class`` (:func:`vctg_theory.derive_cli.derivable_classes`)
+#: ``vctg derive --class`` (``vctg_theory.derive_cli.derivable_classes``)
 DERIVE_CLASSES = {
     2: ("isotropic", "square", "rectangular", "general"),
     3: ("isotropic", "cubic", "hexagonal", "tetragonal", "orthorhombic", "monoclinic", "general"),
 }
-#: ``vctg derive --form`` (:data:`vctg_theory.derive_cli.DERIVE_FORMS`)
+#: ``vctg derive --form`` (``vctg_theory.derive_cli.DERIVE_FORMS``)
 DERIVE_FORMS = ("auto", "closed", "structured")
 
 

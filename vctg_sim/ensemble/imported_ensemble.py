@@ -113,13 +113,13 @@ def import_ensemble(
     validate them, and save the first ``packings`` usable ones in ``out_dir`` as
     ``packing_00000.npz``, ...
 
-    dim, n : what the scene expects; a packing of another dimension or size is refused.
-    fmt : a :data:`vctg_sim.formats.dispatch.FORMATS` name or ``'auto'``.
-    base : the folder relative patterns start from (default: the working directory).
-    max_residual : the largest force-balance residual (relative to the mean contact
-        force) a packing may have to be measured; the others are listed in ``rejected``.
-    reader_options : keyword arguments of the reader (``relax``, ``length_scale``,
-        ``unit_box``, ``diameters_by_type``, ...).
+    ``dim``, ``n``: what the scene expects (a packing of another dimension or size is
+    refused); ``fmt``: a ``vctg_sim.formats.dispatch.FORMATS`` name or ``'auto'``; ``base``:
+    the folder relative patterns start from (default: the working directory);
+    ``max_residual``: the largest force-balance residual (relative to the mean contact
+    force) a packing may have to be measured, the others are listed in ``rejected``;
+    ``reader_options``: keyword arguments of the reader (``relax``, ``length_scale``,
+    ``unit_box``, ``diameters_by_type``, ...).
 
     Raises ValueError (one line naming the file) for unreadable or invalid files and when
     fewer than two usable packings remain.

@@ -174,7 +174,7 @@ def _keep_interrupts(old_hook):
 def signals_as_exceptions():
     """Within the block, ``SIGTERM`` raises :class:`Terminated` in the main thread, both it
     and ``SIGINT`` are recorded (:func:`call_interruptibly`), and an interrupt that lands
-    where Python cannot raise it is delivered again (:func:`_keep_interrupts`); all
+    where Python cannot raise it is delivered again (``_keep_interrupts``); all
     restored on exit.  Only in the main thread (signal
     handlers cannot be set elsewhere)."""
     if threading.current_thread() is not threading.main_thread():
@@ -422,6 +422,7 @@ class WorkerPool(cf.Executor):
         return self
 
     def submit(self, fn, /, *args, **kwargs) -> cf.Future:
+        """Run ``fn(*args, **kwargs)`` in a worker; its ``Future`` (as ``Executor.submit``)."""
         fut = cf.Future()
         try:
             payload = _dumps((fn, args, kwargs))

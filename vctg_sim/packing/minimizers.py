@@ -54,6 +54,10 @@ from vctg_sim.packing.vecops import dot, rownorm2, two_sum_add
 
 __all__ = [
     "MinimizeResult",
+    "accurate_force_residual",
+    "floor_polish",
+    "residual_of",
+    "FLOOR_POLISH_WITHIN",
     "fire",
     "conjugate_gradient",
     "lbfgs",

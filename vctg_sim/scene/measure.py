@@ -8,7 +8,7 @@ the cell's stress ``[P, d, d]``; ``packing_fabric``, the contact fabric ``[P, d,
 lattice points of each angular bin: ``_angular_bins``, ``_bin_mean``) and
 real-space maps; for ``"response"`` the point-force response maps and angular response
 (:mod:`vctg_sim.observables.point_force_response`, one task per packing on a local
-process pool or the run's executor: :func:`_response_task`); for
+process pool or the run's executor: ``_response_task``); for
 ``"hessian"`` the mechanical moduli, ``hessian_*`` (:mod:`vctg_sim.scene.mechanics`).
 :func:`theory_bins`: a class's correlator averaged over the same bins (for the figures).
 

@@ -1,7 +1,7 @@
-"""The scene schema: every key of a scene file in one table, :data:`KEYS`.
+"""The scene schema: every key of a scene file in one table, ``KEYS``.
 
 A scene is a small TOML file: top-level keys, and the optional tables ``[correlations]``,
-``[response]`` and ``[shear]``.  Each row of :data:`KEYS` (a :class:`Key`) gives a key's
+``[response]`` and ``[shear]``.  Each row of ``KEYS`` (a :class:`Key`) gives a key's
 table, name, type, default (a value, or a :class:`Rule` of ``dim`` / ``n`` stated as text
 and computed by a function), bounds, allowed values and one line of help.  Everything else
 is generated from that table:
@@ -26,7 +26,7 @@ only with ``correlations.estimator = "paper"``; ``correlations.n_phi`` only in 3
 (:func:`vctg_sim.mechanics.quasistatic.strain_steps`).
 
 Renamed keys: ``correlations.protocol`` is the old name of ``correlations.estimator``
-(accepted; the scene records a note in :attr:`Scene.notes` and a :class:`FutureWarning` is
+(accepted; the scene records a note in ``Scene.notes`` and a :class:`FutureWarning` is
 issued).  ``correlations.subtract_mean`` was replaced earlier and is refused with the
 replacement named.
 """
@@ -501,7 +501,7 @@ def _response_defaults() -> dict:
 
 @dataclass(frozen=True)
 class Scene:
-    """A validated scene (the keys: :data:`KEYS`; ``vctg scene --template``).
+    """A validated scene (the keys: ``KEYS``; ``vctg scene --template``).
 
     Field defaults come from the schema; a default that is a rule of ``dim`` / ``n``
     (``q_max``, ``classes``, ``n_theta``, ``n_phi``) is None here and filled in from the
@@ -565,7 +565,7 @@ class Scene:
 
     @property
     def correlation_protocol(self) -> str:
-        """Deprecated name of :attr:`estimator`."""
+        """Deprecated name of ``estimator``."""
         warnings.warn(
             "Scene.correlation_protocol is now Scene.estimator", DeprecationWarning, stacklevel=2
         )
@@ -817,7 +817,7 @@ def _type_diameters(entries, src):
 
 
 def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) -> Scene:
-    """Validate a scene table (as read from TOML) against :data:`KEYS` and return a
+    """Validate a scene table (as read from TOML) against ``KEYS`` and return a
     :class:`Scene`; ``name``: the default scene name (the file stem).
 
     Raises :class:`SceneError` naming ``source`` and the offending key.  A renamed key is
@@ -991,7 +991,7 @@ _KIND_TEXT = {
 
 def scene_reference_markdown() -> str:
     """The scene keys as a Markdown table (key, type, default, allowed values, meaning),
-    generated from :data:`KEYS`; ends with a newline."""
+    generated from ``KEYS``; ends with a newline."""
     esc = lambda s: s.replace("|", "\\|")  # noqa: E731 - a cell escape, used below only
     rows = [
         "| key | type | default | allowed | meaning |",
@@ -1030,7 +1030,7 @@ def _template_key(key: Key, value, active: bool, tag: str) -> list:
 
 def scene_template(dim: int = 2) -> str:
     """A commented TOML scene for ``dim`` with every key at its default (required keys at a
-    working example value), generated from :data:`KEYS`.  A key that is unset by default,
+    working example value), generated from ``KEYS``.  A key that is unset by default,
     or whose default is a rule of something other than ``dim``, is commented out (showing
     its rule and, where it has one, its value here), so the text parses back to the scene
     its defaults give."""
