@@ -1,4 +1,4 @@
-"""Error budget of the fitted moduli K and nu at one state in 2D and one in 3D (issue 9, part 3).
+"""Error budget of the fitted moduli K and nu at one state in 2D and one in 3D.
 
     python benchmarks/bench_budget.py [--quick] [--workers 2] [--readme] [--from-json]
 

@@ -1,4 +1,4 @@
-"""Benchmark: what the general periodic cell costs (issue 10).
+"""Benchmark: what the general periodic cell costs.
 
     python benchmarks/bench_cell.py --baseline-rev a6cc564   # the default-path check
     python benchmarks/bench_cell.py --quick                  # N = 256, one repeat

@@ -1,5 +1,5 @@
 """The theory's central claim, tested: Lambda from the stress correlations alone against
-Lambda from the point-force response alone, on the same packings (issue 9, deliverable 2).
+Lambda from the point-force response alone, on the same packings.
 
     python benchmarks/bench_corr_vs_response.py [--quick] [--workers 2] [--replot]
 
@@ -471,8 +471,7 @@ def write_markdown(path: Path, res: dict) -> None:
     L = (
         [
             f"# Correlations vs point-force response on the same packings (`{res['tag']}`)\n",
-            f"`benchmarks/bench_corr_vs_response.py{' --quick' if res['quick'] else ''}` (issue 9, "
-            "deliverable 2). "
+            f"`benchmarks/bench_corr_vs_response.py{' --quick' if res['quick'] else ''}`. "
             "Isotropic class; correlations: force-balanced field, Whittle likelihood, default "
             "q_max (scene rule); "
             f"response: F = {FORCE:g} × mean contact force, {res['centres']} centres per packing "

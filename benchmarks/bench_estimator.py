@@ -1,4 +1,4 @@
-"""Does the corrected paper protocol give the force-balanced moduli? (issue 9, deliverable 1)
+"""Does the corrected paper protocol give the force-balanced moduli?
 
     python benchmarks/bench_estimator.py [--quick] [--workers 1] [--from-json]
 

@@ -1,4 +1,4 @@
-"""Benchmark: where the FIRE iteration counts of vctg and jax-md differ (issue 11, part 2),
+"""Benchmark: where the FIRE iteration counts of vctg and jax-md differ,
 and whether vctg's FIRE parameters change the ensemble they make.
 
     python benchmarks/bench_fire_variants.py            # 2D N=1024 (5 seeds), 8192 (3 seeds)

@@ -7,7 +7,7 @@
     python benchmarks/bench_jam.py --readme    # README block from the saved JSON
     python benchmarks/bench_jam.py --validate  # 2D N=8192 at the paper's A_G vs its table
 
-The protocol (issue 11):
+The protocol:
 
 * **The peer as its documentation runs it** (the jax-md section below): float64, the soft-sphere
   neighbour-list energy, ``minimize.fire_descent`` with its own FIRE parameters, the
@@ -325,7 +325,7 @@ def main(argv=None):
         with open(stem + ".json") as fh:
             old = json.load(fh)
     out = {
-        "protocol": __doc__.split("The protocol (issue 11):", 1)[1].split("Results:")[0].strip(),
+        "protocol": __doc__.split("The protocol:", 1)[1].split("Results:")[0].strip(),
         "fire_parameters": FIRE_PARAMETERS,
         "ftol": args.ftol,
         "machine": {

@@ -1,5 +1,5 @@
 """Benchmark: mechanical (Hessian) moduli beside the emergent moduli over a phi series
-(issue 14, part 3), 2D and 3D, on the same packings.
+, 2D and 3D, on the same packings.
 
 Every state is a scene run through :func:`vctg_sim.scene.run.run_scene` with
 ``measure = [..., "hessian"]`` -- the one pipeline: the mechanical moduli

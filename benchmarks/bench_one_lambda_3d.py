@@ -1,4 +1,4 @@
-"""Calibration of the 3D one-Lambda test of the response cross-check (issue 10, part 3).
+"""Calibration of the 3D one-Lambda test of the response cross-check.
 
     python benchmarks/bench_one_lambda_3d.py [--replicates 40] [--rotated 8] [--quick]
     python benchmarks/bench_one_lambda_3d.py --replot

@@ -1,4 +1,4 @@
-"""What the screening length buys (issue 13, part 4): K (and nu in 3D) against q_max with and
+"""What the screening length buys: K (and nu in 3D) against q_max with and
 without ell on the same ensembles, and ell / d_small against pressure.
 
     python benchmarks/bench_screening.py [--quick] [--workers 1] [--readme]
@@ -9,7 +9,7 @@ Ensembles (``vctg_sim.ensemble.jammed_ensemble.make_ensemble``, cached and resum
 x 4 at 0.70).  Each packing's Fourier field is measured once up to q_max d_small = 2
 (:class:`vctg_sim.observables.stress_correlation.StressCorrelation`) with the scene default protocol
 ``"force_balanced"`` (the raw lattice sum, divergence free up to grain-scale terms) and with
-the paper's ``"paper"`` protocol (each packing's mean grain stress subtracted; issue 9: that
+the paper's ``"paper"`` protocol (each packing's mean grain stress subtracted, which
 adds -sigma_bar rho(q), a density leak, fitted here as measured, without the leak model).  On these
 fields, for q_max d_small in
 0.5 ... 2 (values with fewer than three |q| shells are skipped: with two, ell and K trade

@@ -1,5 +1,5 @@
 """Symmetry-class selection where it matters: unsheared vs quasi-statically sheared 2D
-packings (issue 10, part 3).
+packings.
 
     python benchmarks/bench_selection_shear.py [--quick | --n1024] [--replot]
 

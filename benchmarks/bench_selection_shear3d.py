@@ -1,5 +1,4 @@
-"""Symmetry-class selection on 3D packings: unsheared vs quasi-statically sheared (issue 10,
-part 3 in 3D).
+"""Symmetry-class selection on 3D packings: unsheared vs quasi-statically sheared.
 
     python benchmarks/bench_selection_shear3d.py [--quick]
     python benchmarks/bench_selection_shear3d.py --synthetic 20   # the isotropic theory's fields

@@ -1,4 +1,4 @@
-"""Benchmark: quasi-static simple shear of jammed packings (issue 10, part 2).
+"""Benchmark: quasi-static simple shear of jammed packings.
 
     python benchmarks/bench_shear.py            # 2D N=256 phi=0.88, 3 packings, gamma to 0.2
     python benchmarks/bench_shear.py --quick    # N=128, 2 packings, gamma to 0.05

@@ -1,6 +1,6 @@
 """Theory kernels: cold derivation + generation cost, evaluation speed and accuracy.
 
-Side by side in one run (issue 2 / issue 5):
+Side by side in one run:
 
 1. Cold cost: derive + generate the 3D general (21-parameter) correlator and Green's
    function with an empty kernel cache, and the warm (cached) cost in the same process.

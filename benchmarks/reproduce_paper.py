@@ -25,7 +25,7 @@ is no 1/N in C(q)), nu where the response is measured, and the normalisation-fre
 K(A_G)/K(1.07e-4), P_G(A_G)/P_G(1.07e-4).  The reference table is
 ``vctg_sim/scenes/paper/paper_table.json`` (``VCTG_PAPER_TABLE`` overrides).
 
-**matched**. The paper's table at matched state (issue 9 part 4): every row run twice -- at the
+**matched**. The paper's table at matched state: every row run twice -- at the
 printed
 A_G and at the nominal packing fraction that matches the row's z - z_iso -- and the candidate
 normalisations tested by computation.
@@ -70,7 +70,7 @@ Each table row (``reproduce_paper.row_result``) carries ``paper`` (the printed r
 protocol, as the paper fitted) and ``force_balanced`` (the same packings refitted with the
 force-balanced field), and ``scale_to_paper_N`` (K and P_G grow like N at fixed phi).
 
-**readme**. The README's "Reproduction" section (issue 9 part 5), generated: the paper's table
+**readme**. The README's "Reproduction" section, generated: the paper's table
 against
 ours at the printed and at the matched state, the computed normalisation verdicts, the errata
 the derivations found, and the estimator's verdict on 3D nu -- every number copied from
@@ -562,7 +562,7 @@ def _fs(fs, d, n, n_paper):
 
 
 def normalisation_tests(res: dict) -> dict:
-    """The candidate normalisations of issue 9 part 4, each a computed verdict:
+    """The candidate normalisations, each a computed verdict:
 
     * ``factor_2d``: K_paper / K_ours (ours at the paper's N) per 2D row -- constant (p >
       0.01)?  Which of ``CANDIDATE_FACTORS`` lies within 2 sigma of the mean?  Also for the
