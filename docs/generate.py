@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import ast
 import contextlib
-import dataclasses
 import importlib
 import importlib.util
 import inspect
@@ -77,36 +76,12 @@ def _code(text) -> str:
 
 
 # ============================================================================ scene keys
-def scene_fields() -> list[dict]:
-    """``[{"name", "type", "default"}]`` for every field of :class:`vctg_sim.scene.Scene`,
-    in declaration order; ``default`` is the ``repr`` of the default (of the factory's
-    value for ``default_factory`` fields) or ``None`` for a required field."""
-    from vctg_sim.scene import Scene
-
-    rows = []
-    for f in dataclasses.fields(Scene):
-        if f.default is not dataclasses.MISSING:
-            default = repr(f.default)
-        elif f.default_factory is not dataclasses.MISSING:
-            default = repr(f.default_factory())
-        else:
-            default = None
-        typ = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
-        rows.append({"name": f.name, "type": typ, "default": default})
-    return rows
-
-
 def scene_keys_page() -> str:
-    rows = scene_fields()
-    L = [
-        HEADER.format(source="the vctg_sim.scene.Scene dataclass"),
-        "| field | type | default |",
-        "|---|---|---|",
-    ]
-    for r in rows:
-        d = "required" if r["default"] is None else _code(r["default"])
-        L.append(f"| {_code(r['name'])} | {_code(r['type'])} | {d} |")
-    return "\n".join(L) + "\n"
+    """The scene key reference, generated from the one scene schema
+    (:func:`vctg_sim.scene.schema.scene_reference_markdown`)."""
+    from vctg_sim.scene.schema import scene_reference_markdown
+
+    return HEADER.format(source="vctg_sim.scene.schema.KEYS") + scene_reference_markdown()
 
 
 # ============================================================================ CLI

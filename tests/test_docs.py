@@ -6,7 +6,6 @@ exists, every results page names its sources and command and captions its figure
 from __future__ import annotations
 
 import ast
-import dataclasses
 import importlib.util
 import re
 import subprocess
@@ -53,20 +52,15 @@ def _table_rows(md: str) -> dict:
     return rows
 
 
-def test_scene_reference_lists_every_field_with_its_default(generated):
-    from vctg_sim.scene import Scene
+def test_scene_reference_is_the_schema_table(generated):
+    """The docs' key reference is the schema's own table: every key, in order, with its
+    default as the schema states it."""
+    from vctg_sim.scene.schema import KEYS, scene_reference_markdown
 
-    rows = _table_rows((generated / "scene_keys.md").read_text())
-    for f in dataclasses.fields(Scene):
-        assert f.name in rows, f"Scene field {f.name!r} missing from the scene reference"
-        if f.default is not dataclasses.MISSING:
-            want = repr(f.default)
-        elif f.default_factory is not dataclasses.MISSING:
-            want = repr(f.default_factory())
-        else:
-            want = "required"
-        assert rows[f.name][2] == want, (f.name, rows[f.name], want)
-    assert len(rows) - 1 == len(dataclasses.fields(Scene))  # the header row
+    text = (generated / "scene_keys.md").read_text()
+    assert scene_reference_markdown() in text
+    for key in KEYS:
+        assert f"`{key.path}`" in text or f"`{key.name}`" in text, key.path
 
 
 def test_scenes_page_includes_the_generated_reference():
