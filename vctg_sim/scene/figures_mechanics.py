@@ -9,24 +9,14 @@ packing's pressure, dimensionless.  Colours: Okabe-Ito (as :mod:`vctg_sim.scene.
 
 from __future__ import annotations
 
-import textwrap
-
 import numpy as np
 
+from vctg_sim.scene.figure_style import legend_below, line_grid, pyplot, save, style_axes
 from vctg_sim.scene.mechanics import PREFIX, mechanics_summary
 
 __all__ = ["fig_mechanics"]
 
 _BLUE, _ORANGE, _GREEN, _GREY = "#0072B2", "#D55E00", "#009E73", "0.45"
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _band(ax, e, label):
@@ -44,12 +34,25 @@ def _band(ax, e, label):
 
 def fig_mechanics(scene, data, fitres, path=None):
     """Write ``mechanics.png`` to ``path`` (None: return the open figure)."""
-    plt = _plt()
+    plt = pyplot()
     summ = mechanics_summary(data, fitres, scene.dim, scene.n)
     em = summ["emergent"]
     inc = np.asarray(data[f"{PREFIX}included"], bool)
     k = np.arange(inc.size)
-    fig, axs = plt.subplots(1, 3, figsize=(12, 3.9), layout="constrained")
+    any_excluded = bool((~inc).any())
+    em_txt = (
+        "no emergent K, ν (fit failed or no isotropic fit)"
+        if em is None
+        else f"emergent from the {em['source']} ({em['class']})"
+        + ("" if em["nu"]["identified"] else "; ν not identified by these data (no band)")
+    )
+    caption = (
+        f"Mechanical moduli (Hessian) vs emergent: {scene.dim}D, N = {scene.n}, nominal "
+        f"φ = {scene.phi_nominal:.4g}; {summ['n_included']} of {summ['n_packings']} packings "
+        f"included; {em_txt}"
+    )
+    sheet, grid = line_grid(1, 3, 3.1, 2.4, caption, legend_rows=2, y_room=0.95)
+    axs = grid[0]
     for ax, key, lab, ekey in (
         (axs[0], "nu_paper", r"$\nu = \lambda/(2(\lambda+\mu))$", "nu"),
         (axs[1], "shear_over_bulk", r"$G/B$", "G_over_B"),
@@ -68,14 +71,15 @@ def fig_mechanics(scene, data, fitres, path=None):
                 label=name,
                 mfc=c if t == "stress_response" else "none",
             )
-            ax.plot(
-                k[~inc],
-                v[~inc],
-                "x",
-                color=_GREY,
-                ms=6,
-                label="excluded by the rule (cell unstable)" if t == "energy" else None,
-            )
+            if any_excluded:
+                ax.plot(
+                    k[~inc],
+                    v[~inc],
+                    "x",
+                    color=_GREY,
+                    ms=6,
+                    label="excluded by the rule (cell unstable)" if t == "energy" else None,
+                )
             if inc.any():
                 ax.axhline(
                     v[inc].mean(),
@@ -93,41 +97,19 @@ def fig_mechanics(scene, data, fitres, path=None):
     lam = np.asarray(data[f"{PREFIX}cell_min_eigenvalue"], float)
     P = np.asarray(data[f"{PREFIX}pressure"], float)
     axs[2].plot(k[inc], (lam / P)[inc], "o", color=_BLUE, ms=5)
-    axs[2].plot(k[~inc], (lam / P)[~inc], "x", color=_GREY, ms=6)
+    if any_excluded:
+        axs[2].plot(k[~inc], (lam / P)[~inc], "x", color=_GREY, ms=6)
     axs[2].axhline(0.0, color="k", lw=0.8)
     axs[2].set_ylabel("lowest Mandel eigenvalue / P\n(stress response; < 0: cell unstable)")
     for ax in axs:
         ax.set_xlabel("packing (ensemble order)")
         ax.xaxis.set_major_locator(plt.MaxNLocator(integer=True))
-        ax.tick_params(labelsize=7)
+        style_axes(ax)
     handles, labels = [], []
     for ax in axs[:2]:
         for h, lab_ in zip(*ax.get_legend_handles_labels()):
             if lab_ not in labels:
                 handles.append(h)
                 labels.append(lab_)
-    fig.legend(
-        handles,
-        labels,
-        loc="outside lower center",
-        ncol=min(len(labels), 5),
-        fontsize=8,
-        frameon=False,
-    )
-    em_txt = (
-        "no emergent K, ν (fit failed or no isotropic fit)"
-        if em is None
-        else f"emergent from the {em['source']} ({em['class']})"
-        + ("" if em["nu"]["identified"] else "; ν not identified by these data (no band)")
-    )
-    title = (
-        f"Mechanical moduli (Hessian) vs emergent: {scene.dim}D, N = {scene.n}, nominal "
-        f"φ = {scene.phi_nominal:.4g}; {summ['n_included']} of {summ['n_packings']} packings "
-        f"included; {em_txt}"
-    )
-    fig.suptitle(textwrap.fill(title, 150), fontsize=9)
-    if path is None:
-        return fig
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return str(path)
+    legend_below(sheet, handles, labels, ncol=min(len(labels), 4))
+    return save(sheet.fig, path)
