@@ -154,8 +154,8 @@ def colour_scale(*arrays, percentile=None, exclude=None) -> ColourScale:
     under = bool(kind == "diverging" and every.size and every.min() < -lim * (1 + 1e-12))
     if kind == "sequential":
         return ColourScale(kind, 0.0, lim, "max" if over else "neither")
-    extend = "both" if (over or under) else "neither"
-    return ColourScale(kind, -lim, lim, extend)
+    extend = {(True, True): "both", (True, False): "max", (False, True): "min"}
+    return ColourScale(kind, -lim, lim, extend.get((over, under), "neither"))
 
 
 def caption_height(text: str, width_in: float, fontsize: float = FONT["caption"]):

@@ -106,6 +106,7 @@ FIGURE_NAMES = (
     "response_maps.png",
     "response_angular.png",
     "mechanics.png",
+    "stress_strain.png",
 )
 #: the note of a panel whose theory vanishes identically (no colour map is drawn)
 ZERO_NOTE = "zero by symmetry"
