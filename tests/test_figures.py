@@ -478,8 +478,12 @@ def test_colour_scale_kinds_and_robust_limits():
     assert s.vmax == pytest.approx(np.percentile(np.abs(v[:-1]), 99)) and s.extend == "max"
 
 
-def test_response_angular_references_apart_from_the_fits(two_d):
+@pytest.mark.parametrize("outlier", [False, True])
+def test_response_angular_references_apart_from_the_fits(two_d, outlier):
     scene, data, fitres = two_d
+    if outlier:  # one sector far off: drawn as a triangle on the frame, and said so
+        data = {**data, "resp_ang": data["resp_ang"].copy()}
+        data["resp_ang"][3, 1] = 50.0
     fig = plot.fig_response_angular(scene, data, fitres)
     fig.canvas.draw()
     panels = [ax for ax in fig.axes if ax.get_visible()]
@@ -495,7 +499,9 @@ def test_response_angular_references_apart_from_the_fits(two_d):
                 dist = np.linalg.norm(np.subtract(to_rgb(ln.get_color()), to_rgb(f.get_color())))
                 assert dist > 0.3, f"{ln.get_label()} looks like {f.get_label()}"
     triangles = sum(ln.get_marker() in ("^", "v") for ax in panels for ln in ax.get_lines())
-    assert ("open triangles" in fig.texts[0].get_text()) == (triangles > 0)
+    assert triangles == outlier
+    assert ("open triangles: 1 measured" in fig.texts[0].get_text()) == outlier
+    check_figure(fig)
     _legend_off_the_data(fig)
     plt.close(fig)
 

@@ -79,6 +79,7 @@ __all__ = [
     "lattice_image",
     "real_space_from_lattice",
     "real_space_plane",
+    "hann_taper",
     "hammer_inverse",
     "FIGURE_NAMES",
     "remove_stale_figures",
@@ -755,19 +756,26 @@ def fig_response_maps(scene, data, fitres, path=None, theory=None):
     return save(sheet.fig, path)
 
 
-def _robust_ylim(ax, x, meas, curves):
-    """y range spanning the model curves and the central 90 % of the measured points; the
-    points beyond it (e.g. the tiny polar cones of 3D sectors) are drawn as open triangles
-    on the frame with their value, never silently cut.  Returns how many."""
+def _robust_range(meas, curves):
+    """``(lo, hi)``: a y range spanning the model ``curves`` and the central 90 % of the
+    measured points ``meas``, padded by a quarter of its width."""
     core = np.concatenate([np.ravel(c) for c in curves] + [np.nanpercentile(meas, [5, 95])])
     lo, hi = float(np.nanmin(core)), float(np.nanmax(core))
     pad = 0.25 * (hi - lo if hi > lo else max(abs(hi), 1.0))
-    lo, hi = lo - pad, hi + pad
+    return lo - pad, hi + pad
+
+
+def _beyond(meas, lo, hi):
+    return int(np.sum(np.isfinite(meas) & ((meas < lo) | (meas > hi))))
+
+
+def _robust_ylim(ax, x, meas, lo, hi):
+    """Set the y range ``(lo, hi)``; the measured points beyond it (e.g. the tiny polar
+    cones of 3D sectors) are drawn as open triangles on the frame with their value, never
+    silently cut."""
     ax.set_ylim(lo, hi)
-    beyond = 0
     for xi, yi in zip(x, meas):
         if np.isfinite(yi) and not lo <= yi <= hi:
-            beyond += 1
             edge = hi if yi > hi else lo
             ax.plot(
                 xi, edge, "^" if yi > hi else "v", ms=6, mfc="none", mec=OKABE_ITO[2], clip_on=False
@@ -780,7 +788,6 @@ def _robust_ylim(ax, x, meas, curves):
                 fontsize=FONT["tick"],
                 color=OKABE_ITO[2],
             )
-    return beyond
 
 
 #: greys of the isotropic reference curves (dark enough on white, apart from every fit colour)
@@ -802,14 +809,25 @@ def fig_response_angular(scene, data, fitres, path=None, theory=None):
     sel = fitres["selected"]
     unit = r"$1/L$" if dim == 2 else rf"$1/L^{dim - 1}$"
     n_entries = len(ref) + len(curves) + 1
+    meas = np.asarray(data["resp_ang"])
+    ranges = [
+        _robust_range(meas[:, a], [cv[:, a] for cv in list(ref.values()) + list(curves.values())])
+        for a in range(n)
+    ]
+    beyond = sum(_beyond(meas[:, a], *ranges[a]) for a in range(n))
     caption = (
         "Angular response per unit force on the annulus "
         f"{rp['annulus'][0]} ≤ r/L ≤ {rp['annulus'][1]} (sector averages ± s.e. over "
         f"{_n_packings(data)} packings) vs every fitted class; grey dotted: isotropic "
         "references for several ν (the response depends on ν only: G is unchanged by W → cW)"
+        + (
+            f"; open triangles: {beyond} measured sectors beyond the plotted range, with "
+            "their value"
+            if beyond
+            else ""
+        )
     )
     sheet, axs = line_grid(nr, nc, 3.6, 2.5, caption, legend_rows=int(np.ceil(n_entries / 4)))
-    beyond = 0
     for a in range(n):
         ax = axs[a // nc][a % nc]
         ax.axhline(0, color="0.8", lw=0.6)
@@ -835,12 +853,7 @@ def fig_response_angular(scene, data, fitres, path=None, theory=None):
             lw=0.8,
             label="measured ± s.e. over packings",
         )
-        beyond += _robust_ylim(
-            ax,
-            ang_t,
-            data["resp_ang"][:, a],
-            [cv[:, a] for cv in list(ref.values()) + list(curves.values())],
-        )
+        _robust_ylim(ax, ang_t, meas[:, a], *ranges[a])
         panel_title(ax, f"$\\sigma_{{{labels[a]}}}/F$")
         if dim == 2:
             ax.set_xlabel(r"$\theta = \mathrm{atan2}(y, x)$ around the force")
@@ -854,12 +867,6 @@ def fig_response_angular(scene, data, fitres, path=None, theory=None):
         style_axes(ax)
     for ax in [x for row in axs for x in row][n:]:
         ax.set_visible(False)
-    if beyond:
-        cap = sheet.fig.texts[0]
-        cap.set_text(
-            cap.get_text() + f"; open triangles: {beyond} measured sectors beyond the plotted "
-            "range, with their value"
-        )
     handles, names = axs[0][0].get_legend_handles_labels()
     legend_below(sheet, handles, names, ncol=4)
     return save(sheet.fig, path)
