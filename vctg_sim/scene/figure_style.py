@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vctg_theory.fileio import atomic_write
+
 __all__ = [
     "FONT",
     "DPI",
@@ -333,9 +335,10 @@ def legend_below(sheet, handles, labels, ncol):
 
 
 def save(fig, path, dpi=DPI):
-    """Write and close ``fig``; with ``path`` None return the open figure instead (tests)."""
+    """Write ``fig`` to ``path`` as PNG, atomically (a reader never sees half a figure),
+    and close it; with ``path`` None return the open figure instead (tests)."""
     if path is None:
         return fig
-    fig.savefig(path, dpi=dpi)
+    atomic_write(path, lambda fh: fig.savefig(fh, dpi=dpi, format="png"))
     pyplot().close(fig)
     return str(path)
