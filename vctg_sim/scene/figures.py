@@ -929,12 +929,15 @@ _MAKERS = {
 }
 
 
-def _draw_job(names, scene, data, fitres, out_dir) -> list:
-    """Write the figures ``names`` (one job of :func:`_figure_jobs`) into ``out_dir``."""
+def _draw_job(names, scene, data, fitres, out_dir, say=None) -> list:
+    """Write the figures ``names`` (one job of :func:`_figure_jobs`) into ``out_dir``;
+    ``say(name)`` (optional) before each."""
     th = _Theory(scene, data, fitres)
     paths = []
     with drawing():
         for name in names:
+            if say is not None:
+                say(name)
             path = Path(out_dir) / name
             if name == "ensemble.png":
                 paths.append(fig_ensemble(scene, data, path))
@@ -947,9 +950,10 @@ def _draw_job(names, scene, data, fitres, out_dir) -> list:
 
 def scene_figures(scene, data, fitres, out_dir, progress=None, workers=None) -> list:
     """Write every figure the scene's measurements allow into ``out_dir``; returns their
-    paths (in :data:`FIGURE_NAMES` order of the jobs).  ``progress(name)`` (optional) is
-    called as each figure is started.  ``workers`` processes draw independent figures at
-    the same time (default: the scene's ``workers``; 1: all in this process)."""
+    paths (in :data:`FIGURE_NAMES` order).  ``progress(name)`` (optional) is called as each
+    figure is started (with workers: as it is handed to one).  ``workers`` processes draw
+    independent figures at the same time (default: the scene's ``workers``; 1: all in this
+    process; the PNGs are the same byte for byte)."""
     say = progress or (lambda name: None)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -959,9 +963,7 @@ def scene_figures(scene, data, fitres, out_dir, progress=None, workers=None) -> 
     done = {}
     if n_work <= 1:
         for names in jobs:
-            for name in names:
-                say(name)
-            done.update(zip(names, _draw_job(names, scene, data, fitres, out)))
+            done.update(zip(names, _draw_job(names, scene, data, fitres, out, say)))
     else:
         warm_up()  # here once, not in every worker
         with WorkerPool(n_work) as pool:
