@@ -1,6 +1,6 @@
 """Benchmark: interrupts of a real ``vctg run`` end within 5 s and lose nothing.
 
-    python benchmarks/bench_interrupts.py              # 105 group SIGINTs, 5 SIGINT, 5 SIGTERM
+    python benchmarks/bench_interrupts.py              # 100 group SIGINTs, 5 SIGINT, 5 SIGTERM
     python benchmarks/bench_interrupts.py --trials 20  # fewer
     python benchmarks/bench_interrupts.py --seed 1
 
@@ -261,16 +261,26 @@ def finish_chain(scene: Path, out: Path, work: Path, ref_bytes: bytes) -> dict:
     return rec
 
 
-def run_trials(work: Path, plan: list, ref_bytes: bytes, times: dict, rng, progress=print):
-    """The trials of ``plan`` (a list of signal kinds) in chains: each chain starts from an
-    empty folder, its trials resume it, and once all packings are saved (or a run
+def run_trials(work: Path, targets: dict, ref_bytes: bytes, times: dict, rng, progress=print):
+    """Trials until each signal kind of ``targets`` (``{kind: count}``) has been *sent*
+    that many times (a run that ends before its signal does not count), the next kind
+    drawn from ``rng`` among those short of their count, in chains: each chain starts
+    from an empty folder, its trials resume it, and once all packings are saved (or a run
     completes) an uninterrupted rerun must complete with the reference ``data.npz``.
     Delays from ``rng``: 85 % within the jamming still to do (from the start of the
     jamming stage), else anywhere in a run (from its launch).
     Returns ``(trial records, chain-completion records)``."""
     scene = work / "scene.toml"
     records, finals, chain, out = [], [], 0, None
-    for i, how in enumerate(plan):
+    sent = dict.fromkeys(targets, 0)
+    i = -1
+    while True:
+        short = [k for k in targets if sent[k] < targets[k]]
+        if not short:
+            break
+        i += 1
+        w = np.array([targets[k] - sent[k] for k in short], float)
+        how = short[int(rng.choice(len(short), p=w / w.sum()))]
         if out is None:
             chain += 1
             out = work / f"chain{chain:03d}"
@@ -288,14 +298,16 @@ def run_trials(work: Path, plan: list, ref_bytes: bytes, times: dict, rng, progr
             if not rec["identical"]:
                 rec["problems"].append("data.npz differs from the uninterrupted run")
         records.append(rec)
+        sent[how] += bool(rec["signalled"])
         progress(
-            f"[{i + 1}/{len(plan)}] {how:12s} delay {rec['delay_s']:6.2f} s  stage "
+            f"[{i + 1}, sent {sum(sent.values())}/{sum(targets.values())}] {how:12s} "
+            f"delay {rec['delay_s']:6.2f} s  stage "
             f"{rec['stage']:8s} rc {rec['rc']}  end {rec.get('end_s')} s  saved "
             f"{rec['saved']}  {'; '.join(rec['problems']) or 'ok'}"
         )
         if rec["completed"]:
             out = None
-        elif rec["saved"] == PACKINGS or i == len(plan) - 1:
+        elif rec["saved"] == PACKINGS or all(sent[k] >= targets[k] for k in targets):
             fin = finish_chain(scene, out, work, ref_bytes)
             fin["chain"] = chain
             finals.append(fin)
@@ -353,21 +365,20 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--trials", type=int, default=105, help="process-group SIGINTs")
+    ap.add_argument("--trials", type=int, default=100, help="process-group SIGINTs sent")
     ap.add_argument("--direct", type=int, default=5, help="SIGINTs and SIGTERMs to the main pid")
     ap.add_argument("--seed", type=int, default=0, help="seed of the delays and the order")
     ap.add_argument("--out", default=str(HERE / "results" / "bench_interrupts.json"))
     a = ap.parse_args(argv)
     rng = np.random.default_rng(a.seed)
-    plan = ["group-SIGINT"] * a.trials + ["SIGINT"] * a.direct + ["SIGTERM"] * a.direct
-    plan = [plan[i] for i in rng.permutation(len(plan))]
+    targets = {"group-SIGINT": a.trials, "SIGINT": a.direct, "SIGTERM": a.direct}
     work = Path(tempfile.mkdtemp(prefix="vctg-bench-interrupts-"))
     try:
         (work / "scene.toml").write_text(SCENE)
         ref_bytes, times = reference(work)
         print(f"reference run: {times}", flush=True)
         records, finals = run_trials(
-            work, plan, ref_bytes, times, rng, lambda s: print(s, flush=True)
+            work, targets, ref_bytes, times, rng, lambda s: print(s, flush=True)
         )
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -192,15 +192,86 @@ def test_random_interrupts_of_a_real_run_end_fast_and_resume_identically(tmp_pat
     (tmp_path / "scene.toml").write_text(b.SCENE)
     ref_bytes, times = b.reference(tmp_path)
     rng = np.random.default_rng(11)
-    plan = ["group-SIGINT"] * 6 + ["SIGINT"] * 2 + ["SIGTERM"] * 2
-    plan = [plan[i] for i in rng.permutation(len(plan))]
-    records, finals = b.run_trials(tmp_path, plan, ref_bytes, times, rng, progress=print)
+    targets = {"group-SIGINT": 6, "SIGINT": 2, "SIGTERM": 2}
+    records, finals = b.run_trials(tmp_path, targets, ref_bytes, times, rng, progress=print)
     bad = [(r["trial"], r["problems"]) for r in records + finals if r["problems"]]
     assert bad == []
     sig = [r for r in records if r["signalled"]]
-    assert len(sig) >= 8 and all(r["end_s"] <= LIMIT_S for r in sig)
+    assert len(sig) == 10 and all(r["end_s"] <= LIMIT_S for r in sig)
     assert all(r["identical"] for r in finals) and finals
     # an interrupt while the command line is still loading: one line, exit 130
     early = b.trial(tmp_path / "scene.toml", tmp_path / "early", tmp_path / "e.log", 0.3, "SIGINT")
     assert early["signalled"] and early["problems"] == [] and early["rc"] == 130
     assert "interrupted by SIGINT" in early["message"]
+
+
+STORM = """
+import multiprocessing as mp, os, random, signal, sys, threading, time
+from pathlib import Path
+import vctg_sim.ensemble.workers as w
+if sys.argv[1] == "hold-only":  # the hold without the deferring handlers
+    import contextlib
+    @contextlib.contextmanager
+    def hold():
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, w.HELD_SIGNALS)
+        try:
+            yield
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    w._signals_deferred = hold
+random.seed(int(sys.argv[2]))
+stop = []
+def storm():
+    while not stop:
+        time.sleep(random.uniform(0, 0.02))
+        os.kill(os.getpid(), signal.SIGINT)
+threading.Thread(target=storm, daemon=True).start()
+pools, n = [], 0
+while n < 30:
+    try:
+        n += 1
+        pools.append(w.WorkerPool(2))
+    except KeyboardInterrupt:
+        pass
+stop.append(1)
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+time.sleep(0.1)
+for p in pools:
+    p.terminate()
+known = {c.pid for c in mp.active_children()}  # pools that escaped before the append
+me = str(os.getpid())
+live = []
+for d in Path("/proc").iterdir():
+    if d.name.isdigit():
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        f = stat[stat.rindex(")") + 2 :].split()
+        if f[1] == me and f[0] != "Z":
+            live.append(int(d.name))
+print(len([pid for pid in live if pid not in known]), len(known))
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_interrupts_while_pools_start_leave_no_unknown_worker():
+    """SIGINTs sent to the process at random moments while pools start (from a thread, as
+    a Ctrl-C reaches whichever thread does not block it): no worker is left that neither
+    the pool nor multiprocessing knows of (such a worker outlives the run).  With the
+    signal hold alone (no deferring handlers) such workers appear."""
+    import subprocess
+    import sys
+
+    def unknown(mode, seed):
+        r = subprocess.run(
+            [sys.executable, "-c", STORM, mode, str(seed)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            cwd=ROOT,
+        )
+        assert r.returncode == 0, r.stderr
+        return int(r.stdout.split()[0])
+
+    assert [unknown("deferred", s) for s in range(3)] == [0, 0, 0]

@@ -337,6 +337,38 @@ def _wait_all(procs, timeout: float) -> list:
     return left
 
 
+@contextlib.contextmanager
+def _signals_deferred():
+    """Within the block, :data:`HELD_SIGNALS` are held in this thread *and* only recorded
+    by their Python handlers -- a hold alone is not enough: a process-directed signal
+    goes to another thread that does not block it, and Python then raises it in the
+    main thread at the next bytecode.  On exit the handlers and the mask are restored
+    and the first recorded signal is raised again (``signal.raise_signal``), so that its
+    usual handler acts on it there.  Only in the main thread; elsewhere a no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending = []
+
+    def record(signum, frame):
+        pending.append(signum)
+
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
+    old = {}
+    try:
+        for s in HELD_SIGNALS:
+            h = signal.getsignal(s)
+            if h not in (signal.SIG_IGN, None):
+                old[s] = signal.signal(s, record)
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+    if pending:
+        signal.raise_signal(pending[0])
+
+
 def _stop_all(procs) -> None:
     """``SIGTERM`` the live ones of ``procs``, ``SIGKILL`` what is left after
     :data:`TERM_GRACE_S`, wait up to :data:`KILL_WAIT_S` (never raises)."""
@@ -377,14 +409,12 @@ class WorkerPool(cf.Executor):
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
         ctx = mp.get_context()
-        # Fork every worker now, with SIGINT/SIGTERM held: a signal that lands while the
-        # interpreter runs its at-fork hooks is reported as "Exception ignored" and lost --
-        # the run then ignores a Ctrl-C until all its work is done.  Held signals are
-        # delivered on unblocking.
-        main = threading.current_thread() is threading.main_thread()
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS) if main else None
         try:
-            try:
+            # Fork every worker with the interrupts deferred (:func:`_signals_deferred`): an
+            # exception raised between a fork and its bookkeeping would leave a worker
+            # nobody stops, and one raised in the interpreter's at-fork hooks is "ignored"
+            # and lost.  A signal that came meanwhile is raised when the block ends.
+            with _signals_deferred():
                 for i in range(workers):
                     mine, theirs = ctx.Pipe(duplex=True)
                     p = ctx.Process(
@@ -399,18 +429,15 @@ class WorkerPool(cf.Executor):
                         # the worker's end is the worker's alone: its death is our EOF
                         theirs.close()
                     self._workers.append(_Worker(p, mine))
-            finally:
-                if old is not None:
-                    signal.pthread_sigmask(signal.SIG_SETMASK, old)
-            # a backstop for a pool left without terminate() -- e.g. an interrupt between
-            # the constructor's return and a ``with`` block's __enter__: at interpreter exit
-            # its workers are stopped in bounded time, before multiprocessing's own exit
-            # hook joins them without a timeout
-            weakref.finalize(self, _stop_all, [w.process for w in self._workers])
-            self._thread = threading.Thread(
-                target=self._dispatch, name="vctg-pool-dispatch", daemon=True
-            )
-            self._thread.start()
+                # a backstop for a pool left without terminate() -- e.g. an interrupt
+                # between the constructor's return and a ``with`` block's __enter__: at
+                # interpreter exit its workers are stopped in bounded time, before
+                # multiprocessing's own exit hook joins them without a timeout
+                weakref.finalize(self, _stop_all, [w.process for w in self._workers])
+                self._thread = threading.Thread(
+                    target=self._dispatch, name="vctg-pool-dispatch", daemon=True
+                )
+                self._thread.start()
         except BaseException:
             self.terminate()
             raise
