@@ -275,3 +275,26 @@ def test_interrupts_while_pools_start_leave_no_unknown_worker():
         return int(r.stdout.split()[0])
 
     assert [unknown("deferred", s) for s in range(3)] == [0, 0, 0]
+
+
+def test_startup_note_says_what_the_cli_would(tmp_path):
+    """The start-up line (vctg_sim.launch, read without the parser) names the same saved
+    count and folder as the command line's own interrupt line."""
+    from vctg_sim import cli, launch
+    from vctg_sim.scene.run import ENSEMBLE_SUBDIR
+
+    assert launch._ENSEMBLE_SUBDIR == ENSEMBLE_SUBDIR
+    ens = tmp_path / "o" / ENSEMBLE_SUBDIR
+    ens.mkdir(parents=True)
+    (ens / "manifest.json").write_text('{"n_packings": 8}')
+    for k in (0, 3):
+        (ens / f"packing_{k:05d}.npz").write_bytes(b"")
+    for argv in (
+        ["run", "s.toml", "--out", str(tmp_path / "o")],
+        ["demo", f"--out={tmp_path / 'o'}"],
+        ["jam", "--dim", "2", "--n", "64", "--phi", "0.9", "--out", str(ens)],
+        ["run", "s.toml", "--out", str(tmp_path / "empty")],
+    ):
+        args = cli.build_parser().parse_args(argv)
+        assert launch.startup_note(argv) == (f"vctg {argv[0]}", cli._interrupt_note(args))
+    assert "saved 2 of 8 packings" in launch.startup_note(argv[:3] + [str(tmp_path / "o")])[1]
