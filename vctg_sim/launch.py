@@ -8,8 +8,9 @@ Here ``SIGINT`` and ``SIGTERM`` during the import print ``vctg CMD: interrupted 
 during start-up: saved N of M packings in DIR; rerun the same command to resume`` (the
 packings of an earlier run of the same command: this run has written nothing yet) and
 exit with 128 + signal, without waiting for the import to finish.  From the end of the
-import until :func:`vctg_sim.cli.main` handles them, the two signals are held.  Only this
-module and the package face run before: nothing heavy (standard library only).
+import until :func:`vctg_sim.cli.main` handles them, the two signals are held; once the
+command has finished, they are ignored while Python exits.  Only this module and the
+package face run before: nothing heavy (standard library only).
 """
 
 from __future__ import annotations
@@ -82,7 +83,15 @@ def main(argv=None) -> int:
         sys.stderr.flush()
         os._exit(128 + signum)  # nothing to clean up: no file written, no worker started
     signal.signal(signal.SIGTERM, old_term)
-    return cli_main(argv)
+    try:
+        code = cli_main(argv)
+    except KeyboardInterrupt:  # past cli.main's own handling: the command had finished
+        code = 128 + int(signal.SIGINT)
+    # The command has finished and said so; a signal while Python exits (a fraction of a
+    # second) would only turn its exit status into "killed by SIGINT", without the line.
+    for s in START_HELD:
+        signal.signal(s, signal.SIG_IGN)
+    return code
 
 
 if __name__ == "__main__":
