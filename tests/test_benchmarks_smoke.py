@@ -22,7 +22,7 @@ RESULTS = BENCH / "results"
 SCRIPTS = sorted(p.stem for p in BENCH.glob("*.py"))
 HAS_JAX_MD = all(importlib.util.find_spec(m) for m in ("jax", "jax_md"))
 PAPER_TABLE = Path(
-    os.environ.get("VCTG_PAPER_TABLE", ROOT.parent / "shared" / "reference" / "paper_table2.json")
+    os.environ.get("VCTG_PAPER_TABLE", ROOT / "vctg_sim" / "scenes" / "paper" / "paper_table.json")
 )
 
 #: script -> (extra arguments, the result file it writes under --out, runs --replot)

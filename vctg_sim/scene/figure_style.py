@@ -56,7 +56,7 @@ OKABE_ITO = ("#000000", "#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "
 DIVERGING = "RdBu_r"
 #: non-negative quantities: white at zero to dark red at the maximum
 SEQUENTIAL = "Reds"
-#: grey of the cells without data (q = 0, |q| > q_max); outside both colour maps
+#: grey of the cells without data (q = 0, ``|q| > q_max``); outside both colour maps
 NO_DATA = "0.72"
 #: text height per line of a caption or legend row (inches per pt of font size)
 _LINE = 1.32 / 72
