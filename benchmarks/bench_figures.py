@@ -27,7 +27,6 @@ figures of every variant in ``benchmarks/work/figures/<scene>/figures_<variant>/
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -38,12 +37,11 @@ import sys
 import time
 from pathlib import Path
 
+from vctg_sim.benchmarking import benchmark_parser, write_result
+from vctg_sim.scene.run import load_scene, parse_scene, run_scene
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-sys.path.insert(0, str(ROOT))
-
-from vctg_sim.scene.run import load_scene, parse_scene, run_scene  # noqa: E402
-from vctg_theory.fileio import write_json  # noqa: E402
 
 OUT = HERE / "results"
 WORK = HERE / "work" / "figures"
@@ -179,14 +177,15 @@ def summary(rows) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="small scenes, one timing each")
+    global OUT, WORK
+    ap = benchmark_parser(__doc__, OUT, WORK, quick="small scenes, one timing each")
     ap.add_argument("--repeats", type=int, default=None, help="timings per variant (3)")
     ap.add_argument("--before", default=BEFORE, help=f"commit of 'before' (default {BEFORE})")
     ap.add_argument(
         "--child", nargs=4, metavar=("VARIANT", "RUN", "FIGS", "SCENE"), help="(internal)"
     )
     a = ap.parse_args(argv)
+    OUT, WORK = Path(a.out), Path(a.work)
     if a.child:
         child(*a.child)
         return 0
@@ -198,7 +197,8 @@ def main(argv=None) -> int:
     t_start = time.perf_counter()
     load0 = os.getloadavg()
     try:
-        before_dir = before_package(a.before)
+        # the smoke run times the current figures only (no git history needed)
+        before_dir = None if a.smoke else before_package(a.before)
     except (subprocess.CalledProcessError, OSError) as e:
         print(
             f"bench_figures.py: --before {a.before}: cannot read the figure modules of that "
@@ -229,7 +229,7 @@ def main(argv=None) -> int:
         result["runs"].append(ensure_run(tag, scene, run_dir))
         variants = ["before", "after", "after_serial"]
         if mode == "quick":
-            variants = ["before", "after"] if tag == "demo" else ["after"]
+            variants = ["before", "after"] if tag == "demo" and not a.smoke else ["after"]
         rows = {}
         for v in variants:
             fig_dir = run_dir / f"figures_{v}"
@@ -253,10 +253,9 @@ def main(argv=None) -> int:
         result["scenes"][tag] = entry
     result["machine"]["loadavg_end"] = os.getloadavg()
     result["bench_wall_s"] = time.perf_counter() - t_start
-    OUT.mkdir(exist_ok=True)
     out = OUT / ("bench_figures_quick.json" if a.quick else "bench_figures.json")
-    write_json(out, result)
-    print(f"wrote {out.relative_to(ROOT)} in {result['bench_wall_s']:.0f} s", file=sys.stderr)
+    write_result(out, result, __file__, a)
+    print(f"wrote {out} in {result['bench_wall_s']:.0f} s", file=sys.stderr)
     return 0
 
 

@@ -33,6 +33,7 @@ RUNS = {
     "bench_estimator": (["--no-progress"], "bench_estimator_quick.json", True),
     "bench_fire_variants": ([], "bench_fire_variants_quick.json", True),
     "bench_fit": ([], "bench_fit_quick.json", True),
+    "bench_figures": ([], "bench_figures_quick.json", False),
     "bench_interrupts": ([], "bench_interrupts_quick.json", False),
     "bench_jam": ([], "bench_jam_quick.json", True),
     "bench_jam_versions": ([], "bench_jam_versions_quick.json", False),
