@@ -789,31 +789,30 @@ def _check_jamming(dim, n, phi, A_G, top, src):
 
 def type_diameters(entries) -> dict | None:
     """``{type: diameter}`` from ``"TYPE=DIAMETER"`` entries (None for None); a type that
-    is an integer is keyed by the integer."""
+    is an integer is keyed by the integer.  ValueError for an entry that is not of that
+    form with a diameter > 0."""
     if entries is None:
         return None
     out = {}
     for e in entries:
-        t, _, d = str(e).partition("=")
+        t, eq, d = str(e).partition("=")
         t = t.strip()
-        out[int(t) if t.lstrip("-").isdigit() else t] = float(d)
+        try:
+            size = float(d)
+        except ValueError:
+            size = float("nan")
+        if not (eq and t and size > 0.0):
+            raise ValueError(f'entries must read "TYPE=DIAMETER" with a diameter > 0, got {e!r}')
+        out[int(t) if t.lstrip("-").isdigit() else t] = size
     return out
 
 
 def _type_diameters(entries, src):
-    if entries is None:
-        return
-    for e in entries:
-        t, eq, d = str(e).partition("=")
-        try:
-            ok = bool(eq) and t.strip() != "" and float(d) > 0.0
-        except ValueError:
-            ok = False
-        if not ok:
-            raise SceneError(
-                f"{src}: key 'ensemble.type_diameters' entries must read \"TYPE=DIAMETER\" "
-                f"with a diameter > 0, got {e!r}"
-            )
+    """:func:`type_diameters`' check, as a scene error naming the key."""
+    try:
+        type_diameters(entries)
+    except ValueError as exc:
+        raise SceneError(f"{src}: key 'ensemble.type_diameters' {exc}") from None
 
 
 def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) -> Scene:
