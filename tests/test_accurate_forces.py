@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from vctg_sim.packing import SoftSpheres, bidisperse_radii, jam, simple_shear_cell
-from vctg_sim.packing.accurate_forces import accurate_net_forces, two_product, two_sum
+from vctg_sim.packing.accurate_forces import accurate_net_forces
 from vctg_sim.packing.minimizers import accurate_force_residual, fire, force_residual
+from vctg_sim.packing.vecops import two_product, two_sum
 
 
 def test_two_sum_and_two_product_are_error_free():

@@ -23,32 +23,9 @@ from __future__ import annotations
 import numpy as np
 
 from vctg_sim.packing.cell import Cell
+from vctg_sim.packing.vecops import two_product, two_sum
 
-__all__ = ["two_sum", "two_product", "accurate_net_forces"]
-
-#: Veltkamp's splitting constant for float64, ``2^27 + 1``
-_SPLIT = 134217729.0
-
-
-def two_sum(a, b):
-    """``(s, e)`` with ``s = fl(a + b)`` and ``a + b = s + e`` exactly (Knuth), elementwise."""
-    s = a + b
-    bb = s - a
-    return s, (a - (s - bb)) + (b - bb)
-
-
-def _split(a):
-    c = _SPLIT * a
-    hi = c - (c - a)
-    return hi, a - hi
-
-
-def two_product(a, b):
-    """``(p, e)`` with ``p = fl(a b)`` and ``a b = p + e`` exactly (Dekker), elementwise."""
-    p = a * b
-    ah, al = _split(a)
-    bh, bl = _split(b)
-    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+__all__ = ["accurate_net_forces"]
 
 
 def _image_shifts(box, dr_float, raw):

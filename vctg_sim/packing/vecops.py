@@ -22,7 +22,15 @@ try:
 except ImportError:
     _c_csr_matvec = _c_csr_tocsc = None
 
-__all__ = ["dot", "rownorm2", "two_sum_add", "csr_matvec", "SignedIncidence"]
+__all__ = [
+    "dot",
+    "rownorm2",
+    "two_sum",
+    "two_product",
+    "two_sum_add",
+    "csr_matvec",
+    "SignedIncidence",
+]
 
 
 def _transpose_by_sort(n_row, n_col, Ap, Aj, Ax):
@@ -160,6 +168,31 @@ def rownorm2(a: np.ndarray) -> np.ndarray:
     for k in range(2, a.shape[1]):
         out += sq[:, k]
     return out
+
+
+#: Veltkamp's splitting constant for float64, ``2^27 + 1``
+_SPLIT = 134217729.0
+
+
+def two_sum(a, b):
+    """``(s, e)`` with ``s = fl(a + b)`` and ``a + b = s + e`` exactly (Knuth), elementwise."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+def _split(a):
+    c = _SPLIT * a
+    hi = c - (c - a)
+    return hi, a - hi
+
+
+def two_product(a, b):
+    """``(p, e)`` with ``p = fl(a b)`` and ``a b = p + e`` exactly (Dekker), elementwise."""
+    p = a * b
+    ah, al = _split(a)
+    bh, bl = _split(b)
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
 
 
 def two_sum_add(hi: np.ndarray, lo: np.ndarray, step, work=None) -> None:
