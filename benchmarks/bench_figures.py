@@ -21,8 +21,10 @@
    wall time (min and median) and CPU time of the process and its workers.
 
 Writes ``benchmarks/results/bench_figures[_quick].json`` (the machine's load average before
-and after: the machine is shared, so wall times rise with the load) and leaves the last
-figures of every variant in ``benchmarks/work/figures/<scene>/figures_<variant>/``.
+and after: the machine is shared, so wall times rise with the load) and its chart
+``bench_figures[_quick].png`` (wall time per variant and scene against the targets, each
+serial variant split by figure; ``--replot`` redraws it from the saved result), and leaves
+the last figures of every variant in ``benchmarks/work/figures/<scene>/figures_<variant>/``.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ import sys
 import time
 from pathlib import Path
 
-from vctg_sim.benchmarking import benchmark_parser, write_result
+from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
 from vctg_sim.scene.run import load_scene, parse_scene, run_scene
 
 HERE = Path(__file__).resolve().parent
@@ -77,6 +79,13 @@ SCENES = {
     },
 }
 MODULES = ("figures", "figures_mechanics")
+#: wall-time targets of all figures of a scene on a 2-core machine (s)
+TARGETS = {"demo": 3.0, "3d": 5.0}
+VARIANT_LABELS = {
+    "before": "before",
+    "after": "after (scene workers)",
+    "after_serial": "after, serial",
+}
 
 
 def scene_of(spec):
@@ -176,6 +185,86 @@ def summary(rows) -> dict:
     }
 
 
+def plot(result: dict, path: Path) -> None:
+    """Bar chart of ``result``: wall time (min over repeats) per scene and variant, the
+    serial variants stacked by figure (each figure's share of the median run), the target
+    of each scene dashed, the load average in the title."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scenes = list(result["scenes"])
+    fig, axes = plt.subplots(1, len(scenes), figsize=(3.4 * len(scenes), 3.4), squeeze=False)
+    names = sorted(
+        {
+            f
+            for e in result["scenes"].values()
+            for r in e.values()
+            if isinstance(r, dict)
+            for f in r.get("per_figure_s", {})
+        }
+    )
+    colours = {f: plt.cm.tab10(i % 10) for i, f in enumerate(names)}
+    drawn = set()
+    for ax, tag in zip(axes[0], scenes):
+        entry = result["scenes"][tag]
+        variants = [v for v in VARIANT_LABELS if v in entry]
+        for i, v in enumerate(variants):
+            row = entry[v]
+            per = row.get("per_figure_s") or {}
+            total = sum(per.values())
+            if per and total > 0:
+                # each figure's share of the measured wall time
+                bottom = 0.0
+                for f in names:
+                    if f not in per:
+                        continue
+                    h = row["wall_s_min"] * per[f] / total
+                    label = f if f not in drawn else None
+                    drawn.add(f)
+                    ax.bar(i, h, bottom=bottom, color=colours[f], width=0.7, label=label)
+                    bottom += h
+            else:
+                ax.bar(i, row["wall_s_min"], color="0.6", width=0.7)
+            ax.text(
+                i,
+                row["wall_s_min"],
+                f"{row['wall_s_min']:.2f} s",
+                ha="center",
+                va="bottom",
+                fontsize=8,
+            )
+        if tag in TARGETS:
+            ax.axhline(TARGETS[tag], color="k", ls="--", lw=1)
+            ax.text(
+                len(variants) - 0.5,
+                TARGETS[tag],
+                f"target {TARGETS[tag]:.0f} s",
+                ha="right",
+                va="bottom",
+                fontsize=8,
+            )
+        top = max([entry[v]["wall_s_min"] for v in variants] + [TARGETS.get(tag, 0.0)])
+        ax.set_ylim(0, 1.18 * top)  # room for the value labels under the title
+        ax.set_xticks(range(len(variants)))
+        ax.set_xticklabels([VARIANT_LABELS[v] for v in variants], fontsize=8, rotation=15)
+        ax.set_ylabel("wall time of all figures (s)", fontsize=9)
+        ax.set_title(
+            f"{tag}: {entry['dim']}D, N = {entry['n']}, {entry['packings']} packings", fontsize=9
+        )
+        ax.tick_params(labelsize=8)
+    load = result["machine"].get("loadavg_start", [float("nan")])[0]
+    fig.suptitle(f"scene figures, min of repeats (load average {load:.1f} at start)", fontsize=9)
+    if drawn:
+        fig.legend(loc="lower center", ncol=min(len(drawn), 4), fontsize=8, frameon=False)
+        fig.tight_layout(rect=(0, 0.1, 1, 1))
+    else:
+        fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     global OUT, WORK
     ap = benchmark_parser(__doc__, OUT, WORK, quick="small scenes, one timing each")
@@ -188,6 +277,20 @@ def main(argv=None) -> int:
     OUT, WORK = Path(a.out), Path(a.work)
     if a.child:
         child(*a.child)
+        return 0
+    stem = "bench_figures_quick" if a.quick else "bench_figures"
+    if a.replot:
+        saved = OUT / f"{stem}.json"
+        try:
+            result = json.loads(saved.read_text())
+        except (OSError, ValueError) as e:
+            print(
+                f"bench_figures.py: {saved}: cannot read the saved result ({e}); run "
+                "without --replot first",
+                file=sys.stderr,
+            )
+            return 2
+        plot(result, OUT / f"{stem}.png")
         return 0
     mode = "quick" if a.quick else "full"
     repeats = a.repeats or (1 if a.quick else 3)
@@ -253,8 +356,9 @@ def main(argv=None) -> int:
         result["scenes"][tag] = entry
     result["machine"]["loadavg_end"] = os.getloadavg()
     result["bench_wall_s"] = time.perf_counter() - t_start
-    out = OUT / ("bench_figures_quick.json" if a.quick else "bench_figures.json")
+    out = OUT / f"{stem}.json"
     write_result(out, result, __file__, a)
+    plot(result, OUT / f"{stem}.png")
     print(f"wrote {out} in {result['bench_wall_s']:.0f} s", file=sys.stderr)
     return 0
 
