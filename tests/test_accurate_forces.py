@@ -11,7 +11,12 @@ import pytest
 
 from vctg_sim.packing import SoftSpheres, bidisperse_radii, jam, simple_shear_cell
 from vctg_sim.packing.accurate_forces import accurate_net_forces
-from vctg_sim.packing.minimizers import accurate_force_residual, fire, force_residual
+from vctg_sim.packing.minimizers import (
+    accurate_force_residual,
+    fire,
+    force_residual,
+    near_float64_floor,
+)
 from vctg_sim.packing.vecops import two_product, two_sum
 
 
@@ -83,3 +88,15 @@ def test_floor_polish_is_not_used_far_from_the_floor():
     radii = bidisperse_radii(3, 64, 0.69)
     r = fire(SoftSpheres(radii), np.random.default_rng(0).random((64, 3)), max_iter=50)
     assert not r.converged and r.reason == "max_iter" and r.residual_kind == "float64"
+
+
+@pytest.mark.parametrize("ftol", [1e-2, 1e-4])
+def test_loose_tolerance_3d_run_is_never_taken_for_a_float64_floor(ftol):
+    """A loose ftol is far above the float64 floor: FIRE runs on to it, with neither the
+    floor polish (a conjugate-gradient Newton step from a random start) nor the short
+    stall window of a run held at the floor."""
+    radii = bidisperse_radii(3, 512, 0.69)
+    x0 = np.random.default_rng(0).random((512, 3))
+    r = fire(SoftSpheres(radii), x0, ftol=ftol)
+    assert r.converged and r.residual <= ftol and r.newton == "not tried"
+    assert near_float64_floor(1e-12, 1e-12) and not near_float64_floor(ftol, ftol)

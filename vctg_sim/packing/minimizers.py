@@ -58,6 +58,8 @@ __all__ = [
     "floor_polish",
     "residual_of",
     "FLOOR_POLISH_WITHIN",
+    "FLOAT64_FLOOR_BELOW",
+    "near_float64_floor",
     "fire",
     "conjugate_gradient",
     "lbfgs",
@@ -73,6 +75,23 @@ __all__ = [
 
 #: the minimisers :func:`minimize` dispatches to
 METHODS = ("fire", "cg", "lbfgs")
+
+
+#: a stalled run goes to the floor polish only if its float64 residual is within this factor
+#: of ftol (near the rounding floor; farther out the state itself is not balanced)
+FLOOR_POLISH_WITHIN = 1e3
+
+#: the float64 force floor of a packing (coordinate rounding times the contact stiffness,
+#: ~1e-13 -- 1e-11 of the mean contact force) lies far below this residual: above it a run
+#: that stops improving has stalled on its own, so neither the floor polish nor the short
+#: stall window of a run at the floor applies, whatever ``ftol``
+FLOAT64_FLOOR_BELOW = 1e-7
+
+
+def near_float64_floor(res: float, ftol: float) -> bool:
+    """Whether residual ``res`` of a run to ``ftol`` can be held up by float64 rounding alone:
+    within ``FLOOR_POLISH_WITHIN`` of ``ftol`` and below ``FLOAT64_FLOOR_BELOW``."""
+    return res <= min(FLOOR_POLISH_WITHIN * ftol, FLOAT64_FLOOR_BELOW)
 
 
 @dataclass
@@ -217,9 +236,11 @@ class ConvergenceMonitor:
         if res < 0.5 * self.best:
             self.best, self.best_iter = res, it
         else:
-            # near the float64 floor (within 1e3 ftol) give up sooner
+            # near the float64 floor give up sooner
             window = (
-                self.stall_window if self.best > 1e3 * self.ftol else min(self.stall_window, 2000)
+                min(self.stall_window, 2000)
+                if near_float64_floor(self.best, self.ftol)
+                else self.stall_window
             )
             if it - self.best_iter > window:
                 return "stalled"
@@ -364,8 +385,9 @@ class PolishSchedule:
 
     ``'auto'``: in 2D the float64 polish below ``NEWTON_BELOW`` (its factorisation is
     cheap); in 3D the floor polish (:func:`floor_polish`: double-double forces, conjugate
-    gradients) once the residual is within ``FLOOR_POLISH_WITHIN`` of ``ftol``, where near
-    jamming float64 rounding alone would hold the residual above ``ftol``.
+    gradients) once the residual is near the float64 floor (:func:`near_float64_floor`:
+    within ``FLOOR_POLISH_WITHIN`` of ``ftol`` and below ``FLOAT64_FLOOR_BELOW``), where
+    near jamming float64 rounding alone would hold the residual above ``ftol``.
     """
 
     def __init__(self, model, newton_below, ftol, f_ext, dim):
@@ -377,7 +399,9 @@ class PolishSchedule:
                     f"newton_below must be a float, None or 'auto', got {newton_below!r}"
                 )
             self.floor = dim == 3
-            newton_below = NEWTON_BELOW if dim == 2 else FLOOR_POLISH_WITHIN * ftol
+            newton_below = (
+                NEWTON_BELOW if dim == 2 else min(FLOOR_POLISH_WITHIN * ftol, FLOAT64_FLOOR_BELOW)
+            )
         usable = newton_below is not None and hasattr(model, "contacts")
         self.pending = usable and newton_below > ftol
         self.threshold = float(newton_below) if self.pending else 0.0
@@ -427,11 +451,6 @@ def step_positions(x, lo, step, work=None):
         two_sum_add(x, lo, step, work)
 
 
-#: a stalled run goes to the floor polish only if its float64 residual is within this factor
-#: of ftol (near the rounding floor; farther out the state itself is not balanced)
-FLOOR_POLISH_WITHIN = 1e3
-
-
 def finish_minimization(model, x, lo, f_ext, reason, it, mon, residual_kind="float64"):
     """The :class:`MinimizeResult` of a run that ended for ``reason``; a stalled run near the
     float64 floor gets one :func:`floor_polish` first. ``residual_kind``: how a polish
@@ -446,7 +465,7 @@ def finish_minimization(model, x, lo, f_ext, reason, it, mon, residual_kind="flo
         reason == "stalled"
         and not accurate
         and hasattr(model, "contacts")
-        and res <= FLOOR_POLISH_WITHIN * mon.ftol
+        and near_float64_floor(res, mon.ftol)
     ):
         work_lo = np.zeros_like(x) if lo is None else lo
         floor = floor_polish(model, x, work_lo, f_ext, mon.ftol)
