@@ -2,7 +2,8 @@
 
 1. phi_J from our own runs: per seed, bisection of the nominal packing fraction between
    0.80 (unjammed) and 0.88 (jammed) on ``Packing.jammed``; phi_J(seed) = lowest jammed phi.
-2. Approaching phi_J from above (2D): phi = phi_J + dphi, dphi = 0.1 ... 0.001, both at the
+   (``--dim 3``: between 0.60 and 0.68.)
+2. Approaching phi_J from above: phi = phi_J + dphi, dphi = 0.1 ... 0.001, both at the
    per-seed phi_J (clean scaling) and at the ensemble mean phi_J (what a user who only
    knows "phi_J ~ 0.84" gets: some packings come out unjammed): iterations, convergence
    failures (reason), z - z_iso, the isostatic count N_c - (d (N' - 1) + 1), pressure
@@ -13,11 +14,16 @@
    R = the response map).
 
 For each: what fails, how the toolkit detects it, what it reports -- printed as a table and
-stored in the JSON (``failure_table``).
+stored in the JSON (``failure_table``).  Every row also counts the runs that ended
+``stalled`` (the stall rate).
 
-    python benchmarks/bench_stability.py [--quick] [--replot] [--out DIR]
+``--dim 3``: parts 1 and 2 in 3D (N = 512, ftol = 1e-12, 8 seeds; quick: N = 256, 4 seeds),
+where near jamming float64 rounding alone holds the residual above ftol unless the floor
+polish (:func:`vctg_sim.packing.minimizers.floor_polish`) takes over.
 
-Writes benchmarks/results/bench_stability[_quick].json and .png.
+    python benchmarks/bench_stability.py [--dim 3] [--quick] [--replot] [--out DIR]
+
+Writes benchmarks/results/bench_stability[_3d][_quick].json and .png.
 """
 
 from __future__ import annotations
@@ -36,7 +42,12 @@ from vctg_sim.packing.jammed import jam
 from vctg_theory.fileio import write_json
 
 OUT = Path(__file__).resolve().parent / "results"
+#: the dimension of the run (--dim, set by main)
 DIM = 2
+#: bisection bracket of phi_J: (unjammed, jammed) per dimension
+PHI_BRACKET = {2: (0.80, 0.88), 3: (0.60, 0.68)}
+#: force tolerance of the approach per dimension (3D: the tolerance the floor polish reaches)
+APPROACH_FTOL = {2: 1e-11, 3: 1e-12}
 #: --smoke: the quick code paths at the smallest sizes (set by main)
 SMOKE = False
 
@@ -83,7 +94,7 @@ def run(n, phi, seed, ftol):
 
 
 def phi_j_bisection(n, seed, ftol, steps):
-    lo, hi = 0.80, 0.88
+    lo, hi = PHI_BRACKET[DIM]
     trail = []
     for _ in range(steps):
         mid = 0.5 * (lo + hi)
@@ -101,8 +112,9 @@ def phi_j_bisection(n, seed, ftol, steps):
 
 def part_approach(quick):
     n = 64 if SMOKE else 256 if quick else 512
-    seeds = list(range(200, 202 if SMOKE else 204 if quick else 212))
-    ftol = 1e-11
+    n_seeds = 2 if SMOKE else 4 if quick else (12 if DIM == 2 else 8)
+    seeds = list(range(200, 200 + n_seeds))
+    ftol = APPROACH_FTOL[DIM]
     steps = 4 if SMOKE else 8 if quick else 10
     phij, trails = {}, []
     for s in seeds:
@@ -128,6 +140,7 @@ def part_approach(quick):
                     packings=len(rr),
                     fraction_unjammed=1 - len(jam_r) / len(rr),
                     converged_fraction=sum(r["converged"] for r in rr) / len(rr),
+                    stalled_fraction=sum(r["reason"] == "stalled" for r in rr) / len(rr),
                     reasons=sorted({r["reason"] for r in rr}),
                     n_iter_mean=float(np.mean([r["n_iter"] for r in rr])),
                     n_iter_max=int(max(r["n_iter"] for r in rr)),
@@ -177,7 +190,7 @@ def part_approach(quick):
         phi_J_per_seed={str(k): v for k, v in phij.items()},
         phi_J_mean=pj_mean,
         phi_J_std=float(pj.std(ddof=1)),
-        phi_J_resolution=0.08 / 2**steps,
+        phi_J_resolution=(PHI_BRACKET[DIM][1] - PHI_BRACKET[DIM][0]) / 2**steps,
         rows=rows,
         bisection=trails,
     )
@@ -243,10 +256,6 @@ def failure_table(ap, rs):
     it_near = per[-1]["n_iter_mean"]
     unj = {r["dphi"]: r["fraction_unjammed"] for r in ens}
     fails = sorted({x for r in ap["rows"] for x in r["reasons"]} - {"converged"})
-    first_change = next((r["F_over_fbar"] for r in rs["rows"] if r["fraction_changed"] > 0), None)
-    first_nonlin = next((r["F_over_fbar"] for r in rs["rows"] if r["linearity_error"] > 1e-2), None)
-    uncon = [r["F_over_fbar"] for r in rs["rows"] if not r["converged"]]
-    big = rs["rows"][-1]
     near = [r for r in ap["rows"] if 0 < r["dphi"] <= 0.003]
     n_runs = sum(r["packings"] for r in near)
     n_stalled = sum(x["reason"] == "stalled" for r in near for x in r["runs"])
@@ -266,7 +275,7 @@ def failure_table(ap, rs):
         (r["isostatic_excess_min"] for r in ap["rows"] if r["isostatic_excess_min"] is not None),
         default=None,
     )
-    return [
+    rows = [
         dict(
             regime="below phi_J (phi < phi_J)",
             fails="no rigid network: the minimum is a zero-energy (unjammed) state",
@@ -275,7 +284,7 @@ def failure_table(ap, rs):
             f"{unj.get(-0.003, float('nan')):.0%} of packings unjammed",
         ),
         dict(
-            regime=f"phi -> phi_J+ (dphi 0.1 -> 0.001, N={ap['n']})",
+            regime=f"phi -> phi_J+ ({ap.get('dim', 2)}D, dphi 0.1 -> 0.001, N={ap['n']})",
             fails=f"iterations grow {it_far:.0f} -> {it_near:.0f} (per-seed phi_J); "
             f"phi_J scatters between seeds (std {ap['phi_J_std']:.2g})"
             + (
@@ -289,7 +298,8 @@ def failure_table(ap, rs):
             f"{_nan_if_none(per[-1]['z_minus_ziso_mean']):.3g}, "
             f"pressure -> {per[-1]['pressure_mean']:.3g} (from {per[0]['pressure_mean']:.3g}); "
             f"minimiser failures: {', '.join(fails) if fails else 'none'} "
-            f"({n_stalled} of {n_runs} runs within dphi <= 0.003, FIRE stall_window 20000) "
+            f"({n_stalled} of {n_runs} runs within dphi <= 0.003 stalled, FIRE stall_window "
+            f"20000, ftol {ap['ftol']:g}) "
             + (
                 f"mostly a slowly decaying, hypostatic state; stalled residuals "
                 f"{min(st_res):.2g} ... {max(st_res):.2g}"
@@ -300,7 +310,7 @@ def failure_table(ap, rs):
             "stress); stall detection; rattler removal; energy threshold; with "
             f"max_iter=2000 at dphi=0.001 {1 - ap['budget']['converged_fraction']:.0%} "
             f"unconverged, reasons {ap['budget']['reasons']}, unconverged residual >= "
-            f"{ap['budget']['residual_min']:.2g}",
+            f"{_nan_if_none(ap['budget']['residual_min']):.2g}",
             reports="Packing.converged=False + reason ('stalled'|'max_iter'|'nonfinite') + "
             "force_residual; jammed, z_minus_ziso, pressure.  CAVEAT: jammed is set from "
             "the energy alone, so a stalled run can be flagged jammed=True: "
@@ -312,6 +322,14 @@ def failure_table(ap, rs):
             + " -- require jammed and converged.  Verified (jammed and converged) "
             f"packings: min isostatic excess N_c - (d(N'-1)+1) = {min_ok}",
         ),
+    ]
+    if rs is None:  # the point-force part runs in 2D only
+        return rows
+    first_change = next((r["F_over_fbar"] for r in rs["rows"] if r["fraction_changed"] > 0), None)
+    first_nonlin = next((r["F_over_fbar"] for r in rs["rows"] if r["linearity_error"] > 1e-2), None)
+    uncon = [r["F_over_fbar"] for r in rs["rows"] if not r["converged"]]
+    big = rs["rows"][-1]
+    return rows + [
         dict(
             regime=f"point force F/fbar = {rs['rows'][0]['F_over_fbar']:g} -> "
             f"{rs['rows'][-1]['F_over_fbar']:g} (N={rs['n']})",
@@ -334,7 +352,8 @@ def plot(res, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 4, figsize=(18, 4.2))
+    rs = res.get("response")
+    fig, ax = plt.subplots(1, 4 if rs else 2, figsize=(18 if rs else 10, 4.2))
     ap = res["approach"]
     tw = ax[0].twinx()
     tw.set_ylim(-0.02, 1.02)
@@ -357,6 +376,14 @@ def plot(res, path):
             alpha=0.6,
             label=f"not verified jammed ({mode})",
         )
+        tw.plot(
+            d,
+            [r.get("stalled_fraction", np.nan) for r in v],
+            mk[0] + ":",
+            color="C4",
+            alpha=0.8,
+            label=f"stalled ({mode})",
+        )
     dd = np.array([0.001, 0.1])
     ax[1].loglog(dd, 3 * dd**0.5, ":", color="gray", label="~ dphi^1/2")
     ax[0].set_xlabel("phi - phi_J")
@@ -364,12 +391,17 @@ def plot(res, path):
     ax[0].legend(fontsize=7, loc="upper center")
     tw.legend(fontsize=7, loc="center right")
     ax[0].set_title(
-        f"approach to phi_J = {ap['phi_J_mean']:.4f} +- {ap['phi_J_std']:.3f} (N={ap['n']})"
+        f"{ap.get('dim', 2)}D approach to phi_J = {ap['phi_J_mean']:.4f} +- "
+        f"{ap['phi_J_std']:.3f} (N={ap['n']}, ftol {ap['ftol']:g})",
+        fontsize=9,
     )
     ax[1].set_xlabel("phi - phi_J")
     ax[1].legend(fontsize=7)
     ax[1].set_title("z - z_iso, pressure")
-    rs = res["response"]
+    if rs is None:
+        fig.tight_layout()
+        save_figure(fig, path, dpi=110)
+        return
     for s in sorted({r["seed"] for r in rs["rows"]}):
         v = [r for r in rs["rows"] if r["seed"] == s]
         F = [r["F_over_fbar"] for r in v]
@@ -401,16 +433,18 @@ def plot(res, path):
 def report(res):
     ap = res["approach"]
     print(
-        f"phi_J (2D N={ap['n']}, bisection {ap['bisection_steps']} steps, resolution "
-        f"{ap['phi_J_resolution']:.1g}): mean {ap['phi_J_mean']:.4f}, std {ap['phi_J_std']:.4f} "
-        f"over {len(ap['seeds'])} seeds (O'Hern: 0.84)"
+        f"phi_J ({ap.get('dim', 2)}D N={ap['n']}, bisection {ap['bisection_steps']} steps, "
+        f"resolution {ap['phi_J_resolution']:.1g}): mean {ap['phi_J_mean']:.4f}, std "
+        f"{ap['phi_J_std']:.4f} over {len(ap['seeds'])} seeds "
+        f"(O'Hern: {0.84 if ap.get('dim', 2) == 2 else 0.64})"
     )
     print(
         "unjam = fraction not verified jammed (jammed and converged); Jflag!conv = flagged "
         "jammed but unconverged; z-ziso, Nc-iso (min N_c - d(N'-1) - 1), pressure over verified"
     )
     print(
-        f"{'mode':>13} {'dphi':>7} {'unjam':>5} {'Jflag!conv':>10} {'conv':>5} {'iter':>7} "
+        f"{'mode':>13} {'dphi':>7} {'unjam':>5} {'Jflag!conv':>10} {'conv':>5} {'stall':>5} "
+        f"{'iter':>7} "
         f"{'itmax':>7} {'cpu s':>6} "
         f"{'z-ziso':>7} {'Nc-iso':>6} {'pressure':>9} {'resid max':>9} reasons"
     )
@@ -419,7 +453,8 @@ def report(res):
         print(
             f"{r['mode']:>13} {r['dphi']:7.3f} {r['fraction_unjammed']:5.2f} "
             f"{r.get('jammed_and_unconverged', 0):10d} "
-            f"{r['converged_fraction']:5.2f} {r['n_iter_mean']:7.0f} {r['n_iter_max']:7d} "
+            f"{r['converged_fraction']:5.2f} {r.get('stalled_fraction', float('nan')):5.2f} "
+            f"{r['n_iter_mean']:7.0f} {r['n_iter_max']:7d} "
             f"{r['cpu_s_mean']:6.2f} {(z if z is not None else float('nan')):7.3f} "
             f"{str(r['isostatic_excess_min']):>6} {r['pressure_mean']:9.3g} "
             f"{r['force_residual_max']:9.2g} {','.join(r['reasons'])}"
@@ -429,9 +464,12 @@ def report(res):
         print(
             f"max_iter={b['max_iter']} at dphi={b['dphi']}: converged "
             f"{b['converged_fraction']:.2f}, "
-            f"reasons {b['reasons']}, min residual {b['residual_min']:.2g} (reported, not silent)"
+            f"reasons {b['reasons']}, min residual {_nan_if_none(b['residual_min']):.2g} (reported, not silent)"
         )
-    rs = res["response"]
+    rs = res.get("response")
+    if rs is None:
+        _print_failures(res)
+        return
     print(
         f"\npoint force, 2D N={rs['n']} phi=0.88, relax CG ftol {rs['relax_ftol']:g}, F0/fbar = "
         f"{rs['F0_over_fbar']:g}"
@@ -447,6 +485,10 @@ def report(res):
             f"{r['fraction_changed']:8.4f} {str(r['converged']):>5} {r['force_residual']:8.1e} "
             f"{r['n_iter']:6d} {r['linearity_error']:8.1e} {r['cpu_s']:6.2f}"
         )
+    _print_failures(res)
+
+
+def _print_failures(res):
     print("\nwhat fails | how it is detected | what is reported")
     for t in res["failure_table"]:
         print(
@@ -456,15 +498,18 @@ def report(res):
 
 
 def main(argv=None):
-    global SMOKE
-    a = benchmark_parser(__doc__, OUT).parse_args(argv)
+    global SMOKE, DIM
+    ap = benchmark_parser(__doc__, OUT)
+    ap.add_argument("--dim", type=int, choices=(2, 3), default=2, help="dimension (default 2)")
+    a = ap.parse_args(argv)
     out_dir = a.out
     SMOKE = a.quick and a.smoke
-    suf = "_quick" if a.quick else ""
+    DIM = a.dim
+    suf = ("_3d" if DIM == 3 else "") + ("_quick" if a.quick else "")
     if a.replot:
         with open(os.path.join(out_dir, f"bench_stability{suf}.json")) as fh:
             res = json.load(fh)
-        res["failure_table"] = failure_table(res["approach"], res["response"])
+        res["failure_table"] = failure_table(res["approach"], res.get("response"))
         report(res)
         # the measured data and their provenance are unchanged: only the table is redrawn
         write_json(os.path.join(out_dir, f"bench_stability{suf}.json"), res)
@@ -483,8 +528,9 @@ def main(argv=None):
     }
     res["approach"] = part_approach(a.quick)
     print(f"approach done {_since(t0)[0]:.0f}s", flush=True)
-    res["response"] = part_response(a.quick)
-    res["failure_table"] = failure_table(res["approach"], res["response"])
+    if DIM == 2:
+        res["response"] = part_response(a.quick)
+    res["failure_table"] = failure_table(res["approach"], res.get("response"))
     wall, cpu = _since(t0)
     res["machine"]["loadavg_end"] = list(os.getloadavg())
     res["total_wall_s"], res["total_cpu_s"] = wall, cpu

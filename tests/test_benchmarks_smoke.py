@@ -50,6 +50,7 @@ RUNS = {
     "bench_shear": ([], "bench_shear_quick.json", True),
     "bench_simulator": ([], "bench_simulator_quick.json", True),
     "bench_stability": ([], "bench_stability_quick.json", True),
+    "bench_stability --dim=3": ([], "bench_stability_3d_quick.json", True),
     "bench_theory": ([], "bench_theory_quick.json", True),
     "readme_demo": ([], "demo_quick.json", False),
     "reproduce_paper": (["--only", "2d", "--no-progress"], "quick.json", True),
