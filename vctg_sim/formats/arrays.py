@@ -266,7 +266,7 @@ def packing_from_arrays(
         max_residual = _positive("max_residual", max_residual, source)
     x = wrap_into_cell(x, Cell(h), outside, source)
     try:
-        # ftol = inf: the minimiser stops before its first step, so _build_packing's
+        # ftol = inf: the minimiser stops before its first step, so build_packing's
         # bookkeeping runs on the positions exactly as given
         p = relax_packing(_stub(x, r, h, d, ftol), method="cg", ftol=math.inf)
     except ValueError as e:

@@ -262,6 +262,14 @@ class ElasticModuli:
         rhs = np.stack([Xi[:, k, l] for (k, l) in pairs], axis=1)
         u, res = nonaffine_solve(H, rhs, d)
         if res > self.solve_rtol:
+            # Xi of a perfect crystal vanishes by symmetry (every grain an inversion
+            # centre), so rhs is rounding noise whose net force -- a translation, which no
+            # displacement balances -- dominates the residual: solve with it removed
+            r3 = rhs.reshape(net.n, d, -1)
+            rhs_t = (r3 - r3.mean(axis=0, keepdims=True)).reshape(rhs.shape)
+            u, res_t = nonaffine_solve(H, rhs_t, d)
+            res = res_t * float(np.linalg.norm(rhs_t) / np.linalg.norm(rhs))
+        if res > self.solve_rtol:
             raise ValueError(
                 f"non-affine solve residual {res:.3g} > solve_rtol "
                 f"{self.solve_rtol:.3g}: Hessian too ill-conditioned or not rigid"

@@ -1,6 +1,7 @@
 """The packing engine: a periodic cell, the soft-sphere pair law, neighbour lists,
-minimisers (FIRE, CG, L-BFGS, Newton polish, batched FIRE) and the jammed
-:class:`~vctg_sim.packing.jammed.Packing`.
+minimisers (FIRE, CG, L-BFGS, Newton polish, batched FIRE), the jammed
+:class:`~vctg_sim.packing.jammed.Packing` and near-crystalline packings
+(:mod:`vctg_sim.packing.crystal`).
 
 Lengths in units of the box side (``L = 1`` for native packings), energies in units of the
 contact energy ``epsilon = 1``; positions ``[n, dim]``, radii ``[n]``.
@@ -8,6 +9,17 @@ contact energy ``epsilon = 1``; positions ``[n, dim]``, radii ``[n]``.
 
 from vctg_sim.packing.batched_fire import fire_many
 from vctg_sim.packing.cell import Cell, as_cell, aspect_cell, simple_shear_cell
+from vctg_sim.packing.crystal import (
+    LATTICES,
+    CrystalStart,
+    Lattice,
+    check_crystal_args,
+    crystal_sites,
+    crystal_start,
+    jam_crystal,
+    random_rotation,
+    rotation_matrix,
+)
 from vctg_sim.packing.jammed import (
     DIAMETER_RATIO,
     MAX_OVERLAP,
@@ -58,4 +70,13 @@ __all__ = [
     "force_residual",
     "METHODS",
     "fire_many",
+    "LATTICES",
+    "Lattice",
+    "CrystalStart",
+    "crystal_start",
+    "jam_crystal",
+    "crystal_sites",
+    "check_crystal_args",
+    "rotation_matrix",
+    "random_rotation",
 ]

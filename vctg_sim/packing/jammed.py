@@ -52,6 +52,7 @@ __all__ = [
     "mean_overlap_estimate",
     "ImplausibleInputWarning",
     "jamming_note",
+    "build_packing",
 ]
 
 #: diameter ratio of the large to the small grains of the bidisperse mixture
@@ -198,6 +199,9 @@ class Packing:
     their reduced coordinates ``h^-1 x`` lie in ``[0, 1)``, ``box`` is the side of the
     cube of the same volume (``det h = box^d``: phi and pressure use it) and code that
     needs the geometry uses :attr:`space`.  None (the default): the cube of side ``box``.
+    crystal: the parameters of a near-crystalline packing
+    (:func:`vctg_sim.packing.crystal.jam_crystal`: lattice, cells, delta, rotation,
+    vacancies, displacement, expected_class, ...) or None; saved only when set.
     """
 
     positions: np.ndarray
@@ -228,6 +232,7 @@ class Packing:
     positions_lo: np.ndarray | None = None
     cell: np.ndarray | None = None
     newton: str = "not tried"  # the minimiser's Newton polish (vctg_sim.packing.newton)
+    crystal: dict | None = None
 
     @property
     def n(self) -> int:
@@ -244,6 +249,8 @@ class Packing:
     _ARRAYS = ("positions", "radii", "rattler", "contacts", "contact_forces", "grain_stress")
     _OPTIONAL = ("external_force", "positions_lo", "cell")
     _NOT_SAVED = ("wall_time",)
+    #: metadata saved only when set (files without it keep their bytes)
+    _META_OPTIONAL = ("crystal",)
 
     @property
     def space(self):
@@ -268,6 +275,7 @@ class Packing:
             f.name: getattr(self, f.name)
             for f in fields(self)
             if f.name not in self._ARRAYS + self._OPTIONAL + self._NOT_SAVED
+            and not (f.name in self._META_OPTIONAL and getattr(self, f.name) is None)
         }
         meta.update(
             format=FORMAT,
@@ -343,10 +351,28 @@ def _wrap_into(space, x, lo):
     return wrap_compensated(x, lo, space)
 
 
-def _build_packing(
-    model, x, radii, box, dim, res, f_ext, *, phi_nominal, A_G, ftol, seed, method, wall_time
+def build_packing(
+    model,
+    x,
+    radii,
+    box,
+    dim,
+    res,
+    f_ext,
+    *,
+    phi_nominal,
+    A_G,
+    ftol,
+    seed,
+    method,
+    wall_time,
+    crystal=None,
 ) -> Packing:
-    """``box``: the cube side (float) or a :class:`~vctg_sim.packing.cell.Cell`."""
+    """The :class:`Packing` of a minimiser's result ``res`` (re-minimised up to three times
+    if the wrapped positions miss ``ftol``): rattlers, contacts, forces, stresses, summary
+    numbers and the jammed rule.  ``box``: the cube side (float) or a
+    :class:`~vctg_sim.packing.cell.Cell`; ``crystal``: the crystal parameters of a
+    near-crystalline packing (:mod:`vctg_sim.packing.crystal`), or None."""
     n = radii.size
     cell = box if isinstance(box, Cell) else None
     # Wrap into [0, box) and recompute everything on the stored coordinates. Positions
@@ -410,6 +436,7 @@ def _build_packing(
         external_force=None if f_ext is None else np.array(f_ext, dtype=float),
         cell=None if cell is None else np.array(cell.h),
         newton=getattr(res, "newton", "not tried"),
+        crystal=crystal,
     )
 
 
@@ -558,7 +585,7 @@ def jam(
     )
     space, radii, x0, model = _jam_start(a, seed, initial_positions)
     res = minimize(model, x0, method=method, ftol=a["ftol"], max_iter=max_iter)
-    return _build_packing(
+    return build_packing(
         model,
         res.x,
         radii,
@@ -646,7 +673,7 @@ def jam_many(
     for a, s, (space, radii, _, model), res in zip(args, seeds, starts, results):
         t1 = time.perf_counter()
         out.append(
-            _build_packing(
+            build_packing(
                 model,
                 res.x,
                 radii,
@@ -700,7 +727,7 @@ def relax(
     if lo is not None:
         lo = _validate_positions(lo, packing.n, packing.dim, "packing.positions_lo")
     res = minimize(model, x0, method=method, f_ext=f_ext, ftol=ftol, max_iter=max_iter, x0_lo=lo)
-    return _build_packing(
+    return build_packing(
         model,
         res.x,
         radii,
@@ -714,4 +741,5 @@ def relax(
         seed=packing.seed,
         method=method,
         wall_time=time.perf_counter() - t0,
+        crystal=packing.crystal,
     )
