@@ -96,7 +96,7 @@ def test_vctg_scenes_lists_every_shipped_scene(capsys):
     rc, out, _ = _cli(capsys, ["scenes"])
     assert rc == 0
     rows = scene_listing()
-    assert len(rows) == len(shipped_scenes()) == 8
+    assert len(rows) == len(shipped_scenes()) == 12
     for name, dim, n, packings, what in rows:
         s = load_scene(shipped_scenes()[name])
         assert (dim, n, packings) == (s.dim, s.n, s.packings) and what, name

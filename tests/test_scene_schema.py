@@ -287,6 +287,167 @@ FROZEN = {
         },
         "screening": "off",
     },
+    # crystal scenes ([crystal]): n follows from the lattice
+    "crystal_bcc": {
+        "name": "crystal_bcc",
+        "dim": 3,
+        "n": 686,
+        "phi": 0.77,
+        "A_G": None,
+        "packings": 12,
+        "seed": 0,
+        "measure": ["correlations", "hessian"],
+        "q_max": 12.566370614359172,
+        "classes": ["isotropic", "cubic", "tetragonal"],
+        "ftol": 1e-12,
+        "workers": 2,
+        "method": "fire",
+        "bootstrap": 0,
+        "systematics": [],
+        "n_theta": 18,
+        "n_phi": 36,
+        "estimator": "force_balanced",
+        "leak": "model",
+        "response": {
+            "force": 0.001,
+            "max_centres": 8,
+            "n_grid": 32,
+            "n_theta": 24,
+            "symmetrize": False,
+            "r0": 0.05,
+            "a": 0.45,
+            "annulus": [0.075, 0.3],
+        },
+        "crystal": {
+            "lattice": "bcc",
+            "cells": [7, 7, 7],
+            "delta": 0.03,
+            "rotation": "none",
+            "vacancies": 0.0,
+            "displacement": 0.0,
+        },
+        "screening": "off",
+    },
+    "crystal_fcc": {
+        "name": "crystal_fcc",
+        "dim": 3,
+        "n": 864,
+        "phi": 0.78,
+        "A_G": None,
+        "packings": 12,
+        "seed": 0,
+        "measure": ["correlations", "hessian"],
+        "q_max": 12.566370614359172,
+        "classes": ["isotropic", "cubic", "tetragonal"],
+        "ftol": 1e-12,
+        "workers": 2,
+        "method": "fire",
+        "bootstrap": 0,
+        "systematics": [],
+        "n_theta": 18,
+        "n_phi": 36,
+        "estimator": "force_balanced",
+        "leak": "model",
+        "response": {
+            "force": 0.001,
+            "max_centres": 8,
+            "n_grid": 32,
+            "n_theta": 24,
+            "symmetrize": False,
+            "r0": 0.05,
+            "a": 0.45,
+            "annulus": [0.075, 0.3],
+        },
+        "crystal": {
+            "lattice": "fcc",
+            "cells": [6, 6, 6],
+            "delta": 0.03,
+            "rotation": "none",
+            "vacancies": 0.0,
+            "displacement": 0.0,
+        },
+        "screening": "off",
+    },
+    "crystal_square": {
+        "name": "crystal_square",
+        "dim": 2,
+        "n": 648,
+        "phi": 0.96,
+        "A_G": None,
+        "packings": 24,
+        "seed": 0,
+        "measure": ["correlations", "hessian"],
+        "q_max": 37.69911184307752,
+        "classes": ["isotropic", "square", "rectangular"],
+        "ftol": 1e-12,
+        "workers": 2,
+        "method": "fire",
+        "bootstrap": 0,
+        "systematics": [],
+        "n_theta": 36,
+        "n_phi": None,
+        "estimator": "force_balanced",
+        "leak": "model",
+        "response": {
+            "force": 0.001,
+            "max_centres": 8,
+            "n_grid": 32,
+            "n_theta": 24,
+            "symmetrize": False,
+            "r0": 0.05,
+            "a": 0.45,
+            "annulus": [0.075, 0.3],
+        },
+        "crystal": {
+            "lattice": "square_binary",
+            "cells": [18, 18],
+            "delta": 0.03,
+            "rotation": 0.3,
+            "vacancies": 0.0,
+            "displacement": 0.0,
+        },
+        "screening": "off",
+    },
+    "crystal_triangular": {
+        "name": "crystal_triangular",
+        "dim": 2,
+        "n": 672,
+        "phi": 0.95,
+        "A_G": None,
+        "packings": 24,
+        "seed": 0,
+        "measure": ["correlations", "hessian"],
+        "q_max": 37.69911184307752,
+        "classes": ["isotropic", "square", "rectangular"],
+        "ftol": 1e-12,
+        "workers": 2,
+        "method": "fire",
+        "bootstrap": 0,
+        "systematics": [],
+        "n_theta": 36,
+        "n_phi": None,
+        "estimator": "force_balanced",
+        "leak": "model",
+        "response": {
+            "force": 0.001,
+            "max_centres": 8,
+            "n_grid": 32,
+            "n_theta": 24,
+            "symmetrize": False,
+            "r0": 0.05,
+            "a": 0.45,
+            "annulus": [0.075, 0.3],
+        },
+        "crystal": {
+            "lattice": "triangular",
+            "cells": [24, 14],
+            "delta": 0.03,
+            "rotation": "random",
+            "vacancies": 0.0,
+            "displacement": 0.0,
+        },
+        "screening": "off",
+    },
     "<minimal 2D n=128>": {
         "name": "minimal",
         "dim": 2,
@@ -385,6 +546,8 @@ def _field(scene, key):
         return scene.shear[key.name]
     if key.table == "ensemble":
         return scene.ensemble[key.name]
+    if key.table == "crystal":
+        return scene.crystal[key.name]
     return getattr(scene, key.attr)
 
 
@@ -399,14 +562,18 @@ def test_documented_defaults_are_the_ones_the_parser_applies(dim, n):
     sh = parse_scene(dict(given, shear={"gamma": 0.003}), name="stem")
     imported = {"dim": dim, "n": n, "packings": 2, "ensemble": {"files": ["p/*.gsd"]}}
     en = parse_scene(imported, name="stem")
+    lattice = {2: ("triangular", 0.95), 3: ("fcc", 0.78)}[dim]
+    crystal = {"dim": dim, "phi": lattice[1], "packings": 2}
+    cr = parse_scene(dict(crystal, crystal={"lattice": lattice[0], "cells": 6}), name="stem")
     ctx = {"dim": dim, "n": n, "name": "stem", "gamma": 0.003}
+    required = ("shear.gamma", "ensemble.files", "crystal.lattice", "crystal.cells")
     checked = 0
     for key in KEYS:
-        if key.path in given or key.path in ("shear.gamma", "ensemble.files"):  # required
+        if key.path in given or key.path in required:
             assert key.default is REQUIRED or key.path == "phi", key.path
             continue
         assert key.default is not REQUIRED, key.path
-        scene = {"shear": sh, "ensemble": en}.get(key.table, s)
+        scene = {"shear": sh, "ensemble": en, "crystal": cr}.get(key.table, s)
         want = key.default_for(ctx)
         got = _field(scene, key)
         if (key.kind == "list" or key.kind == "pair") and want is not None:
@@ -415,7 +582,7 @@ def test_documented_defaults_are_the_ones_the_parser_applies(dim, n):
             want = None
         assert got == want and type(got) is type(want), (key.path, got, want)
         checked += 1
-    assert checked == len(KEYS) - len(given) - 2
+    assert checked == len(KEYS) - len(given) - len(required)
     # the rules say what they compute: q_max 2 pi M, M = clip(round(n^(1/d)/4), 2, 8)
     m = max(2, min(8, round(n ** (1 / dim) / 4)))
     assert s.q_max == key_default("q_max", dim, n) == 2 * math.pi * m

@@ -56,6 +56,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from vctg_sim.ensemble.workers import WorkerPool, stop_and_save
+from vctg_sim.packing.crystal import check_crystal_args, jam_crystal
 from vctg_sim.packing.jammed import Packing, check_jam_args, jam
 from vctg_sim.storage.dirlock import DirectoryLock
 from vctg_theory.fileio import write_json
@@ -125,10 +126,15 @@ class EnsembleResult:
 
 
 def _jam_task(k: int, seed: int, params: dict):
-    """Worker: jam one packing, recording its warnings -> ``(k, Packing, {text: count})``.
-    Top level so that process pools and dask can pickle it."""
+    """Worker: jam one packing (a crystal when ``params`` has ``crystal``), recording its
+    warnings -> ``(k, Packing, {text: count})``.  Top level so that process pools and dask
+    can pickle it."""
     with WarningLog() as log:
-        p = jam(seed=seed, **params)
+        if "crystal" in params:
+            kw = {k_: v for k_, v in params.items() if k_ not in ("n", "A_G", "crystal")}
+            p = jam_crystal(seed=seed, **params["crystal"], **kw)
+        else:
+            p = jam(seed=seed, **params)
     return k, p, log.counts
 
 
@@ -200,6 +206,7 @@ def make_ensemble(
     workers: int = 2,
     progress: bool = True,
     lock: bool = True,
+    crystal: dict | None = None,
 ) -> EnsembleResult:
     """Jam ``n_packings`` packings of ``n`` grains in ``dim`` dimensions and save them.
 
@@ -216,6 +223,11 @@ def make_ensemble(
     ``progress``: a tqdm bar.  ``lock``: hold ``out_dir``'s
     :class:`vctg_sim.storage.dirlock.DirectoryLock` for the call (``DirectoryBusy`` if another
     process holds it).
+    ``crystal``: near-crystalline packings instead (:func:`vctg_sim.packing.crystal.jam_crystal`
+    of packing ``k``'s seed): a dict of its keywords ``lattice``, ``cells`` and optionally
+    ``delta``, ``rotation`` (``"random"``: one per packing, from its seed), ``vacancies``,
+    ``displacement``; ``n`` must be the crystal's number of grains, ``phi`` given, ``A_G``
+    and ``cell`` None; recorded in the manifest (``jam_params.crystal``).
 
     All arguments are checked before the manifest is written (``ValueError`` naming the
     argument).  A ``KeyboardInterrupt`` (or any ``BaseException``) cancels the pending
@@ -226,9 +238,12 @@ def make_ensemble(
     they are listed in ``unjammed`` (callers decide).
     Returns an :class:`EnsembleResult`.
     """
-    a = check_jam_args(
-        dim, n, phi, A_G, ftol=ftol, method=method, max_iter=max_iter, skin=skin, cell=cell
-    )
+    if crystal is not None:
+        a = _check_crystal(crystal, dim, n, phi, A_G, cell, ftol, method, max_iter, skin)
+    else:
+        a = check_jam_args(
+            dim, n, phi, A_G, ftol=ftol, method=method, max_iter=max_iter, skin=skin, cell=cell
+        )
     for name, v in (("n_packings", n_packings), ("workers", workers)):
         if not (_is_count(v) and v >= 1):
             raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
@@ -259,6 +274,8 @@ def make_ensemble(
         params["skin"] = float(skin)
     if a["cell"] is not None:
         params["cell"] = a["cell"].h.tolist()
+    if crystal is not None:
+        params["crystal"] = a["crystal"]
     manifest = _canon(
         {
             "format": _FORMAT,
@@ -277,6 +294,54 @@ def make_ensemble(
         return _run(
             out, manifest, params, dim, n, n_packings, base_seed, executor, workers, progress, stack
         )
+
+
+_CRYSTAL_KEYS = ("lattice", "cells", "delta", "rotation", "vacancies", "displacement")
+
+
+def _check_crystal(crystal, dim, n, phi, A_G, cell, ftol, method, max_iter, skin) -> dict:
+    """:func:`make_ensemble`'s arguments for a crystal ensemble, checked as
+    :func:`~vctg_sim.packing.crystal.jam_crystal` checks them; returns ``check_jam_args``'s
+    keys plus ``crystal``, the keywords to record (rotation as given, a matrix as a list)."""
+    if not isinstance(crystal, dict) or "lattice" not in crystal or "cells" not in crystal:
+        raise ValueError(
+            f"crystal must be a dict with 'lattice' and 'cells' (and optionally "
+            f"{', '.join(_CRYSTAL_KEYS[2:])}), got {crystal!r}"
+        )
+    unknown = sorted(set(crystal) - set(_CRYSTAL_KEYS))
+    if unknown:
+        raise ValueError(f"crystal: unknown keys {unknown}; known: {list(_CRYSTAL_KEYS)}")
+    if A_G is not None or phi is None:
+        raise ValueError("a crystal ensemble takes phi (not A_G)")
+    if cell is not None:
+        raise ValueError("cell must be None for a crystal ensemble (the lattice sets the cell)")
+    kw = {k: crystal[k] for k in _CRYSTAL_KEYS[2:] if k in crystal}
+    c = check_crystal_args(
+        crystal["lattice"],
+        crystal["cells"],
+        phi,
+        dim=dim,
+        ftol=ftol,
+        method=method,
+        max_iter=max_iter,
+        skin=skin,
+        **kw,
+    )
+    if n != c["n"]:
+        raise ValueError(
+            f"n = {n!r} but the {c['lattice']} crystal of cells {list(c['cells'])} has "
+            f"{c['n']} grains"
+        )
+    rot = kw.get("rotation")
+    rec = {
+        "lattice": c["lattice"],
+        "cells": list(c["cells"]),
+        "delta": c["delta"],
+        "rotation": rot if rot is None or isinstance(rot, str) else np.asarray(rot).tolist(),
+        "vacancies": c["vacancies"],
+        "displacement": c["displacement"],
+    }
+    return dict(dim=c["dim"], n=c["n"], ftol=c["ftol"], cell=None, crystal=rec)
 
 
 def _run(

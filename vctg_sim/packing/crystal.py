@@ -296,13 +296,19 @@ def check_crystal_args(
     displacement: float = 0.0,
     seed: int = 0,
     dim: int | None = None,
+    ftol: float = 1e-12,
+    method: str = "fire",
+    max_iter: int | None = None,
+    skin: float | None = None,
 ) -> dict:
-    """Validate the arguments of :func:`crystal_start` (same meaning) without building.
+    """Validate the arguments of :func:`crystal_start` and the minimiser arguments of
+    :func:`jam_crystal` (same meaning) without building.
 
     Returns them normalised: ``lattice`` (name), ``dim``, ``cells`` (tuple of ints),
     ``phi``, ``delta``, ``vacancies``, ``displacement`` floats, ``rotation`` (None,
     ``"random"`` or the matrix ``[dim, dim]``), ``seed``, ``n_sites`` and ``n`` (grains
-    after the vacancies).  ``dim``: if given, the dimension the lattice must have.
+    after the vacancies), ``ftol``, ``method``, ``max_iter``, ``skin``.  ``dim``: if given,
+    the dimension the lattice must have.
     ``ValueError`` naming the first bad argument; an :class:`ImplausibleInputWarning` when
     the grains overlap by more than ``MAX_OVERLAP`` of their contact distance.  The one
     home of these rules (the scene parser and the ensemble maker check with it)."""
@@ -328,6 +334,14 @@ def check_crystal_args(
         )
     if not (_is_int(seed) and seed >= 0):
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if not (_is_real(ftol) and math.isfinite(ftol) and ftol > 0):
+        raise ValueError(f"ftol must be a finite number > 0, got {ftol!r}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}")
+    if max_iter is not None and not (_is_int(max_iter) and max_iter >= 1):
+        raise ValueError(f"max_iter must be None or an integer >= 1, got {max_iter!r}")
+    if skin is not None and not (_is_real(skin) and math.isfinite(skin) and skin > 0):
+        raise ValueError(f"skin must be None or a finite number > 0, got {skin!r}")
     if isinstance(rotation, str):
         if rotation != "random":
             raise ValueError(
@@ -376,6 +390,10 @@ def check_crystal_args(
         seed=int(seed),
         n_sites=n_sites,
         n=n,
+        ftol=float(ftol),
+        method=method,
+        max_iter=max_iter,
+        skin=skin,
     )
 
 
@@ -519,15 +537,7 @@ def jam_crystal(
     expected_class), saved with the packing.  A perfect crystal (``delta = 0``, no
     displacement) is force balanced as built: the minimiser stops at once."""
     t0 = time.perf_counter()
-    if not (_is_real(ftol) and math.isfinite(ftol) and ftol > 0):
-        raise ValueError(f"ftol must be a finite number > 0, got {ftol!r}")
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}")
-    if max_iter is not None and not (_is_int(max_iter) and max_iter >= 1):
-        raise ValueError(f"max_iter must be None or an integer >= 1, got {max_iter!r}")
-    if skin is not None and not (_is_real(skin) and math.isfinite(skin) and skin > 0):
-        raise ValueError(f"skin must be None or a finite number > 0, got {skin!r}")
-    st = crystal_start(
+    a = check_crystal_args(
         lattice,
         cells,
         phi,
@@ -537,7 +547,12 @@ def jam_crystal(
         displacement=displacement,
         seed=seed,
         dim=dim,
+        ftol=ftol,
+        method=method,
+        max_iter=max_iter,
+        skin=skin,
     )
+    st = _start(a)
     d = st.cell.dim
     model = SoftSpheres(st.radii, st.cell, 1.0, skin)
     res = minimize(model, st.positions, method=method, ftol=float(ftol), max_iter=max_iter)

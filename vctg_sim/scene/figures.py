@@ -890,7 +890,14 @@ def fig_ensemble(scene, data, path=None):
         ),
     ):
         v = np.asarray(data[key], float)
-        ax.hist(v, bins=max(3, min(20, v.size)), color=OKABE_ITO[1], alpha=0.85)
+        bins = max(3, min(20, v.size))
+        hist_range = None
+        if np.ptp(v) <= 1e-9 * max(abs(v.mean()), 1e-300):
+            # equal up to rounding (e.g. phi of crystals without rattlers): a narrow window
+            # around the value, since matplotlib cannot bin a range of a few ulps
+            w = 1e-6 * max(abs(v.mean()), 1e-12)
+            hist_range = (v.mean() - w, v.mean() + w)
+        ax.hist(v, bins=bins, range=hist_range, color=OKABE_ITO[1], alpha=0.85)
         ax.axvline(v.mean(), color="k", lw=1)
         ax.set_xlabel(lab)
         ax.set_ylabel("packings")

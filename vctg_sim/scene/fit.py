@@ -50,8 +50,10 @@ def rotated_candidates(scene) -> tuple:
     principal axes to ``-pi/4``, which an axis-aligned class cannot follow (2D N = 256, 40
     packings at gamma = 0.05: the rotated rectangular class is selected at p = 0.0015, the
     axis-aligned candidates keep isotropic at p = 0.12; benchmarks/bench_selection_shear);
-    none for any other scene, which pays nothing."""
-    if not scene.shear:
+    for a crystal scene with a rotation the same (the crystal's axes are not the lab's); none
+    for any other scene, which pays nothing."""
+    rotated_crystal = bool(scene.crystal) and scene.crystal["rotation"] != "none"
+    if not (scene.shear or rotated_crystal):
         return ()
     return tuple(c for c in scene.classes if c not in ("isotropic", "general"))
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vctg_sim.scene.crystal import crystal_report_lines
 from vctg_sim.scene.mechanics import report_lines as mechanics_report_lines
 from vctg_sim.storage.npzfile import write_npz
 from vctg_theory.fileio import atomic_write_text, to_jsonable
@@ -477,6 +478,8 @@ def write_report(path, scene, summary, fitres, data, ens_info):
             f"**Incomplete ensemble:** {summary['shortfall']}; the results below use "
             f"{summary['n_packings']} packings.\n"
         )
+    if "crystal" in summary:
+        L.extend(crystal_report_lines(summary["crystal"]))
     L.extend(definitions(scene.dim, response="response" in scene.measure))
     L.append("## Ensemble\n")
     s = summary["ensemble"]

@@ -44,6 +44,7 @@ from vctg_sim.formats.dispatch import read_packings
 from vctg_sim.mechanics.fabric import anisotropy, cell_stress, fabric_tensor
 from vctg_sim.packing.jammed import Packing, jamming_note
 from vctg_sim.scene import figures as plot
+from vctg_sim.scene.crystal import crystal_summary
 from vctg_sim.scene.figures_shear import fig_stress_strain
 from vctg_sim.scene.fit import fit_failure, fit_scene
 from vctg_sim.scene.measure import measure_scene
@@ -152,7 +153,10 @@ def scene_listing() -> list:
         text = path.read_text(encoding="utf-8")
         data = tomllib.loads(text)
         what = data.get("description") or _leading_comment(text)
-        rows.append((name, data.get("dim"), data.get("n"), data.get("packings"), what))
+        n = data.get("n")
+        if n is None and "crystal" in data:  # follows from the crystal
+            n = load_scene(path).n
+        rows.append((name, data.get("dim"), n, data.get("packings"), what))
     return rows
 
 
@@ -268,6 +272,7 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool, executor)
             method=scene.method,
             cell=scene.cell,
             executor=executor,
+            crystal=scene.crystal_protocol(),
         )
         ens_warnings = list(er.warnings)
         allp = list(load_ensemble(ens_dir))
@@ -330,6 +335,8 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool, executor)
     }
     if "hessian" in scene.measure:
         summary["mechanics"] = mechanics_summary(data, fitres, scene.dim, scene.n)
+    if scene.crystal:
+        summary["crystal"] = crystal_summary(scene, fitres, data)
     if shear_info is not None:
         summary["shear"] = {
             k: v for k, v in shear_info.items() if k not in ("computed", "skipped", "curves")

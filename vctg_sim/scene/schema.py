@@ -43,9 +43,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from vctg_sim.formats.dispatch import FORMATS
 from vctg_sim.mechanics.quasistatic import strain_steps
 from vctg_sim.packing.cell import aspect_cell
+from vctg_sim.packing.crystal import LATTICES, check_crystal_args, crystal_sites, random_rotation
 from vctg_sim.packing.jammed import PHI_J, check_jam_args, check_jammable
 from vctg_sim.packing.minimizers import METHODS
 from vctg_sim.scene.budget import SYSTEMATICS
@@ -71,6 +74,7 @@ __all__ = [
     "ESTIMATORS",
     "LEAK_MODES",
     "RENAMED_KEYS",
+    "PROTOCOL_TABLES",
 ]
 
 #: what a scene can measure, in the order it is measured
@@ -84,7 +88,10 @@ TABLES = {
     "response": 'point-force response (used when measure has "response")',
     "shear": "quasi-static simple shear of every jammed packing before measuring",
     "ensemble": "packings made elsewhere: files to read instead of jamming (then no phi/A_G)",
+    "crystal": "near-crystalline packings (vctg_sim.packing.crystal) instead of amorphous ones",
 }
+#: the tables that replace the amorphous jamming protocol (a template shows them commented out)
+PROTOCOL_TABLES = ("ensemble", "crystal")
 #: the formats ``ensemble.format`` takes
 ENSEMBLE_FORMATS = ("auto", *FORMATS)
 #: old key -> (new key, what the note says); accepted, with a note in Scene.notes
@@ -195,7 +202,16 @@ KEYS: tuple[Key, ...] = (
         "comment)",
     ),
     Key("", "dim", "int", REQUIRED, "dimension", choices=(2, 3)),
-    Key("", "n", "int", REQUIRED, "grains per packing", lo=16),
+    Key(
+        "",
+        "n",
+        "int",
+        REQUIRED,
+        "grains per packing",
+        lo=16,
+        note="with [crystal]: follows from crystal.lattice, crystal.cells and "
+        "crystal.vacancies (give it only with that value)",
+    ),
     Key(
         "",
         "phi",
@@ -205,7 +221,10 @@ KEYS: tuple[Key, ...] = (
         lo=0.0,
         lo_open=True,
         hi=1.5,
-        note=f"at or above the jamming threshold phi_J ~ {PHI_J[2]} (2D), {PHI_J[3]} (3D)",
+        note=f"at or above the jamming threshold phi_J ~ {PHI_J[2]} (2D), {PHI_J[3]} (3D); "
+        "with [crystal] required and above the crystal's contact packing fraction ("
+        + ", ".join(f"{k} {v.phi_contact:.4f}" for k, v in LATTICES.items())
+        + ")",
     ),
     Key(
         "",
@@ -470,6 +489,64 @@ KEYS: tuple[Key, ...] = (
         'grain diameters per particle type, as "TYPE=DIAMETER" entries, for files that '
         "carry types but no sizes",
     ),
+    # ------------------------------------------------------------------ [crystal]
+    Key(
+        "crystal",
+        "lattice",
+        "str",
+        REQUIRED,
+        "the crystal (its dimension must be dim; expected class: triangular isotropic, "
+        "square_binary square, fcc and bcc cubic)",
+        choices=tuple(LATTICES),
+        note=", ".join(f"{k}: {v.dim}D" for k, v in LATTICES.items()),
+    ),
+    Key(
+        "crystal",
+        "cells",
+        "ints",
+        REQUIRED,
+        "unit cells per axis: one integer, or one per axis (n = sites per cell x cells)",
+        lo=1,
+    ),
+    Key(
+        "crystal",
+        "delta",
+        "float",
+        0.0,
+        "size polydispersity: relative standard deviation of the radii (uniform "
+        "distribution), 0 = one size per site",
+        lo=0.0,
+        hi=0.5,
+    ),
+    Key(
+        "crystal",
+        "rotation",
+        "rotation",
+        "none",
+        'orientation of lattice and cell: "none"; an angle in radians (2D, counter-clockwise, '
+        "the theta0 of the rotated classes); z-y-z Euler angles [alpha, beta, gamma] (3D); or "
+        '"random": one orientation uniform on SO(d) from the scene seed, shared by every '
+        "packing (the correlations are pooled on one q lattice)",
+    ),
+    Key(
+        "crystal",
+        "vacancies",
+        "float",
+        0.0,
+        "fraction of the sites left empty, drawn per packing",
+        lo=0.0,
+        note="< 1",
+    ),
+    Key(
+        "crystal",
+        "displacement",
+        "float",
+        0.0,
+        "random displacement of each site before minimisation: standard deviation per "
+        "component in units of the nearest-neighbour distance",
+        lo=0.0,
+        hi=0.5,
+    ),
 )
 
 _BY_TABLE: dict[str, dict[str, Key]] = {}
@@ -530,6 +607,8 @@ class Scene:
     response: dict = field(default_factory=_response_defaults)
     #: ``[ensemble]``: the files an imported ensemble is read from (empty: jam one)
     ensemble: dict = field(default_factory=dict)
+    #: ``[crystal]``: the crystal the packings are (empty: amorphous packings)
+    crystal: dict = field(default_factory=dict)
     screening: str = _default("screening")
     shear: dict = field(default_factory=dict)
     aspect: float | None = _default("aspect")
@@ -587,7 +666,7 @@ class Scene:
         d = asdict(self)
         del d["source"], d["notes"]
         d["measure"], d["classes"] = list(self.measure), list(self.classes)
-        for k in ("shear", "aspect", "description", "ensemble"):  # unset: as before
+        for k in ("shear", "aspect", "description", "ensemble", "crystal"):  # unset: as before
             if not d[k]:
                 del d[k]
         return d
@@ -595,8 +674,30 @@ class Scene:
     @property
     def cell(self):
         """The periodic cell the packings are jammed in: None (the unit cube) or the
-        :func:`~vctg_sim.packing.cell.aspect_cell` of ``aspect``."""
+        :func:`~vctg_sim.packing.cell.aspect_cell` of ``aspect`` (a crystal scene's cell
+        follows from its lattice: :func:`vctg_sim.packing.crystal.crystal_start`)."""
         return None if self.aspect is None else aspect_cell(self.dim, self.aspect)
+
+    def crystal_protocol(self) -> dict | None:
+        """A crystal scene's ``crystal`` argument of
+        :func:`vctg_sim.ensemble.jammed_ensemble.make_ensemble` (None for other scenes):
+        the ``[crystal]`` keys with ``rotation`` resolved -- ``"none"`` None, ``"random"``
+        one rotation matrix drawn from ``numpy.random.default_rng(seed)`` with
+        :func:`~vctg_sim.packing.crystal.random_rotation`, shared by every packing."""
+        if not self.crystal:
+            return None
+        c = dict(self.crystal)
+        rot = c["rotation"]
+        if rot == "none":
+            c["rotation"] = None
+        elif rot == "random":
+            c["rotation"] = random_rotation(self.dim, np.random.default_rng(self.seed)).tolist()
+        return c
+
+    @property
+    def expected_class(self) -> str | None:
+        """A crystal scene's expected symmetry class (``Lattice.expected_class``), else None."""
+        return LATTICES[self.crystal["lattice"]].expected_class if self.crystal else None
 
 
 # ============================================================================ parsing
@@ -646,8 +747,8 @@ def _typed(key: Key, v, src):
     elif kind == "list":
         v = [v] if isinstance(v, str) and name != "systematics" else v
         return v  # entries are checked by the key's own rule (_LIST_CHECKS)
-    elif kind == "pair":
-        return v
+    elif kind in ("pair", "ints", "rotation"):
+        return v  # checked with the table (crystal: check_crystal_args)
     if key.choices is not None and v not in key.choices and name not in _CHOICES_CHECKED_BY_JAM:
         raise SceneError(f"{src}: key {name!r} must be {_one_of(key.choices)}, got {v!r}")
     lo, hi = key.lo, key.hi
@@ -815,6 +916,93 @@ def _type_diameters(entries, src):
         raise SceneError(f"{src}: key 'ensemble.type_diameters' {exc}") from None
 
 
+def _crystal_error(exc: ValueError, src: str) -> SceneError:
+    """A :func:`~vctg_sim.packing.crystal.check_crystal_args` error as a scene error naming
+    the key (its message starts with the argument's name)."""
+    arg = str(exc).split(" ", 1)[0]
+    key = f"crystal.{arg}" if arg in _BY_TABLE["crystal"] else arg
+    return SceneError(f"{src}: key {key!r}: {exc}")
+
+
+def _crystal_rotation(v, dim, src):
+    """``crystal.rotation`` as :func:`~vctg_sim.packing.crystal.crystal_start` takes it."""
+    if v in ("none", "random"):
+        return v
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and dim == 2
+    if isinstance(v, list) and dim == 3:
+        flat = [x for row in v for x in (row if isinstance(row, list) else [row])]
+        ok = bool(flat) and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in flat
+        )
+    if not ok:
+        what = "an angle in radians" if dim == 2 else "[alpha, beta, gamma] (z-y-z Euler angles)"
+        raise SceneError(
+            f'{src}: key \'crystal.rotation\' must be "none", "random" or {what} in {dim}D, '
+            f"got {v!r}"
+        )
+    return float(v) if dim == 2 else v
+
+
+def _crystal_table(data, tbl, ctx, src) -> dict:
+    """The ``[crystal]`` keys (``ctx["n"]`` set from them; a given ``n`` must agree)."""
+    _check_keys(tbl, set(_BY_TABLE["crystal"]), "crystal.", src)
+    if "ensemble" in data:
+        raise SceneError(f"{src}: [crystal] and [ensemble] exclude each other; remove one")
+    c = _read_table(tbl, "crystal", {"dim": ctx["dim"]}, src)
+    lat = LATTICES[c["lattice"]]
+    if lat.dim != ctx["dim"]:
+        raise SceneError(
+            f"{src}: key 'crystal.lattice': {c['lattice']!r} is a {lat.dim}D lattice but "
+            f"dim = {ctx['dim']}"
+        )
+    c["rotation"] = _crystal_rotation(c["rotation"], ctx["dim"], src)
+    try:
+        sites = crystal_sites(c["lattice"], c["cells"])
+    except ValueError as exc:
+        raise _crystal_error(exc, src) from None
+    if not c["vacancies"] < 1.0:
+        raise SceneError(f"{src}: key 'crystal.vacancies' must be < 1, got {c['vacancies']!r}")
+    cells = c["cells"]
+    c["cells"] = [int(cells)] * lat.dim if isinstance(cells, int) else [int(x) for x in cells]
+    n = sites - int(round(c["vacancies"] * sites))
+    if "n" in ctx and ctx["n"] != n:
+        raise SceneError(
+            f"{src}: key 'n' = {ctx['n']} contradicts [crystal]: {c['lattice']} with cells "
+            f"{c['cells']} and vacancies {c['vacancies']:g} has {n} grains; remove 'n'"
+        )
+    ctx["n"] = n
+    return c
+
+
+def _check_crystal(c, top, src):
+    """The crystal and minimiser keys, checked as
+    :func:`~vctg_sim.packing.crystal.jam_crystal` checks them; ``phi`` must compress the
+    crystal (above ``Lattice.phi_contact``: a scene measures jammed solids)."""
+    lat = LATTICES[c["lattice"]]
+    if not top["phi"] > lat.phi_contact:
+        raise SceneError(
+            f"{src}: key 'phi': phi = {top['phi']:.4g} does not compress the {c['lattice']} "
+            f"crystal (its contacts close at phi = {lat.phi_contact:.4f}); raise phi"
+        )
+    rot = c["rotation"]
+    try:
+        check_crystal_args(
+            c["lattice"],
+            c["cells"],
+            top["phi"],
+            delta=c["delta"],
+            rotation=None if rot == "none" else rot,
+            vacancies=c["vacancies"],
+            displacement=c["displacement"],
+            seed=top["seed"],
+            dim=lat.dim,
+            ftol=top["ftol"],
+            method=top["method"],
+        )
+    except ValueError as exc:
+        raise _crystal_error(exc, src) from None
+
+
 def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) -> Scene:
     """Validate a scene table (as read from TOML) against ``KEYS`` and return a
     :class:`Scene`; ``name``: the default scene name (the file stem).
@@ -833,8 +1021,14 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     for k in ("dim", "n"):
         key = _BY_TABLE[""][k]
         if k not in data:
+            if k == "n" and "crystal" in data:  # follows from the crystal
+                continue
             raise SceneError(f"{src}: missing required key {k!r}")
         ctx[k] = _typed(key, data[k], src)
+    crystal = {}
+    if "crystal" in data:
+        crystal = _crystal_table(data, tables["crystal"], ctx, src)
+        data = {**data, "n": ctx["n"]}
     dim, n = ctx["dim"], ctx["n"]
     ens_in = tables["ensemble"]
     _check_keys(ens_in, set(_BY_TABLE["ensemble"]), "ensemble.", src)
@@ -847,6 +1041,15 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
                     f"{src}: key {k!r} is not used with [ensemble] files (the packings are "
                     "read, not jammed); remove it"
                 )
+    elif crystal:
+        for k in ("A_G", "aspect"):
+            if k in data:
+                raise SceneError(
+                    f"{src}: key {k!r} is not used with [crystal] (give phi; the cell "
+                    "follows from the lattice); remove it"
+                )
+        if "phi" not in data:
+            raise SceneError(f"{src}: key 'phi' is required with [crystal]")
     elif ("phi" in data) == ("A_G" in data):
         raise SceneError(f"{src}: give exactly one of the keys 'phi' and 'A_G'")
     top = _read_table(data, "", ctx, src)
@@ -855,7 +1058,9 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
         raise SceneError(
             f"{src}: key 'A_G' gives a nominal packing fraction n*A_G = {n * A_G:.4g} > 1.5"
         )
-    if not ensemble:
+    if crystal:
+        _check_crystal(crystal, top, src)
+    elif not ensemble:
         _check_jamming(dim, n, phi, A_G, top, src)
 
     corr_in = tables["correlations"]
@@ -882,6 +1087,8 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     sh = tables["shear"]
     _check_keys(sh, set(_BY_TABLE["shear"]), "shear.", src)
     shear = {}
+    if sh and crystal:
+        raise SceneError(f"{src}: [shear] is not supported with [crystal]; remove one of them")
     if sh:
         shear = _read_table(sh, "shear", dict(ctx), src)
         try:
@@ -914,6 +1121,7 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
         screening=top["screening"],
         shear=shear,
         ensemble=ensemble,
+        crystal=crystal,
         aspect=top["aspect"],
         description=top["description"],
         source=source,
@@ -985,6 +1193,8 @@ _KIND_TEXT = {
     "bool": "boolean",
     "list": "list of strings",
     "pair": "[number, number]",
+    "ints": "integer or [integer, ...]",
+    "rotation": "string, number or [number, ...]",
 }
 
 
@@ -1036,7 +1246,15 @@ def scene_template(dim: int = 2) -> str:
     if dim not in (2, 3):
         raise ValueError(f"dim must be 2 or 3, got {dim!r}")
     req = _TEMPLATE_REQUIRED[dim]
-    ctx = {"dim": dim, "n": req["n"], "name": None, "gamma": 0.1, "files": ["packings/*.gsd"]}
+    ctx = {
+        "dim": dim,
+        "n": req["n"],
+        "name": None,
+        "gamma": 0.1,
+        "files": ["packings/*.gsd"],
+        "lattice": "triangular" if dim == 2 else "fcc",
+        "cells": [16, 9] if dim == 2 else 6,
+    }
     out = [
         f"# vctg scene, {dim}D: every key at its default (vctg scene --template --dim {dim}).",
         "# Required keys hold example values; a commented-out key is unset or follows its rule.",
@@ -1049,13 +1267,13 @@ def scene_template(dim: int = 2) -> str:
         if key.table != current:
             current = key.table
             # a table that replaces jamming is shown commented out, whole
-            hash_ = "# " if key.table == "ensemble" else ""
+            hash_ = "# " if key.table in PROTOCOL_TABLES else ""
             out += ["", f"{hash_}[{key.table}]  # optional: {TABLES[key.table]}"]
         out.append("")
         d = key.default
-        if key.table == "ensemble":
-            value = ctx["files"] if d is REQUIRED else key.default_for(ctx)
-            what = "required in [ensemble]" if d is REQUIRED else "default"
+        if key.table in PROTOCOL_TABLES:
+            value = ctx[key.name] if d is REQUIRED else key.default_for(ctx)
+            what = f"required in [{key.table}]" if d is REQUIRED else "default"
             out += _template_key(key, "..." if value is None else value, False, what)
         elif key.name == "dim":
             out += _template_key(key, dim, True, "required")
