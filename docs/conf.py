@@ -64,12 +64,14 @@ nitpick_ignore = [
     ("py:class", "concurrent.futures._base.BrokenExecutor"),
     ("py:class", "types.SimpleNamespace"),
     ("py:class", "collections.abc.Callable"),
+    ("py:class", "collections.abc.Sequence"),
     ("py:class", "lmfit.parameter.Parameters"),
     ("py:class", "np.ndarray"),  # the annotation as written, where autodoc cannot expand it
     ("py:class", "pathlib.Path"),
     ("py:class", "concurrent.futures._base.Executor"),
     ("py:class", "scipy.sparse._csr.csr_matrix"),
     ("py:class", "scipy.sparse._matrix.spmatrix"),
+    ("py:class", "numpy.random._generator.Generator"),
 ]
 # TEMPORARY, one entry per broken reference in files being rewritten on other branches
 # (remove each entry with the fix in its file; nothing else relies on these):

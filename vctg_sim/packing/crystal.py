@@ -54,7 +54,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from vctg_sim.packing.cell import Cell
 from vctg_sim.packing.jammed import (
@@ -134,7 +133,7 @@ _S2, _S3 = math.sqrt(2.0), math.sqrt(3.0)
 #: ``cells``: unit cells on every axis, or one count per axis
 Cells = int | Sequence[int]
 #: ``rotation``: None, ``"random"``, a 2D angle (radians), 3D Euler angles or a matrix
-Rotation = float | str | ArrayLike | None
+Rotation = float | str | Sequence[float] | Sequence[Sequence[float]] | np.ndarray | None
 
 #: the crystals offered, by name (see the module docstring)
 LATTICES: dict[str, Lattice] = {
@@ -309,8 +308,9 @@ def check_crystal_args(
     ``"random"`` or the matrix ``[dim, dim]``), ``seed``, ``n_sites`` and ``n`` (grains
     after the vacancies), ``ftol``, ``method``, ``max_iter``, ``skin``.  ``dim``: if given,
     the dimension the lattice must have.
-    ``ValueError`` naming the first bad argument; an :class:`ImplausibleInputWarning` when
-    the grains overlap by more than ``MAX_OVERLAP`` of their contact distance.  The one
+    ``ValueError`` naming the first bad argument; an
+    :class:`~vctg_sim.packing.jammed.ImplausibleInputWarning` when the grains overlap by more
+    than ``MAX_OVERLAP`` of their contact distance.  The one
     home of these rules (the scene parser and the ensemble maker check with it)."""
     if not (isinstance(lattice, str) and lattice in LATTICES):
         raise ValueError(f"lattice must be one of {list(LATTICES)}, got {lattice!r}")
