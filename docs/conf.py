@@ -15,10 +15,13 @@ from __future__ import annotations
 
 import atexit
 import os
+import re
 import shutil
 import sys
 import tempfile
 from pathlib import Path
+
+from sphinx.util.inspect import TypeAliasForwardRef
 
 DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
@@ -70,6 +73,15 @@ nitpick_ignore = [
     ("py:class", "concurrent.futures._base.Executor"),
     ("py:class", "scipy.sparse._csr.csr_matrix"),
     ("py:class", "scipy.sparse._matrix.spmatrix"),
+    ("py:class", "numpy.typing.ArrayLike"),
+    ("py:class", "numpy.random._generator.Generator"),
+    ("py:class", "collections.abc.Iterable"),
+    ("py:class", "collections.abc.Iterator"),
+    ("py:class", "collections.abc.Mapping"),
+    ("py:class", "collections.abc.Sequence"),
+    ("py:class", "sympy.matrices.matrixbase.MatrixBase"),
+    ("py:class", "lmfit.model.Model"),
+    ("py:class", "lmfit.minimizer.MinimizerResult"),
 ]
 # TEMPORARY, one entry per broken reference in files being rewritten on other branches
 # (remove each entry with the fix in its file; nothing else relies on these):
@@ -124,6 +136,12 @@ autodoc_default_options = {"members": True, "show-inheritance": True}
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
 autodoc_typehints_format = "short"
+# the array aliases of vctg_theory.array_types are shown by name (linked to their entry), not
+# expanded into numpy's ndarray[tuple[Any, ...], dtype[float64]] and ArrayLike's long union
+autodoc_type_aliases = {
+    name: f"vctg_theory.array_types.{name}"
+    for name in ("FloatArray", "ComplexArray", "IntArray", "BoolArray")
+} | {"ArrayLike": "numpy.typing.ArrayLike"}
 napoleon_numpy_docstring = True
 napoleon_google_docstring = False
 napoleon_use_rtype = False
@@ -165,7 +183,40 @@ def _face_reference(app, env, node, contnode):
     return None
 
 
+# how autodoc shows an alias of autodoc_type_aliases depends on where it stands: alone it is
+# the alias's dotted name; inside a union or a tuple (``FloatArray | None``) it is the repr of
+# Sphinx's placeholder, ``TypeAliasForwardRef('vctg_theory.array_types.FloatArray')``, which
+# is neither readable nor a reference target (also in a property's signature line, which no
+# event reaches), so the placeholder's repr is made the short reference; where autodoc could
+# not evaluate the hints (a class's constructor) it is the name as written.  All become the
+# short reference ``FloatArray`` to the alias's entry.
+TypeAliasForwardRef.__repr__ = lambda self: f"~{self.name}"
+_ALIAS_NAME = re.compile(r"(?<![~\w.])({})(?![\w.])".format("|".join(autodoc_type_aliases)))
+_ALIAS_TARGET = re.compile(
+    r"(?<![~\w.])({})(?![\w.])".format(
+        "|".join(re.escape(t) for t in autodoc_type_aliases.values())
+    )
+)
+
+
+def _short(text: str) -> str:
+    text = _ALIAS_NAME.sub(lambda m: autodoc_type_aliases[m.group(1)], text)
+    return _ALIAS_TARGET.sub(r"~\1", text)
+
+
+def _short_aliases(app, what, name, obj, options, signature, return_annotation):
+    doc = getattr(app.env, "current_document", None)
+    recorded = (
+        doc.autodoc_annotations if doc is not None else app.env.temp_data.get("annotations", {})
+    ).get(name)
+    for key, text in (recorded or {}).items():
+        recorded[key] = _short(text)
+    return None
+
+
 def setup(app):
+    # after autodoc has recorded the type hints (priority 500)
+    app.connect("autodoc-process-signature", _short_aliases, priority=600)
     app.connect("builder-inited", _generate)
     # before napoleon (priority 500): its numpy parser would read each description as a type
     app.connect("autodoc-process-docstring", informal_fields, priority=400)

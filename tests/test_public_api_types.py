@@ -36,6 +36,11 @@ def _own_callables(cls):
         elif isinstance(member, (staticmethod, classmethod)):
             yield f"{cls.__name__}.{name}", member.__func__, False
         elif inspect.isfunction(member):
+            # Python puts some functions of its own into a class's namespace (a Protocol's
+            # ``__init__`` is typing's ``_no_init_or_replace_init(*args, **kwargs)``): their
+            # signature is Python's, not ours
+            if not (member.__module__ or "").startswith(("vctg_sim", "vctg_theory")):
+                continue
             yield f"{cls.__name__}.{name}", member, False
 
 

@@ -58,6 +58,7 @@ _MEMO: dict[str, object] = {}
 #: that imports this one.
 DERIVATION_SOURCES = (
     "moduli.py",
+    "array_types.py",
     "voigt.py",
     "potentials.py",
     "correlators.py",

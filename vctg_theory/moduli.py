@@ -26,12 +26,14 @@ Isotropic classes use ``lam``, ``mu`` (diagonal ``lam + 2 mu``, shear ``2 mu``).
 from __future__ import annotations
 
 import itertools
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 import sympy as sp
 
+from .array_types import ArrayLike, FloatArray
 from .voigt import (
     R_matrix,
     R_weights,
@@ -268,7 +270,7 @@ class ModulusClass:
             )
         return sp.Matrix(self.matrix * R_matrix(self.dim).inv())
 
-    def _values_vector(self, values: dict) -> np.ndarray:
+    def _values_vector(self, values: Mapping[str, float]) -> FloatArray:
         missing = [p for p in self.params if p not in values]
         extra = [k for k in values if k not in self.params]
         if missing or extra:
@@ -288,12 +290,12 @@ class ModulusClass:
     def _matrix_fn(self):
         return sp.lambdify(self.symbols, self.matrix, modules="numpy")
 
-    def numeric(self, **values) -> np.ndarray:
+    def numeric(self, **values: float) -> FloatArray:
         """Voigt ``Lambda^{-1}`` as a float64 array ``[n, n]`` (no positivity check)."""
         vec = self._values_vector(values)
         return np.array(self._matrix_fn(*vec), dtype=float).reshape(self.n, self.n)
 
-    def effective_compliance(self, **values) -> np.ndarray:
+    def effective_compliance(self, **values: float) -> FloatArray:
         """``W = sym(R Lambda)^{-1}`` ``[n, n]``; raises ``ValueError`` unless the action is
         positive definite (``sym(R Lambda)`` has only positive eigenvalues)."""
         L = self.numeric(**values)
@@ -313,7 +315,9 @@ class ModulusClass:
             return W
         return effective_compliance_of(L, self.dim, what=what)
 
-    def rotated(self, rotation, name: str | None = None) -> ModulusClass:
+    def rotated(
+        self, rotation: str | sp.Expr | sp.MatrixBase | ArrayLike, name: str | None = None
+    ) -> ModulusClass:
         """The class with symmetry axes rotated by ``rotation`` (``[d, d]`` orthogonal,
         numeric or sympy; a scalar angle symbol/str in 2D means a rotation about z).
 
@@ -343,7 +347,7 @@ class ModulusClass:
         return f"ModulusClass({self.name!r}, dim={self.dim}, params={self.params})"
 
 
-def _rotation_matrix(rotation, dim: int) -> sp.Matrix:
+def _rotation_matrix(rotation: str | sp.Expr | sp.MatrixBase | ArrayLike, dim: int) -> sp.Matrix:
     if isinstance(rotation, (str, sp.Symbol)) or (
         np.ndim(rotation) == 0 and not isinstance(rotation, sp.MatrixBase)
     ):
@@ -391,7 +395,9 @@ def effective_compliance_of(L: np.ndarray, dim: int, what: str = "Lambda^{-1}") 
     return 0.5 * (W + W.T)
 
 
-def moduli(name: str, dim: int, rotation=None) -> ModulusClass:
+def moduli(
+    name: str, dim: int, rotation: str | sp.Expr | sp.MatrixBase | ArrayLike | None = None
+) -> ModulusClass:
     """Built-in symmetry class ``name`` in ``dim`` dimensions, optionally rotated.
 
     2D: isotropic, square, rectangular (orthotropic), general, general_nonsymmetric.
@@ -415,7 +421,7 @@ def moduli(name: str, dim: int, rotation=None) -> ModulusClass:
 _BUILT: dict = {}
 
 
-def from_matrix(matrix, dim: int, name: str = "custom") -> ModulusClass:
+def from_matrix(matrix: sp.MatrixBase | ArrayLike, dim: int, name: str = "custom") -> ModulusClass:
     """A class from a user sympy Voigt matrix ``[n, n]``; its free symbols are the parameters
     (sorted by name).  Entries must be linear in the symbols for fitting to be meaningful."""
     dim = check_dim(dim)

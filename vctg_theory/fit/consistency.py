@@ -19,10 +19,12 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 from scipy import stats
 
+from ..array_types import ArrayLike
 from .data import CorrelationData, PointForceProtocol, ResponseData
 from .engine import FitError
 from .fits import fit_correlations, fit_joint, fit_response
@@ -119,18 +121,18 @@ def wild_response(
 
 def one_lambda_test(
     corr: CorrelationData,
-    per_packing,
+    per_packing: ArrayLike,
     protocol: PointForceProtocol,
-    cls="isotropic",
-    q_max=None,
-    h=None,
+    cls: str | ClassSpec = "isotropic",
+    q_max: float | None = None,
+    h: ArrayLike | None = None,
     F: float = 1.0,
     n_boot: int = 0,
-    seed=0,
+    seed: int | None = 0,
     correlated: bool = False,
-    n_max=None,
-    progress=None,
-    sem=None,
+    n_max: int | None = None,
+    progress: Callable[[int, int], object] | None = None,
+    sem: ArrayLike | None = None,
 ) -> dict:
     """One ``Lambda`` of class ``cls`` for the correlations ``corr`` and the per-packing
     point-force responses ``per_packing [P, n_theta, n]`` (each to the total force ``F``,

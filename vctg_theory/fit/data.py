@@ -14,9 +14,11 @@ accumulators (``StressCorrelation``: ``q, C, C_err, n_packings, L``;
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal, Protocol
 
 import numpy as np
 
+from ..array_types import ArrayLike, BoolArray, ComplexArray, FloatArray
 from ..defaults import RESPONSE_ERROR_FLOOR
 from ..pointforce import PointForceProtocol, check_cell_matrix
 from ..stats import mean_sem
@@ -28,10 +30,47 @@ __all__ = [
     "ResponseData",
     "PointForceProtocol",
     "half_space",
+    "CorrelationMeasurement",
+    "ResponseMeasurement",
 ]
 
 
-def half_space(q) -> np.ndarray:
+class CorrelationMeasurement(Protocol):
+    """What :meth:`~vctg_theory.fit.CorrelationData.from_measurement` and
+    :meth:`~vctg_theory.fit.AngularProfileData.from_measurement` read of a measured stress
+    correlation (a ``vctg_sim.observables.stress_correlation.StressCorrelation`` has these):
+    ``q [nq, d]`` lattice wavevectors (1/L), ``C [nq, n, n]`` the mean correlator and
+    ``C_err`` its standard error (complex), ``n_packings``, ``L`` the box side(s), ``q_max``
+    and :meth:`angular_profile`."""
+
+    q: FloatArray
+    C: ComplexArray
+    C_err: ComplexArray
+    n_packings: int
+    L: ArrayLike
+    q_max: float | None
+
+    def angular_profile(self, kind: Literal["mean", "integral"] = ...) -> tuple[FloatArray, ...]:
+        """``(theta, value, err)`` (2D) or ``(theta, phi, value, err)`` (3D)."""
+        ...
+
+
+class ResponseMeasurement(Protocol):
+    """What :meth:`~vctg_theory.fit.ResponseData.from_measurement` reads of a measured
+    point-force response (a ``vctg_sim.observables.point_force_response.PointForceResponse``
+    has these): the total force ``F``, the ``protocol``, ``n_packings`` and :meth:`angular`;
+    its ``cell``, the packings' cell matrix, is read when present."""
+
+    F: float
+    protocol: PointForceProtocol
+    n_packings: int
+
+    def angular(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(theta [n_theta], response [n_theta, n], err [n_theta, n])``."""
+        ...
+
+
+def half_space(q: ArrayLike) -> BoolArray:
     """Mask ``[nq]`` keeping one of each ``+-q`` pair (first non-zero component positive)."""
     q = np.asarray(q, float)
     tol = 1e-12 * np.linalg.norm(q, axis=1, keepdims=True)
@@ -64,7 +103,7 @@ class CorrelationData:
     leak: np.ndarray | None = None
     leak_samples: np.ndarray | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.q = np.asarray(self.q, float)
         self.C = np.asarray(self.C)
         if self.q.ndim != 2 or self.q.shape[1] not in (2, 3):
@@ -124,7 +163,12 @@ class CorrelationData:
 
     @classmethod
     def from_samples(
-        cls, q, samples, box=1.0, keep_samples=True, leak_samples=None
+        cls,
+        q: ArrayLike,
+        samples: ArrayLike,
+        box: ArrayLike = 1.0,
+        keep_samples: bool = True,
+        leak_samples: ArrayLike | None = None,
     ) -> CorrelationData:
         """From per-packing correlators ``samples [P, nq, n, n]`` (and optionally their leaks,
         same shape)."""
@@ -148,7 +192,12 @@ class CorrelationData:
 
     @classmethod
     def from_fields(
-        cls, q, fields, box=1.0, keep_samples=True, leak_samples=None
+        cls,
+        q: ArrayLike,
+        fields: ArrayLike,
+        box: ArrayLike = 1.0,
+        keep_samples: bool = True,
+        leak_samples: ArrayLike | None = None,
     ) -> CorrelationData:
         """From per-packing Fourier fields ``fields [P, nq, n]`` (``Delta sigma^p(q)``);
         ``leak_samples [P, nq, n, n]`` optional (see the class docstring)."""
@@ -160,7 +209,9 @@ class CorrelationData:
         )
 
     @classmethod
-    def from_measurement(cls, sc, samples=None) -> CorrelationData:
+    def from_measurement(
+        cls, sc: CorrelationMeasurement, samples: ArrayLike | None = None
+    ) -> CorrelationData:
         """From a ``vctg_sim.observables.stress_correlation.StressCorrelation`` (``q, C, C_err,
         n_packings, L``);
         ``samples`` (per-packing C) optional."""
@@ -168,7 +219,7 @@ class CorrelationData:
             return cls.from_samples(sc.q, samples, box=sc.L)
         return cls(sc.q, sc.C, sc.C_err, sc.n_packings, None, sc.L)
 
-    def select(self, q_max=None, half=True) -> CorrelationData:
+    def select(self, q_max: float | None = None, half: bool = True) -> CorrelationData:
         """Points with ``0 < |q| <= q_max`` (and one of each ``+-q`` pair if ``half``)."""
         qn = np.linalg.norm(self.q, axis=1)
         keep = qn > 0
@@ -192,7 +243,7 @@ class CorrelationData:
             None if self.leak_samples is None else self.leak_samples[:, keep],
         )
 
-    def resample(self, idx) -> CorrelationData:
+    def resample(self, idx: ArrayLike) -> CorrelationData:
         """Bootstrap replicate: the packings ``idx`` (needs ``samples``)."""
         if self.samples is None:
             raise ValueError("bootstrap needs per-packing samples (CorrelationData.samples)")
@@ -226,21 +277,23 @@ class AngularProfileData:
     q_max: float | None = None
     phi: np.ndarray | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.kind not in ("mean", "integral"):
             raise ValueError(f"kind must be 'mean' or 'integral', got {self.kind!r}")
         if self.kind == "integral" and not self.q_max:
             raise ValueError("kind='integral' needs q_max")
 
     @classmethod
-    def from_measurement(cls, sc, kind="mean") -> AngularProfileData:
+    def from_measurement(
+        cls, sc: CorrelationMeasurement, kind: Literal["mean", "integral"] = "mean"
+    ) -> AngularProfileData:
         """From ``StressCorrelation.angular_profile(kind)``."""
         out = sc.angular_profile(kind)
         if len(out) == 3:
             return cls(out[0], out[1], out[2], sc.n_packings, kind, sc.q_max)
         return cls(out[0], out[2], out[3], sc.n_packings, kind, sc.q_max, phi=out[1])
 
-    def directions(self):
+    def directions(self) -> tuple[FloatArray, ComplexArray, ComplexArray]:
         """``(q_hat [m, d], value [m, n, n], err [m, n, n])`` of the bins used."""
         t = np.asarray(self.theta, float)
         v, e = np.asarray(self.value), np.asarray(self.err)
@@ -287,7 +340,7 @@ class ResponseData:
     h: np.ndarray | None = None
     component_corr: np.ndarray | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.theta = np.asarray(self.theta, float)
         self.value = np.asarray(self.value, float)
         self.err = np.asarray(self.err, float)
@@ -349,10 +402,10 @@ class ResponseData:
     @classmethod
     def from_packings(
         cls,
-        per_packing,
+        per_packing: ArrayLike,
         F: float,
         protocol: PointForceProtocol,
-        h=None,
+        h: ArrayLike | None = None,
         error_floor: float = RESPONSE_ERROR_FLOOR,
         correlated: bool = True,
     ) -> ResponseData:
@@ -389,7 +442,9 @@ class ResponseData:
         return cls(out.theta, out.value, out.err, F, protocol, P, out.h, R)
 
     @classmethod
-    def from_measurement(cls, resp, error_floor: float = RESPONSE_ERROR_FLOOR) -> ResponseData:
+    def from_measurement(
+        cls, resp: ResponseMeasurement, error_floor: float = RESPONSE_ERROR_FLOOR
+    ) -> ResponseData:
         """From a ``vctg_sim.observables.point_force_response.PointForceResponse`` (``angular(), F,
         protocol,
         n_packings``, ``cell``: the packings' cell matrix or None), errors floored as in

@@ -20,13 +20,16 @@ Robustness, by construction:
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import lmfit
 import numpy as np
 
+from ..array_types import FloatArray
 from ..warnlog import WarningLog
 from .spec import ClassSpec
+from .terms import Term
 
 __all__ = [
     "Tolerances",
@@ -81,7 +84,7 @@ class Objective:
     Its length is fixed at construction (``n_residuals``); an infeasible point returns the
     penalty vector of that length and is counted in ``rejected``."""
 
-    def __init__(self, spec: ClassSpec, terms):
+    def __init__(self, spec: ClassSpec, terms: Iterable[Term]):
         self.spec = spec
         self.terms = list(terms)
         if not self.terms:
@@ -95,7 +98,7 @@ class Objective:
         self.ndata = sum(t.ndata for t in self.terms)
         self.rejected = 0
 
-    def residuals(self, p) -> np.ndarray:
+    def residuals(self, p: Mapping[str, float]) -> FloatArray:
         """Concatenated residuals at fit coordinates ``p`` (raises on an infeasible point)."""
         r = np.concatenate([t.residual(self.spec, p) for t in self.terms])
         if r.size != self.n_residuals:
@@ -104,7 +107,7 @@ class Objective:
             )
         return r
 
-    def deviance(self, p) -> float:
+    def deviance(self, p: Mapping[str, float]) -> float:
         """``-2 log L`` up to a constant (sum of squared residuals); inf where infeasible."""
         try:
             r = self.residuals(p)
@@ -112,7 +115,7 @@ class Objective:
             return float("inf")
         return float(r @ r) if np.all(np.isfinite(r)) else float("inf")
 
-    def parts(self, p) -> dict:
+    def parts(self, p: Mapping[str, float]) -> dict[str, float]:
         """Deviance per term name."""
         out = {}
         for t in self.terms:
@@ -120,7 +123,7 @@ class Objective:
             out[t.name] = out.get(t.name, 0.0) + float(r @ r)
         return out
 
-    def __call__(self, params):
+    def __call__(self, params: lmfit.Parameters) -> FloatArray:
         p = params.valuesdict()
         try:
             r = self.residuals(p)
@@ -167,15 +170,17 @@ class Optimum:
     tolerances: Tolerances = DEFAULT_TOLERANCES
 
     @property
-    def terms(self):
+    def terms(self) -> list[Term]:
         return self.objective.terms
 
     @property
-    def free_names(self) -> list:
+    def free_names(self) -> list[str]:
         return [nm for nm in self.spec.fit_names if self.vary[nm]]
 
 
-def _lmfit_minimize(objective, params, scale_covar, tol: Tolerances):
+def _lmfit_minimize(
+    objective: Objective, params: lmfit.Parameters, scale_covar: bool, tol: Tolerances
+) -> lmfit.minimizer.MinimizerResult:
     mini = lmfit.Minimizer(objective, params, scale_covar=scale_covar, nan_policy="raise")
     n_free = sum(1 for p in params.values() if p.vary)
     return mini.minimize(
@@ -185,11 +190,11 @@ def _lmfit_minimize(objective, params, scale_covar, tol: Tolerances):
 
 def refit(
     objective: Objective,
-    init: dict,
-    fixed,
+    init: Mapping[str, float],
+    fixed: Iterable[str],
     scale_covar: bool,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
-):
+) -> lmfit.minimizer.MinimizerResult:
     """Minimise ``objective`` from ``init`` with ``fixed`` parameters held (no IRLS, one start);
     returns the lmfit ``MinimizerResult``.  Used by the profile likelihood."""
     return _lmfit_minimize(
@@ -199,10 +204,10 @@ def refit(
 
 def minimize(
     spec: ClassSpec,
-    terms,
-    starts,
-    fixed=(),
-    scale_covar=None,
+    terms: Iterable[Term],
+    starts: Sequence[Mapping[str, float]],
+    fixed: Iterable[str] = (),
+    scale_covar: bool | None = None,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
 ) -> Optimum:
     """Best fit of ``spec`` to ``terms`` over the start points ``starts`` (list of complete
@@ -222,7 +227,15 @@ def minimize(
         )
 
 
-def _minimize_recorded(spec, objective, starts, fixed, scale_covar, tolerances, log) -> Optimum:
+def _minimize_recorded(
+    spec: ClassSpec,
+    objective: Objective,
+    starts: Sequence[Mapping[str, float]],
+    fixed: frozenset[str],
+    scale_covar: bool,
+    tolerances: Tolerances,
+    log: WarningLog,
+) -> Optimum:
     notes = []
     t0 = time.perf_counter()
     best, best_i, devs, nfev = None, -1, [], 0
@@ -324,5 +337,5 @@ def _minimize_recorded(spec, objective, starts, fixed, scale_covar, tolerances, 
     return opt
 
 
-def _fmt_point(p) -> str:
+def _fmt_point(p: Mapping[str, float]) -> str:
     return ", ".join(f"{k}={v:.4g}" for k, v in p.items())

@@ -24,17 +24,20 @@ from __future__ import annotations
 
 import inspect
 import math
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Literal
 
 import lmfit
 import numpy as np
 
+from ..array_types import FloatArray
 from ..defaults import NU_REF
 from ..voigt import voigt_size
 from .data import AngularProfileData, CorrelationData, ResponseData
 from .engine import DEFAULT_TOLERANCES, Tolerances, minimize
 from .result import FitResult
 from .spec import ELL2, ClassSpec, as_spec
-from .terms import CorrelationTerm, ProfileTerm, ResponseTerm
+from .terms import CorrelationTerm, ProfileTerm, ResponseTerm, Term
 
 __all__ = [
     "fit",
@@ -58,7 +61,7 @@ AXIS_STARTS_3D = 6  # 3D: axis directions spread over the half sphere (axial cla
 TWIST_STARTS_3D = (0.0, math.pi / 4)  # 3D non-axial classes: gamma at each axis
 
 
-def rotation_starts(spec: ClassSpec) -> list:
+def rotation_starts(spec: ClassSpec) -> list[dict[str, float]]:
     """Angle overrides spreading a rotated class's start orientations over all rotations.
 
     2D: ``theta0`` at :data:`ROTATION_STARTS`.  3D: the axis ``Q e_z`` at
@@ -86,7 +89,13 @@ JOINT_NU_STARTS = (None, 0.0, 0.45)  # None: nu_ref
 ELL_STARTS = (0.1, 1.0)  # (ell q_max)^2 of the screening-length starts
 
 
-def _bases(spec, terms, init, nu_ref, fixed=()):
+def _bases(
+    spec: ClassSpec,
+    terms: Sequence[Term],
+    init: Mapping[str, float] | Sequence[Mapping[str, float]] | None,
+    nu_ref: float,
+    fixed: Iterable[str] = (),
+) -> list[dict[str, float]]:
     if init is None:
         K = next((t.amplitude_guess() for t in terms if t.name in ("correlation", "profile")), 1.0)
         bases = [spec.initial(K, nu_ref)]
@@ -98,7 +107,9 @@ def _bases(spec, terms, init, nu_ref, fixed=()):
     return _screening_starts(terms, bases) if spec.screened and ELL2 not in fixed else bases
 
 
-def _screening_starts(terms, bases):
+def _screening_starts(
+    terms: Sequence[Term], bases: Sequence[Mapping[str, float]]
+) -> list[dict[str, float]]:
     """Each base without ``ell2`` or at ``ell2 = 0`` -> one start per :data:`ELL_STARTS` value
     (a negative one is left for :meth:`ClassSpec.parameters` to refuse)."""
     qs = [float(np.linalg.norm(t.data.q, axis=1).max()) for t in terms if t.name == "correlation"]
@@ -112,7 +123,9 @@ def _screening_starts(terms, bases):
     return out
 
 
-def _default_overrides(spec, terms, nu_ref):
+def _default_overrides(
+    spec: ClassSpec, terms: Sequence[Term], nu_ref: float
+) -> list[dict[str, float]] | None:
     if spec.rotated:
         return rotation_starts(spec)
     if spec.iso and any(t.name == "response" for t in terms):
@@ -122,13 +135,13 @@ def _default_overrides(spec, terms, nu_ref):
 
 def general_starts(
     spec: ClassSpec,
-    terms,
-    fixed=(),
-    nu_ref=NU_REF,
+    terms: Sequence[Term],
+    fixed: Iterable[str] = (),
+    nu_ref: float = NU_REF,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
     general: FitResult | None = None,
     k: int = 3,
-) -> list:
+) -> list[dict[str, float]]:
     """Starts for the rotated class ``spec``: the fit of the general class (of the same
     dimension and screening; ``general`` if already fitted) projected on ``spec`` over all
     orientations, its ``k`` best distinct orientations (:meth:`ClassSpec.projections_rotated`),
@@ -160,7 +173,7 @@ def general_starts(
     return out
 
 
-def _distinct(spec, pts) -> list:
+def _distinct(spec: ClassSpec, pts: Iterable[Mapping[str, float]]) -> list[dict[str, float]]:
     """``pts`` without repeats of the same model: a rotation-invariant (isotropic) base under
     every orientation override is one start, not one per orientation."""
     if not spec.rotated or len(pts) < 2:
@@ -187,14 +200,14 @@ def _distinct(spec, pts) -> list:
 
 def fit(
     spec: ClassSpec,
-    terms,
-    init=None,
-    starts=None,
-    fixed=(),
-    profile="auto",
-    bootstrap=0,
-    seed=0,
-    nu_ref=NU_REF,
+    terms: Sequence[Term],
+    init: Mapping[str, float] | Sequence[Mapping[str, float]] | None = None,
+    starts: Sequence[Mapping[str, float]] | None = None,
+    fixed: Iterable[str] = (),
+    profile: Literal["auto"] | bool = "auto",
+    bootstrap: int = 0,
+    seed: int | None = 0,
+    nu_ref: float = NU_REF,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
 ) -> FitResult:
     """Fit ``spec`` to ``terms`` (see the module docstring for start points) and attach the
@@ -236,20 +249,20 @@ def fit(
 
 def fit_correlations(
     data: CorrelationData,
-    cls="isotropic",
-    q_max=None,
-    objective="whittle",
-    weights="model",
-    rotated=False,
-    init=None,
-    nu_ref=NU_REF,
-    fixed=(),
-    bootstrap=0,
-    seed=0,
-    profile="auto",
-    starts=None,
+    cls: str | ClassSpec = "isotropic",
+    q_max: float | None = None,
+    objective: Literal["whittle", "wls"] = "whittle",
+    weights: Literal["model", "data"] = "model",
+    rotated: bool = False,
+    init: Mapping[str, float] | Sequence[Mapping[str, float]] | None = None,
+    nu_ref: float = NU_REF,
+    fixed: Iterable[str] = (),
+    bootstrap: int = 0,
+    seed: int | None = 0,
+    profile: Literal["auto"] | bool = "auto",
+    starts: Sequence[Mapping[str, float]] | None = None,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
-    screened=False,
+    screened: bool = False,
 ) -> FitResult:
     """Fit class ``cls`` (name or :class:`ClassSpec`) to lattice correlations at
     ``0 < |q| <= q_max``.  ``objective``: ``'whittle'`` (default) or ``'wls'``
@@ -265,11 +278,11 @@ def fit_correlations(
 
 def fit_profile(
     prof: AngularProfileData,
-    cls="isotropic",
-    rotated=False,
-    init=None,
-    nu_ref=NU_REF,
-    fixed=(),
+    cls: str | ClassSpec = "isotropic",
+    rotated: bool = False,
+    init: Mapping[str, float] | Sequence[Mapping[str, float]] | None = None,
+    nu_ref: float = NU_REF,
+    fixed: Iterable[str] = (),
     tolerances: Tolerances = DEFAULT_TOLERANCES,
 ) -> FitResult:
     """WLS fit of an angular profile (bin-centre model; the components are correlated, so
@@ -282,22 +295,22 @@ def fit_profile(
 def fit_joint(
     data: CorrelationData,
     response: ResponseData,
-    cls="isotropic",
-    q_max=None,
-    objective="whittle",
-    weights="model",
-    rotated=False,
-    init=None,
-    nu_ref=NU_REF,
-    fixed=(),
-    n_max=None,
-    fit_offset=False,
-    bootstrap=0,
-    seed=0,
-    profile="auto",
-    starts=None,
+    cls: str | ClassSpec = "isotropic",
+    q_max: float | None = None,
+    objective: Literal["whittle", "wls"] = "whittle",
+    weights: Literal["model", "data"] = "model",
+    rotated: bool = False,
+    init: Mapping[str, float] | Sequence[Mapping[str, float]] | None = None,
+    nu_ref: float = NU_REF,
+    fixed: Iterable[str] = (),
+    n_max: int | None = None,
+    fit_offset: bool = False,
+    bootstrap: int = 0,
+    seed: int | None = 0,
+    profile: Literal["auto"] | bool = "auto",
+    starts: Sequence[Mapping[str, float]] | None = None,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
-    screened=False,
+    screened: bool = False,
 ) -> FitResult:
     """Joint fit of correlations (fix the scale ``K``) and the angular point-force response
     (fixes the ratios, ``nu``; all parameters free in 2D as well): correlation deviance +
@@ -328,15 +341,15 @@ def response_scale_param(spec: ClassSpec) -> str:
 
 def fit_response(
     response: ResponseData,
-    cls="isotropic",
-    rotated=False,
-    init=None,
-    nu_ref=NU_REF,
-    fixed=(),
-    n_max=None,
-    fit_offset=False,
-    profile="auto",
-    starts=None,
+    cls: str | ClassSpec = "isotropic",
+    rotated: bool = False,
+    init: Mapping[str, float] | Sequence[Mapping[str, float]] | None = None,
+    nu_ref: float = NU_REF,
+    fixed: Iterable[str] = (),
+    n_max: int | None = None,
+    fit_offset: bool = False,
+    profile: Literal["auto"] | bool = "auto",
+    starts: Sequence[Mapping[str, float]] | None = None,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
 ) -> FitResult:
     """Fit class ``cls`` to the angular point-force response alone (its chi^2).
@@ -373,7 +386,9 @@ def fit_response(
     return res
 
 
-def make_lmfit_model(cls, dim, rotated=False, screened=False):
+def make_lmfit_model(
+    cls: str | ClassSpec, dim: int, rotated: bool = False, screened: bool = False
+) -> tuple[lmfit.Model, ClassSpec]:
     """``(model, spec)``: a plain :class:`lmfit.Model` of the flattened upper-triangle real
     correlator, ``model.fit(y, params, q=q, weights=1/err)`` with ``y = Re C[:, iu].ravel()``
     (the fits above use the engine, which also supports the likelihood)."""
@@ -381,7 +396,7 @@ def make_lmfit_model(cls, dim, rotated=False, screened=False):
     iu = np.triu_indices(voigt_size(spec.dim))
     names = spec.fit_names
 
-    def func(q, **p):
+    def func(q: FloatArray, **p: float) -> FloatArray:
         return spec.correlator(q, p)[:, iu[0], iu[1]].ravel()
 
     func.__signature__ = inspect.Signature(

@@ -17,16 +17,18 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from scipy import stats
 
+from ..array_types import FloatArray
 from ..defaults import SANDWICH_MIN_PACKINGS
 from ..fileio import to_jsonable
 from ..moduli import NotPositiveDefinite
 from ..warnlog import WarningLog
 from .engine import Optimum
-from .spec import ELL2, NU_MAX
+from .spec import ELL2, NU_MAX, ClassSpec
 from .uncertainty import bootstrap as run_bootstrap
 from .uncertainty import covariances, derived_isotropic, derived_length, profile_interval
 
@@ -128,7 +130,13 @@ class FitResult:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_optimum(cls, opt: Optimum, profile="auto", bootstrap: int = 0, seed=0) -> FitResult:
+    def from_optimum(
+        cls,
+        opt: Optimum,
+        profile: Literal["auto"] | bool = "auto",
+        bootstrap: int = 0,
+        seed: int | None = 0,
+    ) -> FitResult:
         """Uncertainties of ``opt``.  ``profile``: profile-likelihood intervals of ``nu``
         (isotropic, ``nu`` free) and ``ell2`` (screened): ``"auto"`` only where the covariance
         interval reaches the bound (``nu = 1/2``, ``ell2 = 0``) or is undefined, ``True``
@@ -163,7 +171,7 @@ class FitResult:
             )
         return res
 
-    def _covariances(self):
+    def _covariances(self) -> None:
         opt = self.optimum
         try:
             fisher, sandwich, names = covariances(opt)
@@ -192,7 +200,7 @@ class FitResult:
             return "sandwich"
         return "model"
 
-    def _stderr(self, cov) -> dict:
+    def _stderr(self, cov: FloatArray | None) -> dict[str, float | None]:
         if cov is None:
             return {}
         return {
@@ -214,11 +222,15 @@ class FitResult:
         return {nm: self.error(nm) for nm in self.covar_names}
 
     @property
-    def covar(self):
+    def covar(self) -> FloatArray | None:
         """The reported covariance (:attr:`error_method`)."""
         return self.covar_sandwich if self.error_method == "sandwich" else self.covar_model
 
-    def error(self, name, method="auto"):
+    def error(
+        self,
+        name: str,
+        method: Literal["auto", "model", "sandwich", "bootstrap"] = "auto",
+    ) -> float | None:
         """1-sigma error of a free parameter: ``'model'``, ``'sandwich'``, ``'bootstrap'`` or
         ``'auto'`` (:attr:`error_method`); None where unavailable."""
         if method == "auto":
@@ -232,7 +244,7 @@ class FitResult:
             )
         return src[method].get(name)
 
-    def _intervals(self, profile):
+    def _intervals(self, profile: Literal["auto"] | bool) -> None:
         opt = self.optimum
         for nm in opt.free_names:
             e = self.error(nm)
@@ -276,7 +288,7 @@ class FitResult:
                 "limit): the data give a lower bound only"
             )
 
-    def _derive(self):
+    def _derive(self) -> None:
         opt = self.optimum
         if opt.spec.screened:
             self.derived["ell"] = self.ell
@@ -295,7 +307,7 @@ class FitResult:
 
     # ------------------------------------------------------------------ views
     @property
-    def spec(self):
+    def spec(self) -> ClassSpec:
         return self.optimum.spec
 
     @property
@@ -395,7 +407,7 @@ class FitResult:
         return min(t.n_packings for t in self.optimum.terms)
 
     @property
-    def q_max(self):
+    def q_max(self) -> float | None:
         qs = [t.q_max for t in self.optimum.terms if t.name == "correlation"]
         return qs[0] if qs else None
 
@@ -411,7 +423,7 @@ class FitResult:
         return "+".join(parts)
 
     @property
-    def response_offsets(self):
+    def response_offsets(self) -> list[float] | None:
         for t in self.optimum.terms:
             if t.name == "response" and t.fit_offset:
                 return t.offsets(self.spec, self.params).tolist()

@@ -43,6 +43,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Literal
 
 from scipy import stats
 
@@ -112,7 +114,7 @@ def screening_test(unscreened: FitResult, screened: FitResult) -> dict:
     }
 
 
-def check_classes(classes, dim: int) -> list:
+def check_classes(classes: Sequence[str], dim: int) -> list[str]:
     """Validate candidate class names for ``dim`` D against the classes the fitter supports;
     returns the canonical names sorted by size (number of parameters).  Raises ValueError
     naming the offending entry."""
@@ -145,11 +147,11 @@ class SelectionResult:
 
     def __init__(
         self,
-        fits: dict,
-        specs: list,
+        fits: dict[str, FitResult],
+        specs: list[ClassSpec],
         criterion: str,
         alpha: float,
-        timing=None,
+        timing: Mapping[str, float] | None = None,
         screening: str = "off",
         multiplicity: str = "bonferroni",
     ):
@@ -375,23 +377,23 @@ def screening_line(screening: dict, selected: str) -> str:
 
 def select_class(
     data: CorrelationData,
-    classes=None,
-    q_max=None,
+    classes: Iterable[str] | None = None,
+    q_max: float | None = None,
     response: ResponseData | None = None,
-    criterion="lrt",
-    alpha=SIGNIFICANCE,
-    rotated=(),
-    objective="whittle",
-    weights="model",
-    nu_ref=NU_REF,
-    profile="auto",
-    n_max=None,
-    fit_offset=False,
-    bootstrap=0,
-    seed=0,
+    criterion: Literal["lrt", "aic", "bic"] = "lrt",
+    alpha: float = SIGNIFICANCE,
+    rotated: Iterable[str] = (),
+    objective: Literal["whittle", "wls"] = "whittle",
+    weights: Literal["model", "data"] = "model",
+    nu_ref: float = NU_REF,
+    profile: Literal["auto"] | bool = "auto",
+    n_max: int | None = None,
+    fit_offset: bool = False,
+    bootstrap: int = 0,
+    seed: int | None = 0,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
-    screening="off",
-    multiplicity="bonferroni",
+    screening: Literal["off", "on", "auto"] = "off",
+    multiplicity: Literal["bonferroni", "none"] = "bonferroni",
 ) -> SelectionResult:
     """Fit the candidate ``classes`` (default ``NESTED_CLASSES[dim]``; any the fitter
     supports, :func:`check_classes`) and pick the smallest supported one.  ``rotated``: class
@@ -501,7 +503,11 @@ def select_class(
 
 
 def selection_record(
-    data: CorrelationData, q_max, classes, rotated=(), alpha: float = SIGNIFICANCE
+    data: CorrelationData,
+    q_max: float | None,
+    classes: Iterable[str],
+    rotated: Iterable[str] = (),
+    alpha: float = SIGNIFICANCE,
 ) -> dict:
     """:func:`select_class` on ``data`` (``classes``, ``rotated``, ``q_max``, ``alpha``) as a
     JSON-ready record: ``chosen``, ``chosen_by`` (per criterion), ``p_iso_min`` (the

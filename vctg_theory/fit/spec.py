@@ -22,10 +22,12 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping, Sequence
 
 import lmfit
 import numpy as np
 
+from ..array_types import ArrayLike, ComplexArray, FloatArray
 from ..kernels import correlator, green
 from ..moduli import class_names, moduli
 from ..stable import divergence_operator
@@ -55,14 +57,18 @@ ELL2 = "ell2"  # the screening fit coordinate ell^2 (units L^2)
 
 
 # ============================================================================ conversions
-def iso_from_K_nu(K, nu, dim):
+def iso_from_K_nu(
+    K: float | FloatArray, nu: float | FloatArray, dim: int
+) -> tuple[float | FloatArray, float | FloatArray]:
     """``(lam, mu)`` from ``K`` (``K_2D`` or ``K_3D``) and the paper's ``nu``."""
     nu = np.minimum(nu, NU_EVAL_MAX)
     mu = 2 * (1 - nu) * K if dim == 2 else 9 * K * (1 - nu) / (4 * (1 + nu))
     return 2 * nu * mu / (1 - 2 * nu), mu
 
 
-def K_nu_from_iso(lam, mu, dim):
+def K_nu_from_iso(
+    lam: float | FloatArray, mu: float | FloatArray, dim: int
+) -> tuple[float | FloatArray, float | FloatArray]:
     """``(K, nu)``: ``K_2D = mu(lam+mu)/(lam+2mu)``, ``K_3D = (4mu/9)(3lam+2mu)/(lam+2mu)``."""
     K = (
         mu * (lam + mu) / (lam + 2 * mu)
@@ -72,27 +78,27 @@ def K_nu_from_iso(lam, mu, dim):
     return K, lam / (2 * (lam + mu))
 
 
-def voigt_rotation(Q) -> np.ndarray:
+def voigt_rotation(Q: FloatArray) -> FloatArray:
     """``Rv [n, n]`` with ``voigt(Q s Q^T) = Rv voigt(s)`` for a rotation ``Q [d, d]``."""
     d = Q.shape[0]
     n = voigt_size(d)
     return np.stack([stress_to_voigt(Q @ voigt_to_stress(e) @ Q.T) for e in np.eye(n)], 1)
 
 
-def rotate_compliance(L, Rv, dim) -> np.ndarray:
+def rotate_compliance(L: FloatArray, Rv: FloatArray, dim: int) -> FloatArray:
     """``Lambda^{-1}`` ``L [n, n]`` (Voigt, tensor components) in axes turned by the Voigt
     rotation ``Rv``: rotated through ``W = L R^-1`` as ``W -> Rv W Rv^T``."""
     w = R_weights(dim)
     return (Rv @ (L / w[None, :]) @ Rv.T) * w[None, :]
 
 
-def _rot2(t):
+def _rot2(t: float) -> FloatArray:
     c, s = math.cos(t), math.sin(t)
     return np.array([[c, -s], [s, c]])
 
 
-def _euler_zyz(a, b, g):
-    def rz(t):
+def _euler_zyz(a: float, b: float, g: float) -> FloatArray:
+    def rz(t: float) -> FloatArray:
         c, s = math.cos(t), math.sin(t)
         return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
@@ -101,7 +107,7 @@ def _euler_zyz(a, b, g):
     return rz(a) @ ry @ rz(g)
 
 
-def screening_envelope(q, ell2) -> np.ndarray:
+def screening_envelope(q: FloatArray, ell2: float) -> FloatArray:
     """``1 / (1 + ell2 |q|^2)`` ``[nq]`` for ``q [nq, d]`` (1/L) and ``ell2`` (L^2).  Defined for
     ``ell2 < 0`` as well while ``1 + ell2 |q|^2 > 0`` (the smooth extension the Fisher
     information and finite differences at the boundary ``ell2 = 0`` use); ValueError beyond.
@@ -115,7 +121,7 @@ def screening_envelope(q, ell2) -> np.ndarray:
     return 1.0 / den
 
 
-def transverse_basis(q) -> np.ndarray:
+def transverse_basis(q: FloatArray) -> FloatArray:
     """Projector ``E [nq, n, n-d]`` on the transverse stresses ``{s : q_i s_ij = 0}``: for a
     Voigt vector ``s`` of tensor components, ``E^T s`` are the coordinates of its orthogonal
     projection on that subspace in the tensor (Frobenius) metric ``<s, t> = s_ij t_ij``, in
@@ -135,7 +141,7 @@ def transverse_basis(q) -> np.ndarray:
     return w[:, None] * np.swapaxes(Vh[:, d:, :], -1, -2)
 
 
-def fitter_classes(dim: int) -> tuple:
+def fitter_classes(dim: int) -> tuple[str, ...]:
     """Class names the fitter supports in ``dim`` D: every major-symmetric class (the
     non-symmetric class has no symbolic ``W`` in its parameters)."""
     return tuple(c for c in class_names(check_dim(dim)) if moduli(c, dim).major_symmetric)
@@ -154,7 +160,7 @@ class ClassSpec:
     of ``ell2``); ``voigt_matrix(p)`` the (rotated) ``Lambda^{-1}``.
     """
 
-    def __init__(self, name, dim, rotated=False, screened=False):
+    def __init__(self, name: str, dim: int, rotated: bool = False, screened: bool = False):
         self.dim = check_dim(dim)
         self.m = moduli(name, self.dim)  # ValueError for unknown classes
         if not self.m.major_symmetric:
@@ -215,7 +221,7 @@ class ClassSpec:
             + ("_screened" if self.screened else "")
         )
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return (
             f"ClassSpec({self.name!r}, dim={self.dim}, rotated={self.rotated}, "
             f"screened={self.screened})"
@@ -226,14 +232,14 @@ class ClassSpec:
         return ClassSpec(self.name, self.dim, self.rotated) if self.screened else self
 
     # -- model functions
-    def values(self, p) -> dict:
+    def values(self, p: Mapping[str, float]) -> dict[str, float]:
         """Class parameters (``lam, mu`` or ``Lab``) from fit coordinates ``p``."""
         if self.iso:
             lam, mu = iso_from_K_nu(p["K"], p["nu"], self.dim)
             return {"lam": float(lam), "mu": float(mu)}
         return {k: float(p[k]) for k in self.m.params}
 
-    def wrap_angles(self, p) -> dict:
+    def wrap_angles(self, p: Mapping[str, float]) -> dict[str, float]:
         """``p`` with the angles reduced to one period (the same rotation, so the same model):
         ``theta0`` to ``[-pi/2, pi/2)`` (a 2D rotation by pi is ``-I``, which leaves every
         fourth-rank tensor unchanged), 3D Euler angles to ``[-pi, pi)``."""
@@ -243,7 +249,7 @@ class ClassSpec:
             out[a] = float((out[a] + period / 2) % period - period / 2)
         return out
 
-    def Q(self, p):
+    def Q(self, p: Mapping[str, float]) -> FloatArray | None:
         """Rotation ``[d, d]`` of the symmetry axes, or None for an unrotated class."""
         if not self.rotated:
             return None
@@ -251,7 +257,7 @@ class ClassSpec:
             return _rot2(p["theta0"])
         return _euler_zyz(p["alpha"], p["beta"], 0.0 if self.axial else p["gamma"])
 
-    def correlator(self, q, p) -> np.ndarray:
+    def correlator(self, q: FloatArray, p: Mapping[str, float]) -> FloatArray:
         """The class's correlator ``C(q)`` ``[nq, n, n]`` at fit coordinates ``p`` (rotated
         and screened when the spec is)."""
         Q = self.Q(p)
@@ -264,7 +270,7 @@ class ClassSpec:
             C = C * screening_envelope(q, p[ELL2])[..., None, None]
         return C
 
-    def green(self, q, p) -> np.ndarray:
+    def green(self, q: FloatArray, p: Mapping[str, float]) -> ComplexArray:
         """The class's Green's function ``G(q)`` ``[nq, n, d]`` (complex) at fit coordinates
         ``p`` (rotated when the spec is; independent of ``ell2``)."""
         Q = self.Q(p)
@@ -273,7 +279,9 @@ class ClassSpec:
         Rv = voigt_rotation(Q)
         return Rv @ self._G(q @ Q, **self.values(p)) @ Q.T
 
-    def green_in_frame(self, p):
+    def green_in_frame(
+        self, p: Mapping[str, float]
+    ) -> tuple[Callable[[FloatArray], ComplexArray], tuple[FloatArray, FloatArray] | None]:
         """``(green, rotation)``: the Green's function ``q [m, d] -> [m, n, d]`` in the class's
         own axes and ``rotation = (Q, Rv)`` (None unrotated), so that
         :meth:`~vctg_theory.fit.ClassSpec.green` is ``Rv green(q Q) Q^T`` -- for sums over q that
@@ -283,7 +291,7 @@ class ClassSpec:
         G = lambda q: self._G(q, **vals)  # noqa: E731
         return G, (None if Q is None else (Q, voigt_rotation(Q)))
 
-    def voigt_matrix(self, p) -> np.ndarray:
+    def voigt_matrix(self, p: Mapping[str, float]) -> FloatArray:
         """``Lambda^{-1}`` ``[n, n]`` (Voigt, tensor components) in the lab frame."""
         L = self.m.numeric(**self.values(p))
         Q = self.Q(p)
@@ -291,7 +299,7 @@ class ClassSpec:
             return L
         return rotate_compliance(L, voigt_rotation(Q), self.dim)
 
-    def feasible(self, p) -> bool:
+    def feasible(self, p: Mapping[str, float]) -> bool:
         """True when the action ``sym(R Lambda)`` at ``p`` is positive definite and finite."""
         try:
             self.m.effective_compliance(**self.values(p))
@@ -321,7 +329,7 @@ class ClassSpec:
         return np.linalg.matrix_rank(B, tol=1e-9) == np.linalg.matrix_rank(A, tol=1e-9)
 
     # -- start points
-    def project(self, L) -> dict:
+    def project(self, L: ArrayLike) -> dict[str, float]:
         """Class parameters of the best least-squares fit of ``L [n, n]`` by this class
         (exact when ``L`` is in the class) -> fit coordinates (angles 0)."""
         L = np.asarray(L, float)
@@ -339,13 +347,15 @@ class ClassSpec:
             out[ELL2] = 0.0
         return out
 
-    def project_rotated(self, L, n_axes: int = 400, k: int = 1, separation: float = 30.0):
+    def project_rotated(
+        self, L: ArrayLike, n_axes: int = 400, k: int = 1, separation: float = 30.0
+    ) -> dict[str, float]:
         """:meth:`projections_rotated` with ``k = 1``: the best one (a dict)."""
         return self.projections_rotated(L, n_axes, k, separation)[0]
 
     def projections_rotated(
-        self, L, n_axes: int = 400, k: int = 3, separation: float = 30.0
-    ) -> list:
+        self, L: ArrayLike, n_axes: int = 400, k: int = 3, separation: float = 30.0
+    ) -> list[dict[str, float]]:
         """Fit coordinates (angles included) of the best least-squares approximation of a lab
         ``Lambda^{-1}`` ``L [n, n]`` by this rotated class: :meth:`project` in the class frame
         of each of ``n_axes`` axis directions (a Fibonacci sphere; for a class that is not
@@ -391,7 +401,7 @@ class ClassSpec:
         scored.sort(key=lambda t: t[0])
         cos_sep = math.cos(math.radians(separation))
 
-        def far(Q1, Q2):
+        def far(Q1: FloatArray, Q2: FloatArray) -> bool:
             if self.dim == 2:  # orientations mod pi: 2 x the angle between them
                 return math.cos(
                     2 * math.atan2(Q1[1, 0], Q1[0, 0]) - 2 * math.atan2(Q2[1, 0], Q2[0, 0])
@@ -416,12 +426,12 @@ class ClassSpec:
             out.append(p)
         return out
 
-    def isotropic_start(self, K, nu=0.25) -> dict:
+    def isotropic_start(self, K: float, nu: float = 0.25) -> dict[str, float]:
         """The isotropic ``(K, nu)`` point in this class's coordinates (angles 0)."""
         lam, mu = iso_from_K_nu(K, min(nu, NU_START_MAX), self.dim)
         return self.project(moduli("isotropic", self.dim).numeric(lam=lam, mu=mu))
 
-    def interior(self, L, max_cond=START_MAX_COND) -> dict:
+    def interior(self, L: ArrayLike, max_cond: float = START_MAX_COND) -> dict[str, float]:
         """A feasible, well-conditioned start near ``L``: the eigenvalues of ``W = L R^-1`` are
         clipped from above at ``max_cond x w_min`` (a huge bulk eigenvalue,
         e.g. an isotropic fit with ``nu`` at its bound 1/2, would start the larger class on the
@@ -436,7 +446,9 @@ class ClassSpec:
             p["nu"] = float(min(p["nu"], NU_START_MAX))
         return p
 
-    def starts_from(self, L, K_guess=None, nu_ref=0.25) -> list:
+    def starts_from(
+        self, L: ArrayLike, K_guess: float | None = None, nu_ref: float = 0.25
+    ) -> list[dict[str, float]]:
         """Start points (fit coordinates) from a smaller class's ``Lambda^{-1}`` ``L``: its
         projection when that is feasible and well conditioned, an interior point near it, and
         the isotropic ``(K_guess, nu_ref)`` point; infeasible ones are dropped."""
@@ -456,19 +468,19 @@ class ClassSpec:
                 out.append(c)
         return out
 
-    def initial(self, K, nu=0.25) -> dict:
+    def initial(self, K: float, nu: float = 0.25) -> dict[str, float]:
         """An isotropic guess ``(K, nu)`` in fit coordinates (angles 0, ``ell2 = 0``)."""
         if not self.iso:
             return self.isotropic_start(K, nu)
         return {"K": float(K), "nu": float(nu)} | ({ELL2: 0.0} if self.screened else {})
 
-    def gauge_param(self):
+    def gauge_param(self) -> str | None:
         """2D correlation-only fits: the parameter held fixed (not identified), else None."""
         if self.dim != 2:
             return None
         return "nu" if self.iso else "L12"
 
-    def parameters(self, init, fixed=()) -> lmfit.Parameters:
+    def parameters(self, init: Mapping[str, float], fixed: Sequence[str] = ()) -> lmfit.Parameters:
         """lmfit Parameters at ``init`` (fit coordinates) with the class's bounds."""
         unknown = set(fixed) - set(self.fit_names)
         if unknown:
@@ -505,7 +517,9 @@ class ClassSpec:
         return P
 
 
-def as_spec(cls, dim, rotated=False, screened=False) -> ClassSpec:
+def as_spec(
+    cls: str | ClassSpec, dim: int, rotated: bool = False, screened: bool = False
+) -> ClassSpec:
     """``cls`` if it is a :class:`ClassSpec` (of dimension ``dim``), else
     ``ClassSpec(cls, dim, rotated, screened)``."""
     if isinstance(cls, ClassSpec):

@@ -5,9 +5,13 @@ point-force response plus noise -> :class:`ResponseData`.  Every random step tak
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+
 import numpy as np
 
+from ..array_types import ArrayLike
 from ..kernels import green
+from ..moduli import ModulusClass
 from ..pointforce import PointForceModel, PointForceProtocol
 from ..sampler import StressFieldSampler
 from ..voigt import check_dim
@@ -18,7 +22,15 @@ __all__ = ["synthetic_correlation_data", "model_correlation_data", "synthetic_re
 
 
 def synthetic_correlation_data(
-    m, values, grid=32, n_samples=16, q_max=None, seed=None, box=1.0, keep_samples=True, ell=0.0
+    m: ModulusClass,
+    values: Mapping[str, float],
+    grid: int | Sequence[int] = 32,
+    n_samples: int = 16,
+    q_max: float | None = None,
+    seed: int | np.random.Generator | None = None,
+    box: ArrayLike = 1.0,
+    keep_samples: bool = True,
+    ell: float = 0.0,
 ) -> CorrelationData:
     """Sampled-field correlation data for class ``m`` (a ``ModulusClass``) at ``values``;
     ``ell`` (units L, >= 0): the screening length -- each field is multiplied by
@@ -65,10 +77,10 @@ def synthetic_correlation_data(
 
 def model_correlation_data(
     spec: ClassSpec,
-    p: dict,
-    q,
+    p: Mapping[str, float],
+    q: ArrayLike,
     n_samples: int = 16,
-    seed=None,
+    seed: int | np.random.Generator | None = None,
     box: float = 1.0,
     keep_samples: bool = True,
 ) -> CorrelationData:
@@ -109,14 +121,14 @@ def model_correlation_data(
 
 
 def synthetic_response_data(
-    m,
-    values,
-    F=10.0,
-    rel_noise=0.02,
+    m: ModulusClass,
+    values: Mapping[str, float],
+    F: float = 10.0,
+    rel_noise: float = 0.02,
     protocol: PointForceProtocol | None = None,
-    seed=None,
-    n_max=None,
-    n_packings=16,
+    seed: int | np.random.Generator | None = None,
+    n_max: int | None = None,
+    n_packings: int = 16,
 ) -> ResponseData:
     """Theory angular response of the point-force ``protocol`` (default
     :class:`PointForceProtocol`) for class ``m`` at ``values`` and total force ``F``, plus

@@ -17,11 +17,13 @@ Only one of each ``+-q`` pair is used (``C(-q) = conj C(q)`` per packing).
 
 from __future__ import annotations
 
-from typing import Protocol
+from collections.abc import Callable, Mapping, Sequence
+from typing import Literal, Protocol
 
 import numpy as np
 from scipy import special
 
+from ..array_types import ArrayLike, FloatArray
 from ..pointforce import PointForceModel
 from ..voigt import voigt_size
 from .data import AngularProfileData, CorrelationData, ResponseData
@@ -46,17 +48,27 @@ class Term(Protocol):
     fisher_exact: bool  #: 2 H^-1 is the exact covariance (likelihood terms)
     extra_dof: int  #: parameters profiled out inside the term (counted in nfree)
 
-    def prepare(self, spec: ClassSpec, p: dict) -> None:
+    def prepare(self, spec: ClassSpec, p: Mapping[str, float]) -> None:
         """Called before each fit iteration at ``p`` (a re-weighting term updates its weights)."""
 
-    def residual(self, spec: ClassSpec, p: dict) -> np.ndarray:
+    def residual(self, spec: ClassSpec, p: Mapping[str, float]) -> FloatArray:
         """The term's residual vector at ``p`` (length ``n_residuals``)."""
 
-    def information(self, spec: ClassSpec, p: dict, names: list): ...
-    def resample(self, idx) -> Term: ...
+    def information(
+        self, spec: ClassSpec, p: Mapping[str, float], names: Sequence[str]
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """``(H [k, k], Cg [k, k] or None)`` in ``names``: the Hessian of the term's deviance
+        and the covariance of its gradient (None: not estimated)."""
+        ...
+
+    def resample(self, idx: ArrayLike) -> Term:
+        """The term on the bootstrap replicate of packings ``idx`` (itself when fixed)."""
+        ...
 
 
-def _finite_difference(fn, p, names):
+def _finite_difference(
+    fn: Callable[[dict[str, float]], FloatArray], p: Mapping[str, float], names: Sequence[str]
+) -> list[FloatArray]:
     """Central differences of ``fn(p)`` in each of ``names`` -> list of arrays."""
     out = []
     for nm in names:
@@ -68,7 +80,7 @@ def _finite_difference(fn, p, names):
     return out
 
 
-def _error_vector(e):
+def _error_vector(e: ArrayLike) -> FloatArray:
     """Errors with non-finite -> inf (zero weight) and a floor at 1e-8 x the largest."""
     e = np.asarray(e, float)
     fin = np.isfinite(e)
@@ -89,7 +101,13 @@ class CorrelationTerm:
     name = "correlation"
     extra_dof = 0
 
-    def __init__(self, data: CorrelationData, q_max=None, objective="whittle", weights="model"):
+    def __init__(
+        self,
+        data: CorrelationData,
+        q_max: float | None = None,
+        objective: Literal["whittle", "wls"] = "whittle",
+        weights: Literal["model", "data"] = "model",
+    ):
         if not isinstance(data, CorrelationData):
             raise ValueError(f"data must be a CorrelationData, got {type(data).__name__}")
         if objective not in OBJECTIVES:
@@ -137,7 +155,7 @@ class CorrelationTerm:
             self.ndata = self.n_residuals = self.y.size
             self.bartlett = 1.0
 
-    def model(self, spec, p):
+    def model(self, spec: ClassSpec, p: Mapping[str, float]) -> FloatArray:
         C = spec.correlator(self.data.q, p)
         # the ensemble-mean leak is real (the ensemble is parity symmetric, like the model);
         # its measured imaginary part is noise, as the data's is
@@ -151,7 +169,7 @@ class CorrelationTerm:
         C = self.data.C if self.data.leak is None else self.data.C - self.data.leak
         return float(np.sum(np.abs(C.real)) / den) if den > 0 else 1.0
 
-    def prepare(self, spec, p):
+    def prepare(self, spec: ClassSpec, p: Mapping[str, float]) -> None:
         """WLS: fix the errors (``'data'``, or the model variances at ``p``)."""
         if self.objective != "wls":
             return
@@ -168,7 +186,7 @@ class CorrelationTerm:
             e = np.fmax(e, self.err_data)
         self.err = _error_vector(e)
 
-    def residual(self, spec, p):
+    def residual(self, spec: ClassSpec, p: Mapping[str, float]) -> FloatArray:
         Cm = self.model(spec, p)
         if self.objective == "wls":
             if self.err is None:
@@ -191,7 +209,9 @@ class CorrelationTerm:
         dev = 2 * self.P * (lam - 1 - np.log(lam))
         return (np.sign(lam - 1) * np.sqrt(np.maximum(dev, 0))).ravel()
 
-    def information(self, spec, p, names):
+    def information(
+        self, spec: ClassSpec, p: Mapping[str, float], names: Sequence[str]
+    ) -> tuple[FloatArray, FloatArray | None]:
         """``(H [k, k], Cg [k, k] or None)``: Gauss-Newton Hessian of the deviance and the
         covariance of its gradient estimated from the per-packing scores (None without
         per-packing samples or with fewer than 3 packings)."""
@@ -239,7 +259,7 @@ class CorrelationTerm:
         )
         return H, Cg
 
-    def resample(self, idx) -> CorrelationTerm:
+    def resample(self, idx: ArrayLike) -> CorrelationTerm:
         return CorrelationTerm(self.source.resample(idx), self.q_max, self.objective, self.weights)
 
 
@@ -272,21 +292,23 @@ class ProfileTerm:
         den = np.sum(np.abs(Cm[:, self.iu[0], self.iu[1]]))
         return float(np.sum(np.abs(self.y)) / den) if den > 0 else 1.0
 
-    def prepare(self, spec, p):
+    def prepare(self, spec: ClassSpec, p: Mapping[str, float]) -> None:
         return None
 
-    def model(self, spec, p):
+    def model(self, spec: ClassSpec, p: Mapping[str, float]) -> FloatArray:
         return spec.correlator(self.qh, p) * self.factor
 
-    def residual(self, spec, p):
+    def residual(self, spec: ClassSpec, p: Mapping[str, float]) -> FloatArray:
         Cm = self.model(spec, p)
         return (self.y - Cm[:, self.iu[0], self.iu[1]].ravel()) / self.err
 
-    def information(self, spec, p, names):
+    def information(
+        self, spec: ClassSpec, p: Mapping[str, float], names: Sequence[str]
+    ) -> tuple[FloatArray, FloatArray | None]:
         J = np.stack(_finite_difference(lambda pp: self.residual(spec, pp), p, names), 1)
         return 2 * J.T @ J, None
 
-    def resample(self, idx) -> ProfileTerm:
+    def resample(self, idx: ArrayLike) -> ProfileTerm:
         return self
 
 
@@ -306,7 +328,7 @@ class ResponseTerm:
     reweights = False
     fisher_exact = True
 
-    def __init__(self, resp: ResponseData, n_max=None, fit_offset=False):
+    def __init__(self, resp: ResponseData, n_max: int | None = None, fit_offset: bool = False):
         if not isinstance(resp, ResponseData):
             raise ValueError(f"resp must be a ResponseData, got {type(resp).__name__}")
         self.resp = resp
@@ -328,12 +350,12 @@ class ResponseTerm:
         self.ndata = self.n_residuals = self.y.size
         self.n_packings = resp.n_packings
 
-    def model(self, spec, p):
+    def model(self, spec: ClassSpec, p: Mapping[str, float]) -> FloatArray:
         """Model response ``[n_theta, n]`` (no offsets)."""
         green, rotation = spec.green_in_frame(p)
         return self.forward.response(green, self.resp.F, rotation)
 
-    def offsets(self, spec, p) -> np.ndarray:
+    def offsets(self, spec: ClassSpec, p: Mapping[str, float]) -> FloatArray:
         """Best uniform offsets ``[n]`` (weighted mean of data - model); zeros unless
         ``fit_offset``."""
         if not self.fit_offset:
@@ -345,20 +367,22 @@ class ResponseTerm:
         w = 1.0 / self.err.reshape(-1, self.n) ** 2
         return (w * d).sum(0) / w.sum(0)
 
-    def prepare(self, spec, p):
+    def prepare(self, spec: ClassSpec, p: Mapping[str, float]) -> None:
         return None
 
-    def residual(self, spec, p):
+    def residual(self, spec: ClassSpec, p: Mapping[str, float]) -> FloatArray:
         m = self.model(spec, p) + self.offsets(spec, p)[None, :]
         if self.whiten is not None:
             d = self.y.reshape(-1, self.n) - m
             return np.einsum("tij,tj->ti", self.whiten, d).ravel()
         return (self.y - m.ravel()) / self.err
 
-    def information(self, spec, p, names):
+    def information(
+        self, spec: ClassSpec, p: Mapping[str, float], names: Sequence[str]
+    ) -> tuple[FloatArray, FloatArray | None]:
         """chi^2 with correct errors: ``H = 2 J^T J`` and gradient covariance ``4 J^T J``."""
         J = np.stack(_finite_difference(lambda pp: self.residual(spec, pp), p, names), 1)
         return 2 * J.T @ J, 4 * J.T @ J
 
-    def resample(self, idx) -> ResponseTerm:
+    def resample(self, idx: ArrayLike) -> ResponseTerm:
         return self
