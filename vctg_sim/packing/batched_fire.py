@@ -19,6 +19,8 @@ Shapes: ``x0s`` a sequence of ``[n_p, dim]`` start positions (box units); every 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from vctg_sim.packing.minimizers import (
@@ -31,6 +33,7 @@ from vctg_sim.packing.minimizers import (
 )
 from vctg_sim.packing.pair_potential import SoftSpheres, flat_separations, force_over_distance
 from vctg_sim.packing.vecops import SignedIncidence, dot, rownorm2
+from vctg_theory.array_types import ArrayLike
 
 __all__ = ["BatchForces", "fire_many"]
 
@@ -130,8 +133,8 @@ class _State:
 
 
 def fire_many(
-    models,
-    x0s,
+    models: Sequence[SoftSpheres],
+    x0s: Sequence[ArrayLike],
     ftol: float = 1e-12,
     max_iter: int = 200_000,
     dt: float | None = None,
@@ -146,7 +149,7 @@ def fire_many(
     stall_window: int = 20_000,
     compensate_below: float = 1e-8,
     newton_below: float | None | str = "auto",
-) -> list:
+) -> list[MinimizeResult]:
     """:func:`vctg_sim.packing.minimizers.fire` for every ``(models[p], x0s[p])`` in one loop.
 
     Same parameters and defaults as :func:`~vctg_sim.packing.minimizers.fire` (no ``f_ext``, no

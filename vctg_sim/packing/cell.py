@@ -31,6 +31,7 @@ import numpy as np
 
 from vctg_sim.packing.space import wrap
 from vctg_sim.packing.vecops import two_sum_add
+from vctg_theory.array_types import ArrayLike, FloatArray, IntArray
 
 __all__ = ["Cell", "as_cell", "simple_shear_cell", "aspect_cell", "fold_reduced"]
 
@@ -44,7 +45,7 @@ class Cell:
     Attributes: ``h [d, d]``, ``h_inv [d, d]``, ``dim``, ``volume`` (``det h``, box units^d).
     """
 
-    def __init__(self, h):
+    def __init__(self, h: ArrayLike):
         h = np.array(h, dtype=np.float64)
         if h.ndim != 2 or h.shape[0] != h.shape[1] or h.shape[0] not in (2, 3):
             raise ValueError(f"cell h must be a (2, 2) or (3, 3) matrix, got shape {h.shape}")
@@ -76,7 +77,7 @@ class Cell:
         return float(self.volume ** (1.0 / self.dim))
 
     @property
-    def plane_spacing(self) -> np.ndarray:
+    def plane_spacing(self) -> FloatArray:
         """Distances ``w [d]`` between neighbouring lattice planes ``s_k = const``."""
         return 1.0 / np.linalg.norm(self.h_inv, axis=1)
 
@@ -90,36 +91,38 @@ class Cell:
     def is_orthogonal(self) -> bool:
         return bool(np.all(self.h == np.diag(np.diag(self.h))))
 
-    def reduced(self, x) -> np.ndarray:
+    def reduced(self, x: ArrayLike) -> FloatArray:
         """Reduced coordinates ``s = h^-1 x`` ``[..., d]`` of lab vectors ``x [..., d]``."""
         return np.asarray(x, dtype=np.float64) @ self.h_inv.T
 
-    def lab(self, s) -> np.ndarray:
+    def lab(self, s: ArrayLike) -> FloatArray:
         """Lab vectors ``h s`` ``[..., d]`` of reduced coordinates ``s [..., d]``."""
         return np.asarray(s, dtype=np.float64) @ self.h.T
 
     # -- periodicity
-    def image_shift(self, v) -> np.ndarray:
+    def image_shift(self, v: ArrayLike) -> FloatArray:
         """Lattice translation ``h rint(h^-1 v)`` ``[..., d]`` nearest to ``v`` in reduced
         coordinates (the true nearest one for ``|v - shift| < max_cutoff``)."""
         return np.rint(self.reduced(v)) @ self.h.T
 
-    def minimum_image(self, dr) -> np.ndarray:
+    def minimum_image(self, dr: ArrayLike) -> FloatArray:
         """``dr - image_shift(dr)`` ``[..., d]``: reduced components in ``[-1/2, 1/2]``."""
         dr = np.asarray(dr, dtype=np.float64)
         return dr - self.image_shift(dr)
 
-    def displacement(self, a, b) -> np.ndarray:
+    def displacement(self, a: ArrayLike, b: ArrayLike) -> FloatArray:
         """Minimum-image ``a - b`` ``[..., d]`` (lab frame, box units)."""
         return self.minimum_image(np.asarray(a, dtype=np.float64) - b)
 
-    def wrap(self, x) -> np.ndarray:
+    def wrap(self, x: ArrayLike) -> FloatArray:
         """Positions ``x [n, d]`` moved by lattice vectors into the cell (reduced
         coordinates in ``[0, 1)`` up to one rounding); a new array."""
         x = np.asarray(x, dtype=np.float64)
         return x - np.floor(self.reduced(x)) @ self.h.T
 
-    def wrap_compensated(self, x, lo):
+    def wrap_compensated(
+        self, x: FloatArray, lo: FloatArray | None
+    ) -> tuple[FloatArray, FloatArray | None]:
         """Compensated positions ``x + lo`` ``[n, d]`` moved into the cell, the lattice
         shift added with :func:`~vctg_sim.packing.vecops.two_sum_add` (the low part survives).
         ``lo`` may be None.  Returns ``(x [n, d], lo [n, d] or None)``, new arrays; the
@@ -140,7 +143,7 @@ class Cell:
         return x, lo
 
     # -- reciprocal lattice
-    def q_lattice(self, q_max: float):
+    def q_lattice(self, q_max: float) -> tuple[FloatArray, IntArray]:
         """Fourier lattice ``q = 2 pi h^-T n`` with ``0 < |q| <= q_max`` (1/box units).
 
         Returns ``(q [nq, d], nvec [nq, d] int)`` in lexicographic order of ``nvec``
@@ -166,14 +169,14 @@ class Cell:
         return q[keep], nvec[keep]
 
     # -- transformations
-    def deformed(self, F) -> Cell:
+    def deformed(self, F: ArrayLike) -> Cell:
         """The cell ``F h`` after the affine deformation ``F [d, d]`` (lab frame)."""
         F = np.asarray(F, dtype=np.float64)
         if F.shape != (self.dim, self.dim):
             raise ValueError(f"F must have shape ({self.dim}, {self.dim}), got {F.shape}")
         return Cell(F @ self.h)
 
-    def rotated(self, R) -> Cell:
+    def rotated(self, R: ArrayLike) -> Cell:
         """The cell ``R h`` rigidly rotated by the proper rotation ``R [d, d]``."""
         R = np.asarray(R, dtype=np.float64)
         if R.shape != (self.dim, self.dim) or not np.allclose(
@@ -182,7 +185,7 @@ class Cell:
             raise ValueError(f"R must be a ({self.dim}, {self.dim}) rotation matrix")
         return self.deformed(R)
 
-    def remapped(self, max_rounds: int = 64):
+    def remapped(self, max_rounds: int = 64) -> tuple[Cell, IntArray]:
         """The same lattice with the shortest, most orthogonal cell vectors the greedy
         size reduction finds: ``(Cell(h M), M)`` with ``M [d, d]`` unimodular integer.
 
@@ -213,7 +216,7 @@ class Cell:
         return Cell(self.h @ M), M
 
 
-def as_cell(cell, dim: int | None = None, name: str = "cell") -> Cell:
+def as_cell(cell: Cell | ArrayLike, dim: int | None = None, name: str = "cell") -> Cell:
     """A :class:`Cell` from a Cell or a ``[d, d]`` matrix; ValueError naming ``name``."""
     if not isinstance(cell, Cell):
         try:
@@ -252,7 +255,7 @@ def aspect_cell(dim: int, aspect: float) -> Cell:
     return Cell(np.diag(sides * float(aspect) ** (-1.0 / dim)))
 
 
-def fold_reduced(cell: Cell, x) -> np.ndarray:
+def fold_reduced(cell: Cell, x: ArrayLike) -> FloatArray:
     """Reduced coordinates of ``x [n, d]`` folded into ``[0, 1)`` exactly (as
     ``scipy.spatial.cKDTree(boxsize=1)`` requires) -> ``[n, d]``."""
     return wrap(cell.reduced(x), 1.0)

@@ -23,7 +23,9 @@ import os
 import time
 import warnings
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from pathlib import Path
 
 import numpy as np
 
@@ -33,6 +35,7 @@ from vctg_sim.packing.minimizers import METHODS, minimize, residual_of
 from vctg_sim.packing.pair_potential import SoftSpheres
 from vctg_sim.packing.space import wrap_compensated
 from vctg_sim.storage.npzfile import write_npz
+from vctg_theory.array_types import ArrayLike, BoolArray, FloatArray
 
 __all__ = [
     "Packing",
@@ -96,7 +99,7 @@ def check_jammable(dim: int, phi: float) -> None:
         raise ValueError(f"{jamming_note(dim, phi)}: the packings would not be jammed")
 
 
-def grain_volume(radii, dim: int) -> np.ndarray:
+def grain_volume(radii: ArrayLike, dim: int) -> FloatArray:
     """Area (2D) or volume (3D) of grains of the given radii ``[n]``."""
     radii = np.asarray(radii, dtype=np.float64)
     if dim == 2:
@@ -106,7 +109,7 @@ def grain_volume(radii, dim: int) -> np.ndarray:
     raise ValueError(f"dim must be 2 or 3, got {dim!r}")
 
 
-def bidisperse_radii(dim: int, n: int, phi: float, box: float = 1.0) -> np.ndarray:
+def bidisperse_radii(dim: int, n: int, phi: float, box: float = 1.0) -> FloatArray:
     """Radii ``[n]``: first ``n//2`` small, the rest ``1.4x`` larger, with total grain
     volume ``phi * box**dim``."""
     n_s = n // 2
@@ -118,7 +121,7 @@ def bidisperse_radii(dim: int, n: int, phi: float, box: float = 1.0) -> np.ndarr
     return radii
 
 
-def remove_rattlers(n: int, contacts: np.ndarray, dim: int) -> np.ndarray:
+def remove_rattlers(n: int, contacts: ArrayLike, dim: int) -> BoolArray:
     """Recursive rattler removal: grains with fewer than ``dim + 1`` contacts among
     non-rattlers. ``contacts [m, 2]``. Returns ``rattler [n]`` bool."""
     rattler = np.zeros(n, dtype=bool)
@@ -132,7 +135,14 @@ def remove_rattlers(n: int, contacts: np.ndarray, dim: int) -> np.ndarray:
         rattler |= new
 
 
-def grain_stress(n: int, contacts, f, dr, a_ij, radii) -> np.ndarray:
+def grain_stress(
+    n: int,
+    contacts: ArrayLike,
+    f: FloatArray,
+    dr: FloatArray,
+    a_ij: FloatArray,
+    radii: FloatArray,
+) -> FloatArray:
     """Grain force-moment tensors ``[n, dim, dim]`` (compressive positive).
 
     ``contacts [m, 2]`` = (i, j), ``f [m, dim]`` force on i from j, ``dr = x_i - x_j``.
@@ -246,7 +256,7 @@ class Packing:
     _NOT_SAVED = ("wall_time",)
 
     @property
-    def space(self):
+    def space(self) -> float | Cell:
         """The periodic geometry: the box side ``box`` (float) for the cube, else the
         :class:`~vctg_sim.packing.cell.Cell` of ``cell`` -- what
         :class:`~vctg_sim.packing.pair_potential.SoftSpheres`
@@ -259,7 +269,7 @@ class Packing:
         network needs (a hypostatic state is not jammed, whatever its energy)."""
         return is_rigid(self.contacts.shape[0], self.n_nonrattlers, self.dim)
 
-    def save(self, path) -> None:
+    def save(self, path: Path | str) -> None:
         """Write ``path`` (npz: arrays + JSON metadata) atomically (temp file +
         ``os.replace`` in the same directory).  Byte-reproducible: no wall time, fixed zip
         timestamps (:func:`vctg_sim.storage.npzfile.write_npz`)."""
@@ -284,7 +294,7 @@ class Packing:
         write_npz(path, arrays)
 
     @classmethod
-    def load(cls, path) -> Packing:
+    def load(cls, path: Path | str) -> Packing:
         """Read a file written by :meth:`save`; ValueError naming the file otherwise."""
         path = os.fspath(path)
         try:
@@ -325,7 +335,9 @@ class Packing:
         return cls(**arrays, **kw)
 
 
-def _validate_positions(x, n=None, dim=None, name="positions"):
+def _validate_positions(
+    x: ArrayLike, n: int | None = None, dim: int | None = None, name: str = "positions"
+) -> FloatArray:
     x = np.asarray(x, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] not in (2, 3):
         raise ValueError(f"{name} must have shape [n, 2] or [n, 3], got {x.shape}")
@@ -336,7 +348,9 @@ def _validate_positions(x, n=None, dim=None, name="positions"):
     return x
 
 
-def _wrap_into(space, x, lo):
+def _wrap_into(
+    space: float | Cell, x: FloatArray, lo: FloatArray | None
+) -> tuple[FloatArray, FloatArray | None]:
     """Compensated positions wrapped into the cube of side ``space`` or the Cell ``space``."""
     if isinstance(space, Cell):
         return space.wrap_compensated(x, lo)
@@ -413,28 +427,28 @@ def _build_packing(
     )
 
 
-def _is_int(v) -> bool:
+def _is_int(v: object) -> bool:
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
-def _is_real(v) -> bool:
+def _is_real(v: object) -> bool:
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(
         v, (bool, np.bool_)
     )
 
 
 def check_jam_args(
-    dim,
-    n,
-    phi=None,
-    A_G=None,
+    dim: int,
+    n: int,
+    phi: float | None = None,
+    A_G: float | None = None,
     *,
-    seed=0,
-    ftol=1e-12,
-    method="fire",
-    max_iter=None,
-    skin=None,
-    cell=None,
+    seed: int = 0,
+    ftol: float = 1e-12,
+    method: str = "fire",
+    max_iter: int | None = None,
+    skin: float | None = None,
+    cell: Cell | ArrayLike | None = None,
 ) -> dict:
     """Validate the arguments of :func:`jam` (same meaning and defaults) without jamming.
 
@@ -516,8 +530,8 @@ def jam(
     method: str = "fire",
     max_iter: int | None = None,
     skin: float | None = None,
-    initial_positions=None,
-    cell=None,
+    initial_positions: ArrayLike | None = None,
+    cell: Cell | ArrayLike | None = None,
 ) -> Packing:
     """Generate one packing.
 
@@ -575,7 +589,9 @@ def jam(
     )
 
 
-def _jam_start(a, seed, initial_positions=None):
+def _jam_start(
+    a: dict, seed: int, initial_positions: ArrayLike | None = None
+) -> tuple[float | Cell, FloatArray, FloatArray, SoftSpheres]:
     """``(space, radii [n], x0 [n, dim], model)`` for checked :func:`jam` arguments ``a``."""
     dim, n, phi = a["dim"], a["n"], a["phi"]
     space = box = 1.0 if a["cell"] is None else a["cell"]
@@ -599,12 +615,12 @@ def jam_many(
     n: int,
     phi: float | None = None,
     A_G: float | None = None,
-    seeds=(0,),
+    seeds: Sequence[int] = (0,),
     ftol: float = 1e-12,
     max_iter: int | None = None,
     skin: float | None = None,
-    cell=None,
-) -> list:
+    cell: Cell | ArrayLike | None = None,
+) -> list[Packing]:
     """:func:`jam` (FIRE) for every seed in ``seeds``, minimised together in one vectorised
     loop (:func:`vctg_sim.packing.batched_fire.fire_many`): the packings are those of
     ``[jam(dim, n, phi, A_G, seed=s, ...) for s in seeds]`` bit for bit, for less per-call
@@ -667,7 +683,7 @@ def jam_many(
 
 def relax(
     packing: Packing,
-    external_force=None,
+    external_force: ArrayLike | None = None,
     method: str = "cg",
     ftol: float | None = None,
     max_iter: int | None = None,

@@ -43,6 +43,7 @@ fastest, 0.6 tau already fails in 3D and 0.8 tau is ~10x slower in 2D).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -50,7 +51,9 @@ from scipy.optimize import minimize as sp_minimize
 
 from vctg_sim.packing.accurate_forces import accurate_net_forces
 from vctg_sim.packing.newton import NEWTON_BELOW, newton_polish
+from vctg_sim.packing.pair_potential import SoftSpheres
 from vctg_sim.packing.vecops import dot, rownorm2, two_sum_add
+from vctg_theory.array_types import ArrayLike, FloatArray
 
 __all__ = [
     "MinimizeResult",
@@ -95,7 +98,9 @@ class MinimizeResult:
     residual_kind: str = "float64"
 
 
-def _force_scale(model, x, lo=None):
+def _force_scale(
+    model: SoftSpheres, x: FloatArray, lo: FloatArray | None = None
+) -> tuple[float, int]:
     """Mean contact-force magnitude, or the full-overlap scale if there are no contacts."""
     nc, fmean = model.contact_stats(x, lo)
     if nc == 0 or fmean <= 0.0:
@@ -103,7 +108,12 @@ def _force_scale(model, x, lo=None):
     return fmean, nc
 
 
-def force_residual(model, x, f_ext=None, x_lo=None) -> float:
+def force_residual(
+    model: SoftSpheres,
+    x: FloatArray,
+    f_ext: FloatArray | None = None,
+    x_lo: FloatArray | None = None,
+) -> float:
     """``max_g |F_g + f_ext_g| / <|f_c|>`` at ``x (+ x_lo)`` (see module docstring)."""
     F = model.forces(x, x_lo)
     if f_ext is not None:
@@ -112,7 +122,12 @@ def force_residual(model, x, f_ext=None, x_lo=None) -> float:
     return float(np.sqrt(rownorm2(F).max())) / scale
 
 
-def accurate_force_residual(model, x, f_ext=None, x_lo=None) -> float:
+def accurate_force_residual(
+    model: SoftSpheres,
+    x: FloatArray,
+    f_ext: FloatArray | None = None,
+    x_lo: FloatArray | None = None,
+) -> float:
     """:func:`force_residual` with the net forces of
     :func:`~vctg_sim.packing.accurate_forces.accurate_net_forces` (overlaps in double-double:
     resolved below the float64 floor of ~1e-16 / overlap)."""
@@ -121,7 +136,9 @@ def accurate_force_residual(model, x, f_ext=None, x_lo=None) -> float:
     return float(np.sqrt(rownorm2(F).max())) / scale
 
 
-def residual_of(result: MinimizeResult):
+def residual_of(
+    result: MinimizeResult,
+) -> Callable[[SoftSpheres, FloatArray, FloatArray | None, FloatArray | None], float]:
     """The residual function a result's convergence was decided with."""
     return accurate_force_residual if result.residual_kind == "double-double" else force_residual
 
@@ -595,13 +612,13 @@ def conjugate_gradient(
 
 
 def minimize(
-    model,
-    x0,
+    model: SoftSpheres,
+    x0: ArrayLike,
     method: str = "fire",
-    f_ext=None,
+    f_ext: ArrayLike | None = None,
     ftol: float = 1e-12,
     max_iter: int | None = None,
-    x0_lo=None,
+    x0_lo: FloatArray | None = None,
 ) -> MinimizeResult:
     """Dispatch to :func:`fire`, :func:`conjugate_gradient` (``'cg'``) or
     ``'lbfgs'`` (scipy L-BFGS-B on ``U - f_ext.x``, optional)."""
@@ -618,7 +635,13 @@ def minimize(
     raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}")
 
 
-def lbfgs(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 50_000) -> MinimizeResult:
+def lbfgs(
+    model: SoftSpheres,
+    x0: ArrayLike,
+    f_ext: ArrayLike | None = None,
+    ftol: float = 1e-12,
+    max_iter: int = 50_000,
+) -> MinimizeResult:
     """scipy L-BFGS-B; often stops at the float64 energy resolution before ``ftol``
     (then ``converged=False, reason='stalled'``)."""
     x, f_ext = check_minimizer_inputs(x0, f_ext)

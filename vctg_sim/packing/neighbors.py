@@ -31,6 +31,7 @@ from scipy.spatial import cKDTree
 from vctg_sim.packing.cell import Cell, fold_reduced
 from vctg_sim.packing.space import image_shift, minimum_image, wrap
 from vctg_sim.packing.vecops import rownorm2
+from vctg_theory.array_types import ArrayLike
 
 __all__ = ["NeighborList", "find_pairs", "brute_force_pairs", "find_pairs_in_cell"]
 
@@ -145,8 +146,8 @@ class NeighborList:
 
     def __init__(
         self,
-        radii,
-        box: float = 1.0,
+        radii: ArrayLike,
+        box: float | Cell = 1.0,
         skin: float | None = None,
         method: str = "auto",
         adaptive: bool = True,
@@ -178,7 +179,7 @@ class NeighborList:
         #: the last :meth:`update` (box units; None before the first build)
         self.displacement_bound = None
 
-    def build(self, positions) -> None:
+    def build(self, positions: ArrayLike) -> None:
         """(Re)build the list from ``positions [n, dim]`` (unwrapped allowed)."""
         x = np.asarray(positions, dtype=np.float64)
         if self.cell is None:
@@ -195,12 +196,12 @@ class NeighborList:
         self._calls = 0
         self.displacement_bound = 0.0
 
-    def max_displacement(self, positions) -> float:
+    def max_displacement(self, positions: ArrayLike) -> float:
         """Largest displacement of any grain since the last build."""
         d = np.asarray(positions) - self.x_ref
         return float(np.sqrt(rownorm2(d).max())) if d.size else 0.0
 
-    def update(self, positions, bound: float | None = None) -> bool:
+    def update(self, positions: ArrayLike, bound: float | None = None) -> bool:
         """Rebuild if needed (max displacement > skin/2). Returns True if rebuilt.
 
         ``bound``: optional upper bound on every grain's displacement since the build

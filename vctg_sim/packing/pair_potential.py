@@ -25,6 +25,7 @@ from vctg_sim.packing.cell import Cell
 from vctg_sim.packing.neighbors import NeighborList
 from vctg_sim.packing.space import minimum_image
 from vctg_sim.packing.vecops import SignedIncidence, csr_matvec, rownorm2
+from vctg_theory.array_types import ArrayLike, FloatArray, IntArray
 
 __all__ = [
     "pair_separations",
@@ -276,8 +277,8 @@ class SoftSpheres:
 
     def __init__(
         self,
-        radii,
-        box: float = 1.0,
+        radii: ArrayLike,
+        box: float | Cell = 1.0,
         eps: float = 1.0,
         skin: float | None = None,
         neighbor_method: str = "auto",
@@ -405,19 +406,21 @@ class SoftSpheres:
                 return None
         return d
 
-    def pair_set(self, x) -> PairSet:
+    def pair_set(self, x: ArrayLike) -> PairSet:
         """Update the Verlet list and the contact subset for positions ``x [n, dim]`` and
         return the evaluated :class:`PairSet` (a new object whenever the set changed)."""
         self._refresh(self._positions(x))
         return self._act
 
     @property
-    def pairs(self):
+    def pairs(self) -> tuple[IntArray, IntArray]:
         """The evaluated pairs ``(i [m], j [m])`` (the contact subset, or the whole Verlet
         list with ``contact_skin=0``), in Verlet-list order."""
         return self._act.i, self._act.j
 
-    def _separations(self, x, lo=None):
+    def _separations(
+        self, x: FloatArray, lo: FloatArray | None = None
+    ) -> tuple[FloatArray, FloatArray]:
         """Pair separations ``dr [dim, m]`` (component-major) and distances ``r [m]``."""
         if lo is not None and np.shape(lo) != x.shape:
             raise ValueError(
@@ -459,7 +462,7 @@ class SoftSpheres:
             return np.zeros((n, f.shape[0]))
         return csr_matvec(self._act.S, f.reshape(-1)).reshape(n, f.shape[0])
 
-    def _positions(self, x):
+    def _positions(self, x: ArrayLike) -> FloatArray:
         x = np.asarray(x, dtype=np.float64)
         if x.ndim != 2 or x.shape[0] != self.n or x.shape[1] not in (2, 3):
             raise ValueError(
@@ -468,7 +471,7 @@ class SoftSpheres:
             )
         return x if x.flags.c_contiguous else np.ascontiguousarray(x)
 
-    def forces(self, x, lo=None) -> np.ndarray:
+    def forces(self, x: ArrayLike, lo: FloatArray | None = None) -> FloatArray:
         """Net force on every grain ``[n, dim]`` at positions ``x (+ lo)``."""
         x = self._positions(x)
         dr, fr = self._fr(x, lo)
@@ -476,7 +479,7 @@ class SoftSpheres:
         self.n_evals += 1
         return self._scatter_forces(dr, x.shape[0])
 
-    def energy_forces(self, x, lo=None):
+    def energy_forces(self, x: ArrayLike, lo: FloatArray | None = None) -> tuple[float, FloatArray]:
         """``(energy, forces [n, dim])``."""
         x = self._positions(x)
         dr, r, ov, fr = self._pair(x, lo)
@@ -485,12 +488,12 @@ class SoftSpheres:
         self.n_evals += 1
         return e, self._scatter_forces(dr, x.shape[0])
 
-    def energy(self, x, lo=None) -> float:
+    def energy(self, x: ArrayLike, lo: FloatArray | None = None) -> float:
         x = self._positions(x)
         _, _, ov, _ = self._pair(x, lo)
         return 0.5 * self.eps * float(np.einsum("i,i->", ov, ov))
 
-    def contact_stats(self, x, lo=None):
+    def contact_stats(self, x: ArrayLike, lo: FloatArray | None = None) -> tuple[int, float]:
         """``(number of contacts, mean contact force magnitude)`` at ``x``.
 
         Overlaps below ``OVERLAP_NOISE`` (relative, float64 round-off of positions) do
@@ -503,7 +506,7 @@ class SoftSpheres:
         nc = int(m.sum())
         return nc, (float(np.mean(fr[m] * r[m])) if nc else 0.0)
 
-    def pair_gaps(self, x, lo=None):
+    def pair_gaps(self, x: ArrayLike, lo: FloatArray | None = None) -> tuple[IntArray, FloatArray]:
         """``(pairs [m, 2] (i < j), 1 - r/a [m])`` for the evaluated pairs at ``x (+ lo)``:
         positive for overlapping pairs, negative for gaps (relative to ``a_ij``)."""
         x = self._positions(x)
@@ -511,7 +514,9 @@ class SoftSpheres:
         ps = self._act
         return np.stack([ps.i, ps.j], axis=1), 1.0 - r * ps.inv_a
 
-    def contacts(self, x, lo=None):
+    def contacts(
+        self, x: ArrayLike, lo: FloatArray | None = None
+    ) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
         """Contacts (``overlap > 0``) at ``x (+ lo)`` from the current Verlet list.
 
         Returns ``(contacts [c, 2], f [c, dim] on contacts[:,0] from contacts[:,1],
