@@ -58,6 +58,7 @@ from vctg_sim.mechanics.hessian import (
     virial_stress,
 )
 from vctg_sim.packing.jammed import Packing
+from vctg_theory.array_types import FloatArray
 from vctg_theory.voigt import tensor_to_voigt_matrix, voigt_pairs
 
 __all__ = [
@@ -160,7 +161,7 @@ def isotropic_moduli(T: np.ndarray) -> IsotropicModuli:
     return IsotropicModuli(T)
 
 
-def paper_K_nu(lam, mu, dim: int):
+def paper_K_nu(lam: float, mu: float, dim: int) -> tuple[float, float]:
     """The paper's ``(K, nu)`` from Lame constants: ``nu = lam/(2(lam + mu))``,
     ``K_2D = mu (lam + mu)/(lam + 2 mu)``, ``K_3D = (4 mu/9)(3 lam + 2 mu)/(lam + 2 mu)``
     (docs/conventions.md: Voigt order; the emergent moduli are reported in the same variables)."""
@@ -173,7 +174,7 @@ def paper_K_nu(lam, mu, dim: int):
     return K, lam / (2 * (lam + mu))
 
 
-def nonaffine_solve(H: sparse.spmatrix, rhs: np.ndarray, dim: int):
+def nonaffine_solve(H: sparse.spmatrix, rhs: np.ndarray, dim: int) -> tuple[FloatArray, float]:
     """Minimum-norm solution ``u = H^+ rhs`` ``[n d, q]`` for a Hessian whose null space
     is the ``d`` global translations and right-hand sides ``rhs [n d, q]`` orthogonal to
     them (the affine-force field is: each contact adds and subtracts the same vector).
@@ -245,7 +246,7 @@ class ElasticModuli:
     #: the names of the tensors :meth:`voigt` and :meth:`isotropic` take
     TENSORS = ("born", "affine", "nonaffine", "energy", "lagrangian", "stress_response")
 
-    def compute(self, system) -> ElasticModuli:
+    def compute(self, system: Packing | ContactNetwork) -> ElasticModuli:
         """Compute every tensor of ``system`` (see the class docstring); returns ``self``."""
         if isinstance(system, Packing):
             net = contact_network(system, self.eps)

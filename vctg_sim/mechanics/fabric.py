@@ -18,10 +18,13 @@ Shapes: tensors ``[d, d]`` (or stacks ``[..., d, d]``); dimensionless except the
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from vctg_sim.mechanics.hessian import contact_network
 from vctg_sim.packing.jammed import Packing
+from vctg_theory.array_types import ArrayLike, FloatArray
 from vctg_theory.stats import jackknife_se, leave_one_out, mean_sem
 
 __all__ = [
@@ -50,14 +53,14 @@ def fabric_tensor(packing: Packing) -> np.ndarray:
     return n.T @ n / n.shape[0]
 
 
-def deviator(t) -> np.ndarray:
+def deviator(t: ArrayLike) -> FloatArray:
     """Traceless part ``t - (tr t / d) I`` of ``t [..., d, d]``."""
     t = np.asarray(t, dtype=np.float64)
     d = t.shape[-1]
     return t - (np.trace(t, axis1=-2, axis2=-1) / d)[..., None, None] * np.eye(d)
 
 
-def anisotropy(t) -> np.ndarray:
+def anisotropy(t: ArrayLike) -> FloatArray:
     """``|dev t| / (tr t / d)`` (Frobenius norm) of ``t [..., d, d]`` -> ``[...]``; for the
     cell stress the deviatoric stress over the pressure."""
     t = np.asarray(t, dtype=np.float64)
@@ -65,7 +68,7 @@ def anisotropy(t) -> np.ndarray:
     return np.linalg.norm(deviator(t), axis=(-2, -1)) / (np.trace(t, axis1=-2, axis2=-1) / d)
 
 
-def principal_angle(t) -> np.ndarray:
+def principal_angle(t: ArrayLike) -> FloatArray:
     """Angle of the major principal axis of 2D ``t [..., 2, 2]`` from x, in
     ``(-pi/2, pi/2]``: ``atan2(2 t_xy, t_xx - t_yy) / 2``."""
     t = np.asarray(t, dtype=np.float64)
@@ -74,7 +77,7 @@ def principal_angle(t) -> np.ndarray:
     return 0.5 * np.arctan2(2.0 * t[..., 0, 1], t[..., 0, 0] - t[..., 1, 1])
 
 
-def shear_stress_ratio(t) -> np.ndarray:
+def shear_stress_ratio(t: ArrayLike) -> FloatArray:
     """``-t_xy / (tr t / d)`` of ``t [..., d, d]`` -> ``[...]``: for the cell stress of a
     packing sheared along x (``x += gamma y``) the shear stress over the pressure."""
     t = np.asarray(t, dtype=np.float64)
@@ -88,7 +91,7 @@ def _wrapped(loo, full, period):
     return full + (np.asarray(loo) - full + period / 2) % period - period / 2
 
 
-def tensor_summary(packings) -> dict:
+def tensor_summary(packings: Sequence[Packing]) -> dict:
     """Anisotropy of an ensemble of packings (one geometry, any d): each measure is a
     function of the mean tensor over packings, ``{"value", "err"}`` with the jackknife error
     over packings (:func:`vctg_theory.stats.jackknife_se`):

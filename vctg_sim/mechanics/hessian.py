@@ -166,7 +166,7 @@ class HessianModes:
         self.zero_tol = float(zero_tol)
         self.dense_max = int(dense_max)
 
-    def compute(self, system) -> HessianModes:
+    def compute(self, system: Packing | ContactNetwork) -> HessianModes:
         """Compute the spectrum of ``system`` (see the class docstring); returns ``self``."""
         net = contact_network(system) if isinstance(system, Packing) else system
         if not isinstance(net, ContactNetwork):

@@ -22,6 +22,8 @@ grow like ``N`` because ``L = 1``).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
+from concurrent.futures import Executor
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -29,6 +31,7 @@ from tqdm.auto import tqdm
 from vctg_sim.mechanics.elastic_moduli import ElasticModuli
 from vctg_sim.mechanics.hessian import HessianModes
 from vctg_sim.packing.jammed import Packing, jam
+from vctg_theory.array_types import ArrayLike, FloatArray
 from vctg_theory.stats import mean_sem
 from vctg_theory.warnlog import WarningLog
 
@@ -123,7 +126,9 @@ def mechanical_record(packing: Packing, modes: bool = False, solve_rtol: float =
     return rec
 
 
-def logged_record(packing: Packing, modes: bool = False, solve_rtol: float = 1e-8):
+def logged_record(
+    packing: Packing, modes: bool = False, solve_rtol: float = 1e-8
+) -> tuple[dict, dict[str, int]]:
     """:func:`mechanical_record` with its warnings recorded (top level, so that it pickles
     for process pools, whose workers' warnings would otherwise be lost):
     ``(record, {"Category: message": count})``."""
@@ -168,14 +173,18 @@ class MechanicalEnsemble:
     """
 
     def __init__(
-        self, modes: bool = False, solve_rtol: float = 1e-8, executor=None, progress: bool = False
+        self,
+        modes: bool = False,
+        solve_rtol: float = 1e-8,
+        executor: Executor | None = None,
+        progress: bool = False,
     ):
         self.modes = bool(modes)
         self.solve_rtol = float(solve_rtol)
         self.executor = executor
         self.progress = bool(progress)
 
-    def compute(self, packings) -> MechanicalEnsemble:
+    def compute(self, packings: Iterable[Packing]) -> MechanicalEnsemble:
         """Compute the records and summaries of ``packings`` (see the class docstring);
         returns ``self``."""
         packings = list(packings)
@@ -261,11 +270,11 @@ def decompression_series(
     dim: int,
     n: int,
     seed: int,
-    deltas,
+    deltas: Sequence[float],
     phi_start: float | None = None,
     ftol: float = 1e-12,
     method: str = "fire",
-) -> tuple[list, float]:
+) -> tuple[list[Packing], float]:
     """Follow one packing from ``phi_start`` towards jamming.
 
     Jam at ``phi_start`` (default ``phi_J + 0.1`` with the O'Hern estimates 0.84 / 0.64),
@@ -292,11 +301,11 @@ def decompression_history(
     dim: int,
     n: int,
     seed: int,
-    deltas,
+    deltas: Sequence[float],
     phi_start: float | None = None,
     ftol: float = 1e-12,
     method: str = "fire",
-) -> tuple[list, list, float]:
+) -> tuple[list[Packing], list[int], float]:
     """:func:`decompression_series` with the target of each state: ``(packings, levels,
     phi_J)``, ``levels[i]`` the index into ``deltas`` of the target ``packings[i]`` was
     jammed for (increasing; a skipped target has no state)."""
@@ -308,7 +317,7 @@ def decompression_history(
     out, levels = [], []
     phi_J = math.nan
 
-    def estimate(pk):
+    def estimate(pk: Packing) -> float:
         bulk = ElasticModuli().compute(pk).isotropic("stress_response").bulk
         return pk.phi_nominal * (1.0 - pk.pressure / (bulk - pk.pressure))
 
@@ -332,7 +341,7 @@ def decompression_history(
     return out, levels, phi_J
 
 
-def level_table(histories, n_levels: int, key: str) -> np.ndarray:
+def level_table(histories: Sequence[dict], n_levels: int, key: str) -> FloatArray:
     """``[S, K]`` table of ``record[key]`` per history (row) and target level (column):
     ``histories[s]["records"]`` are one history's per-state records, each with its target
     index ``"level"`` (:func:`decompression_history`) and ``"ok"``; NaN where a history has
@@ -346,7 +355,14 @@ def level_table(histories, n_levels: int, key: str) -> np.ndarray:
     return out
 
 
-def fit_power_law(x, y, mask=None, denominator=None, n_boot: int = 2000, seed: int = 0) -> dict:
+def fit_power_law(
+    x: ArrayLike,
+    y: ArrayLike,
+    mask: ArrayLike | None = None,
+    denominator: ArrayLike | None = None,
+    n_boot: int = 2000,
+    seed: int = 0,
+) -> dict:
     """Exponent of ``Y = A X^b`` over levels, with the ensemble as rows.
 
     ``x, y [S, K]``: per sample (row, e.g. a packing history) and level (column, e.g. a

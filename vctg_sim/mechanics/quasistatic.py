@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,6 +36,7 @@ from vctg_sim.mechanics.fabric import anisotropy, cell_stress, fabric_tensor
 from vctg_sim.observables.point_force_response import contact_set
 from vctg_sim.packing.jammed import Packing, relax
 from vctg_sim.packing.vecops import two_sum_add
+from vctg_theory.array_types import ArrayLike
 
 __all__ = [
     "StrainCurve",
@@ -112,12 +114,12 @@ def _as_cell_packing(packing: Packing) -> Packing:
 
 def affine_step(
     packing: Packing,
-    F,
+    F: ArrayLike,
     method: str = "fire",
     ftol: float | None = None,
     max_iter: int | None = None,
     remap: bool = True,
-):
+) -> tuple[Packing, bool]:
     """One quasi-static step: the affine deformation ``F [d, d]`` of the cell and the
     grains, a remap to the reduced cell if it changes the cell (``remap=False`` keeps the
     deformed cell, valid while the cutoffs stay below its minimum-image bound), then
@@ -163,7 +165,7 @@ def shear_step(
     )
 
 
-def strain_steps(total, step, names=("gamma_max", "d_gamma")) -> int:
+def strain_steps(total: float, step: float, names: Sequence[str] = ("gamma_max", "d_gamma")) -> int:
     """Number of steps ``round(total / step)`` of a strain path, after checking both are
     finite numbers of the same sign, ``step != 0`` and ``|step| <= |total|`` (unless
     ``total = 0``: no step); ValueError naming ``names`` otherwise."""

@@ -30,6 +30,7 @@ from vctg_sim.mechanics.elastic_moduli import nonaffine_solve
 from vctg_sim.mechanics.hessian import ContactNetwork, pair_hessian, virial_stress
 from vctg_sim.packing.jammed import Packing
 from vctg_sim.packing.neighbors import NeighborList
+from vctg_theory.array_types import ArrayLike
 from vctg_theory.voigt import R_weights, voigt_matrix_to_tensor, voigt_pairs
 
 __all__ = ["CellState", "StrainedCell", "FiniteDifferenceModuli", "finite_difference_moduli"]
@@ -119,7 +120,7 @@ class StrainedCell:
             grains=self.grains,
         )
 
-    def relax(self, strain) -> CellState:
+    def relax(self, strain: ArrayLike) -> CellState:
         """Re-minimise the non-affine displacements in the cell ``F = I + strain``."""
         d = self.dim
         e = np.asarray(strain, dtype=np.float64)

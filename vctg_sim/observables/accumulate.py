@@ -15,6 +15,8 @@ error" of a complex mean is ``s.e.(Re) + 1j s.e.(Im)`` (as ``vctg_theory.stats.m
 
 from __future__ import annotations
 
+from typing import Self
+
 import numpy as np
 
 __all__ = ["RunningMean"]
@@ -32,7 +34,7 @@ class RunningMean:
     def __init__(self):
         self.reset()
 
-    def reset(self):
+    def reset(self) -> Self:
         """Forget all accumulated packings; returns self."""
         self._n = 0
         self._means: dict = {}

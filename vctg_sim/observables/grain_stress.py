@@ -13,12 +13,13 @@ import numpy as np
 
 from vctg_sim.packing.cell import Cell
 from vctg_sim.packing.jammed import Packing
+from vctg_theory.array_types import ArrayLike, FloatArray
 from vctg_theory.voigt import stress_to_voigt, voigt_size
 
 __all__ = ["StressField", "box_lengths", "as_voigt", "extract_stress_grains", "accumulator_frame"]
 
 
-def box_lengths(box, dim: int) -> np.ndarray:
+def box_lengths(box: ArrayLike, dim: int) -> FloatArray:
     """Box side lengths ``[d]`` from a scalar ``L``, a ``[d]`` vector or a diagonal ``[d, d]``."""
     if isinstance(box, Cell):
         raise ValueError(
@@ -39,7 +40,7 @@ def box_lengths(box, dim: int) -> np.ndarray:
     return b
 
 
-def as_voigt(stresses, dim: int, n_grains: int) -> np.ndarray:
+def as_voigt(stresses: ArrayLike, dim: int, n_grains: int) -> FloatArray:
     """Per-grain stresses ``[N, d, d]`` or Voigt ``[N, n]`` -> Voigt ``[N, n]`` float64."""
     s = np.asarray(stresses, dtype=float)
     n = voigt_size(dim)
@@ -67,7 +68,9 @@ class StressField:
     mask: np.ndarray | None = None
 
 
-def extract_stress_grains(obj, dim: int | None = None):
+def extract_stress_grains(
+    obj: Packing | StressField, dim: int | None = None
+) -> tuple[FloatArray, FloatArray, FloatArray | Cell, int]:
     """-> (positions [M, d], Voigt stresses [M, n], box lengths [d] or a Cell, dim) of the
     grains that carry stress (non-rattlers of a Packing, ``mask`` of a StressField)."""
     if isinstance(obj, Packing):
@@ -98,7 +101,9 @@ def extract_stress_grains(obj, dim: int | None = None):
     return pos, sv, box_lengths(box, d), d
 
 
-def accumulator_frame(pos, space, cell, L):
+def accumulator_frame(
+    pos: FloatArray, space: FloatArray | Cell, cell: Cell | None, L: FloatArray
+) -> tuple[FloatArray, FloatArray]:
     """A packing's positions ``[N, d]`` and side lengths ``[d]`` in an accumulator's frame:
     the lab frame of its orthogonal box ``L`` (``cell`` None), else the reduced coordinates
     (unit cube) of its general ``cell`` -- ``q . r = 2 pi n . s`` makes the lattice sum a

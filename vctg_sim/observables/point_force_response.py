@@ -51,14 +51,18 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import replace
+from typing import Self
 
 import numpy as np
 
 from vctg_sim.observables.accumulate import RunningMean
+from vctg_sim.packing.cell import Cell
 from vctg_sim.packing.jammed import Packing, relax
 from vctg_sim.packing.minimizers import METHODS
 from vctg_sim.packing.space import displacement, minimum_image
+from vctg_theory.array_types import ArrayLike, FloatArray, IntArray
 from vctg_theory.defaults import POINT_FORCE
 from vctg_theory.pointforce import PointForceProtocol, check_cell_matrix
 from vctg_theory.voigt import stress_to_voigt, voigt_labels, voigt_pairs, voigt_size
@@ -81,8 +85,12 @@ def mirror_signs(dim: int) -> np.ndarray:
 
 
 def point_force(
-    packing, centre, F: float, r0: float = POINT_FORCE["r0"], a: float = POINT_FORCE["a"]
-):
+    packing: Packing,
+    centre: ArrayLike,
+    F: float,
+    r0: float = POINT_FORCE["r0"],
+    a: float = POINT_FORCE["a"],
+) -> tuple[FloatArray, IntArray, IntArray]:
     """External force field of the protocol: ``(f_ext [n, d], disc_idx, line_idx)``.
 
     ``centre [d]`` (box units), ``F`` total force (the disc gets ``-F y_hat``, the line/plane
@@ -180,9 +188,9 @@ class PointForceResponse(RunningMean):
         extent: float | None = None,
         max_centres: int | None = None,
         symmetrize: bool = False,
-        annulus=POINT_FORCE["annulus"],
+        annulus: tuple[float, float] = POINT_FORCE["annulus"],
         n_theta: int = POINT_FORCE["n_theta"],
-        centre=None,
+        centre: ArrayLike | None = None,
         method: str = "cg",
         ftol: float | None = 1e-10,
         max_iter: int | None = None,
@@ -224,7 +232,7 @@ class PointForceResponse(RunningMean):
         self.dim = None
         self.reset()
 
-    def reset(self):
+    def reset(self) -> Self:
         """Forget all accumulated packings and records; returns self."""
         super().reset()
         self.records = []
@@ -285,7 +293,7 @@ class PointForceResponse(RunningMean):
         return m, a
 
     # -- data
-    def centres_for(self, packing) -> np.ndarray:
+    def centres_for(self, packing: Packing) -> IntArray:
         """Indices of the grains used as disc centres for ``packing`` (closest first)."""
         disp, _, middle, _ = periodic_geometry(packing)
         c0 = middle if self.centre is None else self.centre
@@ -301,7 +309,12 @@ class PointForceResponse(RunningMean):
             idx = live[[np.argmin(d[live])]]
         return idx if self.max_centres is None else idx[: self.max_centres]
 
-    def compute(self, packing, reset: bool = False, relax_fn=None):
+    def compute(
+        self,
+        packing: Packing,
+        reset: bool = False,
+        relax_fn: Callable[..., Packing] | None = None,
+    ) -> Self:
         """Measure the response of one packing (all its disc centres); returns self.
 
         ``relax_fn`` (default :func:`vctg_sim.packing.jammed.relax`) is called as
@@ -405,11 +418,11 @@ class PointForceResponse(RunningMean):
         return len(self.records)
 
     @property
-    def labels(self):
+    def labels(self) -> tuple[str, ...]:
         return voigt_labels(self.dim)
 
     @property
-    def coords(self):
+    def coords(self) -> FloatArray:
         """Cell centres ``[n_grid]`` (same on every axis), relative to the force centre."""
         self._require()
         h = 2 * self._ext / self.n_grid
@@ -428,7 +441,7 @@ class PointForceResponse(RunningMean):
         """Mean field without the force on the same grid (the paper's panel (a))."""
         return self._mean("bg")
 
-    def angular(self):
+    def angular(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(theta_centres [n_theta], response [n_theta, n], err [n_theta, n])``: sector box
         averages on the annulus (integrate over r: multiply by the annulus width measure)."""
         e = self._theta_edges
@@ -453,7 +466,7 @@ class PointForceResponse(RunningMean):
         }
 
 
-def nominal_centres(space, k: int, dim: int | None = None) -> np.ndarray:
+def nominal_centres(space: float | Cell, k: int, dim: int | None = None) -> FloatArray:
     """``k`` force centres ``[k, d]`` spread over a periodic geometry: the lab points
     ``h (1/2 + j / m)`` of an ``m^d >= k`` grid in reduced coordinates (mod 1), the cell's
     centre first.  ``space``: a :class:`~vctg_sim.packing.cell.Cell` (its matrix ``h``, a

@@ -5,23 +5,34 @@ accumulated over packings, freud style).  Units: box units; stresses are force m
 
 from __future__ import annotations
 
+from typing import Literal, Self
+
 import numpy as np
 
 from vctg_sim.observables.accumulate import RunningMean
 from vctg_sim.observables.grain_stress import (
+    StressField,
     accumulator_frame,
     as_voigt,
     box_lengths,
     extract_stress_grains,
 )
 from vctg_sim.packing.cell import Cell
+from vctg_sim.packing.jammed import Packing
 from vctg_sim.packing.space import wrap
+from vctg_theory.array_types import ArrayLike, FloatArray
 from vctg_theory.voigt import check_dim, voigt_size
 
 __all__ = ["coarse_grain", "RealSpaceCorrelation"]
 
 
-def coarse_grain(positions, stresses, box=1.0, n_grid: int = 32, normalize: str = "volume"):
+def coarse_grain(
+    positions: ArrayLike,
+    stresses: ArrayLike,
+    box: float | ArrayLike | Cell = 1.0,
+    n_grid: int = 32,
+    normalize: Literal["volume", "mean"] = "volume",
+) -> FloatArray:
     """Box-average per-grain stresses onto a periodic grid.
 
     ``positions [N, d]``, ``stresses [N, d, d]`` or Voigt ``[N, n]``, ``n_grid`` cells per
@@ -68,7 +79,13 @@ class RealSpaceCorrelation(RunningMean):
     grid cell's volume ``det h / n_grid^d``).
     """
 
-    def __init__(self, n_grid: int, dim: int, box=1.0, normalize: str = "volume"):
+    def __init__(
+        self,
+        n_grid: int,
+        dim: int,
+        box: float | ArrayLike | Cell = 1.0,
+        normalize: Literal["volume", "mean"] = "volume",
+    ):
         self.dim = check_dim(dim)
         if int(n_grid) != n_grid or n_grid < 2:
             raise ValueError(f"n_grid must be an integer >= 2, got {n_grid!r}")
@@ -78,13 +95,13 @@ class RealSpaceCorrelation(RunningMean):
         self.n = voigt_size(self.dim)
         self.reset()
 
-    def reset(self):
+    def reset(self) -> Self:
         """Forget all accumulated packings; returns self."""
         super().reset()
         self.last_field = self.last_density = self.last_mean_stress = None
         return self
 
-    def compute(self, packing, reset: bool = False):
+    def compute(self, packing: Packing | StressField, reset: bool = False) -> Self:
         """Add one packing (``Packing`` or
         :class:`~vctg_sim.observables.grain_stress.StressField`); returns self."""
         if reset:
@@ -106,7 +123,7 @@ class RealSpaceCorrelation(RunningMean):
         return self
 
     @property
-    def coords(self):
+    def coords(self) -> list[FloatArray]:
         spans = self.L if self.cell is None else np.ones(self.dim)
         return [(np.arange(self.n_grid) - self.n_grid // 2) * (L / self.n_grid) for L in spans]
 

@@ -46,6 +46,7 @@ Main objects
 from __future__ import annotations
 
 import warnings
+from typing import Literal, Self
 
 import numpy as np
 import scipy.sparse as sps
@@ -59,6 +60,8 @@ from vctg_sim.observables.grain_stress import (
 )
 from vctg_sim.observables.realspace_map import RealSpaceCorrelation, coarse_grain
 from vctg_sim.packing.cell import Cell
+from vctg_sim.packing.jammed import Packing
+from vctg_theory.array_types import ArrayLike, ComplexArray, FloatArray, IntArray
 from vctg_theory.stable import divergence_operator
 from vctg_theory.voigt import check_dim, voigt_labels, voigt_size
 
@@ -85,7 +88,9 @@ _TWO_PI = 2.0 * np.pi
 
 
 # ----------------------------------------------------------------------------- lattice
-def q_lattice(q_max: float, box=1.0, dim: int = 2):
+def q_lattice(
+    q_max: float, box: float | ArrayLike | Cell = 1.0, dim: int = 2
+) -> tuple[FloatArray, IntArray]:
     """Lattice wave vectors ``q = 2 pi n / L`` with ``0 < |q| <= q_max``.
 
     Returns ``(q [nq, d] float, nvec [nq, d] int)`` in lexicographic order of ``nvec``.
@@ -116,7 +121,9 @@ def q_lattice(q_max: float, box=1.0, dim: int = 2):
 
 
 # ----------------------------------------------------------------------------- sums
-def fourier_sum_direct(positions, weights, q, chunk: int = 2048) -> np.ndarray:
+def fourier_sum_direct(
+    positions: ArrayLike, weights: ArrayLike, q: ArrayLike, chunk: int = 2048
+) -> ComplexArray:
     """Reference ``f(q) = sum_g w_g exp(+i q.r_g)``: ``positions [N, d]``, ``weights [N, m]``,
     ``q [nq, d]`` -> ``[nq, m]`` complex.  O(N nq) exponentials."""
     r = np.asarray(positions, dtype=float)
@@ -132,7 +139,13 @@ def fourier_sum_direct(positions, weights, q, chunk: int = 2048) -> np.ndarray:
     return out
 
 
-def fourier_sum(positions, weights, box, nvec, max_bytes: float = 64e6) -> np.ndarray:
+def fourier_sum(
+    positions: ArrayLike,
+    weights: ArrayLike,
+    box: float | ArrayLike,
+    nvec: ArrayLike,
+    max_bytes: float = 64e6,
+) -> ComplexArray:
     """Fast lattice sum ``f(q_n) = sum_g w_g exp(+i 2 pi n.r_g / L)`` for integer ``nvec``.
 
     ``positions [N, d]``, ``weights [N, m]`` (real or complex), ``nvec [nq, d]`` int ->
@@ -186,7 +199,9 @@ def fourier_sum(positions, weights, box, nvec, max_bytes: float = 64e6) -> np.nd
 
 
 # ----------------------------------------------------------------------------- helpers
-def hammer(theta, phi):
+def hammer(
+    theta: float | FloatArray, phi: float | FloatArray
+) -> tuple[float | FloatArray, float | FloatArray]:
     """Hammer equal-area projection as in the paper's supplement.
 
     ``theta`` polar angle in ``[0, pi]``, ``phi`` azimuth in ``(-pi, pi]`` (radians, any
@@ -200,7 +215,7 @@ def hammer(theta, phi):
     return 2 * np.sqrt(2) * np.cos(alpha) * np.sin(beta / 2) / den, np.sqrt(2) * np.sin(alpha) / den
 
 
-def divergence(q, C) -> np.ndarray:
+def divergence(q: ArrayLike, C: ArrayLike) -> ComplexArray:
     """``D[q, j, b] = q_i C_(ij),b`` for Voigt matrices ``C [nq, n, m]`` (first Voigt index
     contracted with q, tensor components) -> ``[nq, d, m]``; a Voigt field ``[nq, n]`` gives
     ``q_i sigma_ij(q)`` ``[nq, d]``.  ``D = T(q) C`` with the divergence operator ``T(q)``
@@ -218,7 +233,7 @@ def divergence(q, C) -> np.ndarray:
     return np.einsum("qja,qab->qjb", divergence_operator(q), C)
 
 
-def gauss_residual(q, fields) -> np.ndarray:
+def gauss_residual(q: ArrayLike, fields: ArrayLike) -> FloatArray:
     """Gauss-law residual ``|q_i sigma_ij(q)| / (|q| |sigma(q)|)`` of measured Fourier
     fields: ``q [nq, d]``, ``fields [..., nq, n]`` complex Voigt -> ``[..., nq]``
     (dimensionless; ``|sigma|`` the tensor norm, off-diagonals counted twice).  Zero for a
@@ -240,7 +255,9 @@ def gauss_residual(q, fields) -> np.ndarray:
         return np.linalg.norm(div, axis=-1) / (np.linalg.norm(q, axis=1) * norm_f)
 
 
-def mean_subtraction_leak(fields, density, mean_stress) -> np.ndarray:
+def mean_subtraction_leak(
+    fields: ArrayLike, density: ArrayLike, mean_stress: ArrayLike
+) -> ComplexArray:
     """What subtracting each packing's mean stress adds to its ``C``: with the paper's field
     ``F = R - sigma_bar rho`` (``R`` the force-balanced field), ``F F^H - R R^H =
     -(sigma_bar rho F^H + F rho^* sigma_bar^T + |rho|^2 sigma_bar sigma_bar^T)``.
@@ -294,7 +311,7 @@ class StressCorrelation(RunningMean):
         self,
         q_max: float,
         dim: int,
-        box=1.0,
+        box: float | ArrayLike | Cell = 1.0,
         estimator: str = "force_balanced",
         n_theta: int | None = None,
         n_phi: int | None = None,
@@ -372,13 +389,13 @@ class StressCorrelation(RunningMean):
         self.reset()
 
     # -- accumulation
-    def reset(self):
+    def reset(self) -> Self:
         """Forget all accumulated packings; returns self."""
         super().reset()
         self.last_field = self.last_density = self.last_mean_stress = None
         return self
 
-    def field(self, packing) -> np.ndarray:
+    def field(self, packing: Packing | StressField) -> ComplexArray:
         """``Delta sigma(q) [nq, n]`` complex of one packing (no accumulation)."""
         pos, sv, L, _ = extract_stress_grains(packing, self.dim)
         pos, L = accumulator_frame(pos, L, self.cell, self.L)
@@ -389,7 +406,7 @@ class StressCorrelation(RunningMean):
             sv = sv - self.last_mean_stress
         return fourier_sum(pos, sv, L, self._nvec)
 
-    def compute(self, packing, reset: bool = False):
+    def compute(self, packing: Packing | StressField, reset: bool = False) -> Self:
         """Add one packing (``Packing`` or :class:`StressField`); returns self."""
         if reset:
             self.reset()
@@ -453,7 +470,9 @@ class StressCorrelation(RunningMean):
             scale = np.where(count > 0, scale, np.nan)[:, None, None]
         return self._mean(key) * scale, self._sem(key) * scale
 
-    def angular_profile(self, kind: str = "integral"):
+    def angular_profile(
+        self, kind: Literal["integral", "mean"] = "integral"
+    ) -> tuple[FloatArray, ...]:
         """Angular profile integrated over ``|q| <= q_max`` at fixed direction.
 
         ``kind='integral'``: 2D ``int_0^qmax q dq C(q, theta)``, 3D ``int q^2 dq C``, as the
@@ -471,7 +490,9 @@ class StressCorrelation(RunningMean):
         sh = (self.n_theta, self.n_phi, self.n, self.n)
         return tc, pc, v.reshape(sh), e.reshape(sh)
 
-    def radial_profile(self, kind: str = "integral"):
+    def radial_profile(
+        self, kind: Literal["integral", "mean"] = "integral"
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Profile in ``|q|``: ``kind='integral'`` gives ``int dOmega q^{d-1} C(q, Omega)``
         (the paper's ``C^rad``; a ``C`` independent of ``|q|`` makes it ``~ q^{d-1}``),
         ``'mean'`` the shell mean.  Returns ``(q_centres [nr], value [nr, n, n], err)``."""
@@ -479,17 +500,17 @@ class StressCorrelation(RunningMean):
         v, e = self._profile("rad", self._rad_count, dq, kind)
         return 0.5 * (self.radial_edges[1:] + self.radial_edges[:-1]), v, e
 
-    def pressure_correlation(self):
+    def pressure_correlation(self) -> tuple[FloatArray, FloatArray]:
         """``<Delta P(q) Delta P(-q)>`` with ``P = tr sigma / d``: ``(value [nq], err [nq])``
         real, plus nothing else; see :meth:`pressure_correlation_mean` for the q-average."""
         return self._mean("PP"), self._sem("PP")
 
-    def pressure_correlation_mean(self):
+    def pressure_correlation_mean(self) -> tuple[float, float]:
         """Mean of ``<Delta P Delta P>`` over all lattice q with ``|q| <= q_max``:
         ``(value, standard error over packings)`` floats."""
         return float(self._mean("PPm")), float(self._sem("PPm"))
 
-    def real_space(self, n_grid: int | None = None):
+    def real_space(self, n_grid: int | None = None) -> tuple[list[FloatArray], FloatArray]:
         """Inverse lattice transform of the accumulated ``C`` (restricted to ``|q| <= q_max``,
         i.e. coarse-grained on the scale ``2 pi / q_max``):
         ``C(r) = (1/V) sum_q C(q) exp(-i q.r)`` on a periodic grid of ``n_grid`` points per

@@ -33,7 +33,7 @@ LOCK_NAME = ".vctg.lock"
 class DirectoryBusy(RuntimeError):
     """Another live process holds the directory's lock; the message names it."""
 
-    def __init__(self, directory, holder: dict):
+    def __init__(self, directory: Path | str, holder: dict):
         self.directory = Path(directory)
         self.holder = holder
         pid = holder.get("pid", "?")
@@ -58,7 +58,7 @@ def _writable(directory: Path) -> bool:
     return True
 
 
-def check_output_dir(path, name: str = "--out") -> Path:
+def check_output_dir(path: Path | str, name: str = "--out") -> Path:
     """``path`` as a ``Path`` if it can serve as an output directory: an existing writable
     directory, or a new one whose nearest existing ancestor is a writable directory.
     ``ValueError`` naming ``name`` otherwise.  Leaves nothing behind."""
@@ -117,7 +117,7 @@ class DirectoryLock:
     is not supported: a second lock on the same directory from the same process is
     refused like any other."""
 
-    def __init__(self, directory, command: str | None = None):
+    def __init__(self, directory: Path | str, command: str | None = None):
         self.directory = Path(directory)
         self.path = self.directory / LOCK_NAME
         self.command = (

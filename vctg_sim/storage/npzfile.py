@@ -11,9 +11,12 @@ user's umask).
 from __future__ import annotations
 
 import zipfile
+from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 
+from vctg_theory.array_types import ArrayLike
 from vctg_theory.fileio import atomic_write
 
 __all__ = ["write_npz", "ZIP_EPOCH"]
@@ -33,7 +36,7 @@ def _write_members(fh, arrays: dict, compress: bool) -> None:
                 np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
 
 
-def write_npz(path, arrays: dict, compress: bool = False) -> None:
+def write_npz(path: Path | str, arrays: Mapping[str, ArrayLike], compress: bool = False) -> None:
     """``arrays`` (name -> array-like; names without ``.npy``) -> ``path`` as an npz file,
     byte-reproducible, atomically.  ``compress``: deflate (as ``numpy.savez_compressed``).
     Object arrays are refused (``ValueError``), as ``numpy.load(allow_pickle=False)``
