@@ -25,6 +25,7 @@ import concurrent.futures as cf
 import contextlib
 import importlib.metadata
 import warnings
+from collections.abc import Callable, Iterator, Sequence
 
 from tqdm.auto import tqdm
 
@@ -62,7 +63,7 @@ def _one_line(exc: BaseException) -> str:
 
 
 @contextlib.contextmanager
-def scheduler_executor(address: str, timeout: float | None = None):
+def scheduler_executor(address: str, timeout: float | None = None) -> Iterator[cf.Executor]:
     """Yield ``client.get_executor()`` of a ``distributed.Client`` connected to the
     scheduler at ``address`` (e.g. ``"tcp://10.0.0.5:8786"``); the client is closed on exit.
     ``timeout``: seconds (None: :data:`CONNECT_TIMEOUT_S`).
@@ -127,7 +128,12 @@ def _check_workers(client, address: str, timeout: float) -> None:
 
 
 def results_in_order(
-    executor: cf.Executor, fn, args: list, labels: list, desc: str, progress: bool = True
+    executor: cf.Executor,
+    fn: Callable[..., object],
+    args: Sequence[tuple],
+    labels: Sequence[str],
+    desc: str,
+    progress: bool = True,
 ) -> list:
     """``[fn(*a) for a in args]`` computed on ``executor``, in order.
 

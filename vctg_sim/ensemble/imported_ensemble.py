@@ -20,6 +20,7 @@ import hashlib
 import json
 import os
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,7 +51,7 @@ class ImportedEnsemble:
     reused: bool = False
 
 
-def source_files(patterns, base: Path) -> list[Path]:
+def source_files(patterns: str | Sequence[str], base: Path) -> list[Path]:
     """The files matched by ``patterns`` (globs, relative to ``base`` unless absolute), each
     pattern's matches sorted, in pattern order, without repeats; ValueError naming a pattern
     that matches nothing."""
@@ -97,8 +98,8 @@ def _usable(p: Packing, dim: int, n: int, max_residual: float) -> str | None:
 
 
 def import_ensemble(
-    patterns,
-    out_dir,
+    patterns: str | Sequence[str],
+    out_dir: Path | str,
     *,
     dim: int,
     n: int,

@@ -49,6 +49,7 @@ import json
 import os
 import time
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -56,8 +57,10 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from vctg_sim.ensemble.workers import WorkerPool, stop_and_save
+from vctg_sim.packing.cell import Cell
 from vctg_sim.packing.jammed import Packing, check_jam_args, jam
 from vctg_sim.storage.dirlock import DirectoryLock
+from vctg_theory.array_types import ArrayLike
 from vctg_theory.fileio import write_json
 from vctg_theory.warnlog import WarningLog
 
@@ -93,7 +96,7 @@ def _is_count(v) -> bool:
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
-def packing_path(out_dir, k: int) -> Path:
+def packing_path(out_dir: Path | str, k: int) -> Path:
     """File of packing ``k`` in ``out_dir``: ``out_dir/packing_{k:05d}.npz``."""
     return Path(out_dir) / f"packing_{k:05d}.npz"
 
@@ -190,12 +193,12 @@ def make_ensemble(
     *,
     n_packings: int = 8,
     base_seed: int = 0,
-    out_dir="vctg-ensemble",
+    out_dir: Path | str = "vctg-ensemble",
     ftol: float = 1e-12,
     method: str = "fire",
     max_iter: int | None = None,
     skin: float | None = None,
-    cell=None,
+    cell: Cell | ArrayLike | None = None,
     executor: cf.Executor | None = None,
     workers: int = 2,
     progress: bool = True,
@@ -337,7 +340,7 @@ def _run(
     )
     futures, errors, taken = {}, {}, set()
 
-    def take(fut) -> None:
+    def take(fut: cf.Future) -> None:
         """Save the packing of a finished task (or record its error)."""
         k = futures[fut]
         try:
@@ -397,7 +400,7 @@ def _run(
     return res
 
 
-def saved_count(out_dir) -> tuple[int, int]:
+def saved_count(out_dir: Path | str) -> tuple[int, int]:
     """``(packings on disk, packings the manifest asks for)`` of an ensemble folder
     (``(0, 0)`` without a readable manifest) -- what an interrupted run reports."""
     out = Path(out_dir)
@@ -409,7 +412,7 @@ def saved_count(out_dir) -> tuple[int, int]:
     return sum(packing_path(out, k).exists() for k in range(total)), total
 
 
-def ensemble_paths(out_dir) -> list:
+def ensemble_paths(out_dir: Path | str) -> list[Path]:
     """Existing packing files of the ensemble in ``out_dir``, in ``k`` order."""
     out = Path(out_dir)
     mpath = out / MANIFEST_NAME
@@ -421,7 +424,9 @@ def ensemble_paths(out_dir) -> list:
     return [p for p in (packing_path(out, k) for k in range(int(m["n_packings"]))) if p.exists()]
 
 
-def load_ensemble(out_dir, converged_only: bool = False, strict: bool = False):
+def load_ensemble(
+    out_dir: Path | str, converged_only: bool = False, strict: bool = False
+) -> Iterator[Packing]:
     """Iterate over the packings saved in ``out_dir`` (``k`` order), as ``Packing`` objects.
 
     ``converged_only`` skips packings whose minimiser did not converge; ``strict`` raises
@@ -444,8 +449,14 @@ def load_ensemble(out_dir, converged_only: bool = False, strict: bool = False):
 
 
 def cached_ensemble(
-    out_dir, dim: int, n: int, phi: float, packings: int, workers: int = 1, progress=False
-):
+    out_dir: Path | str,
+    dim: int,
+    n: int,
+    phi: float,
+    packings: int,
+    workers: int = 1,
+    progress: bool = False,
+) -> tuple[list[tuple[Packing, Path]], dict]:
     """The first ``packings`` packings of the ensemble in ``out_dir`` (``base_seed`` 0):
     jammed now or reused from an earlier call (:func:`make_ensemble`, resumable).
 

@@ -31,6 +31,7 @@ import concurrent.futures as cf
 import contextlib
 import json
 import zipfile
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -52,12 +53,12 @@ __all__ = ["shear_ensemble", "ShearEnsembleResult", "curve_path", "load_curve", 
 FORMAT = "vctg.ShearEnsemble/1"
 
 
-def curve_path(out_dir, k: int) -> Path:
+def curve_path(out_dir: Path | str, k: int) -> Path:
     """Stress-strain record of packing ``k``: ``out_dir/curve_{k:05d}.npz``."""
     return Path(out_dir) / f"curve_{k:05d}.npz"
 
 
-def load_curve(path) -> dict:
+def load_curve(path: Path | str) -> dict[str, np.ndarray]:
     """The arrays of a saved curve ``{name: array}``
     (:data:`~vctg_sim.mechanics.quasistatic.CURVE_ARRAYS`); ValueError naming the file if it
     is not one."""
@@ -113,15 +114,15 @@ def _done(out: Path, k: int, seed) -> bool:
 
 
 def shear_ensemble(
-    source_dir,
-    out_dir,
+    source_dir: Path | str,
+    out_dir: Path | str,
     gamma_max: float,
     d_gamma: float,
     *,
     method: str = "fire",
     ftol: float | None = None,
     max_iter: int | None = None,
-    only=None,
+    only: Iterable[int] | None = None,
     executor: cf.Executor | None = None,
     workers: int = 2,
     progress: bool = True,
@@ -221,7 +222,7 @@ def shear_ensemble(
             src_of = dict(zip(ks, sources, strict=True))
             errors, taken = {}, set()
 
-            def take(fut) -> None:
+            def take(fut: cf.Future) -> None:
                 """Save the sheared packing and curve of a finished task (or its error)."""
                 k = futures[fut]
                 try:

@@ -18,8 +18,10 @@ file), ``sheared/curve_{k:05d}.npz`` (its stress-strain record), ``response/g{ga
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 
@@ -30,6 +32,7 @@ from vctg_sim.observables.stress_correlation import StressCorrelation
 from vctg_sim.packing.jammed import Packing
 from vctg_sim.storage.jsoncache import cache_key
 from vctg_sim.storage.npzfile import write_npz
+from vctg_theory.array_types import ComplexArray, FloatArray
 from vctg_theory.defaults import default_q_max
 from vctg_theory.fit import CorrelationData
 from vctg_theory.warnlog import WarningLog
@@ -54,19 +57,19 @@ FIT_LAYER = "transverse projection: tensor metric"
 SELECTION_RULE = "multiplicity: bonferroni"
 
 
-def fit_key(*parts) -> str:
+def fit_key(*parts: object) -> str:
     """Key of a cached fit record: :func:`~vctg_sim.storage.jsoncache.cache_key` of
     :data:`FIT_LAYER` and ``parts`` (the fit's parameters)."""
     return cache_key(FIT_LAYER, *parts)
 
 
-def selection_key(*parts) -> str:
+def selection_key(*parts: object) -> str:
     """Key of a cached selection record: :func:`fit_key` of :data:`SELECTION_RULE` and
     ``parts``."""
     return fit_key(SELECTION_RULE, *parts)
 
 
-def pool_dir(work_root, cfg) -> Path:
+def pool_dir(work_root: Path | str, cfg: Mapping[str, Any]) -> Path:
     """The pool's folder under ``work_root``: named by dim, N, phi and the strain step."""
     dim = cfg.get("dim", 2)
     return (
@@ -80,7 +83,7 @@ def state_dir(work: Path, gamma: float) -> Path:
     return Path(work) / "sheared" / f"g{gamma:.4f}"
 
 
-def make_states(cfg, work: Path, log: WarningLog) -> dict:
+def make_states(cfg: Mapping[str, Any], work: Path, log: WarningLog) -> dict:
     """Jam ``pool + extra`` packings; shear the first ``pool`` jammed ones, keeping the state
     at every strain of ``gammas`` (warnings of the shear into ``log``).  Returns ``{"jam_s",
     "jammed_now", "shear_s", "sheared_now", "sheared_unconverged", "pool", "extra",
@@ -137,14 +140,21 @@ def make_states(cfg, work: Path, log: WarningLog) -> dict:
     }
 
 
-def fields_of(packings, q_max):
+def fields_of(packings: Sequence[Packing], q_max: float) -> tuple[FloatArray, ComplexArray]:
     """``(q [nq, d], fields [P, nq, d(d+1)/2])``: the stress fields of ``packings`` (one
     periodic geometry) on its lattice up to ``q_max`` (rad / L)."""
     sc = StressCorrelation(q_max, packings[0].dim, box=packings[0].space)
     return sc.q, np.array([sc.field(p) for p in packings])
 
 
-def load_pool(cfg, work_root, tag: str, classes, rotated, alpha: float) -> SimpleNamespace:
+def load_pool(
+    cfg: Mapping[str, Any],
+    work_root: Path | str,
+    tag: str,
+    classes: Sequence[str],
+    rotated: Sequence[str],
+    alpha: float,
+) -> SimpleNamespace:
     """Make or reuse the pool of ``cfg`` under ``work_root`` and measure its fields.
 
     Returns a namespace: ``work`` (the pool's folder), ``fits_dir``, ``q_max`` (the scene's
@@ -202,7 +212,9 @@ def load_pool(cfg, work_root, tag: str, classes, rotated, alpha: float) -> Simpl
     )
 
 
-def pool_responses(pool, gamma: float, n_packings: int, centres: int) -> tuple:
+def pool_responses(
+    pool: SimpleNamespace, gamma: float, n_packings: int, centres: int
+) -> tuple[FloatArray, list[dict]]:
     """The point-force response per unit force of the first ``n_packings`` jammed pool
     packings at strain ``gamma`` (``pool``: :func:`load_pool`), each the mean over its
     ``centres`` :func:`~vctg_sim.observables.point_force_response.nominal_centres`; measured

@@ -48,8 +48,10 @@ import threading
 import time
 import traceback
 import weakref
+from collections.abc import Callable, Collection, Iterable, Iterator
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.reduction import ForkingPickler
+from typing import Any
 
 __all__ = [
     "WorkerPool",
@@ -118,7 +120,7 @@ def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def call_interruptibly(fn, *args, **kwargs):
+def call_interruptibly(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
     """``fn(*args, **kwargs)``, where an ``Exception`` that ends it after an interrupt
     signal arrived (within :func:`signals_as_exceptions`) is re-raised as that interrupt
     (``KeyboardInterrupt`` / :class:`Terminated`, the error as its cause).  A library can
@@ -171,7 +173,7 @@ def _keep_interrupts(old_hook):
 
 
 @contextlib.contextmanager
-def signals_as_exceptions():
+def signals_as_exceptions() -> Iterator[None]:
     """Within the block, ``SIGTERM`` raises :class:`Terminated` in the main thread, both it
     and ``SIGINT`` are recorded (:func:`call_interruptibly`), and an interrupt that lands
     where Python cannot raise it is delivered again (``_keep_interrupts``); all
@@ -211,14 +213,19 @@ def release_held_signals() -> None:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, HELD_SIGNALS)
 
 
-def completed_results(futures) -> list:
+def completed_results(futures: Iterable[cf.Future]) -> list[cf.Future]:
     """The futures of ``futures`` that finished with a result (not cancelled, no
     exception), in the given order -- what a caller stopped by an interrupt still saves
     after :meth:`WorkerPool.terminate`."""
     return [f for f in futures if f.done() and not f.cancelled() and f.exception() is None]
 
 
-def stop_and_save(futures, pool, taken, take) -> None:
+def stop_and_save(
+    futures: Iterable[cf.Future],
+    pool: WorkerPool | None,
+    taken: Collection[cf.Future],
+    take: Callable[[cf.Future], object],
+) -> None:
     """What a caller that saves results as they come does on an interrupt or error:
     cancel the ``futures`` not started, stop its own ``pool`` (a :class:`WorkerPool`, or
     None for an executor it does not own) -- bounded in time, a worker that is sending a
@@ -448,7 +455,7 @@ class WorkerPool(cf.Executor):
         """The pool itself (kept for ``pool.executor.submit(...)`` callers)."""
         return self
 
-    def submit(self, fn, /, *args, **kwargs) -> cf.Future:
+    def submit(self, fn: Callable[..., object], /, *args: object, **kwargs: object) -> cf.Future:
         """Run ``fn(*args, **kwargs)`` in a worker; its ``Future`` (as ``Executor.submit``)."""
         fut = cf.Future()
         try:
