@@ -26,6 +26,9 @@ import dataclasses
 import math
 import os
 import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -44,6 +47,7 @@ from vctg_sim.formats.validate import (
 )
 from vctg_sim.packing import METHODS, Cell, Packing, SoftSpheres, grain_volume
 from vctg_sim.packing import relax as relax_packing
+from vctg_theory.array_types import ArrayLike, FloatArray
 
 __all__ = [
     "packing_from_arrays",
@@ -72,12 +76,12 @@ def grain_radii(
     n: int,
     source: str,
     *,
-    radius=None,
-    diameter=None,
-    types=None,
-    radii_by_type=None,
-    diameters_by_type=None,
-) -> np.ndarray:
+    radius: ArrayLike | None = None,
+    diameter: ArrayLike | None = None,
+    types: ArrayLike | None = None,
+    radii_by_type: Mapping[int | str, float] | None = None,
+    diameters_by_type: Mapping[int | str, float] | None = None,
+) -> FloatArray:
     """Radii ``[n]`` from whatever size information a file has, in this order: a per-type
     map given by the user (``radii_by_type`` or ``diameters_by_type``, applied to
     ``types [n]``), a per-grain ``radius [n]``, a per-grain ``diameter [n]``.  ValueError
@@ -98,7 +102,7 @@ def grain_radii(
     )
 
 
-def cube_or_cell(h: np.ndarray):
+def cube_or_cell(h: np.ndarray) -> float | Cell:
     """The cube side (float) when ``h`` is ``L I``, else the
     :class:`~vctg_sim.packing.cell.Cell` ``h``."""
     d = h.shape[0]
@@ -171,17 +175,17 @@ def _positive(name, v, source):
 
 
 def packing_from_arrays(
-    positions,
-    radii,
-    cell,
+    positions: ArrayLike,
+    radii: ArrayLike,
+    cell: float | ArrayLike | Cell,
     *,
     dim: int | None = None,
-    origin=None,
+    origin: ArrayLike | None = None,
     fractional: bool = False,
     length_scale: float = 1.0,
     unit_box: bool = False,
     outside: str = "wrap",
-    periodic=None,
+    periodic: Sequence[bool] | None = None,
     relax: bool = False,
     ftol: float = 1e-12,
     method: str = "cg",
@@ -356,16 +360,16 @@ def _jax_md_radii(n, source, species, diameters, diameter, sigma):
 
 
 def packing_from_jax_md(
-    R,
-    box,
+    R: ArrayLike,
+    box: float | ArrayLike,
     *,
-    species=None,
-    diameters=None,
-    diameter=None,
-    sigma=None,
+    species: ArrayLike | None = None,
+    diameters: ArrayLike | None = None,
+    diameter: float | ArrayLike | None = None,
+    sigma: float | ArrayLike | None = None,
     fractional_coordinates: bool = False,
     source: str = "jax-md arrays",
-    **options,
+    **options: Any,
 ) -> Packing:
     """A Packing from jax-md's arrays (numpy or jax arrays).
 
@@ -404,8 +408,13 @@ def _first_key(z, keys):
 
 
 def read_npz(
-    path, *, fractional: bool | None = None, radii_by_type=None, diameters_by_type=None, **options
-) -> list:
+    path: Path | str,
+    *,
+    fractional: bool | None = None,
+    radii_by_type: Mapping[int | str, float] | None = None,
+    diameters_by_type: Mapping[int | str, float] | None = None,
+    **options: Any,
+) -> list[Packing]:
     """Packings from a ``.npz`` of arrays -> list of :class:`~vctg_sim.packing.Packing`.
 
     Keys (first match wins): positions ``positions`` | ``R`` | ``pos`` -- ``[n, D]`` or
@@ -528,14 +537,14 @@ def _csv_cell(line, path):
 
 
 def read_csv(
-    path,
-    cell=None,
+    path: Path | str,
+    cell: float | ArrayLike | Cell | None = None,
     *,
     delimiter: str | None = None,
-    radii_by_type=None,
-    diameters_by_type=None,
-    **options,
-) -> list:
+    radii_by_type: Mapping[int | str, float] | None = None,
+    diameters_by_type: Mapping[int | str, float] | None = None,
+    **options: Any,
+) -> list[Packing]:
     """One packing from a CSV / whitespace table -> ``[Packing]``.
 
     A header row names the columns (any order, case-insensitive): ``x y [z]``, and a size

@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -41,6 +42,7 @@ from vctg_sim.formats.validate import (
     wrap_into_cell,
 )
 from vctg_sim.packing import Cell, Packing, grain_stress, grain_volume, is_rigid, remove_rattlers
+from vctg_theory.array_types import ArrayLike
 
 __all__ = ["ForceNetwork", "force_network", "MEASURED", "UNBALANCED_POLICIES"]
 
@@ -73,7 +75,7 @@ class ForceNetwork(Packing):
 
     @classmethod
     def from_packing(
-        cls, packing: Packing, *, with_contact_points: bool = False, **kwargs
+        cls, packing: Packing, *, with_contact_points: bool = False, **kwargs: Any
     ) -> ForceNetwork:
         """The network of ``packing``'s own (non-rattler) contacts and contact forces;
         ``with_contact_points``: also pass the contact points on the line of centres
@@ -147,18 +149,18 @@ def _contact_arrays(contacts, forces, contact_points, n, D, source):
 
 
 def force_network(
-    positions,
-    radii,
-    cell,
-    contacts,
-    forces,
+    positions: ArrayLike,
+    radii: ArrayLike,
+    cell: float | ArrayLike | Cell,
+    contacts: ArrayLike,
+    forces: ArrayLike,
     *,
-    contact_points=None,
+    contact_points: ArrayLike | None = None,
     min_force: float = 0.0,
     max_residual: float | None = None,
     unbalanced: str = "flag",
     dim: int | None = None,
-    origin=None,
+    origin: ArrayLike | None = None,
     length_scale: float = 1.0,
     force_scale: float = 1.0,
     outside: str = "wrap",

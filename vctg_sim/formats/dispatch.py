@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import importlib
 from pathlib import Path
+from typing import Any
+
+from vctg_sim.packing.jammed import Packing
 
 __all__ = ["FORMATS", "guess_format", "read_packings"]
 
@@ -32,7 +35,7 @@ _SUFFIXES = {
 }
 
 
-def guess_format(path) -> str:
+def guess_format(path: Path | str) -> str:
     """The format of ``path`` from its name (``.gz`` is looked through); ValueError naming
     the file if the name does not say."""
     p = Path(path)
@@ -47,7 +50,7 @@ def guess_format(path) -> str:
     return fmt
 
 
-def read_packings(path, fmt: str = "auto", **options) -> list:
+def read_packings(path: Path | str, fmt: str = "auto", **options: Any) -> list[Packing]:
     """Every frame of ``path`` as a :class:`~vctg_sim.packing.Packing` (or
     :class:`~vctg_sim.formats.contact_network.ForceNetwork`), read by the reader of
     ``fmt`` (a key of :data:`FORMATS`, or ``'auto'``); ``options`` go to that reader (and

@@ -21,11 +21,15 @@ stresses recomputed in ``eps = 1``.
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from vctg_sim.formats.arrays import grain_radii, packing_from_arrays
 from vctg_sim.formats.geometry import MAX_SIZE_CLASSES, embed_3d, export_frame, size_classes
+from vctg_sim.packing.jammed import Packing
 
 try:
     import ase.io as ase_io
@@ -48,8 +52,13 @@ def _require_ase():
 
 
 def read_extxyz(
-    path, *, frames=None, radii_by_type=None, diameters_by_type=None, **options
-) -> list:
+    path: Path | str,
+    *,
+    frames: int | slice | Sequence[int] | None = None,
+    radii_by_type: Mapping[int | str, float] | None = None,
+    diameters_by_type: Mapping[int | str, float] | None = None,
+    **options: Any,
+) -> list[Packing]:
     """Packings from an extended XYZ file (through ``ase.io.read(path, index=':')``) ->
     list of Packing, one per frame.
 
@@ -122,7 +131,7 @@ def _num(v) -> str:
     return repr(float(v))
 
 
-def write_extxyz(path, packings, *, stress: bool = True) -> None:
+def write_extxyz(path: Path | str, packings: Sequence[Packing], *, stress: bool = True) -> None:
     """Write packings (a Packing or a sequence, one frame each) as extended XYZ text.
 
     Columns ``species pos radius`` and with ``stress`` ``grain_stress`` (Voigt order 2D

@@ -25,11 +25,15 @@ from __future__ import annotations
 import inspect
 import os
 import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Literal
 
 import numpy as np
 
 from vctg_sim.formats.arrays import grain_radii, packing_from_arrays
 from vctg_sim.formats.geometry import embed_3d, export_frame, size_classes
+from vctg_sim.packing.jammed import Packing
 
 try:
     import gsd.hoomd as gsd_hoomd
@@ -95,8 +99,14 @@ def _exact_geometry(frame, n, source):
 
 
 def read_gsd(
-    path, *, frames=None, radii_by_type=None, diameters_by_type=None, exact: bool = True, **options
-) -> list:
+    path: Path | str,
+    *,
+    frames: int | slice | Sequence[int] | None = None,
+    radii_by_type: Mapping[int | str, float] | None = None,
+    diameters_by_type: Mapping[int | str, float] | None = None,
+    exact: bool = True,
+    **options: Any,
+) -> list[Packing]:
     """Packings from a HOOMD-blue GSD file -> list of Packing, one per frame.
 
     ``particles.position [N, 3]``, sizes from ``particles.diameter`` (the chunk must be in
@@ -196,7 +206,13 @@ def _open_for_write(path, precision):
     return gsd_hoomd.open(path, "w")
 
 
-def write_gsd(path, packings, *, precision: str = "single", stress: bool = True) -> None:
+def write_gsd(
+    path: Path | str,
+    packings: Sequence[Packing],
+    *,
+    precision: Literal["single", "double"] = "single",
+    stress: bool = True,
+) -> None:
     """Write packings (a Packing or a sequence, one frame each) as a HOOMD-blue GSD file
     that HOOMD, OVITO and freud read.
 

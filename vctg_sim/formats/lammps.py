@@ -27,11 +27,15 @@ from __future__ import annotations
 import gzip
 import io
 import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from vctg_sim.formats.arrays import grain_radii, packing_from_arrays
 from vctg_sim.formats.geometry import embed_3d, export_frame, size_classes
+from vctg_sim.packing.jammed import Packing
 
 __all__ = [
     "read_lammps_dump",
@@ -188,8 +192,13 @@ def _dump_column(table, cols, name, source, numeric=True):
 
 
 def read_lammps_dump(
-    path, *, frames=None, radii_by_type=None, diameters_by_type=None, **options
-) -> list:
+    path: Path | str,
+    *,
+    frames: int | slice | Sequence[int] | None = None,
+    radii_by_type: Mapping[int | str, float] | None = None,
+    diameters_by_type: Mapping[int | str, float] | None = None,
+    **options: Any,
+) -> list[Packing]:
     """Packings from a LAMMPS dump text file (``.gz`` too) -> list of Packing, one per frame.
 
     Per frame: ``ITEM: TIMESTEP``, ``ITEM: NUMBER OF ATOMS``, ``ITEM: BOX BOUNDS`` (orthogonal
@@ -289,8 +298,13 @@ def _header_key(body):
 
 
 def read_lammps_data(
-    path, *, atom_style: str | None = None, radii_by_type=None, diameters_by_type=None, **options
-) -> list:
+    path: Path | str,
+    *,
+    atom_style: str | None = None,
+    radii_by_type: Mapping[int | str, float] | None = None,
+    diameters_by_type: Mapping[int | str, float] | None = None,
+    **options: Any,
+) -> list[Packing]:
     """The packing of a LAMMPS data file (``read_data`` format) -> ``[Packing]``.
 
     Header: ``N atoms``, ``xlo xhi`` / ``ylo yhi`` / ``zlo zhi`` and optionally ``xy xz yz``
@@ -424,7 +438,13 @@ def _box_3d(frame):
     return h, (-0.5 * side, 0.5 * side)
 
 
-def write_lammps_dump(path, packings, *, timesteps=None, stress: bool = True) -> None:
+def write_lammps_dump(
+    path: Path | str,
+    packings: Sequence[Packing],
+    *,
+    timesteps: Sequence[int] | None = None,
+    stress: bool = True,
+) -> None:
     """Write packings (one Packing or a sequence, one frame each) as a LAMMPS ``dump custom``
     text file that LAMMPS ``read_dump``, OVITO and VMD read.
 
@@ -472,7 +492,7 @@ def write_lammps_dump(path, packings, *, timesteps=None, stress: bool = True) ->
         fh.write(buf.getvalue())
 
 
-def write_lammps_data(path, packing, *, density: float = 1.0) -> None:
+def write_lammps_data(path: Path | str, packing: Packing, *, density: float = 1.0) -> None:
     """Write one packing as a LAMMPS data file for ``atom_style sphere`` (``read_data``):
     rows ``id type diameter density x y z``, ``type`` by increasing radius, the box
     ``0 L`` per axis plus ``xy xz yz`` for a tilted cell (general cells rotated as in
