@@ -9,6 +9,7 @@ import time
 
 from vctg_sim.observables.stress_correlation import mean_subtraction_leak
 from vctg_sim.scene.budget import error_budget
+from vctg_sim.scene.schema import Scene
 from vctg_theory.defaults import SIGNIFICANCE
 from vctg_theory.fit import CorrelationData, ResponseData, select_class
 
@@ -56,7 +57,7 @@ def rotated_candidates(scene) -> tuple:
     return tuple(c for c in scene.classes if c not in ("isotropic", "general"))
 
 
-def fit_scene(scene, data: dict) -> dict:
+def fit_scene(scene: Scene, data: dict) -> dict:
     """Fit the scene's candidate classes and select the smallest adequate one (Whittle
     likelihood of the lattice correlations, joint with the response chi^2 when measured).
 

@@ -20,6 +20,7 @@ own (``"warnings"``).
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import contextlib
 from pathlib import Path
 
@@ -34,6 +35,7 @@ from vctg_sim.observables.stress_correlation import StressCorrelation, gauss_res
 from vctg_sim.packing.jammed import Packing
 from vctg_sim.scene.mechanics import PREFIX as MECHANICS_PREFIX
 from vctg_sim.scene.mechanics import measure_mechanics
+from vctg_sim.scene.schema import Scene
 from vctg_theory.kernels import correlator
 from vctg_theory.stats import mean_sem
 from vctg_theory.warnlog import WarningLog
@@ -123,7 +125,13 @@ def _response_task(source, params):
     )
 
 
-def measure_scene(scene, packings: list, paths: list, progress: bool = True, executor=None) -> dict:
+def measure_scene(
+    scene: Scene,
+    packings: list[Packing],
+    paths: list[Path],
+    progress: bool = True,
+    executor: cf.Executor | None = None,
+) -> dict:
     """Measure what the scene asks for; returns a flat dict of arrays/scalars (-> data.npz)
     plus ``"warnings"`` (list of str, see the module docstring).
 

@@ -6,11 +6,14 @@ from __future__ import annotations
 import copy
 import json
 import re
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from vctg_sim.scene.mechanics import report_lines as mechanics_report_lines
+from vctg_sim.scene.schema import Scene
 from vctg_sim.storage.npzfile import write_npz
 from vctg_theory.fileio import atomic_write_text, to_jsonable
 from vctg_theory.fit import GOF_NULL, screening_line
@@ -458,7 +461,14 @@ def correlation_estimator_lines(scene, data) -> list:
     ]
 
 
-def write_report(path, scene, summary, fitres, data, ens_info):
+def write_report(
+    path: Path | str,
+    scene: Scene,
+    summary: Mapping[str, Any],
+    fitres: Mapping[str, Any],
+    data: Mapping[str, Any],
+    ens_info: Mapping[str, Any],
+) -> None:
     """``report.md``: what the scene measured and fitted.  It depends only on the scene and
     the results -- no paths, wall times or which packings this run reused (those are in
     ``run_log.json``) -- so identical scenes give byte-identical reports.  ``ens_info``:

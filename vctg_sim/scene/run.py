@@ -24,6 +24,7 @@ Shipped scenes (``vctg_sim/scenes/**.toml``) are run by name: :func:`shipped_sce
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import contextlib
 import difflib
 import os
@@ -111,7 +112,7 @@ def shipped_scenes() -> dict:
     return {p.relative_to(root).with_suffix("").as_posix(): p for p in sorted(root.rglob("*.toml"))}
 
 
-def resolve_scene(arg) -> Path:
+def resolve_scene(arg: Path | str) -> Path:
     """The scene file ``arg`` names: an existing path, else a shipped scene's name (with or
     without ``.toml``).  :class:`SceneError` listing close names otherwise."""
     p = Path(arg)
@@ -191,10 +192,10 @@ def scene_main(args) -> int:
 # ============================================================================ main job
 def run_scene(
     scene: Scene,
-    out_dir="vctg-out",
+    out_dir: Path | str = "vctg-out",
     progress: bool = True,
     figures: bool = True,
-    executor=None,
+    executor: cf.Executor | None = None,
 ) -> dict:
     """Run a scene end to end into ``out_dir`` (locked for the run).
 

@@ -45,7 +45,7 @@ from typing import Any
 
 from vctg_sim.formats.dispatch import FORMATS
 from vctg_sim.mechanics.quasistatic import strain_steps
-from vctg_sim.packing.cell import aspect_cell
+from vctg_sim.packing.cell import Cell, aspect_cell
 from vctg_sim.packing.jammed import PHI_J, check_jam_args, check_jammable
 from vctg_sim.packing.minimizers import METHODS
 from vctg_sim.scene.budget import SYSTEMATICS
@@ -593,7 +593,7 @@ class Scene:
         return d
 
     @property
-    def cell(self):
+    def cell(self) -> Cell | None:
         """The periodic cell the packings are jammed in: None (the unit cube) or the
         :func:`~vctg_sim.packing.cell.aspect_cell` of ``aspect``."""
         return None if self.aspect is None else aspect_cell(self.dim, self.aspect)
@@ -921,7 +921,7 @@ def parse_scene(data: dict, source: str = "<scene>", name: str | None = None) ->
     )
 
 
-def load_scene(path) -> Scene:
+def load_scene(path: Path | str) -> Scene:
     """Read and validate a scene TOML file (default name: the file stem)."""
     path = Path(path)
     try:
