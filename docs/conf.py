@@ -69,12 +69,15 @@ nitpick_ignore = [
     ("py:class", "collections.abc.Callable"),
     ("py:class", "lmfit.parameter.Parameters"),
     ("py:class", "np.ndarray"),  # the annotation as written, where autodoc cannot expand it
+    ("py:class", "Path"),  # likewise (pathlib.Path in a constructor's signature)
+    ("py:class", "Executor"),  # likewise (concurrent.futures.Executor)
     ("py:class", "pathlib.Path"),
     ("py:class", "concurrent.futures._base.Executor"),
     ("py:class", "scipy.sparse._csr.csr_matrix"),
     ("py:class", "scipy.sparse._matrix.spmatrix"),
     ("py:class", "numpy.typing.ArrayLike"),
     ("py:class", "numpy.random._generator.Generator"),
+    ("py:class", "collections.abc.Collection"),
     ("py:class", "collections.abc.Iterable"),
     ("py:class", "collections.abc.Iterator"),
     ("py:class", "collections.abc.Mapping"),
