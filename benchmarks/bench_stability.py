@@ -464,7 +464,8 @@ def report(res):
         print(
             f"max_iter={b['max_iter']} at dphi={b['dphi']}: converged "
             f"{b['converged_fraction']:.2f}, "
-            f"reasons {b['reasons']}, min residual {_nan_if_none(b['residual_min']):.2g} (reported, not silent)"
+            f"reasons {b['reasons']}, min residual {_nan_if_none(b['residual_min']):.2g} "
+            "(reported, not silent)"
         )
     rs = res.get("response")
     if rs is None:
