@@ -291,7 +291,7 @@ def stale_results(results_dir, root=None) -> list:
     ``changed`` the sources changed since the recorded commit."""
     results_dir = Path(results_dir)
     root = repo_root(results_dir) if root is None else Path(root)
-    rows = []
+    rows: list[dict] = []
     for f in sorted(results_dir.rglob("*.json")):
         rel = f.relative_to(results_dir).as_posix()
         try:

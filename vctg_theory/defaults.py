@@ -18,6 +18,7 @@ layer, :mod:`vctg_theory.fit`, the simulator and the scene parser all agree:
 from __future__ import annotations
 
 import math
+from typing import TypedDict
 
 __all__ = [
     "default_q_max",
@@ -33,11 +34,25 @@ SANDWICH_MIN_PACKINGS = 10
 RESPONSE_ERROR_FLOOR = 0.5
 NU_REF = 0.25
 
+
+class _PointForce(TypedDict):
+    """The keys and value types of :data:`POINT_FORCE`."""
+
+    force: float
+    r0: float
+    a: float
+    annulus: tuple[float, float]
+    n_theta: int
+    n_grid: int
+    max_centres: int
+    symmetrize: bool
+
+
 #: The point-force protocol, lengths in units of the box side L. A force -F y_hat spread over a
 #: disc (ball) of radius r0 at the centre, +F y_hat on the line (plane) y = -a; the angular
 #: response is averaged over n_theta sectors of the annulus r1 <= r <= r2.  force is F in units
 #: of the packing's mean contact force (1e-3: inside the measured linear regime).
-POINT_FORCE = {
+POINT_FORCE: _PointForce = {
     "force": 1e-3,
     "r0": 0.05,
     "a": 0.45,

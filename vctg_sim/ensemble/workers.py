@@ -51,7 +51,7 @@ import weakref
 from collections.abc import Callable, Collection, Iterable, Iterator
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.reduction import ForkingPickler
-from typing import Any
+from typing import Any, cast
 
 __all__ = [
     "WorkerPool",
@@ -145,7 +145,8 @@ REDELIVER_S = 0.02
 
 def _redeliver(signum: int) -> None:
     time.sleep(REDELIVER_S)
-    signal.pthread_kill(threading.main_thread().ident, signum)
+    # the main thread is started before any other code runs: its ident is never None
+    signal.pthread_kill(cast(int, threading.main_thread().ident), signum)
 
 
 def _keep_interrupts(old_hook):
@@ -408,7 +409,8 @@ class WorkerPool(cf.Executor):
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
         self._lock = threading.Lock()  # guards _pending, _stopping, _terminating
         self._reap = threading.Lock()  # one thread at a time waits for a child's status
-        self._pending = collections.deque()  # (future, pickled task)
+        # (future, pickled task)
+        self._pending: collections.deque[tuple[cf.Future, bytes]] = collections.deque()
         self._stopping = self._terminating = False
         self._workers = []
         self._thread = None
@@ -457,7 +459,7 @@ class WorkerPool(cf.Executor):
 
     def submit(self, fn: Callable[..., object], /, *args: object, **kwargs: object) -> cf.Future:
         """Run ``fn(*args, **kwargs)`` in a worker; its ``Future`` (as ``Executor.submit``)."""
-        fut = cf.Future()
+        fut: cf.Future = cf.Future()
         try:
             payload = _dumps((fn, args, kwargs))
         except Exception as exc:  # noqa: BLE001 - as ProcessPoolExecutor: on the future

@@ -23,11 +23,13 @@ Shapes: ``strain [d, d]`` symmetric; positions ``[n, d]``; units box units and `
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
 from vctg_sim.mechanics.elastic_moduli import nonaffine_solve
 from vctg_sim.mechanics.hessian import ContactNetwork, pair_hessian, virial_stress
+from vctg_sim.packing.cell import Cell
 from vctg_sim.packing.jammed import Packing
 from vctg_sim.packing.neighbors import NeighborList
 from vctg_theory.array_types import ArrayLike
@@ -92,6 +94,8 @@ class StrainedCell:
         radii = np.asarray(packing.radii, dtype=np.float64)[keep]
         nl = NeighborList(radii, packing.space, skin, "brute" if keep.size <= 2000 else "auto")
         nl.build(x)
+        assert nl.i is not None and nl.j is not None and nl.shift is not None  # set by build
+        assert nl.a_ij is not None
         r0 = x[nl.i] - x[nl.j] + nl.shift
         if lo is not None:
             r0 += lo[nl.i] - lo[nl.j]
@@ -102,7 +106,9 @@ class StrainedCell:
         self.skin = nl.skin
         self.eps = float(eps)
         self.volume0 = (
-            float(packing.box) ** packing.dim if packing.cell is None else packing.space.volume
+            float(packing.box) ** packing.dim
+            if packing.cell is None
+            else cast(Cell, packing.space).volume
         )
         self.ftol = float(ftol)
         self.max_newton = int(max_newton)

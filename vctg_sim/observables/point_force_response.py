@@ -53,7 +53,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Self
+from typing import Self, cast
 
 import numpy as np
 
@@ -143,7 +143,7 @@ def periodic_geometry(packing: Packing):
     if packing.cell is None:
         L = float(packing.box)
         return (lambda a, b: displacement(a, b, L)), L, np.full(packing.dim, L / 2), L / 2
-    cell = packing.space
+    cell = cast(Cell, packing.space)  # packing.cell is set
     check_cell_matrix(cell.h, packing.dim)  # y = const lattice planes for the line
     half = 0.5 / float(np.abs(cell.h_inv).sum(axis=1).max())
     return cell.displacement, float(cell.h[1, 1]), cell.lab(np.full(packing.dim, 0.5)), half
@@ -229,16 +229,17 @@ class PointForceResponse(RunningMean):
         self.max_iter = None if max_iter is None else int(max_iter)
         self.skin = None if skin is None else float(skin)
         self.skip_unconverged = bool(skip_unconverged)
-        self.dim = None
+        self.dim: int | None = None  # set by the first packing
         self.reset()
 
     def reset(self) -> Self:
         """Forget all accumulated packings and records; returns self."""
         super().reset()
-        self.records = []
-        self._L = None
+        self.records: list[dict] = []
+        # the box side of a cube, or a general cell's flattened matrix
+        self._L: float | tuple | None = None
         #: the packings' cell matrix ``[d, d]`` (None: the cube), for the model's image lattice
-        self.cell = None
+        self.cell: FloatArray | None = None
         return self
 
     # -- binning
@@ -339,15 +340,16 @@ class PointForceResponse(RunningMean):
         key = L if packing.cell is None else tuple(np.ravel(packing.cell).tolist())
         if self._L is None:
             if packing.cell is not None:
+                space = cast(Cell, packing.space)
                 if self.extent is not None and self.extent > half:
                     raise ValueError(
                         f"extent {self.extent} exceeds {half:.4g}, the largest map "
                         "half-width inside this cell's minimum-image domain"
                     )
-                if self.annulus[1] >= packing.space.max_cutoff:
+                if self.annulus[1] >= space.max_cutoff:
                     raise ValueError(
                         f"annulus outer radius {self.annulus[1]} >= the cell's "
-                        f"minimum-image bound {packing.space.max_cutoff:.4g}"
+                        f"minimum-image bound {space.max_cutoff:.4g}"
                     )
             self._L, self._disp = key, disp
             self.cell = None if packing.cell is None else np.array(packing.cell, dtype=np.float64)
@@ -419,7 +421,7 @@ class PointForceResponse(RunningMean):
 
     @property
     def labels(self) -> tuple[str, ...]:
-        return voigt_labels(self.dim)
+        return voigt_labels(cast(int, self.dim))  # set by the first packing
 
     @property
     def coords(self) -> FloatArray:

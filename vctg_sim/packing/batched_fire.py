@@ -20,6 +20,7 @@ Shapes: ``x0s`` a sequence of ``[n_p, dim]`` start positions (box units); every 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 
@@ -117,6 +118,8 @@ class BatchForces:
 class _State:
     """One packing's FIRE state (the locals of :func:`vctg_sim.packing.minimizers.fire`)."""
 
+    polish: PolishSchedule  # set by fire_many once the states exist
+
     def __init__(
         self, k, model, ftol, stall_window, dt, dt_max_factor, dt_min_factor, alpha0, max_step
     ):
@@ -171,7 +174,7 @@ def fire_many(
     ]
     for s in states:
         s.polish = PolishSchedule(s.model, newton_below, ftol, None, xs[0].shape[1])
-    results = [None] * len(models)
+    results: list[MinimizeResult | None] = [None] * len(models)
     X = np.concatenate(xs)
     LO = np.zeros_like(X)
     V = np.zeros_like(X)
@@ -247,7 +250,8 @@ def fire_many(
                 s.compensated = True
         F = bf.forces(X, LO if any(s.compensated for s in states) else None)
         live = _check(states, bf, X, LO, F, it, ftol, results)
-    return results
+    # the loop ends when every packing has finished: no slot is left None
+    return cast(list[MinimizeResult], results)
 
 
 def _check(states, bf, X, LO, F, it, ftol, results, first=False):

@@ -112,7 +112,7 @@ class Cell:
 
     def displacement(self, a: ArrayLike, b: ArrayLike) -> FloatArray:
         """Minimum-image ``a - b`` ``[..., d]`` (lab frame, box units)."""
-        return self.minimum_image(np.asarray(a, dtype=np.float64) - b)
+        return self.minimum_image(np.subtract(np.asarray(a, dtype=np.float64), b))
 
     def wrap(self, x: ArrayLike) -> FloatArray:
         """Positions ``x [n, d]`` moved by lattice vectors into the cell (reduced

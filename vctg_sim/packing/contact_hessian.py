@@ -93,8 +93,8 @@ def pair_hessian(net: ContactNetwork) -> sparse.csr_matrix:
     """Hessian ``d^2 U / dx dx`` ``[n d, n d]`` (CSR, symmetric, grain-major rows)."""
     d, n = net.dim, net.n
     K = pair_blocks(net)
-    a, b = np.meshgrid(np.arange(d), np.arange(d), indexing="ij")
-    a, b = a.ravel(), b.ravel()
+    ga, gb = np.meshgrid(np.arange(d), np.arange(d), indexing="ij")
+    a, b = ga.ravel(), gb.ravel()
     ri = (d * net.i[:, None] + a[None]).ravel()
     rj = (d * net.j[:, None] + a[None]).ravel()
     ci = (d * net.i[:, None] + b[None]).ravel()

@@ -51,7 +51,7 @@ import time
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, TypeGuard
 
 import numpy as np
 
@@ -194,11 +194,11 @@ class CrystalStart(NamedTuple):
     params: dict
 
 
-def _is_int(v) -> bool:
+def _is_int(v: object) -> TypeGuard[int]:
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
-def _is_real(v) -> bool:
+def _is_real(v: object) -> TypeGuard[float]:
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(
         v, (bool, np.bool_)
     )
@@ -347,7 +347,7 @@ def check_crystal_args(
             raise ValueError(
                 f'rotation must be None, "random", an angle or a matrix, got {rotation!r}'
             )
-        rot = "random"
+        rot: str | np.ndarray | None = "random"
     else:
         rot = rotation_matrix(rotation, lat.dim)
     n_sites = lat.sites * int(np.prod(cells))

@@ -26,6 +26,7 @@ import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any, TypeGuard, cast
 
 import numpy as np
 
@@ -314,7 +315,8 @@ class Packing:
                     raise ValueError("format tag missing")
                 if meta.get("version") != FORMAT_VERSION:
                     raise ValueError(f"unsupported version {meta.get('version')!r}")
-                arrays = {k: np.array(z[k]) for k in cls._ARRAYS}
+                # field name -> array or None: the keyword arguments of the constructor
+                arrays: dict[str, Any] = {k: np.array(z[k]) for k in cls._ARRAYS}
                 for k in cls._OPTIONAL:
                     arrays[k] = np.array(z[k]) if k in meta["optional"] else None
                 n = arrays["radii"].shape[0]
@@ -454,11 +456,11 @@ def build_packing(
     )
 
 
-def _is_int(v: object) -> bool:
+def _is_int(v: object) -> TypeGuard[int]:
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
-def _is_real(v: object) -> bool:
+def _is_real(v: object) -> TypeGuard[float]:
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(
         v, (bool, np.bool_)
     )
@@ -623,11 +625,15 @@ def _jam_start(
     dim, n, phi = a["dim"], a["n"], a["phi"]
     space = box = 1.0 if a["cell"] is None else a["cell"]
     if a["cell"] is not None:
-        box = space.side
+        box = cast(Cell, space).side
     radii = bidisperse_radii(dim, n, phi, box)
     if initial_positions is None:
         rng = np.random.default_rng(seed)
-        x0 = rng.random((n, dim)) * box if a["cell"] is None else space.lab(rng.random((n, dim)))
+        x0 = (
+            rng.random((n, dim)) * box
+            if a["cell"] is None
+            else cast(Cell, space).lab(rng.random((n, dim)))
+        )
     else:
         x0 = _validate_positions(initial_positions, n, dim, "initial_positions")
     try:

@@ -25,13 +25,15 @@ Units: box units (box side ``box``, default 1). Shapes: positions ``[n, dim]``, 
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 from scipy.spatial import cKDTree
 
 from vctg_sim.packing.cell import Cell, fold_reduced
 from vctg_sim.packing.space import image_shift, minimum_image, wrap
 from vctg_sim.packing.vecops import rownorm2
-from vctg_theory.array_types import ArrayLike
+from vctg_theory.array_types import ArrayLike, FloatArray, IntArray
 
 __all__ = ["NeighborList", "find_pairs", "brute_force_pairs", "find_pairs_in_cell"]
 
@@ -154,7 +156,7 @@ class NeighborList:
     ):
         self.radii = np.asarray(radii, dtype=np.float64)
         self.cell = box if isinstance(box, Cell) else None
-        self.box = box if self.cell is not None else float(box)
+        self.box = box if isinstance(box, Cell) else float(box)
         # the (adaptive) skin must keep the search radius inside the cell's minimum-image bound
         self.max_skin = (
             np.inf
@@ -173,17 +175,21 @@ class NeighborList:
         self.method = method
         self._calls = 0
         self.n_builds = 0
-        self.x_ref = None
-        self.i = self.j = self.shift = self.a_ij = None
+        self.x_ref: FloatArray | None = None
+        self.i: IntArray | None = None
+        self.j: IntArray | None = None
+        self.shift: FloatArray | None = None
+        self.a_ij: FloatArray | None = None
         #: an upper bound on every grain's displacement since the build, as established by
         #: the last :meth:`update` (box units; None before the first build)
-        self.displacement_bound = None
+        self.displacement_bound: float | None = None
 
     def build(self, positions: ArrayLike) -> None:
         """(Re)build the list from ``positions [n, dim]`` (unwrapped allowed)."""
         x = np.asarray(positions, dtype=np.float64)
         if self.cell is None:
-            i, j, dr = find_pairs(x, self.radii, self.skin, self.box, self.method)
+            # without a cell, box is the float side
+            i, j, dr = find_pairs(x, self.radii, self.skin, cast(float, self.box), self.method)
             # fixed shifts relative to the (possibly unwrapped) positions
             shift = image_shift(dr - (x[i] - x[j]), self.box)
         else:

@@ -29,6 +29,7 @@ Shapes: positions ``x, lo [n, dim]`` (box units), forces ``[n, dim]`` (``eps / L
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import scipy.sparse as sparse
@@ -177,7 +178,8 @@ def newton_polish(
         touching = np.bincount(c.ravel(), minlength=n) > 0
         F[touching] -= F[touching].mean(axis=0)  # no net translation
         keys = np.sort(_pair_keys(c, n))
-        if lu is not None and not np.array_equal(keys, lu_keys):
+        # lu_keys is set whenever lu is
+        if lu is not None and not np.array_equal(keys, cast(np.ndarray, lu_keys)):
             lu = None  # a contact made or broken: the old factors miss its stiffness
         if lu is None:
             lu_keys = keys

@@ -19,6 +19,8 @@ grain ``j`` (repulsive, parallel to ``x_i - x_j``); grain ``j`` receives ``-f_ij
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 
 from vctg_sim.packing.cell import Cell
@@ -290,9 +292,10 @@ class SoftSpheres:
         if not np.all(np.isfinite(self.radii)) or np.any(self.radii <= 0):
             raise ValueError("radii must be finite and > 0")
         self.cell = box if isinstance(box, Cell) else None
-        self.box = box if self.cell is not None else float(box)
+        self.box = box if isinstance(box, Cell) else float(box)
         self.eps = float(eps)
-        if self.cell is None and 2.0 * self.radii.max() >= 0.5 * self.box:
+        # without a cell, box is the float side
+        if self.cell is None and 2.0 * self.radii.max() >= 0.5 * cast(float, self.box):
             raise ValueError(
                 f"largest contact distance {2 * self.radii.max():.3g} >= box/2: the minimum"
                 " image convention is ill-defined (too few grains for this packing fraction)"
@@ -314,11 +317,14 @@ class SoftSpheres:
         self.contact_skin = float(contact_skin)
         self._skin_c = self.contact_skin  # current (adaptive) subset margin
         self._version = -1
-        self._full = self._act = None  # PairSet of the Verlet list / the evaluated pairs
+        # PairSet of the Verlet list / the evaluated pairs (set by the first evaluation)
+        self._full: PairSet | None = None
+        self._act: PairSet | None = None
         self._subset_ref = None  # positions [n, dim] where the subset was taken
         self.n_evals = 0
         self.n_subset_builds = 0
-        self._hint = self._since_subset = None
+        self._hint: float | None = None
+        self._since_subset: float | None = None
         self._length = (
             float(np.abs(self.cell.h).sum(axis=0).max()) if self.cell is not None else self.box
         )
@@ -410,13 +416,14 @@ class SoftSpheres:
         """Update the Verlet list and the contact subset for positions ``x [n, dim]`` and
         return the evaluated :class:`PairSet` (a new object whenever the set changed)."""
         self._refresh(self._positions(x))
-        return self._act
+        return cast(PairSet, self._act)  # set by _refresh
 
     @property
     def pairs(self) -> tuple[IntArray, IntArray]:
         """The evaluated pairs ``(i [m], j [m])`` (the contact subset, or the whole Verlet
         list with ``contact_skin=0``), in Verlet-list order."""
-        return self._act.i, self._act.j
+        ps = cast(PairSet, self._act)  # set by the first evaluation
+        return ps.i, ps.j
 
     def _separations(
         self, x: FloatArray, lo: FloatArray | None = None
@@ -511,7 +518,7 @@ class SoftSpheres:
         positive for overlapping pairs, negative for gaps (relative to ``a_ij``)."""
         x = self._positions(x)
         _, r = self._separations(x, lo)
-        ps = self._act
+        ps = cast(PairSet, self._act)  # set by _separations
         return np.stack([ps.i, ps.j], axis=1), 1.0 - r * ps.inv_a
 
     def contacts(
@@ -526,5 +533,5 @@ class SoftSpheres:
         dr, r, ov, fr = self._pair(x, lo)
         m = ov > 0.0
         drm = np.ascontiguousarray(dr[:, m].T)
-        ps = self._act
+        ps = cast(PairSet, self._act)  # set by _pair
         return (np.stack([ps.i[m], ps.j[m]], axis=1), drm * fr[m, None], drm, ps.a[m])

@@ -127,8 +127,8 @@ class DirectoryLock:
             if sys.argv and sys.argv[0]
             else "python"
         )
-        self.taken_over = None
-        self._fd = None
+        self.taken_over: dict | None = None
+        self._fd: int | None = None
 
     @property
     def held(self) -> bool:

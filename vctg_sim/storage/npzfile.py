@@ -25,7 +25,7 @@ __all__ = ["write_npz", "ZIP_EPOCH"]
 ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
 
 
-def _write_members(fh, arrays: dict, compress: bool) -> None:
+def _write_members(fh, arrays: Mapping[str, ArrayLike], compress: bool) -> None:
     method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
     with zipfile.ZipFile(fh, mode="w", compression=method, allowZip64=True) as zf:
         for name, value in arrays.items():
