@@ -48,7 +48,7 @@ _PACKAGES = ("vctg", "numpy", "scipy")
 def environment_versions() -> dict:
     """``{package: version}`` of vctg, numpy and scipy in this process (run on each worker
     by :func:`scheduler_executor`: it also proves that the worker imports vctg)."""
-    out = {}
+    out: dict[str, str | None] = {}
     for name in _PACKAGES:
         try:
             out[name] = importlib.metadata.version(name)
@@ -143,7 +143,8 @@ def results_in_order(
     first error attached).  Any exception or interrupt in this process cancels the pending
     futures and propagates."""
     futures = [executor.submit(fn, *a) for a in args]
-    results, errors = [None] * len(futures), {}
+    results: list[object] = [None] * len(futures)
+    errors: dict[int, Exception] = {}
     index = {f: i for i, f in enumerate(futures)}
     try:
         with tqdm(total=len(futures), desc=desc, unit="packing", disable=not progress) as bar:

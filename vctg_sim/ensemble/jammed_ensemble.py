@@ -403,7 +403,9 @@ def _run(
             smoothing=0.1,
         )
     )
-    futures, errors, taken = {}, {}, set()
+    futures: dict[cf.Future, int] = {}  # future -> packing index
+    errors: dict[int, Exception] = {}
+    taken: set[cf.Future] = set()
 
     def take(fut: cf.Future) -> None:
         """Save the packing of a finished task (or record its error)."""

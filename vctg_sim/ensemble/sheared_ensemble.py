@@ -220,7 +220,8 @@ def shear_ensemble(
                 )
             )
             src_of = dict(zip(ks, sources, strict=True))
-            errors, taken = {}, set()
+            errors: dict[int, Exception] = {}
+            taken: set[cf.Future] = set()
 
             def take(fut: cf.Future) -> None:
                 """Save the sheared packing and curve of a finished task (or its error)."""

@@ -18,11 +18,13 @@ Shapes: tensors ``[d, d]`` (or stacks ``[..., d, d]``); dimensionless except the
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import cast
 
 import numpy as np
 
 from vctg_sim.mechanics.hessian import contact_network
+from vctg_sim.packing.cell import Cell
 from vctg_sim.packing.jammed import Packing
 from vctg_theory.array_types import ArrayLike, FloatArray
 from vctg_theory.stats import jackknife_se, leave_one_out, mean_sem
@@ -41,7 +43,9 @@ __all__ = [
 def cell_stress(packing: Packing) -> np.ndarray:
     """Cauchy stress of the cell ``sum_g sigma_g / V`` ``[d, d]`` (compressive positive,
     ``eps / L^d``; ``V = det h`` or ``box^d``)."""
-    volume = packing.space.volume if packing.cell is not None else packing.box**packing.dim
+    volume = (
+        cast(Cell, packing.space).volume if packing.cell is not None else packing.box**packing.dim
+    )
     return packing.grain_stress.sum(axis=0) / volume
 
 
@@ -109,7 +113,8 @@ def tensor_summary(packings: Sequence[Packing]) -> dict:
     S = np.array([cell_stress(p) for p in packings])
     R = np.array([fabric_tensor(p) for p in packings])
     dim = S.shape[-1]
-    measures = [
+    # (name, tensors, measure, period of an angle or None)
+    measures: list[tuple[str, np.ndarray, Callable[[ArrayLike], FloatArray], float | None]] = [
         ("stress_deviatoric_ratio", S, anisotropy, None),
         ("fabric_anisotropy", R, anisotropy, None),
         ("stress_ratio", S, shear_stress_ratio, None),

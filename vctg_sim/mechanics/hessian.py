@@ -25,9 +25,12 @@ Units: lengths in box units ``L``, energies in ``eps``; ``H`` in ``eps/L^2``, ``
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 import scipy.sparse.linalg as splinalg
 
+from vctg_sim.packing.cell import Cell
 from vctg_sim.packing.contact_hessian import ContactNetwork, pair_blocks, pair_hessian
 from vctg_sim.packing.jammed import Packing
 from vctg_sim.packing.space import displacement
@@ -67,7 +70,7 @@ def contact_network(packing: Packing, eps: float = 1.0) -> ContactNetwork:
         dr = displacement(x[ci], x[cj], box)
         volume = box**packing.dim
     else:
-        cell = packing.space
+        cell = cast(Cell, packing.space)  # packing.cell is set
         dr = cell.displacement(x[ci], x[cj])
         volume = cell.volume
     if packing.positions_lo is not None:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from concurrent.futures import Executor
+from typing import cast
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -143,7 +144,7 @@ def included(rec: dict) -> bool:
 
 
 def _summary(recs: list) -> dict:
-    out = {"n": len(recs)}
+    out: dict[str, int | dict] = {"n": len(recs)}
     if not recs:
         return out
     for k in SCALARS:
@@ -216,10 +217,10 @@ class MechanicalEnsemble:
         or interrupt here cancels the pending futures (a cluster's would run on otherwise);
         a task that raised (e.g. its worker died for good) is waited out with the others,
         then one ``RuntimeError`` names every failed packing (index and seed)."""
-        futs = [
-            self.executor.submit(logged_record, p, self.modes, self.solve_rtol) for p in packings
-        ]
-        out, errors = [], {}
+        executor = cast(Executor, self.executor)  # compute() comes here only with one
+        futs = [executor.submit(logged_record, p, self.modes, self.solve_rtol) for p in packings]
+        out: list = []
+        errors: dict[int, Exception] = {}
         try:
             for i, f in enumerate(tqdm(futs, **bar)):
                 try:
@@ -246,7 +247,7 @@ class MechanicalEnsemble:
         ``<prefix>excluded_<reason>`` counts, and ``<prefix>mean_<scalar>`` /
         ``<prefix>sem_<scalar>`` over the included packings."""
         recs = self.records
-        out = {
+        out: dict[str, ArrayLike] = {
             f"{prefix}{k}": np.array([r.get(k, np.nan) for r in recs], dtype=float) for k in SCALARS
         }
         nv = next((r["stress_response_voigt"].shape[0] for r in recs if r["ok"]), None)
@@ -301,7 +302,7 @@ def decompression_history(
     dim: int,
     n: int,
     seed: int,
-    deltas: Sequence[float],
+    deltas: ArrayLike,
     phi_start: float | None = None,
     ftol: float = 1e-12,
     method: str = "fire",
@@ -314,7 +315,8 @@ def decompression_history(
         raise ValueError("deltas must be a non-empty, strictly decreasing 1-d array of values > 0")
     phi0 = {2: 0.84, 3: 0.64}[dim] + 0.1 if phi_start is None else float(phi_start)
     p = jam(dim, n, phi0, seed=seed, ftol=ftol, method=method)
-    out, levels = [], []
+    out: list[Packing] = []
+    levels: list[int] = []
     phi_J = math.nan
 
     def estimate(pk: Packing) -> float:
@@ -401,8 +403,8 @@ def fit_power_law(
 
     b, a, use, X, Y = slope(np.arange(x.shape[0]))
     rng = np.random.default_rng(seed)
-    boots = [slope(rng.integers(0, x.shape[0], x.shape[0]))[0] for _ in range(n_boot)]
-    boots = np.array([v for v in boots if np.isfinite(v)])
+    draws = [slope(rng.integers(0, x.shape[0], x.shape[0]))[0] for _ in range(n_boot)]
+    boots = np.array([v for v in draws if np.isfinite(v)])
     return {
         "exponent": float(b),
         "error": float(boots.std(ddof=1)) if boots.size > 1 else math.nan,

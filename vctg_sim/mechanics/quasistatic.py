@@ -29,11 +29,13 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
 from vctg_sim.mechanics.fabric import anisotropy, cell_stress, fabric_tensor
 from vctg_sim.observables.point_force_response import contact_set
+from vctg_sim.packing.cell import Cell
 from vctg_sim.packing.jammed import Packing, relax
 from vctg_sim.packing.vecops import two_sum_add
 from vctg_theory.array_types import ArrayLike
@@ -129,7 +131,7 @@ def affine_step(
     p = _as_cell_packing(packing)
     d = p.dim
     F = np.asarray(F, dtype=np.float64)
-    cell = p.space.deformed(F)
+    cell = cast(Cell, p.space).deformed(F)  # p has an explicit cell
     x = np.array(p.positions, dtype=np.float64)
     lo = np.zeros_like(x) if p.positions_lo is None else np.array(p.positions_lo, dtype=np.float64)
     two_sum_add(x, lo, (x + lo) @ (F - np.eye(d)).T)  # F x - x, compensated

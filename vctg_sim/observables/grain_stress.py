@@ -8,6 +8,7 @@ of a general :class:`~vctg_sim.packing.cell.Cell`).  Units: box units, force mom
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from vctg_theory.voigt import stress_to_voigt, voigt_size
 __all__ = ["StressField", "box_lengths", "as_voigt", "extract_stress_grains", "accumulator_frame"]
 
 
-def box_lengths(box: ArrayLike, dim: int) -> FloatArray:
+def box_lengths(box: ArrayLike | Cell, dim: int) -> FloatArray:
     """Box side lengths ``[d]`` from a scalar ``L``, a ``[d]`` vector or a diagonal ``[d, d]``."""
     if isinstance(box, Cell):
         raise ValueError(
@@ -64,7 +65,7 @@ class StressField:
 
     positions: np.ndarray
     stresses: np.ndarray
-    box: object = 1.0
+    box: ArrayLike | Cell = 1.0
     mask: np.ndarray | None = None
 
 
@@ -73,6 +74,8 @@ def extract_stress_grains(
 ) -> tuple[FloatArray, FloatArray, FloatArray | Cell, int]:
     """-> (positions [M, d], Voigt stresses [M, n], box lengths [d] or a Cell, dim) of the
     grains that carry stress (non-rattlers of a Packing, ``mask`` of a StressField)."""
+    box: ArrayLike | Cell
+    mask: np.ndarray | None
     if isinstance(obj, Packing):
         pos, sig, box = obj.positions, obj.grain_stress, obj.space
         mask = ~np.asarray(obj.rattler, dtype=bool)
@@ -102,20 +105,22 @@ def extract_stress_grains(
 
 
 def accumulator_frame(
-    pos: FloatArray, space: FloatArray | Cell, cell: Cell | None, L: FloatArray
+    pos: FloatArray, space: FloatArray | Cell, cell: Cell | None, L: FloatArray | None
 ) -> tuple[FloatArray, FloatArray]:
     """A packing's positions ``[N, d]`` and side lengths ``[d]`` in an accumulator's frame:
     the lab frame of its orthogonal box ``L`` (``cell`` None), else the reduced coordinates
     (unit cube) of its general ``cell`` -- ``q . r = 2 pi n . s`` makes the lattice sum a
     unit-cube sum, and a reduced grid tiles the cell.  ``space``: the packing's box lengths
-    or Cell (from :func:`extract_stress_grains`); ValueError if it is not the accumulator's."""
+    or Cell (from :func:`extract_stress_grains`); ``L`` is used (and set) only without a
+    ``cell``.  ValueError if it is not the accumulator's."""
     if cell is None:
         if isinstance(space, Cell):
             raise ValueError(
                 f"packing lives in the general cell {space!r}; build the "
                 "accumulator with box=packing.space"
             )
-        if not np.allclose(space, L, rtol=1e-12, atol=0):
+        # an accumulator without a cell always has its box lengths L
+        if not np.allclose(space, cast(FloatArray, L), rtol=1e-12, atol=0):
             raise ValueError(f"packing box {space} differs from the accumulator's box {L}")
         return pos, space
     if not cell.same_as(space):

@@ -5,7 +5,7 @@ accumulated over packings, freud style).  Units: box units; stresses are force m
 
 from __future__ import annotations
 
-from typing import Literal, Self
+from typing import Literal, Self, cast
 
 import numpy as np
 
@@ -20,7 +20,7 @@ from vctg_sim.observables.grain_stress import (
 from vctg_sim.packing.cell import Cell
 from vctg_sim.packing.jammed import Packing
 from vctg_sim.packing.space import wrap
-from vctg_theory.array_types import ArrayLike, FloatArray
+from vctg_theory.array_types import ArrayLike, ComplexArray, FloatArray
 from vctg_theory.voigt import check_dim, voigt_size
 
 __all__ = ["coarse_grain", "RealSpaceCorrelation"]
@@ -54,8 +54,12 @@ def coarse_grain(
     cell = np.floor(wrap(r / L, 1.0) * n_grid).astype(int) % n_grid
     flat = np.ravel_multi_index(tuple(cell.T), (n_grid,) * dim)
     nc = n_grid**dim
-    out = np.stack(
-        [np.bincount(flat, weights=sv[:, a], minlength=nc) for a in range(sv.shape[1])], -1
+    # float64: bincount with weights (numpy's stubs type every bincount as intp)
+    out = cast(
+        FloatArray,
+        np.stack(
+            [np.bincount(flat, weights=sv[:, a], minlength=nc) for a in range(sv.shape[1])], -1
+        ),
     )
     if normalize == "volume":
         out /= np.prod(L) / nc
@@ -98,7 +102,9 @@ class RealSpaceCorrelation(RunningMean):
     def reset(self) -> Self:
         """Forget all accumulated packings; returns self."""
         super().reset()
-        self.last_field = self.last_density = self.last_mean_stress = None
+        self.last_field: FloatArray | None = None
+        self.last_density: ComplexArray | None = None
+        self.last_mean_stress: FloatArray | None = None
         return self
 
     def compute(self, packing: Packing | StressField, reset: bool = False) -> Self:
@@ -124,7 +130,7 @@ class RealSpaceCorrelation(RunningMean):
 
     @property
     def coords(self) -> list[FloatArray]:
-        spans = self.L if self.cell is None else np.ones(self.dim)
+        spans = cast(FloatArray, self.L) if self.cell is None else np.ones(self.dim)  # L is set
         return [(np.arange(self.n_grid) - self.n_grid // 2) * (L / self.n_grid) for L in spans]
 
     @property

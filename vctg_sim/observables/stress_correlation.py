@@ -46,7 +46,7 @@ Main objects
 from __future__ import annotations
 
 import warnings
-from typing import Literal, Self
+from typing import Literal, Self, cast
 
 import numpy as np
 import scipy.sparse as sps
@@ -324,8 +324,9 @@ class StressCorrelation(RunningMean):
         self.cell = box if isinstance(box, Cell) else None
         self.L = None if self.cell is not None else box_lengths(box, self.dim)
         self.q_max = float(q_max)
+        # (L is set when there is no cell, here and below)
         self._q, self._nvec = q_lattice(
-            q_max, self.L if self.cell is None else self.cell, self.dim
+            q_max, cast(FloatArray, self.L) if self.cell is None else self.cell, self.dim
         )  # validates q_max
         if protocol is not None:  # the old name of the estimator argument
             warnings.warn(
@@ -344,8 +345,8 @@ class StressCorrelation(RunningMean):
         self.n = voigt_size(self.dim)
         q, qn = self._q, np.linalg.norm(self._q, axis=1)
         if self.cell is None:
-            self._dV = float(np.prod(_TWO_PI / self.L))  # q-space cell volume
-            spans = self.L
+            spans = cast(FloatArray, self.L)
+            self._dV = float(np.prod(_TWO_PI / spans))  # q-space cell volume
         else:
             self._dV = float(np.prod(np.full(self.dim, _TWO_PI))) / self.cell.volume
             spans = self.cell.plane_spacing  # |reciprocal vector k| = 2 pi / w_k
@@ -371,16 +372,17 @@ class StressCorrelation(RunningMean):
             ang_idx, n_ang = it, self.n_theta
             self._dOmega = np.full(n_ang, _TWO_PI / self.n_theta)
         else:
+            n_phi = cast(int, self.n_phi)  # set in 3D (default 36)
             theta = np.arccos(np.clip(q[:, 2] / qn, -1, 1))
             self.theta_edges = np.linspace(0, np.pi, self.n_theta + 1)
-            self.phi_edges = np.linspace(-np.pi, np.pi, self.n_phi + 1)
+            self.phi_edges = np.linspace(-np.pi, np.pi, n_phi + 1)
             it = np.clip(
                 np.searchsorted(self.theta_edges, theta, side="right") - 1, 0, self.n_theta - 1
             )
-            ip = np.clip(np.searchsorted(self.phi_edges, phi, side="left") - 1, 0, self.n_phi - 1)
-            ang_idx, n_ang = it * self.n_phi + ip, self.n_theta * self.n_phi
+            ip = np.clip(np.searchsorted(self.phi_edges, phi, side="left") - 1, 0, n_phi - 1)
+            ang_idx, n_ang = it * n_phi + ip, self.n_theta * n_phi
             dcos = -np.diff(np.cos(self.theta_edges))
-            self._dOmega = (dcos[:, None] * np.full(self.n_phi, _TWO_PI / self.n_phi)).ravel()
+            self._dOmega = (dcos[:, None] * np.full(n_phi, _TWO_PI / n_phi)).ravel()
         self.radial_edges = np.linspace(q_lo, self.q_max, self.n_radial + 1)
         ir = np.clip(np.searchsorted(self.radial_edges, qn, side="left") - 1, 0, self.n_radial - 1)
         self._Bang, self._Brad = _bin_matrix(ang_idx, n_ang), _bin_matrix(ir, self.n_radial)
@@ -392,7 +394,9 @@ class StressCorrelation(RunningMean):
     def reset(self) -> Self:
         """Forget all accumulated packings; returns self."""
         super().reset()
-        self.last_field = self.last_density = self.last_mean_stress = None
+        self.last_field: ComplexArray | None = None
+        self.last_density: ComplexArray | None = None
+        self.last_mean_stress: FloatArray | None = None
         return self
 
     def field(self, packing: Packing | StressField) -> ComplexArray:
@@ -403,7 +407,7 @@ class StressCorrelation(RunningMean):
             self.last_mean_stress = sv.mean(axis=0)
             self.last_density = fourier_sum(pos, np.ones((pos.shape[0], 1)), L, self._nvec)[:, 0]
         if self.subtract_mean:
-            sv = sv - self.last_mean_stress
+            sv = sv - cast(FloatArray, self.last_mean_stress)  # set just above
         return fourier_sum(pos, sv, L, self._nvec)
 
     def compute(self, packing: Packing | StressField, reset: bool = False) -> Self:
@@ -417,9 +421,10 @@ class StressCorrelation(RunningMean):
         PP = np.abs(dP) ** 2
         extra = {}
         if self.subtract_mean:
-            extra["leak"] = mean_subtraction_leak(
-                F[None], self.last_density[None], self.last_mean_stress[None]
-            )[0]
+            # both set by field() when the mean is subtracted
+            density = cast(ComplexArray, self.last_density)
+            mean_stress = cast(FloatArray, self.last_mean_stress)
+            extra["leak"] = mean_subtraction_leak(F[None], density[None], mean_stress[None])[0]
         self._add(
             C=Cp,
             **extra,
@@ -529,8 +534,8 @@ class StressCorrelation(RunningMean):
         A = np.zeros((n_grid,) * self.dim + (self.n, self.n), dtype=complex)
         A[tuple((self._nvec % n_grid).T)] = self.C
         axes = tuple(range(self.dim))
-        vol = np.prod(self.L) if self.cell is None else self.cell.volume
+        vol = np.prod(cast(FloatArray, self.L)) if self.cell is None else self.cell.volume
         val = np.fft.fftshift(np.fft.fftn(A, axes=axes), axes=axes).real / vol
-        spans = self.L if self.cell is None else np.ones(self.dim)
+        spans = cast(FloatArray, self.L) if self.cell is None else np.ones(self.dim)
         coords = [(np.arange(n_grid) - n_grid // 2) * (L / n_grid) for L in spans]
         return coords, val

@@ -27,6 +27,8 @@ does not construct a Cell at all, and ``Cell(np.eye(d))`` reproduces it bit for 
 
 from __future__ import annotations
 
+from typing import overload
+
 import numpy as np
 
 from vctg_sim.packing.space import wrap
@@ -66,7 +68,7 @@ class Cell:
     def __repr__(self) -> str:
         return f"Cell({self.h.tolist()!r})"
 
-    def same_as(self, other: Cell) -> bool:
+    def same_as(self, other: object) -> bool:
         """True if ``other`` has the identical cell matrix."""
         return isinstance(other, Cell) and np.array_equal(self.h, other.h)
 
@@ -120,6 +122,14 @@ class Cell:
         x = np.asarray(x, dtype=np.float64)
         return x - np.floor(self.reduced(x)) @ self.h.T
 
+    @overload
+    def wrap_compensated(
+        self, x: FloatArray, lo: FloatArray
+    ) -> tuple[FloatArray, FloatArray]: ...  # a given low part is kept
+    @overload
+    def wrap_compensated(
+        self, x: FloatArray, lo: FloatArray | None
+    ) -> tuple[FloatArray, FloatArray | None]: ...
     def wrap_compensated(
         self, x: FloatArray, lo: FloatArray | None
     ) -> tuple[FloatArray, FloatArray | None]:
