@@ -43,6 +43,7 @@ import traceback
 import warnings
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
+from typing import cast
 
 __all__ = [
     "main",
@@ -253,7 +254,12 @@ def build_parser() -> argparse.ArgumentParser:
         "written); 130/143 interrupted (rerun resumes)",
     )
     p.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    # typeshed ties add_parser(parents=...) to the subparsers' class (_Parser); argparse
+    # copies the actions of any ArgumentParser, as the plain ``common`` here
+    sub = cast(
+        "argparse._SubParsersAction[argparse.ArgumentParser]",
+        p.add_subparsers(dest="command", metavar="COMMAND"),
+    )
     sub.required = True
 
     j = sub.add_parser(

@@ -177,7 +177,7 @@ def _positive(name, v, source):
 def packing_from_arrays(
     positions: ArrayLike,
     radii: ArrayLike,
-    cell: float | ArrayLike | Cell,
+    cell: float | ArrayLike | Cell | None,
     *,
     dim: int | None = None,
     origin: ArrayLike | None = None,
@@ -587,7 +587,7 @@ def read_csv(
         rows.append((lineno, tokens))
     if header is None or not rows:
         raise ValueError(f"{path}: no header row and data rows found")
-    cols = {name: [] for name in header if name is not None}
+    cols: dict[str, list] = {name: [] for name in header if name is not None}
     for lineno, tokens in rows:
         for name, t in zip(header, tokens):
             if name is None:

@@ -34,7 +34,8 @@ from vctg_sim.packing.jammed import Packing
 try:
     import ase.io as ase_io
 except ImportError:  # the optional io extra
-    ase_io = None
+    # None only without ase, which every use checks first (_require_ase)
+    ase_io = None  # type: ignore[assignment]
 
 __all__ = ["read_extxyz", "write_extxyz", "SIZE_COLUMNS", "SPECIES"]
 
@@ -131,7 +132,12 @@ def _num(v) -> str:
     return repr(float(v))
 
 
-def write_extxyz(path: Path | str, packings: Sequence[Packing], *, stress: bool = True) -> None:
+def write_extxyz(
+    path: Path | str,
+    packings: Packing | list[Packing] | tuple[Packing, ...],
+    *,
+    stress: bool = True,
+) -> None:
     """Write packings (a Packing or a sequence, one frame each) as extended XYZ text.
 
     Columns ``species pos radius`` and with ``stress`` ``grain_stress`` (Voigt order 2D

@@ -208,7 +208,7 @@ def _open_for_write(path, precision):
 
 def write_gsd(
     path: Path | str,
-    packings: Sequence[Packing],
+    packings: Packing | list[Packing] | tuple[Packing, ...],
     *,
     precision: Literal["single", "double"] = "single",
     stress: bool = True,

@@ -60,7 +60,7 @@ DATA_STYLES = {
 }
 
 #: coordinate column sets of a dump, in order of preference: (names, scaled)
-_COORDS = (
+_COORDS: tuple[tuple[tuple[str, ...], bool], ...] = (
     (("x", "y", "z"), False),
     (("xu", "yu", "zu"), False),
     (("xs", "ys", "zs"), True),
@@ -236,7 +236,7 @@ def read_lammps_dump(
             if np.unique(ids).size != ids.size:
                 raise ValueError(f"{source}: duplicate atom ids")
             table = table[order]
-        found = None
+        found: tuple[tuple[str, ...], bool] | None = None
         for names, scaled in _COORDS:
             if names[0] in cols and names[1] in cols:
                 found = (names if names[2] in cols else names[:2]), scaled
@@ -248,7 +248,8 @@ def read_lammps_dump(
             )
         names, scaled = found
         x = np.column_stack([_dump_column(table, cols, c, source) for c in names])
-        h, origin, periodic = dump_box(*fr["box"][:2], fr["box"][2])
+        # fr["box"] is (tokens, rows, where); mypy lets *Any fill every parameter
+        h, origin, periodic = dump_box(*fr["box"][:2], fr["box"][2])  # type: ignore[call-arg]
         D = x.shape[1]
         h, origin = h[:D, :D], origin[:D]
         radii = grain_radii(
@@ -321,7 +322,9 @@ def read_lammps_data(
     path = os.fspath(path)
     with _open_text(path) as fh:
         lines = fh.read().splitlines()
-    header, sections, current = {}, {}, None
+    header: dict[str, list[float]] = {}
+    sections: dict[str, dict] = {}  # name -> {"style": comment or None, "rows": [...]}
+    current: str | None = None
     for lineno, raw in enumerate(lines[1:], 2):  # line 1 is the title
         body, _, comment = raw.partition("#")
         body = body.strip()
@@ -368,6 +371,7 @@ def read_lammps_data(
             f"{', '.join(DATA_STYLES)}); pass atom_style= if the comment is wrong"
         )
     names = DATA_STYLES[style]
+    table: list | np.ndarray
     table = []
     for lineno, tokens in rows:
         if len(tokens) not in (len(names), len(names) + 3):
@@ -422,7 +426,7 @@ def _num(v) -> str:
     return repr(float(v))
 
 
-def _as_list(packings):
+def _as_list(packings: Packing | list[Packing] | tuple[Packing, ...]) -> list[Packing]:
     return [packings] if not isinstance(packings, (list, tuple)) else list(packings)
 
 
@@ -440,7 +444,7 @@ def _box_3d(frame):
 
 def write_lammps_dump(
     path: Path | str,
-    packings: Sequence[Packing],
+    packings: Packing | list[Packing] | tuple[Packing, ...],
     *,
     timesteps: Sequence[int] | None = None,
     stress: bool = True,

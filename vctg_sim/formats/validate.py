@@ -210,10 +210,10 @@ def check_periodic(periodic, dim: int, source: str) -> None:
         )
 
 
-def check_overlaps(overlap, source: str, max_overlap: float) -> None:
+def check_overlaps(overlap, source: str, max_overlap: float | None) -> None:
     """Contact overlaps ``1 - r/a_ij`` ``[m]`` (only ``> 0``): ValueError if any exceeds
     ``max_overlap``, :class:`ImplausibleInputWarning` if their mean exceeds
-    :data:`MAX_MEAN_OVERLAP`."""
+    :data:`MAX_MEAN_OVERLAP`; ``max_overlap`` None: no limit."""
     if overlap.size == 0:
         return
     worst = float(overlap.max())

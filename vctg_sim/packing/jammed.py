@@ -26,7 +26,7 @@ import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, TypeGuard, cast
+from typing import Any, ClassVar, TypeGuard, cast
 
 import numpy as np
 
@@ -257,11 +257,19 @@ class Packing:
     def n_nonrattlers(self) -> int:
         return int((~self.rattler).sum())
 
-    _ARRAYS = ("positions", "radii", "rattler", "contacts", "contact_forces", "grain_stress")
-    _OPTIONAL = ("external_force", "positions_lo", "cell")
-    _NOT_SAVED = ("wall_time",)
+    # class constants, not fields (subclasses extend them)
+    _ARRAYS: ClassVar[tuple[str, ...]] = (
+        "positions",
+        "radii",
+        "rattler",
+        "contacts",
+        "contact_forces",
+        "grain_stress",
+    )
+    _OPTIONAL: ClassVar[tuple[str, ...]] = ("external_force", "positions_lo", "cell")
+    _NOT_SAVED: ClassVar[tuple[str, ...]] = ("wall_time",)
     #: metadata saved only when set (files without it keep their bytes)
-    _META_OPTIONAL = ("crystal",)
+    _META_OPTIONAL: ClassVar[tuple[str, ...]] = ("crystal",)
 
     @property
     def space(self) -> float | Cell:
