@@ -65,7 +65,10 @@ def error_budget(scene, data: dict, corr: CorrelationData, resp, best, objective
         label, alt = alternate_protocol_data(scene, data)
         variants.append(("protocol", label, alt, scene.q_max))
     # None: no refit of that source succeeded -- unavailable, never reported as 0
-    rows, shifts = [], {s: {n: None for n in names} for s in scene.systematics}
+    rows: list[dict] = []
+    shifts: dict[str, dict[str, float | None]] = {
+        s: {n: None for n in names} for s in scene.systematics
+    }
     for source, label, c, qm in variants:
         row = {"source": source, "label": label, "q_max": qm}
         try:

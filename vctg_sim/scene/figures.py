@@ -913,7 +913,7 @@ def _figure_jobs(scene, data) -> list:
     """The figures the scene's measurements allow, as jobs: tuples of file names drawn
     together (the two response figures share the point-force model, the costliest theory
     value), the costliest jobs first (so a pool of workers finishes them together)."""
-    jobs = []
+    jobs: list[tuple[str, ...]] = []
     if "C" in data:
         jobs.append(("real_space.png",))
         jobs.append(("pinch_points.png",))
@@ -967,7 +967,7 @@ def scene_figures(scene, data, fitres, out_dir, progress=None, workers=None) -> 
     jobs = _figure_jobs(scene, data)
     n_work = min(len(jobs), int(scene.workers if workers is None else workers))
     order = {name: k for k, name in enumerate(FIGURE_NAMES)}
-    done = {}
+    done: dict[str, object] = {}  # figure name -> what _draw_job reported for it
     if n_work <= 1:
         for names in jobs:
             done.update(zip(names, _draw_job(names, scene, data, fitres, out, say)))

@@ -6,6 +6,7 @@ when the fit raised (:func:`fit_failure`)."""
 from __future__ import annotations
 
 import time
+from typing import Literal, cast
 
 from vctg_sim.observables.stress_correlation import mean_subtraction_leak
 from vctg_sim.scene.budget import error_budget
@@ -68,11 +69,11 @@ def fit_scene(scene: Scene, data: dict) -> dict:
     propagate: :func:`vctg_sim.scene.run.run_scene` records them (there is no substitute fit)."""
     corr, resp = scene_fit_data(scene, data)
     n_min = scene.dim * (scene.dim - 1) // 2
-    objective = "whittle" if corr.n_packings >= n_min else "wls"
+    objective: Literal["whittle", "wls"] = "whittle" if corr.n_packings >= n_min else "wls"
     t = time.perf_counter()
     sel = select_class(
         corr,
-        classes=list(scene.classes),
+        classes=list(cast(tuple, scene.classes)),  # set by Scene.__post_init__
         q_max=scene.q_max,
         response=resp,
         criterion="lrt",

@@ -8,7 +8,7 @@ import json
 import re
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -481,7 +481,7 @@ def write_report(
         f"(A_G = {scene.phi_nominal / scene.n:.4g} L^{scene.dim}), {summary['n_packings']} "
         "packings "
         f"(seed {scene.seed}); measured: {', '.join(scene.measure)}; "
-        f"q_max = {scene.q_max:.4g}/L = {scene.q_max / (2 * np.pi):.3g} × 2π/L.\n"
+        f"q_max = {scene.q_max:.4g}/L = {cast(float, scene.q_max) / (2 * np.pi):.3g} × 2π/L.\n"
     )
     if summary.get("shortfall"):
         L.append(

@@ -34,6 +34,7 @@ import tomllib
 from dataclasses import replace
 from importlib import resources
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -188,7 +189,7 @@ def scene_main(args) -> int:
     phi = f"phi = {s.phi:g}" if s.phi is not None else f"A_G = {s.A_G:g}"
     print(
         f"{s.source}: ok: scene {s.name!r}, {s.dim}D, n = {s.n}, {phi}, {s.packings} packings, "
-        f"measure {', '.join(s.measure)}, classes {', '.join(s.classes)}"
+        f"measure {', '.join(s.measure)}, classes {', '.join(cast(tuple, s.classes))}"
     )
     return 0
 
@@ -318,7 +319,8 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool, executor)
     timings["measure"] = time.perf_counter() - t1
     write_data(out / "data.npz", data)
     t2 = time.perf_counter()
-    _stage(progress, f"fit: {len(scene.classes)} classes ({', '.join(scene.classes)}) ...")
+    classes = cast(tuple, scene.classes)  # set by Scene.__post_init__
+    _stage(progress, f"fit: {len(classes)} classes ({', '.join(classes)}) ...")
     try:
         fitres = fit_scene(scene, data)
     except Exception as exc:  # noqa: BLE001 - recorded in fit.json / report.md, exit status 1
@@ -536,7 +538,10 @@ def measure_scene_table(files, fmt="auto", classes=None, measure=("correlations"
 def measure_main(args) -> int:
     """``vctg measure FILES... --format F --out DIR``: measurement, fit, report and figures
     on packings made elsewhere."""
-    ensemble = {"relax": bool(args.relax), "max_residual": float(args.max_residual)}
+    ensemble: dict[str, bool | float | list[str]] = {
+        "relax": bool(args.relax),
+        "max_residual": float(args.max_residual),
+    }
     if args.type_diameters:
         ensemble["type_diameters"] = [e.strip() for e in args.type_diameters.split(",")]
     table = measure_scene_table(

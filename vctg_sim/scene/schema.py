@@ -41,7 +41,7 @@ import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -593,6 +593,8 @@ class Scene:
     packings: int
     seed: int = _default("seed")
     measure: tuple = _default("measure")
+    # q_max, classes and n_theta: None (the default) is replaced by the rule's value in
+    # __post_init__, so a constructed Scene has them set
     q_max: float | None = _default("q_max")
     classes: tuple | None = _default("classes")
     ftol: float = _default("ftol")
@@ -609,7 +611,7 @@ class Scene:
     ensemble: dict = field(default_factory=dict)
     #: ``[crystal]``: the crystal the packings are (empty: amorphous packings)
     crystal: dict = field(default_factory=dict)
-    screening: str = _default("screening")
+    screening: Literal["off", "on", "auto"] = _default("screening")
     shear: dict = field(default_factory=dict)
     aspect: float | None = _default("aspect")
     description: str | None = _default("description")
@@ -657,7 +659,8 @@ class Scene:
 
     @property
     def phi_nominal(self) -> float:
-        return self.phi if self.phi is not None else self.n * self.A_G
+        # exactly one of phi and A_G is given
+        return self.phi if self.phi is not None else self.n * cast(float, self.A_G)
 
     def to_dict(self) -> dict:
         """What the scene is (``fit.json``'s ``scene``): every field but ``source`` (where it
@@ -665,7 +668,7 @@ class Scene:
         record however its path was typed."""
         d = asdict(self)
         del d["source"], d["notes"]
-        d["measure"], d["classes"] = list(self.measure), list(self.classes)
+        d["measure"], d["classes"] = list(self.measure), list(cast(tuple, self.classes))
         for k in ("shear", "aspect", "description", "ensemble", "crystal"):  # unset: as before
             if not d[k]:
                 del d[k]
