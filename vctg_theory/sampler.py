@@ -29,6 +29,8 @@ both; the default ``q_max`` of :func:`vctg_theory.fit.synthetic.synthetic_correl
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from .kernels import correlator
@@ -76,7 +78,7 @@ class StressFieldSampler:
     once; :meth:`fourier` / :meth:`real` draw fields (``seed`` or a ``numpy`` Generator).
     """
 
-    def __init__(self, m, values: dict, grid, box=1.0, kernel=None):
+    def __init__(self, m, values: Mapping[str, float], grid, box=1.0, kernel=None):
         self.m = m
         self.dim = check_dim(m.dim)
         self.n = voigt_size(self.dim)

@@ -39,6 +39,7 @@ Units: ``a2``, ``a4`` dimensionless; angles in radians from x.
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 
@@ -160,7 +161,7 @@ def fit_rotated(
     data: CorrelationData,
     name: str = "rectangular",
     q_max=None,
-    objective: str = "whittle",
+    objective: Literal["whittle", "wls"] = "whittle",
     profile="auto",
 ) -> FitResult:
     """The class ``name`` in rotated axes fitted to ``data``

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -44,7 +45,7 @@ def one_lambda_fits(
     class projected over all orientations); the response and joint fits start from it and
     from each other's optimum, and the separate fits are refitted from the joint optimum (a
     separate fit must not end above what the joint optimum offers it)."""
-    kw = dict(profile=False)
+    kw: dict[str, Any] = dict(profile=False)
     rc = fit_correlations(corr, cls, q_max=q_max, **kw)
     rr = fit_response(resp, cls, init=dict(rc.params), starts=[{}], n_max=n_max, **kw)
     ri = fit_response(resp, "isotropic", n_max=n_max, **kw)
@@ -184,7 +185,8 @@ def one_lambda_test(
         dd = out["consistency_lrt"]["delta_deviance"]
         q = corr.select(q_max).q
         ss = np.random.SeedSequence(seed)
-        null, failures = [], []
+        draws: list[float] = []
+        failures: list[dict] = []
         for i, child in enumerate(ss.spawn(int(n_boot))):
             c_seed, r_seed = child.spawn(2)
             c_star = model_correlation_data(
@@ -204,12 +206,12 @@ def one_lambda_test(
                 correlated=correlated,
             )
             try:
-                null.append(one_lambda_fits(c_star, r_star, spec, q_max, n_max)["delta_deviance"])
+                draws.append(one_lambda_fits(c_star, r_star, spec, q_max, n_max)["delta_deviance"])
             except FitError as e:  # counted and said; the p-value is over the others
                 failures.append({"replicate": i, "error": str(e)})
             if progress is not None:
                 progress(i + 1, int(n_boot))
-        null = np.array(null)
+        null = np.array(draws)
         if null.size == 0:
             raise FitError(
                 f"every one of the {n_boot} bootstrap replicates failed: {failures[0]['error']}"

@@ -14,7 +14,7 @@ accumulators (``StressCorrelation``: ``q, C, C_err, n_packings, L``;
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import Literal, Protocol, cast
 
 import numpy as np
 
@@ -99,7 +99,7 @@ class CorrelationData:
     C_err: np.ndarray | None
     n_packings: int
     samples: np.ndarray | None = None
-    box: object = 1.0
+    box: ArrayLike = 1.0
     leak: np.ndarray | None = None
     leak_samples: np.ndarray | None = None
 
@@ -179,15 +179,16 @@ class CorrelationData:
         if s.shape[0] < 2:
             err = np.full(mean.shape, np.nan + 1j * np.nan)
         leak = None if leak_samples is None else np.asarray(leak_samples).mean(axis=0)
+        # q and leak_samples as given: __post_init__ converts them to arrays
         return cls(
-            q,
+            cast(np.ndarray, q),
             mean,
             err,
             s.shape[0],
             s if keep_samples else None,
             box,
             leak,
-            leak_samples if keep_samples else None,
+            cast(np.ndarray, leak_samples) if keep_samples else None,
         )
 
     @classmethod
@@ -255,7 +256,8 @@ class CorrelationData:
             self.samples[idx],
             self.box,
             True,
-            None if self.leak is None else self.leak_samples[idx],
+            # leak_samples is set when leak is (checked above)
+            None if self.leak is None else cast(np.ndarray, self.leak_samples)[idx],
         )
 
 
@@ -436,9 +438,10 @@ class ResponseData:
             d = np.sqrt(np.diag(R))
             R = R / d[:, None] / d[None, :]
         dim = 2 if a.shape[2] == 3 else 3
-        out = cls(protocol.sector_centres(dim), m, sd / np.sqrt(P), F, protocol, P, h).floored(
-            error_floor
-        )
+        # h as given: __post_init__ checks and converts it
+        out = cls(
+            protocol.sector_centres(dim), m, sd / np.sqrt(P), F, protocol, P, cast(np.ndarray, h)
+        ).floored(error_floor)
         return cls(out.theta, out.value, out.err, F, protocol, P, out.h, R)
 
     @classmethod

@@ -25,7 +25,7 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Literal
+from typing import Literal, cast
 
 import lmfit
 import numpy as np
@@ -97,7 +97,14 @@ def _bases(
     fixed: Iterable[str] = (),
 ) -> list[dict[str, float]]:
     if init is None:
-        K = next((t.amplitude_guess() for t in terms if t.name in ("correlation", "profile")), 1.0)
+        K = next(
+            (
+                cast("CorrelationTerm | ProfileTerm", t).amplitude_guess()
+                for t in terms
+                if t.name in ("correlation", "profile")
+            ),
+            1.0,
+        )
         bases = [spec.initial(K, nu_ref)]
     else:
         bases = [init] if isinstance(init, dict) else list(init)
@@ -112,7 +119,11 @@ def _screening_starts(
 ) -> list[dict[str, float]]:
     """Each base without ``ell2`` or at ``ell2 = 0`` -> one start per :data:`ELL_STARTS` value
     (a negative one is left for :meth:`ClassSpec.parameters` to refuse)."""
-    qs = [float(np.linalg.norm(t.data.q, axis=1).max()) for t in terms if t.name == "correlation"]
+    qs = [
+        float(np.linalg.norm(cast("CorrelationTerm", t).data.q, axis=1).max())
+        for t in terms
+        if t.name == "correlation"
+    ]
     q_max = max(qs) if qs else 1.0
     out = []
     for b in bases:

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal, cast
 
 import numpy as np
 from scipy import stats
@@ -31,6 +31,10 @@ from .engine import Optimum
 from .spec import ELL2, NU_MAX, ClassSpec
 from .uncertainty import bootstrap as run_bootstrap
 from .uncertainty import covariances, derived_isotropic, derived_length, profile_interval
+
+if TYPE_CHECKING:
+    # the terms named "correlation" and "response"
+    from .terms import CorrelationTerm, ResponseTerm
 
 __all__ = [
     "FitResult",
@@ -86,7 +90,11 @@ def screening_notes(opt: Optimum) -> list:
     if not (opt.spec.screened and opt.vary[ELL2]):
         return []
     qn = np.concatenate(
-        [np.linalg.norm(t.data.q, axis=1) for t in opt.terms if t.name == "correlation"]
+        [
+            np.linalg.norm(cast("CorrelationTerm", t).data.q, axis=1)
+            for t in opt.terms
+            if t.name == "correlation"
+        ]
     )
     shells = np.unique(np.round(qn / qn.max(), 9)).size
     out = []
@@ -264,7 +272,11 @@ class FitResult:
                 and opt.params[ELL2] - 2 * e > 0
             ):
                 if e is None or not np.isfinite(e) or e <= 0:  # step scale: (ell q_max)^2 ~ 0.1
-                    q = [t.data.q for t in opt.terms if t.name == "correlation"][0]
+                    q = [
+                        cast("CorrelationTerm", t).data.q
+                        for t in opt.terms
+                        if t.name == "correlation"
+                    ][0]
                     e = 0.1 / float(np.max(np.sum(q * q, axis=1)))
                 t = time.perf_counter()
                 self.intervals[ELL2] = profile_interval(opt, ELL2, e, lower=0.0, upper=np.inf)
@@ -408,7 +420,9 @@ class FitResult:
 
     @property
     def q_max(self) -> float | None:
-        qs = [t.q_max for t in self.optimum.terms if t.name == "correlation"]
+        qs = [
+            cast("CorrelationTerm", t).q_max for t in self.optimum.terms if t.name == "correlation"
+        ]
         return qs[0] if qs else None
 
     @property
@@ -416,7 +430,7 @@ class FitResult:
         parts = []
         for t in self.optimum.terms:
             parts.append(
-                t.objective
+                cast("CorrelationTerm", t).objective
                 if t.name == "correlation"
                 else ("wls-profile" if t.name == "profile" else "response")
             )
@@ -425,8 +439,8 @@ class FitResult:
     @property
     def response_offsets(self) -> list[float] | None:
         for t in self.optimum.terms:
-            if t.name == "response" and t.fit_offset:
-                return t.offsets(self.spec, self.params).tolist()
+            if t.name == "response" and cast("ResponseTerm", t).fit_offset:
+                return cast("ResponseTerm", t).offsets(self.spec, self.params).tolist()
         return None
 
     # ------------------------------------------------------------------ schema

@@ -81,7 +81,7 @@ def model_correlation_data(
     q: ArrayLike,
     n_samples: int = 16,
     seed: int | np.random.Generator | None = None,
-    box: float = 1.0,
+    box: ArrayLike = 1.0,
     keep_samples: bool = True,
 ) -> CorrelationData:
     """Correlation data on any lattice -- a sheared cell's ``q = 2 pi h^-T n``, say, which the

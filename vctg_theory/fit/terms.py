@@ -40,6 +40,7 @@ class Term(Protocol):
     """What the engine needs of one term of the objective."""
 
     name: str  #: "correlation", "profile" or "response"
+    dim: int  #: 2 or 3
     ndata: int  #: real data degrees of freedom (BIC)
     n_residuals: int  #: length of :meth:`residual` (constant: lmfit needs a fixed size)
     n_packings: int

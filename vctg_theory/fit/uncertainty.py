@@ -16,12 +16,16 @@ from __future__ import annotations
 
 import math
 import time
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 from scipy.optimize import brentq
 
 from .engine import FitError, Optimum, minimize, refit
 from .spec import ELL2, NU_MAX, NU_MIN, iso_from_K_nu
+
+if TYPE_CHECKING:
+    from .terms import CorrelationTerm
 
 __all__ = ["covariances", "profile_interval", "bootstrap", "derived_isotropic", "derived_length"]
 
@@ -119,7 +123,8 @@ def bootstrap(opt: Optimum, n_boot: int, seed) -> dict:
     of every free parameter.  A failed replicate is counted (``n_failed``), never hidden."""
     if isinstance(n_boot, bool) or int(n_boot) != n_boot or n_boot < 1:
         raise ValueError(f"n_boot must be a positive integer, got {n_boot!r}")
-    corr = [t for t in opt.terms if t.name == "correlation"]
+    # a term named "correlation" is a CorrelationTerm
+    corr = [cast("CorrelationTerm", t) for t in opt.terms if t.name == "correlation"]
     if not corr or corr[0].data.samples is None:
         raise ValueError("bootstrap needs per-packing samples (CorrelationData.samples)")
     rng = np.random.default_rng(seed)
