@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import re
 import warnings
+from typing import Literal
 
 __all__ = ["WarningLog"]
 
@@ -70,7 +71,7 @@ class WarningLog:
         self._stack.append((cm, caught))
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc) -> Literal[False]:
         cm, caught = self._stack.pop()
         cm.__exit__(*exc)
         for w in caught:

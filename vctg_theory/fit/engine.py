@@ -20,7 +20,7 @@ Robustness, by construction:
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import lmfit
@@ -117,7 +117,7 @@ class Objective:
 
     def parts(self, p: Mapping[str, float]) -> dict[str, float]:
         """Deviance per term name."""
-        out = {}
+        out: dict[str, float] = {}
         for t in self.terms:
             r = t.residual(self.spec, p)
             out[t.name] = out.get(t.name, 0.0) + float(r @ r)
@@ -191,7 +191,7 @@ def _lmfit_minimize(
 def refit(
     objective: Objective,
     init: Mapping[str, float],
-    fixed: Iterable[str],
+    fixed: Collection[str],
     scale_covar: bool,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
 ) -> lmfit.minimizer.MinimizerResult:
@@ -236,9 +236,10 @@ def _minimize_recorded(
     tolerances: Tolerances,
     log: WarningLog,
 ) -> Optimum:
-    notes = []
+    notes: list[str] = []
     t0 = time.perf_counter()
-    best, best_i, devs, nfev = None, -1, [], 0
+    best, best_i, nfev = None, -1, 0
+    devs: list[float | None] = []  # None: an infeasible start
     for i, st in enumerate(starts):
         params = spec.parameters(st, fixed)
         p0 = params.valuesdict()

@@ -201,7 +201,7 @@ class FitResult:
         self.covar_sandwich = sandwich
 
     @property
-    def error_method(self) -> str:
+    def error_method(self) -> Literal["sandwich", "model"]:
         """``"sandwich"`` from SANDWICH_MIN_PACKINGS packings on (when available), else
         ``"model"``."""
         if self.covar_sandwich is not None and self.n_packings >= SANDWICH_MIN_PACKINGS:

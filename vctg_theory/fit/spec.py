@@ -22,7 +22,8 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping
+from typing import cast, overload
 
 import lmfit
 import numpy as np
@@ -57,6 +58,12 @@ ELL2 = "ell2"  # the screening fit coordinate ell^2 (units L^2)
 
 
 # ============================================================================ conversions
+@overload
+def iso_from_K_nu(K: float, nu: float, dim: int) -> tuple[float, float]: ...
+@overload
+def iso_from_K_nu(
+    K: float | FloatArray, nu: float | FloatArray, dim: int
+) -> tuple[float | FloatArray, float | FloatArray]: ...
 def iso_from_K_nu(
     K: float | FloatArray, nu: float | FloatArray, dim: int
 ) -> tuple[float | FloatArray, float | FloatArray]:
@@ -392,9 +399,9 @@ class ClassSpec:
                     angles.append(
                         {"alpha": a, "beta": b} | ({} if self.axial else {"gamma": float(g)})
                     )
-        scored = []
+        scored: list[tuple[float, np.ndarray, dict[str, float], FloatArray]] = []
         for ang in angles:
-            Q = self.Q(ang)
+            Q = cast(FloatArray, self.Q(ang))  # a rotated class
             Lc = rotate_compliance(L, voigt_rotation(Q.T), self.dim).ravel()  # lab -> class frame
             x, *_ = np.linalg.lstsq(A, Lc - zero, rcond=None)
             scored.append((float(np.sum((A @ x + zero - Lc) ** 2)), x, ang, Q))
@@ -410,7 +417,7 @@ class ClassSpec:
                 return abs(float(Q1[:, 2] @ Q2[:, 2])) < cos_sep
             return (np.trace(Q1.T @ Q2) - 1) / 2 < cos_sep  # the angle of Q1^T Q2
 
-        kept = []
+        kept: list[tuple[float, np.ndarray, dict[str, float], FloatArray]] = []
         for t in scored:
             if all(far(t[3], u[3]) for u in kept):
                 kept.append(t)
@@ -462,7 +469,7 @@ class ClassSpec:
         cands.append(self.interior(L))
         if K_guess is not None:
             cands.append(self.isotropic_start(K_guess, nu_ref))
-        out = []
+        out: list[dict[str, float]] = []
         for c in cands:
             if self.feasible(c) and not any(all(np.isclose(c[k], o[k]) for k in c) for o in out):
                 out.append(c)
@@ -480,7 +487,9 @@ class ClassSpec:
             return None
         return "nu" if self.iso else "L12"
 
-    def parameters(self, init: Mapping[str, float], fixed: Sequence[str] = ()) -> lmfit.Parameters:
+    def parameters(
+        self, init: Mapping[str, float], fixed: Collection[str] = ()
+    ) -> lmfit.Parameters:
         """lmfit Parameters at ``init`` (fit coordinates) with the class's bounds."""
         unknown = set(fixed) - set(self.fit_names)
         if unknown:

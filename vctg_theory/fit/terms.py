@@ -18,7 +18,7 @@ Only one of each ``+-q`` pair is used (``C(-q) = conj C(q)`` per packing).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from typing import Literal, Protocol
+from typing import Literal, Protocol, cast
 
 import numpy as np
 from scipy import special
@@ -152,7 +152,7 @@ class CorrelationTerm:
                 if data.C_err is not None
                 else np.full(self.y.shape, np.nan)
             )
-            self.err = None
+            self.err: FloatArray | None = None  # set by prepare()
             self.ndata = self.n_residuals = self.y.size
             self.bartlett = 1.0
 
@@ -226,7 +226,7 @@ class CorrelationTerm:
                 self.prepare(spec, p)
             m0 = C0[:, self.iu[0], self.iu[1]].ravel()
             J = np.stack([d[:, self.iu[0], self.iu[1]].ravel() for d in dC], 1)
-            w = 1.0 / self.err**2
+            w = 1.0 / cast(FloatArray, self.err) ** 2  # set by prepare()
             H = 2 * J.T @ (J * w[:, None])
             g = None
             if S is not None:
@@ -243,7 +243,9 @@ class CorrelationTerm:
                 if g is not None:
                     dMi = -Mi @ dM @ Mi
                     dlog = np.trace(Mi @ dM, axis1=-2, axis2=-1).sum()
-                    g[:, j] = 2 * self.P * (np.einsum("qkl,pqlk->p", dMi, Sp).real + dlog)
+                    # g and Sp are both set when there are samples
+                    Sq = cast(np.ndarray, Sp)
+                    g[:, j] = 2 * self.P * (np.einsum("qkl,pqlk->p", dMi, Sq).real + dlog)
                 Dm.append(dM)
             H = np.empty((k, k))
             for i in range(k):

@@ -64,7 +64,7 @@ def covariances(opt: Optimum):
 def profile_interval(
     opt: Optimum,
     name: str,
-    scale: float,
+    scale: float | None,
     level: float = 1.0,
     n_grid: int = 25,
     lower=NU_MIN,
@@ -130,7 +130,8 @@ def bootstrap(opt: Optimum, n_boot: int, seed) -> dict:
     rng = np.random.default_rng(seed)
     P = corr[0].data.samples.shape[0]
     names = opt.free_names
-    vals, failures = [], {}
+    vals: list = []
+    failures: dict[str, int] = {}
     t = time.perf_counter()
     starts = [dict(opt.params)]
     if opt.spec.screened and opt.vary[ELL2] and opt.params[ELL2] <= 0:
