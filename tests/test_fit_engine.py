@@ -1,6 +1,7 @@
 """The fit engine where fits fail: infeasible points, bound-hugging start points, nested
 classes that are a partial order, warnings inside the objective."""
 
+import types
 import warnings
 
 import numpy as np
@@ -12,6 +13,7 @@ from vctg_theory.fit import (
     CorrelationTerm,
     FitError,
     fit,
+    fit_correlations,
     minimize,
     select_class,
     synthetic_correlation_data,
@@ -164,3 +166,19 @@ def test_a_start_that_stalls_far_above_the_best_is_reported():
     assert any("stalled far above" in n and "start 1" in n for n in opt.notes)
     near = minimize(spec, [CorrelationTerm(d)], [truth, {"L11": 4.2, "L12": 1.5, "L44": 1.05}])
     assert not any("stalled" in n for n in near.notes)
+
+
+def test_a_non_dict_mapping_is_one_init_point():
+    # init is typed Mapping | Sequence[Mapping]: a read-only mapping (here a FitResult's
+    # params behind a MappingProxyType) is one start point, as a dict is -- it was taken for
+    # a list of start points and failed on its keys
+    data = synthetic_correlation_data(
+        moduli("isotropic", 2), {"lam": 1.0, "mu": 1.0}, 8, 4, q_max=TWO_PI * 3, seed=3
+    )
+    first = fit_correlations(data, "isotropic", profile=False)
+    start = dict(first.params)
+    by_dict = fit_correlations(data, "isotropic", init=start, starts=[{}], profile=False)
+    by_proxy = fit_correlations(
+        data, "isotropic", init=types.MappingProxyType(start), starts=[{}], profile=False
+    )
+    assert by_proxy.params == by_dict.params

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import warnings
 from functools import cache
+from typing import cast
 
 import numpy as np
 import scipy.special as sc
@@ -302,8 +303,10 @@ class ScreenedGreenRealSpace:
             )
         )
         self._scale = float(np.sqrt(np.linalg.norm(self.kappa, 2)))
-        self._potential = self._gradient = None
-        self._error = None
+        # set by compute(); the properties check (_need) first
+        self._potential: np.ndarray | None = None
+        self._gradient: np.ndarray | None = None
+        self._error: float | None = None
 
     # -- quadrature ---------------------------------------------------------------------
     def _values(self, u: np.ndarray, s: np.ndarray, r: float) -> np.ndarray:
@@ -461,17 +464,17 @@ class ScreenedGreenRealSpace:
     @property
     def potential(self) -> np.ndarray:
         self._need()
-        return self._potential
+        return cast(np.ndarray, self._potential)
 
     @property
     def potential_gradient(self) -> np.ndarray:
         self._need()
-        return self._gradient
+        return cast(np.ndarray, self._gradient)
 
     @property
     def stress(self) -> np.ndarray:
         self._need()
-        g = self._gradient
+        g = cast(np.ndarray, self._gradient)
         return np.stack(
             [-(g[:, i, j, :] + g[:, j, i, :]) / 2 for i, j in voigt_pairs(self.dim)], axis=1
         )
@@ -479,4 +482,4 @@ class ScreenedGreenRealSpace:
     @property
     def error_estimate(self) -> float:
         self._need()
-        return self._error
+        return cast(float, self._error)

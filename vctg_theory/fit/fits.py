@@ -105,17 +105,18 @@ def _bases(
             ),
             1.0,
         )
-        bases = [spec.initial(K, nu_ref)]
+        given: list[Mapping[str, float]] = [spec.initial(K, nu_ref)]
     else:
-        bases = [init] if isinstance(init, dict) else list(init)
-        if not bases:
+        # any Mapping is one start point (a non-dict one was taken for a list of them)
+        given = [init] if isinstance(init, Mapping) else list(init)
+        if not given:
             raise ValueError("init: an empty list of start points")
-    bases = [dict(b) for b in bases]
+    bases = [dict(b) for b in given]
     return _screening_starts(terms, bases) if spec.screened and ELL2 not in fixed else bases
 
 
 def _screening_starts(
-    terms: Sequence[Term], bases: Sequence[Mapping[str, float]]
+    terms: Sequence[Term], bases: Sequence[dict[str, float]]
 ) -> list[dict[str, float]]:
     """Each base without ``ell2`` or at ``ell2 = 0`` -> one start per :data:`ELL_STARTS` value
     (a negative one is left for :meth:`ClassSpec.parameters` to refuse)."""
@@ -125,7 +126,7 @@ def _screening_starts(
         if t.name == "correlation"
     ]
     q_max = max(qs) if qs else 1.0
-    out = []
+    out: list[dict[str, float]] = []
     for b in bases:
         if float(b.get(ELL2, 0.0)) != 0:
             out.append(b)
@@ -184,12 +185,13 @@ def general_starts(
     return out
 
 
-def _distinct(spec: ClassSpec, pts: Iterable[Mapping[str, float]]) -> list[dict[str, float]]:
+def _distinct(spec: ClassSpec, pts: list[dict[str, float]]) -> list[dict[str, float]]:
     """``pts`` without repeats of the same model: a rotation-invariant (isotropic) base under
     every orientation override is one start, not one per orientation."""
     if not spec.rotated or len(pts) < 2:
         return pts
-    out, seen = [], []
+    out: list[dict[str, float]] = []
+    seen: list[np.ndarray] = []
     for p in pts:
         try:
             key = np.concatenate(
@@ -234,8 +236,10 @@ def fit(
         )
     fx = set(fixed)
     if spec.dim == 2 and not any(t.name == "response" for t in terms):
-        fx.add(spec.gauge_param())
-    over = _default_overrides(spec, terms, nu_ref) if starts is None else list(starts)
+        fx.add(cast(str, spec.gauge_param()))  # a name in 2D
+    over: Sequence[Mapping[str, float]] | None = (
+        _default_overrides(spec, terms, nu_ref) if starts is None else list(starts)
+    )
     if (
         spec.rotated
         and init is None
@@ -335,7 +339,7 @@ def fit_joint(
     if response.dim != data.dim:
         raise ValueError(f"response is {response.dim}D but correlations are {data.dim}D")
     spec = as_spec(cls, data.dim, rotated, screened)
-    terms = [
+    terms: list[Term] = [
         CorrelationTerm(data, q_max, objective, weights),
         ResponseTerm(response, n_max, fit_offset),
     ]
@@ -410,7 +414,8 @@ def make_lmfit_model(
     def func(q: FloatArray, **p: float) -> FloatArray:
         return spec.correlator(q, p)[:, iu[0], iu[1]].ravel()
 
-    func.__signature__ = inspect.Signature(
+    # inspect (and lmfit.Model) read a function's __signature__; typeshed does not declare it
+    func.__signature__ = inspect.Signature(  # type: ignore[attr-defined]
         [inspect.Parameter("q", inspect.Parameter.POSITIONAL_OR_KEYWORD)]
         + [inspect.Parameter(nm, inspect.Parameter.KEYWORD_ONLY, default=1.0) for nm in names]
     )
