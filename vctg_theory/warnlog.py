@@ -32,7 +32,7 @@ class WarningLog:
     e.g. with logs returned by worker processes).
     """
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.counts: dict[str, int] = {}
         self._stack: list = []
 

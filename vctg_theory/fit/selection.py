@@ -44,7 +44,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Literal
+from typing import Any, Literal, TypedDict, cast
 
 from scipy import stats
 
@@ -60,7 +60,7 @@ from .result import PROFILE_RULES, SCHEMA, FitResult, gof_p_value
 from .result import aic as aic_of
 from .result import bic as bic_of
 from .spec import ELL2, ClassSpec, fitter_classes
-from .terms import OBJECTIVES, CorrelationTerm, ResponseTerm
+from .terms import OBJECTIVES, CorrelationTerm, ResponseTerm, Term
 
 __all__ = [
     "select_class",
@@ -79,6 +79,17 @@ __all__ = [
 CRITERIA = ("lrt", "aic", "bic")
 MULTIPLICITY = ("bonferroni", "none")
 SCREENING_MODES = ("off", "on", "auto")
+
+
+class _LRTRecord(TypedDict):
+    """One nested-class likelihood-ratio test of a :class:`Selection` (``Selection.lrt``)."""
+
+    small: str
+    large: str
+    delta_deviance: float
+    df: int
+    p_value: float
+    null: str
 
 
 def lrt_p_value(delta_deviance: float, df: int, boundary: bool = False) -> float:
@@ -161,7 +172,7 @@ class SelectionResult:
         self.screening, self.multiplicity = screening, multiplicity
         self.timing = dict(timing or {})
         labels = [s.label for s in specs]
-        self.lrt = []
+        self.lrt: list[_LRTRecord] = []
         for small in specs:
             for big in specs:
                 if big.contains(small):
@@ -229,7 +240,7 @@ class SelectionResult:
         ok = [lb for lb in labels if adequate[lb]]
         self.chosen_by["lrt"] = min(ok, key=size) if ok else max(labels, key=size)
         self.chosen = self.chosen_by[criterion]
-        self.table = []
+        self.table: list[dict[str, Any]] = []  # one JSON-ready row per class
         for lb in labels:
             f = fits[lb]
             dof = f.ndata - f.nfree
@@ -426,26 +437,27 @@ def select_class(
     if multiplicity not in MULTIPLICITY:
         raise ValueError(f"multiplicity must be one of {MULTIPLICITY}, got {multiplicity!r}")
     t0 = time.perf_counter()
-    terms = [CorrelationTerm(data, q_max, objective, weights)]
+    terms: list[Term] = [CorrelationTerm(data, q_max, objective, weights)]
     if response is not None:
         terms.append(ResponseTerm(response, n_max, fit_offset))
-    K_guess = terms[0].amplitude_guess()
+    K_guess = cast(CorrelationTerm, terms[0]).amplitude_guess()
     variants = {"off": (False,), "on": (True,), "auto": (False, True)}[screening]
     specs = [ClassSpec(c, dim, False, scr) for c in names for scr in variants] + [
         ClassSpec(c, dim, True, scr) for c in rot if c != "general" for scr in variants
     ]
     specs.sort(key=lambda s: (len(s.fit_names), s.rotated, s.screened))
-    fits, general = {}, {}
+    fits: dict[str, FitResult] = {}
+    general: dict[bool, FitResult] = {}  # the general class's fit, per screening
     for spec in specs:
         inner = [fits[s.label] for s in specs if s.label in fits and spec.contains(s)]
         base = min(inner, key=lambda f: f.deviance) if inner else None
         init = None if base is None else spec.starts_from(base.voigt_matrix, K_guess, nu_ref)
-        if init and base.spec.screened:  # carry the contained fit's length
-            init = [{**p, ELL2: base.params[ELL2]} for p in init]
+        if init and cast(FitResult, base).spec.screened:  # carry the contained fit's length
+            init = [{**p, ELL2: cast(FitResult, base).params[ELL2]} for p in init]
         twin = fits.get(spec.unscreened().label) if spec.screened else None
         if init and twin is not None and twin is not base:  # nested in its twin at ell = 0 too
             init.append({**twin.params, ELL2: 0.0})
-        starts = None
+        starts: list[dict[str, float]] | None = None
         if spec.rotated:
             # the contained fits' Lambda in their own axes, and the general class's fit projected
             # over all orientations (:func:`general_starts`; fitted once).  A grid of orientations
