@@ -1,0 +1,532 @@
+"""Class selection with a known answer: near-crystals, the crossover to amorphous, and the
+emergent against the mechanical anisotropy of the same packings.
+
+    python benchmarks/bench_crystal_selection.py [--quick] [--replot]
+
+Packings: :func:`vctg_sim.packing.crystal.jam_crystal` -- 2D ``triangular`` (expected class
+isotropic) and ``square_binary`` (square), 3D ``fcc`` and ``bcc`` (cubic) -- at a fixed
+compression, with size polydispersity ``delta`` (the relative standard deviation of the
+radii) from a near-perfect crystal towards the amorphous regime.  For every lattice and
+``delta``, ``ensembles`` disjoint ensembles of ``packings`` packings (packing ``k`` of the
+point: seed ``packing_seed(SEED, k)``); fits and records are cached per ensemble under
+``benchmarks/work/crystal_selection/`` (a rerun fits nothing it has).
+
+Per ensemble:
+
+a. **Selection** (:func:`vctg_theory.fit.selection_record`, the scene's ``q_max`` rule and
+   significance): 2D candidates isotropic, square, rectangular and the rotated square and
+   rectangular classes; 3D isotropic, cubic, tetragonal, hexagonal (no rotated class: the
+   lattice axes are the cell's).  The selection is *correct* when it returns the lattice's
+   class; a *false class* is any other.  Rates over ensembles with Wilson 68 % intervals.
+b. **Evidence against isotropic**: the likelihood-ratio test of isotropic against the
+   lattice's class (its deviance difference and p-value).
+c. **Anisotropy, emergent and mechanical, in one measure per dimension**:
+
+   * 2D: the four-fold harmonic ``a4`` of the uniaxial compliance ``S(psi) = (m m) : Lambda
+     : (m m)`` of the fitted square class (:func:`vctg_theory.fit.anisotropy.
+     compliance_harmonics`: gauge invariant, what 2D correlations determine), and its axis
+     ``psi4``; beside it the same harmonic of ``S_mech(psi) = (m m) : C^-1 : (m m)`` with
+     ``C`` the Hessian elastic tensor of each packing.
+   * 3D: the Zener ratio ``A = 2 T_xyxy / (T_xxxx - T_xxyy)`` (cubic averages over the
+     three axes) of the fitted cubic ``Lambda^-1`` (modulus-like; 3D correlations fix all
+     of it) and of ``C``.  Isotropic: ``A = 1``.
+
+   ``C`` is the ``stress_response`` tensor of :class:`vctg_sim.mechanics.ElasticModuli`
+   (``d tau_ij / d eps_kl`` of the Cauchy stress after re-minimisation, the convention of
+   the stress-response moduli), its Mandel form symmetrised.  The emergent numbers carry
+   the ensemble's statistical error (their scatter over ensembles); the mechanical ones
+   the scatter over packings.
+d. **Emergent against mechanical, isotropic parts**: the isotropic fit's ``K`` over the
+   squared mean pressure ``K / P^2`` (dimensionless), its ``nu`` (3D; in 2D correlations
+   do not identify ``nu``), against the isotropic projection of ``C`` (bulk ``B``, shear
+   ``G``, ``G / B`` and the paper's ``nu`` of the mechanical Lame constants).
+e. **Orientation** (2D ``square_binary`` at the ``rotated_deltas``): each ensemble's
+   lattice and cell rotated by an angle drawn from the ensemble's seed (uniform on
+   ``[0, pi/2)``, the square lattice's period); the rotated square class's fitted
+   ``theta0`` against the true angle modulo ``pi/4`` (a 2D square tensor turned by
+   ``pi/4`` is again a square tensor, its two shear stiffnesses exchanged, so the class's
+   axes are defined modulo ``pi/4``), in units of its fit error; and the axis ``psi4`` of
+   the emergent compliance's four-fold harmonic (defined modulo ``pi/2``) against that of
+   the Hessian tensor of the same rotated packings.
+
+Not here: the closed-form stress correlations of near-crystals at small disorder
+(small-disorder perturbation theory of a pre-stressed lattice); the comparison is with the
+packings' own Hessian tensor instead.
+
+Writes ``benchmarks/results/bench_crystal_selection[_quick].json`` and ``.png``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
+from vctg_sim.ensemble.jammed_ensemble import packing_seed
+from vctg_sim.ensemble.sheared_pool import fields_of
+from vctg_sim.mechanics.elastic_moduli import ElasticModuli, mandel_matrix
+from vctg_sim.packing.crystal import LATTICES, jam_crystal
+from vctg_sim.scene.schema import default_q_max
+from vctg_sim.storage.jsoncache import cached_json
+from vctg_theory.defaults import SIGNIFICANCE
+from vctg_theory.fit import CorrelationData, fit_correlations, selection_record
+from vctg_theory.fit.anisotropy import compliance_harmonics, fit_rotated, harmonics_with_errors
+from vctg_theory.stats import binomial_rate, mean_sem_scalar
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE / "results"
+WORK = HERE / "work" / "crystal_selection"
+SEED = 0
+CANDIDATES = {
+    2: (("isotropic", "square", "rectangular"), ("square", "rectangular")),
+    3: (("isotropic", "cubic", "tetragonal", "hexagonal"), ()),
+}
+#: the compression of every lattice (well above contact closing: rigid at every delta)
+LATTICE_SETUP = {
+    "triangular": dict(cells=(16, 9), phi=0.95),
+    "square_binary": dict(cells=16, phi=0.96),
+    "fcc": dict(cells=5, phi=0.78),
+    "bcc": dict(cells=6, phi=0.77),
+}
+CONFIG = {
+    "full": dict(
+        lattices=("triangular", "square_binary", "fcc", "bcc"),
+        deltas=(0.005, 0.01, 0.02, 0.05, 0.1, 0.15, 0.2),
+        ensembles={2: 12, 3: 8},
+        packings={2: 8, 3: 6},
+        rotated_deltas=(0.01, 0.05),
+        rotated_ensembles=8,
+        setup=LATTICE_SETUP,
+    ),
+    "quick": dict(
+        lattices=("triangular", "square_binary", "fcc", "bcc"),
+        deltas=(0.01, 0.05, 0.2),
+        ensembles={2: 4, 3: 3},
+        packings={2: 6, 3: 4},
+        rotated_deltas=(0.05,),
+        rotated_ensembles=3,
+        setup=LATTICE_SETUP,
+    ),
+    "smoke": dict(
+        lattices=("square_binary", "fcc"),
+        deltas=(0.05,),
+        ensembles={2: 2, 3: 2},
+        packings={2: 3, 3: 3},
+        rotated_deltas=(0.05,),
+        rotated_ensembles=1,
+        setup={
+            "square_binary": dict(cells=8, phi=0.96),
+            "fcc": dict(cells=3, phi=0.78),
+        },
+    ),
+}
+
+
+# --------------------------------------------------------------------- tensor measures
+def mechanical_a4(T: np.ndarray) -> dict:
+    """``{a4, psi4}`` of ``S(psi) = (m m) : C^-1 : (m m)`` for a 2D elastic tensor
+    ``T [2, 2, 2, 2]`` (its Mandel form symmetrised), by the harmonics of
+    :func:`vctg_theory.fit.anisotropy.compliance_harmonics`."""
+    M = mandel_matrix(T)
+    Minv = np.linalg.inv(0.5 * (M + M.T))
+    psi = np.arange(256) * (np.pi / 256)
+    c, s = np.cos(psi), np.sin(psi)
+    v = np.stack([c * c, s * s, math.sqrt(2.0) * c * s], -1)  # Mandel vector of m m
+    S = np.einsum("pa,ab,pb->p", v, Minv, v)
+    h = np.fft.rfft(S) / S.size
+    return {
+        "a4": float(2 * abs(h[2]) / h[0].real),
+        "psi4": float(np.mod(-np.angle(h[2]) / 4 + np.pi / 4, np.pi / 2) - np.pi / 4),
+    }
+
+
+def zener_ratio(T: np.ndarray) -> float:
+    """``2 T_xyxy / (T_xxxx - T_xxyy)`` of a 3D rank-4 tensor, each averaged over the
+    three cubic axes (1 for an isotropic tensor)."""
+    shear = np.mean([T[0, 1, 0, 1], T[0, 2, 0, 2], T[1, 2, 1, 2]])
+    normal = np.mean([T[0, 0, 0, 0], T[1, 1, 1, 1], T[2, 2, 2, 2]])
+    off = np.mean([T[0, 0, 1, 1], T[0, 0, 2, 2], T[1, 1, 2, 2]])
+    return float(2.0 * shear / (normal - off))
+
+
+def voigt_to_tensor(L: np.ndarray) -> np.ndarray:
+    """Rank-4 tensor ``[d, d, d, d]`` of a Voigt matrix ``L_ab = T_ijkl R_b`` (the
+    conventions page: tensor components, no engineering factor; ``R_b = 2`` for shear)."""
+    n = L.shape[0]
+    d = 2 if n == 3 else 3
+    pairs = [(0, 0), (1, 1), (0, 1)] if d == 2 else [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
+    R = np.array([1.0 if i == j else 2.0 for i, j in pairs])
+    T = np.zeros((d,) * 4)
+    for a, (i, j) in enumerate(pairs):
+        for b, (k, l) in enumerate(pairs):
+            v = L[a, b] / R[b]
+            for ii, jj in {(i, j), (j, i)}:
+                for kk, ll in {(k, l), (l, k)}:
+                    T[ii, jj, kk, ll] = v
+    return T
+
+
+# ----------------------------------------------------------------------------- records
+def ensemble_packings(lattice: str, setup: dict, delta: float, seeds, rotation=None):
+    return [
+        jam_crystal(lattice, setup["cells"], setup["phi"], delta=delta, seed=s, rotation=rotation)
+        for s in seeds
+    ]
+
+
+def mechanical_record(packings) -> dict:
+    """Per-packing mechanical numbers (Hessian ``stress_response`` tensor) and their means."""
+    rows = []
+    for p in packings:
+        em = ElasticModuli().compute(p)
+        T = em.stress_response
+        iso = em.isotropic("stress_response")
+        row = {
+            "pressure": float(p.pressure),
+            "B": float(iso.bulk),
+            "G": float(iso.shear),
+            "G_over_B": float(iso.shear_over_bulk),
+            "nu": float(iso.nu_paper),
+            "cell_stable": bool(np.all(em.cell_eigenvalues > 0)),
+            "z": float(p.z),
+        }
+        if p.dim == 2:
+            row.update(mechanical_a4(T))
+        else:
+            row["zener"] = zener_ratio(T)
+        rows.append(row)
+    out = {"rows": rows}
+    for k in rows[0]:
+        if k != "cell_stable":
+            out[k], out[f"{k}_sem"] = mean_sem_scalar([r[k] for r in rows])
+    out["cell_stable_fraction"] = float(np.mean([r["cell_stable"] for r in rows]))
+    return out
+
+
+def emergent_record(data: CorrelationData, q_max: float, expected: str, dim: int) -> dict:
+    """Selection, evidence against isotropic, anisotropy of the lattice's class, and the
+    isotropic fit of one ensemble's correlations."""
+    classes, rotated = CANDIDATES[dim]
+    sel = selection_record(data, q_max, classes, rotated, SIGNIFICANCE)
+    test = next(
+        (t for t in sel["lrt"] if t["small"] == "isotropic" and t["large"] == expected), None
+    )
+    fit = fit_correlations(data, expected, q_max=q_max)
+    iso = fit_correlations(data, "isotropic", q_max=q_max)
+    rec = {
+        "chosen": sel["chosen"],
+        "chosen_by": sel["chosen_by"],
+        "p_iso_vs_expected": None if test is None else test["p_value"],
+        "delta_deviance_iso_vs_expected": None if test is None else test["delta_deviance"],
+        "fit_success": bool(fit.success),
+        "K_iso": float(iso.params["K"]),
+        "nu_iso": float(iso.params["nu"]) if dim == 3 else None,
+        "n_q": int(data.q.shape[0]),
+        "select_s": sel["time_s"],
+    }
+    if dim == 2:
+        h = harmonics_with_errors(fit)
+        rec.update(a4=h["a4"], a4_err=h["a4_err"], psi4=h["psi4"], psi4_err=h["psi4_err"])
+    else:
+        rec["zener"] = zener_ratio(voigt_to_tensor(fit.spec.voigt_matrix(dict(fit.params))))
+    return rec
+
+
+def point_record(cfg: dict, lattice: str, delta: float, work: Path) -> dict:
+    """Every ensemble of one (lattice, delta) point, cached per ensemble."""
+    lat = LATTICES[lattice]
+    dim, setup = lat.dim, cfg["setup"][lattice]
+    m, P = cfg["ensembles"][dim], cfg["packings"][dim]
+    recs = []
+    for e in range(m):
+        seeds = [packing_seed(SEED, e * P + k) for k in range(P)]
+        path = (
+            work / f"{lattice}_c{_cells_tag(setup)}_phi{setup['phi']:g}_d{delta:g}_e{e}_P{P}.json"
+        )
+
+        def compute(seeds=seeds):
+            t = time.perf_counter()
+            pk = ensemble_packings(lattice, setup, delta, seeds)
+            t_jam = time.perf_counter() - t
+            bad = [p.seed for p in pk if not (p.converged and p.jammed)]
+            q_max = default_q_max(pk[0].n, dim)
+            q, fields = fields_of(pk, q_max)
+            rec = emergent_record(
+                CorrelationData.from_fields(q, fields), q_max, lat.expected_class, dim
+            )
+            rec.update(
+                n=pk[0].n,
+                seeds=seeds,
+                q_max=q_max,
+                not_converged_or_unjammed=bad,
+                jam_s=t_jam,
+                n_iter_mean=float(np.mean([p.n_iter for p in pk])),
+                mechanical=mechanical_record(pk),
+            )
+            return rec
+
+        recs.append(cached_json(path, compute))
+        print(
+            f"  {lattice:13s} delta {delta:<6g} ensemble {e + 1}/{m}: {recs[-1]['chosen']}",
+            file=sys.stderr,
+            flush=True,
+        )
+    return summarise_point(recs, lat.expected_class, dim)
+
+
+def _cells_tag(setup: dict) -> str:
+    c = setup["cells"]
+    return "x".join(str(v) for v in c) if isinstance(c, (tuple, list)) else str(c)
+
+
+def summarise_point(recs: list, expected: str, dim: int) -> dict:
+    chosen = [r["chosen"] for r in recs]
+    k_ok = sum(c == expected for c in chosen)
+    out = {
+        "ensembles": len(recs),
+        "chosen": {c: chosen.count(c) for c in sorted(set(chosen))},
+        "correct": {"count": k_ok, **binomial_rate(k_ok, len(recs))},
+        "false_class": {"count": len(recs) - k_ok, **binomial_rate(len(recs) - k_ok, len(recs))},
+        "records": recs,
+    }
+    p = [r["p_iso_vs_expected"] for r in recs if r["p_iso_vs_expected"] is not None]
+    out["log10_p_iso_median"] = float(np.median(np.log10(np.maximum(p, 1e-300)))) if p else None
+    key = "a4" if dim == 2 else "zener"
+    out[f"emergent_{key}"], out[f"emergent_{key}_sem"] = mean_sem_scalar([r[key] for r in recs])
+    mech = [r["mechanical"][key] for r in recs]
+    out[f"mechanical_{key}"], out[f"mechanical_{key}_sem"] = mean_sem_scalar(mech)
+    if dim == 2:
+        out["emergent_psi4"] = float(np.median([r["psi4"] for r in recs]))
+        out["mechanical_psi4"] = float(np.median([r["mechanical"]["psi4"] for r in recs]))
+    P = np.array([r["mechanical"]["pressure"] for r in recs])
+    K = np.array([r["K_iso"] for r in recs])
+    out["K_over_P2"], out["K_over_P2_sem"] = mean_sem_scalar(K / P**2)
+    for k in ("pressure", "G_over_B", "nu", "B", "G"):
+        out[f"mechanical_{k}"], out[f"mechanical_{k}_sem"] = mean_sem_scalar(
+            [r["mechanical"][k] for r in recs]
+        )
+    if dim == 3:
+        out["emergent_nu"], out["emergent_nu_sem"] = mean_sem_scalar([r["nu_iso"] for r in recs])
+    out["not_converged_or_unjammed"] = sum(len(r["not_converged_or_unjammed"]) for r in recs)
+    return out
+
+
+def orientation_point(cfg: dict, delta: float, work: Path) -> dict:
+    """Rotated ``square_binary`` ensembles: fitted ``theta0`` against the true angle."""
+    lattice, setup = "square_binary", cfg["setup"]["square_binary"]
+    P, m = cfg["packings"][2], cfg["rotated_ensembles"]
+    recs = []
+    for e in range(m):
+        rng = np.random.default_rng(np.random.SeedSequence(SEED, spawn_key=(10_000 + e,)))
+        theta = float(rng.uniform(0.0, np.pi / 2))
+        seeds = [packing_seed(SEED + 1, e * P + k) for k in range(P)]
+        path = work / f"rotated_{lattice}_c{_cells_tag(setup)}_d{delta:g}_e{e}_P{P}.json"
+
+        def compute(seeds=seeds, theta=theta):
+            pk = ensemble_packings(lattice, setup, delta, seeds, rotation=theta)
+            q_max = default_q_max(pk[0].n, 2)
+            q, fields = fields_of(pk, q_max)
+            data = CorrelationData.from_fields(q, fields)
+            fit = fit_rotated(data, "square", q_max=q_max)
+            err = fit.stderr.get("theta0") if fit.stderr else None
+            h = compliance_harmonics(fit.spec, dict(fit.params))
+            mech = mechanical_record(pk)
+            return {
+                "theta_true": theta,
+                "theta0": float(fit.params["theta0"]),
+                "theta0_err": None if err is None else float(err),
+                "psi4": h["psi4"],
+                "mechanical_psi4": mech["psi4"],
+                "seeds": seeds,
+            }
+
+        r = cached_json(path, compute)
+        d = _wrap(r["theta0"] - r["theta_true"], np.pi / 4)
+        r["theta_error"] = d
+        r["psi4_error_vs_mechanical"] = _wrap(r["psi4"] - r["mechanical_psi4"], np.pi / 2)
+        r["theta_error_sigma"] = None if not r["theta0_err"] else abs(d) / r["theta0_err"]
+        recs.append(r)
+        print(
+            f"  rotated square_binary delta {delta:g} ensemble {e + 1}/{m}: "
+            f"theta {r['theta_true']:.3f} fitted {r['theta0']:.3f} (error {d:+.3f} rad)",
+            file=sys.stderr,
+            flush=True,
+        )
+    errs = np.array([r["theta_error"] for r in recs])
+    sig = [r["theta_error_sigma"] for r in recs if r["theta_error_sigma"] is not None]
+    psi = np.array([r["psi4_error_vs_mechanical"] for r in recs])
+    return {
+        "delta": delta,
+        "records": recs,
+        "psi4_rms_error_vs_mechanical_rad": float(np.sqrt(np.mean(psi**2))),
+        "rms_error_rad": float(np.sqrt(np.mean(errs**2))),
+        "max_error_rad": float(np.abs(errs).max()),
+        "within_2_sigma": int(sum(s <= 2 for s in sig)),
+        "with_error": len(sig),
+    }
+
+
+def _wrap(x: float, period: float) -> float:
+    return float((x + period / 2) % period - period / 2)
+
+
+# ------------------------------------------------------------------------------ figure
+def plot(res: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
+    lattices = res["config"]["lattices"]
+    fig, ax = plt.subplots(2, 2, figsize=(9.5, 7.2))
+    colours = {lat: f"C{i}" for i, lat in enumerate(lattices)}
+    for lat in lattices:
+        pts = res["points"][lat]
+        d = np.array([p["delta"] for p in pts])
+        c = colours[lat]
+        exp = LATTICES[lat].expected_class
+        rate = np.array([p["correct"]["rate"] for p in pts])
+        lo = np.array([p["correct"]["wilson68"][0] for p in pts])
+        hi = np.array([p["correct"]["wilson68"][1] for p in pts])
+        ax[0, 0].errorbar(
+            d,
+            rate,
+            yerr=[rate - lo, hi - rate],
+            fmt="o-",
+            color=c,
+            capsize=2,
+            label=f"{lat} ({exp})",
+        )
+        lp = [p["log10_p_iso_median"] for p in pts]
+        ax[0, 1].plot(d, [-v if v is not None else np.nan for v in lp], "o-", color=c, label=lat)
+        dim = LATTICES[lat].dim
+        key = "a4" if dim == 2 else "zener"
+        axis = ax[1, 0] if dim == 2 else ax[1, 1]
+        em = np.array([p[f"emergent_{key}"] for p in pts])
+        ems = np.array([p[f"emergent_{key}_sem"] or 0.0 for p in pts])
+        me = np.array([p[f"mechanical_{key}"] for p in pts])
+        mes = np.array([p[f"mechanical_{key}_sem"] or 0.0 for p in pts])
+        axis.errorbar(d, em, yerr=ems, fmt="o-", color=c, capsize=2, label=f"{lat}: emergent")
+        axis.errorbar(
+            d, me, yerr=mes, fmt="s--", color=c, mfc="none", capsize=2, label=f"{lat}: mechanical"
+        )
+    thr = -math.log10(SIGNIFICANCE)
+    ax[0, 1].axhline(thr, color="0.4", ls=":", lw=1)
+    ax[0, 1].text(
+        ax[0, 1].get_xlim()[0],
+        thr,
+        f" alpha = {SIGNIFICANCE:g}",
+        va="bottom",
+        fontsize=8,
+        color="0.3",
+    )
+    ax[1, 1].axhline(1.0, color="0.4", ls=":", lw=1)
+    for a in ax.ravel():
+        a.set_xscale("log")
+        a.set_xlabel("size polydispersity delta (relative s.d. of radii)", fontsize=9)
+        a.tick_params(labelsize=8)
+        a.legend(fontsize=7, frameon=False)
+    ax[0, 0].set_ylabel("fraction of ensembles selecting the lattice's class", fontsize=9)
+    ax[0, 0].set_ylim(-0.05, 1.05)
+    ax[0, 0].set_title("selection with a known answer (Wilson 68 %)", fontsize=9)
+    ax[0, 1].set_yscale("log")
+    ax[0, 1].yaxis.set_major_formatter(ScalarFormatter())
+    ax[0, 1].yaxis.set_minor_formatter(NullFormatter())
+    ax[0, 1].set_ylabel("-log10 p (isotropic vs the lattice's class), median", fontsize=9)
+    ax[0, 1].set_title("evidence against isotropic", fontsize=9)
+    ax[1, 0].set_ylabel("four-fold harmonic a4 of the uniaxial compliance", fontsize=9)
+    ax[1, 0].set_yscale("log")
+    ax[1, 0].set_title("2D anisotropy: Lambda (filled) vs Hessian C (open)", fontsize=9)
+    ax[1, 1].set_ylabel("Zener ratio 2 T_xyxy / (T_xxxx - T_xxyy)", fontsize=9)
+    ax[1, 1].set_title("3D anisotropy: Lambda^-1 (filled) vs Hessian C (open)", fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def report(res: dict) -> None:
+    print(
+        f"{'lattice':13s} {'delta':>6s} {'correct':>9s} {'chosen':30s} {'-log10p':>8s} "
+        f"{'aniso em':>14s} {'aniso mech':>14s} {'K/P^2':>10s}"
+    )
+    for lat, pts in res["points"].items():
+        key = "a4" if LATTICES[lat].dim == 2 else "zener"
+        for p in pts:
+            lp = p["log10_p_iso_median"]
+            print(
+                f"{lat:13s} {p['delta']:6g} {p['correct']['count']:>3d}/{p['ensembles']:<5d} "
+                f"{str(p['chosen']):30s} {(-lp if lp is not None else float('nan')):8.2f} "
+                f"{p[f'emergent_{key}']:7.3f}+-{p[f'emergent_{key}_sem'] or 0:.3f} "
+                f"{p[f'mechanical_{key}']:7.3f}+-{p[f'mechanical_{key}_sem'] or 0:.3f} "
+                f"{p['K_over_P2']:10.3g}"
+            )
+    for o in res.get("orientation", []):
+        print(
+            f"rotated square_binary delta {o['delta']:g}: rms theta error {o['rms_error_rad']:.4f}"
+            f" rad (mod pi/4), max {o['max_error_rad']:.4f}, within 2 sigma "
+            f"{o['within_2_sigma']}/{o['with_error']}; psi4 emergent - mechanical rms "
+            f"{o['psi4_rms_error_vs_mechanical_rad']:.4f} rad"
+        )
+
+
+def main(argv=None) -> int:
+    ap = benchmark_parser(__doc__, OUT, WORK)
+    a = ap.parse_args(argv)
+    mode = "smoke" if (a.quick and a.smoke) else "quick" if a.quick else "full"
+    stem = "bench_crystal_selection" + ("" if mode == "full" else "_quick")
+    out_dir, work = Path(a.out), Path(a.work) / mode
+    if a.replot:
+        import json
+
+        saved = out_dir / f"{stem}.json"
+        try:
+            res = json.loads(saved.read_text())
+        except (OSError, ValueError) as e:
+            print(
+                f"bench_crystal_selection.py: {saved}: cannot read the saved result ({e}); "
+                "run without --replot first",
+                file=sys.stderr,
+            )
+            return 2
+        report(res)
+        plot(res, out_dir / f"{stem}.png")
+        return 0
+    cfg = CONFIG[mode]
+    work.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    load0 = os.getloadavg()
+    res = {
+        "mode": mode,
+        "config": {k: v for k, v in cfg.items() if k != "setup"},
+        "setup": cfg["setup"],
+        "significance": SIGNIFICANCE,
+        "points": {},
+    }
+    for lat in cfg["lattices"]:
+        res["points"][lat] = []
+        for delta in cfg["deltas"]:
+            pt = point_record(cfg, lat, delta, work)
+            pt["delta"] = delta
+            res["points"][lat].append(pt)
+    res["orientation"] = [orientation_point(cfg, d, work) for d in cfg["rotated_deltas"]]
+    res["machine"] = {
+        "loadavg_start": load0,
+        "loadavg_end": os.getloadavg(),
+        "cpu_count": os.cpu_count(),
+    }
+    res["wall_s"] = time.perf_counter() - t0
+    report(res)
+    write_result(out_dir / f"{stem}.json", res, __file__, a)
+    plot(res, out_dir / f"{stem}.png")
+    print(f"wrote {out_dir / stem}.json in {res['wall_s']:.0f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
