@@ -19,23 +19,26 @@ a. **Selection** (:func:`vctg_theory.fit.selection_record`, the scene's ``q_max`
    lattice axes are the cell's).  The selection is *correct* when it returns the lattice's
    class; a *false class* is any other.  Rates over ensembles with Wilson 68 % intervals.
 b. **Evidence against isotropic**: the likelihood-ratio test of isotropic against the
-   lattice's class (its deviance difference and p-value).
+   square (2D) / cubic (3D) class (its deviance difference and p-value), and the
+   goodness of fit (deviance per degree of freedom, p-value) of that class and of the
+   isotropic one.
 c. **Anisotropy, emergent and mechanical, in one measure per dimension**:
 
-   * 2D: the four-fold harmonic ``a4`` of the uniaxial compliance ``S(psi) = (m m) : Lambda
-     : (m m)`` of the fitted square class (:func:`vctg_theory.fit.anisotropy.
-     compliance_harmonics`: gauge invariant, what 2D correlations determine), and its axis
-     ``psi4``; beside it the same harmonic of ``S_mech(psi) = (m m) : C^-1 : (m m)`` with
-     ``C`` the Hessian elastic tensor of each packing.
+   * 2D: the four-fold harmonic of the uniaxial compliance ``S(psi) = (m m) : Lambda :
+     (m m)`` of the fitted square class (:func:`vctg_theory.fit.anisotropy.
+     compliance_harmonics`: gauge invariant, what 2D correlations determine), signed
+     along the lattice axes: ``a4c = a4 cos 4 psi4`` (the ``cos 4 psi`` coefficient of
+     ``S / S_0``; > 0: compliant along the axes); beside it the same coefficient of
+     ``S_mech(psi) = (m m) : C^-1 : (m m)``.  Isotropic: 0.
    * 3D: the Zener ratio ``A = 2 T_xyxy / (T_xxxx - T_xxyy)`` (cubic averages over the
      three axes) of the fitted cubic ``Lambda^-1`` (modulus-like; 3D correlations fix all
      of it) and of ``C``.  Isotropic: ``A = 1``.
 
    ``C`` is the ``stress_response`` tensor of :class:`vctg_sim.mechanics.ElasticModuli`
    (``d tau_ij / d eps_kl`` of the Cauchy stress after re-minimisation, the convention of
-   the stress-response moduli), its Mandel form symmetrised.  The emergent numbers carry
-   the ensemble's statistical error (their scatter over ensembles); the mechanical ones
-   the scatter over packings.
+   the stress-response moduli), its Mandel form symmetrised, averaged over the packings of
+   an ensemble (the emergent tensor is one per ensemble too; the mean of per-packing
+   ratios is kept beside it).  Errors: the standard error over ensembles, for both.
 d. **Emergent against mechanical, isotropic parts**: the isotropic fit's ``K`` over the
    squared mean pressure ``K / P^2`` (dimensionless), its ``nu`` (3D; in 2D correlations
    do not identify ``nu``), against the isotropic projection of ``C`` (bulk ``B``, shear
@@ -82,6 +85,9 @@ HERE = Path(__file__).resolve().parent
 OUT = HERE / "results"
 WORK = HERE / "work" / "crystal_selection"
 SEED = 0
+#: the class whose fit measures the anisotropy (and is tested against isotropic) per dim: the
+#: smallest class with the lattices' four-fold (2D) / cubic (3D) symmetry
+ANISOTROPY_CLASS = {2: "square", 3: "cubic"}
 CANDIDATES = {
     2: (("isotropic", "square", "rectangular"), ("square", "rectangular")),
     3: (("isotropic", "cubic", "tetragonal", "hexagonal"), ()),
@@ -141,6 +147,7 @@ def mechanical_a4(T: np.ndarray) -> dict:
     h = np.fft.rfft(S) / S.size
     return {
         "a4": float(2 * abs(h[2]) / h[0].real),
+        "a4c": float(2 * h[2].real / h[0].real),
         "psi4": float(np.mod(-np.angle(h[2]) / 4 + np.pi / 4, np.pi / 2) - np.pi / 4),
     }
 
@@ -181,10 +188,11 @@ def ensemble_packings(lattice: str, setup: dict, delta: float, seeds, rotation=N
 
 def mechanical_record(packings) -> dict:
     """Per-packing mechanical numbers (Hessian ``stress_response`` tensor) and their means."""
-    rows = []
+    rows, tensors = [], []
     for p in packings:
         em = ElasticModuli().compute(p)
         T = em.stress_response
+        tensors.append(T)
         iso = em.isotropic("stress_response")
         row = {
             "pressure": float(p.pressure),
@@ -205,6 +213,11 @@ def mechanical_record(packings) -> dict:
         if k != "cell_stable":
             out[k], out[f"{k}_sem"] = mean_sem_scalar([r[k] for r in rows])
     out["cell_stable_fraction"] = float(np.mean([r["cell_stable"] for r in rows]))
+    T_mean = np.mean(tensors, axis=0)
+    if packings[0].dim == 2:
+        out["mean_tensor"] = mechanical_a4(T_mean)
+    else:
+        out["mean_tensor"] = {"zener": zener_ratio(T_mean)}
     return out
 
 
@@ -212,17 +225,27 @@ def emergent_record(data: CorrelationData, q_max: float, expected: str, dim: int
     """Selection, evidence against isotropic, anisotropy of the lattice's class, and the
     isotropic fit of one ensemble's correlations."""
     classes, rotated = CANDIDATES[dim]
+    aniso = ANISOTROPY_CLASS[dim]
     sel = selection_record(data, q_max, classes, rotated, SIGNIFICANCE)
-    test = next(
-        (t for t in sel["lrt"] if t["small"] == "isotropic" and t["large"] == expected), None
-    )
-    fit = fit_correlations(data, expected, q_max=q_max)
+    test = next((t for t in sel["lrt"] if t["small"] == "isotropic" and t["large"] == aniso), None)
+    fit = fit_correlations(data, aniso, q_max=q_max)
     iso = fit_correlations(data, "isotropic", q_max=q_max)
+
+    def gof(f):
+        return {
+            "deviance_per_dof": f.deviance_corrected / f.dof if f.dof > 0 else None,
+            "dof": f.dof,
+            "p_value": f.gof_p_value,
+        }
+
     rec = {
         "chosen": sel["chosen"],
+        "expected": expected,
         "chosen_by": sel["chosen_by"],
-        "p_iso_vs_expected": None if test is None else test["p_value"],
-        "delta_deviance_iso_vs_expected": None if test is None else test["delta_deviance"],
+        "p_iso_vs_aniso": None if test is None else test["p_value"],
+        "delta_deviance_iso_vs_aniso": None if test is None else test["delta_deviance"],
+        "gof_aniso": gof(fit),
+        "gof_iso": gof(iso),
         "fit_success": bool(fit.success),
         "K_iso": float(iso.params["K"]),
         "nu_iso": float(iso.params["nu"]) if dim == 3 else None,
@@ -232,6 +255,7 @@ def emergent_record(data: CorrelationData, q_max: float, expected: str, dim: int
     if dim == 2:
         h = harmonics_with_errors(fit)
         rec.update(a4=h["a4"], a4_err=h["a4_err"], psi4=h["psi4"], psi4_err=h["psi4_err"])
+        rec["a4c"] = h["a4"] * math.cos(4 * h["psi4"])
     else:
         rec["zener"] = zener_ratio(voigt_to_tensor(fit.spec.voigt_matrix(dict(fit.params))))
     return rec
@@ -294,12 +318,22 @@ def summarise_point(recs: list, expected: str, dim: int) -> dict:
         "false_class": {"count": len(recs) - k_ok, **binomial_rate(len(recs) - k_ok, len(recs))},
         "records": recs,
     }
-    p = [r["p_iso_vs_expected"] for r in recs if r["p_iso_vs_expected"] is not None]
+    p = [r["p_iso_vs_aniso"] for r in recs if r["p_iso_vs_aniso"] is not None]
     out["log10_p_iso_median"] = float(np.median(np.log10(np.maximum(p, 1e-300)))) if p else None
-    key = "a4" if dim == 2 else "zener"
+    gd = [r["gof_aniso"]["deviance_per_dof"] for r in recs]
+    out["aniso_deviance_per_dof_median"] = float(np.median([g for g in gd if g is not None]))
+    key = "a4c" if dim == 2 else "zener"
     out[f"emergent_{key}"], out[f"emergent_{key}_sem"] = mean_sem_scalar([r[key] for r in recs])
-    mech = [r["mechanical"][key] for r in recs]
+    mech = [r["mechanical"]["mean_tensor"][key] for r in recs]
     out[f"mechanical_{key}"], out[f"mechanical_{key}_sem"] = mean_sem_scalar(mech)
+    per = [r["mechanical"][key] for r in recs]
+    out[f"mechanical_{key}_per_packing"], _ = mean_sem_scalar(per)
+    out[f"{key}_difference_sigma"] = _difference_sigma(
+        out[f"emergent_{key}"],
+        out[f"emergent_{key}_sem"],
+        out[f"mechanical_{key}"],
+        out[f"mechanical_{key}_sem"],
+    )
     if dim == 2:
         out["emergent_psi4"] = float(np.median([r["psi4"] for r in recs]))
         out["mechanical_psi4"] = float(np.median([r["mechanical"]["psi4"] for r in recs]))
@@ -314,6 +348,13 @@ def summarise_point(recs: list, expected: str, dim: int) -> dict:
         out["emergent_nu"], out["emergent_nu_sem"] = mean_sem_scalar([r["nu_iso"] for r in recs])
     out["not_converged_or_unjammed"] = sum(len(r["not_converged_or_unjammed"]) for r in recs)
     return out
+
+
+def _difference_sigma(a, sa, b, sb):
+    """``(a - b) / sqrt(sa^2 + sb^2)``, None without both errors."""
+    if sa is None or sb is None or not (sa > 0 or sb > 0):
+        return None
+    return float((a - b) / math.hypot(sa, sb))
 
 
 def orientation_point(cfg: dict, delta: float, work: Path) -> dict:
@@ -406,7 +447,7 @@ def plot(res: dict, path: Path) -> None:
         lp = [p["log10_p_iso_median"] for p in pts]
         ax[0, 1].plot(d, [-v if v is not None else np.nan for v in lp], "o-", color=c, label=lat)
         dim = LATTICES[lat].dim
-        key = "a4" if dim == 2 else "zener"
+        key = "a4c" if dim == 2 else "zener"
         axis = ax[1, 0] if dim == 2 else ax[1, 1]
         em = np.array([p[f"emergent_{key}"] for p in pts])
         ems = np.array([p[f"emergent_{key}_sem"] or 0.0 for p in pts])
@@ -440,8 +481,8 @@ def plot(res: dict, path: Path) -> None:
     ax[0, 1].yaxis.set_minor_formatter(NullFormatter())
     ax[0, 1].set_ylabel("-log10 p (isotropic vs the lattice's class), median", fontsize=9)
     ax[0, 1].set_title("evidence against isotropic", fontsize=9)
-    ax[1, 0].set_ylabel("four-fold harmonic a4 of the uniaxial compliance", fontsize=9)
-    ax[1, 0].set_yscale("log")
+    ax[1, 0].set_ylabel("cos 4 psi coefficient of S(psi) / S_0", fontsize=9)
+    ax[1, 0].axhline(0.0, color="0.4", ls=":", lw=1)
     ax[1, 0].set_title("2D anisotropy: Lambda (filled) vs Hessian C (open)", fontsize=9)
     ax[1, 1].set_ylabel("Zener ratio 2 T_xyxy / (T_xxxx - T_xxyy)", fontsize=9)
     ax[1, 1].set_title("3D anisotropy: Lambda^-1 (filled) vs Hessian C (open)", fontsize=9)
@@ -453,10 +494,10 @@ def plot(res: dict, path: Path) -> None:
 def report(res: dict) -> None:
     print(
         f"{'lattice':13s} {'delta':>6s} {'correct':>9s} {'chosen':30s} {'-log10p':>8s} "
-        f"{'aniso em':>14s} {'aniso mech':>14s} {'K/P^2':>10s}"
+        f"{'aniso em':>14s} {'aniso mech':>14s} {'K/P^2':>10s} {'dev/dof':>6s}"
     )
     for lat, pts in res["points"].items():
-        key = "a4" if LATTICES[lat].dim == 2 else "zener"
+        key = "a4c" if LATTICES[lat].dim == 2 else "zener"
         for p in pts:
             lp = p["log10_p_iso_median"]
             print(
@@ -464,7 +505,7 @@ def report(res: dict) -> None:
                 f"{str(p['chosen']):30s} {(-lp if lp is not None else float('nan')):8.2f} "
                 f"{p[f'emergent_{key}']:7.3f}+-{p[f'emergent_{key}_sem'] or 0:.3f} "
                 f"{p[f'mechanical_{key}']:7.3f}+-{p[f'mechanical_{key}_sem'] or 0:.3f} "
-                f"{p['K_over_P2']:10.3g}"
+                f"{p['K_over_P2']:10.3g} {p['aniso_deviance_per_dof_median']:6.2f}"
             )
     for o in res.get("orientation", []):
         print(
