@@ -56,7 +56,8 @@ Not here: the closed-form stress correlations of near-crystals at small disorder
 (small-disorder perturbation theory of a pre-stressed lattice); the comparison is with the
 packings' own Hessian tensor instead.
 
-Writes ``benchmarks/results/bench_crystal_selection[_quick].json`` and ``.png``.
+Writes ``benchmarks/results/bench_crystal_selection[_quick].json``, ``.png`` and ``.md``
+(the tables of the results page).
 """
 
 from __future__ import annotations
@@ -516,6 +517,92 @@ def report(res: dict) -> None:
         )
 
 
+def _pm(v, e, fmt=".3f") -> str:
+    if v is None:
+        return "–"
+    return f"{v:{fmt}}" if e is None else f"{v:{fmt}} ± {e:{fmt}}"
+
+
+def markdown(res: dict) -> str:
+    """The tables of ``res`` as Markdown."""
+    cfg = res["config"]
+    L = [
+        "# Near-crystals: class selection with a known answer",
+        "",
+        f"Significance {res['significance']:g}; ensembles of "
+        f"{cfg['packings']['2']} (2D) / {cfg['packings']['3']} (3D) packings, "
+        f"{cfg['ensembles']['2']} (2D) / {cfg['ensembles']['3']} (3D) disjoint ensembles per "
+        "point; errors are standard errors over ensembles, rates carry Wilson 68 % intervals. "
+        "Anisotropy: 2D the `cos 4 psi` coefficient `a4c` of the uniaxial compliance "
+        "`S(psi) / S_0` (0 isotropic), 3D the Zener ratio (1 isotropic); emergent from the "
+        "square / cubic fit of the correlations, mechanical from the ensemble-mean Hessian "
+        "`stress_response` tensor of the same packings; Δ/σ their difference over the "
+        "combined error.",
+        "",
+    ]
+    for lat, pts in res["points"].items():
+        lattice = LATTICES[lat]
+        key = "a4c" if lattice.dim == 2 else "zener"
+        setup = res["setup"][lat]
+        L += [
+            f"## {lat} ({lattice.dim}D, expected {lattice.expected_class})",
+            "",
+            f"cells {setup['cells']}, φ = {setup['phi']}, N = {pts[0]['records'][0]['n']}.",
+            "",
+            "| δ | lattice's class selected | chosen | −log10 p (iso) | emergent | mechanical "
+            "| Δ/σ | dev/dof (aniso fit) | K/P² | G/B (mech.) |"
+            + (" ν emergent | ν mech. |" if lattice.dim == 3 else ""),
+            "|---" * (10 + (2 if lattice.dim == 3 else 0)) + "|",
+        ]
+        for p in pts:
+            c = p["correct"]
+            lp = p["log10_p_iso_median"]
+            ds = p[f"{key}_difference_sigma"]
+            row = (
+                f"| {p['delta']:g} | {c['count']}/{p['ensembles']} "
+                f"[{c['wilson68'][0]:.2f}, {c['wilson68'][1]:.2f}] | "
+                + ", ".join(f"{k} {v}" for k, v in p["chosen"].items())
+                + f" | {(-lp if lp is not None else float('nan')):.1f} | "
+                f"{_pm(p[f'emergent_{key}'], p[f'emergent_{key}_sem'])} | "
+                f"{_pm(p[f'mechanical_{key}'], p[f'mechanical_{key}_sem'])} | "
+                f"{'–' if ds is None else f'{ds:+.1f}'} | "
+                f"{p['aniso_deviance_per_dof_median']:.2f} | "
+                f"{_pm(p['K_over_P2'], p['K_over_P2_sem'], '.3g')} | "
+                f"{_pm(p['mechanical_G_over_B'], p['mechanical_G_over_B_sem'])} |"
+            )
+            if lattice.dim == 3:
+                row += (
+                    f" {_pm(p.get('emergent_nu'), p.get('emergent_nu_sem'))} | "
+                    f"{_pm(p['mechanical_nu'], p['mechanical_nu_sem'])} |"
+                )
+            L.append(row)
+        L.append("")
+    if res.get("orientation"):
+        L += [
+            "## Orientation of rotated square crystals",
+            "",
+            "| δ | ensembles | rms θ0 error (mod π/4) | max | within 2σ | rms ψ4 emergent − "
+            "mechanical |",
+            "|---|---|---|---|---|---|",
+        ]
+        for o in res["orientation"]:
+            L.append(
+                f"| {o['delta']:g} | {len(o['records'])} | {o['rms_error_rad']:.4f} rad | "
+                f"{o['max_error_rad']:.4f} rad | {o['within_2_sigma']}/{o['with_error']} | "
+                f"{o['psi4_rms_error_vs_mechanical_rad']:.4f} rad |"
+            )
+        L.append("")
+    return "\n".join(L)
+
+
+def write_outputs(res: dict, out_dir: Path, stem: str) -> None:
+    plot(res, out_dir / f"{stem}.png")
+    md = out_dir / f"{stem}.md"
+    tmp = md.with_suffix(".md.tmp")
+    tmp.write_text(markdown(res))
+    os.replace(tmp, md)
+
+
 def main(argv=None) -> int:
     ap = benchmark_parser(__doc__, OUT, WORK)
     a = ap.parse_args(argv)
@@ -536,7 +623,7 @@ def main(argv=None) -> int:
             )
             return 2
         report(res)
-        plot(res, out_dir / f"{stem}.png")
+        write_outputs(res, out_dir, stem)
         return 0
     cfg = CONFIG[mode]
     work.mkdir(parents=True, exist_ok=True)
@@ -564,7 +651,7 @@ def main(argv=None) -> int:
     res["wall_s"] = time.perf_counter() - t0
     report(res)
     write_result(out_dir / f"{stem}.json", res, __file__, a)
-    plot(res, out_dir / f"{stem}.png")
+    write_outputs(res, out_dir, stem)
     print(f"wrote {out_dir / stem}.json in {res['wall_s']:.0f} s", file=sys.stderr)
     return 0
 
