@@ -220,21 +220,30 @@ if sys.argv[1] == "hold-only":  # the hold without the deferring handlers
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
     w._signals_deferred = hold
 random.seed(int(sys.argv[2]))
-stop = []
+stop, go = [], threading.Event()
 def storm():
+    go.wait()  # not before the main thread is in its try: Thread.start() waits unguarded
     while not stop:
         time.sleep(random.uniform(0, 0.02))
         os.kill(os.getpid(), signal.SIGINT)
-threading.Thread(target=storm, daemon=True).start()
+storm_thread = threading.Thread(target=storm, daemon=True)
+storm_thread.start()
 pools, n = [], 0
-while n < 30:
+go.set()
+while True:
+    # every step of the main thread inside the try, its end included: a storm signal may
+    # land until the handler is SIG_IGN
     try:
-        n += 1
-        pools.append(w.WorkerPool(2))
+        if n < 30:
+            n += 1
+            pools.append(w.WorkerPool(2))
+            continue
+        stop.append(1)
+        storm_thread.join()
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        break
     except KeyboardInterrupt:
         pass
-stop.append(1)
-signal.signal(signal.SIGINT, signal.SIG_IGN)
 time.sleep(0.1)
 for p in pools:
     p.terminate()

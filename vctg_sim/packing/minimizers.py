@@ -43,6 +43,7 @@ fastest, 0.6 tau already fails in 3D and 0.8 tau is ~10x slower in 2D).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -50,7 +51,9 @@ from scipy.optimize import minimize as sp_minimize
 
 from vctg_sim.packing.accurate_forces import accurate_net_forces
 from vctg_sim.packing.newton import NEWTON_BELOW, newton_polish
+from vctg_sim.packing.pair_potential import SoftSpheres
 from vctg_sim.packing.vecops import dot, rownorm2, two_sum_add
+from vctg_theory.array_types import ArrayLike, FloatArray
 
 __all__ = [
     "MinimizeResult",
@@ -58,6 +61,8 @@ __all__ = [
     "floor_polish",
     "residual_of",
     "FLOOR_POLISH_WITHIN",
+    "FLOAT64_FLOOR_BELOW",
+    "near_float64_floor",
     "fire",
     "conjugate_gradient",
     "lbfgs",
@@ -73,6 +78,23 @@ __all__ = [
 
 #: the minimisers :func:`minimize` dispatches to
 METHODS = ("fire", "cg", "lbfgs")
+
+
+#: a stalled run goes to the floor polish only if its float64 residual is within this factor
+#: of ftol (near the rounding floor; farther out the state itself is not balanced)
+FLOOR_POLISH_WITHIN = 1e3
+
+#: the float64 force floor of a packing (coordinate rounding times the contact stiffness,
+#: ~1e-13 -- 1e-11 of the mean contact force) lies far below this residual: above it a run
+#: that stops improving has stalled on its own, so neither the floor polish nor the short
+#: stall window of a run at the floor applies, whatever ``ftol``
+FLOAT64_FLOOR_BELOW = 1e-7
+
+
+def near_float64_floor(res: float, ftol: float) -> bool:
+    """Whether residual ``res`` of a run to ``ftol`` can be held up by float64 rounding alone:
+    within ``FLOOR_POLISH_WITHIN`` of ``ftol`` and below ``FLOAT64_FLOOR_BELOW``."""
+    return res <= min(FLOOR_POLISH_WITHIN * ftol, FLOAT64_FLOOR_BELOW)
 
 
 @dataclass
@@ -95,7 +117,9 @@ class MinimizeResult:
     residual_kind: str = "float64"
 
 
-def _force_scale(model, x, lo=None):
+def _force_scale(
+    model: SoftSpheres, x: FloatArray, lo: FloatArray | None = None
+) -> tuple[float, int]:
     """Mean contact-force magnitude, or the full-overlap scale if there are no contacts."""
     nc, fmean = model.contact_stats(x, lo)
     if nc == 0 or fmean <= 0.0:
@@ -103,7 +127,12 @@ def _force_scale(model, x, lo=None):
     return fmean, nc
 
 
-def force_residual(model, x, f_ext=None, x_lo=None) -> float:
+def force_residual(
+    model: SoftSpheres,
+    x: FloatArray,
+    f_ext: FloatArray | None = None,
+    x_lo: FloatArray | None = None,
+) -> float:
     """``max_g |F_g + f_ext_g| / <|f_c|>`` at ``x (+ x_lo)`` (see module docstring)."""
     F = model.forces(x, x_lo)
     if f_ext is not None:
@@ -112,7 +141,12 @@ def force_residual(model, x, f_ext=None, x_lo=None) -> float:
     return float(np.sqrt(rownorm2(F).max())) / scale
 
 
-def accurate_force_residual(model, x, f_ext=None, x_lo=None) -> float:
+def accurate_force_residual(
+    model: SoftSpheres,
+    x: FloatArray,
+    f_ext: FloatArray | None = None,
+    x_lo: FloatArray | None = None,
+) -> float:
     """:func:`force_residual` with the net forces of
     :func:`~vctg_sim.packing.accurate_forces.accurate_net_forces` (overlaps in double-double:
     resolved below the float64 floor of ~1e-16 / overlap)."""
@@ -121,7 +155,9 @@ def accurate_force_residual(model, x, f_ext=None, x_lo=None) -> float:
     return float(np.sqrt(rownorm2(F).max())) / scale
 
 
-def residual_of(result: MinimizeResult):
+def residual_of(
+    result: MinimizeResult,
+) -> Callable[[SoftSpheres, FloatArray, FloatArray | None, FloatArray | None], float]:
     """The residual function a result's convergence was decided with."""
     return accurate_force_residual if result.residual_kind == "double-double" else force_residual
 
@@ -217,9 +253,11 @@ class ConvergenceMonitor:
         if res < 0.5 * self.best:
             self.best, self.best_iter = res, it
         else:
-            # near the float64 floor (within 1e3 ftol) give up sooner
+            # near the float64 floor give up sooner
             window = (
-                self.stall_window if self.best > 1e3 * self.ftol else min(self.stall_window, 2000)
+                min(self.stall_window, 2000)
+                if near_float64_floor(self.best, self.ftol)
+                else self.stall_window
             )
             if it - self.best_iter > window:
                 return "stalled"
@@ -364,8 +402,9 @@ class PolishSchedule:
 
     ``'auto'``: in 2D the float64 polish below ``NEWTON_BELOW`` (its factorisation is
     cheap); in 3D the floor polish (:func:`floor_polish`: double-double forces, conjugate
-    gradients) once the residual is within ``FLOOR_POLISH_WITHIN`` of ``ftol``, where near
-    jamming float64 rounding alone would hold the residual above ``ftol``.
+    gradients) once the residual is near the float64 floor (:func:`near_float64_floor`:
+    within ``FLOOR_POLISH_WITHIN`` of ``ftol`` and below ``FLOAT64_FLOOR_BELOW``), where
+    near jamming float64 rounding alone would hold the residual above ``ftol``.
     """
 
     def __init__(self, model, newton_below, ftol, f_ext, dim):
@@ -377,7 +416,9 @@ class PolishSchedule:
                     f"newton_below must be a float, None or 'auto', got {newton_below!r}"
                 )
             self.floor = dim == 3
-            newton_below = NEWTON_BELOW if dim == 2 else FLOOR_POLISH_WITHIN * ftol
+            newton_below = (
+                NEWTON_BELOW if dim == 2 else min(FLOOR_POLISH_WITHIN * ftol, FLOAT64_FLOOR_BELOW)
+            )
         usable = newton_below is not None and hasattr(model, "contacts")
         self.pending = usable and newton_below > ftol
         self.threshold = float(newton_below) if self.pending else 0.0
@@ -427,11 +468,6 @@ def step_positions(x, lo, step, work=None):
         two_sum_add(x, lo, step, work)
 
 
-#: a stalled run goes to the floor polish only if its float64 residual is within this factor
-#: of ftol (near the rounding floor; farther out the state itself is not balanced)
-FLOOR_POLISH_WITHIN = 1e3
-
-
 def finish_minimization(model, x, lo, f_ext, reason, it, mon, residual_kind="float64"):
     """The :class:`MinimizeResult` of a run that ended for ``reason``; a stalled run near the
     float64 floor gets one :func:`floor_polish` first. ``residual_kind``: how a polish
@@ -446,7 +482,7 @@ def finish_minimization(model, x, lo, f_ext, reason, it, mon, residual_kind="flo
         reason == "stalled"
         and not accurate
         and hasattr(model, "contacts")
-        and res <= FLOOR_POLISH_WITHIN * mon.ftol
+        and near_float64_floor(res, mon.ftol)
     ):
         work_lo = np.zeros_like(x) if lo is None else lo
         floor = floor_polish(model, x, work_lo, f_ext, mon.ftol)
@@ -595,13 +631,13 @@ def conjugate_gradient(
 
 
 def minimize(
-    model,
-    x0,
+    model: SoftSpheres,
+    x0: ArrayLike,
     method: str = "fire",
-    f_ext=None,
+    f_ext: ArrayLike | None = None,
     ftol: float = 1e-12,
     max_iter: int | None = None,
-    x0_lo=None,
+    x0_lo: FloatArray | None = None,
 ) -> MinimizeResult:
     """Dispatch to :func:`fire`, :func:`conjugate_gradient` (``'cg'``) or
     ``'lbfgs'`` (scipy L-BFGS-B on ``U - f_ext.x``, optional)."""
@@ -618,7 +654,13 @@ def minimize(
     raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}")
 
 
-def lbfgs(model, x0, f_ext=None, ftol: float = 1e-12, max_iter: int = 50_000) -> MinimizeResult:
+def lbfgs(
+    model: SoftSpheres,
+    x0: ArrayLike,
+    f_ext: ArrayLike | None = None,
+    ftol: float = 1e-12,
+    max_iter: int = 50_000,
+) -> MinimizeResult:
     """scipy L-BFGS-B; often stops at the float64 energy resolution before ``ftol``
     (then ``converged=False, reason='stalled'``)."""
     x, f_ext = check_minimizer_inputs(x0, f_ext)
