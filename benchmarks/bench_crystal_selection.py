@@ -52,6 +52,11 @@ e. **Orientation** (2D ``square_binary`` at the ``rotated_deltas``): each ensemb
    the emergent compliance's four-fold harmonic (defined modulo ``pi/2``) against that of
    the Hessian tensor of the same rotated packings.
 
+Every ``delta`` of a lattice uses the same packing seeds, so the same random numbers: at
+small ``delta`` (linear response of the crystal to its size disorder) the stress
+fluctuations are proportional to ``delta`` and two such points give the same normalised
+fits, ``K`` scaling as ``delta^2``.
+
 Not here: the closed-form stress correlations of near-crystals at small disorder
 (small-disorder perturbation theory of a pre-stressed lattice); the comparison is with the
 packings' own Hessian tensor instead.
@@ -480,7 +485,7 @@ def plot(res: dict, path: Path) -> None:
     ax[0, 1].set_yscale("log")
     ax[0, 1].yaxis.set_major_formatter(ScalarFormatter())
     ax[0, 1].yaxis.set_minor_formatter(NullFormatter())
-    ax[0, 1].set_ylabel("-log10 p (isotropic vs the lattice's class), median", fontsize=9)
+    ax[0, 1].set_ylabel("-log10 p (isotropic vs square / cubic), median", fontsize=9)
     ax[0, 1].set_title("evidence against isotropic", fontsize=9)
     ax[1, 0].set_ylabel("cos 4 psi coefficient of S(psi) / S_0", fontsize=9)
     ax[1, 0].axhline(0.0, color="0.4", ls=":", lw=1)

@@ -381,6 +381,10 @@ def render_mechanics() -> str:
     return _drop_title((RESULTS / "mechanical_vs_emergent.md").read_text())
 
 
+def render_crystals() -> str:
+    return _drop_title((RESULTS / "bench_crystal_selection.md").read_text())
+
+
 def render_estimator() -> str:
     parts = []
     for name, what in (
@@ -532,6 +536,36 @@ RESULT_PAGES = [
                 "benchmarks/results/bench_selection_shear_3d.json",
                 "python benchmarks/bench_selection_shear3d.py",
             ),
+        ],
+    ),
+    ResultPage(
+        "crystals",
+        "Near-crystals: selection with a known answer",
+        "python benchmarks/bench_crystal_selection.py",
+        [
+            "benchmarks/results/bench_crystal_selection.md",
+            "benchmarks/results/bench_crystal_selection.json",
+        ],
+        render_crystals,
+        intro="Crystals fix their symmetry class in advance (triangular: isotropic; the "
+        "binary square crystal: square; fcc and the binary bcc crystal: cubic), so the "
+        "class selection on them is a test with a known answer, followed here from a "
+        "near-perfect crystal (size polydispersity δ = 0.005) towards the amorphous regime "
+        "(δ = 0.2), with the anisotropy of the fitted Λ beside that of the same packings' "
+        "Hessian elastic tensor.",
+        figures=[
+            Figure(
+                "bench_crystal_selection.png",
+                "Against the size polydispersity δ, one colour per lattice. Top left: the "
+                "fraction of ensembles that select the lattice's class (Wilson 68 % bars). "
+                "Top right: the median −log10 p of the likelihood-ratio test of isotropic "
+                "against the square (2D) / cubic (3D) class, the significance dotted. Bottom: "
+                "the anisotropy of the emergent tensor (filled) and of the Hessian tensor of "
+                "the same packings (open): 2D the cos 4ψ coefficient of the uniaxial "
+                "compliance S(ψ)/S₀, 3D the Zener ratio; mean ± s.e. over ensembles.",
+                "benchmarks/results/bench_crystal_selection.json",
+                "python benchmarks/bench_crystal_selection.py",
+            )
         ],
     ),
     ResultPage(
