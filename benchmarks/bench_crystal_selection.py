@@ -57,6 +57,13 @@ small ``delta`` (linear response of the crystal to its size disorder) the stress
 fluctuations are proportional to ``delta`` and two such points give the same normalised
 fits, ``K`` scaling as ``delta^2``.
 
+f. **Amorphous at matched pressure**: bidisperse amorphous packings
+   (:func:`vctg_sim.packing.jammed.jam`, the same ``N`` as the matched crystal) at the
+   packing fraction whose pressure matches the mean pressure of a crystal point (2D:
+   ``square_binary``, 3D: ``fcc``, at ``delta = 0.05``; the fraction found by secant steps
+   on one packing, ``P ~ phi - phi_J``), through the same selection and measures: the
+   amorphous side of emergent against mechanical.
+
 Not here: the closed-form stress correlations of near-crystals at small disorder
 (small-disorder perturbation theory of a pre-stressed lattice); the comparison is with the
 packings' own Hessian tensor instead.
@@ -67,6 +74,7 @@ Writes ``benchmarks/results/bench_crystal_selection[_quick].json``, ``.png`` and
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
@@ -80,8 +88,9 @@ from vctg_sim.ensemble.jammed_ensemble import packing_seed
 from vctg_sim.ensemble.sheared_pool import fields_of
 from vctg_sim.mechanics.elastic_moduli import ElasticModuli, mandel_matrix
 from vctg_sim.packing.crystal import LATTICES, jam_crystal
+from vctg_sim.packing.jammed import PHI_J, jam
 from vctg_sim.scene.schema import default_q_max
-from vctg_sim.storage.jsoncache import cached_json
+from vctg_sim.storage.jsoncache import cached_json, jsonable
 from vctg_theory.defaults import SIGNIFICANCE
 from vctg_theory.fit import CorrelationData, fit_correlations, selection_record
 from vctg_theory.fit.anisotropy import compliance_harmonics, fit_rotated, harmonics_with_errors
@@ -113,6 +122,7 @@ CONFIG = {
         packings={2: 8, 3: 6},
         rotated_deltas=(0.01, 0.05),
         rotated_ensembles=8,
+        amorphous={2: ("square_binary", 0.05), 3: ("fcc", 0.05)},
         setup=LATTICE_SETUP,
     ),
     "quick": dict(
@@ -122,6 +132,7 @@ CONFIG = {
         packings={2: 6, 3: 4},
         rotated_deltas=(0.05,),
         rotated_ensembles=3,
+        amorphous={2: ("square_binary", 0.05), 3: ("fcc", 0.05)},
         setup=LATTICE_SETUP,
     ),
     "smoke": dict(
@@ -131,6 +142,7 @@ CONFIG = {
         packings={2: 3, 3: 3},
         rotated_deltas=(0.05,),
         rotated_ensembles=1,
+        amorphous={3: ("fcc", 0.05)},
         setup={
             "square_binary": dict(cells=8, phi=0.96),
             "fcc": dict(cells=3, phi=0.78),
@@ -356,6 +368,79 @@ def summarise_point(recs: list, expected: str, dim: int) -> dict:
     return out
 
 
+def matched_phi(dim: int, n: int, target: float, phi0: float, work: Path) -> dict:
+    """The packing fraction of ``n``-grain amorphous packings whose pressure is ``target``:
+    secant steps on one packing (seed ``packing_seed(SEED + 2, 0)``) of ``P ~ phi - phi_J``,
+    to 2 % of ``target``; cached."""
+
+    def compute():
+        seed = packing_seed(SEED + 2, 0)
+        phi, trail = float(phi0), []
+        for _ in range(6):
+            pk = jam(dim, n, phi=phi, seed=seed)
+            trail.append({"phi": phi, "pressure": float(pk.pressure)})
+            if abs(pk.pressure / target - 1.0) < 0.02:
+                break
+            phi = PHI_J[dim] + (phi - PHI_J[dim]) * target / pk.pressure
+        return {
+            "phi": phi if abs(trail[-1]["phi"] - phi) == 0 else trail[-1]["phi"],
+            "trail": trail,
+            "target_pressure": target,
+        }
+
+    return cached_json(work / f"amorphous_phi_d{dim}_n{n}_P{target:.6g}.json", compute)
+
+
+def amorphous_point(cfg: dict, dim: int, lattice_points: dict, work: Path) -> dict:
+    """Amorphous ensembles at the pressure of the crystal point ``cfg['amorphous'][dim]``."""
+    lattice, delta = cfg["amorphous"][dim]
+    pt = next(p for p in lattice_points[lattice] if p["delta"] == delta)
+    n = pt["records"][0]["n"]
+    found = matched_phi(dim, n, pt["mechanical_pressure"], cfg["setup"][lattice]["phi"], work)
+    phi = found["phi"]
+    m, P = cfg["ensembles"][dim], cfg["packings"][dim]
+    recs = []
+    for e in range(m):
+        seeds = [packing_seed(SEED + 3, e * P + k) for k in range(P)]
+        path = work / f"amorphous_d{dim}_n{n}_phi{phi:.6g}_e{e}_P{P}.json"
+
+        def compute(seeds=seeds):
+            t = time.perf_counter()
+            pk = [jam(dim, n, phi=phi, seed=s) for s in seeds]
+            t_jam = time.perf_counter() - t
+            bad = [p.seed for p in pk if not (p.converged and p.jammed)]
+            good = [p for p in pk if p.converged and p.jammed]
+            q_max = default_q_max(n, dim)
+            q, fields = fields_of(good, q_max)
+            rec = emergent_record(CorrelationData.from_fields(q, fields), q_max, "isotropic", dim)
+            rec.update(
+                n=n,
+                seeds=seeds,
+                q_max=q_max,
+                not_converged_or_unjammed=bad,
+                jam_s=t_jam,
+                n_iter_mean=float(np.mean([p.n_iter for p in pk])),
+                mechanical=mechanical_record(good),
+            )
+            return rec
+
+        recs.append(cached_json(path, compute))
+        print(
+            f"  amorphous {dim}D phi {phi:.4f} ensemble {e + 1}/{m}: {recs[-1]['chosen']}",
+            file=sys.stderr,
+            flush=True,
+        )
+    out = summarise_point(recs, "isotropic", dim)
+    out.update(
+        dim=dim,
+        n=n,
+        phi=phi,
+        matched_to={"lattice": lattice, "delta": delta},
+        phi_search=found["trail"],
+    )
+    return out
+
+
 def _difference_sigma(a, sa, b, sb):
     """``(a - b) / sqrt(sa^2 + sb^2)``, None without both errors."""
     if sa is None or sb is None or not (sa > 0 or sb > 0):
@@ -462,6 +547,31 @@ def plot(res: dict, path: Path) -> None:
         axis.errorbar(d, em, yerr=ems, fmt="o-", color=c, capsize=2, label=f"{lat}: emergent")
         axis.errorbar(
             d, me, yerr=mes, fmt="s--", color=c, mfc="none", capsize=2, label=f"{lat}: mechanical"
+        )
+    for a in res.get("amorphous", {}).values():
+        key = "a4c" if a["dim"] == 2 else "zener"
+        axis = ax[1, 0] if a["dim"] == 2 else ax[1, 1]
+        x = 1.5 * max(res["config"]["deltas"])
+        axis.errorbar(
+            [x],
+            [a[f"emergent_{key}"]],
+            yerr=[a[f"emergent_{key}_sem"] or 0.0],
+            fmt="*",
+            color="k",
+            ms=9,
+            capsize=2,
+            label="amorphous, matched P: emergent",
+        )
+        axis.errorbar(
+            [x],
+            [a[f"mechanical_{key}"]],
+            yerr=[a[f"mechanical_{key}_sem"] or 0.0],
+            fmt="*",
+            color="k",
+            mfc="none",
+            ms=9,
+            capsize=2,
+            label="amorphous, matched P: mechanical",
         )
     thr = -math.log10(SIGNIFICANCE)
     ax[0, 1].axhline(thr, color="0.4", ls=":", lw=1)
@@ -582,6 +692,36 @@ def markdown(res: dict) -> str:
                 )
             L.append(row)
         L.append("")
+    if res.get("amorphous"):
+        L += [
+            "## Amorphous packings at the crystals' pressure",
+            "",
+            "| dim | N | φ | matched to | P (amorphous / crystal) | isotropic selected | "
+            "−log10 p (iso) | emergent | mechanical | Δ/σ | K/P² | G/B (mech.) | ν emergent "
+            "| ν mech. |",
+            "|---" * 14 + "|",
+        ]
+        for a in res["amorphous"].values():
+            key = "a4c" if a["dim"] == 2 else "zener"
+            m = a["matched_to"]
+            crystal = next(p for p in res["points"][m["lattice"]] if p["delta"] == m["delta"])
+            lp = a["log10_p_iso_median"]
+            ds = a[f"{key}_difference_sigma"]
+            c = a["correct"]
+            L.append(
+                f"| {a['dim']}D | {a['n']} | {a['phi']:.4f} | {m['lattice']} δ = {m['delta']:g} "
+                f"| {a['mechanical_pressure']:.3g} / {crystal['mechanical_pressure']:.3g} | "
+                f"{c['count']}/{a['ensembles']} [{c['wilson68'][0]:.2f}, {c['wilson68'][1]:.2f}]"
+                f" | {(-lp if lp is not None else float('nan')):.1f} | "
+                f"{_pm(a[f'emergent_{key}'], a[f'emergent_{key}_sem'])} | "
+                f"{_pm(a[f'mechanical_{key}'], a[f'mechanical_{key}_sem'])} | "
+                f"{'–' if ds is None else f'{ds:+.1f}'} | "
+                f"{_pm(a['K_over_P2'], a['K_over_P2_sem'], '.3g')} | "
+                f"{_pm(a['mechanical_G_over_B'], a['mechanical_G_over_B_sem'])} | "
+                f"{_pm(a.get('emergent_nu'), a.get('emergent_nu_sem'))} | "
+                f"{_pm(a['mechanical_nu'], a['mechanical_nu_sem'])} |"
+            )
+        L.append("")
     if res.get("orientation"):
         L += [
             "## Orientation of rotated square crystals",
@@ -601,6 +741,8 @@ def markdown(res: dict) -> str:
 
 
 def write_outputs(res: dict, out_dir: Path, stem: str) -> None:
+    # the saved form (string keys, as --replot reads it), so a run and its replot draw alike
+    res = json.loads(json.dumps(res, default=jsonable))
     plot(res, out_dir / f"{stem}.png")
     md = out_dir / f"{stem}.md"
     tmp = md.with_suffix(".md.tmp")
@@ -610,13 +752,16 @@ def write_outputs(res: dict, out_dir: Path, stem: str) -> None:
 
 def main(argv=None) -> int:
     ap = benchmark_parser(__doc__, OUT, WORK)
+    ap.add_argument(
+        "--only",
+        choices=("amorphous",),
+        help="compute only this part; the rest is kept from the saved result",
+    )
     a = ap.parse_args(argv)
     mode = "smoke" if (a.quick and a.smoke) else "quick" if a.quick else "full"
     stem = "bench_crystal_selection" + ("" if mode == "full" else "_quick")
     out_dir, work = Path(a.out), Path(a.work) / mode
     if a.replot:
-        import json
-
         saved = out_dir / f"{stem}.json"
         try:
             res = json.loads(saved.read_text())
@@ -632,6 +777,28 @@ def main(argv=None) -> int:
         return 0
     cfg = CONFIG[mode]
     work.mkdir(parents=True, exist_ok=True)
+    if a.only == "amorphous":
+        saved = out_dir / f"{stem}.json"
+        try:
+            res = json.loads(saved.read_text())
+        except (OSError, ValueError) as e:
+            print(
+                f"bench_crystal_selection.py: {saved}: cannot read the saved result ({e}); "
+                "run without --only first",
+                file=sys.stderr,
+            )
+            return 2
+        res["points_provenance"] = res.pop("provenance", None)
+        res["config"]["amorphous"] = cfg["amorphous"]
+        t0 = time.perf_counter()
+        res["amorphous"] = {
+            str(dim): amorphous_point(cfg, dim, res["points"], work) for dim in cfg["amorphous"]
+        }
+        res["amorphous_wall_s"] = time.perf_counter() - t0
+        report(res)
+        write_result(saved, res, __file__, a)
+        write_outputs(res, out_dir, stem)
+        return 0
     t0 = time.perf_counter()
     load0 = os.getloadavg()
     res = {
@@ -648,6 +815,9 @@ def main(argv=None) -> int:
             pt["delta"] = delta
             res["points"][lat].append(pt)
     res["orientation"] = [orientation_point(cfg, d, work) for d in cfg["rotated_deltas"]]
+    res["amorphous"] = {
+        str(dim): amorphous_point(cfg, dim, res["points"], work) for dim in cfg["amorphous"]
+    }
     res["machine"] = {
         "loadavg_start": load0,
         "loadavg_end": os.getloadavg(),
