@@ -21,6 +21,7 @@ BENCH = ROOT / "benchmarks"
 RESULTS = BENCH / "results"
 SCRIPTS = sorted(p.stem for p in BENCH.glob("*.py"))
 HAS_JAX_MD = all(importlib.util.find_spec(m) for m in ("jax", "jax_md"))
+HAS_NUMBA = importlib.util.find_spec("numba") is not None
 PAPER_TABLE = Path(
     os.environ.get("VCTG_PAPER_TABLE", ROOT / "vctg_sim" / "scenes" / "paper" / "paper_table.json")
 )
@@ -33,6 +34,7 @@ RUNS = {
     "bench_estimator": (["--no-progress"], "bench_estimator_quick.json", True),
     "bench_fire_variants": ([], "bench_fire_variants_quick.json", True),
     "bench_fit": ([], "bench_fit_quick.json", True),
+    "bench_floor": ([], "bench_floor_quick.json", True),
     "bench_figures": ([], "bench_figures_quick.json", False),
     "bench_interrupts": ([], "bench_interrupts_quick.json", False),
     "bench_jam": ([], "bench_jam_quick.json", True),
@@ -100,6 +102,9 @@ def test_benchmark_quick_mode_runs(name, tmp_path):
     if script == "bench_jam" or script == "bench_mechanics":
         # the jax-md peer is optional: without it the part is skipped and said so
         assert HAS_JAX_MD or "jax-md" in r.stdout and "skip" in r.stdout
+    if script == "bench_floor":
+        # numba (the compiled reference loop) is optional too
+        assert HAS_NUMBA or "numba" in r.stdout and "skip" in r.stdout
     rec = json.loads((out / result).read_text())
     prov = rec[PROVENANCE_KEY]
     assert prov["script"] == f"benchmarks/{script}.py"
