@@ -781,11 +781,17 @@ def summarise(out) -> None:
             "numba_with_refresh_us",
             "floor_us",
             "peak_mb",
+            "peak_over_imports_mb",
             "m_verlet",
         ):
             ys = [r.get(key) for r in rd]
             slopes[f"{d}D {key}"] = {"all": slope(ns_, ys), "n>=4096": slope(ns_, ys, 4096)}
     out["slopes"] = slopes
+    # the rows where a compiled hot path would pay the project's threshold, by each measure
+    out["rows_at_or_above_1.5x"] = {
+        key: [f"{r['dim']}D N={r['n']}" for r in rows if (r.get(key) or 0) >= 1.5]
+        for key in ("ratio", "ratio_subset", "ratio_with_refresh")
+    }
 
 
 def table_lines(out) -> list:
@@ -817,6 +823,8 @@ def table_lines(out) -> list:
     for k, s in out["slopes"].items():
         if s["all"] is not None:
             L.append(f"  {k}: {s['all']:.2f} / {f(s['n>=4096'], '{:.2f}')}")
+    for key, rows in out.get("rows_at_or_above_1.5x", {}).items():
+        L.append(f"vctg / numba >= 1.5 by {key}: {', '.join(rows) or 'none'}")
     L.append(
         f"memory floor at {out['floor_bandwidth_gbs']:.1f} GB/s (numpy copy); load average "
         f"{out['machine']['loadavg_start'][0]:.2f} -> {out['machine']['loadavg_end'][0]:.2f}; "
@@ -866,12 +874,12 @@ def plot(out, path) -> None:
         big = [r["n"] for r in rd if llc and r["floor_bytes"] > llc]
         if big:
             a1.axvline(big[0], color="0.6", lw=0.8)
-            a1.text(big[0], a1.get_ylim()[0], " bytes per iteration\n > last-level cache",
-                    fontsize=8, color="0.4", va="bottom")  # fmt: skip
+            a1.text(big[0], a1.get_ylim()[0], "bytes per iteration \n> last-level cache ",
+                    fontsize=8, color="0.4", va="bottom", ha="right")  # fmt: skip
         a1.set_xlabel("N (grains)", fontsize=9)
         a1.set_ylabel("µs per FIRE iteration (wall, min of repeats)", fontsize=9)
         a1.set_title(f"{d}D, φ = {PHI[d]}: time per iteration", fontsize=10)
-        a1.legend(fontsize=8)
+        a1.legend(fontsize=8, loc="upper left")
         a1.grid(True, which="major", alpha=0.3)
         pk = [r.get("peak_mb") for r in rd]
         a2.loglog(n, [np.nan if v is None else v for v in pk], "o-C0",
@@ -883,7 +891,7 @@ def plot(out, path) -> None:
         a2.set_xlabel("N (grains)", fontsize=9)
         a2.set_ylabel("peak memory (MB = 10⁶ bytes)", fontsize=9)
         a2.set_title(f"{d}D: peak memory, one process per N", fontsize=10)
-        a2.legend(fontsize=8)
+        a2.legend(fontsize=8, loc="lower right")
         a2.grid(True, which="major", alpha=0.3)
         for ax in (a1, a2):
             ax.set_xticks(n, [str(v) for v in n])
