@@ -382,7 +382,14 @@ def render_mechanics() -> str:
 
 
 def render_crystals() -> str:
-    return _drop_title((RESULTS / "bench_crystal_selection.md").read_text())
+    linear = _demote(_drop_title((RESULTS / "bench_crystal_linear.md").read_text()))
+    return (
+        _drop_title((RESULTS / "bench_crystal_selection.md").read_text())
+        + "\n\n## At linear order in the disorder\n\n"
+        + "From `benchmarks/results/bench_crystal_linear.md` (`python "
+        + "benchmarks/bench_crystal_linear.py`):\n\n"
+        + linear
+    )
 
 
 def render_estimator() -> str:
@@ -541,10 +548,12 @@ RESULT_PAGES = [
     ResultPage(
         "crystals",
         "Near-crystals: selection with a known answer",
-        "python benchmarks/bench_crystal_selection.py",
+        "python benchmarks/bench_crystal_selection.py; python benchmarks/bench_crystal_linear.py",
         [
             "benchmarks/results/bench_crystal_selection.md",
             "benchmarks/results/bench_crystal_selection.json",
+            "benchmarks/results/bench_crystal_linear.md",
+            "benchmarks/results/bench_crystal_linear.json",
         ],
         render_crystals,
         intro="Crystals fix their symmetry class in advance (triangular: isotropic; the "
@@ -565,7 +574,19 @@ RESULT_PAGES = [
                 "compliance S(ψ)/S₀, 3D the Zener ratio; mean ± s.e. over ensembles.",
                 "benchmarks/results/bench_crystal_selection.json",
                 "python benchmarks/bench_crystal_selection.py",
-            )
+            ),
+            Figure(
+                "bench_crystal_linear.png",
+                "Left: the measured transverse stress power over the parameter-free "
+                "linear-order prediction of the disorder-perturbation expansion (median over "
+                "q, quartile bars) against δ, per lattice. Right (3D): the share of the "
+                "transverse power in the linear theory's rank (one eigenvalue of three) for "
+                "fcc and the binary bcc crystal, against a full-rank isotropic Wishart "
+                "reference of the same size (dotted, 95 %) and amorphous packings at the "
+                "crystals' pressure (dashed).",
+                "benchmarks/results/bench_crystal_linear.json",
+                "python benchmarks/bench_crystal_linear.py",
+            ),
         ],
     ),
     ResultPage(

@@ -31,6 +31,7 @@ RUNS = {
     "bench_budget": ([], "bench_budget_quick.json", True),
     "bench_cell": ([], "bench_cell_quick.json", True),
     "bench_corr_vs_response": ([], "bench_corr_vs_response_quick.json", True),
+    "bench_crystal_linear": ([], "bench_crystal_linear_quick.json", True),
     "bench_crystal_selection": ([], "bench_crystal_selection_quick.json", True),
     "bench_estimator": (["--no-progress"], "bench_estimator_quick.json", True),
     "bench_fire_variants": ([], "bench_fire_variants_quick.json", True),
