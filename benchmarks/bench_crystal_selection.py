@@ -57,6 +57,14 @@ small ``delta`` (linear response of the crystal to its size disorder) the stress
 fluctuations are proportional to ``delta`` and two such points give the same normalised
 fits, ``K`` scaling as ``delta^2``.
 
+   3D (``fcc``, ``bcc`` at the same ``rotated_deltas``): lattice and cell rotated by a
+   rotation drawn uniformly on SO(3) per ensemble; the rotated cubic class's fitted
+   orientation against it by the misorientation angle modulo the 24 rotations of the cube
+   (:func:`vctg_sim.scene.crystal.orientation_difference`), against the fit's rotation
+   error (the Euler angles' covariance carried to the small rotation vector by the delta
+   method; rms rotation angle), once from the fit layer's own starts
+   (:func:`vctg_theory.fit.anisotropy.fit_rotated`), once from ``MULTI_STARTS``
+   orientations drawn uniformly on SO(3), and the lower deviance of the two.
 f. **Amorphous at matched pressure**: bidisperse amorphous packings
    (:func:`vctg_sim.packing.jammed.jam`, the same ``N`` as the matched crystal) at the
    packing fraction whose pressure matches the mean pressure of a crystal point (2D:
@@ -87,12 +95,19 @@ from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
 from vctg_sim.ensemble.jammed_ensemble import packing_seed
 from vctg_sim.ensemble.sheared_pool import fields_of
 from vctg_sim.mechanics.elastic_moduli import ElasticModuli, mandel_matrix
-from vctg_sim.packing.crystal import LATTICES, jam_crystal
+from vctg_sim.packing.crystal import LATTICES, jam_crystal, random_rotation
 from vctg_sim.packing.jammed import PHI_J, jam
+from vctg_sim.scene.crystal import orientation_difference
 from vctg_sim.scene.schema import default_q_max
 from vctg_sim.storage.jsoncache import cached_json, jsonable
 from vctg_theory.defaults import SIGNIFICANCE
-from vctg_theory.fit import CorrelationData, fit_correlations, selection_record
+from vctg_theory.fit import (
+    ClassSpec,
+    CorrelationData,
+    FitError,
+    fit_correlations,
+    selection_record,
+)
 from vctg_theory.fit.anisotropy import compliance_harmonics, fit_rotated, harmonics_with_errors
 from vctg_theory.stats import binomial_rate, mean_sem_scalar
 
@@ -503,6 +518,173 @@ def orientation_point(cfg: dict, delta: float, work: Path) -> dict:
     }
 
 
+#: extra orientations (uniform on SO(3), seeded) tried by the multi-start 3D orientation fit
+MULTI_STARTS = 8
+
+
+def euler_zyz(R: np.ndarray) -> dict:
+    """z-y-z Euler angles ``{alpha, beta, gamma}`` of a rotation ``R = Rz(alpha) Ry(beta)
+    Rz(gamma)`` (the convention of the rotated 3D classes)."""
+    beta = math.acos(max(-1.0, min(1.0, R[2, 2])))
+    alpha = math.atan2(R[1, 2], R[0, 2])
+    gamma = math.atan2(R[2, 1], -R[2, 0])
+    return {"alpha": alpha, "beta": beta, "gamma": gamma}
+
+
+def fit_rotated_multistart(data: CorrelationData, q_max: float, seed: int):
+    """The rotated cubic class from the unrotated optimum at ``MULTI_STARTS`` random
+    orientations; the fit of least deviance among them."""
+    flat = fit_correlations(data, "cubic", q_max=q_max)
+    rng = np.random.default_rng(seed)
+    starts = [euler_zyz(random_rotation(3, rng)) for _ in range(MULTI_STARTS)]
+    return fit_correlations(
+        data,
+        ClassSpec("cubic", 3, rotated=True),
+        q_max=q_max,
+        init=dict(flat.params),
+        starts=starts,
+    )
+
+
+def rotation_error(fit) -> float | None:
+    """rms angle (radians) of the small rotation ``omega`` with ``Q(p + dp) = Q(p) (1 +
+    [omega]_x)``, from the covariance of the fit's Euler angles (delta method); None
+    without a covariance."""
+    cov, names = fit.covar, list(fit.covar_names)
+    angles = [a for a in ("alpha", "beta", "gamma") if a in names]
+    if cov is None or not angles:
+        return None
+    p = dict(fit.params)
+    Q0 = fit.spec.Q(p)
+    J = np.zeros((3, len(angles)))
+    for j, a in enumerate(angles):
+        h = 1e-6
+        dQ = (fit.spec.Q({**p, a: p[a] + h}) - fit.spec.Q({**p, a: p[a] - h})) / (2 * h)
+        W = Q0.T @ dQ  # antisymmetric: [omega]_x
+        J[:, j] = [W[2, 1], W[0, 2], W[1, 0]]
+    idx = [names.index(a) for a in angles]
+    V = J @ np.asarray(cov)[np.ix_(idx, idx)] @ J.T
+    return float(math.sqrt(max(np.trace(V), 0.0)))
+
+
+def orientation_3d(cfg: dict, work: Path) -> list:
+    return [
+        orientation_point_3d(cfg, lat, d, work)
+        for lat in cfg["lattices"]
+        if LATTICES[lat].dim == 3
+        for d in cfg["rotated_deltas"]
+    ]
+
+
+def orientation_point_3d(cfg: dict, lattice: str, delta: float, work: Path) -> dict:
+    """Rotated cubic crystals: fitted orientation against the true one (see e.)."""
+    setup = cfg["setup"][lattice]
+    P, m = cfg["packings"][3], cfg["rotated_ensembles"]
+    recs = []
+    for e in range(m):
+        rng = np.random.default_rng(np.random.SeedSequence(SEED, spawn_key=(20_000 + e,)))
+        R = random_rotation(3, rng)
+        seeds = [packing_seed(SEED + 1, e * P + k) for k in range(P)]
+        path = work / f"rotated_{lattice}_c{_cells_tag(setup)}_d{delta:g}_e{e}_P{P}_m.json"
+
+        def compute(seeds=seeds, R=R, e=e):
+            pk = ensemble_packings(lattice, setup, delta, seeds, rotation=R)
+            q_max = default_q_max(pk[0].n, 3)
+            q, fields = fields_of(pk, q_max)
+            data = CorrelationData.from_fields(q, fields)
+            out = {"rotation_true": R.tolist(), "seeds": seeds}
+            try:
+                fit = fit_rotated(data, "cubic", q_max=q_max)
+            except FitError as exc:  # a failed fit is a result: counted, never dropped
+                out["fit_failed"] = str(exc)
+            else:
+                Q = fit.spec.Q(dict(fit.params))
+                out.update(
+                    Q_fit=Q.tolist(),
+                    misorientation_rad=orientation_difference("cubic", 3, Q, R),
+                    rotation_error_rad=rotation_error(fit),
+                    deviance=float(fit.deviance),
+                )
+            try:
+                multi = fit_rotated_multistart(data, q_max, seed=30_000 + e)
+            except FitError as exc:
+                out["multistart"] = {"fit_failed": str(exc)}
+            else:
+                Q = multi.spec.Q(dict(multi.params))
+                out["multistart"] = {
+                    "Q_fit": Q.tolist(),
+                    "misorientation_rad": orientation_difference("cubic", 3, Q, R),
+                    "rotation_error_rad": rotation_error(multi),
+                    "deviance": float(multi.deviance),
+                }
+            return out
+
+        r = cached_json(path, compute)
+        if "fit_failed" in r:
+            recs.append(r)
+            print(
+                f"  rotated {lattice} delta {delta:g} ensemble {e + 1}/{m}: fit failed "
+                f"({r['fit_failed']})",
+                file=sys.stderr,
+                flush=True,
+            )
+            continue
+        err = r["rotation_error_rad"]
+        r["misorientation_sigma"] = None if not err else r["misorientation_rad"] / err
+        recs.append(r)
+        print(
+            f"  rotated {lattice} delta {delta:g} ensemble {e + 1}/{m}: misorientation "
+            f"{r['misorientation_rad']:.4f} rad (fit error "
+            f"{'none' if err is None else f'{err:.4f}'})",
+            file=sys.stderr,
+            flush=True,
+        )
+    ok = [r for r in recs if "fit_failed" not in r]
+    mis = np.array([r["misorientation_rad"] for r in ok]) if ok else np.full(1, np.nan)
+    sig = [r["misorientation_sigma"] for r in ok if r["misorientation_sigma"] is not None]
+    for r in recs:
+        cands = [c for c in (r, r["multistart"]) if "fit_failed" not in c]
+        keys = ("Q_fit", "misorientation_rad", "rotation_error_rad", "deviance")
+        best = min(cands, key=lambda c: c["deviance"]) if cands else None
+        r["best"] = {k: best[k] for k in keys} if best else {"fit_failed": "both"}
+    bo = [r["best"] for r in recs if "fit_failed" not in r["best"]]
+    bm = np.array([r["misorientation_rad"] for r in bo]) if bo else np.full(1, np.nan)
+    bsig = [
+        r["misorientation_rad"] / r["rotation_error_rad"] for r in bo if r["rotation_error_rad"]
+    ]
+    mo = [r["multistart"] for r in recs if "fit_failed" not in r["multistart"]]
+    mm = np.array([r["misorientation_rad"] for r in mo]) if mo else np.full(1, np.nan)
+    msig = [
+        r["misorientation_rad"] / r["rotation_error_rad"] for r in mo if r["rotation_error_rad"]
+    ]
+    return {
+        "lattice": lattice,
+        "delta": delta,
+        "records": recs,
+        "fits_failed": len(recs) - len(ok),
+        "best": {
+            "fits_failed": len(recs) - len(bo),
+            "rms_misorientation_rad": float(np.sqrt(np.mean(bm**2))),
+            "max_misorientation_rad": float(bm.max()),
+            "within_2_errors": int(sum(v <= 2 for v in bsig)),
+            "with_error": len(bsig),
+        },
+        "multistart": {
+            "fits_failed": len(recs) - len(mo),
+            "rms_misorientation_rad": float(np.sqrt(np.mean(mm**2))),
+            "max_misorientation_rad": float(mm.max()),
+            "within_2_errors": int(sum(v <= 2 for v in msig)),
+            "with_error": len(msig),
+        },
+        "rms_misorientation_rad": float(np.sqrt(np.mean(mis**2))),
+        "max_misorientation_rad": float(mis.max()),
+        # the misorientation is >= 0, a chi-like variable with 3 degrees of freedom whose
+        # rms is the rotation error: within 2 rms errors is the comparison stated
+        "within_2_errors": int(sum(v <= 2 for v in sig)),
+        "with_error": len(sig),
+    }
+
+
 def _wrap(x: float, period: float) -> float:
     return float((x + period / 2) % period - period / 2)
 
@@ -722,6 +904,28 @@ def markdown(res: dict) -> str:
                 f"{_pm(a['mechanical_nu'], a['mechanical_nu_sem'])} |"
             )
         L.append("")
+    if res.get("orientation_3d"):
+        L += [
+            "## Orientation of rotated cubic crystals (3D)",
+            "",
+            "| lattice | δ | starts | ensembles | fits failed | rms misorientation (mod the "
+            "cube's rotations) | max | within 2 fit errors |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for o in res["orientation_3d"]:
+            rows = (
+                ("fit layer's", o),
+                (f"{MULTI_STARTS} random", o["multistart"]),
+                ("lower deviance", o["best"]),
+            )
+            for label, r in rows:
+                L.append(
+                    f"| {o['lattice']} | {o['delta']:g} | {label} | {len(o['records'])} | "
+                    f"{r['fits_failed']} | {r['rms_misorientation_rad']:.4f} rad | "
+                    f"{r['max_misorientation_rad']:.4f} rad | "
+                    f"{r['within_2_errors']}/{r['with_error']} |"
+                )
+        L.append("")
     if res.get("orientation"):
         L += [
             "## Orientation of rotated square crystals",
@@ -754,7 +958,7 @@ def main(argv=None) -> int:
     ap = benchmark_parser(__doc__, OUT, WORK)
     ap.add_argument(
         "--only",
-        choices=("amorphous",),
+        choices=("amorphous", "orientation3d"),
         help="compute only this part; the rest is kept from the saved result",
     )
     a = ap.parse_args(argv)
@@ -777,7 +981,7 @@ def main(argv=None) -> int:
         return 0
     cfg = CONFIG[mode]
     work.mkdir(parents=True, exist_ok=True)
-    if a.only == "amorphous":
+    if a.only is not None:
         saved = out_dir / f"{stem}.json"
         try:
             res = json.loads(saved.read_text())
@@ -789,12 +993,15 @@ def main(argv=None) -> int:
             )
             return 2
         res["points_provenance"] = res.pop("provenance", None)
-        res["config"]["amorphous"] = cfg["amorphous"]
         t0 = time.perf_counter()
-        res["amorphous"] = {
-            str(dim): amorphous_point(cfg, dim, res["points"], work) for dim in cfg["amorphous"]
-        }
-        res["amorphous_wall_s"] = time.perf_counter() - t0
+        if a.only == "amorphous":
+            res["config"]["amorphous"] = cfg["amorphous"]
+            res["amorphous"] = {
+                str(dim): amorphous_point(cfg, dim, res["points"], work) for dim in cfg["amorphous"]
+            }
+        else:
+            res["orientation_3d"] = orientation_3d(cfg, work)
+        res[f"{a.only}_wall_s"] = time.perf_counter() - t0
         report(res)
         write_result(saved, res, __file__, a)
         write_outputs(res, out_dir, stem)
@@ -815,6 +1022,7 @@ def main(argv=None) -> int:
             pt["delta"] = delta
             res["points"][lat].append(pt)
     res["orientation"] = [orientation_point(cfg, d, work) for d in cfg["rotated_deltas"]]
+    res["orientation_3d"] = orientation_3d(cfg, work)
     res["amorphous"] = {
         str(dim): amorphous_point(cfg, dim, res["points"], work) for dim in cfg["amorphous"]
     }
