@@ -14,11 +14,10 @@ lattice vector, so in Fourier space ``sigma(q) = delta sum_i u_i e^{-i q x_i} T_
     C_lin(q) = delta^2 sum_s N_s T_s(q) T_s(q)^H        (no free parameter),
 
 the disorder-perturbation expansion of athermal crystals at linear order, evaluated
-exactly on the finite periodic crystal.  ``T_s(q)`` is computed here by the same pipeline
-as every measurement (:class:`vctg_sim.observables.StressCorrelation` on packings built by
-:func:`vctg_sim.formats.packing_from_arrays`): the field of the crystal with
-``a_i -> a_i (1 +- h)`` at the reference site and the grains at ``x0 +- h u_x``, central
-difference, ``h = 1e-6``.
+exactly on the finite periodic crystal.  ``T_s(q)`` and ``C_lin`` come from
+:func:`vctg_sim.mechanics.linear_disorder_response` (one Hessian solve per site type, the
+field by a central difference through the measurement's own stress field); its agreement
+with fully minimised near-crystals for the same draw is in ``tests/test_disorder_expansion.py``.
 
 Two consequences are measured on jammed near-crystals (:func:`vctg_sim.packing.crystal.
 jam_crystal`, the compressions of ``bench_crystal_selection.py``, ``packings`` per point,
@@ -54,25 +53,19 @@ import time
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse as sparse
-import scipy.sparse.linalg as splinalg
 
 from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
 from vctg_sim.ensemble.jammed_ensemble import packing_seed
-from vctg_sim.formats.arrays import packing_from_arrays
+from vctg_sim.mechanics.disorder_expansion import linear_disorder_response
 from vctg_sim.observables.stress_correlation import StressCorrelation
-from vctg_sim.packing.contact_hessian import ContactNetwork, pair_hessian
-from vctg_sim.packing.crystal import LATTICES, crystal_start, jam_crystal
+from vctg_sim.packing.crystal import LATTICES, jam_crystal
 from vctg_sim.packing.jammed import jam
-from vctg_sim.packing.pair_potential import SoftSpheres
 from vctg_sim.scene.schema import default_q_max
 from vctg_theory.fit.spec import transverse_basis
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results"
 SEED = 0
-#: central-difference step of the linear response (relative radius change)
-H_STEP = 1e-6
 SETUP = {
     "triangular": dict(cells=(16, 9), phi=0.95),
     "square_binary": dict(cells=16, phi=0.96),
@@ -109,61 +102,7 @@ CONFIG = {
 }
 
 
-# ----------------------------------------------------------------------- linear theory
-def _from_arrays(x, radii, cell):
-    # a state of the central difference is balanced to O(h^2) ~ 1e-12 plus rounding: its
-    # force residual is checked against 1e-9, not the jamming tolerance
-    return packing_from_arrays(x, radii, cell, max_overlap=None, ftol=1e-9)
-
-
-def _forces(x, radii, cell) -> np.ndarray:
-    return SoftSpheres(radii, cell).forces(x)
-
-
-def linear_response(lattice: str, setup: dict, q_max: float) -> dict:
-    """``q [nq, d]`` and ``T_s(q) [S, nq, n]`` of every sublattice ``s``, with ``N_s``, for
-    the perfect crystal of ``lattice``: see the module docstring."""
-    st = crystal_start(lattice, setup["cells"], setup["phi"])
-    x0, r0, cell = st.positions, st.radii, st.cell
-    n, d = x0.shape
-    model = SoftSpheres(r0, cell)
-    c, _, dr, a = model.contacts(x0)
-    net = ContactNetwork(
-        i=c[:, 0], j=c[:, 1], dr=dr, a_ij=a, eps=model.eps, volume=1.0, n=n, grains=np.arange(n)
-    )
-    # the d translations are the Hessian's only zero modes: a weak pin keeps it invertible
-    # and leaves a force-free right-hand side's solution unchanged
-    mu = 1e-12 * float(np.mean(model.eps / a**2))
-    H = (pair_hessian(net) + mu * sparse.identity(n * d)).tocsc()
-    lu = splinalg.splu(H)
-    base = _from_arrays(x0, r0, cell)
-    sc = StressCorrelation(q_max, d, box=base.space)
-    sites = sorted(set(st.site.tolist()))
-    T, counts = [], []
-    for s in sites:
-        ref = int(np.flatnonzero(st.site == s)[0])
-        dr_s = np.zeros(n)
-        dr_s[ref] = r0[ref]  # d a_i / d u_i = a_i (radius a_i (1 + delta u_i))
-        F1 = (_forces(x0, r0 + H_STEP * dr_s, cell) - _forces(x0, r0 - H_STEP * dr_s, cell)) / (
-            2 * H_STEP
-        )
-        F1 -= F1.mean(axis=0)  # pair forces: zero net force, up to rounding
-        ux = lu.solve(F1.ravel()).reshape(n, d)
-        plus = _from_arrays(x0 + H_STEP * ux, r0 + H_STEP * dr_s, cell)
-        minus = _from_arrays(x0 - H_STEP * ux, r0 - H_STEP * dr_s, cell)
-        T.append((sc.field(plus) - sc.field(minus)) / (2 * H_STEP))
-        counts.append(int(np.sum(st.site == s)))
-        residual = float(np.abs(F1.ravel() - H @ ux.ravel()).max() / np.abs(F1).max())
-    return {
-        "q": sc.q,
-        "T": np.array(T),
-        "counts": counts,
-        "n": n,
-        "box": base.space,
-        "solve_residual": residual,
-    }
-
-
+# ----------------------------------------------------------------------- analysis
 def _outer(f: np.ndarray) -> np.ndarray:
     """``[nq, n, n]`` mean over packings of ``f f^H`` for fields ``f [P, nq, n]``."""
     return np.einsum("pqa,pqb->qab", f, np.conj(f)) / f.shape[0]
@@ -196,8 +135,8 @@ def wishart_share(k: int, P: int, top: int, draws: int, nq: int, seed: int) -> d
 
 # ------------------------------------------------------------------------- measurement
 def measured_fields(lattice: str, setup: dict, delta: float, P: int, q_max: float, box):
-    """Fields ``[P, nq, n]`` of ``P`` jammed near-crystals (seeds ``packing_seed(SEED, k)``),
-    through the arrays route as the linear theory's (one accumulator, one q order)."""
+    """Fields ``[P, nq, n]`` of ``P`` jammed near-crystals (seeds ``packing_seed(SEED, k)``)
+    on the q lattice of the linear theory."""
     sc = StressCorrelation(q_max, LATTICES[lattice].dim, box=box)
     out, bad = [], 0
     for k in range(P):
@@ -205,7 +144,7 @@ def measured_fields(lattice: str, setup: dict, delta: float, P: int, q_max: floa
             lattice, setup["cells"], setup["phi"], delta=delta, seed=packing_seed(SEED, k)
         )
         bad += not (p.converged and p.jammed)
-        out.append(sc.field(_from_arrays(p.positions, p.radii, p.space)))
+        out.append(sc.field(p))
     return np.array(out), bad
 
 
@@ -243,16 +182,14 @@ def run(cfg: dict) -> dict:
         t = time.perf_counter()
         n = lattice.sites * int(np.prod(np.broadcast_to(setup["cells"], (d,))))
         q_max = default_q_max(n, d)
-        lin = linear_response(lat, setup, q_max)
-        C_unit = np.einsum(
-            "s,sqa,sqb->qab", np.array(lin["counts"], float), lin["T"], np.conj(lin["T"])
-        )
-        S = linear_rank(lin["q"], C_unit)
+        lin = linear_disorder_response(lat, setup["cells"], setup["phi"], q_max)
+        C_unit = lin.correlation()
+        S = linear_rank(lin.q, C_unit)
         rows = []
         P = cfg["packings"][d]
         for delta in cfg["deltas"]:
-            f, bad = measured_fields(lat, setup, delta, P, q_max, lin["box"])
-            row = compare(lin["q"], _outer(f), delta**2 * C_unit, d, S)
+            f, bad = measured_fields(lat, setup, delta, P, q_max, lin.cell)
+            row = compare(lin.q, _outer(f), delta**2 * C_unit, d, S)
             row.update(delta=delta, packings=P, not_converged_or_unjammed=bad)
             rows.append(row)
             print(
@@ -264,11 +201,11 @@ def run(cfg: dict) -> dict:
             )
         entry = {
             "dim": d,
-            "n": lin["n"],
-            "site_types": len(lin["counts"]),
+            "n": int(lin.site.size),
+            "site_types": len(lin.counts),
             "sublattices": S,
             "q_max": q_max,
-            "solve_residual": lin["solve_residual"],
+            "solve_residual": lin.solve_residual,
             "rows": rows,
             "wall_s": time.perf_counter() - t,
         }
@@ -447,7 +384,6 @@ def main(argv=None) -> int:
         mode=mode,
         config={k: v for k, v in cfg.items() if k not in ("setup", "amorphous")},
         setup=cfg["setup"],
-        h_step=H_STEP,
         machine={"loadavg_start": load0, "loadavg_end": os.getloadavg()},
         wall_s=time.perf_counter() - t0,
     )

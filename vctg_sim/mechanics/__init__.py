@@ -1,7 +1,13 @@
 """Mechanical moduli of a packing: the contact Hessian, affine and non-affine elastic
-tensors, strained cells, quasi-static shear, the contact fabric, and ensembles of moduli.
+tensors, strained cells, quasi-static shear, the contact fabric, ensembles of moduli, and
+the linear-order response of a crystal to size disorder.
 """
 
+from vctg_sim.mechanics.disorder_expansion import (
+    LinearDisorderResponse,
+    crystal_stress_field,
+    linear_disorder_response,
+)
 from vctg_sim.mechanics.elastic_moduli import (
     ElasticModuli,
     IsotropicModuli,
@@ -57,4 +63,7 @@ __all__ = [
     "decompression_history",
     "level_table",
     "fit_power_law",
+    "LinearDisorderResponse",
+    "linear_disorder_response",
+    "crystal_stress_field",
 ]
