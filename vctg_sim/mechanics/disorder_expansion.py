@@ -5,8 +5,9 @@ evaluated exactly on the finite periodic crystal.
 Size disorder ``a_i -> a_i (1 + delta u_i)`` (:func:`vctg_sim.packing.crystal.crystal_start`:
 ``u_i`` independent, mean 0, variance 1) perturbs the perfect crystal's contact forces at
 fixed positions by ``F1 = (dF/du) u``; force balance moves the grains by ``u_x`` with
-``H u_x = F1`` (``H`` the contact Hessian, :func:`vctg_sim.packing.contact_hessian.
-pair_hessian`), and the grain stresses change by ``delta (dsigma/du) u`` to first order.
+``H u_x = F1`` (``H`` the contact Hessian,
+:func:`~vctg_sim.packing.contact_hessian.pair_hessian`), and the grain stresses change by
+``delta (dsigma/du) u`` to first order.
 The periodic crystal is invariant under its lattice translations, so the response to site
 ``i`` is the response to the reference site of its site type ``s`` translated by
 ``x_i - x_ref(s)``; with the Fourier convention of
