@@ -316,6 +316,8 @@ def render_performance() -> str:
     L += ["## The simulator against earlier commits", ""]
     for name in sorted(p.name for p in RESULTS.glob("bench_jam_versions*.json")):
         L += ["- " + versions.readme_text(_json(name), name)]
+    L += ["", "## The per-iteration floor", ""]
+    L += _floor_lines(_json("bench_floor.json"))
     L += ["", "## Theory kernels", ""]
     L += [_captured(theory.readme_block, _json("bench_theory.json")), ""]
     L += [
@@ -328,6 +330,29 @@ def render_performance() -> str:
         "",
     ]
     return "\n".join(L)
+
+
+def _floor_lines(res: dict) -> list[str]:
+    """The table of ``bench_floor.json``: vctg's FIRE against a compiled loop over the same
+    pair list and the memory-traffic estimate, per dimension and N."""
+    L = [
+        "µs per FIRE iteration of vctg (numpy) against a compiled (numba) loop over the same "
+        "Verlet pairs with the same FIRE arithmetic, and the bytes an iteration must move over "
+        f"the stream bandwidth measured in the same run ({res['floor_bandwidth_gbs']:.1f} GB/s); "
+        "`+ refresh`: the compiled loop with vctg's numpy neighbour-list refreshes added "
+        "(`python benchmarks/bench_floor.py`).",
+        "",
+        "| d | N | vctg µs | compiled µs | memory floor µs | vctg / compiled "
+        "| vctg / (compiled + refresh) | peak MB |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in res["rows"]:
+        L.append(
+            f"| {r['dim']} | {r['n']} | {r['vctg_us']:.1f} | {r['numba_us']:.1f} | "
+            f"{r['floor_us']:.2f} | {r['ratio']:.2f} | {r['ratio_with_refresh']:.2f} | "
+            f"{r['peak_mb']:.0f} |"
+        )
+    return L
 
 
 def _captured(fn, *args) -> str:
@@ -417,12 +442,14 @@ RESULT_PAGES = [
         "Performance",
         "python benchmarks/bench_jam.py; python benchmarks/bench_fire_variants.py; "
         "python benchmarks/bench_jam_versions.py; python benchmarks/bench_theory.py; "
+        "python benchmarks/bench_floor.py; "
         "vctg demo && python benchmarks/readme_demo.py vctg-out",
         [
             "benchmarks/results/bench_jam.json",
             "benchmarks/results/bench_fire_variants.json",
             "benchmarks/results/bench_jam_versions*.json",
             "benchmarks/results/bench_theory.json",
+            "benchmarks/results/bench_floor.json",
             "benchmarks/results/demo.json",
         ],
         render_performance,
@@ -441,6 +468,16 @@ RESULT_PAGES = [
                 "memory-streaming floor measured in the same run.",
                 "benchmarks/results/bench_jam.json",
                 "python benchmarks/bench_jam.py",
+            ),
+            Figure(
+                "bench_floor.png",
+                "Left: µs per FIRE iteration against N (log–log) for vctg, the compiled "
+                "reference loop over the same pairs (also on the contact subset, and with "
+                "vctg's list refreshes added) and the memory-traffic floor, with each curve's "
+                "slope. Right: vctg's peak memory per N, one process each, above an idle "
+                "interpreter with numpy and above one with vctg imported.",
+                "benchmarks/results/bench_floor.json",
+                "python benchmarks/bench_floor.py",
             ),
             Figure(
                 "bench_theory.png",
