@@ -72,9 +72,9 @@ f. **Amorphous at matched pressure**: bidisperse amorphous packings
    on one packing, ``P ~ phi - phi_J``), through the same selection and measures: the
    amorphous side of emergent against mechanical.
 
-Not here: the closed-form stress correlations of near-crystals at small disorder
-(small-disorder perturbation theory of a pre-stressed lattice); the comparison is with the
-packings' own Hessian tensor instead.
+The stress correlations of the same crystals at linear order in their disorder (the
+disorder-perturbation expansion, :func:`vctg_sim.mechanics.linear_disorder_response`)
+against the measured ones: ``bench_crystal_linear.py``.
 
 Writes ``benchmarks/results/bench_crystal_selection[_quick].json``, ``.png`` and ``.md``
 (the tables of the results page).
