@@ -54,13 +54,14 @@ from pathlib import Path
 
 import numpy as np
 
-from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
+from vctg_sim.benchmarking import benchmark_parser, read_result, save_figure, write_result
 from vctg_sim.ensemble.jammed_ensemble import packing_seed
 from vctg_sim.mechanics.disorder_expansion import linear_disorder_response
 from vctg_sim.observables.stress_correlation import StressCorrelation
 from vctg_sim.packing.crystal import LATTICES, jam_crystal
 from vctg_sim.packing.jammed import jam
 from vctg_sim.scene.schema import default_q_max
+from vctg_theory.fileio import atomic_write_text
 from vctg_theory.fit.spec import transverse_basis
 
 HERE = Path(__file__).resolve().parent
@@ -351,10 +352,7 @@ def markdown(res: dict) -> str:
 def write_outputs(res: dict, out_dir: Path, stem: str) -> None:
     res = json.loads(json.dumps(res))
     plot(res, out_dir / f"{stem}.png")
-    md = out_dir / f"{stem}.md"
-    tmp = md.with_suffix(".md.tmp")
-    tmp.write_text(markdown(res))
-    os.replace(tmp, md)
+    atomic_write_text(out_dir / f"{stem}.md", markdown(res))
 
 
 def main(argv=None) -> int:
@@ -365,14 +363,8 @@ def main(argv=None) -> int:
     out_dir = Path(a.out)
     if a.replot:
         saved = out_dir / f"{stem}.json"
-        try:
-            res = json.loads(saved.read_text())
-        except (OSError, ValueError) as e:
-            print(
-                f"bench_crystal_linear.py: {saved}: cannot read the saved result ({e}); "
-                "run without --replot first",
-                file=sys.stderr,
-            )
+        res = read_result(saved, __file__)
+        if res is None:
             return 2
         write_outputs(res, out_dir, stem)
         return 0

@@ -39,7 +39,7 @@ import sys
 import time
 from pathlib import Path
 
-from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
+from vctg_sim.benchmarking import benchmark_parser, read_result, save_figure, write_result
 from vctg_sim.scene.run import load_scene, parse_scene, run_scene
 
 HERE = Path(__file__).resolve().parent
@@ -281,14 +281,8 @@ def main(argv=None) -> int:
     stem = "bench_figures_quick" if a.quick else "bench_figures"
     if a.replot:
         saved = OUT / f"{stem}.json"
-        try:
-            result = json.loads(saved.read_text())
-        except (OSError, ValueError) as e:
-            print(
-                f"bench_figures.py: {saved}: cannot read the saved result ({e}); run "
-                "without --replot first",
-                file=sys.stderr,
-            )
+        result = read_result(saved, __file__)
+        if result is None:
             return 2
         plot(result, OUT / f"{stem}.png")
         return 0

@@ -52,6 +52,7 @@ __all__ = [
     "library_version",
     "loaded_sources",
     "provenance",
+    "read_result",
     "replace_block",
     "repo_path",
     "repo_root",
@@ -184,6 +185,20 @@ def write_result(path, result: dict, script, params=None) -> dict:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     write_json(path, out)
     return out
+
+
+def read_result(path, script, rerun: str = "--replot") -> dict | None:
+    """The saved result at ``path``, or None after one line on stderr naming ``script``
+    (its file name), the file and what to do (run it without ``rerun`` first)."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError) as e:
+        print(
+            f"{Path(script).name}: {path}: cannot read the saved result ({e}); "
+            f"run without {rerun} first",
+            file=sys.stderr,
+        )
+        return None
 
 
 def save_figure(fig, path, dpi: int = 110) -> None:
