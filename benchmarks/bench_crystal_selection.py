@@ -91,7 +91,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
+from vctg_sim.benchmarking import benchmark_parser, read_result, save_figure, write_result
 from vctg_sim.ensemble.jammed_ensemble import packing_seed
 from vctg_sim.ensemble.sheared_pool import fields_of
 from vctg_sim.mechanics.elastic_moduli import ElasticModuli, mandel_matrix
@@ -101,6 +101,7 @@ from vctg_sim.scene.crystal import orientation_difference
 from vctg_sim.scene.schema import default_q_max
 from vctg_sim.storage.jsoncache import cached_json, jsonable
 from vctg_theory.defaults import SIGNIFICANCE
+from vctg_theory.fileio import atomic_write_text
 from vctg_theory.fit import (
     ClassSpec,
     CorrelationData,
@@ -294,6 +295,25 @@ def emergent_record(data: CorrelationData, q_max: float, expected: str, dim: int
     return rec
 
 
+def ensemble_record(pk: list, used: list, seeds: list, t_jam: float, expected: str, dim: int):
+    """One ensemble's record: :func:`emergent_record` of the correlations of the packings
+    ``used`` (of the jammed ``pk``) and their :func:`mechanical_record`, with the ensemble's
+    bookkeeping (seeds, the packings not converged or unjammed, jamming time, iterations)."""
+    q_max = default_q_max(pk[0].n, dim)
+    q, fields = fields_of(used, q_max)
+    rec = emergent_record(CorrelationData.from_fields(q, fields), q_max, expected, dim)
+    rec.update(
+        n=pk[0].n,
+        seeds=seeds,
+        q_max=q_max,
+        not_converged_or_unjammed=[p.seed for p in pk if not (p.converged and p.jammed)],
+        jam_s=t_jam,
+        n_iter_mean=float(np.mean([p.n_iter for p in pk])),
+        mechanical=mechanical_record(used),
+    )
+    return rec
+
+
 def point_record(cfg: dict, lattice: str, delta: float, work: Path) -> dict:
     """Every ensemble of one (lattice, delta) point, cached per ensemble."""
     lat = LATTICES[lattice]
@@ -310,22 +330,7 @@ def point_record(cfg: dict, lattice: str, delta: float, work: Path) -> dict:
             t = time.perf_counter()
             pk = ensemble_packings(lattice, setup, delta, seeds)
             t_jam = time.perf_counter() - t
-            bad = [p.seed for p in pk if not (p.converged and p.jammed)]
-            q_max = default_q_max(pk[0].n, dim)
-            q, fields = fields_of(pk, q_max)
-            rec = emergent_record(
-                CorrelationData.from_fields(q, fields), q_max, lat.expected_class, dim
-            )
-            rec.update(
-                n=pk[0].n,
-                seeds=seeds,
-                q_max=q_max,
-                not_converged_or_unjammed=bad,
-                jam_s=t_jam,
-                n_iter_mean=float(np.mean([p.n_iter for p in pk])),
-                mechanical=mechanical_record(pk),
-            )
-            return rec
+            return ensemble_record(pk, pk, seeds, t_jam, lat.expected_class, dim)
 
         recs.append(cached_json(path, compute))
         print(
@@ -423,21 +428,8 @@ def amorphous_point(cfg: dict, dim: int, lattice_points: dict, work: Path) -> di
             t = time.perf_counter()
             pk = [jam(dim, n, phi=phi, seed=s) for s in seeds]
             t_jam = time.perf_counter() - t
-            bad = [p.seed for p in pk if not (p.converged and p.jammed)]
             good = [p for p in pk if p.converged and p.jammed]
-            q_max = default_q_max(n, dim)
-            q, fields = fields_of(good, q_max)
-            rec = emergent_record(CorrelationData.from_fields(q, fields), q_max, "isotropic", dim)
-            rec.update(
-                n=n,
-                seeds=seeds,
-                q_max=q_max,
-                not_converged_or_unjammed=bad,
-                jam_s=t_jam,
-                n_iter_mean=float(np.mean([p.n_iter for p in pk])),
-                mechanical=mechanical_record(good),
-            )
-            return rec
+            return ensemble_record(pk, good, seeds, t_jam, "isotropic", dim)
 
         recs.append(cached_json(path, compute))
         print(
@@ -948,10 +940,7 @@ def write_outputs(res: dict, out_dir: Path, stem: str) -> None:
     # the saved form (string keys, as --replot reads it), so a run and its replot draw alike
     res = json.loads(json.dumps(res, default=jsonable))
     plot(res, out_dir / f"{stem}.png")
-    md = out_dir / f"{stem}.md"
-    tmp = md.with_suffix(".md.tmp")
-    tmp.write_text(markdown(res))
-    os.replace(tmp, md)
+    atomic_write_text(out_dir / f"{stem}.md", markdown(res))
 
 
 def main(argv=None) -> int:
@@ -967,14 +956,8 @@ def main(argv=None) -> int:
     out_dir, work = Path(a.out), Path(a.work) / mode
     if a.replot:
         saved = out_dir / f"{stem}.json"
-        try:
-            res = json.loads(saved.read_text())
-        except (OSError, ValueError) as e:
-            print(
-                f"bench_crystal_selection.py: {saved}: cannot read the saved result ({e}); "
-                "run without --replot first",
-                file=sys.stderr,
-            )
+        res = read_result(saved, __file__)
+        if res is None:
             return 2
         report(res)
         write_outputs(res, out_dir, stem)
@@ -983,14 +966,8 @@ def main(argv=None) -> int:
     work.mkdir(parents=True, exist_ok=True)
     if a.only is not None:
         saved = out_dir / f"{stem}.json"
-        try:
-            res = json.loads(saved.read_text())
-        except (OSError, ValueError) as e:
-            print(
-                f"bench_crystal_selection.py: {saved}: cannot read the saved result ({e}); "
-                "run without --only first",
-                file=sys.stderr,
-            )
+        res = read_result(saved, __file__, "--only")
+        if res is None:
             return 2
         res["points_provenance"] = res.pop("provenance", None)
         t0 = time.perf_counter()
