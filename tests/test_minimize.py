@@ -100,3 +100,78 @@ def test_fire_parameters_make_the_same_ensemble():
     t = (a.mean() - b.mean()) / np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
     assert abs(t) < 3.5, (a.mean(), b.mean(), t)
     assert not np.array_equal(a, b)  # the paths (and minima) do differ
+
+
+class _Grains:
+    """The members the convergence monitor reads of a force model."""
+
+    radii = np.ones(10)
+    eps = 1.0
+
+
+def _drive(monitor, residual, energy_of_iter, last=5000):
+    """Feed ``monitor`` a constant ``residual`` every 10 iterations; returns (reason, iteration,
+    energy evaluations)."""
+    calls = []
+
+    def energy():
+        calls.append(it)
+        return energy_of_iter(it)
+
+    for it in range(0, last, 10):
+        reason = monitor.status(it, residual, energy)
+        if reason is not None:
+            return reason, it, len(calls)
+    return None, it, len(calls)
+
+
+def test_stall_rule_tells_a_relaxing_run_from_a_stalled_one():
+    from vctg_sim.packing.minimizers import ConvergenceMonitor
+
+    window = 1000
+    # the residual never halves, the energy falls steadily: windows are renewed, no stall
+    mon = ConvergenceMonitor(_Grains(), 1e-12, window, 50)
+    reason, _, calls = _drive(mon, 0.1, lambda it: 1.0 - 1e-6 * it)
+    # two evaluations per renewed window (its middle and its end), one for the fifth's middle
+    assert reason is None and mon.energy_renewals == 4 and calls == 9
+    # a constant energy: stalled where the residual-only rule stops (first check > window)
+    mon = ConvergenceMonitor(_Grains(), 1e-12, window, 50)
+    assert _drive(mon, 0.1, lambda it: 1.0)[:2] == ("stalled", window + 10)
+    bare = ConvergenceMonitor(_Grains(), 1e-12, window, 50)
+    assert next(r for r in ((bare.status(i, 0.1), i) for i in range(0, 5000, 10)) if r[0]) == (
+        "stalled",
+        window + 10,
+    )
+    # an energy falling by less than its float64 rounding (relative 1e-12): stalled
+    mon = ConvergenceMonitor(_Grains(), 1e-12, window, 50)
+    assert _drive(mon, 0.1, lambda it: 1.0 - 1e-15 * it)[0] == "stalled"
+    # the vanishing energy of an unjamming state is no progress (absolute floor)
+    mon = ConvergenceMonitor(_Grains(), 1e-12, window, 50)
+    assert _drive(mon, 0.1, lambda it: 1e-19 * np.exp(-it / 100.0))[0] == "stalled"
+    # near the float64 floor the residual alone decides and the energy is never evaluated
+    mon = ConvergenceMonitor(_Grains(), 1e-12, window, 50)
+    assert _drive(mon, 1e-10, lambda it: 1.0 - 1e-6 * it) == ("stalled", window + 10, 0)
+
+
+@pytest.mark.slow
+def test_a_slowly_relaxing_3d_state_converges_instead_of_stalling(monkeypatch):
+    """3D N = 512 one step above its jamming point (a state of bench_stability.py's 3D map):
+    its residual does not halve for 20 000 iterations while it relaxes.  The residual-only
+    stall rule gives up there; with the energy test FIRE goes on to a true minimum."""
+    from vctg_sim.packing import minimizers
+    from vctg_sim.packing.jammed import jam
+
+    case = dict(dim=3, n=512, phi=0.6438417968750001, seed=204, ftol=1e-12)
+    p = jam(**case)
+    assert p.converged and p.jammed and p.force_residual <= 1e-12
+    assert p.n_iter > 20_000 + 5_000
+
+    residual_only = minimizers.ConvergenceMonitor.status
+    monkeypatch.setattr(
+        minimizers.ConvergenceMonitor,
+        "status",
+        lambda self, it, res, energy=None: residual_only(self, it, res),
+    )
+    q = jam(**case)
+    assert not q.converged and q.reason == "stalled" and q.force_residual > 1e-4
+    assert q.n_iter < p.n_iter

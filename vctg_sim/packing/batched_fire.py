@@ -267,7 +267,7 @@ def _check(states, bf, X, LO, F, it, ftol, results, first=False):
         if first:
             reason = s.mon.status(0, s.res) if s.res > ftol else "converged"
         else:
-            reason = s.mon.status(it, s.res)
+            reason = s.mon.status(it, s.res, lambda m=s.model, xb=X[b], lb=lo: m.energy(xb, lb))
         if reason is None and s.polish.due(s.res):
             # the single run's hand-over, on this packing's rows (views: polished in place)
             new_lo, reason = s.polish.run(X[b], lo)

@@ -13,8 +13,14 @@ Convergence (docs/conventions.md: packings): ``max_g |F_g + f_ext_g| / <|f_c|> <
 full overlap) - with zero external force a contact-free state is an exact minimum.
 
 A minimiser that stops for any other reason returns ``converged=False`` and a
-``reason``: ``'max_iter'``, ``'stalled'`` (no improvement of the residual over
-``stall_window`` iterations; typically the float64 floor), ``'nonfinite'``.
+``reason``: ``'max_iter'``, ``'stalled'`` (over ``stall_window`` iterations neither did the
+best residual halve nor did the minimised energy keep falling; typically the float64 floor),
+``'nonfinite'``.  The energy test is what tells a stalled run from a slowly relaxing one:
+a large packing quenched from a random start coarsens for a long time -- its residual is
+set by the few grains rearranging at the moment and does not halve for tens of thousands
+of iterations, while its energy falls steadily -- and such a run goes on (until
+``max_iter``).  The energy is evaluated only for runs whose residual has not halved for half
+a window, and not at all near the float64 floor.
 ``KeyboardInterrupt`` is never caught.  FIRE evaluates the per-grain residual only where
 it can matter (below ``|F| / sqrt(n)``-bound thresholds) and every ``CHECK_EVERY``-th
 iteration, so its stall bookkeeping has that granularity.
@@ -62,6 +68,8 @@ __all__ = [
     "residual_of",
     "FLOOR_POLISH_WITHIN",
     "FLOAT64_FLOOR_BELOW",
+    "STALL_ENERGY_RTOL",
+    "STALL_ENERGY_ATOL",
     "near_float64_floor",
     "fire",
     "conjugate_gradient",
@@ -90,6 +98,16 @@ FLOOR_POLISH_WITHIN = 1e3
 #: stall window of a run at the floor applies, whatever ``ftol``
 FLOAT64_FLOOR_BELOW = 1e-7
 
+#: over the second half of a stall window the minimised energy must fall by more than this
+#: fraction of itself (plus ``STALL_ENERGY_ATOL`` per grain) for a run whose residual does not
+#: halve to count as still relaxing: far above the energy's float64 rounding (~1e-16
+#: relative), far below what a rearranging packing loses
+STALL_ENERGY_RTOL = 1e-9
+
+#: the absolute part of the energy test, per grain (units ``eps``): the energy of overlaps of
+#: ~1e-10 of a diameter, so that the vanishing energy of an unjamming state is not progress
+STALL_ENERGY_ATOL = 1e-20
+
 
 def near_float64_floor(res: float, ftol: float) -> bool:
     """Whether residual ``res`` of a run to ``ftol`` can be held up by float64 rounding alone:
@@ -115,6 +133,8 @@ class MinimizeResult:
     # 'float64', or 'double-double' when the residual is resolved below the float64 floor
     # (vctg_sim.packing.accurate_forces) by the floor polish of a stalled run
     residual_kind: str = "float64"
+    # stall windows renewed because the energy still fell while the residual did not halve
+    energy_renewals: int = 0
 
 
 def _force_scale(
@@ -213,6 +233,11 @@ class ConvergenceMonitor:
         self.best_iter = 0
         self.scale = None
         self.history = []
+        # the energy at the middle of the current stall window (None: not taken)
+        self.energy_mark: float | None = None
+        #: stall windows renewed because the energy still fell (the residual did not halve)
+        self.energy_renewals = 0
+        self._energy_atol = STALL_ENERGY_ATOL * len(model.radii) * float(model.eps)
 
     def residual(self, it, x, F, lo=None):
         """Relative residual for net force ``F`` (already including f_ext)."""
@@ -242,8 +267,10 @@ class ConvergenceMonitor:
             res = fmax / self.scale
         return res
 
-    def status(self, it, res):
-        """None to continue, else a reason string."""
+    def status(self, it, res, energy: Callable[[], float] | None = None):
+        """None to continue, else a reason string.  ``energy``: the minimised function at the
+        current state (units ``eps``), called only when the stall test needs it (see the module
+        docstring); without it a window without halving of the residual is a stall."""
         if not np.isfinite(res):
             return "nonfinite"
         if res <= self.ftol:
@@ -252,15 +279,26 @@ class ConvergenceMonitor:
             self.history.append((it, res))
         if res < 0.5 * self.best:
             self.best, self.best_iter = res, it
-        else:
-            # near the float64 floor give up sooner
-            window = (
-                min(self.stall_window, 2000)
-                if near_float64_floor(self.best, self.ftol)
-                else self.stall_window
-            )
-            if it - self.best_iter > window:
+            self.energy_mark = None
+            return None
+        if near_float64_floor(self.best, self.ftol):
+            # at the float64 floor give up sooner, on the residual alone
+            if it - self.best_iter > min(self.stall_window, 2000):
                 return "stalled"
+            return None
+        age = it - self.best_iter
+        if energy is not None and self.energy_mark is None and 2 * age > self.stall_window:
+            self.energy_mark = float(energy())
+        if age > self.stall_window:
+            mark = self.energy_mark
+            if mark is None or not (
+                energy is not None
+                and float(energy()) < mark - STALL_ENERGY_RTOL * abs(mark) - self._energy_atol
+            ):
+                return "stalled"
+            # still relaxing: a new window from here
+            self.best_iter, self.energy_mark = it, None
+            self.energy_renewals += 1
         return None
 
 
@@ -296,7 +334,8 @@ def fire(
     max_step : cap on any grain's displacement per step (LAMMPS ``dmax``), default
         ``0.5 * a_min``; protects the first steps from random-overlap blow-ups
         (a smaller cap costs iterations in 3D).
-    stall_window : iterations without halving the best residual before ``'stalled'``.
+    stall_window : iterations without halving the best residual (and, away from the float64
+        floor, without a falling energy: module docstring) before ``'stalled'``.
     x0_lo : optional low-order part of compensated start positions.
     compensate_below : once the residual is below this, positions are carried as
         ``x + x_lo`` in compensated arithmetic (:func:`~vctg_sim.packing.vecops.two_sum_add`),
@@ -335,6 +374,11 @@ def fire(
     # model its own displacement tests (same decisions)
     hint = getattr(model, "displacement_hint", None)
     root_dim = float(np.sqrt(x.shape[1]))
+
+    def energy_now() -> float:  # the minimised function at the current x (+ lo)
+        e = model.energy(x, lo)
+        return e - float(dot(f_ext, x)) if f_ext is not None else e
+
     it = 0
     while reason is None:
         if it >= max_iter:
@@ -389,7 +433,7 @@ def fire(
             max(ftol if lo is not None else max(ftol, compensate_below), polish.threshold),
             lo,
         )
-        reason = None if res is None else mon.status(it, res)
+        reason = None if res is None else mon.status(it, res, energy_now)
         if reason is None and res is not None and polish.due(res):
             lo, reason = polish.run(x, lo)
     return polish.annotate(
@@ -503,6 +547,7 @@ def finish_minimization(model, x, lo, f_ext, reason, it, mon, residual_kind="flo
         history=mon.history,
         x_lo=lo,
         residual_kind=kind,
+        energy_renewals=mon.energy_renewals,
     )
     if floor is not None:
         result.newton = f"floor polish: {floor.reason}"
