@@ -48,6 +48,7 @@ RUNS = {
     ),
     "bench_mechanics": ([], "bench_mechanics_quick.json", True),
     "bench_one_lambda_3d": ([], "bench_one_lambda_3d_quick.json", True),
+    "bench_quench_scaling": ([], "bench_quench_scaling_quick.json", True),
     "bench_screening": (["--no-progress"], "bench_screening_quick.json", True),
     "bench_selection_shear": ([], "bench_selection_shear_quick.json", True),
     "bench_selection_shear3d": ([], "bench_selection_shear_3d_quick.json", True),
