@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vctg_sim.benchmarking import benchmark_parser, write_result
+from vctg_sim.benchmarking import benchmark_parser, repo_path, write_result
 from vctg_sim.ensemble.jammed_ensemble import packing_path, packing_seed
 from vctg_sim.packing.jammed import Packing
 from vctg_sim.storage.dirlock import LOCK_NAME
@@ -159,6 +159,13 @@ def _wait_for_jamming(proc, log: Path, limit: float) -> bool:
     return False
 
 
+def recorded(text: str, folder: Path) -> str:
+    """``text`` with the (absolute) path of ``folder`` as :func:`repo_path` records it: the
+    run's messages name its folders under the temporary work folder, and a result names no
+    folder of this machine."""
+    return text.replace(str(folder), repo_path(folder))
+
+
 def trial(scene: Path, out: Path, log: Path, delay: float, how: str, after_jam_start=False):
     """One run of the scene into ``out``, signalled ``how`` after ``delay`` s -- counted
     from the start of the jamming stage if ``after_jam_start`` (start-up times vary by
@@ -191,7 +198,7 @@ def trial(scene: Path, out: Path, log: Path, delay: float, how: str, after_jam_s
     text = log.read_text(errors="replace")
     rec["stage"] = stage_of(text)
     lines = [ln for ln in re.split(r"[\r\n]", text) if "interrupted by" in ln]
-    rec["message"] = lines[-1].strip() if lines else None
+    rec["message"] = recorded(lines[-1].strip(), out.parent) if lines else None
     problems = []
     if "Traceback" in text or "Exception ignored" in text:
         problems.append("traceback in the output")
@@ -229,7 +236,7 @@ def trial(scene: Path, out: Path, log: Path, delay: float, how: str, after_jam_s
         problems.append(f"ended {rec['end_s']} s after the signal (> {LIMIT_S} s)")
     rec["problems"] = problems
     if problems:  # what the run printed, to see where it was
-        rec["output_tail"] = text[-2000:]
+        rec["output_tail"] = recorded(text[-2000:], out.parent)
     return rec
 
 

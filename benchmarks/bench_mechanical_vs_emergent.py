@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vctg_sim.benchmarking import benchmark_parser, save_figure, write_result
+from vctg_sim.benchmarking import benchmark_parser, repo_path, save_figure, write_result
 from vctg_sim.mechanics.moduli_ensemble import INCLUSION_RULE
 from vctg_sim.scene.run import ENSEMBLE_SUBDIR, parse_scene, run_scene
 from vctg_theory.fileio import atomic_write_text, write_json
@@ -122,7 +122,7 @@ def reuse_ensemble(scene, dest: Path) -> str | None:
         ):
             dest.mkdir(parents=True, exist_ok=True)
             shutil.copytree(man.parent, dest / ENSEMBLE_SUBDIR)
-            return str(man.parent.relative_to(HERE.parent))
+            return repo_path(man.parent)
     return None
 
 

@@ -95,7 +95,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from vctg_sim.benchmarking import benchmark_parser, replace_block, write_result
+from vctg_sim.benchmarking import benchmark_parser, replace_block, repo_path, write_result
 from vctg_sim.scene.run import Scene, load_scene, run_scene
 from vctg_theory.defaults import default_q_max
 from vctg_theory.fileio import atomic_write_text
@@ -105,6 +105,18 @@ SCENES = HERE.parent / "vctg_sim" / "scenes" / "paper"
 REF = Path(os.environ.get("VCTG_PAPER_TABLE", SCENES / "paper_table.json"))
 N_PAPER = {2: 8192, 3: 27000}
 A_G_REF_2D = 1.07e-4
+
+
+def recorded_argv(argv: list) -> list:
+    """The command line as a result records it: an absolute path argument (``--workdir
+    /scratch/w``, ``--out=/scratch/r``) as :func:`repo_path` gives it, the rest as typed."""
+    out = []
+    for a in argv:
+        opt, eq, val = a.partition("=") if a.startswith("--") else ("", "", a)
+        if os.path.isabs(val):
+            val = repo_path(val)
+        out.append(f"{opt}{eq}{val}")
+    return out
 
 
 def paper_row(scene: Scene, rows: list) -> dict:
@@ -349,8 +361,8 @@ def shipped_main(argv=None) -> int:
     t0 = time.perf_counter()
     res = {
         "tag": tag,
-        "argv": sys.argv[1:] if argv is None else list(argv),
-        "reference": str(REF),
+        "argv": recorded_argv(sys.argv[1:] if argv is None else list(argv)),
+        "reference": repo_path(REF),
         "machine": {
             "platform": platform.platform(),
             "python": platform.python_version(),
@@ -546,7 +558,7 @@ def finite_size_factors() -> dict:
                 "b": ex["slope"],
                 "b_err": ex["slope_err"],
                 "series": b.get("series"),
-                "source": str(BUDGET.relative_to(HERE.parent)),
+                "source": repo_path(BUDGET),
             }
     return out
 
@@ -1123,8 +1135,8 @@ def matched_main(argv=None) -> int:
     t0 = time.perf_counter()
     res = {
         "tag": tag,
-        "argv": sys.argv[1:] if argv is None else list(argv),
-        "reference": str(REF),
+        "argv": recorded_argv(sys.argv[1:] if argv is None else list(argv)),
+        "reference": repo_path(REF),
         "config": {
             "n": {"2": args.n2d, "3": args.n3d},
             "packings": {"2": args.packings_2d, "3": args.packings_3d},
@@ -1157,7 +1169,10 @@ def matched_main(argv=None) -> int:
             )
             return 2
         phi_match = {k: m["phi_match"] for k, m in frozen.items() if m.get("phi_match")}
-        res["matching"]["frozen_from"] = {"file": str(args.match_from), "phi_match": phi_match}
+        res["matching"]["frozen_from"] = {
+            "file": repo_path(args.match_from),
+            "phi_match": phi_match,
+        }
     todo = [
         s
         for s in scenes

@@ -7,6 +7,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +15,10 @@ from scipy import stats
 
 from vctg_sim.benchmarking import (
     PROVENANCE_KEY,
+    benchmark_parser,
     replace_block,
+    repo_path,
+    repo_root,
     stale_results,
     write_result,
 )
@@ -226,6 +230,43 @@ def test_result_records_provenance_and_goes_stale(repo):
     assert r.returncode == 1 and "unknown provenance" in r.stdout and "stale" in r.stdout
     r = subprocess.run(cli[:-1] + [str(res / "none")], capture_output=True, text=True)
     assert r.returncode == 2 and "--check-stale" in r.stderr
+
+
+def test_repo_path_is_relative_inside_a_work_tree_else_the_name(repo, tmp_path, monkeypatch):
+    if repo_root(tmp_path) is not None:
+        pytest.skip(f"the temporary folder {tmp_path} is inside a git work tree")
+    assert repo_path(repo / "bench.py") == "bench.py"
+    assert repo_path(repo) == "."
+    # a folder not made yet (a run's work folder) is still the repository's
+    assert repo_path(repo / "benchmarks" / "work" / "run_seed0") == "benchmarks/work/run_seed0"
+    assert repo_path(str(repo / "results" / ".." / "bench.py")) == "bench.py"
+    monkeypatch.chdir(repo)
+    assert repo_path(Path("results") / "a.json") == "results/a.json"
+    # another worktree of the repository: relative to its own top, as from a clone
+    _git(repo, "worktree", "add", "-q", str(tmp_path / "wt-other"))
+    assert repo_path(tmp_path / "wt-other" / "benchmarks" / "results") == "benchmarks/results"
+    # outside every work tree: the name only, not this machine's folders above it
+    assert repo_path(tmp_path / "scratch" / "demo-run") == "demo-run"
+    assert repo_path(str(tmp_path / "table.json")) == "table.json"
+
+
+def test_result_records_path_parameters_without_the_machines_folders(repo, tmp_path, monkeypatch):
+    if repo_root(tmp_path) is not None:
+        pytest.skip(f"the temporary folder {tmp_path} is inside a git work tree")
+    monkeypatch.chdir(repo)
+    ap = benchmark_parser(None, repo / "benchmarks" / "results", readme=repo / "README.md")
+    ap.add_argument("--more", type=Path, nargs="*", default=[])
+    scratch = tmp_path / "scratch" / "w1"
+    a = ap.parse_args(["--work", str(scratch), "--more", str(repo / "x.toml"), "n.toml"])
+    write_result(repo / "benchmarks" / "results" / "r.json", {}, repo / "bench.py", a)
+    text = (repo / "benchmarks" / "results" / "r.json").read_text()
+    params = json.loads(text)[PROVENANCE_KEY]["params"]
+    assert params["out"] == "benchmarks/results" and params["readme_file"] == "README.md"
+    assert params["work"] == "w1" and params["more"] == ["x.toml", "n.toml"]
+    assert str(tmp_path) not in text
+    # a parameter that is not a path is recorded as parsed
+    assert params["quick"] is False and params["replot"] is False
+    assert isinstance(a.work, Path)  # the script itself keeps the path it was given
 
 
 def test_replace_block(tmp_path):

@@ -11,7 +11,9 @@ Provenance.  :func:`write_result` stores under the key ``"provenance"`` of the r
   written from uncommitted code names them: its commit does not describe it);
 * ``sources`` -- the script and every module of ``vctg_sim`` / ``vctg_theory`` loaded in
   the process when the result was written, as repository paths;
-* ``params`` -- the run's parameters (the parsed arguments, the configuration);
+* ``params`` -- the run's parameters (the parsed arguments, the configuration); a path
+  among the parsed arguments as :func:`repo_path` records it (relative to the
+  repository, else its name), never this machine's folders;
 * ``version`` -- the installed ``vctg`` distribution's version; ``python``; ``script``.
 
 Staleness.  :func:`stale_results` reads every ``*.json`` under a results folder: a file
@@ -81,20 +83,31 @@ def _git(root, *args) -> str | None:
 
 
 def repo_root(path) -> Path | None:
-    """The top of the git work tree holding ``path`` (a file or folder), None outside one."""
+    """The top of the git work tree holding ``path`` (a file or folder, existing or not: its
+    nearest existing folder is asked), None outside one."""
     p = Path(path).resolve()
-    top = _git(p if p.is_dir() else p.parent, "rev-parse", "--show-toplevel")
+    while not p.is_dir() and p != p.parent:
+        p = p.parent
+    top = _git(p, "rev-parse", "--show-toplevel")
     return Path(top) if top else None
 
 
 def repo_path(path) -> str:
-    """``path`` relative to the top of its git work tree (posix), else as given: a result
-    names its files without the machine's folders."""
-    root = repo_root(path)
-    try:
-        return Path(path).resolve().relative_to(root).as_posix() if root else str(path)
-    except ValueError:
-        return str(path)
+    """``path`` as a result records it (posix): relative to the top of the git work tree
+    holding it, or -- outside every work tree -- its name only.  The one way a benchmark
+    writes a path into a result (parameters, work folders, the reference table, the
+    command line): a committed result must not name this machine's folders, and the
+    folders above a path outside the repository name nothing on another machine.  So a
+    folder of the repository reads the same from every clone and worktree
+    (``benchmarks/work``), and ``/scratch/me/run1`` is recorded as ``run1``."""
+    p = Path(path).resolve()
+    root = repo_root(p)
+    if root is not None:
+        try:
+            return p.relative_to(root.resolve()).as_posix()
+        except ValueError:  # git's top names the tree through another link: only the name
+            pass
+    return p.name
 
 
 def git_commit(root) -> str | None:
@@ -169,9 +182,19 @@ def provenance(script, params=None, root=None) -> dict:
     }
 
 
+def _param(v):
+    """A parsed argument as a result records it: a path (or a list of them) by
+    :func:`repo_path`, anything else as parsed."""
+    if isinstance(v, Path):
+        return repo_path(v)
+    if isinstance(v, (list, tuple)) and any(isinstance(x, Path) for x in v):
+        return [repo_path(x) if isinstance(x, Path) else x for x in v]
+    return v
+
+
 def _params(params):
     if isinstance(params, argparse.Namespace):
-        return {k: (os.fspath(v) if isinstance(v, Path) else v) for k, v in vars(params).items()}
+        return {k: _param(v) for k, v in vars(params).items()}
     return params
 
 
