@@ -108,7 +108,11 @@ def test_benchmark_quick_mode_runs(name, tmp_path):
     if script == "bench_floor":
         # numba (the compiled reference loop) is optional too
         assert HAS_NUMBA or "numba" in r.stdout and "skip" in r.stdout
-    rec = json.loads((out / result).read_text())
+    text = (out / result).read_text()
+    rec = json.loads(text)
+    # its paths as repo_path records them: the temporary folder (outside the repository)
+    # is named by its last part only, never by this machine's folders
+    assert str(tmp_path) not in text, f"{name} recorded a path of this machine"
     prov = rec[PROVENANCE_KEY]
     assert prov["script"] == f"benchmarks/{script}.py"
     assert f"benchmarks/{script}.py" in prov["sources"]

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from test_repository_paths import outside_references
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -156,22 +157,14 @@ def test_generated_numbers_are_the_result_files(gen, generated):
 
 
 def test_pages_point_only_inside_the_repository(generated):
+    """The generated pages as well: the tracked ones are checked with every tracked file
+    by test_repository_paths.py, which holds the patterns."""
     pages = list(DOCS.glob("**/*.md")) + list(generated.glob("**/*.md"))
     pages = [p for p in pages if "_build" not in p.parts]
     assert pages
     for p in pages:
-        text = p.read_text()
-        for bad in (
-            r"(?<![\w.])/(?:work|home|tmp|root)/",
-            r"shared/paper",
-            r"\bDESIGN\b",
-            r"\.\./shared",
-        ):
-            m = re.search(bad, text)
-            assert m is None, (
-                f"{p} points outside the repository: "
-                f"{text[max(0, m.start() - 40) : m.end() + 40]!r}"
-            )
+        found = outside_references(p.read_text())
+        assert not found, f"{p} points outside the repository: {found[:5]!r}"
 
 
 # ----------------------------------------------------------------------------- API pages
