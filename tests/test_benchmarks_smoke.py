@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from test_repository_paths import outside_references
 
 from vctg_sim.benchmarking import PROVENANCE_KEY
 
@@ -110,9 +111,10 @@ def test_benchmark_quick_mode_runs(name, tmp_path):
         assert HAS_NUMBA or "numba" in r.stdout and "skip" in r.stdout
     text = (out / result).read_text()
     rec = json.loads(text)
-    # its paths as repo_path records them: the temporary folder (outside the repository)
-    # is named by its last part only, never by this machine's folders
-    assert str(tmp_path) not in text, f"{name} recorded a path of this machine"
+    # its paths as repo_path records them: a temporary folder (outside the repository) by
+    # its last part only, never by this machine's folders
+    assert str(tmp_path) not in text, f"{name} recorded the path of its --out or --work"
+    assert not outside_references(text), f"{name}: {outside_references(text)[:3]}"
     prov = rec[PROVENANCE_KEY]
     assert prov["script"] == f"benchmarks/{script}.py"
     assert f"benchmarks/{script}.py" in prov["sources"]
