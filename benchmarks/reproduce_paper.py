@@ -183,7 +183,7 @@ def row_result(scene: Scene, res: dict, data_path: Path, ref: dict) -> dict:
         "K_N_over_P2_paper": ref["K"] * N_PAPER[scene.dim] / ref["P_G"] ** 2,
         "objective": f["objective"],
         "q_max": scene.q_max,
-        "protocol": scene.correlation_protocol,
+        "protocol": scene.estimator,
         "leak": scene.leak,
         "notes": f["notes"],
         "warnings": f["warnings"],
@@ -542,6 +542,80 @@ def weighted_constant(v, e) -> dict:
     }
 
 
+def extrapolation_test(res: dict, smaller: dict, against: str) -> dict:
+    """``K ∝ N`` (and ``P_G ∝ N``) tested: every row of ``res`` against the same row (dim,
+    A_G, state) of ``smaller``, a run of the same protocol at a smaller N.  Per row the ratio
+    ``X(N) / (X(N_small) N / N_small)`` with the quadrature error of the two independent
+    ensembles; per state and quantity the weighted mean (error scaled by sqrt(chi2/dof) when
+    above 1) and its pull from 1.  The printed states share phi_nom at both N, so they are the
+    clean test; the matched states are matched at each N separately."""
+    out: dict = {"against": against, "rows": [], "summary": {}}
+    for state in ("printed", "matched"):
+        index = {(r["dim"], r["A_G_paper"]): r for r in smaller.get(state, [])}
+        for r in res.get(state, []):
+            o = index.get((r["dim"], r["A_G_paper"]))
+            if o is None or o["N"] == r["N"] or "value" not in r["K"] or "value" not in o["K"]:
+                continue
+            scale = r["N"] / o["N"]
+            row = {"state": state, "dim": r["dim"], "A_G": r["A_G_paper"], "N": [o["N"], r["N"]]}
+            for key, big, small in (
+                ("K", (r["K"]["value"], r["K"]["stderr"]), (o["K"]["value"], o["K"]["stderr"])),
+                (
+                    "P_G",
+                    (r["P_G"]["mean"], r["P_G"]["sem"]),
+                    (o["P_G"]["mean"], o["P_G"]["sem"]),
+                ),
+            ):
+                ratio = big[0] / (small[0] * scale)
+                err = abs(ratio) * math.hypot(big[1] / big[0], small[1] / small[0])
+                row[key] = {"ratio": ratio, "err": err}
+            out["rows"].append(row)
+        for key in ("K", "P_G"):
+            rows = [x for x in out["rows"] if x["state"] == state]
+            if rows:
+                w = weighted_constant(
+                    [x[key]["ratio"] for x in rows], [x[key]["err"] for x in rows]
+                )
+                w["pull_from_1"] = (w["mean"] - 1.0) / w["err"]
+                out["summary"][f"{state} {key}"] = w
+    return out
+
+
+def extrapolation_lines(t: dict) -> list:
+    """The Markdown section of :func:`extrapolation_test`."""
+    if not t["rows"]:
+        return []
+    n0, n1 = t["rows"][0]["N"]
+    L = [
+        "",
+        f"## K ∝ N tested: N = {n1} against `{t['against']}` (N = {n0})",
+        "",
+        f"Per row X(N = {n1}) / (X(N = {n0}) × {n1}/{n0}), ± the two ensembles' errors in "
+        "quadrature; 1 if X grows like N (the extrapolation to the paper's N used so far). "
+        "Printed states share φ_nom at both N; matched states are matched at each N.",
+        "",
+        "| state | dim | A_G | K ratio | P_G ratio |",
+        "|---|---|---|---|---|",
+    ]
+    for r in t["rows"]:
+        L.append(
+            f"| {r['state']} | {r['dim']} | {r['A_G']:.3g} | {r['K']['ratio']:.3f} ± "
+            f"{r['K']['err']:.3f} | {r['P_G']['ratio']:.3f} ± {r['P_G']['err']:.3f} |"
+        )
+    L.append("")
+    for k, w in t["summary"].items():
+        spread = (
+            f"; χ² = {w['chi2']:.3g} for {w['dof']} dof, p(constant) = {w['p_constant']:.2g}"
+            if w["dof"]
+            else ""
+        )
+        L.append(
+            f"- {k}: weighted mean {w['mean']:.3f} ± {w['err']:.3f} ({w['pull_from_1']:+.1f}σ "
+            f"from 1{spread})."
+        )
+    return L
+
+
 def finite_size_factors() -> dict:
     """``K N / P_G^2`` at the paper's N over its value at our N, from the finite-size series of
     ``bench_budget.json`` (``a + b/N``); ``{}`` where that file or dimension is missing."""
@@ -875,6 +949,8 @@ def write_analysis_markdown(path: Path, res: dict) -> None:
             f"{f['b_err']:.2g})/N; "
             "the factor to the paper's N is given per test (`finite_size_factor`)."
         )
+    if "extrapolation_test" in res:
+        L += extrapolation_lines(res["extrapolation_test"])
     bad = [
         (s, k, r)
         for s in ("printed", "matched")
@@ -1103,6 +1179,11 @@ def matched_main(argv=None) -> int:
     ap.add_argument("--tag", default=None)
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument(
+        "--extrapolated-from",
+        default=None,
+        help="a matched result JSON at a smaller N: test K ∝ N (and P_G ∝ N) row by row",
+    )
+    ap.add_argument(
         "--match-from",
         default=None,
         help="reuse the matched phi_nom of an earlier result JSON (so that a rerun with more "
@@ -1181,6 +1262,19 @@ def matched_main(argv=None) -> int:
     res["matched"] = run_rows(todo, table, args, tag, phi_match=phi_match, progress=progress)
     add_ratios(res, args.max_ratio_err)
     res["normalisation"] = normalisation_tests(res)
+    if args.extrapolated_from:
+        try:
+            smaller = json.loads(Path(args.extrapolated_from).read_text())
+        except (OSError, ValueError) as exc:
+            print(
+                f"reproduce_paper matched: cannot read --extrapolated-from "
+                f"{args.extrapolated_from} ({exc})",
+                file=sys.stderr,
+            )
+            return 2
+        res["extrapolation_test"] = extrapolation_test(
+            res, smaller, repo_path(args.extrapolated_from)
+        )
     res["wall_s_total"] = time.perf_counter() - t0
     res["machine"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
     stem = out / f"matched_{tag}"
