@@ -1242,14 +1242,20 @@ def matched_main(argv=None) -> int:
     }
     if args.match_from:
         try:
-            frozen = json.loads(Path(args.match_from).read_text())["matching"]["rows"]
-        except (OSError, ValueError, KeyError) as exc:
+            frozen = json.loads(Path(args.match_from).read_text())["matching"]
+            # a pass that was itself frozen passes its own source's phi on, so that a chain
+            # of passes keeps extending the same matched ensembles
+            phi_match = (
+                dict(frozen["frozen_from"]["phi_match"])
+                if "frozen_from" in frozen
+                else {k: m["phi_match"] for k, m in frozen["rows"].items() if m.get("phi_match")}
+            )
+        except (OSError, ValueError, KeyError, TypeError) as exc:
             print(
                 f"reproduce_paper matched: cannot read --match-from {args.match_from} ({exc})",
                 file=sys.stderr,
             )
             return 2
-        phi_match = {k: m["phi_match"] for k, m in frozen.items() if m.get("phi_match")}
         res["matching"]["frozen_from"] = {
             "file": repo_path(args.match_from),
             "phi_match": phi_match,
