@@ -318,6 +318,13 @@ def render_performance() -> str:
         L += ["- " + versions.readme_text(_json(name), name)]
     L += ["", "## The per-iteration floor", ""]
     L += _floor_lines(_json("bench_floor.json"))
+    L += ["", "## Iterations at the paper's scale", ""]
+    L += [
+        "How the FIRE iterations of a quench from a random start grow with N, from "
+        "`benchmarks/results/bench_quench_scaling.md` (`python benchmarks/bench_quench_scaling.py`):",
+        "",
+        _demote(_drop_title((RESULTS / "bench_quench_scaling.md").read_text())),
+    ]
     L += ["", "## Theory kernels", ""]
     L += [_captured(theory.readme_block, _json("bench_theory.json")), ""]
     L += [
@@ -370,8 +377,16 @@ def _captured(fn, *args) -> str:
 def render_reproduction() -> str:
     rep = _bench("reproduce_paper")
     res = json.loads((RESULTS / "reproduce" / "matched_n4096-n2048.json").read_text())
-    text = rep.section(res)
-    return _demote(text.replace("\n## Reproduction\n", "\n", 1).lstrip("\n"))
+    text = _demote(rep.section(res).replace("\n## Reproduction\n", "\n", 1).lstrip("\n"))
+    at_n = (RESULTS / "reproduce" / "matched_n8192-2d.md").read_text()
+    return (
+        text
+        + "\n\n## The 2D rows at the paper's N\n\n"
+        + "The four 2D rows measured at N = 8192, the paper's N, with the same protocol "
+        + "(`benchmarks/results/reproduce/matched_n8192-2d.md`), and the K ∝ N scaling of the "
+        + "table above tested against the N = 4096 run:\n\n"
+        + _demote(_drop_title(at_n))
+    )
 
 
 def render_errata() -> str:
@@ -442,7 +457,7 @@ RESULT_PAGES = [
         "Performance",
         "python benchmarks/bench_jam.py; python benchmarks/bench_fire_variants.py; "
         "python benchmarks/bench_jam_versions.py; python benchmarks/bench_theory.py; "
-        "python benchmarks/bench_floor.py; "
+        "python benchmarks/bench_floor.py; python benchmarks/bench_quench_scaling.py; "
         "vctg demo && python benchmarks/readme_demo.py vctg-out",
         [
             "benchmarks/results/bench_jam.json",
@@ -450,6 +465,7 @@ RESULT_PAGES = [
             "benchmarks/results/bench_jam_versions*.json",
             "benchmarks/results/bench_theory.json",
             "benchmarks/results/bench_floor.json",
+            "benchmarks/results/bench_quench_scaling.json",
             "benchmarks/results/demo.json",
         ],
         render_performance,
@@ -480,6 +496,16 @@ RESULT_PAGES = [
                 "python benchmarks/bench_floor.py",
             ),
             Figure(
+                "bench_quench_scaling.png",
+                "Left: FIRE iterations to ftol = 1e-12 of 3D packings at φ = 0.6588 quenched "
+                "from uniform random starts, one point per seed, against N (log–log), with the "
+                "fitted power law; crosses mark the runs whose residual did not halve for a "
+                "whole stall window while their energy still fell. Right: CPU seconds per "
+                "packing.",
+                "benchmarks/results/bench_quench_scaling.json",
+                "python benchmarks/bench_quench_scaling.py",
+            ),
+            Figure(
                 "bench_theory.png",
                 "Top: largest relative error against mpmath of the 3D "
                 "isotropic, cubic and general correlators as q approaches a coordinate plane or "
@@ -499,9 +525,13 @@ RESULT_PAGES = [
     ResultPage(
         "reproduction",
         "Reproduction of the paper's table",
-        "python benchmarks/reproduce_matched.py; python benchmarks/readme_reproduction.py",
+        "python benchmarks/reproduce_paper.py matched --packings-2d 10 --packings-3d 40; "
+        "python benchmarks/reproduce_paper.py matched --n2d 8192 --only 2d --packings-2d 10 "
+        "--extrapolated-from benchmarks/results/reproduce/matched_n4096-n2048.json; "
+        "python benchmarks/reproduce_paper.py readme",
         [
             "benchmarks/results/reproduce/matched_n4096-n2048.json",
+            "benchmarks/results/reproduce/matched_n8192-2d.json",
             "derivations/paper_forms.md",
             "benchmarks/results/bench_estimator_p3d24.json",
             "benchmarks/results/bench_budget.json",
