@@ -321,7 +321,8 @@ def render_performance() -> str:
     L += ["", "## Iterations at the paper's scale", ""]
     L += [
         "How the FIRE iterations of a quench from a random start grow with N, from "
-        "`benchmarks/results/bench_quench_scaling.md` (`python benchmarks/bench_quench_scaling.py`):",
+        "`benchmarks/results/bench_quench_scaling.md` "
+        "(`python benchmarks/bench_quench_scaling.py`):",
         "",
         _demote(_drop_title((RESULTS / "bench_quench_scaling.md").read_text())),
     ]
@@ -378,15 +379,24 @@ def render_reproduction() -> str:
     rep = _bench("reproduce_paper")
     res = json.loads((RESULTS / "reproduce" / "matched_n4096-n2048.json").read_text())
     text = _demote(rep.section(res).replace("\n## Reproduction\n", "\n", 1).lstrip("\n"))
-    at_n = (RESULTS / "reproduce" / "matched_n8192-2d.md").read_text()
+    at_n = {d: (RESULTS / "reproduce" / f"matched_{d}.md").read_text() for d in PAPER_N_RUNS}
     return (
         text
         + "\n\n## The 2D rows at the paper's N\n\n"
         + "The four 2D rows measured at N = 8192, the paper's N, with the same protocol "
         + "(`benchmarks/results/reproduce/matched_n8192-2d.md`), and the K ∝ N scaling of the "
         + "table above tested against the N = 4096 run:\n\n"
-        + _demote(_drop_title(at_n))
+        + _demote(_drop_title(at_n["n8192-2d"]))
+        + "\n\n## The 3D rows at the paper's N\n\n"
+        + "The two 3D rows measured at N = 27000, the paper's N "
+        + "(`benchmarks/results/reproduce/matched_n27000-3d.md`), and K ∝ N tested against "
+        + "the N = 2048 run:\n\n"
+        + _demote(_drop_title(at_n["n27000-3d"]))
     )
+
+
+#: the matched runs at the paper's N, by tag
+PAPER_N_RUNS = ("n8192-2d", "n27000-3d")
 
 
 def render_errata() -> str:
@@ -528,10 +538,13 @@ RESULT_PAGES = [
         "python benchmarks/reproduce_paper.py matched --packings-2d 10 --packings-3d 40; "
         "python benchmarks/reproduce_paper.py matched --n2d 8192 --only 2d --packings-2d 10 "
         "--extrapolated-from benchmarks/results/reproduce/matched_n4096-n2048.json; "
+        "python benchmarks/reproduce_paper.py matched --n3d 27000 --only 3d --packings-3d 5 "
+        "--extrapolated-from benchmarks/results/reproduce/matched_n4096-n2048.json; "
         "python benchmarks/reproduce_paper.py readme",
         [
             "benchmarks/results/reproduce/matched_n4096-n2048.json",
             "benchmarks/results/reproduce/matched_n8192-2d.json",
+            "benchmarks/results/reproduce/matched_n27000-3d.json",
             "derivations/paper_forms.md",
             "benchmarks/results/bench_estimator_p3d24.json",
             "benchmarks/results/bench_budget.json",
