@@ -12,12 +12,25 @@ sources under ``tests/golden/`` instead of failing on a difference.
 from __future__ import annotations
 
 import atexit
+import importlib.util
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
 CACHE_PREFIX = "vctg-test-cache-"
+
+
+def load_script(path: Path, name: str):
+    """The repository script at ``path`` (a benchmark, the docs generator, a derivation)
+    imported as module ``name``; registered in ``sys.modules`` so that its dataclasses can
+    look their module up."""
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def _remove_orphaned_caches() -> None:

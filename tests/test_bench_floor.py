@@ -3,11 +3,11 @@ its pair forces are ``SoftSpheres.forces`` to rounding (in fact bit for bit) on 
 state, and a few FIRE iterations of it follow ``fire``'s trajectory from the same state.
 Skipped without numba (it is not a dependency; the ``bench`` extra brings it)."""
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_script
 
 pytest.importorskip("numba")
 
@@ -16,10 +16,7 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_floor.py"
 
 @pytest.fixture(scope="module")
 def floor():
-    spec = importlib.util.spec_from_file_location("_bench_floor", BENCH)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(BENCH, "_bench_floor")
 
 
 def _state(floor, dim, n=256, warmup=150):

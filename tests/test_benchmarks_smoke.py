@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_script
 from test_repository_paths import outside_references
 
 from vctg_sim.benchmarking import PROVENANCE_KEY
@@ -145,10 +146,7 @@ def test_no_benchmark_imports_another_or_edits_sys_path(script):
 
 
 def _load(script):
-    spec = importlib.util.spec_from_file_location(f"_bench_{script}", BENCH / f"{script}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(BENCH / f"{script}.py", f"_bench_{script}")
 
 
 def test_calibration_runs_on_the_cross_checks_pool():

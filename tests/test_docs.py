@@ -6,13 +6,13 @@ exists, every results page names its sources and command and captions its figure
 from __future__ import annotations
 
 import ast
-import importlib.util
 import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_script
 from test_repository_paths import outside_references
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -20,11 +20,7 @@ DOCS = ROOT / "docs"
 
 
 def _load_generate():
-    spec = importlib.util.spec_from_file_location("vctg_docs_generate", DOCS / "generate.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
+    return load_script(DOCS / "generate.py", "vctg_docs_generate")
 
 
 @pytest.fixture(scope="module")
@@ -191,10 +187,7 @@ def test_every_face_lists_its_all_and_points_at_the_defining_module(gen):
 
 
 def _informal_fields():
-    spec = importlib.util.spec_from_file_location("vctg_docs_fields", DOCS / "informal_fields.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.informal_fields
+    return load_script(DOCS / "informal_fields.py", "vctg_docs_fields").informal_fields
 
 
 def _documented_callables():

@@ -6,7 +6,6 @@ resumes to the same ``data.npz`` bytes (a short version of benchmarks/bench_inte
 
 from __future__ import annotations
 
-import importlib.util
 import multiprocessing as mp
 import os
 import signal
@@ -16,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_script
 
 from vctg_sim.ensemble import workers
 from vctg_sim.ensemble.workers import (
@@ -172,12 +172,7 @@ def test_an_error_that_follows_an_interrupt_is_that_interrupt(sig, exc):
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location(
-        "bench_interrupts", ROOT / "benchmarks" / "bench_interrupts.py"
-    )
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(ROOT / "benchmarks" / "bench_interrupts.py", "_bench_interrupts")
 
 
 @pytest.mark.slow

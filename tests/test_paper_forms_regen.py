@@ -8,21 +8,16 @@ quadratures), about 1-2 minutes.
 from __future__ import annotations
 
 import difflib
-import importlib.util
 from pathlib import Path
 
 import pytest
+from conftest import load_script
 
 DERIVATIONS = Path(__file__).resolve().parents[1] / "derivations"
 
 
 def load_generator():
-    spec = importlib.util.spec_from_file_location(
-        "derive_paper_forms", DERIVATIONS / "derive_paper_forms.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(DERIVATIONS / "derive_paper_forms.py", "_derive_paper_forms")
 
 
 @pytest.mark.slow

@@ -2,20 +2,17 @@
 grow exactly like N give ratio 1, a row that does not is pulled away by its own size, and
 rows are paired by (dim, A_G, state), never by position."""
 
-import importlib.util
 from pathlib import Path
 
 import pytest
+from conftest import load_script
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "reproduce_paper.py"
 
 
 @pytest.fixture(scope="module")
 def repro():
-    spec = importlib.util.spec_from_file_location("_reproduce_paper", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(SCRIPT, "_reproduce_paper")
 
 
 def _row(dim, a_g, n, k, k_err, p, p_err):
