@@ -631,47 +631,40 @@ def orientation_point_3d(cfg: dict, lattice: str, delta: float, work: Path) -> d
             file=sys.stderr,
             flush=True,
         )
-    ok = [r for r in recs if "fit_failed" not in r]
-    mis = np.array([r["misorientation_rad"] for r in ok]) if ok else np.full(1, np.nan)
-    sig = [r["misorientation_sigma"] for r in ok if r["misorientation_sigma"] is not None]
     for r in recs:
         cands = [c for c in (r, r["multistart"]) if "fit_failed" not in c]
         keys = ("Q_fit", "misorientation_rad", "rotation_error_rad", "deviance")
         best = min(cands, key=lambda c: c["deviance"]) if cands else None
         r["best"] = {k: best[k] for k in keys} if best else {"fit_failed": "both"}
-    bo = [r["best"] for r in recs if "fit_failed" not in r["best"]]
-    bm = np.array([r["misorientation_rad"] for r in bo]) if bo else np.full(1, np.nan)
-    bsig = [
-        r["misorientation_rad"] / r["rotation_error_rad"] for r in bo if r["rotation_error_rad"]
-    ]
-    mo = [r["multistart"] for r in recs if "fit_failed" not in r["multistart"]]
-    mm = np.array([r["misorientation_rad"] for r in mo]) if mo else np.full(1, np.nan)
-    msig = [
-        r["misorientation_rad"] / r["rotation_error_rad"] for r in mo if r["rotation_error_rad"]
-    ]
+    own = _misorientation_summary([r for r in recs if "fit_failed" not in r], len(recs))
     return {
         "lattice": lattice,
         "delta": delta,
         "records": recs,
-        "fits_failed": len(recs) - len(ok),
-        "best": {
-            "fits_failed": len(recs) - len(bo),
-            "rms_misorientation_rad": float(np.sqrt(np.mean(bm**2))),
-            "max_misorientation_rad": float(bm.max()),
-            "within_2_errors": int(sum(v <= 2 for v in bsig)),
-            "with_error": len(bsig),
-        },
-        "multistart": {
-            "fits_failed": len(recs) - len(mo),
-            "rms_misorientation_rad": float(np.sqrt(np.mean(mm**2))),
-            "max_misorientation_rad": float(mm.max()),
-            "within_2_errors": int(sum(v <= 2 for v in msig)),
-            "with_error": len(msig),
-        },
+        "fits_failed": own.pop("fits_failed"),
+        "best": _misorientation_summary(
+            [r["best"] for r in recs if "fit_failed" not in r["best"]], len(recs)
+        ),
+        "multistart": _misorientation_summary(
+            [r["multistart"] for r in recs if "fit_failed" not in r["multistart"]], len(recs)
+        ),
+        **own,
+    }
+
+
+def _misorientation_summary(fits: list, n_records: int) -> dict:
+    """Of ``n_records`` orientation fits, the ``fits`` that did not fail: their rms and largest
+    misorientation and how many lie within two of their own rotation errors.  The
+    misorientation is >= 0, a chi-like variable with 3 degrees of freedom whose rms is the
+    rotation error: within 2 rms errors is the comparison stated."""
+    mis = np.array([f["misorientation_rad"] for f in fits]) if fits else np.full(1, np.nan)
+    sig = [
+        f["misorientation_rad"] / f["rotation_error_rad"] for f in fits if f["rotation_error_rad"]
+    ]
+    return {
+        "fits_failed": n_records - len(fits),
         "rms_misorientation_rad": float(np.sqrt(np.mean(mis**2))),
         "max_misorientation_rad": float(mis.max()),
-        # the misorientation is >= 0, a chi-like variable with 3 degrees of freedom whose
-        # rms is the rotation error: within 2 rms errors is the comparison stated
         "within_2_errors": int(sum(v <= 2 for v in sig)),
         "with_error": len(sig),
     }
