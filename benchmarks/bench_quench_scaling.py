@@ -74,6 +74,7 @@ def one_run(dim: int, n: int, seed: int, max_iter: int) -> dict:
     model = SoftSpheres(radii)
     t, c = time.perf_counter(), time.process_time()
     r = fire(model, x0, ftol=FTOL, max_iter=max_iter)
+    cpu, wall = time.process_time() - c, time.perf_counter() - t
     return {
         "dim": dim,
         "n": n,
@@ -83,9 +84,9 @@ def one_run(dim: int, n: int, seed: int, max_iter: int) -> dict:
         "n_iter": int(r.n_iter),
         "residual": float(r.residual),
         "energy_renewals": int(r.energy_renewals),
-        "cpu_s": time.process_time() - c,
-        "wall_s": time.perf_counter() - t,
-        "us_per_iter": 1e6 * (time.process_time() - c) / max(r.n_iter, 1),
+        "cpu_s": cpu,
+        "wall_s": wall,
+        "us_per_iter": 1e6 * cpu / max(r.n_iter, 1),
         "load": os.getloadavg()[0],
     }
 
