@@ -1209,6 +1209,34 @@ def matched_main(argv=None) -> int:
             file=sys.stderr,
         )
         return 2
+    # the optional inputs are read before any ensemble is run: a bad file costs nothing
+    frozen_phi, smaller = None, None
+    if args.match_from:
+        try:
+            frozen = json.loads(Path(args.match_from).read_text())["matching"]
+            # a pass that was itself frozen passes its own source's phi on, so that a chain
+            # of passes keeps extending the same matched ensembles
+            frozen_phi = (
+                dict(frozen["frozen_from"]["phi_match"])
+                if "frozen_from" in frozen
+                else {k: m["phi_match"] for k, m in frozen["rows"].items() if m.get("phi_match")}
+            )
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            print(
+                f"reproduce_paper matched: cannot read --match-from {args.match_from} ({exc})",
+                file=sys.stderr,
+            )
+            return 2
+    if args.extrapolated_from:
+        try:
+            smaller = json.loads(Path(args.extrapolated_from).read_text())
+        except (OSError, ValueError) as exc:
+            print(
+                f"reproduce_paper matched: cannot read --extrapolated-from "
+                f"{args.extrapolated_from} ({exc})",
+                file=sys.stderr,
+            )
+            return 2
     scenes = [load_scene(p) for p in sorted(SCENES.glob("*.toml"))]
     scenes = [s for s in scenes if args.only is None or f"{s.dim}d" == args.only]
     out = args.out
@@ -1240,22 +1268,8 @@ def matched_main(argv=None) -> int:
     phi_match = {
         k: m["phi_match"] for k, m in res["matching"]["rows"].items() if m.get("phi_match")
     }
-    if args.match_from:
-        try:
-            frozen = json.loads(Path(args.match_from).read_text())["matching"]
-            # a pass that was itself frozen passes its own source's phi on, so that a chain
-            # of passes keeps extending the same matched ensembles
-            phi_match = (
-                dict(frozen["frozen_from"]["phi_match"])
-                if "frozen_from" in frozen
-                else {k: m["phi_match"] for k, m in frozen["rows"].items() if m.get("phi_match")}
-            )
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            print(
-                f"reproduce_paper matched: cannot read --match-from {args.match_from} ({exc})",
-                file=sys.stderr,
-            )
-            return 2
+    if frozen_phi is not None:
+        phi_match = frozen_phi
         res["matching"]["frozen_from"] = {
             "file": repo_path(args.match_from),
             "phi_match": phi_match,
@@ -1268,16 +1282,7 @@ def matched_main(argv=None) -> int:
     res["matched"] = run_rows(todo, table, args, tag, phi_match=phi_match, progress=progress)
     add_ratios(res, args.max_ratio_err)
     res["normalisation"] = normalisation_tests(res)
-    if args.extrapolated_from:
-        try:
-            smaller = json.loads(Path(args.extrapolated_from).read_text())
-        except (OSError, ValueError) as exc:
-            print(
-                f"reproduce_paper matched: cannot read --extrapolated-from "
-                f"{args.extrapolated_from} ({exc})",
-                file=sys.stderr,
-            )
-            return 2
+    if smaller is not None:
         res["extrapolation_test"] = extrapolation_test(
             res, smaller, repo_path(args.extrapolated_from)
         )
