@@ -53,7 +53,9 @@ from vctg_sim.benchmarking import (
     save_figure,
     write_result,
 )
+from vctg_sim.packing.compiled_fire import BACKEND_ENV, resolve_backend
 from vctg_sim.packing.jammed import bidisperse_radii, jam
+from vctg_sim.packing.minimizers import fire
 from vctg_sim.packing.pair_potential import SoftSpheres
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -64,6 +66,9 @@ FTOL = 1e-10
 ROWS_FULL = "2:1024:0.88:5,2:8192:0.88:3,2:32768:0.88:1,3:4096:0.69:2,3:27000:0.69:1"
 ROWS_QUICK = "2:1024:0.88:3,2:4096:0.88:2,3:1024:0.69:2"
 ROWS_SMOKE = "2:128:0.88:1,3:128:0.69:1"
+#: vctg's two FIRE paths: the default (the compiled loop when numba imports) and the numpy
+#: reference (the simulator without the compiled path), each run in its own process
+VCTG_CODES = ("vctg", "vctg-numpy")
 ENSEMBLE = (2, 1024, 0.88, 20)
 ENSEMBLE_SMOKE = (2, 128, 0.88, 2)
 FIRE_PARAMETERS = {
@@ -77,6 +82,31 @@ FIRE_PARAMETERS = {
 
 
 # ------------------------------------------------------------------- one run (child process)
+def _vctg_backend(code) -> dict:
+    """Select the FIRE path of ``code`` for this process (``vctg``: the default, compiled when
+    numba imports; ``vctg-numpy``: the numpy reference, i.e. the simulator before the compiled
+    path) and load the compiled kernels outside the clock: their compile (or cache load)
+    time, like jax's jit, is reported apart."""
+    os.environ[BACKEND_ENV] = "numpy" if code == "vctg-numpy" else "auto"
+    radii = bidisperse_radii(2, 64, 0.85)
+    backend = resolve_backend("auto", SoftSpheres(radii))
+    t = (time.perf_counter(), time.process_time())
+    if backend == "compiled":
+        fire(SoftSpheres(radii), np.random.default_rng(0).random((64, 2)), max_iter=3)
+        fire(SoftSpheres(bidisperse_radii(3, 64, 0.6)), np.random.default_rng(0).random((64, 3)),
+             max_iter=3)  # fmt: skip
+    out = {
+        "backend": backend,
+        "compile_s": time.perf_counter() - t[0],
+        "compile_cpu_s": time.process_time() - t[1],
+    }
+    if backend == "compiled":
+        import numba
+
+        out["numba_version"] = numba.__version__
+    return out
+
+
 def child_vctg(dim, n, phi, seed, ftol) -> dict:
     t = (time.perf_counter(), time.process_time())
     p = jam(dim, n, phi=phi, seed=seed, ftol=ftol)
@@ -110,18 +140,21 @@ def child(argv) -> int:
     code, what, dim, n, phi, seeds, ftol = argv
     dim, n, phi, ftol = int(dim), int(n), float(phi), float(ftol)
     seeds = [int(s) for s in seeds.split(",")]
-    if code == "vctg":
+    if code in VCTG_CODES:
+        setup = _vctg_backend(code)
         out = (
             child_vctg(dim, n, phi, seeds[0], ftol)
             if what == "one"
             else child_vctg_ensemble(dim, n, phi, seeds, ftol)
         )
+        out.update(setup)
     else:
         out = (
             run_one(dim, n, phi, seeds[0], ftol)
             if what == "one"
             else run_ensemble(dim, n, phi, seeds, ftol)
         )
+        out["versions"] = _peer_versions()
         if what == "ensemble":
             out["total_s"] = sum(out[f"{k}_s"] for k in ("setup", "compile", "run", "check"))
             out["total_cpu_s"] = sum(
@@ -129,6 +162,19 @@ def child(argv) -> int:
             )
     print("RESULT " + json.dumps(out, default=float), flush=True)
     return 0
+
+
+def _peer_versions() -> dict:
+    """The peer's package versions (jax, jaxlib, jax-md), as installed in this process."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for name in ("jax", "jaxlib", "jax-md"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
 
 
 def spawn(code, what, dim, n, phi, seeds, ftol, timeout) -> dict:
@@ -227,6 +273,7 @@ def summarise(rows) -> list:
     out = []
     for d, n, phi, recs in rows:
         v = [r for r in recs if r["code"] == "vctg" and "error" not in r]
+        vn = [r for r in recs if r["code"] == "vctg-numpy" and "error" not in r]
         j = [r for r in recs if r["code"] == "jax-md" and "error" not in r]
         s = {
             "dim": d,
@@ -235,6 +282,15 @@ def summarise(rows) -> list:
             "seeds": len({r["seeds"][0] for r in recs}),
             "errors": [r["error"] for r in recs if "error" in r],
         }
+        same = [(a, b) for a in v for b in vn if a["seeds"] == b["seeds"]]
+        if same:
+            # the compiled path against the reference, seed by seed (CPU s)
+            sp = [b["run_cpu_s"] / a["run_cpu_s"] for a, b in same]
+            s["speedup_over_numpy"] = [float(np.median(sp)), min(sp), max(sp)]
+        peer = [(a, b) for a in vn for b in j if a["seeds"] == b["seeds"]]
+        if peer:
+            cpu = [b["run_cpu_s"] / a["run_cpu_s"] for a, b in peer]
+            s["cpu_ratio_numpy"] = [float(np.median(cpu)), min(cpu), max(cpu)]
         pairs = [(a, b) for a in v for b in j if a["seeds"] == b["seeds"]]
         if pairs:
             cpu = [b["run_cpu_s"] / a["run_cpu_s"] for a, b in pairs]
@@ -247,7 +303,7 @@ def summarise(rows) -> list:
                     "iter_ratio_jax_over_vctg": [float(np.median(it)), min(it), max(it)],
                 }
             )
-        for name, rs in (("vctg", v), ("jax-md", j)):
+        for name, rs in (("vctg", v), ("vctg-numpy", vn), ("jax-md", j)):
             if rs:
                 s[name] = {
                     "run_cpu_s": float(np.median([r["run_cpu_s"] for r in rs])),
@@ -273,6 +329,10 @@ def summarise(rows) -> list:
                     )
                 else:
                     s[name]["n_pairs"] = int(np.median([r["n_pairs"] for r in rs]))
+                    s[name]["backend"] = sorted({r.get("backend", "numpy") for r in rs})
+                    s[name]["compile_cpu_s"] = float(
+                        np.median([r.get("compile_cpu_s", 0.0) for r in rs])
+                    )
         out.append(s)
     return out
 
@@ -359,7 +419,9 @@ def main(argv=None):
     for d, n, phi, k in rows:
         recs = []
         for seed in range(k):
-            order = ["vctg", "jax-md"] if seed % 2 == 0 else ["jax-md", "vctg"]
+            # the three codes in a rotating order: each goes first, second and last in turn
+            codes = ["vctg", "vctg-numpy", "jax-md"]
+            order = codes[seed % 3 :] + codes[: seed % 3]
             for code in order:
                 if code == "jax-md" and not use_jax:
                     continue
@@ -436,28 +498,38 @@ def _rng(x, nd=2):
 
 def table_lines(out) -> list:
     L = [
-        "| row | seeds | vctg CPU s (jam) | jax-md CPU s (run) | jax-md compile / setup CPU s | "
-        "CPU ratio jax/vctg "
-        "| wall ratio | iterations jax/vctg | µs/iter vctg / jax / floor |",
+        "| row | seeds | vctg CPU s (jam): numpy / compiled | jax-md CPU s (run) | "
+        "jax-md compile / setup CPU s | CPU ratio jax/vctg: numpy / compiled | compiled / numpy "
+        "speed-up | iterations jax/vctg | µs/iter vctg numpy / compiled / jax / floor |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
+
+    def f(rec, key, fmt="{:.3g}"):
+        return fmt.format(rec[key]) if rec and key in rec else "—"
+
     for s in out["rows"]:
-        v, j = s.get("vctg"), s.get("jax-md")
+        v, vn, j = s.get("vctg"), s.get("vctg-numpy"), s.get("jax-md")
         if not v:
             continue
+        peer = j and "cpu_ratio" in s
         L.append(
-            f"| {s['dim']}D N={s['n']} φ={s['phi']} | {s['seeds']} | {v['run_cpu_s']:.3g} | "
+            f"| {s['dim']}D N={s['n']} φ={s['phi']} | {s['seeds']} | "
+            f"{f(vn, 'run_cpu_s')} / {v['run_cpu_s']:.3g} | {f(j, 'run_cpu_s')} | "
+            + (f"{j['compile_cpu_s']:.3g} / {j['setup_cpu_s']:.3g} | " if peer else "— | ")
             + (
-                f"{j['run_cpu_s']:.3g} | {j['compile_cpu_s']:.3g} / {j['setup_cpu_s']:.3g} | "
-                f"{_rng(s['cpu_ratio'])} | "
-                f"{_rng(s['wall_ratio'])} | {_rng(s['iter_ratio_jax_over_vctg'])} | "
-                if j and "cpu_ratio" in s
-                else "— | — | — | — | — | "
+                f"{_rng(s['cpu_ratio_numpy']) if 'cpu_ratio_numpy' in s else '—'} / "
+                f"{_rng(s['cpu_ratio']) if 'cpu_ratio' in s else '—'} | "
             )
-            + f"{v['us_per_iter']:.0f} / {j['us_per_iter']:.0f} / {s['floor_us']:.0f} |"
-            if j
-            else f"{v['us_per_iter']:.0f} / — / {s['floor_us']:.0f} |"
+            + f"{_rng(s['speedup_over_numpy']) if 'speedup_over_numpy' in s else '—'} | "
+            + f"{_rng(s['iter_ratio_jax_over_vctg']) if peer else '—'} | "
+            + f"{f(vn, 'us_per_iter', '{:.0f}')} / {v['us_per_iter']:.0f} / "
+            f"{f(j, 'us_per_iter', '{:.0f}')} / {s['floor_us']:.0f} |"
         )
+    backends = sorted({b for s in out["rows"] for b in s.get("vctg", {}).get("backend", [])})
+    L.append(
+        f"\nvctg's default FIRE path in these runs: {', '.join(backends) or 'numpy'} "
+        "(compile or cache load timed apart, as jax's jit); `vctg-numpy` is the numpy reference."
+    )
     if "ensemble_cpu_ratio" in out:
         e = out["ensemble"]
         L.append(
@@ -527,15 +599,17 @@ def plot(out, path):
     rows = [s for s in out["rows"] if "vctg" in s]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11.5, 4.2))
     xx = np.arange(len(rows))
-    a1.bar(xx - 0.2, [s["vctg"]["run_cpu_s"] for s in rows], 0.4, label="vctg jam()")
+    vr = [s["vctg-numpy"]["run_cpu_s"] if "vctg-numpy" in s else np.nan for s in rows]
+    a1.bar(xx - 0.27, vr, 0.27, label="vctg jam(), numpy FIRE", color="C2")
+    a1.bar(xx, [s["vctg"]["run_cpu_s"] for s in rows], 0.27, label="vctg jam(), default FIRE")
     jr = [s["jax-md"]["run_cpu_s"] if "jax-md" in s else np.nan for s in rows]
     jc = [s["jax-md"]["compile_cpu_s"] if "jax-md" in s else np.nan for s in rows]
-    a1.bar(xx + 0.2, jr, 0.4, label="jax-md run")
-    a1.bar(xx + 0.2, jc, 0.4, bottom=jr, label="jax-md compile", alpha=0.5)
+    a1.bar(xx + 0.27, jr, 0.27, label="jax-md run", color="C1")
+    a1.bar(xx + 0.27, jc, 0.27, bottom=jr, label="jax-md compile", alpha=0.5, color="C1")
     a1.set_xticks(xx, [f"{s['dim']}D N={s['n']}" for s in rows], fontsize=8)
     a1.set_yscale("log")
     # log bars start at 0: without an explicit floor the smallest bar can fall below the axis
-    low = np.nanmin([s["vctg"]["run_cpu_s"] for s in rows] + jr)
+    low = np.nanmin([s["vctg"]["run_cpu_s"] for s in rows] + jr + vr)
     a1.set_ylim(bottom=0.5 * low)
     a1.set_ylabel("CPU s per packing (median over seeds)")
     a1.set_title(f"jam to ftol = {out['ftol']:g}, same start, fresh processes", fontsize=9)
@@ -548,6 +622,9 @@ def plot(out, path):
         a2.loglog(
             n, [s["vctg"]["us_per_iter"] for s in rd], mk + "-", color="C0", label=f"vctg {d}D"
         )
+        nn = [(s["n"], s["vctg-numpy"]["us_per_iter"]) for s in rd if "vctg-numpy" in s]
+        if nn:
+            a2.loglog(*zip(*nn, strict=False), mk + "--", color="C2", label=f"vctg numpy {d}D")
         jj = [(s["n"], s["jax-md"]["us_per_iter"]) for s in rd if "jax-md" in s]
         if jj:
             a2.loglog(*zip(*jj, strict=False), mk + "-", color="C1", label=f"jax-md {d}D")

@@ -33,6 +33,8 @@ LAZY_OK = {
     "distributed",
     "jax",
     "jax_md",
+    # the optional compiled FIRE path: imported (and its kernels compiled) on first use only
+    "numba",
     # vctg_sim.launch holds the start-up signals, then loads the command line
     "vctg_sim.cli",
 }

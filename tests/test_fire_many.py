@@ -8,9 +8,17 @@ import numpy as np
 import pytest
 
 from vctg_sim.packing.batched_fire import BatchForces, fire_many
+from vctg_sim.packing.compiled_fire import BACKEND_ENV
 from vctg_sim.packing.jammed import bidisperse_radii, jam, jam_many
 from vctg_sim.packing.minimizers import fire
 from vctg_sim.packing.pair_potential import SoftSpheres
+
+
+@pytest.fixture(autouse=True)
+def _reference_fire(monkeypatch):
+    # the batched loop reproduces the numpy reference FIRE bit for bit (the compiled path
+    # sums three reductions in another order)
+    monkeypatch.setenv(BACKEND_ENV, "numpy")
 
 
 @pytest.mark.parametrize(

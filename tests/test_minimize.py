@@ -159,8 +159,11 @@ def test_a_slowly_relaxing_3d_state_converges_instead_of_stalling(monkeypatch):
     its residual does not halve for 20 000 iterations while it relaxes.  The residual-only
     stall rule gives up there; with the energy test FIRE goes on to a true minimum."""
     from vctg_sim.packing import minimizers
+    from vctg_sim.packing.compiled_fire import BACKEND_ENV
     from vctg_sim.packing.jammed import jam
 
+    # the reference trajectory of this start (the compiled path takes another, equally valid)
+    monkeypatch.setenv(BACKEND_ENV, "numpy")
     case = dict(dim=3, n=512, phi=0.6438417968750001, seed=204, ftol=1e-12)
     p = jam(**case)
     assert p.converged and p.jammed and p.force_residual <= 1e-12

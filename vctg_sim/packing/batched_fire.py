@@ -6,7 +6,8 @@ an ensemble of independent packings in one loop: the force evaluation and the ve
 updates run once on the stacked arrays ``[sum n_p, dim]``; each packing keeps its own time
 step, mixing ``alpha``, counters, half step back, step cap, compensated positions, neighbour
 list and contact subset, stall detector and convergence test, and leaves the loop when it
-stops.  The results are those of ``[fire(m, x0) for m, x0 in zip(models, x0s)]`` bit for bit
+stops.  The results are those of the reference ``[fire(m, x0, backend='numpy') for m, x0 in
+zip(models, x0s)]`` bit for bit
 (tested): every elementwise operation is the same operation on the same numbers, every
 per-packing reduction is the same call on the packing's own block, a maximum is exact in
 any order, and the scatter of pair forces to grains adds each grain's contributions in the

@@ -56,6 +56,13 @@ import numpy as np
 from scipy.optimize import minimize as sp_minimize
 
 from vctg_sim.packing.accurate_forces import accurate_net_forces
+from vctg_sim.packing.compiled_fire import (
+    SEGMENT_STATE,
+    STOP_PENDING,
+    fire_segment,
+    pair_forces,
+    resolve_backend,
+)
 from vctg_sim.packing.newton import NEWTON_BELOW, newton_polish
 from vctg_sim.packing.pair_potential import SoftSpheres
 from vctg_sim.packing.vecops import dot, rownorm2, two_sum_add
@@ -135,6 +142,9 @@ class MinimizeResult:
     residual_kind: str = "float64"
     # stall windows renewed because the energy still fell while the residual did not halve
     energy_renewals: int = 0
+    # the FIRE iterations' implementation: 'numpy' (the reference) or 'compiled'
+    # (vctg_sim.packing.compiled_fire)
+    backend: str = "numpy"
 
 
 def _force_scale(
@@ -321,6 +331,7 @@ def fire(
     x0_lo=None,
     compensate_below: float = 1e-8,
     newton_below: float | None | str = "auto",
+    backend: str = "auto",
 ) -> MinimizeResult:
     """FIRE 2.0 minimisation (see module docstring).
 
@@ -349,7 +360,14 @@ def fire(
         only; ``'auto'`` (default): ``NEWTON_BELOW`` in 2D, None in 3D, where the sparse
         factorisation's fill makes it cost more than the FIRE iterations it saves.
         The outcome is in ``MinimizeResult.newton``.
+    backend : ``'auto'`` (default), ``'numpy'`` or ``'compiled'``: who runs the plain
+        iterations (:func:`~vctg_sim.packing.compiled_fire.resolve_backend`; ``'auto'`` is
+        the compiled loop of :mod:`vctg_sim.packing.compiled_fire` when numba imports and
+        ``model`` is a SoftSpheres, else numpy).  The two do the same arithmetic but for the
+        order of three sums; the convergence, stall, refresh and polish decisions are this
+        function's in both.  Recorded in ``MinimizeResult.backend``.
     """
+    backend = resolve_backend(backend, model)
     x, f_ext = check_minimizer_inputs(x0, f_ext)
     lo = None if x0_lo is None else np.array(x0_lo, dtype=np.float64)
     polish = PolishSchedule(model, newton_below, ftol, f_ext, x.shape[1])
@@ -380,6 +398,12 @@ def fire(
         return e - float(dot(f_ext, x)) if f_ext is not None else e
 
     it = 0
+    if backend == "compiled":
+        consts = (dt_max, dt_min, n_delay, f_inc, f_dec, alpha0, f_alpha, max_step)
+        x, lo, reason, it = _compiled_iterations(
+            model, x, lo, f_ext, F, fn, res, reason, dt0, alpha0, consts, mon, polish,
+            ftol, compensate_below, max_iter,
+        )  # fmt: skip
     while reason is None:
         if it >= max_iter:
             reason = "max_iter"
@@ -436,9 +460,66 @@ def fire(
         reason = None if res is None else mon.status(it, res, energy_now)
         if reason is None and res is not None and polish.due(res):
             lo, reason = polish.run(x, lo)
-    return polish.annotate(
+    result = polish.annotate(
         finish_minimization(model, x, lo, f_ext, reason, it, mon, polish.residual_kind)
     )
+    result.backend = backend
+    return result
+
+
+def _compiled_iterations(
+    model, x, lo, f_ext, F, fn, res, reason, dt0, alpha0, consts, mon, polish, ftol,
+    compensate_below, max_iter,
+):  # fmt: skip
+    """:func:`fire`'s loop with its plain iterations run by
+    :func:`~vctg_sim.packing.compiled_fire.fire_segment`: each segment stops where the
+    reference would test something (a multiple of ``CHECK_EVERY``, forces small enough that
+    the residual may be near a threshold, a step past the pair set's free displacement), and
+    the test is then made here, as in the reference loop.  Returns ``(x, lo, reason, it)``."""
+    v = np.zeros_like(x)
+    st = np.zeros(len(SEGMENT_STATE))
+    st[0], st[1], st[5] = dt0, alpha0, fn  # dt, alpha, |F| (SEGMENT_STATE)
+    length = model.box_length
+    # the rounding of x += step, |x| up to ~100 box lengths: ~1e-14 L per component
+    seg_consts = (*consts, 1e-13 * length)
+    root_n = math.sqrt(x.shape[0])
+    lo_arr = lo
+    it = 0
+    model.pair_set(x)
+
+    def energy_now() -> float:
+        e = model.energy(x, lo_arr)
+        return e - float(dot(f_ext, x)) if f_ext is not None else e
+
+    while reason is None:
+        if it >= max_iter:
+            reason = "max_iter"
+            break
+        if lo_arr is None and res is not None and res < compensate_below:
+            lo_arr = np.zeros_like(x)
+        threshold = max(
+            ftol if lo_arr is not None else max(ftol, compensate_below), polish.threshold
+        )
+        n_max = min(CHECK_EVERY - it % CHECK_EVERY, max_iter - it)
+        # the tests below may have refreshed the model (the forces stay exact either way)
+        ps = model.evaluated_pair_set
+        stop = fire_segment(
+            x, v, F, lo_arr, f_ext, ps, st, n_max, model.free_displacement(x),
+            threshold * mon.scale * root_n, seg_consts,
+        )  # fmt: skip
+        steps, evals = int(st[4]) - it, int(st[7])
+        it = int(st[4])
+        ps_next = model.account_steps(x, steps, evals, float(st[6]))
+        if stop == STOP_PENDING or ps_next is not ps:
+            pair_forces(ps_next, x, lo_arr, f_ext, out=F)
+            model.n_evals += 1
+            st[5] = math.sqrt(dot(F, F))
+        fn = float(st[5])
+        res = mon.residual_if_near(it, x, F, fn, threshold, lo_arr)
+        reason = None if res is None else mon.status(it, res, energy_now)
+        if reason is None and res is not None and polish.due(res):
+            lo_arr, reason = polish.run(x, lo_arr)
+    return x, lo_arr, reason, it
 
 
 class PolishSchedule:

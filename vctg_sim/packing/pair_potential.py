@@ -141,6 +141,7 @@ class PairSet:
     def __init__(self, i, j, shift, a, n, eps):
         dim, m = shift.shape[1], i.size
         self.i, self.j, self.a = i, j, a
+        self.shift = shift
         comp = np.arange(dim)[:, None]
         self.I = (i[None, :] * dim + comp).reshape(-1)
         self.J = (j[None, :] * dim + comp).reshape(-1)
@@ -155,15 +156,27 @@ class PairSet:
         # the boundary pairs' flat indices [bI, bJ]: both endpoints in one gather
         self.bIJ = np.concatenate([self.I[self.bpos], self.J[self.bpos]])
         self.bI, self.bJ = self.bIJ[: self.bpos.size], self.bIJ[self.bpos.size :]
-        self._incidence(n * dim)
+        self._n_rows = n * dim
+        self._G: SignedIncidence | None = None
+        self._S: SignedIncidence | None = None
         # eps/(a r) is finite for every r above this (no overflow; r = 0 is coincident centres)
         self.r_finite = float(self.eps_inv_a.max(initial=0.0)) * 1e-300
 
-    def _incidence(self, n_rows):
-        """The gather ``G`` and the scatter ``S = G^T`` of the pairs ``I, J``
-        (``n_rows = n dim``)."""
-        self.G = SignedIncidence.pairs(self.I, self.J, n_rows, transpose=True)
-        self.S = self.G.T
+    @property
+    def G(self) -> SignedIncidence:
+        """The gather ``G = B^T`` ``[dim m, n dim]`` (built on first use: a compiled force
+        loop reads the pair arrays instead)."""
+        if self._G is None:
+            self._G = SignedIncidence.pairs(self.I, self.J, self._n_rows, transpose=True)
+        return self._G
+
+    @property
+    def S(self) -> SignedIncidence:
+        """The scatter ``S = B`` ``[n dim, dim m]`` (CSR, columns sorted; built on first
+        use)."""
+        if self._S is None:
+            self._S = self.G.T
+        return self._S
 
     def subset(self, keep) -> PairSet:
         """The pair set of the pairs ``keep`` (ascending indices ``[k]`` into this set): the
@@ -175,6 +188,7 @@ class PairSet:
         dim = self.I.size // m if m else 0
         sub = PairSet.__new__(PairSet)
         sub.i, sub.j, sub.a = self.i[keep], self.j[keep], self.a[keep]
+        sub.shift = self.shift[keep]
         rows = (np.arange(dim)[:, None] * m + keep[None, :]).reshape(-1)  # component-major
         sub.I, sub.J = self.I[rows], self.J[rows]
         sub.inv_a, sub.zeros = self.inv_a[keep], np.zeros(k)
@@ -190,7 +204,7 @@ class PairSet:
         nb = sub.bpos.size
         sub.bIJ = np.concatenate([self.bI[inside], self.bJ[inside]])
         sub.bI, sub.bJ = sub.bIJ[:nb], sub.bIJ[nb:]
-        sub._incidence(self.G.shape[1])
+        sub._n_rows, sub._G, sub._S = self._n_rows, None, None
         sub.r_finite = self.r_finite
         return sub
 
@@ -340,6 +354,54 @@ class SoftSpheres:
         evaluation."""
         self._hint = float(bound)
 
+    def free_displacement(self, x: FloatArray) -> float:
+        """How far (box units, a bound on every grain's Euclidean displacement summed over
+        steps) the grains may move from ``x [n, dim]``, where the model was last evaluated,
+        while the current pair set still gives exact forces: the contact subset's half margin
+        and the Verlet list's half skin, less the displacement since each was taken (the
+        running bounds, replaced by the exact displacement when they leave less than a
+        quarter of the room).  0 before the first evaluation.  A compiled loop evaluates the
+        current pair set itself within this budget (:meth:`account_steps`)."""
+        nl = self.nl
+        if self._act is None or nl.displacement_bound is None or self._version != nl.n_builds:
+            return 0.0
+        half_skin = 0.5 * nl.skin / (1.0 + 1e-12)
+        if self._act is not self._full:
+            half_c = 0.5 * self._skin_c
+            since = self._since_subset
+            if since is None or half_c - since < 0.25 * half_c:
+                exact = self._subset_bound(x)
+                if exact is None:
+                    return 0.0
+                since = self._since_subset = exact if since is None else min(since, exact)
+            room = half_c - since
+            moved_nl = self._moved_at_subset + since
+        else:
+            room = np.inf
+            moved_nl = nl.displacement_bound
+        if half_skin - moved_nl < 0.25 * half_skin:
+            moved_nl = min(moved_nl, nl.max_displacement(x))
+        room = min(room, half_skin - moved_nl)
+        # the hint's own inflation (_refresh), with room to spare
+        return max(0.0, (room - 2e-13 * self.box_length) * (1.0 - 1e-11))
+
+    def account_steps(self, x: FloatArray, steps: int, evaluations: int, moved: float) -> PairSet:
+        """Bookkeeping after ``steps`` position updates made outside the model (a compiled
+        loop), ``evaluations`` of them followed by a force evaluation on the current pair set,
+        no grain having moved more than ``moved`` in total (box units): counts them as the
+        model's own calls would be counted (the adaptive skin and subset margin depend on
+        it), then refreshes for positions ``x [n, dim]`` with ``moved`` as the hint and
+        returns the pair set to evaluate next (the current one while ``moved`` is within
+        :meth:`free_displacement`)."""
+        extra = max(int(steps) - 1, 0)
+        self.nl._calls += extra
+        if self._act is not self._full and self._version == self.nl.n_builds:
+            self._subset_calls += extra
+        self.n_evals += int(evaluations)
+        self.displacement_hint(moved)
+        self._refresh(x)
+        return cast(PairSet, self._act)
+
     def _refresh(self, x):
         nl = self.nl
         hint, self._hint = self._hint, None
@@ -417,6 +479,17 @@ class SoftSpheres:
         return the evaluated :class:`PairSet` (a new object whenever the set changed)."""
         self._refresh(self._positions(x))
         return cast(PairSet, self._act)  # set by _refresh
+
+    @property
+    def box_length(self) -> float:
+        """The cell's largest extent along a coordinate axis (box units): the scale of the
+        positions' rounding."""
+        return float(cast(float, self._length))
+
+    @property
+    def evaluated_pair_set(self) -> PairSet:
+        """The :class:`PairSet` the last evaluation used (no refresh; set by the first)."""
+        return cast(PairSet, self._act)
 
     @property
     def pairs(self) -> tuple[IntArray, IntArray]:

@@ -1,0 +1,161 @@
+"""The compiled FIRE path against the numpy reference: the same forces bit for bit, the same
+iterations to rounding, a deterministic run, a pair set that never goes stale, and the
+automatic fallback when numba is missing."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from vctg_sim.packing import compiled_fire, minimizers
+from vctg_sim.packing.cell import simple_shear_cell
+from vctg_sim.packing.jammed import bidisperse_radii
+from vctg_sim.packing.minimizers import fire, force_residual
+from vctg_sim.packing.pair_potential import SoftSpheres
+
+needs_numba = pytest.mark.skipif(
+    not compiled_fire.compiled_available(), reason="numba is not installed"
+)
+
+
+def _model_and_start(dim, n, phi, seed, box=1.0, contact_skin=None):
+    radii = bidisperse_radii(dim, n, phi)
+    rng = np.random.default_rng(seed)
+    # unwrapped positions: image shifts of every size reach the kernels
+    x = rng.random((n, dim)) + rng.integers(-2, 3, size=(n, dim))
+    if not isinstance(box, float):
+        x = x @ box.h.T
+    return SoftSpheres(radii, box=box, contact_skin=contact_skin), x
+
+
+@needs_numba
+@pytest.mark.parametrize("dim,phi", [(2, 0.9), (3, 0.72)])
+@pytest.mark.parametrize("contact_skin", [None, 0.0])
+@pytest.mark.parametrize("sheared", [False, True])
+def test_compiled_forces_are_the_reference_bits(dim, phi, contact_skin, sheared):
+    box = simple_shear_cell(dim, 0.3) if sheared else 1.0
+    model, x = _model_and_start(dim, 200, phi, 3, box, contact_skin)
+    rng = np.random.default_rng(4)
+    lo = 1e-17 * rng.standard_normal(x.shape)
+    f_ext = 1e-3 * rng.standard_normal(x.shape)
+    for lo_, fe in [(None, None), (lo, None), (None, f_ext), (lo, f_ext)]:
+        F = model.forces(x, lo_)
+        if fe is not None:
+            F = F + fe
+        ps = model.evaluated_pair_set
+        assert ps.bpos.size > 0  # boundary pairs (the TwoSum branch) are among them
+        G = compiled_fire.pair_forces(ps, x, lo_, fe)
+        assert np.array_equal(F, G)
+
+
+@needs_numba
+def test_coincident_centres_get_no_force_in_both_paths():
+    model, x = _model_and_start(2, 64, 0.85, 0)
+    x[1] = x[0]
+    F = model.forces(x)
+    G = compiled_fire.pair_forces(model.evaluated_pair_set, x)
+    assert np.all(np.isfinite(G)) and np.array_equal(F, G)
+
+
+@needs_numba
+@pytest.mark.parametrize("dim,phi", [(2, 0.88), (3, 0.69)])
+def test_compiled_iterations_follow_the_reference(dim, phi):
+    # one iteration is the reference's bits; longer runs differ only by the order of three
+    # sums (F.v, |v|, |F|), i.e. by rounding that FIRE's mixing carries on
+    model, x0 = _model_and_start(dim, 256, phi, 1)
+    ref = {k: fire(copy.deepcopy(model), x0, max_iter=k, backend="numpy") for k in (1, 50, 200)}
+    for k, r in ref.items():
+        c = fire(copy.deepcopy(model), x0, max_iter=k, backend="compiled")
+        assert c.backend == "compiled" and r.backend == "numpy"
+        assert (c.n_iter, c.reason) == (r.n_iter, r.reason) == (k, "max_iter")
+        drift = np.abs(c.x - r.x).max()
+        if k == 1:
+            assert drift == 0.0
+        else:
+            assert drift < 1e-11
+
+
+@needs_numba
+def test_compiled_compensated_steps_follow_the_reference():
+    # the compensated (x + lo) steps and forces: FIRE carrying lo from its first iteration
+    model, x0 = _model_and_start(2, 128, 0.9, 2)
+    x1 = fire(copy.deepcopy(model), x0, ftol=1e-6, backend="numpy").x
+    kw = dict(max_iter=40, compensate_below=np.inf, x0_lo=np.zeros_like(x1))
+    r = fire(copy.deepcopy(model), x1, backend="numpy", **kw)
+    c = fire(copy.deepcopy(model), x1, backend="compiled", **kw)
+    assert r.x_lo is not None and c.x_lo is not None and np.any(c.x_lo != 0.0)
+    assert np.abs((c.x - r.x) + (c.x_lo - r.x_lo)).max() < 1e-13
+
+
+@needs_numba
+@pytest.mark.parametrize("dim,n,phi", [(2, 256, 0.88), (3, 256, 0.69)])
+def test_compiled_run_is_deterministic_and_reaches_a_true_minimum(dim, n, phi):
+    model, x0 = _model_and_start(dim, n, phi, 5)
+    a = fire(copy.deepcopy(model), x0, ftol=1e-12, backend="compiled")
+    b = fire(copy.deepcopy(model), x0, ftol=1e-12, backend="compiled")
+    assert a.converged and a.backend == "compiled"
+    assert np.array_equal(a.x, b.x) and (a.n_iter, a.energy) == (b.n_iter, b.energy)
+    # judged by the reference's own residual on a fresh model (a fresh Verlet list)
+    fresh = SoftSpheres(model.radii)
+    assert force_residual(fresh, a.x, None, a.x_lo) <= 1e-12 * 1.01
+    r = fire(copy.deepcopy(model), x0, ftol=1e-12, backend="numpy")
+    # both stop at a minimum of the same energy landscape, at a similar cost
+    assert r.converged
+    assert 0.5 < a.n_iter / r.n_iter < 2.0
+
+
+@needs_numba
+@pytest.mark.parametrize("dim,phi,sheared", [(2, 0.88, False), (3, 0.69, False), (2, 0.9, True)])
+def test_compiled_pair_set_never_goes_stale(dim, phi, sheared, monkeypatch):
+    # after every compiled segment the forces it left equal the forces of a fresh model
+    # (a new Verlet list, no subset) at the same positions, to the rounding of another
+    # summation order: no contact was missed however far the grains moved
+    box = simple_shear_cell(dim, 0.2) if sheared else 1.0
+    model, x0 = _model_and_start(dim, 128, phi, 7, box)
+    fresh = SoftSpheres(model.radii, box=box, contact_skin=0.0)
+    seen = {"segments": 0, "pending": 0, "worst": 0.0}
+    segment = compiled_fire.fire_segment
+
+    def checked(x, v, F, lo, f_ext, ps, st, n_max, budget, fn_stop, consts):
+        stop = segment(x, v, F, lo, f_ext, ps, st, n_max, budget, fn_stop, consts)
+        seen["segments"] += 1
+        if stop == compiled_fire.STOP_PENDING:
+            seen["pending"] += 1
+        else:
+            ref = fresh.forces(x, lo)
+            scale = max(float(np.abs(ref).max()), 1e-300)
+            seen["worst"] = max(seen["worst"], float(np.abs(F - ref).max()) / scale)
+        return stop
+
+    monkeypatch.setattr(minimizers, "fire_segment", checked)
+    res = fire(model, x0, ftol=1e-10, max_iter=3000, backend="compiled")
+    assert res.n_iter > 300 and seen["segments"] > 30 and seen["pending"] > 0
+    assert seen["worst"] < 1e-12
+
+
+def test_backend_resolution_and_fallback(monkeypatch):
+    model = SoftSpheres(bidisperse_radii(2, 16, 0.8))
+    monkeypatch.delenv(compiled_fire.BACKEND_ENV, raising=False)
+    assert compiled_fire.resolve_backend("numpy", model) == "numpy"
+    # without numba 'auto' is the reference, and asking for the compiled path says what to do
+    monkeypatch.setattr(compiled_fire, "compiled_available", lambda: False)
+    assert compiled_fire.resolve_backend("auto", model) == "numpy"
+    with pytest.raises(ValueError, match="pip install numba"):
+        compiled_fire.resolve_backend("compiled", model)
+    x0 = np.random.default_rng(0).random((16, 2))
+    assert fire(model, x0, max_iter=5).backend == "numpy"
+    monkeypatch.setattr(compiled_fire, "compiled_available", lambda: True)
+    assert compiled_fire.resolve_backend("auto", model) == "compiled"
+    # a model that is not the SoftSpheres pair law stays on numpy
+    assert compiled_fire.resolve_backend("auto", object()) == "numpy"
+    with pytest.raises(ValueError, match="SoftSpheres"):
+        compiled_fire.resolve_backend("compiled", object())
+    monkeypatch.setenv(compiled_fire.BACKEND_ENV, "numpy")
+    assert compiled_fire.resolve_backend("auto", model) == "numpy"
+    monkeypatch.setenv(compiled_fire.BACKEND_ENV, "fortran")
+    with pytest.raises(ValueError, match=compiled_fire.BACKEND_ENV):
+        compiled_fire.resolve_backend("auto", model)
+    with pytest.raises(ValueError, match="backend must be one of"):
+        compiled_fire.resolve_backend("gpu", model)
