@@ -53,9 +53,8 @@ from vctg_sim.benchmarking import (
     save_figure,
     write_result,
 )
-from vctg_sim.packing.compiled_fire import BACKEND_ENV, resolve_backend
+from vctg_sim.packing.compiled_fire import BACKEND_ENV, resolve_backend, warm_up
 from vctg_sim.packing.jammed import bidisperse_radii, jam
-from vctg_sim.packing.minimizers import fire
 from vctg_sim.packing.pair_potential import SoftSpheres
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -92,9 +91,7 @@ def _vctg_backend(code) -> dict:
     backend = resolve_backend("auto", SoftSpheres(radii))
     t = (time.perf_counter(), time.process_time())
     if backend == "compiled":
-        fire(SoftSpheres(radii), np.random.default_rng(0).random((64, 2)), max_iter=3)
-        fire(SoftSpheres(bidisperse_radii(3, 64, 0.6)), np.random.default_rng(0).random((64, 3)),
-             max_iter=3)  # fmt: skip
+        warm_up()
     out = {
         "backend": backend,
         "compile_s": time.perf_counter() - t[0],

@@ -11,6 +11,7 @@ import pytest
 
 from vctg_sim.packing import SoftSpheres, bidisperse_radii, jam, simple_shear_cell
 from vctg_sim.packing.accurate_forces import accurate_net_forces
+from vctg_sim.packing.compiled_fire import BACKEND_ENV
 from vctg_sim.packing.minimizers import (
     accurate_force_residual,
     fire,
@@ -71,9 +72,13 @@ def test_double_double_forces_match_fifty_digits_where_float64_does_not(dim, phi
     assert err_dd < err_64
 
 
-def test_near_jamming_3d_state_converges_below_the_float64_floor():
+def test_near_jamming_3d_state_converges_below_the_float64_floor(monkeypatch):
     """phi - phi_J ~ 2e-3 in 3D: float64 cannot certify ftol = 1e-12 (its residual is set by
-    rounding, ~1e-16 / overlap), the double-double residual can, and the state is balanced."""
+    rounding, ~1e-16 / overlap), the double-double residual can, and the state is balanced.
+    The state is the numpy reference FIRE's from this start (the compiled path's rounding
+    takes another route; at this distance from jamming some routes end in a stalled,
+    hypostatic state -- 3 of 12 seeds one way, 2 of 11 the other)."""
+    monkeypatch.setenv(BACKEND_ENV, "numpy")
     p = jam(3, 512, phi=0.642, seed=0, ftol=1e-12)
     assert p.converged and p.jammed and p.force_residual <= 1e-12
     model = SoftSpheres(p.radii, p.space)

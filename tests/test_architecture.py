@@ -35,6 +35,7 @@ LAZY_OK = {
     "jax_md",
     # the optional compiled FIRE path: imported (and its kernels compiled) on first use only
     "numba",
+    "vctg_sim.packing.fire_kernels",
     # vctg_sim.launch holds the start-up signals, then loads the command line
     "vctg_sim.cli",
 }

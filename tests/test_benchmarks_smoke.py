@@ -36,6 +36,7 @@ RUNS = {
     "bench_crystal_linear": ([], "bench_crystal_linear_quick.json", True),
     "bench_crystal_selection": ([], "bench_crystal_selection_quick.json", True),
     "bench_estimator": (["--no-progress"], "bench_estimator_quick.json", True),
+    "bench_fire_backends": ([], "bench_fire_backends_quick.json", True),
     "bench_fire_variants": ([], "bench_fire_variants_quick.json", True),
     "bench_fit": ([], "bench_fit_quick.json", True),
     "bench_floor": ([], "bench_floor_quick.json", True),

@@ -18,6 +18,7 @@ from vctg_sim.observables.stress_correlation import (
     q_lattice,
 )
 from vctg_sim.packing.cell import Cell, as_cell, simple_shear_cell
+from vctg_sim.packing.compiled_fire import BACKEND_ENV
 from vctg_sim.packing.jammed import Packing, bidisperse_radii, jam, relax
 from vctg_sim.packing.neighbors import find_pairs, find_pairs_in_cell
 from vctg_sim.packing.pair_potential import SoftSpheres
@@ -175,8 +176,11 @@ def test_cell_pair_search_kdtree_equals_brute_force(dim):
 
 # ---------------------------------------------------------------- packings
 @pytest.mark.parametrize("dim,n", [(2, 512), (3, 128)])
-def test_identity_cell_reproduces_the_cube_bit_for_bit(dim, n):
-    """n = 512 in 2D runs the kd-tree pair search, 3D n = 128 the brute-force one."""
+def test_identity_cell_reproduces_the_cube_bit_for_bit(dim, n, monkeypatch):
+    """n = 512 in 2D runs the kd-tree pair search, 3D n = 128 the brute-force one.  The
+    numpy reference FIRE: the compiled one builds a cube's lists with its cell list (the same
+    pairs in another order, so the same packing only to rounding)."""
+    monkeypatch.setenv(BACKEND_ENV, "numpy")
     p0 = jam(dim, n, phi=PHI[dim], seed=3)
     p1 = jam(dim, n, phi=PHI[dim], seed=3, cell=np.eye(dim))
     assert p0.jammed and p0.cell is None and np.array_equal(p1.cell, np.eye(dim))

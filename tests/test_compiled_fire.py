@@ -159,3 +159,59 @@ def test_backend_resolution_and_fallback(monkeypatch):
         compiled_fire.resolve_backend("auto", model)
     with pytest.raises(ValueError, match="backend must be one of"):
         compiled_fire.resolve_backend("gpu", model)
+
+
+@needs_numba
+@pytest.mark.parametrize("dim,n,phi", [(2, 1024, 0.88), (2, 500, 0.3), (3, 1000, 0.69)])
+def test_cell_list_finds_the_pairs_of_the_tree_search(dim, n, phi):
+    # the same pairs, the same separations bit for bit (another order), from unwrapped
+    # positions; dense and dilute states
+    from vctg_sim.packing.neighbors import find_pairs
+    from vctg_sim.packing.space import wrap
+
+    radii = bidisperse_radii(dim, n, phi)
+    x = np.random.default_rng(11).random((n, dim)) * 3.0 - 1.0
+    skin = 0.4 * radii.min()
+    found = compiled_fire.cell_list_pairs(wrap(x), radii, skin, 1.0)
+    ref = find_pairs(x, radii, skin, 1.0, "kdtree")
+    assert found is not None and found[0].size == ref[0].size > 0
+    assert np.all(found[0] < found[1])
+    mine = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(found[0], found[1]))}
+    theirs = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(ref[0], ref[1]))}
+    assert mine.keys() == theirs.keys()
+    for key, k in theirs.items():
+        assert np.array_equal(found[2][mine[key]], ref[2][k])
+
+
+@needs_numba
+def test_cell_list_declines_a_box_of_few_cells():
+    radii = np.full(50, 0.2)
+    assert (
+        compiled_fire.cell_list_pairs(np.random.default_rng(0).random((50, 2)), radii, 0.05, 1.0)
+        is None
+    )
+
+
+@needs_numba
+def test_compiled_fire_builds_its_lists_with_the_cell_list_and_restores_the_model():
+    model, x0 = _model_and_start(2, 1024, 0.88, 3)
+    calls = []
+    real = compiled_fire.cell_list_pairs
+
+    def counted(*args):
+        calls.append(1)
+        return real(*args)
+
+    import vctg_sim.packing.neighbors as neighbors
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(neighbors, "cell_list_pairs", counted)
+    try:
+        res = fire(model, x0, max_iter=400, backend="compiled")
+        assert calls and model.nl.n_builds >= len(calls)
+        assert model.nl.compiled_search is False  # the model is left as it was
+        n_before = len(calls)
+        fire(model, res.x, max_iter=50, backend="numpy")
+        assert len(calls) == n_before  # the reference path keeps the tree search
+    finally:
+        mp.undo()

@@ -23,13 +23,18 @@ What is compiled, and how it relates to the reference:
   semi-implicit Euler, mixing, step cap, compensated steps), then the forces.  It returns
   to the caller, which does everything else exactly as the reference does (neighbour-list
   and contact-subset refreshes, residual, stall and convergence tests, Newton polish):
-  before a step would take any grain past what the model's current pair set covers
-  (``budget``, :meth:`~vctg_sim.packing.pair_potential.SoftSpheres.free_displacement`),
-  after the forces of an iteration whose residual may be near a threshold (``|F|`` at or
-  below ``fn_stop``), and at ``n_max``.  Its three reductions (``F.v``, ``|v|``, ``|F|``) add
-  in loop order rather than in numpy's ``einsum`` order, so a compiled run and a reference
-  run from the same start agree to rounding for a while and then follow different
-  (equally valid) paths to different minima of the same ensemble; both are deterministic.
+  before a step would take any grain past what the model's current pair set covers (a
+  running bound first, then the exact displacement from the subset's and the Verlet list's
+  reference positions:
+  :meth:`~vctg_sim.packing.pair_potential.SoftSpheres.displacement_limits`),
+  after the forces of an iteration whose residual may be below a threshold (``max_g |F_g|``
+  at or below ``f_stop``), and at ``n_max``.  Its three reductions (``F.v``, ``|v|``,
+  ``|F|``) add in four interleaved partial sums rather than in numpy's ``einsum`` order, so
+  a compiled run and a reference run from the same start agree to rounding for a while and
+  then follow different (equally valid) paths to different minima of the same ensemble;
+  both are deterministic.  In a cubic box the compiled run also builds its Verlet lists with
+  a compiled cell list (:func:`cell_list_pairs`: the pairs of the tree search, in another
+  order).
 
 Shapes: ``x, v, F, lo, f_ext`` ``[n, dim]`` C-contiguous float64 (box units; ``lo`` and
 ``f_ext`` may be ``[0, dim]``, meaning absent); pair arrays ``[m]`` (``shift [m, dim]``).
@@ -37,13 +42,20 @@ Shapes: ``x, v, F, lo, f_ext`` ``[n, dim]`` C-contiguous float64 (box units; ``l
 
 from __future__ import annotations
 
-import math
 import os
+import time
 from functools import lru_cache
 
 import numpy as np
 
-from vctg_sim.packing.pair_potential import SoftSpheres
+from vctg_sim.packing.fire_state import (
+    S_ALPHA,
+    S_DT,
+    SEGMENT_STATE,
+    STOP_COUNT,
+    STOP_NEAR,
+    STOP_PENDING,
+)
 
 __all__ = [
     "BACKENDS",
@@ -53,6 +65,8 @@ __all__ = [
     "pair_forces",
     "pair_arrays",
     "fire_segment",
+    "cell_list_pairs",
+    "warm_up",
     "SEGMENT_STATE",
     "STOP_COUNT",
     "STOP_PENDING",
@@ -64,15 +78,6 @@ BACKENDS = ("auto", "numpy", "compiled")
 #: environment variable that sets the backend of ``backend='auto'`` (``numpy`` forces the
 #: reference everywhere, e.g. to reproduce a run made without numba)
 BACKEND_ENV = "VCTG_SIM_BACKEND"
-
-#: the segment's state vector: time step, mixing alpha, P > 0 streak, P <= 0 streak,
-#: iterations done, |F|, displacement bound accumulated in this segment, force evaluations
-#: in this segment
-S_DT, S_ALPHA, S_NPOS, S_NNEG, S_IT, S_FN, S_BOUND, S_EVALS = range(8)
-SEGMENT_STATE = ("dt", "alpha", "n_pos", "n_neg", "it", "fn", "bound", "evals")
-#: why a segment returned: its iteration count, a step past the budget (the forces at the
-#: new positions are not evaluated), or forces small enough that the residual must be tested
-STOP_COUNT, STOP_PENDING, STOP_NEAR = 0, 1, 2
 
 
 @lru_cache(maxsize=1)
@@ -104,8 +109,9 @@ def resolve_backend(requested: str, model=None) -> str:
             )
     if requested == "numpy":
         return "numpy"
-    # the kernels compute SoftSpheres' own forces: a subclass that overrides them stays on numpy
-    suitable = isinstance(model, SoftSpheres) and type(model).forces is SoftSpheres.forces
+    # the kernels compute SoftSpheres' own forces (a subclass that overrides them says no)
+    supports = getattr(model, "supports_compiled_fire", None)
+    suitable = bool(supports()) if callable(supports) else False
     if requested == "compiled":
         if not compiled_available():
             raise ValueError(
@@ -157,202 +163,105 @@ def pair_forces(ps, x, lo=None, f_ext=None, out=None) -> np.ndarray:
     return F
 
 
-def fire_segment(x, v, F, lo, f_ext, ps, st, n_max, budget, fn_stop, consts) -> int:
+def fire_segment(x, v, F, lo, f_ext, ps, st, n_max, limits, f_stop, consts) -> int:
     """Run up to ``n_max`` FIRE iterations in place on ``x, v, F`` (and ``lo``) with the
     pairs of ``ps``; returns why it stopped (``STOP_*``; module docstring).
 
     ``st`` is the float64 state vector (``SEGMENT_STATE``; ``bound`` and ``evals`` are reset
-    here and report this segment's displacement bound, box units, and its force
-    evaluations); ``consts = (dt_max, dt_min, n_delay, f_inc, f_dec, alpha0, f_alpha,
-    max_step, round_allow)``, ``round_allow`` being the displacement bound's allowance per
-    step for the rounding of ``x += step`` (box units)."""
+    here: this segment's running displacement bound since its last exact test, box units,
+    and its force evaluations).  ``limits = (budget, subset_ref, subset_half, list_ref,
+    list_half)`` (:meth:`~vctg_sim.packing.pair_potential.SoftSpheres.displacement_limits`):
+    the displacement the running bound may reach, and the references ``[n, dim]`` (or
+    ``[0, dim]``) and half margins (box units) of the exact test made when it would pass it.
+    ``f_stop``: stop after the forces once ``max_g |F_g| <= f_stop`` (units ``eps / L``).
+    ``consts = (dt_max, dt_min, n_delay, f_inc, f_dec, alpha0, f_alpha, max_step,
+    round_allow)``, ``round_allow`` being the bound's allowance per step for the rounding of
+    ``x += step`` (box units)."""
     lo_a = _absent(x) if lo is None else lo
     fe_a = _absent(x) if f_ext is None else f_ext
     return int(
-        _kernels()[1](x, v, F, lo_a, fe_a, *pair_arrays(ps), st, n_max, budget, fn_stop, *consts)
+        _kernels()[1](x, v, F, lo_a, fe_a, *pair_arrays(ps), st, n_max, *limits, f_stop, *consts)
     )
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) every kernel for 2D and 3D on tiny inputs, so that
+    a timed run does not include it; returns the seconds it took.  ImportError without
+    numba."""
+    t = time.perf_counter()
+    forces, segment, search = _kernels()
+    rng = np.random.default_rng(0)
+    for d in (2, 3):
+        n = 4**d
+        w = rng.random((n, d))
+        radii = np.full(n, 0.05)
+        order, start, cells = _cell_sort(w, 1.0, 4)
+        i = np.empty(n * n, dtype=np.int64)
+        j = np.empty(n * n, dtype=np.int64)
+        dr = np.empty((n * n, d))
+        m = search(w, radii, 0.02, 1.0, 4, order, start, cells, i, j, dr)
+        pi, pj = i[:m].copy(), j[:m].copy()
+        shift = np.zeros((m, d))
+        eia = np.full(m, 10.0)
+        arrays = (pi, pj, shift, eia, eia * 10.0, 0.0, np.empty((m, d)), np.empty(m))
+        F, none = np.empty_like(w), np.zeros((0, d))
+        forces(w, none, none, *arrays[:6], arrays[6], arrays[7], F)
+        st = np.zeros(len(SEGMENT_STATE))
+        st[S_DT], st[S_ALPHA] = 1e-3, 0.1
+        limits = (0.0, none, np.inf, w.copy(), 0.1)
+        consts = (1e-2, 1e-5, 5, 1.1, 0.5, 0.1, 0.99, 1e-2, 1e-13)
+        segment(w, np.zeros_like(w), F, none, none, *arrays, st, 1, *limits, 0.0, *consts)
+    return time.perf_counter() - t
+
+
+def cell_list_pairs(w, radii, skin: float, box: float):
+    """Pairs with minimum-image distance ``< a_ij + skin`` of wrapped positions ``w [n, dim]``
+    (in ``[0, box)``, a cubic box of side ``box``), by a compiled cell list: ``(i, j, dr)``
+    with ``i < j`` int64 ``[m]`` and ``dr = minimum_image(w_i - w_j)`` ``[m, dim]`` -- the
+    pairs, separations and membership decisions of
+    :func:`~vctg_sim.packing.neighbors.find_pairs` (the same arithmetic), in cell order
+    instead of tree order.  None when the box holds fewer than 3 cells of side ``2 a_max +
+    skin`` per axis (the caller's all-pairs search is exact and cheap there)."""
+    w = np.ascontiguousarray(w, dtype=np.float64)
+    radii = np.ascontiguousarray(radii, dtype=np.float64)
+    rmax = 2.0 * float(radii.max()) + float(skin)
+    nc = int(np.floor(box / rmax))
+    if nc < 3:
+        return None
+    search = _kernels()[2]
+    order, start, cells = _cell_sort(w, box, nc)
+    n, d = w.shape
+    # room for 1.5x the pairs of a uniform density within rmax (one pass, as a rule); a denser
+    # state is counted in the same pass and searched again with exactly the room it needs
+    ball = np.pi * rmax**2 if d == 2 else 4.0 / 3.0 * np.pi * rmax**3
+    room = int(1.5 * 0.5 * n * (n / box**d) * ball) + 16
+    while True:
+        i = np.empty(room, dtype=np.int64)
+        j = np.empty(room, dtype=np.int64)
+        dr = np.empty((room, d))
+        m = search(w, radii, float(skin), float(box), nc, order, start, cells, i, j, dr)
+        if m <= room:
+            return i[:m].copy(), j[:m].copy(), dr[:m].copy()
+        room = m
+
+
+def _cell_sort(w, box, nc):
+    """Grains sorted by cell: ``(order [n], start [nc^d + 1], cell of each grain [n, dim])``."""
+    c = np.minimum((w * (nc / box)).astype(np.int64), nc - 1)
+    flat = c[:, 0].copy()
+    for k in range(1, w.shape[1]):
+        flat = flat * nc + c[:, k]
+    order = np.argsort(flat, kind="stable")
+    start = np.zeros(nc ** w.shape[1] + 1, dtype=np.int64)
+    np.cumsum(np.bincount(flat, minlength=nc ** w.shape[1]), out=start[1:])
+    return order, start, c
 
 
 @lru_cache(maxsize=1)
 def _kernels():
-    """``(forces, segment)``, compiled on first use (cached on disk by numba)."""
-    import numba
+    """``(forces, segment, search)``: the numba kernels of
+    :mod:`vctg_sim.packing.fire_kernels`, imported (and compiled, or loaded from numba's
+    cache) on first use."""
+    import vctg_sim.packing.fire_kernels as kernels
 
-    # error_model='numpy': a division by zero is inf (as in numpy), not a raised exception --
-    # which also lets the quotient pass vectorise
-    jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-    inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-
-    @inline
-    def component(a, b, s):
-        # x_i - x_j + shift: across the boundary the rounding of a - b is recovered
-        # exactly (TwoSum) and added back after the shift (flat_separations)
-        d = a - b
-        if s != 0.0:
-            bb = d - a
-            e = (a - (d - bb)) - (b + bb)
-            d += s
-            d += e
-        return d
-
-    @jit
-    def forces(x, lo, f_ext, pi, pj, shift, eia, eia2, r_finite, DR, R, F):
-        # three passes: the separations (gathers), |f|/r over contiguous arrays (SIMD square
-        # roots and divisions), the scatter in pair order; DR [m, d], R [m] are scratch
-        n, d = x.shape
-        m = pi.shape[0]
-        has_lo = lo.shape[0] == n
-        for p in range(m):
-            i, j = pi[p], pj[p]
-            r2 = 0.0
-            for c in range(d):
-                dd = component(x[i, c], x[j, c], shift[p, c])
-                if has_lo:
-                    dd += lo[i, c] - lo[j, c]
-                DR[p, c] = dd
-                r2 += dd * dd
-            R[p] = r2
-        for p in range(m):
-            # force_over_distance: max(eps/(a r) - eps/a^2, 0); coincident centres (an
-            # infinite or undefined quotient) get no force
-            fr = eia[p] / math.sqrt(R[p]) - eia2[p]
-            R[p] = fr if (fr > 0.0 and fr < np.inf) else 0.0
-        F[:, :] = 0.0
-        for p in range(m):
-            i, j = pi[p], pj[p]
-            fr = R[p]
-            for c in range(d):
-                f = DR[p, c] * fr
-                F[i, c] += f
-                F[j, c] -= f
-        if f_ext.shape[0] == n:
-            for i in range(n):
-                for c in range(d):
-                    F[i, c] += f_ext[i, c]
-
-    @inline
-    def compensated_add(h, lk, s):
-        # (x, lo) + s in compensated arithmetic: two_sum_add operation for operation
-        t = h + s
-        bb = t - h
-        e = h - (t - bb)
-        e += s - bb
-        lk = lk + e
-        h = t + lk
-        return h, lk - (h - t)
-
-    @jit
-    def segment(
-        x,
-        v,
-        F,
-        lo,
-        f_ext,
-        pi,
-        pj,
-        shift,
-        eia,
-        eia2,
-        r_finite,
-        DR,
-        R,
-        st,
-        n_max,
-        budget,
-        fn_stop,
-        dt_max,
-        dt_min,
-        n_delay,
-        f_inc,
-        f_dec,
-        alpha0,
-        f_alpha,
-        max_step,
-        round_allow,
-    ):
-        n, d = x.shape
-        has_lo = lo.shape[0] == n
-        xf, vf, Ff = x.reshape(-1), v.reshape(-1), F.reshape(-1)
-        lof = lo.reshape(-1)
-        nd = xf.shape[0]
-        root_dim = math.sqrt(d)
-        dtc, alpha = st[S_DT], st[S_ALPHA]
-        n_pos, n_neg, it, fn = int(st[S_NPOS]), int(st[S_NNEG]), int(st[S_IT]), st[S_FN]
-        bound, evals = 0.0, 0
-        stop = STOP_COUNT
-        for _ in range(n_max):
-            it += 1
-            P = 0.0
-            for k in range(nd):
-                P += Ff[k] * vf[k]
-            back_max = 0.0
-            if P > 0.0:
-                n_pos += 1
-                n_neg = 0
-                if n_pos > n_delay:
-                    dtc = dtc * f_inc if dtc * f_inc < dt_max else dt_max
-                    alpha *= f_alpha
-                vn2 = 0.0
-                for k in range(nd):
-                    vk = vf[k] + Ff[k] * dtc
-                    vf[k] = vk
-                    vn2 += vk * vk
-                if fn > 0.0:
-                    keep, c = 1.0 - alpha, alpha * math.sqrt(vn2) / fn
-                    for k in range(nd):
-                        vf[k] = vf[k] * keep + Ff[k] * c
-            else:
-                n_pos = 0
-                n_neg += 1
-                if it > n_delay:
-                    if dtc * f_dec >= dt_min:
-                        dtc *= f_dec
-                    alpha = alpha0
-                back = -0.5 * dtc
-                for k in range(nd):
-                    s = back * vf[k]
-                    back_max = max(back_max, abs(s))
-                    if has_lo:
-                        xf[k], lof[k] = compensated_add(xf[k], lof[k], s)
-                    else:
-                        xf[k] += s
-                    vf[k] = 0.0 + Ff[k] * dtc
-            vmax = 0.0
-            for k in range(nd):
-                vmax = max(vmax, abs(vf[k]))
-            # max_k |v_k dt| is (max_k |v_k|) dt: rounding is monotonic
-            smax = vmax * dtc
-            capped = smax > max_step
-            scale = max_step / smax if capped else 1.0
-            if capped:
-                smax = max_step
-            if has_lo:
-                for k in range(nd):
-                    s = (vf[k] * dtc) * scale if capped else vf[k] * dtc
-                    xf[k], lof[k] = compensated_add(xf[k], lof[k], s)
-            elif capped:
-                for k in range(nd):
-                    xf[k] += (vf[k] * dtc) * scale
-            else:
-                for k in range(nd):
-                    xf[k] += vf[k] * dtc
-            # every grain moved <= sqrt(d) (max |half step back| + max |step|)
-            bound += root_dim * (smax + back_max) + round_allow
-            if bound > budget:
-                stop = STOP_PENDING
-                break
-            forces(x, lo, f_ext, pi, pj, shift, eia, eia2, r_finite, DR, R, F)
-            evals += 1
-            fn2 = 0.0
-            for k in range(nd):
-                fn2 += Ff[k] * Ff[k]
-            fn = math.sqrt(fn2)
-            # the reference tests the residual here (also for a non-finite |F|)
-            if not (fn < np.inf and fn * (1.0 - 1e-12) > fn_stop):
-                stop = STOP_NEAR
-                break
-        st[S_DT], st[S_ALPHA], st[S_NPOS], st[S_NNEG] = dtc, alpha, n_pos, n_neg
-        st[S_IT], st[S_FN], st[S_BOUND], st[S_EVALS] = it, fn, bound, evals
-        return stop
-
-    return forces, segment
+    return kernels.forces, kernels.segment, kernels.search

@@ -400,10 +400,11 @@ def fire(
     it = 0
     if backend == "compiled":
         consts = (dt_max, dt_min, n_delay, f_inc, f_dec, alpha0, f_alpha, max_step)
-        x, lo, reason, it = _compiled_iterations(
-            model, x, lo, f_ext, F, fn, res, reason, dt0, alpha0, consts, mon, polish,
-            ftol, compensate_below, max_iter,
-        )  # fmt: skip
+        with model.compiled_pair_search():
+            x, lo, reason, it = _compiled_iterations(
+                model, x, lo, f_ext, F, fn, res, reason, dt0, alpha0, consts, mon, polish,
+                ftol, compensate_below, max_iter,
+            )  # fmt: skip
     while reason is None:
         if it >= max_iter:
             reason = "max_iter"
@@ -473,16 +474,18 @@ def _compiled_iterations(
 ):  # fmt: skip
     """:func:`fire`'s loop with its plain iterations run by
     :func:`~vctg_sim.packing.compiled_fire.fire_segment`: each segment stops where the
-    reference would test something (a multiple of ``CHECK_EVERY``, forces small enough that
-    the residual may be near a threshold, a step past the pair set's free displacement), and
-    the test is then made here, as in the reference loop.  Returns ``(x, lo, reason, it)``."""
+    reference would act on a test (a multiple of ``CHECK_EVERY``, where its stall and history
+    bookkeeping runs; a residual below a threshold; a step past what the pair set covers),
+    and the test is then made here, as in the reference loop.  Residuals the reference
+    evaluates between multiples of ``CHECK_EVERY`` and finds above every threshold change at
+    most when a new best residual is recorded (by fewer than ``CHECK_EVERY`` iterations, in a
+    stall window of thousands) and are not evaluated.  Returns ``(x, lo, reason, it)``."""
     v = np.zeros_like(x)
     st = np.zeros(len(SEGMENT_STATE))
     st[0], st[1], st[5] = dt0, alpha0, fn  # dt, alpha, |F| (SEGMENT_STATE)
     length = model.box_length
     # the rounding of x += step, |x| up to ~100 box lengths: ~1e-14 L per component
     seg_consts = (*consts, 1e-13 * length)
-    root_n = math.sqrt(x.shape[0])
     lo_arr = lo
     it = 0
     model.pair_set(x)
@@ -504,12 +507,12 @@ def _compiled_iterations(
         # the tests below may have refreshed the model (the forces stay exact either way)
         ps = model.evaluated_pair_set
         stop = fire_segment(
-            x, v, F, lo_arr, f_ext, ps, st, n_max, model.free_displacement(x),
-            threshold * mon.scale * root_n, seg_consts,
+            x, v, F, lo_arr, f_ext, ps, st, n_max, model.displacement_limits(x),
+            threshold * mon.scale, seg_consts,
         )  # fmt: skip
         steps, evals = int(st[4]) - it, int(st[7])
         it = int(st[4])
-        ps_next = model.account_steps(x, steps, evals, float(st[6]))
+        ps_next = model.account_steps(x, steps, evals)
         if stop == STOP_PENDING or ps_next is not ps:
             pair_forces(ps_next, x, lo_arr, f_ext, out=F)
             model.n_evals += 1

@@ -31,6 +31,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from vctg_sim.packing.cell import Cell, fold_reduced
+from vctg_sim.packing.compiled_fire import cell_list_pairs, compiled_available
 from vctg_sim.packing.space import image_shift, minimum_image, wrap
 from vctg_sim.packing.vecops import rownorm2
 from vctg_theory.array_types import ArrayLike, FloatArray, IntArray
@@ -173,6 +174,10 @@ class NeighborList:
         self.base_skin = self.skin
         self.adaptive = adaptive
         self.method = method
+        #: build with the compiled cell list where it applies (a cubic box, ``method='auto'``,
+        #: more grains than the all-pairs search takes, numba importable): the same pairs in
+        #: another order
+        self.compiled_search = False
         self._calls = 0
         self.n_builds = 0
         self.x_ref: FloatArray | None = None
@@ -187,7 +192,16 @@ class NeighborList:
     def build(self, positions: ArrayLike) -> None:
         """(Re)build the list from ``positions [n, dim]`` (unwrapped allowed)."""
         x = np.asarray(positions, dtype=np.float64)
-        if self.cell is None:
+        found = None
+        compiled = self.compiled_search and self.method == "auto" and self.cell is None
+        if compiled and x.shape[0] > BRUTE_FORCE_MAX_N:
+            if compiled_available():
+                box = cast(float, self.box)
+                found = cell_list_pairs(wrap(x, box), self.radii, self.skin, box)
+        if found is not None:
+            i, j, dr = found
+            shift = image_shift(dr - (x[i] - x[j]), self.box)
+        elif self.cell is None:
             # without a cell, box is the float side
             i, j, dr = find_pairs(x, self.radii, self.skin, cast(float, self.box), self.method)
             # fixed shifts relative to the (possibly unwrapped) positions

@@ -19,6 +19,8 @@ grain ``j`` (repulsive, parallel to ``x_i - x_j``); grain ``j`` receives ``-f_ij
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import cast
 
 import numpy as np
@@ -360,8 +362,7 @@ class SoftSpheres:
         while the current pair set still gives exact forces: the contact subset's half margin
         and the Verlet list's half skin, less the displacement since each was taken (the
         running bounds, replaced by the exact displacement when they leave less than a
-        quarter of the room).  0 before the first evaluation.  A compiled loop evaluates the
-        current pair set itself within this budget (:meth:`account_steps`)."""
+        quarter of the room).  0 before the first evaluation."""
         nl = self.nl
         if self._act is None or nl.displacement_bound is None or self._version != nl.n_builds:
             return 0.0
@@ -385,20 +386,35 @@ class SoftSpheres:
         # the hint's own inflation (_refresh), with room to spare
         return max(0.0, (room - 2e-13 * self.box_length) * (1.0 - 1e-11))
 
-    def account_steps(self, x: FloatArray, steps: int, evaluations: int, moved: float) -> PairSet:
+    def displacement_limits(self, x: FloatArray) -> tuple:
+        """What a compiled loop needs to evaluate the current pair set itself from positions
+        ``x [n, dim]`` (where the model was last evaluated) on: ``(budget, subset_ref,
+        subset_half, list_ref, list_half)`` -- :meth:`free_displacement`, then the reference
+        positions ``[n, dim]`` and half margins (box units) of the exact tests that keep the
+        set valid beyond it (the contact subset's, ``[0, dim]`` and inf without a subset, and
+        the Verlet list's).  The pair set holds while every grain stays within both half
+        margins of both references."""
+        budget = self.free_displacement(x)
+        nl = self.nl
+        if self._act is not self._full and self._subset_ref is not None:
+            ref_s, half_s = self._subset_ref, 0.5 * self._skin_c
+        else:
+            ref_s, half_s = np.zeros((0, x.shape[1])), np.inf
+        return budget, ref_s, half_s, cast(FloatArray, nl.x_ref), 0.5 * nl.skin
+
+    def account_steps(self, x: FloatArray, steps: int, evaluations: int) -> PairSet:
         """Bookkeeping after ``steps`` position updates made outside the model (a compiled
-        loop), ``evaluations`` of them followed by a force evaluation on the current pair set,
-        no grain having moved more than ``moved`` in total (box units): counts them as the
-        model's own calls would be counted (the adaptive skin and subset margin depend on
-        it), then refreshes for positions ``x [n, dim]`` with ``moved`` as the hint and
-        returns the pair set to evaluate next (the current one while ``moved`` is within
-        :meth:`free_displacement`)."""
+        loop within :meth:`displacement_limits`), ``evaluations`` of them followed by a force
+        evaluation on the current pair set: counts them as the model's own calls would be
+        counted (the adaptive skin and the subset margin depend on it), then refreshes for
+        positions ``x [n, dim]`` with the exact displacement tests and returns the pair set
+        to evaluate next (the current one unless the subset or the list expired)."""
         extra = max(int(steps) - 1, 0)
         self.nl._calls += extra
         if self._act is not self._full and self._version == self.nl.n_builds:
             self._subset_calls += extra
         self.n_evals += int(evaluations)
-        self.displacement_hint(moved)
+        self._hint = None
         self._refresh(x)
         return cast(PairSet, self._act)
 
@@ -479,6 +495,23 @@ class SoftSpheres:
         return the evaluated :class:`PairSet` (a new object whenever the set changed)."""
         self._refresh(self._positions(x))
         return cast(PairSet, self._act)  # set by _refresh
+
+    def supports_compiled_fire(self) -> bool:
+        """Whether :mod:`vctg_sim.packing.compiled_fire` computes this model's forces: true for
+        SoftSpheres, false for a subclass that overrides :meth:`forces`."""
+        return type(self).forces is SoftSpheres.forces
+
+    @contextmanager
+    def compiled_pair_search(self) -> Iterator[SoftSpheres]:
+        """Within this context the Verlet list is built by the compiled cell list
+        (:func:`~vctg_sim.packing.compiled_fire.cell_list_pairs`: the same pairs, in cell
+        order) where it applies; the compiled FIRE loop runs in it."""
+        old = self.nl.compiled_search
+        self.nl.compiled_search = True
+        try:
+            yield self
+        finally:
+            self.nl.compiled_search = old
 
     @property
     def box_length(self) -> float:

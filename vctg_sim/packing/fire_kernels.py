@@ -1,0 +1,289 @@
+"""The numba kernels of :mod:`vctg_sim.packing.compiled_fire` (imported by it on first use,
+only when numba is installed): the pair forces, a run of FIRE iterations and the cell-list
+pair search.  Module-level functions, so numba caches them on disk.  What each computes,
+and how it matches the numpy reference, is in :mod:`vctg_sim.packing.compiled_fire`."""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from vctg_sim.packing.fire_state import (
+    S_ALPHA,
+    S_BOUND,
+    S_DT,
+    S_EVALS,
+    S_FN,
+    S_IT,
+    S_NNEG,
+    S_NPOS,
+    STOP_COUNT,
+    STOP_NEAR,
+    STOP_PENDING,
+)
+
+__all__ = ["forces", "segment", "search"]
+
+# error_model='numpy': a division by zero is inf (as in numpy), not a raised exception --
+# which also lets the quotient pass vectorise
+jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+
+
+@inline
+def component(a, b, s):
+    # x_i - x_j + shift: across the boundary the rounding of a - b is recovered
+    # exactly (TwoSum) and added back after the shift (flat_separations)
+    d = a - b
+    if s != 0.0:
+        bb = d - a
+        e = (a - (d - bb)) - (b + bb)
+        d += s
+        d += e
+    return d
+
+
+@jit
+def forces(x, lo, f_ext, pi, pj, shift, eia, eia2, r_finite, DR, R, F):
+    # three passes: the separations (gathers), |f|/r over contiguous arrays (SIMD square
+    # roots and divisions), the scatter in pair order; DR [m, d], R [m] are scratch
+    n, d = x.shape
+    m = pi.shape[0]
+    has_lo = lo.shape[0] == n
+    for p in range(m):
+        i, j = pi[p], pj[p]
+        r2 = 0.0
+        for c in range(d):
+            dd = component(x[i, c], x[j, c], shift[p, c])
+            if has_lo:
+                dd += lo[i, c] - lo[j, c]
+            DR[p, c] = dd
+            r2 += dd * dd
+        R[p] = r2
+    for p in range(m):
+        # force_over_distance: max(eps/(a r) - eps/a^2, 0); coincident centres (an
+        # infinite or undefined quotient) get no force
+        fr = eia[p] / math.sqrt(R[p]) - eia2[p]
+        R[p] = fr if (fr > 0.0 and fr < np.inf) else 0.0
+    F[:, :] = 0.0
+    for p in range(m):
+        i, j = pi[p], pj[p]
+        fr = R[p]
+        for c in range(d):
+            f = DR[p, c] * fr
+            F[i, c] += f
+            F[j, c] -= f
+    if f_ext.shape[0] == n:
+        for i in range(n):
+            for c in range(d):
+                F[i, c] += f_ext[i, c]
+
+
+@jit
+def max_displacement(x, ref):
+    # the largest Euclidean displacement of a grain from ref (NeighborList's exact test)
+    n, d = x.shape
+    worst = 0.0
+    for i in range(n):
+        s2 = 0.0
+        for c in range(d):
+            e = x[i, c] - ref[i, c]
+            s2 += e * e
+        worst = max(worst, s2)
+    return math.sqrt(worst)
+
+
+@inline
+def compensated_add(h, lk, s):
+    # (x, lo) + s in compensated arithmetic: two_sum_add operation for operation
+    t = h + s
+    bb = t - h
+    e = h - (t - bb)
+    e += s - bb
+    lk = lk + e
+    h = t + lk
+    return h, lk - (h - t)
+
+
+@inline
+def sum_of_products(a, b):
+    # sum_k a_k b_k in four interleaved partial sums (a strict left-to-right sum is bound by
+    # the latency of one addition per element); deterministic, another order than numpy's
+    m = a.shape[0]
+    s0 = s1 = s2 = s3 = 0.0
+    k = 0
+    while k + 4 <= m:
+        s0 += a[k] * b[k]
+        s1 += a[k + 1] * b[k + 1]
+        s2 += a[k + 2] * b[k + 2]
+        s3 += a[k + 3] * b[k + 3]
+        k += 4
+    while k < m:
+        s0 += a[k] * b[k]
+        k += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@jit
+def segment(
+    x,
+    v,
+    F,
+    lo,
+    f_ext,
+    pi,
+    pj,
+    shift,
+    eia,
+    eia2,
+    r_finite,
+    DR,
+    R,
+    st,
+    n_max,
+    budget,
+    ref_s,
+    half_s,
+    ref_v,
+    half_v,
+    f_stop,
+    dt_max,
+    dt_min,
+    n_delay,
+    f_inc,
+    f_dec,
+    alpha0,
+    f_alpha,
+    max_step,
+    round_allow,
+):
+    n, d = x.shape
+    has_lo = lo.shape[0] == n
+    xf, vf, Ff = x.reshape(-1), v.reshape(-1), F.reshape(-1)
+    lof = lo.reshape(-1)
+    nd = xf.shape[0]
+    root_dim = math.sqrt(d)
+    dtc, alpha = st[S_DT], st[S_ALPHA]
+    n_pos, n_neg, it, fn = int(st[S_NPOS]), int(st[S_NNEG]), int(st[S_IT]), st[S_FN]
+    bound, evals = 0.0, 0
+    stop = STOP_COUNT
+    for _ in range(n_max):
+        it += 1
+        P = sum_of_products(Ff, vf)
+        back_max = 0.0
+        if P > 0.0:
+            n_pos += 1
+            n_neg = 0
+            if n_pos > n_delay:
+                dtc = dtc * f_inc if dtc * f_inc < dt_max else dt_max
+                alpha *= f_alpha
+            for k in range(nd):
+                vf[k] = vf[k] + Ff[k] * dtc
+            vn2 = sum_of_products(vf, vf)
+            if fn > 0.0:
+                keep, c = 1.0 - alpha, alpha * math.sqrt(vn2) / fn
+                for k in range(nd):
+                    vf[k] = vf[k] * keep + Ff[k] * c
+        else:
+            n_pos = 0
+            n_neg += 1
+            if it > n_delay:
+                if dtc * f_dec >= dt_min:
+                    dtc *= f_dec
+                alpha = alpha0
+            back = -0.5 * dtc
+            for k in range(nd):
+                s = back * vf[k]
+                back_max = max(back_max, abs(s))
+                if has_lo:
+                    xf[k], lof[k] = compensated_add(xf[k], lof[k], s)
+                else:
+                    xf[k] += s
+                vf[k] = 0.0 + Ff[k] * dtc
+        vmax = 0.0
+        for k in range(nd):
+            vmax = max(vmax, abs(vf[k]))
+        # max_k |v_k dt| is (max_k |v_k|) dt: rounding is monotonic
+        smax = vmax * dtc
+        capped = smax > max_step
+        scale = max_step / smax if capped else 1.0
+        if capped:
+            smax = max_step
+        if has_lo:
+            for k in range(nd):
+                s = (vf[k] * dtc) * scale if capped else vf[k] * dtc
+                xf[k], lof[k] = compensated_add(xf[k], lof[k], s)
+        elif capped:
+            for k in range(nd):
+                xf[k] += (vf[k] * dtc) * scale
+        else:
+            for k in range(nd):
+                xf[k] += vf[k] * dtc
+        # every grain moved <= sqrt(d) (max |half step back| + max |step|)
+        bound += root_dim * (smax + back_max) + round_allow
+        if bound > budget:
+            # the running bound is used up: test the displacements exactly (as the
+            # model's own refresh would) and go on while the pair set still holds
+            ds = max_displacement(x, ref_s) if ref_s.shape[0] == n else 0.0
+            dv = max_displacement(x, ref_v)
+            if not (ds < half_s * (1.0 - 1e-9) and dv < half_v * (1.0 - 1e-9)):
+                stop = STOP_PENDING
+                break
+            budget = (min(half_s - ds, half_v - dv) - 2.0 * round_allow) * (1.0 - 1e-11)
+            bound = 0.0
+        forces(x, lo, f_ext, pi, pj, shift, eia, eia2, r_finite, DR, R, F)
+        evals += 1
+        fmax2 = 0.0
+        for i in range(n):
+            g2 = 0.0
+            for c in range(d):
+                g2 += F[i, c] * F[i, c]
+            fmax2 = max(fmax2, g2)
+        fn = math.sqrt(sum_of_products(Ff, Ff))
+        # where the reference's residual could fall below its threshold (or is not
+        # finite) it is tested there
+        if not (fn < np.inf and math.sqrt(fmax2) * (1.0 - 1e-12) > f_stop):
+            stop = STOP_NEAR
+            break
+    st[S_DT], st[S_ALPHA], st[S_NPOS], st[S_NNEG] = dtc, alpha, n_pos, n_neg
+    st[S_IT], st[S_FN], st[S_BOUND], st[S_EVALS] = it, fn, bound, evals
+    return stop
+
+
+@jit
+def search(w, radii, skin, box, nc, order, start, cells, i_out, j_out, dr_out):
+    # every grain against the grains of its 3^d periodic neighbour cells (each unordered
+    # pair is met twice and kept once, as i < j); the separation and the cut are
+    # minimum_image and find_pairs' r2 < (a_i + a_j + skin)^2, operation for operation;
+    # pairs beyond the room of the outputs are counted, not stored
+    n, d = w.shape
+    room = i_out.shape[0]
+    m = 0
+    nb = 3**d
+    for a in range(n):
+        for q in range(nb):
+            cell, rest = 0, q
+            for c in range(d):
+                off = rest % 3 - 1
+                rest //= 3
+                cell = cell * nc + (cells[a, c] + off + nc) % nc
+            for t in range(start[cell], start[cell + 1]):
+                b = order[t]
+                if b <= a:
+                    continue
+                r2 = 0.0
+                for c in range(d):
+                    e = w[a, c] - w[b, c]
+                    e = e - box * np.rint(e / box)
+                    r2 += e * e
+                cut = radii[a] + radii[b] + skin
+                if r2 < cut * cut:
+                    if m < room:
+                        i_out[m], j_out[m] = a, b
+                        for c in range(d):
+                            e = w[a, c] - w[b, c]
+                            dr_out[m, c] = e - box * np.rint(e / box)
+                    m += 1
+    return m
