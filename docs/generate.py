@@ -312,6 +312,17 @@ def render_performance() -> str:
         "",
     ]
     L += jam.table_lines(_json("bench_jam.json"))
+    L += [
+        "",
+        "## The compiled FIRE path against the numpy reference",
+        "",
+        "With numba installed, FIRE's plain iterations and a cubic box's Verlet lists run "
+        "compiled (`vctg_sim.packing.compiled_fire`); the numpy path is the reference. The "
+        "two make the same ensemble, compared packing by packing from the same starts "
+        "(`benchmarks/bench_fire_backends.py`; Welch t of the jammed packings' means):",
+        "",
+    ]
+    L += _bench("bench_fire_backends").table_lines(_json("bench_fire_backends.json")["rows"])
     L += ["", "## FIRE variants", "", fire.readme_text(_json("bench_fire_variants.json")), ""]
     L += ["## The simulator against earlier commits", ""]
     for name in sorted(p.name for p in RESULTS.glob("bench_jam_versions*.json")):
@@ -465,12 +476,14 @@ RESULT_PAGES = [
     ResultPage(
         "performance",
         "Performance",
-        "python benchmarks/bench_jam.py; python benchmarks/bench_fire_variants.py; "
+        "python benchmarks/bench_jam.py; python benchmarks/bench_fire_backends.py; "
+        "python benchmarks/bench_fire_variants.py; "
         "python benchmarks/bench_jam_versions.py; python benchmarks/bench_theory.py; "
         "python benchmarks/bench_floor.py; python benchmarks/bench_quench_scaling.py; "
         "vctg demo && python benchmarks/readme_demo.py vctg-out",
         [
             "benchmarks/results/bench_jam.json",
+            "benchmarks/results/bench_fire_backends.json",
             "benchmarks/results/bench_fire_variants.json",
             "benchmarks/results/bench_jam_versions*.json",
             "benchmarks/results/bench_theory.json",
@@ -486,14 +499,22 @@ RESULT_PAGES = [
             Figure(
                 "bench_jam.png",
                 "Left: CPU seconds per packing (median over seeds) of vctg's "
-                "`jam()` and of jax-md's run, with jax-md's compile stacked on top, jammed to ftol "
-                "= "
-                "1e-10 from the same start in fresh processes, for every row of the table above. "
-                "Right: "
-                "wall µs per FIRE iteration against N for both codes in 2D and 3D, with the "
-                "memory-streaming floor measured in the same run.",
+                "`jam()` with the numpy FIRE and with the default (compiled) one, and of "
+                "jax-md's run, with jax-md's compile stacked on top, jammed to ftol = 1e-10 "
+                "from the same start in fresh processes, for every row of the table above. "
+                "Right: wall µs per FIRE iteration against N for the three in 2D and 3D, with "
+                "the memory-streaming floor measured in the same run.",
                 "benchmarks/results/bench_jam.json",
                 "python benchmarks/bench_jam.py",
+            ),
+            Figure(
+                "bench_fire_backends.png",
+                "The numpy and the compiled FIRE side by side on the same starts (24 seeds per "
+                "case, jam to ftol = 1e-12): mean ± standard error of z − z_iso, the pressure, "
+                "the paper's K from the Hessian moduli and the FIRE iterations of the jammed "
+                "packings, and the median CPU seconds per packing.",
+                "benchmarks/results/bench_fire_backends.json",
+                "python benchmarks/bench_fire_backends.py",
             ),
             Figure(
                 "bench_floor.png",
