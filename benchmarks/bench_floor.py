@@ -16,8 +16,10 @@ What is measured, per row (dimension d, N grains), each row in its own fresh pro
   FIRE from that state ``x_w`` with zero velocity and the initial time step (vctg's ``fire``
   has no way to pass a velocity in; the reference loop restarts the same way).
 * **(a) vctg.**  ``fire(model, x_w, ftol=1e-12, max_iter=K)`` -- the call ``jam`` makes, with
-  its iteration cap at K -- on a fresh copy of the model as the warm-up left it (Verlet list,
-  adaptive skin, contact subset: every repeat does the same work).  Its setup and wrap-up
+  its iteration cap at K, so with the compiled FIRE loop when numba imports (recorded as
+  ``vctg_backend``; its kernels are loaded before any clock runs) -- on a fresh copy of the
+  model as the warm-up left it (Verlet list, adaptive skin, contact subset: every repeat does
+  the same work).  Its setup and wrap-up
   (input checks, the first force and residual evaluation, the final residual and energy) are
   subtracted by timing the same call with ``max_iter=0`` beside it:
   ``t_iter = (t(K) - t(0)) / K``.  K is at least 200 (so the work vctg does
@@ -95,9 +97,11 @@ from pathlib import Path
 
 import numpy as np
 
-from vctg_sim.packing.jammed import _jam_start, check_jam_args
+from vctg_sim.packing.compiled_fire import resolve_backend, warm_up
+from vctg_sim.packing.jammed import _jam_start, bidisperse_radii, check_jam_args
 from vctg_sim.packing.minimizers import fire
 from vctg_sim.packing.newton import NEWTON_BELOW
+from vctg_sim.packing.pair_potential import SoftSpheres
 
 OUT = Path(__file__).resolve().parent / "results"
 SEED = 0
@@ -545,10 +549,16 @@ def child_time(cfg) -> dict:
     """The timing process of one row (module docstring)."""
     dim, n, p = cfg["dim"], cfg["n"], cfg["params"]
     la0 = os.getloadavg()
+    # vctg's FIRE as jam runs it: the compiled loop where numba imports (its kernels loaded
+    # here, outside every clock), else the numpy reference
+    backend = resolve_backend("auto", SoftSpheres(bidisperse_radii(dim, 64, PHI[dim])))
+    kernels_s = warm_up() if backend == "compiled" else 0.0
     radii, template, xw, warm_s, warm = _start(dim, n, cfg["seed"], p["warmup"])
     a_min = float(radii.min())
     guard = _fire_regime_guard(dim)
     out = {
+        "vctg_backend": backend,
+        "vctg_kernels_s": kernels_s,
         "warmup_s": warm_s,
         "warmup_residual": warm.residual,
         "skin_over_base": template.nl.skin / template.nl.base_skin,
