@@ -128,7 +128,7 @@ def resolve_backend(requested: str, model=None) -> str:
 
 
 def pair_arrays(ps) -> tuple:
-    """``(i, j, shift, eps/a, eps/a^2, r_finite, DR, R)`` of a
+    """``(i, j, shift, eps/a, eps/a^2, DR, R)`` of a
     :class:`~vctg_sim.packing.pair_potential.PairSet`, contiguous as the kernels read them,
     with the force pass's scratch arrays ``DR [m, dim]``, ``R [m]`` (cached on the pair set:
     it changes only when the model takes a new one)."""
@@ -140,7 +140,6 @@ def pair_arrays(ps) -> tuple:
             np.ascontiguousarray(ps.shift, dtype=np.float64),
             np.ascontiguousarray(ps.eps_inv_a, dtype=np.float64),
             np.ascontiguousarray(ps.eps_inv_a2, dtype=np.float64),
-            float(ps.r_finite),
             np.empty((ps.i.size, ps.shift.shape[1])),
             np.empty(ps.i.size),
         )
@@ -203,9 +202,9 @@ def warm_up() -> float:
         pi, pj = i[:m].copy(), j[:m].copy()
         shift = np.zeros((m, d))
         eia = np.full(m, 10.0)
-        arrays = (pi, pj, shift, eia, eia * 10.0, 0.0, np.empty((m, d)), np.empty(m))
+        arrays = (pi, pj, shift, eia, eia * 10.0, np.empty((m, d)), np.empty(m))
         F, none = np.empty_like(w), np.zeros((0, d))
-        forces(w, none, none, *arrays[:6], arrays[6], arrays[7], F)
+        forces(w, none, none, *arrays, F)
         st = np.zeros(len(SEGMENT_STATE))
         st[S_DT], st[S_ALPHA] = 1e-3, 0.1
         limits = (0.0, none, np.inf, w.copy(), 0.1)

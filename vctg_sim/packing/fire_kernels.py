@@ -46,7 +46,7 @@ def component(a, b, s):
 
 
 @jit
-def forces(x, lo, f_ext, pi, pj, shift, eia, eia2, r_finite, DR, R, F):
+def forces(x, lo, f_ext, pi, pj, shift, eia, eia2, DR, R, F):
     # three passes: the separations (gathers), |f|/r over contiguous arrays (SIMD square
     # roots and divisions), the scatter in pair order; DR [m, d], R [m] are scratch
     n, d = x.shape
@@ -138,7 +138,6 @@ def segment(
     shift,
     eia,
     eia2,
-    r_finite,
     DR,
     R,
     st,
@@ -233,7 +232,7 @@ def segment(
                 break
             budget = (min(half_s - ds, half_v - dv) - 2.0 * round_allow) * (1.0 - 1e-11)
             bound = 0.0
-        forces(x, lo, f_ext, pi, pj, shift, eia, eia2, r_finite, DR, R, F)
+        forces(x, lo, f_ext, pi, pj, shift, eia, eia2, DR, R, F)
         evals += 1
         fmax2 = 0.0
         for i in range(n):

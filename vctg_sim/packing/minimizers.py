@@ -25,6 +25,11 @@ a window, and not at all near the float64 floor.
 it can matter (below ``|F| / sqrt(n)``-bound thresholds) and every ``CHECK_EVERY``-th
 iteration, so its stall bookkeeping has that granularity.
 
+With numba installed the plain iterations run compiled
+(:mod:`vctg_sim.packing.compiled_fire`, ``backend='auto'``): the same forces bit for bit,
+the same arithmetic but for the order of three sums, every decision below made here in
+both; the numpy loop below is the reference and the fallback.
+
 FIRE hands the last decades to a Newton polish (:mod:`vctg_sim.packing.newton`): once the
 residual is below ``newton_below`` (default 1e-5), sparse Newton steps on the contact
 Hessian reach ``ftol`` in 2-3 solves, accepted only when no contact but marginal ones
@@ -56,12 +61,15 @@ import numpy as np
 from scipy.optimize import minimize as sp_minimize
 
 from vctg_sim.packing.accurate_forces import accurate_net_forces
-from vctg_sim.packing.compiled_fire import (
+from vctg_sim.packing.compiled_fire import fire_segment, pair_forces, resolve_backend
+from vctg_sim.packing.fire_state import (
+    S_ALPHA,
+    S_DT,
+    S_EVALS,
+    S_FN,
+    S_IT,
     SEGMENT_STATE,
     STOP_PENDING,
-    fire_segment,
-    pair_forces,
-    resolve_backend,
 )
 from vctg_sim.packing.newton import NEWTON_BELOW, newton_polish
 from vctg_sim.packing.pair_potential import SoftSpheres
@@ -482,7 +490,7 @@ def _compiled_iterations(
     stall window of thousands) and are not evaluated.  Returns ``(x, lo, reason, it)``."""
     v = np.zeros_like(x)
     st = np.zeros(len(SEGMENT_STATE))
-    st[0], st[1], st[5] = dt0, alpha0, fn  # dt, alpha, |F| (SEGMENT_STATE)
+    st[S_DT], st[S_ALPHA], st[S_FN] = dt0, alpha0, fn
     length = model.box_length
     # the rounding of x += step, |x| up to ~100 box lengths: ~1e-14 L per component
     seg_consts = (*consts, 1e-13 * length)
@@ -510,14 +518,14 @@ def _compiled_iterations(
             x, v, F, lo_arr, f_ext, ps, st, n_max, model.displacement_limits(x),
             threshold * mon.scale, seg_consts,
         )  # fmt: skip
-        steps, evals = int(st[4]) - it, int(st[7])
-        it = int(st[4])
+        steps, evals = int(st[S_IT]) - it, int(st[S_EVALS])
+        it = int(st[S_IT])
         ps_next = model.account_steps(x, steps, evals)
         if stop == STOP_PENDING or ps_next is not ps:
             pair_forces(ps_next, x, lo_arr, f_ext, out=F)
             model.n_evals += 1
-            st[5] = math.sqrt(dot(F, F))
-        fn = float(st[5])
+            st[S_FN] = math.sqrt(dot(F, F))
+        fn = float(st[S_FN])
         res = mon.residual_if_near(it, x, F, fn, threshold, lo_arr)
         reason = None if res is None else mon.status(it, res, energy_now)
         if reason is None and res is not None and polish.due(res):
