@@ -23,6 +23,7 @@ distributed = pytest.importorskip(
 
 from vctg_sim.cli import main  # noqa: E402
 from vctg_sim.ensemble import cluster as cluster_mod  # noqa: E402
+from vctg_sim.packing.compiled_fire import BACKEND_ENV  # noqa: E402
 from vctg_sim.scene import run as run_mod  # noqa: E402
 from vctg_sim.storage.dirlock import LOCK_NAME  # noqa: E402
 
@@ -379,6 +380,19 @@ def test_workers_of_other_versions_are_named_in_one_warning(healthy, monkeypatch
         with cluster_mod.scheduler_executor(healthy.address) as ex:
             assert ex.submit(sum, [1, 2]).result() == 3
     assert len(rec) == 1 and healthy.address in str(rec[0].message)
+
+
+@pytest.mark.slow
+def test_workers_on_another_fire_path_are_named_in_one_warning(healthy, monkeypatch):
+    # the FIRE path is part of the environment: packings of the compiled path equal the
+    # numpy path's only to rounding, so a client selecting another path than its workers
+    # is told (the workers keep the environment they were started with)
+    other = "compiled" if os.environ.get(BACKEND_ENV) == "numpy" else "numpy"
+    monkeypatch.setenv(BACKEND_ENV, other)
+    with pytest.warns(RuntimeWarning, match=r"2 of 2 workers run other versions") as rec:
+        with cluster_mod.scheduler_executor(healthy.address) as ex:
+            assert ex.submit(sum, [1, 2]).result() == 3
+    assert len(rec) == 1 and f"'{BACKEND_ENV}': '{other}'" in str(rec[0].message)
 
 
 @pytest.mark.slow

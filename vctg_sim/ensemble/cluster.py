@@ -24,10 +24,13 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import importlib.metadata
+import os
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 
 from tqdm.auto import tqdm
+
+from vctg_sim.packing.compiled_fire import BACKEND_ENV
 
 __all__ = [
     "scheduler_executor",
@@ -41,19 +44,23 @@ __all__ = [
 CONNECT_TIMEOUT_S = 10.0
 #: seconds the client may take to close (then it is dropped: the cluster runs on anyway)
 CLOSE_TIMEOUT_S = 5.0
-#: the packages whose versions must agree for a cluster run to equal a local one
-_PACKAGES = ("vctg", "numpy", "scipy")
+#: the packages whose versions must agree for a cluster run to equal a local one (numba: with
+#: it FIRE runs compiled, whose packings equal the numpy path's only to rounding)
+_PACKAGES = ("vctg", "numpy", "scipy", "numba")
 
 
 def environment_versions() -> dict:
-    """``{package: version}`` of vctg, numpy and scipy in this process (run on each worker
-    by :func:`scheduler_executor`: it also proves that the worker imports vctg)."""
+    """``{package: version}`` of vctg, numpy, scipy and numba (None where not installed) in
+    this process, and the FIRE path it selects (``VCTG_SIM_BACKEND``, None where unset); run
+    on each worker by :func:`scheduler_executor`: it also proves that the worker imports
+    vctg."""
     out: dict[str, str | None] = {}
     for name in _PACKAGES:
         try:
             out[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
             out[name] = None
+    out[BACKEND_ENV] = os.environ.get(BACKEND_ENV)
     return out
 
 
@@ -70,9 +77,10 @@ def scheduler_executor(address: str, timeout: float | None = None) -> Iterator[c
 
     ``ValueError`` (one line naming ``address`` and what to do) if ``distributed`` is not
     installed, the scheduler does not answer within ``timeout`` seconds, no worker joins it
-    within ``timeout`` seconds, or a worker cannot import vctg.  Workers whose vctg, numpy
-    or scipy version differs from this process's give one warning (results may then differ
-    from a local run's in the last bits)."""
+    within ``timeout`` seconds, or a worker cannot import vctg.  Workers whose vctg, numpy,
+    scipy or numba version or FIRE path differs from this process's give one warning
+    (results may then differ from a local run's in the last bits, or be other packings of
+    the same ensemble)."""
     if not isinstance(address, str) or not address.strip():
         raise ValueError(
             f"--scheduler: give the scheduler's address (e.g. tcp://HOST:8786), got {address!r}"
