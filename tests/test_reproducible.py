@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from vctg_sim.ensemble.jammed_ensemble import MANIFEST_NAME, TIMINGS_NAME, make_ensemble
+from vctg_sim.packing.compiled_fire import BACKEND_ENV, compiled_available
 from vctg_sim.packing.jammed import Packing
 from vctg_sim.scene.figures import FIGURE_NAMES, remove_stale_figures
 from vctg_sim.scene.report import write_data, write_fit_json
@@ -120,6 +121,11 @@ def test_two_runs_of_a_scene_write_identical_files(tmp_path, umask_022):
         assert (a / rel).stat().st_mode & 0o777 == 0o644, rel
     log = json.loads((a / RUN_LOG_NAME).read_text())
     assert log["timings_s"]["total"] > 0 and log["ensemble_jammed_now"] == [0, 1]
+    # what the packings depend on beyond the scene: the packages and the FIRE path
+    env = log["environment"]
+    assert env["numpy"] == np.__version__ and env["vctg"]
+    assert ("numba" in env) and (env["numba"] is None) == (not compiled_available())
+    assert env[BACKEND_ENV] == os.environ.get(BACKEND_ENV)
 
 
 def test_report_fit_and_data_identical_however_the_scene_path_is_typed(tmp_path, monkeypatch):

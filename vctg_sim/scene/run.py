@@ -38,7 +38,7 @@ from typing import cast
 
 import numpy as np
 
-from vctg_sim.ensemble.cluster import scheduler_executor
+from vctg_sim.ensemble.cluster import environment_versions, scheduler_executor
 from vctg_sim.ensemble.imported_ensemble import import_ensemble, source_files
 from vctg_sim.ensemble.jammed_ensemble import ensemble_paths, load_ensemble, make_ensemble
 from vctg_sim.ensemble.sheared_ensemble import shear_ensemble
@@ -379,6 +379,9 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool, executor)
         "scene_file": _scene_file(scene.source),
         "out_dir": os.path.abspath(out),
         "scene_notes": list(scene.notes),
+        # the packages and the FIRE path this run jammed with (numba's compiled FIRE gives
+        # the numpy path's packings only to rounding)
+        "environment": environment_versions(),
     }
     if shear_info is not None:
         run_log.update(sheared_now=shear_info["computed"], sheared_reused=shear_info["skipped"])
