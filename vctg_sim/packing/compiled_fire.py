@@ -65,6 +65,7 @@ __all__ = [
     "pair_forces",
     "pair_arrays",
     "fire_segment",
+    "force_norm",
     "cell_list_pairs",
     "warm_up",
     "SEGMENT_STATE",
@@ -162,6 +163,13 @@ def pair_forces(ps, x, lo=None, f_ext=None, out=None) -> np.ndarray:
     return F
 
 
+def force_norm(F) -> float:
+    """``|F|`` of forces ``F [n, dim]`` (C-contiguous float64) summed as :func:`fire_segment`
+    sums it (four interleaved partial sums), so a force evaluation made between segments
+    leaves the same state as one made inside."""
+    return float(_kernels()[3](F))
+
+
 def fire_segment(x, v, F, lo, f_ext, ps, st, n_max, limits, f_stop, consts) -> int:
     """Run up to ``n_max`` FIRE iterations in place on ``x, v, F`` (and ``lo``) with the
     pairs of ``ps``; returns why it stopped (``STOP_*``; module docstring).
@@ -188,7 +196,7 @@ def warm_up() -> float:
     a timed run does not include it; returns the seconds it took.  ImportError without
     numba."""
     t = time.perf_counter()
-    forces, segment, search = _kernels()
+    forces, segment, search, norm = _kernels()
     rng = np.random.default_rng(0)
     for d in (2, 3):
         n = 4**d
@@ -210,6 +218,7 @@ def warm_up() -> float:
         limits = (0.0, none, np.inf, w.copy(), 0.1)
         consts = (1e-2, 1e-5, 5, 1.1, 0.5, 0.1, 0.99, 1e-2, 1e-13)
         segment(w, np.zeros_like(w), F, none, none, *arrays, st, 1, *limits, 0.0, *consts)
+        norm(F)
     return time.perf_counter() - t
 
 
@@ -258,9 +267,9 @@ def _cell_sort(w, box, nc):
 
 @lru_cache(maxsize=1)
 def _kernels():
-    """``(forces, segment, search)``: the numba kernels of
+    """``(forces, segment, search, force_norm)``: the numba kernels of
     :mod:`vctg_sim.packing.fire_kernels`, imported (and compiled, or loaded from numba's
     cache) on first use."""
     import vctg_sim.packing.fire_kernels as kernels
 
-    return kernels.forces, kernels.segment, kernels.search
+    return kernels.forces, kernels.segment, kernels.search, kernels.force_norm

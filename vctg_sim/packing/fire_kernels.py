@@ -24,7 +24,7 @@ from vctg_sim.packing.fire_state import (
     STOP_PENDING,
 )
 
-__all__ = ["forces", "segment", "search"]
+__all__ = ["forces", "force_norm", "segment", "search"]
 
 # error_model='numpy': a division by zero is inf (as in numpy), not a raised exception --
 # which also lets the quotient pass vectorise
@@ -124,6 +124,13 @@ def sum_of_products(a, b):
         s0 += a[k] * b[k]
         k += 1
     return (s0 + s1) + (s2 + s3)
+
+
+@jit
+def force_norm(F):
+    # |F| of a C-contiguous [n, d] array, the segment's own reduction
+    Ff = F.reshape(-1)
+    return math.sqrt(sum_of_products(Ff, Ff))
 
 
 @jit
@@ -240,7 +247,7 @@ def segment(
             for c in range(d):
                 g2 += F[i, c] * F[i, c]
             fmax2 = max(fmax2, g2)
-        fn = math.sqrt(sum_of_products(Ff, Ff))
+        fn = force_norm(F)
         # where the reference's residual could fall below its threshold (or is not
         # finite) it is tested there
         if not (fn < np.inf and math.sqrt(fmax2) * (1.0 - 1e-12) > f_stop):

@@ -61,7 +61,12 @@ import numpy as np
 from scipy.optimize import minimize as sp_minimize
 
 from vctg_sim.packing.accurate_forces import accurate_net_forces
-from vctg_sim.packing.compiled_fire import fire_segment, pair_forces, resolve_backend
+from vctg_sim.packing.compiled_fire import (
+    fire_segment,
+    force_norm,
+    pair_forces,
+    resolve_backend,
+)
 from vctg_sim.packing.fire_state import (
     S_ALPHA,
     S_DT,
@@ -496,7 +501,6 @@ def _compiled_iterations(
     seg_consts = (*consts, 1e-13 * length)
     lo_arr = lo
     it = 0
-    model.pair_set(x)
 
     def energy_now() -> float:
         e = model.energy(x, lo_arr)
@@ -524,7 +528,7 @@ def _compiled_iterations(
         if stop == STOP_PENDING or ps_next is not ps:
             pair_forces(ps_next, x, lo_arr, f_ext, out=F)
             model.n_evals += 1
-            st[S_FN] = math.sqrt(dot(F, F))
+            st[S_FN] = force_norm(F)
         fn = float(st[S_FN])
         res = mon.residual_if_near(it, x, F, fn, threshold, lo_arr)
         reason = None if res is None else mon.status(it, res, energy_now)

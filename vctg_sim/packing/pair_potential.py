@@ -356,34 +356,26 @@ class SoftSpheres:
         evaluation."""
         self._hint = float(bound)
 
-    def free_displacement(self, x: FloatArray) -> float:
+    def free_displacement(self) -> float:
         """How far (box units, a bound on every grain's Euclidean displacement summed over
-        steps) the grains may move from ``x [n, dim]``, where the model was last evaluated,
-        while the current pair set still gives exact forces: the contact subset's half margin
-        and the Verlet list's half skin, less the displacement since each was taken (the
-        running bounds, replaced by the exact displacement when they leave less than a
-        quarter of the room).  0 before the first evaluation."""
+        steps) the grains may move from where the model was last evaluated while the current
+        pair set certainly still gives exact forces, by the running bounds alone: the contact
+        subset's half margin and the Verlet list's half skin, less the displacement since
+        each was taken.  0 before the first evaluation."""
         nl = self.nl
         if self._act is None or nl.displacement_bound is None or self._version != nl.n_builds:
             return 0.0
         half_skin = 0.5 * nl.skin / (1.0 + 1e-12)
         if self._act is not self._full:
-            half_c = 0.5 * self._skin_c
-            since = self._since_subset
-            if since is None or half_c - since < 0.25 * half_c:
-                exact = self._subset_bound(x)
-                if exact is None:
-                    return 0.0
-                since = self._since_subset = exact if since is None else min(since, exact)
-            room = half_c - since
-            moved_nl = self._moved_at_subset + since
+            if self._since_subset is None:
+                return 0.0
+            room = min(
+                0.5 * self._skin_c - self._since_subset,
+                half_skin - self._moved_at_subset - self._since_subset,
+            )
         else:
-            room = np.inf
-            moved_nl = nl.displacement_bound
-        if half_skin - moved_nl < 0.25 * half_skin:
-            moved_nl = min(moved_nl, nl.max_displacement(x))
-        room = min(room, half_skin - moved_nl)
-        # the hint's own inflation (_refresh), with room to spare
+            room = half_skin - nl.displacement_bound
+        # the rounding of the bounds themselves, with room to spare
         return max(0.0, (room - 2e-13 * self.box_length) * (1.0 - 1e-11))
 
     def displacement_limits(self, x: FloatArray) -> tuple:
@@ -391,10 +383,10 @@ class SoftSpheres:
         ``x [n, dim]`` (where the model was last evaluated) on: ``(budget, subset_ref,
         subset_half, list_ref, list_half)`` -- :meth:`free_displacement`, then the reference
         positions ``[n, dim]`` and half margins (box units) of the exact tests that keep the
-        set valid beyond it (the contact subset's, ``[0, dim]`` and inf without a subset, and
-        the Verlet list's).  The pair set holds while every grain stays within both half
-        margins of both references."""
-        budget = self.free_displacement(x)
+        set valid beyond it, made by the loop when the budget is used up (the contact
+        subset's, ``[0, dim]`` and inf without a subset, and the Verlet list's).  The pair set
+        holds while every grain stays within both half margins of both references."""
+        budget = self.free_displacement()
         nl = self.nl
         if self._act is not self._full and self._subset_ref is not None:
             ref_s, half_s = self._subset_ref, 0.5 * self._skin_c
