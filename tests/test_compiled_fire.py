@@ -215,3 +215,18 @@ def test_compiled_fire_builds_its_lists_with_the_cell_list_and_restores_the_mode
         assert len(calls) == n_before  # the reference path keeps the tree search
     finally:
         mp.undo()
+
+
+def test_a_bad_backend_variable_is_refused_before_any_work(tmp_path, monkeypatch, capsys):
+    from vctg_sim.cli import main
+    from vctg_sim.packing.jammed import check_jam_args
+
+    monkeypatch.setenv(compiled_fire.BACKEND_ENV, "fortran")
+    with pytest.raises(ValueError, match=compiled_fire.BACKEND_ENV):
+        check_jam_args(2, 64, 0.88)
+    out = tmp_path / "out"
+    argv = ["jam", "--dim", "2", "--n", "64", "--phi", "0.88", "--out", str(out)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and compiled_fire.BACKEND_ENV in err[0], err
+    assert not out.exists()  # refused before the ensemble folder was made
