@@ -221,6 +221,12 @@ def test_a_bad_backend_variable_is_refused_before_any_work(tmp_path, monkeypatch
     from vctg_sim.cli import main
     from vctg_sim.packing.jammed import check_jam_args
 
+    # the variable's valid values pass (the model is not known yet)
+    for value in ("numpy", "auto", "") + (
+        ("compiled",) if compiled_fire.compiled_available() else ()
+    ):
+        monkeypatch.setenv(compiled_fire.BACKEND_ENV, value)
+        assert check_jam_args(2, 64, 0.88)["n"] == 64
     monkeypatch.setenv(compiled_fire.BACKEND_ENV, "fortran")
     with pytest.raises(ValueError, match=compiled_fire.BACKEND_ENV):
         check_jam_args(2, 64, 0.88)

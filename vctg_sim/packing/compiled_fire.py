@@ -62,6 +62,7 @@ __all__ = [
     "BACKEND_ENV",
     "compiled_available",
     "resolve_backend",
+    "backend_from_environment",
     "pair_forces",
     "pair_arrays",
     "fire_segment",
@@ -91,23 +92,35 @@ def compiled_available() -> bool:
     return True
 
 
+def backend_from_environment() -> str:
+    """The FIRE path ``VCTG_SIM_BACKEND`` asks for (``'auto'`` when unset or empty).
+    ValueError naming the variable if it names no path, or asks for ``'compiled'`` without
+    numba."""
+    value = os.environ.get(BACKEND_ENV, "auto").strip().lower() or "auto"
+    if value not in BACKENDS:
+        raise ValueError(
+            f"environment variable {BACKEND_ENV} must be one of {BACKENDS}, got {value!r}"
+        )
+    if value == "compiled" and not compiled_available():
+        raise ValueError(
+            f"environment variable {BACKEND_ENV}=compiled needs numba: pip install numba (or"
+            " the 'fast' extra), or unset it"
+        )
+    return value
+
+
 def resolve_backend(requested: str, model=None) -> str:
     """``'numpy'`` or ``'compiled'`` for a ``fire(..., backend=requested)`` call on ``model``.
 
-    ``'auto'`` (the default) means the environment's ``VCTG_SIM_BACKEND`` if set, else
-    compiled when numba imports and ``model`` is a
+    ``'auto'`` (the default) means :func:`backend_from_environment` if the variable is set,
+    else compiled when numba imports and ``model`` is a
     :class:`~vctg_sim.packing.pair_potential.SoftSpheres` with its own ``forces`` (the pair law
     the kernels compute), numpy otherwise.  ``'compiled'`` without numba, or for another
     model, is a ValueError."""
     if requested not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {requested!r}")
-    explicit = requested != "auto"
-    if not explicit:
-        requested = os.environ.get(BACKEND_ENV, "auto").strip().lower() or "auto"
-        if requested not in BACKENDS:
-            raise ValueError(
-                f"environment variable {BACKEND_ENV} must be one of {BACKENDS}, got {requested!r}"
-            )
+    if requested == "auto":
+        requested = backend_from_environment()
     if requested == "numpy":
         return "numpy"
     # the kernels compute SoftSpheres' own forces (a subclass that overrides them says no)

@@ -32,7 +32,7 @@ import numpy as np
 
 from vctg_sim.packing.batched_fire import fire_many
 from vctg_sim.packing.cell import Cell, as_cell
-from vctg_sim.packing.compiled_fire import resolve_backend
+from vctg_sim.packing.compiled_fire import backend_from_environment
 from vctg_sim.packing.minimizers import METHODS, minimize, residual_of
 from vctg_sim.packing.pair_potential import SoftSpheres
 from vctg_sim.packing.space import wrap_compensated
@@ -533,7 +533,7 @@ def check_jam_args(
         raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}")
     if method == "fire":
         # a VCTG_SIM_BACKEND that names no FIRE path is refused here, before any work
-        resolve_backend("auto")
+        backend_from_environment()
     if max_iter is not None and not (_is_int(max_iter) and max_iter >= 1):
         raise ValueError(f"max_iter must be None or an integer >= 1, got {max_iter!r}")
     if skin is not None and not (_is_real(skin) and math.isfinite(skin) and skin > 0):
