@@ -51,6 +51,37 @@ def test_compiled_forces_are_the_reference_bits(dim, phi, contact_skin, sheared)
 
 
 @needs_numba
+@pytest.mark.parametrize("dim,phi", [(2, 0.9), (3, 0.72)])
+@pytest.mark.parametrize("sheared", [False, True])
+def test_compiled_evaluation_is_the_numpy_evaluation(dim, phi, sheared):
+    # along one trajectory (Verlet rebuilds and contact-subset retakes on the way) a model
+    # evaluating with the kernels takes the same pair sets and returns the same bits (n below
+    # the cell list's minimum: both build their lists by the same all-pairs search)
+    box = simple_shear_cell(dim, 0.3) if sheared else 1.0
+    ref, x = _model_and_start(dim, 300, phi, 6, box)
+    x = fire(copy.deepcopy(ref), x, max_iter=30, backend="numpy").x
+    fast = copy.deepcopy(ref)
+    rng = np.random.default_rng(7)
+    lo = 1e-17 * rng.standard_normal(x.shape)
+    builds, subsets = ref.nl.n_builds, ref.n_subset_builds
+    with fast.compiled_evaluation():
+        assert fast._compiled
+        for step in range(40):
+            x = x + 1e-2 * ref.radii.min() * rng.standard_normal(x.shape)
+            lo_ = lo if step % 2 else None
+            assert np.array_equal(fast.forces(x, lo_), ref.forces(x, lo_))
+            a, b = fast.evaluated_pair_set, ref.evaluated_pair_set
+            assert np.array_equal(a.i, b.i) and np.array_equal(a.j, b.j)
+            assert fast.contact_stats(x, lo_) == ref.contact_stats(x, lo_)
+            assert fast.energy(x, lo_) == ref.energy(x, lo_)
+            for u, v in zip(fast.contacts(x, lo_), ref.contacts(x, lo_)):
+                assert np.array_equal(u, v)
+    assert fast.nl.n_builds == ref.nl.n_builds > builds
+    assert fast.n_subset_builds == ref.n_subset_builds > subsets + 2
+    assert not fast._compiled  # the model is left as it was
+
+
+@needs_numba
 def test_coincident_centres_get_no_force_in_both_paths():
     model, x = _model_and_start(2, 64, 0.85, 0)
     x[1] = x[0]
@@ -181,6 +212,25 @@ def test_cell_list_finds_the_pairs_of_the_tree_search(dim, n, phi):
     assert mine.keys() == theirs.keys()
     for key, k in theirs.items():
         assert np.array_equal(found[2][mine[key]], ref[2][k])
+
+
+@needs_numba
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("cells", [3, 4])
+def test_cell_list_is_exact_in_a_box_of_three_or_four_cells(dim, cells):
+    # with 3 cells per axis a cell's -1 and +1 neighbours are each other's: every pair of
+    # grains must still be met exactly once
+    from vctg_sim.packing.neighbors import brute_force_pairs
+
+    n = 40 * dim
+    radii = np.full(n, 0.9 / (2.4 * cells))
+    skin = 0.4 * radii[0]
+    x = np.random.default_rng(cells).random((n, dim))
+    found = compiled_fire.cell_list_pairs(x, radii, skin, 1.0)
+    ref = brute_force_pairs(x, radii, skin, 1.0)
+    assert found is not None and found[0].size == ref[0].size > 0
+    mine = sorted(zip(found[0].tolist(), found[1].tolist()))
+    assert mine == sorted(zip(ref[0].tolist(), ref[1].tolist()))
 
 
 @needs_numba

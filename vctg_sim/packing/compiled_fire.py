@@ -67,6 +67,8 @@ __all__ = [
     "pair_arrays",
     "fire_segment",
     "force_norm",
+    "near_pairs",
+    "kernel_separations",
     "cell_list_pairs",
     "warm_up",
     "SEGMENT_STATE",
@@ -176,6 +178,31 @@ def pair_forces(ps, x, lo=None, f_ext=None, out=None) -> np.ndarray:
     return F
 
 
+def kernel_separations(ps, x, lo=None) -> tuple[np.ndarray, np.ndarray]:
+    """``(dr [dim, m], r [m])`` of the pairs of ``ps`` at ``x (+ lo)`` (``[n, dim]``, box
+    units): :func:`~vctg_sim.packing.pair_potential.flat_separations`' bits (``dr`` a
+    component-major view of new ``[m, dim]`` storage)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    lo_a = _absent(x) if lo is None else np.ascontiguousarray(lo, dtype=np.float64)
+    pi, pj, shift = pair_arrays(ps)[:3]
+    dr, r = np.empty((pi.size, x.shape[1])), np.empty(pi.size)
+    _kernels()[5](x, lo_a, pi, pj, shift, dr, r)
+    return dr.T, r
+
+
+def near_pairs(ps, x, margin: float) -> np.ndarray:
+    """Indices ``[k]`` (ascending) of the pairs of ``ps`` closer than ``a + margin`` at
+    positions ``x [n, dim]`` (box units): the distances of :func:`pair_forces`, so the pairs
+    of ``flat_separations``' ``r < a + margin`` exactly."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    pi, pj, shift = pair_arrays(ps)[:3]
+    keep = np.empty(pi.size, dtype=np.int64)
+    k = _kernels()[4](
+        x, pi, pj, shift, np.ascontiguousarray(ps.a, dtype=np.float64), float(margin), keep
+    )
+    return keep[:k].copy()
+
+
 def force_norm(F) -> float:
     """``|F|`` of forces ``F [n, dim]`` (C-contiguous float64) summed as :func:`fire_segment`
     sums it (four interleaved partial sums), so a force evaluation made between segments
@@ -209,7 +236,7 @@ def warm_up() -> float:
     a timed run does not include it; returns the seconds it took.  ImportError without
     numba."""
     t = time.perf_counter()
-    forces, segment, search, norm = _kernels()
+    forces, segment, search, norm, near, separations = _kernels()
     rng = np.random.default_rng(0)
     for d in (2, 3):
         n = 4**d
@@ -232,6 +259,8 @@ def warm_up() -> float:
         consts = (1e-2, 1e-5, 5, 1.1, 0.5, 0.1, 0.99, 1e-2, 1e-13)
         segment(w, np.zeros_like(w), F, none, none, *arrays, st, 1, *limits, 0.0, *consts)
         norm(F)
+        near(w, pi, pj, shift, np.full(m, 0.1), 0.01, np.empty(m, dtype=np.int64))
+        separations(w, none, pi, pj, shift, np.empty((m, d)), np.empty(m))
     return time.perf_counter() - t
 
 
@@ -280,9 +309,16 @@ def _cell_sort(w, box, nc):
 
 @lru_cache(maxsize=1)
 def _kernels():
-    """``(forces, segment, search, force_norm)``: the numba kernels of
+    """``(forces, segment, search, force_norm, near_pairs, separations)``: the numba kernels of
     :mod:`vctg_sim.packing.fire_kernels`, imported (and compiled, or loaded from numba's
     cache) on first use."""
     import vctg_sim.packing.fire_kernels as kernels
 
-    return kernels.forces, kernels.segment, kernels.search, kernels.force_norm
+    return (
+        kernels.forces,
+        kernels.segment,
+        kernels.search,
+        kernels.force_norm,
+        kernels.near_pairs,
+        kernels.separations,
+    )

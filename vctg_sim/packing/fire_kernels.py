@@ -24,7 +24,7 @@ from vctg_sim.packing.fire_state import (
     STOP_PENDING,
 )
 
-__all__ = ["forces", "force_norm", "segment", "search"]
+__all__ = ["forces", "force_norm", "near_pairs", "segment", "search", "separations"]
 
 # error_model='numpy': a division by zero is inf (as in numpy), not a raised exception --
 # which also lets the quotient pass vectorise
@@ -79,6 +79,42 @@ def forces(x, lo, f_ext, pi, pj, shift, eia, eia2, DR, R, F):
         for i in range(n):
             for c in range(d):
                 F[i, c] += f_ext[i, c]
+
+
+@jit
+def separations(x, lo, pi, pj, shift, DR, R):
+    # forces' first pass with the square roots: DR [m, d] and R [m] as flat_separations'
+    # dr and r, bit for bit
+    n, d = x.shape
+    has_lo = lo.shape[0] == n
+    for p in range(pi.shape[0]):
+        i, j = pi[p], pj[p]
+        r2 = 0.0
+        for c in range(d):
+            dd = component(x[i, c], x[j, c], shift[p, c])
+            if has_lo:
+                dd += lo[i, c] - lo[j, c]
+            DR[p, c] = dd
+            r2 += dd * dd
+        R[p] = math.sqrt(r2)
+
+
+@jit
+def near_pairs(x, pi, pj, shift, a, margin, keep):
+    # the pairs closer than a + margin, ascending into keep (returns how many): the
+    # separations and distances of forces' first pass without a low part
+    d = x.shape[1]
+    k = 0
+    for p in range(pi.shape[0]):
+        i, j = pi[p], pj[p]
+        r2 = 0.0
+        for c in range(d):
+            dd = component(x[i, c], x[j, c], shift[p, c])
+            r2 += dd * dd
+        if math.sqrt(r2) < a[p] + margin:
+            keep[k] = p
+            k += 1
+    return k
 
 
 @jit
@@ -260,36 +296,62 @@ def segment(
 
 @jit
 def search(w, radii, skin, box, nc, order, start, cells, i_out, j_out, dr_out):
-    # every grain against the grains of its 3^d periodic neighbour cells (each unordered
-    # pair is met twice and kept once, as i < j); the separation and the cut are
-    # minimum_image and find_pairs' r2 < (a_i + a_j + skin)^2, operation for operation;
-    # pairs beyond the room of the outputs are counted, not stored
+    # cell by cell, every grain against the later grains of its own cell and all grains of
+    # half of its 3^d - 1 periodic neighbour cells (the offsets lexicographically > 0: each
+    # unordered pair of cells is met once, also for nc = 3); a pair is stored as (i, j) with
+    # i < j, its separation and the cut are minimum_image and find_pairs' r2 < (a_i + a_j +
+    # skin)^2 of w_i - w_j operation for operation, except that e / box is e * (1 / box):
+    # the two round to other integers only at |e| ~ box / 2, far beyond any cut (box / nc
+    # with nc >= 3), so the kept pairs and their separations are the same; pairs beyond the
+    # room of the outputs are counted, not stored
     n, d = w.shape
     room = i_out.shape[0]
-    m = 0
+    inv_box = 1.0 / box
     nb = 3**d
-    for a in range(n):
-        for q in range(nb):
-            cell, rest = 0, q
+    offsets = np.zeros((nb, d), dtype=np.int64)
+    nh = 0
+    for q in range(nb):
+        rest = q
+        positive = 0  # the sign of the first non-zero offset component
+        for c in range(d):
+            offsets[nh, c] = rest % 3 - 1
+            rest //= 3
+        for c in range(d):
+            if positive == 0 and offsets[nh, c] != 0:
+                positive = offsets[nh, c]
+        if positive > 0:
+            nh += 1
+    neighbour = np.empty(nh + 1, dtype=np.int64)
+    m = 0
+    for home in range(nc**d):
+        if start[home] == start[home + 1]:
+            continue
+        ca = order[start[home]]
+        neighbour[0] = home
+        for h in range(nh):
+            cell = 0
             for c in range(d):
-                off = rest % 3 - 1
-                rest //= 3
-                cell = cell * nc + (cells[a, c] + off + nc) % nc
-            for t in range(start[cell], start[cell + 1]):
-                b = order[t]
-                if b <= a:
-                    continue
-                r2 = 0.0
-                for c in range(d):
-                    e = w[a, c] - w[b, c]
-                    e = e - box * np.rint(e / box)
-                    r2 += e * e
-                cut = radii[a] + radii[b] + skin
-                if r2 < cut * cut:
-                    if m < room:
-                        i_out[m], j_out[m] = a, b
-                        for c in range(d):
-                            e = w[a, c] - w[b, c]
-                            dr_out[m, c] = e - box * np.rint(e / box)
-                    m += 1
+                cell = cell * nc + (cells[ca, c] + offsets[h, c] + nc) % nc
+            neighbour[h + 1] = cell
+        for s in range(start[home], start[home + 1]):
+            a = order[s]
+            for h in range(nh + 1):
+                cell = neighbour[h]
+                first = s + 1 if h == 0 else start[cell]
+                for t in range(first, start[cell + 1]):
+                    b = order[t]
+                    i, j = (a, b) if a < b else (b, a)
+                    r2 = 0.0
+                    for c in range(d):
+                        e = w[i, c] - w[j, c]
+                        e = e - box * np.rint(e * inv_box)
+                        r2 += e * e
+                    cut = radii[i] + radii[j] + skin
+                    if r2 < cut * cut:
+                        if m < room:
+                            i_out[m], j_out[m] = i, j
+                            for c in range(d):
+                                e = w[i, c] - w[j, c]
+                                dr_out[m, c] = e - box * np.rint(e * inv_box)
+                        m += 1
     return m

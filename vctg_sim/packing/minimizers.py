@@ -413,7 +413,7 @@ def fire(
     it = 0
     if backend == "compiled":
         consts = (dt_max, dt_min, n_delay, f_inc, f_dec, alpha0, f_alpha, max_step)
-        with model.compiled_pair_search():
+        with model.compiled_evaluation():
             x, lo, reason, it = _compiled_iterations(
                 model, x, lo, f_ext, F, fn, res, reason, dt0, alpha0, consts, mon, polish,
                 ftol, compensate_below, max_iter,

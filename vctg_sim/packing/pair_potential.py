@@ -26,6 +26,12 @@ from typing import cast
 import numpy as np
 
 from vctg_sim.packing.cell import Cell
+from vctg_sim.packing.compiled_fire import (
+    compiled_available,
+    kernel_separations,
+    near_pairs,
+    pair_forces,
+)
 from vctg_sim.packing.neighbors import NeighborList
 from vctg_sim.packing.space import minimum_image
 from vctg_sim.packing.vecops import SignedIncidence, csr_matvec, rownorm2
@@ -141,28 +147,70 @@ class PairSet:
     the same bits as accumulating +f / -f pair by pair)."""
 
     def __init__(self, i, j, shift, a, n, eps):
-        dim, m = shift.shape[1], i.size
         self.i, self.j, self.a = i, j, a
         self.shift = shift
-        comp = np.arange(dim)[:, None]
-        self.I = (i[None, :] * dim + comp).reshape(-1)
-        self.J = (j[None, :] * dim + comp).reshape(-1)
         self.inv_a = 1.0 / a
-        self.zeros = np.zeros(m)  # max(., 0) against an array is faster than against a scalar
+        self.zeros = np.zeros(i.size)  # max(., 0) against an array is faster than a scalar
         self.eps_inv_a = eps * self.inv_a
         self.eps_inv_a2 = self.eps_inv_a * self.inv_a
-        # only pairs across the periodic boundary need an image shift
-        shift_flat = np.ascontiguousarray(shift.T).reshape(-1)
-        self.bpos = np.flatnonzero(shift_flat != 0.0)  # faster than on the floats
-        self.bshift = shift_flat[self.bpos]
-        # the boundary pairs' flat indices [bI, bJ]: both endpoints in one gather
-        self.bIJ = np.concatenate([self.I[self.bpos], self.J[self.bpos]])
-        self.bI, self.bJ = self.bIJ[: self.bpos.size], self.bIJ[self.bpos.size :]
-        self._n_rows = n * dim
+        self._n_rows = n * shift.shape[1]
+        self._flat: tuple | None = None
         self._G: SignedIncidence | None = None
         self._S: SignedIncidence | None = None
         # eps/(a r) is finite for every r above this (no overflow; r = 0 is coincident centres)
         self.r_finite = float(self.eps_inv_a.max(initial=0.0)) * 1e-300
+
+    def _flat_indices(self) -> tuple:
+        """``(I, J, bpos, bshift, bI, bJ, bIJ)``, built on first use (a compiled force loop
+        reads the pair arrays instead)."""
+        if self._flat is None:
+            dim = self.shift.shape[1]
+            comp = np.arange(dim)[:, None]
+            I = (self.i[None, :] * dim + comp).reshape(-1)
+            J = (self.j[None, :] * dim + comp).reshape(-1)
+            # only pairs across the periodic boundary need an image shift
+            shift_flat = np.ascontiguousarray(self.shift.T).reshape(-1)
+            bpos = np.flatnonzero(shift_flat != 0.0)  # faster than on the floats
+            # the boundary pairs' flat indices [bI, bJ]: both endpoints in one gather
+            bIJ = np.concatenate([I[bpos], J[bpos]])
+            nb = bpos.size
+            self._flat = (I, J, bpos, shift_flat[bpos], bIJ[:nb], bIJ[nb:], bIJ)
+        return self._flat
+
+    @property
+    def I(self) -> IntArray:  # noqa: E743 -- the incidence's row index, as in the docstring
+        """Flat gather indices of the ``i`` ends ``[dim m]`` (component-major)."""
+        return self._flat_indices()[0]
+
+    @property
+    def J(self) -> IntArray:
+        """Flat gather indices of the ``j`` ends ``[dim m]`` (component-major)."""
+        return self._flat_indices()[1]
+
+    @property
+    def bpos(self) -> IntArray:
+        """Flat positions ``[b]`` of the boundary pairs' shifted components."""
+        return self._flat_indices()[2]
+
+    @property
+    def bshift(self) -> FloatArray:
+        """Their shifts ``[b]`` (box units)."""
+        return self._flat_indices()[3]
+
+    @property
+    def bI(self) -> IntArray:
+        """Their flat ``i``-end indices ``[b]``."""
+        return self._flat_indices()[4]
+
+    @property
+    def bJ(self) -> IntArray:
+        """Their flat ``j``-end indices ``[b]``."""
+        return self._flat_indices()[5]
+
+    @property
+    def bIJ(self) -> IntArray:
+        """``[bI, bJ]`` ``[2 b]``: both endpoints in one gather."""
+        return self._flat_indices()[6]
 
     @property
     def G(self) -> SignedIncidence:
@@ -186,29 +234,22 @@ class PairSet:
         from this set's instead of recomputed (a contact subset is retaken every ~50
         evaluations; ``r_finite`` stays this set's, a valid bound for any subset)."""
         keep = np.asarray(keep, dtype=np.int64)
-        m, k = self.i.size, keep.size
-        dim = self.I.size // m if m else 0
         sub = PairSet.__new__(PairSet)
         sub.i, sub.j, sub.a = self.i[keep], self.j[keep], self.a[keep]
         sub.shift = self.shift[keep]
-        rows = (np.arange(dim)[:, None] * m + keep[None, :]).reshape(-1)  # component-major
-        sub.I, sub.J = self.I[rows], self.J[rows]
-        sub.inv_a, sub.zeros = self.inv_a[keep], np.zeros(k)
+        sub.inv_a, sub.zeros = self.inv_a[keep], np.zeros(keep.size)
         sub.eps_inv_a, sub.eps_inv_a2 = self.eps_inv_a[keep], self.eps_inv_a2[keep]
-        # boundary entries: flat position c m + p -> c k + rank(p) for kept pairs p
-        rank = np.full(m, -1, dtype=np.int64)
-        rank[keep] = np.arange(k)
-        comp, q = np.divmod(self.bpos, max(m, 1))
-        q = rank[q]
-        inside = q >= 0
-        sub.bpos = (comp * k + q)[inside]
-        sub.bshift = self.bshift[inside]
-        nb = sub.bpos.size
-        sub.bIJ = np.concatenate([self.bI[inside], self.bJ[inside]])
-        sub.bI, sub.bJ = sub.bIJ[:nb], sub.bIJ[nb:]
-        sub._n_rows, sub._G, sub._S = self._n_rows, None, None
+        sub._n_rows, sub._flat, sub._G, sub._S = self._n_rows, None, None, None
         sub.r_finite = self.r_finite
         return sub
+
+
+def _check_low_part(x, lo):
+    if lo is not None and np.shape(lo) != x.shape:
+        raise ValueError(
+            f"lo (the compensated low part) must have the positions' shape {x.shape},"
+            f" got {np.shape(lo)}"
+        )
 
 
 def flat_separations(ps, x, lo=None):
@@ -333,6 +374,7 @@ class SoftSpheres:
         self.contact_skin = float(contact_skin)
         self._skin_c = self.contact_skin  # current (adaptive) subset margin
         self._version = -1
+        self._compiled = False  # evaluate with the compiled kernels (compiled_evaluation)
         # PairSet of the Verlet list / the evaluated pairs (set by the first evaluation)
         self._full: PairSet | None = None
         self._act: PairSet | None = None
@@ -458,10 +500,14 @@ class SoftSpheres:
 
     def _take_subset(self, x):
         """Evaluate only the Verlet pairs closer than ``a_ij + margin``."""
-        full = self._full
-        self._act = full
-        _, r = self._separations_active(x, None)
-        self._act = full.subset(np.flatnonzero(r < full.a + self._skin_c))
+        full = cast(PairSet, self._full)
+        if self._compiled:
+            keep = near_pairs(full, x, self._skin_c)  # the same pairs from the same distances
+        else:
+            self._act = full
+            _, r = self._separations_active(x, None)
+            keep = np.flatnonzero(r < full.a + self._skin_c)
+        self._act = full.subset(keep)
         self._subset_ref = x.copy()
         self._subset_calls = 0
         self._since_subset = 0.0
@@ -494,16 +540,20 @@ class SoftSpheres:
         return type(self).forces is SoftSpheres.forces
 
     @contextmanager
-    def compiled_pair_search(self) -> Iterator[SoftSpheres]:
-        """Within this context the Verlet list is built by the compiled cell list
-        (:func:`~vctg_sim.packing.compiled_fire.cell_list_pairs`: the same pairs, in cell
-        order) where it applies; the compiled FIRE loop runs in it."""
-        old = self.nl.compiled_search
-        self.nl.compiled_search = True
+    def compiled_evaluation(self) -> Iterator[SoftSpheres]:
+        """Within this context the model evaluates with the compiled kernels of
+        :mod:`~vctg_sim.packing.compiled_fire` (numba): its forces, separations and contact
+        subsets are the numpy evaluation's bits, and a cubic box's Verlet lists come from the
+        compiled cell list (:func:`~vctg_sim.packing.compiled_fire.cell_list_pairs`: the same
+        pairs, in cell order).  The compiled FIRE loop runs in it; without numba it changes
+        nothing."""
+        old = self.nl.compiled_search, self._compiled
+        on = compiled_available()
+        self.nl.compiled_search, self._compiled = on, on
         try:
             yield self
         finally:
-            self.nl.compiled_search = old
+            self.nl.compiled_search, self._compiled = old
 
     @property
     def box_length(self) -> float:
@@ -527,15 +577,13 @@ class SoftSpheres:
         self, x: FloatArray, lo: FloatArray | None = None
     ) -> tuple[FloatArray, FloatArray]:
         """Pair separations ``dr [dim, m]`` (component-major) and distances ``r [m]``."""
-        if lo is not None and np.shape(lo) != x.shape:
-            raise ValueError(
-                f"lo (the compensated low part) must have the positions' shape"
-                f" {x.shape}, got {np.shape(lo)}"
-            )
+        _check_low_part(x, lo)
         self._refresh(x)
         return self._separations_active(x, lo)
 
     def _separations_active(self, x, lo):
+        if self._compiled:
+            return kernel_separations(self._act, x, lo)
         return flat_separations(self._act, x, lo)
 
     def _pair(self, x, lo=None):
@@ -579,6 +627,11 @@ class SoftSpheres:
     def forces(self, x: ArrayLike, lo: FloatArray | None = None) -> FloatArray:
         """Net force on every grain ``[n, dim]`` at positions ``x (+ lo)``."""
         x = self._positions(x)
+        if self._compiled:
+            _check_low_part(x, lo)
+            self._refresh(x)
+            self.n_evals += 1
+            return pair_forces(self._act, x, lo)
         dr, fr = self._fr(x, lo)
         dr *= fr
         self.n_evals += 1
