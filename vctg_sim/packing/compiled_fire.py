@@ -32,9 +32,13 @@ What is compiled, and how it relates to the reference:
   ``|F|``) add in four interleaved partial sums rather than in numpy's ``einsum`` order, so
   a compiled run and a reference run from the same start agree to rounding for a while and
   then follow different (equally valid) paths to different minima of the same ensemble;
-  both are deterministic.  In a cubic box the compiled run also builds its Verlet lists with
-  a compiled cell list (:func:`cell_list_pairs`: the pairs of the tree search, in another
-  order).
+  both are deterministic.
+* Between segments the model evaluates with the same kernels
+  (:meth:`~vctg_sim.packing.pair_potential.SoftSpheres.compiled_evaluation`):
+  :func:`pair_forces`, :func:`kernel_separations` (residuals, contacts, the Newton polish)
+  and :func:`near_pairs` (contact-subset retakes) -- the numpy evaluation's bits -- and in a
+  cubic box it builds its Verlet lists with a compiled cell list (:func:`cell_list_pairs`:
+  the pairs of the tree search, in cell order).
 
 Shapes: ``x, v, F, lo, f_ext`` ``[n, dim]`` C-contiguous float64 (box units; ``lo`` and
 ``f_ext`` may be ``[0, dim]``, meaning absent); pair arrays ``[m]`` (``shift [m, dim]``).
