@@ -1,7 +1,7 @@
 """Benchmark: packing generation, vctg_sim.jam against jax-md (FIRE, CPU), by a fair protocol.
 
-    python benchmarks/bench_jam.py             # rows 2D N=1024 (5 seeds), 8192 (3), 32768 (1)
-                                               # at phi=0.88; 3D N=4096 (2), 27000 (1) at 0.69
+    python benchmarks/bench_jam.py             # rows 2D N=1024 (5 seeds), 8192 (5), 32768 (1)
+                                               # at phi=0.88; 3D N=4096 (6), 27000 (1) at 0.69
     python benchmarks/bench_jam.py --quick     # 2D N=1024 (3), 4096 (2); 3D N=1024 (2)
     python benchmarks/bench_jam.py --rows 2:1024:0.88:5,3:4096:0.69:2
     python benchmarks/bench_jam.py --readme    # README block from the saved JSON
@@ -62,7 +62,7 @@ OUT = Path(HERE) / "results"
 README = Path(HERE).parent / "README.md"
 
 FTOL = 1e-10
-ROWS_FULL = "2:1024:0.88:5,2:8192:0.88:3,2:32768:0.88:1,3:4096:0.69:2,3:27000:0.69:1"
+ROWS_FULL = "2:1024:0.88:5,2:8192:0.88:5,2:32768:0.88:1,3:4096:0.69:6,3:27000:0.69:1"
 ROWS_QUICK = "2:1024:0.88:3,2:4096:0.88:2,3:1024:0.69:2"
 ROWS_SMOKE = "2:128:0.88:1,3:128:0.69:1"
 #: vctg's two FIRE paths: the default (the compiled loop when numba imports) and the numpy
@@ -284,6 +284,15 @@ def summarise(rows) -> list:
             # the compiled path against the reference, seed by seed (CPU s)
             sp = [b["run_cpu_s"] / a["run_cpu_s"] for a, b in same]
             s["speedup_over_numpy"] = [float(np.median(sp)), min(sp), max(sp)]
+            # a quench is chaotic: the two paths end in different minima after different
+            # iteration counts, so the ratio of the mean CPU per packing is the fair one
+            cpu_v = sum(a["run_cpu_s"] for a, _ in same)
+            cpu_n = sum(b["run_cpu_s"] for _, b in same)
+            it_v = sum(a["n_iter"] for a, _ in same)
+            it_n = sum(b["n_iter"] for _, b in same)
+            s["speedup_over_numpy_of_means"] = cpu_n / cpu_v
+            s["speedup_over_numpy_per_iteration"] = (cpu_n / it_n) / (cpu_v / it_v)
+            s["iterations_compiled_over_numpy"] = it_v / it_n
         peer = [(a, b) for a in vn for b in j if a["seeds"] == b["seeds"]]
         if peer:
             cpu = [b["run_cpu_s"] / a["run_cpu_s"] for a, b in peer]
@@ -497,7 +506,8 @@ def table_lines(out) -> list:
     L = [
         "| row | seeds | vctg CPU s (jam): numpy / compiled | jax-md CPU s (run) | "
         "jax-md compile / setup CPU s | CPU ratio jax/vctg: numpy / compiled | compiled / numpy "
-        "speed-up | iterations jax/vctg | µs/iter vctg numpy / compiled / jax / floor |",
+        "speed-up: per seed · of the mean CPU · per iteration | iterations jax/vctg | "
+        "µs/iter vctg numpy / compiled / jax / floor |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
 
@@ -517,7 +527,12 @@ def table_lines(out) -> list:
                 f"{_rng(s['cpu_ratio_numpy']) if 'cpu_ratio_numpy' in s else '—'} / "
                 f"{_rng(s['cpu_ratio']) if 'cpu_ratio' in s else '—'} | "
             )
-            + f"{_rng(s['speedup_over_numpy']) if 'speedup_over_numpy' in s else '—'} | "
+            + (
+                f"{_rng(s['speedup_over_numpy'])} · {s['speedup_over_numpy_of_means']:.2f}× · "
+                f"{s['speedup_over_numpy_per_iteration']:.2f}× | "
+                if "speedup_over_numpy_of_means" in s
+                else "— | "
+            )
             + f"{_rng(s['iter_ratio_jax_over_vctg']) if peer else '—'} | "
             + f"{f(vn, 'us_per_iter', '{:.0f}')} / {v['us_per_iter']:.0f} / "
             f"{f(j, 'us_per_iter', '{:.0f}')} / {s['floor_us']:.0f} |"
@@ -530,7 +545,8 @@ def table_lines(out) -> list:
     if "ensemble_cpu_ratio" in out:
         e = out["ensemble"]
         L.append(
-            f"\nEnsemble (2D N=1024, {len(e['vctg']['packings'])} packings, one process each): "
+            f"\nEnsemble ({e['vctg']['dim']}D N={e['vctg']['n']}, "
+            f"{len(e['vctg']['packings'])} packings, one process each): "
             "vctg "
             f"{e['vctg']['total_cpu_s']:.1f} CPU s, jax-md {e['jax-md']['total_cpu_s']:.1f} CPU s "
             "including "
