@@ -193,6 +193,27 @@ def test_backend_resolution_and_fallback(monkeypatch):
 
 
 @needs_numba
+def test_a_numba_that_cannot_compile_the_kernels_leaves_numpy_in_charge(monkeypatch):
+    def fails():
+        raise RuntimeError("no kernels here")
+
+    compiled_fire.compiled_available.cache_clear()
+    monkeypatch.setattr(compiled_fire, "warm_up", fails)
+    monkeypatch.delenv(compiled_fire.BACKEND_ENV, raising=False)
+    try:
+        with pytest.warns(RuntimeWarning, match="no kernels here.*numpy reference runs"):
+            assert compiled_fire.compiled_available() is False
+        model, x0 = _model_and_start(2, 64, 0.85, 0)
+        assert fire(model, x0, max_iter=20).backend == "numpy"
+        with pytest.raises(ValueError, match="needs numba"):
+            fire(model, x0, max_iter=20, backend="compiled")
+    finally:
+        monkeypatch.undo()
+        compiled_fire.compiled_available.cache_clear()
+    assert compiled_fire.compiled_available() is True
+
+
+@needs_numba
 @pytest.mark.parametrize("dim,n,phi", [(2, 1024, 0.88), (2, 500, 0.3), (3, 1000, 0.69)])
 def test_cell_list_finds_the_pairs_of_the_tree_search(dim, n, phi):
     # the same pairs, the same separations bit for bit (another order), from unwrapped

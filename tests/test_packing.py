@@ -5,6 +5,7 @@ import os
 import numpy as np
 import pytest
 
+from vctg_sim.packing.compiled_fire import resolve_backend
 from vctg_sim.packing.jammed import Packing, bidisperse_radii, jam, relax
 from vctg_sim.packing.minimizers import conjugate_gradient, fire, force_residual
 from vctg_sim.packing.neighbors import NeighborList, find_pairs
@@ -219,6 +220,8 @@ def test_save_load_roundtrip_and_errors(p2d, tmp_path):
         assert np.array_equal(getattr(q, k), getattr(p2d, k))
     for k in ("z", "pressure", "phi", "converged", "reason", "seed", "jammed", "n_iter"):
         assert getattr(q, k) == getattr(p2d, k)
+    # the FIRE path that made it is recorded and kept
+    assert q.backend == p2d.backend == resolve_backend("auto", SoftSpheres(p2d.radii))
     assert not [f for f in os.listdir(tmp_path) if f.startswith(".tmp-")]
     raw = path.read_bytes()
     bad = tmp_path / "trunc.npz"

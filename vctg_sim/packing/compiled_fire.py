@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import os
 import time
+import warnings
 from functools import lru_cache
 
 import numpy as np
@@ -90,10 +91,23 @@ BACKEND_ENV = "VCTG_SIM_BACKEND"
 
 @lru_cache(maxsize=1)
 def compiled_available() -> bool:
-    """Whether numba imports (the compiled path can be used)."""
+    """Whether the compiled path can be used: numba imports and its kernels compile (or load
+    from numba's cache: :func:`warm_up`, once per process).  A numba that imports but
+    cannot compile them (one too old or too new for the installed numpy, say) is reported
+    by a RuntimeWarning naming the error, and the numpy reference runs."""
     try:
-        import numba  # noqa: F401
+        import numba
     except Exception:  # noqa: BLE001 -- a broken install is as good as none: use numpy
+        return False
+    try:
+        warm_up()
+    except Exception as exc:  # noqa: BLE001 -- any compile failure: the reference runs
+        warnings.warn(
+            f"numba {getattr(numba, '__version__', '?')} imports but the compiled FIRE kernels"
+            f" do not compile ({type(exc).__name__}: {exc}); the numpy reference runs",
+            RuntimeWarning,
+            stacklevel=2,
+        )
         return False
     return True
 

@@ -214,6 +214,10 @@ class Packing:
     crystal: the parameters of a near-crystalline packing
     (:func:`vctg_sim.packing.crystal.jam_crystal`: lattice, cells, delta, rotation,
     vacancies, displacement, expected_class, ...) or None; saved only when set.
+    backend: the implementation of the minimiser's iterations, ``'numpy'`` (the reference)
+    or ``'compiled'`` (:mod:`vctg_sim.packing.compiled_fire`); the two end in different
+    minima of the same ensemble.  ``''`` where it is not known (files written before it
+    was recorded, packings read from other codes).
     """
 
     positions: np.ndarray
@@ -245,6 +249,7 @@ class Packing:
     cell: np.ndarray | None = None
     newton: str = "not tried"  # the minimiser's Newton polish (vctg_sim.packing.newton)
     crystal: dict | None = None
+    backend: str = ""
 
     @property
     def n(self) -> int:
@@ -462,6 +467,7 @@ def build_packing(
         cell=None if cell is None else np.array(cell.h),
         newton=getattr(res, "newton", "not tried"),
         crystal=crystal,
+        backend=getattr(res, "backend", "numpy"),
     )
 
 
