@@ -316,8 +316,9 @@ def render_performance() -> str:
         "",
         "## The compiled FIRE path against the numpy reference",
         "",
-        "With numba installed, FIRE's plain iterations and a cubic box's Verlet lists run "
-        "compiled (`vctg_sim.packing.compiled_fire`); the numpy path is the reference. The "
+        "With numba installed, FIRE's plain iterations, the model's evaluations between them "
+        "(contact-subset retakes, residuals, the Newton polish) and a cubic box's Verlet lists "
+        "run compiled (`vctg_sim.packing.compiled_fire`); the numpy path is the reference. The "
         "two make the same ensemble, compared packing by packing from the same starts "
         "(`benchmarks/bench_fire_backends.py`; Welch t of the jammed packings' means):",
         "",

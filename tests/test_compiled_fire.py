@@ -255,6 +255,73 @@ def test_cell_list_is_exact_in_a_box_of_three_or_four_cells(dim, cells):
 
 
 @needs_numba
+@pytest.mark.parametrize("box", [0.7, 3.0])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_cell_list_in_a_box_of_another_side_and_on_cell_boundaries(box, dim):
+    # the image by e * (1/box) where 1/box is inexact, and grains on a lattice whose planes
+    # are the cells' faces: the tree search's pairs and separations bit for bit
+    from vctg_sim.packing.neighbors import find_pairs
+
+    n = 600 if dim == 2 else 1000
+    radii = bidisperse_radii(dim, n, 0.8 if dim == 2 else 0.6) * box
+    skin = 0.4 * radii.min()
+    nc = int(np.floor(box / (2.0 * radii.max() + skin)))
+    rng = np.random.default_rng(dim)
+    x = rng.random((n, dim)) * box
+    # a third of the grains on cell faces and corners (k box / nc, exactly representable
+    # or not), the rest uniform
+    on = rng.random(n) < 1.0 / 3.0
+    x[on] = rng.integers(0, nc, size=(int(on.sum()), dim)) * (box / nc)
+    found = compiled_fire.cell_list_pairs(x, radii, skin, box)
+    ref = find_pairs(x, radii, skin, box, "kdtree")
+    assert found is not None and found[0].size == ref[0].size > 0
+    mine = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(found[0], found[1]))}
+    theirs = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(ref[0], ref[1]))}
+    assert mine.keys() == theirs.keys()
+    for key, k in theirs.items():
+        assert np.array_equal(found[2][mine[key]], ref[2][k])
+
+
+@needs_numba
+def test_compiled_evaluation_restores_the_model_after_an_error():
+    model, x = _model_and_start(2, 64, 0.85, 0)
+    with pytest.raises(RuntimeError, match="inside"):
+        with model.compiled_evaluation():
+            assert model._compiled and model.nl.compiled_search
+            raise RuntimeError("inside")
+    assert not model._compiled and not model.nl.compiled_search
+
+
+@needs_numba
+@pytest.mark.parametrize("dim,n,phi", [(2, 1024, 0.88), (3, 1000, 0.69)])
+def test_compiled_evaluation_with_the_cell_list_agrees_to_rounding(dim, n, phi):
+    # above the all-pairs size the compiled model's lists come from the cell list (another
+    # pair order, so sums in another order): the same pairs, values to rounding
+    ref, x = _model_and_start(dim, n, phi, 8)
+    x = fire(copy.deepcopy(ref), x, max_iter=200, backend="numpy").x
+    fast = copy.deepcopy(ref)
+    fast.nl.x_ref = None  # both build their lists afresh at x
+    ref.nl.x_ref = None
+    with fast.compiled_evaluation():
+        F = fast.forces(x)
+        e, Fe = fast.energy_forces(x)
+        pairs, gap = fast.pair_gaps(x)
+        stats = fast.contact_stats(x)
+    Fr = ref.forces(x)
+    er, Fer = ref.energy_forces(x)
+    pairs_r, gap_r = ref.pair_gaps(x)
+    scale = np.abs(Fr).max()
+    assert np.abs(F - Fr).max() <= 1e-12 * scale and np.abs(Fe - Fer).max() <= 1e-12 * scale
+    assert e == pytest.approx(er, rel=1e-12)
+    order = np.lexsort(pairs.T[::-1])
+    order_r = np.lexsort(pairs_r.T[::-1])
+    assert np.array_equal(pairs[order], pairs_r[order_r])
+    assert np.array_equal(gap[order], gap_r[order_r])  # per pair: the same arithmetic
+    assert stats[0] == ref.contact_stats(x)[0]
+    assert stats[1] == pytest.approx(ref.contact_stats(x)[1], rel=1e-13)
+
+
+@needs_numba
 def test_cell_list_declines_a_box_of_few_cells():
     radii = np.full(50, 0.2)
     assert (

@@ -98,6 +98,7 @@ def test_arrays_evaluate_without_moving(kind):
     q = packing_from_arrays(p.positions, p.radii, cell_matrix(p))
     assert_same_packing(p, q)
     assert q.method == "evaluated" and q.n_iter == 0 and q.seed is None
+    assert q.backend == ""  # no minimiser ran here
 
 
 def test_rattlers_removed_by_the_native_rule():
@@ -117,7 +118,7 @@ def test_relax_re_minimises_a_perturbed_packing():
     assert not q.converged and q.force_residual > 1e-6
     r = packing_from_arrays(x, p.radii, 1.0, relax=True)
     assert r.converged and r.jammed and r.force_residual <= 1e-12
-    assert r.method == "cg" and r.n_iter > 0
+    assert r.method == "cg" and r.n_iter > 0 and r.backend == "numpy"
 
 
 # ----------------------------------------------------------------------------- LAMMPS

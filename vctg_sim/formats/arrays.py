@@ -286,6 +286,7 @@ def packing_from_arrays(
         method=EVALUATED,
         n_iter=0,
         seed=None,
+        backend="",  # no minimiser ran here (relax=True below records its own)
     )
     if relax:
         p = relax_packing(p, method=method, ftol=ftol)
