@@ -213,11 +213,10 @@ def near_pairs(ps, x, margin: float) -> np.ndarray:
     positions ``x [n, dim]`` (box units): the distances of :func:`pair_forces`, so the pairs
     of ``flat_separations``' ``r < a + margin`` exactly."""
     x = np.ascontiguousarray(x, dtype=np.float64)
-    pi, pj, shift = pair_arrays(ps)[:3]
+    pi, pj, shift, _, _, DR, R = pair_arrays(ps)
     keep = np.empty(pi.size, dtype=np.int64)
-    k = _kernels()[4](
-        x, pi, pj, shift, np.ascontiguousarray(ps.a, dtype=np.float64), float(margin), keep
-    )
+    a = np.ascontiguousarray(ps.a, dtype=np.float64)
+    k = _kernels()[4](x, _absent(x), pi, pj, shift, a, float(margin), DR, R, keep)
     return keep[:k].copy()
 
 
@@ -277,8 +276,8 @@ def warm_up() -> float:
         consts = (1e-2, 1e-5, 5, 1.1, 0.5, 0.1, 0.99, 1e-2, 1e-13)
         segment(w, np.zeros_like(w), F, none, none, *arrays, st, 1, *limits, 0.0, *consts)
         norm(F)
-        near(w, pi, pj, shift, np.full(m, 0.1), 0.01, np.empty(m, dtype=np.int64))
-        separations(w, none, pi, pj, shift, np.empty((m, d)), np.empty(m))
+        near(w, none, pi, pj, shift, np.full(m, 0.1), 0.01, *arrays[5:], np.empty(m, np.int64))
+        separations(w, none, pi, pj, shift, *arrays[5:])
     return time.perf_counter() - t
 
 

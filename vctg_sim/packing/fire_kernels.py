@@ -45,14 +45,13 @@ def component(a, b, s):
     return d
 
 
-@jit
-def forces(x, lo, f_ext, pi, pj, shift, eia, eia2, DR, R, F):
-    # three passes: the separations (gathers), |f|/r over contiguous arrays (SIMD square
-    # roots and divisions), the scatter in pair order; DR [m, d], R [m] are scratch
+@inline
+def squared_separations(x, lo, pi, pj, shift, DR, R):
+    # DR [m, d] = x_i - x_j (+ shift, with component's boundary correction, + lo_i - lo_j
+    # after it) and R [m] = |DR|^2 summed in component order: flat_separations' arithmetic
     n, d = x.shape
-    m = pi.shape[0]
     has_lo = lo.shape[0] == n
-    for p in range(m):
+    for p in range(pi.shape[0]):
         i, j = pi[p], pj[p]
         r2 = 0.0
         for c in range(d):
@@ -62,6 +61,15 @@ def forces(x, lo, f_ext, pi, pj, shift, eia, eia2, DR, R, F):
             DR[p, c] = dd
             r2 += dd * dd
         R[p] = r2
+
+
+@jit
+def forces(x, lo, f_ext, pi, pj, shift, eia, eia2, DR, R, F):
+    # three passes: the separations (gathers), |f|/r over contiguous arrays (SIMD square
+    # roots and divisions), the scatter in pair order; DR [m, d], R [m] are scratch
+    n, d = x.shape
+    m = pi.shape[0]
+    squared_separations(x, lo, pi, pj, shift, DR, R)
     for p in range(m):
         # force_over_distance: max(eps/(a r) - eps/a^2, 0); coincident centres (an
         # infinite or undefined quotient) get no force
@@ -83,35 +91,20 @@ def forces(x, lo, f_ext, pi, pj, shift, eia, eia2, DR, R, F):
 
 @jit
 def separations(x, lo, pi, pj, shift, DR, R):
-    # forces' first pass with the square roots: DR [m, d] and R [m] as flat_separations'
-    # dr and r, bit for bit
-    n, d = x.shape
-    has_lo = lo.shape[0] == n
+    # DR [m, d] and R [m] as flat_separations' dr and r, bit for bit
+    squared_separations(x, lo, pi, pj, shift, DR, R)
     for p in range(pi.shape[0]):
-        i, j = pi[p], pj[p]
-        r2 = 0.0
-        for c in range(d):
-            dd = component(x[i, c], x[j, c], shift[p, c])
-            if has_lo:
-                dd += lo[i, c] - lo[j, c]
-            DR[p, c] = dd
-            r2 += dd * dd
-        R[p] = math.sqrt(r2)
+        R[p] = math.sqrt(R[p])
 
 
 @jit
-def near_pairs(x, pi, pj, shift, a, margin, keep):
-    # the pairs closer than a + margin, ascending into keep (returns how many): the
-    # separations and distances of forces' first pass without a low part
-    d = x.shape[1]
+def near_pairs(x, lo, pi, pj, shift, a, margin, DR, R, keep):
+    # the pairs closer than a + margin, ascending into keep (returns how many), from the
+    # distances of separations; DR [m, d], R [m] are scratch
+    squared_separations(x, lo, pi, pj, shift, DR, R)
     k = 0
     for p in range(pi.shape[0]):
-        i, j = pi[p], pj[p]
-        r2 = 0.0
-        for c in range(d):
-            dd = component(x[i, c], x[j, c], shift[p, c])
-            r2 += dd * dd
-        if math.sqrt(r2) < a[p] + margin:
+        if math.sqrt(R[p]) < a[p] + margin:
             keep[k] = p
             k += 1
     return k

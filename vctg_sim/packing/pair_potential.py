@@ -230,9 +230,10 @@ class PairSet:
 
     def subset(self, keep) -> PairSet:
         """The pair set of the pairs ``keep`` (ascending indices ``[k]`` into this set): the
-        same arrays as ``PairSet(i[keep], j[keep], shift[keep], a[keep], n, eps)``, selected
-        from this set's instead of recomputed (a contact subset is retaken every ~50
-        evaluations; ``r_finite`` stays this set's, a valid bound for any subset)."""
+        same arrays as ``PairSet(i[keep], j[keep], shift[keep], a[keep], n, eps)``, the
+        per-pair ones gathered from this set's instead of recomputed (a contact subset is
+        retaken every ~50 evaluations; the flat indices are built on first use, as for any
+        set; ``r_finite`` stays this set's, a valid bound for any subset)."""
         keep = np.asarray(keep, dtype=np.int64)
         sub = PairSet.__new__(PairSet)
         sub.i, sub.j, sub.a = self.i[keep], self.j[keep], self.a[keep]
