@@ -213,6 +213,18 @@ def test_a_numba_that_cannot_compile_the_kernels_leaves_numpy_in_charge(monkeypa
     assert compiled_fire.compiled_available() is True
 
 
+def _assert_same_pairs_and_separations(found, ref):
+    """The cell list's ``(i, j, dr)`` hold the reference search's pairs (as i < j, in any
+    order) with the same separations bit for bit."""
+    assert found is not None and found[0].size == ref[0].size > 0
+    assert np.all(found[0] < found[1])
+    mine = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(found[0], found[1]))}
+    theirs = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(ref[0], ref[1]))}
+    assert mine.keys() == theirs.keys()
+    for key, k in theirs.items():
+        assert np.array_equal(found[2][mine[key]], ref[2][k])
+
+
 @needs_numba
 @pytest.mark.parametrize("dim,n,phi", [(2, 1024, 0.88), (2, 500, 0.3), (3, 1000, 0.69)])
 def test_cell_list_finds_the_pairs_of_the_tree_search(dim, n, phi):
@@ -226,13 +238,7 @@ def test_cell_list_finds_the_pairs_of_the_tree_search(dim, n, phi):
     skin = 0.4 * radii.min()
     found = compiled_fire.cell_list_pairs(wrap(x), radii, skin, 1.0)
     ref = find_pairs(x, radii, skin, 1.0, "kdtree")
-    assert found is not None and found[0].size == ref[0].size > 0
-    assert np.all(found[0] < found[1])
-    mine = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(found[0], found[1]))}
-    theirs = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(ref[0], ref[1]))}
-    assert mine.keys() == theirs.keys()
-    for key, k in theirs.items():
-        assert np.array_equal(found[2][mine[key]], ref[2][k])
+    _assert_same_pairs_and_separations(found, ref)
 
 
 @needs_numba
@@ -274,12 +280,7 @@ def test_cell_list_in_a_box_of_another_side_and_on_cell_boundaries(box, dim):
     x[on] = rng.integers(0, nc, size=(int(on.sum()), dim)) * (box / nc)
     found = compiled_fire.cell_list_pairs(x, radii, skin, box)
     ref = find_pairs(x, radii, skin, box, "kdtree")
-    assert found is not None and found[0].size == ref[0].size > 0
-    mine = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(found[0], found[1]))}
-    theirs = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(ref[0], ref[1]))}
-    assert mine.keys() == theirs.keys()
-    for key, k in theirs.items():
-        assert np.array_equal(found[2][mine[key]], ref[2][k])
+    _assert_same_pairs_and_separations(found, ref)
 
 
 @needs_numba
