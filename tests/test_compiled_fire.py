@@ -5,6 +5,8 @@ automatic fallback when numba is missing."""
 from __future__ import annotations
 
 import copy
+import warnings
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -197,19 +199,29 @@ def test_a_numba_that_cannot_compile_the_kernels_leaves_numpy_in_charge(monkeypa
     def fails():
         raise RuntimeError("no kernels here")
 
-    compiled_fire.compiled_available.cache_clear()
+    compiled_fire.compile_status.cache_clear()
     monkeypatch.setattr(compiled_fire, "warm_up", fails)
+    monkeypatch.setattr(compiled_fire, "_warned_compile_failure", False)
     monkeypatch.delenv(compiled_fire.BACKEND_ENV, raising=False)
     try:
         with pytest.warns(RuntimeWarning, match="no kernels here.*numpy reference runs"):
             assert compiled_fire.compiled_available() is False
+        # once: under -W error the first call raises and later calls answer
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            assert compiled_fire.compiled_available() is False
         model, x0 = _model_and_start(2, 64, 0.85, 0)
         assert fire(model, x0, max_iter=20).backend == "numpy"
-        with pytest.raises(ValueError, match="needs numba"):
+        # numba is installed: asking for the compiled path says why it cannot run, not
+        # to install numba
+        with pytest.raises(ValueError, match="cannot run here: numba .*no kernels here"):
             fire(model, x0, max_iter=20, backend="compiled")
+        monkeypatch.setenv(compiled_fire.BACKEND_ENV, "compiled")
+        with pytest.raises(ValueError, match="BACKEND=compiled cannot run here"):
+            compiled_fire.resolve_backend("auto", model)
     finally:
         monkeypatch.undo()
-        compiled_fire.compiled_available.cache_clear()
+        compiled_fire.compile_status.cache_clear()
     assert compiled_fire.compiled_available() is True
 
 
@@ -375,3 +387,12 @@ def test_a_bad_backend_variable_is_refused_before_any_work(tmp_path, monkeypatch
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and compiled_fire.BACKEND_ENV in err[0], err
     assert not out.exists()  # refused before the ensemble folder was made
+
+
+@pytest.mark.parametrize("n_cells", [3, 11, 17, 41])
+def test_cells_are_never_narrower_than_the_cut(n_cells):
+    # fl(1 / n) is a hair above 1 / n for these n, and 1 / fl(1 / n) rounds back to n
+    for width in (1.0 / n_cells, float(np.nextafter(1.0 / n_cells, 1.0))):
+        nc = compiled_fire.cells_per_axis(1.0, width)
+        assert Fraction(nc) * Fraction(width) <= 1
+        assert nc >= n_cells - 1

@@ -89,27 +89,40 @@ BACKENDS = ("auto", "numpy", "compiled")
 BACKEND_ENV = "VCTG_SIM_BACKEND"
 
 
+NEEDS_NUMBA = "needs numba: pip install numba (or the 'fast' extra)"
+_warned_compile_failure = False
+
+
 @lru_cache(maxsize=1)
-def compiled_available() -> bool:
-    """Whether the compiled path can be used: numba imports and its kernels compile (or load
-    from numba's cache: :func:`warm_up`, once per process).  A numba that imports but
-    cannot compile them (one too old or too new for the installed numpy, say) is reported
-    by a RuntimeWarning naming the error, and the numpy reference runs."""
+def compile_status() -> str | None:
+    """None when the compiled path can be used: numba imports and its kernels compile (or
+    load from numba's cache: :func:`warm_up`, once per process); else why not, in one line
+    (:data:`NEEDS_NUMBA`, or the error of a numba that imports but cannot compile them --
+    one too old or too new for the installed numpy, say)."""
     try:
         import numba
     except Exception:  # noqa: BLE001 -- a broken install is as good as none: use numpy
-        return False
+        return NEEDS_NUMBA
     try:
         warm_up()
     except Exception as exc:  # noqa: BLE001 -- any compile failure: the reference runs
-        warnings.warn(
+        return (
             f"numba {getattr(numba, '__version__', '?')} imports but the compiled FIRE kernels"
-            f" do not compile ({type(exc).__name__}: {exc}); the numpy reference runs",
-            RuntimeWarning,
-            stacklevel=2,
+            f" do not compile ({type(exc).__name__}: {exc})"
         )
-        return False
-    return True
+    return None
+
+
+def compiled_available() -> bool:
+    """Whether the compiled path can be used (:func:`compile_status`).  A numba that imports
+    but cannot compile the kernels is reported once per process by a RuntimeWarning naming
+    the error, and the numpy reference runs."""
+    global _warned_compile_failure
+    status = compile_status()
+    if status is not None and status != NEEDS_NUMBA and not _warned_compile_failure:
+        _warned_compile_failure = True  # first: under -W error the warning raises
+        warnings.warn(f"{status}; the numpy reference runs", RuntimeWarning, stacklevel=2)
+    return status is None
 
 
 def backend_from_environment() -> str:
@@ -123,10 +136,15 @@ def backend_from_environment() -> str:
         )
     if value == "compiled" and not compiled_available():
         raise ValueError(
-            f"environment variable {BACKEND_ENV}=compiled needs numba: pip install numba (or"
-            " the 'fast' extra), or unset it"
+            f"environment variable {BACKEND_ENV}=compiled {_unavailable()}, or unset it"
         )
     return value
+
+
+def _unavailable() -> str:
+    """Why the compiled path cannot run, as the end of a sentence about asking for it."""
+    status = compile_status()
+    return NEEDS_NUMBA if status in (None, NEEDS_NUMBA) else f"cannot run here: {status}"
 
 
 def resolve_backend(requested: str, model=None) -> str:
@@ -148,10 +166,7 @@ def resolve_backend(requested: str, model=None) -> str:
     suitable = bool(supports()) if callable(supports) else False
     if requested == "compiled":
         if not compiled_available():
-            raise ValueError(
-                "backend='compiled' needs numba: pip install numba (or the 'fast' extra),"
-                " or use backend='auto'"
-            )
+            raise ValueError(f"backend='compiled' {_unavailable()}, or use backend='auto'")
         if not suitable:
             raise ValueError(
                 f"backend='compiled' computes the SoftSpheres pair law; got a"
@@ -292,7 +307,7 @@ def cell_list_pairs(w, radii, skin: float, box: float):
     w = np.ascontiguousarray(w, dtype=np.float64)
     radii = np.ascontiguousarray(radii, dtype=np.float64)
     rmax = 2.0 * float(radii.max()) + float(skin)
-    nc = int(np.floor(box / rmax))
+    nc = cells_per_axis(box, rmax)
     if nc < 3:
         return None
     search = _kernels()[2]
@@ -310,6 +325,15 @@ def cell_list_pairs(w, radii, skin: float, box: float):
         if m <= room:
             return i[:m].copy(), j[:m].copy(), dr[:m].copy()
         room = m
+
+
+def cells_per_axis(box: float, width: float) -> int:
+    """The most cells per axis of a box of side ``box`` that are no narrower than ``width``
+    (box units): ``floor(box / width)``, but one fewer where the quotient lies within a
+    relative 1e-9 above an integer -- rounding can put it there from below (``box = 1``,
+    ``width = fl(1/17)``: ``1 / width`` is 17.0 in float64, but 17 cells of side 1/17 are
+    narrower than ``width``)."""
+    return int(np.floor(box / width * (1.0 - 1e-9)))
 
 
 def _cell_sort(w, box, nc):

@@ -48,19 +48,81 @@ def component(a, b, s):
 @inline
 def squared_separations(x, lo, pi, pj, shift, DR, R):
     # DR [m, d] = x_i - x_j (+ shift, with component's boundary correction, + lo_i - lo_j
-    # after it) and R [m] = |DR|^2 summed in component order: flat_separations' arithmetic
+    # after it) and R [m] = |DR|^2 summed in component order: flat_separations' arithmetic.
+    # Spelt out for d = 2 and 3: a component loop of run-time length is not unrolled and
+    # costs about 1.5x per pair.  (No array goes to a helper inside the loops: that costs a
+    # reference count per call, ~15x.)
     n, d = x.shape
     has_lo = lo.shape[0] == n
-    for p in range(pi.shape[0]):
-        i, j = pi[p], pj[p]
-        r2 = 0.0
-        for c in range(d):
-            dd = component(x[i, c], x[j, c], shift[p, c])
+    if d == 2:
+        for p in range(pi.shape[0]):
+            i, j = pi[p], pj[p]
+            d0 = component(x[i, 0], x[j, 0], shift[p, 0])
+            d1 = component(x[i, 1], x[j, 1], shift[p, 1])
             if has_lo:
-                dd += lo[i, c] - lo[j, c]
-            DR[p, c] = dd
-            r2 += dd * dd
-        R[p] = r2
+                d0 += lo[i, 0] - lo[j, 0]
+                d1 += lo[i, 1] - lo[j, 1]
+            DR[p, 0], DR[p, 1] = d0, d1
+            R[p] = d0 * d0 + d1 * d1
+    elif d == 3:
+        for p in range(pi.shape[0]):
+            i, j = pi[p], pj[p]
+            d0 = component(x[i, 0], x[j, 0], shift[p, 0])
+            d1 = component(x[i, 1], x[j, 1], shift[p, 1])
+            d2 = component(x[i, 2], x[j, 2], shift[p, 2])
+            if has_lo:
+                d0 += lo[i, 0] - lo[j, 0]
+                d1 += lo[i, 1] - lo[j, 1]
+                d2 += lo[i, 2] - lo[j, 2]
+            DR[p, 0], DR[p, 1], DR[p, 2] = d0, d1, d2
+            R[p] = d0 * d0 + d1 * d1 + d2 * d2
+    else:
+        for p in range(pi.shape[0]):
+            i, j = pi[p], pj[p]
+            r2 = 0.0
+            for c in range(d):
+                dd = component(x[i, c], x[j, c], shift[p, c])
+                if has_lo:
+                    dd += lo[i, c] - lo[j, c]
+                DR[p, c] = dd
+                r2 += dd * dd
+            R[p] = r2
+
+
+@inline
+def scatter(pi, pj, DR, R, F):
+    # F [n, d] = sum over pairs of +-DR_p R_p, in pair order (spelt out for d = 2 and 3 as
+    # in squared_separations)
+    d = F.shape[1]
+    F[:, :] = 0.0
+    if d == 2:
+        for p in range(pi.shape[0]):
+            i, j = pi[p], pj[p]
+            fr = R[p]
+            f0, f1 = DR[p, 0] * fr, DR[p, 1] * fr
+            F[i, 0] += f0
+            F[j, 0] -= f0
+            F[i, 1] += f1
+            F[j, 1] -= f1
+    elif d == 3:
+        for p in range(pi.shape[0]):
+            i, j = pi[p], pj[p]
+            fr = R[p]
+            f0, f1, f2 = DR[p, 0] * fr, DR[p, 1] * fr, DR[p, 2] * fr
+            F[i, 0] += f0
+            F[j, 0] -= f0
+            F[i, 1] += f1
+            F[j, 1] -= f1
+            F[i, 2] += f2
+            F[j, 2] -= f2
+    else:
+        for p in range(pi.shape[0]):
+            i, j = pi[p], pj[p]
+            fr = R[p]
+            for c in range(d):
+                f = DR[p, c] * fr
+                F[i, c] += f
+                F[j, c] -= f
 
 
 @jit
@@ -75,14 +137,7 @@ def forces(x, lo, f_ext, pi, pj, shift, eia, eia2, DR, R, F):
         # infinite or undefined quotient) get no force
         fr = eia[p] / math.sqrt(R[p]) - eia2[p]
         R[p] = fr if (fr > 0.0 and fr < np.inf) else 0.0
-    F[:, :] = 0.0
-    for p in range(m):
-        i, j = pi[p], pj[p]
-        fr = R[p]
-        for c in range(d):
-            f = DR[p, c] * fr
-            F[i, c] += f
-            F[j, c] -= f
+    scatter(pi, pj, DR, R, F)
     if f_ext.shape[0] == n:
         for i in range(n):
             for c in range(d):
@@ -287,6 +342,12 @@ def segment(
     return stop
 
 
+@inline
+def image(e, box, inv_box):
+    # the periodic image of a separation component (minimum_image's arithmetic)
+    return e - box * np.rint(e * inv_box)
+
+
 @jit
 def search(w, radii, skin, box, nc, order, start, cells, i_out, j_out, dr_out):
     # cell by cell, every grain against the later grains of its own cell and all grains of
@@ -334,17 +395,27 @@ def search(w, radii, skin, box, nc, order, start, cells, i_out, j_out, dr_out):
                 for t in range(first, start[cell + 1]):
                     b = order[t]
                     i, j = (a, b) if a < b else (b, a)
-                    r2 = 0.0
-                    for c in range(d):
-                        e = w[i, c] - w[j, c]
-                        e = e - box * np.rint(e * inv_box)
-                        r2 += e * e
+                    # spelt out for d = 2 and 3 (as squared_separations)
+                    e0 = image(w[i, 0] - w[j, 0], box, inv_box)
+                    e1 = image(w[i, 1] - w[j, 1], box, inv_box)
+                    r2 = e0 * e0 + e1 * e1
+                    e2 = 0.0
+                    if d == 3:
+                        e2 = image(w[i, 2] - w[j, 2], box, inv_box)
+                        r2 += e2 * e2
+                    elif d > 3:
+                        for c in range(2, d):
+                            e = image(w[i, c] - w[j, c], box, inv_box)
+                            r2 += e * e
                     cut = radii[i] + radii[j] + skin
                     if r2 < cut * cut:
                         if m < room:
                             i_out[m], j_out[m] = i, j
-                            for c in range(d):
-                                e = w[i, c] - w[j, c]
-                                dr_out[m, c] = e - box * np.rint(e * inv_box)
+                            dr_out[m, 0], dr_out[m, 1] = e0, e1
+                            if d == 3:
+                                dr_out[m, 2] = e2
+                            elif d > 3:
+                                for c in range(2, d):
+                                    dr_out[m, c] = image(w[i, c] - w[j, c], box, inv_box)
                         m += 1
     return m
