@@ -139,14 +139,14 @@ class Cluster:
     def tasks_held(self) -> int:
         return self.on_scheduler(lambda dask_scheduler: len(dask_scheduler.tasks))
 
-    def stage_counts(self) -> dict:
+    def stage_counts(self, prefixes=STAGE_TASKS) -> dict:
         """``{prefix: tasks that reached memory}`` of the stage tasks so far."""
         counts = self.on_scheduler(
             lambda dask_scheduler: {
                 k: int(v.state_counts["memory"]) for k, v in dask_scheduler.task_prefixes.items()
             }
         )
-        return {k: counts.get(k, 0) for k in STAGE_TASKS}
+        return {k: counts.get(k, 0) for k in prefixes}
 
     def suspicious(self) -> int:
         """Tasks (counted once per death) whose worker died while it held them."""
@@ -242,6 +242,27 @@ def test_scene_on_the_cluster_writes_the_files_of_a_local_run(healthy, local, tm
     # the client released everything it submitted
     healthy._wait(lambda: healthy.tasks_held() == 0, 30, "the run's tasks released")
     assert not (tmp_path / "out" / LOCK_NAME).exists()
+
+
+@pytest.mark.slow
+def test_a_sheared_scene_shears_on_the_cluster_as_it_does_locally(healthy, tmp_path, capsys):
+    scene_file = tmp_path / "sheared.toml"
+    scene_file.write_text(
+        SCENE.replace('["correlations", "response", "hessian"]', '["correlations"]')
+        + "[shear]\ngamma = 0.02\nd_gamma = 0.01\n"
+    )
+    assert _run(scene_file, tmp_path / "local") == 0
+    before = healthy.stage_counts(("shear_task",))["shear_task"]
+    rc = _run(scene_file, tmp_path / "out", "--scheduler", healthy.address)
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    sheared = sorted(p.name for p in (tmp_path / "local" / "sheared").glob("*_*.npz"))
+    assert len(sheared) >= 4  # a packing and a stress-strain curve per jammed packing
+    for rel in ["data.npz", "fit.json"] + [f"sheared/{name}" for name in sheared]:
+        assert (tmp_path / "out" / rel).read_bytes() == (tmp_path / "local" / rel).read_bytes()
+    # one shear task per sheared packing ran on the cluster's workers
+    after = healthy.stage_counts(("shear_task",))["shear_task"]
+    assert after - before == len(sheared) // 2
 
 
 @pytest.mark.slow

@@ -94,13 +94,12 @@ class ShearEnsembleResult:
     warnings: list = field(default_factory=list)
 
 
-def _shear_task(k: int, path: str, gamma_max, d_gamma, method, ftol, max_iter):
+def _shear_task(k: int, packing: Packing, gamma_max, d_gamma, method, ftol, max_iter):
     """Worker: shear one packing -> ``(k, final Packing, {curve arrays}, {warning: count})``.
-    Top level so that process pools can pickle it."""
+    Top level so that process pools can pickle it; the packing travels with the task, so a
+    cluster's workers need no shared file system."""
     with WarningLog() as log:
-        c = simple_shear(
-            Packing.load(path), gamma_max, d_gamma, method=method, ftol=ftol, max_iter=max_iter
-        )
+        c = simple_shear(packing, gamma_max, d_gamma, method=method, ftol=ftol, max_iter=max_iter)
     return k, c.packings[-1], {name: getattr(c, name) for name in CURVE_ARRAYS}, log.counts
 
 
@@ -202,8 +201,8 @@ def shear_ensemble(
             paths=[packing_path(out, k) for k in ks],
             curve_paths=[curve_path(out, k) for k in ks],
         )
-        seeds = {k: Packing.load(p).seed for k, p in zip(ks, sources, strict=True)}
-        todo = [k for k in ks if not _done(out, k, seeds[k])]
+        loaded = {k: Packing.load(p) for k, p in zip(ks, sources, strict=True)}
+        todo = [k for k in ks if not _done(out, k, loaded[k].seed)]
         res.skipped = [k for k in ks if k not in todo]
         log = WarningLog()
         if todo:
@@ -219,7 +218,6 @@ def shear_ensemble(
                     desc=f"shear to {gamma_max}",
                 )
             )
-            src_of = dict(zip(ks, sources, strict=True))
             errors: dict[int, Exception] = {}
             taken: set[cf.Future] = set()
 
@@ -246,7 +244,7 @@ def shear_ensemble(
             try:
                 for k in todo:
                     fut = executor.submit(
-                        _shear_task, k, str(src_of[k]), gamma_max, d_gamma, method, ftol, max_iter
+                        _shear_task, k, loaded.pop(k), gamma_max, d_gamma, method, ftol, max_iter
                     )
                     futures[fut] = k
                 for fut in cf.as_completed(futures):

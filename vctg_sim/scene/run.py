@@ -303,7 +303,7 @@ def _run_scene(scene: Scene, out: Path, progress: bool, figures: bool, executor)
     packings, paths = [u[0] for u in use], [u[1] for u in use]
     shear_info = None
     if scene.shear:
-        packings, paths, shear_info = _shear_stage(scene, out, ens_dir, paths, progress)
+        packings, paths, shear_info = _shear_stage(scene, out, ens_dir, paths, progress, executor)
         timings["shear"] = shear_info.pop("wall_s")
         if len(packings) < len(use):
             shortfall = (
@@ -398,8 +398,9 @@ def _scene_file(source):
     return source
 
 
-def _shear_stage(scene, out, ens_dir, paths, progress):
-    """Shear the scene's jammed packings (``paths``) into ``out/sheared``; returns the
+def _shear_stage(scene, out, ens_dir, paths, progress, executor=None):
+    """Shear the scene's jammed packings (``paths``) into ``out/sheared`` (one task per
+    packing on ``executor``, else on ``scene.workers`` local processes); returns the
     jammed sheared packings, their paths and a summary (strain, ``tau/P``,
     ``|dev sigma|/P`` and fabric anisotropy as mean +- s.e., ``k`` sheared now / reused,
     ``wall_s``)."""
@@ -412,6 +413,7 @@ def _shear_stage(scene, out, ens_dir, paths, progress):
         scene.shear["d_gamma"],
         method=scene.method,
         only=ks,
+        executor=executor,
         workers=scene.workers,
         progress=progress,
     )
