@@ -50,6 +50,7 @@ RUNS = {
         True,
     ),
     "bench_mechanics": ([], "bench_mechanics_quick.json", True),
+    "bench_minimisers": ([], "bench_minimisers_quick.json", True),
     "bench_one_lambda_3d": ([], "bench_one_lambda_3d_quick.json", True),
     "bench_quench_scaling": ([], "bench_quench_scaling_quick.json", True),
     "bench_screening": (["--no-progress"], "bench_screening_quick.json", True),
