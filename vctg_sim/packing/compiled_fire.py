@@ -66,6 +66,8 @@ __all__ = [
     "BACKENDS",
     "BACKEND_ENV",
     "compiled_available",
+    "compile_status",
+    "NEEDS_NUMBA",
     "resolve_backend",
     "backend_from_environment",
     "pair_forces",
@@ -75,6 +77,7 @@ __all__ = [
     "near_pairs",
     "kernel_separations",
     "cell_list_pairs",
+    "cells_per_axis",
     "warm_up",
     "SEGMENT_STATE",
     "STOP_COUNT",
@@ -89,6 +92,8 @@ BACKENDS = ("auto", "numpy", "compiled")
 BACKEND_ENV = "VCTG_SIM_BACKEND"
 
 
+#: :func:`compile_status` where numba does not import (the end of a sentence about asking
+#: for the compiled path)
 NEEDS_NUMBA = "needs numba: pip install numba (or the 'fast' extra)"
 _warned_compile_failure = False
 
