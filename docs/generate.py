@@ -338,6 +338,14 @@ def render_performance() -> str:
         "",
         _demote(_drop_title((RESULTS / "bench_quench_scaling.md").read_text())),
     ]
+    L += ["", "## Minimisers: force evaluations and the packings they make", ""]
+    L += [
+        "FIRE, conjugate gradient and L-BFGS from the same random starts to the same "
+        "tolerances, from `benchmarks/results/bench_minimisers.md` "
+        "(`python benchmarks/bench_minimisers.py`):",
+        "",
+        _demote(_drop_title((RESULTS / "bench_minimisers.md").read_text())),
+    ]
     L += ["", "## Theory kernels", ""]
     L += [_captured(theory.readme_block, _json("bench_theory.json")), ""]
     L += [
@@ -481,6 +489,7 @@ RESULT_PAGES = [
         "python benchmarks/bench_fire_variants.py; "
         "python benchmarks/bench_jam_versions.py; python benchmarks/bench_theory.py; "
         "python benchmarks/bench_floor.py; python benchmarks/bench_quench_scaling.py; "
+        "python benchmarks/bench_minimisers.py; "
         "vctg demo && python benchmarks/readme_demo.py vctg-out",
         [
             "benchmarks/results/bench_jam.json",
@@ -490,6 +499,7 @@ RESULT_PAGES = [
             "benchmarks/results/bench_theory.json",
             "benchmarks/results/bench_floor.json",
             "benchmarks/results/bench_quench_scaling.json",
+            "benchmarks/results/bench_minimisers.json",
             "benchmarks/results/demo.json",
         ],
         render_performance,
@@ -536,6 +546,16 @@ RESULT_PAGES = [
                 "packing.",
                 "benchmarks/results/bench_quench_scaling.json",
                 "python benchmarks/bench_quench_scaling.py",
+            ),
+            Figure(
+                "bench_minimisers.png",
+                "Top: force evaluations per packing of FIRE, conjugate gradient and L-BFGS "
+                "from the same random starts (one point per seed) to ftol = 1e-4 and 1e-10, "
+                "2D N = 1024 at φ = 0.88 and 3D N = 512 at φ = 0.69 (open: some runs of the "
+                "group did not converge). Bottom: the energy per grain of the jammed packings "
+                "each made.",
+                "benchmarks/results/bench_minimisers.json",
+                "python benchmarks/bench_minimisers.py",
             ),
             Figure(
                 "bench_theory.png",
