@@ -49,9 +49,8 @@ def component(a, b, s):
 def squared_separations(x, lo, pi, pj, shift, DR, R):
     # DR [m, d] = x_i - x_j (+ shift, with component's boundary correction, + lo_i - lo_j
     # after it) and R [m] = |DR|^2 summed in component order: flat_separations' arithmetic.
-    # Spelt out for d = 2 and 3: a component loop of run-time length is not unrolled and
-    # costs about 1.5x per pair.  (No array goes to a helper inside the loops: that costs a
-    # reference count per call, ~15x.)
+    # Spelt out for d = 2 and 3: numba does not unroll a component loop of run-time length.
+    # No array goes to a helper inside the loops: that would cost a reference count per call.
     n, d = x.shape
     has_lo = lo.shape[0] == n
     if d == 2:
